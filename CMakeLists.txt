@@ -1,0 +1,42 @@
+cmake_minimum_required(VERSION 3.25)
+project(ratslam VERSION 0.1.0 LANGUAGES CXX)
+
+# Release unless the user asks otherwise: people run this on real datasets.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(RATSLAM_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(RATSLAM_BUILD_BENCH "Build the Google Benchmark programs" ON)
+option(RATSLAM_WERROR "Treat compiler warnings in our own code as errors" OFF)
+
+include(cmake/RatslamWarnings.cmake)
+
+find_package(Protobuf REQUIRED)
+find_package(absl CONFIG REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc)
+find_package(CLI11 CONFIG REQUIRED)
+
+# Shared data (real third-party datasets) lives beside the checkout, never inside it.
+set(RATSLAM_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data"
+    CACHE PATH "Folder holding the shared test datasets (Nordland, KITTI poses, ...)")
+
+add_subdirectory(proto)
+add_subdirectory(core)
+add_subdirectory(eval)
+
+if(RATSLAM_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+
+if(RATSLAM_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

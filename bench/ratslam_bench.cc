@@ -1,0 +1,132 @@
+// ratslam-bench: Google Benchmark programs for the engine's hot paths.
+//
+//   build/bench/ratslam-bench [--benchmark_filter=REGEX]
+//
+// Speed targets live here, never in unit tests (docs/performance.md will collect them).
+#include <random>
+#include <vector>
+
+#include "benchmark/benchmark.h"
+#include "core/engine.h"
+#include "core/experience_map.h"
+#include "core/local_view.h"
+#include "core/pose_cells.h"
+#include "core/view_preprocessor.h"
+#include "eval/sim.h"
+
+namespace ratslam {
+namespace {
+
+LocalViewOptions StLucia() {
+  LocalViewOptions o;
+  o.set_template_x_size(60);
+  o.set_template_y_size(10);
+  o.set_vt_shift_match(5);
+  o.set_vt_step_match(1);
+  o.set_vt_match_threshold(0.085);
+  return o;
+}
+
+// The worst case: a novel view that passes every template's pre-filter, so each template
+// is compared at every shift. Templates are uniform noise around the view's mean.
+void BM_LocalViewNovelFrame(benchmark::State& state) {
+  const LocalViewOptions options = StLucia();
+  LocalViewMatcher matcher(options);
+  TemplateStore store(matcher.cell_count());
+  std::mt19937 rng(1);
+  std::vector<uint8_t> cells(static_cast<size_t>(matcher.cell_count()));
+  for (int64_t i = 0; i < state.range(0); ++i) {
+    for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
+    store.Add(cells, matcher.Bounds(cells));
+  }
+  for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
+  for (auto _ : state) {
+    BestMatch best = matcher.FindBest(store, cells);
+    benchmark::DoNotOptimize(best);
+  }
+  state.counters["per_template"] = benchmark::Counter(
+      static_cast<double>(state.range(0)) * static_cast<double>(state.iterations()),
+      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_LocalViewNovelFrame)->Arg(1000)->Arg(10000)->Unit(benchmark::kMicrosecond);
+
+void BM_PoseCellStep(benchmark::State& state) {
+  PoseCellOptions o;
+  o.set_pc_dim_xy(static_cast<int>(state.range(0)));
+  PoseCellNetwork net(o);
+  PoseCellState s = net.InitialState();
+  for (int i = 0; i < 20; ++i) net.Step(s, 0.3, 0.02);  // a settled packet
+  for (auto _ : state) {
+    net.Step(s, 0.3, 0.02);
+    benchmark::DoNotOptimize(s.best_x);
+  }
+}
+BENCHMARK(BM_PoseCellStep)->Arg(21)->Arg(30)->Unit(benchmark::kMicrosecond);
+
+// One full relaxation (exp_loops passes) of a chain of experiences with a loop every 500.
+void BM_Relax(benchmark::State& state) {
+  ExperienceGraph graph;
+  ExperienceCursor cursor;
+  std::optional<uint32_t> link;
+  for (int64_t i = 0; i < state.range(0); ++i) {
+    cursor.Integrate({1.0, 0.0126}, 1.0);
+    CreateExperienceAtCursor(graph, cursor, 0, 0, 0, 0, &link);
+    if (i % 500 == 499) LinkCursorTo(graph, cursor, static_cast<uint32_t>(i - 498), 0);
+  }
+  for (auto _ : state) {
+    graph.Relax(20, 0.5);
+    benchmark::DoNotOptimize(graph.experience(0).x);
+  }
+}
+BENCHMARK(BM_Relax)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond);
+
+void BM_Preprocess640x480(benchmark::State& state) {
+  LocalViewOptions o = StLucia();
+  o.set_vt_patch_normalise(static_cast<int>(state.range(0)));
+  ViewPreprocessor p(o);
+  std::vector<uint8_t> image(640 * 480);
+  std::mt19937 rng(2);
+  for (auto& v : image) v = static_cast<uint8_t>(rng() % 256);
+  const ImageView view{image.data(), 640, 480, 640, PixelFormat::kGray8};
+  std::vector<uint8_t> cells(600);
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(p.Process(view, cells));
+  }
+}
+BENCHMARK(BM_Preprocess640x480)->Arg(0)->Arg(2)->Unit(benchmark::kMicrosecond);
+
+// The whole engine on the simulated loop route, images rendered beforehand.
+void BM_EngineSimulatedLoop(benchmark::State& state) {
+  sim::LoopSequenceOptions so;
+  so.laps = 2;
+  sim::LoopSequence sequence(so);
+  std::vector<std::vector<uint8_t>> images(sequence.size());
+  for (size_t i = 0; i < sequence.size(); ++i) sequence.Render(i, images[i]);
+  RatSlamOptions options;
+  options.mutable_local_view()->set_template_x_size(40);
+  options.mutable_local_view()->set_template_y_size(15);
+  options.mutable_local_view()->set_vt_shift_match(4);
+  options.mutable_pose_cells()->set_pc_dim_xy(30);
+  options.mutable_pose_cells()->set_pc_cell_x_size(2);
+  for (auto _ : state) {
+    auto engine = std::move(*Engine::Create(options));
+    auto map = engine->NewMap();
+    Agent agent = engine->NewAgent();
+    for (size_t i = 0; i < sequence.size(); ++i) {
+      Frame f;
+      f.timestamp = sequence.truth(i).t;
+      f.image = ImageView{images[i].data(), 160, 60, 160, PixelFormat::kGray8};
+      f.odometry = sequence.odometry(i);
+      FrameResult r;
+      benchmark::DoNotOptimize(engine->Step(*map, agent, f, &r));
+    }
+  }
+  state.counters["frames_per_s"] = benchmark::Counter(
+      static_cast<double>(sequence.size()) * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_EngineSimulatedLoop)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace ratslam
+
+BENCHMARK_MAIN();

@@ -1,0 +1,9 @@
+# ratslam_warnings(<target>): the warning flags every target of our own code builds with.
+# Generated code (protobuf) does not use this; its headers are included as SYSTEM.
+function(ratslam_warnings target)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wshadow -Wnon-virtual-dtor
+                                           -Woverloaded-virtual -Wconversion-null)
+  if(RATSLAM_WERROR)
+    target_compile_options(${target} PRIVATE -Werror)
+  endif()
+endfunction()

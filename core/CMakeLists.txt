@@ -1,0 +1,17 @@
+# ratslam_core: the RatSLAM engine. No gRPC, no SQLite, no file formats: a robot can link
+# it on its own.
+add_library(ratslam_core
+  agent.cc
+  engine.cc
+  experience_map.cc
+  local_view.cc
+  map.cc
+  options.cc
+  pose_cells.cc
+  view_preprocessor.cc
+  visual_odometry.cc
+)
+target_include_directories(ratslam_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(ratslam_core
+  PUBLIC ratslam_proto absl::status absl::statusor absl::strings)
+ratslam_warnings(ratslam_core)

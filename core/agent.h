@@ -1,0 +1,38 @@
+// One client's state on a map: its pose cells, its place in the experience graph, its
+// visual-odometry history and its clock. Agents are independent of each other; any number
+// of them can share one Map.
+#ifndef RATSLAM_CORE_AGENT_H_
+#define RATSLAM_CORE_AGENT_H_
+
+#include <cstdint>
+#include <optional>
+
+#include "absl/status/statusor.h"
+#include "core/experience_map.h"
+#include "core/options.h"
+#include "core/pose_cells.h"
+#include "core/visual_odometry.h"
+#include "ratslam/v1/state.pb.h"
+
+namespace ratslam {
+
+struct Agent {
+  PoseCellState pose_cells;
+  ExperienceCursor cursor;
+  VisualOdometryState visual_odometry;
+  std::optional<double> last_timestamp;
+  uint64_t frames = 0;
+};
+
+// Exports everything an agent needs to continue exactly.
+v1::AgentState AgentToState(const Agent& agent);
+
+// Rebuilds an agent exported by AgentToState, checking it against the options it will run
+// under (pose-cell dimensions) and the map it belongs to (`template_count` templates,
+// `experience_count` experiences): InvalidArgument when anything does not fit.
+absl::StatusOr<Agent> AgentFromState(const v1::AgentState& state, const RatSlamOptions& options,
+                                     uint32_t template_count, uint32_t experience_count);
+
+}  // namespace ratslam
+
+#endif  // RATSLAM_CORE_AGENT_H_

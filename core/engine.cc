@@ -1,0 +1,203 @@
+#include "core/engine.h"
+
+#include <cmath>
+#include <limits>
+
+#include "absl/strings/str_cat.h"
+#include "core/angles.h"
+
+namespace ratslam {
+
+const char* ExperienceActionName(ExperienceAction action) {
+  switch (action) {
+    case ExperienceAction::kStayed:
+      return "stayed";
+    case ExperienceAction::kCreated:
+      return "created";
+    case ExperienceAction::kLinked:
+      return "linked";
+  }
+  return "?";
+}
+
+absl::StatusOr<std::unique_ptr<Engine>> Engine::Create(const RatSlamOptions& options) {
+  if (absl::Status s = ValidateOptions(options); !s.ok()) return s;
+  return std::unique_ptr<Engine>(new Engine(options));
+}
+
+Engine::Engine(const RatSlamOptions& options)
+    : options_(options),
+      preprocessor_(options.local_view()),
+      matcher_(options.local_view()),
+      pose_cells_(options.pose_cells()),
+      visual_odometry_(options.visual_odometry()),
+      view_(static_cast<size_t>(matcher_.cell_count())) {}
+
+Agent Engine::NewAgent() const {
+  Agent agent;
+  agent.pose_cells = pose_cells_.InitialState();
+  agent.cursor.accum_facing = WrapToPi(options_.experience_map().exp_initial_em_deg() * kPi / 180.0);
+  return agent;
+}
+
+absl::Status Engine::Step(Map& map, Agent& agent, const Frame& frame, FrameResult* result) {
+  return Run(map, &map, agent, frame, result);
+}
+
+absl::Status Engine::Localize(const Map& map, Agent& agent, const Frame& frame, FrameResult* result) {
+  return Run(map, nullptr, agent, frame, result);
+}
+
+absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& frame) const {
+  if (map.templates().cell_count() != matcher_.cell_count()) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "the map's templates have ", map.templates().cell_count(), " cells but this engine's have ",
+        matcher_.cell_count(), "; build the engine from the map's options"));
+  }
+  const PoseCellState& pc = agent.pose_cells;
+  if (pc.dim_xy != pose_cells_.dim_xy() || pc.dim_th != pose_cells_.dim_th() ||
+      pc.activity.size() != pose_cells_.cell_count()) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "the agent's pose cells are ", pc.dim_xy, "x", pc.dim_xy, "x", pc.dim_th, " but this engine's are ",
+        pose_cells_.dim_xy(), "x", pose_cells_.dim_xy(), "x", pose_cells_.dim_th()));
+  }
+  if ((agent.cursor.current && *agent.cursor.current >= map.graph().size()) ||
+      (pc.current_template && *pc.current_template >= map.templates().size())) {
+    return absl::FailedPreconditionError("the agent refers to experiences or templates this map does not have");
+  }
+  if (!std::isfinite(frame.timestamp)) {
+    return absl::InvalidArgumentError(absl::StrCat("frame timestamp must be finite, got ", frame.timestamp));
+  }
+  if (agent.last_timestamp && !(frame.timestamp > *agent.last_timestamp)) {
+    return absl::InvalidArgumentError(absl::StrCat("frame timestamp ", frame.timestamp,
+                                                   " is not after the previous frame's ", *agent.last_timestamp,
+                                                   "; timestamps must increase"));
+  }
+  if (!frame.image && !frame.odometry) {
+    return absl::InvalidArgumentError("a frame needs an image, odometry, or both");
+  }
+  if (frame.odometry && (!std::isfinite(frame.odometry->v_trans) || !std::isfinite(frame.odometry->v_rot))) {
+    return absl::InvalidArgumentError(absl::StrCat("odometry must be finite, got v_trans = ",
+                                                   frame.odometry->v_trans, ", v_rot = ", frame.odometry->v_rot));
+  }
+  if (frame.image) {
+    if (absl::Status s = preprocessor_.CheckImage(*frame.image); !s.ok()) return s;
+    if (!frame.odometry) {
+      if (absl::Status s = visual_odometry_.CheckImage(*frame.image); !s.ok()) return s;
+    }
+  }
+  return absl::OkStatus();
+}
+
+absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame,
+                         FrameResult* result) {
+  if (absl::Status s = Validate(map, agent, frame); !s.ok()) return s;
+  // Validation passed: from here on nothing can fail, so a frame is applied entirely or
+  // not at all.
+  *result = FrameResult{};
+  const double dt = agent.last_timestamp ? frame.timestamp - *agent.last_timestamp : 0.0;
+  PoseCellState& pc = agent.pose_cells;
+
+  if (frame.image) {
+    if (absl::Status s = preprocessor_.Process(*frame.image, view_); !s.ok()) return s;
+  }
+  if (frame.odometry) {
+    result->odometry = *frame.odometry;
+    agent.visual_odometry.has_previous = false;  // its history no longer ends at the last frame
+  } else {
+    result->odometry = visual_odometry_.Process(*frame.image, dt, agent.visual_odometry);
+    result->visual_odometry = true;
+  }
+
+  LandmarkEvent& landmark = result->landmark;
+  if (frame.image) {
+    const BestMatch best = matcher_.FindBest(map.templates(), view_);
+    landmark = matcher_.Decide(best, map.templates().size(), mutable_map != nullptr);
+    if (landmark.kind == LandmarkKind::kCreated && mutable_map != nullptr) {
+      result->new_template = mutable_map->AddTemplate(view_, pc.best_x, pc.best_y, pc.best_th);
+    }
+  }
+  const bool has_landmark = landmark.kind != LandmarkKind::kNone;
+  if (has_landmark) {
+    const TemplateInfo& info = map.template_info(landmark.id);
+    pose_cells_.OnLandmark(pc, landmark.id, landmark.kind == LandmarkKind::kCreated, info.pc_x,
+                           info.pc_y, info.pc_th, map.templates().size(), landmark.relative_rad);
+  }
+  pose_cells_.Step(pc, result->odometry.v_trans * dt, result->odometry.v_rot * dt);
+  agent.cursor.Integrate(result->odometry, dt);
+
+  if (has_landmark) {
+    result->action = SelectExperience(map, mutable_map, agent, result);
+    if (mutable_map != nullptr && result->action != ExperienceAction::kStayed) {
+      const ExperienceMapOptions& em = options_.experience_map();
+      mutable_map->mutable_graph().Relax(em.exp_loops(), em.exp_correction());
+      result->relaxed = em.exp_loops() > 0 && !map.graph().links().empty();
+    }
+  }
+  result->loop_closure = result->action == ExperienceAction::kLinked;
+  result->experience_id = agent.cursor.current;
+  result->pose = CurrentPose(map.graph(), agent.cursor);
+  agent.last_timestamp = frame.timestamp;
+  ++agent.frames;
+  return absl::OkStatus();
+}
+
+ExperienceAction Engine::SelectExperience(const Map& map, Map* mutable_map, Agent& agent,
+                                          FrameResult* result) const {
+  const PoseCellState& pc = agent.pose_cells;
+  ExperienceCursor& cursor = agent.cursor;
+  const ExperienceGraph& graph = map.graph();
+  const uint32_t view = *pc.current_template;
+  const std::vector<uint32_t>& candidates = map.template_info(view).experiences;
+  const double threshold = options_.pose_cells().exp_delta_pc_threshold();
+
+  // The experience of this view nearest in pose-cell space, if nearer than the threshold.
+  auto nearest = [&](std::optional<uint32_t> excluded) -> std::optional<uint32_t> {
+    std::optional<uint32_t> found;
+    double min_distance = std::numeric_limits<double>::infinity();
+    for (uint32_t id : candidates) {
+      if (id == excluded) continue;
+      const Experience& e = graph.experience(id);
+      const double d = pose_cells_.DistanceTo(pc, e.pc_x, e.pc_y, e.pc_th);
+      if (d < min_distance) {
+        min_distance = d;
+        found = id;
+      }
+    }
+    return min_distance < threshold ? found : std::nullopt;
+  };
+  auto create = [&] {
+    if (mutable_map == nullptr) return ExperienceAction::kStayed;
+    const uint32_t id = CreateExperienceAtCursor(mutable_map->mutable_graph(), cursor, view, pc.best_x,
+                                                 pc.best_y, pc.best_th, &result->new_link);
+    mutable_map->AttachExperience(view, id);
+    result->new_experience = id;
+    return ExperienceAction::kCreated;
+  };
+  auto close_loop = [&](uint32_t target) {
+    const double relative_rad = pose_cells_.RelativeRad(pc);
+    if (mutable_map == nullptr) {
+      MoveCursorTo(graph, cursor, target, relative_rad);
+    } else {
+      result->new_link = LinkCursorTo(mutable_map->mutable_graph(), cursor, target, relative_rad);
+    }
+    return ExperienceAction::kLinked;
+  };
+
+  if (!cursor.current) {
+    // A new agent (or an empty map): join an experience of this view that the pose cells
+    // agree with, or start a new one.
+    if (std::optional<uint32_t> target = nearest(std::nullopt)) return close_loop(*target);
+    return create();
+  }
+  if (candidates.empty()) return create();
+  const Experience& current = graph.experience(*cursor.current);
+  if (pose_cells_.DistanceTo(pc, current.pc_x, current.pc_y, current.pc_th) > threshold ||
+      pc.current_template != pc.previous_template) {
+    if (std::optional<uint32_t> target = nearest(cursor.current)) return close_loop(*target);
+    return create();
+  }
+  return ExperienceAction::kStayed;
+}
+
+}  // namespace ratslam

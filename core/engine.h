@@ -1,0 +1,109 @@
+// The RatSLAM engine: the loop that ties view preprocessing, local view cells, pose cells,
+// the experience map and visual odometry together, one frame at a time.
+#ifndef RATSLAM_CORE_ENGINE_H_
+#define RATSLAM_CORE_ENGINE_H_
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/agent.h"
+#include "core/local_view.h"
+#include "core/map.h"
+#include "core/options.h"
+#include "core/pose_cells.h"
+#include "core/types.h"
+#include "core/view_preprocessor.h"
+#include "core/visual_odometry.h"
+
+namespace ratslam {
+
+enum class ExperienceAction {
+  kStayed,   // no change of experience
+  kCreated,  // a new experience was created and became current
+  kLinked,   // an existing experience became current: a loop closure
+};
+
+const char* ExperienceActionName(ExperienceAction action);
+
+// What one frame did.
+struct FrameResult {
+  LandmarkEvent landmark;
+  ExperienceAction action = ExperienceAction::kStayed;
+  bool loop_closure = false;  // action == kLinked
+  // The current experience after this frame, if the agent has one yet.
+  std::optional<uint32_t> experience_id;
+  // The agent's pose in the experience-map frame (CurrentPose).
+  Pose2D pose;
+  // The velocities integrated: the frame's odometry, or visual odometry's estimate.
+  Odometry odometry;
+  bool visual_odometry = false;
+
+  // Changes to the map, for whoever persists it (always empty in localisation).
+  std::optional<uint32_t> new_template;
+  std::optional<uint32_t> new_experience;
+  std::optional<uint32_t> new_link;
+  bool relaxed = false;  // experience poses may have moved
+};
+
+// Runs frames of agents against maps.
+//
+// Per frame: (1) the image becomes a view and is matched against every template (eq. 3 or
+// eq. 5), possibly creating one; (2) a landmark, if any, injects energy into the pose
+// cells; (3) the pose cells iterate once and integrate the odometry (or visual odometry);
+// (4) the experience cursor dead-reckons; (5) with a landmark, the experience-selection
+// rule creates an experience, closes a loop to an existing one, or stays; after a change
+// the graph is relaxed. A frame without an active landmark (two-threshold gap, or no
+// image) injects nothing and changes no experience; odometry still integrates.
+//
+// A frame that fails validation (InvalidArgument) changes neither the map nor the agent.
+//
+// Thread safety: not thread-safe (scratch buffers); use one Engine per thread. Maps and
+// agents are passed in, so one engine can serve many of them in turn.
+class Engine {
+ public:
+  // InvalidArgument naming the key when `options` are invalid.
+  static absl::StatusOr<std::unique_ptr<Engine>> Create(const RatSlamOptions& options);
+
+  Engine(const Engine&) = delete;
+  Engine& operator=(const Engine&) = delete;
+
+  const RatSlamOptions& options() const { return options_; }
+
+  // A new, empty map under this engine's options.
+  std::unique_ptr<Map> NewMap() const { return std::make_unique<Map>(options_); }
+
+  // A new agent: all pose-cell activity in the centre cell, no experience yet, at the
+  // origin of the experience-map frame facing exp_initial_em_deg.
+  Agent NewAgent() const;
+
+  // Mapping: may add templates, experiences and links to `map`.
+  absl::Status Step(Map& map, Agent& agent, const Frame& frame, FrameResult* result);
+
+  // Localisation: reads `map` only; frames that would create a template or an experience
+  // yield no landmark / stay instead.
+  absl::Status Localize(const Map& map, Agent& agent, const Frame& frame, FrameResult* result);
+
+ private:
+  explicit Engine(const RatSlamOptions& options);
+
+  absl::Status Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame,
+                   FrameResult* result);
+  absl::Status Validate(const Map& map, const Agent& agent, const Frame& frame) const;
+  ExperienceAction SelectExperience(const Map& map, Map* mutable_map, Agent& agent,
+                                    FrameResult* result) const;
+
+  RatSlamOptions options_;
+  ViewPreprocessor preprocessor_;
+  LocalViewMatcher matcher_;
+  PoseCellNetwork pose_cells_;
+  VisualOdometry visual_odometry_;
+  std::vector<uint8_t> view_;
+};
+
+}  // namespace ratslam
+
+#endif  // RATSLAM_CORE_ENGINE_H_

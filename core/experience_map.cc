@@ -1,0 +1,150 @@
+#include "core/experience_map.h"
+
+#include <cmath>
+
+#include "core/angles.h"
+
+namespace ratslam {
+
+uint32_t ExperienceGraph::AddExperience(const Experience& experience) {
+  Experience& added = experiences_.emplace_back(experience);
+  added.links_from.clear();
+  added.links_to.clear();
+  return size() - 1;
+}
+
+bool ExperienceGraph::Linked(uint32_t a, uint32_t b) const {
+  for (uint32_t id : experiences_[a].links_from) {
+    if (links_[id].to == b) return true;
+  }
+  for (uint32_t id : experiences_[b].links_from) {
+    if (links_[id].to == a) return true;
+  }
+  return false;
+}
+
+std::optional<uint32_t> ExperienceGraph::AddLink(const Link& link) {
+  if (Linked(link.from, link.to)) return std::nullopt;
+  const auto id = static_cast<uint32_t>(links_.size());
+  links_.push_back(link);
+  experiences_[link.from].links_from.push_back(id);
+  experiences_[link.to].links_to.push_back(id);
+  return id;
+}
+
+void ExperienceGraph::Relax(int loops, double correction) {
+  for (int loop = 0; loop < loops; ++loop) {
+    for (Experience& from : experiences_) {
+      for (uint32_t link_id : from.links_from) {
+        const Link& link = links_[link_id];
+        Experience& to = experiences_[link.to];
+        // Where `from` believes `to` is, and the disagreement, split between both ends.
+        const double lx = from.x + link.d * std::cos(from.th + link.heading);
+        const double ly = from.y + link.d * std::sin(from.th + link.heading);
+        const double ex = (to.x - lx) * correction;
+        const double ey = (to.y - ly) * correction;
+        from.x += ex;
+        from.y += ey;
+        to.x -= ex;
+        to.y -= ey;
+        const double df = SignedDeltaAngle(from.th + link.facing, to.th) * correction;
+        from.th = WrapToPi(from.th + df);
+        to.th = WrapToPi(to.th - df);
+      }
+    }
+  }
+}
+
+size_t ExperienceGraph::bytes() const {
+  size_t total = experiences_.size() * sizeof(Experience) + links_.size() * sizeof(Link);
+  for (const Experience& e : experiences_) {
+    total += (e.links_from.capacity() + e.links_to.capacity()) * sizeof(uint32_t);
+  }
+  return total;
+}
+
+void ExperienceCursor::Integrate(const Odometry& odometry, double dt) {
+  const double distance = odometry.v_trans * dt;
+  accum_facing = WrapToPi(accum_facing + odometry.v_rot * dt);
+  accum_x += distance * std::cos(accum_facing);
+  accum_y += distance * std::sin(accum_facing);
+  accum_time += dt;
+}
+
+Pose2D CurrentPose(const ExperienceGraph& graph, const ExperienceCursor& cursor) {
+  Pose2D pose{cursor.accum_x, cursor.accum_y, WrapToPi(cursor.accum_facing)};
+  if (cursor.current) {
+    const Experience& e = graph.experience(*cursor.current);
+    pose.x += e.x;
+    pose.y += e.y;
+  }
+  return pose;
+}
+
+namespace {
+
+// The link from the cursor's experience to wherever the accumulated odometry leads.
+Link LinkFromCursor(const ExperienceGraph& graph, const ExperienceCursor& cursor, uint32_t to,
+                    double relative_rad, LinkKind kind) {
+  const Experience& from = graph.experience(*cursor.current);
+  Link link;
+  link.from = *cursor.current;
+  link.to = to;
+  link.d = std::hypot(cursor.accum_x, cursor.accum_y);
+  link.heading = SignedDeltaAngle(from.th, std::atan2(cursor.accum_y, cursor.accum_x));
+  link.facing = SignedDeltaAngle(from.th, WrapToPi(cursor.accum_facing + relative_rad));
+  link.dt = cursor.accum_time;
+  link.kind = kind;
+  return link;
+}
+
+void Enter(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t id,
+           double relative_rad) {
+  cursor.current = id;
+  cursor.accum_x = 0;
+  cursor.accum_y = 0;
+  cursor.accum_facing = WrapToPi(graph.experience(id).th + relative_rad);
+  cursor.accum_time = 0;
+  cursor.relative_rad = relative_rad;
+}
+
+}  // namespace
+
+uint32_t CreateExperienceAtCursor(ExperienceGraph& graph, ExperienceCursor& cursor,
+                                  uint32_t template_id, double pc_x, double pc_y, double pc_th,
+                                  std::optional<uint32_t>* link_id) {
+  const Pose2D pose = CurrentPose(graph, cursor);
+  Experience experience;
+  experience.x = pose.x;
+  experience.y = pose.y;
+  experience.th = pose.theta;
+  experience.template_id = template_id;
+  experience.pc_x = pc_x;
+  experience.pc_y = pc_y;
+  experience.pc_th = pc_th;
+  const uint32_t id = graph.AddExperience(experience);
+  *link_id = std::nullopt;
+  if (cursor.current) {
+    *link_id = graph.AddLink(LinkFromCursor(graph, cursor, id, 0.0, LinkKind::kOdometry));
+  }
+  Enter(graph, cursor, id, 0.0);
+  return id;
+}
+
+std::optional<uint32_t> LinkCursorTo(ExperienceGraph& graph, ExperienceCursor& cursor,
+                                     uint32_t target, double relative_rad) {
+  std::optional<uint32_t> link_id;
+  if (cursor.current && *cursor.current != target) {
+    link_id = graph.AddLink(
+        LinkFromCursor(graph, cursor, target, relative_rad, LinkKind::kLoopClosure));
+  }
+  Enter(graph, cursor, target, relative_rad);
+  return link_id;
+}
+
+void MoveCursorTo(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target,
+                  double relative_rad) {
+  Enter(graph, cursor, target, relative_rad);
+}
+
+}  // namespace ratslam

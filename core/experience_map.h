@@ -1,0 +1,109 @@
+// The experience map: a graph of experiences (places with a metric pose) joined by
+// odometric links, relaxed so that poses agree with the links; and the per-agent cursor
+// that dead-reckons from the current experience.
+#ifndef RATSLAM_CORE_EXPERIENCE_MAP_H_
+#define RATSLAM_CORE_EXPERIENCE_MAP_H_
+
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <vector>
+
+#include "core/types.h"
+
+namespace ratslam {
+
+struct Experience {
+  double x = 0;   // metres, experience-map frame
+  double y = 0;
+  double th = 0;  // radians, (-pi, pi]
+  uint32_t template_id = 0;
+  double pc_x = 0;  // pose-cell peak at creation, cells
+  double pc_y = 0;
+  double pc_th = 0;
+  std::vector<uint32_t> links_from;  // ids of links leaving this experience, creation order
+  std::vector<uint32_t> links_to;    // ids of links arriving here
+};
+
+enum class LinkKind { kOdometry, kLoopClosure };
+
+struct Link {
+  uint32_t from = 0;
+  uint32_t to = 0;
+  double d = 0;        // metres travelled
+  double heading = 0;  // direction of travel relative to from's heading
+  double facing = 0;   // to's heading relative to from's heading
+  double dt = 0;       // seconds of travel
+  LinkKind kind = LinkKind::kOdometry;
+};
+
+// The graph. Ids are dense from 0 and never reused.
+//
+// Thread safety: const methods may run concurrently; mutations must not overlap any call.
+class ExperienceGraph {
+ public:
+  uint32_t size() const { return static_cast<uint32_t>(experiences_.size()); }
+  std::span<const Experience> experiences() const { return experiences_; }
+  std::span<const Link> links() const { return links_; }
+  const Experience& experience(uint32_t id) const { return experiences_[id]; }
+
+  // Appends an experience (its link lists are ignored) and returns its id.
+  uint32_t AddExperience(const Experience& experience);
+
+  // Appends a link between existing experiences unless one already joins them in either
+  // direction; returns its id, or nullopt for a duplicate.
+  std::optional<uint32_t> AddLink(const Link& link);
+
+  bool Linked(uint32_t a, uint32_t b) const;
+
+  // OpenRatSLAM's relaxation: `loops` passes; each visits experiences in id order and
+  // their outgoing links in creation order, moving both ends of every link towards
+  // agreement by `correction` of the disagreement in position and heading.
+  void Relax(int loops, double correction);
+
+  // Rough bytes held by experiences and links.
+  size_t bytes() const;
+
+ private:
+  std::vector<Experience> experiences_;
+  std::vector<Link> links_;
+};
+
+// One agent's place in the graph: the current experience and the odometry integrated since
+// it was entered (world-frame displacement, absolute facing, elapsed time).
+struct ExperienceCursor {
+  std::optional<uint32_t> current;
+  double accum_x = 0;
+  double accum_y = 0;
+  double accum_facing = 0;
+  double accum_time = 0;
+  double relative_rad = 0;  // view heading correction applied when it was entered
+
+  // Dead-reckons by `odometry` over `dt` seconds (heading first, as OpenRatSLAM).
+  void Integrate(const Odometry& odometry, double dt);
+};
+
+// The agent's pose: the current experience's pose plus the displacement since it, or the
+// displacement from the origin before any experience exists.
+Pose2D CurrentPose(const ExperienceGraph& graph, const ExperienceCursor& cursor);
+
+// Creates an experience at the current pose, linked from the current experience (if any)
+// by the accumulated odometry, and makes it current. Returns its id; `link_id` receives the
+// new link's id when one was made.
+uint32_t CreateExperienceAtCursor(ExperienceGraph& graph, ExperienceCursor& cursor,
+                                  uint32_t template_id, double pc_x, double pc_y, double pc_th,
+                                  std::optional<uint32_t>* link_id);
+
+// Loop closure: links the current experience (if any, and not linked already) to `target`
+// by the accumulated odometry with the view's `relative_rad`, then moves the cursor to
+// `target`. Returns the new link's id, if one was made.
+std::optional<uint32_t> LinkCursorTo(ExperienceGraph& graph, ExperienceCursor& cursor,
+                                     uint32_t target, double relative_rad);
+
+// Moves the cursor to `target` without touching the graph (localisation).
+void MoveCursorTo(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target,
+                  double relative_rad);
+
+}  // namespace ratslam
+
+#endif  // RATSLAM_CORE_EXPERIENCE_MAP_H_

@@ -1,0 +1,155 @@
+#include "core/local_view.h"
+
+#include <algorithm>
+#include <cstdlib>
+
+#include "core/angles.h"
+
+namespace ratslam {
+
+uint32_t TemplateStore::Add(std::span<const uint8_t> cells, RegionSumBounds bounds) {
+  cells_.insert(cells_.end(), cells.begin(), cells.end());
+  bounds_.push_back(bounds);
+  return size() - 1;
+}
+
+const char* LandmarkKindName(LandmarkKind kind) {
+  switch (kind) {
+    case LandmarkKind::kNone:
+      return "none";
+    case LandmarkKind::kMatched:
+      return "matched";
+    case LandmarkKind::kCreated:
+      return "created";
+  }
+  return "?";
+}
+
+LocalViewMatcher::LocalViewMatcher(const LocalViewOptions& options)
+    : x_size_(options.template_x_size()),
+      y_size_(options.template_y_size()),
+      panoramic_(options.vt_panoramic()),
+      shift_(options.vt_panoramic() ? 0 : options.vt_shift_match()),
+      compared_columns_(options.vt_panoramic() ? x_size_ : x_size_ - 2 * shift_),
+      denominator_(255.0 * compared_columns_ * y_size_),
+      two_thresholds_(UsesTwoThresholds(options)),
+      match_threshold_(two_thresholds_ ? options.vt_recognize_threshold()
+                                       : options.vt_match_threshold()),
+      create_threshold_(two_thresholds_ ? options.vt_create_threshold()
+                                        : options.vt_match_threshold()) {
+  const int last = panoramic_ ? x_size_ - 1 : 2 * shift_;
+  for (int o = 0; o <= last; o += options.vt_step_match()) offsets_.push_back(o);
+
+  // Relevance is monotone in the SAD; find its largest relevant value with the very
+  // comparison Decide uses, so that pruning and deciding can never disagree at a boundary.
+  const int64_t max_sad = 255 * int64_t{compared_columns_} * y_size_;
+  const double threshold = std::max(match_threshold_, create_threshold_);
+  int64_t s = std::clamp<int64_t>(static_cast<int64_t>(threshold * denominator_), 0, max_sad);
+  while (s >= 0 && !Relevant(static_cast<uint32_t>(s))) --s;
+  while (s < max_sad && Relevant(static_cast<uint32_t>(s + 1))) ++s;
+  limit_sad_ = s;
+}
+
+bool LocalViewMatcher::Relevant(uint32_t sad) const {
+  const double d = Distance(sad);
+  return d <= match_threshold_ || (two_thresholds_ && d < create_threshold_);
+}
+
+RegionSumBounds LocalViewMatcher::Bounds(std::span<const uint8_t> cells) const {
+  if (panoramic_) {
+    uint32_t total = 0;
+    for (uint8_t c : cells) total += c;
+    return {total, total};
+  }
+  RegionSumBounds bounds{std::numeric_limits<uint32_t>::max(), 0};
+  for (int o : offsets_) {
+    uint32_t sum = 0;
+    for (int y = 0; y < y_size_; ++y) {
+      const uint8_t* row = cells.data() + static_cast<size_t>(y) * x_size_ + o;
+      for (int x = 0; x < compared_columns_; ++x) sum += row[x];
+    }
+    bounds.lo = std::min(bounds.lo, sum);
+    bounds.hi = std::max(bounds.hi, sum);
+  }
+  return bounds;
+}
+
+int64_t LocalViewMatcher::ViewRegionSum(std::span<const uint8_t> view) const {
+  int64_t sum = 0;
+  for (int y = 0; y < y_size_; ++y) {
+    const uint8_t* row = view.data() + static_cast<size_t>(y) * x_size_ + shift_;
+    for (int x = 0; x < compared_columns_; ++x) sum += row[x];
+  }
+  return sum;
+}
+
+int64_t LocalViewMatcher::SadAt(const uint8_t* view, const uint8_t* tmpl, int offset,
+                                int64_t cutoff) const {
+  int64_t sad = 0;
+  for (int y = 0; y < y_size_; ++y) {
+    const uint8_t* v = view + static_cast<size_t>(y) * x_size_;
+    const uint8_t* t = tmpl + static_cast<size_t>(y) * x_size_;
+    int32_t row = 0;
+    if (panoramic_) {
+      // View column c against template column (c + offset) mod width.
+      const int split = x_size_ - offset;
+      for (int x = 0; x < split; ++x) row += std::abs(v[x] - t[x + offset]);
+      for (int x = split; x < x_size_; ++x) row += std::abs(v[x] - t[x - split]);
+    } else {
+      v += shift_;
+      t += offset;
+      for (int x = 0; x < compared_columns_; ++x) row += std::abs(v[x] - t[x]);
+    }
+    sad += row;
+    if (sad > cutoff) return sad;
+  }
+  return sad;
+}
+
+BestMatch LocalViewMatcher::FindBest(const TemplateStore& store,
+                                     std::span<const uint8_t> view) const {
+  BestMatch best;
+  // A template becomes the best only with SAD <= cutoff: relevant at all, and strictly
+  // better than the best so far (ties keep the earlier template and offset).
+  int64_t cutoff = limit_sad_;
+  if (cutoff < 0) return best;
+  const int64_t view_sum = ViewRegionSum(view);
+  const uint32_t n = store.size();
+  for (uint32_t id = 0; id < n; ++id) {
+    const RegionSumBounds& b = store.bounds(id);
+    const int64_t lower = std::max<int64_t>({view_sum - b.hi, int64_t{b.lo} - view_sum, 0});
+    if (lower > cutoff) continue;
+    const uint8_t* tmpl = store.cells(id).data();
+    for (size_t k = 0; k < offsets_.size(); ++k) {
+      const int64_t sad = SadAt(view.data(), tmpl, offsets_[k], cutoff);
+      if (sad <= cutoff) {
+        best = {true, id, static_cast<uint32_t>(sad), static_cast<int>(k)};
+        cutoff = sad - 1;
+        if (cutoff < 0) return best;  // a perfect match cannot be beaten
+      }
+    }
+  }
+  return best;
+}
+
+LandmarkEvent LocalViewMatcher::Decide(const BestMatch& best, uint32_t next_id,
+                                       bool may_create) const {
+  LandmarkEvent event;
+  if (best.found) {
+    const int offset = offsets_[static_cast<size_t>(best.offset_index)];
+    event.id = best.id;
+    event.distance = Distance(best.sad);
+    event.shift = panoramic_ ? offset : offset - shift_;
+    event.relative_rad = panoramic_ ? WrapToPi(kTwoPi * offset / x_size_) : 0.0;
+    // Found means relevant: either matched, or in the two-threshold gap.
+    event.kind = event.distance <= match_threshold_ ? LandmarkKind::kMatched : LandmarkKind::kNone;
+    return event;
+  }
+  if (may_create) {
+    event.kind = LandmarkKind::kCreated;
+    event.id = next_id;
+  }
+  return event;
+}
+
+}  // namespace ratslam

@@ -1,0 +1,147 @@
+// Local view cells: the store of visual landmark templates and the one- and two-threshold
+// matching rules (eqs. 1-5 of Malichev, Lobov and Yakhno 2026).
+#ifndef RATSLAM_CORE_LOCAL_VIEW_H_
+#define RATSLAM_CORE_LOCAL_VIEW_H_
+
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <vector>
+
+#include "core/options.h"
+
+namespace ratslam {
+
+inline constexpr uint32_t kNoId = std::numeric_limits<uint32_t>::max();
+
+// The sum of a template's compared cells ranges over [lo, hi] across the shifts tried.
+// Kept with every template: |view sum - template sum| is an exact lower bound of the sum of
+// absolute differences, so templates can be skipped without changing any decision.
+struct RegionSumBounds {
+  uint32_t lo = 0;
+  uint32_t hi = 0;
+};
+
+// Templates of one map, stored flat: template i's cells are cells()[i * cell_count() ...].
+//
+// Thread safety: const methods may run concurrently; Add must not overlap any other call.
+class TemplateStore {
+ public:
+  explicit TemplateStore(int cell_count) : cell_count_(cell_count) {}
+
+  int cell_count() const { return cell_count_; }
+  uint32_t size() const { return static_cast<uint32_t>(bounds_.size()); }
+
+  std::span<const uint8_t> cells(uint32_t id) const {
+    return {cells_.data() + static_cast<size_t>(id) * cell_count_, static_cast<size_t>(cell_count_)};
+  }
+  const RegionSumBounds& bounds(uint32_t id) const { return bounds_[id]; }
+
+  // Appends a template (cells.size() must be cell_count()) and returns its id.
+  uint32_t Add(std::span<const uint8_t> cells, RegionSumBounds bounds);
+
+  // Bytes held by template cells and their bounds.
+  size_t bytes() const { return cells_.size() + bounds_.size() * sizeof(RegionSumBounds); }
+
+ private:
+  int cell_count_;
+  std::vector<uint8_t> cells_;
+  std::vector<RegionSumBounds> bounds_;
+};
+
+enum class LandmarkKind {
+  kNone,     // no landmark is active for this frame (two-threshold gap, or no image)
+  kMatched,  // an existing template was recognised
+  kCreated,  // a new template was stored
+};
+
+const char* LandmarkKindName(LandmarkKind kind);
+
+// What the local view cells made of one frame.
+struct LandmarkEvent {
+  LandmarkKind kind = LandmarkKind::kNone;
+  // The matched or created template. For kNone: the nearest template when one lies below
+  // the creation threshold (two-threshold gap), else kNoId.
+  uint32_t id = kNoId;
+  // d(b), the mean absolute difference to the nearest template (eq. 1), whenever it lies
+  // below the creation threshold; +infinity when no template is that close (the search
+  // stops counting a template once it is certainly beyond the threshold).
+  double distance = std::numeric_limits<double>::infinity();
+  // Panoramic views: heading of the view relative to the matched template, radians in
+  // (-pi, pi]. Zero otherwise (a forward camera has no calibrated angle per column).
+  double relative_rad = 0;
+  // The best horizontal offset in template columns (non-panoramic: -shift..+shift;
+  // panoramic: 0..template_x_size-1). Zero for created templates.
+  int shift = 0;
+};
+
+// The nearest template found by a search, if any lies below the creation threshold.
+struct BestMatch {
+  bool found = false;
+  uint32_t id = kNoId;
+  uint32_t sad = 0;         // sum of absolute level differences over the compared cells
+  int offset_index = 0;     // index into LocalViewMatcher::offsets()
+};
+
+// Compares views with templates and applies the threshold rules.
+//
+// The distance of a view p to template j is d = SAD / (255 s), the mean absolute
+// difference of intensities over the s compared cells, minimised over the horizontal
+// offsets tried. Non-panoramic: the view's central template_x_size - 2 * vt_shift_match
+// columns against template columns [o, o + that width) for o = 0, step, ... <= 2 shift.
+// Panoramic: all columns, the template rotated by o = 0, step, ... < template_x_size.
+// Ties go to the lower template id (the chronologically first cluster, as the paper
+// describes), then the lower offset.
+//
+// Thread safety: immutable after construction; const methods may run concurrently.
+class LocalViewMatcher {
+ public:
+  // `options` must be valid (ValidateOptions).
+  explicit LocalViewMatcher(const LocalViewOptions& options);
+
+  int cell_count() const { return x_size_ * y_size_; }
+  // s in eq. 1: the number of cells compared at every offset.
+  int compared_cells() const { return compared_columns_ * y_size_; }
+  const std::vector<int>& offsets() const { return offsets_; }
+
+  // d for a given sum of absolute differences.
+  double Distance(uint32_t sad) const { return static_cast<double>(sad) / denominator_; }
+
+  // Bounds kept with a template (see RegionSumBounds).
+  RegionSumBounds Bounds(std::span<const uint8_t> cells) const;
+
+  // The nearest template among those whose distance could change the decision.
+  // Exhaustive over `store` but exact-pruned: the region-sum bound and an early exit once
+  // a partial sum exceeds the best so far or the creation threshold.
+  BestMatch FindBest(const TemplateStore& store, std::span<const uint8_t> view) const;
+
+  // Applies eq. 3 or eq. 5 to a search result. `next_id` is the id a created template
+  // would get; with `may_create` false (localisation) a frame that would create a
+  // template yields kNone instead.
+  LandmarkEvent Decide(const BestMatch& best, uint32_t next_id, bool may_create) const;
+
+ private:
+  // Sum of absolute differences at one offset; stops early and returns a value above
+  // `cutoff` once the partial sum exceeds it.
+  int64_t SadAt(const uint8_t* view, const uint8_t* tmpl, int offset, int64_t cutoff) const;
+  int64_t ViewRegionSum(std::span<const uint8_t> view) const;
+  bool Relevant(uint32_t sad) const;
+
+  int x_size_;
+  int y_size_;
+  bool panoramic_;
+  int shift_;
+  int compared_columns_;
+  std::vector<int> offsets_;
+  double denominator_;  // 255 * compared cells
+  bool two_thresholds_;
+  double match_threshold_;   // s_th, or s_m
+  double create_threshold_;  // s_c (two thresholds only)
+  // The largest SAD whose distance is relevant: matched (d <= s_m) or in the gap
+  // (d < s_c). -1 when no distance is.
+  int64_t limit_sad_;
+};
+
+}  // namespace ratslam
+
+#endif  // RATSLAM_CORE_LOCAL_VIEW_H_

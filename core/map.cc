@@ -1,0 +1,151 @@
+#include "core/map.h"
+
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+
+namespace ratslam {
+namespace {
+
+v1::LinkKind ToProto(LinkKind kind) {
+  return kind == LinkKind::kLoopClosure ? v1::LINK_KIND_LOOP_CLOSURE : v1::LINK_KIND_ODOMETRY;
+}
+
+bool AllFinite(std::initializer_list<double> values) {
+  for (double v : values) {
+    if (!std::isfinite(v)) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+Map::Map(const RatSlamOptions& options)
+    : options_(options),
+      matcher_(options.local_view()),
+      templates_(options.local_view().template_x_size() * options.local_view().template_y_size()) {}
+
+uint32_t Map::AddTemplate(std::span<const uint8_t> cells, double pc_x, double pc_y, double pc_th) {
+  const uint32_t id = templates_.Add(cells, matcher_.Bounds(cells));
+  template_infos_.push_back(TemplateInfo{pc_x, pc_y, pc_th, {}});
+  return id;
+}
+
+void Map::AttachExperience(uint32_t template_id, uint32_t experience_id) {
+  template_infos_[template_id].experiences.push_back(experience_id);
+}
+
+size_t Map::template_bytes() const {
+  size_t total = templates_.bytes() + template_infos_.size() * sizeof(TemplateInfo);
+  for (const TemplateInfo& info : template_infos_) total += info.experiences.capacity() * sizeof(uint32_t);
+  return total;
+}
+
+v1::MapSnapshot Map::ToSnapshot() const {
+  v1::MapSnapshot snapshot;
+  *snapshot.mutable_options() = options_;
+  for (uint32_t id = 0; id < templates_.size(); ++id) {
+    v1::TemplateRecord* t = snapshot.add_templates();
+    t->set_id(id);
+    const auto cells = templates_.cells(id);
+    t->set_cells(cells.data(), cells.size());
+    t->set_pc_x(template_infos_[id].pc_x);
+    t->set_pc_y(template_infos_[id].pc_y);
+    t->set_pc_th(template_infos_[id].pc_th);
+  }
+  const auto experiences = graph_.experiences();
+  for (uint32_t id = 0; id < experiences.size(); ++id) {
+    const Experience& e = experiences[id];
+    v1::ExperienceRecord* r = snapshot.add_experiences();
+    r->set_id(id);
+    r->set_x(e.x);
+    r->set_y(e.y);
+    r->set_th(e.th);
+    r->set_template_id(e.template_id);
+    r->set_pc_x(e.pc_x);
+    r->set_pc_y(e.pc_y);
+    r->set_pc_th(e.pc_th);
+  }
+  for (const Link& l : graph_.links()) {
+    v1::LinkRecord* r = snapshot.add_links();
+    r->set_from(l.from);
+    r->set_to(l.to);
+    r->set_d(l.d);
+    r->set_heading(l.heading);
+    r->set_facing(l.facing);
+    r->set_dt(l.dt);
+    r->set_kind(ToProto(l.kind));
+  }
+  return snapshot;
+}
+
+absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& snapshot) {
+  if (absl::Status s = ValidateOptions(snapshot.options()); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("map snapshot options: ", s.message()));
+  }
+  auto map = std::make_unique<Map>(snapshot.options());
+  const size_t cell_count = static_cast<size_t>(map->templates_.cell_count());
+  for (int i = 0; i < snapshot.templates_size(); ++i) {
+    const v1::TemplateRecord& t = snapshot.templates(i);
+    if (t.id() != static_cast<uint32_t>(i)) {
+      return absl::InvalidArgumentError(absl::StrCat("template ", i, " has id ", t.id(), "; ids must be dense from 0"));
+    }
+    if (t.cells().size() != cell_count) {
+      return absl::InvalidArgumentError(absl::StrCat("template ", i, " has ", t.cells().size(),
+                                                     " cells, the map's templates have ", cell_count));
+    }
+    if (!AllFinite({t.pc_x(), t.pc_y(), t.pc_th()})) {
+      return absl::InvalidArgumentError(absl::StrCat("template ", i, " has non-finite pose-cell coordinates"));
+    }
+    const auto* data = reinterpret_cast<const uint8_t*>(t.cells().data());
+    map->AddTemplate({data, cell_count}, t.pc_x(), t.pc_y(), t.pc_th());
+  }
+  for (int i = 0; i < snapshot.experiences_size(); ++i) {
+    const v1::ExperienceRecord& r = snapshot.experiences(i);
+    if (r.id() != static_cast<uint32_t>(i)) {
+      return absl::InvalidArgumentError(absl::StrCat("experience ", i, " has id ", r.id(), "; ids must be dense from 0"));
+    }
+    if (r.template_id() >= map->templates_.size()) {
+      return absl::InvalidArgumentError(absl::StrCat("experience ", i, " refers to template ", r.template_id(),
+                                                     ", which does not exist"));
+    }
+    if (!AllFinite({r.x(), r.y(), r.th(), r.pc_x(), r.pc_y(), r.pc_th()})) {
+      return absl::InvalidArgumentError(absl::StrCat("experience ", i, " has non-finite coordinates"));
+    }
+    Experience e;
+    e.x = r.x();
+    e.y = r.y();
+    e.th = r.th();
+    e.template_id = r.template_id();
+    e.pc_x = r.pc_x();
+    e.pc_y = r.pc_y();
+    e.pc_th = r.pc_th();
+    map->AttachExperience(e.template_id, map->graph_.AddExperience(e));
+  }
+  for (int i = 0; i < snapshot.links_size(); ++i) {
+    const v1::LinkRecord& r = snapshot.links(i);
+    const uint32_t n = map->graph_.size();
+    if (r.from() >= n || r.to() >= n || r.from() == r.to()) {
+      return absl::InvalidArgumentError(absl::StrCat("link ", i, " joins experiences ", r.from(), " and ", r.to(),
+                                                     "; both must exist and differ"));
+    }
+    if (!AllFinite({r.d(), r.heading(), r.facing(), r.dt()})) {
+      return absl::InvalidArgumentError(absl::StrCat("link ", i, " has non-finite measurements"));
+    }
+    Link l;
+    l.from = r.from();
+    l.to = r.to();
+    l.d = r.d();
+    l.heading = r.heading();
+    l.facing = r.facing();
+    l.dt = r.dt();
+    l.kind = r.kind() == v1::LINK_KIND_LOOP_CLOSURE ? LinkKind::kLoopClosure : LinkKind::kOdometry;
+    if (!map->graph_.AddLink(l)) {
+      return absl::InvalidArgumentError(absl::StrCat("link ", i, " duplicates an earlier link between ",
+                                                     r.from(), " and ", r.to()));
+    }
+  }
+  return map;
+}
+
+}  // namespace ratslam

@@ -1,0 +1,73 @@
+// The shared map: landmark templates, the experience graph and their id counters, with
+// the options snapshot they were built under. Every client on a map shares one Map; each
+// client's own state is an Agent (core/agent.h).
+#ifndef RATSLAM_CORE_MAP_H_
+#define RATSLAM_CORE_MAP_H_
+
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/experience_map.h"
+#include "core/local_view.h"
+#include "core/options.h"
+#include "ratslam/v1/state.pb.h"
+
+namespace ratslam {
+
+// Where a template sits in pose-cell space, and the experiences created while it was the
+// active landmark (creation order).
+struct TemplateInfo {
+  double pc_x = 0;
+  double pc_y = 0;
+  double pc_th = 0;
+  std::vector<uint32_t> experiences;
+};
+
+// Thread safety: const methods may run concurrently; mutations (only ever by the map's
+// single worker) must not overlap any call.
+class Map {
+ public:
+  // `options` must be valid (ValidateOptions).
+  explicit Map(const RatSlamOptions& options);
+
+  Map(const Map&) = delete;
+  Map& operator=(const Map&) = delete;
+
+  const RatSlamOptions& options() const { return options_; }
+  const TemplateStore& templates() const { return templates_; }
+  const TemplateInfo& template_info(uint32_t id) const { return template_infos_[id]; }
+  const ExperienceGraph& graph() const { return graph_; }
+  ExperienceGraph& mutable_graph() { return graph_; }
+
+  // Stores a template (template_x_size * template_y_size levels) seen with the pose-cell
+  // peak at (pc_x, pc_y, pc_th); returns its id.
+  uint32_t AddTemplate(std::span<const uint8_t> cells, double pc_x, double pc_y, double pc_th);
+
+  // Records that experience `experience_id` was created with `template_id` active. Called
+  // by whoever adds an experience to the graph.
+  void AttachExperience(uint32_t template_id, uint32_t experience_id);
+
+  // Bytes held in memory by templates and by the graph.
+  size_t template_bytes() const;
+  size_t graph_bytes() const { return graph_.bytes(); }
+
+  // The whole map, for export; FromSnapshot rebuilds an identical map, checking that the
+  // snapshot is consistent (valid options, template sizes, dense ids, link ends and
+  // template references that exist).
+  v1::MapSnapshot ToSnapshot() const;
+  static absl::StatusOr<std::unique_ptr<Map>> FromSnapshot(const v1::MapSnapshot& snapshot);
+
+ private:
+  RatSlamOptions options_;
+  LocalViewMatcher matcher_;  // only for the pruning bounds of stored templates
+  TemplateStore templates_;
+  std::vector<TemplateInfo> template_infos_;
+  ExperienceGraph graph_;
+};
+
+}  // namespace ratslam
+
+#endif  // RATSLAM_CORE_MAP_H_

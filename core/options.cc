@@ -1,0 +1,328 @@
+#include "core/options.h"
+
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <vector>
+
+#include "absl/strings/ascii.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "google/protobuf/descriptor.h"
+#include "google/protobuf/io/tokenizer.h"
+#include "google/protobuf/text_format.h"
+
+namespace ratslam {
+namespace {
+
+namespace pb = ::google::protobuf;
+
+// Collects the checks of one validation pass; the first failure wins.
+class Checker {
+ public:
+  bool ok() const { return status_.ok(); }
+  absl::Status status() const { return status_; }
+
+  void Fail(std::string message) {
+    if (status_.ok()) status_ = absl::InvalidArgumentError(std::move(message));
+  }
+
+  // `!(lo <= v && v <= hi)` also rejects NaN.
+  void Range(absl::string_view key, double value, double lo, double hi) {
+    if (!(lo <= value && value <= hi)) {
+      Fail(absl::StrCat(key, " must be in [", lo, ", ", hi, "], got ", value));
+    }
+  }
+  void Positive(absl::string_view key, double value, double hi = 1e12) {
+    if (!(value > 0 && value <= hi)) {
+      Fail(absl::StrCat(key, " must be in (0, ", hi, "], got ", value));
+    }
+  }
+  void IntRange(absl::string_view key, int64_t value, int64_t lo, int64_t hi) {
+    if (value < lo || value > hi) {
+      Fail(absl::StrCat(key, " must be in [", lo, ", ", hi, "], got ", value));
+    }
+  }
+  void Odd(absl::string_view key, int64_t value) {
+    if (value % 2 == 0) Fail(absl::StrCat(key, " must be odd, got ", value));
+  }
+  // A [min, max) pixel window where max = -1 means "to the image edge".
+  void Window(absl::string_view prefix, absl::string_view axis, int32_t lo, int32_t hi) {
+    std::string min_key = absl::StrCat(prefix, axis, "_min");
+    std::string max_key = absl::StrCat(prefix, axis, "_max");
+    IntRange(min_key, lo, 0, kMaxImageSide);
+    if (hi != -1 && (hi <= lo || hi > kMaxImageSide)) {
+      Fail(absl::StrCat(max_key, " must be -1 (the image edge) or in (", min_key, " = ", lo,
+                        ", ", kMaxImageSide, "], got ", hi));
+    }
+  }
+
+  static constexpr int32_t kMaxImageSide = 1 << 16;
+
+ private:
+  absl::Status status_;
+};
+
+void CheckLocalView(const LocalViewOptions& o, Checker& c) {
+  c.Window("local_view.image_crop_", "x", o.image_crop_x_min(), o.image_crop_x_max());
+  c.Window("local_view.image_crop_", "y", o.image_crop_y_min(), o.image_crop_y_max());
+  c.IntRange("local_view.template_x_size", o.template_x_size(), 1, 4096);
+  c.IntRange("local_view.template_y_size", o.template_y_size(), 1, 4096);
+  if (c.ok() && int64_t{o.template_x_size()} * o.template_y_size() > (1 << 16)) {
+    c.Fail(absl::StrCat("local_view.template_x_size * template_y_size must be at most 65536, got ",
+                        int64_t{o.template_x_size()} * o.template_y_size()));
+  }
+  c.IntRange("local_view.vt_step_match", o.vt_step_match(), 1, 4096);
+  if (o.vt_panoramic()) {
+    c.IntRange("local_view.vt_shift_match", o.vt_shift_match(), 0, 4096);
+  } else if (c.ok() && (o.vt_shift_match() < 0 || 2 * o.vt_shift_match() >= o.template_x_size())) {
+    c.Fail(absl::StrCat("local_view.vt_shift_match must be in [0, (template_x_size - 1) / 2] = [0, ",
+                        (o.template_x_size() - 1) / 2,
+                        "] so that some columns are compared at every shift, got ",
+                        o.vt_shift_match()));
+  }
+  c.Range("local_view.vt_match_threshold", o.vt_match_threshold(), 0, 1);
+  if (o.has_vt_create_threshold() != o.has_vt_recognize_threshold()) {
+    c.Fail(o.has_vt_create_threshold()
+               ? "local_view.vt_recognize_threshold (s_m) must be set together with "
+                 "vt_create_threshold (s_c) for the two-threshold rule"
+               : "local_view.vt_create_threshold (s_c) must be set together with "
+                 "vt_recognize_threshold (s_m) for the two-threshold rule");
+  }
+  if (o.has_vt_create_threshold()) {
+    c.Range("local_view.vt_create_threshold", o.vt_create_threshold(), 0, 1);
+    c.Range("local_view.vt_recognize_threshold", o.vt_recognize_threshold(), 0, 1);
+    if (c.ok() && o.vt_recognize_threshold() > o.vt_create_threshold()) {
+      c.Fail(absl::StrCat("local_view.vt_recognize_threshold (s_m = ", o.vt_recognize_threshold(),
+                          ") must not exceed vt_create_threshold (s_c = ",
+                          o.vt_create_threshold(), ")"));
+    }
+  }
+  c.Range("local_view.vt_normalisation", o.vt_normalisation(), 0, 1);
+  c.IntRange("local_view.vt_patch_normalise", o.vt_patch_normalise(), 0, 64);
+  c.Range("local_view.vt_min_patch_normalisation_std", o.vt_min_patch_normalisation_std(), 0, 1);
+}
+
+void CheckPoseCells(const PoseCellOptions& o, Checker& c) {
+  c.IntRange("pose_cells.pc_w_e_dim", o.pc_w_e_dim(), 1, 63);
+  c.Odd("pose_cells.pc_w_e_dim", o.pc_w_e_dim());
+  c.IntRange("pose_cells.pc_w_i_dim", o.pc_w_i_dim(), 1, 63);
+  c.Odd("pose_cells.pc_w_i_dim", o.pc_w_i_dim());
+  const int64_t kernel = std::max(o.pc_w_e_dim(), o.pc_w_i_dim());
+  if (c.ok()) {
+    c.IntRange("pose_cells.pc_dim_xy", o.pc_dim_xy(), kernel, 512);
+    c.IntRange("pose_cells.pc_dim_th", o.pc_dim_th(), kernel, 512);
+  }
+  if (c.ok() && int64_t{o.pc_dim_xy()} * o.pc_dim_xy() * o.pc_dim_th() > (int64_t{1} << 24)) {
+    c.Fail("pose_cells.pc_dim_xy^2 * pc_dim_th must be at most 16777216 cells");
+  }
+  c.Positive("pose_cells.pc_w_e_var", o.pc_w_e_var(), 1e6);
+  c.Positive("pose_cells.pc_w_i_var", o.pc_w_i_var(), 1e6);
+  c.Range("pose_cells.pc_global_inhib", o.pc_global_inhib(), 0, 0.5);
+  c.Range("pose_cells.pc_vt_inject_energy", o.pc_vt_inject_energy(), 0, 1e6);
+  c.Positive("pose_cells.vt_active_decay", o.vt_active_decay(), 1e6);
+  c.Range("pose_cells.pc_vt_restore", o.pc_vt_restore(), 0, 1e6);
+  c.Positive("pose_cells.pc_cell_x_size", o.pc_cell_x_size());
+  c.Positive("pose_cells.exp_delta_pc_threshold", o.exp_delta_pc_threshold(), 1e6);
+}
+
+void CheckExperienceMap(const ExperienceMapOptions& o, Checker& c) {
+  c.Range("experience_map.exp_correction", o.exp_correction(), 0, 1);
+  c.IntRange("experience_map.exp_loops", o.exp_loops(), 0, 100000);
+  c.Range("experience_map.exp_initial_em_deg", o.exp_initial_em_deg(), -360, 360);
+}
+
+void CheckVisualOdometry(const VisualOdometryOptions& o, Checker& c) {
+  c.Window("visual_odometry.vtrans_image_", "x", o.vtrans_image_x_min(), o.vtrans_image_x_max());
+  c.Window("visual_odometry.vtrans_image_", "y", o.vtrans_image_y_min(), o.vtrans_image_y_max());
+  c.Window("visual_odometry.vrot_image_", "x", o.vrot_image_x_min(), o.vrot_image_x_max());
+  c.Window("visual_odometry.vrot_image_", "y", o.vrot_image_y_min(), o.vrot_image_y_max());
+  c.Positive("visual_odometry.camera_fov_deg", o.camera_fov_deg(), 360);
+  c.Positive("visual_odometry.camera_hz", o.camera_hz(), 1e6);
+  c.Range("visual_odometry.vtrans_scaling", o.vtrans_scaling(), 0, 1e9);
+  c.Positive("visual_odometry.vtrans_max", o.vtrans_max(), 1e6);
+  c.IntRange("visual_odometry.vo_max_shift", o.vo_max_shift(), 0, 4096);
+}
+
+// Records parse errors with their position so a person can find the key.
+class CollectingErrors : public pb::io::ErrorCollector {
+ public:
+  explicit CollectingErrors(absl::string_view source) : source_(source) {}
+  void AddError(int line, pb::io::ColumnNumber column, const std::string& message) override {
+    if (first_.empty()) first_ = absl::StrCat(source_, ":", line + 1, ":", column + 1, ": ", message);
+  }
+  void AddWarning(int line, pb::io::ColumnNumber column, const std::string& message) override {
+    AddError(line, column, message);  // strict: warnings (e.g. deprecated fields) are errors
+  }
+  const std::string& first() const { return first_; }
+
+ private:
+  std::string source_;
+  std::string first_;
+};
+
+absl::StatusOr<RatSlamOptions> Validated(RatSlamOptions options, absl::string_view source) {
+  if (absl::Status s = ValidateOptions(options); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(source, ": ", s.message()));
+  }
+  return options;
+}
+
+// Sets `field` of `message` from an INI value, by the field's type.
+absl::Status SetFromIni(pb::Message& message, const pb::FieldDescriptor& field,
+                        absl::string_view value) {
+  const pb::Reflection& reflection = *message.GetReflection();
+  std::string text(value);
+  errno = 0;
+  char* end = nullptr;
+  switch (field.cpp_type()) {
+    case pb::FieldDescriptor::CPPTYPE_INT32: {
+      long parsed = std::strtol(text.c_str(), &end, 10);
+      if (text.empty() || *end != '\0' || errno == ERANGE || parsed < INT32_MIN || parsed > INT32_MAX) {
+        return absl::InvalidArgumentError(absl::StrCat("expects an integer, got \"", value, "\""));
+      }
+      reflection.SetInt32(&message, &field, static_cast<int32_t>(parsed));
+      return absl::OkStatus();
+    }
+    case pb::FieldDescriptor::CPPTYPE_DOUBLE: {
+      double parsed = std::strtod(text.c_str(), &end);
+      if (text.empty() || *end != '\0' || errno == ERANGE || !std::isfinite(parsed)) {
+        return absl::InvalidArgumentError(absl::StrCat("expects a number, got \"", value, "\""));
+      }
+      reflection.SetDouble(&message, &field, parsed);
+      return absl::OkStatus();
+    }
+    case pb::FieldDescriptor::CPPTYPE_BOOL: {
+      std::string lower = absl::AsciiStrToLower(text);
+      if (lower == "1" || lower == "true") {
+        reflection.SetBool(&message, &field, true);
+      } else if (lower == "0" || lower == "false") {
+        reflection.SetBool(&message, &field, false);
+      } else {
+        return absl::InvalidArgumentError(absl::StrCat("expects 0 or 1, got \"", value, "\""));
+      }
+      return absl::OkStatus();
+    }
+    default:
+      return absl::InternalError(absl::StrCat("no INI conversion for ", field.full_name()));
+  }
+}
+
+}  // namespace
+
+absl::Status ValidateOptions(const RatSlamOptions& options) {
+  Checker c;
+  CheckLocalView(options.local_view(), c);
+  CheckPoseCells(options.pose_cells(), c);
+  CheckExperienceMap(options.experience_map(), c);
+  CheckVisualOdometry(options.visual_odometry(), c);
+  return c.status();
+}
+
+absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text, absl::string_view source_name) {
+  RatSlamOptions options;
+  CollectingErrors errors(source_name);
+  pb::TextFormat::Parser parser;
+  parser.RecordErrorsTo(&errors);
+  if (!parser.ParseFromString(std::string(text), &options)) {
+    return absl::InvalidArgumentError(errors.first().empty()
+                                          ? absl::StrCat(source_name, ": not a RatSlamOptions text")
+                                          : errors.first());
+  }
+  return Validated(std::move(options), source_name);
+}
+
+absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl::string_view source_name) {
+  RatSlamOptions options;
+  // OpenRatSLAM's code defaults where they differ from ours (see the header).
+  options.mutable_local_view()->set_template_x_size(1);
+  options.mutable_local_view()->set_template_y_size(1);
+  options.mutable_local_view()->set_vt_shift_match(25);
+  options.mutable_local_view()->set_vt_step_match(5);
+
+  // The sub-messages an INI section's keys may belong to.
+  std::vector<pb::Message*> ratslam_targets = {options.mutable_local_view(),
+                                               options.mutable_pose_cells(),
+                                               options.mutable_experience_map()};
+  std::vector<pb::Message*> vo_targets = {options.mutable_visual_odometry()};
+  const std::vector<pb::Message*>* targets = nullptr;
+  bool ignored_section = false;
+  std::vector<std::string> seen;
+
+  int line_number = 0;
+  for (absl::string_view raw : absl::StrSplit(text, '\n')) {
+    ++line_number;
+    auto where = [&] { return absl::StrCat(source_name, ":", line_number, ": "); };
+    absl::string_view line = absl::StripAsciiWhitespace(raw);
+    if (line.empty() || line[0] == '#' || line[0] == ';') continue;
+    if (line.front() == '[') {
+      if (line.back() != ']') {
+        return absl::InvalidArgumentError(absl::StrCat(where(), "malformed section header \"", line, "\""));
+      }
+      std::string section(absl::StripAsciiWhitespace(line.substr(1, line.size() - 2)));
+      ignored_section = section == "general" || section == "draw";
+      if (section == "ratslam") {
+        targets = &ratslam_targets;
+      } else if (section == "visual_odometry") {
+        targets = &vo_targets;
+      } else if (ignored_section) {
+        targets = nullptr;
+      } else {
+        return absl::InvalidArgumentError(absl::StrCat(
+            where(), "unknown section [", section,
+            "]; expected [ratslam], [visual_odometry], [general] or [draw]"));
+      }
+      continue;
+    }
+    size_t eq = line.find('=');
+    if (eq == absl::string_view::npos) {
+      return absl::InvalidArgumentError(absl::StrCat(where(), "expected key = value, got \"", line, "\""));
+    }
+    std::string key(absl::StripAsciiWhitespace(line.substr(0, eq)));
+    absl::string_view value = absl::StripAsciiWhitespace(line.substr(eq + 1));
+    if (ignored_section) continue;
+    if (targets == nullptr) {
+      return absl::InvalidArgumentError(absl::StrCat(where(), "key \"", key, "\" is outside any section"));
+    }
+    pb::Message* target = nullptr;
+    const pb::FieldDescriptor* field = nullptr;
+    for (pb::Message* candidate : *targets) {
+      field = candidate->GetDescriptor()->FindFieldByName(key);
+      if (field != nullptr) {
+        target = candidate;
+        break;
+      }
+    }
+    if (field == nullptr) {
+      return absl::InvalidArgumentError(absl::StrCat(where(), "unknown key \"", key, "\""));
+    }
+    std::string qualified = absl::StrCat(target->GetDescriptor()->name(), ".", key);
+    if (std::find(seen.begin(), seen.end(), qualified) != seen.end()) {
+      return absl::InvalidArgumentError(absl::StrCat(where(), "key \"", key, "\" is given twice"));
+    }
+    seen.push_back(qualified);
+    if (absl::Status s = SetFromIni(*target, *field, value); !s.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat(where(), key, " ", s.message()));
+    }
+  }
+  return Validated(std::move(options), source_name);
+}
+
+absl::StatusOr<RatSlamOptions> LoadOptionsFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat("cannot read config file ", path));
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  std::string text = buffer.str();
+  for (absl::string_view raw : absl::StrSplit(text, '\n')) {
+    absl::string_view line = absl::StripAsciiWhitespace(raw);
+    if (line.empty() || line[0] == '#' || line[0] == ';') continue;
+    if (line[0] == '[') return ParseOpenRatSlamIni(text, path);
+    break;
+  }
+  return ParseOptionsText(text, path);
+}
+
+}  // namespace ratslam

@@ -1,0 +1,52 @@
+// Loading and validating RatSlamOptions (proto/ratslam/v1/options.proto).
+//
+// Options are validated once, at the edge: everything that builds an Engine from options
+// calls ValidateOptions first, and every loader below returns validated options. Errors
+// name the offending key as `section.key` (for example `local_view.vt_shift_match`).
+#ifndef RATSLAM_CORE_OPTIONS_H_
+#define RATSLAM_CORE_OPTIONS_H_
+
+#include <string>
+#include "absl/strings/string_view.h"
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "ratslam/v1/options.pb.h"
+
+namespace ratslam {
+
+using ::ratslam::v1::ExperienceMapOptions;
+using ::ratslam::v1::LocalViewOptions;
+using ::ratslam::v1::PoseCellOptions;
+using ::ratslam::v1::RatSlamOptions;
+using ::ratslam::v1::VisualOdometryOptions;
+
+// InvalidArgument naming the first key whose value is out of range or inconsistent with
+// another key; OK otherwise.
+absl::Status ValidateOptions(const RatSlamOptions& options);
+
+// Parses protobuf text format strictly: unknown keys, keys given twice and malformed
+// values fail with the line and column in `source_name`. The result is validated.
+absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text,
+                                                absl::string_view source_name = "<text>");
+
+// Parses an OpenRatSLAM INI config (`[ratslam]`, `[visual_odometry]`; `[general]` and
+// `[draw]` hold ROS and GUI settings and are ignored). Keys the file omits take
+// OpenRatSLAM's code defaults, which differ from ours for template_x_size,
+// template_y_size (1), vt_shift_match (25) and vt_step_match (5), so that its files mean
+// what they meant there. Unknown keys fail with their line. The result is validated.
+absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text,
+                                                   absl::string_view source_name = "<ini>");
+
+// Reads a config file: OpenRatSLAM INI when its first meaningful line is a `[section]`
+// header, protobuf text format otherwise. NotFound when it cannot be read.
+absl::StatusOr<RatSlamOptions> LoadOptionsFile(const std::string& path);
+
+// True when the two-threshold rule (eq. 5) is configured.
+inline bool UsesTwoThresholds(const LocalViewOptions& options) {
+  return options.has_vt_create_threshold() || options.has_vt_recognize_threshold();
+}
+
+}  // namespace ratslam
+
+#endif  // RATSLAM_CORE_OPTIONS_H_

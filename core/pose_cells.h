@@ -1,0 +1,110 @@
+// The pose cell network: a 3-D continuous attractor network over (x, y, theta) that
+// performs path integration and is reset by energy injected at recognised landmarks.
+#ifndef RATSLAM_CORE_POSE_CELLS_H_
+#define RATSLAM_CORE_POSE_CELLS_H_
+
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "core/options.h"
+
+namespace ratslam {
+
+// How habituated one template is (OpenRatSLAM's per-template `decay`).
+struct TemplateDecay {
+  uint32_t template_id;
+  double decay;
+};
+
+// One agent's pose cells. Coordinates are in cells: x, y in [0, pc_dim_xy), th in
+// [0, pc_dim_th), th = k meaning heading k * 2 pi / pc_dim_th.
+struct PoseCellState {
+  int dim_xy = 0;
+  int dim_th = 0;
+  // Activity of cell (x, y, th) at x + y * dim_xy + th * dim_xy^2. Sums to 1.
+  std::vector<double> activity;
+  // Decoded peak (population vector around the most active cell).
+  double best_x = 0;
+  double best_y = 0;
+  double best_th = 0;
+  // Heading offset in cells of the last view that injected energy; experience distances
+  // are measured with the heading corrected by it.
+  double vt_delta_th = 0;
+  // Templates whose decay is above the floor vt_active_decay, ids ascending. Every other
+  // template is at the floor, so the list stays short however large the map grows.
+  std::vector<TemplateDecay> decays;
+  // The landmark of the latest frame that had one, and the one before.
+  std::optional<uint32_t> current_template;
+  std::optional<uint32_t> previous_template;
+};
+
+// The network's fixed parts (kernels, lookup tables) and the operations on a state.
+//
+// Excitation and inhibition convolve the activity with normalised 3-D Gaussians; both are
+// separable, so each is three 1-D circular convolutions (lines without activity are
+// skipped). Path integration shifts every theta layer along its own heading with bilinear
+// interpolation, then shifts theta; any displacement is supported, not only up to one cell
+// as in OpenRatSLAM.
+//
+// Thread safety: not thread-safe (scratch buffers); one per thread. States are independent.
+class PoseCellNetwork {
+ public:
+  // `options` must be valid (ValidateOptions).
+  explicit PoseCellNetwork(const PoseCellOptions& options);
+
+  PoseCellNetwork(const PoseCellNetwork&) = delete;
+  PoseCellNetwork& operator=(const PoseCellNetwork&) = delete;
+
+  int dim_xy() const { return dim_xy_; }
+  int dim_th() const { return dim_th_; }
+  size_t cell_count() const { return static_cast<size_t>(dim_xy_) * dim_xy_ * dim_th_; }
+
+  // All activity in the centre cell (floor(dim / 2) on each axis), as OpenRatSLAM starts.
+  PoseCellState InitialState() const;
+
+  // One network iteration: excitation, inhibition, global inhibition, normalisation, then
+  // path integration by `translation_m` metres along each cell's heading and
+  // `rotation_rad` radians, then decoding of the peak.
+  void Step(PoseCellState& state, double translation_m, double rotation_rad);
+
+  // A landmark was seen. For an existing template that is not among the 10 newest of the
+  // map (`template_count` templates), applies the decay rule and injects
+  // E = pc_vt_inject_energy * (30 - exp(1.2 decay)) / 30 at the template's cell
+  // (pc_x, pc_y, pc_th + relative_rad in cells), when E > 0. Then every decay relaxes by
+  // pc_vt_restore towards the floor, and the template becomes the current one.
+  void OnLandmark(PoseCellState& state, uint32_t template_id, bool created, double pc_x,
+                  double pc_y, double pc_th, uint32_t template_count, double relative_rad) const;
+
+  // Distance in cells from the decoded peak (heading corrected by vt_delta_th) to
+  // (x, y, th), each axis wrapped.
+  double DistanceTo(const PoseCellState& state, double x, double y, double th) const;
+
+  // The heading of the last injected view relative to its template, radians.
+  double RelativeRad(const PoseCellState& state) const;
+
+ private:
+  void Convolve(const std::vector<double>& kernel, const std::vector<double>& in,
+                std::vector<double>& out);
+  void Translate(PoseCellState& state, double cells);
+  void Rotate(PoseCellState& state, double cells);
+  void Decode(PoseCellState& state) const;
+  size_t Index(int x, int y, int th) const {
+    return static_cast<size_t>(x) + static_cast<size_t>(y) * dim_xy_ +
+           static_cast<size_t>(th) * dim_xy_ * dim_xy_;
+  }
+
+  PoseCellOptions options_;
+  int dim_xy_;
+  int dim_th_;
+  std::vector<double> excite_kernel_;   // 1-D, normalised; the 3-D kernel is its cube
+  std::vector<double> inhibit_kernel_;
+  std::vector<double> cos_th_, sin_th_;  // heading of each theta layer
+  std::vector<double> sin_xy_, cos_xy_;  // angle of each x (or y) cell on its ring
+  std::vector<double> a_, b_, c_;  // scratch, cell_count() each
+  std::vector<double> layer_;      // scratch, one theta layer
+};
+
+}  // namespace ratslam
+
+#endif  // RATSLAM_CORE_POSE_CELLS_H_

@@ -1,0 +1,12 @@
+# ratslam_eval: what evaluates the engine offline (the simulator; datasets, metrics and
+# sweeps follow), and the ratslam-eval command line tool.
+add_library(ratslam_eval
+  sim.cc
+  trajectory_error.cc
+)
+target_link_libraries(ratslam_eval PUBLIC ratslam_core)
+ratslam_warnings(ratslam_eval)
+
+add_executable(ratslam-eval ratslam_eval_main.cc)
+target_link_libraries(ratslam-eval PRIVATE ratslam_eval CLI11::CLI11)
+ratslam_warnings(ratslam-eval)

@@ -1,0 +1,33 @@
+# The GoogleTest suite, mirroring the source folders. Tests read real datasets from
+# RATSLAM_SHARED_DATA_DIR (../shared/data beside the checkout).
+include(GoogleTest)
+
+add_library(ratslam_test_util STATIC test_util.cc)
+target_link_libraries(ratslam_test_util PUBLIC ratslam_core GTest::gtest GTest::gmock opencv_core opencv_imgcodecs)
+target_compile_definitions(ratslam_test_util PUBLIC
+  RATSLAM_SHARED_DATA_DIR="${RATSLAM_SHARED_DATA_DIR}"
+  RATSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+ratslam_warnings(ratslam_test_util)
+
+function(ratslam_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE ratslam_test_util ratslam_eval GTest::gtest_main)
+  ratslam_warnings(${name})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+ratslam_test(core_tests
+  core/angles_test.cc
+  core/config_files_test.cc
+  core/engine_test.cc
+  core/experience_map_test.cc
+  core/local_view_test.cc
+  core/options_test.cc
+  core/pose_cells_test.cc
+  core/view_preprocessor_test.cc
+  core/visual_odometry_test.cc
+)
+ratslam_test(eval_tests
+  eval/sim_test.cc
+  eval/trajectory_error_test.cc
+)

@@ -1,0 +1,436 @@
+#include "core/engine.h"
+
+#include <cmath>
+#include <memory>
+#include <vector>
+
+#include "core/angles.h"
+#include "eval/sim.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "eval/trajectory_error.h"
+
+namespace ratslam {
+namespace {
+
+using ::testing::HasSubstr;
+
+RatSlamOptions SimOptions(bool two_thresholds) {
+  RatSlamOptions o;
+  LocalViewOptions& lv = *o.mutable_local_view();
+  lv.set_template_x_size(40);
+  lv.set_template_y_size(15);
+  lv.set_vt_shift_match(4);
+  lv.set_vt_step_match(1);
+  if (two_thresholds) {
+    lv.set_vt_create_threshold(0.06);
+    lv.set_vt_recognize_threshold(0.03);
+  } else {
+    lv.set_vt_match_threshold(0.03);
+  }
+  o.mutable_pose_cells()->set_pc_dim_xy(30);
+  o.mutable_pose_cells()->set_pc_cell_x_size(2.0);
+  o.mutable_pose_cells()->set_exp_delta_pc_threshold(1.0);
+  o.mutable_pose_cells()->set_pc_vt_restore(0.04);
+  o.mutable_experience_map()->set_exp_loops(20);
+  return o;
+}
+
+sim::LoopSequenceOptions SequenceOptions(int laps, double rot_bias) {
+  sim::LoopSequenceOptions s;
+  s.laps = laps;
+  s.noise.rot_bias = rot_bias;
+  s.noise.trans_sigma = 0.05;
+  s.noise.rot_sigma = 0.01;
+  return s;
+}
+
+// Frames of a sequence with their images kept alive.
+class Frames {
+ public:
+  explicit Frames(const sim::LoopSequence& sequence) : sequence_(sequence) {
+    images_.resize(sequence.size());
+    for (size_t i = 0; i < sequence.size(); ++i) sequence.Render(i, images_[i]);
+  }
+  size_t size() const { return images_.size(); }
+  Frame Get(size_t i, bool with_image = true, bool with_odometry = true) const {
+    Frame f;
+    f.timestamp = sequence_.truth(i).t;
+    const auto& cam = sequence_.camera();
+    if (with_image) f.image = ImageView{images_[i].data(), cam.width, cam.height, cam.width, PixelFormat::kGray8};
+    if (with_odometry) f.odometry = sequence_.odometry(i);
+    return f;
+  }
+  const sim::LoopSequence& sequence() const { return sequence_; }
+
+ private:
+  const sim::LoopSequence& sequence_;
+  std::vector<std::vector<uint8_t>> images_;
+};
+
+struct Session {
+  std::unique_ptr<Engine> engine;
+  std::unique_ptr<Map> map;
+  Agent agent;
+  std::vector<FrameResult> results;
+};
+
+Session Start(const RatSlamOptions& options) {
+  Session run;
+  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
+  EXPECT_TRUE(engine.ok()) << engine.status();
+  run.engine = std::move(*engine);
+  run.map = run.engine->NewMap();
+  run.agent = run.engine->NewAgent();
+  return run;
+}
+
+void Continue(Session& run, const Frames& frames, size_t from, size_t to) {
+  for (size_t i = from; i < to; ++i) {
+    FrameResult r;
+    ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frames.Get(i), &r).ok()) << i;
+    run.results.push_back(r);
+  }
+}
+
+void ExpectSameResult(const FrameResult& a, const FrameResult& b, size_t i) {
+  EXPECT_EQ(a.landmark.kind, b.landmark.kind) << i;
+  EXPECT_EQ(a.landmark.id, b.landmark.id) << i;
+  EXPECT_EQ(a.landmark.distance, b.landmark.distance) << i;
+  EXPECT_EQ(a.action, b.action) << i;
+  EXPECT_EQ(a.experience_id, b.experience_id) << i;
+  EXPECT_EQ(a.pose.x, b.pose.x) << i;  // bit-identical, not merely close
+  EXPECT_EQ(a.pose.y, b.pose.y) << i;
+  EXPECT_EQ(a.pose.theta, b.pose.theta) << i;
+  EXPECT_EQ(a.new_template, b.new_template) << i;
+  EXPECT_EQ(a.new_experience, b.new_experience) << i;
+  EXPECT_EQ(a.new_link, b.new_link) << i;
+}
+
+class EngineTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    sequence_ = new sim::LoopSequence(SequenceOptions(2, 0.01));
+    frames_ = new Frames(*sequence_);
+  }
+  static void TearDownTestSuite() {
+    delete frames_;
+    delete sequence_;
+  }
+  static sim::LoopSequence* sequence_;
+  static Frames* frames_;
+};
+sim::LoopSequence* EngineTest::sequence_ = nullptr;
+Frames* EngineTest::frames_ = nullptr;
+
+TEST_F(EngineTest, IsDeterministic) {
+  Session a = Start(SimOptions(true)), b = Start(SimOptions(true));
+  Continue(a, *frames_, 0, frames_->size());
+  Continue(b, *frames_, 0, frames_->size());
+  ASSERT_EQ(a.results.size(), b.results.size());
+  for (size_t i = 0; i < a.results.size(); ++i) ExpectSameResult(a.results[i], b.results[i], i);
+  EXPECT_EQ(a.map->ToSnapshot().SerializeAsString(), b.map->ToSnapshot().SerializeAsString());
+}
+
+TEST_F(EngineTest, ExportedAndRestoredRunsContinueIdentically) {
+  const RatSlamOptions options = SimOptions(true);
+  Session whole = Start(options);
+  Continue(whole, *frames_, 0, frames_->size());
+  for (size_t cut : {size_t{1}, size_t{137}, size_t{420}, frames_->size() - 1}) {
+    Session first = Start(options);
+    Continue(first, *frames_, 0, cut);
+    // Through bytes, as a store would keep them.
+    v1::MapSnapshot map_copy;
+    ASSERT_TRUE(map_copy.ParseFromString(first.map->ToSnapshot().SerializeAsString()));
+    v1::AgentState agent_copy;
+    ASSERT_TRUE(agent_copy.ParseFromString(AgentToState(first.agent).SerializeAsString()));
+
+    Session resumed = Start(map_copy.options());
+    absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(map_copy);
+    ASSERT_TRUE(map.ok()) << map.status();
+    resumed.map = std::move(*map);
+    absl::StatusOr<Agent> agent =
+        AgentFromState(agent_copy, map_copy.options(), resumed.map->templates().size(), resumed.map->graph().size());
+    ASSERT_TRUE(agent.ok()) << agent.status();
+    resumed.agent = std::move(*agent);
+    Continue(resumed, *frames_, cut, frames_->size());
+    for (size_t i = cut; i < frames_->size(); ++i) ExpectSameResult(whole.results[i], resumed.results[i - cut], i);
+    EXPECT_EQ(whole.map->ToSnapshot().SerializeAsString(), resumed.map->ToSnapshot().SerializeAsString())
+        << "cut at " << cut;
+    EXPECT_EQ(AgentToState(whole.agent).SerializeAsString(), AgentToState(resumed.agent).SerializeAsString());
+  }
+}
+
+TEST_F(EngineTest, LoopClosuresOnTheBiasedLoopMakeABetterMapThanOdometry) {
+  Session run = Start(SimOptions(false));
+  Continue(run, *frames_, 0, frames_->size());
+  std::vector<Pose2D> truth, dead_reckoned;
+  Pose2D odo = sequence_->truth(0).pose;
+  size_t second_lap_closures = 0;
+  for (size_t i = 0; i < run.results.size(); ++i) {
+    if (i > 0) {
+      const double dt = sequence_->truth(i).t - sequence_->truth(i - 1).t;
+      odo.theta = WrapToPi(odo.theta + sequence_->odometry(i).v_rot * dt);
+      odo.x += sequence_->odometry(i).v_trans * dt * std::cos(odo.theta);
+      odo.y += sequence_->odometry(i).v_trans * dt * std::sin(odo.theta);
+    }
+    if (run.results[i].new_experience) {
+      truth.push_back(sequence_->truth(i).pose);
+      dead_reckoned.push_back(odo);
+    }
+    if (i > run.results.size() / 2) second_lap_closures += run.results[i].loop_closure;
+  }
+  ASSERT_EQ(truth.size(), run.map->graph().size());
+  EXPECT_GT(second_lap_closures, 20u);
+  std::vector<Pose2D> relaxed;
+  for (const Experience& e : run.map->graph().experiences()) relaxed.push_back({e.x, e.y, e.th});
+  // Where each experience is in the final map against where it truly was; the same for
+  // dead reckoning with the same odometry.
+  const double map_error = eval::AlignedPositionError(relaxed, truth).mean;
+  const double odometry_error = eval::AlignedPositionError(dead_reckoned, truth).mean;
+  EXPECT_LT(map_error, 0.5 * odometry_error) << "map " << map_error << " m, odometry " << odometry_error << " m";
+}
+
+TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
+  Session run = Start(SimOptions(true));
+  size_t gaps = 0;
+  for (size_t i = 0; i < frames_->size(); ++i) {
+    const PoseCellState before = run.agent.pose_cells;
+    const ExperienceCursor cursor_before = run.agent.cursor;
+    const size_t templates = run.map->templates().size();
+    const size_t experiences = run.map->graph().size();
+    FrameResult r;
+    ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frames_->Get(i), &r).ok());
+    if (r.landmark.kind != LandmarkKind::kNone) continue;
+    ++gaps;
+    EXPECT_EQ(r.action, ExperienceAction::kStayed);
+    EXPECT_EQ(run.map->templates().size(), templates);
+    EXPECT_EQ(run.map->graph().size(), experiences);
+    EXPECT_EQ(run.agent.pose_cells.current_template, before.current_template);
+    EXPECT_EQ(run.agent.pose_cells.previous_template, before.previous_template);
+    ASSERT_EQ(run.agent.pose_cells.decays.size(), before.decays.size());
+    EXPECT_EQ(run.agent.cursor.current, cursor_before.current);
+    // Odometry still integrates.
+    EXPECT_GT(std::hypot(run.agent.cursor.accum_x - cursor_before.accum_x,
+                         run.agent.cursor.accum_y - cursor_before.accum_y), 0.1);
+  }
+  EXPECT_GT(gaps, 50u);
+}
+
+TEST_F(EngineTest, OdometryOnlyFramesIntegrate) {
+  Session run = Start(SimOptions(false));
+  Continue(run, *frames_, 0, 10);
+  FrameResult r;
+  Frame f = frames_->Get(10, /*with_image=*/false);
+  ASSERT_TRUE(run.engine->Step(*run.map, run.agent, f, &r).ok());
+  EXPECT_EQ(r.landmark.kind, LandmarkKind::kNone);
+  EXPECT_EQ(r.action, ExperienceAction::kStayed);
+  const Pose2D& prev = run.results.back().pose;
+  const double dt = sequence_->truth(10).t - sequence_->truth(9).t;
+  EXPECT_NEAR(std::hypot(r.pose.x - prev.x, r.pose.y - prev.y), sequence_->odometry(10).v_trans * dt, 1e-9);
+}
+
+TEST_F(EngineTest, FramesWithoutOdometryUseVisualOdometry) {
+  Session run = Start(SimOptions(false));
+  FrameResult r;
+  for (size_t i = 0; i < 20; ++i) {
+    ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frames_->Get(i, true, /*with_odometry=*/false), &r).ok());
+    EXPECT_TRUE(r.visual_odometry);
+  }
+  EXPECT_GT(r.odometry.v_trans, 0);
+  EXPECT_GT(std::hypot(r.pose.x, r.pose.y), 0.5);
+}
+
+TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
+  Session run = Start(SimOptions(true));
+  Continue(run, *frames_, 0, 30);
+  const std::string map_before = run.map->ToSnapshot().SerializeAsString();
+  const std::string agent_before = AgentToState(run.agent).SerializeAsString();
+  const std::vector<uint8_t> small(20 * 10, 128);
+  struct Case {
+    Frame frame;
+    const char* message;
+  };
+  std::vector<Case> cases;
+  Frame nan_odometry = frames_->Get(30);
+  nan_odometry.odometry->v_trans = std::nan("");
+  cases.push_back({nan_odometry, "odometry must be finite"});
+  cases.push_back({frames_->Get(29), "timestamps must increase"});
+  Frame inf_time = frames_->Get(30);
+  inf_time.timestamp = INFINITY;
+  cases.push_back({inf_time, "timestamp must be finite"});
+  cases.push_back({frames_->Get(30, false, false), "needs an image, odometry, or both"});
+  Frame small_image = frames_->Get(30);
+  small_image.image = ImageView{small.data(), 20, 10, 20, PixelFormat::kGray8};
+  cases.push_back({small_image, "smaller than the 40x15 template"});
+  Frame short_stride = frames_->Get(30);
+  short_stride.image->stride = 3;
+  cases.push_back({short_stride, "stride"});
+  for (const Case& c : cases) {
+    FrameResult r;
+    absl::Status s = run.engine->Step(*run.map, run.agent, c.frame, &r);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << c.message;
+    EXPECT_THAT(s.message(), HasSubstr(c.message));
+  }
+  // Visual odometry regions that do not fit, on a frame that needs visual odometry.
+  RatSlamOptions narrow = SimOptions(true);
+  narrow.mutable_visual_odometry()->set_vrot_image_x_max(400);
+  Session other = Start(narrow);
+  FrameResult r;
+  EXPECT_THAT(other.engine->Step(*other.map, other.agent, frames_->Get(0, true, false), &r).message(),
+              HasSubstr("vrot"));
+  EXPECT_EQ(run.map->ToSnapshot().SerializeAsString(), map_before);
+  EXPECT_EQ(AgentToState(run.agent).SerializeAsString(), agent_before);
+  // A frame after the rejected ones is processed normally.
+  EXPECT_TRUE(run.engine->Step(*run.map, run.agent, frames_->Get(30), &r).ok());
+}
+
+TEST_F(EngineTest, MismatchedMapsAndAgentsAreRefused) {
+  Session run = Start(SimOptions(true));
+  RatSlamOptions bigger = SimOptions(true);
+  bigger.mutable_pose_cells()->set_pc_dim_xy(25);
+  bigger.mutable_local_view()->set_template_x_size(30);
+  Session other = Start(bigger);
+  FrameResult r;
+  EXPECT_EQ(run.engine->Step(*other.map, run.agent, frames_->Get(0), &r).code(),
+            absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(run.engine->Step(*run.map, other.agent, frames_->Get(0), &r).code(),
+            absl::StatusCode::kFailedPrecondition);
+}
+
+TEST_F(EngineTest, LocalisationReadsTheMapOnlyAndRelocalises) {
+  Session mapper = Start(SimOptions(false));
+  const size_t lap = frames_->size() / 2;
+  Continue(mapper, *frames_, 0, lap);
+  const std::string map_before = mapper.map->ToSnapshot().SerializeAsString();
+  Agent visitor = mapper.engine->NewAgent();
+  size_t matched = 0, closures = 0;
+  std::optional<size_t> first_closure;
+  for (size_t i = lap; i < frames_->size(); ++i) {
+    Frame f = frames_->Get(i);
+    FrameResult r;
+    ASSERT_TRUE(mapper.engine->Localize(*mapper.map, visitor, f, &r).ok());
+    EXPECT_NE(r.landmark.kind, LandmarkKind::kCreated);
+    EXPECT_NE(r.action, ExperienceAction::kCreated);
+    EXPECT_FALSE(r.new_template || r.new_experience || r.new_link);
+    matched += r.landmark.kind == LandmarkKind::kMatched;
+    if (r.loop_closure) {
+      ++closures;
+      if (!first_closure) first_closure = i;
+    }
+  }
+  EXPECT_EQ(mapper.map->ToSnapshot().SerializeAsString(), map_before);
+  EXPECT_GT(matched, lap / 2);
+  EXPECT_GT(closures, 10u);
+  ASSERT_TRUE(first_closure.has_value());
+  EXPECT_TRUE(visitor.cursor.current.has_value());
+}
+
+TEST_F(EngineTest, TwoAgentsShareOneMap) {
+  const RatSlamOptions options = SimOptions(false);
+  Session run = Start(options);
+  Agent second = run.engine->NewAgent();
+  const size_t lap = frames_->size() / 2;
+  // The second agent starts when the first is half a lap ahead, on the same route.
+  size_t second_closures_into_first = 0;
+  std::vector<bool> made_by_first;
+  for (size_t i = 0; i < frames_->size(); ++i) {
+    FrameResult r;
+    ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frames_->Get(i), &r).ok());
+    if (r.new_experience) made_by_first.push_back(true);
+    if (i >= lap / 2 && i - lap / 2 < frames_->size()) {
+      Frame f = frames_->Get(i - lap / 2);
+      FrameResult r2;
+      ASSERT_TRUE(run.engine->Step(*run.map, second, f, &r2).ok());
+      if (r2.new_experience) made_by_first.push_back(false);
+      if (r2.loop_closure && r2.experience_id && made_by_first[*r2.experience_id]) ++second_closures_into_first;
+    }
+  }
+  EXPECT_EQ(made_by_first.size(), run.map->graph().size());
+  EXPECT_GT(second_closures_into_first, 10u) << "the second agent should reuse the first agent's experiences";
+  // The shared map stays consistent: every link joins existing experiences, every
+  // experience names an existing template.
+  for (const Link& l : run.map->graph().links()) {
+    EXPECT_LT(l.from, run.map->graph().size());
+    EXPECT_LT(l.to, run.map->graph().size());
+  }
+  for (const Experience& e : run.map->graph().experiences()) EXPECT_LT(e.template_id, run.map->templates().size());
+}
+
+TEST(EngineCreateTest, InvalidOptionsAreRefusedWithTheKey) {
+  RatSlamOptions o;
+  o.mutable_pose_cells()->set_pc_dim_xy(-1);
+  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(o);
+  ASSERT_FALSE(engine.ok());
+  EXPECT_THAT(engine.status().message(), HasSubstr("pose_cells.pc_dim_xy"));
+}
+
+TEST(MapSnapshotTest, InconsistentSnapshotsAreRejected) {
+  RatSlamOptions options;
+  options.mutable_local_view()->set_template_x_size(4);
+  options.mutable_local_view()->set_template_y_size(1);
+  options.mutable_local_view()->set_vt_shift_match(0);
+  v1::MapSnapshot good;
+  *good.mutable_options() = options;
+  auto* t = good.add_templates();
+  t->set_id(0);
+  t->set_cells(std::string(4, '\x10'));
+  for (uint32_t id : {0u, 1u}) {
+    auto* e = good.add_experiences();
+    e->set_id(id);
+    e->set_template_id(0);
+  }
+  auto* l = good.add_links();
+  l->set_from(0);
+  l->set_to(1);
+  ASSERT_TRUE(Map::FromSnapshot(good).ok());
+
+  auto expect_bad = [](const v1::MapSnapshot& s, const char* what) {
+    absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(s);
+    ASSERT_FALSE(map.ok()) << what;
+    EXPECT_EQ(map.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(map.status().message(), HasSubstr(what));
+  };
+  v1::MapSnapshot s = good;
+  s.mutable_templates(0)->set_cells("abc");
+  expect_bad(s, "has 3 cells");
+  s = good;
+  s.mutable_experiences(1)->set_template_id(9);
+  expect_bad(s, "refers to template 9");
+  s = good;
+  s.mutable_links(0)->set_to(5);
+  expect_bad(s, "link 0 joins experiences 0 and 5");
+  s = good;
+  s.mutable_experiences(1)->set_id(7);
+  expect_bad(s, "ids must be dense");
+  s = good;
+  *s.add_links() = s.links(0);
+  expect_bad(s, "duplicates");
+  s = good;
+  s.mutable_experiences(0)->set_x(NAN);
+  expect_bad(s, "non-finite");
+  s = good;
+  s.mutable_options()->mutable_local_view()->set_template_x_size(0);
+  expect_bad(s, "local_view.template_x_size");
+}
+
+TEST(AgentStateTest, StatesThatDoNotFitTheMapAreRejected) {
+  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(RatSlamOptions());
+  ASSERT_TRUE(engine.ok());
+  Agent agent = (*engine)->NewAgent();
+  agent.cursor.current = 3;
+  v1::AgentState state = AgentToState(agent);
+  EXPECT_TRUE(AgentFromState(state, (*engine)->options(), 0, 4).ok());
+  EXPECT_THAT(AgentFromState(state, (*engine)->options(), 0, 3).status().message(),
+              HasSubstr("current experience"));
+  RatSlamOptions other;
+  other.mutable_pose_cells()->set_pc_dim_xy(30);
+  EXPECT_THAT(AgentFromState(state, other, 0, 4).status().message(), HasSubstr("pose cells are 21x21x36"));
+  v1::AgentState bad = state;
+  bad.add_pc_active_index(0);  // indices must ascend; the centre cell is already listed
+  bad.add_pc_active_value(0.5);
+  EXPECT_FALSE(AgentFromState(bad, (*engine)->options(), 0, 4).ok());
+}
+
+}  // namespace
+}  // namespace ratslam
