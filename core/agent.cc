@@ -119,6 +119,11 @@ absl::StatusOr<Agent> AgentFromState(const v1::AgentState& s, const RatSlamOptio
   c.relative_rad = s.relative_rad();
 
   VisualOdometryState& vo = agent.visual_odometry;
+  for (const auto* profile : {&s.vo_vtrans_profile(), &s.vo_vrot_profile()}) {
+    for (double v : *profile) {
+      if (!(v >= 0 && v <= 1)) return Invalid("visual-odometry profiles must hold intensities in [0, 1]");
+    }
+  }
   vo.has_previous = s.vo_has_previous();
   vo.vtrans_profile.assign(s.vo_vtrans_profile().begin(), s.vo_vtrans_profile().end());
   vo.vrot_profile.assign(s.vo_vrot_profile().begin(), s.vo_vrot_profile().end());

@@ -31,3 +31,14 @@ ratslam_test(eval_tests
   eval/sim_test.cc
   eval/trajectory_error_test.cc
 )
+
+# The README's main command, end to end, and its error path.
+add_test(NAME RatslamEval.RunsTheSimulatedDemo
+         COMMAND ratslam-eval run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --every 100)
+set_tests_properties(RatslamEval.RunsTheSimulatedDemo PROPERTIES
+  PASS_REGULAR_EXPRESSION "map statistics.*landmarks.*final map \\(experiences\\)")
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/bad_options.pbtxt "local_view { vt_shift_match: -3 }\n")
+add_test(NAME RatslamEval.RejectsABadConfigNamingTheKey
+         COMMAND ratslam-eval run --config ${CMAKE_CURRENT_BINARY_DIR}/bad_options.pbtxt)
+set_tests_properties(RatslamEval.RejectsABadConfigNamingTheKey PROPERTIES
+  PASS_REGULAR_EXPRESSION "bad_options.pbtxt: local_view.vt_shift_match must be in")

@@ -430,6 +430,13 @@ TEST(AgentStateTest, StatesThatDoNotFitTheMapAreRejected) {
   bad.add_pc_active_index(0);  // indices must ascend; the centre cell is already listed
   bad.add_pc_active_value(0.5);
   EXPECT_FALSE(AgentFromState(bad, (*engine)->options(), 0, 4).ok());
+  v1::AgentState nan_profile = state;
+  nan_profile.add_vo_vrot_profile(NAN);
+  EXPECT_THAT(AgentFromState(nan_profile, (*engine)->options(), 0, 4).status().message(),
+              HasSubstr("profiles"));
+  v1::AgentState decays = state;
+  decays.add_decays()->set_template_id(2);  // the map has no templates
+  EXPECT_THAT(AgentFromState(decays, (*engine)->options(), 0, 4).status().message(), HasSubstr("decays"));
 }
 
 }  // namespace
