@@ -9,6 +9,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "eval/trajectory_error.h"
+#include "tests/test_util.h"
 
 namespace ratslam {
 namespace {
@@ -437,6 +438,45 @@ TEST(AgentStateTest, StatesThatDoNotFitTheMapAreRejected) {
   v1::AgentState decays = state;
   decays.add_decays()->set_template_id(2);  // the map has no templates
   EXPECT_THAT(AgentFromState(decays, (*engine)->options(), 0, 4).status().message(), HasSubstr("decays"));
+}
+
+}  // namespace
+}  // namespace ratslam
+
+namespace ratslam {
+namespace {
+
+TEST(EngineRealDataTest, ShippedKittiConfigRunsOnARealKittiClipWithVisualOdometry) {
+  if (!testing::RequireSharedData("kitti_clips/sequences/06/image_0")) GTEST_SKIP();
+  absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(testing::SourcePath("config/kitti_two_threshold.pbtxt"));
+  ASSERT_TRUE(options.ok()) << options.status();
+  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(*options);
+  ASSERT_TRUE(engine.ok());
+  std::unique_ptr<Map> map = (*engine)->NewMap();
+  Agent agent = (*engine)->NewAgent();
+  std::FILE* times = std::fopen(testing::SharedDataPath("kitti_clips/sequences/06/times.txt").c_str(), "r");
+  ASSERT_NE(times, nullptr);
+  FrameResult r;
+  double path = 0;
+  Pose2D previous;
+  for (int i = 0; i <= 50; ++i) {
+    double t = 0;
+    ASSERT_EQ(std::fscanf(times, "%lf", &t), 1);
+    char name[128];
+    std::snprintf(name, sizeof(name), "kitti_clips/sequences/06/image_0/%06d.png", i);
+    testing::OwnedImage image = testing::LoadImage(testing::SharedDataPath(name), PixelFormat::kGray8);
+    Frame f;
+    f.timestamp = t;
+    f.image = image.view();  // no odometry: visual odometry
+    ASSERT_TRUE((*engine)->Step(*map, agent, f, &r).ok()) << i;
+    EXPECT_TRUE(r.visual_odometry);
+    if (i > 0) path += std::hypot(r.pose.x - previous.x, r.pose.y - previous.y);
+    previous = r.pose;
+  }
+  std::fclose(times);
+  EXPECT_GT(path, 1.0);
+  EXPECT_GE(map->templates().size(), 2u);
+  EXPECT_GE(map->graph().size(), 1u);
 }
 
 }  // namespace
