@@ -339,7 +339,7 @@ TEST_F(EngineTest, TwoAgentsShareOneMap) {
     FrameResult r;
     ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frames_->Get(i), &r).ok());
     if (r.new_experience) made_by_first.push_back(true);
-    if (i >= lap / 2 && i - lap / 2 < frames_->size()) {
+    if (i >= lap / 2) {
       Frame f = frames_->Get(i - lap / 2);
       FrameResult r2;
       ASSERT_TRUE(run.engine->Step(*run.map, second, f, &r2).ok());
