@@ -325,9 +325,9 @@ TEST_F(NordlandTest, ConsecutiveFramesAreCloserThanDistantOnes) {
 }
 
 TEST_F(NordlandTest, PrunedSearchEqualsExhaustiveSearch) {
-  LocalViewOptions o = NordlandOptions();
-  o.set_vt_create_threshold(0.12);
-  o.set_vt_recognize_threshold(0.08);
+  LocalViewOptions o = Options(32, 16, 2, 1);
+  o.set_vt_create_threshold(0.10);
+  o.set_vt_recognize_threshold(0.05);
   const auto views = Views(o, 200, 300);
   LocalViewMatcher matcher(o);
   TemplateStore store(matcher.cell_count());
@@ -336,17 +336,18 @@ TEST_F(NordlandTest, PrunedSearchEqualsExhaustiveSearch) {
     LandmarkEvent e = matcher.Decide(matcher.FindBest(store, view), store.size(), true);
     if (e.kind == LandmarkKind::kCreated) store.Add(view, matcher.Bounds(view));
   }
-  EXPECT_GT(store.size(), 10u);
+  EXPECT_GT(store.size(), 30u);
 }
 
 TEST_F(NordlandTest, TwoThresholdsCreateFewerTemplatesThanOneAtTheRecognitionThreshold) {
-  LocalViewOptions two = NordlandOptions();
-  two.set_vt_create_threshold(0.14);
-  two.set_vt_recognize_threshold(0.09);
-  LocalViewOptions one_at_sm = NordlandOptions();
-  one_at_sm.set_vt_match_threshold(0.09);
-  LocalViewOptions one_at_sc = NordlandOptions();
-  one_at_sc.set_vt_match_threshold(0.14);
+  // Plain grey views: consecutive Nordland frames lie about 0.07 apart, distant ones 0.18.
+  LocalViewOptions two = Options(32, 16, 2, 1);
+  two.set_vt_create_threshold(0.10);
+  two.set_vt_recognize_threshold(0.05);
+  LocalViewOptions one_at_sm = Options(32, 16, 2, 1);
+  one_at_sm.set_vt_match_threshold(0.05);
+  LocalViewOptions one_at_sc = Options(32, 16, 2, 1);
+  one_at_sc.set_vt_match_threshold(0.10);
   const auto views = Views(two, 1, 600);
   auto created = [](const std::vector<LandmarkEvent>& events) {
     return std::count_if(events.begin(), events.end(),
@@ -360,7 +361,9 @@ TEST_F(NordlandTest, TwoThresholdsCreateFewerTemplatesThanOneAtTheRecognitionThr
   const auto n_two = created(two_events);
   const auto n_one_sm = created(RunViews(one_at_sm, views));
   const auto n_one_sc = created(RunViews(one_at_sc, views));
-  EXPECT_LT(n_two * 2, n_one_sm) << "two: " << n_two << ", one at s_m: " << n_one_sm;
+  // Measured: 77 templates against 397 over these 600 frames.
+  EXPECT_GT(n_two, 30) << "the thresholds should still make many landmarks";
+  EXPECT_LT(n_two * 3, n_one_sm) << "two: " << n_two << ", one at s_m: " << n_one_sm;
   // Creation follows the same rule as one threshold at s_c (d > s_c vs d >= s_c), so the
   // counts agree; the gap only withholds recognitions.
   EXPECT_NEAR(static_cast<double>(n_two), static_cast<double>(n_one_sc), 1.0);
