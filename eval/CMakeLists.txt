@@ -1,10 +1,11 @@
 # ratslam_eval: what evaluates the engine offline (the simulator; datasets, metrics and
 # sweeps follow), and the ratslam-eval command line tool.
 add_library(ratslam_eval
+  ate.cc
   sim.cc
-  trajectory_error.cc
+  trajectory_io.cc
 )
-target_link_libraries(ratslam_eval PUBLIC ratslam_core)
+target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen)
 ratslam_warnings(ratslam_eval)
 
 add_executable(ratslam-eval ratslam_eval_main.cc)

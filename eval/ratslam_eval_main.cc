@@ -1,6 +1,8 @@
-// ratslam-eval: runs the engine offline and reports what it built.
+// ratslam-eval: runs the engine offline and evaluates what it built.
 //
 //   ratslam-eval run [--config FILE] [--laps N] [--seed S] [--poses FILE] [--every N]
+//   ratslam-eval ate --gt FILE --est FILE [--format kitti|tum] [--align se3|sim3|none]
+//                    [--max-dt S] [--offset S] [--json]
 //
 // `run` drives the engine around the built-in simulated loop route (eval/sim.h), printing
 // poses as it goes and, at the end, the map's statistics and its error against the ground
@@ -15,8 +17,8 @@
 #include "core/angles.h"
 #include "core/engine.h"
 #include "core/options.h"
+#include "eval/ate.h"
 #include "eval/sim.h"
-#include "eval/trajectory_error.h"
 
 namespace ratslam {
 namespace {
@@ -31,8 +33,13 @@ struct RunArgs {
   int every = 50;
 };
 
-void PrintStats(const char* name, const eval::ErrorStats& e) {
-  std::printf("    %-28s mean %6.2f  median %6.2f  max %6.2f  (%zu poses)\n", name, e.mean, e.median, e.max, e.n);
+void PrintAte(const char* name, const std::vector<Pose2D>& truth, const std::vector<Pose2D>& estimate) {
+  absl::StatusOr<eval::AteResult> e = eval::ComputePlanarAte(truth, estimate);
+  if (!e.ok()) {
+    std::printf("    %-28s %s\n", name, std::string(e.status().message()).c_str());
+    return;
+  }
+  std::printf("    %-28s mean %6.2f  median %6.2f  max %6.2f  (%zu poses)\n", name, e->mean, e->median, e->max, e->n);
 }
 
 int Run(const RunArgs& args) {
@@ -142,9 +149,75 @@ int Run(const RunArgs& args) {
   std::printf("  template bytes  %zu\n", map->template_bytes());
   std::printf("  graph bytes     %zu\n", map->graph_bytes());
   std::printf("  position error against ground truth after rigid alignment (m)\n");
-  PrintStats("final map (experiences)", eval::AlignedPositionError(experiences, experience_truth));
-  PrintStats("poses as reported online", eval::AlignedPositionError(estimate, truth));
-  PrintStats("odometry alone", eval::AlignedPositionError(dead_reckoning, truth));
+  PrintAte("final map (experiences)", experience_truth, experiences);
+  PrintAte("poses as reported online", truth, estimate);
+  PrintAte("odometry alone", truth, dead_reckoning);
+  return 0;
+}
+
+struct AteArgs {
+  std::string gt;
+  std::string est;
+  std::string format;  // empty: detect
+  std::string align = "se3";
+  double max_dt = 0.02;
+  double offset = 0;
+  bool json = false;
+};
+
+absl::StatusOr<eval::Trajectory> ReadTrajectory(const std::string& path, const std::string& format) {
+  eval::TrajectoryFormat f;
+  if (format.empty()) {
+    absl::StatusOr<eval::TrajectoryFormat> detected = eval::DetectTrajectoryFormat(path);
+    if (!detected.ok()) return detected.status();
+    f = *detected;
+  } else {
+    f = format == "kitti" ? eval::TrajectoryFormat::kKitti : eval::TrajectoryFormat::kTum;
+  }
+  return f == eval::TrajectoryFormat::kKitti ? eval::ReadKittiTrajectory(path) : eval::ReadTumTrajectory(path);
+}
+
+int Ate(const AteArgs& args) {
+  absl::StatusOr<eval::Trajectory> gt = ReadTrajectory(args.gt, args.format);
+  absl::StatusOr<eval::Trajectory> est = gt.ok() ? ReadTrajectory(args.est, args.format) : gt;
+  if (!gt.ok() || !est.ok()) {
+    std::fprintf(stderr, "ratslam-eval ate: %s\n", std::string((gt.ok() ? est : gt).status().message()).c_str());
+    return 2;
+  }
+  for (const auto& [path, trajectory] : {std::pair{&args.gt, &*gt}, std::pair{&args.est, &*est}}) {
+    if (trajectory->repeated_stamps > 0) {
+      std::fprintf(stderr, "ratslam-eval ate: %s: %zu repeated timestamps; the later line of each was kept\n",
+                   path->c_str(), trajectory->repeated_stamps);
+    }
+  }
+  eval::AteOptions options;
+  options.alignment = args.align == "none"   ? eval::Alignment::kNone
+                      : args.align == "sim3" ? eval::Alignment::kSim3
+                                             : eval::Alignment::kSe3;
+  options.max_dt = args.max_dt;
+  options.offset = args.offset;
+  absl::StatusOr<eval::AteResult> ate = eval::ComputeAte(*gt, *est, options);
+  if (!ate.ok()) {
+    std::fprintf(stderr, "ratslam-eval ate: %s\n", std::string(ate.status().message()).c_str());
+    return 1;
+  }
+  const bool by_time = !gt->stamps.empty() && !est->stamps.empty();
+  if (args.json) {
+    std::printf(
+        "{\"n\": %zu, \"rmse\": %.12g, \"mean\": %.12g, \"median\": %.12g, \"std\": %.12g, \"min\": %.12g, "
+        "\"max\": %.12g, \"sse\": %.12g, \"scale\": %.12g, \"align\": \"%s\", \"association\": \"%s\", "
+        "\"max_dt\": %.9g, \"gt_poses\": %zu, \"est_poses\": %zu}\n",
+        ate->n, ate->rmse, ate->mean, ate->median, ate->std, ate->min, ate->max, ate->sse, ate->scale,
+        args.align.c_str(), by_time ? "time" : "index", args.max_dt, gt->size(), est->size());
+    return 0;
+  }
+  std::printf("absolute trajectory error, translation (m)\n");
+  std::printf("  pairs   %zu of %zu ground-truth and %zu estimated poses, by %s\n", ate->n, gt->size(), est->size(),
+              by_time ? "timestamp" : "index");
+  std::printf("  align   %s", args.align.c_str());
+  if (options.alignment == eval::Alignment::kSim3) std::printf(" (scale %.6g)", ate->scale);
+  std::printf("\n  rmse    %.6g\n  mean    %.6g\n  median  %.6g\n  std     %.6g\n  min     %.6g\n  max     %.6g\n",
+              ate->rmse, ate->mean, ate->median, ate->std, ate->min, ate->max);
   return 0;
 }
 
@@ -164,7 +237,20 @@ int main(int argc, char** argv) {
   run_cmd->add_option("--rot-bias", run.rot_bias, "odometry rotation bias, rad/s");
   run_cmd->add_option("--poses", run.poses_path, "write every pose here (TUM format)");
   run_cmd->add_option("--every", run.every, "print every Nth pose (0: none)")->check(CLI::NonNegativeNumber);
+  ratslam::AteArgs ate;
+  CLI::App* ate_cmd = app.add_subcommand("ate", "absolute trajectory error of an estimate against ground truth");
+  ate_cmd->add_option("--gt", ate.gt, "ground-truth trajectory (TUM or KITTI format)")->required()->check(CLI::ExistingFile);
+  ate_cmd->add_option("--est", ate.est, "estimated trajectory (same format)")->required()->check(CLI::ExistingFile);
+  ate_cmd->add_option("--format", ate.format, "kitti or tum (default: from the number of columns)")
+      ->check(CLI::IsMember({"kitti", "tum"}));
+  ate_cmd->add_option("--align", ate.align, "se3, sim3 (monocular scale) or none")
+      ->check(CLI::IsMember({"se3", "sim3", "none"}));
+  ate_cmd->add_option("--max-dt", ate.max_dt, "largest timestamp difference of a TUM pair, s (evo uses 0.01)")
+      ->check(CLI::PositiveNumber);
+  ate_cmd->add_option("--offset", ate.offset, "seconds added to the estimate's timestamps");
+  ate_cmd->add_flag("--json", ate.json, "print one JSON object instead of the table");
   CLI11_PARSE(app, argc, argv);
   if (run_cmd->parsed()) return ratslam::Run(run);
+  if (ate_cmd->parsed()) return ratslam::Ate(ate);
   return 2;
 }

@@ -28,8 +28,9 @@ ratslam_test(core_tests
   core/visual_odometry_test.cc
 )
 ratslam_test(eval_tests
+  eval/ate_test.cc
   eval/sim_test.cc
-  eval/trajectory_error_test.cc
+  eval/trajectory_io_test.cc
 )
 
 # The README's main command, end to end, and its error path.
@@ -42,3 +43,18 @@ add_test(NAME RatslamEval.RejectsABadConfigNamingTheKey
          COMMAND ratslam-eval run --config ${CMAKE_CURRENT_BINARY_DIR}/bad_options.pbtxt)
 set_tests_properties(RatslamEval.RejectsABadConfigNamingTheKey PROPERTIES
   PASS_REGULAR_EXPRESSION "bad_options.pbtxt: local_view.vt_shift_match must be in")
+
+# `ratslam-eval ate` on the shared trajectories (skipped where the datasets are absent).
+set(trajectories ${RATSLAM_SHARED_DATA_DIR}/trajectories)
+if(EXISTS ${trajectories}/KITTI_00_gt.txt)
+  add_test(NAME RatslamEval.AteKittiSim3Json
+           COMMAND ratslam-eval ate --gt ${trajectories}/KITTI_00_gt.txt --est ${trajectories}/KITTI_00_ORB.txt
+                   --align sim3 --json)
+  set_tests_properties(RatslamEval.AteKittiSim3Json PROPERTIES
+    PASS_REGULAR_EXPRESSION "\"n\": 4541, \"rmse\": 0\\.9377090")
+  add_test(NAME RatslamEval.AteTumTable
+           COMMAND ratslam-eval ate --gt ${trajectories}/fr2_desk_groundtruth.txt
+                   --est ${trajectories}/fr2_desk_ORB.txt --max-dt 0.01)
+  set_tests_properties(RatslamEval.AteTumTable PROPERTIES
+    PASS_REGULAR_EXPRESSION "pairs +2174 of 20956 ground-truth.*rmse +0\\.00811898")
+endif()

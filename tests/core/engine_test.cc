@@ -8,7 +8,7 @@
 #include "eval/sim.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "eval/trajectory_error.h"
+#include "eval/ate.h"
 #include "tests/test_util.h"
 
 namespace ratslam {
@@ -187,8 +187,8 @@ TEST_F(EngineTest, LoopClosuresOnTheBiasedLoopMakeABetterMapThanOdometry) {
   for (const Experience& e : run.map->graph().experiences()) relaxed.push_back({e.x, e.y, e.th});
   // Where each experience is in the final map against where it truly was; the same for
   // dead reckoning with the same odometry.
-  const double map_error = eval::AlignedPositionError(relaxed, truth).mean;
-  const double odometry_error = eval::AlignedPositionError(dead_reckoned, truth).mean;
+  const double map_error = eval::ComputePlanarAte(truth, relaxed).value().mean;
+  const double odometry_error = eval::ComputePlanarAte(truth, dead_reckoned).value().mean;
   EXPECT_LT(map_error, 0.5 * odometry_error) << "map " << map_error << " m, odometry " << odometry_error << " m";
 }
 

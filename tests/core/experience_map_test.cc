@@ -5,7 +5,7 @@
 
 #include "core/angles.h"
 #include "gtest/gtest.h"
-#include "eval/trajectory_error.h"
+#include "eval/ate.h"
 
 namespace ratslam {
 namespace {
@@ -99,7 +99,7 @@ Square DriveSquare(double gyro_bias) {
 double MeanError(const Square& sq) {
   std::vector<Pose2D> estimate;
   for (const Experience& e : sq.graph.experiences()) estimate.push_back({e.x, e.y, e.th});
-  return eval::AlignedPositionError(estimate, sq.truth).mean;
+  return eval::ComputePlanarAte(sq.truth, estimate).value().mean;
 }
 
 TEST(ExperienceMapTest, ABiasedSquareClosesItsLoopAndRelaxationReducesTheError) {

@@ -1,0 +1,42 @@
+// Reading trajectories in the formats evaluation tools use: TUM (`t tx ty tz qx qy qz qw`)
+// and KITTI (12 numbers per line: the 3x4 camera-to-world matrix, row-major).
+#ifndef RATSLAM_EVAL_TRAJECTORY_IO_H_
+#define RATSLAM_EVAL_TRAJECTORY_IO_H_
+
+#include <string>
+#include <vector>
+
+#include "Eigen/Core"
+#include "Eigen/Geometry"
+#include "absl/status/statusor.h"
+
+namespace ratslam::eval {
+
+struct Trajectory {
+  // Seconds, one per pose; empty for KITTI poses read without a times file.
+  std::vector<double> stamps;
+  std::vector<Eigen::Vector3d> positions;
+  std::vector<Eigen::Quaterniond> orientations;
+  // Lines whose timestamp repeated an earlier line's (TUM format): each replaced it.
+  size_t repeated_stamps = 0;
+
+  size_t size() const { return positions.size(); }
+};
+
+enum class TrajectoryFormat { kTum, kKitti };
+
+// TUM format: blank lines and lines starting with '#' are skipped; commas and tabs count
+// as spaces (as TUM's tools read them). A repeated timestamp keeps the later line's pose.
+absl::StatusOr<Trajectory> ReadTumTrajectory(const std::string& path);
+
+// KITTI format; `times_path`, if not empty, gives one timestamp per pose (KITTI's
+// times.txt).
+absl::StatusOr<Trajectory> ReadKittiTrajectory(const std::string& path, const std::string& times_path = "");
+
+// The format of a file, from the number of values on its first data line (8: TUM,
+// 12: KITTI).
+absl::StatusOr<TrajectoryFormat> DetectTrajectoryFormat(const std::string& path);
+
+}  // namespace ratslam::eval
+
+#endif  // RATSLAM_EVAL_TRAJECTORY_IO_H_
