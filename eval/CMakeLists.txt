@@ -2,6 +2,7 @@
 # sweeps follow), and the ratslam-eval command line tool.
 add_library(ratslam_eval
   ate.cc
+  odometry.cc
   sim.cc
   trajectory_io.cc
 )

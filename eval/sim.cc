@@ -4,39 +4,13 @@
 #include <cmath>
 
 #include "core/angles.h"
+#include "eval/random.h"
 
 namespace ratslam::sim {
+
+using eval::Hash;
+using eval::Unit;
 namespace {
-
-// SplitMix64: a tiny, portable generator, so that the same seed gives the same bytes with
-// any standard library.
-uint64_t Mix(uint64_t x) {
-  x += 0x9e3779b97f4a7c15ULL;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-  return x ^ (x >> 31);
-}
-
-uint64_t Hash(uint64_t a, uint64_t b, uint64_t c = 0, uint64_t d = 0) {
-  return Mix(Mix(Mix(Mix(a) ^ b) ^ c) ^ d);
-}
-
-// Uniform in [0, 1) from a hash.
-double Unit(uint64_t h) { return static_cast<double>(h >> 11) * 0x1.0p-53; }
-
-class Random {
- public:
-  explicit Random(uint64_t seed) : state_(seed) {}
-  double Uniform() { return Unit(Mix(state_++)); }
-  double Gaussian() {  // Box-Muller
-    const double u1 = std::max(Uniform(), 1e-300);
-    const double u2 = Uniform();
-    return std::sqrt(-2.0 * std::log(u1)) * std::cos(kTwoPi * u2);
-  }
-
- private:
-  uint64_t state_;
-};
 
 constexpr double kFacadeWidthM = 10;
 
@@ -185,27 +159,13 @@ std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, doubl
   return route;
 }
 
-std::vector<Odometry> OdometryFromRoute(const std::vector<TimedPose>& route, const OdometryNoise& noise) {
-  std::vector<Odometry> odometry(route.size());
-  Random random(noise.seed);
-  for (size_t i = 1; i < route.size(); ++i) {
-    const double dt = route[i].t - route[i - 1].t;
-    const Pose2D& a = route[i - 1].pose;
-    const Pose2D& b = route[i].pose;
-    Odometry& o = odometry[i];
-    o.v_trans = std::hypot(b.x - a.x, b.y - a.y) / dt * noise.trans_scale + noise.trans_sigma * random.Gaussian();
-    o.v_rot = SignedDeltaAngle(a.theta, b.theta) / dt + noise.rot_bias + noise.rot_sigma * random.Gaussian();
-  }
-  return odometry;
-}
-
 LoopSequence::LoopSequence(const LoopSequenceOptions& options)
     : options_(options),
       world_(options.seed, options.facade_styles),
       route_(LoopRoute(options.width_m, options.depth_m, options.laps, options.speed_mps, options.rate_hz)) {
   OdometryNoise noise = options.noise;
   noise.seed = Hash(options.seed, noise.seed);
-  odometry_ = OdometryFromRoute(route_, noise);
+  odometry_ = eval::OdometryFromRoute(route_, noise);
 }
 
 void LoopSequence::Render(size_t i, std::vector<uint8_t>& image) const {

@@ -10,8 +10,12 @@
 #include <vector>
 
 #include "core/types.h"
+#include "eval/odometry.h"
 
 namespace ratslam::sim {
+
+using eval::OdometryNoise;
+using eval::TimedPose;
 
 struct CameraOptions {
   int width = 160;
@@ -51,26 +55,10 @@ class World {
   double wall_height_m_ = 6;
 };
 
-struct TimedPose {
-  double t;
-  Pose2D pose;
-};
-
 // `laps` laps of a rounded rectangle of `width_m` x `depth_m` metres centred on the
 // origin, counter-clockwise, at `speed_mps`, sampled at `rate_hz`.
 std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps,
                                  double rate_hz);
-
-struct OdometryNoise {
-  uint64_t seed = 1;
-  double trans_sigma = 0;  // m/s, per sample
-  double rot_sigma = 0;    // rad/s, per sample
-  double trans_scale = 1;  // multiplies every translation speed
-  double rot_bias = 0;     // rad/s added to every rotation speed
-};
-
-// Velocities that take pose i-1 to pose i (element 0 is zero), with noise.
-std::vector<Odometry> OdometryFromRoute(const std::vector<TimedPose>& route, const OdometryNoise& noise);
 
 struct LoopSequenceOptions {
   uint64_t seed = 7;

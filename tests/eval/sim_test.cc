@@ -46,7 +46,7 @@ TEST(SimTest, LoopRouteClosesAndMovesAtTheGivenSpeed) {
 
 TEST(SimTest, NoiselessOdometryReproducesTheRoute) {
   const std::vector<TimedPose> route = LoopRoute(50, 30, 1, 2.0, 5.0);
-  const std::vector<Odometry> odometry = OdometryFromRoute(route, OdometryNoise{});
+  const std::vector<Odometry> odometry = eval::OdometryFromRoute(route, OdometryNoise{});
   Pose2D p = route.front().pose;
   for (size_t i = 1; i < route.size(); ++i) {
     const double dt = route[i].t - route[i - 1].t;
@@ -67,8 +67,8 @@ TEST(SimTest, NoiseIsSeededAndBiasShowsUp) {
   noise.seed = 9;
   noise.rot_bias = 0.1;
   noise.rot_sigma = 0.01;
-  const std::vector<Odometry> a = OdometryFromRoute(route, noise), b = OdometryFromRoute(route, noise);
-  const std::vector<Odometry> clean = OdometryFromRoute(route, OdometryNoise{});
+  const std::vector<Odometry> a = eval::OdometryFromRoute(route, noise), b = eval::OdometryFromRoute(route, noise);
+  const std::vector<Odometry> clean = eval::OdometryFromRoute(route, OdometryNoise{});
   double bias = 0;
   for (size_t i = 1; i < a.size(); ++i) {
     EXPECT_EQ(a[i].v_rot, b[i].v_rot);
