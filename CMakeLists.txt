@@ -20,7 +20,7 @@ include(cmake/RatslamWarnings.cmake)
 find_package(Protobuf REQUIRED)
 find_package(absl CONFIG REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc)
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc videoio)
 find_package(CLI11 CONFIG REQUIRED)
 
 # Shared data (real third-party datasets) lives beside the checkout, never inside it.

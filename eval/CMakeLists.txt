@@ -2,11 +2,13 @@
 # sweeps follow), and the ratslam-eval command line tool.
 add_library(ratslam_eval
   ate.cc
+  dataset.cc
   odometry.cc
   sim.cc
+  text_file.cc
   trajectory_io.cc
 )
-target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen)
+target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen opencv_core opencv_imgcodecs opencv_imgproc opencv_videoio)
 ratslam_warnings(ratslam_eval)
 
 add_executable(ratslam-eval ratslam_eval_main.cc)

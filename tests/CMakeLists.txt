@@ -3,7 +3,7 @@
 include(GoogleTest)
 
 add_library(ratslam_test_util STATIC test_util.cc)
-target_link_libraries(ratslam_test_util PUBLIC ratslam_core GTest::gtest GTest::gmock opencv_core opencv_imgcodecs)
+target_link_libraries(ratslam_test_util PUBLIC ratslam_core GTest::gtest GTest::gmock opencv_core opencv_imgcodecs opencv_videoio)
 target_compile_definitions(ratslam_test_util PUBLIC
   RATSLAM_SHARED_DATA_DIR="${RATSLAM_SHARED_DATA_DIR}"
   RATSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -29,6 +29,7 @@ ratslam_test(core_tests
 )
 ratslam_test(eval_tests
   eval/ate_test.cc
+  eval/dataset_test.cc
   eval/sim_test.cc
   eval/trajectory_io_test.cc
 )
