@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <memory>
 #include <optional>
+#include <span>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -86,6 +87,10 @@ class Engine {
   // Localisation: reads `map` only; frames that would create a template or an experience
   // yield no landmark / stay instead.
   absl::Status Localize(const Map& map, Agent& agent, const Frame& frame, FrameResult* result);
+
+  // The view (template cells) of the last frame that had an image; valid until the next
+  // call. For evaluation: the clustering metrics are computed on these views.
+  std::span<const uint8_t> last_view() const { return view_; }
 
  private:
   explicit Engine(const RatSlamOptions& options);

@@ -4,11 +4,13 @@ add_library(ratslam_eval
   ate.cc
   dataset.cc
   odometry.cc
+  offline_run.cc
   sim.cc
   text_file.cc
   trajectory_io.cc
 )
-target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen opencv_core opencv_imgcodecs opencv_imgproc opencv_videoio)
+target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen opencv_core opencv_imgcodecs opencv_imgproc opencv_videoio
+  PRIVATE nlohmann_json::nlohmann_json)
 ratslam_warnings(ratslam_eval)
 
 add_executable(ratslam-eval ratslam_eval_main.cc)

@@ -193,8 +193,19 @@ const char* DatasetFormatName(DatasetFormat format) {
       return "video";
     case DatasetFormat::kNordland:
       return "nordland";
+    case DatasetFormat::kSimulated:
+      return "simulated";
   }
   return "?";
+}
+
+void Dataset::Init(DatasetFormat format, std::string description, std::vector<double> stamps,
+                   std::vector<std::optional<Pose2D>> truth, std::vector<Odometry> odometry) {
+  format_ = format;
+  description_ = std::move(description);
+  stamps_ = std::move(stamps);
+  truth_ = std::move(truth);
+  odometry_ = std::move(odometry);
 }
 
 bool Dataset::has_ground_truth() const {
@@ -308,7 +319,8 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       break;
     }
     case DatasetFormat::kAuto:
-      break;
+    case DatasetFormat::kSimulated:
+      return absl::InvalidArgumentError("simulated datasets are made by the simulator, not opened");
   }
   const size_t n = format == DatasetFormat::kVideo ? stamps.size() : paths.size();
   if (n == 0) return absl::InvalidArgumentError(absl::StrCat("no images in ", path_text));

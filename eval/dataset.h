@@ -28,7 +28,7 @@
 
 namespace ratslam::eval {
 
-enum class DatasetFormat { kAuto, kKitti, kTum, kFolder, kVideo, kNordland };
+enum class DatasetFormat { kAuto, kKitti, kTum, kFolder, kVideo, kNordland, kSimulated };
 enum class OdometrySource {
   kAuto,         // the dataset's own odometry if it has any, else visual odometry
   kDataset,      // odometry.csv (an error if there is none)
@@ -91,6 +91,11 @@ class Dataset {
 
  protected:
   virtual absl::StatusOr<cv::Mat> LoadImage(size_t i, std::string* name) = 0;
+
+  // For datasets made in memory (the simulator): every vector one entry per frame,
+  // `odometry` possibly empty.
+  void Init(DatasetFormat format, std::string description, std::vector<double> stamps,
+            std::vector<std::optional<Pose2D>> truth, std::vector<Odometry> odometry);
 
   DatasetFormat format_ = DatasetFormat::kAuto;
   std::string description_;

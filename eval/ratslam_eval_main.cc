@@ -1,13 +1,15 @@
 // ratslam-eval: runs the engine offline and evaluates what it built.
 //
-//   ratslam-eval run [--config FILE] [--laps N] [--seed S] [--poses FILE] [--every N]
+//   ratslam-eval run [--dataset PATH [--dataset-format F] [--odometry SOURCE]] [--config FILE]
+//                    [--out DIR] [--every N]
 //   ratslam-eval ate --gt FILE --est FILE [--format kitti|tum] [--align se3|sim3|none]
 //                    [--max-dt S] [--offset S] [--json]
 //
-// `run` drives the engine around the built-in simulated loop route (eval/sim.h), printing
-// poses as it goes and, at the end, the map's statistics and its error against the ground
-// truth next to plain dead reckoning.
+// `run` drives the engine over a dataset (by default the built-in simulated loop route,
+// eval/sim.h), printing poses or a progress bar as it goes and, at the end, the map's
+// statistics and its error against the ground truth next to plain dead reckoning.
 #include <chrono>
+#include <functional>
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -18,6 +20,9 @@
 #include "core/engine.h"
 #include "core/options.h"
 #include "eval/ate.h"
+#include "eval/dataset.h"
+#include "eval/offline_run.h"
+#include "nlohmann/json.hpp"
 #include "eval/sim.h"
 
 namespace ratslam {
@@ -25,21 +30,32 @@ namespace {
 
 struct RunArgs {
   std::string config;
+  std::string dataset;  // empty: the built-in simulated loop
+  std::string dataset_format = "auto";
+  std::string camera = "image_0";
+  std::string odometry = "auto";
+  eval::OdometryNoise noise;
+  size_t first = 0, step = 1, count = 0;
+  double rate_hz = 0;
+  std::string align = "se3";
+  std::string out;
+  int every = 50;
+  bool quiet = false;
+  // The built-in simulated loop, whose odometry noise defaults differ (`noise_given`
+  // says which noise options the user set).
   int laps = 2;
   uint64_t seed = 7;
-  double rate_hz = 5;
-  double rot_bias = 0.01;
-  std::string poses_path;
-  int every = 50;
+  std::function<bool(const char*)> noise_given = [](const char*) { return false; };
 };
 
-void PrintAte(const char* name, const std::vector<Pose2D>& truth, const std::vector<Pose2D>& estimate) {
-  absl::StatusOr<eval::AteResult> e = eval::ComputePlanarAte(truth, estimate);
-  if (!e.ok()) {
-    std::printf("    %-28s %s\n", name, std::string(e.status().message()).c_str());
-    return;
-  }
-  std::printf("    %-28s mean %6.2f  median %6.2f  max %6.2f  (%zu poses)\n", name, e->mean, e->median, e->max, e->n);
+void PrintAte(const char* name, const std::optional<eval::AteResult>& e) {
+  if (!e) return;
+  std::printf("    %-28s rmse %7.3f  mean %7.3f  median %7.3f  max %7.3f  (%zu poses)\n", name, e->rmse, e->mean,
+              e->median, e->max, e->n);
+}
+
+eval::Alignment AlignmentFromName(const std::string& name) {
+  return name == "none" ? eval::Alignment::kNone : name == "sim3" ? eval::Alignment::kSim3 : eval::Alignment::kSe3;
 }
 
 int Run(const RunArgs& args) {
@@ -57,101 +73,103 @@ int Run(const RunArgs& args) {
     std::fprintf(stderr, "ratslam-eval: %s\n", std::string(engine.status().message()).c_str());
     return 2;
   }
-  std::unique_ptr<Map> map = (*engine)->NewMap();
-  Agent agent = (*engine)->NewAgent();
 
-  sim::LoopSequenceOptions sequence_options;
-  sequence_options.seed = args.seed;
-  sequence_options.laps = args.laps;
-  sequence_options.rate_hz = args.rate_hz;
-  sequence_options.noise.rot_bias = args.rot_bias;
-  sequence_options.noise.trans_sigma = 0.05;
-  sequence_options.noise.rot_sigma = 0.01;
-  const sim::LoopSequence sequence(sequence_options);
-  const sim::CameraOptions& camera = sequence.camera();
-
-  std::FILE* poses = nullptr;
-  if (!args.poses_path.empty()) {
-    poses = std::fopen(args.poses_path.c_str(), "w");
-    if (poses == nullptr) {
-      std::fprintf(stderr, "ratslam-eval: cannot write %s\n", args.poses_path.c_str());
+  std::unique_ptr<eval::Dataset> dataset;
+  if (args.dataset.empty()) {
+    sim::LoopSequenceOptions sequence;
+    sequence.seed = args.seed;
+    sequence.laps = args.laps;
+    sequence.noise.rot_bias = args.noise_given("--rot-bias") ? args.noise.rot_bias : 0.01;
+    sequence.noise.trans_sigma = args.noise_given("--trans-sigma") ? args.noise.trans_sigma : 0.05;
+    sequence.noise.rot_sigma = args.noise_given("--rot-sigma") ? args.noise.rot_sigma : 0.01;
+    sequence.noise.trans_scale = args.noise.trans_scale;
+    sequence.noise.seed = args.noise.seed;
+    dataset = std::make_unique<sim::LoopDataset>(sequence);
+  } else {
+    eval::DatasetOptions d;
+    absl::StatusOr<eval::DatasetFormat> format = eval::ParseDatasetFormat(args.dataset_format);
+    absl::StatusOr<eval::OdometrySource> source = eval::ParseOdometrySource(args.odometry);
+    if (!format.ok() || !source.ok()) {
+      std::fprintf(stderr, "ratslam-eval: %s\n",
+                   std::string((format.ok() ? source.status() : format.status()).message()).c_str());
       return 2;
     }
-    std::fprintf(poses, "# timestamp x y z qx qy qz qw (TUM format, experience-map frame)\n");
+    d.format = *format;
+    d.odometry = *source;
+    d.kitti_camera = args.camera;
+    d.noise = args.noise;
+    d.first = args.first;
+    d.step = args.step;
+    d.count = args.count;
+    d.rate_hz = args.rate_hz;
+    absl::StatusOr<std::unique_ptr<eval::Dataset>> opened = eval::OpenDataset(args.dataset, d);
+    if (!opened.ok()) {
+      std::fprintf(stderr, "ratslam-eval: %s\n", std::string(opened.status().message()).c_str());
+      return 2;
+    }
+    dataset = std::move(*opened);
+  }
+  if (dataset->camera_fov_deg() &&
+      std::fabs(*dataset->camera_fov_deg() - options.visual_odometry().camera_fov_deg()) > 2 &&
+      dataset->odometry().empty()) {
+    std::fprintf(stderr,
+                 "ratslam-eval: note: the calibration gives a %.1f degree field of view, the config's "
+                 "visual_odometry.camera_fov_deg is %.1f\n",
+                 *dataset->camera_fov_deg(), options.visual_odometry().camera_fov_deg());
   }
 
-  std::printf("ratslam-eval run: simulated %gx%g m loop, %d laps, %zu frames of %dx%d pixels, seed %llu\n",
-              sequence_options.width_m, sequence_options.depth_m, args.laps, sequence.size(), camera.width,
-              camera.height, static_cast<unsigned long long>(args.seed));
-  std::printf("%7s %8s %9s %9s %7s  %-8s %6s %7s  %6s %-8s %s\n", "frame", "t", "x", "y", "theta", "landmark",
-              "id", "d", "exp", "action", "loops");
-
-  std::vector<uint8_t> image;
-  std::vector<Pose2D> estimate, truth, dead_reckoning, experience_truth;
-  Pose2D odometry_pose = sequence.truth(0).pose;
-  size_t counts[3] = {0, 0, 0};
-  size_t loop_closures = 0;
-  double engine_seconds = 0;
-  for (size_t i = 0; i < sequence.size(); ++i) {
-    sequence.Render(i, image);
-    Frame frame;
-    frame.timestamp = sequence.truth(i).t;
-    frame.image = ImageView{image.data(), camera.width, camera.height, camera.width, PixelFormat::kGray8};
-    frame.odometry = sequence.odometry(i);
-    FrameResult result;
-    const auto start = std::chrono::steady_clock::now();
-    if (absl::Status s = (*engine)->Step(*map, agent, frame, &result); !s.ok()) {
-      std::fprintf(stderr, "ratslam-eval: frame %zu: %s\n", i, std::string(s.message()).c_str());
-      return 1;
-    }
-    engine_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    ++counts[static_cast<int>(result.landmark.kind)];
-    loop_closures += result.loop_closure;
-
-    // Dead reckoning with the same odometry, for comparison.
-    if (i > 0) {
-      const double dt = sequence.truth(i).t - sequence.truth(i - 1).t;
-      odometry_pose.theta = WrapToPi(odometry_pose.theta + frame.odometry->v_rot * dt);
-      odometry_pose.x += frame.odometry->v_trans * dt * std::cos(odometry_pose.theta);
-      odometry_pose.y += frame.odometry->v_trans * dt * std::sin(odometry_pose.theta);
-    }
-    estimate.push_back(result.pose);
-    truth.push_back(sequence.truth(i).pose);
-    dead_reckoning.push_back(odometry_pose);
-    if (result.new_experience) experience_truth.push_back(sequence.truth(i).pose);
-
-    if (poses != nullptr) {
-      std::fprintf(poses, "%.6f %.6f %.6f 0 0 0 %.9f %.9f\n", frame.timestamp, result.pose.x, result.pose.y,
-                   std::sin(result.pose.theta / 2), std::cos(result.pose.theta / 2));
-    }
-    if (args.every > 0 && i % static_cast<size_t>(args.every) == 0) {
-      std::printf("%7zu %8.2f %9.3f %9.3f %7.3f  %-8s %6d %7.4f  %6d %-8s %zu\n", i, frame.timestamp,
-                  result.pose.x, result.pose.y, result.pose.theta, LandmarkKindName(result.landmark.kind),
-                  result.landmark.id == kNoId ? -1 : static_cast<int>(result.landmark.id),
-                  std::isfinite(result.landmark.distance) ? result.landmark.distance : -1.0,
-                  result.experience_id ? static_cast<int>(*result.experience_id) : -1,
-                  ExperienceActionName(result.action), loop_closures);
-    }
+  std::printf("ratslam-eval run: %s\n", dataset->description().c_str());
+  if (args.every > 0) {
+    std::printf("%7s %9s %9s %9s %7s  %-8s %6s %7s  %6s %-8s %s\n", "frame", "t", "x", "y", "theta", "landmark",
+                "id", "d", "exp", "action", "loops");
   }
-  if (poses != nullptr) std::fclose(poses);
-
-  std::vector<Pose2D> experiences;
-  for (const Experience& e : map->graph().experiences()) experiences.push_back({e.x, e.y, e.th});
+  std::unique_ptr<Map> map = (*engine)->NewMap();
+  Agent agent = (*engine)->NewAgent();
+  size_t loops = 0;
+  eval::RunOptions run_options;
+  run_options.progress = !args.quiet && args.every == 0;
+  run_options.on_frame = [&](const eval::FrameRecord& f) {
+    loops += f.result.loop_closure;
+    if (args.every <= 0 || f.index % static_cast<size_t>(args.every) != 0) return;
+    const FrameResult& r = f.result;
+    std::printf("%7zu %9.2f %9.3f %9.3f %7.3f  %-8s %6d %7.4f  %6d %-8s %zu\n", f.index, f.timestamp, r.pose.x,
+                r.pose.y, r.pose.theta, LandmarkKindName(r.landmark.kind),
+                r.landmark.id == kNoId ? -1 : static_cast<int>(r.landmark.id),
+                std::isfinite(r.landmark.distance) ? r.landmark.distance : -1.0,
+                r.experience_id ? static_cast<int>(*r.experience_id) : -1, ExperienceActionName(r.action), loops);
+  };
+  absl::StatusOr<eval::RunResult> run = eval::RunDataset(**engine, *map, agent, *dataset, run_options);
+  if (!run.ok()) {
+    std::fprintf(stderr, "ratslam-eval: %s\n", std::string(run.status().message()).c_str());
+    return 1;
+  }
+  const eval::RunSummary summary = eval::Summarise(*map, *run, AlignmentFromName(args.align));
 
   std::printf("\nmap statistics\n");
-  std::printf("  frames          %zu (%.0f frames/s in the engine)\n", sequence.size(),
-              static_cast<double>(sequence.size()) / std::max(engine_seconds, 1e-9));
-  std::printf("  landmarks       %u (frames: %zu created, %zu matched, %zu with no landmark)\n",
-              map->templates().size(), counts[static_cast<int>(LandmarkKind::kCreated)],
-              counts[static_cast<int>(LandmarkKind::kMatched)], counts[static_cast<int>(LandmarkKind::kNone)]);
-  std::printf("  experiences     %u\n", map->graph().size());
-  std::printf("  links           %zu (%zu frames closed a loop)\n", map->graph().links().size(), loop_closures);
-  std::printf("  template bytes  %zu\n", map->template_bytes());
-  std::printf("  graph bytes     %zu\n", map->graph_bytes());
-  std::printf("  position error against ground truth after rigid alignment (m)\n");
-  PrintAte("final map (experiences)", experience_truth, experiences);
-  PrintAte("poses as reported online", truth, estimate);
-  PrintAte("odometry alone", truth, dead_reckoning);
+  std::printf("  frames          %zu (%.0f frames/s in the engine, %.1f s in all)\n", summary.frames,
+              summary.frames / std::max(summary.engine_seconds, 1e-9), summary.wall_seconds);
+  std::printf("  landmarks       %zu (frames: %zu created, %zu matched, %zu with no landmark)\n", summary.landmarks,
+              summary.frames_created, summary.frames_matched, summary.frames_without_landmark);
+  std::printf("  experiences     %zu\n", summary.experiences);
+  std::printf("  links           %zu (%zu frames closed a loop)\n", summary.links, summary.loop_closures);
+  std::printf("  map size        %zu bytes exported (%zu of templates, %zu of graph in memory)\n", summary.map_bytes,
+              summary.template_bytes, summary.graph_bytes);
+  if (summary.ate) {
+    std::printf("  position error against ground truth after %s alignment (m)\n", args.align.c_str());
+    PrintAte("final map (experiences)", summary.map_ate);
+    PrintAte("poses as reported online", summary.ate);
+    PrintAte("odometry alone", summary.odometry_ate);
+  }
+  if (!args.out.empty()) {
+    nlohmann::json extra = {{"dataset", dataset->description()},
+                            {"config", args.config.empty() ? "defaults" : args.config},
+                            {"align", args.align}};
+    if (absl::Status s = eval::WriteRun(args.out, *run, summary, extra.dump()); !s.ok()) {
+      std::fprintf(stderr, "ratslam-eval: %s\n", std::string(s.message()).c_str());
+      return 1;
+    }
+    std::printf("  results in      %s (trajectory.tum, trajectory.kitti, frames.csv, summary.json)\n", args.out.c_str());
+  }
   return 0;
 }
 
@@ -228,15 +246,36 @@ int main(int argc, char** argv) {
   CLI::App app{"ratslam-eval: run the RatSLAM engine offline and evaluate what it builds"};
   app.require_subcommand(1);
   ratslam::RunArgs run;
-  CLI::App* run_cmd = app.add_subcommand("run", "drive the engine around the built-in simulated loop route");
+  CLI::App* run_cmd = app.add_subcommand(
+      "run", "run the engine over a dataset (default: the built-in simulated loop) and report the map");
   run_cmd->add_option("--config", run.config, "options file (protobuf text format or OpenRatSLAM INI)")
       ->check(CLI::ExistingFile);
-  run_cmd->add_option("--laps", run.laps, "laps of the route")->check(CLI::Range(1, 1000));
-  run_cmd->add_option("--seed", run.seed, "world and odometry-noise seed");
-  run_cmd->add_option("--rate", run.rate_hz, "frames per second")->check(CLI::Range(0.5, 100.0));
-  run_cmd->add_option("--rot-bias", run.rot_bias, "odometry rotation bias, rad/s");
-  run_cmd->add_option("--poses", run.poses_path, "write every pose here (TUM format)");
-  run_cmd->add_option("--every", run.every, "print every Nth pose (0: none)")->check(CLI::NonNegativeNumber);
+  run_cmd->add_option("--dataset", run.dataset, "dataset folder or video file (default: the built-in simulated loop)")
+      ->check(CLI::ExistingPath);
+  run_cmd->add_option("--dataset-format", run.dataset_format, "auto, kitti, tum, folder, video or nordland")
+      ->check(CLI::IsMember({"auto", "kitti", "tum", "folder", "video", "nordland"}));
+  run_cmd->add_option("--camera", run.camera, "KITTI camera folder (image_0 grey, image_2 colour)");
+  run_cmd->add_option("--odometry", run.odometry, "auto, dataset, groundtruth (differenced, with noise) or visual")
+      ->check(CLI::IsMember({"auto", "dataset", "groundtruth", "visual"}));
+  run_cmd->add_option("--odometry-seed", run.noise.seed, "seed of the odometry noise");
+  run_cmd->add_option("--trans-sigma", run.noise.trans_sigma, "noise on translation speed, m/s");
+  run_cmd->add_option("--rot-sigma", run.noise.rot_sigma, "noise on rotation speed, rad/s");
+  run_cmd->add_option("--trans-scale", run.noise.trans_scale, "scale error of translation");
+  run_cmd->add_option("--rot-bias", run.noise.rot_bias, "bias of rotation speed, rad/s");
+  run_cmd->add_option("--first", run.first, "first frame");
+  run_cmd->add_option("--step", run.step, "use every Nth frame")->check(CLI::PositiveNumber);
+  run_cmd->add_option("--count", run.count, "at most this many frames (0: all)");
+  run_cmd->add_option("--rate", run.rate_hz, "frame rate of folders without timestamps, Hz")->check(CLI::NonNegativeNumber);
+  run_cmd->add_option("--align", run.align, "ATE alignment: se3, sim3 (monocular) or none")
+      ->check(CLI::IsMember({"se3", "sim3", "none"}));
+  run_cmd->add_option("--out", run.out, "write trajectory.tum, trajectory.kitti, frames.csv, summary.json here");
+  run_cmd->add_option("--every", run.every, "print every Nth pose (0: a progress bar instead)")
+      ->check(CLI::NonNegativeNumber);
+  run_cmd->add_flag("--quiet", run.quiet, "no progress output");
+  run_cmd->add_option("--laps", run.laps, "simulated loop: laps")->check(CLI::Range(1, 1000));
+  run_cmd->add_option("--seed", run.seed, "simulated loop: world and noise seed");
+  run.noise_given = [run_cmd](const char* flag) { return run_cmd->count(flag) > 0; };
+
   ratslam::AteArgs ate;
   CLI::App* ate_cmd = app.add_subcommand("ate", "absolute trajectory error of an estimate against ground truth");
   ate_cmd->add_option("--gt", ate.gt, "ground-truth trajectory (TUM or KITTI format)")->required()->check(CLI::ExistingFile);

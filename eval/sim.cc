@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "absl/strings/str_cat.h"
 #include "core/angles.h"
 #include "eval/random.h"
 
@@ -170,6 +171,28 @@ LoopSequence::LoopSequence(const LoopSequenceOptions& options)
 
 void LoopSequence::Render(size_t i, std::vector<uint8_t>& image) const {
   world_.Render(route_[i].pose, options_.camera, options_.lighting, image);
+}
+
+LoopDataset::LoopDataset(const LoopSequenceOptions& options) : sequence_(options) {
+  std::vector<double> stamps;
+  std::vector<std::optional<Pose2D>> truth;
+  std::vector<Odometry> odometry;
+  for (size_t i = 0; i < sequence_.size(); ++i) {
+    stamps.push_back(sequence_.truth(i).t);
+    truth.emplace_back(sequence_.truth(i).pose);
+    odometry.push_back(sequence_.odometry(i));
+  }
+  Init(eval::DatasetFormat::kSimulated,
+       absl::StrCat("simulated ", options.width_m, "x", options.depth_m, " m loop, ", options.laps, " laps, ",
+                    sequence_.size(), " frames of ", options.camera.width, "x", options.camera.height,
+                    " pixels, seed ", options.seed),
+       std::move(stamps), std::move(truth), std::move(odometry));
+}
+
+absl::StatusOr<cv::Mat> LoopDataset::LoadImage(size_t i, std::string* name) {
+  *name = absl::StrCat("simulated frame ", i);
+  sequence_.Render(i, buffer_);
+  return cv::Mat(sequence_.camera().height, sequence_.camera().width, CV_8UC1, buffer_.data()).clone();
 }
 
 }  // namespace ratslam::sim

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "core/types.h"
+#include "eval/dataset.h"
 #include "eval/odometry.h"
 
 namespace ratslam::sim {
@@ -91,6 +92,20 @@ class LoopSequence {
   World world_;
   std::vector<TimedPose> route_;
   std::vector<Odometry> odometry_;
+};
+
+// A LoopSequence as a Dataset: frames rendered on demand, the sequence's odometry and
+// ground truth.
+class LoopDataset : public eval::Dataset {
+ public:
+  explicit LoopDataset(const LoopSequenceOptions& options);
+
+ protected:
+  absl::StatusOr<cv::Mat> LoadImage(size_t i, std::string* name) override;
+
+ private:
+  LoopSequence sequence_;
+  std::vector<uint8_t> buffer_;
 };
 
 }  // namespace ratslam::sim

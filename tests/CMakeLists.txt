@@ -11,7 +11,7 @@ ratslam_warnings(ratslam_test_util)
 
 function(ratslam_test name)
   add_executable(${name} ${ARGN})
-  target_link_libraries(${name} PRIVATE ratslam_test_util ratslam_eval GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE ratslam_test_util ratslam_eval GTest::gtest_main nlohmann_json::nlohmann_json)
   ratslam_warnings(${name})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
@@ -30,6 +30,7 @@ ratslam_test(core_tests
 ratslam_test(eval_tests
   eval/ate_test.cc
   eval/dataset_test.cc
+  eval/offline_run_test.cc
   eval/sim_test.cc
   eval/trajectory_io_test.cc
 )

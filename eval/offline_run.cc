@@ -1,0 +1,223 @@
+#include "eval/offline_run.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/angles.h"
+#include "nlohmann/json.hpp"
+
+namespace ratslam::eval {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+class Progress {
+ public:
+  Progress(bool enabled, size_t total) : enabled_(enabled), total_(total), tty_(isatty(STDERR_FILENO)) {}
+  void Update(size_t done, double fps) {
+    if (!enabled_ || total_ == 0) return;
+    const size_t percent = done * 100 / total_;
+    if (percent == last_percent_ && done != total_) return;
+    last_percent_ = percent;
+    if (tty_) {
+      const size_t filled = percent * 30 / 100;
+      std::fprintf(stderr, "\r[%s%s] %3zu%% %zu/%zu frames, %.0f frames/s", std::string(filled, '#').c_str(),
+                   std::string(30 - filled, ' ').c_str(), percent, done, total_, fps);
+      if (done == total_) std::fprintf(stderr, "\n");
+    } else if (percent % 10 == 0 || done == total_) {
+      std::fprintf(stderr, "%zu%% (%zu/%zu frames, %.0f frames/s)\n", percent, done, total_, fps);
+    }
+    std::fflush(stderr);
+  }
+
+ private:
+  bool enabled_;
+  size_t total_;
+  bool tty_;
+  size_t last_percent_ = 1000;
+};
+
+nlohmann::json AteJson(const AteResult& a) {
+  return {{"n", a.n},       {"rmse", a.rmse}, {"mean", a.mean}, {"median", a.median},
+          {"std", a.std},   {"min", a.min},   {"max", a.max},   {"scale", a.scale}};
+}
+
+}  // namespace
+
+absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
+                                     const RunOptions& options) {
+  RunResult run;
+  run.frames.reserve(dataset.size());
+  if (options.keep_views) run.views.reserve(dataset.size() * engine.last_view().size());
+  Progress progress(options.progress, dataset.size());
+  const auto start = Clock::now();
+  DatasetFrame frame;
+  for (size_t i = 0; i < dataset.size(); ++i) {
+    if (absl::Status s = dataset.Read(i, &frame); !s.ok()) return s;
+    Frame input;
+    input.timestamp = frame.timestamp;
+    input.image = frame.view();
+    input.odometry = frame.odometry;
+    FrameRecord record;
+    record.index = i;
+    record.timestamp = frame.timestamp;
+    record.truth = frame.truth;
+    const auto step_start = Clock::now();
+    if (absl::Status s = engine.Step(map, agent, input, &record.result); !s.ok()) {
+      return absl::Status(s.code(), absl::StrCat(frame.name, " (frame ", i, "): ", s.message()));
+    }
+    run.engine_seconds += std::chrono::duration<double>(Clock::now() - step_start).count();
+    if (record.result.new_experience) {
+      run.experience_truth.resize(*record.result.new_experience + 1);
+      run.experience_truth[*record.result.new_experience] = frame.truth;
+    }
+    if (options.keep_views) {
+      const auto view = engine.last_view();
+      run.views.insert(run.views.end(), view.begin(), view.end());
+    }
+    if (options.on_frame) options.on_frame(record);
+    run.frames.push_back(std::move(record));
+    const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+    progress.Update(i + 1, (i + 1) / std::max(elapsed, 1e-9));
+  }
+  run.wall_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  return run;
+}
+
+RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment) {
+  RunSummary s;
+  s.frames = run.frames.size();
+  s.landmarks = map.templates().size();
+  s.experiences = map.graph().size();
+  s.links = map.graph().links().size();
+  s.map_bytes = map.ToSnapshot().ByteSizeLong();
+  s.template_bytes = map.template_bytes();
+  s.graph_bytes = map.graph_bytes();
+  s.engine_seconds = run.engine_seconds;
+  s.wall_seconds = run.wall_seconds;
+  std::vector<Pose2D> estimate, truth, dead_reckoned;
+  Pose2D odometry_pose;  // the integrated velocities alone, from the origin
+  for (size_t i = 0; i < run.frames.size(); ++i) {
+    const FrameRecord& f = run.frames[i];
+    if (i > 0) {
+      const double dt = f.timestamp - run.frames[i - 1].timestamp;
+      odometry_pose.theta = WrapToPi(odometry_pose.theta + f.result.odometry.v_rot * dt);
+      odometry_pose.x += f.result.odometry.v_trans * dt * std::cos(odometry_pose.theta);
+      odometry_pose.y += f.result.odometry.v_trans * dt * std::sin(odometry_pose.theta);
+    }
+    switch (f.result.landmark.kind) {
+      case LandmarkKind::kCreated:
+        ++s.frames_created;
+        break;
+      case LandmarkKind::kMatched:
+        ++s.frames_matched;
+        break;
+      case LandmarkKind::kNone:
+        ++s.frames_without_landmark;
+        break;
+    }
+    s.loop_closures += f.result.loop_closure;
+    if (f.truth) {
+      estimate.push_back(f.result.pose);
+      truth.push_back(*f.truth);
+      dead_reckoned.push_back(odometry_pose);
+    }
+  }
+  if (truth.size() >= 3) {
+    absl::StatusOr<AteResult> ate = ComputePlanarAte(truth, estimate, alignment);
+    if (ate.ok()) s.ate = std::move(*ate);
+    absl::StatusOr<AteResult> odometry_ate = ComputePlanarAte(truth, dead_reckoned, alignment);
+    if (odometry_ate.ok()) s.odometry_ate = std::move(*odometry_ate);
+  }
+  std::vector<Pose2D> experiences, experience_truth;
+  for (uint32_t id = 0; id < map.graph().size() && id < run.experience_truth.size(); ++id) {
+    if (!run.experience_truth[id]) continue;
+    const Experience& e = map.graph().experience(id);
+    experiences.push_back({e.x, e.y, e.th});
+    experience_truth.push_back(*run.experience_truth[id]);
+  }
+  if (experience_truth.size() >= 3) {
+    absl::StatusOr<AteResult> ate = ComputePlanarAte(experience_truth, experiences, alignment);
+    if (ate.ok()) s.map_ate = std::move(*ate);
+  }
+  return s;
+}
+
+std::string SummaryJson(const RunSummary& s, const std::string& extra_json) {
+  nlohmann::json j = extra_json.empty() ? nlohmann::json::object() : nlohmann::json::parse(extra_json);
+  j["frames"] = s.frames;
+  j["seconds"] = s.engine_seconds;
+  j["wall_seconds"] = s.wall_seconds;
+  j["frames_per_second"] = s.engine_seconds > 0 ? s.frames / s.engine_seconds : 0.0;
+  j["landmarks"] = s.landmarks;
+  j["experiences"] = s.experiences;
+  j["links"] = s.links;
+  j["loop_closures"] = s.loop_closures;
+  j["frames_created"] = s.frames_created;
+  j["frames_matched"] = s.frames_matched;
+  j["frames_without_landmark"] = s.frames_without_landmark;
+  j["map_bytes"] = s.map_bytes;
+  j["template_bytes"] = s.template_bytes;
+  j["graph_bytes"] = s.graph_bytes;
+  j["ate"] = s.ate ? AteJson(*s.ate) : nlohmann::json(nullptr);
+  j["map_ate"] = s.map_ate ? AteJson(*s.map_ate) : nlohmann::json(nullptr);
+  j["odometry_ate"] = s.odometry_ate ? AteJson(*s.odometry_ate) : nlohmann::json(nullptr);
+  return j.dump(2);
+}
+
+absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSummary& summary,
+                      const std::string& extra_json) {
+  namespace fs = std::filesystem;
+  std::error_code error;
+  fs::create_directories(dir, error);
+  if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", dir, ": ", error.message()));
+  auto open = [&](const char* name, std::ofstream& out) {
+    out.open(fs::path(dir) / name);
+    if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", (fs::path(dir) / name).string()));
+    return absl::OkStatus();
+  };
+  std::ofstream tum, kitti, csv, json;
+  for (auto [name, stream] : {std::pair{"trajectory.tum", &tum}, std::pair{"trajectory.kitti", &kitti},
+                              std::pair{"frames.csv", &csv}, std::pair{"summary.json", &json}}) {
+    if (absl::Status s = open(name, *stream); !s.ok()) return s;
+  }
+  tum << "# timestamp x y z qx qy qz qw (experience-map frame, heading about z)\n";
+  csv << "frame,t,landmark,template,distance,experience,action,loop_closure,x,y,theta,v_trans,v_rot,"
+         "truth_x,truth_y,truth_theta\n";
+  for (const FrameRecord& f : run.frames) {
+    const Pose2D& p = f.result.pose;
+    const double c = std::cos(p.theta), s = std::sin(p.theta);
+    tum << absl::StrFormat("%.6f %.6f %.6f 0 0 0 %.9f %.9f\n", f.timestamp, p.x, p.y, std::sin(p.theta / 2),
+                           std::cos(p.theta / 2));
+    // KITTI's camera frame (x right, y down, z forward): the planar x is its z, y its -x.
+    kitti << absl::StrFormat("%.9f 0 %.9f %.6f 0 1 0 0 %.9f 0 %.9f %.6f\n", c, -s, -p.y, s, c, p.x);
+    const LandmarkEvent& l = f.result.landmark;
+    csv << f.index << ',' << absl::StrFormat("%.6f", f.timestamp) << ',' << LandmarkKindName(l.kind) << ','
+        << (l.id == kNoId ? "" : absl::StrCat(l.id)) << ','
+        << (std::isfinite(l.distance) ? absl::StrFormat("%.6f", l.distance) : "") << ','
+        << (f.result.experience_id ? absl::StrCat(*f.result.experience_id) : "") << ','
+        << ExperienceActionName(f.result.action) << ',' << (f.result.loop_closure ? 1 : 0) << ','
+        << absl::StrFormat("%.6f,%.6f,%.6f,%.6f,%.6f", p.x, p.y, p.theta, f.result.odometry.v_trans,
+                           f.result.odometry.v_rot);
+    if (f.truth) {
+      csv << absl::StrFormat(",%.6f,%.6f,%.6f\n", f.truth->x, f.truth->y, f.truth->theta);
+    } else {
+      csv << ",,,\n";
+    }
+  }
+  json << SummaryJson(summary, extra_json) << "\n";
+  for (std::ofstream* stream : {&tum, &kitti, &csv, &json}) {
+    stream->flush();
+    if (!*stream) return absl::DataLossError(absl::StrCat("writing into ", dir, " failed (disk full?)"));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace ratslam::eval

@@ -1,0 +1,74 @@
+// Runs the engine over a whole dataset offline, collecting what evaluation needs, and
+// writes the run's results: trajectory.tum, trajectory.kitti, frames.csv, summary.json.
+#ifndef RATSLAM_EVAL_OFFLINE_RUN_H_
+#define RATSLAM_EVAL_OFFLINE_RUN_H_
+
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/engine.h"
+#include "eval/ate.h"
+#include "eval/dataset.h"
+
+namespace ratslam::eval {
+
+// One frame's result with what evaluation keeps of it.
+struct FrameRecord {
+  size_t index = 0;
+  double timestamp = 0;
+  FrameResult result;
+  std::optional<Pose2D> truth;
+};
+
+struct RunResult {
+  std::vector<FrameRecord> frames;
+  // The view of every frame (template cells, concatenated), when asked for.
+  std::vector<uint8_t> views;
+  double engine_seconds = 0;  // time spent in Engine::Step
+  double wall_seconds = 0;    // including image decoding
+  // Ground truth at the frame each experience was created, by experience id.
+  std::vector<std::optional<Pose2D>> experience_truth;
+};
+
+struct RunOptions {
+  bool keep_views = false;
+  // Called after every frame (for printing); may be empty.
+  std::function<void(const FrameRecord&)> on_frame;
+  // Progress on stderr: a bar on a terminal, a line per 10% otherwise; off when false.
+  bool progress = true;
+};
+
+// Drives `engine` over every frame of `dataset`, mapping into `map` with `agent`.
+absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
+                                     const RunOptions& options);
+
+struct RunSummary {
+  size_t frames = 0;
+  size_t landmarks = 0, experiences = 0, links = 0;
+  size_t frames_created = 0, frames_matched = 0, frames_without_landmark = 0, loop_closures = 0;
+  size_t map_bytes = 0;  // the map exported (MapSnapshot, protobuf), as it would be stored
+  size_t template_bytes = 0, graph_bytes = 0;
+  double engine_seconds = 0, wall_seconds = 0;
+  std::optional<AteResult> ate;      // the poses reported online, against ground truth
+  std::optional<AteResult> map_ate;  // the final experience positions, against the truth where each was made
+  std::optional<AteResult> odometry_ate;  // the integrated velocities alone (dead reckoning)
+};
+
+// Statistics of a run; ATE with `alignment` where there is ground truth.
+RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment);
+
+// Writes trajectory.tum, trajectory.kitti, frames.csv and summary.json into `dir` (made if
+// missing). `extra` is merged into summary.json (dataset, config, clusters ...).
+absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSummary& summary,
+                      const std::string& extra_json);
+
+// The summary as JSON (the body of summary.json).
+std::string SummaryJson(const RunSummary& summary, const std::string& extra_json);
+
+}  // namespace ratslam::eval
+
+#endif  // RATSLAM_EVAL_OFFLINE_RUN_H_

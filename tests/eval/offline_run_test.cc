@@ -1,0 +1,140 @@
+#include "eval/offline_run.h"
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "eval/sim.h"
+#include "eval/trajectory_io.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "nlohmann/json.hpp"
+
+namespace ratslam::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+RatSlamOptions SimOptions() {
+  RatSlamOptions o;
+  o.mutable_local_view()->set_template_x_size(40);
+  o.mutable_local_view()->set_template_y_size(15);
+  o.mutable_local_view()->set_vt_shift_match(4);
+  o.mutable_local_view()->set_vt_create_threshold(0.06);
+  o.mutable_local_view()->set_vt_recognize_threshold(0.03);
+  o.mutable_pose_cells()->set_pc_dim_xy(30);
+  o.mutable_pose_cells()->set_pc_cell_x_size(2);
+  o.mutable_pose_cells()->set_exp_delta_pc_threshold(1);
+  o.mutable_pose_cells()->set_pc_vt_restore(0.04);
+  o.mutable_experience_map()->set_exp_loops(20);
+  return o;
+}
+
+// One run of the simulated loop, shared by the tests (they only read it).
+struct SharedRun {
+  SharedRun() {
+    sim::LoopSequenceOptions sequence;
+    sequence.noise.rot_bias = 0.01;
+    sequence.noise.trans_sigma = 0.05;
+    sequence.noise.rot_sigma = 0.01;
+    dataset = std::make_unique<sim::LoopDataset>(sequence);
+    engine = std::move(*Engine::Create(SimOptions()));
+    map = engine->NewMap();
+    agent = engine->NewAgent();
+    RunOptions options;
+    options.keep_views = true;
+    options.progress = false;
+    absl::StatusOr<RunResult> result = RunDataset(*engine, *map, agent, *dataset, options);
+    EXPECT_TRUE(result.ok()) << result.status();
+    if (result.ok()) run = std::move(*result);
+  }
+  std::unique_ptr<Dataset> dataset;
+  std::unique_ptr<Engine> engine;
+  std::unique_ptr<Map> map;
+  Agent agent;
+  RunResult run;
+};
+
+class OfflineRunTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { shared_ = new SharedRun(); }
+  static void TearDownTestSuite() { delete shared_; }
+  void SetUp() override { ASSERT_EQ(shared_->run.frames.size(), shared_->dataset->size()); }
+  static SharedRun* shared_;
+  Dataset* dataset_ = shared_->dataset.get();
+  Map* map_ = shared_->map.get();
+  const RunResult& run_ = shared_->run;
+};
+SharedRun* OfflineRunTest::shared_ = nullptr;
+
+TEST_F(OfflineRunTest, ASimulatedLoopClosesAndBeatsOdometry) {
+  ASSERT_EQ(run_.frames.size(), dataset_->size());
+  EXPECT_EQ(run_.views.size(), dataset_->size() * 600);
+  const RunSummary s = Summarise(*map_, run_, Alignment::kSe3);
+  EXPECT_EQ(s.frames, dataset_->size());
+  EXPECT_EQ(s.landmarks, map_->templates().size());
+  EXPECT_EQ(s.frames_created, s.landmarks);
+  EXPECT_EQ(s.frames_created + s.frames_matched + s.frames_without_landmark, s.frames);
+  EXPECT_GT(s.loop_closures, 10u);
+  ASSERT_TRUE(s.ate && s.map_ate && s.odometry_ate);
+  EXPECT_EQ(s.ate->n, s.frames);
+  EXPECT_EQ(s.map_ate->n, s.experiences);
+  EXPECT_LT(s.map_ate->mean * 4, s.odometry_ate->mean);
+  EXPECT_LT(s.ate->mean, s.odometry_ate->mean);
+  EXPECT_EQ(s.map_bytes, map_->ToSnapshot().ByteSizeLong());
+}
+
+TEST_F(OfflineRunTest, WritesTrajectoriesFramesAndSummary) {
+  const RunSummary s = Summarise(*map_, run_, Alignment::kSe3);
+  const std::string dir = (fs::path(::testing::TempDir()) / "offline_run_out" / "nested").string();
+  fs::remove_all(dir);
+  ASSERT_TRUE(WriteRun(dir, run_, s, R"({"dataset": "sim"})").ok());
+
+  absl::StatusOr<Trajectory> tum = ReadTumTrajectory(dir + "/trajectory.tum");
+  ASSERT_TRUE(tum.ok()) << tum.status();
+  ASSERT_EQ(tum->size(), run_.frames.size());
+  absl::StatusOr<Trajectory> kitti = ReadKittiTrajectory(dir + "/trajectory.kitti");
+  ASSERT_TRUE(kitti.ok()) << kitti.status();
+  ASSERT_EQ(kitti->size(), run_.frames.size());
+  for (size_t i : {size_t{0}, size_t{100}, run_.frames.size() - 1}) {
+    const Pose2D& p = run_.frames[i].result.pose;
+    EXPECT_NEAR(tum->positions[i].x(), p.x, 1e-5);
+    EXPECT_NEAR(tum->positions[i].y(), p.y, 1e-5);
+    // KITTI's camera frame: z forward (our x), x right (our -y).
+    EXPECT_NEAR(kitti->positions[i].z(), p.x, 1e-5);
+    EXPECT_NEAR(kitti->positions[i].x(), -p.y, 1e-5);
+    const Eigen::Matrix3d r = kitti->orientations[i].toRotationMatrix();
+    EXPECT_NEAR(std::atan2(-r(0, 2), r(2, 2)), p.theta, 1e-6);
+  }
+
+  std::ifstream csv(dir + "/frames.csv");
+  std::string header, line;
+  std::getline(csv, header);
+  EXPECT_EQ(header.substr(0, 36), "frame,t,landmark,template,distance,e");
+  size_t rows = 0;
+  while (std::getline(csv, line)) ++rows;
+  EXPECT_EQ(rows, run_.frames.size());
+
+  std::ifstream json_file(dir + "/summary.json");
+  const nlohmann::json j = nlohmann::json::parse(json_file);
+  EXPECT_EQ(j["dataset"], "sim");
+  EXPECT_EQ(j["frames"], run_.frames.size());
+  EXPECT_EQ(j["landmarks"], s.landmarks);
+  EXPECT_EQ(j["experiences"], s.experiences);
+  EXPECT_EQ(j["links"], s.links);
+  EXPECT_EQ(j["map_bytes"], s.map_bytes);
+  EXPECT_GT(j["seconds"].get<double>(), 0);
+  EXPECT_NEAR(j["ate"]["rmse"].get<double>(), s.ate->rmse, 1e-12);
+}
+
+TEST_F(OfflineRunTest, AnUnwritableDirectoryIsReported) {
+  const RunSummary s = Summarise(*map_, run_, Alignment::kSe3);
+  const std::string file = (fs::path(::testing::TempDir()) / "a_file").string();
+  std::ofstream(file) << "x";
+  absl::Status status = WriteRun(file + "/sub", run_, s, "");
+  EXPECT_FALSE(status.ok());
+  EXPECT_THAT(status.message(), ::testing::HasSubstr("a_file"));
+}
+
+}  // namespace
+}  // namespace ratslam::eval
