@@ -99,7 +99,7 @@ BENCHMARK(BM_Preprocess640x480)->Arg(0)->Arg(2)->Unit(benchmark::kMicrosecond);
 void BM_EngineSimulatedLoop(benchmark::State& state) {
   sim::LoopSequenceOptions so;
   so.laps = 2;
-  sim::LoopSequence sequence(so);
+  const sim::Simulation sequence = sim::MakeLoopSimulation(so);
   std::vector<std::vector<uint8_t>> images(sequence.size());
   for (size_t i = 0; i < sequence.size(); ++i) sequence.Render(i, images[i]);
   RatSlamOptions options;

@@ -5,6 +5,7 @@ add_library(ratslam_eval
   dataset.cc
   odometry.cc
   offline_run.cc
+  routes.cc
   sim.cc
   text_file.cc
   trajectory_io.cc
@@ -12,6 +13,10 @@ add_library(ratslam_eval
 target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen opencv_core opencv_imgcodecs opencv_imgproc opencv_videoio
   PRIVATE nlohmann_json::nlohmann_json)
 ratslam_warnings(ratslam_eval)
+
+add_executable(ratslam-sim ratslam_sim_main.cc)
+target_link_libraries(ratslam-sim PRIVATE ratslam_eval CLI11::CLI11 nlohmann_json::nlohmann_json)
+ratslam_warnings(ratslam-sim)
 
 add_executable(ratslam-eval ratslam_eval_main.cc)
 target_link_libraries(ratslam-eval PRIVATE ratslam_eval CLI11::CLI11)

@@ -87,20 +87,6 @@ class VideoDataset : public Dataset {
   }
 };
 
-// Planar ground truth from the poses in a trajectory.
-Pose2D KittiPlanar(const Eigen::Vector3d& t, const Eigen::Quaterniond& q) {
-  const Eigen::Matrix3d r = q.toRotationMatrix();
-  return {t.z(), -t.x(), std::atan2(-r(0, 2), r(2, 2))};  // camera: x right, y down, z forward
-}
-Pose2D OpticalPlanar(const Eigen::Vector3d& t, const Eigen::Quaterniond& q) {
-  const Eigen::Matrix3d r = q.toRotationMatrix();
-  return {t.x(), t.y(), std::atan2(r(1, 2), r(0, 2))};  // the optical axis (z) on the x-y plane
-}
-Pose2D BodyPlanar(const Eigen::Vector3d& t, const Eigen::Quaterniond& q) {
-  const Eigen::Matrix3d r = q.toRotationMatrix();
-  return {t.x(), t.y(), std::atan2(r(1, 0), r(0, 0))};  // the body's x axis on the x-y plane
-}
-
 struct OdometryRows {
   std::vector<double> t;
   std::vector<Odometry> odometry;
@@ -268,7 +254,7 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
           return absl::InvalidArgumentError(absl::StrCat(poses.string(), " has ", gt->size(), " poses for ",
                                                          paths.size(), " images"));
         }
-        for (size_t i = 0; i < paths.size(); ++i) truth[i] = KittiPlanar(gt->positions[i], gt->orientations[i]);
+        for (size_t i = 0; i < paths.size(); ++i) truth[i] = PlanarFromKittiCamera(gt->positions[i], gt->orientations[i]);
       }
       break;
     }
@@ -287,7 +273,7 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       if (!s.ok()) return s;
       truth.resize(paths.size());
       if (fs::exists(path / "groundtruth.txt")) {
-        s = AttachTumTruth((path / "groundtruth.txt").string(), stamps, options.max_dt, &OpticalPlanar, truth);
+        s = AttachTumTruth((path / "groundtruth.txt").string(), stamps, options.max_dt, &PlanarFromOpticalFrame, truth);
         if (!s.ok()) return s;
       }
       break;
@@ -337,12 +323,25 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       stamps = rows->t;  // the odometry's clock is the frames' clock
       own_odometry = std::move(*rows);
     }
+    const fs::path times = side_dir / "times.txt";
+    if (stamps.empty() && fs::exists(times)) {
+      absl::Status s = ForEachRecord(times.string(), [&](int line, const auto& fields) {
+        absl::StatusOr<std::vector<double>> v = ParseNumbers(times.string(), line, fields, 1, "a time");
+        if (!v.ok()) return v.status();
+        stamps.push_back((*v)[0]);
+        return absl::OkStatus();
+      });
+      if (!s.ok()) return s;
+      if (stamps.size() != n) {
+        return absl::InvalidArgumentError(absl::StrCat(times.string(), " has ", stamps.size(), " times for ", n, " frames"));
+      }
+    }
     if (stamps.empty()) {
       for (size_t i = 0; i < n; ++i) stamps.push_back(static_cast<double>(i) / DefaultRate(format, options.rate_hz));
     }
     truth.assign(n, std::nullopt);
     if (fs::exists(side_dir / "groundtruth.txt")) {
-      absl::Status s = AttachTumTruth((side_dir / "groundtruth.txt").string(), stamps, options.max_dt, &BodyPlanar, truth);
+      absl::Status s = AttachTumTruth((side_dir / "groundtruth.txt").string(), stamps, options.max_dt, &PlanarFromBodyFrame, truth);
       if (!s.ok()) return s;
     }
   }

@@ -84,7 +84,7 @@ int Run(const RunArgs& args) {
     sequence.noise.rot_sigma = args.noise_given("--rot-sigma") ? args.noise.rot_sigma : 0.01;
     sequence.noise.trans_scale = args.noise.trans_scale;
     sequence.noise.seed = args.noise.seed;
-    dataset = std::make_unique<sim::LoopDataset>(sequence);
+    dataset = sim::MakeLoopDataset(sequence);
   } else {
     eval::DatasetOptions d;
     absl::StatusOr<eval::DatasetFormat> format = eval::ParseDatasetFormat(args.dataset_format);

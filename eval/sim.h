@@ -7,6 +7,9 @@
 #define RATSLAM_EVAL_SIM_H_
 
 #include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
 #include <vector>
 
 #include "core/types.h"
@@ -25,10 +28,27 @@ struct CameraOptions {
   double height_m = 1.5;   // above the ground
 };
 
-// A wall segment from (x0, y0) to (x1, y1); its texture is chosen by `style`.
+enum class WallKind { kFacade, kTree, kPole };
+
+// A vertical wall segment from (x0, y0) to (x1, y1), `height_m` tall; its texture is
+// chosen by `kind` and `style`.
 struct Wall {
   double x0, y0, x1, y1;
   uint32_t style;
+  double height_m = 6;
+  WallKind kind = WallKind::kFacade;
+};
+
+// Where the buildings, trees and poles of a world built along a route go.
+struct RouteWorldOptions {
+  double road_half_width_m = 7;   // nothing stands closer to the route than this
+  double facade_width_m = 10;
+  double gap_probability = 0.1;   // side streets and open lots between buildings
+  double min_height_m = 6;
+  double max_height_m = 20;
+  double tree_spacing_m = 14;     // one tree per this much route, on a random side
+  double pole_spacing_m = 30;
+  uint32_t styles = 32;           // facade looks; fewer means more alike places
 };
 
 class World {
@@ -38,6 +58,10 @@ class World {
   // `styles` looks, so fewer styles mean more places that look alike (perceptual
   // aliasing, and false loop closures).
   explicit World(uint64_t seed, uint32_t styles = kDefaultStyles, double width_m = 90, double depth_m = 70);
+
+  // A town along `route`: facades on both sides of the road (one per place, however often
+  // the route passes it), trees, poles, and a skyline that tells the heading.
+  static World AlongRoute(uint64_t seed, const std::vector<TimedPose>& route, const RouteWorldOptions& options);
 
   static constexpr uint32_t kDefaultStyles = 32;
 
@@ -49,11 +73,14 @@ class World {
               std::vector<uint8_t>& image) const;
 
  private:
-  uint8_t WallShade(const Wall& wall, double along_m, double up_m) const;
+  World() = default;
+  uint8_t Shade(const Wall& wall, double along_m, double up_m) const;
+  double SkylineSlope(double angle) const;
 
-  uint64_t seed_;
+  uint64_t seed_ = 0;
   std::vector<Wall> walls_;
-  double wall_height_m_ = 6;
+  bool skyline_ = false;
+  double view_range_m_ = 1e9;  // walls farther than this are not drawn
 };
 
 // `laps` laps of a rounded rectangle of `width_m` x `depth_m` metres centred on the
@@ -61,6 +88,38 @@ class World {
 std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps,
                                  double rate_hz);
 
+struct SimulationOptions {
+  uint64_t seed = 7;
+  CameraOptions camera;
+  double lighting = 1;          // brightness factor
+  double lighting_change = 0;   // the factor swings by this fraction ...
+  double lighting_period_s = 300;  // ... over this period (a day compressed)
+  double pixel_noise = 0;       // standard deviation of grey-level noise per pixel
+  OdometryNoise noise;          // its seed is combined with `seed`
+};
+
+// A camera driven along a route in a world: ground truth, odometry and images.
+class Simulation {
+ public:
+  Simulation(World world, std::vector<TimedPose> route, const SimulationOptions& options);
+
+  size_t size() const { return route_.size(); }
+  const TimedPose& truth(size_t i) const { return route_[i]; }
+  const Odometry& odometry(size_t i) const { return odometry_[i]; }
+  const CameraOptions& camera() const { return options_.camera; }
+  const World& world() const { return world_; }
+
+  // Frame i's grey image into `image` (camera().width x camera().height bytes).
+  void Render(size_t i, std::vector<uint8_t>& image) const;
+
+ private:
+  SimulationOptions options_;
+  World world_;
+  std::vector<TimedPose> route_;
+  std::vector<Odometry> odometry_;
+};
+
+// The built-in loop: a rounded-rectangle route in the arena world.
 struct LoopSequenceOptions {
   uint64_t seed = 7;
   int laps = 2;
@@ -74,39 +133,30 @@ struct LoopSequenceOptions {
   OdometryNoise noise;  // its seed is combined with `seed`
 };
 
-// A camera driven around a loop route in a World: ground truth, odometry and images.
-class LoopSequence {
- public:
-  explicit LoopSequence(const LoopSequenceOptions& options);
+Simulation MakeLoopSimulation(const LoopSequenceOptions& options);
 
-  size_t size() const { return route_.size(); }
-  const TimedPose& truth(size_t i) const { return route_[i]; }
-  const Odometry& odometry(size_t i) const { return odometry_[i]; }
-  const CameraOptions& camera() const { return options_.camera; }
-
-  // Frame i's grey image into `image` (camera().width x camera().height bytes).
-  void Render(size_t i, std::vector<uint8_t>& image) const;
-
- private:
-  LoopSequenceOptions options_;
-  World world_;
-  std::vector<TimedPose> route_;
-  std::vector<Odometry> odometry_;
-};
-
-// A LoopSequence as a Dataset: frames rendered on demand, the sequence's odometry and
+// A Simulation as a Dataset: frames rendered on demand, with the simulation's odometry and
 // ground truth.
-class LoopDataset : public eval::Dataset {
+class SimulatedDataset : public eval::Dataset {
  public:
-  explicit LoopDataset(const LoopSequenceOptions& options);
+  SimulatedDataset(Simulation simulation, std::string description);
 
  protected:
   absl::StatusOr<cv::Mat> LoadImage(size_t i, std::string* name) override;
 
  private:
-  LoopSequence sequence_;
+  Simulation simulation_;
   std::vector<uint8_t> buffer_;
 };
+
+// The built-in loop as a dataset (the README's demo).
+std::unique_ptr<eval::Dataset> MakeLoopDataset(const LoopSequenceOptions& options);
+
+// Writes `dataset` as an image folder: 000000.png ..., odometry.csv (t, v_trans, v_rot; when
+// the dataset has odometry) and groundtruth.txt (TUM format, heading about z; when it has
+// ground truth), readable by OpenDataset. Calls `progress(done, total)` as it goes.
+absl::Status WriteDatasetFolder(eval::Dataset& dataset, const std::string& dir,
+                                const std::function<void(size_t, size_t)>& progress = {});
 
 }  // namespace ratslam::sim
 

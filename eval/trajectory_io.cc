@@ -78,6 +78,21 @@ absl::StatusOr<Trajectory> ReadKittiTrajectory(const std::string& path, const st
   return trajectory;
 }
 
+Pose2D PlanarFromKittiCamera(const Eigen::Vector3d& t, const Eigen::Quaterniond& q) {
+  const Eigen::Matrix3d r = q.toRotationMatrix();
+  return {t.z(), -t.x(), std::atan2(-r(0, 2), r(2, 2))};
+}
+
+Pose2D PlanarFromOpticalFrame(const Eigen::Vector3d& t, const Eigen::Quaterniond& q) {
+  const Eigen::Matrix3d r = q.toRotationMatrix();
+  return {t.x(), t.y(), std::atan2(r(1, 2), r(0, 2))};
+}
+
+Pose2D PlanarFromBodyFrame(const Eigen::Vector3d& t, const Eigen::Quaterniond& q) {
+  const Eigen::Matrix3d r = q.toRotationMatrix();
+  return {t.x(), t.y(), std::atan2(r(1, 0), r(0, 0))};
+}
+
 absl::StatusOr<TrajectoryFormat> DetectTrajectoryFormat(const std::string& path) {
   size_t columns = 0;
   int first_line = 0;

@@ -9,6 +9,7 @@
 #include "Eigen/Core"
 #include "Eigen/Geometry"
 #include "absl/status/statusor.h"
+#include "core/types.h"
 
 namespace ratslam::eval {
 
@@ -32,6 +33,15 @@ absl::StatusOr<Trajectory> ReadTumTrajectory(const std::string& path);
 // KITTI format; `times_path`, if not empty, gives one timestamp per pose (KITTI's
 // times.txt).
 absl::StatusOr<Trajectory> ReadKittiTrajectory(const std::string& path, const std::string& times_path = "");
+
+// Planar poses (x, y, heading) of 3-D poses on the ground plane:
+// - KITTI's camera frame (x right, y down, z forward; the world is the first camera):
+//   forward z becomes x, left (-x) becomes y, the heading is the optical axis'.
+Pose2D PlanarFromKittiCamera(const Eigen::Vector3d& t, const Eigen::Quaterniond& q);
+// - a camera's optical frame (z forward) in a z-up world (TUM RGB-D ground truth).
+Pose2D PlanarFromOpticalFrame(const Eigen::Vector3d& t, const Eigen::Quaterniond& q);
+// - a body frame (x forward) in a z-up world (robots, and what ratslam-sim writes).
+Pose2D PlanarFromBodyFrame(const Eigen::Vector3d& t, const Eigen::Quaterniond& q);
 
 // The format of a file, from the number of values on its first data line (8: TUM,
 // 12: KITTI).

@@ -60,3 +60,11 @@ if(EXISTS ${trajectories}/KITTI_00_gt.txt)
   set_tests_properties(RatslamEval.AteTumTable PROPERTIES
     PASS_REGULAR_EXPRESSION "pairs +2174 of 20956 ground-truth.*rmse +0\\.00811898")
 endif()
+
+# ratslam-sim on the real KITTI 00 route, read back by ratslam-eval.
+if(EXISTS ${RATSLAM_SHARED_DATA_DIR}/kitti_poses/00.txt)
+  add_test(NAME RatslamSim.KittiRouteRendersAndRuns
+           COMMAND sh -c "$<TARGET_FILE:ratslam-sim> --route kitti:${RATSLAM_SHARED_DATA_DIR}/kitti_poses/00.txt --count 60 --quiet --out ${CMAKE_CURRENT_BINARY_DIR}/sim_kitti00 && $<TARGET_FILE:ratslam-eval> run --dataset ${CMAKE_CURRENT_BINARY_DIR}/sim_kitti00 --config ${PROJECT_SOURCE_DIR}/config/kitti_one_threshold.pbtxt --every 0 --quiet")
+  set_tests_properties(RatslamSim.KittiRouteRendersAndRuns PROPERTIES
+    PASS_REGULAR_EXPRESSION "folder dataset .*60 frames, its own odometry, with ground truth.*odometry alone")
+endif()

@@ -49,7 +49,7 @@ sim::LoopSequenceOptions SequenceOptions(int laps, double rot_bias) {
 // Frames of a sequence with their images kept alive.
 class Frames {
  public:
-  explicit Frames(const sim::LoopSequence& sequence) : sequence_(sequence) {
+  explicit Frames(const sim::Simulation& sequence) : sequence_(sequence) {
     images_.resize(sequence.size());
     for (size_t i = 0; i < sequence.size(); ++i) sequence.Render(i, images_[i]);
   }
@@ -62,10 +62,10 @@ class Frames {
     if (with_odometry) f.odometry = sequence_.odometry(i);
     return f;
   }
-  const sim::LoopSequence& sequence() const { return sequence_; }
+  const sim::Simulation& sequence() const { return sequence_; }
 
  private:
-  const sim::LoopSequence& sequence_;
+  const sim::Simulation& sequence_;
   std::vector<std::vector<uint8_t>> images_;
 };
 
@@ -111,17 +111,17 @@ void ExpectSameResult(const FrameResult& a, const FrameResult& b, size_t i) {
 class EngineTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    sequence_ = new sim::LoopSequence(SequenceOptions(2, 0.01));
+    sequence_ = new sim::Simulation(sim::MakeLoopSimulation(SequenceOptions(2, 0.01)));
     frames_ = new Frames(*sequence_);
   }
   static void TearDownTestSuite() {
     delete frames_;
     delete sequence_;
   }
-  static sim::LoopSequence* sequence_;
+  static sim::Simulation* sequence_;
   static Frames* frames_;
 };
-sim::LoopSequence* EngineTest::sequence_ = nullptr;
+sim::Simulation* EngineTest::sequence_ = nullptr;
 Frames* EngineTest::frames_ = nullptr;
 
 TEST_F(EngineTest, IsDeterministic) {

@@ -37,7 +37,7 @@ struct SharedRun {
     sequence.noise.rot_bias = 0.01;
     sequence.noise.trans_sigma = 0.05;
     sequence.noise.rot_sigma = 0.01;
-    dataset = std::make_unique<sim::LoopDataset>(sequence);
+    dataset = sim::MakeLoopDataset(sequence);
     engine = std::move(*Engine::Create(SimOptions()));
     map = engine->NewMap();
     agent = engine->NewAgent();

@@ -1,5 +1,8 @@
 #include "eval/sim.h"
 
+#include <filesystem>
+#include <fstream>
+
 #include <cmath>
 
 #include "core/angles.h"
@@ -75,6 +78,86 @@ TEST(SimTest, NoiseIsSeededAndBiasShowsUp) {
     bias += a[i].v_rot - clean[i].v_rot;
   }
   EXPECT_NEAR(bias / (a.size() - 1), 0.1, 0.005);
+}
+
+}  // namespace
+}  // namespace ratslam::sim
+
+namespace ratslam::sim {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A winding route with a crossing: an S, then back across it.
+std::vector<TimedPose> TestRoute() {
+  std::vector<TimedPose> route;
+  double x = 0, y = 0, th = 0;
+  for (int i = 0; i < 600; ++i) {
+    const double turn = (i > 100 && i < 160) ? 0.026 : (i > 300 && i < 360) ? -0.026 : (i > 420 && i < 480) ? 0.026 : 0;
+    th += turn;
+    x += std::cos(th);
+    y += std::sin(th);
+    route.push_back({0.1 * i, {x, y, th}});
+  }
+  return route;
+}
+
+TEST(TownTest, NothingStandsOnTheRoad) {
+  const std::vector<TimedPose> route = TestRoute();
+  RouteWorldOptions options;
+  const World town = World::AlongRoute(3, route, options);
+  size_t facades = 0;
+  for (const Wall& w : town.walls()) {
+    facades += w.kind == WallKind::kFacade;
+    for (int k = 0; k <= 4; ++k) {
+      const double x = w.x0 + (w.x1 - w.x0) * k / 4, y = w.y0 + (w.y1 - w.y0) * k / 4;
+      for (const TimedPose& p : route) {
+        ASSERT_GE(std::hypot(p.pose.x - x, p.pose.y - y), options.road_half_width_m - 1.0) << "wall at " << x << "," << y;
+      }
+    }
+  }
+  // About two rows a side every facade width along 600 m, less gaps and bends.
+  EXPECT_GT(facades, 150u);
+}
+
+TEST(TownTest, StreetsDrivenTwiceGetTheirBuildingsOnce) {
+  std::vector<TimedPose> once = TestRoute();
+  once.resize(200);
+  std::vector<TimedPose> twice = once;
+  for (const TimedPose& p : once) twice.push_back({p.t + 100, p.pose});
+  EXPECT_EQ(World::AlongRoute(3, once, {}).walls().size(), World::AlongRoute(3, twice, {}).walls().size());
+}
+
+TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
+  SimulationOptions options;
+  options.seed = 5;
+  options.pixel_noise = 3;
+  options.lighting_change = 0.3;
+  options.noise.trans_sigma = 0.1;
+  std::vector<TimedPose> route = TestRoute();
+  route.resize(40);
+  const std::string a = (fs::path(::testing::TempDir()) / "town_a").string();
+  const std::string b = (fs::path(::testing::TempDir()) / "town_b").string();
+  for (const std::string& dir : {a, b}) {
+    fs::remove_all(dir);
+    SimulatedDataset dataset(Simulation(World::AlongRoute(5, route, {}), route, options), "test");
+    ASSERT_TRUE(WriteDatasetFolder(dataset, dir).ok());
+  }
+  for (const char* name : {"000000.png", "000039.png", "odometry.csv", "groundtruth.txt"}) {
+    std::ifstream fa(fs::path(a) / name, std::ios::binary), fb(fs::path(b) / name, std::ios::binary);
+    const std::string sa((std::istreambuf_iterator<char>(fa)), {}), sb((std::istreambuf_iterator<char>(fb)), {});
+    EXPECT_FALSE(sa.empty()) << name;
+    EXPECT_EQ(sa, sb) << name << " differs between two runs with the same seed";
+  }
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> read = eval::OpenDataset(a, {});
+  ASSERT_TRUE(read.ok()) << read.status();
+  ASSERT_EQ((*read)->size(), 40u);
+  EXPECT_NEAR((*read)->timestamps()[7], route[7].t, 1e-9);
+  ASSERT_TRUE((*read)->truth()[20].has_value());
+  EXPECT_NEAR((*read)->truth()[20]->x, route[20].pose.x, 1e-6);
+  EXPECT_NEAR((*read)->truth()[20]->theta, route[20].pose.theta, 1e-6);
+  ASSERT_EQ((*read)->odometry().size(), 40u);
+  EXPECT_GT((*read)->odometry()[5].v_trans, 5);  // 1 m per 0.1 s, with noise
 }
 
 }  // namespace

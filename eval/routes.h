@@ -1,0 +1,23 @@
+// Routes for the simulator: real ground-truth trajectories projected on the ground plane.
+#ifndef RATSLAM_EVAL_ROUTES_H_
+#define RATSLAM_EVAL_ROUTES_H_
+
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "eval/odometry.h"
+
+namespace ratslam::eval {
+
+// KITTI poses (3x4 per line) with their times (KITTI's times.txt; empty: `times_path`
+// derived as <dir>/times/<name> if that exists, else 10 Hz).
+absl::StatusOr<std::vector<TimedPose>> ReadKittiRoute(const std::string& poses_path, std::string times_path = "");
+
+// A TUM-format trajectory of a camera (optical axis z, z-up world), as TUM RGB-D's
+// ground truth, or of a body (x forward) when `optical` is false.
+absl::StatusOr<std::vector<TimedPose>> ReadTumRoute(const std::string& path, bool optical = true);
+
+}  // namespace ratslam::eval
+
+#endif  // RATSLAM_EVAL_ROUTES_H_
