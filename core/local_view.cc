@@ -106,6 +106,16 @@ int64_t LocalViewMatcher::SadAt(const uint8_t* view, const uint8_t* tmpl, int of
   return sad;
 }
 
+int64_t LocalViewMatcher::MinSad(std::span<const uint8_t> view, std::span<const uint8_t> tmpl,
+                                 int64_t cutoff) const {
+  int64_t best = std::numeric_limits<int64_t>::max();
+  for (int offset : offsets_) {
+    const int64_t sad = SadAt(view.data(), tmpl.data(), offset, std::min(cutoff, best - 1));
+    best = std::min(best, sad);
+  }
+  return best;
+}
+
 BestMatch LocalViewMatcher::FindBest(const TemplateStore& store,
                                      std::span<const uint8_t> view) const {
   BestMatch best;

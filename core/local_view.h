@@ -115,6 +115,14 @@ class LocalViewMatcher {
   // a partial sum exceeds the best so far or the creation threshold.
   BestMatch FindBest(const TemplateStore& store, std::span<const uint8_t> view) const;
 
+  // The SAD of `view` against one template, minimised over the offsets tried: exact when
+  // it is at most `cutoff`, otherwise some value above `cutoff` (the search stopped).
+  int64_t MinSad(std::span<const uint8_t> view, std::span<const uint8_t> tmpl, int64_t cutoff) const;
+
+  // Sum of a view's compared cells: |this - a template's bound| is a lower bound of their
+  // SAD (see RegionSumBounds).
+  int64_t ViewRegionSum(std::span<const uint8_t> view) const;
+
   // Applies eq. 3 or eq. 5 to a search result. `next_id` is the id a created template
   // would get; with `may_create` false (localisation) a frame that would create a
   // template yields kNone instead.
@@ -124,7 +132,6 @@ class LocalViewMatcher {
   // Sum of absolute differences at one offset; stops early and returns a value above
   // `cutoff` once the partial sum exceeds it.
   int64_t SadAt(const uint8_t* view, const uint8_t* tmpl, int offset, int64_t cutoff) const;
-  int64_t ViewRegionSum(std::span<const uint8_t> view) const;
   bool Relevant(uint32_t sad) const;
 
   int x_size_;

@@ -2,6 +2,7 @@
 # sweeps follow), and the ratslam-eval command line tool.
 add_library(ratslam_eval
   ate.cc
+  clusters.cc
   dataset.cc
   odometry.cc
   offline_run.cc

@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/angles.h"
+#include "core/view_preprocessor.h"
 #include "nlohmann/json.hpp"
 
 namespace ratslam::eval {
@@ -88,6 +89,40 @@ absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dat
     progress.Update(i + 1, (i + 1) / std::max(elapsed, 1e-9));
   }
   run.wall_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  return run;
+}
+
+ClusterReport ClustersOfRun(const Map& map, const RunResult& run) {
+  std::vector<std::optional<uint32_t>> cluster;
+  for (const FrameRecord& f : run.frames) {
+    const LandmarkEvent& l = f.result.landmark;
+    cluster.push_back(l.kind == LandmarkKind::kNone ? std::nullopt : std::optional<uint32_t>(l.id));
+  }
+  return ComputeClusters(LocalViewMatcher(map.options().local_view()), map.templates(), run.views, cluster);
+}
+
+absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Dataset& dataset, bool progress_on) {
+  ViewPreprocessor preprocessor(options);
+  const LocalViewMatcher matcher(options);
+  LocalViewRun run;
+  run.templates = TemplateStore(matcher.cell_count());
+  std::vector<uint8_t> cells(static_cast<size_t>(matcher.cell_count()));
+  Progress progress(progress_on, dataset.size());
+  const auto start = Clock::now();
+  DatasetFrame frame;
+  for (size_t i = 0; i < dataset.size(); ++i) {
+    if (absl::Status s = dataset.Read(i, &frame); !s.ok()) return s;
+    if (absl::Status s = preprocessor.Process(frame.view(), cells); !s.ok()) {
+      return absl::Status(s.code(), absl::StrCat(frame.name, " (frame ", i, "): ", s.message()));
+    }
+    const LandmarkEvent e = matcher.Decide(matcher.FindBest(run.templates, cells), run.templates.size(), true);
+    if (e.kind == LandmarkKind::kCreated) run.templates.Add(cells, matcher.Bounds(cells));
+    run.cluster.push_back(e.kind == LandmarkKind::kNone ? std::nullopt : std::optional<uint32_t>(e.id));
+    run.views.insert(run.views.end(), cells.begin(), cells.end());
+    const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+    progress.Update(i + 1, (i + 1) / std::max(elapsed, 1e-9));
+  }
+  run.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   return run;
 }
 

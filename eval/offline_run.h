@@ -12,6 +12,7 @@
 #include "absl/status/statusor.h"
 #include "core/engine.h"
 #include "eval/ate.h"
+#include "eval/clusters.h"
 #include "eval/dataset.h"
 
 namespace ratslam::eval {
@@ -57,6 +58,19 @@ struct RunSummary {
   std::optional<AteResult> map_ate;  // the final experience positions, against the truth where each was made
   std::optional<AteResult> odometry_ate;  // the integrated velocities alone (dead reckoning)
 };
+
+// The clusters of a run that kept its views (RunOptions::keep_views).
+ClusterReport ClustersOfRun(const Map& map, const RunResult& run);
+
+// The local view cells alone over a dataset (the clusters depend on nothing else): every
+// frame's view and landmark, and the templates made.
+struct LocalViewRun {
+  TemplateStore templates{0};
+  std::vector<uint8_t> views;
+  std::vector<std::optional<uint32_t>> cluster;
+  double seconds = 0;
+};
+absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Dataset& dataset, bool progress);
 
 // Statistics of a run; ATE with `alignment` where there is ground truth.
 RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment);

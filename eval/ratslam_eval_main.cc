@@ -1,17 +1,17 @@
 // ratslam-eval: runs the engine offline and evaluates what it built.
 //
-//   ratslam-eval run [--dataset PATH [--dataset-format F] [--odometry SOURCE]] [--config FILE]
-//                    [--out DIR] [--every N]
-//   ratslam-eval ate --gt FILE --est FILE [--format kitti|tum] [--align se3|sim3|none]
-//                    [--max-dt S] [--offset S] [--json]
+//   ratslam-eval run      [DATASET] [--config FILE] [--out DIR] [--every N] [--align A]
+//   ratslam-eval clusters [DATASET] [--config FILE] [--out DIR] [--json]
+//   ratslam-eval ate      --gt FILE --est FILE [--format kitti|tum] [--align se3|sim3|none]
+//                         [--max-dt S] [--offset S] [--json]
 //
-// `run` drives the engine over a dataset (by default the built-in simulated loop route,
-// eval/sim.h), printing poses or a progress bar as it goes and, at the end, the map's
-// statistics and its error against the ground truth next to plain dead reckoning.
+// DATASET is `--dataset PATH` with its options (format, odometry source and noise, a
+// subset); without it the built-in simulated loop route (eval/sim.h) is used.
 #include <chrono>
-#include <functional>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -20,33 +20,93 @@
 #include "core/engine.h"
 #include "core/options.h"
 #include "eval/ate.h"
+#include "eval/clusters.h"
 #include "eval/dataset.h"
 #include "eval/offline_run.h"
-#include "nlohmann/json.hpp"
 #include "eval/sim.h"
+#include "nlohmann/json.hpp"
 
 namespace ratslam {
 namespace {
 
-struct RunArgs {
-  std::string config;
-  std::string dataset;  // empty: the built-in simulated loop
-  std::string dataset_format = "auto";
+int Fail(const absl::Status& status, int code = 2) {
+  std::fprintf(stderr, "ratslam-eval: %s\n", std::string(status.message()).c_str());
+  return code;
+}
+
+absl::StatusOr<RatSlamOptions> LoadConfig(const std::string& path) {
+  if (path.empty()) return RatSlamOptions();
+  return LoadOptionsFile(path);
+}
+
+// Where the frames come from, shared by every subcommand that runs over a dataset.
+struct DatasetArgs {
+  std::string path;  // empty: the built-in simulated loop
+  std::string format = "auto";
   std::string camera = "image_0";
   std::string odometry = "auto";
   eval::OdometryNoise noise;
   size_t first = 0, step = 1, count = 0;
   double rate_hz = 0;
-  std::string align = "se3";
-  std::string out;
-  int every = 50;
-  bool quiet = false;
-  // The built-in simulated loop, whose odometry noise defaults differ (`noise_given`
-  // says which noise options the user set).
-  int laps = 2;
+  int laps = 2;  // the simulated loop
   uint64_t seed = 7;
-  std::function<bool(const char*)> noise_given = [](const char*) { return false; };
+  // Which noise options were given: the simulated loop has its own noise defaults.
+  std::function<bool(const char*)> given = [](const char*) { return false; };
 };
+
+void AddDatasetOptions(CLI::App* app, DatasetArgs& d) {
+  app->add_option("--dataset", d.path, "dataset folder or video file (default: the built-in simulated loop)")
+      ->check(CLI::ExistingPath);
+  app->add_option("--dataset-format", d.format, "auto, kitti, tum, folder, video or nordland")
+      ->check(CLI::IsMember({"auto", "kitti", "tum", "folder", "video", "nordland"}));
+  app->add_option("--camera", d.camera, "KITTI camera folder (image_0 grey, image_2 colour)");
+  app->add_option("--odometry", d.odometry, "auto, dataset, groundtruth (differenced, with noise) or visual")
+      ->check(CLI::IsMember({"auto", "dataset", "groundtruth", "visual"}));
+  app->add_option("--odometry-seed", d.noise.seed, "seed of the odometry noise");
+  app->add_option("--trans-sigma", d.noise.trans_sigma, "noise on translation speed, m/s");
+  app->add_option("--rot-sigma", d.noise.rot_sigma, "noise on rotation speed, rad/s");
+  app->add_option("--trans-scale", d.noise.trans_scale, "scale error of translation");
+  app->add_option("--rot-bias", d.noise.rot_bias, "bias of rotation speed, rad/s");
+  app->add_option("--first", d.first, "first frame");
+  app->add_option("--step", d.step, "use every Nth frame")->check(CLI::PositiveNumber);
+  app->add_option("--count", d.count, "at most this many frames (0: all)");
+  app->add_option("--rate", d.rate_hz, "frame rate of folders without timestamps, Hz")->check(CLI::NonNegativeNumber);
+  app->add_option("--laps", d.laps, "simulated loop: laps")->check(CLI::Range(1, 1000));
+  app->add_option("--seed", d.seed, "simulated loop: world and noise seed");
+  d.given = [app](const char* flag) { return app->count(flag) > 0; };
+}
+
+absl::StatusOr<std::unique_ptr<eval::Dataset>> OpenDatasetFromArgs(const DatasetArgs& args) {
+  if (args.path.empty()) {
+    sim::LoopSequenceOptions sequence;
+    sequence.seed = args.seed;
+    sequence.laps = args.laps;
+    sequence.noise.rot_bias = args.given("--rot-bias") ? args.noise.rot_bias : 0.01;
+    sequence.noise.trans_sigma = args.given("--trans-sigma") ? args.noise.trans_sigma : 0.05;
+    sequence.noise.rot_sigma = args.given("--rot-sigma") ? args.noise.rot_sigma : 0.01;
+    sequence.noise.trans_scale = args.noise.trans_scale;
+    sequence.noise.seed = args.noise.seed;
+    return sim::MakeLoopDataset(sequence);
+  }
+  eval::DatasetOptions d;
+  absl::StatusOr<eval::DatasetFormat> format = eval::ParseDatasetFormat(args.format);
+  if (!format.ok()) return format.status();
+  absl::StatusOr<eval::OdometrySource> source = eval::ParseOdometrySource(args.odometry);
+  if (!source.ok()) return source.status();
+  d.format = *format;
+  d.odometry = *source;
+  d.kitti_camera = args.camera;
+  d.noise = args.noise;
+  d.first = args.first;
+  d.step = args.step;
+  d.count = args.count;
+  d.rate_hz = args.rate_hz;
+  return eval::OpenDataset(args.path, d);
+}
+
+eval::Alignment AlignmentFromName(const std::string& name) {
+  return name == "none" ? eval::Alignment::kNone : name == "sim3" ? eval::Alignment::kSim3 : eval::Alignment::kSe3;
+}
 
 void PrintAte(const char* name, const std::optional<eval::AteResult>& e) {
   if (!e) return;
@@ -54,71 +114,43 @@ void PrintAte(const char* name, const std::optional<eval::AteResult>& e) {
               e->median, e->max, e->n);
 }
 
-eval::Alignment AlignmentFromName(const std::string& name) {
-  return name == "none" ? eval::Alignment::kNone : name == "sim3" ? eval::Alignment::kSim3 : eval::Alignment::kSe3;
+void PrintClusters(const eval::ClusterReport& c) {
+  std::printf("  clusters        %zu landmarks over %zu frames (%zu frames in none)\n", c.clusters.size(), c.objects,
+              c.outliers);
+  std::printf("    objects per cluster      %.2f\n", c.mean_objects);
+  std::printf("    cluster radius (eq. 8)   %.4f   mean distance to the centre %.4f\n", c.mean_radius,
+              c.mean_distance);
+  std::printf("    nearest other object     %.4f\n", c.mean_nearest_other);
+  std::printf("    Dunn index               %.3f per cluster (%zu single-object clusters left out); eq. 10: %.3f\n",
+              c.mean_dunn, c.infinite_dunn, c.dunn_index);
 }
 
-int Run(const RunArgs& args) {
-  RatSlamOptions options;
-  if (!args.config.empty()) {
-    absl::StatusOr<RatSlamOptions> loaded = LoadOptionsFile(args.config);
-    if (!loaded.ok()) {
-      std::fprintf(stderr, "ratslam-eval: %s\n", std::string(loaded.status().message()).c_str());
-      return 2;
-    }
-    options = *loaded;
-  }
-  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
-  if (!engine.ok()) {
-    std::fprintf(stderr, "ratslam-eval: %s\n", std::string(engine.status().message()).c_str());
-    return 2;
-  }
+struct RunArgs {
+  DatasetArgs dataset;
+  std::string config;
+  std::string align = "se3";
+  std::string out;
+  int every = 50;
+  bool quiet = false;
+};
 
-  std::unique_ptr<eval::Dataset> dataset;
-  if (args.dataset.empty()) {
-    sim::LoopSequenceOptions sequence;
-    sequence.seed = args.seed;
-    sequence.laps = args.laps;
-    sequence.noise.rot_bias = args.noise_given("--rot-bias") ? args.noise.rot_bias : 0.01;
-    sequence.noise.trans_sigma = args.noise_given("--trans-sigma") ? args.noise.trans_sigma : 0.05;
-    sequence.noise.rot_sigma = args.noise_given("--rot-sigma") ? args.noise.rot_sigma : 0.01;
-    sequence.noise.trans_scale = args.noise.trans_scale;
-    sequence.noise.seed = args.noise.seed;
-    dataset = sim::MakeLoopDataset(sequence);
-  } else {
-    eval::DatasetOptions d;
-    absl::StatusOr<eval::DatasetFormat> format = eval::ParseDatasetFormat(args.dataset_format);
-    absl::StatusOr<eval::OdometrySource> source = eval::ParseOdometrySource(args.odometry);
-    if (!format.ok() || !source.ok()) {
-      std::fprintf(stderr, "ratslam-eval: %s\n",
-                   std::string((format.ok() ? source.status() : format.status()).message()).c_str());
-      return 2;
-    }
-    d.format = *format;
-    d.odometry = *source;
-    d.kitti_camera = args.camera;
-    d.noise = args.noise;
-    d.first = args.first;
-    d.step = args.step;
-    d.count = args.count;
-    d.rate_hz = args.rate_hz;
-    absl::StatusOr<std::unique_ptr<eval::Dataset>> opened = eval::OpenDataset(args.dataset, d);
-    if (!opened.ok()) {
-      std::fprintf(stderr, "ratslam-eval: %s\n", std::string(opened.status().message()).c_str());
-      return 2;
-    }
-    dataset = std::move(*opened);
-  }
-  if (dataset->camera_fov_deg() &&
-      std::fabs(*dataset->camera_fov_deg() - options.visual_odometry().camera_fov_deg()) > 2 &&
-      dataset->odometry().empty()) {
+int Run(const RunArgs& args) {
+  absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
+  if (!options.ok()) return Fail(options.status());
+  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(*options);
+  if (!engine.ok()) return Fail(engine.status());
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = OpenDatasetFromArgs(args.dataset);
+  if (!dataset.ok()) return Fail(dataset.status());
+  eval::Dataset& data = **dataset;
+  if (data.camera_fov_deg() && data.odometry().empty() &&
+      std::fabs(*data.camera_fov_deg() - options->visual_odometry().camera_fov_deg()) > 2) {
     std::fprintf(stderr,
                  "ratslam-eval: note: the calibration gives a %.1f degree field of view, the config's "
                  "visual_odometry.camera_fov_deg is %.1f\n",
-                 *dataset->camera_fov_deg(), options.visual_odometry().camera_fov_deg());
+                 *data.camera_fov_deg(), options->visual_odometry().camera_fov_deg());
   }
 
-  std::printf("ratslam-eval run: %s\n", dataset->description().c_str());
+  std::printf("ratslam-eval run: %s\n", data.description().c_str());
   if (args.every > 0) {
     std::printf("%7s %9s %9s %9s %7s  %-8s %6s %7s  %6s %-8s %s\n", "frame", "t", "x", "y", "theta", "landmark",
                 "id", "d", "exp", "action", "loops");
@@ -128,6 +160,7 @@ int Run(const RunArgs& args) {
   size_t loops = 0;
   eval::RunOptions run_options;
   run_options.progress = !args.quiet && args.every == 0;
+  run_options.keep_views = !args.out.empty();
   run_options.on_frame = [&](const eval::FrameRecord& f) {
     loops += f.result.loop_closure;
     if (args.every <= 0 || f.index % static_cast<size_t>(args.every) != 0) return;
@@ -138,11 +171,8 @@ int Run(const RunArgs& args) {
                 std::isfinite(r.landmark.distance) ? r.landmark.distance : -1.0,
                 r.experience_id ? static_cast<int>(*r.experience_id) : -1, ExperienceActionName(r.action), loops);
   };
-  absl::StatusOr<eval::RunResult> run = eval::RunDataset(**engine, *map, agent, *dataset, run_options);
-  if (!run.ok()) {
-    std::fprintf(stderr, "ratslam-eval: %s\n", std::string(run.status().message()).c_str());
-    return 1;
-  }
+  absl::StatusOr<eval::RunResult> run = eval::RunDataset(**engine, *map, agent, data, run_options);
+  if (!run.ok()) return Fail(run.status(), 1);
   const eval::RunSummary summary = eval::Summarise(*map, *run, AlignmentFromName(args.align));
 
   std::printf("\nmap statistics\n");
@@ -161,14 +191,49 @@ int Run(const RunArgs& args) {
     PrintAte("odometry alone", summary.odometry_ate);
   }
   if (!args.out.empty()) {
-    nlohmann::json extra = {{"dataset", dataset->description()},
+    const eval::ClusterReport clusters = eval::ClustersOfRun(*map, *run);
+    PrintClusters(clusters);
+    nlohmann::json extra = {{"dataset", data.description()},
                             {"config", args.config.empty() ? "defaults" : args.config},
-                            {"align", args.align}};
-    if (absl::Status s = eval::WriteRun(args.out, *run, summary, extra.dump()); !s.ok()) {
-      std::fprintf(stderr, "ratslam-eval: %s\n", std::string(s.message()).c_str());
-      return 1;
-    }
-    std::printf("  results in      %s (trajectory.tum, trajectory.kitti, frames.csv, summary.json)\n", args.out.c_str());
+                            {"align", args.align},
+                            {"clusters", nlohmann::json::parse(eval::ClusterSummaryJson(clusters))}};
+    absl::Status s = eval::WriteRun(args.out, *run, summary, extra.dump());
+    if (s.ok()) s = eval::WriteClusterCsv(clusters, (std::filesystem::path(args.out) / "clusters.csv").string());
+    if (!s.ok()) return Fail(s, 1);
+    std::printf("  results in      %s (trajectory.tum, trajectory.kitti, frames.csv, clusters.csv, summary.json)\n",
+                args.out.c_str());
+  }
+  return 0;
+}
+
+struct ClustersArgs {
+  DatasetArgs dataset;
+  std::string config;
+  std::string out;
+  bool json = false;
+  bool quiet = false;
+};
+
+int Clusters(const ClustersArgs& args) {
+  absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
+  if (!options.ok()) return Fail(options.status());
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = OpenDatasetFromArgs(args.dataset);
+  if (!dataset.ok()) return Fail(dataset.status());
+  absl::StatusOr<eval::LocalViewRun> run = eval::RunLocalView(options->local_view(), **dataset, !args.quiet);
+  if (!run.ok()) return Fail(run.status(), 1);
+  const eval::ClusterReport report =
+      eval::ComputeClusters(LocalViewMatcher(options->local_view()), run->templates, run->views, run->cluster);
+  if (!args.out.empty()) {
+    std::error_code error;
+    std::filesystem::create_directories(args.out, error);
+    absl::Status s = eval::WriteClusterCsv(report, (std::filesystem::path(args.out) / "clusters.csv").string());
+    if (!s.ok()) return Fail(s, 1);
+  }
+  if (args.json) {
+    std::printf("%s\n", eval::ClusterSummaryJson(report).c_str());
+  } else {
+    std::printf("ratslam-eval clusters: %s\n", (*dataset)->description().c_str());
+    PrintClusters(report);
   }
   return 0;
 }
@@ -245,36 +310,29 @@ int Ate(const AteArgs& args) {
 int main(int argc, char** argv) {
   CLI::App app{"ratslam-eval: run the RatSLAM engine offline and evaluate what it builds"};
   app.require_subcommand(1);
+
   ratslam::RunArgs run;
-  CLI::App* run_cmd = app.add_subcommand(
-      "run", "run the engine over a dataset (default: the built-in simulated loop) and report the map");
+  CLI::App* run_cmd = app.add_subcommand("run", "run the engine over a dataset and report the map it builds");
+  ratslam::AddDatasetOptions(run_cmd, run.dataset);
   run_cmd->add_option("--config", run.config, "options file (protobuf text format or OpenRatSLAM INI)")
       ->check(CLI::ExistingFile);
-  run_cmd->add_option("--dataset", run.dataset, "dataset folder or video file (default: the built-in simulated loop)")
-      ->check(CLI::ExistingPath);
-  run_cmd->add_option("--dataset-format", run.dataset_format, "auto, kitti, tum, folder, video or nordland")
-      ->check(CLI::IsMember({"auto", "kitti", "tum", "folder", "video", "nordland"}));
-  run_cmd->add_option("--camera", run.camera, "KITTI camera folder (image_0 grey, image_2 colour)");
-  run_cmd->add_option("--odometry", run.odometry, "auto, dataset, groundtruth (differenced, with noise) or visual")
-      ->check(CLI::IsMember({"auto", "dataset", "groundtruth", "visual"}));
-  run_cmd->add_option("--odometry-seed", run.noise.seed, "seed of the odometry noise");
-  run_cmd->add_option("--trans-sigma", run.noise.trans_sigma, "noise on translation speed, m/s");
-  run_cmd->add_option("--rot-sigma", run.noise.rot_sigma, "noise on rotation speed, rad/s");
-  run_cmd->add_option("--trans-scale", run.noise.trans_scale, "scale error of translation");
-  run_cmd->add_option("--rot-bias", run.noise.rot_bias, "bias of rotation speed, rad/s");
-  run_cmd->add_option("--first", run.first, "first frame");
-  run_cmd->add_option("--step", run.step, "use every Nth frame")->check(CLI::PositiveNumber);
-  run_cmd->add_option("--count", run.count, "at most this many frames (0: all)");
-  run_cmd->add_option("--rate", run.rate_hz, "frame rate of folders without timestamps, Hz")->check(CLI::NonNegativeNumber);
   run_cmd->add_option("--align", run.align, "ATE alignment: se3, sim3 (monocular) or none")
       ->check(CLI::IsMember({"se3", "sim3", "none"}));
-  run_cmd->add_option("--out", run.out, "write trajectory.tum, trajectory.kitti, frames.csv, summary.json here");
+  run_cmd->add_option("--out", run.out,
+                      "write trajectory.tum, trajectory.kitti, frames.csv, clusters.csv and summary.json here");
   run_cmd->add_option("--every", run.every, "print every Nth pose (0: a progress bar instead)")
       ->check(CLI::NonNegativeNumber);
   run_cmd->add_flag("--quiet", run.quiet, "no progress output");
-  run_cmd->add_option("--laps", run.laps, "simulated loop: laps")->check(CLI::Range(1, 1000));
-  run_cmd->add_option("--seed", run.seed, "simulated loop: world and noise seed");
-  run.noise_given = [run_cmd](const char* flag) { return run_cmd->count(flag) > 0; };
+
+  ratslam::ClustersArgs clusters;
+  CLI::App* clusters_cmd =
+      app.add_subcommand("clusters", "the clustering metrics of the landmarks a dataset makes (Table 2, Figs. 6-7)");
+  ratslam::AddDatasetOptions(clusters_cmd, clusters.dataset);
+  clusters_cmd->add_option("--config", clusters.config, "options file (only local_view matters)")
+      ->check(CLI::ExistingFile);
+  clusters_cmd->add_option("--out", clusters.out, "write clusters.csv here");
+  clusters_cmd->add_flag("--json", clusters.json, "print one JSON object instead of the table");
+  clusters_cmd->add_flag("--quiet", clusters.quiet, "no progress output");
 
   ratslam::AteArgs ate;
   CLI::App* ate_cmd = app.add_subcommand("ate", "absolute trajectory error of an estimate against ground truth");
@@ -290,6 +348,7 @@ int main(int argc, char** argv) {
   ate_cmd->add_flag("--json", ate.json, "print one JSON object instead of the table");
   CLI11_PARSE(app, argc, argv);
   if (run_cmd->parsed()) return ratslam::Run(run);
+  if (clusters_cmd->parsed()) return ratslam::Clusters(clusters);
   if (ate_cmd->parsed()) return ratslam::Ate(ate);
   return 2;
 }

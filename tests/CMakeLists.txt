@@ -29,6 +29,7 @@ ratslam_test(core_tests
 )
 ratslam_test(eval_tests
   eval/ate_test.cc
+  eval/clusters_test.cc
   eval/dataset_test.cc
   eval/offline_run_test.cc
   eval/sim_test.cc
