@@ -1,5 +1,6 @@
 #include "core/engine.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -74,7 +75,15 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
                                                    "; timestamps must increase"));
   }
   if (!frame.image && !frame.odometry) {
-    return absl::InvalidArgumentError("a frame needs an image, odometry, or both");
+    return absl::InvalidArgumentError(frame.view ? "a frame carrying a view needs odometry (visual odometry needs the image)"
+                                                 : "a frame needs an image, odometry, or both");
+  }
+  if (frame.view) {
+    if (frame.image) return absl::InvalidArgumentError("a frame carries an image or a view, not both");
+    if (frame.view->size() != view_.size()) {
+      return absl::InvalidArgumentError(absl::StrCat("the frame's view has ", frame.view->size(),
+                                                     " cells, the template has ", view_.size()));
+    }
   }
   if (frame.odometry && (!std::isfinite(frame.odometry->v_trans) || !std::isfinite(frame.odometry->v_rot))) {
     return absl::InvalidArgumentError(absl::StrCat("odometry must be finite, got v_trans = ",
@@ -100,6 +109,8 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
 
   if (frame.image) {
     if (absl::Status s = preprocessor_.Process(*frame.image, view_); !s.ok()) return s;
+  } else if (frame.view) {
+    std::copy(frame.view->begin(), frame.view->end(), view_.begin());
   }
   if (frame.odometry) {
     result->odometry = *frame.odometry;
@@ -110,7 +121,7 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
   }
 
   LandmarkEvent& landmark = result->landmark;
-  if (frame.image) {
+  if (frame.image || frame.view) {
     const BestMatch best = matcher_.FindBest(map.templates(), view_);
     landmark = matcher_.Decide(best, map.templates().size(), mutable_map != nullptr);
     if (landmark.kind == LandmarkKind::kCreated && mutable_map != nullptr) {

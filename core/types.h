@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <optional>
+#include <span>
 
 namespace ratslam {
 
@@ -36,6 +37,10 @@ struct Frame {
   double timestamp = 0;  // seconds; strictly increasing within one agent
   std::optional<ImageView> image;
   std::optional<Odometry> odometry;
+  // Instead of an image: its view, already preprocessed (template_x_size *
+  // template_y_size levels, as Engine::last_view gives them). For evaluation tools that
+  // run many configurations over the same frames; such a frame needs odometry.
+  std::optional<std::span<const uint8_t>> view;
 };
 
 // A planar pose in the experience-map frame: metres and radians in (-pi, pi].

@@ -8,6 +8,7 @@ add_library(ratslam_eval
   offline_run.cc
   routes.cc
   sim.cc
+  sweep.cc
   text_file.cc
   trajectory_io.cc
 )

@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -33,6 +34,8 @@ struct RunResult {
   double wall_seconds = 0;    // including image decoding
   // Ground truth at the frame each experience was created, by experience id.
   std::vector<std::optional<Pose2D>> experience_truth;
+  // The map built, when the run made its own (RunCached); RunDataset maps into the caller's.
+  std::shared_ptr<Map> map;
 };
 
 struct RunOptions {

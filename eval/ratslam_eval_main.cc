@@ -2,6 +2,7 @@
 //
 //   ratslam-eval run      [DATASET] [--config FILE] [--out DIR] [--every N] [--align A]
 //   ratslam-eval clusters [DATASET] [--config FILE] [--out DIR] [--json]
+//   ratslam-eval sweep    [DATASET] --sc A:B:STEP --sm A:B:STEP [--config FILE] --out DIR
 //   ratslam-eval ate      --gt FILE --est FILE [--format kitti|tum] [--align se3|sim3|none]
 //                         [--max-dt S] [--offset S] [--json]
 //
@@ -24,6 +25,7 @@
 #include "eval/dataset.h"
 #include "eval/offline_run.h"
 #include "eval/sim.h"
+#include "eval/sweep.h"
 #include "nlohmann/json.hpp"
 
 namespace ratslam {
@@ -238,6 +240,51 @@ int Clusters(const ClustersArgs& args) {
   return 0;
 }
 
+struct SweepArgs {
+  DatasetArgs dataset;
+  std::string config;
+  std::string s_c = "0.02:0.12:0.01";
+  std::string s_m = "0.02:0.12:0.01";
+  std::string align = "se3";
+  std::string out;
+  int threads = 0;
+  bool quiet = false;
+};
+
+int Sweep(const SweepArgs& args) {
+  absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
+  if (!options.ok()) return Fail(options.status());
+  absl::StatusOr<std::vector<double>> s_c = eval::ParseRange(args.s_c);
+  if (!s_c.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--sc: ", s_c.status().message())));
+  absl::StatusOr<std::vector<double>> s_m = eval::ParseRange(args.s_m);
+  if (!s_m.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--sm: ", s_m.status().message())));
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = OpenDatasetFromArgs(args.dataset);
+  if (!dataset.ok()) return Fail(dataset.status());
+  std::printf("ratslam-eval sweep: %s\n", (*dataset)->description().c_str());
+  absl::StatusOr<eval::CachedFrames> frames = eval::CacheFrames(*options, **dataset, !args.quiet);
+  if (!frames.ok()) return Fail(frames.status(), 1);
+  eval::SweepOptions sweep;
+  sweep.s_c = *s_c;
+  sweep.s_m = *s_m;
+  sweep.alignment = AlignmentFromName(args.align);
+  sweep.threads = args.threads;
+  sweep.progress = !args.quiet;
+  absl::StatusOr<std::vector<eval::SweepPoint>> points = eval::RunSweep(*options, *frames, sweep);
+  if (!points.ok()) return Fail(points.status(), 1);
+  std::error_code error;
+  std::filesystem::create_directories(args.out, error);
+  const std::string csv = (std::filesystem::path(args.out) / "sweep.csv").string();
+  if (absl::Status s = eval::WriteSweepCsv(*points, csv); !s.ok()) return Fail(s, 1);
+  std::printf("%8s %8s %10s %12s %10s %10s\n", "s_c", "s_m", "landmarks", "map bytes", "ATE mean", "ATE max");
+  for (const eval::SweepPoint& p : *points) {
+    const eval::RunSummary& r = p.summary;
+    std::printf("%8.4g %8.4g %10zu %12zu %10.3f %10.3f%s\n", p.s_c, p.s_m, r.landmarks, r.map_bytes,
+                r.ate ? r.ate->mean : NAN, r.ate ? r.ate->max : NAN, p.s_c == p.s_m ? "  (one threshold)" : "");
+  }
+  std::printf("wrote %s (%zu runs)\n", csv.c_str(), points->size());
+  return 0;
+}
+
 struct AteArgs {
   std::string gt;
   std::string est;
@@ -334,6 +381,20 @@ int main(int argc, char** argv) {
   clusters_cmd->add_flag("--json", clusters.json, "print one JSON object instead of the table");
   clusters_cmd->add_flag("--quiet", clusters.quiet, "no progress output");
 
+  ratslam::SweepArgs sweep;
+  CLI::App* sweep_cmd =
+      app.add_subcommand("sweep", "run every (s_c, s_m) pair with s_m <= s_c over a dataset (Figs. 3-4)");
+  ratslam::AddDatasetOptions(sweep_cmd, sweep.dataset);
+  sweep_cmd->add_option("--config", sweep.config, "options file; its thresholds are replaced")
+      ->check(CLI::ExistingFile);
+  sweep_cmd->add_option("--sc", sweep.s_c, "creation thresholds, A:B:STEP or one value");
+  sweep_cmd->add_option("--sm", sweep.s_m, "recognition thresholds, A:B:STEP or one value");
+  sweep_cmd->add_option("--align", sweep.align, "ATE alignment: se3, sim3 or none")
+      ->check(CLI::IsMember({"se3", "sim3", "none"}));
+  sweep_cmd->add_option("--out", sweep.out, "write sweep.csv here")->required();
+  sweep_cmd->add_option("--threads", sweep.threads, "worker threads (0: every core)")->check(CLI::NonNegativeNumber);
+  sweep_cmd->add_flag("--quiet", sweep.quiet, "no progress output");
+
   ratslam::AteArgs ate;
   CLI::App* ate_cmd = app.add_subcommand("ate", "absolute trajectory error of an estimate against ground truth");
   ate_cmd->add_option("--gt", ate.gt, "ground-truth trajectory (TUM or KITTI format)")->required()->check(CLI::ExistingFile);
@@ -349,6 +410,7 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   if (run_cmd->parsed()) return ratslam::Run(run);
   if (clusters_cmd->parsed()) return ratslam::Clusters(clusters);
+  if (sweep_cmd->parsed()) return ratslam::Sweep(sweep);
   if (ate_cmd->parsed()) return ratslam::Ate(ate);
   return 2;
 }

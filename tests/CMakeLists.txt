@@ -33,6 +33,7 @@ ratslam_test(eval_tests
   eval/dataset_test.cc
   eval/offline_run_test.cc
   eval/sim_test.cc
+  eval/sweep_test.cc
   eval/trajectory_io_test.cc
 )
 

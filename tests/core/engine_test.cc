@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "core/angles.h"
+#include "core/view_preprocessor.h"
 #include "eval/sim.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -240,6 +241,31 @@ TEST_F(EngineTest, FramesWithoutOdometryUseVisualOdometry) {
   }
   EXPECT_GT(r.odometry.v_trans, 0);
   EXPECT_GT(std::hypot(r.pose.x, r.pose.y), 0.5);
+}
+
+TEST_F(EngineTest, PreprocessedViewsGiveTheSameRunAsImages) {
+  Session images = Start(SimOptions(true)), views = Start(SimOptions(true));
+  Continue(images, *frames_, 0, 200);
+  ViewPreprocessor preprocessor(SimOptions(true).local_view());
+  std::vector<uint8_t> cells(600);
+  for (size_t i = 0; i < 200; ++i) {
+    Frame f = frames_->Get(i);
+    ASSERT_TRUE(preprocessor.Process(*f.image, cells).ok());
+    f.image.reset();
+    f.view = std::span<const uint8_t>(cells);
+    FrameResult r;
+    ASSERT_TRUE(views.engine->Step(*views.map, views.agent, f, &r).ok());
+    ExpectSameResult(images.results[i], r, i);
+  }
+  // A view without odometry, or of the wrong size, is refused.
+  Frame no_odometry = frames_->Get(200, false, false);
+  no_odometry.view = std::span<const uint8_t>(cells);
+  FrameResult r;
+  EXPECT_THAT(views.engine->Step(*views.map, views.agent, no_odometry, &r).message(),
+              HasSubstr("a frame carrying a view needs odometry"));
+  Frame wrong = frames_->Get(200, false, true);
+  wrong.view = std::span<const uint8_t>(cells.data(), 10);
+  EXPECT_THAT(views.engine->Step(*views.map, views.agent, wrong, &r).message(), HasSubstr("has 10 cells"));
 }
 
 TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {

@@ -1,0 +1,100 @@
+#include "eval/sweep.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include "eval/sim.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+
+namespace ratslam::eval {
+namespace {
+
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
+
+TEST(SweepTest, ParsesRanges) {
+  EXPECT_THAT(ParseRange("0.1:0.3:0.1").value(), ElementsAre(0.1, 0.2, 0.3));
+  EXPECT_THAT(ParseRange("0.05").value(), ElementsAre(0.05));
+  EXPECT_THAT(ParseRange("0.3:0.1:0.1").status().message(), HasSubstr("A <= B"));
+  EXPECT_THAT(ParseRange("0.1:0.2").status().message(), HasSubstr("A:B:STEP"));
+  EXPECT_THAT(ParseRange("a:b:c").status().message(), HasSubstr("not a number"));
+}
+
+RatSlamOptions SimOptions() {
+  RatSlamOptions o;
+  o.mutable_local_view()->set_template_x_size(40);
+  o.mutable_local_view()->set_template_y_size(15);
+  o.mutable_local_view()->set_vt_shift_match(4);
+  o.mutable_pose_cells()->set_pc_dim_xy(30);
+  o.mutable_pose_cells()->set_pc_cell_x_size(2);
+  o.mutable_pose_cells()->set_exp_delta_pc_threshold(1);
+  o.mutable_experience_map()->set_exp_loops(20);
+  return o;
+}
+
+TEST(SweepTest, EveryPairRunsAsAFullRunWouldWhateverTheThreads) {
+  sim::LoopSequenceOptions loop;
+  loop.noise.rot_bias = 0.01;
+  std::unique_ptr<Dataset> dataset = sim::MakeLoopDataset(loop);
+  const RatSlamOptions base = SimOptions();
+  absl::StatusOr<CachedFrames> frames = CacheFrames(base, *dataset, false);
+  ASSERT_TRUE(frames.ok()) << frames.status();
+  SweepOptions options;
+  options.s_c = {0.03, 0.06};
+  options.s_m = {0.03, 0.06};
+  options.progress = false;
+  options.threads = 1;
+  absl::StatusOr<std::vector<SweepPoint>> one = RunSweep(base, *frames, options);
+  options.threads = 2;
+  absl::StatusOr<std::vector<SweepPoint>> two = RunSweep(base, *frames, options);
+  ASSERT_TRUE(one.ok() && two.ok());
+  ASSERT_EQ(one->size(), 3u);  // (0.03, 0.03), (0.06, 0.03), (0.06, 0.06): s_m <= s_c only
+  EXPECT_EQ((*one)[1].s_c, 0.06);
+  EXPECT_EQ((*one)[1].s_m, 0.03);
+  for (size_t k = 0; k < one->size(); ++k) {
+    EXPECT_EQ((*one)[k].summary.landmarks, (*two)[k].summary.landmarks);
+    EXPECT_EQ((*one)[k].summary.ate->mean, (*two)[k].summary.ate->mean);
+  }
+  // The same as running the engine on the images with those thresholds.
+  RatSlamOptions o = base;
+  o.mutable_local_view()->set_vt_create_threshold(0.06);
+  o.mutable_local_view()->set_vt_recognize_threshold(0.03);
+  auto engine = std::move(*Engine::Create(o));
+  auto map = engine->NewMap();
+  Agent agent = engine->NewAgent();
+  RunOptions run_options;
+  run_options.progress = false;
+  absl::StatusOr<RunResult> full = RunDataset(*engine, *map, agent, *dataset, run_options);
+  ASSERT_TRUE(full.ok());
+  const RunSummary direct = Summarise(*map, *full, Alignment::kSe3);
+  EXPECT_EQ((*one)[1].summary.landmarks, direct.landmarks);
+  EXPECT_EQ((*one)[1].summary.experiences, direct.experiences);
+  EXPECT_EQ((*one)[1].summary.ate->mean, direct.ate->mean);
+  // More landmarks at the lower creation threshold.
+  EXPECT_GT((*one)[0].summary.landmarks, (*one)[1].summary.landmarks);
+
+  const std::string csv = (std::filesystem::path(::testing::TempDir()) / "sweep.csv").string();
+  ASSERT_TRUE(WriteSweepCsv(*one, csv).ok());
+  std::ifstream in(csv);
+  std::string header, line;
+  std::getline(in, header);
+  EXPECT_THAT(header, HasSubstr("s_c,s_m,landmarks"));
+  size_t rows = 0;
+  while (std::getline(in, line)) ++rows;
+  EXPECT_EQ(rows, 3u);
+}
+
+TEST(SweepTest, InvalidThresholdsAreRefused) {
+  CachedFrames frames;
+  SweepOptions options;
+  options.s_c = {0.05};
+  options.s_m = {0.1};
+  EXPECT_THAT(RunSweep(SimOptions(), frames, options).status().message(), HasSubstr("s_m <= s_c"));
+  options.s_c = {2.0};
+  options.s_m = {0.1};
+  EXPECT_THAT(RunSweep(SimOptions(), frames, options).status().message(), HasSubstr("vt_create_threshold"));
+}
+
+}  // namespace
+}  // namespace ratslam::eval
