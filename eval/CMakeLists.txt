@@ -5,6 +5,7 @@ add_library(ratslam_eval
   clusters.cc
   dataset.cc
   odometry.cc
+  plots.cc
   offline_run.cc
   routes.cc
   sim.cc
@@ -14,6 +15,8 @@ add_library(ratslam_eval
 )
 target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen opencv_core opencv_imgcodecs opencv_imgproc opencv_videoio
   PRIVATE nlohmann_json::nlohmann_json)
+target_compile_definitions(ratslam_eval PRIVATE
+  RATSLAM_DEFAULT_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/plots/ratslam_plots.py")
 ratslam_warnings(ratslam_eval)
 
 add_executable(ratslam-sim ratslam_sim_main.cc)

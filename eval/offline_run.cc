@@ -128,6 +128,7 @@ absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Datas
 
 RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment) {
   RunSummary s;
+  s.alignment = alignment;
   s.frames = run.frames.size();
   s.landmarks = map.templates().size();
   s.experiences = map.graph().size();
@@ -248,6 +249,29 @@ absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSum
     }
   }
   json << SummaryJson(summary, extra_json) << "\n";
+
+  // The online poses aligned to the ground truth, with their errors (for the figures).
+  std::vector<Pose2D> estimate, truth;
+  std::vector<double> stamps;
+  for (const FrameRecord& f : run.frames) {
+    if (!f.truth) continue;
+    estimate.push_back(f.result.pose);
+    truth.push_back(*f.truth);
+    stamps.push_back(f.timestamp);
+  }
+  absl::StatusOr<AteResult> ate = ComputePlanarAte(truth, estimate, summary.alignment);
+  if (ate.ok()) {
+    std::ofstream aligned;
+    if (absl::Status s = open("aligned.csv", aligned); !s.ok()) return s;
+    aligned << "t,x,y,truth_x,truth_y,error\n";
+    const Eigen::Matrix4d& a = ate->alignment;
+    for (size_t i = 0; i < estimate.size(); ++i) {
+      const Eigen::Vector4d p = a * Eigen::Vector4d(estimate[i].x, estimate[i].y, 0, 1);
+      aligned << absl::StrFormat("%.6f,%.6f,%.6f,%.6f,%.6f,%.6f\n", stamps[i], p.x(), p.y(), truth[i].x, truth[i].y,
+                                 ate->errors[i]);
+    }
+    if (!aligned.flush()) return absl::DataLossError(absl::StrCat("writing into ", dir, " failed (disk full?)"));
+  }
   for (std::ofstream* stream : {&tum, &kitti, &csv, &json}) {
     stream->flush();
     if (!*stream) return absl::DataLossError(absl::StrCat("writing into ", dir, " failed (disk full?)"));

@@ -60,6 +60,7 @@ struct RunSummary {
   std::optional<AteResult> ate;      // the poses reported online, against ground truth
   std::optional<AteResult> map_ate;  // the final experience positions, against the truth where each was made
   std::optional<AteResult> odometry_ate;  // the integrated velocities alone (dead reckoning)
+  Alignment alignment = Alignment::kSe3;  // of the ATE figures
 };
 
 // The clusters of a run that kept its views (RunOptions::keep_views).
@@ -78,7 +79,8 @@ absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Datas
 // Statistics of a run; ATE with `alignment` where there is ground truth.
 RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment);
 
-// Writes trajectory.tum, trajectory.kitti, frames.csv and summary.json into `dir` (made if
+// Writes trajectory.tum, trajectory.kitti, frames.csv, summary.json and (with ground truth)
+// aligned.csv, the online poses aligned as for the ATE with each error, into `dir` (made if
 // missing). `extra` is merged into summary.json (dataset, config, clusters ...).
 absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSummary& summary,
                       const std::string& extra_json);

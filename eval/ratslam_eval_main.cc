@@ -3,6 +3,7 @@
 //   ratslam-eval run      [DATASET] [--config FILE] [--out DIR] [--every N] [--align A]
 //   ratslam-eval clusters [DATASET] [--config FILE] [--out DIR] [--json]
 //   ratslam-eval sweep    [DATASET] --sc A:B:STEP --sm A:B:STEP [--config FILE] --out DIR
+//   ratslam-eval plot     trajectory|sweep|clusters|picture INPUT... [--out PNG]
 //   ratslam-eval ate      --gt FILE --est FILE [--format kitti|tum] [--align se3|sim3|none]
 //                         [--max-dt S] [--offset S] [--json]
 //
@@ -24,6 +25,7 @@
 #include "eval/clusters.h"
 #include "eval/dataset.h"
 #include "eval/offline_run.h"
+#include "eval/plots.h"
 #include "eval/sim.h"
 #include "eval/sweep.h"
 #include "nlohmann/json.hpp"
@@ -34,6 +36,13 @@ namespace {
 int Fail(const absl::Status& status, int code = 2) {
   std::fprintf(stderr, "ratslam-eval: %s\n", std::string(status.message()).c_str());
   return code;
+}
+
+// Figures are a convenience: a missing python3 or matplotlib is reported, not fatal.
+void Plot(const std::vector<std::string>& args, const std::string& what) {
+  if (absl::Status s = eval::RunPlotScript(args); !s.ok()) {
+    std::fprintf(stderr, "ratslam-eval: no %s: %s\n", what.c_str(), std::string(s.message()).c_str());
+  }
 }
 
 absl::StatusOr<RatSlamOptions> LoadConfig(const std::string& path) {
@@ -202,7 +211,11 @@ int Run(const RunArgs& args) {
     absl::Status s = eval::WriteRun(args.out, *run, summary, extra.dump());
     if (s.ok()) s = eval::WriteClusterCsv(clusters, (std::filesystem::path(args.out) / "clusters.csv").string());
     if (!s.ok()) return Fail(s, 1);
-    std::printf("  results in      %s (trajectory.tum, trajectory.kitti, frames.csv, clusters.csv, summary.json)\n",
+    const std::filesystem::path out(args.out);
+    if (summary.ate) Plot({"trajectory", args.out, (out / "trajectory.png").string()}, "trajectory figure");
+    Plot({"clusters", (out / "clusters.png").string(), (out / "clusters.csv").string()}, "cluster histograms");
+    std::printf("  results in      %s (trajectory.tum/.kitti, frames.csv, aligned.csv, clusters.csv, summary.json, "
+                "*.png)\n",
                 args.out.c_str());
   }
   return 0;
@@ -212,6 +225,7 @@ struct ClustersArgs {
   DatasetArgs dataset;
   std::string config;
   std::string out;
+  std::string points;
   bool json = false;
   bool quiet = false;
 };
@@ -228,8 +242,29 @@ int Clusters(const ClustersArgs& args) {
   if (!args.out.empty()) {
     std::error_code error;
     std::filesystem::create_directories(args.out, error);
-    absl::Status s = eval::WriteClusterCsv(report, (std::filesystem::path(args.out) / "clusters.csv").string());
-    if (!s.ok()) return Fail(s, 1);
+    const std::string csv = (std::filesystem::path(args.out) / "clusters.csv").string();
+    if (absl::Status s = eval::WriteClusterCsv(report, csv); !s.ok()) return Fail(s, 1);
+    Plot({"clusters", (std::filesystem::path(args.out) / "clusters.png").string(), csv}, "cluster histograms");
+  }
+  if (!args.points.empty()) {
+    // Every frame's view and cluster, and every template (the centres), for Fig. 2.
+    std::FILE* f = std::fopen(args.points.c_str(), "w");
+    if (f == nullptr) return Fail(absl::PermissionDeniedError(absl::StrCat("cannot write ", args.points)), 1);
+    const size_t cells = static_cast<size_t>(run->templates.cell_count());
+    std::fprintf(f, "kind,index,cluster");
+    for (size_t c = 0; c < cells; ++c) std::fprintf(f, ",v%zu", c);
+    std::fprintf(f, "\n");
+    for (size_t i = 0; i < run->cluster.size(); ++i) {
+      std::fprintf(f, "frame,%zu,%s", i, run->cluster[i] ? std::to_string(*run->cluster[i]).c_str() : "");
+      for (size_t c = 0; c < cells; ++c) std::fprintf(f, ",%.6f", run->views[i * cells + c] / 255.0);
+      std::fprintf(f, "\n");
+    }
+    for (uint32_t k = 0; k < run->templates.size(); ++k) {
+      std::fprintf(f, "template,%u,%u", k, k);
+      for (uint8_t v : run->templates.cells(k)) std::fprintf(f, ",%.6f", v / 255.0);
+      std::fprintf(f, "\n");
+    }
+    if (std::fclose(f) != 0) return Fail(absl::DataLossError(absl::StrCat("writing ", args.points, " failed")), 1);
   }
   if (args.json) {
     std::printf("%s\n", eval::ClusterSummaryJson(report).c_str());
@@ -281,7 +316,44 @@ int Sweep(const SweepArgs& args) {
     std::printf("%8.4g %8.4g %10zu %12zu %10.3f %10.3f%s\n", p.s_c, p.s_m, r.landmarks, r.map_bytes,
                 r.ate ? r.ate->mean : NAN, r.ate ? r.ate->max : NAN, p.s_c == p.s_m ? "  (one threshold)" : "");
   }
-  std::printf("wrote %s (%zu runs)\n", csv.c_str(), points->size());
+  Plot({"sweep", csv, args.out}, "sweep figures");
+  std::printf("wrote %s and its figures (%zu runs)\n", csv.c_str(), points->size());
+  return 0;
+}
+
+struct PlotArgs {
+  std::string kind;
+  std::vector<std::string> inputs;
+  std::string out;
+  std::vector<std::string> labels;
+  int shift = 4;
+};
+
+int PlotCommand(const PlotArgs& args) {
+  std::vector<std::string> words;
+  if (args.kind == "trajectory") {
+    if (args.inputs.size() != 1) return Fail(absl::InvalidArgumentError("plot trajectory takes one run folder"));
+    words = {"trajectory", args.inputs[0],
+             args.out.empty() ? (std::filesystem::path(args.inputs[0]) / "trajectory.png").string() : args.out};
+  } else if (args.kind == "sweep") {
+    if (args.inputs.size() != 1) return Fail(absl::InvalidArgumentError("plot sweep takes one sweep folder"));
+    words = {"sweep", (std::filesystem::path(args.inputs[0]) / "sweep.csv").string(),
+             args.out.empty() ? args.inputs[0] : args.out, "--shift", std::to_string(args.shift)};
+  } else if (args.kind == "clusters") {
+    if (args.out.empty()) return Fail(absl::InvalidArgumentError("plot clusters needs --out FILE.png"));
+    words = {"clusters", args.out};
+    words.insert(words.end(), args.inputs.begin(), args.inputs.end());
+    if (!args.labels.empty()) {
+      words.push_back("--labels");
+      words.insert(words.end(), args.labels.begin(), args.labels.end());
+    }
+  } else {  // picture
+    if (args.inputs.size() != 1 || args.out.empty()) {
+      return Fail(absl::InvalidArgumentError("plot picture takes one points CSV (clusters --points) and --out"));
+    }
+    words = {"picture", args.inputs[0], args.out};
+  }
+  if (absl::Status s = eval::RunPlotScript(words); !s.ok()) return Fail(s, 1);
   return 0;
 }
 
@@ -395,6 +467,19 @@ int main(int argc, char** argv) {
   sweep_cmd->add_option("--threads", sweep.threads, "worker threads (0: every core)")->check(CLI::NonNegativeNumber);
   sweep_cmd->add_flag("--quiet", sweep.quiet, "no progress output");
 
+  clusters_cmd->add_option("--points", clusters.points, "write every view and template to this CSV (Fig. 2)");
+
+  ratslam::PlotArgs plot;
+  CLI::App* plot_cmd = app.add_subcommand("plot", "figures from what run, sweep and clusters wrote");
+  plot_cmd->add_option("kind", plot.kind, "trajectory (Fig. 5), sweep (Figs. 3-4), clusters (Figs. 6-7), picture (Fig. 2)")
+      ->required()
+      ->check(CLI::IsMember({"trajectory", "sweep", "clusters", "picture"}));
+  plot_cmd->add_option("inputs", plot.inputs, "run folder, sweep folder, clusters.csv files, or a points CSV")
+      ->required();
+  plot_cmd->add_option("--out", plot.out, "the PNG to write (default: beside the input)");
+  plot_cmd->add_option("--labels", plot.labels, "clusters: a label per CSV");
+  plot_cmd->add_option("--shift", plot.shift, "sweep: steps below the diagonal for Fig. 4")->check(CLI::PositiveNumber);
+
   ratslam::AteArgs ate;
   CLI::App* ate_cmd = app.add_subcommand("ate", "absolute trajectory error of an estimate against ground truth");
   ate_cmd->add_option("--gt", ate.gt, "ground-truth trajectory (TUM or KITTI format)")->required()->check(CLI::ExistingFile);
@@ -411,6 +496,7 @@ int main(int argc, char** argv) {
   if (run_cmd->parsed()) return ratslam::Run(run);
   if (clusters_cmd->parsed()) return ratslam::Clusters(clusters);
   if (sweep_cmd->parsed()) return ratslam::Sweep(sweep);
+  if (plot_cmd->parsed()) return ratslam::PlotCommand(plot);
   if (ate_cmd->parsed()) return ratslam::Ate(ate);
   return 2;
 }

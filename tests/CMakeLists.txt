@@ -70,3 +70,15 @@ if(EXISTS ${RATSLAM_SHARED_DATA_DIR}/kitti_poses/00.txt)
   set_tests_properties(RatslamSim.KittiRouteRendersAndRuns PROPERTIES
     PASS_REGULAR_EXPRESSION "folder dataset .*60 frames, its own odometry, with ground truth.*odometry alone")
 endif()
+
+# The figures (matplotlib): a run with --out draws its trajectory and cluster histograms,
+# and `plot picture` draws Fig. 2 from 3x1 views.
+set(figures ${CMAKE_CURRENT_BINARY_DIR}/figures)
+add_test(NAME RatslamEval.RunDrawsItsFigures
+         COMMAND sh -c "rm -rf ${figures} && $<TARGET_FILE:ratslam-eval> run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --every 0 --quiet --out ${figures} && for f in trajectory.png clusters.png; do head -c 8 ${figures}/$f | od -c | grep -q 'P   N   G' || { echo missing $f; exit 1; }; done && echo figures drawn")
+set_tests_properties(RatslamEval.RunDrawsItsFigures PROPERTIES PASS_REGULAR_EXPRESSION "figures drawn")
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/picture_options.pbtxt
+     "local_view { template_x_size: 3 template_y_size: 1 vt_shift_match: 0 vt_normalisation: 0.4 vt_create_threshold: 0.09 vt_recognize_threshold: 0.04 }\n")
+add_test(NAME RatslamEval.DrawsTheClusterPicture
+         COMMAND sh -c "$<TARGET_FILE:ratslam-eval> clusters --config ${CMAKE_CURRENT_BINARY_DIR}/picture_options.pbtxt --quiet --points ${CMAKE_CURRENT_BINARY_DIR}/points.csv && $<TARGET_FILE:ratslam-eval> plot picture ${CMAKE_CURRENT_BINARY_DIR}/points.csv --out ${CMAKE_CURRENT_BINARY_DIR}/picture.png && head -c 8 ${CMAKE_CURRENT_BINARY_DIR}/picture.png | od -c | grep -q 'P   N   G' && echo picture drawn")
+set_tests_properties(RatslamEval.DrawsTheClusterPicture PROPERTIES PASS_REGULAR_EXPRESSION "picture drawn")

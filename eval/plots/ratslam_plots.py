@@ -1,0 +1,184 @@
+#!/usr/bin/env python3
+"""Figures of the paper from what ratslam-eval writes (matplotlib).
+
+  ratslam_plots.py sweep SWEEP_CSV OUT_DIR [--shift K]   Fig. 3 heatmap, Fig. 4 ATE against landmarks
+  ratslam_plots.py trajectory RUN_DIR OUT_PNG            Fig. 5: the estimate coloured by its error
+  ratslam_plots.py clusters OUT_PNG CSV [CSV ...] [--labels L ...]   Figs. 6-7 histograms
+  ratslam_plots.py picture POINTS_CSV OUT_PNG            Fig. 2: clusters of 3x1 views
+
+Called by `ratslam-eval` (sweep, plot); usable on its own. Reads only CSV files.
+"""
+import argparse
+import csv
+import math
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def number(text):
+    if text in ("", "inf", "nan"):
+        return math.inf if text == "inf" else None
+    return float(text)
+
+
+def sweep(args):
+    rows = read_csv(args.csv)
+    points = [(number(r["s_c"]), number(r["s_m"]), number(r["ate_mean"]), int(r["landmarks"])) for r in rows]
+    points = [p for p in points if p[2] is not None]
+    if not points:
+        sys.exit("no runs with an ATE in " + args.csv)
+    s_c = sorted({p[0] for p in points})
+    s_m = sorted({p[1] for p in points})
+    worst = max(p[2] for p in points)
+    grid = [[math.nan] * len(s_m) for _ in s_c]
+    for c, m, ate, _ in points:
+        grid[s_c.index(c)][s_m.index(m)] = ate / worst
+    fig, ax = plt.subplots(figsize=(6, 5))
+    image = ax.imshow(grid, origin="lower", cmap="viridis", aspect="auto",
+                      extent=(s_m[0], s_m[-1], s_c[0], s_c[-1]) if len(s_m) > 1 and len(s_c) > 1 else None)
+    fig.colorbar(image, ax=ax, label="mean ATE / largest mean ATE")
+    ax.set_xlabel("recognition threshold s_m")
+    ax.set_ylabel("creation threshold s_c")
+    ax.set_title("Mean absolute trajectory error over the thresholds")
+    fig.tight_layout()
+    fig.savefig(f"{args.out_dir}/sweep_ate.png", dpi=120)
+    plt.close(fig)
+
+    # Fig. 4: the diagonal (one threshold) and the diagonal shifted left by K steps.
+    fig, ax = plt.subplots(figsize=(6, 4))
+    diagonal = sorted((lm, ate) for c, m, ate, lm in points if m == c)
+    ax.plot([d[0] for d in diagonal], [d[1] for d in diagonal], "o-", label="one threshold (s_m = s_c)")
+    shifted = []
+    for c, m, ate, lm in points:
+        k = s_c.index(c)
+        if k - args.shift >= 0 and abs(m - s_c[k - args.shift]) < 1e-9 and s_c[k - args.shift] in s_m:
+            shifted.append((lm, ate))
+    if shifted:
+        shifted.sort()
+        ax.plot([d[0] for d in shifted], [d[1] for d in shifted], "s-",
+                label=f"two thresholds (s_m {args.shift} steps below s_c)")
+    ax.set_xscale("log")
+    ax.set_xlabel("landmarks")
+    ax.set_ylabel("mean ATE (m)")
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(f"{args.out_dir}/sweep_landmarks.png", dpi=120)
+    plt.close(fig)
+
+
+def trajectory(args):
+    rows = read_csv(f"{args.run_dir}/aligned.csv")
+    if not rows:
+        sys.exit(f"{args.run_dir}/aligned.csv is empty: the run had no ground truth")
+    x = [float(r["x"]) for r in rows]
+    y = [float(r["y"]) for r in rows]
+    tx = [float(r["truth_x"]) for r in rows]
+    ty = [float(r["truth_y"]) for r in rows]
+    error = [float(r["error"]) for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.plot(tx, ty, "k--", lw=1, label="ground truth")
+    segments = [[(x[i], y[i]), (x[i + 1], y[i + 1])] for i in range(len(x) - 1)]
+    lines = LineCollection(segments, cmap="plasma", linewidths=2)
+    lines.set_array([(error[i] + error[i + 1]) / 2 for i in range(len(x) - 1)])
+    ax.add_collection(lines)
+    fig.colorbar(lines, ax=ax, label="position error (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(args.title or "Estimated trajectory, aligned, coloured by error")
+    ax.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(args.out_png, dpi=120)
+    plt.close(fig)
+
+
+def clusters(args):
+    labels = args.labels or [path for path in args.csv]
+    columns = [("objects", "objects in the cluster"), ("nearest_other", "distance to the nearest object of another cluster"),
+               ("mean_distance", "mean distance from the centre to its objects"), ("dunn", "Dunn index")]
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    for (column, title), ax in zip(columns, axes.flat):
+        for path, label in zip(args.csv, labels):
+            values = [number(r[column]) for r in read_csv(path)]
+            values = [v for v in values if v is not None and math.isfinite(v)]
+            if values:
+                ax.hist(values, bins=30, alpha=0.5, label=label)
+        ax.set_title(title, fontsize=10)
+        ax.set_ylabel("clusters")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out_png, dpi=120)
+    plt.close(fig)
+
+
+def picture(args):
+    rows = read_csv(args.csv)
+    if not rows or "v2" not in rows[0] or "v3" in rows[0]:
+        sys.exit("the cluster picture needs 3x1 views (template_x_size 3, template_y_size 1)")
+    # With global normalisation the three values of a view lie on a plane: draw that plane.
+    def plane(r):
+        a, b, c = float(r["v0"]), float(r["v1"]), float(r["v2"])
+        return (a - b) / math.sqrt(2), (a + b - 2 * c) / math.sqrt(6)
+    fig, ax = plt.subplots(figsize=(7, 6))
+    members = [r for r in rows if r["kind"] == "frame" and r["cluster"] != ""]
+    outliers = [r for r in rows if r["kind"] == "frame" and r["cluster"] == ""]
+    centres = [r for r in rows if r["kind"] == "template"]
+    if members:
+        p = [plane(r) for r in members]
+        ax.scatter([q[0] for q in p], [q[1] for q in p], c=[int(r["cluster"]) % 20 for r in members],
+                   cmap="tab20", s=8)
+    if outliers:
+        p = [plane(r) for r in outliers]
+        ax.scatter([q[0] for q in p], [q[1] for q in p], marker="+", c="k", s=20, label="no landmark")
+    if centres:
+        p = [plane(r) for r in centres]
+        ax.scatter([q[0] for q in p], [q[1] for q in p], marker="*", c="r", s=60, label="landmarks (centroids)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(args.title or "Clusters of 3x1 views")
+    ax.legend(loc="best")
+    fig.tight_layout()
+    fig.savefig(args.out_png, dpi=120)
+    plt.close(fig)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("sweep")
+    p.add_argument("csv")
+    p.add_argument("out_dir")
+    p.add_argument("--shift", type=int, default=4)
+    p.set_defaults(run=sweep)
+    p = sub.add_parser("trajectory")
+    p.add_argument("run_dir")
+    p.add_argument("out_png")
+    p.add_argument("--title")
+    p.set_defaults(run=trajectory)
+    p = sub.add_parser("clusters")
+    p.add_argument("out_png")
+    p.add_argument("csv", nargs="+")
+    p.add_argument("--labels", nargs="+")
+    p.set_defaults(run=clusters)
+    p = sub.add_parser("picture")
+    p.add_argument("csv")
+    p.add_argument("out_png")
+    p.add_argument("--title")
+    p.set_defaults(run=picture)
+    args = parser.parse_args()
+    args.run(args)
+
+
+if __name__ == "__main__":
+    main()
