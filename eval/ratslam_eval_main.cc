@@ -45,9 +45,47 @@ void Plot(const std::vector<std::string>& args, const std::string& what) {
   }
 }
 
-absl::StatusOr<RatSlamOptions> LoadConfig(const std::string& path) {
-  if (path.empty()) return RatSlamOptions();
-  return LoadOptionsFile(path);
+// A config file and the thresholds given on the command line over it.
+struct ConfigArgs {
+  std::string path;
+  std::optional<double> s_th, s_c, s_m;
+};
+
+void AddConfigOptions(CLI::App* app, ConfigArgs& c) {
+  app->add_option("--config", c.path, "options file (protobuf text format or OpenRatSLAM INI)")
+      ->check(CLI::ExistingFile);
+  app->add_option("--s-th", c.s_th, "one threshold: local_view.vt_match_threshold (drops s_c, s_m)");
+  app->add_option("--s-c", c.s_c, "two thresholds: local_view.vt_create_threshold");
+  app->add_option("--s-m", c.s_m, "two thresholds: local_view.vt_recognize_threshold");
+}
+
+absl::StatusOr<RatSlamOptions> LoadConfig(const ConfigArgs& args) {
+  RatSlamOptions options;
+  if (!args.path.empty()) {
+    absl::StatusOr<RatSlamOptions> loaded = LoadOptionsFile(args.path);
+    if (!loaded.ok()) return loaded.status();
+    options = *loaded;
+  }
+  LocalViewOptions& lv = *options.mutable_local_view();
+  if (args.s_th) {
+    lv.clear_vt_create_threshold();
+    lv.clear_vt_recognize_threshold();
+    lv.set_vt_match_threshold(*args.s_th);
+  }
+  if (args.s_c) lv.set_vt_create_threshold(*args.s_c);
+  if (args.s_m) lv.set_vt_recognize_threshold(*args.s_m);
+  if (absl::Status s = ValidateOptions(options); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("with the thresholds given: ", s.message()));
+  }
+  return options;
+}
+
+std::string ConfigName(const ConfigArgs& c) {
+  std::string name = c.path.empty() ? "defaults" : c.path;
+  if (c.s_th) name += absl::StrCat(" --s-th ", *c.s_th);
+  if (c.s_c) name += absl::StrCat(" --s-c ", *c.s_c);
+  if (c.s_m) name += absl::StrCat(" --s-m ", *c.s_m);
+  return name;
 }
 
 // Where the frames come from, shared by every subcommand that runs over a dataset.
@@ -138,7 +176,7 @@ void PrintClusters(const eval::ClusterReport& c) {
 
 struct RunArgs {
   DatasetArgs dataset;
-  std::string config;
+  ConfigArgs config;
   std::string align = "se3";
   std::string out;
   int every = 50;
@@ -205,7 +243,7 @@ int Run(const RunArgs& args) {
     const eval::ClusterReport clusters = eval::ClustersOfRun(*map, *run);
     PrintClusters(clusters);
     nlohmann::json extra = {{"dataset", data.description()},
-                            {"config", args.config.empty() ? "defaults" : args.config},
+                            {"config", ConfigName(args.config)},
                             {"align", args.align},
                             {"clusters", nlohmann::json::parse(eval::ClusterSummaryJson(clusters))}};
     absl::Status s = eval::WriteRun(args.out, *run, summary, extra.dump());
@@ -223,7 +261,7 @@ int Run(const RunArgs& args) {
 
 struct ClustersArgs {
   DatasetArgs dataset;
-  std::string config;
+  ConfigArgs config;
   std::string out;
   std::string points;
   bool json = false;
@@ -277,7 +315,7 @@ int Clusters(const ClustersArgs& args) {
 
 struct SweepArgs {
   DatasetArgs dataset;
-  std::string config;
+  ConfigArgs config;
   std::string s_c = "0.02:0.12:0.01";
   std::string s_m = "0.02:0.12:0.01";
   std::string align = "se3";
@@ -433,8 +471,7 @@ int main(int argc, char** argv) {
   ratslam::RunArgs run;
   CLI::App* run_cmd = app.add_subcommand("run", "run the engine over a dataset and report the map it builds");
   ratslam::AddDatasetOptions(run_cmd, run.dataset);
-  run_cmd->add_option("--config", run.config, "options file (protobuf text format or OpenRatSLAM INI)")
-      ->check(CLI::ExistingFile);
+  ratslam::AddConfigOptions(run_cmd, run.config);
   run_cmd->add_option("--align", run.align, "ATE alignment: se3, sim3 (monocular) or none")
       ->check(CLI::IsMember({"se3", "sim3", "none"}));
   run_cmd->add_option("--out", run.out,
@@ -447,8 +484,7 @@ int main(int argc, char** argv) {
   CLI::App* clusters_cmd =
       app.add_subcommand("clusters", "the clustering metrics of the landmarks a dataset makes (Table 2, Figs. 6-7)");
   ratslam::AddDatasetOptions(clusters_cmd, clusters.dataset);
-  clusters_cmd->add_option("--config", clusters.config, "options file (only local_view matters)")
-      ->check(CLI::ExistingFile);
+  ratslam::AddConfigOptions(clusters_cmd, clusters.config);
   clusters_cmd->add_option("--out", clusters.out, "write clusters.csv here");
   clusters_cmd->add_flag("--json", clusters.json, "print one JSON object instead of the table");
   clusters_cmd->add_flag("--quiet", clusters.quiet, "no progress output");
@@ -457,7 +493,7 @@ int main(int argc, char** argv) {
   CLI::App* sweep_cmd =
       app.add_subcommand("sweep", "run every (s_c, s_m) pair with s_m <= s_c over a dataset (Figs. 3-4)");
   ratslam::AddDatasetOptions(sweep_cmd, sweep.dataset);
-  sweep_cmd->add_option("--config", sweep.config, "options file; its thresholds are replaced")
+  sweep_cmd->add_option("--config", sweep.config.path, "options file; its thresholds are replaced")
       ->check(CLI::ExistingFile);
   sweep_cmd->add_option("--sc", sweep.s_c, "creation thresholds, A:B:STEP or one value");
   sweep_cmd->add_option("--sm", sweep.s_m, "recognition thresholds, A:B:STEP or one value");

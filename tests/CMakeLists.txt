@@ -82,3 +82,7 @@ file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/picture_options.pbtxt
 add_test(NAME RatslamEval.DrawsTheClusterPicture
          COMMAND sh -c "$<TARGET_FILE:ratslam-eval> clusters --config ${CMAKE_CURRENT_BINARY_DIR}/picture_options.pbtxt --quiet --points ${CMAKE_CURRENT_BINARY_DIR}/points.csv && $<TARGET_FILE:ratslam-eval> plot picture ${CMAKE_CURRENT_BINARY_DIR}/points.csv --out ${CMAKE_CURRENT_BINARY_DIR}/picture.png && head -c 8 ${CMAKE_CURRENT_BINARY_DIR}/picture.png | od -c | grep -q 'P   N   G' && echo picture drawn")
 set_tests_properties(RatslamEval.DrawsTheClusterPicture PROPERTIES PASS_REGULAR_EXPRESSION "picture drawn")
+add_test(NAME RatslamEval.ThresholdOverridesAreValidated
+         COMMAND ratslam-eval run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --s-c 0.02 --every 0)
+set_tests_properties(RatslamEval.ThresholdOverridesAreValidated PROPERTIES
+  PASS_REGULAR_EXPRESSION "with the thresholds given: local_view.vt_recognize_threshold \\(s_m = 0.03\\) must not exceed")
