@@ -87,6 +87,19 @@ class VideoDataset : public Dataset {
   }
 };
 
+// One timestamp per line (KITTI's times.txt).
+absl::StatusOr<std::vector<double>> ReadTimes(const std::string& path) {
+  std::vector<double> stamps;
+  absl::Status s = ForEachRecord(path, [&](int line, const std::vector<absl::string_view>& fields) {
+    absl::StatusOr<std::vector<double>> v = ParseNumbers(path, line, fields, 1, "a time");
+    if (!v.ok()) return v.status();
+    stamps.push_back((*v)[0]);
+    return absl::OkStatus();
+  });
+  if (!s.ok()) return s;
+  return stamps;
+}
+
 struct OdometryRows {
   std::vector<double> t;
   std::vector<Odometry> odometry;
@@ -234,13 +247,9 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       const fs::path camera = path / options.kitti_camera;
       if (!fs::is_directory(camera)) return absl::NotFoundError(absl::StrCat("no ", camera.string(), " folder"));
       paths = ImagesIn(camera);
-      absl::Status s = ForEachRecord((path / "times.txt").string(), [&](int line, const auto& fields) {
-        absl::StatusOr<std::vector<double>> v = ParseNumbers((path / "times.txt").string(), line, fields, 1, "a time");
-        if (!v.ok()) return v.status();
-        stamps.push_back((*v)[0]);
-        return absl::OkStatus();
-      });
-      if (!s.ok()) return s;
+      absl::StatusOr<std::vector<double>> times = ReadTimes((path / "times.txt").string());
+      if (!times.ok()) return times.status();
+      stamps = std::move(*times);
       if (stamps.size() != paths.size()) {
         return absl::InvalidArgumentError(absl::StrCat((path / "times.txt").string(), " has ", stamps.size(),
                                                        " times for the ", paths.size(), " images of ", camera.string()));
@@ -325,13 +334,9 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     }
     const fs::path times = side_dir / "times.txt";
     if (stamps.empty() && fs::exists(times)) {
-      absl::Status s = ForEachRecord(times.string(), [&](int line, const auto& fields) {
-        absl::StatusOr<std::vector<double>> v = ParseNumbers(times.string(), line, fields, 1, "a time");
-        if (!v.ok()) return v.status();
-        stamps.push_back((*v)[0]);
-        return absl::OkStatus();
-      });
-      if (!s.ok()) return s;
+      absl::StatusOr<std::vector<double>> read = ReadTimes(times.string());
+      if (!read.ok()) return read.status();
+      stamps = std::move(*read);
       if (stamps.size() != n) {
         return absl::InvalidArgumentError(absl::StrCat(times.string(), " has ", stamps.size(), " times for ", n, " frames"));
       }
