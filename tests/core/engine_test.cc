@@ -63,7 +63,6 @@ class Frames {
     if (with_odometry) f.odometry = sequence_.odometry(i);
     return f;
   }
-  const sim::Simulation& sequence() const { return sequence_; }
 
  private:
   const sim::Simulation& sequence_;
