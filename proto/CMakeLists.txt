@@ -2,6 +2,7 @@
 add_library(ratslam_proto
   ratslam/v1/options.proto
   ratslam/v1/state.proto
+  ratslam/v1/store.proto
 )
 protobuf_generate(TARGET ratslam_proto
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}

@@ -27,6 +27,14 @@ ratslam_test(core_tests
   core/view_preprocessor_test.cc
   core/visual_odometry_test.cc
 )
+ratslam_test(storage_tests
+  storage/crash_test.cc
+  storage/resume_test.cc
+  storage/sqlite_map_store_test.cc
+  storage/store_test_util.cc
+)
+target_link_libraries(storage_tests PRIVATE ratslam_storage SQLite::SQLite3)
+
 ratslam_test(eval_tests
   eval/ate_test.cc
   eval/clusters_test.cc

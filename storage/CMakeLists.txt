@@ -1,0 +1,12 @@
+# ratslam_storage: the SQLite map store, and the ratslam-map command line tool.
+add_library(ratslam_storage
+  schema.cc
+  sqlite.cc
+  sqlite_map_store.cc
+)
+target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 absl::flat_hash_map absl::flat_hash_set)
+ratslam_warnings(ratslam_storage)
+
+add_executable(ratslam-map ratslam_map_main.cc)
+target_link_libraries(ratslam-map PRIVATE ratslam_storage CLI11::CLI11)
+ratslam_warnings(ratslam-map)

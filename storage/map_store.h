@@ -1,0 +1,166 @@
+// The map store: maps (landmark templates, the experience graph, the options they were
+// built with) and the sessions that mapped or localised on them, kept across processes.
+//
+// Durability contract (docs/storage.md): MapWriter::Commit returns only after everything
+// the recorded frames created is committed, so a caller that reports a frame's result
+// after Commit never reports a landmark, experience or link that a crash can take back.
+// Relaxed experience poses and agent states are written at checkpoints and when a session
+// closes.
+#ifndef RATSLAM_STORAGE_MAP_STORE_H_
+#define RATSLAM_STORAGE_MAP_STORE_H_
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "core/engine.h"
+#include "core/map.h"
+#include "core/options.h"
+#include "ratslam/v1/state.pb.h"
+
+namespace ratslam::storage {
+
+enum class SessionMode { kMapping = 1, kLocalization = 2 };
+const char* SessionModeName(SessionMode mode);
+
+struct MapInfo {
+  std::string name;
+  std::string created_at;  // ISO 8601, UTC
+  std::string updated_at;  // the last commit that changed the map
+  RatSlamOptions options;  // the snapshot the map was created with
+};
+
+struct SessionInfo {
+  uint32_t id = 0;  // per map, from 1
+  std::string client_name;
+  SessionMode mode = SessionMode::kMapping;
+  std::string started_at;
+  std::optional<std::string> ended_at;  // unset while open (or if its process died)
+  bool closed_cleanly = false;
+  uint64_t frames = 0;                  // as of its last checkpoint
+  std::optional<uint32_t> resumed_from;  // the session whose agent state it continued
+  bool has_agent_state = false;
+};
+
+struct OpenedSession {
+  SessionInfo session;
+  // When resuming: the agent state to continue from (AgentFromState).
+  std::optional<v1::AgentState> resume_state;
+};
+
+// Sizes of one map. Row counts are exact; byte figures are the map's share of each
+// table's pages on disk, indexes included.
+struct MapStats {
+  uint64_t templates = 0, experiences = 0, links = 0, sessions = 0, open_sessions = 0;
+  uint64_t template_bytes = 0;  // templates table and its index
+  uint64_t graph_bytes = 0;     // experiences and links, with their indexes
+  uint64_t session_bytes = 0;   // sessions and saved agent states
+  uint64_t map_bytes = 0;       // the three above together
+  uint64_t database_bytes = 0;  // the whole database file and its write-ahead log
+  std::string last_update;
+};
+
+struct CheckReport {
+  int maps = 0;
+  std::vector<std::string> problems;  // empty when everything holds
+  bool ok() const { return problems.empty(); }
+};
+
+struct ImportOptions {
+  // The map to take from the source file; may be empty when the file holds one map.
+  std::string source_map;
+  // The name it gets here; empty keeps its name.
+  std::string as_name;
+  // Replace a map of that name here instead of failing with AlreadyExists.
+  bool replace = false;
+};
+
+// One agent's state to save at a checkpoint.
+struct SessionCheckpoint {
+  uint32_t session_id = 0;
+  const v1::AgentState* state = nullptr;
+};
+
+// Writes one map's changes. One writer per map at a time, used by that map's single
+// worker; the store must outlive it.
+class MapWriter {
+ public:
+  virtual ~MapWriter() = default;
+
+  // Notes which session and frame (0-based, the session's own count) produced `result`,
+  // so that what it created is stored with its provenance. Localisation results create
+  // nothing and need no record.
+  virtual void Record(uint32_t session_id, uint64_t frame, const FrameResult& result) = 0;
+
+  // Writes every template, experience and link `map` gained since the last commit, in one
+  // transaction. On failure nothing of it is written, the error says why
+  // (ResourceExhausted when the disk is full), and the next Commit retries all of it.
+  virtual absl::Status Commit(const Map& map) = 0;
+
+  // Commit, plus the experience poses that moved since they were last written and the
+  // given sessions' agent states, in one transaction.
+  virtual absl::Status Checkpoint(const Map& map, std::span<const SessionCheckpoint> sessions) = 0;
+};
+
+class MapStore {
+ public:
+  virtual ~MapStore() = default;
+
+  // Map names are 1 to 128 characters of [A-Za-z0-9._-], not starting with '.' or '-'.
+  // InvalidArgument for others, AlreadyExists for a name in use; `options` must be valid.
+  virtual absl::StatusOr<MapInfo> CreateMap(absl::string_view name, const RatSlamOptions& options) = 0;
+  virtual absl::StatusOr<std::vector<MapInfo>> ListMaps() = 0;
+  // NotFound for an unknown name (everywhere below as well).
+  virtual absl::StatusOr<MapInfo> GetMap(absl::string_view name) = 0;
+  // Deletes the map and everything of it; FailedPrecondition while a writer has it open.
+  virtual absl::Status DeleteMap(absl::string_view name) = 0;
+
+  // The map as last committed, in memory. Experience poses are those of the last
+  // checkpoint, or of creation for experiences made since.
+  virtual absl::StatusOr<std::unique_ptr<Map>> LoadMap(absl::string_view name) = 0;
+
+  // A writer for `map`, which must hold exactly what the store holds (as LoadMap returned
+  // it, or a new empty map): FailedPrecondition otherwise, or when a writer is open.
+  virtual absl::StatusOr<std::unique_ptr<MapWriter>> OpenWriter(absl::string_view name, const Map& map) = 0;
+
+  // Starts a session. With `resume`, its agent continues the last saved state of the
+  // latest earlier session of the same client on this map (none when there is none).
+  virtual absl::StatusOr<OpenedSession> OpenSession(absl::string_view map, absl::string_view client_name,
+                                                    SessionMode mode, bool resume) = 0;
+  // Ends a session cleanly, saving `final_state` (if given) for a later resume.
+  virtual absl::Status CloseSession(absl::string_view map, uint32_t session_id,
+                                    const v1::AgentState* final_state) = 0;
+  virtual absl::StatusOr<std::vector<SessionInfo>> ListSessions(absl::string_view map) = 0;
+  // Marks every session still open as ended, not cleanly (for a server starting after a
+  // crash: their processes are gone). Returns how many.
+  virtual absl::StatusOr<int> EndAbandonedSessions() = 0;
+
+  virtual absl::StatusOr<MapStats> GetStats(absl::string_view map) = 0;
+
+  // Writes the map, its sessions and their agent states as a standalone database at
+  // `path`, which must not exist (AlreadyExists). The file appears whole or not at all.
+  virtual absl::Status ExportMap(absl::string_view map, const std::string& path) = 0;
+  // Copies a map from the database at `path` into this one, in one transaction.
+  virtual absl::StatusOr<MapInfo> ImportMap(const std::string& path, const ImportOptions& options) = 0;
+
+  // SQLite's integrity and foreign-key checks, and our own invariants of every map: ids
+  // dense, every link's ends and every experience's template present, templates of the
+  // map's size, options and agent states that parse and fit.
+  virtual absl::StatusOr<CheckReport> Check() = 0;
+
+  // Rebuilds the file without free pages and truncates the write-ahead log.
+  virtual absl::Status Vacuum() = 0;
+};
+
+// InvalidArgument unless `name` is a valid map name (see CreateMap).
+absl::Status ValidateMapName(absl::string_view name);
+
+}  // namespace ratslam::storage
+
+#endif  // RATSLAM_STORAGE_MAP_STORE_H_

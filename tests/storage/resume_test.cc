@@ -1,0 +1,131 @@
+// A run interrupted at any frame, saved, reopened in a new process and continued gives
+// exactly the same poses, ids and map as the uninterrupted run.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "gtest/gtest.h"
+#include "storage/sqlite_map_store.h"
+#include "tests/storage/store_test_util.h"
+
+namespace ratslam::storage {
+namespace {
+
+using testing::LoopFrames;
+using testing::LoopOptions;
+using testing::MapFrames;
+using testing::Outcome;
+
+struct Reference {
+  std::vector<Outcome> outcomes;
+  std::string snapshot;
+};
+
+// The whole route in one go, in memory.
+const Reference& Uninterrupted() {
+  static const Reference* reference = [] {
+    auto* r = new Reference();
+    auto engine = std::move(*Engine::Create(LoopOptions()));
+    auto map = engine->NewMap();
+    Agent agent = engine->NewAgent();
+    FrameResult result;
+    for (const auto& frame : LoopFrames()) {
+      EXPECT_TRUE(engine->Step(*map, agent, frame.frame(), &result).ok());
+      r->outcomes.push_back(Outcome{result.pose, result.experience_id, result.landmark});
+    }
+    map->ToSnapshot().SerializeToString(&r->snapshot);
+    return r;
+  }();
+  return *reference;
+}
+
+// In a child process: maps frames [0, cut) into a new database, checkpointing every 64
+// frames, then saves and closes its session as a server would on shutdown. Exit status 0
+// when everything went as in the uninterrupted run.
+int MapUntil(const std::string& path, size_t cut) {
+  auto store = OpenSqliteMapStore(path, {});
+  if (!store.ok() || !(*store)->CreateMap("loop", LoopOptions()).ok()) return 10;
+  auto session = (*store)->OpenSession("loop", "robot", SessionMode::kMapping, true);
+  if (!session.ok() || session->resume_state) return 11;
+  auto engine = std::move(*Engine::Create(LoopOptions()));
+  auto map = engine->NewMap();
+  Agent agent = engine->NewAgent();
+  auto writer = (*store)->OpenWriter("loop", *map);
+  if (!writer.ok()) return 12;
+  std::vector<Outcome> outcomes;
+  if (!MapFrames(*engine, *map, agent, **writer, session->session.id, LoopFrames(), 0, cut, 64, &outcomes).ok()) {
+    return 13;
+  }
+  for (size_t i = 0; i < cut; ++i) {
+    if (!(outcomes[i] == Uninterrupted().outcomes[i])) return 14;
+  }
+  const v1::AgentState state = AgentToState(agent);
+  const SessionCheckpoint checkpoint{session->session.id, &state};
+  if (!(*writer)->Checkpoint(*map, {&checkpoint, 1}).ok()) return 15;
+  if (!(*store)->CloseSession("loop", session->session.id, &state).ok()) return 16;
+  return 0;
+}
+
+class ResumeTest : public testing::TempDirTest, public ::testing::WithParamInterface<size_t> {};
+
+TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
+  const size_t cut = GetParam();
+  const Reference& reference = Uninterrupted();
+  ASSERT_LT(cut, reference.outcomes.size());
+  const std::string path = Path("maps.db");
+
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) _exit(MapUntil(path, cut));
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFEXITED(status));
+  ASSERT_EQ(WEXITSTATUS(status), 0) << "the child's run failed (see MapUntil for the code)";
+
+  auto store = std::move(*OpenSqliteMapStore(path, {}));
+  absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("loop");
+  ASSERT_TRUE(map.ok()) << map.status();
+  absl::StatusOr<OpenedSession> session = store->OpenSession("loop", "robot", SessionMode::kMapping, true);
+  ASSERT_TRUE(session.ok()) << session.status();
+  ASSERT_TRUE(session->resume_state.has_value());
+  EXPECT_EQ(session->session.resumed_from, 1u);
+  absl::StatusOr<Agent> agent = AgentFromState(*session->resume_state, (*map)->options(),
+                                               (*map)->templates().size(), (*map)->graph().size());
+  ASSERT_TRUE(agent.ok()) << agent.status();
+  EXPECT_EQ(agent->frames, cut);
+
+  auto engine = std::move(*Engine::Create((*map)->options()));
+  auto writer = std::move(*store->OpenWriter("loop", **map));
+  std::vector<Outcome> outcomes;
+  ASSERT_TRUE(MapFrames(*engine, **map, *agent, *writer, session->session.id, LoopFrames(), cut,
+                        LoopFrames().size(), 64, &outcomes)
+                  .ok());
+  for (size_t i = cut; i < reference.outcomes.size(); ++i) {
+    const Outcome& got = outcomes[i - cut];
+    const Outcome& want = reference.outcomes[i];
+    ASSERT_TRUE(got == want) << "frame " << i << ": pose (" << got.pose.x << ", " << got.pose.y << ", "
+                             << got.pose.theta << ") landmark " << got.landmark.id << " experience "
+                             << got.experience.value_or(-1) << "; uninterrupted: (" << want.pose.x << ", "
+                             << want.pose.y << ", " << want.pose.theta << ") landmark " << want.landmark.id
+                             << " experience " << want.experience.value_or(-1);
+  }
+  std::string snapshot;
+  (*map)->ToSnapshot().SerializeToString(&snapshot);
+  EXPECT_EQ(snapshot, reference.snapshot) << "the continued map differs from the uninterrupted one";
+
+  // And what the store now holds is that map too.
+  const v1::AgentState state = AgentToState(*agent);
+  const SessionCheckpoint checkpoint{session->session.id, &state};
+  ASSERT_TRUE(writer->Checkpoint(**map, {&checkpoint, 1}).ok());
+  absl::StatusOr<std::unique_ptr<Map>> stored = store->LoadMap("loop");
+  ASSERT_TRUE(stored.ok());
+  std::string stored_snapshot;
+  (*stored)->ToSnapshot().SerializeToString(&stored_snapshot);
+  EXPECT_EQ(stored_snapshot, reference.snapshot);
+}
+
+// The first frame, frames between checkpoints, on a checkpoint, after the first loop
+// closure (the route's second lap starts near frame 375) and just before the end.
+INSTANTIATE_TEST_SUITE_P(CutPoints, ResumeTest, ::testing::Values(1, 97, 128, 430, 747));
+
+}  // namespace
+}  // namespace ratslam::storage

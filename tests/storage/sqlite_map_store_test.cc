@@ -1,0 +1,586 @@
+#include "storage/sqlite_map_store.h"
+
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "storage/schema.h"
+#include "tests/storage/store_test_util.h"
+
+namespace ratslam::storage {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using ::testing::SizeIs;
+using testing::LoopFrames;
+using testing::LoopOptions;
+using testing::MapFrames;
+using testing::RawQueryInt;
+using testing::RawSql;
+
+std::unique_ptr<MapStore> OpenOrDie(const std::string& path, OpenOptions options = {}) {
+  absl::StatusOr<std::unique_ptr<MapStore>> store = OpenSqliteMapStore(path, options);
+  EXPECT_TRUE(store.ok()) << store.status();
+  return store.ok() ? std::move(*store) : nullptr;
+}
+
+OpenOptions ReadOnly() {
+  OpenOptions options;
+  options.read_only = true;
+  return options;
+}
+
+OpenOptions NoCreate() {
+  OpenOptions options;
+  options.create = false;
+  return options;
+}
+
+OpenOptions WithStore(const StoreOptions& store) {
+  OpenOptions options;
+  options.store = store;
+  return options;
+}
+
+ImportOptions ImportAs(const std::string& name) {
+  ImportOptions options;
+  options.as_name = name;
+  return options;
+}
+
+ImportOptions Replacing() {
+  ImportOptions options;
+  options.replace = true;
+  return options;
+}
+
+std::string SnapshotBytes(const Map& map) {
+  std::string bytes;
+  map.ToSnapshot().SerializeToString(&bytes);
+  return bytes;
+}
+
+class SqliteMapStoreTest : public testing::TempDirTest {
+ protected:
+  // Maps `frames` of the loop into a new map `name` of the database at `path`, one
+  // session, committing every frame; returns the map as it is in memory.
+  std::unique_ptr<Map> MapLoop(const std::string& path, const std::string& name, size_t frames,
+                               size_t checkpoint_every, bool close = true) {
+    auto store = OpenOrDie(path);
+    EXPECT_TRUE(store->CreateMap(name, LoopOptions()).ok());
+    auto engine = std::move(*Engine::Create(LoopOptions()));
+    auto map = engine->NewMap();
+    Agent agent = engine->NewAgent();
+    auto session = store->OpenSession(name, "robot", SessionMode::kMapping, false);
+    EXPECT_TRUE(session.ok()) << session.status();
+    auto writer = store->OpenWriter(name, *map);
+    EXPECT_TRUE(writer.ok()) << writer.status();
+    EXPECT_TRUE(MapFrames(*engine, *map, agent, **writer, session->session.id, LoopFrames(), 0, frames,
+                          checkpoint_every, nullptr)
+                    .ok());
+    if (close) {
+      const v1::AgentState state = AgentToState(agent);
+      const SessionCheckpoint checkpoint{session->session.id, &state};
+      EXPECT_TRUE((*writer)->Checkpoint(*map, {&checkpoint, 1}).ok());
+      EXPECT_TRUE(store->CloseSession(name, session->session.id, &state).ok());
+    }
+    return map;
+  }
+};
+
+TEST_F(SqliteMapStoreTest, CreatesListsAndDeletesMaps) {
+  auto store = OpenOrDie(Path("maps.db"));
+  absl::StatusOr<MapInfo> created = store->CreateMap("campus", LoopOptions());
+  ASSERT_TRUE(created.ok()) << created.status();
+  EXPECT_EQ(created->name, "campus");
+  EXPECT_THAT(created->created_at, HasSubstr("T"));
+  EXPECT_EQ(created->options.SerializeAsString(), LoopOptions().SerializeAsString());
+  ASSERT_TRUE(store->CreateMap("garage", RatSlamOptions()).ok());
+
+  EXPECT_EQ(store->CreateMap("campus", LoopOptions()).status().code(), absl::StatusCode::kAlreadyExists);
+  absl::StatusOr<std::vector<MapInfo>> maps = store->ListMaps();
+  ASSERT_TRUE(maps.ok());
+  ASSERT_THAT(*maps, SizeIs(2));
+  EXPECT_EQ((*maps)[0].name, "campus");
+  EXPECT_EQ((*maps)[1].name, "garage");
+
+  ASSERT_TRUE(store->DeleteMap("campus").ok());
+  EXPECT_EQ(store->GetMap("campus").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(store->DeleteMap("campus").code(), absl::StatusCode::kNotFound);
+  EXPECT_TRUE(store->GetMap("garage").ok());
+}
+
+TEST_F(SqliteMapStoreTest, RejectsBadNamesAndOptions) {
+  auto store = OpenOrDie(Path("maps.db"));
+  for (const char* name : {"", "../etc/passwd", "a/b", "has space", ".hidden", "-flag", "tab\there"}) {
+    absl::Status s = store->CreateMap(name, LoopOptions()).status();
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << name;
+  }
+  EXPECT_EQ(store->CreateMap(std::string(129, 'a'), LoopOptions()).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  RatSlamOptions bad = LoopOptions();
+  bad.mutable_local_view()->set_vt_shift_match(-1);
+  absl::Status s = store->CreateMap("ok-name_1.0", bad).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("local_view.vt_shift_match"));
+  EXPECT_TRUE(store->CreateMap("ok-name_1.0", LoopOptions()).ok());
+
+  StoreOptions options;
+  options.set_checkpoint_every_frames(0);
+  absl::Status bad_store = OpenSqliteMapStore(Path("other.db"), WithStore(options)).status();
+  EXPECT_EQ(bad_store.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(bad_store.message(), HasSubstr("checkpoint_every_frames"));
+}
+
+TEST_F(SqliteMapStoreTest, ReloadedMapIsIdenticalAfterACheckpoint) {
+  const std::string path = Path("maps.db");
+  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 300, 0);
+  ASSERT_GT(mapped->templates().size(), 5u);
+  ASSERT_GT(mapped->graph().links().size(), 5u);
+
+  auto store = OpenOrDie(path);  // a new connection: nothing cached
+  absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
+}
+
+TEST_F(SqliteMapStoreTest, EveryCommitHoldsTheNewElementsAndCheckpointsMovePoses) {
+  const std::string path = Path("maps.db");
+  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 500, 0, /*close=*/false);
+  auto store = OpenOrDie(path);
+  absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  // Commits alone store every template, experience and link exactly...
+  ASSERT_EQ((*loaded)->templates().size(), mapped->templates().size());
+  for (uint32_t id = 0; id < mapped->templates().size(); ++id) {
+    ASSERT_TRUE(std::ranges::equal((*loaded)->templates().cells(id), mapped->templates().cells(id)));
+  }
+  ASSERT_EQ((*loaded)->graph().size(), mapped->graph().size());
+  ASSERT_EQ((*loaded)->graph().links().size(), mapped->graph().links().size());
+  for (size_t i = 0; i < mapped->graph().links().size(); ++i) {
+    EXPECT_EQ((*loaded)->graph().links()[i].from, mapped->graph().links()[i].from);
+    EXPECT_EQ((*loaded)->graph().links()[i].to, mapped->graph().links()[i].to);
+    EXPECT_EQ((*loaded)->graph().links()[i].d, mapped->graph().links()[i].d);
+  }
+  // ... but poses as they were when each experience was made: relaxation moved them since
+  // (there were loop closures), and only a checkpoint writes moved poses.
+  int moved = 0;
+  for (uint32_t id = 0; id < mapped->graph().size(); ++id) {
+    moved += (*loaded)->graph().experience(id).x != mapped->graph().experience(id).x;
+  }
+  EXPECT_GT(moved, 0);
+}
+
+TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
+  const std::string path = Path("maps.db");
+  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 120, 50);
+  EXPECT_EQ(RawQueryInt(path, "SELECT count(*) FROM templates WHERE session_id = 1 AND frame IS NOT NULL"),
+            mapped->templates().size());
+  EXPECT_EQ(RawQueryInt(path, "SELECT count(*) FROM experiences WHERE session_id = 1 AND frame < 120"),
+            mapped->graph().size());
+  EXPECT_EQ(RawQueryInt(path, "SELECT frame FROM templates WHERE id = 0"), 0);
+
+  auto store = OpenOrDie(path);
+  absl::StatusOr<std::vector<SessionInfo>> sessions = store->ListSessions("loop");
+  ASSERT_TRUE(sessions.ok());
+  ASSERT_THAT(*sessions, SizeIs(1));
+  EXPECT_EQ((*sessions)[0].client_name, "robot");
+  EXPECT_TRUE((*sessions)[0].closed_cleanly);
+  EXPECT_TRUE((*sessions)[0].ended_at.has_value());
+  EXPECT_EQ((*sessions)[0].frames, 120u);
+  EXPECT_TRUE((*sessions)[0].has_agent_state);
+
+  EXPECT_EQ(store->CloseSession("loop", 1, nullptr).code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(store->CloseSession("loop", 7, nullptr).code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(store->CloseSession("nope", 1, nullptr).code(), absl::StatusCode::kNotFound);
+
+  // A resumed session continues the client's latest saved state; another client's does not.
+  absl::StatusOr<OpenedSession> resumed = store->OpenSession("loop", "robot", SessionMode::kMapping, true);
+  ASSERT_TRUE(resumed.ok()) << resumed.status();
+  EXPECT_EQ(resumed->session.id, 2u);
+  EXPECT_EQ(resumed->session.resumed_from, 1u);
+  ASSERT_TRUE(resumed->resume_state.has_value());
+  EXPECT_EQ(resumed->resume_state->frames(), 120u);
+  absl::StatusOr<OpenedSession> other = store->OpenSession("loop", "other", SessionMode::kLocalization, true);
+  ASSERT_TRUE(other.ok());
+  EXPECT_FALSE(other->resume_state.has_value());
+
+  // Sessions left open by a process that died are ended, not cleanly.
+  absl::StatusOr<int> abandoned = store->EndAbandonedSessions();
+  ASSERT_TRUE(abandoned.ok());
+  EXPECT_EQ(*abandoned, 2);
+  sessions = store->ListSessions("loop");
+  ASSERT_TRUE(sessions.ok());
+  EXPECT_FALSE((*sessions)[1].closed_cleanly);
+  EXPECT_TRUE((*sessions)[1].ended_at.has_value());
+  EXPECT_EQ((*sessions)[2].mode, SessionMode::kLocalization);
+}
+
+TEST_F(SqliteMapStoreTest, OneWriterPerMapThatMatchesTheStore) {
+  auto store = OpenOrDie(Path("maps.db"));
+  ASSERT_TRUE(store->CreateMap("loop", LoopOptions()).ok());
+  auto engine = std::move(*Engine::Create(LoopOptions()));
+  auto map = engine->NewMap();
+  {
+    absl::StatusOr<std::unique_ptr<MapWriter>> writer = store->OpenWriter("loop", *map);
+    ASSERT_TRUE(writer.ok());
+    EXPECT_EQ(store->OpenWriter("loop", *map).status().code(), absl::StatusCode::kFailedPrecondition);
+    EXPECT_EQ(store->DeleteMap("loop").code(), absl::StatusCode::kFailedPrecondition);
+  }
+  EXPECT_EQ(store->OpenWriter("missing", *map).status().code(), absl::StatusCode::kNotFound);
+  // A map in memory that is ahead of the store is refused.
+  Agent agent = engine->NewAgent();
+  FrameResult result;
+  ASSERT_TRUE(engine->Step(*map, agent, LoopFrames()[0].frame(), &result).ok());
+  ASSERT_EQ(map->templates().size(), 1u);
+  absl::Status s = store->OpenWriter("loop", *map).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s.message(), HasSubstr("not what the store holds"));
+}
+
+TEST_F(SqliteMapStoreTest, ReportsMapSizes) {
+  const std::string path = Path("maps.db");
+  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 400, 100);
+  auto store = OpenOrDie(path);
+  ASSERT_TRUE(store->CreateMap("empty", LoopOptions()).ok());
+  absl::StatusOr<MapStats> stats = store->GetStats("loop");
+  ASSERT_TRUE(stats.ok()) << stats.status();
+  EXPECT_EQ(stats->templates, mapped->templates().size());
+  EXPECT_EQ(stats->experiences, mapped->graph().size());
+  EXPECT_EQ(stats->links, mapped->graph().links().size());
+  EXPECT_EQ(stats->sessions, 1u);
+  EXPECT_EQ(stats->open_sessions, 0u);
+  // 40x15 cells per template at least, and the pages of the rest.
+  EXPECT_GE(stats->template_bytes, stats->templates * 600);
+  EXPECT_GT(stats->graph_bytes, stats->experiences * 8 * 6);
+  EXPECT_EQ(stats->map_bytes, stats->template_bytes + stats->graph_bytes + stats->session_bytes);
+  EXPECT_GE(stats->database_bytes, stats->map_bytes);
+  EXPECT_FALSE(stats->last_update.empty());
+
+  absl::StatusOr<MapStats> empty = store->GetStats("empty");
+  ASSERT_TRUE(empty.ok());
+  EXPECT_EQ(empty->templates, 0u);
+  EXPECT_EQ(empty->map_bytes, 0u);
+  EXPECT_EQ(store->GetStats("nope").status().code(), absl::StatusCode::kNotFound);
+}
+
+TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
+  const std::string path = Path("maps.db");
+  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 250, 0);
+  auto store = OpenOrDie(path, ReadOnly());  // exporting never writes the source
+  const std::string exported = Path("loop.db");
+  ASSERT_TRUE(store->ExportMap("loop", exported).ok());
+  EXPECT_FALSE(fs::exists(exported + ".partial"));
+  EXPECT_FALSE(fs::exists(exported + "-wal"));  // one self-contained file
+
+  // Never over an existing file.
+  const std::string before = testing::FileBytes(exported);
+  EXPECT_EQ(store->ExportMap("loop", exported).code(), absl::StatusCode::kAlreadyExists);
+  EXPECT_EQ(testing::FileBytes(exported), before);
+  EXPECT_EQ(store->ExportMap("nope", Path("nope.db")).code(), absl::StatusCode::kNotFound);
+  EXPECT_FALSE(fs::exists(Path("nope.db")));
+
+  auto other = OpenOrDie(Path("other.db"));
+  ASSERT_TRUE(other->CreateMap("loop", RatSlamOptions()).ok());  // a clash
+  absl::Status clash = other->ImportMap(exported, {}).status();
+  EXPECT_EQ(clash.code(), absl::StatusCode::kAlreadyExists);
+  EXPECT_THAT(clash.message(), HasSubstr("another name"));
+
+  absl::StatusOr<MapInfo> renamed = other->ImportMap(exported, ImportAs("loop-copy"));
+  ASSERT_TRUE(renamed.ok()) << renamed.status();
+  EXPECT_EQ(renamed->name, "loop-copy");
+  absl::StatusOr<MapInfo> replaced = other->ImportMap(exported, Replacing());
+  ASSERT_TRUE(replaced.ok()) << replaced.status();
+  for (const char* name : {"loop", "loop-copy"}) {
+    absl::StatusOr<std::unique_ptr<Map>> loaded = other->LoadMap(name);
+    ASSERT_TRUE(loaded.ok()) << loaded.status();
+    EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped)) << name;
+    absl::StatusOr<std::vector<SessionInfo>> sessions = other->ListSessions(name);
+    ASSERT_TRUE(sessions.ok());
+    ASSERT_THAT(*sessions, SizeIs(1));
+    EXPECT_TRUE((*sessions)[0].has_agent_state);
+  }
+  absl::StatusOr<CheckReport> report = other->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+
+  // A file holding several maps needs the one to take named.
+  EXPECT_EQ(OpenOrDie(Path("third.db"))->ImportMap(Path("other.db"), {}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+TEST_F(SqliteMapStoreTest, CheckFindsBrokenInvariants) {
+  const std::string path = Path("maps.db");
+  MapLoop(path, "loop", 200, 0);
+  {
+    auto store = OpenOrDie(path);
+    absl::StatusOr<CheckReport> report = store->Check();
+    ASSERT_TRUE(report.ok());
+    EXPECT_TRUE(report->ok());
+    EXPECT_EQ(report->maps, 1);
+  }
+  // Damage the map behind the store's back (foreign keys off, as any other tool might).
+  RawSql(path,
+         "PRAGMA foreign_keys = OFF; DELETE FROM templates WHERE id = 1; DELETE FROM experiences WHERE id = 2;"
+         "UPDATE templates SET cells = x'00' WHERE id = 3;");
+  auto store = OpenOrDie(path);
+  absl::StatusOr<CheckReport> report = store->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_FALSE(report->ok());
+  const std::string all = absl::StrJoin(report->problems, "\n");
+  EXPECT_THAT(all, HasSubstr("foreign key"));
+  EXPECT_THAT(all, HasSubstr("templates ids are not dense"));
+  EXPECT_THAT(all, HasSubstr("experiences ids are not dense"));
+  EXPECT_THAT(all, HasSubstr("links have an end that does not exist"));
+  EXPECT_THAT(all, HasSubstr("templates are not 40x15"));
+  EXPECT_EQ(store->LoadMap("loop").status().code(), absl::StatusCode::kDataLoss);
+}
+
+TEST_F(SqliteMapStoreTest, RefusesFilesThatAreNotOursAndLeavesThemAlone) {
+  const std::string text = Path("notes.txt");
+  std::ofstream(text) << "these are my notes, not a database\n" << std::string(5000, 'x');
+  const std::string text_before = testing::FileBytes(text);
+  absl::Status s = OpenSqliteMapStore(text, {}).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(s.message(), HasSubstr("not a database"));
+  EXPECT_EQ(testing::FileBytes(text), text_before);
+
+  const std::string foreign = Path("foreign.db");
+  RawSql(foreign, "CREATE TABLE photos (id INTEGER PRIMARY KEY, data BLOB); INSERT INTO photos VALUES (1, x'00');");
+  const std::string foreign_before = testing::FileBytes(foreign);
+  s = OpenSqliteMapStore(foreign, {}).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s.message(), HasSubstr("not a RatSLAM map database"));
+  EXPECT_EQ(testing::FileBytes(foreign), foreign_before);
+
+  const std::string newer = Path("newer.db");
+  ASSERT_NE(OpenOrDie(newer), nullptr);
+  RawSql(newer, "PRAGMA user_version = 99");
+  const std::string newer_before = testing::FileBytes(newer);
+  s = OpenSqliteMapStore(newer, {}).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s.message(), HasSubstr("newer than this build"));
+  EXPECT_EQ(testing::FileBytes(newer), newer_before);
+
+  s = OpenSqliteMapStore(Path("missing.db"), ReadOnly()).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kNotFound);
+  EXPECT_FALSE(fs::exists(Path("missing.db")));
+  EXPECT_EQ(OpenSqliteMapStore(Path("missing.db"), NoCreate()).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(OpenSqliteMapStore(Path(""), {}).status().code(), absl::StatusCode::kFailedPrecondition);  // a folder
+}
+
+TEST_F(SqliteMapStoreTest, CorruptPagesAreReportedNeverCrash) {
+  const std::string path = Path("maps.db");
+  MapLoop(path, "loop", 300, 0);
+  {
+    auto store = OpenOrDie(path);
+    ASSERT_TRUE(store->Vacuum().ok());  // everything into the main file
+  }
+  ASSERT_FALSE(fs::exists(path + "-wal") && fs::file_size(path + "-wal") > 0);
+  // Overwrite pages in the middle of the file with garbage.
+  {
+    std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+    const auto size = static_cast<std::streamoff>(fs::file_size(path));
+    ASSERT_GT(size, 40000);
+    for (std::streamoff at = 8192; at + 700 < size; at += size / 5) {
+      f.seekp(at);
+      for (int i = 0; i < 700; ++i) f.put(static_cast<char>((i * 37 + 11) & 0xff));
+    }
+  }
+  absl::StatusOr<std::unique_ptr<MapStore>> store = OpenSqliteMapStore(path, {});
+  if (!store.ok()) {
+    EXPECT_EQ(store.status().code(), absl::StatusCode::kDataLoss) << store.status();
+    return;
+  }
+  absl::StatusOr<CheckReport> report = (*store)->Check();
+  EXPECT_TRUE(!report.ok() || !report->ok()) << "the damage went unnoticed";
+  absl::StatusOr<std::unique_ptr<Map>> loaded = (*store)->LoadMap("loop");
+  if (!loaded.ok()) {
+    EXPECT_EQ(loaded.status().code(), absl::StatusCode::kDataLoss) << loaded.status();
+  }
+}
+
+TEST_F(SqliteMapStoreTest, ReadOnlyStoresNeverWrite) {
+  const std::string path = Path("maps.db");
+  MapLoop(path, "loop", 50, 0);
+  {
+    auto store = OpenOrDie(path);
+    ASSERT_TRUE(store->Vacuum().ok());
+  }
+  const std::string before = testing::FileBytes(path);
+  auto store = OpenOrDie(path, ReadOnly());
+  EXPECT_TRUE(store->LoadMap("loop").ok());
+  EXPECT_TRUE(store->GetStats("loop").ok());
+  for (absl::Status s : {store->CreateMap("x", LoopOptions()).status(), store->DeleteMap("loop"),
+                         store->OpenSession("loop", "c", SessionMode::kMapping, false).status(),
+                         store->Vacuum()}) {
+    EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+    EXPECT_THAT(s.message(), HasSubstr("read-only"));
+  }
+  store.reset();
+  EXPECT_EQ(testing::FileBytes(path), before);
+}
+
+TEST_F(SqliteMapStoreTest, AFileWithoutWritePermissionIsAClearError) {
+  if (geteuid() == 0) GTEST_SKIP() << "root writes through file permissions";
+  const std::string path = Path("maps.db");
+  ASSERT_NE(OpenOrDie(path), nullptr);
+  ASSERT_EQ(chmod(path.c_str(), 0444), 0);
+  absl::Status s = OpenSqliteMapStore(path, {}).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s.message(), HasSubstr("can only be read"));
+  EXPECT_NE(OpenOrDie(path, ReadOnly()), nullptr);
+}
+
+TEST_F(SqliteMapStoreTest, AFullDatabaseFailsTheCommitAndKeepsWhatWasCommitted) {
+  const std::string path = Path("maps.db");
+  StoreOptions small;
+  small.set_max_size_mib(1);
+  auto store = OpenOrDie(path, WithStore(small));
+  RatSlamOptions options = LoopOptions();
+  ASSERT_TRUE(store->CreateMap("noise", options).ok());
+  auto engine = std::move(*Engine::Create(options));
+  auto map = engine->NewMap();
+  Agent agent = engine->NewAgent();
+  auto writer = std::move(*store->OpenWriter("noise", *map));
+  const uint32_t session = store->OpenSession("noise", "robot", SessionMode::kMapping, false)->session.id;
+  const std::vector<testing::StoredFrame> frames = testing::NoiseFrames(3000, 160, 60, 3);
+  FrameResult result;
+  uint32_t committed = 0;
+  absl::Status full;
+  for (const testing::StoredFrame& frame : frames) {
+    ASSERT_TRUE(engine->Step(*map, agent, frame.frame(), &result).ok());
+    writer->Record(session, agent.frames, result);
+    full = writer->Commit(*map);
+    if (!full.ok()) break;
+    committed = map->templates().size();
+  }
+  ASSERT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
+  EXPECT_THAT(full.message(), HasSubstr("full"));
+  EXPECT_GT(committed, 100u);
+  // Retrying while still full fails the same way and changes nothing.
+  EXPECT_EQ(writer->Commit(*map).code(), absl::StatusCode::kResourceExhausted);
+  writer.reset();
+  store.reset();
+
+  auto reopened = OpenOrDie(path);
+  absl::StatusOr<CheckReport> report = reopened->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+  absl::StatusOr<std::unique_ptr<Map>> loaded = reopened->LoadMap("noise");
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ((*loaded)->templates().size(), committed);
+  // With room again (no cap), the rest goes in.
+  auto more = std::move(*reopened->OpenWriter("noise", **loaded));
+  EXPECT_TRUE(more->Commit(**loaded).ok());
+}
+
+// The first schema version, frozen as it shipped: migrations must bring such files forward.
+constexpr char kVersion1Schema[] = R"sql(
+CREATE TABLE maps (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE, created_at TEXT NOT NULL, options BLOB NOT NULL);
+CREATE TABLE sessions (map_id INTEGER NOT NULL REFERENCES maps(id), id INTEGER NOT NULL, client_name TEXT NOT NULL,
+  mode INTEGER NOT NULL, started_at TEXT NOT NULL, ended_at TEXT, closed_cleanly INTEGER NOT NULL DEFAULT 0,
+  frames INTEGER NOT NULL DEFAULT 0, PRIMARY KEY (map_id, id));
+CREATE TABLE templates (map_id INTEGER NOT NULL REFERENCES maps(id), id INTEGER NOT NULL, width INTEGER NOT NULL,
+  height INTEGER NOT NULL, mean, cells BLOB NOT NULL, pc_x, pc_y, pc_th, session_id INTEGER, frame INTEGER,
+  PRIMARY KEY (map_id, id), FOREIGN KEY (map_id, session_id) REFERENCES sessions(map_id, id));
+CREATE TABLE experiences (map_id INTEGER NOT NULL REFERENCES maps(id), id INTEGER NOT NULL, x, y, th,
+  template_id INTEGER NOT NULL, pc_x, pc_y, pc_th, session_id INTEGER, frame INTEGER, PRIMARY KEY (map_id, id),
+  FOREIGN KEY (map_id, template_id) REFERENCES templates(map_id, id),
+  FOREIGN KEY (map_id, session_id) REFERENCES sessions(map_id, id));
+CREATE INDEX experiences_by_template ON experiences (map_id, template_id);
+CREATE TABLE links (map_id INTEGER NOT NULL REFERENCES maps(id), id INTEGER NOT NULL, from_id INTEGER NOT NULL,
+  to_id INTEGER NOT NULL, d, heading, facing, dt, kind INTEGER NOT NULL, PRIMARY KEY (map_id, id),
+  FOREIGN KEY (map_id, from_id) REFERENCES experiences(map_id, id),
+  FOREIGN KEY (map_id, to_id) REFERENCES experiences(map_id, id));
+CREATE INDEX links_from ON links (map_id, from_id);
+CREATE INDEX links_to ON links (map_id, to_id);
+PRAGMA application_id = 1381190733;
+PRAGMA user_version = 1;
+)sql";
+
+TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
+  static_assert(kApplicationId == 1381190733);
+  const std::string path = Path("v1.db");
+  std::string options_hex;
+  for (unsigned char c : LoopOptions().SerializeAsString()) options_hex += absl::StrFormat("%02x", c);
+  const std::string cells(600, 'A');
+  std::string cells_hex;
+  for (unsigned char c : cells) cells_hex += absl::StrFormat("%02x", c);
+  RawSql(path, absl::StrCat(kVersion1Schema,
+                            "INSERT INTO maps VALUES (1, 'old', '2026-01-02T03:04:05.000Z', x'", options_hex, "');",
+                            "INSERT INTO sessions VALUES (1, 1, 'rover', 1, '2026-01-02T03:04:05.000Z', "
+                            "'2026-01-02T04:00:00.000Z', 1, 3);",
+                            "INSERT INTO templates VALUES (1, 0, 40, 15, 0.25, x'", cells_hex, "', 1, 2, 3, 1, 0);",
+                            "INSERT INTO templates VALUES (1, 1, 40, 15, 0.25, x'", cells_hex, "', 4, 5, 6, 1, 2);",
+                            "INSERT INTO experiences VALUES (1, 0, 0.0, 0.0, 0.0, 0, 1, 2, 3, 1, 0);",
+                            "INSERT INTO experiences VALUES (1, 1, 2.5, -1.0, 0.5, 1, 4, 5, 6, 1, 2);",
+                            "INSERT INTO links VALUES (1, 0, 0, 1, 2.7, -0.4, 0.5, 0.4, 1);"));
+  ASSERT_EQ(RawQueryInt(path, "PRAGMA user_version"), 1);
+
+  auto store = OpenOrDie(path);
+  EXPECT_EQ(RawQueryInt(path, "PRAGMA user_version"), kSchemaVersion);
+  absl::StatusOr<MapInfo> info = store->GetMap("old");
+  ASSERT_TRUE(info.ok()) << info.status();
+  EXPECT_EQ(info->updated_at, "2026-01-02T03:04:05.000Z");  // filled from created_at
+  absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("old");
+  ASSERT_TRUE(map.ok()) << map.status();
+  EXPECT_EQ((*map)->templates().size(), 2u);
+  EXPECT_EQ((*map)->graph().experience(1).x, 2.5);
+  EXPECT_EQ((*map)->graph().links()[0].d, 2.7);
+  absl::StatusOr<std::vector<SessionInfo>> sessions = store->ListSessions("old");
+  ASSERT_TRUE(sessions.ok());
+  ASSERT_THAT(*sessions, SizeIs(1));
+  EXPECT_FALSE((*sessions)[0].has_agent_state);  // version 1 kept no agent states
+  // Version 2's additions work on the migrated file.
+  absl::StatusOr<OpenedSession> session = store->OpenSession("old", "rover", SessionMode::kMapping, true);
+  ASSERT_TRUE(session.ok()) << session.status();
+  EXPECT_FALSE(session->resume_state.has_value());
+  absl::StatusOr<CheckReport> report = store->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+
+  // A version-1 file opened read-only is not migrated, and says so.
+  const std::string untouched = Path("v1-ro.db");
+  RawSql(untouched, kVersion1Schema);
+  absl::Status s = OpenSqliteMapStore(untouched, ReadOnly()).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s.message(), HasSubstr("needs migrating"));
+  EXPECT_EQ(RawQueryInt(untouched, "PRAGMA user_version"), 1);
+}
+
+TEST_F(SqliteMapStoreTest, NegativeZeroSurvivesTheRoundTrip) {
+  // REAL columns would store -0.0 as the integer 0; a resumed run would then diverge.
+  auto store = OpenOrDie(Path("maps.db"));
+  ASSERT_TRUE(store->CreateMap("z", LoopOptions()).ok());
+  auto engine = std::move(*Engine::Create(LoopOptions()));
+  auto map = engine->NewMap();
+  auto writer = std::move(*store->OpenWriter("z", *map));
+  const std::vector<uint8_t> cells(600, 7);
+  const uint32_t t = map->AddTemplate(cells, -0.0, 1.0, -0.0);
+  Experience e;
+  e.x = -0.0;
+  e.y = 1e-300;
+  e.th = -0.0;
+  e.template_id = t;
+  map->AttachExperience(t, map->mutable_graph().AddExperience(e));
+  ASSERT_TRUE(writer->Commit(*map).ok());
+  absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("z");
+  ASSERT_TRUE(loaded.ok());
+  EXPECT_TRUE(std::signbit((*loaded)->graph().experience(0).x));
+  EXPECT_TRUE(std::signbit((*loaded)->graph().experience(0).th));
+  EXPECT_TRUE(std::signbit((*loaded)->template_info(0).pc_x));
+  EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*map));
+}
+
+}  // namespace
+}  // namespace ratslam::storage

@@ -1,0 +1,152 @@
+#include "tests/storage/store_test_util.h"
+
+#include <sqlite3.h>
+#include <unistd.h>
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "eval/sim.h"
+#include "tests/test_util.h"
+
+namespace ratslam::storage::testing {
+
+namespace fs = std::filesystem;
+
+void TempDirTest::SetUp() {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  dir_ = absl::StrCat(::testing::TempDir(), "ratslam_", info->test_suite_name(), "_", info->name(), "_", getpid());
+  fs::remove_all(dir_);
+  fs::create_directories(dir_);
+}
+
+void TempDirTest::TearDown() {
+  if (!HasFailure()) fs::remove_all(dir_);
+}
+
+Frame StoredFrame::frame() const {
+  Frame f;
+  f.timestamp = timestamp;
+  f.odometry = odometry;
+  f.image = ImageView{pixels.data(), width, height, width, PixelFormat::kGray8};
+  return f;
+}
+
+const std::vector<StoredFrame>& LoopFrames() {
+  static const std::vector<StoredFrame>* frames = [] {
+    auto* out = new std::vector<StoredFrame>();
+    sim::LoopSequenceOptions sequence;
+    sequence.noise.rot_bias = 0.01;
+    sequence.noise.trans_sigma = 0.05;
+    sequence.noise.rot_sigma = 0.01;
+    std::unique_ptr<eval::Dataset> dataset = sim::MakeLoopDataset(sequence);
+    eval::DatasetFrame frame;
+    for (size_t i = 0; i < dataset->size(); ++i) {
+      if (absl::Status s = dataset->Read(i, &frame); !s.ok()) {
+        ADD_FAILURE() << s;
+        break;
+      }
+      StoredFrame& f = out->emplace_back();
+      f.timestamp = frame.timestamp;
+      f.odometry = frame.odometry.value_or(Odometry{});
+      f.width = frame.image.cols;
+      f.height = frame.image.rows;
+      f.pixels.resize(static_cast<size_t>(f.width) * static_cast<size_t>(f.height));
+      for (int y = 0; y < f.height; ++y) {
+        std::memcpy(f.pixels.data() + static_cast<size_t>(y) * static_cast<size_t>(f.width), frame.image.ptr(y),
+                    static_cast<size_t>(f.width));
+      }
+    }
+    return out;
+  }();
+  return *frames;
+}
+
+RatSlamOptions LoopOptions() {
+  absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop.pbtxt"));
+  EXPECT_TRUE(options.ok()) << options.status();
+  return options.value_or(RatSlamOptions());
+}
+
+std::vector<StoredFrame> NoiseFrames(size_t count, int width, int height, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::vector<StoredFrame> frames(count);
+  for (size_t i = 0; i < count; ++i) {
+    StoredFrame& f = frames[i];
+    f.timestamp = 0.2 * static_cast<double>(i);
+    f.odometry = Odometry{1.0, 0.05};
+    f.width = width;
+    f.height = height;
+    f.pixels.resize(static_cast<size_t>(width) * static_cast<size_t>(height));
+    for (uint8_t& p : f.pixels) p = static_cast<uint8_t>(rng() & 0xff);
+  }
+  return frames;
+}
+
+bool Outcome::operator==(const Outcome& other) const {
+  auto same = [](double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; };
+  return same(pose.x, other.pose.x) && same(pose.y, other.pose.y) && same(pose.theta, other.pose.theta) &&
+         experience == other.experience && landmark.kind == other.landmark.kind && landmark.id == other.landmark.id;
+}
+
+absl::Status MapFrames(Engine& engine, Map& map, Agent& agent, MapWriter& writer, uint32_t session,
+                       const std::vector<StoredFrame>& frames, size_t begin, size_t end, size_t checkpoint_every,
+                       std::vector<Outcome>* outcomes) {
+  FrameResult result;
+  for (size_t i = begin; i < end; ++i) {
+    const uint64_t frame_number = agent.frames;
+    if (absl::Status s = engine.Step(map, agent, frames[i].frame(), &result); !s.ok()) return s;
+    writer.Record(session, frame_number, result);
+    if (checkpoint_every != 0 && (i + 1) % checkpoint_every == 0) {
+      const v1::AgentState state = AgentToState(agent);
+      const SessionCheckpoint checkpoint{session, &state};
+      if (absl::Status s = writer.Checkpoint(map, {&checkpoint, 1}); !s.ok()) return s;
+    } else if (absl::Status s = writer.Commit(map); !s.ok()) {
+      return s;
+    }
+    if (outcomes != nullptr) outcomes->push_back(Outcome{result.pose, result.experience_id, result.landmark});
+  }
+  return absl::OkStatus();
+}
+
+void RawSql(const std::string& path, const std::string& sql) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  char* error = nullptr;
+  const int rc = sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &error);
+  EXPECT_EQ(rc, SQLITE_OK) << (error != nullptr ? error : "") << " in " << sql;
+  sqlite3_free(error);
+  sqlite3_close(db);
+}
+
+int64_t RawQueryInt(const std::string& path, const std::string& sql) {
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+    ADD_FAILURE() << "cannot open " << path;
+    sqlite3_close(db);
+    return -1;
+  }
+  sqlite3_stmt* stmt = nullptr;
+  int64_t value = -1;
+  if (sqlite3_prepare_v2(db, sql.c_str(), -1, &stmt, nullptr) == SQLITE_OK && sqlite3_step(stmt) == SQLITE_ROW) {
+    value = sqlite3_column_int64(stmt, 0);
+  } else {
+    ADD_FAILURE() << sqlite3_errmsg(db) << " in " << sql;
+  }
+  sqlite3_finalize(stmt);
+  sqlite3_close(db);
+  return value;
+}
+
+std::string FileBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream out;
+  out << in.rdbuf();
+  return out.str();
+}
+
+}  // namespace ratslam::storage::testing

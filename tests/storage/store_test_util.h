@@ -1,0 +1,69 @@
+// Shared by the storage tests: a temporary folder per test, the simulated loop route held
+// in memory, and a mapping loop that writes through a MapWriter as the server will.
+#ifndef RATSLAM_TESTS_STORAGE_STORE_TEST_UTIL_H_
+#define RATSLAM_TESTS_STORAGE_STORE_TEST_UTIL_H_
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "core/engine.h"
+#include "gtest/gtest.h"
+#include "storage/map_store.h"
+#include "storage/sqlite_map_store.h"
+
+namespace ratslam::storage::testing {
+
+// A fresh folder under the test's temporary directory, removed afterwards.
+class TempDirTest : public ::testing::Test {
+ protected:
+  void SetUp() override;
+  void TearDown() override;
+  std::string Path(const std::string& name) const { return dir_ + "/" + name; }
+
+ private:
+  std::string dir_;
+};
+
+// One frame of a route, its image owned.
+struct StoredFrame {
+  double timestamp = 0;
+  Odometry odometry;
+  int width = 0, height = 0;
+  std::vector<uint8_t> pixels;
+  Frame frame() const;
+};
+
+// The README's simulated loop (config/sim_loop.pbtxt, 749 frames), rendered once.
+const std::vector<StoredFrame>& LoopFrames();
+RatSlamOptions LoopOptions();
+
+// Frames of random noise: every one makes a new landmark and a new experience.
+std::vector<StoredFrame> NoiseFrames(size_t count, int width, int height, uint64_t seed);
+
+// The outcome of one frame, as a client would see it.
+struct Outcome {
+  Pose2D pose;
+  std::optional<uint32_t> experience;
+  LandmarkEvent landmark;
+  bool operator==(const Outcome& other) const;
+};
+
+// Maps frames [begin, end) with `engine` into `map` and `agent`, committing through
+// `writer` after every frame and checkpointing every `checkpoint_every` frames (0: never).
+// Appends each frame's outcome to `outcomes` when given.
+absl::Status MapFrames(Engine& engine, Map& map, Agent& agent, MapWriter& writer, uint32_t session,
+                       const std::vector<StoredFrame>& frames, size_t begin, size_t end, size_t checkpoint_every,
+                       std::vector<Outcome>* outcomes);
+
+// Runs SQL on a file directly (bypassing the store), failing the test on error.
+void RawSql(const std::string& path, const std::string& sql);
+// The single integer `sql` returns from `path`.
+int64_t RawQueryInt(const std::string& path, const std::string& sql);
+// The file's bytes.
+std::string FileBytes(const std::string& path);
+
+}  // namespace ratslam::storage::testing
+
+#endif  // RATSLAM_TESTS_STORAGE_STORE_TEST_UTIL_H_
