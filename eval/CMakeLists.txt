@@ -24,5 +24,5 @@ target_link_libraries(ratslam-sim PRIVATE ratslam_eval CLI11::CLI11 nlohmann_jso
 ratslam_warnings(ratslam-sim)
 
 add_executable(ratslam-eval ratslam_eval_main.cc)
-target_link_libraries(ratslam-eval PRIVATE ratslam_eval CLI11::CLI11)
+target_link_libraries(ratslam-eval PRIVATE ratslam_eval ratslam_storage CLI11::CLI11)
 ratslam_warnings(ratslam-eval)

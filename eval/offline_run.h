@@ -40,6 +40,9 @@ struct RunResult {
 
 struct RunOptions {
   bool keep_views = false;
+  // Called after every frame's step, before on_frame; an error stops the run with it (a
+  // map store's commit, say). May be empty.
+  std::function<absl::Status(const FrameRecord&)> after_step;
   // Called after every frame (for printing); may be empty.
   std::function<void(const FrameRecord&)> on_frame;
   // Progress on stderr: a bar on a terminal, a line per 10% otherwise; off when false.

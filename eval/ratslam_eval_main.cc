@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "CLI/CLI.hpp"
+#include "absl/strings/str_format.h"
 #include "core/angles.h"
 #include "core/engine.h"
 #include "core/options.h"
@@ -28,6 +29,7 @@
 #include "eval/plots.h"
 #include "eval/sim.h"
 #include "eval/sweep.h"
+#include "storage/sqlite_map_store.h"
 #include "nlohmann/json.hpp"
 
 namespace ratslam {
@@ -177,11 +179,82 @@ void PrintClusters(const eval::ClusterReport& c) {
 struct RunArgs {
   DatasetArgs dataset;
   ConfigArgs config;
+  // Mapping into a map database: the map (created with the config's options when new,
+  // continued under its own stored options otherwise) and whether to resume the agent state
+  // of this tool's last session on it.
+  std::string db;
+  std::string map_name = "default";
+  bool resume = false;
   std::string align = "se3";
   std::string out;
   int every = 50;
   bool quiet = false;
 };
+
+std::string HumanBytes(uint64_t bytes) {
+  if (bytes < 10 * 1024) return absl::StrFormat("%d B", bytes);
+  if (bytes < 10 * 1024 * 1024) return absl::StrFormat("%.1f KiB", static_cast<double>(bytes) / 1024);
+  return absl::StrFormat("%.1f MiB", static_cast<double>(bytes) / (1024 * 1024));
+}
+
+// A map of a map database, with this run's session on it.
+struct PersistentMap {
+  std::unique_ptr<storage::MapStore> store;
+  std::unique_ptr<Map> map;
+  std::unique_ptr<storage::MapWriter> writer;
+  Agent agent;
+  uint32_t session_id = 0;
+  uint32_t checkpoint_every = 1;
+};
+
+absl::StatusOr<PersistentMap> OpenPersistentMap(const RunArgs& args, const RatSlamOptions& options) {
+  PersistentMap p;
+  absl::StatusOr<std::unique_ptr<storage::MapStore>> store = storage::OpenSqliteMapStore(args.db, {});
+  if (!store.ok()) return store.status();
+  p.store = std::move(*store);
+  p.checkpoint_every = storage::StoreOptions().checkpoint_every_frames();
+  absl::StatusOr<storage::MapInfo> info = p.store->GetMap(args.map_name);
+  if (info.ok()) {
+    absl::StatusOr<std::unique_ptr<Map>> map = p.store->LoadMap(args.map_name);
+    if (!map.ok()) return map.status();
+    p.map = std::move(*map);
+    if (!args.config.path.empty() && info->options.SerializeAsString() != options.SerializeAsString()) {
+      std::fprintf(stderr, "ratslam-eval: note: map '%s' keeps the options it was created with; --config and the "
+                   "thresholds given are not used\n", args.map_name.c_str());
+    }
+    std::printf("continuing map '%s' of %s: %u landmarks, %u experiences\n", args.map_name.c_str(),
+                args.db.c_str(), p.map->templates().size(), p.map->graph().size());
+  } else if (absl::IsNotFound(info.status())) {
+    if (absl::StatusOr<storage::MapInfo> created = p.store->CreateMap(args.map_name, options); !created.ok()) {
+      return created.status();
+    }
+    p.map = std::make_unique<Map>(options);
+    std::printf("new map '%s' in %s\n", args.map_name.c_str(), args.db.c_str());
+  } else {
+    return info.status();
+  }
+  absl::StatusOr<storage::OpenedSession> session =
+      p.store->OpenSession(args.map_name, "ratslam-eval", storage::SessionMode::kMapping, args.resume);
+  if (!session.ok()) return session.status();
+  p.session_id = session->session.id;
+  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(p.map->options());
+  if (!engine.ok()) return engine.status();
+  if (session->resume_state) {
+    absl::StatusOr<Agent> agent = AgentFromState(*session->resume_state, p.map->options(), p.map->templates().size(),
+                                                 p.map->graph().size());
+    if (!agent.ok()) return agent.status();
+    p.agent = std::move(*agent);
+    std::printf("resuming session %u (after %llu frames)\n", *session->session.resumed_from,
+                static_cast<unsigned long long>(p.agent.frames));
+  } else {
+    if (args.resume) std::printf("no earlier session of ratslam-eval on this map to resume; starting afresh\n");
+    p.agent = (*engine)->NewAgent();
+  }
+  absl::StatusOr<std::unique_ptr<storage::MapWriter>> writer = p.store->OpenWriter(args.map_name, *p.map);
+  if (!writer.ok()) return writer.status();
+  p.writer = std::move(*writer);
+  return p;
+}
 
 int Run(const RunArgs& args) {
   absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
@@ -204,8 +277,21 @@ int Run(const RunArgs& args) {
     std::printf("%7s %9s %9s %9s %7s  %-8s %6s %7s  %6s %-8s %s\n", "frame", "t", "x", "y", "theta", "landmark",
                 "id", "d", "exp", "action", "loops");
   }
-  std::unique_ptr<Map> map = (*engine)->NewMap();
-  Agent agent = (*engine)->NewAgent();
+  std::unique_ptr<Map> map;
+  Agent agent;
+  std::optional<PersistentMap> stored;
+  if (!args.db.empty()) {
+    absl::StatusOr<PersistentMap> opened = OpenPersistentMap(args, *options);
+    if (!opened.ok()) return Fail(opened.status());
+    stored = std::move(*opened);
+    map = std::move(stored->map);
+    agent = std::move(stored->agent);
+    engine = Engine::Create(map->options());
+    if (!engine.ok()) return Fail(engine.status());
+  } else {
+    map = (*engine)->NewMap();
+    agent = (*engine)->NewAgent();
+  }
   size_t loops = 0;
   eval::RunOptions run_options;
   run_options.progress = !args.quiet && args.every == 0;
@@ -220,7 +306,27 @@ int Run(const RunArgs& args) {
                 std::isfinite(r.landmark.distance) ? r.landmark.distance : -1.0,
                 r.experience_id ? static_cast<int>(*r.experience_id) : -1, ExperienceActionName(r.action), loops);
   };
+  if (stored) {
+    // Commit every frame, so that the map survives whatever happens to this process.
+    run_options.after_step = [&](const eval::FrameRecord& f) {
+      stored->writer->Record(stored->session_id, agent.frames - 1, f.result);
+      if (agent.frames % stored->checkpoint_every == 0) {
+        const v1::AgentState state = AgentToState(agent);
+        const storage::SessionCheckpoint checkpoint{stored->session_id, &state};
+        return stored->writer->Checkpoint(*map, {&checkpoint, 1});
+      }
+      return stored->writer->Commit(*map);
+    };
+  }
   absl::StatusOr<eval::RunResult> run = eval::RunDataset(**engine, *map, agent, data, run_options);
+  if (stored) {
+    // Whatever happened, save where the agent got to and end the session.
+    const v1::AgentState state = AgentToState(agent);
+    const storage::SessionCheckpoint checkpoint{stored->session_id, &state};
+    absl::Status saved = stored->writer->Checkpoint(*map, {&checkpoint, 1});
+    if (saved.ok()) saved = stored->store->CloseSession(args.map_name, stored->session_id, &state);
+    if (!saved.ok()) return Fail(saved, 1);
+  }
   if (!run.ok()) return Fail(run.status(), 1);
   const eval::RunSummary summary = eval::Summarise(*map, *run, AlignmentFromName(args.align));
 
@@ -233,6 +339,13 @@ int Run(const RunArgs& args) {
   std::printf("  links           %zu (%zu frames closed a loop)\n", summary.links, summary.loop_closures);
   std::printf("  map size        %zu bytes exported (%zu of templates, %zu of graph in memory)\n", summary.map_bytes,
               summary.template_bytes, summary.graph_bytes);
+  if (stored) {
+    absl::StatusOr<storage::MapStats> stats = stored->store->GetStats(args.map_name);
+    if (!stats.ok()) return Fail(stats.status(), 1);
+    std::printf("  stored          map '%s' in %s, session %u: %s on disk (%s of templates, %s of graph)\n",
+                args.map_name.c_str(), args.db.c_str(), stored->session_id, HumanBytes(stats->map_bytes).c_str(),
+                HumanBytes(stats->template_bytes).c_str(), HumanBytes(stats->graph_bytes).c_str());
+  }
   if (summary.ate) {
     std::printf("  position error against ground truth after %s alignment (m)\n", args.align.c_str());
     PrintAte("final map (experiences)", summary.map_ate);
@@ -479,6 +592,12 @@ int main(int argc, char** argv) {
   run_cmd->add_option("--every", run.every, "print every Nth pose (0: a progress bar instead)")
       ->check(CLI::NonNegativeNumber);
   run_cmd->add_flag("--quiet", run.quiet, "no progress output");
+  run_cmd->add_option("--db", run.db, "map into this map database (SQLite), committing every frame");
+  run_cmd->add_option("--map", run.map_name, "the map of --db to create or continue")->needs("--db");
+  run_cmd->add_flag("--resume", run.resume,
+                    "continue the agent state of ratslam-eval's last session on the map (same recording, later "
+                    "frames: --first)")
+      ->needs("--db");
 
   ratslam::ClustersArgs clusters;
   CLI::App* clusters_cmd =

@@ -32,10 +32,10 @@ std::string Bytes(uint64_t bytes) {
   return absl::StrFormat("%.1f MiB", static_cast<double>(bytes) / (1024 * 1024));
 }
 
-absl::StatusOr<std::unique_ptr<MapStore>> OpenStore(const std::string& path, bool read_only) {
+absl::StatusOr<std::unique_ptr<MapStore>> OpenStore(const std::string& path, bool read_only, bool create) {
   OpenOptions options;
   options.read_only = read_only;
-  options.create = false;  // a mistyped path must not turn into a new, empty database
+  options.create = create;
   return OpenSqliteMapStore(path, options);
 }
 
@@ -138,7 +138,9 @@ int Main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   const bool read_only = !(imp->parsed() || del->parsed() || vacuum->parsed());
-  absl::StatusOr<std::unique_ptr<MapStore>> store = OpenStore(db, read_only);
+  // Only an import may start a new database: elsewhere a mistyped path must not turn into
+  // a new, empty one.
+  absl::StatusOr<std::unique_ptr<MapStore>> store = OpenStore(db, read_only, imp->parsed());
   if (!store.ok()) return Fail(store.status());
   MapStore& s = **store;
   if (list->parsed()) return List(s);

@@ -94,3 +94,10 @@ add_test(NAME RatslamEval.ThresholdOverridesAreValidated
          COMMAND ratslam-eval run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --s-c 0.02 --every 0)
 set_tests_properties(RatslamEval.ThresholdOverridesAreValidated PROPERTIES
   PASS_REGULAR_EXPRESSION "with the thresholds given: local_view.vt_recognize_threshold \\(s_m = 0.03\\) must not exceed")
+
+# ratslam-eval run --db and every ratslam-map subcommand on a real database file.
+add_test(NAME RatslamMap.CommandLineEndToEnd
+         COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/storage/ratslam_map_cli_test.sh $<TARGET_FILE:ratslam-eval>
+                 $<TARGET_FILE:ratslam-map> ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt
+                 ${CMAKE_CURRENT_BINARY_DIR}/ratslam_map_cli)
+set_tests_properties(RatslamMap.CommandLineEndToEnd PROPERTIES PASS_REGULAR_EXPRESSION "ratslam-map works")

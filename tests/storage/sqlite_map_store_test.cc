@@ -1,6 +1,7 @@
 #include "storage/sqlite_map_store.h"
 
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -430,15 +431,32 @@ TEST_F(SqliteMapStoreTest, ReadOnlyStoresNeverWrite) {
   EXPECT_EQ(testing::FileBytes(path), before);
 }
 
+// 0 when opening `path` for writing fails with a clear FailedPrecondition.
+int ExpectPermissionError(const std::string& path) {
+  absl::Status s = OpenSqliteMapStore(path, {}).status();
+  if (s.code() != absl::StatusCode::kFailedPrecondition) return 1;
+  if (s.message().find("can only be read") == absl::string_view::npos) return 2;
+  return 0;
+}
+
 TEST_F(SqliteMapStoreTest, AFileWithoutWritePermissionIsAClearError) {
-  if (geteuid() == 0) GTEST_SKIP() << "root writes through file permissions";
   const std::string path = Path("maps.db");
   ASSERT_NE(OpenOrDie(path), nullptr);
   ASSERT_EQ(chmod(path.c_str(), 0444), 0);
-  absl::Status s = OpenSqliteMapStore(path, {}).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_THAT(s.message(), HasSubstr("can only be read"));
-  EXPECT_NE(OpenOrDie(path, ReadOnly()), nullptr);
+  const std::string before = testing::FileBytes(path);
+  if (geteuid() != 0) {
+    EXPECT_EQ(ExpectPermissionError(path), 0);
+  } else {
+    // Root writes through permissions: try as an unprivileged user, in a child process.
+    const pid_t child = fork();
+    ASSERT_GE(child, 0);
+    if (child == 0) _exit(setuid(65534) != 0 ? 3 : ExpectPermissionError(path));
+    int status = 0;
+    ASSERT_EQ(waitpid(child, &status, 0), child);
+    ASSERT_TRUE(WIFEXITED(status));
+    EXPECT_EQ(WEXITSTATUS(status), 0) << "1: wrong code, 2: unclear message, 3: could not drop privileges";
+  }
+  EXPECT_EQ(testing::FileBytes(path), before);
 }
 
 TEST_F(SqliteMapStoreTest, AFullDatabaseFailsTheCommitAndKeepsWhatWasCommitted) {

@@ -1,0 +1,41 @@
+#!/bin/sh
+# ratslam-eval run --db and ratslam-map end to end on a real database file.
+# Usage: ratslam_map_cli_test.sh RATSLAM_EVAL RATSLAM_MAP CONFIG WORKDIR
+set -eu
+eval_tool=$1 map_tool=$2 config=$3 dir=$4
+rm -rf "$dir" && mkdir -p "$dir"
+db=$dir/maps.db
+fail() { echo "FAILED: $*"; exit 1; }
+expect() {  # expect STATUS PATTERN COMMAND...: the exit status and a line of the output
+  want=$1 pattern=$2; shift 2
+  set +e; out=$("$@" 2>&1); got=$?; set -e
+  [ "$got" = "$want" ] || fail "exit $got (not $want) from: $* -> $out"
+  echo "$out" | grep -q -- "$pattern" || fail "no '$pattern' from: $* -> $out"
+}
+
+expect 0 "new map 'loop'" "$eval_tool" run --config "$config" --db "$db" --map loop --every 0 --quiet
+expect 0 "stored *map 'loop'" "$eval_tool" run --config "$config" --db "$db" --map loop --every 0 --quiet
+expect 0 "continuing map 'loop' of $db: 42 landmarks" "$eval_tool" run --db "$db" --map loop --every 0 --quiet
+expect 0 "^loop  *4[2-9] " "$map_tool" --db "$db" list
+expect 0 "sessions      3, 0 open" "$map_tool" --db "$db" info loop
+expect 0 "vt_create_threshold: 0.06" "$map_tool" --db "$db" info loop --options
+expect 0 ": ok (1 maps" "$map_tool" --db "$db" check
+expect 0 "exported map 'loop'" "$map_tool" --db "$db" export loop "$dir/loop.db"
+expect 2 "already exists; export never overwrites" "$map_tool" --db "$db" export loop "$dir/loop.db"
+expect 2 "already exists here" "$map_tool" --db "$db" import "$dir/loop.db"
+expect 0 "imported map 'copy'" "$map_tool" --db "$db" import "$dir/loop.db" --as copy
+expect 0 "imported map 'loop'" "$map_tool" --db "$dir/fresh.db" import "$dir/loop.db"
+expect 0 ": ok (1 maps" "$map_tool" --db "$dir/fresh.db" check
+expect 0 "deleted map 'copy'" "$map_tool" --db "$db" delete copy
+expect 2 "no map named 'copy'" "$map_tool" --db "$db" info copy
+expect 0 "vacuumed" "$map_tool" --db "$db" vacuum
+expect 2 "no map database at" "$map_tool" --db "$dir/missing.db" list
+[ ! -e "$dir/missing.db" ] || fail "a read created $dir/missing.db"
+echo "not a database" > "$dir/notes.txt"
+expect 2 "not a database" "$map_tool" --db "$dir/notes.txt" list
+expect 2 "not a RatSLAM map database\|not a database" "$eval_tool" run --db "$dir/notes.txt" --every 0 --quiet
+grep -q "not a database" "$dir/notes.txt" || fail "notes.txt was changed"
+# Damage found by check: exit status 1 and the problem named.
+sqlite3 "$db" "PRAGMA foreign_keys = OFF; DELETE FROM templates WHERE id = 3;"
+expect 1 "templates ids are not dense" "$map_tool" --db "$db" check
+echo "ratslam-map works"
