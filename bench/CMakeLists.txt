@@ -1,4 +1,4 @@
 # ratslam-bench: Google Benchmark programs for the hot paths.
-add_executable(ratslam-bench ratslam_bench.cc)
-target_link_libraries(ratslam-bench PRIVATE ratslam_eval benchmark::benchmark)
+add_executable(ratslam-bench ratslam_bench.cc store_bench.cc)
+target_link_libraries(ratslam-bench PRIVATE ratslam_eval ratslam_storage benchmark::benchmark)
 ratslam_warnings(ratslam-bench)

@@ -56,6 +56,12 @@ class ExperienceGraph {
 
   bool Linked(uint32_t a, uint32_t b) const;
 
+  // Makes room for `experiences` and `links` in all (loading a map of known size).
+  void Reserve(uint32_t experiences, uint32_t links) {
+    experiences_.reserve(experiences);
+    links_.reserve(links);
+  }
+
   // OpenRatSLAM's relaxation: `loops` passes; each visits experiences in id order and
   // their outgoing links in creation order, moving both ends of every link towards
   // agreement by `correction` of the disagreement in position and heading.

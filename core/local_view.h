@@ -40,6 +40,12 @@ class TemplateStore {
   // Appends a template (cells.size() must be cell_count()) and returns its id.
   uint32_t Add(std::span<const uint8_t> cells, RegionSumBounds bounds);
 
+  // Makes room for `count` templates in all (loading a map of known size).
+  void Reserve(uint32_t count) {
+    cells_.reserve(static_cast<size_t>(count) * static_cast<size_t>(cell_count_));
+    bounds_.reserve(count);
+  }
+
   // Bytes held by template cells and their bounds.
   size_t bytes() const { return cells_.size() + bounds_.size() * sizeof(RegionSumBounds); }
 

@@ -84,6 +84,9 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
     return absl::InvalidArgumentError(absl::StrCat("map snapshot options: ", s.message()));
   }
   auto map = std::make_unique<Map>(snapshot.options());
+  map->templates_.Reserve(static_cast<uint32_t>(snapshot.templates_size()));
+  map->template_infos_.reserve(static_cast<size_t>(snapshot.templates_size()));
+  map->graph_.Reserve(static_cast<uint32_t>(snapshot.experiences_size()), static_cast<uint32_t>(snapshot.links_size()));
   const size_t cell_count = static_cast<size_t>(map->templates_.cell_count());
   for (int i = 0; i < snapshot.templates_size(); ++i) {
     const v1::TemplateRecord& t = snapshot.templates(i);

@@ -32,7 +32,7 @@ const char* SessionModeName(SessionMode mode);
 struct MapInfo {
   std::string name;
   std::string created_at;  // ISO 8601, UTC
-  std::string updated_at;  // the last commit that changed the map
+  std::string updated_at;  // the last checkpoint (or close) after the map changed
   RatSlamOptions options;  // the snapshot the map was created with
 };
 

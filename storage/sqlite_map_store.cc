@@ -94,6 +94,7 @@ class SqliteMapWriter final : public MapWriter {
   absl::flat_hash_map<uint32_t, Provenance> template_from_;
   absl::flat_hash_map<uint32_t, Provenance> experience_from_;
   std::vector<uint32_t> moved_;  // scratch: experiences whose pose a checkpoint rewrites
+  bool changed_since_checkpoint_ = false;
 };
 
 class SqliteMapStore final : public MapStore {
@@ -545,11 +546,15 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
   for (const SessionCheckpoint& session : sessions) {
     RATSLAM_RETURN_IF_ERROR(SaveAgentStateLocked(map_id, session.session_id, *session.state));
   }
-  if (changes_map) {
+  // The map's updated_at is written at checkpoints only: rewriting the maps row with every
+  // commit costs a third of a commit (an extra page in the log).
+  const bool touch = poses && (changes_map || w.changed_since_checkpoint_);
+  if (touch) {
     touch_map_.Bind(1, map_id);
     RATSLAM_RETURN_IF_ERROR(touch_map_.Run());
   }
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
+  w.changed_since_checkpoint_ = (w.changed_since_checkpoint_ || changes_map) && !touch;
 
   // Only now does the database hold it.
   w.poses_.resize(experience_count);
