@@ -57,7 +57,7 @@ struct RunSummary {
   size_t frames = 0;
   size_t landmarks = 0, experiences = 0, links = 0;
   size_t frames_created = 0, frames_matched = 0, frames_without_landmark = 0, loop_closures = 0;
-  size_t map_bytes = 0;  // the map exported (MapSnapshot, protobuf), as it would be stored
+  size_t map_bytes = 0;  // the map exported as a MapSnapshot (protobuf); on disk see MapStats
   size_t template_bytes = 0, graph_bytes = 0;
   double engine_seconds = 0, wall_seconds = 0;
   std::optional<AteResult> ate;      // the poses reported online, against ground truth
