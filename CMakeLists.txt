@@ -24,6 +24,8 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc videoio)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(nlohmann_json 3 CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED)
+find_package(gRPC CONFIG REQUIRED)
+find_package(spdlog CONFIG REQUIRED)
 
 # Shared data (real third-party datasets) lives beside the checkout, never inside it.
 set(RATSLAM_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data"
@@ -32,6 +34,7 @@ set(RATSLAM_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data"
 add_subdirectory(proto)
 add_subdirectory(core)
 add_subdirectory(storage)
+add_subdirectory(server)
 add_subdirectory(eval)
 
 if(RATSLAM_BUILD_TESTS)

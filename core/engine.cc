@@ -49,6 +49,16 @@ absl::Status Engine::Localize(const Map& map, Agent& agent, const Frame& frame, 
   return Run(map, nullptr, agent, frame, result);
 }
 
+absl::Status Engine::MatchImage(const Map& map, const ImageView& image, LandmarkEvent* event) {
+  if (map.templates().cell_count() != matcher_.cell_count()) {
+    return absl::FailedPreconditionError("the map's templates do not have this engine's size");
+  }
+  if (absl::Status s = preprocessor_.CheckImage(image); !s.ok()) return s;
+  if (absl::Status s = preprocessor_.Process(image, view_); !s.ok()) return s;
+  *event = matcher_.Decide(matcher_.FindBest(map.templates(), view_), map.templates().size(), /*may_create=*/false);
+  return absl::OkStatus();
+}
+
 absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& frame) const {
   if (map.templates().cell_count() != matcher_.cell_count()) {
     return absl::FailedPreconditionError(absl::StrCat(

@@ -88,6 +88,11 @@ class Engine {
   // yield no landmark / stay instead.
   absl::Status Localize(const Map& map, Agent& agent, const Frame& frame, FrameResult* result);
 
+  // Which template of `map` one image shows, without any agent: the image's view is
+  // matched against every template and the rule decides (eq. 3 or eq. 5, never creating).
+  // InvalidArgument for an image the preprocessor cannot take.
+  absl::Status MatchImage(const Map& map, const ImageView& image, LandmarkEvent* event);
+
   // The view (template cells) of the last frame that had an image; valid until the next
   // call. For evaluation: the clustering metrics are computed on these views.
   std::span<const uint8_t> last_view() const { return view_; }

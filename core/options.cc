@@ -221,16 +221,21 @@ absl::Status ValidateOptions(const RatSlamOptions& options) {
   return c.status();
 }
 
-absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text, absl::string_view source_name) {
-  RatSlamOptions options;
+absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_name, pb::Message* message) {
   CollectingErrors errors(source_name);
   pb::TextFormat::Parser parser;
   parser.RecordErrorsTo(&errors);
-  if (!parser.ParseFromString(std::string(text), &options)) {
+  if (!parser.ParseFromString(std::string(text), message)) {
     return absl::InvalidArgumentError(errors.first().empty()
-                                          ? absl::StrCat(source_name, ": not a RatSlamOptions text")
+                                          ? absl::StrCat(source_name, ": not a ", message->GetTypeName(), " text")
                                           : errors.first());
   }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text, absl::string_view source_name) {
+  RatSlamOptions options;
+  if (absl::Status s = ParseTextStrict(text, source_name, &options); !s.ok()) return s;
   return Validated(std::move(options), source_name);
 }
 

@@ -25,6 +25,11 @@ using ::ratslam::v1::VisualOdometryOptions;
 // another key; OK otherwise.
 absl::Status ValidateOptions(const RatSlamOptions& options);
 
+// Parses protobuf text format into `message` strictly: unknown keys, keys given twice and
+// malformed values fail (InvalidArgument) with the line and column in `source_name`.
+absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_name,
+                             google::protobuf::Message* message);
+
 // Parses protobuf text format strictly: unknown keys, keys given twice and malformed
 // values fail with the line and column in `source_name`. The result is validated.
 absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text,

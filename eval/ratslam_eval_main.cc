@@ -25,6 +25,7 @@
 #include "eval/ate.h"
 #include "eval/clusters.h"
 #include "eval/dataset.h"
+#include "eval/dataset_args.h"
 #include "eval/offline_run.h"
 #include "eval/plots.h"
 #include "eval/sim.h"
@@ -33,6 +34,11 @@
 #include "nlohmann/json.hpp"
 
 namespace ratslam {
+
+using eval::AddDatasetOptions;
+using eval::DatasetArgs;
+using eval::OpenDatasetFromArgs;
+
 namespace {
 
 int Fail(const absl::Status& status, int code = 2) {
@@ -90,71 +96,6 @@ std::string ConfigName(const ConfigArgs& c) {
   return name;
 }
 
-// Where the frames come from, shared by every subcommand that runs over a dataset.
-struct DatasetArgs {
-  std::string path;  // empty: the built-in simulated loop
-  std::string format = "auto";
-  std::string camera = "image_0";
-  std::string odometry = "auto";
-  eval::OdometryNoise noise;
-  size_t first = 0, step = 1, count = 0;
-  double rate_hz = 0;
-  int laps = 2;  // the simulated loop
-  uint64_t seed = 7;
-  // Which noise options were given: the simulated loop has its own noise defaults.
-  std::function<bool(const char*)> given = [](const char*) { return false; };
-};
-
-void AddDatasetOptions(CLI::App* app, DatasetArgs& d) {
-  app->add_option("--dataset", d.path, "dataset folder or video file (default: the built-in simulated loop)")
-      ->check(CLI::ExistingPath);
-  app->add_option("--dataset-format", d.format, "auto, kitti, tum, folder, video or nordland")
-      ->check(CLI::IsMember({"auto", "kitti", "tum", "folder", "video", "nordland"}));
-  app->add_option("--camera", d.camera, "KITTI camera folder (image_0 grey, image_2 colour)");
-  app->add_option("--odometry", d.odometry, "auto, dataset, groundtruth (differenced, with noise) or visual")
-      ->check(CLI::IsMember({"auto", "dataset", "groundtruth", "visual"}));
-  app->add_option("--odometry-seed", d.noise.seed, "seed of the odometry noise");
-  app->add_option("--trans-sigma", d.noise.trans_sigma, "noise on translation speed, m/s");
-  app->add_option("--rot-sigma", d.noise.rot_sigma, "noise on rotation speed, rad/s");
-  app->add_option("--trans-scale", d.noise.trans_scale, "scale error of translation");
-  app->add_option("--rot-bias", d.noise.rot_bias, "bias of rotation speed, rad/s");
-  app->add_option("--first", d.first, "first frame");
-  app->add_option("--step", d.step, "use every Nth frame")->check(CLI::PositiveNumber);
-  app->add_option("--count", d.count, "at most this many frames (0: all)");
-  app->add_option("--rate", d.rate_hz, "frame rate of folders without timestamps, Hz")->check(CLI::NonNegativeNumber);
-  app->add_option("--laps", d.laps, "simulated loop: laps")->check(CLI::Range(1, 1000));
-  app->add_option("--seed", d.seed, "simulated loop: world and noise seed");
-  d.given = [app](const char* flag) { return app->count(flag) > 0; };
-}
-
-absl::StatusOr<std::unique_ptr<eval::Dataset>> OpenDatasetFromArgs(const DatasetArgs& args) {
-  if (args.path.empty()) {
-    sim::LoopSequenceOptions sequence;
-    sequence.seed = args.seed;
-    sequence.laps = args.laps;
-    sequence.noise.rot_bias = args.given("--rot-bias") ? args.noise.rot_bias : 0.01;
-    sequence.noise.trans_sigma = args.given("--trans-sigma") ? args.noise.trans_sigma : 0.05;
-    sequence.noise.rot_sigma = args.given("--rot-sigma") ? args.noise.rot_sigma : 0.01;
-    sequence.noise.trans_scale = args.noise.trans_scale;
-    sequence.noise.seed = args.noise.seed;
-    return sim::MakeLoopDataset(sequence);
-  }
-  eval::DatasetOptions d;
-  absl::StatusOr<eval::DatasetFormat> format = eval::ParseDatasetFormat(args.format);
-  if (!format.ok()) return format.status();
-  absl::StatusOr<eval::OdometrySource> source = eval::ParseOdometrySource(args.odometry);
-  if (!source.ok()) return source.status();
-  d.format = *format;
-  d.odometry = *source;
-  d.kitti_camera = args.camera;
-  d.noise = args.noise;
-  d.first = args.first;
-  d.step = args.step;
-  d.count = args.count;
-  d.rate_hz = args.rate_hz;
-  return eval::OpenDataset(args.path, d);
-}
-
 eval::Alignment AlignmentFromName(const std::string& name) {
   return name == "none" ? eval::Alignment::kNone : name == "sim3" ? eval::Alignment::kSim3 : eval::Alignment::kSe3;
 }
@@ -190,12 +131,6 @@ struct RunArgs {
   int every = 50;
   bool quiet = false;
 };
-
-std::string HumanBytes(uint64_t bytes) {
-  if (bytes < 10 * 1024) return absl::StrFormat("%d B", bytes);
-  if (bytes < 10 * 1024 * 1024) return absl::StrFormat("%.1f KiB", static_cast<double>(bytes) / 1024);
-  return absl::StrFormat("%.1f MiB", static_cast<double>(bytes) / (1024 * 1024));
-}
 
 // A map of a map database, with this run's session on it.
 struct PersistentMap {
@@ -324,7 +259,7 @@ int Run(const RunArgs& args) {
     const v1::AgentState state = AgentToState(agent);
     const storage::SessionCheckpoint checkpoint{stored->session_id, &state};
     absl::Status saved = stored->writer->Checkpoint(*map, {&checkpoint, 1});
-    if (saved.ok()) saved = stored->store->CloseSession(args.map_name, stored->session_id, &state);
+    if (saved.ok()) saved = stored->store->CloseSession(args.map_name, stored->session_id, &state, run.ok());
     if (!saved.ok()) return Fail(saved, 1);
   }
   if (!run.ok()) return Fail(run.status(), 1);
@@ -343,8 +278,8 @@ int Run(const RunArgs& args) {
     absl::StatusOr<storage::MapStats> stats = stored->store->GetStats(args.map_name);
     if (!stats.ok()) return Fail(stats.status(), 1);
     std::printf("  stored          map '%s' in %s, session %u: %s on disk (%s of templates, %s of graph)\n",
-                args.map_name.c_str(), args.db.c_str(), stored->session_id, HumanBytes(stats->map_bytes).c_str(),
-                HumanBytes(stats->template_bytes).c_str(), HumanBytes(stats->graph_bytes).c_str());
+                args.map_name.c_str(), args.db.c_str(), stored->session_id, storage::FormatBytes(stats->map_bytes).c_str(),
+                storage::FormatBytes(stats->template_bytes).c_str(), storage::FormatBytes(stats->graph_bytes).c_str());
   }
   if (summary.ate) {
     std::printf("  position error against ground truth after %s alignment (m)\n", args.align.c_str());

@@ -3,9 +3,28 @@ add_library(ratslam_proto
   ratslam/v1/options.proto
   ratslam/v1/state.proto
   ratslam/v1/store.proto
+  ratslam/v1/server.proto
 )
 protobuf_generate(TARGET ratslam_proto
   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
 target_include_directories(ratslam_proto SYSTEM PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
 target_link_libraries(ratslam_proto PUBLIC protobuf::libprotobuf)
+
+# ratslam_grpc_proto: the server's API (messages and gRPC services), and the standard
+# health-checking protocol for clients.
+add_library(ratslam_grpc_proto
+  ratslam/v1/slam.proto
+  grpc/health/v1/health.proto
+)
+protobuf_generate(TARGET ratslam_grpc_proto
+  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET ratslam_grpc_proto
+  LANGUAGE grpc
+  GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+  PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
+  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}
+  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+target_include_directories(ratslam_grpc_proto SYSTEM PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+target_link_libraries(ratslam_grpc_proto PUBLIC ratslam_proto gRPC::grpc++)

@@ -133,9 +133,10 @@ class MapStore {
   // latest earlier session of the same client on this map (none when there is none).
   virtual absl::StatusOr<OpenedSession> OpenSession(absl::string_view map, absl::string_view client_name,
                                                     SessionMode mode, bool resume) = 0;
-  // Ends a session cleanly, saving `final_state` (if given) for a later resume.
-  virtual absl::Status CloseSession(absl::string_view map, uint32_t session_id,
-                                    const v1::AgentState* final_state) = 0;
+  // Ends a session, saving `final_state` (if given) for a later resume. `cleanly` is false
+  // for a session whose client vanished or whose stream failed.
+  virtual absl::Status CloseSession(absl::string_view map, uint32_t session_id, const v1::AgentState* final_state,
+                                    bool cleanly) = 0;
   virtual absl::StatusOr<std::vector<SessionInfo>> ListSessions(absl::string_view map) = 0;
   // Marks every session still open as ended, not cleanly (for a server starting after a
   // crash: their processes are gone). Returns how many.
@@ -157,6 +158,9 @@ class MapStore {
   // Rebuilds the file without free pages and truncates the write-ahead log.
   virtual absl::Status Vacuum() = 0;
 };
+
+// "812 B", "40.2 KiB", "85.7 MiB": sizes for people.
+std::string FormatBytes(uint64_t bytes);
 
 // InvalidArgument unless `name` is a valid map name (see CreateMap).
 absl::Status ValidateMapName(absl::string_view name);

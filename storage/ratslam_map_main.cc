@@ -26,12 +26,6 @@ int Fail(const absl::Status& status) {
   return 2;
 }
 
-std::string Bytes(uint64_t bytes) {
-  if (bytes < 10 * 1024) return absl::StrFormat("%d B", bytes);
-  if (bytes < 10 * 1024 * 1024) return absl::StrFormat("%.1f KiB", static_cast<double>(bytes) / 1024);
-  return absl::StrFormat("%.1f MiB", static_cast<double>(bytes) / (1024 * 1024));
-}
-
 absl::StatusOr<std::unique_ptr<MapStore>> OpenStore(const std::string& path, bool read_only, bool create) {
   OpenOptions options;
   options.read_only = read_only;
@@ -52,7 +46,7 @@ int List(MapStore& store) {
     if (!stats.ok()) return Fail(stats.status());
     std::printf("%-24s %10llu %12llu %8llu %10s  %s\n", info.name.c_str(),
                 static_cast<unsigned long long>(stats->templates), static_cast<unsigned long long>(stats->experiences),
-                static_cast<unsigned long long>(stats->links), Bytes(stats->map_bytes).c_str(),
+                static_cast<unsigned long long>(stats->links), FormatBytes(stats->map_bytes).c_str(),
                 info.updated_at.c_str());
   }
   return 0;
@@ -73,18 +67,18 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
                                                   : absl::StrFormat("one threshold s_th = %g", lv.vt_match_threshold());
   std::printf("  templates     %dx%d, %s\n", lv.template_x_size(), lv.template_y_size(), rule.c_str());
   std::printf("  landmarks     %llu (%s)\n", static_cast<unsigned long long>(stats->templates),
-              Bytes(stats->template_bytes).c_str());
+              FormatBytes(stats->template_bytes).c_str());
   std::printf("  experiences   %llu, links %llu (%s)\n", static_cast<unsigned long long>(stats->experiences),
-              static_cast<unsigned long long>(stats->links), Bytes(stats->graph_bytes).c_str());
+              static_cast<unsigned long long>(stats->links), FormatBytes(stats->graph_bytes).c_str());
   std::printf("  sessions      %llu, %llu open (%s)\n", static_cast<unsigned long long>(stats->sessions),
-              static_cast<unsigned long long>(stats->open_sessions), Bytes(stats->session_bytes).c_str());
-  std::printf("  on disk       %s of the database's %s\n", Bytes(stats->map_bytes).c_str(),
-              Bytes(stats->database_bytes).c_str());
+              static_cast<unsigned long long>(stats->open_sessions), FormatBytes(stats->session_bytes).c_str());
+  std::printf("  on disk       %s of the database's %s\n", FormatBytes(stats->map_bytes).c_str(),
+              FormatBytes(stats->database_bytes).c_str());
   if (!sessions->empty()) {
     std::printf("\n  %4s %-16s %-12s %-24s %-24s %8s  %s\n", "id", "client", "mode", "started", "ended", "frames",
                 "state");
     for (const SessionInfo& s : *sessions) {
-      const std::string ended = s.ended_at ? *s.ended_at + (s.closed_cleanly ? "" : " (crashed)") : "open";
+      const std::string ended = s.ended_at ? *s.ended_at + (s.closed_cleanly ? "" : " (not clean)") : "open";
       std::string state = s.has_agent_state ? "saved" : "-";
       if (s.resumed_from) state += absl::StrFormat(", resumed %d", *s.resumed_from);
       std::printf("  %4u %-16s %-12s %-24s %-24s %8llu  %s\n", s.id, s.client_name.c_str(), SessionModeName(s.mode),

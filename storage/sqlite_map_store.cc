@@ -109,7 +109,8 @@ class SqliteMapStore final : public MapStore {
   absl::StatusOr<std::unique_ptr<MapWriter>> OpenWriter(absl::string_view name, const Map& map) override;
   absl::StatusOr<OpenedSession> OpenSession(absl::string_view map, absl::string_view client_name, SessionMode mode,
                                             bool resume) override;
-  absl::Status CloseSession(absl::string_view map, uint32_t session_id, const v1::AgentState* final_state) override;
+  absl::Status CloseSession(absl::string_view map, uint32_t session_id, const v1::AgentState* final_state,
+                            bool cleanly) override;
   absl::StatusOr<std::vector<SessionInfo>> ListSessions(absl::string_view map) override;
   absl::StatusOr<int> EndAbandonedSessions() override;
   absl::StatusOr<MapStats> GetStats(absl::string_view map) override;
@@ -617,7 +618,7 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
 }
 
 absl::Status SqliteMapStore::CloseSession(absl::string_view map, uint32_t session_id,
-                                          const v1::AgentState* final_state) {
+                                          const v1::AgentState* final_state, bool cleanly) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
   std::lock_guard lock(mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
@@ -625,8 +626,8 @@ absl::Status SqliteMapStore::CloseSession(absl::string_view map, uint32_t sessio
   RATSLAM_ASSIGN_OR_RETURN(
       Statement close,
       db_.Prepare(absl::StrCat("UPDATE sessions SET ended_at = ", kNow,
-                               ", closed_cleanly = 1 WHERE map_id = ?1 AND id = ?2 AND ended_at IS NULL")));
-  close.Bind(1, map_id).Bind(2, static_cast<int64_t>(session_id));
+                               ", closed_cleanly = ?3 WHERE map_id = ?1 AND id = ?2 AND ended_at IS NULL")));
+  close.Bind(1, map_id).Bind(2, static_cast<int64_t>(session_id)).Bind(3, int64_t{cleanly ? 1 : 0});
   RATSLAM_RETURN_IF_ERROR(close.Run());
   if (db_.changes() != 1) {
     RATSLAM_ASSIGN_OR_RETURN(const int64_t exists,
@@ -1019,6 +1020,12 @@ absl::Status SqliteMapWriter::Checkpoint(const Map& map, std::span<const Session
 }
 
 }  // namespace
+
+std::string FormatBytes(uint64_t bytes) {
+  if (bytes < 10 * 1024) return absl::StrFormat("%d B", bytes);
+  if (bytes < 10 * 1024 * 1024) return absl::StrFormat("%.1f KiB", static_cast<double>(bytes) / 1024);
+  return absl::StrFormat("%.1f MiB", static_cast<double>(bytes) / (1024 * 1024));
+}
 
 const char* SessionModeName(SessionMode mode) {
   return mode == SessionMode::kLocalization ? "localization" : "mapping";

@@ -61,7 +61,7 @@ int MapUntil(const std::string& path, size_t cut) {
   const v1::AgentState state = AgentToState(agent);
   const SessionCheckpoint checkpoint{session->session.id, &state};
   if (!(*writer)->Checkpoint(*map, {&checkpoint, 1}).ok()) return 15;
-  if (!(*store)->CloseSession("loop", session->session.id, &state).ok()) return 16;
+  if (!(*store)->CloseSession("loop", session->session.id, &state, true).ok()) return 16;
   return 0;
 }
 

@@ -92,7 +92,7 @@ class SqliteMapStoreTest : public testing::TempDirTest {
       const v1::AgentState state = AgentToState(agent);
       const SessionCheckpoint checkpoint{session->session.id, &state};
       EXPECT_TRUE((*writer)->Checkpoint(*map, {&checkpoint, 1}).ok());
-      EXPECT_TRUE(store->CloseSession(name, session->session.id, &state).ok());
+      EXPECT_TRUE(store->CloseSession(name, session->session.id, &state, true).ok());
     }
     return map;
   }
@@ -200,9 +200,9 @@ TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
   EXPECT_EQ((*sessions)[0].frames, 120u);
   EXPECT_TRUE((*sessions)[0].has_agent_state);
 
-  EXPECT_EQ(store->CloseSession("loop", 1, nullptr).code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_EQ(store->CloseSession("loop", 7, nullptr).code(), absl::StatusCode::kNotFound);
-  EXPECT_EQ(store->CloseSession("nope", 1, nullptr).code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(store->CloseSession("loop", 1, nullptr, true).code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(store->CloseSession("loop", 7, nullptr, true).code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(store->CloseSession("nope", 1, nullptr, true).code(), absl::StatusCode::kNotFound);
 
   // A resumed session continues the client's latest saved state; another client's does not.
   absl::StatusOr<OpenedSession> resumed = store->OpenSession("loop", "robot", SessionMode::kMapping, true);

@@ -1,0 +1,41 @@
+// The command-line options that say where frames come from (--dataset and its options, or
+// the built-in simulated loop), shared by ratslam-eval and ratslam-client.
+#ifndef RATSLAM_EVAL_DATASET_ARGS_H_
+#define RATSLAM_EVAL_DATASET_ARGS_H_
+
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "CLI/CLI.hpp"
+#include "absl/status/statusor.h"
+#include "eval/dataset.h"
+#include "eval/odometry.h"
+
+namespace ratslam::eval {
+
+// Where the frames come from, shared by every subcommand that runs over a dataset.
+struct DatasetArgs {
+  std::string path;  // empty: the built-in simulated loop
+  std::string format = "auto";
+  std::string camera = "image_0";
+  std::string odometry = "auto";
+  OdometryNoise noise;
+  size_t first = 0, step = 1, count = 0;
+  double rate_hz = 0;
+  int laps = 2;  // the simulated loop
+  uint64_t seed = 7;
+  // Which noise options were given: the simulated loop has its own noise defaults.
+  std::function<bool(const char*)> given = [](const char*) { return false; };
+};
+
+// Adds --dataset, --dataset-format, --camera, --odometry and its noise, --first, --step,
+// --count, --rate, and the simulated loop's --laps and --seed to `app`.
+void AddDatasetOptions(CLI::App* app, DatasetArgs& args);
+
+// The dataset the options name; the simulated loop (eval/sim.h) without --dataset.
+absl::StatusOr<std::unique_ptr<Dataset>> OpenDatasetFromArgs(const DatasetArgs& args);
+
+}  // namespace ratslam::eval
+
+#endif  // RATSLAM_EVAL_DATASET_ARGS_H_

@@ -1,0 +1,19 @@
+# ratslam_server: the gRPC services and the ratslam-server program.
+add_library(ratslam_server
+  config.cc
+  executor.cc
+  frames.cc
+  map_worker.cc
+  registry.cc
+  server.cc
+  service.cc
+  status.cc
+)
+target_link_libraries(ratslam_server
+  PUBLIC ratslam_storage ratslam_grpc_proto gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs
+         spdlog::spdlog)
+ratslam_warnings(ratslam_server)
+
+add_executable(ratslam-server ratslam_server_main.cc)
+target_link_libraries(ratslam-server PRIVATE ratslam_server CLI11::CLI11)
+ratslam_warnings(ratslam-server)

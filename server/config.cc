@@ -1,0 +1,72 @@
+#include "server/config.h"
+
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/ascii.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "core/options.h"
+#include "storage/sqlite_map_store.h"
+
+namespace ratslam::server {
+namespace {
+
+absl::StatusOr<std::string> ReadFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat("cannot read ", path));
+  std::ostringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+}  // namespace
+
+absl::StatusOr<ServerConfig> LoadServerConfig(const std::string& path) {
+  absl::StatusOr<std::string> text = ReadFile(path);
+  if (!text.ok()) return text.status();
+  ServerConfig config;
+  if (absl::Status s = ParseTextStrict(*text, path, &config); !s.ok()) return s;
+  return config;
+}
+
+absl::Status ValidateServerConfig(const ServerConfig& config) {
+  const std::string& listen = config.listen();
+  const size_t colon = listen.rfind(':');
+  uint32_t port = 0;
+  if (colon == std::string::npos || colon == 0 || !absl::SimpleAtoi(listen.substr(colon + 1), &port) ||
+      port > 65535) {
+    return absl::InvalidArgumentError(absl::StrCat("listen must be HOST:PORT (port 0 to 65535), not '", listen, "'"));
+  }
+  if (config.db().empty()) return absl::InvalidArgumentError("db must name the map database file");
+  if (absl::Status s = ValidateOptions(config.default_options()); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("default_options.", s.message()));
+  }
+  if (absl::Status s = storage::ValidateStoreOptions(config.store()); !s.ok()) return s;
+  const ServerConfig::Limits& l = config.limits();
+  if (l.max_message_bytes() < 1024) return absl::InvalidArgumentError("limits.max_message_bytes must be at least 1024");
+  if (l.max_sessions() == 0) return absl::InvalidArgumentError("limits.max_sessions must be at least 1");
+  if (l.max_maps() == 0) return absl::InvalidArgumentError("limits.max_maps must be at least 1");
+  if (l.queue_depth() == 0 || l.queue_depth() > 4096) {
+    return absl::InvalidArgumentError("limits.queue_depth must be in [1, 4096]");
+  }
+  if (l.max_image_pixels() == 0) return absl::InvalidArgumentError("limits.max_image_pixels must be at least 1");
+  if (l.max_frames_per_commit() == 0) return absl::InvalidArgumentError("limits.max_frames_per_commit must be at least 1");
+  if (config.tls().has_cert_file() != config.tls().has_key_file()) {
+    return absl::InvalidArgumentError("tls.cert_file and tls.key_file go together");
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::string> ReadAccessToken(const ServerConfig& config) {
+  if (!config.has_access_token_file()) return std::string();
+  absl::StatusOr<std::string> text = ReadFile(config.access_token_file());
+  if (!text.ok()) {
+    return absl::FailedPreconditionError(absl::StrCat("access_token_file: ", text.status().message()));
+  }
+  std::string token(absl::StripTrailingAsciiWhitespace(*text));
+  if (token.empty()) return absl::FailedPreconditionError("access_token_file is empty");
+  return token;
+}
+
+}  // namespace ratslam::server

@@ -1,0 +1,30 @@
+// The server's configuration: loading, validation, and the access token.
+#ifndef RATSLAM_SERVER_CONFIG_H_
+#define RATSLAM_SERVER_CONFIG_H_
+
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "ratslam/v1/server.pb.h"
+
+namespace ratslam::server {
+
+using ::ratslam::v1::ServerConfig;
+
+// Reads a config file (protobuf text format), strictly; NotFound when unreadable,
+// InvalidArgument naming the line and key otherwise. Not yet validated (flags may still
+// override it): call ValidateServerConfig.
+absl::StatusOr<ServerConfig> LoadServerConfig(const std::string& path);
+
+// InvalidArgument naming the key: a listen address that is not HOST:PORT, an empty db
+// path, invalid default options or store options, zero limits, a TLS certificate without
+// its key (or the reverse).
+absl::Status ValidateServerConfig(const ServerConfig& config);
+
+// The access token of config.access_token_file (trailing whitespace dropped); empty when
+// no file is configured. FailedPrecondition for an unreadable or empty file.
+absl::StatusOr<std::string> ReadAccessToken(const ServerConfig& config);
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_CONFIG_H_

@@ -1,0 +1,39 @@
+// One thread running posted tasks in order: where the server does what may block (the
+// store, loading maps) so that gRPC's threads never do.
+#ifndef RATSLAM_SERVER_EXECUTOR_H_
+#define RATSLAM_SERVER_EXECUTOR_H_
+
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <mutex>
+#include <thread>
+
+namespace ratslam::server {
+
+class Executor {
+ public:
+  // `tick`, when set, also runs every `period` while the executor is idle or between tasks.
+  explicit Executor(std::function<void()> tick = {}, std::chrono::milliseconds period = std::chrono::seconds(1));
+  ~Executor();  // runs what is queued, then joins
+  Executor(const Executor&) = delete;
+  Executor& operator=(const Executor&) = delete;
+
+  void Post(std::function<void()> task);
+
+ private:
+  void Loop();
+
+  std::function<void()> tick_;
+  std::chrono::milliseconds period_;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::deque<std::function<void()>> tasks_;
+  bool stopping_ = false;
+  std::thread thread_;
+};
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_EXECUTOR_H_

@@ -1,0 +1,41 @@
+// Frames on the wire: checking them, decoding their images, and the replies.
+#ifndef RATSLAM_SERVER_FRAMES_H_
+#define RATSLAM_SERVER_FRAMES_H_
+
+#include <cstdint>
+#include <optional>
+
+#include <opencv2/core/mat.hpp>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/engine.h"
+#include "core/types.h"
+#include "ratslam/v1/slam.pb.h"
+
+namespace ratslam::server {
+
+// Width and height a PNG or JPEG header declares, without decoding it (nullopt when the
+// bytes are neither).
+std::optional<std::pair<uint32_t, uint32_t>> CompressedImageSize(const std::string& data);
+
+// The cheap checks, before a frame is queued: finite numbers, an encoding, sizes that
+// agree with the data, at most `max_pixels` pixels. InvalidArgument naming the field
+// (and ResourceExhausted for an image over the limit).
+absl::Status CheckImage(const v1::Image& image, uint32_t max_pixels);
+absl::Status CheckFrame(const v1::Frame& frame, uint32_t max_pixels);
+
+// The image as the engine takes it: raw pixels are viewed in place (the message must
+// outlive the view); PNG and JPEG are decoded into `decoded`. InvalidArgument for bytes
+// that do not decode.
+absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, cv::Mat& decoded);
+
+// The engine's frame for a checked wire frame; the image is decoded into `decoded`.
+absl::StatusOr<Frame> ToEngineFrame(const v1::Frame& frame, cv::Mat& decoded);
+
+v1::PoseUpdate ToPoseUpdate(uint64_t seq, const FrameResult& result);
+v1::LandmarkEvent ToLandmarkEvent(const LandmarkEvent& event);
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_FRAMES_H_

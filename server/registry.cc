@@ -1,0 +1,109 @@
+#include "server/registry.h"
+
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+
+namespace ratslam::server {
+
+MapRegistry::MapRegistry(storage::MapStore& store, const WorkerOptions& options, std::chrono::seconds idle_unload)
+    : store_(store), options_(options), idle_unload_(idle_unload) {}
+
+MapRegistry::~MapRegistry() {
+  absl::flat_hash_map<std::string, Entry> maps;
+  {
+    std::lock_guard lock(mu_);
+    maps.swap(maps_);
+  }
+  maps.clear();  // outside the lock: each worker joins its thread
+}
+
+absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::string& name) {
+  {
+    std::lock_guard lock(mu_);
+    if (auto it = maps_.find(name); it != maps_.end()) {
+      ++it->second.users;
+      return it->second.worker;
+    }
+  }
+  // Only the control thread loads, so no one else can load `name` meanwhile.
+  absl::StatusOr<std::unique_ptr<Map>> map = store_.LoadMap(name);
+  if (!map.ok()) return map.status();
+  absl::StatusOr<std::unique_ptr<storage::MapWriter>> writer = store_.OpenWriter(name, **map);
+  if (!writer.ok()) return writer.status();
+  auto worker = std::make_shared<MapWorker>(name, std::move(*map), std::move(*writer), store_, options_);
+  std::lock_guard lock(mu_);
+  maps_[name] = Entry{worker, 1, {}};
+  return worker;
+}
+
+void MapRegistry::Release(const std::string& name) {
+  std::lock_guard lock(mu_);
+  auto it = maps_.find(name);
+  if (it == maps_.end()) return;
+  if (--it->second.users == 0) it->second.idle_since = std::chrono::steady_clock::now();
+}
+
+std::shared_ptr<MapWorker> MapRegistry::Find(const std::string& name) {
+  std::lock_guard lock(mu_);
+  auto it = maps_.find(name);
+  return it == maps_.end() ? nullptr : it->second.worker;
+}
+
+int MapRegistry::users(const std::string& name) {
+  std::lock_guard lock(mu_);
+  auto it = maps_.find(name);
+  return it == maps_.end() ? 0 : it->second.users;
+}
+
+absl::Status MapRegistry::Unload(const std::string& name) {
+  std::shared_ptr<MapWorker> worker;
+  {
+    std::lock_guard lock(mu_);
+    auto it = maps_.find(name);
+    if (it == maps_.end()) return absl::OkStatus();
+    if (it->second.users > 0) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("map '", name, "' is in use by ", it->second.users, " sessions or requests"));
+    }
+    worker = std::move(it->second.worker);
+    maps_.erase(it);
+  }
+  worker.reset();  // joins, outside the lock
+  return absl::OkStatus();
+}
+
+void MapRegistry::UnloadIdle() {
+  std::vector<std::shared_ptr<MapWorker>> idle;
+  {
+    std::lock_guard lock(mu_);
+    const auto now = std::chrono::steady_clock::now();
+    for (auto it = maps_.begin(); it != maps_.end();) {
+      if (it->second.users == 0 && now - it->second.idle_since >= idle_unload_) {
+        idle.push_back(std::move(it->second.worker));
+        maps_.erase(it++);
+      } else {
+        ++it;
+      }
+    }
+  }
+  idle.clear();
+}
+
+void MapRegistry::UnloadAll() {
+  std::vector<std::shared_ptr<MapWorker>> idle;
+  {
+    std::lock_guard lock(mu_);
+    for (auto it = maps_.begin(); it != maps_.end();) {
+      if (it->second.users == 0) {
+        idle.push_back(std::move(it->second.worker));
+        maps_.erase(it++);
+      } else {
+        ++it;
+      }
+    }
+  }
+  idle.clear();
+}
+
+}  // namespace ratslam::server

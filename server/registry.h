@@ -1,0 +1,57 @@
+// The maps loaded in memory: one MapWorker per map that has a session or a request on it,
+// unloaded after it has been idle a while.
+#ifndef RATSLAM_SERVER_REGISTRY_H_
+#define RATSLAM_SERVER_REGISTRY_H_
+
+#include <chrono>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "absl/container/flat_hash_map.h"
+#include "absl/status/statusor.h"
+#include "server/map_worker.h"
+#include "storage/map_store.h"
+
+namespace ratslam::server {
+
+class MapRegistry {
+ public:
+  MapRegistry(storage::MapStore& store, const WorkerOptions& options, std::chrono::seconds idle_unload);
+  ~MapRegistry();  // unloads every map (their workers checkpoint)
+
+  // The map's worker, loading the map first if it is not in memory, with one more user.
+  // Blocks while loading: call it on the control executor, never on a gRPC thread.
+  absl::StatusOr<std::shared_ptr<MapWorker>> Acquire(const std::string& name);
+  // Drops one user of `name` (any thread). The caller must have dropped its pointer to the
+  // worker first, so that unloading destroys the worker on the control thread.
+  void Release(const std::string& name);
+
+  // The loaded worker of `name`, or null; does not add a user.
+  std::shared_ptr<MapWorker> Find(const std::string& name);
+  int users(const std::string& name);
+
+  // Unloads `name` if loaded and unused; FailedPrecondition if in use.
+  absl::Status Unload(const std::string& name);
+  // Unloads the maps that have had no user for the idle period (control thread).
+  void UnloadIdle();
+  // Unloads everything unused now.
+  void UnloadAll();
+
+ private:
+  struct Entry {
+    std::shared_ptr<MapWorker> worker;
+    int users = 0;
+    std::chrono::steady_clock::time_point idle_since;
+  };
+
+  storage::MapStore& store_;
+  const WorkerOptions options_;
+  const std::chrono::seconds idle_unload_;
+  std::mutex mu_;
+  absl::flat_hash_map<std::string, Entry> maps_;
+};
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_REGISTRY_H_

@@ -1,0 +1,48 @@
+// The map server: the store, the services, gRPC's health service and server reflection,
+// on one listening address.
+#ifndef RATSLAM_SERVER_SERVER_H_
+#define RATSLAM_SERVER_SERVER_H_
+
+#include <memory>
+#include <string>
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/status/statusor.h"
+#include "server/config.h"
+#include "server/service.h"
+
+namespace ratslam::server {
+
+class Server {
+ public:
+  // Validates `config`, opens (or creates) the database, ends sessions a previous process
+  // left open, and starts listening. FailedPrecondition / InvalidArgument with the reason
+  // when it cannot (a bad config, a database that is not ours, an address in use).
+  static absl::StatusOr<std::unique_ptr<Server>> Start(const ServerConfig& config);
+  ~Server();  // Shutdown()
+
+  // The address it listens on, with the port it got (for a configured port 0).
+  const std::string& address() const { return address_; }
+  int port() const { return port_; }
+
+  // Stops taking sessions, lets open streams answer their queued frames and close their
+  // sessions cleanly (up to limits.drain_timeout_s), stops gRPC and the map workers (each
+  // checkpoints). Safe to call twice.
+  void Shutdown();
+
+ private:
+  Server() = default;
+
+  std::unique_ptr<ServiceContext> context_;
+  std::unique_ptr<SlamServiceImpl> slam_;
+  std::unique_ptr<MapServiceImpl> maps_;
+  std::unique_ptr<grpc::Server> server_;
+  std::string address_;
+  int port_ = 0;
+  bool shut_down_ = false;
+};
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_SERVER_H_

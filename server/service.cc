@@ -1,0 +1,705 @@
+#include "server/service.h"
+
+#include <unistd.h>
+
+#include <deque>
+#include <future>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "core/options.h"
+#include "server/frames.h"
+#include "server/status.h"
+
+namespace ratslam::server {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Compares without stopping at the first difference, so that the time taken says nothing
+// about how much of a guess was right.
+bool ConstantTimeEquals(const std::string& a, const std::string& b) {
+  unsigned char diff = a.size() == b.size() ? 0 : 1;
+  const size_t n = std::max(a.size(), b.size());
+  for (size_t i = 0; i < n; ++i) {
+    const unsigned char x = i < a.size() ? static_cast<unsigned char>(a[i]) : 0;
+    const unsigned char y = i < b.size() ? static_cast<unsigned char>(b[i]) : 0;
+    diff |= static_cast<unsigned char>(x ^ y);
+  }
+  return diff == 0;
+}
+
+void FillMapInfo(const storage::MapInfo& info, int open_sessions, v1::MapInfo* out) {
+  out->set_name(info.name);
+  out->set_created_at(info.created_at);
+  out->set_updated_at(info.updated_at);
+  *out->mutable_options() = info.options;
+  out->set_open_sessions(static_cast<uint32_t>(open_sessions));
+}
+
+std::string TempPath(ServiceContext& context, const char* what) {
+  return (fs::temp_directory_path() /
+          absl::StrCat("ratslam-server-", getpid(), "-", what, "-", context.temp_files.fetch_add(1), ".db"))
+      .string();
+}
+
+void RemoveDatabaseFiles(const std::string& path) {
+  std::error_code ec;
+  for (const char* suffix : {"", "-wal", "-shm", ".partial"}) fs::remove(path + suffix, ec);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------
+// The context
+
+ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::unique_ptr<storage::MapStore> map_store,
+                               std::string access_token)
+    : config(server_config),
+      store(std::move(map_store)),
+      token(std::move(access_token)),
+      registry(*store,
+               WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames()},
+               std::chrono::seconds(config.limits().idle_unload_s())),
+      control([this] { registry.UnloadIdle(); }) {}
+
+ServiceContext::~ServiceContext() = default;
+
+grpc::Status ServiceContext::Authorize(const grpc::CallbackServerContext& call) const {
+  if (token.empty()) return grpc::Status::OK;
+  const auto& metadata = call.client_metadata();
+  auto it = metadata.find("authorization");
+  static const std::string kBearer = "Bearer ";
+  if (it == metadata.end()) {
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "this server needs an access token (authorization: Bearer ...)");
+  }
+  const std::string value(it->second.data(), it->second.size());
+  if (value.compare(0, kBearer.size(), kBearer) != 0 || !ConstantTimeEquals(value.substr(kBearer.size()), token)) {
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "the access token is not valid");
+  }
+  return grpc::Status::OK;
+}
+
+// ---------------------------------------------------------------------------------------
+// Streams
+
+class StreamReactor;
+
+// The stream as its map worker and the server see it: outlives the reactor, and forwards
+// to it only while it exists.
+class StreamLink final : public SessionSink {
+ public:
+  explicit StreamLink(StreamReactor* reactor) : reactor_(reactor) {}
+  void OnResponse(v1::StreamResponse response) override;
+  void OnEnded(const absl::Status& status) override;
+  // Ends the stream after its queued frames (server shutdown).
+  void Drain();
+  void Detach() {
+    std::lock_guard lock(mu);
+    reactor_ = nullptr;
+  }
+
+  // Guards the reactor's state; recursive because gRPC may run a reaction inline.
+  std::recursive_mutex mu;
+
+ private:
+  StreamReactor* reactor_;
+};
+
+class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse> {
+ public:
+  StreamReactor(ServiceContext& context, grpc::CallbackServerContext* call)
+      : context_(context), link_(std::make_shared<StreamLink>(this)), depth_(context.config.limits().queue_depth()) {
+    std::lock_guard lock(link_->mu);
+    if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
+      finished_ = true;
+      Finish(auth);
+      return;
+    }
+    context_.AddStream(link_);
+    StartReadLocked();
+  }
+
+  void OnReadDone(bool ok) override {
+    std::lock_guard lock(link_->mu);
+    reading_ = false;
+    if (!ok) {
+      // The client has sent everything (or is gone): answer what is queued, then end.
+      half_closed_ = true;
+      if (session_) {
+        CloseSessionLocked(absl::OkStatus(), true);
+      } else if (!opening_) {
+        EndLocked(absl::OkStatus());
+      }
+      return;
+    }
+    if (!session_) {
+      if (!request_.has_open()) {
+        EndLocked(absl::InvalidArgumentError("the first message of a stream must be `open`"));
+        return;
+      }
+      Open(request_.open());
+      return;
+    }
+    if (closing_) return;
+    if (!request_.has_frame()) {
+      CloseSessionLocked(absl::InvalidArgumentError(request_.has_open() ? "the session is already open"
+                                                                        : "a request must carry `open` or `frame`"),
+                         false);
+      return;
+    }
+    const v1::Frame& frame = request_.frame();
+    if (last_seq_ && frame.seq() <= *last_seq_) {
+      CloseSessionLocked(absl::InvalidArgumentError(absl::StrCat("frame seq ", frame.seq(), " is not after ", *last_seq_,
+                                                                 "; seq must increase")),
+                         false);
+      return;
+    }
+    if (absl::Status s = CheckFrame(frame, context_.config.limits().max_image_pixels()); !s.ok()) {
+      CloseSessionLocked(s, false);
+      return;
+    }
+    last_seq_ = frame.seq();
+    ++in_flight_;
+    worker_->Submit(session_, std::move(*request_.mutable_frame()));
+    if (in_flight_ < depth_) StartReadLocked();  // else: flow control until replies drain
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard lock(link_->mu);
+    writing_ = false;
+    if (!outbox_.empty()) outbox_.pop_front();
+    if (!ok) {
+      // The client is gone: nothing more can be delivered.
+      outbox_.clear();
+      client_gone_ = true;
+      if (session_ && !closing_) CloseSessionLocked(absl::CancelledError("the client went away"), false);
+    }
+    WriteNextLocked();
+  }
+
+  void OnCancel() override {
+    std::lock_guard lock(link_->mu);
+    client_gone_ = true;
+    outbox_.clear();
+    if (session_ && !closing_) CloseSessionLocked(absl::CancelledError("the client went away"), false);
+    if (!session_ && !opening_) EndLocked(absl::CancelledError("cancelled"));
+  }
+
+  void OnDone() override {
+    link_->Detach();
+    context_.RemoveStream(link_);
+    delete this;
+  }
+
+  // From the map worker (through the link), with link_->mu held.
+  void Deliver(v1::StreamResponse response) {
+    if (response.has_pose()) --in_flight_;
+    const bool opened = response.has_opened();
+    if (!client_gone_) outbox_.push_back(std::move(response));
+    WriteNextLocked();
+    if (opened || (!half_closed_ && !closing_ && in_flight_ < depth_)) StartReadLocked();
+  }
+
+  void Ended(const absl::Status& status) {
+    session_ended_ = true;
+    const std::string name = worker_ ? worker_->name() : std::string();
+    session_.reset();
+    worker_.reset();  // before Release: unloading must find the registry's reference the last
+    if (!name.empty()) context_.registry.Release(name);
+    context_.sessions.fetch_sub(1);
+    EndLocked(status);
+  }
+
+  void Drain() {
+    if (session_ && !closing_) {
+      CloseSessionLocked(absl::UnavailableError("the server is shutting down; reconnect to another or later"), true);
+    } else if (!session_ && !opening_) {
+      EndLocked(absl::UnavailableError("the server is shutting down"));
+    }
+  }
+
+ private:
+  void StartReadLocked() {
+    if (reading_ || half_closed_ || closing_ || final_status_ || client_gone_ || opening_) return;
+    reading_ = true;
+    StartRead(&request_);
+  }
+
+  void WriteNextLocked() {
+    if (writing_ || finished_) return;
+    if (!outbox_.empty()) {
+      writing_ = true;
+      StartWrite(&outbox_.front());
+      return;
+    }
+    if (final_status_) {
+      finished_ = true;
+      Finish(ToGrpcStatus(*final_status_));
+    }
+  }
+
+  // The stream ends with `status` once every queued reply is written.
+  void EndLocked(const absl::Status& status) {
+    if (!final_status_) final_status_ = status;
+    WriteNextLocked();
+  }
+
+  void CloseSessionLocked(const absl::Status& status, bool cleanly) {
+    closing_ = true;
+    worker_->Close(session_, status, cleanly);
+  }
+
+  void Open(const v1::OpenSession& open) {
+    if (context_.draining) {
+      EndLocked(absl::UnavailableError("the server is shutting down"));
+      return;
+    }
+    if (open.mode() != v1::OpenSession::MODE_MAPPING && open.mode() != v1::OpenSession::MODE_LOCALIZATION) {
+      EndLocked(absl::InvalidArgumentError("open.mode must be MODE_MAPPING or MODE_LOCALIZATION"));
+      return;
+    }
+    if (context_.sessions.fetch_add(1) >= static_cast<int>(context_.config.limits().max_sessions())) {
+      context_.sessions.fetch_sub(1);
+      EndLocked(absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ",
+                                                          context_.config.limits().max_sessions(), " sessions open")));
+      return;
+    }
+    opening_ = true;
+    std::shared_ptr<StreamLink> link = link_;
+    context_.control.Post([this, link, open] {
+      // On the control thread: may load the map from disk.
+      auto result = OpenOnControl(open);
+      std::lock_guard lock(link->mu);
+      // (The reactor cannot be done before the stream ends, which needs opening_ cleared.)
+      opening_ = false;
+      if (!result.ok()) {
+        context_.sessions.fetch_sub(1);
+        EndLocked(result.status());
+        return;
+      }
+      session_ = std::move(result->first);
+      worker_ = std::move(result->second);
+      v1::StreamResponse opened;
+      opened.mutable_opened()->set_session_id(session_->id);
+      if (resumed_from_) opened.mutable_opened()->set_resumed_from(*resumed_from_);
+      worker_->Attach(session_, std::move(opened));
+      if (client_gone_ || half_closed_) {
+        CloseSessionLocked(absl::CancelledError("the client went away"), !client_gone_);
+      } else if (context_.draining) {
+        Drain();
+      }
+    });
+  }
+
+  absl::StatusOr<std::pair<std::shared_ptr<WorkerSession>, std::shared_ptr<MapWorker>>> OpenOnControl(
+      const v1::OpenSession& open) {
+    const bool mapping = open.mode() == v1::OpenSession::MODE_MAPPING;
+    if (absl::Status s = storage::ValidateMapName(open.map()); !s.ok()) return s;
+    absl::StatusOr<storage::MapInfo> info = context_.store->GetMap(open.map());
+    if (absl::IsNotFound(info.status()) && open.create_if_missing() && mapping) {
+      absl::StatusOr<std::vector<storage::MapInfo>> maps = context_.store->ListMaps();
+      if (!maps.ok()) return maps.status();
+      if (maps->size() >= context_.config.limits().max_maps()) {
+        return absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ",
+                                                         context_.config.limits().max_maps(), " maps"));
+      }
+      info = context_.store->CreateMap(open.map(), context_.config.default_options());
+    }
+    if (!info.ok()) return info.status();
+    absl::StatusOr<std::shared_ptr<MapWorker>> worker = context_.registry.Acquire(open.map());
+    if (!worker.ok()) return worker.status();
+    absl::StatusOr<storage::OpenedSession> opened = context_.store->OpenSession(
+        open.map(), open.client_name(), mapping ? storage::SessionMode::kMapping : storage::SessionMode::kLocalization,
+        open.resume());
+    if (!opened.ok()) {
+      worker->reset();
+      context_.registry.Release(open.map());
+      return opened.status();
+    }
+    auto session = std::make_shared<WorkerSession>();
+    session->id = opened->session.id;
+    session->mode = opened->session.mode;
+    session->client_name = open.client_name();
+    session->resume_state = std::move(opened->resume_state);
+    session->sink = link_;
+    resumed_from_ = opened->session.resumed_from;
+    return std::make_pair(std::move(session), std::move(*worker));
+  }
+
+  ServiceContext& context_;
+  const std::shared_ptr<StreamLink> link_;
+  const uint32_t depth_;
+
+  // Guarded by link_->mu.
+  v1::StreamRequest request_;
+  std::deque<v1::StreamResponse> outbox_;
+  std::shared_ptr<WorkerSession> session_;
+  std::shared_ptr<MapWorker> worker_;
+  std::optional<uint32_t> resumed_from_;
+  std::optional<uint64_t> last_seq_;
+  std::optional<absl::Status> final_status_;
+  uint32_t in_flight_ = 0;
+  bool reading_ = false, writing_ = false, finished_ = false;
+  bool opening_ = false, half_closed_ = false, closing_ = false, client_gone_ = false, session_ended_ = false;
+};
+
+void StreamLink::OnResponse(v1::StreamResponse response) {
+  std::lock_guard lock(mu);
+  if (reactor_ != nullptr) reactor_->Deliver(std::move(response));
+}
+
+void StreamLink::OnEnded(const absl::Status& status) {
+  std::lock_guard lock(mu);
+  if (reactor_ != nullptr) reactor_->Ended(status);
+}
+
+void StreamLink::Drain() {
+  std::lock_guard lock(mu);
+  if (reactor_ != nullptr) reactor_->Drain();
+}
+
+void ServiceContext::AddStream(const std::shared_ptr<StreamLink>& link) {
+  std::lock_guard lock(streams_mu_);
+  streams_.insert(link);
+}
+
+void ServiceContext::RemoveStream(const std::shared_ptr<StreamLink>& link) {
+  std::lock_guard lock(streams_mu_);
+  streams_.erase(link);
+  streams_cv_.notify_all();
+}
+
+void ServiceContext::BeginDrain() {
+  draining = true;
+  std::vector<std::shared_ptr<StreamLink>> links;
+  {
+    std::lock_guard lock(streams_mu_);
+    links.assign(streams_.begin(), streams_.end());
+  }
+  for (const auto& link : links) link->Drain();
+}
+
+bool ServiceContext::WaitForStreams(std::chrono::steady_clock::time_point deadline) {
+  std::unique_lock lock(streams_mu_);
+  return streams_cv_.wait_until(lock, deadline, [&] { return streams_.empty(); });
+}
+
+grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>* SlamServiceImpl::Stream(
+    grpc::CallbackServerContext* call) {
+  return new StreamReactor(context_, call);
+}
+
+// ---------------------------------------------------------------------------------------
+// Maps
+
+namespace {
+
+// Runs `work` on the control executor and finishes the call with its status.
+grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServerContext* call,
+                                    std::function<absl::Status()> work) {
+  grpc::ServerUnaryReactor* reactor = call->DefaultReactor();
+  if (grpc::Status auth = context.Authorize(*call); !auth.ok()) {
+    reactor->Finish(auth);
+    return reactor;
+  }
+  context.control.Post([reactor, work = std::move(work)] { reactor->Finish(ToGrpcStatus(work())); });
+  return reactor;
+}
+
+}  // namespace
+
+grpc::ServerUnaryReactor* MapServiceImpl::CreateMap(grpc::CallbackServerContext* call,
+                                                    const v1::CreateMapRequest* request, v1::MapInfo* response) {
+  return OnControl(context_, call, [this, request, response]() -> absl::Status {
+    RatSlamOptions options = context_.config.default_options();
+    options.MergeFrom(request->options());
+    if (absl::Status s = ValidateOptions(options); !s.ok()) return s;
+    absl::StatusOr<std::vector<storage::MapInfo>> maps = context_.store->ListMaps();
+    if (!maps.ok()) return maps.status();
+    if (maps->size() >= context_.config.limits().max_maps()) {
+      return absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ",
+                                                       context_.config.limits().max_maps(), " maps"));
+    }
+    absl::StatusOr<storage::MapInfo> info = context_.store->CreateMap(request->name(), options);
+    if (!info.ok()) return info.status();
+    // Every field set: the snapshot says exactly what the map runs with.
+    FillMapInfo(*info, 0, response);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* call, const v1::ListMapsRequest*,
+                                                   v1::ListMapsResponse* response) {
+  return OnControl(context_, call, [this, response]() -> absl::Status {
+    absl::StatusOr<std::vector<storage::MapInfo>> maps = context_.store->ListMaps();
+    if (!maps.ok()) return maps.status();
+    for (const storage::MapInfo& info : *maps) {
+      FillMapInfo(info, context_.registry.Find(info.name) ? context_.registry.Find(info.name)->sessions() : 0,
+                  response->add_maps());
+    }
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::GetMap(grpc::CallbackServerContext* call, const v1::GetMapRequest* request,
+                                                 v1::MapInfo* response) {
+  return OnControl(context_, call, [this, request, response]() -> absl::Status {
+    absl::StatusOr<storage::MapInfo> info = context_.store->GetMap(request->name());
+    if (!info.ok()) return info.status();
+    auto worker = context_.registry.Find(info->name);
+    FillMapInfo(*info, worker ? worker->sessions() : 0, response);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::DeleteMap(grpc::CallbackServerContext* call,
+                                                    const v1::DeleteMapRequest* request, v1::DeleteMapResponse*) {
+  return OnControl(context_, call, [this, request]() -> absl::Status {
+    if (absl::Status s = context_.store->GetMap(request->name()).status(); !s.ok()) return s;
+    if (absl::Status s = context_.registry.Unload(request->name()); !s.ok()) return s;
+    return context_.store->DeleteMap(request->name());
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::GetMapStats(grpc::CallbackServerContext* call,
+                                                      const v1::GetMapStatsRequest* request, v1::MapStats* response) {
+  return OnControl(context_, call, [this, request, response]() -> absl::Status {
+    absl::StatusOr<storage::MapStats> stats = context_.store->GetStats(request->map());
+    if (!stats.ok()) return stats.status();
+    response->set_landmarks(stats->templates);
+    response->set_experiences(stats->experiences);
+    response->set_links(stats->links);
+    response->set_sessions(stats->sessions);
+    response->set_open_sessions(stats->open_sessions);
+    response->set_template_bytes(stats->template_bytes);
+    response->set_graph_bytes(stats->graph_bytes);
+    response->set_bytes_on_disk(stats->map_bytes);
+    response->set_database_bytes(stats->database_bytes);
+    response->set_last_update(stats->last_update);
+    return absl::OkStatus();
+  });
+}
+
+namespace {
+
+class ExportReactor final : public grpc::ServerWriteReactor<v1::MapChunk> {
+ public:
+  ExportReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::ExportMapRequest& request)
+      : context_(context) {
+    if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
+      Finish(auth);
+      return;
+    }
+    context_.control.Post([this, name = request.name()] {
+      absl::Status s = Export(name);
+      if (!s.ok()) {
+        Finish(ToGrpcStatus(s));
+        return;
+      }
+      WriteNext();
+    });
+  }
+  void OnWriteDone(bool ok) override {
+    if (!ok) {
+      Finish(grpc::Status(grpc::StatusCode::CANCELLED, "the client went away"));
+      return;
+    }
+    WriteNext();
+  }
+  void OnDone() override { delete this; }
+
+ private:
+  absl::Status Export(const std::string& name) {
+    // A loaded map writes its moved poses first, so that the file has them.
+    if (std::shared_ptr<MapWorker> worker = context_.registry.Find(name)) {
+      std::promise<absl::Status> checkpointed;
+      worker->Post([&checkpointed](MapWorker& w) { checkpointed.set_value(w.Checkpoint()); });
+      worker.reset();
+      if (absl::Status s = checkpointed.get_future().get(); !s.ok()) return s;
+    }
+    const std::string path = TempPath(context_, "export");
+    absl::Status s = context_.store->ExportMap(name, path);
+    if (s.ok()) {
+      std::ifstream in(path, std::ios::binary);
+      std::ostringstream bytes;
+      bytes << in.rdbuf();
+      data_ = bytes.str();
+      if (!in) s = absl::InternalError("reading the exported map back failed");
+    }
+    RemoveDatabaseFiles(path);
+    return s;
+  }
+
+  void WriteNext() {
+    static constexpr size_t kChunk = 1 << 20;
+    if (offset_ >= data_.size()) {
+      Finish(grpc::Status::OK);
+      return;
+    }
+    const size_t n = std::min(kChunk, data_.size() - offset_);
+    chunk_.set_data(data_.data() + offset_, n);
+    offset_ += n;
+    StartWrite(&chunk_);
+  }
+
+  ServiceContext& context_;
+  std::string data_;
+  size_t offset_ = 0;
+  v1::MapChunk chunk_;
+};
+
+class ImportReactor final : public grpc::ServerReadReactor<v1::ImportMapRequest> {
+ public:
+  ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
+      : context_(context), response_(response) {
+    if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
+      Finish(auth);
+      return;
+    }
+    StartRead(&request_);
+  }
+  void OnReadDone(bool ok) override {
+    if (!ok) {
+      if (!header_) {
+        Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "ImportMap needs a header message first"));
+        return;
+      }
+      context_.control.Post([this] { Finish(ToGrpcStatus(Import())); });
+      return;
+    }
+    if (!header_) {
+      if (!request_.has_header()) {
+        Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "the first ImportMap message must be the header"));
+        return;
+      }
+      header_ = request_.header();
+    } else {
+      if (!request_.has_chunk()) {
+        Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "after the header, ImportMap takes chunks only"));
+        return;
+      }
+      if (data_.size() + request_.chunk().size() > context_.config.limits().max_import_bytes()) {
+        Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                            absl::StrCat("the map is larger than the server's limit of ",
+                                         context_.config.limits().max_import_bytes(), " bytes")));
+        return;
+      }
+      data_ += request_.chunk();
+    }
+    StartRead(&request_);
+  }
+  void OnDone() override { delete this; }
+
+ private:
+  absl::Status Import() {
+    if (!header_->name().empty()) {
+      if (absl::Status s = storage::ValidateMapName(header_->name()); !s.ok()) return s;
+    }
+    const std::string path = TempPath(context_, "import");
+    {
+      std::ofstream out(path, std::ios::binary);
+      out.write(data_.data(), static_cast<std::streamsize>(data_.size()));
+      if (!out) {
+        RemoveDatabaseFiles(path);
+        return absl::ResourceExhaustedError("cannot write the map to a temporary file");
+      }
+    }
+    storage::ImportOptions options;
+    options.as_name = header_->name();
+    options.replace = header_->replace();
+    absl::StatusOr<storage::MapInfo> info = [&]() -> absl::StatusOr<storage::MapInfo> {
+      // The map it replaces must not be in use.
+      if (options.replace && !options.as_name.empty()) {
+        if (absl::Status s = context_.registry.Unload(options.as_name); !s.ok()) return s;
+      }
+      return context_.store->ImportMap(path, options);
+    }();
+    RemoveDatabaseFiles(path);
+    if (!info.ok()) {
+      // A file that is not a map database is the caller's fault.
+      if (absl::IsDataLoss(info.status()) || absl::IsFailedPrecondition(info.status())) {
+        return absl::InvalidArgumentError(absl::StrCat("the uploaded file: ", info.status().message()));
+      }
+      return info.status();
+    }
+    FillMapInfo(*info, 0, response_);
+    return absl::OkStatus();
+  }
+
+  ServiceContext& context_;
+  v1::MapInfo* response_;
+  v1::ImportMapRequest request_;
+  std::optional<v1::ImportMapRequest::Header> header_;
+  std::string data_;
+};
+
+}  // namespace
+
+grpc::ServerWriteReactor<v1::MapChunk>* MapServiceImpl::ExportMap(grpc::CallbackServerContext* call,
+                                                                  const v1::ExportMapRequest* request) {
+  return new ExportReactor(context_, call, *request);
+}
+
+grpc::ServerReadReactor<v1::ImportMapRequest>* MapServiceImpl::ImportMap(grpc::CallbackServerContext* call,
+                                                                         v1::MapInfo* response) {
+  return new ImportReactor(context_, call, response);
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* call,
+                                                   const v1::LocalizeRequest* request,
+                                                   v1::LocalizeResponse* response) {
+  grpc::ServerUnaryReactor* reactor = call->DefaultReactor();
+  if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
+    reactor->Finish(auth);
+    return reactor;
+  }
+  if (absl::Status s = CheckImage(request->image(), context_.config.limits().max_image_pixels()); !s.ok()) {
+    reactor->Finish(ToGrpcStatus(absl::Status(s.code(), absl::StrCat("image: ", s.message()))));
+    return reactor;
+  }
+  context_.control.Post([this, reactor, request, response] {
+    absl::StatusOr<std::shared_ptr<MapWorker>> worker = context_.registry.Acquire(request->map());
+    if (!worker.ok()) {
+      reactor->Finish(ToGrpcStatus(worker.status()));
+      return;
+    }
+    (*worker)->Post([this, reactor, request, response](MapWorker& w) {
+      cv::Mat decoded;
+      LandmarkEvent event;
+      absl::StatusOr<ImageView> image = DecodeImage(request->image(), decoded);
+      absl::Status s = image.status();
+      if (s.ok()) s = w.engine().MatchImage(w.map(), *image, &event);
+      if (s.ok()) {
+        const v1::LandmarkEvent landmark = ToLandmarkEvent(event);
+        response->set_distance(landmark.distance());
+        if (event.kind == LandmarkKind::kMatched) {
+          response->set_status(v1::LocalizeResponse::STATUS_FOUND);
+        } else if (event.id != kNoId) {
+          response->set_status(v1::LocalizeResponse::STATUS_AMBIGUOUS);
+        } else {
+          response->set_status(v1::LocalizeResponse::STATUS_NOT_FOUND);
+        }
+        if (event.id != kNoId) {
+          response->set_landmark_id(event.id);
+          for (uint32_t id : w.map().template_info(event.id).experiences) {
+            const Experience& e = w.map().graph().experience(id);
+            v1::LocalizedExperience* out = response->add_experiences();
+            out->set_experience_id(id);
+            out->mutable_pose()->set_x(e.x);
+            out->mutable_pose()->set_y(e.y);
+            out->mutable_pose()->set_theta(e.th);
+          }
+        }
+      }
+      const std::string name = w.name();
+      reactor->Finish(ToGrpcStatus(s));
+      context_.registry.Release(name);
+    });
+  });
+  return reactor;
+}
+
+}  // namespace ratslam::server

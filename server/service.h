@@ -1,0 +1,93 @@
+// The gRPC services (callback API): SlamService streams frames into map workers, MapService
+// manages maps. gRPC's threads only check requests and move messages; the engine runs on
+// the map workers and everything that touches the database on the control executor.
+#ifndef RATSLAM_SERVER_SERVICE_H_
+#define RATSLAM_SERVER_SERVICE_H_
+
+#include <atomic>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/container/flat_hash_set.h"
+#include "ratslam/v1/server.pb.h"
+#include "ratslam/v1/slam.grpc.pb.h"
+#include "server/executor.h"
+#include "server/registry.h"
+#include "storage/map_store.h"
+
+namespace ratslam::server {
+
+class StreamLink;
+
+// What the services share.
+struct ServiceContext {
+  ServiceContext(const v1::ServerConfig& config, std::unique_ptr<storage::MapStore> store, std::string token);
+  ~ServiceContext();
+
+  // UNAUTHENTICATED unless the call carries the access token (when one is configured).
+  grpc::Status Authorize(const grpc::CallbackServerContext& call) const;
+
+  // Draining: new sessions are refused, open ones finish the frames they have queued.
+  void BeginDrain();
+  // Waits until no stream is open, or the deadline; true when none is.
+  bool WaitForStreams(std::chrono::steady_clock::time_point deadline);
+  void AddStream(const std::shared_ptr<StreamLink>& link);
+  void RemoveStream(const std::shared_ptr<StreamLink>& link);
+
+  const v1::ServerConfig config;
+  const std::unique_ptr<storage::MapStore> store;
+  const std::string token;
+  MapRegistry registry;
+  std::atomic<bool> draining{false};
+  std::atomic<int> sessions{0};  // opening or open
+  std::atomic<uint64_t> temp_files{0};
+  // Declared last: its thread stops (finishing its tasks) before the rest goes.
+  Executor control;
+
+ private:
+  std::mutex streams_mu_;
+  std::condition_variable streams_cv_;
+  absl::flat_hash_set<std::shared_ptr<StreamLink>> streams_;
+};
+
+class SlamServiceImpl final : public v1::SlamService::CallbackService {
+ public:
+  explicit SlamServiceImpl(ServiceContext& context) : context_(context) {}
+  grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>* Stream(grpc::CallbackServerContext* call) override;
+
+ private:
+  ServiceContext& context_;
+};
+
+class MapServiceImpl final : public v1::MapService::CallbackService {
+ public:
+  explicit MapServiceImpl(ServiceContext& context) : context_(context) {}
+
+  grpc::ServerUnaryReactor* CreateMap(grpc::CallbackServerContext* call, const v1::CreateMapRequest* request,
+                                      v1::MapInfo* response) override;
+  grpc::ServerUnaryReactor* ListMaps(grpc::CallbackServerContext* call, const v1::ListMapsRequest* request,
+                                     v1::ListMapsResponse* response) override;
+  grpc::ServerUnaryReactor* GetMap(grpc::CallbackServerContext* call, const v1::GetMapRequest* request,
+                                   v1::MapInfo* response) override;
+  grpc::ServerUnaryReactor* DeleteMap(grpc::CallbackServerContext* call, const v1::DeleteMapRequest* request,
+                                      v1::DeleteMapResponse* response) override;
+  grpc::ServerUnaryReactor* GetMapStats(grpc::CallbackServerContext* call, const v1::GetMapStatsRequest* request,
+                                        v1::MapStats* response) override;
+  grpc::ServerWriteReactor<v1::MapChunk>* ExportMap(grpc::CallbackServerContext* call,
+                                                    const v1::ExportMapRequest* request) override;
+  grpc::ServerReadReactor<v1::ImportMapRequest>* ImportMap(grpc::CallbackServerContext* call,
+                                                           v1::MapInfo* response) override;
+  grpc::ServerUnaryReactor* Localize(grpc::CallbackServerContext* call, const v1::LocalizeRequest* request,
+                                     v1::LocalizeResponse* response) override;
+
+ private:
+  ServiceContext& context_;
+};
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_SERVICE_H_
