@@ -27,13 +27,48 @@ ratslam_test(core_tests
   core/view_preprocessor_test.cc
   core/visual_odometry_test.cc
 )
+add_library(ratslam_store_test_util STATIC storage/store_test_util.cc)
+target_link_libraries(ratslam_store_test_util PUBLIC ratslam_test_util ratslam_storage ratslam_eval SQLite::SQLite3)
+ratslam_warnings(ratslam_store_test_util)
+
 ratslam_test(storage_tests
   storage/crash_test.cc
   storage/resume_test.cc
   storage/sqlite_map_store_test.cc
-  storage/store_test_util.cc
 )
-target_link_libraries(storage_tests PRIVATE ratslam_storage SQLite::SQLite3)
+target_link_libraries(storage_tests PRIVATE ratslam_store_test_util)
+
+# The part of gRPC's reflection protocol the server tests speak.
+add_library(ratslam_test_reflection_proto proto/grpc/reflection/v1alpha/reflection.proto)
+protobuf_generate(TARGET ratslam_test_reflection_proto
+  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/proto
+  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+protobuf_generate(TARGET ratslam_test_reflection_proto
+  LANGUAGE grpc
+  GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+  PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
+  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/proto
+  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
+target_include_directories(ratslam_test_reflection_proto SYSTEM PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/proto)
+target_link_libraries(ratslam_test_reflection_proto PUBLIC gRPC::grpc++)
+
+ratslam_test(server_tests
+  server/server_test.cc
+)
+target_link_libraries(server_tests PRIVATE ratslam_store_test_util ratslam_server ratslam_client)
+
+# Lists a running server's services through gRPC reflection. A program of its own: gRPC's
+# reflection library, which the server links, already holds these message types.
+add_executable(reflection_probe server/reflection_probe.cc)
+target_link_libraries(reflection_probe PRIVATE ratslam_test_reflection_proto)
+ratslam_warnings(reflection_probe)
+
+# ratslam-server, ratslam-client and reflection, as programs, end to end.
+add_test(NAME RatslamServer.ProgramsEndToEnd
+         COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/server/server_cli_test.sh $<TARGET_FILE:ratslam-server>
+                 $<TARGET_FILE:ratslam-client> $<TARGET_FILE:reflection_probe>
+                 ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt ${CMAKE_CURRENT_BINARY_DIR}/server_cli)
+set_tests_properties(RatslamServer.ProgramsEndToEnd PROPERTIES PASS_REGULAR_EXPRESSION "ratslam-server works")
 
 ratslam_test(eval_tests
   eval/ate_test.cc

@@ -1,0 +1,182 @@
+#include "client/map_client.h"
+
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "grpc/health/v1/health.grpc.pb.h"
+
+namespace ratslam::client {
+
+absl::Status FromGrpc(const grpc::Status& status) {
+  if (status.ok()) return absl::OkStatus();
+  return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
+}
+
+Session::~Session() {
+  if (!finished_ && context_) context_->TryCancel();
+}
+
+bool Session::Send(const v1::Frame& frame) {
+  *request_.mutable_frame() = frame;
+  return stream_->Write(request_);
+}
+
+bool Session::Receive(v1::PoseUpdate* update) {
+  while (stream_->Read(&response_)) {
+    if (response_.has_pose()) {
+      *update = std::move(*response_.mutable_pose());
+      return true;
+    }
+  }
+  return false;
+}
+
+bool Session::CloseSend() { return stream_->WritesDone(); }
+
+absl::Status Session::Finish() {
+  finished_ = true;
+  return FromGrpc(stream_->Finish());
+}
+
+absl::StatusOr<std::unique_ptr<MapClient>> MapClient::Connect(const std::string& address,
+                                                              const ClientOptions& options) {
+  std::shared_ptr<grpc::ChannelCredentials> credentials = grpc::InsecureChannelCredentials();
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(options.max_message_bytes);
+  args.SetMaxSendMessageSize(options.max_message_bytes);
+  if (!options.tls_ca_file.empty()) {
+    std::ifstream in(options.tls_ca_file, std::ios::binary);
+    if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot read the CA file ", options.tls_ca_file));
+    std::ostringstream pem;
+    pem << in.rdbuf();
+    grpc::SslCredentialsOptions ssl;
+    ssl.pem_root_certs = pem.str();
+    credentials = grpc::SslCredentials(ssl);
+    if (!options.tls_server_name.empty()) args.SetSslTargetNameOverride(options.tls_server_name);
+  }
+  std::unique_ptr<MapClient> client(new MapClient());
+  client->options_ = options;
+  client->channel_ = grpc::CreateCustomChannel(address, credentials, args);
+  client->slam_ = v1::SlamService::NewStub(client->channel_);
+  client->maps_ = v1::MapService::NewStub(client->channel_);
+  return client;
+}
+
+std::unique_ptr<grpc::ClientContext> MapClient::NewContext() const {
+  auto context = std::make_unique<grpc::ClientContext>();
+  if (!options_.access_token.empty()) context->AddMetadata("authorization", "Bearer " + options_.access_token);
+  return context;
+}
+
+absl::StatusOr<std::unique_ptr<Session>> MapClient::OpenSession(const v1::OpenSession& open) {
+  std::unique_ptr<Session> session(new Session());
+  session->context_ = NewContext();
+  session->stream_ = slam_->Stream(session->context_.get());
+  v1::StreamRequest request;
+  *request.mutable_open() = open;
+  v1::StreamResponse response;
+  if (!session->stream_->Write(request) || !session->stream_->Read(&response)) {
+    session->stream_->WritesDone();
+    session->finished_ = true;
+    absl::Status status = FromGrpc(session->stream_->Finish());
+    return status.ok() ? absl::UnavailableError("the server ended the stream before opening the session") : status;
+  }
+  if (!response.has_opened()) return absl::InternalError("the server's first reply is not SessionOpened");
+  session->opened_ = response.opened();
+  return session;
+}
+
+absl::StatusOr<v1::MapInfo> MapClient::CreateMap(const std::string& name, const v1::RatSlamOptions& options) {
+  v1::CreateMapRequest request;
+  request.set_name(name);
+  *request.mutable_options() = options;
+  v1::MapInfo info;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->CreateMap(context.get(), request, &info); !s.ok()) return FromGrpc(s);
+  return info;
+}
+
+absl::StatusOr<std::vector<v1::MapInfo>> MapClient::ListMaps() {
+  v1::ListMapsResponse response;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->ListMaps(context.get(), v1::ListMapsRequest(), &response); !s.ok()) return FromGrpc(s);
+  return std::vector<v1::MapInfo>(response.maps().begin(), response.maps().end());
+}
+
+absl::StatusOr<v1::MapInfo> MapClient::GetMap(const std::string& name) {
+  v1::GetMapRequest request;
+  request.set_name(name);
+  v1::MapInfo info;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->GetMap(context.get(), request, &info); !s.ok()) return FromGrpc(s);
+  return info;
+}
+
+absl::Status MapClient::DeleteMap(const std::string& name) {
+  v1::DeleteMapRequest request;
+  request.set_name(name);
+  v1::DeleteMapResponse response;
+  auto context = NewContext();
+  return FromGrpc(maps_->DeleteMap(context.get(), request, &response));
+}
+
+absl::StatusOr<v1::MapStats> MapClient::GetMapStats(const std::string& name) {
+  v1::GetMapStatsRequest request;
+  request.set_map(name);
+  v1::MapStats stats;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->GetMapStats(context.get(), request, &stats); !s.ok()) return FromGrpc(s);
+  return stats;
+}
+
+absl::StatusOr<std::string> MapClient::ExportMap(const std::string& name) {
+  v1::ExportMapRequest request;
+  request.set_name(name);
+  auto context = NewContext();
+  auto reader = maps_->ExportMap(context.get(), request);
+  std::string bytes;
+  v1::MapChunk chunk;
+  while (reader->Read(&chunk)) bytes += chunk.data();
+  if (grpc::Status s = reader->Finish(); !s.ok()) return FromGrpc(s);
+  return bytes;
+}
+
+absl::StatusOr<v1::MapInfo> MapClient::ImportMap(const std::string& bytes, const std::string& name, bool replace) {
+  auto context = NewContext();
+  v1::MapInfo info;
+  auto writer = maps_->ImportMap(context.get(), &info);
+  v1::ImportMapRequest request;
+  request.mutable_header()->set_name(name);
+  request.mutable_header()->set_replace(replace);
+  bool ok = writer->Write(request);
+  static constexpr size_t kChunk = 1 << 20;
+  for (size_t at = 0; ok && at < bytes.size(); at += kChunk) {
+    request.set_chunk(bytes.substr(at, kChunk));
+    ok = writer->Write(request);
+  }
+  writer->WritesDone();
+  if (grpc::Status s = writer->Finish(); !s.ok()) return FromGrpc(s);
+  return info;
+}
+
+absl::StatusOr<v1::LocalizeResponse> MapClient::Localize(const std::string& map, const v1::Image& image) {
+  v1::LocalizeRequest request;
+  request.set_map(map);
+  *request.mutable_image() = image;
+  v1::LocalizeResponse response;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->Localize(context.get(), request, &response); !s.ok()) return FromGrpc(s);
+  return response;
+}
+
+absl::StatusOr<bool> MapClient::Healthy() {
+  auto stub = grpc::health::v1::Health::NewStub(channel_);
+  grpc::health::v1::HealthCheckRequest request;
+  grpc::health::v1::HealthCheckResponse response;
+  auto context = NewContext();
+  if (grpc::Status s = stub->Check(context.get(), request, &response); !s.ok()) return FromGrpc(s);
+  return response.status() == grpc::health::v1::HealthCheckResponse::SERVING;
+}
+
+}  // namespace ratslam::client

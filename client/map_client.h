@@ -1,0 +1,101 @@
+// The C++ client of the map server: one MapClient per server, one Session per stream.
+//
+//   auto client = ratslam::client::MapClient::Connect("127.0.0.1:50051", {}).value();
+//   auto session = client->OpenSession(open).value();         // v1::OpenSession
+//   session->Send(frame);                                     // v1::Frame, any number
+//   v1::PoseUpdate pose; while (session->Receive(&pose)) ...  // one per frame, in order
+//   session->CloseSend(); absl::Status s = session->Finish();
+//
+// Send and Receive may run on two threads at once (pipelining); each alone is not
+// thread-safe. Errors come back as absl::Status with the server's code and message.
+#ifndef RATSLAM_CLIENT_MAP_CLIENT_H_
+#define RATSLAM_CLIENT_MAP_CLIENT_H_
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "ratslam/v1/slam.grpc.pb.h"
+
+namespace ratslam::client {
+
+struct ClientOptions {
+  // Sent with every call as "authorization: Bearer TOKEN" when not empty.
+  std::string access_token;
+  // TLS: the PEM file of the certificate authority that signed the server's certificate.
+  // Empty: plaintext (loopback and trusted networks only).
+  std::string tls_ca_file;
+  // The name the server's certificate is for, when it is not the address's host.
+  std::string tls_server_name;
+  // Largest message either way, bytes.
+  int max_message_bytes = 64 << 20;
+};
+
+absl::Status FromGrpc(const grpc::Status& status);
+
+class Session {
+ public:
+  ~Session();  // cancels the stream if it has not finished
+  Session(const Session&) = delete;
+  Session& operator=(const Session&) = delete;
+
+  const v1::SessionOpened& opened() const { return opened_; }
+
+  // Sends a frame; blocks while the server pushes back. False when the stream has ended
+  // (Finish says why).
+  bool Send(const v1::Frame& frame);
+  // The next frame's reply; false when there are no more.
+  bool Receive(v1::PoseUpdate* update);
+  // No more frames: the server answers the queued ones and ends the session cleanly.
+  bool CloseSend();
+  // After Receive returned false: how the stream ended.
+  absl::Status Finish();
+
+ private:
+  friend class MapClient;
+  Session() = default;
+  std::unique_ptr<grpc::ClientContext> context_;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>> stream_;
+  v1::SessionOpened opened_;
+  v1::StreamRequest request_;
+  v1::StreamResponse response_;
+  bool finished_ = false;
+};
+
+class MapClient {
+ public:
+  // Makes the channel; the first call connects. InvalidArgument for an unreadable CA file.
+  static absl::StatusOr<std::unique_ptr<MapClient>> Connect(const std::string& address, const ClientOptions& options);
+
+  // Opens a stream and its session (the first reply); the server's error otherwise.
+  absl::StatusOr<std::unique_ptr<Session>> OpenSession(const v1::OpenSession& open);
+
+  absl::StatusOr<v1::MapInfo> CreateMap(const std::string& name, const v1::RatSlamOptions& options);
+  absl::StatusOr<std::vector<v1::MapInfo>> ListMaps();
+  absl::StatusOr<v1::MapInfo> GetMap(const std::string& name);
+  absl::Status DeleteMap(const std::string& name);
+  absl::StatusOr<v1::MapStats> GetMapStats(const std::string& name);
+  // The map as a standalone map database file's bytes.
+  absl::StatusOr<std::string> ExportMap(const std::string& name);
+  absl::StatusOr<v1::MapInfo> ImportMap(const std::string& bytes, const std::string& name, bool replace);
+  absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image);
+  // The standard gRPC health check of the whole server: true when SERVING.
+  absl::StatusOr<bool> Healthy();
+
+ private:
+  MapClient() = default;
+  std::unique_ptr<grpc::ClientContext> NewContext() const;
+
+  ClientOptions options_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::SlamService::Stub> slam_;
+  std::unique_ptr<v1::MapService::Stub> maps_;
+};
+
+}  // namespace ratslam::client
+
+#endif  // RATSLAM_CLIENT_MAP_CLIENT_H_

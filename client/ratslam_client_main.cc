@@ -1,0 +1,368 @@
+// ratslam-client: talks to a ratslam-server.
+//
+//   ratslam-client --server ADDR stream --map NAME [DATASET] [--mode map|localize] [--out trajectory.tum]
+//   ratslam-client --server ADDR maps list | create NAME [--config FILE] | delete NAME
+//                                    | export NAME FILE | import FILE [--as NAME] [--replace]
+//   ratslam-client --server ADDR stats MAP
+//   ratslam-client --server ADDR localize --map NAME --image FILE
+//   ratslam-client --server ADDR health
+//
+// DATASET is --dataset PATH with the options of `ratslam-eval run`, or the built-in
+// simulated loop. Exit status: 0 done, 1 the server said no (its message is printed), 2 a
+// usage or local error.
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <thread>
+#include <unistd.h>
+
+#include "CLI/CLI.hpp"
+#include "absl/strings/ascii.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "client/map_client.h"
+#include "core/options.h"
+#include "eval/ate.h"
+#include "eval/dataset_args.h"
+#include "google/protobuf/text_format.h"
+
+namespace ratslam::client {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// `code` 1: the server said no; 2: a local problem (usage, files, the dataset).
+int Fail(const absl::Status& status, int code = 1) {
+  std::fprintf(stderr, "ratslam-client: %s: %s\n", absl::StatusCodeToString(status.code()).c_str(),
+               std::string(status.message()).c_str());
+  return code;
+}
+
+absl::StatusOr<std::string> ReadFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat("cannot read ", path));
+  std::ostringstream bytes;
+  bytes << in.rdbuf();
+  return bytes.str();
+}
+
+struct StreamArgs {
+  eval::DatasetArgs dataset;
+  std::string map;
+  std::string mode = "map";
+  std::string client_name;
+  bool resume = false;
+  bool create = false;
+  std::string out;
+  int every = 0;
+  bool quiet = false;
+};
+
+// The frame's image as raw pixels: GRAY8 for grey, BGR8 for colour (no encoding cost on
+// either side).
+void SetImage(const eval::DatasetFrame& frame, v1::Image* image) {
+  const cv::Mat& m = frame.image;
+  const size_t row = static_cast<size_t>(m.cols) * static_cast<size_t>(m.channels());
+  std::string* data = image->mutable_data();
+  data->resize(row * static_cast<size_t>(m.rows));
+  for (int y = 0; y < m.rows; ++y) std::memcpy(data->data() + row * static_cast<size_t>(y), m.ptr(y), row);
+  image->set_encoding(m.channels() == 1 ? v1::Image::ENCODING_GRAY8 : v1::Image::ENCODING_BGR8);
+  image->set_width(static_cast<uint32_t>(m.cols));
+  image->set_height(static_cast<uint32_t>(m.rows));
+}
+
+int Stream(MapClient& client, const StreamArgs& args) {
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = eval::OpenDatasetFromArgs(args.dataset);
+  if (!dataset.ok()) return Fail(dataset.status(), 2);
+  eval::Dataset& data = **dataset;
+  v1::OpenSession open;
+  open.set_map(args.map);
+  open.set_mode(args.mode == "localize" ? v1::OpenSession::MODE_LOCALIZATION : v1::OpenSession::MODE_MAPPING);
+  open.set_client_name(args.client_name.empty() ? absl::StrCat("ratslam-client@", getpid()) : args.client_name);
+  open.set_resume(args.resume);
+  open.set_create_if_missing(args.create);
+  absl::StatusOr<std::unique_ptr<Session>> session = client.OpenSession(open);
+  if (!session.ok()) return Fail(session.status());
+  const v1::SessionOpened& opened = (*session)->opened();
+  const std::string resumed =
+      opened.resumed_from() ? absl::StrFormat(", resuming session %d", opened.resumed_from()) : std::string();
+  std::printf("session %llu on map '%s' (%s): %llu landmarks, %llu experiences%s\n",
+              static_cast<unsigned long long>(opened.session_id()), args.map.c_str(), args.mode.c_str(),
+              static_cast<unsigned long long>(opened.landmarks()), static_cast<unsigned long long>(opened.experiences()),
+              resumed.c_str());
+  std::printf("streaming %s\n", data.description().c_str());
+
+  // Frames go out on their own thread, so that several are in flight (the server bounds
+  // how many, and pushes back through flow control).
+  const size_t total = data.size();
+  std::vector<Clock::time_point> sent(total);
+  std::vector<double> timestamps(total);
+  std::vector<std::optional<Pose2D>> truth(total);
+  std::atomic<bool> send_failed{false};
+  absl::Status read_error;
+  std::thread sender([&] {
+    eval::DatasetFrame frame;
+    v1::Frame out;
+    for (size_t i = 0; i < total; ++i) {
+      if (absl::Status s = data.Read(i, &frame); !s.ok()) {
+        read_error = s;
+        break;
+      }
+      out.Clear();
+      out.set_seq(i);
+      out.set_timestamp(frame.timestamp);
+      SetImage(frame, out.mutable_image());
+      if (frame.odometry) {
+        out.mutable_odometry()->set_v_trans(frame.odometry->v_trans);
+        out.mutable_odometry()->set_v_rot(frame.odometry->v_rot);
+      }
+      timestamps[i] = frame.timestamp;
+      truth[i] = frame.truth;
+      sent[i] = Clock::now();
+      if (!(*session)->Send(out)) {
+        send_failed = true;
+        break;
+      }
+    }
+    (*session)->CloseSend();
+  });
+
+  std::ofstream tum;
+  if (!args.out.empty()) {
+    tum.open(args.out);
+    tum << "# timestamp x y z qx qy qz qw (ratslam-client, experience-map frame)\n";
+  }
+  const auto start = Clock::now();
+  v1::PoseUpdate pose;
+  size_t received = 0, created = 0, matched = 0, none = 0, loops = 0;
+  std::vector<double> latency_ms;
+  std::vector<Pose2D> est, gt;
+  const bool tty = isatty(STDERR_FILENO);
+  while ((*session)->Receive(&pose)) {
+    const size_t i = static_cast<size_t>(pose.seq());
+    if (i < total) latency_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - sent[i]).count());
+    ++received;
+    switch (pose.landmark().kind()) {
+      case v1::LandmarkEvent::KIND_CREATED: ++created; break;
+      case v1::LandmarkEvent::KIND_MATCHED: ++matched; break;
+      default: ++none; break;
+    }
+    loops += pose.loop_closure();
+    const Pose2D p{pose.pose().x(), pose.pose().y(), pose.pose().theta()};
+    if (tum.is_open() && i < total) {
+      tum << absl::StrFormat("%.6f %.6f %.6f 0 0 0 %.9f %.9f\n", timestamps[i], p.x, p.y, std::sin(p.theta / 2),
+                             std::cos(p.theta / 2));
+    }
+    if (i < total && truth[i]) {
+      gt.push_back(*truth[i]);
+      est.push_back(p);
+    }
+    if (args.every > 0 && i % static_cast<size_t>(args.every) == 0) {
+      std::printf("%7zu %9.3f %9.3f %7.3f  %-8s %6lld  exp %lld%s\n", i, p.x, p.y, p.theta,
+                  v1::LandmarkEvent::Kind_Name(pose.landmark().kind()).c_str() + 5,
+                  static_cast<long long>(pose.landmark().id()),
+                  pose.has_experience() ? static_cast<long long>(pose.experience_id()) : -1LL,
+                  pose.loop_closure() ? "  loop closure" : "");
+    } else if (!args.quiet && args.every == 0 && (received % 50 == 0 || received == total)) {
+      const double fps = static_cast<double>(received) / std::chrono::duration<double>(Clock::now() - start).count();
+      std::fprintf(stderr, tty ? "\r%zu/%zu frames, %.0f frames/s" : "%zu/%zu frames, %.0f frames/s\n", received,
+                   total, fps);
+      if (tty && received == total) std::fprintf(stderr, "\n");
+    }
+  }
+  sender.join();
+  const absl::Status status = (*session)->Finish();
+  const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  std::sort(latency_ms.begin(), latency_ms.end());
+  auto percentile = [&](double q) {
+    return latency_ms.empty() ? 0.0 : latency_ms[std::min(latency_ms.size() - 1, static_cast<size_t>(q * latency_ms.size()))];
+  };
+  std::printf("\nsummary\n");
+  std::printf("  frames          %zu of %zu answered, %.0f frames/s; reply latency p50 %.2f ms, p99 %.2f ms\n", received,
+              total, static_cast<double>(received) / std::max(seconds, 1e-9), percentile(0.5), percentile(0.99));
+  std::printf("  landmarks       %zu created, %zu matched, %zu frames with none; %zu loop closures\n", created, matched,
+              none, loops);
+  if (gt.size() >= 3) {
+    absl::StatusOr<eval::AteResult> ate = eval::ComputePlanarAte(gt, est);
+    if (ate.ok()) {
+      std::printf("  position error  rmse %.3f m, mean %.3f, median %.3f, max %.3f (SE(2) aligned, %zu poses)\n",
+                  ate->rmse, ate->mean, ate->median, ate->max, ate->n);
+    }
+  }
+  absl::StatusOr<v1::MapStats> stats = client.GetMapStats(args.map);
+  if (stats.ok()) {
+    std::printf("  map '%s'       %llu landmarks, %llu experiences, %llu links, %llu bytes on disk\n", args.map.c_str(),
+                static_cast<unsigned long long>(stats->landmarks()), static_cast<unsigned long long>(stats->experiences()),
+                static_cast<unsigned long long>(stats->links()), static_cast<unsigned long long>(stats->bytes_on_disk()));
+  }
+  if (!args.out.empty()) std::printf("  trajectory      %s (TUM format)\n", args.out.c_str());
+  if (!read_error.ok()) return Fail(read_error, 2);
+  if (!status.ok()) return Fail(status);
+  return 0;
+}
+
+void PrintStats(const std::string& map, const v1::MapStats& s) {
+  std::printf("map %s\n", map.c_str());
+  std::printf("  landmarks       %llu (%llu bytes)\n", static_cast<unsigned long long>(s.landmarks()),
+              static_cast<unsigned long long>(s.template_bytes()));
+  std::printf("  experiences     %llu, links %llu (%llu bytes)\n", static_cast<unsigned long long>(s.experiences()),
+              static_cast<unsigned long long>(s.links()), static_cast<unsigned long long>(s.graph_bytes()));
+  std::printf("  sessions        %llu, %llu open\n", static_cast<unsigned long long>(s.sessions()),
+              static_cast<unsigned long long>(s.open_sessions()));
+  std::printf("  on disk         %llu bytes (database %llu)\n", static_cast<unsigned long long>(s.bytes_on_disk()),
+              static_cast<unsigned long long>(s.database_bytes()));
+  std::printf("  last update     %s\n", s.last_update().c_str());
+}
+
+int Main(int argc, char** argv) {
+  CLI::App app("Client of the RatSLAM map server.", "ratslam-client");
+  app.require_subcommand(1);
+  std::string server = "127.0.0.1:50051", token_file;
+  ClientOptions options;
+  app.add_option("--server", server, "the server, HOST:PORT");
+  app.add_option("--token-file", token_file, "a file holding the server's access token")->check(CLI::ExistingFile);
+  app.add_option("--ca", options.tls_ca_file, "TLS: the CA certificate (PEM) to verify the server with")
+      ->check(CLI::ExistingFile);
+  app.add_option("--server-name", options.tls_server_name, "TLS: the name in the server's certificate");
+
+  StreamArgs stream;
+  CLI::App* stream_cmd = app.add_subcommand("stream", "stream a dataset to a map and print the poses that come back");
+  stream_cmd->add_option("--map", stream.map, "the map")->required();
+  eval::AddDatasetOptions(stream_cmd, stream.dataset);
+  stream_cmd->add_option("--mode", stream.mode, "map (add to the map) or localize (read it only)")
+      ->check(CLI::IsMember({"map", "localize"}));
+  stream_cmd->add_option("--client", stream.client_name, "the client name sessions are kept under");
+  stream_cmd->add_flag("--resume", stream.resume, "continue this client's last session on the map");
+  stream_cmd->add_flag("--create", stream.create, "create the map (server defaults) if it does not exist");
+  stream_cmd->add_option("--out", stream.out, "write the poses as a TUM trajectory");
+  stream_cmd->add_option("--every", stream.every, "print every Nth pose (0: progress only)")
+      ->check(CLI::NonNegativeNumber);
+  stream_cmd->add_flag("--quiet", stream.quiet, "no progress output");
+
+  CLI::App* maps_cmd = app.add_subcommand("maps", "list, create, delete, export or import maps");
+  maps_cmd->require_subcommand(1);
+  CLI::App* list_cmd = maps_cmd->add_subcommand("list", "the server's maps");
+  std::string name, file, config, as_name;
+  bool replace = false;
+  CLI::App* create_cmd = maps_cmd->add_subcommand("create", "a new map");
+  create_cmd->add_option("name", name)->required();
+  create_cmd->add_option("--config", config, "its options (protobuf text or OpenRatSLAM INI); default: the server's")
+      ->check(CLI::ExistingFile);
+  CLI::App* delete_cmd = maps_cmd->add_subcommand("delete", "delete a map");
+  delete_cmd->add_option("name", name)->required();
+  CLI::App* export_cmd = maps_cmd->add_subcommand("export", "download a map as a map database file");
+  export_cmd->add_option("name", name)->required();
+  export_cmd->add_option("file", file)->required();
+  CLI::App* import_cmd = maps_cmd->add_subcommand("import", "upload a map database file");
+  import_cmd->add_option("file", file)->required()->check(CLI::ExistingFile);
+  import_cmd->add_option("--as", as_name, "the name it gets on the server");
+  import_cmd->add_flag("--replace", replace, "replace a map of that name");
+
+  CLI::App* stats_cmd = app.add_subcommand("stats", "a map's size");
+  stats_cmd->add_option("map", name)->required();
+  std::string image_path;
+  CLI::App* localize_cmd = app.add_subcommand("localize", "which landmark one image shows, and where it was seen");
+  localize_cmd->add_option("--map", name)->required();
+  localize_cmd->add_option("--image", image_path, "a PNG or JPEG file")->required()->check(CLI::ExistingFile);
+  CLI::App* health_cmd = app.add_subcommand("health", "exit 0 when the server is serving");
+  CLI11_PARSE(app, argc, argv);
+
+  if (!token_file.empty()) {
+    absl::StatusOr<std::string> token = ReadFile(token_file);
+    if (!token.ok()) return Fail(token.status(), 2);
+    options.access_token = std::string(absl::StripTrailingAsciiWhitespace(*token));
+  }
+  absl::StatusOr<std::unique_ptr<MapClient>> connected = MapClient::Connect(server, options);
+  if (!connected.ok()) return Fail(connected.status(), 2);
+  MapClient& client = **connected;
+
+  if (stream_cmd->parsed()) return Stream(client, stream);
+  if (list_cmd->parsed()) {
+    absl::StatusOr<std::vector<v1::MapInfo>> maps = client.ListMaps();
+    if (!maps.ok()) return Fail(maps.status());
+    if (maps->empty()) std::printf("no maps\n");
+    for (const v1::MapInfo& m : *maps) {
+      std::printf("%-24s created %s, updated %s, %u sessions open\n", m.name().c_str(), m.created_at().c_str(),
+                  m.updated_at().c_str(), m.open_sessions());
+    }
+    return 0;
+  }
+  if (create_cmd->parsed()) {
+    RatSlamOptions map_options;
+    if (!config.empty()) {
+      absl::StatusOr<RatSlamOptions> loaded = LoadOptionsFile(config);
+      if (!loaded.ok()) return Fail(loaded.status(), 2);
+      map_options = *loaded;
+    }
+    absl::StatusOr<v1::MapInfo> info = client.CreateMap(name, map_options);
+    if (!info.ok()) return Fail(info.status());
+    std::printf("created map '%s'\n", info->name().c_str());
+    return 0;
+  }
+  if (delete_cmd->parsed()) {
+    if (absl::Status s = client.DeleteMap(name); !s.ok()) return Fail(s);
+    std::printf("deleted map '%s'\n", name.c_str());
+    return 0;
+  }
+  if (export_cmd->parsed()) {
+    absl::StatusOr<std::string> bytes = client.ExportMap(name);
+    if (!bytes.ok()) return Fail(bytes.status());
+    std::ofstream out(file, std::ios::binary);
+    out.write(bytes->data(), static_cast<std::streamsize>(bytes->size()));
+    if (!out) return Fail(absl::InternalError(absl::StrCat("cannot write ", file)), 2);
+    std::printf("exported map '%s' to %s (%zu bytes)\n", name.c_str(), file.c_str(), bytes->size());
+    return 0;
+  }
+  if (import_cmd->parsed()) {
+    absl::StatusOr<std::string> bytes = ReadFile(file);
+    if (!bytes.ok()) return Fail(bytes.status(), 2);
+    absl::StatusOr<v1::MapInfo> info = client.ImportMap(*bytes, as_name, replace);
+    if (!info.ok()) return Fail(info.status());
+    std::printf("imported map '%s'\n", info->name().c_str());
+    return 0;
+  }
+  if (stats_cmd->parsed()) {
+    absl::StatusOr<v1::MapStats> stats = client.GetMapStats(name);
+    if (!stats.ok()) return Fail(stats.status());
+    PrintStats(name, *stats);
+    return 0;
+  }
+  if (localize_cmd->parsed()) {
+    absl::StatusOr<std::string> bytes = ReadFile(image_path);
+    if (!bytes.ok()) return Fail(bytes.status());
+    v1::Image image;
+    image.set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
+    image.set_data(*bytes);
+    absl::StatusOr<v1::LocalizeResponse> found = client.Localize(name, image);
+    if (!found.ok()) return Fail(found.status());
+    std::printf("%s", v1::LocalizeResponse::Status_Name(found->status()).c_str() + 7);
+    if (found->status() != v1::LocalizeResponse::STATUS_NOT_FOUND) {
+      std::printf(": landmark %llu at distance %.4f", static_cast<unsigned long long>(found->landmark_id()),
+                  found->distance());
+    }
+    std::printf("\n");
+    for (const v1::LocalizedExperience& e : found->experiences()) {
+      std::printf("  experience %llu at (%.3f, %.3f, %.3f)\n", static_cast<unsigned long long>(e.experience_id()),
+                  e.pose().x(), e.pose().y(), e.pose().theta());
+    }
+    return 0;
+  }
+  if (health_cmd->parsed()) {
+    absl::StatusOr<bool> healthy = client.Healthy();
+    if (!healthy.ok()) return Fail(healthy.status());
+    std::printf("%s\n", *healthy ? "SERVING" : "NOT_SERVING");
+    return *healthy ? 0 : 1;
+  }
+  return 2;
+}
+
+}  // namespace
+}  // namespace ratslam::client
+
+int main(int argc, char** argv) { return ratslam::client::Main(argc, argv); }

@@ -1,0 +1,48 @@
+#!/bin/sh
+# ratslam-server and ratslam-client as programs: start on port 0, health, reflection,
+# maps, a short stream, stats, SIGTERM -> exit 0, restart on the same database.
+# Usage: server_cli_test.sh RATSLAM_SERVER RATSLAM_CLIENT REFLECTION_PROBE CONFIG WORKDIR
+set -eu
+server=$1 client=$2 probe=$3 config=$4 dir=$5
+rm -rf "$dir" && mkdir -p "$dir"
+fail() { echo "FAILED: $*"; [ -f "$dir/server.log" ] && cat "$dir/server.log"; exit 1; }
+
+start() {
+  "$server" --listen 127.0.0.1:0 --db "$dir/maps.db" > "$dir/server.log" 2>&1 &
+  pid=$!
+  for _ in $(seq 100); do
+    addr=$(sed -n 's/^listening on //p' "$dir/server.log")
+    [ -n "$addr" ] && return 0
+    sleep 0.1
+  done
+  fail "the server did not say where it listens"
+}
+stop() {
+  kill -TERM "$pid"
+  set +e; wait "$pid"; code=$?; set -e
+  [ "$code" = 0 ] || fail "the server exited $code on SIGTERM"
+  grep -q "every map is committed" "$dir/server.log" || fail "no shutdown message"
+}
+
+start
+"$client" --server "$addr" health | grep -q SERVING || fail "health"
+services=$("$probe" "$addr") || fail "reflection"
+for s in ratslam.v1.SlamService ratslam.v1.MapService grpc.health.v1.Health; do
+  echo "$services" | grep -qx "$s" || fail "reflection does not list $s: $services"
+done
+"$client" --server "$addr" maps create loop --config "$config" | grep -q "created map 'loop'" || fail "create"
+out=$("$client" --server "$addr" stream --map loop --quiet --out "$dir/traj.tum") || fail "stream: $out"
+echo "$out" | grep -q "749 of 749 answered" || fail "not every frame answered: $out"
+echo "$out" | grep -q "42 created" || fail "unexpected landmarks: $out"
+[ "$(grep -vc '^#' "$dir/traj.tum")" = 749 ] || fail "trajectory has not 749 poses"
+set +e; out=$("$client" --server "$addr" stream --map nope --quiet 2>&1); code=$?; set -e
+[ "$code" = 1 ] && echo "$out" | grep -q "NOT_FOUND" || fail "unknown map: exit $code: $out"
+stop
+
+start  # the same database, a new process
+"$client" --server "$addr" stats loop | grep -q "landmarks       42" || fail "the map did not survive a restart"
+"$client" --server "$addr" maps export loop "$dir/loop.db" | grep -q "exported" || fail "export"
+"$client" --server "$addr" maps import "$dir/loop.db" --as copy | grep -q "imported map 'copy'" || fail "import"
+"$client" --server "$addr" maps list | grep -q "^copy" || fail "list"
+stop
+echo "ratslam-server works"

@@ -1,0 +1,474 @@
+// The map server, for real: a server on 127.0.0.1 (port 0) over a SQLite file in a temp
+// folder, driven through the MapClient library.
+#include "server/server.h"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "client/map_client.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "storage/sqlite_map_store.h"
+#include "tests/storage/store_test_util.h"
+
+namespace ratslam::server {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using storage::testing::LoopFrames;
+using storage::testing::LoopOptions;
+using storage::testing::StoredFrame;
+
+v1::Frame WireFrame(uint64_t seq, const StoredFrame& f) {
+  v1::Frame frame;
+  frame.set_seq(seq);
+  frame.set_timestamp(f.timestamp);
+  frame.mutable_image()->set_encoding(v1::Image::ENCODING_GRAY8);
+  frame.mutable_image()->set_width(static_cast<uint32_t>(f.width));
+  frame.mutable_image()->set_height(static_cast<uint32_t>(f.height));
+  frame.mutable_image()->set_data(f.pixels.data(), f.pixels.size());
+  frame.mutable_odometry()->set_v_trans(f.odometry.v_trans);
+  frame.mutable_odometry()->set_v_rot(f.odometry.v_rot);
+  return frame;
+}
+
+bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+// What the engine gives offline for the loop's frames.
+const std::vector<FrameResult>& OfflineResults() {
+  static const auto* results = [] {
+    auto* out = new std::vector<FrameResult>();
+    auto engine = std::move(*Engine::Create(LoopOptions()));
+    auto map = engine->NewMap();
+    Agent agent = engine->NewAgent();
+    FrameResult r;
+    for (const StoredFrame& f : LoopFrames()) {
+      EXPECT_TRUE(engine->Step(*map, agent, f.frame(), &r).ok());
+      out->push_back(r);
+    }
+    return out;
+  }();
+  return *results;
+}
+
+void ExpectSameAsOffline(const v1::PoseUpdate& got, size_t i) {
+  const FrameResult& want = OfflineResults()[i];
+  ASSERT_TRUE(SameBits(got.pose().x(), want.pose.x) && SameBits(got.pose().y(), want.pose.y) &&
+              SameBits(got.pose().theta(), want.pose.theta))
+      << "frame " << i << ": (" << got.pose().x() << ", " << got.pose().y() << ") offline (" << want.pose.x << ", "
+      << want.pose.y << ")";
+  ASSERT_EQ(got.has_experience(), want.experience_id.has_value()) << i;
+  if (want.experience_id) {
+    ASSERT_EQ(got.experience_id(), *want.experience_id) << i;
+  }
+  ASSERT_EQ(got.loop_closure(), want.loop_closure) << i;
+  if (want.landmark.id != kNoId) {
+    ASSERT_EQ(got.landmark().id(), want.landmark.id) << i;
+  }
+}
+
+class ServerTest : public storage::testing::TempDirTest {
+ protected:
+  void SetUp() override {
+    TempDirTest::SetUp();
+    config_.set_listen("127.0.0.1:0");
+    config_.set_db(Path("maps.db"));
+    *config_.mutable_default_options() = LoopOptions();
+  }
+
+  void StartServer() {
+    absl::StatusOr<std::unique_ptr<Server>> server = Server::Start(config_);
+    ASSERT_TRUE(server.ok()) << server.status();
+    server_ = std::move(*server);
+    client_ = Connect({});
+  }
+
+  std::unique_ptr<client::MapClient> Connect(const client::ClientOptions& options) {
+    auto connected = client::MapClient::Connect(server_->address(), options);
+    EXPECT_TRUE(connected.ok()) << connected.status();
+    return std::move(*connected);
+  }
+
+  static v1::OpenSession Open(const std::string& map, const std::string& client,
+                              v1::OpenSession::Mode mode = v1::OpenSession::MODE_MAPPING, bool resume = false) {
+    v1::OpenSession open;
+    open.set_map(map);
+    open.set_client_name(client);
+    open.set_mode(mode);
+    open.set_resume(resume);
+    return open;
+  }
+
+  // Streams frames [begin, end) of the loop, pipelined (a sender thread), and returns the
+  // replies in order; `finish` receives how the stream ended.
+  std::vector<v1::PoseUpdate> StreamFrames(client::Session& session, size_t begin, size_t end,
+                                           absl::Status* finish = nullptr, bool close = true) {
+    std::thread sender([&] {
+      for (size_t i = begin; i < end; ++i) {
+        if (!session.Send(WireFrame(i, LoopFrames()[i]))) break;
+      }
+      if (close) session.CloseSend();
+    });
+    std::vector<v1::PoseUpdate> replies;
+    v1::PoseUpdate update;
+    while (replies.size() < end - begin && session.Receive(&update)) replies.push_back(update);
+    sender.join();
+    if (close) {
+      while (session.Receive(&update)) replies.push_back(update);
+      absl::Status s = session.Finish();
+      if (finish != nullptr) {
+        *finish = s;
+      } else {
+        EXPECT_TRUE(s.ok()) << s;
+      }
+    }
+    return replies;
+  }
+
+  v1::ServerConfig config_;
+  std::unique_ptr<Server> server_;
+  std::unique_ptr<client::MapClient> client_;
+};
+
+TEST_F(ServerTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  constexpr size_t kCut = 300;
+  {
+    auto session = client_->OpenSession(Open("loop", "robot"));
+    ASSERT_TRUE(session.ok()) << session.status();
+    EXPECT_EQ((*session)->opened().session_id(), 1u);
+    const std::vector<v1::PoseUpdate> replies = StreamFrames(**session, 0, kCut);
+    ASSERT_EQ(replies.size(), kCut);
+    for (size_t i = 0; i < kCut; ++i) {
+      ASSERT_EQ(replies[i].seq(), i);
+      ExpectSameAsOffline(replies[i], i);
+    }
+  }
+  absl::StatusOr<v1::MapStats> before = client_->GetMapStats("loop");
+  ASSERT_TRUE(before.ok()) << before.status();
+  EXPECT_GT(before->landmarks(), 10u);
+  EXPECT_GT(before->bytes_on_disk(), before->landmarks() * 600);
+
+  // A new server process on the same file: the map is there, and the session resumes
+  // exactly where it stopped.
+  server_->Shutdown();
+  server_.reset();
+  StartServer();
+  absl::StatusOr<v1::MapStats> after = client_->GetMapStats("loop");
+  ASSERT_TRUE(after.ok()) << after.status();
+  EXPECT_EQ(after->landmarks(), before->landmarks());
+  EXPECT_EQ(after->experiences(), before->experiences());
+  EXPECT_EQ(after->links(), before->links());
+  auto session = client_->OpenSession(Open("loop", "robot", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
+  ASSERT_TRUE(session.ok()) << session.status();
+  EXPECT_EQ((*session)->opened().resumed_from(), 1u);
+  EXPECT_EQ((*session)->opened().landmarks(), before->landmarks());
+  const std::vector<v1::PoseUpdate> replies = StreamFrames(**session, kCut, LoopFrames().size());
+  ASSERT_EQ(replies.size(), LoopFrames().size() - kCut);
+  for (size_t i = 0; i < replies.size(); ++i) ExpectSameAsOffline(replies[i], kCut + i);
+}
+
+TEST_F(ServerTest, TwoClientsShareOneMap) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("shared", LoopOptions()).ok());
+  const size_t lap = LoopFrames().size() / 2;
+  auto first = client_->OpenSession(Open("shared", "first"));
+  ASSERT_TRUE(first.ok());
+  const std::vector<v1::PoseUpdate> mapped = StreamFrames(**first, 0, lap, nullptr, /*close=*/false);
+  ASSERT_EQ(mapped.size(), lap);
+  uint64_t first_landmarks = 0;
+  for (const auto& u : mapped) {
+    if (u.landmark().kind() == v1::LandmarkEvent::KIND_CREATED) first_landmarks = std::max(first_landmarks, u.landmark().id() + 1);
+  }
+  ASSERT_GT(first_landmarks, 5u);
+
+  // While the first is still open, a second client drives the same route (the second lap)
+  // and recognises the first's landmarks, linking into the same graph.
+  auto second_client = Connect({});
+  auto second = second_client->OpenSession(Open("shared", "second"));
+  ASSERT_TRUE(second.ok()) << second.status();
+  EXPECT_EQ((*second)->opened().landmarks(), first_landmarks);
+  const std::vector<v1::PoseUpdate> replies = StreamFrames(**second, lap, LoopFrames().size());
+  size_t recognised = 0;
+  for (const auto& u : replies) {
+    recognised += u.landmark().kind() == v1::LandmarkEvent::KIND_MATCHED && u.landmark().id() < first_landmarks;
+  }
+  EXPECT_GT(recognised, replies.size() / 4) << "the second client saw few of the first's landmarks";
+  absl::StatusOr<v1::MapStats> stats = client_->GetMapStats("shared");
+  ASSERT_TRUE(stats.ok());
+  EXPECT_EQ(stats->open_sessions(), 1u);  // the first is still open
+  EXPECT_EQ(stats->sessions(), 2u);
+  (*first)->CloseSend();
+  v1::PoseUpdate ignored;
+  while ((*first)->Receive(&ignored)) {
+  }
+  EXPECT_TRUE((*first)->Finish().ok());
+}
+
+TEST_F(ServerTest, LocalisationReadsTheMapAndSeesNewLandmarks) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  auto mapper = client_->OpenSession(Open("m", "mapper"));
+  ASSERT_TRUE(mapper.ok());
+  auto localizer = Connect({})->OpenSession(Open("m", "viewer", v1::OpenSession::MODE_LOCALIZATION));
+  ASSERT_TRUE(localizer.ok()) << localizer.status();
+  EXPECT_EQ((*localizer)->opened().landmarks(), 0u);
+  // The mapper maps the first 120 frames; the localiser, open all along, then recognises them.
+  ASSERT_EQ(StreamFrames(**mapper, 0, 120, nullptr, false).size(), 120u);
+  absl::StatusOr<v1::MapStats> before = client_->GetMapStats("m");
+  ASSERT_TRUE(before.ok());
+  const std::vector<v1::PoseUpdate> seen = StreamFrames(**localizer, 0, 120);
+  size_t matched = 0;
+  for (const auto& u : seen) {
+    EXPECT_NE(u.landmark().kind(), v1::LandmarkEvent::KIND_CREATED);
+    matched += u.landmark().kind() == v1::LandmarkEvent::KIND_MATCHED;
+  }
+  EXPECT_GT(matched, 60u);
+  absl::StatusOr<v1::MapStats> after = client_->GetMapStats("m");
+  ASSERT_TRUE(after.ok());
+  EXPECT_EQ(after->landmarks(), before->landmarks());
+  EXPECT_EQ(after->experiences(), before->experiences());
+  EXPECT_EQ(after->links(), before->links());
+  (*mapper)->CloseSend();
+  v1::PoseUpdate ignored;
+  while ((*mapper)->Receive(&ignored)) {
+  }
+  EXPECT_TRUE((*mapper)->Finish().ok());
+}
+
+// Runs one stream whose requests are `requests` and returns how it ended.
+absl::Status RawStream(const std::string& address, const std::vector<v1::StreamRequest>& requests,
+                       const std::string& token = "") {
+  auto channel = grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
+  auto stub = v1::SlamService::NewStub(channel);
+  grpc::ClientContext context;
+  if (!token.empty()) context.AddMetadata("authorization", "Bearer " + token);
+  auto stream = stub->Stream(&context);
+  for (const auto& r : requests) {
+    if (!stream->Write(r)) break;
+  }
+  stream->WritesDone();
+  v1::StreamResponse response;
+  while (stream->Read(&response)) {
+  }
+  return client::FromGrpc(stream->Finish());
+}
+
+v1::StreamRequest OpenRequest(const std::string& map) {
+  v1::StreamRequest r;
+  r.mutable_open()->set_map(map);
+  r.mutable_open()->set_mode(v1::OpenSession::MODE_MAPPING);
+  return r;
+}
+
+v1::StreamRequest FrameRequest(const v1::Frame& frame) {
+  v1::StreamRequest r;
+  *r.mutable_frame() = frame;
+  return r;
+}
+
+TEST_F(ServerTest, BadStreamsGetTheRightCodeAndAMessage) {
+  config_.mutable_limits()->set_max_message_bytes(1 << 20);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  const std::string address = server_->address();
+  const v1::Frame good = WireFrame(0, LoopFrames()[0]);
+
+  absl::Status s = RawStream(address, {FrameRequest(good)});
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("first message"));
+
+  s = RawStream(address, {OpenRequest("nope")});
+  EXPECT_EQ(s.code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(s.message(), HasSubstr("no map named 'nope'"));
+
+  s = RawStream(address, {OpenRequest("../etc")});
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+
+  v1::Frame wrong_size = good;
+  wrong_size.mutable_image()->set_width(good.image().width() + 1);
+  s = RawStream(address, {OpenRequest("m"), FrameRequest(wrong_size)});
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("image.data has"));
+
+  v1::Frame nan = good;
+  nan.mutable_odometry()->set_v_rot(std::nan(""));
+  s = RawStream(address, {OpenRequest("m"), FrameRequest(nan)});
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("finite"));
+
+  v1::Frame corrupt = good;
+  corrupt.mutable_image()->set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
+  corrupt.mutable_image()->set_data("\x89PNG\r\n\x1a\n garbage that is not a png at all, not even close");
+  s = RawStream(address, {OpenRequest("m"), FrameRequest(corrupt)});
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+
+  v1::Frame second = WireFrame(1, LoopFrames()[1]);
+  second.set_seq(0);
+  s = RawStream(address, {OpenRequest("m"), FrameRequest(good), FrameRequest(second)});
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("seq must increase"));
+
+  v1::Frame huge = good;
+  huge.mutable_image()->set_width(1500);
+  huge.mutable_image()->set_height(1000);
+  huge.mutable_image()->mutable_data()->assign(1500 * 1000, 'x');
+  s = RawStream(address, {OpenRequest("m"), FrameRequest(huge)});
+  EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted);
+
+  // The good frames of a failed stream were answered and their landmarks committed.
+  absl::StatusOr<v1::MapStats> stats = client_->GetMapStats("m");
+  ASSERT_TRUE(stats.ok());
+  EXPECT_GE(stats->landmarks(), 1u);
+  // And the server still serves.
+  auto session = client_->OpenSession(Open("m", "after"));
+  ASSERT_TRUE(session.ok()) << session.status();
+}
+
+TEST_F(ServerTest, MapRpcsValidateAndReport) {
+  StartServer();
+  EXPECT_EQ(client_->CreateMap("bad/name", LoopOptions()).status().code(), absl::StatusCode::kInvalidArgument);
+  RatSlamOptions bad;
+  bad.mutable_local_view()->set_template_x_size(0);
+  absl::Status s = client_->CreateMap("x", bad).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("template_x_size"));
+  // Omitted options take the server's defaults.
+  RatSlamOptions partial;
+  partial.mutable_local_view()->set_vt_create_threshold(0.08);
+  absl::StatusOr<v1::MapInfo> info = client_->CreateMap("x", partial);
+  ASSERT_TRUE(info.ok()) << info.status();
+  EXPECT_EQ(info->options().local_view().template_x_size(), LoopOptions().local_view().template_x_size());
+  EXPECT_EQ(info->options().local_view().vt_create_threshold(), 0.08);
+  EXPECT_EQ(client_->CreateMap("x", partial).status().code(), absl::StatusCode::kAlreadyExists);
+  EXPECT_EQ(client_->GetMap("y").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(client_->GetMapStats("y").status().code(), absl::StatusCode::kNotFound);
+  absl::StatusOr<std::vector<v1::MapInfo>> maps = client_->ListMaps();
+  ASSERT_TRUE(maps.ok());
+  ASSERT_EQ(maps->size(), 1u);
+
+  auto session = client_->OpenSession(Open("x", "robot"));
+  ASSERT_TRUE(session.ok());
+  s = client_->DeleteMap("x");
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s.message(), HasSubstr("in use"));
+  (*session)->CloseSend();
+  v1::PoseUpdate ignored;
+  while ((*session)->Receive(&ignored)) {
+  }
+  EXPECT_TRUE((*session)->Finish().ok());
+  EXPECT_TRUE(client_->DeleteMap("x").ok());
+  EXPECT_EQ(client_->GetMap("x").status().code(), absl::StatusCode::kNotFound);
+}
+
+TEST_F(ServerTest, ExportsImportsAndLocalisesOneImage) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  {
+    auto session = client_->OpenSession(Open("loop", "robot"));
+    ASSERT_TRUE(session.ok());
+    ASSERT_EQ(StreamFrames(**session, 0, 200).size(), 200u);
+  }
+  absl::StatusOr<std::string> bytes = client_->ExportMap("loop");
+  ASSERT_TRUE(bytes.ok()) << bytes.status();
+  EXPECT_EQ(bytes->substr(0, 15), "SQLite format 3");
+  absl::StatusOr<v1::MapInfo> copy = client_->ImportMap(*bytes, "copy", false);
+  ASSERT_TRUE(copy.ok()) << copy.status();
+  EXPECT_EQ(client_->ImportMap(*bytes, "copy", false).status().code(), absl::StatusCode::kAlreadyExists);
+  EXPECT_TRUE(client_->ImportMap(*bytes, "copy", true).ok());
+  EXPECT_EQ(client_->ImportMap("not a database at all", "junk", false).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  auto original = client_->GetMapStats("loop");
+  auto imported = client_->GetMapStats("copy");
+  ASSERT_TRUE(original.ok() && imported.ok());
+  EXPECT_EQ(imported->landmarks(), original->landmarks());
+  EXPECT_EQ(imported->links(), original->links());
+
+  // One image of the mapped route: its landmark, and where it was seen.
+  const StoredFrame& f = LoopFrames()[60];
+  v1::Image image;
+  image.set_encoding(v1::Image::ENCODING_GRAY8);
+  image.set_width(static_cast<uint32_t>(f.width));
+  image.set_height(static_cast<uint32_t>(f.height));
+  image.set_data(f.pixels.data(), f.pixels.size());
+  absl::StatusOr<v1::LocalizeResponse> found = client_->Localize("copy", image);
+  ASSERT_TRUE(found.ok()) << found.status();
+  EXPECT_EQ(found->status(), v1::LocalizeResponse::STATUS_FOUND);
+  EXPECT_LT(found->distance(), LoopOptions().local_view().vt_recognize_threshold());
+  EXPECT_FALSE(found->experiences().empty());
+  // Noise is nowhere.
+  std::string noise(f.pixels.size(), '\0');
+  for (size_t i = 0; i < noise.size(); ++i) noise[i] = static_cast<char>((i * 7919) % 251);
+  image.set_data(noise);
+  found = client_->Localize("copy", image);
+  ASSERT_TRUE(found.ok());
+  EXPECT_EQ(found->status(), v1::LocalizeResponse::STATUS_NOT_FOUND);
+  EXPECT_EQ(client_->Localize("none", image).status().code(), absl::StatusCode::kNotFound);
+  image.set_width(3);
+  absl::Status bad = client_->Localize("copy", image).status();
+  EXPECT_EQ(bad.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(bad.message(), HasSubstr("image"));
+}
+
+TEST_F(ServerTest, TokenIsCheckedOnEveryCall) {
+  std::ofstream(Path("token")) << "s3cret-token\n";
+  config_.set_access_token_file(Path("token"));
+  StartServer();
+  EXPECT_EQ(client_->ListMaps().status().code(), absl::StatusCode::kUnauthenticated);
+  EXPECT_EQ(client_->CreateMap("m", LoopOptions()).status().code(), absl::StatusCode::kUnauthenticated);
+  EXPECT_EQ(client_->OpenSession(Open("m", "r")).status().code(), absl::StatusCode::kUnauthenticated);
+  client::ClientOptions wrong;
+  wrong.access_token = "s3cret-tokeN";
+  EXPECT_EQ(Connect(wrong)->ListMaps().status().code(), absl::StatusCode::kUnauthenticated);
+  client::ClientOptions right;
+  right.access_token = "s3cret-token";
+  auto authorised = Connect(right);
+  EXPECT_TRUE(authorised->CreateMap("m", LoopOptions()).ok());
+  auto session = authorised->OpenSession(Open("m", "r"));
+  EXPECT_TRUE(session.ok()) << session.status();
+}
+
+TEST_F(ServerTest, HealthServiceSaysServing) {
+  // (Reflection is checked against the ratslam-server program: tests/server/server_cli_test.sh.)
+  StartServer();
+  absl::StatusOr<bool> healthy = client_->Healthy();
+  ASSERT_TRUE(healthy.ok()) << healthy.status();
+  EXPECT_TRUE(*healthy);
+}
+
+TEST_F(ServerTest, ShutdownAnswersQueuedFramesAndClosesSessions) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  auto session = client_->OpenSession(Open("m", "robot"));
+  ASSERT_TRUE(session.ok());
+  // Frames in flight, then the server is told to stop.
+  for (size_t i = 0; i < 8; ++i) ASSERT_TRUE((*session)->Send(WireFrame(i, LoopFrames()[i])));
+  std::thread stopper([&] { server_->Shutdown(); });
+  std::vector<v1::PoseUpdate> replies;
+  v1::PoseUpdate update;
+  while ((*session)->Receive(&update)) replies.push_back(update);
+  const absl::Status status = (*session)->Finish();
+  stopper.join();
+  EXPECT_EQ(status.code(), absl::StatusCode::kUnavailable) << status;
+  EXPECT_THAT(status.message(), HasSubstr("shutting down"));
+  for (size_t i = 0; i < replies.size(); ++i) EXPECT_EQ(replies[i].seq(), i);
+  server_.reset();
+
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), {}));
+  absl::StatusOr<std::vector<storage::SessionInfo>> sessions = store->ListSessions("m");
+  ASSERT_TRUE(sessions.ok());
+  ASSERT_EQ(sessions->size(), 1u);
+  EXPECT_TRUE((*sessions)[0].closed_cleanly);
+  EXPECT_EQ((*sessions)[0].frames, replies.size());
+  absl::StatusOr<storage::CheckReport> report = store->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok());
+}
+
+}  // namespace
+}  // namespace ratslam::server
