@@ -1,15 +1,42 @@
 #!/usr/bin/env bash
-# The main job end to end on the built-in sample: builds, then drives the engine around
-# the simulated loop route (two laps, biased odometry), mapping into a fresh SQLite map
-# database (build/demo.db) with every frame committed, printing poses as it goes and the
-# map's statistics and errors at the end, then what the database holds (ratslam-map info).
-# Extra arguments go to `ratslam-eval run` (e.g. --out DIR to keep the trajectories and
-# summary.json).
+# The main job end to end on the built-in sample: builds, starts ratslam-server on a fresh
+# local SQLite map database (build/demo.db, a free port on 127.0.0.1), creates a map and
+# streams the simulated loop route to it with ratslam-client (two laps of a procedural
+# town, biased odometry), printing a pose every 50 frames, the summary (landmarks, loop
+# closures, position error, latency) and the map's statistics from the server; then stops
+# the server with SIGTERM, which commits everything. Extra arguments go to
+# `ratslam-client stream` (e.g. --laps 3, --out trajectory.tum, --dataset PATH).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-"$root/scripts/build.sh" --target ratslam-eval --target ratslam-map
-db="$root/build/demo.db"
+"$root/scripts/build.sh" --target ratslam-server --target ratslam-client --target ratslam-map
+bin="$root/build"
+db="$bin/demo.db"
+log="$bin/demo-server.log"
 rm -f "$db" "$db-wal" "$db-shm"
-"$root/build/eval/ratslam-eval" run --config "$root/config/sim_loop.pbtxt" --db "$db" --map demo "$@"
+
+"$bin/server/ratslam-server" --listen 127.0.0.1:0 --db "$db" > "$log" 2>&1 &
+server=$!
+trap 'kill -TERM $server 2>/dev/null || true' EXIT
+addr=""
+for _ in $(seq 100); do
+  addr=$(sed -n 's/^listening on //p' "$log")
+  [ -n "$addr" ] && break
+  sleep 0.1
+done
+[ -n "$addr" ] || { cat "$log"; echo "demo: the server did not start" >&2; exit 1; }
+echo "ratslam-server listening on $addr, maps in $db"
+
+client=("$bin/client/ratslam-client" --server "$addr")
+"${client[@]}" maps create demo --config "$root/config/sim_loop.pbtxt"
+"${client[@]}" stream --map demo --every 50 "$@"
 echo
-"$root/build/storage/ratslam-map" --db "$db" info demo
+"${client[@]}" stats demo
+
+kill -TERM "$server"
+wait "$server"
+trap - EXIT
+echo
+echo "server log:"
+sed 's/^/  /' "$log"
+echo
+"$bin/storage/ratslam-map" --db "$db" info demo

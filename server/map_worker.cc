@@ -4,6 +4,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/frames.h"
+#include "spdlog/spdlog.h"
 
 namespace ratslam::server {
 
@@ -182,6 +183,14 @@ void MapWorker::End(const std::shared_ptr<WorkerSession>& session, const absl::S
   absl::Status final_status = status;
   if (final_status.ok() && !saved.ok()) {
     final_status = absl::Status(saved.code(), absl::StrCat("closing the session: ", saved.message()));
+  }
+  if (final_status.ok()) {
+    spdlog::info("map '{}': session {} ({}, {}) ended after {} frames; map has {} landmarks, {} experiences", name_,
+                 session->id, session->client_name, storage::SessionModeName(session->mode), session->agent.frames,
+                 map_->templates().size(), map_->graph().size());
+  } else {
+    spdlog::warn("map '{}': session {} ({}) ended after {} frames: {}", name_, session->id, session->client_name,
+                 session->agent.frames, final_status.ToString());
   }
   session->sink->OnEnded(final_status);
 }

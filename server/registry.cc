@@ -3,6 +3,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "spdlog/spdlog.h"
 
 namespace ratslam::server {
 
@@ -31,6 +32,8 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
   if (!map.ok()) return map.status();
   absl::StatusOr<std::unique_ptr<storage::MapWriter>> writer = store_.OpenWriter(name, **map);
   if (!writer.ok()) return writer.status();
+  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", name, (*map)->templates().size(),
+               (*map)->graph().size(), (*map)->graph().links().size());
   auto worker = std::make_shared<MapWorker>(name, std::move(*map), std::move(*writer), store_, options_);
   std::lock_guard lock(mu_);
   maps_[name] = Entry{worker, 1, {}};
@@ -80,6 +83,7 @@ void MapRegistry::UnloadIdle() {
     const auto now = std::chrono::steady_clock::now();
     for (auto it = maps_.begin(); it != maps_.end();) {
       if (it->second.users == 0 && now - it->second.idle_since >= idle_unload_) {
+        spdlog::info("map '{}' unloaded after {} s without sessions", it->first, idle_unload_.count());
         idle.push_back(std::move(it->second.worker));
         maps_.erase(it++);
       } else {

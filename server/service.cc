@@ -12,6 +12,7 @@
 #include "core/options.h"
 #include "server/frames.h"
 #include "server/status.h"
+#include "spdlog/spdlog.h"
 
 namespace ratslam::server {
 namespace {
@@ -276,10 +277,15 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
       // (The reactor cannot be done before the stream ends, which needs opening_ cleared.)
       opening_ = false;
       if (!result.ok()) {
+        spdlog::info("refused a session on map '{}' for '{}': {}", open.map(), open.client_name(),
+                     result.status().ToString());
         context_.sessions.fetch_sub(1);
         EndLocked(result.status());
         return;
       }
+      spdlog::info("map '{}': session {} opened by '{}' ({}{})", open.map(), result->first->id, open.client_name(),
+                   storage::SessionModeName(result->first->mode),
+                   resumed_from_ ? absl::StrCat(", resuming session ", *resumed_from_) : "");
       session_ = std::move(result->first);
       worker_ = std::move(result->second);
       v1::StreamResponse opened;

@@ -136,3 +136,7 @@ add_test(NAME RatslamMap.CommandLineEndToEnd
                  $<TARGET_FILE:ratslam-map> ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt
                  ${CMAKE_CURRENT_BINARY_DIR}/ratslam_map_cli)
 set_tests_properties(RatslamMap.CommandLineEndToEnd PROPERTIES PASS_REGULAR_EXPRESSION "ratslam-map works")
+
+add_test(NAME Docker.PackagesMatchCiAndTheImageIsSound
+         COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/docker_packages_test.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(Docker.PackagesMatchCiAndTheImageIsSound PROPERTIES PASS_REGULAR_EXPRESSION "docker files agree")

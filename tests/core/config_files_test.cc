@@ -11,10 +11,13 @@
 namespace ratslam {
 namespace {
 
+// The engine's option files (server*.pbtxt are ServerConfig files: ServerConfigTest loads them).
 std::vector<std::string> ConfigFiles() {
   std::vector<std::string> files;
   for (const auto& entry : std::filesystem::recursive_directory_iterator(testing::SourcePath("config"))) {
-    if (entry.is_regular_file()) files.push_back(entry.path().string());
+    if (entry.is_regular_file() && !entry.path().filename().string().starts_with("server")) {
+      files.push_back(entry.path().string());
+    }
   }
   return files;
 }

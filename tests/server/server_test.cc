@@ -13,6 +13,7 @@
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
+#include "tests/test_util.h"
 
 namespace ratslam::server {
 namespace {
@@ -468,6 +469,33 @@ TEST_F(ServerTest, ShutdownAnswersQueuedFramesAndClosesSessions) {
   absl::StatusOr<storage::CheckReport> report = store->Check();
   ASSERT_TRUE(report.ok());
   EXPECT_TRUE(report->ok());
+}
+
+}  // namespace
+}  // namespace ratslam::server
+
+namespace ratslam::server {
+namespace {
+
+TEST(ServerConfigTest, ShippedConfigsLoadAndBadOnesNameTheKey) {
+  for (const char* path : {"config/server.pbtxt", "docker/server.pbtxt"}) {
+    absl::StatusOr<ServerConfig> config = LoadServerConfig(ratslam::testing::SourcePath(path));
+    ASSERT_TRUE(config.ok()) << path << ": " << config.status();
+    EXPECT_TRUE(ValidateServerConfig(*config).ok()) << path;
+  }
+  ServerConfig config;
+  config.set_listen("localhost");
+  EXPECT_THAT(ValidateServerConfig(config).message(), HasSubstr("listen must be HOST:PORT"));
+  config.set_listen("127.0.0.1:0");
+  config.mutable_limits()->set_queue_depth(0);
+  EXPECT_THAT(ValidateServerConfig(config).message(), HasSubstr("limits.queue_depth"));
+  config.mutable_limits()->clear_queue_depth();
+  config.mutable_tls()->set_cert_file("x.crt");
+  EXPECT_THAT(ValidateServerConfig(config).message(), HasSubstr("tls.cert_file and tls.key_file"));
+  config.clear_tls();
+  config.mutable_default_options()->mutable_local_view()->set_vt_shift_match(-2);
+  EXPECT_THAT(ValidateServerConfig(config).message(), HasSubstr("default_options.local_view.vt_shift_match"));
+  EXPECT_EQ(Server::Start(config).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 }  // namespace
