@@ -47,6 +47,15 @@ void GrowOneFrame(Map& map, ExperienceCursor& cursor, std::mt19937& rng, std::ve
   result.new_link = link;
 }
 
+// Adds `frames` such frames to `map`.
+void GrowFrames(Map& map, int64_t frames) {
+  ExperienceCursor cursor;
+  std::mt19937 rng(1);
+  std::vector<uint8_t> cells(600);
+  FrameResult result;
+  for (int64_t i = 0; i < frames; ++i) GrowOneFrame(map, cursor, rng, cells, result);
+}
+
 // Write-through: every frame creates a landmark, an experience and a link; frames are
 // committed one at a time (range 1 = 1) or in groups, as a server commits the frames queued
 // behind one another before replying to them.
@@ -96,11 +105,7 @@ void BM_StoreCheckpointMovedPoses(benchmark::State& state) {
   (void)store->CreateMap("bench", StLuciaMap());
   Map map(StLuciaMap());
   auto writer = std::move(*store->OpenWriter("bench", map));
-  ExperienceCursor cursor;
-  std::mt19937 rng(1);
-  std::vector<uint8_t> cells(600);
-  FrameResult result;
-  for (int64_t i = 0; i < state.range(0); ++i) GrowOneFrame(map, cursor, rng, cells, result);
+  GrowFrames(map, state.range(0));
   Link closure;
   closure.from = map.graph().size() - 1;
   closure.to = 0;
@@ -133,11 +138,7 @@ void BM_StoreOpenMap(benchmark::State& state) {
     (void)store->CreateMap("bench", StLuciaMap());
     Map map(StLuciaMap());
     auto writer = std::move(*store->OpenWriter("bench", map));
-    ExperienceCursor cursor;
-    std::mt19937 rng(1);
-    std::vector<uint8_t> cells(600);
-    FrameResult result;
-    for (int64_t i = 0; i < state.range(0); ++i) GrowOneFrame(map, cursor, rng, cells, result);
+    GrowFrames(map, state.range(0));
     if (absl::Status s = writer->Commit(map); !s.ok()) {
       state.SkipWithError(std::string(s.message()).c_str());
       return;

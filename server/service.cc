@@ -165,7 +165,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
     last_seq_ = frame.seq();
     ++in_flight_;
     worker_->Submit(session_, std::move(*request_.mutable_frame()));
-    if (in_flight_ < depth_) StartReadLocked();  // else: flow control until replies drain
+    MaybeReadLocked();  // or not: flow control until replies drain
   }
 
   void OnWriteDone(bool ok) override {
@@ -179,6 +179,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
       if (session_ && !closing_) CloseSessionLocked(absl::CancelledError("the client went away"), false);
     }
     WriteNextLocked();
+    MaybeReadLocked();
   }
 
   void OnCancel() override {
@@ -201,7 +202,11 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
     const bool opened = response.has_opened();
     if (!client_gone_) outbox_.push_back(std::move(response));
     WriteNextLocked();
-    if (opened || (!half_closed_ && !closing_ && in_flight_ < depth_)) StartReadLocked();
+    if (opened) {
+      StartReadLocked();
+    } else {
+      MaybeReadLocked();
+    }
   }
 
   void Ended(const absl::Status& status) {
@@ -227,6 +232,13 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
     if (reading_ || half_closed_ || closing_ || final_status_ || client_gone_ || opening_) return;
     reading_ = true;
     StartRead(&request_);
+  }
+
+  // Reads the next frame unless `depth_` frames are queued or answered but not yet written:
+  // a client that does not read its replies stops being read, instead of having them
+  // pile up here.
+  void MaybeReadLocked() {
+    if (session_ && in_flight_ + outbox_.size() < depth_) StartReadLocked();
   }
 
   void WriteNextLocked() {

@@ -39,18 +39,7 @@ ratslam_test(storage_tests
 target_link_libraries(storage_tests PRIVATE ratslam_store_test_util)
 
 # The part of gRPC's reflection protocol the server tests speak.
-add_library(ratslam_test_reflection_proto proto/grpc/reflection/v1alpha/reflection.proto)
-protobuf_generate(TARGET ratslam_test_reflection_proto
-  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/proto
-  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
-protobuf_generate(TARGET ratslam_test_reflection_proto
-  LANGUAGE grpc
-  GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
-  PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
-  IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/proto
-  PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR})
-target_include_directories(ratslam_test_reflection_proto SYSTEM PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/proto)
-target_link_libraries(ratslam_test_reflection_proto PUBLIC gRPC::grpc++)
+add_subdirectory(proto)
 
 ratslam_test(server_tests
   server/server_test.cc

@@ -2,7 +2,9 @@
 // folder, driven through the MapClient library.
 #include "server/server.h"
 
+#include <atomic>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <thread>
@@ -432,6 +434,93 @@ TEST_F(ServerTest, TokenIsCheckedOnEveryCall) {
   EXPECT_TRUE(authorised->CreateMap("m", LoopOptions()).ok());
   auto session = authorised->OpenSession(Open("m", "r"));
   EXPECT_TRUE(session.ok()) << session.status();
+}
+
+// A certificate the test makes for 127.0.0.1 with openssl; true when it could.
+bool MakeCertificate(const std::string& dir, const std::string& name) {
+  const std::string command = absl::StrCat(
+      "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost -addext "
+      "subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout ", dir, "/", name, ".key -out ", dir, "/", name,
+      ".crt 2>/dev/null");
+  return std::system(command.c_str()) == 0;
+}
+
+TEST_F(ServerTest, TlsServesVerifiedClientsOnly) {
+  ASSERT_TRUE(MakeCertificate(Path(""), "server")) << "openssl could not make a certificate";
+  ASSERT_TRUE(MakeCertificate(Path(""), "other"));
+  config_.mutable_tls()->set_cert_file(Path("server.crt"));
+  config_.mutable_tls()->set_key_file(Path("server.key"));
+  absl::StatusOr<std::unique_ptr<Server>> server = Server::Start(config_);
+  ASSERT_TRUE(server.ok()) << server.status();
+  server_ = std::move(*server);
+
+  client::ClientOptions verified;
+  verified.tls_ca_file = Path("server.crt");
+  auto tls = Connect(verified);
+  EXPECT_TRUE(tls->CreateMap("m", LoopOptions()).ok());
+  auto session = tls->OpenSession(Open("m", "robot"));
+  ASSERT_TRUE(session.ok()) << session.status();
+  EXPECT_EQ(StreamFrames(**session, 0, 20).size(), 20u);
+
+  // Plaintext, or a certificate signed by someone else, gets nowhere.
+  EXPECT_EQ(Connect({})->ListMaps().status().code(), absl::StatusCode::kUnavailable);
+  client::ClientOptions wrong_ca;
+  wrong_ca.tls_ca_file = Path("other.crt");
+  EXPECT_EQ(Connect(wrong_ca)->ListMaps().status().code(), absl::StatusCode::kUnavailable);
+
+  config_.mutable_tls()->set_key_file(Path("missing.key"));
+  absl::Status s = Server::Start(config_).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s.message(), HasSubstr("missing.key"));
+}
+
+TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
+  config_.mutable_limits()->set_queue_depth(4);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  // A client whose receive window stays small (no BDP growth), so that unread replies back
+  // up into the server quickly instead of into the client's transport.
+  grpc::ChannelArguments args;
+  args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+  args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 16 * 1024);
+  auto stub = v1::SlamService::NewStub(
+      grpc::CreateCustomChannel(server_->address(), grpc::InsecureChannelCredentials(), args));
+  grpc::ClientContext context;
+  auto stream = stub->Stream(&context);
+  v1::StreamRequest request;
+  *request.mutable_open() = Open("m", "slow");
+  ASSERT_TRUE(stream->Write(request));
+  v1::StreamResponse response;
+  ASSERT_TRUE(stream->Read(&response));
+  ASSERT_TRUE(response.has_opened());
+  // Frames round and round the loop, replies never read: the server must stop taking them.
+  constexpr size_t kFrames = 6000;
+  std::atomic<size_t> sent{0};
+  std::thread sender([&] {
+    v1::StreamRequest r;
+    for (size_t i = 0; i < kFrames; ++i) {
+      StoredFrame f = LoopFrames()[i % LoopFrames().size()];
+      f.timestamp = 0.2 * static_cast<double>(i + 1);
+      *r.mutable_frame() = WireFrame(i, f);
+      if (!stream->Write(r)) break;
+      ++sent;
+    }
+    stream->WritesDone();
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+  const size_t sent_unread = sent.load();
+  EXPECT_LT(sent_unread, kFrames / 2) << "the server kept reading from a client that reads nothing";
+  // Reading now, every reply comes, in order.
+  size_t received = 0;
+  while (stream->Read(&response)) {
+    ASSERT_TRUE(response.has_pose());
+    ASSERT_EQ(response.pose().seq(), received);
+    ++received;
+  }
+  sender.join();
+  EXPECT_TRUE(stream->Finish().ok());
+  EXPECT_EQ(received, kFrames);
+  std::printf("sent before reading: %zu of %zu\n", sent_unread, kFrames);
 }
 
 TEST_F(ServerTest, HealthServiceSaysServing) {
