@@ -1,9 +1,9 @@
 #!/bin/sh
 # ratslam-server and ratslam-client as programs: start on port 0, health, reflection,
 # maps, a short stream, stats, SIGTERM -> exit 0, restart on the same database.
-# Usage: server_cli_test.sh RATSLAM_SERVER RATSLAM_CLIENT REFLECTION_PROBE CONFIG WORKDIR
+# Usage: server_cli_test.sh RATSLAM_SERVER RATSLAM_CLIENT REFLECTION_PROBE RATSLAM_SIM CONFIG WORKDIR
 set -eu
-server=$1 client=$2 probe=$3 config=$4 dir=$5
+server=$1 client=$2 probe=$3 sim=$4 config=$5 dir=$6
 rm -rf "$dir" && mkdir -p "$dir"
 fail() { echo "FAILED: $*"; [ -f "$dir/server.log" ] && cat "$dir/server.log"; exit 1; }
 
@@ -35,6 +35,11 @@ out=$("$client" --server "$addr" stream --map loop --quiet --out "$dir/traj.tum"
 echo "$out" | grep -q "749 of 749 answered" || fail "not every frame answered: $out"
 echo "$out" | grep -q "42 created" || fail "unexpected landmarks: $out"
 [ "$(grep -vc '^#' "$dir/traj.tum")" = 749 ] || fail "trajectory has not 749 poses"
+# One PNG of the route, sent as a file: the landmark it shows and where it was seen.
+"$sim" --route loop --out "$dir/sim" --count 80 --quiet > /dev/null || fail "ratslam-sim"
+out=$("$client" --server "$addr" localize --map loop --image "$dir/sim/000060.png") || fail "localize: $out"
+echo "$out" | grep -q "^FOUND: landmark" || fail "localize did not find frame 60: $out"
+echo "$out" | grep -q "experience .* at (" || fail "localize gave no experiences: $out"
 set +e; out=$("$client" --server "$addr" stream --map nope --quiet 2>&1); code=$?; set -e
 [ "$code" = 1 ] && echo "$out" | grep -q "NOT_FOUND" || fail "unknown map: exit $code: $out"
 stop
