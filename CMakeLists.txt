@@ -18,6 +18,7 @@ option(RATSLAM_WERROR "Treat compiler warnings in our own code as errors" OFF)
 include(cmake/RatslamWarnings.cmake)
 
 find_package(Protobuf REQUIRED)
+find_package(hwy CONFIG REQUIRED)
 find_package(absl CONFIG REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc videoio)

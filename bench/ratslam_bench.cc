@@ -10,6 +10,7 @@
 #include "core/engine.h"
 #include "core/experience_map.h"
 #include "core/local_view.h"
+#include "core/sad_scan.h"
 #include "core/pose_cells.h"
 #include "core/view_preprocessor.h"
 #include "eval/sim.h"
@@ -27,14 +28,37 @@ LocalViewOptions StLucia() {
   return o;
 }
 
+LocalViewOptions IRat() {
+  LocalViewOptions o;
+  o.set_template_x_size(60);
+  o.set_template_y_size(20);
+  o.set_vt_shift_match(4);
+  o.set_vt_step_match(1);
+  o.set_vt_match_threshold(0.03);
+  return o;
+}
+
+LocalViewOptions Oxford() {
+  LocalViewOptions o;
+  o.set_template_x_size(60);
+  o.set_template_y_size(10);
+  o.set_vt_panoramic(true);
+  o.set_vt_shift_match(25);
+  o.set_vt_step_match(5);
+  o.set_vt_match_threshold(0.054);
+  return o;
+}
+
 // The worst case: a novel view that passes every template's pre-filter, so each template
-// is compared at every shift. Templates are uniform noise around the view's mean.
-void BM_LocalViewNovelFrame(benchmark::State& state) {
-  const LocalViewOptions options = StLucia();
+// is compared at every offset until its sum passes the threshold. Templates and the view
+// are uniform noise (equal means). The settings are those of config/stlucia.pbtxt,
+// config/irat.pbtxt and config/oxford_newcollege.pbtxt.
+void BM_LocalViewMatch(benchmark::State& state, LocalViewOptions options) {
   LocalViewMatcher matcher(options);
   TemplateStore store(matcher.cell_count());
   std::mt19937 rng(1);
   std::vector<uint8_t> cells(static_cast<size_t>(matcher.cell_count()));
+  store.Reserve(static_cast<uint32_t>(state.range(0)));
   for (int64_t i = 0; i < state.range(0); ++i) {
     for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
     store.Add(cells, matcher.Bounds(cells));
@@ -44,11 +68,15 @@ void BM_LocalViewNovelFrame(benchmark::State& state) {
     BestMatch best = matcher.FindBest(store, cells);
     benchmark::DoNotOptimize(best);
   }
-  state.counters["per_template"] = benchmark::Counter(
-      static_cast<double>(state.range(0)) * static_cast<double>(state.iterations()),
+  // Inverted rate of (templates x frames) / 1e9: nanoseconds per template per frame.
+  state.counters["ns_per_template"] = benchmark::Counter(
+      static_cast<double>(state.range(0)) * static_cast<double>(state.iterations()) * 1e-9,
       benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.SetLabel(ScanTarget());
 }
-BENCHMARK(BM_LocalViewNovelFrame)->Arg(1000)->Arg(10000)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_LocalViewMatch, stlucia, StLucia())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_LocalViewMatch, irat, IRat())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_LocalViewMatch, oxford, Oxford())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
 
 void BM_PoseCellStep(benchmark::State& state) {
   PoseCellOptions o;

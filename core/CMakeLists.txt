@@ -1,5 +1,5 @@
 # ratslam_core: the RatSLAM engine. No gRPC, no SQLite, no file formats: a robot can link
-# it on its own.
+# it on its own (protobuf, Abseil and Highway are its only dependencies).
 add_library(ratslam_core
   agent.cc
   engine.cc
@@ -8,10 +8,12 @@ add_library(ratslam_core
   map.cc
   options.cc
   pose_cells.cc
+  sad_scan.cc
   view_preprocessor.cc
   visual_odometry.cc
 )
 target_include_directories(ratslam_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(ratslam_core
-  PUBLIC ratslam_proto absl::status absl::statusor absl::strings)
+  PUBLIC ratslam_proto absl::status absl::statusor absl::strings
+  PRIVATE hwy::hwy)
 ratslam_warnings(ratslam_core)

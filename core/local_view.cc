@@ -4,13 +4,23 @@
 #include <cstdlib>
 
 #include "core/angles.h"
+#include "core/sad_scan.h"
 
 namespace ratslam {
 
+// The cells are kept followed by kScanPadding zero bytes, so that the vectorised scan may
+// load whole vectors at the end of the last template.
+TemplateStore::TemplateStore(int cell_count) : cell_count_(cell_count), cells_(kScanPadding, 0) {}
+
 uint32_t TemplateStore::Add(std::span<const uint8_t> cells, RegionSumBounds bounds) {
-  cells_.insert(cells_.end(), cells.begin(), cells.end());
+  cells_.insert(cells_.end() - kScanPadding, cells.begin(), cells.end());
   bounds_.push_back(bounds);
   return size() - 1;
+}
+
+void TemplateStore::Reserve(uint32_t count) {
+  cells_.reserve(static_cast<size_t>(count) * static_cast<size_t>(cell_count_) + kScanPadding);
+  bounds_.reserve(count);
 }
 
 const char* LandmarkKindName(LandmarkKind kind) {
@@ -118,28 +128,19 @@ int64_t LocalViewMatcher::MinSad(std::span<const uint8_t> view, std::span<const 
 
 BestMatch LocalViewMatcher::FindBest(const TemplateStore& store,
                                      std::span<const uint8_t> view) const {
-  BestMatch best;
   // A template becomes the best only with SAD <= cutoff: relevant at all, and strictly
   // better than the best so far (ties keep the earlier template and offset).
-  int64_t cutoff = limit_sad_;
-  if (cutoff < 0) return best;
+  const int64_t cutoff = limit_sad_;
+  if (cutoff < 0) return BestMatch{};
   const int64_t view_sum = ViewRegionSum(view);
   const uint32_t n = store.size();
-  for (uint32_t id = 0; id < n; ++id) {
-    const RegionSumBounds& b = store.bounds(id);
-    const int64_t lower = std::max<int64_t>({view_sum - b.hi, int64_t{b.lo} - view_sum, 0});
-    if (lower > cutoff) continue;
-    const uint8_t* tmpl = store.cells(id).data();
-    for (size_t k = 0; k < offsets_.size(); ++k) {
-      const int64_t sad = SadAt(view.data(), tmpl, offsets_[k], cutoff);
-      if (sad <= cutoff) {
-        best = {true, id, static_cast<uint32_t>(sad), static_cast<int>(k)};
-        cutoff = sad - 1;
-        if (cutoff < 0) return best;  // a perfect match cannot be beaten
-      }
-    }
-  }
-  return best;
+  // The vectorised scan loads whole vectors: give the view the padding it may read.
+  thread_local std::vector<uint8_t> padded;
+  padded.assign(view.begin(), view.end());
+  padded.resize(view.size() + kScanPadding, 0);
+  const ScanGeometry geometry{x_size_, y_size_, shift_, compared_columns_, offsets_.data(), offsets_.size(),
+                              panoramic_};
+  return ScanTemplates(geometry, store.data(), store.bounds_data(), n, padded.data(), view_sum, cutoff);
 }
 
 LandmarkEvent LocalViewMatcher::Decide(const BestMatch& best, uint32_t next_id,

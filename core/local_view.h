@@ -27,7 +27,7 @@ struct RegionSumBounds {
 // Thread safety: const methods may run concurrently; Add must not overlap any other call.
 class TemplateStore {
  public:
-  explicit TemplateStore(int cell_count) : cell_count_(cell_count) {}
+  explicit TemplateStore(int cell_count);
 
   int cell_count() const { return cell_count_; }
   uint32_t size() const { return static_cast<uint32_t>(bounds_.size()); }
@@ -35,16 +35,16 @@ class TemplateStore {
   std::span<const uint8_t> cells(uint32_t id) const {
     return {cells_.data() + static_cast<size_t>(id) * cell_count_, static_cast<size_t>(cell_count_)};
   }
+  // All templates, back to back, followed by at least kScanPadding readable bytes.
+  const uint8_t* data() const { return cells_.data(); }
+  const RegionSumBounds* bounds_data() const { return bounds_.data(); }
   const RegionSumBounds& bounds(uint32_t id) const { return bounds_[id]; }
 
   // Appends a template (cells.size() must be cell_count()) and returns its id.
   uint32_t Add(std::span<const uint8_t> cells, RegionSumBounds bounds);
 
   // Makes room for `count` templates in all (loading a map of known size).
-  void Reserve(uint32_t count) {
-    cells_.reserve(static_cast<size_t>(count) * static_cast<size_t>(cell_count_));
-    bounds_.reserve(count);
-  }
+  void Reserve(uint32_t count);
 
   // Bytes held by template cells and their bounds.
   size_t bytes() const { return cells_.size() + bounds_.size() * sizeof(RegionSumBounds); }

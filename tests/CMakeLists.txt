@@ -31,6 +31,8 @@ add_library(ratslam_store_test_util STATIC storage/store_test_util.cc)
 target_link_libraries(ratslam_store_test_util PUBLIC ratslam_test_util ratslam_storage ratslam_eval SQLite::SQLite3)
 ratslam_warnings(ratslam_store_test_util)
 
+target_link_libraries(core_tests PRIVATE hwy::hwy)
+
 ratslam_test(storage_tests
   storage/crash_test.cc
   storage/resume_test.cc

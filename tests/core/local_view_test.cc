@@ -2,11 +2,14 @@
 
 #include <cmath>
 #include <random>
+#include <tuple>
 
 #include "core/angles.h"
+#include "core/sad_scan.h"
 #include "core/view_preprocessor.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "hwy/targets.h"
 #include "tests/test_util.h"
 
 namespace ratslam {
@@ -257,6 +260,43 @@ TEST(LocalViewTest, PrunedSearchEqualsExhaustiveSearchOnRandomData) {
       }
     }
   }
+}
+
+// The vectorised scan on every instruction set this build has and this machine runs
+// (SSE4, AVX2, AVX-512, ...): the same decisions as the scalar reference, for template
+// widths that leave every kind of remainder after whole vectors.
+TEST(LocalViewTest, EverySimdTargetAgreesWithTheReference) {
+  std::mt19937 rng(5);
+  for (const int64_t target : hwy::SupportedAndGeneratedTargets()) {
+    hwy::SetSupportedTargetsForTest(target);
+    SCOPED_TRACE(hwy::TargetName(target));
+    EXPECT_STREQ(ScanTarget(), hwy::TargetName(target));
+    for (const auto& [x, y, shift] : std::vector<std::tuple<int, int, int>>{
+             {60, 10, 5}, {60, 20, 4}, {24, 6, 3}, {3, 1, 0}, {80, 4, 2}, {130, 3, 1}}) {
+      LocalViewOptions o = Options(x, y, shift, 1);
+      o.set_vt_create_threshold(0.12);
+      o.set_vt_recognize_threshold(0.06);
+      LocalViewMatcher matcher(o);
+      TemplateStore store(matcher.cell_count());
+      std::vector<std::vector<uint8_t>> bases;
+      for (int i = 0; i < 30; ++i) {
+        std::vector<uint8_t> t(static_cast<size_t>(matcher.cell_count()));
+        const int level = static_cast<int>(rng() % 200);
+        for (auto& v : t) v = static_cast<uint8_t>(level + rng() % 56);
+        store.Add(t, matcher.Bounds(t));
+        bases.push_back(t);
+      }
+      for (int trial = 0; trial < 60; ++trial) {
+        std::vector<uint8_t> view = bases[rng() % bases.size()];
+        const int noise = trial % 40;
+        for (auto& v : view) {
+          v = static_cast<uint8_t>(std::clamp<int>(v + static_cast<int>(rng() % (2 * noise + 1)) - noise, 0, 255));
+        }
+        ExpectAgreesWithReference(o, store, view);
+      }
+    }
+  }
+  hwy::SetSupportedTargetsForTest(0);
 }
 
 class NordlandTest : public ::testing::Test {
