@@ -5,11 +5,14 @@
   ratslam_plots.py trajectory RUN_DIR OUT_PNG            Fig. 5: the estimate coloured by its error
   ratslam_plots.py clusters OUT_PNG CSV [CSV ...] [--labels L ...]   Figs. 6-7 histograms
   ratslam_plots.py picture POINTS_CSV OUT_PNG            Fig. 2: clusters of 3x1 views
+  ratslam_plots.py scaling BENCH_JSON OUT_PNG            local-view cost per frame against map size
 
-Called by `ratslam-eval` (sweep, plot); usable on its own. Reads only CSV files.
+Called by `ratslam-eval` (sweep, plot); usable on its own. Reads CSV files, and the JSON of
+`ratslam-bench --benchmark_out=FILE` for `scaling`.
 """
 import argparse
 import csv
+import json
 import math
 import sys
 
@@ -153,6 +156,58 @@ def picture(args):
     plt.close(fig)
 
 
+def scaling(args):
+    """Microseconds per frame against templates in the map, one line per benchmark family."""
+    with open(args.json) as f:
+        benchmarks = json.load(f)["benchmarks"]
+    series = {}
+    for b in benchmarks:
+        if b.get("run_type", "iteration") != "iteration" or "error_occurred" in b:
+            continue
+        name = b["name"]
+        if name.startswith("BM_LocalViewNordland/"):
+            # BM_LocalViewNordland/templates:N/novel:K
+            fields = dict(part.split(":") for part in name.split("/")[1:])
+            family = "BM_LocalViewNordland/novel" if fields["novel"] == "1" else "BM_LocalViewNordland"
+            size = fields["templates"]
+        else:
+            family, _, size = name.rpartition("/")
+            if family != "BM_LocalViewMatch/stlucia":
+                continue
+        scale = {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}[b["time_unit"]]
+        per_frame = b["real_time"] * scale
+        if family.startswith("BM_LocalViewNordland"):
+            per_frame = b["us_per_frame"]  # all 64 queries of an iteration, per frame
+        series.setdefault(family, []).append((int(size), per_frame))
+    if not series:
+        sys.exit("no local-view benchmarks in " + args.json)
+    labels = {
+        "BM_LocalViewNordland": "Nordland (real views), places revisited",
+        "BM_LocalViewNordland/novel": "Nordland (real views), new ground",
+        "BM_LocalViewMatch/stlucia": "worst case: noise, nothing pruned (St Lucia 60x10)",
+    }
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for family, points in sorted(series.items()):
+        points.sort()
+        ax.plot([p[0] for p in points], [p[1] for p in points], marker="o", label=labels.get(family, family))
+    sizes = sorted({p[0] for pts in series.values() for p in pts})
+    # What a linear cost through the first worst-case point would be.
+    if "BM_LocalViewMatch/stlucia" in series:
+        n0, t0 = sorted(series["BM_LocalViewMatch/stlucia"])[0]
+        ax.plot(sizes, [t0 * n / n0 for n in sizes], linestyle=":", color="grey", label="linear in the map")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("templates in the map")
+    ax.set_ylabel("local-view matching, microseconds per frame")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    if args.title:
+        ax.set_title(args.title)
+    fig.tight_layout()
+    fig.savefig(args.out_png, dpi=120)
+    plt.close(fig)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -176,6 +231,11 @@ def main():
     p.add_argument("out_png")
     p.add_argument("--title")
     p.set_defaults(run=picture)
+    p = sub.add_parser("scaling")
+    p.add_argument("json")
+    p.add_argument("out_png")
+    p.add_argument("--title")
+    p.set_defaults(run=scaling)
     args = parser.parse_args()
     args.run(args)
 
