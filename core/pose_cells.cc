@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 #include "core/angles.h"
 
@@ -35,18 +36,30 @@ bool AllZero(const double* values, size_t n) {
   return true;
 }
 
-// out[i] = sum_d kernel[d] * in[(i + d - half) mod n] for one contiguous line.
+// out[i] = sum_d kernel[d] * in[(i + d - half) mod n] for one contiguous line (d in
+// ascending order, whichever way the index is wrapped).
 void ConvolveLine(const std::vector<double>& kernel, const double* in, double* out, int n) {
   const int half = static_cast<int>(kernel.size()) / 2;
+  const int size = static_cast<int>(kernel.size());
   for (int i = 0; i < n; ++i) {
     double sum = 0;
-    for (size_t d = 0; d < kernel.size(); ++d) {
-      int j = (i + static_cast<int>(d) - half) % n;
-      if (j < 0) j += n;
-      sum += kernel[d] * in[j];
+    int j = ((i - half) % n + n) % n;
+    for (int d = 0; d < size; ++d) {
+      sum += kernel[static_cast<size_t>(d)] * in[j];
+      if (++j == n) j = 0;
     }
     out[i] = sum;
   }
+}
+
+// The first and one past the last nonzero value of values[0, n); {0, 0} when all are zero.
+std::pair<size_t, size_t> NonzeroSpan(const double* values, size_t n) {
+  size_t first = 0;
+  while (first < n && values[first] == 0) ++first;
+  if (first == n) return {0, 0};
+  size_t last = n;
+  while (values[last - 1] == 0) --last;
+  return {first, last};
 }
 
 // out_block[i] = sum_d kernel[d] * in_block[(i + d - half) mod n], where a block is a
@@ -80,7 +93,12 @@ PoseCellNetwork::PoseCellNetwork(const PoseCellOptions& options)
       a_(cell_count()),
       b_(cell_count()),
       c_(cell_count()),
-      layer_(static_cast<size_t>(dim_xy_) * dim_xy_) {
+      layer_(static_cast<size_t>(dim_xy_) * dim_xy_),
+      zero_layer_(static_cast<size_t>(dim_xy_) * dim_xy_, 0.0),
+      active_(static_cast<size_t>(dim_th_)),
+      excited_(static_cast<size_t>(dim_th_)),
+      inhibited_(static_cast<size_t>(dim_th_)),
+      rotated_(static_cast<size_t>(dim_th_)) {
   for (int t = 0; t < dim_th_; ++t) {
     const double heading = kTwoPi * t / dim_th_;
     cos_th_.push_back(std::cos(heading));
@@ -106,30 +124,66 @@ PoseCellState PoseCellNetwork::InitialState() const {
   return state;
 }
 
-void PoseCellNetwork::Convolve(const std::vector<double>& kernel, const std::vector<double>& in,
-                               std::vector<double>& out) {
-  const size_t row = static_cast<size_t>(dim_xy_);
-  const size_t layer = row * row;
-  // Along x: contiguous lines.
-  for (size_t start = 0; start < in.size(); start += row) {
-    if (AllZero(&in[start], row)) {
-      std::fill(&a_[start], &a_[start] + row, 0.0);
-    } else {
-      ConvolveLine(kernel, &in[start], &a_[start], dim_xy_);
-    }
+void PoseCellNetwork::FindActiveLayers(const std::vector<double>& activity, Layers& layers) const {
+  const size_t layer = layer_.size();
+  for (int t = 0; t < dim_th_; ++t) {
+    layers[static_cast<size_t>(t)] = !AllZero(activity.data() + static_cast<size_t>(t) * layer, layer);
   }
-  // Along y: rows within each layer.
-  for (size_t start = 0; start < in.size(); start += layer) {
-    ConvolveBlocks(kernel, &a_[start], &b_[start], dim_xy_, row);
-  }
-  // Along theta: whole layers.
-  ConvolveBlocks(kernel, b_.data(), out.data(), dim_th_, layer);
 }
 
-void PoseCellNetwork::Translate(PoseCellState& state, double cells) {
+void PoseCellNetwork::Dilate(const Layers& in, int half, Layers& out) const {
+  std::fill(out.begin(), out.end(), 0);
+  for (int t = 0; t < dim_th_; ++t) {
+    if (!in[static_cast<size_t>(t)]) continue;
+    for (int d = -half; d <= half; ++d) out[static_cast<size_t>(((t + d) % dim_th_ + dim_th_) % dim_th_)] = 1;
+  }
+}
+
+void PoseCellNetwork::Convolve(const std::vector<double>& kernel, const std::vector<double>& in,
+                               const Layers& in_layers, std::vector<double>& out, const Layers& out_layers) {
+  const size_t row = static_cast<size_t>(dim_xy_);
+  const size_t layer = row * row;
+  for (int t = 0; t < dim_th_; ++t) {
+    if (!in_layers[static_cast<size_t>(t)]) continue;
+    const size_t start = static_cast<size_t>(t) * layer;
+    // Along x: contiguous lines.
+    for (size_t line = start; line < start + layer; line += row) {
+      if (AllZero(&in[line], row)) {
+        std::fill(&a_[line], &a_[line] + row, 0.0);
+      } else {
+        ConvolveLine(kernel, &in[line], &a_[line], dim_xy_);
+      }
+    }
+    // Along y: rows within the layer.
+    ConvolveBlocks(kernel, &a_[start], &b_[start], dim_xy_, row);
+  }
+  // Along theta: whole layers, from the active ones (ascending, as over all of them) into
+  // their dilation.
+  const int half = static_cast<int>(kernel.size()) / 2;
+  for (int t = 0; t < dim_th_; ++t) {
+    if (out_layers[static_cast<size_t>(t)]) std::fill_n(&out[static_cast<size_t>(t) * layer], layer, 0.0);
+  }
+  for (int j = 0; j < dim_th_; ++j) {
+    if (!in_layers[static_cast<size_t>(j)]) continue;
+    const double* src = &b_[static_cast<size_t>(j) * layer];
+    // Outside its nonzero span a layer adds k * 0 = +0, which changes nothing.
+    const auto [first, last] = NonzeroSpan(src, layer);
+    if (first == last) continue;
+    for (size_t d = 0; d < kernel.size(); ++d) {
+      int i = (j - static_cast<int>(d) + half) % dim_th_;
+      if (i < 0) i += dim_th_;
+      double* dst = &out[static_cast<size_t>(i) * layer];
+      const double k = kernel[d];
+      for (size_t x = first; x < last; ++x) dst[x] += k * src[x];
+    }
+  }
+}
+
+void PoseCellNetwork::Translate(PoseCellState& state, double cells, const Layers& layers) {
   if (cells == 0) return;
   const size_t layer_size = layer_.size();
   for (int t = 0; t < dim_th_; ++t) {
+    if (!layers[static_cast<size_t>(t)]) continue;
     double* layer = state.activity.data() + static_cast<size_t>(t) * layer_size;
     if (AllZero(layer, layer_size)) continue;
     const double sx = cells * cos_th_[static_cast<size_t>(t)];
@@ -156,29 +210,52 @@ void PoseCellNetwork::Translate(PoseCellState& state, double cells) {
   }
 }
 
-void PoseCellNetwork::Rotate(PoseCellState& state, double cells) {
+void PoseCellNetwork::Rotate(PoseCellState& state, double cells, Layers& layers) {
   if (cells == 0) return;
   const double floor_cells = std::floor(cells);
   const double f = cells - floor_cells;
   const int shift = static_cast<int>(WrapCell(floor_cells, dim_th_));
   const size_t layer_size = layer_.size();
-  std::copy(state.activity.begin(), state.activity.end(), a_.begin());
-  // Layer t receives (1 - f) of layer t - shift and f of layer t - shift - 1.
+  // Layer t receives (1 - f) of layer t - shift and f of layer t - shift - 1; an inactive
+  // source reads as zeros.
+  auto source = [&](int t) -> const double* {
+    return layers[static_cast<size_t>(t)] ? &a_[static_cast<size_t>(t) * layer_size] : zero_layer_.data();
+  };
+  for (int t = 0; t < dim_th_; ++t) {
+    if (layers[static_cast<size_t>(t)]) {
+      std::copy_n(&state.activity[static_cast<size_t>(t) * layer_size], layer_size, &a_[static_cast<size_t>(t) * layer_size]);
+    }
+  }
   for (int t = 0; t < dim_th_; ++t) {
     const int t0 = (t - shift + dim_th_) % dim_th_;
     const int t1 = (t0 - 1 + dim_th_) % dim_th_;
-    const double* l0 = &a_[static_cast<size_t>(t0) * layer_size];
-    const double* l1 = &a_[static_cast<size_t>(t1) * layer_size];
+    const bool active = layers[static_cast<size_t>(t0)] || layers[static_cast<size_t>(t1)];
+    rotated_[static_cast<size_t>(t)] = active;
     double* out = &state.activity[static_cast<size_t>(t) * layer_size];
+    if (!active) {
+      // Both sources are zero: so is the result (it was nonzero only if active before).
+      if (layers[static_cast<size_t>(t)]) std::fill_n(out, layer_size, 0.0);
+      continue;
+    }
+    const double* l0 = source(t0);
+    const double* l1 = source(t1);
     for (size_t i = 0; i < layer_size; ++i) out[i] = (1 - f) * l0[i] + f * l1[i];
   }
+  layers.swap(rotated_);
 }
 
-void PoseCellNetwork::Decode(PoseCellState& state) const {
+void PoseCellNetwork::Decode(PoseCellState& state, const Layers& layers) const {
   const std::vector<double>& p = state.activity;
+  // The most active cell, the first of equals in index order; inactive layers are zero and
+  // cannot hold it.
+  const size_t layer_size = layer_.size();
   size_t best = 0;
-  for (size_t i = 1; i < p.size(); ++i) {
-    if (p[i] > p[best]) best = i;
+  for (int t = 0; t < dim_th_; ++t) {
+    if (!layers[static_cast<size_t>(t)]) continue;
+    const size_t start = static_cast<size_t>(t) * layer_size;
+    for (size_t i = start; i < start + layer_size; ++i) {
+      if (p[i] > p[best]) best = i;
+    }
   }
   const int mx = static_cast<int>(best % static_cast<size_t>(dim_xy_));
   const int my = static_cast<int>((best / static_cast<size_t>(dim_xy_)) % static_cast<size_t>(dim_xy_));
@@ -220,17 +297,31 @@ void PoseCellNetwork::Decode(PoseCellState& state) const {
 
 void PoseCellNetwork::Step(PoseCellState& state, double translation_m, double rotation_rad) {
   std::vector<double>& p = state.activity;
-  Convolve(excite_kernel_, p, c_);  // c_: excited activity
-  Convolve(inhibit_kernel_, c_, p);
+  const size_t layer_size = layer_.size();
+  FindActiveLayers(p, active_);
+  Dilate(active_, static_cast<int>(excite_kernel_.size()) / 2, excited_);
+  Dilate(excited_, static_cast<int>(inhibit_kernel_.size()) / 2, inhibited_);
+  Convolve(excite_kernel_, p, active_, c_, excited_);  // c_: excited activity, in excited_ layers
+  Convolve(inhibit_kernel_, c_, excited_, p, inhibited_);
+  // Outside inhibited_ both are zero and stay so; within it, c_ is zero outside excited_.
   const double global = options_.pc_global_inhib();
   double total = 0;
-  for (size_t i = 0; i < p.size(); ++i) {
-    const double v = c_[i] - p[i];
-    p[i] = v >= global ? v - global : 0.0;
-    total += p[i];
+  for (int t = 0; t < dim_th_; ++t) {
+    if (!inhibited_[static_cast<size_t>(t)]) continue;
+    const bool excited = excited_[static_cast<size_t>(t)] != 0;
+    const size_t start = static_cast<size_t>(t) * layer_size;
+    for (size_t i = start; i < start + layer_size; ++i) {
+      const double v = (excited ? c_[i] : 0.0) - p[i];
+      p[i] = v >= global ? v - global : 0.0;
+      total += p[i];
+    }
   }
   if (total > 0 && std::isfinite(total)) {
-    for (double& v : p) v /= total;
+    for (int t = 0; t < dim_th_; ++t) {
+      if (!inhibited_[static_cast<size_t>(t)]) continue;
+      double* layer = &p[static_cast<size_t>(t) * layer_size];
+      for (size_t i = 0; i < layer_size; ++i) layer[i] /= total;
+    }
   } else {
     // Global inhibition wiped out every cell (possible only with extreme options):
     // restart the packet where it was rather than dividing by zero.
@@ -238,10 +329,11 @@ void PoseCellNetwork::Step(PoseCellState& state, double translation_m, double ro
     p[Index(static_cast<int>(std::lround(state.best_x)) % dim_xy_,
             static_cast<int>(std::lround(state.best_y)) % dim_xy_,
             static_cast<int>(std::lround(state.best_th)) % dim_th_)] = 1.0;
+    std::fill(inhibited_.begin(), inhibited_.end(), 1);
   }
-  Translate(state, translation_m / options_.pc_cell_x_size());
-  Rotate(state, rotation_rad / (kTwoPi / dim_th_));
-  Decode(state);
+  Translate(state, translation_m / options_.pc_cell_x_size(), inhibited_);
+  Rotate(state, rotation_rad / (kTwoPi / dim_th_), inhibited_);
+  Decode(state, inhibited_);
 }
 
 void PoseCellNetwork::OnLandmark(PoseCellState& state, uint32_t template_id, bool created,

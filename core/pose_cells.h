@@ -84,11 +84,21 @@ class PoseCellNetwork {
   double RelativeRad(const PoseCellState& state) const;
 
  private:
-  void Convolve(const std::vector<double>& kernel, const std::vector<double>& in,
-                std::vector<double>& out);
-  void Translate(PoseCellState& state, double cells);
-  void Rotate(PoseCellState& state, double cells);
-  void Decode(PoseCellState& state) const;
+  // Which theta layers may hold activity: layers_[t] != 0. Every other layer is zero, so
+  // a step computes only these (the packet occupies a few of the layers), with results
+  // bit for bit those of computing every cell (tests/core/pose_cells_reference.h).
+  using Layers = std::vector<uint8_t>;
+  void FindActiveLayers(const std::vector<double>& activity, Layers& layers) const;
+  // `out` = every layer within `half` of an active layer of `in`, on the ring.
+  void Dilate(const Layers& in, int half, Layers& out) const;
+  // The 3-D convolution of the active layers `in_layers` of `in`; writes the layers
+  // `out_layers` of `out` (the dilation of `in_layers` by the kernel) and no others.
+  void Convolve(const std::vector<double>& kernel, const std::vector<double>& in, const Layers& in_layers,
+                std::vector<double>& out, const Layers& out_layers);
+  void Translate(PoseCellState& state, double cells, const Layers& layers);
+  // Rotates the active layers `layers` and replaces them by the active layers after.
+  void Rotate(PoseCellState& state, double cells, Layers& layers);
+  void Decode(PoseCellState& state, const Layers& layers) const;
   size_t Index(int x, int y, int th) const {
     return static_cast<size_t>(x) + static_cast<size_t>(y) * dim_xy_ +
            static_cast<size_t>(th) * dim_xy_ * dim_xy_;
@@ -103,6 +113,8 @@ class PoseCellNetwork {
   std::vector<double> sin_xy_, cos_xy_;  // angle of each x (or y) cell on its ring
   std::vector<double> a_, b_, c_;  // scratch, cell_count() each
   std::vector<double> layer_;      // scratch, one theta layer
+  std::vector<double> zero_layer_;  // one theta layer of zeros
+  Layers active_, excited_, inhibited_, rotated_;  // scratch, dim_th each
 };
 
 }  // namespace ratslam

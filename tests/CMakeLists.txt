@@ -23,6 +23,7 @@ ratslam_test(core_tests
   core/experience_map_test.cc
   core/local_view_test.cc
   core/options_test.cc
+  core/pose_cells_reference.cc
   core/pose_cells_test.cc
   core/view_preprocessor_test.cc
   core/visual_odometry_test.cc

@@ -1,11 +1,14 @@
 #include "core/pose_cells.h"
 
 #include <cmath>
+#include <cstring>
 #include <numeric>
+#include <random>
 
 #include "core/angles.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/core/pose_cells_reference.h"
 
 namespace ratslam {
 namespace {
@@ -159,6 +162,64 @@ TEST(PoseCellsTest, DistanceWrapsOnEveryAxis) {
   s.vt_delta_th = 1.0;  // the heading is compared corrected by the view's offset
   EXPECT_NEAR(net.DistanceTo(s, 0.5, 29.5, 34.5), std::sqrt(2.0), 1e-12);
   EXPECT_NEAR(net.RelativeRad(s), kTwoPi / 36, 1e-12);
+}
+
+}  // namespace
+}  // namespace ratslam
+
+namespace ratslam {
+namespace {
+
+// The network touches only the theta layers that can hold activity; the full-volume
+// reference computes every cell. They must agree bit for bit, on long random drives with
+// injections, on rings where the packet wraps, and on networks too small for any layer to
+// be skipped.
+TEST(PoseCellsTest, StepEqualsTheFullVolumeReferenceBitForBit) {
+  struct Case {
+    int xy, th, e_dim, i_dim;
+  };
+  for (const Case& c : {Case{30, 36, 7, 5}, Case{21, 36, 7, 5}, Case{12, 8, 7, 5}, Case{10, 5, 3, 3}, Case{16, 20, 5, 7}}) {
+    SCOPED_TRACE(::testing::Message() << c.xy << "x" << c.xy << "x" << c.th);
+    PoseCellOptions o;
+    o.set_pc_dim_xy(c.xy);
+    o.set_pc_dim_th(c.th);
+    o.set_pc_w_e_dim(c.e_dim);
+    o.set_pc_w_i_dim(c.i_dim);
+    o.set_pc_cell_x_size(1.0);
+    ASSERT_TRUE(ValidateOptions([&] {
+                  RatSlamOptions r;
+                  *r.mutable_pose_cells() = o;
+                  return r;
+                }())
+                    .ok());
+    PoseCellNetwork fast(o);
+    testing::ReferencePoseCellNetwork reference(o);
+    PoseCellState a = fast.InitialState();
+    PoseCellState b = reference.InitialState();
+    std::mt19937 rng(static_cast<unsigned>(c.xy * 100 + c.th));
+    std::uniform_real_distribution<double> unit(0, 1);
+    uint32_t templates = 20;
+    for (int step = 0; step < 300; ++step) {
+      const double translation = step % 7 == 0 ? 0.0 : 3.0 * unit(rng);
+      const double rotation = step % 5 == 0 ? 0.0 : 0.6 * unit(rng) - 0.3;
+      fast.Step(a, translation, rotation);
+      reference.Step(b, translation, rotation);
+      if (step % 11 == 0) {
+        // A view recognised elsewhere: a second packet appears far from the first.
+        const double x = c.xy * unit(rng), y = c.xy * unit(rng), th = c.th * unit(rng);
+        const uint32_t id = static_cast<uint32_t>(rng() % 5);
+        fast.OnLandmark(a, id, false, x, y, th, templates, 0.0);
+        reference.OnLandmark(b, id, false, x, y, th, templates, 0.0);
+        ++templates;
+      }
+      ASSERT_EQ(a.activity.size(), b.activity.size());
+      ASSERT_EQ(std::memcmp(a.activity.data(), b.activity.data(), a.activity.size() * sizeof(double)), 0)
+          << "step " << step;
+      ASSERT_EQ(a.best_x, b.best_x) << step;
+      ASSERT_EQ(a.best_y, b.best_y) << step;
+      ASSERT_EQ(a.best_th, b.best_th) << step;
+    }
+  }
 }
 
 }  // namespace
