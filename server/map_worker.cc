@@ -177,7 +177,7 @@ void MapWorker::End(const std::shared_ptr<WorkerSession>& session, const absl::S
   const v1::AgentState state = AgentToState(session->agent);
   const storage::SessionCheckpoint checkpoint{session->id, &state};
   absl::Status saved = writer_->Checkpoint(*map_, {&checkpoint, 1});
-  if (saved.ok()) saved = store_.CloseSession(name_, session->id, &state, cleanly);
+  if (saved.ok()) saved = store_.CloseSession(name_, session->id, &state, cleanly && !session->abandoned);
   attached_.erase(std::remove(attached_.begin(), attached_.end(), session), attached_.end());
   --sessions_;
   absl::Status final_status = status;

@@ -45,6 +45,9 @@ struct WorkerSession {
   std::optional<v1::AgentState> resume_state;
   std::shared_ptr<SessionSink> sink;
   bool ended = false;
+  // Set by the stream when its client went away (any thread): the session is then never
+  // marked closed cleanly, whichever way its end was asked for.
+  std::atomic<bool> abandoned{false};
 };
 
 struct WorkerOptions {

@@ -112,7 +112,10 @@ class StreamLink final : public SessionSink {
 class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse> {
  public:
   StreamReactor(ServiceContext& context, grpc::CallbackServerContext* call)
-      : context_(context), link_(std::make_shared<StreamLink>(this)), depth_(context.config.limits().queue_depth()) {
+      : context_(context),
+        call_(call),
+        link_(std::make_shared<StreamLink>(this)),
+        depth_(context.config.limits().queue_depth()) {
     std::lock_guard lock(link_->mu);
     if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
       finished_ = true;
@@ -127,12 +130,15 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
     std::lock_guard lock(link_->mu);
     reading_ = false;
     if (!ok) {
-      // The client has sent everything (or is gone): answer what is queued, then end.
+      // The client has sent everything, or is gone (then the call is cancelled, now or
+      // soon: OnCancel marks the session abandoned if it comes later).
       half_closed_ = true;
+      const bool gone = call_->IsCancelled();
       if (session_) {
-        CloseSessionLocked(absl::OkStatus(), true);
+        if (gone) session_->abandoned = true;
+        CloseSessionLocked(gone ? absl::CancelledError("the client went away") : absl::OkStatus(), !gone);
       } else if (!opening_) {
-        EndLocked(absl::OkStatus());
+        EndLocked(gone ? absl::CancelledError("the client went away") : absl::OkStatus());
       }
       return;
     }
@@ -176,6 +182,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
       // The client is gone: nothing more can be delivered.
       outbox_.clear();
       client_gone_ = true;
+      if (session_) session_->abandoned = true;
       if (session_ && !closing_) CloseSessionLocked(absl::CancelledError("the client went away"), false);
     }
     WriteNextLocked();
@@ -186,6 +193,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
     std::lock_guard lock(link_->mu);
     client_gone_ = true;
     outbox_.clear();
+    if (session_) session_->abandoned = true;
     if (session_ && !closing_) CloseSessionLocked(absl::CancelledError("the client went away"), false);
     if (!session_ && !opening_) EndLocked(absl::CancelledError("cancelled"));
   }
@@ -305,7 +313,8 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
       if (resumed_from_) opened.mutable_opened()->set_resumed_from(*resumed_from_);
       worker_->Attach(session_, std::move(opened));
       if (client_gone_ || half_closed_) {
-        CloseSessionLocked(absl::CancelledError("the client went away"), !client_gone_);
+        if (client_gone_ || call_->IsCancelled()) session_->abandoned = true;
+        CloseSessionLocked(absl::CancelledError("the client went away"), !session_->abandoned);
       } else if (context_.draining) {
         Drain();
       }
@@ -348,6 +357,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   }
 
   ServiceContext& context_;
+  grpc::CallbackServerContext* const call_;
   const std::shared_ptr<StreamLink> link_;
   const uint32_t depth_;
 

@@ -58,7 +58,8 @@ ratslam_warnings(reflection_probe)
 # ratslam-server, ratslam-client and reflection, as programs, end to end.
 add_test(NAME RatslamServer.ProgramsEndToEnd
          COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/server/server_cli_test.sh $<TARGET_FILE:ratslam-server>
-                 $<TARGET_FILE:ratslam-client> $<TARGET_FILE:reflection_probe> $<TARGET_FILE:ratslam-sim>
+                 $<TARGET_FILE:ratslam-client> $<TARGET_FILE:ratslam-map> $<TARGET_FILE:reflection_probe>
+                 $<TARGET_FILE:ratslam-sim>
                  ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt ${CMAKE_CURRENT_BINARY_DIR}/server_cli)
 set_tests_properties(RatslamServer.ProgramsEndToEnd PROPERTIES PASS_REGULAR_EXPRESSION "ratslam-server works")
 

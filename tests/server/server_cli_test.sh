@@ -1,9 +1,10 @@
 #!/bin/sh
 # ratslam-server and ratslam-client as programs: start on port 0, health, reflection,
-# maps, a short stream, stats, SIGTERM -> exit 0, restart on the same database.
-# Usage: server_cli_test.sh RATSLAM_SERVER RATSLAM_CLIENT REFLECTION_PROBE RATSLAM_SIM CONFIG WORKDIR
+# maps, a short stream, localize, a client killed mid-stream, SIGTERM -> exit 0, restart
+# on the same database.
+# Usage: server_cli_test.sh RATSLAM_SERVER RATSLAM_CLIENT RATSLAM_MAP REFLECTION_PROBE RATSLAM_SIM CONFIG WORKDIR
 set -eu
-server=$1 client=$2 probe=$3 sim=$4 config=$5 dir=$6
+server=$1 client=$2 map_tool=$3 probe=$4 sim=$5 config=$6 dir=$7
 rm -rf "$dir" && mkdir -p "$dir"
 fail() { echo "FAILED: $*"; [ -f "$dir/server.log" ] && cat "$dir/server.log"; exit 1; }
 
@@ -40,10 +41,18 @@ echo "$out" | grep -q "42 created" || fail "unexpected landmarks: $out"
 out=$("$client" --server "$addr" localize --map loop --image "$dir/sim/000060.png") || fail "localize: $out"
 echo "$out" | grep -q "^FOUND: landmark" || fail "localize did not find frame 60: $out"
 echo "$out" | grep -q "experience .* at (" || fail "localize gave no experiences: $out"
+# A client killed in the middle of its stream: its session ends, not cleanly.
+"$client" --server "$addr" stream --map loop --client doomed --laps 50 --quiet > /dev/null 2>&1 &
+doomed=$!
+sleep 1
+kill -KILL "$doomed"
+wait "$doomed" 2>/dev/null || true
 set +e; out=$("$client" --server "$addr" stream --map nope --quiet 2>&1); code=$?; set -e
 [ "$code" = 1 ] && echo "$out" | grep -q "NOT_FOUND" || fail "unknown map: exit $code: $out"
 stop
 
+"$map_tool" --db "$dir/maps.db" info loop | grep "doomed" | grep -q "(not clean)" ||
+  fail "the killed client's session is not marked unclean: $("$map_tool" --db "$dir/maps.db" info loop)"
 start  # the same database, a new process
 "$client" --server "$addr" stats loop | grep -q "landmarks       42" || fail "the map did not survive a restart"
 "$client" --server "$addr" maps export loop "$dir/loop.db" | grep -q "exported" || fail "export"

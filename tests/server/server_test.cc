@@ -39,6 +39,12 @@ v1::Frame WireFrame(uint64_t seq, const StoredFrame& f) {
   return frame;
 }
 
+storage::OpenOptions ReadOnlyStore() {
+  storage::OpenOptions options;
+  options.read_only = true;
+  return options;
+}
+
 bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
 // What the engine gives offline for the loop's frames.
@@ -521,6 +527,38 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
   EXPECT_TRUE(stream->Finish().ok());
   EXPECT_EQ(received, kFrames);
   std::printf("sent before reading: %zu of %zu\n", sent_unread, kFrames);
+}
+
+TEST_F(ServerTest, AVanishedClientsSessionEndsNotCleanly) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  {
+    auto polite = client_->OpenSession(Open("m", "polite"));
+    ASSERT_TRUE(polite.ok());
+    ASSERT_EQ(StreamFrames(**polite, 0, 10).size(), 10u);
+  }
+  {
+    auto rude = client_->OpenSession(Open("m", "rude"));
+    ASSERT_TRUE(rude.ok());
+    for (size_t i = 10; i < 20; ++i) ASSERT_TRUE((*rude)->Send(WireFrame(i, LoopFrames()[i])));
+    v1::PoseUpdate update;
+    ASSERT_TRUE((*rude)->Receive(&update));
+  }  // gone without closing: the stream is cancelled
+  // The server ends the session on its own; the store says how.
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
+  std::vector<storage::SessionInfo> sessions;
+  for (int i = 0; i < 100; ++i) {
+    sessions = *store->ListSessions("m");
+    if (sessions.size() == 2 && sessions[1].ended_at) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_EQ(sessions.size(), 2u);
+  EXPECT_TRUE(sessions[0].closed_cleanly);
+  ASSERT_TRUE(sessions[1].ended_at.has_value()) << "the vanished client's session was never ended";
+  EXPECT_FALSE(sessions[1].closed_cleanly);
+  EXPECT_TRUE(sessions[1].has_agent_state);  // it can still be resumed
+  // The map keeps serving.
+  EXPECT_TRUE(client_->OpenSession(Open("m", "next")).ok());
 }
 
 TEST_F(ServerTest, HealthServiceSaysServing) {
