@@ -8,9 +8,6 @@
 namespace ratslam::testing {
 namespace {
 
-// Energy injection stops for the templates created most recently: their cells are where
-// the packet already is.
-constexpr uint32_t kNewestTemplatesWithoutInjection = 10;
 // Half-width of the box around the most active cell that is decoded (OpenRatSLAM's
 // PC_CELLS_TO_AVG).
 constexpr int kDecodeHalfWidth = 3;
@@ -242,58 +239,6 @@ void ReferencePoseCellNetwork::Step(PoseCellState& state, double translation_m, 
   Translate(state, translation_m / options_.pc_cell_x_size());
   Rotate(state, rotation_rad / (kTwoPi / dim_th_));
   Decode(state);
-}
-
-void ReferencePoseCellNetwork::OnLandmark(PoseCellState& state, uint32_t template_id, bool created,
-                                 double pc_x, double pc_y, double pc_th, uint32_t template_count,
-                                 double relative_rad) const {
-  const double floor = options_.vt_active_decay();
-  auto& decays = state.decays;
-  if (!created && template_id + kNewestTemplatesWithoutInjection < template_count) {
-    auto it = std::lower_bound(decays.begin(), decays.end(), template_id,
-                               [](const TemplateDecay& d, uint32_t id) { return d.template_id < id; });
-    const bool listed = it != decays.end() && it->template_id == template_id;
-    double decay = listed ? it->decay : floor;
-    if (state.current_template == template_id) {
-      decay += options_.vt_active_decay();
-      if (listed) {
-        it->decay = decay;
-      } else {
-        decays.insert(it, TemplateDecay{template_id, decay});
-      }
-    }
-    const double energy =
-        options_.pc_vt_inject_energy() * (30.0 - std::exp(1.2 * decay)) / 30.0;
-    if (energy > 0) {
-      state.vt_delta_th = relative_rad / kTwoPi * dim_th_;
-      const int x = static_cast<int>(std::lround(WrapCell(pc_x, dim_xy_))) % dim_xy_;
-      const int y = static_cast<int>(std::lround(WrapCell(pc_y, dim_xy_))) % dim_xy_;
-      const int th =
-          static_cast<int>(std::lround(WrapCell(pc_th + state.vt_delta_th, dim_th_))) % dim_th_;
-      state.activity[Index(x, y, th)] += energy;
-    }
-  }
-  const double restore = options_.pc_vt_restore();
-  size_t kept = 0;
-  for (TemplateDecay& d : decays) {
-    d.decay -= restore;
-    if (d.decay > floor) decays[kept++] = d;  // at the floor: implicit, dropped
-  }
-  decays.resize(kept);
-  state.previous_template = state.current_template;
-  state.current_template = template_id;
-}
-
-double ReferencePoseCellNetwork::DistanceTo(const PoseCellState& state, double x, double y, double th) const {
-  const double th_corrected = WrapCell(state.best_th - state.vt_delta_th, dim_th_);
-  const double dx = RingDistance(state.best_x, x, dim_xy_);
-  const double dy = RingDistance(state.best_y, y, dim_xy_);
-  const double dt = RingDistance(th_corrected, th, dim_th_);
-  return std::sqrt(dx * dx + dy * dy + dt * dt);
-}
-
-double ReferencePoseCellNetwork::RelativeRad(const PoseCellState& state) const {
-  return state.vt_delta_th * kTwoPi / dim_th_;
 }
 
 }  // namespace ratslam::testing

@@ -1,6 +1,7 @@
-// The pose-cell network as it was before its step was restricted to the active layers: the
+// The pose-cell network's step as it was before it was restricted to the active layers: the
 // full-volume computation, every cell in every pass. Kept as the reference the fast
 // network must equal bit for bit (tests/core/pose_cells_test.cc); not part of the engine.
+// Injection (OnLandmark) did not change and is the network's own.
 #ifndef RATSLAM_TESTS_CORE_POSE_CELLS_REFERENCE_H_
 #define RATSLAM_TESTS_CORE_POSE_CELLS_REFERENCE_H_
 
@@ -31,21 +32,6 @@ class ReferencePoseCellNetwork {
   // path integration by `translation_m` metres along each cell's heading and
   // `rotation_rad` radians, then decoding of the peak.
   void Step(PoseCellState& state, double translation_m, double rotation_rad);
-
-  // A landmark was seen. For an existing template that is not among the 10 newest of the
-  // map (`template_count` templates), applies the decay rule and injects
-  // E = pc_vt_inject_energy * (30 - exp(1.2 decay)) / 30 at the template's cell
-  // (pc_x, pc_y, pc_th + relative_rad in cells), when E > 0. Then every decay relaxes by
-  // pc_vt_restore towards the floor, and the template becomes the current one.
-  void OnLandmark(PoseCellState& state, uint32_t template_id, bool created, double pc_x,
-                  double pc_y, double pc_th, uint32_t template_count, double relative_rad) const;
-
-  // Distance in cells from the decoded peak (heading corrected by vt_delta_th) to
-  // (x, y, th), each axis wrapped.
-  double DistanceTo(const PoseCellState& state, double x, double y, double th) const;
-
-  // The heading of the last injected view relative to its template, radians.
-  double RelativeRad(const PoseCellState& state) const;
 
  private:
   void Convolve(const std::vector<double>& kernel, const std::vector<double>& in,
