@@ -135,7 +135,7 @@ void BM_ServerStream(benchmark::State& state) {
         frame.mutable_odometry()->set_v_trans(0.5);
         frame.mutable_odometry()->set_v_rot(0.0);
         sent[i] = Clock::now();
-        if (!(*session)->Send(frame)) return;
+        if (!(*session)->Send(&frame)) return;
       }
     });
     v1::PoseUpdate update;

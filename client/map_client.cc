@@ -22,6 +22,13 @@ bool Session::Send(const v1::Frame& frame) {
   return stream_->Write(request_);
 }
 
+bool Session::Send(v1::Frame* frame) {
+  request_.mutable_frame()->Swap(frame);
+  const bool sent = stream_->Write(request_);
+  request_.mutable_frame()->Swap(frame);
+  return sent;
+}
+
 bool Session::Receive(v1::PoseUpdate* update) {
   while (stream_->Read(&response_)) {
     if (response_.has_pose()) {

@@ -46,8 +46,10 @@ class Session {
   const v1::SessionOpened& opened() const { return opened_; }
 
   // Sends a frame; blocks while the server pushes back. False when the stream has ended
-  // (Finish says why).
+  // (Finish says why). The second form does not copy the frame (its image may be
+  // megabytes): it lends its buffers to the request and leaves `*frame` as it was.
   bool Send(const v1::Frame& frame);
+  bool Send(v1::Frame* frame);
   // The next frame's reply; false when there are no more.
   bool Receive(v1::PoseUpdate* update);
   // No more frames: the server answers the queued ones and ends the session cleanly.

@@ -125,7 +125,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
       timestamps[i] = frame.timestamp;
       truth[i] = frame.truth;
       sent[i] = Clock::now();
-      if (!(*session)->Send(out)) {
+      if (!(*session)->Send(&out)) {
         send_failed = true;
         break;
       }

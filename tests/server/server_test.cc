@@ -117,8 +117,18 @@ class ServerTest : public storage::testing::TempDirTest {
   std::vector<v1::PoseUpdate> StreamFrames(client::Session& session, size_t begin, size_t end,
                                            absl::Status* finish = nullptr, bool close = true) {
     std::thread sender([&] {
+      // Alternately copied and lent (Send(const Frame&), Send(Frame*)): both must arrive
+      // whole, and a lent frame comes back as it was.
       for (size_t i = begin; i < end; ++i) {
-        if (!session.Send(WireFrame(i, LoopFrames()[i]))) break;
+        v1::Frame frame = WireFrame(i, LoopFrames()[i]);
+        if (i % 2 == 0) {
+          if (!session.Send(frame)) break;
+        } else {
+          const size_t bytes = frame.image().data().size();
+          if (!session.Send(&frame)) break;
+          EXPECT_EQ(frame.image().data().size(), bytes);
+          EXPECT_EQ(frame.seq(), i);
+        }
       }
       if (close) session.CloseSend();
     });
