@@ -56,6 +56,28 @@ void GrowFrames(Map& map, int64_t frames) {
   for (int64_t i = 0; i < frames; ++i) GrowOneFrame(map, cursor, rng, cells, result);
 }
 
+// A new database at `path` with map "bench" grown by `frames` frames in memory (not yet
+// committed) and its writer; the files go when it does, unless `keep`.
+struct BenchMap {
+  BenchMap(const std::string& file, int64_t frames) : path(file) {
+    RemoveDatabase(path);
+    store = std::move(*OpenSqliteMapStore(path, {}));
+    (void)store->CreateMap("bench", StLuciaMap());
+    writer = std::move(*store->OpenWriter("bench", map));
+    GrowFrames(map, frames);
+  }
+  ~BenchMap() {
+    writer.reset();
+    store.reset();
+    if (!keep) RemoveDatabase(path);
+  }
+  std::string path;
+  bool keep = false;
+  std::unique_ptr<MapStore> store;
+  Map map{StLuciaMap()};
+  std::unique_ptr<MapWriter> writer;
+};
+
 // Write-through: every frame creates a landmark, an experience and a link; frames are
 // committed one at a time (range 1 = 1) or in groups, as a server commits the frames queued
 // behind one another before replying to them.
@@ -100,12 +122,9 @@ BENCHMARK(BM_StoreCommitFrame)->Args({0, 1})->Args({1, 1})->Args({0, 16})->Unit(
 // relaxation moves every experience.
 void BM_StoreCheckpointMovedPoses(benchmark::State& state) {
   const std::string path = BenchPath("checkpoint.db");
-  RemoveDatabase(path);
-  auto store = std::move(*OpenSqliteMapStore(path, {}));
-  (void)store->CreateMap("bench", StLuciaMap());
-  Map map(StLuciaMap());
-  auto writer = std::move(*store->OpenWriter("bench", map));
-  GrowFrames(map, state.range(0));
+  BenchMap bench(path, state.range(0));
+  Map& map = bench.map;
+  auto& writer = bench.writer;
   Link closure;
   closure.from = map.graph().size() - 1;
   closure.to = 0;
@@ -123,9 +142,6 @@ void BM_StoreCheckpointMovedPoses(benchmark::State& state) {
     }
   }
   state.SetItemsProcessed(state.iterations() * state.range(0));
-  writer.reset();
-  store.reset();
-  RemoveDatabase(path);
 }
 BENCHMARK(BM_StoreCheckpointMovedPoses)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -134,12 +150,9 @@ void BM_StoreOpenMap(benchmark::State& state) {
   const std::string path = BenchPath("open.db");
   RemoveDatabase(path);
   {
-    auto store = std::move(*OpenSqliteMapStore(path, {}));
-    (void)store->CreateMap("bench", StLuciaMap());
-    Map map(StLuciaMap());
-    auto writer = std::move(*store->OpenWriter("bench", map));
-    GrowFrames(map, state.range(0));
-    if (absl::Status s = writer->Commit(map); !s.ok()) {
+    BenchMap bench(path, state.range(0));
+    bench.keep = true;
+    if (absl::Status s = bench.writer->Commit(bench.map); !s.ok()) {
       state.SkipWithError(std::string(s.message()).c_str());
       return;
     }

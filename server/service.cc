@@ -218,7 +218,6 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   }
 
   void Ended(const absl::Status& status) {
-    session_ended_ = true;
     const std::string name = worker_ ? worker_->name() : std::string();
     session_.reset();
     worker_.reset();  // before Release: unloading must find the registry's reference the last
@@ -371,7 +370,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   std::optional<absl::Status> final_status_;
   uint32_t in_flight_ = 0;
   bool reading_ = false, writing_ = false, finished_ = false;
-  bool opening_ = false, half_closed_ = false, closing_ = false, client_gone_ = false, session_ended_ = false;
+  bool opening_ = false, half_closed_ = false, closing_ = false, client_gone_ = false;
 };
 
 void StreamLink::OnResponse(v1::StreamResponse response) {
@@ -465,8 +464,8 @@ grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* 
     absl::StatusOr<std::vector<storage::MapInfo>> maps = context_.store->ListMaps();
     if (!maps.ok()) return maps.status();
     for (const storage::MapInfo& info : *maps) {
-      FillMapInfo(info, context_.registry.Find(info.name) ? context_.registry.Find(info.name)->sessions() : 0,
-                  response->add_maps());
+      const std::shared_ptr<MapWorker> worker = context_.registry.Find(info.name);
+      FillMapInfo(info, worker ? worker->sessions() : 0, response->add_maps());
     }
     return absl::OkStatus();
   });

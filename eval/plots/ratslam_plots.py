@@ -34,6 +34,12 @@ def number(text):
     return float(text)
 
 
+def save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def sweep(args):
     rows = read_csv(args.csv)
     points = [(number(r["s_c"]), number(r["s_m"]), number(r["ate_mean"]), int(r["landmarks"])) for r in rows]
@@ -53,9 +59,7 @@ def sweep(args):
     ax.set_xlabel("recognition threshold s_m")
     ax.set_ylabel("creation threshold s_c")
     ax.set_title("Mean absolute trajectory error over the thresholds")
-    fig.tight_layout()
-    fig.savefig(f"{args.out_dir}/sweep_ate.png", dpi=120)
-    plt.close(fig)
+    save(fig, f"{args.out_dir}/sweep_ate.png")
 
     # Fig. 4: the diagonal (one threshold) and the diagonal shifted left by K steps.
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -75,9 +79,7 @@ def sweep(args):
     ax.set_ylabel("mean ATE (m)")
     ax.legend()
     ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(f"{args.out_dir}/sweep_landmarks.png", dpi=120)
-    plt.close(fig)
+    save(fig, f"{args.out_dir}/sweep_landmarks.png")
 
 
 def trajectory(args):
@@ -102,9 +104,7 @@ def trajectory(args):
     ax.set_ylabel("y (m)")
     ax.set_title(args.title or "Estimated trajectory, aligned, coloured by error")
     ax.legend(loc="best")
-    fig.tight_layout()
-    fig.savefig(args.out_png, dpi=120)
-    plt.close(fig)
+    save(fig, args.out_png)
 
 
 def clusters(args):
@@ -121,9 +121,7 @@ def clusters(args):
         ax.set_title(title, fontsize=10)
         ax.set_ylabel("clusters")
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(args.out_png, dpi=120)
-    plt.close(fig)
+    save(fig, args.out_png)
 
 
 def picture(args):
@@ -151,9 +149,7 @@ def picture(args):
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_title(args.title or "Clusters of 3x1 views")
     ax.legend(loc="best")
-    fig.tight_layout()
-    fig.savefig(args.out_png, dpi=120)
-    plt.close(fig)
+    save(fig, args.out_png)
 
 
 def scaling(args):
@@ -203,9 +199,7 @@ def scaling(args):
     ax.legend(loc="upper left", fontsize=8)
     if args.title:
         ax.set_title(args.title)
-    fig.tight_layout()
-    fig.savefig(args.out_png, dpi=120)
-    plt.close(fig)
+    save(fig, args.out_png)
 
 
 def main():
