@@ -45,6 +45,7 @@ target_link_libraries(storage_tests PRIVATE ratslam_store_test_util)
 add_subdirectory(proto)
 
 ratslam_test(server_tests
+  server/registry_test.cc
   server/server_test.cc
 )
 target_link_libraries(server_tests PRIVATE ratslam_store_test_util ratslam_server ratslam_client)
