@@ -45,10 +45,14 @@ target_link_libraries(storage_tests PRIVATE ratslam_store_test_util)
 add_subdirectory(proto)
 
 ratslam_test(server_tests
+  server/crash_consistency_test.cc
   server/registry_test.cc
   server/server_test.cc
 )
 target_link_libraries(server_tests PRIVATE ratslam_store_test_util ratslam_server ratslam_client)
+# The crash harness runs the real server program.
+target_compile_definitions(server_tests PRIVATE RATSLAM_SERVER_BINARY="$<TARGET_FILE:ratslam-server>")
+add_dependencies(server_tests ratslam-server)
 
 # Lists a running server's services through gRPC reflection. A program of its own: gRPC's
 # reflection library, which the server links, already holds these message types.
