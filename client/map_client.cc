@@ -18,11 +18,13 @@ Session::~Session() {
 }
 
 bool Session::Send(const v1::Frame& frame) {
+  if (send_closed_) return false;
   *request_.mutable_frame() = frame;
   return stream_->Write(request_);
 }
 
 bool Session::Send(v1::Frame* frame) {
+  if (send_closed_) return false;
   request_.mutable_frame()->Swap(frame);
   const bool sent = stream_->Write(request_);
   request_.mutable_frame()->Swap(frame);
@@ -39,11 +41,18 @@ bool Session::Receive(v1::PoseUpdate* update) {
   return false;
 }
 
-bool Session::CloseSend() { return stream_->WritesDone(); }
+bool Session::CloseSend() {
+  if (send_closed_) return true;
+  send_closed_ = true;
+  return stream_->WritesDone();
+}
 
 absl::Status Session::Finish() {
-  finished_ = true;
-  return FromGrpc(stream_->Finish());
+  if (!finished_) {
+    finished_ = true;
+    finish_status_ = FromGrpc(stream_->Finish());
+  }
+  return finish_status_;
 }
 
 absl::StatusOr<std::unique_ptr<MapClient>> MapClient::Connect(const std::string& address,

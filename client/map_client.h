@@ -53,8 +53,9 @@ class Session {
   // The next frame's reply; false when there are no more.
   bool Receive(v1::PoseUpdate* update);
   // No more frames: the server answers the queued ones and ends the session cleanly.
+  // Calling it again does nothing; Send after it returns false.
   bool CloseSend();
-  // After Receive returned false: how the stream ended.
+  // After Receive returned false: how the stream ended (the same answer every call).
   absl::Status Finish();
 
  private:
@@ -65,7 +66,9 @@ class Session {
   v1::SessionOpened opened_;
   v1::StreamRequest request_;
   v1::StreamResponse response_;
+  bool send_closed_ = false;
   bool finished_ = false;
+  absl::Status finish_status_;
 };
 
 class MapClient {

@@ -1,5 +1,7 @@
 #include "server/config.h"
 
+#include "core/status_macros.h"
+
 #include <fstream>
 #include <sstream>
 
@@ -46,6 +48,9 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
   const ServerConfig::Limits& l = config.limits();
   if (l.max_message_bytes() < 1024) return absl::InvalidArgumentError("limits.max_message_bytes must be at least 1024");
   if (l.max_sessions() == 0) return absl::InvalidArgumentError("limits.max_sessions must be at least 1");
+  if (l.max_sessions_per_host() == 0) {
+    return absl::InvalidArgumentError("limits.max_sessions_per_host must be at least 1");
+  }
   if (l.max_maps() == 0) return absl::InvalidArgumentError("limits.max_maps must be at least 1");
   if (l.queue_depth() == 0 || l.queue_depth() > 4096) {
     return absl::InvalidArgumentError("limits.queue_depth must be in [1, 4096]");
@@ -58,15 +63,34 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<std::string> ReadAccessToken(const ServerConfig& config) {
-  if (!config.has_access_token_file()) return std::string();
-  absl::StatusOr<std::string> text = ReadFile(config.access_token_file());
-  if (!text.ok()) {
-    return absl::FailedPreconditionError(absl::StrCat("access_token_file: ", text.status().message()));
-  }
+namespace {
+
+absl::StatusOr<std::string> ReadToken(absl::string_view key, const std::string& path) {
+  absl::StatusOr<std::string> text = ReadFile(path);
+  if (!text.ok()) return absl::FailedPreconditionError(absl::StrCat(key, ": ", text.status().message()));
   std::string token(absl::StripTrailingAsciiWhitespace(*text));
-  if (token.empty()) return absl::FailedPreconditionError("access_token_file is empty");
+  if (token.empty()) return absl::FailedPreconditionError(absl::StrCat(key, " ", path, " is empty"));
   return token;
+}
+
+}  // namespace
+
+absl::StatusOr<AccessTokens> ReadAccessTokens(const ServerConfig& config) {
+  AccessTokens tokens;
+  if (config.has_access_token_file()) {
+    RATSLAM_ASSIGN_OR_RETURN(tokens.read_write, ReadToken("access_token_file", config.access_token_file()));
+  }
+  if (config.has_read_only_token_file()) {
+    if (tokens.read_write.empty()) {
+      return absl::FailedPreconditionError(
+          "read_only_token_file needs access_token_file: without it every call may write");
+    }
+    RATSLAM_ASSIGN_OR_RETURN(tokens.read_only, ReadToken("read_only_token_file", config.read_only_token_file()));
+    if (tokens.read_only == tokens.read_write) {
+      return absl::FailedPreconditionError("read_only_token_file holds the same token as access_token_file");
+    }
+  }
+  return tokens;
 }
 
 }  // namespace ratslam::server

@@ -21,9 +21,16 @@ absl::StatusOr<ServerConfig> LoadServerConfig(const std::string& path);
 // its key (or the reverse).
 absl::Status ValidateServerConfig(const ServerConfig& config);
 
-// The access token of config.access_token_file (trailing whitespace dropped); empty when
-// no file is configured. FailedPrecondition for an unreadable or empty file.
-absl::StatusOr<std::string> ReadAccessToken(const ServerConfig& config);
+// The tokens of access_token_file and read_only_token_file (trailing whitespace dropped);
+// empty when not configured.
+struct AccessTokens {
+  std::string read_write;
+  std::string read_only;
+};
+
+// FailedPrecondition for an unreadable or empty file, a read-only token without a
+// read-write one, or two equal tokens.
+absl::StatusOr<AccessTokens> ReadAccessTokens(const ServerConfig& config);
 
 }  // namespace ratslam::server
 

@@ -24,8 +24,8 @@ absl::StatusOr<std::string> ReadPem(const std::string& path, const char* what) {
 
 absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config) {
   if (absl::Status s = ValidateServerConfig(config); !s.ok()) return s;
-  absl::StatusOr<std::string> token = ReadAccessToken(config);
-  if (!token.ok()) return token.status();
+  absl::StatusOr<AccessTokens> tokens = ReadAccessTokens(config);
+  if (!tokens.ok()) return tokens.status();
   storage::OpenOptions store_options;
   store_options.store = config.store();
   absl::StatusOr<std::unique_ptr<storage::MapStore>> store = storage::OpenSqliteMapStore(config.db(), store_options);
@@ -45,7 +45,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   }
 
   std::unique_ptr<Server> server(new Server());
-  server->context_ = std::make_unique<ServiceContext>(config, std::move(*store), std::move(*token));
+  server->context_ = std::make_unique<ServiceContext>(config, std::move(*store), std::move(*tokens));
   server->slam_ = std::make_unique<SlamServiceImpl>(*server->context_);
   server->maps_ = std::make_unique<MapServiceImpl>(*server->context_);
 

@@ -57,10 +57,10 @@ void RemoveDatabaseFiles(const std::string& path) {
 // The context
 
 ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::unique_ptr<storage::MapStore> map_store,
-                               std::string access_token)
+                               AccessTokens access_tokens)
     : config(server_config),
       store(std::move(map_store)),
-      token(std::move(access_token)),
+      tokens(std::move(access_tokens)),
       registry(*store,
                WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames()},
                std::chrono::seconds(config.limits().idle_unload_s())),
@@ -68,8 +68,10 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
 
 ServiceContext::~ServiceContext() = default;
 
-grpc::Status ServiceContext::Authorize(const grpc::CallbackServerContext& call) const {
-  if (token.empty()) return grpc::Status::OK;
+grpc::Status ServiceContext::Authorize(const grpc::CallbackServerContext& call, Access needed,
+                                       Access* granted) const {
+  if (granted != nullptr) *granted = Access::kWrite;
+  if (tokens.read_write.empty()) return grpc::Status::OK;
   const auto& metadata = call.client_metadata();
   auto it = metadata.find("authorization");
   static const std::string kBearer = "Bearer ";
@@ -77,11 +79,57 @@ grpc::Status ServiceContext::Authorize(const grpc::CallbackServerContext& call) 
     return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "this server needs an access token (authorization: Bearer ...)");
   }
   const std::string value(it->second.data(), it->second.size());
-  if (value.compare(0, kBearer.size(), kBearer) != 0 || !ConstantTimeEquals(value.substr(kBearer.size()), token)) {
+  const std::string presented = value.compare(0, kBearer.size(), kBearer) == 0 ? value.substr(kBearer.size()) : "";
+  // Both comparisons always run, so the time taken says nothing about which token it was.
+  const bool read_write = ConstantTimeEquals(presented, tokens.read_write);
+  const bool read_only = !tokens.read_only.empty() && ConstantTimeEquals(presented, tokens.read_only);
+  if (presented.empty() || (!read_write && !read_only)) {
     return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "the access token is not valid");
   }
+  if (!read_write && needed == Access::kWrite) {
+    return grpc::Status(grpc::StatusCode::PERMISSION_DENIED,
+                        "this token may only read (stats, localisation, export); this call needs the read-write token");
+  }
+  if (granted != nullptr) *granted = read_write ? Access::kWrite : Access::kRead;
   return grpc::Status::OK;
 }
+
+absl::Status ServiceContext::AcquireSession(const std::string& host) {
+  std::lock_guard lock(sessions_mu);
+  const uint32_t max = config.limits().max_sessions();
+  const uint32_t per_host = config.limits().max_sessions_per_host();
+  if (sessions >= static_cast<int>(max)) {
+    return absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ", max, " sessions open"));
+  }
+  int& from_host = host_sessions[host];
+  if (from_host >= static_cast<int>(per_host)) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat(host, " has its limit of ", per_host, " sessions open (limits.max_sessions_per_host)"));
+  }
+  ++from_host;
+  ++sessions;
+  return absl::OkStatus();
+}
+
+void ServiceContext::ReleaseSession(const std::string& host) {
+  std::lock_guard lock(sessions_mu);
+  --sessions;
+  if (auto it = host_sessions.find(host); it != host_sessions.end() && --it->second <= 0) host_sessions.erase(it);
+}
+
+namespace {
+
+// The client's host from gRPC's peer string ("ipv4:10.0.0.2:5123", "ipv6:[::1]:5123"):
+// the address without its port.
+std::string PeerHost(const std::string& peer) {
+  if (peer.rfind("ipv4:", 0) == 0 || peer.rfind("ipv6:", 0) == 0) {
+    const size_t colon = peer.rfind(':');
+    if (colon != std::string::npos && colon > 5) return peer.substr(0, colon);
+  }
+  return peer;
+}
+
+}  // namespace
 
 // ---------------------------------------------------------------------------------------
 // Streams
@@ -115,9 +163,10 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
       : context_(context),
         call_(call),
         link_(std::make_shared<StreamLink>(this)),
-        depth_(context.config.limits().queue_depth()) {
+        depth_(context.config.limits().queue_depth()),
+        host_(PeerHost(call->peer())) {
     std::lock_guard lock(link_->mu);
-    if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
+    if (grpc::Status auth = context_.Authorize(*call, Access::kRead, &access_); !auth.ok()) {
       finished_ = true;
       Finish(auth);
       return;
@@ -222,7 +271,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
     session_.reset();
     worker_.reset();  // before Release: unloading must find the registry's reference the last
     if (!name.empty()) context_.registry.Release(name);
-    context_.sessions.fetch_sub(1);
+    context_.ReleaseSession(host_);
     EndLocked(status);
   }
 
@@ -281,10 +330,13 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
       EndLocked(absl::InvalidArgumentError("open.mode must be MODE_MAPPING or MODE_LOCALIZATION"));
       return;
     }
-    if (context_.sessions.fetch_add(1) >= static_cast<int>(context_.config.limits().max_sessions())) {
-      context_.sessions.fetch_sub(1);
-      EndLocked(absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ",
-                                                          context_.config.limits().max_sessions(), " sessions open")));
+    if (open.mode() == v1::OpenSession::MODE_MAPPING && access_ != Access::kWrite) {
+      EndLocked(absl::PermissionDeniedError(
+          "this token may only read: open a MODE_LOCALIZATION session, or use the read-write token to map"));
+      return;
+    }
+    if (absl::Status s = context_.AcquireSession(host_); !s.ok()) {
+      EndLocked(s);
       return;
     }
     opening_ = true;
@@ -298,7 +350,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
       if (!result.ok()) {
         spdlog::info("refused a session on map '{}' for '{}': {}", open.map(), open.client_name(),
                      result.status().ToString());
-        context_.sessions.fetch_sub(1);
+        context_.ReleaseSession(host_);
         EndLocked(result.status());
         return;
       }
@@ -359,6 +411,8 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   grpc::CallbackServerContext* const call_;
   const std::shared_ptr<StreamLink> link_;
   const uint32_t depth_;
+  Access access_ = Access::kRead;  // what the stream's token allows
+  const std::string host_;         // the client's, for limits.max_sessions_per_host
 
   // Guarded by link_->mu.
   v1::StreamRequest request_;
@@ -425,10 +479,10 @@ grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>* SlamServiceImpl:
 namespace {
 
 // Runs `work` on the control executor and finishes the call with its status.
-grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServerContext* call,
+grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServerContext* call, Access needed,
                                     std::function<absl::Status()> work) {
   grpc::ServerUnaryReactor* reactor = call->DefaultReactor();
-  if (grpc::Status auth = context.Authorize(*call); !auth.ok()) {
+  if (grpc::Status auth = context.Authorize(*call, needed); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }
@@ -440,7 +494,7 @@ grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServe
 
 grpc::ServerUnaryReactor* MapServiceImpl::CreateMap(grpc::CallbackServerContext* call,
                                                     const v1::CreateMapRequest* request, v1::MapInfo* response) {
-  return OnControl(context_, call, [this, request, response]() -> absl::Status {
+  return OnControl(context_, call, Access::kWrite, [this, request, response]() -> absl::Status {
     RatSlamOptions options = context_.config.default_options();
     options.MergeFrom(request->options());
     if (absl::Status s = ValidateOptions(options); !s.ok()) return s;
@@ -460,7 +514,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::CreateMap(grpc::CallbackServerContext*
 
 grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* call, const v1::ListMapsRequest*,
                                                    v1::ListMapsResponse* response) {
-  return OnControl(context_, call, [this, response]() -> absl::Status {
+  return OnControl(context_, call, Access::kRead, [this, response]() -> absl::Status {
     absl::StatusOr<std::vector<storage::MapInfo>> maps = context_.store->ListMaps();
     if (!maps.ok()) return maps.status();
     for (const storage::MapInfo& info : *maps) {
@@ -473,7 +527,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* 
 
 grpc::ServerUnaryReactor* MapServiceImpl::GetMap(grpc::CallbackServerContext* call, const v1::GetMapRequest* request,
                                                  v1::MapInfo* response) {
-  return OnControl(context_, call, [this, request, response]() -> absl::Status {
+  return OnControl(context_, call, Access::kRead, [this, request, response]() -> absl::Status {
     absl::StatusOr<storage::MapInfo> info = context_.store->GetMap(request->name());
     if (!info.ok()) return info.status();
     auto worker = context_.registry.Find(info->name);
@@ -484,7 +538,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetMap(grpc::CallbackServerContext* ca
 
 grpc::ServerUnaryReactor* MapServiceImpl::DeleteMap(grpc::CallbackServerContext* call,
                                                     const v1::DeleteMapRequest* request, v1::DeleteMapResponse*) {
-  return OnControl(context_, call, [this, request]() -> absl::Status {
+  return OnControl(context_, call, Access::kWrite, [this, request]() -> absl::Status {
     if (absl::Status s = context_.store->GetMap(request->name()).status(); !s.ok()) return s;
     if (absl::Status s = context_.registry.Unload(request->name()); !s.ok()) return s;
     return context_.store->DeleteMap(request->name());
@@ -493,7 +547,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::DeleteMap(grpc::CallbackServerContext*
 
 grpc::ServerUnaryReactor* MapServiceImpl::GetMapStats(grpc::CallbackServerContext* call,
                                                       const v1::GetMapStatsRequest* request, v1::MapStats* response) {
-  return OnControl(context_, call, [this, request, response]() -> absl::Status {
+  return OnControl(context_, call, Access::kRead, [this, request, response]() -> absl::Status {
     absl::StatusOr<storage::MapStats> stats = context_.store->GetStats(request->map());
     if (!stats.ok()) return stats.status();
     response->set_landmarks(stats->templates);
@@ -516,7 +570,7 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::MapChunk> {
  public:
   ExportReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::ExportMapRequest& request)
       : context_(context) {
-    if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
+    if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
       Finish(auth);
       return;
     }
@@ -582,7 +636,7 @@ class ImportReactor final : public grpc::ServerReadReactor<v1::ImportMapRequest>
  public:
   ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
       : context_(context), response_(response) {
-    if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
+    if (grpc::Status auth = context_.Authorize(*call, Access::kWrite); !auth.ok()) {
       Finish(auth);
       return;
     }
@@ -679,7 +733,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
                                                    const v1::LocalizeRequest* request,
                                                    v1::LocalizeResponse* response) {
   grpc::ServerUnaryReactor* reactor = call->DefaultReactor();
-  if (grpc::Status auth = context_.Authorize(*call); !auth.ok()) {
+  if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }

@@ -12,9 +12,12 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/container/flat_hash_set.h"
+#include "absl/status/status.h"
 #include "ratslam/v1/server.pb.h"
 #include "ratslam/v1/slam.grpc.pb.h"
+#include "server/config.h"
 #include "server/executor.h"
 #include "server/registry.h"
 #include "storage/map_store.h"
@@ -23,13 +26,23 @@ namespace ratslam::server {
 
 class StreamLink;
 
+// What a call may do.
+enum class Access { kRead, kWrite };
+
 // What the services share.
 struct ServiceContext {
-  ServiceContext(const v1::ServerConfig& config, std::unique_ptr<storage::MapStore> store, std::string token);
+  ServiceContext(const v1::ServerConfig& config, std::unique_ptr<storage::MapStore> store, AccessTokens tokens);
   ~ServiceContext();
 
-  // UNAUTHENTICATED unless the call carries the access token (when one is configured).
-  grpc::Status Authorize(const grpc::CallbackServerContext& call) const;
+  // UNAUTHENTICATED unless the call carries a token (when tokens are configured);
+  // PERMISSION_DENIED when it carries the read-only token and `needed` is kWrite. What the
+  // token allows goes to `granted` (kWrite when no token is configured).
+  grpc::Status Authorize(const grpc::CallbackServerContext& call, Access needed, Access* granted = nullptr) const;
+
+  // Counts a session opened from `host` against limits.max_sessions and
+  // limits.max_sessions_per_host; RESOURCE_EXHAUSTED (counting nothing) when one is reached.
+  absl::Status AcquireSession(const std::string& host);
+  void ReleaseSession(const std::string& host);
 
   // Draining: new sessions are refused, open ones finish the frames they have queued.
   void BeginDrain();
@@ -40,10 +53,12 @@ struct ServiceContext {
 
   const v1::ServerConfig config;
   const std::unique_ptr<storage::MapStore> store;
-  const std::string token;
+  const AccessTokens tokens;
   MapRegistry registry;
   std::atomic<bool> draining{false};
-  std::atomic<int> sessions{0};  // opening or open
+  std::mutex sessions_mu;
+  int sessions = 0;                                    // opening or open
+  absl::flat_hash_map<std::string, int> host_sessions;  // the same per client host
   std::atomic<uint64_t> temp_files{0};
   // Declared last: its thread stops (finishing its tasks) before the rest goes.
   Executor control;

@@ -452,6 +452,60 @@ TEST_F(ServerTest, TokenIsCheckedOnEveryCall) {
   EXPECT_TRUE(session.ok()) << session.status();
 }
 
+TEST_F(ServerTest, AReadOnlyTokenMayReadAndLocaliseButNotWrite) {
+  std::ofstream(Path("token")) << "read-write-token\n";
+  std::ofstream(Path("ro-token")) << "read-only-token\n";
+  config_.set_access_token_file(Path("token"));
+  config_.set_read_only_token_file(Path("ro-token"));
+  StartServer();
+  client::ClientOptions rw_options;
+  rw_options.access_token = "read-write-token";
+  auto writer = Connect(rw_options);
+  ASSERT_TRUE(writer->CreateMap("m", LoopOptions()).ok());
+  {
+    auto mapper = writer->OpenSession(Open("m", "mapper"));
+    ASSERT_TRUE(mapper.ok()) << mapper.status();
+    EXPECT_EQ(StreamFrames(**mapper, 0, 60).size(), 60u);
+    (*mapper)->CloseSend();
+    EXPECT_TRUE((*mapper)->Finish().ok());
+  }
+  absl::StatusOr<std::string> exported = writer->ExportMap("m");
+  ASSERT_TRUE(exported.ok());
+
+  client::ClientOptions ro_options;
+  ro_options.access_token = "read-only-token";
+  auto reader = Connect(ro_options);
+  EXPECT_TRUE(reader->ListMaps().ok());
+  EXPECT_TRUE(reader->GetMap("m").ok());
+  EXPECT_TRUE(reader->GetMapStats("m").ok());
+  EXPECT_TRUE(reader->ExportMap("m").ok());
+  auto localiser = reader->OpenSession(Open("m", "viewer", v1::OpenSession::MODE_LOCALIZATION));
+  ASSERT_TRUE(localiser.ok()) << localiser.status();
+  EXPECT_EQ(StreamFrames(**localiser, 0, 10).size(), 10u);
+  (*localiser)->CloseSend();
+  EXPECT_TRUE((*localiser)->Finish().ok());
+
+  auto denied = [](const absl::Status& s, const char* what) {
+    EXPECT_EQ(s.code(), absl::StatusCode::kPermissionDenied) << what << ": " << s;
+    EXPECT_THAT(s.message(), HasSubstr("read")) << what;
+  };
+  denied(reader->CreateMap("n", LoopOptions()).status(), "CreateMap");
+  denied(reader->DeleteMap("m"), "DeleteMap");
+  denied(reader->ImportMap(*exported, "copy", false).status(), "ImportMap");
+  denied(reader->OpenSession(Open("m", "intruder")).status(), "mapping stream");
+  // Nothing was changed by the refused calls.
+  auto maps = writer->ListMaps();
+  ASSERT_TRUE(maps.ok());
+  EXPECT_EQ(maps->size(), 1u);
+  absl::StatusOr<std::vector<storage::SessionInfo>> sessions;
+  {
+    auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
+    sessions = store->ListSessions("m");
+  }
+  ASSERT_TRUE(sessions.ok());
+  for (const storage::SessionInfo& s : *sessions) EXPECT_NE(s.client_name, "intruder");
+}
+
 // A certificate the test makes for 127.0.0.1 with openssl; true when it could.
 bool MakeCertificate(const std::string& dir, const std::string& name) {
   const std::string command = absl::StrCat(
@@ -571,6 +625,71 @@ TEST_F(ServerTest, AVanishedClientsSessionEndsNotCleanly) {
   EXPECT_TRUE(client_->OpenSession(Open("m", "next")).ok());
 }
 
+TEST_F(ServerTest, OneHostCannotTakeEverySession) {
+  config_.mutable_limits()->set_max_sessions_per_host(2);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  auto first = client_->OpenSession(Open("m", "a"));
+  auto second = client_->OpenSession(Open("m", "b", v1::OpenSession::MODE_LOCALIZATION));
+  ASSERT_TRUE(first.ok() && second.ok());
+  absl::StatusOr<std::unique_ptr<client::Session>> third = client_->OpenSession(Open("m", "c"));
+  EXPECT_EQ(third.status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(third.status().message(), HasSubstr("max_sessions_per_host"));
+  EXPECT_THAT(third.status().message(), HasSubstr("127.0.0.1"));
+  (*first)->CloseSend();
+  v1::PoseUpdate ignored;
+  while ((*first)->Receive(&ignored)) {
+  }
+  EXPECT_TRUE((*first)->Finish().ok());
+  EXPECT_TRUE(client_->OpenSession(Open("m", "c")).ok()) << "a closed session frees its place";
+}
+
+// Threads of this process (the server runs in it).
+int ThreadCount() {
+  int count = 0;
+  for ([[maybe_unused]] const auto& entry : fs::directory_iterator("/proc/self/task")) ++count;
+  return count;
+}
+
+TEST_F(ServerTest, ManyAbandonedStreamsLeaveNoSessionOrThreadBehind) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  {  // warm up: the map loaded, gRPC's pools started
+    auto session = client_->OpenSession(Open("m", "warm"));
+    ASSERT_TRUE(session.ok());
+    ASSERT_EQ(StreamFrames(**session, 0, 5).size(), 5u);
+  }
+  const int threads_before = ThreadCount();
+  for (int round = 0; round < 5; ++round) {
+    std::vector<std::unique_ptr<client::Session>> sessions;
+    for (int i = 0; i < 12; ++i) {
+      auto session = client_->OpenSession(Open("m", absl::StrCat("r", round, "c", i),
+                                               i % 2 ? v1::OpenSession::MODE_LOCALIZATION
+                                                     : v1::OpenSession::MODE_MAPPING));
+      ASSERT_TRUE(session.ok()) << session.status();
+      // Frames sent and never read, or nothing at all; then the client is gone.
+      for (size_t f = 0; f < static_cast<size_t>(i); ++f) (*session)->Send(WireFrame(f, LoopFrames()[f]));
+      sessions.push_back(std::move(*session));
+    }
+  }  // every stream cancelled
+  absl::StatusOr<v1::MapInfo> info;
+  for (int i = 0; i < 200; ++i) {
+    info = client_->GetMap("m");
+    if (info.ok() && info->open_sessions() == 0) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(25));
+  }
+  ASSERT_TRUE(info.ok());
+  EXPECT_EQ(info->open_sessions(), 0u) << "abandoned sessions are still open";
+  // gRPC may keep a few pool threads; a thread per abandoned stream would be 60 more.
+  EXPECT_LE(ThreadCount(), threads_before + 4);
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
+  absl::StatusOr<std::vector<storage::SessionInfo>> sessions = store->ListSessions("m");
+  ASSERT_TRUE(sessions.ok());
+  EXPECT_EQ(sessions->size(), 61u);
+  for (const storage::SessionInfo& s : *sessions) EXPECT_TRUE(s.ended_at.has_value()) << s.id;
+  EXPECT_TRUE(client_->OpenSession(Open("m", "after")).ok());
+}
+
 TEST_F(ServerTest, HealthServiceSaysServing) {
   // (Reflection is checked against the ratslam-server program: tests/server/server_cli_test.sh.)
   StartServer();
@@ -633,6 +752,28 @@ TEST(ServerConfigTest, ShippedConfigsLoadAndBadOnesNameTheKey) {
   config.mutable_default_options()->mutable_local_view()->set_vt_shift_match(-2);
   EXPECT_THAT(ValidateServerConfig(config).message(), HasSubstr("default_options.local_view.vt_shift_match"));
   EXPECT_EQ(Server::Start(config).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(ServerConfigTest, TokenFilesAreChecked) {
+  const std::string dir = ::testing::TempDir();
+  std::ofstream(dir + "/rw") << "alpha\n";
+  std::ofstream(dir + "/ro") << "beta\n";
+  std::ofstream(dir + "/same") << "alpha";
+  std::ofstream(dir + "/empty") << "  \n";
+  ServerConfig config;
+  config.set_read_only_token_file(dir + "/ro");
+  EXPECT_THAT(ReadAccessTokens(config).status().message(), HasSubstr("needs access_token_file"));
+  config.set_access_token_file(dir + "/rw");
+  absl::StatusOr<AccessTokens> tokens = ReadAccessTokens(config);
+  ASSERT_TRUE(tokens.ok()) << tokens.status();
+  EXPECT_EQ(tokens->read_write, "alpha");
+  EXPECT_EQ(tokens->read_only, "beta");
+  config.set_read_only_token_file(dir + "/same");
+  EXPECT_THAT(ReadAccessTokens(config).status().message(), HasSubstr("same token"));
+  config.set_read_only_token_file(dir + "/empty");
+  EXPECT_THAT(ReadAccessTokens(config).status().message(), HasSubstr("is empty"));
+  config.set_read_only_token_file(dir + "/missing");
+  EXPECT_EQ(ReadAccessTokens(config).status().code(), absl::StatusCode::kFailedPrecondition);
 }
 
 }  // namespace
