@@ -7,3 +7,7 @@ ratslam_warnings(ratslam_client)
 add_executable(ratslam-client ratslam_client_main.cc)
 target_link_libraries(ratslam-client PRIVATE ratslam_client ratslam_dataset_args CLI11::CLI11)
 ratslam_warnings(ratslam-client)
+
+add_executable(ratslam-load ratslam_load_main.cc)
+target_link_libraries(ratslam-load PRIVATE ratslam_client ratslam_eval CLI11::CLI11)
+ratslam_warnings(ratslam-load)

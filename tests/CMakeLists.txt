@@ -68,6 +68,14 @@ add_test(NAME RatslamServer.ProgramsEndToEnd
                  ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt ${CMAKE_CURRENT_BINARY_DIR}/server_cli)
 set_tests_properties(RatslamServer.ProgramsEndToEnd PROPERTIES PASS_REGULAR_EXPRESSION "ratslam-server works")
 
+# 16 streams on 4 maps against the server program (docs/reliability.md reports its figures).
+add_test(NAME RatslamServer.LoadTest16StreamsOn4Maps
+         COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/server/load_test.sh $<TARGET_FILE:ratslam-server>
+                 $<TARGET_FILE:ratslam-load> $<TARGET_FILE:ratslam-map> ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt
+                 ${CMAKE_CURRENT_BINARY_DIR}/load_test)
+set_tests_properties(RatslamServer.LoadTest16StreamsOn4Maps PROPERTIES PASS_REGULAR_EXPRESSION "load held"
+                     RUN_SERIAL TRUE)
+
 ratslam_test(eval_tests
   eval/ate_test.cc
   eval/clusters_test.cc
