@@ -690,6 +690,81 @@ TEST_F(ServerTest, ManyAbandonedStreamsLeaveNoSessionOrThreadBehind) {
   EXPECT_TRUE(client_->OpenSession(Open("m", "after")).ok());
 }
 
+// A database at its size cap (store.max_size_mib behaves as a full disk): the stream that
+// cannot commit ends RESOURCE_EXHAUSTED, having been told only of what was committed;
+// reading and localising go on; freeing space (deleting a map) lets mapping resume; the
+// file checks throughout.
+TEST_F(ServerTest, AFullDatabaseEndsTheWritingStreamAndRecoversWhenSpaceReturns) {
+  config_.mutable_store()->set_max_size_mib(1);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("noise", LoopOptions()).ok());
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  {
+    auto mapper = client_->OpenSession(Open("loop", "mapper"));
+    ASSERT_TRUE(mapper.ok());
+    ASSERT_EQ(StreamFrames(**mapper, 0, 100).size(), 100u);
+  }
+  // Every noise frame is a new landmark: the file fills.
+  const std::vector<StoredFrame> noise = storage::testing::NoiseFrames(4000, 160, 60, 5);
+  auto filler = client_->OpenSession(Open("noise", "filler"));
+  ASSERT_TRUE(filler.ok());
+  std::thread sender([&] {
+    for (size_t i = 0; i < noise.size(); ++i) {
+      if (!(*filler)->Send(WireFrame(i, noise[i]))) break;
+    }
+    (*filler)->CloseSend();
+  });
+  int64_t max_reported = -1;
+  v1::PoseUpdate update;
+  while ((*filler)->Receive(&update)) {
+    if (update.landmark().kind() == v1::LandmarkEvent::KIND_CREATED) {
+      max_reported = std::max(max_reported, static_cast<int64_t>(update.landmark().id()));
+    }
+  }
+  sender.join();
+  const absl::Status full = (*filler)->Finish();
+  ASSERT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
+  EXPECT_THAT(full.message(), HasSubstr("full"));
+  EXPECT_GT(max_reported, 100);
+
+  // Reads and localisation still work while the file is full; only saving the localising
+  // client's state at its end may fail, and then it says so.
+  EXPECT_TRUE(client_->GetMapStats("loop").ok());
+  {
+    auto viewer = client_->OpenSession(Open("loop", "viewer", v1::OpenSession::MODE_LOCALIZATION));
+    ASSERT_TRUE(viewer.ok());
+    absl::Status finished;
+    EXPECT_EQ(StreamFrames(**viewer, 0, 30, &finished).size(), 30u);
+    if (!finished.ok()) {
+      EXPECT_EQ(finished.code(), absl::StatusCode::kResourceExhausted) << finished;
+      EXPECT_THAT(finished.message(), HasSubstr("closing the session"));
+    }
+  }
+  {
+    auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
+    absl::StatusOr<storage::CheckReport> report = store->Check();
+    ASSERT_TRUE(report.ok());
+    EXPECT_TRUE(report->ok()) << report->problems.front();
+    absl::StatusOr<std::unique_ptr<Map>> stored = store->LoadMap("noise");
+    ASSERT_TRUE(stored.ok());
+    EXPECT_GT(static_cast<int64_t>((*stored)->templates().size()), max_reported) << "a reported landmark is missing";
+  }
+
+  // Space returns: the noise map goes, and mapping the loop carries on from where it was.
+  ASSERT_TRUE(client_->DeleteMap("noise").ok());
+  {
+    auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
+    ASSERT_TRUE(mapper.ok()) << mapper.status();
+    absl::Status finished;
+    EXPECT_EQ(StreamFrames(**mapper, 100, 400, &finished).size(), 300u);
+    EXPECT_TRUE(finished.ok()) << finished;
+  }
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
+  absl::StatusOr<storage::CheckReport> report = store->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+}
+
 TEST_F(ServerTest, HealthServiceSaysServing) {
   // (Reflection is checked against the ratslam-server program: tests/server/server_cli_test.sh.)
   StartServer();
