@@ -99,6 +99,20 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
     return absl::InvalidArgumentError(absl::StrCat("odometry must be finite, got v_trans = ",
                                                    frame.odometry->v_trans, ", v_rot = ", frame.odometry->v_rot));
   }
+  // Finite numbers can still multiply to infinity (found by fuzz_stream), and no robot moves
+  // a thousand kilometres or turns a million radians between two frames.
+  constexpr double kMaxMotion = 1e6;
+  const double dt = agent.last_timestamp ? frame.timestamp - *agent.last_timestamp : 0.0;
+  if (!(dt <= kMaxMotion)) {
+    return absl::InvalidArgumentError(absl::StrCat("frame timestamp ", frame.timestamp, " is ", dt,
+                                                   " s after the previous frame's; at most ", kMaxMotion, " s"));
+  }
+  if (frame.odometry && !(std::abs(frame.odometry->v_trans * dt) <= kMaxMotion &&
+                          std::abs(frame.odometry->v_rot * dt) <= kMaxMotion)) {
+    return absl::InvalidArgumentError(absl::StrCat("odometry v_trans = ", frame.odometry->v_trans, ", v_rot = ",
+                                                   frame.odometry->v_rot, " over ", dt,
+                                                   " s moves more than ", kMaxMotion, " m or rad in one frame"));
+  }
   if (frame.image) {
     if (absl::Status s = preprocessor_.CheckImage(*frame.image); !s.ok()) return s;
     if (!frame.odometry) {

@@ -1,9 +1,15 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 packages the project builds with (scripts/debian-packages.txt),
-# skipping the work when every one is already installed.
+# or those of the lists named (e.g. debian-packages-sanitize.txt), skipping the work when
+# every one is already installed.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-mapfile -t packages < <(grep -v '^\s*#' "$here/debian-packages.txt" | grep -v '^\s*$')
+lists=("$@")
+[ ${#lists[@]} -eq 0 ] && lists=(debian-packages.txt)
+packages=()
+for list in "${lists[@]}"; do
+  mapfile -t -O "${#packages[@]}" packages < <(grep -v '^\s*#' "$here/$list" | grep -v '^\s*$')
+done
 
 missing=()
 for p in "${packages[@]}"; do

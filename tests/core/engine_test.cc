@@ -285,6 +285,13 @@ TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
   Frame inf_time = frames_->Get(30);
   inf_time.timestamp = INFINITY;
   cases.push_back({inf_time, "timestamp must be finite"});
+  // Finite velocities whose motion over the frame is not (fuzz_stream's first find).
+  Frame huge_rotation = frames_->Get(30);
+  huge_rotation.odometry->v_rot = 1e306;
+  cases.push_back({huge_rotation, "moves more than"});
+  Frame far_future = frames_->Get(30);
+  far_future.timestamp = 1e300;
+  cases.push_back({far_future, "s after the previous frame's"});
   cases.push_back({frames_->Get(30, false, false), "needs an image, odometry, or both"});
   Frame small_image = frames_->Get(30);
   small_image.image = ImageView{small.data(), 20, 10, 20, PixelFormat::kGray8};
