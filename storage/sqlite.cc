@@ -25,6 +25,10 @@ absl::Status SqliteStatus(int rc, absl::string_view context, sqlite3* db) {
     case SQLITE_BUSY:
     case SQLITE_LOCKED:
       return absl::UnavailableError(absl::StrCat(message, " (another connection holds the database)"));
+    case SQLITE_IOERR:
+      // The file system refused a read or write: remounted read-only, failing, or gone.
+      // Nothing half-written stays (the transaction rolls back); retry once it is back.
+      return absl::UnavailableError(absl::StrCat(message, " (the disk refused a read or write)"));
     case SQLITE_CORRUPT:
     case SQLITE_NOTADB:
       return absl::DataLossError(message);

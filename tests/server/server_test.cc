@@ -765,6 +765,86 @@ TEST_F(ServerTest, AFullDatabaseEndsTheWritingStreamAndRecoversWhenSpaceReturns)
   EXPECT_TRUE(report->ok()) << report->problems.front();
 }
 
+// A small tmpfs mounted for the test, unmounted at the end (root with CAP_SYS_ADMIN only).
+class ScopedTmpfs {
+ public:
+  explicit ScopedTmpfs(const std::string& dir) : dir_(dir) {
+    fs::create_directories(dir);
+    mounted_ = std::system(("mount -t tmpfs -o size=1m tmpfs " + dir + " 2>/dev/null").c_str()) == 0;
+  }
+  ~ScopedTmpfs() {
+    if (mounted_) std::system(("umount -l " + dir_).c_str());
+  }
+  bool mounted() const { return mounted_; }
+  bool Remount(const std::string& options) {
+    return std::system(("mount -o remount," + options + " " + dir_).c_str()) == 0;
+  }
+
+ private:
+  std::string dir_;
+  bool mounted_ = false;
+};
+
+// The disk itself: a 1 MiB file system that fills under the running server and then grows.
+// The writing stream ends RESOURCE_EXHAUSTED; localisation goes on; mapping resumes when
+// there is room. (A read-only remount cannot be tested the same way: the kernel refuses it
+// while the server holds the files open for writing.)
+TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
+  ScopedTmpfs disk(Path("disk"));
+  if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs here (needs root with CAP_SYS_ADMIN)";
+  config_.set_db(Path("disk/maps.db"));
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("noise", LoopOptions()).ok());
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  auto map_loop = [&](size_t begin, size_t end) {
+    auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/begin > 0));
+    if (!mapper.ok()) return mapper.status();
+    absl::Status finished;
+    const size_t replies = StreamFrames(**mapper, begin, end, &finished).size();
+    if (finished.ok() && replies != end - begin) return absl::InternalError("replies missing");
+    return finished;
+  };
+  ASSERT_TRUE(map_loop(0, 100).ok());
+
+  // Full.
+  const std::vector<StoredFrame> noise = storage::testing::NoiseFrames(3000, 160, 60, 9);
+  auto filler = client_->OpenSession(Open("noise", "filler"));
+  ASSERT_TRUE(filler.ok());
+  std::thread sender([&] {
+    for (size_t i = 0; i < noise.size(); ++i) {
+      if (!(*filler)->Send(WireFrame(i, noise[i]))) break;
+    }
+    (*filler)->CloseSend();
+  });
+  v1::PoseUpdate update;
+  while ((*filler)->Receive(&update)) {
+  }
+  sender.join();
+  const absl::Status full = (*filler)->Finish();
+  EXPECT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
+
+  // While full, a localising client is answered (its state may fail to save at the end).
+  {
+    auto viewer = client_->OpenSession(Open("loop", "viewer", v1::OpenSession::MODE_LOCALIZATION));
+    ASSERT_TRUE(viewer.ok()) << viewer.status();
+    absl::Status finished;
+    EXPECT_EQ(StreamFrames(**viewer, 0, 20, &finished).size(), 20u);
+    EXPECT_TRUE(finished.ok() || finished.code() == absl::StatusCode::kResourceExhausted) << finished;
+  }
+
+  // Grown: mapping goes on.
+  ASSERT_TRUE(disk.Remount("size=32m"));
+  EXPECT_TRUE(map_loop(100, 200).ok());
+
+  const absl::Status more = map_loop(200, 300);
+  EXPECT_TRUE(more.ok()) << more;
+  server_->Shutdown();
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("disk/maps.db"), ReadOnlyStore()));
+  absl::StatusOr<storage::CheckReport> report = store->Check();
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+}
+
 TEST_F(ServerTest, HealthServiceSaysServing) {
   // (Reflection is checked against the ratslam-server program: tests/server/server_cli_test.sh.)
   StartServer();
