@@ -28,6 +28,7 @@
 #include "client/map_client.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
+#include "tests/server/wire_frames.h"
 #include "tests/storage/store_test_util.h"
 #include "tests/test_util.h"
 
@@ -106,18 +107,7 @@ class ServerProcess {
   std::string address_;
 };
 
-v1::Frame WireFrame(uint64_t seq, const StoredFrame& f) {
-  v1::Frame frame;
-  frame.set_seq(seq);
-  frame.set_timestamp(f.timestamp);
-  frame.mutable_image()->set_encoding(v1::Image::ENCODING_GRAY8);
-  frame.mutable_image()->set_width(static_cast<uint32_t>(f.width));
-  frame.mutable_image()->set_height(static_cast<uint32_t>(f.height));
-  frame.mutable_image()->set_data(f.pixels.data(), f.pixels.size());
-  frame.mutable_odometry()->set_v_trans(f.odometry.v_trans);
-  frame.mutable_odometry()->set_v_rot(f.odometry.v_rot);
-  return frame;
-}
+using testing::WireFrame;
 
 // What one client was told: the largest landmark and experience ids reported as created.
 struct Acknowledged {

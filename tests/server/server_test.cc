@@ -14,6 +14,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
+#include "tests/server/wire_frames.h"
 #include "tests/storage/store_test_util.h"
 #include "tests/test_util.h"
 
@@ -26,18 +27,7 @@ using storage::testing::LoopFrames;
 using storage::testing::LoopOptions;
 using storage::testing::StoredFrame;
 
-v1::Frame WireFrame(uint64_t seq, const StoredFrame& f) {
-  v1::Frame frame;
-  frame.set_seq(seq);
-  frame.set_timestamp(f.timestamp);
-  frame.mutable_image()->set_encoding(v1::Image::ENCODING_GRAY8);
-  frame.mutable_image()->set_width(static_cast<uint32_t>(f.width));
-  frame.mutable_image()->set_height(static_cast<uint32_t>(f.height));
-  frame.mutable_image()->set_data(f.pixels.data(), f.pixels.size());
-  frame.mutable_odometry()->set_v_trans(f.odometry.v_trans);
-  frame.mutable_odometry()->set_v_rot(f.odometry.v_rot);
-  return frame;
-}
+using testing::WireFrame;
 
 storage::OpenOptions ReadOnlyStore() {
   storage::OpenOptions options;
@@ -121,6 +111,29 @@ class ServerTest : public storage::testing::TempDirTest {
       EXPECT_EQ(finished.code(), absl::StatusCode::kResourceExhausted) << finished;
       EXPECT_THAT(finished.message(), HasSubstr("closing the session"));
     }
+  }
+
+  // Maps noise frames (every one a new landmark) onto `map` until the stream ends, which a
+  // full disk makes it do; returns how it ended and the largest landmark id reported.
+  std::pair<absl::Status, int64_t> FillWithNoise(const std::string& map, uint64_t seed) {
+    const std::vector<StoredFrame> noise = storage::testing::NoiseFrames(4000, 160, 60, seed);
+    auto filler = client_->OpenSession(Open(map, "filler"));
+    if (!filler.ok()) return {filler.status(), -1};
+    std::thread sender([&] {
+      for (size_t i = 0; i < noise.size(); ++i) {
+        if (!(*filler)->Send(WireFrame(i, noise[i]))) break;
+      }
+      (*filler)->CloseSend();
+    });
+    int64_t max_reported = -1;
+    v1::PoseUpdate update;
+    while ((*filler)->Receive(&update)) {
+      if (update.landmark().kind() == v1::LandmarkEvent::KIND_CREATED) {
+        max_reported = std::max(max_reported, static_cast<int64_t>(update.landmark().id()));
+      }
+    }
+    sender.join();
+    return {(*filler)->Finish(), max_reported};
   }
 
   static v1::OpenSession Open(const std::string& map, const std::string& client,
@@ -726,24 +739,7 @@ TEST_F(ServerTest, AFullDatabaseEndsTheWritingStreamAndRecoversWhenSpaceReturns)
     ASSERT_EQ(StreamFrames(**mapper, 0, 100).size(), 100u);
   }
   // Every noise frame is a new landmark: the file fills.
-  const std::vector<StoredFrame> noise = storage::testing::NoiseFrames(4000, 160, 60, 5);
-  auto filler = client_->OpenSession(Open("noise", "filler"));
-  ASSERT_TRUE(filler.ok());
-  std::thread sender([&] {
-    for (size_t i = 0; i < noise.size(); ++i) {
-      if (!(*filler)->Send(WireFrame(i, noise[i]))) break;
-    }
-    (*filler)->CloseSend();
-  });
-  int64_t max_reported = -1;
-  v1::PoseUpdate update;
-  while ((*filler)->Receive(&update)) {
-    if (update.landmark().kind() == v1::LandmarkEvent::KIND_CREATED) {
-      max_reported = std::max(max_reported, static_cast<int64_t>(update.landmark().id()));
-    }
-  }
-  sender.join();
-  const absl::Status full = (*filler)->Finish();
+  const auto [full, max_reported] = FillWithNoise("noise", 5);
   ASSERT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
   EXPECT_THAT(full.message(), HasSubstr("full"));
   EXPECT_GT(max_reported, 100);
@@ -816,20 +812,7 @@ TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
   ASSERT_TRUE(map_loop(0, 100).ok());
 
   // Full.
-  const std::vector<StoredFrame> noise = storage::testing::NoiseFrames(3000, 160, 60, 9);
-  auto filler = client_->OpenSession(Open("noise", "filler"));
-  ASSERT_TRUE(filler.ok());
-  std::thread sender([&] {
-    for (size_t i = 0; i < noise.size(); ++i) {
-      if (!(*filler)->Send(WireFrame(i, noise[i]))) break;
-    }
-    (*filler)->CloseSend();
-  });
-  v1::PoseUpdate update;
-  while ((*filler)->Receive(&update)) {
-  }
-  sender.join();
-  const absl::Status full = (*filler)->Finish();
+  const absl::Status full = FillWithNoise("noise", 9).first;
   EXPECT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
 
   ExpectReadsWhileFull("loop");
