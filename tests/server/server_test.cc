@@ -2,6 +2,11 @@
 // folder, driven through the MapClient library.
 #include "server/server.h"
 
+#include <fcntl.h>
+#include <linux/fs.h>
+#include <sys/ioctl.h>
+#include <unistd.h>
+
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
@@ -92,23 +97,25 @@ class ServerTest : public storage::testing::TempDirTest {
     return std::move(*connected);
   }
 
-  // On a full database: statistics and Localize answer; a localisation stream is answered
-  // if it can open (recording its session may itself need a page, and then it is refused
-  // RESOURCE_EXHAUSTED), and saving its state at the end may fail the same way.
-  void ExpectReadsWhileFull(const std::string& map) {
+  // On a database that takes no writes (full, or read-only): statistics and Localize
+  // answer; a localisation stream is answered if it can open (recording its session is
+  // itself a write, and then it is refused with `refused`), and saving its state at the
+  // end may fail the same way.
+  void ExpectReadsWhileUnwritable(const std::string& map,
+                                  absl::StatusCode refused = absl::StatusCode::kResourceExhausted) {
     EXPECT_TRUE(client_->GetMapStats(map).ok());
     absl::StatusOr<v1::LocalizeResponse> found = client_->Localize(map, WireFrame(60, LoopFrames()[60]).image());
     ASSERT_TRUE(found.ok()) << found.status();
     EXPECT_EQ(found->status(), v1::LocalizeResponse::STATUS_FOUND);
     auto viewer = client_->OpenSession(Open(map, "viewer", v1::OpenSession::MODE_LOCALIZATION));
     if (!viewer.ok()) {
-      EXPECT_EQ(viewer.status().code(), absl::StatusCode::kResourceExhausted) << viewer.status();
+      EXPECT_EQ(viewer.status().code(), refused) << viewer.status();
       return;
     }
     absl::Status finished;
     EXPECT_EQ(StreamFrames(**viewer, 0, 20, &finished).size(), 20u);
     if (!finished.ok()) {
-      EXPECT_EQ(finished.code(), absl::StatusCode::kResourceExhausted) << finished;
+      EXPECT_EQ(finished.code(), refused) << finished;
       EXPECT_THAT(finished.message(), HasSubstr("closing the session"));
     }
   }
@@ -744,7 +751,7 @@ TEST_F(ServerTest, AFullDatabaseEndsTheWritingStreamAndRecoversWhenSpaceReturns)
   EXPECT_THAT(full.message(), HasSubstr("full"));
   EXPECT_GT(max_reported, 100);
 
-  ExpectReadsWhileFull("loop");
+  ExpectReadsWhileUnwritable("loop");
   {
     auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
     absl::StatusOr<storage::CheckReport> report = store->Check();
@@ -792,8 +799,7 @@ class ScopedTmpfs {
 
 // The disk itself: a 1 MiB file system that fills under the running server and then grows.
 // The writing stream ends RESOURCE_EXHAUSTED; localisation goes on; mapping resumes when
-// there is room. (A read-only remount cannot be tested the same way: the kernel refuses it
-// while the server holds the files open for writing.)
+// there is room.
 TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
   ScopedTmpfs disk(Path("disk"));
   if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs here (needs root with CAP_SYS_ADMIN)";
@@ -815,7 +821,7 @@ TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
   const absl::Status full = FillWithNoise("noise", 9).first;
   EXPECT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
 
-  ExpectReadsWhileFull("loop");
+  ExpectReadsWhileUnwritable("loop");
 
   // Grown: mapping goes on.
   ASSERT_TRUE(disk.Remount("size=32m"));
@@ -825,6 +831,116 @@ TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
   EXPECT_TRUE(more.ok()) << more;
   server_->Shutdown();
   auto store = std::move(*storage::OpenSqliteMapStore(Path("disk/maps.db"), ReadOnlyStore()));
+  absl::StatusOr<storage::CheckReport> report = store->Check();
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+}
+
+// Files made immutable (`chattr +i`) for the test: the kernel then refuses writes even
+// through descriptors the server already holds, which is what an operator freezing the
+// database, or a file system turning read-only under a running server, looks like. Needs
+// CAP_LINUX_IMMUTABLE and a file system with the flag (ext4, xfs, btrfs; not tmpfs).
+class ScopedImmutable {
+ public:
+  explicit ScopedImmutable(std::vector<std::string> paths) : paths_(std::move(paths)) {
+    for (const std::string& path : paths_) {
+      if (!Set(path, true)) {
+        Undo();
+        return;
+      }
+      done_.push_back(path);
+    }
+    ok_ = true;
+  }
+  ~ScopedImmutable() { Undo(); }
+  bool ok() const { return ok_; }
+  void Undo() {
+    for (const std::string& path : done_) Set(path, false);
+    done_.clear();
+  }
+
+ private:
+  static bool Set(const std::string& path, bool immutable) {
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return false;
+    int flags = 0;
+    bool ok = ::ioctl(fd, FS_IOC_GETFLAGS, &flags) == 0;
+    if (ok) {
+      flags = immutable ? (flags | FS_IMMUTABLE_FL) : (flags & ~FS_IMMUTABLE_FL);
+      ok = ::ioctl(fd, FS_IOC_SETFLAGS, &flags) == 0;
+    }
+    ::close(fd);
+    return ok;
+  }
+
+  std::vector<std::string> paths_;
+  std::vector<std::string> done_;
+  bool ok_ = false;
+};
+
+// The database turns read-only under the running server. Writing streams end UNAVAILABLE
+// (or are refused at their open) with a message that names the disk, statistics and
+// localisation still answer, and once the files are writable again mapping resumes
+// without a restart and the file checks.
+TEST_F(ServerTest, ADatabaseMadeReadOnlyWhileServingIsSurvived) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  auto map_loop = [&](size_t begin, size_t end) {
+    auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/begin > 0));
+    if (!mapper.ok()) return mapper.status();
+    absl::Status finished;
+    const size_t replies = StreamFrames(**mapper, begin, end, &finished).size();
+    if (finished.ok() && replies != end - begin) return absl::InternalError("replies missing");
+    return finished;
+  };
+  ASSERT_TRUE(map_loop(0, 100).ok());
+
+  // A mapping stream is under way when the files freeze.
+  auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
+  ASSERT_TRUE(mapper.ok()) << mapper.status();
+  ASSERT_EQ(StreamFrames(**mapper, 100, 120, nullptr, /*close=*/false).size(), 20u);
+  absl::StatusOr<v1::MapStats> stored = client_->GetMapStats("loop");
+  ASSERT_TRUE(stored.ok()) << stored.status();
+  {
+    // The -shm index is memory-mapped and left alone: freezing a mapped file would turn
+    // SQLite's stores into SIGBUS, which no real read-only file system does either.
+    ScopedImmutable frozen({Path("maps.db"), Path("maps.db-wal")});
+    if (!frozen.ok()) GTEST_SKIP() << "cannot make files immutable here (needs root and ext4, xfs or btrfs)";
+
+    // After the freeze, only frames that add nothing to the map (no write to make) may be
+    // answered: nothing reported may be missing from the file.
+    absl::Status ended;
+    const std::vector<v1::PoseUpdate> replies = StreamFrames(**mapper, 120, 200, &ended);
+    EXPECT_LT(replies.size(), 80u);
+    for (const v1::PoseUpdate& reply : replies) {
+      EXPECT_NE(reply.landmark().kind(), v1::LandmarkEvent::KIND_CREATED) << reply.seq();
+      EXPECT_FALSE(reply.loop_closure()) << reply.seq();
+      if (reply.has_experience()) {
+        EXPECT_LT(reply.experience_id(), stored->experiences()) << reply.seq();
+      }
+    }
+    EXPECT_EQ(ended.code(), absl::StatusCode::kUnavailable) << ended;
+    EXPECT_THAT(ended.message(), HasSubstr("storing the map"));
+    EXPECT_THAT(ended.message(), HasSubstr("the disk refused a read or write"));
+    // New writers are refused at the open.
+    const absl::Status refused = map_loop(120, 200);
+    EXPECT_EQ(refused.code(), absl::StatusCode::kUnavailable) << refused;
+    const absl::Status create = client_->CreateMap("other", LoopOptions()).status();
+    EXPECT_EQ(create.code(), absl::StatusCode::kUnavailable) << create;
+    ExpectReadsWhileUnwritable("loop", absl::StatusCode::kUnavailable);
+    absl::StatusOr<v1::MapStats> during = client_->GetMapStats("loop");
+    ASSERT_TRUE(during.ok()) << during.status();
+    EXPECT_EQ(during->landmarks(), stored->landmarks());
+  }
+
+  // Writable again: the same map goes on, and a new one can be made.
+  const absl::Status resumed = map_loop(120, 200);
+  EXPECT_TRUE(resumed.ok()) << resumed;
+  EXPECT_TRUE(client_->CreateMap("other", LoopOptions()).ok());
+  const absl::Status more = map_loop(200, 300);
+  EXPECT_TRUE(more.ok()) << more;
+  server_->Shutdown();
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
   absl::StatusOr<storage::CheckReport> report = store->Check();
   ASSERT_TRUE(report.ok()) << report.status();
   EXPECT_TRUE(report->ok()) << report->problems.front();
