@@ -5,16 +5,19 @@
 //
 // Streams the simulated loop (lap after lap) from --streams concurrent sessions spread over
 // --maps maps (load-0, load-1, ...; created when missing, with --config's options or the
-// server's defaults). Half of each map's streams map, the others localise. The first
-// --slow streams read their replies slowly (10 ms each), as a congested client would.
-// A stream keeps at most --window frames unanswered, as a robot sending at its camera's
-// pace does (without it, frames pile up in the transport's buffers and latency measures
-// those). Every stream runs for --seconds, then closes and must get every reply.
+// server's defaults). Half of each map's streams map, the others localise. A stream keeps
+// at most --window frames unanswered, as a robot sending at its camera's pace does
+// (without it, frames pile up in the transport's buffers and latency measures those).
+// The first --slow streams are congested clients instead: they send as fast as the server
+// lets them, with no window, and read each reply 10 ms apart, so only the server's own
+// bounds keep them from slowing the streams that share their map. Every stream runs for
+// --seconds, then closes and must get every reply (the slow ones then read at full speed).
 //
 // Prints frames/s over the streams that are not slow, their reply latency p50/p99, and
-// each stream's rate; exit
-// status 0 when every stream ended cleanly with every reply, no stream starved (below a
-// quarter of the median rate of the fast streams), 1 otherwise, 2 a usage error.
+// each stream's rate. Exit status 0 when every stream ended cleanly with every reply, no
+// stream starved (below a quarter of the median rate of the fast streams), and the fast
+// streams that share a map with a slow one were not slowed (their median rate at least
+// half that of the streams on the other maps); 1 otherwise, 2 a usage error.
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -93,8 +96,8 @@ void RunStream(MapClient& client, const Route& route, const std::string& map, in
     report->status = session.status();
     return;
   }
-  // Send times by seq; the sender never gets more than the server's queue depth ahead,
-  // so the ring is ample.
+  // Send times by seq; the sender never gets further ahead than the server's queue and
+  // the transport's buffers allow (about a thousand frames), so the ring is ample.
   constexpr size_t kRing = 1 << 14;
   std::vector<Clock::time_point> sent_at(kRing);
   std::atomic<uint64_t> sent{0};
@@ -108,7 +111,7 @@ void RunStream(MapClient& client, const Route& route, const std::string& map, in
     for (uint64_t seq = 1; Clock::now() < until; ++seq) {
       {
         std::unique_lock lock(mu);
-        if (!replied.wait_until(lock, until, [&] { return seq - 1 - answered < window; })) break;
+        if (!slow && !replied.wait_until(lock, until, [&] { return seq - 1 - answered < window; })) break;
       }
       const uint64_t i = seq - 1;
       frame = route.frames[i % route.frames.size()];
@@ -136,7 +139,7 @@ void RunStream(MapClient& client, const Route& route, const std::string& map, in
       ++answered;
     }
     replied.notify_one();
-    if (slow) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    if (slow && Clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   sender.join();
   report->seconds = std::chrono::duration<double>(Clock::now() - start).count();
@@ -234,7 +237,9 @@ int Main(int argc, char** argv) {
   // reading's.
   uint64_t answered = 0;
   double fast_seconds = 0;
-  std::vector<double> latencies, fast_rates;
+  std::vector<double> latencies, fast_rates, neighbour_rates, other_rates;
+  std::vector<bool> map_has_slow(static_cast<size_t>(maps), false);
+  for (int s = 0; s < slow; ++s) map_has_slow[static_cast<size_t>(s % maps)] = true;
   int failed = 0;
   for (const StreamReport& r : reports) {
     if (!r.status.ok()) ++failed;
@@ -243,7 +248,13 @@ int Main(int argc, char** argv) {
     fast_seconds = std::max(fast_seconds, r.seconds);
     latencies.insert(latencies.end(), r.latency_ms.begin(), r.latency_ms.end());
     fast_rates.push_back(r.fps());
+    (map_has_slow[static_cast<size_t>(&r - reports.data()) % static_cast<size_t>(maps)] ? neighbour_rates : other_rates)
+        .push_back(r.fps());
   }
+  const double neighbour_median = Percentile(neighbour_rates, 0.5);
+  const double other_median = Percentile(other_rates, 0.5);
+  // Only measurable when both kinds of map exist.
+  const bool slowed = !neighbour_rates.empty() && !other_rates.empty() && neighbour_median < 0.5 * other_median;
   std::vector<double> sorted_rates = fast_rates;
   const double median_rate = Percentile(sorted_rates, 0.5);
   int starved = 0;
@@ -258,9 +269,10 @@ int Main(int argc, char** argv) {
     std::printf(
         "{\"streams\": %d, \"maps\": %d, \"slow\": %d, \"seconds\": %.2f, \"frames\": %llu, \"frames_per_second\": %.1f, "
         "\"p50_ms\": %.3f, \"p99_ms\": %.3f, \"stream_fps_min\": %.1f, \"stream_fps_median\": %.1f, "
-        "\"stream_fps_max\": %.1f, \"failed\": %d, \"starved\": %d}\n",
+        "\"stream_fps_max\": %.1f, \"slow_neighbours_fps_median\": %.1f, \"other_maps_fps_median\": %.1f, "
+        "\"failed\": %d, \"starved\": %d, \"slowed\": %s}\n",
         streams, maps, slow, wall, static_cast<unsigned long long>(answered), fps, p50, p99, min_rate, median_rate,
-        max_rate, failed, starved);
+        max_rate, neighbour_median, other_median, failed, starved, slowed ? "true" : "false");
   } else {
     for (size_t s = 0; s < reports.size(); ++s) {
       const StreamReport& r = reports[s];
@@ -273,8 +285,12 @@ int Main(int argc, char** argv) {
                 streams, maps, slow, wall, static_cast<unsigned long long>(answered), fps, p50, p99);
     std::printf("per stream (not slow): %.0f min, %.0f median, %.0f max frames/s; %d failed, %d starved\n", min_rate,
                 median_rate, max_rate, failed, starved);
+    if (!neighbour_rates.empty() && !other_rates.empty()) {
+      std::printf("beside a slow stream: %.0f median frames/s, on the other maps: %.0f%s\n", neighbour_median,
+                  other_median, slowed ? " (SLOWED: under half)" : "");
+    }
   }
-  return failed == 0 && starved == 0 ? 0 : 1;
+  return failed == 0 && starved == 0 && !slowed ? 0 : 1;
 }
 
 }  // namespace

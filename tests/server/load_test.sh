@@ -1,8 +1,9 @@
 #!/bin/sh
 # The load test: 16 concurrent streams on 4 maps (two map and two localise on each; one
-# stream reads slowly) against the ratslam-server program for a bounded time. Fails on any
-# error, lost reply, starved stream, a server over its memory bound, an unclean stop, or a
-# database that does not check.
+# stream sends without pause and reads slowly) against the ratslam-server program for a
+# bounded time. Fails on any error, lost reply, starved stream, streams slowed by sharing a
+# map with the slow one, a server over its memory bound, an unclean stop, or a database
+# that does not check.
 # Usage: load_test.sh RATSLAM_SERVER RATSLAM_LOAD RATSLAM_MAP CONFIG WORKDIR [SECONDS]
 set -eu
 server=$1 load=$2 map_tool=$3 config=$4 dir=$5 seconds=${6:-8}
