@@ -5,7 +5,8 @@
 #   scripts/sanitize.sh          ASan + UBSan (leaks included) in build-asan/: the whole
 #                                suite, then each libFuzzer target (fuzz/) for
 #                                RATSLAM_FUZZ_SECONDS (default 20) over its corpus
-#   scripts/sanitize.sh thread   TSan in build-tsan/: the server tests
+#   scripts/sanitize.sh thread   TSan in build-tsan/: the server tests, the killed
+#                                ratslam-server of the crash harness included
 #
 # Extra arguments go to ctest. Optimised at -O1 with assertions on.
 set -euo pipefail
@@ -24,10 +25,13 @@ CC=clang CXX=clang++ cmake -S "$root" -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=Rele
 cd "$dir"
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 export ASAN_OPTIONS=detect_leaks=1
-export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1"
+# ignore_noninstrumented_modules: Debian's gRPC and Abseil are not built with TSan; what
+# their code does is unseen, and tests/tsan-suppressions.txt says why the rest is suppressed.
+export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 ignore_noninstrumented_modules=1 suppressions=$root/tests/tsan-suppressions.txt"
 if [ "$kind" = thread ]; then
   ninja server_tests ratslam-server
-  ctest --output-on-failure -R "ServerTest|ServerConfigTest|RegistryTest|CrashConsistencyTest" "$@"
+  echo "== the server tests under ThreadSanitizer"
+  ctest --output-on-failure --parallel "$(nproc)" -R "ServerTest|ServerConfigTest|RegistryTest|CrashConsistencyTest" "$@"
 else
   ninja
   echo "== the whole suite under AddressSanitizer and UndefinedBehaviorSanitizer"

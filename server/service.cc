@@ -11,6 +11,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/options.h"
 #include "server/frames.h"
+#include "server/reactor.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
 
@@ -157,7 +158,7 @@ class StreamLink final : public SessionSink {
   StreamReactor* reactor_;
 };
 
-class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse> {
+class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>> {
  public:
   StreamReactor(ServiceContext& context, grpc::CallbackServerContext* call)
       : context_(context),
@@ -176,6 +177,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   }
 
   void OnReadDone(bool ok) override {
+    ReadTookOver();
     std::lock_guard lock(link_->mu);
     reading_ = false;
     if (!ok) {
@@ -224,6 +226,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   }
 
   void OnWriteDone(bool ok) override {
+    WriteTookOver();
     std::lock_guard lock(link_->mu);
     writing_ = false;
     if (!outbox_.empty()) outbox_.pop_front();
@@ -248,6 +251,7 @@ class StreamReactor final : public grpc::ServerBidiReactor<v1::StreamRequest, v1
   }
 
   void OnDone() override {
+    DoneTookOver();
     link_->Detach();
     context_.RemoveStream(link_);
     delete this;
@@ -481,7 +485,7 @@ namespace {
 // Runs `work` on the control executor and finishes the call with its status.
 grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServerContext* call, Access needed,
                                     std::function<absl::Status()> work) {
-  grpc::ServerUnaryReactor* reactor = call->DefaultReactor();
+  auto* reactor = new UnaryReactor();
   if (grpc::Status auth = context.Authorize(*call, needed); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
@@ -566,7 +570,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetMapStats(grpc::CallbackServerContex
 
 namespace {
 
-class ExportReactor final : public grpc::ServerWriteReactor<v1::MapChunk> {
+class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapChunk>> {
  public:
   ExportReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::ExportMapRequest& request)
       : context_(context) {
@@ -584,13 +588,17 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::MapChunk> {
     });
   }
   void OnWriteDone(bool ok) override {
+    WriteTookOver();
     if (!ok) {
       Finish(grpc::Status(grpc::StatusCode::CANCELLED, "the client went away"));
       return;
     }
     WriteNext();
   }
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    DoneTookOver();
+    delete this;
+  }
 
  private:
   absl::Status Export(const std::string& name) {
@@ -632,7 +640,7 @@ class ExportReactor final : public grpc::ServerWriteReactor<v1::MapChunk> {
   v1::MapChunk chunk_;
 };
 
-class ImportReactor final : public grpc::ServerReadReactor<v1::ImportMapRequest> {
+class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::ImportMapRequest>> {
  public:
   ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
       : context_(context), response_(response) {
@@ -643,6 +651,7 @@ class ImportReactor final : public grpc::ServerReadReactor<v1::ImportMapRequest>
     StartRead(&request_);
   }
   void OnReadDone(bool ok) override {
+    ReadTookOver();
     if (!ok) {
       if (!header_) {
         Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "ImportMap needs a header message first"));
@@ -672,7 +681,10 @@ class ImportReactor final : public grpc::ServerReadReactor<v1::ImportMapRequest>
     }
     StartRead(&request_);
   }
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    DoneTookOver();
+    delete this;
+  }
 
  private:
   absl::Status Import() {
@@ -732,7 +744,7 @@ grpc::ServerReadReactor<v1::ImportMapRequest>* MapServiceImpl::ImportMap(grpc::C
 grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* call,
                                                    const v1::LocalizeRequest* request,
                                                    v1::LocalizeResponse* response) {
-  grpc::ServerUnaryReactor* reactor = call->DefaultReactor();
+  auto* reactor = new UnaryReactor();
   if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
