@@ -30,45 +30,95 @@ std::vector<double> GaussianKernel(int dim, double sigma) {
 }
 
 bool AllZero(const double* values, size_t n) {
-  for (size_t i = 0; i < n; ++i) {
+  // In blocks without a branch per value, which the compiler vectorises: most of what is
+  // tested is zero, and all of it is read.
+  constexpr size_t kBlock = 16;
+  size_t i = 0;
+  for (; i + kBlock <= n; i += kBlock) {
+    bool nonzero = false;
+    for (size_t k = 0; k < kBlock; ++k) nonzero |= values[i + k] != 0;
+    if (nonzero) return false;
+  }
+  for (; i < n; ++i) {
     if (values[i] != 0) return false;
   }
   return true;
 }
 
-// out[i] = sum_d kernel[d] * in[(i + d - half) mod n] for one contiguous line (d in
-// ascending order, whichever way the index is wrapped).
-void ConvolveLine(const std::vector<double>& kernel, const double* in, double* out, int n) {
+// out[i] = sum_d kernel[d] * in[(i + d - half) mod n] for one contiguous line, summed in
+// ascending d from 0 as the plain loop would (so bit for bit the same). `pad` is scratch of
+// n + kernel.size() values: the line with its wrap-around laid out flat, so that the
+// loops run over contiguous memory without a branch.
+void ConvolveLine(const std::vector<double>& kernel, const double* in, double* out, int n, double* pad) {
   const int half = static_cast<int>(kernel.size()) / 2;
   const int size = static_cast<int>(kernel.size());
-  for (int i = 0; i < n; ++i) {
-    double sum = 0;
-    int j = ((i - half) % n + n) % n;
-    for (int d = 0; d < size; ++d) {
-      sum += kernel[static_cast<size_t>(d)] * in[j];
-      if (++j == n) j = 0;
-    }
-    out[i] = sum;
+  if (half <= n && size - 1 - half <= n) {
+    // [the last `half` values | the line | its first size - 1 - half values]
+    std::copy(in + n - half, in + n, pad);
+    std::copy(in, in + n, pad + half);
+    std::copy(in, in + (size - 1 - half), pad + half + n);
+  } else {
+    for (int m = 0; m < n + size - 1; ++m) pad[m] = in[((m - half) % n + n) % n];
+  }
+  std::fill(out, out + n, 0.0);
+  for (int d = 0; d < size; ++d) {
+    const double k = kernel[static_cast<size_t>(d)];
+    const double* p = pad + d;
+    for (int i = 0; i < n; ++i) out[i] += k * p[i];
   }
 }
 
-// The first and one past the last nonzero value of values[0, n); {0, 0} when all are zero.
-std::pair<size_t, size_t> NonzeroSpan(const double* values, size_t n) {
-  size_t first = 0;
-  while (first < n && values[first] == 0) ++first;
-  if (first == n) return {0, 0};
-  size_t last = n;
-  while (values[last - 1] == 0) --last;
-  return {first, last};
+using RowRange = PoseCellRows;
+
+// The rows of a layer (n rows of `width`) that hold a nonzero value, as one range from the
+// first to the last (not wrapping; the whole ring when the activity does).
+RowRange NonzeroRows(const double* layer, int n, size_t width) {
+  int first = 0;
+  while (first < n && AllZero(layer + static_cast<size_t>(first) * width, width)) ++first;
+  if (first == n) return {};
+  int last = n;
+  while (AllZero(layer + static_cast<size_t>(last - 1) * width, width)) --last;
+  return {first, last - first};
+}
+
+// The rows from the first of `a` and `b` to the last of either (neither wrapping).
+RowRange Hull(RowRange a, RowRange b) {
+  if (a.count == 0) return b;
+  if (b.count == 0) return a;
+  const int begin = std::min(a.begin, b.begin);
+  return {begin, std::max(a.begin + a.count, b.begin + b.count) - begin};
+}
+
+// `rows` grown by `half` on each side, on the ring.
+RowRange Dilated(RowRange rows, int half, int n) {
+  if (rows.count == 0) return rows;
+  if (rows.count + 2 * half >= n) return {0, n};
+  return {((rows.begin - half) % n + n) % n, rows.count + 2 * half};
+}
+
+// Calls f(first, last) for the flat index ranges (within a layer) of `rows`: one, or two
+// when the range wraps.
+template <class F>
+void ForEachSpan(RowRange rows, int n, size_t width, F&& f) {
+  const int end = rows.begin + rows.count;
+  if (end <= n) {
+    f(static_cast<size_t>(rows.begin) * width, static_cast<size_t>(end) * width);
+  } else {
+    f(static_cast<size_t>(rows.begin) * width, static_cast<size_t>(n) * width);
+    f(size_t{0}, static_cast<size_t>(end - n) * width);
+  }
 }
 
 // out_block[i] = sum_d kernel[d] * in_block[(i + d - half) mod n], where a block is a
-// contiguous run of `width` values and blocks are `width` apart; zero blocks are skipped.
-void ConvolveBlocks(const std::vector<double>& kernel, const double* in, double* out, int n,
-                    size_t width) {
+// contiguous run of `width` values and blocks are `width` apart, for input blocks `rows`
+// (every other one is zero). Writes only the output blocks those reach, which it returns.
+RowRange ConvolveBlocks(const std::vector<double>& kernel, const double* in, double* out, int n, size_t width,
+                        RowRange rows) {
   const int half = static_cast<int>(kernel.size()) / 2;
-  std::fill(out, out + static_cast<size_t>(n) * width, 0.0);
-  for (int j = 0; j < n; ++j) {
+  const RowRange written = Dilated(rows, half, n);
+  ForEachSpan(written, n, width, [&](size_t first, size_t last) { std::fill(out + first, out + last, 0.0); });
+  for (int r = 0; r < rows.count; ++r) {
+    const int j = (rows.begin + r) % n;
     const double* src = in + static_cast<size_t>(j) * width;
     if (AllZero(src, width)) continue;
     // Block j contributes to outputs i with (i + d - half) mod n == j.
@@ -80,6 +130,7 @@ void ConvolveBlocks(const std::vector<double>& kernel, const double* in, double*
       for (size_t x = 0; x < width; ++x) dst[x] += k * src[x];
     }
   }
+  return written;
 }
 
 }  // namespace
@@ -95,10 +146,15 @@ PoseCellNetwork::PoseCellNetwork(const PoseCellOptions& options)
       c_(cell_count()),
       layer_(static_cast<size_t>(dim_xy_) * dim_xy_),
       zero_layer_(static_cast<size_t>(dim_xy_) * dim_xy_, 0.0),
+      pad_(static_cast<size_t>(dim_xy_) + std::max(excite_kernel_.size(), inhibit_kernel_.size())),
+      from_x0_(static_cast<size_t>(dim_xy_)),
+      from_x1_(static_cast<size_t>(dim_xy_)),
+      zero_rows_(static_cast<size_t>(dim_xy_)),
       active_(static_cast<size_t>(dim_th_)),
       excited_(static_cast<size_t>(dim_th_)),
       inhibited_(static_cast<size_t>(dim_th_)),
-      rotated_(static_cast<size_t>(dim_th_)) {
+      rotated_(static_cast<size_t>(dim_th_)),
+      rows_(static_cast<size_t>(dim_th_)) {
   for (int t = 0; t < dim_th_; ++t) {
     const double heading = kTwoPi * t / dim_th_;
     cos_th_.push_back(std::cos(heading));
@@ -146,16 +202,20 @@ void PoseCellNetwork::Convolve(const std::vector<double>& kernel, const std::vec
   for (int t = 0; t < dim_th_; ++t) {
     if (!in_layers[static_cast<size_t>(t)]) continue;
     const size_t start = static_cast<size_t>(t) * layer;
+    // Only the rows from the first to the last with activity: the others are zero, and
+    // so is everything they would add.
+    const RowRange active = NonzeroRows(&in[start], dim_xy_, row);
     // Along x: contiguous lines.
-    for (size_t line = start; line < start + layer; line += row) {
+    for (int r = 0; r < active.count; ++r) {
+      const size_t line = start + static_cast<size_t>(active.begin + r) * row;
       if (AllZero(&in[line], row)) {
         std::fill(&a_[line], &a_[line] + row, 0.0);
       } else {
-        ConvolveLine(kernel, &in[line], &a_[line], dim_xy_);
+        ConvolveLine(kernel, &in[line], &a_[line], dim_xy_, pad_.data());
       }
     }
-    // Along y: rows within the layer.
-    ConvolveBlocks(kernel, &a_[start], &b_[start], dim_xy_, row);
+    // Along y: rows within the layer; b_ is valid in rows_[t] only.
+    rows_[static_cast<size_t>(t)] = ConvolveBlocks(kernel, &a_[start], &b_[start], dim_xy_, row, active);
   }
   // Along theta: whole layers, from the active ones (ascending, as over all of them) into
   // their dilation.
@@ -166,16 +226,16 @@ void PoseCellNetwork::Convolve(const std::vector<double>& kernel, const std::vec
   for (int j = 0; j < dim_th_; ++j) {
     if (!in_layers[static_cast<size_t>(j)]) continue;
     const double* src = &b_[static_cast<size_t>(j) * layer];
-    // Outside its nonzero span a layer adds k * 0 = +0, which changes nothing.
-    const auto [first, last] = NonzeroSpan(src, layer);
-    if (first == last) continue;
-    for (size_t d = 0; d < kernel.size(); ++d) {
-      int i = (j - static_cast<int>(d) + half) % dim_th_;
-      if (i < 0) i += dim_th_;
-      double* dst = &out[static_cast<size_t>(i) * layer];
-      const double k = kernel[d];
-      for (size_t x = first; x < last; ++x) dst[x] += k * src[x];
-    }
+    // Outside its rows a layer adds k * 0 = +0, which changes nothing.
+    ForEachSpan(rows_[static_cast<size_t>(j)], dim_xy_, row, [&](size_t first, size_t last) {
+      for (size_t d = 0; d < kernel.size(); ++d) {
+        int i = (j - static_cast<int>(d) + half) % dim_th_;
+        if (i < 0) i += dim_th_;
+        double* dst = &out[static_cast<size_t>(i) * layer];
+        const double k = kernel[d];
+        for (size_t x = first; x < last; ++x) dst[x] += k * src[x];
+      }
+    });
   }
 }
 
@@ -193,16 +253,29 @@ void PoseCellNetwork::Translate(PoseCellState& state, double cells, const Layers
     const int ix = static_cast<int>(WrapCell(fx0, dim_xy_));
     const int iy = static_cast<int>(WrapCell(fy0, dim_xy_));
     std::copy(layer, layer + layer_size, layer_.begin());
-    // Cell (x, y) receives from (x - ix - a, y - iy - b), a, b in {0, 1}, bilinearly.
+    for (int y = 0; y < dim_xy_; ++y) {
+      zero_rows_[static_cast<size_t>(y)] = AllZero(&layer_[static_cast<size_t>(y) * dim_xy_], static_cast<size_t>(dim_xy_));
+    }
+    for (int x = 0; x < dim_xy_; ++x) {
+      const int x0 = (x - ix + dim_xy_) % dim_xy_;
+      from_x0_[static_cast<size_t>(x)] = x0;
+      from_x1_[static_cast<size_t>(x)] = (x0 - 1 + dim_xy_) % dim_xy_;
+    }
+    // Cell (x, y) receives from (x - ix - a, y - iy - b), a, b in {0, 1}, bilinearly; from
+    // two zero rows that is +0, as computing it would give.
     for (int y = 0; y < dim_xy_; ++y) {
       const int y0 = (y - iy + dim_xy_) % dim_xy_;
       const int y1 = (y0 - 1 + dim_xy_) % dim_xy_;
+      double* out = layer + static_cast<size_t>(y) * dim_xy_;
+      if (zero_rows_[static_cast<size_t>(y0)] && zero_rows_[static_cast<size_t>(y1)]) {
+        std::fill(out, out + dim_xy_, 0.0);
+        continue;
+      }
       const double* r0 = &layer_[static_cast<size_t>(y0) * dim_xy_];
       const double* r1 = &layer_[static_cast<size_t>(y1) * dim_xy_];
-      double* out = layer + static_cast<size_t>(y) * dim_xy_;
       for (int x = 0; x < dim_xy_; ++x) {
-        const int x0 = (x - ix + dim_xy_) % dim_xy_;
-        const int x1 = (x0 - 1 + dim_xy_) % dim_xy_;
+        const int x0 = from_x0_[static_cast<size_t>(x)];
+        const int x1 = from_x1_[static_cast<size_t>(x)];
         out[x] = (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) +
                  fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
       }
@@ -253,7 +326,9 @@ void PoseCellNetwork::Decode(PoseCellState& state, const Layers& layers) const {
   for (int t = 0; t < dim_th_; ++t) {
     if (!layers[static_cast<size_t>(t)]) continue;
     const size_t start = static_cast<size_t>(t) * layer_size;
-    for (size_t i = start; i < start + layer_size; ++i) {
+    const RowRange rows = NonzeroRows(&p[start], dim_xy_, static_cast<size_t>(dim_xy_));
+    const size_t end = start + static_cast<size_t>(rows.begin + rows.count) * static_cast<size_t>(dim_xy_);
+    for (size_t i = start + static_cast<size_t>(rows.begin) * static_cast<size_t>(dim_xy_); i < end; ++i) {
       if (p[i] > p[best]) best = i;
     }
   }
@@ -305,12 +380,19 @@ void PoseCellNetwork::Step(PoseCellState& state, double translation_m, double ro
   Convolve(inhibit_kernel_, c_, excited_, p, inhibited_);
   // Outside inhibited_ both are zero and stay so; within it, c_ is zero outside excited_.
   const double global = options_.pc_global_inhib();
+  // Only the rows where the excited or the inhibited activity is nonzero: elsewhere both
+  // are zero, and so (global >= 0) is the result, which adds +0 to the total.
+  const size_t row = static_cast<size_t>(dim_xy_);
   double total = 0;
   for (int t = 0; t < dim_th_; ++t) {
     if (!inhibited_[static_cast<size_t>(t)]) continue;
     const bool excited = excited_[static_cast<size_t>(t)] != 0;
     const size_t start = static_cast<size_t>(t) * layer_size;
-    for (size_t i = start; i < start + layer_size; ++i) {
+    RowRange rows = NonzeroRows(&p[start], dim_xy_, row);
+    if (excited) rows = Hull(rows, NonzeroRows(&c_[start], dim_xy_, row));
+    rows_[static_cast<size_t>(t)] = rows;
+    const size_t end = start + static_cast<size_t>(rows.begin + rows.count) * row;
+    for (size_t i = start + static_cast<size_t>(rows.begin) * row; i < end; ++i) {
       const double v = (excited ? c_[i] : 0.0) - p[i];
       p[i] = v >= global ? v - global : 0.0;
       total += p[i];
@@ -319,8 +401,10 @@ void PoseCellNetwork::Step(PoseCellState& state, double translation_m, double ro
   if (total > 0 && std::isfinite(total)) {
     for (int t = 0; t < dim_th_; ++t) {
       if (!inhibited_[static_cast<size_t>(t)]) continue;
+      const RowRange rows = rows_[static_cast<size_t>(t)];
       double* layer = &p[static_cast<size_t>(t) * layer_size];
-      for (size_t i = 0; i < layer_size; ++i) layer[i] /= total;
+      const size_t end = static_cast<size_t>(rows.begin + rows.count) * row;
+      for (size_t i = static_cast<size_t>(rows.begin) * row; i < end; ++i) layer[i] /= total;
     }
   } else {
     // Global inhibition wiped out every cell (possible only with extreme options):

@@ -39,6 +39,12 @@ struct PoseCellState {
   std::optional<uint32_t> previous_template;
 };
 
+// Rows [begin, begin + count) of a theta layer, wrapping past the last row to the first.
+struct PoseCellRows {
+  int begin = 0;
+  int count = 0;
+};
+
 // The network's fixed parts (kernels, lookup tables) and the operations on a state.
 //
 // Excitation and inhibition convolve the activity with normalised 3-D Gaussians; both are
@@ -114,7 +120,12 @@ class PoseCellNetwork {
   std::vector<double> a_, b_, c_;  // scratch, cell_count() each
   std::vector<double> layer_;      // scratch, one theta layer
   std::vector<double> zero_layer_;  // one theta layer of zeros
+  std::vector<double> pad_;        // scratch, one x line with its wrap-around
+  std::vector<int> from_x0_, from_x1_;  // scratch, Translate's source columns
+  std::vector<uint8_t> zero_rows_;      // scratch, Translate's all-zero source rows
   Layers active_, excited_, inhibited_, rotated_;  // scratch, dim_th each
+  // Scratch, dim_th each: the rows of b_ that Convolve wrote, per layer.
+  std::vector<PoseCellRows> rows_;
 };
 
 }  // namespace ratslam
