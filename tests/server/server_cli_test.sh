@@ -44,7 +44,14 @@ echo "$out" | grep -q "experience .* at (" || fail "localize gave no experiences
 # A client killed in the middle of its stream: its session ends, not cleanly.
 "$client" --server "$addr" stream --map loop --client doomed --laps 50 --quiet > /dev/null 2>&1 &
 doomed=$!
-sleep 1
+# Killed once its session is open and a few frames in (a loaded machine or a sanitizer
+# build can take seconds to get there).
+for _ in $(seq 300); do
+  grep -q "opened by 'doomed'" "$dir/server.log" && break
+  sleep 0.1
+done
+grep -q "opened by 'doomed'" "$dir/server.log" || fail "the doomed client never opened its session"
+sleep 0.5
 kill -KILL "$doomed"
 wait "$doomed" 2>/dev/null || true
 set +e; out=$("$client" --server "$addr" stream --map nope --quiet 2>&1); code=$?; set -e
