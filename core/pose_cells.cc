@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <utility>
 
 #include "core/angles.h"
@@ -30,14 +31,16 @@ std::vector<double> GaussianKernel(int dim, double sigma) {
 }
 
 bool AllZero(const double* values, size_t n) {
-  // In blocks without a branch per value, which the compiler vectorises: most of what is
-  // tested is zero, and all of it is read.
+  // On the bits without the sign (so -0 counts as zero and NaN as not, as != 0 would), in
+  // blocks the compiler vectorises: most of what is tested is zero, and all of it is read.
   constexpr size_t kBlock = 16;
   size_t i = 0;
   for (; i + kBlock <= n; i += kBlock) {
-    bool nonzero = false;
-    for (size_t k = 0; k < kBlock; ++k) nonzero |= values[i + k] != 0;
-    if (nonzero) return false;
+    uint64_t bits[kBlock];
+    std::memcpy(bits, values + i, sizeof(bits));
+    uint64_t any = 0;
+    for (size_t k = 0; k < kBlock; ++k) any |= bits[k] << 1;
+    if (any != 0) return false;
   }
   for (; i < n; ++i) {
     if (values[i] != 0) return false;
