@@ -10,8 +10,9 @@
 #include "core/engine.h"
 #include "core/experience_map.h"
 #include "core/local_view.h"
-#include "core/sad_scan.h"
 #include "core/pose_cells.h"
+#include "core/sad_scan.h"
+#include "core/scan_pool.h"
 #include "core/view_preprocessor.h"
 #include "eval/sim.h"
 
@@ -74,6 +75,35 @@ void BM_LocalViewMatch(benchmark::State& state, LocalViewOptions options) {
       benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.SetLabel(ScanTarget());
 }
+// The same search split over threads (local_view.vt_scan_threads): the same result; on
+// this 2-core machine the gain for large maps is bounded by the second core.
+void BM_LocalViewScanPool(benchmark::State& state, LocalViewOptions options) {
+  LocalViewMatcher matcher(options);
+  TemplateStore store(matcher.cell_count());
+  std::mt19937 rng(1);
+  std::vector<uint8_t> cells(static_cast<size_t>(matcher.cell_count()));
+  store.Reserve(static_cast<uint32_t>(state.range(0)));
+  for (int64_t i = 0; i < state.range(0); ++i) {
+    for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
+    store.Add(cells, matcher.Bounds(cells));
+  }
+  for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
+  ScanPool pool(static_cast<int>(state.range(1)));
+  for (auto _ : state) {
+    BestMatch best = matcher.FindBest(store, cells, &pool);
+    benchmark::DoNotOptimize(best);
+  }
+  state.counters["ns_per_template"] = benchmark::Counter(
+      static_cast<double>(state.range(0)) * static_cast<double>(state.iterations()) * 1e-9,
+      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.SetLabel(ScanTarget());
+}
+BENCHMARK_CAPTURE(BM_LocalViewScanPool, stlucia, StLucia())
+    ->Args({10000, 2})
+    ->Args({100000, 2})
+    ->Unit(benchmark::kMicrosecond)
+    ->UseRealTime();
+
 BENCHMARK_CAPTURE(BM_LocalViewMatch, stlucia, StLucia())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_LocalViewMatch, irat, IRat())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_LocalViewMatch, oxford, Oxford())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);

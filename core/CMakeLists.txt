@@ -9,6 +9,7 @@ add_library(ratslam_core
   options.cc
   pose_cells.cc
   sad_scan.cc
+  scan_pool.cc
   view_preprocessor.cc
   visual_odometry.cc
 )

@@ -32,7 +32,10 @@ Engine::Engine(const RatSlamOptions& options)
       matcher_(options.local_view()),
       pose_cells_(options.pose_cells()),
       visual_odometry_(options.visual_odometry()),
-      view_(static_cast<size_t>(matcher_.cell_count())) {}
+      view_(static_cast<size_t>(matcher_.cell_count())),
+      scan_pool_(options.local_view().vt_scan_threads() > 1
+                     ? std::make_unique<ScanPool>(options.local_view().vt_scan_threads())
+                     : nullptr) {}
 
 Agent Engine::NewAgent() const {
   Agent agent;
@@ -55,7 +58,8 @@ absl::Status Engine::MatchImage(const Map& map, const ImageView& image, Landmark
   }
   if (absl::Status s = preprocessor_.CheckImage(image); !s.ok()) return s;
   if (absl::Status s = preprocessor_.Process(image, view_); !s.ok()) return s;
-  *event = matcher_.Decide(matcher_.FindBest(map.templates(), view_), map.templates().size(), /*may_create=*/false);
+  *event = matcher_.Decide(matcher_.FindBest(map.templates(), view_, scan_pool_.get()), map.templates().size(),
+                           /*may_create=*/false);
   return absl::OkStatus();
 }
 
@@ -146,7 +150,7 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
 
   LandmarkEvent& landmark = result->landmark;
   if (frame.image || frame.view) {
-    const BestMatch best = matcher_.FindBest(map.templates(), view_);
+    const BestMatch best = matcher_.FindBest(map.templates(), view_, scan_pool_.get());
     landmark = matcher_.Decide(best, map.templates().size(), mutable_map != nullptr);
     if (landmark.kind == LandmarkKind::kCreated && mutable_map != nullptr) {
       result->new_template = mutable_map->AddTemplate(view_, pc.best_x, pc.best_y, pc.best_th);

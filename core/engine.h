@@ -16,6 +16,7 @@
 #include "core/map.h"
 #include "core/options.h"
 #include "core/pose_cells.h"
+#include "core/scan_pool.h"
 #include "core/types.h"
 #include "core/view_preprocessor.h"
 #include "core/visual_odometry.h"
@@ -112,6 +113,7 @@ class Engine {
   PoseCellNetwork pose_cells_;
   VisualOdometry visual_odometry_;
   std::vector<uint8_t> view_;
+  std::unique_ptr<ScanPool> scan_pool_;  // when local_view.vt_scan_threads > 1
 };
 
 }  // namespace ratslam

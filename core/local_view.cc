@@ -5,6 +5,7 @@
 
 #include "core/angles.h"
 #include "core/sad_scan.h"
+#include "core/scan_pool.h"
 
 namespace ratslam {
 
@@ -126,8 +127,8 @@ int64_t LocalViewMatcher::MinSad(std::span<const uint8_t> view, std::span<const 
   return best;
 }
 
-BestMatch LocalViewMatcher::FindBest(const TemplateStore& store,
-                                     std::span<const uint8_t> view) const {
+BestMatch LocalViewMatcher::FindBest(const TemplateStore& store, std::span<const uint8_t> view,
+                                     ScanPool* pool) const {
   // A template becomes the best only with SAD <= cutoff: relevant at all, and strictly
   // better than the best so far (ties keep the earlier template and offset).
   const int64_t cutoff = limit_sad_;
@@ -140,6 +141,7 @@ BestMatch LocalViewMatcher::FindBest(const TemplateStore& store,
   padded.resize(view.size() + kScanPadding, 0);
   const ScanGeometry geometry{x_size_, y_size_, shift_, compared_columns_, offsets_.data(), offsets_.size(),
                               panoramic_};
+  if (pool != nullptr) return pool->Scan(geometry, store.data(), store.bounds_data(), n, padded.data(), view_sum, cutoff);
   return ScanTemplates(geometry, store.data(), store.bounds_data(), n, padded.data(), view_sum, cutoff);
 }
 

@@ -14,6 +14,8 @@ namespace ratslam {
 
 inline constexpr uint32_t kNoId = std::numeric_limits<uint32_t>::max();
 
+class ScanPool;
+
 // The sum of a template's compared cells ranges over [lo, hi] across the shifts tried.
 // Kept with every template: |view sum - template sum| is an exact lower bound of the sum of
 // absolute differences, so templates can be skipped without changing any decision.
@@ -119,7 +121,8 @@ class LocalViewMatcher {
   // The nearest template among those whose distance could change the decision.
   // Exhaustive over `store` but exact-pruned: the region-sum bound and an early exit once
   // a partial sum exceeds the best so far or the creation threshold.
-  BestMatch FindBest(const TemplateStore& store, std::span<const uint8_t> view) const;
+  // With `pool`, the templates are searched by its threads (the same result).
+  BestMatch FindBest(const TemplateStore& store, std::span<const uint8_t> view, ScanPool* pool = nullptr) const;
 
   // The SAD of `view` against one template, minimised over the offsets tried: exact when
   // it is at most `cutoff`, otherwise some value above `cutoff` (the search stopped).

@@ -103,6 +103,7 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
   c.Range("local_view.vt_normalisation", o.vt_normalisation(), 0, 1);
   c.IntRange("local_view.vt_patch_normalise", o.vt_patch_normalise(), 0, 64);
   c.Range("local_view.vt_min_patch_normalisation_std", o.vt_min_patch_normalisation_std(), 0, 1);
+  c.IntRange("local_view.vt_scan_threads", o.vt_scan_threads(), 1, 64);
 }
 
 void CheckPoseCells(const PoseCellOptions& o, Checker& c) {

@@ -1,11 +1,13 @@
 #include "core/local_view.h"
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <tuple>
 
 #include "core/angles.h"
 #include "core/sad_scan.h"
+#include "core/scan_pool.h"
 #include "core/view_preprocessor.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -425,6 +427,78 @@ TEST_F(NordlandTest, EqualThresholdsGiveExactlyTheOneThresholdEvents) {
     EXPECT_EQ(a[i].id, b[i].id) << i;
     EXPECT_EQ(a[i].distance, b[i].distance) << i;
     EXPECT_EQ(a[i].shift, b[i].shift) << i;
+  }
+}
+
+}  // namespace
+}  // namespace ratslam
+
+namespace ratslam {
+namespace {
+
+// Several threads on one search: the same template, SAD and offset as one thread, ties
+// included (equal templates in different threads' ranges go to the lower id).
+TEST(ScanPoolTest, SplitSearchesGiveTheOneThreadResult) {
+  for (const LocalViewOptions& base : {Options(60, 10, 5, 1), Options(60, 10, 25, 5, /*panoramic=*/true)}) {
+    for (double threshold : {1.0, 0.02}) {
+      LocalViewOptions o = base;
+      o.set_vt_match_threshold(threshold);  // 1: every template relevant; 0.02: only the planted ones
+      SCOPED_TRACE(::testing::Message() << (o.vt_panoramic() ? "panoramic" : "forward") << " threshold " << threshold);
+      const LocalViewMatcher matcher(o);
+      std::mt19937 rng(7);
+      std::uniform_int_distribution<int> byte(0, 255), noise(-3, 3);
+      auto random_view = [&] {
+        std::vector<uint8_t> v(static_cast<size_t>(matcher.cell_count()));
+        for (uint8_t& c : v) c = static_cast<uint8_t>(byte(rng));
+        return v;
+      };
+      const uint32_t count = 3 * ScanPool::kMinTemplatesPerThread + 77;
+      std::vector<std::vector<uint8_t>> templates;
+      for (uint32_t i = 0; i < count; ++i) templates.push_back(random_view());
+      // A view with near copies in the last range (twice: a tie across ranges 2 and 3 when
+      // split in four) and an exact copy in both the first and the last range.
+      const std::vector<uint8_t> near = random_view();
+      std::vector<uint8_t> noisy = near;
+      for (uint8_t& c : noisy) c = static_cast<uint8_t>(std::clamp(c + noise(rng), 0, 255));
+      templates[count / 2 + 10] = noisy;
+      templates[count - 5] = noisy;
+      const std::vector<uint8_t> exact = random_view();
+      templates[100] = exact;
+      templates[count - 100] = exact;
+      TemplateStore store(matcher.cell_count());
+      for (const auto& t : templates) store.Add(t, matcher.Bounds(t));
+
+      std::vector<std::vector<uint8_t>> views = {near, exact, templates[count - 1]};
+      for (int i = 0; i < 4; ++i) views.push_back(random_view());
+      for (int threads : {2, 3, 4}) {
+        ScanPool pool(threads);
+        ASSERT_EQ(pool.threads(), threads);
+        for (size_t v = 0; v < views.size(); ++v) {
+          const BestMatch one = matcher.FindBest(store, views[v]);
+          const BestMatch many = matcher.FindBest(store, views[v], &pool);
+          ASSERT_EQ(many.found, one.found) << threads << " threads, view " << v;
+          EXPECT_EQ(many.id, one.id) << threads << " threads, view " << v;
+          EXPECT_EQ(many.sad, one.sad) << threads << " threads, view " << v;
+          EXPECT_EQ(many.offset_index, one.offset_index) << threads << " threads, view " << v;
+        }
+        // What the planted views must find, whatever the split.
+        const BestMatch exact_found = matcher.FindBest(store, exact, &pool);
+        ASSERT_TRUE(exact_found.found);
+        EXPECT_EQ(exact_found.id, 100u);
+        EXPECT_EQ(exact_found.sad, 0u);
+        const BestMatch near_found = matcher.FindBest(store, near, &pool);
+        ASSERT_TRUE(near_found.found);
+        EXPECT_EQ(near_found.id, count / 2 + 10);
+      }
+      // Fewer templates than two threads' worth: the caller alone, the same answer.
+      ScanPool pool(4);
+      TemplateStore small(matcher.cell_count());
+      for (uint32_t i = 0; i < ScanPool::kMinTemplatesPerThread; ++i) small.Add(templates[i], matcher.Bounds(templates[i]));
+      const BestMatch one = matcher.FindBest(small, exact);
+      const BestMatch many = matcher.FindBest(small, exact, &pool);
+      EXPECT_EQ(many.id, one.id);
+      EXPECT_EQ(many.sad, one.sad);
+    }
   }
 }
 

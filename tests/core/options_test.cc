@@ -63,6 +63,8 @@ TEST(OptionsTest, OutOfRangeValuesFailWithTheKeyName) {
        "local_view.vt_recognize_threshold"},
       {"local_view { image_crop_x_min: 10 image_crop_x_max: 5 }", "local_view.image_crop_x_max"},
       {"local_view { vt_patch_normalise: -1 }", "local_view.vt_patch_normalise"},
+      {"local_view { vt_scan_threads: 0 }", "local_view.vt_scan_threads"},
+      {"local_view { vt_scan_threads: 65 }", "local_view.vt_scan_threads"},
       {"pose_cells { pc_w_e_dim: 6 }", "pose_cells.pc_w_e_dim"},
       {"pose_cells { pc_dim_xy: 3 }", "pose_cells.pc_dim_xy"},
       {"pose_cells { pc_w_i_var: 0 }", "pose_cells.pc_w_i_var"},
