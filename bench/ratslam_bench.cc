@@ -50,53 +50,57 @@ LocalViewOptions Oxford() {
   return o;
 }
 
-// The worst case: a novel view that passes every template's pre-filter, so each template
-// is compared at every offset until its sum passes the threshold. Templates and the view
-// are uniform noise (equal means). The settings are those of config/stlucia.pbtxt,
-// config/irat.pbtxt and config/oxford_newcollege.pbtxt.
-void BM_LocalViewMatch(benchmark::State& state, LocalViewOptions options) {
-  LocalViewMatcher matcher(options);
-  TemplateStore store(matcher.cell_count());
+// `count` templates of uniform noise, and a view of the same.
+struct NoiseTemplates {
+  TemplateStore store;
+  std::vector<uint8_t> view;
+};
+NoiseTemplates MakeNoiseTemplates(const LocalViewMatcher& matcher, int64_t count) {
+  NoiseTemplates out{TemplateStore(matcher.cell_count()),
+                     std::vector<uint8_t>(static_cast<size_t>(matcher.cell_count()))};
   std::mt19937 rng(1);
-  std::vector<uint8_t> cells(static_cast<size_t>(matcher.cell_count()));
-  store.Reserve(static_cast<uint32_t>(state.range(0)));
-  for (int64_t i = 0; i < state.range(0); ++i) {
-    for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
-    store.Add(cells, matcher.Bounds(cells));
+  out.store.Reserve(static_cast<uint32_t>(count));
+  for (int64_t i = 0; i < count; ++i) {
+    for (auto& c : out.view) c = static_cast<uint8_t>(rng() % 256);
+    out.store.Add(out.view, matcher.Bounds(out.view));
   }
-  for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
-  for (auto _ : state) {
-    BestMatch best = matcher.FindBest(store, cells);
-    benchmark::DoNotOptimize(best);
-  }
-  // Inverted rate of (templates x frames) / 1e9: nanoseconds per template per frame.
+  for (auto& c : out.view) c = static_cast<uint8_t>(rng() % 256);
+  return out;
+}
+
+// Inverted rate of (templates x frames) / 1e9: nanoseconds per template per frame.
+void CountNsPerTemplate(benchmark::State& state) {
   state.counters["ns_per_template"] = benchmark::Counter(
       static_cast<double>(state.range(0)) * static_cast<double>(state.iterations()) * 1e-9,
       benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.SetLabel(ScanTarget());
 }
+
+// The worst case: a novel view that passes every template's pre-filter, so each template
+// is compared at every offset until its sum passes the threshold. Templates and the view
+// are uniform noise (equal means). The settings are those of config/stlucia.pbtxt,
+// config/irat.pbtxt and config/oxford_newcollege.pbtxt.
+void BM_LocalViewMatch(benchmark::State& state, LocalViewOptions options) {
+  const LocalViewMatcher matcher(options);
+  const NoiseTemplates noise = MakeNoiseTemplates(matcher, state.range(0));
+  for (auto _ : state) {
+    BestMatch best = matcher.FindBest(noise.store, noise.view);
+    benchmark::DoNotOptimize(best);
+  }
+  CountNsPerTemplate(state);
+}
+
 // The same search split over threads (local_view.vt_scan_threads): the same result; on
 // this 2-core machine the gain for large maps is bounded by the second core.
 void BM_LocalViewScanPool(benchmark::State& state, LocalViewOptions options) {
-  LocalViewMatcher matcher(options);
-  TemplateStore store(matcher.cell_count());
-  std::mt19937 rng(1);
-  std::vector<uint8_t> cells(static_cast<size_t>(matcher.cell_count()));
-  store.Reserve(static_cast<uint32_t>(state.range(0)));
-  for (int64_t i = 0; i < state.range(0); ++i) {
-    for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
-    store.Add(cells, matcher.Bounds(cells));
-  }
-  for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
+  const LocalViewMatcher matcher(options);
+  const NoiseTemplates noise = MakeNoiseTemplates(matcher, state.range(0));
   ScanPool pool(static_cast<int>(state.range(1)));
   for (auto _ : state) {
-    BestMatch best = matcher.FindBest(store, cells, &pool);
+    BestMatch best = matcher.FindBest(noise.store, noise.view, &pool);
     benchmark::DoNotOptimize(best);
   }
-  state.counters["ns_per_template"] = benchmark::Counter(
-      static_cast<double>(state.range(0)) * static_cast<double>(state.iterations()) * 1e-9,
-      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
-  state.SetLabel(ScanTarget());
+  CountNsPerTemplate(state);
 }
 BENCHMARK_CAPTURE(BM_LocalViewScanPool, stlucia, StLucia())
     ->Args({10000, 2})

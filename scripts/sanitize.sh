@@ -6,7 +6,8 @@
 #                                suite, then each libFuzzer target (fuzz/) for
 #                                RATSLAM_FUZZ_SECONDS (default 20) over its corpus
 #   scripts/sanitize.sh thread   TSan in build-tsan/: the server tests, the killed
-#                                ratslam-server of the crash harness included
+#                                ratslam-server of the crash harness included, and the
+#                                engine's search threads (ScanPoolTest)
 #
 # Extra arguments go to ctest. Optimised at -O1 with assertions on.
 set -euo pipefail
@@ -29,9 +30,10 @@ export ASAN_OPTIONS=detect_leaks=1
 # their code does is unseen, and tests/tsan-suppressions.txt says why the rest is suppressed.
 export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 ignore_noninstrumented_modules=1 suppressions=$root/tests/tsan-suppressions.txt"
 if [ "$kind" = thread ]; then
-  ninja server_tests ratslam-server
-  echo "== the server tests under ThreadSanitizer"
-  ctest --output-on-failure --parallel "$(nproc)" -R "ServerTest|ServerConfigTest|RegistryTest|CrashConsistencyTest" "$@"
+  ninja server_tests ratslam-server core_tests
+  echo "== the server tests and the engine's own threads (ScanPool) under ThreadSanitizer"
+  ctest --output-on-failure --parallel "$(nproc)" \
+    -R "ServerTest|ServerConfigTest|RegistryTest|CrashConsistencyTest|ScanPoolTest" "$@"
 else
   ninja
   echo "== the whole suite under AddressSanitizer and UndefinedBehaviorSanitizer"
