@@ -142,6 +142,24 @@ void BM_Relax(benchmark::State& state) {
 }
 BENCHMARK(BM_Relax)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond);
 
+// The least-squares solve (experience_map.exp_solver: SOLVER_LEAST_SQUARES) of the same
+// graph, which runs once per loop closure instead of relaxation after every experience.
+void BM_SolveLeastSquares(benchmark::State& state) {
+  ExperienceGraph graph;
+  ExperienceCursor cursor;
+  std::optional<uint32_t> link;
+  for (int64_t i = 0; i < state.range(0); ++i) {
+    cursor.Integrate({1.0, 0.0126}, 1.0);
+    CreateExperienceAtCursor(graph, cursor, 0, 0, 0, 0, &link);
+    if (i % 500 == 499) LinkCursorTo(graph, cursor, static_cast<uint32_t>(i - 498), 0);
+  }
+  for (auto _ : state) {
+    graph.SolveLeastSquares();
+    benchmark::DoNotOptimize(graph.experience(0).x);
+  }
+}
+BENCHMARK(BM_SolveLeastSquares)->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMillisecond);
+
 void BM_Preprocess640x480(benchmark::State& state) {
   LocalViewOptions o = StLucia();
   o.set_vt_patch_normalise(static_cast<int>(state.range(0)));

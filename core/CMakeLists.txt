@@ -1,5 +1,6 @@
 # ratslam_core: the RatSLAM engine. No gRPC, no SQLite, no file formats: a robot can link
-# it on its own (protobuf, Abseil and Highway are its only dependencies).
+# it on its own (protobuf, Abseil, Highway and the header-only Eigen are its only
+# dependencies).
 add_library(ratslam_core
   agent.cc
   engine.cc
@@ -16,5 +17,5 @@ add_library(ratslam_core
 target_include_directories(ratslam_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(ratslam_core
   PUBLIC ratslam_proto absl::status absl::statusor absl::strings
-  PRIVATE hwy::hwy)
+  PRIVATE hwy::hwy Eigen3::Eigen)
 ratslam_warnings(ratslam_core)

@@ -169,8 +169,17 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
     result->action = SelectExperience(map, mutable_map, agent, result);
     if (mutable_map != nullptr && result->action != ExperienceAction::kStayed) {
       const ExperienceMapOptions& em = options_.experience_map();
-      mutable_map->mutable_graph().Relax(em.exp_loops(), em.exp_correction());
-      result->relaxed = em.exp_loops() > 0 && !map.graph().links().empty();
+      if (em.exp_solver() == ExperienceMapOptions::SOLVER_LEAST_SQUARES) {
+        // Only a link between experiences that were already there can disagree with the
+        // others; a new experience sits where its link says.
+        if (result->action == ExperienceAction::kLinked && result->new_link) {
+          mutable_map->mutable_graph().SolveLeastSquares();
+          result->relaxed = true;
+        }
+      } else {
+        mutable_map->mutable_graph().Relax(em.exp_loops(), em.exp_correction());
+        result->relaxed = em.exp_loops() > 0 && !map.graph().links().empty();
+      }
     }
   }
   result->loop_closure = result->action == ExperienceAction::kLinked;

@@ -1,7 +1,10 @@
 #include "core/experience_map.h"
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
+#include "Eigen/Sparse"
 #include "core/angles.h"
 
 namespace ratslam {
@@ -52,6 +55,96 @@ void ExperienceGraph::Relax(int loops, double correction) {
         to.th = WrapToPi(to.th - df);
       }
     }
+  }
+}
+
+void ExperienceGraph::SolveLeastSquares() {
+  const size_t n = experiences_.size();
+  if (links_.empty()) return;
+  // Connected parts: each keeps its lowest id fixed in the solve (the graph Laplacian is
+  // singular along each part's constant vector), and its mean restored after.
+  std::vector<uint32_t> parent(n);
+  for (uint32_t i = 0; i < n; ++i) parent[i] = i;
+  auto root = [&](uint32_t i) {
+    while (parent[i] != i) i = parent[i] = parent[parent[i]];
+    return i;
+  };
+  for (const Link& l : links_) {
+    const uint32_t a = root(l.from), b = root(l.to);
+    if (a != b) parent[std::max(a, b)] = std::min(a, b);
+  }
+  std::vector<uint32_t> part(n);
+  std::vector<int> index(n, -1);  // unknown of each experience; -1 for a part's anchor
+  int unknowns = 0;
+  for (uint32_t i = 0; i < n; ++i) {
+    part[i] = root(i);
+    if (part[i] != i) index[i] = unknowns++;
+  }
+  if (unknowns == 0) return;
+  std::vector<Eigen::Triplet<double>> triplets;
+  triplets.reserve(4 * links_.size());
+  for (const Link& l : links_) {
+    const int a = index[l.from], b = index[l.to];
+    if (l.from == l.to) continue;
+    if (a >= 0) triplets.emplace_back(a, a, 1.0);
+    if (b >= 0) triplets.emplace_back(b, b, 1.0);
+    if (a >= 0 && b >= 0) {
+      triplets.emplace_back(a, b, -1.0);
+      triplets.emplace_back(b, a, -1.0);
+    }
+  }
+  Eigen::SparseMatrix<double> laplacian(unknowns, unknowns);
+  laplacian.setFromTriplets(triplets.begin(), triplets.end());
+  const Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(laplacian);
+  if (solver.info() != Eigen::Success) return;  // cannot happen: each part has an anchor
+
+  // Solves L delta = -g for residuals r (g[to] += r, g[from] -= r) and returns delta for
+  // every experience, shifted so that each part's mean does not move.
+  Eigen::VectorXd g(unknowns);
+  std::vector<double> delta(n), sum(n), count(n);
+  auto correction = [&](auto residual) -> const std::vector<double>& {
+    g.setZero();
+    for (uint32_t id = 0; id < links_.size(); ++id) {
+      const Link& l = links_[id];
+      const double r = residual(l);
+      if (index[l.to] >= 0) g[index[l.to]] += r;
+      if (index[l.from] >= 0) g[index[l.from]] -= r;
+    }
+    const Eigen::VectorXd x = solver.solve(-g);
+    std::fill(sum.begin(), sum.end(), 0.0);
+    std::fill(count.begin(), count.end(), 0.0);
+    for (uint32_t i = 0; i < n; ++i) {
+      delta[i] = index[i] >= 0 ? x[index[i]] : 0.0;
+      sum[part[i]] += delta[i];
+      count[part[i]] += 1;
+    }
+    for (uint32_t i = 0; i < n; ++i) delta[i] -= sum[part[i]] / count[part[i]];
+    return delta;
+  };
+
+  // Headings: linearised around the current ones; a step or two settles the wrap-around.
+  for (int step = 0; step < 4; ++step) {
+    const std::vector<double>& d = correction(
+        [&](const Link& l) { return SignedDeltaAngle(experiences_[l.from].th + l.facing, experiences_[l.to].th); });
+    double largest = 0;
+    for (uint32_t i = 0; i < n; ++i) {
+      experiences_[i].th = WrapToPi(experiences_[i].th + d[i]);
+      largest = std::max(largest, std::abs(d[i]));
+    }
+    if (largest < 1e-12) break;
+  }
+  // Positions given the headings: linear, one solve per axis.
+  const std::vector<double> dx = correction([&](const Link& l) {
+    const Experience& from = experiences_[l.from];
+    return experiences_[l.to].x - (from.x + l.d * std::cos(from.th + l.heading));
+  });
+  const std::vector<double>& dy = correction([&](const Link& l) {
+    const Experience& from = experiences_[l.from];
+    return experiences_[l.to].y - (from.y + l.d * std::sin(from.th + l.heading));
+  });
+  for (uint32_t i = 0; i < n; ++i) {
+    experiences_[i].x += dx[i];
+    experiences_[i].y += dy[i];
   }
 }
 

@@ -67,6 +67,15 @@ class ExperienceGraph {
   // agreement by `correction` of the disagreement in position and heading.
   void Relax(int loops, double correction);
 
+  // The poses minimising the sum over links of the squared disagreement in heading, then
+  // in position given the headings (a few Gauss-Newton steps for the wrap-around of
+  // headings; positions are linear). Each connected part of the graph keeps its mean
+  // position and heading, which Relax also conserves. Relax does not converge to this with
+  // exp_correction 0.5 when loops disagree (each link update zeroes that link's residual:
+  // cyclic projections, which settle into a cycle), so the two are compared by the error
+  // of the maps they give, not pose for pose; they agree exactly when the links do.
+  void SolveLeastSquares();
+
   // Rough bytes held by experiences and links.
   size_t bytes() const;
 

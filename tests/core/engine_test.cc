@@ -192,6 +192,35 @@ TEST_F(EngineTest, LoopClosuresOnTheBiasedLoopMakeABetterMapThanOdometry) {
   EXPECT_LT(map_error, 0.5 * odometry_error) << "map " << map_error << " m, odometry " << odometry_error << " m";
 }
 
+// The least-squares experience map: solved only when a loop closure adds a link, and a
+// final map at least about as good as relaxation's on the biased loop.
+TEST_F(EngineTest, TheLeastSquaresSolverMapsAsWellAndSolvesOnlyAtNewClosures) {
+  auto map_error = [&](const RatSlamOptions& options, size_t* solves) {
+    Session run = Start(options);
+    Continue(run, *frames_, 0, frames_->size());
+    std::vector<Pose2D> truth, mapped;
+    for (size_t i = 0; i < run.results.size(); ++i) {
+      const FrameResult& r = run.results[i];
+      if (r.new_experience) truth.push_back(sequence_->truth(i).pose);
+      if (solves != nullptr && r.relaxed) {
+        ++*solves;
+        EXPECT_EQ(r.action, ExperienceAction::kLinked) << i;
+        EXPECT_TRUE(r.new_link.has_value()) << i;
+      }
+    }
+    for (const Experience& e : run.map->graph().experiences()) mapped.push_back({e.x, e.y, e.th});
+    return eval::ComputePlanarAte(truth, mapped).value().mean;
+  };
+  RatSlamOptions least_squares = SimOptions(false);
+  least_squares.mutable_experience_map()->set_exp_solver(ExperienceMapOptions::SOLVER_LEAST_SQUARES);
+  size_t solves = 0;
+  const double relaxation_error = map_error(SimOptions(false), nullptr);
+  const double least_squares_error = map_error(least_squares, &solves);
+  EXPECT_GT(solves, 0u);
+  EXPECT_LT(least_squares_error, 1.2 * relaxation_error)
+      << "least squares " << least_squares_error << " m, relaxation " << relaxation_error << " m";
+}
+
 TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
   Session run = Start(SimOptions(true));
   size_t gaps = 0;

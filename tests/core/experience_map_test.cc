@@ -1,6 +1,8 @@
 #include "core/experience_map.h"
 
+#include <algorithm>
 #include <cmath>
+#include <random>
 #include <vector>
 
 #include "core/angles.h"
@@ -120,6 +122,114 @@ TEST(ExperienceMapTest, RelaxationLeavesAConsistentMapAlone) {
   EXPECT_LT(before, 1e-9);
   sq.graph.Relax(50, 0.5);
   EXPECT_LT(MeanError(sq), 1e-6);
+}
+
+
+TEST(ExperienceMapTest, LeastSquaresStraightensABiasedSquare) {
+  Square sq = DriveSquare(/*gyro_bias=*/0.02);
+  const double before = MeanError(sq);
+  Square relaxed = sq;
+  relaxed.graph.Relax(200, 0.5);
+  sq.graph.SolveLeastSquares();
+  const double after = MeanError(sq);
+  EXPECT_LT(after, before * 0.5) << "before " << before << " after " << after;
+  // Not the same poses as relaxation (the loop disagrees with itself), but as good a map.
+  EXPECT_LT(after, MeanError(relaxed) * 1.5) << "relaxation's " << MeanError(relaxed);
+}
+
+// A graph with loops whose links come from true poses while the experiences sit at noisy
+// ones: `chords` links across a ring of `n` as well as the ring itself.
+ExperienceGraph NoisyRing(int n, int chords, double pose_noise, double link_noise, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0, 1);
+  std::vector<Pose2D> truth;
+  for (int i = 0; i < n; ++i) {
+    const double a = kTwoPi * i / n;
+    truth.push_back({20 * std::cos(a), 20 * std::sin(a), WrapToPi(a + kPi / 2)});
+  }
+  ExperienceGraph g;
+  for (const Pose2D& p : truth) {
+    Experience e;
+    e.x = p.x + pose_noise * noise(rng);
+    e.y = p.y + pose_noise * noise(rng);
+    e.th = WrapToPi(p.theta + 0.1 * pose_noise * noise(rng));
+    g.AddExperience(e);
+  }
+  auto link = [&](int f, int t) {
+    const Pose2D& a = truth[static_cast<size_t>(f)];
+    const Pose2D& b = truth[static_cast<size_t>(t)];
+    Link l;
+    l.from = static_cast<uint32_t>(f);
+    l.to = static_cast<uint32_t>(t);
+    l.d = std::hypot(b.x - a.x, b.y - a.y) * (1 + link_noise * noise(rng));
+    l.heading = WrapToPi(std::atan2(b.y - a.y, b.x - a.x) - a.theta + link_noise * noise(rng));
+    l.facing = WrapToPi(b.theta - a.theta + link_noise * noise(rng));
+    g.AddLink(l);
+  };
+  for (int i = 0; i < n; ++i) link(i, (i + 1) % n);
+  for (int c = 0; c < chords; ++c) link(c * n / chords, (c * n / chords + n / 3) % n);
+  return g;
+}
+
+double LargestLinkResidual(const ExperienceGraph& g) {
+  double largest = 0;
+  for (const Link& l : g.links()) {
+    const Experience& a = g.experience(l.from);
+    const Experience& b = g.experience(l.to);
+    largest = std::max({largest, std::abs(b.x - a.x - l.d * std::cos(a.th + l.heading)),
+                        std::abs(b.y - a.y - l.d * std::sin(a.th + l.heading)),
+                        std::abs(SignedDeltaAngle(a.th + l.facing, b.th))});
+  }
+  return largest;
+}
+
+TEST(ExperienceMapTest, LeastSquaresAndRelaxationReachTheSameMapWhenTheLinksAgree) {
+  ExperienceGraph solved = NoisyRing(60, 6, /*pose_noise=*/0.5, /*link_noise=*/0, 3);
+  ExperienceGraph relaxed = solved;
+  ASSERT_GT(LargestLinkResidual(solved), 0.1);
+  double mean_x = 0, mean_y = 0;
+  for (const Experience& e : solved.experiences()) {
+    mean_x += e.x / solved.size();
+    mean_y += e.y / solved.size();
+  }
+  solved.SolveLeastSquares();
+  EXPECT_LT(LargestLinkResidual(solved), 1e-9);
+  double after_x = 0, after_y = 0;
+  for (const Experience& e : solved.experiences()) {
+    after_x += e.x / solved.size();
+    after_y += e.y / solved.size();
+  }
+  EXPECT_NEAR(after_x, mean_x, 1e-9);  // the mean stays, as under relaxation
+  EXPECT_NEAR(after_y, mean_y, 1e-9);
+  relaxed.Relax(20000, 0.5);
+  for (uint32_t i = 0; i < solved.size(); ++i) {
+    EXPECT_NEAR(relaxed.experience(i).x, solved.experience(i).x, 1e-6) << i;
+    EXPECT_NEAR(relaxed.experience(i).y, solved.experience(i).y, 1e-6) << i;
+    EXPECT_NEAR(SignedDeltaAngle(relaxed.experience(i).th, solved.experience(i).th), 0, 1e-6) << i;
+  }
+}
+
+TEST(ExperienceMapTest, LeastSquaresLeavesNoGradientWhenTheLinksDisagree) {
+  ExperienceGraph g = NoisyRing(200, 10, 0.5, /*link_noise=*/0.02, 5);
+  g.SolveLeastSquares();
+  // At the minimum, each experience's heading and position residuals sum to zero.
+  std::vector<double> th(g.size()), x(g.size()), y(g.size());
+  for (const Link& l : g.links()) {
+    const Experience& a = g.experience(l.from);
+    const Experience& b = g.experience(l.to);
+    const double rt = SignedDeltaAngle(a.th + l.facing, b.th);
+    const double rx = b.x - a.x - l.d * std::cos(a.th + l.heading);
+    const double ry = b.y - a.y - l.d * std::sin(a.th + l.heading);
+    th[l.to] += rt, th[l.from] -= rt;
+    x[l.to] += rx, x[l.from] -= rx;
+    y[l.to] += ry, y[l.from] -= ry;
+  }
+  for (uint32_t i = 0; i < g.size(); ++i) {
+    EXPECT_NEAR(th[i], 0, 1e-9) << i;
+    EXPECT_NEAR(x[i], 0, 1e-9) << i;
+    EXPECT_NEAR(y[i], 0, 1e-9) << i;
+  }
+  EXPECT_GT(LargestLinkResidual(g), 1e-3);  // the links do disagree
 }
 
 }  // namespace
