@@ -125,16 +125,23 @@ void BM_PoseCellStep(benchmark::State& state) {
 }
 BENCHMARK(BM_PoseCellStep)->Arg(21)->Arg(30)->Unit(benchmark::kMicrosecond);
 
-// One full relaxation (exp_loops passes) of a chain of experiences with a loop every 500.
-void BM_Relax(benchmark::State& state) {
+// A chain of `count` experiences 1 m apart, turning slightly, with a loop closure back
+// 498 experiences every 500.
+ExperienceGraph ChainWithLoops(int64_t count) {
   ExperienceGraph graph;
   ExperienceCursor cursor;
   std::optional<uint32_t> link;
-  for (int64_t i = 0; i < state.range(0); ++i) {
+  for (int64_t i = 0; i < count; ++i) {
     cursor.Integrate({1.0, 0.0126}, 1.0);
     CreateExperienceAtCursor(graph, cursor, 0, 0, 0, 0, &link);
     if (i % 500 == 499) LinkCursorTo(graph, cursor, static_cast<uint32_t>(i - 498), 0);
   }
+  return graph;
+}
+
+// One full relaxation (exp_loops passes) of the chain.
+void BM_Relax(benchmark::State& state) {
+  ExperienceGraph graph = ChainWithLoops(state.range(0));
   for (auto _ : state) {
     graph.Relax(20, 0.5);
     benchmark::DoNotOptimize(graph.experience(0).x);
@@ -145,14 +152,7 @@ BENCHMARK(BM_Relax)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond);
 // The least-squares solve (experience_map.exp_solver: SOLVER_LEAST_SQUARES) of the same
 // graph, which runs once per loop closure instead of relaxation after every experience.
 void BM_SolveLeastSquares(benchmark::State& state) {
-  ExperienceGraph graph;
-  ExperienceCursor cursor;
-  std::optional<uint32_t> link;
-  for (int64_t i = 0; i < state.range(0); ++i) {
-    cursor.Integrate({1.0, 0.0126}, 1.0);
-    CreateExperienceAtCursor(graph, cursor, 0, 0, 0, 0, &link);
-    if (i % 500 == 499) LinkCursorTo(graph, cursor, static_cast<uint32_t>(i - 498), 0);
-  }
+  ExperienceGraph graph = ChainWithLoops(state.range(0));
   for (auto _ : state) {
     graph.SolveLeastSquares();
     benchmark::DoNotOptimize(graph.experience(0).x);

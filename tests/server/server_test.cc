@@ -143,6 +143,25 @@ class ServerTest : public storage::testing::TempDirTest {
     return {(*filler)->Finish(), max_reported};
   }
 
+  // Maps frames [begin, end) of the loop onto map "loop" as client "mapper" (resuming
+  // after the first run); how the stream ended, or INTERNAL if replies went missing.
+  absl::Status MapLoop(size_t begin, size_t end) {
+    auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/begin > 0));
+    if (!mapper.ok()) return mapper.status();
+    absl::Status finished;
+    const size_t replies = StreamFrames(**mapper, begin, end, &finished).size();
+    if (finished.ok() && replies != end - begin) return absl::InternalError("replies missing");
+    return finished;
+  }
+
+  // The database at `path` passes SQLite's and our own checks.
+  static void ExpectTheFileChecks(const std::string& path) {
+    auto store = std::move(*storage::OpenSqliteMapStore(path, ReadOnlyStore()));
+    absl::StatusOr<storage::CheckReport> report = store->Check();
+    ASSERT_TRUE(report.ok()) << report.status();
+    EXPECT_TRUE(report->ok()) << report->problems.front();
+  }
+
   static v1::OpenSession Open(const std::string& map, const std::string& client,
                               v1::OpenSession::Mode mode = v1::OpenSession::MODE_MAPPING, bool resume = false) {
     v1::OpenSession open;
@@ -771,10 +790,7 @@ TEST_F(ServerTest, AFullDatabaseEndsTheWritingStreamAndRecoversWhenSpaceReturns)
     EXPECT_EQ(StreamFrames(**mapper, 100, 400, &finished).size(), 300u);
     EXPECT_TRUE(finished.ok()) << finished;
   }
-  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
-  absl::StatusOr<storage::CheckReport> report = store->Check();
-  ASSERT_TRUE(report.ok());
-  EXPECT_TRUE(report->ok()) << report->problems.front();
+  ExpectTheFileChecks(Path("maps.db"));
 }
 
 // A small tmpfs mounted for the test, unmounted at the end (root with CAP_SYS_ADMIN only).
@@ -807,15 +823,7 @@ TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
   StartServer();
   ASSERT_TRUE(client_->CreateMap("noise", LoopOptions()).ok());
   ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
-  auto map_loop = [&](size_t begin, size_t end) {
-    auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/begin > 0));
-    if (!mapper.ok()) return mapper.status();
-    absl::Status finished;
-    const size_t replies = StreamFrames(**mapper, begin, end, &finished).size();
-    if (finished.ok() && replies != end - begin) return absl::InternalError("replies missing");
-    return finished;
-  };
-  ASSERT_TRUE(map_loop(0, 100).ok());
+  ASSERT_TRUE(MapLoop(0, 100).ok());
 
   // Full.
   const absl::Status full = FillWithNoise("noise", 9).first;
@@ -825,15 +833,12 @@ TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
 
   // Grown: mapping goes on.
   ASSERT_TRUE(disk.Remount("size=32m"));
-  EXPECT_TRUE(map_loop(100, 200).ok());
+  EXPECT_TRUE(MapLoop(100, 200).ok());
 
-  const absl::Status more = map_loop(200, 300);
+  const absl::Status more = MapLoop(200, 300);
   EXPECT_TRUE(more.ok()) << more;
   server_->Shutdown();
-  auto store = std::move(*storage::OpenSqliteMapStore(Path("disk/maps.db"), ReadOnlyStore()));
-  absl::StatusOr<storage::CheckReport> report = store->Check();
-  ASSERT_TRUE(report.ok()) << report.status();
-  EXPECT_TRUE(report->ok()) << report->problems.front();
+  ExpectTheFileChecks(Path("disk/maps.db"));
 }
 
 // Files made immutable (`chattr +i`) for the test: the kernel then refuses writes even
@@ -885,15 +890,7 @@ class ScopedImmutable {
 TEST_F(ServerTest, ADatabaseMadeReadOnlyWhileServingIsSurvived) {
   StartServer();
   ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
-  auto map_loop = [&](size_t begin, size_t end) {
-    auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/begin > 0));
-    if (!mapper.ok()) return mapper.status();
-    absl::Status finished;
-    const size_t replies = StreamFrames(**mapper, begin, end, &finished).size();
-    if (finished.ok() && replies != end - begin) return absl::InternalError("replies missing");
-    return finished;
-  };
-  ASSERT_TRUE(map_loop(0, 100).ok());
+  ASSERT_TRUE(MapLoop(0, 100).ok());
 
   // A mapping stream is under way when the files freeze.
   auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
@@ -923,7 +920,7 @@ TEST_F(ServerTest, ADatabaseMadeReadOnlyWhileServingIsSurvived) {
     EXPECT_THAT(ended.message(), HasSubstr("storing the map"));
     EXPECT_THAT(ended.message(), HasSubstr("the disk refused a read or write"));
     // New writers are refused at the open.
-    const absl::Status refused = map_loop(120, 200);
+    const absl::Status refused = MapLoop(120, 200);
     EXPECT_EQ(refused.code(), absl::StatusCode::kUnavailable) << refused;
     const absl::Status create = client_->CreateMap("other", LoopOptions()).status();
     EXPECT_EQ(create.code(), absl::StatusCode::kUnavailable) << create;
@@ -934,16 +931,13 @@ TEST_F(ServerTest, ADatabaseMadeReadOnlyWhileServingIsSurvived) {
   }
 
   // Writable again: the same map goes on, and a new one can be made.
-  const absl::Status resumed = map_loop(120, 200);
+  const absl::Status resumed = MapLoop(120, 200);
   EXPECT_TRUE(resumed.ok()) << resumed;
   EXPECT_TRUE(client_->CreateMap("other", LoopOptions()).ok());
-  const absl::Status more = map_loop(200, 300);
+  const absl::Status more = MapLoop(200, 300);
   EXPECT_TRUE(more.ok()) << more;
   server_->Shutdown();
-  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
-  absl::StatusOr<storage::CheckReport> report = store->Check();
-  ASSERT_TRUE(report.ok()) << report.status();
-  EXPECT_TRUE(report->ok()) << report->problems.front();
+  ExpectTheFileChecks(Path("maps.db"));
 }
 
 TEST_F(ServerTest, HealthServiceSaysServing) {
