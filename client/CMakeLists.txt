@@ -5,9 +5,9 @@ target_link_libraries(ratslam_client PUBLIC ratslam_grpc_proto gRPC::grpc++ absl
 ratslam_warnings(ratslam_client)
 
 add_executable(ratslam-client ratslam_client_main.cc)
-target_link_libraries(ratslam-client PRIVATE ratslam_client ratslam_dataset_args CLI11::CLI11)
+target_link_libraries(ratslam-client PRIVATE ratslam_client ratslam_dataset_args ratslam_frame_memory CLI11::CLI11)
 ratslam_warnings(ratslam-client)
 
 add_executable(ratslam-load ratslam_load_main.cc)
-target_link_libraries(ratslam-load PRIVATE ratslam_client ratslam_eval CLI11::CLI11)
+target_link_libraries(ratslam-load PRIVATE ratslam_client ratslam_eval ratslam_frame_memory CLI11::CLI11)
 ratslam_warnings(ratslam-load)

@@ -27,6 +27,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/map_client.h"
+#include "server/frame_memory.h"
 #include "core/options.h"
 #include "eval/ate.h"
 #include "eval/dataset_args.h"
@@ -365,4 +366,7 @@ int Main(int argc, char** argv) {
 }  // namespace
 }  // namespace ratslam::client
 
-int main(int argc, char** argv) { return ratslam::client::Main(argc, argv); }
+int main(int argc, char** argv) {
+  ratslam::KeepFrameMemory();
+  return ratslam::client::Main(argc, argv);
+}

@@ -34,6 +34,7 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "client/map_client.h"
+#include "server/frame_memory.h"
 #include "core/options.h"
 #include "eval/sim.h"
 
@@ -296,4 +297,7 @@ int Main(int argc, char** argv) {
 }  // namespace
 }  // namespace ratslam::client
 
-int main(int argc, char** argv) { return ratslam::client::Main(argc, argv); }
+int main(int argc, char** argv) {
+  ratslam::KeepFrameMemory();
+  return ratslam::client::Main(argc, argv);
+}

@@ -1,4 +1,9 @@
 # ratslam_server: the gRPC services and the ratslam-server program.
+# The allocator policy for frame buffers, for the server and the client programs alike.
+add_library(ratslam_frame_memory frame_memory.cc)
+target_include_directories(ratslam_frame_memory PUBLIC ${PROJECT_SOURCE_DIR})
+ratslam_warnings(ratslam_frame_memory)
+
 add_library(ratslam_server
   config.cc
   executor.cc
@@ -10,7 +15,7 @@ add_library(ratslam_server
   status.cc
 )
 target_link_libraries(ratslam_server
-  PUBLIC ratslam_storage ratslam_grpc_proto gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs
+  PUBLIC ratslam_storage ratslam_grpc_proto ratslam_frame_memory gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs
          spdlog::spdlog)
 ratslam_warnings(ratslam_server)
 

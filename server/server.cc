@@ -7,6 +7,7 @@
 #include <grpcpp/health_check_service_interface.h>
 
 #include "absl/strings/str_cat.h"
+#include "server/frame_memory.h"
 #include "storage/sqlite_map_store.h"
 
 namespace ratslam::server {
@@ -24,6 +25,7 @@ absl::StatusOr<std::string> ReadPem(const std::string& path, const char* what) {
 
 absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config) {
   if (absl::Status s = ValidateServerConfig(config); !s.ok()) return s;
+  KeepFrameMemory();
   absl::StatusOr<AccessTokens> tokens = ReadAccessTokens(config);
   if (!tokens.ok()) return tokens.status();
   storage::OpenOptions store_options;

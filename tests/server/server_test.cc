@@ -5,17 +5,21 @@
 #include <fcntl.h>
 #include <linux/fs.h>
 #include <sys/ioctl.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <atomic>
+#include <condition_variable>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "client/map_client.h"
+#include "server/frame_memory.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
@@ -651,6 +655,65 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
   EXPECT_TRUE(stream->Finish().ok());
   EXPECT_EQ(received, kFrames);
   std::printf("sent before reading: %zu of %zu\n", sent_unread, kFrames);
+}
+
+// Large frames in flight must reuse the memory of those before them, not fault it back in
+// (server/frame_memory.h): counted in page faults, which are what made pipelined streams
+// slower than lock step, not in time.
+TEST_F(ServerTest, PipelinedLargeFramesReuseTheirMemory) {
+  if (!KeepFrameMemory()) GTEST_SKIP() << "the allocator is not glibc's (a sanitizer's?)";
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  auto session = client_->OpenSession(Open("m", "viewer", v1::OpenSession::MODE_LOCALIZATION));
+  ASSERT_TRUE(session.ok()) << session.status();
+  constexpr size_t kWarmUp = 100, kCounted = 300, kWindow = 8;
+  constexpr int kWidth = 640, kHeight = 480;
+  std::mutex mu;
+  std::condition_variable cv;
+  size_t received = 0;
+  std::thread sender([&] {
+    v1::Frame frame;
+    frame.mutable_image()->set_encoding(v1::Image::ENCODING_GRAY8);
+    frame.mutable_image()->set_width(kWidth);
+    frame.mutable_image()->set_height(kHeight);
+    std::string pixels(static_cast<size_t>(kWidth) * kHeight, '\0');
+    for (size_t i = 0; i < kWarmUp + kCounted; ++i) {
+      {
+        std::unique_lock lock(mu);
+        cv.wait(lock, [&] { return i - received < kWindow; });
+      }
+      for (size_t p = 0; p < pixels.size(); ++p) pixels[p] = static_cast<char>((p / 7 + i * 3) % 251);
+      frame.set_seq(i);
+      frame.set_timestamp(0.1 * static_cast<double>(i + 1));
+      frame.mutable_image()->set_data(pixels);
+      frame.mutable_odometry()->set_v_trans(0.5);
+      if (!(*session)->Send(&frame)) break;
+    }
+    (*session)->CloseSend();
+  });
+  auto faults = [] {
+    rusage usage{};
+    getrusage(RUSAGE_SELF, &usage);
+    return usage.ru_minflt + usage.ru_majflt;
+  };
+  long before = 0;
+  v1::PoseUpdate update;
+  while ((*session)->Receive(&update)) {
+    if (received == kWarmUp) before = faults();
+    {
+      std::lock_guard lock(mu);
+      ++received;
+    }
+    cv.notify_one();
+  }
+  const long counted = faults() - before;
+  sender.join();
+  ASSERT_TRUE((*session)->Finish().ok());
+  ASSERT_EQ(received, kWarmUp + kCounted);
+  // A 640x480 frame spans 75 pages; without the policy each one faulted about 50.
+  const double per_frame = static_cast<double>(counted) / kCounted;
+  std::printf("page faults per 640x480 frame, %zu in flight: %.1f\n", kWindow, per_frame);
+  EXPECT_LT(per_frame, 10.0);
 }
 
 TEST_F(ServerTest, AVanishedClientsSessionEndsNotCleanly) {
