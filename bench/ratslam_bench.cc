@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "benchmark/benchmark.h"
+#include "core/angles.h"
 #include "core/engine.h"
 #include "core/experience_map.h"
 #include "core/local_view.h"
@@ -149,16 +150,44 @@ void BM_Relax(benchmark::State& state) {
 }
 BENCHMARK(BM_Relax)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond);
 
-// The least-squares solve (experience_map.exp_solver: SOLVER_LEAST_SQUARES) of the same
-// graph, which runs once per loop closure instead of relaxation after every experience.
+// A survey of an area, row after row (each row 500 experiences, driven the other way from
+// the last), with a closure link every 37 experiences (KITTI 00's rate: 48 closure links
+// in 1,755 experiences) to the experience beside it in the row before: loops that share
+// sides, as on a street grid, where the chain above has separate ones.
+ExperienceGraph SurveyRows(int64_t count) {
+  constexpr uint32_t kRow = 500;
+  ExperienceGraph graph;
+  for (int64_t i = 0; i < count; ++i) {
+    const auto id = static_cast<uint32_t>(i);
+    const uint32_t row = id / kRow, along = id % kRow;
+    Experience e;
+    e.x = row % 2 == 0 ? along : kRow - 1 - along, e.y = 10.0 * row, e.th = row % 2 == 0 ? 0 : kPi;
+    graph.AddExperience(e);
+    auto link = [&](uint32_t from, double heading) {
+      Link l;
+      l.from = from, l.to = id, l.d = 1.0, l.heading = heading, l.facing = 0.002;
+      graph.AddLink(l);
+    };
+    if (id > 0) link(id - 1, 0.01);
+    if (row > 0 && along % 37 == 36) link((row - 1) * kRow + (kRow - 1 - along), kPi / 2);
+  }
+  return graph;
+}
+
+// The least-squares solve (experience_map.exp_solver: SOLVER_LEAST_SQUARES), which runs
+// once per new closure link instead of relaxation after every experience: on the chain of
+// separate loops and on the survey's shared ones.
 void BM_SolveLeastSquares(benchmark::State& state) {
-  ExperienceGraph graph = ChainWithLoops(state.range(0));
+  ExperienceGraph graph = state.range(1) == 0 ? ChainWithLoops(state.range(0)) : SurveyRows(state.range(0));
   for (auto _ : state) {
     graph.SolveLeastSquares();
     benchmark::DoNotOptimize(graph.experience(0).x);
   }
 }
-BENCHMARK(BM_SolveLeastSquares)->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SolveLeastSquares)
+    ->ArgNames({"experiences", "survey"})
+    ->ArgsProduct({{1000, 10000, 100000}, {0, 1}})
+    ->Unit(benchmark::kMillisecond);
 
 void BM_Preprocess640x480(benchmark::State& state) {
   LocalViewOptions o = StLucia();

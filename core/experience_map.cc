@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <span>
 #include <vector>
 
 #include "Eigen/Sparse"
@@ -58,93 +59,253 @@ void ExperienceGraph::Relax(int loops, double correction) {
   }
 }
 
+namespace {
+
+// Solves L x = -g, where L is the graph Laplacian with one unit of weight per link (self
+// links left out, parallel links adding up) and each anchor's x is held at 0.
+//
+// A route's graph is mostly chains: an experience with one or two neighbours is
+// eliminated exactly (Gaussian elimination of its row, which leaves the Laplacian of a
+// graph whose links replace the chain: a dead end folds into its neighbour, two links in
+// series become one of the combined weight). Only what remains, the junctions of loop
+// closures, goes to a sparse Cholesky factorisation; the eliminated experiences are
+// filled in after. Every step is linear in the graph, and the result is that of
+// factorising the whole Laplacian, up to rounding.
+class ChainReducedLaplacian {
+ public:
+  ChainReducedLaplacian(uint32_t n, std::span<const Link> links, const std::vector<bool>& anchor) {
+    // Adjacency, each neighbour once; eliminating never adds a neighbour, so each
+    // experience's room is its number of link ends.
+    begin_.assign(n + 1, 0);
+    for (const Link& l : links) {
+      if (l.from == l.to) continue;
+      ++begin_[l.from + 1];
+      ++begin_[l.to + 1];
+    }
+    for (uint32_t i = 0; i < n; ++i) begin_[i + 1] += begin_[i];
+    neighbour_.resize(begin_[n]);
+    weight_.resize(begin_[n]);
+    degree_.assign(n, 0);
+    for (const Link& l : links) {
+      if (l.from == l.to) continue;
+      AddWeight(l.from, l.to, 1.0);
+      AddWeight(l.to, l.from, 1.0);
+    }
+
+    std::vector<uint32_t> ready;
+    for (uint32_t v = 0; v < n; ++v) {
+      if (!anchor[v] && degree_[v] <= 2) ready.push_back(v);
+    }
+    std::vector<bool> eliminated(n, false);
+    while (!ready.empty()) {
+      const uint32_t v = ready.back();
+      ready.pop_back();
+      if (eliminated[v] || degree_[v] > 2 || degree_[v] == 0) continue;
+      const double wa = weight_[begin_[v]];
+      Step step{v, neighbour_[begin_[v]], kNone, 1.0, 1.0 / wa};
+      if (degree_[v] == 1) {
+        Remove(step.a, v);
+      } else {
+        step.b = neighbour_[begin_[v] + 1];
+        const double wb = weight_[begin_[v] + 1];
+        step.share_a = wa / (wa + wb);
+        step.inverse_weight = 1.0 / (wa + wb);
+        const double series = wa * wb / (wa + wb);
+        Replace(step.a, v, step.b, series);
+        Replace(step.b, v, step.a, series);
+      }
+      eliminated[v] = true;
+      steps_.push_back(step);
+      for (uint32_t u : {step.a, step.b}) {
+        if (u != kNone && !anchor[u] && degree_[u] <= 2) ready.push_back(u);
+      }
+    }
+
+    // What is left: the junctions, each still linked to the anchor of its part.
+    index_.assign(n, -1);
+    int unknowns = 0;
+    for (uint32_t v = 0; v < n; ++v) {
+      if (!anchor[v] && !eliminated[v]) index_[v] = unknowns++;
+    }
+    remaining_ = unknowns;
+    if (unknowns == 0) return;
+    std::vector<Eigen::Triplet<double>> triplets;
+    for (uint32_t v = 0; v < n; ++v) {
+      if (index_[v] < 0) continue;
+      double diagonal = 0;
+      for (uint32_t e = begin_[v]; e < begin_[v] + degree_[v]; ++e) {
+        diagonal += weight_[e];
+        if (index_[neighbour_[e]] >= 0) triplets.emplace_back(index_[v], index_[neighbour_[e]], -weight_[e]);
+      }
+      triplets.emplace_back(index_[v], index_[v], diagonal);
+    }
+    Eigen::SparseMatrix<double> reduced(unknowns, unknowns);
+    reduced.setFromTriplets(triplets.begin(), triplets.end());
+    solver_.compute(reduced);
+  }
+
+  // False only if the factorisation failed, which each part's anchor rules out.
+  bool ok() const { return remaining_ == 0 || solver_.info() == Eigen::Success; }
+
+  // x = L^-1 (-g); `g` (one entry per experience) is used up.
+  void Solve(std::vector<double>& g, std::vector<double>& x) {
+    for (const Step& s : steps_) {
+      g[s.a] += g[s.v] * s.share_a;
+      if (s.b != kNone) g[s.b] += g[s.v] * (1 - s.share_a);
+    }
+    std::fill(x.begin(), x.end(), 0.0);
+    if (remaining_ > 0) {
+      rhs_.resize(remaining_);
+      for (size_t v = 0; v < index_.size(); ++v) {
+        if (index_[v] >= 0) rhs_[index_[v]] = -g[v];
+      }
+      const Eigen::VectorXd solved = solver_.solve(rhs_);
+      for (size_t v = 0; v < index_.size(); ++v) {
+        if (index_[v] >= 0) x[v] = solved[index_[v]];
+      }
+    }
+    for (auto s = steps_.rbegin(); s != steps_.rend(); ++s) {
+      const double from_b = s->b == kNone ? 0.0 : (1 - s->share_a) * x[s->b];
+      x[s->v] = s->share_a * x[s->a] + from_b - g[s->v] * s->inverse_weight;
+    }
+  }
+
+ private:
+  static constexpr uint32_t kNone = ~uint32_t{0};
+  // One eliminated experience: `v`, whose neighbours were `a` and `b` (none for a dead
+  // end) through links of weight wa and wb. Its row says
+  //   x[v] = share_a x[a] + (1 - share_a) x[b] - g[v] / (wa + wb),
+  // with share_a = wa / (wa + wb), and it passes g[v] on in the same shares.
+  struct Step {
+    uint32_t v, a, b;
+    double share_a, inverse_weight;
+  };
+
+  uint32_t Find(uint32_t v, uint32_t u) const {
+    for (uint32_t e = begin_[v]; e < begin_[v] + degree_[v]; ++e) {
+      if (neighbour_[e] == u) return e;
+    }
+    return kNone;
+  }
+  void AddWeight(uint32_t v, uint32_t u, double w) {
+    if (const uint32_t e = Find(v, u); e != kNone) {
+      weight_[e] += w;
+      return;
+    }
+    const uint32_t e = begin_[v] + degree_[v]++;
+    neighbour_[e] = u;
+    weight_[e] = w;
+  }
+  void Remove(uint32_t v, uint32_t u) {
+    const uint32_t e = Find(v, u);
+    const uint32_t last = begin_[v] + --degree_[v];
+    neighbour_[e] = neighbour_[last];
+    weight_[e] = weight_[last];
+  }
+  // v's link to `old` becomes a link to `now` of weight w (added to one v already has).
+  void Replace(uint32_t v, uint32_t old, uint32_t now, double w) {
+    if (const uint32_t e = Find(v, now); e != kNone) {
+      weight_[e] += w;
+      Remove(v, old);
+      return;
+    }
+    const uint32_t e = Find(v, old);
+    neighbour_[e] = now;
+    weight_[e] = w;
+  }
+
+  std::vector<uint32_t> begin_, degree_, neighbour_;
+  std::vector<double> weight_;
+  std::vector<Step> steps_;
+  std::vector<int> index_;
+  int remaining_ = 0;
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver_;
+  Eigen::VectorXd rhs_;
+};
+
+}  // namespace
+
 void ExperienceGraph::SolveLeastSquares() {
-  const size_t n = experiences_.size();
+  const auto n = static_cast<uint32_t>(experiences_.size());
   if (links_.empty()) return;
   // Connected parts: each keeps its lowest id fixed in the solve (the graph Laplacian is
   // singular along each part's constant vector), and its mean restored after.
-  std::vector<uint32_t> parent(n);
-  for (uint32_t i = 0; i < n; ++i) parent[i] = i;
+  std::vector<uint32_t> part(n);
+  for (uint32_t i = 0; i < n; ++i) part[i] = i;
   auto root = [&](uint32_t i) {
-    while (parent[i] != i) i = parent[i] = parent[parent[i]];
+    while (part[i] != i) i = part[i] = part[part[i]];
     return i;
   };
   for (const Link& l : links_) {
     const uint32_t a = root(l.from), b = root(l.to);
-    if (a != b) parent[std::max(a, b)] = std::min(a, b);
+    if (a != b) part[std::max(a, b)] = std::min(a, b);
   }
-  std::vector<uint32_t> part(n);
-  std::vector<int> index(n, -1);  // unknown of each experience; -1 for a part's anchor
-  int unknowns = 0;
+  std::vector<bool> anchor(n);
+  std::vector<double> inverse_size(n, 0.0);
   for (uint32_t i = 0; i < n; ++i) {
     part[i] = root(i);
-    if (part[i] != i) index[i] = unknowns++;
+    anchor[i] = part[i] == i;
+    inverse_size[part[i]] += 1;
   }
-  if (unknowns == 0) return;
-  std::vector<Eigen::Triplet<double>> triplets;
-  triplets.reserve(4 * links_.size());
-  for (const Link& l : links_) {
-    const int a = index[l.from], b = index[l.to];
-    if (l.from == l.to) continue;
-    if (a >= 0) triplets.emplace_back(a, a, 1.0);
-    if (b >= 0) triplets.emplace_back(b, b, 1.0);
-    if (a >= 0 && b >= 0) {
-      triplets.emplace_back(a, b, -1.0);
-      triplets.emplace_back(b, a, -1.0);
-    }
+  for (uint32_t i = 0; i < n; ++i) {
+    if (anchor[i]) inverse_size[i] = 1 / inverse_size[i];
   }
-  Eigen::SparseMatrix<double> laplacian(unknowns, unknowns);
-  laplacian.setFromTriplets(triplets.begin(), triplets.end());
-  const Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(laplacian);
-  if (solver.info() != Eigen::Success) return;  // cannot happen: each part has an anchor
+  ChainReducedLaplacian laplacian(n, links_, anchor);
+  if (!laplacian.ok()) return;  // cannot happen: each part has an anchor
 
+  // The poses side by side: the passes below read them in link order, which an
+  // Experience's size would spread over many cache lines.
+  std::vector<double> th(n), x(n), y(n);
+  for (uint32_t i = 0; i < n; ++i) {
+    th[i] = experiences_[i].th;
+    x[i] = experiences_[i].x;
+    y[i] = experiences_[i].y;
+  }
   // Solves L delta = -g for residuals r (g[to] += r, g[from] -= r) and returns delta for
   // every experience, shifted so that each part's mean does not move.
-  Eigen::VectorXd g(unknowns);
-  std::vector<double> delta(n), sum(n), count(n);
+  std::vector<double> g(n), delta(n), mean(n);
   auto correction = [&](auto residual) -> const std::vector<double>& {
-    g.setZero();
+    std::fill(g.begin(), g.end(), 0.0);
     for (uint32_t id = 0; id < links_.size(); ++id) {
       const Link& l = links_[id];
-      const double r = residual(l);
-      if (index[l.to] >= 0) g[index[l.to]] += r;
-      if (index[l.from] >= 0) g[index[l.from]] -= r;
+      const double r = residual(id, l);
+      g[l.to] += r;
+      g[l.from] -= r;
     }
-    const Eigen::VectorXd x = solver.solve(-g);
-    std::fill(sum.begin(), sum.end(), 0.0);
-    std::fill(count.begin(), count.end(), 0.0);
-    for (uint32_t i = 0; i < n; ++i) {
-      delta[i] = index[i] >= 0 ? x[index[i]] : 0.0;
-      sum[part[i]] += delta[i];
-      count[part[i]] += 1;
-    }
-    for (uint32_t i = 0; i < n; ++i) delta[i] -= sum[part[i]] / count[part[i]];
+    laplacian.Solve(g, delta);
+    std::fill(mean.begin(), mean.end(), 0.0);
+    for (uint32_t i = 0; i < n; ++i) mean[part[i]] += delta[i];
+    for (uint32_t i = 0; i < n; ++i) delta[i] -= mean[part[i]] * inverse_size[part[i]];
     return delta;
   };
 
   // Headings: linearised around the current ones; a step or two settles the wrap-around.
   for (int step = 0; step < 4; ++step) {
-    const std::vector<double>& d = correction(
-        [&](const Link& l) { return SignedDeltaAngle(experiences_[l.from].th + l.facing, experiences_[l.to].th); });
+    const std::vector<double>& d =
+        correction([&](uint32_t, const Link& l) { return SignedDeltaAngle(th[l.from] + l.facing, th[l.to]); });
     double largest = 0;
     for (uint32_t i = 0; i < n; ++i) {
-      experiences_[i].th = WrapToPi(experiences_[i].th + d[i]);
+      th[i] = WrapToPi(th[i] + d[i]);
       largest = std::max(largest, std::abs(d[i]));
     }
     if (largest < 1e-12) break;
   }
   // Positions given the headings: linear, one solve per axis.
-  const std::vector<double> dx = correction([&](const Link& l) {
-    const Experience& from = experiences_[l.from];
-    return experiences_[l.to].x - (from.x + l.d * std::cos(from.th + l.heading));
-  });
-  const std::vector<double>& dy = correction([&](const Link& l) {
-    const Experience& from = experiences_[l.from];
-    return experiences_[l.to].y - (from.y + l.d * std::sin(from.th + l.heading));
-  });
+  std::vector<double> along_x(links_.size()), along_y(links_.size());
+  for (uint32_t id = 0; id < links_.size(); ++id) {
+    const Link& l = links_[id];
+    const double direction = th[l.from] + l.heading;
+    along_x[id] = l.d * std::cos(direction);
+    along_y[id] = l.d * std::sin(direction);
+  }
+  const std::vector<double> dx =
+      correction([&](uint32_t id, const Link& l) { return x[l.to] - (x[l.from] + along_x[id]); });
+  const std::vector<double>& dy =
+      correction([&](uint32_t id, const Link& l) { return y[l.to] - (y[l.from] + along_y[id]); });
   for (uint32_t i = 0; i < n; ++i) {
-    experiences_[i].x += dx[i];
-    experiences_[i].y += dy[i];
+    experiences_[i].th = th[i];
+    experiences_[i].x = x[i] + dx[i];
+    experiences_[i].y = y[i] + dy[i];
   }
 }
 

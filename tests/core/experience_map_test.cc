@@ -209,10 +209,9 @@ TEST(ExperienceMapTest, LeastSquaresAndRelaxationReachTheSameMapWhenTheLinksAgre
   }
 }
 
-TEST(ExperienceMapTest, LeastSquaresLeavesNoGradientWhenTheLinksDisagree) {
-  ExperienceGraph g = NoisyRing(200, 10, 0.5, /*link_noise=*/0.02, 5);
-  g.SolveLeastSquares();
-  // At the minimum, each experience's heading and position residuals sum to zero.
+// At a least-squares minimum each experience's heading residuals sum to zero, and so do
+// its position residuals given the headings.
+void ExpectNoGradient(const ExperienceGraph& g) {
   std::vector<double> th(g.size()), x(g.size()), y(g.size());
   for (const Link& l : g.links()) {
     const Experience& a = g.experience(l.from);
@@ -229,7 +228,76 @@ TEST(ExperienceMapTest, LeastSquaresLeavesNoGradientWhenTheLinksDisagree) {
     EXPECT_NEAR(x[i], 0, 1e-9) << i;
     EXPECT_NEAR(y[i], 0, 1e-9) << i;
   }
+}
+
+TEST(ExperienceMapTest, LeastSquaresLeavesNoGradientWhenTheLinksDisagree) {
+  ExperienceGraph g = NoisyRing(200, 10, 0.5, /*link_noise=*/0.02, 5);
+  g.SolveLeastSquares();
+  ExpectNoGradient(g);
   EXPECT_GT(LargestLinkResidual(g), 1e-3);  // the links do disagree
+}
+
+// The solve eliminates dead ends and chains before factorising what is left: every shape
+// those steps meet must still give the minimum, each part keeping its mean.
+TEST(ExperienceMapTest, LeastSquaresSolvesTreesChainsSeveralPartsAndSelfLinks) {
+  ExperienceGraph g = NoisyRing(120, 7, 0.5, /*link_noise=*/0.02, 11);
+  std::mt19937 rng(12);
+  std::uniform_real_distribution<double> unit(-1, 1);
+  auto add = [&](uint32_t from) {
+    Experience e;
+    e.x = 30 * unit(rng), e.y = 30 * unit(rng), e.th = 3 * unit(rng);
+    const uint32_t id = g.AddExperience(e);
+    if (from != id) {
+      Link l;
+      l.from = from, l.to = id, l.d = 1 + unit(rng), l.heading = unit(rng), l.facing = unit(rng);
+      EXPECT_TRUE(g.AddLink(l).has_value());
+    }
+    return id;
+  };
+  auto link = [&](uint32_t from, uint32_t to) {
+    Link l;
+    l.from = from, l.to = to, l.d = 2 + unit(rng), l.heading = unit(rng), l.facing = unit(rng);
+    g.AddLink(l);
+  };
+  // A tree off the ring: a chain with a fork and a dead end on each branch.
+  uint32_t tip = add(7);
+  for (int i = 0; i < 5; ++i) tip = add(tip);
+  const uint32_t fork = tip;
+  for (int i = 0; i < 4; ++i) tip = add(tip);
+  tip = fork;
+  for (int i = 0; i < 3; ++i) tip = add(tip);
+  // A second part: a ring of 12 closed twice, with a tail, and a self link.
+  const uint32_t first = add(g.size());
+  uint32_t last = first;
+  for (int i = 0; i < 11; ++i) last = add(last);
+  link(last, first);
+  link(first + 3, first + 8);
+  tip = add(first + 5);
+  add(tip);
+  link(first + 2, first + 2);
+  // A third part of one experience, with nothing to solve.
+  const uint32_t alone = add(g.size());
+  const Experience alone_before = g.experience(alone);
+
+  const ExperienceGraph before = g;
+  g.SolveLeastSquares();
+  ExpectNoGradient(g);
+  EXPECT_EQ(g.experience(alone).x, alone_before.x);
+  EXPECT_EQ(g.experience(alone).th, alone_before.th);
+  // Each part's mean stays where it was.
+  const std::pair<uint32_t, uint32_t> parts[] = {{0, first}, {first, alone}};
+  for (auto [begin, end] : parts) {
+    double dx = 0, dy = 0, dth = 0;
+    for (uint32_t i = begin; i < end; ++i) {
+      dx += g.experience(i).x - before.experience(i).x;
+      dy += g.experience(i).y - before.experience(i).y;
+      dth += SignedDeltaAngle(before.experience(i).th, g.experience(i).th);
+    }
+    EXPECT_NEAR(dx, 0, 1e-9) << begin;
+    EXPECT_NEAR(dy, 0, 1e-9) << begin;
+    // (Each heading's change is seen wrapped, and some turn by more than pi.)
+    EXPECT_NEAR(std::remainder(dth, kTwoPi), 0, 1e-9) << begin;
+  }
 }
 
 }  // namespace
