@@ -13,10 +13,9 @@
 
 #include <algorithm>
 #include <chrono>
-#include <condition_variable>
 #include <filesystem>
-#include <mutex>
 #include <random>
+#include <semaphore>
 #include <thread>
 #include <vector>
 
@@ -114,9 +113,7 @@ void BM_ServerStream(benchmark::State& state) {
   size_t frames = 0;
   for (auto _ : state) {
     std::vector<Clock::time_point> sent(kFramesPerIteration);
-    std::mutex mu;
-    std::condition_variable cv;
-    size_t received = 0;
+    std::counting_semaphore<> unanswered(static_cast<std::ptrdiff_t>(window));  // a frame in flight holds one
     std::thread sender([&] {
       v1::Frame frame;
       frame.mutable_image()->set_encoding(v1::Image::ENCODING_GRAY8);
@@ -124,10 +121,7 @@ void BM_ServerStream(benchmark::State& state) {
       frame.mutable_image()->set_height(kHeight);
       for (size_t i = 0; i < kFramesPerIteration; ++i) {
         // (A new session per benchmark: timestamps restart with it.)
-        {
-          std::unique_lock lock(mu);
-          cv.wait(lock, [&] { return i - received < window; });
-        }
+        unanswered.acquire();
         frame.set_seq(++f.seq);
         f.clock += 0.1;
         frame.set_timestamp(f.clock);
@@ -141,11 +135,7 @@ void BM_ServerStream(benchmark::State& state) {
     v1::PoseUpdate update;
     for (size_t i = 0; i < kFramesPerIteration && (*session)->Receive(&update); ++i) {
       latencies.push_back(std::chrono::duration<double, std::milli>(Clock::now() - sent[i]).count());
-      {
-        std::lock_guard lock(mu);
-        ++received;
-      }
-      cv.notify_one();
+      unanswered.release();
     }
     sender.join();
     frames += kFramesPerIteration;

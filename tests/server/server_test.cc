@@ -9,12 +9,11 @@
 #include <unistd.h>
 
 #include <atomic>
-#include <condition_variable>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <mutex>
+#include <semaphore>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
@@ -668,9 +667,7 @@ TEST_F(ServerTest, PipelinedLargeFramesReuseTheirMemory) {
   ASSERT_TRUE(session.ok()) << session.status();
   constexpr size_t kWarmUp = 100, kCounted = 300, kWindow = 8;
   constexpr int kWidth = 640, kHeight = 480;
-  std::mutex mu;
-  std::condition_variable cv;
-  size_t received = 0;
+  std::counting_semaphore<> window(kWindow);  // a frame unanswered holds one
   std::thread sender([&] {
     v1::Frame frame;
     frame.mutable_image()->set_encoding(v1::Image::ENCODING_GRAY8);
@@ -678,10 +675,7 @@ TEST_F(ServerTest, PipelinedLargeFramesReuseTheirMemory) {
     frame.mutable_image()->set_height(kHeight);
     std::string pixels(static_cast<size_t>(kWidth) * kHeight, '\0');
     for (size_t i = 0; i < kWarmUp + kCounted; ++i) {
-      {
-        std::unique_lock lock(mu);
-        cv.wait(lock, [&] { return i - received < kWindow; });
-      }
+      window.acquire();
       for (size_t p = 0; p < pixels.size(); ++p) pixels[p] = static_cast<char>((p / 7 + i * 3) % 251);
       frame.set_seq(i);
       frame.set_timestamp(0.1 * static_cast<double>(i + 1));
@@ -697,14 +691,11 @@ TEST_F(ServerTest, PipelinedLargeFramesReuseTheirMemory) {
     return usage.ru_minflt + usage.ru_majflt;
   };
   long before = 0;
+  size_t received = 0;
   v1::PoseUpdate update;
   while ((*session)->Receive(&update)) {
-    if (received == kWarmUp) before = faults();
-    {
-      std::lock_guard lock(mu);
-      ++received;
-    }
-    cv.notify_one();
+    if (received++ == kWarmUp) before = faults();
+    window.release();
   }
   const long counted = faults() - before;
   sender.join();
