@@ -10,8 +10,10 @@
 //
 // list, info, check and export open the database read-only and never change it. Exit
 // status: 0 done, 1 check found problems, 2 an error (printed on stderr).
+#include <algorithm>
 #include <cstdio>
 #include <string>
+#include <vector>
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_format.h"
@@ -75,14 +77,24 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
   std::printf("  on disk       %s of the database's %s\n", FormatBytes(stats->map_bytes).c_str(),
               FormatBytes(stats->database_bytes).c_str());
   if (!sessions->empty()) {
-    std::printf("\n  %4s %-16s %-12s %-24s %-24s %8s  %s\n", "id", "client", "mode", "started", "ended", "frames",
-                "state");
-    for (const SessionInfo& s : *sessions) {
-      const std::string ended = s.ended_at ? *s.ended_at + (s.closed_cleanly ? "" : " (not clean)") : "open";
+    // Columns as wide as their longest entry (client names are the clients' own).
+    std::vector<std::string> ended(sessions->size());
+    int client_width = 6, ended_width = 5;
+    for (size_t i = 0; i < sessions->size(); ++i) {
+      const SessionInfo& s = (*sessions)[i];
+      ended[i] = s.ended_at ? *s.ended_at + (s.closed_cleanly ? "" : " (not clean)") : "open";
+      client_width = std::max(client_width, static_cast<int>(s.client_name.size()));
+      ended_width = std::max(ended_width, static_cast<int>(ended[i].size()));
+    }
+    std::printf("\n  %4s %-*s %-12s %-24s %-*s %8s  %s\n", "id", client_width, "client", "mode", "started", ended_width,
+                "ended", "frames", "state");
+    for (size_t i = 0; i < sessions->size(); ++i) {
+      const SessionInfo& s = (*sessions)[i];
       std::string state = s.has_agent_state ? "saved" : "-";
       if (s.resumed_from) state += absl::StrFormat(", resumed %d", *s.resumed_from);
-      std::printf("  %4u %-16s %-12s %-24s %-24s %8llu  %s\n", s.id, s.client_name.c_str(), SessionModeName(s.mode),
-                  s.started_at.c_str(), ended.c_str(), static_cast<unsigned long long>(s.frames), state.c_str());
+      std::printf("  %4u %-*s %-12s %-24s %-*s %8llu  %s\n", s.id, client_width, s.client_name.c_str(),
+                  SessionModeName(s.mode), s.started_at.c_str(), ended_width, ended[i].c_str(),
+                  static_cast<unsigned long long>(s.frames), state.c_str());
     }
   }
   if (show_options) {

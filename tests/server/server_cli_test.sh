@@ -60,6 +60,13 @@ stop
 
 "$map_tool" --db "$dir/maps.db" info loop | grep "doomed" | grep -q "(not clean)" ||
   fail "the killed client's session is not marked unclean: $("$map_tool" --db "$dir/maps.db" info loop)"
+# The session table lines up however long the client names ("ratslam-client@PID") and
+# end times ("... (not clean)"): every row's frame count ends under the header's "frames".
+"$map_tool" --db "$dir/maps.db" info loop | awk '
+  / id client / { end = index($0, "frames") + 5; next }
+  end && NF >= 7 { rows++; if (substr($0, end, 1) !~ /[0-9]/ || substr($0, end + 1, 2) != "  ") bad = 1 }
+  END { exit !(rows >= 2 && !bad) }' ||
+  fail "the session table does not line up: $("$map_tool" --db "$dir/maps.db" info loop)"
 start  # the same database, a new process
 "$client" --server "$addr" stats loop | grep -q "landmarks       42" || fail "the map did not survive a restart"
 "$client" --server "$addr" maps export loop "$dir/loop.db" | grep -q "exported" || fail "export"
