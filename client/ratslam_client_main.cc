@@ -102,9 +102,16 @@ int Stream(MapClient& client, const StreamArgs& args) {
   // Frames go out on their own thread, so that several are in flight (the server bounds
   // how many, and pushes back through flow control).
   const size_t total = data.size();
-  std::vector<Clock::time_point> sent(total);
-  std::vector<double> timestamps(total);
-  std::vector<std::optional<Pose2D>> truth(total);
+  // What the receiver needs of each frame sent. The sender fills an entry before sending
+  // the frame, the receiver reads it after the frame's reply; only the lock orders the
+  // two in C++'s memory model (the round trip through the server does not).
+  struct SentFrame {
+    Clock::time_point at;
+    double timestamp = 0;
+    std::optional<Pose2D> truth;
+  };
+  std::vector<SentFrame> sent(total);
+  std::mutex sent_mu;
   std::atomic<bool> send_failed{false};
   absl::Status read_error;
   std::thread sender([&] {
@@ -123,9 +130,10 @@ int Stream(MapClient& client, const StreamArgs& args) {
         out.mutable_odometry()->set_v_trans(frame.odometry->v_trans);
         out.mutable_odometry()->set_v_rot(frame.odometry->v_rot);
       }
-      timestamps[i] = frame.timestamp;
-      truth[i] = frame.truth;
-      sent[i] = Clock::now();
+      {
+        std::lock_guard lock(sent_mu);
+        sent[i] = {Clock::now(), frame.timestamp, frame.truth};
+      }
       if (!(*session)->Send(&out)) {
         send_failed = true;
         break;
@@ -147,7 +155,14 @@ int Stream(MapClient& client, const StreamArgs& args) {
   const bool tty = isatty(STDERR_FILENO);
   while ((*session)->Receive(&pose)) {
     const size_t i = static_cast<size_t>(pose.seq());
-    if (i < total) latency_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - sent[i]).count());
+    SentFrame what_was_sent;
+    if (i < total) {
+      {
+        std::lock_guard lock(sent_mu);
+        what_was_sent = sent[i];
+      }
+      latency_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - what_was_sent.at).count());
+    }
     ++received;
     switch (pose.landmark().kind()) {
       case v1::LandmarkEvent::KIND_CREATED: ++created; break;
@@ -157,11 +172,11 @@ int Stream(MapClient& client, const StreamArgs& args) {
     loops += pose.loop_closure();
     const Pose2D p{pose.pose().x(), pose.pose().y(), pose.pose().theta()};
     if (tum.is_open() && i < total) {
-      tum << absl::StrFormat("%.6f %.6f %.6f 0 0 0 %.9f %.9f\n", timestamps[i], p.x, p.y, std::sin(p.theta / 2),
-                             std::cos(p.theta / 2));
+      tum << absl::StrFormat("%.6f %.6f %.6f 0 0 0 %.9f %.9f\n", what_was_sent.timestamp, p.x, p.y,
+                             std::sin(p.theta / 2), std::cos(p.theta / 2));
     }
-    if (i < total && truth[i]) {
-      gt.push_back(*truth[i]);
+    if (i < total && what_was_sent.truth) {
+      gt.push_back(*what_was_sent.truth);
       est.push_back(p);
     }
     if (args.every > 0 && i % static_cast<size_t>(args.every) == 0) {

@@ -36,6 +36,11 @@ out=$("$client" --server "$addr" stream --map loop --quiet --out "$dir/traj.tum"
 echo "$out" | grep -q "749 of 749 answered" || fail "not every frame answered: $out"
 echo "$out" | grep -q "42 created" || fail "unexpected landmarks: $out"
 [ "$(grep -vc '^#' "$dir/traj.tum")" = 749 ] || fail "trajectory has not 749 poses"
+# Each pose carries its own frame's timestamp (the simulated loop's 0.2 s apart), and the
+# poses are scored against the route's truth.
+grep -v '^#' "$dir/traj.tum" | awk 'NR > 1 && ($1 - last < 0.19 || $1 - last > 0.21) { exit 1 } { last = $1 }' ||
+  fail "trajectory timestamps are not the frames' own"
+echo "$out" | grep -q "position error  rmse" || fail "no position error against the truth: $out"
 # One PNG of the route, sent as a file: the landmark it shows and where it was seen.
 "$sim" --route loop --out "$dir/sim" --count 80 --quiet > /dev/null || fail "ratslam-sim"
 out=$("$client" --server "$addr" localize --map loop --image "$dir/sim/000060.png") || fail "localize: $out"
