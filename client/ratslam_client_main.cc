@@ -27,11 +27,11 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/map_client.h"
-#include "server/frame_memory.h"
 #include "core/options.h"
 #include "eval/ate.h"
 #include "eval/dataset_args.h"
 #include "google/protobuf/text_format.h"
+#include "server/frame_memory.h"
 
 namespace ratslam::client {
 namespace {

@@ -34,9 +34,9 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "client/map_client.h"
-#include "server/frame_memory.h"
 #include "core/options.h"
 #include "eval/sim.h"
+#include "server/frame_memory.h"
 
 namespace ratslam::client {
 namespace {

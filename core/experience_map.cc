@@ -69,7 +69,7 @@ namespace {
 // graph whose links replace the chain: a dead end folds into its neighbour, two links in
 // series become one of the combined weight). Only what remains, the junctions of loop
 // closures, goes to a sparse Cholesky factorisation; the eliminated experiences are
-// filled in after. Every step is linear in the graph, and the result is that of
+// filled in after. The eliminations are linear in the graph, and the result is that of
 // factorising the whole Laplacian, up to rounding.
 class ChainReducedLaplacian {
  public:
