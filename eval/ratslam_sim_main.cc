@@ -2,7 +2,7 @@
 // and writes an image-folder dataset (000000.png ..., odometry.csv, groundtruth.txt,
 // sim.json) that `ratslam-eval run --dataset` reads.
 //
-//   ratslam-sim --route loop|kitti:POSES|tum:FILE --out DIR [--seed S] [options]
+//   ratslam-sim --route loop|grid|kitti:POSES|tum:FILE --out DIR [--seed S] [options]
 //
 // The same seed gives the same bytes.
 #include <unistd.h>
@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <string>
 
 #include "CLI/CLI.hpp"
@@ -30,9 +31,12 @@ struct Args {
   uint64_t seed = 7;
   sim::SimulationOptions sim;
   sim::RouteWorldOptions town;
-  // The generated loop.
+  // The generated loop (2 m/s at 5 Hz unless given) and street grid (10 m/s at 10 Hz).
   int laps = 2;
-  double loop_width = 50, loop_depth = 30, speed = 2, rate = 5;
+  double loop_width = 50, loop_depth = 30;
+  std::optional<double> speed, rate;
+  sim::GridRouteOptions grid;
+  bool no_revisit = false;
   uint32_t arena_styles = sim::World::kDefaultStyles;
   // A part of the route.
   size_t first = 0, step = 1, count = 0;
@@ -42,7 +46,13 @@ struct Args {
 int Main(const Args& args) {
   std::vector<eval::TimedPose> route;
   if (args.route == "loop") {
-    route = sim::LoopRoute(args.loop_width, args.loop_depth, args.laps, args.speed, args.rate);
+    route = sim::LoopRoute(args.loop_width, args.loop_depth, args.laps, args.speed.value_or(2), args.rate.value_or(5));
+  } else if (args.route == "grid") {
+    sim::GridRouteOptions grid = args.grid;
+    grid.speed_mps = args.speed.value_or(grid.speed_mps);
+    grid.rate_hz = args.rate.value_or(grid.rate_hz);
+    grid.revisit = !args.no_revisit;
+    route = sim::GridRoute(grid);
   } else if (absl::StartsWith(args.route, "kitti:") || absl::StartsWith(args.route, "tum:")) {
     const bool kitti = absl::StartsWith(args.route, "kitti:");
     const std::string path = args.route.substr(kitti ? 6 : 4);
@@ -54,7 +64,7 @@ int Main(const Args& args) {
     }
     route = std::move(*read);
   } else {
-    std::fprintf(stderr, "ratslam-sim: --route must be loop, kitti:POSES_FILE or tum:TRAJECTORY_FILE\n");
+    std::fprintf(stderr, "ratslam-sim: --route must be loop, grid, kitti:POSES_FILE or tum:TRAJECTORY_FILE\n");
     return 2;
   }
   std::vector<eval::TimedPose> part;
@@ -93,6 +103,7 @@ int Main(const Args& args) {
   }
   const nlohmann::json info = {
       {"route", args.route},
+      {"route_seed", args.route == "grid" ? nlohmann::json(args.grid.seed) : nlohmann::json()},
       {"world", town ? "town" : "arena"},
       {"seed", args.seed},
       {"frames", part.size()},
@@ -118,7 +129,7 @@ int Main(const Args& args) {
 int main(int argc, char** argv) {
   CLI::App app{"ratslam-sim: render a route through a procedural town into an image-folder dataset"};
   ratslam::Args a;
-  app.add_option("--route", a.route, "loop (generated), kitti:POSES_FILE or tum:TRAJECTORY_FILE");
+  app.add_option("--route", a.route, "loop or grid (generated), kitti:POSES_FILE or tum:TRAJECTORY_FILE");
   app.add_option("--times", a.times, "times of KITTI poses (default: <dir>/times/<name>, else 10 Hz)")
       ->check(CLI::ExistingFile);
   app.add_option("--world", a.world, "auto (town along real routes, the arena for the loop), town or arena")
@@ -147,8 +158,18 @@ int main(int argc, char** argv) {
   app.add_option("--laps", a.laps, "loop: laps")->check(CLI::Range(1, 1000));
   app.add_option("--loop-width", a.loop_width, "loop: width, m")->check(CLI::Range(10.0, 10000.0));
   app.add_option("--loop-depth", a.loop_depth, "loop: depth, m")->check(CLI::Range(10.0, 10000.0));
-  app.add_option("--speed", a.speed, "loop: speed, m/s")->check(CLI::Range(0.01, 100.0));
-  app.add_option("--rate", a.rate, "loop: frames per second")->check(CLI::Range(0.1, 1000.0));
+  app.add_option("--speed", a.speed, "loop and grid: speed, m/s (default 2 and 10)")->check(CLI::Range(0.01, 100.0));
+  app.add_option("--rate", a.rate, "loop and grid: frames per second (default 5 and 10)")
+      ->check(CLI::Range(0.1, 1000.0));
+  app.add_option("--route-seed", a.grid.seed, "grid: seed of the turns taken");
+  app.add_option("--blocks-x", a.grid.blocks_x, "grid: blocks west to east")->check(CLI::Range(1, 1000));
+  app.add_option("--blocks-y", a.grid.blocks_y, "grid: blocks south to north")->check(CLI::Range(1, 1000));
+  app.add_option("--block-size", a.grid.block_m, "grid: side of a block, m")->check(CLI::Range(20.0, 10000.0));
+  app.add_option("--length", a.grid.length_m, "grid: metres driven")->check(CLI::Range(10.0, 1e7));
+  app.add_option("--corner-radius", a.grid.corner_radius_m, "grid: radius of the turns, m")->check(CLI::Range(0.0, 1000.0));
+  app.add_option("--lane-wander", a.grid.lane_wander_m, "grid: the car wanders this far either way across its lane, m")
+      ->check(CLI::Range(0.0, 5.0));
+  app.add_flag("--no-revisit", a.no_revisit, "grid: never drive a street twice (a route without loops)");
   app.add_option("--first", a.first, "first pose of the route");
   app.add_option("--step", a.step, "every Nth pose")->check(CLI::PositiveNumber);
   app.add_option("--count", a.count, "at most this many frames (0: all)");

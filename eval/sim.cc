@@ -359,6 +359,176 @@ std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, doubl
   return route;
 }
 
+namespace {
+
+// A path of straight pieces and circular arcs, walked by arc length.
+class Path {
+ public:
+  explicit Path(Pose2D start) : end_(start) {}
+
+  void Straight(double length) {
+    if (length <= 0) return;
+    pieces_.push_back({end_, length, 0, total_});
+    end_.x += length * std::cos(end_.theta);
+    end_.y += length * std::sin(end_.theta);
+    total_ += length;
+  }
+
+  // An arc of `radius` turning by `turn` radians (positive: left).
+  void Arc(double radius, double turn) {
+    const double length = radius * std::fabs(turn);
+    if (length <= 0) {
+      end_.theta += turn;
+      return;
+    }
+    pieces_.push_back({end_, length, turn / length, total_});
+    end_ = PoseOn(pieces_.back(), length);
+    total_ += length;
+  }
+
+  double length() const { return total_; }
+
+  // The pose `s` metres along. `hint` is the piece to start looking from: samples come in
+  // order, so the walk along the pieces is linear in all.
+  Pose2D At(double s, size_t& hint) const {
+    while (hint + 1 < pieces_.size() && s > pieces_[hint].offset + pieces_[hint].length) ++hint;
+    const Piece& piece = pieces_[hint];
+    Pose2D pose = PoseOn(piece, std::clamp(s - piece.offset, 0.0, piece.length));
+    pose.theta = WrapToPi(pose.theta);
+    return pose;
+  }
+
+ private:
+  struct Piece {
+    Pose2D start;
+    double length;
+    double curvature;  // 1/m, positive turning left; 0 on a straight
+    double offset;     // of its start along the path
+  };
+
+  static Pose2D PoseOn(const Piece& piece, double u) {
+    const Pose2D& p = piece.start;
+    if (piece.curvature == 0) return {p.x + u * std::cos(p.theta), p.y + u * std::sin(p.theta), p.theta};
+    const double r = 1 / piece.curvature;  // signed
+    const double th = p.theta + u * piece.curvature;
+    return {p.x + r * (std::sin(th) - std::sin(p.theta)), p.y - r * (std::cos(th) - std::cos(p.theta)), th};
+  }
+
+  std::vector<Piece> pieces_;
+  Pose2D end_;
+  double total_ = 0;
+};
+
+}  // namespace
+
+std::vector<TimedPose> GridRoute(const GridRouteOptions& o) {
+  // Crossings (i, j), 0 <= i <= blocks_x, 0 <= j <= blocks_y; headings 0 east, 1 north,
+  // 2 west, 3 south. The drive is the heading taken from each crossing, from (0, 0) on.
+  constexpr int kDx[4] = {1, 0, -1, 0}, kDy[4] = {0, 1, 0, -1};
+  const int width = o.blocks_x + 1;
+  auto inside = [&](int i, int j) { return i >= 0 && j >= 0 && i <= o.blocks_x && j <= o.blocks_y; };
+  // Rounded corners shorten the drive a little; plan a few blocks more and cut at the length.
+  const auto blocks = static_cast<size_t>(std::ceil(o.length_m / o.block_m * 1.25)) + 2;
+  eval::Random random(Hash(o.seed, 0x67726964));
+  std::vector<int> drive;
+  if (o.revisit) {
+    int i = 0, j = 0, heading = 0;
+    while (drive.size() < blocks) {
+      int options[3], n = 0;
+      for (int turn : {0, 1, 3}) {  // straight on, left, right; never back
+        const int h = (heading + turn) % 4;
+        if ((drive.empty() && turn != 0) || !inside(i + kDx[h], j + kDy[h])) continue;
+        options[n++] = h;
+      }
+      if (n == 0) options[n++] = (heading + 2) % 4;  // a dead end: only on a grid one block wide
+      heading = options[std::min(n - 1, static_cast<int>(random.Uniform() * n))];
+      drive.push_back(heading);
+      i += kDx[heading];
+      j += kDy[heading];
+    }
+  } else {
+    // The longest drive that never passes a crossing twice, by a randomised depth-first
+    // search with a bounded budget (a random walk gets stuck in its own trail).
+    std::vector<bool> visited(static_cast<size_t>(width * (o.blocks_y + 1)), false);
+    std::vector<int> path, tried;  // heading and the number of options tried, per step
+    int i = 0, j = 0;
+    visited[0] = true;
+    for (int budget = 200000; budget > 0 && drive.size() < blocks; --budget) {
+      // Options from (i, j) in a seeded order that depends on the path so far.
+      const int start = static_cast<int>(Hash(o.seed, path.size(), static_cast<uint64_t>(i * 7919 + j)) % 4);
+      if (tried.size() == path.size()) tried.push_back(0);
+      int& k = tried.back();
+      bool stepped = false;
+      while (k < 4 && !stepped) {
+        const int h = (start + k++) % 4;
+        const int ni = i + kDx[h], nj = j + kDy[h];
+        if (!inside(ni, nj) || visited[static_cast<size_t>(nj * width + ni)] || (path.empty() && h != 0)) continue;
+        path.push_back(h);
+        visited[static_cast<size_t>(nj * width + ni)] = true;
+        i = ni;
+        j = nj;
+        stepped = true;
+      }
+      if (path.size() > drive.size()) drive = path;
+      if (stepped) continue;
+      if (path.empty()) break;
+      tried.pop_back();  // a dead end: step back
+      const int h = path.back();
+      path.pop_back();
+      visited[static_cast<size_t>(j * width + i)] = false;
+      i -= kDx[h];
+      j -= kDy[h];
+    }
+  }
+
+  const double r = std::clamp(o.corner_radius_m, 0.0, o.block_m / 2);
+  Path path({0, 0, 0});
+  // Straight road not yet added to the path: up to where the next corner's arc would
+  // start, r before the next crossing.
+  double pending = o.block_m - r;
+  for (size_t k = 1; k < drive.size(); ++k) {
+    const int turn = (drive[k] - drive[k - 1] + 4) % 4;  // 0 straight, 1 left, 2 back, 3 right
+    if (turn == 0) {
+      pending += o.block_m;
+      continue;
+    }
+    path.Straight(pending);
+    if (turn == 2) {  // a dead end: turn on the spot
+      path.Arc(0, kPi);
+      pending = o.block_m;
+    } else {
+      path.Arc(r, turn == 1 ? kPi / 2 : -kPi / 2);
+      pending = o.block_m - 2 * r;
+    }
+  }
+  path.Straight(pending + r);
+
+  // The lane offset: two slow waves of the distance driven, with seeded phases.
+  const double phase1 = kTwoPi * random.Uniform(), phase2 = kTwoPi * random.Uniform();
+  constexpr double kWave1 = kTwoPi / 170, kWave2 = kTwoPi / 67;  // per metre
+  auto wander = [&](double s, Pose2D pose) {
+    const double offset = o.lane_wander_m * (0.6 * std::sin(kWave1 * s + phase1) + 0.4 * std::sin(kWave2 * s + phase2));
+    const double slope =
+        o.lane_wander_m * (0.6 * kWave1 * std::cos(kWave1 * s + phase1) + 0.4 * kWave2 * std::cos(kWave2 * s + phase2));
+    pose.x -= offset * std::sin(pose.theta);
+    pose.y += offset * std::cos(pose.theta);
+    pose.theta = WrapToPi(pose.theta + std::atan(slope));
+    return pose;
+  };
+
+  const double length = std::min(path.length(), o.length_m);
+  const auto samples = static_cast<size_t>(std::floor(length / o.speed_mps * o.rate_hz)) + 1;
+  std::vector<TimedPose> route;
+  route.reserve(samples);
+  size_t hint = 0;
+  for (size_t k = 0; k < samples; ++k) {
+    const double t = static_cast<double>(k) / o.rate_hz;
+    const double s = o.speed_mps * t;
+    route.push_back({t, wander(s, path.At(s, hint))});
+  }
+  return route;
+}
+
 Simulation::Simulation(World world, std::vector<TimedPose> route, const SimulationOptions& options)
     : options_(options), world_(std::move(world)), route_(std::move(route)) {
   OdometryNoise noise = options.noise;
@@ -424,6 +594,20 @@ absl::Status WriteDatasetFolder(eval::Dataset& dataset, const std::string& dir,
   std::error_code error;
   fs::create_directories(dir, error);
   if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", dir, ": ", error.message()));
+  // Frames of an earlier, longer dataset written here would be read as part of this one.
+  std::vector<fs::path> stale;
+  for (const fs::directory_entry& entry : fs::directory_iterator(dir, error)) {
+    const std::string name = entry.path().filename().string();
+    if (name.size() == 10 && name.ends_with(".png") &&
+        std::all_of(name.begin(), name.begin() + 6, [](char c) { return c >= '0' && c <= '9'; })) {
+      stale.push_back(entry.path());
+    }
+  }
+  for (const fs::path& path : stale) {
+    if (!fs::remove(path, error) && error) {
+      return absl::PermissionDeniedError(absl::StrCat("cannot remove ", path.string(), ": ", error.message()));
+    }
+  }
   std::ofstream odometry, truth, times;
   const bool has_odometry = !dataset.odometry().empty();
   if (has_odometry) {

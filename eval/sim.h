@@ -88,6 +88,32 @@ class World {
 std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps,
                                  double rate_hz);
 
+// A drive through a street grid of `blocks_x` x `blocks_y` square blocks of `block_m`
+// metres, from the south-west crossing heading east. At every crossing it goes straight on
+// or turns, at random (never back the way it came, never off the grid), with corners
+// rounded to `corner_radius_m`, until `length_m` is driven. A random walk on a small grid
+// drives streets again, in both directions and from other streets: the revisits a
+// place-recognition system must close. With `revisit` false it never passes a crossing
+// twice (a longest such drive is searched for; it may end short of the length where the
+// grid has no longer one): a route with no loop.
+// The car wanders across its lane by up to `lane_wander_m` either way, as a function of the
+// distance driven, so that a street driven again is seen from a little to the side and at
+// a slightly other angle, as real revisits are. The same seed gives the same route.
+struct GridRouteOptions {
+  uint64_t seed = 1;
+  int blocks_x = 4;
+  int blocks_y = 3;
+  double block_m = 100;
+  double length_m = 4000;
+  double speed_mps = 10;
+  double rate_hz = 10;
+  double corner_radius_m = 8;
+  double lane_wander_m = 1.5;
+  bool revisit = true;
+};
+
+std::vector<TimedPose> GridRoute(const GridRouteOptions& options);
+
 struct SimulationOptions {
   uint64_t seed = 7;
   CameraOptions camera;
@@ -154,7 +180,9 @@ std::unique_ptr<eval::Dataset> MakeLoopDataset(const LoopSequenceOptions& option
 
 // Writes `dataset` as an image folder: 000000.png ..., odometry.csv (t, v_trans, v_rot; when
 // the dataset has odometry) and groundtruth.txt (TUM format, heading about z; when it has
-// ground truth), readable by OpenDataset. Calls `progress(done, total)` as it goes.
+// ground truth), readable by OpenDataset. Frames (NNNNNN.png) already in `dir` are removed
+// first, so a shorter dataset written over a longer one is read whole and alone. Calls
+// `progress(done, total)` as it goes.
 absl::Status WriteDatasetFolder(eval::Dataset& dataset, const std::string& dir,
                                 const std::function<void(size_t, size_t)>& progress = {});
 

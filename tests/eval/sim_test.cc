@@ -2,6 +2,9 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <set>
+#include <tuple>
 
 #include <cmath>
 
@@ -78,6 +81,96 @@ TEST(SimTest, NoiseIsSeededAndBiasShowsUp) {
     bias += a[i].v_rot - clean[i].v_rot;
   }
   EXPECT_NEAR(bias / (a.size() - 1), 0.1, 0.005);
+}
+
+// Crossings a grid route passes, by heading, as (i, j, heading) keys.
+struct GridCrossings {
+  std::vector<std::tuple<int, int, int>> passes;
+};
+
+GridCrossings CrossingsOf(const std::vector<TimedPose>& route, double block) {
+  GridCrossings c;
+  for (const TimedPose& p : route) {
+    const double i = p.pose.x / block, j = p.pose.y / block;
+    // Mid-block on a street: which street, and which way.
+    const double fi = i - std::floor(i), fj = j - std::floor(j);
+    const int heading = static_cast<int>(std::lround(WrapToPi(p.pose.theta) / (kPi / 2)) + 4) % 4;
+    if (std::fabs(fi - 0.5) < 0.02 && std::fabs(fj - std::round(fj)) < 0.05) {
+      c.passes.emplace_back(static_cast<int>(std::floor(i)), static_cast<int>(std::lround(j)), heading);
+    } else if (std::fabs(fj - 0.5) < 0.02 && std::fabs(fi - std::round(fi)) < 0.05) {
+      c.passes.emplace_back(static_cast<int>(std::lround(i)) + 1000, static_cast<int>(std::floor(j)), heading);
+    }
+  }
+  return c;
+}
+
+TEST(SimTest, GridRoutesStayOnTheStreetsAtTheGivenSpeedAndRevisitThemBothWays) {
+  GridRouteOptions o;
+  o.seed = 3;
+  o.length_m = 3000;
+  const std::vector<TimedPose> route = GridRoute(o);
+  auto same = [](const std::vector<TimedPose>& a, const std::vector<TimedPose>& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i) {
+      if (a[i].t != b[i].t || a[i].pose.x != b[i].pose.x || a[i].pose.y != b[i].pose.y ||
+          a[i].pose.theta != b[i].pose.theta) {
+        return false;
+      }
+    }
+    return true;
+  };
+  EXPECT_TRUE(same(route, GridRoute(o)));
+  o.seed = 4;
+  EXPECT_FALSE(same(route, GridRoute(o)));
+  ASSERT_EQ(route.size(), static_cast<size_t>(3000 / o.speed_mps * o.rate_hz) + 1);
+  for (size_t i = 0; i < route.size(); ++i) {
+    const Pose2D& p = route[i].pose;
+    // Within the lane's wander of some street of the grid, or of a rounded corner.
+    const double dx = std::fabs(p.x / o.block_m - std::round(p.x / o.block_m)) * o.block_m;
+    const double dy = std::fabs(p.y / o.block_m - std::round(p.y / o.block_m)) * o.block_m;
+    const double corner = o.corner_radius_m * (1 - std::sqrt(0.5));
+    ASSERT_LE(std::min(dx, dy), o.lane_wander_m + corner + 1e-6) << "frame " << i << " at " << p.x << ", " << p.y;
+    ASSERT_GE(p.x, -o.lane_wander_m - 1e-6);
+    ASSERT_LE(p.x, o.blocks_x * o.block_m + o.lane_wander_m + 1e-6);
+    if (i > 0) {
+      const double step = std::hypot(p.x - route[i - 1].pose.x, p.y - route[i - 1].pose.y);
+      // The lane wander adds a little, and takes some off on the inside of a corner.
+      ASSERT_NEAR(step, o.speed_mps / o.rate_hz, 0.25) << i;
+    }
+  }
+  // A random walk on a 4x3 grid drives streets again, the same way and the other way.
+  const GridCrossings c = CrossingsOf(route, o.block_m);
+  std::map<std::pair<int, int>, std::set<int>> ways;
+  std::map<std::tuple<int, int, int>, int> count;
+  for (const auto& [i, j, h] : c.passes) {
+    ways[{i, j}].insert(h);
+    ++count[{i, j, h}];
+  }
+  size_t both_ways = 0, same_way_again = 0;
+  for (const auto& [street, headings] : ways) both_ways += headings.size() == 2;
+  for (const auto& [key, n] : count) same_way_again += n > 1;
+  EXPECT_GT(both_ways, 0u);
+  EXPECT_GT(same_way_again, 0u);
+}
+
+TEST(SimTest, GridRoutesWithoutRevisitsNeverPassACrossingTwice) {
+  GridRouteOptions o;
+  o.seed = 5;
+  o.blocks_x = 8;
+  o.blocks_y = 8;
+  o.length_m = 5000;
+  o.lane_wander_m = 0;
+  o.revisit = false;
+  const std::vector<TimedPose> route = GridRoute(o);
+  EXPECT_GT(route.size(), 4500u);  // the search finds a drive of (nearly) the length asked
+  std::map<std::pair<long, long>, double> first_seen;
+  for (const TimedPose& p : route) {
+    const long i = std::lround(p.pose.x / o.block_m), j = std::lround(p.pose.y / o.block_m);
+    if (std::hypot(p.pose.x - i * o.block_m, p.pose.y - j * o.block_m) > 1) continue;
+    auto [it, inserted] = first_seen.try_emplace({i, j}, p.t);
+    // The same crossing is passed within a second, not again later.
+    EXPECT_LT(p.t - it->second, 1.0) << "crossing " << i << ", " << j << " passed again";
+  }
 }
 
 }  // namespace
@@ -158,6 +251,15 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
   EXPECT_NEAR((*read)->truth()[20]->theta, route[20].pose.theta, 1e-6);
   ASSERT_EQ((*read)->odometry().size(), 40u);
   EXPECT_GT((*read)->odometry()[5].v_trans, 5);  // 1 m per 0.1 s, with noise
+
+  // A shorter dataset written over it is read alone: no frame of the longer one is left.
+  route.resize(25);
+  SimulatedDataset shorter(Simulation(World::AlongRoute(5, route, {}), route, options), "test");
+  ASSERT_TRUE(WriteDatasetFolder(shorter, a).ok());
+  EXPECT_FALSE(fs::exists(fs::path(a) / "000025.png"));
+  read = eval::OpenDataset(a, {});
+  ASSERT_TRUE(read.ok()) << read.status();
+  EXPECT_EQ((*read)->size(), 25u);
 }
 
 }  // namespace
