@@ -27,6 +27,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/map_client.h"
+#include "core/adaptive_thresholds.h"
 #include "core/options.h"
 #include "eval/ate.h"
 #include "eval/dataset_args.h"
@@ -227,6 +228,10 @@ void PrintStats(const std::string& map, const v1::MapStats& s) {
   std::printf("map %s\n", map.c_str());
   std::printf("  landmarks       %llu (%llu bytes)\n", static_cast<unsigned long long>(s.landmarks()),
               static_cast<unsigned long long>(s.template_bytes()));
+  std::printf("  thresholds      %s\n",
+              DescribeThresholds({s.recognize_threshold(), s.create_threshold()}, s.adaptive_thresholds(),
+                                 s.threshold_samples())
+                  .c_str());
   std::printf("  experiences     %llu, links %llu (%llu bytes)\n", static_cast<unsigned long long>(s.experiences()),
               static_cast<unsigned long long>(s.links()), static_cast<unsigned long long>(s.graph_bytes()));
   std::printf("  sessions        %llu, %llu open\n", static_cast<unsigned long long>(s.sessions()),

@@ -2,6 +2,7 @@
 # it on its own (protobuf, Abseil, Highway and the header-only Eigen are its only
 # dependencies).
 add_library(ratslam_core
+  adaptive_thresholds.cc
   agent.cc
   engine.cc
   experience_map.cc

@@ -58,8 +58,9 @@ absl::Status Engine::MatchImage(const Map& map, const ImageView& image, Landmark
   }
   if (absl::Status s = preprocessor_.CheckImage(image); !s.ok()) return s;
   if (absl::Status s = preprocessor_.Process(image, view_); !s.ok()) return s;
-  *event = matcher_.Decide(matcher_.FindBest(map.templates(), view_, scan_pool_.get()), map.templates().size(),
-                           /*may_create=*/false);
+  const MatchRule rule = matcher_.Rule(map.thresholds());
+  *event = matcher_.Decide(matcher_.FindBest(map.templates(), view_, rule, scan_pool_.get()), rule,
+                           map.templates().size(), /*may_create=*/false);
   return absl::OkStatus();
 }
 
@@ -149,9 +150,12 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
   }
 
   LandmarkEvent& landmark = result->landmark;
+  result->thresholds = map.thresholds();
   if (frame.image || frame.view) {
-    const BestMatch best = matcher_.FindBest(map.templates(), view_, scan_pool_.get());
-    landmark = matcher_.Decide(best, map.templates().size(), mutable_map != nullptr);
+    const MatchRule rule = matcher_.Rule(result->thresholds);
+    const BestMatch best = matcher_.FindBest(map.templates(), view_, rule, scan_pool_.get());
+    landmark = matcher_.Decide(best, rule, map.templates().size(), mutable_map != nullptr);
+    if (mutable_map != nullptr) mutable_map->ObserveView(view_);
     if (landmark.kind == LandmarkKind::kCreated && mutable_map != nullptr) {
       result->new_template = mutable_map->AddTemplate(view_, pc.best_x, pc.best_y, pc.best_th);
     }

@@ -34,6 +34,9 @@ const char* ExperienceActionName(ExperienceAction action);
 // What one frame did.
 struct FrameResult {
   LandmarkEvent landmark;
+  // The thresholds the landmark was decided under (the map's, before this frame's view
+  // was sampled by adaptive thresholds).
+  Thresholds thresholds;
   ExperienceAction action = ExperienceAction::kStayed;
   bool loop_closure = false;  // action == kLinked
   // The current experience after this frame, if the agent has one yet.

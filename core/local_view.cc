@@ -36,34 +36,40 @@ const char* LandmarkKindName(LandmarkKind kind) {
   return "?";
 }
 
+Thresholds ConfiguredThresholds(const LocalViewOptions& options) {
+  if (UsesAdaptiveThresholds(options)) {
+    return {options.vt_adaptive().initial_recognize_threshold(), options.vt_adaptive().initial_create_threshold()};
+  }
+  if (options.has_vt_create_threshold()) return {options.vt_recognize_threshold(), options.vt_create_threshold()};
+  return {options.vt_match_threshold(), options.vt_match_threshold()};
+}
+
 LocalViewMatcher::LocalViewMatcher(const LocalViewOptions& options)
     : x_size_(options.template_x_size()),
       y_size_(options.template_y_size()),
       panoramic_(options.vt_panoramic()),
       shift_(options.vt_panoramic() ? 0 : options.vt_shift_match()),
       compared_columns_(options.vt_panoramic() ? x_size_ : x_size_ - 2 * shift_),
-      denominator_(255.0 * compared_columns_ * y_size_),
-      two_thresholds_(UsesTwoThresholds(options)),
-      match_threshold_(two_thresholds_ ? options.vt_recognize_threshold()
-                                       : options.vt_match_threshold()),
-      create_threshold_(two_thresholds_ ? options.vt_create_threshold()
-                                        : options.vt_match_threshold()) {
+      denominator_(255.0 * compared_columns_ * y_size_) {
   const int last = panoramic_ ? x_size_ - 1 : 2 * shift_;
   for (int o = 0; o <= last; o += options.vt_step_match()) offsets_.push_back(o);
-
-  // Relevance is monotone in the SAD; find its largest relevant value with the very
-  // comparison Decide uses, so that pruning and deciding can never disagree at a boundary.
-  const int64_t max_sad = 255 * int64_t{compared_columns_} * y_size_;
-  const double threshold = std::max(match_threshold_, create_threshold_);
-  int64_t s = std::clamp<int64_t>(static_cast<int64_t>(threshold * denominator_), 0, max_sad);
-  while (s >= 0 && !Relevant(static_cast<uint32_t>(s))) --s;
-  while (s < max_sad && Relevant(static_cast<uint32_t>(s + 1))) ++s;
-  limit_sad_ = s;
+  configured_rule_ = Rule(ConfiguredThresholds(options));
 }
 
-bool LocalViewMatcher::Relevant(uint32_t sad) const {
-  const double d = Distance(sad);
-  return d <= match_threshold_ || (two_thresholds_ && d < create_threshold_);
+MatchRule LocalViewMatcher::Rule(const Thresholds& thresholds) const {
+  // A distance is relevant when it matches or lies in the gap. Relevance is monotone in
+  // the SAD; find its largest relevant value with the very comparisons Decide uses, so
+  // that pruning and deciding can never disagree at a boundary.
+  auto relevant = [&](int64_t sad) {
+    const double d = Distance(static_cast<uint32_t>(sad));
+    return d <= thresholds.recognize || d < thresholds.create;
+  };
+  const int64_t max_sad = 255 * int64_t{compared_columns_} * y_size_;
+  const double threshold = std::max(thresholds.recognize, thresholds.create);
+  int64_t s = std::clamp<int64_t>(static_cast<int64_t>(threshold * denominator_), 0, max_sad);
+  while (s >= 0 && !relevant(s)) --s;
+  while (s < max_sad && relevant(s + 1)) ++s;
+  return {thresholds, s};
 }
 
 RegionSumBounds LocalViewMatcher::Bounds(std::span<const uint8_t> cells) const {
@@ -127,11 +133,15 @@ int64_t LocalViewMatcher::MinSad(std::span<const uint8_t> view, std::span<const 
   return best;
 }
 
-BestMatch LocalViewMatcher::FindBest(const TemplateStore& store, std::span<const uint8_t> view,
+double LocalViewMatcher::DistanceTo(const TemplateStore& store, uint32_t id, std::span<const uint8_t> view) const {
+  return Distance(static_cast<uint32_t>(MinSad(view, store.cells(id), std::numeric_limits<int64_t>::max())));
+}
+
+BestMatch LocalViewMatcher::FindBest(const TemplateStore& store, std::span<const uint8_t> view, const MatchRule& rule,
                                      ScanPool* pool) const {
   // A template becomes the best only with SAD <= cutoff: relevant at all, and strictly
   // better than the best so far (ties keep the earlier template and offset).
-  const int64_t cutoff = limit_sad_;
+  const int64_t cutoff = rule.limit_sad;
   if (cutoff < 0) return BestMatch{};
   const int64_t view_sum = ViewRegionSum(view);
   const uint32_t n = store.size();
@@ -145,7 +155,7 @@ BestMatch LocalViewMatcher::FindBest(const TemplateStore& store, std::span<const
   return ScanTemplates(geometry, store.data(), store.bounds_data(), n, padded.data(), view_sum, cutoff);
 }
 
-LandmarkEvent LocalViewMatcher::Decide(const BestMatch& best, uint32_t next_id,
+LandmarkEvent LocalViewMatcher::Decide(const BestMatch& best, const MatchRule& rule, uint32_t next_id,
                                        bool may_create) const {
   LandmarkEvent event;
   if (best.found) {
@@ -155,7 +165,7 @@ LandmarkEvent LocalViewMatcher::Decide(const BestMatch& best, uint32_t next_id,
     event.shift = panoramic_ ? offset : offset - shift_;
     event.relative_rad = panoramic_ ? WrapToPi(kTwoPi * offset / x_size_) : 0.0;
     // Found means relevant: either matched, or in the two-threshold gap.
-    event.kind = event.distance <= match_threshold_ ? LandmarkKind::kMatched : LandmarkKind::kNone;
+    event.kind = event.distance <= rule.thresholds.recognize ? LandmarkKind::kMatched : LandmarkKind::kNone;
     return event;
   }
   if (may_create) {

@@ -83,6 +83,26 @@ struct LandmarkEvent {
   int shift = 0;
 };
 
+// The thresholds in force for a decision (eq. 5): d <= recognize matches, d >= create
+// creates a template, nothing happens in between. recognize == create is exactly eq. 3
+// with s_th = recognize.
+struct Thresholds {
+  double recognize = 0;  // s_m (s_th)
+  double create = 0;     // s_c (s_th)
+};
+
+// What `options` fix: s_th twice (eq. 3), or s_m and s_c (eq. 5); with adaptive
+// thresholds, where a new map starts. `options` must be valid.
+Thresholds ConfiguredThresholds(const LocalViewOptions& options);
+
+// Thresholds with what they mean for one matcher's search (LocalViewMatcher::Rule).
+struct MatchRule {
+  Thresholds thresholds;
+  // The largest SAD whose distance is relevant: matched (d <= s_m) or in the gap
+  // (d < s_c). -1 when no distance is.
+  int64_t limit_sad = -1;
+};
+
 // The nearest template found by a search, if any lies below the creation threshold.
 struct BestMatch {
   bool found = false;
@@ -91,7 +111,8 @@ struct BestMatch {
   int offset_index = 0;     // index into LocalViewMatcher::offsets()
 };
 
-// Compares views with templates and applies the threshold rules.
+// Compares views with templates and applies the threshold rules, under the thresholds the
+// options fix or under thresholds given with each call (adaptive maps).
 //
 // The distance of a view p to template j is d = SAD / (255 s), the mean absolute
 // difference of intensities over the s compared cells, minimised over the horizontal
@@ -118,11 +139,23 @@ class LocalViewMatcher {
   // Bounds kept with a template (see RegionSumBounds).
   RegionSumBounds Bounds(std::span<const uint8_t> cells) const;
 
-  // The nearest template among those whose distance could change the decision.
-  // Exhaustive over `store` but exact-pruned: the region-sum bound and an early exit once
-  // a partial sum exceeds the best so far or the creation threshold.
+  // The thresholds the options fix (ConfiguredThresholds), with their search limit.
+  const MatchRule& configured_rule() const { return configured_rule_; }
+  // `thresholds` (s_m <= s_c, both in [0, 1]) with their search limit.
+  MatchRule Rule(const Thresholds& thresholds) const;
+
+  // The nearest template among those whose distance could change the decision under
+  // `rule`. Exhaustive over `store` but exact-pruned: the region-sum bound and an early
+  // exit once a partial sum exceeds the best so far or the creation threshold.
   // With `pool`, the templates are searched by its threads (the same result).
-  BestMatch FindBest(const TemplateStore& store, std::span<const uint8_t> view, ScanPool* pool = nullptr) const;
+  BestMatch FindBest(const TemplateStore& store, std::span<const uint8_t> view, const MatchRule& rule,
+                     ScanPool* pool = nullptr) const;
+  BestMatch FindBest(const TemplateStore& store, std::span<const uint8_t> view, ScanPool* pool = nullptr) const {
+    return FindBest(store, view, configured_rule_, pool);
+  }
+
+  // The distance of `view` to template `id` of `store`, exactly (no pruning).
+  double DistanceTo(const TemplateStore& store, uint32_t id, std::span<const uint8_t> view) const;
 
   // The SAD of `view` against one template, minimised over the offsets tried: exact when
   // it is at most `cutoff`, otherwise some value above `cutoff` (the search stopped).
@@ -132,16 +165,18 @@ class LocalViewMatcher {
   // SAD (see RegionSumBounds).
   int64_t ViewRegionSum(std::span<const uint8_t> view) const;
 
-  // Applies eq. 3 or eq. 5 to a search result. `next_id` is the id a created template
-  // would get; with `may_create` false (localisation) a frame that would create a
-  // template yields kNone instead.
-  LandmarkEvent Decide(const BestMatch& best, uint32_t next_id, bool may_create) const;
+  // Applies eq. 3 or eq. 5 to a search made under the same rule. `next_id` is the id a
+  // created template would get; with `may_create` false (localisation) a frame that would
+  // create a template yields kNone instead.
+  LandmarkEvent Decide(const BestMatch& best, const MatchRule& rule, uint32_t next_id, bool may_create) const;
+  LandmarkEvent Decide(const BestMatch& best, uint32_t next_id, bool may_create) const {
+    return Decide(best, configured_rule_, next_id, may_create);
+  }
 
  private:
   // Sum of absolute differences at one offset; stops early and returns a value above
   // `cutoff` once the partial sum exceeds it.
   int64_t SadAt(const uint8_t* view, const uint8_t* tmpl, int offset, int64_t cutoff) const;
-  bool Relevant(uint32_t sad) const;
 
   int x_size_;
   int y_size_;
@@ -150,12 +185,7 @@ class LocalViewMatcher {
   int compared_columns_;
   std::vector<int> offsets_;
   double denominator_;  // 255 * compared cells
-  bool two_thresholds_;
-  double match_threshold_;   // s_th, or s_m
-  double create_threshold_;  // s_c (two thresholds only)
-  // The largest SAD whose distance is relevant: matched (d <= s_m) or in the gap
-  // (d < s_c). -1 when no distance is.
-  int64_t limit_sad_;
+  MatchRule configured_rule_;
 };
 
 }  // namespace ratslam

@@ -23,7 +23,14 @@ bool AllFinite(std::initializer_list<double> values) {
 Map::Map(const RatSlamOptions& options)
     : options_(options),
       matcher_(options.local_view()),
-      templates_(options.local_view().template_x_size() * options.local_view().template_y_size()) {}
+      fixed_thresholds_(ConfiguredThresholds(options.local_view())),
+      templates_(options.local_view().template_x_size() * options.local_view().template_y_size()) {
+  if (UsesAdaptiveThresholds(options.local_view())) adaptive_.emplace(options.local_view());
+}
+
+void Map::ObserveView(std::span<const uint8_t> view) {
+  if (adaptive_) adaptive_->Observe(matcher_, templates_, view);
+}
 
 uint32_t Map::AddTemplate(std::span<const uint8_t> cells, double pc_x, double pc_y, double pc_th) {
   const uint32_t id = templates_.Add(cells, matcher_.Bounds(cells));
@@ -66,6 +73,7 @@ v1::MapSnapshot Map::ToSnapshot() const {
     r->set_pc_y(e.pc_y);
     r->set_pc_th(e.pc_th);
   }
+  if (adaptive_) *snapshot.mutable_adaptive_thresholds() = adaptive_->ToProto();
   for (const Link& l : graph_.links()) {
     v1::LinkRecord* r = snapshot.add_links();
     r->set_from(l.from);
@@ -84,6 +92,15 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
     return absl::InvalidArgumentError(absl::StrCat("map snapshot options: ", s.message()));
   }
   auto map = std::make_unique<Map>(snapshot.options());
+  if (snapshot.has_adaptive_thresholds()) {
+    if (!map->adaptive_) {
+      return absl::InvalidArgumentError("the snapshot has adaptive threshold state, but its options fix the thresholds");
+    }
+    absl::StatusOr<AdaptiveThresholds> adaptive =
+        AdaptiveThresholds::FromProto(snapshot.options().local_view(), snapshot.adaptive_thresholds());
+    if (!adaptive.ok()) return adaptive.status();
+    map->adaptive_ = std::move(*adaptive);
+  }
   map->templates_.Reserve(static_cast<uint32_t>(snapshot.templates_size()));
   map->template_infos_.reserve(static_cast<size_t>(snapshot.templates_size()));
   map->graph_.Reserve(static_cast<uint32_t>(snapshot.experiences_size()), static_cast<uint32_t>(snapshot.links_size()));

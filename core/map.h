@@ -6,10 +6,12 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <span>
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "core/adaptive_thresholds.h"
 #include "core/experience_map.h"
 #include "core/local_view.h"
 #include "core/options.h"
@@ -42,6 +44,14 @@ class Map {
   const ExperienceGraph& graph() const { return graph_; }
   ExperienceGraph& mutable_graph() { return graph_; }
 
+  // The thresholds in force: the options' own, or the adaptive mode's of this map now.
+  Thresholds thresholds() const { return adaptive_ ? adaptive_->thresholds() : fixed_thresholds_; }
+  // The adaptive mode's state; null for fixed thresholds.
+  const AdaptiveThresholds* adaptive_thresholds() const { return adaptive_ ? &*adaptive_ : nullptr; }
+  // Adaptive thresholds: samples the distances of a mapping frame's view (before any
+  // template it creates is added) and updates the thresholds. Does nothing for fixed ones.
+  void ObserveView(std::span<const uint8_t> view);
+
   // Stores a template (template_x_size * template_y_size levels) seen with the pose-cell
   // peak at (pc_x, pc_y, pc_th); returns its id.
   uint32_t AddTemplate(std::span<const uint8_t> cells, double pc_x, double pc_y, double pc_th);
@@ -62,7 +72,9 @@ class Map {
 
  private:
   RatSlamOptions options_;
-  LocalViewMatcher matcher_;  // only for the pruning bounds of stored templates
+  LocalViewMatcher matcher_;  // for the pruning bounds of stored templates, and sampling
+  Thresholds fixed_thresholds_;
+  std::optional<AdaptiveThresholds> adaptive_;
   TemplateStore templates_;
   std::vector<TemplateInfo> template_infos_;
   ExperienceGraph graph_;

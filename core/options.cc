@@ -65,6 +65,28 @@ class Checker {
   absl::Status status_;
 };
 
+void CheckAdaptive(const v1::AdaptiveThresholdOptions& o, Checker& c) {
+  if (!(o.create_quantile() > 0 && o.create_quantile() <= 0.5)) {
+    c.Fail(absl::StrCat("local_view.vt_adaptive.create_quantile must be in (0, 0.5], got ", o.create_quantile()));
+  }
+  if (!(o.recognize_ratio() > 0 && o.recognize_ratio() <= 1)) {
+    c.Fail(absl::StrCat("local_view.vt_adaptive.recognize_ratio must be in (0, 1], got ", o.recognize_ratio()));
+  }
+  c.IntRange("local_view.vt_adaptive.samples_per_frame", o.samples_per_frame(), 1, 64);
+  c.IntRange("local_view.vt_adaptive.exclude_newest", o.exclude_newest(), 0, 1 << 20);
+  c.Positive("local_view.vt_adaptive.initial_create_threshold", o.initial_create_threshold(), 1);
+  c.Range("local_view.vt_adaptive.initial_recognize_threshold", o.initial_recognize_threshold(), 0, 1);
+  if (c.ok() && o.initial_recognize_threshold() > o.initial_create_threshold()) {
+    c.Fail(absl::StrCat("local_view.vt_adaptive.initial_recognize_threshold (", o.initial_recognize_threshold(),
+                        ") must not exceed initial_create_threshold (", o.initial_create_threshold(), ")"));
+  }
+  c.Range("local_view.vt_adaptive.prior_samples", o.prior_samples(), 0, 1e9);
+  if (!(o.half_life_samples() == 0 || (o.half_life_samples() >= 1 && o.half_life_samples() <= 1e12))) {
+    c.Fail(absl::StrCat("local_view.vt_adaptive.half_life_samples must be 0 (never forget) or in [1, 1e12], got ",
+                        o.half_life_samples()));
+  }
+}
+
 void CheckLocalView(const LocalViewOptions& o, Checker& c) {
   c.Window("local_view.image_crop_", "x", o.image_crop_x_min(), o.image_crop_x_max());
   c.Window("local_view.image_crop_", "y", o.image_crop_y_min(), o.image_crop_y_max());
@@ -84,6 +106,21 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
                         o.vt_shift_match()));
   }
   c.Range("local_view.vt_match_threshold", o.vt_match_threshold(), 0, 1);
+  if (o.vt_threshold_mode() == LocalViewOptions::VT_THRESHOLDS_ADAPTIVE) {
+    for (const auto& [set, key] : {std::pair{o.has_vt_match_threshold(), "vt_match_threshold"},
+                                   std::pair{o.has_vt_create_threshold(), "vt_create_threshold"},
+                                   std::pair{o.has_vt_recognize_threshold(), "vt_recognize_threshold"}}) {
+      if (set) {
+        c.Fail(absl::StrCat("local_view.", key, " is a fixed threshold, but vt_threshold_mode is "
+                            "VT_THRESHOLDS_ADAPTIVE: remove it (an adaptive map starts at "
+                            "vt_adaptive.initial_create_threshold and initial_recognize_threshold)"));
+      }
+    }
+    CheckAdaptive(o.vt_adaptive(), c);
+  } else if (o.has_vt_adaptive()) {
+    c.Fail("local_view.vt_adaptive is set, but vt_threshold_mode is VT_THRESHOLDS_FIXED: set "
+           "vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE or remove vt_adaptive");
+  }
   if (o.has_vt_create_threshold() != o.has_vt_recognize_threshold()) {
     c.Fail(o.has_vt_create_threshold()
                ? "local_view.vt_recognize_threshold (s_m) must be set together with "
@@ -212,6 +249,37 @@ absl::Status SetFromIni(pb::Message& message, const pb::FieldDescriptor& field,
 }
 
 }  // namespace
+
+namespace {
+
+// Which rule a local view message asks for, if it says anything about thresholds.
+enum class ThresholdKind { kUnsaid, kFixed, kOne, kTwo, kAdaptive };
+
+ThresholdKind KindOf(const LocalViewOptions& o) {
+  if (UsesAdaptiveThresholds(o) || o.has_vt_adaptive()) return ThresholdKind::kAdaptive;
+  if (o.has_vt_create_threshold() || o.has_vt_recognize_threshold()) return ThresholdKind::kTwo;
+  if (o.has_vt_match_threshold()) return ThresholdKind::kOne;
+  return o.has_vt_threshold_mode() ? ThresholdKind::kFixed : ThresholdKind::kUnsaid;
+}
+
+}  // namespace
+
+RatSlamOptions MergeOptions(const RatSlamOptions& defaults, const RatSlamOptions& request) {
+  RatSlamOptions merged = defaults;
+  const ThresholdKind asked = KindOf(request.local_view());
+  const ThresholdKind given = KindOf(defaults.local_view());
+  const bool same_kind = asked == given || (asked == ThresholdKind::kFixed && given != ThresholdKind::kAdaptive);
+  if (asked != ThresholdKind::kUnsaid && !same_kind) {
+    LocalViewOptions& lv = *merged.mutable_local_view();
+    lv.clear_vt_threshold_mode();
+    lv.clear_vt_adaptive();
+    lv.clear_vt_match_threshold();
+    lv.clear_vt_create_threshold();
+    lv.clear_vt_recognize_threshold();
+  }
+  merged.MergeFrom(request);
+  return merged;
+}
 
 absl::Status ValidateOptions(const RatSlamOptions& options) {
   Checker c;

@@ -47,10 +47,23 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text,
 // header, protobuf text format otherwise. NotFound when it cannot be read.
 absl::StatusOr<RatSlamOptions> LoadOptionsFile(const std::string& path);
 
-// True when the two-threshold rule (eq. 5) is configured.
-inline bool UsesTwoThresholds(const LocalViewOptions& options) {
-  return options.has_vt_create_threshold() || options.has_vt_recognize_threshold();
+// True when the thresholds are calibrated from the stream (VT_THRESHOLDS_ADAPTIVE).
+inline bool UsesAdaptiveThresholds(const LocalViewOptions& options) {
+  return options.vt_threshold_mode() == LocalViewOptions::VT_THRESHOLDS_ADAPTIVE;
 }
+
+// True when the two-threshold rule (eq. 5) is configured: fixed s_c and s_m, or adaptive.
+inline bool UsesTwoThresholds(const LocalViewOptions& options) {
+  return options.has_vt_create_threshold() || options.has_vt_recognize_threshold() ||
+         UsesAdaptiveThresholds(options);
+}
+
+// `request` merged over `defaults` (CreateMap over a server's default options) field by
+// field, but for the threshold rule: when `request` asks for another rule than `defaults`
+// (one threshold, two, or adaptive), none of the defaults' threshold settings is kept, so
+// that a request for adaptive thresholds is not refused for the defaults' fixed ones, nor a
+// single threshold overridden by the defaults' two. Within one rule, fields merge.
+RatSlamOptions MergeOptions(const RatSlamOptions& defaults, const RatSlamOptions& request);
 
 }  // namespace ratslam
 

@@ -230,7 +230,7 @@ absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSum
     if (absl::Status s = open(name, *stream); !s.ok()) return s;
   }
   tum << "# timestamp x y z qx qy qz qw (experience-map frame, heading about z)\n";
-  csv << "frame,t,landmark,template,distance,experience,action,loop_closure,x,y,theta,v_trans,v_rot,"
+  csv << "frame,t,landmark,template,distance,s_c,s_m,experience,action,loop_closure,x,y,theta,v_trans,v_rot,"
          "truth_x,truth_y,truth_theta\n";
   for (const FrameRecord& f : run.frames) {
     const Pose2D& p = f.result.pose;
@@ -243,6 +243,7 @@ absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSum
     csv << f.index << ',' << absl::StrFormat("%.6f", f.timestamp) << ',' << LandmarkKindName(l.kind) << ','
         << (l.id == kNoId ? "" : absl::StrCat(l.id)) << ','
         << (std::isfinite(l.distance) ? absl::StrFormat("%.6f", l.distance) : "") << ','
+        << absl::StrFormat("%.6f,%.6f,", f.result.thresholds.create, f.result.thresholds.recognize)
         << (f.result.experience_id ? absl::StrCat(*f.result.experience_id) : "") << ','
         << ExperienceActionName(f.result.action) << ',' << (f.result.loop_closure ? 1 : 0) << ','
         << absl::StrFormat("%.6f,%.6f,%.6f,%.6f,%.6f", p.x, p.y, p.theta, f.result.odometry.v_trans,

@@ -19,6 +19,7 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_format.h"
+#include "core/adaptive_thresholds.h"
 #include "core/angles.h"
 #include "core/engine.h"
 #include "core/options.h"
@@ -270,6 +271,10 @@ int Run(const RunArgs& args) {
               summary.frames / std::max(summary.engine_seconds, 1e-9), summary.wall_seconds);
   std::printf("  landmarks       %zu (frames: %zu created, %zu matched, %zu with no landmark)\n", summary.landmarks,
               summary.frames_created, summary.frames_matched, summary.frames_without_landmark);
+  const AdaptiveThresholds* adaptive = map->adaptive_thresholds();
+  std::printf("  thresholds      %s%s\n",
+              DescribeThresholds(map->thresholds(), adaptive != nullptr, adaptive ? adaptive->samples() : 0).c_str(),
+              adaptive ? " at the end" : "");
   std::printf("  experiences     %zu\n", summary.experiences);
   std::printf("  links           %zu (%zu frames closed a loop)\n", summary.links, summary.loop_closures);
   std::printf("  map size        %zu bytes exported (%zu of templates, %zu of graph in memory)\n", summary.map_bytes,

@@ -8,6 +8,15 @@
 
 namespace ratslam::server {
 
+namespace {
+
+MapWorker::ThresholdsNow ThresholdsOf(const Map& map) {
+  const AdaptiveThresholds* adaptive = map.adaptive_thresholds();
+  return {map.thresholds(), adaptive ? adaptive->samples() : 0};
+}
+
+}  // namespace
+
 MapWorker::MapWorker(std::string name, std::unique_ptr<Map> map, std::unique_ptr<storage::MapWriter> writer,
                      storage::MapStore& store, const WorkerOptions& options)
     : name_(std::move(name)),
@@ -17,7 +26,13 @@ MapWorker::MapWorker(std::string name, std::unique_ptr<Map> map, std::unique_ptr
       map_(std::move(map)),
       engine_(std::move(*Engine::Create(options_))),
       writer_(std::move(writer)),
+      thresholds_(ThresholdsOf(*map_)),
       thread_([this] { Loop(); }) {}
+
+MapWorker::ThresholdsNow MapWorker::thresholds() const {
+  std::lock_guard lock(thresholds_mu_);
+  return thresholds_;
+}
 
 MapWorker::~MapWorker() {
   {
@@ -122,7 +137,13 @@ void MapWorker::Apply(FrameTask& task) {
     const uint64_t number = session.agent.frames;
     status = mapping ? engine_->Step(*map_, session.agent, *frame, &result_)
                      : engine_->Localize(*map_, session.agent, *frame, &result_);
-    if (status.ok() && mapping) writer_->Record(session.id, number, result_);
+    if (status.ok() && mapping) {
+      writer_->Record(session.id, number, result_);
+      if (map_->adaptive_thresholds() != nullptr) {
+        std::lock_guard lock(thresholds_mu_);
+        thresholds_ = ThresholdsOf(*map_);
+      }
+    }
   }
   if (!status.ok()) {
     // Its earlier frames' replies go out first.

@@ -90,6 +90,14 @@ class MapWorker {
   // Sessions attached or queued to attach (any thread).
   int sessions() const { return sessions_.load(); }
 
+  // The map's landmark thresholds after the last frame applied, and for adaptive ones the
+  // distances sampled (any thread).
+  struct ThresholdsNow {
+    Thresholds thresholds;
+    uint64_t samples = 0;
+  };
+  ThresholdsNow thresholds() const;
+
  private:
   struct FrameTask {
     std::shared_ptr<WorkerSession> session;
@@ -124,6 +132,8 @@ class MapWorker {
   FrameResult result_;
 
   std::atomic<int> sessions_{0};
+  mutable std::mutex thresholds_mu_;
+  ThresholdsNow thresholds_;  // guarded by thresholds_mu_; written by the worker thread
   std::mutex mu_;
   std::condition_variable cv_;
   std::deque<Task> tasks_;

@@ -499,8 +499,7 @@ grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServe
 grpc::ServerUnaryReactor* MapServiceImpl::CreateMap(grpc::CallbackServerContext* call,
                                                     const v1::CreateMapRequest* request, v1::MapInfo* response) {
   return OnControl(context_, call, Access::kWrite, [this, request, response]() -> absl::Status {
-    RatSlamOptions options = context_.config.default_options();
-    options.MergeFrom(request->options());
+    const RatSlamOptions options = MergeOptions(context_.config.default_options(), request->options());
     if (absl::Status s = ValidateOptions(options); !s.ok()) return s;
     absl::StatusOr<std::vector<storage::MapInfo>> maps = context_.store->ListMaps();
     if (!maps.ok()) return maps.status();
@@ -564,6 +563,12 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetMapStats(grpc::CallbackServerContex
     response->set_bytes_on_disk(stats->map_bytes);
     response->set_database_bytes(stats->database_bytes);
     response->set_last_update(stats->last_update);
+    MapWorker::ThresholdsNow now{stats->thresholds, stats->threshold_samples};
+    if (const std::shared_ptr<MapWorker> worker = context_.registry.Find(request->map())) now = worker->thresholds();
+    response->set_create_threshold(now.thresholds.create);
+    response->set_recognize_threshold(now.thresholds.recognize);
+    response->set_adaptive_thresholds(stats->adaptive_thresholds);
+    response->set_threshold_samples(now.samples);
     return absl::OkStatus();
   });
 }

@@ -64,6 +64,11 @@ struct MapStats {
   uint64_t map_bytes = 0;       // the three above together
   uint64_t database_bytes = 0;  // the whole database file and its write-ahead log
   std::string last_update;
+  // The landmark thresholds as stored: the options' fixed ones, or an adaptive map's as of
+  // its last checkpoint, with the number of distances they were calibrated from.
+  Thresholds thresholds;
+  bool adaptive_thresholds = false;
+  uint64_t threshold_samples = 0;
 };
 
 struct CheckReport {

@@ -17,6 +17,7 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_format.h"
+#include "core/adaptive_thresholds.h"
 #include "google/protobuf/text_format.h"
 #include "storage/sqlite_map_store.h"
 
@@ -64,10 +65,10 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
   const auto& lv = info->options.local_view();
   std::printf("map %s\n", info->name.c_str());
   std::printf("  created       %s\n  updated       %s\n", info->created_at.c_str(), info->updated_at.c_str());
-  const std::string rule = UsesTwoThresholds(lv) ? absl::StrFormat("two thresholds s_c = %g, s_m = %g",
-                                                                    lv.vt_create_threshold(), lv.vt_recognize_threshold())
-                                                  : absl::StrFormat("one threshold s_th = %g", lv.vt_match_threshold());
-  std::printf("  templates     %dx%d, %s\n", lv.template_x_size(), lv.template_y_size(), rule.c_str());
+  std::printf("  templates     %dx%d\n", lv.template_x_size(), lv.template_y_size());
+  std::printf("  thresholds    %s%s\n",
+              DescribeThresholds(stats->thresholds, stats->adaptive_thresholds, stats->threshold_samples).c_str(),
+              stats->adaptive_thresholds ? ", as of the last checkpoint" : "");
   std::printf("  landmarks     %llu (%s)\n", static_cast<unsigned long long>(stats->templates),
               FormatBytes(stats->template_bytes).c_str());
   std::printf("  experiences   %llu, links %llu (%s)\n", static_cast<unsigned long long>(stats->experiences),

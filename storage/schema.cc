@@ -90,7 +90,13 @@ UPDATE maps SET updated_at = created_at;
 ALTER TABLE sessions ADD COLUMN resumed_from INTEGER;
 )sql";
 
-constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1, kVersion2};
+// Version 3: a map whose thresholds are adaptive keeps their state (written at
+// checkpoints, as poses are).
+constexpr absl::string_view kVersion3 = R"sql(
+ALTER TABLE maps ADD COLUMN adaptive_thresholds BLOB;  -- ratslam.v1.AdaptiveThresholdState; NULL for fixed ones
+)sql";
+
+constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1, kVersion2, kVersion3};
 
 }  // namespace
 

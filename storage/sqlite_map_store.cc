@@ -94,6 +94,9 @@ class SqliteMapWriter final : public MapWriter {
   absl::flat_hash_map<uint32_t, Provenance> template_from_;
   absl::flat_hash_map<uint32_t, Provenance> experience_from_;
   std::vector<uint32_t> moved_;  // scratch: experiences whose pose a checkpoint rewrites
+  // The adaptive thresholds' state as the database holds it (serialized), and scratch.
+  std::string adaptive_written_;
+  std::string adaptive_buffer_;
   bool changed_since_checkpoint_ = false;
 };
 
@@ -153,6 +156,7 @@ class SqliteMapStore final : public MapStore {
   Statement upsert_agent_state_;
   Statement update_session_frames_;
   Statement touch_map_;
+  Statement update_adaptive_;
   std::string state_buffer_;
 };
 
@@ -230,6 +234,7 @@ absl::Status SqliteMapStore::PrepareStatements() {
                                                     "saved_at = excluded.saved_at, state = excluded.state")));
   RATSLAM_ASSIGN_OR_RETURN(update_session_frames_,
                            db_.Prepare("UPDATE sessions SET frames = ?3 WHERE map_id = ?1 AND id = ?2"));
+  RATSLAM_ASSIGN_OR_RETURN(update_adaptive_, db_.Prepare("UPDATE maps SET adaptive_thresholds = ?2 WHERE id = ?1"));
   return absl::OkStatus();
 }
 
@@ -337,13 +342,20 @@ absl::Status SqliteMapStore::DeleteMap(absl::string_view name) {
 absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_id, absl::string_view name) {
   v1::MapSnapshot snapshot;
   {
-    RATSLAM_ASSIGN_OR_RETURN(Statement stmt, db_.Prepare("SELECT options FROM maps WHERE id = ?1"));
+    RATSLAM_ASSIGN_OR_RETURN(Statement stmt, db_.Prepare("SELECT options, adaptive_thresholds FROM maps WHERE id = ?1"));
     stmt.Bind(1, map_id);
     RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
     if (!row) return absl::NotFoundError(absl::StrCat("no map named '", name, "'"));
     const auto blob = stmt.Blob(0);
     if (!snapshot.mutable_options()->ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
       return absl::DataLossError("its options do not parse");
+    }
+    // NULL until the first checkpoint of an adaptive map: its thresholds start afresh.
+    if (!stmt.IsNull(1)) {
+      const auto state = stmt.Blob(1);
+      if (!snapshot.mutable_adaptive_thresholds()->ParseFromArray(state.data(), static_cast<int>(state.size()))) {
+        return absl::DataLossError("its adaptive threshold state does not parse");
+      }
     }
   }
   RATSLAM_ASSIGN_OR_RETURN(const int64_t template_count,
@@ -498,8 +510,14 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
       if (!SameBits(e.x, p[0]) || !SameBits(e.y, p[1]) || !SameBits(e.th, p[2])) w.moved_.push_back(id);
     }
   }
-  const bool changes_map =
-      template_count > w.templates_ || experience_count > w.experiences_ || link_count > w.links_ || !w.moved_.empty();
+  bool adaptive_changed = false;
+  if (poses && map.adaptive_thresholds() != nullptr) {
+    w.adaptive_buffer_.clear();
+    map.adaptive_thresholds()->ToProto().AppendToString(&w.adaptive_buffer_);
+    adaptive_changed = w.adaptive_buffer_ != w.adaptive_written_;
+  }
+  const bool changes_map = template_count > w.templates_ || experience_count > w.experiences_ ||
+                           link_count > w.links_ || !w.moved_.empty() || adaptive_changed;
   if (!changes_map && sessions.empty()) return absl::OkStatus();
 
   std::lock_guard lock(mu_);
@@ -544,6 +562,10 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
     update_pose_.Bind(1, map_id).Bind(2, static_cast<int64_t>(id)).Bind(3, e.x).Bind(4, e.y).Bind(5, e.th);
     RATSLAM_RETURN_IF_ERROR(update_pose_.Run());
   }
+  if (adaptive_changed) {
+    update_adaptive_.Bind(1, map_id).BindBlob(2, absl::string_view(w.adaptive_buffer_));
+    RATSLAM_RETURN_IF_ERROR(WithContext(update_adaptive_.Run(), "storing the adaptive thresholds"));
+  }
   for (const SessionCheckpoint& session : sessions) {
     RATSLAM_RETURN_IF_ERROR(SaveAgentStateLocked(map_id, session.session_id, *session.state));
   }
@@ -568,6 +590,7 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
   w.links_ = link_count;
   w.template_from_.clear();
   w.experience_from_.clear();
+  if (adaptive_changed) std::swap(w.adaptive_written_, w.adaptive_buffer_);
   return absl::OkStatus();
 }
 
@@ -725,10 +748,28 @@ absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
     if (!ec) stats.database_bytes += wal;
   }
   {
-    RATSLAM_ASSIGN_OR_RETURN(Statement stmt, db_.Prepare("SELECT updated_at FROM maps WHERE id = ?1"));
+    RATSLAM_ASSIGN_OR_RETURN(Statement stmt,
+                             db_.Prepare("SELECT updated_at, options, adaptive_thresholds FROM maps WHERE id = ?1"));
     stmt.Bind(1, map_id);
     RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
-    if (row) stats.last_update = stmt.Text(0);
+    if (!row) return absl::NotFoundError(absl::StrCat("no map named '", map, "'"));
+    stats.last_update = stmt.Text(0);
+    RatSlamOptions options;
+    const auto blob = stmt.Blob(1);
+    if (!options.ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
+      return absl::DataLossError(absl::StrCat("the options of map '", map, "' do not parse"));
+    }
+    stats.thresholds = ConfiguredThresholds(options.local_view());
+    stats.adaptive_thresholds = UsesAdaptiveThresholds(options.local_view());
+    if (stats.adaptive_thresholds && !stmt.IsNull(2)) {
+      v1::AdaptiveThresholdState state;
+      const auto bytes = stmt.Blob(2);
+      if (!state.ParseFromArray(bytes.data(), static_cast<int>(bytes.size()))) {
+        return absl::DataLossError(absl::StrCat("the adaptive threshold state of map '", map, "' does not parse"));
+      }
+      stats.thresholds = {state.recognize_threshold(), state.create_threshold()};
+      stats.threshold_samples = state.samples();
+    }
   }
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   return stats;
@@ -783,10 +824,10 @@ absl::Status SqliteMapStore::ExportMap(absl::string_view map, const std::string&
     if (!found) return absl::NotFoundError(absl::StrCat("no map named '", map, "'"));
     const int64_t from_id = source_id.Int(0);
     source_id.Reset();
-    RATSLAM_RETURN_IF_ERROR(out.Exec(absl::StrCat("INSERT INTO main.maps (name, created_at, updated_at, options) "
-                                                  "SELECT name, created_at, updated_at, options FROM source_db.maps "
-                                                  "WHERE id = ",
-                                                  from_id)));
+    RATSLAM_RETURN_IF_ERROR(out.Exec(absl::StrCat(
+        "INSERT INTO main.maps (name, created_at, updated_at, options, adaptive_thresholds) "
+        "SELECT name, created_at, updated_at, options, adaptive_thresholds FROM source_db.maps WHERE id = ",
+        from_id)));
     RATSLAM_RETURN_IF_ERROR(CopyMapRows(out, "source_db", from_id, "main", out.last_insert_rowid()));
     return txn.Commit();
   }();
@@ -844,8 +885,9 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
   const int64_t from_id = source_id.Int(0);
   source_id.Reset();
   RATSLAM_ASSIGN_OR_RETURN(Statement insert,
-                           db_.Prepare("INSERT INTO main.maps (name, created_at, updated_at, options) SELECT ?1, "
-                                       "created_at, updated_at, options FROM import_db.maps WHERE id = ?2"));
+                           db_.Prepare("INSERT INTO main.maps (name, created_at, updated_at, options, "
+                                       "adaptive_thresholds) SELECT ?1, created_at, updated_at, options, "
+                                       "adaptive_thresholds FROM import_db.maps WHERE id = ?2"));
   insert.Bind(1, absl::string_view(target)).Bind(2, from_id);
   RATSLAM_RETURN_IF_ERROR(insert.Run());
   const int64_t to_id = db_.last_insert_rowid();
@@ -1004,6 +1046,9 @@ SqliteMapWriter::SqliteMapWriter(SqliteMapStore* store, int64_t map_id, const Ma
       links_(static_cast<uint32_t>(map.graph().links().size())) {
   poses_.reserve(map.graph().size());
   for (const Experience& e : map.graph().experiences()) poses_.push_back({e.x, e.y, e.th});
+  // A map given to OpenWriter holds what the store holds; a fresh state needs no writing
+  // until it changes (a NULL column loads as one).
+  if (map.adaptive_thresholds() != nullptr) map.adaptive_thresholds()->ToProto().AppendToString(&adaptive_written_);
 }
 
 SqliteMapWriter::~SqliteMapWriter() { store_->ReleaseWriter(map_id_); }

@@ -1,6 +1,7 @@
 #include "core/engine.h"
 
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <vector>
 
@@ -17,18 +18,26 @@ namespace {
 
 using ::testing::HasSubstr;
 
-RatSlamOptions SimOptions(bool two_thresholds) {
+enum class Rule { kOneThreshold, kTwoThresholds, kAdaptive };
+
+RatSlamOptions SimOptions(Rule rule) {
   RatSlamOptions o;
   LocalViewOptions& lv = *o.mutable_local_view();
   lv.set_template_x_size(40);
   lv.set_template_y_size(15);
   lv.set_vt_shift_match(4);
   lv.set_vt_step_match(1);
-  if (two_thresholds) {
-    lv.set_vt_create_threshold(0.06);
-    lv.set_vt_recognize_threshold(0.03);
-  } else {
-    lv.set_vt_match_threshold(0.03);
+  switch (rule) {
+    case Rule::kOneThreshold:
+      lv.set_vt_match_threshold(0.03);
+      break;
+    case Rule::kTwoThresholds:
+      lv.set_vt_create_threshold(0.06);
+      lv.set_vt_recognize_threshold(0.03);
+      break;
+    case Rule::kAdaptive:
+      lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+      break;
   }
   o.mutable_pose_cells()->set_pc_dim_xy(30);
   o.mutable_pose_cells()->set_pc_cell_x_size(2.0);
@@ -125,16 +134,20 @@ sim::Simulation* EngineTest::sequence_ = nullptr;
 Frames* EngineTest::frames_ = nullptr;
 
 TEST_F(EngineTest, IsDeterministic) {
-  Session a = Start(SimOptions(true)), b = Start(SimOptions(true));
-  Continue(a, *frames_, 0, frames_->size());
-  Continue(b, *frames_, 0, frames_->size());
-  ASSERT_EQ(a.results.size(), b.results.size());
-  for (size_t i = 0; i < a.results.size(); ++i) ExpectSameResult(a.results[i], b.results[i], i);
-  EXPECT_EQ(a.map->ToSnapshot().SerializeAsString(), b.map->ToSnapshot().SerializeAsString());
+  for (Rule rule : {Rule::kOneThreshold, Rule::kTwoThresholds, Rule::kAdaptive}) {
+    Session a = Start(SimOptions(rule)), b = Start(SimOptions(rule));
+    Continue(a, *frames_, 0, frames_->size());
+    Continue(b, *frames_, 0, frames_->size());
+    ASSERT_EQ(a.results.size(), b.results.size());
+    for (size_t i = 0; i < a.results.size(); ++i) ExpectSameResult(a.results[i], b.results[i], i);
+    EXPECT_EQ(a.map->ToSnapshot().SerializeAsString(), b.map->ToSnapshot().SerializeAsString());
+  }
 }
 
-TEST_F(EngineTest, ExportedAndRestoredRunsContinueIdentically) {
-  const RatSlamOptions options = SimOptions(true);
+class RestoreTest : public EngineTest, public ::testing::WithParamInterface<Rule> {};
+
+TEST_P(RestoreTest, ExportedAndRestoredRunsContinueIdentically) {
+  const RatSlamOptions options = SimOptions(GetParam());
   Session whole = Start(options);
   Continue(whole, *frames_, 0, frames_->size());
   for (size_t cut : {size_t{1}, size_t{137}, size_t{420}, frames_->size() - 1}) {
@@ -162,8 +175,51 @@ TEST_F(EngineTest, ExportedAndRestoredRunsContinueIdentically) {
   }
 }
 
+INSTANTIATE_TEST_SUITE_P(Rules, RestoreTest, ::testing::Values(Rule::kTwoThresholds, Rule::kAdaptive),
+                         [](const ::testing::TestParamInfo<Rule>& param) {
+                           return param.param == Rule::kAdaptive ? "Adaptive" : "TwoThresholds";
+                         });
+
+// Every decision of an adaptive map is eq. 5 under the thresholds it reports, taken over
+// every template without pruning; the thresholds move from their start, s_m never above s_c.
+TEST_F(EngineTest, AdaptiveThresholdsDecideByEquationFiveUnderTheThresholdsTheyReport) {
+  const RatSlamOptions options = SimOptions(Rule::kAdaptive);
+  Session run = Start(options);
+  const LocalViewMatcher matcher(options.local_view());
+  const Thresholds initial = ConfiguredThresholds(options.local_view());
+  double moved = 0;
+  for (size_t i = 0; i < frames_->size(); ++i) {
+    const Thresholds before = run.map->thresholds();
+    // Every template's exact distance to this frame's view, before the step adds one.
+    const Frame frame = frames_->Get(i);
+    ViewPreprocessor preprocessor(options.local_view());
+    std::vector<uint8_t> view(static_cast<size_t>(matcher.cell_count()));
+    ASSERT_TRUE(preprocessor.Process(*frame.image, view).ok());
+    double nearest = std::numeric_limits<double>::infinity();
+    for (uint32_t id = 0; id < run.map->templates().size(); ++id) {
+      nearest = std::min(nearest, matcher.DistanceTo(run.map->templates(), id, view));
+    }
+    FrameResult r;
+    ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frame, &r).ok()) << i;
+    EXPECT_EQ(r.thresholds.create, before.create) << i;
+    EXPECT_EQ(r.thresholds.recognize, before.recognize) << i;
+    ASSERT_LE(r.thresholds.recognize, r.thresholds.create) << i;
+    const LandmarkKind expected = nearest <= before.recognize ? LandmarkKind::kMatched
+                                  : nearest >= before.create  ? LandmarkKind::kCreated
+                                                              : LandmarkKind::kNone;
+    ASSERT_EQ(r.landmark.kind, expected) << "frame " << i << ": d(b) = " << nearest << ", s_m = " << before.recognize
+                                         << ", s_c = " << before.create;
+    moved = std::max(moved, std::fabs(run.map->thresholds().create - initial.create));
+  }
+  EXPECT_GT(moved, 0.005) << "the thresholds never left their start";
+  const AdaptiveThresholds* adaptive = run.map->adaptive_thresholds();
+  ASSERT_NE(adaptive, nullptr);
+  EXPECT_EQ(adaptive->samples(),
+            (frames_->size() - 1) * static_cast<uint64_t>(options.local_view().vt_adaptive().samples_per_frame()));
+}
+
 TEST_F(EngineTest, LoopClosuresOnTheBiasedLoopMakeABetterMapThanOdometry) {
-  Session run = Start(SimOptions(false));
+  Session run = Start(SimOptions(Rule::kOneThreshold));
   Continue(run, *frames_, 0, frames_->size());
   std::vector<Pose2D> truth, dead_reckoned;
   Pose2D odo = sequence_->truth(0).pose;
@@ -211,10 +267,10 @@ TEST_F(EngineTest, TheLeastSquaresSolverMapsAsWellAndSolvesOnlyAtNewClosures) {
     for (const Experience& e : run.map->graph().experiences()) mapped.push_back({e.x, e.y, e.th});
     return eval::ComputePlanarAte(truth, mapped).value().mean;
   };
-  RatSlamOptions least_squares = SimOptions(false);
+  RatSlamOptions least_squares = SimOptions(Rule::kOneThreshold);
   least_squares.mutable_experience_map()->set_exp_solver(ExperienceMapOptions::SOLVER_LEAST_SQUARES);
   size_t solves = 0;
-  const double relaxation_error = map_error(SimOptions(false), nullptr);
+  const double relaxation_error = map_error(SimOptions(Rule::kOneThreshold), nullptr);
   const double least_squares_error = map_error(least_squares, &solves);
   EXPECT_GT(solves, 0u);
   EXPECT_LT(least_squares_error, 1.2 * relaxation_error)
@@ -222,7 +278,7 @@ TEST_F(EngineTest, TheLeastSquaresSolverMapsAsWellAndSolvesOnlyAtNewClosures) {
 }
 
 TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
-  Session run = Start(SimOptions(true));
+  Session run = Start(SimOptions(Rule::kTwoThresholds));
   size_t gaps = 0;
   for (size_t i = 0; i < frames_->size(); ++i) {
     const PoseCellState before = run.agent.pose_cells;
@@ -248,7 +304,7 @@ TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
 }
 
 TEST_F(EngineTest, OdometryOnlyFramesIntegrate) {
-  Session run = Start(SimOptions(false));
+  Session run = Start(SimOptions(Rule::kOneThreshold));
   Continue(run, *frames_, 0, 10);
   FrameResult r;
   Frame f = frames_->Get(10, /*with_image=*/false);
@@ -261,7 +317,7 @@ TEST_F(EngineTest, OdometryOnlyFramesIntegrate) {
 }
 
 TEST_F(EngineTest, FramesWithoutOdometryUseVisualOdometry) {
-  Session run = Start(SimOptions(false));
+  Session run = Start(SimOptions(Rule::kOneThreshold));
   FrameResult r;
   for (size_t i = 0; i < 20; ++i) {
     ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frames_->Get(i, true, /*with_odometry=*/false), &r).ok());
@@ -272,9 +328,9 @@ TEST_F(EngineTest, FramesWithoutOdometryUseVisualOdometry) {
 }
 
 TEST_F(EngineTest, PreprocessedViewsGiveTheSameRunAsImages) {
-  Session images = Start(SimOptions(true)), views = Start(SimOptions(true));
+  Session images = Start(SimOptions(Rule::kTwoThresholds)), views = Start(SimOptions(Rule::kTwoThresholds));
   Continue(images, *frames_, 0, 200);
-  ViewPreprocessor preprocessor(SimOptions(true).local_view());
+  ViewPreprocessor preprocessor(SimOptions(Rule::kTwoThresholds).local_view());
   std::vector<uint8_t> cells(600);
   for (size_t i = 0; i < 200; ++i) {
     Frame f = frames_->Get(i);
@@ -297,7 +353,7 @@ TEST_F(EngineTest, PreprocessedViewsGiveTheSameRunAsImages) {
 }
 
 TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
-  Session run = Start(SimOptions(true));
+  Session run = Start(SimOptions(Rule::kTwoThresholds));
   Continue(run, *frames_, 0, 30);
   const std::string map_before = run.map->ToSnapshot().SerializeAsString();
   const std::string agent_before = AgentToState(run.agent).SerializeAsString();
@@ -335,7 +391,7 @@ TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
     EXPECT_THAT(s.message(), HasSubstr(c.message));
   }
   // Visual odometry regions that do not fit, on a frame that needs visual odometry.
-  RatSlamOptions narrow = SimOptions(true);
+  RatSlamOptions narrow = SimOptions(Rule::kTwoThresholds);
   narrow.mutable_visual_odometry()->set_vrot_image_x_max(400);
   Session other = Start(narrow);
   FrameResult r;
@@ -348,8 +404,8 @@ TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
 }
 
 TEST_F(EngineTest, MismatchedMapsAndAgentsAreRefused) {
-  Session run = Start(SimOptions(true));
-  RatSlamOptions bigger = SimOptions(true);
+  Session run = Start(SimOptions(Rule::kTwoThresholds));
+  RatSlamOptions bigger = SimOptions(Rule::kTwoThresholds);
   bigger.mutable_pose_cells()->set_pc_dim_xy(25);
   bigger.mutable_local_view()->set_template_x_size(30);
   Session other = Start(bigger);
@@ -361,7 +417,7 @@ TEST_F(EngineTest, MismatchedMapsAndAgentsAreRefused) {
 }
 
 TEST_F(EngineTest, LocalisationReadsTheMapOnlyAndRelocalises) {
-  Session mapper = Start(SimOptions(false));
+  Session mapper = Start(SimOptions(Rule::kOneThreshold));
   const size_t lap = frames_->size() / 2;
   Continue(mapper, *frames_, 0, lap);
   const std::string map_before = mapper.map->ToSnapshot().SerializeAsString();
@@ -389,7 +445,7 @@ TEST_F(EngineTest, LocalisationReadsTheMapOnlyAndRelocalises) {
 }
 
 TEST_F(EngineTest, TwoAgentsShareOneMap) {
-  const RatSlamOptions options = SimOptions(false);
+  const RatSlamOptions options = SimOptions(Rule::kOneThreshold);
   Session run = Start(options);
   Agent second = run.engine->NewAgent();
   const size_t lap = frames_->size() / 2;
@@ -417,6 +473,28 @@ TEST_F(EngineTest, TwoAgentsShareOneMap) {
     EXPECT_LT(l.to, run.map->graph().size());
   }
   for (const Experience& e : run.map->graph().experiences()) EXPECT_LT(e.template_id, run.map->templates().size());
+}
+
+// Agents mapping one adaptive map feed its thresholds together: every frame of either
+// is sampled, and the same interleaving gives the same map, thresholds and all.
+TEST_F(EngineTest, TwoAgentsOnOneAdaptiveMapShareItsThresholds) {
+  const RatSlamOptions options = SimOptions(Rule::kAdaptive);
+  auto run_both = [&] {
+    Session run = Start(options);
+    Agent second = run.engine->NewAgent();
+    const size_t half = frames_->size() / 2;
+    for (size_t i = 0; i < half; ++i) {
+      FrameResult r;
+      EXPECT_TRUE(run.engine->Step(*run.map, run.agent, frames_->Get(i), &r).ok());
+      EXPECT_TRUE(run.engine->Step(*run.map, second, frames_->Get(half + i), &r).ok());
+    }
+    return run;
+  };
+  Session a = run_both(), b = run_both();
+  const uint64_t per_frame = static_cast<uint64_t>(options.local_view().vt_adaptive().samples_per_frame());
+  const size_t half = frames_->size() / 2;
+  EXPECT_EQ(a.map->adaptive_thresholds()->samples(), (2 * half - 1) * per_frame);
+  EXPECT_EQ(a.map->ToSnapshot().SerializeAsString(), b.map->ToSnapshot().SerializeAsString());
 }
 
 TEST(EngineCreateTest, InvalidOptionsAreRefusedWithTheKey) {
@@ -471,6 +549,17 @@ TEST(MapSnapshotTest, InconsistentSnapshotsAreRejected) {
   s = good;
   s.mutable_experiences(0)->set_x(NAN);
   expect_bad(s, "non-finite");
+  s = good;
+  *s.mutable_adaptive_thresholds() = AdaptiveThresholds([] {
+    LocalViewOptions lv;
+    lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+    return lv;
+  }()).ToProto();
+  expect_bad(s, "its options fix the thresholds");
+  s.mutable_options()->mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+  ASSERT_TRUE(Map::FromSnapshot(s).ok());
+  s.mutable_adaptive_thresholds()->mutable_histogram()->RemoveLast();
+  expect_bad(s, "histogram bins");
   s = good;
   s.mutable_options()->mutable_local_view()->set_template_x_size(0);
   expect_bad(s, "local_view.template_x_size");

@@ -1,5 +1,6 @@
 #include "core/options.h"
 
+#include "core/local_view.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 
@@ -74,6 +75,23 @@ TEST(OptionsTest, OutOfRangeValuesFailWithTheKeyName) {
       {"experience_map { exp_correction: 2 }", "experience_map.exp_correction"},
       {"visual_odometry { camera_hz: 0 }", "visual_odometry.camera_hz"},
       {"visual_odometry { vrot_image_y_max: 0 }", "visual_odometry.vrot_image_y_max"},
+      {"local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_create_threshold: 0.1 vt_recognize_threshold: 0.05 }",
+       "local_view.vt_create_threshold is a fixed threshold"},
+      {"local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_match_threshold: 0.05 }",
+       "local_view.vt_match_threshold is a fixed threshold"},
+      {"local_view { vt_adaptive { create_quantile: 0.1 } }", "local_view.vt_adaptive is set"},
+      {"local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { create_quantile: 0 } }",
+       "local_view.vt_adaptive.create_quantile"},
+      {"local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { recognize_ratio: 1.5 } }",
+       "local_view.vt_adaptive.recognize_ratio"},
+      {"local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { samples_per_frame: 0 } }",
+       "local_view.vt_adaptive.samples_per_frame"},
+      {"local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { initial_recognize_threshold: 0.2 } }",
+       "local_view.vt_adaptive.initial_recognize_threshold"},
+      {"local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { half_life_samples: 0.5 } }",
+       "local_view.vt_adaptive.half_life_samples"},
+      {"local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { prior_samples: nan } }",
+       "local_view.vt_adaptive.prior_samples"},
   };
   for (const Case& c : cases) {
     absl::StatusOr<RatSlamOptions> options = ParseOptionsText(c.text);
@@ -85,6 +103,56 @@ TEST(OptionsTest, OutOfRangeValuesFailWithTheKeyName) {
 
 TEST(OptionsTest, EqualThresholdsAreAllowed) {
   EXPECT_TRUE(ParseOptionsText("local_view { vt_create_threshold: 0.05 vt_recognize_threshold: 0.05 }").ok());
+}
+
+TEST(OptionsTest, AdaptiveThresholdsNeedNoValues) {
+  absl::StatusOr<RatSlamOptions> o = ParseOptionsText("local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE }");
+  ASSERT_TRUE(o.ok()) << o.status();
+  EXPECT_TRUE(UsesAdaptiveThresholds(o->local_view()));
+  EXPECT_TRUE(UsesTwoThresholds(o->local_view()));
+}
+
+// A server's default options with fixed thresholds must not block a map asking for
+// adaptive ones, nor the other way round; everything else merges field by field.
+TEST(OptionsTest, MergedOptionsTakeTheThresholdsAsAWhole) {
+  const RatSlamOptions fixed = *ParseOptionsText(
+      "local_view { template_x_size: 30 vt_create_threshold: 0.15 vt_recognize_threshold: 0.085 }");
+  const RatSlamOptions adaptive = *ParseOptionsText(
+      "local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { create_quantile: 0.1 } } "
+      "pose_cells { pc_dim_xy: 25 }");
+  RatSlamOptions merged = MergeOptions(fixed, adaptive);
+  EXPECT_TRUE(ValidateOptions(merged).ok()) << ValidateOptions(merged);
+  EXPECT_TRUE(UsesAdaptiveThresholds(merged.local_view()));
+  EXPECT_FALSE(merged.local_view().has_vt_create_threshold());
+  EXPECT_EQ(merged.local_view().template_x_size(), 30);
+  EXPECT_EQ(merged.pose_cells().pc_dim_xy(), 25);
+
+  merged = MergeOptions(adaptive, *ParseOptionsText("local_view { vt_match_threshold: 0.05 }"));
+  EXPECT_TRUE(ValidateOptions(merged).ok()) << ValidateOptions(merged);
+  EXPECT_FALSE(UsesAdaptiveThresholds(merged.local_view()));
+  EXPECT_FALSE(merged.local_view().has_vt_adaptive());
+  EXPECT_EQ(merged.local_view().vt_match_threshold(), 0.05);
+
+  // One threshold asked over two: the two are dropped, not left to win.
+  merged = MergeOptions(fixed, *ParseOptionsText("local_view { vt_match_threshold: 0.05 }"));
+  EXPECT_FALSE(UsesTwoThresholds(merged.local_view()));
+  EXPECT_EQ(ConfiguredThresholds(merged.local_view()).create, 0.05);
+
+  // A request silent on thresholds keeps the defaults' own, and within one rule the
+  // fields merge.
+  merged = MergeOptions(fixed, *ParseOptionsText("pose_cells { pc_dim_xy: 25 }"));
+  EXPECT_EQ(merged.local_view().vt_create_threshold(), 0.15);
+  EXPECT_EQ(merged.pose_cells().pc_dim_xy(), 25);
+  RatSlamOptions only_sc;
+  only_sc.mutable_local_view()->set_vt_create_threshold(0.2);
+  merged = MergeOptions(fixed, only_sc);
+  EXPECT_EQ(merged.local_view().vt_create_threshold(), 0.2);
+  EXPECT_EQ(merged.local_view().vt_recognize_threshold(), 0.085);
+  RatSlamOptions only_ratio;
+  only_ratio.mutable_local_view()->mutable_vt_adaptive()->set_recognize_ratio(0.4);
+  merged = MergeOptions(adaptive, only_ratio);
+  EXPECT_EQ(merged.local_view().vt_adaptive().create_quantile(), 0.1);
+  EXPECT_EQ(merged.local_view().vt_adaptive().recognize_ratio(), 0.4);
 }
 
 TEST(OptionsTest, PanoramicMayShiftFurtherThanHalfTheTemplate) {

@@ -3,7 +3,10 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <string>
+#include <vector>
 
+#include "absl/strings/str_split.h"
 #include "eval/sim.h"
 #include "eval/trajectory_io.h"
 #include "gmock/gmock.h"
@@ -110,9 +113,16 @@ TEST_F(OfflineRunTest, WritesTrajectoriesFramesAndSummary) {
   std::ifstream csv(dir + "/frames.csv");
   std::string header, line;
   std::getline(csv, header);
-  EXPECT_EQ(header.substr(0, 36), "frame,t,landmark,template,distance,e");
+  EXPECT_EQ(header.substr(0, 48), "frame,t,landmark,template,distance,s_c,s_m,exper");
   size_t rows = 0;
-  while (std::getline(csv, line)) ++rows;
+  while (std::getline(csv, line)) {
+    // The thresholds each frame was decided under.
+    const std::vector<std::string> fields = absl::StrSplit(line, ',');
+    ASSERT_GT(fields.size(), 6u);
+    EXPECT_NEAR(std::stod(fields[5]), run_.frames[rows].result.thresholds.create, 1e-6) << line;
+    EXPECT_NEAR(std::stod(fields[6]), run_.frames[rows].result.thresholds.recognize, 1e-6) << line;
+    ++rows;
+  }
   EXPECT_EQ(rows, run_.frames.size());
 
   std::ifstream json_file(dir + "/summary.json");

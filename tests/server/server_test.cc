@@ -31,6 +31,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
+using storage::testing::AdaptiveLoopOptions;
 using storage::testing::LoopFrames;
 using storage::testing::LoopOptions;
 using storage::testing::StoredFrame;
@@ -45,11 +46,15 @@ storage::OpenOptions ReadOnlyStore() {
 
 bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
+// The demo loop's config with fixed thresholds, or with adaptive ones.
+RatSlamOptions RuleOptions(bool adaptive) { return adaptive ? AdaptiveLoopOptions() : LoopOptions(); }
+
 // What the engine gives offline for the loop's frames.
-const std::vector<FrameResult>& OfflineResults() {
-  static const auto* results = [] {
+const std::vector<FrameResult>& OfflineResults(bool adaptive = false) {
+  static const std::vector<FrameResult>* results[2] = {nullptr, nullptr};
+  if (results[adaptive] == nullptr) {
     auto* out = new std::vector<FrameResult>();
-    auto engine = std::move(*Engine::Create(LoopOptions()));
+    auto engine = std::move(*Engine::Create(RuleOptions(adaptive)));
     auto map = engine->NewMap();
     Agent agent = engine->NewAgent();
     FrameResult r;
@@ -57,13 +62,13 @@ const std::vector<FrameResult>& OfflineResults() {
       EXPECT_TRUE(engine->Step(*map, agent, f.frame(), &r).ok());
       out->push_back(r);
     }
-    return out;
-  }();
-  return *results;
+    results[adaptive] = out;
+  }
+  return *results[adaptive];
 }
 
-void ExpectSameAsOffline(const v1::PoseUpdate& got, size_t i) {
-  const FrameResult& want = OfflineResults()[i];
+void ExpectSameAsOffline(const v1::PoseUpdate& got, size_t i, bool adaptive = false) {
+  const FrameResult& want = OfflineResults(adaptive)[i];
   ASSERT_TRUE(SameBits(got.pose().x(), want.pose.x) && SameBits(got.pose().y(), want.pose.y) &&
               SameBits(got.pose().theta(), want.pose.theta))
       << "frame " << i << ": (" << got.pose().x() << ", " << got.pose().y() << ") offline (" << want.pose.x << ", "
@@ -216,9 +221,13 @@ class ServerTest : public storage::testing::TempDirTest {
   std::unique_ptr<client::MapClient> client_;
 };
 
-TEST_F(ServerTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
+// With fixed thresholds and with adaptive ones (whose state is part of the map).
+class ServerRuleTest : public ServerTest, public ::testing::WithParamInterface<bool> {};
+
+TEST_P(ServerRuleTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
+  const bool adaptive = GetParam();
   StartServer();
-  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  ASSERT_TRUE(client_->CreateMap("loop", RuleOptions(adaptive)).ok());
   constexpr size_t kCut = 300;
   {
     auto session = client_->OpenSession(Open("loop", "robot"));
@@ -228,13 +237,21 @@ TEST_F(ServerTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
     ASSERT_EQ(replies.size(), kCut);
     for (size_t i = 0; i < kCut; ++i) {
       ASSERT_EQ(replies[i].seq(), i);
-      ExpectSameAsOffline(replies[i], i);
+      ExpectSameAsOffline(replies[i], i, adaptive);
     }
   }
   absl::StatusOr<v1::MapStats> before = client_->GetMapStats("loop");
   ASSERT_TRUE(before.ok()) << before.status();
   EXPECT_GT(before->landmarks(), 10u);
   EXPECT_GT(before->bytes_on_disk(), before->landmarks() * 600);
+  // The thresholds the next frame is decided under.
+  const Thresholds next = OfflineResults(adaptive)[kCut].thresholds;
+  EXPECT_EQ(before->adaptive_thresholds(), adaptive);
+  EXPECT_EQ(before->create_threshold(), next.create);
+  EXPECT_EQ(before->recognize_threshold(), next.recognize);
+  EXPECT_EQ(before->threshold_samples(),
+            adaptive ? (kCut - 1) * static_cast<uint64_t>(RuleOptions(true).local_view().vt_adaptive().samples_per_frame())
+                     : 0u);
 
   // A new server process on the same file: the map is there, and the session resumes
   // exactly where it stopped.
@@ -246,13 +263,52 @@ TEST_F(ServerTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
   EXPECT_EQ(after->landmarks(), before->landmarks());
   EXPECT_EQ(after->experiences(), before->experiences());
   EXPECT_EQ(after->links(), before->links());
+  // Read from the store now (the map is not loaded): the same.
+  EXPECT_EQ(after->create_threshold(), before->create_threshold());
+  EXPECT_EQ(after->recognize_threshold(), before->recognize_threshold());
+  EXPECT_EQ(after->threshold_samples(), before->threshold_samples());
   auto session = client_->OpenSession(Open("loop", "robot", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
   ASSERT_TRUE(session.ok()) << session.status();
   EXPECT_EQ((*session)->opened().resumed_from(), 1u);
   EXPECT_EQ((*session)->opened().landmarks(), before->landmarks());
   const std::vector<v1::PoseUpdate> replies = StreamFrames(**session, kCut, LoopFrames().size());
   ASSERT_EQ(replies.size(), LoopFrames().size() - kCut);
-  for (size_t i = 0; i < replies.size(); ++i) ExpectSameAsOffline(replies[i], kCut + i);
+  for (size_t i = 0; i < replies.size(); ++i) ExpectSameAsOffline(replies[i], kCut + i, adaptive);
+}
+
+INSTANTIATE_TEST_SUITE_P(Rules, ServerRuleTest, ::testing::Bool(), [](const ::testing::TestParamInfo<bool>& param) {
+  return param.param ? "Adaptive" : "Fixed";
+});
+
+// Two clients mapping one adaptive map at once (asked for over the server's fixed
+// default thresholds) both feed its thresholds: every frame of either is sampled.
+TEST_F(ServerTest, TwoClientsMapOneAdaptiveMapTogether) {
+  StartServer();
+  RatSlamOptions adaptive;
+  adaptive.mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+  absl::StatusOr<v1::MapInfo> info = client_->CreateMap("shared", adaptive);
+  ASSERT_TRUE(info.ok()) << info.status();
+  EXPECT_TRUE(UsesAdaptiveThresholds(info->options().local_view()));
+  const size_t lap = LoopFrames().size() / 2;
+  auto first = client_->OpenSession(Open("shared", "first"));
+  ASSERT_TRUE(first.ok()) << first.status();
+  auto second_client = Connect({});
+  auto second = second_client->OpenSession(Open("shared", "second"));
+  ASSERT_TRUE(second.ok()) << second.status();
+  std::vector<v1::PoseUpdate> a, b;
+  std::thread other([&] { b = StreamFrames(**second, lap, LoopFrames().size()); });
+  a = StreamFrames(**first, 0, lap);
+  other.join();
+  ASSERT_EQ(a.size(), lap);
+  ASSERT_EQ(b.size(), LoopFrames().size() - lap);
+  absl::StatusOr<v1::MapStats> stats = client_->GetMapStats("shared");
+  ASSERT_TRUE(stats.ok()) << stats.status();
+  EXPECT_TRUE(stats->adaptive_thresholds());
+  // Only the very first frame of the map, with no landmark yet to compare with, is not sampled.
+  const uint64_t per_frame = static_cast<uint64_t>(info->options().local_view().vt_adaptive().samples_per_frame());
+  EXPECT_EQ(stats->threshold_samples(), (LoopFrames().size() - 1) * per_frame);
+  EXPECT_LE(stats->recognize_threshold(), stats->create_threshold());
+  EXPECT_NE(stats->create_threshold(), ConfiguredThresholds(info->options().local_view()).create);
 }
 
 TEST_F(ServerTest, TwoClientsShareOneMap) {

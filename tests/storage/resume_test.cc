@@ -1,8 +1,12 @@
 // A run interrupted at any frame, saved, reopened in a new process and continued gives
-// exactly the same poses, ids and map as the uninterrupted run.
+// exactly the same poses, ids and map as the uninterrupted run: with fixed thresholds, and
+// with adaptive ones, whose state is part of the map.
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <tuple>
+
+#include "absl/strings/str_cat.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
@@ -10,6 +14,7 @@
 namespace ratslam::storage {
 namespace {
 
+using testing::AdaptiveLoopOptions;
 using testing::LoopFrames;
 using testing::LoopOptions;
 using testing::MapFrames;
@@ -20,11 +25,16 @@ struct Reference {
   std::string snapshot;
 };
 
+// The demo loop's configs: fixed thresholds (config/sim_loop.pbtxt) or adaptive ones.
+RatSlamOptions Options(bool adaptive) { return adaptive ? AdaptiveLoopOptions() : LoopOptions(); }
+
 // The whole route in one go, in memory.
-const Reference& Uninterrupted() {
-  static const Reference* reference = [] {
+const Reference& Uninterrupted(bool adaptive) {
+  static const Reference* references[2] = {nullptr, nullptr};
+  const Reference*& reference = references[adaptive];
+  if (reference == nullptr) {
     auto* r = new Reference();
-    auto engine = std::move(*Engine::Create(LoopOptions()));
+    auto engine = std::move(*Engine::Create(Options(adaptive)));
     auto map = engine->NewMap();
     Agent agent = engine->NewAgent();
     FrameResult result;
@@ -33,20 +43,20 @@ const Reference& Uninterrupted() {
       r->outcomes.push_back(Outcome{result.pose, result.experience_id, result.landmark});
     }
     map->ToSnapshot().SerializeToString(&r->snapshot);
-    return r;
-  }();
+    reference = r;
+  }
   return *reference;
 }
 
 // In a child process: maps frames [0, cut) into a new database, checkpointing every 64
 // frames, then saves and closes its session as a server would on shutdown. Exit status 0
 // when everything went as in the uninterrupted run.
-int MapUntil(const std::string& path, size_t cut) {
+int MapUntil(const std::string& path, size_t cut, bool adaptive) {
   auto store = OpenSqliteMapStore(path, {});
-  if (!store.ok() || !(*store)->CreateMap("loop", LoopOptions()).ok()) return 10;
+  if (!store.ok() || !(*store)->CreateMap("loop", Options(adaptive)).ok()) return 10;
   auto session = (*store)->OpenSession("loop", "robot", SessionMode::kMapping, true);
   if (!session.ok() || session->resume_state) return 11;
-  auto engine = std::move(*Engine::Create(LoopOptions()));
+  auto engine = std::move(*Engine::Create(Options(adaptive)));
   auto map = engine->NewMap();
   Agent agent = engine->NewAgent();
   auto writer = (*store)->OpenWriter("loop", *map);
@@ -56,7 +66,7 @@ int MapUntil(const std::string& path, size_t cut) {
     return 13;
   }
   for (size_t i = 0; i < cut; ++i) {
-    if (!(outcomes[i] == Uninterrupted().outcomes[i])) return 14;
+    if (!(outcomes[i] == Uninterrupted(adaptive).outcomes[i])) return 14;
   }
   const v1::AgentState state = AgentToState(agent);
   const SessionCheckpoint checkpoint{session->session.id, &state};
@@ -65,17 +75,17 @@ int MapUntil(const std::string& path, size_t cut) {
   return 0;
 }
 
-class ResumeTest : public testing::TempDirTest, public ::testing::WithParamInterface<size_t> {};
+class ResumeTest : public testing::TempDirTest, public ::testing::WithParamInterface<std::tuple<bool, size_t>> {};
 
 TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
-  const size_t cut = GetParam();
-  const Reference& reference = Uninterrupted();
+  const auto [adaptive, cut] = GetParam();
+  const Reference& reference = Uninterrupted(adaptive);
   ASSERT_LT(cut, reference.outcomes.size());
   const std::string path = Path("maps.db");
 
   const pid_t child = fork();
   ASSERT_GE(child, 0);
-  if (child == 0) _exit(MapUntil(path, cut));
+  if (child == 0) _exit(MapUntil(path, cut, adaptive));
   int status = 0;
   ASSERT_EQ(waitpid(child, &status, 0), child);
   ASSERT_TRUE(WIFEXITED(status));
@@ -125,7 +135,12 @@ TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
 
 // The first frame, frames between checkpoints, on a checkpoint, after the first loop
 // closure (the route's second lap starts near frame 375) and just before the end.
-INSTANTIATE_TEST_SUITE_P(CutPoints, ResumeTest, ::testing::Values(1, 97, 128, 430, 747));
+INSTANTIATE_TEST_SUITE_P(CutPoints, ResumeTest,
+                         ::testing::Combine(::testing::Bool(), ::testing::Values(1, 97, 128, 430, 747)),
+                         [](const ::testing::TestParamInfo<std::tuple<bool, size_t>>& param) {
+                           return absl::StrCat(std::get<0>(param.param) ? "Adaptive" : "Fixed", "At",
+                                               std::get<1>(param.param));
+                         });
 
 }  // namespace
 }  // namespace ratslam::storage

@@ -22,6 +22,7 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 using ::testing::SizeIs;
+using testing::AdaptiveLoopOptions;
 using testing::LoopFrames;
 using testing::LoopOptions;
 using testing::MapFrames;
@@ -75,10 +76,11 @@ class SqliteMapStoreTest : public testing::TempDirTest {
   // Maps `frames` of the loop into a new map `name` of the database at `path`, one
   // session, committing every frame; returns the map as it is in memory.
   std::unique_ptr<Map> MapLoop(const std::string& path, const std::string& name, size_t frames,
-                               size_t checkpoint_every, bool close = true) {
+                               size_t checkpoint_every, bool close = true,
+                               const RatSlamOptions& options = LoopOptions()) {
     auto store = OpenOrDie(path);
-    EXPECT_TRUE(store->CreateMap(name, LoopOptions()).ok());
-    auto engine = std::move(*Engine::Create(LoopOptions()));
+    EXPECT_TRUE(store->CreateMap(name, options).ok());
+    auto engine = std::move(*Engine::Create(options));
     auto map = engine->NewMap();
     Agent agent = engine->NewAgent();
     auto session = store->OpenSession(name, "robot", SessionMode::kMapping, false);
@@ -317,6 +319,50 @@ TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
   // A file holding several maps needs the one to take named.
   EXPECT_EQ(OpenOrDie(Path("third.db"))->ImportMap(Path("other.db"), {}).status().code(),
             absl::StatusCode::kInvalidArgument);
+}
+
+// An adaptive map's thresholds are stored at checkpoints, reported with its sizes, and
+// travel with its exports; a state that does not parse is damage, found by Check.
+TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWithTheMap) {
+  const std::string path = Path("maps.db");
+  const RatSlamOptions options = AdaptiveLoopOptions();
+  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 300, 0, /*close=*/true, options);
+  ASSERT_NE(mapped->adaptive_thresholds(), nullptr);
+  ASSERT_GT(mapped->adaptive_thresholds()->samples(), 0u);
+  {
+    auto store = OpenOrDie(path, ReadOnly());
+    absl::StatusOr<MapStats> stats = store->GetStats("loop");
+    ASSERT_TRUE(stats.ok()) << stats.status();
+    EXPECT_TRUE(stats->adaptive_thresholds);
+    EXPECT_EQ(stats->threshold_samples, mapped->adaptive_thresholds()->samples());
+    EXPECT_EQ(stats->thresholds.create, mapped->thresholds().create);
+    EXPECT_EQ(stats->thresholds.recognize, mapped->thresholds().recognize);
+    absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
+    ASSERT_TRUE(loaded.ok()) << loaded.status();
+    EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
+    ASSERT_TRUE(store->ExportMap("loop", Path("loop.db")).ok());
+  }
+  auto other = OpenOrDie(Path("other.db"));
+  ASSERT_TRUE(other->ImportMap(Path("loop.db"), ImportAs("copy")).ok());
+  absl::StatusOr<std::unique_ptr<Map>> copy = other->LoadMap("copy");
+  ASSERT_TRUE(copy.ok()) << copy.status();
+  EXPECT_EQ(SnapshotBytes(**copy), SnapshotBytes(*mapped));
+
+  // A fixed map reports its options' thresholds, and nothing adaptive.
+  MapLoop(path, "fixed", 50, 0);
+  absl::StatusOr<MapStats> fixed = OpenOrDie(path)->GetStats("fixed");
+  ASSERT_TRUE(fixed.ok());
+  EXPECT_FALSE(fixed->adaptive_thresholds);
+  EXPECT_EQ(fixed->thresholds.create, LoopOptions().local_view().vt_create_threshold());
+  EXPECT_EQ(fixed->thresholds.recognize, LoopOptions().local_view().vt_recognize_threshold());
+
+  RawSql(path, "UPDATE maps SET adaptive_thresholds = x'ffff' WHERE name = 'loop'");
+  auto store = OpenOrDie(path);
+  EXPECT_EQ(store->LoadMap("loop").status().code(), absl::StatusCode::kDataLoss);
+  absl::StatusOr<CheckReport> report = store->Check();
+  ASSERT_TRUE(report.ok());
+  ASSERT_FALSE(report->ok());
+  EXPECT_THAT(report->problems.front(), HasSubstr("adaptive threshold state"));
 }
 
 TEST_F(SqliteMapStoreTest, CheckFindsBrokenInvariants) {

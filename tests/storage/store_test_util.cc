@@ -66,11 +66,18 @@ const std::vector<StoredFrame>& LoopFrames() {
   return *frames;
 }
 
-RatSlamOptions LoopOptions() {
-  absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop.pbtxt"));
+namespace {
+
+RatSlamOptions Config(const char* path) {
+  absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(ratslam::testing::SourcePath(path));
   EXPECT_TRUE(options.ok()) << options.status();
   return options.value_or(RatSlamOptions());
 }
+
+}  // namespace
+
+RatSlamOptions LoopOptions() { return Config("config/sim_loop.pbtxt"); }
+RatSlamOptions AdaptiveLoopOptions() { return Config("config/sim_loop_adaptive.pbtxt"); }
 
 std::vector<StoredFrame> NoiseFrames(size_t count, int width, int height, uint64_t seed) {
   std::mt19937_64 rng(seed);

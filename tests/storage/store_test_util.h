@@ -38,6 +38,8 @@ struct StoredFrame {
 // The README's simulated loop (config/sim_loop.pbtxt, 749 frames), rendered once.
 const std::vector<StoredFrame>& LoopFrames();
 RatSlamOptions LoopOptions();
+// The same with adaptive thresholds (config/sim_loop_adaptive.pbtxt).
+RatSlamOptions AdaptiveLoopOptions();
 
 // Frames of random noise: every one makes a new landmark and a new experience.
 std::vector<StoredFrame> NoiseFrames(size_t count, int width, int height, uint64_t seed);
