@@ -83,7 +83,13 @@ v1::AdaptiveThresholdState AdaptiveThresholds::ToProto() const {
   state.set_create_threshold(thresholds_.create);
   state.set_recognize_threshold(thresholds_.recognize);
   state.set_samples(samples_);
-  state.mutable_histogram()->Assign(histogram_.begin(), histogram_.end());
+  // Only the bins from the first to the last with weight: a few hundred of the 1024.
+  auto first = std::find_if(histogram_.begin(), histogram_.end(), [](double h) { return h != 0; });
+  auto last = std::find_if(histogram_.rbegin(), histogram_.rend(), [](double h) { return h != 0; }).base();
+  if (first < last) {
+    state.set_first_bin(static_cast<uint32_t>(first - histogram_.begin()));
+    state.mutable_histogram()->Assign(first, last);
+  }
   state.set_total_weight(total_weight_);
   state.set_next_weight(next_weight_);
   return state;
@@ -92,16 +98,18 @@ v1::AdaptiveThresholdState AdaptiveThresholds::ToProto() const {
 absl::StatusOr<AdaptiveThresholds> AdaptiveThresholds::FromProto(const LocalViewOptions& options,
                                                                  const v1::AdaptiveThresholdState& state) {
   AdaptiveThresholds t(options);
-  if (state.histogram_size() != kBins) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("adaptive threshold state has ", state.histogram_size(), " histogram bins, not ", kBins));
+  if (uint64_t{state.first_bin()} + static_cast<uint64_t>(state.histogram_size()) > kBins) {
+    return absl::InvalidArgumentError(absl::StrCat("adaptive threshold state has histogram bins ", state.first_bin(),
+                                                   " to ", uint64_t{state.first_bin()} + state.histogram_size() - 1,
+                                                   "; there are ", kBins));
   }
-  for (int b = 0; b < kBins; ++b) {
-    const double h = state.histogram(b);
+  for (int k = 0; k < state.histogram_size(); ++k) {
+    const double h = state.histogram(k);
+    const uint32_t b = state.first_bin() + static_cast<uint32_t>(k);
     if (!(std::isfinite(h) && h >= 0)) {
       return absl::InvalidArgumentError(absl::StrCat("adaptive threshold state: bin ", b, " weighs ", h));
     }
-    t.histogram_[static_cast<size_t>(b)] = h;
+    t.histogram_[b] = h;
   }
   if (!(std::isfinite(state.total_weight()) && state.total_weight() >= 0) ||
       !(std::isfinite(state.next_weight()) && state.next_weight() > 0 && state.next_weight() <= kRescaleAbove * 2)) {

@@ -1,5 +1,8 @@
 #include "eval/dataset_args.h"
 
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 #include "eval/sim.h"
 
 namespace ratslam::eval {
@@ -54,5 +57,45 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDatasetFromArgs(const DatasetArgs& 
   return OpenDataset(args.path, d);
 }
 
+void AddSeedOptions(CLI::App* app, DatasetArgs& d) {
+  app->add_option("--odometry-seeds", d.seeds,
+                  "repeat over these seeds of the odometry noise (1,2,5 or 1-5) and report mean and std");
+}
+
+absl::StatusOr<std::vector<uint64_t>> ParseSeeds(const std::string& text) {
+  std::vector<uint64_t> seeds;
+  for (absl::string_view part : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
+    const std::vector<absl::string_view> ends = absl::StrSplit(part, absl::MaxSplits('-', 1));
+    uint64_t a = 0, b = 0;
+    if (!absl::SimpleAtoi(ends[0], &a) || !absl::SimpleAtoi(ends.size() == 2 ? ends[1] : ends[0], &b) || b < a) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--odometry-seeds: \"", part, "\" is not a seed or a range A-B with A <= B"));
+    }
+    for (uint64_t s = a; s <= b; ++s) {
+      if (seeds.size() == 1000) return absl::InvalidArgumentError("--odometry-seeds: at most 1000 seeds");
+      seeds.push_back(s);
+    }
+  }
+  if (seeds.empty()) return absl::InvalidArgumentError("--odometry-seeds names no seed");
+  return seeds;
+}
+
+absl::StatusOr<std::vector<std::vector<Odometry>>> OdometryForSeeds(const DatasetArgs& args,
+                                                                    const std::vector<uint64_t>& seeds) {
+  if (!args.path.empty() && args.odometry != "groundtruth") {
+    return absl::InvalidArgumentError(
+        "--odometry-seeds repeats over the seeds of the odometry noise, which only --odometry groundtruth (or the "
+        "built-in simulated loop) adds");
+  }
+  std::vector<std::vector<Odometry>> runs;
+  for (uint64_t seed : seeds) {
+    DatasetArgs one = args;
+    one.noise.seed = seed;
+    absl::StatusOr<std::unique_ptr<Dataset>> dataset = OpenDatasetFromArgs(one);
+    if (!dataset.ok()) return dataset.status();
+    runs.push_back((*dataset)->odometry());
+  }
+  return runs;
+}
 
 }  // namespace ratslam::eval

@@ -6,6 +6,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "CLI/CLI.hpp"
 #include "absl/status/statusor.h"
@@ -21,6 +22,8 @@ struct DatasetArgs {
   std::string camera = "image_0";
   std::string odometry = "auto";
   OdometryNoise noise;
+  // --odometry-seeds as given ("1,2,5" or "1-5"); empty: noise.seed once.
+  std::string seeds;
   size_t first = 0, step = 1, count = 0;
   double rate_hz = 0;
   int laps = 2;  // the simulated loop
@@ -35,6 +38,18 @@ void AddDatasetOptions(CLI::App* app, DatasetArgs& args);
 
 // The dataset the options name; the simulated loop (eval/sim.h) without --dataset.
 absl::StatusOr<std::unique_ptr<Dataset>> OpenDatasetFromArgs(const DatasetArgs& args);
+
+// Adds --odometry-seeds to `app` (run and sweep repeat over them).
+void AddSeedOptions(CLI::App* app, DatasetArgs& args);
+
+// The seeds of --odometry-seeds: "1,2,5", "1-5" or a mix ("1-3,7"), at most 1000.
+absl::StatusOr<std::vector<uint64_t>> ParseSeeds(const std::string& text);
+
+// The odometry each of `seeds` gives (the dataset reopened with each; no image is
+// decoded). InvalidArgument unless the odometry is derived with seeded noise: the ground
+// truth differenced (--odometry groundtruth), or the built-in simulated loop.
+absl::StatusOr<std::vector<std::vector<Odometry>>> OdometryForSeeds(const DatasetArgs& args,
+                                                                    const std::vector<uint64_t>& seeds);
 
 }  // namespace ratslam::eval
 

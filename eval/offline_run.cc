@@ -139,6 +139,9 @@ RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment) 
   s.experiences = map.graph().size();
   s.links = map.graph().links().size();
   s.map_bytes = map.ToSnapshot().ByteSizeLong();
+  s.final_thresholds = map.thresholds();
+  s.adaptive_thresholds = map.adaptive_thresholds() != nullptr;
+  s.threshold_samples = s.adaptive_thresholds ? map.adaptive_thresholds()->samples() : 0;
   s.template_bytes = map.template_bytes();
   s.graph_bytes = map.graph_bytes();
   s.engine_seconds = run.engine_seconds;
@@ -205,6 +208,10 @@ std::string SummaryJson(const RunSummary& s, const std::string& extra_json) {
   j["frames_matched"] = s.frames_matched;
   j["frames_without_landmark"] = s.frames_without_landmark;
   j["map_bytes"] = s.map_bytes;
+  j["thresholds"] = {{"adaptive", s.adaptive_thresholds},
+                     {"s_c", s.final_thresholds.create},
+                     {"s_m", s.final_thresholds.recognize},
+                     {"samples", s.threshold_samples}};
   j["template_bytes"] = s.template_bytes;
   j["graph_bytes"] = s.graph_bytes;
   j["ate"] = s.ate ? AteJson(*s.ate) : nlohmann::json(nullptr);

@@ -58,6 +58,10 @@ struct RunSummary {
   size_t landmarks = 0, experiences = 0, links = 0;
   size_t frames_created = 0, frames_matched = 0, frames_without_landmark = 0, loop_closures = 0;
   size_t map_bytes = 0;  // the map exported as a MapSnapshot (protobuf); on disk see MapStats
+  // The thresholds at the end of the run (adaptive ones move; fixed ones do not).
+  Thresholds final_thresholds;
+  bool adaptive_thresholds = false;
+  uint64_t threshold_samples = 0;
   size_t template_bytes = 0, graph_bytes = 0;
   double engine_seconds = 0, wall_seconds = 0;
   std::optional<AteResult> ate;      // the poses reported online, against ground truth

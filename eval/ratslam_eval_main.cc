@@ -192,6 +192,96 @@ absl::StatusOr<PersistentMap> OpenPersistentMap(const RunArgs& args, const RatSl
   return p;
 }
 
+// The odometry of every seed of --odometry-seeds (none when it is not given), and the seeds.
+absl::StatusOr<std::pair<std::vector<std::vector<Odometry>>, std::vector<uint64_t>>> SeedRuns(
+    const DatasetArgs& dataset) {
+  if (dataset.seeds.empty()) return std::pair{std::vector<std::vector<Odometry>>{}, std::vector<uint64_t>{}};
+  absl::StatusOr<std::vector<uint64_t>> seeds = eval::ParseSeeds(dataset.seeds);
+  if (!seeds.ok()) return seeds.status();
+  absl::StatusOr<std::vector<std::vector<Odometry>>> runs = eval::OdometryForSeeds(dataset, *seeds);
+  if (!runs.ok()) return runs.status();
+  return std::pair{std::move(*runs), std::move(*seeds)};
+}
+
+std::string MeanStd(const eval::Spread& s) { return absl::StrFormat("%.3f +- %.3f", s.mean, s.std); }
+
+std::optional<double> OnlineMean(const eval::RunSummary& s) {
+  return s.ate ? std::optional(s.ate->mean) : std::nullopt;
+}
+std::optional<double> MapMean(const eval::RunSummary& s) {
+  return s.map_ate ? std::optional(s.map_ate->mean) : std::nullopt;
+}
+std::optional<double> OdometryMean(const eval::RunSummary& s) {
+  return s.odometry_ate ? std::optional(s.odometry_ate->mean) : std::nullopt;
+}
+
+// run --odometry-seeds: the same frames under each seed's odometry, each run reported, then
+// the mean and spread of every figure.
+int RunSeeds(const RunArgs& args, const RatSlamOptions& options, eval::Dataset& data) {
+  if (!args.db.empty()) {
+    return Fail(absl::InvalidArgumentError("--odometry-seeds and --db do not go together: a map database keeps one run"));
+  }
+  auto seed_runs = SeedRuns(args.dataset);
+  if (!seed_runs.ok()) return Fail(seed_runs.status());
+  const auto& [odometry_runs, seeds] = *seed_runs;
+  std::printf("ratslam-eval run: %s, odometry seeds %s\n", data.description().c_str(), args.dataset.seeds.c_str());
+  absl::StatusOr<eval::CachedFrames> frames = eval::CacheFrames(options, data, !args.quiet);
+  if (!frames.ok()) return Fail(frames.status(), 1);
+  const eval::Alignment alignment = AlignmentFromName(args.align);
+  absl::StatusOr<std::vector<eval::RepeatedRun>> runs = eval::RunRepeated(options, *frames, odometry_runs, alignment);
+  if (!runs.ok()) return Fail(runs.status(), 1);
+  std::printf("\n%8s %10s %8s %14s %14s %14s  %s\n", "seed", "landmarks", "loops", "online ATE", "map ATE",
+              "odometry ATE", "thresholds at the end");
+  std::vector<eval::RunSummary> summaries;
+  auto cell = [](const std::optional<eval::AteResult>& a) { return a ? absl::StrFormat("%.3f", a->mean) : "-"; };
+  for (size_t k = 0; k < runs->size(); ++k) {
+    const eval::RunSummary& s = (*runs)[k].summary;
+    summaries.push_back(s);
+    std::printf("%8llu %10zu %8zu %14s %14s %14s  %s\n", static_cast<unsigned long long>(seeds[k]), s.landmarks,
+                s.loop_closures, cell(s.ate).c_str(), cell(s.map_ate).c_str(), cell(s.odometry_ate).c_str(),
+                DescribeThresholds(s.final_thresholds, s.adaptive_thresholds, s.threshold_samples).c_str());
+  }
+  const eval::Spread online = eval::SpreadOf(summaries, OnlineMean), map = eval::SpreadOf(summaries, MapMean),
+                     odometry = eval::SpreadOf(summaries, OdometryMean);
+  std::printf("%8s %10.0f %8s %14s %14s %14s  (mean +- std over the runs, m)\n", "all",
+              eval::SpreadOf(summaries, [](const eval::RunSummary& s) { return std::optional(double(s.landmarks)); })
+                  .mean,
+              "", MeanStd(online).c_str(), MeanStd(map).c_str(), MeanStd(odometry).c_str());
+  if (args.out.empty()) return 0;
+  const std::filesystem::path out(args.out);
+  std::error_code error;
+  std::filesystem::create_directories(out, error);
+  nlohmann::json per_seed = nlohmann::json::array();
+  for (size_t k = 0; k < runs->size(); ++k) {
+    const std::string dir = (out / absl::StrCat("seed-", seeds[k])).string();
+    const nlohmann::json extra = {{"dataset", data.description()}, {"config", ConfigName(args.config)},
+                                  {"align", args.align}, {"odometry_seed", seeds[k]}};
+    if (absl::Status s = eval::WriteRun(dir, (*runs)[k].run, (*runs)[k].summary, extra.dump()); !s.ok()) {
+      return Fail(s, 1);
+    }
+    per_seed.push_back(nlohmann::json::parse(eval::SummaryJson((*runs)[k].summary, extra.dump())));
+  }
+  auto spread = [](const eval::Spread& s) { return nlohmann::json{{"mean", s.mean}, {"std", s.std}}; };
+  const nlohmann::json summary = {{"dataset", data.description()},
+                                  {"config", ConfigName(args.config)},
+                                  {"align", args.align},
+                                  {"odometry_seeds", seeds},
+                                  {"ate_mean", spread(online)},
+                                  {"map_ate_mean", spread(map)},
+                                  {"odometry_ate_mean", spread(odometry)},
+                                  {"runs", per_seed}};
+  std::ofstream json(out / "summary.json");
+  json << summary.dump(2) << "\n";
+  if (!json.flush()) return Fail(absl::DataLossError(absl::StrCat("writing into ", args.out, " failed")), 1);
+  if (summaries.front().ate) {
+    Plot({"trajectory", (out / absl::StrCat("seed-", seeds.front())).string(),
+          (out / absl::StrCat("seed-", seeds.front()) / "trajectory.png").string()},
+         "trajectory figure");
+  }
+  std::printf("  results in      %s (summary.json; seed-N/ per run)\n", args.out.c_str());
+  return 0;
+}
+
 int Run(const RunArgs& args) {
   absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
   if (!options.ok()) return Fail(options.status());
@@ -208,6 +298,7 @@ int Run(const RunArgs& args) {
                  *data.camera_fov_deg(), options->visual_odometry().camera_fov_deg());
   }
 
+  if (!args.dataset.seeds.empty()) return RunSeeds(args, *options, data);
   std::printf("ratslam-eval run: %s\n", data.description().c_str());
   if (args.every > 0) {
     std::printf("%7s %9s %9s %9s %7s  %-8s %6s %7s  %6s %-8s %s\n", "frame", "t", "x", "y", "theta", "landmark",
@@ -374,6 +465,7 @@ struct SweepArgs {
   std::string align = "se3";
   std::string out;
   int threads = 0;
+  bool adaptive = false;
   bool quiet = false;
 };
 
@@ -384,14 +476,19 @@ int Sweep(const SweepArgs& args) {
   if (!s_c.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--sc: ", s_c.status().message())));
   absl::StatusOr<std::vector<double>> s_m = eval::ParseRange(args.s_m);
   if (!s_m.ok()) return Fail(absl::InvalidArgumentError(absl::StrCat("--sm: ", s_m.status().message())));
+  auto seed_runs = SeedRuns(args.dataset);
+  if (!seed_runs.ok()) return Fail(seed_runs.status());
+  const auto& [odometry_runs, seeds] = *seed_runs;
   absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status());
-  std::printf("ratslam-eval sweep: %s\n", (*dataset)->description().c_str());
+  std::printf("ratslam-eval sweep: %s%s\n", (*dataset)->description().c_str(),
+              seeds.empty() ? "" : absl::StrCat(", odometry seeds ", args.dataset.seeds).c_str());
   absl::StatusOr<eval::CachedFrames> frames = eval::CacheFrames(*options, **dataset, !args.quiet);
   if (!frames.ok()) return Fail(frames.status(), 1);
   eval::SweepOptions sweep;
   sweep.s_c = *s_c;
   sweep.s_m = *s_m;
+  sweep.odometry_runs = odometry_runs;
   sweep.alignment = AlignmentFromName(args.align);
   sweep.threads = args.threads;
   sweep.progress = !args.quiet;
@@ -399,16 +496,54 @@ int Sweep(const SweepArgs& args) {
   if (!points.ok()) return Fail(points.status(), 1);
   std::error_code error;
   std::filesystem::create_directories(args.out, error);
-  const std::string csv = (std::filesystem::path(args.out) / "sweep.csv").string();
+  const std::filesystem::path out(args.out);
+  const std::string csv = (out / "sweep.csv").string();
   if (absl::Status s = eval::WriteSweepCsv(*points, csv); !s.ok()) return Fail(s, 1);
-  std::printf("%8s %8s %10s %12s %10s %10s\n", "s_c", "s_m", "landmarks", "map bytes", "ATE mean", "ATE max");
-  for (const eval::SweepPoint& p : *points) {
-    const eval::RunSummary& r = p.summary;
-    std::printf("%8.4g %8.4g %10zu %12zu %10.3f %10.3f%s\n", p.s_c, p.s_m, r.landmarks, r.map_bytes,
-                r.ate ? r.ate->mean : NAN, r.ate ? r.ate->max : NAN, p.s_c == p.s_m ? "  (one threshold)" : "");
+  if (absl::Status s = eval::WriteSweepRunsCsv(*points, seeds, (out / "sweep_runs.csv").string()); !s.ok()) {
+    return Fail(s, 1);
   }
-  Plot({"sweep", csv, args.out}, "sweep figures");
-  std::printf("wrote %s and its figures (%zu runs)\n", csv.c_str(), points->size());
+  const bool repeated = sweep.odometry_runs.size() > 1;
+  std::printf("%8s %8s %10s %12s %18s %10s\n", "s_c", "s_m", "landmarks", "map bytes",
+              repeated ? "ATE mean (+- std)" : "ATE mean", "ATE max");
+  for (const eval::SweepPoint& p : *points) {
+    const eval::RunSummary& r = p.runs.front();
+    const eval::Spread ate = eval::SpreadOf(p.runs, OnlineMean);
+    std::printf("%8.4g %8.4g %10zu %12zu %18s %10.3f%s\n", p.s_c, p.s_m, r.landmarks, r.map_bytes,
+                repeated ? MeanStd(ate).c_str() : absl::StrFormat("%.3f", ate.mean).c_str(),
+                r.ate ? r.ate->max : NAN, p.s_c == p.s_m ? "  (one threshold)" : "");
+  }
+  std::vector<std::string> plot = {"sweep", csv, args.out};
+  if (args.adaptive) {
+    // Where the adaptive mode lands on the same frames, to mark on the sweep's figures.
+    absl::StatusOr<std::vector<eval::RepeatedRun>> repeated_runs = eval::RunRepeated(
+        eval::WithAdaptiveThresholds(*options), *frames, sweep.odometry_runs, sweep.alignment, args.threads);
+    if (!repeated_runs.ok()) return Fail(repeated_runs.status(), 1);
+    std::vector<eval::RunSummary> runs;
+    for (const eval::RepeatedRun& run : *repeated_runs) runs.push_back(run.summary);
+    const eval::RunSummary& r = runs.front();
+    const eval::Spread ate = eval::SpreadOf(runs, OnlineMean), map_ate = eval::SpreadOf(runs, MapMean);
+    const std::string path = (out / "adaptive.json").string();
+    std::ofstream json(path);
+    json << nlohmann::json{{"s_c", r.final_thresholds.create},
+                           {"s_m", r.final_thresholds.recognize},
+                           {"landmarks", r.landmarks},
+                           {"runs", runs.size()},
+                           {"ate_mean", ate.mean},
+                           {"ate_mean_std", ate.std},
+                           {"map_ate_mean", map_ate.mean},
+                           {"map_ate_mean_std", map_ate.std}}
+                .dump(2)
+         << "\n";
+    if (!json.flush()) return Fail(absl::DataLossError(absl::StrCat("writing ", path, " failed")), 1);
+    std::printf("%8.4g %8.4g %10zu %12zu %18s %10.3f  (adaptive, where it ends; %s)\n", r.final_thresholds.create,
+                r.final_thresholds.recognize, r.landmarks, r.map_bytes,
+                repeated ? MeanStd(ate).c_str() : absl::StrFormat("%.3f", ate.mean).c_str(), r.ate ? r.ate->max : NAN,
+                path.c_str());
+    plot.insert(plot.end(), {"--adaptive", path});
+  }
+  Plot(plot, "sweep figures");
+  std::printf("wrote %s and its figures (%zu pairs x %zu runs)\n", csv.c_str(), points->size(),
+              points->front().runs.size());
   return 0;
 }
 
@@ -531,6 +666,7 @@ int main(int argc, char** argv) {
                       "write trajectory.tum, trajectory.kitti, frames.csv, clusters.csv and summary.json here");
   run_cmd->add_option("--every", run.every, "print every Nth pose (0: a progress bar instead)")
       ->check(CLI::NonNegativeNumber);
+  ratslam::eval::AddSeedOptions(run_cmd, run.dataset);
   run_cmd->add_flag("--quiet", run.quiet, "no progress output");
   run_cmd->add_option("--db", run.db, "map into this map database (SQLite), committing every frame");
   run_cmd->add_option("--map", run.map_name, "the map of --db to create or continue")->needs("--db");
@@ -560,6 +696,9 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"se3", "sim3", "none"}));
   sweep_cmd->add_option("--out", sweep.out, "write sweep.csv here")->required();
   sweep_cmd->add_option("--threads", sweep.threads, "worker threads (0: every core)")->check(CLI::NonNegativeNumber);
+  sweep_cmd->add_flag("--adaptive", sweep.adaptive,
+                      "also run the config with adaptive thresholds and mark where they end (adaptive.json)");
+  ratslam::eval::AddSeedOptions(sweep_cmd, sweep.dataset);
   sweep_cmd->add_flag("--quiet", sweep.quiet, "no progress output");
 
   clusters_cmd->add_option("--points", clusters.points, "write every view and template to this CSV (Fig. 2)");

@@ -55,7 +55,13 @@ absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, Dataset&
   return cache;
 }
 
-absl::StatusOr<RunResult> RunCached(const RatSlamOptions& options, const CachedFrames& frames) {
+absl::StatusOr<RunResult> RunCached(const RatSlamOptions& options, const CachedFrames& frames,
+                                    const std::vector<Odometry>* odometry) {
+  if (odometry != nullptr && odometry->size() != frames.stamps.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("odometry for ", odometry->size(), " frames, not ",
+                                                   frames.stamps.size()));
+  }
+  const std::vector<Odometry>& velocities = odometry != nullptr ? *odometry : frames.odometry;
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
   if (!engine.ok()) return engine.status();
   std::unique_ptr<Map> map = (*engine)->NewMap();
@@ -67,7 +73,7 @@ absl::StatusOr<RunResult> RunCached(const RatSlamOptions& options, const CachedF
     Frame input;
     input.timestamp = frames.stamps[i];
     input.view = std::span<const uint8_t>(frames.views.data() + i * frames.cells, frames.cells);
-    input.odometry = frames.odometry[i];
+    input.odometry = velocities[i];
     FrameRecord record;
     record.index = i;
     record.timestamp = frames.stamps[i];
@@ -109,6 +115,96 @@ absl::StatusOr<std::vector<double>> ParseRange(const std::string& text) {
   return values;
 }
 
+namespace {
+
+// Runs job(k) for k in [0, count) on `threads` threads (0: every core), stopping at the
+// first failure; with a progress line per finished job.
+absl::Status ParallelFor(size_t count, int threads, bool progress, const char* what,
+                         const std::function<absl::Status(size_t)>& job) {
+  const int n = threads > 0 ? threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  std::atomic<size_t> next{0}, done{0};
+  std::mutex mutex;
+  absl::Status failure;
+  const bool tty = isatty(STDERR_FILENO);
+  const auto start = std::chrono::steady_clock::now();
+  auto worker = [&] {
+    for (size_t k = next++; k < count; k = next++) {
+      absl::Status s = job(k);
+      std::lock_guard<std::mutex> lock(mutex);
+      if (!s.ok()) {
+        if (failure.ok()) failure = s;
+        next = count;
+        return;
+      }
+      const size_t finished = ++done;
+      if (progress) {
+        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        const double left = elapsed / static_cast<double>(finished) * static_cast<double>(count - finished);
+        std::fprintf(stderr, tty ? "\r%s %zu/%zu runs, %.0f s left   " : "%s %zu/%zu runs, %.0f s left\n", what,
+                     finished, count, left);
+        if (tty && finished == count) std::fprintf(stderr, "\n");
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int t = 0; t < n; ++t) pool.emplace_back(worker);
+  for (std::thread& t : pool) t.join();
+  return failure;
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<RepeatedRun>> RunRepeated(const RatSlamOptions& options, const CachedFrames& frames,
+                                                     const std::vector<std::vector<Odometry>>& odometry_runs,
+                                                     Alignment alignment, int threads) {
+  const size_t repetitions = std::max<size_t>(1, odometry_runs.size());
+  std::vector<RepeatedRun> runs(repetitions);
+  absl::Status s = ParallelFor(repetitions, threads, /*progress=*/false, "", [&](size_t r) -> absl::Status {
+    absl::StatusOr<RunResult> run = RunCached(options, frames, odometry_runs.empty() ? nullptr : &odometry_runs[r]);
+    if (!run.ok()) return run.status();
+    runs[r].summary = Summarise(*run->map, *run, alignment);  // each r by one thread
+    runs[r].run = std::move(*run);
+    return absl::OkStatus();
+  });
+  if (!s.ok()) return s;
+  return runs;
+}
+
+Spread SpreadOf(const std::vector<RunSummary>& runs,
+                const std::function<std::optional<double>(const RunSummary&)>& of) {
+  if (runs.empty()) return {NAN, NAN};
+  double sum = 0, squares = 0;
+  for (const RunSummary& r : runs) {
+    const std::optional<double> v = of(r);
+    if (!v) return {NAN, NAN};
+    sum += *v;
+  }
+  const double mean = sum / static_cast<double>(runs.size());
+  for (const RunSummary& r : runs) squares += (*of(r) - mean) * (*of(r) - mean);
+  return {mean, std::sqrt(squares / static_cast<double>(runs.size()))};
+}
+
+RatSlamOptions WithAdaptiveThresholds(const RatSlamOptions& options) {
+  RatSlamOptions o = options;
+  LocalViewOptions& lv = *o.mutable_local_view();
+  lv.clear_vt_match_threshold();
+  lv.clear_vt_create_threshold();
+  lv.clear_vt_recognize_threshold();
+  lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+  return o;
+}
+
+RatSlamOptions WithFixedThresholds(const RatSlamOptions& options, double s_c, double s_m) {
+  RatSlamOptions o = options;
+  LocalViewOptions& lv = *o.mutable_local_view();
+  lv.clear_vt_threshold_mode();
+  lv.clear_vt_adaptive();
+  lv.clear_vt_match_threshold();
+  lv.set_vt_create_threshold(s_c);
+  lv.set_vt_recognize_threshold(s_m);
+  return o;
+}
+
 absl::StatusOr<std::vector<SweepPoint>> RunSweep(const RatSlamOptions& base, const CachedFrames& frames,
                                                  const SweepOptions& options) {
   std::vector<SweepPoint> points;
@@ -119,64 +215,83 @@ absl::StatusOr<std::vector<SweepPoint>> RunSweep(const RatSlamOptions& base, con
   }
   if (points.empty()) return absl::InvalidArgumentError("no pair of thresholds with s_m <= s_c");
   for (const SweepPoint& p : points) {
-    RatSlamOptions o = base;
-    o.mutable_local_view()->set_vt_create_threshold(p.s_c);
-    o.mutable_local_view()->set_vt_recognize_threshold(p.s_m);
-    if (absl::Status s = ValidateOptions(o); !s.ok()) return s;
+    if (absl::Status s = ValidateOptions(WithFixedThresholds(base, p.s_c, p.s_m)); !s.ok()) return s;
   }
-  const int threads =
-      options.threads > 0 ? options.threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
-  std::atomic<size_t> next{0}, done{0};
-  std::mutex mutex;
-  absl::Status failure;
-  const bool tty = isatty(STDERR_FILENO);
-  const auto start = std::chrono::steady_clock::now();
-  auto worker = [&] {
-    for (size_t k = next++; k < points.size(); k = next++) {
-      RatSlamOptions o = base;
-      o.mutable_local_view()->set_vt_create_threshold(points[k].s_c);
-      o.mutable_local_view()->set_vt_recognize_threshold(points[k].s_m);
-      absl::StatusOr<RunResult> run = RunCached(o, frames);
-      if (run.ok()) points[k].summary = Summarise(*run->map, *run, options.alignment);  // each k by one thread
-      std::lock_guard<std::mutex> lock(mutex);
-      if (!run.ok()) {
-        failure = run.status();
-        next = points.size();
-        return;
-      }
-      const size_t finished = ++done;
-      if (options.progress) {
-        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-        const double left = elapsed / static_cast<double>(finished) * static_cast<double>(points.size() - finished);
-        std::fprintf(stderr, tty ? "\rsweep %zu/%zu runs, %.0f s left   " : "sweep %zu/%zu runs, %.0f s left\n",
-                     finished, points.size(), left);
-        if (tty && finished == points.size()) std::fprintf(stderr, "\n");
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
-  for (std::thread& t : pool) t.join();
-  if (!failure.ok()) return failure;
+  const size_t repetitions = std::max<size_t>(1, options.odometry_runs.size());
+  for (SweepPoint& p : points) p.runs.resize(repetitions);
+  absl::Status s =
+      ParallelFor(points.size() * repetitions, options.threads, options.progress, "sweep", [&](size_t job) {
+        SweepPoint& p = points[job / repetitions];
+        const size_t r = job % repetitions;
+        absl::StatusOr<RunResult> run = RunCached(WithFixedThresholds(base, p.s_c, p.s_m), frames,
+                                                  options.odometry_runs.empty() ? nullptr : &options.odometry_runs[r]);
+        if (!run.ok()) return run.status();
+        p.runs[r] = Summarise(*run->map, *run, options.alignment);  // each job by one thread
+        return absl::OkStatus();
+      });
+  if (!s.ok()) return s;
   return points;
 }
+
+namespace {
+
+std::optional<double> AteMean(const RunSummary& s) { return s.ate ? std::optional(s.ate->mean) : std::nullopt; }
+std::optional<double> MapAteMean(const RunSummary& s) {
+  return s.map_ate ? std::optional(s.map_ate->mean) : std::nullopt;
+}
+
+std::string Number(double v) { return std::isfinite(v) ? absl::StrFormat("%.6f", v) : std::string(); }
+
+}  // namespace
 
 absl::Status WriteSweepCsv(const std::vector<SweepPoint>& points, const std::string& path) {
   std::ofstream out(path);
   if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", path));
-  out << "s_c,s_m,landmarks,experiences,links,loop_closures,frames_without_landmark,map_bytes,"
-         "ate_rmse,ate_mean,ate_median,ate_max,map_ate_mean,odometry_ate_mean,seconds\n";
-  auto ate = [](const std::optional<AteResult>& a, double AteResult::*field) {
-    return a ? absl::StrFormat("%.6f", (*a).*field) : std::string();
+  out << "s_c,s_m,runs,landmarks,experiences,links,loop_closures,frames_without_landmark,map_bytes,"
+         "ate_rmse,ate_mean,ate_mean_std,ate_median,ate_max,map_ate_mean,map_ate_mean_std,odometry_ate_mean,seconds\n";
+  auto mean = [](const std::vector<RunSummary>& runs, const std::function<std::optional<double>(const RunSummary&)>& of) {
+    return Number(SpreadOf(runs, of).mean);
   };
   for (const SweepPoint& p : points) {
-    const RunSummary& s = p.summary;
-    out << absl::StrFormat("%.6g,%.6g,%zu,%zu,%zu,%zu,%zu,%zu,", p.s_c, p.s_m, s.landmarks, s.experiences, s.links,
-                           s.loop_closures, s.frames_without_landmark, s.map_bytes)
-        << ate(s.ate, &AteResult::rmse) << ',' << ate(s.ate, &AteResult::mean) << ','
-        << ate(s.ate, &AteResult::median) << ',' << ate(s.ate, &AteResult::max) << ','
-        << ate(s.map_ate, &AteResult::mean) << ',' << ate(s.odometry_ate, &AteResult::mean) << ','
-        << absl::StrFormat("%.3f", s.engine_seconds) << '\n';
+    // Counts are means over the repetitions: the landmarks do not depend on the odometry,
+    // the graph does.
+    auto count = [&](size_t RunSummary::*field) {
+      return absl::StrFormat("%.6g", SpreadOf(p.runs, [&](const RunSummary& r) {
+                                       return std::optional(static_cast<double>(r.*field));
+                                     }).mean);
+    };
+    const Spread ate = SpreadOf(p.runs, AteMean), map_ate = SpreadOf(p.runs, MapAteMean);
+    out << absl::StrFormat("%.6g,%.6g,%zu,", p.s_c, p.s_m, p.runs.size()) << count(&RunSummary::landmarks) << ','
+        << count(&RunSummary::experiences) << ',' << count(&RunSummary::links) << ','
+        << count(&RunSummary::loop_closures) << ',' << count(&RunSummary::frames_without_landmark) << ','
+        << count(&RunSummary::map_bytes) << ','
+        << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->rmse) : std::nullopt; }) << ','
+        << Number(ate.mean) << ',' << Number(ate.std) << ','
+        << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->median) : std::nullopt; })
+        << ',' << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->max) : std::nullopt; })
+        << ',' << Number(map_ate.mean) << ',' << Number(map_ate.std) << ','
+        << mean(p.runs,
+                [](const RunSummary& r) { return r.odometry_ate ? std::optional(r.odometry_ate->mean) : std::nullopt; })
+        << ',' << mean(p.runs, [](const RunSummary& r) { return std::optional(r.engine_seconds); }) << '\n';
+  }
+  out.flush();
+  if (!out) return absl::DataLossError(absl::StrCat("writing ", path, " failed"));
+  return absl::OkStatus();
+}
+
+absl::Status WriteSweepRunsCsv(const std::vector<SweepPoint>& points, const std::vector<uint64_t>& seeds,
+                               const std::string& path) {
+  std::ofstream out(path);
+  if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", path));
+  out << "s_c,s_m,seed,landmarks,loop_closures,ate_mean,map_ate_mean,odometry_ate_mean\n";
+  for (const SweepPoint& p : points) {
+    for (size_t r = 0; r < p.runs.size(); ++r) {
+      const RunSummary& s = p.runs[r];
+      out << absl::StrFormat("%.6g,%.6g,%s,%zu,%zu,", p.s_c, p.s_m, r < seeds.size() ? absl::StrCat(seeds[r]) : "",
+                             s.landmarks, s.loop_closures)
+          << Number(AteMean(s).value_or(NAN)) << ',' << Number(MapAteMean(s).value_or(NAN)) << ','
+          << Number(s.odometry_ate ? s.odometry_ate->mean : NAN) << '\n';
+    }
   }
   out.flush();
   if (!out) return absl::DataLossError(absl::StrCat("writing ", path, " failed"));

@@ -86,6 +86,7 @@ ratslam_test(eval_tests
   eval/sweep_test.cc
   eval/trajectory_io_test.cc
 )
+target_link_libraries(eval_tests PRIVATE ratslam_dataset_args)
 
 # The README's main command, end to end, and its error path.
 add_test(NAME RatslamEval.RunsTheSimulatedDemo

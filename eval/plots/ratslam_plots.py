@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Figures of the paper from what ratslam-eval writes (matplotlib).
 
-  ratslam_plots.py sweep SWEEP_CSV OUT_DIR [--shift K]   Fig. 3 heatmap, Fig. 4 ATE against landmarks
+  ratslam_plots.py sweep SWEEP_CSV OUT_DIR [--shift K] [--adaptive JSON]
+                                                         Fig. 3 heatmap, Fig. 4 ATE against landmarks,
+                                                         with where adaptive thresholds end marked
   ratslam_plots.py trajectory RUN_DIR OUT_PNG            Fig. 5: the estimate coloured by its error
   ratslam_plots.py clusters OUT_PNG CSV [CSV ...] [--labels L ...]   Figs. 6-7 histograms
   ratslam_plots.py picture POINTS_CSV OUT_PNG            Fig. 2: clusters of 3x1 views
@@ -42,7 +44,11 @@ def save(fig, path):
 
 def sweep(args):
     rows = read_csv(args.csv)
-    points = [(number(r["s_c"]), number(r["s_m"]), number(r["ate_mean"]), int(r["landmarks"])) for r in rows]
+    points = [(number(r["s_c"]), number(r["s_m"]), number(r["ate_mean"]), round(float(r["landmarks"]))) for r in rows]
+    adaptive = None
+    if args.adaptive:
+        with open(args.adaptive) as f:
+            adaptive = json.load(f)
     points = [p for p in points if p[2] is not None]
     if not points:
         sys.exit("no runs with an ATE in " + args.csv)
@@ -53,12 +59,24 @@ def sweep(args):
     for c, m, ate, _ in points:
         grid[s_c.index(c)][s_m.index(m)] = ate / worst
     fig, ax = plt.subplots(figsize=(6, 5))
-    image = ax.imshow(grid, origin="lower", cmap="viridis", aspect="auto",
-                      extent=(s_m[0], s_m[-1], s_c[0], s_c[-1]) if len(s_m) > 1 and len(s_c) > 1 else None)
+    # Each cell centred on its pair of thresholds.
+    extent = None
+    if len(s_m) > 1 and len(s_c) > 1:
+        dm, dc = (s_m[-1] - s_m[0]) / (len(s_m) - 1), (s_c[-1] - s_c[0]) / (len(s_c) - 1)
+        extent = (s_m[0] - dm / 2, s_m[-1] + dm / 2, s_c[0] - dc / 2, s_c[-1] + dc / 2)
+    image = ax.imshow(grid, origin="lower", cmap="viridis", aspect="auto", extent=extent)
     fig.colorbar(image, ax=ax, label="mean ATE / largest mean ATE")
+    if adaptive:
+        ax.plot([adaptive["s_m"]], [adaptive["s_c"]], marker="*", color="red", markersize=16, markeredgecolor="white",
+                linestyle="none", label=f"adaptive: {adaptive['landmarks']} landmarks, {adaptive['ate_mean']:.1f} m")
+        ax.legend(loc="upper left", fontsize=8)
+    runs = rows[0].get("runs", "1")
+    if runs not in ("", "1"):
+        ax.set_title(f"Mean absolute trajectory error over the thresholds ({runs} odometry seeds)", fontsize=9)
     ax.set_xlabel("recognition threshold s_m")
     ax.set_ylabel("creation threshold s_c")
-    ax.set_title("Mean absolute trajectory error over the thresholds")
+    if runs in ("", "1"):
+        ax.set_title("Mean absolute trajectory error over the thresholds")
     save(fig, f"{args.out_dir}/sweep_ate.png")
 
     # Fig. 4: the diagonal (one threshold) and the diagonal shifted left by K steps.
@@ -74,6 +92,9 @@ def sweep(args):
         shifted.sort()
         ax.plot([d[0] for d in shifted], [d[1] for d in shifted], "s-",
                 label=f"two thresholds (s_m {args.shift} steps below s_c)")
+    if adaptive:
+        ax.plot([adaptive["landmarks"]], [adaptive["ate_mean"]], marker="*", color="red", markersize=14,
+                linestyle="none", label="adaptive thresholds")
     ax.set_xscale("log")
     ax.set_xlabel("landmarks")
     ax.set_ylabel("mean ATE (m)")
@@ -209,6 +230,7 @@ def main():
     p.add_argument("csv")
     p.add_argument("out_dir")
     p.add_argument("--shift", type=int, default=4)
+    p.add_argument("--adaptive")
     p.set_defaults(run=sweep)
     p = sub.add_parser("trajectory")
     p.add_argument("run_dir")

@@ -142,10 +142,14 @@ TEST(AdaptiveThresholdsTest, RestoredStatesContinueBitForBit) {
 
 TEST(AdaptiveThresholdsTest, StatesThatDoNotFitAreRejected) {
   const LocalViewOptions o = FlatOptions();
-  const v1::AdaptiveThresholdState good = AdaptiveThresholds(o).ToProto();
+  const LocalViewMatcher matcher(o);
+  AdaptiveThresholds observed(o);
+  observed.Observe(matcher, Ramp(matcher, 50), Flat(0));
+  const v1::AdaptiveThresholdState good = observed.ToProto();
   ASSERT_TRUE(AdaptiveThresholds::FromProto(o, good).ok());
+  EXPECT_LT(good.histogram_size(), AdaptiveThresholds::kBins);  // only the bins in use are kept
   v1::AdaptiveThresholdState s = good;
-  s.mutable_histogram()->RemoveLast();
+  s.set_first_bin(AdaptiveThresholds::kBins - 1);
   EXPECT_THAT(AdaptiveThresholds::FromProto(o, s).status().message(), HasSubstr("histogram bins"));
   s = good;
   s.set_histogram(3, -1);

@@ -558,7 +558,8 @@ TEST(MapSnapshotTest, InconsistentSnapshotsAreRejected) {
   expect_bad(s, "its options fix the thresholds");
   s.mutable_options()->mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
   ASSERT_TRUE(Map::FromSnapshot(s).ok());
-  s.mutable_adaptive_thresholds()->mutable_histogram()->RemoveLast();
+  s.mutable_adaptive_thresholds()->set_first_bin(5000);
+  s.mutable_adaptive_thresholds()->add_histogram(1);
   expect_bad(s, "histogram bins");
   s = good;
   s.mutable_options()->mutable_local_view()->set_template_x_size(0);

@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "eval/dataset_args.h"
 #include "eval/sim.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -53,8 +54,8 @@ TEST(SweepTest, EveryPairRunsAsAFullRunWouldWhateverTheThreads) {
   EXPECT_EQ((*one)[1].s_c, 0.06);
   EXPECT_EQ((*one)[1].s_m, 0.03);
   for (size_t k = 0; k < one->size(); ++k) {
-    EXPECT_EQ((*one)[k].summary.landmarks, (*two)[k].summary.landmarks);
-    EXPECT_EQ((*one)[k].summary.ate->mean, (*two)[k].summary.ate->mean);
+    EXPECT_EQ((*one)[k].runs[0].landmarks, (*two)[k].runs[0].landmarks);
+    EXPECT_EQ((*one)[k].runs[0].ate->mean, (*two)[k].runs[0].ate->mean);
   }
   // The same as running the engine on the images with those thresholds.
   RatSlamOptions o = base;
@@ -68,21 +69,77 @@ TEST(SweepTest, EveryPairRunsAsAFullRunWouldWhateverTheThreads) {
   absl::StatusOr<RunResult> full = RunDataset(*engine, *map, agent, *dataset, run_options);
   ASSERT_TRUE(full.ok());
   const RunSummary direct = Summarise(*map, *full, Alignment::kSe3);
-  EXPECT_EQ((*one)[1].summary.landmarks, direct.landmarks);
-  EXPECT_EQ((*one)[1].summary.experiences, direct.experiences);
-  EXPECT_EQ((*one)[1].summary.ate->mean, direct.ate->mean);
+  EXPECT_EQ((*one)[1].runs[0].landmarks, direct.landmarks);
+  EXPECT_EQ((*one)[1].runs[0].experiences, direct.experiences);
+  EXPECT_EQ((*one)[1].runs[0].ate->mean, direct.ate->mean);
   // More landmarks at the lower creation threshold.
-  EXPECT_GT((*one)[0].summary.landmarks, (*one)[1].summary.landmarks);
+  EXPECT_GT((*one)[0].runs[0].landmarks, (*one)[1].runs[0].landmarks);
 
   const std::string csv = (std::filesystem::path(::testing::TempDir()) / "sweep.csv").string();
   ASSERT_TRUE(WriteSweepCsv(*one, csv).ok());
   std::ifstream in(csv);
   std::string header, line;
   std::getline(in, header);
-  EXPECT_THAT(header, HasSubstr("s_c,s_m,landmarks"));
+  EXPECT_THAT(header, HasSubstr("s_c,s_m,runs,landmarks"));
   size_t rows = 0;
   while (std::getline(in, line)) ++rows;
   EXPECT_EQ(rows, 3u);
+}
+
+TEST(SweepTest, ParsesSeeds) {
+  EXPECT_THAT(ParseSeeds("1,2,5").value(), ElementsAre(1, 2, 5));
+  EXPECT_THAT(ParseSeeds("1-3,7").value(), ElementsAre(1, 2, 3, 7));
+  EXPECT_THAT(ParseSeeds("4").value(), ElementsAre(4));
+  EXPECT_THAT(ParseSeeds("3-1").status().message(), HasSubstr("A <= B"));
+  EXPECT_THAT(ParseSeeds("x").status().message(), HasSubstr("not a seed"));
+  EXPECT_THAT(ParseSeeds("").status().message(), HasSubstr("no seed"));
+  EXPECT_THAT(ParseSeeds("1-5000").status().message(), HasSubstr("at most 1000"));
+}
+
+// Each seed's odometry, over the same cached views: the runs differ where the odometry
+// does, the repetition of one seed gives that seed's run, and the sweep's figures are the
+// means over them.
+TEST(SweepTest, RepeatsOverOdometrySeeds) {
+  DatasetArgs args;  // the built-in loop
+  absl::StatusOr<std::vector<std::vector<Odometry>>> odometry = OdometryForSeeds(args, {1, 2, 1});
+  ASSERT_TRUE(odometry.ok()) << odometry.status();
+  ASSERT_EQ(odometry->size(), 3u);
+  EXPECT_NE((*odometry)[0][10].v_rot, (*odometry)[1][10].v_rot);
+  EXPECT_EQ((*odometry)[0][10].v_rot, (*odometry)[2][10].v_rot);
+
+  std::unique_ptr<Dataset> dataset = *OpenDatasetFromArgs(args);
+  const RatSlamOptions base = SimOptions();
+  absl::StatusOr<CachedFrames> frames = CacheFrames(base, *dataset, false);
+  ASSERT_TRUE(frames.ok()) << frames.status();
+  SweepOptions options;
+  options.s_c = {0.06};
+  options.s_m = {0.03};
+  options.odometry_runs = *odometry;
+  options.progress = false;
+  absl::StatusOr<std::vector<SweepPoint>> points = RunSweep(base, *frames, options);
+  ASSERT_TRUE(points.ok()) << points.status();
+  ASSERT_EQ(points->size(), 1u);
+  const std::vector<RunSummary>& runs = (*points)[0].runs;
+  ASSERT_EQ(runs.size(), 3u);
+  EXPECT_NE(runs[0].ate->mean, runs[1].ate->mean);
+  EXPECT_EQ(runs[0].ate->mean, runs[2].ate->mean);
+  EXPECT_EQ(runs[0].landmarks, runs[1].landmarks);  // the views decide the landmarks
+  const Spread spread = SpreadOf(runs, [](const RunSummary& r) { return std::optional(r.ate->mean); });
+  EXPECT_NEAR(spread.mean, (2 * runs[0].ate->mean + runs[1].ate->mean) / 3, 1e-12);
+  EXPECT_GT(spread.std, 0);
+
+  absl::StatusOr<std::vector<RepeatedRun>> adaptive =
+      RunRepeated(WithAdaptiveThresholds(base), *frames, *odometry, Alignment::kSe3);
+  ASSERT_TRUE(adaptive.ok()) << adaptive.status();
+  ASSERT_EQ(adaptive->size(), 3u);
+  EXPECT_TRUE((*adaptive)[0].summary.adaptive_thresholds);
+  EXPECT_NE((*adaptive)[0].summary.final_thresholds.create,
+            ConfiguredThresholds(WithAdaptiveThresholds(base).local_view()).create);
+
+  // Seeds of the noise are meaningless for a dataset's own odometry.
+  args.path = ".";
+  args.odometry = "dataset";
+  EXPECT_THAT(OdometryForSeeds(args, {1}).status().message(), HasSubstr("--odometry groundtruth"));
 }
 
 TEST(SweepTest, InvalidThresholdsAreRefused) {
