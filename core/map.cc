@@ -28,6 +28,14 @@ Map::Map(const RatSlamOptions& options)
   if (UsesAdaptiveThresholds(options.local_view())) adaptive_.emplace(options.local_view());
 }
 
+void Map::SolveKeptPoses() {
+  ExperienceGraph solved = graph_;
+  solved.SolveLeastSquares();
+  solved_poses_.clear();
+  solved_poses_.reserve(solved.size());
+  for (const Experience& e : solved.experiences()) solved_poses_.push_back({e.x, e.y, e.th});
+}
+
 void Map::ObserveView(std::span<const uint8_t> view) {
   if (adaptive_) adaptive_->Observe(matcher_, templates_, view);
 }
@@ -72,6 +80,11 @@ v1::MapSnapshot Map::ToSnapshot() const {
     r->set_pc_x(e.pc_x);
     r->set_pc_y(e.pc_y);
     r->set_pc_th(e.pc_th);
+    if (id < solved_poses_.size()) {
+      r->set_solved_x(solved_poses_[id].x);
+      r->set_solved_y(solved_poses_[id].y);
+      r->set_solved_th(solved_poses_[id].theta);
+    }
   }
   if (adaptive_) *snapshot.mutable_adaptive_thresholds() = adaptive_->ToProto();
   for (const Link& l : graph_.links()) {
@@ -141,6 +154,18 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
     e.pc_y = r.pc_y();
     e.pc_th = r.pc_th();
     map->AttachExperience(e.template_id, map->graph_.AddExperience(e));
+    // Solved poses cover a prefix of the experiences: those there at the last solve.
+    const int parts = r.has_solved_x() + r.has_solved_y() + r.has_solved_th();
+    if (parts != 0 && (parts != 3 || static_cast<size_t>(i) != map->solved_poses_.size())) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "experience ", i, " has a solved pose where an earlier experience has none, or only part of one"));
+    }
+    if (parts == 3) {
+      if (!AllFinite({r.solved_x(), r.solved_y(), r.solved_th()})) {
+        return absl::InvalidArgumentError(absl::StrCat("experience ", i, " has a non-finite solved pose"));
+      }
+      map->solved_poses_.push_back({r.solved_x(), r.solved_y(), r.solved_th()});
+    }
   }
   for (int i = 0; i < snapshot.links_size(); ++i) {
     const v1::LinkRecord& r = snapshot.links(i);

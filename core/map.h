@@ -15,6 +15,7 @@
 #include "core/experience_map.h"
 #include "core/local_view.h"
 #include "core/options.h"
+#include "core/types.h"
 #include "ratslam/v1/state.pb.h"
 
 namespace ratslam {
@@ -43,6 +44,13 @@ class Map {
   const TemplateInfo& template_info(uint32_t id) const { return template_infos_[id]; }
   const ExperienceGraph& graph() const { return graph_; }
   ExperienceGraph& mutable_graph() { return graph_; }
+
+  // The map as kept: the least-squares poses of the whole graph (SolveLeastSquares), for
+  // experiences [0, size()), as of the last SolveKeptPoses (when a mapping session ends,
+  // and before an export). The engine runs on the graph's own poses, which this never
+  // changes, so a resumed session continues exactly. Empty until the first solve.
+  std::span<const Pose2D> solved_poses() const { return solved_poses_; }
+  void SolveKeptPoses();
 
   // The thresholds in force: the options' own, or the adaptive mode's of this map now.
   Thresholds thresholds() const { return adaptive_ ? adaptive_->thresholds() : fixed_thresholds_; }
@@ -74,6 +82,7 @@ class Map {
   RatSlamOptions options_;
   LocalViewMatcher matcher_;  // for the pruning bounds of stored templates, and sampling
   Thresholds fixed_thresholds_;
+  std::vector<Pose2D> solved_poses_;
   std::optional<AdaptiveThresholds> adaptive_;
   TemplateStore templates_;
   std::vector<TemplateInfo> template_infos_;

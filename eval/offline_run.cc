@@ -94,6 +94,8 @@ absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dat
     progress.Update(i + 1, (i + 1) / std::max(elapsed, 1e-9));
   }
   run.wall_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  // The session is over: the map as kept gets the least-squares poses.
+  map.SolveKeptPoses();
   return run;
 }
 
@@ -180,16 +182,20 @@ RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment) 
     absl::StatusOr<AteResult> odometry_ate = ComputePlanarAte(truth, dead_reckoned, alignment);
     if (odometry_ate.ok()) s.odometry_ate = std::move(*odometry_ate);
   }
-  std::vector<Pose2D> experiences, experience_truth;
+  std::vector<Pose2D> relaxed, solved, experience_truth;
+  const std::span<const Pose2D> kept = map.solved_poses();
   for (uint32_t id = 0; id < map.graph().size() && id < run.experience_truth.size(); ++id) {
     if (!run.experience_truth[id]) continue;
     const Experience& e = map.graph().experience(id);
-    experiences.push_back({e.x, e.y, e.th});
+    relaxed.push_back({e.x, e.y, e.th});
+    solved.push_back(id < kept.size() ? kept[id] : relaxed.back());
     experience_truth.push_back(*run.experience_truth[id]);
   }
   if (experience_truth.size() >= 3) {
-    absl::StatusOr<AteResult> ate = ComputePlanarAte(experience_truth, experiences, alignment);
+    absl::StatusOr<AteResult> ate = ComputePlanarAte(experience_truth, solved, alignment);
     if (ate.ok()) s.map_ate = std::move(*ate);
+    ate = ComputePlanarAte(experience_truth, relaxed, alignment);
+    if (ate.ok()) s.engine_map_ate = std::move(*ate);
   }
   return s;
 }
@@ -216,6 +222,7 @@ std::string SummaryJson(const RunSummary& s, const std::string& extra_json) {
   j["graph_bytes"] = s.graph_bytes;
   j["ate"] = s.ate ? AteJson(*s.ate) : nlohmann::json(nullptr);
   j["map_ate"] = s.map_ate ? AteJson(*s.map_ate) : nlohmann::json(nullptr);
+  j["engine_map_ate"] = s.engine_map_ate ? AteJson(*s.engine_map_ate) : nlohmann::json(nullptr);
   j["odometry_ate"] = s.odometry_ate ? AteJson(*s.odometry_ate) : nlohmann::json(nullptr);
   return j.dump(2);
 }

@@ -65,7 +65,10 @@ struct RunSummary {
   size_t template_bytes = 0, graph_bytes = 0;
   double engine_seconds = 0, wall_seconds = 0;
   std::optional<AteResult> ate;      // the poses reported online, against ground truth
-  std::optional<AteResult> map_ate;  // the final experience positions, against the truth where each was made
+  // The final map, against the truth where each experience was made: as kept (the
+  // least-squares poses solved when the run ended), and the engine's own poses.
+  std::optional<AteResult> map_ate;
+  std::optional<AteResult> engine_map_ate;
   std::optional<AteResult> odometry_ate;  // the integrated velocities alone (dead reckoning)
   Alignment alignment = Alignment::kSe3;  // of the ATE figures
 };

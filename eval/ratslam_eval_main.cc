@@ -379,7 +379,8 @@ int Run(const RunArgs& args) {
   }
   if (summary.ate) {
     std::printf("  position error against ground truth after %s alignment (m)\n", args.align.c_str());
-    PrintAte("final map (experiences)", summary.map_ate);
+    PrintAte("final map, as kept", summary.map_ate);
+    PrintAte("final map, engine's poses", summary.engine_map_ate);
     PrintAte("poses as reported online", summary.ate);
     PrintAte("odometry alone", summary.odometry_ate);
   }

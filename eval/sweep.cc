@@ -87,6 +87,7 @@ absl::StatusOr<RunResult> RunCached(const RatSlamOptions& options, const CachedF
   }
   run.engine_seconds = run.wall_seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  map->SolveKeptPoses();  // the session is over: the map as kept
   run.map = std::move(map);
   return run;
 }

@@ -191,10 +191,17 @@ absl::Status MapWorker::Checkpoint() {
   return s;
 }
 
+absl::Status MapWorker::SolveAndCheckpoint() {
+  map_->SolveKeptPoses();
+  return Checkpoint();
+}
+
 void MapWorker::End(const std::shared_ptr<WorkerSession>& session, const absl::Status& status, bool cleanly) {
   if (session->ended) return;
   session->ended = true;
   Flush();
+  // The map as kept gets the least-squares poses of everything mapped so far.
+  if (session->mode == storage::SessionMode::kMapping) map_->SolveKeptPoses();
   const v1::AgentState state = AgentToState(session->agent);
   const storage::SessionCheckpoint checkpoint{session->id, &state};
   absl::Status saved = writer_->Checkpoint(*map_, {&checkpoint, 1});

@@ -86,6 +86,8 @@ class MapWorker {
   Engine& engine() { return *engine_; }
   // Writes moved poses and every attached session's agent state now.
   absl::Status Checkpoint();
+  // Solves the map's kept poses (Map::SolveKeptPoses) and checkpoints: before an export.
+  absl::Status SolveAndCheckpoint();
 
   // Sessions attached or queued to attach (any thread).
   int sessions() const { return sessions_.load(); }

@@ -607,10 +607,11 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
 
  private:
   absl::Status Export(const std::string& name) {
-    // A loaded map writes its moved poses first, so that the file has them.
+    // A loaded map solves its kept poses and writes them and its moved poses first, so
+    // that the file has them.
     if (std::shared_ptr<MapWorker> worker = context_.registry.Find(name)) {
       std::promise<absl::Status> checkpointed;
-      worker->Post([&checkpointed](MapWorker& w) { checkpointed.set_value(w.Checkpoint()); });
+      worker->Post([&checkpointed](MapWorker& w) { checkpointed.set_value(w.SolveAndCheckpoint()); });
       worker.reset();
       if (absl::Status s = checkpointed.get_future().get(); !s.ok()) return s;
     }

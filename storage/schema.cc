@@ -90,10 +90,14 @@ UPDATE maps SET updated_at = created_at;
 ALTER TABLE sessions ADD COLUMN resumed_from INTEGER;
 )sql";
 
-// Version 3: a map whose thresholds are adaptive keeps their state (written at
-// checkpoints, as poses are).
+// Version 3: a map whose thresholds are adaptive keeps their state, and every map the
+// least-squares poses of its graph as of the last session end or export (the map as
+// kept; x, y, th stay the engine's own). Both are written at checkpoints, as poses are.
 constexpr absl::string_view kVersion3 = R"sql(
 ALTER TABLE maps ADD COLUMN adaptive_thresholds BLOB;  -- ratslam.v1.AdaptiveThresholdState; NULL for fixed ones
+ALTER TABLE experiences ADD COLUMN solved_x;
+ALTER TABLE experiences ADD COLUMN solved_y;
+ALTER TABLE experiences ADD COLUMN solved_th;
 )sql";
 
 constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1, kVersion2, kVersion3};

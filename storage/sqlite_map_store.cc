@@ -34,7 +34,8 @@ struct TableColumns {
 constexpr std::array<TableColumns, 5> kMapTables = {{
     {"sessions", "id, client_name, mode, started_at, ended_at, closed_cleanly, frames, resumed_from", "id"},
     {"templates", "id, width, height, mean, cells, pc_x, pc_y, pc_th, session_id, frame", "id"},
-    {"experiences", "id, x, y, th, template_id, pc_x, pc_y, pc_th, session_id, frame", "id"},
+    {"experiences", "id, x, y, th, template_id, pc_x, pc_y, pc_th, session_id, frame, solved_x, solved_y, solved_th",
+     "id"},
     {"links", "id, from_id, to_id, d, heading, facing, dt, kind", "id"},
     {"agent_states", "session_id, saved_at, state", "session_id"},
 }};
@@ -91,9 +92,11 @@ class SqliteMapWriter final : public MapWriter {
   uint32_t experiences_ = 0;
   uint32_t links_ = 0;
   std::vector<std::array<double, 3>> poses_;
+  std::vector<std::array<double, 3>> solved_;  // the solved poses as written
   absl::flat_hash_map<uint32_t, Provenance> template_from_;
   absl::flat_hash_map<uint32_t, Provenance> experience_from_;
-  std::vector<uint32_t> moved_;  // scratch: experiences whose pose a checkpoint rewrites
+  std::vector<uint32_t> moved_;   // scratch: experiences whose pose a checkpoint rewrites
+  std::vector<uint32_t> resolved_;  // scratch: and those whose solved pose it rewrites
   // The adaptive thresholds' state as the database holds it (serialized), and scratch.
   std::string adaptive_written_;
   std::string adaptive_buffer_;
@@ -153,6 +156,7 @@ class SqliteMapStore final : public MapStore {
   Statement insert_experience_;
   Statement insert_link_;
   Statement update_pose_;
+  Statement update_solved_;
   Statement upsert_agent_state_;
   Statement update_session_frames_;
   Statement touch_map_;
@@ -226,6 +230,8 @@ absl::Status SqliteMapStore::PrepareStatements() {
                                        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
   RATSLAM_ASSIGN_OR_RETURN(update_pose_,
                            db_.Prepare("UPDATE experiences SET x = ?3, y = ?4, th = ?5 WHERE map_id = ?1 AND id = ?2"));
+  RATSLAM_ASSIGN_OR_RETURN(update_solved_, db_.Prepare("UPDATE experiences SET solved_x = ?3, solved_y = ?4, "
+                                                       "solved_th = ?5 WHERE map_id = ?1 AND id = ?2"));
   RATSLAM_ASSIGN_OR_RETURN(upsert_agent_state_,
                            db_.Prepare(absl::StrCat("INSERT INTO agent_states (map_id, session_id, saved_at, state) "
                                                     "VALUES (?1, ?2, ",
@@ -386,8 +392,8 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
   }
   {
     RATSLAM_ASSIGN_OR_RETURN(Statement stmt,
-                             db_.Prepare("SELECT id, x, y, th, template_id, pc_x, pc_y, pc_th FROM experiences "
-                                         "WHERE map_id = ?1 ORDER BY id"));
+                             db_.Prepare("SELECT id, x, y, th, template_id, pc_x, pc_y, pc_th, solved_x, solved_y, "
+                                         "solved_th FROM experiences WHERE map_id = ?1 ORDER BY id"));
     stmt.Bind(1, map_id);
     for (;;) {
       RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
@@ -401,6 +407,9 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
       e->set_pc_x(stmt.Double(5));
       e->set_pc_y(stmt.Double(6));
       e->set_pc_th(stmt.Double(7));
+      if (!stmt.IsNull(8)) e->set_solved_x(stmt.Double(8));
+      if (!stmt.IsNull(9)) e->set_solved_y(stmt.Double(9));
+      if (!stmt.IsNull(10)) e->set_solved_th(stmt.Double(10));
     }
   }
   {
@@ -503,11 +512,20 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
     return absl::FailedPreconditionError("the map has fewer elements than were already written; wrong map?");
   }
   w.moved_.clear();
+  w.resolved_.clear();
+  const std::span<const Pose2D> solved = map.solved_poses();
   if (poses) {
     for (uint32_t id = 0; id < w.experiences_; ++id) {
       const Experience& e = experiences[id];
       const auto& p = w.poses_[id];
       if (!SameBits(e.x, p[0]) || !SameBits(e.y, p[1]) || !SameBits(e.th, p[2])) w.moved_.push_back(id);
+    }
+    for (uint32_t id = 0; id < solved.size(); ++id) {
+      const Pose2D& p = solved[id];
+      if (id >= w.solved_.size() || !SameBits(p.x, w.solved_[id][0]) || !SameBits(p.y, w.solved_[id][1]) ||
+          !SameBits(p.theta, w.solved_[id][2])) {
+        w.resolved_.push_back(id);
+      }
     }
   }
   bool adaptive_changed = false;
@@ -517,7 +535,7 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
     adaptive_changed = w.adaptive_buffer_ != w.adaptive_written_;
   }
   const bool changes_map = template_count > w.templates_ || experience_count > w.experiences_ ||
-                           link_count > w.links_ || !w.moved_.empty() || adaptive_changed;
+                           link_count > w.links_ || !w.moved_.empty() || !w.resolved_.empty() || adaptive_changed;
   if (!changes_map && sessions.empty()) return absl::OkStatus();
 
   std::lock_guard lock(mu_);
@@ -562,6 +580,11 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
     update_pose_.Bind(1, map_id).Bind(2, static_cast<int64_t>(id)).Bind(3, e.x).Bind(4, e.y).Bind(5, e.th);
     RATSLAM_RETURN_IF_ERROR(update_pose_.Run());
   }
+  for (uint32_t id : w.resolved_) {
+    const Pose2D& p = solved[id];
+    update_solved_.Bind(1, map_id).Bind(2, static_cast<int64_t>(id)).Bind(3, p.x).Bind(4, p.y).Bind(5, p.theta);
+    RATSLAM_RETURN_IF_ERROR(update_solved_.Run());
+  }
   if (adaptive_changed) {
     update_adaptive_.Bind(1, map_id).BindBlob(2, absl::string_view(w.adaptive_buffer_));
     RATSLAM_RETURN_IF_ERROR(WithContext(update_adaptive_.Run(), "storing the adaptive thresholds"));
@@ -582,6 +605,8 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
   // Only now does the database hold it.
   w.poses_.resize(experience_count);
   for (uint32_t id : w.moved_) w.poses_[id] = {experiences[id].x, experiences[id].y, experiences[id].th};
+  w.solved_.resize(std::max(w.solved_.size(), solved.size()));
+  for (uint32_t id : w.resolved_) w.solved_[id] = {solved[id].x, solved[id].y, solved[id].theta};
   for (uint32_t id = w.experiences_; id < experience_count; ++id) {
     w.poses_[id] = {experiences[id].x, experiences[id].y, experiences[id].th};
   }
@@ -1046,6 +1071,7 @@ SqliteMapWriter::SqliteMapWriter(SqliteMapStore* store, int64_t map_id, const Ma
       links_(static_cast<uint32_t>(map.graph().links().size())) {
   poses_.reserve(map.graph().size());
   for (const Experience& e : map.graph().experiences()) poses_.push_back({e.x, e.y, e.th});
+  for (const Pose2D& p : map.solved_poses()) solved_.push_back({p.x, p.y, p.theta});
   // A map given to OpenWriter holds what the store holds; a fresh state needs no writing
   // until it changes (a NULL column loads as one).
   if (map.adaptive_thresholds() != nullptr) map.adaptive_thresholds()->ToProto().AppendToString(&adaptive_written_);

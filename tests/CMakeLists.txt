@@ -92,7 +92,7 @@ target_link_libraries(eval_tests PRIVATE ratslam_dataset_args)
 add_test(NAME RatslamEval.RunsTheSimulatedDemo
          COMMAND ratslam-eval run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --every 100)
 set_tests_properties(RatslamEval.RunsTheSimulatedDemo PROPERTIES
-  PASS_REGULAR_EXPRESSION "map statistics.*landmarks.*final map \\(experiences\\)")
+  PASS_REGULAR_EXPRESSION "map statistics.*landmarks.*thresholds.*final map, as kept")
 file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/bad_options.pbtxt "local_view { vt_shift_match: -3 }\n")
 add_test(NAME RatslamEval.RejectsABadConfigNamingTheKey
          COMMAND ratslam-eval run --config ${CMAKE_CURRENT_BINARY_DIR}/bad_options.pbtxt)

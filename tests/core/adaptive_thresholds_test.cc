@@ -4,6 +4,7 @@
 #include <limits>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 
@@ -153,7 +154,8 @@ TEST(AdaptiveThresholdsTest, StatesThatDoNotFitAreRejected) {
   EXPECT_THAT(AdaptiveThresholds::FromProto(o, s).status().message(), HasSubstr("histogram bins"));
   s = good;
   s.set_histogram(3, -1);
-  EXPECT_THAT(AdaptiveThresholds::FromProto(o, s).status().message(), HasSubstr("bin 3"));
+  EXPECT_THAT(AdaptiveThresholds::FromProto(o, s).status().message(),
+              HasSubstr(absl::StrCat("bin ", good.first_bin() + 3, " weighs -1")));
   s = good;
   s.set_histogram(3, std::nan(""));
   EXPECT_FALSE(AdaptiveThresholds::FromProto(o, s).ok());

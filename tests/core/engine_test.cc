@@ -475,6 +475,40 @@ TEST_F(EngineTest, TwoAgentsShareOneMap) {
   for (const Experience& e : run.map->graph().experiences()) EXPECT_LT(e.template_id, run.map->templates().size());
 }
 
+// The map as kept is the least-squares solve of the graph; solving it never changes what
+// the engine does next, and it travels with the snapshot.
+TEST_F(EngineTest, TheKeptMapIsSolvedBesideTheEnginesOwnPoses) {
+  const RatSlamOptions options = SimOptions(Rule::kOneThreshold);
+  Session plain = Start(options), solving = Start(options);
+  const size_t half = frames_->size() / 2 + 60;  // into the second lap: loops are closed
+  Continue(plain, *frames_, 0, half);
+  Continue(solving, *frames_, 0, half);
+  EXPECT_TRUE(solving.map->solved_poses().empty());
+  solving.map->SolveKeptPoses();
+  ASSERT_EQ(solving.map->solved_poses().size(), solving.map->graph().size());
+  ExperienceGraph reference = solving.map->graph();
+  reference.SolveLeastSquares();
+  double moved = 0;
+  for (uint32_t id = 0; id < reference.size(); ++id) {
+    EXPECT_EQ(solving.map->solved_poses()[id].x, reference.experience(id).x) << id;
+    EXPECT_EQ(solving.map->solved_poses()[id].theta, reference.experience(id).th) << id;
+    moved = std::max(moved, std::hypot(reference.experience(id).x - solving.map->graph().experience(id).x,
+                                       reference.experience(id).y - solving.map->graph().experience(id).y));
+  }
+  EXPECT_GT(moved, 0.01) << "the solve should move poses the relaxation left";
+
+  // Through bytes: the solved poses come back, and the engine's are untouched.
+  absl::StatusOr<std::unique_ptr<Map>> copy = Map::FromSnapshot(solving.map->ToSnapshot());
+  ASSERT_TRUE(copy.ok()) << copy.status();
+  EXPECT_EQ((*copy)->ToSnapshot().SerializeAsString(), solving.map->ToSnapshot().SerializeAsString());
+
+  Continue(plain, *frames_, half, frames_->size());
+  Continue(solving, *frames_, half, frames_->size());
+  for (size_t i = 0; i < plain.results.size(); ++i) ExpectSameResult(plain.results[i], solving.results[i], i);
+  // Solved poses cover the experiences there at the solve; later ones have none yet.
+  EXPECT_LT(solving.map->solved_poses().size(), solving.map->graph().size());
+}
+
 // Agents mapping one adaptive map feed its thresholds together: every frame of either
 // is sampled, and the same interleaving gives the same map, thresholds and all.
 TEST_F(EngineTest, TwoAgentsOnOneAdaptiveMapShareItsThresholds) {
@@ -558,6 +592,25 @@ TEST(MapSnapshotTest, InconsistentSnapshotsAreRejected) {
   expect_bad(s, "its options fix the thresholds");
   s.mutable_options()->mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
   ASSERT_TRUE(Map::FromSnapshot(s).ok());
+  s = good;
+  s.mutable_experiences(1)->set_solved_x(1);
+  s.mutable_experiences(1)->set_solved_y(1);
+  s.mutable_experiences(1)->set_solved_th(0);
+  expect_bad(s, "has a solved pose where an earlier experience has none");
+  s.mutable_experiences(0)->set_solved_x(0);
+  expect_bad(s, "or only part of one");
+  s.mutable_experiences(0)->set_solved_y(0);
+  s.mutable_experiences(0)->set_solved_th(NAN);
+  expect_bad(s, "non-finite solved pose");
+  s.mutable_experiences(0)->set_solved_th(0);
+  ASSERT_TRUE(Map::FromSnapshot(s).ok());
+  s = good;
+  *s.mutable_adaptive_thresholds() = AdaptiveThresholds([] {
+    LocalViewOptions lv;
+    lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+    return lv;
+  }()).ToProto();
+  s.mutable_options()->mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
   s.mutable_adaptive_thresholds()->set_first_bin(5000);
   s.mutable_adaptive_thresholds()->add_histogram(1);
   expect_bad(s, "histogram bins");

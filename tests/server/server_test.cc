@@ -257,6 +257,14 @@ TEST_P(ServerRuleTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
   // exactly where it stopped.
   server_->Shutdown();
   server_.reset();
+  {
+    // The session's end gave the map as kept its least-squares poses.
+    auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
+    absl::StatusOr<std::unique_ptr<Map>> stored = store->LoadMap("loop");
+    ASSERT_TRUE(stored.ok()) << stored.status();
+    EXPECT_GT((*stored)->graph().size(), 0u);
+    EXPECT_EQ((*stored)->solved_poses().size(), (*stored)->graph().size());
+  }
   StartServer();
   absl::StatusOr<v1::MapStats> after = client_->GetMapStats("loop");
   ASSERT_TRUE(after.ok()) << after.status();

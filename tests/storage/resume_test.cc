@@ -25,6 +25,17 @@ struct Reference {
   std::string snapshot;
 };
 
+// The map without its solved poses (the map as kept), which the engine never reads.
+std::string EngineSnapshot(const Map& map) {
+  v1::MapSnapshot snapshot = map.ToSnapshot();
+  for (v1::ExperienceRecord& e : *snapshot.mutable_experiences()) {
+    e.clear_solved_x();
+    e.clear_solved_y();
+    e.clear_solved_th();
+  }
+  return snapshot.SerializeAsString();
+}
+
 // The demo loop's configs: fixed thresholds (config/sim_loop.pbtxt) or adaptive ones.
 RatSlamOptions Options(bool adaptive) { return adaptive ? AdaptiveLoopOptions() : LoopOptions(); }
 
@@ -68,6 +79,9 @@ int MapUntil(const std::string& path, size_t cut, bool adaptive) {
   for (size_t i = 0; i < cut; ++i) {
     if (!(outcomes[i] == Uninterrupted(adaptive).outcomes[i])) return 14;
   }
+  // As a server does at a session's end: the map as kept gets its least-squares poses,
+  // which the continued run must never see.
+  map->SolveKeptPoses();
   const v1::AgentState state = AgentToState(agent);
   const SessionCheckpoint checkpoint{session->session.id, &state};
   if (!(*writer)->Checkpoint(*map, {&checkpoint, 1}).ok()) return 15;
@@ -118,9 +132,10 @@ TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
                              << want.pose.y << ", " << want.pose.theta << ") landmark " << want.landmark.id
                              << " experience " << want.experience.value_or(-1);
   }
-  std::string snapshot;
-  (*map)->ToSnapshot().SerializeToString(&snapshot);
-  EXPECT_EQ(snapshot, reference.snapshot) << "the continued map differs from the uninterrupted one";
+  // The first session's solved poses came back with the map; the engine's own poses are
+  // those of the uninterrupted run.
+  EXPECT_GT((*map)->solved_poses().size(), 0u);
+  EXPECT_EQ(EngineSnapshot(**map), reference.snapshot) << "the continued map differs from the uninterrupted one";
 
   // And what the store now holds is that map too.
   const v1::AgentState state = AgentToState(*agent);
@@ -128,9 +143,7 @@ TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
   ASSERT_TRUE(writer->Checkpoint(**map, {&checkpoint, 1}).ok());
   absl::StatusOr<std::unique_ptr<Map>> stored = store->LoadMap("loop");
   ASSERT_TRUE(stored.ok());
-  std::string stored_snapshot;
-  (*stored)->ToSnapshot().SerializeToString(&stored_snapshot);
-  EXPECT_EQ(stored_snapshot, reference.snapshot);
+  EXPECT_EQ(EngineSnapshot(**stored), reference.snapshot);
 }
 
 // The first frame, frames between checkpoints, on a checkpoint, after the first loop
