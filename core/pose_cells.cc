@@ -11,7 +11,10 @@ namespace ratslam {
 namespace {
 
 // Energy injection stops for the templates created most recently: their cells are where
-// the packet already is.
+// the packet already is. Only once a map has that many: before, every template injects.
+// That is OpenRatSLAM's behaviour (its unsigned `vt < templates.size() - 10` wraps below
+// 10 templates), kept on purpose: without it a young map runs on path integration alone,
+// and on the demo loop the KITTI configs then close a false loop (docs/deviations.md, P2).
 constexpr uint32_t kNewestTemplatesWithoutInjection = 10;
 // Half-width of the box around the most active cell that is decoded (OpenRatSLAM's
 // PC_CELLS_TO_AVG).
@@ -428,7 +431,9 @@ void PoseCellNetwork::OnLandmark(PoseCellState& state, uint32_t template_id, boo
                                  double relative_rad) const {
   const double floor = options_.vt_active_decay();
   auto& decays = state.decays;
-  if (!created && template_id + kNewestTemplatesWithoutInjection < template_count) {
+  const bool recent = template_count >= kNewestTemplatesWithoutInjection &&
+                      template_id + kNewestTemplatesWithoutInjection >= template_count;
+  if (!created && !recent) {
     auto it = std::lower_bound(decays.begin(), decays.end(), template_id,
                                [](const TemplateDecay& d, uint32_t id) { return d.template_id < id; });
     const bool listed = it != decays.end() && it->template_id == template_id;

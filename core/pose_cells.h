@@ -74,8 +74,8 @@ class PoseCellNetwork {
   // `rotation_rad` radians, then decoding of the peak.
   void Step(PoseCellState& state, double translation_m, double rotation_rad);
 
-  // A landmark was seen. For an existing template that is not among the 10 newest of the
-  // map (`template_count` templates), applies the decay rule and injects
+  // A landmark was seen. For an existing template that is not among the 10 newest of a
+  // map of at least 10 (`template_count` templates), applies the decay rule and injects
   // E = pc_vt_inject_energy * (30 - exp(1.2 decay)) / 30 at the template's cell
   // (pc_x, pc_y, pc_th + relative_rad in cells), when E > 0. Then every decay relaxes by
   // pc_vt_restore towards the floor, and the template becomes the current one.

@@ -126,7 +126,18 @@ TEST(PoseCellsTest, TheTenNewestTemplatesInjectNothing) {
   PoseCellState a = net.InitialState(), b = net.InitialState();
   net.OnLandmark(a, 5, false, 2, 2, 2, /*template_count=*/15, 0);  // among the 10 newest
   EXPECT_EQ(a.activity, b.activity);
+  net.OnLandmark(a, 9, false, 2, 2, 2, /*template_count=*/10, 0);  // the 10 newest of 10
+  EXPECT_EQ(a.activity, b.activity);
   net.OnLandmark(a, 4, false, 2, 2, 2, /*template_count=*/15, 0);  // old enough
+  EXPECT_NE(a.activity, b.activity);
+}
+
+// As OpenRatSLAM (its unsigned guard wraps): a map of fewer than 10 templates has none to
+// leave out yet.
+TEST(PoseCellsTest, AYoungMapsTemplatesInject) {
+  PoseCellNetwork net(Options());
+  PoseCellState a = net.InitialState(), b = net.InitialState();
+  net.OnLandmark(a, 3, false, 2, 2, 2, /*template_count=*/9, 0);
   EXPECT_NE(a.activity, b.activity);
 }
 
