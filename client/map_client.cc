@@ -176,10 +176,12 @@ absl::StatusOr<v1::MapInfo> MapClient::ImportMap(const std::string& bytes, const
   return info;
 }
 
-absl::StatusOr<v1::LocalizeResponse> MapClient::Localize(const std::string& map, const v1::Image& image) {
+absl::StatusOr<v1::LocalizeResponse> MapClient::Localize(const std::string& map, const v1::Image& image,
+                                                       double rival_ratio) {
   v1::LocalizeRequest request;
   request.set_map(map);
   *request.mutable_image() = image;
+  request.set_rival_ratio(rival_ratio);
   v1::LocalizeResponse response;
   auto context = NewContext();
   if (grpc::Status s = maps_->Localize(context.get(), request, &response); !s.ok()) return FromGrpc(s);

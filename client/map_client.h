@@ -87,7 +87,9 @@ class MapClient {
   // The map as a standalone map database file's bytes.
   absl::StatusOr<std::string> ExportMap(const std::string& name);
   absl::StatusOr<v1::MapInfo> ImportMap(const std::string& bytes, const std::string& name, bool replace);
-  absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image);
+  // Which place of `map` one image shows; `rival_ratio` as LocalizeRequest's (0: 0.8).
+  absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image,
+                                                double rival_ratio = 0);
   // The standard gRPC health check of the whole server: true when SERVING.
   absl::StatusOr<bool> Healthy();
 

@@ -367,6 +367,10 @@ int Main(int argc, char** argv) {
       std::printf(": landmark %llu at distance %.4f", static_cast<unsigned long long>(found->landmark_id()),
                   found->distance());
     }
+    if (found->status() == v1::LocalizeResponse::STATUS_AMBIGUOUS) {
+      std::printf("; landmark %lld of another place at %.4f", static_cast<long long>(found->rival_landmark_id()),
+                  found->rival_distance());
+    }
     std::printf("\n");
     for (const v1::LocalizedExperience& e : found->experiences()) {
       std::printf("  experience %llu at (%.3f, %.3f, %.3f)\n", static_cast<unsigned long long>(e.experience_id()),

@@ -52,16 +52,57 @@ absl::Status Engine::Localize(const Map& map, Agent& agent, const Frame& frame, 
   return Run(map, nullptr, agent, frame, result);
 }
 
-absl::Status Engine::MatchImage(const Map& map, const ImageView& image, LandmarkEvent* event) {
+const char* RecognitionStatusName(RecognitionStatus status) {
+  switch (status) {
+    case RecognitionStatus::kFound:
+      return "found";
+    case RecognitionStatus::kAmbiguous:
+      return "ambiguous";
+    case RecognitionStatus::kNotFound:
+      return "not found";
+  }
+  return "?";
+}
+
+absl::Status Engine::Recognize(const Map& map, const ImageView& image, const RecognitionOptions& options,
+                               Recognition* recognition) {
   if (map.templates().cell_count() != matcher_.cell_count()) {
     return absl::FailedPreconditionError("the map's templates do not have this engine's size");
   }
   if (absl::Status s = preprocessor_.CheckImage(image); !s.ok()) return s;
   if (absl::Status s = preprocessor_.Process(image, view_); !s.ok()) return s;
-  const MatchRule rule = matcher_.Rule(map.thresholds());
-  *event = matcher_.Decide(matcher_.FindBest(map.templates(), view_, rule, scan_pool_.get()), rule,
-                           map.templates().size(), /*may_create=*/false);
+  RecognizeView(map, view_, options, recognition);
   return absl::OkStatus();
+}
+
+void Engine::RecognizeView(const Map& map, std::span<const uint8_t> view, const RecognitionOptions& options,
+                           Recognition* recognition) {
+  *recognition = Recognition{};
+  const MatchRule rule = matcher_.Rule(map.thresholds());
+  recognition->landmark = matcher_.Decide(matcher_.FindBest(map.templates(), view, rule, scan_pool_.get()), rule,
+                                          map.templates().size(), /*may_create=*/false);
+  const uint32_t nearest = recognition->landmark.id;
+  if (nearest == kNoId) return;
+  // The nearest landmark's place: its own experiences, and those one link away.
+  std::vector<uint32_t> place = {nearest};
+  const ExperienceGraph& graph = map.graph();
+  for (uint32_t e : map.template_info(nearest).experiences) {
+    for (const std::vector<uint32_t>* links : {&graph.experience(e).links_from, &graph.experience(e).links_to}) {
+      for (uint32_t link : *links) {
+        const Link& l = graph.links()[link];
+        place.push_back(graph.experience(l.from == e ? l.to : l.from).template_id);
+      }
+    }
+  }
+  std::sort(place.begin(), place.end());
+  place.erase(std::unique(place.begin(), place.end()), place.end());
+  const BestMatch rival = matcher_.FindBestExcept(map.templates(), view, rule, place);
+  if (rival.found) {
+    recognition->rival = rival.id;
+    recognition->rival_distance = matcher_.Distance(rival.sad);
+  }
+  const bool rivalled = rival.found && recognition->landmark.distance > options.rival_ratio * recognition->rival_distance;
+  recognition->status = rivalled ? RecognitionStatus::kAmbiguous : RecognitionStatus::kFound;
 }
 
 absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& frame) const {

@@ -4,6 +4,7 @@
 #define RATSLAM_CORE_ENGINE_H_
 
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <span>
@@ -54,6 +55,35 @@ struct FrameResult {
   bool relaxed = false;  // experience poses may have moved
 };
 
+// What one image alone says about where it is (the server's Localize).
+enum class RecognitionStatus {
+  kFound,      // one place: the nearest landmark lies within the creation threshold, and
+               // no landmark of another place comes near it (RecognitionOptions)
+  kAmbiguous,  // the nearest does, and one of another place is about as near
+  kNotFound,   // no landmark lies within the creation threshold
+};
+
+struct RecognitionOptions {
+  // A landmark of another place at distance d2 makes the answer ambiguous when the
+  // nearest's distance d1 exceeds rival_ratio * d2 (the ratio test of place recognition):
+  // 0.8 lets the nearest be found when everything else is at least 25% farther.
+  double rival_ratio = 0.8;
+};
+
+const char* RecognitionStatusName(RecognitionStatus status);
+
+struct Recognition {
+  RecognitionStatus status = RecognitionStatus::kNotFound;
+  // The nearest landmark, as eq. 5 decides it without creating: kMatched within s_m, kNone
+  // with its id between the thresholds, kNone with kNoId when none is within s_c.
+  LandmarkEvent landmark;
+  // The nearest landmark of another place within the creation threshold, if any: one that
+  // is neither the nearest nor a landmark of an experience linked to one of the nearest's.
+  // It makes the answer kAmbiguous only when about as near (RecognitionOptions).
+  uint32_t rival = kNoId;
+  double rival_distance = std::numeric_limits<double>::infinity();
+};
+
 // Runs frames of agents against maps.
 //
 // Per frame: (1) the image becomes a view and is matched against every template (eq. 3 or
@@ -92,10 +122,18 @@ class Engine {
   // yield no landmark / stay instead.
   absl::Status Localize(const Map& map, Agent& agent, const Frame& frame, FrameResult* result);
 
-  // Which template of `map` one image shows, without any agent: the image's view is
-  // matched against every template and the rule decides (eq. 3 or eq. 5, never creating).
-  // InvalidArgument for an image the preprocessor cannot take.
-  absl::Status MatchImage(const Map& map, const ImageView& image, LandmarkEvent* event);
+  // Which place of `map` one image shows, without any agent or history. A landmark within
+  // the creation threshold identifies a place the map holds; between the thresholds eq. 5
+  // would neither match nor create while mapping (the gap keeps a stream from flipping
+  // between landmarks), but for one image the nearest landmark is the answer unless a
+  // landmark of another place (not the nearest's, nor one of the experiences linked to its
+  // experiences) is about as near. InvalidArgument for an image the preprocessor cannot
+  // take.
+  absl::Status Recognize(const Map& map, const ImageView& image, const RecognitionOptions& options,
+                         Recognition* recognition);
+  // The same for a view (template cells, as last_view() gives).
+  void RecognizeView(const Map& map, std::span<const uint8_t> view, const RecognitionOptions& options,
+                     Recognition* recognition);
 
   // The view (template cells) of the last frame that had an image; valid until the next
   // call. For evaluation: the clustering metrics are computed on these views.

@@ -155,6 +155,40 @@ BestMatch LocalViewMatcher::FindBest(const TemplateStore& store, std::span<const
   return ScanTemplates(geometry, store.data(), store.bounds_data(), n, padded.data(), view_sum, cutoff);
 }
 
+BestMatch LocalViewMatcher::FindBestExcept(const TemplateStore& store, std::span<const uint8_t> view,
+                                           const MatchRule& rule, std::span<const uint32_t> excluded) const {
+  if (rule.limit_sad < 0) return BestMatch{};
+  const int64_t view_sum = ViewRegionSum(view);
+  thread_local std::vector<uint8_t> padded;
+  padded.assign(view.begin(), view.end());
+  padded.resize(view.size() + kScanPadding, 0);
+  const ScanGeometry geometry{x_size_, y_size_, shift_, compared_columns_, offsets_.data(), offsets_.size(),
+                              panoramic_};
+  const size_t cells = static_cast<size_t>(store.cell_count());
+  BestMatch best;
+  uint32_t begin = 0;
+  // The ranges between excluded ids, in id order: a later range wins only by a smaller SAD,
+  // so ties still go to the lower id.
+  auto scan = [&](uint32_t end) {
+    if (end <= begin) return;
+    const int64_t cutoff = best.found ? int64_t{best.sad} - 1 : rule.limit_sad;
+    if (cutoff < 0) return;
+    BestMatch found = ScanTemplates(geometry, store.data() + begin * cells, store.bounds_data() + begin, end - begin,
+                                    padded.data(), view_sum, cutoff);
+    if (found.found) {
+      found.id += begin;
+      best = found;
+    }
+  };
+  for (uint32_t id : excluded) {
+    if (id >= store.size()) break;
+    scan(id);
+    begin = std::max(begin, id + 1);
+  }
+  scan(store.size());
+  return best;
+}
+
 LandmarkEvent LocalViewMatcher::Decide(const BestMatch& best, const MatchRule& rule, uint32_t next_id,
                                        bool may_create) const {
   LandmarkEvent event;

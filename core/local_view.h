@@ -154,6 +154,10 @@ class LocalViewMatcher {
     return FindBest(store, view, configured_rule_, pool);
   }
 
+  // The same, over every template but those in `excluded` (ids ascending).
+  BestMatch FindBestExcept(const TemplateStore& store, std::span<const uint8_t> view, const MatchRule& rule,
+                           std::span<const uint32_t> excluded) const;
+
   // The distance of `view` to template `id` of `store`, exactly (no pruning).
   double DistanceTo(const TemplateStore& store, uint32_t id, std::span<const uint8_t> view) const;
 

@@ -7,6 +7,7 @@ add_library(ratslam_eval
   odometry.cc
   plots.cc
   offline_run.cc
+  recognition.cc
   routes.cc
   sim.cc
   sweep.cc

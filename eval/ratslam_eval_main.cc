@@ -29,6 +29,7 @@
 #include "eval/dataset_args.h"
 #include "eval/offline_run.h"
 #include "eval/plots.h"
+#include "eval/recognition.h"
 #include "eval/sim.h"
 #include "eval/sweep.h"
 #include "storage/sqlite_map_store.h"
@@ -458,6 +459,58 @@ int Clusters(const ClustersArgs& args) {
   return 0;
 }
 
+struct RecognitionArgs {
+  DatasetArgs dataset;
+  DatasetArgs revisit;
+  ConfigArgs config;
+  int tolerance = 5;
+  RecognitionOptions recognition;
+  bool json = false;
+  bool quiet = false;
+};
+
+int RecognitionCommand(const RecognitionArgs& args) {
+  absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
+  if (!options.ok()) return Fail(options.status());
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> route = OpenDatasetFromArgs(args.dataset);
+  if (!route.ok()) return Fail(route.status());
+  std::unique_ptr<eval::Dataset> revisit;
+  if (!args.revisit.path.empty()) {
+    DatasetArgs revisit_args = args.dataset;  // the route's options, another folder
+    revisit_args.path = args.revisit.path;
+    absl::StatusOr<std::unique_ptr<eval::Dataset>> opened = OpenDatasetFromArgs(revisit_args);
+    if (!opened.ok()) return Fail(opened.status());
+    revisit = std::move(*opened);
+  }
+  absl::StatusOr<eval::RecognitionReport> report =
+      eval::MeasureRecognition(*options, **route, revisit.get(), args.recognition, args.tolerance, !args.quiet);
+  if (!report.ok()) return Fail(report.status(), 1);
+  if (args.json) {
+    std::printf("%s\n", eval::RecognitionJson(*report).c_str());
+    return 0;
+  }
+  auto percent = [](size_t part, size_t whole) { return whole == 0 ? 0.0 : 100.0 * part / whole; };
+  auto shares = [&](const char* what, const eval::RecognitionShares& s) {
+    std::printf("  %-22s found %5.1f%% (%5.1f%% of them right), ambiguous %5.1f%% (nearest right %5.1f%%), "
+                "not found %5.1f%% (%zu frames)\n",
+                what, percent(s.found, s.frames), percent(s.found_right, s.found), percent(s.ambiguous, s.frames),
+                percent(s.ambiguous_right, s.ambiguous), percent(s.not_found, s.frames), s.frames);
+  };
+  std::printf("ratslam-eval recognition: %s%s\n", (*route)->description().c_str(),
+              revisit ? absl::StrCat("; revisit ", revisit->description()).c_str() : "");
+  std::printf("  landmarks              %zu; %s\n", report->landmarks,
+              DescribeThresholds(report->thresholds, report->adaptive_thresholds, 0).c_str());
+  shares("own route, one image", report->own_route);
+  if (report->has_revisit) {
+    shares("revisit, one image", report->revisit);
+    std::printf("  %-22s matched to the route's landmarks %5.1f%% of frames, right %5.1f%% of those (%zu frames)\n",
+                "revisit, mapped on", percent(report->revisit_matched_to_route, report->revisit_frames),
+                percent(report->revisit_matched_right, report->revisit_matched_to_route), report->revisit_frames);
+  }
+  std::printf("  (right: a landmark one of the route's frames had within %d frames of the place)\n", args.tolerance);
+  return 0;
+}
+
 struct SweepArgs {
   DatasetArgs dataset;
   ConfigArgs config;
@@ -685,6 +738,22 @@ int main(int argc, char** argv) {
   clusters_cmd->add_flag("--json", clusters.json, "print one JSON object instead of the table");
   clusters_cmd->add_flag("--quiet", clusters.quiet, "no progress output");
 
+  ratslam::RecognitionArgs recognition;
+  CLI::App* recognition_cmd = app.add_subcommand(
+      "recognition", "how often one image of a route, or of a revisit of its places, is recognised");
+  ratslam::AddDatasetOptions(recognition_cmd, recognition.dataset);
+  ratslam::AddConfigOptions(recognition_cmd, recognition.config);
+  recognition_cmd->add_option("--revisit", recognition.revisit.path,
+                              "the same places again, frame i at frame i's place (Nordland's other season)")
+      ->check(CLI::ExistingPath);
+  recognition_cmd->add_option("--tolerance", recognition.tolerance, "frames either side that count as the place")
+      ->check(CLI::Range(0, 1000));
+  recognition_cmd->add_option("--rival-ratio", recognition.recognition.rival_ratio,
+                              "ambiguous when the nearest is farther than this times another place's landmark")
+      ->check(CLI::Range(0.01, 1.0));
+  recognition_cmd->add_flag("--json", recognition.json, "print one JSON object instead of the table");
+  recognition_cmd->add_flag("--quiet", recognition.quiet, "no progress output");
+
   ratslam::SweepArgs sweep;
   CLI::App* sweep_cmd =
       app.add_subcommand("sweep", "run every (s_c, s_m) pair with s_m <= s_c over a dataset (Figs. 3-4)");
@@ -731,6 +800,7 @@ int main(int argc, char** argv) {
   if (run_cmd->parsed()) return ratslam::Run(run);
   if (clusters_cmd->parsed()) return ratslam::Clusters(clusters);
   if (sweep_cmd->parsed()) return ratslam::Sweep(sweep);
+  if (recognition_cmd->parsed()) return ratslam::RecognitionCommand(recognition);
   if (plot_cmd->parsed()) return ratslam::PlotCommand(plot);
   if (ate_cmd->parsed()) return ratslam::Ate(ate);
   return 2;

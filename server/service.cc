@@ -759,28 +759,46 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
     reactor->Finish(ToGrpcStatus(absl::Status(s.code(), absl::StrCat("image: ", s.message()))));
     return reactor;
   }
-  context_.control.Post([this, reactor, request, response] {
+  RecognitionOptions recognition_options;
+  if (request->rival_ratio() != 0) {
+    if (!(request->rival_ratio() > 0 && request->rival_ratio() <= 1)) {
+      reactor->Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                                   absl::StrCat("rival_ratio must be in (0, 1] (or 0 for 0.8), got ",
+                                                request->rival_ratio())));
+      return reactor;
+    }
+    recognition_options.rival_ratio = request->rival_ratio();
+  }
+  context_.control.Post([this, reactor, request, response, recognition_options] {
     absl::StatusOr<std::shared_ptr<MapWorker>> worker = context_.registry.Acquire(request->map());
     if (!worker.ok()) {
       reactor->Finish(ToGrpcStatus(worker.status()));
       return;
     }
-    (*worker)->Post([this, reactor, request, response](MapWorker& w) {
+    (*worker)->Post([this, reactor, request, response, recognition_options](MapWorker& w) {
       cv::Mat decoded;
-      LandmarkEvent event;
+      Recognition recognition;
       absl::StatusOr<ImageView> image = DecodeImage(request->image(), decoded);
       absl::Status s = image.status();
-      if (s.ok()) s = w.engine().MatchImage(w.map(), *image, &event);
+      if (s.ok()) s = w.engine().Recognize(w.map(), *image, recognition_options, &recognition);
       if (s.ok()) {
+        const LandmarkEvent& event = recognition.landmark;
         const v1::LandmarkEvent landmark = ToLandmarkEvent(event);
         response->set_distance(landmark.distance());
-        if (event.kind == LandmarkKind::kMatched) {
-          response->set_status(v1::LocalizeResponse::STATUS_FOUND);
-        } else if (event.id != kNoId) {
-          response->set_status(v1::LocalizeResponse::STATUS_AMBIGUOUS);
-        } else {
-          response->set_status(v1::LocalizeResponse::STATUS_NOT_FOUND);
+        switch (recognition.status) {
+          case RecognitionStatus::kFound:
+            response->set_status(v1::LocalizeResponse::STATUS_FOUND);
+            break;
+          case RecognitionStatus::kAmbiguous:
+            response->set_status(v1::LocalizeResponse::STATUS_AMBIGUOUS);
+            break;
+          case RecognitionStatus::kNotFound:
+            response->set_status(v1::LocalizeResponse::STATUS_NOT_FOUND);
+            break;
         }
+        const bool rival = recognition.rival != kNoId;
+        response->set_rival_landmark_id(rival ? int64_t{recognition.rival} : -1);
+        response->set_rival_distance(rival ? recognition.rival_distance : -1.0);
         if (event.id != kNoId) {
           response->set_landmark_id(event.id);
           for (uint32_t id : w.map().template_info(event.id).experiences) {

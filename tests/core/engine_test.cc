@@ -478,6 +478,74 @@ TEST_F(EngineTest, TwoAgentsShareOneMap) {
   for (const Experience& e : run.map->graph().experiences()) EXPECT_LT(e.template_id, run.map->templates().size());
 }
 
+// One image alone: the frames of the map's own route are found, those between the
+// thresholds too unless another place is as near; a copy of a landmark elsewhere makes
+// them ambiguous; noise is nowhere.
+TEST_F(EngineTest, ImagesOfTheMapsOwnRouteAreRecognisedUnlessAnotherPlaceLooksAlike) {
+  const RatSlamOptions options = SimOptions(Rule::kTwoThresholds);
+  Session run = Start(options);
+  const size_t lap = frames_->size() / 2;
+  Continue(run, *frames_, 0, lap);
+  size_t found = 0, in_gap_found = 0, in_gap = 0;
+  for (size_t i = 0; i < lap; ++i) {
+    Recognition r;
+    ASSERT_TRUE(run.engine->Recognize(*run.map, *frames_->Get(i).image, {}, &r).ok());
+    found += r.status == RecognitionStatus::kFound;
+    if (r.landmark.kind == LandmarkKind::kNone && r.landmark.id != kNoId) {
+      ++in_gap;
+      in_gap_found += r.status == RecognitionStatus::kFound;
+    }
+    if (r.status == RecognitionStatus::kAmbiguous) {
+      EXPECT_NE(r.rival, kNoId);
+      EXPECT_GE(r.rival_distance, r.landmark.distance);
+      EXPECT_LT(r.rival_distance, options.local_view().vt_create_threshold());
+    }
+  }
+  EXPECT_GT(in_gap, lap / 10) << "the test wants frames between the thresholds";
+  EXPECT_GT(in_gap_found, in_gap / 2);
+  EXPECT_GT(found, lap * 8 / 10);
+
+  // The same view stored again as a landmark no experience of the first links to.
+  const Frame frame = frames_->Get(40);
+  Recognition before;
+  ASSERT_TRUE(run.engine->Recognize(*run.map, *frame.image, {}, &before).ok());
+  ASSERT_EQ(before.status, RecognitionStatus::kFound);
+  ASSERT_GT(before.landmark.distance, 0);
+  // A copy of its landmark, elsewhere: as near, so ambiguous (the tie goes to the original).
+  const auto cells = run.map->templates().cells(before.landmark.id);
+  const uint32_t copy = run.map->AddTemplate(std::vector<uint8_t>(cells.begin(), cells.end()), 0, 0, 0);
+  Recognition after;
+  ASSERT_TRUE(run.engine->Recognize(*run.map, *frame.image, {}, &after).ok());
+  EXPECT_EQ(after.status, RecognitionStatus::kAmbiguous);
+  EXPECT_EQ(after.landmark.id, before.landmark.id);
+  EXPECT_EQ(after.rival, copy);
+  EXPECT_EQ(after.rival_distance, before.landmark.distance);
+  // At a ratio of 1 only a rival strictly nearer would do.
+  RecognitionOptions ties_found;
+  ties_found.rival_ratio = 1.0;
+  ASSERT_TRUE(run.engine->Recognize(*run.map, *frame.image, ties_found, &after).ok());
+  EXPECT_EQ(after.status, RecognitionStatus::kFound);
+  // The view itself, stored elsewhere: far nearer than anything, so found.
+  const std::vector<uint8_t> view(run.engine->last_view().begin(), run.engine->last_view().end());
+  const uint32_t exact = run.map->AddTemplate(view, 0, 0, 0);
+  ASSERT_TRUE(run.engine->Recognize(*run.map, *frame.image, {}, &after).ok());
+  EXPECT_EQ(after.status, RecognitionStatus::kFound);
+  EXPECT_EQ(after.landmark.id, exact);
+  EXPECT_EQ(after.rival, before.landmark.id);
+
+  std::vector<uint8_t> noise(static_cast<size_t>(frame.image->width) * static_cast<size_t>(frame.image->height));
+  for (size_t i = 0; i < noise.size(); ++i) noise[i] = static_cast<uint8_t>((i * 7919) % 251);
+  Recognition nowhere;
+  ASSERT_TRUE(run.engine
+                  ->Recognize(*run.map,
+                              ImageView{noise.data(), frame.image->width, frame.image->height, frame.image->width,
+                                        PixelFormat::kGray8},
+                              {}, &nowhere)
+                  .ok());
+  EXPECT_EQ(nowhere.status, RecognitionStatus::kNotFound);
+  EXPECT_EQ(nowhere.landmark.id, kNoId);
+}
+
 // The map as kept is the least-squares solve of the graph; solving it never changes what
 // the engine does next, and it travels with the snapshot.
 TEST_F(EngineTest, TheKeptMapIsSolvedBesideTheEnginesOwnPoses) {

@@ -7,11 +7,13 @@
 #include <vector>
 
 #include "absl/strings/str_split.h"
+#include "eval/recognition.h"
 #include "eval/sim.h"
 #include "eval/trajectory_io.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "nlohmann/json.hpp"
+#include "tests/test_util.h"
 
 namespace ratslam::eval {
 namespace {
@@ -144,6 +146,38 @@ TEST_F(OfflineRunTest, AnUnwritableDirectoryIsReported) {
   absl::Status status = WriteRun(file + "/sub", run_, s, "");
   EXPECT_FALSE(status.ok());
   EXPECT_THAT(status.message(), ::testing::HasSubstr("a_file"));
+}
+
+}  // namespace
+}  // namespace ratslam::eval
+
+namespace ratslam::eval {
+namespace {
+
+// The built-in loop's first lap as the route, and the same frames again as its revisit:
+// one image at a time the revisit is answered as the route's own frames, and mapped on as
+// a stream it matches the route's landmarks, rightly.
+TEST(RecognitionTest, ARevisitOfTheSameFramesIsRecognisedAsTheRouteItself) {
+  sim::LoopSequenceOptions loop;
+  loop.laps = 1;
+  loop.noise.rot_bias = 0.01;
+  std::unique_ptr<Dataset> route = sim::MakeLoopDataset(loop), revisit = sim::MakeLoopDataset(loop);
+  RatSlamOptions options = *LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop_adaptive.pbtxt"));
+  absl::StatusOr<RecognitionReport> report = MeasureRecognition(options, *route, revisit.get(), {}, 5, false);
+  ASSERT_TRUE(report.ok()) << report.status();
+  const RecognitionShares& own = report->own_route;
+  EXPECT_EQ(own.frames, route->size());
+  EXPECT_EQ(own.found + own.ambiguous + own.not_found, own.frames);
+  EXPECT_GT(own.found, own.frames * 8 / 10);
+  EXPECT_GT(own.found_right, own.found * 8 / 10);
+  EXPECT_EQ(report->revisit.found, own.found);
+  EXPECT_EQ(report->revisit.found_right, own.found_right);
+  EXPECT_GT(report->revisit_matched_to_route, report->revisit_frames / 4);
+  EXPECT_GT(report->revisit_matched_right, report->revisit_matched_to_route * 9 / 10);
+  EXPECT_TRUE(report->adaptive_thresholds);
+  const nlohmann::json j = nlohmann::json::parse(RecognitionJson(*report));
+  EXPECT_EQ(j["own_route"]["found"], own.found);
+  EXPECT_EQ(j["revisit_stream"]["frames"], report->revisit_frames);
 }
 
 }  // namespace

@@ -547,6 +547,17 @@ TEST_F(ServerTest, ExportsImportsAndLocalisesOneImage) {
   EXPECT_EQ(found->status(), v1::LocalizeResponse::STATUS_FOUND);
   EXPECT_LT(found->distance(), LoopOptions().local_view().vt_recognize_threshold());
   EXPECT_FALSE(found->experiences().empty());
+  if (found->rival_landmark_id() >= 0) {
+    EXPECT_GT(found->distance(), 0);
+    EXPECT_GT(found->rival_distance(), found->distance());
+  } else {
+    EXPECT_EQ(found->rival_distance(), -1);
+  }
+  for (double bad : {-0.5, 1.5, std::nan("")}) {
+    absl::Status refused = client_->Localize("copy", image, bad).status();
+    EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument) << bad;
+    EXPECT_THAT(refused.message(), HasSubstr("rival_ratio")) << bad;
+  }
   // Noise is nowhere.
   std::string noise(f.pixels.size(), '\0');
   for (size_t i = 0; i < noise.size(); ++i) noise[i] = static_cast<char>((i * 7919) % 251);
