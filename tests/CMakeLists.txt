@@ -78,6 +78,7 @@ set_tests_properties(RatslamServer.LoadTest16StreamsOn4Maps PROPERTIES PASS_REGU
                      RUN_SERIAL TRUE)
 
 ratslam_test(eval_tests
+  eval/adaptive_end_to_end_test.cc
   eval/ate_test.cc
   eval/clusters_test.cc
   eval/dataset_test.cc
