@@ -126,8 +126,8 @@ absl::StatusOr<AdaptiveThresholds> AdaptiveThresholds::FromProto(const LocalView
 
 std::string DescribeThresholds(const Thresholds& thresholds, bool adaptive, uint64_t samples) {
   if (adaptive) {
-    return absl::StrFormat("adaptive: s_c %.4g, s_m %.4g (from %d distances)", thresholds.create,
-                           thresholds.recognize, samples);
+    return absl::StrFormat("adaptive: s_c %.4g, s_m %.4g%s", thresholds.create, thresholds.recognize,
+                           samples > 0 ? absl::StrFormat(" (from %d distances)", samples) : "");
   }
   if (thresholds.create == thresholds.recognize) return absl::StrFormat("one threshold: s_th %.4g", thresholds.create);
   return absl::StrFormat("two thresholds: s_c %.4g, s_m %.4g", thresholds.create, thresholds.recognize);

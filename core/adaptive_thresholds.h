@@ -60,7 +60,8 @@ class AdaptiveThresholds {
 };
 
 // "one threshold: s_th 0.05", "two thresholds: s_c 0.1, s_m 0.05", or "adaptive: s_c
-// 0.0894, s_m 0.0447 (from 18160 distances)": the thresholds in force, for people.
+// 0.0894, s_m 0.0447 (from 18160 distances)": the thresholds in force, for people (the
+// count of distances left out when `samples` is 0).
 std::string DescribeThresholds(const Thresholds& thresholds, bool adaptive, uint64_t samples);
 
 }  // namespace ratslam

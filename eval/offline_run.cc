@@ -111,8 +111,11 @@ ClusterReport ClustersOfRun(const Map& map, const RunResult& run) {
 absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Dataset& dataset, bool progress_on) {
   ViewPreprocessor preprocessor(options);
   const LocalViewMatcher matcher(options);
+  // A map of templates alone: it keeps adaptive thresholds as the engine's maps do.
+  RatSlamOptions map_options;
+  *map_options.mutable_local_view() = options;
+  Map map(map_options);
   LocalViewRun run;
-  run.templates = TemplateStore(matcher.cell_count());
   std::vector<uint8_t> cells(static_cast<size_t>(matcher.cell_count()));
   Progress progress(progress_on, dataset.size());
   const auto start = Clock::now();
@@ -122,14 +125,21 @@ absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Datas
     if (absl::Status s = preprocessor.Process(frame.view(), cells); !s.ok()) {
       return absl::Status(s.code(), absl::StrCat(frame.name, " (frame ", i, "): ", s.message()));
     }
-    const LandmarkEvent e = matcher.Decide(matcher.FindBest(run.templates, cells), run.templates.size(), true);
-    if (e.kind == LandmarkKind::kCreated) run.templates.Add(cells, matcher.Bounds(cells));
+    // As Engine::Step: decide under the map's thresholds, sample, then add what was made.
+    const MatchRule rule = matcher.Rule(map.thresholds());
+    const LandmarkEvent e =
+        matcher.Decide(matcher.FindBest(map.templates(), cells, rule), rule, map.templates().size(), true);
+    map.ObserveView(cells);
+    if (e.kind == LandmarkKind::kCreated) map.AddTemplate(cells, 0, 0, 0);
     run.cluster.push_back(e.kind == LandmarkKind::kNone ? std::nullopt : std::optional<uint32_t>(e.id));
     run.views.insert(run.views.end(), cells.begin(), cells.end());
     const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
     progress.Update(i + 1, (i + 1) / std::max(elapsed, 1e-9));
   }
   run.seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  run.templates = map.templates();
+  run.thresholds = map.thresholds();
+  run.adaptive_thresholds = map.adaptive_thresholds() != nullptr;
   return run;
 }
 

@@ -83,6 +83,9 @@ struct LocalViewRun {
   std::vector<uint8_t> views;
   std::vector<std::optional<uint32_t>> cluster;
   double seconds = 0;
+  // The thresholds at the end (adaptive ones move as the run goes).
+  Thresholds thresholds;
+  bool adaptive_thresholds = false;
 };
 absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Dataset& dataset, bool progress);
 

@@ -451,9 +451,15 @@ int Clusters(const ClustersArgs& args) {
     if (std::fclose(f) != 0) return Fail(absl::DataLossError(absl::StrCat("writing ", args.points, " failed")), 1);
   }
   if (args.json) {
-    std::printf("%s\n", eval::ClusterSummaryJson(report).c_str());
+    nlohmann::json j = nlohmann::json::parse(eval::ClusterSummaryJson(report));
+    j["thresholds"] = {{"adaptive", run->adaptive_thresholds},
+                       {"s_c", run->thresholds.create},
+                       {"s_m", run->thresholds.recognize}};
+    std::printf("%s\n", j.dump().c_str());
   } else {
     std::printf("ratslam-eval clusters: %s\n", (*dataset)->description().c_str());
+    std::printf("  thresholds      %s%s\n", DescribeThresholds(run->thresholds, run->adaptive_thresholds, 0).c_str(),
+                run->adaptive_thresholds ? " at the end" : "");
     PrintClusters(report);
   }
   return 0;

@@ -182,3 +182,38 @@ TEST(RecognitionTest, ARevisitOfTheSameFramesIsRecognisedAsTheRouteItself) {
 
 }  // namespace
 }  // namespace ratslam::eval
+
+namespace ratslam::eval {
+namespace {
+
+// The clusters' run of the local view alone decides as the engine does, adaptive
+// thresholds included.
+TEST(LocalViewRunTest, DecidesAsTheEngineDoesWithAdaptiveThresholds) {
+  sim::LoopSequenceOptions loop;
+  loop.noise.rot_bias = 0.01;
+  const RatSlamOptions options =
+      *LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop_adaptive.pbtxt"));
+  std::unique_ptr<Dataset> a = sim::MakeLoopDataset(loop), b = sim::MakeLoopDataset(loop);
+  absl::StatusOr<LocalViewRun> local = RunLocalView(options.local_view(), *a, false);
+  ASSERT_TRUE(local.ok()) << local.status();
+  auto engine = std::move(*Engine::Create(options));
+  auto map = engine->NewMap();
+  Agent agent = engine->NewAgent();
+  RunOptions run_options;
+  run_options.progress = false;
+  absl::StatusOr<RunResult> full = RunDataset(*engine, *map, agent, *b, run_options);
+  ASSERT_TRUE(full.ok()) << full.status();
+  EXPECT_TRUE(local->adaptive_thresholds);
+  EXPECT_EQ(local->templates.size(), map->templates().size());
+  EXPECT_EQ(local->thresholds.create, map->thresholds().create);
+  EXPECT_EQ(local->thresholds.recognize, map->thresholds().recognize);
+  EXPECT_NE(local->thresholds.create, ConfiguredThresholds(options.local_view()).create);
+  ASSERT_EQ(local->cluster.size(), full->frames.size());
+  for (size_t i = 0; i < full->frames.size(); ++i) {
+    const LandmarkEvent& e = full->frames[i].result.landmark;
+    EXPECT_EQ(local->cluster[i], e.kind == LandmarkKind::kNone ? std::nullopt : std::optional<uint32_t>(e.id)) << i;
+  }
+}
+
+}  // namespace
+}  // namespace ratslam::eval
