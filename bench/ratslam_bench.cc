@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "benchmark/benchmark.h"
+#include "core/adaptive_thresholds.h"
 #include "core/angles.h"
 #include "core/engine.h"
 #include "core/experience_map.h"
@@ -112,6 +113,23 @@ BENCHMARK_CAPTURE(BM_LocalViewScanPool, stlucia, StLucia())
 BENCHMARK_CAPTURE(BM_LocalViewMatch, stlucia, StLucia())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_LocalViewMatch, irat, IRat())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_LocalViewMatch, oxford, Oxford())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
+
+// What adaptive thresholds add to a mapping frame: the view compared with
+// vt_adaptive.samples_per_frame landmarks (exactly, every offset), the histogram updated and
+// the thresholds recomputed. It does not grow with the map.
+void BM_AdaptiveObserve(benchmark::State& state, LocalViewOptions options) {
+  options.clear_vt_match_threshold();
+  options.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+  const LocalViewMatcher matcher(options);
+  const NoiseTemplates noise = MakeNoiseTemplates(matcher, state.range(0));
+  AdaptiveThresholds thresholds(options);
+  for (auto _ : state) {
+    thresholds.Observe(matcher, noise.store, noise.view);
+    benchmark::DoNotOptimize(thresholds.thresholds());
+  }
+}
+BENCHMARK_CAPTURE(BM_AdaptiveObserve, stlucia, StLucia())->Arg(1000)->Arg(100000)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_AdaptiveObserve, oxford, Oxford())->Arg(1000)->Unit(benchmark::kMicrosecond);
 
 void BM_PoseCellStep(benchmark::State& state) {
   PoseCellOptions o;
