@@ -53,7 +53,7 @@ for name in "${routes[@]}"; do
   echo "== $name: ${what[$name]}"
   for cfg in kitti_sim_one_threshold kitti_sim_two_threshold kitti_sim_adaptive; do
     "$eval_" run --dataset "$frames" --config "$config/$cfg.pbtxt" "${noise[@]}" --odometry-seeds "$seeds" --quiet \
-      --out "$out/$name/$cfg" | tail -1 | sed "s/^/  $cfg: /"
+      --out "$out/$name/$cfg" | grep -E "^ +all" | sed "s/^ */  $cfg: /"
   done
   "$eval_" sweep --dataset "$frames" --config "$config/kitti_sim_two_threshold.pbtxt" "${noise[@]}" \
     --odometry-seeds "$seeds" --sc 0.02:0.12:0.01 --sm 0.02:0.12:0.01 --adaptive --quiet --out "$out/$name/sweep" |
@@ -64,5 +64,12 @@ for name in "${order[@]}"; do
   [ -d "$out/$name" ] && echo "$name|${what[$name]}"
 done >"$out/routes.txt"
 python3 "$root/eval/plots/generalisation_table.py" "$out" >"$out/table.md"
+# Every route's Fig. 3 with the adaptive mode's point, side by side.
+sweeps=() titles=()
+while IFS='|' read -r name _; do
+  [ -f "$out/$name/sweep/sweep_ate.png" ] && { sweeps+=("$out/$name/sweep/sweep_ate.png"); titles+=("$name"); }
+done <"$out/routes.txt"
+python3 "$root/eval/plots/ratslam_plots.py" mosaic "$out/sweeps.png" "${sweeps[@]}" --titles "${titles[@]}" \
+  --columns 4 2>/dev/null || echo "generalisation: no sweeps.png (python3 with matplotlib is needed)" >&2
 echo
-echo "table in $out/table.md"
+echo "table in $out/table.md, the sweeps in $out/sweeps.png"

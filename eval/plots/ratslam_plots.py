@@ -8,6 +8,7 @@
   ratslam_plots.py clusters OUT_PNG CSV [CSV ...] [--labels L ...]   Figs. 6-7 histograms
   ratslam_plots.py picture POINTS_CSV OUT_PNG            Fig. 2: clusters of 3x1 views
   ratslam_plots.py scaling BENCH_JSON OUT_PNG            local-view cost per frame against map size
+  ratslam_plots.py mosaic OUT_PNG PNG... [--titles T ...] [--columns N]   figures side by side
 
 Called by `ratslam-eval` (sweep, plot); usable on its own. Reads CSV files, and the JSON of
 `ratslam-bench --benchmark_out=FILE` for `scaling`.
@@ -223,6 +224,21 @@ def scaling(args):
     save(fig, args.out_png)
 
 
+def mosaic(args):
+    import matplotlib.image as mpimg
+    n = len(args.pngs)
+    columns = min(args.columns, n)
+    rows = (n + columns - 1) // columns
+    fig, axes = plt.subplots(rows, columns, figsize=(5 * columns, 4.2 * rows), squeeze=False)
+    titles = args.titles or [""] * n
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, path, title in zip(axes.flat, args.pngs, titles):
+        ax.imshow(mpimg.imread(path))
+        ax.set_title(title, fontsize=11)
+    save(fig, args.out_png)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -252,6 +268,12 @@ def main():
     p.add_argument("out_png")
     p.add_argument("--title")
     p.set_defaults(run=scaling)
+    p = sub.add_parser("mosaic")
+    p.add_argument("out_png")
+    p.add_argument("pngs", nargs="+")
+    p.add_argument("--titles", nargs="+")
+    p.add_argument("--columns", type=int, default=3)
+    p.set_defaults(run=mosaic)
     args = parser.parse_args()
     args.run(args)
 
