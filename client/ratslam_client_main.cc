@@ -229,7 +229,8 @@ void PrintStats(const std::string& map, const v1::MapStats& s) {
   std::printf("  landmarks       %llu (%llu bytes)\n", static_cast<unsigned long long>(s.landmarks()),
               static_cast<unsigned long long>(s.template_bytes()));
   std::printf("  thresholds      %s\n",
-              DescribeThresholds({s.recognize_threshold(), s.create_threshold()}, s.adaptive_thresholds(),
+              DescribeThresholds({.recognize = s.recognize_threshold(), .create = s.create_threshold()},
+                                 s.adaptive_thresholds(),
                                  s.threshold_samples())
                   .c_str());
   std::printf("  experiences     %llu, links %llu (%llu bytes)\n", static_cast<unsigned long long>(s.experiences()),

@@ -99,9 +99,9 @@ absl::StatusOr<AdaptiveThresholds> AdaptiveThresholds::FromProto(const LocalView
                                                                  const v1::AdaptiveThresholdState& state) {
   AdaptiveThresholds t(options);
   if (uint64_t{state.first_bin()} + static_cast<uint64_t>(state.histogram_size()) > kBins) {
-    return absl::InvalidArgumentError(absl::StrCat("adaptive threshold state has histogram bins ", state.first_bin(),
-                                                   " to ", uint64_t{state.first_bin()} + state.histogram_size() - 1,
-                                                   "; there are ", kBins));
+    return absl::InvalidArgumentError(absl::StrCat("adaptive threshold state has ", state.histogram_size(),
+                                                   " histogram bins from bin ", state.first_bin(), "; there are ",
+                                                   kBins));
   }
   for (int k = 0; k < state.histogram_size(); ++k) {
     const double h = state.histogram(k);

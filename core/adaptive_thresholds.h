@@ -43,7 +43,8 @@ class AdaptiveThresholds {
   double Quantile(double q) const;
 
   v1::AdaptiveThresholdState ToProto() const;
-  // InvalidArgument when `state` does not fit `options` (histogram size, weights, thresholds).
+  // InvalidArgument when `state` does not fit (histogram bins, weights). The thresholds are
+  // recomputed from the samples, as Observe leaves them; the stored ones are for readers.
   static absl::StatusOr<AdaptiveThresholds> FromProto(const LocalViewOptions& options,
                                                       const v1::AdaptiveThresholdState& state);
 

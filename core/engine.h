@@ -66,7 +66,8 @@ enum class RecognitionStatus {
 struct RecognitionOptions {
   // A landmark of another place at distance d2 makes the answer ambiguous when the
   // nearest's distance d1 exceeds rival_ratio * d2 (the ratio test of place recognition):
-  // 0.8 lets the nearest be found when everything else is at least 25% farther.
+  // 0.8 lets the nearest be found when everything else is at least 25% farther; 1 never
+  // finds a rival near enough (d1 <= d2 always).
   double rival_ratio = 0.8;
 };
 

@@ -38,10 +38,13 @@ const char* LandmarkKindName(LandmarkKind kind) {
 
 Thresholds ConfiguredThresholds(const LocalViewOptions& options) {
   if (UsesAdaptiveThresholds(options)) {
-    return {options.vt_adaptive().initial_recognize_threshold(), options.vt_adaptive().initial_create_threshold()};
+    return {.recognize = options.vt_adaptive().initial_recognize_threshold(),
+            .create = options.vt_adaptive().initial_create_threshold()};
   }
-  if (options.has_vt_create_threshold()) return {options.vt_recognize_threshold(), options.vt_create_threshold()};
-  return {options.vt_match_threshold(), options.vt_match_threshold()};
+  if (options.has_vt_create_threshold()) {
+    return {.recognize = options.vt_recognize_threshold(), .create = options.vt_create_threshold()};
+  }
+  return {.recognize = options.vt_match_threshold(), .create = options.vt_match_threshold()};
 }
 
 LocalViewMatcher::LocalViewMatcher(const LocalViewOptions& options)

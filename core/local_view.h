@@ -139,7 +139,9 @@ class LocalViewMatcher {
   // Bounds kept with a template (see RegionSumBounds).
   RegionSumBounds Bounds(std::span<const uint8_t> cells) const;
 
-  // The thresholds the options fix (ConfiguredThresholds), with their search limit.
+  // The thresholds the options fix (ConfiguredThresholds: for adaptive options, only where a
+  // map starts), with their search limit. The overloads of FindBest and Decide without a
+  // rule use it; a map's own thresholds are Map::thresholds().
   const MatchRule& configured_rule() const { return configured_rule_; }
   // `thresholds` (s_m <= s_c, both in [0, 1]) with their search limit.
   MatchRule Rule(const Thresholds& thresholds) const;
@@ -154,7 +156,8 @@ class LocalViewMatcher {
     return FindBest(store, view, configured_rule_, pool);
   }
 
-  // The same, over every template but those in `excluded` (ids ascending).
+  // The same, over every template but those in `excluded` (ids ascending), on the calling
+  // thread (one-image recognition, not the per-frame search).
   BestMatch FindBestExcept(const TemplateStore& store, std::span<const uint8_t> view, const MatchRule& rule,
                            std::span<const uint32_t> excluded) const;
 

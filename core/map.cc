@@ -29,6 +29,10 @@ Map::Map(const RatSlamOptions& options)
 }
 
 void Map::SolveKeptPoses() {
+  // Poses move only when an experience or a link is added (relaxation follows them), and
+  // the least-squares poses of the same links are the same: nothing to do.
+  if (solved_poses_.size() == graph_.size() && solved_links_ == graph_.links().size()) return;
+  solved_links_ = graph_.links().size();
   ExperienceGraph solved = graph_;
   solved.SolveLeastSquares();
   solved_poses_.clear();

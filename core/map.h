@@ -47,8 +47,9 @@ class Map {
 
   // The map as kept: the least-squares poses of the whole graph (SolveLeastSquares), for
   // experiences [0, size()), as of the last SolveKeptPoses (when a mapping session ends,
-  // and before an export). The engine runs on the graph's own poses, which this never
-  // changes, so a resumed session continues exactly. Empty until the first solve.
+  // and before an export; a no-op when no experience or link came since). The engine runs
+  // on the graph's own poses, which this never changes, so a resumed session continues
+  // exactly. Empty until the first solve.
   std::span<const Pose2D> solved_poses() const { return solved_poses_; }
   void SolveKeptPoses();
 
@@ -83,6 +84,7 @@ class Map {
   LocalViewMatcher matcher_;  // for the pruning bounds of stored templates, and sampling
   Thresholds fixed_thresholds_;
   std::vector<Pose2D> solved_poses_;
+  size_t solved_links_ = 0;  // links there at the last solve
   std::optional<AdaptiveThresholds> adaptive_;
   TemplateStore templates_;
   std::vector<TemplateInfo> template_infos_;

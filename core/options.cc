@@ -264,19 +264,20 @@ ThresholdKind KindOf(const LocalViewOptions& o) {
 
 }  // namespace
 
+void ClearThresholdRule(LocalViewOptions& options) {
+  options.clear_vt_threshold_mode();
+  options.clear_vt_adaptive();
+  options.clear_vt_match_threshold();
+  options.clear_vt_create_threshold();
+  options.clear_vt_recognize_threshold();
+}
+
 RatSlamOptions MergeOptions(const RatSlamOptions& defaults, const RatSlamOptions& request) {
   RatSlamOptions merged = defaults;
   const ThresholdKind asked = KindOf(request.local_view());
   const ThresholdKind given = KindOf(defaults.local_view());
   const bool same_kind = asked == given || (asked == ThresholdKind::kFixed && given != ThresholdKind::kAdaptive);
-  if (asked != ThresholdKind::kUnsaid && !same_kind) {
-    LocalViewOptions& lv = *merged.mutable_local_view();
-    lv.clear_vt_threshold_mode();
-    lv.clear_vt_adaptive();
-    lv.clear_vt_match_threshold();
-    lv.clear_vt_create_threshold();
-    lv.clear_vt_recognize_threshold();
-  }
+  if (asked != ThresholdKind::kUnsaid && !same_kind) ClearThresholdRule(*merged.mutable_local_view());
   merged.MergeFrom(request);
   return merged;
 }

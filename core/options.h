@@ -58,6 +58,10 @@ inline bool UsesTwoThresholds(const LocalViewOptions& options) {
          UsesAdaptiveThresholds(options);
 }
 
+// Clears every threshold setting of `options`: the mode, vt_adaptive and the fixed
+// thresholds (before setting another rule).
+void ClearThresholdRule(LocalViewOptions& options);
+
 // `request` merged over `defaults` (CreateMap over a server's default options) field by
 // field, but for the threshold rule: when `request` asks for another rule than `defaults`
 // (one threshold, two, or adaptive), none of the defaults' threshold settings is kept, so

@@ -59,7 +59,9 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDatasetFromArgs(const DatasetArgs& 
 
 void AddSeedOptions(CLI::App* app, DatasetArgs& d) {
   app->add_option("--odometry-seeds", d.seeds,
-                  "repeat over these seeds of the odometry noise (1,2,5 or 1-5) and report mean and std");
+                  "repeat over these seeds of the odometry noise (1,2,5 or 1-5) and report mean and std "
+                  "(instead of --odometry-seed)")
+      ->excludes(app->get_option("--odometry-seed"));
 }
 
 absl::StatusOr<std::vector<uint64_t>> ParseSeeds(const std::string& text) {

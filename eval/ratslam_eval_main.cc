@@ -64,7 +64,8 @@ struct ConfigArgs {
 void AddConfigOptions(CLI::App* app, ConfigArgs& c) {
   app->add_option("--config", c.path, "options file (protobuf text format or OpenRatSLAM INI)")
       ->check(CLI::ExistingFile);
-  app->add_option("--s-th", c.s_th, "one threshold: local_view.vt_match_threshold (drops s_c, s_m)");
+  app->add_option("--s-th", c.s_th,
+                  "one threshold: local_view.vt_match_threshold (drops s_c, s_m, and adaptive thresholds)");
   app->add_option("--s-c", c.s_c, "two thresholds: local_view.vt_create_threshold");
   app->add_option("--s-m", c.s_m, "two thresholds: local_view.vt_recognize_threshold");
 }
@@ -77,6 +78,8 @@ absl::StatusOr<RatSlamOptions> LoadConfig(const ConfigArgs& args) {
     options = *loaded;
   }
   LocalViewOptions& lv = *options.mutable_local_view();
+  // Thresholds given on the command line are fixed ones, over an adaptive config too.
+  if ((args.s_th || args.s_c || args.s_m) && UsesAdaptiveThresholds(lv)) ClearThresholdRule(lv);
   if (args.s_th) {
     lv.clear_vt_create_threshold();
     lv.clear_vt_recognize_threshold();
@@ -206,15 +209,6 @@ absl::StatusOr<std::pair<std::vector<std::vector<Odometry>>, std::vector<uint64_
 
 std::string MeanStd(const eval::Spread& s) { return absl::StrFormat("%.3f +- %.3f", s.mean, s.std); }
 
-std::optional<double> OnlineMean(const eval::RunSummary& s) {
-  return s.ate ? std::optional(s.ate->mean) : std::nullopt;
-}
-std::optional<double> MapMean(const eval::RunSummary& s) {
-  return s.map_ate ? std::optional(s.map_ate->mean) : std::nullopt;
-}
-std::optional<double> OdometryMean(const eval::RunSummary& s) {
-  return s.odometry_ate ? std::optional(s.odometry_ate->mean) : std::nullopt;
-}
 
 // run --odometry-seeds: the same frames under each seed's odometry, each run reported, then
 // the mean and spread of every figure.
@@ -242,8 +236,8 @@ int RunSeeds(const RunArgs& args, const RatSlamOptions& options, eval::Dataset& 
                 s.loop_closures, cell(s.ate).c_str(), cell(s.map_ate).c_str(), cell(s.odometry_ate).c_str(),
                 DescribeThresholds(s.final_thresholds, s.adaptive_thresholds, s.threshold_samples).c_str());
   }
-  const eval::Spread online = eval::SpreadOf(summaries, OnlineMean), map = eval::SpreadOf(summaries, MapMean),
-                     odometry = eval::SpreadOf(summaries, OdometryMean);
+  const eval::Spread online = eval::SpreadOf(summaries, eval::OnlineAteMean), map = eval::SpreadOf(summaries, eval::MapAteMean),
+                     odometry = eval::SpreadOf(summaries, eval::OdometryAteMean);
   std::printf("%8s %10.0f %8s %14s %14s %14s  (mean +- std over the runs, m)\n", "all",
               eval::SpreadOf(summaries, [](const eval::RunSummary& s) { return std::optional(double(s.landmarks)); })
                   .mean,
@@ -467,7 +461,7 @@ int Clusters(const ClustersArgs& args) {
 
 struct RecognitionArgs {
   DatasetArgs dataset;
-  DatasetArgs revisit;
+  std::string revisit;  // read with the route's dataset options
   ConfigArgs config;
   int tolerance = 5;
   RecognitionOptions recognition;
@@ -481,9 +475,9 @@ int RecognitionCommand(const RecognitionArgs& args) {
   absl::StatusOr<std::unique_ptr<eval::Dataset>> route = OpenDatasetFromArgs(args.dataset);
   if (!route.ok()) return Fail(route.status());
   std::unique_ptr<eval::Dataset> revisit;
-  if (!args.revisit.path.empty()) {
+  if (!args.revisit.empty()) {
     DatasetArgs revisit_args = args.dataset;  // the route's options, another folder
-    revisit_args.path = args.revisit.path;
+    revisit_args.path = args.revisit;
     absl::StatusOr<std::unique_ptr<eval::Dataset>> opened = OpenDatasetFromArgs(revisit_args);
     if (!opened.ok()) return Fail(opened.status());
     revisit = std::move(*opened);
@@ -567,10 +561,10 @@ int Sweep(const SweepArgs& args) {
               repeated ? "ATE mean (+- std)" : "ATE mean", "ATE max");
   for (const eval::SweepPoint& p : *points) {
     const eval::RunSummary& r = p.runs.front();
-    const eval::Spread ate = eval::SpreadOf(p.runs, OnlineMean);
+    const eval::Spread ate = eval::SpreadOf(p.runs, eval::OnlineAteMean);
     std::printf("%8.4g %8.4g %10zu %12zu %18s %10.3f%s\n", p.s_c, p.s_m, r.landmarks, r.map_bytes,
                 repeated ? MeanStd(ate).c_str() : absl::StrFormat("%.3f", ate.mean).c_str(),
-                r.ate ? r.ate->max : NAN, p.s_c == p.s_m ? "  (one threshold)" : "");
+                eval::SpreadOf(p.runs, eval::OnlineAteMax).mean, p.s_c == p.s_m ? "  (one threshold)" : "");
   }
   std::vector<std::string> plot = {"sweep", csv, args.out};
   if (args.adaptive) {
@@ -581,7 +575,7 @@ int Sweep(const SweepArgs& args) {
     std::vector<eval::RunSummary> runs;
     for (const eval::RepeatedRun& run : *repeated_runs) runs.push_back(run.summary);
     const eval::RunSummary& r = runs.front();
-    const eval::Spread ate = eval::SpreadOf(runs, OnlineMean), map_ate = eval::SpreadOf(runs, MapMean);
+    const eval::Spread ate = eval::SpreadOf(runs, eval::OnlineAteMean), map_ate = eval::SpreadOf(runs, eval::MapAteMean);
     const std::string path = (out / "adaptive.json").string();
     std::ofstream json(path);
     json << nlohmann::json{{"s_c", r.final_thresholds.create},
@@ -597,8 +591,8 @@ int Sweep(const SweepArgs& args) {
     if (!json.flush()) return Fail(absl::DataLossError(absl::StrCat("writing ", path, " failed")), 1);
     std::printf("%8.4g %8.4g %10zu %12zu %18s %10.3f  (adaptive, where it ends; %s)\n", r.final_thresholds.create,
                 r.final_thresholds.recognize, r.landmarks, r.map_bytes,
-                repeated ? MeanStd(ate).c_str() : absl::StrFormat("%.3f", ate.mean).c_str(), r.ate ? r.ate->max : NAN,
-                path.c_str());
+                repeated ? MeanStd(ate).c_str() : absl::StrFormat("%.3f", ate.mean).c_str(),
+                eval::SpreadOf(runs, eval::OnlineAteMax).mean, path.c_str());
     plot.insert(plot.end(), {"--adaptive", path});
   }
   Plot(plot, "sweep figures");
@@ -749,7 +743,7 @@ int main(int argc, char** argv) {
       "recognition", "how often one image of a route, or of a revisit of its places, is recognised");
   ratslam::AddDatasetOptions(recognition_cmd, recognition.dataset);
   ratslam::AddConfigOptions(recognition_cmd, recognition.config);
-  recognition_cmd->add_option("--revisit", recognition.revisit.path,
+  recognition_cmd->add_option("--revisit", recognition.revisit,
                               "the same places again, frame i at frame i's place (Nordland's other season)")
       ->check(CLI::ExistingPath);
   recognition_cmd->add_option("--tolerance", recognition.tolerance, "frames either side that count as the place")

@@ -52,7 +52,12 @@ int Main(const Args& args) {
     grid.speed_mps = args.speed.value_or(grid.speed_mps);
     grid.rate_hz = args.rate.value_or(grid.rate_hz);
     grid.revisit = !args.no_revisit;
-    route = sim::GridRoute(grid);
+    absl::StatusOr<std::vector<eval::TimedPose>> generated = sim::GridRoute(grid);
+    if (!generated.ok()) {
+      std::fprintf(stderr, "ratslam-sim: %s\n", std::string(generated.status().message()).c_str());
+      return 2;
+    }
+    route = std::move(*generated);
   } else if (absl::StartsWith(args.route, "kitti:") || absl::StartsWith(args.route, "tum:")) {
     const bool kitti = absl::StartsWith(args.route, "kitti:");
     const std::string path = args.route.substr(kitti ? 6 : 4);

@@ -3,15 +3,17 @@
 #include <algorithm>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "eval/sweep.h"
 #include "nlohmann/json.hpp"
 
 namespace ratslam::eval {
 namespace {
 
-// The landmark each frame of a mapping run had (matched or created), kNoId for none.
-std::vector<uint32_t> StepAll(Engine& engine, Map& map, Agent& agent, const CachedFrames& frames,
-                          std::vector<LandmarkEvent>* events) {
+// Maps every frame; the landmark each had (matched or created, kNoId for none) and, when
+// asked, its whole event.
+absl::StatusOr<std::vector<uint32_t>> StepAll(Engine& engine, Map& map, Agent& agent, const CachedFrames& frames,
+                                              std::vector<LandmarkEvent>* events) {
   std::vector<uint32_t> landmarks;
   FrameResult result;
   for (size_t i = 0; i < frames.stamps.size(); ++i) {
@@ -19,8 +21,9 @@ std::vector<uint32_t> StepAll(Engine& engine, Map& map, Agent& agent, const Cach
     frame.timestamp = frames.stamps[i];
     frame.view = std::span<const uint8_t>(frames.views.data() + i * frames.cells, frames.cells);
     frame.odometry = frames.odometry[i];
-    // Cached frames passed validation when they were decoded; a view and odometry always fit.
-    if (!engine.Step(map, agent, frame, &result).ok()) break;
+    if (absl::Status s = engine.Step(map, agent, frame, &result); !s.ok()) {
+      return absl::Status(s.code(), absl::StrCat("frame ", i, ": ", s.message()));
+    }
     landmarks.push_back(result.landmark.kind == LandmarkKind::kNone ? kNoId : result.landmark.id);
     if (events != nullptr) events->push_back(result.landmark);
   }
@@ -81,7 +84,9 @@ absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& optio
   if (!route_frames.ok()) return route_frames.status();
   std::unique_ptr<Map> map = (*engine)->NewMap();
   Agent agent = (*engine)->NewAgent();
-  const std::vector<uint32_t> route_landmarks = StepAll(**engine, *map, agent, *route_frames, nullptr);
+  absl::StatusOr<std::vector<uint32_t>> stepped = StepAll(**engine, *map, agent, *route_frames, nullptr);
+  if (!stepped.ok()) return stepped.status();
+  const std::vector<uint32_t>& route_landmarks = *stepped;
 
   RecognitionReport report;
   report.landmarks = map->templates().size();
@@ -98,7 +103,9 @@ absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& optio
   const uint32_t route_templates = map->templates().size();
   Agent second = (*engine)->NewAgent();
   std::vector<LandmarkEvent> events;
-  StepAll(**engine, *map, second, *revisit_frames, &events);
+  if (absl::Status s = StepAll(**engine, *map, second, *revisit_frames, &events).status(); !s.ok()) {
+    return absl::Status(s.code(), absl::StrCat("the revisit, ", s.message()));
+  }
   for (size_t j = 0; j < events.size(); ++j) {
     ++report.revisit_frames;
     if (events[j].kind != LandmarkKind::kMatched || events[j].id >= route_templates) continue;

@@ -421,7 +421,14 @@ class Path {
 
 }  // namespace
 
-std::vector<TimedPose> GridRoute(const GridRouteOptions& o) {
+absl::StatusOr<std::vector<TimedPose>> GridRoute(const GridRouteOptions& o) {
+  if (o.blocks_x < 1 || o.blocks_y < 1 || !(o.block_m > 0) || !(o.length_m > 0) || !(o.speed_mps > 0) ||
+      !(o.rate_hz > 0) || !(o.corner_radius_m >= 0) || !(o.lane_wander_m >= 0) ||
+      !(o.lane_wander_m < o.block_m / 4)) {
+    return absl::InvalidArgumentError(
+        "a grid route needs at least 1 x 1 blocks, a positive block size, length, speed and rate, a corner radius "
+        "of at least 0 and a lane wander of at least 0 and under a quarter of the block");
+  }
   // Crossings (i, j), 0 <= i <= blocks_x, 0 <= j <= blocks_y; headings 0 east, 1 north,
   // 2 west, 3 south. The drive is the heading taken from each crossing, from (0, 0) on.
   constexpr int kDx[4] = {1, 0, -1, 0}, kDy[4] = {0, 1, 0, -1};
@@ -440,7 +447,7 @@ std::vector<TimedPose> GridRoute(const GridRouteOptions& o) {
         if ((drive.empty() && turn != 0) || !inside(i + kDx[h], j + kDy[h])) continue;
         options[n++] = h;
       }
-      if (n == 0) options[n++] = (heading + 2) % 4;  // a dead end: only on a grid one block wide
+      // Every crossing of a grid of at least one block has a way on that is not back.
       heading = options[std::min(n - 1, static_cast<int>(random.Uniform() * n))];
       drive.push_back(heading);
       i += kDx[heading];
@@ -487,19 +494,14 @@ std::vector<TimedPose> GridRoute(const GridRouteOptions& o) {
   // start, r before the next crossing.
   double pending = o.block_m - r;
   for (size_t k = 1; k < drive.size(); ++k) {
-    const int turn = (drive[k] - drive[k - 1] + 4) % 4;  // 0 straight, 1 left, 2 back, 3 right
+    const int turn = (drive[k] - drive[k - 1] + 4) % 4;  // 0 straight, 1 left, 3 right (never back)
     if (turn == 0) {
       pending += o.block_m;
       continue;
     }
     path.Straight(pending);
-    if (turn == 2) {  // a dead end: turn on the spot
-      path.Arc(0, kPi);
-      pending = o.block_m;
-    } else {
-      path.Arc(r, turn == 1 ? kPi / 2 : -kPi / 2);
-      pending = o.block_m - 2 * r;
-    }
+    path.Arc(r, turn == 1 ? kPi / 2 : -kPi / 2);
+    pending = o.block_m - 2 * r;
   }
   path.Straight(pending + r);
 
@@ -594,7 +596,8 @@ absl::Status WriteDatasetFolder(eval::Dataset& dataset, const std::string& dir,
   std::error_code error;
   fs::create_directories(dir, error);
   if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", dir, ": ", error.message()));
-  // Frames of an earlier, longer dataset written here would be read as part of this one.
+  // What an earlier dataset wrote here would be read as part of this one: its frames, and
+  // side files this one does not write (odometry.csv is read before times.txt).
   std::vector<fs::path> stale;
   for (const fs::directory_entry& entry : fs::directory_iterator(dir, error)) {
     const std::string name = entry.path().filename().string();
@@ -602,6 +605,10 @@ absl::Status WriteDatasetFolder(eval::Dataset& dataset, const std::string& dir,
         std::all_of(name.begin(), name.begin() + 6, [](char c) { return c >= '0' && c <= '9'; })) {
       stale.push_back(entry.path());
     }
+  }
+  if (error) return absl::PermissionDeniedError(absl::StrCat("cannot list ", dir, ": ", error.message()));
+  for (const char* side : {"odometry.csv", "times.txt", "groundtruth.txt"}) {
+    if (fs::exists(fs::path(dir) / side, error)) stale.push_back(fs::path(dir) / side);
   }
   for (const fs::path& path : stale) {
     if (!fs::remove(path, error) && error) {

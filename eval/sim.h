@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/status/statusor.h"
 #include "core/types.h"
 #include "eval/dataset.h"
 #include "eval/odometry.h"
@@ -112,7 +113,8 @@ struct GridRouteOptions {
   bool revisit = true;
 };
 
-std::vector<TimedPose> GridRoute(const GridRouteOptions& options);
+// InvalidArgument for options that make no grid or drive.
+absl::StatusOr<std::vector<TimedPose>> GridRoute(const GridRouteOptions& options);
 
 struct SimulationOptions {
   uint64_t seed = 7;
@@ -180,9 +182,9 @@ std::unique_ptr<eval::Dataset> MakeLoopDataset(const LoopSequenceOptions& option
 
 // Writes `dataset` as an image folder: 000000.png ..., odometry.csv (t, v_trans, v_rot; when
 // the dataset has odometry) and groundtruth.txt (TUM format, heading about z; when it has
-// ground truth), readable by OpenDataset. Frames (NNNNNN.png) already in `dir` are removed
-// first, so a shorter dataset written over a longer one is read whole and alone. Calls
-// `progress(done, total)` as it goes.
+// ground truth), readable by OpenDataset. Frames (NNNNNN.png) and side files already in
+// `dir` are removed first, so a dataset written over another is read whole and alone.
+// Calls `progress(done, total)` as it goes.
 absl::Status WriteDatasetFolder(eval::Dataset& dataset, const std::string& dir,
                                 const std::function<void(size_t, size_t)>& progress = {});
 

@@ -188,19 +188,18 @@ Spread SpreadOf(const std::vector<RunSummary>& runs,
 RatSlamOptions WithAdaptiveThresholds(const RatSlamOptions& options) {
   RatSlamOptions o = options;
   LocalViewOptions& lv = *o.mutable_local_view();
-  lv.clear_vt_match_threshold();
-  lv.clear_vt_create_threshold();
-  lv.clear_vt_recognize_threshold();
+  const bool tuned = lv.has_vt_adaptive();
+  const v1::AdaptiveThresholdOptions tuning = lv.vt_adaptive();
+  ClearThresholdRule(lv);
   lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+  if (tuned) *lv.mutable_vt_adaptive() = tuning;
   return o;
 }
 
 RatSlamOptions WithFixedThresholds(const RatSlamOptions& options, double s_c, double s_m) {
   RatSlamOptions o = options;
   LocalViewOptions& lv = *o.mutable_local_view();
-  lv.clear_vt_threshold_mode();
-  lv.clear_vt_adaptive();
-  lv.clear_vt_match_threshold();
+  ClearThresholdRule(lv);
   lv.set_vt_create_threshold(s_c);
   lv.set_vt_recognize_threshold(s_m);
   return o;
@@ -234,12 +233,18 @@ absl::StatusOr<std::vector<SweepPoint>> RunSweep(const RatSlamOptions& base, con
   return points;
 }
 
-namespace {
-
-std::optional<double> AteMean(const RunSummary& s) { return s.ate ? std::optional(s.ate->mean) : std::nullopt; }
+std::optional<double> OnlineAteMean(const RunSummary& s) {
+  return s.ate ? std::optional(s.ate->mean) : std::nullopt;
+}
 std::optional<double> MapAteMean(const RunSummary& s) {
   return s.map_ate ? std::optional(s.map_ate->mean) : std::nullopt;
 }
+std::optional<double> OdometryAteMean(const RunSummary& s) {
+  return s.odometry_ate ? std::optional(s.odometry_ate->mean) : std::nullopt;
+}
+std::optional<double> OnlineAteMax(const RunSummary& s) { return s.ate ? std::optional(s.ate->max) : std::nullopt; }
+
+namespace {
 
 std::string Number(double v) { return std::isfinite(v) ? absl::StrFormat("%.6f", v) : std::string(); }
 
@@ -261,7 +266,7 @@ absl::Status WriteSweepCsv(const std::vector<SweepPoint>& points, const std::str
                                        return std::optional(static_cast<double>(r.*field));
                                      }).mean);
     };
-    const Spread ate = SpreadOf(p.runs, AteMean), map_ate = SpreadOf(p.runs, MapAteMean);
+    const Spread ate = SpreadOf(p.runs, OnlineAteMean), map_ate = SpreadOf(p.runs, MapAteMean);
     out << absl::StrFormat("%.6g,%.6g,%zu,", p.s_c, p.s_m, p.runs.size()) << count(&RunSummary::landmarks) << ','
         << count(&RunSummary::experiences) << ',' << count(&RunSummary::links) << ','
         << count(&RunSummary::loop_closures) << ',' << count(&RunSummary::frames_without_landmark) << ','
@@ -271,8 +276,7 @@ absl::Status WriteSweepCsv(const std::vector<SweepPoint>& points, const std::str
         << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->median) : std::nullopt; })
         << ',' << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->max) : std::nullopt; })
         << ',' << Number(map_ate.mean) << ',' << Number(map_ate.std) << ','
-        << mean(p.runs,
-                [](const RunSummary& r) { return r.odometry_ate ? std::optional(r.odometry_ate->mean) : std::nullopt; })
+        << mean(p.runs, OdometryAteMean)
         << ',' << mean(p.runs, [](const RunSummary& r) { return std::optional(r.engine_seconds); }) << '\n';
   }
   out.flush();
@@ -290,8 +294,8 @@ absl::Status WriteSweepRunsCsv(const std::vector<SweepPoint>& points, const std:
       const RunSummary& s = p.runs[r];
       out << absl::StrFormat("%.6g,%.6g,%s,%zu,%zu,", p.s_c, p.s_m, r < seeds.size() ? absl::StrCat(seeds[r]) : "",
                              s.landmarks, s.loop_closures)
-          << Number(AteMean(s).value_or(NAN)) << ',' << Number(MapAteMean(s).value_or(NAN)) << ','
-          << Number(s.odometry_ate ? s.odometry_ate->mean : NAN) << '\n';
+          << Number(OnlineAteMean(s).value_or(NAN)) << ',' << Number(MapAteMean(s).value_or(NAN)) << ','
+          << Number(OdometryAteMean(s).value_or(NAN)) << '\n';
     }
   }
   out.flush();

@@ -57,6 +57,13 @@ struct Spread {
 };
 Spread SpreadOf(const std::vector<RunSummary>& runs, const std::function<std::optional<double>(const RunSummary&)>& of);
 
+// The figures SpreadOf is mostly asked for: a run's mean ATE of the online poses, of the
+// final map, of dead reckoning, and its largest online error.
+std::optional<double> OnlineAteMean(const RunSummary& s);
+std::optional<double> MapAteMean(const RunSummary& s);
+std::optional<double> OdometryAteMean(const RunSummary& s);
+std::optional<double> OnlineAteMax(const RunSummary& s);
+
 // `options` with the thresholds left to the adaptive mode (its vt_adaptive kept when it
 // already was adaptive).
 RatSlamOptions WithAdaptiveThresholds(const RatSlamOptions& options);

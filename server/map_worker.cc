@@ -137,13 +137,7 @@ void MapWorker::Apply(FrameTask& task) {
     const uint64_t number = session.agent.frames;
     status = mapping ? engine_->Step(*map_, session.agent, *frame, &result_)
                      : engine_->Localize(*map_, session.agent, *frame, &result_);
-    if (status.ok() && mapping) {
-      writer_->Record(session.id, number, result_);
-      if (map_->adaptive_thresholds() != nullptr) {
-        std::lock_guard lock(thresholds_mu_);
-        thresholds_ = ThresholdsOf(*map_);
-      }
-    }
+    if (status.ok() && mapping) writer_->Record(session.id, number, result_);
   }
   if (!status.ok()) {
     // Its earlier frames' replies go out first.
@@ -173,6 +167,11 @@ void MapWorker::Flush() {
       End(session, absl::Status(committed.code(), absl::StrCat("storing the map: ", committed.message())), false);
     }
     return;
+  }
+  // What GetMapStats reports goes with what is committed and answered.
+  if (map_->adaptive_thresholds() != nullptr) {
+    std::lock_guard lock(thresholds_mu_);
+    thresholds_ = ThresholdsOf(*map_);
   }
   for (Reply& reply : pending_) {
     if (!reply.session->ended) reply.session->sink->OnResponse(std::move(reply.response));

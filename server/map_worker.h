@@ -92,8 +92,8 @@ class MapWorker {
   // Sessions attached or queued to attach (any thread).
   int sessions() const { return sessions_.load(); }
 
-  // The map's landmark thresholds after the last frame applied, and for adaptive ones the
-  // distances sampled (any thread).
+  // The map's landmark thresholds as of the last frames committed and answered, and for
+  // adaptive ones the distances sampled (any thread).
   struct ThresholdsNow {
     Thresholds thresholds;
     uint64_t samples = 0;

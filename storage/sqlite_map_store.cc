@@ -13,6 +13,7 @@
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/adaptive_thresholds.h"
 #include "core/status_macros.h"
 #include "storage/schema.h"
 #include "storage/sqlite.h"
@@ -789,11 +790,17 @@ absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
     if (stats.adaptive_thresholds && !stmt.IsNull(2)) {
       v1::AdaptiveThresholdState state;
       const auto bytes = stmt.Blob(2);
-      if (!state.ParseFromArray(bytes.data(), static_cast<int>(bytes.size()))) {
-        return absl::DataLossError(absl::StrCat("the adaptive threshold state of map '", map, "' does not parse"));
+      // As loading the map would: the thresholds recomputed from the samples, not read.
+      absl::StatusOr<AdaptiveThresholds> adaptive =
+          state.ParseFromArray(bytes.data(), static_cast<int>(bytes.size()))
+              ? AdaptiveThresholds::FromProto(options.local_view(), state)
+              : absl::StatusOr<AdaptiveThresholds>(absl::InvalidArgumentError("it does not parse"));
+      if (!adaptive.ok()) {
+        return absl::DataLossError(
+            absl::StrCat("the adaptive threshold state of map '", map, "' is damaged: ", adaptive.status().message()));
       }
-      stats.thresholds = {state.recognize_threshold(), state.create_threshold()};
-      stats.threshold_samples = state.samples();
+      stats.thresholds = adaptive->thresholds();
+      stats.threshold_samples = adaptive->samples();
     }
   }
   RATSLAM_RETURN_IF_ERROR(txn.Commit());

@@ -108,7 +108,7 @@ TEST(SimTest, GridRoutesStayOnTheStreetsAtTheGivenSpeedAndRevisitThemBothWays) {
   GridRouteOptions o;
   o.seed = 3;
   o.length_m = 3000;
-  const std::vector<TimedPose> route = GridRoute(o);
+  const std::vector<TimedPose> route = GridRoute(o).value();
   auto same = [](const std::vector<TimedPose>& a, const std::vector<TimedPose>& b) {
     if (a.size() != b.size()) return false;
     for (size_t i = 0; i < a.size(); ++i) {
@@ -119,9 +119,9 @@ TEST(SimTest, GridRoutesStayOnTheStreetsAtTheGivenSpeedAndRevisitThemBothWays) {
     }
     return true;
   };
-  EXPECT_TRUE(same(route, GridRoute(o)));
+  EXPECT_TRUE(same(route, GridRoute(o).value()));
   o.seed = 4;
-  EXPECT_FALSE(same(route, GridRoute(o)));
+  EXPECT_FALSE(same(route, GridRoute(o).value()));
   ASSERT_EQ(route.size(), static_cast<size_t>(3000 / o.speed_mps * o.rate_hz) + 1);
   for (size_t i = 0; i < route.size(); ++i) {
     const Pose2D& p = route[i].pose;
@@ -153,6 +153,18 @@ TEST(SimTest, GridRoutesStayOnTheStreetsAtTheGivenSpeedAndRevisitThemBothWays) {
   EXPECT_GT(same_way_again, 0u);
 }
 
+TEST(SimTest, GridRoutesThatMakeNoGridAreRefused) {
+  GridRouteOptions o;
+  o.blocks_x = 0;
+  EXPECT_EQ(GridRoute(o).status().code(), absl::StatusCode::kInvalidArgument);
+  o = {};
+  o.speed_mps = 0;
+  EXPECT_FALSE(GridRoute(o).ok());
+  o = {};
+  o.lane_wander_m = o.block_m;
+  EXPECT_FALSE(GridRoute(o).ok());
+}
+
 TEST(SimTest, GridRoutesWithoutRevisitsNeverPassACrossingTwice) {
   GridRouteOptions o;
   o.seed = 5;
@@ -161,7 +173,7 @@ TEST(SimTest, GridRoutesWithoutRevisitsNeverPassACrossingTwice) {
   o.length_m = 5000;
   o.lane_wander_m = 0;
   o.revisit = false;
-  const std::vector<TimedPose> route = GridRoute(o);
+  const std::vector<TimedPose> route = GridRoute(o).value();
   EXPECT_GT(route.size(), 4500u);  // the search finds a drive of (nearly) the length asked
   std::map<std::pair<long, long>, double> first_seen;
   for (const TimedPose& p : route) {
@@ -260,6 +272,11 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
   read = eval::OpenDataset(a, {});
   ASSERT_TRUE(read.ok()) << read.status();
   EXPECT_EQ((*read)->size(), 25u);
+  // Side files of another kind of dataset go too (a folder's times.txt, say).
+  std::ofstream(fs::path(b) / "times.txt") << "0\n";
+  ASSERT_TRUE(WriteDatasetFolder(shorter, b).ok());
+  EXPECT_FALSE(fs::exists(fs::path(b) / "times.txt"));
+  EXPECT_TRUE(fs::exists(fs::path(b) / "odometry.csv"));
 }
 
 }  // namespace

@@ -91,6 +91,7 @@ class SqliteMapStoreTest : public testing::TempDirTest {
                           checkpoint_every, nullptr)
                     .ok());
     if (close) {
+      map->SolveKeptPoses();  // as a server does when a session ends: the map as kept
       const v1::AgentState state = AgentToState(agent);
       const SessionCheckpoint checkpoint{session->session.id, &state};
       EXPECT_TRUE((*writer)->Checkpoint(*map, {&checkpoint, 1}).ok());
@@ -347,6 +348,9 @@ TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWith
   absl::StatusOr<std::unique_ptr<Map>> copy = other->LoadMap("copy");
   ASSERT_TRUE(copy.ok()) << copy.status();
   EXPECT_EQ(SnapshotBytes(**copy), SnapshotBytes(*mapped));
+  // The map as kept travels with it.
+  ASSERT_EQ((*copy)->solved_poses().size(), mapped->graph().size());
+  EXPECT_EQ((*copy)->solved_poses().back().x, mapped->solved_poses().back().x);
 
   // A fixed map reports its options' thresholds, and nothing adaptive.
   MapLoop(path, "fixed", 50, 0);
