@@ -10,6 +10,7 @@ add_library(ratslam_server
   frames.cc
   map_worker.cc
   registry.cc
+  scratch_dir.cc
   server.cc
   service.cc
   status.cc

@@ -52,6 +52,7 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
     return absl::InvalidArgumentError("limits.max_sessions_per_host must be at least 1");
   }
   if (l.max_maps() == 0) return absl::InvalidArgumentError("limits.max_maps must be at least 1");
+  if (l.import_timeout_s() == 0) return absl::InvalidArgumentError("limits.import_timeout_s must be at least 1");
   if (l.queue_depth() == 0 || l.queue_depth() > 4096) {
     return absl::InvalidArgumentError("limits.queue_depth must be in [1, 4096]");
   }

@@ -46,8 +46,12 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
     credentials = grpc::SslServerCredentials(ssl);
   }
 
+  absl::StatusOr<ScratchDir> scratch = ScratchDir::Prepare(config.db());
+  if (!scratch.ok()) return scratch.status();
+
   std::unique_ptr<Server> server(new Server());
-  server->context_ = std::make_unique<ServiceContext>(config, std::move(*store), std::move(*tokens));
+  server->context_ =
+      std::make_unique<ServiceContext>(config, std::move(*store), std::move(*tokens), std::move(*scratch));
   server->slam_ = std::make_unique<SlamServiceImpl>(*server->context_);
   server->maps_ = std::make_unique<MapServiceImpl>(*server->context_);
 

@@ -1,7 +1,6 @@
 #include "server/service.h"
 
-#include <unistd.h>
-
+#include <algorithm>
 #include <deque>
 #include <future>
 #include <filesystem>
@@ -9,6 +8,7 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_replace.h"
 #include "core/options.h"
 #include "server/frames.h"
 #include "server/reactor.h"
@@ -41,31 +41,36 @@ void FillMapInfo(const storage::MapInfo& info, int open_sessions, v1::MapInfo* o
   out->set_open_sessions(static_cast<uint32_t>(open_sessions));
 }
 
-std::string TempPath(ServiceContext& context, const char* what) {
-  return (fs::temp_directory_path() /
-          absl::StrCat("ratslam-server-", getpid(), "-", what, "-", context.temp_files.fetch_add(1), ".db"))
-      .string();
-}
-
-void RemoveDatabaseFiles(const std::string& path) {
-  std::error_code ec;
-  for (const char* suffix : {"", "-wal", "-shm", ".partial"}) fs::remove(path + suffix, ec);
-}
-
 }  // namespace
 
 // ---------------------------------------------------------------------------------------
 // The context
 
 ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::unique_ptr<storage::MapStore> map_store,
-                               AccessTokens access_tokens)
+                               AccessTokens access_tokens, ScratchDir scratch_dir)
     : config(server_config),
       store(std::move(map_store)),
       tokens(std::move(access_tokens)),
       registry(*store,
                WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames()},
                std::chrono::seconds(config.limits().idle_unload_s())),
+      scratch(std::move(scratch_dir)),
       control([this] { registry.UnloadIdle(); }) {}
+
+grpc::Status ServiceContext::Reply(const absl::Status& status) const {
+  if (status.ok()) return grpc::Status::OK;
+  std::string message(status.message());
+  std::error_code ec;
+  const std::string db = config.db(), absolute_db = fs::absolute(db, ec).string();
+  // Longest first, so that a path inside another is replaced as part of it.
+  for (const auto& [path, name] : {std::pair<std::string, const char*>{scratch.path(), "the server's scratch folder"},
+                                   {absolute_db, "the map database"}, {db, "the map database"}}) {
+    if (!path.empty() && path != ":memory:") message = absl::StrReplaceAll(message, {{path, name}});
+  }
+  static constexpr size_t kMaxMessage = 1024;
+  if (message.size() > kMaxMessage) message = absl::StrCat(message.substr(0, kMaxMessage), "...");
+  return grpc::Status(static_cast<grpc::StatusCode>(status.code()), message);
+}
 
 ServiceContext::~ServiceContext() = default;
 
@@ -310,7 +315,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     }
     if (final_status_) {
       finished_ = true;
-      Finish(ToGrpcStatus(*final_status_));
+      Finish(context_.Reply(*final_status_));
     }
   }
 
@@ -490,7 +495,7 @@ grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServe
     reactor->Finish(auth);
     return reactor;
   }
-  context.control.Post([reactor, work = std::move(work)] { reactor->Finish(ToGrpcStatus(work())); });
+  context.control.Post([&context, reactor, work = std::move(work)] { reactor->Finish(context.Reply(work())); });
   return reactor;
 }
 
@@ -583,10 +588,10 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
       Finish(auth);
       return;
     }
-    context_.control.Post([this, name = request.name()] {
+    context_.transfers.Post([this, name = request.name()] {
       absl::Status s = Export(name);
       if (!s.ok()) {
-        Finish(ToGrpcStatus(s));
+        Finish(context_.Reply(s));
         return;
       }
       WriteNext();
@@ -615,7 +620,9 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
       worker.reset();
       if (absl::Status s = checkpointed.get_future().get(); !s.ok()) return s;
     }
-    const std::string path = TempPath(context_, "export");
+    absl::StatusOr<std::string> folder = context_.scratch.CreateFolder("export-");
+    if (!folder.ok()) return folder.status();
+    const std::string path = *folder + "/map.db";
     absl::Status s = context_.store->ExportMap(name, path);
     if (s.ok()) {
       std::ifstream in(path, std::ios::binary);
@@ -625,6 +632,8 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
       if (!in) s = absl::InternalError("reading the exported map back failed");
     }
     RemoveDatabaseFiles(path);
+    std::error_code ec;
+    fs::remove(*folder, ec);
     return s;
   }
 
@@ -649,7 +658,7 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
 class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::ImportMapRequest>> {
  public:
   ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
-      : context_(context), response_(response) {
+      : context_(context), call_(call), response_(response) {
     if (grpc::Status auth = context_.Authorize(*call, Access::kWrite); !auth.ok()) {
       Finish(auth);
       return;
@@ -659,11 +668,16 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   void OnReadDone(bool ok) override {
     ReadTookOver();
     if (!ok) {
+      // The client half-closed, or cancelled (which must import nothing).
+      if (Cancelled()) {
+        Finish(grpc::Status(grpc::StatusCode::CANCELLED, "the import was cancelled; nothing was imported"));
+        return;
+      }
       if (!header_) {
         Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "ImportMap needs a header message first"));
         return;
       }
-      context_.control.Post([this] { Finish(ToGrpcStatus(Import())); });
+      context_.transfers.Post([this] { Finish(context_.Reply(Import())); });
       return;
     }
     if (!header_) {
@@ -687,52 +701,58 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     }
     StartRead(&request_);
   }
+  void OnCancel() override { cancelled_ = true; }
   void OnDone() override {
     DoneTookOver();
     delete this;
   }
 
  private:
+  bool Cancelled() const { return cancelled_ || call_->IsCancelled(); }
+
   absl::Status Import() {
-    if (!header_->name().empty()) {
-      if (absl::Status s = storage::ValidateMapName(header_->name()); !s.ok()) return s;
+    const std::string& name = header_->name();
+    if (!name.empty()) {
+      if (absl::Status s = storage::ValidateMapName(name); !s.ok()) return s;
     }
-    const std::string path = TempPath(context_, "import");
-    {
-      std::ofstream out(path, std::ios::binary);
-      out.write(data_.data(), static_cast<std::streamsize>(data_.size()));
-      if (!out) {
-        RemoveDatabaseFiles(path);
-        return absl::ResourceExhaustedError("cannot write the map to a temporary file");
-      }
+    // A new map counts against limits.max_maps; one that replaces another does not (when
+    // the header names it, that is: the name in the file is known only to the store).
+    absl::StatusOr<std::vector<storage::MapInfo>> maps = context_.store->ListMaps();
+    if (!maps.ok()) return maps.status();
+    const bool replaces = header_->replace() && !name.empty() &&
+                          std::any_of(maps->begin(), maps->end(), [&](const auto& m) { return m.name == name; });
+    if (!replaces && maps->size() >= context_.config.limits().max_maps()) {
+      return absl::ResourceExhaustedError(
+          absl::StrCat("the server has its limit of ", context_.config.limits().max_maps(), " maps"));
     }
+    absl::StatusOr<std::string> path = context_.scratch.WriteNewFile("import-", data_);
+    std::string().swap(data_);  // the file holds it now
+    if (!path.ok()) return path.status();
     storage::ImportOptions options;
-    options.as_name = header_->name();
+    options.as_name = name;
     options.replace = header_->replace();
+    options.timeout = absl::Seconds(context_.config.limits().import_timeout_s());
+    options.cancelled = [this] { return Cancelled(); };
     absl::StatusOr<storage::MapInfo> info = [&]() -> absl::StatusOr<storage::MapInfo> {
       // The map it replaces must not be in use.
       if (options.replace && !options.as_name.empty()) {
         if (absl::Status s = context_.registry.Unload(options.as_name); !s.ok()) return s;
       }
-      return context_.store->ImportMap(path, options);
+      return context_.store->ImportMap(*path, options);
     }();
-    RemoveDatabaseFiles(path);
-    if (!info.ok()) {
-      // A file that is not a map database is the caller's fault.
-      if (absl::IsDataLoss(info.status()) || absl::IsFailedPrecondition(info.status())) {
-        return absl::InvalidArgumentError(absl::StrCat("the uploaded file: ", info.status().message()));
-      }
-      return info.status();
-    }
+    RemoveDatabaseFiles(*path);
+    if (!info.ok()) return info.status();
     FillMapInfo(*info, 0, response_);
     return absl::OkStatus();
   }
 
   ServiceContext& context_;
+  grpc::CallbackServerContext* call_;
   v1::MapInfo* response_;
   v1::ImportMapRequest request_;
   std::optional<v1::ImportMapRequest::Header> header_;
   std::string data_;
+  std::atomic<bool> cancelled_{false};
 };
 
 }  // namespace
@@ -756,7 +776,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
     return reactor;
   }
   if (absl::Status s = CheckImage(request->image(), context_.config.limits().max_image_pixels()); !s.ok()) {
-    reactor->Finish(ToGrpcStatus(absl::Status(s.code(), absl::StrCat("image: ", s.message()))));
+    reactor->Finish(context_.Reply(absl::Status(s.code(), absl::StrCat("image: ", s.message()))));
     return reactor;
   }
   RecognitionOptions recognition_options;
@@ -772,7 +792,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
   context_.control.Post([this, reactor, request, response, recognition_options] {
     absl::StatusOr<std::shared_ptr<MapWorker>> worker = context_.registry.Acquire(request->map());
     if (!worker.ok()) {
-      reactor->Finish(ToGrpcStatus(worker.status()));
+      reactor->Finish(context_.Reply(worker.status()));
       return;
     }
     (*worker)->Post([this, reactor, request, response, recognition_options](MapWorker& w) {
@@ -812,7 +832,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
         }
       }
       const std::string name = w.name();
-      reactor->Finish(ToGrpcStatus(s));
+      reactor->Finish(context_.Reply(s));
       context_.registry.Release(name);
     });
   });

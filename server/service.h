@@ -20,6 +20,7 @@
 #include "server/config.h"
 #include "server/executor.h"
 #include "server/registry.h"
+#include "server/scratch_dir.h"
 #include "storage/map_store.h"
 
 namespace ratslam::server {
@@ -31,13 +32,18 @@ enum class Access { kRead, kWrite };
 
 // What the services share.
 struct ServiceContext {
-  ServiceContext(const v1::ServerConfig& config, std::unique_ptr<storage::MapStore> store, AccessTokens tokens);
+  ServiceContext(const v1::ServerConfig& config, std::unique_ptr<storage::MapStore> store, AccessTokens tokens,
+                 ScratchDir scratch);
   ~ServiceContext();
 
   // UNAUTHENTICATED unless the call carries a token (when tokens are configured);
   // PERMISSION_DENIED when it carries the read-only token and `needed` is kWrite. What the
   // token allows goes to `granted` (kWrite when no token is configured).
   grpc::Status Authorize(const grpc::CallbackServerContext& call, Access needed, Access* granted = nullptr) const;
+
+  // `status` as a client gets it: the server's own paths (database, scratch folder) left
+  // out, and the message bounded (it may echo what a client sent).
+  grpc::Status Reply(const absl::Status& status) const;
 
   // Counts a session opened from `host` against limits.max_sessions and
   // limits.max_sessions_per_host; RESOURCE_EXHAUSTED (counting nothing) when one is reached.
@@ -59,8 +65,11 @@ struct ServiceContext {
   std::mutex sessions_mu;
   int sessions = 0;                                    // opening or open
   absl::flat_hash_map<std::string, int> host_sessions;  // the same per client host
-  std::atomic<uint64_t> temp_files{0};
-  // Declared last: its thread stops (finishing its tasks) before the rest goes.
+  const ScratchDir scratch;
+  // Declared last: their threads stop (finishing their tasks) before the rest goes.
+  // Imports and exports, which read and write whole files, run on `transfers`, so that
+  // the control calls (and map loading) never wait behind them.
+  Executor transfers;
   Executor control;
 
  private:

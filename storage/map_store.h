@@ -10,6 +10,7 @@
 #define RATSLAM_STORAGE_MAP_STORE_H_
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <span>
@@ -19,6 +20,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "absl/time/time.h"
 #include "core/engine.h"
 #include "core/map.h"
 #include "core/options.h"
@@ -84,6 +86,12 @@ struct ImportOptions {
   std::string as_name;
   // Replace a map of that name here instead of failing with AlreadyExists.
   bool replace = false;
+  // How long each step on the file's bytes may take: its checks, and the copy with its
+  // checks (DeadlineExceeded after, nothing imported). The store is locked only for the
+  // copy.
+  absl::Duration timeout = absl::InfiniteDuration();
+  // Polled while it runs; true stops it (Cancelled, nothing imported).
+  std::function<bool()> cancelled;
 };
 
 // One agent's state to save at a checkpoint.
@@ -152,7 +160,11 @@ class MapStore {
   // Writes the map, its sessions and their agent states as a standalone database at
   // `path`, which must not exist (AlreadyExists). The file appears whole or not at all.
   virtual absl::Status ExportMap(absl::string_view map, const std::string& path) = 0;
-  // Copies a map from the database at `path` into this one, in one transaction.
+  // Copies a map from the database at `path` into this one, in one transaction. The file
+  // is untrusted: it must be a map database of exactly the current schema (no view or
+  // trigger) that passes SQLite's integrity checks before the store is locked, and the
+  // copied map must pass every check of Check() before it becomes visible; InvalidArgument
+  // saying why otherwise. Sessions it holds that never ended are ended (not cleanly).
   virtual absl::StatusOr<MapInfo> ImportMap(const std::string& path, const ImportOptions& options) = 0;
 
   // SQLite's integrity and foreign-key checks, and our own invariants of every map: ids

@@ -1,7 +1,12 @@
 #include "storage/schema.h"
 
 #include <array>
+#include <string>
+#include <tuple>
+#include <vector>
 
+#include "absl/status/statusor.h"
+#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 
@@ -102,9 +107,62 @@ ALTER TABLE experiences ADD COLUMN solved_th;
 
 constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1, kVersion2, kVersion3};
 
+using SchemaRow = std::tuple<std::string, std::string, std::string, std::string>;  // type, name, table, sql
+
+absl::StatusOr<std::vector<SchemaRow>> SchemaRows(const Database& db, absl::string_view schema) {
+  absl::StatusOr<Statement> stmt = db.Prepare(absl::StrCat(
+      "SELECT type, name, tbl_name, coalesce(sql, '') FROM ", schema, ".sqlite_schema ORDER BY type, name"));
+  if (!stmt.ok()) return stmt.status();
+  std::vector<SchemaRow> rows;
+  for (;;) {
+    absl::StatusOr<bool> row = stmt->Step();
+    if (!row.ok()) return row.status();
+    if (!*row) return rows;
+    rows.emplace_back(stmt->Text(0), stmt->Text(1), stmt->Text(2), stmt->Text(3));
+  }
+}
+
+// The schema PrepareSchema gives a new database, read back as SQLite keeps it.
+const std::vector<SchemaRow>& CurrentSchema() {
+  static const std::vector<SchemaRow>* rows = [] {
+    auto* out = new std::vector<SchemaRow>();
+    absl::StatusOr<Database> db = Database::Open(":memory:", {});
+    if (db.ok() && PrepareSchema(*db, false).ok()) {
+      if (absl::StatusOr<std::vector<SchemaRow>> read = SchemaRows(*db, "main"); read.ok()) *out = std::move(*read);
+    }
+    return out;
+  }();
+  return *rows;
+}
+
 }  // namespace
 
 std::span<const absl::string_view> Migrations() { return kMigrations; }
+
+absl::Status CheckSchemaIsExactlyOurs(const Database& db, absl::string_view schema) {
+  absl::StatusOr<std::vector<SchemaRow>> rows = SchemaRows(db, schema);
+  if (!rows.ok()) return absl::InvalidArgumentError(absl::StrCat("its schema does not read: ", rows.status().message()));
+  const std::vector<SchemaRow>& ours = CurrentSchema();
+  if (ours.empty()) return absl::InternalError("this build's own schema does not read back");
+  for (const SchemaRow& row : *rows) {
+    if (std::get<0>(row) != "table" && std::get<0>(row) != "index") {
+      return absl::InvalidArgumentError(absl::StrCat("it holds a ", std::get<0>(row), " ('",
+                                                     absl::CHexEscape(std::get<1>(row).substr(0, 64)),
+                                                     "'); a map database has tables and indexes only"));
+    }
+  }
+  if (*rows != ours) {
+    for (size_t i = 0; i < std::max(rows->size(), ours.size()); ++i) {
+      if (i >= rows->size() || i >= ours.size() || (*rows)[i] != ours[i]) {
+        const SchemaRow& differs = i < rows->size() ? (*rows)[i] : ours[i];
+        return absl::InvalidArgumentError(absl::StrCat(
+            "its schema is not a map database's: ", std::get<0>(differs), " '",
+            absl::CHexEscape(std::get<1>(differs).substr(0, 64)), "' ", i < rows->size() ? "differs" : "is missing"));
+      }
+    }
+  }
+  return absl::OkStatus();
+}
 
 absl::Status PrepareSchema(Database& db, bool read_only) {
   // Reading the header is the first access to the file: a file that is not SQLite at all

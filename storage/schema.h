@@ -30,6 +30,12 @@ std::span<const absl::string_view> Migrations();
 // A failure leaves the file exactly as it was.
 absl::Status PrepareSchema(Database& db, bool read_only);
 
+// For a database this process did not write (an upload to import): InvalidArgument unless
+// its schema (every table and index, as `sqlite_schema` holds it) is exactly the current
+// one of a database PrepareSchema made, with no view or trigger, so that the queries run
+// on it are ours and cost what its rows do. Reads the schema only; run it first.
+absl::Status CheckSchemaIsExactlyOurs(const Database& db, absl::string_view schema = "main");
+
 }  // namespace ratslam::storage
 
 #endif  // RATSLAM_STORAGE_SCHEMA_H_

@@ -32,6 +32,8 @@ absl::Status SqliteStatus(int rc, absl::string_view context, sqlite3* db) {
     case SQLITE_CORRUPT:
     case SQLITE_NOTADB:
       return absl::DataLossError(message);
+    case SQLITE_INTERRUPT:
+      return absl::DeadlineExceededError(message);
     default:
       return absl::InternalError(message);
   }
@@ -50,7 +52,27 @@ absl::StatusOr<Database> Database::Open(const std::string& path, OpenFlags flags
   Database db(raw);  // closes `raw` on every path below
   if (rc != SQLITE_OK) return SqliteStatus(rc, absl::StrCat("cannot open ", path), raw);
   sqlite3_extended_result_codes(raw, 1);
+  // No statement of ours needs what these forbid; a crafted file could use them.
+  sqlite3_db_config(raw, SQLITE_DBCONFIG_DEFENSIVE, 1, nullptr);
+  sqlite3_db_config(raw, SQLITE_DBCONFIG_TRUSTED_SCHEMA, 0, nullptr);
+  sqlite3_db_config(raw, SQLITE_DBCONFIG_ENABLE_TRIGGER, 0, nullptr);
+  sqlite3_db_config(raw, SQLITE_DBCONFIG_ENABLE_VIEW, 0, nullptr);
   return db;
+}
+
+ScopedInterrupt::ScopedInterrupt(const Database& db, absl::Time deadline, std::function<bool()> stop)
+    : db_(db.get()), deadline_(deadline), stop_(std::move(stop)) {
+  // Every 1000 virtual-machine steps: some microseconds of work, against a clock read.
+  sqlite3_progress_handler(db_, 1000, &ScopedInterrupt::Check, this);
+}
+
+ScopedInterrupt::~ScopedInterrupt() { sqlite3_progress_handler(db_, 0, nullptr, nullptr); }
+
+int ScopedInterrupt::Check(void* self) {
+  auto* s = static_cast<ScopedInterrupt*>(self);
+  if (s->stop_ && s->stop_()) s->by_stop_ = true;
+  if (s->by_stop_ || absl::Now() >= s->deadline_) s->stopped_ = true;
+  return s->stopped_ ? 1 : 0;
 }
 
 Database& Database::operator=(Database&& other) noexcept {

@@ -8,6 +8,7 @@
 #include <sqlite3.h>
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <span>
@@ -16,6 +17,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "absl/time/time.h"
 
 namespace ratslam::storage {
 
@@ -24,7 +26,8 @@ namespace ratslam::storage {
 //   SQLITE_READONLY, SQLITE_CANTOPEN, SQLITE_PERM -> FailedPrecondition,
 //   SQLITE_BUSY, SQLITE_LOCKED -> Unavailable (another writer holds the database),
 //   SQLITE_CORRUPT, SQLITE_NOTADB -> DataLoss, SQLITE_CONSTRAINT -> FailedPrecondition,
-//   SQLITE_NOMEM -> ResourceExhausted, anything else -> Internal.
+//   SQLITE_NOMEM -> ResourceExhausted, SQLITE_INTERRUPT -> DeadlineExceeded (a
+//   ScopedInterrupt stopped it), anything else -> Internal.
 // The message is "`context`: <SQLite's message>".
 absl::Status SqliteStatus(int rc, absl::string_view context, sqlite3* db = nullptr);
 
@@ -38,8 +41,10 @@ class Database {
   };
 
   // Opens (or creates) `path`; ":memory:" for an in-memory database. Extended result codes
-  // on. The connection is not shared between threads by SQLite's own locking alone: the
-  // owner serialises access.
+  // on, and the connection hardened for files it did not write (SQLite's advice for
+  // untrusted databases: defensive mode, so no SQL can corrupt the file, and no SQL
+  // functions run from a file's schema). The connection is not shared between threads by
+  // SQLite's own locking alone: the owner serialises access.
   static absl::StatusOr<Database> Open(const std::string& path, OpenFlags flags);
 
   Database() = default;
@@ -109,6 +114,32 @@ class Statement {
   Statement(sqlite3_stmt* stmt, sqlite3* db) : stmt_(stmt), db_(db) {}
   sqlite3_stmt* stmt_ = nullptr;
   sqlite3* db_ = nullptr;
+};
+
+// Stops every statement of `db` running while it lives once `deadline` passes or `stop`
+// (when given) returns true: the statement fails with SQLITE_INTERRUPT, which SqliteStatus
+// makes DeadlineExceeded. Bounds what a statement over untrusted data may cost.
+class ScopedInterrupt {
+ public:
+  ScopedInterrupt(const Database& db, absl::Time deadline, std::function<bool()> stop = {});
+  ~ScopedInterrupt();
+  ScopedInterrupt(const ScopedInterrupt&) = delete;
+  ScopedInterrupt& operator=(const ScopedInterrupt&) = delete;
+
+  // Checks now, between statements (one statement's single step, such as an integrity
+  // check's, runs to its end): true when it is time to stop.
+  bool Poll() { return Check(this) != 0; }
+  // Whether it stopped (a statement, or a Poll), and why (for the status a caller returns).
+  bool stopped() const { return stopped_; }
+  bool by_stop() const { return by_stop_; }
+
+ private:
+  static int Check(void* self);
+  sqlite3* db_;
+  absl::Time deadline_;
+  std::function<bool()> stop_;
+  bool stopped_ = false;
+  bool by_stop_ = false;
 };
 
 // A transaction, rolled back on destruction unless committed. A write transaction takes

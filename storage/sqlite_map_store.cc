@@ -874,9 +874,57 @@ absl::Status SqliteMapStore::ExportMap(absl::string_view map, const std::string&
   return absl::OkStatus();
 }
 
+// The status for a step on an upload that `interrupt` may have stopped.
+absl::Status Stopped(const ScopedInterrupt& interrupt, const absl::Status& status, const ImportOptions& options,
+                     absl::string_view step) {
+  if (interrupt.by_stop()) return absl::CancelledError("the import was cancelled; nothing was imported");
+  if (interrupt.stopped()) {
+    return absl::DeadlineExceededError(absl::StrCat(step, " took longer than ", absl::FormatDuration(options.timeout),
+                                                    "; nothing was imported"));
+  }
+  return status;
+}
+
+// What an import reads before it goes near the store: the file on a connection of its own,
+// as SQLite advises for databases from elsewhere. The schema first (a view or trigger
+// could make any later query endless), then the b-trees and the foreign keys.
+absl::Status CheckUpload(const std::string& path, const ImportOptions& options) {
+  absl::Status status = [&]() -> absl::Status {
+    RATSLAM_ASSIGN_OR_RETURN(Database db, Database::Open(path, {.read_only = true, .create = false}));
+    ScopedInterrupt interrupt(db, absl::Now() + options.timeout, options.cancelled);
+    const absl::Status stop = absl::DeadlineExceededError("stopped");  // what Stopped rewords
+    absl::Status s = [&]() -> absl::Status {
+      RATSLAM_RETURN_IF_ERROR(PrepareSchema(db, /*read_only=*/true));
+      RATSLAM_RETURN_IF_ERROR(CheckSchemaIsExactlyOurs(db));
+      // One step of SQLite's (linear in the file's size, which the caller bounds).
+      if (interrupt.Poll()) return stop;
+      RATSLAM_ASSIGN_OR_RETURN(Statement integrity, db.Prepare("PRAGMA integrity_check(10)"));
+      for (;;) {
+        RATSLAM_ASSIGN_OR_RETURN(const bool row, integrity.Step());
+        if (!row) break;
+        if (std::string line = integrity.Text(0); line != "ok") {
+          return absl::InvalidArgumentError(absl::StrCat("it fails SQLite's integrity check: ", line));
+        }
+      }
+      if (interrupt.Poll()) return stop;
+      RATSLAM_ASSIGN_OR_RETURN(Statement fk, db.Prepare("PRAGMA foreign_key_check"));
+      RATSLAM_ASSIGN_OR_RETURN(const bool broken, fk.Step());
+      if (broken) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("a row of its table ", fk.Text(0), " refers to a missing row of ", fk.Text(2)));
+      }
+      return absl::OkStatus();
+    }();
+    return Stopped(interrupt, s, options, "checking the file");
+  }();
+  if (status.ok() || absl::IsCancelled(status) || absl::IsDeadlineExceeded(status)) return status;
+  return absl::InvalidArgumentError(
+      absl::StrCat("the file is not a map database this store can import: ", status.message()));
+}
+
 absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const ImportOptions& options) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
-  // Opening the source through the store checks that it is a map database of our schema.
+  RATSLAM_RETURN_IF_ERROR(CheckUpload(path, options));
   std::string source_name = options.source_map;
   {
     OpenOptions source_options;
@@ -885,12 +933,12 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
     RATSLAM_ASSIGN_OR_RETURN(std::vector<MapInfo> maps, source->ListMaps());
     if (source_name.empty()) {
       if (maps.size() != 1) {
-        return absl::InvalidArgumentError(absl::StrCat(path, " holds ", maps.size(),
+        return absl::InvalidArgumentError(absl::StrCat("the file holds ", maps.size(),
                                                        " maps; say which one to import"));
       }
       source_name = maps[0].name;
-    } else {
-      RATSLAM_RETURN_IF_ERROR(source->GetMap(source_name).status());
+    } else if (absl::Status s = source->GetMap(source_name).status(); !s.ok()) {
+      return absl::Status(s.code(), absl::StrCat("the file: ", s.message()));
     }
   }
   const std::string target = options.as_name.empty() ? source_name : options.as_name;
@@ -898,46 +946,60 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
 
   std::lock_guard lock(mu_);
   Attachment attachment(db_, "import_db");
-  RATSLAM_RETURN_IF_ERROR(WithContext(attachment.Attach(path), path));
+  RATSLAM_RETURN_IF_ERROR(WithContext(attachment.Attach(path), "attaching the file"));
+  // The file may have changed since it was checked; its schema is checked again as attached.
+  RATSLAM_RETURN_IF_ERROR(WithContext(CheckSchemaIsExactlyOurs(db_, "import_db"), "the file"));
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
-  if (absl::StatusOr<int64_t> existing = MapId(target); existing.ok()) {
-    if (!options.replace) {
-      return absl::AlreadyExistsError(absl::StrCat("a map named '", target,
-                                                   "' already exists here; import it under another name or replace it"));
+  // Declared after the transaction, so that its rollback is never interrupted.
+  ScopedInterrupt interrupt(db_, absl::Now() + options.timeout, options.cancelled);
+  absl::StatusOr<MapInfo> imported = [&]() -> absl::StatusOr<MapInfo> {
+    if (absl::StatusOr<int64_t> existing = MapId(target); existing.ok()) {
+      if (!options.replace) {
+        return absl::AlreadyExistsError(absl::StrCat(
+            "a map named '", target, "' already exists here; import it under another name or replace it"));
+      }
+      if (writers_.contains(*existing)) {
+        return absl::FailedPreconditionError(absl::StrCat("map '", target, "' is open for mapping"));
+      }
+      RATSLAM_RETURN_IF_ERROR(DeleteRowsLocked(*existing));
     }
-    if (writers_.contains(*existing)) {
-      return absl::FailedPreconditionError(absl::StrCat("map '", target, "' is open for mapping"));
+    RATSLAM_ASSIGN_OR_RETURN(Statement source_id, db_.Prepare("SELECT id FROM import_db.maps WHERE name = ?1"));
+    source_id.Bind(1, absl::string_view(source_name));
+    RATSLAM_ASSIGN_OR_RETURN(const bool found, source_id.Step());
+    if (!found) return absl::NotFoundError(absl::StrCat("no map named '", source_name, "' in the file"));
+    const int64_t from_id = source_id.Int(0);
+    source_id.Reset();
+    RATSLAM_ASSIGN_OR_RETURN(Statement insert,
+                             db_.Prepare("INSERT INTO main.maps (name, created_at, updated_at, options, "
+                                         "adaptive_thresholds) SELECT ?1, created_at, updated_at, options, "
+                                         "adaptive_thresholds FROM import_db.maps WHERE id = ?2"));
+    insert.Bind(1, absl::string_view(target)).Bind(2, from_id);
+    RATSLAM_RETURN_IF_ERROR(insert.Run());
+    const int64_t to_id = db_.last_insert_rowid();
+    RATSLAM_RETURN_IF_ERROR(CopyMapRows(db_, "import_db", from_id, "main", to_id));
+    // Its sessions run nowhere here.
+    RATSLAM_RETURN_IF_ERROR(db_.Exec(absl::StrCat("UPDATE sessions SET ended_at = ", kNow,
+                                                  ", closed_cleanly = 0 WHERE ended_at IS NULL AND map_id = ", to_id)));
+    // Nothing that `ratslam-map check` would refuse gets in.
+    CheckReport report;
+    CheckMapLocked(to_id, target, report);
+    if (!report.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "map '", source_name, "' of the file does not pass the checks: ", report.problems.front(),
+          report.problems.size() > 1 ? absl::StrCat(" (and ", report.problems.size() - 1, " more)") : ""));
     }
-    RATSLAM_RETURN_IF_ERROR(DeleteRowsLocked(*existing));
-  }
-  RATSLAM_ASSIGN_OR_RETURN(Statement source_id, db_.Prepare("SELECT id FROM import_db.maps WHERE name = ?1"));
-  source_id.Bind(1, absl::string_view(source_name));
-  RATSLAM_ASSIGN_OR_RETURN(const bool found, source_id.Step());
-  if (!found) return absl::NotFoundError(absl::StrCat("no map named '", source_name, "' in ", path));
-  const int64_t from_id = source_id.Int(0);
-  source_id.Reset();
-  RATSLAM_ASSIGN_OR_RETURN(Statement insert,
-                           db_.Prepare("INSERT INTO main.maps (name, created_at, updated_at, options, "
-                                       "adaptive_thresholds) SELECT ?1, created_at, updated_at, options, "
-                                       "adaptive_thresholds FROM import_db.maps WHERE id = ?2"));
-  insert.Bind(1, absl::string_view(target)).Bind(2, from_id);
-  RATSLAM_RETURN_IF_ERROR(insert.Run());
-  const int64_t to_id = db_.last_insert_rowid();
-  RATSLAM_RETURN_IF_ERROR(CopyMapRows(db_, "import_db", from_id, "main", to_id));
-  // Nothing that would not load gets in.
-  if (absl::StatusOr<std::unique_ptr<Map>> loaded = LoadMapLocked(to_id, target); !loaded.ok()) {
-    return absl::Status(loaded.status().code(),
-                        absl::StrCat("map '", source_name, "' of ", path, " is inconsistent: ", loaded.status().message()));
-  }
-  RATSLAM_ASSIGN_OR_RETURN(Statement info, db_.Prepare("SELECT name, created_at, updated_at, options FROM maps "
-                                                       "WHERE id = ?1"));
-  info.Bind(1, to_id);
-  RATSLAM_ASSIGN_OR_RETURN(const bool row, info.Step());
-  if (!row) return absl::InternalError("the imported map vanished");
-  RATSLAM_ASSIGN_OR_RETURN(MapInfo result, ReadMapInfo(info));
-  info.Reset();
-  RATSLAM_RETURN_IF_ERROR(txn.Commit());
-  return result;
+    RATSLAM_ASSIGN_OR_RETURN(Statement info, db_.Prepare("SELECT name, created_at, updated_at, options FROM maps "
+                                                         "WHERE id = ?1"));
+    info.Bind(1, to_id);
+    RATSLAM_ASSIGN_OR_RETURN(const bool row, info.Step());
+    if (!row) return absl::InternalError("the imported map vanished");
+    RATSLAM_ASSIGN_OR_RETURN(MapInfo result, ReadMapInfo(info));
+    info.Reset();
+    return result;
+  }();
+  if (!imported.ok()) return Stopped(interrupt, imported.status(), options, "copying the map");
+  RATSLAM_RETURN_IF_ERROR(Stopped(interrupt, txn.Commit(), options, "copying the map"));
+  return imported;
 }
 
 // ---------------------------------------------------------------------------------------

@@ -322,6 +322,76 @@ TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
             absl::StatusCode::kInvalidArgument);
 }
 
+// An import reads a file from anyone: one that is not exactly a map database, or whose map
+// would fail `ratslam-map check`, is refused with the reason, and leaves the store as it was.
+TEST_F(SqliteMapStoreTest, ImportsOnlyFilesThatAreExactlyAMapDatabaseThatChecks) {
+  const std::string path = Path("maps.db");
+  MapLoop(path, "loop", 300, 0);
+  auto store = OpenOrDie(path);
+  int files = 0;
+  auto exported = [&](const std::string& damage) {
+    const std::string file = Path(absl::StrCat("upload-", files++, ".db"));
+    EXPECT_TRUE(store->ExportMap("loop", file).ok());
+    if (!damage.empty()) RawSql(file, "PRAGMA foreign_keys = OFF; " + damage);
+    return file;
+  };
+  auto other = OpenOrDie(Path("other.db"));
+  ImportOptions bounded;
+  bounded.timeout = absl::Seconds(30);  // a regression fails the test, never hangs it
+  auto refused = [&](const std::string& file, const std::string& why) {
+    absl::Status s = other->ImportMap(file, bounded).status();
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
+    EXPECT_THAT(s.message(), HasSubstr(why));
+    EXPECT_THAT(*other->ListMaps(), SizeIs(0));
+  };
+  // Sessions as a view over an endless recursive query: the copy would never end.
+  refused(exported("DROP TABLE sessions; CREATE VIEW sessions (map_id, id, client_name, mode, started_at, "
+                   "ended_at, closed_cleanly, frames, resumed_from) AS WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL "
+                   "SELECT x + 1 FROM c) SELECT 1, x, 'robot', 1, '', NULL, 0, 0, NULL FROM c;"),
+          "view");
+  refused(exported("CREATE TRIGGER t AFTER INSERT ON maps BEGIN SELECT 1; END;"), "trigger");
+  refused(exported("CREATE INDEX extra ON templates (mean);"), "schema");
+  refused(exported("ALTER TABLE links ADD COLUMN note;"), "schema");
+  // Rows that SQLite takes but the map does not.
+  refused(exported("UPDATE agent_states SET state = x'deadbeef';"), "agent state");
+  refused(exported("UPDATE templates SET width = 41 WHERE id = 0;"), "templates are not 40x15");
+  refused(exported("DELETE FROM templates WHERE id = 3;"), "refers to a missing row");
+
+  // A session that never ended runs nowhere here: imported as ended, not cleanly.
+  ASSERT_TRUE(other->ImportMap(exported("UPDATE sessions SET ended_at = NULL, closed_cleanly = 0;"), bounded).ok());
+  absl::StatusOr<std::vector<SessionInfo>> sessions = other->ListSessions("loop");
+  ASSERT_TRUE(sessions.ok());
+  ASSERT_THAT(*sessions, SizeIs(1));
+  EXPECT_TRUE((*sessions)[0].ended_at.has_value());
+  EXPECT_FALSE((*sessions)[0].closed_cleanly);
+  EXPECT_EQ(other->GetStats("loop")->open_sessions, 0u);
+  absl::StatusOr<CheckReport> report = other->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+}
+
+// Each step on the file's bytes is bounded in time and can be cancelled; either leaves
+// nothing imported.
+TEST_F(SqliteMapStoreTest, AnImportStopsAtItsDeadlineOrWhenCancelled) {
+  const std::string path = Path("maps.db");
+  MapLoop(path, "loop", 300, 0);
+  const std::string file = Path("loop.db");
+  ASSERT_TRUE(OpenOrDie(path)->ExportMap("loop", file).ok());
+  auto other = OpenOrDie(Path("other.db"));
+  ImportOptions late;
+  late.timeout = absl::Nanoseconds(1);
+  absl::Status s = other->ImportMap(file, late).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kDeadlineExceeded) << s;
+  EXPECT_THAT(s.message(), HasSubstr("nothing was imported"));
+  ImportOptions cancelled;
+  cancelled.cancelled = [] { return true; };
+  EXPECT_EQ(other->ImportMap(file, cancelled).status().code(), absl::StatusCode::kCancelled);
+  EXPECT_THAT(*other->ListMaps(), SizeIs(0));
+  // The store is untouched and the same file imports when given the time.
+  ASSERT_TRUE(other->ImportMap(file, {}).ok());
+  EXPECT_THAT(*other->ListMaps(), SizeIs(1));
+}
+
 // An adaptive map's thresholds are stored at checkpoints, reported with its sizes, and
 // travel with its exports; a state that does not parse is damage, found by Check.
 TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWithTheMap) {

@@ -1,0 +1,90 @@
+#include "server/scratch_dir.h"
+
+#include <fcntl.h>
+#include <stdlib.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
+#include <system_error>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+
+namespace ratslam::server {
+namespace {
+
+namespace fs = std::filesystem;
+
+absl::Status Errno(absl::string_view what, const std::string& path) {
+  return absl::FailedPreconditionError(absl::StrCat(what, " ", path, ": ", std::strerror(errno)));
+}
+
+}  // namespace
+
+absl::StatusOr<ScratchDir> ScratchDir::Prepare(const std::string& db_path) {
+  std::string path;
+  if (db_path == ":memory:" || db_path.empty()) {
+    std::string pattern = (fs::temp_directory_path() / "ratslam-server-XXXXXX").string();
+    if (mkdtemp(pattern.data()) == nullptr) return Errno("cannot create the scratch folder", pattern);
+    return ScratchDir(pattern);
+  }
+  path = db_path + ".tmp";
+  if (mkdir(path.c_str(), 0700) != 0 && errno != EEXIST) return Errno("cannot create the scratch folder", path);
+  struct stat st {};
+  if (lstat(path.c_str(), &st) != 0) return Errno("cannot inspect the scratch folder", path);
+  if (!S_ISDIR(st.st_mode) || st.st_uid != geteuid()) {
+    return absl::FailedPreconditionError(
+        absl::StrCat(path, " must be a folder of the server's user (not a link); remove it and start again"));
+  }
+  if ((st.st_mode & 077) != 0 && chmod(path.c_str(), 0700) != 0) return Errno("cannot close", path);
+  // What a killed server left: uploads and exports that never finished.
+  std::error_code ec;
+  std::vector<fs::path> left;
+  for (const fs::directory_entry& entry : fs::directory_iterator(path, ec)) left.push_back(entry.path());
+  if (ec) return absl::FailedPreconditionError(absl::StrCat("cannot list ", path, ": ", ec.message()));
+  for (const fs::path& p : left) {
+    fs::remove_all(p, ec);
+    if (ec) return absl::FailedPreconditionError(absl::StrCat("cannot remove ", p.string(), ": ", ec.message()));
+  }
+  return ScratchDir(path);
+}
+
+absl::StatusOr<std::string> ScratchDir::WriteNewFile(absl::string_view prefix, absl::string_view data) const {
+  std::string pattern = absl::StrCat(path_, "/", prefix, "XXXXXX");
+  const int fd = mkstemp(pattern.data());  // O_CREAT | O_EXCL, mode 0600
+  if (fd < 0) return Errno("cannot create a file in", path_);
+  size_t written = 0;
+  while (written < data.size()) {
+    const ssize_t n = write(fd, data.data() + written, data.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      const int error = errno;
+      close(fd);
+      unlink(pattern.c_str());
+      return absl::ResourceExhaustedError(
+          absl::StrCat("cannot write ", data.size(), " bytes to the server's scratch folder: ", std::strerror(error)));
+    }
+    written += static_cast<size_t>(n);
+  }
+  if (close(fd) != 0) {
+    unlink(pattern.c_str());
+    return absl::ResourceExhaustedError("cannot write to the server's scratch folder");
+  }
+  return pattern;
+}
+
+absl::StatusOr<std::string> ScratchDir::CreateFolder(absl::string_view prefix) const {
+  std::string pattern = absl::StrCat(path_, "/", prefix, "XXXXXX");
+  if (mkdtemp(pattern.data()) == nullptr) return Errno("cannot create a folder in", path_);
+  return pattern;
+}
+
+void RemoveDatabaseFiles(const std::string& path) {
+  std::error_code ec;
+  for (const char* suffix : {"", "-wal", "-shm", "-journal", ".partial"}) fs::remove(path + suffix, ec);
+}
+
+}  // namespace ratslam::server
