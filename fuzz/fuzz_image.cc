@@ -19,7 +19,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   image.set_data(reinterpret_cast<const char*>(data + 5), size - 5);
   if (!ratslam::server::CheckImage(image, 1 << 20).ok()) return 0;
   cv::Mat decoded;
-  absl::StatusOr<ratslam::ImageView> view = ratslam::server::DecodeImage(image, decoded);
+  absl::StatusOr<ratslam::ImageView> view = ratslam::server::DecodeImage(image, 1 << 20, decoded);
   if (!view.ok()) return 0;
   static const ratslam::LocalViewOptions options = [] {
     ratslam::LocalViewOptions o;

@@ -49,7 +49,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     if (!request.has_frame()) break;  // a second open ends the session, as the server does
     const ratslam::v1::Frame& frame = request.frame();
     if (!ratslam::server::CheckFrame(frame, 1 << 16).ok()) break;
-    absl::StatusOr<ratslam::Frame> engine_frame = ratslam::server::ToEngineFrame(frame, decoded);
+    absl::StatusOr<ratslam::Frame> engine_frame = ratslam::server::ToEngineFrame(frame, 1 << 16, decoded);
     if (!engine_frame.ok()) break;
     const absl::Status stepped = mapping ? engine->Step(*map, agent, *engine_frame, &result)
                                          : engine->Localize(*map, agent, *engine_frame, &result);

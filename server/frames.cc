@@ -1,7 +1,10 @@
 #include "server/frames.h"
 
+#include <csetjmp>
 #include <cmath>
+#include <cstdio>
 
+#include <jpeglib.h>
 #include <opencv2/imgcodecs.hpp>
 
 #include "absl/strings/str_cat.h"
@@ -13,10 +16,83 @@ uint32_t BigEndian32(const unsigned char* p) {
   return (uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) | (uint32_t{p[2]} << 8) | uint32_t{p[3]};
 }
 
-uint32_t BigEndian16(const unsigned char* p) { return (uint32_t{p[0]} << 8) | uint32_t{p[1]}; }
-
 uint32_t BytesPerPixelOf(v1::Image::Encoding encoding) {
   return encoding == v1::Image::ENCODING_GRAY8 ? 1 : 3;
+}
+
+// libjpeg, as the decoder reads a file: errors jump back to the call that met them (no
+// C++ object lives between the setjmp and the calls that may jump), and a progressive file
+// stops at kMaxJpegScans scans, the cost of each of which is a pass over the whole image.
+class JpegReader {
+ public:
+  explicit JpegReader(const std::string& data) {
+    cinfo_.err = jpeg_std_error(&error_.pub);
+    error_.pub.error_exit = &JpegReader::OnError;
+    error_.pub.output_message = [](j_common_ptr) {};  // warnings are not news
+    progress_.progress_monitor = &JpegReader::OnProgress;
+    jpeg_create_decompress(&cinfo_);
+    cinfo_.client_data = this;
+    cinfo_.progress = &progress_;
+    jpeg_mem_src(&cinfo_, reinterpret_cast<const unsigned char*>(data.data()), static_cast<unsigned long>(data.size()));
+  }
+  ~JpegReader() { jpeg_destroy_decompress(&cinfo_); }
+  JpegReader(const JpegReader&) = delete;
+  JpegReader& operator=(const JpegReader&) = delete;
+
+  // Reads up to the first scan: the frame header the decoder will use.
+  bool ReadHeader() {
+    if (setjmp(error_.jump) != 0) return false;
+    return jpeg_read_header(&cinfo_, TRUE) == JPEG_HEADER_OK;
+  }
+  uint32_t width() const { return cinfo_.image_width; }
+  uint32_t height() const { return cinfo_.image_height; }
+  bool gray() const { return cinfo_.num_components == 1; }
+
+  // Decodes into `out` (rows of `stride` bytes, gray or BGR as gray() says).
+  bool Decode(uint8_t* out, size_t stride) {
+    if (setjmp(error_.jump) != 0) return false;
+    cinfo_.out_color_space = gray() ? JCS_GRAYSCALE : JCS_EXT_BGR;
+    jpeg_start_decompress(&cinfo_);
+    while (cinfo_.output_scanline < cinfo_.output_height) {
+      JSAMPROW row = out + stride * cinfo_.output_scanline;
+      jpeg_read_scanlines(&cinfo_, &row, 1);
+    }
+    jpeg_finish_decompress(&cinfo_);
+    return true;
+  }
+
+  // Why the last call failed.
+  const char* error() const { return message_; }
+
+ private:
+  struct Error {
+    jpeg_error_mgr pub;
+    std::jmp_buf jump;
+  };
+  static JpegReader* Of(j_common_ptr cinfo) { return static_cast<JpegReader*>(cinfo->client_data); }
+  [[noreturn]] static void OnError(j_common_ptr cinfo) {
+    JpegReader* self = Of(cinfo);
+    (*cinfo->err->format_message)(cinfo, self->message_);
+    std::longjmp(self->error_.jump, 1);
+  }
+  static void OnProgress(j_common_ptr cinfo) {
+    auto* d = reinterpret_cast<j_decompress_ptr>(cinfo);
+    if (d->input_scan_number > kMaxJpegScans) {
+      JpegReader* self = Of(cinfo);
+      std::snprintf(self->message_, sizeof self->message_, "the JPEG has more than %d scans", kMaxJpegScans);
+      std::longjmp(self->error_.jump, 1);
+    }
+  }
+
+  jpeg_decompress_struct cinfo_{};
+  Error error_{};
+  jpeg_progress_mgr progress_{};
+  char message_[JMSG_LENGTH_MAX] = "";
+};
+
+bool IsJpeg(const std::string& data) {
+  return data.size() >= 3 && static_cast<unsigned char>(data[0]) == 0xff &&
+         static_cast<unsigned char>(data[1]) == 0xd8 && static_cast<unsigned char>(data[2]) == 0xff;
 }
 
 }  // namespace
@@ -25,28 +101,14 @@ std::optional<std::pair<uint32_t, uint32_t>> CompressedImageSize(const std::stri
   const auto* p = reinterpret_cast<const unsigned char*>(data.data());
   const size_t n = data.size();
   static constexpr unsigned char kPng[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  // libpng reads IHDR first and only there, as this does.
   if (n >= 24 && std::equal(kPng, kPng + 8, p) && std::equal(p + 12, p + 16, "IHDR")) {
     return std::make_pair(BigEndian32(p + 16), BigEndian32(p + 20));
   }
-  if (n >= 4 && p[0] == 0xff && p[1] == 0xd8) {
-    // Walk the JPEG markers to the first start-of-frame.
-    size_t i = 2;
-    while (i + 4 <= n) {
-      if (p[i] != 0xff) return std::nullopt;
-      const unsigned char marker = p[i + 1];
-      if (marker == 0xff) {  // fill byte
-        ++i;
-        continue;
-      }
-      const size_t length = BigEndian16(p + i + 2);
-      const bool sof = marker >= 0xc0 && marker <= 0xcf && marker != 0xc4 && marker != 0xc8 && marker != 0xcc;
-      if (sof) {
-        if (i + 9 > n) return std::nullopt;
-        return std::make_pair(BigEndian16(p + i + 7), BigEndian16(p + i + 5));
-      }
-      if (length < 2) return std::nullopt;
-      i += 2 + length;
-    }
+  if (IsJpeg(data)) {
+    // Markers as libjpeg walks them (some carry no length; a hand-written walk was fooled).
+    JpegReader reader(data);
+    if (reader.ReadHeader()) return std::make_pair(reader.width(), reader.height());
   }
   return std::nullopt;
 }
@@ -108,7 +170,7 @@ absl::Status CheckFrame(const v1::Frame& frame, uint32_t max_pixels) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, cv::Mat& decoded) {
+absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixels, cv::Mat& decoded) {
   const auto* data = reinterpret_cast<const uint8_t*>(image.data().data());
   const int w = static_cast<int>(image.width()), h = static_cast<int>(image.height());
   switch (image.encoding()) {
@@ -119,6 +181,21 @@ absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, cv::Mat& decoded) 
     case v1::Image::ENCODING_RGB8:
       return ImageView{data, w, h, 3 * w, PixelFormat::kRgb8};
     default: {
+      if (IsJpeg(image.data())) {
+        JpegReader reader(image.data());
+        if (!reader.ReadHeader()) return absl::InvalidArgumentError(absl::StrCat("image does not decode: ", reader.error()));
+        if (uint64_t{reader.width()} * reader.height() > max_pixels || reader.width() == 0 || reader.height() == 0) {
+          return absl::ResourceExhaustedError(absl::StrCat("image is ", reader.width(), "x", reader.height(),
+                                                           " pixels; the server takes 1 to ", max_pixels));
+        }
+        decoded.create(static_cast<int>(reader.height()), static_cast<int>(reader.width()),
+                       reader.gray() ? CV_8UC1 : CV_8UC3);
+        if (!reader.Decode(decoded.data, decoded.step[0])) {
+          return absl::InvalidArgumentError(absl::StrCat("image does not decode: ", reader.error()));
+        }
+        return ImageView{decoded.data, decoded.cols, decoded.rows, static_cast<int>(decoded.step[0]),
+                         reader.gray() ? PixelFormat::kGray8 : PixelFormat::kBgr8};
+      }
       const cv::Mat bytes(1, static_cast<int>(image.data().size()), CV_8UC1, const_cast<uint8_t*>(data));
       try {
         decoded = cv::imdecode(bytes, cv::IMREAD_ANYCOLOR);
@@ -128,18 +205,22 @@ absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, cv::Mat& decoded) 
       if (decoded.empty() || decoded.depth() != CV_8U || (decoded.channels() != 1 && decoded.channels() != 3)) {
         return absl::InvalidArgumentError("image does not decode as an 8-bit grey or colour PNG/JPEG");
       }
+      if (decoded.total() > max_pixels) {
+        return absl::ResourceExhaustedError(absl::StrCat("image decodes to ", decoded.cols, "x", decoded.rows,
+                                                         " pixels; the server takes at most ", max_pixels));
+      }
       return ImageView{decoded.data, decoded.cols, decoded.rows, static_cast<int>(decoded.step[0]),
                        decoded.channels() == 1 ? PixelFormat::kGray8 : PixelFormat::kBgr8};
     }
   }
 }
 
-absl::StatusOr<Frame> ToEngineFrame(const v1::Frame& frame, cv::Mat& decoded) {
+absl::StatusOr<Frame> ToEngineFrame(const v1::Frame& frame, uint32_t max_pixels, cv::Mat& decoded) {
   Frame f;
   f.timestamp = frame.timestamp();
   if (frame.has_odometry()) f.odometry = Odometry{frame.odometry().v_trans(), frame.odometry().v_rot()};
   if (frame.has_image()) {
-    absl::StatusOr<ImageView> image = DecodeImage(frame.image(), decoded);
+    absl::StatusOr<ImageView> image = DecodeImage(frame.image(), max_pixels, decoded);
     if (!image.ok()) return image.status();
     f.image = *image;
   }

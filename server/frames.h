@@ -15,8 +15,8 @@
 
 namespace ratslam::server {
 
-// Width and height a PNG or JPEG header declares, without decoding it (nullopt when the
-// bytes are neither).
+// Width and height a PNG or JPEG header declares, as the decoder will read them, without
+// decoding (nullopt when the bytes are neither).
 std::optional<std::pair<uint32_t, uint32_t>> CompressedImageSize(const std::string& data);
 
 // The cheap checks, before a frame is queued: finite numbers, an encoding, sizes that
@@ -25,13 +25,18 @@ std::optional<std::pair<uint32_t, uint32_t>> CompressedImageSize(const std::stri
 absl::Status CheckImage(const v1::Image& image, uint32_t max_pixels);
 absl::Status CheckFrame(const v1::Frame& frame, uint32_t max_pixels);
 
+// A progressive JPEG with more scans than this is refused: each scan costs a pass over the
+// whole image (5000 empty scans took 8.5 s), and encoders write about 10.
+inline constexpr int kMaxJpegScans = 32;
+
 // The image as the engine takes it: raw pixels are viewed in place (the message must
 // outlive the view); PNG and JPEG are decoded into `decoded`. InvalidArgument for bytes
-// that do not decode.
-absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, cv::Mat& decoded);
+// that do not decode (a JPEG of more than kMaxJpegScans scans among them),
+// ResourceExhausted for an image that decodes to more than `max_pixels`.
+absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixels, cv::Mat& decoded);
 
 // The engine's frame for a checked wire frame; the image is decoded into `decoded`.
-absl::StatusOr<Frame> ToEngineFrame(const v1::Frame& frame, cv::Mat& decoded);
+absl::StatusOr<Frame> ToEngineFrame(const v1::Frame& frame, uint32_t max_pixels, cv::Mat& decoded);
 
 v1::PoseUpdate ToPoseUpdate(uint64_t seq, const FrameResult& result);
 v1::LandmarkEvent ToLandmarkEvent(const LandmarkEvent& event);

@@ -130,7 +130,7 @@ void MapWorker::Loop() {
 void MapWorker::Apply(FrameTask& task) {
   WorkerSession& session = *task.session;
   if (session.ended) return;
-  absl::StatusOr<Frame> frame = ToEngineFrame(task.frame, decoded_);
+  absl::StatusOr<Frame> frame = ToEngineFrame(task.frame, worker_options_.max_image_pixels, decoded_);
   absl::Status status = frame.status();
   const bool mapping = session.mode == storage::SessionMode::kMapping;
   if (status.ok()) {
@@ -139,6 +139,9 @@ void MapWorker::Apply(FrameTask& task) {
                      : engine_->Localize(*map_, session.agent, *frame, &result_);
     if (status.ok() && mapping) writer_->Record(session.id, number, result_);
   }
+  // A camera's frames reuse one buffer; an outsized image does not keep its memory.
+  static constexpr size_t kKeptDecodeBytes = size_t{8} << 20;
+  if (decoded_.total() * decoded_.elemSize() > kKeptDecodeBytes) decoded_.release();
   if (!status.ok()) {
     // Its earlier frames' replies go out first.
     Flush();

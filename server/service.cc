@@ -52,7 +52,8 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
       store(std::move(map_store)),
       tokens(std::move(access_tokens)),
       registry(*store,
-               WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames()},
+               WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames(),
+                             config.limits().max_image_pixels()},
                std::chrono::seconds(config.limits().idle_unload_s())),
       scratch(std::move(scratch_dir)),
       control([this] { registry.UnloadIdle(); }) {}
@@ -798,7 +799,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
     (*worker)->Post([this, reactor, request, response, recognition_options](MapWorker& w) {
       cv::Mat decoded;
       Recognition recognition;
-      absl::StatusOr<ImageView> image = DecodeImage(request->image(), decoded);
+      absl::StatusOr<ImageView> image = DecodeImage(request->image(), context_.config.limits().max_image_pixels(), decoded);
       absl::Status s = image.status();
       if (s.ok()) s = w.engine().Recognize(w.map(), *image, recognition_options, &recognition);
       if (s.ok()) {

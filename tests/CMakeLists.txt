@@ -47,6 +47,7 @@ add_subdirectory(proto)
 
 ratslam_test(server_tests
   server/crash_consistency_test.cc
+  server/frames_test.cc
   server/hostile_client_test.cc
   server/registry_test.cc
   server/server_test.cc
