@@ -89,7 +89,7 @@ void BM_StoreCommitFrame(benchmark::State& state) {
                                                     : StoreOptions::SYNCHRONOUS_FULL);
   auto store = std::move(*OpenSqliteMapStore(path, options));
   (void)store->CreateMap("bench", StLuciaMap());
-  const uint32_t session = store->OpenSession("bench", "bench", SessionMode::kMapping, false)->session.id;
+  const uint32_t session = store->OpenSession("bench", "bench", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
   Map map(StLuciaMap());
   auto writer = std::move(*store->OpenWriter("bench", map));
   ExperienceCursor cursor;

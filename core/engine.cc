@@ -1,5 +1,7 @@
 #include "core/engine.h"
 
+#include <system_error>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -23,7 +25,12 @@ const char* ExperienceActionName(ExperienceAction action) {
 
 absl::StatusOr<std::unique_ptr<Engine>> Engine::Create(const RatSlamOptions& options) {
   if (absl::Status s = ValidateOptions(options); !s.ok()) return s;
-  return std::unique_ptr<Engine>(new Engine(options));
+  try {
+    return std::unique_ptr<Engine>(new Engine(options));
+  } catch (const std::system_error& e) {
+    return absl::ResourceExhaustedError(absl::StrCat("the system refused the ", options.local_view().vt_scan_threads(),
+                                                     " threads of local_view.vt_scan_threads: ", e.what()));
+  }
 }
 
 Engine::Engine(const RatSlamOptions& options)

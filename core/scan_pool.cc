@@ -18,18 +18,27 @@ bool Better(const BestMatch& a, const BestMatch& b) {
 ScanPool::ScanPool(int threads) {
   const int helpers = std::max(threads, 1) - 1;
   results_.resize(static_cast<size_t>(helpers) + 1);
-  for (int i = 0; i < helpers; ++i) {
-    helpers_.emplace_back([this, part = static_cast<size_t>(i) + 1] { Help(part); });
+  try {
+    for (int i = 0; i < helpers; ++i) {
+      helpers_.emplace_back([this, part = static_cast<size_t>(i) + 1] { Help(part); });
+    }
+  } catch (...) {
+    // No destructor runs for a constructor that throws: stop the helpers that started.
+    Stop();
+    throw;
   }
 }
 
-ScanPool::~ScanPool() {
+ScanPool::~ScanPool() { Stop(); }
+
+void ScanPool::Stop() {
   {
     std::lock_guard lock(mu_);
     stop_ = true;
   }
   start_.notify_all();
   for (std::thread& t : helpers_) t.join();
+  helpers_.clear();
 }
 
 BestMatch ScanPool::Part(size_t part) const {

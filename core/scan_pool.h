@@ -23,6 +23,8 @@ class ScanPool {
  public:
   static constexpr uint32_t kMinTemplatesPerThread = 2048;
 
+  // Starts threads - 1 helpers; throws std::system_error (starting none) when the system
+  // refuses one.
   explicit ScanPool(int threads);
   ~ScanPool();
   ScanPool(const ScanPool&) = delete;
@@ -47,6 +49,7 @@ class ScanPool {
   };
   BestMatch Part(size_t part) const;
   void Help(size_t part);
+  void Stop();  // ends and joins the helpers
 
   std::mutex mu_;
   std::condition_variable start_, done_;

@@ -174,7 +174,7 @@ absl::StatusOr<PersistentMap> OpenPersistentMap(const RunArgs& args, const RatSl
     return info.status();
   }
   absl::StatusOr<storage::OpenedSession> session =
-      p.store->OpenSession(args.map_name, "ratslam-eval", storage::SessionMode::kMapping, args.resume);
+      p.store->OpenSession(args.map_name, "ratslam-eval", storage::SessionMode::kMapping, args.resume, /*write_access=*/true);
   if (!session.ok()) return session.status();
   p.session_id = session->session.id;
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(p.map->options());

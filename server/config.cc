@@ -1,7 +1,6 @@
 #include "server/config.h"
 
-#include "core/status_macros.h"
-
+#include <algorithm>
 #include <fstream>
 #include <sstream>
 
@@ -9,6 +8,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "core/options.h"
+#include "core/status_macros.h"
 #include "storage/sqlite_map_store.h"
 
 namespace ratslam::server {
@@ -53,6 +53,10 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
   }
   if (l.max_maps() == 0) return absl::InvalidArgumentError("limits.max_maps must be at least 1");
   if (l.import_timeout_s() == 0) return absl::InvalidArgumentError("limits.import_timeout_s must be at least 1");
+  if (l.max_map_threads() == 0) return absl::InvalidArgumentError("limits.max_map_threads must be at least 1");
+  if (absl::Status s = CheckOptionsWithinLimits(config.default_options(), l); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("default_options: ", s.message()));
+  }
   if (l.queue_depth() == 0 || l.queue_depth() > 4096) {
     return absl::InvalidArgumentError("limits.queue_depth must be in [1, 4096]");
   }
@@ -60,6 +64,31 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
   if (l.max_frames_per_commit() == 0) return absl::InvalidArgumentError("limits.max_frames_per_commit must be at least 1");
   if (config.tls().has_cert_file() != config.tls().has_key_file()) {
     return absl::InvalidArgumentError("tls.cert_file and tls.key_file go together");
+  }
+  return absl::OkStatus();
+}
+
+uint32_t MapThreads(const RatSlamOptions& options) {
+  return 1 + static_cast<uint32_t>(std::max(options.local_view().vt_scan_threads(), 1) - 1);
+}
+
+absl::Status CheckOptionsWithinLimits(const RatSlamOptions& options, const ServerConfig::Limits& limits) {
+  const PoseCellOptions& pc = options.pose_cells();
+  const int64_t cells = int64_t{pc.pc_dim_xy()} * pc.pc_dim_xy() * pc.pc_dim_th();  // each at most 512
+  if (cells > int64_t{limits.max_pose_cells()}) {
+    return absl::ResourceExhaustedError(absl::StrCat("pose_cells of ", pc.pc_dim_xy(), "x", pc.pc_dim_xy(), "x",
+                                                     pc.pc_dim_th(), " = ", cells, " cells; this server allows ",
+                                                     limits.max_pose_cells(), " (limits.max_pose_cells)"));
+  }
+  if (int64_t{options.experience_map().exp_loops()} > int64_t{limits.max_exp_loops()}) {
+    return absl::ResourceExhaustedError(absl::StrCat("experience_map.exp_loops is ", options.experience_map().exp_loops(),
+                                                     "; this server allows ", limits.max_exp_loops(),
+                                                     " (limits.max_exp_loops)"));
+  }
+  if (MapThreads(options) > limits.max_map_threads()) {
+    return absl::ResourceExhaustedError(absl::StrCat("local_view.vt_scan_threads is ",
+                                                     options.local_view().vt_scan_threads(), "; this server runs ",
+                                                     limits.max_map_threads(), " map threads in all (limits.max_map_threads)"));
   }
   return absl::OkStatus();
 }

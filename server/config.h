@@ -5,6 +5,7 @@
 #include <string>
 
 #include "absl/status/statusor.h"
+#include "core/options.h"
 #include "ratslam/v1/server.pb.h"
 
 namespace ratslam::server {
@@ -20,6 +21,13 @@ absl::StatusOr<ServerConfig> LoadServerConfig(const std::string& path);
 // path, invalid default options or store options, zero limits, a TLS certificate without
 // its key (or the reverse).
 absl::Status ValidateServerConfig(const ServerConfig& config);
+
+// ResourceExhausted when valid `options` cost more than this server allows (`limits`:
+// max_pose_cells, max_exp_loops, and scan threads within max_map_threads).
+absl::Status CheckOptionsWithinLimits(const RatSlamOptions& options, const ServerConfig::Limits& limits);
+
+// The threads a loaded map with `options` runs: its worker and its scan helpers.
+uint32_t MapThreads(const RatSlamOptions& options);
 
 // The tokens of access_token_file and read_only_token_file (trailing whitespace dropped);
 // empty when not configured.

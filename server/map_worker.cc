@@ -1,5 +1,7 @@
 #include "server/map_worker.h"
 
+#include <system_error>
+
 #include <algorithm>
 
 #include "absl/strings/str_cat.h"
@@ -17,14 +19,30 @@ MapWorker::ThresholdsNow ThresholdsOf(const Map& map) {
 
 }  // namespace
 
-MapWorker::MapWorker(std::string name, std::unique_ptr<Map> map, std::unique_ptr<storage::MapWriter> writer,
-                     storage::MapStore& store, const WorkerOptions& options)
+absl::StatusOr<std::shared_ptr<MapWorker>> MapWorker::Start(std::string name, std::unique_ptr<Map> map,
+                                                             std::unique_ptr<storage::MapWriter> writer,
+                                                             storage::MapStore& store, const WorkerOptions& options) {
+  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(map->options());
+  if (!engine.ok()) return engine.status();
+  try {
+    return std::make_shared<MapWorker>(std::move(name), std::move(map), std::move(*engine), std::move(writer), store,
+                                       options);
+  } catch (const std::system_error& e) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat("the system refused the map's worker thread (", e.what(),
+                     "; a task limit such as docker --pids-limit or TasksMax?); try again when other maps unload"));
+  }
+}
+
+MapWorker::MapWorker(std::string name, std::unique_ptr<Map> map, std::unique_ptr<Engine> engine,
+                     std::unique_ptr<storage::MapWriter> writer, storage::MapStore& store,
+                     const WorkerOptions& options)
     : name_(std::move(name)),
       options_(map->options()),
       worker_options_(options),
       store_(store),
       map_(std::move(map)),
-      engine_(std::move(*Engine::Create(options_))),
+      engine_(std::move(engine)),
       writer_(std::move(writer)),
       thresholds_(ThresholdsOf(*map_)),
       thread_([this] { Loop(); }) {}

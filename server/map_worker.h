@@ -58,9 +58,14 @@ struct WorkerOptions {
 
 class MapWorker {
  public:
-  // Takes over `map` (as the store holds it) and `writer`; starts the thread.
-  MapWorker(std::string name, std::unique_ptr<Map> map, std::unique_ptr<storage::MapWriter> writer,
-            storage::MapStore& store, const WorkerOptions& options);
+  // Takes over `map` (as the store holds it) and `writer`, and starts the worker's thread
+  // and its engine's scan threads; ResourceExhausted when the system refuses a thread.
+  static absl::StatusOr<std::shared_ptr<MapWorker>> Start(std::string name, std::unique_ptr<Map> map,
+                                                          std::unique_ptr<storage::MapWriter> writer,
+                                                          storage::MapStore& store, const WorkerOptions& options);
+  // Start's work, with the engine made; throws std::system_error when a thread cannot start.
+  MapWorker(std::string name, std::unique_ptr<Map> map, std::unique_ptr<Engine> engine,
+            std::unique_ptr<storage::MapWriter> writer, storage::MapStore& store, const WorkerOptions& options);
   // Ends any session still attached (not cleanly), checkpoints, joins.
   ~MapWorker();
   MapWorker(const MapWorker&) = delete;

@@ -2,13 +2,16 @@
 
 #include <vector>
 
+#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+#include "server/config.h"
 #include "spdlog/spdlog.h"
 
 namespace ratslam::server {
 
-MapRegistry::MapRegistry(storage::MapStore& store, const WorkerOptions& options, std::chrono::seconds idle_unload)
-    : store_(store), options_(options), idle_unload_(idle_unload) {}
+MapRegistry::MapRegistry(storage::MapStore& store, const WorkerOptions& options, std::chrono::seconds idle_unload,
+                         const v1::ServerConfig::Limits& limits)
+    : store_(store), options_(options), idle_unload_(idle_unload), limits_(limits) {}
 
 MapRegistry::~MapRegistry() {
   absl::flat_hash_map<std::string, Entry> maps;
@@ -30,14 +33,43 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
   // Only the control thread loads, so no one else can load `name` meanwhile.
   absl::StatusOr<std::unique_ptr<Map>> map = store_.LoadMap(name);
   if (!map.ok()) return map.status();
+  if (absl::Status s = CheckOptionsWithinLimits((*map)->options(), limits_); !s.ok()) {
+    return absl::Status(s.code(), absl::StrCat("map '", name, "' cannot be loaded here: ", s.message()));
+  }
+  const uint32_t threads = MapThreads((*map)->options());
+  {
+    // Counted before the threads start, so that loads never overshoot together.
+    std::lock_guard lock(mu_);
+    if (threads_ + threads > limits_.max_map_threads()) {
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "loading map '", name, "' needs ", threads, " threads and the loaded maps run ", threads_, " of the ",
+          limits_.max_map_threads(), " allowed (limits.max_map_threads); try again when maps unload"));
+    }
+    threads_ += threads;
+  }
+  auto uncount = [&] {
+    std::lock_guard lock(mu_);
+    threads_ -= threads;
+  };
   absl::StatusOr<std::unique_ptr<storage::MapWriter>> writer = store_.OpenWriter(name, **map);
-  if (!writer.ok()) return writer.status();
-  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", name, (*map)->templates().size(),
-               (*map)->graph().size(), (*map)->graph().links().size());
-  auto worker = std::make_shared<MapWorker>(name, std::move(*map), std::move(*writer), store_, options_);
+  if (!writer.ok()) {
+    uncount();
+    return writer.status();
+  }
+  const size_t landmarks = (*map)->templates().size(), experiences = (*map)->graph().size(),
+               links = (*map)->graph().links().size();
+  absl::StatusOr<std::shared_ptr<MapWorker>> worker =
+      MapWorker::Start(name, std::move(*map), std::move(*writer), store_, options_);
+  if (!worker.ok()) {
+    uncount();
+    spdlog::warn("map '{}' not loaded: {}", absl::CHexEscape(name), worker.status().ToString());
+    return worker.status();
+  }
+  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", absl::CHexEscape(name), landmarks,
+               experiences, links);
   std::lock_guard lock(mu_);
-  maps_[name] = Entry{worker, 1, {}};
-  return worker;
+  maps_[name] = Entry{*worker, threads, 1, {}};
+  return *worker;
 }
 
 void MapRegistry::Release(const std::string& name) {
@@ -70,6 +102,7 @@ absl::Status MapRegistry::Unload(const std::string& name) {
           absl::StrCat("map '", name, "' is in use by ", it->second.users, " sessions or requests"));
     }
     worker = std::move(it->second.worker);
+    threads_ -= it->second.threads;
     maps_.erase(it);
   }
   worker.reset();  // joins, outside the lock
@@ -83,8 +116,10 @@ void MapRegistry::UnloadIdle() {
     const auto now = std::chrono::steady_clock::now();
     for (auto it = maps_.begin(); it != maps_.end();) {
       if (it->second.users == 0 && now - it->second.idle_since >= idle_unload_) {
-        spdlog::info("map '{}' unloaded after {} s without sessions", it->first, idle_unload_.count());
+        spdlog::info("map '{}' unloaded after {} s without sessions", absl::CHexEscape(it->first),
+                     idle_unload_.count());
         idle.push_back(std::move(it->second.worker));
+        threads_ -= it->second.threads;
         maps_.erase(it++);
       } else {
         ++it;
@@ -101,6 +136,7 @@ void MapRegistry::UnloadAll() {
     for (auto it = maps_.begin(); it != maps_.end();) {
       if (it->second.users == 0) {
         idle.push_back(std::move(it->second.worker));
+        threads_ -= it->second.threads;
         maps_.erase(it++);
       } else {
         ++it;

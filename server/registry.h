@@ -10,6 +10,7 @@
 
 #include "absl/container/flat_hash_map.h"
 #include "absl/status/statusor.h"
+#include "ratslam/v1/server.pb.h"
 #include "server/map_worker.h"
 #include "storage/map_store.h"
 
@@ -17,11 +18,16 @@ namespace ratslam::server {
 
 class MapRegistry {
  public:
-  MapRegistry(storage::MapStore& store, const WorkerOptions& options, std::chrono::seconds idle_unload);
+  // `limits`: max_map_threads over every loaded map, and the options' caps
+  // (CheckOptionsWithinLimits), which a stored map must keep to be loaded.
+  MapRegistry(storage::MapStore& store, const WorkerOptions& options, std::chrono::seconds idle_unload,
+              const v1::ServerConfig::Limits& limits);
   ~MapRegistry();  // unloads every map (their workers checkpoint)
 
   // The map's worker, loading the map first if it is not in memory, with one more user.
   // Blocks while loading: call it on the control executor, never on a gRPC thread.
+  // ResourceExhausted when loading it would go over the limits (threads, options) or the
+  // system refuses its threads.
   absl::StatusOr<std::shared_ptr<MapWorker>> Acquire(const std::string& name);
   // Drops one user of `name` (any thread). The caller must have dropped its pointer to the
   // worker first, so that unloading destroys the worker on the control thread.
@@ -41,6 +47,7 @@ class MapRegistry {
  private:
   struct Entry {
     std::shared_ptr<MapWorker> worker;
+    uint32_t threads = 0;
     int users = 0;
     std::chrono::steady_clock::time_point idle_since;
   };
@@ -48,8 +55,10 @@ class MapRegistry {
   storage::MapStore& store_;
   const WorkerOptions options_;
   const std::chrono::seconds idle_unload_;
+  const v1::ServerConfig::Limits limits_;
   std::mutex mu_;
   absl::flat_hash_map<std::string, Entry> maps_;
+  uint32_t threads_ = 0;  // guarded by mu_: MapThreads of every loaded map
 };
 
 }  // namespace ratslam::server

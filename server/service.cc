@@ -54,7 +54,7 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
       registry(*store,
                WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames(),
                              config.limits().max_image_pixels()},
-               std::chrono::seconds(config.limits().idle_unload_s())),
+               std::chrono::seconds(config.limits().idle_unload_s()), config.limits()),
       scratch(std::move(scratch_dir)),
       control([this] { registry.UnloadIdle(); }) {}
 
@@ -401,7 +401,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     if (!worker.ok()) return worker.status();
     absl::StatusOr<storage::OpenedSession> opened = context_.store->OpenSession(
         open.map(), open.client_name(), mapping ? storage::SessionMode::kMapping : storage::SessionMode::kLocalization,
-        open.resume());
+        open.resume(), access_ == Access::kWrite);
     if (!opened.ok()) {
       worker->reset();
       context_.registry.Release(open.map());
@@ -507,6 +507,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::CreateMap(grpc::CallbackServerContext*
   return OnControl(context_, call, Access::kWrite, [this, request, response]() -> absl::Status {
     const RatSlamOptions options = MergeOptions(context_.config.default_options(), request->options());
     if (absl::Status s = ValidateOptions(options); !s.ok()) return s;
+    if (absl::Status s = CheckOptionsWithinLimits(options, context_.config.limits()); !s.ok()) return s;
     absl::StatusOr<std::vector<storage::MapInfo>> maps = context_.store->ListMaps();
     if (!maps.ok()) return maps.status();
     if (maps->size() >= context_.config.limits().max_maps()) {
@@ -734,6 +735,9 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     options.replace = header_->replace();
     options.timeout = absl::Seconds(context_.config.limits().import_timeout_s());
     options.cancelled = [this] { return Cancelled(); };
+    options.check_options = [this](const RatSlamOptions& o) {
+      return CheckOptionsWithinLimits(o, context_.config.limits());
+    };
     absl::StatusOr<storage::MapInfo> info = [&]() -> absl::StatusOr<storage::MapInfo> {
       // The map it replaces must not be in use.
       if (options.replace && !options.as_name.empty()) {

@@ -48,6 +48,7 @@ struct SessionInfo {
   uint64_t frames = 0;                  // as of its last checkpoint
   std::optional<uint32_t> resumed_from;  // the session whose agent state it continued
   bool has_agent_state = false;
+  bool write_access = true;  // opened by a client that may write (not the read-only token)
 };
 
 struct OpenedSession {
@@ -91,7 +92,9 @@ struct ImportOptions {
   // copy.
   absl::Duration timeout = absl::InfiniteDuration();
   // Polled while it runs; true stops it (Cancelled, nothing imported).
-  std::function<bool()> cancelled;
+  std::function<bool()> cancelled = nullptr;
+  // When set, the map's options must pass it too (a server's caps on what a map costs).
+  std::function<absl::Status(const RatSlamOptions&)> check_options = nullptr;
 };
 
 // One agent's state to save at a checkpoint.
@@ -142,10 +145,13 @@ class MapStore {
   // it, or a new empty map): FailedPrecondition otherwise, or when a writer is open.
   virtual absl::StatusOr<std::unique_ptr<MapWriter>> OpenWriter(absl::string_view name, const Map& map) = 0;
 
-  // Starts a session. With `resume`, its agent continues the last saved state of the
-  // latest earlier session of the same client on this map (none when there is none).
+  // Starts a session for a client that may write or not (`write_access`; a localisation
+  // session may be either). With `resume`, its agent continues the last saved state of
+  // the latest earlier session of the same client name on this map, in the same mode and
+  // with the same access (none when there is none): client names are not secret, and a
+  // read-only client must not choose what a writing one continues from.
   virtual absl::StatusOr<OpenedSession> OpenSession(absl::string_view map, absl::string_view client_name,
-                                                    SessionMode mode, bool resume) = 0;
+                                                    SessionMode mode, bool resume, bool write_access) = 0;
   // Ends a session, saving `final_state` (if given) for a later resume. `cleanly` is false
   // for a session whose client vanished or whose stream failed.
   virtual absl::Status CloseSession(absl::string_view map, uint32_t session_id, const v1::AgentState* final_state,

@@ -105,7 +105,15 @@ ALTER TABLE experiences ADD COLUMN solved_y;
 ALTER TABLE experiences ADD COLUMN solved_th;
 )sql";
 
-constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1, kVersion2, kVersion3};
+// Version 4: a session records whether it was opened with write access, so that a client
+// holding only the read-only token cannot change what a read-write client resumes from.
+// Earlier localisation sessions may have been read-only: counted as such.
+constexpr absl::string_view kVersion4 = R"sql(
+ALTER TABLE sessions ADD COLUMN write_access INTEGER NOT NULL DEFAULT 1;
+UPDATE sessions SET write_access = 0 WHERE mode = 2;
+)sql";
+
+constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1, kVersion2, kVersion3, kVersion4};
 
 using SchemaRow = std::tuple<std::string, std::string, std::string, std::string>;  // type, name, table, sql
 

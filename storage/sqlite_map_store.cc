@@ -33,7 +33,8 @@ struct TableColumns {
   const char* order;
 };
 constexpr std::array<TableColumns, 5> kMapTables = {{
-    {"sessions", "id, client_name, mode, started_at, ended_at, closed_cleanly, frames, resumed_from", "id"},
+    {"sessions", "id, client_name, mode, started_at, ended_at, closed_cleanly, frames, resumed_from, write_access",
+     "id"},
     {"templates", "id, width, height, mean, cells, pc_x, pc_y, pc_th, session_id, frame", "id"},
     {"experiences", "id, x, y, th, template_id, pc_x, pc_y, pc_th, session_id, frame, solved_x, solved_y, solved_th",
      "id"},
@@ -115,7 +116,7 @@ class SqliteMapStore final : public MapStore {
   absl::StatusOr<std::unique_ptr<Map>> LoadMap(absl::string_view name) override;
   absl::StatusOr<std::unique_ptr<MapWriter>> OpenWriter(absl::string_view name, const Map& map) override;
   absl::StatusOr<OpenedSession> OpenSession(absl::string_view map, absl::string_view client_name, SessionMode mode,
-                                            bool resume) override;
+                                            bool resume, bool write_access) override;
   absl::Status CloseSession(absl::string_view map, uint32_t session_id, const v1::AgentState* final_state,
                             bool cleanly) override;
   absl::StatusOr<std::vector<SessionInfo>> ListSessions(absl::string_view map) override;
@@ -624,7 +625,7 @@ absl::Status SqliteMapStore::Write(SqliteMapWriter& w, const Map& map, std::span
 // Sessions
 
 absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map, absl::string_view client_name,
-                                                          SessionMode mode, bool resume) {
+                                                          SessionMode mode, bool resume, bool write_access) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
   if (client_name.size() > 256) return absl::InvalidArgumentError("client_name is longer than 256 bytes");
   std::lock_guard lock(mu_);
@@ -635,8 +636,9 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
     RATSLAM_ASSIGN_OR_RETURN(Statement stmt,
                              db_.Prepare("SELECT s.id, a.state FROM sessions s JOIN agent_states a ON "
                                          "a.map_id = s.map_id AND a.session_id = s.id WHERE s.map_id = ?1 AND "
-                                         "s.client_name = ?2 ORDER BY s.id DESC LIMIT 1"));
-    stmt.Bind(1, map_id).Bind(2, client_name);
+                                         "s.client_name = ?2 AND s.mode = ?3 AND s.write_access = ?4 "
+                                         "ORDER BY s.id DESC LIMIT 1"));
+    stmt.Bind(1, map_id).Bind(2, client_name).Bind(3, static_cast<int64_t>(mode)).Bind(4, int64_t{write_access});
     RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
     if (row) {
       opened.session.resumed_from = static_cast<uint32_t>(stmt.Int(0));
@@ -651,10 +653,12 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
   }
   RATSLAM_ASSIGN_OR_RETURN(
       Statement insert,
-      db_.Prepare(absl::StrCat("INSERT INTO sessions (map_id, id, client_name, mode, started_at, resumed_from) "
-                               "VALUES (?1, (SELECT coalesce(max(id), 0) + 1 FROM sessions WHERE map_id = ?1), ?2, ?3, ",
-                               kNow, ", ?4) RETURNING id, started_at")));
-  insert.Bind(1, map_id).Bind(2, client_name).Bind(3, static_cast<int64_t>(mode)).Bind(4, opened.session.resumed_from);
+      db_.Prepare(absl::StrCat("INSERT INTO sessions (map_id, id, client_name, mode, started_at, resumed_from, "
+                               "write_access) VALUES (?1, (SELECT coalesce(max(id), 0) + 1 FROM sessions WHERE "
+                               "map_id = ?1), ?2, ?3, ",
+                               kNow, ", ?4, ?5) RETURNING id, started_at")));
+  insert.Bind(1, map_id).Bind(2, client_name).Bind(3, static_cast<int64_t>(mode)).Bind(4, opened.session.resumed_from)
+      .Bind(5, int64_t{write_access});
   RATSLAM_ASSIGN_OR_RETURN(const bool row, insert.Step());
   if (!row) return absl::InternalError("INSERT ... RETURNING returned no row");
   opened.session.id = static_cast<uint32_t>(insert.Int(0));
@@ -662,6 +666,7 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
   insert.Reset();
   opened.session.client_name = std::string(client_name);
   opened.session.mode = mode;
+  opened.session.write_access = write_access;
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   return opened;
 }
@@ -695,7 +700,7 @@ absl::StatusOr<std::vector<SessionInfo>> SqliteMapStore::ListSessions(absl::stri
   RATSLAM_ASSIGN_OR_RETURN(
       Statement stmt,
       db_.Prepare("SELECT s.id, s.client_name, s.mode, s.started_at, s.ended_at, s.closed_cleanly, s.frames, "
-                  "s.resumed_from, a.session_id IS NOT NULL FROM sessions s LEFT JOIN agent_states a ON "
+                  "s.resumed_from, a.session_id IS NOT NULL, s.write_access FROM sessions s LEFT JOIN agent_states a ON "
                   "a.map_id = s.map_id AND a.session_id = s.id WHERE s.map_id = ?1 ORDER BY s.id"));
   stmt.Bind(1, map_id);
   std::vector<SessionInfo> sessions;
@@ -712,6 +717,7 @@ absl::StatusOr<std::vector<SessionInfo>> SqliteMapStore::ListSessions(absl::stri
     s.frames = static_cast<uint64_t>(stmt.Int(6));
     if (!stmt.IsNull(7)) s.resumed_from = static_cast<uint32_t>(stmt.Int(7));
     s.has_agent_state = stmt.Int(8) != 0;
+    s.write_access = stmt.Int(9) != 0;
   }
   return sessions;
 }
@@ -995,6 +1001,11 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
     if (!row) return absl::InternalError("the imported map vanished");
     RATSLAM_ASSIGN_OR_RETURN(MapInfo result, ReadMapInfo(info));
     info.Reset();
+    if (options.check_options) {
+      if (absl::Status s = options.check_options(result.options); !s.ok()) {
+        return absl::Status(s.code(), absl::StrCat("map '", source_name, "' of the file: ", s.message()));
+      }
+    }
     return result;
   }();
   if (!imported.ok()) return Stopped(interrupt, imported.status(), options, "copying the map");

@@ -155,5 +155,75 @@ TEST_F(HostileClientTest, ImportsKeepTheMapLimitHonourCancelsAndSayWhyTheyCannot
   EXPECT_EQ(client_->GetMap("cancelled").status().code(), absl::StatusCode::kNotFound);
 }
 
+// Resume took the client name's latest session whatever its mode or access, and names
+// are readable through ExportMap: a read-only client that localised under a mapping robot's
+// name chose what the robot resumed from (and could move its later experiences 2 km away).
+TEST_F(HostileClientTest, AReadOnlyClientCannotChooseWhatAWritingOneResumesFrom) {
+  std::ofstream(Path("token")) << "read-write-token\n";
+  std::ofstream(Path("ro-token")) << "read-only-token\n";
+  config_.set_access_token_file(Path("token"));
+  config_.set_read_only_token_file(Path("ro-token"));
+  StartServer();
+  client::ClientOptions rw;
+  rw.access_token = "read-write-token";
+  auto writer = Connect(rw);
+  ASSERT_TRUE(writer->CreateMap("m", LoopOptions()).ok());
+  uint64_t mapped_in = 0;
+  {
+    auto robot = writer->OpenSession(Open("m", "robot"));
+    ASSERT_TRUE(robot.ok()) << robot.status();
+    mapped_in = (*robot)->opened().session_id();
+    EXPECT_EQ(StreamFrames(**robot, 0, 100).size(), 100u);
+  }
+  client::ClientOptions ro;
+  ro.access_token = "read-only-token";
+  auto reader = Connect(ro);
+  {
+    auto impostor = reader->OpenSession(Open("m", "robot", v1::OpenSession::MODE_LOCALIZATION));
+    ASSERT_TRUE(impostor.ok()) << impostor.status();
+    EXPECT_EQ(StreamFrames(**impostor, 100, 200).size(), 100u);
+  }
+  auto resumed = writer->OpenSession(Open("m", "robot", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
+  ASSERT_TRUE(resumed.ok()) << resumed.status();
+  EXPECT_EQ((*resumed)->opened().resumed_from(), mapped_in);
+  absl::Status finished;
+  EXPECT_EQ(StreamFrames(**resumed, 100, 120, &finished).size(), 20u);
+  EXPECT_TRUE(finished.ok()) << finished;
+  // A writing localisation session does not resume from the impostor's either.
+  auto viewer = writer->OpenSession(Open("m", "robot", v1::OpenSession::MODE_LOCALIZATION, /*resume=*/true));
+  ASSERT_TRUE(viewer.ok()) << viewer.status();
+  EXPECT_EQ((*viewer)->opened().resumed_from(), 0u);
+}
+
+// Options that validate but cost without bound (pose cells of 256^3, 100000 relaxation
+// loops a frame, 64 scan threads a map) are capped by the server's limits.
+TEST_F(HostileClientTest, MapsThatWouldCostWithoutBoundAreRefused) {
+  config_.mutable_limits()->set_max_map_threads(32);
+  StartServer();
+  RatSlamOptions huge;
+  huge.mutable_pose_cells()->set_pc_dim_xy(256);
+  huge.mutable_pose_cells()->set_pc_dim_th(256);
+  RatSlamOptions loops;
+  loops.mutable_experience_map()->set_exp_loops(100000);
+  RatSlamOptions threads;
+  threads.mutable_local_view()->set_vt_scan_threads(64);
+  for (const auto& [options, key] : std::vector<std::pair<RatSlamOptions, std::string>>{
+           {huge, "limits.max_pose_cells"}, {loops, "limits.max_exp_loops"}, {threads, "limits.max_map_threads"}}) {
+    absl::Status s = client_->CreateMap("costly", options).status();
+    EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << key << ": " << s;
+    EXPECT_THAT(s.message(), HasSubstr(key));
+  }
+  // Nor does such a map get in by import.
+  const std::string costly = CraftedExport("");
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("costly.db"), {}));
+  RatSlamOptions options = LoopOptions();
+  options.mutable_experience_map()->set_exp_loops(100000);
+  ASSERT_TRUE(store->CreateMap("costly", options).ok());
+  store.reset();
+  absl::Status s = client_->ImportMap(storage::testing::FileBytes(Path("costly.db")), "", false).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+  EXPECT_THAT(s.message(), HasSubstr("limits.max_exp_loops"));
+}
+
 }  // namespace
 }  // namespace ratslam::server

@@ -1,5 +1,10 @@
 #include "server/registry.h"
 
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
@@ -12,7 +17,7 @@ class RegistryTest : public storage::testing::TempDirTest {};
 TEST_F(RegistryTest, LoadsOnDemandAndUnloadsOnlyIdleMaps) {
   auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), {}));
   ASSERT_TRUE(store->CreateMap("m", storage::testing::LoopOptions()).ok());
-  MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(0));
+  MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(0), v1::ServerConfig::Limits());
   EXPECT_EQ(registry.Find("m"), nullptr);
   EXPECT_EQ(registry.Acquire("missing").status().code(), absl::StatusCode::kNotFound);
 
@@ -43,13 +48,67 @@ TEST_F(RegistryTest, LoadsOnDemandAndUnloadsOnlyIdleMaps) {
 TEST_F(RegistryTest, KeepsAnIdleMapUntilItsTimeIsUp) {
   auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), {}));
   ASSERT_TRUE(store->CreateMap("m", storage::testing::LoopOptions()).ok());
-  MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(3600));
+  MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(3600), v1::ServerConfig::Limits());
   ASSERT_TRUE(registry.Acquire("m").ok());
   registry.Release("m");
   registry.UnloadIdle();
   EXPECT_NE(registry.Find("m"), nullptr);  // idle, but not for an hour
   EXPECT_TRUE(registry.Unload("m").ok());
   EXPECT_EQ(registry.Find("m"), nullptr);
+}
+
+RatSlamOptions WithScanThreads(int threads) {
+  RatSlamOptions o = storage::testing::LoopOptions();
+  o.mutable_local_view()->set_vt_scan_threads(threads);
+  return o;
+}
+
+// Every loaded map's threads count against limits.max_map_threads; a map over the limits'
+// option caps (say, one imported from elsewhere) is not loaded at all.
+TEST_F(RegistryTest, LoadsKeepTheServersThreadAndCostLimits) {
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), {}));
+  ASSERT_TRUE(store->CreateMap("four", WithScanThreads(4)).ok());
+  ASSERT_TRUE(store->CreateMap("two", WithScanThreads(2)).ok());
+  RatSlamOptions costly = storage::testing::LoopOptions();
+  costly.mutable_experience_map()->set_exp_loops(100000);
+  ASSERT_TRUE(store->CreateMap("costly", costly).ok());
+  v1::ServerConfig::Limits limits;
+  limits.set_max_map_threads(5);
+  MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(0), limits);
+  ASSERT_TRUE(registry.Acquire("four").ok());
+  absl::Status refused = registry.Acquire("two").status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted) << refused;
+  EXPECT_THAT(std::string(refused.message()), ::testing::HasSubstr("limits.max_map_threads"));
+  registry.Release("four");
+  registry.UnloadIdle();
+  EXPECT_TRUE(registry.Acquire("two").ok());  // the threads came back with the unload
+  refused = registry.Acquire("costly").status();
+  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted) << refused;
+  EXPECT_THAT(std::string(refused.message()), ::testing::HasSubstr("limits.max_exp_loops"));
+}
+
+// Under a task limit (docker --pids-limit, TasksMax) the system refuses threads, and the
+// server aborted. A child under RLIMIT_NPROC = 1 (as an unprivileged user: root's is not
+// enforced) loads a map of 8 scan threads: RESOURCE_EXHAUSTED, no abort.
+TEST_F(RegistryTest, AMapWhoseThreadsTheSystemRefusesIsNotLoaded) {
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), {}));
+  ASSERT_TRUE(store->CreateMap("m", WithScanThreads(8)).ok());
+  ASSERT_TRUE(store->ListMaps().ok());  // the files are open before the child gives up root
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    const rlimit one{1, 1};
+    if (setrlimit(RLIMIT_NPROC, &one) != 0) _exit(3);
+    if (geteuid() == 0 && (setgid(65534) != 0 || setuid(65534) != 0)) _exit(4);
+    MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(0), v1::ServerConfig::Limits());
+    const absl::Status s = registry.Acquire("m").status();
+    _exit(s.code() == absl::StatusCode::kResourceExhausted ? 0 : 1);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFEXITED(status)) << "the child died of signal " << WTERMSIG(status);
+  if (WEXITSTATUS(status) == 4) GTEST_SKIP() << "cannot drop root here";
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "the load was not refused with RESOURCE_EXHAUSTED";
 }
 
 }  // namespace

@@ -36,7 +36,7 @@ const std::vector<StoredFrame>& Frames() {
 [[noreturn]] void WriteForever(const std::string& path, int out) {
   auto store = OpenSqliteMapStore(path, {});
   if (!store.ok()) _exit(10);
-  auto session = (*store)->OpenSession("noise", "robot", SessionMode::kMapping, false);
+  auto session = (*store)->OpenSession("noise", "robot", SessionMode::kMapping, false, /*write_access=*/true);
   if (!session.ok()) _exit(11);
   auto engine = std::move(*Engine::Create(LoopOptions()));
   auto map = engine->NewMap();
@@ -130,7 +130,7 @@ TEST_F(CrashTest, SigkillMidWriteLosesNothingCommitted) {
     EXPECT_FALSE((*sessions)[0].closed_cleanly);
     EXPECT_FALSE((*sessions)[0].ended_at.has_value());
     EXPECT_EQ(*store->EndAbandonedSessions(), 1);
-    absl::StatusOr<OpenedSession> resumed = store->OpenSession("noise", "robot", SessionMode::kMapping, true);
+    absl::StatusOr<OpenedSession> resumed = store->OpenSession("noise", "robot", SessionMode::kMapping, true, /*write_access=*/true);
     ASSERT_TRUE(resumed.ok());
     ASSERT_TRUE(resumed->resume_state.has_value());  // from the last checkpoint
     absl::StatusOr<Agent> agent = AgentFromState(*resumed->resume_state, (*map)->options(),

@@ -65,7 +65,7 @@ const Reference& Uninterrupted(bool adaptive) {
 int MapUntil(const std::string& path, size_t cut, bool adaptive) {
   auto store = OpenSqliteMapStore(path, {});
   if (!store.ok() || !(*store)->CreateMap("loop", Options(adaptive)).ok()) return 10;
-  auto session = (*store)->OpenSession("loop", "robot", SessionMode::kMapping, true);
+  auto session = (*store)->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
   if (!session.ok() || session->resume_state) return 11;
   auto engine = std::move(*Engine::Create(Options(adaptive)));
   auto map = engine->NewMap();
@@ -108,7 +108,7 @@ TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
   auto store = std::move(*OpenSqliteMapStore(path, {}));
   absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("loop");
   ASSERT_TRUE(map.ok()) << map.status();
-  absl::StatusOr<OpenedSession> session = store->OpenSession("loop", "robot", SessionMode::kMapping, true);
+  absl::StatusOr<OpenedSession> session = store->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
   ASSERT_TRUE(session.ok()) << session.status();
   ASSERT_TRUE(session->resume_state.has_value());
   EXPECT_EQ(session->session.resumed_from, 1u);

@@ -83,7 +83,7 @@ class SqliteMapStoreTest : public testing::TempDirTest {
     auto engine = std::move(*Engine::Create(options));
     auto map = engine->NewMap();
     Agent agent = engine->NewAgent();
-    auto session = store->OpenSession(name, "robot", SessionMode::kMapping, false);
+    auto session = store->OpenSession(name, "robot", SessionMode::kMapping, false, /*write_access=*/true);
     EXPECT_TRUE(session.ok()) << session.status();
     auto writer = store->OpenWriter(name, *map);
     EXPECT_TRUE(writer.ok()) << writer.status();
@@ -208,13 +208,13 @@ TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
   EXPECT_EQ(store->CloseSession("nope", 1, nullptr, true).code(), absl::StatusCode::kNotFound);
 
   // A resumed session continues the client's latest saved state; another client's does not.
-  absl::StatusOr<OpenedSession> resumed = store->OpenSession("loop", "robot", SessionMode::kMapping, true);
+  absl::StatusOr<OpenedSession> resumed = store->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
   ASSERT_TRUE(resumed.ok()) << resumed.status();
   EXPECT_EQ(resumed->session.id, 2u);
   EXPECT_EQ(resumed->session.resumed_from, 1u);
   ASSERT_TRUE(resumed->resume_state.has_value());
   EXPECT_EQ(resumed->resume_state->frames(), 120u);
-  absl::StatusOr<OpenedSession> other = store->OpenSession("loop", "other", SessionMode::kLocalization, true);
+  absl::StatusOr<OpenedSession> other = store->OpenSession("loop", "other", SessionMode::kLocalization, true, /*write_access=*/true);
   ASSERT_TRUE(other.ok());
   EXPECT_FALSE(other->resume_state.has_value());
 
@@ -542,7 +542,7 @@ TEST_F(SqliteMapStoreTest, ReadOnlyStoresNeverWrite) {
   EXPECT_TRUE(store->LoadMap("loop").ok());
   EXPECT_TRUE(store->GetStats("loop").ok());
   for (absl::Status s : {store->CreateMap("x", LoopOptions()).status(), store->DeleteMap("loop"),
-                         store->OpenSession("loop", "c", SessionMode::kMapping, false).status(),
+                         store->OpenSession("loop", "c", SessionMode::kMapping, false, /*write_access=*/true).status(),
                          store->Vacuum()}) {
     EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
     EXPECT_THAT(s.message(), HasSubstr("read-only"));
@@ -590,7 +590,7 @@ TEST_F(SqliteMapStoreTest, AFullDatabaseFailsTheCommitAndKeepsWhatWasCommitted) 
   auto map = engine->NewMap();
   Agent agent = engine->NewAgent();
   auto writer = std::move(*store->OpenWriter("noise", *map));
-  const uint32_t session = store->OpenSession("noise", "robot", SessionMode::kMapping, false)->session.id;
+  const uint32_t session = store->OpenSession("noise", "robot", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
   const std::vector<testing::StoredFrame> frames = testing::NoiseFrames(3000, 160, 60, 3);
   FrameResult result;
   uint32_t committed = 0;
@@ -680,7 +680,7 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   ASSERT_THAT(*sessions, SizeIs(1));
   EXPECT_FALSE((*sessions)[0].has_agent_state);  // version 1 kept no agent states
   // Version 2's additions work on the migrated file.
-  absl::StatusOr<OpenedSession> session = store->OpenSession("old", "rover", SessionMode::kMapping, true);
+  absl::StatusOr<OpenedSession> session = store->OpenSession("old", "rover", SessionMode::kMapping, true, /*write_access=*/true);
   ASSERT_TRUE(session.ok()) << session.status();
   EXPECT_FALSE(session->resume_state.has_value());
   absl::StatusOr<CheckReport> report = store->Check();
