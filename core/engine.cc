@@ -1,10 +1,9 @@
 #include "core/engine.h"
 
-#include <system_error>
-
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <system_error>
 
 #include "absl/strings/str_cat.h"
 #include "core/angles.h"

@@ -54,6 +54,16 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
   if (l.max_maps() == 0) return absl::InvalidArgumentError("limits.max_maps must be at least 1");
   if (l.import_timeout_s() == 0) return absl::InvalidArgumentError("limits.import_timeout_s must be at least 1");
   if (l.max_map_threads() == 0) return absl::InvalidArgumentError("limits.max_map_threads must be at least 1");
+  for (const auto& [value, key] : {std::pair{l.keepalive_s(), "keepalive_s"},
+                                   {l.max_connection_idle_s(), "max_connection_idle_s"},
+                                   {l.max_streams_per_connection(), "max_streams_per_connection"},
+                                   {l.grpc_memory_mib(), "grpc_memory_mib"},
+                                   {l.max_concurrent_imports(), "max_concurrent_imports"},
+                                   {l.max_concurrent_exports(), "max_concurrent_exports"},
+                                   {l.max_concurrent_localize(), "max_concurrent_localize"}}) {
+    if (value == 0) return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at least 1"));
+  }
+  if (l.grpc_memory_mib() < 64) return absl::InvalidArgumentError("limits.grpc_memory_mib must be at least 64");
   if (absl::Status s = CheckOptionsWithinLimits(config.default_options(), l); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("default_options: ", s.message()));
   }

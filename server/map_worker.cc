@@ -1,11 +1,11 @@
 #include "server/map_worker.h"
 
-#include <system_error>
-
 #include <algorithm>
+#include <system_error>
 
 #include "absl/strings/str_cat.h"
 #include "server/frames.h"
+#include "server/status.h"
 #include "spdlog/spdlog.h"
 
 namespace ratslam::server {
@@ -234,11 +234,11 @@ void MapWorker::End(const std::shared_ptr<WorkerSession>& session, const absl::S
   }
   if (final_status.ok()) {
     spdlog::info("map '{}': session {} ({}, {}) ended after {} frames; map has {} landmarks, {} experiences", name_,
-                 session->id, session->client_name, storage::SessionModeName(session->mode), session->agent.frames,
+                 session->id, ForLog(session->client_name), storage::SessionModeName(session->mode), session->agent.frames,
                  map_->templates().size(), map_->graph().size());
   } else {
-    spdlog::warn("map '{}': session {} ({}) ended after {} frames: {}", name_, session->id, session->client_name,
-                 session->agent.frames, final_status.ToString());
+    spdlog::warn("map '{}': session {} ({}) ended after {} frames: {}", name_, session->id,
+                 ForLog(session->client_name), session->agent.frames, ForLog(final_status));
   }
   session->sink->OnEnded(final_status);
 }

@@ -2,9 +2,9 @@
 
 #include <vector>
 
-#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "server/config.h"
+#include "server/status.h"
 #include "spdlog/spdlog.h"
 
 namespace ratslam::server {
@@ -62,10 +62,10 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
       MapWorker::Start(name, std::move(*map), std::move(*writer), store_, options_);
   if (!worker.ok()) {
     uncount();
-    spdlog::warn("map '{}' not loaded: {}", absl::CHexEscape(name), worker.status().ToString());
+    spdlog::warn("map '{}' not loaded: {}", ForLog(name), ForLog(worker.status()));
     return worker.status();
   }
-  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", absl::CHexEscape(name), landmarks,
+  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", ForLog(name), landmarks,
                experiences, links);
   std::lock_guard lock(mu_);
   maps_[name] = Entry{*worker, threads, 1, {}};
@@ -116,7 +116,7 @@ void MapRegistry::UnloadIdle() {
     const auto now = std::chrono::steady_clock::now();
     for (auto it = maps_.begin(); it != maps_.end();) {
       if (it->second.users == 0 && now - it->second.idle_since >= idle_unload_) {
-        spdlog::info("map '{}' unloaded after {} s without sessions", absl::CHexEscape(it->first),
+        spdlog::info("map '{}' unloaded after {} s without sessions", ForLog(it->first),
                      idle_unload_.count());
         idle.push_back(std::move(it->second.worker));
         threads_ -= it->second.threads;

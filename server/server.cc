@@ -1,13 +1,17 @@
 #include "server/server.h"
 
+#include <sys/resource.h>
+
 #include <fstream>
 #include <sstream>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/resource_quota.h>
 
 #include "absl/strings/str_cat.h"
 #include "server/frame_memory.h"
+#include "spdlog/spdlog.h"
 #include "storage/sqlite_map_store.h"
 
 namespace ratslam::server {
@@ -21,10 +25,24 @@ absl::StatusOr<std::string> ReadPem(const std::string& path, const char* what) {
   return text.str();
 }
 
+// Descriptors: each connection takes one, and gRPC's listener stopped for good when
+// accept() ran out. The soft limit goes up to the hard one, which an operator sets.
+void RaiseDescriptorLimit() {
+  rlimit limit{};
+  if (getrlimit(RLIMIT_NOFILE, &limit) != 0 || limit.rlim_cur >= limit.rlim_max) return;
+  const rlim_t before = limit.rlim_cur;
+  limit.rlim_cur = limit.rlim_max;
+  if (setrlimit(RLIMIT_NOFILE, &limit) == 0) {
+    spdlog::info("descriptor limit raised from {} to {}", static_cast<uint64_t>(before),
+                 static_cast<uint64_t>(limit.rlim_cur));
+  }
+}
+
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config) {
   if (absl::Status s = ValidateServerConfig(config); !s.ok()) return s;
+  RaiseDescriptorLimit();
   KeepFrameMemory();
   absl::StatusOr<AccessTokens> tokens = ReadAccessTokens(config);
   if (!tokens.ok()) return tokens.status();
@@ -59,7 +77,22 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   builder.AddListeningPort(config.listen(), credentials, &server->port_);
-  builder.SetMaxReceiveMessageSize(static_cast<int>(config.limits().max_message_bytes()));
+  const ServerConfig::Limits& limits = config.limits();
+  builder.SetMaxReceiveMessageSize(static_cast<int>(limits.max_message_bytes()));
+  // What a client that opens connections and never finishes a message may cost: gRPC's
+  // memory is bounded by its quota, streams per connection are capped, idle connections
+  // close and dead peers are found by keepalive pings.
+  grpc::ResourceQuota quota("ratslam-server");
+  quota.Resize(size_t{limits.grpc_memory_mib()} << 20);
+  builder.SetResourceQuota(quota);
+  builder.AddChannelArgument(GRPC_ARG_MAX_CONCURRENT_STREAMS, static_cast<int>(limits.max_streams_per_connection()));
+  builder.AddChannelArgument(GRPC_ARG_MAX_CONNECTION_IDLE_MS, static_cast<int>(limits.max_connection_idle_s() * 1000));
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, static_cast<int>(limits.keepalive_s() * 1000));
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, 20000);
+  // A client may ping as often as every 10 s (its own keepalive) without being dropped
+  // for it.
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 10000);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
   builder.RegisterService(server->slam_.get());
   builder.RegisterService(server->maps_.get());
   server->server_ = builder.BuildAndStart();

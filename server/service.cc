@@ -56,7 +56,10 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
                              config.limits().max_image_pixels()},
                std::chrono::seconds(config.limits().idle_unload_s()), config.limits()),
       scratch(std::move(scratch_dir)),
-      control([this] { registry.UnloadIdle(); }) {}
+      control([this] {
+        registry.UnloadIdle();
+        EndIdleStreams();
+      }) {}
 
 grpc::Status ServiceContext::Reply(const absl::Status& status) const {
   if (status.ok()) return grpc::Status::OK;
@@ -152,6 +155,8 @@ class StreamLink final : public SessionSink {
   void OnEnded(const absl::Status& status) override;
   // Ends the stream after its queued frames (server shutdown).
   void Drain();
+  // Ends the stream when nothing came from its client since `deadline`.
+  void EndIfIdleSince(std::chrono::steady_clock::time_point deadline, uint32_t timeout_s);
   void Detach() {
     std::lock_guard lock(mu);
     reactor_ = nullptr;
@@ -186,6 +191,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     ReadTookOver();
     std::lock_guard lock(link_->mu);
     reading_ = false;
+    last_heard_ = std::chrono::steady_clock::now();
     if (!ok) {
       // The client has sent everything, or is gone (then the call is cancelled, now or
       // soon: OnCancel marks the session abandoned if it comes later).
@@ -285,6 +291,18 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     EndLocked(status);
   }
 
+  void EndIfIdleSince(std::chrono::steady_clock::time_point deadline, uint32_t timeout_s) {
+    if (last_heard_ > deadline || in_flight_ > 0 || opening_) return;
+    const absl::Status idle = absl::DeadlineExceededError(
+        absl::StrCat("no frame for ", timeout_s, " s (limits.session_idle_timeout_s); the session is closed with its "
+                     "state saved: open it again with resume"));
+    if (session_ && !closing_) {
+      CloseSessionLocked(idle, true);
+    } else if (!session_ && !final_status_) {
+      EndLocked(idle);
+    }
+  }
+
   void Drain() {
     if (session_ && !closing_) {
       CloseSessionLocked(absl::UnavailableError("the server is shutting down; reconnect to another or later"), true);
@@ -358,13 +376,13 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       // (The reactor cannot be done before the stream ends, which needs opening_ cleared.)
       opening_ = false;
       if (!result.ok()) {
-        spdlog::info("refused a session on map '{}' for '{}': {}", open.map(), open.client_name(),
-                     result.status().ToString());
+        spdlog::info("refused a session on map '{}' for '{}': {}", ForLog(open.map()), ForLog(open.client_name()),
+                     ForLog(result.status()));
         context_.ReleaseSession(host_);
         EndLocked(result.status());
         return;
       }
-      spdlog::info("map '{}': session {} opened by '{}' ({}{})", open.map(), result->first->id, open.client_name(),
+      spdlog::info("map '{}': session {} opened by '{}' ({}{})", open.map(), result->first->id, ForLog(open.client_name()),
                    storage::SessionModeName(result->first->mode),
                    resumed_from_ ? absl::StrCat(", resuming session ", *resumed_from_) : "");
       session_ = std::move(result->first);
@@ -433,6 +451,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   std::optional<uint64_t> last_seq_;
   std::optional<absl::Status> final_status_;
   uint32_t in_flight_ = 0;
+  std::chrono::steady_clock::time_point last_heard_ = std::chrono::steady_clock::now();
   bool reading_ = false, writing_ = false, finished_ = false;
   bool opening_ = false, half_closed_ = false, closing_ = false, client_gone_ = false;
 };
@@ -450,6 +469,24 @@ void StreamLink::OnEnded(const absl::Status& status) {
 void StreamLink::Drain() {
   std::lock_guard lock(mu);
   if (reactor_ != nullptr) reactor_->Drain();
+}
+
+void StreamLink::EndIfIdleSince(std::chrono::steady_clock::time_point deadline, uint32_t timeout_s) {
+  std::lock_guard lock(mu);
+  if (reactor_ != nullptr) reactor_->EndIfIdleSince(deadline, timeout_s);
+}
+
+void ServiceContext::EndIdleStreams() {
+  const uint32_t timeout_s = config.limits().session_idle_timeout_s();
+  if (timeout_s == 0) return;
+  std::vector<std::shared_ptr<StreamLink>> links;
+  {
+    // Copied out: a reactor takes its link's lock before this one.
+    std::lock_guard lock(streams_mu_);
+    links.assign(streams_.begin(), streams_.end());
+  }
+  const auto deadline = std::chrono::steady_clock::now() - std::chrono::seconds(timeout_s);
+  for (const auto& link : links) link->EndIfIdleSince(deadline, timeout_s);
 }
 
 void ServiceContext::AddStream(const std::shared_ptr<StreamLink>& link) {
@@ -585,9 +622,15 @@ namespace {
 class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapChunk>> {
  public:
   ExportReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::ExportMapRequest& request)
-      : context_(context) {
+      : context_(context), slot_(context.exports, context.config.limits().max_concurrent_exports()) {
     if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
       Finish(auth);
+      return;
+    }
+    if (!slot_.ok()) {
+      Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                          absl::StrCat("the server is sending ", context_.config.limits().max_concurrent_exports(),
+                                       " exports (limits.max_concurrent_exports); try again later")));
       return;
     }
     context_.transfers.Post([this, name = request.name()] {
@@ -626,12 +669,11 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
     if (!folder.ok()) return folder.status();
     const std::string path = *folder + "/map.db";
     absl::Status s = context_.store->ExportMap(name, path);
+    // Sent from the file, a chunk at a time, not from a copy in memory; it is unlinked
+    // at once, so that nothing is left behind whatever happens to the call.
     if (s.ok()) {
-      std::ifstream in(path, std::ios::binary);
-      std::ostringstream bytes;
-      bytes << in.rdbuf();
-      data_ = bytes.str();
-      if (!in) s = absl::InternalError("reading the exported map back failed");
+      file_.open(path, std::ios::binary);
+      if (!file_) s = absl::InternalError("reading the exported map back failed");
     }
     RemoveDatabaseFiles(path);
     std::error_code ec;
@@ -641,28 +683,40 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
 
   void WriteNext() {
     static constexpr size_t kChunk = 1 << 20;
-    if (offset_ >= data_.size()) {
-      Finish(grpc::Status::OK);
+    buffer_.resize(kChunk);
+    file_.read(buffer_.data(), static_cast<std::streamsize>(kChunk));
+    const auto n = static_cast<size_t>(file_.gcount());
+    if (n == 0) {
+      Finish(file_.eof() ? grpc::Status::OK
+                         : grpc::Status(grpc::StatusCode::INTERNAL, "reading the exported map back failed"));
       return;
     }
-    const size_t n = std::min(kChunk, data_.size() - offset_);
-    chunk_.set_data(data_.data() + offset_, n);
-    offset_ += n;
+    chunk_.set_data(buffer_.data(), n);
     StartWrite(&chunk_);
   }
 
   ServiceContext& context_;
-  std::string data_;
-  size_t offset_ = 0;
+  Slot slot_;
+  std::ifstream file_;
+  std::string buffer_;
   v1::MapChunk chunk_;
 };
 
 class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::ImportMapRequest>> {
  public:
   ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
-      : context_(context), call_(call), response_(response) {
+      : context_(context),
+        call_(call),
+        response_(response),
+        slot_(context.imports, context.config.limits().max_concurrent_imports()) {
     if (grpc::Status auth = context_.Authorize(*call, Access::kWrite); !auth.ok()) {
       Finish(auth);
+      return;
+    }
+    if (!slot_.ok()) {
+      Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                          absl::StrCat("the server is receiving ", context_.config.limits().max_concurrent_imports(),
+                                       " imports (limits.max_concurrent_imports); try again later")));
       return;
     }
     StartRead(&request_);
@@ -758,6 +812,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   std::optional<v1::ImportMapRequest::Header> header_;
   std::string data_;
   std::atomic<bool> cancelled_{false};
+  Slot slot_;
 };
 
 }  // namespace
@@ -780,6 +835,14 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
     reactor->Finish(auth);
     return reactor;
   }
+  // The request (up to max_message_bytes) is held until answered: a flood is refused.
+  auto slot = std::make_shared<Slot>(context_.localizes, context_.config.limits().max_concurrent_localize());
+  if (!slot->ok()) {
+    reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                                 absl::StrCat("the server is answering ", context_.config.limits().max_concurrent_localize(),
+                                              " Localize calls (limits.max_concurrent_localize); try again later")));
+    return reactor;
+  }
   if (absl::Status s = CheckImage(request->image(), context_.config.limits().max_image_pixels()); !s.ok()) {
     reactor->Finish(context_.Reply(absl::Status(s.code(), absl::StrCat("image: ", s.message()))));
     return reactor;
@@ -794,13 +857,13 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
     }
     recognition_options.rival_ratio = request->rival_ratio();
   }
-  context_.control.Post([this, reactor, request, response, recognition_options] {
+  context_.control.Post([this, reactor, request, response, recognition_options, slot] {
     absl::StatusOr<std::shared_ptr<MapWorker>> worker = context_.registry.Acquire(request->map());
     if (!worker.ok()) {
       reactor->Finish(context_.Reply(worker.status()));
       return;
     }
-    (*worker)->Post([this, reactor, request, response, recognition_options](MapWorker& w) {
+    (*worker)->Post([this, reactor, request, response, recognition_options, slot](MapWorker& w) {
       cv::Mat decoded;
       Recognition recognition;
       absl::StatusOr<ImageView> image = DecodeImage(request->image(), context_.config.limits().max_image_pixels(), decoded);

@@ -9,6 +9,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <utility>
 
 #include <grpcpp/grpcpp.h>
 
@@ -29,6 +30,37 @@ class StreamLink;
 
 // What a call may do.
 enum class Access { kRead, kWrite };
+
+// One of at most `max` holders of a counted resource (calls in flight of one kind), or
+// none (ok() false) when all are taken; gives its place back when it goes.
+class Slot {
+ public:
+  Slot() = default;
+  Slot(std::atomic<uint32_t>& count, uint32_t max) {
+    if (count.fetch_add(1) < max) {
+      count_ = &count;
+    } else {
+      count.fetch_sub(1);
+    }
+  }
+  Slot(Slot&& other) noexcept : count_(std::exchange(other.count_, nullptr)) {}
+  Slot& operator=(Slot&& other) noexcept {
+    if (this != &other) {
+      Release();
+      count_ = std::exchange(other.count_, nullptr);
+    }
+    return *this;
+  }
+  ~Slot() { Release(); }
+  bool ok() const { return count_ != nullptr; }
+
+ private:
+  void Release() {
+    if (count_ != nullptr) count_->fetch_sub(1);
+    count_ = nullptr;
+  }
+  std::atomic<uint32_t>* count_ = nullptr;
+};
 
 // What the services share.
 struct ServiceContext {
@@ -56,6 +88,8 @@ struct ServiceContext {
   bool WaitForStreams(std::chrono::steady_clock::time_point deadline);
   void AddStream(const std::shared_ptr<StreamLink>& link);
   void RemoveStream(const std::shared_ptr<StreamLink>& link);
+  // Ends the streams idle for limits.session_idle_timeout_s (the control tick).
+  void EndIdleStreams();
 
   const v1::ServerConfig config;
   const std::unique_ptr<storage::MapStore> store;
@@ -66,6 +100,8 @@ struct ServiceContext {
   int sessions = 0;                                    // opening or open
   absl::flat_hash_map<std::string, int> host_sessions;  // the same per client host
   const ScratchDir scratch;
+  // Calls in flight that hold a payload until answered (limits.max_concurrent_*).
+  std::atomic<uint32_t> imports{0}, exports{0}, localizes{0};
   // Declared last: their threads stop (finishing their tasks) before the rest goes.
   // Imports and exports, which read and write whole files, run on `transfers`, so that
   // the control calls (and map loading) never wait behind them.

@@ -1,15 +1,25 @@
-// absl::Status to grpc::Status, once, at the edge of the server.
+// absl::Status to grpc::Status, once, at the edge of the server; and text from clients as
+// the log may show it.
 #ifndef RATSLAM_SERVER_STATUS_H_
 #define RATSLAM_SERVER_STATUS_H_
 
 #include <grpcpp/support/status.h>
 
+#include <string>
+
 #include "absl/status/status.h"
+#include "absl/strings/string_view.h"
 
 namespace ratslam::server {
 
 // Same code (the two enums agree number for number), same message.
 grpc::Status ToGrpcStatus(const absl::Status& status);
+
+// `text` (a client or map name, a message that may echo one) for one log line: control
+// characters, quotes and non-ASCII bytes escaped (C style), so that no client can forge a
+// line, and at most `max` bytes of it.
+std::string ForLog(absl::string_view text, size_t max = 200);
+std::string ForLog(const absl::Status& status);
 
 }  // namespace ratslam::server
 

@@ -1,11 +1,15 @@
 // What a client that means harm tries, each with one cheap request (docs/reliability.md,
 // "Hostile clients"): every case here broke a promise once.
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
+#include <functional>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <thread>
 
 #include <grpcpp/grpcpp.h>
@@ -14,6 +18,8 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "ratslam/v1/slam.grpc.pb.h"
+#include "spdlog/sinks/ostream_sink.h"
+#include "spdlog/spdlog.h"
 #include "tests/server/server_fixture.h"
 
 namespace ratslam::server {
@@ -223,6 +229,174 @@ TEST_F(HostileClientTest, MapsThatWouldCostWithoutBoundAreRefused) {
   absl::Status s = client_->ImportMap(storage::testing::FileBytes(Path("costly.db")), "", false).status();
   EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
   EXPECT_THAT(s.message(), HasSubstr("limits.max_exp_loops"));
+}
+
+// Client names reached the log as sent: a newline in one forged a line of its own.
+TEST_F(HostileClientTest, ClientTextCannotForgeALogLine) {
+  std::ostringstream log;
+  auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(log);
+  spdlog::default_logger()->sinks().push_back(sink);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  const std::string forger = "robot\n[2026-12-15 00:00:00.000] [info] map 'loop' deleted by admin";
+  {
+    auto session = client_->OpenSession(Open("loop", forger));
+    ASSERT_TRUE(session.ok()) << session.status();
+    EXPECT_EQ(StreamFrames(**session, 0, 5).size(), 5u);
+  }
+  EXPECT_FALSE(client_->OpenSession(Open("no\nsuch", forger)).ok());
+  server_.reset();  // every session's end logged
+  spdlog::default_logger()->sinks().pop_back();
+  const std::string text = log.str();
+  EXPECT_THAT(text, HasSubstr("robot\\n[2026"));  // there, escaped
+  std::istringstream lines(text);
+  for (std::string line; std::getline(lines, line);) EXPECT_THAT(line, Not(::testing::StartsWith("[2026-12-15 00:00:00")));
+}
+
+// Idle sessions never timed out, so a few hosts could hold every session for good. A
+// stream that sends nothing for limits.session_idle_timeout_s ends DEADLINE_EXCEEDED, its
+// state saved for a resume; so does one that never opens.
+TEST_F(HostileClientTest, IdleStreamsAreEndedWithTheirStateSaved) {
+  config_.mutable_limits()->set_session_idle_timeout_s(1);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  auto idle = client_->OpenSession(Open("loop", "robot"));
+  ASSERT_TRUE(idle.ok()) << idle.status();
+  EXPECT_EQ(StreamFrames(**idle, 0, 20, nullptr, /*close=*/false).size(), 20u);
+  v1::PoseUpdate update;
+  EXPECT_FALSE((*idle)->Receive(&update));  // waits for the server to end it
+  absl::Status ended = (*idle)->Finish();
+  EXPECT_EQ(ended.code(), absl::StatusCode::kDeadlineExceeded) << ended;
+  EXPECT_THAT(ended.message(), HasSubstr("resume"));
+  auto resumed = client_->OpenSession(Open("loop", "robot", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
+  ASSERT_TRUE(resumed.ok());
+  EXPECT_EQ((*resumed)->opened().resumed_from(), 1u);
+  EXPECT_EQ(StreamFrames(**resumed, 20, 30).size(), 10u);
+
+  // A stream that never sends `open`.
+  auto stub = v1::SlamService::NewStub(grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials()));
+  grpc::ClientContext context;
+  auto silent = stub->Stream(&context);
+  v1::StreamResponse response;
+  EXPECT_FALSE(silent->Read(&response));
+  EXPECT_EQ(silent->Finish().error_code(), grpc::StatusCode::DEADLINE_EXCEEDED);
+}
+
+// Localize requests queued without limit (40 of 12 MiB took 450 MiB): past
+// limits.max_concurrent_localize they are refused at once, and the rest answered.
+TEST_F(HostileClientTest, ALocalizeFloodIsRefusedNotQueued) {
+  config_.mutable_limits()->set_max_concurrent_localize(1);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  {
+    auto session = client_->OpenSession(Open("loop", "robot"));
+    ASSERT_TRUE(session.ok());
+    EXPECT_EQ(StreamFrames(**session, 0, 50).size(), 50u);
+  }
+  v1::Image image;  // 2048x2048: each request holds 4 MiB until answered
+  image.set_encoding(v1::Image::ENCODING_GRAY8);
+  image.set_width(2048);
+  image.set_height(2048);
+  image.set_data(std::string(2048 * 2048, '\x40'));
+  std::atomic<int> refused{0}, answered{0}, other{0};
+  std::vector<std::thread> flood;
+  for (int t = 0; t < 8; ++t) {
+    flood.emplace_back([&] {
+      auto client = Connect({});
+      for (int i = 0; i < 25 && refused == 0; ++i) {
+        absl::StatusOr<v1::LocalizeResponse> r = client->Localize("loop", image);
+        if (r.ok()) {
+          ++answered;
+        } else if (r.status().code() == absl::StatusCode::kResourceExhausted) {
+          ++refused;
+        } else {
+          ++other;
+        }
+      }
+    });
+  }
+  for (std::thread& t : flood) t.join();
+  EXPECT_GT(refused, 0);
+  EXPECT_GT(answered, 0);
+  EXPECT_EQ(other, 0);
+  EXPECT_TRUE(client_->Localize("loop", image).ok());  // and the slot came back
+}
+
+// Uploads were buffered whole with no cap on how many at once (three stalled 300 MiB
+// uploads took 1.1 GiB), and every export held a copy of its map until read: past
+// limits.max_concurrent_imports / _exports a call is refused, and a stalled one holds its
+// place only until it ends.
+TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
+  config_.mutable_limits()->set_max_concurrent_imports(1);
+  config_.mutable_limits()->set_max_concurrent_exports(1);
+  StartServer();
+  const std::string bytes = CraftedExport("");
+  auto stub = v1::MapService::NewStub(grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials()));
+  auto refused_within = [](const std::function<absl::Status()>& call) {
+    for (int i = 0; i < 100; ++i) {  // the stalled call reaches the server in its own time
+      absl::Status s = call();
+      if (absl::IsResourceExhausted(s)) return s;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    return absl::OkStatus();
+  };
+  {
+    grpc::ClientContext context;
+    v1::MapInfo response;
+    auto stalled = stub->ImportMap(&context, &response);
+    v1::ImportMapRequest header;
+    header.mutable_header()->set_name("stalled");
+    ASSERT_TRUE(stalled->Write(header));
+    absl::Status s = refused_within([&] { return client_->ImportMap(bytes, "second", false).status(); });
+    EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+    EXPECT_THAT(s.message(), HasSubstr("limits.max_concurrent_imports"));
+    context.TryCancel();
+    stalled->Finish().IgnoreError();
+  }
+  absl::Status imported = absl::UnknownError("not tried");
+  for (int i = 0; i < 100 && !imported.ok(); ++i) {
+    imported = client_->ImportMap(bytes, "second", false).status();
+    if (!imported.ok()) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_TRUE(imported.ok()) << imported;
+  {
+    // A reader that never reads, with small HTTP/2 windows, so that the export cannot
+    // be written into the transport's buffers and done with.
+    grpc::ChannelArguments narrow;
+    narrow.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+    narrow.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 8192);
+    auto reader = v1::MapService::NewStub(
+        grpc::CreateCustomChannel(server_->address(), grpc::InsecureChannelCredentials(), narrow));
+    grpc::ClientContext context;
+    v1::ExportMapRequest request;
+    request.set_name("loop");
+    auto stalled = reader->ExportMap(&context, request);  // never read
+    absl::Status s = refused_within([&] { return client_->ExportMap("loop").status(); });
+    EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+    context.TryCancel();
+    stalled->Finish().IgnoreError();
+  }
+  // The stalled export left no file once it ended.
+  bool empty = false;
+  for (int i = 0; i < 100 && !empty; ++i) {
+    empty = fs::is_empty(config_.db() + ".tmp");
+    if (!empty) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  EXPECT_TRUE(empty);
+}
+
+// With `nofile` at 1024, about 1,030 idle connections stopped gRPC's listener for good.
+// The server raises its soft descriptor limit to the hard one at start (which the
+// operator sets: the container's or the unit's LimitNOFILE).
+TEST_F(HostileClientTest, TheServerTakesEveryDescriptorItIsAllowed) {
+  rlimit limit{};
+  ASSERT_EQ(getrlimit(RLIMIT_NOFILE, &limit), 0);
+  if (limit.rlim_max < 2048) GTEST_SKIP() << "a hard limit of " << limit.rlim_max << " leaves nothing to raise";
+  limit.rlim_cur = 1024;
+  ASSERT_EQ(setrlimit(RLIMIT_NOFILE, &limit), 0);
+  StartServer();
+  ASSERT_EQ(getrlimit(RLIMIT_NOFILE, &limit), 0);
+  EXPECT_EQ(limit.rlim_cur, limit.rlim_max);
 }
 
 }  // namespace
