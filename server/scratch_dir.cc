@@ -9,6 +9,7 @@
 #include <cstring>
 #include <filesystem>
 #include <system_error>
+#include <utility>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
@@ -52,28 +53,58 @@ absl::StatusOr<ScratchDir> ScratchDir::Prepare(const std::string& db_path) {
   return ScratchDir(path);
 }
 
-absl::StatusOr<std::string> ScratchDir::WriteNewFile(absl::string_view prefix, absl::string_view data) const {
+absl::StatusOr<ScratchFile> ScratchDir::CreateFile(absl::string_view prefix) const {
   std::string pattern = absl::StrCat(path_, "/", prefix, "XXXXXX");
   const int fd = mkstemp(pattern.data());  // O_CREAT | O_EXCL, mode 0600
   if (fd < 0) return Errno("cannot create a file in", path_);
+  return ScratchFile(std::move(pattern), fd);
+}
+
+ScratchFile::ScratchFile(ScratchFile&& other) noexcept
+    : path_(std::move(other.path_)), fd_(std::exchange(other.fd_, -1)) {
+  other.path_.clear();
+}
+
+ScratchFile& ScratchFile::operator=(ScratchFile&& other) noexcept {
+  if (this != &other) {
+    Remove();
+    path_ = std::move(other.path_);
+    other.path_.clear();
+    fd_ = std::exchange(other.fd_, -1);
+  }
+  return *this;
+}
+
+ScratchFile::~ScratchFile() { Remove(); }
+
+void ScratchFile::Remove() {
+  if (fd_ >= 0) close(fd_);
+  fd_ = -1;
+  if (!path_.empty()) RemoveDatabaseFiles(path_);
+  path_.clear();
+}
+
+absl::Status ScratchFile::Append(absl::string_view data) {
+  if (fd_ < 0) return absl::FailedPreconditionError("the file is closed");
   size_t written = 0;
   while (written < data.size()) {
-    const ssize_t n = write(fd, data.data() + written, data.size() - written);
+    const ssize_t n = write(fd_, data.data() + written, data.size() - written);
     if (n < 0 && errno == EINTR) continue;
     if (n <= 0) {
-      const int error = errno;
-      close(fd);
-      unlink(pattern.c_str());
       return absl::ResourceExhaustedError(
-          absl::StrCat("cannot write ", data.size(), " bytes to the server's scratch folder: ", std::strerror(error)));
+          absl::StrCat("cannot write to the server's scratch folder: ", std::strerror(errno)));
     }
     written += static_cast<size_t>(n);
   }
-  if (close(fd) != 0) {
-    unlink(pattern.c_str());
-    return absl::ResourceExhaustedError("cannot write to the server's scratch folder");
-  }
-  return pattern;
+  return absl::OkStatus();
+}
+
+absl::Status ScratchFile::Close() {
+  if (fd_ < 0) return absl::OkStatus();
+  const int rc = close(fd_);
+  fd_ = -1;
+  if (rc != 0) return absl::ResourceExhaustedError("cannot write to the server's scratch folder");
+  return absl::OkStatus();
 }
 
 absl::StatusOr<std::string> ScratchDir::CreateFolder(absl::string_view prefix) const {

@@ -13,6 +13,28 @@
 
 namespace ratslam::server {
 
+// A file being written in a scratch folder: removed (with its journal files) when this
+// goes, unless Release()d.
+class ScratchFile {
+ public:
+  ScratchFile() = default;
+  ScratchFile(std::string path, int fd) : path_(std::move(path)), fd_(fd) {}
+  ScratchFile(ScratchFile&& other) noexcept;
+  ScratchFile& operator=(ScratchFile&& other) noexcept;
+  ~ScratchFile();
+
+  const std::string& path() const { return path_; }
+  // Appends `data`; ResourceExhausted when the disk is full.
+  absl::Status Append(absl::string_view data);
+  // Closes the descriptor (the file stays until this goes).
+  absl::Status Close();
+
+ private:
+  void Remove();
+  std::string path_;
+  int fd_ = -1;
+};
+
 class ScratchDir {
  public:
   // `<db>.tmp/` for a database file, or a new folder in the system's temp folder for an
@@ -22,9 +44,9 @@ class ScratchDir {
 
   const std::string& path() const { return path_; }
 
-  // A new file (mode 0600) named `prefix` plus a random part, holding `data`; its path.
-  // ResourceExhausted when the disk is full (and nothing is left behind).
-  absl::StatusOr<std::string> WriteNewFile(absl::string_view prefix, absl::string_view data) const;
+  // A new empty file (mode 0600, O_EXCL) named `prefix` plus a random part, open for
+  // appending.
+  absl::StatusOr<ScratchFile> CreateFile(absl::string_view prefix) const;
   // A new empty folder (mode 0700) named `prefix` plus a random part; its path.
   absl::StatusOr<std::string> CreateFolder(absl::string_view prefix) const;
 

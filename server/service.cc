@@ -742,18 +742,31 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
         return;
       }
       header_ = request_.header();
+      absl::StatusOr<ScratchFile> file = context_.scratch.CreateFile("import-");
+      if (!file.ok()) {
+        Finish(context_.Reply(file.status()));
+        return;
+      }
+      file_ = std::move(*file);
     } else {
       if (!request_.has_chunk()) {
         Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "after the header, ImportMap takes chunks only"));
         return;
       }
-      if (data_.size() + request_.chunk().size() > context_.config.limits().max_import_bytes()) {
+      if (bytes_ + request_.chunk().size() > context_.config.limits().max_import_bytes()) {
         Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                             absl::StrCat("the map is larger than the server's limit of ",
                                          context_.config.limits().max_import_bytes(), " bytes")));
         return;
       }
-      data_ += request_.chunk();
+      // Each chunk goes to the file as it comes, so that an upload holds one message in
+      // memory, whatever its size. (A write to the page cache; the disk is met later.)
+      if (absl::Status s = file_.Append(request_.chunk()); !s.ok()) {
+        Finish(context_.Reply(s));
+        return;
+      }
+      bytes_ += request_.chunk().size();
+      request_.clear_chunk();
     }
     StartRead(&request_);
   }
@@ -781,9 +794,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
       return absl::ResourceExhaustedError(
           absl::StrCat("the server has its limit of ", context_.config.limits().max_maps(), " maps"));
     }
-    absl::StatusOr<std::string> path = context_.scratch.WriteNewFile("import-", data_);
-    std::string().swap(data_);  // the file holds it now
-    if (!path.ok()) return path.status();
+    if (absl::Status s = file_.Close(); !s.ok()) return s;
     storage::ImportOptions options;
     options.as_name = name;
     options.replace = header_->replace();
@@ -797,9 +808,9 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
       if (options.replace && !options.as_name.empty()) {
         if (absl::Status s = context_.registry.Unload(options.as_name); !s.ok()) return s;
       }
-      return context_.store->ImportMap(*path, options);
+      return context_.store->ImportMap(file_.path(), options);
     }();
-    RemoveDatabaseFiles(*path);
+    file_ = ScratchFile();  // removed
     if (!info.ok()) return info.status();
     FillMapInfo(*info, 0, response_);
     return absl::OkStatus();
@@ -810,7 +821,8 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   v1::MapInfo* response_;
   v1::ImportMapRequest request_;
   std::optional<v1::ImportMapRequest::Header> header_;
-  std::string data_;
+  ScratchFile file_;  // the upload so far; removed with the reactor
+  uint64_t bytes_ = 0;
   std::atomic<bool> cancelled_{false};
   Slot slot_;
 };

@@ -28,6 +28,7 @@
 #include "client/map_client.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
+#include "tests/server/server_process.h"
 #include "tests/server/wire_frames.h"
 #include "tests/storage/store_test_util.h"
 #include "tests/test_util.h"
@@ -44,69 +45,7 @@ uint64_t EnvOr(const char* name, uint64_t fallback) {
   return value != nullptr && *value != '\0' ? std::strtoull(value, nullptr, 10) : fallback;
 }
 
-// ratslam-server as a child process, its output appended to `log`, where a line says
-// where it listens.
-class ServerProcess {
- public:
-  static std::optional<ServerProcess> Start(const std::string& db, const std::string& log) {
-    const off_t log_start = [&] {
-      struct stat st {};
-      return stat(log.c_str(), &st) == 0 ? st.st_size : 0;
-    }();
-    const pid_t pid = fork();
-    if (pid < 0) return std::nullopt;
-    if (pid == 0) {
-      const int out = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-      if (out >= 0) {
-        dup2(out, STDOUT_FILENO);
-        dup2(out, STDERR_FILENO);
-      }
-      execl(RATSLAM_SERVER_BINARY, RATSLAM_SERVER_BINARY, "--listen", "127.0.0.1:0", "--db", db.c_str(),
-            static_cast<char*>(nullptr));
-      _exit(127);
-    }
-    ServerProcess server;
-    server.pid_ = pid;
-    const std::string prefix = "listening on ";
-    for (int attempt = 0; attempt < 500; ++attempt) {
-      std::ifstream in(log);
-      in.seekg(log_start);
-      for (std::string line; std::getline(in, line);) {
-        if (line.rfind(prefix, 0) == 0) {
-          server.address_ = line.substr(prefix.size());
-          return server;
-        }
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    server.Kill();
-    return std::nullopt;
-  }
-
-  const std::string& address() const { return address_; }
-
-  // SIGKILL; returns once the process is gone.
-  void Kill() {
-    if (pid_ <= 0) return;
-    kill(pid_, SIGKILL);
-    waitpid(pid_, nullptr, 0);
-    pid_ = -1;
-  }
-
-  // SIGTERM; the exit status.
-  int Stop() {
-    kill(pid_, SIGTERM);
-    int status = 0;
-    waitpid(pid_, &status, 0);
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  }
-
- private:
-  pid_t pid_ = -1;
-  std::string address_;
-};
-
+using testing::ServerProcess;
 using testing::WireFrame;
 
 // What one client was told: the largest landmark and experience ids reported as created.

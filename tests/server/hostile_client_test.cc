@@ -6,7 +6,9 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <functional>
+#include <optional>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -21,6 +23,7 @@
 #include "spdlog/sinks/ostream_sink.h"
 #include "spdlog/spdlog.h"
 #include "tests/server/server_fixture.h"
+#include "tests/server/server_process.h"
 
 namespace ratslam::server {
 namespace {
@@ -397,6 +400,60 @@ TEST_F(HostileClientTest, TheServerTakesEveryDescriptorItIsAllowed) {
   StartServer();
   ASSERT_EQ(getrlimit(RLIMIT_NOFILE, &limit), 0);
   EXPECT_EQ(limit.rlim_cur, limit.rlim_max);
+}
+
+// ImportMap buffered each upload whole in memory (three stalled 300 MiB uploads took RSS
+// from 59 to 1,157 MiB). Chunks now go to the upload's file as they come: while three
+// uploads of 128 MiB stall, the server program's resident memory grows by what gRPC and
+// the allocator keep (about 150 MiB here, whatever the uploads' size), not by the 384 MiB
+// sent, and other calls are answered meanwhile.
+TEST_F(HostileClientTest, StalledUploadsCostTheServerBuffersNotTheirSize) {
+  constexpr int kUploadMiB = 128;
+  std::ofstream(Path("server.pbtxt")) << "limits { max_concurrent_imports: 3 }\n";
+  std::optional<testing::ServerProcess> server =
+      testing::ServerProcess::Start(Path("maps.db"), Path("server.log"), {"--config", Path("server.pbtxt")});
+  ASSERT_TRUE(server.has_value()) << storage::testing::FileBytes(Path("server.log"));
+  auto channel = grpc::CreateChannel(server->address(), grpc::InsecureChannelCredentials());
+  auto stub = v1::MapService::NewStub(channel);
+  {
+    grpc::ClientContext context;
+    v1::ListMapsResponse maps;
+    ASSERT_TRUE(stub->ListMaps(&context, {}, &maps).ok());
+  }
+  const uint64_t before = server->ResidentBytes();
+  ASSERT_GT(before, 0u);
+  struct Upload {
+    grpc::ClientContext context;
+    v1::MapInfo response;
+    std::unique_ptr<grpc::ClientWriter<v1::ImportMapRequest>> writer;
+  };
+  std::vector<std::unique_ptr<Upload>> uploads;
+  v1::ImportMapRequest chunk;
+  chunk.set_chunk(std::string(1 << 20, '\x5a'));
+  for (int u = 0; u < 3; ++u) {
+    auto upload = std::make_unique<Upload>();
+    upload->writer = stub->ImportMap(&upload->context, &upload->response);
+    v1::ImportMapRequest header;
+    header.mutable_header()->set_name(absl::StrCat("stalled", u));
+    ASSERT_TRUE(upload->writer->Write(header));
+    for (int i = 0; i < kUploadMiB; ++i) ASSERT_TRUE(upload->writer->Write(chunk)) << u << " " << i;
+    uploads.push_back(std::move(upload));
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));  // the last chunks arrive
+  const uint64_t during = server->ResidentBytes();
+  {
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(2));
+    v1::ListMapsResponse maps;
+    EXPECT_TRUE(stub->ListMaps(&context, {}, &maps).ok());
+  }
+  for (auto& upload : uploads) upload->context.TryCancel();
+  for (auto& upload : uploads) upload->writer->Finish().IgnoreError();
+  EXPECT_EQ(server->Stop(), 0);
+  const double grown_mib = (static_cast<double>(during) - static_cast<double>(before)) / (1 << 20);
+  std::printf("server RSS %.1f MiB before, %.1f MiB with 3 stalled %d MiB uploads\n",
+              static_cast<double>(before) / (1 << 20), static_cast<double>(during) / (1 << 20), kUploadMiB);
+  EXPECT_LT(grown_mib, 1.5 * kUploadMiB) << "the uploads are held in memory";
 }
 
 }  // namespace
