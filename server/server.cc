@@ -2,11 +2,16 @@
 
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <fstream>
+#include <memory>
 #include <sstream>
+#include <vector>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/impl/server_builder_option.h>
+#include <grpcpp/impl/server_builder_plugin.h>
 #include <grpcpp/resource_quota.h>
 
 #include "absl/strings/str_cat.h"
@@ -24,6 +29,18 @@ absl::StatusOr<std::string> ReadPem(const std::string& path, const char* what) {
   text << in.rdbuf();
   return text.str();
 }
+
+// Drops gRPC's reflection plugin, which InitProtoReflectionServerBuilderPlugin adds to
+// every builder of the process.
+class WithoutReflection final : public grpc::ServerBuilderOption {
+ public:
+  void UpdateArguments(grpc::ChannelArguments*) override {}
+  void UpdatePlugins(std::vector<std::unique_ptr<grpc::ServerBuilderPlugin>>* plugins) override {
+    plugins->erase(std::remove_if(plugins->begin(), plugins->end(),
+                                  [](const auto& p) { return p->name() == "proto_server_reflection"; }),
+                   plugins->end());
+  }
+};
 
 // Descriptors: each connection takes one, and gRPC's listener stopped for good when
 // accept() ran out. The soft limit goes up to the hard one, which an operator sets.
@@ -76,6 +93,10 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
+  // Reflection takes no token (gRPC's service checks none), and it describes the whole
+  // API to whoever asks: with a token, it is not served. Health stays open, as load
+  // balancers and orchestrators expect of it.
+  if (!server->context_->tokens.read_write.empty()) builder.SetOption(std::make_unique<WithoutReflection>());
   builder.AddListeningPort(config.listen(), credentials, &server->port_);
   const ServerConfig::Limits& limits = config.limits();
   builder.SetMaxReceiveMessageSize(static_cast<int>(limits.max_message_bytes()));

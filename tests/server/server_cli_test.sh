@@ -9,7 +9,7 @@ rm -rf "$dir" && mkdir -p "$dir"
 fail() { echo "FAILED: $*"; [ -f "$dir/server.log" ] && cat "$dir/server.log"; exit 1; }
 
 start() {
-  "$server" --listen 127.0.0.1:0 --db "$dir/maps.db" > "$dir/server.log" 2>&1 &
+  "$server" --listen 127.0.0.1:0 --db "$dir/maps.db" "$@" > "$dir/server.log" 2>&1 &
   pid=$!
   for _ in $(seq 100); do
     addr=$(sed -n 's/^listening on //p' "$dir/server.log")
@@ -77,5 +77,13 @@ start  # the same database, a new process
 "$client" --server "$addr" maps export loop "$dir/loop.db" | grep -q "exported" || fail "export"
 "$client" --server "$addr" maps import "$dir/loop.db" --as copy | grep -q "imported map 'copy'" || fail "import"
 "$client" --server "$addr" maps list | grep -q "^copy" || fail "list"
+stop
+# With an access token, health stays open (as load balancers expect) and reflection,
+# which would describe the API to anyone, is not served.
+echo "tok-$$" > "$dir/token"
+echo "access_token_file: \"$dir/token\"" > "$dir/token.pbtxt"
+start --config "$dir/token.pbtxt"
+"$client" --server "$addr" health | grep -q SERVING || fail "health with a token"
+if "$probe" "$addr" > /dev/null 2>&1; then fail "reflection is served without the token"; fi
 stop
 echo "ratslam-server works"
