@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "storage/file_digest.h"
 
 namespace ratslam::client {
 
@@ -146,25 +147,35 @@ absl::StatusOr<v1::MapStats> MapClient::GetMapStats(const std::string& name) {
   return stats;
 }
 
-absl::StatusOr<std::string> MapClient::ExportMap(const std::string& name) {
+absl::StatusOr<std::string> MapClient::ExportMap(const std::string& name, std::string* sha256) {
   v1::ExportMapRequest request;
   request.set_name(name);
   auto context = NewContext();
   auto reader = maps_->ExportMap(context.get(), request);
-  std::string bytes;
+  std::string bytes, digest;
   v1::MapChunk chunk;
-  while (reader->Read(&chunk)) bytes += chunk.data();
+  while (reader->Read(&chunk)) {
+    bytes += chunk.data();
+    if (!chunk.sha256().empty()) digest = chunk.sha256();
+  }
   if (grpc::Status s = reader->Finish(); !s.ok()) return FromGrpc(s);
+  if (digest.empty()) return absl::DataLossError("the export ended without its SHA-256");
+  if (storage::Sha256Of(bytes) != digest) {
+    return absl::DataLossError("the exported map arrived damaged: its SHA-256 is not the server's");
+  }
+  if (sha256 != nullptr) *sha256 = digest;
   return bytes;
 }
 
-absl::StatusOr<v1::MapInfo> MapClient::ImportMap(const std::string& bytes, const std::string& name, bool replace) {
+absl::StatusOr<v1::MapInfo> MapClient::ImportMap(const std::string& bytes, const std::string& name, bool replace,
+                                                 const std::string& sha256) {
   auto context = NewContext();
   v1::MapInfo info;
   auto writer = maps_->ImportMap(context.get(), &info);
   v1::ImportMapRequest request;
   request.mutable_header()->set_name(name);
   request.mutable_header()->set_replace(replace);
+  request.mutable_header()->set_sha256(sha256);
   bool ok = writer->Write(request);
   static constexpr size_t kChunk = 1 << 20;
   for (size_t at = 0; ok && at < bytes.size(); at += kChunk) {

@@ -85,8 +85,13 @@ class MapClient {
   absl::Status DeleteMap(const std::string& name);
   absl::StatusOr<v1::MapStats> GetMapStats(const std::string& name);
   // The map as a standalone map database file's bytes.
-  absl::StatusOr<std::string> ExportMap(const std::string& name);
-  absl::StatusOr<v1::MapInfo> ImportMap(const std::string& bytes, const std::string& name, bool replace);
+  // The map as a map database file. The server's SHA-256 of it is checked on arrival
+  // (DATA_LOSS if it differs) and given in `sha256` when asked, to send with an import.
+  absl::StatusOr<std::string> ExportMap(const std::string& name, std::string* sha256 = nullptr);
+  // Uploads a map database file; with `sha256` (an export's), the server refuses a file
+  // that differs from it (DATA_LOSS).
+  absl::StatusOr<v1::MapInfo> ImportMap(const std::string& bytes, const std::string& name, bool replace,
+                                        const std::string& sha256 = "");
   // Which place of `map` one image shows; `rival_ratio` as LocalizeRequest's (0: 0.8).
   absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image,
                                                 double rival_ratio = 0);

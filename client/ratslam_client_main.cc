@@ -16,6 +16,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <mutex>
 #include <sstream>
@@ -23,7 +24,9 @@
 #include <unistd.h>
 
 #include "CLI/CLI.hpp"
+#include "absl/algorithm/container.h"
 #include "absl/strings/ascii.h"
+#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/map_client.h"
@@ -33,9 +36,12 @@
 #include "eval/dataset_args.h"
 #include "google/protobuf/text_format.h"
 #include "server/frame_memory.h"
+#include "storage/file_digest.h"
 
 namespace ratslam::client {
 namespace {
+
+namespace fs = std::filesystem;
 
 using Clock = std::chrono::steady_clock;
 
@@ -333,20 +339,34 @@ int Main(int argc, char** argv) {
     return 0;
   }
   if (export_cmd->parsed()) {
-    absl::StatusOr<std::string> bytes = client.ExportMap(name);
+    std::string sha256;
+    absl::StatusOr<std::string> bytes = client.ExportMap(name, &sha256);
     if (!bytes.ok()) return Fail(bytes.status());
     std::ofstream out(file, std::ios::binary);
     out.write(bytes->data(), static_cast<std::streamsize>(bytes->size()));
+    // Beside it, its digest as sha256sum writes one: an import checks the file against it.
+    std::ofstream(file + ".sha256") << storage::Hex(sha256) << "  " << fs::path(file).filename().string() << "\n";
     if (!out) return Fail(absl::InternalError(absl::StrCat("cannot write ", file)), 2);
-    std::printf("exported map '%s' to %s (%zu bytes)\n", name.c_str(), file.c_str(), bytes->size());
+    std::printf("exported map '%s' to %s (%zu bytes; SHA-256 in %s.sha256)\n", name.c_str(), file.c_str(),
+                bytes->size(), file.c_str());
     return 0;
   }
   if (import_cmd->parsed()) {
     absl::StatusOr<std::string> bytes = ReadFile(file);
     if (!bytes.ok()) return Fail(bytes.status(), 2);
-    absl::StatusOr<v1::MapInfo> info = client.ImportMap(*bytes, as_name, replace);
+    // The digest its export wrote, when it is there.
+    std::string sha256;
+    if (absl::StatusOr<std::string> line = ReadFile(file + ".sha256"); line.ok()) {
+      const std::string hex = line->substr(0, line->find_first_of(" \n"));
+      if (hex.size() != 2 * storage::Sha256::kBytes || !absl::c_all_of(hex, absl::ascii_isxdigit)) {
+        return Fail(absl::InvalidArgumentError(absl::StrCat(file, ".sha256 does not hold a SHA-256")), 2);
+      }
+      sha256 = absl::HexStringToBytes(hex);
+    }
+    absl::StatusOr<v1::MapInfo> info = client.ImportMap(*bytes, as_name, replace, sha256);
     if (!info.ok()) return Fail(info.status());
-    std::printf("imported map '%s'\n", info->name().c_str());
+    std::printf("imported map '%s'%s\n", info->name().c_str(),
+                sha256.empty() ? "" : absl::StrCat(" (checked against ", file, ".sha256)").c_str());
     return 0;
   }
   if (stats_cmd->parsed()) {

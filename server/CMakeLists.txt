@@ -16,7 +16,7 @@ add_library(ratslam_server
   status.cc
 )
 target_link_libraries(ratslam_server
-  PUBLIC ratslam_storage ratslam_grpc_proto ratslam_frame_memory gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs JPEG::JPEG
+  PUBLIC ratslam_storage ratslam_file_digest ratslam_grpc_proto ratslam_frame_memory gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs JPEG::JPEG
          spdlog::spdlog)
 ratslam_warnings(ratslam_server)
 

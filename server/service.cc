@@ -13,6 +13,7 @@
 #include "server/frames.h"
 #include "server/reactor.h"
 #include "server/status.h"
+#include "storage/file_digest.h"
 #include "spdlog/spdlog.h"
 
 namespace ratslam::server {
@@ -621,6 +622,12 @@ namespace {
 
 class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapChunk>> {
  public:
+  // Every end of the call gives its place back first (see Slot::Release).
+  void Finish(grpc::Status status) {
+    slot_.Release();
+    HandingOff::Finish(std::move(status));
+  }
+
   ExportReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::ExportMapRequest& request)
       : context_(context), slot_(context.exports, context.config.limits().max_concurrent_exports()) {
     if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
@@ -683,15 +690,25 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
 
   void WriteNext() {
     static constexpr size_t kChunk = 1 << 20;
+    if (sent_digest_) {
+      Finish(grpc::Status::OK);
+      return;
+    }
     buffer_.resize(kChunk);
     file_.read(buffer_.data(), static_cast<std::streamsize>(kChunk));
     const auto n = static_cast<size_t>(file_.gcount());
+    chunk_.Clear();
     if (n == 0) {
-      Finish(file_.eof() ? grpc::Status::OK
-                         : grpc::Status(grpc::StatusCode::INTERNAL, "reading the exported map back failed"));
-      return;
+      if (!file_.eof()) {
+        Finish(grpc::Status(grpc::StatusCode::INTERNAL, "reading the exported map back failed"));
+        return;
+      }
+      chunk_.set_sha256(digest_.Finish());
+      sent_digest_ = true;
+    } else {
+      chunk_.set_data(buffer_.data(), n);
+      digest_.Update(chunk_.data());
     }
-    chunk_.set_data(buffer_.data(), n);
     StartWrite(&chunk_);
   }
 
@@ -699,11 +716,19 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
   Slot slot_;
   std::ifstream file_;
   std::string buffer_;
+  storage::Sha256 digest_;
+  bool sent_digest_ = false;
   v1::MapChunk chunk_;
 };
 
 class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::ImportMapRequest>> {
  public:
+  // Every end of the call gives its place back first (see Slot::Release).
+  void Finish(grpc::Status status) {
+    slot_.Release();
+    HandingOff::Finish(std::move(status));
+  }
+
   ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
       : context_(context),
         call_(call),
@@ -765,6 +790,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
         Finish(context_.Reply(s));
         return;
       }
+      digest_.Update(request_.chunk());
       bytes_ += request_.chunk().size();
       request_.clear_chunk();
     }
@@ -795,6 +821,14 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
           absl::StrCat("the server has its limit of ", context_.config.limits().max_maps(), " maps"));
     }
     if (absl::Status s = file_.Close(); !s.ok()) return s;
+    if (!header_->sha256().empty()) {
+      if (const std::string got = digest_.Finish(); got != header_->sha256()) {
+        return absl::DataLossError(absl::StrCat("the upload's SHA-256 is ", storage::Hex(got), ", not the ",
+                                                storage::Hex(header_->sha256()),
+                                                " its export gave: the file was damaged on its way or where it was "
+                                                "kept; nothing was imported"));
+      }
+    }
     storage::ImportOptions options;
     options.as_name = name;
     options.replace = header_->replace();
@@ -823,6 +857,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   std::optional<v1::ImportMapRequest::Header> header_;
   ScratchFile file_;  // the upload so far; removed with the reactor
   uint64_t bytes_ = 0;
+  storage::Sha256 digest_;
   std::atomic<bool> cancelled_{false};
   Slot slot_;
 };
@@ -872,6 +907,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
   context_.control.Post([this, reactor, request, response, recognition_options, slot] {
     absl::StatusOr<std::shared_ptr<MapWorker>> worker = context_.registry.Acquire(request->map());
     if (!worker.ok()) {
+      slot->Release();
       reactor->Finish(context_.Reply(worker.status()));
       return;
     }
@@ -912,6 +948,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
         }
       }
       const std::string name = w.name();
+      slot->Release();
       reactor->Finish(context_.Reply(s));
       context_.registry.Release(name);
     });

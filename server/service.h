@@ -53,12 +53,14 @@ class Slot {
   }
   ~Slot() { Release(); }
   bool ok() const { return count_ != nullptr; }
-
- private:
+  // Gives the place back now: before a call is finished, so that a client whose next
+  // call follows the answer never finds it still taken.
   void Release() {
     if (count_ != nullptr) count_->fetch_sub(1);
     count_ = nullptr;
   }
+
+ private:
   std::atomic<uint32_t>* count_ = nullptr;
 };
 

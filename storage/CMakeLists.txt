@@ -1,4 +1,10 @@
 # ratslam_storage: the SQLite map store, and the ratslam-map command line tool.
+# The digest map files travel with (the server and the client library both need it).
+add_library(ratslam_file_digest file_digest.cc)
+target_include_directories(ratslam_file_digest PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(ratslam_file_digest PUBLIC OpenSSL::Crypto absl::strings)
+ratslam_warnings(ratslam_file_digest)
+
 add_library(ratslam_storage
   schema.cc
   sqlite.cc

@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <functional>
 #include <optional>
+#include <random>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -454,6 +455,28 @@ TEST_F(HostileClientTest, StalledUploadsCostTheServerBuffersNotTheirSize) {
   std::printf("server RSS %.1f MiB before, %.1f MiB with 3 stalled %d MiB uploads\n",
               static_cast<double>(before) / (1 << 20), static_cast<double>(during) / (1 << 20), kUploadMiB);
   EXPECT_LT(grown_mib, 1.5 * kUploadMiB) << "the uploads are held in memory";
+}
+
+// 29 of 40 exports with one bit flipped imported with silently changed content. An export
+// ends with its SHA-256, which the client checks and sends back with the import: every
+// flipped file is refused, DATA_LOSS, and the intact one imports.
+TEST_F(HostileClientTest, AnExportCarriesItsDigestAndADamagedFileIsRefused) {
+  StartServer();
+  CraftedExport("");  // maps "loop"
+  std::string sha256;
+  absl::StatusOr<std::string> bytes = client_->ExportMap("loop", &sha256);
+  ASSERT_TRUE(bytes.ok()) << bytes.status();
+  ASSERT_EQ(sha256.size(), 32u);
+  std::mt19937 random(40);
+  for (int i = 0; i < 40; ++i) {
+    std::string flipped = *bytes;
+    const size_t at = random() % flipped.size();
+    flipped[at] = static_cast<char>(flipped[at] ^ (1 << (random() % 8)));
+    absl::Status s = client_->ImportMap(flipped, "flipped", false, sha256).status();
+    EXPECT_EQ(s.code(), absl::StatusCode::kDataLoss) << "byte " << at << ": " << s;
+  }
+  EXPECT_EQ(client_->GetMap("flipped").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_TRUE(client_->ImportMap(*bytes, "intact", false, sha256).ok());
 }
 
 }  // namespace

@@ -75,7 +75,14 @@ stop
 start  # the same database, a new process
 "$client" --server "$addr" stats loop | grep -q "landmarks       42" || fail "the map did not survive a restart"
 "$client" --server "$addr" maps export loop "$dir/loop.db" | grep -q "exported" || fail "export"
-"$client" --server "$addr" maps import "$dir/loop.db" --as copy | grep -q "imported map 'copy'" || fail "import"
+(cd "$dir" && sha256sum -c loop.db.sha256 > /dev/null) || fail "the export's .sha256 does not check with sha256sum"
+"$client" --server "$addr" maps import "$dir/loop.db" --as copy | grep -q "imported map 'copy' (checked against" ||
+  fail "import"
+# A damaged copy of the file, with the export's digest beside it, is refused.
+cp "$dir/loop.db" "$dir/damaged.db" && sed "s/loop.db/damaged.db/" "$dir/loop.db.sha256" > "$dir/damaged.db.sha256"
+printf '\001' | dd of="$dir/damaged.db" bs=1 seek=5000 conv=notrunc 2>/dev/null
+set +e; out=$("$client" --server "$addr" maps import "$dir/damaged.db" --as damaged 2>&1); code=$?; set -e
+[ "$code" != 0 ] && echo "$out" | grep -q "DATA_LOSS" || fail "a damaged file was imported: $out"
 "$client" --server "$addr" maps list | grep -q "^copy" || fail "list"
 stop
 # With an access token, health stays open (as load balancers expect) and reflection,
