@@ -3,11 +3,16 @@
 #include <sys/resource.h>
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <memory>
 #include <sstream>
 #include <vector>
 
+#include <grpc/support/log.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/impl/server_builder_option.h>
@@ -41,6 +46,45 @@ class WithoutReflection final : public grpc::ServerBuilderOption {
                    plugins->end());
   }
 };
+
+// gRPC 1.51 says its listener gave up only in its log ("Failed accept4: Too many open
+// files"); the log function sees that line (and sends every line to our log). One
+// flag for the process: every server in it checks its listener when it is set.
+std::atomic<bool> g_listener_lost{false};
+
+void OnGrpcLog(gpr_log_func_args* args) {
+  if (args->message != nullptr && std::strstr(args->message, "Failed accept4") != nullptr &&
+      (std::strstr(args->message, "Too many open files") != nullptr || std::strstr(args->message, "EMFILE") != nullptr ||
+       std::strstr(args->message, "ENFILE") != nullptr)) {
+    g_listener_lost = true;
+  }
+  const spdlog::level::level_enum level = args->severity == GPR_LOG_SEVERITY_ERROR  ? spdlog::level::err
+                                          : args->severity == GPR_LOG_SEVERITY_INFO ? spdlog::level::info
+                                                                                    : spdlog::level::debug;
+  spdlog::log(level, "grpc {}:{}: {}", args->file != nullptr ? args->file : "?", args->line,
+              args->message != nullptr ? args->message : "");
+}
+
+void WatchGrpcLog() {
+  static std::once_flag once;
+  std::call_once(once, [] { gpr_set_log_function(&OnGrpcLog); });
+}
+
+struct DescriptorUse {
+  uint64_t open = 0, limit = 0;
+};
+
+DescriptorUse Descriptors() {
+  DescriptorUse use;
+  std::error_code ec;
+  for (auto it = std::filesystem::directory_iterator("/proc/self/fd", ec); !ec && it != std::filesystem::directory_iterator();
+       it.increment(ec)) {
+    ++use.open;
+  }
+  rlimit limit{};
+  use.limit = getrlimit(RLIMIT_NOFILE, &limit) == 0 ? static_cast<uint64_t>(limit.rlim_cur) : 1024;
+  return use;
+}
 
 // Descriptors: each connection takes one, and gRPC's listener stopped for good when
 // accept() ran out. The soft limit goes up to the hard one, which an operator sets.
@@ -89,15 +133,26 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
       std::make_unique<ServiceContext>(config, std::move(*store), std::move(*tokens), std::move(*scratch));
   server->slam_ = std::make_unique<SlamServiceImpl>(*server->context_);
   server->maps_ = std::make_unique<MapServiceImpl>(*server->context_);
+  server->credentials_ = std::move(credentials);
+  WatchGrpcLog();
+  if (absl::Status s = server->Listen(config.listen()); !s.ok()) return s;
+  const std::string host = config.listen().substr(0, config.listen().rfind(':'));
+  server->address_ = absl::StrCat(host, ":", server->port_);
+  server->watchdog_ = std::thread([s = server.get()] { s->Watch(); });
+  return server;
+}
 
+absl::Status Server::Listen(const std::string& address) {
+  const ServerConfig& config = context_->config;
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   // Reflection takes no token (gRPC's service checks none), and it describes the whole
   // API to whoever asks: with a token, it is not served. Health stays open, as load
   // balancers and orchestrators expect of it.
-  if (!server->context_->tokens.read_write.empty()) builder.SetOption(std::make_unique<WithoutReflection>());
-  builder.AddListeningPort(config.listen(), credentials, &server->port_);
+  if (!context_->tokens.read_write.empty()) builder.SetOption(std::make_unique<WithoutReflection>());
+  int port = 0;
+  builder.AddListeningPort(address, credentials_, &port);
   const ServerConfig::Limits& limits = config.limits();
   builder.SetMaxReceiveMessageSize(static_cast<int>(limits.max_message_bytes()));
   // What a client that opens connections and never finishes a message may cost: gRPC's
@@ -114,27 +169,75 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   // for it.
   builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 10000);
   builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
-  builder.RegisterService(server->slam_.get());
-  builder.RegisterService(server->maps_.get());
-  server->server_ = builder.BuildAndStart();
-  if (!server->server_ || server->port_ == 0) {
-    return absl::FailedPreconditionError(absl::StrCat("cannot listen on ", config.listen(),
-                                                      " (in use, or not an address of this machine?)"));
+  // One listening socket per port: with SO_REUSEPORT a listener restarted by Watch could
+  // share its port with the dead one, which would take half the connections.
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
+  builder.RegisterService(slam_.get());
+  builder.RegisterService(maps_.get());
+  std::unique_ptr<grpc::Server> started = builder.BuildAndStart();
+  if (!started || port == 0) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("cannot listen on ", address, " (in use, or not an address of this machine?)"));
   }
-  const std::string host = config.listen().substr(0, config.listen().rfind(':'));
-  server->address_ = absl::StrCat(host, ":", server->port_);
-  return server;
+  std::lock_guard lock(mu_);
+  server_ = std::move(started);
+  port_ = port;
+  return absl::OkStatus();
+}
+
+void Server::Watch() {
+  std::unique_lock lock(mu_);
+  while (!stopping_) {
+    wake_.wait_for(lock, std::chrono::seconds(1));
+    if (stopping_ || !g_listener_lost.load()) continue;
+    // Wait until most descriptors are free again, or the new listener would fail alike.
+    const DescriptorUse use = Descriptors();
+    if (use.open == 0 || use.open * 4 > use.limit * 3) continue;  // 0: not even /proc could be read
+    spdlog::warn("gRPC stopped accepting connections when descriptors ran out ({} of {} in use now); "
+                 "starting it again on {} (open calls end; sessions can resume)",
+                 use.open, use.limit, address_);
+    std::unique_ptr<grpc::Server> old = std::move(server_);
+    lock.unlock();
+    old->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
+    old->Wait();
+    old.reset();  // its listening socket closes, so that the port can be bound again
+    g_listener_lost = false;
+    const absl::Status s = Listen(address_);
+    lock.lock();
+    if (!s.ok()) {
+      spdlog::error("the listener could not be started again: {}; trying again in a second", s.ToString());
+      g_listener_lost = true;
+    } else {
+      ++restarts_;
+    }
+  }
+}
+
+int Server::listener_restarts() const {
+  std::lock_guard lock(mu_);
+  return restarts_;
 }
 
 void Server::Shutdown() {
   if (shut_down_) return;
   shut_down_ = true;
-  if (auto* health = server_->GetHealthCheckService()) health->SetServingStatus(false);
+  {
+    std::lock_guard lock(mu_);
+    stopping_ = true;
+  }
+  wake_.notify_all();
+  if (watchdog_.joinable()) watchdog_.join();
+  // (No gRPC server only when a restart of the listener failed.)
+  if (server_ != nullptr) {
+    if (auto* health = server_->GetHealthCheckService()) health->SetServingStatus(false);
+  }
   context_->BeginDrain();
   context_->WaitForStreams(std::chrono::steady_clock::now() +
                            std::chrono::seconds(context_->config.limits().drain_timeout_s()));
-  server_->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
-  server_->Wait();
+  if (server_ != nullptr) {
+    server_->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
+    server_->Wait();
+  }
   context_.reset();  // the control executor finishes, then every map worker checkpoints and stops
 }
 

@@ -3,8 +3,11 @@
 #ifndef RATSLAM_SERVER_SERVER_H_
 #define RATSLAM_SERVER_SERVER_H_
 
+#include <condition_variable>
 #include <memory>
+#include <mutex>
 #include <string>
+#include <thread>
 
 #include <grpcpp/grpcpp.h>
 
@@ -31,13 +34,29 @@ class Server {
   // checkpoints). Safe to call twice.
   void Shutdown();
 
+  // How many times the listener was started again after gRPC's stopped (see Watch).
+  int listener_restarts() const;
+
  private:
   Server() = default;
+
+  // Builds and starts the gRPC server on `address` (port 0: any), as the config says.
+  absl::Status Listen(const std::string& address);
+  // gRPC 1.51's listener stops for good when accept() fails for want of descriptors. Once
+  // it has, and descriptors are free again, the gRPC server is rebuilt on the same port
+  // (the calls open on it end; sessions can resume). Runs on watchdog_.
+  void Watch();
 
   std::unique_ptr<ServiceContext> context_;
   std::unique_ptr<SlamServiceImpl> slam_;
   std::unique_ptr<MapServiceImpl> maps_;
+  std::shared_ptr<grpc::ServerCredentials> credentials_;
+  mutable std::mutex mu_;  // guards server_, restarts_ and stopping_ after Start
   std::unique_ptr<grpc::Server> server_;
+  int restarts_ = 0;
+  bool stopping_ = false;
+  std::condition_variable wake_;
+  std::thread watchdog_;
   std::string address_;
   int port_ = 0;
   bool shut_down_ = false;

@@ -1,6 +1,9 @@
 // What a client that means harm tries, each with one cheap request (docs/reliability.md,
 // "Hostile clients"): every case here broke a promise once.
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <sys/resource.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -477,6 +480,48 @@ TEST_F(HostileClientTest, AnExportCarriesItsDigestAndADamagedFileIsRefused) {
   }
   EXPECT_EQ(client_->GetMap("flipped").status().code(), absl::StatusCode::kNotFound);
   EXPECT_TRUE(client_->ImportMap(*bytes, "intact", false, sha256).ok());
+}
+
+// Out of descriptors, gRPC 1.51's listener gave up for good: about 1,030 idle connections
+// under `nofile` 1024, and the server never accepted another, even after they closed. Here
+// the program runs under a limit of 64 and 100 connections arrive: once they close, it
+// listens again on the same port.
+TEST_F(HostileClientTest, AServerOutOfDescriptorsListensAgainWhenTheyAreFree) {
+  std::optional<testing::ServerProcess> server =
+      testing::ServerProcess::Start(Path("maps.db"), Path("server.log"), {}, /*nofile=*/64);
+  ASSERT_TRUE(server.has_value()) << storage::testing::FileBytes(Path("server.log"));
+  const int port = std::stoi(server->address().substr(server->address().rfind(':') + 1));
+  std::vector<int> connections;
+  for (int i = 0; i < 100; ++i) {
+    const int fd = socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in to{};
+    to.sin_family = AF_INET;
+    to.sin_port = htons(static_cast<uint16_t>(port));
+    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(connect(fd, reinterpret_cast<const sockaddr*>(&to), sizeof to), 0);
+    connections.push_back(fd);
+  }
+  bool lost = false;  // gRPC says so in its log
+  for (int i = 0; i < 100 && !lost; ++i) {
+    lost = storage::testing::FileBytes(Path("server.log")).find("Failed accept4") != std::string::npos;
+    if (!lost) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_TRUE(lost) << "the connections never ran the server out of descriptors";
+  for (int fd : connections) close(fd);
+  // A new channel each try: one that met the dead listener waits out its reconnection
+  // backoff.
+  bool answered = false;
+  for (int i = 0; i < 60 && !answered; ++i) {
+    auto stub = v1::MapService::NewStub(grpc::CreateChannel(server->address(), grpc::InsecureChannelCredentials()));
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(1));
+    v1::ListMapsResponse maps;
+    answered = stub->ListMaps(&context, {}, &maps).ok();
+    if (!answered) std::this_thread::sleep_for(std::chrono::milliseconds(250));
+  }
+  EXPECT_TRUE(answered) << storage::testing::FileBytes(Path("server.log"));
+  EXPECT_EQ(server->Stop(), 0);
+  EXPECT_THAT(storage::testing::FileBytes(Path("server.log")), HasSubstr("starting it again"));
 }
 
 }  // namespace

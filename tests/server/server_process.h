@@ -4,6 +4,7 @@
 
 #include <fcntl.h>
 #include <signal.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -22,9 +23,10 @@ namespace ratslam::server::testing {
 // where it listens.
 class ServerProcess {
  public:
-  // `--listen 127.0.0.1:0 --db db`, then `extra` arguments (a --config, say).
+  // `--listen 127.0.0.1:0 --db db`, then `extra` arguments (a --config, say); with
+  // `nofile`, under that descriptor limit (soft and hard).
   static std::optional<ServerProcess> Start(const std::string& db, const std::string& log,
-                                            const std::vector<std::string>& extra = {}) {
+                                            const std::vector<std::string>& extra = {}, rlim_t nofile = 0) {
     const off_t log_start = [&] {
       struct stat st {};
       return stat(log.c_str(), &st) == 0 ? st.st_size : 0;
@@ -36,6 +38,10 @@ class ServerProcess {
       if (out >= 0) {
         dup2(out, STDOUT_FILENO);
         dup2(out, STDERR_FILENO);
+      }
+      if (nofile != 0) {
+        const rlimit limit{nofile, nofile};
+        if (setrlimit(RLIMIT_NOFILE, &limit) != 0) _exit(126);
       }
       std::vector<std::string> args = {RATSLAM_SERVER_BINARY, "--listen", "127.0.0.1:0", "--db", db};
       args.insert(args.end(), extra.begin(), extra.end());
