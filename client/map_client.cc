@@ -159,8 +159,8 @@ absl::StatusOr<std::string> MapClient::ExportMap(const std::string& name, std::s
     if (!chunk.sha256().empty()) digest = chunk.sha256();
   }
   if (grpc::Status s = reader->Finish(); !s.ok()) return FromGrpc(s);
-  if (digest.empty()) return absl::DataLossError("the export ended without its SHA-256");
-  if (storage::Sha256Of(bytes) != digest) {
+  // A server older than digests sends none: nothing to check.
+  if (!digest.empty() && storage::Sha256Of(bytes) != digest) {
     return absl::DataLossError("the exported map arrived damaged: its SHA-256 is not the server's");
   }
   if (sha256 != nullptr) *sha256 = digest;

@@ -86,7 +86,8 @@ class MapClient {
   absl::StatusOr<v1::MapStats> GetMapStats(const std::string& name);
   // The map as a standalone map database file's bytes.
   // The map as a map database file. The server's SHA-256 of it is checked on arrival
-  // (DATA_LOSS if it differs) and given in `sha256` when asked, to send with an import.
+  // (DATA_LOSS if it differs) and given in `sha256` when asked, to send with an import
+  // (empty from a server too old to send one).
   absl::StatusOr<std::string> ExportMap(const std::string& name, std::string* sha256 = nullptr);
   // Uploads a map database file; with `sha256` (an export's), the server refuses a file
   // that differs from it (DATA_LOSS).

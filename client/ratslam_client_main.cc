@@ -345,7 +345,9 @@ int Main(int argc, char** argv) {
     std::ofstream out(file, std::ios::binary);
     out.write(bytes->data(), static_cast<std::streamsize>(bytes->size()));
     // Beside it, its digest as sha256sum writes one: an import checks the file against it.
-    std::ofstream(file + ".sha256") << storage::Hex(sha256) << "  " << fs::path(file).filename().string() << "\n";
+    if (!sha256.empty()) {
+      std::ofstream(file + ".sha256") << storage::Hex(sha256) << "  " << fs::path(file).filename().string() << "\n";
+    }
     if (!out) return Fail(absl::InternalError(absl::StrCat("cannot write ", file)), 2);
     std::printf("exported map '%s' to %s (%zu bytes; SHA-256 in %s.sha256)\n", name.c_str(), file.c_str(),
                 bytes->size(), file.c_str());

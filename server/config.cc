@@ -64,6 +64,12 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
     if (value == 0) return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at least 1"));
   }
   if (l.grpc_memory_mib() < 64) return absl::InvalidArgumentError("limits.grpc_memory_mib must be at least 64");
+  for (const auto& [value, key] : {std::pair{l.keepalive_s(), "keepalive_s"},
+                                   {l.max_connection_idle_s(), "max_connection_idle_s"},
+                                   {l.session_idle_timeout_s(), "session_idle_timeout_s"}}) {
+    if (value > 86400) return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at most 86400 (a day)"));
+  }
+  if (l.grpc_memory_mib() > (1u << 20)) return absl::InvalidArgumentError("limits.grpc_memory_mib must be at most 1048576");
   if (absl::Status s = CheckOptionsWithinLimits(config.default_options(), l); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("default_options: ", s.message()));
   }

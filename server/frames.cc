@@ -25,23 +25,26 @@ uint32_t BytesPerPixelOf(v1::Image::Encoding encoding) {
 // stops at kMaxJpegScans scans, the cost of each of which is a pass over the whole image.
 class JpegReader {
  public:
-  explicit JpegReader(const std::string& data) {
+  explicit JpegReader(const std::string& data) : data_(data) {
     cinfo_.err = jpeg_std_error(&error_.pub);
     error_.pub.error_exit = &JpegReader::OnError;
     error_.pub.output_message = [](j_common_ptr) {};  // warnings are not news
     progress_.progress_monitor = &JpegReader::OnProgress;
-    jpeg_create_decompress(&cinfo_);
-    cinfo_.client_data = this;
-    cinfo_.progress = &progress_;
-    jpeg_mem_src(&cinfo_, reinterpret_cast<const unsigned char*>(data.data()), static_cast<unsigned long>(data.size()));
+    cinfo_.client_data = this;  // kept by jpeg_create_decompress, which may fail first
   }
+  // Safe on a decompressor never (or half) created: it frees only what was allocated.
   ~JpegReader() { jpeg_destroy_decompress(&cinfo_); }
   JpegReader(const JpegReader&) = delete;
   JpegReader& operator=(const JpegReader&) = delete;
 
-  // Reads up to the first scan: the frame header the decoder will use.
+  // Reads up to the first scan: the frame header the decoder will use. (Creating the
+  // decompressor may fail too, out of memory, so it is done under the same setjmp.)
   bool ReadHeader() {
     if (setjmp(error_.jump) != 0) return false;
+    jpeg_create_decompress(&cinfo_);
+    cinfo_.progress = &progress_;
+    jpeg_mem_src(&cinfo_, reinterpret_cast<const unsigned char*>(data_.data()),
+                 static_cast<unsigned long>(data_.size()));
     return jpeg_read_header(&cinfo_, TRUE) == JPEG_HEADER_OK;
   }
   uint32_t width() const { return cinfo_.image_width; }
@@ -84,6 +87,7 @@ class JpegReader {
     }
   }
 
+  const std::string& data_;
   jpeg_decompress_struct cinfo_{};
   Error error_{};
   jpeg_progress_mgr progress_{};

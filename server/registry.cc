@@ -29,8 +29,20 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
       ++it->second.users;
       return it->second.worker;
     }
+    if (replacing_.contains(name)) {
+      return absl::UnavailableError(absl::StrCat("map '", name, "' is being replaced by an import; try again"));
+    }
+    // Only the control thread loads; an import that would replace the map waits for this.
+    loading_.insert(name);
   }
-  // Only the control thread loads, so no one else can load `name` meanwhile.
+  struct Loaded {
+    MapRegistry* registry;
+    const std::string& name;
+    ~Loaded() {
+      std::lock_guard lock(registry->mu_);
+      registry->loading_.erase(name);
+    }
+  } loaded{this, name};
   absl::StatusOr<std::unique_ptr<Map>> map = store_.LoadMap(name);
   if (!map.ok()) return map.status();
   if (absl::Status s = CheckOptionsWithinLimits((*map)->options(), limits_); !s.ok()) {
@@ -107,6 +119,33 @@ absl::Status MapRegistry::Unload(const std::string& name) {
   }
   worker.reset();  // joins, outside the lock
   return absl::OkStatus();
+}
+
+absl::Status MapRegistry::BeginReplace(const std::string& name) {
+  std::shared_ptr<MapWorker> worker;
+  {
+    std::lock_guard lock(mu_);
+    if (loading_.contains(name) || replacing_.contains(name)) {
+      return absl::FailedPreconditionError(absl::StrCat("map '", name, "' is being loaded or replaced"));
+    }
+    if (auto it = maps_.find(name); it != maps_.end()) {
+      if (it->second.users > 0) {
+        return absl::FailedPreconditionError(
+            absl::StrCat("map '", name, "' is in use by ", it->second.users, " sessions or requests"));
+      }
+      worker = std::move(it->second.worker);
+      threads_ -= it->second.threads;
+      maps_.erase(it);
+    }
+    replacing_.insert(name);
+  }
+  worker.reset();  // joins (and checkpoints), outside the lock
+  return absl::OkStatus();
+}
+
+void MapRegistry::EndReplace(const std::string& name) {
+  std::lock_guard lock(mu_);
+  replacing_.erase(name);
 }
 
 void MapRegistry::UnloadIdle() {

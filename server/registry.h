@@ -9,6 +9,7 @@
 #include <string>
 
 #include "absl/container/flat_hash_map.h"
+#include "absl/container/flat_hash_set.h"
 #include "absl/status/statusor.h"
 #include "ratslam/v1/server.pb.h"
 #include "server/map_worker.h"
@@ -39,6 +40,11 @@ class MapRegistry {
 
   // Unloads `name` if loaded and unused; FailedPrecondition if in use.
   absl::Status Unload(const std::string& name);
+  // For an import that replaces `name` (any thread): unloads it as Unload does, and keeps
+  // it from being loaded (Acquire answers Unavailable) until EndReplace, so that no worker
+  // runs on the rows being replaced; FailedPrecondition while it is in use or loading.
+  absl::Status BeginReplace(const std::string& name);
+  void EndReplace(const std::string& name);
   // Unloads the maps that have had no user for the idle period (control thread).
   void UnloadIdle();
   // Unloads everything unused now.
@@ -59,6 +65,7 @@ class MapRegistry {
   std::mutex mu_;
   absl::flat_hash_map<std::string, Entry> maps_;
   uint32_t threads_ = 0;  // guarded by mu_: MapThreads of every loaded map
+  absl::flat_hash_set<std::string> loading_, replacing_;  // guarded by mu_
 };
 
 }  // namespace ratslam::server

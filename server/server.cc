@@ -21,6 +21,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "server/frame_memory.h"
+#include "server/status.h"
 #include "spdlog/spdlog.h"
 #include "storage/sqlite_map_store.h"
 
@@ -53,16 +54,17 @@ class WithoutReflection final : public grpc::ServerBuilderOption {
 std::atomic<bool> g_listener_lost{false};
 
 void OnGrpcLog(gpr_log_func_args* args) {
-  if (args->message != nullptr && std::strstr(args->message, "Failed accept4") != nullptr &&
-      (std::strstr(args->message, "Too many open files") != nullptr || std::strstr(args->message, "EMFILE") != nullptr ||
-       std::strstr(args->message, "ENFILE") != nullptr)) {
+  const char* message = args->message != nullptr ? args->message : "";
+  const char* file = args->file != nullptr ? args->file : "?";
+  // Only the TCP server's own line, which carries no peer's text.
+  if (std::strstr(file, "tcp_server_posix") != nullptr && std::strstr(message, "Failed accept4") != nullptr &&
+      (std::strstr(message, "Too many open files") != nullptr || std::strstr(message, "ENFILE") != nullptr)) {
     g_listener_lost = true;
   }
   const spdlog::level::level_enum level = args->severity == GPR_LOG_SEVERITY_ERROR  ? spdlog::level::err
                                           : args->severity == GPR_LOG_SEVERITY_INFO ? spdlog::level::info
                                                                                     : spdlog::level::debug;
-  spdlog::log(level, "grpc {}:{}: {}", args->file != nullptr ? args->file : "?", args->line,
-              args->message != nullptr ? args->message : "");
+  spdlog::log(level, "grpc {}:{}: {}", file, args->line, ForLog(message, 1000));
 }
 
 void WatchGrpcLog() {
@@ -196,11 +198,13 @@ void Server::Watch() {
     spdlog::warn("gRPC stopped accepting connections when descriptors ran out ({} of {} in use now); "
                  "starting it again on {} (open calls end; sessions can resume)",
                  use.open, use.limit, address_);
-    std::unique_ptr<grpc::Server> old = std::move(server_);
+    std::unique_ptr<grpc::Server> old = std::move(server_);  // null when the last restart failed
     lock.unlock();
-    old->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
-    old->Wait();
-    old.reset();  // its listening socket closes, so that the port can be bound again
+    if (old != nullptr) {
+      old->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
+      old->Wait();
+      old.reset();  // its listening socket closes, so that the port can be bound again
+    }
     g_listener_lost = false;
     const absl::Status s = Listen(address_);
     lock.lock();

@@ -60,7 +60,39 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
       control([this] {
         registry.UnloadIdle();
         EndIdleStreams();
+        EndIdleTransfers();
       }) {}
+
+void ServiceContext::AddTransfer(grpc::CallbackServerContext* call) {
+  std::lock_guard lock(transfers_mu_);
+  transfers_[call] = std::chrono::steady_clock::now();
+}
+
+void ServiceContext::TouchTransfer(grpc::CallbackServerContext* call) {
+  std::lock_guard lock(transfers_mu_);
+  if (auto it = transfers_.find(call); it != transfers_.end()) it->second = std::chrono::steady_clock::now();
+}
+
+void ServiceContext::RemoveTransfer(grpc::CallbackServerContext* call) {
+  std::lock_guard lock(transfers_mu_);
+  transfers_.erase(call);
+}
+
+void ServiceContext::EndIdleTransfers() {
+  const uint32_t timeout_s = config.limits().session_idle_timeout_s();
+  if (timeout_s == 0) return;
+  const auto deadline = std::chrono::steady_clock::now() - std::chrono::seconds(timeout_s);
+  std::lock_guard lock(transfers_mu_);
+  std::vector<grpc::CallbackServerContext*> idle;
+  for (const auto& [call, last] : transfers_) {
+    if (last < deadline) idle.push_back(call);
+  }
+  for (grpc::CallbackServerContext* call : idle) {
+    if (transfers_.erase(call) == 0) continue;  // done meanwhile
+    spdlog::info("cancelled a map transfer idle for {} s", timeout_s);
+    call->TryCancel();
+  }
+}
 
 grpc::Status ServiceContext::Reply(const absl::Status& status) const {
   if (status.ok()) return grpc::Status::OK;
@@ -302,6 +334,9 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     } else if (!session_ && !final_status_) {
       EndLocked(idle);
     }
+    // A client that does not read leaves a write outstanding, and the call could not
+    // finish behind it.
+    if (writing_) call_->TryCancel();
   }
 
   void Drain() {
@@ -629,11 +664,13 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
   }
 
   ExportReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::ExportMapRequest& request)
-      : context_(context), slot_(context.exports, context.config.limits().max_concurrent_exports()) {
+      : context_(context), call_(call) {
+    context_.AddTransfer(call_);
     if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
       Finish(auth);
       return;
     }
+    slot_ = Slot(context.exports, context.config.limits().max_concurrent_exports());
     if (!slot_.ok()) {
       Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                           absl::StrCat("the server is sending ", context_.config.limits().max_concurrent_exports(),
@@ -655,10 +692,12 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
       Finish(grpc::Status(grpc::StatusCode::CANCELLED, "the client went away"));
       return;
     }
+    context_.TouchTransfer(call_);
     WriteNext();
   }
   void OnDone() override {
     DoneTookOver();
+    context_.RemoveTransfer(call_);
     delete this;
   }
 
@@ -713,6 +752,7 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
   }
 
   ServiceContext& context_;
+  grpc::CallbackServerContext* call_;
   Slot slot_;
   std::ifstream file_;
   std::string buffer_;
@@ -730,14 +770,13 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   }
 
   ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
-      : context_(context),
-        call_(call),
-        response_(response),
-        slot_(context.imports, context.config.limits().max_concurrent_imports()) {
+      : context_(context), call_(call), response_(response) {
+    context_.AddTransfer(call_);
     if (grpc::Status auth = context_.Authorize(*call, Access::kWrite); !auth.ok()) {
       Finish(auth);
       return;
     }
+    slot_ = Slot(context.imports, context.config.limits().max_concurrent_imports());
     if (!slot_.ok()) {
       Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                           absl::StrCat("the server is receiving ", context_.config.limits().max_concurrent_imports(),
@@ -748,6 +787,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   }
   void OnReadDone(bool ok) override {
     ReadTookOver();
+    context_.TouchTransfer(call_);
     if (!ok) {
       // The client half-closed, or cancelled (which must import nothing).
       if (Cancelled()) {
@@ -799,6 +839,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   void OnCancel() override { cancelled_ = true; }
   void OnDone() override {
     DoneTookOver();
+    context_.RemoveTransfer(call_);
     delete this;
   }
 
@@ -821,6 +862,10 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
           absl::StrCat("the server has its limit of ", context_.config.limits().max_maps(), " maps"));
     }
     if (absl::Status s = file_.Close(); !s.ok()) return s;
+    if (!header_->sha256().empty() && header_->sha256().size() != storage::Sha256::kBytes) {
+      return absl::InvalidArgumentError(absl::StrCat("header.sha256 has ", header_->sha256().size(),
+                                                     " bytes; a SHA-256 has 32"));
+    }
     if (!header_->sha256().empty()) {
       if (const std::string got = digest_.Finish(); got != header_->sha256()) {
         return absl::DataLossError(absl::StrCat("the upload's SHA-256 is ", storage::Hex(got), ", not the ",
@@ -838,9 +883,12 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
       return CheckOptionsWithinLimits(o, context_.config.limits());
     };
     absl::StatusOr<storage::MapInfo> info = [&]() -> absl::StatusOr<storage::MapInfo> {
-      // The map it replaces must not be in use.
+      // The map it replaces must not be in use, nor loaded while it is replaced.
       if (options.replace && !options.as_name.empty()) {
-        if (absl::Status s = context_.registry.Unload(options.as_name); !s.ok()) return s;
+        if (absl::Status s = context_.registry.BeginReplace(options.as_name); !s.ok()) return s;
+        absl::StatusOr<storage::MapInfo> imported = context_.store->ImportMap(file_.path(), options);
+        context_.registry.EndReplace(options.as_name);
+        return imported;
       }
       return context_.store->ImportMap(file_.path(), options);
     }();
@@ -891,12 +939,14 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
     return reactor;
   }
   if (absl::Status s = CheckImage(request->image(), context_.config.limits().max_image_pixels()); !s.ok()) {
+    slot->Release();
     reactor->Finish(context_.Reply(absl::Status(s.code(), absl::StrCat("image: ", s.message()))));
     return reactor;
   }
   RecognitionOptions recognition_options;
   if (request->rival_ratio() != 0) {
     if (!(request->rival_ratio() > 0 && request->rival_ratio() <= 1)) {
+      slot->Release();
       reactor->Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
                                    absl::StrCat("rival_ratio must be in (0, 1] (or 0 for 0.8), got ",
                                                 request->rival_ratio())));

@@ -104,16 +104,30 @@ struct ServiceContext {
   const ScratchDir scratch;
   // Calls in flight that hold a payload until answered (limits.max_concurrent_*).
   std::atomic<uint32_t> imports{0}, exports{0}, localizes{0};
-  // Declared last: their threads stop (finishing their tasks) before the rest goes.
-  // Imports and exports, which read and write whole files, run on `transfers`, so that
-  // the control calls (and map loading) never wait behind them.
-  Executor transfers;
-  Executor control;
+
+  // An ImportMap or ExportMap in flight, and when it last moved (a chunk read or written):
+  // one that stalls for limits.session_idle_timeout_s is cancelled, so that it cannot hold
+  // its slot for good. RemoveTransfer before the call's reactor goes.
+  void AddTransfer(grpc::CallbackServerContext* call);
+  void TouchTransfer(grpc::CallbackServerContext* call);
+  void RemoveTransfer(grpc::CallbackServerContext* call);
+  void EndIdleTransfers();  // the control tick
 
  private:
   std::mutex streams_mu_;
   std::condition_variable streams_cv_;
   absl::flat_hash_set<std::shared_ptr<StreamLink>> streams_;
+  // Recursive: cancelling a call may run its reactions, RemoveTransfer among them, inline.
+  std::recursive_mutex transfers_mu_;
+  absl::flat_hash_map<grpc::CallbackServerContext*, std::chrono::steady_clock::time_point> transfers_;
+
+ public:
+  // Declared last: their threads stop (finishing their tasks) before the rest goes.
+  // Imports and exports, which read and write whole files, run on `transfers`, so that
+  // the control thread does not run them (the copy into the database still holds the
+  // store's lock, which control calls need, for at most limits.import_timeout_s).
+  Executor transfers;
+  Executor control;
 };
 
 class SlamServiceImpl final : public v1::SlamService::CallbackService {

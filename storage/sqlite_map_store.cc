@@ -1,5 +1,6 @@
 #include "storage/sqlite_map_store.h"
 
+#include <algorithm>
 #include <array>
 #include <cstring>
 #include <filesystem>
@@ -902,6 +903,13 @@ absl::Status CheckUpload(const std::string& path, const ImportOptions& options) 
     absl::Status s = [&]() -> absl::Status {
       RATSLAM_RETURN_IF_ERROR(PrepareSchema(db, /*read_only=*/true));
       RATSLAM_RETURN_IF_ERROR(CheckSchemaIsExactlyOurs(db));
+      // ATTACH needs the store's text encoding.
+      RATSLAM_ASSIGN_OR_RETURN(Statement encoding, db.Prepare("PRAGMA encoding"));
+      RATSLAM_ASSIGN_OR_RETURN(const bool has_encoding, encoding.Step());
+      if (!has_encoding || encoding.Text(0) != "UTF-8") {
+        return absl::InvalidArgumentError("its text encoding is not UTF-8");
+      }
+      encoding.Reset();
       // One step of SQLite's (linear in the file's size, which the caller bounds).
       if (interrupt.Poll()) return stop;
       RATSLAM_ASSIGN_OR_RETURN(Statement integrity, db.Prepare("PRAGMA integrity_check(10)"));
@@ -932,7 +940,7 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
   RATSLAM_RETURN_IF_ERROR(CheckUpload(path, options));
   std::string source_name = options.source_map;
-  {
+  absl::Status read = [&]() -> absl::Status {
     OpenOptions source_options;
     source_options.read_only = true;
     RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<MapStore> source, Open(path, source_options));
@@ -943,16 +951,30 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
                                                        " maps; say which one to import"));
       }
       source_name = maps[0].name;
-    } else if (absl::Status s = source->GetMap(source_name).status(); !s.ok()) {
-      return absl::Status(s.code(), absl::StrCat("the file: ", s.message()));
     }
+    const auto it = std::find_if(maps.begin(), maps.end(), [&](const MapInfo& m) { return m.name == source_name; });
+    if (it == maps.end()) return absl::NotFoundError(absl::StrCat("no map named '", source_name, "' in the file"));
+    // Before anything costs what the options say (an agent state's pose cells, say).
+    if (options.check_options) {
+      if (absl::Status s = options.check_options(it->options); !s.ok()) {
+        return absl::Status(s.code(), absl::StrCat("map '", source_name, "' of the file: ", s.message()));
+      }
+    }
+    return absl::OkStatus();
+  }();
+  if (!read.ok()) {
+    // Whatever the file does wrong is the sender's: only its own verdicts keep their codes.
+    if (absl::IsNotFound(read) || absl::IsResourceExhausted(read) || absl::IsInvalidArgument(read)) return read;
+    return absl::InvalidArgumentError(absl::StrCat("the file does not read as a map database: ", read.message()));
   }
   const std::string target = options.as_name.empty() ? source_name : options.as_name;
   RATSLAM_RETURN_IF_ERROR(ValidateMapName(target));
 
   std::lock_guard lock(mu_);
   Attachment attachment(db_, "import_db");
-  RATSLAM_RETURN_IF_ERROR(WithContext(attachment.Attach(path), "attaching the file"));
+  if (absl::Status s = attachment.Attach(path); !s.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("attaching the file: ", s.message()));
+  }
   // The file may have changed since it was checked; its schema is checked again as attached.
   RATSLAM_RETURN_IF_ERROR(WithContext(CheckSchemaIsExactlyOurs(db_, "import_db"), "the file"));
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
@@ -1001,11 +1023,6 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
     if (!row) return absl::InternalError("the imported map vanished");
     RATSLAM_ASSIGN_OR_RETURN(MapInfo result, ReadMapInfo(info));
     info.Reset();
-    if (options.check_options) {
-      if (absl::Status s = options.check_options(result.options); !s.ok()) {
-        return absl::Status(s.code(), absl::StrCat("map '", source_name, "' of the file: ", s.message()));
-      }
-    }
     return result;
   }();
   if (!imported.ok()) return Stopped(interrupt, imported.status(), options, "copying the map");

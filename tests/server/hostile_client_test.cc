@@ -329,6 +329,25 @@ TEST_F(HostileClientTest, ALocalizeFloodIsRefusedNotQueued) {
   EXPECT_TRUE(client_->Localize("loop", image).ok());  // and the slot came back
 }
 
+// A stalled upload held its slot for as long as its client kept the connection: one that
+// moves no chunk for limits.session_idle_timeout_s is cancelled, and the slot is free.
+TEST_F(HostileClientTest, AStalledUploadIsCancelledAndItsSlotFreed) {
+  config_.mutable_limits()->set_session_idle_timeout_s(1);
+  config_.mutable_limits()->set_max_concurrent_imports(1);
+  StartServer();
+  const std::string bytes = CraftedExport("");
+  auto stub = v1::MapService::NewStub(grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials()));
+  grpc::ClientContext context;
+  v1::MapInfo response;
+  auto stalled = stub->ImportMap(&context, &response);
+  v1::ImportMapRequest header;
+  header.mutable_header()->set_name("stalled");
+  ASSERT_TRUE(stalled->Write(header));
+  std::this_thread::sleep_for(std::chrono::seconds(3));
+  EXPECT_EQ(stalled->Finish().error_code(), grpc::StatusCode::CANCELLED);
+  EXPECT_TRUE(client_->ImportMap(bytes, "next", false).ok());
+}
+
 // Uploads were buffered whole with no cap on how many at once (three stalled 300 MiB
 // uploads took 1.1 GiB), and every export held a copy of its map until read: past
 // limits.max_concurrent_imports / _exports a call is refused, and a stalled one holds its

@@ -57,6 +57,24 @@ TEST_F(RegistryTest, KeepsAnIdleMapUntilItsTimeIsUp) {
   EXPECT_EQ(registry.Find("m"), nullptr);
 }
 
+// An import that replaces a map runs off the control thread: while it does, the map is
+// not loaded (its worker would run on rows being replaced), and a map in use is not
+// replaced.
+TEST_F(RegistryTest, AMapBeingReplacedIsNotLoadedAndOneInUseIsNotReplaced) {
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), {}));
+  ASSERT_TRUE(store->CreateMap("m", storage::testing::LoopOptions()).ok());
+  MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(3600), v1::ServerConfig::Limits());
+  ASSERT_TRUE(registry.Acquire("m").ok());
+  EXPECT_EQ(registry.BeginReplace("m").code(), absl::StatusCode::kFailedPrecondition);  // in use
+  registry.Release("m");
+  ASSERT_TRUE(registry.BeginReplace("m").ok());  // unloads the idle map
+  EXPECT_EQ(registry.Find("m"), nullptr);
+  EXPECT_EQ(registry.Acquire("m").status().code(), absl::StatusCode::kUnavailable);
+  EXPECT_EQ(registry.BeginReplace("m").code(), absl::StatusCode::kFailedPrecondition);  // one at a time
+  registry.EndReplace("m");
+  EXPECT_TRUE(registry.Acquire("m").ok());
+}
+
 RatSlamOptions WithScanThreads(int threads) {
   RatSlamOptions o = storage::testing::LoopOptions();
   o.mutable_local_view()->set_vt_scan_threads(threads);
