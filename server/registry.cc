@@ -103,21 +103,26 @@ int MapRegistry::users(const std::string& name) {
   return it == maps_.end() ? 0 : it->second.users;
 }
 
+absl::Status MapRegistry::TakeIdleLocked(const std::string& name, std::shared_ptr<MapWorker>& worker) {
+  auto it = maps_.find(name);
+  if (it == maps_.end()) return absl::OkStatus();
+  if (it->second.users > 0) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("map '", name, "' is in use by ", it->second.users, " sessions or requests"));
+  }
+  worker = std::move(it->second.worker);
+  threads_ -= it->second.threads;
+  maps_.erase(it);
+  return absl::OkStatus();
+}
+
 absl::Status MapRegistry::Unload(const std::string& name) {
   std::shared_ptr<MapWorker> worker;
   {
     std::lock_guard lock(mu_);
-    auto it = maps_.find(name);
-    if (it == maps_.end()) return absl::OkStatus();
-    if (it->second.users > 0) {
-      return absl::FailedPreconditionError(
-          absl::StrCat("map '", name, "' is in use by ", it->second.users, " sessions or requests"));
-    }
-    worker = std::move(it->second.worker);
-    threads_ -= it->second.threads;
-    maps_.erase(it);
+    if (absl::Status s = TakeIdleLocked(name, worker); !s.ok()) return s;
   }
-  worker.reset();  // joins, outside the lock
+  worker.reset();  // joins (and checkpoints), outside the lock
   return absl::OkStatus();
 }
 
@@ -128,18 +133,10 @@ absl::Status MapRegistry::BeginReplace(const std::string& name) {
     if (loading_.contains(name) || replacing_.contains(name)) {
       return absl::FailedPreconditionError(absl::StrCat("map '", name, "' is being loaded or replaced"));
     }
-    if (auto it = maps_.find(name); it != maps_.end()) {
-      if (it->second.users > 0) {
-        return absl::FailedPreconditionError(
-            absl::StrCat("map '", name, "' is in use by ", it->second.users, " sessions or requests"));
-      }
-      worker = std::move(it->second.worker);
-      threads_ -= it->second.threads;
-      maps_.erase(it);
-    }
+    if (absl::Status s = TakeIdleLocked(name, worker); !s.ok()) return s;
     replacing_.insert(name);
   }
-  worker.reset();  // joins (and checkpoints), outside the lock
+  worker.reset();
   return absl::OkStatus();
 }
 

@@ -58,6 +58,10 @@ class MapRegistry {
     std::chrono::steady_clock::time_point idle_since;
   };
 
+  // Moves the worker of `name` out of the registry into `worker` when it is loaded and
+  // unused; FailedPrecondition when it is in use. Callers hold mu_.
+  absl::Status TakeIdleLocked(const std::string& name, std::shared_ptr<MapWorker>& worker);
+
   storage::MapStore& store_;
   const WorkerOptions options_;
   const std::chrono::seconds idle_unload_;
