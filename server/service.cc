@@ -655,6 +655,13 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetMapStats(grpc::CallbackServerContex
 
 namespace {
 
+// The answer to a call of a kind whose `max` slots are all taken (limits.`key`).
+grpc::Status AllSlotsTaken(uint32_t max, absl::string_view calls, absl::string_view key) {
+  return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                      absl::StrCat("the server is busy with ", max, " ", calls, " (limits.", key,
+                                   "); try again later"));
+}
+
 class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapChunk>> {
  public:
   // Every end of the call gives its place back first (see Slot::Release).
@@ -672,9 +679,7 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
     }
     slot_ = Slot(context.exports, context.config.limits().max_concurrent_exports());
     if (!slot_.ok()) {
-      Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                          absl::StrCat("the server is sending ", context_.config.limits().max_concurrent_exports(),
-                                       " exports (limits.max_concurrent_exports); try again later")));
+      Finish(AllSlotsTaken(context_.config.limits().max_concurrent_exports(), "exports", "max_concurrent_exports"));
       return;
     }
     context_.transfers.Post([this, name = request.name()] {
@@ -778,9 +783,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     }
     slot_ = Slot(context.imports, context.config.limits().max_concurrent_imports());
     if (!slot_.ok()) {
-      Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                          absl::StrCat("the server is receiving ", context_.config.limits().max_concurrent_imports(),
-                                       " imports (limits.max_concurrent_imports); try again later")));
+      Finish(AllSlotsTaken(context_.config.limits().max_concurrent_imports(), "imports", "max_concurrent_imports"));
       return;
     }
     StartRead(&request_);
@@ -933,9 +936,8 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
   // The request (up to max_message_bytes) is held until answered: a flood is refused.
   auto slot = std::make_shared<Slot>(context_.localizes, context_.config.limits().max_concurrent_localize());
   if (!slot->ok()) {
-    reactor->Finish(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                                 absl::StrCat("the server is answering ", context_.config.limits().max_concurrent_localize(),
-                                              " Localize calls (limits.max_concurrent_localize); try again later")));
+    reactor->Finish(
+        AllSlotsTaken(context_.config.limits().max_concurrent_localize(), "Localize calls", "max_concurrent_localize"));
     return reactor;
   }
   if (absl::Status s = CheckImage(request->image(), context_.config.limits().max_image_pixels()); !s.ok()) {

@@ -186,14 +186,7 @@ TEST_F(HostileClientTest, ImportsKeepTheMapLimitHonourCancelsAndSayWhyTheyCannot
 // are readable through ExportMap: a read-only client that localised under a mapping robot's
 // name chose what the robot resumed from (and could move its later experiences 2 km away).
 TEST_F(HostileClientTest, AReadOnlyClientCannotChooseWhatAWritingOneResumesFrom) {
-  std::ofstream(Path("token")) << "read-write-token\n";
-  std::ofstream(Path("ro-token")) << "read-only-token\n";
-  config_.set_access_token_file(Path("token"));
-  config_.set_read_only_token_file(Path("ro-token"));
-  StartServer();
-  client::ClientOptions rw;
-  rw.access_token = "read-write-token";
-  auto writer = Connect(rw);
+  auto [writer, reader] = StartServerWithTwoTokens();
   ASSERT_TRUE(writer->CreateMap("m", LoopOptions()).ok());
   uint64_t mapped_in = 0;
   {
@@ -202,9 +195,6 @@ TEST_F(HostileClientTest, AReadOnlyClientCannotChooseWhatAWritingOneResumesFrom)
     mapped_in = (*robot)->opened().session_id();
     EXPECT_EQ(StreamFrames(**robot, 0, 100).size(), 100u);
   }
-  client::ClientOptions ro;
-  ro.access_token = "read-only-token";
-  auto reader = Connect(ro);
   {
     auto impostor = reader->OpenSession(Open("m", "robot", v1::OpenSession::MODE_LOCALIZATION));
     ASSERT_TRUE(impostor.ok()) << impostor.status();

@@ -4,9 +4,11 @@
 #define RATSLAM_TESTS_SERVER_SERVER_FIXTURE_H_
 
 #include <cstring>
+#include <fstream>
 #include <memory>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include "client/map_client.h"
@@ -85,6 +87,19 @@ class ServerTest : public storage::testing::TempDirTest {
     ASSERT_TRUE(server.ok()) << server.status();
     server_ = std::move(*server);
     client_ = Connect({});
+  }
+
+  // Starts the server with a read-write and a read-only token; a client with each.
+  std::pair<std::unique_ptr<client::MapClient>, std::unique_ptr<client::MapClient>> StartServerWithTwoTokens() {
+    std::ofstream(Path("token")) << "read-write-token\n";
+    std::ofstream(Path("ro-token")) << "read-only-token\n";
+    config_.set_access_token_file(Path("token"));
+    config_.set_read_only_token_file(Path("ro-token"));
+    StartServer();
+    client::ClientOptions rw, ro;
+    rw.access_token = "read-write-token";
+    ro.access_token = "read-only-token";
+    return {Connect(rw), Connect(ro)};
   }
 
   std::unique_ptr<client::MapClient> Connect(const client::ClientOptions& options) {

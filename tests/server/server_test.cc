@@ -415,14 +415,7 @@ TEST_F(ServerTest, TokenIsCheckedOnEveryCall) {
 }
 
 TEST_F(ServerTest, AReadOnlyTokenMayReadAndLocaliseButNotWrite) {
-  std::ofstream(Path("token")) << "read-write-token\n";
-  std::ofstream(Path("ro-token")) << "read-only-token\n";
-  config_.set_access_token_file(Path("token"));
-  config_.set_read_only_token_file(Path("ro-token"));
-  StartServer();
-  client::ClientOptions rw_options;
-  rw_options.access_token = "read-write-token";
-  auto writer = Connect(rw_options);
+  auto [writer, reader] = StartServerWithTwoTokens();
   ASSERT_TRUE(writer->CreateMap("m", LoopOptions()).ok());
   {
     auto mapper = writer->OpenSession(Open("m", "mapper"));
@@ -434,9 +427,6 @@ TEST_F(ServerTest, AReadOnlyTokenMayReadAndLocaliseButNotWrite) {
   absl::StatusOr<std::string> exported = writer->ExportMap("m");
   ASSERT_TRUE(exported.ok());
 
-  client::ClientOptions ro_options;
-  ro_options.access_token = "read-only-token";
-  auto reader = Connect(ro_options);
   EXPECT_TRUE(reader->ListMaps().ok());
   EXPECT_TRUE(reader->GetMap("m").ok());
   EXPECT_TRUE(reader->GetMapStats("m").ok());
