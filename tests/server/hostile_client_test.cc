@@ -360,31 +360,54 @@ TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
   StartServer();
   const std::string bytes = CraftedExport("");
   auto stub = MapStub(server_->address());
-  auto refused_within = [](const std::function<absl::Status()>& call) {
-    for (int i = 0; i < 100; ++i) {  // the stalled call reaches the server in its own time
-      absl::Status s = call();
-      if (absl::IsResourceExhausted(s)) return s;
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  // Whether a scratch file (an upload being written) is in the server's scratch folder.
+  auto uploading = [&] {
+    for (int i = 0; i < 200; ++i) {
+      if (!fs::is_empty(config_.db() + ".tmp")) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(25));
     }
-    return absl::OkStatus();
+    return false;
   };
   {
     std::unique_ptr<RawImport> stalled = StartImport(*stub, "stalled");
-    absl::Status s = refused_within([&] { return client_->ImportMap(bytes, "second", false).status(); });
+    ASSERT_TRUE(uploading()) << "the stalled upload never reached the server";
+    absl::Status s = client_->ImportMap(bytes, "second", false).status();
     EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
     EXPECT_THAT(s.message(), HasSubstr("limits.max_concurrent_imports"));
     stalled->context.TryCancel();
     stalled->writer->Finish().IgnoreError();
   }
   absl::Status imported = absl::UnknownError("not tried");
-  for (int i = 0; i < 100 && !imported.ok(); ++i) {
+  for (int i = 0; i < 100 && !imported.ok(); ++i) {  // the cancelled upload ends in its own time
     imported = client_->ImportMap(bytes, "second", false).status();
     if (!imported.ok()) std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   EXPECT_TRUE(imported.ok()) << imported;
+  // 16 MiB of templates, far more than HTTP/2's windows and gRPC's buffers hold: the
+  // loop's own export (a few hundred KiB) could be taken whole by the transport, and the
+  // call end without its reader.
   {
-    // A reader that never reads, with small HTTP/2 windows, so that the export cannot
-    // be written into the transport's buffers and done with.
+    RatSlamOptions wide = LoopOptions();
+    wide.mutable_local_view()->set_template_x_size(256);
+    wide.mutable_local_view()->set_template_y_size(256);
+    ASSERT_TRUE(client_->CreateMap("big", wide).ok());
+    absl::StatusOr<std::string> empty = client_->ExportMap("big");
+    ASSERT_TRUE(empty.ok()) << empty.status();
+    const std::string file = Path("big.db");
+    std::ofstream(file, std::ios::binary) << *empty;
+    RawSql(file,
+           "INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, pc_th) "
+           "WITH RECURSIVE k(n) AS (SELECT 0 UNION ALL SELECT n + 1 FROM k WHERE n < 255) "
+           "SELECT maps.id, n, 256, 256, 0.5, zeroblob(65536), 0, 0, 0 FROM k, maps;");
+    const std::string padded = storage::testing::FileBytes(file);
+    ASSERT_GT(padded.size(), 16u << 20);
+    absl::Status replaced = client_->ImportMap(padded, "big", /*replace=*/true).status();
+    ASSERT_TRUE(replaced.ok()) << replaced;
+  }
+  {
+    // A reader that reads one chunk, which says that the call holds its slot, and then no
+    // more, with small HTTP/2 windows, so that the rest cannot be written into the
+    // transport's buffers and done with.
     grpc::ChannelArguments narrow;
     narrow.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
     narrow.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 8192);
@@ -392,10 +415,13 @@ TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
         grpc::CreateCustomChannel(server_->address(), grpc::InsecureChannelCredentials(), narrow));
     grpc::ClientContext context;
     v1::ExportMapRequest request;
-    request.set_name("loop");
-    auto stalled = reader->ExportMap(&context, request);  // never read
-    absl::Status s = refused_within([&] { return client_->ExportMap("loop").status(); });
+    request.set_name("big");
+    auto stalled = reader->ExportMap(&context, request);
+    v1::MapChunk first;
+    ASSERT_TRUE(stalled->Read(&first)) << stalled->Finish().error_message();
+    absl::Status s = client_->ExportMap("loop").status();
     EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+    EXPECT_THAT(s.message(), HasSubstr("limits.max_concurrent_exports"));
     context.TryCancel();
     stalled->Finish().IgnoreError();
   }
