@@ -52,7 +52,7 @@ nlohmann::json AteJson(const AteResult& a) {
 
 }  // namespace
 
-absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
+absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, Dataset& dataset,
                                      const RunOptions& options) {
   RunResult run;
   run.frames.reserve(dataset.size());
@@ -71,7 +71,7 @@ absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dat
     record.timestamp = frame.timestamp;
     record.truth = frame.truth;
     const auto step_start = Clock::now();
-    if (absl::Status s = engine.Step(map, agent, input, &record.result); !s.ok()) {
+    if (absl::Status s = step(input, &record.result); !s.ok()) {
       return absl::Status(s.code(), absl::StrCat(frame.name, " (frame ", i, "): ", s.message()));
     }
     run.engine_seconds += std::chrono::duration<double>(Clock::now() - step_start).count();
@@ -83,19 +83,22 @@ absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dat
       const auto view = engine.last_view();
       run.views.insert(run.views.end(), view.begin(), view.end());
     }
-    if (options.after_step) {
-      if (absl::Status s = options.after_step(record); !s.ok()) {
-        return absl::Status(s.code(), absl::StrCat(frame.name, " (frame ", i, "): ", s.message()));
-      }
-    }
     if (options.on_frame) options.on_frame(record);
     run.frames.push_back(std::move(record));
     const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
     progress.Update(i + 1, (i + 1) / std::max(elapsed, 1e-9));
   }
   run.wall_seconds = std::chrono::duration<double>(Clock::now() - start).count();
+  return run;
+}
+
+absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
+                                     const RunOptions& options) {
+  absl::StatusOr<RunResult> run = RunDataset(
+      [&](const Frame& frame, FrameResult* result) { return engine.Step(map, agent, frame, result); }, engine, dataset,
+      options);
   // The session is over: the map as kept gets the least-squares poses.
-  map.SolveKeptPoses();
+  if (run.ok()) map.SolveKeptPoses();
   return run;
 }
 

@@ -40,17 +40,22 @@ struct RunResult {
 
 struct RunOptions {
   bool keep_views = false;
-  // Called after every frame's step, before on_frame; an error stops the run with it (a
-  // map store's commit, say). May be empty.
-  std::function<absl::Status(const FrameRecord&)> after_step;
   // Called after every frame (for printing); may be empty.
   std::function<void(const FrameRecord&)> on_frame;
   // Progress on stderr: a bar on a terminal, a line per 10% otherwise; off when false.
   bool progress = true;
 };
 
-// Drives `engine` over every frame of `dataset`, mapping into `map` with `agent`.
+// Drives `engine` over every frame of `dataset`, mapping into `map` with `agent`; the map's
+// kept poses are solved at the end.
 absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
+                                     const RunOptions& options);
+
+// The same with each frame stepped by `step`: a map store's LiveMap, which records and
+// commits what each frame creates (an error stops the run with it). `engine` is the one
+// `step` runs, for its views. Nothing is solved at the end: ending the session does that.
+using StepFunction = std::function<absl::Status(const Frame& frame, FrameResult* result)>;
+absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, Dataset& dataset,
                                      const RunOptions& options);
 
 struct RunSummary {

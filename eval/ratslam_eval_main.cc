@@ -23,6 +23,7 @@
 #include "core/angles.h"
 #include "core/engine.h"
 #include "core/options.h"
+#include "core/status_macros.h"
 #include "eval/ate.h"
 #include "eval/clusters.h"
 #include "eval/dataset.h"
@@ -32,6 +33,7 @@
 #include "eval/recognition.h"
 #include "eval/sim.h"
 #include "eval/sweep.h"
+#include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
 #include "nlohmann/json.hpp"
 
@@ -140,59 +142,42 @@ struct RunArgs {
 // A map of a map database, with this run's session on it.
 struct PersistentMap {
   std::unique_ptr<storage::MapStore> store;
-  std::unique_ptr<Map> map;
-  std::unique_ptr<storage::MapWriter> writer;
-  Agent agent;
-  uint32_t session_id = 0;
-  uint32_t checkpoint_every = 1;
+  std::unique_ptr<storage::LiveMap> live;
+  storage::LiveSession* session = nullptr;
 };
 
 absl::StatusOr<PersistentMap> OpenPersistentMap(const RunArgs& args, const RatSlamOptions& options) {
   PersistentMap p;
-  absl::StatusOr<std::unique_ptr<storage::MapStore>> store = storage::OpenSqliteMapStore(args.db, {});
-  if (!store.ok()) return store.status();
-  p.store = std::move(*store);
-  p.checkpoint_every = storage::StoreOptions().checkpoint_every_frames();
+  RATSLAM_ASSIGN_OR_RETURN(p.store, storage::OpenSqliteMapStore(args.db, {}));
+  // Committed every frame, so that the map survives whatever happens to this process.
+  const storage::LiveMap::Options live_options{.checkpoint_every_frames =
+                                                   storage::StoreOptions().checkpoint_every_frames()};
   absl::StatusOr<storage::MapInfo> info = p.store->GetMap(args.map_name);
   if (info.ok()) {
-    absl::StatusOr<std::unique_ptr<Map>> map = p.store->LoadMap(args.map_name);
-    if (!map.ok()) return map.status();
-    p.map = std::move(*map);
+    RATSLAM_ASSIGN_OR_RETURN(p.live, storage::LiveMap::Load(*p.store, args.map_name, live_options));
     if (!args.config.path.empty() && info->options.SerializeAsString() != options.SerializeAsString()) {
       std::fprintf(stderr, "ratslam-eval: note: map '%s' keeps the options it was created with; --config and the "
                    "thresholds given are not used\n", args.map_name.c_str());
     }
     std::printf("continuing map '%s' of %s: %u landmarks, %u experiences\n", args.map_name.c_str(),
-                args.db.c_str(), p.map->templates().size(), p.map->graph().size());
+                args.db.c_str(), p.live->map().templates().size(), p.live->map().graph().size());
   } else if (absl::IsNotFound(info.status())) {
-    if (absl::StatusOr<storage::MapInfo> created = p.store->CreateMap(args.map_name, options); !created.ok()) {
-      return created.status();
-    }
-    p.map = std::make_unique<Map>(options);
+    RATSLAM_RETURN_IF_ERROR(p.store->CreateMap(args.map_name, options).status());
+    RATSLAM_ASSIGN_OR_RETURN(p.live, storage::LiveMap::Open(*p.store, args.map_name, std::make_unique<Map>(options),
+                                                            live_options));
     std::printf("new map '%s' in %s\n", args.map_name.c_str(), args.db.c_str());
   } else {
     return info.status();
   }
-  absl::StatusOr<storage::OpenedSession> session =
-      p.store->OpenSession(args.map_name, "ratslam-eval", storage::SessionMode::kMapping, args.resume, /*write_access=*/true);
-  if (!session.ok()) return session.status();
-  p.session_id = session->session.id;
-  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(p.map->options());
-  if (!engine.ok()) return engine.status();
-  if (session->resume_state) {
-    absl::StatusOr<Agent> agent = AgentFromState(*session->resume_state, p.map->options(), p.map->templates().size(),
-                                                 p.map->graph().size());
-    if (!agent.ok()) return agent.status();
-    p.agent = std::move(*agent);
-    std::printf("resuming session %u (after %llu frames)\n", *session->session.resumed_from,
-                static_cast<unsigned long long>(p.agent.frames));
-  } else {
-    if (args.resume) std::printf("no earlier session of ratslam-eval on this map to resume; starting afresh\n");
-    p.agent = (*engine)->NewAgent();
+  std::optional<uint32_t> resumed_from;
+  RATSLAM_ASSIGN_OR_RETURN(
+      p.session, p.live->OpenSession("ratslam-eval", storage::SessionMode::kMapping, args.resume, &resumed_from));
+  if (resumed_from) {
+    std::printf("resuming session %u (after %llu frames)\n", *resumed_from,
+                static_cast<unsigned long long>(p.session->agent.frames));
+  } else if (args.resume) {
+    std::printf("no earlier session of ratslam-eval on this map to resume; starting afresh\n");
   }
-  absl::StatusOr<std::unique_ptr<storage::MapWriter>> writer = p.store->OpenWriter(args.map_name, *p.map);
-  if (!writer.ok()) return writer.status();
-  p.writer = std::move(*writer);
   return p;
 }
 
@@ -306,10 +291,6 @@ int Run(const RunArgs& args) {
     absl::StatusOr<PersistentMap> opened = OpenPersistentMap(args, *options);
     if (!opened.ok()) return Fail(opened.status());
     stored = std::move(*opened);
-    map = std::move(stored->map);
-    agent = std::move(stored->agent);
-    engine = Engine::Create(map->options());
-    if (!engine.ok()) return Fail(engine.status());
   } else {
     map = (*engine)->NewMap();
     agent = (*engine)->NewAgent();
@@ -328,38 +309,35 @@ int Run(const RunArgs& args) {
                 std::isfinite(r.landmark.distance) ? r.landmark.distance : -1.0,
                 r.experience_id ? static_cast<int>(*r.experience_id) : -1, ExperienceActionName(r.action), loops);
   };
+  absl::StatusOr<eval::RunResult> run;
+  uint32_t session_id = 0;
   if (stored) {
-    // Commit every frame, so that the map survives whatever happens to this process.
-    run_options.after_step = [&](const eval::FrameRecord& f) {
-      stored->writer->Record(stored->session_id, agent.frames - 1, f.result);
-      if (agent.frames % stored->checkpoint_every == 0) {
-        const v1::AgentState state = AgentToState(agent);
-        const storage::SessionCheckpoint checkpoint{stored->session_id, &state};
-        return stored->writer->Checkpoint(*map, {&checkpoint, 1});
-      }
-      return stored->writer->Commit(*map);
-    };
-  }
-  absl::StatusOr<eval::RunResult> run = eval::RunDataset(**engine, *map, agent, data, run_options);
-  if (stored) {
+    storage::LiveMap& live = *stored->live;
+    session_id = stored->session->id;
+    run = eval::RunDataset(
+        [&](const Frame& frame, FrameResult* result) {
+          RATSLAM_RETURN_IF_ERROR(live.Step(*stored->session, frame, result));
+          RATSLAM_RETURN_IF_ERROR(live.Commit());
+          return live.CheckpointIfDue();
+        },
+        live.engine(), data, run_options);
     // Whatever happened, save where the agent got to and end the session.
-    const v1::AgentState state = AgentToState(agent);
-    const storage::SessionCheckpoint checkpoint{stored->session_id, &state};
-    absl::Status saved = stored->writer->Checkpoint(*map, {&checkpoint, 1});
-    if (saved.ok()) saved = stored->store->CloseSession(args.map_name, stored->session_id, &state, run.ok());
-    if (!saved.ok()) return Fail(saved, 1);
+    if (absl::Status ended = live.End(stored->session, run.ok()); !ended.ok()) return Fail(ended, 1);
+  } else {
+    run = eval::RunDataset(**engine, *map, agent, data, run_options);
   }
   if (!run.ok()) return Fail(run.status(), 1);
-  const eval::RunSummary summary = eval::Summarise(*map, *run, AlignmentFromName(args.align));
+  const Map& result_map = stored ? stored->live->map() : *map;
+  const eval::RunSummary summary = eval::Summarise(result_map, *run, AlignmentFromName(args.align));
 
   std::printf("\nmap statistics\n");
   std::printf("  frames          %zu (%.0f frames/s in the engine, %.1f s in all)\n", summary.frames,
               summary.frames / std::max(summary.engine_seconds, 1e-9), summary.wall_seconds);
   std::printf("  landmarks       %zu (frames: %zu created, %zu matched, %zu with no landmark)\n", summary.landmarks,
               summary.frames_created, summary.frames_matched, summary.frames_without_landmark);
-  const AdaptiveThresholds* adaptive = map->adaptive_thresholds();
+  const AdaptiveThresholds* adaptive = result_map.adaptive_thresholds();
   std::printf("  thresholds      %s%s\n",
-              DescribeThresholds(map->thresholds(), adaptive != nullptr, adaptive ? adaptive->samples() : 0).c_str(),
+              DescribeThresholds(result_map.thresholds(), adaptive != nullptr, adaptive ? adaptive->samples() : 0).c_str(),
               adaptive ? " at the end" : "");
   std::printf("  experiences     %zu\n", summary.experiences);
   std::printf("  links           %zu (%zu frames closed a loop)\n", summary.links, summary.loop_closures);
@@ -369,7 +347,7 @@ int Run(const RunArgs& args) {
     absl::StatusOr<storage::MapStats> stats = stored->store->GetStats(args.map_name);
     if (!stats.ok()) return Fail(stats.status(), 1);
     std::printf("  stored          map '%s' in %s, session %u: %s on disk (%s of templates, %s of graph)\n",
-                args.map_name.c_str(), args.db.c_str(), stored->session_id, storage::FormatBytes(stats->map_bytes).c_str(),
+                args.map_name.c_str(), args.db.c_str(), session_id, storage::FormatBytes(stats->map_bytes).c_str(),
                 storage::FormatBytes(stats->template_bytes).c_str(), storage::FormatBytes(stats->graph_bytes).c_str());
   }
   if (summary.ate) {
@@ -380,7 +358,7 @@ int Run(const RunArgs& args) {
     PrintAte("odometry alone", summary.odometry_ate);
   }
   if (!args.out.empty()) {
-    const eval::ClusterReport clusters = eval::ClustersOfRun(*map, *run);
+    const eval::ClusterReport clusters = eval::ClustersOfRun(result_map, *run);
     PrintClusters(clusters);
     nlohmann::json extra = {{"dataset", data.description()},
                             {"config", ConfigName(args.config)},

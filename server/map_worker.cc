@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <system_error>
+#include <utility>
 
 #include "absl/strings/str_cat.h"
 #include "server/frames.h"
@@ -19,14 +20,10 @@ MapWorker::ThresholdsNow ThresholdsOf(const Map& map) {
 
 }  // namespace
 
-absl::StatusOr<std::shared_ptr<MapWorker>> MapWorker::Start(std::string name, std::unique_ptr<Map> map,
-                                                             std::unique_ptr<storage::MapWriter> writer,
-                                                             storage::MapStore& store, const WorkerOptions& options) {
-  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(map->options());
-  if (!engine.ok()) return engine.status();
+absl::StatusOr<std::shared_ptr<MapWorker>> MapWorker::Start(std::unique_ptr<storage::LiveMap> live,
+                                                             const WorkerOptions& options) {
   try {
-    return std::make_shared<MapWorker>(std::move(name), std::move(map), std::move(*engine), std::move(writer), store,
-                                       options);
+    return std::make_shared<MapWorker>(std::move(live), options);
   } catch (const std::system_error& e) {
     return absl::ResourceExhaustedError(
         absl::StrCat("the system refused the map's worker thread (", e.what(),
@@ -34,17 +31,12 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapWorker::Start(std::string name, st
   }
 }
 
-MapWorker::MapWorker(std::string name, std::unique_ptr<Map> map, std::unique_ptr<Engine> engine,
-                     std::unique_ptr<storage::MapWriter> writer, storage::MapStore& store,
-                     const WorkerOptions& options)
-    : name_(std::move(name)),
-      options_(map->options()),
+MapWorker::MapWorker(std::unique_ptr<storage::LiveMap> live, const WorkerOptions& options)
+    : name_(live->name()),
+      options_(live->map().options()),
       worker_options_(options),
-      store_(store),
-      map_(std::move(map)),
-      engine_(std::move(engine)),
-      writer_(std::move(writer)),
-      thresholds_(ThresholdsOf(*map_)),
+      live_(std::move(live)),
+      thresholds_(ThresholdsOf(live_->map())),
       thread_([this] { Loop(); }) {}
 
 MapWorker::ThresholdsNow MapWorker::thresholds() const {
@@ -72,23 +64,20 @@ void MapWorker::Enqueue(Task task) {
 void MapWorker::Attach(std::shared_ptr<WorkerSession> session, v1::StreamResponse opened) {
   ++sessions_;
   Post([session = std::move(session), opened = std::move(opened)](MapWorker& w) mutable {
-    w.attached_.push_back(session);
-    if (session->resume_state) {
-      absl::StatusOr<Agent> agent = AgentFromState(*session->resume_state, w.options_, w.map_->templates().size(),
-                                                   w.map_->graph().size());
-      session->resume_state.reset();
-      if (!agent.ok()) {
-        w.End(session, absl::FailedPreconditionError(absl::StrCat("the saved state to resume does not fit the map: ",
-                                                                  agent.status().message())),
-              false);
-        return;
-      }
-      session->agent = std::move(*agent);
-    } else {
-      session->agent = w.engine_->NewAgent();
+    absl::StatusOr<storage::LiveSession*> live = w.live_->Attach(session->opened);
+    session->opened.resume_state.reset();
+    if (!live.ok()) {
+      session->ended = true;
+      --w.sessions_;
+      spdlog::warn("map '{}': session {} ({}) not started: {}", w.name_, session->id(),
+                   ForLog(session->opened.session.client_name), ForLog(live.status()));
+      session->sink->OnEnded(live.status());
+      return;
     }
-    opened.mutable_opened()->set_landmarks(w.map_->templates().size());
-    opened.mutable_opened()->set_experiences(w.map_->graph().size());
+    session->live = *live;
+    w.attached_.push_back(session);
+    opened.mutable_opened()->set_landmarks(w.live_->map().templates().size());
+    opened.mutable_opened()->set_experiences(w.live_->map().graph().size());
     session->sink->OnResponse(std::move(opened));
   });
 }
@@ -131,18 +120,15 @@ void MapWorker::Loop() {
       }
     }
     Flush();
-    if (frames_since_checkpoint_ >= worker_options_.checkpoint_every_frames) {
-      if (absl::Status s = Checkpoint(); !s.ok()) {
-        // The frames are committed; only moved poses and agent states wait for the next try.
-        frames_since_checkpoint_ = worker_options_.checkpoint_every_frames / 2;
-      }
-    }
+    // The frames are committed; a failed checkpoint's poses and agent states wait for the
+    // next try.
+    live_->CheckpointIfDue().IgnoreError();
   }
   // Shutting down: nothing may be left attached.
   for (const auto& session : std::vector(attached_)) {
     End(session, absl::UnavailableError("the server is shutting down"), false);
   }
-  (void)Checkpoint();
+  live_->Checkpoint().IgnoreError();
 }
 
 void MapWorker::Apply(FrameTask& task) {
@@ -150,13 +136,7 @@ void MapWorker::Apply(FrameTask& task) {
   if (session.ended) return;
   absl::StatusOr<Frame> frame = ToEngineFrame(task.frame, worker_options_.max_image_pixels, decoded_);
   absl::Status status = frame.status();
-  const bool mapping = session.mode == storage::SessionMode::kMapping;
-  if (status.ok()) {
-    const uint64_t number = session.agent.frames;
-    status = mapping ? engine_->Step(*map_, session.agent, *frame, &result_)
-                     : engine_->Localize(*map_, session.agent, *frame, &result_);
-    if (status.ok() && mapping) writer_->Record(session.id, number, result_);
-  }
+  if (status.ok()) status = live_->Step(*session.live, *frame, &result_);
   // A camera's frames reuse one buffer; an outsized image does not keep its memory.
   static constexpr size_t kKeptDecodeBytes = size_t{8} << 20;
   if (decoded_.total() * decoded_.elemSize() > kKeptDecodeBytes) decoded_.release();
@@ -170,12 +150,11 @@ void MapWorker::Apply(FrameTask& task) {
   v1::StreamResponse response;
   *response.mutable_pose() = ToPoseUpdate(task.frame.seq(), result_);
   pending_.push_back(Reply{task.session, std::move(response)});
-  if (mapping) ++frames_since_checkpoint_;
 }
 
 void MapWorker::Flush() {
   if (pending_.empty()) return;
-  absl::Status committed = writer_->Commit(*map_);
+  absl::Status committed = live_->Commit();
   if (!committed.ok()) {
     // Nothing of these frames may be reported; their sessions end with the reason. The
     // map keeps the elements and the next commit retries them.
@@ -190,9 +169,9 @@ void MapWorker::Flush() {
     return;
   }
   // What GetMapStats reports goes with what is committed and answered.
-  if (map_->adaptive_thresholds() != nullptr) {
+  if (live_->map().adaptive_thresholds() != nullptr) {
     std::lock_guard lock(thresholds_mu_);
-    thresholds_ = ThresholdsOf(*map_);
+    thresholds_ = ThresholdsOf(live_->map());
   }
   for (Reply& reply : pending_) {
     if (!reply.session->ended) reply.session->sink->OnResponse(std::move(reply.response));
@@ -200,45 +179,26 @@ void MapWorker::Flush() {
   pending_.clear();
 }
 
-absl::Status MapWorker::Checkpoint() {
-  std::vector<v1::AgentState> states;
-  std::vector<storage::SessionCheckpoint> checkpoints;
-  states.reserve(attached_.size());
-  for (const auto& session : attached_) states.push_back(AgentToState(session->agent));
-  for (size_t i = 0; i < attached_.size(); ++i) checkpoints.push_back({attached_[i]->id, &states[i]});
-  absl::Status s = writer_->Checkpoint(*map_, checkpoints);
-  if (s.ok()) frames_since_checkpoint_ = 0;
-  return s;
-}
-
-absl::Status MapWorker::SolveAndCheckpoint() {
-  map_->SolveKeptPoses();
-  return Checkpoint();
-}
-
 void MapWorker::End(const std::shared_ptr<WorkerSession>& session, const absl::Status& status, bool cleanly) {
   if (session->ended) return;
   session->ended = true;
   Flush();
-  // The map as kept gets the least-squares poses of everything mapped so far.
-  if (session->mode == storage::SessionMode::kMapping) map_->SolveKeptPoses();
-  const v1::AgentState state = AgentToState(session->agent);
-  const storage::SessionCheckpoint checkpoint{session->id, &state};
-  absl::Status saved = writer_->Checkpoint(*map_, {&checkpoint, 1});
-  if (saved.ok()) saved = store_.CloseSession(name_, session->id, &state, cleanly && !session->abandoned);
+  const uint64_t frames = session->live->agent.frames;
+  absl::Status saved = live_->End(std::exchange(session->live, nullptr), cleanly && !session->abandoned);
   attached_.erase(std::remove(attached_.begin(), attached_.end(), session), attached_.end());
   --sessions_;
   absl::Status final_status = status;
   if (final_status.ok() && !saved.ok()) {
     final_status = absl::Status(saved.code(), absl::StrCat("closing the session: ", saved.message()));
   }
+  const std::string client = ForLog(session->opened.session.client_name);
   if (final_status.ok()) {
     spdlog::info("map '{}': session {} ({}, {}) ended after {} frames; map has {} landmarks, {} experiences", name_,
-                 session->id, ForLog(session->client_name), storage::SessionModeName(session->mode), session->agent.frames,
-                 map_->templates().size(), map_->graph().size());
+                 session->id(), client, storage::SessionModeName(session->mode()), frames,
+                 live_->map().templates().size(), live_->map().graph().size());
   } else {
-    spdlog::warn("map '{}': session {} ({}) ended after {} frames: {}", name_, session->id,
-                 ForLog(session->client_name), session->agent.frames, ForLog(final_status));
+    spdlog::warn("map '{}': session {} ({}) ended after {} frames: {}", name_, session->id(), client, frames,
+                 ForLog(final_status));
   }
   session->sink->OnEnded(final_status);
 }

@@ -21,6 +21,7 @@
 #include "absl/status/status.h"
 #include "core/engine.h"
 #include "ratslam/v1/slam.pb.h"
+#include "storage/live_map.h"
 #include "storage/map_store.h"
 
 namespace ratslam::server {
@@ -35,37 +36,36 @@ class SessionSink {
   virtual void OnEnded(const absl::Status& status) = 0;
 };
 
-// A session as the worker keeps it. Only the worker thread touches `agent`.
+// A session as the worker keeps it.
 struct WorkerSession {
-  uint32_t id = 0;
-  storage::SessionMode mode = storage::SessionMode::kMapping;
-  std::string client_name;
-  Agent agent;
-  // When resuming: the state the agent starts from (applied on the worker thread).
-  std::optional<v1::AgentState> resume_state;
+  // As the store opened it (its id, mode, client name, and the state to resume from).
+  storage::OpenedSession opened;
   std::shared_ptr<SessionSink> sink;
+  // The worker thread's: the session on the map, from Attach until it ends.
+  storage::LiveSession* live = nullptr;
   bool ended = false;
   // Set by the stream when its client went away (any thread): the session is then never
   // marked closed cleanly, whichever way its end was asked for.
   std::atomic<bool> abandoned{false};
+
+  uint32_t id() const { return opened.session.id; }
+  storage::SessionMode mode() const { return opened.session.mode; }
 };
 
 struct WorkerOptions {
   uint32_t max_frames_per_commit = 64;
-  uint32_t checkpoint_every_frames = 200;
+  uint32_t checkpoint_every_frames = 200;  // for the map's LiveMap (MapRegistry opens it)
   uint32_t max_image_pixels = 16777216;  // what a decoded image may hold (limits.max_image_pixels)
 };
 
 class MapWorker {
  public:
-  // Takes over `map` (as the store holds it) and `writer`, and starts the worker's thread
-  // and its engine's scan threads; ResourceExhausted when the system refuses a thread.
-  static absl::StatusOr<std::shared_ptr<MapWorker>> Start(std::string name, std::unique_ptr<Map> map,
-                                                          std::unique_ptr<storage::MapWriter> writer,
-                                                          storage::MapStore& store, const WorkerOptions& options);
-  // Start's work, with the engine made; throws std::system_error when a thread cannot start.
-  MapWorker(std::string name, std::unique_ptr<Map> map, std::unique_ptr<Engine> engine,
-            std::unique_ptr<storage::MapWriter> writer, storage::MapStore& store, const WorkerOptions& options);
+  // Takes over `live` (a map open in the store) and starts the worker's thread;
+  // ResourceExhausted when the system refuses it.
+  static absl::StatusOr<std::shared_ptr<MapWorker>> Start(std::unique_ptr<storage::LiveMap> live,
+                                                          const WorkerOptions& options);
+  // Start's work; throws std::system_error when the thread cannot start.
+  MapWorker(std::unique_ptr<storage::LiveMap> live, const WorkerOptions& options);
   // Ends any session still attached (not cleanly), checkpoints, joins.
   ~MapWorker();
   MapWorker(const MapWorker&) = delete;
@@ -74,7 +74,7 @@ class MapWorker {
   const std::string& name() const { return name_; }
   const RatSlamOptions& options() const { return options_; }
 
-  // Starts a session: builds its agent (new, or from its resume_state), then sends
+  // Starts a session: attaches it to the map (its agent new, or from its resume state), then sends
   // `opened` with the map's size filled in; from then on its frames are applied. A resume
   // state that does not fit the map ends the session instead.
   void Attach(std::shared_ptr<WorkerSession> session, v1::StreamResponse opened);
@@ -87,13 +87,8 @@ class MapWorker {
   // Runs `task` on the worker thread, with the map to itself (between frames).
   void Post(std::function<void(MapWorker&)> task);
 
-  // For tasks run on the worker thread.
-  const Map& map() const { return *map_; }
-  Engine& engine() { return *engine_; }
-  // Writes moved poses and every attached session's agent state now.
-  absl::Status Checkpoint();
-  // Solves the map's kept poses (Map::SolveKeptPoses) and checkpoints: before an export.
-  absl::Status SolveAndCheckpoint();
+  // For tasks run on the worker thread: the map, its engine, checkpoints.
+  storage::LiveMap& live() { return *live_; }
 
   // Sessions attached or queued to attach (any thread).
   int sessions() const { return sessions_.load(); }
@@ -127,15 +122,11 @@ class MapWorker {
   const std::string name_;
   const RatSlamOptions options_;
   const WorkerOptions worker_options_;
-  storage::MapStore& store_;
-  std::unique_ptr<Map> map_;
-  std::unique_ptr<Engine> engine_;
-  std::unique_ptr<storage::MapWriter> writer_;
+  std::unique_ptr<storage::LiveMap> live_;
 
   // Worker thread only.
   std::vector<std::shared_ptr<WorkerSession>> attached_;
   std::vector<Reply> pending_;
-  uint64_t frames_since_checkpoint_ = 0;
   cv::Mat decoded_;
   FrameResult result_;
 

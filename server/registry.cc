@@ -63,15 +63,12 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     std::lock_guard lock(mu_);
     threads_ -= threads;
   };
-  absl::StatusOr<std::unique_ptr<storage::MapWriter>> writer = store_.OpenWriter(name, **map);
-  if (!writer.ok()) {
-    uncount();
-    return writer.status();
-  }
   const size_t landmarks = (*map)->templates().size(), experiences = (*map)->graph().size(),
                links = (*map)->graph().links().size();
+  absl::StatusOr<std::unique_ptr<storage::LiveMap>> live =
+      storage::LiveMap::Open(store_, name, std::move(*map), {.checkpoint_every_frames = options_.checkpoint_every_frames});
   absl::StatusOr<std::shared_ptr<MapWorker>> worker =
-      MapWorker::Start(name, std::move(*map), std::move(*writer), store_, options_);
+      live.ok() ? MapWorker::Start(std::move(*live), options_) : live.status();
   if (!worker.ok()) {
     uncount();
     spdlog::warn("map '{}' not loaded: {}", ForLog(name), ForLog(worker.status()));

@@ -418,13 +418,13 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
         EndLocked(result.status());
         return;
       }
-      spdlog::info("map '{}': session {} opened by '{}' ({}{})", open.map(), result->first->id, ForLog(open.client_name()),
-                   storage::SessionModeName(result->first->mode),
+      spdlog::info("map '{}': session {} opened by '{}' ({}{})", open.map(), result->first->id(), ForLog(open.client_name()),
+                   storage::SessionModeName(result->first->mode()),
                    resumed_from_ ? absl::StrCat(", resuming session ", *resumed_from_) : "");
       session_ = std::move(result->first);
       worker_ = std::move(result->second);
       v1::StreamResponse opened;
-      opened.mutable_opened()->set_session_id(session_->id);
+      opened.mutable_opened()->set_session_id(session_->id());
       if (resumed_from_) opened.mutable_opened()->set_resumed_from(*resumed_from_);
       worker_->Attach(session_, std::move(opened));
       if (client_gone_ || half_closed_) {
@@ -462,12 +462,9 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       return opened.status();
     }
     auto session = std::make_shared<WorkerSession>();
-    session->id = opened->session.id;
-    session->mode = opened->session.mode;
-    session->client_name = open.client_name();
-    session->resume_state = std::move(opened->resume_state);
+    session->opened = std::move(*opened);
     session->sink = link_;
-    resumed_from_ = opened->session.resumed_from;
+    resumed_from_ = session->opened.session.resumed_from;
     return std::make_pair(std::move(session), std::move(*worker));
   }
 
@@ -712,7 +709,7 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
     // that the file has them.
     if (std::shared_ptr<MapWorker> worker = context_.registry.Find(name)) {
       std::promise<absl::Status> checkpointed;
-      worker->Post([&checkpointed](MapWorker& w) { checkpointed.set_value(w.SolveAndCheckpoint()); });
+      worker->Post([&checkpointed](MapWorker& w) { checkpointed.set_value(w.live().SolveAndCheckpoint()); });
       worker.reset();
       if (absl::Status s = checkpointed.get_future().get(); !s.ok()) return s;
     }
@@ -968,7 +965,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
       Recognition recognition;
       absl::StatusOr<ImageView> image = DecodeImage(request->image(), context_.config.limits().max_image_pixels(), decoded);
       absl::Status s = image.status();
-      if (s.ok()) s = w.engine().Recognize(w.map(), *image, recognition_options, &recognition);
+      if (s.ok()) s = w.live().engine().Recognize(w.live().map(), *image, recognition_options, &recognition);
       if (s.ok()) {
         const LandmarkEvent& event = recognition.landmark;
         const v1::LandmarkEvent landmark = ToLandmarkEvent(event);
@@ -989,8 +986,8 @@ grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* 
         response->set_rival_distance(rival ? recognition.rival_distance : -1.0);
         if (event.id != kNoId) {
           response->set_landmark_id(event.id);
-          for (uint32_t id : w.map().template_info(event.id).experiences) {
-            const Experience& e = w.map().graph().experience(id);
+          for (uint32_t id : w.live().map().template_info(event.id).experiences) {
+            const Experience& e = w.live().map().graph().experience(id);
             v1::LocalizedExperience* out = response->add_experiences();
             out->set_experience_id(id);
             out->mutable_pose()->set_x(e.x);

@@ -8,9 +8,14 @@ ratslam_warnings(ratslam_file_digest)
 add_library(ratslam_storage
   schema.cc
   sqlite.cc
+  sqlite_map_check.cc
   sqlite_map_store.cc
+  sqlite_map_transfer.cc
+  sqlite_map_writer.cc
+  live_map.cc
 )
-target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 absl::flat_hash_map absl::flat_hash_set)
+target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 absl::flat_hash_map absl::flat_hash_set
+  absl::synchronization)
 ratslam_warnings(ratslam_storage)
 
 add_executable(ratslam-map ratslam_map_main.cc)

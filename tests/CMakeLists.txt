@@ -37,6 +37,7 @@ target_link_libraries(core_tests PRIVATE hwy::hwy)
 
 ratslam_test(storage_tests
   storage/crash_test.cc
+  storage/live_map_test.cc
   storage/resume_test.cc
   storage/sqlite_map_store_test.cc
 )

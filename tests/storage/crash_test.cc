@@ -8,6 +8,7 @@
 #include <random>
 
 #include "gtest/gtest.h"
+#include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
 
@@ -36,27 +37,19 @@ const std::vector<StoredFrame>& Frames() {
 [[noreturn]] void WriteForever(const std::string& path, int out) {
   auto store = OpenSqliteMapStore(path, {});
   if (!store.ok()) _exit(10);
-  auto session = (*store)->OpenSession("noise", "robot", SessionMode::kMapping, false, /*write_access=*/true);
-  if (!session.ok()) _exit(11);
-  auto engine = std::move(*Engine::Create(LoopOptions()));
-  auto map = engine->NewMap();
-  Agent agent = engine->NewAgent();
-  auto writer = std::move(*(*store)->OpenWriter("noise", *map));
+  auto live = LiveMap::Open(**store, "noise", std::make_unique<Map>(LoopOptions()), {.checkpoint_every_frames = 50});
+  if (!live.ok()) _exit(11);
+  auto session = (*live)->OpenSession("robot", SessionMode::kMapping, false);
+  if (!session.ok()) _exit(12);
+  const Map& map = (*live)->map();
   FrameResult result;
   for (uint32_t i = 0; i < kFrames; ++i) {
-    if (!engine->Step(*map, agent, Frames()[i].frame(), &result).ok()) _exit(12);
-    writer->Record(session->session.id, i, result);
-    absl::Status s;
-    if ((i + 1) % 50 == 0) {
-      const v1::AgentState state = AgentToState(agent);
-      const SessionCheckpoint checkpoint{session->session.id, &state};
-      s = writer->Checkpoint(*map, {&checkpoint, 1});
-    } else {
-      s = writer->Commit(*map);
-    }
+    absl::Status s = (*live)->Step(**session, Frames()[i].frame(), &result);
+    if (s.ok()) s = (*live)->Commit();
+    if (s.ok()) s = (*live)->CheckpointIfDue();
     if (!s.ok()) _exit(13);
-    const Committed c{i, map->templates().size(), map->graph().size(),
-                      static_cast<uint32_t>(map->graph().links().size())};
+    const Committed c{i, map.templates().size(), map.graph().size(),
+                      static_cast<uint32_t>(map.graph().links().size())};
     if (write(out, &c, sizeof c) != sizeof c) _exit(14);
   }
   _exit(0);
@@ -130,17 +123,15 @@ TEST_F(CrashTest, SigkillMidWriteLosesNothingCommitted) {
     EXPECT_FALSE((*sessions)[0].closed_cleanly);
     EXPECT_FALSE((*sessions)[0].ended_at.has_value());
     EXPECT_EQ(*store->EndAbandonedSessions(), 1);
-    absl::StatusOr<OpenedSession> resumed = store->OpenSession("noise", "robot", SessionMode::kMapping, true, /*write_access=*/true);
-    ASSERT_TRUE(resumed.ok());
-    ASSERT_TRUE(resumed->resume_state.has_value());  // from the last checkpoint
-    absl::StatusOr<Agent> agent = AgentFromState(*resumed->resume_state, (*map)->options(),
-                                                 (*map)->templates().size(), (*map)->graph().size());
-    ASSERT_TRUE(agent.ok()) << agent.status();
-    auto writer = std::move(*store->OpenWriter("noise", **map));
+    absl::StatusOr<std::unique_ptr<LiveMap>> live = LiveMap::Load(*store, "noise", testing::CheckpointEvery(20));
+    ASSERT_TRUE(live.ok()) << live.status();
+    std::optional<uint32_t> resumed_from;
+    absl::StatusOr<LiveSession*> session = (*live)->OpenSession("robot", SessionMode::kMapping, true, &resumed_from);
+    ASSERT_TRUE(session.ok()) << session.status();
+    ASSERT_TRUE(resumed_from.has_value());  // from the last checkpoint
     // On from the frame after its last checkpoint (timestamps must increase).
-    const size_t from = agent->frames;
-    absl::Status mapped = testing::MapFrames(*engine, **map, *agent, *writer, resumed->session.id, Frames(), from,
-                                             from + 40, 20, nullptr);
+    const size_t from = (*session)->agent.frames;
+    absl::Status mapped = testing::MapFrames(**live, **session, Frames(), from, from + 40, nullptr);
     ASSERT_TRUE(mapped.ok()) << mapped;
     report = store->Check();
     ASSERT_TRUE(report.ok());

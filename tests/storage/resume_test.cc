@@ -8,6 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "gtest/gtest.h"
+#include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
 
@@ -15,6 +16,7 @@ namespace ratslam::storage {
 namespace {
 
 using testing::AdaptiveLoopOptions;
+using testing::CheckpointEvery;
 using testing::LoopFrames;
 using testing::LoopOptions;
 using testing::MapFrames;
@@ -65,27 +67,19 @@ const Reference& Uninterrupted(bool adaptive) {
 int MapUntil(const std::string& path, size_t cut, bool adaptive) {
   auto store = OpenSqliteMapStore(path, {});
   if (!store.ok() || !(*store)->CreateMap("loop", Options(adaptive)).ok()) return 10;
-  auto session = (*store)->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
-  if (!session.ok() || session->resume_state) return 11;
-  auto engine = std::move(*Engine::Create(Options(adaptive)));
-  auto map = engine->NewMap();
-  Agent agent = engine->NewAgent();
-  auto writer = (*store)->OpenWriter("loop", *map);
-  if (!writer.ok()) return 12;
+  auto live = LiveMap::Open(**store, "loop", std::make_unique<Map>(Options(adaptive)), CheckpointEvery(64));
+  if (!live.ok()) return 11;
+  std::optional<uint32_t> resumed_from;
+  auto session = (*live)->OpenSession("robot", SessionMode::kMapping, true, &resumed_from);
+  if (!session.ok() || resumed_from) return 12;
   std::vector<Outcome> outcomes;
-  if (!MapFrames(*engine, *map, agent, **writer, session->session.id, LoopFrames(), 0, cut, 64, &outcomes).ok()) {
-    return 13;
-  }
+  if (!MapFrames(**live, **session, LoopFrames(), 0, cut, &outcomes).ok()) return 13;
   for (size_t i = 0; i < cut; ++i) {
     if (!(outcomes[i] == Uninterrupted(adaptive).outcomes[i])) return 14;
   }
   // As a server does at a session's end: the map as kept gets its least-squares poses,
   // which the continued run must never see.
-  map->SolveKeptPoses();
-  const v1::AgentState state = AgentToState(agent);
-  const SessionCheckpoint checkpoint{session->session.id, &state};
-  if (!(*writer)->Checkpoint(*map, {&checkpoint, 1}).ok()) return 15;
-  if (!(*store)->CloseSession("loop", session->session.id, &state, true).ok()) return 16;
+  if (!(*live)->End(*session, true).ok()) return 15;
   return 0;
 }
 
@@ -106,23 +100,16 @@ TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
   ASSERT_EQ(WEXITSTATUS(status), 0) << "the child's run failed (see MapUntil for the code)";
 
   auto store = std::move(*OpenSqliteMapStore(path, {}));
-  absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("loop");
-  ASSERT_TRUE(map.ok()) << map.status();
-  absl::StatusOr<OpenedSession> session = store->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
+  absl::StatusOr<std::unique_ptr<LiveMap>> live = LiveMap::Load(*store, "loop", CheckpointEvery(64));
+  ASSERT_TRUE(live.ok()) << live.status();
+  std::optional<uint32_t> resumed_from;
+  absl::StatusOr<LiveSession*> session = (*live)->OpenSession("robot", SessionMode::kMapping, true, &resumed_from);
   ASSERT_TRUE(session.ok()) << session.status();
-  ASSERT_TRUE(session->resume_state.has_value());
-  EXPECT_EQ(session->session.resumed_from, 1u);
-  absl::StatusOr<Agent> agent = AgentFromState(*session->resume_state, (*map)->options(),
-                                               (*map)->templates().size(), (*map)->graph().size());
-  ASSERT_TRUE(agent.ok()) << agent.status();
-  EXPECT_EQ(agent->frames, cut);
+  EXPECT_EQ(resumed_from, 1u);
+  EXPECT_EQ((*session)->agent.frames, cut);
 
-  auto engine = std::move(*Engine::Create((*map)->options()));
-  auto writer = std::move(*store->OpenWriter("loop", **map));
   std::vector<Outcome> outcomes;
-  ASSERT_TRUE(MapFrames(*engine, **map, *agent, *writer, session->session.id, LoopFrames(), cut,
-                        LoopFrames().size(), 64, &outcomes)
-                  .ok());
+  ASSERT_TRUE(MapFrames(**live, **session, LoopFrames(), cut, LoopFrames().size(), &outcomes).ok());
   for (size_t i = cut; i < reference.outcomes.size(); ++i) {
     const Outcome& got = outcomes[i - cut];
     const Outcome& want = reference.outcomes[i];
@@ -134,13 +121,11 @@ TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
   }
   // The first session's solved poses came back with the map; the engine's own poses are
   // those of the uninterrupted run.
-  EXPECT_GT((*map)->solved_poses().size(), 0u);
-  EXPECT_EQ(EngineSnapshot(**map), reference.snapshot) << "the continued map differs from the uninterrupted one";
+  EXPECT_GT((*live)->map().solved_poses().size(), 0u);
+  EXPECT_EQ(EngineSnapshot((*live)->map()), reference.snapshot) << "the continued map differs from the uninterrupted one";
 
   // And what the store now holds is that map too.
-  const v1::AgentState state = AgentToState(*agent);
-  const SessionCheckpoint checkpoint{session->session.id, &state};
-  ASSERT_TRUE(writer->Checkpoint(**map, {&checkpoint, 1}).ok());
+  ASSERT_TRUE((*live)->End(*session, true).ok());
   absl::StatusOr<std::unique_ptr<Map>> stored = store->LoadMap("loop");
   ASSERT_TRUE(stored.ok());
   EXPECT_EQ(EngineSnapshot(**stored), reference.snapshot);

@@ -1,3 +1,4 @@
+#include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
 
 #include <sys/stat.h>
@@ -23,6 +24,7 @@ namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 using ::testing::SizeIs;
 using testing::AdaptiveLoopOptions;
+using testing::CheckpointEvery;
 using testing::LoopFrames;
 using testing::LoopOptions;
 using testing::MapFrames;
@@ -80,24 +82,18 @@ class SqliteMapStoreTest : public testing::TempDirTest {
                                const RatSlamOptions& options = LoopOptions()) {
     auto store = OpenOrDie(path);
     EXPECT_TRUE(store->CreateMap(name, options).ok());
-    auto engine = std::move(*Engine::Create(options));
-    auto map = engine->NewMap();
-    Agent agent = engine->NewAgent();
-    auto session = store->OpenSession(name, "robot", SessionMode::kMapping, false, /*write_access=*/true);
+    auto live = LiveMap::Open(*store, name, std::make_unique<Map>(options), CheckpointEvery(checkpoint_every));
+    EXPECT_TRUE(live.ok()) << live.status();
+    auto session = (*live)->OpenSession("robot", SessionMode::kMapping, false);
     EXPECT_TRUE(session.ok()) << session.status();
-    auto writer = store->OpenWriter(name, *map);
-    EXPECT_TRUE(writer.ok()) << writer.status();
-    EXPECT_TRUE(MapFrames(*engine, *map, agent, **writer, session->session.id, LoopFrames(), 0, frames,
-                          checkpoint_every, nullptr)
-                    .ok());
+    EXPECT_TRUE(MapFrames(**live, **session, LoopFrames(), 0, frames, nullptr).ok());
+    // Ending it solves the map as kept, as a server does when a session ends.
     if (close) {
-      map->SolveKeptPoses();  // as a server does when a session ends: the map as kept
-      const v1::AgentState state = AgentToState(agent);
-      const SessionCheckpoint checkpoint{session->session.id, &state};
-      EXPECT_TRUE((*writer)->Checkpoint(*map, {&checkpoint, 1}).ok());
-      EXPECT_TRUE(store->CloseSession(name, session->session.id, &state, true).ok());
+      EXPECT_TRUE((*live)->End(*session, true).ok());
     }
-    return map;
+    absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot((*live)->map().ToSnapshot());
+    EXPECT_TRUE(map.ok()) << map.status();
+    return std::move(*map);
   }
 };
 

@@ -4,12 +4,14 @@
 #include <unistd.h>
 
 #include <cstring>
+#include <limits>
 #include <filesystem>
 #include <fstream>
 #include <random>
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "core/status_macros.h"
 #include "eval/sim.h"
 #include "tests/test_util.h"
 
@@ -100,24 +102,21 @@ bool Outcome::operator==(const Outcome& other) const {
          experience == other.experience && landmark.kind == other.landmark.kind && landmark.id == other.landmark.id;
 }
 
-absl::Status MapFrames(Engine& engine, Map& map, Agent& agent, MapWriter& writer, uint32_t session,
-                       const std::vector<StoredFrame>& frames, size_t begin, size_t end, size_t checkpoint_every,
-                       std::vector<Outcome>* outcomes) {
+absl::Status MapFrames(LiveMap& live, LiveSession& session, const std::vector<StoredFrame>& frames, size_t begin,
+                       size_t end, std::vector<Outcome>* outcomes) {
   FrameResult result;
   for (size_t i = begin; i < end; ++i) {
-    const uint64_t frame_number = agent.frames;
-    if (absl::Status s = engine.Step(map, agent, frames[i].frame(), &result); !s.ok()) return s;
-    writer.Record(session, frame_number, result);
-    if (checkpoint_every != 0 && (i + 1) % checkpoint_every == 0) {
-      const v1::AgentState state = AgentToState(agent);
-      const SessionCheckpoint checkpoint{session, &state};
-      if (absl::Status s = writer.Checkpoint(map, {&checkpoint, 1}); !s.ok()) return s;
-    } else if (absl::Status s = writer.Commit(map); !s.ok()) {
-      return s;
-    }
+    RATSLAM_RETURN_IF_ERROR(live.Step(session, frames[i].frame(), &result));
+    RATSLAM_RETURN_IF_ERROR(live.Commit());
+    RATSLAM_RETURN_IF_ERROR(live.CheckpointIfDue());
     if (outcomes != nullptr) outcomes->push_back(Outcome{result.pose, result.experience_id, result.landmark});
   }
   return absl::OkStatus();
+}
+
+LiveMap::Options CheckpointEvery(size_t frames) {
+  return {.checkpoint_every_frames =
+              frames == 0 ? std::numeric_limits<uint32_t>::max() : static_cast<uint32_t>(frames)};
 }
 
 void RawSql(const std::string& path, const std::string& sql) {

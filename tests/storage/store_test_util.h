@@ -10,6 +10,7 @@
 #include "absl/status/status.h"
 #include "core/engine.h"
 #include "gtest/gtest.h"
+#include "storage/live_map.h"
 #include "storage/map_store.h"
 #include "storage/sqlite_map_store.h"
 
@@ -52,12 +53,12 @@ struct Outcome {
   bool operator==(const Outcome& other) const;
 };
 
-// Maps frames [begin, end) with `engine` into `map` and `agent`, committing through
-// `writer` after every frame and checkpointing every `checkpoint_every` frames (0: never).
-// Appends each frame's outcome to `outcomes` when given.
-absl::Status MapFrames(Engine& engine, Map& map, Agent& agent, MapWriter& writer, uint32_t session,
-                       const std::vector<StoredFrame>& frames, size_t begin, size_t end, size_t checkpoint_every,
-                       std::vector<Outcome>* outcomes);
+// Maps frames [begin, end) into `live` as `session`, committing after every frame and
+// checkpointing as `live` is set to. Appends each frame's outcome to `outcomes` when given.
+absl::Status MapFrames(LiveMap& live, LiveSession& session, const std::vector<StoredFrame>& frames, size_t begin,
+                       size_t end, std::vector<Outcome>* outcomes);
+// LiveMap::Options checkpointing every `frames` mapped frames (0: only when asked).
+LiveMap::Options CheckpointEvery(size_t frames);
 
 // Runs SQL on a file directly (bypassing the store), failing the test on error.
 void RawSql(const std::string& path, const std::string& sql);
