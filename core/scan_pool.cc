@@ -33,10 +33,10 @@ ScanPool::~ScanPool() { Stop(); }
 
 void ScanPool::Stop() {
   {
-    std::lock_guard lock(mu_);
+    absl::MutexLock lock(&mu_);
     stop_ = true;
+    start_.SignalAll();
   }
-  start_.notify_all();
   for (std::thread& t : helpers_) t.join();
   helpers_.clear();
 }
@@ -54,15 +54,15 @@ void ScanPool::Help(size_t part) {
   uint64_t seen = 0;
   for (;;) {
     {
-      std::unique_lock lock(mu_);
-      start_.wait(lock, [&] { return stop_ || (generation_ != seen && part < parts_); });
+      absl::MutexLock lock(&mu_);
+      while (!stop_ && !(generation_ != seen && part < parts_)) start_.Wait(&mu_);
       if (stop_) return;
       seen = generation_;
     }
     results_[part] = Part(part);
     {
-      std::lock_guard lock(mu_);
-      if (--pending_ == 0) done_.notify_one();
+      absl::MutexLock lock(&mu_);
+      if (--pending_ == 0) done_.Signal();
     }
   }
 }
@@ -81,16 +81,16 @@ BestMatch ScanPool::Scan(const ScanGeometry& geometry, const uint8_t* cells, con
   job_.begin.resize(parts + 1);
   for (size_t p = 0; p <= parts; ++p) job_.begin[p] = static_cast<uint32_t>(uint64_t{count} * p / parts);
   {
-    std::lock_guard lock(mu_);
+    absl::MutexLock lock(&mu_);
     ++generation_;
     parts_ = parts;
     pending_ = parts - 1;
+    start_.SignalAll();
   }
-  start_.notify_all();
   results_[0] = Part(0);
   {
-    std::unique_lock lock(mu_);
-    done_.wait(lock, [&] { return pending_ == 0; });
+    absl::MutexLock lock(&mu_);
+    while (pending_ != 0) done_.Wait(&mu_);
   }
   BestMatch best = results_[0];
   for (size_t p = 1; p < parts; ++p) {

@@ -2,11 +2,12 @@
 #ifndef RATSLAM_CORE_SCAN_POOL_H_
 #define RATSLAM_CORE_SCAN_POOL_H_
 
-#include <condition_variable>
 #include <cstdint>
-#include <mutex>
 #include <thread>
 #include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/synchronization/mutex.h"
 
 #include "core/sad_scan.h"
 
@@ -51,12 +52,12 @@ class ScanPool {
   void Help(size_t part);
   void Stop();  // ends and joins the helpers
 
-  std::mutex mu_;
-  std::condition_variable start_, done_;
-  uint64_t generation_ = 0;  // guarded by mu_: bumped per job
-  size_t parts_ = 0;         // guarded by mu_: parts in the current job (helpers with index < parts_ - 1 work)
-  size_t pending_ = 0;       // guarded by mu_: helpers still working on it
-  bool stop_ = false;        // guarded by mu_
+  absl::Mutex mu_;
+  absl::CondVar start_, done_;
+  uint64_t generation_ ABSL_GUARDED_BY(mu_) = 0;  // bumped per job
+  size_t parts_ ABSL_GUARDED_BY(mu_) = 0;    // parts in the current job (helpers with index < parts_ - 1 work)
+  size_t pending_ ABSL_GUARDED_BY(mu_) = 0;  // helpers still working on it
+  bool stop_ ABSL_GUARDED_BY(mu_) = false;
   Job job_;                  // written before a generation starts, read-only while it runs
   std::vector<BestMatch> results_;
   std::vector<std::thread> helpers_;

@@ -1,5 +1,9 @@
 #include "server/executor.h"
 
+#include <utility>
+
+#include "absl/time/time.h"
+
 namespace ratslam::server {
 
 Executor::Executor(std::function<void()> tick, std::chrono::milliseconds period)
@@ -7,19 +11,17 @@ Executor::Executor(std::function<void()> tick, std::chrono::milliseconds period)
 
 Executor::~Executor() {
   {
-    std::lock_guard lock(mu_);
+    absl::MutexLock lock(&mu_);
     stopping_ = true;
+    cv_.Signal();
   }
-  cv_.notify_one();
   thread_.join();
 }
 
 void Executor::Post(std::function<void()> task) {
-  {
-    std::lock_guard lock(mu_);
-    tasks_.push_back(std::move(task));
-  }
-  cv_.notify_one();
+  absl::MutexLock lock(&mu_);
+  tasks_.push_back(std::move(task));
+  cv_.Signal();
 }
 
 void Executor::Loop() {
@@ -27,8 +29,12 @@ void Executor::Loop() {
   for (;;) {
     std::function<void()> task;
     {
-      std::unique_lock lock(mu_);
-      cv_.wait_until(lock, next_tick, [&] { return stopping_ || !tasks_.empty(); });
+      absl::MutexLock lock(&mu_);
+      while (!stopping_ && tasks_.empty()) {
+        const auto now = std::chrono::steady_clock::now();
+        if (now >= next_tick) break;
+        cv_.WaitWithTimeout(&mu_, absl::FromChrono(next_tick - now));
+      }
       if (!tasks_.empty()) {
         task = std::move(tasks_.front());
         tasks_.pop_front();

@@ -40,25 +40,23 @@ MapWorker::MapWorker(std::unique_ptr<storage::LiveMap> live, const WorkerOptions
       thread_([this] { Loop(); }) {}
 
 MapWorker::ThresholdsNow MapWorker::thresholds() const {
-  std::lock_guard lock(thresholds_mu_);
+  absl::MutexLock lock(&thresholds_mu_);
   return thresholds_;
 }
 
 MapWorker::~MapWorker() {
   {
-    std::lock_guard lock(mu_);
+    absl::MutexLock lock(&mu_);
     stopping_ = true;
+    cv_.Signal();
   }
-  cv_.notify_one();
   thread_.join();
 }
 
 void MapWorker::Enqueue(Task task) {
-  {
-    std::lock_guard lock(mu_);
-    tasks_.push_back(std::move(task));
-  }
-  cv_.notify_one();
+  absl::MutexLock lock(&mu_);
+  tasks_.push_back(std::move(task));
+  cv_.Signal();
 }
 
 void MapWorker::Attach(std::shared_ptr<WorkerSession> session, v1::StreamResponse opened) {
@@ -99,8 +97,8 @@ void MapWorker::Loop() {
   for (;;) {
     batch.clear();
     {
-      std::unique_lock lock(mu_);
-      cv_.wait(lock, [&] { return stopping_ || !tasks_.empty(); });
+      absl::MutexLock lock(&mu_);
+      while (!stopping_ && tasks_.empty()) cv_.Wait(&mu_);
       if (tasks_.empty() && stopping_) break;
       // Frames queued behind one another share a commit; a task ends the batch.
       while (!tasks_.empty() && batch.size() < worker_options_.max_frames_per_commit) {
@@ -170,7 +168,7 @@ void MapWorker::Flush() {
   }
   // What GetMapStats reports goes with what is committed and answered.
   if (live_->map().adaptive_thresholds() != nullptr) {
-    std::lock_guard lock(thresholds_mu_);
+    absl::MutexLock lock(&thresholds_mu_);
     thresholds_ = ThresholdsOf(live_->map());
   }
   for (Reply& reply : pending_) {

@@ -4,12 +4,10 @@
 #define RATSLAM_SERVER_MAP_WORKER_H_
 
 #include <atomic>
-#include <condition_variable>
 #include <cstdint>
 #include <deque>
 #include <functional>
 #include <memory>
-#include <mutex>
 #include <optional>
 #include <string>
 #include <thread>
@@ -18,7 +16,9 @@
 
 #include <opencv2/core/mat.hpp>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
+#include "absl/synchronization/mutex.h"
 #include "core/engine.h"
 #include "ratslam/v1/slam.pb.h"
 #include "storage/live_map.h"
@@ -131,12 +131,12 @@ class MapWorker {
   FrameResult result_;
 
   std::atomic<int> sessions_{0};
-  mutable std::mutex thresholds_mu_;
-  ThresholdsNow thresholds_;  // guarded by thresholds_mu_; written by the worker thread
-  std::mutex mu_;
-  std::condition_variable cv_;
-  std::deque<Task> tasks_;
-  bool stopping_ = false;
+  mutable absl::Mutex thresholds_mu_;
+  ThresholdsNow thresholds_ ABSL_GUARDED_BY(thresholds_mu_);  // written by the worker thread
+  absl::Mutex mu_;
+  absl::CondVar cv_;
+  std::deque<Task> tasks_ ABSL_GUARDED_BY(mu_);
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   std::thread thread_;
 };
 

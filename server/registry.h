@@ -5,12 +5,13 @@
 
 #include <chrono>
 #include <memory>
-#include <mutex>
 #include <string>
 
 #include "absl/container/flat_hash_map.h"
 #include "absl/container/flat_hash_set.h"
+#include "absl/base/thread_annotations.h"
 #include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
 #include "ratslam/v1/server.pb.h"
 #include "server/map_worker.h"
 #include "storage/map_store.h"
@@ -36,7 +37,6 @@ class MapRegistry {
 
   // The loaded worker of `name`, or null; does not add a user.
   std::shared_ptr<MapWorker> Find(const std::string& name);
-  int users(const std::string& name);
 
   // Unloads `name` if loaded and unused; FailedPrecondition if in use.
   absl::Status Unload(const std::string& name);
@@ -47,8 +47,6 @@ class MapRegistry {
   void EndReplace(const std::string& name);
   // Unloads the maps that have had no user for the idle period (control thread).
   void UnloadIdle();
-  // Unloads everything unused now.
-  void UnloadAll();
 
  private:
   struct Entry {
@@ -59,17 +57,18 @@ class MapRegistry {
   };
 
   // Moves the worker of `name` out of the registry into `worker` when it is loaded and
-  // unused; FailedPrecondition when it is in use. Callers hold mu_.
-  absl::Status TakeIdleLocked(const std::string& name, std::shared_ptr<MapWorker>& worker);
+  // unused; FailedPrecondition when it is in use.
+  absl::Status TakeIdleLocked(const std::string& name, std::shared_ptr<MapWorker>& worker)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   storage::MapStore& store_;
   const WorkerOptions options_;
   const std::chrono::seconds idle_unload_;
   const v1::ServerConfig::Limits limits_;
-  std::mutex mu_;
-  absl::flat_hash_map<std::string, Entry> maps_;
-  uint32_t threads_ = 0;  // guarded by mu_: MapThreads of every loaded map
-  absl::flat_hash_set<std::string> loading_, replacing_;  // guarded by mu_
+  absl::Mutex mu_;
+  absl::flat_hash_map<std::string, Entry> maps_ ABSL_GUARDED_BY(mu_);
+  uint32_t threads_ ABSL_GUARDED_BY(mu_) = 0;  // MapThreads of every loaded map
+  absl::flat_hash_set<std::string> loading_ ABSL_GUARDED_BY(mu_), replacing_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace ratslam::server

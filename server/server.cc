@@ -20,6 +20,7 @@
 #include <grpcpp/resource_quota.h>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/time.h"
 #include "server/frame_memory.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
@@ -139,7 +140,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   WatchGrpcLog();
   if (absl::Status s = server->Listen(config.listen()); !s.ok()) return s;
   const std::string host = config.listen().substr(0, config.listen().rfind(':'));
-  server->address_ = absl::StrCat(host, ":", server->port_);
+  server->address_ = absl::StrCat(host, ":", server->port());
   server->watchdog_ = std::thread([s = server.get()] { s->Watch(); });
   return server;
 }
@@ -181,16 +182,16 @@ absl::Status Server::Listen(const std::string& address) {
     return absl::FailedPreconditionError(
         absl::StrCat("cannot listen on ", address, " (in use, or not an address of this machine?)"));
   }
-  std::lock_guard lock(mu_);
+  absl::MutexLock lock(&mu_);
   server_ = std::move(started);
   port_ = port;
   return absl::OkStatus();
 }
 
 void Server::Watch() {
-  std::unique_lock lock(mu_);
+  mu_.Lock();
   while (!stopping_) {
-    wake_.wait_for(lock, std::chrono::seconds(1));
+    wake_.WaitWithTimeout(&mu_, absl::Seconds(1));
     if (stopping_ || !g_listener_lost.load()) continue;
     // Wait until most descriptors are free again, or the new listener would fail alike.
     const DescriptorUse use = Descriptors();
@@ -199,7 +200,7 @@ void Server::Watch() {
                  "starting it again on {} (open calls end; sessions can resume)",
                  use.open, use.limit, address_);
     std::unique_ptr<grpc::Server> old = std::move(server_);  // null when the last restart failed
-    lock.unlock();
+    mu_.Unlock();
     if (old != nullptr) {
       old->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
       old->Wait();
@@ -207,7 +208,7 @@ void Server::Watch() {
     }
     g_listener_lost = false;
     const absl::Status s = Listen(address_);
-    lock.lock();
+    mu_.Lock();
     if (!s.ok()) {
       spdlog::error("the listener could not be started again: {}; trying again in a second", s.ToString());
       g_listener_lost = true;
@@ -215,10 +216,11 @@ void Server::Watch() {
       ++restarts_;
     }
   }
+  mu_.Unlock();
 }
 
 int Server::listener_restarts() const {
-  std::lock_guard lock(mu_);
+  absl::MutexLock lock(&mu_);
   return restarts_;
 }
 
@@ -226,21 +228,27 @@ void Server::Shutdown() {
   if (shut_down_) return;
   shut_down_ = true;
   {
-    std::lock_guard lock(mu_);
+    absl::MutexLock lock(&mu_);
     stopping_ = true;
+    wake_.SignalAll();
   }
-  wake_.notify_all();
   if (watchdog_.joinable()) watchdog_.join();
-  // (No gRPC server only when a restart of the listener failed.)
-  if (server_ != nullptr) {
-    if (auto* health = server_->GetHealthCheckService()) health->SetServingStatus(false);
+  // The watchdog has stopped: the gRPC server is this thread's now (none only when a
+  // restart of the listener failed).
+  std::unique_ptr<grpc::Server> server;
+  {
+    absl::MutexLock lock(&mu_);
+    server = std::move(server_);
+  }
+  if (server != nullptr) {
+    if (auto* health = server->GetHealthCheckService()) health->SetServingStatus(false);
   }
   context_->BeginDrain();
   context_->WaitForStreams(std::chrono::steady_clock::now() +
                            std::chrono::seconds(context_->config.limits().drain_timeout_s()));
-  if (server_ != nullptr) {
-    server_->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
-    server_->Wait();
+  if (server != nullptr) {
+    server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
+    server->Wait();
   }
   context_.reset();  // the control executor finishes, then every map worker checkpoints and stops
 }

@@ -3,15 +3,16 @@
 #ifndef RATSLAM_SERVER_SERVER_H_
 #define RATSLAM_SERVER_SERVER_H_
 
-#include <condition_variable>
+#include <atomic>
 #include <memory>
-#include <mutex>
 #include <string>
 #include <thread>
 
 #include <grpcpp/grpcpp.h>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
 #include "server/config.h"
 #include "server/service.h"
 
@@ -27,7 +28,7 @@ class Server {
 
   // The address it listens on, with the port it got (for a configured port 0).
   const std::string& address() const { return address_; }
-  int port() const { return port_; }
+  int port() const { return port_.load(); }
 
   // Stops taking sessions, lets open streams answer their queued frames and close their
   // sessions cleanly (up to limits.drain_timeout_s), stops gRPC and the map workers (each
@@ -51,14 +52,14 @@ class Server {
   std::unique_ptr<SlamServiceImpl> slam_;
   std::unique_ptr<MapServiceImpl> maps_;
   std::shared_ptr<grpc::ServerCredentials> credentials_;
-  mutable std::mutex mu_;  // guards server_, restarts_ and stopping_ after Start
-  std::unique_ptr<grpc::Server> server_;
-  int restarts_ = 0;
-  bool stopping_ = false;
-  std::condition_variable wake_;
+  mutable absl::Mutex mu_;
+  std::unique_ptr<grpc::Server> server_ ABSL_GUARDED_BY(mu_);
+  int restarts_ ABSL_GUARDED_BY(mu_) = 0;
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  absl::CondVar wake_;
   std::thread watchdog_;
   std::string address_;
-  int port_ = 0;
+  std::atomic<int> port_{0};  // rewritten (the same) when the listener restarts
   bool shut_down_ = false;
 };
 

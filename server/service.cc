@@ -138,26 +138,26 @@ grpc::Status ServiceContext::Authorize(const grpc::CallbackServerContext& call, 
 }
 
 absl::Status ServiceContext::AcquireSession(const std::string& host) {
-  std::lock_guard lock(sessions_mu);
+  absl::MutexLock lock(&sessions_mu_);
   const uint32_t max = config.limits().max_sessions();
   const uint32_t per_host = config.limits().max_sessions_per_host();
-  if (sessions >= static_cast<int>(max)) {
+  if (sessions_ >= static_cast<int>(max)) {
     return absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ", max, " sessions open"));
   }
-  int& from_host = host_sessions[host];
+  int& from_host = host_sessions_[host];
   if (from_host >= static_cast<int>(per_host)) {
     return absl::ResourceExhaustedError(
         absl::StrCat(host, " has its limit of ", per_host, " sessions open (limits.max_sessions_per_host)"));
   }
   ++from_host;
-  ++sessions;
+  ++sessions_;
   return absl::OkStatus();
 }
 
 void ServiceContext::ReleaseSession(const std::string& host) {
-  std::lock_guard lock(sessions_mu);
-  --sessions;
-  if (auto it = host_sessions.find(host); it != host_sessions.end() && --it->second <= 0) host_sessions.erase(it);
+  absl::MutexLock lock(&sessions_mu_);
+  --sessions_;
+  if (auto it = host_sessions_.find(host); it != host_sessions_.end() && --it->second <= 0) host_sessions_.erase(it);
 }
 
 namespace {
@@ -418,14 +418,15 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
         EndLocked(result.status());
         return;
       }
+      const std::optional<uint32_t> resumed_from = result->first->opened.session.resumed_from;
       spdlog::info("map '{}': session {} opened by '{}' ({}{})", open.map(), result->first->id(), ForLog(open.client_name()),
                    storage::SessionModeName(result->first->mode()),
-                   resumed_from_ ? absl::StrCat(", resuming session ", *resumed_from_) : "");
+                   resumed_from ? absl::StrCat(", resuming session ", *resumed_from) : "");
       session_ = std::move(result->first);
       worker_ = std::move(result->second);
       v1::StreamResponse opened;
       opened.mutable_opened()->set_session_id(session_->id());
-      if (resumed_from_) opened.mutable_opened()->set_resumed_from(*resumed_from_);
+      if (resumed_from) opened.mutable_opened()->set_resumed_from(*resumed_from);
       worker_->Attach(session_, std::move(opened));
       if (client_gone_ || half_closed_) {
         if (client_gone_ || call_->IsCancelled()) session_->abandoned = true;
@@ -464,7 +465,6 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     auto session = std::make_shared<WorkerSession>();
     session->opened = std::move(*opened);
     session->sink = link_;
-    resumed_from_ = session->opened.session.resumed_from;
     return std::make_pair(std::move(session), std::move(*worker));
   }
 
@@ -480,7 +480,6 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   std::deque<v1::StreamResponse> outbox_;
   std::shared_ptr<WorkerSession> session_;
   std::shared_ptr<MapWorker> worker_;
-  std::optional<uint32_t> resumed_from_;
   std::optional<uint64_t> last_seq_;
   std::optional<absl::Status> final_status_;
   uint32_t in_flight_ = 0;
@@ -515,7 +514,7 @@ void ServiceContext::EndIdleStreams() {
   std::vector<std::shared_ptr<StreamLink>> links;
   {
     // Copied out: a reactor takes its link's lock before this one.
-    std::lock_guard lock(streams_mu_);
+    absl::MutexLock lock(&streams_mu_);
     links.assign(streams_.begin(), streams_.end());
   }
   const auto deadline = std::chrono::steady_clock::now() - std::chrono::seconds(timeout_s);
@@ -523,29 +522,34 @@ void ServiceContext::EndIdleStreams() {
 }
 
 void ServiceContext::AddStream(const std::shared_ptr<StreamLink>& link) {
-  std::lock_guard lock(streams_mu_);
+  absl::MutexLock lock(&streams_mu_);
   streams_.insert(link);
 }
 
 void ServiceContext::RemoveStream(const std::shared_ptr<StreamLink>& link) {
-  std::lock_guard lock(streams_mu_);
+  absl::MutexLock lock(&streams_mu_);
   streams_.erase(link);
-  streams_cv_.notify_all();
+  streams_cv_.SignalAll();
 }
 
 void ServiceContext::BeginDrain() {
   draining = true;
   std::vector<std::shared_ptr<StreamLink>> links;
   {
-    std::lock_guard lock(streams_mu_);
+    absl::MutexLock lock(&streams_mu_);
     links.assign(streams_.begin(), streams_.end());
   }
   for (const auto& link : links) link->Drain();
 }
 
 bool ServiceContext::WaitForStreams(std::chrono::steady_clock::time_point deadline) {
-  std::unique_lock lock(streams_mu_);
-  return streams_cv_.wait_until(lock, deadline, [&] { return streams_.empty(); });
+  absl::MutexLock lock(&streams_mu_);
+  while (!streams_.empty()) {
+    const auto now = std::chrono::steady_clock::now();
+    if (now >= deadline) return false;
+    streams_cv_.WaitWithTimeout(&streams_mu_, absl::FromChrono(deadline - now));
+  }
+  return true;
 }
 
 grpc::ServerBidiReactor<v1::StreamRequest, v1::StreamResponse>* SlamServiceImpl::Stream(

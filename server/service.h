@@ -5,7 +5,6 @@
 #define RATSLAM_SERVER_SERVICE_H_
 
 #include <atomic>
-#include <condition_variable>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -13,9 +12,11 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/container/flat_hash_map.h"
 #include "absl/container/flat_hash_set.h"
 #include "absl/status/status.h"
+#include "absl/synchronization/mutex.h"
 #include "ratslam/v1/server.pb.h"
 #include "ratslam/v1/slam.grpc.pb.h"
 #include "server/config.h"
@@ -98,9 +99,6 @@ struct ServiceContext {
   const AccessTokens tokens;
   MapRegistry registry;
   std::atomic<bool> draining{false};
-  std::mutex sessions_mu;
-  int sessions = 0;                                    // opening or open
-  absl::flat_hash_map<std::string, int> host_sessions;  // the same per client host
   const ScratchDir scratch;
   // Calls in flight that hold a payload until answered (limits.max_concurrent_*).
   std::atomic<uint32_t> imports{0}, exports{0}, localizes{0};
@@ -114,9 +112,12 @@ struct ServiceContext {
   void EndIdleTransfers();  // the control tick
 
  private:
-  std::mutex streams_mu_;
-  std::condition_variable streams_cv_;
-  absl::flat_hash_set<std::shared_ptr<StreamLink>> streams_;
+  absl::Mutex sessions_mu_;
+  int sessions_ ABSL_GUARDED_BY(sessions_mu_) = 0;  // opening or open
+  absl::flat_hash_map<std::string, int> host_sessions_ ABSL_GUARDED_BY(sessions_mu_);  // the same per client host
+  absl::Mutex streams_mu_;
+  absl::CondVar streams_cv_;
+  absl::flat_hash_set<std::shared_ptr<StreamLink>> streams_ ABSL_GUARDED_BY(streams_mu_);
   // Recursive: cancelling a call may run its reactions, RemoveTransfer among them, inline.
   std::recursive_mutex transfers_mu_;
   absl::flat_hash_map<grpc::CallbackServerContext*, std::chrono::steady_clock::time_point> transfers_;

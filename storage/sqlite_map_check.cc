@@ -15,7 +15,7 @@ namespace ratslam::storage::sqlite_internal {
 
 void SqliteMapStore::CheckMapLocked(int64_t map_id, const std::string& name, CheckReport& report) {
   auto problem = [&](const std::string& what) { report.problems.push_back(absl::StrCat("map '", name, "': ", what)); };
-  auto query = [&](const std::string& sql) -> int64_t {
+  auto query = [&](const std::string& sql) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) -> int64_t {
     absl::StatusOr<int64_t> v = db_.QueryInt(sql);
     if (!v.ok()) {
       problem(std::string(v.status().message()));

@@ -214,7 +214,7 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
   // Declared after the transaction, so that its rollback is never interrupted.
   ScopedInterrupt interrupt(db_, absl::Now() + options.timeout, options.cancelled);
-  absl::StatusOr<MapInfo> imported = [&]() -> absl::StatusOr<MapInfo> {
+  absl::StatusOr<MapInfo> imported = [&]() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) -> absl::StatusOr<MapInfo> {
     // Absent is NotFound; any other failure to look is the store's, not "absent".
     const absl::StatusOr<int64_t> existing = MapId(target);
     if (!existing.ok() && !absl::IsNotFound(existing.status())) return existing.status();

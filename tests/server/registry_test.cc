@@ -24,9 +24,10 @@ TEST_F(RegistryTest, LoadsOnDemandAndUnloadsOnlyIdleMaps) {
   absl::StatusOr<std::shared_ptr<MapWorker>> worker = registry.Acquire("m");
   ASSERT_TRUE(worker.ok()) << worker.status();
   EXPECT_EQ(registry.Find("m"), *worker);
-  EXPECT_EQ(registry.users("m"), 1);
-  ASSERT_TRUE(registry.Acquire("m").ok());  // the same worker, a second user
-  EXPECT_EQ(registry.users("m"), 2);
+  absl::StatusOr<std::shared_ptr<MapWorker>> again = registry.Acquire("m");  // a second user
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(*again, *worker) << "the same worker";
+  again->reset();
   worker->reset();
 
   // In use: neither the idle sweep nor an explicit unload takes it.
@@ -38,8 +39,8 @@ TEST_F(RegistryTest, LoadsOnDemandAndUnloadsOnlyIdleMaps) {
   EXPECT_EQ(store->OpenWriter("m", *map).status().code(), absl::StatusCode::kFailedPrecondition);
 
   registry.Release("m");
+  EXPECT_EQ(registry.Unload("m").code(), absl::StatusCode::kFailedPrecondition) << "one user is left";
   registry.Release("m");
-  EXPECT_EQ(registry.users("m"), 0);
   registry.UnloadIdle();  // idle for 0 s: gone, and its writer with it
   EXPECT_EQ(registry.Find("m"), nullptr);
   EXPECT_TRUE(store->OpenWriter("m", *map).ok());
