@@ -26,12 +26,16 @@
 #include "ratslam/v1/slam.grpc.pb.h"
 #include "spdlog/sinks/ostream_sink.h"
 #include "spdlog/spdlog.h"
-#include "server/frame_memory.h"
+#include "common/frame_memory.h"
 #include "tests/server/server_fixture.h"
 #include "tests/server/server_process.h"
+#include "tests/test_util.h"
 
 namespace ratslam::server {
 namespace {
+
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
@@ -52,7 +56,7 @@ class HostileClientTest : public ServerTest {
       EXPECT_EQ(StreamFrames(**session, 0, 150).size(), 150u);
     }
     absl::StatusOr<std::string> bytes = client_->ExportMap("loop");
-    EXPECT_TRUE(bytes.ok()) << bytes.status();
+    EXPECT_THAT(bytes, IsOk());
     if (damage.empty()) return *bytes;
     const std::string file = Path(absl::StrCat("crafted-", crafted_++, ".db"));
     std::ofstream(file, std::ios::binary) << *bytes;
@@ -92,7 +96,7 @@ TEST_F(HostileClientTest, ACraftedImportIsRefusedAndFreezesNothing) {
       "SELECT 1, x, 'robot', 1, '', NULL, 0, 0, NULL FROM c;");
   const auto start = std::chrono::steady_clock::now();
   absl::Status refused = client_->ImportMap(endless, "endless", false).status();
-  EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument) << refused;
+  EXPECT_THAT(refused, StatusIs(absl::StatusCode::kInvalidArgument)) << refused;
   EXPECT_THAT(refused.message(), HasSubstr("view"));
   EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(10));
   EXPECT_TRUE(client_->ListMaps().ok());
@@ -106,9 +110,9 @@ TEST_F(HostileClientTest, ACraftedImportIsRefusedAndFreezesNothing) {
            {"UPDATE templates SET width = 41 WHERE id = 0;", "templates are not"},
            {"CREATE TRIGGER t AFTER INSERT ON maps BEGIN SELECT 1; END;", "trigger"}}) {
     absl::Status s = client_->ImportMap(CraftedExport(damage), "crafted", false).status();
-    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << damage << ": " << s;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << damage << ": " << s;
     EXPECT_THAT(s.message(), HasSubstr(why));
-    EXPECT_EQ(client_->GetMap("crafted").status().code(), absl::StatusCode::kNotFound);
+    EXPECT_THAT(client_->GetMap("crafted"), StatusIs(absl::StatusCode::kNotFound));
   }
   // A session that never ended is not reported open by the map it was imported into.
   ASSERT_TRUE(client_->ImportMap(CraftedExport("UPDATE sessions SET ended_at = NULL;"), "unended", false).ok());
@@ -154,7 +158,7 @@ TEST_F(HostileClientTest, ImportsKeepTheMapLimitHonourCancelsAndSayWhyTheyCannot
   const std::string bytes = CraftedExport("");
   ASSERT_TRUE(client_->ImportMap(bytes, "second", false).ok());
   absl::Status full = client_->ImportMap(bytes, "third", false).status();
-  EXPECT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
+  EXPECT_THAT(full, StatusIs(absl::StatusCode::kResourceExhausted)) << full;
   EXPECT_THAT(full.message(), HasSubstr("limit of 2 maps"));
   EXPECT_TRUE(client_->ImportMap(bytes, "second", true).ok());  // replacing adds none
 
@@ -162,7 +166,7 @@ TEST_F(HostileClientTest, ImportsKeepTheMapLimitHonourCancelsAndSayWhyTheyCannot
   auto session = client_->OpenSession(Open("second", "robot", v1::OpenSession::MODE_LOCALIZATION));
   ASSERT_TRUE(session.ok());
   absl::Status busy = client_->ImportMap(bytes, "second", true).status();
-  EXPECT_EQ(busy.code(), absl::StatusCode::kFailedPrecondition) << busy;
+  EXPECT_THAT(busy, StatusIs(absl::StatusCode::kFailedPrecondition)) << busy;
   (*session)->CloseSend();
   v1::PoseUpdate ignored;
   while ((*session)->Receive(&ignored)) {
@@ -179,7 +183,7 @@ TEST_F(HostileClientTest, ImportsKeepTheMapLimitHonourCancelsAndSayWhyTheyCannot
   import->context.TryCancel();
   EXPECT_EQ(import->writer->Finish().error_code(), grpc::StatusCode::CANCELLED);
   std::this_thread::sleep_for(std::chrono::milliseconds(500));  // an import would be done by now
-  EXPECT_EQ(client_->GetMap("cancelled").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(client_->GetMap("cancelled"), StatusIs(absl::StatusCode::kNotFound));
 }
 
 // Resume took the client name's latest session whatever its mode or access, and names
@@ -191,24 +195,24 @@ TEST_F(HostileClientTest, AReadOnlyClientCannotChooseWhatAWritingOneResumesFrom)
   uint64_t mapped_in = 0;
   {
     auto robot = writer->OpenSession(Open("m", "robot"));
-    ASSERT_TRUE(robot.ok()) << robot.status();
+    ASSERT_THAT(robot, IsOk());
     mapped_in = (*robot)->opened().session_id();
     EXPECT_EQ(StreamFrames(**robot, 0, 100).size(), 100u);
   }
   {
     auto impostor = reader->OpenSession(Open("m", "robot", v1::OpenSession::MODE_LOCALIZATION));
-    ASSERT_TRUE(impostor.ok()) << impostor.status();
+    ASSERT_THAT(impostor, IsOk());
     EXPECT_EQ(StreamFrames(**impostor, 100, 200).size(), 100u);
   }
   auto resumed = writer->OpenSession(Open("m", "robot", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
-  ASSERT_TRUE(resumed.ok()) << resumed.status();
+  ASSERT_THAT(resumed, IsOk());
   EXPECT_EQ((*resumed)->opened().resumed_from(), mapped_in);
   absl::Status finished;
   EXPECT_EQ(StreamFrames(**resumed, 100, 120, &finished).size(), 20u);
-  EXPECT_TRUE(finished.ok()) << finished;
+  EXPECT_THAT(finished, IsOk());
   // A writing localisation session does not resume from the impostor's either.
   auto viewer = writer->OpenSession(Open("m", "robot", v1::OpenSession::MODE_LOCALIZATION, /*resume=*/true));
-  ASSERT_TRUE(viewer.ok()) << viewer.status();
+  ASSERT_THAT(viewer, IsOk());
   EXPECT_EQ((*viewer)->opened().resumed_from(), 0u);
 }
 
@@ -227,7 +231,7 @@ TEST_F(HostileClientTest, MapsThatWouldCostWithoutBoundAreRefused) {
   for (const auto& [options, key] : std::vector<std::pair<RatSlamOptions, std::string>>{
            {huge, "limits.max_pose_cells"}, {loops, "limits.max_exp_loops"}, {threads, "limits.max_map_threads"}}) {
     absl::Status s = client_->CreateMap("costly", options).status();
-    EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << key << ": " << s;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kResourceExhausted)) << key << ": " << s;
     EXPECT_THAT(s.message(), HasSubstr(key));
   }
   // Nor does such a map get in by import.
@@ -238,7 +242,7 @@ TEST_F(HostileClientTest, MapsThatWouldCostWithoutBoundAreRefused) {
   ASSERT_TRUE(store->CreateMap("costly", options).ok());
   store.reset();
   absl::Status s = client_->ImportMap(storage::testing::FileBytes(Path("costly.db")), "", false).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kResourceExhausted)) << s;
   EXPECT_THAT(s.message(), HasSubstr("limits.max_exp_loops"));
 }
 
@@ -252,7 +256,7 @@ TEST_F(HostileClientTest, ClientTextCannotForgeALogLine) {
   const std::string forger = "robot\n[2026-12-15 00:00:00.000] [info] map 'loop' deleted by admin";
   {
     auto session = client_->OpenSession(Open("loop", forger));
-    ASSERT_TRUE(session.ok()) << session.status();
+    ASSERT_THAT(session, IsOk());
     EXPECT_EQ(StreamFrames(**session, 0, 5).size(), 5u);
   }
   EXPECT_FALSE(client_->OpenSession(Open("no\nsuch", forger)).ok());
@@ -272,12 +276,12 @@ TEST_F(HostileClientTest, IdleStreamsAreEndedWithTheirStateSaved) {
   StartServer();
   ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
   auto idle = client_->OpenSession(Open("loop", "robot"));
-  ASSERT_TRUE(idle.ok()) << idle.status();
+  ASSERT_THAT(idle, IsOk());
   EXPECT_EQ(StreamFrames(**idle, 0, 20, nullptr, /*close=*/false).size(), 20u);
   v1::PoseUpdate update;
   EXPECT_FALSE((*idle)->Receive(&update));  // waits for the server to end it
   absl::Status ended = (*idle)->Finish();
-  EXPECT_EQ(ended.code(), absl::StatusCode::kDeadlineExceeded) << ended;
+  EXPECT_THAT(ended, StatusIs(absl::StatusCode::kDeadlineExceeded)) << ended;
   EXPECT_THAT(ended.message(), HasSubstr("resume"));
   auto resumed = client_->OpenSession(Open("loop", "robot", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
   ASSERT_TRUE(resumed.ok());
@@ -342,7 +346,7 @@ TEST_F(HostileClientTest, AStalledUploadIsCancelledAndItsSlotFreed) {
   // An empty map's export: no stream, which the 1 s timeout could end on a slow build.
   ASSERT_TRUE(client_->CreateMap("empty", LoopOptions()).ok());
   absl::StatusOr<std::string> bytes = client_->ExportMap("empty");
-  ASSERT_TRUE(bytes.ok()) << bytes.status();
+  ASSERT_THAT(bytes, IsOk());
   auto stub = MapStub(server_->address());
   std::unique_ptr<RawImport> stalled = StartImport(*stub, "stalled");
   std::this_thread::sleep_for(std::chrono::seconds(3));
@@ -372,7 +376,7 @@ TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
     std::unique_ptr<RawImport> stalled = StartImport(*stub, "stalled");
     ASSERT_TRUE(uploading()) << "the stalled upload never reached the server";
     absl::Status s = client_->ImportMap(bytes, "second", false).status();
-    EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kResourceExhausted)) << s;
     EXPECT_THAT(s.message(), HasSubstr("limits.max_concurrent_imports"));
     stalled->context.TryCancel();
     stalled->writer->Finish().IgnoreError();
@@ -382,7 +386,7 @@ TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
     imported = client_->ImportMap(bytes, "second", false).status();
     if (!imported.ok()) std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
-  EXPECT_TRUE(imported.ok()) << imported;
+  EXPECT_THAT(imported, IsOk());
   // 16 MiB of templates, far more than HTTP/2's windows and gRPC's buffers hold: the
   // loop's own export (a few hundred KiB) could be taken whole by the transport, and the
   // call end without its reader.
@@ -392,7 +396,7 @@ TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
     wide.mutable_local_view()->set_template_y_size(256);
     ASSERT_TRUE(client_->CreateMap("big", wide).ok());
     absl::StatusOr<std::string> empty = client_->ExportMap("big");
-    ASSERT_TRUE(empty.ok()) << empty.status();
+    ASSERT_THAT(empty, IsOk());
     const std::string file = Path("big.db");
     std::ofstream(file, std::ios::binary) << *empty;
     RawSql(file,
@@ -402,7 +406,7 @@ TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
     const std::string padded = storage::testing::FileBytes(file);
     ASSERT_GT(padded.size(), 16u << 20);
     absl::Status replaced = client_->ImportMap(padded, "big", /*replace=*/true).status();
-    ASSERT_TRUE(replaced.ok()) << replaced;
+    ASSERT_THAT(replaced, IsOk());
   }
   {
     // A reader that reads one chunk, which says that the call holds its slot, and then no
@@ -420,7 +424,7 @@ TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
     v1::MapChunk first;
     ASSERT_TRUE(stalled->Read(&first)) << stalled->Finish().error_message();
     absl::Status s = client_->ExportMap("loop").status();
-    EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kResourceExhausted)) << s;
     EXPECT_THAT(s.message(), HasSubstr("limits.max_concurrent_exports"));
     context.TryCancel();
     stalled->Finish().IgnoreError();
@@ -458,13 +462,8 @@ TEST_F(HostileClientTest, StalledUploadsCostTheServerBuffersNotTheirSize) {
   if (!KeepFrameMemory()) GTEST_SKIP() << "the allocator is not glibc's (a sanitizer's?)";
   constexpr int kUploadMiB = 128;
   std::ofstream(Path("server.pbtxt")) << "limits { max_concurrent_imports: 3 }\n";
-  // Buffers of 256 KiB and more mapped on their own and given back when freed, so that the
-  // figure is what the server holds, not what glibc keeps of what it freed (which made it
-  // vary by tens of MiB from run to run).
-  setenv("GLIBC_TUNABLES", "glibc.malloc.mmap_threshold=262144", 1);
   std::optional<testing::ServerProcess> server =
       testing::ServerProcess::Start(Path("maps.db"), Path("server.log"), {"--config", Path("server.pbtxt")});
-  unsetenv("GLIBC_TUNABLES");
   ASSERT_TRUE(server.has_value()) << storage::testing::FileBytes(Path("server.log"));
   auto stub = MapStub(server->address());
   {
@@ -496,8 +495,9 @@ TEST_F(HostileClientTest, StalledUploadsCostTheServerBuffersNotTheirSize) {
   const double grown_mib = (static_cast<double>(during) - static_cast<double>(before)) / (1 << 20);
   std::printf("server RSS %.1f MiB before, %.1f MiB with 3 stalled %d MiB uploads\n",
               static_cast<double>(before) / (1 << 20), static_cast<double>(during) / (1 << 20), kUploadMiB);
-  // Held whole, the three would take at least 3 x kUploadMiB; gRPC's own buffers for three
-  // busy streams took 55-130 MiB here.
+  // Held whole, the three would take at least 3 x kUploadMiB. What the server does hold is
+  // gRPC's buffers for three busy streams and the free heap that KeepFrameMemory keeps on
+  // purpose (up to 64 MiB, common/frame_memory.h): 57-133 MiB over runs here.
   EXPECT_LT(grown_mib, 2.4 * kUploadMiB) << "the uploads are held in memory";
 }
 
@@ -509,7 +509,7 @@ TEST_F(HostileClientTest, AnExportCarriesItsDigestAndADamagedFileIsRefused) {
   CraftedExport("");  // maps "loop"
   std::string sha256;
   absl::StatusOr<std::string> bytes = client_->ExportMap("loop", &sha256);
-  ASSERT_TRUE(bytes.ok()) << bytes.status();
+  ASSERT_THAT(bytes, IsOk());
   ASSERT_EQ(sha256.size(), 32u);
   std::mt19937 random(40);
   for (int i = 0; i < 40; ++i) {
@@ -517,9 +517,9 @@ TEST_F(HostileClientTest, AnExportCarriesItsDigestAndADamagedFileIsRefused) {
     const size_t at = random() % flipped.size();
     flipped[at] = static_cast<char>(flipped[at] ^ (1 << (random() % 8)));
     absl::Status s = client_->ImportMap(flipped, "flipped", false, sha256).status();
-    EXPECT_EQ(s.code(), absl::StatusCode::kDataLoss) << "byte " << at << ": " << s;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kDataLoss)) << "byte " << at << ": " << s;
   }
-  EXPECT_EQ(client_->GetMap("flipped").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(client_->GetMap("flipped"), StatusIs(absl::StatusCode::kNotFound));
   EXPECT_TRUE(client_->ImportMap(*bytes, "intact", false, sha256).ok());
 }
 
