@@ -47,6 +47,7 @@ find_package(spdlog CONFIG REQUIRED)
 set(RATSLAM_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data"
     CACHE PATH "Folder holding the shared test datasets (Nordland, KITTI poses, ...)")
 
+add_subdirectory(common)
 add_subdirectory(proto)
 add_subdirectory(core)
 add_subdirectory(storage)

@@ -1,9 +1,8 @@
 #include "client/map_client.h"
 
-#include <fstream>
-#include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "common/file_util.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "storage/file_digest.h"
 
@@ -63,12 +62,10 @@ absl::StatusOr<std::unique_ptr<MapClient>> MapClient::Connect(const std::string&
   args.SetMaxReceiveMessageSize(options.max_message_bytes);
   args.SetMaxSendMessageSize(options.max_message_bytes);
   if (!options.tls_ca_file.empty()) {
-    std::ifstream in(options.tls_ca_file, std::ios::binary);
-    if (!in) return absl::InvalidArgumentError(absl::StrCat("cannot read the CA file ", options.tls_ca_file));
-    std::ostringstream pem;
-    pem << in.rdbuf();
+    absl::StatusOr<std::string> pem = ReadFileToString(options.tls_ca_file);
+    if (!pem.ok()) return absl::InvalidArgumentError(absl::StrCat("the CA file: ", pem.status().message()));
     grpc::SslCredentialsOptions ssl;
-    ssl.pem_root_certs = pem.str();
+    ssl.pem_root_certs = std::move(*pem);
     credentials = grpc::SslCredentials(ssl);
     if (!options.tls_server_name.empty()) args.SetSslTargetNameOverride(options.tls_server_name);
   }

@@ -30,12 +30,13 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/map_client.h"
+#include "common/file_util.h"
+#include "common/frame_memory.h"
 #include "core/adaptive_thresholds.h"
 #include "core/options.h"
 #include "eval/ate.h"
 #include "eval/dataset_args.h"
 #include "google/protobuf/text_format.h"
-#include "server/frame_memory.h"
 #include "storage/file_digest.h"
 
 namespace ratslam::client {
@@ -50,14 +51,6 @@ int Fail(const absl::Status& status, int code = 1) {
   std::fprintf(stderr, "ratslam-client: %s: %s\n", absl::StatusCodeToString(status.code()).c_str(),
                std::string(status.message()).c_str());
   return code;
-}
-
-absl::StatusOr<std::string> ReadFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read ", path));
-  std::ostringstream bytes;
-  bytes << in.rdbuf();
-  return bytes.str();
 }
 
 struct StreamArgs {
@@ -302,7 +295,7 @@ int Main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   if (!token_file.empty()) {
-    absl::StatusOr<std::string> token = ReadFile(token_file);
+    absl::StatusOr<std::string> token = ReadFileToString(token_file);
     if (!token.ok()) return Fail(token.status(), 2);
     options.access_token = std::string(absl::StripTrailingAsciiWhitespace(*token));
   }
@@ -354,11 +347,11 @@ int Main(int argc, char** argv) {
     return 0;
   }
   if (import_cmd->parsed()) {
-    absl::StatusOr<std::string> bytes = ReadFile(file);
+    absl::StatusOr<std::string> bytes = ReadFileToString(file);
     if (!bytes.ok()) return Fail(bytes.status(), 2);
     // The digest its export wrote, when it is there.
     std::string sha256;
-    if (absl::StatusOr<std::string> line = ReadFile(file + ".sha256"); line.ok()) {
+    if (absl::StatusOr<std::string> line = ReadFileToString(file + ".sha256"); line.ok()) {
       const std::string hex = line->substr(0, line->find_first_of(" \n"));
       if (hex.size() != 2 * storage::Sha256::kBytes || !absl::c_all_of(hex, absl::ascii_isxdigit)) {
         return Fail(absl::InvalidArgumentError(absl::StrCat(file, ".sha256 does not hold a SHA-256")), 2);
@@ -378,7 +371,7 @@ int Main(int argc, char** argv) {
     return 0;
   }
   if (localize_cmd->parsed()) {
-    absl::StatusOr<std::string> bytes = ReadFile(image_path);
+    absl::StatusOr<std::string> bytes = ReadFileToString(image_path);
     if (!bytes.ok()) return Fail(bytes.status());
     v1::Image image;
     image.set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);

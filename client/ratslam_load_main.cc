@@ -23,9 +23,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdio>
-#include <fstream>
 #include <mutex>
-#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -34,9 +32,10 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "client/map_client.h"
+#include "common/file_util.h"
+#include "common/frame_memory.h"
 #include "core/options.h"
 #include "eval/sim.h"
-#include "server/frame_memory.h"
 
 namespace ratslam::client {
 namespace {
@@ -181,10 +180,12 @@ int Main(int argc, char** argv) {
 
   ClientOptions options;
   if (!token_file.empty()) {
-    std::ifstream in(token_file);
-    std::stringstream text;
-    text << in.rdbuf();
-    options.access_token = std::string(absl::StripTrailingAsciiWhitespace(text.str()));
+    absl::StatusOr<std::string> token = ReadFileToString(token_file);
+    if (!token.ok()) {
+      std::fprintf(stderr, "ratslam-load: --token-file: %s\n", std::string(token.status().message()).c_str());
+      return 2;
+    }
+    options.access_token = std::string(absl::StripTrailingAsciiWhitespace(*token));
   }
   v1::RatSlamOptions map_options;
   if (!config.empty()) {

@@ -1,4 +1,4 @@
-#include "server/frame_memory.h"
+#include "common/frame_memory.h"
 
 #include <malloc.h>
 

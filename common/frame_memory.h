@@ -9,8 +9,8 @@
 // that at the top, so it is returned, and the next frames fault every page back in: on
 // the 2-core VM, 50 page faults per 640x480 frame, and pipelined streams ran at 40% of
 // lock step (docs/performance.md).
-#ifndef RATSLAM_SERVER_FRAME_MEMORY_H_
-#define RATSLAM_SERVER_FRAME_MEMORY_H_
+#ifndef RATSLAM_COMMON_FRAME_MEMORY_H_
+#define RATSLAM_COMMON_FRAME_MEMORY_H_
 
 namespace ratslam {
 
@@ -24,4 +24,4 @@ bool KeepFrameMemory();
 
 }  // namespace ratslam
 
-#endif  // RATSLAM_SERVER_FRAME_MEMORY_H_
+#endif  // RATSLAM_COMMON_FRAME_MEMORY_H_

@@ -1,6 +1,6 @@
 // Early returns on error, the two every fallible function needs.
-#ifndef RATSLAM_CORE_STATUS_MACROS_H_
-#define RATSLAM_CORE_STATUS_MACROS_H_
+#ifndef RATSLAM_COMMON_STATUS_MACROS_H_
+#define RATSLAM_COMMON_STATUS_MACROS_H_
 
 #include <utility>
 
@@ -29,4 +29,4 @@
 #define RATSLAM_STATUS_CONCAT_INNER_(a, b) a##b
 #define RATSLAM_STATUS_CONCAT_(a, b) RATSLAM_STATUS_CONCAT_INNER_(a, b)
 
-#endif  // RATSLAM_CORE_STATUS_MACROS_H_
+#endif  // RATSLAM_COMMON_STATUS_MACROS_H_

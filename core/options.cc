@@ -3,13 +3,13 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
-#include <fstream>
-#include <sstream>
 #include <vector>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
+#include "common/file_util.h"
+#include "common/status_macros.h"
 #include "google/protobuf/descriptor.h"
 #include "google/protobuf/io/tokenizer.h"
 #include "google/protobuf/text_format.h"
@@ -99,7 +99,7 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
   c.IntRange("local_view.vt_step_match", o.vt_step_match(), 1, 4096);
   if (o.vt_panoramic()) {
     c.IntRange("local_view.vt_shift_match", o.vt_shift_match(), 0, 4096);
-  } else if (c.ok() && (o.vt_shift_match() < 0 || 2 * o.vt_shift_match() >= o.template_x_size())) {
+  } else if (c.ok() && (o.vt_shift_match() < 0 || 2 * int64_t{o.vt_shift_match()} >= o.template_x_size())) {
     c.Fail(absl::StrCat("local_view.vt_shift_match must be in [0, (template_x_size - 1) / 2] = [0, ",
                         (o.template_x_size() - 1) / 2,
                         "] so that some columns are compared at every shift, got ",
@@ -386,11 +386,7 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
 }
 
 absl::StatusOr<RatSlamOptions> LoadOptionsFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read config file ", path));
-  std::stringstream buffer;
-  buffer << in.rdbuf();
-  std::string text = buffer.str();
+  RATSLAM_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path));
   for (absl::string_view raw : absl::StrSplit(text, '\n')) {
     absl::string_view line = absl::StripAsciiWhitespace(raw);
     if (line.empty() || line[0] == '#' || line[0] == ';') continue;

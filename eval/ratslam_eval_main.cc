@@ -23,7 +23,7 @@
 #include "core/angles.h"
 #include "core/engine.h"
 #include "core/options.h"
-#include "core/status_macros.h"
+#include "common/status_macros.h"
 #include "eval/ate.h"
 #include "eval/clusters.h"
 #include "eval/dataset.h"

@@ -1,9 +1,4 @@
 # ratslam_server: the gRPC services and the ratslam-server program.
-# The allocator policy for frame buffers, for the server and the client programs alike.
-add_library(ratslam_frame_memory frame_memory.cc)
-target_include_directories(ratslam_frame_memory PUBLIC ${PROJECT_SOURCE_DIR})
-ratslam_warnings(ratslam_frame_memory)
-
 add_library(ratslam_server
   config.cc
   executor.cc

@@ -1,31 +1,22 @@
 #include "server/config.h"
 
 #include <algorithm>
-#include <fstream>
-#include <sstream>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "common/file_util.h"
+#include "common/status_macros.h"
 #include "core/options.h"
-#include "core/status_macros.h"
 #include "storage/sqlite_map_store.h"
 
 namespace ratslam::server {
 namespace {
 
-absl::StatusOr<std::string> ReadFile(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::NotFoundError(absl::StrCat("cannot read ", path));
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
-
 }  // namespace
 
 absl::StatusOr<ServerConfig> LoadServerConfig(const std::string& path) {
-  absl::StatusOr<std::string> text = ReadFile(path);
+  absl::StatusOr<std::string> text = ReadFileToString(path);
   if (!text.ok()) return text.status();
   ServerConfig config;
   if (absl::Status s = ParseTextStrict(*text, path, &config); !s.ok()) return s;
@@ -112,7 +103,7 @@ absl::Status CheckOptionsWithinLimits(const RatSlamOptions& options, const Serve
 namespace {
 
 absl::StatusOr<std::string> ReadToken(absl::string_view key, const std::string& path) {
-  absl::StatusOr<std::string> text = ReadFile(path);
+  absl::StatusOr<std::string> text = ReadFileToString(path);
   if (!text.ok()) return absl::FailedPreconditionError(absl::StrCat(key, ": ", text.status().message()));
   std::string token(absl::StripTrailingAsciiWhitespace(*text));
   if (token.empty()) return absl::FailedPreconditionError(absl::StrCat(key, " ", path, " is empty"));

@@ -7,9 +7,7 @@
 #include <chrono>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <memory>
-#include <sstream>
 #include <vector>
 
 #include <grpc/support/log.h>
@@ -21,7 +19,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
-#include "server/frame_memory.h"
+#include "common/file_util.h"
+#include "common/frame_memory.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
 #include "storage/sqlite_map_store.h"
@@ -30,11 +29,9 @@ namespace ratslam::server {
 namespace {
 
 absl::StatusOr<std::string> ReadPem(const std::string& path, const char* what) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return absl::FailedPreconditionError(absl::StrCat("cannot read the TLS ", what, " ", path));
-  std::ostringstream text;
-  text << in.rdbuf();
-  return text.str();
+  absl::StatusOr<std::string> pem = ReadFileToString(path);
+  if (!pem.ok()) return absl::FailedPreconditionError(absl::StrCat("the TLS ", what, ": ", pem.status().message()));
+  return pem;
 }
 
 // Drops gRPC's reflection plugin, which InitProtoReflectionServerBuilderPlugin adds to

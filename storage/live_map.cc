@@ -5,7 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/agent.h"
-#include "core/status_macros.h"
+#include "common/status_macros.h"
 
 namespace ratslam::storage {
 

@@ -7,7 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
-#include "core/status_macros.h"
+#include "common/status_macros.h"
 #include "storage/schema.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store_internal.h"

@@ -6,7 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/adaptive_thresholds.h"
-#include "core/status_macros.h"
+#include "common/status_macros.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store_internal.h"
 

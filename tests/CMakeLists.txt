@@ -17,6 +17,7 @@ function(ratslam_test name)
 endfunction()
 
 ratslam_test(core_tests
+  test_util_test.cc
   core/adaptive_thresholds_test.cc
   core/angles_test.cc
   core/config_files_test.cc

@@ -2,11 +2,16 @@
 #ifndef RATSLAM_TESTS_TEST_UTIL_H_
 #define RATSLAM_TESTS_TEST_UTIL_H_
 
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
 
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
 #include "core/types.h"
+#include "gmock/gmock.h"
 
 namespace ratslam::testing {
 
@@ -35,6 +40,43 @@ OwnedImage LoadImage(const std::string& path, PixelFormat format);
 
 // Nordland frame `index` (1-based: images-00010.png is frame 1) of "summer" or "winter".
 std::string NordlandFrame(const std::string& season, int index);
+
+// The status of an absl::Status or an absl::StatusOr, for the matchers below.
+inline const absl::Status& StatusOf(const absl::Status& status) { return status; }
+template <typename T>
+const absl::Status& StatusOf(const absl::StatusOr<T>& status_or) {
+  return status_or.status();
+}
+
+// EXPECT_THAT(store->GetMap("x"), StatusIs(absl::StatusCode::kNotFound, HasSubstr("x"))):
+// an absl::Status or StatusOr with that code, and a message that the second matcher (when
+// given) accepts. The failure shows the whole status.
+MATCHER_P(StatusIs, code, absl::StrCat(negation ? "has not" : "has", " code ", absl::StatusCodeToString(code))) {
+  const absl::Status& status = StatusOf(arg);
+  *result_listener << "whose status is " << status;
+  return status.code() == code;
+}
+MATCHER_P2(StatusIs, code, message,
+           absl::StrCat(negation ? "has not" : "has", " code ", absl::StatusCodeToString(code),
+                        " with a message that ", ::testing::DescribeMatcher<std::string>(message))) {
+  const absl::Status& status = StatusOf(arg);
+  *result_listener << "whose status is " << status;
+  return status.code() == code && ::testing::Matches(message)(std::string(status.message()));
+}
+// EXPECT_THAT(store->CreateMap(...), IsOk()).
+MATCHER(IsOk, negation ? "is not OK" : "is OK") {
+  const absl::Status& status = StatusOf(arg);
+  *result_listener << "whose status is " << status;
+  return status.ok();
+}
+
+// A Pose2D within `metres` of (x, y) in position and `radians` of theta in heading.
+MATCHER_P4(PoseNear, x, y, theta, tolerance,
+           absl::StrCat("is within ", tolerance, " of (", x, ", ", y, ", ", theta, ")")) {
+  *result_listener << "which is (" << arg.x << ", " << arg.y << ", " << arg.theta << ")";
+  return std::fabs(arg.x - x) <= tolerance && std::fabs(arg.y - y) <= tolerance &&
+         std::fabs(arg.theta - theta) <= tolerance;
+}
 
 }  // namespace ratslam::testing
 

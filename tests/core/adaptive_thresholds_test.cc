@@ -7,10 +7,12 @@
 #include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/test_util.h"
 
 namespace ratslam {
 namespace {
 
+using ::ratslam::testing::IsOk;
 using ::testing::HasSubstr;
 
 // Flat 8x1 views compared without shifts: a view of level u and a template of level v are
@@ -132,7 +134,7 @@ TEST(AdaptiveThresholdsTest, RestoredStatesContinueBitForBit) {
       v1::AdaptiveThresholdState bytes;
       ASSERT_TRUE(bytes.ParseFromString(first.ToProto().SerializeAsString()));
       absl::StatusOr<AdaptiveThresholds> restored = AdaptiveThresholds::FromProto(o, bytes);
-      ASSERT_TRUE(restored.ok()) << restored.status();
+      ASSERT_THAT(restored, IsOk());
       first = std::move(*restored);
     }
     if (i >= 1234) first.Observe(matcher, store, view);

@@ -12,6 +12,8 @@
 namespace ratslam {
 namespace {
 
+using ::ratslam::testing::IsOk;
+
 // The engine's option files (server*.pbtxt are ServerConfig files: ServerConfigTest loads them).
 std::vector<std::string> ConfigFiles() {
   std::vector<std::string> files;
@@ -34,7 +36,7 @@ TEST(ConfigFilesTest, EveryShippedConfigLoads) {
 
 RatSlamOptions Load(const std::string& relative) {
   absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(testing::SourcePath(relative));
-  EXPECT_TRUE(options.ok()) << options.status();
+  EXPECT_THAT(options, IsOk());
   return options.ok() ? *options : RatSlamOptions();
 }
 

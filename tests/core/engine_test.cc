@@ -16,6 +16,8 @@
 namespace ratslam {
 namespace {
 
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 using ::testing::HasSubstr;
 
 enum class Rule { kOneThreshold, kTwoThresholds, kAdaptive };
@@ -88,7 +90,7 @@ struct Session {
 Session Start(const RatSlamOptions& options) {
   Session run;
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
-  EXPECT_TRUE(engine.ok()) << engine.status();
+  EXPECT_THAT(engine, IsOk());
   run.engine = std::move(*engine);
   run.map = run.engine->NewMap();
   run.agent = run.engine->NewAgent();
@@ -161,11 +163,11 @@ TEST_P(RestoreTest, ExportedAndRestoredRunsContinueIdentically) {
 
     Session resumed = Start(map_copy.options());
     absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(map_copy);
-    ASSERT_TRUE(map.ok()) << map.status();
+    ASSERT_THAT(map, IsOk());
     resumed.map = std::move(*map);
     absl::StatusOr<Agent> agent =
         AgentFromState(agent_copy, map_copy.options(), resumed.map->templates().size(), resumed.map->graph().size());
-    ASSERT_TRUE(agent.ok()) << agent.status();
+    ASSERT_THAT(agent, IsOk());
     resumed.agent = std::move(*agent);
     Continue(resumed, *frames_, cut, frames_->size());
     for (size_t i = cut; i < frames_->size(); ++i) ExpectSameResult(whole.results[i], resumed.results[i - cut], i);
@@ -390,7 +392,7 @@ TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
   for (const Case& c : cases) {
     FrameResult r;
     absl::Status s = run.engine->Step(*run.map, run.agent, c.frame, &r);
-    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << c.message;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << c.message;
     EXPECT_THAT(s.message(), HasSubstr(c.message));
   }
   // Visual odometry regions that do not fit, on a frame that needs visual odometry.
@@ -570,7 +572,7 @@ TEST_F(EngineTest, TheKeptMapIsSolvedBesideTheEnginesOwnPoses) {
 
   // Through bytes: the solved poses come back, and the engine's are untouched.
   absl::StatusOr<std::unique_ptr<Map>> copy = Map::FromSnapshot(solving.map->ToSnapshot());
-  ASSERT_TRUE(copy.ok()) << copy.status();
+  ASSERT_THAT(copy, IsOk());
   EXPECT_EQ((*copy)->ToSnapshot().SerializeAsString(), solving.map->ToSnapshot().SerializeAsString());
 
   Continue(plain, *frames_, half, frames_->size());
@@ -633,7 +635,7 @@ TEST(MapSnapshotTest, InconsistentSnapshotsAreRejected) {
   auto expect_bad = [](const v1::MapSnapshot& s, const char* what) {
     absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(s);
     ASSERT_FALSE(map.ok()) << what;
-    EXPECT_EQ(map.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(map, StatusIs(absl::StatusCode::kInvalidArgument));
     EXPECT_THAT(map.status().message(), HasSubstr(what));
   };
   v1::MapSnapshot s = good;
@@ -724,7 +726,7 @@ namespace {
 TEST(EngineRealDataTest, ShippedKittiConfigRunsOnARealKittiClipWithVisualOdometry) {
   if (!testing::RequireSharedData("kitti_clips/sequences/06/image_0")) GTEST_SKIP();
   absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(testing::SourcePath("config/kitti_two_threshold.pbtxt"));
-  ASSERT_TRUE(options.ok()) << options.status();
+  ASSERT_THAT(options, IsOk());
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(*options);
   ASSERT_TRUE(engine.ok());
   std::unique_ptr<Map> map = (*engine)->NewMap();

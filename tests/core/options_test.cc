@@ -3,10 +3,13 @@
 #include "core/local_view.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/test_util.h"
 
 namespace ratslam {
 namespace {
 
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 using ::testing::HasSubstr;
 
 TEST(OptionsTest, DefaultsAreOpenRatSlamsAndValid) {
@@ -25,7 +28,7 @@ TEST(OptionsTest, TextFormatSetsFieldsAndKeepsOtherDefaults) {
     local_view { vt_create_threshold: 0.15 vt_recognize_threshold: 0.085 }
     pose_cells { pc_dim_xy: 30 }
   )pb");
-  ASSERT_TRUE(options.ok()) << options.status();
+  ASSERT_THAT(options, IsOk());
   EXPECT_TRUE(UsesTwoThresholds(options->local_view()));
   EXPECT_DOUBLE_EQ(options->local_view().vt_create_threshold(), 0.15);
   EXPECT_EQ(options->pose_cells().pc_dim_xy(), 30);
@@ -35,7 +38,7 @@ TEST(OptionsTest, TextFormatSetsFieldsAndKeepsOtherDefaults) {
 TEST(OptionsTest, UnknownKeyFailsWithItsNameAndLine) {
   absl::StatusOr<RatSlamOptions> options = ParseOptionsText("local_view {\n  vt_treshold: 0.1\n}\n", "my.pbtxt");
   ASSERT_FALSE(options.ok());
-  EXPECT_EQ(options.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(options, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(options.status().message(), HasSubstr("vt_treshold"));
   EXPECT_THAT(options.status().message(), HasSubstr("my.pbtxt:2"));
 }
@@ -55,6 +58,8 @@ TEST(OptionsTest, OutOfRangeValuesFailWithTheKeyName) {
   const Case cases[] = {
       {"local_view { template_x_size: 0 }", "local_view.template_x_size"},
       {"local_view { template_x_size: 10 vt_shift_match: 5 }", "local_view.vt_shift_match"},
+      // Twice this overflowed an int (fuzz_config found it under UBSan).
+      {"local_view { vt_shift_match: 2000000000 }", "local_view.vt_shift_match"},
       {"local_view { vt_step_match: 0 }", "local_view.vt_step_match"},
       {"local_view { vt_match_threshold: -0.1 }", "local_view.vt_match_threshold"},
       {"local_view { vt_match_threshold: nan }", "local_view.vt_match_threshold"},
@@ -96,7 +101,7 @@ TEST(OptionsTest, OutOfRangeValuesFailWithTheKeyName) {
   for (const Case& c : cases) {
     absl::StatusOr<RatSlamOptions> options = ParseOptionsText(c.text);
     ASSERT_FALSE(options.ok()) << c.text;
-    EXPECT_EQ(options.status().code(), absl::StatusCode::kInvalidArgument) << c.text;
+    EXPECT_THAT(options, StatusIs(absl::StatusCode::kInvalidArgument)) << c.text;
     EXPECT_THAT(options.status().message(), HasSubstr(c.key)) << c.text;
   }
 }
@@ -107,7 +112,7 @@ TEST(OptionsTest, EqualThresholdsAreAllowed) {
 
 TEST(OptionsTest, AdaptiveThresholdsNeedNoValues) {
   absl::StatusOr<RatSlamOptions> o = ParseOptionsText("local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE }");
-  ASSERT_TRUE(o.ok()) << o.status();
+  ASSERT_THAT(o, IsOk());
   EXPECT_TRUE(UsesAdaptiveThresholds(o->local_view()));
   EXPECT_TRUE(UsesTwoThresholds(o->local_view()));
 }
@@ -121,14 +126,14 @@ TEST(OptionsTest, MergedOptionsTakeTheThresholdsAsAWhole) {
       "local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { create_quantile: 0.1 } } "
       "pose_cells { pc_dim_xy: 25 }");
   RatSlamOptions merged = MergeOptions(fixed, adaptive);
-  EXPECT_TRUE(ValidateOptions(merged).ok()) << ValidateOptions(merged);
+  EXPECT_THAT(ValidateOptions(merged), IsOk());
   EXPECT_TRUE(UsesAdaptiveThresholds(merged.local_view()));
   EXPECT_FALSE(merged.local_view().has_vt_create_threshold());
   EXPECT_EQ(merged.local_view().template_x_size(), 30);
   EXPECT_EQ(merged.pose_cells().pc_dim_xy(), 25);
 
   merged = MergeOptions(adaptive, *ParseOptionsText("local_view { vt_match_threshold: 0.05 }"));
-  EXPECT_TRUE(ValidateOptions(merged).ok()) << ValidateOptions(merged);
+  EXPECT_THAT(ValidateOptions(merged), IsOk());
   EXPECT_FALSE(UsesAdaptiveThresholds(merged.local_view()));
   EXPECT_FALSE(merged.local_view().has_vt_adaptive());
   EXPECT_EQ(merged.local_view().vt_match_threshold(), 0.05);
@@ -188,7 +193,7 @@ media_path=@MEDIA_PATH@
 
 TEST(OptionsTest, ReadsOpenRatSlamIniFiles) {
   absl::StatusOr<RatSlamOptions> options = ParseOpenRatSlamIni(kOpenRatSlamIni, "car.txt");
-  ASSERT_TRUE(options.ok()) << options.status();
+  ASSERT_THAT(options, IsOk());
   const LocalViewOptions& lv = options->local_view();
   EXPECT_EQ(lv.image_crop_y_min(), 10);
   EXPECT_EQ(lv.template_x_size(), 40);
@@ -209,7 +214,7 @@ TEST(OptionsTest, IniKeysLeftOutTakeOpenRatSlamsCodeDefaults) {
   // code defaults vt_shift_match = 25 and vt_step_match = 5.
   absl::StatusOr<RatSlamOptions> options = ParseOpenRatSlamIni(
       "[ratslam]\ntemplate_x_size=60\ntemplate_y_size=10\nvt_panoramic=1\nvt_patch_normalise=2\n");
-  ASSERT_TRUE(options.ok()) << options.status();
+  ASSERT_THAT(options, IsOk());
   EXPECT_TRUE(options->local_view().vt_panoramic());
   EXPECT_EQ(options->local_view().vt_shift_match(), 25);
   EXPECT_EQ(options->local_view().vt_step_match(), 5);
@@ -245,7 +250,7 @@ TEST(OptionsTest, IniErrorsNameTheKeyAndLine) {
   for (const Case& c : cases) {
     absl::StatusOr<RatSlamOptions> options = ParseOpenRatSlamIni(c.text, "car.txt");
     ASSERT_FALSE(options.ok()) << c.text;
-    EXPECT_EQ(options.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(options, StatusIs(absl::StatusCode::kInvalidArgument));
     EXPECT_THAT(options.status().message(), HasSubstr(c.expected)) << c.text;
   }
 }
@@ -253,7 +258,7 @@ TEST(OptionsTest, IniErrorsNameTheKeyAndLine) {
 TEST(OptionsTest, LoadOptionsFileReportsAMissingFile) {
   absl::StatusOr<RatSlamOptions> options = LoadOptionsFile("/nonexistent/ratslam.pbtxt");
   ASSERT_FALSE(options.ok());
-  EXPECT_EQ(options.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(options, StatusIs(absl::StatusCode::kNotFound));
   EXPECT_THAT(options.status().message(), HasSubstr("/nonexistent/ratslam.pbtxt"));
 }
 

@@ -9,7 +9,9 @@
 namespace ratslam {
 namespace {
 
+using ::ratslam::testing::IsOk;
 using ::ratslam::testing::OwnedImage;
+using ::ratslam::testing::StatusIs;
 using ::testing::Each;
 using ::testing::HasSubstr;
 
@@ -29,7 +31,7 @@ OwnedImage Gray(int width, int height, uint8_t value) {
 std::vector<uint8_t> Process(ViewPreprocessor& p, const OwnedImage& image) {
   std::vector<uint8_t> cells(static_cast<size_t>(p.cell_count()));
   absl::Status s = p.Process(image.view(), cells);
-  EXPECT_TRUE(s.ok()) << s;
+  EXPECT_THAT(s, IsOk());
   return cells;
 }
 
@@ -142,12 +144,12 @@ TEST(ViewPreprocessorTest, RejectsImagesThatDoNotFit) {
   ViewPreprocessor p(options);
   std::vector<uint8_t> cells(600, 7);
   absl::Status small = p.Process(Gray(64, 32, 0).view(), cells);
-  EXPECT_EQ(small.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(small, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(small.message(), HasSubstr("64x32"));
   EXPECT_THAT(small.message(), HasSubstr("image_crop"));
   absl::Status tiny = ViewPreprocessor(Template(60, 10)).CheckImage(Gray(40, 40, 0).view());
   EXPECT_THAT(tiny.message(), HasSubstr("smaller than the 60x10 template"));
-  EXPECT_EQ(p.CheckImage(ImageView{}).code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(p.CheckImage(ImageView{}), StatusIs(absl::StatusCode::kInvalidArgument));
   const std::vector<uint8_t> row(10);
   EXPECT_THAT(p.CheckImage(ImageView{row.data(), 10, 1, 5, PixelFormat::kGray8}).message(), HasSubstr("stride"));
   EXPECT_THAT(cells, Each(7));  // untouched on failure

@@ -12,6 +12,7 @@ namespace ratslam {
 namespace {
 
 using ::ratslam::testing::OwnedImage;
+using ::ratslam::testing::StatusIs;
 using ::testing::HasSubstr;
 
 // A 120x20 grey image whose column c shows texture[c + pan].
@@ -105,7 +106,7 @@ TEST(VisualOdometryTest, RegionsThatDoNotFitTheImageAreRejected) {
   VisualOdometryOptions narrow;
   narrow.set_vtrans_image_x_max(30);  // 30 pixels, vo_max_shift 39
   absl::Status s = VisualOdometry(narrow).CheckImage(Panned(Texture(), 0).view());
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("vo_max_shift"));
 }
 

@@ -16,6 +16,8 @@
 namespace ratslam::eval {
 namespace {
 
+using ::ratslam::testing::IsOk;
+
 struct Outcome {
   Thresholds thresholds;
   size_t landmarks = 0;
@@ -37,7 +39,7 @@ Outcome RunOn(const RatSlamOptions& options, double lighting) {
   RunOptions run_options;
   run_options.progress = false;
   absl::StatusOr<RunResult> run = RunDataset(*engine, *map, agent, *dataset, run_options);
-  EXPECT_TRUE(run.ok()) << run.status();
+  EXPECT_THAT(run, IsOk());
   const RunSummary s = Summarise(*map, *run, Alignment::kSe3);
   return {map->thresholds(), s.landmarks, s.loop_closures, s.ate->mean, s.odometry_ate->mean};
 }

@@ -9,6 +9,7 @@
 namespace ratslam::eval {
 namespace {
 
+using ::ratslam::testing::IsOk;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 using ::testing::Pair;
@@ -37,7 +38,7 @@ TEST(AteTest, RigidMotionIsAlignedAway) {
   const Trajectory gt = Helix(40);
   const Trajectory est = Transformed(gt, 1.0, kRotation, {3, -2, 1});
   absl::StatusOr<AteResult> se3 = ComputeAte(gt, est, {Alignment::kSe3});
-  ASSERT_TRUE(se3.ok()) << se3.status();
+  ASSERT_THAT(se3, IsOk());
   EXPECT_EQ(se3->n, 40u);
   EXPECT_LT(se3->max, 1e-9);
   absl::StatusOr<AteResult> none = ComputeAte(gt, est, {Alignment::kNone});
@@ -100,7 +101,7 @@ TEST(AteTest, PlanarPosesAreComparedInThePlane) {
   EXPECT_GT(ComputePlanarAte(truth, stretched).value().mean, 0.1);
   // Alignment cannot remove a wrong spacing: errors 1, 1, 2 after centring.
   absl::StatusOr<AteResult> three = ComputePlanarAte({{0, 0, 0}, {1, 0, 0}, {2, 0, 0}}, {{0, 0, 0}, {1, 0, 0}, {5, 0, 0}});
-  ASSERT_TRUE(three.ok()) << three.status();
+  ASSERT_THAT(three, IsOk());
   EXPECT_NEAR(three->median, 1.0, 1e-9);
   EXPECT_NEAR(three->max, 2.0, 1e-9);
 }
@@ -186,7 +187,7 @@ TEST(AteRealDataTest, AgreesWithEvoAndTumsEvaluateAte) {
     options.alignment = r.alignment;
     options.max_dt = r.max_dt;
     absl::StatusOr<AteResult> e = ComputeAte(*gt, *est, options);
-    ASSERT_TRUE(e.ok()) << e.status();
+    ASSERT_THAT(e, IsOk());
     const std::string what = std::string(r.est) + " align " + std::to_string(static_cast<int>(r.alignment));
     EXPECT_EQ(e->n, r.n) << what;
     auto close = [&](double got, double want, const char* name) {

@@ -13,6 +13,9 @@
 namespace ratslam::eval {
 namespace {
 
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
+
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
@@ -40,7 +43,7 @@ TEST_F(DatasetTest, FolderWithOdometryAndGroundTruth) {
             "# t x y z qx qy qz qw\n0.001 0 0 0 0 0 0 1\n0.501 1 0 0 0 0 0 1\n"
             "1.501 3 1 0 0 0 0.7071068 0.7071068\n2.001 4 2 0 0 0 0.7071068 0.7071068\n");
   absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(dir_.string(), {});
-  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->format(), DatasetFormat::kFolder);
   ASSERT_EQ((*d)->size(), 5u);
   EXPECT_EQ((*d)->timestamps()[3], 1.5);
@@ -63,7 +66,7 @@ TEST_F(DatasetTest, FolderWithoutSideFilesUsesARateAndVisualOdometry) {
   DatasetOptions options;
   options.rate_hz = 4;
   absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(dir_.string(), options);
-  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->timestamps()[2], 0.5);
   EXPECT_TRUE((*d)->odometry().empty());
   EXPECT_FALSE((*d)->has_ground_truth());
@@ -87,13 +90,13 @@ TEST_F(DatasetTest, BadSideFilesNameTheFileAndLine) {
   DatasetOptions gt_odometry;
   gt_odometry.odometry = OdometrySource::kGroundTruth;
   EXPECT_THAT(OpenDataset(dir_.string(), gt_odometry).status().message(), HasSubstr("has no ground truth"));
-  EXPECT_EQ(OpenDataset((dir_ / "missing").string(), {}).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(OpenDataset((dir_ / "missing").string(), {}), StatusIs(absl::StatusCode::kNotFound));
   WriteFile("broken.png", "not a png");
   absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(dir_.string(), {});
   ASSERT_FALSE(d.ok());  // 4 images now, 3 odometry rows
   fs::remove(dir_ / "odometry.csv");
   d = OpenDataset(dir_.string(), {});
-  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_THAT(d, IsOk());
   DatasetFrame frame;
   EXPECT_THAT((*d)->Read(3, &frame).message(), HasSubstr("cannot decode"));
 }
@@ -106,7 +109,7 @@ TEST_F(DatasetTest, TumLayoutPairsImagesWithGroundTruthByTime) {
   // The camera looks along world +y at the second frame (optical axis z mapped to y).
   WriteFile("groundtruth.txt", "1.005 0 0 1 0 0 0 1\n1.031 2 3 1 -0.7071068 0 0 0.7071068\n");
   absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(dir_.string(), {});
-  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->format(), DatasetFormat::kTum);
   ASSERT_EQ((*d)->size(), 3u);
   ASSERT_TRUE((*d)->truth()[1].has_value());
@@ -126,7 +129,7 @@ TEST_F(DatasetTest, VideoFilesWithSideFiles) {
     for (int i = 0; i < 12; ++i) writer.write(cv::Mat(48, 64, CV_8UC3, cv::Scalar::all(20 * i)));
   }
   absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(video, {});
-  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->format(), DatasetFormat::kVideo);
   ASSERT_EQ((*d)->size(), 12u);
   EXPECT_NEAR((*d)->timestamps()[10] - (*d)->timestamps()[0], 1.0, 1e-6);
@@ -139,7 +142,7 @@ TEST_F(DatasetTest, VideoFilesWithSideFiles) {
   for (int i = 0; i < 12; ++i) rows += std::to_string(0.2 * i) + " 1.5 0\n";
   WriteFile("odometry.csv", rows);
   d = OpenDataset(video, {});
-  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_THAT(d, IsOk());
   EXPECT_NEAR((*d)->timestamps()[5], 1.0, 1e-9);  // the odometry's clock
   EXPECT_EQ((*d)->odometry()[3].v_trans, 1.5);
 }
@@ -150,7 +153,7 @@ TEST(DatasetRealDataTest, KittiClipWithPosesAndCalibration) {
   options.odometry = OdometrySource::kGroundTruth;
   absl::StatusOr<std::unique_ptr<Dataset>> d =
       OpenDataset(ratslam::testing::SharedDataPath("kitti_clips/sequences/06"), options);
-  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->format(), DatasetFormat::kKitti);
   ASSERT_EQ((*d)->size(), 51u);
   EXPECT_NEAR((*d)->timestamps()[1], 0.1044989, 1e-9);
@@ -182,7 +185,7 @@ TEST(DatasetRealDataTest, NordlandWithSubsets) {
   options.step = 10;
   options.count = 20;
   absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(ratslam::testing::SharedDataPath("nordland/summer"), options);
-  ASSERT_TRUE(d.ok()) << d.status();
+  ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->format(), DatasetFormat::kNordland);
   ASSERT_EQ((*d)->size(), 20u);
   EXPECT_EQ((*d)->truth()[1]->x, 110);  // ground truth: the frame's place along the line

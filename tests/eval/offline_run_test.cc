@@ -18,6 +18,8 @@
 namespace ratslam::eval {
 namespace {
 
+using ::ratslam::testing::IsOk;
+
 namespace fs = std::filesystem;
 
 RatSlamOptions SimOptions() {
@@ -50,7 +52,7 @@ struct SharedRun {
     options.keep_views = true;
     options.progress = false;
     absl::StatusOr<RunResult> result = RunDataset(*engine, *map, agent, *dataset, options);
-    EXPECT_TRUE(result.ok()) << result.status();
+    EXPECT_THAT(result, IsOk());
     if (result.ok()) run = std::move(*result);
   }
   std::unique_ptr<Dataset> dataset;
@@ -96,10 +98,10 @@ TEST_F(OfflineRunTest, WritesTrajectoriesFramesAndSummary) {
   ASSERT_TRUE(WriteRun(dir, run_, s, R"({"dataset": "sim"})").ok());
 
   absl::StatusOr<Trajectory> tum = ReadTumTrajectory(dir + "/trajectory.tum");
-  ASSERT_TRUE(tum.ok()) << tum.status();
+  ASSERT_THAT(tum, IsOk());
   ASSERT_EQ(tum->size(), run_.frames.size());
   absl::StatusOr<Trajectory> kitti = ReadKittiTrajectory(dir + "/trajectory.kitti");
-  ASSERT_TRUE(kitti.ok()) << kitti.status();
+  ASSERT_THAT(kitti, IsOk());
   ASSERT_EQ(kitti->size(), run_.frames.size());
   for (size_t i : {size_t{0}, size_t{100}, run_.frames.size() - 1}) {
     const Pose2D& p = run_.frames[i].result.pose;
@@ -164,7 +166,7 @@ TEST(RecognitionTest, ARevisitOfTheSameFramesIsRecognisedAsTheRouteItself) {
   std::unique_ptr<Dataset> route = sim::MakeLoopDataset(loop), revisit = sim::MakeLoopDataset(loop);
   RatSlamOptions options = *LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop_adaptive.pbtxt"));
   absl::StatusOr<RecognitionReport> report = MeasureRecognition(options, *route, revisit.get(), {}, 5, false);
-  ASSERT_TRUE(report.ok()) << report.status();
+  ASSERT_THAT(report, IsOk());
   const RecognitionShares& own = report->own_route;
   EXPECT_EQ(own.frames, route->size());
   EXPECT_EQ(own.found + own.ambiguous + own.not_found, own.frames);
@@ -195,14 +197,14 @@ TEST(LocalViewRunTest, DecidesAsTheEngineDoesWithAdaptiveThresholds) {
       *LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop_adaptive.pbtxt"));
   std::unique_ptr<Dataset> a = sim::MakeLoopDataset(loop), b = sim::MakeLoopDataset(loop);
   absl::StatusOr<LocalViewRun> local = RunLocalView(options.local_view(), *a, false);
-  ASSERT_TRUE(local.ok()) << local.status();
+  ASSERT_THAT(local, IsOk());
   auto engine = std::move(*Engine::Create(options));
   auto map = engine->NewMap();
   Agent agent = engine->NewAgent();
   RunOptions run_options;
   run_options.progress = false;
   absl::StatusOr<RunResult> full = RunDataset(*engine, *map, agent, *b, run_options);
-  ASSERT_TRUE(full.ok()) << full.status();
+  ASSERT_THAT(full, IsOk());
   EXPECT_TRUE(local->adaptive_thresholds);
   EXPECT_EQ(local->templates.size(), map->templates().size());
   EXPECT_EQ(local->thresholds.create, map->thresholds().create);

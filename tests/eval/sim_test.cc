@@ -10,9 +10,13 @@
 
 #include "core/angles.h"
 #include "gtest/gtest.h"
+#include "tests/test_util.h"
 
 namespace ratslam::sim {
 namespace {
+
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 
 TEST(SimTest, SameSeedSameBytesOtherSeedOtherWorld) {
   CameraOptions camera;
@@ -156,7 +160,7 @@ TEST(SimTest, GridRoutesStayOnTheStreetsAtTheGivenSpeedAndRevisitThemBothWays) {
 TEST(SimTest, GridRoutesThatMakeNoGridAreRefused) {
   GridRouteOptions o;
   o.blocks_x = 0;
-  EXPECT_EQ(GridRoute(o).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(GridRoute(o), StatusIs(absl::StatusCode::kInvalidArgument));
   o = {};
   o.speed_mps = 0;
   EXPECT_FALSE(GridRoute(o).ok());
@@ -255,7 +259,7 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
     EXPECT_EQ(sa, sb) << name << " differs between two runs with the same seed";
   }
   absl::StatusOr<std::unique_ptr<eval::Dataset>> read = eval::OpenDataset(a, {});
-  ASSERT_TRUE(read.ok()) << read.status();
+  ASSERT_THAT(read, IsOk());
   ASSERT_EQ((*read)->size(), 40u);
   EXPECT_NEAR((*read)->timestamps()[7], route[7].t, 1e-9);
   ASSERT_TRUE((*read)->truth()[20].has_value());
@@ -270,7 +274,7 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
   ASSERT_TRUE(WriteDatasetFolder(shorter, a).ok());
   EXPECT_FALSE(fs::exists(fs::path(a) / "000025.png"));
   read = eval::OpenDataset(a, {});
-  ASSERT_TRUE(read.ok()) << read.status();
+  ASSERT_THAT(read, IsOk());
   EXPECT_EQ((*read)->size(), 25u);
   // Side files of another kind of dataset go too (a folder's times.txt, say).
   std::ofstream(fs::path(b) / "times.txt") << "0\n";

@@ -7,10 +7,12 @@
 #include "eval/sim.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/test_util.h"
 
 namespace ratslam::eval {
 namespace {
 
+using ::ratslam::testing::IsOk;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 
@@ -40,7 +42,7 @@ TEST(SweepTest, EveryPairRunsAsAFullRunWouldWhateverTheThreads) {
   std::unique_ptr<Dataset> dataset = sim::MakeLoopDataset(loop);
   const RatSlamOptions base = SimOptions();
   absl::StatusOr<CachedFrames> frames = CacheFrames(base, *dataset, false);
-  ASSERT_TRUE(frames.ok()) << frames.status();
+  ASSERT_THAT(frames, IsOk());
   SweepOptions options;
   options.s_c = {0.03, 0.06};
   options.s_m = {0.03, 0.06};
@@ -102,7 +104,7 @@ TEST(SweepTest, ParsesSeeds) {
 TEST(SweepTest, RepeatsOverOdometrySeeds) {
   DatasetArgs args;  // the built-in loop
   absl::StatusOr<std::vector<std::vector<Odometry>>> odometry = OdometryForSeeds(args, {1, 2, 1});
-  ASSERT_TRUE(odometry.ok()) << odometry.status();
+  ASSERT_THAT(odometry, IsOk());
   ASSERT_EQ(odometry->size(), 3u);
   EXPECT_NE((*odometry)[0][10].v_rot, (*odometry)[1][10].v_rot);
   EXPECT_EQ((*odometry)[0][10].v_rot, (*odometry)[2][10].v_rot);
@@ -110,14 +112,14 @@ TEST(SweepTest, RepeatsOverOdometrySeeds) {
   std::unique_ptr<Dataset> dataset = *OpenDatasetFromArgs(args);
   const RatSlamOptions base = SimOptions();
   absl::StatusOr<CachedFrames> frames = CacheFrames(base, *dataset, false);
-  ASSERT_TRUE(frames.ok()) << frames.status();
+  ASSERT_THAT(frames, IsOk());
   SweepOptions options;
   options.s_c = {0.06};
   options.s_m = {0.03};
   options.odometry_runs = *odometry;
   options.progress = false;
   absl::StatusOr<std::vector<SweepPoint>> points = RunSweep(base, *frames, options);
-  ASSERT_TRUE(points.ok()) << points.status();
+  ASSERT_THAT(points, IsOk());
   ASSERT_EQ(points->size(), 1u);
   const std::vector<RunSummary>& runs = (*points)[0].runs;
   ASSERT_EQ(runs.size(), 3u);
@@ -130,7 +132,7 @@ TEST(SweepTest, RepeatsOverOdometrySeeds) {
 
   absl::StatusOr<std::vector<RepeatedRun>> adaptive =
       RunRepeated(WithAdaptiveThresholds(base), *frames, *odometry, Alignment::kSe3);
-  ASSERT_TRUE(adaptive.ok()) << adaptive.status();
+  ASSERT_THAT(adaptive, IsOk());
   ASSERT_EQ(adaptive->size(), 3u);
   EXPECT_TRUE((*adaptive)[0].summary.adaptive_thresholds);
   EXPECT_NE((*adaptive)[0].summary.final_thresholds.create,

@@ -11,6 +11,8 @@
 namespace ratslam::eval {
 namespace {
 
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 using ::testing::HasSubstr;
 
 class TrajectoryIoTest : public ::testing::Test {
@@ -30,7 +32,7 @@ TEST_F(TrajectoryIoTest, ReadsTumFilesAsTumsToolsDo) {
                                  "2.0,4,5,6,0,0,0.7071068,0.7071068\n"
                                  "3.0\t7 8 9 0 0 0 2\n");
   absl::StatusOr<Trajectory> t = ReadTumTrajectory(path);
-  ASSERT_TRUE(t.ok()) << t.status();
+  ASSERT_THAT(t, IsOk());
   ASSERT_EQ(t->size(), 3u);
   EXPECT_EQ(t->stamps[1], 2.0);
   EXPECT_EQ(t->positions[1], Eigen::Vector3d(4, 5, 6));
@@ -58,7 +60,7 @@ TEST_F(TrajectoryIoTest, BadLinesNameTheFileAndLine) {
   const std::string zero_q = Write("q.tum", "1 0 0 0 0 0 0 0\n");
   EXPECT_THAT(ReadTumTrajectory(zero_q).status().message(), HasSubstr("quaternion is zero"));
   EXPECT_THAT(ReadTumTrajectory(Write("e.tum", "# nothing\n")).status().message(), HasSubstr("no poses"));
-  EXPECT_EQ(ReadTumTrajectory("/nonexistent.tum").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(ReadTumTrajectory("/nonexistent.tum"), StatusIs(absl::StatusCode::kNotFound));
   EXPECT_THAT(ReadKittiTrajectory(Write("k.txt", "1 0 0 0 0 1 0 0 0 0 1\n")).status().message(),
               HasSubstr("k.txt:1: expected 12 values"));
   EXPECT_THAT(DetectTrajectoryFormat(Write("x.txt", "1 2 3\n")).status().message(),
@@ -70,7 +72,7 @@ TEST_F(TrajectoryIoTest, ReadsKittiPosesWithOptionalTimes) {
                                   "1 0 0 1 0 1 0 2 0 0 1 3\n"
                                   "0 -1 0 4 1 0 0 5 0 0 1 6\n");
   absl::StatusOr<Trajectory> t = ReadKittiTrajectory(poses);
-  ASSERT_TRUE(t.ok()) << t.status();
+  ASSERT_THAT(t, IsOk());
   EXPECT_TRUE(t->stamps.empty());
   EXPECT_EQ(t->positions[1], Eigen::Vector3d(4, 5, 6));
   EXPECT_NEAR(t->orientations[1].toRotationMatrix()(1, 0), 1.0, 1e-12);
@@ -88,11 +90,11 @@ TEST(TrajectoryIoRealDataTest, ReadsTheSharedTrajectories) {
   if (!ratslam::testing::RequireSharedData("trajectories")) GTEST_SKIP();
   const std::string dir = ratslam::testing::SharedDataPath("trajectories/");
   absl::StatusOr<Trajectory> kitti = ReadKittiTrajectory(dir + "KITTI_00_gt.txt", dir + "KITTI_00_gt_times.txt");
-  ASSERT_TRUE(kitti.ok()) << kitti.status();
+  ASSERT_THAT(kitti, IsOk());
   EXPECT_EQ(kitti->size(), 4541u);
   EXPECT_EQ(kitti->stamps.size(), 4541u);
   absl::StatusOr<Trajectory> tum = ReadTumTrajectory(dir + "fr2_desk_groundtruth.txt");
-  ASSERT_TRUE(tum.ok()) << tum.status();
+  ASSERT_THAT(tum, IsOk());
   EXPECT_EQ(tum->size() + tum->repeated_stamps, 20957u);  // 20960 lines, 3 comments
   EXPECT_EQ(tum->repeated_stamps, 1u);
 }

@@ -36,6 +36,7 @@
 namespace ratslam::server {
 namespace {
 
+using ::ratslam::testing::IsOk;
 using storage::testing::LoopFrames;
 using storage::testing::LoopOptions;
 using storage::testing::StoredFrame;
@@ -122,7 +123,7 @@ TEST_F(CrashConsistencyTest, KilledServersLoseNothingTheyReported) {
     const size_t first = std::uniform_int_distribution<size_t>(0, 100)(rng);
     {
       auto store = storage::OpenSqliteMapStore(db, {});
-      ASSERT_TRUE(store.ok()) << store.status();
+      ASSERT_THAT(store, IsOk());
       ASSERT_TRUE((*store)->CreateMap(map_name(trial), LoopOptions()).ok());
     }
     const std::string maps[kClients] = {map_name(trial), map_name(trial), map_name(trial == 0 ? 0 : trial - 1)};
@@ -143,15 +144,15 @@ TEST_F(CrashConsistencyTest, KilledServersLoseNothingTheyReported) {
 
     // What the killed server left behind, read as a separate reader would.
     auto store = storage::OpenSqliteMapStore(db, read_only);
-    ASSERT_TRUE(store.ok()) << store.status();
+    ASSERT_THAT(store, IsOk());
     absl::StatusOr<storage::CheckReport> report = (*store)->Check();
-    ASSERT_TRUE(report.ok()) << report.status();
+    ASSERT_THAT(report, IsOk());
     ASSERT_TRUE(report->ok()) << report->problems.front();
     for (int c = 0; c < kClients; ++c) {
       total_replies += acked[c].replies;
       total_created += static_cast<size_t>(acked[c].max_template + 1);
       absl::StatusOr<std::unique_ptr<Map>> map = (*store)->LoadMap(maps[c]);
-      ASSERT_TRUE(map.ok()) << map.status();
+      ASSERT_THAT(map, IsOk());
       EXPECT_GT(static_cast<int64_t>((*map)->templates().size()), acked[c].max_template)
           << "landmark " << acked[c].max_template << " was reported to robot" << c << " and is missing";
       EXPECT_GT(static_cast<int64_t>((*map)->graph().size()), acked[c].max_experience)

@@ -6,10 +6,13 @@
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/test_util.h"
 
 namespace ratslam::server {
 namespace {
 
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 using ::testing::HasSubstr;
 
 std::string Jpeg(int width, int height, bool progressive) {
@@ -59,7 +62,7 @@ TEST(FramesTest, JpegDimensionsAreTheDecodersAndHeadersWithoutALengthHideNothing
   crafted += std::string("\xff\xc0\x00\x0b\x08\x00\x40\x00\x40\x01\x01\x11\x00", 13);
   EXPECT_EQ(CompressedImageSize(crafted), std::make_pair(32768u, 32768u));
   absl::Status s = CheckImage(Compressed(crafted), 16777216);
-  EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted) << s;
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kResourceExhausted)) << s;
   EXPECT_THAT(s.message(), HasSubstr("32768x32768"));
   // Decoding checks again, whatever was checked before.
   cv::Mat decoded;
@@ -72,7 +75,7 @@ TEST(FramesTest, AProgressiveJpegOfEndlessScansIsRefused) {
   const std::string progressive = Jpeg(64, 64, true);
   cv::Mat decoded;
   absl::StatusOr<ImageView> view = DecodeImage(Compressed(progressive), 1 << 20, decoded);
-  ASSERT_TRUE(view.ok()) << view.status();
+  ASSERT_THAT(view, IsOk());
   EXPECT_EQ(view->width, 64);
   // Its last scan again and again before the end of the image: each is decoded over the
   // whole image (5000 such scans of a 4096x4096 image took 8.5 s).
@@ -84,7 +87,7 @@ TEST(FramesTest, AProgressiveJpegOfEndlessScansIsRefused) {
   bomb += "\xff\xd9";
   EXPECT_TRUE(CheckImage(Compressed(bomb), 1 << 20).ok());  // within every size limit
   absl::Status s = DecodeImage(Compressed(bomb), 1 << 20, decoded).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << s;
   EXPECT_THAT(s.message(), HasSubstr("scans"));
 }
 
@@ -96,7 +99,7 @@ TEST(FramesTest, ColourAndGreyJpegsDecodeAsOpenCvWould) {
   const std::string data(bytes.begin(), bytes.end());
   cv::Mat ours;
   absl::StatusOr<ImageView> view = DecodeImage(Compressed(data), 1 << 20, ours);
-  ASSERT_TRUE(view.ok()) << view.status();
+  ASSERT_THAT(view, IsOk());
   EXPECT_EQ(view->format, PixelFormat::kBgr8);
   const cv::Mat theirs = cv::imdecode(bytes, cv::IMREAD_ANYCOLOR);
   ASSERT_EQ(theirs.size(), ours.size());

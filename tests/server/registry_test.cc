@@ -8,9 +8,13 @@
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
+#include "tests/test_util.h"
 
 namespace ratslam::server {
 namespace {
+
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 
 class RegistryTest : public storage::testing::TempDirTest {};
 
@@ -19,10 +23,10 @@ TEST_F(RegistryTest, LoadsOnDemandAndUnloadsOnlyIdleMaps) {
   ASSERT_TRUE(store->CreateMap("m", storage::testing::LoopOptions()).ok());
   MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(0), v1::ServerConfig::Limits());
   EXPECT_EQ(registry.Find("m"), nullptr);
-  EXPECT_EQ(registry.Acquire("missing").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(registry.Acquire("missing"), StatusIs(absl::StatusCode::kNotFound));
 
   absl::StatusOr<std::shared_ptr<MapWorker>> worker = registry.Acquire("m");
-  ASSERT_TRUE(worker.ok()) << worker.status();
+  ASSERT_THAT(worker, IsOk());
   EXPECT_EQ(registry.Find("m"), *worker);
   absl::StatusOr<std::shared_ptr<MapWorker>> again = registry.Acquire("m");  // a second user
   ASSERT_TRUE(again.ok());
@@ -33,13 +37,13 @@ TEST_F(RegistryTest, LoadsOnDemandAndUnloadsOnlyIdleMaps) {
   // In use: neither the idle sweep nor an explicit unload takes it.
   registry.UnloadIdle();
   EXPECT_NE(registry.Find("m"), nullptr);
-  EXPECT_EQ(registry.Unload("m").code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(registry.Unload("m"), StatusIs(absl::StatusCode::kFailedPrecondition));
   // Loaded, it holds the map's writer: no second one.
   auto map = std::move(*store->LoadMap("m"));
-  EXPECT_EQ(store->OpenWriter("m", *map).status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(store->OpenWriter("m", *map), StatusIs(absl::StatusCode::kFailedPrecondition));
 
   registry.Release("m");
-  EXPECT_EQ(registry.Unload("m").code(), absl::StatusCode::kFailedPrecondition) << "one user is left";
+  EXPECT_THAT(registry.Unload("m"), StatusIs(absl::StatusCode::kFailedPrecondition)) << "one user is left";
   registry.Release("m");
   registry.UnloadIdle();  // idle for 0 s: gone, and its writer with it
   EXPECT_EQ(registry.Find("m"), nullptr);
@@ -66,12 +70,12 @@ TEST_F(RegistryTest, AMapBeingReplacedIsNotLoadedAndOneInUseIsNotReplaced) {
   ASSERT_TRUE(store->CreateMap("m", storage::testing::LoopOptions()).ok());
   MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(3600), v1::ServerConfig::Limits());
   ASSERT_TRUE(registry.Acquire("m").ok());
-  EXPECT_EQ(registry.BeginReplace("m").code(), absl::StatusCode::kFailedPrecondition);  // in use
+  EXPECT_THAT(registry.BeginReplace("m"), StatusIs(absl::StatusCode::kFailedPrecondition));  // in use
   registry.Release("m");
   ASSERT_TRUE(registry.BeginReplace("m").ok());  // unloads the idle map
   EXPECT_EQ(registry.Find("m"), nullptr);
-  EXPECT_EQ(registry.Acquire("m").status().code(), absl::StatusCode::kUnavailable);
-  EXPECT_EQ(registry.BeginReplace("m").code(), absl::StatusCode::kFailedPrecondition);  // one at a time
+  EXPECT_THAT(registry.Acquire("m"), StatusIs(absl::StatusCode::kUnavailable));
+  EXPECT_THAT(registry.BeginReplace("m"), StatusIs(absl::StatusCode::kFailedPrecondition));  // one at a time
   registry.EndReplace("m");
   EXPECT_TRUE(registry.Acquire("m").ok());
 }
@@ -96,13 +100,13 @@ TEST_F(RegistryTest, LoadsKeepTheServersThreadAndCostLimits) {
   MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(0), limits);
   ASSERT_TRUE(registry.Acquire("four").ok());
   absl::Status refused = registry.Acquire("two").status();
-  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted) << refused;
+  EXPECT_THAT(refused, StatusIs(absl::StatusCode::kResourceExhausted)) << refused;
   EXPECT_THAT(std::string(refused.message()), ::testing::HasSubstr("limits.max_map_threads"));
   registry.Release("four");
   registry.UnloadIdle();
   EXPECT_TRUE(registry.Acquire("two").ok());  // the threads came back with the unload
   refused = registry.Acquire("costly").status();
-  EXPECT_EQ(refused.code(), absl::StatusCode::kResourceExhausted) << refused;
+  EXPECT_THAT(refused, StatusIs(absl::StatusCode::kResourceExhausted)) << refused;
   EXPECT_THAT(std::string(refused.message()), ::testing::HasSubstr("limits.max_exp_loops"));
 }
 

@@ -18,7 +18,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "client/map_client.h"
-#include "server/frame_memory.h"
+#include "common/frame_memory.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
@@ -29,6 +29,9 @@
 
 namespace ratslam::server {
 namespace {
+
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
@@ -55,7 +58,7 @@ TEST_P(ServerRuleTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
   constexpr size_t kCut = 300;
   {
     auto session = client_->OpenSession(Open("loop", "robot"));
-    ASSERT_TRUE(session.ok()) << session.status();
+    ASSERT_THAT(session, IsOk());
     EXPECT_EQ((*session)->opened().session_id(), 1u);
     const std::vector<v1::PoseUpdate> replies = StreamFrames(**session, 0, kCut);
     ASSERT_EQ(replies.size(), kCut);
@@ -65,7 +68,7 @@ TEST_P(ServerRuleTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
     }
   }
   absl::StatusOr<v1::MapStats> before = client_->GetMapStats("loop");
-  ASSERT_TRUE(before.ok()) << before.status();
+  ASSERT_THAT(before, IsOk());
   EXPECT_GT(before->landmarks(), 10u);
   EXPECT_GT(before->bytes_on_disk(), before->landmarks() * 600);
   // The thresholds the next frame is decided under.
@@ -85,13 +88,13 @@ TEST_P(ServerRuleTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
     // The session's end gave the map as kept its least-squares poses.
     auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
     absl::StatusOr<std::unique_ptr<Map>> stored = store->LoadMap("loop");
-    ASSERT_TRUE(stored.ok()) << stored.status();
+    ASSERT_THAT(stored, IsOk());
     EXPECT_GT((*stored)->graph().size(), 0u);
     EXPECT_EQ((*stored)->solved_poses().size(), (*stored)->graph().size());
   }
   StartServer();
   absl::StatusOr<v1::MapStats> after = client_->GetMapStats("loop");
-  ASSERT_TRUE(after.ok()) << after.status();
+  ASSERT_THAT(after, IsOk());
   EXPECT_EQ(after->landmarks(), before->landmarks());
   EXPECT_EQ(after->experiences(), before->experiences());
   EXPECT_EQ(after->links(), before->links());
@@ -100,7 +103,7 @@ TEST_P(ServerRuleTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
   EXPECT_EQ(after->recognize_threshold(), before->recognize_threshold());
   EXPECT_EQ(after->threshold_samples(), before->threshold_samples());
   auto session = client_->OpenSession(Open("loop", "robot", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
-  ASSERT_TRUE(session.ok()) << session.status();
+  ASSERT_THAT(session, IsOk());
   EXPECT_EQ((*session)->opened().resumed_from(), 1u);
   EXPECT_EQ((*session)->opened().landmarks(), before->landmarks());
   const std::vector<v1::PoseUpdate> replies = StreamFrames(**session, kCut, LoopFrames().size());
@@ -119,14 +122,14 @@ TEST_F(ServerTest, TwoClientsMapOneAdaptiveMapTogether) {
   RatSlamOptions adaptive;
   adaptive.mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
   absl::StatusOr<v1::MapInfo> info = client_->CreateMap("shared", adaptive);
-  ASSERT_TRUE(info.ok()) << info.status();
+  ASSERT_THAT(info, IsOk());
   EXPECT_TRUE(UsesAdaptiveThresholds(info->options().local_view()));
   const size_t lap = LoopFrames().size() / 2;
   auto first = client_->OpenSession(Open("shared", "first"));
-  ASSERT_TRUE(first.ok()) << first.status();
+  ASSERT_THAT(first, IsOk());
   auto second_client = Connect({});
   auto second = second_client->OpenSession(Open("shared", "second"));
-  ASSERT_TRUE(second.ok()) << second.status();
+  ASSERT_THAT(second, IsOk());
   std::vector<v1::PoseUpdate> a, b;
   std::thread other([&] { b = StreamFrames(**second, lap, LoopFrames().size()); });
   a = StreamFrames(**first, 0, lap);
@@ -134,7 +137,7 @@ TEST_F(ServerTest, TwoClientsMapOneAdaptiveMapTogether) {
   ASSERT_EQ(a.size(), lap);
   ASSERT_EQ(b.size(), LoopFrames().size() - lap);
   absl::StatusOr<v1::MapStats> stats = client_->GetMapStats("shared");
-  ASSERT_TRUE(stats.ok()) << stats.status();
+  ASSERT_THAT(stats, IsOk());
   EXPECT_TRUE(stats->adaptive_thresholds());
   // Only the very first frame of the map, with no landmark yet to compare with, is not sampled.
   const uint64_t per_frame = static_cast<uint64_t>(info->options().local_view().vt_adaptive().samples_per_frame());
@@ -161,7 +164,7 @@ TEST_F(ServerTest, TwoClientsShareOneMap) {
   // and recognises the first's landmarks, linking into the same graph.
   auto second_client = Connect({});
   auto second = second_client->OpenSession(Open("shared", "second"));
-  ASSERT_TRUE(second.ok()) << second.status();
+  ASSERT_THAT(second, IsOk());
   EXPECT_EQ((*second)->opened().landmarks(), first_landmarks);
   const std::vector<v1::PoseUpdate> replies = StreamFrames(**second, lap, LoopFrames().size());
   size_t recognised = 0;
@@ -186,7 +189,7 @@ TEST_F(ServerTest, LocalisationReadsTheMapAndSeesNewLandmarks) {
   auto mapper = client_->OpenSession(Open("m", "mapper"));
   ASSERT_TRUE(mapper.ok());
   auto localizer = Connect({})->OpenSession(Open("m", "viewer", v1::OpenSession::MODE_LOCALIZATION));
-  ASSERT_TRUE(localizer.ok()) << localizer.status();
+  ASSERT_THAT(localizer, IsOk());
   EXPECT_EQ((*localizer)->opened().landmarks(), 0u);
   // The mapper maps the first 120 frames; the localiser, open all along, then recognises them.
   ASSERT_EQ(StreamFrames(**mapper, 0, 120, nullptr, false).size(), 120u);
@@ -250,38 +253,38 @@ TEST_F(ServerTest, BadStreamsGetTheRightCodeAndAMessage) {
   const v1::Frame good = WireFrame(0, LoopFrames()[0]);
 
   absl::Status s = RawStream(address, {FrameRequest(good)});
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("first message"));
 
   s = RawStream(address, {OpenRequest("nope")});
-  EXPECT_EQ(s.code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kNotFound));
   EXPECT_THAT(s.message(), HasSubstr("no map named 'nope'"));
 
   s = RawStream(address, {OpenRequest("../etc")});
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
 
   v1::Frame wrong_size = good;
   wrong_size.mutable_image()->set_width(good.image().width() + 1);
   s = RawStream(address, {OpenRequest("m"), FrameRequest(wrong_size)});
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("image.data has"));
 
   v1::Frame nan = good;
   nan.mutable_odometry()->set_v_rot(std::nan(""));
   s = RawStream(address, {OpenRequest("m"), FrameRequest(nan)});
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("finite"));
 
   v1::Frame corrupt = good;
   corrupt.mutable_image()->set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
   corrupt.mutable_image()->set_data("\x89PNG\r\n\x1a\n garbage that is not a png at all, not even close");
   s = RawStream(address, {OpenRequest("m"), FrameRequest(corrupt)});
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
 
   v1::Frame second = WireFrame(1, LoopFrames()[1]);
   second.set_seq(0);
   s = RawStream(address, {OpenRequest("m"), FrameRequest(good), FrameRequest(second)});
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("seq must increase"));
 
   v1::Frame huge = good;
@@ -289,7 +292,7 @@ TEST_F(ServerTest, BadStreamsGetTheRightCodeAndAMessage) {
   huge.mutable_image()->set_height(1000);
   huge.mutable_image()->mutable_data()->assign(1500 * 1000, 'x');
   s = RawStream(address, {OpenRequest("m"), FrameRequest(huge)});
-  EXPECT_EQ(s.code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kResourceExhausted));
 
   // The good frames of a failed stream were answered and their landmarks committed.
   absl::StatusOr<v1::MapStats> stats = client_->GetMapStats("m");
@@ -297,27 +300,27 @@ TEST_F(ServerTest, BadStreamsGetTheRightCodeAndAMessage) {
   EXPECT_GE(stats->landmarks(), 1u);
   // And the server still serves.
   auto session = client_->OpenSession(Open("m", "after"));
-  ASSERT_TRUE(session.ok()) << session.status();
+  ASSERT_THAT(session, IsOk());
 }
 
 TEST_F(ServerTest, MapRpcsValidateAndReport) {
   StartServer();
-  EXPECT_EQ(client_->CreateMap("bad/name", LoopOptions()).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(client_->CreateMap("bad/name", LoopOptions()), StatusIs(absl::StatusCode::kInvalidArgument));
   RatSlamOptions bad;
   bad.mutable_local_view()->set_template_x_size(0);
   absl::Status s = client_->CreateMap("x", bad).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("template_x_size"));
   // Omitted options take the server's defaults.
   RatSlamOptions partial;
   partial.mutable_local_view()->set_vt_create_threshold(0.08);
   absl::StatusOr<v1::MapInfo> info = client_->CreateMap("x", partial);
-  ASSERT_TRUE(info.ok()) << info.status();
+  ASSERT_THAT(info, IsOk());
   EXPECT_EQ(info->options().local_view().template_x_size(), LoopOptions().local_view().template_x_size());
   EXPECT_EQ(info->options().local_view().vt_create_threshold(), 0.08);
-  EXPECT_EQ(client_->CreateMap("x", partial).status().code(), absl::StatusCode::kAlreadyExists);
-  EXPECT_EQ(client_->GetMap("y").status().code(), absl::StatusCode::kNotFound);
-  EXPECT_EQ(client_->GetMapStats("y").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(client_->CreateMap("x", partial), StatusIs(absl::StatusCode::kAlreadyExists));
+  EXPECT_THAT(client_->GetMap("y"), StatusIs(absl::StatusCode::kNotFound));
+  EXPECT_THAT(client_->GetMapStats("y"), StatusIs(absl::StatusCode::kNotFound));
   absl::StatusOr<std::vector<v1::MapInfo>> maps = client_->ListMaps();
   ASSERT_TRUE(maps.ok());
   ASSERT_EQ(maps->size(), 1u);
@@ -325,7 +328,7 @@ TEST_F(ServerTest, MapRpcsValidateAndReport) {
   auto session = client_->OpenSession(Open("x", "robot"));
   ASSERT_TRUE(session.ok());
   s = client_->DeleteMap("x");
-  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
   EXPECT_THAT(s.message(), HasSubstr("in use"));
   (*session)->CloseSend();
   v1::PoseUpdate ignored;
@@ -333,7 +336,7 @@ TEST_F(ServerTest, MapRpcsValidateAndReport) {
   }
   EXPECT_TRUE((*session)->Finish().ok());
   EXPECT_TRUE(client_->DeleteMap("x").ok());
-  EXPECT_EQ(client_->GetMap("x").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(client_->GetMap("x"), StatusIs(absl::StatusCode::kNotFound));
 }
 
 TEST_F(ServerTest, ExportsImportsAndLocalisesOneImage) {
@@ -345,11 +348,11 @@ TEST_F(ServerTest, ExportsImportsAndLocalisesOneImage) {
     ASSERT_EQ(StreamFrames(**session, 0, 200).size(), 200u);
   }
   absl::StatusOr<std::string> bytes = client_->ExportMap("loop");
-  ASSERT_TRUE(bytes.ok()) << bytes.status();
+  ASSERT_THAT(bytes, IsOk());
   EXPECT_EQ(bytes->substr(0, 15), "SQLite format 3");
   absl::StatusOr<v1::MapInfo> copy = client_->ImportMap(*bytes, "copy", false);
-  ASSERT_TRUE(copy.ok()) << copy.status();
-  EXPECT_EQ(client_->ImportMap(*bytes, "copy", false).status().code(), absl::StatusCode::kAlreadyExists);
+  ASSERT_THAT(copy, IsOk());
+  EXPECT_THAT(client_->ImportMap(*bytes, "copy", false), StatusIs(absl::StatusCode::kAlreadyExists));
   EXPECT_TRUE(client_->ImportMap(*bytes, "copy", true).ok());
   EXPECT_EQ(client_->ImportMap("not a database at all", "junk", false).status().code(),
             absl::StatusCode::kInvalidArgument);
@@ -367,7 +370,7 @@ TEST_F(ServerTest, ExportsImportsAndLocalisesOneImage) {
   image.set_height(static_cast<uint32_t>(f.height));
   image.set_data(f.pixels.data(), f.pixels.size());
   absl::StatusOr<v1::LocalizeResponse> found = client_->Localize("copy", image);
-  ASSERT_TRUE(found.ok()) << found.status();
+  ASSERT_THAT(found, IsOk());
   EXPECT_EQ(found->status(), v1::LocalizeResponse::STATUS_FOUND);
   EXPECT_LT(found->distance(), LoopOptions().local_view().vt_recognize_threshold());
   EXPECT_FALSE(found->experiences().empty());
@@ -379,7 +382,7 @@ TEST_F(ServerTest, ExportsImportsAndLocalisesOneImage) {
   }
   for (double bad : {-0.5, 1.5, std::nan("")}) {
     absl::Status refused = client_->Localize("copy", image, bad).status();
-    EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument) << bad;
+    EXPECT_THAT(refused, StatusIs(absl::StatusCode::kInvalidArgument)) << bad;
     EXPECT_THAT(refused.message(), HasSubstr("rival_ratio")) << bad;
   }
   // Noise is nowhere.
@@ -389,10 +392,10 @@ TEST_F(ServerTest, ExportsImportsAndLocalisesOneImage) {
   found = client_->Localize("copy", image);
   ASSERT_TRUE(found.ok());
   EXPECT_EQ(found->status(), v1::LocalizeResponse::STATUS_NOT_FOUND);
-  EXPECT_EQ(client_->Localize("none", image).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(client_->Localize("none", image), StatusIs(absl::StatusCode::kNotFound));
   image.set_width(3);
   absl::Status bad = client_->Localize("copy", image).status();
-  EXPECT_EQ(bad.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(bad, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(bad.message(), HasSubstr("image"));
 }
 
@@ -400,18 +403,18 @@ TEST_F(ServerTest, TokenIsCheckedOnEveryCall) {
   std::ofstream(Path("token")) << "s3cret-token\n";
   config_.set_access_token_file(Path("token"));
   StartServer();
-  EXPECT_EQ(client_->ListMaps().status().code(), absl::StatusCode::kUnauthenticated);
-  EXPECT_EQ(client_->CreateMap("m", LoopOptions()).status().code(), absl::StatusCode::kUnauthenticated);
-  EXPECT_EQ(client_->OpenSession(Open("m", "r")).status().code(), absl::StatusCode::kUnauthenticated);
+  EXPECT_THAT(client_->ListMaps(), StatusIs(absl::StatusCode::kUnauthenticated));
+  EXPECT_THAT(client_->CreateMap("m", LoopOptions()), StatusIs(absl::StatusCode::kUnauthenticated));
+  EXPECT_THAT(client_->OpenSession(Open("m", "r")), StatusIs(absl::StatusCode::kUnauthenticated));
   client::ClientOptions wrong;
   wrong.access_token = "s3cret-tokeN";
-  EXPECT_EQ(Connect(wrong)->ListMaps().status().code(), absl::StatusCode::kUnauthenticated);
+  EXPECT_THAT(Connect(wrong)->ListMaps(), StatusIs(absl::StatusCode::kUnauthenticated));
   client::ClientOptions right;
   right.access_token = "s3cret-token";
   auto authorised = Connect(right);
   EXPECT_TRUE(authorised->CreateMap("m", LoopOptions()).ok());
   auto session = authorised->OpenSession(Open("m", "r"));
-  EXPECT_TRUE(session.ok()) << session.status();
+  EXPECT_THAT(session, IsOk());
 }
 
 TEST_F(ServerTest, AReadOnlyTokenMayReadAndLocaliseButNotWrite) {
@@ -419,7 +422,7 @@ TEST_F(ServerTest, AReadOnlyTokenMayReadAndLocaliseButNotWrite) {
   ASSERT_TRUE(writer->CreateMap("m", LoopOptions()).ok());
   {
     auto mapper = writer->OpenSession(Open("m", "mapper"));
-    ASSERT_TRUE(mapper.ok()) << mapper.status();
+    ASSERT_THAT(mapper, IsOk());
     EXPECT_EQ(StreamFrames(**mapper, 0, 60).size(), 60u);
     (*mapper)->CloseSend();
     EXPECT_TRUE((*mapper)->Finish().ok());
@@ -432,13 +435,13 @@ TEST_F(ServerTest, AReadOnlyTokenMayReadAndLocaliseButNotWrite) {
   EXPECT_TRUE(reader->GetMapStats("m").ok());
   EXPECT_TRUE(reader->ExportMap("m").ok());
   auto localiser = reader->OpenSession(Open("m", "viewer", v1::OpenSession::MODE_LOCALIZATION));
-  ASSERT_TRUE(localiser.ok()) << localiser.status();
+  ASSERT_THAT(localiser, IsOk());
   EXPECT_EQ(StreamFrames(**localiser, 0, 10).size(), 10u);
   (*localiser)->CloseSend();
   EXPECT_TRUE((*localiser)->Finish().ok());
 
   auto denied = [](const absl::Status& s, const char* what) {
-    EXPECT_EQ(s.code(), absl::StatusCode::kPermissionDenied) << what << ": " << s;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kPermissionDenied)) << what << ": " << s;
     EXPECT_THAT(s.message(), HasSubstr("read")) << what;
   };
   denied(reader->CreateMap("n", LoopOptions()).status(), "CreateMap");
@@ -473,7 +476,7 @@ TEST_F(ServerTest, TlsServesVerifiedClientsOnly) {
   config_.mutable_tls()->set_cert_file(Path("server.crt"));
   config_.mutable_tls()->set_key_file(Path("server.key"));
   absl::StatusOr<std::unique_ptr<Server>> server = Server::Start(config_);
-  ASSERT_TRUE(server.ok()) << server.status();
+  ASSERT_THAT(server, IsOk());
   server_ = std::move(*server);
 
   client::ClientOptions verified;
@@ -481,18 +484,18 @@ TEST_F(ServerTest, TlsServesVerifiedClientsOnly) {
   auto tls = Connect(verified);
   EXPECT_TRUE(tls->CreateMap("m", LoopOptions()).ok());
   auto session = tls->OpenSession(Open("m", "robot"));
-  ASSERT_TRUE(session.ok()) << session.status();
+  ASSERT_THAT(session, IsOk());
   EXPECT_EQ(StreamFrames(**session, 0, 20).size(), 20u);
 
   // Plaintext, or a certificate signed by someone else, gets nowhere.
-  EXPECT_EQ(Connect({})->ListMaps().status().code(), absl::StatusCode::kUnavailable);
+  EXPECT_THAT(Connect({})->ListMaps(), StatusIs(absl::StatusCode::kUnavailable));
   client::ClientOptions wrong_ca;
   wrong_ca.tls_ca_file = Path("other.crt");
-  EXPECT_EQ(Connect(wrong_ca)->ListMaps().status().code(), absl::StatusCode::kUnavailable);
+  EXPECT_THAT(Connect(wrong_ca)->ListMaps(), StatusIs(absl::StatusCode::kUnavailable));
 
   config_.mutable_tls()->set_key_file(Path("missing.key"));
   absl::Status s = Server::Start(config_).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
   EXPECT_THAT(s.message(), HasSubstr("missing.key"));
 }
 
@@ -546,14 +549,14 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
 }
 
 // Large frames in flight must reuse the memory of those before them, not fault it back in
-// (server/frame_memory.h): counted in page faults, which are what made pipelined streams
+// (common/frame_memory.h): counted in page faults, which are what made pipelined streams
 // slower than lock step, not in time.
 TEST_F(ServerTest, PipelinedLargeFramesReuseTheirMemory) {
   if (!KeepFrameMemory()) GTEST_SKIP() << "the allocator is not glibc's (a sanitizer's?)";
   StartServer();
   ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
   auto session = client_->OpenSession(Open("m", "viewer", v1::OpenSession::MODE_LOCALIZATION));
-  ASSERT_TRUE(session.ok()) << session.status();
+  ASSERT_THAT(session, IsOk());
   constexpr size_t kWarmUp = 100, kCounted = 300, kWindow = 8;
   constexpr int kWidth = 640, kHeight = 480;
   std::counting_semaphore<> window(kWindow);  // a frame unanswered holds one
@@ -636,7 +639,7 @@ TEST_F(ServerTest, OneHostCannotTakeEverySession) {
   auto second = client_->OpenSession(Open("m", "b", v1::OpenSession::MODE_LOCALIZATION));
   ASSERT_TRUE(first.ok() && second.ok());
   absl::StatusOr<std::unique_ptr<client::Session>> third = client_->OpenSession(Open("m", "c"));
-  EXPECT_EQ(third.status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(third, StatusIs(absl::StatusCode::kResourceExhausted));
   EXPECT_THAT(third.status().message(), HasSubstr("max_sessions_per_host"));
   EXPECT_THAT(third.status().message(), HasSubstr("127.0.0.1"));
   (*first)->CloseSend();
@@ -669,7 +672,7 @@ TEST_F(ServerTest, ManyAbandonedStreamsLeaveNoSessionOrThreadBehind) {
       auto session = client_->OpenSession(Open("m", absl::StrCat("r", round, "c", i),
                                                i % 2 ? v1::OpenSession::MODE_LOCALIZATION
                                                      : v1::OpenSession::MODE_MAPPING));
-      ASSERT_TRUE(session.ok()) << session.status();
+      ASSERT_THAT(session, IsOk());
       // Frames sent and never read, or nothing at all; then the client is gone.
       for (size_t f = 0; f < static_cast<size_t>(i); ++f) (*session)->Send(WireFrame(f, LoopFrames()[f]));
       sessions.push_back(std::move(*session));
@@ -709,7 +712,7 @@ TEST_F(ServerTest, AFullDatabaseEndsTheWritingStreamAndRecoversWhenSpaceReturns)
   }
   // Every noise frame is a new landmark: the file fills.
   const auto [full, max_reported] = FillWithNoise("noise", 5);
-  ASSERT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
+  ASSERT_THAT(full, StatusIs(absl::StatusCode::kResourceExhausted)) << full;
   EXPECT_THAT(full.message(), HasSubstr("full"));
   EXPECT_GT(max_reported, 100);
 
@@ -728,10 +731,10 @@ TEST_F(ServerTest, AFullDatabaseEndsTheWritingStreamAndRecoversWhenSpaceReturns)
   ASSERT_TRUE(client_->DeleteMap("noise").ok());
   {
     auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
-    ASSERT_TRUE(mapper.ok()) << mapper.status();
+    ASSERT_THAT(mapper, IsOk());
     absl::Status finished;
     EXPECT_EQ(StreamFrames(**mapper, 100, 400, &finished).size(), 300u);
-    EXPECT_TRUE(finished.ok()) << finished;
+    EXPECT_THAT(finished, IsOk());
   }
   ExpectTheFileChecks(Path("maps.db"));
 }
@@ -770,7 +773,7 @@ TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
 
   // Full.
   const absl::Status full = FillWithNoise("noise", 9).first;
-  EXPECT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
+  EXPECT_THAT(full, StatusIs(absl::StatusCode::kResourceExhausted)) << full;
 
   ExpectReadsWhileUnwritable("loop");
 
@@ -779,7 +782,7 @@ TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
   EXPECT_TRUE(MapLoop(100, 200).ok());
 
   const absl::Status more = MapLoop(200, 300);
-  EXPECT_TRUE(more.ok()) << more;
+  EXPECT_THAT(more, IsOk());
   server_->Shutdown();
   ExpectTheFileChecks(Path("disk/maps.db"));
 }
@@ -837,10 +840,10 @@ TEST_F(ServerTest, ADatabaseMadeReadOnlyWhileServingIsSurvived) {
 
   // A mapping stream is under way when the files freeze.
   auto mapper = client_->OpenSession(Open("loop", "mapper", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
-  ASSERT_TRUE(mapper.ok()) << mapper.status();
+  ASSERT_THAT(mapper, IsOk());
   ASSERT_EQ(StreamFrames(**mapper, 100, 120, nullptr, /*close=*/false).size(), 20u);
   absl::StatusOr<v1::MapStats> stored = client_->GetMapStats("loop");
-  ASSERT_TRUE(stored.ok()) << stored.status();
+  ASSERT_THAT(stored, IsOk());
   {
     // The -shm index is memory-mapped and left alone: freezing a mapped file would turn
     // SQLite's stores into SIGBUS, which no real read-only file system does either.
@@ -859,26 +862,26 @@ TEST_F(ServerTest, ADatabaseMadeReadOnlyWhileServingIsSurvived) {
         EXPECT_LT(reply.experience_id(), stored->experiences()) << reply.seq();
       }
     }
-    EXPECT_EQ(ended.code(), absl::StatusCode::kUnavailable) << ended;
+    EXPECT_THAT(ended, StatusIs(absl::StatusCode::kUnavailable)) << ended;
     EXPECT_THAT(ended.message(), HasSubstr("storing the map"));
     EXPECT_THAT(ended.message(), HasSubstr("the disk refused a read or write"));
     // New writers are refused at the open.
     const absl::Status refused = MapLoop(120, 200);
-    EXPECT_EQ(refused.code(), absl::StatusCode::kUnavailable) << refused;
+    EXPECT_THAT(refused, StatusIs(absl::StatusCode::kUnavailable)) << refused;
     const absl::Status create = client_->CreateMap("other", LoopOptions()).status();
-    EXPECT_EQ(create.code(), absl::StatusCode::kUnavailable) << create;
+    EXPECT_THAT(create, StatusIs(absl::StatusCode::kUnavailable)) << create;
     ExpectReadsWhileUnwritable("loop", absl::StatusCode::kUnavailable);
     absl::StatusOr<v1::MapStats> during = client_->GetMapStats("loop");
-    ASSERT_TRUE(during.ok()) << during.status();
+    ASSERT_THAT(during, IsOk());
     EXPECT_EQ(during->landmarks(), stored->landmarks());
   }
 
   // Writable again: the same map goes on, and a new one can be made.
   const absl::Status resumed = MapLoop(120, 200);
-  EXPECT_TRUE(resumed.ok()) << resumed;
+  EXPECT_THAT(resumed, IsOk());
   EXPECT_TRUE(client_->CreateMap("other", LoopOptions()).ok());
   const absl::Status more = MapLoop(200, 300);
-  EXPECT_TRUE(more.ok()) << more;
+  EXPECT_THAT(more, IsOk());
   server_->Shutdown();
   ExpectTheFileChecks(Path("maps.db"));
 }
@@ -887,7 +890,7 @@ TEST_F(ServerTest, HealthServiceSaysServing) {
   // (Reflection is checked against the ratslam-server program: tests/server/server_cli_test.sh.)
   StartServer();
   absl::StatusOr<bool> healthy = client_->Healthy();
-  ASSERT_TRUE(healthy.ok()) << healthy.status();
+  ASSERT_THAT(healthy, IsOk());
   EXPECT_TRUE(*healthy);
 }
 
@@ -904,7 +907,7 @@ TEST_F(ServerTest, ShutdownAnswersQueuedFramesAndClosesSessions) {
   while ((*session)->Receive(&update)) replies.push_back(update);
   const absl::Status status = (*session)->Finish();
   stopper.join();
-  EXPECT_EQ(status.code(), absl::StatusCode::kUnavailable) << status;
+  EXPECT_THAT(status, StatusIs(absl::StatusCode::kUnavailable)) << status;
   EXPECT_THAT(status.message(), HasSubstr("shutting down"));
   for (size_t i = 0; i < replies.size(); ++i) EXPECT_EQ(replies[i].seq(), i);
   server_.reset();
@@ -944,7 +947,7 @@ TEST(ServerConfigTest, ShippedConfigsLoadAndBadOnesNameTheKey) {
   config.clear_tls();
   config.mutable_default_options()->mutable_local_view()->set_vt_shift_match(-2);
   EXPECT_THAT(ValidateServerConfig(config).message(), HasSubstr("default_options.local_view.vt_shift_match"));
-  EXPECT_EQ(Server::Start(config).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(Server::Start(config), StatusIs(absl::StatusCode::kInvalidArgument));
 }
 
 TEST(ServerConfigTest, TokenFilesAreChecked) {
@@ -958,7 +961,7 @@ TEST(ServerConfigTest, TokenFilesAreChecked) {
   EXPECT_THAT(ReadAccessTokens(config).status().message(), HasSubstr("needs access_token_file"));
   config.set_access_token_file(dir + "/rw");
   absl::StatusOr<AccessTokens> tokens = ReadAccessTokens(config);
-  ASSERT_TRUE(tokens.ok()) << tokens.status();
+  ASSERT_THAT(tokens, IsOk());
   EXPECT_EQ(tokens->read_write, "alpha");
   EXPECT_EQ(tokens->read_only, "beta");
   config.set_read_only_token_file(dir + "/same");
@@ -966,7 +969,7 @@ TEST(ServerConfigTest, TokenFilesAreChecked) {
   config.set_read_only_token_file(dir + "/empty");
   EXPECT_THAT(ReadAccessTokens(config).status().message(), HasSubstr("is empty"));
   config.set_read_only_token_file(dir + "/missing");
-  EXPECT_EQ(ReadAccessTokens(config).status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(ReadAccessTokens(config), StatusIs(absl::StatusCode::kFailedPrecondition));
 }
 
 }  // namespace

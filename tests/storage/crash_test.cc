@@ -11,10 +11,12 @@
 #include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
+#include "tests/test_util.h"
 
 namespace ratslam::storage {
 namespace {
 
+using ::ratslam::testing::IsOk;
 using testing::LoopOptions;
 using testing::NoiseFrames;
 using testing::StoredFrame;
@@ -99,10 +101,10 @@ TEST_F(CrashTest, SigkillMidWriteLosesNothingCommitted) {
 
     auto store = std::move(*OpenSqliteMapStore(path, {}));
     absl::StatusOr<CheckReport> report = store->Check();
-    ASSERT_TRUE(report.ok()) << report.status();
+    ASSERT_THAT(report, IsOk());
     ASSERT_TRUE(report->ok()) << report->problems.front();
     absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("noise");
-    ASSERT_TRUE(map.ok()) << map.status();
+    ASSERT_THAT(map, IsOk());
     EXPECT_GE((*map)->templates().size(), last.templates);
     EXPECT_GE((*map)->graph().size(), last.experiences);
     EXPECT_GE((*map)->graph().links().size(), last.links);
@@ -124,15 +126,15 @@ TEST_F(CrashTest, SigkillMidWriteLosesNothingCommitted) {
     EXPECT_FALSE((*sessions)[0].ended_at.has_value());
     EXPECT_EQ(*store->EndAbandonedSessions(), 1);
     absl::StatusOr<std::unique_ptr<LiveMap>> live = LiveMap::Load(*store, "noise", testing::CheckpointEvery(20));
-    ASSERT_TRUE(live.ok()) << live.status();
+    ASSERT_THAT(live, IsOk());
     std::optional<uint32_t> resumed_from;
     absl::StatusOr<LiveSession*> session = (*live)->OpenSession("robot", SessionMode::kMapping, true, &resumed_from);
-    ASSERT_TRUE(session.ok()) << session.status();
+    ASSERT_THAT(session, IsOk());
     ASSERT_TRUE(resumed_from.has_value());  // from the last checkpoint
     // On from the frame after its last checkpoint (timestamps must increase).
     const size_t from = (*session)->agent.frames;
     absl::Status mapped = testing::MapFrames(**live, **session, Frames(), from, from + 40, nullptr);
-    ASSERT_TRUE(mapped.ok()) << mapped;
+    ASSERT_THAT(mapped, IsOk());
     report = store->Check();
     ASSERT_TRUE(report.ok());
     EXPECT_TRUE(report->ok()) << report->problems.front();

@@ -6,10 +6,13 @@
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
+#include "tests/test_util.h"
 
 namespace ratslam::storage {
 namespace {
 
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 using testing::CheckpointEvery;
 using testing::LoopFrames;
 using testing::LoopOptions;
@@ -24,12 +27,12 @@ class LiveMapTest : public testing::TempDirTest {
   }
   std::unique_ptr<LiveMap> Open(size_t checkpoint_every) {
     absl::StatusOr<std::unique_ptr<LiveMap>> live = LiveMap::Load(*store_, "loop", CheckpointEvery(checkpoint_every));
-    EXPECT_TRUE(live.ok()) << live.status();
+    EXPECT_THAT(live, IsOk());
     return live.ok() ? std::move(*live) : nullptr;
   }
   SessionInfo Session(uint32_t id) {
     absl::StatusOr<std::vector<SessionInfo>> sessions = store_->ListSessions("loop");
-    EXPECT_TRUE(sessions.ok()) << sessions.status();
+    EXPECT_THAT(sessions, IsOk());
     for (const SessionInfo& s : *sessions) {
       if (s.id == id) return s;
     }
@@ -44,7 +47,7 @@ TEST_F(LiveMapTest, CheckpointsAtItsCadenceAndEndsWithTheStateSavedAndThePosesSo
   std::unique_ptr<LiveMap> live = Open(50);
   ASSERT_NE(live, nullptr);
   absl::StatusOr<LiveSession*> session = live->OpenSession("robot", SessionMode::kMapping, false);
-  ASSERT_TRUE(session.ok()) << session.status();
+  ASSERT_THAT(session, IsOk());
   const uint32_t id = (*session)->id;
   ASSERT_TRUE(MapFrames(*live, **session, LoopFrames(), 0, 120, nullptr).ok());
   // Every frame committed; the agent state as of the last checkpoint, frame 100.
@@ -68,11 +71,11 @@ TEST_F(LiveMapTest, CheckpointsAtItsCadenceAndEndsWithTheStateSavedAndThePosesSo
   // The saved state continues the agent.
   std::optional<uint32_t> resumed_from;
   absl::StatusOr<LiveSession*> resumed = live->OpenSession("robot", SessionMode::kMapping, true, &resumed_from);
-  ASSERT_TRUE(resumed.ok()) << resumed.status();
+  ASSERT_THAT(resumed, IsOk());
   EXPECT_EQ(resumed_from, id);
   EXPECT_EQ((*resumed)->agent.frames, 120u);
   LiveSession stray;
-  EXPECT_EQ(live->End(&stray, true).code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(live->End(&stray, true), StatusIs(absl::StatusCode::kNotFound));
 }
 
 TEST_F(LiveMapTest, LocalisationChangesNothingAndCountsNoMappedFrame) {
@@ -107,7 +110,7 @@ TEST_F(LiveMapTest, AResumeStateThatDoesNotFitIsRefusedAndEndsTheSessionWithNoth
   ASSERT_TRUE(opened.ok());
   opened->resume_state = AgentToState((*engine)->NewAgent());
   absl::StatusOr<LiveSession*> attached = live->Attach(*opened);
-  EXPECT_EQ(attached.status().code(), absl::StatusCode::kFailedPrecondition) << attached.status();
+  EXPECT_THAT(attached, StatusIs(absl::StatusCode::kFailedPrecondition)) << attached.status();
   EXPECT_EQ(live->sessions(), 0u);
   const SessionInfo session = Session(opened->session.id);
   EXPECT_TRUE(session.ended_at.has_value());

@@ -11,10 +11,12 @@
 #include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
+#include "tests/test_util.h"
 
 namespace ratslam::storage {
 namespace {
 
+using ::ratslam::testing::IsOk;
 using testing::AdaptiveLoopOptions;
 using testing::CheckpointEvery;
 using testing::LoopFrames;
@@ -101,10 +103,10 @@ TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
 
   auto store = std::move(*OpenSqliteMapStore(path, {}));
   absl::StatusOr<std::unique_ptr<LiveMap>> live = LiveMap::Load(*store, "loop", CheckpointEvery(64));
-  ASSERT_TRUE(live.ok()) << live.status();
+  ASSERT_THAT(live, IsOk());
   std::optional<uint32_t> resumed_from;
   absl::StatusOr<LiveSession*> session = (*live)->OpenSession("robot", SessionMode::kMapping, true, &resumed_from);
-  ASSERT_TRUE(session.ok()) << session.status();
+  ASSERT_THAT(session, IsOk());
   EXPECT_EQ(resumed_from, 1u);
   EXPECT_EQ((*session)->agent.frames, cut);
 

@@ -16,9 +16,13 @@
 #include "gtest/gtest.h"
 #include "storage/schema.h"
 #include "tests/storage/store_test_util.h"
+#include "tests/test_util.h"
 
 namespace ratslam::storage {
 namespace {
+
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
@@ -33,7 +37,7 @@ using testing::RawSql;
 
 std::unique_ptr<MapStore> OpenOrDie(const std::string& path, OpenOptions options = {}) {
   absl::StatusOr<std::unique_ptr<MapStore>> store = OpenSqliteMapStore(path, options);
-  EXPECT_TRUE(store.ok()) << store.status();
+  EXPECT_THAT(store, IsOk());
   return store.ok() ? std::move(*store) : nullptr;
 }
 
@@ -83,16 +87,16 @@ class SqliteMapStoreTest : public testing::TempDirTest {
     auto store = OpenOrDie(path);
     EXPECT_TRUE(store->CreateMap(name, options).ok());
     auto live = LiveMap::Open(*store, name, std::make_unique<Map>(options), CheckpointEvery(checkpoint_every));
-    EXPECT_TRUE(live.ok()) << live.status();
+    EXPECT_THAT(live, IsOk());
     auto session = (*live)->OpenSession("robot", SessionMode::kMapping, false);
-    EXPECT_TRUE(session.ok()) << session.status();
+    EXPECT_THAT(session, IsOk());
     EXPECT_TRUE(MapFrames(**live, **session, LoopFrames(), 0, frames, nullptr).ok());
     // Ending it solves the map as kept, as a server does when a session ends.
     if (close) {
       EXPECT_TRUE((*live)->End(*session, true).ok());
     }
     absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot((*live)->map().ToSnapshot());
-    EXPECT_TRUE(map.ok()) << map.status();
+    EXPECT_THAT(map, IsOk());
     return std::move(*map);
   }
 };
@@ -100,13 +104,13 @@ class SqliteMapStoreTest : public testing::TempDirTest {
 TEST_F(SqliteMapStoreTest, CreatesListsAndDeletesMaps) {
   auto store = OpenOrDie(Path("maps.db"));
   absl::StatusOr<MapInfo> created = store->CreateMap("campus", LoopOptions());
-  ASSERT_TRUE(created.ok()) << created.status();
+  ASSERT_THAT(created, IsOk());
   EXPECT_EQ(created->name, "campus");
   EXPECT_THAT(created->created_at, HasSubstr("T"));
   EXPECT_EQ(created->options.SerializeAsString(), LoopOptions().SerializeAsString());
   ASSERT_TRUE(store->CreateMap("garage", RatSlamOptions()).ok());
 
-  EXPECT_EQ(store->CreateMap("campus", LoopOptions()).status().code(), absl::StatusCode::kAlreadyExists);
+  EXPECT_THAT(store->CreateMap("campus", LoopOptions()), StatusIs(absl::StatusCode::kAlreadyExists));
   absl::StatusOr<std::vector<MapInfo>> maps = store->ListMaps();
   ASSERT_TRUE(maps.ok());
   ASSERT_THAT(*maps, SizeIs(2));
@@ -114,8 +118,8 @@ TEST_F(SqliteMapStoreTest, CreatesListsAndDeletesMaps) {
   EXPECT_EQ((*maps)[1].name, "garage");
 
   ASSERT_TRUE(store->DeleteMap("campus").ok());
-  EXPECT_EQ(store->GetMap("campus").status().code(), absl::StatusCode::kNotFound);
-  EXPECT_EQ(store->DeleteMap("campus").code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(store->GetMap("campus"), StatusIs(absl::StatusCode::kNotFound));
+  EXPECT_THAT(store->DeleteMap("campus"), StatusIs(absl::StatusCode::kNotFound));
   EXPECT_TRUE(store->GetMap("garage").ok());
 }
 
@@ -123,21 +127,21 @@ TEST_F(SqliteMapStoreTest, RejectsBadNamesAndOptions) {
   auto store = OpenOrDie(Path("maps.db"));
   for (const char* name : {"", "../etc/passwd", "a/b", "has space", ".hidden", "-flag", "tab\there"}) {
     absl::Status s = store->CreateMap(name, LoopOptions()).status();
-    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << name;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << name;
   }
   EXPECT_EQ(store->CreateMap(std::string(129, 'a'), LoopOptions()).status().code(),
             absl::StatusCode::kInvalidArgument);
   RatSlamOptions bad = LoopOptions();
   bad.mutable_local_view()->set_vt_shift_match(-1);
   absl::Status s = store->CreateMap("ok-name_1.0", bad).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("local_view.vt_shift_match"));
   EXPECT_TRUE(store->CreateMap("ok-name_1.0", LoopOptions()).ok());
 
   StoreOptions options;
   options.set_checkpoint_every_frames(0);
   absl::Status bad_store = OpenSqliteMapStore(Path("other.db"), WithStore(options)).status();
-  EXPECT_EQ(bad_store.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(bad_store, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(bad_store.message(), HasSubstr("checkpoint_every_frames"));
 }
 
@@ -149,7 +153,7 @@ TEST_F(SqliteMapStoreTest, ReloadedMapIsIdenticalAfterACheckpoint) {
 
   auto store = OpenOrDie(path);  // a new connection: nothing cached
   absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
-  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  ASSERT_THAT(loaded, IsOk());
   EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
 }
 
@@ -158,7 +162,7 @@ TEST_F(SqliteMapStoreTest, EveryCommitHoldsTheNewElementsAndCheckpointsMovePoses
   std::unique_ptr<Map> mapped = MapLoop(path, "loop", 500, 0, /*close=*/false);
   auto store = OpenOrDie(path);
   absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
-  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  ASSERT_THAT(loaded, IsOk());
   // Commits alone store every template, experience and link exactly...
   ASSERT_EQ((*loaded)->templates().size(), mapped->templates().size());
   for (uint32_t id = 0; id < mapped->templates().size(); ++id) {
@@ -199,13 +203,13 @@ TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
   EXPECT_EQ((*sessions)[0].frames, 120u);
   EXPECT_TRUE((*sessions)[0].has_agent_state);
 
-  EXPECT_EQ(store->CloseSession("loop", 1, nullptr, true).code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_EQ(store->CloseSession("loop", 7, nullptr, true).code(), absl::StatusCode::kNotFound);
-  EXPECT_EQ(store->CloseSession("nope", 1, nullptr, true).code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(store->CloseSession("loop", 1, nullptr, true), StatusIs(absl::StatusCode::kFailedPrecondition));
+  EXPECT_THAT(store->CloseSession("loop", 7, nullptr, true), StatusIs(absl::StatusCode::kNotFound));
+  EXPECT_THAT(store->CloseSession("nope", 1, nullptr, true), StatusIs(absl::StatusCode::kNotFound));
 
   // A resumed session continues the client's latest saved state; another client's does not.
   absl::StatusOr<OpenedSession> resumed = store->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
-  ASSERT_TRUE(resumed.ok()) << resumed.status();
+  ASSERT_THAT(resumed, IsOk());
   EXPECT_EQ(resumed->session.id, 2u);
   EXPECT_EQ(resumed->session.resumed_from, 1u);
   ASSERT_TRUE(resumed->resume_state.has_value());
@@ -233,17 +237,17 @@ TEST_F(SqliteMapStoreTest, OneWriterPerMapThatMatchesTheStore) {
   {
     absl::StatusOr<std::unique_ptr<MapWriter>> writer = store->OpenWriter("loop", *map);
     ASSERT_TRUE(writer.ok());
-    EXPECT_EQ(store->OpenWriter("loop", *map).status().code(), absl::StatusCode::kFailedPrecondition);
-    EXPECT_EQ(store->DeleteMap("loop").code(), absl::StatusCode::kFailedPrecondition);
+    EXPECT_THAT(store->OpenWriter("loop", *map), StatusIs(absl::StatusCode::kFailedPrecondition));
+    EXPECT_THAT(store->DeleteMap("loop"), StatusIs(absl::StatusCode::kFailedPrecondition));
   }
-  EXPECT_EQ(store->OpenWriter("missing", *map).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(store->OpenWriter("missing", *map), StatusIs(absl::StatusCode::kNotFound));
   // A map in memory that is ahead of the store is refused.
   Agent agent = engine->NewAgent();
   FrameResult result;
   ASSERT_TRUE(engine->Step(*map, agent, LoopFrames()[0].frame(), &result).ok());
   ASSERT_EQ(map->templates().size(), 1u);
   absl::Status s = store->OpenWriter("loop", *map).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
   EXPECT_THAT(s.message(), HasSubstr("not what the store holds"));
 }
 
@@ -253,7 +257,7 @@ TEST_F(SqliteMapStoreTest, ReportsMapSizes) {
   auto store = OpenOrDie(path);
   ASSERT_TRUE(store->CreateMap("empty", LoopOptions()).ok());
   absl::StatusOr<MapStats> stats = store->GetStats("loop");
-  ASSERT_TRUE(stats.ok()) << stats.status();
+  ASSERT_THAT(stats, IsOk());
   EXPECT_EQ(stats->templates, mapped->templates().size());
   EXPECT_EQ(stats->experiences, mapped->graph().size());
   EXPECT_EQ(stats->links, mapped->graph().links().size());
@@ -270,7 +274,7 @@ TEST_F(SqliteMapStoreTest, ReportsMapSizes) {
   ASSERT_TRUE(empty.ok());
   EXPECT_EQ(empty->templates, 0u);
   EXPECT_EQ(empty->map_bytes, 0u);
-  EXPECT_EQ(store->GetStats("nope").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(store->GetStats("nope"), StatusIs(absl::StatusCode::kNotFound));
 }
 
 TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
@@ -284,25 +288,25 @@ TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
 
   // Never over an existing file.
   const std::string before = testing::FileBytes(exported);
-  EXPECT_EQ(store->ExportMap("loop", exported).code(), absl::StatusCode::kAlreadyExists);
+  EXPECT_THAT(store->ExportMap("loop", exported), StatusIs(absl::StatusCode::kAlreadyExists));
   EXPECT_EQ(testing::FileBytes(exported), before);
-  EXPECT_EQ(store->ExportMap("nope", Path("nope.db")).code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(store->ExportMap("nope", Path("nope.db")), StatusIs(absl::StatusCode::kNotFound));
   EXPECT_FALSE(fs::exists(Path("nope.db")));
 
   auto other = OpenOrDie(Path("other.db"));
   ASSERT_TRUE(other->CreateMap("loop", RatSlamOptions()).ok());  // a clash
   absl::Status clash = other->ImportMap(exported, {}).status();
-  EXPECT_EQ(clash.code(), absl::StatusCode::kAlreadyExists);
+  EXPECT_THAT(clash, StatusIs(absl::StatusCode::kAlreadyExists));
   EXPECT_THAT(clash.message(), HasSubstr("another name"));
 
   absl::StatusOr<MapInfo> renamed = other->ImportMap(exported, ImportAs("loop-copy"));
-  ASSERT_TRUE(renamed.ok()) << renamed.status();
+  ASSERT_THAT(renamed, IsOk());
   EXPECT_EQ(renamed->name, "loop-copy");
   absl::StatusOr<MapInfo> replaced = other->ImportMap(exported, Replacing());
-  ASSERT_TRUE(replaced.ok()) << replaced.status();
+  ASSERT_THAT(replaced, IsOk());
   for (const char* name : {"loop", "loop-copy"}) {
     absl::StatusOr<std::unique_ptr<Map>> loaded = other->LoadMap(name);
-    ASSERT_TRUE(loaded.ok()) << loaded.status();
+    ASSERT_THAT(loaded, IsOk());
     EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped)) << name;
     absl::StatusOr<std::vector<SessionInfo>> sessions = other->ListSessions(name);
     ASSERT_TRUE(sessions.ok());
@@ -336,7 +340,7 @@ TEST_F(SqliteMapStoreTest, ImportsOnlyFilesThatAreExactlyAMapDatabaseThatChecks)
   bounded.timeout = absl::Seconds(30);  // a regression fails the test, never hangs it
   auto refused = [&](const std::string& file, const std::string& why) {
     absl::Status s = other->ImportMap(file, bounded).status();
-    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << s;
     EXPECT_THAT(s.message(), HasSubstr(why));
     EXPECT_THAT(*other->ListMaps(), SizeIs(0));
   };
@@ -377,11 +381,11 @@ TEST_F(SqliteMapStoreTest, AnImportStopsAtItsDeadlineOrWhenCancelled) {
   ImportOptions late;
   late.timeout = absl::Nanoseconds(1);
   absl::Status s = other->ImportMap(file, late).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kDeadlineExceeded) << s;
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kDeadlineExceeded)) << s;
   EXPECT_THAT(s.message(), HasSubstr("nothing was imported"));
   ImportOptions cancelled;
   cancelled.cancelled = [] { return true; };
-  EXPECT_EQ(other->ImportMap(file, cancelled).status().code(), absl::StatusCode::kCancelled);
+  EXPECT_THAT(other->ImportMap(file, cancelled), StatusIs(absl::StatusCode::kCancelled));
   EXPECT_THAT(*other->ListMaps(), SizeIs(0));
   // The store is untouched and the same file imports when given the time.
   ASSERT_TRUE(other->ImportMap(file, {}).ok());
@@ -399,20 +403,20 @@ TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWith
   {
     auto store = OpenOrDie(path, ReadOnly());
     absl::StatusOr<MapStats> stats = store->GetStats("loop");
-    ASSERT_TRUE(stats.ok()) << stats.status();
+    ASSERT_THAT(stats, IsOk());
     EXPECT_TRUE(stats->adaptive_thresholds);
     EXPECT_EQ(stats->threshold_samples, mapped->adaptive_thresholds()->samples());
     EXPECT_EQ(stats->thresholds.create, mapped->thresholds().create);
     EXPECT_EQ(stats->thresholds.recognize, mapped->thresholds().recognize);
     absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
-    ASSERT_TRUE(loaded.ok()) << loaded.status();
+    ASSERT_THAT(loaded, IsOk());
     EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
     ASSERT_TRUE(store->ExportMap("loop", Path("loop.db")).ok());
   }
   auto other = OpenOrDie(Path("other.db"));
   ASSERT_TRUE(other->ImportMap(Path("loop.db"), ImportAs("copy")).ok());
   absl::StatusOr<std::unique_ptr<Map>> copy = other->LoadMap("copy");
-  ASSERT_TRUE(copy.ok()) << copy.status();
+  ASSERT_THAT(copy, IsOk());
   EXPECT_EQ(SnapshotBytes(**copy), SnapshotBytes(*mapped));
   // The map as kept travels with it.
   ASSERT_EQ((*copy)->solved_poses().size(), mapped->graph().size());
@@ -428,7 +432,7 @@ TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWith
 
   RawSql(path, "UPDATE maps SET adaptive_thresholds = x'ffff' WHERE name = 'loop'");
   auto store = OpenOrDie(path);
-  EXPECT_EQ(store->LoadMap("loop").status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(store->LoadMap("loop"), StatusIs(absl::StatusCode::kDataLoss));
   absl::StatusOr<CheckReport> report = store->Check();
   ASSERT_TRUE(report.ok());
   ASSERT_FALSE(report->ok());
@@ -459,7 +463,7 @@ TEST_F(SqliteMapStoreTest, CheckFindsBrokenInvariants) {
   EXPECT_THAT(all, HasSubstr("experiences ids are not dense"));
   EXPECT_THAT(all, HasSubstr("links have an end that does not exist"));
   EXPECT_THAT(all, HasSubstr("templates are not 40x15"));
-  EXPECT_EQ(store->LoadMap("loop").status().code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(store->LoadMap("loop"), StatusIs(absl::StatusCode::kDataLoss));
 }
 
 TEST_F(SqliteMapStoreTest, RefusesFilesThatAreNotOursAndLeavesThemAlone) {
@@ -467,7 +471,7 @@ TEST_F(SqliteMapStoreTest, RefusesFilesThatAreNotOursAndLeavesThemAlone) {
   std::ofstream(text) << "these are my notes, not a database\n" << std::string(5000, 'x');
   const std::string text_before = testing::FileBytes(text);
   absl::Status s = OpenSqliteMapStore(text, {}).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kDataLoss);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kDataLoss));
   EXPECT_THAT(s.message(), HasSubstr("not a database"));
   EXPECT_EQ(testing::FileBytes(text), text_before);
 
@@ -475,7 +479,7 @@ TEST_F(SqliteMapStoreTest, RefusesFilesThatAreNotOursAndLeavesThemAlone) {
   RawSql(foreign, "CREATE TABLE photos (id INTEGER PRIMARY KEY, data BLOB); INSERT INTO photos VALUES (1, x'00');");
   const std::string foreign_before = testing::FileBytes(foreign);
   s = OpenSqliteMapStore(foreign, {}).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
   EXPECT_THAT(s.message(), HasSubstr("not a RatSLAM map database"));
   EXPECT_EQ(testing::FileBytes(foreign), foreign_before);
 
@@ -484,15 +488,15 @@ TEST_F(SqliteMapStoreTest, RefusesFilesThatAreNotOursAndLeavesThemAlone) {
   RawSql(newer, "PRAGMA user_version = 99");
   const std::string newer_before = testing::FileBytes(newer);
   s = OpenSqliteMapStore(newer, {}).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
   EXPECT_THAT(s.message(), HasSubstr("newer than this build"));
   EXPECT_EQ(testing::FileBytes(newer), newer_before);
 
   s = OpenSqliteMapStore(Path("missing.db"), ReadOnly()).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kNotFound));
   EXPECT_FALSE(fs::exists(Path("missing.db")));
-  EXPECT_EQ(OpenSqliteMapStore(Path("missing.db"), NoCreate()).status().code(), absl::StatusCode::kNotFound);
-  EXPECT_EQ(OpenSqliteMapStore(Path(""), {}).status().code(), absl::StatusCode::kFailedPrecondition);  // a folder
+  EXPECT_THAT(OpenSqliteMapStore(Path("missing.db"), NoCreate()), StatusIs(absl::StatusCode::kNotFound));
+  EXPECT_THAT(OpenSqliteMapStore(Path(""), {}), StatusIs(absl::StatusCode::kFailedPrecondition));  // a folder
 }
 
 TEST_F(SqliteMapStoreTest, CorruptPagesAreReportedNeverCrash) {
@@ -515,14 +519,14 @@ TEST_F(SqliteMapStoreTest, CorruptPagesAreReportedNeverCrash) {
   }
   absl::StatusOr<std::unique_ptr<MapStore>> store = OpenSqliteMapStore(path, {});
   if (!store.ok()) {
-    EXPECT_EQ(store.status().code(), absl::StatusCode::kDataLoss) << store.status();
+    EXPECT_THAT(store, StatusIs(absl::StatusCode::kDataLoss)) << store.status();
     return;
   }
   absl::StatusOr<CheckReport> report = (*store)->Check();
   EXPECT_TRUE(!report.ok() || !report->ok()) << "the damage went unnoticed";
   absl::StatusOr<std::unique_ptr<Map>> loaded = (*store)->LoadMap("loop");
   if (!loaded.ok()) {
-    EXPECT_EQ(loaded.status().code(), absl::StatusCode::kDataLoss) << loaded.status();
+    EXPECT_THAT(loaded, StatusIs(absl::StatusCode::kDataLoss)) << loaded.status();
   }
 }
 
@@ -540,7 +544,7 @@ TEST_F(SqliteMapStoreTest, ReadOnlyStoresNeverWrite) {
   for (absl::Status s : {store->CreateMap("x", LoopOptions()).status(), store->DeleteMap("loop"),
                          store->OpenSession("loop", "c", SessionMode::kMapping, false, /*write_access=*/true).status(),
                          store->Vacuum()}) {
-    EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+    EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
     EXPECT_THAT(s.message(), HasSubstr("read-only"));
   }
   store.reset();
@@ -598,11 +602,11 @@ TEST_F(SqliteMapStoreTest, AFullDatabaseFailsTheCommitAndKeepsWhatWasCommitted) 
     if (!full.ok()) break;
     committed = map->templates().size();
   }
-  ASSERT_EQ(full.code(), absl::StatusCode::kResourceExhausted) << full;
+  ASSERT_THAT(full, StatusIs(absl::StatusCode::kResourceExhausted)) << full;
   EXPECT_THAT(full.message(), HasSubstr("full"));
   EXPECT_GT(committed, 100u);
   // Retrying while still full fails the same way and changes nothing.
-  EXPECT_EQ(writer->Commit(*map).code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(writer->Commit(*map), StatusIs(absl::StatusCode::kResourceExhausted));
   writer.reset();
   store.reset();
 
@@ -611,7 +615,7 @@ TEST_F(SqliteMapStoreTest, AFullDatabaseFailsTheCommitAndKeepsWhatWasCommitted) 
   ASSERT_TRUE(report.ok());
   EXPECT_TRUE(report->ok()) << report->problems.front();
   absl::StatusOr<std::unique_ptr<Map>> loaded = reopened->LoadMap("noise");
-  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  ASSERT_THAT(loaded, IsOk());
   EXPECT_EQ((*loaded)->templates().size(), committed);
   // With room again (no cap), the rest goes in.
   auto more = std::move(*reopened->OpenWriter("noise", **loaded));
@@ -664,10 +668,10 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   auto store = OpenOrDie(path);
   EXPECT_EQ(RawQueryInt(path, "PRAGMA user_version"), kSchemaVersion);
   absl::StatusOr<MapInfo> info = store->GetMap("old");
-  ASSERT_TRUE(info.ok()) << info.status();
+  ASSERT_THAT(info, IsOk());
   EXPECT_EQ(info->updated_at, "2026-01-02T03:04:05.000Z");  // filled from created_at
   absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("old");
-  ASSERT_TRUE(map.ok()) << map.status();
+  ASSERT_THAT(map, IsOk());
   EXPECT_EQ((*map)->templates().size(), 2u);
   EXPECT_EQ((*map)->graph().experience(1).x, 2.5);
   EXPECT_EQ((*map)->graph().links()[0].d, 2.7);
@@ -677,7 +681,7 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   EXPECT_FALSE((*sessions)[0].has_agent_state);  // version 1 kept no agent states
   // Version 2's additions work on the migrated file.
   absl::StatusOr<OpenedSession> session = store->OpenSession("old", "rover", SessionMode::kMapping, true, /*write_access=*/true);
-  ASSERT_TRUE(session.ok()) << session.status();
+  ASSERT_THAT(session, IsOk());
   EXPECT_FALSE(session->resume_state.has_value());
   absl::StatusOr<CheckReport> report = store->Check();
   ASSERT_TRUE(report.ok());
@@ -687,7 +691,7 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   const std::string untouched = Path("v1-ro.db");
   RawSql(untouched, kVersion1Schema);
   absl::Status s = OpenSqliteMapStore(untouched, ReadOnly()).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
   EXPECT_THAT(s.message(), HasSubstr("needs migrating"));
   EXPECT_EQ(RawQueryInt(untouched, "PRAGMA user_version"), 1);
 }

@@ -11,7 +11,8 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
-#include "core/status_macros.h"
+#include "common/file_util.h"
+#include "common/status_macros.h"
 #include "eval/sim.h"
 #include "tests/test_util.h"
 
@@ -70,9 +71,11 @@ const std::vector<StoredFrame>& LoopFrames() {
 
 namespace {
 
+using ::ratslam::testing::IsOk;
+
 RatSlamOptions Config(const char* path) {
   absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(ratslam::testing::SourcePath(path));
-  EXPECT_TRUE(options.ok()) << options.status();
+  EXPECT_THAT(options, IsOk());
   return options.value_or(RatSlamOptions());
 }
 
@@ -149,10 +152,9 @@ int64_t RawQueryInt(const std::string& path, const std::string& sql) {
 }
 
 std::string FileBytes(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream out;
-  out << in.rdbuf();
-  return out.str();
+  absl::StatusOr<std::string> bytes = ReadFileToString(path);
+  EXPECT_THAT(bytes, IsOk());
+  return bytes.ok() ? std::move(*bytes) : std::string();
 }
 
 }  // namespace ratslam::storage::testing

@@ -1,0 +1,11 @@
+# Small pieces every component uses: the status macros (header only), reading a file, and
+# the allocator policy for frame buffers (its own library: the server and the client
+# programs link it, the libraries do not).
+add_library(ratslam_common file_util.cc)
+target_include_directories(ratslam_common PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(ratslam_common PUBLIC absl::status absl::statusor absl::strings)
+ratslam_warnings(ratslam_common)
+
+add_library(ratslam_frame_memory frame_memory.cc)
+target_include_directories(ratslam_frame_memory PUBLIC ${PROJECT_SOURCE_DIR})
+ratslam_warnings(ratslam_frame_memory)

@@ -1,0 +1,18 @@
+// Reading a whole file, with errors a person can act on.
+#ifndef RATSLAM_COMMON_FILE_UTIL_H_
+#define RATSLAM_COMMON_FILE_UTIL_H_
+
+#include <string>
+
+#include "absl/status/statusor.h"
+
+namespace ratslam {
+
+// The bytes of the file at `path`. NotFound when there is no such file, PermissionDenied
+// when it may not be read, FailedPrecondition for a directory, DataLoss when reading fails
+// part way; every message names the path and the system's reason.
+absl::StatusOr<std::string> ReadFileToString(const std::string& path);
+
+}  // namespace ratslam
+
+#endif  // RATSLAM_COMMON_FILE_UTIL_H_
