@@ -6,9 +6,8 @@
 // once it has freed one mmapped 300 KB block it serves blocks of that size from the heap,
 // but it hands the heap's free top back to the kernel whenever that exceeds twice the
 // block. With several frames in flight (a pipelined client) their frees leave more than
-// that at the top, so it is returned, and the next frames fault every page back in: on
-// the 2-core VM, 50 page faults per 640x480 frame, and pipelined streams ran at 40% of
-// lock step (docs/performance.md).
+// that at the top, so it is returned, and the next frames fault every page back in, and
+// pipelined streams ran far slower than lock step (docs/performance.md has the figures).
 #ifndef RATSLAM_COMMON_FRAME_MEMORY_H_
 #define RATSLAM_COMMON_FRAME_MEMORY_H_
 

@@ -75,7 +75,8 @@ class ExperienceGraph {
   // cyclic projections, which settle into a cycle), so the two are compared by the error
   // of the maps they give, not pose for pose; they agree exactly when the links do.
   // Chains and dead ends are eliminated exactly and only the junctions of loop closures
-  // are factorised, so a solve costs about 0.1 µs per experience on a route's graph.
+  // are factorised, so a solve grows with the closures more than with the graph
+  // (docs/performance.md has the figures).
   void SolveLeastSquares();
 
   // Rough bytes held by experiences and links.

@@ -1,16 +1,19 @@
 // Loading and validating RatSlamOptions (proto/ratslam/v1/options.proto).
 //
-// Options are validated once, at the edge: everything that builds an Engine from options
-// calls ValidateOptions first, and every loader below returns validated options. Errors
-// name the offending key as `section.key` (for example `local_view.vt_shift_match`).
+// One rule, ValidateOptions, checked wherever options come in from outside the process or
+// are about to be trusted: the loaders below (config files), the server's config and its
+// CreateMap, the store when it creates a map and when it checks or loads one
+// (Map::FromSnapshot), ratslam-eval's threshold overrides and sweeps, and Engine::Create,
+// which never runs on options it has not checked. Errors name the offending key as
+// `section.key` (for example `local_view.vt_shift_match`).
 #ifndef RATSLAM_CORE_OPTIONS_H_
 #define RATSLAM_CORE_OPTIONS_H_
 
 #include <string>
-#include "absl/strings/string_view.h"
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 #include "ratslam/v1/options.pb.h"
 
 namespace ratslam {

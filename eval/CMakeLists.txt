@@ -1,5 +1,5 @@
-# ratslam_eval: what evaluates the engine offline (the simulator; datasets, metrics and
-# sweeps follow), and the ratslam-eval command line tool.
+# ratslam_eval: what evaluates the engine offline (datasets, the simulator, metrics, sweeps,
+# figures), and the ratslam-eval and ratslam-sim command line tools.
 add_library(ratslam_eval
   ate.cc
   clusters.cc

@@ -223,6 +223,46 @@ absl::Status Dataset::Read(size_t i, DatasetFrame* frame) {
   return absl::OkStatus();
 }
 
+class SubsetDataset final : public Dataset {
+ public:
+  SubsetDataset(std::unique_ptr<Dataset> inner, std::vector<size_t> keep)
+      : inner_(std::move(inner)), keep_(std::move(keep)) {
+    format_ = inner_->format_;
+    camera_fov_deg_ = inner_->camera_fov_deg_;
+    for (size_t i : keep_) {
+      stamps_.push_back(inner_->stamps_[i]);
+      truth_.push_back(inner_->truth_[i]);
+      if (!inner_->odometry_.empty()) odometry_.push_back(inner_->odometry_[i]);
+    }
+    description_ = absl::StrCat(inner_->description_, "; ", keep_.size(), " of its frames, from ", keep_.front(),
+                                keep_.size() > 1 ? absl::StrCat(" every ", keep_[1] - keep_[0]) : "");
+  }
+
+ private:
+  absl::StatusOr<cv::Mat> LoadImage(size_t i, std::string* name) override {
+    DatasetFrame frame;
+    if (absl::Status s = inner_->Read(keep_[i], &frame); !s.ok()) return s;
+    *name = std::move(frame.name);
+    return std::move(frame.image);
+  }
+
+  std::unique_ptr<Dataset> inner_;
+  std::vector<size_t> keep_;
+};
+
+absl::StatusOr<std::unique_ptr<Dataset>> Subset(std::unique_ptr<Dataset> dataset, size_t first, size_t step,
+                                               size_t count) {
+  if (step == 0) return absl::InvalidArgumentError("--step must be at least 1");
+  const size_t n = dataset->size();
+  if (first >= n) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("first frame ", first, " is beyond the ", n, " frames of ", dataset->description()));
+  }
+  std::vector<size_t> keep;
+  for (size_t i = first; i < n && (count == 0 || keep.size() < count); i += step) keep.push_back(i);
+  return std::unique_ptr<Dataset>(new SubsetDataset(std::move(dataset), std::move(keep)));
+}
+
 absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_text, const DatasetOptions& options) {
   const fs::path path(path_text);
   DatasetFormat format = options.format;

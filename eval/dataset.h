@@ -105,11 +105,19 @@ class Dataset {
   std::optional<double> camera_fov_deg_;
 
   friend absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path, const DatasetOptions& options);
+  friend class SubsetDataset;
 };
 
 // Opens the dataset at `path` (a folder, or a video file). NotFound or InvalidArgument,
 // naming the file (and line), when something is missing or malformed.
 absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path, const DatasetOptions& options);
+
+// Frames first, first + step, ... of `dataset` (at most `count` of them; 0: all), as
+// DatasetOptions selects them for datasets on disk: for datasets made in memory (the
+// simulator). Each frame keeps its own timestamp, ground truth and odometry.
+// InvalidArgument when `first` is beyond the last frame or `step` is 0.
+absl::StatusOr<std::unique_ptr<Dataset>> Subset(std::unique_ptr<Dataset> dataset, size_t first, size_t step,
+                                               size_t count);
 
 }  // namespace ratslam::eval
 

@@ -39,7 +39,9 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDatasetFromArgs(const DatasetArgs& 
     sequence.noise.rot_sigma = args.given("--rot-sigma") ? args.noise.rot_sigma : 0.01;
     sequence.noise.trans_scale = args.noise.trans_scale;
     sequence.noise.seed = args.noise.seed;
-    return sim::MakeLoopDataset(sequence);
+    std::unique_ptr<Dataset> loop = sim::MakeLoopDataset(sequence);
+    if (args.first == 0 && args.step == 1 && args.count == 0) return loop;
+    return Subset(std::move(loop), args.first, args.step, args.count);
   }
   DatasetOptions d;
   absl::StatusOr<DatasetFormat> format = ParseDatasetFormat(args.format);

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "eval/dataset_args.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "opencv2/imgcodecs.hpp"
@@ -145,6 +146,34 @@ TEST_F(DatasetTest, VideoFilesWithSideFiles) {
   ASSERT_THAT(d, IsOk());
   EXPECT_NEAR((*d)->timestamps()[5], 1.0, 1e-9);  // the odometry's clock
   EXPECT_EQ((*d)->odometry()[3].v_trans, 1.5);
+}
+
+// --first, --step and --count were ignored for the built-in loop: --count 200 streamed all
+// of its frames.
+TEST(DatasetArgsTest, TheBuiltInLoopTakesFirstStepAndCount) {
+  absl::StatusOr<std::unique_ptr<Dataset>> full = OpenDatasetFromArgs(DatasetArgs());
+  ASSERT_THAT(full, IsOk());
+  DatasetArgs some;
+  some.first = 10;
+  some.step = 3;
+  some.count = 200;
+  absl::StatusOr<std::unique_ptr<Dataset>> subset = OpenDatasetFromArgs(some);
+  ASSERT_THAT(subset, IsOk());
+  ASSERT_EQ((*subset)->size(), 200u);
+  EXPECT_THAT((*subset)->description(), HasSubstr("200 of its frames, from 10 every 3"));
+  for (size_t k : {size_t{0}, size_t{1}, size_t{199}}) {
+    const size_t i = 10 + 3 * k;
+    EXPECT_EQ((*subset)->timestamps()[k], (*full)->timestamps()[i]) << k;
+    EXPECT_EQ((*subset)->odometry()[k].v_trans, (*full)->odometry()[i].v_trans) << k;
+    EXPECT_EQ((*subset)->truth()[k]->x, (*full)->truth()[i]->x) << k;
+    DatasetFrame a, b;
+    ASSERT_THAT((*subset)->Read(k, &a), IsOk());
+    ASSERT_THAT((*full)->Read(i, &b), IsOk());
+    EXPECT_EQ(cv::countNonZero(a.image != b.image), 0) << "frame " << k << " is not the loop's frame " << i;
+  }
+  DatasetArgs beyond;
+  beyond.first = 100000;
+  EXPECT_THAT(OpenDatasetFromArgs(beyond), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("beyond")));
 }
 
 TEST(DatasetRealDataTest, KittiClipWithPosesAndCalibration) {

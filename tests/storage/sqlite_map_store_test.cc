@@ -35,7 +35,8 @@ using testing::MapFrames;
 using testing::RawQueryInt;
 using testing::RawSql;
 
-std::unique_ptr<MapStore> OpenOrDie(const std::string& path, OpenOptions options = {}) {
+// The store at `path`; when it does not open, the test fails (going on) and this is null.
+std::unique_ptr<MapStore> OpenStoreOrNull(const std::string& path, OpenOptions options = {}) {
   absl::StatusOr<std::unique_ptr<MapStore>> store = OpenSqliteMapStore(path, options);
   EXPECT_THAT(store, IsOk());
   return store.ok() ? std::move(*store) : nullptr;
@@ -84,7 +85,7 @@ class SqliteMapStoreTest : public testing::TempDirTest {
   std::unique_ptr<Map> MapLoop(const std::string& path, const std::string& name, size_t frames,
                                size_t checkpoint_every, bool close = true,
                                const RatSlamOptions& options = LoopOptions()) {
-    auto store = OpenOrDie(path);
+    auto store = OpenStoreOrNull(path);
     EXPECT_TRUE(store->CreateMap(name, options).ok());
     auto live = LiveMap::Open(*store, name, std::make_unique<Map>(options), CheckpointEvery(checkpoint_every));
     EXPECT_THAT(live, IsOk());
@@ -102,7 +103,7 @@ class SqliteMapStoreTest : public testing::TempDirTest {
 };
 
 TEST_F(SqliteMapStoreTest, CreatesListsAndDeletesMaps) {
-  auto store = OpenOrDie(Path("maps.db"));
+  auto store = OpenStoreOrNull(Path("maps.db"));
   absl::StatusOr<MapInfo> created = store->CreateMap("campus", LoopOptions());
   ASSERT_THAT(created, IsOk());
   EXPECT_EQ(created->name, "campus");
@@ -124,7 +125,7 @@ TEST_F(SqliteMapStoreTest, CreatesListsAndDeletesMaps) {
 }
 
 TEST_F(SqliteMapStoreTest, RejectsBadNamesAndOptions) {
-  auto store = OpenOrDie(Path("maps.db"));
+  auto store = OpenStoreOrNull(Path("maps.db"));
   for (const char* name : {"", "../etc/passwd", "a/b", "has space", ".hidden", "-flag", "tab\there"}) {
     absl::Status s = store->CreateMap(name, LoopOptions()).status();
     EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << name;
@@ -151,7 +152,7 @@ TEST_F(SqliteMapStoreTest, ReloadedMapIsIdenticalAfterACheckpoint) {
   ASSERT_GT(mapped->templates().size(), 5u);
   ASSERT_GT(mapped->graph().links().size(), 5u);
 
-  auto store = OpenOrDie(path);  // a new connection: nothing cached
+  auto store = OpenStoreOrNull(path);  // a new connection: nothing cached
   absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
   ASSERT_THAT(loaded, IsOk());
   EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
@@ -160,7 +161,7 @@ TEST_F(SqliteMapStoreTest, ReloadedMapIsIdenticalAfterACheckpoint) {
 TEST_F(SqliteMapStoreTest, EveryCommitHoldsTheNewElementsAndCheckpointsMovePoses) {
   const std::string path = Path("maps.db");
   std::unique_ptr<Map> mapped = MapLoop(path, "loop", 500, 0, /*close=*/false);
-  auto store = OpenOrDie(path);
+  auto store = OpenStoreOrNull(path);
   absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
   ASSERT_THAT(loaded, IsOk());
   // Commits alone store every template, experience and link exactly...
@@ -193,7 +194,7 @@ TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
             mapped->graph().size());
   EXPECT_EQ(RawQueryInt(path, "SELECT frame FROM templates WHERE id = 0"), 0);
 
-  auto store = OpenOrDie(path);
+  auto store = OpenStoreOrNull(path);
   absl::StatusOr<std::vector<SessionInfo>> sessions = store->ListSessions("loop");
   ASSERT_TRUE(sessions.ok());
   ASSERT_THAT(*sessions, SizeIs(1));
@@ -230,7 +231,7 @@ TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
 }
 
 TEST_F(SqliteMapStoreTest, OneWriterPerMapThatMatchesTheStore) {
-  auto store = OpenOrDie(Path("maps.db"));
+  auto store = OpenStoreOrNull(Path("maps.db"));
   ASSERT_TRUE(store->CreateMap("loop", LoopOptions()).ok());
   auto engine = std::move(*Engine::Create(LoopOptions()));
   auto map = engine->NewMap();
@@ -254,7 +255,7 @@ TEST_F(SqliteMapStoreTest, OneWriterPerMapThatMatchesTheStore) {
 TEST_F(SqliteMapStoreTest, ReportsMapSizes) {
   const std::string path = Path("maps.db");
   std::unique_ptr<Map> mapped = MapLoop(path, "loop", 400, 100);
-  auto store = OpenOrDie(path);
+  auto store = OpenStoreOrNull(path);
   ASSERT_TRUE(store->CreateMap("empty", LoopOptions()).ok());
   absl::StatusOr<MapStats> stats = store->GetStats("loop");
   ASSERT_THAT(stats, IsOk());
@@ -280,7 +281,7 @@ TEST_F(SqliteMapStoreTest, ReportsMapSizes) {
 TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
   const std::string path = Path("maps.db");
   std::unique_ptr<Map> mapped = MapLoop(path, "loop", 250, 0);
-  auto store = OpenOrDie(path, ReadOnly());  // exporting never writes the source
+  auto store = OpenStoreOrNull(path, ReadOnly());  // exporting never writes the source
   const std::string exported = Path("loop.db");
   ASSERT_TRUE(store->ExportMap("loop", exported).ok());
   EXPECT_FALSE(fs::exists(exported + ".partial"));
@@ -293,7 +294,7 @@ TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
   EXPECT_THAT(store->ExportMap("nope", Path("nope.db")), StatusIs(absl::StatusCode::kNotFound));
   EXPECT_FALSE(fs::exists(Path("nope.db")));
 
-  auto other = OpenOrDie(Path("other.db"));
+  auto other = OpenStoreOrNull(Path("other.db"));
   ASSERT_TRUE(other->CreateMap("loop", RatSlamOptions()).ok());  // a clash
   absl::Status clash = other->ImportMap(exported, {}).status();
   EXPECT_THAT(clash, StatusIs(absl::StatusCode::kAlreadyExists));
@@ -318,7 +319,7 @@ TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
   EXPECT_TRUE(report->ok()) << report->problems.front();
 
   // A file holding several maps needs the one to take named.
-  EXPECT_EQ(OpenOrDie(Path("third.db"))->ImportMap(Path("other.db"), {}).status().code(),
+  EXPECT_EQ(OpenStoreOrNull(Path("third.db"))->ImportMap(Path("other.db"), {}).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 
@@ -327,7 +328,7 @@ TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
 TEST_F(SqliteMapStoreTest, ImportsOnlyFilesThatAreExactlyAMapDatabaseThatChecks) {
   const std::string path = Path("maps.db");
   MapLoop(path, "loop", 300, 0);
-  auto store = OpenOrDie(path);
+  auto store = OpenStoreOrNull(path);
   int files = 0;
   auto exported = [&](const std::string& damage) {
     const std::string file = Path(absl::StrCat("upload-", files++, ".db"));
@@ -335,7 +336,7 @@ TEST_F(SqliteMapStoreTest, ImportsOnlyFilesThatAreExactlyAMapDatabaseThatChecks)
     if (!damage.empty()) RawSql(file, "PRAGMA foreign_keys = OFF; " + damage);
     return file;
   };
-  auto other = OpenOrDie(Path("other.db"));
+  auto other = OpenStoreOrNull(Path("other.db"));
   ImportOptions bounded;
   bounded.timeout = absl::Seconds(30);  // a regression fails the test, never hangs it
   auto refused = [&](const std::string& file, const std::string& why) {
@@ -376,8 +377,8 @@ TEST_F(SqliteMapStoreTest, AnImportStopsAtItsDeadlineOrWhenCancelled) {
   const std::string path = Path("maps.db");
   MapLoop(path, "loop", 300, 0);
   const std::string file = Path("loop.db");
-  ASSERT_TRUE(OpenOrDie(path)->ExportMap("loop", file).ok());
-  auto other = OpenOrDie(Path("other.db"));
+  ASSERT_TRUE(OpenStoreOrNull(path)->ExportMap("loop", file).ok());
+  auto other = OpenStoreOrNull(Path("other.db"));
   ImportOptions late;
   late.timeout = absl::Nanoseconds(1);
   absl::Status s = other->ImportMap(file, late).status();
@@ -401,7 +402,7 @@ TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWith
   ASSERT_NE(mapped->adaptive_thresholds(), nullptr);
   ASSERT_GT(mapped->adaptive_thresholds()->samples(), 0u);
   {
-    auto store = OpenOrDie(path, ReadOnly());
+    auto store = OpenStoreOrNull(path, ReadOnly());
     absl::StatusOr<MapStats> stats = store->GetStats("loop");
     ASSERT_THAT(stats, IsOk());
     EXPECT_TRUE(stats->adaptive_thresholds);
@@ -413,7 +414,7 @@ TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWith
     EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
     ASSERT_TRUE(store->ExportMap("loop", Path("loop.db")).ok());
   }
-  auto other = OpenOrDie(Path("other.db"));
+  auto other = OpenStoreOrNull(Path("other.db"));
   ASSERT_TRUE(other->ImportMap(Path("loop.db"), ImportAs("copy")).ok());
   absl::StatusOr<std::unique_ptr<Map>> copy = other->LoadMap("copy");
   ASSERT_THAT(copy, IsOk());
@@ -424,14 +425,14 @@ TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWith
 
   // A fixed map reports its options' thresholds, and nothing adaptive.
   MapLoop(path, "fixed", 50, 0);
-  absl::StatusOr<MapStats> fixed = OpenOrDie(path)->GetStats("fixed");
+  absl::StatusOr<MapStats> fixed = OpenStoreOrNull(path)->GetStats("fixed");
   ASSERT_TRUE(fixed.ok());
   EXPECT_FALSE(fixed->adaptive_thresholds);
   EXPECT_EQ(fixed->thresholds.create, LoopOptions().local_view().vt_create_threshold());
   EXPECT_EQ(fixed->thresholds.recognize, LoopOptions().local_view().vt_recognize_threshold());
 
   RawSql(path, "UPDATE maps SET adaptive_thresholds = x'ffff' WHERE name = 'loop'");
-  auto store = OpenOrDie(path);
+  auto store = OpenStoreOrNull(path);
   EXPECT_THAT(store->LoadMap("loop"), StatusIs(absl::StatusCode::kDataLoss));
   absl::StatusOr<CheckReport> report = store->Check();
   ASSERT_TRUE(report.ok());
@@ -443,7 +444,7 @@ TEST_F(SqliteMapStoreTest, CheckFindsBrokenInvariants) {
   const std::string path = Path("maps.db");
   MapLoop(path, "loop", 200, 0);
   {
-    auto store = OpenOrDie(path);
+    auto store = OpenStoreOrNull(path);
     absl::StatusOr<CheckReport> report = store->Check();
     ASSERT_TRUE(report.ok());
     EXPECT_TRUE(report->ok());
@@ -453,7 +454,7 @@ TEST_F(SqliteMapStoreTest, CheckFindsBrokenInvariants) {
   RawSql(path,
          "PRAGMA foreign_keys = OFF; DELETE FROM templates WHERE id = 1; DELETE FROM experiences WHERE id = 2;"
          "UPDATE templates SET cells = x'00' WHERE id = 3;");
-  auto store = OpenOrDie(path);
+  auto store = OpenStoreOrNull(path);
   absl::StatusOr<CheckReport> report = store->Check();
   ASSERT_TRUE(report.ok());
   EXPECT_FALSE(report->ok());
@@ -484,7 +485,7 @@ TEST_F(SqliteMapStoreTest, RefusesFilesThatAreNotOursAndLeavesThemAlone) {
   EXPECT_EQ(testing::FileBytes(foreign), foreign_before);
 
   const std::string newer = Path("newer.db");
-  ASSERT_NE(OpenOrDie(newer), nullptr);
+  ASSERT_NE(OpenStoreOrNull(newer), nullptr);
   RawSql(newer, "PRAGMA user_version = 99");
   const std::string newer_before = testing::FileBytes(newer);
   s = OpenSqliteMapStore(newer, {}).status();
@@ -503,7 +504,7 @@ TEST_F(SqliteMapStoreTest, CorruptPagesAreReportedNeverCrash) {
   const std::string path = Path("maps.db");
   MapLoop(path, "loop", 300, 0);
   {
-    auto store = OpenOrDie(path);
+    auto store = OpenStoreOrNull(path);
     ASSERT_TRUE(store->Vacuum().ok());  // everything into the main file
   }
   ASSERT_FALSE(fs::exists(path + "-wal") && fs::file_size(path + "-wal") > 0);
@@ -534,11 +535,11 @@ TEST_F(SqliteMapStoreTest, ReadOnlyStoresNeverWrite) {
   const std::string path = Path("maps.db");
   MapLoop(path, "loop", 50, 0);
   {
-    auto store = OpenOrDie(path);
+    auto store = OpenStoreOrNull(path);
     ASSERT_TRUE(store->Vacuum().ok());
   }
   const std::string before = testing::FileBytes(path);
-  auto store = OpenOrDie(path, ReadOnly());
+  auto store = OpenStoreOrNull(path, ReadOnly());
   EXPECT_TRUE(store->LoadMap("loop").ok());
   EXPECT_TRUE(store->GetStats("loop").ok());
   for (absl::Status s : {store->CreateMap("x", LoopOptions()).status(), store->DeleteMap("loop"),
@@ -561,7 +562,7 @@ int ExpectPermissionError(const std::string& path) {
 
 TEST_F(SqliteMapStoreTest, AFileWithoutWritePermissionIsAClearError) {
   const std::string path = Path("maps.db");
-  ASSERT_NE(OpenOrDie(path), nullptr);
+  ASSERT_NE(OpenStoreOrNull(path), nullptr);
   ASSERT_EQ(chmod(path.c_str(), 0444), 0);
   const std::string before = testing::FileBytes(path);
   if (geteuid() != 0) {
@@ -583,7 +584,7 @@ TEST_F(SqliteMapStoreTest, AFullDatabaseFailsTheCommitAndKeepsWhatWasCommitted) 
   const std::string path = Path("maps.db");
   StoreOptions small;
   small.set_max_size_mib(1);
-  auto store = OpenOrDie(path, WithStore(small));
+  auto store = OpenStoreOrNull(path, WithStore(small));
   RatSlamOptions options = LoopOptions();
   ASSERT_TRUE(store->CreateMap("noise", options).ok());
   auto engine = std::move(*Engine::Create(options));
@@ -610,7 +611,7 @@ TEST_F(SqliteMapStoreTest, AFullDatabaseFailsTheCommitAndKeepsWhatWasCommitted) 
   writer.reset();
   store.reset();
 
-  auto reopened = OpenOrDie(path);
+  auto reopened = OpenStoreOrNull(path);
   absl::StatusOr<CheckReport> report = reopened->Check();
   ASSERT_TRUE(report.ok());
   EXPECT_TRUE(report->ok()) << report->problems.front();
@@ -665,7 +666,7 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
                             "INSERT INTO links VALUES (1, 0, 0, 1, 2.7, -0.4, 0.5, 0.4, 1);"));
   ASSERT_EQ(RawQueryInt(path, "PRAGMA user_version"), 1);
 
-  auto store = OpenOrDie(path);
+  auto store = OpenStoreOrNull(path);
   EXPECT_EQ(RawQueryInt(path, "PRAGMA user_version"), kSchemaVersion);
   absl::StatusOr<MapInfo> info = store->GetMap("old");
   ASSERT_THAT(info, IsOk());
@@ -698,7 +699,7 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
 
 TEST_F(SqliteMapStoreTest, NegativeZeroSurvivesTheRoundTrip) {
   // REAL columns would store -0.0 as the integer 0; a resumed run would then diverge.
-  auto store = OpenOrDie(Path("maps.db"));
+  auto store = OpenStoreOrNull(Path("maps.db"));
   ASSERT_TRUE(store->CreateMap("z", LoopOptions()).ok());
   auto engine = std::move(*Engine::Create(LoopOptions()));
   auto map = engine->NewMap();
