@@ -3,7 +3,7 @@
 # programs link it, the libraries do not).
 add_library(ratslam_common file_util.cc)
 target_include_directories(ratslam_common PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(ratslam_common PUBLIC absl::status absl::statusor absl::strings)
+target_link_libraries(ratslam_common PUBLIC absl::status absl::statusor absl::strings absl::time)
 ratslam_warnings(ratslam_common)
 
 add_library(ratslam_frame_memory frame_memory.cc)

@@ -33,7 +33,7 @@ ScanPool::~ScanPool() { Stop(); }
 
 void ScanPool::Stop() {
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     stop_ = true;
     start_.SignalAll();
   }
@@ -54,14 +54,14 @@ void ScanPool::Help(size_t part) {
   uint64_t seen = 0;
   for (;;) {
     {
-      absl::MutexLock lock(&mu_);
+      MutexLock lock(&mu_);
       while (!stop_ && !(generation_ != seen && part < parts_)) start_.Wait(&mu_);
       if (stop_) return;
       seen = generation_;
     }
     results_[part] = Part(part);
     {
-      absl::MutexLock lock(&mu_);
+      MutexLock lock(&mu_);
       if (--pending_ == 0) done_.Signal();
     }
   }
@@ -81,7 +81,7 @@ BestMatch ScanPool::Scan(const ScanGeometry& geometry, const uint8_t* cells, con
   job_.begin.resize(parts + 1);
   for (size_t p = 0; p <= parts; ++p) job_.begin[p] = static_cast<uint32_t>(uint64_t{count} * p / parts);
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     ++generation_;
     parts_ = parts;
     pending_ = parts - 1;
@@ -89,7 +89,7 @@ BestMatch ScanPool::Scan(const ScanGeometry& geometry, const uint8_t* cells, con
   }
   results_[0] = Part(0);
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     while (pending_ != 0) done_.Wait(&mu_);
   }
   BestMatch best = results_[0];

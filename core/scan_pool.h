@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "absl/base/thread_annotations.h"
-#include "absl/synchronization/mutex.h"
+#include "common/mutex.h"
 
 #include "core/sad_scan.h"
 
@@ -52,8 +52,8 @@ class ScanPool {
   void Help(size_t part);
   void Stop();  // ends and joins the helpers
 
-  absl::Mutex mu_;
-  absl::CondVar start_, done_;
+  Mutex mu_;
+  CondVar start_, done_;
   uint64_t generation_ ABSL_GUARDED_BY(mu_) = 0;  // bumped per job
   size_t parts_ ABSL_GUARDED_BY(mu_) = 0;    // parts in the current job (helpers with index < parts_ - 1 work)
   size_t pending_ ABSL_GUARDED_BY(mu_) = 0;  // helpers still working on it

@@ -11,7 +11,7 @@ Executor::Executor(std::function<void()> tick, std::chrono::milliseconds period)
 
 Executor::~Executor() {
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     stopping_ = true;
     cv_.Signal();
   }
@@ -19,7 +19,7 @@ Executor::~Executor() {
 }
 
 void Executor::Post(std::function<void()> task) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   tasks_.push_back(std::move(task));
   cv_.Signal();
 }
@@ -29,7 +29,7 @@ void Executor::Loop() {
   for (;;) {
     std::function<void()> task;
     {
-      absl::MutexLock lock(&mu_);
+      MutexLock lock(&mu_);
       while (!stopping_ && tasks_.empty()) {
         const auto now = std::chrono::steady_clock::now();
         if (now >= next_tick) break;

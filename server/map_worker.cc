@@ -40,13 +40,13 @@ MapWorker::MapWorker(std::unique_ptr<storage::LiveMap> live, const WorkerOptions
       thread_([this] { Loop(); }) {}
 
 MapWorker::ThresholdsNow MapWorker::thresholds() const {
-  absl::MutexLock lock(&thresholds_mu_);
+  MutexLock lock(&thresholds_mu_);
   return thresholds_;
 }
 
 MapWorker::~MapWorker() {
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     stopping_ = true;
     cv_.Signal();
   }
@@ -54,7 +54,7 @@ MapWorker::~MapWorker() {
 }
 
 void MapWorker::Enqueue(Task task) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   tasks_.push_back(std::move(task));
   cv_.Signal();
 }
@@ -97,7 +97,7 @@ void MapWorker::Loop() {
   for (;;) {
     batch.clear();
     {
-      absl::MutexLock lock(&mu_);
+      MutexLock lock(&mu_);
       while (!stopping_ && tasks_.empty()) cv_.Wait(&mu_);
       if (tasks_.empty() && stopping_) break;
       // Frames queued behind one another share a commit; a task ends the batch.
@@ -168,7 +168,7 @@ void MapWorker::Flush() {
   }
   // What GetMapStats reports goes with what is committed and answered.
   if (live_->map().adaptive_thresholds() != nullptr) {
-    absl::MutexLock lock(&thresholds_mu_);
+    MutexLock lock(&thresholds_mu_);
     thresholds_ = ThresholdsOf(live_->map());
   }
   for (Reply& reply : pending_) {

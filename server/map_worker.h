@@ -18,7 +18,7 @@
 
 #include "absl/base/thread_annotations.h"
 #include "absl/status/status.h"
-#include "absl/synchronization/mutex.h"
+#include "common/mutex.h"
 #include "core/engine.h"
 #include "ratslam/v1/slam.pb.h"
 #include "storage/live_map.h"
@@ -131,10 +131,10 @@ class MapWorker {
   FrameResult result_;
 
   std::atomic<int> sessions_{0};
-  mutable absl::Mutex thresholds_mu_;
+  mutable Mutex thresholds_mu_;
   ThresholdsNow thresholds_ ABSL_GUARDED_BY(thresholds_mu_);  // written by the worker thread
-  absl::Mutex mu_;
-  absl::CondVar cv_;
+  Mutex mu_;
+  CondVar cv_;
   std::deque<Task> tasks_ ABSL_GUARDED_BY(mu_);
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   std::thread thread_;

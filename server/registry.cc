@@ -16,7 +16,7 @@ MapRegistry::MapRegistry(storage::MapStore& store, const WorkerOptions& options,
 MapRegistry::~MapRegistry() {
   absl::flat_hash_map<std::string, Entry> maps;
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     maps.swap(maps_);
   }
   maps.clear();  // outside the lock: each worker joins its thread
@@ -24,7 +24,7 @@ MapRegistry::~MapRegistry() {
 
 absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::string& name) {
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     if (auto it = maps_.find(name); it != maps_.end()) {
       ++it->second.users;
       return it->second.worker;
@@ -39,7 +39,7 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     MapRegistry* registry;
     const std::string& name;
     ~Loaded() {
-      absl::MutexLock lock(&registry->mu_);
+      MutexLock lock(&registry->mu_);
       registry->loading_.erase(name);
     }
   } loaded{this, name};
@@ -51,7 +51,7 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
   const uint32_t threads = MapThreads((*map)->options());
   {
     // Counted before the threads start, so that loads never overshoot together.
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     if (threads_ + threads > limits_.max_map_threads()) {
       return absl::ResourceExhaustedError(absl::StrCat(
           "loading map '", name, "' needs ", threads, " threads and the loaded maps run ", threads_, " of the ",
@@ -60,7 +60,7 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     threads_ += threads;
   }
   auto uncount = [&] {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     threads_ -= threads;
   };
   const size_t landmarks = (*map)->templates().size(), experiences = (*map)->graph().size(),
@@ -76,20 +76,20 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
   }
   spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", ForLog(name), landmarks,
                experiences, links);
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   maps_[name] = Entry{*worker, threads, 1, {}};
   return *worker;
 }
 
 void MapRegistry::Release(const std::string& name) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   auto it = maps_.find(name);
   if (it == maps_.end()) return;
   if (--it->second.users == 0) it->second.idle_since = std::chrono::steady_clock::now();
 }
 
 std::shared_ptr<MapWorker> MapRegistry::Find(const std::string& name) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   auto it = maps_.find(name);
   return it == maps_.end() ? nullptr : it->second.worker;
 }
@@ -110,7 +110,7 @@ absl::Status MapRegistry::TakeIdleLocked(const std::string& name, std::shared_pt
 absl::Status MapRegistry::Unload(const std::string& name) {
   std::shared_ptr<MapWorker> worker;
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     if (absl::Status s = TakeIdleLocked(name, worker); !s.ok()) return s;
   }
   worker.reset();  // joins (and checkpoints), outside the lock
@@ -120,7 +120,7 @@ absl::Status MapRegistry::Unload(const std::string& name) {
 absl::Status MapRegistry::BeginReplace(const std::string& name) {
   std::shared_ptr<MapWorker> worker;
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     if (loading_.contains(name) || replacing_.contains(name)) {
       return absl::FailedPreconditionError(absl::StrCat("map '", name, "' is being loaded or replaced"));
     }
@@ -132,14 +132,14 @@ absl::Status MapRegistry::BeginReplace(const std::string& name) {
 }
 
 void MapRegistry::EndReplace(const std::string& name) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   replacing_.erase(name);
 }
 
 void MapRegistry::UnloadIdle() {
   std::vector<std::shared_ptr<MapWorker>> idle;
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     const auto now = std::chrono::steady_clock::now();
     for (auto it = maps_.begin(); it != maps_.end();) {
       if (it->second.users == 0 && now - it->second.idle_since >= idle_unload_) {

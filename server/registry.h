@@ -7,11 +7,11 @@
 #include <memory>
 #include <string>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/container/flat_hash_map.h"
 #include "absl/container/flat_hash_set.h"
-#include "absl/base/thread_annotations.h"
 #include "absl/status/statusor.h"
-#include "absl/synchronization/mutex.h"
+#include "common/mutex.h"
 #include "ratslam/v1/server.pb.h"
 #include "server/map_worker.h"
 #include "storage/map_store.h"
@@ -65,7 +65,7 @@ class MapRegistry {
   const WorkerOptions options_;
   const std::chrono::seconds idle_unload_;
   const v1::ServerConfig::Limits limits_;
-  absl::Mutex mu_;
+  Mutex mu_;
   absl::flat_hash_map<std::string, Entry> maps_ ABSL_GUARDED_BY(mu_);
   uint32_t threads_ ABSL_GUARDED_BY(mu_) = 0;  // MapThreads of every loaded map
   absl::flat_hash_set<std::string> loading_ ABSL_GUARDED_BY(mu_), replacing_ ABSL_GUARDED_BY(mu_);

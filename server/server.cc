@@ -179,7 +179,7 @@ absl::Status Server::Listen(const std::string& address) {
     return absl::FailedPreconditionError(
         absl::StrCat("cannot listen on ", address, " (in use, or not an address of this machine?)"));
   }
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   server_ = std::move(started);
   port_ = port;
   return absl::OkStatus();
@@ -217,7 +217,7 @@ void Server::Watch() {
 }
 
 int Server::listener_restarts() const {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   return restarts_;
 }
 
@@ -225,7 +225,7 @@ void Server::Shutdown() {
   if (shut_down_) return;
   shut_down_ = true;
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     stopping_ = true;
     wake_.SignalAll();
   }
@@ -234,7 +234,7 @@ void Server::Shutdown() {
   // restart of the listener failed).
   std::unique_ptr<grpc::Server> server;
   {
-    absl::MutexLock lock(&mu_);
+    MutexLock lock(&mu_);
     server = std::move(server_);
   }
   if (server != nullptr) {

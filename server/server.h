@@ -12,7 +12,7 @@
 
 #include "absl/base/thread_annotations.h"
 #include "absl/status/statusor.h"
-#include "absl/synchronization/mutex.h"
+#include "common/mutex.h"
 #include "server/config.h"
 #include "server/service.h"
 
@@ -52,11 +52,11 @@ class Server {
   std::unique_ptr<SlamServiceImpl> slam_;
   std::unique_ptr<MapServiceImpl> maps_;
   std::shared_ptr<grpc::ServerCredentials> credentials_;
-  mutable absl::Mutex mu_;
+  mutable Mutex mu_;
   std::unique_ptr<grpc::Server> server_ ABSL_GUARDED_BY(mu_);
   int restarts_ ABSL_GUARDED_BY(mu_) = 0;
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
-  absl::CondVar wake_;
+  CondVar wake_;
   std::thread watchdog_;
   std::string address_;
   std::atomic<int> port_{0};  // rewritten (the same) when the listener restarts

@@ -138,7 +138,7 @@ grpc::Status ServiceContext::Authorize(const grpc::CallbackServerContext& call, 
 }
 
 absl::Status ServiceContext::AcquireSession(const std::string& host) {
-  absl::MutexLock lock(&sessions_mu_);
+  MutexLock lock(&sessions_mu_);
   const uint32_t max = config.limits().max_sessions();
   const uint32_t per_host = config.limits().max_sessions_per_host();
   if (sessions_ >= static_cast<int>(max)) {
@@ -155,7 +155,7 @@ absl::Status ServiceContext::AcquireSession(const std::string& host) {
 }
 
 void ServiceContext::ReleaseSession(const std::string& host) {
-  absl::MutexLock lock(&sessions_mu_);
+  MutexLock lock(&sessions_mu_);
   --sessions_;
   if (auto it = host_sessions_.find(host); it != host_sessions_.end() && --it->second <= 0) host_sessions_.erase(it);
 }
@@ -514,7 +514,7 @@ void ServiceContext::EndIdleStreams() {
   std::vector<std::shared_ptr<StreamLink>> links;
   {
     // Copied out: a reactor takes its link's lock before this one.
-    absl::MutexLock lock(&streams_mu_);
+    MutexLock lock(&streams_mu_);
     links.assign(streams_.begin(), streams_.end());
   }
   const auto deadline = std::chrono::steady_clock::now() - std::chrono::seconds(timeout_s);
@@ -522,12 +522,12 @@ void ServiceContext::EndIdleStreams() {
 }
 
 void ServiceContext::AddStream(const std::shared_ptr<StreamLink>& link) {
-  absl::MutexLock lock(&streams_mu_);
+  MutexLock lock(&streams_mu_);
   streams_.insert(link);
 }
 
 void ServiceContext::RemoveStream(const std::shared_ptr<StreamLink>& link) {
-  absl::MutexLock lock(&streams_mu_);
+  MutexLock lock(&streams_mu_);
   streams_.erase(link);
   streams_cv_.SignalAll();
 }
@@ -536,14 +536,14 @@ void ServiceContext::BeginDrain() {
   draining = true;
   std::vector<std::shared_ptr<StreamLink>> links;
   {
-    absl::MutexLock lock(&streams_mu_);
+    MutexLock lock(&streams_mu_);
     links.assign(streams_.begin(), streams_.end());
   }
   for (const auto& link : links) link->Drain();
 }
 
 bool ServiceContext::WaitForStreams(std::chrono::steady_clock::time_point deadline) {
-  absl::MutexLock lock(&streams_mu_);
+  MutexLock lock(&streams_mu_);
   while (!streams_.empty()) {
     const auto now = std::chrono::steady_clock::now();
     if (now >= deadline) return false;

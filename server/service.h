@@ -16,7 +16,7 @@
 #include "absl/container/flat_hash_map.h"
 #include "absl/container/flat_hash_set.h"
 #include "absl/status/status.h"
-#include "absl/synchronization/mutex.h"
+#include "common/mutex.h"
 #include "ratslam/v1/server.pb.h"
 #include "ratslam/v1/slam.grpc.pb.h"
 #include "server/config.h"
@@ -112,11 +112,11 @@ struct ServiceContext {
   void EndIdleTransfers();  // the control tick
 
  private:
-  absl::Mutex sessions_mu_;
+  Mutex sessions_mu_;
   int sessions_ ABSL_GUARDED_BY(sessions_mu_) = 0;  // opening or open
   absl::flat_hash_map<std::string, int> host_sessions_ ABSL_GUARDED_BY(sessions_mu_);  // the same per client host
-  absl::Mutex streams_mu_;
-  absl::CondVar streams_cv_;
+  Mutex streams_mu_;
+  CondVar streams_cv_;
   absl::flat_hash_set<std::shared_ptr<StreamLink>> streams_ ABSL_GUARDED_BY(streams_mu_);
   // Recursive: cancelling a call may run its reactions, RemoveTransfer among them, inline.
   std::recursive_mutex transfers_mu_;

@@ -14,8 +14,7 @@ add_library(ratslam_storage
   sqlite_map_writer.cc
   live_map.cc
 )
-target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 absl::flat_hash_map absl::flat_hash_set
-  absl::synchronization)
+target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 absl::flat_hash_map absl::flat_hash_set)
 ratslam_warnings(ratslam_storage)
 
 add_executable(ratslam-map ratslam_map_main.cc)

@@ -91,7 +91,7 @@ void SqliteMapStore::CheckMapLocked(int64_t map_id, const std::string& name, Che
 }
 
 absl::StatusOr<CheckReport> SqliteMapStore::Check() {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_, Transaction::Kind::kRead));
   CheckReport report;
   {
@@ -132,7 +132,7 @@ absl::StatusOr<CheckReport> SqliteMapStore::Check() {
 
 absl::Status SqliteMapStore::Vacuum() {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_RETURN_IF_ERROR(db_.Exec("VACUUM"));
   return db_.Exec("PRAGMA wal_checkpoint(TRUNCATE)");
 }

@@ -85,7 +85,7 @@ absl::StatusOr<std::unique_ptr<MapStore>> SqliteMapStore::Open(const std::string
       context(db.Exec(absl::StrCat("PRAGMA cache_size = -", options.store.cache_size_kib()))));
   std::unique_ptr<SqliteMapStore> store(new SqliteMapStore(in_memory ? ":memory:" : path, options, std::move(db)));
   {
-    absl::MutexLock lock(&store->mu_);
+    MutexLock lock(&store->mu_);
     RATSLAM_RETURN_IF_ERROR(context(store->PrepareStatements()));
   }
   return std::unique_ptr<MapStore>(std::move(store));
@@ -156,7 +156,7 @@ absl::StatusOr<MapInfo> SqliteMapStore::CreateMap(absl::string_view name, const 
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
   RATSLAM_RETURN_IF_ERROR(ValidateMapName(name));
   RATSLAM_RETURN_IF_ERROR(ValidateOptions(options));
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
   if (const absl::StatusOr<int64_t> existing = MapId(name); existing.ok()) {
     return absl::AlreadyExistsError(absl::StrCat("a map named '", name, "' already exists"));
@@ -178,7 +178,7 @@ absl::StatusOr<MapInfo> SqliteMapStore::CreateMap(absl::string_view name, const 
 }
 
 absl::StatusOr<std::vector<MapInfo>> SqliteMapStore::ListMaps() {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Statement stmt,
                            db_.Prepare("SELECT name, created_at, updated_at, options FROM maps ORDER BY name"));
   std::vector<MapInfo> maps;
@@ -192,7 +192,7 @@ absl::StatusOr<std::vector<MapInfo>> SqliteMapStore::ListMaps() {
 }
 
 absl::StatusOr<MapInfo> SqliteMapStore::GetMap(absl::string_view name) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Statement stmt,
                            db_.Prepare("SELECT name, created_at, updated_at, options FROM maps WHERE name = ?1"));
   stmt.Bind(1, name);
@@ -216,7 +216,7 @@ absl::Status SqliteMapStore::DeleteRowsLocked(int64_t map_id) {
 
 absl::Status SqliteMapStore::DeleteMap(absl::string_view name) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(name));
   if (writers_.contains(map_id)) {
@@ -323,7 +323,7 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
 }
 
 absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMap(absl::string_view name) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_, Transaction::Kind::kRead));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(name));
   absl::StatusOr<std::unique_ptr<Map>> map = LoadMapLocked(map_id, name);
@@ -337,7 +337,7 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMap(absl::string_view n
 
 absl::StatusOr<std::unique_ptr<MapWriter>> SqliteMapStore::OpenWriter(absl::string_view name, const Map& map) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_, Transaction::Kind::kRead));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(name));
   if (writers_.contains(map_id)) {
@@ -362,7 +362,7 @@ absl::StatusOr<std::unique_ptr<MapWriter>> SqliteMapStore::OpenWriter(absl::stri
 }
 
 void SqliteMapStore::ReleaseWriter(int64_t map_id) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   writers_.erase(map_id);
 }
 
@@ -388,7 +388,7 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
                                                           SessionMode mode, bool resume, bool write_access) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
   if (client_name.size() > 256) return absl::InvalidArgumentError("client_name is longer than 256 bytes");
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(map));
   OpenedSession opened;
@@ -434,7 +434,7 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
 absl::Status SqliteMapStore::CloseSession(absl::string_view map, uint32_t session_id,
                                           const v1::AgentState* final_state, bool cleanly) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(map));
   RATSLAM_ASSIGN_OR_RETURN(
@@ -455,7 +455,7 @@ absl::Status SqliteMapStore::CloseSession(absl::string_view map, uint32_t sessio
 }
 
 absl::StatusOr<std::vector<SessionInfo>> SqliteMapStore::ListSessions(absl::string_view map) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(map));
   RATSLAM_ASSIGN_OR_RETURN(
       Statement stmt,
@@ -484,7 +484,7 @@ absl::StatusOr<std::vector<SessionInfo>> SqliteMapStore::ListSessions(absl::stri
 
 absl::StatusOr<int> SqliteMapStore::EndAbandonedSessions() {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_RETURN_IF_ERROR(
       db_.Exec(absl::StrCat("UPDATE sessions SET ended_at = ", kNow, ", closed_cleanly = 0 WHERE ended_at IS NULL")));
   return db_.changes();
@@ -494,7 +494,7 @@ absl::StatusOr<int> SqliteMapStore::EndAbandonedSessions() {
 // Statistics
 
 absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_, Transaction::Kind::kRead));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(map));
   MapStats stats;

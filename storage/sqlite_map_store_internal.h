@@ -20,7 +20,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
-#include "absl/synchronization/mutex.h"
+#include "common/mutex.h"
 #include "storage/map_store.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store.h"
@@ -133,7 +133,7 @@ class SqliteMapStore final : public MapStore {
 
   const std::string path_;
   const OpenOptions options_;
-  absl::Mutex mu_;
+  Mutex mu_;
   Database db_ ABSL_GUARDED_BY(mu_);
   absl::flat_hash_set<int64_t> writers_ ABSL_GUARDED_BY(mu_);  // maps with a live writer
   Statement find_map_ ABSL_GUARDED_BY(mu_);

@@ -204,7 +204,7 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
   const std::string target = options.as_name.empty() ? source_name : options.as_name;
   RATSLAM_RETURN_IF_ERROR(ValidateMapName(target));
 
-  absl::MutexLock lock(&mu_);
+  MutexLock lock(&mu_);
   Attachment attachment(db_, "import_db");
   if (absl::Status s = attachment.Attach(path); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("attaching the file: ", s.message()));

@@ -80,7 +80,7 @@ absl::Status SqliteMapWriter::Write(const Map& map, std::span<const SessionCheck
                            link_count > links_ || !moved_.empty() || !resolved_.empty() || adaptive_changed;
   if (!changes_map && sessions.empty()) return absl::OkStatus();
 
-  absl::MutexLock lock(&store_->mu_);
+  MutexLock lock(&store_->mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(store_->db_));
   SqliteMapStore::WriteStatements& sql = store_->write_;
   const int64_t map_id = map_id_;
