@@ -83,6 +83,11 @@ absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& eng
       const auto view = engine.last_view();
       run.views.insert(run.views.end(), view.begin(), view.end());
     }
+    if (options.after_step) {
+      if (absl::Status s = options.after_step(record); !s.ok()) {
+        return absl::Status(s.code(), absl::StrCat(frame.name, " (frame ", i, "): ", s.message()));
+      }
+    }
     if (options.on_frame) options.on_frame(record);
     run.frames.push_back(std::move(record));
     const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();

@@ -40,6 +40,9 @@ struct RunResult {
 
 struct RunOptions {
   bool keep_views = false;
+  // Called after every frame's step, before on_frame, outside the engine's time; an error
+  // stops the run with it (a map store's commit, say). May be empty.
+  std::function<absl::Status(const FrameRecord&)> after_step;
   // Called after every frame (for printing); may be empty.
   std::function<void(const FrameRecord&)> on_frame;
   // Progress on stderr: a bar on a terminal, a line per 10% otherwise; off when false.
@@ -51,9 +54,9 @@ struct RunOptions {
 absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
                                      const RunOptions& options);
 
-// The same with each frame stepped by `step`: a map store's LiveMap, which records and
-// commits what each frame creates (an error stops the run with it). `engine` is the one
-// `step` runs, for its views. Nothing is solved at the end: ending the session does that.
+// The same with each frame stepped by `step`: a map store's LiveMap, which records what
+// each frame creates (an error stops the run with it). `engine` is the one `step` runs, for
+// its views. Nothing is solved at the end: ending the session does that.
 using StepFunction = std::function<absl::Status(const Frame& frame, FrameResult* result)>;
 absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, Dataset& dataset,
                                      const RunOptions& options);

@@ -149,7 +149,6 @@ struct PersistentMap {
 absl::StatusOr<PersistentMap> OpenPersistentMap(const RunArgs& args, const RatSlamOptions& options) {
   PersistentMap p;
   RATSLAM_ASSIGN_OR_RETURN(p.store, storage::OpenSqliteMapStore(args.db, {}));
-  // Committed every frame, so that the map survives whatever happens to this process.
   const storage::LiveMap::Options live_options{.checkpoint_every_frames =
                                                    storage::StoreOptions().checkpoint_every_frames()};
   absl::StatusOr<storage::MapInfo> info = p.store->GetMap(args.map_name);
@@ -314,12 +313,13 @@ int Run(const RunArgs& args) {
   if (stored) {
     storage::LiveMap& live = *stored->live;
     session_id = stored->session->id;
+    // Committed every frame, so that the map survives whatever happens to this process.
+    run_options.after_step = [&](const eval::FrameRecord&) {
+      RATSLAM_RETURN_IF_ERROR(live.Commit());
+      return live.CheckpointIfDue();
+    };
     run = eval::RunDataset(
-        [&](const Frame& frame, FrameResult* result) {
-          RATSLAM_RETURN_IF_ERROR(live.Step(*stored->session, frame, result));
-          RATSLAM_RETURN_IF_ERROR(live.Commit());
-          return live.CheckpointIfDue();
-        },
+        [&](const Frame& frame, FrameResult* result) { return live.Step(*stored->session, frame, result); },
         live.engine(), data, run_options);
     // Whatever happened, save where the agent got to and end the session.
     if (absl::Status ended = live.End(stored->session, run.ok()); !ended.ok()) return Fail(ended, 1);

@@ -6,13 +6,13 @@ target_link_libraries(ratslam_file_digest PUBLIC OpenSSL::Crypto absl::strings)
 ratslam_warnings(ratslam_file_digest)
 
 add_library(ratslam_storage
+  live_map.cc
   schema.cc
   sqlite.cc
   sqlite_map_check.cc
   sqlite_map_store.cc
   sqlite_map_transfer.cc
   sqlite_map_writer.cc
-  live_map.cc
 )
 target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 absl::flat_hash_map absl::flat_hash_set)
 ratslam_warnings(ratslam_storage)

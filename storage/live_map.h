@@ -18,6 +18,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -61,7 +62,6 @@ class LiveMap {
   const std::string& name() const { return name_; }
   const Map& map() const { return *map_; }
   Engine& engine() { return *engine_; }
-  MapStore& store() { return store_; }
   size_t sessions() const { return sessions_.size(); }
 
   // Attaches a session that MapStore::OpenSession opened: its agent continues the resume
