@@ -1,13 +1,19 @@
 # ratslam_server: the gRPC services and the ratslam-server program.
 add_library(ratslam_server
+  auth.cc
   config.cc
   executor.cc
   frames.cc
+  handlers/localize.cc
+  handlers/maps.cc
+  handlers/stream.cc
+  handlers/transfers.cc
   map_worker.cc
   registry.cc
   scratch_dir.cc
   server.cc
   service.cc
+  service_context.cc
   status.cc
 )
 target_link_libraries(ratslam_server

@@ -1,0 +1,22 @@
+// Who may call: the bearer tokens a call carries, checked against the server's.
+#ifndef RATSLAM_SERVER_AUTH_H_
+#define RATSLAM_SERVER_AUTH_H_
+
+#include <grpcpp/grpcpp.h>
+
+#include "server/config.h"
+
+namespace ratslam::server {
+
+// What a call may do.
+enum class Access { kRead, kWrite };
+
+// UNAUTHENTICATED unless the call carries a token (when tokens are configured);
+// PERMISSION_DENIED when it carries the read-only token and `needed` is kWrite. What the
+// token allows goes to `granted` (kWrite when no token is configured).
+grpc::Status Authorize(const AccessTokens& tokens, const grpc::CallbackServerContext& call, Access needed,
+                       Access* granted = nullptr);
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_AUTH_H_

@@ -1,0 +1,108 @@
+#include "server/handlers/localize.h"
+
+#include <memory>
+#include <string>
+
+#include <opencv2/core/mat.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
+#include "server/frames.h"
+#include "server/reactor.h"
+
+namespace ratslam::server {
+
+namespace {
+
+v1::LocalizeResponse::Status ToProto(RecognitionStatus status) {
+  switch (status) {
+    case RecognitionStatus::kFound:
+      return v1::LocalizeResponse::STATUS_FOUND;
+    case RecognitionStatus::kAmbiguous:
+      return v1::LocalizeResponse::STATUS_AMBIGUOUS;
+    case RecognitionStatus::kNotFound:
+      return v1::LocalizeResponse::STATUS_NOT_FOUND;
+  }
+  return v1::LocalizeResponse::STATUS_UNSPECIFIED;
+}
+
+// The answer to `request`, on the map's worker thread (the map to itself).
+absl::Status LocalizeOnWorker(MapWorker& worker, uint32_t max_image_pixels, const v1::LocalizeRequest& request,
+                              const RecognitionOptions& options, v1::LocalizeResponse* response) {
+  cv::Mat decoded;
+  RATSLAM_ASSIGN_OR_RETURN(const ImageView image, DecodeImage(request.image(), max_image_pixels, decoded));
+  const Map& map = worker.live().map();
+  Recognition recognition;
+  RATSLAM_RETURN_IF_ERROR(worker.live().engine().Recognize(map, image, options, &recognition));
+  const LandmarkEvent& event = recognition.landmark;
+  response->set_distance(ToLandmarkEvent(event).distance());
+  response->set_status(ToProto(recognition.status));
+  const bool rival = recognition.rival != kNoId;
+  response->set_rival_landmark_id(rival ? int64_t{recognition.rival} : -1);
+  response->set_rival_distance(rival ? recognition.rival_distance : -1.0);
+  if (event.id != kNoId) {
+    response->set_landmark_id(event.id);
+    for (uint32_t id : map.template_info(event.id).experiences) {
+      const Experience& e = map.graph().experience(id);
+      v1::LocalizedExperience* out = response->add_experiences();
+      out->set_experience_id(id);
+      out->mutable_pose()->set_x(e.x);
+      out->mutable_pose()->set_y(e.y);
+      out->mutable_pose()->set_theta(e.th);
+    }
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServerContext* call,
+                                   const v1::LocalizeRequest* request, v1::LocalizeResponse* response) {
+  auto* reactor = new UnaryReactor();
+  if (grpc::Status auth = context.Authorize(*call, Access::kRead); !auth.ok()) {
+    reactor->Finish(auth);
+    return reactor;
+  }
+  // The request (up to max_message_bytes) is held until answered: a flood is refused.
+  auto slot = std::make_shared<Slot>(context.localizes, context.config.limits().max_concurrent_localize());
+  if (!slot->ok()) {
+    reactor->Finish(
+        AllSlotsTaken(context.config.limits().max_concurrent_localize(), "Localize calls", "max_concurrent_localize"));
+    return reactor;
+  }
+  if (absl::Status s = CheckImage(request->image(), context.config.limits().max_image_pixels()); !s.ok()) {
+    slot->Release();
+    reactor->Finish(context.Reply(absl::Status(s.code(), absl::StrCat("image: ", s.message()))));
+    return reactor;
+  }
+  RecognitionOptions recognition_options;
+  if (request->rival_ratio() != 0) {
+    if (!(request->rival_ratio() > 0 && request->rival_ratio() <= 1)) {
+      slot->Release();
+      reactor->Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                                   absl::StrCat("rival_ratio must be in (0, 1] (or 0 for 0.8), got ",
+                                                request->rival_ratio())));
+      return reactor;
+    }
+    recognition_options.rival_ratio = request->rival_ratio();
+  }
+  context.control.Post([&context, reactor, request, response, recognition_options, slot] {
+    absl::StatusOr<std::shared_ptr<MapWorker>> worker = context.registry.Acquire(request->map());
+    if (!worker.ok()) {
+      slot->Release();
+      reactor->Finish(context.Reply(worker.status()));
+      return;
+    }
+    (*worker)->Post([&context, reactor, request, response, recognition_options, slot](MapWorker& w) {
+      const absl::Status s = LocalizeOnWorker(w, context.config.limits().max_image_pixels(), *request,
+                                              recognition_options, response);
+      const std::string name = w.name();
+      slot->Release();
+      reactor->Finish(context.Reply(s));
+      context.registry.Release(name);
+    });
+  });
+  return reactor;
+}
+
+}  // namespace ratslam::server

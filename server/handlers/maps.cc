@@ -1,0 +1,108 @@
+#include "server/handlers/maps.h"
+
+#include <functional>
+#include <memory>
+#include <utility>
+#include <vector>
+
+#include "common/status_macros.h"
+#include "core/options.h"
+#include "server/reactor.h"
+
+namespace ratslam::server {
+namespace {
+
+// Runs `work` on the control executor and finishes the call with its status.
+grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServerContext* call, Access needed,
+                                    std::function<absl::Status()> work) {
+  auto* reactor = new UnaryReactor();
+  if (grpc::Status auth = context.Authorize(*call, needed); !auth.ok()) {
+    reactor->Finish(auth);
+    return reactor;
+  }
+  context.control.Post([&context, reactor, work = std::move(work)] { reactor->Finish(context.Reply(work())); });
+  return reactor;
+}
+
+int OpenSessions(ServiceContext& context, const std::string& map) {
+  const std::shared_ptr<MapWorker> worker = context.registry.Find(map);
+  return worker ? worker->sessions() : 0;
+}
+
+}  // namespace
+
+void FillMapInfo(const storage::MapInfo& info, int open_sessions, v1::MapInfo* out) {
+  out->set_name(info.name);
+  out->set_created_at(info.created_at);
+  out->set_updated_at(info.updated_at);
+  *out->mutable_options() = info.options;
+  out->set_open_sessions(static_cast<uint32_t>(open_sessions));
+}
+
+grpc::ServerUnaryReactor* CreateMap(ServiceContext& context, grpc::CallbackServerContext* call,
+                                    const v1::CreateMapRequest* request, v1::MapInfo* response) {
+  return OnControl(context, call, Access::kWrite, [&context, request, response]() -> absl::Status {
+    const RatSlamOptions options = MergeOptions(context.config.default_options(), request->options());
+    RATSLAM_RETURN_IF_ERROR(ValidateOptions(options));
+    RATSLAM_RETURN_IF_ERROR(CheckOptionsWithinLimits(options, context.config.limits()));
+    RATSLAM_RETURN_IF_ERROR(context.RoomForAnotherMap());
+    RATSLAM_ASSIGN_OR_RETURN(const storage::MapInfo info, context.store->CreateMap(request->name(), options));
+    // Every field set: the snapshot says exactly what the map runs with.
+    FillMapInfo(info, 0, response);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* ListMaps(ServiceContext& context, grpc::CallbackServerContext* call,
+                                   v1::ListMapsResponse* response) {
+  return OnControl(context, call, Access::kRead, [&context, response]() -> absl::Status {
+    RATSLAM_ASSIGN_OR_RETURN(const std::vector<storage::MapInfo> maps, context.store->ListMaps());
+    for (const storage::MapInfo& info : maps) FillMapInfo(info, OpenSessions(context, info.name), response->add_maps());
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* GetMap(ServiceContext& context, grpc::CallbackServerContext* call,
+                                 const v1::GetMapRequest* request, v1::MapInfo* response) {
+  return OnControl(context, call, Access::kRead, [&context, request, response]() -> absl::Status {
+    RATSLAM_ASSIGN_OR_RETURN(const storage::MapInfo info, context.store->GetMap(request->name()));
+    FillMapInfo(info, OpenSessions(context, info.name), response);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* DeleteMap(ServiceContext& context, grpc::CallbackServerContext* call,
+                                    const v1::DeleteMapRequest* request) {
+  return OnControl(context, call, Access::kWrite, [&context, request]() -> absl::Status {
+    RATSLAM_RETURN_IF_ERROR(context.store->GetMap(request->name()).status());
+    RATSLAM_RETURN_IF_ERROR(context.registry.Unload(request->name()));
+    return context.store->DeleteMap(request->name());
+  });
+}
+
+grpc::ServerUnaryReactor* GetMapStats(ServiceContext& context, grpc::CallbackServerContext* call,
+                                      const v1::GetMapStatsRequest* request, v1::MapStats* response) {
+  return OnControl(context, call, Access::kRead, [&context, request, response]() -> absl::Status {
+    RATSLAM_ASSIGN_OR_RETURN(const storage::MapStats stats, context.store->GetStats(request->map()));
+    response->set_landmarks(stats.templates);
+    response->set_experiences(stats.experiences);
+    response->set_links(stats.links);
+    response->set_sessions(stats.sessions);
+    response->set_open_sessions(stats.open_sessions);
+    response->set_template_bytes(stats.template_bytes);
+    response->set_graph_bytes(stats.graph_bytes);
+    response->set_bytes_on_disk(stats.map_bytes);
+    response->set_database_bytes(stats.database_bytes);
+    response->set_last_update(stats.last_update);
+    // A loaded map's thresholds are newer than the last ones checkpointed.
+    MapWorker::ThresholdsNow now{stats.thresholds, stats.threshold_samples};
+    if (const std::shared_ptr<MapWorker> worker = context.registry.Find(request->map())) now = worker->thresholds();
+    response->set_create_threshold(now.thresholds.create);
+    response->set_recognize_threshold(now.thresholds.recognize);
+    response->set_adaptive_thresholds(stats.adaptive_thresholds);
+    response->set_threshold_samples(now.samples);
+    return absl::OkStatus();
+  });
+}
+
+}  // namespace ratslam::server

@@ -1,0 +1,186 @@
+#include "server/service_context.h"
+
+#include <filesystem>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_replace.h"
+#include "common/status_macros.h"
+#include "spdlog/spdlog.h"
+
+namespace ratslam::server {
+
+namespace fs = std::filesystem;
+
+grpc::Status AllSlotsTaken(uint32_t max, absl::string_view calls, absl::string_view key) {
+  return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                      absl::StrCat("the server is busy with ", max, " ", calls, " (limits.", key,
+                                   "); try again later"));
+}
+
+ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::unique_ptr<storage::MapStore> map_store,
+                               AccessTokens access_tokens, ScratchDir scratch_dir)
+    : config(server_config),
+      store(std::move(map_store)),
+      tokens(std::move(access_tokens)),
+      registry(*store,
+               WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames(),
+                             config.limits().max_image_pixels()},
+               std::chrono::seconds(config.limits().idle_unload_s()), config.limits()),
+      scratch(std::move(scratch_dir)),
+      control([this] {
+        registry.UnloadIdle();
+        EndIdleStreams();
+        EndIdleTransfers();
+      }) {}
+
+ServiceContext::~ServiceContext() = default;
+
+grpc::Status ServiceContext::Reply(const absl::Status& status) const {
+  if (status.ok()) return grpc::Status::OK;
+  std::string message(status.message());
+  std::error_code ec;
+  const std::string db = config.db(), absolute_db = fs::absolute(db, ec).string();
+  // Longest first, so that a path inside another is replaced as part of it.
+  for (const auto& [path, name] : {std::pair<std::string, const char*>{scratch.path(), "the server's scratch folder"},
+                                   {absolute_db, "the map database"}, {db, "the map database"}}) {
+    if (!path.empty() && path != ":memory:") message = absl::StrReplaceAll(message, {{path, name}});
+  }
+  static constexpr size_t kMaxMessage = 1024;
+  if (message.size() > kMaxMessage) message = absl::StrCat(message.substr(0, kMaxMessage), "...");
+  return grpc::Status(static_cast<grpc::StatusCode>(status.code()), message);
+}
+
+absl::Status ServiceContext::RoomForAnotherMap() const {
+  RATSLAM_ASSIGN_OR_RETURN(const std::vector<storage::MapInfo> maps, store->ListMaps());
+  if (maps.size() >= config.limits().max_maps()) {
+    return absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ", config.limits().max_maps(),
+                                                     " maps"));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSession& open, Access access,
+                                                             std::shared_ptr<SessionSink> sink) {
+  const bool mapping = open.mode() == v1::OpenSession::MODE_MAPPING;
+  RATSLAM_RETURN_IF_ERROR(storage::ValidateMapName(open.map()));
+  absl::StatusOr<storage::MapInfo> info = store->GetMap(open.map());
+  if (absl::IsNotFound(info.status()) && open.create_if_missing() && mapping) {
+    RATSLAM_RETURN_IF_ERROR(RoomForAnotherMap());
+    info = store->CreateMap(open.map(), config.default_options());
+  }
+  RATSLAM_RETURN_IF_ERROR(info.status());
+  RATSLAM_ASSIGN_OR_RETURN(std::shared_ptr<MapWorker> worker, registry.Acquire(open.map()));
+  absl::StatusOr<storage::OpenedSession> opened = store->OpenSession(
+      open.map(), open.client_name(), mapping ? storage::SessionMode::kMapping : storage::SessionMode::kLocalization,
+      open.resume(), access == Access::kWrite);
+  if (!opened.ok()) {
+    worker.reset();  // before Release (see MapRegistry::Release)
+    registry.Release(open.map());
+    return opened.status();
+  }
+  auto session = std::make_shared<WorkerSession>();
+  session->opened = std::move(*opened);
+  session->sink = std::move(sink);
+  return OpenedMapSession{std::move(session), std::move(worker)};
+}
+
+absl::Status ServiceContext::AcquireSession(const std::string& host) {
+  MutexLock lock(&sessions_mu_);
+  const uint32_t max = config.limits().max_sessions();
+  const uint32_t per_host = config.limits().max_sessions_per_host();
+  if (sessions_ >= static_cast<int>(max)) {
+    return absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ", max, " sessions open"));
+  }
+  int& from_host = host_sessions_[host];
+  if (from_host >= static_cast<int>(per_host)) {
+    return absl::ResourceExhaustedError(
+        absl::StrCat(host, " has its limit of ", per_host, " sessions open (limits.max_sessions_per_host)"));
+  }
+  ++from_host;
+  ++sessions_;
+  return absl::OkStatus();
+}
+
+void ServiceContext::ReleaseSession(const std::string& host) {
+  MutexLock lock(&sessions_mu_);
+  --sessions_;
+  if (auto it = host_sessions_.find(host); it != host_sessions_.end() && --it->second <= 0) host_sessions_.erase(it);
+}
+
+void ServiceContext::AddStream(const std::shared_ptr<OpenStream>& stream) {
+  MutexLock lock(&streams_mu_);
+  streams_.insert(stream);
+}
+
+void ServiceContext::RemoveStream(const std::shared_ptr<OpenStream>& stream) {
+  MutexLock lock(&streams_mu_);
+  streams_.erase(stream);
+  streams_cv_.SignalAll();
+}
+
+void ServiceContext::EndIdleStreams() {
+  const uint32_t timeout_s = config.limits().session_idle_timeout_s();
+  if (timeout_s == 0) return;
+  std::vector<std::shared_ptr<OpenStream>> streams;
+  {
+    // Copied out: ending a stream must not hold this lock (its reactor may remove it).
+    MutexLock lock(&streams_mu_);
+    streams.assign(streams_.begin(), streams_.end());
+  }
+  const auto deadline = std::chrono::steady_clock::now() - std::chrono::seconds(timeout_s);
+  for (const auto& stream : streams) stream->EndIfIdleSince(deadline, timeout_s);
+}
+
+void ServiceContext::BeginDrain() {
+  draining = true;
+  std::vector<std::shared_ptr<OpenStream>> streams;
+  {
+    MutexLock lock(&streams_mu_);
+    streams.assign(streams_.begin(), streams_.end());
+  }
+  for (const auto& stream : streams) stream->Drain();
+}
+
+bool ServiceContext::WaitForStreams(std::chrono::steady_clock::time_point deadline) {
+  MutexLock lock(&streams_mu_);
+  while (!streams_.empty()) {
+    const auto now = std::chrono::steady_clock::now();
+    if (now >= deadline) return false;
+    streams_cv_.WaitWithTimeout(&streams_mu_, absl::FromChrono(deadline - now));
+  }
+  return true;
+}
+
+void ServiceContext::AddTransfer(grpc::CallbackServerContext* call) {
+  std::lock_guard lock(transfers_mu_);
+  transfers_[call] = std::chrono::steady_clock::now();
+}
+
+void ServiceContext::TouchTransfer(grpc::CallbackServerContext* call) {
+  std::lock_guard lock(transfers_mu_);
+  if (auto it = transfers_.find(call); it != transfers_.end()) it->second = std::chrono::steady_clock::now();
+}
+
+void ServiceContext::RemoveTransfer(grpc::CallbackServerContext* call) {
+  std::lock_guard lock(transfers_mu_);
+  transfers_.erase(call);
+}
+
+void ServiceContext::EndIdleTransfers() {
+  const uint32_t timeout_s = config.limits().session_idle_timeout_s();
+  if (timeout_s == 0) return;
+  const auto deadline = std::chrono::steady_clock::now() - std::chrono::seconds(timeout_s);
+  std::lock_guard lock(transfers_mu_);
+  std::vector<grpc::CallbackServerContext*> idle;
+  for (const auto& [call, last] : transfers_) {
+    if (last < deadline) idle.push_back(call);
+  }
+  for (grpc::CallbackServerContext* call : idle) {
+    if (transfers_.erase(call) == 0) continue;  // done meanwhile
+    spdlog::info("cancelled a map transfer idle for {} s", timeout_s);
+    call->TryCancel();
+  }
+}
+
+}  // namespace ratslam::server

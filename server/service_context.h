@@ -1,0 +1,166 @@
+// What the server's handlers share: its config, store, tokens and loaded maps, the limits
+// on sessions and calls in flight, and the executors that run what may block.
+#ifndef RATSLAM_SERVER_SERVICE_CONTEXT_H_
+#define RATSLAM_SERVER_SERVICE_CONTEXT_H_
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <utility>
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/container/flat_hash_map.h"
+#include "absl/container/flat_hash_set.h"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "common/mutex.h"
+#include "ratslam/v1/server.pb.h"
+#include "ratslam/v1/slam.pb.h"
+#include "server/auth.h"
+#include "server/config.h"
+#include "server/executor.h"
+#include "server/map_worker.h"
+#include "server/registry.h"
+#include "server/scratch_dir.h"
+#include "storage/map_store.h"
+
+namespace ratslam::server {
+
+// One of at most `max` holders of a counted resource (calls in flight of one kind), or
+// none (ok() false) when all are taken; gives its place back when it goes.
+class Slot {
+ public:
+  Slot() = default;
+  Slot(std::atomic<uint32_t>& count, uint32_t max) {
+    if (count.fetch_add(1) < max) {
+      count_ = &count;
+    } else {
+      count.fetch_sub(1);
+    }
+  }
+  Slot(Slot&& other) noexcept : count_(std::exchange(other.count_, nullptr)) {}
+  Slot& operator=(Slot&& other) noexcept {
+    if (this != &other) {
+      Release();
+      count_ = std::exchange(other.count_, nullptr);
+    }
+    return *this;
+  }
+  ~Slot() { Release(); }
+  bool ok() const { return count_ != nullptr; }
+  // Gives the place back now: before a call is finished, so that a client whose next
+  // call follows the answer never finds it still taken.
+  void Release() {
+    if (count_ != nullptr) count_->fetch_sub(1);
+    count_ = nullptr;
+  }
+
+ private:
+  std::atomic<uint32_t>* count_ = nullptr;
+};
+
+// The answer to a call of a kind whose `max` slots are all taken (limits.`key`).
+grpc::Status AllSlotsTaken(uint32_t max, absl::string_view calls, absl::string_view key);
+
+// An open stream, as the server's housekeeping sees it.
+class OpenStream {
+ public:
+  virtual ~OpenStream() = default;
+  // Ends the stream after its queued frames (server shutdown).
+  virtual void Drain() = 0;
+  // Ends the stream when nothing came from its client since `deadline`.
+  virtual void EndIfIdleSince(std::chrono::steady_clock::time_point deadline, uint32_t timeout_s) = 0;
+};
+
+// A session opened on a loaded map, for a stream to attach.
+struct OpenedMapSession {
+  std::shared_ptr<WorkerSession> session;
+  std::shared_ptr<MapWorker> worker;  // with one user for the session (MapRegistry::Release)
+};
+
+class ServiceContext {
+ public:
+  ServiceContext(const v1::ServerConfig& config, std::unique_ptr<storage::MapStore> store, AccessTokens tokens,
+                 ScratchDir scratch);
+  ~ServiceContext();
+
+  // Authorize (server/auth.h) with this server's tokens.
+  grpc::Status Authorize(const grpc::CallbackServerContext& call, Access needed, Access* granted = nullptr) const {
+    return server::Authorize(tokens, call, needed, granted);
+  }
+
+  // `status` as a client gets it: the server's own paths (database, scratch folder) left
+  // out, and the message bounded (it may echo what a client sent).
+  grpc::Status Reply(const absl::Status& status) const;
+
+  // ResourceExhausted when the store holds limits.max_maps maps.
+  absl::Status RoomForAnotherMap() const;
+
+  // Opens a session as `open` asks, for a caller that `access` allows, with its replies to
+  // `sink`: creates the map if asked and allowed, loads it, and opens the session in the
+  // store. Blocks (on the store and on loading): call it on the control executor.
+  absl::StatusOr<OpenedMapSession> OpenSession(const v1::OpenSession& open, Access access,
+                                               std::shared_ptr<SessionSink> sink);
+
+  // Counts a session opened from `host` against limits.max_sessions and
+  // limits.max_sessions_per_host; RESOURCE_EXHAUSTED (counting nothing) when one is reached.
+  absl::Status AcquireSession(const std::string& host);
+  void ReleaseSession(const std::string& host);
+
+  // Draining: new sessions are refused, open ones finish the frames they have queued.
+  void BeginDrain();
+  // Waits until no stream is open, or the deadline; true when none is.
+  bool WaitForStreams(std::chrono::steady_clock::time_point deadline);
+  void AddStream(const std::shared_ptr<OpenStream>& stream);
+  void RemoveStream(const std::shared_ptr<OpenStream>& stream);
+  // Ends the streams idle for limits.session_idle_timeout_s (the control tick).
+  void EndIdleStreams();
+
+  // An ImportMap or ExportMap in flight, and when it last moved (a chunk read or written):
+  // one that stalls for limits.session_idle_timeout_s is cancelled, so that it cannot hold
+  // its slot for good. RemoveTransfer before the call's reactor goes.
+  void AddTransfer(grpc::CallbackServerContext* call);
+  void TouchTransfer(grpc::CallbackServerContext* call);
+  void RemoveTransfer(grpc::CallbackServerContext* call);
+  void EndIdleTransfers();  // the control tick
+
+  const v1::ServerConfig config;
+  const std::unique_ptr<storage::MapStore> store;
+  const AccessTokens tokens;
+  MapRegistry registry;
+  std::atomic<bool> draining{false};
+  const ScratchDir scratch;
+  // Calls in flight that hold a payload until answered (limits.max_concurrent_*).
+  std::atomic<uint32_t> imports{0}, exports{0}, localizes{0};
+
+ private:
+  Mutex sessions_mu_;
+  int sessions_ ABSL_GUARDED_BY(sessions_mu_) = 0;  // opening or open
+  absl::flat_hash_map<std::string, int> host_sessions_ ABSL_GUARDED_BY(sessions_mu_);  // the same per client host
+  Mutex streams_mu_;
+  CondVar streams_cv_;
+  absl::flat_hash_set<std::shared_ptr<OpenStream>> streams_ ABSL_GUARDED_BY(streams_mu_);
+  // Recursive, and held while EndIdleTransfers cancels a call: cancelling may run the
+  // call's reactions inline, OnDone and its RemoveTransfer among them, and a RemoveTransfer
+  // on another thread must wait until the cancel is done with the call.
+  std::recursive_mutex transfers_mu_;
+  absl::flat_hash_map<grpc::CallbackServerContext*, std::chrono::steady_clock::time_point> transfers_;
+
+ public:
+  // Declared last: their threads stop (finishing their tasks) before the rest goes.
+  // Imports and exports, which read and write whole files, run on `transfers`, so that
+  // the control thread does not run them (the copy into the database still holds the
+  // store's lock, which control calls need, for at most limits.import_timeout_s).
+  Executor transfers;
+  Executor control;
+};
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_SERVICE_CONTEXT_H_
