@@ -1,4 +1,5 @@
-# ratslam_storage: the SQLite map store, and the ratslam-map command line tool.
+# ratslam_storage: the map store interface with its SQLite and in-memory implementations,
+# LiveMap over any of them, and the ratslam-map command line tool.
 # The digest map files travel with (the server and the client library both need it).
 add_library(ratslam_file_digest file_digest.cc)
 target_include_directories(ratslam_file_digest PUBLIC ${PROJECT_SOURCE_DIR})
@@ -7,6 +8,8 @@ ratslam_warnings(ratslam_file_digest)
 
 add_library(ratslam_storage
   live_map.cc
+  map_store.cc
+  memory_map_store.cc
   schema.cc
   sqlite.cc
   sqlite_map_check.cc

@@ -39,6 +39,7 @@ target_link_libraries(core_tests PRIVATE hwy::hwy)
 ratslam_test(storage_tests
   storage/crash_test.cc
   storage/live_map_test.cc
+  storage/map_store_contract_test.cc
   storage/resume_test.cc
   storage/sqlite_map_store_test.cc
 )
@@ -51,6 +52,7 @@ ratslam_test(server_tests
   server/crash_consistency_test.cc
   server/frames_test.cc
   server/hostile_client_test.cc
+  server/map_worker_test.cc
   server/registry_test.cc
   server/server_test.cc
 )

@@ -4,7 +4,6 @@
 
 #include "core/agent.h"
 #include "gtest/gtest.h"
-#include "storage/sqlite_map_store.h"
 #include "tests/storage/store_test_util.h"
 #include "tests/test_util.h"
 
@@ -18,11 +17,13 @@ using testing::LoopFrames;
 using testing::LoopOptions;
 using testing::MapFrames;
 
-class LiveMapTest : public testing::TempDirTest {
+// On either store: LiveMap needs only the MapStore interface.
+class LiveMapTest : public testing::TempDirTest, public ::testing::WithParamInterface<testing::StoreKind> {
  protected:
   void SetUp() override {
     TempDirTest::SetUp();
-    store_ = std::move(*OpenSqliteMapStore(Path("maps.db"), {}));
+    store_ = testing::NewStore(GetParam(), Path("maps.db"));
+    ASSERT_NE(store_, nullptr);
     ASSERT_TRUE(store_->CreateMap("loop", LoopOptions()).ok());
   }
   std::unique_ptr<LiveMap> Open(size_t checkpoint_every) {
@@ -43,7 +44,7 @@ class LiveMapTest : public testing::TempDirTest {
   std::unique_ptr<MapStore> store_;
 };
 
-TEST_F(LiveMapTest, CheckpointsAtItsCadenceAndEndsWithTheStateSavedAndThePosesSolved) {
+TEST_P(LiveMapTest, CheckpointsAtItsCadenceAndEndsWithTheStateSavedAndThePosesSolved) {
   std::unique_ptr<LiveMap> live = Open(50);
   ASSERT_NE(live, nullptr);
   absl::StatusOr<LiveSession*> session = live->OpenSession("robot", SessionMode::kMapping, false);
@@ -78,7 +79,7 @@ TEST_F(LiveMapTest, CheckpointsAtItsCadenceAndEndsWithTheStateSavedAndThePosesSo
   EXPECT_THAT(live->End(&stray, true), StatusIs(absl::StatusCode::kNotFound));
 }
 
-TEST_F(LiveMapTest, LocalisationChangesNothingAndCountsNoMappedFrame) {
+TEST_P(LiveMapTest, LocalisationChangesNothingAndCountsNoMappedFrame) {
   std::unique_ptr<LiveMap> live = Open(1);
   ASSERT_NE(live, nullptr);
   absl::StatusOr<LiveSession*> mapping = live->OpenSession("robot", SessionMode::kMapping, false);
@@ -99,7 +100,7 @@ TEST_F(LiveMapTest, LocalisationChangesNothingAndCountsNoMappedFrame) {
   EXPECT_EQ(Session(id).frames, 100u);
 }
 
-TEST_F(LiveMapTest, AResumeStateThatDoesNotFitIsRefusedAndEndsTheSessionWithNothingSaved) {
+TEST_P(LiveMapTest, AResumeStateThatDoesNotFitIsRefusedAndEndsTheSessionWithNothingSaved) {
   std::unique_ptr<LiveMap> live = Open(50);
   ASSERT_NE(live, nullptr);
   RatSlamOptions other = LoopOptions();
@@ -117,6 +118,10 @@ TEST_F(LiveMapTest, AResumeStateThatDoesNotFitIsRefusedAndEndsTheSessionWithNoth
   EXPECT_FALSE(session.closed_cleanly);
   EXPECT_FALSE(session.has_agent_state) << "a state nobody continued could be resumed from";
 }
+
+INSTANTIATE_TEST_SUITE_P(Stores, LiveMapTest,
+                         ::testing::Values(testing::StoreKind::kSqlite, testing::StoreKind::kMemory),
+                         testing::StoreKindName);
 
 }  // namespace
 }  // namespace ratslam::storage

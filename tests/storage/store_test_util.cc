@@ -11,9 +11,11 @@
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_replace.h"
 #include "common/file_util.h"
 #include "common/status_macros.h"
 #include "eval/sim.h"
+#include "storage/memory_map_store.h"
 #include "tests/test_util.h"
 
 namespace ratslam::storage::testing {
@@ -22,13 +24,26 @@ namespace fs = std::filesystem;
 
 void TempDirTest::SetUp() {
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  dir_ = absl::StrCat(::testing::TempDir(), "ratslam_", info->test_suite_name(), "_", info->name(), "_", getpid());
+  // Parameterised tests' names hold slashes ("Stores/LiveMapTest", "Ends/Sqlite").
+  const std::string name = absl::StrReplaceAll(absl::StrCat(info->test_suite_name(), "_", info->name()), {{"/", "_"}});
+  dir_ = absl::StrCat(::testing::TempDir(), "ratslam_", name, "_", getpid());
   fs::remove_all(dir_);
   fs::create_directories(dir_);
 }
 
 void TempDirTest::TearDown() {
   if (!HasFailure()) fs::remove_all(dir_);
+}
+
+std::unique_ptr<MapStore> NewStore(StoreKind kind, const std::string& sqlite_path) {
+  if (kind == StoreKind::kMemory) return NewMemoryMapStore();
+  absl::StatusOr<std::unique_ptr<MapStore>> store = OpenSqliteMapStore(sqlite_path, {});
+  EXPECT_TRUE(store.ok()) << store.status();
+  return store.ok() ? std::move(*store) : nullptr;
+}
+
+std::string StoreKindName(const ::testing::TestParamInfo<StoreKind>& info) {
+  return info.param == StoreKind::kMemory ? "Memory" : "Sqlite";
 }
 
 Frame StoredFrame::frame() const {

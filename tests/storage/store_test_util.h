@@ -4,6 +4,8 @@
 #define RATSLAM_TESTS_STORAGE_STORE_TEST_UTIL_H_
 
 #include <cstdint>
+#include <memory>
+#include <ostream>
 #include <string>
 #include <vector>
 
@@ -26,6 +28,14 @@ class TempDirTest : public ::testing::Test {
  private:
   std::string dir_;
 };
+
+// The two MapStore implementations, for tests that hold for both.
+enum class StoreKind { kSqlite, kMemory };
+// A new, empty store of `kind`: the SQLite one on a new file at `sqlite_path`.
+std::unique_ptr<MapStore> NewStore(StoreKind kind, const std::string& sqlite_path);
+inline void PrintTo(StoreKind kind, std::ostream* os) { *os << (kind == StoreKind::kMemory ? "memory" : "sqlite"); }
+// "Sqlite", "Memory": for parameterised test names.
+std::string StoreKindName(const ::testing::TestParamInfo<StoreKind>& info);
 
 // One frame of a route, its image owned.
 struct StoredFrame {
