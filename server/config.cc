@@ -16,10 +16,9 @@ namespace {
 }  // namespace
 
 absl::StatusOr<ServerConfig> LoadServerConfig(const std::string& path) {
-  absl::StatusOr<std::string> text = ReadFileToString(path);
-  if (!text.ok()) return text.status();
+  RATSLAM_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path));
   ServerConfig config;
-  if (absl::Status s = ParseTextStrict(*text, path, &config); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(ParseTextStrict(text, path, &config));
   return config;
 }
 
@@ -35,7 +34,7 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
   if (absl::Status s = ValidateOptions(config.default_options()); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("default_options.", s.message()));
   }
-  if (absl::Status s = storage::ValidateStoreOptions(config.store()); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(storage::ValidateStoreOptions(config.store()));
   const ServerConfig::Limits& l = config.limits();
   if (l.max_message_bytes() < 1024) return absl::InvalidArgumentError("limits.max_message_bytes must be at least 1024");
   if (l.max_sessions() == 0) return absl::InvalidArgumentError("limits.max_sessions must be at least 1");

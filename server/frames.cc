@@ -8,6 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 
 namespace ratslam::server {
 namespace {
@@ -224,9 +225,7 @@ absl::StatusOr<Frame> ToEngineFrame(const v1::Frame& frame, uint32_t max_pixels,
   f.timestamp = frame.timestamp();
   if (frame.has_odometry()) f.odometry = Odometry{frame.odometry().v_trans(), frame.odometry().v_rot()};
   if (frame.has_image()) {
-    absl::StatusOr<ImageView> image = DecodeImage(frame.image(), max_pixels, decoded);
-    if (!image.ok()) return image.status();
-    f.image = *image;
+    RATSLAM_ASSIGN_OR_RETURN(f.image, DecodeImage(frame.image(), max_pixels, decoded));
   }
   return f;
 }

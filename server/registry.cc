@@ -3,6 +3,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 #include "server/config.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
@@ -111,7 +112,7 @@ absl::Status MapRegistry::Unload(const std::string& name) {
   std::shared_ptr<MapWorker> worker;
   {
     MutexLock lock(&mu_);
-    if (absl::Status s = TakeIdleLocked(name, worker); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(TakeIdleLocked(name, worker));
   }
   worker.reset();  // joins (and checkpoints), outside the lock
   return absl::OkStatus();
@@ -124,7 +125,7 @@ absl::Status MapRegistry::BeginReplace(const std::string& name) {
     if (loading_.contains(name) || replacing_.contains(name)) {
       return absl::FailedPreconditionError(absl::StrCat("map '", name, "' is being loaded or replaced"));
     }
-    if (absl::Status s = TakeIdleLocked(name, worker); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(TakeIdleLocked(name, worker));
     replacing_.insert(name);
   }
   worker.reset();

@@ -21,6 +21,7 @@
 #include "absl/time/time.h"
 #include "common/file_util.h"
 #include "common/frame_memory.h"
+#include "common/status_macros.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
 #include "storage/sqlite_map_store.h"
@@ -102,40 +103,36 @@ void RaiseDescriptorLimit() {
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config) {
-  if (absl::Status s = ValidateServerConfig(config); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(ValidateServerConfig(config));
   RaiseDescriptorLimit();
   KeepFrameMemory();
-  absl::StatusOr<AccessTokens> tokens = ReadAccessTokens(config);
-  if (!tokens.ok()) return tokens.status();
+  RATSLAM_ASSIGN_OR_RETURN(AccessTokens tokens, ReadAccessTokens(config));
   storage::OpenOptions store_options;
   store_options.store = config.store();
-  absl::StatusOr<std::unique_ptr<storage::MapStore>> store = storage::OpenSqliteMapStore(config.db(), store_options);
-  if (!store.ok()) return store.status();
+  RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<storage::MapStore> store,
+                           storage::OpenSqliteMapStore(config.db(), store_options));
   // Their processes are gone: a session still open in the database did not end cleanly.
-  if (absl::StatusOr<int> abandoned = (*store)->EndAbandonedSessions(); !abandoned.ok()) return abandoned.status();
+  RATSLAM_RETURN_IF_ERROR(store->EndAbandonedSessions().status());
 
   std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
   if (config.tls().has_cert_file()) {
-    absl::StatusOr<std::string> cert = ReadPem(config.tls().cert_file(), "certificate");
-    if (!cert.ok()) return cert.status();
-    absl::StatusOr<std::string> key = ReadPem(config.tls().key_file(), "key");
-    if (!key.ok()) return key.status();
+    RATSLAM_ASSIGN_OR_RETURN(std::string cert, ReadPem(config.tls().cert_file(), "certificate"));
+    RATSLAM_ASSIGN_OR_RETURN(std::string key, ReadPem(config.tls().key_file(), "key"));
     grpc::SslServerCredentialsOptions ssl;
-    ssl.pem_key_cert_pairs.push_back({*key, *cert});
+    ssl.pem_key_cert_pairs.push_back({std::move(key), std::move(cert)});
     credentials = grpc::SslServerCredentials(ssl);
   }
 
-  absl::StatusOr<ScratchDir> scratch = ScratchDir::Prepare(config.db());
-  if (!scratch.ok()) return scratch.status();
+  RATSLAM_ASSIGN_OR_RETURN(ScratchDir scratch, ScratchDir::Prepare(config.db()));
 
   std::unique_ptr<Server> server(new Server());
   server->context_ =
-      std::make_unique<ServiceContext>(config, std::move(*store), std::move(*tokens), std::move(*scratch));
+      std::make_unique<ServiceContext>(config, std::move(store), std::move(tokens), std::move(scratch));
   server->slam_ = std::make_unique<SlamServiceImpl>(*server->context_);
   server->maps_ = std::make_unique<MapServiceImpl>(*server->context_);
   server->credentials_ = std::move(credentials);
   WatchGrpcLog();
-  if (absl::Status s = server->Listen(config.listen()); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(server->Listen(config.listen()));
   const std::string host = config.listen().substr(0, config.listen().rfind(':'));
   server->address_ = absl::StrCat(host, ":", server->port());
   server->watchdog_ = std::thread([s = server.get()] { s->Watch(); });

@@ -3,6 +3,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 
 namespace ratslam::storage {
 
@@ -191,7 +192,7 @@ std::span<const uint8_t> Statement::Blob(int column) const {
 }
 
 absl::StatusOr<Transaction> Transaction::Begin(Database& db, Kind kind) {
-  if (absl::Status s = db.Exec(kind == Kind::kWrite ? "BEGIN IMMEDIATE" : "BEGIN DEFERRED"); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(db.Exec(kind == Kind::kWrite ? "BEGIN IMMEDIATE" : "BEGIN DEFERRED"));
   return Transaction(&db);
 }
 

@@ -72,11 +72,10 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
       std::promise<absl::Status> checkpointed;
       worker->Post([&checkpointed](MapWorker& w) { checkpointed.set_value(w.live().SolveAndCheckpoint()); });
       worker.reset();
-      if (absl::Status s = checkpointed.get_future().get(); !s.ok()) return s;
+      RATSLAM_RETURN_IF_ERROR(checkpointed.get_future().get());
     }
-    absl::StatusOr<std::string> folder = context_.scratch.CreateFolder("export-");
-    if (!folder.ok()) return folder.status();
-    const std::string path = *folder + "/map.db";
+    RATSLAM_ASSIGN_OR_RETURN(const std::string folder, context_.scratch.CreateFolder("export-"));
+    const std::string path = folder + "/map.db";
     absl::Status s = context_.store->ExportMap(name, path);
     // Sent from the file, a chunk at a time, not from a copy in memory; it is unlinked
     // at once, so that nothing is left behind whatever happens to the call.
@@ -86,7 +85,7 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
     }
     RemoveDatabaseFiles(path);
     std::error_code ec;
-    fs::remove(*folder, ec);
+    fs::remove(folder, ec);
     return s;
   }
 
