@@ -6,6 +6,7 @@
 #include <system_error>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 #include "core/angles.h"
 
 namespace ratslam {
@@ -23,7 +24,7 @@ const char* ExperienceActionName(ExperienceAction action) {
 }
 
 absl::StatusOr<std::unique_ptr<Engine>> Engine::Create(const RatSlamOptions& options) {
-  if (absl::Status s = ValidateOptions(options); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(ValidateOptions(options));
   try {
     return std::unique_ptr<Engine>(new Engine(options));
   } catch (const std::system_error& e) {
@@ -75,8 +76,8 @@ absl::Status Engine::Recognize(const Map& map, const ImageView& image, const Rec
   if (map.templates().cell_count() != matcher_.cell_count()) {
     return absl::FailedPreconditionError("the map's templates do not have this engine's size");
   }
-  if (absl::Status s = preprocessor_.CheckImage(image); !s.ok()) return s;
-  if (absl::Status s = preprocessor_.Process(image, view_); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(preprocessor_.CheckImage(image));
+  RATSLAM_RETURN_IF_ERROR(preprocessor_.Process(image, view_));
   RecognizeView(map, view_, options, recognition);
   return absl::OkStatus();
 }
@@ -166,9 +167,9 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
                                                    " s moves more than ", kMaxMotion, " m or rad in one frame"));
   }
   if (frame.image) {
-    if (absl::Status s = preprocessor_.CheckImage(*frame.image); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(preprocessor_.CheckImage(*frame.image));
     if (!frame.odometry) {
-      if (absl::Status s = visual_odometry_.CheckImage(*frame.image); !s.ok()) return s;
+      RATSLAM_RETURN_IF_ERROR(visual_odometry_.CheckImage(*frame.image));
     }
   }
   return absl::OkStatus();
@@ -176,7 +177,7 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
 
 absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame,
                          FrameResult* result) {
-  if (absl::Status s = Validate(map, agent, frame); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(Validate(map, agent, frame));
   // Validation passed: from here on nothing can fail, so a frame is applied entirely or
   // not at all.
   *result = FrameResult{};
@@ -184,7 +185,7 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
   PoseCellState& pc = agent.pose_cells;
 
   if (frame.image) {
-    if (absl::Status s = preprocessor_.Process(*frame.image, view_); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(preprocessor_.Process(*frame.image, view_));
   } else if (frame.view) {
     std::copy(frame.view->begin(), frame.view->end(), view_.begin());
   }

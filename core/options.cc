@@ -305,7 +305,7 @@ absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_na
 
 absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text, absl::string_view source_name) {
   RatSlamOptions options;
-  if (absl::Status s = ParseTextStrict(text, source_name, &options); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(ParseTextStrict(text, source_name, &options));
   return Validated(std::move(options), source_name);
 }
 

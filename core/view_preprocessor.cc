@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 
 namespace ratslam {
 namespace {
@@ -128,7 +129,7 @@ void ViewPreprocessor::PatchNormalise() {
 }
 
 absl::Status ViewPreprocessor::Process(const ImageView& image, std::span<uint8_t> cells) {
-  if (absl::Status s = CheckImage(image); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(CheckImage(image));
   if (cells.size() != intensities_.size()) {
     return absl::InvalidArgumentError(absl::StrCat("view buffer holds ", cells.size(),
                                                    " cells, the template has ", intensities_.size()));

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 #include "core/angles.h"
 
 namespace ratslam {
@@ -90,7 +91,7 @@ absl::Status VisualOdometry::CheckImage(const ImageView& image) const {
       image.stride < image.width * BytesPerPixel(image.format)) {
     return absl::InvalidArgumentError("visual odometry needs a non-empty image");
   }
-  if (absl::Status s = CheckRegion(image, VtransRegion(image), "vtrans"); !s.ok()) return s;
+  RATSLAM_RETURN_IF_ERROR(CheckRegion(image, VtransRegion(image), "vtrans"));
   return CheckRegion(image, VrotRegion(image), "vrot");
 }
 

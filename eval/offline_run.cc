@@ -10,6 +10,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "common/status_macros.h"
 #include "core/angles.h"
 #include "core/view_preprocessor.h"
 #include "nlohmann/json.hpp"
@@ -61,7 +62,7 @@ absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& eng
   const auto start = Clock::now();
   DatasetFrame frame;
   for (size_t i = 0; i < dataset.size(); ++i) {
-    if (absl::Status s = dataset.Read(i, &frame); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(dataset.Read(i, &frame));
     Frame input;
     input.timestamp = frame.timestamp;
     input.image = frame.view();
@@ -129,7 +130,7 @@ absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Datas
   const auto start = Clock::now();
   DatasetFrame frame;
   for (size_t i = 0; i < dataset.size(); ++i) {
-    if (absl::Status s = dataset.Read(i, &frame); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(dataset.Read(i, &frame));
     if (absl::Status s = preprocessor.Process(frame.view(), cells); !s.ok()) {
       return absl::Status(s.code(), absl::StrCat(frame.name, " (frame ", i, "): ", s.message()));
     }
@@ -259,7 +260,7 @@ absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSum
   std::ofstream tum, kitti, csv, json;
   for (auto [name, stream] : {std::pair{"trajectory.tum", &tum}, std::pair{"trajectory.kitti", &kitti},
                               std::pair{"frames.csv", &csv}, std::pair{"summary.json", &json}}) {
-    if (absl::Status s = open(name, *stream); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(open(name, *stream));
   }
   tum << "# timestamp x y z qx qy qz qw (experience-map frame, heading about z)\n";
   csv << "frame,t,landmark,template,distance,s_c,s_m,experience,action,loop_closure,x,y,theta,v_trans,v_rot,"
@@ -300,7 +301,7 @@ absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSum
   absl::StatusOr<AteResult> ate = ComputePlanarAte(truth, estimate, summary.alignment);
   if (ate.ok()) {
     std::ofstream aligned;
-    if (absl::Status s = open("aligned.csv", aligned); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(open("aligned.csv", aligned));
     aligned << "t,x,y,truth_x,truth_y,error\n";
     const Eigen::Matrix4d& a = ate->alignment;
     for (size_t i = 0; i < estimate.size(); ++i) {

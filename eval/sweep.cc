@@ -14,6 +14,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "common/status_macros.h"
 #include "core/engine.h"
 #include "core/view_preprocessor.h"
 #include "core/visual_odometry.h"
@@ -30,7 +31,7 @@ absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, Dataset&
   const bool tty = isatty(STDERR_FILENO);
   DatasetFrame frame;
   for (size_t i = 0; i < dataset.size(); ++i) {
-    if (absl::Status s = dataset.Read(i, &frame); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(dataset.Read(i, &frame));
     const ImageView image = frame.view();
     std::span<uint8_t> cells(cache.views.data() + i * cache.cells, cache.cells);
     if (absl::Status s = preprocessor.Process(image, cells); !s.ok()) {
@@ -78,7 +79,7 @@ absl::StatusOr<RunResult> RunCached(const RatSlamOptions& options, const CachedF
     record.index = i;
     record.timestamp = frames.stamps[i];
     record.truth = frames.truth[i];
-    if (absl::Status s = (*engine)->Step(*map, agent, input, &record.result); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR((*engine)->Step(*map, agent, input, &record.result));
     if (record.result.new_experience) {
       run.experience_truth.resize(*record.result.new_experience + 1);
       run.experience_truth[*record.result.new_experience] = frames.truth[i];
@@ -215,7 +216,7 @@ absl::StatusOr<std::vector<SweepPoint>> RunSweep(const RatSlamOptions& base, con
   }
   if (points.empty()) return absl::InvalidArgumentError("no pair of thresholds with s_m <= s_c");
   for (const SweepPoint& p : points) {
-    if (absl::Status s = ValidateOptions(WithFixedThresholds(base, p.s_c, p.s_m)); !s.ok()) return s;
+    RATSLAM_RETURN_IF_ERROR(ValidateOptions(WithFixedThresholds(base, p.s_c, p.s_m)));
   }
   const size_t repetitions = std::max<size_t>(1, options.odometry_runs.size());
   for (SweepPoint& p : points) p.runs.resize(repetitions);
