@@ -3,6 +3,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/check.h"
 #include "common/status_macros.h"
 #include "server/config.h"
 #include "server/status.h"
@@ -86,6 +87,7 @@ void MapRegistry::Release(const std::string& name) {
   MutexLock lock(&mu_);
   auto it = maps_.find(name);
   if (it == maps_.end()) return;
+  RATSLAM_CHECK(it->second.users > 0);  // a Release without its Acquire
   if (--it->second.users == 0) it->second.idle_since = std::chrono::steady_clock::now();
 }
 

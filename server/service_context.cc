@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_replace.h"
+#include "common/check.h"
 #include "common/status_macros.h"
 #include "spdlog/spdlog.h"
 
@@ -104,6 +105,7 @@ absl::Status ServiceContext::AcquireSession(const std::string& host) {
 
 void ServiceContext::ReleaseSession(const std::string& host) {
   MutexLock lock(&sessions_mu_);
+  RATSLAM_CHECK(sessions_ > 0);  // a ReleaseSession without its AcquireSession
   --sessions_;
   if (auto it = host_sessions_.find(host); it != host_sessions_.end() && --it->second <= 0) host_sessions_.erase(it);
 }

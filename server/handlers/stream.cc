@@ -9,6 +9,7 @@
 
 #include "absl/base/thread_annotations.h"
 #include "absl/strings/str_cat.h"
+#include "common/check.h"
 #include "common/mutex.h"
 #include "server/frames.h"
 #include "server/reactor.h"
@@ -258,6 +259,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     if (ops.read || ops.write != nullptr) {
       ++pins_;
     } else if (phase_ == Phase::kEnding && !writing_ && outbox_.empty() && pins_ == 0) {
+      RATSLAM_CHECK(final_status_.has_value());
       phase_ = Phase::kFinished;
       ops.finish = *final_status_;
     }
@@ -280,6 +282,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   }
 
   Ops UnpinLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    RATSLAM_CHECK(pins_ > 0);
     --pins_;
     return NextOpsLocked();
   }
@@ -312,6 +315,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       return;
     }
     last_seq_ = frame.seq();
+    RATSLAM_CHECK(worker_ != nullptr);
     ++in_flight_;
     worker_->Submit(session_, std::move(*request_.mutable_frame()));
   }
@@ -397,6 +401,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
 
   // Asks the worker to end the session after its queued frames; its Ended follows.
   void CloseSessionLocked(const absl::Status& status, bool cleanly) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    RATSLAM_CHECK(phase_ == Phase::kOpen && session_ != nullptr && worker_ != nullptr);
     phase_ = Phase::kClosing;
     worker_->Close(session_, status, cleanly);
   }
