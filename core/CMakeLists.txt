@@ -4,6 +4,7 @@
 add_library(ratslam_core
   adaptive_thresholds.cc
   agent.cc
+  chain_reduced_laplacian.cc
   engine.cc
   experience_map.cc
   local_view.cc

@@ -20,6 +20,7 @@ ratslam_test(core_tests
   test_util_test.cc
   core/adaptive_thresholds_test.cc
   core/angles_test.cc
+  core/chain_reduced_laplacian_test.cc
   core/config_files_test.cc
   core/engine_test.cc
   core/experience_map_test.cc
@@ -34,7 +35,7 @@ add_library(ratslam_store_test_util STATIC storage/store_test_util.cc)
 target_link_libraries(ratslam_store_test_util PUBLIC ratslam_test_util ratslam_storage ratslam_eval SQLite::SQLite3)
 ratslam_warnings(ratslam_store_test_util)
 
-target_link_libraries(core_tests PRIVATE hwy::hwy)
+target_link_libraries(core_tests PRIVATE hwy::hwy Eigen3::Eigen)
 
 ratslam_test(storage_tests
   storage/crash_test.cc
