@@ -10,6 +10,7 @@
 #include "core/adaptive_thresholds.h"
 #include "core/angles.h"
 #include "core/engine.h"
+#include "core/experience_cursor.h"
 #include "core/experience_map.h"
 #include "core/local_view.h"
 #include "core/pose_cells.h"

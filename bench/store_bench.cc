@@ -14,6 +14,7 @@
 #include "absl/strings/str_cat.h"
 #include "benchmark/benchmark.h"
 #include "core/engine.h"
+#include "core/experience_cursor.h"
 #include "storage/sqlite_map_store.h"
 
 namespace ratslam::storage {

@@ -6,6 +6,7 @@ add_library(ratslam_core
   agent.cc
   chain_reduced_laplacian.cc
   engine.cc
+  experience_cursor.cc
   experience_map.cc
   local_view.cc
   map.cc

@@ -8,7 +8,7 @@
 #include <optional>
 
 #include "absl/status/statusor.h"
-#include "core/experience_map.h"
+#include "core/experience_cursor.h"
 #include "core/options.h"
 #include "core/pose_cells.h"
 #include "core/visual_odometry.h"

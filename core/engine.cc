@@ -7,6 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/angles.h"
+#include "core/experience_cursor.h"
 
 namespace ratslam {
 

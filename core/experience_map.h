@@ -1,6 +1,6 @@
 // The experience map: a graph of experiences (places with a metric pose) joined by
-// odometric links, relaxed so that poses agree with the links; and the per-agent cursor
-// that dead-reckons from the current experience.
+// odometric links, relaxed so that poses agree with the links. The per-agent cursor that
+// dead-reckons from the current experience is in core/experience_cursor.h.
 #ifndef RATSLAM_CORE_EXPERIENCE_MAP_H_
 #define RATSLAM_CORE_EXPERIENCE_MAP_H_
 
@@ -8,8 +8,6 @@
 #include <optional>
 #include <span>
 #include <vector>
-
-#include "core/types.h"
 
 namespace ratslam {
 
@@ -75,8 +73,8 @@ class ExperienceGraph {
   // cyclic projections, which settle into a cycle), so the two are compared by the error
   // of the maps they give, not pose for pose; they agree exactly when the links do.
   // Chains and dead ends are eliminated exactly and only the junctions of loop closures
-  // are factorised, so a solve grows with the closures more than with the graph
-  // (docs/performance.md has the figures).
+  // are factorised (core/chain_reduced_laplacian.h), so a solve grows with the closures
+  // more than with the graph (docs/performance.md has the figures).
   void SolveLeastSquares();
 
   // Rough bytes held by experiences and links.
@@ -86,41 +84,6 @@ class ExperienceGraph {
   std::vector<Experience> experiences_;
   std::vector<Link> links_;
 };
-
-// One agent's place in the graph: the current experience and the odometry integrated since
-// it was entered (world-frame displacement, absolute facing, elapsed time).
-struct ExperienceCursor {
-  std::optional<uint32_t> current;
-  double accum_x = 0;
-  double accum_y = 0;
-  double accum_facing = 0;
-  double accum_time = 0;
-  double relative_rad = 0;  // view heading correction applied when it was entered
-
-  // Dead-reckons by `odometry` over `dt` seconds (heading first, as OpenRatSLAM).
-  void Integrate(const Odometry& odometry, double dt);
-};
-
-// The agent's pose: the current experience's pose plus the displacement since it, or the
-// displacement from the origin before any experience exists.
-Pose2D CurrentPose(const ExperienceGraph& graph, const ExperienceCursor& cursor);
-
-// Creates an experience at the current pose, linked from the current experience (if any)
-// by the accumulated odometry, and makes it current. Returns its id; `link_id` receives the
-// new link's id when one was made.
-uint32_t CreateExperienceAtCursor(ExperienceGraph& graph, ExperienceCursor& cursor,
-                                  uint32_t template_id, double pc_x, double pc_y, double pc_th,
-                                  std::optional<uint32_t>* link_id);
-
-// Loop closure: links the current experience (if any, and not linked already) to `target`
-// by the accumulated odometry with the view's `relative_rad`, then moves the cursor to
-// `target`. Returns the new link's id, if one was made.
-std::optional<uint32_t> LinkCursorTo(ExperienceGraph& graph, ExperienceCursor& cursor,
-                                     uint32_t target, double relative_rad);
-
-// Moves the cursor to `target` without touching the graph (localisation).
-void MoveCursorTo(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target,
-                  double relative_rad);
 
 }  // namespace ratslam
 

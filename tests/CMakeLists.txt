@@ -23,6 +23,7 @@ ratslam_test(core_tests
   core/chain_reduced_laplacian_test.cc
   core/config_files_test.cc
   core/engine_test.cc
+  core/experience_cursor_test.cc
   core/experience_map_test.cc
   core/local_view_test.cc
   core/options_test.cc

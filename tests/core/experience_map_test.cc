@@ -6,61 +6,12 @@
 #include <vector>
 
 #include "core/angles.h"
+#include "core/experience_cursor.h"
 #include "gtest/gtest.h"
 #include "eval/ate.h"
 
 namespace ratslam {
 namespace {
-
-TEST(ExperienceMapTest, CursorDeadReckonsHeadingFirst) {
-  ExperienceCursor c;
-  c.accum_facing = 0;
-  c.Integrate({1.0, kPi / 2}, 1.0);  // turn a quarter, then go 1 m
-  EXPECT_NEAR(c.accum_x, 0, 1e-12);
-  EXPECT_NEAR(c.accum_y, 1, 1e-12);
-  EXPECT_NEAR(c.accum_facing, kPi / 2, 1e-12);
-  EXPECT_EQ(c.accum_time, 1.0);
-}
-
-TEST(ExperienceMapTest, CreatedExperiencesAreLinkedByTheirOdometry) {
-  ExperienceGraph g;
-  ExperienceCursor c;
-  c.accum_facing = kPi / 2;
-  std::optional<uint32_t> link;
-  EXPECT_EQ(CreateExperienceAtCursor(g, c, 0, 1, 2, 3, &link), 0u);
-  EXPECT_FALSE(link.has_value());
-  c.Integrate({2.0, 0}, 1.5);
-  EXPECT_EQ(CreateExperienceAtCursor(g, c, 1, 4, 5, 6, &link), 1u);
-  ASSERT_TRUE(link.has_value());
-  const Link& l = g.links()[*link];
-  EXPECT_EQ(l.from, 0u);
-  EXPECT_EQ(l.to, 1u);
-  EXPECT_NEAR(l.d, 3.0, 1e-12);
-  EXPECT_NEAR(l.heading, 0, 1e-12);
-  EXPECT_NEAR(l.facing, 0, 1e-12);
-  EXPECT_EQ(l.dt, 1.5);
-  EXPECT_EQ(l.kind, LinkKind::kOdometry);
-  EXPECT_NEAR(g.experience(1).x, 0, 1e-12);
-  EXPECT_NEAR(g.experience(1).y, 3, 1e-12);
-  EXPECT_EQ(g.experience(1).template_id, 1u);
-  EXPECT_EQ(g.experience(1).pc_x, 4);
-  EXPECT_EQ(*c.current, 1u);
-  EXPECT_EQ(c.accum_x, 0);
-  EXPECT_EQ(c.accum_time, 0);  // OpenRatSLAM never resets it: link times grow forever
-}
-
-TEST(ExperienceMapTest, LinksAreNeverDuplicated) {
-  ExperienceGraph g;
-  ExperienceCursor c;
-  std::optional<uint32_t> link;
-  CreateExperienceAtCursor(g, c, 0, 0, 0, 0, &link);
-  c.Integrate({1, 0}, 1);
-  CreateExperienceAtCursor(g, c, 0, 0, 0, 0, &link);
-  EXPECT_FALSE(LinkCursorTo(g, c, 0, 0).has_value());  // 0 -> 1 exists already
-  EXPECT_EQ(*c.current, 0u);
-  EXPECT_EQ(g.links().size(), 1u);
-  EXPECT_TRUE(g.Linked(1, 0));
-}
 
 // Drives a 10 m square with a biased gyro, one experience per metre, and closes the loop
 // back to the first experience at the end.
