@@ -2,20 +2,29 @@
 # RATSLAM_SHARED_DATA_DIR (../shared/data beside the checkout).
 include(GoogleTest)
 
+# What every test binary uses: data paths, images held in memory, the status and pose
+# matchers. The core and GoogleTest only: core_tests links nothing else.
 add_library(ratslam_test_util STATIC test_util.cc)
-target_link_libraries(ratslam_test_util PUBLIC ratslam_core GTest::gtest GTest::gmock opencv_core opencv_imgcodecs opencv_videoio)
+target_link_libraries(ratslam_test_util PUBLIC ratslam_core GTest::gtest GTest::gmock PRIVATE Eigen3::Eigen)
 target_compile_definitions(ratslam_test_util PUBLIC
   RATSLAM_SHARED_DATA_DIR="${RATSLAM_SHARED_DATA_DIR}"
   RATSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 ratslam_warnings(ratslam_test_util)
 
+# Pictures read from files (OpenCV), for the tests on real images.
+add_library(ratslam_test_images STATIC test_images.cc)
+target_link_libraries(ratslam_test_images PUBLIC ratslam_test_util PRIVATE opencv_core opencv_imgcodecs)
+ratslam_warnings(ratslam_test_images)
+
+# A test binary with ratslam_test_util; each adds the libraries of what it tests.
 function(ratslam_test name)
   add_executable(${name} ${ARGN})
-  target_link_libraries(${name} PRIVATE ratslam_test_util ratslam_eval GTest::gtest_main nlohmann_json::nlohmann_json)
+  target_link_libraries(${name} PRIVATE ratslam_test_util GTest::gtest_main)
   ratslam_warnings(${name})
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
+# The core alone: no eval, no OpenCV, no storage.
 ratslam_test(core_tests
   test_util_test.cc
   core/adaptive_thresholds_test.cc
@@ -25,6 +34,7 @@ ratslam_test(core_tests
   core/engine_test.cc
   core/experience_cursor_test.cc
   core/experience_map_test.cc
+  core/local_view_reference.cc
   core/local_view_test.cc
   core/options_test.cc
   core/pose_cells_reference.cc
@@ -32,11 +42,19 @@ ratslam_test(core_tests
   core/view_preprocessor_test.cc
   core/visual_odometry_test.cc
 )
+target_link_libraries(core_tests PRIVATE hwy::hwy Eigen3::Eigen)
+
+# The core on real pictures from the shared data, which need OpenCV to decode: a binary of
+# their own, so that core_tests needs neither OpenCV nor eval.
+ratslam_test(core_image_tests
+  core/local_view_reference.cc
+  core/real_images_test.cc
+)
+target_link_libraries(core_image_tests PRIVATE ratslam_test_images)
+
 add_library(ratslam_store_test_util STATIC storage/store_test_util.cc)
 target_link_libraries(ratslam_store_test_util PUBLIC ratslam_test_util ratslam_storage ratslam_eval SQLite::SQLite3)
 ratslam_warnings(ratslam_store_test_util)
-
-target_link_libraries(core_tests PRIVATE hwy::hwy Eigen3::Eigen)
 
 ratslam_test(storage_tests
   storage/crash_test.cc
@@ -95,13 +113,15 @@ ratslam_test(eval_tests
   eval/adaptive_end_to_end_test.cc
   eval/ate_test.cc
   eval/clusters_test.cc
+  eval/config_files_test.cc
   eval/dataset_test.cc
+  eval/engine_sim_test.cc
   eval/offline_run_test.cc
   eval/sim_test.cc
   eval/sweep_test.cc
   eval/trajectory_io_test.cc
 )
-target_link_libraries(eval_tests PRIVATE ratslam_dataset_args)
+target_link_libraries(eval_tests PRIVATE ratslam_eval ratslam_dataset_args ratslam_test_images nlohmann_json::nlohmann_json)
 
 # The README's main command, end to end, and its error path.
 ratslam_output_test(RatslamEval.RunsTheSimulatedDemo 0 "map statistics.*landmarks.*thresholds.*final map, as kept"

@@ -5,8 +5,8 @@
 #include <cstdlib>
 #include <filesystem>
 
+#include "Eigen/Geometry"
 #include "gtest/gtest.h"
-#include "opencv2/imgcodecs.hpp"
 
 namespace ratslam::testing {
 
@@ -30,26 +30,29 @@ std::string SourcePath(const std::string& relative) {
   return std::string(RATSLAM_SOURCE_DIR) + "/" + relative;
 }
 
-OwnedImage LoadImage(const std::string& path, PixelFormat format) {
-  OwnedImage image;
-  cv::Mat mat = cv::imread(path, format == PixelFormat::kGray8 ? cv::IMREAD_GRAYSCALE : cv::IMREAD_COLOR);
-  EXPECT_FALSE(mat.empty()) << "cannot read " << path;
-  if (mat.empty()) return image;
-  image.width = mat.cols;
-  image.height = mat.rows;
-  image.format = format;
-  const size_t row_bytes = static_cast<size_t>(mat.cols) * mat.elemSize();
-  image.pixels.resize(row_bytes * static_cast<size_t>(mat.rows));
-  for (int y = 0; y < mat.rows; ++y) {
-    std::copy(mat.ptr<uint8_t>(y), mat.ptr<uint8_t>(y) + row_bytes, image.pixels.data() + row_bytes * y);
-  }
-  return image;
-}
-
 std::string NordlandFrame(const std::string& season, int index) {
   char name[64];
   std::snprintf(name, sizeof(name), "nordland/%s/images-%05d.png", season.c_str(), index * 10);
   return SharedDataPath(name);
+}
+
+double AlignedMeanError(const std::vector<Pose2D>& truth, const std::vector<Pose2D>& estimate) {
+  const auto n = static_cast<Eigen::Index>(truth.size());
+  Eigen::Matrix3Xd truth_points(3, n), estimate_points(3, n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const Pose2D& t = truth[static_cast<size_t>(i)];
+    const Pose2D& e = estimate[static_cast<size_t>(i)];
+    truth_points.col(i) = Eigen::Vector3d(t.x, t.y, 0.0);
+    estimate_points.col(i) = Eigen::Vector3d(e.x, e.y, 0.0);
+  }
+  const Eigen::Matrix4d alignment = Eigen::umeyama(estimate_points, truth_points, false);
+  const Eigen::Matrix3d linear = alignment.block<3, 3>(0, 0);
+  const Eigen::Vector3d translation = alignment.block<3, 1>(0, 3);
+  double sum = 0;
+  for (Eigen::Index i = 0; i < n; ++i) {
+    sum += (linear * estimate_points.col(i) + translation - truth_points.col(i)).norm();
+  }
+  return sum / static_cast<double>(n);
 }
 
 }  // namespace ratslam::testing

@@ -1,4 +1,6 @@
-// Helpers shared by the tests: real data from ../shared/data and small image builders.
+// Helpers shared by the tests: real data from ../shared/data, images held by a test, and
+// matchers. Nothing here needs more than the core: core_tests links this and ratslam_core
+// alone. Reading pictures from files (OpenCV) is tests/test_images.h.
 #ifndef RATSLAM_TESTS_TEST_UTIL_H_
 #define RATSLAM_TESTS_TEST_UTIL_H_
 
@@ -34,12 +36,14 @@ struct OwnedImage {
   }
 };
 
-// Loads a picture with OpenCV as grey (kGray8) or as BGR (kBgr8). Fails the test if it
-// cannot be read.
-OwnedImage LoadImage(const std::string& path, PixelFormat format);
-
 // Nordland frame `index` (1-based: images-00010.png is frame 1) of "summer" or "winter".
 std::string NordlandFrame(const std::string& season, int index);
+
+// The mean distance between `estimate` and `truth` (paired by index, at least 3 poses)
+// after the rigid motion that best lays one on the other: Umeyama's alignment of the
+// positions, as eval::ComputePlanarAte's mean with its default SE(3) alignment, computed
+// here so that core's tests need not link eval (tests/eval/ate_test.cc checks the two agree).
+double AlignedMeanError(const std::vector<Pose2D>& truth, const std::vector<Pose2D>& estimate);
 
 // The status of an absl::Status or an absl::StatusOr, for the matchers below.
 inline const absl::Status& StatusOf(const absl::Status& status) { return status; }

@@ -8,7 +8,7 @@
 #include "core/angles.h"
 #include "core/experience_cursor.h"
 #include "gtest/gtest.h"
-#include "eval/ate.h"
+#include "tests/test_util.h"
 
 namespace ratslam {
 namespace {
@@ -52,7 +52,7 @@ Square DriveSquare(double gyro_bias) {
 double MeanError(const Square& sq) {
   std::vector<Pose2D> estimate;
   for (const Experience& e : sq.graph.experiences()) estimate.push_back({e.x, e.y, e.th});
-  return eval::ComputePlanarAte(sq.truth, estimate).value().mean;
+  return testing::AlignedMeanError(sq.truth, estimate);
 }
 
 TEST(ExperienceMapTest, ABiasedSquareClosesItsLoopAndRelaxationReducesTheError) {

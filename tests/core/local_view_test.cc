@@ -8,79 +8,23 @@
 #include "core/angles.h"
 #include "core/sad_scan.h"
 #include "core/scan_pool.h"
-#include "core/view_preprocessor.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "hwy/targets.h"
-#include "tests/test_util.h"
+#include "tests/core/local_view_reference.h"
 
 namespace ratslam {
 namespace {
 
-// The exhaustive scalar reference: every template, every offset, no pruning.
-struct Reference {
-  bool found = false;
-  uint32_t id = 0;
-  uint32_t sad = 0;
-  int offset = 0;
-};
-
-Reference ReferenceSearch(const LocalViewOptions& o, const TemplateStore& store, std::span<const uint8_t> view) {
-  const int x_size = o.template_x_size(), y_size = o.template_y_size();
-  Reference best;
-  for (uint32_t id = 0; id < store.size(); ++id) {
-    const auto t = store.cells(id);
-    const int last = o.vt_panoramic() ? x_size - 1 : 2 * o.vt_shift_match();
-    for (int off = 0; off <= last; off += o.vt_step_match()) {
-      uint32_t sad = 0;
-      for (int y = 0; y < y_size; ++y) {
-        if (o.vt_panoramic()) {
-          for (int x = 0; x < x_size; ++x) {
-            sad += std::abs(view[y * x_size + x] - t[y * x_size + (x + off) % x_size]);
-          }
-        } else {
-          const int s = o.vt_shift_match();
-          for (int x = 0; x < x_size - 2 * s; ++x) {
-            sad += std::abs(view[y * x_size + s + x] - t[y * x_size + off + x]);
-          }
-        }
-      }
-      if (!best.found || sad < best.sad) best = {true, id, sad, off};
-    }
-  }
-  return best;
-}
-
-LocalViewOptions Options(int x, int y, int shift, int step, bool panoramic = false) {
-  LocalViewOptions o;
-  o.set_template_x_size(x);
-  o.set_template_y_size(y);
-  o.set_vt_shift_match(shift);
-  o.set_vt_step_match(step);
-  o.set_vt_panoramic(panoramic);
-  return o;
-}
-
-// Runs views through the local view cells alone, storing created templates.
-std::vector<LandmarkEvent> RunViews(const LocalViewOptions& o, const std::vector<std::vector<uint8_t>>& views,
-                                    TemplateStore* store_out = nullptr) {
-  LocalViewMatcher matcher(o);
-  TemplateStore store(matcher.cell_count());
-  std::vector<LandmarkEvent> events;
-  for (const auto& view : views) {
-    LandmarkEvent e = matcher.Decide(matcher.FindBest(store, view), store.size(), true);
-    if (e.kind == LandmarkKind::kCreated) store.Add(view, matcher.Bounds(view));
-    events.push_back(e);
-  }
-  if (store_out != nullptr) *store_out = store;
-  return events;
-}
+using ::ratslam::testing::ExpectAgreesWithReference;
+using ::ratslam::testing::RunViews;
+using ::ratslam::testing::TemplateOptions;
 
 // A 4x1 template of 100s and views whose SAD to it is exactly `sad`.
 class ThresholdTest : public ::testing::Test {
  protected:
   static constexpr double kN = 4 * 255.0;  // the denominator of eq. 1 for 4 cells
-  void SetUp() override { options_ = Options(4, 1, 0, 1); }
+  void SetUp() override { options_ = TemplateOptions(4, 1, 0, 1); }
 
   LandmarkEvent Classify(uint32_t sad) {
     LocalViewMatcher matcher(options_);
@@ -144,14 +88,14 @@ TEST_F(ThresholdTest, LocalisationNeverCreates) {
 }
 
 TEST(LocalViewTest, FirstFrameCreatesTemplateZero) {
-  const std::vector<LandmarkEvent> events = RunViews(Options(4, 1, 0, 1), {{1, 2, 3, 4}});
+  const std::vector<LandmarkEvent> events = RunViews(TemplateOptions(4, 1, 0, 1), {{1, 2, 3, 4}});
   ASSERT_EQ(events.size(), 1u);
   EXPECT_EQ(events[0].kind, LandmarkKind::kCreated);
   EXPECT_EQ(events[0].id, 0u);
 }
 
 TEST(LocalViewTest, TiesGoToTheEarliestTemplate) {
-  LocalViewOptions o = Options(4, 1, 0, 1);
+  LocalViewOptions o = TemplateOptions(4, 1, 0, 1);
   LocalViewMatcher matcher(o);
   TemplateStore store(4);
   const std::vector<uint8_t> a = {10, 20, 30, 40}, b = {12, 20, 30, 40}, c = {8, 20, 30, 40};
@@ -167,7 +111,7 @@ TEST(LocalViewTest, TiesGoToTheEarliestTemplate) {
 }
 
 TEST(LocalViewTest, ShiftedViewsMatchAtTheirShift) {
-  const LocalViewOptions o = Options(40, 5, 6, 1);
+  const LocalViewOptions o = TemplateOptions(40, 5, 6, 1);
   std::mt19937 rng(3);
   std::vector<uint8_t> tmpl(200);
   for (auto& v : tmpl) v = static_cast<uint8_t>(rng() % 256);
@@ -191,7 +135,7 @@ TEST(LocalViewTest, ShiftedViewsMatchAtTheirShift) {
 }
 
 TEST(LocalViewTest, PanoramicViewsReportTheirRelativeHeading) {
-  const LocalViewOptions o = Options(60, 4, 0, 5, /*panoramic=*/true);
+  const LocalViewOptions o = TemplateOptions(60, 4, 0, 5, /*panoramic=*/true);
   std::mt19937 rng(4);
   std::vector<uint8_t> tmpl(240);
   for (auto& v : tmpl) v = static_cast<uint8_t>(rng() % 256);
@@ -213,29 +157,11 @@ TEST(LocalViewTest, PanoramicViewsReportTheirRelativeHeading) {
   }
 }
 
-// The pruned search must agree with the exhaustive reference on every decision.
-void ExpectAgreesWithReference(const LocalViewOptions& o, const TemplateStore& store,
-                               std::span<const uint8_t> view) {
-  LocalViewMatcher matcher(o);
-  const BestMatch fast = matcher.FindBest(store, view);
-  const Reference ref = ReferenceSearch(o, store, view);
-  const bool two = UsesTwoThresholds(o);
-  const double d = ref.found ? matcher.Distance(ref.sad) : INFINITY;
-  const bool relevant = two ? (d <= o.vt_recognize_threshold() || d < o.vt_create_threshold())
-                            : d <= o.vt_match_threshold();
-  ASSERT_EQ(fast.found, relevant) << "reference d = " << d;
-  if (relevant) {
-    EXPECT_EQ(fast.id, ref.id);
-    EXPECT_EQ(fast.sad, ref.sad);
-    EXPECT_EQ(matcher.offsets()[fast.offset_index], ref.offset);
-  }
-}
-
 TEST(LocalViewTest, PrunedSearchEqualsExhaustiveSearchOnRandomData) {
   std::mt19937 rng(11);
   for (bool panoramic : {false, true}) {
     for (int step : {1, 2}) {
-      LocalViewOptions o = Options(24, 6, 3, step, panoramic);
+      LocalViewOptions o = TemplateOptions(24, 6, 3, step, panoramic);
       o.set_vt_create_threshold(0.12);
       o.set_vt_recognize_threshold(0.06);
       LocalViewMatcher matcher(o);
@@ -275,7 +201,7 @@ TEST(LocalViewTest, EverySimdTargetAgreesWithTheReference) {
     EXPECT_STREQ(ScanTarget(), hwy::TargetName(target));
     for (const auto& [x, y, shift] : std::vector<std::tuple<int, int, int>>{
              {60, 10, 5}, {60, 20, 4}, {24, 6, 3}, {3, 1, 0}, {80, 4, 2}, {130, 3, 1}}) {
-      LocalViewOptions o = Options(x, y, shift, 1);
+      LocalViewOptions o = TemplateOptions(x, y, shift, 1);
       o.set_vt_create_threshold(0.12);
       o.set_vt_recognize_threshold(0.06);
       LocalViewMatcher matcher(o);
@@ -301,135 +227,6 @@ TEST(LocalViewTest, EverySimdTargetAgreesWithTheReference) {
   hwy::SetSupportedTargetsForTest(0);
 }
 
-class NordlandTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    if (!testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
-  }
-  // Views of Nordland summer frames first .. first + count - 1.
-  static std::vector<std::vector<uint8_t>> Views(const LocalViewOptions& o, int first, int count) {
-    ViewPreprocessor p(o);
-    std::vector<std::vector<uint8_t>> views;
-    for (int i = first; i < first + count; ++i) {
-      testing::OwnedImage image = testing::LoadImage(testing::NordlandFrame("summer", i), PixelFormat::kBgr8);
-      std::vector<uint8_t> cells(static_cast<size_t>(p.cell_count()));
-      EXPECT_TRUE(p.Process(image.view(), cells).ok());
-      views.push_back(std::move(cells));
-    }
-    return views;
-  }
-  static LocalViewOptions NordlandOptions() {
-    LocalViewOptions o = Options(32, 16, 2, 1);
-    o.set_vt_patch_normalise(2);
-    return o;
-  }
-};
-
-TEST_F(NordlandTest, AFrameMatchesItselfAtDistanceZero) {
-  LocalViewOptions o = NordlandOptions();
-  o.set_vt_match_threshold(0);  // every frame a template of its own
-  const auto views = Views(o, 1, 60);
-  TemplateStore store(0);
-  RunViews(o, views, &store);
-  LocalViewMatcher matcher(o);
-  for (int i : {0, 17, 59}) {
-    const BestMatch best = matcher.FindBest(store, views[static_cast<size_t>(i)]);
-    ASSERT_TRUE(best.found);
-    EXPECT_EQ(best.sad, 0u);
-    EXPECT_EQ(matcher.Distance(best.sad), 0.0);
-    EXPECT_EQ(store.cells(best.id)[0], views[static_cast<size_t>(i)][0]);
-  }
-}
-
-TEST_F(NordlandTest, ConsecutiveFramesAreCloserThanDistantOnes) {
-  LocalViewOptions o = Options(32, 16, 2, 1);
-  o.set_vt_match_threshold(1);  // everything relevant, so FindBest reports true distances
-  LocalViewMatcher matcher(o);
-  auto distance = [&](const std::vector<uint8_t>& a, const std::vector<uint8_t>& b) {
-    TemplateStore store(matcher.cell_count());
-    store.Add(b, matcher.Bounds(b));
-    return matcher.Distance(matcher.FindBest(store, a).sad);
-  };
-  int closer = 0, pairs = 0;
-  double near_sum = 0, far_sum = 0;
-  for (int i = 20; i < 2800; i += 70) {  // 40 places along the whole line
-    const auto views = Views(o, i, 2);
-    const auto distant = Views(o, i + 700, 1);
-    const double d_next = distance(views[0], views[1]);
-    const double d_far = distance(views[0], distant[0]);
-    closer += d_next < d_far;
-    near_sum += d_next;
-    far_sum += d_far;
-    ++pairs;
-  }
-  EXPECT_GE(closer, pairs * 85 / 100) << closer << " of " << pairs;
-  EXPECT_LT(near_sum, 0.7 * far_sum);
-}
-
-TEST_F(NordlandTest, PrunedSearchEqualsExhaustiveSearch) {
-  LocalViewOptions o = Options(32, 16, 2, 1);
-  o.set_vt_create_threshold(0.10);
-  o.set_vt_recognize_threshold(0.05);
-  const auto views = Views(o, 200, 300);
-  LocalViewMatcher matcher(o);
-  TemplateStore store(matcher.cell_count());
-  for (const auto& view : views) {
-    ExpectAgreesWithReference(o, store, view);
-    LandmarkEvent e = matcher.Decide(matcher.FindBest(store, view), store.size(), true);
-    if (e.kind == LandmarkKind::kCreated) store.Add(view, matcher.Bounds(view));
-  }
-  EXPECT_GT(store.size(), 30u);
-}
-
-TEST_F(NordlandTest, TwoThresholdsCreateFewerTemplatesThanOneAtTheRecognitionThreshold) {
-  // Plain grey views: consecutive Nordland frames lie about 0.07 apart, distant ones 0.18.
-  LocalViewOptions two = Options(32, 16, 2, 1);
-  two.set_vt_create_threshold(0.10);
-  two.set_vt_recognize_threshold(0.05);
-  LocalViewOptions one_at_sm = Options(32, 16, 2, 1);
-  one_at_sm.set_vt_match_threshold(0.05);
-  LocalViewOptions one_at_sc = Options(32, 16, 2, 1);
-  one_at_sc.set_vt_match_threshold(0.10);
-  const auto views = Views(two, 1, 600);
-  auto created = [](const std::vector<LandmarkEvent>& events) {
-    return std::count_if(events.begin(), events.end(),
-                         [](const LandmarkEvent& e) { return e.kind == LandmarkKind::kCreated; });
-  };
-  auto none = [](const std::vector<LandmarkEvent>& events) {
-    return std::count_if(events.begin(), events.end(),
-                         [](const LandmarkEvent& e) { return e.kind == LandmarkKind::kNone; });
-  };
-  const std::vector<LandmarkEvent> two_events = RunViews(two, views);
-  const auto n_two = created(two_events);
-  const auto n_one_sm = created(RunViews(one_at_sm, views));
-  const auto n_one_sc = created(RunViews(one_at_sc, views));
-  // Measured: 77 templates against 397 over these 600 frames.
-  EXPECT_GT(n_two, 30) << "the thresholds should still make many landmarks";
-  EXPECT_LT(n_two * 3, n_one_sm) << "two: " << n_two << ", one at s_m: " << n_one_sm;
-  // Creation follows the same rule as one threshold at s_c (d > s_c vs d >= s_c), so the
-  // counts agree; the gap only withholds recognitions.
-  EXPECT_NEAR(static_cast<double>(n_two), static_cast<double>(n_one_sc), 1.0);
-  EXPECT_GT(none(two_events), 0);
-}
-
-TEST_F(NordlandTest, EqualThresholdsGiveExactlyTheOneThresholdEvents) {
-  LocalViewOptions one = NordlandOptions();
-  one.set_vt_match_threshold(0.1);
-  LocalViewOptions two = one;
-  two.set_vt_create_threshold(0.1);
-  two.set_vt_recognize_threshold(0.1);
-  const auto views = Views(one, 1, 400);
-  const std::vector<LandmarkEvent> a = RunViews(one, views);
-  const std::vector<LandmarkEvent> b = RunViews(two, views);
-  ASSERT_EQ(a.size(), b.size());
-  for (size_t i = 0; i < a.size(); ++i) {
-    EXPECT_EQ(a[i].kind, b[i].kind) << i;
-    EXPECT_EQ(a[i].id, b[i].id) << i;
-    EXPECT_EQ(a[i].distance, b[i].distance) << i;
-    EXPECT_EQ(a[i].shift, b[i].shift) << i;
-  }
-}
-
 }  // namespace
 }  // namespace ratslam
 
@@ -439,7 +236,7 @@ namespace {
 // Several threads on one search: the same template, SAD and offset as one thread, ties
 // included (equal templates in different threads' ranges go to the lower id).
 TEST(ScanPoolTest, SplitSearchesGiveTheOneThreadResult) {
-  for (const LocalViewOptions& base : {Options(60, 10, 5, 1), Options(60, 10, 25, 5, /*panoramic=*/true)}) {
+  for (const LocalViewOptions& base : {TemplateOptions(60, 10, 5, 1), TemplateOptions(60, 10, 25, 5, /*panoramic=*/true)}) {
     for (double threshold : {1.0, 0.02}) {
       LocalViewOptions o = base;
       o.set_vt_match_threshold(threshold);  // 1: every template relevant; 0.02: only the planted ones

@@ -124,20 +124,6 @@ TEST(ViewPreprocessorTest, PatchNormalisationMapsContrastIntoUnitRange) {
   EXPECT_THAT(Process(strict, image), Each(128));
 }
 
-TEST(ViewPreprocessorTest, RealNordlandFrameGivesIntensitiesInUnitRange) {
-  if (!testing::RequireSharedData("nordland/summer")) return;
-  OwnedImage image = testing::LoadImage(testing::NordlandFrame("summer", 100), PixelFormat::kBgr8);
-  LocalViewOptions options = Template(32, 16);
-  options.set_vt_patch_normalise(2);
-  ViewPreprocessor p(options);
-  const std::vector<uint8_t> cells = Process(p, image);
-  for (size_t i = 0; i < cells.size(); ++i) {
-    const double v = p.intensities()[i];
-    ASSERT_TRUE(v >= 0 && v <= 1) << v;
-    EXPECT_EQ(cells[i], std::lround(v * 255));
-  }
-}
-
 TEST(ViewPreprocessorTest, RejectsImagesThatDoNotFit) {
   LocalViewOptions options = Template(60, 10);
   options.set_image_crop_y_max(300);

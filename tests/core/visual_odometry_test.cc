@@ -77,28 +77,6 @@ TEST(VisualOdometryTest, TranslationAtTheCalibratedRateIsOpenRatSlams) {
   EXPECT_EQ(vo.Process(c.view(), 0.1, state).v_trans, 20);
 }
 
-TEST(VisualOdometryTest, RealKittiClipGivesPlausibleMotion) {
-  if (!testing::RequireSharedData("kitti_clips/sequences/06/image_0")) return;
-  VisualOdometryOptions o;
-  o.set_camera_fov_deg(82);
-  VisualOdometry vo(o);
-  VisualOdometryState state;
-  double total_rot = 0;
-  for (int i = 0; i <= 20; ++i) {
-    char name[128];
-    std::snprintf(name, sizeof(name), "kitti_clips/sequences/06/image_0/%06d.png", i);
-    OwnedImage image = testing::LoadImage(testing::SharedDataPath(name), PixelFormat::kGray8);
-    ASSERT_TRUE(vo.CheckImage(image.view()).ok());
-    const Odometry odo = vo.Process(image.view(), 0.1, state);
-    EXPECT_TRUE(std::isfinite(odo.v_trans) && std::isfinite(odo.v_rot));
-    EXPECT_GE(odo.v_trans, 0);
-    EXPECT_LE(odo.v_trans, o.vtrans_max());
-    total_rot += odo.v_rot * 0.1;
-  }
-  // KITTI 06 starts on a straight road: no large turn in two seconds.
-  EXPECT_LT(std::fabs(total_rot), 0.5);
-}
-
 TEST(VisualOdometryTest, RegionsThatDoNotFitTheImageAreRejected) {
   VisualOdometryOptions o;
   o.set_vrot_image_x_max(200);

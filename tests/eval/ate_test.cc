@@ -1,6 +1,7 @@
 #include "eval/ate.h"
 
 #include <cmath>
+#include <vector>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -104,6 +105,25 @@ TEST(AteTest, PlanarPosesAreComparedInThePlane) {
   ASSERT_THAT(three, IsOk());
   EXPECT_NEAR(three->median, 1.0, 1e-9);
   EXPECT_NEAR(three->max, 2.0, 1e-9);
+}
+
+// core's tests measure maps by testing::AlignedMeanError, so as not to link eval: it is
+// the planar ATE's mean.
+TEST(AteTest, TheCoreTestsAlignedMeanErrorIsThePlanarAtesMean) {
+  std::vector<Pose2D> truth, moved, stretched, noisy;
+  for (int i = 0; i < 50; ++i) {
+    const Pose2D p{std::cos(i * 0.2) * 10, std::sin(i * 0.3) * 5, 0};
+    truth.push_back(p);
+    const double a = 1.1, c = std::cos(a), s = std::sin(a);
+    moved.push_back({c * p.x - s * p.y + 7, s * p.x + c * p.y - 3, 0});
+    stretched.push_back({1.2 * p.x, p.y, 0});
+    noisy.push_back({c * p.x - s * p.y + 0.3 * std::sin(i * 7.0), s * p.x + c * p.y + 0.2 * std::cos(i * 5.0), 0});
+  }
+  for (const std::vector<Pose2D>* estimate : {&truth, &moved, &stretched, &noisy}) {
+    EXPECT_DOUBLE_EQ(::ratslam::testing::AlignedMeanError(truth, *estimate),
+                     ComputePlanarAte(truth, *estimate).value().mean);
+  }
+  EXPECT_GT(::ratslam::testing::AlignedMeanError(truth, noisy), 0.1);
 }
 
 TEST(AteTest, TimeAssociationIsGreedyByDifferenceAndUnique) {

@@ -4,6 +4,7 @@
 
 #include "core/view_preprocessor.h"
 #include "gtest/gtest.h"
+#include "tests/test_images.h"
 #include "tests/test_util.h"
 
 namespace ratslam::eval {
