@@ -1,12 +1,16 @@
-// The engine's checks that need no frames: options, snapshots and agent states that do not
-// fit are refused. The engine on frames is tests/eval/engine_sim_test.cc (the simulated
-// loop, in eval_tests) and tests/core/real_images_test.cc (a KITTI clip, in
-// core_image_tests).
+// The engine without the simulator or pictures from files: options, snapshots and agent
+// states that do not fit are refused, and a loop of views made here runs frame by frame.
+// The engine on realistic frames is tests/eval/engine_sim_test.cc (the simulated loop, in
+// eval_tests) and tests/core/real_images_test.cc (a KITTI clip, in core_image_tests).
 #include "core/engine.h"
 
 #include <cmath>
+#include <cstddef>
 #include <memory>
+#include <random>
+#include <vector>
 
+#include "core/angles.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "tests/test_util.h"
@@ -14,8 +18,145 @@
 namespace ratslam {
 namespace {
 
+using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
 using ::testing::HasSubstr;
+
+// Frames made here, with neither the simulator nor files: `places` places around a circle,
+// each with a view of its own (seeded noise), driven `laps` times at a steady speed and
+// turn rate with exact odometry, so that every lap after the first sees the first lap's
+// views again. Enough to run the engine frame by frame in core_tests; how well it maps is
+// for the simulated loop (tests/eval/engine_sim_test.cc).
+class SyntheticLoop {
+ public:
+  static constexpr int kWidth = 64;
+  static constexpr int kHeight = 24;
+  static constexpr double kSecondsPerFrame = 0.2;
+
+  SyntheticLoop(int places, int frames_per_place, int laps)
+      : frames_per_place_(frames_per_place), frames_(static_cast<size_t>(places * frames_per_place * laps)) {
+    std::mt19937 rng(7);
+    views_.resize(static_cast<size_t>(places));
+    for (std::vector<uint8_t>& view : views_) {
+      view.resize(static_cast<size_t>(kWidth * kHeight));
+      for (uint8_t& v : view) v = static_cast<uint8_t>(rng() % 256);
+    }
+    // One lap around the circle at 1 m/s.
+    turn_rate_ = kTwoPi / (places * frames_per_place * kSecondsPerFrame);
+  }
+
+  size_t size() const { return frames_; }
+  size_t lap_frames() const { return views_.size() * static_cast<size_t>(frames_per_place_); }
+
+  Frame Get(size_t i) const {
+    const std::vector<uint8_t>& view = views_[(i / static_cast<size_t>(frames_per_place_)) % views_.size()];
+    Frame f;
+    f.timestamp = kSecondsPerFrame * static_cast<double>(i);
+    f.image = ImageView{view.data(), kWidth, kHeight, kWidth, PixelFormat::kGray8};
+    f.odometry = Odometry{1.0, turn_rate_};
+    return f;
+  }
+
+  static RatSlamOptions Options() {
+    RatSlamOptions o;
+    o.mutable_local_view()->set_template_x_size(32);
+    o.mutable_local_view()->set_template_y_size(12);
+    o.mutable_local_view()->set_vt_shift_match(2);
+    return o;
+  }
+
+ private:
+  int frames_per_place_;
+  size_t frames_;
+  double turn_rate_;
+  std::vector<std::vector<uint8_t>> views_;
+};
+
+struct Session {
+  std::unique_ptr<Engine> engine;
+  std::unique_ptr<Map> map;
+  Agent agent;
+  std::vector<FrameResult> results;
+};
+
+Session Start(const RatSlamOptions& options) {
+  Session run;
+  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
+  EXPECT_THAT(engine, IsOk());
+  run.engine = std::move(*engine);
+  run.map = run.engine->NewMap();
+  run.agent = run.engine->NewAgent();
+  return run;
+}
+
+void Drive(Session& run, const SyntheticLoop& loop, size_t from, size_t to) {
+  for (size_t i = from; i < to; ++i) {
+    FrameResult r;
+    ASSERT_THAT(run.engine->Step(*run.map, run.agent, loop.Get(i), &r), IsOk()) << i;
+    run.results.push_back(r);
+  }
+}
+
+void ExpectSameFrames(const std::vector<FrameResult>& a, const std::vector<FrameResult>& b, size_t first) {
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].landmark.kind, b[i].landmark.kind) << first + i;
+    EXPECT_EQ(a[i].landmark.id, b[i].landmark.id) << first + i;
+    EXPECT_EQ(a[i].action, b[i].action) << first + i;
+    EXPECT_EQ(a[i].experience_id, b[i].experience_id) << first + i;
+    EXPECT_EQ(a[i].pose.x, b[i].pose.x) << first + i;  // bit-identical, not merely close
+    EXPECT_EQ(a[i].pose.y, b[i].pose.y) << first + i;
+    EXPECT_EQ(a[i].pose.theta, b[i].pose.theta) << first + i;
+  }
+}
+
+// Each place's view makes one template on the first lap and is recognised on every lap
+// after it; the same frames give the same map, bit for bit.
+TEST(EngineSyntheticLoopTest, LaterLapsRecogniseTheFirstLapsViewsAndRunsRepeat) {
+  const SyntheticLoop loop(/*places=*/20, /*frames_per_place=*/5, /*laps=*/3);
+  Session a = Start(SyntheticLoop::Options()), b = Start(SyntheticLoop::Options());
+  Drive(a, loop, 0, loop.size());
+  Drive(b, loop, 0, loop.size());
+  EXPECT_EQ(a.map->templates().size(), 20u);
+  size_t matched = 0, closures = 0;
+  for (size_t i = loop.lap_frames(); i < loop.size(); ++i) {
+    EXPECT_NE(a.results[i].landmark.kind, LandmarkKind::kCreated) << i;
+    matched += a.results[i].landmark.kind == LandmarkKind::kMatched;
+    closures += a.results[i].loop_closure;
+  }
+  EXPECT_EQ(matched, loop.size() - loop.lap_frames());
+  EXPECT_GT(closures, 0u);
+  ExpectSameFrames(a.results, b.results, 0);
+  EXPECT_EQ(a.map->ToSnapshot().SerializeAsString(), b.map->ToSnapshot().SerializeAsString());
+}
+
+// A run exported mid-way, through bytes, and restored continues as if never stopped.
+TEST(EngineSyntheticLoopTest, ARestoredRunContinuesIdentically) {
+  const SyntheticLoop loop(20, 5, 3);
+  Session whole = Start(SyntheticLoop::Options());
+  Drive(whole, loop, 0, loop.size());
+  const size_t cut = loop.lap_frames() + 37;
+  Session first = Start(SyntheticLoop::Options());
+  Drive(first, loop, 0, cut);
+  v1::MapSnapshot map_copy;
+  ASSERT_TRUE(map_copy.ParseFromString(first.map->ToSnapshot().SerializeAsString()));
+  v1::AgentState agent_copy;
+  ASSERT_TRUE(agent_copy.ParseFromString(AgentToState(first.agent).SerializeAsString()));
+  Session resumed = Start(map_copy.options());
+  absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(map_copy);
+  ASSERT_THAT(map, IsOk());
+  resumed.map = std::move(*map);
+  absl::StatusOr<Agent> agent =
+      AgentFromState(agent_copy, map_copy.options(), resumed.map->templates().size(), resumed.map->graph().size());
+  ASSERT_THAT(agent, IsOk());
+  resumed.agent = std::move(*agent);
+  Drive(resumed, loop, cut, loop.size());
+  const std::vector<FrameResult> after_cut(whole.results.begin() + static_cast<std::ptrdiff_t>(cut),
+                                           whole.results.end());
+  ExpectSameFrames(after_cut, resumed.results, cut);
+  EXPECT_EQ(whole.map->ToSnapshot().SerializeAsString(), resumed.map->ToSnapshot().SerializeAsString());
+  EXPECT_EQ(AgentToState(whole.agent).SerializeAsString(), AgentToState(resumed.agent).SerializeAsString());
+}
 
 TEST(EngineCreateTest, InvalidOptionsAreRefusedWithTheKey) {
   RatSlamOptions o;
