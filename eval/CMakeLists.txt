@@ -4,6 +4,7 @@ add_library(ratslam_eval
   ate.cc
   clusters.cc
   dataset.cc
+  dataset_writer.cc
   odometry.cc
   plots.cc
   offline_run.cc

@@ -16,6 +16,7 @@
 #include "CLI/CLI.hpp"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "eval/dataset_writer.h"
 #include "eval/routes.h"
 #include "eval/sim.h"
 #include "nlohmann/json.hpp"
@@ -46,7 +47,7 @@ struct Args {
 int Main(const Args& args) {
   std::vector<eval::TimedPose> route;
   if (args.route == "loop") {
-    route = sim::LoopRoute(args.loop_width, args.loop_depth, args.laps, args.speed.value_or(2), args.rate.value_or(5));
+    route = eval::LoopRoute(args.loop_width, args.loop_depth, args.laps, args.speed.value_or(2), args.rate.value_or(5));
   } else if (args.route == "grid") {
     sim::GridRouteOptions grid = args.grid;
     grid.speed_mps = args.speed.value_or(grid.speed_mps);
@@ -93,7 +94,7 @@ int Main(const Args& args) {
   std::fprintf(stderr, "ratslam-sim: %zu frames of %dx%d pixels along %s in a %s of %zu walls, into %s\n", part.size(),
                options.camera.width, options.camera.height, args.route.c_str(), town ? "town" : "arena", walls,
                args.out.c_str());
-  absl::Status s = sim::WriteDatasetFolder(dataset, args.out, [&](size_t done, size_t total) {
+  absl::Status s = eval::WriteDatasetFolder(dataset, args.out, [&](size_t done, size_t total) {
     if (args.quiet) return;
     if (tty && (done % 20 == 0 || done == total)) {
       std::fprintf(stderr, "\r%zu/%zu frames", done, total);

@@ -1,4 +1,5 @@
-// Routes for the simulator: real ground-truth trajectories projected on the ground plane.
+// Routes for the simulator: the built-in loop, and real ground-truth trajectories projected
+// on the ground plane.
 #ifndef RATSLAM_EVAL_ROUTES_H_
 #define RATSLAM_EVAL_ROUTES_H_
 
@@ -9,6 +10,11 @@
 #include "eval/odometry.h"
 
 namespace ratslam::eval {
+
+// `laps` laps of a rounded rectangle of `width_m` x `depth_m` metres centred on the
+// origin, counter-clockwise, at `speed_mps`, sampled at `rate_hz`.
+std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps,
+                                 double rate_hz);
 
 // KITTI poses (3x4 per line) with their times (KITTI's times.txt; empty: `times_path`
 // derived as <dir>/times/<name> if that exists, else 10 Hz).

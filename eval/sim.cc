@@ -2,20 +2,18 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
-#include <filesystem>
-#include <fstream>
+#include <functional>
 #include <unordered_map>
 
 #include "absl/strings/str_cat.h"
-#include "absl/strings/str_format.h"
-#include "opencv2/imgcodecs.hpp"
 #include "core/angles.h"
 #include "eval/random.h"
+#include "eval/routes.h"
 
 namespace ratslam::sim {
 
 using eval::Hash;
+using eval::LoopRoute;
 using eval::Unit;
 namespace {
 
@@ -313,54 +311,6 @@ void World::Render(const Pose2D& pose, const CameraOptions& camera, double light
 
 namespace {
 
-// Pose at arc length s along a rounded rectangle, s = 0 at the middle of the bottom side
-// heading +x, counter-clockwise.
-Pose2D RoundedRectangleAt(double w, double d, double s) {
-  const double r = std::min(w, d) * 0.2;
-  const double sx = w - 2 * r, sy = d - 2 * r, arc = kPi * r / 2;
-  const double length = 2 * sx + 2 * sy + 4 * arc;
-  s = std::fmod(s + sx / 2, length);  // from the bottom-left end of the bottom side
-  if (s < 0) s += length;
-  const double straight[4] = {sx, sy, sx, sy};
-  // Start of each straight side and the centre of the corner after it.
-  const double sx0[4] = {-w / 2 + r, w / 2, w / 2 - r, -w / 2};
-  const double sy0[4] = {-d / 2, -d / 2 + r, d / 2, d / 2 - r};
-  const double cx[4] = {w / 2 - r, w / 2 - r, -w / 2 + r, -w / 2 + r};
-  const double cy[4] = {-d / 2 + r, d / 2 - r, d / 2 - r, -d / 2 + r};
-  for (int side = 0; side < 4; ++side) {
-    const double heading = side * kPi / 2;
-    if (s < straight[side]) {
-      return {sx0[side] + s * std::cos(heading), sy0[side] + s * std::sin(heading), WrapToPi(heading)};
-    }
-    s -= straight[side];
-    if (s < arc || side == 3) {
-      const double a = std::min(s, arc) / r;  // turned so far
-      const double radial = heading - kPi / 2 + a;
-      return {cx[side] + r * std::cos(radial), cy[side] + r * std::sin(radial), WrapToPi(heading + a)};
-    }
-    s -= arc;
-  }
-  return {};
-}
-
-}  // namespace
-
-std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps,
-                                 double rate_hz) {
-  const double r = std::min(width_m, depth_m) * 0.2;
-  const double length = 2 * (width_m - 2 * r) + 2 * (depth_m - 2 * r) + kTwoPi * r;
-  const auto samples = static_cast<size_t>(std::floor(laps * length / speed_mps * rate_hz)) + 1;
-  std::vector<TimedPose> route;
-  route.reserve(samples);
-  for (size_t i = 0; i < samples; ++i) {
-    const double t = static_cast<double>(i) / rate_hz;
-    route.push_back({t, RoundedRectangleAt(width_m, depth_m, speed_mps * t)});
-  }
-  return route;
-}
-
-namespace {
-
 // A path of straight pieces and circular arcs, walked by arc length.
 class Path {
  public:
@@ -588,68 +538,6 @@ std::unique_ptr<eval::Dataset> MakeLoopDataset(const LoopSequenceOptions& o) {
       std::move(simulation), absl::StrCat("simulated ", o.width_m, "x", o.depth_m, " m loop, ", o.laps, " laps, ",
                                           frames, " frames of ", o.camera.width, "x", o.camera.height,
                                           " pixels, seed ", o.seed));
-}
-
-absl::Status WriteDatasetFolder(eval::Dataset& dataset, const std::string& dir,
-                                const std::function<void(size_t, size_t)>& progress) {
-  namespace fs = std::filesystem;
-  std::error_code error;
-  fs::create_directories(dir, error);
-  if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", dir, ": ", error.message()));
-  // What an earlier dataset wrote here would be read as part of this one: its frames, and
-  // side files this one does not write (odometry.csv is read before times.txt).
-  std::vector<fs::path> stale;
-  for (const fs::directory_entry& entry : fs::directory_iterator(dir, error)) {
-    const std::string name = entry.path().filename().string();
-    if (name.size() == 10 && name.ends_with(".png") &&
-        std::all_of(name.begin(), name.begin() + 6, [](char c) { return c >= '0' && c <= '9'; })) {
-      stale.push_back(entry.path());
-    }
-  }
-  if (error) return absl::PermissionDeniedError(absl::StrCat("cannot list ", dir, ": ", error.message()));
-  for (const char* side : {"odometry.csv", "times.txt", "groundtruth.txt"}) {
-    if (fs::exists(fs::path(dir) / side, error)) stale.push_back(fs::path(dir) / side);
-  }
-  for (const fs::path& path : stale) {
-    if (!fs::remove(path, error) && error) {
-      return absl::PermissionDeniedError(absl::StrCat("cannot remove ", path.string(), ": ", error.message()));
-    }
-  }
-  std::ofstream odometry, truth, times;
-  const bool has_odometry = !dataset.odometry().empty();
-  if (has_odometry) {
-    odometry.open(fs::path(dir) / "odometry.csv");
-    odometry << "t,v_trans,v_rot\n";
-  } else {
-    times.open(fs::path(dir) / "times.txt");
-  }
-  if (dataset.has_ground_truth()) {
-    truth.open(fs::path(dir) / "groundtruth.txt");
-    truth << "# timestamp x y z qx qy qz qw (heading about z)\n";
-  }
-  eval::DatasetFrame frame;
-  for (size_t i = 0; i < dataset.size(); ++i) {
-    if (absl::Status s = dataset.Read(i, &frame); !s.ok()) return s;
-    char name[32];
-    std::snprintf(name, sizeof(name), "%06zu.png", i);
-    if (!cv::imwrite((fs::path(dir) / name).string(), frame.image)) {
-      return absl::DataLossError(absl::StrCat("cannot write ", (fs::path(dir) / name).string()));
-    }
-    if (has_odometry) {
-      odometry << absl::StrFormat("%.9f,%.9f,%.9f\n", frame.timestamp, frame.odometry->v_trans, frame.odometry->v_rot);
-    } else {
-      times << absl::StrFormat("%.9f\n", frame.timestamp);
-    }
-    if (frame.truth) {
-      truth << absl::StrFormat("%.9f %.9f %.9f 0 0 0 %.12f %.12f\n", frame.timestamp, frame.truth->x, frame.truth->y,
-                               std::sin(frame.truth->theta / 2), std::cos(frame.truth->theta / 2));
-    }
-    if (progress) progress(i + 1, dataset.size());
-  }
-  for (std::ofstream* f : {&odometry, &truth, &times}) {
-    if (f->is_open() && !f->flush()) return absl::DataLossError(absl::StrCat("writing into ", dir, " failed"));
-  }
-  return absl::OkStatus();
 }
 
 }  // namespace ratslam::sim

@@ -7,7 +7,6 @@
 #define RATSLAM_EVAL_SIM_H_
 
 #include <cstdint>
-#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -83,11 +82,6 @@ class World {
   bool skyline_ = false;
   double view_range_m_ = 1e9;  // walls farther than this are not drawn
 };
-
-// `laps` laps of a rounded rectangle of `width_m` x `depth_m` metres centred on the
-// origin, counter-clockwise, at `speed_mps`, sampled at `rate_hz`.
-std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps,
-                                 double rate_hz);
 
 // A drive through a street grid of `blocks_x` x `blocks_y` square blocks of `block_m`
 // metres, from the south-west crossing heading east. At every crossing it goes straight on
@@ -179,14 +173,6 @@ class SimulatedDataset : public eval::Dataset {
 
 // The built-in loop as a dataset (the README's demo).
 std::unique_ptr<eval::Dataset> MakeLoopDataset(const LoopSequenceOptions& options);
-
-// Writes `dataset` as an image folder: 000000.png ..., odometry.csv (t, v_trans, v_rot; when
-// the dataset has odometry) and groundtruth.txt (TUM format, heading about z; when it has
-// ground truth), readable by OpenDataset. Frames (NNNNNN.png) and side files already in
-// `dir` are removed first, so a dataset written over another is read whole and alone.
-// Calls `progress(done, total)` as it goes.
-absl::Status WriteDatasetFolder(eval::Dataset& dataset, const std::string& dir,
-                                const std::function<void(size_t, size_t)>& progress = {});
 
 }  // namespace ratslam::sim
 

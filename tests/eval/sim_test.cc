@@ -9,6 +9,8 @@
 #include <cmath>
 
 #include "core/angles.h"
+#include "eval/dataset_writer.h"
+#include "eval/routes.h"
 #include "gtest/gtest.h"
 #include "tests/test_util.h"
 
@@ -40,7 +42,7 @@ TEST(SimTest, ImagesShowSkyAboveAndGroundBelow) {
 }
 
 TEST(SimTest, LoopRouteClosesAndMovesAtTheGivenSpeed) {
-  const std::vector<TimedPose> route = LoopRoute(50, 30, 1, 2.0, 5.0);
+  const std::vector<TimedPose> route = eval::LoopRoute(50, 30, 1, 2.0, 5.0);
   const double r = 6;  // 0.2 * min(50, 30)
   const double length = 2 * (50 - 2 * r) + 2 * (30 - 2 * r) + kTwoPi * r;
   EXPECT_EQ(route.size(), static_cast<size_t>(std::floor(length / 2.0 * 5.0)) + 1);
@@ -55,7 +57,7 @@ TEST(SimTest, LoopRouteClosesAndMovesAtTheGivenSpeed) {
 }
 
 TEST(SimTest, NoiselessOdometryReproducesTheRoute) {
-  const std::vector<TimedPose> route = LoopRoute(50, 30, 1, 2.0, 5.0);
+  const std::vector<TimedPose> route = eval::LoopRoute(50, 30, 1, 2.0, 5.0);
   const std::vector<Odometry> odometry = eval::OdometryFromRoute(route, OdometryNoise{});
   Pose2D p = route.front().pose;
   for (size_t i = 1; i < route.size(); ++i) {
@@ -72,7 +74,7 @@ TEST(SimTest, NoiselessOdometryReproducesTheRoute) {
 }
 
 TEST(SimTest, NoiseIsSeededAndBiasShowsUp) {
-  const std::vector<TimedPose> route = LoopRoute(50, 30, 1, 2.0, 5.0);
+  const std::vector<TimedPose> route = eval::LoopRoute(50, 30, 1, 2.0, 5.0);
   OdometryNoise noise;
   noise.seed = 9;
   noise.rot_bias = 0.1;
@@ -250,7 +252,7 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
   for (const std::string& dir : {a, b}) {
     fs::remove_all(dir);
     SimulatedDataset dataset(Simulation(World::AlongRoute(5, route, {}), route, options), "test");
-    ASSERT_TRUE(WriteDatasetFolder(dataset, dir).ok());
+    ASSERT_TRUE(eval::WriteDatasetFolder(dataset, dir).ok());
   }
   for (const char* name : {"000000.png", "000039.png", "odometry.csv", "groundtruth.txt"}) {
     std::ifstream fa(fs::path(a) / name, std::ios::binary), fb(fs::path(b) / name, std::ios::binary);
@@ -271,14 +273,14 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
   // A shorter dataset written over it is read alone: no frame of the longer one is left.
   route.resize(25);
   SimulatedDataset shorter(Simulation(World::AlongRoute(5, route, {}), route, options), "test");
-  ASSERT_TRUE(WriteDatasetFolder(shorter, a).ok());
+  ASSERT_TRUE(eval::WriteDatasetFolder(shorter, a).ok());
   EXPECT_FALSE(fs::exists(fs::path(a) / "000025.png"));
   read = eval::OpenDataset(a, {});
   ASSERT_THAT(read, IsOk());
   EXPECT_EQ((*read)->size(), 25u);
   // Side files of another kind of dataset go too (a folder's times.txt, say).
   std::ofstream(fs::path(b) / "times.txt") << "0\n";
-  ASSERT_TRUE(WriteDatasetFolder(shorter, b).ok());
+  ASSERT_TRUE(eval::WriteDatasetFolder(shorter, b).ok());
   EXPECT_FALSE(fs::exists(fs::path(b) / "times.txt"));
   EXPECT_TRUE(fs::exists(fs::path(b) / "odometry.csv"));
 }
