@@ -4,7 +4,9 @@
 add_library(ratslam_core
   adaptive_thresholds.cc
   agent.cc
+  chain_reduced_laplacian.cc
   engine.cc
+  experience_cursor.cc
   experience_map.cc
   local_view.cc
   map.cc

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
 #include "core/angles.h"
+#include "core/experience_cursor.h"
 
 namespace ratslam {
 
