@@ -27,6 +27,7 @@ endfunction()
 # The core alone: no eval, no OpenCV, no storage.
 ratslam_test(core_tests
   test_util_test.cc
+  common/check_test.cc
   core/adaptive_thresholds_test.cc
   core/angles_test.cc
   core/chain_reduced_laplacian_test.cc
