@@ -1,5 +1,7 @@
 #include "client/map_client.h"
 
+#include <grpcpp/security/tls_certificate_verifier.h>
+#include <grpcpp/security/tls_credentials_options.h>
 
 #include "absl/strings/str_cat.h"
 #include "common/file_util.h"
@@ -61,7 +63,13 @@ absl::StatusOr<std::unique_ptr<MapClient>> MapClient::Connect(const std::string&
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(options.max_message_bytes);
   args.SetMaxSendMessageSize(options.max_message_bytes);
-  if (!options.tls_ca_file.empty()) {
+  if (options.tls_without_verification) {
+    grpc::experimental::TlsChannelCredentialsOptions tls;
+    tls.set_verify_server_certs(false);
+    tls.set_check_call_host(false);
+    tls.set_certificate_verifier(std::make_shared<grpc::experimental::NoOpCertificateVerifier>());
+    credentials = grpc::experimental::TlsCredentials(tls);
+  } else if (!options.tls_ca_file.empty()) {
     absl::StatusOr<std::string> pem = ReadFileToString(options.tls_ca_file);
     if (!pem.ok()) return absl::InvalidArgumentError(absl::StrCat("the CA file: ", pem.status().message()));
     grpc::SslCredentialsOptions ssl;

@@ -31,6 +31,11 @@ struct ClientOptions {
   std::string tls_ca_file;
   // The name the server's certificate is for, when it is not the address's host.
   std::string tls_server_name;
+  // TLS without checking the server's certificate at all (tls_ca_file and
+  // tls_server_name are then ignored). Only for a health probe of a server on the same
+  // host, which sends nothing secret and only asks whether it serves (ratslam-client
+  // health --server-config, the Docker image's HEALTHCHECK); never for maps or frames.
+  bool tls_without_verification = false;
   // Largest message either way, bytes.
   int max_message_bytes = 64 << 20;
 };

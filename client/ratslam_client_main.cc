@@ -5,7 +5,7 @@
 //                                    | export NAME FILE | import FILE [--as NAME] [--replace]
 //   ratslam-client --server ADDR stats MAP
 //   ratslam-client --server ADDR localize --map NAME --image FILE
-//   ratslam-client --server ADDR health
+//   ratslam-client --server ADDR health | health --server-config SERVER_CONFIG
 //
 // DATASET is --dataset PATH with the options of `ratslam-eval run`, or the built-in
 // simulated loop. Exit status: 0 done, 1 the server said no (its message is printed), 2 a
@@ -37,6 +37,7 @@
 #include "eval/ate.h"
 #include "eval/dataset_args.h"
 #include "google/protobuf/text_format.h"
+#include "ratslam/v1/server.pb.h"
 #include "storage/file_digest.h"
 
 namespace ratslam::client {
@@ -241,6 +242,34 @@ void PrintStats(const std::string& map, const v1::MapStats& s) {
   std::printf("  last update     %s\n", s.last_update().c_str());
 }
 
+// `health --server-config FILE`: the address and credentials that reach the server this
+// config describes from its own host (its container, in the Docker image): its listen
+// port on loopback (on the listen host itself when that is one address, not every
+// interface), over TLS when the config has tls. The certificate is not checked: the
+// probe sends nothing secret and only asks whether the server serves, and the health
+// service needs no token.
+absl::Status ReachServerOfConfig(const std::string& path, std::string* server, ClientOptions* options) {
+  absl::StatusOr<std::string> text = ReadFileToString(path);
+  if (!text.ok()) return text.status();
+  v1::ServerConfig config;
+  if (absl::Status s = ParseTextStrict(*text, path, &config); !s.ok()) return s;
+  const std::string& listen = config.listen();
+  const size_t colon = listen.rfind(':');
+  std::string host = colon == std::string::npos ? "" : listen.substr(0, colon);
+  const std::string port = colon == std::string::npos ? "" : listen.substr(colon + 1);
+  if (host.empty() || port.empty() || !absl::c_all_of(port, absl::ascii_isdigit)) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": listen must be HOST:PORT, not '", listen, "'"));
+  }
+  if (port == "0") {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": listen picks a free port (0); give --server instead"));
+  }
+  if (host == "0.0.0.0") host = "127.0.0.1";
+  if (host == "[::]" || host == "::") host = "[::1]";
+  *server = absl::StrCat(host, ":", port);
+  options->tls_without_verification = config.tls().has_cert_file();
+  return absl::OkStatus();
+}
+
 int Main(int argc, char** argv) {
   CLI::App app("Client of the RatSLAM map server.", "ratslam-client");
   app.require_subcommand(1);
@@ -292,7 +321,16 @@ int Main(int argc, char** argv) {
   localize_cmd->add_option("--map", name)->required();
   localize_cmd->add_option("--image", image_path, "a PNG or JPEG file")->required()->check(CLI::ExistingFile);
   CLI::App* health_cmd = app.add_subcommand("health", "exit 0 when the server is serving");
+  std::string server_config;
+  health_cmd
+      ->add_option("--server-config", server_config,
+                   "ask the server this config file describes, from its own host: its listen port on loopback, "
+                   "TLS (the certificate unchecked) when it has tls; in place of --server, --ca and --server-name")
+      ->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
+  if (!server_config.empty()) {
+    if (absl::Status s = ReachServerOfConfig(server_config, &server, &options); !s.ok()) return Fail(s, 2);
+  }
 
   if (!token_file.empty()) {
     absl::StatusOr<std::string> token = ReadFileToString(token_file);

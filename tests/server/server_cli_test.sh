@@ -1,7 +1,7 @@
 #!/bin/sh
 # ratslam-server and ratslam-client as programs: start on port 0, health, reflection,
 # maps, a short stream, localize, a client killed mid-stream, SIGTERM -> exit 0, restart
-# on the same database.
+# on the same database, an access token, TLS and the health check that reads the config.
 # Usage: server_cli_test.sh RATSLAM_SERVER RATSLAM_CLIENT RATSLAM_MAP REFLECTION_PROBE RATSLAM_SIM CONFIG WORKDIR
 set -eu
 server=$1 client=$2 map_tool=$3 probe=$4 sim=$5 config=$6 dir=$7
@@ -92,5 +92,17 @@ echo "access_token_file: \"$dir/token\"" > "$dir/token.pbtxt"
 start --config "$dir/token.pbtxt"
 "$client" --server "$addr" health | grep -q SERVING || fail "health with a token"
 if "$probe" "$addr" > /dev/null 2>&1; then fail "reflection is served without the token"; fi
+stop
+# TLS: `health --server-config` (the Docker image's HEALTHCHECK) reads the server's config
+# and follows its port (a wildcard listen address asked on loopback) and its TLS, where a
+# plaintext health check fails.
+openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost -addext "subjectAltName=DNS:localhost,IP:127.0.0.1" \
+  -keyout "$dir/tls.key" -out "$dir/tls.crt" > /dev/null 2>&1 || fail "openssl could not make a certificate"
+echo "tls { cert_file: \"$dir/tls.crt\" key_file: \"$dir/tls.key\" }" > "$dir/tls.pbtxt"
+start --config "$dir/tls.pbtxt"
+{ echo "listen: \"0.0.0.0:${addr##*:}\""; cat "$dir/tls.pbtxt"; } > "$dir/tls_health.pbtxt"
+"$client" health --server-config "$dir/tls_health.pbtxt" | grep -q SERVING || fail "health --server-config over TLS"
+if "$client" --server "$addr" health > /dev/null 2>&1; then fail "a plaintext health check passed over TLS"; fi
+"$client" --server "localhost:${addr##*:}" --ca "$dir/tls.crt" health | grep -q SERVING || fail "verified health over TLS"
 stop
 echo "ratslam-server works"
