@@ -143,5 +143,10 @@ ratslam_output_test(RatslamMap.CommandLineEndToEnd 0 "ratslam-map works"
                  $<TARGET_FILE:ratslam-map> ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt
                  ${CMAKE_CURRENT_BINARY_DIR}/ratslam_map_cli)
 
+# The Docker files, read; scripts/docker-test.sh builds and runs the image (podman).
 ratslam_output_test(Docker.FilesAgreeWithCiWhenRead 0 "docker files agree"
   sh ${CMAKE_CURRENT_SOURCE_DIR}/docker_packages_test.sh ${PROJECT_SOURCE_DIR})
+# The Docker image's runtime stage installs only what the programs load.
+ratslam_output_test(Docker.RuntimePackagesAreWhatTheProgramsLoad 0 "runtime packages are what the programs load"
+  sh ${CMAKE_CURRENT_SOURCE_DIR}/runtime_packages_test.sh ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime.txt
+                 $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> $<TARGET_FILE:ratslam-map>)
