@@ -2,7 +2,10 @@
 # Builds everything and runs the whole test suite (GoogleTest through CTest), then the same
 # suite under AddressSanitizer and UndefinedBehaviorSanitizer with the fuzz targets, then
 # the server tests under ThreadSanitizer (scripts/sanitize.sh; RATSLAM_SANITIZERS=0 skips
-# both, which take about 20 minutes on 2 cores). Tests read the shared datasets from
+# both, which take about 20 minutes on 2 cores), then the Docker image, built and run with
+# podman (scripts/docker-test.sh, about 20 minutes from nothing, a few with the image
+# cached). The Docker stage runs where podman is installed; RATSLAM_DOCKER=0 skips it,
+# RATSLAM_DOCKER=1 (.ci/run) fails without podman. Tests read the shared datasets from
 # ../shared/data beside the checkout.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -12,3 +15,14 @@ if [ "${RATSLAM_SANITIZERS:-1}" != 0 ]; then
   "$root/scripts/sanitize.sh" "$@"
   "$root/scripts/sanitize.sh" thread "$@"
 fi
+case "${RATSLAM_DOCKER:-auto}" in
+  0) ;;
+  1) "$root/scripts/docker-test.sh" ;;
+  *)
+    if command -v podman > /dev/null; then
+      "$root/scripts/docker-test.sh"
+    else
+      echo "test: podman is not installed: the Docker image is not tested (scripts/debian-packages-docker.txt)"
+    fi
+    ;;
+esac

@@ -5,7 +5,8 @@
 # (runtime_packages_test.sh checks that list against the programs); the image runs the
 # server as a non-root user of fixed uid and gid, through the dispatching entrypoint, with
 # a health check that reads the server's config; compose reuses the image and mounts a
-# named volume at /data; nothing is published beyond the host's loopback.
+# named volume at /data; nothing is published beyond the host's loopback; CI runs the
+# Docker test.
 set -eu
 root=$1
 fail() { echo "FAILED: $*"; exit 1; }
@@ -45,5 +46,12 @@ grep -q 'ratslam-maps:/data' "$root/docker/compose.yaml" || fail "compose has no
 grep -q 'db: "/data/' "$root/docker/server.pbtxt" || fail "the container's database is not on the volume"
 for d in build/ 'build-\*/' results/ out/ .cache/ .git/; do
   grep -qx "$d" "$root/.dockerignore" || fail ".dockerignore misses $d"
+done
+# CI: the Docker stage, required, with its packages.
+grep -q 'scripts/debian-packages-docker.txt' "$root/.ci/run" || fail ".ci/run does not install scripts/debian-packages-docker.txt"
+grep -q 'RATSLAM_DOCKER=1 ./scripts/test.sh' "$root/.ci/run" || fail ".ci/run does not require the Docker test"
+grep -q 'scripts/docker-test.sh' "$root/scripts/test.sh" || fail "scripts/test.sh does not run scripts/docker-test.sh"
+for p in podman runc mmdebstrap podman-compose; do
+  grep -qx "$p" "$root/scripts/debian-packages-docker.txt" || fail "scripts/debian-packages-docker.txt lacks $p"
 done
 echo "docker files agree"
