@@ -150,7 +150,7 @@ if podman image exists "$base"; then
 else
   if [ ! -s "$cache/debian-12-minbase.tar" ]; then
     say "making it with mmdebstrap (bookworm, minbase, from deb.debian.org)"
-    mmdebstrap --variant=minbase --quiet bookworm "$cache/debian-12-minbase.tar.part" \
+    mmdebstrap --variant=minbase --format=tar --quiet bookworm "$cache/debian-12-minbase.tar.part" \
       "deb http://deb.debian.org/debian bookworm main" \
       "deb http://deb.debian.org/debian bookworm-updates main" \
       "deb http://deb.debian.org/debian-security bookworm-security main" || fail "mmdebstrap"
