@@ -5,7 +5,7 @@
 # both, which take about 20 minutes on 2 cores), then the Docker image, built and run with
 # podman (scripts/docker-test.sh, about 20 minutes from nothing, a few with the image
 # cached). The Docker stage runs where podman is installed; RATSLAM_DOCKER=0 skips it,
-# RATSLAM_DOCKER=1 (.ci/run) fails without podman. Tests read the shared datasets from
+# RATSLAM_DOCKER=1 fails without podman. Tests read the shared datasets from
 # ../shared/data beside the checkout.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

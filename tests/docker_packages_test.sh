@@ -47,9 +47,9 @@ grep -q 'db: "/data/' "$root/docker/server.pbtxt" || fail "the container's datab
 for d in build/ 'build-\*/' results/ out/ .cache/ .git/; do
   grep -qx "$d" "$root/.dockerignore" || fail ".dockerignore misses $d"
 done
-# CI: the Docker stage, required, with its packages.
+# CI: the Docker stage, run because .ci/run installs podman before the README's test command.
 grep -q 'scripts/debian-packages-docker.txt' "$root/.ci/run" || fail ".ci/run does not install scripts/debian-packages-docker.txt"
-grep -q 'RATSLAM_DOCKER=1 ./scripts/test.sh' "$root/.ci/run" || fail ".ci/run does not require the Docker test"
+grep -qx './scripts/test.sh' "$root/.ci/run" || fail ".ci/run does not run the README's test command as it is"
 grep -q 'scripts/docker-test.sh' "$root/scripts/test.sh" || fail "scripts/test.sh does not run scripts/docker-test.sh"
 for p in podman runc mmdebstrap podman-compose; do
   grep -qx "$p" "$root/scripts/debian-packages-docker.txt" || fail "scripts/debian-packages-docker.txt lacks $p"
