@@ -20,7 +20,8 @@ std::string WorstJpeg(int size, bool progressive) {
   // A textured scene, as a camera sees one (noise would not fit a message).
   cv::Mat image(size, size, CV_8UC1);
   for (int y = 0; y < size; ++y) {
-    for (int x = 0; x < size; ++x) image.at<uint8_t>(y, x) = static_cast<uint8_t>(((x / 16) * 37 + (y / 16) * 91) % 256);
+    for (int x = 0; x < size; ++x)
+      image.at<uint8_t>(y, x) = static_cast<uint8_t>(((x / 16) * 37 + (y / 16) * 91) % 256);
   }
   std::vector<uint8_t> bytes;
   cv::imencode(".jpg", image, bytes, {cv::IMWRITE_JPEG_PROGRESSIVE, progressive ? 1 : 0});

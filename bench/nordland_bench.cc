@@ -111,8 +111,8 @@ void BM_LocalViewNordland(benchmark::State& state) {
     }
   }
   const double frames = static_cast<double>(state.iterations()) * static_cast<double>(queries.size());
-  state.counters["us_per_frame"] = benchmark::Counter(frames * 1e-6, benchmark::Counter::kIsRate |
-                                                                       benchmark::Counter::kInvert);
+  state.counters["us_per_frame"] =
+      benchmark::Counter(frames * 1e-6, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["ns_per_template"] = benchmark::Counter(frames * static_cast<double>(count) * 1e-9,
                                                          benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.counters["matched"] = static_cast<double>(matched) / frames;

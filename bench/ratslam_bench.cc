@@ -73,9 +73,9 @@ NoiseTemplates MakeNoiseTemplates(const LocalViewMatcher& matcher, int64_t count
 
 // Inverted rate of (templates x frames) / 1e9: nanoseconds per template per frame.
 void CountNsPerTemplate(benchmark::State& state) {
-  state.counters["ns_per_template"] = benchmark::Counter(
-      static_cast<double>(state.range(0)) * static_cast<double>(state.iterations()) * 1e-9,
-      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.counters["ns_per_template"] =
+      benchmark::Counter(static_cast<double>(state.range(0)) * static_cast<double>(state.iterations()) * 1e-9,
+                         benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
   state.SetLabel(ScanTarget());
 }
 
@@ -111,9 +111,17 @@ BENCHMARK_CAPTURE(BM_LocalViewScanPool, stlucia, StLucia())
     ->Unit(benchmark::kMicrosecond)
     ->UseRealTime();
 
-BENCHMARK_CAPTURE(BM_LocalViewMatch, stlucia, StLucia())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_LocalViewMatch, stlucia, StLucia())
+    ->Arg(1000)
+    ->Arg(10000)
+    ->Arg(100000)
+    ->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_LocalViewMatch, irat, IRat())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
-BENCHMARK_CAPTURE(BM_LocalViewMatch, oxford, Oxford())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_LocalViewMatch, oxford, Oxford())
+    ->Arg(1000)
+    ->Arg(10000)
+    ->Arg(100000)
+    ->Unit(benchmark::kMicrosecond);
 
 // What adaptive thresholds add to a mapping frame: the view compared with
 // vt_adaptive.samples_per_frame landmarks (exactly, every offset), the histogram updated and

@@ -56,7 +56,8 @@ Fixture* Setup() {
     const int level = static_cast<int>(rng() % 128);
     for (int y = 0; y < kHeight; ++y) {
       for (int x = 0; x < kWidth; ++x) {
-        image[static_cast<size_t>(y) * kWidth + x] = static_cast<char>(level + ((x / (16 + i)) * 37 + (y / 24) * 11) % 120);
+        image[static_cast<size_t>(y) * kWidth + x] =
+            static_cast<char>(level + ((x / (16 + i)) * 37 + (y / 24) * 11) % 120);
       }
     }
     f->images.push_back(std::move(image));
@@ -72,7 +73,8 @@ Fixture* Setup() {
     std::vector<uint8_t> cells(static_cast<size_t>(preprocessor.cell_count()));
     for (int i = 0; i < kLandmarks; ++i) {
       if (i >= kLandmarks - kImages) {
-        const auto* data = reinterpret_cast<const uint8_t*>(f->images[static_cast<size_t>(i - (kLandmarks - kImages))].data());
+        const auto* data =
+            reinterpret_cast<const uint8_t*>(f->images[static_cast<size_t>(i - (kLandmarks - kImages))].data());
         (void)preprocessor.Process(ImageView{data, kWidth, kHeight, kWidth, PixelFormat::kGray8}, cells);
       } else {
         for (auto& c : cells) c = static_cast<uint8_t>(rng() % 256);
@@ -146,7 +148,9 @@ void BM_ServerStream(benchmark::State& state) {
   }
   (void)(*session)->Finish();
   std::sort(latencies.begin(), latencies.end());
-  auto at = [&](double q) { return latencies[std::min(latencies.size() - 1, static_cast<size_t>(q * latencies.size()))]; };
+  auto at = [&](double q) {
+    return latencies[std::min(latencies.size() - 1, static_cast<size_t>(q * latencies.size()))];
+  };
   state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(frames), benchmark::Counter::kIsRate);
   state.counters["p50_ms"] = at(0.50);
   state.counters["p99_ms"] = at(0.99);

@@ -90,7 +90,8 @@ void BM_StoreCommitFrame(benchmark::State& state) {
                                                     : StoreOptions::SYNCHRONOUS_FULL);
   auto store = std::move(*OpenSqliteMapStore(path, options));
   (void)store->CreateMap("bench", StLuciaMap());
-  const uint32_t session = store->OpenSession("bench", "bench", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
+  const uint32_t session =
+      store->OpenSession("bench", "bench", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
   Map map(StLuciaMap());
   auto writer = std::move(*store->OpenWriter("bench", map));
   ExperienceCursor cursor;
@@ -110,8 +111,8 @@ void BM_StoreCommitFrame(benchmark::State& state) {
     }
   }
   state.SetItemsProcessed(state.iterations() * batch);
-  state.SetLabel(absl::StrCat(state.range(0) == 0 ? "synchronous=NORMAL" : "synchronous=FULL", ", ", batch,
-                              " frames per commit"));
+  state.SetLabel(
+      absl::StrCat(state.range(0) == 0 ? "synchronous=NORMAL" : "synchronous=FULL", ", ", batch, " frames per commit"));
   writer.reset();
   store.reset();
   RemoveDatabase(path);

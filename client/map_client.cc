@@ -193,7 +193,7 @@ absl::StatusOr<v1::MapInfo> MapClient::ImportMap(const std::string& bytes, const
 }
 
 absl::StatusOr<v1::LocalizeResponse> MapClient::Localize(const std::string& map, const v1::Image& image,
-                                                       double rival_ratio) {
+                                                         double rival_ratio) {
   v1::LocalizeRequest request;
   request.set_map(map);
   *request.mutable_image() = image;

@@ -99,8 +99,7 @@ class MapClient {
   absl::StatusOr<v1::MapInfo> ImportMap(const std::string& bytes, const std::string& name, bool replace,
                                         const std::string& sha256 = "");
   // Which place of `map` one image shows; `rival_ratio` as LocalizeRequest's (0: 0.8).
-  absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image,
-                                                double rival_ratio = 0);
+  absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image, double rival_ratio = 0);
   // The standard gRPC health check of the whole server: true when SERVING.
   absl::StatusOr<bool> Healthy();
 

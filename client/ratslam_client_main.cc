@@ -10,6 +10,7 @@
 // DATASET is --dataset PATH with the options of `ratslam-eval run`, or the built-in
 // simulated loop. Exit status: 0 done, 1 the server said no (its message is printed), 2 a
 // usage or local error.
+#include <unistd.h>
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -21,7 +22,6 @@
 #include <mutex>
 #include <sstream>
 #include <thread>
-#include <unistd.h>
 
 #include "CLI/CLI.hpp"
 #include "absl/algorithm/container.h"
@@ -96,8 +96,8 @@ int Stream(MapClient& client, const StreamArgs& args) {
       opened.resumed_from() ? absl::StrFormat(", resuming session %d", opened.resumed_from()) : std::string();
   std::printf("session %llu on map '%s' (%s): %llu landmarks, %llu experiences%s\n",
               static_cast<unsigned long long>(opened.session_id()), args.map.c_str(), args.mode.c_str(),
-              static_cast<unsigned long long>(opened.landmarks()), static_cast<unsigned long long>(opened.experiences()),
-              resumed.c_str());
+              static_cast<unsigned long long>(opened.landmarks()),
+              static_cast<unsigned long long>(opened.experiences()), resumed.c_str());
   std::printf("streaming %s\n", data.description().c_str());
 
   // Frames go out on their own thread, so that several are in flight (the server bounds
@@ -166,9 +166,15 @@ int Stream(MapClient& client, const StreamArgs& args) {
     }
     ++received;
     switch (pose.landmark().kind()) {
-      case v1::LandmarkEvent::KIND_CREATED: ++created; break;
-      case v1::LandmarkEvent::KIND_MATCHED: ++matched; break;
-      default: ++none; break;
+      case v1::LandmarkEvent::KIND_CREATED:
+        ++created;
+        break;
+      case v1::LandmarkEvent::KIND_MATCHED:
+        ++matched;
+        break;
+      default:
+        ++none;
+        break;
     }
     loops += pose.loop_closure();
     const Pose2D p{pose.pose().x(), pose.pose().y(), pose.pose().theta()};
@@ -188,8 +194,8 @@ int Stream(MapClient& client, const StreamArgs& args) {
                   pose.loop_closure() ? "  loop closure" : "");
     } else if (!args.quiet && args.every == 0 && (received % 50 == 0 || received == total)) {
       const double fps = static_cast<double>(received) / std::chrono::duration<double>(Clock::now() - start).count();
-      std::fprintf(stderr, tty ? "\r%zu/%zu frames, %.0f frames/s" : "%zu/%zu frames, %.0f frames/s\n", received,
-                   total, fps);
+      std::fprintf(stderr, tty ? "\r%zu/%zu frames, %.0f frames/s" : "%zu/%zu frames, %.0f frames/s\n", received, total,
+                   fps);
       if (tty && received == total) std::fprintf(stderr, "\n");
     }
   }
@@ -198,11 +204,13 @@ int Stream(MapClient& client, const StreamArgs& args) {
   const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
   std::sort(latency_ms.begin(), latency_ms.end());
   auto percentile = [&](double q) {
-    return latency_ms.empty() ? 0.0 : latency_ms[std::min(latency_ms.size() - 1, static_cast<size_t>(q * latency_ms.size()))];
+    return latency_ms.empty() ? 0.0
+                              : latency_ms[std::min(latency_ms.size() - 1, static_cast<size_t>(q * latency_ms.size()))];
   };
   std::printf("\nsummary\n");
-  std::printf("  frames          %zu of %zu answered, %.0f frames/s; reply latency p50 %.2f ms, p99 %.2f ms\n", received,
-              total, static_cast<double>(received) / std::max(seconds, 1e-9), percentile(0.5), percentile(0.99));
+  std::printf("  frames          %zu of %zu answered, %.0f frames/s; reply latency p50 %.2f ms, p99 %.2f ms\n",
+              received, total, static_cast<double>(received) / std::max(seconds, 1e-9), percentile(0.5),
+              percentile(0.99));
   std::printf("  landmarks       %zu created, %zu matched, %zu frames with none; %zu loop closures\n", created, matched,
               none, loops);
   if (gt.size() >= 3) {
@@ -215,8 +223,9 @@ int Stream(MapClient& client, const StreamArgs& args) {
   absl::StatusOr<v1::MapStats> stats = client.GetMapStats(args.map);
   if (stats.ok()) {
     std::printf("  map '%s'       %llu landmarks, %llu experiences, %llu links, %llu bytes on disk\n", args.map.c_str(),
-                static_cast<unsigned long long>(stats->landmarks()), static_cast<unsigned long long>(stats->experiences()),
-                static_cast<unsigned long long>(stats->links()), static_cast<unsigned long long>(stats->bytes_on_disk()));
+                static_cast<unsigned long long>(stats->landmarks()),
+                static_cast<unsigned long long>(stats->experiences()), static_cast<unsigned long long>(stats->links()),
+                static_cast<unsigned long long>(stats->bytes_on_disk()));
   }
   if (!args.out.empty()) std::printf("  trajectory      %s (TUM format)\n", args.out.c_str());
   if (!read_error.ok()) return Fail(read_error, 2);
@@ -230,8 +239,7 @@ void PrintStats(const std::string& map, const v1::MapStats& s) {
               static_cast<unsigned long long>(s.template_bytes()));
   std::printf("  thresholds      %s\n",
               DescribeThresholds({.recognize = s.recognize_threshold(), .create = s.create_threshold()},
-                                 s.adaptive_thresholds(),
-                                 s.threshold_samples())
+                                 s.adaptive_thresholds(), s.threshold_samples())
                   .c_str());
   std::printf("  experiences     %llu, links %llu (%llu bytes)\n", static_cast<unsigned long long>(s.experiences()),
               static_cast<unsigned long long>(s.links()), static_cast<unsigned long long>(s.graph_bytes()));

@@ -127,8 +127,8 @@ void RunStream(MapClient& client, const Route& route, const std::string& map, in
   uint64_t expected = 1;
   while ((*session)->Receive(&update)) {
     if (update.seq() != expected) {
-      report->status = absl::DataLossError(absl::StrCat("reply for seq ", update.seq(), " where ", expected,
-                                                        " was due: a reply was lost or reordered"));
+      report->status = absl::DataLossError(
+          absl::StrCat("reply for seq ", update.seq(), " where ", expected, " was due: a reply was lost or reordered"));
     }
     report->latency_ms.push_back(
         std::chrono::duration<double, std::milli>(Clock::now() - sent_at[update.seq() % kRing]).count());
@@ -269,7 +269,8 @@ int Main(int argc, char** argv) {
   const double max_rate = fast_rates.empty() ? 0 : *std::max_element(fast_rates.begin(), fast_rates.end());
   if (json) {
     std::printf(
-        "{\"streams\": %d, \"maps\": %d, \"slow\": %d, \"seconds\": %.2f, \"frames\": %llu, \"frames_per_second\": %.1f, "
+        "{\"streams\": %d, \"maps\": %d, \"slow\": %d, \"seconds\": %.2f, \"frames\": %llu, \"frames_per_second\": "
+        "%.1f, "
         "\"p50_ms\": %.3f, \"p99_ms\": %.3f, \"stream_fps_min\": %.1f, \"stream_fps_median\": %.1f, "
         "\"stream_fps_max\": %.1f, \"slow_neighbours_fps_median\": %.1f, \"other_maps_fps_median\": %.1f, "
         "\"failed\": %d, \"starved\": %d, \"slowed\": %s}\n",
@@ -280,11 +281,13 @@ int Main(int argc, char** argv) {
       const StreamReport& r = reports[s];
       std::printf("  stream %2zu  %-8s %-9s%s %7llu frames %8.1f frames/s  %s\n", s, r.map.c_str(),
                   r.mapping ? "mapping" : "localise", r.slow ? " (slow)" : "       ",
-                  static_cast<unsigned long long>(r.answered), r.fps(), r.status.ok() ? "ok" : r.status.ToString().c_str());
+                  static_cast<unsigned long long>(r.answered), r.fps(),
+                  r.status.ok() ? "ok" : r.status.ToString().c_str());
     }
-    std::printf("%d streams on %d maps (%d slow), %.1f s in all: %llu frames, %.0f frames/s; reply latency p50 %.2f ms, "
-                "p99 %.2f ms\n",
-                streams, maps, slow, wall, static_cast<unsigned long long>(answered), fps, p50, p99);
+    std::printf(
+        "%d streams on %d maps (%d slow), %.1f s in all: %llu frames, %.0f frames/s; reply latency p50 %.2f ms, "
+        "p99 %.2f ms\n",
+        streams, maps, slow, wall, static_cast<unsigned long long>(answered), fps, p50, p99);
     std::printf("per stream (not slow): %.0f min, %.0f median, %.0f max frames/s; %d failed, %d starved\n", min_rate,
                 median_rate, max_rate, failed, starved);
     if (!neighbour_rates.empty() && !other_rates.empty()) {

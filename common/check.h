@@ -9,13 +9,12 @@
 #include <cstdio>
 #include <cstdlib>
 
-#define RATSLAM_CHECK(condition)                                                                   \
-  do {                                                                                             \
-    if (!(condition)) [[unlikely]] {                                                               \
-      std::fprintf(stderr, "%s:%d: check failed: %s (a bug: please report it)\n", __FILE__, __LINE__, \
-                   #condition);                                                                    \
-      std::abort();                                                                                \
-    }                                                                                              \
+#define RATSLAM_CHECK(condition)                                                                                   \
+  do {                                                                                                             \
+    if (!(condition)) [[unlikely]] {                                                                               \
+      std::fprintf(stderr, "%s:%d: check failed: %s (a bug: please report it)\n", __FILE__, __LINE__, #condition); \
+      std::abort();                                                                                                \
+    }                                                                                                              \
   } while (false)
 
 #endif  // RATSLAM_COMMON_CHECK_H_

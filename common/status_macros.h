@@ -8,12 +8,11 @@
 #include "absl/status/statusor.h"
 
 // Returns the status of `expr` (an absl::Status) from the enclosing function unless it is OK.
-#define RATSLAM_RETURN_IF_ERROR(expr)                 \
-  do {                                                \
-    if (::absl::Status ratslam_status_ = (expr);      \
-        !ratslam_status_.ok()) {                      \
-      return ratslam_status_;                         \
-    }                                                 \
+#define RATSLAM_RETURN_IF_ERROR(expr)                                     \
+  do {                                                                    \
+    if (::absl::Status ratslam_status_ = (expr); !ratslam_status_.ok()) { \
+      return ratslam_status_;                                             \
+    }                                                                     \
   } while (false)
 
 // `lhs = *expr` for an absl::StatusOr<T> `expr`, or returns its status. `lhs` may declare

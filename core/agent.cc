@@ -8,9 +8,7 @@
 namespace ratslam {
 namespace {
 
-absl::Status Invalid(absl::string_view what) {
-  return absl::InvalidArgumentError(absl::StrCat("agent state: ", what));
-}
+absl::Status Invalid(absl::string_view what) { return absl::InvalidArgumentError(absl::StrCat("agent state: ", what)); }
 
 }  // namespace
 
@@ -55,8 +53,8 @@ v1::AgentState AgentToState(const Agent& agent) {
   return s;
 }
 
-absl::StatusOr<Agent> AgentFromState(const v1::AgentState& s, const RatSlamOptions& options,
-                                     uint32_t template_count, uint32_t experience_count) {
+absl::StatusOr<Agent> AgentFromState(const v1::AgentState& s, const RatSlamOptions& options, uint32_t template_count,
+                                     uint32_t experience_count) {
   const int dim_xy = options.pose_cells().pc_dim_xy();
   const int dim_th = options.pose_cells().pc_dim_th();
   if (s.pc_dim_xy() != static_cast<uint32_t>(dim_xy) || s.pc_dim_th() != static_cast<uint32_t>(dim_th)) {

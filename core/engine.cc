@@ -109,22 +109,23 @@ void Engine::RecognizeView(const Map& map, std::span<const uint8_t> view, const 
     recognition->rival = rival.id;
     recognition->rival_distance = matcher_.Distance(rival.sad);
   }
-  const bool rivalled = rival.found && recognition->landmark.distance > options.rival_ratio * recognition->rival_distance;
+  const bool rivalled =
+      rival.found && recognition->landmark.distance > options.rival_ratio * recognition->rival_distance;
   recognition->status = rivalled ? RecognitionStatus::kAmbiguous : RecognitionStatus::kFound;
 }
 
 absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& frame) const {
   if (map.templates().cell_count() != matcher_.cell_count()) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "the map's templates have ", map.templates().cell_count(), " cells but this engine's have ",
-        matcher_.cell_count(), "; build the engine from the map's options"));
+    return absl::FailedPreconditionError(absl::StrCat("the map's templates have ", map.templates().cell_count(),
+                                                      " cells but this engine's have ", matcher_.cell_count(),
+                                                      "; build the engine from the map's options"));
   }
   const PoseCellState& pc = agent.pose_cells;
   if (pc.dim_xy != pose_cells_.dim_xy() || pc.dim_th != pose_cells_.dim_th() ||
       pc.activity.size() != pose_cells_.cell_count()) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "the agent's pose cells are ", pc.dim_xy, "x", pc.dim_xy, "x", pc.dim_th, " but this engine's are ",
-        pose_cells_.dim_xy(), "x", pose_cells_.dim_xy(), "x", pose_cells_.dim_th()));
+    return absl::FailedPreconditionError(absl::StrCat("the agent's pose cells are ", pc.dim_xy, "x", pc.dim_xy, "x",
+                                                      pc.dim_th, " but this engine's are ", pose_cells_.dim_xy(), "x",
+                                                      pose_cells_.dim_xy(), "x", pose_cells_.dim_th()));
   }
   if ((agent.cursor.current && *agent.cursor.current >= map.graph().size()) ||
       (pc.current_template && *pc.current_template >= map.templates().size())) {
@@ -139,19 +140,20 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
                                                    "; timestamps must increase"));
   }
   if (!frame.image && !frame.odometry) {
-    return absl::InvalidArgumentError(frame.view ? "a frame carrying a view needs odometry (visual odometry needs the image)"
-                                                 : "a frame needs an image, odometry, or both");
+    return absl::InvalidArgumentError(frame.view
+                                          ? "a frame carrying a view needs odometry (visual odometry needs the image)"
+                                          : "a frame needs an image, odometry, or both");
   }
   if (frame.view) {
     if (frame.image) return absl::InvalidArgumentError("a frame carries an image or a view, not both");
     if (frame.view->size() != view_.size()) {
-      return absl::InvalidArgumentError(absl::StrCat("the frame's view has ", frame.view->size(),
-                                                     " cells, the template has ", view_.size()));
+      return absl::InvalidArgumentError(
+          absl::StrCat("the frame's view has ", frame.view->size(), " cells, the template has ", view_.size()));
     }
   }
   if (frame.odometry && (!std::isfinite(frame.odometry->v_trans) || !std::isfinite(frame.odometry->v_rot))) {
-    return absl::InvalidArgumentError(absl::StrCat("odometry must be finite, got v_trans = ",
-                                                   frame.odometry->v_trans, ", v_rot = ", frame.odometry->v_rot));
+    return absl::InvalidArgumentError(absl::StrCat("odometry must be finite, got v_trans = ", frame.odometry->v_trans,
+                                                   ", v_rot = ", frame.odometry->v_rot));
   }
   // Finite numbers can still multiply to infinity (found by fuzz_stream), and no robot moves
   // a thousand kilometres or turns a million radians between two frames.
@@ -161,10 +163,10 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
     return absl::InvalidArgumentError(absl::StrCat("frame timestamp ", frame.timestamp, " is ", dt,
                                                    " s after the previous frame's; at most ", kMaxMotion, " s"));
   }
-  if (frame.odometry && !(std::abs(frame.odometry->v_trans * dt) <= kMaxMotion &&
-                          std::abs(frame.odometry->v_rot * dt) <= kMaxMotion)) {
-    return absl::InvalidArgumentError(absl::StrCat("odometry v_trans = ", frame.odometry->v_trans, ", v_rot = ",
-                                                   frame.odometry->v_rot, " over ", dt,
+  if (frame.odometry &&
+      !(std::abs(frame.odometry->v_trans * dt) <= kMaxMotion && std::abs(frame.odometry->v_rot * dt) <= kMaxMotion)) {
+    return absl::InvalidArgumentError(absl::StrCat("odometry v_trans = ", frame.odometry->v_trans,
+                                                   ", v_rot = ", frame.odometry->v_rot, " over ", dt,
                                                    " s moves more than ", kMaxMotion, " m or rad in one frame"));
   }
   if (frame.image) {
@@ -176,8 +178,7 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
   return absl::OkStatus();
 }
 
-absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame,
-                         FrameResult* result) {
+absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame, FrameResult* result) {
   RATSLAM_RETURN_IF_ERROR(Validate(map, agent, frame));
   // Validation passed: from here on nothing can fail, so a frame is applied entirely or
   // not at all.
@@ -212,8 +213,8 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
   const bool has_landmark = landmark.kind != LandmarkKind::kNone;
   if (has_landmark) {
     const TemplateInfo& info = map.template_info(landmark.id);
-    pose_cells_.OnLandmark(pc, landmark.id, landmark.kind == LandmarkKind::kCreated, info.pc_x,
-                           info.pc_y, info.pc_th, map.templates().size(), landmark.relative_rad);
+    pose_cells_.OnLandmark(pc, landmark.id, landmark.kind == LandmarkKind::kCreated, info.pc_x, info.pc_y, info.pc_th,
+                           map.templates().size(), landmark.relative_rad);
   }
   pose_cells_.Step(pc, result->odometry.v_trans * dt, result->odometry.v_rot * dt);
   agent.cursor.Integrate(result->odometry, dt);
@@ -243,8 +244,7 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
   return absl::OkStatus();
 }
 
-ExperienceAction Engine::SelectExperience(const Map& map, Map* mutable_map, Agent& agent,
-                                          FrameResult* result) const {
+ExperienceAction Engine::SelectExperience(const Map& map, Map* mutable_map, Agent& agent, FrameResult* result) const {
   const PoseCellState& pc = agent.pose_cells;
   ExperienceCursor& cursor = agent.cursor;
   const ExperienceGraph& graph = map.graph();
@@ -269,8 +269,8 @@ ExperienceAction Engine::SelectExperience(const Map& map, Map* mutable_map, Agen
   };
   auto create = [&] {
     if (mutable_map == nullptr) return ExperienceAction::kStayed;
-    const uint32_t id = CreateExperienceAtCursor(mutable_map->mutable_graph(), cursor, view, pc.best_x,
-                                                 pc.best_y, pc.best_th, &result->new_link);
+    const uint32_t id = CreateExperienceAtCursor(mutable_map->mutable_graph(), cursor, view, pc.best_x, pc.best_y,
+                                                 pc.best_th, &result->new_link);
     mutable_map->AttachExperience(view, id);
     result->new_experience = id;
     return ExperienceAction::kCreated;

@@ -143,11 +143,9 @@ class Engine {
  private:
   explicit Engine(const RatSlamOptions& options);
 
-  absl::Status Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame,
-                   FrameResult* result);
+  absl::Status Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame, FrameResult* result);
   absl::Status Validate(const Map& map, const Agent& agent, const Frame& frame) const;
-  ExperienceAction SelectExperience(const Map& map, Map* mutable_map, Agent& agent,
-                                    FrameResult* result) const;
+  ExperienceAction SelectExperience(const Map& map, Map* mutable_map, Agent& agent, FrameResult* result) const;
 
   RatSlamOptions options_;
   ViewPreprocessor preprocessor_;

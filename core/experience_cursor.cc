@@ -27,8 +27,8 @@ Pose2D CurrentPose(const ExperienceGraph& graph, const ExperienceCursor& cursor)
 namespace {
 
 // The link from the cursor's experience to wherever the accumulated odometry leads.
-Link LinkFromCursor(const ExperienceGraph& graph, const ExperienceCursor& cursor, uint32_t to,
-                    double relative_rad, LinkKind kind) {
+Link LinkFromCursor(const ExperienceGraph& graph, const ExperienceCursor& cursor, uint32_t to, double relative_rad,
+                    LinkKind kind) {
   const Experience& from = graph.experience(*cursor.current);
   Link link;
   link.from = *cursor.current;
@@ -41,8 +41,7 @@ Link LinkFromCursor(const ExperienceGraph& graph, const ExperienceCursor& cursor
   return link;
 }
 
-void Enter(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t id,
-           double relative_rad) {
+void Enter(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t id, double relative_rad) {
   cursor.current = id;
   cursor.accum_x = 0;
   cursor.accum_y = 0;
@@ -53,9 +52,8 @@ void Enter(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t id,
 
 }  // namespace
 
-uint32_t CreateExperienceAtCursor(ExperienceGraph& graph, ExperienceCursor& cursor,
-                                  uint32_t template_id, double pc_x, double pc_y, double pc_th,
-                                  std::optional<uint32_t>* link_id) {
+uint32_t CreateExperienceAtCursor(ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t template_id, double pc_x,
+                                  double pc_y, double pc_th, std::optional<uint32_t>* link_id) {
   const Pose2D pose = CurrentPose(graph, cursor);
   Experience experience;
   experience.x = pose.x;
@@ -74,19 +72,17 @@ uint32_t CreateExperienceAtCursor(ExperienceGraph& graph, ExperienceCursor& curs
   return id;
 }
 
-std::optional<uint32_t> LinkCursorTo(ExperienceGraph& graph, ExperienceCursor& cursor,
-                                     uint32_t target, double relative_rad) {
+std::optional<uint32_t> LinkCursorTo(ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target,
+                                     double relative_rad) {
   std::optional<uint32_t> link_id;
   if (cursor.current && *cursor.current != target) {
-    link_id = graph.AddLink(
-        LinkFromCursor(graph, cursor, target, relative_rad, LinkKind::kLoopClosure));
+    link_id = graph.AddLink(LinkFromCursor(graph, cursor, target, relative_rad, LinkKind::kLoopClosure));
   }
   Enter(graph, cursor, target, relative_rad);
   return link_id;
 }
 
-void MoveCursorTo(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target,
-                  double relative_rad) {
+void MoveCursorTo(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target, double relative_rad) {
   Enter(graph, cursor, target, relative_rad);
 }
 

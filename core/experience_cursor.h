@@ -34,19 +34,17 @@ Pose2D CurrentPose(const ExperienceGraph& graph, const ExperienceCursor& cursor)
 // Creates an experience at the current pose, linked from the current experience (if any)
 // by the accumulated odometry, and makes it current. Returns its id; `link_id` receives the
 // new link's id when one was made.
-uint32_t CreateExperienceAtCursor(ExperienceGraph& graph, ExperienceCursor& cursor,
-                                  uint32_t template_id, double pc_x, double pc_y, double pc_th,
-                                  std::optional<uint32_t>* link_id);
+uint32_t CreateExperienceAtCursor(ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t template_id, double pc_x,
+                                  double pc_y, double pc_th, std::optional<uint32_t>* link_id);
 
 // Loop closure: links the current experience (if any, and not linked already) to `target`
 // by the accumulated odometry with the view's `relative_rad`, then moves the cursor to
 // `target`. Returns the new link's id, if one was made.
-std::optional<uint32_t> LinkCursorTo(ExperienceGraph& graph, ExperienceCursor& cursor,
-                                     uint32_t target, double relative_rad);
+std::optional<uint32_t> LinkCursorTo(ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target,
+                                     double relative_rad);
 
 // Moves the cursor to `target` without touching the graph (localisation).
-void MoveCursorTo(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target,
-                  double relative_rad);
+void MoveCursorTo(const ExperienceGraph& graph, ExperienceCursor& cursor, uint32_t target, double relative_rad);
 
 }  // namespace ratslam
 

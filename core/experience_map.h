@@ -12,7 +12,7 @@
 namespace ratslam {
 
 struct Experience {
-  double x = 0;   // metres, experience-map frame
+  double x = 0;  // metres, experience-map frame
   double y = 0;
   double th = 0;  // radians, (-pi, pi]
   uint32_t template_id = 0;

@@ -103,8 +103,7 @@ int64_t LocalViewMatcher::ViewRegionSum(std::span<const uint8_t> view) const {
   return sum;
 }
 
-int64_t LocalViewMatcher::SadAt(const uint8_t* view, const uint8_t* tmpl, int offset,
-                                int64_t cutoff) const {
+int64_t LocalViewMatcher::SadAt(const uint8_t* view, const uint8_t* tmpl, int offset, int64_t cutoff) const {
   int64_t sad = 0;
   for (int y = 0; y < y_size_; ++y) {
     const uint8_t* v = view + static_cast<size_t>(y) * x_size_;
@@ -126,8 +125,7 @@ int64_t LocalViewMatcher::SadAt(const uint8_t* view, const uint8_t* tmpl, int of
   return sad;
 }
 
-int64_t LocalViewMatcher::MinSad(std::span<const uint8_t> view, std::span<const uint8_t> tmpl,
-                                 int64_t cutoff) const {
+int64_t LocalViewMatcher::MinSad(std::span<const uint8_t> view, std::span<const uint8_t> tmpl, int64_t cutoff) const {
   int64_t best = std::numeric_limits<int64_t>::max();
   for (int offset : offsets_) {
     const int64_t sad = SadAt(view.data(), tmpl.data(), offset, std::min(cutoff, best - 1));
@@ -152,9 +150,10 @@ BestMatch LocalViewMatcher::FindBest(const TemplateStore& store, std::span<const
   thread_local std::vector<uint8_t> padded;
   padded.assign(view.begin(), view.end());
   padded.resize(view.size() + kScanPadding, 0);
-  const ScanGeometry geometry{x_size_, y_size_, shift_, compared_columns_, offsets_.data(), offsets_.size(),
-                              panoramic_};
-  if (pool != nullptr) return pool->Scan(geometry, store.data(), store.bounds_data(), n, padded.data(), view_sum, cutoff);
+  const ScanGeometry geometry{x_size_,         y_size_,         shift_,    compared_columns_,
+                              offsets_.data(), offsets_.size(), panoramic_};
+  if (pool != nullptr)
+    return pool->Scan(geometry, store.data(), store.bounds_data(), n, padded.data(), view_sum, cutoff);
   return ScanTemplates(geometry, store.data(), store.bounds_data(), n, padded.data(), view_sum, cutoff);
 }
 
@@ -165,8 +164,8 @@ BestMatch LocalViewMatcher::FindBestExcept(const TemplateStore& store, std::span
   thread_local std::vector<uint8_t> padded;
   padded.assign(view.begin(), view.end());
   padded.resize(view.size() + kScanPadding, 0);
-  const ScanGeometry geometry{x_size_, y_size_, shift_, compared_columns_, offsets_.data(), offsets_.size(),
-                              panoramic_};
+  const ScanGeometry geometry{x_size_,         y_size_,         shift_,    compared_columns_,
+                              offsets_.data(), offsets_.size(), panoramic_};
   const size_t cells = static_cast<size_t>(store.cell_count());
   BestMatch best;
   uint32_t begin = 0;

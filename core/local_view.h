@@ -107,8 +107,8 @@ struct MatchRule {
 struct BestMatch {
   bool found = false;
   uint32_t id = kNoId;
-  uint32_t sad = 0;         // sum of absolute level differences over the compared cells
-  int offset_index = 0;     // index into LocalViewMatcher::offsets()
+  uint32_t sad = 0;      // sum of absolute level differences over the compared cells
+  int offset_index = 0;  // index into LocalViewMatcher::offsets()
 };
 
 // Compares views with templates and applies the threshold rules, under the thresholds the

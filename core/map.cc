@@ -111,7 +111,8 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
   auto map = std::make_unique<Map>(snapshot.options());
   if (snapshot.has_adaptive_thresholds()) {
     if (!map->adaptive_) {
-      return absl::InvalidArgumentError("the snapshot has adaptive threshold state, but its options fix the thresholds");
+      return absl::InvalidArgumentError(
+          "the snapshot has adaptive threshold state, but its options fix the thresholds");
     }
     absl::StatusOr<AdaptiveThresholds> adaptive =
         AdaptiveThresholds::FromProto(snapshot.options().local_view(), snapshot.adaptive_thresholds());
@@ -128,8 +129,8 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
       return absl::InvalidArgumentError(absl::StrCat("template ", i, " has id ", t.id(), "; ids must be dense from 0"));
     }
     if (t.cells().size() != cell_count) {
-      return absl::InvalidArgumentError(absl::StrCat("template ", i, " has ", t.cells().size(),
-                                                     " cells, the map's templates have ", cell_count));
+      return absl::InvalidArgumentError(
+          absl::StrCat("template ", i, " has ", t.cells().size(), " cells, the map's templates have ", cell_count));
     }
     if (!AllFinite({t.pc_x(), t.pc_y(), t.pc_th()})) {
       return absl::InvalidArgumentError(absl::StrCat("template ", i, " has non-finite pose-cell coordinates"));
@@ -140,11 +141,12 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
   for (int i = 0; i < snapshot.experiences_size(); ++i) {
     const v1::ExperienceRecord& r = snapshot.experiences(i);
     if (r.id() != static_cast<uint32_t>(i)) {
-      return absl::InvalidArgumentError(absl::StrCat("experience ", i, " has id ", r.id(), "; ids must be dense from 0"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("experience ", i, " has id ", r.id(), "; ids must be dense from 0"));
     }
     if (r.template_id() >= map->templates_.size()) {
-      return absl::InvalidArgumentError(absl::StrCat("experience ", i, " refers to template ", r.template_id(),
-                                                     ", which does not exist"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("experience ", i, " refers to template ", r.template_id(), ", which does not exist"));
     }
     if (!AllFinite({r.x(), r.y(), r.th(), r.pc_x(), r.pc_y(), r.pc_th()})) {
       return absl::InvalidArgumentError(absl::StrCat("experience ", i, " has non-finite coordinates"));
@@ -175,8 +177,8 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
     const v1::LinkRecord& r = snapshot.links(i);
     const uint32_t n = map->graph_.size();
     if (r.from() >= n || r.to() >= n || r.from() == r.to()) {
-      return absl::InvalidArgumentError(absl::StrCat("link ", i, " joins experiences ", r.from(), " and ", r.to(),
-                                                     "; both must exist and differ"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("link ", i, " joins experiences ", r.from(), " and ", r.to(), "; both must exist and differ"));
     }
     if (!AllFinite({r.d(), r.heading(), r.facing(), r.dt()})) {
       return absl::InvalidArgumentError(absl::StrCat("link ", i, " has non-finite measurements"));
@@ -190,8 +192,8 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
     l.dt = r.dt();
     l.kind = r.kind() == v1::LINK_KIND_LOOP_CLOSURE ? LinkKind::kLoopClosure : LinkKind::kOdometry;
     if (!map->graph_.AddLink(l)) {
-      return absl::InvalidArgumentError(absl::StrCat("link ", i, " duplicates an earlier link between ",
-                                                     r.from(), " and ", r.to()));
+      return absl::InvalidArgumentError(
+          absl::StrCat("link ", i, " duplicates an earlier link between ", r.from(), " and ", r.to()));
     }
   }
   return map;

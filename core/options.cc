@@ -54,8 +54,8 @@ class Checker {
     std::string max_key = absl::StrCat(prefix, axis, "_max");
     IntRange(min_key, lo, 0, kMaxImageSide);
     if (hi != -1 && (hi <= lo || hi > kMaxImageSide)) {
-      Fail(absl::StrCat(max_key, " must be -1 (the image edge) or in (", min_key, " = ", lo,
-                        ", ", kMaxImageSide, "], got ", hi));
+      Fail(absl::StrCat(max_key, " must be -1 (the image edge) or in (", min_key, " = ", lo, ", ", kMaxImageSide,
+                        "], got ", hi));
     }
   }
 
@@ -101,8 +101,7 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
     c.IntRange("local_view.vt_shift_match", o.vt_shift_match(), 0, 4096);
   } else if (c.ok() && (o.vt_shift_match() < 0 || 2 * int64_t{o.vt_shift_match()} >= o.template_x_size())) {
     c.Fail(absl::StrCat("local_view.vt_shift_match must be in [0, (template_x_size - 1) / 2] = [0, ",
-                        (o.template_x_size() - 1) / 2,
-                        "] so that some columns are compared at every shift, got ",
+                        (o.template_x_size() - 1) / 2, "] so that some columns are compared at every shift, got ",
                         o.vt_shift_match()));
   }
   c.Range("local_view.vt_match_threshold", o.vt_match_threshold(), 0, 1);
@@ -111,30 +110,30 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
                                    std::pair{o.has_vt_create_threshold(), "vt_create_threshold"},
                                    std::pair{o.has_vt_recognize_threshold(), "vt_recognize_threshold"}}) {
       if (set) {
-        c.Fail(absl::StrCat("local_view.", key, " is a fixed threshold, but vt_threshold_mode is "
+        c.Fail(absl::StrCat("local_view.", key,
+                            " is a fixed threshold, but vt_threshold_mode is "
                             "VT_THRESHOLDS_ADAPTIVE: remove it (an adaptive map starts at "
                             "vt_adaptive.initial_create_threshold and initial_recognize_threshold)"));
       }
     }
     CheckAdaptive(o.vt_adaptive(), c);
   } else if (o.has_vt_adaptive()) {
-    c.Fail("local_view.vt_adaptive is set, but vt_threshold_mode is VT_THRESHOLDS_FIXED: set "
-           "vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE or remove vt_adaptive");
+    c.Fail(
+        "local_view.vt_adaptive is set, but vt_threshold_mode is VT_THRESHOLDS_FIXED: set "
+        "vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE or remove vt_adaptive");
   }
   if (o.has_vt_create_threshold() != o.has_vt_recognize_threshold()) {
-    c.Fail(o.has_vt_create_threshold()
-               ? "local_view.vt_recognize_threshold (s_m) must be set together with "
-                 "vt_create_threshold (s_c) for the two-threshold rule"
-               : "local_view.vt_create_threshold (s_c) must be set together with "
-                 "vt_recognize_threshold (s_m) for the two-threshold rule");
+    c.Fail(o.has_vt_create_threshold() ? "local_view.vt_recognize_threshold (s_m) must be set together with "
+                                         "vt_create_threshold (s_c) for the two-threshold rule"
+                                       : "local_view.vt_create_threshold (s_c) must be set together with "
+                                         "vt_recognize_threshold (s_m) for the two-threshold rule");
   }
   if (o.has_vt_create_threshold()) {
     c.Range("local_view.vt_create_threshold", o.vt_create_threshold(), 0, 1);
     c.Range("local_view.vt_recognize_threshold", o.vt_recognize_threshold(), 0, 1);
     if (c.ok() && o.vt_recognize_threshold() > o.vt_create_threshold()) {
       c.Fail(absl::StrCat("local_view.vt_recognize_threshold (s_m = ", o.vt_recognize_threshold(),
-                          ") must not exceed vt_create_threshold (s_c = ",
-                          o.vt_create_threshold(), ")"));
+                          ") must not exceed vt_create_threshold (s_c = ", o.vt_create_threshold(), ")"));
     }
   }
   c.Range("local_view.vt_normalisation", o.vt_normalisation(), 0, 1);
@@ -209,8 +208,7 @@ absl::StatusOr<RatSlamOptions> Validated(RatSlamOptions options, absl::string_vi
 }
 
 // Sets `field` of `message` from an INI value, by the field's type.
-absl::Status SetFromIni(pb::Message& message, const pb::FieldDescriptor& field,
-                        absl::string_view value) {
+absl::Status SetFromIni(pb::Message& message, const pb::FieldDescriptor& field, absl::string_view value) {
   const pb::Reflection& reflection = *message.GetReflection();
   std::string text(value);
   errno = 0;
@@ -318,8 +316,7 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
   options.mutable_local_view()->set_vt_step_match(5);
 
   // The sub-messages an INI section's keys may belong to.
-  std::vector<pb::Message*> ratslam_targets = {options.mutable_local_view(),
-                                               options.mutable_pose_cells(),
+  std::vector<pb::Message*> ratslam_targets = {options.mutable_local_view(), options.mutable_pose_cells(),
                                                options.mutable_experience_map()};
   std::vector<pb::Message*> vo_targets = {options.mutable_visual_odometry()};
   const std::vector<pb::Message*>* targets = nullptr;
@@ -346,8 +343,7 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
         targets = nullptr;
       } else {
         return absl::InvalidArgumentError(absl::StrCat(
-            where(), "unknown section [", section,
-            "]; expected [ratslam], [visual_odometry], [general] or [draw]"));
+            where(), "unknown section [", section, "]; expected [ratslam], [visual_odometry], [general] or [draw]"));
       }
       continue;
     }

@@ -30,21 +30,18 @@ absl::Status ValidateOptions(const RatSlamOptions& options);
 
 // Parses protobuf text format into `message` strictly: unknown keys, keys given twice and
 // malformed values fail (InvalidArgument) with the line and column in `source_name`.
-absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_name,
-                             google::protobuf::Message* message);
+absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_name, google::protobuf::Message* message);
 
 // Parses protobuf text format strictly: unknown keys, keys given twice and malformed
 // values fail with the line and column in `source_name`. The result is validated.
-absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text,
-                                                absl::string_view source_name = "<text>");
+absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text, absl::string_view source_name = "<text>");
 
 // Parses an OpenRatSLAM INI config (`[ratslam]`, `[visual_odometry]`; `[general]` and
 // `[draw]` hold ROS and GUI settings and are ignored). Keys the file omits take
 // OpenRatSLAM's code defaults, which differ from ours for template_x_size,
 // template_y_size (1), vt_shift_match (25) and vt_step_match (5), so that its files mean
 // what they meant there. Unknown keys fail with their line. The result is validated.
-absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text,
-                                                   absl::string_view source_name = "<ini>");
+absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl::string_view source_name = "<ini>");
 
 // Reads a config file: OpenRatSLAM INI when its first meaningful line is a `[section]`
 // header, protobuf text format otherwise. NotFound when it cannot be read.
@@ -57,8 +54,7 @@ inline bool UsesAdaptiveThresholds(const LocalViewOptions& options) {
 
 // True when the two-threshold rule (eq. 5) is configured: fixed s_c and s_m, or adaptive.
 inline bool UsesTwoThresholds(const LocalViewOptions& options) {
-  return options.has_vt_create_threshold() || options.has_vt_recognize_threshold() ||
-         UsesAdaptiveThresholds(options);
+  return options.has_vt_create_threshold() || options.has_vt_recognize_threshold() || UsesAdaptiveThresholds(options);
 }
 
 // Clears every threshold setting of `options`: the mode, vt_adaptive and the fixed

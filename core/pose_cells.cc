@@ -260,7 +260,8 @@ void PoseCellNetwork::Translate(PoseCellState& state, double cells, const Layers
     const int iy = static_cast<int>(WrapCell(fy0, dim_xy_));
     std::copy(layer, layer + layer_size, layer_.begin());
     for (int y = 0; y < dim_xy_; ++y) {
-      zero_rows_[static_cast<size_t>(y)] = AllZero(&layer_[static_cast<size_t>(y) * dim_xy_], static_cast<size_t>(dim_xy_));
+      zero_rows_[static_cast<size_t>(y)] =
+          AllZero(&layer_[static_cast<size_t>(y) * dim_xy_], static_cast<size_t>(dim_xy_));
     }
     for (int x = 0; x < dim_xy_; ++x) {
       const int x0 = (x - ix + dim_xy_) % dim_xy_;
@@ -282,8 +283,7 @@ void PoseCellNetwork::Translate(PoseCellState& state, double cells, const Layers
       for (int x = 0; x < dim_xy_; ++x) {
         const int x0 = from_x0_[static_cast<size_t>(x)];
         const int x1 = from_x1_[static_cast<size_t>(x)];
-        out[x] = (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) +
-                 fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
+        out[x] = (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
       }
     }
   }
@@ -302,7 +302,8 @@ void PoseCellNetwork::Rotate(PoseCellState& state, double cells, Layers& layers)
   };
   for (int t = 0; t < dim_th_; ++t) {
     if (layers[static_cast<size_t>(t)]) {
-      std::copy_n(&state.activity[static_cast<size_t>(t) * layer_size], layer_size, &a_[static_cast<size_t>(t) * layer_size]);
+      std::copy_n(&state.activity[static_cast<size_t>(t) * layer_size], layer_size,
+                  &a_[static_cast<size_t>(t) * layer_size]);
     }
   }
   for (int t = 0; t < dim_th_; ++t) {
@@ -426,9 +427,8 @@ void PoseCellNetwork::Step(PoseCellState& state, double translation_m, double ro
   Decode(state, inhibited_);
 }
 
-void PoseCellNetwork::OnLandmark(PoseCellState& state, uint32_t template_id, bool created,
-                                 double pc_x, double pc_y, double pc_th, uint32_t template_count,
-                                 double relative_rad) const {
+void PoseCellNetwork::OnLandmark(PoseCellState& state, uint32_t template_id, bool created, double pc_x, double pc_y,
+                                 double pc_th, uint32_t template_count, double relative_rad) const {
   const double floor = options_.vt_active_decay();
   auto& decays = state.decays;
   const bool recent = template_count >= kNewestTemplatesWithoutInjection &&
@@ -446,14 +446,12 @@ void PoseCellNetwork::OnLandmark(PoseCellState& state, uint32_t template_id, boo
         decays.insert(it, TemplateDecay{template_id, decay});
       }
     }
-    const double energy =
-        options_.pc_vt_inject_energy() * (30.0 - std::exp(1.2 * decay)) / 30.0;
+    const double energy = options_.pc_vt_inject_energy() * (30.0 - std::exp(1.2 * decay)) / 30.0;
     if (energy > 0) {
       state.vt_delta_th = relative_rad / kTwoPi * dim_th_;
       const int x = static_cast<int>(std::lround(WrapCell(pc_x, dim_xy_))) % dim_xy_;
       const int y = static_cast<int>(std::lround(WrapCell(pc_y, dim_xy_))) % dim_xy_;
-      const int th =
-          static_cast<int>(std::lround(WrapCell(pc_th + state.vt_delta_th, dim_th_))) % dim_th_;
+      const int th = static_cast<int>(std::lround(WrapCell(pc_th + state.vt_delta_th, dim_th_))) % dim_th_;
       state.activity[Index(x, y, th)] += energy;
     }
   }
@@ -476,8 +474,6 @@ double PoseCellNetwork::DistanceTo(const PoseCellState& state, double x, double 
   return std::sqrt(dx * dx + dy * dy + dt * dt);
 }
 
-double PoseCellNetwork::RelativeRad(const PoseCellState& state) const {
-  return state.vt_delta_th * kTwoPi / dim_th_;
-}
+double PoseCellNetwork::RelativeRad(const PoseCellState& state) const { return state.vt_delta_th * kTwoPi / dim_th_; }
 
 }  // namespace ratslam

@@ -79,8 +79,8 @@ class PoseCellNetwork {
   // E = pc_vt_inject_energy * (30 - exp(1.2 decay)) / 30 at the template's cell
   // (pc_x, pc_y, pc_th + relative_rad in cells), when E > 0. Then every decay relaxes by
   // pc_vt_restore towards the floor, and the template becomes the current one.
-  void OnLandmark(PoseCellState& state, uint32_t template_id, bool created, double pc_x,
-                  double pc_y, double pc_th, uint32_t template_count, double relative_rad) const;
+  void OnLandmark(PoseCellState& state, uint32_t template_id, bool created, double pc_x, double pc_y, double pc_th,
+                  uint32_t template_count, double relative_rad) const;
 
   // Distance in cells from the decoded peak (heading corrected by vt_delta_th) to
   // (x, y, th), each axis wrapped.
@@ -106,23 +106,22 @@ class PoseCellNetwork {
   void Rotate(PoseCellState& state, double cells, Layers& layers);
   void Decode(PoseCellState& state, const Layers& layers) const;
   size_t Index(int x, int y, int th) const {
-    return static_cast<size_t>(x) + static_cast<size_t>(y) * dim_xy_ +
-           static_cast<size_t>(th) * dim_xy_ * dim_xy_;
+    return static_cast<size_t>(x) + static_cast<size_t>(y) * dim_xy_ + static_cast<size_t>(th) * dim_xy_ * dim_xy_;
   }
 
   PoseCellOptions options_;
   int dim_xy_;
   int dim_th_;
-  std::vector<double> excite_kernel_;   // 1-D, normalised; the 3-D kernel is its cube
+  std::vector<double> excite_kernel_;  // 1-D, normalised; the 3-D kernel is its cube
   std::vector<double> inhibit_kernel_;
-  std::vector<double> cos_th_, sin_th_;  // heading of each theta layer
-  std::vector<double> sin_xy_, cos_xy_;  // angle of each x (or y) cell on its ring
-  std::vector<double> a_, b_, c_;  // scratch, cell_count() each
-  std::vector<double> layer_;      // scratch, one theta layer
-  std::vector<double> zero_layer_;  // one theta layer of zeros
-  std::vector<double> pad_;        // scratch, one x line with its wrap-around
-  std::vector<int> from_x0_, from_x1_;  // scratch, Translate's source columns
-  std::vector<uint8_t> zero_rows_;      // scratch, Translate's all-zero source rows
+  std::vector<double> cos_th_, sin_th_;            // heading of each theta layer
+  std::vector<double> sin_xy_, cos_xy_;            // angle of each x (or y) cell on its ring
+  std::vector<double> a_, b_, c_;                  // scratch, cell_count() each
+  std::vector<double> layer_;                      // scratch, one theta layer
+  std::vector<double> zero_layer_;                 // one theta layer of zeros
+  std::vector<double> pad_;                        // scratch, one x line with its wrap-around
+  std::vector<int> from_x0_, from_x1_;             // scratch, Translate's source columns
+  std::vector<uint8_t> zero_rows_;                 // scratch, Translate's all-zero source rows
   Layers active_, excited_, inhibited_, rotated_;  // scratch, dim_th each
   // Scratch, dim_th each: the rows of b_ that Convolve wrote, per layer.
   std::vector<PoseCellRows> rows_;

@@ -35,7 +35,8 @@ HWY_INLINE V64 AddSegment(D d, const uint8_t* v, const uint8_t* t, size_t full, 
   for (size_t j = 0; j < full; ++j) acc = AddAbsDiff(d, v + j * n, t + j * n, acc);
   const auto va = hn::LoadU(d, v + full * n);
   const auto vb = hn::LoadU(d, t + full * n);
-  return hn::Add(acc, hn::SumsOf8(hn::IfThenElseZero(tail, hn::Or(hn::SaturatedSub(va, vb), hn::SaturatedSub(vb, va)))));
+  return hn::Add(acc,
+                 hn::SumsOf8(hn::IfThenElseZero(tail, hn::Or(hn::SaturatedSub(va, vb), hn::SaturatedSub(vb, va)))));
 }
 
 // Row sums of absolute differences of the view against one template at one offset,
@@ -47,8 +48,8 @@ HWY_INLINE int64_t SadRows(D /*d*/, size_t stride, int rows, const uint8_t* view
   const hn::Repartition<uint64_t, D> d64;
   int64_t sad = 0;
   for (int y = 0; y < rows; ++y) {
-    const auto acc = row_sad(view + static_cast<size_t>(y) * stride, tmpl + static_cast<size_t>(y) * stride,
-                             hn::Zero(d64));
+    const auto acc =
+        row_sad(view + static_cast<size_t>(y) * stride, tmpl + static_cast<size_t>(y) * stride, hn::Zero(d64));
     sad += static_cast<int64_t>(hn::GetLane(hn::SumOfLanes(d64, acc)));
     if (sad > cutoff) return sad;
   }

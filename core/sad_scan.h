@@ -18,10 +18,10 @@ namespace ratslam {
 inline constexpr size_t kScanPadding = 64;
 
 struct ScanGeometry {
-  int x_size = 0;      // template width (row stride of views and templates)
-  int y_size = 0;      // rows
-  int view_start = 0;  // first compared view column (vt_shift_match)
-  int columns = 0;     // compared columns
+  int x_size = 0;                // template width (row stride of views and templates)
+  int y_size = 0;                // rows
+  int view_start = 0;            // first compared view column (vt_shift_match)
+  int columns = 0;               // compared columns
   const int* offsets = nullptr;  // template column offsets tried, in order
   size_t offset_count = 0;
   // Panoramic: every view column against template column (c + offset) mod x_size

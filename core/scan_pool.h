@@ -55,10 +55,10 @@ class ScanPool {
   Mutex mu_;
   CondVar start_, done_;
   uint64_t generation_ ABSL_GUARDED_BY(mu_) = 0;  // bumped per job
-  size_t parts_ ABSL_GUARDED_BY(mu_) = 0;    // parts in the current job (helpers with index < parts_ - 1 work)
-  size_t pending_ ABSL_GUARDED_BY(mu_) = 0;  // helpers still working on it
+  size_t parts_ ABSL_GUARDED_BY(mu_) = 0;         // parts in the current job (helpers with index < parts_ - 1 work)
+  size_t pending_ ABSL_GUARDED_BY(mu_) = 0;       // helpers still working on it
   bool stop_ ABSL_GUARDED_BY(mu_) = false;
-  Job job_;                  // written before a generation starts, read-only while it runs
+  Job job_;  // written before a generation starts, read-only while it runs
   std::vector<BestMatch> results_;
   std::vector<std::thread> helpers_;
 };

@@ -35,25 +35,24 @@ ViewPreprocessor::Window ViewPreprocessor::CropWindow(const ImageView& image) co
 
 absl::Status ViewPreprocessor::CheckImage(const ImageView& image) const {
   if (image.data == nullptr || image.width <= 0 || image.height <= 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("image is empty (", image.width, "x", image.height, ")"));
+    return absl::InvalidArgumentError(absl::StrCat("image is empty (", image.width, "x", image.height, ")"));
   }
   if (image.stride < image.width * BytesPerPixel(image.format)) {
-    return absl::InvalidArgumentError(absl::StrCat("image stride ", image.stride,
-                                                   " is less than width * bytes per pixel = ",
-                                                   image.width * BytesPerPixel(image.format)));
+    return absl::InvalidArgumentError(
+        absl::StrCat("image stride ", image.stride,
+                     " is less than width * bytes per pixel = ", image.width * BytesPerPixel(image.format)));
   }
   const Window w = CropWindow(image);
   if (w.x1 > image.width || w.y1 > image.height) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "crop window columns [", w.x0, ", ", w.x1, ") rows [", w.y0, ", ", w.y1,
-        ") (local_view.image_crop_*) lies outside the ", image.width, "x", image.height, " image"));
+    return absl::InvalidArgumentError(absl::StrCat("crop window columns [", w.x0, ", ", w.x1, ") rows [", w.y0, ", ",
+                                                   w.y1, ") (local_view.image_crop_*) lies outside the ", image.width,
+                                                   "x", image.height, " image"));
   }
   if (w.x1 - w.x0 < x_size_ || w.y1 - w.y0 < y_size_) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "crop window of ", w.x1 - w.x0, "x", w.y1 - w.y0, " pixels in the ", image.width, "x",
-        image.height, " image is smaller than the ", x_size_, "x", y_size_,
-        " template (local_view.template_x_size/template_y_size)"));
+    return absl::InvalidArgumentError(absl::StrCat("crop window of ", w.x1 - w.x0, "x", w.y1 - w.y0, " pixels in the ",
+                                                   image.width, "x", image.height, " image is smaller than the ",
+                                                   x_size_, "x", y_size_,
+                                                   " template (local_view.template_x_size/template_y_size)"));
   }
   return absl::OkStatus();
 }
@@ -69,8 +68,7 @@ void ViewPreprocessor::Downsample(const ImageView& image, const Window& w) {
   for (int ty = 0; ty < y_size_; ++ty) {
     std::fill(row_sums_.begin(), row_sums_.end(), 0);
     for (int y = w.y0 + ty * by; y < w.y0 + (ty + 1) * by; ++y) {
-      const uint8_t* row = image.data + static_cast<size_t>(y) * image.stride +
-                           static_cast<size_t>(w.x0) * channels;
+      const uint8_t* row = image.data + static_cast<size_t>(y) * image.stride + static_cast<size_t>(w.x0) * channels;
       for (int tx = 0; tx < x_size_; ++tx) {
         const uint8_t* block = row + static_cast<size_t>(tx) * row_bytes;
         uint64_t sum = 0;
@@ -131,8 +129,8 @@ void ViewPreprocessor::PatchNormalise() {
 absl::Status ViewPreprocessor::Process(const ImageView& image, std::span<uint8_t> cells) {
   RATSLAM_RETURN_IF_ERROR(CheckImage(image));
   if (cells.size() != intensities_.size()) {
-    return absl::InvalidArgumentError(absl::StrCat("view buffer holds ", cells.size(),
-                                                   " cells, the template has ", intensities_.size()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("view buffer holds ", cells.size(), " cells, the template has ", intensities_.size()));
   }
   Downsample(image, CropWindow(image));
   if (options_.vt_normalisation() > 0) Normalise();

@@ -11,8 +11,7 @@ namespace ratslam {
 namespace {
 
 // Mean intensity in [0, 1] of each column of `region`.
-void ColumnProfile(const ImageView& image, int x0, int x1, int y0, int y1,
-                   std::vector<double>& profile) {
+void ColumnProfile(const ImageView& image, int x0, int x1, int y0, int y1, std::vector<double>& profile) {
   const int channels = BytesPerPixel(image.format);
   profile.assign(static_cast<size_t>(x1 - x0), 0.0);  // no allocation once sized
   for (int y = y0; y < y1; ++y) {
@@ -35,8 +34,7 @@ struct ProfileMatch {
 
 // OpenRatSLAM's profile comparison: shifts 0..max_shift each way, the mean absolute
 // difference over the overlap, the first minimum kept.
-ProfileMatch CompareProfiles(const std::vector<double>& current, const std::vector<double>& previous,
-                             int max_shift) {
+ProfileMatch CompareProfiles(const std::vector<double>& current, const std::vector<double>& previous, int max_shift) {
   const int width = static_cast<int>(current.size());
   ProfileMatch best{1e6, 0};
   for (int offset = 0; offset <= max_shift; ++offset) {
@@ -66,22 +64,20 @@ VisualOdometry::Region VisualOdometry::VtransRegion(const ImageView& image) cons
 
 VisualOdometry::Region VisualOdometry::VrotRegion(const ImageView& image) const {
   const auto& o = options_;
-  return {o.vrot_image_x_min(), o.vrot_image_x_max() == -1 ? image.width : o.vrot_image_x_max(),
-          o.vrot_image_y_min(), o.vrot_image_y_max() == -1 ? image.height : o.vrot_image_y_max()};
+  return {o.vrot_image_x_min(), o.vrot_image_x_max() == -1 ? image.width : o.vrot_image_x_max(), o.vrot_image_y_min(),
+          o.vrot_image_y_max() == -1 ? image.height : o.vrot_image_y_max()};
 }
 
-absl::Status VisualOdometry::CheckRegion(const ImageView& image, const Region& r,
-                                         const char* name) const {
+absl::Status VisualOdometry::CheckRegion(const ImageView& image, const Region& r, const char* name) const {
   if (r.x1 > image.width || r.y1 > image.height || r.x0 >= r.x1 || r.y0 >= r.y1) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "visual odometry region visual_odometry.", name, "_image_* (columns [", r.x0, ", ", r.x1,
-        ") rows [", r.y0, ", ", r.y1, ")) lies outside the ", image.width, "x", image.height,
-        " image"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("visual odometry region visual_odometry.", name, "_image_* (columns [", r.x0, ", ", r.x1,
+                     ") rows [", r.y0, ", ", r.y1, ")) lies outside the ", image.width, "x", image.height, " image"));
   }
   if (r.x1 - r.x0 <= options_.vo_max_shift()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "visual odometry region visual_odometry.", name, "_image_* is ", r.x1 - r.x0,
-        " pixels wide, not wider than visual_odometry.vo_max_shift = ", options_.vo_max_shift()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("visual odometry region visual_odometry.", name, "_image_* is ", r.x1 - r.x0,
+                     " pixels wide, not wider than visual_odometry.vo_max_shift = ", options_.vo_max_shift()));
   }
   return absl::OkStatus();
 }
@@ -102,8 +98,7 @@ Odometry VisualOdometry::Process(const ImageView& image, double dt, VisualOdomet
   ColumnProfile(image, r.x0, r.x1, r.y0, r.y1, vrot_scratch_);
 
   Odometry odometry;
-  const bool comparable = state.has_previous && dt > 0 &&
-                          state.vtrans_profile.size() == vtrans_scratch_.size() &&
+  const bool comparable = state.has_previous && dt > 0 && state.vtrans_profile.size() == vtrans_scratch_.size() &&
                           state.vrot_profile.size() == vrot_scratch_.size();
   if (comparable) {
     const int max_shift = options_.vo_max_shift();

@@ -17,8 +17,7 @@ std::vector<std::pair<size_t, size_t>> AssociateByTime(const std::vector<double>
   // a contiguous run.
   std::vector<size_t> est_order(est_stamps.size());
   std::iota(est_order.begin(), est_order.end(), 0);
-  std::sort(est_order.begin(), est_order.end(),
-            [&](size_t a, size_t b) { return est_stamps[a] < est_stamps[b]; });
+  std::sort(est_order.begin(), est_order.end(), [&](size_t a, size_t b) { return est_stamps[a] < est_stamps[b]; });
   std::vector<double> shifted(est_order.size());
   for (size_t k = 0; k < est_order.size(); ++k) shifted[k] = est_stamps[est_order[k]] + offset;
 
@@ -59,8 +58,8 @@ absl::StatusOr<AteResult> ComputeAte(const Trajectory& gt, const Trajectory& est
   if (by_time) {
     result.pairs = AssociateByTime(gt.stamps, est.stamps, options.max_dt, options.offset);
     if (result.pairs.empty()) {
-      return absl::InvalidArgumentError(absl::StrCat("no timestamps of the two trajectories are less than ",
-                                                     options.max_dt, " s apart (--max-dt)"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("no timestamps of the two trajectories are less than ", options.max_dt, " s apart (--max-dt)"));
     }
   } else {
     if (gt.size() != est.size()) {

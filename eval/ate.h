@@ -34,9 +34,9 @@ struct AteResult {
   double min = 0;
   double max = 0;
   double sse = 0;
-  double scale = 1;                            // Sim(3) only
+  double scale = 1;                                         // Sim(3) only
   Eigen::Matrix4d alignment = Eigen::Matrix4d::Identity();  // applied to the estimate
-  std::vector<double> errors;                  // per pair, in pair order
+  std::vector<double> errors;                               // per pair, in pair order
   std::vector<std::pair<size_t, size_t>> pairs;
 };
 

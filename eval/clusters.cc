@@ -19,8 +19,7 @@ constexpr double kInfinity = std::numeric_limits<double>::infinity();
 // which `use(j)` holds, below `cutoff`; exact pruning as in FindBest.
 int64_t NearestSad(const LocalViewMatcher& matcher, std::span<const uint8_t> view, int64_t view_sum, size_t n,
                    const std::function<std::span<const uint8_t>(size_t)>& cells,
-                   const std::vector<RegionSumBounds>& bounds, const std::function<bool(size_t)>& use,
-                   int64_t cutoff) {
+                   const std::vector<RegionSumBounds>& bounds, const std::function<bool(size_t)>& use, int64_t cutoff) {
   int64_t best = cutoff;
   for (size_t j = 0; j < n; ++j) {
     if (!use(j)) continue;

@@ -18,9 +18,9 @@ namespace ratslam::eval {
 
 struct ClusterStats {
   uint32_t id = 0;
-  size_t objects = 0;           // frames in the cluster
-  double radius = 0;            // eq. 8: the largest distance from the centre to an object
-  double mean_distance = 0;     // compactness: the mean distance from the centre to its objects
+  size_t objects = 0;        // frames in the cluster
+  double radius = 0;         // eq. 8: the largest distance from the centre to an object
+  double mean_distance = 0;  // compactness: the mean distance from the centre to its objects
   // The smallest distance from the centre to an object of another cluster (infinity when
   // there is no other cluster).
   double nearest_other = 0;

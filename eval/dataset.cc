@@ -251,7 +251,7 @@ class SubsetDataset final : public Dataset {
 };
 
 absl::StatusOr<std::unique_ptr<Dataset>> Subset(std::unique_ptr<Dataset> dataset, size_t first, size_t step,
-                                               size_t count) {
+                                                size_t count) {
   if (step == 0) return absl::InvalidArgumentError("--step must be at least 1");
   const size_t n = dataset->size();
   if (first >= n) {
@@ -272,7 +272,8 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     format = *detected;
   }
   if (format == DatasetFormat::kVideo ? !fs::is_regular_file(path) : !fs::is_directory(path)) {
-    return absl::NotFoundError(absl::StrCat(path_text, " is not a ", format == DatasetFormat::kVideo ? "file" : "folder"));
+    return absl::NotFoundError(
+        absl::StrCat(path_text, " is not a ", format == DatasetFormat::kVideo ? "file" : "folder"));
   }
 
   std::unique_ptr<Dataset> dataset;
@@ -292,7 +293,8 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       stamps = std::move(*times);
       if (stamps.size() != paths.size()) {
         return absl::InvalidArgumentError(absl::StrCat((path / "times.txt").string(), " has ", stamps.size(),
-                                                       " times for the ", paths.size(), " images of ", camera.string()));
+                                                       " times for the ", paths.size(), " images of ",
+                                                       camera.string()));
       }
       truth.resize(paths.size());
       const fs::path poses = path.parent_path().parent_path() / "poses" / (path.filename().string() + ".txt");
@@ -300,10 +302,11 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
         absl::StatusOr<Trajectory> gt = ReadKittiTrajectory(poses.string());
         if (!gt.ok()) return gt.status();
         if (gt->size() != paths.size()) {
-          return absl::InvalidArgumentError(absl::StrCat(poses.string(), " has ", gt->size(), " poses for ",
-                                                         paths.size(), " images"));
+          return absl::InvalidArgumentError(
+              absl::StrCat(poses.string(), " has ", gt->size(), " poses for ", paths.size(), " images"));
         }
-        for (size_t i = 0; i < paths.size(); ++i) truth[i] = PlanarFromKittiCamera(gt->positions[i], gt->orientations[i]);
+        for (size_t i = 0; i < paths.size(); ++i)
+          truth[i] = PlanarFromKittiCamera(gt->positions[i], gt->orientations[i]);
       }
       break;
     }
@@ -331,16 +334,16 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     case DatasetFormat::kFolder: {
       paths = ImagesIn(path);
       if (format == DatasetFormat::kNordland) {
-        std::erase_if(paths, [](const std::string& p) {
-          return !absl::StartsWith(fs::path(p).filename().string(), "images-");
-        });
+        std::erase_if(
+            paths, [](const std::string& p) { return !absl::StartsWith(fs::path(p).filename().string(), "images-"); });
       }
       break;
     }
     case DatasetFormat::kVideo: {
       auto video = std::make_unique<VideoDataset>();
       video->path = path_text;
-      if (!video->capture.open(path_text)) return absl::InvalidArgumentError(absl::StrCat("cannot open video ", path_text));
+      if (!video->capture.open(path_text))
+        return absl::InvalidArgumentError(absl::StrCat("cannot open video ", path_text));
       const double fps = video->capture.get(cv::CAP_PROP_FPS);
       // Count the frames by grabbing them: container frame counts are often wrong.
       for (size_t n = 0; video->capture.grab(); ++n) {
@@ -378,7 +381,8 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       if (!read.ok()) return read.status();
       stamps = std::move(*read);
       if (stamps.size() != n) {
-        return absl::InvalidArgumentError(absl::StrCat(times.string(), " has ", stamps.size(), " times for ", n, " frames"));
+        return absl::InvalidArgumentError(
+            absl::StrCat(times.string(), " has ", stamps.size(), " times for ", n, " frames"));
       }
     }
     if (stamps.empty()) {
@@ -386,7 +390,8 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     }
     truth.assign(n, std::nullopt);
     if (fs::exists(side_dir / "groundtruth.txt")) {
-      absl::Status s = AttachTumTruth((side_dir / "groundtruth.txt").string(), stamps, options.max_dt, &PlanarFromBodyFrame, truth);
+      absl::Status s =
+          AttachTumTruth((side_dir / "groundtruth.txt").string(), stamps, options.max_dt, &PlanarFromBodyFrame, truth);
       if (!s.ok()) return s;
     }
   }
@@ -398,17 +403,19 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
   }
   for (size_t i = 1; i < stamps.size(); ++i) {
     if (!(stamps[i] > stamps[i - 1])) {
-      return absl::InvalidArgumentError(absl::StrCat(path_text, ": frame ", i, " is not later than frame ", i - 1,
-                                                     " (", stamps[i], " <= ", stamps[i - 1], ")"));
+      return absl::InvalidArgumentError(absl::StrCat(path_text, ": frame ", i, " is not later than frame ", i - 1, " (",
+                                                     stamps[i], " <= ", stamps[i - 1], ")"));
     }
   }
 
   // The subset asked for.
   std::vector<size_t> keep;
   const size_t step = std::max<size_t>(options.step, 1);
-  for (size_t i = options.first; i < n && (options.count == 0 || keep.size() < options.count); i += step) keep.push_back(i);
+  for (size_t i = options.first; i < n && (options.count == 0 || keep.size() < options.count); i += step)
+    keep.push_back(i);
   if (keep.empty()) {
-    return absl::InvalidArgumentError(absl::StrCat("first frame ", options.first, " is beyond the ", n, " frames of ", path_text));
+    return absl::InvalidArgumentError(
+        absl::StrCat("first frame ", options.first, " is beyond the ", n, " frames of ", path_text));
   }
   if (!dataset) {
     auto files = std::make_unique<FileListDataset>();
@@ -431,15 +438,16 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
   if (source == OdometrySource::kAuto) source = own_odometry ? OdometrySource::kDataset : OdometrySource::kVisual;
   if (source == OdometrySource::kDataset) {
     if (!own_odometry) {
-      return absl::InvalidArgumentError(absl::StrCat(path_text, " has no odometry.csv; use visual or groundtruth odometry"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(path_text, " has no odometry.csv; use visual or groundtruth odometry"));
     }
     for (size_t i : keep) dataset->odometry_.push_back(own_odometry->odometry[i]);
   } else if (source == OdometrySource::kGroundTruth) {
     std::vector<TimedPose> route;
     for (size_t k = 0; k < keep.size(); ++k) {
       if (!dataset->truth_[k]) {
-        return absl::InvalidArgumentError(absl::StrCat("frame ", keep[k], " of ", path_text,
-                                                       " has no ground truth to difference into odometry"));
+        return absl::InvalidArgumentError(
+            absl::StrCat("frame ", keep[k], " of ", path_text, " has no ground truth to difference into odometry"));
       }
       route.push_back({dataset->stamps_[k], *dataset->truth_[k]});
     }
@@ -449,9 +457,9 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
   const char* odometry_name = source == OdometrySource::kDataset       ? "its own odometry"
                               : source == OdometrySource::kGroundTruth ? "odometry from ground truth"
                                                                        : "visual odometry";
-  dataset->description_ = absl::StrCat(DatasetFormatName(format), " dataset ", path_text, ": ", dataset->size(),
-                                       " frames, ", odometry_name,
-                                       dataset->has_ground_truth() ? ", with ground truth" : ", no ground truth");
+  dataset->description_ =
+      absl::StrCat(DatasetFormatName(format), " dataset ", path_text, ": ", dataset->size(), " frames, ", odometry_name,
+                   dataset->has_ground_truth() ? ", with ground truth" : ", no ground truth");
 
   // KITTI calibration: the horizontal field of view of the chosen camera.
   if (format == DatasetFormat::kKitti && fs::exists(path / "calib.txt")) {

@@ -58,7 +58,7 @@ struct DatasetOptions {
 struct DatasetFrame {
   size_t index = 0;  // position in the dataset (after first/step)
   double timestamp = 0;
-  cv::Mat image;     // CV_8UC1 (grey) or CV_8UC3 (BGR)
+  cv::Mat image;  // CV_8UC1 (grey) or CV_8UC3 (BGR)
   std::optional<Odometry> odometry;
   std::optional<Pose2D> truth;
   std::string name;  // the image's file name, or "frame N" of a video
@@ -117,7 +117,7 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path, co
 // simulator). Each frame keeps its own timestamp, ground truth and odometry.
 // InvalidArgument when `first` is beyond the last frame or `step` is 0.
 absl::StatusOr<std::unique_ptr<Dataset>> Subset(std::unique_ptr<Dataset> dataset, size_t first, size_t step,
-                                               size_t count);
+                                                size_t count);
 
 }  // namespace ratslam::eval
 

@@ -47,8 +47,8 @@ class Progress {
 };
 
 nlohmann::json AteJson(const AteResult& a) {
-  return {{"n", a.n},       {"rmse", a.rmse}, {"mean", a.mean}, {"median", a.median},
-          {"std", a.std},   {"min", a.min},   {"max", a.max},   {"scale", a.scale}};
+  return {{"n", a.n},     {"rmse", a.rmse}, {"mean", a.mean}, {"median", a.median},
+          {"std", a.std}, {"min", a.min},   {"max", a.max},   {"scale", a.scale}};
 }
 
 }  // namespace
@@ -100,9 +100,9 @@ absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& eng
 
 absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
                                      const RunOptions& options) {
-  absl::StatusOr<RunResult> run = RunDataset(
-      [&](const Frame& frame, FrameResult* result) { return engine.Step(map, agent, frame, result); }, engine, dataset,
-      options);
+  absl::StatusOr<RunResult> run =
+      RunDataset([&](const Frame& frame, FrameResult* result) { return engine.Step(map, agent, frame, result); },
+                 engine, dataset, options);
   // The session is over: the map as kept gets the least-squares poses.
   if (run.ok()) map.SolveKeptPoses();
   return run;

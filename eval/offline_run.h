@@ -72,7 +72,7 @@ struct RunSummary {
   uint64_t threshold_samples = 0;
   size_t template_bytes = 0, graph_bytes = 0;
   double engine_seconds = 0, wall_seconds = 0;
-  std::optional<AteResult> ate;      // the poses reported online, against ground truth
+  std::optional<AteResult> ate;  // the poses reported online, against ground truth
   // The final map, against the truth where each experience was made: as kept (the
   // least-squares poses solved when the run ended), and the engine's own poses.
   std::optional<AteResult> map_ate;

@@ -48,8 +48,8 @@ absl::Status RunPlotScript(const std::vector<std::string>& args) {
   }
   int status = 0;
   if (waitpid(pid, &status, 0) < 0 || !WIFEXITED(status) || WEXITSTATUS(status) != 0) {
-    return absl::InternalError(absl::StrCat("plotting failed (is python3-matplotlib installed?): ",
-                                            absl::StrJoin(words, " ")));
+    return absl::InternalError(
+        absl::StrCat("plotting failed (is python3-matplotlib installed?): ", absl::StrJoin(words, " ")));
   }
   return absl::OkStatus();
 }

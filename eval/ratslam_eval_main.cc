@@ -19,11 +19,11 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_format.h"
+#include "common/status_macros.h"
 #include "core/adaptive_thresholds.h"
 #include "core/angles.h"
 #include "core/engine.h"
 #include "core/options.h"
-#include "common/status_macros.h"
 #include "eval/ate.h"
 #include "eval/clusters.h"
 #include "eval/dataset.h"
@@ -33,9 +33,9 @@
 #include "eval/recognition.h"
 #include "eval/sim.h"
 #include "eval/sweep.h"
+#include "nlohmann/json.hpp"
 #include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
-#include "nlohmann/json.hpp"
 
 namespace ratslam {
 
@@ -117,8 +117,7 @@ void PrintClusters(const eval::ClusterReport& c) {
   std::printf("  clusters        %zu landmarks over %zu frames (%zu frames in none)\n", c.clusters.size(), c.objects,
               c.outliers);
   std::printf("    objects per cluster      %.2f\n", c.mean_objects);
-  std::printf("    cluster radius (eq. 8)   %.4f   mean distance to the centre %.4f\n", c.mean_radius,
-              c.mean_distance);
+  std::printf("    cluster radius (eq. 8)   %.4f   mean distance to the centre %.4f\n", c.mean_radius, c.mean_distance);
   std::printf("    nearest other object     %.4f\n", c.mean_nearest_other);
   std::printf("    Dunn index               %.3f per cluster (%zu single-object clusters left out); eq. 10: %.3f\n",
               c.mean_dunn, c.infinite_dunn, c.dunn_index);
@@ -155,15 +154,17 @@ absl::StatusOr<PersistentMap> OpenPersistentMap(const RunArgs& args, const RatSl
   if (info.ok()) {
     RATSLAM_ASSIGN_OR_RETURN(p.live, storage::LiveMap::Load(*p.store, args.map_name, live_options));
     if (!args.config.path.empty() && info->options.SerializeAsString() != options.SerializeAsString()) {
-      std::fprintf(stderr, "ratslam-eval: note: map '%s' keeps the options it was created with; --config and the "
-                   "thresholds given are not used\n", args.map_name.c_str());
+      std::fprintf(stderr,
+                   "ratslam-eval: note: map '%s' keeps the options it was created with; --config and the "
+                   "thresholds given are not used\n",
+                   args.map_name.c_str());
     }
-    std::printf("continuing map '%s' of %s: %u landmarks, %u experiences\n", args.map_name.c_str(),
-                args.db.c_str(), p.live->map().templates().size(), p.live->map().graph().size());
+    std::printf("continuing map '%s' of %s: %u landmarks, %u experiences\n", args.map_name.c_str(), args.db.c_str(),
+                p.live->map().templates().size(), p.live->map().graph().size());
   } else if (absl::IsNotFound(info.status())) {
     RATSLAM_RETURN_IF_ERROR(p.store->CreateMap(args.map_name, options).status());
-    RATSLAM_ASSIGN_OR_RETURN(p.live, storage::LiveMap::Open(*p.store, args.map_name, std::make_unique<Map>(options),
-                                                            live_options));
+    RATSLAM_ASSIGN_OR_RETURN(
+        p.live, storage::LiveMap::Open(*p.store, args.map_name, std::make_unique<Map>(options), live_options));
     std::printf("new map '%s' in %s\n", args.map_name.c_str(), args.db.c_str());
   } else {
     return info.status();
@@ -193,12 +194,12 @@ absl::StatusOr<std::pair<std::vector<std::vector<Odometry>>, std::vector<uint64_
 
 std::string MeanStd(const eval::Spread& s) { return absl::StrFormat("%.3f +- %.3f", s.mean, s.std); }
 
-
 // run --odometry-seeds: the same frames under each seed's odometry, each run reported, then
 // the mean and spread of every figure.
 int RunSeeds(const RunArgs& args, const RatSlamOptions& options, eval::Dataset& data) {
   if (!args.db.empty()) {
-    return Fail(absl::InvalidArgumentError("--odometry-seeds and --db do not go together: a map database keeps one run"));
+    return Fail(
+        absl::InvalidArgumentError("--odometry-seeds and --db do not go together: a map database keeps one run"));
   }
   auto seed_runs = SeedRuns(args.dataset);
   if (!seed_runs.ok()) return Fail(seed_runs.status());
@@ -220,12 +221,13 @@ int RunSeeds(const RunArgs& args, const RatSlamOptions& options, eval::Dataset& 
                 s.loop_closures, cell(s.ate).c_str(), cell(s.map_ate).c_str(), cell(s.odometry_ate).c_str(),
                 DescribeThresholds(s.final_thresholds, s.adaptive_thresholds, s.threshold_samples).c_str());
   }
-  const eval::Spread online = eval::SpreadOf(summaries, eval::OnlineAteMean), map = eval::SpreadOf(summaries, eval::MapAteMean),
+  const eval::Spread online = eval::SpreadOf(summaries, eval::OnlineAteMean),
+                     map = eval::SpreadOf(summaries, eval::MapAteMean),
                      odometry = eval::SpreadOf(summaries, eval::OdometryAteMean);
-  std::printf("%8s %10.0f %8s %14s %14s %14s  (mean +- std over the runs, m)\n", "all",
-              eval::SpreadOf(summaries, [](const eval::RunSummary& s) { return std::optional(double(s.landmarks)); })
-                  .mean,
-              "", MeanStd(online).c_str(), MeanStd(map).c_str(), MeanStd(odometry).c_str());
+  std::printf(
+      "%8s %10.0f %8s %14s %14s %14s  (mean +- std over the runs, m)\n", "all",
+      eval::SpreadOf(summaries, [](const eval::RunSummary& s) { return std::optional(double(s.landmarks)); }).mean, "",
+      MeanStd(online).c_str(), MeanStd(map).c_str(), MeanStd(odometry).c_str());
   if (args.out.empty()) return 0;
   const std::filesystem::path out(args.out);
   std::error_code error;
@@ -233,8 +235,10 @@ int RunSeeds(const RunArgs& args, const RatSlamOptions& options, eval::Dataset& 
   nlohmann::json per_seed = nlohmann::json::array();
   for (size_t k = 0; k < runs->size(); ++k) {
     const std::string dir = (out / absl::StrCat("seed-", seeds[k])).string();
-    const nlohmann::json extra = {{"dataset", data.description()}, {"config", ConfigName(args.config)},
-                                  {"align", args.align}, {"odometry_seed", seeds[k]}};
+    const nlohmann::json extra = {{"dataset", data.description()},
+                                  {"config", ConfigName(args.config)},
+                                  {"align", args.align},
+                                  {"odometry_seed", seeds[k]}};
     if (absl::Status s = eval::WriteRun(dir, (*runs)[k].run, (*runs)[k].summary, extra.dump()); !s.ok()) {
       return Fail(s, 1);
     }
@@ -280,8 +284,8 @@ int Run(const RunArgs& args) {
   if (!args.dataset.seeds.empty()) return RunSeeds(args, *options, data);
   std::printf("ratslam-eval run: %s\n", data.description().c_str());
   if (args.every > 0) {
-    std::printf("%7s %9s %9s %9s %7s  %-8s %6s %7s  %6s %-8s %s\n", "frame", "t", "x", "y", "theta", "landmark",
-                "id", "d", "exp", "action", "loops");
+    std::printf("%7s %9s %9s %9s %7s  %-8s %6s %7s  %6s %-8s %s\n", "frame", "t", "x", "y", "theta", "landmark", "id",
+                "d", "exp", "action", "loops");
   }
   std::unique_ptr<Map> map;
   Agent agent;
@@ -336,9 +340,10 @@ int Run(const RunArgs& args) {
   std::printf("  landmarks       %zu (frames: %zu created, %zu matched, %zu with no landmark)\n", summary.landmarks,
               summary.frames_created, summary.frames_matched, summary.frames_without_landmark);
   const AdaptiveThresholds* adaptive = result_map.adaptive_thresholds();
-  std::printf("  thresholds      %s%s\n",
-              DescribeThresholds(result_map.thresholds(), adaptive != nullptr, adaptive ? adaptive->samples() : 0).c_str(),
-              adaptive ? " at the end" : "");
+  std::printf(
+      "  thresholds      %s%s\n",
+      DescribeThresholds(result_map.thresholds(), adaptive != nullptr, adaptive ? adaptive->samples() : 0).c_str(),
+      adaptive ? " at the end" : "");
   std::printf("  experiences     %zu\n", summary.experiences);
   std::printf("  links           %zu (%zu frames closed a loop)\n", summary.links, summary.loop_closures);
   std::printf("  map size        %zu bytes exported (%zu of templates, %zu of graph in memory)\n", summary.map_bytes,
@@ -370,9 +375,10 @@ int Run(const RunArgs& args) {
     const std::filesystem::path out(args.out);
     if (summary.ate) Plot({"trajectory", args.out, (out / "trajectory.png").string()}, "trajectory figure");
     Plot({"clusters", (out / "clusters.png").string(), (out / "clusters.csv").string()}, "cluster histograms");
-    std::printf("  results in      %s (trajectory.tum/.kitti, frames.csv, aligned.csv, clusters.csv, summary.json, "
-                "*.png)\n",
-                args.out.c_str());
+    std::printf(
+        "  results in      %s (trajectory.tum/.kitti, frames.csv, aligned.csv, clusters.csv, summary.json, "
+        "*.png)\n",
+        args.out.c_str());
   }
   return 0;
 }
@@ -424,9 +430,8 @@ int Clusters(const ClustersArgs& args) {
   }
   if (args.json) {
     nlohmann::json j = nlohmann::json::parse(eval::ClusterSummaryJson(report));
-    j["thresholds"] = {{"adaptive", run->adaptive_thresholds},
-                       {"s_c", run->thresholds.create},
-                       {"s_m", run->thresholds.recognize}};
+    j["thresholds"] = {
+        {"adaptive", run->adaptive_thresholds}, {"s_c", run->thresholds.create}, {"s_m", run->thresholds.recognize}};
     std::printf("%s\n", j.dump().c_str());
   } else {
     std::printf("ratslam-eval clusters: %s\n", (*dataset)->description().c_str());
@@ -469,10 +474,11 @@ int RecognitionCommand(const RecognitionArgs& args) {
   }
   auto percent = [](size_t part, size_t whole) { return whole == 0 ? 0.0 : 100.0 * part / whole; };
   auto shares = [&](const char* what, const eval::RecognitionShares& s) {
-    std::printf("  %-22s found %5.1f%% (%5.1f%% of them right), ambiguous %5.1f%% (nearest right %5.1f%%), "
-                "not found %5.1f%% (%zu frames)\n",
-                what, percent(s.found, s.frames), percent(s.found_right, s.found), percent(s.ambiguous, s.frames),
-                percent(s.ambiguous_right, s.ambiguous), percent(s.not_found, s.frames), s.frames);
+    std::printf(
+        "  %-22s found %5.1f%% (%5.1f%% of them right), ambiguous %5.1f%% (nearest right %5.1f%%), "
+        "not found %5.1f%% (%zu frames)\n",
+        what, percent(s.found, s.frames), percent(s.found_right, s.found), percent(s.ambiguous, s.frames),
+        percent(s.ambiguous_right, s.ambiguous), percent(s.not_found, s.frames), s.frames);
   };
   std::printf("ratslam-eval recognition: %s%s\n", (*route)->description().c_str(),
               revisit ? absl::StrCat("; revisit ", revisit->description()).c_str() : "");
@@ -553,7 +559,8 @@ int Sweep(const SweepArgs& args) {
     std::vector<eval::RunSummary> runs;
     for (const eval::RepeatedRun& run : *repeated_runs) runs.push_back(run.summary);
     const eval::RunSummary& r = runs.front();
-    const eval::Spread ate = eval::SpreadOf(runs, eval::OnlineAteMean), map_ate = eval::SpreadOf(runs, eval::MapAteMean);
+    const eval::Spread ate = eval::SpreadOf(runs, eval::OnlineAteMean),
+                       map_ate = eval::SpreadOf(runs, eval::MapAteMean);
     const std::string path = (out / "adaptive.json").string();
     std::ofstream json(path);
     json << nlohmann::json{{"s_c", r.final_thresholds.create},
@@ -702,9 +709,10 @@ int main(int argc, char** argv) {
   run_cmd->add_flag("--quiet", run.quiet, "no progress output");
   run_cmd->add_option("--db", run.db, "map into this map database (SQLite), committing every frame");
   run_cmd->add_option("--map", run.map_name, "the map of --db to create or continue")->needs("--db");
-  run_cmd->add_flag("--resume", run.resume,
-                    "continue the agent state of ratslam-eval's last session on the map (same recording, later "
-                    "frames: --first)")
+  run_cmd
+      ->add_flag("--resume", run.resume,
+                 "continue the agent state of ratslam-eval's last session on the map (same recording, later "
+                 "frames: --first)")
       ->needs("--db");
 
   ratslam::ClustersArgs clusters;
@@ -717,17 +725,19 @@ int main(int argc, char** argv) {
   clusters_cmd->add_flag("--quiet", clusters.quiet, "no progress output");
 
   ratslam::RecognitionArgs recognition;
-  CLI::App* recognition_cmd = app.add_subcommand(
-      "recognition", "how often one image of a route, or of a revisit of its places, is recognised");
+  CLI::App* recognition_cmd =
+      app.add_subcommand("recognition", "how often one image of a route, or of a revisit of its places, is recognised");
   ratslam::AddDatasetOptions(recognition_cmd, recognition.dataset);
   ratslam::AddConfigOptions(recognition_cmd, recognition.config);
-  recognition_cmd->add_option("--revisit", recognition.revisit,
-                              "the same places again, frame i at frame i's place (Nordland's other season)")
+  recognition_cmd
+      ->add_option("--revisit", recognition.revisit,
+                   "the same places again, frame i at frame i's place (Nordland's other season)")
       ->check(CLI::ExistingPath);
   recognition_cmd->add_option("--tolerance", recognition.tolerance, "frames either side that count as the place")
       ->check(CLI::Range(0, 1000));
-  recognition_cmd->add_option("--rival-ratio", recognition.recognition.rival_ratio,
-                              "ambiguous when the nearest is farther than this times another place's landmark")
+  recognition_cmd
+      ->add_option("--rival-ratio", recognition.recognition.rival_ratio,
+                   "ambiguous when the nearest is farther than this times another place's landmark")
       ->check(CLI::Range(0.01, 1.0));
   recognition_cmd->add_flag("--json", recognition.json, "print one JSON object instead of the table");
   recognition_cmd->add_flag("--quiet", recognition.quiet, "no progress output");
@@ -753,7 +763,8 @@ int main(int argc, char** argv) {
 
   ratslam::PlotArgs plot;
   CLI::App* plot_cmd = app.add_subcommand("plot", "figures from what run, sweep and clusters wrote");
-  plot_cmd->add_option("kind", plot.kind, "trajectory (Fig. 5), sweep (Figs. 3-4), clusters (Figs. 6-7), picture (Fig. 2)")
+  plot_cmd
+      ->add_option("kind", plot.kind, "trajectory (Fig. 5), sweep (Figs. 3-4), clusters (Figs. 6-7), picture (Fig. 2)")
       ->required()
       ->check(CLI::IsMember({"trajectory", "sweep", "clusters", "picture"}));
   plot_cmd->add_option("inputs", plot.inputs, "run folder, sweep folder, clusters.csv files, or a points CSV")
@@ -764,7 +775,9 @@ int main(int argc, char** argv) {
 
   ratslam::AteArgs ate;
   CLI::App* ate_cmd = app.add_subcommand("ate", "absolute trajectory error of an estimate against ground truth");
-  ate_cmd->add_option("--gt", ate.gt, "ground-truth trajectory (TUM or KITTI format)")->required()->check(CLI::ExistingFile);
+  ate_cmd->add_option("--gt", ate.gt, "ground-truth trajectory (TUM or KITTI format)")
+      ->required()
+      ->check(CLI::ExistingFile);
   ate_cmd->add_option("--est", ate.est, "estimated trajectory (same format)")->required()->check(CLI::ExistingFile);
   ate_cmd->add_option("--format", ate.format, "kitti or tum (default: from the number of columns)")
       ->check(CLI::IsMember({"kitti", "tum"}));

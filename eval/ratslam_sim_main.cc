@@ -62,8 +62,8 @@ int Main(const Args& args) {
   } else if (absl::StartsWith(args.route, "kitti:") || absl::StartsWith(args.route, "tum:")) {
     const bool kitti = absl::StartsWith(args.route, "kitti:");
     const std::string path = args.route.substr(kitti ? 6 : 4);
-    absl::StatusOr<std::vector<eval::TimedPose>> read = kitti ? eval::ReadKittiRoute(path, args.times)
-                                                              : eval::ReadTumRoute(path);
+    absl::StatusOr<std::vector<eval::TimedPose>> read =
+        kitti ? eval::ReadKittiRoute(path, args.times) : eval::ReadTumRoute(path);
     if (!read.ok()) {
       std::fprintf(stderr, "ratslam-sim: %s\n", std::string(read.status().message()).c_str());
       return 2;
@@ -78,12 +78,13 @@ int Main(const Args& args) {
     part.push_back(route[i]);
   }
   if (part.size() < 2) {
-    std::fprintf(stderr, "ratslam-sim: the route has %zu poses from --first %zu; at least 2 are needed\n",
-                 part.size(), args.first);
+    std::fprintf(stderr, "ratslam-sim: the route has %zu poses from --first %zu; at least 2 are needed\n", part.size(),
+                 args.first);
     return 2;
   }
   const bool town = args.world == "town" || (args.world == "auto" && args.route != "loop");
-  sim::World world = town ? sim::World::AlongRoute(args.seed, part, args.town) : sim::World(args.seed, args.arena_styles);
+  sim::World world =
+      town ? sim::World::AlongRoute(args.seed, part, args.town) : sim::World(args.seed, args.arena_styles);
   sim::SimulationOptions options = args.sim;
   options.seed = args.seed;
   sim::Simulation simulation(std::move(world), part, options);
@@ -115,14 +116,20 @@ int Main(const Args& args) {
       {"frames", part.size()},
       {"first", args.first},
       {"step", args.step},
-      {"camera", {{"width", options.camera.width}, {"height", options.camera.height},
-                  {"fov_deg", options.camera.fov_deg}, {"height_m", options.camera.height_m}}},
-      {"lighting", {{"factor", options.lighting}, {"change", options.lighting_change},
-                    {"period_s", options.lighting_period_s}}},
+      {"camera",
+       {{"width", options.camera.width},
+        {"height", options.camera.height},
+        {"fov_deg", options.camera.fov_deg},
+        {"height_m", options.camera.height_m}}},
+      {"lighting",
+       {{"factor", options.lighting}, {"change", options.lighting_change}, {"period_s", options.lighting_period_s}}},
       {"pixel_noise", options.pixel_noise},
-      {"odometry_noise", {{"seed", options.noise.seed}, {"trans_sigma", options.noise.trans_sigma},
-                          {"rot_sigma", options.noise.rot_sigma}, {"trans_scale", options.noise.trans_scale},
-                          {"rot_bias", options.noise.rot_bias}}},
+      {"odometry_noise",
+       {{"seed", options.noise.seed},
+        {"trans_sigma", options.noise.trans_sigma},
+        {"rot_sigma", options.noise.rot_sigma},
+        {"trans_scale", options.noise.trans_scale},
+        {"rot_bias", options.noise.rot_bias}}},
       {"town", {{"road_half_width_m", args.town.road_half_width_m}, {"styles", args.town.styles}}},
   };
   std::ofstream(std::filesystem::path(args.out) / "sim.json") << info.dump(2) << "\n";
@@ -149,10 +156,12 @@ int main(int argc, char** argv) {
   app.add_option("--lighting", a.sim.lighting, "brightness factor")->check(CLI::Range(0.05, 4.0));
   app.add_option("--lighting-change", a.sim.lighting_change, "brightness swings by this fraction")
       ->check(CLI::Range(0.0, 0.95));
-  app.add_option("--lighting-period", a.sim.lighting_period_s, "... over this many seconds")->check(CLI::PositiveNumber);
+  app.add_option("--lighting-period", a.sim.lighting_period_s, "... over this many seconds")
+      ->check(CLI::PositiveNumber);
   app.add_option("--pixel-noise", a.sim.pixel_noise, "grey-level noise per pixel (standard deviation)")
       ->check(CLI::Range(0.0, 100.0));
-  app.add_option("--styles", a.town.styles, "facade looks in the town (fewer: more aliasing)")->check(CLI::Range(1, 100000));
+  app.add_option("--styles", a.town.styles, "facade looks in the town (fewer: more aliasing)")
+      ->check(CLI::Range(1, 100000));
   app.add_option("--arena-styles", a.arena_styles, "facade looks in the arena")->check(CLI::Range(1, 100000));
   app.add_option("--road-half-width", a.town.road_half_width_m, "metres from the route to the nearest object")
       ->check(CLI::Range(1.0, 100.0));
@@ -172,7 +181,8 @@ int main(int argc, char** argv) {
   app.add_option("--blocks-y", a.grid.blocks_y, "grid: blocks south to north")->check(CLI::Range(1, 1000));
   app.add_option("--block-size", a.grid.block_m, "grid: side of a block, m")->check(CLI::Range(20.0, 10000.0));
   app.add_option("--length", a.grid.length_m, "grid: metres driven")->check(CLI::Range(10.0, 1e7));
-  app.add_option("--corner-radius", a.grid.corner_radius_m, "grid: radius of the turns, m")->check(CLI::Range(0.0, 1000.0));
+  app.add_option("--corner-radius", a.grid.corner_radius_m, "grid: radius of the turns, m")
+      ->check(CLI::Range(0.0, 1000.0));
   app.add_option("--lane-wander", a.grid.lane_wander_m, "grid: the car wanders this far either way across its lane, m")
       ->check(CLI::Range(0.0, 5.0));
   app.add_flag("--no-revisit", a.no_revisit, "grid: never drive a street twice (a route without loops)");

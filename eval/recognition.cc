@@ -65,19 +65,16 @@ void Count(Engine& engine, const Map& map, const CachedFrames& frames, const std
 }
 
 nlohmann::json SharesJson(const RecognitionShares& s) {
-  return {{"frames", s.frames},
-          {"found", s.found},
-          {"ambiguous", s.ambiguous},
-          {"not_found", s.not_found},
-          {"found_right", s.found_right},
-          {"ambiguous_right", s.ambiguous_right}};
+  return {{"frames", s.frames},           {"found", s.found},
+          {"ambiguous", s.ambiguous},     {"not_found", s.not_found},
+          {"found_right", s.found_right}, {"ambiguous_right", s.ambiguous_right}};
 }
 
 }  // namespace
 
-absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& options, Dataset& route,
-                                                     Dataset* revisit, const RecognitionOptions& recognition,
-                                                     int tolerance, bool progress) {
+absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& options, Dataset& route, Dataset* revisit,
+                                                     const RecognitionOptions& recognition, int tolerance,
+                                                     bool progress) {
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
   if (!engine.ok()) return engine.status();
   absl::StatusOr<CachedFrames> route_frames = CacheFrames(options, route, progress);
@@ -116,11 +113,11 @@ absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& optio
 }
 
 std::string RecognitionJson(const RecognitionReport& r) {
-  nlohmann::json j = {{"landmarks", r.landmarks},
-                      {"thresholds", {{"adaptive", r.adaptive_thresholds},
-                                      {"s_c", r.thresholds.create},
-                                      {"s_m", r.thresholds.recognize}}},
-                      {"own_route", SharesJson(r.own_route)}};
+  nlohmann::json j = {
+      {"landmarks", r.landmarks},
+      {"thresholds",
+       {{"adaptive", r.adaptive_thresholds}, {"s_c", r.thresholds.create}, {"s_m", r.thresholds.recognize}}},
+      {"own_route", SharesJson(r.own_route)}};
   if (r.has_revisit) {
     j["revisit"] = SharesJson(r.revisit);
     j["revisit_stream"] = {{"frames", r.revisit_frames},

@@ -25,12 +25,12 @@ struct RecognitionShares {
 };
 
 struct RecognitionReport {
-  size_t landmarks = 0;          // of the route's map
-  Thresholds thresholds;         // the route's map's at its end
+  size_t landmarks = 0;   // of the route's map
+  Thresholds thresholds;  // the route's map's at its end
   bool adaptive_thresholds = false;
-  RecognitionShares own_route;   // the route's frames against its final map
+  RecognitionShares own_route;  // the route's frames against its final map
   bool has_revisit = false;
-  RecognitionShares revisit;     // the revisit's frames against the route's map
+  RecognitionShares revisit;  // the revisit's frames against the route's map
   // The revisit mapped on as a second session: its frames matched (eq. 5) to a landmark
   // of the route, and how many of those to a right one.
   size_t revisit_frames = 0, revisit_matched_to_route = 0, revisit_matched_right = 0;
@@ -38,9 +38,9 @@ struct RecognitionReport {
 
 // Maps `route` with `options` (its own odometry, as CacheFrames gives it), then measures.
 // `revisit` may be null.
-absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& options, Dataset& route,
-                                                     Dataset* revisit, const RecognitionOptions& recognition,
-                                                     int tolerance, bool progress);
+absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& options, Dataset& route, Dataset* revisit,
+                                                     const RecognitionOptions& recognition, int tolerance,
+                                                     bool progress);
 
 // The report as one JSON object.
 std::string RecognitionJson(const RecognitionReport& report);

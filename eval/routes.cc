@@ -43,8 +43,7 @@ Pose2D RoundedRectangleAt(double w, double d, double s) {
 
 }  // namespace
 
-std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps,
-                                 double rate_hz) {
+std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps, double rate_hz) {
   const double r = std::min(width_m, depth_m) * 0.2;
   const double length = 2 * (width_m - 2 * r) + 2 * (depth_m - 2 * r) + kTwoPi * r;
   const auto samples = static_cast<size_t>(std::floor(laps * length / speed_mps * rate_hz)) + 1;

@@ -13,8 +13,7 @@ namespace ratslam::eval {
 
 // `laps` laps of a rounded rectangle of `width_m` x `depth_m` metres centred on the
 // origin, counter-clockwise, at `speed_mps`, sampled at `rate_hz`.
-std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps,
-                                 double rate_hz);
+std::vector<TimedPose> LoopRoute(double width_m, double depth_m, int laps, double speed_mps, double rate_hz);
 
 // KITTI poses (3x4 per line) with their times (KITTI's times.txt; empty: `times_path`
 // derived as <dir>/times/<name> if that exists, else 10 Hz).

@@ -19,8 +19,7 @@ namespace {
 
 constexpr double kFacadeWidthM = 10;
 
-void AddFacades(uint64_t seed, uint32_t styles, double x0, double y0, double x1, double y1,
-                std::vector<Wall>& walls) {
+void AddFacades(uint64_t seed, uint32_t styles, double x0, double y0, double x1, double y1, std::vector<Wall>& walls) {
   const double length = std::hypot(x1 - x0, y1 - y0);
   const int pieces = std::max(1, static_cast<int>(std::lround(length / kFacadeWidthM)));
   for (int i = 0; i < pieces; ++i) {
@@ -31,8 +30,7 @@ void AddFacades(uint64_t seed, uint32_t styles, double x0, double y0, double x1,
 }
 
 // The walls of an axis-aligned rectangle, counter-clockwise.
-void AddBox(uint64_t seed, uint32_t styles, double cx, double cy, double w, double d,
-            std::vector<Wall>& walls) {
+void AddBox(uint64_t seed, uint32_t styles, double cx, double cy, double w, double d, std::vector<Wall>& walls) {
   const double x0 = cx - w / 2, x1 = cx + w / 2, y0 = cy - d / 2, y1 = cy + d / 2;
   AddFacades(seed, styles, x0, y0, x1, y0, walls);
   AddFacades(seed, styles, x1, y0, x1, y1, walls);
@@ -122,7 +120,8 @@ double ValueNoise(uint64_t seed, double u, double v) {
   const double fu = std::floor(u), fv = std::floor(v);
   const double tu = u - fu, tv = v - fv;
   auto at = [&](double a, double b) {
-    return Unit(Hash(seed, static_cast<uint64_t>(static_cast<int64_t>(a)), static_cast<uint64_t>(static_cast<int64_t>(b))));
+    return Unit(
+        Hash(seed, static_cast<uint64_t>(static_cast<int64_t>(a)), static_cast<uint64_t>(static_cast<int64_t>(b))));
   };
   const double top = at(fu, fv) * (1 - tu) + at(fu + 1, fv) * tu;
   const double bottom = at(fu, fv + 1) * (1 - tu) + at(fu + 1, fv + 1) * tu;
@@ -175,8 +174,9 @@ World World::AlongRoute(uint64_t seed, const std::vector<TimedPose>& route, cons
     double setback, width, min_height, max_height;
     int kind;
   };
-  const Row rows[2] = {{o.road_half_width_m + 2.5, o.facade_width_m, o.min_height_m, o.max_height_m, 0},
-                       {o.road_half_width_m + 14, o.facade_width_m * 1.6, o.max_height_m * 0.6, o.max_height_m * 1.8, 1}};
+  const Row rows[2] = {
+      {o.road_half_width_m + 2.5, o.facade_width_m, o.min_height_m, o.max_height_m, 0},
+      {o.road_half_width_m + 14, o.facade_width_m * 1.6, o.max_height_m * 0.6, o.max_height_m * 1.8, 1}};
   every(o.facade_width_m, [&](const Pose2D& p, uint64_t) {
     const double cx = std::cos(p.theta), sy = std::sin(p.theta);
     for (const Row& row : rows) {
@@ -241,8 +241,8 @@ uint8_t World::Shade(const Wall& wall, double along_m, double up_m) const {
   const double fu = u - std::floor(u), fv = v - std::floor(v);
   double shade = base;
   if (up_m > 1.0 && fu > margin && fu < 1 - margin && fv > margin && fv < 1 - margin) {
-    const double jitter = Unit(Hash(style, 6, static_cast<uint64_t>(std::floor(u) + 1000),
-                                    static_cast<uint64_t>(std::floor(v) + 1000)));
+    const double jitter =
+        Unit(Hash(style, 6, static_cast<uint64_t>(std::floor(u) + 1000), static_cast<uint64_t>(std::floor(v) + 1000)));
     shade = dark_windows ? 25 + 50 * jitter : 200 + 50 * jitter;
   } else if (up_m < 0.6) {
     shade = base * 0.6;  // plinth
@@ -303,8 +303,7 @@ void World::Render(const Pose2D& pose, const CameraOptions& camera, double light
           shade *= 1 + fade * (0.6 * ValueNoise(seed_ ^ 0x9e37, gx / 1.2, gy / 1.2) - 0.3);
         }
       }
-      image[static_cast<size_t>(row) * w + col] =
-          static_cast<uint8_t>(std::clamp(shade * lighting, 0.0, 255.0));
+      image[static_cast<size_t>(row) * w + col] = static_cast<uint8_t>(std::clamp(shade * lighting, 0.0, 255.0));
     }
   }
 }
@@ -373,8 +372,7 @@ class Path {
 
 absl::StatusOr<std::vector<TimedPose>> GridRoute(const GridRouteOptions& o) {
   if (o.blocks_x < 1 || o.blocks_y < 1 || !(o.block_m > 0) || !(o.length_m > 0) || !(o.speed_mps > 0) ||
-      !(o.rate_hz > 0) || !(o.corner_radius_m >= 0) || !(o.lane_wander_m >= 0) ||
-      !(o.lane_wander_m < o.block_m / 4)) {
+      !(o.rate_hz > 0) || !(o.corner_radius_m >= 0) || !(o.lane_wander_m >= 0) || !(o.lane_wander_m < o.block_m / 4)) {
     return absl::InvalidArgumentError(
         "a grid route needs at least 1 x 1 blocks, a positive block size, length, speed and rate, a corner radius "
         "of at least 0 and a lane wander of at least 0 and under a quarter of the block");
@@ -535,9 +533,9 @@ std::unique_ptr<eval::Dataset> MakeLoopDataset(const LoopSequenceOptions& o) {
   Simulation simulation = MakeLoopSimulation(o);
   const size_t frames = simulation.size();
   return std::make_unique<SimulatedDataset>(
-      std::move(simulation), absl::StrCat("simulated ", o.width_m, "x", o.depth_m, " m loop, ", o.laps, " laps, ",
-                                          frames, " frames of ", o.camera.width, "x", o.camera.height,
-                                          " pixels, seed ", o.seed));
+      std::move(simulation),
+      absl::StrCat("simulated ", o.width_m, "x", o.depth_m, " m loop, ", o.laps, " laps, ", frames, " frames of ",
+                   o.camera.width, "x", o.camera.height, " pixels, seed ", o.seed));
 }
 
 }  // namespace ratslam::sim

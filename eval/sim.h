@@ -24,8 +24,8 @@ using eval::TimedPose;
 struct CameraOptions {
   int width = 160;
   int height = 60;
-  double fov_deg = 70;     // horizontal
-  double height_m = 1.5;   // above the ground
+  double fov_deg = 70;    // horizontal
+  double height_m = 1.5;  // above the ground
 };
 
 enum class WallKind { kFacade, kTree, kPole };
@@ -41,14 +41,14 @@ struct Wall {
 
 // Where the buildings, trees and poles of a world built along a route go.
 struct RouteWorldOptions {
-  double road_half_width_m = 7;   // nothing stands closer to the route than this
+  double road_half_width_m = 7;  // nothing stands closer to the route than this
   double facade_width_m = 10;
-  double gap_probability = 0.1;   // side streets and open lots between buildings
+  double gap_probability = 0.1;  // side streets and open lots between buildings
   double min_height_m = 6;
   double max_height_m = 20;
-  double tree_spacing_m = 14;     // one tree per this much route, on a random side
+  double tree_spacing_m = 14;  // one tree per this much route, on a random side
   double pole_spacing_m = 30;
-  uint32_t styles = 32;           // facade looks; fewer means more alike places
+  uint32_t styles = 32;  // facade looks; fewer means more alike places
 };
 
 class World {
@@ -69,8 +69,7 @@ class World {
 
   // Renders a grey image (row-major, camera.width x camera.height bytes) seen from
   // `pose`; `lighting` scales the brightness.
-  void Render(const Pose2D& pose, const CameraOptions& camera, double lighting,
-              std::vector<uint8_t>& image) const;
+  void Render(const Pose2D& pose, const CameraOptions& camera, double lighting, std::vector<uint8_t>& image) const;
 
  private:
   World() = default;
@@ -113,11 +112,11 @@ absl::StatusOr<std::vector<TimedPose>> GridRoute(const GridRouteOptions& options
 struct SimulationOptions {
   uint64_t seed = 7;
   CameraOptions camera;
-  double lighting = 1;          // brightness factor
-  double lighting_change = 0;   // the factor swings by this fraction ...
+  double lighting = 1;             // brightness factor
+  double lighting_change = 0;      // the factor swings by this fraction ...
   double lighting_period_s = 300;  // ... over this period (a day compressed)
-  double pixel_noise = 0;       // standard deviation of grey-level noise per pixel
-  OdometryNoise noise;          // its seed is combined with `seed`
+  double pixel_noise = 0;          // standard deviation of grey-level noise per pixel
+  OdometryNoise noise;             // its seed is combined with `seed`
 };
 
 // A camera driven along a route in a world: ground truth, odometry and images.

@@ -59,8 +59,8 @@ absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, Dataset&
 absl::StatusOr<RunResult> RunCached(const RatSlamOptions& options, const CachedFrames& frames,
                                     const std::vector<Odometry>* odometry) {
   if (odometry != nullptr && odometry->size() != frames.stamps.size()) {
-    return absl::InvalidArgumentError(absl::StrCat("odometry for ", odometry->size(), " frames, not ",
-                                                   frames.stamps.size()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("odometry for ", odometry->size(), " frames, not ", frames.stamps.size()));
   }
   const std::vector<Odometry>& velocities = odometry != nullptr ? *odometry : frames.odometry;
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
@@ -234,9 +234,7 @@ absl::StatusOr<std::vector<SweepPoint>> RunSweep(const RatSlamOptions& base, con
   return points;
 }
 
-std::optional<double> OnlineAteMean(const RunSummary& s) {
-  return s.ate ? std::optional(s.ate->mean) : std::nullopt;
-}
+std::optional<double> OnlineAteMean(const RunSummary& s) { return s.ate ? std::optional(s.ate->mean) : std::nullopt; }
 std::optional<double> MapAteMean(const RunSummary& s) {
   return s.map_ate ? std::optional(s.map_ate->mean) : std::nullopt;
 }
@@ -256,7 +254,8 @@ absl::Status WriteSweepCsv(const std::vector<SweepPoint>& points, const std::str
   if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", path));
   out << "s_c,s_m,runs,landmarks,experiences,links,loop_closures,frames_without_landmark,map_bytes,"
          "ate_rmse,ate_mean,ate_mean_std,ate_median,ate_max,map_ate_mean,map_ate_mean_std,odometry_ate_mean,seconds\n";
-  auto mean = [](const std::vector<RunSummary>& runs, const std::function<std::optional<double>(const RunSummary&)>& of) {
+  auto mean = [](const std::vector<RunSummary>& runs,
+                 const std::function<std::optional<double>(const RunSummary&)>& of) {
     return Number(SpreadOf(runs, of).mean);
   };
   for (const SweepPoint& p : points) {
@@ -274,11 +273,10 @@ absl::Status WriteSweepCsv(const std::vector<SweepPoint>& points, const std::str
         << count(&RunSummary::map_bytes) << ','
         << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->rmse) : std::nullopt; }) << ','
         << Number(ate.mean) << ',' << Number(ate.std) << ','
-        << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->median) : std::nullopt; })
-        << ',' << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->max) : std::nullopt; })
-        << ',' << Number(map_ate.mean) << ',' << Number(map_ate.std) << ','
-        << mean(p.runs, OdometryAteMean)
-        << ',' << mean(p.runs, [](const RunSummary& r) { return std::optional(r.engine_seconds); }) << '\n';
+        << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->median) : std::nullopt; }) << ','
+        << mean(p.runs, [](const RunSummary& r) { return r.ate ? std::optional(r.ate->max) : std::nullopt; }) << ','
+        << Number(map_ate.mean) << ',' << Number(map_ate.std) << ',' << mean(p.runs, OdometryAteMean) << ','
+        << mean(p.runs, [](const RunSummary& r) { return std::optional(r.engine_seconds); }) << '\n';
   }
   out.flush();
   if (!out) return absl::DataLossError(absl::StrCat("writing ", path, " failed"));

@@ -9,8 +9,9 @@
 
 namespace ratslam::eval {
 
-absl::Status ForEachRecord(const std::string& path,
-                           const std::function<absl::Status(int line, const std::vector<absl::string_view>& fields)>& fn) {
+absl::Status ForEachRecord(
+    const std::string& path,
+    const std::function<absl::Status(int line, const std::vector<absl::string_view>& fields)>& fn) {
   std::ifstream in(path);
   if (!in) return absl::NotFoundError(absl::StrCat("cannot read ", path));
   std::string line;

@@ -16,8 +16,9 @@ namespace ratslam::eval {
 // Calls `fn(line_number, fields)` for every line of `path` that is neither blank nor a
 // comment ('#'). Fields are separated by spaces, tabs or commas. A non-OK status from `fn`
 // stops the reading and is returned, except Cancelled, which just stops it.
-absl::Status ForEachRecord(const std::string& path,
-                           const std::function<absl::Status(int line, const std::vector<absl::string_view>& fields)>& fn);
+absl::Status ForEachRecord(
+    const std::string& path,
+    const std::function<absl::Status(int line, const std::vector<absl::string_view>& fields)>& fn);
 
 // Parses a finite number; InvalidArgument "path:line: "field" is not a finite number".
 absl::StatusOr<double> ParseNumber(const std::string& path, int line, absl::string_view field);

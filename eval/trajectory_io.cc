@@ -7,9 +7,7 @@
 #include "eval/text_file.h"
 
 namespace ratslam::eval {
-namespace {
-
-}  // namespace
+namespace {}  // namespace
 
 absl::StatusOr<Trajectory> ReadTumTrajectory(const std::string& path) {
   Trajectory trajectory;
@@ -105,8 +103,8 @@ absl::StatusOr<TrajectoryFormat> DetectTrajectoryFormat(const std::string& path)
   if (columns == 0) return absl::InvalidArgumentError(absl::StrCat(path, ": no poses"));
   if (columns == 8) return TrajectoryFormat::kTum;
   if (columns == 12) return TrajectoryFormat::kKitti;
-  return absl::InvalidArgumentError(absl::StrCat(path, ":", first_line, ": ", columns,
-                                                 " values per line is neither TUM (8) nor KITTI (12)"));
+  return absl::InvalidArgumentError(
+      absl::StrCat(path, ":", first_line, ": ", columns, " values per line is neither TUM (8) nor KITTI (12)"));
 }
 
 }  // namespace ratslam::eval

@@ -8,8 +8,8 @@
 
 #include "core/engine.h"
 #include "google/protobuf/io/coded_stream.h"
-#include "google/protobuf/stubs/logging.h"
 #include "google/protobuf/io/zero_copy_stream_impl_lite.h"
+#include "google/protobuf/stubs/logging.h"
 #include "google/protobuf/util/delimited_message_util.h"
 #include "ratslam/v1/slam.pb.h"
 #include "server/frames.h"

@@ -29,7 +29,8 @@ grpc::Status Authorize(const AccessTokens& tokens, const grpc::CallbackServerCon
   auto it = metadata.find("authorization");
   static const std::string kBearer = "Bearer ";
   if (it == metadata.end()) {
-    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "this server needs an access token (authorization: Bearer ...)");
+    return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
+                        "this server needs an access token (authorization: Bearer ...)");
   }
   const std::string value(it->second.data(), it->second.size());
   const std::string presented = value.compare(0, kBearer.size(), kBearer) == 0 ? value.substr(kBearer.size()) : "";

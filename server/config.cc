@@ -11,9 +11,7 @@
 #include "storage/sqlite_map_store.h"
 
 namespace ratslam::server {
-namespace {
-
-}  // namespace
+namespace {}  // namespace
 
 absl::StatusOr<ServerConfig> LoadServerConfig(const std::string& path) {
   RATSLAM_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path));
@@ -26,8 +24,7 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
   const std::string& listen = config.listen();
   const size_t colon = listen.rfind(':');
   uint32_t port = 0;
-  if (colon == std::string::npos || colon == 0 || !absl::SimpleAtoi(listen.substr(colon + 1), &port) ||
-      port > 65535) {
+  if (colon == std::string::npos || colon == 0 || !absl::SimpleAtoi(listen.substr(colon + 1), &port) || port > 65535) {
     return absl::InvalidArgumentError(absl::StrCat("listen must be HOST:PORT (port 0 to 65535), not '", listen, "'"));
   }
   if (config.db().empty()) return absl::InvalidArgumentError("db must name the map database file");
@@ -57,9 +54,11 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
   for (const auto& [value, key] : {std::pair{l.keepalive_s(), "keepalive_s"},
                                    {l.max_connection_idle_s(), "max_connection_idle_s"},
                                    {l.session_idle_timeout_s(), "session_idle_timeout_s"}}) {
-    if (value > 86400) return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at most 86400 (a day)"));
+    if (value > 86400)
+      return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at most 86400 (a day)"));
   }
-  if (l.grpc_memory_mib() > (1u << 20)) return absl::InvalidArgumentError("limits.grpc_memory_mib must be at most 1048576");
+  if (l.grpc_memory_mib() > (1u << 20))
+    return absl::InvalidArgumentError("limits.grpc_memory_mib must be at most 1048576");
   if (absl::Status s = CheckOptionsWithinLimits(config.default_options(), l); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("default_options: ", s.message()));
   }
@@ -67,7 +66,8 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
     return absl::InvalidArgumentError("limits.queue_depth must be in [1, 4096]");
   }
   if (l.max_image_pixels() == 0) return absl::InvalidArgumentError("limits.max_image_pixels must be at least 1");
-  if (l.max_frames_per_commit() == 0) return absl::InvalidArgumentError("limits.max_frames_per_commit must be at least 1");
+  if (l.max_frames_per_commit() == 0)
+    return absl::InvalidArgumentError("limits.max_frames_per_commit must be at least 1");
   if (config.tls().has_cert_file() != config.tls().has_key_file()) {
     return absl::InvalidArgumentError("tls.cert_file and tls.key_file go together");
   }
@@ -87,14 +87,14 @@ absl::Status CheckOptionsWithinLimits(const RatSlamOptions& options, const Serve
                                                      limits.max_pose_cells(), " (limits.max_pose_cells)"));
   }
   if (int64_t{options.experience_map().exp_loops()} > int64_t{limits.max_exp_loops()}) {
-    return absl::ResourceExhaustedError(absl::StrCat("experience_map.exp_loops is ", options.experience_map().exp_loops(),
-                                                     "; this server allows ", limits.max_exp_loops(),
-                                                     " (limits.max_exp_loops)"));
+    return absl::ResourceExhaustedError(absl::StrCat("experience_map.exp_loops is ",
+                                                     options.experience_map().exp_loops(), "; this server allows ",
+                                                     limits.max_exp_loops(), " (limits.max_exp_loops)"));
   }
   if (MapThreads(options) > limits.max_map_threads()) {
-    return absl::ResourceExhaustedError(absl::StrCat("local_view.vt_scan_threads is ",
-                                                     options.local_view().vt_scan_threads(), "; this server runs ",
-                                                     limits.max_map_threads(), " map threads in all (limits.max_map_threads)"));
+    return absl::ResourceExhaustedError(
+        absl::StrCat("local_view.vt_scan_threads is ", options.local_view().vt_scan_threads(), "; this server runs ",
+                     limits.max_map_threads(), " map threads in all (limits.max_map_threads)"));
   }
   return absl::OkStatus();
 }

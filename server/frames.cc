@@ -1,7 +1,7 @@
 #include "server/frames.h"
 
-#include <csetjmp>
 #include <cmath>
+#include <csetjmp>
 #include <cstdio>
 
 #include <jpeglib.h>
@@ -17,9 +17,7 @@ uint32_t BigEndian32(const unsigned char* p) {
   return (uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) | (uint32_t{p[2]} << 8) | uint32_t{p[3]};
 }
 
-uint32_t BytesPerPixelOf(v1::Image::Encoding encoding) {
-  return encoding == v1::Image::ENCODING_GRAY8 ? 1 : 3;
-}
+uint32_t BytesPerPixelOf(v1::Image::Encoding encoding) { return encoding == v1::Image::ENCODING_GRAY8 ? 1 : 3; }
 
 // libjpeg, as the decoder reads a file: errors jump back to the call that met them (no
 // C++ object lives between the setjmp and the calls that may jump), and a progressive file
@@ -133,9 +131,9 @@ absl::Status CheckImage(const v1::Image& image, uint32_t max_pixels) {
       }
       const uint64_t expected = w * h * BytesPerPixelOf(image.encoding());
       if (image.data().size() != expected) {
-        return absl::InvalidArgumentError(absl::StrCat("image.data has ", image.data().size(), " bytes; a ", w, "x",
-                                                       h, " ", v1::Image::Encoding_Name(image.encoding()),
-                                                       " image has ", expected));
+        return absl::InvalidArgumentError(absl::StrCat("image.data has ", image.data().size(), " bytes; a ", w, "x", h,
+                                                       " ", v1::Image::Encoding_Name(image.encoding()), " image has ",
+                                                       expected));
       }
       return absl::OkStatus();
     }
@@ -143,12 +141,12 @@ absl::Status CheckImage(const v1::Image& image, uint32_t max_pixels) {
       const auto size = CompressedImageSize(image.data());
       if (!size) return absl::InvalidArgumentError("image.data is not a PNG or JPEG file");
       if (uint64_t{size->first} * size->second > max_pixels || size->first == 0 || size->second == 0) {
-        return absl::ResourceExhaustedError(absl::StrCat("image is ", size->first, "x", size->second,
-                                                         " pixels; the server takes 1 to ", max_pixels));
+        return absl::ResourceExhaustedError(
+            absl::StrCat("image is ", size->first, "x", size->second, " pixels; the server takes 1 to ", max_pixels));
       }
       if ((w != 0 && w != size->first) || (h != 0 && h != size->second)) {
-        return absl::InvalidArgumentError(absl::StrCat("image.width/height say ", w, "x", h, " but the file is ",
-                                                       size->first, "x", size->second));
+        return absl::InvalidArgumentError(
+            absl::StrCat("image.width/height say ", w, "x", h, " but the file is ", size->first, "x", size->second));
       }
       return absl::OkStatus();
     }
@@ -161,8 +159,10 @@ absl::Status CheckFrame(const v1::Frame& frame, uint32_t max_pixels) {
   if (!std::isfinite(frame.timestamp())) {
     return absl::InvalidArgumentError(absl::StrCat("frame ", frame.seq(), ": timestamp must be finite"));
   }
-  if (frame.has_odometry() && (!std::isfinite(frame.odometry().v_trans()) || !std::isfinite(frame.odometry().v_rot()))) {
-    return absl::InvalidArgumentError(absl::StrCat("frame ", frame.seq(), ": odometry.v_trans and v_rot must be finite"));
+  if (frame.has_odometry() &&
+      (!std::isfinite(frame.odometry().v_trans()) || !std::isfinite(frame.odometry().v_rot()))) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("frame ", frame.seq(), ": odometry.v_trans and v_rot must be finite"));
   }
   if (!frame.has_image() && !frame.has_odometry()) {
     return absl::InvalidArgumentError(absl::StrCat("frame ", frame.seq(), ": needs an image, odometry, or both"));
@@ -188,7 +188,8 @@ absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixel
     default: {
       if (IsJpeg(image.data())) {
         JpegReader reader(image.data());
-        if (!reader.ReadHeader()) return absl::InvalidArgumentError(absl::StrCat("image does not decode: ", reader.error()));
+        if (!reader.ReadHeader())
+          return absl::InvalidArgumentError(absl::StrCat("image does not decode: ", reader.error()));
         if (uint64_t{reader.width()} * reader.height() > max_pixels || reader.width() == 0 || reader.height() == 0) {
           return absl::ResourceExhaustedError(absl::StrCat("image is ", reader.width(), "x", reader.height(),
                                                            " pixels; the server takes 1 to ", max_pixels));

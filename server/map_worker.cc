@@ -21,7 +21,7 @@ MapWorker::ThresholdsNow ThresholdsOf(const Map& map) {
 }  // namespace
 
 absl::StatusOr<std::shared_ptr<MapWorker>> MapWorker::Start(std::unique_ptr<storage::LiveMap> live,
-                                                             const WorkerOptions& options) {
+                                                            const WorkerOptions& options) {
   try {
     return std::make_shared<MapWorker>(std::move(live), options);
   } catch (const std::system_error& e) {

@@ -55,7 +55,7 @@ struct WorkerSession {
 struct WorkerOptions {
   uint32_t max_frames_per_commit = 64;
   uint32_t checkpoint_every_frames = 200;  // for the map's LiveMap (MapRegistry opens it)
-  uint32_t max_image_pixels = 16777216;  // what a decoded image may hold (limits.max_image_pixels)
+  uint32_t max_image_pixels = 16777216;    // what a decoded image may hold (limits.max_image_pixels)
 };
 
 class MapWorker {

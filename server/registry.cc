@@ -67,8 +67,8 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
   };
   const size_t landmarks = (*map)->templates().size(), experiences = (*map)->graph().size(),
                links = (*map)->graph().links().size();
-  absl::StatusOr<std::unique_ptr<storage::LiveMap>> live =
-      storage::LiveMap::Open(store_, name, std::move(*map), {.checkpoint_every_frames = options_.checkpoint_every_frames});
+  absl::StatusOr<std::unique_ptr<storage::LiveMap>> live = storage::LiveMap::Open(
+      store_, name, std::move(*map), {.checkpoint_every_frames = options_.checkpoint_every_frames});
   absl::StatusOr<std::shared_ptr<MapWorker>> worker =
       live.ok() ? MapWorker::Start(std::move(*live), options_) : live.status();
   if (!worker.ok()) {
@@ -76,8 +76,7 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     spdlog::warn("map '{}' not loaded: {}", ForLog(name), ForLog(worker.status()));
     return worker.status();
   }
-  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", ForLog(name), landmarks,
-               experiences, links);
+  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", ForLog(name), landmarks, experiences, links);
   MutexLock lock(&mu_);
   maps_[name] = Entry{*worker, threads, 1, {}};
   return *worker;
@@ -146,8 +145,7 @@ void MapRegistry::UnloadIdle() {
     const auto now = std::chrono::steady_clock::now();
     for (auto it = maps_.begin(); it != maps_.end();) {
       if (it->second.users == 0 && now - it->second.idle_since >= idle_unload_) {
-        spdlog::info("map '{}' unloaded after {} s without sessions", ForLog(it->first),
-                     idle_unload_.count());
+        spdlog::info("map '{}' unloaded after {} s without sessions", ForLog(it->first), idle_unload_.count());
         idle.push_back(std::move(it->second.worker));
         threads_ -= it->second.threads;
         maps_.erase(it++);

@@ -78,8 +78,8 @@ struct DescriptorUse {
 DescriptorUse Descriptors() {
   DescriptorUse use;
   std::error_code ec;
-  for (auto it = std::filesystem::directory_iterator("/proc/self/fd", ec); !ec && it != std::filesystem::directory_iterator();
-       it.increment(ec)) {
+  for (auto it = std::filesystem::directory_iterator("/proc/self/fd", ec);
+       !ec && it != std::filesystem::directory_iterator(); it.increment(ec)) {
     ++use.open;
   }
   rlimit limit{};
@@ -126,8 +126,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   RATSLAM_ASSIGN_OR_RETURN(ScratchDir scratch, ScratchDir::Prepare(config.db()));
 
   std::unique_ptr<Server> server(new Server());
-  server->context_ =
-      std::make_unique<ServiceContext>(config, std::move(store), std::move(tokens), std::move(scratch));
+  server->context_ = std::make_unique<ServiceContext>(config, std::move(store), std::move(tokens), std::move(scratch));
   server->slam_ = std::make_unique<SlamServiceImpl>(*server->context_);
   server->maps_ = std::make_unique<MapServiceImpl>(*server->context_);
   server->credentials_ = std::move(credentials);
@@ -190,9 +189,10 @@ void Server::Watch() {
     // Wait until most descriptors are free again, or the new listener would fail alike.
     const DescriptorUse use = Descriptors();
     if (use.open == 0 || use.open * 4 > use.limit * 3) continue;  // 0: not even /proc could be read
-    spdlog::warn("gRPC stopped accepting connections when descriptors ran out ({} of {} in use now); "
-                 "starting it again on {} (open calls end; sessions can resume)",
-                 use.open, use.limit, address_);
+    spdlog::warn(
+        "gRPC stopped accepting connections when descriptors ran out ({} of {} in use now); "
+        "starting it again on {} (open calls end; sessions can resume)",
+        use.open, use.limit, address_);
     std::unique_ptr<grpc::Server> old = std::move(server_);  // null when the last restart failed
     mu_.Unlock();
     if (old != nullptr) {

@@ -48,8 +48,7 @@ grpc::ServerReadReactor<v1::ImportMapRequest>* MapServiceImpl::ImportMap(grpc::C
 }
 
 grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* call,
-                                                   const v1::LocalizeRequest* request,
-                                                   v1::LocalizeResponse* response) {
+                                                   const v1::LocalizeRequest* request, v1::LocalizeResponse* response) {
   return server::Localize(context_, call, request, response);
 }
 

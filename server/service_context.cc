@@ -14,9 +14,8 @@ namespace ratslam::server {
 namespace fs = std::filesystem;
 
 grpc::Status AllSlotsTaken(uint32_t max, absl::string_view calls, absl::string_view key) {
-  return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                      absl::StrCat("the server is busy with ", max, " ", calls, " (limits.", key,
-                                   "); try again later"));
+  return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, absl::StrCat("the server is busy with ", max, " ", calls,
+                                                                         " (limits.", key, "); try again later"));
 }
 
 ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::unique_ptr<storage::MapStore> map_store,
@@ -44,7 +43,8 @@ grpc::Status ServiceContext::Reply(const absl::Status& status) const {
   const std::string db = config.db(), absolute_db = fs::absolute(db, ec).string();
   // Longest first, so that a path inside another is replaced as part of it.
   for (const auto& [path, name] : {std::pair<std::string, const char*>{scratch.path(), "the server's scratch folder"},
-                                   {absolute_db, "the map database"}, {db, "the map database"}}) {
+                                   {absolute_db, "the map database"},
+                                   {db, "the map database"}}) {
     if (!path.empty() && path != ":memory:") message = absl::StrReplaceAll(message, {{path, name}});
   }
   static constexpr size_t kMaxMessage = 1024;
@@ -55,8 +55,8 @@ grpc::Status ServiceContext::Reply(const absl::Status& status) const {
 absl::Status ServiceContext::RoomForAnotherMap() const {
   RATSLAM_ASSIGN_OR_RETURN(const std::vector<storage::MapInfo> maps, store->ListMaps());
   if (maps.size() >= config.limits().max_maps()) {
-    return absl::ResourceExhaustedError(absl::StrCat("the server has its limit of ", config.limits().max_maps(),
-                                                     " maps"));
+    return absl::ResourceExhaustedError(
+        absl::StrCat("the server has its limit of ", config.limits().max_maps(), " maps"));
   }
   return absl::OkStatus();
 }

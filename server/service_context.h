@@ -141,7 +141,7 @@ class ServiceContext {
 
  private:
   Mutex sessions_mu_;
-  int sessions_ ABSL_GUARDED_BY(sessions_mu_) = 0;  // opening or open
+  int sessions_ ABSL_GUARDED_BY(sessions_mu_) = 0;                                     // opening or open
   absl::flat_hash_map<std::string, int> host_sessions_ ABSL_GUARDED_BY(sessions_mu_);  // the same per client host
   Mutex streams_mu_;
   CondVar streams_cv_;

@@ -4,8 +4,8 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "core/agent.h"
 #include "common/status_macros.h"
+#include "core/agent.h"
 
 namespace ratslam::storage {
 

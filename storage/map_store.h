@@ -45,7 +45,7 @@ struct SessionInfo {
   std::string started_at;
   std::optional<std::string> ended_at;  // unset while open (or if its process died)
   bool closed_cleanly = false;
-  uint64_t frames = 0;                  // as of its last checkpoint
+  uint64_t frames = 0;                   // as of its last checkpoint
   std::optional<uint32_t> resumed_from;  // the session whose agent state it continued
   bool has_agent_state = false;
   bool write_access = true;  // opened by a client that may write (not the read-only token)

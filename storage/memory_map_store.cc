@@ -33,7 +33,7 @@ struct StoredSession {
 
 struct StoredMap {
   MapInfo info;
-  v1::MapSnapshot committed;  // the map as a load would give it
+  v1::MapSnapshot committed;            // the map as a load would give it
   std::vector<StoredSession> sessions;  // by id - 1
   bool has_writer = false;
   bool changed_since_checkpoint = false;  // updated_at moves at checkpoints only
@@ -85,7 +85,8 @@ class MemoryMapStore final : public MapStore {
     MutexLock lock(&mu_);
     RATSLAM_ASSIGN_OR_RETURN(StoredMap * map, FindLocked(name));
     if (map->has_writer) {
-      return absl::FailedPreconditionError(absl::StrCat("map '", name, "' is open for mapping; close its sessions first"));
+      return absl::FailedPreconditionError(
+          absl::StrCat("map '", name, "' is open for mapping; close its sessions first"));
     }
     maps_.erase(maps_.find(name));
     return absl::OkStatus();
@@ -111,8 +112,8 @@ class MemoryMapStore final : public MapStore {
         c.links_size() != static_cast<int>(map.graph().links().size())) {
       return absl::FailedPreconditionError(absl::StrFormat(
           "map '%s' in memory (%d templates, %d experiences, %d links) is not what the store holds (%d, %d, %d)",
-          std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(),
-          c.templates_size(), c.experiences_size(), c.links_size()));
+          std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(), c.templates_size(),
+          c.experiences_size(), c.links_size()));
     }
     stored->has_writer = true;
     return std::unique_ptr<MapWriter>(new MemoryMapWriter(*this, std::string(name)));

@@ -159,7 +159,8 @@ int Main(int argc, char** argv) {
     return 0;
   }
   if (imp->parsed()) {
-    absl::StatusOr<MapInfo> imported = s.ImportMap(file, {.source_map = source_map, .as_name = as_name, .replace = replace});
+    absl::StatusOr<MapInfo> imported =
+        s.ImportMap(file, {.source_map = source_map, .as_name = as_name, .replace = replace});
     if (!imported.ok()) return Fail(imported.status());
     std::printf("imported map '%s' from %s\n", imported->name.c_str(), file.c_str());
     return 0;

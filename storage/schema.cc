@@ -118,8 +118,8 @@ constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1
 using SchemaRow = std::tuple<std::string, std::string, std::string, std::string>;  // type, name, table, sql
 
 absl::StatusOr<std::vector<SchemaRow>> SchemaRows(const Database& db, absl::string_view schema) {
-  absl::StatusOr<Statement> stmt = db.Prepare(absl::StrCat(
-      "SELECT type, name, tbl_name, coalesce(sql, '') FROM ", schema, ".sqlite_schema ORDER BY type, name"));
+  absl::StatusOr<Statement> stmt = db.Prepare(absl::StrCat("SELECT type, name, tbl_name, coalesce(sql, '') FROM ",
+                                                           schema, ".sqlite_schema ORDER BY type, name"));
   if (!stmt.ok()) return stmt.status();
   std::vector<SchemaRow> rows;
   for (;;) {
@@ -149,7 +149,8 @@ std::span<const absl::string_view> Migrations() { return kMigrations; }
 
 absl::Status CheckSchemaIsExactlyOurs(const Database& db, absl::string_view schema) {
   absl::StatusOr<std::vector<SchemaRow>> rows = SchemaRows(db, schema);
-  if (!rows.ok()) return absl::InvalidArgumentError(absl::StrCat("its schema does not read: ", rows.status().message()));
+  if (!rows.ok())
+    return absl::InvalidArgumentError(absl::StrCat("its schema does not read: ", rows.status().message()));
   const std::vector<SchemaRow>& ours = CurrentSchema();
   if (ours.empty()) return absl::InternalError("this build's own schema does not read back");
   for (const SchemaRow& row : *rows) {
@@ -163,9 +164,9 @@ absl::Status CheckSchemaIsExactlyOurs(const Database& db, absl::string_view sche
     for (size_t i = 0; i < std::max(rows->size(), ours.size()); ++i) {
       if (i >= rows->size() || i >= ours.size() || (*rows)[i] != ours[i]) {
         const SchemaRow& differs = i < rows->size() ? (*rows)[i] : ours[i];
-        return absl::InvalidArgumentError(absl::StrCat(
-            "its schema is not a map database's: ", std::get<0>(differs), " '",
-            absl::CHexEscape(std::get<1>(differs).substr(0, 64)), "' ", i < rows->size() ? "differs" : "is missing"));
+        return absl::InvalidArgumentError(absl::StrCat("its schema is not a map database's: ", std::get<0>(differs),
+                                                       " '", absl::CHexEscape(std::get<1>(differs).substr(0, 64)), "' ",
+                                                       i < rows->size() ? "differs" : "is missing"));
       }
     }
   }
@@ -184,16 +185,16 @@ absl::Status PrepareSchema(Database& db, bool read_only) {
 
   if (*application_id != kApplicationId) {
     if (*application_id != 0 || *tables != 0) {
-      return absl::FailedPreconditionError(absl::StrFormat(
-          "not a RatSLAM map database (application_id 0x%08x, %d schema objects); refusing to touch it",
-          static_cast<uint32_t>(*application_id), *tables));
+      return absl::FailedPreconditionError(
+          absl::StrFormat("not a RatSLAM map database (application_id 0x%08x, %d schema objects); refusing to touch it",
+                          static_cast<uint32_t>(*application_id), *tables));
     }
     if (read_only) return absl::FailedPreconditionError("the database is empty and was opened read-only");
   }
   if (*version > kSchemaVersion) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "the database has schema version ", *version, ", newer than this build's ", kSchemaVersion,
-        "; use a newer ratslam"));
+    return absl::FailedPreconditionError(absl::StrCat("the database has schema version ", *version,
+                                                      ", newer than this build's ", kSchemaVersion,
+                                                      "; use a newer ratslam"));
   }
   if (*version == kSchemaVersion) return absl::OkStatus();
   if (read_only) {
@@ -213,8 +214,8 @@ absl::Status PrepareSchema(Database& db, bool read_only) {
       return absl::Status(s.code(), absl::StrCat("migrating to schema version ", v + 1, ": ", s.message()));
     }
   }
-  if (absl::Status s = db.Exec(absl::StrCat("PRAGMA application_id = ", kApplicationId,
-                                            "; PRAGMA user_version = ", kSchemaVersion));
+  if (absl::Status s =
+          db.Exec(absl::StrCat("PRAGMA application_id = ", kApplicationId, "; PRAGMA user_version = ", kSchemaVersion));
       !s.ok()) {
     return s;
   }

@@ -96,8 +96,8 @@ absl::Status Database::Exec(absl::string_view sql) {
 
 absl::StatusOr<Statement> Database::Prepare(absl::string_view sql) const {
   sqlite3_stmt* stmt = nullptr;
-  const int rc = sqlite3_prepare_v3(db_, sql.data(), static_cast<int>(sql.size()), SQLITE_PREPARE_PERSISTENT, &stmt,
-                                    nullptr);
+  const int rc =
+      sqlite3_prepare_v3(db_, sql.data(), static_cast<int>(sql.size()), SQLITE_PREPARE_PERSISTENT, &stmt, nullptr);
   if (rc != SQLITE_OK) return SqliteStatus(rc, absl::StrCat("preparing `", sql.substr(0, 60), "`"), db_);
   return Statement(stmt, db_);
 }
@@ -162,7 +162,8 @@ absl::StatusOr<bool> Statement::Step() {
     Reset();
     return false;
   }
-  absl::Status status = SqliteStatus(rc, absl::StrCat("`", absl::string_view(sqlite3_sql(stmt_)).substr(0, 60), "`"), db_);
+  absl::Status status =
+      SqliteStatus(rc, absl::StrCat("`", absl::string_view(sqlite3_sql(stmt_)).substr(0, 60), "`"), db_);
   Reset();
   return status;
 }
@@ -182,8 +183,9 @@ void Statement::Reset() {
 
 std::string Statement::Text(int column) const {
   const auto* text = sqlite3_column_text(stmt_, column);
-  return text == nullptr ? std::string() : std::string(reinterpret_cast<const char*>(text),
-                                                       static_cast<size_t>(sqlite3_column_bytes(stmt_, column)));
+  return text == nullptr ? std::string()
+                         : std::string(reinterpret_cast<const char*>(text),
+                                       static_cast<size_t>(sqlite3_column_bytes(stmt_, column)));
 }
 
 std::span<const uint8_t> Statement::Blob(int column) const {

@@ -56,8 +56,8 @@ void SqliteMapStore::CheckMapLocked(int64_t map_id, const std::string& name, Che
   if (absl::Status s = ValidateOptions(options); !s.ok()) return problem(absl::StrCat("options: ", s.message()));
   const int64_t w = options.local_view().template_x_size();
   const int64_t h = options.local_view().template_y_size();
-  if (int64_t n = query(absl::StrCat("SELECT count(*) FROM templates", where, " AND (width != ", w, " OR height != ",
-                                     h, " OR length(cells) != ", w * h, ")"));
+  if (int64_t n = query(absl::StrCat("SELECT count(*) FROM templates", where, " AND (width != ", w, " OR height != ", h,
+                                     " OR length(cells) != ", w * h, ")"));
       n > 0) {
     problem(absl::StrCat(n, " templates are not ", w, "x", h));
   }
@@ -76,8 +76,8 @@ void SqliteMapStore::CheckMapLocked(int64_t map_id, const std::string& name, Che
       problem(absl::StrCat("the agent state of session ", states->Int(0), " does not parse"));
       continue;
     }
-    if (absl::StatusOr<Agent> agent = AgentFromState(state, options, static_cast<uint32_t>(templates),
-                                                     static_cast<uint32_t>(experiences));
+    if (absl::StatusOr<Agent> agent =
+            AgentFromState(state, options, static_cast<uint32_t>(templates), static_cast<uint32_t>(experiences));
         !agent.ok()) {
       problem(absl::StrCat("the agent state of session ", states->Int(0), ": ", agent.status().message()));
     }
@@ -107,8 +107,8 @@ absl::StatusOr<CheckReport> SqliteMapStore::Check() {
     for (;;) {
       RATSLAM_ASSIGN_OR_RETURN(const bool row, fk.Step());
       if (!row) break;
-      report.problems.push_back(absl::StrCat("foreign key: a row of ", fk.Text(0), " refers to a missing row of ",
-                                             fk.Text(2)));
+      report.problems.push_back(
+          absl::StrCat("foreign key: a row of ", fk.Text(0), " refers to a missing row of ", fk.Text(2)));
     }
   }
   std::vector<std::pair<int64_t, std::string>> maps;

@@ -12,8 +12,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "core/adaptive_thresholds.h"
 #include "common/status_macros.h"
+#include "core/adaptive_thresholds.h"
 #include "storage/schema.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store_internal.h"
@@ -25,8 +25,7 @@ namespace {
 namespace fs = std::filesystem;
 
 SessionMode ModeFromInt(int64_t value) {
-  return value == static_cast<int64_t>(SessionMode::kLocalization) ? SessionMode::kLocalization
-                                                                     : SessionMode::kMapping;
+  return value == static_cast<int64_t>(SessionMode::kLocalization) ? SessionMode::kLocalization : SessionMode::kMapping;
 }
 
 }  // namespace
@@ -39,8 +38,7 @@ absl::Status WithContext(const absl::Status& status, absl::string_view context) 
 // ---------------------------------------------------------------------------------------
 // Opening
 
-absl::StatusOr<std::unique_ptr<MapStore>> SqliteMapStore::Open(const std::string& path,
-                                                               const OpenOptions& options) {
+absl::StatusOr<std::unique_ptr<MapStore>> SqliteMapStore::Open(const std::string& path, const OpenOptions& options) {
   RATSLAM_RETURN_IF_ERROR(ValidateStoreOptions(options.store));
   const bool in_memory = path == ":memory:" || path.empty();
   if (!in_memory) {
@@ -66,21 +64,20 @@ absl::StatusOr<std::unique_ptr<MapStore>> SqliteMapStore::Open(const std::string
   RATSLAM_RETURN_IF_ERROR(context(PrepareSchema(db, options.read_only)));
   if (!options.read_only) {
     RATSLAM_RETURN_IF_ERROR(context(db.Exec("PRAGMA journal_mode = WAL")));
-    RATSLAM_RETURN_IF_ERROR(context(db.Exec(
-        options.store.synchronous() == StoreOptions::SYNCHRONOUS_FULL ? "PRAGMA synchronous = FULL"
-                                                                      : "PRAGMA synchronous = NORMAL")));
+    RATSLAM_RETURN_IF_ERROR(context(db.Exec(options.store.synchronous() == StoreOptions::SYNCHRONOUS_FULL
+                                                ? "PRAGMA synchronous = FULL"
+                                                : "PRAGMA synchronous = NORMAL")));
     if (options.store.max_size_mib() > 0) {
       RATSLAM_ASSIGN_OR_RETURN(const int64_t page_size, db.QueryInt("PRAGMA page_size"));
       const int64_t pages = static_cast<int64_t>(options.store.max_size_mib()) * 1024 * 1024 / page_size;
       RATSLAM_ASSIGN_OR_RETURN(const int64_t set, db.QueryInt(absl::StrCat("PRAGMA max_page_count = ", pages)));
       if (set != pages) {
-        return absl::FailedPreconditionError(absl::StrCat(path, " is already larger than max_size_mib = ",
-                                                          options.store.max_size_mib()));
+        return absl::FailedPreconditionError(
+            absl::StrCat(path, " is already larger than max_size_mib = ", options.store.max_size_mib()));
       }
     }
   }
-  RATSLAM_RETURN_IF_ERROR(
-      context(db.Exec(absl::StrCat("PRAGMA cache_size = -", options.store.cache_size_kib()))));
+  RATSLAM_RETURN_IF_ERROR(context(db.Exec(absl::StrCat("PRAGMA cache_size = -", options.store.cache_size_kib()))));
   std::unique_ptr<SqliteMapStore> store(new SqliteMapStore(in_memory ? ":memory:" : path, options, std::move(db)));
   {
     MutexLock lock(&store->mu_);
@@ -91,12 +88,13 @@ absl::StatusOr<std::unique_ptr<MapStore>> SqliteMapStore::Open(const std::string
 
 absl::Status SqliteMapStore::PrepareStatements() {
   RATSLAM_ASSIGN_OR_RETURN(find_map_, db_.Prepare("SELECT id FROM maps WHERE name = ?1"));
-  RATSLAM_ASSIGN_OR_RETURN(write_.touch_map, db_.Prepare(absl::StrCat("UPDATE maps SET updated_at = ", kNow,
-                                                                " WHERE id = ?1")));
+  RATSLAM_ASSIGN_OR_RETURN(write_.touch_map,
+                           db_.Prepare(absl::StrCat("UPDATE maps SET updated_at = ", kNow, " WHERE id = ?1")));
   if (options_.read_only) return absl::OkStatus();
-  RATSLAM_ASSIGN_OR_RETURN(write_.insert_template,
-                           db_.Prepare("INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, "
-                                       "pc_th, session_id, frame) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)"));
+  RATSLAM_ASSIGN_OR_RETURN(
+      write_.insert_template,
+      db_.Prepare("INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, "
+                  "pc_th, session_id, frame) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)"));
   RATSLAM_ASSIGN_OR_RETURN(write_.insert_experience,
                            db_.Prepare("INSERT INTO experiences (map_id, id, x, y, th, template_id, pc_x, pc_y, pc_th, "
                                        "session_id, frame) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)"));
@@ -106,7 +104,7 @@ absl::Status SqliteMapStore::PrepareStatements() {
   RATSLAM_ASSIGN_OR_RETURN(write_.update_pose,
                            db_.Prepare("UPDATE experiences SET x = ?3, y = ?4, th = ?5 WHERE map_id = ?1 AND id = ?2"));
   RATSLAM_ASSIGN_OR_RETURN(write_.update_solved, db_.Prepare("UPDATE experiences SET solved_x = ?3, solved_y = ?4, "
-                                                       "solved_th = ?5 WHERE map_id = ?1 AND id = ?2"));
+                                                             "solved_th = ?5 WHERE map_id = ?1 AND id = ?2"));
   RATSLAM_ASSIGN_OR_RETURN(write_.upsert_agent_state,
                            db_.Prepare(absl::StrCat("INSERT INTO agent_states (map_id, session_id, saved_at, state) "
                                                     "VALUES (?1, ?2, ",
@@ -115,7 +113,8 @@ absl::Status SqliteMapStore::PrepareStatements() {
                                                     "saved_at = excluded.saved_at, state = excluded.state")));
   RATSLAM_ASSIGN_OR_RETURN(write_.update_session_frames,
                            db_.Prepare("UPDATE sessions SET frames = ?3 WHERE map_id = ?1 AND id = ?2"));
-  RATSLAM_ASSIGN_OR_RETURN(write_.update_adaptive, db_.Prepare("UPDATE maps SET adaptive_thresholds = ?2 WHERE id = ?1"));
+  RATSLAM_ASSIGN_OR_RETURN(write_.update_adaptive,
+                           db_.Prepare("UPDATE maps SET adaptive_thresholds = ?2 WHERE id = ?1"));
   return absl::OkStatus();
 }
 
@@ -202,10 +201,9 @@ absl::StatusOr<MapInfo> SqliteMapStore::GetMap(absl::string_view name) {
 absl::Status SqliteMapStore::DeleteRowsLocked(int64_t map_id) {
   // Children before parents, so that every foreign key holds after each statement.
   for (const char* table : {"links", "experiences", "templates", "agent_states", "sessions", "maps"}) {
-    RATSLAM_ASSIGN_OR_RETURN(
-        Statement stmt,
-        db_.Prepare(absl::StrCat("DELETE FROM ", table, " WHERE ", std::string_view(table) == "maps" ? "id" : "map_id",
-                                 " = ?1")));
+    RATSLAM_ASSIGN_OR_RETURN(Statement stmt,
+                             db_.Prepare(absl::StrCat("DELETE FROM ", table, " WHERE ",
+                                                      std::string_view(table) == "maps" ? "id" : "map_id", " = ?1")));
     stmt.Bind(1, map_id);
     RATSLAM_RETURN_IF_ERROR(stmt.Run());
   }
@@ -218,7 +216,8 @@ absl::Status SqliteMapStore::DeleteMap(absl::string_view name) {
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(name));
   if (writers_.contains(map_id)) {
-    return absl::FailedPreconditionError(absl::StrCat("map '", name, "' is open for mapping; close its sessions first"));
+    return absl::FailedPreconditionError(
+        absl::StrCat("map '", name, "' is open for mapping; close its sessions first"));
   }
   RATSLAM_RETURN_IF_ERROR(DeleteRowsLocked(map_id));
   return txn.Commit();
@@ -227,7 +226,8 @@ absl::Status SqliteMapStore::DeleteMap(absl::string_view name) {
 absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_id, absl::string_view name) {
   v1::MapSnapshot snapshot;
   {
-    RATSLAM_ASSIGN_OR_RETURN(Statement stmt, db_.Prepare("SELECT options, adaptive_thresholds FROM maps WHERE id = ?1"));
+    RATSLAM_ASSIGN_OR_RETURN(Statement stmt,
+                             db_.Prepare("SELECT options, adaptive_thresholds FROM maps WHERE id = ?1"));
     stmt.Bind(1, map_id);
     RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
     if (!row) return absl::NotFoundError(absl::StrCat("no map named '", name, "'"));
@@ -301,8 +301,8 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
       if (!row) break;
       if (stmt.Int(7) != expected) {
         stmt.Reset();
-        return absl::DataLossError(absl::StrCat("link ids are not dense: ", stmt.Int(7), " where ", expected,
-                                                " was expected"));
+        return absl::DataLossError(
+            absl::StrCat("link ids are not dense: ", stmt.Int(7), " where ", expected, " was expected"));
       }
       v1::LinkRecord* l = snapshot.add_links();
       l->set_from(static_cast<uint32_t>(stmt.Int(0)));
@@ -344,15 +344,15 @@ absl::StatusOr<std::unique_ptr<MapWriter>> SqliteMapStore::OpenWriter(absl::stri
   std::array<int64_t, 3> counts{};
   const std::array<const char*, 3> tables = {"templates", "experiences", "links"};
   for (size_t i = 0; i < tables.size(); ++i) {
-    RATSLAM_ASSIGN_OR_RETURN(counts[i], db_.QueryInt(absl::StrCat("SELECT count(*) FROM ", tables[i],
-                                                                  " WHERE map_id = ", map_id)));
+    RATSLAM_ASSIGN_OR_RETURN(
+        counts[i], db_.QueryInt(absl::StrCat("SELECT count(*) FROM ", tables[i], " WHERE map_id = ", map_id)));
   }
   if (counts[0] != int64_t{map.templates().size()} || counts[1] != int64_t{map.graph().size()} ||
       counts[2] != static_cast<int64_t>(map.graph().links().size())) {
     return absl::FailedPreconditionError(absl::StrFormat(
         "map '%s' in memory (%d templates, %d experiences, %d links) is not what the store holds (%d, %d, %d)",
-        std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(), counts[0],
-        counts[1], counts[2]));
+        std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(), counts[0], counts[1],
+        counts[2]));
   }
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   writers_.insert(map_id);
@@ -364,11 +364,12 @@ void SqliteMapStore::ReleaseWriter(int64_t map_id) {
   writers_.erase(map_id);
 }
 
-absl::Status SqliteMapStore::SaveAgentStateLocked(int64_t map_id, uint32_t session_id,
-                                                  const v1::AgentState& state) {
+absl::Status SqliteMapStore::SaveAgentStateLocked(int64_t map_id, uint32_t session_id, const v1::AgentState& state) {
   write_.state_buffer.clear();
   state.AppendToString(&write_.state_buffer);
-  write_.upsert_agent_state.Bind(1, map_id).Bind(2, static_cast<int64_t>(session_id)).BindBlob(3, absl::string_view(write_.state_buffer));
+  write_.upsert_agent_state.Bind(1, map_id)
+      .Bind(2, static_cast<int64_t>(session_id))
+      .BindBlob(3, absl::string_view(write_.state_buffer));
   RATSLAM_RETURN_IF_ERROR(write_.upsert_agent_state.Run());
   write_.update_session_frames.Bind(1, map_id)
       .Bind(2, static_cast<int64_t>(session_id))
@@ -403,8 +404,8 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
       const auto blob = stmt.Blob(1);
       v1::AgentState state;
       if (!state.ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
-        return absl::DataLossError(absl::StrCat("the saved agent state of session ", stmt.Int(0), " of map '", map,
-                                                "' does not parse"));
+        return absl::DataLossError(
+            absl::StrCat("the saved agent state of session ", stmt.Int(0), " of map '", map, "' does not parse"));
       }
       opened.resume_state = std::move(state);
     }
@@ -415,7 +416,10 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
                                "write_access) VALUES (?1, (SELECT coalesce(max(id), 0) + 1 FROM sessions WHERE "
                                "map_id = ?1), ?2, ?3, ",
                                kNow, ", ?4, ?5) RETURNING id, started_at")));
-  insert.Bind(1, map_id).Bind(2, client_name).Bind(3, static_cast<int64_t>(mode)).Bind(4, opened.session.resumed_from)
+  insert.Bind(1, map_id)
+      .Bind(2, client_name)
+      .Bind(3, static_cast<int64_t>(mode))
+      .Bind(4, opened.session.resumed_from)
       .Bind(5, int64_t{write_access});
   RATSLAM_ASSIGN_OR_RETURN(const bool row, insert.Step());
   if (!row) return absl::InternalError("INSERT ... RETURNING returned no row");
@@ -429,8 +433,8 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
   return opened;
 }
 
-absl::Status SqliteMapStore::CloseSession(absl::string_view map, uint32_t session_id,
-                                          const v1::AgentState* final_state, bool cleanly) {
+absl::Status SqliteMapStore::CloseSession(absl::string_view map, uint32_t session_id, const v1::AgentState* final_state,
+                                          bool cleanly) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
   MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
@@ -442,9 +446,9 @@ absl::Status SqliteMapStore::CloseSession(absl::string_view map, uint32_t sessio
   close.Bind(1, map_id).Bind(2, static_cast<int64_t>(session_id)).Bind(3, int64_t{cleanly ? 1 : 0});
   RATSLAM_RETURN_IF_ERROR(close.Run());
   if (db_.changes() != 1) {
-    RATSLAM_ASSIGN_OR_RETURN(const int64_t exists,
-                             db_.QueryInt(absl::StrCat("SELECT count(*) FROM sessions WHERE map_id = ", map_id,
-                                                       " AND id = ", session_id)));
+    RATSLAM_ASSIGN_OR_RETURN(
+        const int64_t exists,
+        db_.QueryInt(absl::StrCat("SELECT count(*) FROM sessions WHERE map_id = ", map_id, " AND id = ", session_id)));
     if (exists == 0) return absl::NotFoundError(absl::StrCat("no session ", session_id, " on map '", map, "'"));
     return absl::FailedPreconditionError(absl::StrCat("session ", session_id, " of map '", map, "' is already closed"));
   }
@@ -457,9 +461,10 @@ absl::StatusOr<std::vector<SessionInfo>> SqliteMapStore::ListSessions(absl::stri
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(map));
   RATSLAM_ASSIGN_OR_RETURN(
       Statement stmt,
-      db_.Prepare("SELECT s.id, s.client_name, s.mode, s.started_at, s.ended_at, s.closed_cleanly, s.frames, "
-                  "s.resumed_from, a.session_id IS NOT NULL, s.write_access FROM sessions s LEFT JOIN agent_states a ON "
-                  "a.map_id = s.map_id AND a.session_id = s.id WHERE s.map_id = ?1 ORDER BY s.id"));
+      db_.Prepare(
+          "SELECT s.id, s.client_name, s.mode, s.started_at, s.ended_at, s.closed_cleanly, s.frames, "
+          "s.resumed_from, a.session_id IS NOT NULL, s.write_access FROM sessions s LEFT JOIN agent_states a ON "
+          "a.map_id = s.map_id AND a.session_id = s.id WHERE s.map_id = ?1 ORDER BY s.id"));
   stmt.Bind(1, map_id);
   std::vector<SessionInfo> sessions;
   for (;;) {
@@ -509,9 +514,8 @@ absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
                                         {"sessions", &stats.sessions, &stats.session_bytes},
                                         {"agent_states", &agent_states, &stats.session_bytes}}};
   RATSLAM_ASSIGN_OR_RETURN(
-      Statement pages,
-      db_.Prepare("SELECT sum(d.pgsize) FROM dbstat AS d JOIN sqlite_schema AS s ON s.name = d.name "
-                  "WHERE s.tbl_name = ?1 AND d.aggregate = 1"));
+      Statement pages, db_.Prepare("SELECT sum(d.pgsize) FROM dbstat AS d JOIN sqlite_schema AS s ON s.name = d.name "
+                                   "WHERE s.tbl_name = ?1 AND d.aggregate = 1"));
   for (const Share& share : shares) {
     RATSLAM_ASSIGN_OR_RETURN(const int64_t mine, db_.QueryInt(absl::StrCat("SELECT count(*) FROM ", share.table,
                                                                            " WHERE map_id = ", map_id)));
@@ -525,9 +529,9 @@ absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
     *share.bytes += static_cast<uint64_t>(bytes * static_cast<double>(mine) / static_cast<double>(all));
   }
   stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.session_bytes;
-  RATSLAM_ASSIGN_OR_RETURN(const int64_t open, db_.QueryInt(absl::StrCat(
-                                                   "SELECT count(*) FROM sessions WHERE ended_at IS NULL AND map_id = ",
-                                                   map_id)));
+  RATSLAM_ASSIGN_OR_RETURN(
+      const int64_t open,
+      db_.QueryInt(absl::StrCat("SELECT count(*) FROM sessions WHERE ended_at IS NULL AND map_id = ", map_id)));
   stats.open_sessions = static_cast<uint64_t>(open);
   RATSLAM_ASSIGN_OR_RETURN(const int64_t page_count, db_.QueryInt("PRAGMA page_count"));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t page_size, db_.QueryInt("PRAGMA page_size"));

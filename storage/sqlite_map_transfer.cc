@@ -75,8 +75,8 @@ absl::Status Stopped(const ScopedInterrupt& interrupt, const absl::Status& statu
                      absl::string_view step) {
   if (interrupt.by_stop()) return absl::CancelledError("the import was cancelled; nothing was imported");
   if (interrupt.stopped()) {
-    return absl::DeadlineExceededError(absl::StrCat(step, " took longer than ", absl::FormatDuration(options.timeout),
-                                                    "; nothing was imported"));
+    return absl::DeadlineExceededError(
+        absl::StrCat(step, " took longer than ", absl::FormatDuration(options.timeout), "; nothing was imported"));
   }
   return status;
 }
@@ -181,8 +181,8 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
     RATSLAM_ASSIGN_OR_RETURN(std::vector<MapInfo> maps, source->ListMaps());
     if (source_name.empty()) {
       if (maps.size() != 1) {
-        return absl::InvalidArgumentError(absl::StrCat("the file holds ", maps.size(),
-                                                       " maps; say which one to import"));
+        return absl::InvalidArgumentError(
+            absl::StrCat("the file holds ", maps.size(), " maps; say which one to import"));
       }
       source_name = maps[0].name;
     }
@@ -220,8 +220,8 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
     if (!existing.ok() && !absl::IsNotFound(existing.status())) return existing.status();
     if (existing.ok()) {
       if (!options.replace) {
-        return absl::AlreadyExistsError(absl::StrCat(
-            "a map named '", target, "' already exists here; import it under another name or replace it"));
+        return absl::AlreadyExistsError(
+            absl::StrCat("a map named '", target, "' already exists here; import it under another name or replace it"));
       }
       if (writers_.contains(*existing)) {
         return absl::FailedPreconditionError(absl::StrCat("map '", target, "' is open for mapping"));
@@ -249,9 +249,9 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
     CheckReport report;
     CheckMapLocked(to_id, target, report);
     if (!report.ok()) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "map '", source_name, "' of the file does not pass the checks: ", report.problems.front(),
-          report.problems.size() > 1 ? absl::StrCat(" (and ", report.problems.size() - 1, " more)") : ""));
+      return absl::InvalidArgumentError(
+          absl::StrCat("map '", source_name, "' of the file does not pass the checks: ", report.problems.front(),
+                       report.problems.size() > 1 ? absl::StrCat(" (and ", report.problems.size() - 1, " more)") : ""));
     }
     RATSLAM_ASSIGN_OR_RETURN(Statement info, db_.Prepare("SELECT name, created_at, updated_at, options FROM maps "
                                                          "WHERE id = ?1"));

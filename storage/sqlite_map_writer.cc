@@ -5,8 +5,8 @@
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
-#include "core/adaptive_thresholds.h"
 #include "common/status_macros.h"
+#include "core/adaptive_thresholds.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store_internal.h"
 
@@ -76,8 +76,8 @@ absl::Status SqliteMapWriter::Write(const Map& map, std::span<const SessionCheck
     map.adaptive_thresholds()->ToProto().AppendToString(&adaptive_buffer_);
     adaptive_changed = adaptive_buffer_ != adaptive_written_;
   }
-  const bool changes_map = template_count > templates_ || experience_count > experiences_ ||
-                           link_count > links_ || !moved_.empty() || !resolved_.empty() || adaptive_changed;
+  const bool changes_map = template_count > templates_ || experience_count > experiences_ || link_count > links_ ||
+                           !moved_.empty() || !resolved_.empty() || adaptive_changed;
   if (!changes_map && sessions.empty()) return absl::OkStatus();
 
   MutexLock lock(&store_->mu_);

@@ -26,9 +26,7 @@ bool RequireSharedData(const std::string& relative) {
   return false;
 }
 
-std::string SourcePath(const std::string& relative) {
-  return std::string(RATSLAM_SOURCE_DIR) + "/" + relative;
-}
+std::string SourcePath(const std::string& relative) { return std::string(RATSLAM_SOURCE_DIR) + "/" + relative; }
 
 std::string NordlandFrame(const std::string& season, int index) {
   char name[64];

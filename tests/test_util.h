@@ -31,9 +31,7 @@ struct OwnedImage {
   int height = 0;
   PixelFormat format = PixelFormat::kGray8;
   std::vector<uint8_t> pixels;
-  ImageView view() const {
-    return ImageView{pixels.data(), width, height, width * BytesPerPixel(format), format};
-  }
+  ImageView view() const { return ImageView{pixels.data(), width, height, width * BytesPerPixel(format), format}; }
 };
 
 // Nordland frame `index` (1-based: images-00010.png is frame 1) of "summer" or "winter".
@@ -61,8 +59,8 @@ MATCHER_P(StatusIs, code, absl::StrCat(negation ? "has not" : "has", " code ", a
   return status.code() == code;
 }
 MATCHER_P2(StatusIs, code, message,
-           absl::StrCat(negation ? "has not" : "has", " code ", absl::StatusCodeToString(code),
-                        " with a message that ", ::testing::DescribeMatcher<std::string>(message))) {
+           absl::StrCat(negation ? "has not" : "has", " code ", absl::StatusCodeToString(code), " with a message that ",
+                        ::testing::DescribeMatcher<std::string>(message))) {
   const absl::Status& status = StatusOf(arg);
   *result_listener << "whose status is " << status;
   return status.code() == code && ::testing::Matches(message)(std::string(status.message()));

@@ -79,9 +79,9 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
   if (request->rival_ratio() != 0) {
     if (!(request->rival_ratio() > 0 && request->rival_ratio() <= 1)) {
       slot->Release();
-      reactor->Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                                   absl::StrCat("rival_ratio must be in (0, 1] (or 0 for 0.8), got ",
-                                                request->rival_ratio())));
+      reactor->Finish(
+          grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                       absl::StrCat("rival_ratio must be in (0, 1] (or 0 for 0.8), got ", request->rival_ratio())));
       return reactor;
     }
     recognition_options.rival_ratio = request->rival_ratio();
@@ -94,8 +94,8 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
       return;
     }
     (*worker)->Post([&context, reactor, request, response, recognition_options, slot](MapWorker& w) {
-      const absl::Status s = LocalizeOnWorker(w, context.config.limits().max_image_pixels(), *request,
-                                              recognition_options, response);
+      const absl::Status s =
+          LocalizeOnWorker(w, context.config.limits().max_image_pixels(), *request, recognition_options, response);
       const std::string name = w.name();
       slot->Release();
       reactor->Finish(context.Reply(s));

@@ -251,7 +251,8 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     // After the open, a client that does not read its replies stops being read once
     // `depth_` frames are queued or answered but not yet written, instead of having them
     // pile up here.
-    const bool wanted = phase_ == Phase::kAwaitingOpen || (phase_ == Phase::kOpen && in_flight_ + outbox_.size() < depth_);
+    const bool wanted =
+        phase_ == Phase::kAwaitingOpen || (phase_ == Phase::kOpen && in_flight_ + outbox_.size() < depth_);
     if (wanted && !reading_ && client_ == Client::kSending) {
       reading_ = true;
       ops.read = true;
@@ -305,8 +306,8 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     }
     const v1::Frame& frame = request_.frame();
     if (last_seq_ && frame.seq() <= *last_seq_) {
-      CloseSessionLocked(absl::InvalidArgumentError(
-                             absl::StrCat("frame seq ", frame.seq(), " is not after ", *last_seq_, "; seq must increase")),
+      CloseSessionLocked(absl::InvalidArgumentError(absl::StrCat("frame seq ", frame.seq(), " is not after ",
+                                                                 *last_seq_, "; seq must increase")),
                          false);
       return;
     }

@@ -217,8 +217,8 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     if (!replaces) RATSLAM_RETURN_IF_ERROR(context_.RoomForAnotherMap());
     RATSLAM_RETURN_IF_ERROR(file_.Close());
     if (!header_->sha256().empty() && header_->sha256().size() != storage::Sha256::kBytes) {
-      return absl::InvalidArgumentError(absl::StrCat("header.sha256 has ", header_->sha256().size(),
-                                                     " bytes; a SHA-256 has 32"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("header.sha256 has ", header_->sha256().size(), " bytes; a SHA-256 has 32"));
     }
     if (!header_->sha256().empty()) {
       if (const std::string got = digest_.Finish(); got != header_->sha256()) {

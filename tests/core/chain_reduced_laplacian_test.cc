@@ -176,8 +176,8 @@ TEST(ChainReducedLaplacianTest, ParallelLinksAddUpAndSelfLinksAreLeftOut) {
   ExpectSolvesAsDense(laplacian, kN, links, anchor);
   // The same links without the self links, each parallel pair in one direction: the same
   // system, whatever order the eliminations then take.
-  const std::vector<Link> once = {Join(0, 2), Join(2, 1), Join(0, 3), Join(3, 1), Join(0, 1), Join(0, 1),
-                                  Join(3, 2), Join(3, 2), Join(0, 4)};
+  const std::vector<Link> once = {Join(0, 2), Join(2, 1), Join(0, 3), Join(3, 1), Join(0, 1),
+                                  Join(0, 1), Join(3, 2), Join(3, 2), Join(0, 4)};
   ChainReducedLaplacian same(kN, once, anchor);
   const std::vector<double> g = RandomRightHandSide(kN, 9);
   std::vector<double> g1 = g, g2 = g, x1(kN), x2(kN);
@@ -213,7 +213,7 @@ TEST(ChainReducedLaplacianTest, RandomGraphsSolveAsDense) {
     const uint32_t n = 20 + static_cast<uint32_t>(rng() % 60);
     std::vector<Link> links;
     for (uint32_t v = 1; v < n; ++v) {
-      if (rng() % 12 == 0) continue;  // a new part starts here
+      if (rng() % 12 == 0) continue;       // a new part starts here
       const bool branch = rng() % 6 == 0;  // off an earlier experience, not the last
       links.push_back(Join(branch ? static_cast<uint32_t>(rng() % v) : v - 1, v));
     }

@@ -43,8 +43,9 @@ TEST(ConfigFilesTest, OpenRatSlamIniFilesMeanTheSameAsTheirTextFormatTwins) {
   for (const char* name : {"stlucia", "oxford_newcollege"}) {
     const RatSlamOptions ini = Load(std::string("config/openratslam/") + name + ".ini");
     const RatSlamOptions text = Load(std::string("config/") + name + ".pbtxt");
-    EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equivalent(ini, text))
-        << name << "\nINI:\n" << ini.DebugString() << "\ntext:\n" << text.DebugString();
+    EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equivalent(ini, text)) << name << "\nINI:\n"
+                                                                                   << ini.DebugString() << "\ntext:\n"
+                                                                                   << text.DebugString();
   }
 }
 

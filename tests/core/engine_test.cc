@@ -212,10 +212,11 @@ TEST(MapSnapshotTest, InconsistentSnapshotsAreRejected) {
   expect_bad(s, "non-finite");
   s = good;
   *s.mutable_adaptive_thresholds() = AdaptiveThresholds([] {
-    LocalViewOptions lv;
-    lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
-    return lv;
-  }()).ToProto();
+                                       LocalViewOptions lv;
+                                       lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+                                       return lv;
+                                     }())
+                                         .ToProto();
   expect_bad(s, "its options fix the thresholds");
   s.mutable_options()->mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
   ASSERT_TRUE(Map::FromSnapshot(s).ok());
@@ -233,10 +234,11 @@ TEST(MapSnapshotTest, InconsistentSnapshotsAreRejected) {
   ASSERT_TRUE(Map::FromSnapshot(s).ok());
   s = good;
   *s.mutable_adaptive_thresholds() = AdaptiveThresholds([] {
-    LocalViewOptions lv;
-    lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
-    return lv;
-  }()).ToProto();
+                                       LocalViewOptions lv;
+                                       lv.set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
+                                       return lv;
+                                     }())
+                                         .ToProto();
   s.mutable_options()->mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_ADAPTIVE);
   s.mutable_adaptive_thresholds()->set_first_bin(5000);
   s.mutable_adaptive_thresholds()->add_histogram(1);
@@ -253,8 +255,7 @@ TEST(AgentStateTest, StatesThatDoNotFitTheMapAreRejected) {
   agent.cursor.current = 3;
   v1::AgentState state = AgentToState(agent);
   EXPECT_TRUE(AgentFromState(state, (*engine)->options(), 0, 4).ok());
-  EXPECT_THAT(AgentFromState(state, (*engine)->options(), 0, 3).status().message(),
-              HasSubstr("current experience"));
+  EXPECT_THAT(AgentFromState(state, (*engine)->options(), 0, 3).status().message(), HasSubstr("current experience"));
   RatSlamOptions other;
   other.mutable_pose_cells()->set_pc_dim_xy(30);
   EXPECT_THAT(AgentFromState(state, other, 0, 4).status().message(), HasSubstr("pose cells are 21x21x36"));
@@ -264,8 +265,7 @@ TEST(AgentStateTest, StatesThatDoNotFitTheMapAreRejected) {
   EXPECT_FALSE(AgentFromState(bad, (*engine)->options(), 0, 4).ok());
   v1::AgentState nan_profile = state;
   nan_profile.add_vo_vrot_profile(NAN);
-  EXPECT_THAT(AgentFromState(nan_profile, (*engine)->options(), 0, 4).status().message(),
-              HasSubstr("profiles"));
+  EXPECT_THAT(AgentFromState(nan_profile, (*engine)->options(), 0, 4).status().message(), HasSubstr("profiles"));
   v1::AgentState decays = state;
   decays.add_decays()->set_template_id(2);  // the map has no templates
   EXPECT_THAT(AgentFromState(decays, (*engine)->options(), 0, 4).status().message(), HasSubstr("decays"));

@@ -116,7 +116,7 @@ TEST(ExperienceCursorTest, ALoopClosureLinksByTheOdometryAndTheViewsHeading) {
   CreateExperienceAtCursor(g, c, 0, 0, 0, 0, &link);
   c.Integrate({1.0, 0}, 2.0);
   CreateExperienceAtCursor(g, c, 0, 0, 0, 0, &link);  // at (4, 0), heading 0
-  c.Integrate({0.0, kPi / 2}, 1.0);  // a quarter turn left, then 1 m
+  c.Integrate({0.0, kPi / 2}, 1.0);                   // a quarter turn left, then 1 m
   c.Integrate({1.0, 0}, 1.0);
   const std::optional<uint32_t> closure = LinkCursorTo(g, c, 0, 0.3);
   ASSERT_TRUE(closure.has_value());

@@ -75,7 +75,6 @@ TEST(ExperienceMapTest, RelaxationLeavesAConsistentMapAlone) {
   EXPECT_LT(MeanError(sq), 1e-6);
 }
 
-
 TEST(ExperienceMapTest, LeastSquaresStraightensABiasedSquare) {
   Square sq = DriveSquare(/*gyro_bias=*/0.02);
   const double before = MeanError(sq);

@@ -33,15 +33,14 @@ ReferenceMatch ReferenceSearch(const LocalViewOptions& o, const TemplateStore& s
   return best;
 }
 
-void ExpectAgreesWithReference(const LocalViewOptions& o, const TemplateStore& store,
-                               std::span<const uint8_t> view) {
+void ExpectAgreesWithReference(const LocalViewOptions& o, const TemplateStore& store, std::span<const uint8_t> view) {
   LocalViewMatcher matcher(o);
   const BestMatch fast = matcher.FindBest(store, view);
   const ReferenceMatch ref = ReferenceSearch(o, store, view);
   const bool two = UsesTwoThresholds(o);
   const double d = ref.found ? matcher.Distance(ref.sad) : INFINITY;
-  const bool relevant = two ? (d <= o.vt_recognize_threshold() || d < o.vt_create_threshold())
-                            : d <= o.vt_match_threshold();
+  const bool relevant =
+      two ? (d <= o.vt_recognize_threshold() || d < o.vt_create_threshold()) : d <= o.vt_match_threshold();
   ASSERT_EQ(fast.found, relevant) << "reference d = " << d;
   if (relevant) {
     EXPECT_EQ(fast.id, ref.id);

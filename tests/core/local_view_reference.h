@@ -24,8 +24,7 @@ struct ReferenceMatch {
 ReferenceMatch ReferenceSearch(const LocalViewOptions& o, const TemplateStore& store, std::span<const uint8_t> view);
 
 // The pruned search must agree with the exhaustive reference on every decision.
-void ExpectAgreesWithReference(const LocalViewOptions& o, const TemplateStore& store,
-                               std::span<const uint8_t> view);
+void ExpectAgreesWithReference(const LocalViewOptions& o, const TemplateStore& store, std::span<const uint8_t> view);
 
 // Options for x by y templates compared at shifts up to `shift`, every `step` cells.
 LocalViewOptions TemplateOptions(int x, int y, int shift, int step, bool panoramic = false);

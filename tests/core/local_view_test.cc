@@ -100,9 +100,9 @@ TEST(LocalViewTest, TiesGoToTheEarliestTemplate) {
   TemplateStore store(4);
   const std::vector<uint8_t> a = {10, 20, 30, 40}, b = {12, 20, 30, 40}, c = {8, 20, 30, 40};
   store.Add(a, matcher.Bounds(a));
-  store.Add(b, matcher.Bounds(b));  // SAD 1 to the view
-  store.Add(c, matcher.Bounds(c));  // SAD 3
-  store.Add(b, matcher.Bounds(b));  // SAD 1 again, later
+  store.Add(b, matcher.Bounds(b));                     // SAD 1 to the view
+  store.Add(c, matcher.Bounds(c));                     // SAD 3
+  store.Add(b, matcher.Bounds(b));                     // SAD 1 again, later
   const std::vector<uint8_t> view = {11, 20, 30, 40};  // SAD 1 to a as well
   const BestMatch best = matcher.FindBest(store, view);
   ASSERT_TRUE(best.found);
@@ -178,7 +178,8 @@ TEST(LocalViewTest, PrunedSearchEqualsExhaustiveSearchOnRandomData) {
         // Views near a stored template (noise of growing size) and unrelated ones.
         std::vector<uint8_t> view = bases[rng() % bases.size()];
         const int noise = trial % 60;
-        for (auto& v : view) v = static_cast<uint8_t>(std::clamp<int>(v + static_cast<int>(rng() % (2 * noise + 1)) - noise, 0, 255));
+        for (auto& v : view)
+          v = static_cast<uint8_t>(std::clamp<int>(v + static_cast<int>(rng() % (2 * noise + 1)) - noise, 0, 255));
         ExpectAgreesWithReference(o, store, view);
         LocalViewOptions one = o;
         one.clear_vt_create_threshold();
@@ -236,7 +237,8 @@ namespace {
 // Several threads on one search: the same template, SAD and offset as one thread, ties
 // included (equal templates in different threads' ranges go to the lower id).
 TEST(ScanPoolTest, SplitSearchesGiveTheOneThreadResult) {
-  for (const LocalViewOptions& base : {TemplateOptions(60, 10, 5, 1), TemplateOptions(60, 10, 25, 5, /*panoramic=*/true)}) {
+  for (const LocalViewOptions& base :
+       {TemplateOptions(60, 10, 5, 1), TemplateOptions(60, 10, 25, 5, /*panoramic=*/true)}) {
     for (double threshold : {1.0, 0.02}) {
       LocalViewOptions o = base;
       o.set_vt_match_threshold(threshold);  // 1: every template relevant; 0.02: only the planted ones
@@ -290,7 +292,8 @@ TEST(ScanPoolTest, SplitSearchesGiveTheOneThreadResult) {
       // Fewer templates than two threads' worth: the caller alone, the same answer.
       ScanPool pool(4);
       TemplateStore small(matcher.cell_count());
-      for (uint32_t i = 0; i < ScanPool::kMinTemplatesPerThread; ++i) small.Add(templates[i], matcher.Bounds(templates[i]));
+      for (uint32_t i = 0; i < ScanPool::kMinTemplatesPerThread; ++i)
+        small.Add(templates[i], matcher.Bounds(templates[i]));
       const BestMatch one = matcher.FindBest(small, exact);
       const BestMatch many = matcher.FindBest(small, exact, &pool);
       EXPECT_EQ(many.id, one.id);

@@ -44,8 +44,7 @@ TEST(OptionsTest, UnknownKeyFailsWithItsNameAndLine) {
 }
 
 TEST(OptionsTest, KeyGivenTwiceFails) {
-  absl::StatusOr<RatSlamOptions> options =
-      ParseOptionsText("pose_cells { pc_dim_xy: 30 pc_dim_xy: 31 }");
+  absl::StatusOr<RatSlamOptions> options = ParseOptionsText("pose_cells { pc_dim_xy: 30 pc_dim_xy: 31 }");
   ASSERT_FALSE(options.ok());
   EXPECT_THAT(options.status().message(), HasSubstr("pc_dim_xy"));
 }
@@ -65,8 +64,7 @@ TEST(OptionsTest, OutOfRangeValuesFailWithTheKeyName) {
       {"local_view { vt_match_threshold: nan }", "local_view.vt_match_threshold"},
       {"local_view { vt_create_threshold: 0.1 }", "local_view.vt_recognize_threshold"},
       {"local_view { vt_recognize_threshold: 0.1 }", "local_view.vt_create_threshold"},
-      {"local_view { vt_create_threshold: 0.05 vt_recognize_threshold: 0.06 }",
-       "local_view.vt_recognize_threshold"},
+      {"local_view { vt_create_threshold: 0.05 vt_recognize_threshold: 0.06 }", "local_view.vt_recognize_threshold"},
       {"local_view { image_crop_x_min: 10 image_crop_x_max: 5 }", "local_view.image_crop_x_max"},
       {"local_view { vt_patch_normalise: -1 }", "local_view.vt_patch_normalise"},
       {"local_view { vt_scan_threads: 0 }", "local_view.vt_scan_threads"},
@@ -120,8 +118,8 @@ TEST(OptionsTest, AdaptiveThresholdsNeedNoValues) {
 // A server's default options with fixed thresholds must not block a map asking for
 // adaptive ones, nor the other way round; everything else merges field by field.
 TEST(OptionsTest, MergedOptionsTakeTheThresholdsAsAWhole) {
-  const RatSlamOptions fixed = *ParseOptionsText(
-      "local_view { template_x_size: 30 vt_create_threshold: 0.15 vt_recognize_threshold: 0.085 }");
+  const RatSlamOptions fixed =
+      *ParseOptionsText("local_view { template_x_size: 30 vt_create_threshold: 0.15 vt_recognize_threshold: 0.085 }");
   const RatSlamOptions adaptive = *ParseOptionsText(
       "local_view { vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE vt_adaptive { create_quantile: 0.1 } } "
       "pose_cells { pc_dim_xy: 25 }");
@@ -212,8 +210,8 @@ TEST(OptionsTest, ReadsOpenRatSlamIniFiles) {
 TEST(OptionsTest, IniKeysLeftOutTakeOpenRatSlamsCodeDefaults) {
   // A panoramic setup that, like OpenRatSLAM's Oxford New College file, relies on the
   // code defaults vt_shift_match = 25 and vt_step_match = 5.
-  absl::StatusOr<RatSlamOptions> options = ParseOpenRatSlamIni(
-      "[ratslam]\ntemplate_x_size=60\ntemplate_y_size=10\nvt_panoramic=1\nvt_patch_normalise=2\n");
+  absl::StatusOr<RatSlamOptions> options =
+      ParseOpenRatSlamIni("[ratslam]\ntemplate_x_size=60\ntemplate_y_size=10\nvt_panoramic=1\nvt_patch_normalise=2\n");
   ASSERT_THAT(options, IsOk());
   EXPECT_TRUE(options->local_view().vt_panoramic());
   EXPECT_EQ(options->local_view().vt_shift_match(), 25);

@@ -48,8 +48,7 @@ void ConvolveLine(const std::vector<double>& kernel, const double* in, double* o
 
 // out_block[i] = sum_d kernel[d] * in_block[(i + d - half) mod n], where a block is a
 // contiguous run of `width` values and blocks are `width` apart; zero blocks are skipped.
-void ConvolveBlocks(const std::vector<double>& kernel, const double* in, double* out, int n,
-                    size_t width) {
+void ConvolveBlocks(const std::vector<double>& kernel, const double* in, double* out, int n, size_t width) {
   const int half = static_cast<int>(kernel.size()) / 2;
   std::fill(out, out + static_cast<size_t>(n) * width, 0.0);
   for (int j = 0; j < n; ++j) {
@@ -104,7 +103,7 @@ PoseCellState ReferencePoseCellNetwork::InitialState() const {
 }
 
 void ReferencePoseCellNetwork::Convolve(const std::vector<double>& kernel, const std::vector<double>& in,
-                               std::vector<double>& out) {
+                                        std::vector<double>& out) {
   const size_t row = static_cast<size_t>(dim_xy_);
   const size_t layer = row * row;
   // Along x: contiguous lines.
@@ -146,8 +145,7 @@ void ReferencePoseCellNetwork::Translate(PoseCellState& state, double cells) {
       for (int x = 0; x < dim_xy_; ++x) {
         const int x0 = (x - ix + dim_xy_) % dim_xy_;
         const int x1 = (x0 - 1 + dim_xy_) % dim_xy_;
-        out[x] = (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) +
-                 fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
+        out[x] = (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
       }
     }
   }

@@ -34,25 +34,23 @@ class ReferencePoseCellNetwork {
   void Step(PoseCellState& state, double translation_m, double rotation_rad);
 
  private:
-  void Convolve(const std::vector<double>& kernel, const std::vector<double>& in,
-                std::vector<double>& out);
+  void Convolve(const std::vector<double>& kernel, const std::vector<double>& in, std::vector<double>& out);
   void Translate(PoseCellState& state, double cells);
   void Rotate(PoseCellState& state, double cells);
   void Decode(PoseCellState& state) const;
   size_t Index(int x, int y, int th) const {
-    return static_cast<size_t>(x) + static_cast<size_t>(y) * dim_xy_ +
-           static_cast<size_t>(th) * dim_xy_ * dim_xy_;
+    return static_cast<size_t>(x) + static_cast<size_t>(y) * dim_xy_ + static_cast<size_t>(th) * dim_xy_ * dim_xy_;
   }
 
   PoseCellOptions options_;
   int dim_xy_;
   int dim_th_;
-  std::vector<double> excite_kernel_;   // 1-D, normalised; the 3-D kernel is its cube
+  std::vector<double> excite_kernel_;  // 1-D, normalised; the 3-D kernel is its cube
   std::vector<double> inhibit_kernel_;
   std::vector<double> cos_th_, sin_th_;  // heading of each theta layer
   std::vector<double> sin_xy_, cos_xy_;  // angle of each x (or y) cell on its ring
-  std::vector<double> a_, b_, c_;  // scratch, cell_count() each
-  std::vector<double> layer_;      // scratch, one theta layer
+  std::vector<double> a_, b_, c_;        // scratch, cell_count() each
+  std::vector<double> layer_;            // scratch, one theta layer
 };
 
 }  // namespace ratslam::testing

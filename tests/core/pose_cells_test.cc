@@ -189,7 +189,8 @@ TEST(PoseCellsTest, StepEqualsTheFullVolumeReferenceBitForBit) {
   struct Case {
     int xy, th, e_dim, i_dim;
   };
-  for (const Case& c : {Case{30, 36, 7, 5}, Case{21, 36, 7, 5}, Case{12, 8, 7, 5}, Case{10, 5, 3, 3}, Case{16, 20, 5, 7}}) {
+  for (const Case& c :
+       {Case{30, 36, 7, 5}, Case{21, 36, 7, 5}, Case{12, 8, 7, 5}, Case{10, 5, 3, 3}, Case{16, 20, 5, 7}}) {
     SCOPED_TRACE(::testing::Message() << c.xy << "x" << c.xy << "x" << c.th);
     PoseCellOptions o;
     o.set_pc_dim_xy(c.xy);

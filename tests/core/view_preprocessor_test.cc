@@ -37,8 +37,11 @@ std::vector<uint8_t> Process(ViewPreprocessor& p, const OwnedImage& image) {
 
 TEST(ViewPreprocessorTest, BoxFilterAveragesBlocksAndDropsTheRemainder) {
   // 5x2 image into a 2x1 template: blocks of 2x2 pixels; column 4 is dropped.
-  OwnedImage image{5, 2, PixelFormat::kGray8, {10, 30, 100, 200, 255,  //
-                                               50, 70, 0, 100, 255}};
+  OwnedImage image{5,
+                   2,
+                   PixelFormat::kGray8,
+                   {10, 30, 100, 200, 255,  //
+                    50, 70, 0, 100, 255}};
   ViewPreprocessor p(Template(2, 1));
   EXPECT_THAT(Process(p, image), ::testing::ElementsAre(40, 100));
   EXPECT_DOUBLE_EQ(p.intensities()[0], 40.0 / 255);

@@ -33,7 +33,8 @@ Trajectory Transformed(const Trajectory& t, double scale, const Eigen::Matrix3d&
 }
 
 const Eigen::Matrix3d kRotation =
-    (Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(-0.3, Eigen::Vector3d::UnitX())).toRotationMatrix();
+    (Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(-0.3, Eigen::Vector3d::UnitX()))
+        .toRotationMatrix();
 
 TEST(AteTest, RigidMotionIsAlignedAway) {
   const Trajectory gt = Helix(40);
@@ -101,7 +102,8 @@ TEST(AteTest, PlanarPosesAreComparedInThePlane) {
   EXPECT_LT(ComputePlanarAte(truth, moved).value().max, 1e-9);
   EXPECT_GT(ComputePlanarAte(truth, stretched).value().mean, 0.1);
   // Alignment cannot remove a wrong spacing: errors 1, 1, 2 after centring.
-  absl::StatusOr<AteResult> three = ComputePlanarAte({{0, 0, 0}, {1, 0, 0}, {2, 0, 0}}, {{0, 0, 0}, {1, 0, 0}, {5, 0, 0}});
+  absl::StatusOr<AteResult> three =
+      ComputePlanarAte({{0, 0, 0}, {1, 0, 0}, {2, 0, 0}}, {{0, 0, 0}, {1, 0, 0}, {5, 0, 0}});
   ASSERT_THAT(three, IsOk());
   EXPECT_NEAR(three->median, 1.0, 1e-9);
   EXPECT_NEAR(three->max, 2.0, 1e-9);
@@ -175,10 +177,10 @@ const Reference kReferences[] = {
      0.0693132202, 3.58794912},
     {"KITTI_00_gt.txt", "KITTI_00_ORB.txt", Alignment::kSim3, 0, 4541, 0.937709074, 0.872692632, 0.844691013,
      0.343082901, 0.179514667, 2.69349986},
-    {"KITTI_00_gt.txt", "KITTI_00_SPTAM.txt", Alignment::kSe3, 0, 4541, 3.73848791, 3.49097663, 3.64258464,
-     1.33767484, 0.694787347, 7.76897741},
-    {"KITTI_00_gt.txt", "KITTI_00_SPTAM.txt", Alignment::kSim3, 0, 4541, 3.63529356, 3.35730578, 3.47986376,
-     1.3942228, 0.226992814, 7.29183103},
+    {"KITTI_00_gt.txt", "KITTI_00_SPTAM.txt", Alignment::kSe3, 0, 4541, 3.73848791, 3.49097663, 3.64258464, 1.33767484,
+     0.694787347, 7.76897741},
+    {"KITTI_00_gt.txt", "KITTI_00_SPTAM.txt", Alignment::kSim3, 0, 4541, 3.63529356, 3.35730578, 3.47986376, 1.3942228,
+     0.226992814, 7.29183103},
     {"fr2_desk_groundtruth.txt", "fr2_desk_ORB.txt", Alignment::kNone, 0.01, 2174, 3.17399354, 2.94969389, 2.59464246,
      1.17198164, 1.46034428, 5.06673506},
     {"fr2_desk_groundtruth.txt", "fr2_desk_ORB.txt", Alignment::kSe3, 0.01, 2174, 0.00811897756, 0.00749177687,

@@ -29,11 +29,11 @@ TEST(ClustersTest, HandBuiltClustersGiveTheMetricsOfTheEquations) {
     const std::vector<uint8_t> t(4, level);
     templates.Add(t, matcher.Bounds(t));
   }
-  const std::vector<std::vector<uint8_t>> frames = {
-      {100, 100, 100, 100}, {104, 100, 100, 100}, {108, 100, 100, 100},  // A
-      {200, 200, 200, 200}, {212, 200, 200, 200},                        // B
-      {30, 30, 30, 30},                                                  // C
-      {150, 150, 150, 150}};                                             // none
+  const std::vector<std::vector<uint8_t>> frames = {{100, 100, 100, 100}, {104, 100, 100, 100},
+                                                    {108, 100, 100, 100},                        // A
+                                                    {200, 200, 200, 200}, {212, 200, 200, 200},  // B
+                                                    {30, 30, 30, 30},                            // C
+                                                    {150, 150, 150, 150}};                       // none
   const std::vector<std::optional<uint32_t>> cluster = {0, 0, 0, 1, 1, 2, std::nullopt};
   std::vector<uint8_t> views;
   for (const auto& f : frames) views.insert(views.end(), f.begin(), f.end());
@@ -44,13 +44,13 @@ TEST(ClustersTest, HandBuiltClustersGiveTheMetricsOfTheEquations) {
   EXPECT_EQ(r.outliers, 1u);
   const ClusterStats& a = r.clusters[0];
   EXPECT_EQ(a.objects, 3u);
-  EXPECT_DOUBLE_EQ(a.radius, 8 / kN);                      // eq. 8
+  EXPECT_DOUBLE_EQ(a.radius, 8 / kN);  // eq. 8
   EXPECT_DOUBLE_EQ(a.mean_distance, 4 / kN);
-  EXPECT_DOUBLE_EQ(a.nearest_other, 280 / kN);             // C's object: 4 x 70
+  EXPECT_DOUBLE_EQ(a.nearest_other, 280 / kN);  // C's object: 4 x 70
   EXPECT_DOUBLE_EQ(a.dunn, 280.0 / 8);
   const ClusterStats& b = r.clusters[1];
   EXPECT_DOUBLE_EQ(b.radius, 12 / kN);
-  EXPECT_DOUBLE_EQ(b.nearest_other, 392 / kN);             // A's (108, 100, 100, 100)
+  EXPECT_DOUBLE_EQ(b.nearest_other, 392 / kN);  // A's (108, 100, 100, 100)
   const ClusterStats& c = r.clusters[2];
   EXPECT_EQ(c.objects, 1u);
   EXPECT_EQ(c.radius, 0);
@@ -97,8 +97,8 @@ TEST(ClustersTest, TwoThresholdClustersOnNordlandAreTighterAndBetterSeparated) {
   EXPECT_EQ(a.outliers, 0u);
   EXPECT_GT(b.outliers, 0u);
   EXPECT_GT(a.mean_objects, b.mean_objects);
-  EXPECT_GT(a.mean_radius, b.mean_radius);                 // more compact
-  EXPECT_GT(b.mean_nearest_other, a.mean_nearest_other);   // better separated
+  EXPECT_GT(a.mean_radius, b.mean_radius);                // more compact
+  EXPECT_GT(b.mean_nearest_other, a.mean_nearest_other);  // better separated
   EXPECT_GT(b.mean_dunn, a.mean_dunn);
   EXPECT_LE(a.mean_radius, 0.10 + 1e-12);  // nothing is recognised beyond s_th
   EXPECT_LE(b.mean_radius, 0.05 + 1e-12);

@@ -137,7 +137,7 @@ TEST_F(DatasetTest, VideoFilesWithSideFiles) {
   DatasetFrame frame;
   ASSERT_TRUE((*d)->Read(7, &frame).ok());
   EXPECT_NEAR(frame.image.at<cv::Vec3b>(10, 10)[0], 140, 6);  // JPEG is lossy
-  ASSERT_TRUE((*d)->Read(2, &frame).ok());  // seeking back works too
+  ASSERT_TRUE((*d)->Read(2, &frame).ok());                    // seeking back works too
   EXPECT_NEAR(frame.image.at<cv::Vec3b>(10, 10)[0], 40, 6);
   std::string rows;
   for (int i = 0; i < 12; ++i) rows += std::to_string(0.2 * i) + " 1.5 0\n";
@@ -213,7 +213,8 @@ TEST(DatasetRealDataTest, NordlandWithSubsets) {
   options.first = 100;
   options.step = 10;
   options.count = 20;
-  absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(ratslam::testing::SharedDataPath("nordland/summer"), options);
+  absl::StatusOr<std::unique_ptr<Dataset>> d =
+      OpenDataset(ratslam::testing::SharedDataPath("nordland/summer"), options);
   ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->format(), DatasetFormat::kNordland);
   ASSERT_EQ((*d)->size(), 20u);

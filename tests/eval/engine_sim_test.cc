@@ -11,10 +11,10 @@
 
 #include "core/angles.h"
 #include "core/view_preprocessor.h"
+#include "eval/ate.h"
 #include "eval/sim.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "eval/ate.h"
 #include "tests/test_util.h"
 
 namespace ratslam {
@@ -305,8 +305,9 @@ TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
     ASSERT_EQ(run.agent.pose_cells.decays.size(), before.decays.size());
     EXPECT_EQ(run.agent.cursor.current, cursor_before.current);
     // Odometry still integrates.
-    EXPECT_GT(std::hypot(run.agent.cursor.accum_x - cursor_before.accum_x,
-                         run.agent.cursor.accum_y - cursor_before.accum_y), 0.1);
+    EXPECT_GT(
+        std::hypot(run.agent.cursor.accum_x - cursor_before.accum_x, run.agent.cursor.accum_y - cursor_before.accum_y),
+        0.1);
   }
   EXPECT_GT(gaps, 50u);
 }
@@ -418,10 +419,8 @@ TEST_F(EngineTest, MismatchedMapsAndAgentsAreRefused) {
   bigger.mutable_local_view()->set_template_x_size(30);
   Session other = Start(bigger);
   FrameResult r;
-  EXPECT_EQ(run.engine->Step(*other.map, run.agent, frames_->Get(0), &r).code(),
-            absl::StatusCode::kFailedPrecondition);
-  EXPECT_EQ(run.engine->Step(*run.map, other.agent, frames_->Get(0), &r).code(),
-            absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(run.engine->Step(*other.map, run.agent, frames_->Get(0), &r).code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(run.engine->Step(*run.map, other.agent, frames_->Get(0), &r).code(), absl::StatusCode::kFailedPrecondition);
 }
 
 TEST_F(EngineTest, LocalisationReadsTheMapOnlyAndRelocalises) {

@@ -193,8 +193,7 @@ namespace {
 TEST(LocalViewRunTest, DecidesAsTheEngineDoesWithAdaptiveThresholds) {
   sim::LoopSequenceOptions loop;
   loop.noise.rot_bias = 0.01;
-  const RatSlamOptions options =
-      *LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop_adaptive.pbtxt"));
+  const RatSlamOptions options = *LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop_adaptive.pbtxt"));
   std::unique_ptr<Dataset> a = sim::MakeLoopDataset(loop), b = sim::MakeLoopDataset(loop);
   absl::StatusOr<LocalViewRun> local = RunLocalView(options.local_view(), *a, false);
   ASSERT_THAT(local, IsOk());

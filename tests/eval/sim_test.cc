@@ -48,8 +48,8 @@ TEST(SimTest, LoopRouteClosesAndMovesAtTheGivenSpeed) {
   EXPECT_EQ(route.size(), static_cast<size_t>(std::floor(length / 2.0 * 5.0)) + 1);
   EXPECT_NEAR(route.front().pose.x, 0, 1e-9);
   EXPECT_NEAR(route.front().pose.y, -15, 1e-9);
-  EXPECT_NEAR(std::hypot(route.back().pose.x - route.front().pose.x, route.back().pose.y - route.front().pose.y),
-              0, 0.41);
+  EXPECT_NEAR(std::hypot(route.back().pose.x - route.front().pose.x, route.back().pose.y - route.front().pose.y), 0,
+              0.41);
   for (size_t i = 1; i < route.size(); ++i) {
     const double step = std::hypot(route[i].pose.x - route[i - 1].pose.x, route[i].pose.y - route[i - 1].pose.y);
     EXPECT_NEAR(step, 0.4, 0.01) << i;  // chords of the corners are a little shorter
@@ -223,7 +223,8 @@ TEST(TownTest, NothingStandsOnTheRoad) {
     for (int k = 0; k <= 4; ++k) {
       const double x = w.x0 + (w.x1 - w.x0) * k / 4, y = w.y0 + (w.y1 - w.y0) * k / 4;
       for (const TimedPose& p : route) {
-        ASSERT_GE(std::hypot(p.pose.x - x, p.pose.y - y), options.road_half_width_m - 1.0) << "wall at " << x << "," << y;
+        ASSERT_GE(std::hypot(p.pose.x - x, p.pose.y - y), options.road_half_width_m - 1.0)
+            << "wall at " << x << "," << y;
       }
     }
   }

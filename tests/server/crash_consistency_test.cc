@@ -58,8 +58,8 @@ struct Acknowledged {
 
 // Streams `laps` laps of the loop from frame `first` until the stream breaks (the kill)
 // or the laps end.
-Acknowledged Stream(const std::string& address, const std::string& map, const std::string& client_name,
-                    size_t first, int laps) {
+Acknowledged Stream(const std::string& address, const std::string& map, const std::string& client_name, size_t first,
+                    int laps) {
   Acknowledged acked;
   auto client = client::MapClient::Connect(address, {});
   if (!client.ok()) return acked;
@@ -135,7 +135,8 @@ TEST_F(CrashConsistencyTest, KilledServersLoseNothingTheyReported) {
     for (int c = 0; c < kClients; ++c) {
       clients.emplace_back([&, c] {
         // More laps than a client gets through before the kill: every session is open then.
-        acked[c] = Stream(server->address(), maps[c], absl::StrCat("robot", c), first + 150 * static_cast<size_t>(c), 20);
+        acked[c] =
+            Stream(server->address(), maps[c], absl::StrCat("robot", c), first + 150 * static_cast<size_t>(c), 20);
       });
     }
     std::this_thread::sleep_for(kill_after);

@@ -66,8 +66,7 @@ TEST(FramesTest, JpegDimensionsAreTheDecodersAndHeadersWithoutALengthHideNothing
   EXPECT_THAT(s.message(), HasSubstr("32768x32768"));
   // Decoding checks again, whatever was checked before.
   cv::Mat decoded;
-  EXPECT_EQ(DecodeImage(Compressed(crafted), 16777216, decoded).status().code(),
-            absl::StatusCode::kResourceExhausted);
+  EXPECT_EQ(DecodeImage(Compressed(crafted), 16777216, decoded).status().code(), absl::StatusCode::kResourceExhausted);
   EXPECT_TRUE(decoded.empty());
 }
 

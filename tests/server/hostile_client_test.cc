@@ -10,23 +10,23 @@
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <functional>
 #include <optional>
 #include <random>
-#include <filesystem>
-#include <fstream>
 #include <sstream>
 #include <thread>
 
 #include <grpcpp/grpcpp.h>
 
 #include "absl/strings/str_cat.h"
+#include "common/frame_memory.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "ratslam/v1/slam.grpc.pb.h"
 #include "spdlog/sinks/ostream_sink.h"
 #include "spdlog/spdlog.h"
-#include "common/frame_memory.h"
 #include "tests/server/server_fixture.h"
 #include "tests/server/server_process.h"
 #include "tests/test_util.h"
@@ -38,10 +38,10 @@ using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
 
 namespace fs = std::filesystem;
-using ::testing::HasSubstr;
-using ::testing::Not;
 using storage::testing::LoopOptions;
 using storage::testing::RawSql;
+using ::testing::HasSubstr;
+using ::testing::Not;
 using testing::ServerTest;
 
 class HostileClientTest : public ServerTest {
@@ -265,7 +265,8 @@ TEST_F(HostileClientTest, ClientTextCannotForgeALogLine) {
   const std::string text = log.str();
   EXPECT_THAT(text, HasSubstr("robot\\n[2026"));  // there, escaped
   std::istringstream lines(text);
-  for (std::string line; std::getline(lines, line);) EXPECT_THAT(line, Not(::testing::StartsWith("[2026-12-15 00:00:00")));
+  for (std::string line; std::getline(lines, line);)
+    EXPECT_THAT(line, Not(::testing::StartsWith("[2026-12-15 00:00:00")));
 }
 
 // Idle sessions never timed out, so a few hosts could hold every session for good. A

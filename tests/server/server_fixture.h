@@ -22,11 +22,11 @@
 
 namespace ratslam::server::testing {
 
+using ::ratslam::server::testing::WireFrame;
 using storage::testing::AdaptiveLoopOptions;
 using storage::testing::LoopFrames;
 using storage::testing::LoopOptions;
 using storage::testing::StoredFrame;
-using ::ratslam::server::testing::WireFrame;
 
 inline storage::OpenOptions ReadOnlyStore() {
   storage::OpenOptions options;

@@ -34,11 +34,11 @@ using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
 
 namespace fs = std::filesystem;
-using ::testing::HasSubstr;
 using storage::testing::AdaptiveLoopOptions;
 using storage::testing::LoopFrames;
 using storage::testing::LoopOptions;
 using storage::testing::StoredFrame;
+using ::testing::HasSubstr;
 
 using testing::ExpectSameAsOffline;
 using testing::OfflineResults;
@@ -77,8 +77,9 @@ TEST_P(ServerRuleTest, StreamedPosesAreTheEnginesAndSurviveARestart) {
   EXPECT_EQ(before->create_threshold(), next.create);
   EXPECT_EQ(before->recognize_threshold(), next.recognize);
   EXPECT_EQ(before->threshold_samples(),
-            adaptive ? (kCut - 1) * static_cast<uint64_t>(RuleOptions(true).local_view().vt_adaptive().samples_per_frame())
-                     : 0u);
+            adaptive
+                ? (kCut - 1) * static_cast<uint64_t>(RuleOptions(true).local_view().vt_adaptive().samples_per_frame())
+                : 0u);
 
   // A new server process on the same file: the map is there, and the session resumes
   // exactly where it stopped.
@@ -156,7 +157,8 @@ TEST_F(ServerTest, TwoClientsShareOneMap) {
   ASSERT_EQ(mapped.size(), lap);
   uint64_t first_landmarks = 0;
   for (const auto& u : mapped) {
-    if (u.landmark().kind() == v1::LandmarkEvent::KIND_CREATED) first_landmarks = std::max(first_landmarks, u.landmark().id() + 1);
+    if (u.landmark().kind() == v1::LandmarkEvent::KIND_CREATED)
+      first_landmarks = std::max(first_landmarks, u.landmark().id() + 1);
   }
   ASSERT_GT(first_landmarks, 5u);
 
@@ -465,8 +467,8 @@ TEST_F(ServerTest, AReadOnlyTokenMayReadAndLocaliseButNotWrite) {
 bool MakeCertificate(const std::string& dir, const std::string& name) {
   const std::string command = absl::StrCat(
       "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost -addext "
-      "subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout ", dir, "/", name, ".key -out ", dir, "/", name,
-      ".crt 2>/dev/null");
+      "subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout ",
+      dir, "/", name, ".key -out ", dir, "/", name, ".crt 2>/dev/null");
   return std::system(command.c_str()) == 0;
 }
 
@@ -508,8 +510,8 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
   grpc::ChannelArguments args;
   args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
   args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 16 * 1024);
-  auto stub = v1::SlamService::NewStub(
-      grpc::CreateCustomChannel(server_->address(), grpc::InsecureChannelCredentials(), args));
+  auto stub =
+      v1::SlamService::NewStub(grpc::CreateCustomChannel(server_->address(), grpc::InsecureChannelCredentials(), args));
   grpc::ClientContext context;
   auto stream = stub->Stream(&context);
   v1::StreamRequest request;
@@ -669,9 +671,9 @@ TEST_F(ServerTest, ManyAbandonedStreamsLeaveNoSessionOrThreadBehind) {
   for (int round = 0; round < 5; ++round) {
     std::vector<std::unique_ptr<client::Session>> sessions;
     for (int i = 0; i < 12; ++i) {
-      auto session = client_->OpenSession(Open("m", absl::StrCat("r", round, "c", i),
-                                               i % 2 ? v1::OpenSession::MODE_LOCALIZATION
-                                                     : v1::OpenSession::MODE_MAPPING));
+      auto session =
+          client_->OpenSession(Open("m", absl::StrCat("r", round, "c", i),
+                                    i % 2 ? v1::OpenSession::MODE_LOCALIZATION : v1::OpenSession::MODE_MAPPING));
       ASSERT_THAT(session, IsOk());
       // Frames sent and never read, or nothing at all; then the client is gone.
       for (size_t f = 0; f < static_cast<size_t>(i); ++f) (*session)->Send(WireFrame(f, LoopFrames()[f]));

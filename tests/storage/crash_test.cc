@@ -50,8 +50,7 @@ const std::vector<StoredFrame>& Frames() {
     if (s.ok()) s = (*live)->Commit();
     if (s.ok()) s = (*live)->CheckpointIfDue();
     if (!s.ok()) _exit(13);
-    const Committed c{i, map.templates().size(), map.graph().size(),
-                      static_cast<uint32_t>(map.graph().links().size())};
+    const Committed c{i, map.templates().size(), map.graph().size(), static_cast<uint32_t>(map.graph().links().size())};
     if (write(out, &c, sizeof c) != sizeof c) _exit(14);
   }
   _exit(0);

@@ -2,8 +2,8 @@
 // in-memory store keeping exactly what the SQLite store keeps for the same frames.
 #include <memory>
 #include <optional>
-#include <tuple>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "gmock/gmock.h"
@@ -19,11 +19,11 @@ namespace {
 
 using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
+using testing::AdaptiveLoopOptions;
+using testing::CheckpointEvery;
 using ::testing::ElementsAre;
 using ::testing::Field;
 using ::testing::HasSubstr;
-using testing::AdaptiveLoopOptions;
-using testing::CheckpointEvery;
 using testing::LoopFrames;
 using testing::LoopOptions;
 using testing::MapFrames;
@@ -94,9 +94,9 @@ TEST_P(MapStoreContractTest, SessionsResumeTheLatestStateOfTheSameClientModeAndA
   EXPECT_THAT(store_->CloseSession("loop", 9, &state, true), StatusIs(absl::StatusCode::kNotFound));
 
   // Another client, mode or access finds nothing to resume.
-  for (const auto& [client, mode, write] : {std::tuple{"other", SessionMode::kMapping, true},
-                                            std::tuple{"robot", SessionMode::kLocalization, true},
-                                            std::tuple{"robot", SessionMode::kMapping, false}}) {
+  for (const auto& [client, mode, write] :
+       {std::tuple{"other", SessionMode::kMapping, true}, std::tuple{"robot", SessionMode::kLocalization, true},
+        std::tuple{"robot", SessionMode::kMapping, false}}) {
     absl::StatusOr<OpenedSession> none = store_->OpenSession("loop", client, mode, true, write);
     ASSERT_THAT(none, IsOk());
     EXPECT_FALSE(none->session.resumed_from.has_value()) << client;
@@ -152,8 +152,9 @@ Kept KeptBy(MapStore& store) {
   }
   absl::StatusOr<MapStats> stats = store.GetStats("loop");
   EXPECT_THAT(stats, IsOk());
-  kept.stats = {stats->templates,        stats->experiences,        stats->links, stats->open_sessions,
-                stats->thresholds.create, stats->thresholds.recognize, stats->threshold_samples};
+  kept.stats = {stats->templates,        stats->experiences,       stats->links,
+                stats->open_sessions,    stats->thresholds.create, stats->thresholds.recognize,
+                stats->threshold_samples};
   return kept;
 }
 
@@ -205,7 +206,8 @@ INSTANTIATE_TEST_SUITE_P(Thresholds, MemoryMapStoreTest, ::testing::Bool(),
 TEST(MemoryMapStoreTest, SaysItDoesNotExportOrImport) {
   std::unique_ptr<MapStore> store = NewMemoryMapStore();
   ASSERT_THAT(store->CreateMap("loop", LoopOptions()), IsOk());
-  EXPECT_THAT(store->ExportMap("loop", "/tmp/never.db"), StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("SQLite")));
+  EXPECT_THAT(store->ExportMap("loop", "/tmp/never.db"),
+              StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("SQLite")));
   EXPECT_THAT(store->ImportMap("/tmp/never.db", {}), StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("SQLite")));
   absl::StatusOr<CheckReport> report = store->Check();
   ASSERT_THAT(report, IsOk());

@@ -124,7 +124,8 @@ TEST_P(ResumeTest, ContinuesExactlyInANewProcess) {
   // The first session's solved poses came back with the map; the engine's own poses are
   // those of the uninterrupted run.
   EXPECT_GT((*live)->map().solved_poses().size(), 0u);
-  EXPECT_EQ(EngineSnapshot((*live)->map()), reference.snapshot) << "the continued map differs from the uninterrupted one";
+  EXPECT_EQ(EngineSnapshot((*live)->map()), reference.snapshot)
+      << "the continued map differs from the uninterrupted one";
 
   // And what the store now holds is that map too.
   ASSERT_TRUE((*live)->End(*session, true).ok());

@@ -1,5 +1,5 @@
-#include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
+#include "storage/live_map.h"
 
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -25,15 +25,15 @@ using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
 
 namespace fs = std::filesystem;
-using ::testing::HasSubstr;
-using ::testing::SizeIs;
 using testing::AdaptiveLoopOptions;
 using testing::CheckpointEvery;
+using ::testing::HasSubstr;
 using testing::LoopFrames;
 using testing::LoopOptions;
 using testing::MapFrames;
 using testing::RawQueryInt;
 using testing::RawSql;
+using ::testing::SizeIs;
 
 // The store at `path`; when it does not open, the test fails (going on) and this is null.
 std::unique_ptr<MapStore> OpenStoreOrNull(const std::string& path, OpenOptions options = {}) {
@@ -82,9 +82,8 @@ class SqliteMapStoreTest : public testing::TempDirTest {
  protected:
   // Maps `frames` of the loop into a new map `name` of the database at `path`, one
   // session, committing every frame; returns the map as it is in memory.
-  std::unique_ptr<Map> MapLoop(const std::string& path, const std::string& name, size_t frames,
-                               size_t checkpoint_every, bool close = true,
-                               const RatSlamOptions& options = LoopOptions()) {
+  std::unique_ptr<Map> MapLoop(const std::string& path, const std::string& name, size_t frames, size_t checkpoint_every,
+                               bool close = true, const RatSlamOptions& options = LoopOptions()) {
     auto store = OpenStoreOrNull(path);
     EXPECT_TRUE(store->CreateMap(name, options).ok());
     auto live = LiveMap::Open(*store, name, std::make_unique<Map>(options), CheckpointEvery(checkpoint_every));
@@ -130,8 +129,7 @@ TEST_F(SqliteMapStoreTest, RejectsBadNamesAndOptions) {
     absl::Status s = store->CreateMap(name, LoopOptions()).status();
     EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << name;
   }
-  EXPECT_EQ(store->CreateMap(std::string(129, 'a'), LoopOptions()).status().code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(store->CreateMap(std::string(129, 'a'), LoopOptions()).status().code(), absl::StatusCode::kInvalidArgument);
   RatSlamOptions bad = LoopOptions();
   bad.mutable_local_view()->set_vt_shift_match(-1);
   absl::Status s = store->CreateMap("ok-name_1.0", bad).status();
@@ -209,13 +207,15 @@ TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
   EXPECT_THAT(store->CloseSession("nope", 1, nullptr, true), StatusIs(absl::StatusCode::kNotFound));
 
   // A resumed session continues the client's latest saved state; another client's does not.
-  absl::StatusOr<OpenedSession> resumed = store->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
+  absl::StatusOr<OpenedSession> resumed =
+      store->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
   ASSERT_THAT(resumed, IsOk());
   EXPECT_EQ(resumed->session.id, 2u);
   EXPECT_EQ(resumed->session.resumed_from, 1u);
   ASSERT_TRUE(resumed->resume_state.has_value());
   EXPECT_EQ(resumed->resume_state->frames(), 120u);
-  absl::StatusOr<OpenedSession> other = store->OpenSession("loop", "other", SessionMode::kLocalization, true, /*write_access=*/true);
+  absl::StatusOr<OpenedSession> other =
+      store->OpenSession("loop", "other", SessionMode::kLocalization, true, /*write_access=*/true);
   ASSERT_TRUE(other.ok());
   EXPECT_FALSE(other->resume_state.has_value());
 
@@ -591,7 +591,8 @@ TEST_F(SqliteMapStoreTest, AFullDatabaseFailsTheCommitAndKeepsWhatWasCommitted) 
   auto map = engine->NewMap();
   Agent agent = engine->NewAgent();
   auto writer = std::move(*store->OpenWriter("noise", *map));
-  const uint32_t session = store->OpenSession("noise", "robot", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
+  const uint32_t session =
+      store->OpenSession("noise", "robot", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
   const std::vector<testing::StoredFrame> frames = testing::NoiseFrames(3000, 160, 60, 3);
   FrameResult result;
   uint32_t committed = 0;
@@ -655,8 +656,8 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   const std::string cells(600, 'A');
   std::string cells_hex;
   for (unsigned char c : cells) cells_hex += absl::StrFormat("%02x", c);
-  RawSql(path, absl::StrCat(kVersion1Schema,
-                            "INSERT INTO maps VALUES (1, 'old', '2026-01-02T03:04:05.000Z', x'", options_hex, "');",
+  RawSql(path, absl::StrCat(kVersion1Schema, "INSERT INTO maps VALUES (1, 'old', '2026-01-02T03:04:05.000Z', x'",
+                            options_hex, "');",
                             "INSERT INTO sessions VALUES (1, 1, 'rover', 1, '2026-01-02T03:04:05.000Z', "
                             "'2026-01-02T04:00:00.000Z', 1, 3);",
                             "INSERT INTO templates VALUES (1, 0, 40, 15, 0.25, x'", cells_hex, "', 1, 2, 3, 1, 0);",
@@ -681,7 +682,8 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   ASSERT_THAT(*sessions, SizeIs(1));
   EXPECT_FALSE((*sessions)[0].has_agent_state);  // version 1 kept no agent states
   // Version 2's additions work on the migrated file.
-  absl::StatusOr<OpenedSession> session = store->OpenSession("old", "rover", SessionMode::kMapping, true, /*write_access=*/true);
+  absl::StatusOr<OpenedSession> session =
+      store->OpenSession("old", "rover", SessionMode::kMapping, true, /*write_access=*/true);
   ASSERT_THAT(session, IsOk());
   EXPECT_FALSE(session->resume_state.has_value());
   absl::StatusOr<CheckReport> report = store->Check();
