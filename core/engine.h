@@ -48,11 +48,15 @@ struct FrameResult {
   Odometry odometry;
   bool visual_odometry = false;
 
-  // Changes to the map, for whoever persists it (always empty in localisation).
+  // What the frame added to the map (always empty in localisation). A store keeps which
+  // session and frame made each new template and experience (MapWriter::Record); the wire
+  // reports new_experience (PoseUpdate). Links and moved poses are found by the store
+  // itself, from the map, at commit and checkpoint, so that nothing a caller forgets to
+  // pass on is lost: new_link and relaxed describe the frame, for tests and tools.
   std::optional<uint32_t> new_template;
   std::optional<uint32_t> new_experience;
   std::optional<uint32_t> new_link;
-  bool relaxed = false;  // experience poses may have moved
+  bool relaxed = false;  // the graph was relaxed: experience poses may have moved
 };
 
 // What one image alone says about where it is (the server's Localize).
