@@ -26,6 +26,7 @@ CC=clang CXX=clang++ cmake -S "$root" -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=Rele
 cd "$dir"
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
 export ASAN_OPTIONS=detect_leaks=1
+export LSAN_OPTIONS="suppressions=$root/tests/lsan-suppressions.txt"
 # ignore_noninstrumented_modules: Debian's gRPC and Abseil are not built with TSan; what
 # their code does is unseen, and tests/tsan-suppressions.txt says why the rest is suppressed.
 export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 ignore_noninstrumented_modules=1 suppressions=$root/tests/tsan-suppressions.txt"

@@ -171,7 +171,10 @@ ratslam_output_test(RatslamMap.CommandLineEndToEnd 0 "ratslam-map works"
 # The Docker files, read; scripts/docker-test.sh builds and runs the image (podman).
 ratslam_output_test(Docker.FilesAgreeWithCiWhenRead 0 "docker files agree"
   sh ${CMAKE_CURRENT_SOURCE_DIR}/docker_packages_test.sh ${PROJECT_SOURCE_DIR})
-# The Docker image's runtime stage installs only what the programs load.
-ratslam_output_test(Docker.RuntimePackagesAreWhatTheProgramsLoad 0 "runtime packages are what the programs load"
-  sh ${CMAKE_CURRENT_SOURCE_DIR}/runtime_packages_test.sh ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime.txt
-                 $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> $<TARGET_FILE:ratslam-map>)
+# The Docker image's runtime stage installs only what the programs load: checked on the
+# programs as the image builds them, not a sanitizer's (which load more, zlib among them).
+if(NOT RATSLAM_SANITIZE)
+  ratslam_output_test(Docker.RuntimePackagesAreWhatTheProgramsLoad 0 "runtime packages are what the programs load"
+    sh ${CMAKE_CURRENT_SOURCE_DIR}/runtime_packages_test.sh ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime.txt
+                   $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> $<TARGET_FILE:ratslam-map>)
+endif()
