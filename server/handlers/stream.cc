@@ -171,6 +171,9 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       MutexLock lock(&mu_);
       session_.reset();
       worker = std::move(worker_);
+      // A session the worker ended on its own drops the frames queued behind the end, and
+      // their replies never come: none is in flight any more, so an idle stream is ended.
+      in_flight_ = 0;
       EndLocked(status);
     }
     // Given back before the stream ends (the pin holds it back), so that a client whose
@@ -366,6 +369,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       session_ = std::move(result->session);
       worker_ = std::move(result->worker);
       phase_ = Phase::kOpen;
+      last_heard_ = std::chrono::steady_clock::now();  // an open that waited is not idle
       v1::StreamResponse opened;
       opened.mutable_opened()->set_session_id(session_->id());
       if (resumed_from) opened.mutable_opened()->set_resumed_from(*resumed_from);
