@@ -13,13 +13,18 @@
 #include "core/angles.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/engine_run.h"
 #include "tests/test_util.h"
 
 namespace ratslam {
 namespace {
 
+using ::ratslam::testing::EngineRun;
 using ::ratslam::testing::IsOk;
+using ::ratslam::testing::RestoredThroughBytes;
+using ::ratslam::testing::StartEngineRun;
 using ::ratslam::testing::StatusIs;
+using ::ratslam::testing::StepFrames;
 using ::testing::HasSubstr;
 
 // Frames made here, with neither the simulator nor files: `places` places around a circle,
@@ -72,31 +77,6 @@ class SyntheticLoop {
   std::vector<std::vector<uint8_t>> views_;
 };
 
-struct Session {
-  std::unique_ptr<Engine> engine;
-  std::unique_ptr<Map> map;
-  Agent agent;
-  std::vector<FrameResult> results;
-};
-
-Session Start(const RatSlamOptions& options) {
-  Session run;
-  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
-  EXPECT_THAT(engine, IsOk());
-  run.engine = std::move(*engine);
-  run.map = run.engine->NewMap();
-  run.agent = run.engine->NewAgent();
-  return run;
-}
-
-void Drive(Session& run, const SyntheticLoop& loop, size_t from, size_t to) {
-  for (size_t i = from; i < to; ++i) {
-    FrameResult r;
-    ASSERT_THAT(run.engine->Step(*run.map, run.agent, loop.Get(i), &r), IsOk()) << i;
-    run.results.push_back(r);
-  }
-}
-
 void ExpectSameFrames(const std::vector<FrameResult>& a, const std::vector<FrameResult>& b, size_t first) {
   ASSERT_EQ(a.size(), b.size());
   for (size_t i = 0; i < a.size(); ++i) {
@@ -114,9 +94,9 @@ void ExpectSameFrames(const std::vector<FrameResult>& a, const std::vector<Frame
 // after it; the same frames give the same map, bit for bit.
 TEST(EngineSyntheticLoopTest, LaterLapsRecogniseTheFirstLapsViewsAndRunsRepeat) {
   const SyntheticLoop loop(/*places=*/20, /*frames_per_place=*/5, /*laps=*/3);
-  Session a = Start(SyntheticLoop::Options()), b = Start(SyntheticLoop::Options());
-  Drive(a, loop, 0, loop.size());
-  Drive(b, loop, 0, loop.size());
+  EngineRun a = StartEngineRun(SyntheticLoop::Options()), b = StartEngineRun(SyntheticLoop::Options());
+  StepFrames(a, loop, 0, loop.size());
+  StepFrames(b, loop, 0, loop.size());
   EXPECT_EQ(a.map->templates().size(), 20u);
   size_t matched = 0, closures = 0;
   for (size_t i = loop.lap_frames(); i < loop.size(); ++i) {
@@ -133,24 +113,13 @@ TEST(EngineSyntheticLoopTest, LaterLapsRecogniseTheFirstLapsViewsAndRunsRepeat) 
 // A run exported mid-way, through bytes, and restored continues as if never stopped.
 TEST(EngineSyntheticLoopTest, ARestoredRunContinuesIdentically) {
   const SyntheticLoop loop(20, 5, 3);
-  Session whole = Start(SyntheticLoop::Options());
-  Drive(whole, loop, 0, loop.size());
+  EngineRun whole = StartEngineRun(SyntheticLoop::Options());
+  StepFrames(whole, loop, 0, loop.size());
   const size_t cut = loop.lap_frames() + 37;
-  Session first = Start(SyntheticLoop::Options());
-  Drive(first, loop, 0, cut);
-  v1::MapSnapshot map_copy;
-  ASSERT_TRUE(map_copy.ParseFromString(first.map->ToSnapshot().SerializeAsString()));
-  v1::AgentState agent_copy;
-  ASSERT_TRUE(agent_copy.ParseFromString(AgentToState(first.agent).SerializeAsString()));
-  Session resumed = Start(map_copy.options());
-  absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(map_copy);
-  ASSERT_THAT(map, IsOk());
-  resumed.map = std::move(*map);
-  absl::StatusOr<Agent> agent =
-      AgentFromState(agent_copy, map_copy.options(), resumed.map->templates().size(), resumed.map->graph().size());
-  ASSERT_THAT(agent, IsOk());
-  resumed.agent = std::move(*agent);
-  Drive(resumed, loop, cut, loop.size());
+  EngineRun first = StartEngineRun(SyntheticLoop::Options());
+  StepFrames(first, loop, 0, cut);
+  EngineRun resumed = RestoredThroughBytes(first);
+  StepFrames(resumed, loop, cut, loop.size());
   const std::vector<FrameResult> after_cut(whole.results.begin() + static_cast<std::ptrdiff_t>(cut),
                                            whole.results.end());
   ExpectSameFrames(after_cut, resumed.results, cut);

@@ -15,12 +15,17 @@
 #include "eval/sim.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/engine_run.h"
 #include "tests/test_util.h"
 
 namespace ratslam {
 namespace {
+using ::ratslam::testing::EngineRun;
 using ::ratslam::testing::IsOk;
+using ::ratslam::testing::RestoredThroughBytes;
+using ::ratslam::testing::StartEngineRun;
 using ::ratslam::testing::StatusIs;
+using ::ratslam::testing::StepFrames;
 using ::testing::HasSubstr;
 
 enum class Rule { kOneThreshold, kTwoThresholds, kAdaptive };
@@ -83,31 +88,6 @@ class Frames {
   std::vector<std::vector<uint8_t>> images_;
 };
 
-struct Session {
-  std::unique_ptr<Engine> engine;
-  std::unique_ptr<Map> map;
-  Agent agent;
-  std::vector<FrameResult> results;
-};
-
-Session Start(const RatSlamOptions& options) {
-  Session run;
-  absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
-  EXPECT_THAT(engine, IsOk());
-  run.engine = std::move(*engine);
-  run.map = run.engine->NewMap();
-  run.agent = run.engine->NewAgent();
-  return run;
-}
-
-void Continue(Session& run, const Frames& frames, size_t from, size_t to) {
-  for (size_t i = from; i < to; ++i) {
-    FrameResult r;
-    ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frames.Get(i), &r).ok()) << i;
-    run.results.push_back(r);
-  }
-}
-
 void ExpectSameResult(const FrameResult& a, const FrameResult& b, size_t i) {
   EXPECT_EQ(a.landmark.kind, b.landmark.kind) << i;
   EXPECT_EQ(a.landmark.id, b.landmark.id) << i;
@@ -140,9 +120,9 @@ Frames* EngineTest::frames_ = nullptr;
 
 TEST_F(EngineTest, IsDeterministic) {
   for (Rule rule : {Rule::kOneThreshold, Rule::kTwoThresholds, Rule::kAdaptive}) {
-    Session a = Start(SimOptions(rule)), b = Start(SimOptions(rule));
-    Continue(a, *frames_, 0, frames_->size());
-    Continue(b, *frames_, 0, frames_->size());
+    EngineRun a = StartEngineRun(SimOptions(rule)), b = StartEngineRun(SimOptions(rule));
+    StepFrames(a, *frames_, 0, frames_->size());
+    StepFrames(b, *frames_, 0, frames_->size());
     ASSERT_EQ(a.results.size(), b.results.size());
     for (size_t i = 0; i < a.results.size(); ++i) ExpectSameResult(a.results[i], b.results[i], i);
     EXPECT_EQ(a.map->ToSnapshot().SerializeAsString(), b.map->ToSnapshot().SerializeAsString());
@@ -153,26 +133,13 @@ class RestoreTest : public EngineTest, public ::testing::WithParamInterface<Rule
 
 TEST_P(RestoreTest, ExportedAndRestoredRunsContinueIdentically) {
   const RatSlamOptions options = SimOptions(GetParam());
-  Session whole = Start(options);
-  Continue(whole, *frames_, 0, frames_->size());
+  EngineRun whole = StartEngineRun(options);
+  StepFrames(whole, *frames_, 0, frames_->size());
   for (size_t cut : {size_t{1}, size_t{137}, size_t{420}, frames_->size() - 1}) {
-    Session first = Start(options);
-    Continue(first, *frames_, 0, cut);
-    // Through bytes, as a store would keep them.
-    v1::MapSnapshot map_copy;
-    ASSERT_TRUE(map_copy.ParseFromString(first.map->ToSnapshot().SerializeAsString()));
-    v1::AgentState agent_copy;
-    ASSERT_TRUE(agent_copy.ParseFromString(AgentToState(first.agent).SerializeAsString()));
-
-    Session resumed = Start(map_copy.options());
-    absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(map_copy);
-    ASSERT_THAT(map, IsOk());
-    resumed.map = std::move(*map);
-    absl::StatusOr<Agent> agent =
-        AgentFromState(agent_copy, map_copy.options(), resumed.map->templates().size(), resumed.map->graph().size());
-    ASSERT_THAT(agent, IsOk());
-    resumed.agent = std::move(*agent);
-    Continue(resumed, *frames_, cut, frames_->size());
+    EngineRun first = StartEngineRun(options);
+    StepFrames(first, *frames_, 0, cut);
+    EngineRun resumed = RestoredThroughBytes(first);
+    StepFrames(resumed, *frames_, cut, frames_->size());
     for (size_t i = cut; i < frames_->size(); ++i) ExpectSameResult(whole.results[i], resumed.results[i - cut], i);
     EXPECT_EQ(whole.map->ToSnapshot().SerializeAsString(), resumed.map->ToSnapshot().SerializeAsString())
         << "cut at " << cut;
@@ -189,7 +156,7 @@ INSTANTIATE_TEST_SUITE_P(Rules, RestoreTest, ::testing::Values(Rule::kTwoThresho
 // every template without pruning; the thresholds move from their start, s_m never above s_c.
 TEST_F(EngineTest, AdaptiveThresholdsDecideByEquationFiveUnderTheThresholdsTheyReport) {
   const RatSlamOptions options = SimOptions(Rule::kAdaptive);
-  Session run = Start(options);
+  EngineRun run = StartEngineRun(options);
   const LocalViewMatcher matcher(options.local_view());
   const Thresholds initial = ConfiguredThresholds(options.local_view());
   double moved = 0;
@@ -224,8 +191,8 @@ TEST_F(EngineTest, AdaptiveThresholdsDecideByEquationFiveUnderTheThresholdsTheyR
 }
 
 TEST_F(EngineTest, LoopClosuresOnTheBiasedLoopMakeABetterMapThanOdometry) {
-  Session run = Start(SimOptions(Rule::kOneThreshold));
-  Continue(run, *frames_, 0, frames_->size());
+  EngineRun run = StartEngineRun(SimOptions(Rule::kOneThreshold));
+  StepFrames(run, *frames_, 0, frames_->size());
   std::vector<Pose2D> truth, dead_reckoned;
   Pose2D odo = sequence_->truth(0).pose;
   size_t second_lap_closures = 0;
@@ -257,8 +224,8 @@ TEST_F(EngineTest, LoopClosuresOnTheBiasedLoopMakeABetterMapThanOdometry) {
 // final map at least about as good as relaxation's on the biased loop.
 TEST_F(EngineTest, TheLeastSquaresSolverMapsAsWellAndSolvesOnlyAtNewClosures) {
   auto map_error = [&](const RatSlamOptions& options, size_t* solves) {
-    Session run = Start(options);
-    Continue(run, *frames_, 0, frames_->size());
+    EngineRun run = StartEngineRun(options);
+    StepFrames(run, *frames_, 0, frames_->size());
     std::vector<Pose2D> truth, mapped;
     for (size_t i = 0; i < run.results.size(); ++i) {
       const FrameResult& r = run.results[i];
@@ -286,7 +253,7 @@ TEST_F(EngineTest, TheLeastSquaresSolverMapsAsWellAndSolvesOnlyAtNewClosures) {
 }
 
 TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
-  Session run = Start(SimOptions(Rule::kTwoThresholds));
+  EngineRun run = StartEngineRun(SimOptions(Rule::kTwoThresholds));
   size_t gaps = 0;
   for (size_t i = 0; i < frames_->size(); ++i) {
     const PoseCellState before = run.agent.pose_cells;
@@ -313,8 +280,8 @@ TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
 }
 
 TEST_F(EngineTest, OdometryOnlyFramesIntegrate) {
-  Session run = Start(SimOptions(Rule::kOneThreshold));
-  Continue(run, *frames_, 0, 10);
+  EngineRun run = StartEngineRun(SimOptions(Rule::kOneThreshold));
+  StepFrames(run, *frames_, 0, 10);
   FrameResult r;
   Frame f = frames_->Get(10, /*with_image=*/false);
   ASSERT_TRUE(run.engine->Step(*run.map, run.agent, f, &r).ok());
@@ -326,7 +293,7 @@ TEST_F(EngineTest, OdometryOnlyFramesIntegrate) {
 }
 
 TEST_F(EngineTest, FramesWithoutOdometryUseVisualOdometry) {
-  Session run = Start(SimOptions(Rule::kOneThreshold));
+  EngineRun run = StartEngineRun(SimOptions(Rule::kOneThreshold));
   FrameResult r;
   for (size_t i = 0; i < 20; ++i) {
     ASSERT_TRUE(run.engine->Step(*run.map, run.agent, frames_->Get(i, true, /*with_odometry=*/false), &r).ok());
@@ -337,8 +304,9 @@ TEST_F(EngineTest, FramesWithoutOdometryUseVisualOdometry) {
 }
 
 TEST_F(EngineTest, PreprocessedViewsGiveTheSameRunAsImages) {
-  Session images = Start(SimOptions(Rule::kTwoThresholds)), views = Start(SimOptions(Rule::kTwoThresholds));
-  Continue(images, *frames_, 0, 200);
+  EngineRun images = StartEngineRun(SimOptions(Rule::kTwoThresholds)),
+            views = StartEngineRun(SimOptions(Rule::kTwoThresholds));
+  StepFrames(images, *frames_, 0, 200);
   ViewPreprocessor preprocessor(SimOptions(Rule::kTwoThresholds).local_view());
   std::vector<uint8_t> cells(600);
   for (size_t i = 0; i < 200; ++i) {
@@ -362,8 +330,8 @@ TEST_F(EngineTest, PreprocessedViewsGiveTheSameRunAsImages) {
 }
 
 TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
-  Session run = Start(SimOptions(Rule::kTwoThresholds));
-  Continue(run, *frames_, 0, 30);
+  EngineRun run = StartEngineRun(SimOptions(Rule::kTwoThresholds));
+  StepFrames(run, *frames_, 0, 30);
   const std::string map_before = run.map->ToSnapshot().SerializeAsString();
   const std::string agent_before = AgentToState(run.agent).SerializeAsString();
   const std::vector<uint8_t> small(20 * 10, 128);
@@ -402,7 +370,7 @@ TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
   // Visual odometry regions that do not fit, on a frame that needs visual odometry.
   RatSlamOptions narrow = SimOptions(Rule::kTwoThresholds);
   narrow.mutable_visual_odometry()->set_vrot_image_x_max(400);
-  Session other = Start(narrow);
+  EngineRun other = StartEngineRun(narrow);
   FrameResult r;
   EXPECT_THAT(other.engine->Step(*other.map, other.agent, frames_->Get(0, true, false), &r).message(),
               HasSubstr("vrot"));
@@ -413,20 +381,20 @@ TEST_F(EngineTest, BadFramesAreRejectedAndChangeNothing) {
 }
 
 TEST_F(EngineTest, MismatchedMapsAndAgentsAreRefused) {
-  Session run = Start(SimOptions(Rule::kTwoThresholds));
+  EngineRun run = StartEngineRun(SimOptions(Rule::kTwoThresholds));
   RatSlamOptions bigger = SimOptions(Rule::kTwoThresholds);
   bigger.mutable_pose_cells()->set_pc_dim_xy(25);
   bigger.mutable_local_view()->set_template_x_size(30);
-  Session other = Start(bigger);
+  EngineRun other = StartEngineRun(bigger);
   FrameResult r;
   EXPECT_EQ(run.engine->Step(*other.map, run.agent, frames_->Get(0), &r).code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(run.engine->Step(*run.map, other.agent, frames_->Get(0), &r).code(), absl::StatusCode::kFailedPrecondition);
 }
 
 TEST_F(EngineTest, LocalisationReadsTheMapOnlyAndRelocalises) {
-  Session mapper = Start(SimOptions(Rule::kOneThreshold));
+  EngineRun mapper = StartEngineRun(SimOptions(Rule::kOneThreshold));
   const size_t lap = frames_->size() / 2;
-  Continue(mapper, *frames_, 0, lap);
+  StepFrames(mapper, *frames_, 0, lap);
   const std::string map_before = mapper.map->ToSnapshot().SerializeAsString();
   Agent visitor = mapper.engine->NewAgent();
   size_t matched = 0, closures = 0;
@@ -453,7 +421,7 @@ TEST_F(EngineTest, LocalisationReadsTheMapOnlyAndRelocalises) {
 
 TEST_F(EngineTest, TwoAgentsShareOneMap) {
   const RatSlamOptions options = SimOptions(Rule::kOneThreshold);
-  Session run = Start(options);
+  EngineRun run = StartEngineRun(options);
   Agent second = run.engine->NewAgent();
   const size_t lap = frames_->size() / 2;
   // The second agent starts when the first is half a lap ahead, on the same route.
@@ -487,9 +455,9 @@ TEST_F(EngineTest, TwoAgentsShareOneMap) {
 // them ambiguous; noise is nowhere.
 TEST_F(EngineTest, ImagesOfTheMapsOwnRouteAreRecognisedUnlessAnotherPlaceLooksAlike) {
   const RatSlamOptions options = SimOptions(Rule::kTwoThresholds);
-  Session run = Start(options);
+  EngineRun run = StartEngineRun(options);
   const size_t lap = frames_->size() / 2;
-  Continue(run, *frames_, 0, lap);
+  StepFrames(run, *frames_, 0, lap);
   size_t found = 0, in_gap_found = 0, in_gap = 0;
   for (size_t i = 0; i < lap; ++i) {
     Recognition r;
@@ -554,10 +522,10 @@ TEST_F(EngineTest, ImagesOfTheMapsOwnRouteAreRecognisedUnlessAnotherPlaceLooksAl
 // the engine does next, and it travels with the snapshot.
 TEST_F(EngineTest, TheKeptMapIsSolvedBesideTheEnginesOwnPoses) {
   const RatSlamOptions options = SimOptions(Rule::kOneThreshold);
-  Session plain = Start(options), solving = Start(options);
+  EngineRun plain = StartEngineRun(options), solving = StartEngineRun(options);
   const size_t half = frames_->size() / 2 + 60;  // into the second lap: loops are closed
-  Continue(plain, *frames_, 0, half);
-  Continue(solving, *frames_, 0, half);
+  StepFrames(plain, *frames_, 0, half);
+  StepFrames(solving, *frames_, 0, half);
   EXPECT_TRUE(solving.map->solved_poses().empty());
   solving.map->SolveKeptPoses();
   ASSERT_EQ(solving.map->solved_poses().size(), solving.map->graph().size());
@@ -577,8 +545,8 @@ TEST_F(EngineTest, TheKeptMapIsSolvedBesideTheEnginesOwnPoses) {
   ASSERT_THAT(copy, IsOk());
   EXPECT_EQ((*copy)->ToSnapshot().SerializeAsString(), solving.map->ToSnapshot().SerializeAsString());
 
-  Continue(plain, *frames_, half, frames_->size());
-  Continue(solving, *frames_, half, frames_->size());
+  StepFrames(plain, *frames_, half, frames_->size());
+  StepFrames(solving, *frames_, half, frames_->size());
   for (size_t i = 0; i < plain.results.size(); ++i) ExpectSameResult(plain.results[i], solving.results[i], i);
   // Solved poses cover the experiences there at the solve; later ones have none yet.
   EXPECT_LT(solving.map->solved_poses().size(), solving.map->graph().size());
@@ -589,7 +557,7 @@ TEST_F(EngineTest, TheKeptMapIsSolvedBesideTheEnginesOwnPoses) {
 TEST_F(EngineTest, TwoAgentsOnOneAdaptiveMapShareItsThresholds) {
   const RatSlamOptions options = SimOptions(Rule::kAdaptive);
   auto run_both = [&] {
-    Session run = Start(options);
+    EngineRun run = StartEngineRun(options);
     Agent second = run.engine->NewAgent();
     const size_t half = frames_->size() / 2;
     for (size_t i = 0; i < half; ++i) {
@@ -599,7 +567,7 @@ TEST_F(EngineTest, TwoAgentsOnOneAdaptiveMapShareItsThresholds) {
     }
     return run;
   };
-  Session a = run_both(), b = run_both();
+  EngineRun a = run_both(), b = run_both();
   const uint64_t per_frame = static_cast<uint64_t>(options.local_view().vt_adaptive().samples_per_frame());
   const size_t half = frames_->size() / 2;
   EXPECT_EQ(a.map->adaptive_thresholds()->samples(), (2 * half - 1) * per_frame);
