@@ -204,6 +204,44 @@ absl::StatusOr<v1::LocalizeResponse> MapClient::Localize(const std::string& map,
   return response;
 }
 
+absl::StatusOr<v1::MapGraph> MapClient::GetMapGraphPage(const std::string& map, const std::string& page_token,
+                                                        uint32_t page_size) {
+  v1::GetMapGraphRequest request;
+  request.set_map(map);
+  request.set_page_token(page_token);
+  request.set_page_size(page_size);
+  v1::MapGraph page;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->GetMapGraph(context.get(), request, &page); !s.ok()) return FromGrpc(s);
+  return page;
+}
+
+absl::StatusOr<v1::MapGraph> MapClient::GetMapGraph(const std::string& map, uint32_t page_size) {
+  absl::StatusOr<v1::MapGraph> graph = GetMapGraphPage(map, "", page_size);
+  if (!graph.ok()) return graph.status();
+  std::string token = graph->next_page_token();
+  graph->clear_next_page_token();
+  while (!token.empty()) {
+    absl::StatusOr<v1::MapGraph> page = GetMapGraphPage(map, token, page_size);
+    if (!page.ok()) return page.status();
+    token = page->next_page_token();
+    page->clear_next_page_token();
+    graph->MergeFrom(*page);  // appends the repeated fields; the totals are the same
+  }
+  return graph;
+}
+
+absl::StatusOr<v1::Landmark> MapClient::GetLandmark(const std::string& map, uint64_t id, uint32_t scale) {
+  v1::GetLandmarkRequest request;
+  request.set_map(map);
+  request.set_id(id);
+  request.set_scale(scale);
+  v1::Landmark landmark;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->GetLandmark(context.get(), request, &landmark); !s.ok()) return FromGrpc(s);
+  return landmark;
+}
+
 absl::StatusOr<bool> MapClient::Healthy() {
   auto stub = grpc::health::v1::Health::NewStub(channel_);
   grpc::health::v1::HealthCheckRequest request;

@@ -11,6 +11,7 @@
 #ifndef RATSLAM_CLIENT_MAP_CLIENT_H_
 #define RATSLAM_CLIENT_MAP_CLIENT_H_
 
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
@@ -89,7 +90,6 @@ class MapClient {
   absl::StatusOr<v1::MapInfo> GetMap(const std::string& name);
   absl::Status DeleteMap(const std::string& name);
   absl::StatusOr<v1::MapStats> GetMapStats(const std::string& name);
-  // The map as a standalone map database file's bytes.
   // The map as a map database file. The server's SHA-256 of it is checked on arrival
   // (DATA_LOSS if it differs) and given in `sha256` when asked, to send with an import
   // (empty from a server too old to send one).
@@ -100,6 +100,13 @@ class MapClient {
                                         const std::string& sha256 = "");
   // Which place of `map` one image shows; `rival_ratio` as LocalizeRequest's (0: 0.8).
   absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image, double rival_ratio = 0);
+  // One page of the map's content (GetMapGraph): `page_token` empty for the first.
+  absl::StatusOr<v1::MapGraph> GetMapGraphPage(const std::string& map, const std::string& page_token = "",
+                                               uint32_t page_size = 0);
+  // Every page of one paging, joined into one MapGraph (its map_version the last page's).
+  absl::StatusOr<v1::MapGraph> GetMapGraph(const std::string& map, uint32_t page_size = 0);
+  // One landmark with its template as a PNG; `scale` 0 for the automatic one.
+  absl::StatusOr<v1::Landmark> GetLandmark(const std::string& map, uint64_t id, uint32_t scale = 0);
   // The standard gRPC health check of the whole server: true when SERVING.
   absl::StatusOr<bool> Healthy();
 

@@ -4,6 +4,8 @@
 //   ratslam-client --server ADDR maps list | create NAME [--config FILE] | delete NAME
 //                                    | export NAME FILE | import FILE [--as NAME] [--replace]
 //   ratslam-client --server ADDR stats MAP
+//   ratslam-client --server ADDR graph MAP [--out graph.json]
+//   ratslam-client --server ADDR landmark MAP ID --out landmark.png
 //   ratslam-client --server ADDR localize --map NAME --image FILE
 //   ratslam-client --server ADDR health | health --server-config SERVER_CONFIG
 //
@@ -37,6 +39,7 @@
 #include "eval/ate.h"
 #include "eval/dataset_args.h"
 #include "google/protobuf/text_format.h"
+#include "google/protobuf/util/json_util.h"
 #include "ratslam/v1/server.pb.h"
 #include "storage/file_digest.h"
 
@@ -324,6 +327,18 @@ int Main(int argc, char** argv) {
 
   CLI::App* stats_cmd = app.add_subcommand("stats", "a map's size");
   stats_cmd->add_option("map", name)->required();
+  std::string out_path;
+  CLI::App* graph_cmd = app.add_subcommand("graph", "a map's experiences, links and landmarks, as JSON");
+  graph_cmd->add_option("map", name)->required();
+  graph_cmd->add_option("--out", out_path, "write the JSON here (default: print it)");
+  uint64_t landmark_id = 0;
+  uint32_t scale = 0;
+  CLI::App* landmark_cmd = app.add_subcommand("landmark", "one landmark's template as a PNG, and its statistics");
+  landmark_cmd->add_option("map", name)->required();
+  landmark_cmd->add_option("id", landmark_id)->required();
+  landmark_cmd->add_option("--out", out_path, "the PNG file to write")->required();
+  landmark_cmd->add_option("--scale", scale, "pixels per template cell (0: at least 240 pixels wide)")
+      ->check(CLI::Range(0, 32));
   std::string image_path;
   CLI::App* localize_cmd = app.add_subcommand("localize", "which landmark one image shows, and where it was seen");
   localize_cmd->add_option("--map", name)->required();
@@ -414,6 +429,41 @@ int Main(int argc, char** argv) {
     absl::StatusOr<v1::MapStats> stats = client.GetMapStats(name);
     if (!stats.ok()) return Fail(stats.status());
     PrintStats(name, *stats);
+    return 0;
+  }
+  if (graph_cmd->parsed()) {
+    absl::StatusOr<v1::MapGraph> graph = client.GetMapGraph(name);
+    if (!graph.ok()) return Fail(graph.status());
+    std::string json;
+    google::protobuf::util::JsonPrintOptions print;
+    print.add_whitespace = out_path.empty();
+    if (const auto s = google::protobuf::util::MessageToJsonString(*graph, &json, print); !s.ok()) {
+      return Fail(absl::InternalError(absl::StrCat("writing the graph as JSON: ", s.ToString())), 2);
+    }
+    if (out_path.empty()) {
+      std::printf("%s\n", json.c_str());
+      return 0;
+    }
+    if (absl::Status s = WriteStringToFile(out_path, json + "\n"); !s.ok()) return Fail(s, 2);
+    std::printf("map '%s': %llu experiences, %llu links, %llu landmarks written to %s\n", name.c_str(),
+                static_cast<unsigned long long>(graph->total_experiences()),
+                static_cast<unsigned long long>(graph->total_links()),
+                static_cast<unsigned long long>(graph->total_landmarks()), out_path.c_str());
+    return 0;
+  }
+  if (landmark_cmd->parsed()) {
+    absl::StatusOr<v1::Landmark> landmark = client.GetLandmark(name, landmark_id, scale);
+    if (!landmark.ok()) return Fail(landmark.status());
+    if (absl::Status s = WriteStringToFile(out_path, landmark->png()); !s.ok()) return Fail(s, 2);
+    std::printf("landmark %llu of map '%s': %ux%u cells (scale %u) written to %s; %llu experiences, mean %.3f\n",
+                static_cast<unsigned long long>(landmark_id), name.c_str(), landmark->width(), landmark->height(),
+                landmark->scale(), out_path.c_str(),
+                static_cast<unsigned long long>(landmark->landmark().experiences()),
+                landmark->landmark().mean_intensity());
+    for (const v1::LocalizedExperience& e : landmark->experience_poses()) {
+      std::printf("  experience %llu at (%.3f, %.3f, %.3f)\n", static_cast<unsigned long long>(e.experience_id()),
+                  e.pose().x(), e.pose().y(), e.pose().theta());
+    }
     return 0;
   }
   if (localize_cmd->parsed()) {

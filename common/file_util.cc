@@ -12,19 +12,33 @@
 
 namespace ratslam {
 
-absl::StatusOr<std::string> ReadFileToString(const std::string& path) {
+namespace {
+
+using File = std::unique_ptr<FILE, int (*)(FILE*)>;
+
+// `path` opened in `mode`, or why not ("read" or "write" naming the action).
+absl::StatusOr<File> Open(const std::string& path, const char* mode, const char* action) {
   std::error_code ec;
   if (std::filesystem::is_directory(path, ec)) {
     return absl::FailedPreconditionError(absl::StrCat(path, " is a directory, not a file"));
   }
-  const std::unique_ptr<FILE, int (*)(FILE*)> file(std::fopen(path.c_str(), "rb"), &std::fclose);
+  File file(std::fopen(path.c_str(), mode), &std::fclose);
   if (file == nullptr) {
     const int error = errno;
-    const std::string message = absl::StrCat("cannot read ", path, ": ", std::strerror(error));
+    const std::string message = absl::StrCat("cannot ", action, " ", path, ": ", std::strerror(error));
     if (error == ENOENT || error == ENOTDIR) return absl::NotFoundError(message);
-    if (error == EACCES || error == EPERM) return absl::PermissionDeniedError(message);
+    if (error == EACCES || error == EPERM || error == EROFS) return absl::PermissionDeniedError(message);
     return absl::FailedPreconditionError(message);
   }
+  return file;
+}
+
+}  // namespace
+
+absl::StatusOr<std::string> ReadFileToString(const std::string& path) {
+  absl::StatusOr<File> opened = Open(path, "rb", "read");
+  if (!opened.ok()) return opened.status();
+  const File file = *std::move(opened);
   std::string bytes;
   char buffer[1 << 16];
   for (;;) {
@@ -36,6 +50,19 @@ absl::StatusOr<std::string> ReadFileToString(const std::string& path) {
     return absl::DataLossError(absl::StrCat("reading ", path, " failed part way: ", std::strerror(errno)));
   }
   return bytes;
+}
+
+absl::Status WriteStringToFile(const std::string& path, std::string_view bytes) {
+  absl::StatusOr<File> opened = Open(path, "wb", "write");
+  if (!opened.ok()) return opened.status();
+  File file = *std::move(opened);
+  const bool written = std::fwrite(bytes.data(), 1, bytes.size(), file.get()) == bytes.size();
+  // fclose flushes: a full disk may show only there.
+  const bool closed = std::fclose(file.release()) == 0;
+  if (!written || !closed) {
+    return absl::DataLossError(absl::StrCat("writing ", path, " failed part way: ", std::strerror(errno)));
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace ratslam

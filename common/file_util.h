@@ -1,9 +1,11 @@
-// Reading a whole file, with errors a person can act on.
+// Reading and writing a whole file, with errors a person can act on.
 #ifndef RATSLAM_COMMON_FILE_UTIL_H_
 #define RATSLAM_COMMON_FILE_UTIL_H_
 
 #include <string>
+#include <string_view>
 
+#include "absl/status/status.h"
 #include "absl/status/statusor.h"
 
 namespace ratslam {
@@ -12,6 +14,10 @@ namespace ratslam {
 // when it may not be read, FailedPrecondition for a directory, DataLoss when reading fails
 // part way; every message names the path and the system's reason.
 absl::StatusOr<std::string> ReadFileToString(const std::string& path);
+
+// Writes `bytes` to the file at `path`, replacing what it held. The errors of
+// ReadFileToString, and DataLoss when writing fails part way (a full disk).
+absl::Status WriteStringToFile(const std::string& path, std::string_view bytes);
 
 }  // namespace ratslam
 

@@ -4,6 +4,7 @@ add_library(ratslam_server
   config.cc
   executor.cc
   frames.cc
+  handlers/graph.cc
   handlers/localize.cc
   handlers/maps.cc
   handlers/stream.cc

@@ -47,7 +47,8 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
                                    {l.grpc_memory_mib(), "grpc_memory_mib"},
                                    {l.max_concurrent_imports(), "max_concurrent_imports"},
                                    {l.max_concurrent_exports(), "max_concurrent_exports"},
-                                   {l.max_concurrent_localize(), "max_concurrent_localize"}}) {
+                                   {l.max_concurrent_localize(), "max_concurrent_localize"},
+                                   {l.max_concurrent_map_reads(), "max_concurrent_map_reads"}}) {
     if (value == 0) return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at least 1"));
   }
   if (l.grpc_memory_mib() < 64) return absl::InvalidArgumentError("limits.grpc_memory_mib must be at least 64");

@@ -145,6 +145,7 @@ void MapWorker::Apply(FrameTask& task) {
         false);
     return;
   }
+  if (result_.new_template || result_.new_experience || result_.new_link || result_.relaxed) ++version_;
   v1::StreamResponse response;
   *response.mutable_pose() = ToPoseUpdate(task.frame.seq(), result_);
   pending_.push_back(Reply{task.session, std::move(response)});

@@ -89,6 +89,9 @@ class MapWorker {
 
   // For tasks run on the worker thread: the map, its engine, checkpoints.
   storage::LiveMap& live() { return *live_; }
+  // For tasks run on the worker thread: how many frames changed the map (added to it, or
+  // moved its poses) since it was loaded. Tasks see the map as committed.
+  uint64_t version() const { return version_; }
 
   // Sessions attached or queued to attach (any thread).
   int sessions() const { return sessions_.load(); }
@@ -129,6 +132,7 @@ class MapWorker {
   std::vector<Reply> pending_;
   cv::Mat decoded_;
   FrameResult result_;
+  uint64_t version_ = 0;
 
   std::atomic<int> sessions_{0};
   mutable Mutex thresholds_mu_;

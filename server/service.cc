@@ -1,5 +1,6 @@
 #include "server/service.h"
 
+#include "server/handlers/graph.h"
 #include "server/handlers/localize.h"
 #include "server/handlers/maps.h"
 #include "server/handlers/stream.h"
@@ -50,6 +51,16 @@ grpc::ServerReadReactor<v1::ImportMapRequest>* MapServiceImpl::ImportMap(grpc::C
 grpc::ServerUnaryReactor* MapServiceImpl::Localize(grpc::CallbackServerContext* call,
                                                    const v1::LocalizeRequest* request, v1::LocalizeResponse* response) {
   return server::Localize(context_, call, request, response);
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::GetMapGraph(grpc::CallbackServerContext* call,
+                                                      const v1::GetMapGraphRequest* request, v1::MapGraph* response) {
+  return server::GetMapGraph(context_, call, request, response);
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::GetLandmark(grpc::CallbackServerContext* call,
+                                                      const v1::GetLandmarkRequest* request, v1::Landmark* response) {
+  return server::GetLandmark(context_, call, request, response);
 }
 
 }  // namespace ratslam::server

@@ -43,6 +43,10 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
                                                            v1::MapInfo* response) override;
   grpc::ServerUnaryReactor* Localize(grpc::CallbackServerContext* call, const v1::LocalizeRequest* request,
                                      v1::LocalizeResponse* response) override;
+  grpc::ServerUnaryReactor* GetMapGraph(grpc::CallbackServerContext* call, const v1::GetMapGraphRequest* request,
+                                        v1::MapGraph* response) override;
+  grpc::ServerUnaryReactor* GetLandmark(grpc::CallbackServerContext* call, const v1::GetLandmarkRequest* request,
+                                        v1::Landmark* response) override;
 
  private:
   ServiceContext& context_;

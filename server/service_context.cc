@@ -86,6 +86,21 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
   return OpenedMapSession{std::move(session), std::move(worker)};
 }
 
+void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker&)> work,
+                           std::function<void(const absl::Status&)> done) {
+  control.Post([this, map = std::move(map), work = std::move(work), done = std::move(done)] {
+    absl::StatusOr<std::shared_ptr<MapWorker>> worker = registry.Acquire(map);
+    if (!worker.ok()) {
+      done(worker.status());
+      return;
+    }
+    (*worker)->Post([this, work, done](MapWorker& w) {
+      done(work(w));
+      registry.Release(w.name());
+    });
+  });
+}
+
 absl::Status ServiceContext::AcquireSession(const std::string& host) {
   MutexLock lock(&sessions_mu_);
   const uint32_t max = config.limits().max_sessions();

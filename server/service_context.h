@@ -6,6 +6,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -108,6 +109,13 @@ class ServiceContext {
   absl::StatusOr<OpenedMapSession> OpenSession(const v1::OpenSession& open, Access access,
                                                std::shared_ptr<SessionSink> sink);
 
+  // Runs `work` on the worker thread of `map`, with the map to itself between frames and
+  // as committed, loading the map first (on the control executor) when it is not loaded;
+  // then `done` with work's status, or with why the map could not be had, on either
+  // thread. The map stays loaded until `done` has returned.
+  void OnMap(std::string map, std::function<absl::Status(MapWorker&)> work,
+             std::function<void(const absl::Status&)> done);
+
   // Counts a session opened from `host` against limits.max_sessions and
   // limits.max_sessions_per_host; RESOURCE_EXHAUSTED (counting nothing) when one is reached.
   absl::Status AcquireSession(const std::string& host);
@@ -137,7 +145,7 @@ class ServiceContext {
   std::atomic<bool> draining{false};
   const ScratchDir scratch;
   // Calls in flight that hold a payload until answered (limits.max_concurrent_*).
-  std::atomic<uint32_t> imports{0}, exports{0}, localizes{0};
+  std::atomic<uint32_t> imports{0}, exports{0}, localizes{0}, map_reads{0};
 
  private:
   Mutex sessions_mu_;

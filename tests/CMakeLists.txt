@@ -28,6 +28,7 @@ endfunction()
 ratslam_test(core_tests
   test_util_test.cc
   common/check_test.cc
+  common/file_util_test.cc
   core/adaptive_thresholds_test.cc
   core/angles_test.cc
   core/chain_reduced_laplacian_test.cc
@@ -73,6 +74,7 @@ ratslam_test(server_tests
   server/crash_consistency_test.cc
   server/frames_test.cc
   server/hostile_client_test.cc
+  server/map_graph_test.cc
   server/map_worker_test.cc
   server/registry_test.cc
   server/server_test.cc

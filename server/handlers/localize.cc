@@ -86,22 +86,16 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
     }
     recognition_options.rival_ratio = request->rival_ratio();
   }
-  context.control.Post([&context, reactor, request, response, recognition_options, slot] {
-    absl::StatusOr<std::shared_ptr<MapWorker>> worker = context.registry.Acquire(request->map());
-    if (!worker.ok()) {
-      slot->Release();
-      reactor->Finish(context.Reply(worker.status()));
-      return;
-    }
-    (*worker)->Post([&context, reactor, request, response, recognition_options, slot](MapWorker& w) {
-      const absl::Status s =
-          LocalizeOnWorker(w, context.config.limits().max_image_pixels(), *request, recognition_options, response);
-      const std::string name = w.name();
-      slot->Release();
-      reactor->Finish(context.Reply(s));
-      context.registry.Release(name);
-    });
-  });
+  context.OnMap(
+      request->map(),
+      [&context, request, response, recognition_options](MapWorker& worker) {
+        return LocalizeOnWorker(worker, context.config.limits().max_image_pixels(), *request, recognition_options,
+                                response);
+      },
+      [&context, reactor, slot](const absl::Status& status) {
+        slot->Release();
+        reactor->Finish(context.Reply(status));
+      });
   return reactor;
 }
 

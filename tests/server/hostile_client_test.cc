@@ -20,6 +20,7 @@
 
 #include <grpcpp/grpcpp.h>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "common/frame_memory.h"
 #include "gmock/gmock.h"
@@ -336,6 +337,44 @@ TEST_F(HostileClientTest, ALocalizeFloodIsRefusedNotQueued) {
   EXPECT_GT(answered, 0);
   EXPECT_EQ(other, 0);
   EXPECT_TRUE(client_->Localize("loop", image).ok());  // and the slot came back
+}
+
+// Graph pages are held until sent: past limits.max_concurrent_map_reads such calls are
+// refused at once, the rest answered, and the slots come back.
+TEST_F(HostileClientTest, AGraphReadFloodIsRefusedNotQueued) {
+  config_.mutable_limits()->set_max_concurrent_map_reads(1);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  {
+    auto session = client_->OpenSession(Open("loop", "robot"));
+    ASSERT_TRUE(session.ok());
+    EXPECT_EQ(StreamFrames(**session, 0, 300).size(), 300u);
+  }
+  std::atomic<int> refused{0}, answered{0}, other{0};
+  std::vector<std::thread> flood;
+  for (int t = 0; t < 8; ++t) {
+    flood.emplace_back([&, t] {
+      auto client = Connect({});
+      for (int i = 0; i < 200 && refused == 0; ++i) {
+        const absl::Status s =
+            (t + i) % 2 == 0 ? client->GetMapGraphPage("loop").status() : client->GetLandmark("loop", 0).status();
+        if (s.ok()) {
+          ++answered;
+        } else if (s.code() == absl::StatusCode::kResourceExhausted &&
+                   absl::StrContains(s.message(), "max_concurrent_map_reads")) {
+          ++refused;
+        } else {
+          ++other;
+        }
+      }
+    });
+  }
+  for (std::thread& t : flood) t.join();
+  EXPECT_GT(refused, 0);
+  EXPECT_GT(answered, 0);
+  EXPECT_EQ(other, 0);
+  EXPECT_TRUE(client_->GetMapGraphPage("loop").ok());  // and the slot came back
+  EXPECT_TRUE(client_->GetLandmark("loop", 0).ok());
 }
 
 // A stalled upload held its slot for as long as its client kept the connection: one that

@@ -46,6 +46,13 @@ echo "$out" | grep -q "position error  rmse" || fail "no position error against 
 out=$("$client" --server "$addr" localize --map loop --image "$dir/sim/000060.png") || fail "localize: $out"
 echo "$out" | grep -q "^FOUND: landmark" || fail "localize did not find frame 60: $out"
 echo "$out" | grep -q "experience .* at (" || fail "localize gave no experiences: $out"
+# The map's content: the graph as JSON, a landmark as a PNG.
+out=$("$client" --server "$addr" graph loop --out "$dir/graph.json") || fail "graph: $out"
+echo "$out" | grep -q "links, 42 landmarks written to" || fail "graph: $out"
+python3 -c "import json, sys; g = json.load(open(sys.argv[1])); assert len(g['landmarks']) == 42, len(g['landmarks'])" \
+  "$dir/graph.json" || fail "graph.json does not hold 42 landmarks"
+out=$("$client" --server "$addr" landmark loop 41 --out "$dir/landmark.png") || fail "landmark: $out"
+[ "$(head -c 8 "$dir/landmark.png" | od -An -tx1 | tr -d ' ')" = 89504e470d0a1a0a ] || fail "landmark.png is no PNG"
 # A client killed in the middle of its stream: its session ends, not cleanly.
 "$client" --server "$addr" stream --map loop --client doomed --laps 50 --quiet > /dev/null 2>&1 &
 doomed=$!
