@@ -31,6 +31,12 @@ void Executor::Loop() {
     {
       MutexLock lock(&mu_);
       while (!stopping_ && tasks_.empty()) {
+        // With no tick there is nothing to wake for: a timed wait would find its tick
+        // always due, and spin.
+        if (!tick_) {
+          cv_.Wait(&mu_);
+          continue;
+        }
         const auto now = std::chrono::steady_clock::now();
         if (now >= next_tick) break;
         cv_.WaitWithTimeout(&mu_, absl::FromChrono(next_tick - now));

@@ -72,6 +72,7 @@ add_subdirectory(proto)
 
 ratslam_test(server_tests
   server/crash_consistency_test.cc
+  server/executor_test.cc
   server/frames_test.cc
   server/hostile_client_test.cc
   server/map_graph_test.cc
