@@ -231,6 +231,51 @@ absl::StatusOr<v1::MapGraph> MapClient::GetMapGraph(const std::string& map, uint
   return graph;
 }
 
+Watch::~Watch() {
+  if (!finished_ && context_ != nullptr) {
+    context_->TryCancel();
+    Finish().IgnoreError();
+  }
+}
+
+bool Watch::Next(v1::MapEvent* event) {
+  if (first_) {
+    *event = *std::move(first_);
+    first_.reset();
+    return true;
+  }
+  return !finished_ && reader_->Read(event);
+}
+
+void Watch::Cancel() { context_->TryCancel(); }
+
+absl::Status Watch::Finish() {
+  if (!finished_) {
+    // Read what is left, so that Finish has the status.
+    v1::MapEvent ignored;
+    while (reader_->Read(&ignored)) {
+    }
+    finish_status_ = FromGrpc(reader_->Finish());
+    finished_ = true;
+  }
+  return finish_status_;
+}
+
+absl::StatusOr<std::unique_ptr<Watch>> MapClient::WatchMap(const std::string& map) {
+  v1::WatchMapRequest request;
+  request.set_map(map);
+  std::unique_ptr<Watch> watch(new Watch());
+  watch->context_ = NewContext();
+  watch->reader_ = maps_->WatchMap(watch->context_.get(), request);
+  v1::MapEvent first;
+  if (!watch->reader_->Read(&first)) {
+    absl::Status s = watch->Finish();
+    return s.ok() ? absl::InternalError("the server ended the watch before its first event") : s;
+  }
+  watch->first_ = std::move(first);
+  return watch;
+}
+
 absl::StatusOr<v1::Landmark> MapClient::GetLandmark(const std::string& map, uint64_t id, uint32_t scale) {
   v1::GetLandmarkRequest request;
   request.set_map(map);

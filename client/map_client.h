@@ -13,6 +13,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -77,6 +78,31 @@ class Session {
   absl::Status finish_status_;
 };
 
+// A WatchMap call: the map's changes, one event at a time, until cancelled.
+class Watch {
+ public:
+  ~Watch();  // cancels the call if it has not finished
+  Watch(const Watch&) = delete;
+  Watch& operator=(const Watch&) = delete;
+
+  // The next event (the first is the resync that MapClient::WatchMap waited for); false
+  // when the watch has ended (Finish says why). Blocks until one comes.
+  bool Next(v1::MapEvent* event);
+  // Ends the watch from any thread: Next then returns false.
+  void Cancel();
+  // After Next returned false: how the watch ended (CANCELLED after Cancel).
+  absl::Status Finish();
+
+ private:
+  friend class MapClient;
+  Watch() = default;
+  std::unique_ptr<grpc::ClientContext> context_;
+  std::unique_ptr<grpc::ClientReader<v1::MapEvent>> reader_;
+  std::optional<v1::MapEvent> first_;
+  bool finished_ = false;
+  absl::Status finish_status_;
+};
+
 class MapClient {
  public:
   // Makes the channel; the first call connects. InvalidArgument for an unreadable CA file.
@@ -105,6 +131,9 @@ class MapClient {
                                                uint32_t page_size = 0);
   // Every page of one paging, joined into one MapGraph (its map_version the last page's).
   absl::StatusOr<v1::MapGraph> GetMapGraph(const std::string& map, uint32_t page_size = 0);
+  // Watches `map` (WatchMap); waits for the first event, so that a map that does not exist,
+  // a bad token or a server at its limit is the error here.
+  absl::StatusOr<std::unique_ptr<Watch>> WatchMap(const std::string& map);
   // One landmark with its template as a PNG; `scale` 0 for the automatic one.
   absl::StatusOr<v1::Landmark> GetLandmark(const std::string& map, uint64_t id, uint32_t scale = 0);
   // The standard gRPC health check of the whole server: true when SERVING.

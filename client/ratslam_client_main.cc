@@ -6,6 +6,7 @@
 //   ratslam-client --server ADDR stats MAP
 //   ratslam-client --server ADDR graph MAP [--out graph.json]
 //   ratslam-client --server ADDR landmark MAP ID --out landmark.png
+//   ratslam-client --server ADDR watch MAP [--events N] [--json]
 //   ratslam-client --server ADDR localize --map NAME --image FILE
 //   ratslam-client --server ADDR health | health --server-config SERVER_CONFIG
 //
@@ -253,6 +254,59 @@ void PrintStats(const std::string& map, const v1::MapStats& s) {
   std::printf("  last update     %s\n", s.last_update().c_str());
 }
 
+// One line for a watch event: what changed, and where each streaming session is.
+std::string DescribeEvent(const v1::MapEvent& event) {
+  std::string line = absl::StrFormat("v%llu", static_cast<unsigned long long>(event.map_version()));
+  if (event.resync()) absl::StrAppend(&line, " resync (fetch the graph)");
+  for (const auto& [n, what] : {std::pair{event.new_experiences_size(), "experiences"},
+                                {event.new_links_size(), "links"},
+                                {event.new_landmarks_size(), "landmarks"},
+                                {event.moved_ids_size(), "moved"}}) {
+    if (n > 0)
+      absl::StrAppend(&line, absl::StrFormat(" %s%d %s", std::string_view(what) == "moved" ? "" : "+", n, what));
+  }
+  for (const v1::SessionChange& c : event.session_changes()) {
+    absl::StrAppend(&line, absl::StrFormat(" | session %llu (%s) %s", static_cast<unsigned long long>(c.session_id()),
+                                           c.client_name(), c.opened() ? "opened" : "ended"));
+  }
+  for (const v1::SessionPose& p : event.sessions()) {
+    absl::StrAppend(&line, absl::StrFormat(" | %s at (%.2f, %.2f, %.2f)", p.client_name(), p.pose().x(), p.pose().y(),
+                                           p.pose().theta()));
+    if (p.has_experience()) absl::StrAppend(&line, " exp ", p.experience_id());
+    if (p.loop_closure()) absl::StrAppend(&line, " LOOP CLOSURE");
+  }
+  if (event.has_stats()) {
+    const v1::MapStats& s = event.stats();
+    absl::StrAppend(&line, absl::StrFormat(" | map %llu landmarks, %llu experiences, %llu links",
+                                           static_cast<unsigned long long>(s.landmarks()),
+                                           static_cast<unsigned long long>(s.experiences()),
+                                           static_cast<unsigned long long>(s.links())));
+  }
+  return line;
+}
+
+int WatchMap(MapClient& client, const std::string& map, uint64_t max_events, bool json) {
+  absl::StatusOr<std::unique_ptr<Watch>> watch = client.WatchMap(map);
+  if (!watch.ok()) return Fail(watch.status());
+  v1::MapEvent event;
+  uint64_t events = 0;
+  google::protobuf::util::JsonPrintOptions print;
+  while ((max_events == 0 || events < max_events) && (*watch)->Next(&event)) {
+    ++events;
+    if (json) {
+      std::string line;
+      (void)google::protobuf::util::MessageToJsonString(event, &line, print);
+      std::printf("%s\n", line.c_str());
+    } else {
+      std::printf("%s\n", DescribeEvent(event).c_str());
+    }
+    std::fflush(stdout);
+  }
+  if (max_events != 0 && events == max_events) return 0;
+  if (absl::Status s = (*watch)->Finish(); !s.ok()) return Fail(s);
+  return 0;
+}
+
 // `health --server-config FILE`: the address and credentials that reach the server this
 // config describes from its own host (its container, in the Docker image): its listen
 // port on loopback (on the listen host itself when that is one address, not every
@@ -339,6 +393,12 @@ int Main(int argc, char** argv) {
   landmark_cmd->add_option("--out", out_path, "the PNG file to write")->required();
   landmark_cmd->add_option("--scale", scale, "pixels per template cell (0: at least 240 pixels wide)")
       ->check(CLI::Range(0, 32));
+  uint64_t max_events = 0;
+  bool watch_json = false;
+  CLI::App* watch_cmd = app.add_subcommand("watch", "print a map's changes as they happen, until interrupted");
+  watch_cmd->add_option("map", name)->required();
+  watch_cmd->add_option("--events", max_events, "stop after this many events (0: never)");
+  watch_cmd->add_flag("--json", watch_json, "one JSON object per event (protobuf's JSON form)");
   std::string image_path;
   CLI::App* localize_cmd = app.add_subcommand("localize", "which landmark one image shows, and where it was seen");
   localize_cmd->add_option("--map", name)->required();
@@ -451,6 +511,7 @@ int Main(int argc, char** argv) {
                 static_cast<unsigned long long>(graph->total_landmarks()), out_path.c_str());
     return 0;
   }
+  if (watch_cmd->parsed()) return WatchMap(client, name, max_events, watch_json);
   if (landmark_cmd->parsed()) {
     absl::StatusOr<v1::Landmark> landmark = client.GetLandmark(name, landmark_id, scale);
     if (!landmark.ok()) return Fail(landmark.status());

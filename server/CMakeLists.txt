@@ -9,12 +9,15 @@ add_library(ratslam_server
   handlers/maps.cc
   handlers/stream.cc
   handlers/transfers.cc
+  handlers/watch.cc
+  map_content.cc
   map_worker.cc
   registry.cc
   scratch_dir.cc
   server.cc
   service.cc
   service_context.cc
+  watch_hub.cc
   status.cc
 )
 target_link_libraries(ratslam_server

@@ -48,10 +48,14 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
                                    {l.max_concurrent_imports(), "max_concurrent_imports"},
                                    {l.max_concurrent_exports(), "max_concurrent_exports"},
                                    {l.max_concurrent_localize(), "max_concurrent_localize"},
-                                   {l.max_concurrent_map_reads(), "max_concurrent_map_reads"}}) {
+                                   {l.max_concurrent_map_reads(), "max_concurrent_map_reads"},
+                                   {l.max_watchers(), "max_watchers"}}) {
     if (value == 0) return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at least 1"));
   }
   if (l.grpc_memory_mib() < 64) return absl::InvalidArgumentError("limits.grpc_memory_mib must be at least 64");
+  if (l.max_watch_event_bytes() < 4096) {
+    return absl::InvalidArgumentError("limits.max_watch_event_bytes must be at least 4096");
+  }
   for (const auto& [value, key] : {std::pair{l.keepalive_s(), "keepalive_s"},
                                    {l.max_connection_idle_s(), "max_connection_idle_s"},
                                    {l.session_idle_timeout_s(), "session_idle_timeout_s"}}) {

@@ -1,11 +1,13 @@
 #include "server/map_worker.h"
 
 #include <algorithm>
+#include <cmath>
 #include <system_error>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
 #include "server/frames.h"
+#include "server/map_content.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
 
@@ -21,9 +23,11 @@ MapWorker::ThresholdsNow ThresholdsOf(const Map& map) {
 }  // namespace
 
 absl::StatusOr<std::shared_ptr<MapWorker>> MapWorker::Start(std::unique_ptr<storage::LiveMap> live,
-                                                            const WorkerOptions& options) {
+                                                            const WorkerOptions& options,
+                                                            std::shared_ptr<MapWatchers> watchers) {
+  if (watchers == nullptr) watchers = std::make_shared<MapWatchers>();
   try {
-    return std::make_shared<MapWorker>(std::move(live), options);
+    return std::make_shared<MapWorker>(std::move(live), options, std::move(watchers));
   } catch (const std::system_error& e) {
     return absl::ResourceExhaustedError(
         absl::StrCat("the system refused the map's worker thread (", e.what(),
@@ -31,11 +35,16 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapWorker::Start(std::unique_ptr<stor
   }
 }
 
-MapWorker::MapWorker(std::unique_ptr<storage::LiveMap> live, const WorkerOptions& options)
+MapWorker::MapWorker(std::unique_ptr<storage::LiveMap> live, const WorkerOptions& options,
+                     std::shared_ptr<MapWatchers> watchers)
     : name_(live->name()),
       options_(live->map().options()),
       worker_options_(options),
       live_(std::move(live)),
+      watchers_(std::move(watchers)),
+      told_experiences_(live_->map().graph().size()),
+      told_links_(static_cast<uint32_t>(live_->map().graph().links().size())),
+      told_landmarks_(live_->map().templates().size()),
       thresholds_(ThresholdsOf(live_->map())),
       thread_([this] { Loop(); }) {}
 
@@ -74,6 +83,7 @@ void MapWorker::Attach(std::shared_ptr<WorkerSession> session, v1::StreamRespons
     }
     session->live = *live;
     w.attached_.push_back(session);
+    w.NoteSessionChange(*session, true);
     opened.mutable_opened()->set_landmarks(w.live_->map().templates().size());
     opened.mutable_opened()->set_experiences(w.live_->map().graph().size());
     session->sink->OnResponse(std::move(opened));
@@ -118,6 +128,7 @@ void MapWorker::Loop() {
       }
     }
     Flush();
+    Publish();
     // The frames are committed; a failed checkpoint's poses and agent states wait for the
     // next try.
     live_->CheckpointIfDue().IgnoreError();
@@ -145,9 +156,27 @@ void MapWorker::Apply(FrameTask& task) {
         false);
     return;
   }
-  if (result_.new_template || result_.new_experience || result_.new_link || result_.relaxed) ++version_;
+  if (result_.new_template || result_.new_experience || result_.new_link || result_.relaxed) watchers_->CountChange();
   v1::StreamResponse response;
   *response.mutable_pose() = ToPoseUpdate(task.frame.seq(), result_);
+  if (watchers_->watched()) {
+    // The session's latest pose replaces an earlier one of the same event.
+    const auto sessions = event_.mutable_sessions();
+    auto it = std::find_if(sessions->begin(), sessions->end(),
+                           [&](const v1::SessionPose& p) { return p.session_id() == session.id(); });
+    v1::SessionPose* pose = it != sessions->end() ? &*it : event_.add_sessions();
+    const v1::PoseUpdate& update = response.pose();
+    pose->set_session_id(session.id());
+    pose->set_client_name(session.opened.session.client_name);
+    pose->set_mode(session.mode() == storage::SessionMode::kMapping ? v1::OpenSession::MODE_MAPPING
+                                                                    : v1::OpenSession::MODE_LOCALIZATION);
+    *pose->mutable_pose() = update.pose();
+    pose->set_has_experience(update.has_experience());
+    pose->set_experience_id(update.experience_id());
+    *pose->mutable_landmark() = update.landmark();
+    pose->set_loop_closure(update.loop_closure());
+    pose->set_seq(update.seq());
+  }
   pending_.push_back(Reply{task.session, std::move(response)});
 }
 
@@ -186,6 +215,7 @@ void MapWorker::End(const std::shared_ptr<WorkerSession>& session, const absl::S
   absl::Status saved = live_->End(std::exchange(session->live, nullptr), cleanly && !session->abandoned);
   attached_.erase(std::remove(attached_.begin(), attached_.end(), session), attached_.end());
   --sessions_;
+  NoteSessionChange(*session, false);
   absl::Status final_status = status;
   if (final_status.ok() && !saved.ok()) {
     final_status = absl::Status(saved.code(), absl::StrCat("closing the session: ", saved.message()));
@@ -200,6 +230,81 @@ void MapWorker::End(const std::shared_ptr<WorkerSession>& session, const absl::S
                  ForLog(final_status));
   }
   session->sink->OnEnded(final_status);
+}
+
+void MapWorker::NoteSessionChange(const WorkerSession& session, bool opened) {
+  if (!watchers_->watched()) return;
+  v1::SessionChange* change = event_.add_session_changes();
+  change->set_session_id(session.id());
+  change->set_client_name(session.opened.session.client_name);
+  change->set_mode(session.mode() == storage::SessionMode::kMapping ? v1::OpenSession::MODE_MAPPING
+                                                                    : v1::OpenSession::MODE_LOCALIZATION);
+  change->set_opened(opened);
+}
+
+void MapWorker::Publish() {
+  const Map& map = live_->map();
+  const auto experiences = map.graph().experiences();
+  const auto links = static_cast<uint32_t>(map.graph().links().size());
+  const uint32_t landmarks = map.templates().size();
+  if (!watchers_->watched()) {
+    // Nobody to tell: what a watcher joining later needs comes from GetMapGraph.
+    watching_ = false;
+    told_poses_.clear();
+    event_.Clear();
+    told_experiences_ = static_cast<uint32_t>(experiences.size());
+    told_links_ = links;
+    told_landmarks_ = landmarks;
+    return;
+  }
+  if (!watching_) {
+    watching_ = true;
+    told_poses_.clear();
+    for (uint32_t id = 0; id < told_experiences_; ++id) {
+      told_poses_.push_back({experiences[id].x, experiences[id].y, experiences[id].th});
+    }
+  }
+  // Moves too small to see are not worth a message: a relaxed graph moves every pose a
+  // little on every frame.
+  static constexpr double kMovedMetres = 1e-3, kMovedRadians = 1e-3;
+  for (uint32_t id = 0; id < told_experiences_; ++id) {
+    const Experience& e = experiences[id];
+    Pose2D& told = told_poses_[id];
+    if (std::abs(e.x - told.x) > kMovedMetres || std::abs(e.y - told.y) > kMovedMetres ||
+        std::abs(e.th - told.theta) > kMovedRadians) {
+      told = {e.x, e.y, e.th};
+      event_.add_moved_ids(id);
+      event_.add_moved_x(e.x);
+      event_.add_moved_y(e.y);
+      event_.add_moved_theta(e.th);
+    }
+  }
+  for (; told_experiences_ < experiences.size(); ++told_experiences_) {
+    ToGraphExperience(map, told_experiences_, event_.add_new_experiences());
+    const Experience& e = experiences[told_experiences_];
+    told_poses_.push_back({e.x, e.y, e.th});
+  }
+  for (; told_links_ < links; ++told_links_) ToGraphLink(map, told_links_, event_.add_new_links());
+  for (; told_landmarks_ < landmarks; ++told_landmarks_)
+    ToGraphLandmark(map, told_landmarks_, event_.add_new_landmarks());
+  if (event_.new_experiences_size() + event_.new_links_size() + event_.new_landmarks_size() + event_.moved_ids_size() +
+          event_.sessions_size() + event_.session_changes_size() ==
+      0) {
+    return;
+  }
+  event_.set_map_version(watchers_->version());
+  v1::MapStats* stats = event_.mutable_stats();
+  stats->set_landmarks(landmarks);
+  stats->set_experiences(experiences.size());
+  stats->set_links(links);
+  stats->set_open_sessions(attached_.size());
+  const ThresholdsNow now = ThresholdsOf(map);
+  stats->set_create_threshold(now.thresholds.create);
+  stats->set_recognize_threshold(now.thresholds.recognize);
+  stats->set_adaptive_thresholds(map.adaptive_thresholds() != nullptr);
+  stats->set_threshold_samples(now.samples);
+  watchers_->Publish(event_);
+  event_.Clear();
 }
 
 }  // namespace ratslam::server

@@ -21,6 +21,7 @@
 #include "common/mutex.h"
 #include "core/engine.h"
 #include "ratslam/v1/slam.pb.h"
+#include "server/watch_hub.h"
 #include "storage/live_map.h"
 #include "storage/map_store.h"
 
@@ -62,10 +63,13 @@ class MapWorker {
  public:
   // Takes over `live` (a map open in the store) and starts the worker's thread;
   // ResourceExhausted when the system refuses it.
+  // The map's changes go to `watchers` (its own, unwatched, when null).
   static absl::StatusOr<std::shared_ptr<MapWorker>> Start(std::unique_ptr<storage::LiveMap> live,
-                                                          const WorkerOptions& options);
+                                                          const WorkerOptions& options,
+                                                          std::shared_ptr<MapWatchers> watchers = nullptr);
   // Start's work; throws std::system_error when the thread cannot start.
-  MapWorker(std::unique_ptr<storage::LiveMap> live, const WorkerOptions& options);
+  MapWorker(std::unique_ptr<storage::LiveMap> live, const WorkerOptions& options,
+            std::shared_ptr<MapWatchers> watchers);
   // Ends any session still attached (not cleanly), checkpoints, joins.
   ~MapWorker();
   MapWorker(const MapWorker&) = delete;
@@ -89,9 +93,9 @@ class MapWorker {
 
   // For tasks run on the worker thread: the map, its engine, checkpoints.
   storage::LiveMap& live() { return *live_; }
-  // For tasks run on the worker thread: how many frames changed the map (added to it, or
-  // moved its poses) since it was loaded. Tasks see the map as committed.
-  uint64_t version() const { return version_; }
+  // How many frames changed the map (MapWatchers::version). Tasks on the worker thread
+  // see the map as committed, at this version.
+  uint64_t version() const { return watchers_->version(); }
 
   // Sessions attached or queued to attach (any thread).
   int sessions() const { return sessions_.load(); }
@@ -121,6 +125,9 @@ class MapWorker {
   void Flush();
   void End(const std::shared_ptr<WorkerSession>& session, const absl::Status& status, bool cleanly);
   void Enqueue(Task task);
+  // Sends the watchers what changed since the last time (worker thread, after a commit).
+  void Publish();
+  void NoteSessionChange(const WorkerSession& session, bool opened);
 
   const std::string name_;
   const RatSlamOptions options_;
@@ -132,7 +139,13 @@ class MapWorker {
   std::vector<Reply> pending_;
   cv::Mat decoded_;
   FrameResult result_;
-  uint64_t version_ = 0;
+  // What the watchers were told: the map's sizes, and (while watched) every experience's
+  // pose; the changes not yet published.
+  const std::shared_ptr<MapWatchers> watchers_;
+  bool watching_ = false;
+  uint32_t told_experiences_ = 0, told_links_ = 0, told_landmarks_ = 0;
+  std::vector<Pose2D> told_poses_;
+  v1::MapEvent event_;
 
   std::atomic<int> sessions_{0};
   mutable Mutex thresholds_mu_;

@@ -12,8 +12,8 @@
 namespace ratslam::server {
 
 MapRegistry::MapRegistry(storage::MapStore& store, const WorkerOptions& options, std::chrono::seconds idle_unload,
-                         const v1::ServerConfig::Limits& limits)
-    : store_(store), options_(options), idle_unload_(idle_unload), limits_(limits) {}
+                         const v1::ServerConfig::Limits& limits, WatchHub* watch_hub)
+    : store_(store), options_(options), idle_unload_(idle_unload), limits_(limits), watch_hub_(watch_hub) {}
 
 MapRegistry::~MapRegistry() {
   absl::flat_hash_map<std::string, Entry> maps;
@@ -70,7 +70,8 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
   absl::StatusOr<std::unique_ptr<storage::LiveMap>> live = storage::LiveMap::Open(
       store_, name, std::move(*map), {.checkpoint_every_frames = options_.checkpoint_every_frames});
   absl::StatusOr<std::shared_ptr<MapWorker>> worker =
-      live.ok() ? MapWorker::Start(std::move(*live), options_) : live.status();
+      live.ok() ? MapWorker::Start(std::move(*live), options_, watch_hub_ ? watch_hub_->For(name) : nullptr)
+                : live.status();
   if (!worker.ok()) {
     uncount();
     spdlog::warn("map '{}' not loaded: {}", ForLog(name), ForLog(worker.status()));

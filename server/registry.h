@@ -14,6 +14,7 @@
 #include "common/mutex.h"
 #include "ratslam/v1/server.pb.h"
 #include "server/map_worker.h"
+#include "server/watch_hub.h"
 #include "storage/map_store.h"
 
 namespace ratslam::server {
@@ -22,8 +23,9 @@ class MapRegistry {
  public:
   // `limits`: max_map_threads over every loaded map, and the options' caps
   // (CheckOptionsWithinLimits), which a stored map must keep to be loaded.
+  // `watch_hub`, when given, gets every loaded map's changes (it must outlive the registry).
   MapRegistry(storage::MapStore& store, const WorkerOptions& options, std::chrono::seconds idle_unload,
-              const v1::ServerConfig::Limits& limits);
+              const v1::ServerConfig::Limits& limits, WatchHub* watch_hub = nullptr);
   ~MapRegistry();  // unloads every map (their workers checkpoint)
 
   // The map's worker, loading the map first if it is not in memory, with one more user.
@@ -65,6 +67,7 @@ class MapRegistry {
   const WorkerOptions options_;
   const std::chrono::seconds idle_unload_;
   const v1::ServerConfig::Limits limits_;
+  WatchHub* const watch_hub_;
   Mutex mu_;
   absl::flat_hash_map<std::string, Entry> maps_ ABSL_GUARDED_BY(mu_);
   uint32_t threads_ ABSL_GUARDED_BY(mu_) = 0;  // MapThreads of every loaded map

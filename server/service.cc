@@ -5,6 +5,7 @@
 #include "server/handlers/maps.h"
 #include "server/handlers/stream.h"
 #include "server/handlers/transfers.h"
+#include "server/handlers/watch.h"
 
 namespace ratslam::server {
 
@@ -61,6 +62,11 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetMapGraph(grpc::CallbackServerContex
 grpc::ServerUnaryReactor* MapServiceImpl::GetLandmark(grpc::CallbackServerContext* call,
                                                       const v1::GetLandmarkRequest* request, v1::Landmark* response) {
   return server::GetLandmark(context_, call, request, response);
+}
+
+grpc::ServerWriteReactor<v1::MapEvent>* MapServiceImpl::WatchMap(grpc::CallbackServerContext* call,
+                                                                 const v1::WatchMapRequest* request) {
+  return NewWatchReactor(context_, call, *request);
 }
 
 }  // namespace ratslam::server

@@ -45,6 +45,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
                                      v1::LocalizeResponse* response) override;
   grpc::ServerUnaryReactor* GetMapGraph(grpc::CallbackServerContext* call, const v1::GetMapGraphRequest* request,
                                         v1::MapGraph* response) override;
+  grpc::ServerWriteReactor<v1::MapEvent>* WatchMap(grpc::CallbackServerContext* call,
+                                                   const v1::WatchMapRequest* request) override;
   grpc::ServerUnaryReactor* GetLandmark(grpc::CallbackServerContext* call, const v1::GetLandmarkRequest* request,
                                         v1::Landmark* response) override;
 

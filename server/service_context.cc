@@ -26,7 +26,7 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
       registry(*store,
                WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames(),
                              config.limits().max_image_pixels()},
-               std::chrono::seconds(config.limits().idle_unload_s()), config.limits()),
+               std::chrono::seconds(config.limits().idle_unload_s()), config.limits(), &watch_hub),
       scratch(std::move(scratch_dir)),
       control([this] {
         registry.UnloadIdle();

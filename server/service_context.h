@@ -29,6 +29,7 @@
 #include "server/map_worker.h"
 #include "server/registry.h"
 #include "server/scratch_dir.h"
+#include "server/watch_hub.h"
 #include "storage/map_store.h"
 
 namespace ratslam::server {
@@ -141,11 +142,12 @@ class ServiceContext {
   const v1::ServerConfig config;
   const std::unique_ptr<storage::MapStore> store;
   const AccessTokens tokens;
+  WatchHub watch_hub;  // before the registry, which publishes to it
   MapRegistry registry;
   std::atomic<bool> draining{false};
   const ScratchDir scratch;
   // Calls in flight that hold a payload until answered (limits.max_concurrent_*).
-  std::atomic<uint32_t> imports{0}, exports{0}, localizes{0}, map_reads{0};
+  std::atomic<uint32_t> imports{0}, exports{0}, localizes{0}, map_reads{0}, watchers{0};
 
  private:
   Mutex sessions_mu_;

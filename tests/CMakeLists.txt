@@ -76,6 +76,7 @@ ratslam_test(server_tests
   server/frames_test.cc
   server/hostile_client_test.cc
   server/map_graph_test.cc
+  server/map_watch_test.cc
   server/map_worker_test.cc
   server/registry_test.cc
   server/server_test.cc

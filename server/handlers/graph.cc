@@ -1,9 +1,7 @@
 #include "server/handlers/graph.h"
 
 #include <algorithm>
-#include <cmath>
 #include <memory>
-#include <numeric>
 #include <string>
 #include <vector>
 
@@ -14,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
 #include "ratslam/v1/server.pb.h"
+#include "server/map_content.h"
 #include "server/reactor.h"
 
 namespace ratslam::server {
@@ -53,34 +52,6 @@ absl::StatusOr<v1::GraphPageToken> ParsePageToken(const v1::GetMapGraphRequest& 
   return token;
 }
 
-void FillLandmark(const Map& map, uint32_t id, v1::GraphLandmark* out) {
-  const std::span<const uint8_t> cells = map.templates().cells(id);
-  out->set_id(id);
-  out->set_experiences(map.template_info(id).experiences.size());
-  const uint64_t sum = std::accumulate(cells.begin(), cells.end(), uint64_t{0});
-  out->set_mean_intensity(cells.empty() ? 0.0 : static_cast<double>(sum) / (255.0 * cells.size()));
-}
-
-void FillExperience(const Map& map, uint32_t id, v1::GraphExperience* out) {
-  const Experience& e = map.graph().experience(id);
-  out->set_id(id);
-  out->mutable_pose()->set_x(e.x);
-  out->mutable_pose()->set_y(e.y);
-  out->mutable_pose()->set_theta(e.th);
-  out->set_landmark_id(e.template_id);
-}
-
-void FillLink(const Map& map, uint32_t id, v1::GraphLink* out) {
-  const Link& l = map.graph().links()[id];
-  out->set_id(id);
-  out->set_from(l.from);
-  out->set_to(l.to);
-  out->set_dx(l.d * std::cos(l.heading));
-  out->set_dy(l.d * std::sin(l.heading));
-  out->set_dtheta(l.facing);
-  out->set_loop_closure(l.kind == LinkKind::kLoopClosure);
-}
-
 // One page of the paging `token` describes (a first page when it holds no totals yet).
 absl::Status GraphPage(const MapWorker& worker, const Map& map, v1::GraphPageToken token, uint32_t page_size,
                        v1::MapGraph* response) {
@@ -105,11 +76,11 @@ absl::Status GraphPage(const MapWorker& worker, const Map& map, v1::GraphPageTok
   response->set_map_version(worker.version());
   for (uint64_t i = token.next(); i < end; ++i) {
     if (i < first_link) {
-      FillExperience(map, static_cast<uint32_t>(i), response->add_experiences());
+      ToGraphExperience(map, static_cast<uint32_t>(i), response->add_experiences());
     } else if (i < first_landmark) {
-      FillLink(map, static_cast<uint32_t>(i - first_link), response->add_links());
+      ToGraphLink(map, static_cast<uint32_t>(i - first_link), response->add_links());
     } else {
-      FillLandmark(map, static_cast<uint32_t>(i - first_landmark), response->add_landmarks());
+      ToGraphLandmark(map, static_cast<uint32_t>(i - first_landmark), response->add_landmarks());
     }
   }
   if (end < total) {
@@ -138,7 +109,7 @@ absl::Status LandmarkOf(const MapWorker& worker, const Map& map, uint64_t id, ui
   }
   std::vector<uint8_t> png;
   if (!cv::imencode(".png", image, png)) return absl::InternalError("encoding the landmark as PNG failed");
-  FillLandmark(map, landmark, out->mutable_landmark());
+  ToGraphLandmark(map, landmark, out->mutable_landmark());
   out->set_png(png.data(), png.size());
   out->set_width(width);
   out->set_height(height);

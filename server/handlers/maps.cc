@@ -5,6 +5,7 @@
 #include <utility>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
 #include "core/options.h"
 #include "server/reactor.h"
@@ -76,33 +77,39 @@ grpc::ServerUnaryReactor* DeleteMap(ServiceContext& context, grpc::CallbackServe
   return OnControl(context, call, Access::kWrite, [&context, request]() -> absl::Status {
     RATSLAM_RETURN_IF_ERROR(context.store->GetMap(request->name()).status());
     RATSLAM_RETURN_IF_ERROR(context.registry.Unload(request->name()));
-    return context.store->DeleteMap(request->name());
+    RATSLAM_RETURN_IF_ERROR(context.store->DeleteMap(request->name()));
+    context.watch_hub.EndAll(request->name(),
+                             absl::NotFoundError(absl::StrCat("map '", request->name(), "' was deleted")));
+    return absl::OkStatus();
   });
+}
+
+absl::Status FillMapStats(ServiceContext& context, const std::string& map, v1::MapStats* response) {
+  RATSLAM_ASSIGN_OR_RETURN(const storage::MapStats stats, context.store->GetStats(map));
+  response->set_landmarks(stats.templates);
+  response->set_experiences(stats.experiences);
+  response->set_links(stats.links);
+  response->set_sessions(stats.sessions);
+  response->set_open_sessions(stats.open_sessions);
+  response->set_template_bytes(stats.template_bytes);
+  response->set_graph_bytes(stats.graph_bytes);
+  response->set_bytes_on_disk(stats.map_bytes);
+  response->set_database_bytes(stats.database_bytes);
+  response->set_last_update(stats.last_update);
+  // A loaded map's thresholds are newer than the last ones checkpointed.
+  MapWorker::ThresholdsNow now{stats.thresholds, stats.threshold_samples};
+  if (const std::shared_ptr<MapWorker> worker = context.registry.Find(map)) now = worker->thresholds();
+  response->set_create_threshold(now.thresholds.create);
+  response->set_recognize_threshold(now.thresholds.recognize);
+  response->set_adaptive_thresholds(stats.adaptive_thresholds);
+  response->set_threshold_samples(now.samples);
+  return absl::OkStatus();
 }
 
 grpc::ServerUnaryReactor* GetMapStats(ServiceContext& context, grpc::CallbackServerContext* call,
                                       const v1::GetMapStatsRequest* request, v1::MapStats* response) {
-  return OnControl(context, call, Access::kRead, [&context, request, response]() -> absl::Status {
-    RATSLAM_ASSIGN_OR_RETURN(const storage::MapStats stats, context.store->GetStats(request->map()));
-    response->set_landmarks(stats.templates);
-    response->set_experiences(stats.experiences);
-    response->set_links(stats.links);
-    response->set_sessions(stats.sessions);
-    response->set_open_sessions(stats.open_sessions);
-    response->set_template_bytes(stats.template_bytes);
-    response->set_graph_bytes(stats.graph_bytes);
-    response->set_bytes_on_disk(stats.map_bytes);
-    response->set_database_bytes(stats.database_bytes);
-    response->set_last_update(stats.last_update);
-    // A loaded map's thresholds are newer than the last ones checkpointed.
-    MapWorker::ThresholdsNow now{stats.thresholds, stats.threshold_samples};
-    if (const std::shared_ptr<MapWorker> worker = context.registry.Find(request->map())) now = worker->thresholds();
-    response->set_create_threshold(now.thresholds.create);
-    response->set_recognize_threshold(now.thresholds.recognize);
-    response->set_adaptive_thresholds(stats.adaptive_thresholds);
-    response->set_threshold_samples(now.samples);
-    return absl::OkStatus();
-  });
+  return OnControl(context, call, Access::kRead,
+                   [&context, request, response] { return FillMapStats(context, request->map(), response); });
 }
 
 }  // namespace ratslam::server

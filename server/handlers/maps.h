@@ -3,8 +3,11 @@
 #ifndef RATSLAM_SERVER_HANDLERS_MAPS_H_
 #define RATSLAM_SERVER_HANDLERS_MAPS_H_
 
+#include <string>
+
 #include <grpcpp/grpcpp.h>
 
+#include "absl/status/status.h"
 #include "ratslam/v1/slam.pb.h"
 #include "server/service_context.h"
 
@@ -20,6 +23,9 @@ grpc::ServerUnaryReactor* DeleteMap(ServiceContext& context, grpc::CallbackServe
                                     const v1::DeleteMapRequest* request);
 grpc::ServerUnaryReactor* GetMapStats(ServiceContext& context, grpc::CallbackServerContext* call,
                                       const v1::GetMapStatsRequest* request, v1::MapStats* response);
+
+// GetMapStats's answer for `map` (control executor: it reads the store).
+absl::Status FillMapStats(ServiceContext& context, const std::string& map, v1::MapStats* response);
 
 // `info` as MapService answers it, with the sessions open on the map now.
 void FillMapInfo(const storage::MapInfo& info, int open_sessions, v1::MapInfo* out);

@@ -248,6 +248,8 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     }();
     file_ = ScratchFile();  // removed
     if (!info.ok()) return info.status();
+    // Whoever watched the name saw another map: they fetch this one.
+    context_.watch_hub.Resync(info->name);
     FillMapInfo(*info, 0, response_);
     return absl::OkStatus();
   }

@@ -32,7 +32,15 @@ for s in ratslam.v1.SlamService ratslam.v1.MapService grpc.health.v1.Health; do
   echo "$services" | grep -qx "$s" || fail "reflection does not list $s: $services"
 done
 "$client" --server "$addr" maps create loop --config "$config" | grep -q "created map 'loop'" || fail "create"
+# A watcher sees the stream below as it happens: the session open, experiences, poses.
+"$client" --server "$addr" watch loop --events 30 > "$dir/watch.log" 2>&1 &
+watcher=$!
+for _ in $(seq 100); do grep -q "resync" "$dir/watch.log" && break; sleep 0.1; done
 out=$("$client" --server "$addr" stream --map loop --quiet --out "$dir/traj.tum") || fail "stream: $out"
+wait "$watcher" || fail "watch: $(cat "$dir/watch.log")"
+grep -q "^v0 resync" "$dir/watch.log" || fail "watch began without a resync: $(cat "$dir/watch.log")"
+grep -q "session 1 (ratslam-client@[0-9]*) opened" "$dir/watch.log" || fail "watch missed the session: $(cat "$dir/watch.log")"
+grep -q "+[0-9]* experiences.* at (" "$dir/watch.log" || fail "watch showed no experience or pose: $(cat "$dir/watch.log")"
 echo "$out" | grep -q "749 of 749 answered" || fail "not every frame answered: $out"
 echo "$out" | grep -q "42 created" || fail "unexpected landmarks: $out"
 [ "$(grep -vc '^#' "$dir/traj.tum")" = 749 ] || fail "trajectory has not 749 poses"

@@ -1,0 +1,221 @@
+#include "server/handlers/watch.h"
+
+#include <memory>
+#include <string>
+#include <utility>
+
+#include "server/handlers/maps.h"
+#include "server/reactor.h"
+
+namespace ratslam::server {
+namespace {
+
+class WatchReactor;
+
+// What the map's worker, the server's housekeeping and the reactor share: the changes not
+// sent yet, coalesced into one event, and whose turn it is to act on the call. Only the
+// thread that set writing_ starts a write, and only the one that set finishing_ finishes,
+// after the write in flight is done; neither calls gRPC under mu_, since gRPC may run the
+// reaction inline.
+class WatchLink final : public MapWatcher, public OpenStream, public std::enable_shared_from_this<WatchLink> {
+ public:
+  WatchLink(const ServiceContext& context, WatchReactor* reactor)
+      : context_(context), reactor_(reactor), max_event_bytes_(context.config.limits().max_watch_event_bytes()) {}
+
+  void Offer(const v1::MapEvent& event) override {
+    Action action;
+    {
+      MutexLock lock(&mu_);
+      if (finishing_) return;
+      version_ = event.map_version();
+      if (event.has_stats()) stats_ = event.stats();
+      if (event.resync()) resync_ = true;
+      if (!resync_) {
+        pending_.MergeFrom(event);
+        pending_bytes_ += event.ByteSizeLong();
+        // Fallen behind by this much: dropping the changes and asking for a fetch of the
+        // graph costs the watcher less than the server holding them.
+        if (pending_bytes_ > max_event_bytes_) resync_ = true;
+      }
+      action = NextLocked();
+    }
+    Do(action);
+  }
+  void End(const absl::Status& status) override {
+    Action action;
+    {
+      MutexLock lock(&mu_);
+      if (!finish_asked_) {
+        finish_asked_ = true;
+        final_status_ = context_.Reply(status);
+      }
+      action = NextLocked();
+    }
+    Do(action);
+  }
+  void Drain() override { End(absl::UnavailableError("the server is shutting down")); }
+  // A watch is meant to last: it holds at most one bounded event, not a session.
+  void EndIfIdleSince(std::chrono::steady_clock::time_point, uint32_t) override {}
+
+  // The first event: a resync with the map's statistics.
+  void Start(const v1::MapStats& stats, uint64_t version) {
+    v1::MapEvent first;
+    first.set_resync(true);
+    first.set_map_version(version);
+    *first.mutable_stats() = stats;
+    Offer(first);
+  }
+  void WriteDone(bool ok) {
+    Action action;
+    {
+      MutexLock lock(&mu_);
+      writing_ = false;
+      if (!ok && !finish_asked_) {
+        finish_asked_ = true;
+        final_status_ = grpc::Status(grpc::StatusCode::CANCELLED, "the client went away");
+      }
+      action = NextLocked();
+    }
+    Do(action);
+  }
+  bool finishing() {
+    MutexLock lock(&mu_);
+    return finishing_;
+  }
+
+ private:
+  struct Action {
+    enum { kNone, kWrite, kFinish } what = kNone;
+    grpc::Status status;
+  };
+
+  Action NextLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    if (writing_ || finishing_) return {};
+    if (finish_asked_) {
+      finishing_ = true;
+      return {Action::kFinish, final_status_};
+    }
+    if (resync_) {
+      resync_ = false;
+      pending_.Clear();
+      pending_bytes_ = 0;
+      sending_.Clear();
+      sending_.set_resync(true);
+      sending_.set_map_version(version_);
+      *sending_.mutable_stats() = stats_;
+    } else if (pending_bytes_ > 0) {
+      sending_.Clear();
+      sending_.Swap(&pending_);
+      pending_bytes_ = 0;
+    } else {
+      return {};
+    }
+    writing_ = true;
+    return {Action::kWrite, {}};
+  }
+
+  void Do(const Action& action);
+
+  const ServiceContext& context_;
+  WatchReactor* const reactor_;  // alive until finishing_ is acted on
+  const uint32_t max_event_bytes_;
+  Mutex mu_;
+  v1::MapEvent pending_ ABSL_GUARDED_BY(mu_);
+  size_t pending_bytes_ ABSL_GUARDED_BY(mu_) = 0;
+  bool resync_ ABSL_GUARDED_BY(mu_) = false;
+  uint64_t version_ ABSL_GUARDED_BY(mu_) = 0;
+  v1::MapStats stats_ ABSL_GUARDED_BY(mu_);
+  bool writing_ ABSL_GUARDED_BY(mu_) = false;
+  bool finish_asked_ ABSL_GUARDED_BY(mu_) = false;
+  bool finishing_ ABSL_GUARDED_BY(mu_) = false;
+  grpc::Status final_status_ ABSL_GUARDED_BY(mu_);
+  // The event being written: only the writing thread and gRPC touch it while writing_.
+  v1::MapEvent sending_;
+};
+
+class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEvent>> {
+ public:
+  WatchReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::WatchMapRequest& request)
+      : context_(context), map_(request.map()) {
+    if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
+      Finish(auth);
+      return;
+    }
+    slot_ = Slot(context_.watchers, context_.config.limits().max_watchers());
+    if (!slot_.ok()) {
+      Finish(AllSlotsTaken(context_.config.limits().max_watchers(), "watchers", "max_watchers"));
+      return;
+    }
+    if (context_.draining) {
+      Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down"));
+      return;
+    }
+    link_ = std::make_shared<WatchLink>(context_, this);
+    context_.control.Post([&context = context_, map = map_, link = link_] {
+      v1::MapStats stats;
+      if (absl::Status s = FillMapStats(context, map, &stats); !s.ok()) {
+        link->End(s);
+        return;
+      }
+      std::shared_ptr<MapWatchers> watchers = context.watch_hub.For(map);
+      watchers->Add(link);
+      context.AddStream(link);
+      // Ended meanwhile (cancelled, or done): OnDone may have run before the adds.
+      if (link->finishing()) {
+        watchers->Remove(link.get());
+        context.RemoveStream(link);
+        return;
+      }
+      link->Start(stats, watchers->version());
+    });
+  }
+
+  // Every end of the call gives its place back first (see Slot::Release).
+  void Finish(grpc::Status status) {
+    slot_.Release();
+    HandingOff::Finish(std::move(status));
+  }
+  void OnWriteDone(bool ok) override {
+    WriteTookOver();
+    link_->WriteDone(ok);
+  }
+  void OnCancel() override {
+    if (link_ != nullptr) link_->End(absl::CancelledError("the client went away"));
+  }
+  void OnDone() override {
+    DoneTookOver();
+    if (link_ != nullptr) {
+      if (std::shared_ptr<MapWatchers> watchers = context_.watch_hub.Find(map_)) watchers->Remove(link_.get());
+      context_.RemoveStream(link_);
+    }
+    delete this;
+  }
+
+ private:
+  ServiceContext& context_;
+  const std::string map_;
+  Slot slot_;
+  std::shared_ptr<WatchLink> link_;
+};
+
+void WatchLink::Do(const Action& action) {
+  switch (action.what) {
+    case Action::kNone:
+      return;
+    case Action::kWrite:
+      reactor_->StartWrite(&sending_);
+      return;
+    case Action::kFinish:
+      reactor_->Finish(action.status);
+      return;
+  }
+}
+
+}  // namespace
+
+grpc::ServerWriteReactor<v1::MapEvent>* NewWatchReactor(ServiceContext& context, grpc::CallbackServerContext* call,
+                                                        const v1::WatchMapRequest& request) {
+  return new WatchReactor(context, call, request);
+}
+
+}  // namespace ratslam::server

@@ -1,0 +1,59 @@
+#include "server/watch_hub.h"
+
+#include <algorithm>
+#include <utility>
+
+namespace ratslam::server {
+
+void MapWatchers::Add(std::shared_ptr<MapWatcher> watcher) {
+  MutexLock lock(&mu_);
+  watchers_.push_back(std::move(watcher));
+  count_.store(static_cast<int>(watchers_.size()), std::memory_order_release);
+}
+
+void MapWatchers::Remove(const MapWatcher* watcher) {
+  MutexLock lock(&mu_);
+  std::erase_if(watchers_, [watcher](const std::shared_ptr<MapWatcher>& w) { return w.get() == watcher; });
+  count_.store(static_cast<int>(watchers_.size()), std::memory_order_release);
+}
+
+std::vector<std::shared_ptr<MapWatcher>> MapWatchers::Watchers() {
+  MutexLock lock(&mu_);
+  return watchers_;
+}
+
+void MapWatchers::Publish(const v1::MapEvent& event) {
+  for (const std::shared_ptr<MapWatcher>& watcher : Watchers()) watcher->Offer(event);
+}
+
+void MapWatchers::EndAll(const absl::Status& status) {
+  for (const std::shared_ptr<MapWatcher>& watcher : Watchers()) watcher->End(status);
+}
+
+std::shared_ptr<MapWatchers> WatchHub::For(const std::string& map) {
+  MutexLock lock(&mu_);
+  std::shared_ptr<MapWatchers>& watchers = maps_[map];
+  if (watchers == nullptr) watchers = std::make_shared<MapWatchers>();
+  return watchers;
+}
+
+std::shared_ptr<MapWatchers> WatchHub::Find(const std::string& map) {
+  MutexLock lock(&mu_);
+  auto it = maps_.find(map);
+  return it == maps_.end() ? nullptr : it->second;
+}
+
+void WatchHub::EndAll(const std::string& map, const absl::Status& status) {
+  if (std::shared_ptr<MapWatchers> watchers = Find(map)) watchers->EndAll(status);
+}
+
+void WatchHub::Resync(const std::string& map) {
+  std::shared_ptr<MapWatchers> watchers = Find(map);
+  if (watchers == nullptr) return;
+  v1::MapEvent resync;
+  resync.set_resync(true);
+  resync.set_map_version(watchers->version());
+  watchers->Publish(resync);
+}
+
+}  // namespace ratslam::server

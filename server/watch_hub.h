@@ -1,0 +1,77 @@
+// Who watches which map (WatchMap), and each map's version counter. A map's watchers
+// outlive its loads: a viewer watching a map that unloads while idle keeps watching, and
+// gets the changes of its next load.
+#ifndef RATSLAM_SERVER_WATCH_HUB_H_
+#define RATSLAM_SERVER_WATCH_HUB_H_
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/container/flat_hash_map.h"
+#include "absl/status/status.h"
+#include "common/mutex.h"
+#include "ratslam/v1/slam.pb.h"
+
+namespace ratslam::server {
+
+// One WatchMap call, as a map's worker sees it.
+class MapWatcher {
+ public:
+  virtual ~MapWatcher() = default;
+  // The changes since the previous event. Never blocks: a watcher that has not taken the
+  // previous ones yet coalesces them (any thread).
+  virtual void Offer(const v1::MapEvent& event) = 0;
+  // The watch is over (the map was deleted or replaced): ends the call with `status`.
+  virtual void End(const absl::Status& status) = 0;
+};
+
+// One map's watchers.
+class MapWatchers {
+ public:
+  // Cheap enough for every frame: whether anyone watches.
+  bool watched() const { return count_.load(std::memory_order_acquire) > 0; }
+
+  void Add(std::shared_ptr<MapWatcher> watcher);
+  void Remove(const MapWatcher* watcher);
+  // Offers `event` to every watcher, holding no lock of this class while it does (a
+  // watcher may end, and remove itself, inside Offer).
+  void Publish(const v1::MapEvent& event);
+  void EndAll(const absl::Status& status);
+
+  // Counts the frames that changed the map (added to it, or moved its poses) since the
+  // server started: MapGraph.map_version and MapEvent.map_version.
+  uint64_t version() const { return version_.load(std::memory_order_acquire); }
+  void CountChange() { version_.fetch_add(1, std::memory_order_acq_rel); }
+
+ private:
+  std::vector<std::shared_ptr<MapWatcher>> Watchers();
+
+  std::atomic<int> count_{0};
+  std::atomic<uint64_t> version_{0};
+  Mutex mu_;
+  std::vector<std::shared_ptr<MapWatcher>> watchers_ ABSL_GUARDED_BY(mu_);
+};
+
+class WatchHub {
+ public:
+  // The watchers of `map`, made on first use. Maps are bounded by limits.max_maps.
+  std::shared_ptr<MapWatchers> For(const std::string& map);
+  // `map`'s watchers when it has had any, else null.
+  std::shared_ptr<MapWatchers> Find(const std::string& map);
+  // Ends every watch of `map` (deleted).
+  void EndAll(const std::string& map, const absl::Status& status);
+  // Tells every watcher of `map` to fetch its graph again (an import made it anew).
+  void Resync(const std::string& map);
+
+ private:
+  Mutex mu_;
+  absl::flat_hash_map<std::string, std::shared_ptr<MapWatchers>> maps_ ABSL_GUARDED_BY(mu_);
+};
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_WATCH_HUB_H_
