@@ -111,7 +111,7 @@ absl::StatusOr<std::unique_ptr<Session>> MapClient::OpenSession(const v1::OpenSe
 
 absl::StatusOr<v1::MapInfo> MapClient::CreateMap(const std::string& name, const v1::RatSlamOptions& options) {
   v1::CreateMapRequest request;
-  request.set_name(name);
+  request.set_map(name);
   *request.mutable_options() = options;
   v1::MapInfo info;
   auto context = NewContext();
@@ -128,7 +128,7 @@ absl::StatusOr<std::vector<v1::MapInfo>> MapClient::ListMaps() {
 
 absl::StatusOr<v1::MapInfo> MapClient::GetMap(const std::string& name) {
   v1::GetMapRequest request;
-  request.set_name(name);
+  request.set_map(name);
   v1::MapInfo info;
   auto context = NewContext();
   if (grpc::Status s = maps_->GetMap(context.get(), request, &info); !s.ok()) return FromGrpc(s);
@@ -137,7 +137,7 @@ absl::StatusOr<v1::MapInfo> MapClient::GetMap(const std::string& name) {
 
 absl::Status MapClient::DeleteMap(const std::string& name) {
   v1::DeleteMapRequest request;
-  request.set_name(name);
+  request.set_map(name);
   v1::DeleteMapResponse response;
   auto context = NewContext();
   return FromGrpc(maps_->DeleteMap(context.get(), request, &response));
@@ -154,7 +154,7 @@ absl::StatusOr<v1::MapStats> MapClient::GetMapStats(const std::string& name) {
 
 absl::StatusOr<std::string> MapClient::ExportMap(const std::string& name, std::string* sha256) {
   v1::ExportMapRequest request;
-  request.set_name(name);
+  request.set_map(name);
   auto context = NewContext();
   auto reader = maps_->ExportMap(context.get(), request);
   std::string bytes, digest;
@@ -178,7 +178,7 @@ absl::StatusOr<v1::MapInfo> MapClient::ImportMap(const std::string& bytes, const
   v1::MapInfo info;
   auto writer = maps_->ImportMap(context.get(), &info);
   v1::ImportMapRequest request;
-  request.mutable_header()->set_name(name);
+  request.mutable_header()->set_map(name);
   request.mutable_header()->set_replace(replace);
   request.mutable_header()->set_sha256(sha256);
   bool ok = writer->Write(request);

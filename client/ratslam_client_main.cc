@@ -194,7 +194,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
       std::printf("%7zu %9.3f %9.3f %7.3f  %-8s %6lld  exp %lld%s\n", i, p.x, p.y, p.theta,
                   v1::LandmarkEvent::Kind_Name(pose.landmark().kind()).c_str() + 5,
                   static_cast<long long>(pose.landmark().id()),
-                  pose.has_experience() ? static_cast<long long>(pose.experience_id()) : -1LL,
+                  pose.has_experience_id() ? static_cast<long long>(pose.experience_id()) : -1LL,
                   pose.loop_closure() ? "  loop closure" : "");
     } else if (!args.quiet && args.every == 0 && (received % 50 == 0 || received == total)) {
       const double fps = static_cast<double>(received) / std::chrono::duration<double>(Clock::now() - start).count();
@@ -272,7 +272,7 @@ std::string DescribeEvent(const v1::MapEvent& event) {
   for (const v1::SessionPose& p : event.sessions()) {
     absl::StrAppend(&line, absl::StrFormat(" | %s at (%.2f, %.2f, %.2f)", p.client_name(), p.pose().x(), p.pose().y(),
                                            p.pose().theta()));
-    if (p.has_experience()) absl::StrAppend(&line, " exp ", p.experience_id());
+    if (p.has_experience_id()) absl::StrAppend(&line, " exp ", p.experience_id());
     if (p.loop_closure()) absl::StrAppend(&line, " LOOP CLOSURE");
   }
   if (event.has_stats()) {
@@ -430,8 +430,8 @@ int Main(int argc, char** argv) {
     if (!maps.ok()) return Fail(maps.status());
     if (maps->empty()) std::printf("no maps\n");
     for (const v1::MapInfo& m : *maps) {
-      std::printf("%-24s created %s, updated %s, %u sessions open\n", m.name().c_str(), m.created_at().c_str(),
-                  m.updated_at().c_str(), m.open_sessions());
+      std::printf("%-24s created %s, updated %s, %llu sessions open\n", m.name().c_str(), m.created_at().c_str(),
+                  m.updated_at().c_str(), static_cast<unsigned long long>(m.open_session_count()));
     }
     return 0;
   }

@@ -257,7 +257,10 @@ v1::PoseUpdate ToPoseUpdate(uint64_t seq, const FrameResult& result) {
   update.mutable_pose()->set_theta(result.pose.theta);
   if (result.experience_id) {
     update.set_experience_id(*result.experience_id);
-    update.set_has_experience(true);
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wdeprecated-declarations"
+    update.set_has_experience(true);  // for clients older than experience_id's presence
+#pragma GCC diagnostic pop
   }
   *update.mutable_landmark() = ToLandmarkEvent(result.landmark);
   update.set_loop_closure(result.loop_closure);

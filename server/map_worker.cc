@@ -171,8 +171,11 @@ void MapWorker::Apply(FrameTask& task) {
     pose->set_mode(session.mode() == storage::SessionMode::kMapping ? v1::OpenSession::MODE_MAPPING
                                                                     : v1::OpenSession::MODE_LOCALIZATION);
     *pose->mutable_pose() = update.pose();
-    pose->set_has_experience(update.has_experience());
-    pose->set_experience_id(update.experience_id());
+    if (update.has_experience_id()) {
+      pose->set_experience_id(update.experience_id());
+    } else {
+      pose->clear_experience_id();
+    }
     *pose->mutable_landmark() = update.landmark();
     pose->set_loop_closure(update.loop_closure());
     pose->set_seq(update.seq());

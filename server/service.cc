@@ -19,9 +19,9 @@ grpc::ServerUnaryReactor* MapServiceImpl::CreateMap(grpc::CallbackServerContext*
   return server::CreateMap(context_, call, request, response);
 }
 
-grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* call, const v1::ListMapsRequest*,
-                                                   v1::ListMapsResponse* response) {
-  return server::ListMaps(context_, call, response);
+grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* call,
+                                                   const v1::ListMapsRequest* request, v1::ListMapsResponse* response) {
+  return server::ListMaps(context_, call, request, response);
 }
 
 grpc::ServerUnaryReactor* MapServiceImpl::GetMap(grpc::CallbackServerContext* call, const v1::GetMapRequest* request,

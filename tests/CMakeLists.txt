@@ -71,6 +71,7 @@ target_link_libraries(storage_tests PRIVATE ratslam_store_test_util)
 add_subdirectory(proto)
 
 ratslam_test(server_tests
+  server/api_compat_test.cc
   server/crash_consistency_test.cc
   server/executor_test.cc
   server/frames_test.cc

@@ -8,6 +8,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "ratslam/v1/slam.pb.h"
 #include "server/service_context.h"
 
@@ -16,13 +17,25 @@ namespace ratslam::server {
 grpc::ServerUnaryReactor* CreateMap(ServiceContext& context, grpc::CallbackServerContext* call,
                                     const v1::CreateMapRequest* request, v1::MapInfo* response);
 grpc::ServerUnaryReactor* ListMaps(ServiceContext& context, grpc::CallbackServerContext* call,
-                                   v1::ListMapsResponse* response);
+                                   const v1::ListMapsRequest* request, v1::ListMapsResponse* response);
 grpc::ServerUnaryReactor* GetMap(ServiceContext& context, grpc::CallbackServerContext* call,
                                  const v1::GetMapRequest* request, v1::MapInfo* response);
 grpc::ServerUnaryReactor* DeleteMap(ServiceContext& context, grpc::CallbackServerContext* call,
                                     const v1::DeleteMapRequest* request);
 grpc::ServerUnaryReactor* GetMapStats(ServiceContext& context, grpc::CallbackServerContext* call,
                                       const v1::GetMapStatsRequest* request, v1::MapStats* response);
+
+// The map a request names: `map`, or for older clients its old spelling `name`;
+// InvalidArgument when both are set and differ.
+absl::StatusOr<std::string> RequestedMap(const std::string& map, const std::string& name);
+// The same for any request with both fields. The deprecated field is read here only.
+template <typename Request>
+absl::StatusOr<std::string> RequestedMap(const Request& request) {
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wdeprecated-declarations"
+  return RequestedMap(request.map(), request.name());
+#pragma GCC diagnostic pop
+}
 
 // GetMapStats's answer for `map` (control executor: it reads the store).
 absl::Status FillMapStats(ServiceContext& context, const std::string& map, v1::MapStats* response);

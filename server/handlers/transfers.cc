@@ -40,7 +40,12 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
       Finish(AllSlotsTaken(context_.config.limits().max_concurrent_exports(), "exports", "max_concurrent_exports"));
       return;
     }
-    context_.transfers.Post([this, name = request.name()] {
+    absl::StatusOr<std::string> name = RequestedMap(request);
+    if (!name.ok()) {
+      Finish(context_.Reply(name.status()));
+      return;
+    }
+    context_.transfers.Post([this, name = *std::move(name)] {
       absl::Status s = Export(name);
       if (!s.ok()) {
         Finish(context_.Reply(s));
@@ -207,7 +212,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   bool Cancelled() const { return cancelled_ || call_->IsCancelled(); }
 
   absl::Status Import() {
-    const std::string& name = header_->name();
+    RATSLAM_ASSIGN_OR_RETURN(const std::string name, RequestedMap(*header_));
     if (!name.empty()) RATSLAM_RETURN_IF_ERROR(storage::ValidateMapName(name));
     // A new map counts against limits.max_maps; one that replaces another does not (when
     // the header names it, that is: the name in the file is known only to the store).

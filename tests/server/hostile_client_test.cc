@@ -75,7 +75,7 @@ class HostileClientTest : public ServerTest {
     auto call = std::make_unique<RawImport>();
     call->writer = stub.ImportMap(&call->context, &call->response);
     v1::ImportMapRequest header;
-    header.mutable_header()->set_name(name);
+    header.mutable_header()->set_map(name);
     EXPECT_TRUE(call->writer->Write(header));
     return call;
   }
@@ -459,7 +459,7 @@ TEST_F(HostileClientTest, StalledUploadsAndExportsAreBoundedInNumber) {
         grpc::CreateCustomChannel(server_->address(), grpc::InsecureChannelCredentials(), narrow));
     grpc::ClientContext context;
     v1::ExportMapRequest request;
-    request.set_name("big");
+    request.set_map("big");
     auto stalled = reader->ExportMap(&context, request);
     v1::MapChunk first;
     ASSERT_TRUE(stalled->Read(&first)) << stalled->Finish().error_message();

@@ -125,7 +125,7 @@ TEST(MapWorkerTest, AnswersEachFrameWithTheEnginesResultOnlyOnceTheStoreHasIt) {
     EXPECT_EQ(pose.pose().x(), expected[i].pose.x);
     EXPECT_EQ(pose.pose().y(), expected[i].pose.y);
     EXPECT_EQ(pose.pose().theta(), expected[i].pose.theta);
-    EXPECT_EQ(pose.has_experience(), expected[i].experience.has_value());
+    EXPECT_EQ(pose.has_experience_id(), expected[i].experience.has_value());
     if (expected[i].experience) {
       EXPECT_EQ(pose.experience_id(), *expected[i].experience);
     }

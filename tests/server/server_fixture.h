@@ -63,7 +63,7 @@ inline void ExpectSameAsOffline(const v1::PoseUpdate& got, size_t i, bool adapti
               SameBits(got.pose().theta(), want.pose.theta))
       << "frame " << i << ": (" << got.pose().x() << ", " << got.pose().y() << ") offline (" << want.pose.x << ", "
       << want.pose.y << ")";
-  ASSERT_EQ(got.has_experience(), want.experience_id.has_value()) << i;
+  ASSERT_EQ(got.has_experience_id(), want.experience_id.has_value()) << i;
   if (want.experience_id) {
     ASSERT_EQ(got.experience_id(), *want.experience_id) << i;
   }

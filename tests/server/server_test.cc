@@ -683,11 +683,11 @@ TEST_F(ServerTest, ManyAbandonedStreamsLeaveNoSessionOrThreadBehind) {
   absl::StatusOr<v1::MapInfo> info;
   for (int i = 0; i < 200; ++i) {
     info = client_->GetMap("m");
-    if (info.ok() && info->open_sessions() == 0) break;
+    if (info.ok() && info->open_session_count() == 0) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(25));
   }
   ASSERT_TRUE(info.ok());
-  EXPECT_EQ(info->open_sessions(), 0u) << "abandoned sessions are still open";
+  EXPECT_EQ(info->open_session_count(), 0u) << "abandoned sessions are still open";
   // gRPC may keep a few pool threads; a thread per abandoned stream would be 60 more.
   EXPECT_LE(ThreadCount(), threads_before + 4);
   auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), ReadOnlyStore()));
@@ -860,7 +860,7 @@ TEST_F(ServerTest, ADatabaseMadeReadOnlyWhileServingIsSurvived) {
     for (const v1::PoseUpdate& reply : replies) {
       EXPECT_NE(reply.landmark().kind(), v1::LandmarkEvent::KIND_CREATED) << reply.seq();
       EXPECT_FALSE(reply.loop_closure()) << reply.seq();
-      if (reply.has_experience()) {
+      if (reply.has_experience_id()) {
         EXPECT_LT(reply.experience_id(), stored->experiences()) << reply.seq();
       }
     }
