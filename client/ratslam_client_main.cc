@@ -68,6 +68,7 @@ struct StreamArgs {
   std::string out;
   int every = 0;
   bool quiet = false;
+  double realtime = 0;  // 0: as fast as the server takes frames
 };
 
 // The frame's image as raw pixels: GRAY8 for grey, BGR8 for colour (no encoding cost on
@@ -122,10 +123,18 @@ int Stream(MapClient& client, const StreamArgs& args) {
   std::thread sender([&] {
     eval::DatasetFrame frame;
     v1::Frame out;
+    const auto begin = Clock::now();
+    double first_timestamp = 0;
     for (size_t i = 0; i < total; ++i) {
       if (absl::Status s = data.Read(i, &frame); !s.ok()) {
         read_error = s;
         break;
+      }
+      if (i == 0) first_timestamp = frame.timestamp;
+      // --realtime: each frame waits for its timestamp (scaled), as a robot's camera would.
+      if (args.realtime > 0) {
+        std::this_thread::sleep_until(begin + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
+                                                  (frame.timestamp - first_timestamp) / args.realtime)));
       }
       out.Clear();
       out.set_seq(i);
@@ -359,6 +368,11 @@ int Main(int argc, char** argv) {
   stream_cmd->add_option("--every", stream.every, "print every Nth pose (0: progress only)")
       ->check(CLI::NonNegativeNumber);
   stream_cmd->add_flag("--quiet", stream.quiet, "no progress output");
+  stream_cmd
+      ->add_option("--realtime", stream.realtime,
+                   "send frames at their timestamps' pace, this many times faster (1: real time; 0: as fast as "
+                   "the server takes them)")
+      ->check(CLI::NonNegativeNumber);
 
   CLI::App* maps_cmd = app.add_subcommand("maps", "list, create, delete, export or import maps");
   maps_cmd->require_subcommand(1);

@@ -14,7 +14,7 @@ db="$bin/demo.db"
 log="$bin/demo-server.log"
 rm -f "$db" "$db-wal" "$db-shm"
 
-"$bin/server/ratslam-server" --listen 127.0.0.1:0 --db "$db" > "$log" 2>&1 &
+"$bin/server/ratslam-server" --listen 127.0.0.1:0 --http-listen 127.0.0.1:0 --db "$db" > "$log" 2>&1 &
 server=$!
 trap 'kill -TERM $server 2>/dev/null || true' EXIT
 addr=""
@@ -25,6 +25,7 @@ for _ in $(seq 100); do
 done
 [ -n "$addr" ] || { cat "$log"; echo "demo: the server did not start" >&2; exit 1; }
 echo "ratslam-server listening on $addr, maps in $db"
+echo "the live viewer: open $(sed -n 's/^viewer on //p' "$log")?map=demo (add --realtime 1 to watch the robot drive)"
 
 client=("$bin/client/ratslam-client" --server "$addr")
 "${client[@]}" maps create demo --config "$root/config/sim_loop.pbtxt"

@@ -1,5 +1,20 @@
+# The viewer's files, compiled in (CMake runs again when one changes).
+set(viewer_files viewer/index.html viewer/viewer.js viewer/viewer.css viewer/favicon.svg)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${viewer_files})
+file(READ viewer/index.html VIEWER_HTML)
+file(READ viewer/viewer.js VIEWER_JS)
+file(READ viewer/viewer.css VIEWER_CSS)
+file(READ viewer/favicon.svg VIEWER_ICON)
+configure_file(viewer_assets.cc.in ${CMAKE_CURRENT_BINARY_DIR}/viewer_assets.cc @ONLY)
+
+# Debian's cpp-httplib is a compiled library: its pkg-config flags say how it was built.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
 # ratslam_server: the gRPC services and the ratslam-server program.
 add_library(ratslam_server
+  ${CMAKE_CURRENT_BINARY_DIR}/viewer_assets.cc
+  http_gateway.cc
   auth.cc
   config.cc
   executor.cc
@@ -22,7 +37,8 @@ add_library(ratslam_server
 )
 target_link_libraries(ratslam_server
   PUBLIC ratslam_storage ratslam_file_digest ratslam_grpc_proto ratslam_frame_memory gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs JPEG::JPEG
-         spdlog::spdlog)
+         spdlog::spdlog
+  PRIVATE PkgConfig::HTTPLIB)
 ratslam_warnings(ratslam_server)
 
 add_executable(ratslam-server ratslam_server_main.cc)

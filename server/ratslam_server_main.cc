@@ -1,6 +1,6 @@
 // ratslam-server: the RatSLAM map server.
 //
-//   ratslam-server [--config FILE] [--listen HOST:PORT] [--db PATH]
+//   ratslam-server [--config FILE] [--listen HOST:PORT] [--db PATH] [--http-listen HOST:PORT]
 //
 // Flags override the config file (config/server.pbtxt documents every key). A port of 0
 // picks a free one; the address it listens on is printed as "listening on HOST:PORT".
@@ -20,10 +20,11 @@ namespace {
 
 int Main(int argc, char** argv) {
   CLI::App app("RatSLAM map server: stream frames, get poses, keep maps in SQLite.", "ratslam-server");
-  std::string config_path, listen, db;
+  std::string config_path, listen, db, http_listen;
   app.add_option("--config", config_path, "server config (protobuf text format)")->check(CLI::ExistingFile);
   app.add_option("--listen", listen, "HOST:PORT to listen on (port 0: any free port)");
   app.add_option("--db", db, "the SQLite map database (created if missing)");
+  app.add_option("--http-listen", http_listen, "HOST:PORT of the web viewer (port 0: any free port; default: none)");
   CLI11_PARSE(app, argc, argv);
 
   ServerConfig config;
@@ -37,6 +38,7 @@ int Main(int argc, char** argv) {
   }
   if (!listen.empty()) config.set_listen(listen);
   if (!db.empty()) config.set_db(db);
+  if (!http_listen.empty()) config.set_http_listen(http_listen);
 
   // Signals are taken by sigwait below, never by whichever thread they land on.
   sigset_t signals;
@@ -54,6 +56,7 @@ int Main(int argc, char** argv) {
                config.has_access_token_file() ? "access token required" : "no access token (trusted network only)");
   // Scripts and tests read this line for the port.
   std::printf("listening on %s\n", (*server)->address().c_str());
+  if (!(*server)->viewer_url().empty()) std::printf("viewer on %s\n", (*server)->viewer_url().c_str());
   std::fflush(stdout);
 
   int received = 0;

@@ -135,7 +135,24 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   const std::string host = config.listen().substr(0, config.listen().rfind(':'));
   server->address_ = absl::StrCat(host, ":", server->port());
   server->watchdog_ = std::thread([s = server.get()] { s->Watch(); });
+  if (config.has_http_listen()) {
+    HttpGateway::Options http;
+    http.listen = config.http_listen();
+    http.tls_cert_file = config.tls().cert_file();
+    http.tls_key_file = config.tls().key_file();
+    http.max_watchers = config.limits().max_watchers();
+    RATSLAM_ASSIGN_OR_RETURN(server->http_,
+                             HttpGateway::Start(http, [s = server.get()] { return s->InProcessChannel(); }));
+    server->viewer_url_ = server->http_->url();
+  }
   return server;
+}
+
+std::shared_ptr<grpc::Channel> Server::InProcessChannel() {
+  MutexLock lock(&mu_);
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(64 << 20);
+  return server_ != nullptr ? server_->InProcessChannel(args) : nullptr;
 }
 
 absl::Status Server::Listen(const std::string& address) {
@@ -237,7 +254,8 @@ void Server::Shutdown() {
   if (server != nullptr) {
     if (auto* health = server->GetHealthCheckService()) health->SetServingStatus(false);
   }
-  context_->BeginDrain();
+  context_->BeginDrain();  // ends the watches that the viewer's event streams read
+  if (http_ != nullptr) http_->Stop();
   context_->WaitForStreams(std::chrono::steady_clock::now() +
                            std::chrono::seconds(context_->config.limits().drain_timeout_s()));
   if (server != nullptr) {

@@ -14,6 +14,7 @@
 #include "absl/status/statusor.h"
 #include "common/mutex.h"
 #include "server/config.h"
+#include "server/http_gateway.h"
 #include "server/service.h"
 
 namespace ratslam::server {
@@ -29,6 +30,8 @@ class Server {
   // The address it listens on, with the port it got (for a configured port 0).
   const std::string& address() const { return address_; }
   int port() const { return port_.load(); }
+  // The viewer's URL (http_listen), or empty when it is not served.
+  const std::string& viewer_url() const { return viewer_url_; }
 
   // Stops taking sessions, lets open streams answer their queued frames and close their
   // sessions cleanly (up to limits.drain_timeout_s), stops gRPC and the map workers (each
@@ -48,6 +51,9 @@ class Server {
   // (the calls open on it end; sessions can resume). Runs on watchdog_.
   void Watch();
 
+  // A channel to this server's own services, in process (the viewer's gateway calls them).
+  std::shared_ptr<grpc::Channel> InProcessChannel();
+
   std::unique_ptr<ServiceContext> context_;
   std::unique_ptr<SlamServiceImpl> slam_;
   std::unique_ptr<MapServiceImpl> maps_;
@@ -60,6 +66,8 @@ class Server {
   std::thread watchdog_;
   std::string address_;
   std::atomic<int> port_{0};  // rewritten (the same) when the listener restarts
+  std::unique_ptr<HttpGateway> http_;
+  std::string viewer_url_;
   bool shut_down_ = false;
 };
 

@@ -117,6 +117,18 @@ ratslam_output_test(RatslamServer.LoadTest16StreamsOn4Maps 0 "load held"
                  ${CMAKE_CURRENT_BINARY_DIR}/load_test)
 set_tests_properties(RatslamServer.LoadTest16StreamsOn4Maps PROPERTIES RUN_SERIAL TRUE)
 
+# The web viewer in Debian's headless Chromium, through chromedriver (CI installs both).
+find_program(CHROMIUM chromium)
+find_program(CHROMEDRIVER chromedriver)
+if(CHROMIUM AND CHROMEDRIVER)
+  ratslam_output_test(Viewer.InHeadlessChromium 0 "viewer works"
+    python3 ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_test.py $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client>
+            ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt ${CMAKE_CURRENT_BINARY_DIR}/viewer)
+  set_tests_properties(Viewer.InHeadlessChromium PROPERTIES TIMEOUT 300)
+else()
+  message(STATUS "chromium or chromedriver missing: the viewer's browser test is not built")
+endif()
+
 ratslam_test(eval_tests
   eval/adaptive_end_to_end_test.cc
   eval/ate_test.cc

@@ -1,0 +1,331 @@
+#include "server/http_gateway.h"
+
+// Built with OpenSSL (HTTPS), as its pkg-config flags say.
+#include <httplib.h>
+
+#include <chrono>
+#include <deque>
+#include <utility>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/time/time.h"
+#include "common/mutex.h"
+#include "google/protobuf/struct.pb.h"
+#include "google/protobuf/util/json_util.h"
+#include "ratslam/v1/slam.grpc.pb.h"
+#include "server/viewer_assets.h"
+#include "spdlog/spdlog.h"
+
+namespace ratslam::server {
+namespace {
+
+int HttpStatus(grpc::StatusCode code) {
+  switch (code) {
+    case grpc::StatusCode::OK:
+      return 200;
+    case grpc::StatusCode::INVALID_ARGUMENT:
+    case grpc::StatusCode::OUT_OF_RANGE:
+      return 400;
+    case grpc::StatusCode::UNAUTHENTICATED:
+      return 401;
+    case grpc::StatusCode::PERMISSION_DENIED:
+      return 403;
+    case grpc::StatusCode::NOT_FOUND:
+      return 404;
+    case grpc::StatusCode::ALREADY_EXISTS:
+    case grpc::StatusCode::ABORTED:
+      return 409;
+    case grpc::StatusCode::FAILED_PRECONDITION:
+      return 412;
+    case grpc::StatusCode::RESOURCE_EXHAUSTED:
+      return 429;
+    case grpc::StatusCode::CANCELLED:
+      return 499;
+    case grpc::StatusCode::UNIMPLEMENTED:
+      return 501;
+    case grpc::StatusCode::UNAVAILABLE:
+      return 503;
+    case grpc::StatusCode::DEADLINE_EXCEEDED:
+      return 504;
+    default:
+      return 500;
+  }
+}
+
+const char* CodeName(grpc::StatusCode code) {
+  static const char* const kNames[] = {
+      "OK",        "CANCELLED",      "UNKNOWN",           "INVALID_ARGUMENT",   "DEADLINE_EXCEEDED",
+      "NOT_FOUND", "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION",
+      "ABORTED",   "OUT_OF_RANGE",   "UNIMPLEMENTED",     "INTERNAL",           "UNAVAILABLE",
+      "DATA_LOSS", "UNAUTHENTICATED"};
+  const auto i = static_cast<size_t>(code);
+  return i < std::size(kNames) ? kNames[i] : "UNKNOWN";
+}
+
+std::string ErrorJson(const grpc::Status& status) {
+  google::protobuf::Struct error;
+  (*error.mutable_fields())["code"].set_string_value(CodeName(status.error_code()));
+  (*error.mutable_fields())["message"].set_string_value(status.error_message());
+  std::string json;
+  (void)google::protobuf::util::MessageToJsonString(error, &json);
+  return json;
+}
+
+std::string ToJson(const google::protobuf::Message& message) {
+  google::protobuf::util::JsonPrintOptions print;
+  print.always_print_primitive_fields = true;
+  std::string json;
+  (void)google::protobuf::util::MessageToJsonString(message, &json, print);
+  return json;
+}
+
+// Headers every answer carries: nothing is framed, sniffed, cached or fetched from
+// elsewhere.
+void Harden(httplib::Response& res) {
+  res.set_header("X-Content-Type-Options", "nosniff");
+  res.set_header("X-Frame-Options", "DENY");
+  res.set_header("Cache-Control", "no-store");
+  res.set_header("Content-Security-Policy",
+                 "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' blob:; connect-src 'self'; "
+                 "frame-ancestors 'none'");
+}
+
+void Reply(httplib::Response& res, const grpc::Status& status, const google::protobuf::Message& message) {
+  Harden(res);
+  if (!status.ok()) {
+    res.status = HttpStatus(status.error_code());
+    res.set_content(ErrorJson(status), "application/json");
+    return;
+  }
+  res.status = 200;
+  res.set_content(ToJson(message), "application/json");
+}
+
+void ReplyError(httplib::Response& res, grpc::StatusCode code, const std::string& message) {
+  Harden(res);
+  res.status = HttpStatus(code);
+  res.set_content(ErrorJson(grpc::Status(code, message)), "application/json");
+}
+
+// A WatchMap call read on a thread of its own, so that the HTTP side can wait with a
+// timeout and send keep-alives (a vanished browser is found by the next write).
+class EventStream {
+ public:
+  EventStream(std::unique_ptr<v1::MapService::Stub> stub, std::unique_ptr<grpc::ClientContext> context,
+              const std::string& map)
+      : stub_(std::move(stub)), context_(std::move(context)) {
+    v1::WatchMapRequest request;
+    request.set_map(map);
+    reader_ = stub_->WatchMap(context_.get(), request);
+    thread_ = std::thread([this] { Read(); });
+  }
+  ~EventStream() {
+    context_->TryCancel();
+    thread_.join();
+  }
+
+  // The next chunk to send: an event, a keep-alive comment after `wait` without one, or
+  // the end (then `*last` is set).
+  std::string Next(std::chrono::milliseconds wait, bool* last) {
+    MutexLock lock(&mu_);
+    const auto deadline = std::chrono::steady_clock::now() + wait;
+    while (events_.empty() && !ended_) {
+      const auto now = std::chrono::steady_clock::now();
+      if (now >= deadline) return ": keep-alive\n\n";
+      cv_.WaitWithTimeout(&mu_, absl::FromChrono(deadline - now));
+    }
+    if (!events_.empty()) {
+      std::string chunk = absl::StrCat("data: ", events_.front(), "\n\n");
+      events_.pop_front();
+      return chunk;
+    }
+    *last = true;
+    return absl::StrCat("event: end\ndata: ", ErrorJson(status_), "\n\n");
+  }
+
+ private:
+  void Read() {
+    v1::MapEvent event;
+    while (reader_->Read(&event)) {
+      std::string json = ToJson(event);
+      MutexLock lock(&mu_);
+      events_.push_back(std::move(json));
+      cv_.Signal();
+    }
+    grpc::Status status = reader_->Finish();
+    MutexLock lock(&mu_);
+    status_ = std::move(status);
+    ended_ = true;
+    cv_.Signal();
+  }
+
+  std::unique_ptr<v1::MapService::Stub> stub_;
+  std::unique_ptr<grpc::ClientContext> context_;
+  std::unique_ptr<grpc::ClientReader<v1::MapEvent>> reader_;
+  std::thread thread_;
+  Mutex mu_;
+  CondVar cv_;
+  // Events wait here at most as long as the watch lets them: the server coalesces what a
+  // slow reader has not taken, so this holds what one read delivers.
+  std::deque<std::string> events_ ABSL_GUARDED_BY(mu_);
+  bool ended_ ABSL_GUARDED_BY(mu_) = false;
+  grpc::Status status_ ABSL_GUARDED_BY(mu_);
+};
+
+// The API's map segment: a map name (storage::ValidateMapName's characters).
+constexpr char kMap[] = "/api/maps/([A-Za-z0-9._-]{1,128})";
+constexpr char kUnavailable[] = "the server is restarting its listener; try again";
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
+    const Options& options, std::function<std::shared_ptr<grpc::Channel>()> channel) {
+  const size_t colon = options.listen.rfind(':');
+  int port = -1;
+  if (colon == std::string::npos || colon == 0 || !absl::SimpleAtoi(options.listen.substr(colon + 1), &port) ||
+      port < 0 || port > 65535) {
+    return absl::InvalidArgumentError(absl::StrCat("http_listen must be HOST:PORT, not '", options.listen, "'"));
+  }
+  std::string host = options.listen.substr(0, colon);
+  if (host.size() > 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+  const bool tls = !options.tls_cert_file.empty() && !options.tls_key_file.empty();
+
+  std::unique_ptr<HttpGateway> gateway(new HttpGateway());
+  if (tls) {
+    auto https = std::make_unique<httplib::SSLServer>(options.tls_cert_file.c_str(), options.tls_key_file.c_str());
+    if (!https->is_valid()) {
+      return absl::FailedPreconditionError("the viewer's HTTPS server could not load tls.cert_file and tls.key_file");
+    }
+    gateway->http_ = std::move(https);
+  } else {
+    gateway->http_ = std::make_unique<httplib::Server>();
+  }
+  httplib::Server& http = *gateway->http_;
+  // Each event stream holds a thread for as long as it is open.
+  const size_t threads = options.max_watchers + 8;
+  http.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+  http.set_payload_max_length(64 << 10);  // requests are GETs: nothing big comes in
+  http.set_read_timeout(std::chrono::seconds(10));
+  http.set_write_timeout(std::chrono::seconds(10));
+
+  for (const ViewerAsset& asset : ViewerAssets()) {
+    http.Get(asset.path, [&asset](const httplib::Request&, httplib::Response& res) {
+      Harden(res);
+      res.set_content(asset.body.data(), asset.body.size(), asset.content_type);
+    });
+  }
+
+  // A stub for one request, with its caller's token passed on.
+  auto call = [channel](const httplib::Request& req,
+                        std::unique_ptr<grpc::ClientContext>* context) -> std::unique_ptr<v1::MapService::Stub> {
+    std::shared_ptr<grpc::Channel> ch = channel();
+    if (ch == nullptr) return nullptr;
+    *context = std::make_unique<grpc::ClientContext>();
+    if (req.has_header("Authorization"))
+      (*context)->AddMetadata("authorization", req.get_header_value("Authorization"));
+    return v1::MapService::NewStub(ch);
+  };
+
+  http.Get("/api/maps", [call](const httplib::Request& req, httplib::Response& res) {
+    std::unique_ptr<grpc::ClientContext> context;
+    auto stub = call(req, &context);
+    if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+    v1::ListMapsRequest request;
+    request.set_page_token(req.get_param_value("page_token"));
+    uint32_t page_size = 0;
+    if (req.has_param("page_size") && !absl::SimpleAtoi(req.get_param_value("page_size"), &page_size)) {
+      return ReplyError(res, grpc::StatusCode::INVALID_ARGUMENT, "page_size must be a number");
+    }
+    request.set_page_size(page_size);
+    v1::ListMapsResponse response;
+    Reply(res, stub->ListMaps(context.get(), request, &response), response);
+  });
+  http.Get(absl::StrCat(kMap, "/stats"), [call](const httplib::Request& req, httplib::Response& res) {
+    std::unique_ptr<grpc::ClientContext> context;
+    auto stub = call(req, &context);
+    if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+    v1::GetMapStatsRequest request;
+    request.set_map(req.matches[1]);
+    v1::MapStats response;
+    Reply(res, stub->GetMapStats(context.get(), request, &response), response);
+  });
+  http.Get(absl::StrCat(kMap, "/graph"), [call](const httplib::Request& req, httplib::Response& res) {
+    std::unique_ptr<grpc::ClientContext> context;
+    auto stub = call(req, &context);
+    if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+    v1::GetMapGraphRequest request;
+    request.set_map(req.matches[1]);
+    request.set_page_token(req.get_param_value("page_token"));
+    uint32_t page_size = 0;
+    if (req.has_param("page_size") && !absl::SimpleAtoi(req.get_param_value("page_size"), &page_size)) {
+      return ReplyError(res, grpc::StatusCode::INVALID_ARGUMENT, "page_size must be a number");
+    }
+    request.set_page_size(page_size);
+    v1::MapGraph response;
+    Reply(res, stub->GetMapGraph(context.get(), request, &response), response);
+  });
+  http.Get(absl::StrCat(kMap, "/landmarks/([0-9]{1,19})(\\.png)?"),
+           [call](const httplib::Request& req, httplib::Response& res) {
+             std::unique_ptr<grpc::ClientContext> context;
+             auto stub = call(req, &context);
+             if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+             v1::GetLandmarkRequest request;
+             request.set_map(req.matches[1]);
+             uint64_t id = 0;
+             if (!absl::SimpleAtoi(req.matches[2].str(), &id)) {
+               return ReplyError(res, grpc::StatusCode::INVALID_ARGUMENT, "the landmark id must be a number");
+             }
+             request.set_id(id);
+             v1::Landmark response;
+             const grpc::Status status = stub->GetLandmark(context.get(), request, &response);
+             if (status.ok() && req.matches[3].matched) {
+               Harden(res);
+               res.set_content(response.png(), "image/png");
+               return;
+             }
+             Reply(res, status, response);
+           });
+  http.Get(absl::StrCat(kMap, "/watch"), [call](const httplib::Request& req, httplib::Response& res) {
+    std::unique_ptr<grpc::ClientContext> context;
+    auto stub = call(req, &context);
+    if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+    auto stream = std::make_shared<EventStream>(std::move(stub), std::move(context), req.matches[1]);
+    Harden(res);
+    res.set_chunked_content_provider(
+        "text/event-stream",
+        [stream](size_t, httplib::DataSink& sink) {
+          bool last = false;
+          const std::string chunk = stream->Next(std::chrono::seconds(15), &last);
+          if (!sink.write(chunk.data(), chunk.size())) return false;  // the browser went away
+          if (last) sink.done();
+          return true;
+        },
+        [stream](bool) mutable { stream.reset(); });  // cancels the watch
+  });
+  http.set_error_handler([](const httplib::Request&, httplib::Response& res) {
+    if (res.body.empty()) {
+      ReplyError(res, res.status == 404 ? grpc::StatusCode::NOT_FOUND : grpc::StatusCode::INVALID_ARGUMENT,
+                 res.status == 404 ? "no such page: the API is under /api/maps" : "bad request");
+    }
+  });
+
+  const int bound = port == 0 ? http.bind_to_any_port(host) : (http.bind_to_port(host, port) ? port : -1);
+  if (bound < 0) {
+    return absl::FailedPreconditionError(absl::StrCat("the viewer cannot listen on ", options.listen));
+  }
+  const std::string shown_host = host.find(':') != std::string::npos ? absl::StrCat("[", host, "]") : host;
+  gateway->url_ = absl::StrCat(tls ? "https" : "http", "://", shown_host, ":", bound, "/");
+  gateway->thread_ = std::thread([&http] { http.listen_after_bind(); });
+  spdlog::info("viewer on {}", gateway->url_);
+  return gateway;
+}
+
+HttpGateway::~HttpGateway() { Stop(); }
+
+void HttpGateway::Stop() {
+  if (http_ != nullptr) http_->stop();
+  if (thread_.joinable()) thread_.join();
+}
+
+}  // namespace ratslam::server
