@@ -20,6 +20,10 @@
 namespace ratslam::server {
 namespace {
 
+// With its charset, JSON is not compressed: httplib would compress plain
+// "application/json" with brotli at its slowest quality, 2 s for a 1.5 MB graph page.
+constexpr char kJson[] = "application/json; charset=utf-8";
+
 int HttpStatus(grpc::StatusCode code) {
   switch (code) {
     case grpc::StatusCode::OK:
@@ -95,17 +99,17 @@ void Reply(httplib::Response& res, const grpc::Status& status, const google::pro
   Harden(res);
   if (!status.ok()) {
     res.status = HttpStatus(status.error_code());
-    res.set_content(ErrorJson(status), "application/json");
+    res.set_content(ErrorJson(status), kJson);
     return;
   }
   res.status = 200;
-  res.set_content(ToJson(message), "application/json");
+  res.set_content(ToJson(message), kJson);
 }
 
 void ReplyError(httplib::Response& res, grpc::StatusCode code, const std::string& message) {
   Harden(res);
   res.status = HttpStatus(code);
-  res.set_content(ErrorJson(grpc::Status(code, message)), "application/json");
+  res.set_content(ErrorJson(grpc::Status(code, message)), kJson);
 }
 
 // A WatchMap call read on a thread of its own, so that the HTTP side can wait with a

@@ -46,6 +46,15 @@
     selected: null,
     screenOf(id) { return { x: view.ox + view.scale * graph.xs[id], y: view.oy - view.scale * graph.ys[id] }; },
     canvasRect() { const r = canvas.getBoundingClientRect(); return { left: r.left, top: r.top }; },
+    // Draws again on the next frame (a measurement's hook), zoomed by `zoom` about the centre.
+    redraw(zoom) {
+      if (zoom) {
+        const cx = canvas.clientWidth / 2, cy = canvas.clientHeight / 2;
+        view.ox = cx - zoom * (cx - view.ox); view.oy = cy - zoom * (cy - view.oy); view.scale *= zoom;
+        view.user = true;
+      }
+      dirty = true;
+    },
   };
 
   function status(text) { $("status").textContent = text || ""; }
@@ -318,14 +327,20 @@
       for (let i = 0; i < graph.from.length; ++i) {
         if (graph.loop[i]) continue;
         const a = graph.from[i], b = graph.to[i];
-        ctx.moveTo(X(graph.xs[a]), Y(graph.ys[a]));
-        ctx.lineTo(X(graph.xs[b]), Y(graph.ys[b]));
+        const xa = X(graph.xs[a]), ya = Y(graph.ys[a]), xb = X(graph.xs[b]), yb = Y(graph.ys[b]);
+        // Off screen at both ends, to one side: not drawn.
+        if ((xa < 0 && xb < 0) || (xa > cw && xb > cw) || (ya < 0 && yb < 0) || (ya > ch && yb > ch)) continue;
+        ctx.moveTo(xa, ya);
+        ctx.lineTo(xb, yb);
         ++drawnLinks;
       }
       ctx.stroke();
       ctx.fillStyle = "#333";
       const r = Math.max(1.5, Math.min(3, s * 0.5));
-      for (let i = 0; i < n; ++i) ctx.fillRect(X(graph.xs[i]) - r / 2, Y(graph.ys[i]) - r / 2, r, r);
+      for (let i = 0; i < n; ++i) {
+        const x = X(graph.xs[i]), y = Y(graph.ys[i]);
+        if (x >= -r && x <= cw + r && y >= -r && y <= ch + r) ctx.fillRect(x - r / 2, y - r / 2, r, r);
+      }
     } else {
       // Density: experiences binned into device pixels, darker where more fall.
       const image = ctx.createImageData(w, h);

@@ -9,6 +9,9 @@ stream, and that a click on an experience shows its landmark. It saves a screens
 the page's frame times to OUT_DIR, and prints "viewer works" at the end.
 
 Usage: viewer_test.py RATSLAM_SERVER RATSLAM_CLIENT CONFIG OUT_DIR
+       viewer_test.py RATSLAM_SERVER RATSLAM_CLIENT CONFIG OUT_DIR --big-map DB
+The second form measures instead: the page's frame time on map "big" of DB (made by
+`RATSLAM_BENCH_KEEP_DB=DB ratslam-bench --benchmark_filter=GetMapGraph`), whole and zoomed.
 """
 import base64
 import json
@@ -24,8 +27,11 @@ import urllib.error
 import urllib.request
 
 server_bin, client_bin, config, out_dir = sys.argv[1:5]
+big_map = sys.argv[6] if len(sys.argv) > 6 and sys.argv[5] == "--big-map" else None
 os.makedirs(out_dir, exist_ok=True)
 work = tempfile.mkdtemp(prefix="viewer_test_")
+if big_map:
+    shutil.copy(big_map, os.path.join(work, "maps.db"))
 processes = []
 
 
@@ -90,7 +96,8 @@ def server_line(prefix):
 address = wait_for("the server's address", lambda: server_line("listening on"))
 url = wait_for("the viewer's URL", lambda: server_line("viewer on"))
 client = [client_bin, "--server", address, "--token-file", f"{work}/rw"]
-subprocess.run(client + ["maps", "create", "loop", "--config", config], check=True, stdout=subprocess.DEVNULL)
+if not big_map:
+    subprocess.run(client + ["maps", "create", "loop", "--config", config], check=True, stdout=subprocess.DEVNULL)
 
 # --- the API's own checks: tokens and bad input -----------------------------------------
 status, _ = http("GET", url + "api/maps")
@@ -100,7 +107,7 @@ status, _ = http("GET", url + "api/maps", token="wrong")
 if status != 401:
     fail(f"a wrong token: {status}, not 401")
 status, body = http("GET", url + "api/maps", token="ro-token")
-if status != 200 or json.loads(body)["maps"][0]["name"] != "loop":
+if status != 200 or json.loads(body)["maps"][0]["name"] != ("big" if big_map else "loop"):
     fail(f"the read-only token: {status} {body[:200]}")
 status, body = http("GET", url + "api/maps/nope/stats", token="ro-token")
 if status != 404 or json.loads(body)["code"] != "NOT_FOUND":
@@ -155,6 +162,44 @@ def console_errors():
         return []
     return [e for e in json.loads(body)["value"] if e.get("level") == "SEVERE"]
 
+
+def measure_big_map():
+    http("POST", s + "/url", {"url": url + "?map=big#token=ro-token"})
+    status, body = http("GET", url + "api/maps/big/stats", token="ro-token")
+    n = int(json.loads(body)["experiences"])
+    start = time.time()
+    wait_for(f"the page to draw {n} experiences", lambda: js("return window.ratslamViewer.drawnExperiences") == n,
+             timeout=120, interval=0.05)
+    loaded = time.time() - start
+    results = {"experiences": n, "seconds_to_first_full_draw": round(loaded, 2)}
+    for name, zoom in (("whole map", None), ("zoomed in 20x", 20)):
+        if zoom:
+            js("window.ratslamViewer.redraw(arguments[0])", zoom)
+        times = []
+        for _ in range(30):
+            status, body = http("POST", s + "/execute/async", {"script": """
+              const done = arguments[arguments.length - 1], v = window.ratslamViewer;
+              const before = v.frameTimes.length; v.redraw();
+              const t0 = performance.now();
+              requestAnimationFrame(() => requestAnimationFrame(() =>
+                done({draw: v.frameTimes[v.frameTimes.length - 1], frame: performance.now() - t0})));""",
+                                                             "args": []})
+            times.append(json.loads(body)["value"])
+        draws = sorted(t["draw"] for t in times)
+        results[name] = {"draw_ms_median": round(draws[len(draws) // 2], 1), "draw_ms_max": round(draws[-1], 1),
+                         "drawn_links": js("return window.ratslamViewer.drawnLinks")}
+    status, body = http("GET", s + "/screenshot")
+    with open(os.path.join(out_dir, "viewer_big.png"), "wb") as f:
+        f.write(base64.b64decode(json.loads(body)["value"]))
+    print(json.dumps(results, indent=1))
+    http("DELETE", s)
+    for p in processes:
+        p.terminate()
+    sys.exit(0)
+
+
+if big_map:
+    measure_big_map()
 
 # The read-only token, as a user would pass it (the page moves it out of the address bar).
 http("POST", s + "/url", {"url": url + "?map=loop#token=ro-token"})
