@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds everything and runs the whole test suite (GoogleTest through CTest), then the same
+# Builds everything and runs the whole test suite (GoogleTest through CTest; the viewer's
+# test in headless Chromium, scripts/debian-packages-browser.txt), then the same
 # suite under AddressSanitizer and UndefinedBehaviorSanitizer with the fuzz targets, then
 # the server tests under ThreadSanitizer (scripts/sanitize.sh; RATSLAM_SANITIZERS=0 skips
 # both, which take about 20 minutes on 2 cores), then the Docker image, built and run with
@@ -9,6 +10,8 @@
 # ../shared/data beside the checkout.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+# The browser first: the build's configure step registers the viewer's test where it is.
+"$root/scripts/install-deps.sh" debian-packages-browser.txt
 "$root/scripts/build.sh"
 (cd "$root/build" && ctest --output-on-failure --parallel "$(nproc)" "$@")
 if [ "${RATSLAM_SANITIZERS:-1}" != 0 ]; then
