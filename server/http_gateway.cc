@@ -3,8 +3,10 @@
 // Built with OpenSSL (HTTPS), as its pkg-config flags say.
 #include <httplib.h>
 
+#include <algorithm>
 #include <chrono>
 #include <deque>
+#include <optional>
 #include <utility>
 
 #include "absl/strings/numbers.h"
@@ -112,6 +114,12 @@ void ReplyError(httplib::Response& res, grpc::StatusCode code, const std::string
   res.set_content(ErrorJson(grpc::Status(code, message)), kJson);
 }
 
+// What gRPC takes as a metadata value: printable ASCII. Anything else it treats as a
+// programming error and aborts on, so it must never reach AddMetadata from a request.
+bool PrintableAscii(const std::string& s) {
+  return std::all_of(s.begin(), s.end(), [](char c) { return c >= 0x20 && c <= 0x7e; });
+}
+
 // A WatchMap call read on a thread of its own, so that the HTTP side can wait with a
 // timeout and send keep-alives (a vanished browser is found by the next write).
 class EventStream {
@@ -125,8 +133,26 @@ class EventStream {
     thread_ = std::thread([this] { Read(); });
   }
   ~EventStream() {
+    {
+      MutexLock lock(&mu_);
+      stopping_ = true;
+      cv_.SignalAll();
+    }
     context_->TryCancel();
     thread_.join();
+  }
+
+  // Waits up to `wait` for the first event: the watch's error when it ended before one.
+  std::optional<grpc::Status> Refused(std::chrono::milliseconds wait) {
+    MutexLock lock(&mu_);
+    const auto deadline = std::chrono::steady_clock::now() + wait;
+    while (events_.empty() && !ended_) {
+      const auto now = std::chrono::steady_clock::now();
+      if (now >= deadline) break;
+      cv_.WaitWithTimeout(&mu_, absl::FromChrono(deadline - now));
+    }
+    if (events_.empty() && ended_ && !status_.ok()) return status_;
+    return std::nullopt;
   }
 
   // The next chunk to send: an event, a keep-alive comment after `wait` without one, or
@@ -142,6 +168,7 @@ class EventStream {
     if (!events_.empty()) {
       std::string chunk = absl::StrCat("data: ", events_.front(), "\n\n");
       events_.pop_front();
+      cv_.SignalAll();  // the reader may take the next
       return chunk;
     }
     *last = true;
@@ -151,17 +178,26 @@ class EventStream {
  private:
   void Read() {
     v1::MapEvent event;
-    while (reader_->Read(&event)) {
+    for (;;) {
+      {
+        // One event at a time: while the browser has not taken it, nothing more is read,
+        // so that gRPC's flow control holds the server back, and the server coalesces
+        // what comes meanwhile or drops it for a resync, as for any slow watcher.
+        MutexLock lock(&mu_);
+        while (!events_.empty() && !stopping_) cv_.Wait(&mu_);
+        if (stopping_) break;
+      }
+      if (!reader_->Read(&event)) break;
       std::string json = ToJson(event);
       MutexLock lock(&mu_);
       events_.push_back(std::move(json));
-      cv_.Signal();
+      cv_.SignalAll();
     }
     grpc::Status status = reader_->Finish();
     MutexLock lock(&mu_);
     status_ = std::move(status);
     ended_ = true;
-    cv_.Signal();
+    cv_.SignalAll();
   }
 
   std::unique_ptr<v1::MapService::Stub> stub_;
@@ -170,9 +206,9 @@ class EventStream {
   std::thread thread_;
   Mutex mu_;
   CondVar cv_;
-  // Events wait here at most as long as the watch lets them: the server coalesces what a
-  // slow reader has not taken, so this holds what one read delivers.
+  // At most one event, waiting for the browser (see Read).
   std::deque<std::string> events_ ABSL_GUARDED_BY(mu_);
+  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   bool ended_ ABSL_GUARDED_BY(mu_) = false;
   grpc::Status status_ ABSL_GUARDED_BY(mu_);
 };
@@ -220,21 +256,35 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
     });
   }
 
-  // A stub for one request, with its caller's token passed on.
-  auto call = [channel](const httplib::Request& req,
+  // A stub for one request, with its caller's token passed on; null (and the answer
+  // written) when the request cannot be passed on.
+  auto call = [channel](const httplib::Request& req, httplib::Response& res,
                         std::unique_ptr<grpc::ClientContext>* context) -> std::unique_ptr<v1::MapService::Stub> {
+    const std::string authorization = req.get_header_value("Authorization");
+    if (!PrintableAscii(authorization)) {
+      ReplyError(res, grpc::StatusCode::UNAUTHENTICATED, "the Authorization header holds bytes no token has");
+      return nullptr;
+    }
+    for (const char* param : {"page_token", "page_size"}) {
+      if (!PrintableAscii(req.get_param_value(param))) {
+        ReplyError(res, grpc::StatusCode::INVALID_ARGUMENT, absl::StrCat(param, " holds bytes it never has"));
+        return nullptr;
+      }
+    }
     std::shared_ptr<grpc::Channel> ch = channel();
-    if (ch == nullptr) return nullptr;
+    if (ch == nullptr) {
+      ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+      return nullptr;
+    }
     *context = std::make_unique<grpc::ClientContext>();
-    if (req.has_header("Authorization"))
-      (*context)->AddMetadata("authorization", req.get_header_value("Authorization"));
+    if (!authorization.empty()) (*context)->AddMetadata("authorization", authorization);
     return v1::MapService::NewStub(ch);
   };
 
   http.Get("/api/maps", [call](const httplib::Request& req, httplib::Response& res) {
     std::unique_ptr<grpc::ClientContext> context;
-    auto stub = call(req, &context);
-    if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+    auto stub = call(req, res, &context);
+    if (stub == nullptr) return;
     v1::ListMapsRequest request;
     request.set_page_token(req.get_param_value("page_token"));
     uint32_t page_size = 0;
@@ -247,8 +297,8 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
   });
   http.Get(absl::StrCat(kMap, "/stats"), [call](const httplib::Request& req, httplib::Response& res) {
     std::unique_ptr<grpc::ClientContext> context;
-    auto stub = call(req, &context);
-    if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+    auto stub = call(req, res, &context);
+    if (stub == nullptr) return;
     v1::GetMapStatsRequest request;
     request.set_map(req.matches[1]);
     v1::MapStats response;
@@ -256,8 +306,8 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
   });
   http.Get(absl::StrCat(kMap, "/graph"), [call](const httplib::Request& req, httplib::Response& res) {
     std::unique_ptr<grpc::ClientContext> context;
-    auto stub = call(req, &context);
-    if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+    auto stub = call(req, res, &context);
+    if (stub == nullptr) return;
     v1::GetMapGraphRequest request;
     request.set_map(req.matches[1]);
     request.set_page_token(req.get_param_value("page_token"));
@@ -272,8 +322,8 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
   http.Get(absl::StrCat(kMap, "/landmarks/([0-9]{1,19})(\\.png)?"),
            [call](const httplib::Request& req, httplib::Response& res) {
              std::unique_ptr<grpc::ClientContext> context;
-             auto stub = call(req, &context);
-             if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+             auto stub = call(req, res, &context);
+             if (stub == nullptr) return;
              v1::GetLandmarkRequest request;
              request.set_map(req.matches[1]);
              uint64_t id = 0;
@@ -292,9 +342,14 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
            });
   http.Get(absl::StrCat(kMap, "/watch"), [call](const httplib::Request& req, httplib::Response& res) {
     std::unique_ptr<grpc::ClientContext> context;
-    auto stub = call(req, &context);
-    if (stub == nullptr) return ReplyError(res, grpc::StatusCode::UNAVAILABLE, kUnavailable);
+    auto stub = call(req, res, &context);
+    if (stub == nullptr) return;
     auto stream = std::make_shared<EventStream>(std::move(stub), std::move(context), req.matches[1]);
+    // A watch refused (no such map, a bad token, every watcher taken) is an HTTP error,
+    // not an event stream that ends at once.
+    if (std::optional<grpc::Status> refused = stream->Refused(std::chrono::seconds(10))) {
+      return Reply(res, *refused, v1::MapEvent());
+    }
     Harden(res);
     res.set_chunked_content_provider(
         "text/event-stream",
@@ -308,10 +363,13 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
         [stream](bool) mutable { stream.reset(); });  // cancels the watch
   });
   http.set_error_handler([](const httplib::Request&, httplib::Response& res) {
-    if (res.body.empty()) {
-      ReplyError(res, res.status == 404 ? grpc::StatusCode::NOT_FOUND : grpc::StatusCode::INVALID_ARGUMENT,
-                 res.status == 404 ? "no such page: the API is under /api/maps" : "bad request");
-    }
+    if (!res.body.empty()) return;
+    // httplib's own refusals (no route, a request too large or malformed): their status
+    // stays, with a body of the API's form.
+    const int status = res.status;
+    ReplyError(res, status == 404 ? grpc::StatusCode::NOT_FOUND : grpc::StatusCode::INVALID_ARGUMENT,
+               status == 404 ? "no such page: the API is under /api/maps" : absl::StrCat("HTTP ", status));
+    res.status = status;
   });
 
   const int bound = port == 0 ? http.bind_to_any_port(host) : (http.bind_to_port(host, port) ? port : -1);

@@ -99,6 +99,13 @@ absl::Status LandmarkOf(const MapWorker& worker, const Map& map, uint64_t id, ui
   const int width = map.options().local_view().template_x_size();
   const int height = map.options().local_view().template_y_size();
   if (scale == 0) scale = std::clamp<uint32_t>((kLandmarkMinWidth + width - 1) / width, 1, kMaxLandmarkScale);
+  // The picture is made on the map's worker: a large template scaled far must not stall
+  // mapping.
+  const uint64_t pixels = uint64_t{static_cast<uint32_t>(width)} * static_cast<uint32_t>(height) * scale * scale;
+  if (pixels > kMaxLandmarkPixels) {
+    return absl::InvalidArgumentError(absl::StrCat("scale ", scale, " makes a ", width * scale, "x", height * scale,
+                                                   " picture, over ", kMaxLandmarkPixels, " pixels; ask for less"));
+  }
   // Nearest-neighbour: every cell a visible square, as the matcher sees it.
   const std::span<const uint8_t> cells = map.templates().cells(landmark);
   cv::Mat image(height * static_cast<int>(scale), width * static_cast<int>(scale), CV_8UC1);

@@ -24,6 +24,8 @@ inline constexpr uint32_t kMaxGraphPageSize = 20000;
 // GetLandmark's largest scale, and the width its automatic scale reaches at least.
 inline constexpr uint32_t kMaxLandmarkScale = 32;
 inline constexpr uint32_t kLandmarkMinWidth = 240;
+// GetLandmark's largest picture, pixels.
+inline constexpr uint64_t kMaxLandmarkPixels = 1 << 22;
 
 }  // namespace ratslam::server
 

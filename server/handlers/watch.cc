@@ -35,7 +35,11 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
         pending_bytes_ += event.ByteSizeLong();
         // Fallen behind by this much: dropping the changes and asking for a fetch of the
         // graph costs the watcher less than the server holding them.
-        if (pending_bytes_ > max_event_bytes_) resync_ = true;
+        if (pending_bytes_ > max_event_bytes_) {
+          resync_ = true;
+          pending_.Clear();
+          pending_bytes_ = 0;
+        }
       }
       action = NextLocked();
     }
@@ -158,15 +162,18 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
         return;
       }
       std::shared_ptr<MapWatchers> watchers = context.watch_hub.For(map);
+      // The resync first: whatever the worker publishes once the link is added comes
+      // after it, so the first event is always the resync.
+      link->Start(stats, watchers->version());
       watchers->Add(link);
       context.AddStream(link);
-      // Ended meanwhile (cancelled, or done): OnDone may have run before the adds.
+      // Ended meanwhile (cancelled, done, or the server began to drain): OnDone may have
+      // run before the adds.
+      if (context.draining) link->Drain();
       if (link->finishing()) {
         watchers->Remove(link.get());
         context.RemoveStream(link);
-        return;
       }
-      link->Start(stats, watchers->version());
     });
   }
 

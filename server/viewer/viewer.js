@@ -123,12 +123,23 @@
     graph.mapVersion = 0;
   }
 
+  // Each fetch has a number: a fetch overtaken by a later one (a second resync, another
+  // map) stops and leaves the graph to it.
+  let fetchGeneration = 0;
+
   async function fetchGraph() {
-    resetGraph();
+    const generation = ++fetchGeneration;
+    const pages = [];
     let tokenParam = "";
     do {
       const page = await api(`/maps/${encodeURIComponent(map)}/graph?page_size=20000` +
         (tokenParam ? `&page_token=${encodeURIComponent(tokenParam)}` : ""));
+      if (generation !== fetchGeneration) return false;
+      pages.push(page);
+      tokenParam = page.nextPageToken;
+    } while (tokenParam);
+    resetGraph();
+    for (const page of pages) {
       const v = Number(page.mapVersion);
       for (const e of page.experiences || []) {
         graph.xs.push(e.pose.x); graph.ys.push(e.pose.y); graph.landmark.push(Number(e.landmarkId)); graph.version.push(v);
@@ -136,10 +147,10 @@
       for (const l of page.links || []) { graph.from.push(Number(l.from)); graph.to.push(Number(l.to)); graph.loop.push(!!l.loopClosure); }
       graph.landmarks += (page.landmarks || []).length;
       graph.mapVersion = Math.max(graph.mapVersion, v);
-      tokenParam = page.nextPageToken;
-    } while (tokenParam);
+    }
     if (!view.user) fit();
     dirty = true;
+    return true;
   }
 
   function apply(event) {
@@ -248,9 +259,10 @@
           const waiting = [];
           fetching = waiting;
           if (event.stats) showStats(event.stats);
-          fetchGraph().then(() => {
+          fetchGraph().then((current) => {
+            if (!current || fetching !== waiting) return;  // a later resync's fetch applies its own
             for (const e of waiting) apply(e);
-            if (fetching === waiting) fetching = null;
+            fetching = null;
           }).catch((e) => status(e.message));
         } else if (fetching) {
           fetching.push(event);
@@ -262,6 +274,7 @@
   }
 
   async function openMap(name) {
+    ++fetchGeneration;  // a fetch for the map before is void
     map = name;
     view.fitted = false;
     view.user = false;

@@ -189,6 +189,24 @@ TEST_F(ServerTest, ALandmarkIsItsTemplateScaledUp) {
   }
 }
 
+// The picture is made on the map's worker: one too large to make quickly is refused.
+TEST_F(ServerTest, ALandmarkPictureIsBounded) {
+  StartServer();
+  RatSlamOptions options = LoopOptions();
+  options.mutable_local_view()->set_template_x_size(120);
+  options.mutable_local_view()->set_template_y_size(60);
+  ASSERT_THAT(client_->CreateMap("wide", options), IsOk());
+  {
+    auto mapper = client_->OpenSession(Open("wide", "mapper"));
+    ASSERT_THAT(mapper, IsOk());
+    ASSERT_EQ(StreamFrames(**mapper, 0, 5).size(), 5u);
+  }
+  EXPECT_THAT(client_->GetLandmark("wide", 0, 32), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("pixels")));
+  absl::StatusOr<v1::Landmark> small = client_->GetLandmark("wide", 0, 8);
+  ASSERT_THAT(small, IsOk());
+  EXPECT_EQ(small->scale(), 8u);
+}
+
 TEST_F(ServerTest, BadGraphAndLandmarkRequestsGetTheRightCode) {
   StartServer();
   ASSERT_THAT(client_->CreateMap("loop", LoopOptions()), IsOk());

@@ -109,6 +109,17 @@ if status != 401:
 status, body = http("GET", url + "api/maps", token="ro-token")
 if status != 200 or json.loads(body)["maps"][0]["name"] != ("big" if big_map else "loop"):
     fail(f"the read-only token: {status} {body[:200]}")
+# Bytes gRPC cannot carry in metadata (a tab, a non-ASCII letter) once aborted the server.
+for bad in ("ro-token\tx", "ro-t\u00e9ken"):
+    status, _ = http("GET", url + "api/maps", token=bad)
+    if status != 401:
+        fail(f"a token with bytes no token has: {status}, not 401")
+status, body = http("GET", url + "api/maps/loop/watch", token="wrong")
+if status != 401:
+    fail(f"a watch with a wrong token: {status}, not 401")
+status, body = http("GET", url + "api/maps/nope/watch", token="ro-token")
+if status != 404:
+    fail(f"a watch of an unknown map: {status}, not 404")
 status, body = http("GET", url + "api/maps/nope/stats", token="ro-token")
 if status != 404 or json.loads(body)["code"] != "NOT_FOUND":
     fail(f"an unknown map: {status} {body[:200]}")
