@@ -15,6 +15,10 @@ namespace ratslam::server {
 
 namespace {
 
+v1::OpenSession::Mode WireMode(storage::SessionMode mode) {
+  return mode == storage::SessionMode::kMapping ? v1::OpenSession::MODE_MAPPING : v1::OpenSession::MODE_LOCALIZATION;
+}
+
 MapWorker::ThresholdsNow ThresholdsOf(const Map& map) {
   const AdaptiveThresholds* adaptive = map.adaptive_thresholds();
   return {map.thresholds(), adaptive ? adaptive->samples() : 0};
@@ -168,8 +172,7 @@ void MapWorker::Apply(FrameTask& task) {
     const v1::PoseUpdate& update = response.pose();
     pose->set_session_id(session.id());
     pose->set_client_name(session.opened.session.client_name);
-    pose->set_mode(session.mode() == storage::SessionMode::kMapping ? v1::OpenSession::MODE_MAPPING
-                                                                    : v1::OpenSession::MODE_LOCALIZATION);
+    pose->set_mode(WireMode(session.mode()));
     *pose->mutable_pose() = update.pose();
     if (update.has_experience_id()) {
       pose->set_experience_id(update.experience_id());
@@ -240,8 +243,7 @@ void MapWorker::NoteSessionChange(const WorkerSession& session, bool opened) {
   v1::SessionChange* change = event_.add_session_changes();
   change->set_session_id(session.id());
   change->set_client_name(session.opened.session.client_name);
-  change->set_mode(session.mode() == storage::SessionMode::kMapping ? v1::OpenSession::MODE_MAPPING
-                                                                    : v1::OpenSession::MODE_LOCALIZATION);
+  change->set_mode(WireMode(session.mode()));
   change->set_opened(opened);
 }
 
