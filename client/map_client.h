@@ -42,7 +42,14 @@ struct ClientOptions {
   int max_message_bytes = 64 << 20;
 };
 
+// The same code and message, and the status's details (a google.rpc.BadRequest naming the
+// field at fault, on INVALID_ARGUMENT) as payloads keyed by type URL
+// (common/field_error.h reads them).
 absl::Status FromGrpc(const grpc::Status& status);
+
+// `status` for a person: "CODE: message" (absl's ToString would print the binary
+// payloads too).
+std::string StatusText(const absl::Status& status);
 
 class Session {
  public:

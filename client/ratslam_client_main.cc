@@ -53,8 +53,7 @@ using Clock = std::chrono::steady_clock;
 
 // `code` 1: the server said no; 2: a local problem (usage, files, the dataset).
 int Fail(const absl::Status& status, int code = 1) {
-  std::fprintf(stderr, "ratslam-client: %s: %s\n", absl::StatusCodeToString(status.code()).c_str(),
-               std::string(status.message()).c_str());
+  std::fprintf(stderr, "ratslam-client: %s\n", StatusText(status).c_str());
   return code;
 }
 

@@ -198,14 +198,14 @@ int Main(int argc, char** argv) {
   }
   absl::StatusOr<std::unique_ptr<MapClient>> admin = MapClient::Connect(server, options);
   if (!admin.ok()) {
-    std::fprintf(stderr, "ratslam-load: %s\n", admin.status().ToString().c_str());
+    std::fprintf(stderr, "ratslam-load: %s\n", StatusText(admin.status()).c_str());
     return 1;
   }
   for (int m = 0; m < maps; ++m) {
     const std::string name = absl::StrCat("load-", m);
     absl::StatusOr<v1::MapInfo> created = (*admin)->CreateMap(name, map_options);
     if (!created.ok() && created.status().code() != absl::StatusCode::kAlreadyExists) {
-      std::fprintf(stderr, "ratslam-load: creating %s: %s\n", name.c_str(), created.status().ToString().c_str());
+      std::fprintf(stderr, "ratslam-load: creating %s: %s\n", name.c_str(), StatusText(created.status()).c_str());
       return 1;
     }
   }
@@ -216,7 +216,7 @@ int Main(int argc, char** argv) {
   for (int s = 0; s < streams; ++s) {
     absl::StatusOr<std::unique_ptr<MapClient>> client = MapClient::Connect(server, options);
     if (!client.ok()) {
-      std::fprintf(stderr, "ratslam-load: %s\n", client.status().ToString().c_str());
+      std::fprintf(stderr, "ratslam-load: %s\n", StatusText(client.status()).c_str());
       return 1;
     }
     clients.push_back(std::move(*client));
@@ -282,7 +282,7 @@ int Main(int argc, char** argv) {
       std::printf("  stream %2zu  %-8s %-9s%s %7llu frames %8.1f frames/s  %s\n", s, r.map.c_str(),
                   r.mapping ? "mapping" : "localise", r.slow ? " (slow)" : "       ",
                   static_cast<unsigned long long>(r.answered), r.fps(),
-                  r.status.ok() ? "ok" : r.status.ToString().c_str());
+                  r.status.ok() ? "ok" : StatusText(r.status).c_str());
     }
     std::printf(
         "%d streams on %d maps (%d slow), %.1f s in all: %llu frames, %.0f frames/s; reply latency p50 %.2f ms, "

@@ -9,3 +9,10 @@ ratslam_warnings(ratslam_common)
 add_library(ratslam_frame_memory frame_memory.cc)
 target_include_directories(ratslam_frame_memory PUBLIC ${PROJECT_SOURCE_DIR})
 ratslam_warnings(ratslam_frame_memory)
+
+# Errors that name the request field at fault (google.rpc.BadRequest); its own library
+# because it speaks protobuf, which the pieces above do not.
+add_library(ratslam_field_error field_error.cc)
+target_include_directories(ratslam_field_error PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(ratslam_field_error PUBLIC absl::status absl::strings ratslam_proto)
+ratslam_warnings(ratslam_field_error)

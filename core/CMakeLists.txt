@@ -19,6 +19,6 @@ add_library(ratslam_core
 )
 target_include_directories(ratslam_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(ratslam_core
-  PUBLIC ratslam_common ratslam_proto absl::status absl::statusor absl::strings
+  PUBLIC ratslam_common ratslam_field_error ratslam_proto absl::status absl::statusor absl::strings
   PRIVATE hwy::hwy Eigen3::Eigen)
 ratslam_warnings(ratslam_core)

@@ -8,6 +8,7 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
+#include "common/field_error.h"
 #include "common/file_util.h"
 #include "common/status_macros.h"
 #include "google/protobuf/descriptor.h"
@@ -25,28 +26,29 @@ class Checker {
   bool ok() const { return status_.ok(); }
   absl::Status status() const { return status_; }
 
-  void Fail(std::string message) {
-    if (status_.ok()) status_ = absl::InvalidArgumentError(std::move(message));
+  // `field` is the path from RatSlamOptions, for google.rpc.BadRequest.
+  void Fail(absl::string_view field, absl::string_view message) {
+    if (status_.ok()) status_ = FieldError(field, message);
   }
 
   // `!(lo <= v && v <= hi)` also rejects NaN.
   void Range(absl::string_view key, double value, double lo, double hi) {
     if (!(lo <= value && value <= hi)) {
-      Fail(absl::StrCat(key, " must be in [", lo, ", ", hi, "], got ", value));
+      Fail(key, absl::StrCat(key, " must be in [", lo, ", ", hi, "], got ", value));
     }
   }
   void Positive(absl::string_view key, double value, double hi = 1e12) {
     if (!(value > 0 && value <= hi)) {
-      Fail(absl::StrCat(key, " must be in (0, ", hi, "], got ", value));
+      Fail(key, absl::StrCat(key, " must be in (0, ", hi, "], got ", value));
     }
   }
   void IntRange(absl::string_view key, int64_t value, int64_t lo, int64_t hi) {
     if (value < lo || value > hi) {
-      Fail(absl::StrCat(key, " must be in [", lo, ", ", hi, "], got ", value));
+      Fail(key, absl::StrCat(key, " must be in [", lo, ", ", hi, "], got ", value));
     }
   }
   void Odd(absl::string_view key, int64_t value) {
-    if (value % 2 == 0) Fail(absl::StrCat(key, " must be odd, got ", value));
+    if (value % 2 == 0) Fail(key, absl::StrCat(key, " must be odd, got ", value));
   }
   // A [min, max) pixel window where max = -1 means "to the image edge".
   void Window(absl::string_view prefix, absl::string_view axis, int32_t lo, int32_t hi) {
@@ -54,8 +56,8 @@ class Checker {
     std::string max_key = absl::StrCat(prefix, axis, "_max");
     IntRange(min_key, lo, 0, kMaxImageSide);
     if (hi != -1 && (hi <= lo || hi > kMaxImageSide)) {
-      Fail(absl::StrCat(max_key, " must be -1 (the image edge) or in (", min_key, " = ", lo, ", ", kMaxImageSide,
-                        "], got ", hi));
+      Fail(max_key, absl::StrCat(max_key, " must be -1 (the image edge) or in (", min_key, " = ", lo, ", ",
+                                 kMaxImageSide, "], got ", hi));
     }
   }
 
@@ -67,22 +69,26 @@ class Checker {
 
 void CheckAdaptive(const v1::AdaptiveThresholdOptions& o, Checker& c) {
   if (!(o.create_quantile() > 0 && o.create_quantile() <= 0.5)) {
-    c.Fail(absl::StrCat("local_view.vt_adaptive.create_quantile must be in (0, 0.5], got ", o.create_quantile()));
+    c.Fail("local_view.vt_adaptive.create_quantile",
+           absl::StrCat("local_view.vt_adaptive.create_quantile must be in (0, 0.5], got ", o.create_quantile()));
   }
   if (!(o.recognize_ratio() > 0 && o.recognize_ratio() <= 1)) {
-    c.Fail(absl::StrCat("local_view.vt_adaptive.recognize_ratio must be in (0, 1], got ", o.recognize_ratio()));
+    c.Fail("local_view.vt_adaptive.recognize_ratio",
+           absl::StrCat("local_view.vt_adaptive.recognize_ratio must be in (0, 1], got ", o.recognize_ratio()));
   }
   c.IntRange("local_view.vt_adaptive.samples_per_frame", o.samples_per_frame(), 1, 64);
   c.IntRange("local_view.vt_adaptive.exclude_newest", o.exclude_newest(), 0, 1 << 20);
   c.Positive("local_view.vt_adaptive.initial_create_threshold", o.initial_create_threshold(), 1);
   c.Range("local_view.vt_adaptive.initial_recognize_threshold", o.initial_recognize_threshold(), 0, 1);
   if (c.ok() && o.initial_recognize_threshold() > o.initial_create_threshold()) {
-    c.Fail(absl::StrCat("local_view.vt_adaptive.initial_recognize_threshold (", o.initial_recognize_threshold(),
+    c.Fail("local_view.vt_adaptive.initial_recognize_threshold",
+           absl::StrCat("local_view.vt_adaptive.initial_recognize_threshold (", o.initial_recognize_threshold(),
                         ") must not exceed initial_create_threshold (", o.initial_create_threshold(), ")"));
   }
   c.Range("local_view.vt_adaptive.prior_samples", o.prior_samples(), 0, 1e9);
   if (!(o.half_life_samples() == 0 || (o.half_life_samples() >= 1 && o.half_life_samples() <= 1e12))) {
-    c.Fail(absl::StrCat("local_view.vt_adaptive.half_life_samples must be 0 (never forget) or in [1, 1e12], got ",
+    c.Fail("local_view.vt_adaptive.half_life_samples",
+           absl::StrCat("local_view.vt_adaptive.half_life_samples must be 0 (never forget) or in [1, 1e12], got ",
                         o.half_life_samples()));
   }
 }
@@ -93,14 +99,16 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
   c.IntRange("local_view.template_x_size", o.template_x_size(), 1, 4096);
   c.IntRange("local_view.template_y_size", o.template_y_size(), 1, 4096);
   if (c.ok() && int64_t{o.template_x_size()} * o.template_y_size() > (1 << 16)) {
-    c.Fail(absl::StrCat("local_view.template_x_size * template_y_size must be at most 65536, got ",
+    c.Fail("local_view.template_x_size",
+           absl::StrCat("local_view.template_x_size * template_y_size must be at most 65536, got ",
                         int64_t{o.template_x_size()} * o.template_y_size()));
   }
   c.IntRange("local_view.vt_step_match", o.vt_step_match(), 1, 4096);
   if (o.vt_panoramic()) {
     c.IntRange("local_view.vt_shift_match", o.vt_shift_match(), 0, 4096);
   } else if (c.ok() && (o.vt_shift_match() < 0 || 2 * int64_t{o.vt_shift_match()} >= o.template_x_size())) {
-    c.Fail(absl::StrCat("local_view.vt_shift_match must be in [0, (template_x_size - 1) / 2] = [0, ",
+    c.Fail("local_view.vt_shift_match",
+           absl::StrCat("local_view.vt_shift_match must be in [0, (template_x_size - 1) / 2] = [0, ",
                         (o.template_x_size() - 1) / 2, "] so that some columns are compared at every shift, got ",
                         o.vt_shift_match()));
   }
@@ -110,7 +118,8 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
                                    std::pair{o.has_vt_create_threshold(), "vt_create_threshold"},
                                    std::pair{o.has_vt_recognize_threshold(), "vt_recognize_threshold"}}) {
       if (set) {
-        c.Fail(absl::StrCat("local_view.", key,
+        c.Fail(absl::StrCat("local_view.", key),
+               absl::StrCat("local_view.", key,
                             " is a fixed threshold, but vt_threshold_mode is "
                             "VT_THRESHOLDS_ADAPTIVE: remove it (an adaptive map starts at "
                             "vt_adaptive.initial_create_threshold and initial_recognize_threshold)"));
@@ -118,12 +127,13 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
     }
     CheckAdaptive(o.vt_adaptive(), c);
   } else if (o.has_vt_adaptive()) {
-    c.Fail(
-        "local_view.vt_adaptive is set, but vt_threshold_mode is VT_THRESHOLDS_FIXED: set "
-        "vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE or remove vt_adaptive");
+    c.Fail("local_view.vt_adaptive",
+           "local_view.vt_adaptive is set, but vt_threshold_mode is VT_THRESHOLDS_FIXED: set "
+           "vt_threshold_mode: VT_THRESHOLDS_ADAPTIVE or remove vt_adaptive");
   }
   if (o.has_vt_create_threshold() != o.has_vt_recognize_threshold()) {
-    c.Fail(o.has_vt_create_threshold() ? "local_view.vt_recognize_threshold (s_m) must be set together with "
+    c.Fail(o.has_vt_create_threshold() ? "local_view.vt_recognize_threshold" : "local_view.vt_create_threshold",
+           o.has_vt_create_threshold() ? "local_view.vt_recognize_threshold (s_m) must be set together with "
                                          "vt_create_threshold (s_c) for the two-threshold rule"
                                        : "local_view.vt_create_threshold (s_c) must be set together with "
                                          "vt_recognize_threshold (s_m) for the two-threshold rule");
@@ -132,7 +142,8 @@ void CheckLocalView(const LocalViewOptions& o, Checker& c) {
     c.Range("local_view.vt_create_threshold", o.vt_create_threshold(), 0, 1);
     c.Range("local_view.vt_recognize_threshold", o.vt_recognize_threshold(), 0, 1);
     if (c.ok() && o.vt_recognize_threshold() > o.vt_create_threshold()) {
-      c.Fail(absl::StrCat("local_view.vt_recognize_threshold (s_m = ", o.vt_recognize_threshold(),
+      c.Fail("local_view.vt_recognize_threshold",
+             absl::StrCat("local_view.vt_recognize_threshold (s_m = ", o.vt_recognize_threshold(),
                           ") must not exceed vt_create_threshold (s_c = ", o.vt_create_threshold(), ")"));
     }
   }
@@ -153,7 +164,7 @@ void CheckPoseCells(const PoseCellOptions& o, Checker& c) {
     c.IntRange("pose_cells.pc_dim_th", o.pc_dim_th(), kernel, 512);
   }
   if (c.ok() && int64_t{o.pc_dim_xy()} * o.pc_dim_xy() * o.pc_dim_th() > (int64_t{1} << 24)) {
-    c.Fail("pose_cells.pc_dim_xy^2 * pc_dim_th must be at most 16777216 cells");
+    c.Fail("pose_cells.pc_dim_xy", "pose_cells.pc_dim_xy^2 * pc_dim_th must be at most 16777216 cells");
   }
   c.Positive("pose_cells.pc_w_e_var", o.pc_w_e_var(), 1e6);
   c.Positive("pose_cells.pc_w_i_var", o.pc_w_i_var(), 1e6);

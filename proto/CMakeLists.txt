@@ -1,5 +1,8 @@
-# ratslam_proto: the protobuf messages every other target speaks.
+# ratslam_proto: the protobuf messages every other target speaks, and google.rpc's status
+# and BadRequest detail, which errors that name a field carry.
 add_library(ratslam_proto
+  google/rpc/status.proto
+  google/rpc/error_details.proto
   ratslam/v1/options.proto
   ratslam/v1/state.proto
   ratslam/v1/store.proto

@@ -8,6 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 
 namespace ratslam::server {
@@ -123,7 +124,8 @@ absl::Status CheckImage(const v1::Image& image, uint32_t max_pixels) {
     case v1::Image::ENCODING_BGR8:
     case v1::Image::ENCODING_RGB8: {
       if (w == 0 || h == 0) {
-        return absl::InvalidArgumentError("image.width and image.height are required for raw encodings");
+        return FieldError(w == 0 ? "image.width" : "image.height",
+                          "image.width and image.height are required for raw encodings");
       }
       if (w * h > max_pixels) {
         return absl::ResourceExhaustedError(
@@ -131,45 +133,46 @@ absl::Status CheckImage(const v1::Image& image, uint32_t max_pixels) {
       }
       const uint64_t expected = w * h * BytesPerPixelOf(image.encoding());
       if (image.data().size() != expected) {
-        return absl::InvalidArgumentError(absl::StrCat("image.data has ", image.data().size(), " bytes; a ", w, "x", h,
-                                                       " ", v1::Image::Encoding_Name(image.encoding()), " image has ",
-                                                       expected));
+        return FieldError("image.data",
+                          absl::StrCat("image.data has ", image.data().size(), " bytes; a ", w, "x", h, " ",
+                                       v1::Image::Encoding_Name(image.encoding()), " image has ", expected));
       }
       return absl::OkStatus();
     }
     case v1::Image::ENCODING_PNG_OR_JPEG: {
       const auto size = CompressedImageSize(image.data());
-      if (!size) return absl::InvalidArgumentError("image.data is not a PNG or JPEG file");
+      if (!size) return FieldError("image.data", "image.data is not a PNG or JPEG file");
       if (uint64_t{size->first} * size->second > max_pixels || size->first == 0 || size->second == 0) {
         return absl::ResourceExhaustedError(
             absl::StrCat("image is ", size->first, "x", size->second, " pixels; the server takes 1 to ", max_pixels));
       }
       if ((w != 0 && w != size->first) || (h != 0 && h != size->second)) {
-        return absl::InvalidArgumentError(
+        return FieldError(
+            w != 0 && w != size->first ? "image.width" : "image.height",
             absl::StrCat("image.width/height say ", w, "x", h, " but the file is ", size->first, "x", size->second));
       }
       return absl::OkStatus();
     }
     default:
-      return absl::InvalidArgumentError("image.encoding must be set (ENCODING_PNG_OR_JPEG, _GRAY8, _BGR8, _RGB8)");
+      return FieldError("image.encoding", "image.encoding must be set (ENCODING_PNG_OR_JPEG, _GRAY8, _BGR8, _RGB8)");
   }
 }
 
 absl::Status CheckFrame(const v1::Frame& frame, uint32_t max_pixels) {
   if (!std::isfinite(frame.timestamp())) {
-    return absl::InvalidArgumentError(absl::StrCat("frame ", frame.seq(), ": timestamp must be finite"));
+    return FieldError("timestamp", absl::StrCat("frame ", frame.seq(), ": timestamp must be finite"));
   }
   if (frame.has_odometry() &&
       (!std::isfinite(frame.odometry().v_trans()) || !std::isfinite(frame.odometry().v_rot()))) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("frame ", frame.seq(), ": odometry.v_trans and v_rot must be finite"));
+    return FieldError(std::isfinite(frame.odometry().v_trans()) ? "odometry.v_rot" : "odometry.v_trans",
+                      absl::StrCat("frame ", frame.seq(), ": odometry.v_trans and v_rot must be finite"));
   }
   if (!frame.has_image() && !frame.has_odometry()) {
-    return absl::InvalidArgumentError(absl::StrCat("frame ", frame.seq(), ": needs an image, odometry, or both"));
+    return FieldError("image", absl::StrCat("frame ", frame.seq(), ": needs an image, odometry, or both"));
   }
   if (frame.has_image()) {
     if (absl::Status s = CheckImage(frame.image(), max_pixels); !s.ok()) {
-      return absl::Status(s.code(), absl::StrCat("frame ", frame.seq(), ": ", s.message()));
+      return WithMessagePrefix(s, absl::StrCat("frame ", frame.seq(), ": "));
     }
   }
   return absl::OkStatus();
@@ -189,7 +192,7 @@ absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixel
       if (IsJpeg(image.data())) {
         JpegReader reader(image.data());
         if (!reader.ReadHeader())
-          return absl::InvalidArgumentError(absl::StrCat("image does not decode: ", reader.error()));
+          return FieldError("image.data", absl::StrCat("image does not decode: ", reader.error()));
         if (uint64_t{reader.width()} * reader.height() > max_pixels || reader.width() == 0 || reader.height() == 0) {
           return absl::ResourceExhaustedError(absl::StrCat("image is ", reader.width(), "x", reader.height(),
                                                            " pixels; the server takes 1 to ", max_pixels));
@@ -197,7 +200,7 @@ absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixel
         decoded.create(static_cast<int>(reader.height()), static_cast<int>(reader.width()),
                        reader.gray() ? CV_8UC1 : CV_8UC3);
         if (!reader.Decode(decoded.data, decoded.step[0])) {
-          return absl::InvalidArgumentError(absl::StrCat("image does not decode: ", reader.error()));
+          return FieldError("image.data", absl::StrCat("image does not decode: ", reader.error()));
         }
         return ImageView{decoded.data, decoded.cols, decoded.rows, static_cast<int>(decoded.step[0]),
                          reader.gray() ? PixelFormat::kGray8 : PixelFormat::kBgr8};
@@ -206,10 +209,10 @@ absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixel
       try {
         decoded = cv::imdecode(bytes, cv::IMREAD_ANYCOLOR);
       } catch (const cv::Exception& e) {
-        return absl::InvalidArgumentError(absl::StrCat("image does not decode: ", e.what()));
+        return FieldError("image.data", absl::StrCat("image does not decode: ", e.what()));
       }
       if (decoded.empty() || decoded.depth() != CV_8U || (decoded.channels() != 1 && decoded.channels() != 3)) {
-        return absl::InvalidArgumentError("image does not decode as an 8-bit grey or colour PNG/JPEG");
+        return FieldError("image.data", "image does not decode as an 8-bit grey or colour PNG/JPEG");
       }
       if (decoded.total() > max_pixels) {
         return absl::ResourceExhaustedError(absl::StrCat("image decodes to ", decoded.cols, "x", decoded.rows,

@@ -21,7 +21,8 @@ std::optional<std::pair<uint32_t, uint32_t>> CompressedImageSize(const std::stri
 
 // The cheap checks, before a frame is queued: finite numbers, an encoding, sizes that
 // agree with the data, at most `max_pixels` pixels. InvalidArgument naming the field
-// (and ResourceExhausted for an image over the limit).
+// (a FieldError, its path from the Frame; `image.*` is the same path from a
+// LocalizeRequest), and ResourceExhausted for an image over the limit.
 absl::Status CheckImage(const v1::Image& image, uint32_t max_pixels);
 absl::Status CheckFrame(const v1::Frame& frame, uint32_t max_pixels);
 
@@ -30,7 +31,8 @@ absl::Status CheckFrame(const v1::Frame& frame, uint32_t max_pixels);
 inline constexpr int kMaxJpegScans = 32;
 
 // The image as the engine takes it: raw pixels are viewed in place (the message must
-// outlive the view); PNG and JPEG are decoded into `decoded`. InvalidArgument for bytes
+// outlive the view); PNG and JPEG are decoded into `decoded`. InvalidArgument (naming
+// `image.data`) for bytes
 // that do not decode (a JPEG of more than kMaxJpegScans scans among them),
 // ResourceExhausted for an image that decodes to more than `max_pixels`.
 absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixels, cv::Mat& decoded);

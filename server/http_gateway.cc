@@ -12,10 +12,13 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
+#include "common/field_error.h"
 #include "common/mutex.h"
 #include "google/protobuf/struct.pb.h"
 #include "google/protobuf/util/json_util.h"
+#include "google/rpc/status.pb.h"
 #include "ratslam/v1/slam.grpc.pb.h"
+#include "server/status.h"
 #include "server/viewer_assets.h"
 #include "spdlog/spdlog.h"
 
@@ -69,10 +72,21 @@ const char* CodeName(grpc::StatusCode code) {
   return i < std::size(kNames) ? kNames[i] : "UNKNOWN";
 }
 
+// {"code": "INVALID_ARGUMENT", "message": ..., "details": [...]}: the details as
+// google.rpc.Status's JSON has them (a BadRequest's "fieldViolations").
 std::string ErrorJson(const grpc::Status& status) {
   google::protobuf::Struct error;
   (*error.mutable_fields())["code"].set_string_value(CodeName(status.error_code()));
   (*error.mutable_fields())["message"].set_string_value(status.error_message());
+  google::rpc::Status rich;
+  std::string rich_json;
+  google::protobuf::Struct rich_struct;
+  if (!status.error_details().empty() && rich.ParseFromString(status.error_details()) &&
+      google::protobuf::util::MessageToJsonString(rich, &rich_json).ok() &&
+      google::protobuf::util::JsonStringToMessage(rich_json, &rich_struct).ok() &&
+      rich_struct.fields().contains("details")) {
+    (*error.mutable_fields())["details"] = rich_struct.fields().at("details");
+  }
   std::string json;
   (void)google::protobuf::util::MessageToJsonString(error, &json);
   return json;
@@ -112,6 +126,13 @@ void ReplyError(httplib::Response& res, grpc::StatusCode code, const std::string
   Harden(res);
   res.status = HttpStatus(code);
   res.set_content(ErrorJson(grpc::Status(code, message)), kJson);
+}
+
+// A query parameter or path part the request's `field` comes from is wrong.
+void ReplyFieldError(httplib::Response& res, const std::string& field, const std::string& message) {
+  Harden(res);
+  res.status = HttpStatus(grpc::StatusCode::INVALID_ARGUMENT);
+  res.set_content(ErrorJson(ToGrpcStatus(FieldError(field, message))), kJson);
 }
 
 // What gRPC takes as a metadata value: printable ASCII. Anything else it treats as a
@@ -267,7 +288,7 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
     }
     for (const char* param : {"page_token", "page_size"}) {
       if (!PrintableAscii(req.get_param_value(param))) {
-        ReplyError(res, grpc::StatusCode::INVALID_ARGUMENT, absl::StrCat(param, " holds bytes it never has"));
+        ReplyFieldError(res, param, absl::StrCat(param, " holds bytes it never has"));
         return nullptr;
       }
     }
@@ -289,7 +310,7 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
     request.set_page_token(req.get_param_value("page_token"));
     uint32_t page_size = 0;
     if (req.has_param("page_size") && !absl::SimpleAtoi(req.get_param_value("page_size"), &page_size)) {
-      return ReplyError(res, grpc::StatusCode::INVALID_ARGUMENT, "page_size must be a number");
+      return ReplyFieldError(res, "page_size", "page_size must be a number");
     }
     request.set_page_size(page_size);
     v1::ListMapsResponse response;
@@ -313,7 +334,7 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
     request.set_page_token(req.get_param_value("page_token"));
     uint32_t page_size = 0;
     if (req.has_param("page_size") && !absl::SimpleAtoi(req.get_param_value("page_size"), &page_size)) {
-      return ReplyError(res, grpc::StatusCode::INVALID_ARGUMENT, "page_size must be a number");
+      return ReplyFieldError(res, "page_size", "page_size must be a number");
     }
     request.set_page_size(page_size);
     v1::MapGraph response;
@@ -328,7 +349,7 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
              request.set_map(req.matches[1]);
              uint64_t id = 0;
              if (!absl::SimpleAtoi(req.matches[2].str(), &id)) {
-               return ReplyError(res, grpc::StatusCode::INVALID_ARGUMENT, "the landmark id must be a number");
+               return ReplyFieldError(res, "id", "the landmark id must be a number");
              }
              request.set_id(id);
              v1::Landmark response;

@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "server/frames.h"
 #include "server/map_content.h"
 #include "server/status.h"
@@ -156,8 +157,8 @@ void MapWorker::Apply(FrameTask& task) {
   if (!status.ok()) {
     // Its earlier frames' replies go out first.
     Flush();
-    End(task.session, absl::Status(status.code(), absl::StrCat("frame ", task.frame.seq(), ": ", status.message())),
-        false);
+    End(task.session,
+        WithFieldPrefix(WithMessagePrefix(status, absl::StrCat("frame ", task.frame.seq(), ": ")), "frame."), false);
     return;
   }
   if (result_.new_template || result_.new_experience || result_.new_link || result_.relaxed) watchers_->CountChange();

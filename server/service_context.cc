@@ -7,6 +7,7 @@
 #include "absl/strings/str_replace.h"
 #include "common/check.h"
 #include "common/status_macros.h"
+#include "server/status.h"
 #include "spdlog/spdlog.h"
 
 namespace ratslam::server {
@@ -49,7 +50,12 @@ grpc::Status ServiceContext::Reply(const absl::Status& status) const {
   }
   static constexpr size_t kMaxMessage = 1024;
   if (message.size() > kMaxMessage) message = absl::StrCat(message.substr(0, kMaxMessage), "...");
-  return grpc::Status(static_cast<grpc::StatusCode>(status.code()), message);
+  absl::Status scrubbed(status.code(), message);
+  // The details (a FieldError's BadRequest) hold no server paths: their descriptions are
+  // written from the request alone.
+  status.ForEachPayload(
+      [&scrubbed](absl::string_view type_url, const absl::Cord& payload) { scrubbed.SetPayload(type_url, payload); });
+  return ToGrpcStatus(scrubbed);
 }
 
 absl::Status ServiceContext::RoomForAnotherMap() const {

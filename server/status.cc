@@ -1,7 +1,9 @@
 #include "server/status.h"
 
+#include "absl/strings/cord.h"
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+#include "google/rpc/status.pb.h"
 
 #include <string>
 
@@ -20,7 +22,17 @@ std::string ForLog(const absl::Status& status) {
 
 grpc::Status ToGrpcStatus(const absl::Status& status) {
   if (status.ok()) return grpc::Status::OK;
-  return grpc::Status(static_cast<grpc::StatusCode>(status.code()), std::string(status.message()));
+  const auto code = static_cast<grpc::StatusCode>(status.code());
+  google::rpc::Status rich;
+  status.ForEachPayload([&rich](absl::string_view type_url, const absl::Cord& payload) {
+    google::protobuf::Any* detail = rich.add_details();
+    detail->set_type_url(std::string(type_url));
+    detail->set_value(std::string(payload));
+  });
+  if (rich.details().empty()) return grpc::Status(code, std::string(status.message()));
+  rich.set_code(static_cast<int32_t>(code));
+  rich.set_message(std::string(status.message()));
+  return grpc::Status(code, std::string(status.message()), rich.SerializeAsString());
 }
 
 }  // namespace ratslam::server

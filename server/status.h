@@ -12,7 +12,9 @@
 
 namespace ratslam::server {
 
-// Same code (the two enums agree number for number), same message.
+// Same code (the two enums agree number for number), same message; the status's payloads
+// (a google.rpc.BadRequest from FieldError) become the details of a google.rpc.Status in
+// the `grpc-status-details-bin` trailer.
 grpc::Status ToGrpcStatus(const absl::Status& status);
 
 // `text` (a client or map name, a message that may echo one) for one log line: control

@@ -4,6 +4,7 @@
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "common/field_error.h"
 
 namespace ratslam::storage {
 
@@ -19,15 +20,15 @@ const char* SessionModeName(SessionMode mode) {
 
 absl::Status ValidateMapName(absl::string_view name) {
   if (name.empty() || name.size() > 128) {
-    return absl::InvalidArgumentError(absl::StrCat("map name must be 1 to 128 characters, not ", name.size()));
+    return FieldError("map", absl::StrCat("map name must be 1 to 128 characters, not ", name.size()));
   }
   if (name.front() == '.' || name.front() == '-') {
-    return absl::InvalidArgumentError(absl::StrCat("map name '", name, "' must not start with '.' or '-'"));
+    return FieldError("map", absl::StrCat("map name '", name, "' must not start with '.' or '-'"));
   }
   for (char c : name) {
     if (!absl::ascii_isalnum(static_cast<unsigned char>(c)) && c != '.' && c != '_' && c != '-') {
-      return absl::InvalidArgumentError(
-          absl::StrCat("map name '", absl::CHexEscape(name), "' may hold only letters, digits, '.', '_' and '-'"));
+      return FieldError("map", absl::StrCat("map name '", absl::CHexEscape(name),
+                                            "' may hold only letters, digits, '.', '_' and '-'"));
     }
   }
   return absl::OkStatus();

@@ -14,6 +14,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
+#include "common/field_error.h"
 #include "common/mutex.h"
 #include "common/status_macros.h"
 #include "core/adaptive_thresholds.h"
@@ -121,7 +122,7 @@ class MemoryMapStore final : public MapStore {
 
   absl::StatusOr<OpenedSession> OpenSession(absl::string_view name, absl::string_view client_name, SessionMode mode,
                                             bool resume, bool write_access) override {
-    if (client_name.size() > 256) return absl::InvalidArgumentError("client_name is longer than 256 bytes");
+    if (client_name.size() > 256) return FieldError("client_name", "client_name is longer than 256 bytes");
     MutexLock lock(&mu_);
     RATSLAM_ASSIGN_OR_RETURN(StoredMap * map, FindLocked(name));
     OpenedSession opened;

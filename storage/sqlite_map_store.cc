@@ -12,6 +12,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 #include "core/adaptive_thresholds.h"
 #include "storage/schema.h"
@@ -386,7 +387,7 @@ absl::Status SqliteMapStore::SaveAgentStateLocked(int64_t map_id, uint32_t sessi
 absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map, absl::string_view client_name,
                                                           SessionMode mode, bool resume, bool write_access) {
   RATSLAM_RETURN_IF_ERROR(RequireWritable());
-  if (client_name.size() > 256) return absl::InvalidArgumentError("client_name is longer than 256 bytes");
+  if (client_name.size() > 256) return FieldError("client_name", "client_name is longer than 256 bytes");
   MutexLock lock(&mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(db_));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(map));

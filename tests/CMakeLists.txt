@@ -28,6 +28,7 @@ endfunction()
 ratslam_test(core_tests
   test_util_test.cc
   common/check_test.cc
+  common/field_error_test.cc
   common/file_util_test.cc
   core/adaptive_thresholds_test.cc
   core/angles_test.cc
@@ -72,6 +73,7 @@ add_subdirectory(proto)
 
 ratslam_test(server_tests
   server/api_compat_test.cc
+  server/bad_request_test.cc
   server/crash_consistency_test.cc
   server/executor_test.cc
   server/frames_test.cc

@@ -10,6 +10,7 @@
 
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 #include "ratslam/v1/server.pb.h"
 #include "server/map_content.h"
@@ -45,7 +46,8 @@ absl::StatusOr<v1::GraphPageToken> ParsePageToken(const v1::GetMapGraphRequest& 
   if (!absl::WebSafeBase64Unescape(request.page_token(), &bytes) || !token.ParseFromString(bytes) ||
       token.map() != request.map() || token.next() == 0 ||
       token.next() >= token.experiences() + token.links() + token.landmarks()) {
-    return absl::InvalidArgumentError(
+    return FieldError(
+        "page_token",
         absl::StrCat("page_token is not one that GetMapGraph gave for map '", request.map(),
                      "': pass the previous page's next_page_token unchanged, or none for the first page"));
   }
@@ -63,7 +65,8 @@ absl::Status GraphPage(const MapWorker& worker, const Map& map, v1::GraphPageTok
     token.set_links(links);
     token.set_landmarks(landmarks);
   } else if (token.experiences() > experiences || token.links() > links || token.landmarks() > landmarks) {
-    return absl::InvalidArgumentError(
+    return FieldError(
+        "page_token",
         absl::StrCat("page_token is for a larger map than '", worker.name(),
                      "' is now (deleted and made again since the first page?); start again from the first page"));
   }
@@ -103,8 +106,8 @@ absl::Status LandmarkOf(const MapWorker& worker, const Map& map, uint64_t id, ui
   // mapping.
   const uint64_t pixels = uint64_t{static_cast<uint32_t>(width)} * static_cast<uint32_t>(height) * scale * scale;
   if (pixels > kMaxLandmarkPixels) {
-    return absl::InvalidArgumentError(absl::StrCat("scale ", scale, " makes a ", width * scale, "x", height * scale,
-                                                   " picture, over ", kMaxLandmarkPixels, " pixels; ask for less"));
+    return FieldError("scale", absl::StrCat("scale ", scale, " makes a ", width * scale, "x", height * scale,
+                                            " picture, over ", kMaxLandmarkPixels, " pixels; ask for less"));
   }
   // Nearest-neighbour: every cell a visible square, as the matcher sees it.
   const std::span<const uint8_t> cells = map.templates().cells(landmark);
@@ -165,8 +168,8 @@ grpc::ServerUnaryReactor* GetLandmark(ServiceContext& context, grpc::CallbackSer
     return reactor;
   }
   if (request->scale() > kMaxLandmarkScale) {
-    reactor->Finish(context.Reply(absl::InvalidArgumentError(
-        absl::StrCat("scale must be at most ", kMaxLandmarkScale, " (0: automatic), got ", request->scale()))));
+    reactor->Finish(context.Reply(FieldError("scale", absl::StrCat("scale must be at most ", kMaxLandmarkScale,
+                                                                   " (0: automatic), got ", request->scale()))));
     return reactor;
   }
   std::shared_ptr<Slot> slot = MapReadSlot(context, reactor);

@@ -6,6 +6,7 @@
 #include <opencv2/core/mat.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 #include "server/frames.h"
 #include "server/reactor.h"
@@ -72,16 +73,15 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
   }
   if (absl::Status s = CheckImage(request->image(), context.config.limits().max_image_pixels()); !s.ok()) {
     slot->Release();
-    reactor->Finish(context.Reply(absl::Status(s.code(), absl::StrCat("image: ", s.message()))));
+    reactor->Finish(context.Reply(WithMessagePrefix(s, "image: ")));
     return reactor;
   }
   RecognitionOptions recognition_options;
   if (request->rival_ratio() != 0) {
     if (!(request->rival_ratio() > 0 && request->rival_ratio() <= 1)) {
       slot->Release();
-      reactor->Finish(
-          grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                       absl::StrCat("rival_ratio must be in (0, 1] (or 0 for 0.8), got ", request->rival_ratio())));
+      reactor->Finish(context.Reply(FieldError(
+          "rival_ratio", absl::StrCat("rival_ratio must be in (0, 1] (or 0 for 0.8), got ", request->rival_ratio()))));
       return reactor;
     }
     recognition_options.rival_ratio = request->rival_ratio();

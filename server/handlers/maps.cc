@@ -8,6 +8,7 @@
 
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 #include "core/options.h"
 #include "google/protobuf/util/time_util.h"
@@ -42,8 +43,8 @@ void SetTimestamp(const std::string& iso, google::protobuf::Timestamp* out) {
 
 absl::StatusOr<std::string> RequestedMap(const std::string& map, const std::string& name) {
   if (!map.empty() && !name.empty() && map != name) {
-    return absl::InvalidArgumentError(absl::StrCat("map ('", map, "') and its old spelling name ('", name,
-                                                   "') are both set and differ; set map only"));
+    return FieldError("name", absl::StrCat("map ('", map, "') and its old spelling name ('", name,
+                                           "') are both set and differ; set map only"));
   }
   return map.empty() ? name : map;
 }
@@ -67,7 +68,7 @@ grpc::ServerUnaryReactor* CreateMap(ServiceContext& context, grpc::CallbackServe
   return OnControl(context, call, Access::kWrite, [&context, request, response]() -> absl::Status {
     RATSLAM_ASSIGN_OR_RETURN(const std::string name, RequestedMap(*request));
     const RatSlamOptions options = MergeOptions(context.config.default_options(), request->options());
-    RATSLAM_RETURN_IF_ERROR(ValidateOptions(options));
+    RATSLAM_RETURN_IF_ERROR(WithFieldPrefix(ValidateOptions(options), "options."));
     RATSLAM_RETURN_IF_ERROR(CheckOptionsWithinLimits(options, context.config.limits()));
     RATSLAM_RETURN_IF_ERROR(context.RoomForAnotherMap());
     RATSLAM_ASSIGN_OR_RETURN(const storage::MapInfo info, context.store->CreateMap(name, options));
@@ -84,7 +85,8 @@ grpc::ServerUnaryReactor* ListMaps(ServiceContext& context, grpc::CallbackServer
     std::string after;
     if (!request->page_token().empty() &&
         (!absl::WebSafeBase64Unescape(request->page_token(), &after) || !storage::ValidateMapName(after).ok())) {
-      return absl::InvalidArgumentError(
+      return FieldError(
+          "page_token",
           "page_token is not one that ListMaps gave: pass the previous page's next_page_token unchanged, or none for "
           "the first page");
     }

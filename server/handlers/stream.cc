@@ -10,6 +10,7 @@
 #include "absl/base/thread_annotations.h"
 #include "absl/strings/str_cat.h"
 #include "common/check.h"
+#include "common/field_error.h"
 #include "common/mutex.h"
 #include "server/frames.h"
 #include "server/reactor.h"
@@ -104,7 +105,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
         if (request_.has_open()) {
           OpenLocked(request_.open());
         } else {
-          EndLocked(absl::InvalidArgumentError("the first message of a stream must be `open`"));
+          EndLocked(FieldError("open", "the first message of a stream must be `open`"));
         }
       } else if (phase_ == Phase::kOpen) {
         AcceptFrameLocked();
@@ -302,20 +303,20 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
 
   void AcceptFrameLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     if (!request_.has_frame()) {
-      CloseSessionLocked(absl::InvalidArgumentError(request_.has_open() ? "the session is already open"
-                                                                        : "a request must carry `open` or `frame`"),
+      CloseSessionLocked(request_.has_open() ? FieldError("open", "the session is already open")
+                                             : FieldError("frame", "a request must carry `open` or `frame`"),
                          false);
       return;
     }
     const v1::Frame& frame = request_.frame();
     if (last_seq_ && frame.seq() <= *last_seq_) {
-      CloseSessionLocked(absl::InvalidArgumentError(absl::StrCat("frame seq ", frame.seq(), " is not after ",
-                                                                 *last_seq_, "; seq must increase")),
+      CloseSessionLocked(FieldError("frame.seq", absl::StrCat("frame seq ", frame.seq(), " is not after ", *last_seq_,
+                                                              "; seq must increase")),
                          false);
       return;
     }
     if (absl::Status s = CheckFrame(frame, context_.config.limits().max_image_pixels()); !s.ok()) {
-      CloseSessionLocked(s, false);
+      CloseSessionLocked(WithFieldPrefix(s, "frame."), false);
       return;
     }
     last_seq_ = frame.seq();
@@ -330,7 +331,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       return;
     }
     if (open.mode() != v1::OpenSession::MODE_MAPPING && open.mode() != v1::OpenSession::MODE_LOCALIZATION) {
-      EndLocked(absl::InvalidArgumentError("open.mode must be MODE_MAPPING or MODE_LOCALIZATION"));
+      EndLocked(FieldError("open.mode", "open.mode must be MODE_MAPPING or MODE_LOCALIZATION"));
       return;
     }
     if (open.mode() == v1::OpenSession::MODE_MAPPING && access_ != Access::kWrite) {
@@ -355,7 +356,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       context_.ReleaseSession(host_);
       {
         MutexLock lock(&mu_);
-        EndLocked(result.status());
+        EndLocked(WithFieldPrefix(result.status(), "open."));
       }
       Unpin();
       return;

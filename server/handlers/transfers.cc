@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 #include "server/handlers/maps.h"
 #include "server/reactor.h"
@@ -160,15 +161,18 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
         return;
       }
       if (!header_) {
-        Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "ImportMap needs a header message first"));
+        Finish(context_.Reply(FieldError("header", "ImportMap needs a header message first")));
         return;
       }
-      context_.transfers.Post([this] { Finish(context_.Reply(Import())); });
+      // The file's own faults are in the chunks it came in.
+      context_.transfers.Post([this] {
+        Finish(context_.Reply(NamingField(Import(), "chunk", "the uploaded file is not a map this server can import")));
+      });
       return;
     }
     if (!header_) {
       if (!request_.has_header()) {
-        Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "the first ImportMap message must be the header"));
+        Finish(context_.Reply(FieldError("header", "the first ImportMap message must be the header")));
         return;
       }
       header_ = request_.header();
@@ -180,7 +184,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
       file_ = std::move(*file);
     } else {
       if (!request_.has_chunk()) {
-        Finish(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "after the header, ImportMap takes chunks only"));
+        Finish(context_.Reply(FieldError("chunk", "after the header, ImportMap takes chunks only")));
         return;
       }
       if (bytes_ + request_.chunk().size() > context_.config.limits().max_import_bytes()) {
@@ -212,8 +216,10 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   bool Cancelled() const { return cancelled_ || call_->IsCancelled(); }
 
   absl::Status Import() {
-    RATSLAM_ASSIGN_OR_RETURN(const std::string name, RequestedMap(*header_));
-    if (!name.empty()) RATSLAM_RETURN_IF_ERROR(storage::ValidateMapName(name));
+    absl::StatusOr<std::string> requested = RequestedMap(*header_);
+    if (!requested.ok()) return WithFieldPrefix(requested.status(), "header.");
+    const std::string& name = *requested;
+    if (!name.empty()) RATSLAM_RETURN_IF_ERROR(WithFieldPrefix(storage::ValidateMapName(name), "header."));
     // A new map counts against limits.max_maps; one that replaces another does not (when
     // the header names it, that is: the name in the file is known only to the store).
     RATSLAM_ASSIGN_OR_RETURN(const std::vector<storage::MapInfo> maps, context_.store->ListMaps());
@@ -222,8 +228,8 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     if (!replaces) RATSLAM_RETURN_IF_ERROR(context_.RoomForAnotherMap());
     RATSLAM_RETURN_IF_ERROR(file_.Close());
     if (!header_->sha256().empty() && header_->sha256().size() != storage::Sha256::kBytes) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("header.sha256 has ", header_->sha256().size(), " bytes; a SHA-256 has 32"));
+      return FieldError("header.sha256",
+                        absl::StrCat("header.sha256 has ", header_->sha256().size(), " bytes; a SHA-256 has 32"));
     }
     if (!header_->sha256().empty()) {
       if (const std::string got = digest_.Finish(); got != header_->sha256()) {

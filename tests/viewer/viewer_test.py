@@ -124,8 +124,15 @@ status, body = http("GET", url + "api/maps/nope/stats", token="ro-token")
 if status != 404 or json.loads(body)["code"] != "NOT_FOUND":
     fail(f"an unknown map: {status} {body[:200]}")
 status, body = http("GET", url + "api/maps/loop/graph?page_token=garbage", token="ro-token")
-if status != 400 or "page_token" not in json.loads(body)["message"]:
-    fail(f"a bad page token: {status} {body[:200]}")
+def violated_fields(body):
+    """The fields a JSON error's google.rpc.BadRequest detail names."""
+    return [v["field"] for d in json.loads(body).get("details", [])
+            if d.get("@type") == "type.googleapis.com/google.rpc.BadRequest" for v in d["fieldViolations"]]
+if status != 400 or "page_token" not in json.loads(body)["message"] or violated_fields(body) != ["page_token"]:
+    fail(f"a bad page token: {status} {body[:300]}")
+status, body = http("GET", url + "api/maps/loop/graph?page_size=many", token="ro-token")
+if status != 400 or violated_fields(body) != ["page_size"]:
+    fail(f"a page size that is no number: {status} {body[:300]}")
 
 # --- the browser ------------------------------------------------------------------------
 driver_port = free_port()
