@@ -9,6 +9,8 @@
 #include <optional>
 #include <utility>
 
+#include "absl/strings/ascii.h"
+#include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
@@ -133,6 +135,23 @@ void ReplyFieldError(httplib::Response& res, const std::string& field, const std
   Harden(res);
   res.status = HttpStatus(grpc::StatusCode::INVALID_ARGUMENT);
   res.set_content(ErrorJson(ToGrpcStatus(FieldError(field, message))), kJson);
+}
+
+// A host that can only be this machine: "localhost" (and its subdomains, RFC 6761),
+// 127.0.0.0/8, ::1.
+bool IsLoopbackHost(absl::string_view host) {
+  const std::string lower = absl::AsciiStrToLower(host);
+  return lower == "localhost" || absl::EndsWith(lower, ".localhost") || absl::StartsWith(lower, "127.") ||
+         lower == "::1" || lower == "[::1]";
+}
+
+// The host part of a Host header ("[::1]:8080" -> "[::1]", "localhost:80" -> "localhost").
+absl::string_view HostOf(absl::string_view header) {
+  if (absl::StartsWith(header, "[")) {
+    const size_t end = header.find(']');
+    return end == absl::string_view::npos ? header : header.substr(0, end + 1);
+  }
+  return header.substr(0, header.find(':'));
 }
 
 // What gRPC takes as a metadata value: printable ASCII. Anything else it treats as a
@@ -269,6 +288,20 @@ absl::StatusOr<std::unique_ptr<HttpGateway>> HttpGateway::Start(
   http.set_payload_max_length(64 << 10);  // requests are GETs: nothing big comes in
   http.set_read_timeout(std::chrono::seconds(10));
   http.set_write_timeout(std::chrono::seconds(10));
+
+  // DNS rebinding: a web page the operator opens elsewhere may point a name of its own at
+  // 127.0.0.1 and read a local viewer with the browser's help; only the Host header tells.
+  // So a viewer that listens on this machine alone answers only requests addressed to a
+  // loopback name. (One on the network has a token for that, when it needs one.)
+  if (IsLoopbackHost(host)) {
+    http.set_pre_routing_handler([](const httplib::Request& req, httplib::Response& res) {
+      if (IsLoopbackHost(HostOf(req.get_header_value("Host")))) return httplib::Server::HandlerResponse::Unhandled;
+      ReplyError(res, grpc::StatusCode::PERMISSION_DENIED,
+                 "this viewer listens on this machine only: open it as localhost or 127.0.0.1 (a request for "
+                 "another host name is how DNS rebinding reaches a local server)");
+      return httplib::Server::HandlerResponse::Handled;
+    });
+  }
 
   for (const ViewerAsset& asset : ViewerAssets()) {
     http.Get(asset.path, [&asset](const httplib::Request&, httplib::Response& res) {

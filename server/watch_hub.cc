@@ -44,7 +44,15 @@ std::shared_ptr<MapWatchers> WatchHub::Find(const std::string& map) {
 }
 
 void WatchHub::EndAll(const std::string& map, const absl::Status& status) {
-  if (std::shared_ptr<MapWatchers> watchers = Find(map)) watchers->EndAll(status);
+  std::shared_ptr<MapWatchers> watchers;
+  {
+    MutexLock lock(&mu_);
+    auto it = maps_.find(map);
+    if (it == maps_.end()) return;
+    watchers = std::move(it->second);
+    maps_.erase(it);
+  }
+  watchers->EndAll(status);
 }
 
 void WatchHub::Resync(const std::string& map) {

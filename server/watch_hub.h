@@ -62,7 +62,8 @@ class WatchHub {
   std::shared_ptr<MapWatchers> For(const std::string& map);
   // `map`'s watchers when it has had any, else null.
   std::shared_ptr<MapWatchers> Find(const std::string& map);
-  // Ends every watch of `map` (deleted).
+  // Ends every watch of `map` (deleted) and forgets it: maps made and deleted over a
+  // server's life leave nothing behind, and a new map of the name counts its own version.
   void EndAll(const std::string& map, const absl::Status& status);
   // Tells every watcher of `map` to fetch its graph again (an import made it anew).
   void Resync(const std::string& map);

@@ -83,6 +83,7 @@ ratslam_test(server_tests
   server/map_worker_test.cc
   server/registry_test.cc
   server/server_test.cc
+  server/watch_hub_test.cc
 )
 target_link_libraries(server_tests PRIVATE ratslam_store_test_util ratslam_server ratslam_client)
 # The crash harness runs the real server program.

@@ -61,10 +61,12 @@ def wait_for(what, predicate, timeout=30.0, interval=0.2):
     fail(f"timed out waiting for {what}")
 
 
-def http(method, url, body=None, token=None):
+def http(method, url, body=None, token=None, host=None):
     data = json.dumps(body).encode() if body is not None else None
     request = urllib.request.Request(url, data=data, method=method)
     request.add_header("Content-Type", "application/json")
+    if host:
+        request.add_header("Host", host)
     if token:
         request.add_header("Authorization", f"Bearer {token}")
     try:
@@ -117,6 +119,14 @@ for bad in ("ro-token\tx", "ro-t\u00e9ken"):
 status, body = http("GET", url + "api/maps/loop/watch", token="wrong")
 if status != 401:
     fail(f"a watch with a wrong token: {status}, not 401")
+# DNS rebinding: a local viewer answers only requests addressed to a loopback name.
+status, body = http("GET", url + "api/maps", token="ro-token", host="attacker.example:8080")
+if status != 403 or json.loads(body)["code"] != "PERMISSION_DENIED":
+    fail(f"a request for another host name: {status} {body[:200]}")
+for host in ("localhost", "127.0.0.1:1", "[::1]:80", "LOCALHOST"):
+    status, body = http("GET", url + "api/maps", token="ro-token", host=host)
+    if status != 200:
+        fail(f"a request for host {host}: {status} {body[:200]}")
 status, body = http("GET", url + "api/maps/nope/watch", token="ro-token")
 if status != 404:
     fail(f"a watch of an unknown map: {status}, not 404")

@@ -1,0 +1,54 @@
+// The hub of watchers per map: what a deleted map leaves behind (nothing), and the events
+// it sends by itself.
+#include "server/watch_hub.h"
+
+#include <memory>
+#include <vector>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+
+namespace ratslam::server {
+namespace {
+
+// A watch as the hub sees one, keeping what it was given.
+class RecordingWatcher : public MapWatcher {
+ public:
+  void Offer(const v1::MapEvent& event) override { offered.push_back(event); }
+  void End(const absl::Status& status) override { ended.push_back(status); }
+  std::vector<v1::MapEvent> offered;
+  std::vector<absl::Status> ended;
+};
+
+TEST(WatchHubTest, DeletingAMapEndsItsWatchesAndForgetsIt) {
+  WatchHub hub;
+  auto watcher = std::make_shared<RecordingWatcher>();
+  std::shared_ptr<MapWatchers> watchers = hub.For("a");
+  watchers->Add(watcher);
+  watchers->CountChange();
+  EXPECT_EQ(hub.Find("a"), watchers);
+  hub.EndAll("a", absl::NotFoundError("map 'a' was deleted"));
+  ASSERT_EQ(watcher->ended.size(), 1u);
+  EXPECT_EQ(watcher->ended[0].code(), absl::StatusCode::kNotFound);
+  // Nothing kept: a new map of the name starts its own count.
+  EXPECT_EQ(hub.Find("a"), nullptr);
+  EXPECT_EQ(hub.For("a")->version(), 0u);
+  hub.EndAll("never-watched", absl::NotFoundError("gone"));  // nothing to end
+}
+
+TEST(WatchHubTest, AResyncCarriesTheVersion) {
+  WatchHub hub;
+  hub.Resync("nobody");  // no watchers: nothing made
+  EXPECT_EQ(hub.Find("nobody"), nullptr);
+  auto watcher = std::make_shared<RecordingWatcher>();
+  hub.For("a")->Add(watcher);
+  hub.For("a")->CountChange();
+  hub.For("a")->CountChange();
+  hub.Resync("a");
+  ASSERT_EQ(watcher->offered.size(), 1u);
+  EXPECT_TRUE(watcher->offered[0].resync());
+  EXPECT_EQ(watcher->offered[0].map_version(), 2u);
+}
+
+}  // namespace
+}  // namespace ratslam::server
