@@ -96,6 +96,7 @@ class MapWorker {
   // How many frames changed the map (MapWatchers::version). Tasks on the worker thread
   // see the map as committed, at this version.
   uint64_t version() const { return watchers_->version(); }
+  uint64_t incarnation() const { return watchers_->incarnation(); }
 
   // Sessions attached or queued to attach (any thread).
   int sessions() const { return sessions_.load(); }

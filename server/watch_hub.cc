@@ -1,9 +1,15 @@
 #include "server/watch_hub.h"
 
 #include <algorithm>
+#include <random>
 #include <utility>
 
 namespace ratslam::server {
+
+uint64_t MapWatchers::Draw() {
+  std::random_device device;
+  return (uint64_t{device()} << 32) | device();
+}
 
 void MapWatchers::Add(std::shared_ptr<MapWatcher> watcher) {
   MutexLock lock(&mu_);
@@ -58,6 +64,7 @@ void WatchHub::EndAll(const std::string& map, const absl::Status& status) {
 void WatchHub::Resync(const std::string& map) {
   std::shared_ptr<MapWatchers> watchers = Find(map);
   if (watchers == nullptr) return;
+  watchers->Renew();
   v1::MapEvent resync;
   resync.set_resync(true);
   resync.set_map_version(watchers->version());

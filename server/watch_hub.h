@@ -47,11 +47,20 @@ class MapWatchers {
   uint64_t version() const { return version_.load(std::memory_order_acquire); }
   void CountChange() { version_.fetch_add(1, std::memory_order_acq_rel); }
 
+  // Which map of this name it is: random, and drawn again when an import makes the map
+  // anew (a deleted map's watchers are forgotten, so a new one of the name draws its own).
+  // GetMapGraph's page tokens carry it, so that a paging never continues on another map.
+  // A restarted server draws again too: its tokens, like its versions, are its own.
+  uint64_t incarnation() const { return incarnation_.load(std::memory_order_acquire); }
+  void Renew() { incarnation_.store(Draw(), std::memory_order_release); }
+
  private:
   std::vector<std::shared_ptr<MapWatcher>> Watchers();
 
   std::atomic<int> count_{0};
   std::atomic<uint64_t> version_{0};
+  static uint64_t Draw();
+  std::atomic<uint64_t> incarnation_{Draw()};
   Mutex mu_;
   std::vector<std::shared_ptr<MapWatcher>> watchers_ ABSL_GUARDED_BY(mu_);
 };

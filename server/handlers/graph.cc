@@ -61,14 +61,16 @@ absl::Status GraphPage(const MapWorker& worker, const Map& map, v1::GraphPageTok
                  landmarks = map.templates().size();
   if (token.next() == 0) {
     token.set_map(worker.name());
+    token.set_incarnation(worker.incarnation());
     token.set_experiences(experiences);
     token.set_links(links);
     token.set_landmarks(landmarks);
-  } else if (token.experiences() > experiences || token.links() > links || token.landmarks() > landmarks) {
-    return FieldError(
-        "page_token",
-        absl::StrCat("page_token is for a larger map than '", worker.name(),
-                     "' is now (deleted and made again since the first page?); start again from the first page"));
+  } else if (token.incarnation() != worker.incarnation() || token.experiences() > experiences ||
+             token.links() > links || token.landmarks() > landmarks) {
+    return FieldError("page_token",
+                      absl::StrCat("page_token is for another map '", worker.name(),
+                                   "' than there is now (deleted and made again, or replaced by an import, since "
+                                   "the first page; or the server restarted); start again from the first page"));
   }
   const uint64_t first_link = token.experiences(), first_landmark = first_link + token.links(),
                  total = first_landmark + token.landmarks();

@@ -225,11 +225,22 @@ TEST_F(ServerTest, BadGraphAndLandmarkRequestsGetTheRightCode) {
   absl::StatusOr<v1::MapGraph> page = client_->GetMapGraphPage("loop", "", 5);
   ASSERT_THAT(page, IsOk());
   const std::string token = page->next_page_token();
-  // Another map's token, and one from before the map was made again, smaller.
+  // Another map's token.
   EXPECT_THAT(client_->GetMapGraphPage("other", token), StatusIs(absl::StatusCode::kInvalidArgument));
+  // A token from before the map was replaced by an import of itself: another map, though
+  // the same size.
+  absl::StatusOr<std::string> exported = client_->ExportMap("loop");
+  ASSERT_THAT(exported, IsOk());
+  ASSERT_THAT(client_->ImportMap(*exported, "loop", /*replace=*/true), IsOk());
+  EXPECT_THAT(client_->GetMapGraphPage("loop", token),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("start again from the first page")));
+  // And one from before it was deleted and made again, the same size again.
+  const std::string imported_token = client_->GetMapGraphPage("loop", "", 5)->next_page_token();
+  EXPECT_THAT(client_->GetMapGraphPage("loop", imported_token), IsOk());
   ASSERT_THAT(client_->DeleteMap("loop"), IsOk());
   ASSERT_THAT(client_->CreateMap("loop", LoopOptions()), IsOk());
-  EXPECT_THAT(client_->GetMapGraphPage("loop", token),
+  ASSERT_THAT(MapLoop(0, 100), IsOk());
+  EXPECT_THAT(client_->GetMapGraphPage("loop", imported_token),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("start again from the first page")));
   // An empty map is one page with nothing in it.
   absl::StatusOr<v1::MapGraph> empty = client_->GetMapGraphPage("other");

@@ -2,6 +2,7 @@
 // it sends by itself.
 #include "server/watch_hub.h"
 
+#include <cstdint>
 #include <memory>
 #include <vector>
 
@@ -27,16 +28,18 @@ TEST(WatchHubTest, DeletingAMapEndsItsWatchesAndForgetsIt) {
   watchers->Add(watcher);
   watchers->CountChange();
   EXPECT_EQ(hub.Find("a"), watchers);
+  const uint64_t incarnation = watchers->incarnation();
   hub.EndAll("a", absl::NotFoundError("map 'a' was deleted"));
   ASSERT_EQ(watcher->ended.size(), 1u);
   EXPECT_EQ(watcher->ended[0].code(), absl::StatusCode::kNotFound);
   // Nothing kept: a new map of the name starts its own count.
   EXPECT_EQ(hub.Find("a"), nullptr);
   EXPECT_EQ(hub.For("a")->version(), 0u);
+  EXPECT_NE(hub.For("a")->incarnation(), incarnation);       // another map (2^-64 of the same draw)
   hub.EndAll("never-watched", absl::NotFoundError("gone"));  // nothing to end
 }
 
-TEST(WatchHubTest, AResyncCarriesTheVersion) {
+TEST(WatchHubTest, AResyncCarriesTheVersionAndRenewsTheIncarnation) {
   WatchHub hub;
   hub.Resync("nobody");  // no watchers: nothing made
   EXPECT_EQ(hub.Find("nobody"), nullptr);
@@ -44,7 +47,10 @@ TEST(WatchHubTest, AResyncCarriesTheVersion) {
   hub.For("a")->Add(watcher);
   hub.For("a")->CountChange();
   hub.For("a")->CountChange();
+  const uint64_t incarnation = hub.For("a")->incarnation();
   hub.Resync("a");
+  // An import made the map anew: another map to page through.
+  EXPECT_NE(hub.For("a")->incarnation(), incarnation);
   ASSERT_EQ(watcher->offered.size(), 1u);
   EXPECT_TRUE(watcher->offered[0].resync());
   EXPECT_EQ(watcher->offered[0].map_version(), 2u);
