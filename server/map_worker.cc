@@ -309,7 +309,8 @@ void MapWorker::Publish() {
   stats->set_recognize_threshold(now.thresholds.recognize);
   stats->set_adaptive_thresholds(map.adaptive_thresholds() != nullptr);
   stats->set_threshold_samples(now.samples);
-  watchers_->Publish(event_);
+  // Moved out whole (protobuf's move swaps): the watchers share it as it is.
+  watchers_->Publish(std::make_shared<const v1::MapEvent>(std::move(event_)));
   event_.Clear();
 }
 

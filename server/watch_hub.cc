@@ -28,8 +28,9 @@ std::vector<std::shared_ptr<MapWatcher>> MapWatchers::Watchers() {
   return watchers_;
 }
 
-void MapWatchers::Publish(const v1::MapEvent& event) {
-  for (const std::shared_ptr<MapWatcher>& watcher : Watchers()) watcher->Offer(event);
+void MapWatchers::Publish(std::shared_ptr<const v1::MapEvent> event) {
+  const size_t bytes = event->ByteSizeLong();  // once, not per watcher
+  for (const std::shared_ptr<MapWatcher>& watcher : Watchers()) watcher->Offer(event, bytes);
 }
 
 void MapWatchers::EndAll(const absl::Status& status) {
@@ -65,10 +66,10 @@ void WatchHub::Resync(const std::string& map) {
   std::shared_ptr<MapWatchers> watchers = Find(map);
   if (watchers == nullptr) return;
   watchers->Renew();
-  v1::MapEvent resync;
-  resync.set_resync(true);
-  resync.set_map_version(watchers->version());
-  watchers->Publish(resync);
+  auto resync = std::make_shared<v1::MapEvent>();
+  resync->set_resync(true);
+  resync->set_map_version(watchers->version());
+  watchers->Publish(std::move(resync));
 }
 
 }  // namespace ratslam::server

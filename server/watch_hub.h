@@ -5,6 +5,7 @@
 #define RATSLAM_SERVER_WATCH_HUB_H_
 
 #include <atomic>
+#include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -22,9 +23,11 @@ namespace ratslam::server {
 class MapWatcher {
  public:
   virtual ~MapWatcher() = default;
-  // The changes since the previous event. Never blocks: a watcher that has not taken the
+  // The changes since the previous event, `bytes` long serialized: one immutable event
+  // that every watcher of the map shares, so that a watcher that keeps up writes it as it
+  // is and costs the worker no copy. Never blocks: a watcher that has not taken the
   // previous ones yet coalesces them (any thread).
-  virtual void Offer(const v1::MapEvent& event) = 0;
+  virtual void Offer(std::shared_ptr<const v1::MapEvent> event, size_t bytes) = 0;
   // The watch is over (the map was deleted or replaced): ends the call with `status`.
   virtual void End(const absl::Status& status) = 0;
 };
@@ -39,7 +42,7 @@ class MapWatchers {
   void Remove(const MapWatcher* watcher);
   // Offers `event` to every watcher, holding no lock of this class while it does (a
   // watcher may end, and remove itself, inside Offer).
-  void Publish(const v1::MapEvent& event);
+  void Publish(std::shared_ptr<const v1::MapEvent> event);
   void EndAll(const absl::Status& status);
 
   // Counts the frames that changed the map (added to it, or moved its poses) since the

@@ -22,23 +22,32 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
   WatchLink(const ServiceContext& context, WatchReactor* reactor)
       : context_(context), reactor_(reactor), max_event_bytes_(context.config.limits().max_watch_event_bytes()) {}
 
-  void Offer(const v1::MapEvent& event) override {
+  void Offer(std::shared_ptr<const v1::MapEvent> event, size_t bytes) override {
     Action action;
     {
       MutexLock lock(&mu_);
       if (finishing_) return;
-      version_ = event.map_version();
-      if (event.has_stats()) stats_ = event.stats();
-      if (event.resync()) resync_ = true;
+      version_ = event->map_version();
+      if (event->has_stats()) stats_ = event->stats();
+      if (event->resync()) resync_ = true;
       if (!resync_) {
-        pending_.MergeFrom(event);
-        pending_bytes_ += event.ByteSizeLong();
+        if (pending_bytes_ == 0) {
+          // Kept as it is: a watcher that keeps up sends the shared event itself.
+          pending_shared_ = std::move(event);
+        } else {
+          // Behind: the changes coalesce into an event of its own.
+          if (pending_shared_ != nullptr) {
+            pending_ = *pending_shared_;
+            pending_shared_.reset();
+          }
+          pending_.MergeFrom(*event);
+        }
+        pending_bytes_ += bytes;
         // Fallen behind by this much: dropping the changes and asking for a fetch of the
         // graph costs the watcher less than the server holding them.
         if (pending_bytes_ > max_event_bytes_) {
           resync_ = true;
-          pending_.Clear();
-          pending_bytes_ = 0;
+          ClearPendingLocked();
         }
       }
       action = NextLocked();
@@ -63,11 +72,12 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
 
   // The first event: a resync with the map's statistics.
   void Start(const v1::MapStats& stats, uint64_t version) {
-    v1::MapEvent first;
-    first.set_resync(true);
-    first.set_map_version(version);
-    *first.mutable_stats() = stats;
-    Offer(first);
+    auto first = std::make_shared<v1::MapEvent>();
+    first->set_resync(true);
+    first->set_map_version(version);
+    *first->mutable_stats() = stats;
+    const size_t bytes = first->ByteSizeLong();
+    Offer(std::move(first), bytes);
   }
   void WriteDone(bool ok) {
     Action action;
@@ -99,18 +109,24 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
       finishing_ = true;
       return {Action::kFinish, final_status_};
     }
+    sending_shared_.reset();  // the write that held it is done
     if (resync_) {
       resync_ = false;
-      pending_.Clear();
-      pending_bytes_ = 0;
+      ClearPendingLocked();
       sending_.Clear();
       sending_.set_resync(true);
       sending_.set_map_version(version_);
       *sending_.mutable_stats() = stats_;
+      to_send_ = &sending_;
+    } else if (pending_shared_ != nullptr) {
+      sending_shared_ = std::move(pending_shared_);
+      pending_bytes_ = 0;
+      to_send_ = sending_shared_.get();
     } else if (pending_bytes_ > 0) {
       sending_.Clear();
       sending_.Swap(&pending_);
       pending_bytes_ = 0;
+      to_send_ = &sending_;
     } else {
       return {};
     }
@@ -120,10 +136,19 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
 
   void Do(const Action& action);
 
+  void ClearPendingLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    pending_.Clear();
+    pending_shared_.reset();
+    pending_bytes_ = 0;
+  }
+
   const ServiceContext& context_;
   WatchReactor* const reactor_;  // alive until finishing_ is acted on
   const uint32_t max_event_bytes_;
   Mutex mu_;
+  // What is not sent yet: one shared event as the worker published it, or (behind by
+  // more than one) the changes merged into pending_.
+  std::shared_ptr<const v1::MapEvent> pending_shared_ ABSL_GUARDED_BY(mu_);
   v1::MapEvent pending_ ABSL_GUARDED_BY(mu_);
   size_t pending_bytes_ ABSL_GUARDED_BY(mu_) = 0;
   bool resync_ ABSL_GUARDED_BY(mu_) = false;
@@ -133,8 +158,11 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
   bool finish_asked_ ABSL_GUARDED_BY(mu_) = false;
   bool finishing_ ABSL_GUARDED_BY(mu_) = false;
   grpc::Status final_status_ ABSL_GUARDED_BY(mu_);
-  // The event being written: only the writing thread and gRPC touch it while writing_.
+  // The event being written, to_send_: sending_ or the shared event sending_shared_
+  // holds. Only the writing thread and gRPC touch them while writing_.
   v1::MapEvent sending_;
+  std::shared_ptr<const v1::MapEvent> sending_shared_;
+  const v1::MapEvent* to_send_ = nullptr;
 };
 
 class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEvent>> {
@@ -210,7 +238,7 @@ void WatchLink::Do(const Action& action) {
     case Action::kNone:
       return;
     case Action::kWrite:
-      reactor_->StartWrite(&sending_);
+      reactor_->StartWrite(to_send_);
       return;
     case Action::kFinish:
       reactor_->Finish(action.status);

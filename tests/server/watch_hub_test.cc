@@ -15,7 +15,12 @@ namespace {
 // A watch as the hub sees one, keeping what it was given.
 class RecordingWatcher : public MapWatcher {
  public:
-  void Offer(const v1::MapEvent& event) override { offered.push_back(event); }
+  void Offer(std::shared_ptr<const v1::MapEvent> event, size_t bytes) override {
+    EXPECT_EQ(bytes, event->ByteSizeLong());
+    offered.push_back(*event);
+    shared.push_back(std::move(event));
+  }
+  std::vector<std::shared_ptr<const v1::MapEvent>> shared;
   void End(const absl::Status& status) override { ended.push_back(status); }
   std::vector<v1::MapEvent> offered;
   std::vector<absl::Status> ended;
@@ -54,6 +59,21 @@ TEST(WatchHubTest, AResyncCarriesTheVersionAndRenewsTheIncarnation) {
   ASSERT_EQ(watcher->offered.size(), 1u);
   EXPECT_TRUE(watcher->offered[0].resync());
   EXPECT_EQ(watcher->offered[0].map_version(), 2u);
+}
+
+TEST(WatchHubTest, EveryWatcherGetsTheOneEvent) {
+  WatchHub hub;
+  auto a = std::make_shared<RecordingWatcher>(), b = std::make_shared<RecordingWatcher>();
+  hub.For("m")->Add(a);
+  hub.For("m")->Add(b);
+  auto event = std::make_shared<v1::MapEvent>();
+  event->add_moved_ids(7);
+  hub.For("m")->Publish(event);
+  // No copy per watcher: the worker publishes once, whatever the number of watchers.
+  ASSERT_EQ(a->shared.size(), 1u);
+  ASSERT_EQ(b->shared.size(), 1u);
+  EXPECT_EQ(a->shared[0].get(), event.get());
+  EXPECT_EQ(b->shared[0].get(), event.get());
 }
 
 }  // namespace
