@@ -150,9 +150,13 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
 
 std::shared_ptr<grpc::Channel> Server::InProcessChannel() {
   MutexLock lock(&mu_);
-  grpc::ChannelArguments args;
-  args.SetMaxReceiveMessageSize(64 << 20);
-  return server_ != nullptr ? server_->InProcessChannel(args) : nullptr;
+  if (server_ == nullptr) return nullptr;
+  if (in_process_ == nullptr) {
+    grpc::ChannelArguments args;
+    args.SetMaxReceiveMessageSize(64 << 20);
+    in_process_ = server_->InProcessChannel(args);
+  }
+  return in_process_;
 }
 
 absl::Status Server::Listen(const std::string& address) {
@@ -194,6 +198,7 @@ absl::Status Server::Listen(const std::string& address) {
   }
   MutexLock lock(&mu_);
   server_ = std::move(started);
+  in_process_.reset();
   port_ = port;
   return absl::OkStatus();
 }
@@ -211,6 +216,7 @@ void Server::Watch() {
         "starting it again on {} (open calls end; sessions can resume)",
         use.open, use.limit, address_);
     std::unique_ptr<grpc::Server> old = std::move(server_);  // null when the last restart failed
+    in_process_.reset();
     mu_.Unlock();
     if (old != nullptr) {
       old->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
@@ -250,6 +256,7 @@ void Server::Shutdown() {
   {
     MutexLock lock(&mu_);
     server = std::move(server_);
+    in_process_.reset();
   }
   if (server != nullptr) {
     if (auto* health = server->GetHealthCheckService()) health->SetServingStatus(false);

@@ -51,7 +51,8 @@ class Server {
   // (the calls open on it end; sessions can resume). Runs on watchdog_.
   void Watch();
 
-  // A channel to this server's own services, in process (the viewer's gateway calls them).
+  // A channel to this server's own services, in process (the viewer's gateway calls them):
+  // one per gRPC server, made on first use, so that a request costs no channel set-up.
   std::shared_ptr<grpc::Channel> InProcessChannel();
 
   std::unique_ptr<ServiceContext> context_;
@@ -60,6 +61,7 @@ class Server {
   std::shared_ptr<grpc::ServerCredentials> credentials_;
   mutable Mutex mu_;
   std::unique_ptr<grpc::Server> server_ ABSL_GUARDED_BY(mu_);
+  std::shared_ptr<grpc::Channel> in_process_ ABSL_GUARDED_BY(mu_);  // to server_; reset with it
   int restarts_ ABSL_GUARDED_BY(mu_) = 0;
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   CondVar wake_;
