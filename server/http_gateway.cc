@@ -3,6 +3,8 @@
 // Built with OpenSSL (HTTPS), as its pkg-config flags say.
 #include <httplib.h>
 
+#include <arpa/inet.h>
+
 #include <algorithm>
 #include <chrono>
 #include <deque>
@@ -141,8 +143,11 @@ void ReplyFieldError(httplib::Response& res, const std::string& field, const std
 // 127.0.0.0/8, ::1.
 bool IsLoopbackHost(absl::string_view host) {
   const std::string lower = absl::AsciiStrToLower(host);
-  return lower == "localhost" || absl::EndsWith(lower, ".localhost") || absl::StartsWith(lower, "127.") ||
-         lower == "::1" || lower == "[::1]";
+  if (lower == "localhost" || absl::EndsWith(lower, ".localhost") || lower == "::1" || lower == "[::1]") return true;
+  // An IPv4 literal in 127.0.0.0/8: four numbers, nothing else ("127.0.0.1.example.com"
+  // is a name anyone can point at 127.0.0.1).
+  in_addr address{};
+  return inet_pton(AF_INET, lower.c_str(), &address) == 1 && (ntohl(address.s_addr) >> 24) == 127;
 }
 
 // The host part of a Host header ("[::1]:8080" -> "[::1]", "localhost:80" -> "localhost").
