@@ -6,6 +6,7 @@
 #include <system_error>
 
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 #include "core/angles.h"
 #include "core/experience_cursor.h"
@@ -132,42 +133,41 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
     return absl::FailedPreconditionError("the agent refers to experiences or templates this map does not have");
   }
   if (!std::isfinite(frame.timestamp)) {
-    return absl::InvalidArgumentError(absl::StrCat("frame timestamp must be finite, got ", frame.timestamp));
+    return FieldError("timestamp", absl::StrCat("frame timestamp must be finite, got ", frame.timestamp));
   }
   if (agent.last_timestamp && !(frame.timestamp > *agent.last_timestamp)) {
-    return absl::InvalidArgumentError(absl::StrCat("frame timestamp ", frame.timestamp,
-                                                   " is not after the previous frame's ", *agent.last_timestamp,
-                                                   "; timestamps must increase"));
+    return FieldError("timestamp",
+                      absl::StrCat("frame timestamp ", frame.timestamp, " is not after the previous frame's ",
+                                   *agent.last_timestamp, "; timestamps must increase"));
   }
   if (!frame.image && !frame.odometry) {
-    return absl::InvalidArgumentError(frame.view
-                                          ? "a frame carrying a view needs odometry (visual odometry needs the image)"
+    return FieldError("image", frame.view ? "a frame carrying a view needs odometry (visual odometry needs the image)"
                                           : "a frame needs an image, odometry, or both");
   }
   if (frame.view) {
-    if (frame.image) return absl::InvalidArgumentError("a frame carries an image or a view, not both");
+    if (frame.image) return FieldError("image", "a frame carries an image or a view, not both");
     if (frame.view->size() != view_.size()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("the frame's view has ", frame.view->size(), " cells, the template has ", view_.size()));
+      return FieldError("image", absl::StrCat("the frame's view has ", frame.view->size(), " cells, the template has ",
+                                              view_.size()));
     }
   }
   if (frame.odometry && (!std::isfinite(frame.odometry->v_trans) || !std::isfinite(frame.odometry->v_rot))) {
-    return absl::InvalidArgumentError(absl::StrCat("odometry must be finite, got v_trans = ", frame.odometry->v_trans,
-                                                   ", v_rot = ", frame.odometry->v_rot));
+    return FieldError("odometry", absl::StrCat("odometry must be finite, got v_trans = ", frame.odometry->v_trans,
+                                               ", v_rot = ", frame.odometry->v_rot));
   }
   // Finite numbers can still multiply to infinity (found by fuzz_stream), and no robot moves
   // a thousand kilometres or turns a million radians between two frames.
   constexpr double kMaxMotion = 1e6;
   const double dt = agent.last_timestamp ? frame.timestamp - *agent.last_timestamp : 0.0;
   if (!(dt <= kMaxMotion)) {
-    return absl::InvalidArgumentError(absl::StrCat("frame timestamp ", frame.timestamp, " is ", dt,
-                                                   " s after the previous frame's; at most ", kMaxMotion, " s"));
+    return FieldError("timestamp", absl::StrCat("frame timestamp ", frame.timestamp, " is ", dt,
+                                                " s after the previous frame's; at most ", kMaxMotion, " s"));
   }
   if (frame.odometry &&
       !(std::abs(frame.odometry->v_trans * dt) <= kMaxMotion && std::abs(frame.odometry->v_rot * dt) <= kMaxMotion)) {
-    return absl::InvalidArgumentError(absl::StrCat("odometry v_trans = ", frame.odometry->v_trans,
-                                                   ", v_rot = ", frame.odometry->v_rot, " over ", dt,
-                                                   " s moves more than ", kMaxMotion, " m or rad in one frame"));
+    return FieldError("odometry",
+                      absl::StrCat("odometry v_trans = ", frame.odometry->v_trans, ", v_rot = ", frame.odometry->v_rot,
+                                   " over ", dt, " s moves more than ", kMaxMotion, " m or rad in one frame"));
   }
   if (frame.image) {
     RATSLAM_RETURN_IF_ERROR(preprocessor_.CheckImage(*frame.image));

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 
 namespace ratslam {
@@ -35,24 +36,22 @@ ViewPreprocessor::Window ViewPreprocessor::CropWindow(const ImageView& image) co
 
 absl::Status ViewPreprocessor::CheckImage(const ImageView& image) const {
   if (image.data == nullptr || image.width <= 0 || image.height <= 0) {
-    return absl::InvalidArgumentError(absl::StrCat("image is empty (", image.width, "x", image.height, ")"));
+    return FieldError("image", absl::StrCat("image is empty (", image.width, "x", image.height, ")"));
   }
   if (image.stride < image.width * BytesPerPixel(image.format)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("image stride ", image.stride,
-                     " is less than width * bytes per pixel = ", image.width * BytesPerPixel(image.format)));
+    return FieldError("image", absl::StrCat("image stride ", image.stride, " is less than width * bytes per pixel = ",
+                                            image.width * BytesPerPixel(image.format)));
   }
   const Window w = CropWindow(image);
   if (w.x1 > image.width || w.y1 > image.height) {
-    return absl::InvalidArgumentError(absl::StrCat("crop window columns [", w.x0, ", ", w.x1, ") rows [", w.y0, ", ",
-                                                   w.y1, ") (local_view.image_crop_*) lies outside the ", image.width,
-                                                   "x", image.height, " image"));
+    return FieldError("image", absl::StrCat("crop window columns [", w.x0, ", ", w.x1, ") rows [", w.y0, ", ", w.y1,
+                                            ") (local_view.image_crop_*) lies outside the ", image.width, "x",
+                                            image.height, " image"));
   }
   if (w.x1 - w.x0 < x_size_ || w.y1 - w.y0 < y_size_) {
-    return absl::InvalidArgumentError(absl::StrCat("crop window of ", w.x1 - w.x0, "x", w.y1 - w.y0, " pixels in the ",
-                                                   image.width, "x", image.height, " image is smaller than the ",
-                                                   x_size_, "x", y_size_,
-                                                   " template (local_view.template_x_size/template_y_size)"));
+    return FieldError("image", absl::StrCat("crop window of ", w.x1 - w.x0, "x", w.y1 - w.y0, " pixels in the ",
+                                            image.width, "x", image.height, " image is smaller than the ", x_size_, "x",
+                                            y_size_, " template (local_view.template_x_size/template_y_size)"));
   }
   return absl::OkStatus();
 }

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "absl/strings/str_cat.h"
+#include "common/field_error.h"
 #include "common/status_macros.h"
 #include "core/angles.h"
 
@@ -70,14 +71,14 @@ VisualOdometry::Region VisualOdometry::VrotRegion(const ImageView& image) const 
 
 absl::Status VisualOdometry::CheckRegion(const ImageView& image, const Region& r, const char* name) const {
   if (r.x1 > image.width || r.y1 > image.height || r.x0 >= r.x1 || r.y0 >= r.y1) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("visual odometry region visual_odometry.", name, "_image_* (columns [", r.x0, ", ", r.x1,
-                     ") rows [", r.y0, ", ", r.y1, ")) lies outside the ", image.width, "x", image.height, " image"));
+    return FieldError("image", absl::StrCat("visual odometry region visual_odometry.", name, "_image_* (columns [",
+                                            r.x0, ", ", r.x1, ") rows [", r.y0, ", ", r.y1, ")) lies outside the ",
+                                            image.width, "x", image.height, " image"));
   }
   if (r.x1 - r.x0 <= options_.vo_max_shift()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("visual odometry region visual_odometry.", name, "_image_* is ", r.x1 - r.x0,
-                     " pixels wide, not wider than visual_odometry.vo_max_shift = ", options_.vo_max_shift()));
+    return FieldError(
+        "image", absl::StrCat("visual odometry region visual_odometry.", name, "_image_* is ", r.x1 - r.x0,
+                              " pixels wide, not wider than visual_odometry.vo_max_shift = ", options_.vo_max_shift()));
   }
   return absl::OkStatus();
 }
@@ -85,7 +86,7 @@ absl::Status VisualOdometry::CheckRegion(const ImageView& image, const Region& r
 absl::Status VisualOdometry::CheckImage(const ImageView& image) const {
   if (image.data == nullptr || image.width <= 0 || image.height <= 0 ||
       image.stride < image.width * BytesPerPixel(image.format)) {
-    return absl::InvalidArgumentError("visual odometry needs a non-empty image");
+    return FieldError("image", "visual odometry needs a non-empty image");
   }
   RATSLAM_RETURN_IF_ERROR(CheckRegion(image, VtransRegion(image), "vtrans"));
   return CheckRegion(image, VrotRegion(image), "vrot");

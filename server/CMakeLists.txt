@@ -38,7 +38,7 @@ add_library(ratslam_server
 target_link_libraries(ratslam_server
   PUBLIC ratslam_storage ratslam_file_digest ratslam_grpc_proto ratslam_frame_memory gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs JPEG::JPEG
          spdlog::spdlog
-  PRIVATE PkgConfig::HTTPLIB)
+  PRIVATE PkgConfig::HTTPLIB absl::random_random)
 ratslam_warnings(ratslam_server)
 
 add_executable(ratslam-server ratslam_server_main.cc)

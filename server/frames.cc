@@ -209,7 +209,8 @@ absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixel
       try {
         decoded = cv::imdecode(bytes, cv::IMREAD_ANYCOLOR);
       } catch (const cv::Exception& e) {
-        return FieldError("image.data", absl::StrCat("image does not decode: ", e.what()));
+        // err, not what(): what() names OpenCV's source file and line.
+        return FieldError("image.data", absl::StrCat("image does not decode: ", e.err));
       }
       if (decoded.empty() || decoded.depth() != CV_8U || (decoded.channels() != 1 && decoded.channels() != 3)) {
         return FieldError("image.data", "image does not decode as an 8-bit grey or colour PNG/JPEG");

@@ -154,7 +154,9 @@ bool IsLoopbackHost(absl::string_view host) {
 absl::string_view HostOf(absl::string_view header) {
   if (absl::StartsWith(header, "[")) {
     const size_t end = header.find(']');
-    return end == absl::string_view::npos ? header : header.substr(0, end + 1);
+    // "[::1]" or "[::1]:PORT" only: anything else after the bracket is no host.
+    if (end == absl::string_view::npos || (end + 1 < header.size() && header[end + 1] != ':')) return header;
+    return header.substr(0, end + 1);
   }
   return header.substr(0, header.find(':'));
 }

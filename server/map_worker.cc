@@ -157,8 +157,9 @@ void MapWorker::Apply(FrameTask& task) {
   if (!status.ok()) {
     // Its earlier frames' replies go out first.
     Flush();
-    End(task.session,
-        WithFieldPrefix(WithMessagePrefix(status, absl::StrCat("frame ", task.frame.seq(), ": ")), "frame."), false);
+    // The engine names the frame's field it refused; whatever names none is the frame's.
+    status = WithFieldPrefix(WithMessagePrefix(status, absl::StrCat("frame ", task.frame.seq(), ": ")), "frame.");
+    End(task.session, NamingField(status, "frame", "the map's engine refused the frame"), false);
     return;
   }
   if (result_.new_template || result_.new_experience || result_.new_link || result_.relaxed) watchers_->CountChange();

@@ -1,14 +1,15 @@
 #include "server/watch_hub.h"
 
 #include <algorithm>
-#include <random>
 #include <utility>
+
+#include "absl/random/random.h"
 
 namespace ratslam::server {
 
 uint64_t MapWatchers::Draw() {
-  std::random_device device;
-  return (uint64_t{device()} << 32) | device();
+  absl::BitGen bits;  // seeded from the system's entropy; never throws, unlike random_device
+  return absl::Uniform<uint64_t>(bits);
 }
 
 void MapWatchers::Add(std::shared_ptr<MapWatcher> watcher) {
@@ -62,13 +63,14 @@ void WatchHub::EndAll(const std::string& map, const absl::Status& status) {
   watchers->EndAll(status);
 }
 
-void WatchHub::Resync(const std::string& map) {
+void WatchHub::Resync(const std::string& map, const v1::MapStats* stats) {
   std::shared_ptr<MapWatchers> watchers = Find(map);
   if (watchers == nullptr) return;
   watchers->Renew();
   auto resync = std::make_shared<v1::MapEvent>();
   resync->set_resync(true);
   resync->set_map_version(watchers->version());
+  if (stats != nullptr) *resync->mutable_stats() = *stats;
   watchers->Publish(std::move(resync));
 }
 

@@ -77,8 +77,9 @@ class WatchHub {
   // Ends every watch of `map` (deleted) and forgets it: maps made and deleted over a
   // server's life leave nothing behind, and a new map of the name counts its own version.
   void EndAll(const std::string& map, const absl::Status& status);
-  // Tells every watcher of `map` to fetch its graph again (an import made it anew).
-  void Resync(const std::string& map);
+  // Tells every watcher of `map` to fetch its graph again (an import made it anew), with
+  // its statistics when given, and renews its incarnation.
+  void Resync(const std::string& map, const v1::MapStats* stats = nullptr);
 
  private:
   Mutex mu_;

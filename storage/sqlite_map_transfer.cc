@@ -202,7 +202,11 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
     return absl::InvalidArgumentError(absl::StrCat("the file does not read as a map database: ", read.message()));
   }
   const std::string target = options.as_name.empty() ? source_name : options.as_name;
-  RATSLAM_RETURN_IF_ERROR(ValidateMapName(target));
+  if (absl::Status s = ValidateMapName(target); !s.ok()) {
+    // A name from the file is no field of the request: its message alone.
+    if (options.as_name.empty()) return absl::InvalidArgumentError(absl::StrCat("the file's map: ", s.message()));
+    return s;
+  }
 
   MutexLock lock(&mu_);
   Attachment attachment(db_, "import_db");

@@ -34,7 +34,8 @@ absl::Status LocalizeOnWorker(MapWorker& worker, uint32_t max_image_pixels, cons
   RATSLAM_ASSIGN_OR_RETURN(const ImageView image, DecodeImage(request.image(), max_image_pixels, decoded));
   const Map& map = worker.live().map();
   Recognition recognition;
-  RATSLAM_RETURN_IF_ERROR(worker.live().engine().Recognize(map, image, options, &recognition));
+  RATSLAM_RETURN_IF_ERROR(NamingField(worker.live().engine().Recognize(map, image, options, &recognition), "image",
+                                      "the map's engine refused the image"));
   const LandmarkEvent& event = recognition.landmark;
   response->set_distance(ToLandmarkEvent(event).distance());
   response->set_status(ToProto(recognition.status));

@@ -252,6 +252,9 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
       if (options.replace && !options.as_name.empty()) {
         RATSLAM_RETURN_IF_ERROR(context_.registry.BeginReplace(options.as_name));
         absl::StatusOr<storage::MapInfo> imported = context_.store->ImportMap(file_.path(), options);
+        // Another map from now on, before anyone can load it: a paging begun on the old
+        // one must not go on over it.
+        if (imported.ok()) context_.watch_hub.For(options.as_name)->Renew();
         context_.registry.EndReplace(options.as_name);
         return imported;
       }
@@ -259,8 +262,13 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     }();
     file_ = ScratchFile();  // removed
     if (!info.ok()) return info.status();
-    // Whoever watched the name saw another map: they fetch this one.
-    context_.watch_hub.Resync(info->name);
+    // Whoever watched the name saw another map: they fetch this one, told its statistics
+    // (read on the control thread, as every GetMapStats is).
+    context_.control.Post([&context = context_, name = info->name] {
+      v1::MapStats stats;
+      const bool read = FillMapStats(context, name, &stats).ok();
+      context.watch_hub.Resync(name, read ? &stats : nullptr);
+    });
     FillMapInfo(*info, 0, response_);
     return absl::OkStatus();
   }

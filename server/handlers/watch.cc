@@ -125,6 +125,9 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
     } else if (pending_bytes_ > 0) {
       sending_.Clear();
       sending_.Swap(&pending_);
+      // A merge keeps a field's last non-zero value (proto3): the latest statistics go
+      // whole, or a count that fell to 0 would not.
+      *sending_.mutable_stats() = stats_;
       pending_bytes_ = 0;
       to_send_ = &sending_;
     } else {

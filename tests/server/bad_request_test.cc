@@ -220,6 +220,26 @@ TEST_F(BadRequestTest, StreamsNameTheField) {
   }
 }
 
+TEST_F(BadRequestTest, WhatTheEngineRefusesNamesTheField) {
+  // Checked on the wire, refused by the engine on the map's worker.
+  v1::StreamRequest later = FrameRequest(1), earlier = FrameRequest(2);
+  later.mutable_frame()->set_timestamp(5);
+  earlier.mutable_frame()->set_timestamp(4);
+  EXPECT_EQ(NamedField(Stream({OpenRequest("m"), later, earlier})), "frame.timestamp");
+  v1::StreamRequest tiny = FrameRequest(1);
+  v1::Image* image = tiny.mutable_frame()->mutable_image();
+  image->set_width(2);
+  image->set_height(2);
+  image->set_data(std::string(4, '\x40'));
+  EXPECT_EQ(NamedField(Stream({OpenRequest("m"), tiny})), "frame.image");
+  grpc::ClientContext context;
+  v1::LocalizeRequest request;
+  request.set_map("m");
+  *request.mutable_image() = *image;
+  v1::LocalizeResponse response;
+  EXPECT_EQ(NamedField(maps_->Localize(&context, request, &response)), "image");
+}
+
 TEST_F(BadRequestTest, ImportsNameTheField) {
   auto import = [this](const std::vector<v1::ImportMapRequest>& requests) {
     grpc::ClientContext context;

@@ -120,7 +120,8 @@ status, body = http("GET", url + "api/maps/loop/watch", token="wrong")
 if status != 401:
     fail(f"a watch with a wrong token: {status}, not 401")
 # DNS rebinding: a local viewer answers only requests addressed to a loopback name.
-for host in ("attacker.example:8080", "127.0.0.1.attacker.example", "localhost.attacker.example", "127.1"):
+for host in ("attacker.example:8080", "127.0.0.1.attacker.example", "localhost.attacker.example", "127.1",
+             "[::1]x.attacker.example"):
     status, body = http("GET", url + "api/maps", token="ro-token", host=host)
     if status != 403 or json.loads(body)["code"] != "PERMISSION_DENIED":
         fail(f"a request for host {host}: {status} {body[:200]}")
