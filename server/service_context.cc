@@ -101,8 +101,11 @@ void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker
       return;
     }
     (*worker)->Post([this, work, done](MapWorker& w) {
-      done(work(w));
+      const absl::Status status = work(w);
+      // Released before the reply: a client told the read is done may delete or replace
+      // the map at once.
       registry.Release(w.name());
+      done(status);
     });
   });
 }

@@ -82,6 +82,14 @@ class ServerTest : public storage::testing::TempDirTest {
     *config_.mutable_default_options() = LoopOptions();
   }
 
+  // The server stops before its folder goes: it may still be removing a finished call's
+  // scratch file when the test's last reply arrives.
+  void TearDown() override {
+    client_.reset();
+    server_.reset();
+    TempDirTest::TearDown();
+  }
+
   void StartServer() {
     absl::StatusOr<std::unique_ptr<Server>> server = Server::Start(config_);
     ASSERT_TRUE(server.ok()) << server.status();
