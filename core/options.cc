@@ -392,15 +392,42 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
   return Validated(std::move(options), source_name);
 }
 
-absl::StatusOr<RatSlamOptions> LoadOptionsFile(const std::string& path) {
-  RATSLAM_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path));
+namespace {
+
+// An OpenRatSLAM INI's first meaningful line is a `[section]` header.
+bool IsIni(absl::string_view text) {
   for (absl::string_view raw : absl::StrSplit(text, '\n')) {
     absl::string_view line = absl::StripAsciiWhitespace(raw);
     if (line.empty() || line[0] == '#' || line[0] == ';') continue;
-    if (line[0] == '[') return ParseOpenRatSlamIni(text, path);
-    break;
+    return line[0] == '[';
   }
-  return ParseOptionsText(text, path);
+  return false;
+}
+
+}  // namespace
+
+absl::StatusOr<RatSlamOptions> LoadOptionsFile(const std::string& path) {
+  RATSLAM_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path));
+  return IsIni(text) ? ParseOpenRatSlamIni(text, path) : ParseOptionsText(text, path);
+}
+
+absl::StatusOr<std::optional<std::string>> ReadOpenRatSlamTopicRoot(const std::string& path) {
+  RATSLAM_ASSIGN_OR_RETURN(const std::string text, ReadFileToString(path));
+  if (!IsIni(text)) return std::nullopt;
+  bool in_general = false;
+  for (absl::string_view raw : absl::StrSplit(text, '\n')) {
+    absl::string_view line = absl::StripAsciiWhitespace(raw);
+    if (line.empty() || line[0] == '#' || line[0] == ';') continue;
+    if (line[0] == '[') {
+      in_general = absl::StripAsciiWhitespace(line.substr(1, line.size() - (line.back() == ']' ? 2 : 1))) == "general";
+      continue;
+    }
+    const size_t eq = line.find('=');
+    if (in_general && eq != absl::string_view::npos && absl::StripAsciiWhitespace(line.substr(0, eq)) == "topic_root") {
+      return std::string(absl::StripAsciiWhitespace(line.substr(eq + 1)));
+    }
+  }
+  return std::nullopt;
 }
 
 }  // namespace ratslam

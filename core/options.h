@@ -9,6 +9,7 @@
 #ifndef RATSLAM_CORE_OPTIONS_H_
 #define RATSLAM_CORE_OPTIONS_H_
 
+#include <optional>
 #include <string>
 
 #include "absl/status/status.h"
@@ -46,6 +47,10 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
 // Reads a config file: OpenRatSLAM INI when its first meaningful line is a `[section]`
 // header, protobuf text format otherwise. NotFound when it cannot be read.
 absl::StatusOr<RatSlamOptions> LoadOptionsFile(const std::string& path);
+
+// The `[general]` topic_root of the OpenRatSLAM INI at `path`, which names its ROS topics
+// (a bag's, eval/rosbag_dataset.h); nullopt when the file is protobuf text or sets none.
+absl::StatusOr<std::optional<std::string>> ReadOpenRatSlamTopicRoot(const std::string& path);
 
 // True when the thresholds are calibrated from the stream (VT_THRESHOLDS_ADAPTIVE).
 inline bool UsesAdaptiveThresholds(const LocalViewOptions& options) {

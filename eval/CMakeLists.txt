@@ -9,6 +9,7 @@ add_library(ratslam_eval
   plots.cc
   offline_run.cc
   recognition.cc
+  rosbag_dataset.cc
   routes.cc
   sim.cc
   sweep.cc
@@ -20,6 +21,21 @@ target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen opencv_core
 target_compile_definitions(ratslam_eval PRIVATE
   RATSLAM_DEFAULT_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/plots/ratslam_plots.py")
 ratslam_warnings(ratslam_eval)
+
+# ROS 1 bags: the one C++17 file that includes ROS 1's message headers (eval/ros1_bag.h
+# says why), or the stand-in that names the packages to install.
+if(RATSLAM_HAVE_ROS1)
+  add_library(ratslam_ros1_bag STATIC ros1_bag.cc)
+  set_target_properties(ratslam_ros1_bag PROPERTIES CXX_STANDARD 17)
+  target_link_libraries(ratslam_ros1_bag PUBLIC absl::status absl::statusor opencv_core
+    PRIVATE ratslam::ros1_bag_deps absl::strings opencv_imgcodecs opencv_imgproc)
+else()
+  add_library(ratslam_ros1_bag STATIC ros1_bag_missing.cc)
+  target_link_libraries(ratslam_ros1_bag PUBLIC absl::status absl::statusor opencv_core)
+endif()
+target_include_directories(ratslam_ros1_bag PUBLIC ${PROJECT_SOURCE_DIR})
+ratslam_warnings(ratslam_ros1_bag)
+target_link_libraries(ratslam_eval PUBLIC ratslam_ros1_bag)
 
 # The dataset options of the command-line tools.
 add_library(ratslam_dataset_args dataset_args.cc)

@@ -10,6 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/angles.h"
 #include "eval/ate.h"
+#include "eval/rosbag_dataset.h"
 #include "eval/text_file.h"
 #include "eval/trajectory_io.h"
 #include "opencv2/imgcodecs.hpp"
@@ -61,10 +62,15 @@ class FileListDataset : public Dataset {
   }
 };
 
-class VideoDataset : public Dataset {
+// A dataset whose frames are a container's frames `frame_numbers` (a video, a bag).
+class ContainerDataset : public Dataset {
+ public:
+  std::vector<size_t> frame_numbers;  // the container's frame of each dataset frame
+};
+
+class VideoDataset : public ContainerDataset {
  public:
   std::string path;
-  std::vector<size_t> frame_numbers;  // decoder frame of each dataset frame
   cv::VideoCapture capture;
   size_t next = 0;  // the decoder's next frame
 
@@ -84,6 +90,18 @@ class VideoDataset : public Dataset {
     if (!capture.read(image)) return absl::DataLossError(absl::StrCat(path, ": cannot decode frame ", wanted));
     ++next;
     return Normalise(image, absl::StrCat(path, " frame ", wanted));
+  }
+};
+
+class RosbagDataset : public ContainerDataset {
+ public:
+  std::unique_ptr<ros1::BagReader> reader;
+
+ protected:
+  absl::StatusOr<cv::Mat> LoadImage(size_t i, std::string* name) override {
+    absl::StatusOr<cv::Mat> image = reader->DecodeImage(frame_numbers[i], name);
+    if (!image.ok()) return image.status();
+    return Normalise(std::move(*image), absl::StrCat(reader->path(), " ", *name));
   }
 };
 
@@ -141,8 +159,13 @@ double DefaultRate(DatasetFormat format, double rate) {
   return format == DatasetFormat::kNordland ? 2.5 : 10.0;
 }
 
+// The formats that are one file rather than a folder.
+bool IsFileFormat(DatasetFormat format) { return format == DatasetFormat::kVideo || format == DatasetFormat::kRosbag; }
+
 absl::StatusOr<DatasetFormat> Detect(const fs::path& path) {
-  if (fs::is_regular_file(path)) return DatasetFormat::kVideo;
+  if (fs::is_regular_file(path)) {
+    return absl::AsciiStrToLower(path.extension().string()) == ".bag" ? DatasetFormat::kRosbag : DatasetFormat::kVideo;
+  }
   if (!fs::is_directory(path)) return absl::NotFoundError(absl::StrCat("no dataset at ", path.string()));
   if (fs::exists(path / "times.txt") && (fs::is_directory(path / "image_0") || fs::is_directory(path / "image_2"))) {
     return DatasetFormat::kKitti;
@@ -160,11 +183,12 @@ absl::StatusOr<DatasetFormat> Detect(const fs::path& path) {
 absl::StatusOr<DatasetFormat> ParseDatasetFormat(const std::string& name) {
   static const std::map<std::string, DatasetFormat> kNames = {
       {"auto", DatasetFormat::kAuto},     {"kitti", DatasetFormat::kKitti}, {"tum", DatasetFormat::kTum},
-      {"folder", DatasetFormat::kFolder}, {"video", DatasetFormat::kVideo}, {"nordland", DatasetFormat::kNordland}};
+      {"folder", DatasetFormat::kFolder}, {"video", DatasetFormat::kVideo}, {"nordland", DatasetFormat::kNordland},
+      {"rosbag", DatasetFormat::kRosbag}};
   auto it = kNames.find(name);
   if (it == kNames.end()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("unknown dataset format \"", name, "\"; expected auto, kitti, tum, folder, video or nordland"));
+    return absl::InvalidArgumentError(absl::StrCat("unknown dataset format \"", name,
+                                                   "\"; expected auto, kitti, tum, folder, video, nordland or rosbag"));
   }
   return it->second;
 }
@@ -192,6 +216,8 @@ const char* DatasetFormatName(DatasetFormat format) {
       return "video";
     case DatasetFormat::kNordland:
       return "nordland";
+    case DatasetFormat::kRosbag:
+      return "rosbag";
     case DatasetFormat::kSimulated:
       return "simulated";
   }
@@ -271,9 +297,8 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     if (!detected.ok()) return detected.status();
     format = *detected;
   }
-  if (format == DatasetFormat::kVideo ? !fs::is_regular_file(path) : !fs::is_directory(path)) {
-    return absl::NotFoundError(
-        absl::StrCat(path_text, " is not a ", format == DatasetFormat::kVideo ? "file" : "folder"));
+  if (IsFileFormat(format) ? !fs::is_regular_file(path) : !fs::is_directory(path)) {
+    return absl::NotFoundError(absl::StrCat(path_text, " is not a ", IsFileFormat(format) ? "file" : "folder"));
   }
 
   std::unique_ptr<Dataset> dataset;
@@ -281,7 +306,8 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
   std::vector<double> stamps;
   std::vector<std::optional<Pose2D>> truth;
   std::optional<OdometryRows> own_odometry;
-  const fs::path side_dir = format == DatasetFormat::kVideo ? path.parent_path() : path;
+  std::optional<BagFrames> bag;
+  const fs::path side_dir = IsFileFormat(format) ? path.parent_path() : path;
 
   switch (format) {
     case DatasetFormat::kKitti: {
@@ -356,11 +382,23 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       dataset = std::move(video);
       break;
     }
+    case DatasetFormat::kRosbag: {
+      absl::StatusOr<BagFrames> read = ReadBagFrames(path_text, options);
+      if (!read.ok()) return read.status();
+      bag = std::move(*read);
+      stamps = bag->stamps;
+      if (!bag->odometry.empty()) own_odometry = OdometryRows{bag->stamps, bag->odometry};
+      auto frames = std::make_unique<RosbagDataset>();
+      frames->reader = std::move(bag->reader);
+      for (size_t i = 0; i < stamps.size(); ++i) frames->frame_numbers.push_back(i);
+      dataset = std::move(frames);
+      break;
+    }
     case DatasetFormat::kAuto:
     case DatasetFormat::kSimulated:
       return absl::InvalidArgumentError("simulated datasets are made by the simulator, not opened");
   }
-  const size_t n = format == DatasetFormat::kVideo ? stamps.size() : paths.size();
+  const size_t n = IsFileFormat(format) ? stamps.size() : paths.size();
   if (n == 0) return absl::InvalidArgumentError(absl::StrCat("no images in ", path_text));
 
   if (format == DatasetFormat::kFolder || format == DatasetFormat::kVideo) {
@@ -395,6 +433,14 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       if (!s.ok()) return s;
     }
   }
+  if (format == DatasetFormat::kRosbag) {
+    truth.assign(n, std::nullopt);
+    if (fs::exists(side_dir / "groundtruth.txt")) {
+      absl::Status s =
+          AttachTumTruth((side_dir / "groundtruth.txt").string(), stamps, options.max_dt, &PlanarFromBodyFrame, truth);
+      if (!s.ok()) return s;
+    }
+  }
   if (format == DatasetFormat::kNordland) {
     for (size_t i = 0; i < n; ++i) {
       stamps.push_back(static_cast<double>(i) / DefaultRate(format, options.rate_hz));
@@ -422,10 +468,10 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     for (size_t i : keep) files->paths.push_back(paths[i]);
     dataset = std::move(files);
   } else {
-    auto* video = static_cast<VideoDataset*>(dataset.get());
+    auto* container = static_cast<ContainerDataset*>(dataset.get());
     std::vector<size_t> numbers;
-    for (size_t i : keep) numbers.push_back(video->frame_numbers[i]);
-    video->frame_numbers = std::move(numbers);
+    for (size_t i : keep) numbers.push_back(container->frame_numbers[i]);
+    container->frame_numbers = std::move(numbers);
   }
   dataset->format_ = format;
   for (size_t i : keep) {
@@ -441,7 +487,11 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
       return absl::InvalidArgumentError(
           absl::StrCat(path_text, " has no odometry.csv; use visual or groundtruth odometry"));
     }
-    for (size_t i : keep) dataset->odometry_.push_back(own_odometry->odometry[i]);
+    if (format == DatasetFormat::kRosbag) {
+      dataset->odometry_ = KeepOdometry(stamps, own_odometry->odometry, keep);
+    } else {
+      for (size_t i : keep) dataset->odometry_.push_back(own_odometry->odometry[i]);
+    }
   } else if (source == OdometrySource::kGroundTruth) {
     std::vector<TimedPose> route;
     for (size_t k = 0; k < keep.size(); ++k) {
@@ -454,12 +504,16 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     dataset->odometry_ = OdometryFromRoute(route, options.noise);
   }
 
-  const char* odometry_name = source == OdometrySource::kDataset       ? "its own odometry"
+  std::string odometry_name = source == OdometrySource::kDataset       ? "its own odometry"
                               : source == OdometrySource::kGroundTruth ? "odometry from ground truth"
                                                                        : "visual odometry";
+  if (bag) {
+    odometry_name = absl::StrCat("images from ", bag->image_topic, ", ", odometry_name,
+                                 source == OdometrySource::kDataset ? absl::StrCat(" from ", bag->odom_topic) : "");
+  }
   dataset->description_ =
       absl::StrCat(DatasetFormatName(format), " dataset ", path_text, ": ", dataset->size(), " frames, ", odometry_name,
-                   dataset->has_ground_truth() ? ", with ground truth" : ", no ground truth");
+                   dataset->has_ground_truth() ? ", with ground truth" : ", no ground truth", bag ? bag->notes : "");
 
   // KITTI calibration: the horizontal field of view of the chosen camera.
   if (format == DatasetFormat::kKitti && fs::exists(path / "calib.txt")) {

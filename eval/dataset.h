@@ -8,6 +8,8 @@
 //                    one row per image) and groundtruth.txt (TUM format)
 //   video            any file OpenCV can decode; odometry.csv and groundtruth.txt beside it
 //   Nordland         images-NNNNN.png; ground truth = position along the line (frame index)
+//   ROS 1 bag        X.bag: sensor_msgs/Image or CompressedImage, nav_msgs/Odometry, under
+//                    OpenRatSLAM's topic names (eval/rosbag_dataset.h); groundtruth.txt beside it
 //
 // Ground truth is kept as a planar pose on the ground plane (x forward and y left of the
 // first frame for KITTI; x, y of the world for TUM and folders) with the heading of the
@@ -28,10 +30,10 @@
 
 namespace ratslam::eval {
 
-enum class DatasetFormat { kAuto, kKitti, kTum, kFolder, kVideo, kNordland, kSimulated };
+enum class DatasetFormat { kAuto, kKitti, kTum, kFolder, kVideo, kNordland, kRosbag, kSimulated };
 enum class OdometrySource {
   kAuto,         // the dataset's own odometry if it has any, else visual odometry
-  kDataset,      // odometry.csv (an error if there is none)
+  kDataset,      // odometry.csv, or a bag's odometry topic (an error if there is none)
   kGroundTruth,  // the ground truth differenced, with the noise options
   kVisual,       // none: the engine's visual odometry
 };
@@ -53,6 +55,11 @@ struct DatasetOptions {
   size_t first = 0;
   size_t step = 1;
   size_t count = 0;
+  // ROS bags: the topics, by default OpenRatSLAM's <topic_root>/camera/image[/compressed]
+  // and <topic_root>/odom (its configs' [general] topic_root).
+  std::string image_topic;
+  std::string odom_topic;
+  std::string topic_root;
 };
 
 struct DatasetFrame {
@@ -108,7 +115,7 @@ class Dataset {
   friend class SubsetDataset;
 };
 
-// Opens the dataset at `path` (a folder, or a video file). NotFound or InvalidArgument,
+// Opens the dataset at `path` (a folder, a video file or a bag). NotFound or InvalidArgument,
 // naming the file (and line), when something is missing or malformed.
 absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path, const DatasetOptions& options);
 

@@ -3,15 +3,16 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
+#include "core/options.h"
 #include "eval/sim.h"
 
 namespace ratslam::eval {
 
 void AddDatasetOptions(CLI::App* app, DatasetArgs& d) {
-  app->add_option("--dataset", d.path, "dataset folder or video file (default: the built-in simulated loop)")
+  app->add_option("--dataset", d.path, "dataset folder, video file or ROS 1 bag (default: the built-in simulated loop)")
       ->check(CLI::ExistingPath);
-  app->add_option("--dataset-format", d.format, "auto, kitti, tum, folder, video or nordland")
-      ->check(CLI::IsMember({"auto", "kitti", "tum", "folder", "video", "nordland"}));
+  app->add_option("--dataset-format", d.format, "auto, kitti, tum, folder, video, nordland or rosbag")
+      ->check(CLI::IsMember({"auto", "kitti", "tum", "folder", "video", "nordland", "rosbag"}));
   app->add_option("--camera", d.camera, "KITTI camera folder (image_0 grey, image_2 colour)");
   app->add_option("--odometry", d.odometry, "auto, dataset, groundtruth (differenced, with noise) or visual")
       ->check(CLI::IsMember({"auto", "dataset", "groundtruth", "visual"}));
@@ -24,6 +25,11 @@ void AddDatasetOptions(CLI::App* app, DatasetArgs& d) {
   app->add_option("--step", d.step, "use every Nth frame")->check(CLI::PositiveNumber);
   app->add_option("--count", d.count, "at most this many frames (0: all)");
   app->add_option("--rate", d.rate_hz, "frame rate of folders without timestamps, Hz")->check(CLI::NonNegativeNumber);
+  app->add_option("--image-topic", d.image_topic,
+                  "bag: the sensor_msgs/Image or CompressedImage topic (default: <root>/camera/image[/compressed])");
+  app->add_option("--odom-topic", d.odom_topic, "bag: the nav_msgs/Odometry topic (default: <root>/odom)");
+  app->add_option("--topic-root", d.topic_root,
+                  "bag: OpenRatSLAM's topic_root (default: the OpenRatSLAM INI's [general] topic_root, else none)");
   app->add_option("--laps", d.laps, "simulated loop: laps")->check(CLI::Range(1, 1000));
   app->add_option("--seed", d.seed, "simulated loop: world and noise seed");
   d.given = [app](const char* flag) { return app->count(flag) > 0; };
@@ -56,6 +62,14 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDatasetFromArgs(const DatasetArgs& 
   d.step = args.step;
   d.count = args.count;
   d.rate_hz = args.rate_hz;
+  d.image_topic = args.image_topic;
+  d.odom_topic = args.odom_topic;
+  d.topic_root = args.topic_root;
+  if (!args.given("--topic-root") && !args.config_path.empty()) {
+    absl::StatusOr<std::optional<std::string>> root = ReadOpenRatSlamTopicRoot(args.config_path);
+    if (!root.ok()) return root.status();
+    if (*root) d.topic_root = **root;
+  }
   return OpenDataset(args.path, d);
 }
 

@@ -26,6 +26,10 @@ struct DatasetArgs {
   std::string seeds;
   size_t first = 0, step = 1, count = 0;
   double rate_hz = 0;
+  // ROS bags: topics (empty: OpenRatSLAM's names under the topic root, which is
+  // --topic-root, else the [general] topic_root of an OpenRatSLAM INI in config_path).
+  std::string image_topic, odom_topic, topic_root;
+  std::string config_path;  // the tool's --config, set by the tool
   int laps = 2;  // the simulated loop
   uint64_t seed = 7;
   // Which noise options were given: the simulated loop has its own noise defaults.
@@ -33,7 +37,8 @@ struct DatasetArgs {
 };
 
 // Adds --dataset, --dataset-format, --camera, --odometry and its noise, --first, --step,
-// --count, --rate, and the simulated loop's --laps and --seed to `app`.
+// --count, --rate, a bag's --image-topic, --odom-topic and --topic-root, and the simulated
+// loop's --laps and --seed to `app`.
 void AddDatasetOptions(CLI::App* app, DatasetArgs& args);
 
 // The dataset the options name; the simulated loop (eval/sim.h) without --dataset.

@@ -788,6 +788,11 @@ int main(int argc, char** argv) {
   ate_cmd->add_option("--offset", ate.offset, "seconds added to the estimate's timestamps");
   ate_cmd->add_flag("--json", ate.json, "print one JSON object instead of the table");
   CLI11_PARSE(app, argc, argv);
+  // An OpenRatSLAM INI names its bag topics' root ([general] topic_root).
+  run.dataset.config_path = run.config.path;
+  clusters.dataset.config_path = clusters.config.path;
+  recognition.dataset.config_path = recognition.config.path;
+  sweep.dataset.config_path = sweep.config.path;
   if (run_cmd->parsed()) return ratslam::Run(run);
   if (clusters_cmd->parsed()) return ratslam::Clusters(clusters);
   if (sweep_cmd->parsed()) return ratslam::Sweep(sweep);

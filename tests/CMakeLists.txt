@@ -140,11 +140,18 @@ ratslam_test(eval_tests
   eval/dataset_test.cc
   eval/engine_sim_test.cc
   eval/offline_run_test.cc
+  eval/rosbag_test.cc
   eval/sim_test.cc
   eval/sweep_test.cc
   eval/trajectory_io_test.cc
 )
 target_link_libraries(eval_tests PRIVATE ratslam_eval ratslam_dataset_args ratslam_test_images nlohmann_json::nlohmann_json)
+# Bags are written with Debian's python3-rosbag, which only Debian's own python3 has (a
+# python3 earlier on PATH, such as pyenv's, would not).
+if(RATSLAM_HAVE_ROS1)
+  find_program(RATSLAM_ROS_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
+  target_compile_definitions(eval_tests PRIVATE RATSLAM_HAVE_ROS1=1 RATSLAM_ROS_PYTHON="${RATSLAM_ROS_PYTHON}")
+endif()
 
 # The README's main command, end to end, and its error path.
 ratslam_output_test(RatslamEval.RunsTheSimulatedDemo 0 "map statistics.*landmarks.*thresholds.*final map, as kept"
@@ -196,5 +203,5 @@ ratslam_output_test(Docker.FilesAgreeWithCiWhenRead 0 "docker files agree"
 if(NOT RATSLAM_SANITIZE)
   ratslam_output_test(Docker.RuntimePackagesAreWhatTheProgramsLoad 0 "runtime packages are what the programs load"
     sh ${CMAKE_CURRENT_SOURCE_DIR}/runtime_packages_test.sh ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime.txt
-                   $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> $<TARGET_FILE:ratslam-map>)
+                   --optional ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime-ros.txt $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> $<TARGET_FILE:ratslam-map>)
 endif()

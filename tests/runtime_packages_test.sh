@@ -5,10 +5,17 @@
 # machine; apt brings what those libraries need in turn). A package missing from the list
 # is a program that cannot start in the image; one too many is weight it carries for
 # nothing. scripts/docker-test.sh runs the image itself.
-# Usage: runtime_packages_test.sh PACKAGE_LIST PROGRAM...
+# Packages of an --optional list may be loaded as well, and need not be: those of a
+# feature the image builds without (ROS 1 bags).
+# Usage: runtime_packages_test.sh PACKAGE_LIST [--optional LIST] PROGRAM...
 set -eu
 list=$1
 shift
+optional=/dev/null
+if [ "$1" = --optional ]; then
+  optional=$2
+  shift 2
+fi
 fail() { echo "FAILED: $*"; exit 1; }
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
@@ -32,6 +39,7 @@ while read -r program lib path; do
   package=$(awk -v a="$bare" -v b="/usr$bare" '$2 == a || $2 == b { print $1; exit }' "$tmp/owners")
   [ -n "$package" ] || fail "$program: no Debian package holds $path ($lib)"
   echo "$package" >> "$tmp/packages"
+  grep -v '^\s*#' "$optional" | grep -qx "$package" && continue
   echo "$listed" | grep -qx "$package" || fail "$program loads $lib from $package, which $(basename "$list") does not list"
 done < "$tmp/needed"
 needed=$(sort -u "$tmp/packages")

@@ -40,13 +40,27 @@ RatSlamOptions Load(const std::string& relative) {
 }
 
 TEST(ConfigFilesTest, OpenRatSlamIniFilesMeanTheSameAsTheirTextFormatTwins) {
-  for (const char* name : {"stlucia", "oxford_newcollege"}) {
+  for (const char* name : {"stlucia", "oxford_newcollege", "irat"}) {
     const RatSlamOptions ini = Load(std::string("config/openratslam/") + name + ".ini");
     const RatSlamOptions text = Load(std::string("config/") + name + ".pbtxt");
     EXPECT_TRUE(google::protobuf::util::MessageDifferencer::Equivalent(ini, text)) << name << "\nINI:\n"
                                                                                    << ini.DebugString() << "\ntext:\n"
                                                                                    << text.DebugString();
   }
+}
+
+TEST(ConfigFilesTest, OpenRatSlamIniFilesNameTheirTopicRoot) {
+  const std::pair<const char*, const char*> roots[] = {
+      {"stlucia", "stlucia"}, {"oxford_newcollege", "/newcollege/"}, {"irat", "irat_red"}};
+  for (const auto& [name, root] : roots) {
+    absl::StatusOr<std::optional<std::string>> read =
+        ReadOpenRatSlamTopicRoot(testing::SourcePath(std::string("config/openratslam/") + name + ".ini"));
+    ASSERT_THAT(read, IsOk());
+    EXPECT_EQ(read->value_or("(none)"), root) << name;
+  }
+  absl::StatusOr<std::optional<std::string>> text = ReadOpenRatSlamTopicRoot(testing::SourcePath("config/irat.pbtxt"));
+  ASSERT_THAT(text, IsOk());
+  EXPECT_FALSE(text->has_value());  // protobuf text names no topics
 }
 
 TEST(ConfigFilesTest, PaperConfigsCarryThePapersThresholds) {

@@ -1,0 +1,15 @@
+// BagReader in a build without Debian's ROS 1 packages: it says which to install.
+#include "eval/ros1_bag.h"
+
+namespace ratslam::eval::ros1 {
+
+std::string BagReader::ExpectedMd5(MessageKind) { return ""; }
+
+absl::StatusOr<std::unique_ptr<BagReader>> BagReader::Open(const std::string& path) {
+  return absl::UnimplementedError(
+      path +
+      ": this build reads no ROS 1 bags; install librosbag-storage-dev, libsensor-msgs-dev and "
+      "libnav-msgs-dev (scripts/debian-packages-ros.txt) and build again");
+}
+
+}  // namespace ratslam::eval::ros1
