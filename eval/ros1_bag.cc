@@ -195,7 +195,89 @@ class RosbagReader final : public BagReader {
   std::vector<rosbag::MessageInstance> images_;  // valid while bag_ is open
 };
 
+ros::Time RosTime(double seconds) {
+  ros::Time t;
+  t.fromSec(seconds);
+  return t;
+}
+
+class RosbagWriter final : public BagWriter {
+ public:
+  absl::Status Open(const std::string& path, rosbag::CompressionType compression) {
+    path_ = path;
+    try {
+      bag_.open(path, rosbag::bagmode::Write);
+      bag_.setCompression(compression);
+    } catch (const std::exception& e) {
+      return absl::InternalError(absl::StrCat("cannot write ", path, ": ", e.what()));
+    }
+    return absl::OkStatus();
+  }
+
+  absl::Status WriteCompressedImage(const std::string& topic, double stamp, const std::string& format,
+                                    const std::vector<uint8_t>& data) override {
+    sensor_msgs::CompressedImage m;
+    m.header.seq = seq_++;
+    m.header.stamp = RosTime(stamp);
+    m.header.frame_id = "camera";
+    m.format = format;
+    m.data = data;
+    return Write(topic, m.header.stamp, m);
+  }
+
+  absl::Status WriteOdometry(const std::string& topic, double stamp, double v_trans, double v_rot) override {
+    nav_msgs::Odometry m;
+    m.header.seq = seq_++;
+    m.header.stamp = RosTime(stamp);
+    m.header.frame_id = "odom";
+    m.child_frame_id = "base_link";
+    m.pose.pose.orientation.w = 1;
+    m.twist.twist.linear.x = v_trans;
+    m.twist.twist.angular.z = v_rot;
+    return Write(topic, m.header.stamp, m);
+  }
+
+  absl::Status Close() override {
+    try {
+      bag_.close();
+    } catch (const std::exception& e) {
+      return absl::DataLossError(absl::StrCat("closing ", path_, ": ", e.what()));
+    }
+    return absl::OkStatus();
+  }
+
+ private:
+  template <typename Message>
+  absl::Status Write(const std::string& topic, const ros::Time& time, const Message& m) {
+    try {
+      bag_.write(topic, time, m);
+    } catch (const std::exception& e) {
+      return absl::DataLossError(absl::StrCat("writing ", path_, ": ", e.what()));
+    }
+    return absl::OkStatus();
+  }
+
+  std::string path_;
+  rosbag::Bag bag_;
+  uint32_t seq_ = 0;
+};
+
 }  // namespace
+
+absl::StatusOr<std::unique_ptr<BagWriter>> BagWriter::Create(const std::string& path, const std::string& compression) {
+  rosbag::CompressionType type = rosbag::compression::Uncompressed;
+  if (compression == "bz2") {
+    type = rosbag::compression::BZ2;
+  } else if (compression == "lz4") {
+    type = rosbag::compression::LZ4;
+  } else if (compression != "none") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("bag compression \"", compression, "\" is none of none, bz2 and lz4"));
+  }
+  auto writer = std::make_unique<RosbagWriter>();
+  if (absl::Status s = writer->Open(path, type); !s.ok()) return s;
+  return std::unique_ptr<BagWriter>(std::move(writer));
+}
 
 std::string BagReader::ExpectedMd5(MessageKind kind) {
   switch (kind) {

@@ -95,6 +95,22 @@ class BagReader {
   std::vector<BagTopic> topics_;
 };
 
+// Writes a bag of compressed images and odometry, for benchmarks and tools that make test
+// data (recording a robot is `rosbag record`'s job). Not thread-safe.
+class BagWriter {
+ public:
+  // `compression`: "none", "bz2" or "lz4". Unimplemented in a build without ROS 1.
+  static absl::StatusOr<std::unique_ptr<BagWriter>> Create(const std::string& path, const std::string& compression);
+  virtual ~BagWriter() = default;
+
+  // Recorded at `stamp` (seconds), which is also the header stamp.
+  virtual absl::Status WriteCompressedImage(const std::string& topic, double stamp, const std::string& format,
+                                            const std::vector<uint8_t>& data) = 0;
+  virtual absl::Status WriteOdometry(const std::string& topic, double stamp, double v_trans, double v_rot) = 0;
+  // Writes the index; a bag not closed is unreadable until `rosbag reindex`.
+  virtual absl::Status Close() = 0;
+};
+
 }  // namespace ratslam::eval::ros1
 
 #endif  // RATSLAM_EVAL_ROS1_BAG_H_

@@ -12,4 +12,8 @@ absl::StatusOr<std::unique_ptr<BagReader>> BagReader::Open(const std::string& pa
       "libnav-msgs-dev (scripts/debian-packages-ros.txt) and build again");
 }
 
+absl::StatusOr<std::unique_ptr<BagWriter>> BagWriter::Create(const std::string& path, const std::string&) {
+  return absl::UnimplementedError(path + ": this build writes no ROS 1 bags (scripts/debian-packages-ros.txt)");
+}
+
 }  // namespace ratslam::eval::ros1

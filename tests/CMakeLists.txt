@@ -151,6 +151,10 @@ target_link_libraries(eval_tests PRIVATE ratslam_eval ratslam_dataset_args ratsl
 if(RATSLAM_HAVE_ROS1)
   find_program(RATSLAM_ROS_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
   target_compile_definitions(eval_tests PRIVATE RATSLAM_HAVE_ROS1=1 RATSLAM_ROS_PYTHON="${RATSLAM_ROS_PYTHON}")
+  ratslam_output_test(Rosbag.ProgramsReadABag 0 "rosbag programs work"
+    sh ${CMAKE_CURRENT_SOURCE_DIR}/eval/rosbag_cli_test.sh $<TARGET_FILE:ratslam-sim> $<TARGET_FILE:ratslam-eval>
+                   $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> ${RATSLAM_ROS_PYTHON} ${PROJECT_SOURCE_DIR}
+                   ${CMAKE_CURRENT_BINARY_DIR}/rosbag_cli)
 endif()
 
 # The README's main command, end to end, and its error path.
