@@ -42,7 +42,7 @@ find_package(JPEG REQUIRED)
 find_package(OpenSSL REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(spdlog CONFIG REQUIRED)
-include(cmake/RatslamRos1.cmake)
+include(cmake/RatslamRos.cmake)
 
 # Shared data (real third-party datasets) lives beside the checkout, never inside it.
 set(RATSLAM_SHARED_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data"

@@ -5,7 +5,8 @@
 //
 // The bag: 200 colour frames at 10 Hz (about 80 KB each as JPEG, a textured scene as a
 // camera sees one) with odometry at 40 Hz, in the chunk compression of the argument
-// (0 none, 1 bz2, 2 lz4), written once into a temp folder. BM_RosbagOpen opens and indexes
+// (0 none, 1 bz2, 2 lz4) or as a ROS 2 bag (3: rosbag2, SQLite and CDR), written once
+// into a temp folder. BM_RosbagOpen opens and indexes
 // it (topics, stamps, odometry paired with images); BM_RosbagReadFrames also decodes every
 // frame to the 8-bit image the engine takes, which is what a run does; BM_FolderReadFrames
 // reads the same frames from JPEG files, for comparison.
@@ -16,8 +17,8 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "benchmark/benchmark.h"
+#include "eval/bag_reader.h"
 #include "eval/dataset.h"
-#include "eval/ros1_bag.h"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
 
@@ -25,7 +26,7 @@ namespace ratslam::eval {
 namespace {
 
 constexpr int kFrames = 200;
-const char* const kCompression[] = {"none", "bz2", "lz4"};
+const char* const kCompression[] = {"none", "bz2", "lz4", "rosbag2"};  // the last: a ROS 2 bag
 
 cv::Mat Scene(int i) {
   cv::Mat image(480, 640, CV_8UC3);
@@ -48,11 +49,12 @@ cv::Mat Scene(int i) {
 
 // The bag for `compression`, written on first use; empty with `error` set if it cannot be.
 std::string Bag(int compression, std::string* error) {
-  const std::string path =
-      (std::filesystem::temp_directory_path() / absl::StrCat("ratslam_bench_", kCompression[compression], ".bag"))
-          .string();
+  const std::string path = (std::filesystem::temp_directory_path() /
+                            absl::StrCat("ratslam_bench_", kCompression[compression], compression == 3 ? "" : ".bag"))
+                               .string();
   if (std::filesystem::exists(path)) return path;
-  absl::StatusOr<std::unique_ptr<ros1::BagWriter>> writer = ros1::BagWriter::Create(path, kCompression[compression]);
+  absl::StatusOr<std::unique_ptr<bag::BagWriter>> writer =
+      compression == 3 ? bag::CreateRos2Bag(path) : bag::CreateRos1Bag(path, kCompression[compression]);
   if (!writer.ok()) {
     *error = std::string(writer.status().message());
     return "";
@@ -87,9 +89,11 @@ void BM_RosbagOpen(benchmark::State& state) {
     benchmark::DoNotOptimize(d);
   }
   state.SetItemsProcessed(state.iterations() * kFrames);
-  state.counters["MB"] = static_cast<double>(std::filesystem::file_size(bag)) / 1e6;
+  if (std::filesystem::is_regular_file(bag)) {
+    state.counters["MB"] = static_cast<double>(std::filesystem::file_size(bag)) / 1e6;
+  }
 }
-BENCHMARK(BM_RosbagOpen)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RosbagOpen)->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond);
 
 void BM_RosbagReadFrames(benchmark::State& state) {
   std::string error;
@@ -114,7 +118,7 @@ void BM_RosbagReadFrames(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations() * kFrames);  // frames per second
 }
-BENCHMARK(BM_RosbagReadFrames)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RosbagReadFrames)->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond);
 
 // The same frames as a folder of JPEG files: what the bag's own cost is measured against.
 void BM_FolderReadFrames(benchmark::State& state) {

@@ -22,7 +22,7 @@ target_compile_definitions(ratslam_eval PRIVATE
   RATSLAM_DEFAULT_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/plots/ratslam_plots.py")
 ratslam_warnings(ratslam_eval)
 
-# ROS 1 bags: the one C++17 file that includes ROS 1's message headers (eval/ros1_bag.h
+# ROS 1 bags: the one C++17 file that includes ROS 1's message headers (eval/bag_reader.h
 # says why), or the stand-in that names the packages to install.
 if(RATSLAM_HAVE_ROS1)
   add_library(ratslam_ros1_bag STATIC ros1_bag.cc)
@@ -35,7 +35,18 @@ else()
 endif()
 target_include_directories(ratslam_ros1_bag PUBLIC ${PROJECT_SOURCE_DIR})
 ratslam_warnings(ratslam_ros1_bag)
-target_link_libraries(ratslam_eval PUBLIC ratslam_ros1_bag)
+# ROS 2 bags (rosbag2's SQLite storage, CDR messages), or the stand-in.
+if(RATSLAM_HAVE_ROS2_BAG)
+  add_library(ratslam_ros2_bag STATIC ros2_bag.cc)
+  target_link_libraries(ratslam_ros2_bag PUBLIC absl::status absl::statusor opencv_core
+    PRIVATE absl::strings absl::cleanup SQLite::SQLite3 fastcdr yaml-cpp opencv_imgcodecs opencv_imgproc)
+else()
+  add_library(ratslam_ros2_bag STATIC ros2_bag_missing.cc)
+  target_link_libraries(ratslam_ros2_bag PUBLIC absl::status absl::statusor opencv_core)
+endif()
+target_include_directories(ratslam_ros2_bag PUBLIC ${PROJECT_SOURCE_DIR})
+ratslam_warnings(ratslam_ros2_bag)
+target_link_libraries(ratslam_eval PUBLIC ratslam_ros1_bag ratslam_ros2_bag)
 
 # The dataset options of the command-line tools.
 add_library(ratslam_dataset_args dataset_args.cc)

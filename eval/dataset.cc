@@ -95,7 +95,7 @@ class VideoDataset : public ContainerDataset {
 
 class RosbagDataset : public ContainerDataset {
  public:
-  std::unique_ptr<ros1::BagReader> reader;
+  std::unique_ptr<bag::BagReader> reader;
 
  protected:
   absl::StatusOr<cv::Mat> LoadImage(size_t i, std::string* name) override {
@@ -159,14 +159,17 @@ double DefaultRate(DatasetFormat format, double rate) {
   return format == DatasetFormat::kNordland ? 2.5 : 10.0;
 }
 
-// The formats that are one file rather than a folder.
+// The formats that are one file rather than a folder (a rosbag2 bag is a folder, but one
+// recording like a file: its side files are beside it).
 bool IsFileFormat(DatasetFormat format) { return format == DatasetFormat::kVideo || format == DatasetFormat::kRosbag; }
 
 absl::StatusOr<DatasetFormat> Detect(const fs::path& path) {
   if (fs::is_regular_file(path)) {
-    return absl::AsciiStrToLower(path.extension().string()) == ".bag" ? DatasetFormat::kRosbag : DatasetFormat::kVideo;
+    const std::string ext = absl::AsciiStrToLower(path.extension().string());
+    return ext == ".bag" || ext == ".db3" ? DatasetFormat::kRosbag : DatasetFormat::kVideo;
   }
   if (!fs::is_directory(path)) return absl::NotFoundError(absl::StrCat("no dataset at ", path.string()));
+  if (fs::exists(path / "metadata.yaml")) return DatasetFormat::kRosbag;  // rosbag2
   if (fs::exists(path / "times.txt") && (fs::is_directory(path / "image_0") || fs::is_directory(path / "image_2"))) {
     return DatasetFormat::kKitti;
   }
@@ -297,7 +300,9 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     if (!detected.ok()) return detected.status();
     format = *detected;
   }
-  if (IsFileFormat(format) ? !fs::is_regular_file(path) : !fs::is_directory(path)) {
+  if (format == DatasetFormat::kRosbag ? !fs::exists(path)
+      : IsFileFormat(format)           ? !fs::is_regular_file(path)
+                                       : !fs::is_directory(path)) {
     return absl::NotFoundError(absl::StrCat(path_text, " is not a ", IsFileFormat(format) ? "file" : "folder"));
   }
 
@@ -307,6 +312,7 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
   std::vector<std::optional<Pose2D>> truth;
   std::optional<OdometryRows> own_odometry;
   std::optional<BagFrames> bag;
+  // Side files (groundtruth.txt) are beside a file, and beside a rosbag2 folder too.
   const fs::path side_dir = IsFileFormat(format) ? path.parent_path() : path;
 
   switch (format) {

@@ -30,7 +30,7 @@ struct DatasetArgs {
   // --topic-root, else the [general] topic_root of an OpenRatSLAM INI in config_path).
   std::string image_topic, odom_topic, topic_root;
   std::string config_path;  // the tool's --config, set by the tool
-  int laps = 2;  // the simulated loop
+  int laps = 2;             // the simulated loop
   uint64_t seed = 7;
   // Which noise options were given: the simulated loop has its own noise defaults.
   std::function<bool(const char*)> given = [](const char*) { return false; };

@@ -1,5 +1,5 @@
-// The one file that includes ROS 1 headers; compiled as C++17 (see ros1_bag.h).
-#include "eval/ros1_bag.h"
+// The one file that includes ROS 1 headers; compiled as C++17 (eval/bag_reader.h says why).
+#include "eval/bag_reader.h"
 
 #include <filesystem>
 #include <map>
@@ -19,7 +19,7 @@
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
 
-namespace ratslam::eval::ros1 {
+namespace ratslam::eval::bag {
 namespace {
 
 MessageKind KindOf(const std::string& datatype) {
@@ -27,6 +27,20 @@ MessageKind KindOf(const std::string& datatype) {
   if (datatype == "sensor_msgs/CompressedImage") return MessageKind::kCompressedImage;
   if (datatype == "nav_msgs/Odometry") return MessageKind::kOdometry;
   return MessageKind::kOther;
+}
+
+std::string ExpectedMd5(MessageKind kind) {
+  switch (kind) {
+    case MessageKind::kImage:
+      return ros::message_traits::MD5Sum<sensor_msgs::Image>::value();
+    case MessageKind::kCompressedImage:
+      return ros::message_traits::MD5Sum<sensor_msgs::CompressedImage>::value();
+    case MessageKind::kOdometry:
+      return ros::message_traits::MD5Sum<nav_msgs::Odometry>::value();
+    case MessageKind::kOther:
+      break;
+  }
+  return "";
 }
 
 // What librosbag throws, as a status that names the bag. Its messages say what it was
@@ -59,7 +73,7 @@ bool IsJpegOrPng(const std::string& format) {
   return absl::StrContains(f, "jpeg") || absl::StrContains(f, "jpg") || absl::StrContains(f, "png");
 }
 
-class RosbagReader final : public BagReader {
+class Ros1Reader final : public BagReader {
  public:
   absl::Status OpenBag(const std::string& path) {
     path_ = path;
@@ -75,7 +89,8 @@ class RosbagReader final : public BagReader {
           t.datatype = c->datatype;
           t.md5sum = c->md5sum;
           t.kind = KindOf(c->datatype);
-          t.md5_matches = t.kind != MessageKind::kOther && c->md5sum == ExpectedMd5(t.kind);
+          t.expected_md5sum = ExpectedMd5(t.kind);
+          t.readable = t.kind != MessageKind::kOther && t.md5sum == t.expected_md5sum;
           t.messages = rosbag::View(bag_, rosbag::TopicQuery(c->topic)).size();
           topics_.push_back(std::move(t));
         } else if (topics_[it->second].datatype != c->datatype) {
@@ -83,7 +98,7 @@ class RosbagReader final : public BagReader {
           BagTopic& t = topics_[it->second];
           t.datatype = absl::StrCat(t.datatype, " and ", c->datatype);
           t.kind = MessageKind::kOther;
-          t.md5_matches = false;
+          t.readable = false;
         }
       }
     } catch (const std::exception& e) {
@@ -201,7 +216,7 @@ ros::Time RosTime(double seconds) {
   return t;
 }
 
-class RosbagWriter final : public BagWriter {
+class Ros1Writer final : public BagWriter {
  public:
   absl::Status Open(const std::string& path, rosbag::CompressionType compression) {
     path_ = path;
@@ -264,7 +279,7 @@ class RosbagWriter final : public BagWriter {
 
 }  // namespace
 
-absl::StatusOr<std::unique_ptr<BagWriter>> BagWriter::Create(const std::string& path, const std::string& compression) {
+absl::StatusOr<std::unique_ptr<BagWriter>> CreateRos1Bag(const std::string& path, const std::string& compression) {
   rosbag::CompressionType type = rosbag::compression::Uncompressed;
   if (compression == "bz2") {
     type = rosbag::compression::BZ2;
@@ -274,33 +289,19 @@ absl::StatusOr<std::unique_ptr<BagWriter>> BagWriter::Create(const std::string& 
     return absl::InvalidArgumentError(
         absl::StrCat("bag compression \"", compression, "\" is none of none, bz2 and lz4"));
   }
-  auto writer = std::make_unique<RosbagWriter>();
+  auto writer = std::make_unique<Ros1Writer>();
   if (absl::Status s = writer->Open(path, type); !s.ok()) return s;
   return std::unique_ptr<BagWriter>(std::move(writer));
 }
 
-std::string BagReader::ExpectedMd5(MessageKind kind) {
-  switch (kind) {
-    case MessageKind::kImage:
-      return ros::message_traits::MD5Sum<sensor_msgs::Image>::value();
-    case MessageKind::kCompressedImage:
-      return ros::message_traits::MD5Sum<sensor_msgs::CompressedImage>::value();
-    case MessageKind::kOdometry:
-      return ros::message_traits::MD5Sum<nav_msgs::Odometry>::value();
-    case MessageKind::kOther:
-      break;
-  }
-  return "";
-}
-
-absl::StatusOr<std::unique_ptr<BagReader>> BagReader::Open(const std::string& path) {
+absl::StatusOr<std::unique_ptr<BagReader>> OpenRos1Bag(const std::string& path) {
   std::error_code error;
   if (!std::filesystem::is_regular_file(path, error)) {
     return absl::NotFoundError(absl::StrCat("no ROS 1 bag at ", path));
   }
-  auto reader = std::make_unique<RosbagReader>();
+  auto reader = std::make_unique<Ros1Reader>();
   if (absl::Status s = reader->OpenBag(path); !s.ok()) return s;
   return std::unique_ptr<BagReader>(std::move(reader));
 }
 
-}  // namespace ratslam::eval::ros1
+}  // namespace ratslam::eval::bag

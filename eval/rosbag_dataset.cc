@@ -1,7 +1,10 @@
 #include "eval/rosbag_dataset.h"
 
 #include <algorithm>
+#include <filesystem>
 
+#include "absl/strings/ascii.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
@@ -9,12 +12,12 @@
 namespace ratslam::eval {
 namespace {
 
-using ros1::BagTopic;
-using ros1::MessageKind;
+using bag::BagTopic;
+using bag::MessageKind;
 
 bool IsImageKind(MessageKind kind) { return kind == MessageKind::kImage || kind == MessageKind::kCompressedImage; }
 
-const BagTopic* FindTopic(const ros1::BagReader& bag, const std::string& topic) {
+const BagTopic* FindTopic(const bag::BagReader& bag, const std::string& topic) {
   for (const BagTopic& t : bag.topics()) {
     if (t.topic == topic) return &t;
   }
@@ -22,7 +25,7 @@ const BagTopic* FindTopic(const ros1::BagReader& bag, const std::string& topic) 
 }
 
 // "/a (sensor_msgs/Image), /b (nav_msgs/Odometry)", for errors that say what the bag has.
-std::string TopicList(const ros1::BagReader& bag) {
+std::string TopicList(const bag::BagReader& bag) {
   if (bag.topics().empty()) return "no topics at all";
   std::vector<std::string> parts;
   for (const BagTopic& t : bag.topics()) parts.push_back(absl::StrCat(t.topic, " (", t.datatype, ")"));
@@ -33,18 +36,21 @@ std::string TopicList(const ros1::BagReader& bag) {
 std::string Global(const std::string& topic) { return TopicUnderRoot("", topic); }
 
 // That `topic` exists and carries what this build reads, as `wanted` says.
-absl::Status CheckTopic(const ros1::BagReader& bag, const BagTopic& topic, bool image) {
+absl::Status CheckTopic(const bag::BagReader& bag, const BagTopic& topic, bool image) {
   const bool right_kind = image ? IsImageKind(topic.kind) : topic.kind == MessageKind::kOdometry;
   if (!right_kind) {
     return absl::InvalidArgumentError(
         absl::StrCat(bag.path(), ": ", topic.topic, " is ", topic.datatype, ", expected ",
                      image ? "sensor_msgs/Image or sensor_msgs/CompressedImage" : "nav_msgs/Odometry"));
   }
-  if (!topic.md5_matches) {
+  if (!topic.readable) {
+    if (topic.md5sum.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(bag.path(), ": ", topic.topic, " is not serialised as CDR, which is all this build reads"));
+    }
     return absl::InvalidArgumentError(absl::StrCat(bag.path(), ": ", topic.topic, " is ", topic.datatype,
                                                    " with md5sum ", topic.md5sum, ", but this build reads md5sum ",
-                                                   ros1::BagReader::ExpectedMd5(topic.kind),
-                                                   " (another version of the message)"));
+                                                   topic.expected_md5sum, " (another version of the message)"));
   }
   if (topic.messages == 0) {
     return absl::InvalidArgumentError(absl::StrCat(bag.path(), ": ", topic.topic, " has no messages"));
@@ -52,7 +58,7 @@ absl::Status CheckTopic(const ros1::BagReader& bag, const BagTopic& topic, bool 
   return absl::OkStatus();
 }
 
-absl::StatusOr<const BagTopic*> ChooseImageTopic(const ros1::BagReader& bag, const DatasetOptions& options,
+absl::StatusOr<const BagTopic*> ChooseImageTopic(const bag::BagReader& bag, const DatasetOptions& options,
                                                  std::string* notes) {
   if (!options.image_topic.empty()) {
     const BagTopic* t = FindTopic(bag, Global(options.image_topic));
@@ -85,6 +91,10 @@ absl::StatusOr<const BagTopic*> ChooseImageTopic(const ros1::BagReader& bag, con
 
 }  // namespace
 
+bool IsRos2Bag(const std::string& path) {
+  return std::filesystem::is_directory(path) || absl::EndsWith(absl::AsciiStrToLower(path), ".db3");
+}
+
 std::string TopicUnderRoot(const std::string& root, const std::string& suffix) {
   std::vector<std::string> parts;
   for (const std::string& text : {root, suffix}) {
@@ -95,7 +105,7 @@ std::string TopicUnderRoot(const std::string& root, const std::string& suffix) {
 
 absl::StatusOr<std::vector<Odometry>> PairOdometryWithImages(const std::vector<double>& image_stamps,
                                                              const std::vector<size_t>& odometry_before,
-                                                             const std::vector<ros1::TwistSample>& odometry,
+                                                             const std::vector<bag::TwistSample>& odometry,
                                                              const std::string& odom_topic) {
   std::vector<Odometry> frames(image_stamps.size());
   size_t k = 1;  // the first message only starts the clock, as OpenRatSLAM's prev_time does
@@ -139,11 +149,12 @@ std::vector<Odometry> KeepOdometry(const std::vector<double>& stamps, const std:
 }
 
 absl::StatusOr<BagFrames> ReadBagFrames(const std::string& path, const DatasetOptions& options) {
-  absl::StatusOr<std::unique_ptr<ros1::BagReader>> opened = ros1::BagReader::Open(path);
+  absl::StatusOr<std::unique_ptr<bag::BagReader>> opened =
+      IsRos2Bag(path) ? bag::OpenRos2Bag(path) : bag::OpenRos1Bag(path);
   if (!opened.ok()) return opened.status();
   BagFrames frames;
   frames.reader = std::move(*opened);
-  const ros1::BagReader& bag = *frames.reader;
+  const bag::BagReader& bag = *frames.reader;
 
   absl::StatusOr<const BagTopic*> image = ChooseImageTopic(bag, options, &frames.notes);
   if (!image.ok()) return image.status();
@@ -179,16 +190,16 @@ absl::StatusOr<BagFrames> ReadBagFrames(const std::string& path, const DatasetOp
     }
   }
 
-  std::vector<ros1::ImageStamp> images;
+  std::vector<bag::ImageStamp> images;
   std::vector<size_t> odometry_before;
-  std::vector<ros1::TwistSample> odometry;
+  std::vector<bag::TwistSample> odometry;
   absl::Status scanned = frames.reader->Scan(
       frames.image_topic, frames.odom_topic,
-      [&](const ros1::ImageStamp& s) {
+      [&](const bag::ImageStamp& s) {
         images.push_back(s);
         odometry_before.push_back(odometry.size());
       },
-      [&](const ros1::TwistSample& s) { odometry.push_back(s); });
+      [&](const bag::TwistSample& s) { odometry.push_back(s); });
   if (!scanned.ok()) return scanned;
   if (images.empty()) return absl::InvalidArgumentError(absl::StrCat(path, ": no images on ", frames.image_topic));
 
@@ -198,7 +209,7 @@ absl::StatusOr<BagFrames> ReadBagFrames(const std::string& path, const DatasetOp
     return std::all_of(messages.begin(), messages.end(), [](const auto& m) { return m.stamp == 0; });
   };
   const bool images_unstamped = unstamped(images);
-  for (const ros1::ImageStamp& s : images) frames.stamps.push_back(images_unstamped ? s.record_time : s.stamp);
+  for (const bag::ImageStamp& s : images) frames.stamps.push_back(images_unstamped ? s.record_time : s.stamp);
   if (images_unstamped) absl::StrAppend(&frames.notes, "; image stamps are the bag's record times (headers are 0)");
   if (!frames.odom_topic.empty()) {
     if (odometry.size() < 2) {
@@ -206,7 +217,7 @@ absl::StatusOr<BagFrames> ReadBagFrames(const std::string& path, const DatasetOp
                                                      " message(s) among the images; odometry needs at least two"));
     }
     if (unstamped(odometry)) {
-      for (ros1::TwistSample& s : odometry) s.stamp = s.record_time;
+      for (bag::TwistSample& s : odometry) s.stamp = s.record_time;
       absl::StrAppend(&frames.notes, "; odometry stamps are the bag's record times (headers are 0)");
     }
     absl::StatusOr<std::vector<Odometry>> paired =

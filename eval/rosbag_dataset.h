@@ -1,5 +1,6 @@
-// ROS 1 bags as a dataset (eval/dataset.h's kRosbag): which topics, and how odometry
-// messages become each frame's odometry, the way OpenRatSLAM's nodes pair them.
+// ROS bags as a dataset (eval/dataset.h's kRosbag: a ROS 1 .bag, a rosbag2 folder or its
+// .db3): which topics, and how odometry messages become each frame's odometry, the way
+// OpenRatSLAM's nodes pair them.
 #ifndef RATSLAM_EVAL_ROSBAG_DATASET_H_
 #define RATSLAM_EVAL_ROSBAG_DATASET_H_
 
@@ -9,14 +10,14 @@
 
 #include "absl/status/statusor.h"
 #include "core/types.h"
+#include "eval/bag_reader.h"
 #include "eval/dataset.h"
-#include "eval/ros1_bag.h"
 
 namespace ratslam::eval {
 
 // A bag's frames, before --first/--step/--count.
 struct BagFrames {
-  std::unique_ptr<ros1::BagReader> reader;  // scanned: DecodeImage(i) is frame i
+  std::unique_ptr<bag::BagReader> reader;  // scanned: DecodeImage(i) is frame i
   std::string image_topic;
   std::string odom_topic;          // empty: the bag's odometry is not read
   std::vector<double> stamps;      // of each image, seconds
@@ -27,6 +28,9 @@ struct BagFrames {
 // Opens `path` and reads its image and odometry topics as `options` name them (see
 // DatasetOptions), with a clear error naming the bag, the topic and what is missing.
 absl::StatusOr<BagFrames> ReadBagFrames(const std::string& path, const DatasetOptions& options);
+
+// A ROS 2 bag: a rosbag2 folder, or one of its .db3 files; anything else is read as ROS 1.
+bool IsRos2Bag(const std::string& path);
 
 // "/<root>/<suffix>" as ROS resolves a relative name under a namespace: `root` may have
 // leading, trailing or doubled slashes (OpenRatSLAM's configs say "irat_red" and
@@ -41,7 +45,7 @@ std::string TopicUnderRoot(const std::string& root, const std::string& suffix);
 // odometry messages arrived before image i. InvalidArgument when odometry stamps go back.
 absl::StatusOr<std::vector<Odometry>> PairOdometryWithImages(const std::vector<double>& image_stamps,
                                                              const std::vector<size_t>& odometry_before,
-                                                             const std::vector<ros1::TwistSample>& odometry,
+                                                             const std::vector<bag::TwistSample>& odometry,
                                                              const std::string& odom_topic);
 
 // The odometry of frames `keep` (increasing) of a bag whose every frame has `odometry`:

@@ -145,12 +145,16 @@ ratslam_test(eval_tests
   eval/sweep_test.cc
   eval/trajectory_io_test.cc
 )
-target_link_libraries(eval_tests PRIVATE ratslam_eval ratslam_dataset_args ratslam_test_images nlohmann_json::nlohmann_json)
+target_link_libraries(eval_tests PRIVATE ratslam_eval ratslam_dataset_args ratslam_test_images nlohmann_json::nlohmann_json
+  SQLite::SQLite3)
 # Bags are written with Debian's python3-rosbag, which only Debian's own python3 has (a
 # python3 earlier on PATH, such as pyenv's, would not).
 if(RATSLAM_HAVE_ROS1)
   find_program(RATSLAM_ROS_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
   target_compile_definitions(eval_tests PRIVATE RATSLAM_HAVE_ROS1=1 RATSLAM_ROS_PYTHON="${RATSLAM_ROS_PYTHON}")
+  if(RATSLAM_HAVE_ROS2_BAG)
+    target_compile_definitions(eval_tests PRIVATE RATSLAM_HAVE_ROS2_BAG=1)
+  endif()
   ratslam_output_test(Rosbag.ProgramsReadABag 0 "rosbag programs work"
     sh ${CMAKE_CURRENT_SOURCE_DIR}/eval/rosbag_cli_test.sh $<TARGET_FILE:ratslam-sim> $<TARGET_FILE:ratslam-eval>
                    $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> ${RATSLAM_ROS_PYTHON} ${PROJECT_SOURCE_DIR}

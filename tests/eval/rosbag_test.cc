@@ -18,6 +18,7 @@
 #include "gtest/gtest.h"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
+#include "sqlite3.h"
 #include "tests/test_util.h"
 
 namespace ratslam::eval {
@@ -41,9 +42,9 @@ TEST(RosbagTopicsTest, NamesResolveUnderTheRootAsRosResolvesThem) {
 TEST(RosbagPairingTest, OdometryIsIntegratedBetweenImagesAsOpenRatSlamDoes) {
   // Odometry at 4 Hz, images at 1 Hz; each message counts over the time since the one
   // before it. The first message only starts the clock; motion after the last image is lost.
-  const std::vector<ros1::TwistSample> odometry = {{0.0, 0, 9, 9},    {0.25, 0, 1, 0.1}, {0.5, 0, 1, 0.1},
-                                                   {0.75, 0, 2, 0.2}, {1.0, 0, 2, 0.2},  {1.5, 0, 4, -0.4},
-                                                   {2.0, 0, 4, 0.0},  {2.5, 0, 8, 8}};
+  const std::vector<bag::TwistSample> odometry = {{0.0, 0, 9, 9},    {0.25, 0, 1, 0.1}, {0.5, 0, 1, 0.1},
+                                                  {0.75, 0, 2, 0.2}, {1.0, 0, 2, 0.2},  {1.5, 0, 4, -0.4},
+                                                  {2.0, 0, 4, 0.0},  {2.5, 0, 8, 8}};
   const std::vector<double> images = {0.1, 1.1, 2.1};
   const std::vector<size_t> before = {1, 5, 7};  // messages that arrived before each image
   absl::StatusOr<std::vector<Odometry>> paired = PairOdometryWithImages(images, before, odometry, "/odom");
@@ -57,7 +58,7 @@ TEST(RosbagPairingTest, OdometryIsIntegratedBetweenImagesAsOpenRatSlamDoes) {
   EXPECT_NEAR((*paired)[2].v_trans, 4.0, 1e-12);
   EXPECT_NEAR((*paired)[2].v_rot, -0.2, 1e-12);
 
-  std::vector<ros1::TwistSample> backwards = odometry;
+  std::vector<bag::TwistSample> backwards = odometry;
   backwards[3].stamp = 0.3;
   EXPECT_THAT(
       PairOdometryWithImages(images, before, backwards, "/odom"),
@@ -76,7 +77,56 @@ TEST(RosbagPairingTest, AStepKeepsTheWholePath) {
   EXPECT_EQ(KeepOdometry(stamps, odometry, {1, 2})[1].v_rot, 0.2);
 }
 
-// --- Bags. ---
+// The same frames through a bag and through a folder: the same map, bit for bit.
+struct Mapped {
+  std::vector<FrameRecord> frames;
+  size_t landmarks = 0, experiences = 0;
+};
+
+Mapped MapDataset(Dataset& dataset, const std::string& config) {
+  absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(ratslam::testing::SourcePath(config));
+  EXPECT_THAT(options, IsOk());
+  auto engine = std::move(*Engine::Create(*options));
+  auto map = engine->NewMap();
+  Agent agent = engine->NewAgent();
+  RunOptions run_options;
+  run_options.progress = false;
+  absl::StatusOr<RunResult> run = RunDataset(*engine, *map, agent, dataset, run_options);
+  EXPECT_THAT(run, IsOk());
+  const RunSummary summary = Summarise(*map, *run, Alignment::kSe3);
+  return {run.ok() ? run->frames : std::vector<FrameRecord>{}, summary.landmarks, summary.experiences};
+}
+
+// Writes `dataset`'s frames as a folder (PNG, odometry.csv with every digit).
+void WriteFolder(Dataset& dataset, const fs::path& folder) {
+  fs::create_directories(folder);
+  std::ofstream csv(folder / "odometry.csv");
+  csv << "t,v_trans,v_rot\n";
+  for (size_t i = 0; i < dataset.size(); ++i) {
+    DatasetFrame frame;
+    ASSERT_THAT(dataset.Read(i, &frame), IsOk());
+    ASSERT_TRUE(cv::imwrite((folder / absl::StrFormat("%05d.png", i)).string(), frame.image));
+    csv << absl::StrFormat("%.17g,%.17g,%.17g\n", frame.timestamp, frame.odometry->v_trans, frame.odometry->v_rot);
+  }
+}
+
+void ExpectSameMap(const Mapped& bag, const Mapped& folder) {
+  EXPECT_EQ(bag.landmarks, folder.landmarks);
+  EXPECT_EQ(bag.experiences, folder.experiences);
+  ASSERT_EQ(bag.frames.size(), folder.frames.size());
+  for (size_t i = 0; i < bag.frames.size(); ++i) {
+    const FrameResult& a = bag.frames[i].result;
+    const FrameResult& b = folder.frames[i].result;
+    ASSERT_EQ(a.landmark.kind, b.landmark.kind) << "frame " << i;
+    ASSERT_EQ(a.landmark.id, b.landmark.id) << "frame " << i;
+    ASSERT_EQ(a.experience_id, b.experience_id) << "frame " << i;
+    ASSERT_EQ(a.pose.x, b.pose.x) << "frame " << i;
+    ASSERT_EQ(a.pose.y, b.pose.y) << "frame " << i;
+    ASSERT_EQ(a.pose.theta, b.pose.theta) << "frame " << i;
+  }
+}
+
+// --- ROS 1 bags. ---
 
 #ifndef RATSLAM_HAVE_ROS1
 TEST(RosbagTest, BuiltWithoutRosTheToolsSayWhatToInstall) {
@@ -395,55 +445,6 @@ TEST_F(RosbagTest, BadBagsAreRefusedWithWhatIsWrong) {
               StatusIs(absl::StatusCode::kDataLoss, HasSubstr("#0 (png, 4 bytes) does not decode")));
 }
 
-// The same frames through a bag and through a folder: the same map, bit for bit.
-struct Mapped {
-  std::vector<FrameRecord> frames;
-  size_t landmarks = 0, experiences = 0;
-};
-
-Mapped MapDataset(Dataset& dataset, const std::string& config) {
-  absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(ratslam::testing::SourcePath(config));
-  EXPECT_THAT(options, IsOk());
-  auto engine = std::move(*Engine::Create(*options));
-  auto map = engine->NewMap();
-  Agent agent = engine->NewAgent();
-  RunOptions run_options;
-  run_options.progress = false;
-  absl::StatusOr<RunResult> run = RunDataset(*engine, *map, agent, dataset, run_options);
-  EXPECT_THAT(run, IsOk());
-  const RunSummary summary = Summarise(*map, *run, Alignment::kSe3);
-  return {run.ok() ? run->frames : std::vector<FrameRecord>{}, summary.landmarks, summary.experiences};
-}
-
-// Writes `dataset`'s frames as a folder (PNG, odometry.csv with every digit).
-void WriteFolder(Dataset& dataset, const fs::path& folder) {
-  fs::create_directories(folder);
-  std::ofstream csv(folder / "odometry.csv");
-  csv << "t,v_trans,v_rot\n";
-  for (size_t i = 0; i < dataset.size(); ++i) {
-    DatasetFrame frame;
-    ASSERT_THAT(dataset.Read(i, &frame), IsOk());
-    ASSERT_TRUE(cv::imwrite((folder / absl::StrFormat("%05d.png", i)).string(), frame.image));
-    csv << absl::StrFormat("%.17g,%.17g,%.17g\n", frame.timestamp, frame.odometry->v_trans, frame.odometry->v_rot);
-  }
-}
-
-void ExpectSameMap(const Mapped& bag, const Mapped& folder) {
-  EXPECT_EQ(bag.landmarks, folder.landmarks);
-  EXPECT_EQ(bag.experiences, folder.experiences);
-  ASSERT_EQ(bag.frames.size(), folder.frames.size());
-  for (size_t i = 0; i < bag.frames.size(); ++i) {
-    const FrameResult& a = bag.frames[i].result;
-    const FrameResult& b = folder.frames[i].result;
-    ASSERT_EQ(a.landmark.kind, b.landmark.kind) << "frame " << i;
-    ASSERT_EQ(a.landmark.id, b.landmark.id) << "frame " << i;
-    ASSERT_EQ(a.experience_id, b.experience_id) << "frame " << i;
-    ASSERT_EQ(a.pose.x, b.pose.x) << "frame " << i;
-    ASSERT_EQ(a.pose.y, b.pose.y) << "frame " << i;
-    ASSERT_EQ(a.pose.theta, b.pose.theta) << "frame " << i;
-  }
-}
-
 TEST_F(RosbagTest, NordlandFramesMapTheSameFromABagAsFromAFolder) {
   if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
   // 200 summer frames as recorded, PNG bytes untouched, with odometry at 4x the frame rate
@@ -515,6 +516,163 @@ TEST_F(RosbagTest, KittiClipMapsTheSameFromABagAsFromItsFolder) {
 }
 
 #endif  // RATSLAM_HAVE_ROS1
+
+// --- ROS 2 bags: rosbag2 folders written here with SQLite and libfastcdr. ---
+
+#ifndef RATSLAM_HAVE_ROS2_BAG
+TEST(Ros2BagTest, BuiltWithoutFastCdrTheToolsSayWhatToInstall) {
+  if (const char* ci = std::getenv("CI"); ci != nullptr && std::string(ci) == "true") {
+    ADD_FAILURE() << "CI installs scripts/debian-packages-ros.txt: this build should read ROS 2 bags";
+  }
+  const fs::path folder = fs::path(::testing::TempDir()) / "ros2_missing";
+  fs::create_directories(folder);
+  std::ofstream(folder / "metadata.yaml") << "rosbag2_bagfile_information: {}\n";
+  EXPECT_THAT(OpenDataset(folder.string(), {}),
+              StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("scripts/debian-packages-ros.txt")));
+}
+#else
+
+class Ros2BagTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) /
+           absl::StrCat("ros2bag_", ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  // `frames` PNG images at 2.5 Hz under `root`, odometry at 4x their rate before each.
+  void WriteBag(const fs::path& folder, const std::string& root, int frames,
+                const std::function<std::vector<uint8_t>(int)>& png) {
+    absl::StatusOr<std::unique_ptr<bag::BagWriter>> w = bag::CreateRos2Bag(folder.string());
+    ASSERT_THAT(w, IsOk());
+    for (int i = 0; i < frames; ++i) {
+      const double t = 1700000000 + 0.4 * i;
+      for (int k = 1; k <= 4; ++k) {
+        const double s = t - 0.4 + 0.1 * k - 0.001;
+        ASSERT_THAT(
+            (*w)->WriteOdometry(TopicUnderRoot(root, "odom"), s, 10 + std::sin(0.05 * i), 0.02 * std::cos(0.1 * i)),
+            IsOk());
+      }
+      ASSERT_THAT((*w)->WriteCompressedImage(TopicUnderRoot(root, "camera/image/compressed"), t, "png", png(i)),
+                  IsOk());
+    }
+    ASSERT_THAT((*w)->Close(), IsOk());
+  }
+  static std::vector<uint8_t> Png(int i) {
+    cv::Mat image(24, 32, CV_8UC1);
+    cv::RNG rng(static_cast<uint64_t>(i) + 1);
+    rng.fill(image, cv::RNG::UNIFORM, 0, 256);
+    std::vector<uint8_t> bytes;
+    cv::imencode(".png", image, bytes);
+    return bytes;
+  }
+  void Sql(const fs::path& db, const std::string& sql) {
+    sqlite3* handle = nullptr;
+    ASSERT_EQ(sqlite3_open(db.string().c_str(), &handle), SQLITE_OK);
+    EXPECT_EQ(sqlite3_exec(handle, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(handle);
+    sqlite3_close(handle);
+  }
+  fs::path dir_;
+};
+
+TEST_F(Ros2BagTest, NordlandFramesMapTheSameFromARosbag2FolderAsFromAFolder) {
+  if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
+  const fs::path bag = dir_ / "nordland";
+  WriteBag(bag, "irat_red", 200, [](int i) {
+    std::ifstream png(ratslam::testing::NordlandFrame("summer", 10 * (i + 1)), std::ios::binary);
+    return std::vector<uint8_t>((std::istreambuf_iterator<char>(png)), {});
+  });
+  ASSERT_TRUE(fs::exists(bag / "metadata.yaml"));
+  DatasetArgs args;  // the topic root from OpenRatSLAM's iRat INI, as for a ROS 1 bag
+  args.path = bag.string();
+  args.config_path = ratslam::testing::SourcePath("config/openratslam/irat.ini");
+  absl::StatusOr<std::unique_ptr<Dataset>> from_bag = OpenDatasetFromArgs(args);
+  ASSERT_THAT(from_bag, IsOk());
+  EXPECT_EQ((*from_bag)->format(), DatasetFormat::kRosbag);
+  ASSERT_EQ((*from_bag)->size(), 200u);
+  EXPECT_THAT((*from_bag)->description(),
+              HasSubstr("images from /irat_red/camera/image/compressed, its own odometry from /irat_red/odom"));
+  EXPECT_NEAR((*from_bag)->odometry()[5].v_trans, 10 + std::sin(0.05 * 5), 1e-6);
+  WriteFolder(**from_bag, dir_ / "folder");
+  absl::StatusOr<std::unique_ptr<Dataset>> from_folder = OpenDataset((dir_ / "folder").string(), {});
+  ASSERT_THAT(from_folder, IsOk());
+  const Mapped a = MapDataset(**from_bag, "config/nordland_two_threshold.pbtxt");
+  const Mapped b = MapDataset(**from_folder, "config/nordland_two_threshold.pbtxt");
+  EXPECT_GT(a.landmarks, 10u);
+  ExpectSameMap(a, b);
+
+  // One .db3 of the folder reads the same on its own.
+  absl::StatusOr<std::unique_ptr<Dataset>> db3 = OpenDataset((bag / "nordland_0.db3").string(), {});
+  ASSERT_THAT(db3, IsOk());
+  EXPECT_EQ((*db3)->size(), 200u);
+}
+
+TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
+  const fs::path bag = dir_ / "good";
+  WriteBag(bag, "", 5, &Ros2BagTest::Png);
+  ASSERT_THAT(OpenDataset(bag.string(), {}), IsOk());
+  std::string metadata;
+  {
+    std::ifstream in(bag / "metadata.yaml");
+    metadata.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const auto with_metadata = [&](const std::string& name, const std::string& from, const std::string& to) {
+    const fs::path other = dir_ / name;
+    fs::create_directories(other);
+    fs::copy_file(bag / "good_0.db3", other / "good_0.db3", fs::copy_options::overwrite_existing);
+    std::string text = metadata;
+    text.replace(text.find(from), from.size(), to);
+    std::ofstream(other / "metadata.yaml") << text;
+    return other.string();
+  };
+  EXPECT_THAT(OpenDataset(with_metadata("mcap", "storage_identifier: sqlite3", "storage_identifier: mcap"), {}),
+              StatusIs(absl::StatusCode::kUnimplemented,
+                       AllOf(HasSubstr("its storage is \"mcap\""), HasSubstr("ros2 bag convert"))));
+  EXPECT_THAT(OpenDataset(with_metadata("zstd", "compression_format: \"\"", "compression_format: zstd"), {}),
+              StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("compressed (zstd)")));
+  EXPECT_THAT(OpenDataset(with_metadata("lost", "- good_0.db3", "- lost_0.db3"), {}),
+              StatusIs(absl::StatusCode::kNotFound, HasSubstr("lost_0.db3 is missing")));
+  EXPECT_THAT(OpenDataset(with_metadata("yaml", "rosbag2_bagfile_information:", "rosbag2_bagfile_information: ["), {}),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("metadata.yaml")));
+
+  // A .db3 that is no database, and one cut short.
+  const fs::path junk = dir_ / "junk.db3";
+  std::ofstream(junk) << "not a database, though long enough to look like one at first glance..........\n";
+  EXPECT_THAT(OpenDataset(junk.string(), {}),
+              StatusIs(absl::StatusCode::kDataLoss, HasSubstr("junk.db3: not a readable rosbag2 SQLite file")));
+  const fs::path cut = dir_ / "cut.db3";
+  fs::copy_file(bag / "good_0.db3", cut);
+  fs::resize_file(cut, fs::file_size(cut) / 2);
+  EXPECT_THAT(OpenDataset(cut.string(), {}),
+              StatusIs(absl::StatusCode::kDataLoss, HasSubstr("cut.db3: not a readable rosbag2 SQLite file")));
+
+  // A message whose image claims more bytes than it has: refused, nothing allocated for it.
+  const fs::path lying = dir_ / "lying.db3";
+  fs::copy_file(bag / "good_0.db3", lying);
+  Sql(lying,
+      "UPDATE messages SET data = substr(data, 1, 40) || x'ffffff7f' WHERE topic_id = (SELECT id FROM topics "
+      "WHERE name = '/camera/image/compressed') AND id = (SELECT MIN(id) FROM messages WHERE topic_id = (SELECT id "
+      "FROM topics WHERE name = '/camera/image/compressed'))");
+  EXPECT_THAT(OpenDataset(lying.string(), {}),
+              StatusIs(absl::StatusCode::kDataLoss, HasSubstr("is shorter than its type says")));
+
+  // A topic of another type, and a serialization other than CDR.
+  const fs::path typed = dir_ / "typed.db3";
+  fs::copy_file(bag / "good_0.db3", typed);
+  Sql(typed, "UPDATE topics SET type = 'geometry_msgs/msg/Twist' WHERE name = '/odom'");
+  DatasetOptions options;
+  options.odom_topic = "/odom";
+  EXPECT_THAT(OpenDataset(typed.string(), options),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("/odom is geometry_msgs/msg/Twist, expected nav_msgs/Odometry")));
+  Sql(typed, "UPDATE topics SET serialization_format = 'json' WHERE name = '/camera/image/compressed'");
+  EXPECT_THAT(OpenDataset(typed.string(), {}),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("is not serialised as CDR")));
+}
+
+#endif  // RATSLAM_HAVE_ROS2_BAG
 
 }  // namespace
 }  // namespace ratslam::eval

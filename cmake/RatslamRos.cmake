@@ -5,10 +5,10 @@
 # pkg-config cannot resolve rosbag_storage.pc: it requires `pluginlib`, and Debian's
 # pluginlib is ROS 2's (ament, no .pc file, headers one folder deeper). So librosbag_storage
 # is found by hand, with the include folders of ROS 2's pluginlib and what it includes.
-option(RATSLAM_WITH_ROS1 "Read ROS 1 bags where Debian's ROS 1 packages are installed" ON)
+option(RATSLAM_WITH_ROS "Read ROS 1 and ROS 2 bags where their Debian packages are installed" ON)
 find_package(PkgConfig QUIET)
 set(RATSLAM_HAVE_ROS1 OFF)
-if(RATSLAM_WITH_ROS1 AND PKG_CONFIG_FOUND)
+if(RATSLAM_WITH_ROS AND PKG_CONFIG_FOUND)
   pkg_check_modules(RATSLAM_ROS1 QUIET IMPORTED_TARGET roscpp_serialization rostime cpp_common console_bridge roslz4)
 endif()
 find_library(RATSLAM_ROSBAG_STORAGE_LIBRARY rosbag_storage)
@@ -20,8 +20,8 @@ foreach(package class_loader rcpputils rcutils ament_index_cpp)
   find_path(RATSLAM_ROS1_${package}_DIR ${package} PATH_SUFFIXES ${package})
   list(APPEND ros1_include_dirs ${RATSLAM_ROS1_${package}_DIR})
 endforeach()
-if(NOT RATSLAM_WITH_ROS1)
-  message(STATUS "ROS 1 bags: off (RATSLAM_WITH_ROS1=OFF)")
+if(NOT RATSLAM_WITH_ROS)
+  message(STATUS "ROS 1 bags: off (RATSLAM_WITH_ROS=OFF)")
 elseif(RATSLAM_ROS1_FOUND AND RATSLAM_ROSBAG_STORAGE_LIBRARY AND RATSLAM_BOOST_FILESYSTEM_LIBRARY
    AND RATSLAM_ROS1_PLUGINLIB_DIR AND RATSLAM_ROS1_MSGS_DIR AND RATSLAM_ROS1_class_loader_DIR
    AND RATSLAM_ROS1_rcpputils_DIR AND RATSLAM_ROS1_rcutils_DIR AND RATSLAM_ROS1_ament_index_cpp_DIR)
@@ -36,4 +36,17 @@ elseif(RATSLAM_ROS1_FOUND AND RATSLAM_ROSBAG_STORAGE_LIBRARY AND RATSLAM_BOOST_F
 else()
   message(STATUS "ROS 1 bags: librosbag-storage-dev, libsensor-msgs-dev or libnav-msgs-dev missing "
                  "(scripts/debian-packages-ros.txt); the tools will not read .bag files")
+endif()
+
+# ROS 2 bags need no ROS at all: rosbag2's default storage is SQLite (which the project
+# uses anyway), its messages CDR (eProsima's libfastcdr), its metadata YAML (yaml-cpp).
+find_package(fastcdr CONFIG QUIET)
+find_package(yaml-cpp CONFIG QUIET)
+if(RATSLAM_WITH_ROS AND fastcdr_FOUND AND yaml-cpp_FOUND)
+  set(RATSLAM_HAVE_ROS2_BAG ON)
+  message(STATUS "ROS 2 bags: libfastcdr and yaml-cpp found; the tools read rosbag2 folders")
+else()
+  set(RATSLAM_HAVE_ROS2_BAG OFF)
+  message(STATUS "ROS 2 bags: libfastcdr-dev or libyaml-cpp-dev missing (scripts/debian-packages-ros.txt), or "
+                 "RATSLAM_WITH_ROS=OFF; the tools will not read rosbag2 folders")
 endif()

@@ -1,11 +1,13 @@
-// A ROS 1 bag's images and odometry, read through Debian's librosbag_storage.
+// ROS bags' images and odometry: ROS 1 bags through Debian's librosbag_storage
+// (ros1_bag.cc), ROS 2 bags (rosbag2's SQLite storage) through SQLite and libfastcdr
+// (ros2_bag.cc), behind one reader that eval/rosbag_dataset.h makes a dataset of.
 //
 // This header names no ROS type: ROS 1's generated message headers do not compile as
 // C++20 (they use std::allocator<void>::rebind, which C++20 removed), so they live in one
-// C++17 file, ros1_bag.cc, behind this interface. Built without the ROS packages, Open
-// fails with Unimplemented and says which packages to install.
-#ifndef RATSLAM_EVAL_ROS1_BAG_H_
-#define RATSLAM_EVAL_ROS1_BAG_H_
+// C++17 file behind this interface. Built without a kind's packages, its Open fails with
+// Unimplemented and says which to install.
+#ifndef RATSLAM_EVAL_BAG_READER_H_
+#define RATSLAM_EVAL_BAG_READER_H_
 
 #include <cstdint>
 #include <functional>
@@ -17,33 +19,22 @@
 #include "absl/status/statusor.h"
 #include "opencv2/core.hpp"
 
-namespace ratslam::eval::ros1 {
+namespace ratslam::eval::bag {
 
 // The message types the reader decodes.
 enum class MessageKind { kOther, kImage, kCompressedImage, kOdometry };
 
-inline const char* DatatypeName(MessageKind kind) {
-  switch (kind) {
-    case MessageKind::kImage:
-      return "sensor_msgs/Image";
-    case MessageKind::kCompressedImage:
-      return "sensor_msgs/CompressedImage";
-    case MessageKind::kOdometry:
-      return "nav_msgs/Odometry";
-    case MessageKind::kOther:
-      break;
-  }
-  return "?";
-}
-
 struct BagTopic {
   std::string topic;
-  std::string datatype;  // "sensor_msgs/Image", ...
-  std::string md5sum;
+  std::string datatype;                    // as the bag names it: "sensor_msgs/Image", "sensor_msgs/msg/Image"
   MessageKind kind = MessageKind::kOther;  // from the datatype
-  // The md5sum is the one this build's message definition has: a topic of a known datatype
-  // but another md5sum was recorded with another version of the message.
-  bool md5_matches = false;
+  // ROS 1 bags: the md5sum of the message definition recorded, and the one this build
+  // reads. A known datatype with another md5sum was recorded with another version of the
+  // message. Empty for ROS 2 bags, which record none.
+  std::string md5sum;
+  std::string expected_md5sum;
+  // For ROS 2: the serialization is CDR.
+  bool readable = false;
   uint64_t messages = 0;
 };
 
@@ -65,16 +56,10 @@ struct TwistSample {
 // Thread safety: not thread-safe (the bag caches one decompressed chunk); one per thread.
 class BagReader {
  public:
-  // Opens and indexes the bag. NotFound for a missing file, DataLoss for a truncated or
-  // non-bag file, FailedPrecondition for an unindexed one (a recording never closed); each
-  // message names the file and what to do.
-  static absl::StatusOr<std::unique_ptr<BagReader>> Open(const std::string& path);
   virtual ~BagReader() = default;
 
   const std::string& path() const { return path_; }
   const std::vector<BagTopic>& topics() const { return topics_; }
-  // The md5sum of the datatype this build reads ("" for kOther).
-  static std::string ExpectedMd5(MessageKind kind);
 
   // One pass over `image_topic` and `odom_topic` (empty: none) in the bag's record-time
   // order, the order `rosbag play` publishes them in. The image topic must be of kind
@@ -95,12 +80,20 @@ class BagReader {
   std::vector<BagTopic> topics_;
 };
 
-// Writes a bag of compressed images and odometry, for benchmarks and tools that make test
-// data (recording a robot is `rosbag record`'s job). Not thread-safe.
+// Opens and indexes a ROS 1 bag file. NotFound for a missing file, DataLoss for a truncated
+// or non-bag file, FailedPrecondition for an unindexed one (a recording never closed);
+// each message names the file and what to do.
+absl::StatusOr<std::unique_ptr<BagReader>> OpenRos1Bag(const std::string& path);
+
+// Opens a ROS 2 bag: a rosbag2 folder (metadata.yaml and its .db3 files) or one .db3 file.
+// Unimplemented for a storage other than SQLite (MCAP) or compressed files; DataLoss for
+// a file that is not such a database.
+absl::StatusOr<std::unique_ptr<BagReader>> OpenRos2Bag(const std::string& path);
+
+// Writes a bag of compressed images and odometry, for benchmarks, tests and tools that
+// make data (recording a robot is `rosbag record`'s job). Not thread-safe.
 class BagWriter {
  public:
-  // `compression`: "none", "bz2" or "lz4". Unimplemented in a build without ROS 1.
-  static absl::StatusOr<std::unique_ptr<BagWriter>> Create(const std::string& path, const std::string& compression);
   virtual ~BagWriter() = default;
 
   // Recorded at `stamp` (seconds), which is also the header stamp.
@@ -111,6 +104,11 @@ class BagWriter {
   virtual absl::Status Close() = 0;
 };
 
-}  // namespace ratslam::eval::ros1
+// A ROS 1 bag file; `compression`: "none", "bz2" or "lz4". Unimplemented without ROS 1.
+absl::StatusOr<std::unique_ptr<BagWriter>> CreateRos1Bag(const std::string& path, const std::string& compression);
+// A rosbag2 folder (metadata.yaml and one .db3 file, CDR messages).
+absl::StatusOr<std::unique_ptr<BagWriter>> CreateRos2Bag(const std::string& folder);
 
-#endif  // RATSLAM_EVAL_ROS1_BAG_H_
+}  // namespace ratslam::eval::bag
+
+#endif  // RATSLAM_EVAL_BAG_READER_H_
