@@ -40,6 +40,10 @@ struct ClientOptions {
   bool tls_without_verification = false;
   // Largest message either way, bytes.
   int max_message_bytes = 64 << 20;
+  // After a failed connection, gRPC waits before it tries the server again: 1 s, growing
+  // to 2 minutes. A client that must be back soon after a restart (a robot) caps it here,
+  // milliseconds; 0 keeps gRPC's.
+  int max_reconnect_backoff_ms = 0;
 };
 
 // The same code and message, and the status's details (a google.rpc.BadRequest naming the

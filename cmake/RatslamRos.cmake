@@ -50,3 +50,18 @@ else()
   message(STATUS "ROS 2 bags: libfastcdr-dev or libyaml-cpp-dev missing (scripts/debian-packages-ros.txt), or "
                  "RATSLAM_WITH_ROS=OFF; the tools will not read rosbag2 folders")
 endif()
+
+# The ROS 1 bridge node (ros_bridge/): roscpp and the message packages it publishes.
+set(RATSLAM_HAVE_ROS1_NODE OFF)
+if(RATSLAM_HAVE_ROS1)
+  pkg_check_modules(RATSLAM_ROSCPP QUIET IMPORTED_TARGET roscpp)
+  find_path(RATSLAM_ROS1_NODE_MSGS_DIR NAMES visualization_msgs/MarkerArray.h geometry_msgs/PoseStamped.h
+            std_msgs/String.h)
+  if(RATSLAM_ROSCPP_FOUND AND RATSLAM_ROS1_NODE_MSGS_DIR)
+    set(RATSLAM_HAVE_ROS1_NODE ON)
+    message(STATUS "ROS 1 node: roscpp found; building ratslam-ros-bridge")
+  else()
+    message(STATUS "ROS 1 node: libroscpp-dev, libgeometry-msgs-dev or libvisualization-msgs-dev missing "
+                   "(scripts/debian-packages-ros.txt); ratslam-ros-bridge is not built")
+  endif()
+endif()

@@ -155,6 +155,18 @@ if(RATSLAM_HAVE_ROS1)
   if(RATSLAM_HAVE_ROS2_BAG)
     target_compile_definitions(eval_tests PRIVATE RATSLAM_HAVE_ROS2_BAG=1)
   endif()
+  # The ROS 1 bridge against a real roscore, rosbag play and record, and a real server.
+  find_program(RATSLAM_ROSCORE roscore)
+  if(RATSLAM_HAVE_ROS1_NODE AND RATSLAM_ROSCORE)
+    ratslam_output_test(RosBridge.StreamsABagAndResumesAcrossAServerKill 0 "ros bridge works"
+      sh ${CMAKE_CURRENT_SOURCE_DIR}/ros_bridge/bridge_test.sh $<TARGET_FILE:ratslam-ros-bridge>
+                     $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> $<TARGET_FILE:ratslam-sim>
+                     ${RATSLAM_ROS_PYTHON} ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/ros_bridge)
+    # Timed against a bag played at 2x: alone, as the load test is.
+    set_tests_properties(RosBridge.StreamsABagAndResumesAcrossAServerKill PROPERTIES RUN_SERIAL TRUE TIMEOUT 300)
+  elseif(CMAKE_SYSTEM_NAME STREQUAL "Linux")
+    message(STATUS "ROS 1 node or roscore missing (scripts/debian-packages-ros.txt): the bridge's test is not built")
+  endif()
   ratslam_output_test(Rosbag.ProgramsReadABag 0 "rosbag programs work"
     sh ${CMAKE_CURRENT_SOURCE_DIR}/eval/rosbag_cli_test.sh $<TARGET_FILE:ratslam-sim> $<TARGET_FILE:ratslam-eval>
                    $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> ${RATSLAM_ROS_PYTHON} ${PROJECT_SOURCE_DIR}
