@@ -24,11 +24,17 @@ ratslam_warnings(ratslam_eval)
 
 # ROS 1 bags: the one C++17 file that includes ROS 1's message headers (eval/bag_reader.h
 # says why), or the stand-in that names the packages to install.
+# The images of both kinds of bag.
+add_library(ratslam_bag_image STATIC bag_image.cc)
+target_link_libraries(ratslam_bag_image PUBLIC absl::status absl::statusor opencv_core
+  PRIVATE absl::strings opencv_imgcodecs opencv_imgproc)
+target_include_directories(ratslam_bag_image PUBLIC ${PROJECT_SOURCE_DIR})
+ratslam_warnings(ratslam_bag_image)
 if(RATSLAM_HAVE_ROS1)
   add_library(ratslam_ros1_bag STATIC ros1_bag.cc)
   set_target_properties(ratslam_ros1_bag PROPERTIES CXX_STANDARD 17)
   target_link_libraries(ratslam_ros1_bag PUBLIC absl::status absl::statusor opencv_core
-    PRIVATE ratslam::ros1_bag_deps absl::strings opencv_imgcodecs opencv_imgproc)
+    PRIVATE ratslam::ros1_bag_deps ratslam_bag_image absl::strings)
 else()
   add_library(ratslam_ros1_bag STATIC ros1_bag_missing.cc)
   target_link_libraries(ratslam_ros1_bag PUBLIC absl::status absl::statusor opencv_core)
@@ -39,7 +45,7 @@ ratslam_warnings(ratslam_ros1_bag)
 if(RATSLAM_HAVE_ROS2_BAG)
   add_library(ratslam_ros2_bag STATIC ros2_bag.cc)
   target_link_libraries(ratslam_ros2_bag PUBLIC absl::status absl::statusor opencv_core
-    PRIVATE absl::strings absl::cleanup SQLite::SQLite3 fastcdr yaml-cpp opencv_imgcodecs opencv_imgproc)
+    PRIVATE ratslam_bag_image absl::strings absl::cleanup SQLite::SQLite3 fastcdr yaml-cpp)
 else()
   add_library(ratslam_ros2_bag STATIC ros2_bag_missing.cc)
   target_link_libraries(ratslam_ros2_bag PUBLIC absl::status absl::statusor opencv_core)

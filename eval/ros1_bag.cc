@@ -13,11 +13,9 @@
 #include <sensor_msgs/CompressedImage.h>
 #include <sensor_msgs/Image.h>
 
-#include "absl/strings/ascii.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-#include "opencv2/imgcodecs.hpp"
-#include "opencv2/imgproc.hpp"
+#include "eval/bag_image.h"
 
 namespace ratslam::eval::bag {
 namespace {
@@ -61,16 +59,34 @@ absl::Status FromBagException(const std::string& path, const std::exception& e) 
 
 double Seconds(const ros::Time& t) { return static_cast<double>(t.sec) + 1e-9 * static_cast<double>(t.nsec); }
 
-int ChannelsOf(const std::string& encoding) {
-  if (encoding == "mono8") return 1;
-  if (encoding == "bgr8" || encoding == "rgb8") return 3;
-  return 0;
-}
-
-bool IsJpegOrPng(const std::string& format) {
-  // image_transport writes "bgr8; jpeg compressed bgr8", others "jpeg", "jpg" or "png".
-  const std::string f = absl::AsciiStrToLower(format);
-  return absl::StrContains(f, "jpeg") || absl::StrContains(f, "jpg") || absl::StrContains(f, "png");
+// Whether the uint8[] of a serialised sensor_msgs/Image or CompressedImage fits in its
+// bytes (strings roscpp checks itself). ROS 1's wire format is little endian.
+bool ArraysFit(const std::vector<uint8_t>& bytes, MessageKind kind) {
+  size_t at = 0;
+  const auto skip = [&](size_t n) {
+    if (bytes.size() - at < n) return false;
+    at += n;
+    return true;
+  };
+  const auto length = [&](uint32_t* n) {
+    if (bytes.size() - at < 4) return false;
+    *n = static_cast<uint32_t>(bytes[at]) | static_cast<uint32_t>(bytes[at + 1]) << 8 |
+         static_cast<uint32_t>(bytes[at + 2]) << 16 | static_cast<uint32_t>(bytes[at + 3]) << 24;
+    at += 4;
+    return true;
+  };
+  const auto string = [&] {
+    uint32_t n = 0;
+    return length(&n) && skip(n);
+  };
+  uint32_t data = 0;
+  if (!skip(12) || !string()) return false;  // header: seq, stamp, frame_id
+  if (kind == MessageKind::kCompressedImage) {
+    if (!string()) return false;                   // format
+  } else if (!skip(8) || !string() || !skip(5)) {  // height, width, encoding, is_bigendian, step
+    return false;
+  }
+  return length(&data) && data <= bytes.size() - at;
 }
 
 class Ros1Reader final : public BagReader {
@@ -99,6 +115,12 @@ class Ros1Reader final : public BagReader {
           t.datatype = absl::StrCat(t.datatype, " and ", c->datatype);
           t.kind = MessageKind::kOther;
           t.readable = false;
+        } else if (topics_[it->second].md5sum != c->md5sum &&
+                   !absl::StrContains(topics_[it->second].md5sum, c->md5sum)) {
+          // Two versions of the type on one topic: refused rather than half read.
+          BagTopic& t = topics_[it->second];
+          t.md5sum = absl::StrCat(t.md5sum, " and ", c->md5sum);
+          t.readable = false;
         }
       }
     } catch (const std::exception& e) {
@@ -112,41 +134,44 @@ class Ros1Reader final : public BagReader {
                     const std::function<void(const TwistSample&)>& on_twist) override {
     images_.clear();
     image_topic_ = image_topic;
+    image_kind_ = KindOfTopic(image_topic);
     std::vector<std::string> wanted = {image_topic};
     if (!odom_topic.empty()) wanted.push_back(odom_topic);
+    std::string at;  // the message being read, for errors
+    uint64_t odometry_messages = 0;
     try {
       rosbag::View view(bag_, rosbag::TopicQuery(wanted));
       for (const rosbag::MessageInstance& m : view) {
         const double record_time = Seconds(m.getTime());
         if (m.getTopic() == image_topic) {
+          at = absl::StrCat(image_topic, " #", images_.size());
           ImageStamp s;
           s.record_time = record_time;
-          if (auto image = m.instantiate<sensor_msgs::Image>()) {
+          if (image_kind_ == MessageKind::kImage) {
+            absl::StatusOr<sensor_msgs::Image> image = Decode<sensor_msgs::Image>(m, image_kind_, at);
+            if (!image.ok()) return image.status();
             if (absl::Status st = CheckRaw(*image, images_.size()); !st.ok()) return st;
             s.stamp = Seconds(image->header.stamp);
-          } else if (auto compressed = m.instantiate<sensor_msgs::CompressedImage>()) {
+          } else {
+            absl::StatusOr<sensor_msgs::CompressedImage> compressed =
+                Decode<sensor_msgs::CompressedImage>(m, image_kind_, at);
+            if (!compressed.ok()) return compressed.status();
             if (!IsJpegOrPng(compressed->format)) {
-              return absl::InvalidArgumentError(absl::StrCat(path_, ": ", image_topic, " #", images_.size(),
-                                                             " is in format \"", compressed->format,
+              return absl::InvalidArgumentError(absl::StrCat(path_, ": ", at, " is in format \"", compressed->format,
                                                              "\"; JPEG and PNG are supported"));
             }
             s.stamp = Seconds(compressed->header.stamp);
-          } else {
-            return absl::InvalidArgumentError(
-                absl::StrCat(path_, ": ", image_topic, " carries ", m.getDataType(), ", not an image"));
           }
           images_.push_back(m);
           on_image(s);
-        } else if (auto odometry = m.instantiate<nav_msgs::Odometry>()) {
+        } else {
+          at = absl::StrCat(odom_topic, " #", odometry_messages++);
+          absl::StatusOr<nav_msgs::Odometry> odometry = Decode<nav_msgs::Odometry>(m, MessageKind::kOdometry, at);
+          if (!odometry.ok()) return odometry.status();
           on_twist(TwistSample{Seconds(odometry->header.stamp), record_time, odometry->twist.twist.linear.x,
                                odometry->twist.twist.angular.z});
-        } else {
-          return absl::InvalidArgumentError(
-              absl::StrCat(path_, ": ", odom_topic, " carries ", m.getDataType(), ", not nav_msgs/Odometry"));
         }
       }
-    } catch (const ros::serialization::StreamOverrunException& e) {
-      return absl::DataLossError(absl::StrCat(path_, ": a message is shorter than its type says: ", e.what()));
     } catch (const std::exception& e) {
       return FromBagException(path_, e);
     }
@@ -159,55 +184,66 @@ class Ros1Reader final : public BagReader {
       return absl::OutOfRangeError(absl::StrCat(path_, ": no image ", k, " on ", image_topic_));
     }
     try {
-      if (auto image = images_[k].instantiate<sensor_msgs::Image>()) {
+      if (image_kind_ == MessageKind::kImage) {
+        absl::StatusOr<sensor_msgs::Image> image = Decode<sensor_msgs::Image>(images_[k], image_kind_, *name);
+        if (!image.ok()) return image.status();
         if (absl::Status s = CheckRaw(*image, k); !s.ok()) return s;
-        const int channels = ChannelsOf(image->encoding);
-        const cv::Mat view(static_cast<int>(image->height), static_cast<int>(image->width),
-                           channels == 1 ? CV_8UC1 : CV_8UC3, image->data.data(), image->step);
-        cv::Mat out;
-        if (image->encoding == "rgb8") {
-          cv::cvtColor(view, out, cv::COLOR_RGB2BGR);
-        } else {
-          out = view.clone();  // the message's buffer goes when `image` does
-        }
-        return out;
+        return RawImageToMat(image->width, image->height, image->step, image->encoding, image->data.data());
       }
-      if (auto compressed = images_[k].instantiate<sensor_msgs::CompressedImage>()) {
-        cv::Mat out = cv::imdecode(compressed->data, cv::IMREAD_UNCHANGED);
-        if (out.empty()) {
-          return absl::DataLossError(absl::StrCat(path_, ": ", *name, " (", compressed->format, ", ",
-                                                  compressed->data.size(), " bytes) does not decode"));
-        }
-        return out;
-      }
-    } catch (const ros::serialization::StreamOverrunException& e) {
-      return absl::DataLossError(absl::StrCat(path_, ": ", *name, " is shorter than its type says: ", e.what()));
+      absl::StatusOr<sensor_msgs::CompressedImage> compressed =
+          Decode<sensor_msgs::CompressedImage>(images_[k], image_kind_, *name);
+      if (!compressed.ok()) return compressed.status();
+      return DecodeCompressedImage(compressed->data, compressed->format, absl::StrCat(path_, ": ", *name));
+    } catch (const cv::Exception& e) {
+      return absl::DataLossError(absl::StrCat(path_, ": ", *name, " does not decode: ", e.err));
+    } catch (const std::bad_alloc&) {
+      return absl::ResourceExhaustedError(absl::StrCat(path_, ": ", *name, " is too large to decode"));
     } catch (const std::exception& e) {
       return FromBagException(path_, e);
     }
-    return absl::InvalidArgumentError(absl::StrCat(path_, ": ", *name, " is not an image"));
   }
 
  private:
   absl::Status CheckRaw(const sensor_msgs::Image& image, size_t k) const {
-    const int channels = ChannelsOf(image.encoding);
-    if (channels == 0) {
-      return absl::InvalidArgumentError(absl::StrCat(path_, ": ", image_topic_, " #", k, " has encoding \"",
-                                                     image.encoding, "\"; mono8, bgr8 and rgb8 are supported"));
+    return CheckRawImage(image.width, image.height, image.step, image.encoding, image.data.size(),
+                         absl::StrCat(path_, ": ", image_topic_, " #", k));
+  }
+
+  MessageKind KindOfTopic(const std::string& topic) const {
+    for (const BagTopic& t : topics_) {
+      if (t.topic == topic) return t.kind;
     }
-    const uint64_t row = static_cast<uint64_t>(image.width) * static_cast<uint64_t>(channels);
-    if (image.width == 0 || image.height == 0 || image.step < row ||
-        image.data.size() < static_cast<uint64_t>(image.step) * image.height) {
-      return absl::DataLossError(absl::StrCat(path_, ": ", image_topic_, " #", k, " is ", image.width, "x",
-                                              image.height, " ", image.encoding, " with step ", image.step,
-                                              " but carries ", image.data.size(), " bytes"));
+    return MessageKind::kOther;
+  }
+
+  // `m` as a `Message`. roscpp sizes a uint8[] to the length its bytes claim before it
+  // checks that they hold that many (ros/serialization.h), so a bag whose image claims
+  // 4 GiB would get them: the images' lengths are checked against the message first.
+  template <typename Message>
+  absl::StatusOr<Message> Decode(const rosbag::MessageInstance& m, MessageKind kind, const std::string& at) {
+    buffer_.resize(m.size());
+    ros::serialization::OStream out(buffer_.data(), static_cast<uint32_t>(buffer_.size()));
+    m.write(out);
+    if (kind != MessageKind::kOdometry && !ArraysFit(buffer_, kind)) {
+      return absl::DataLossError(
+          absl::StrCat(path_, ": ", at, " (", buffer_.size(), " bytes) declares more data than it holds"));
     }
-    return absl::OkStatus();
+    Message message;
+    try {
+      ros::serialization::IStream in(buffer_.data(), static_cast<uint32_t>(buffer_.size()));
+      ros::serialization::deserialize(in, message);
+    } catch (const ros::Exception& e) {
+      return absl::DataLossError(
+          absl::StrCat(path_, ": ", at, " does not decode as ", m.getDataType(), ": ", e.what()));
+    }
+    return message;
   }
 
   rosbag::Bag bag_;
   std::string image_topic_;
+  MessageKind image_kind_ = MessageKind::kOther;
   std::vector<rosbag::MessageInstance> images_;  // valid while bag_ is open
+  std::vector<uint8_t> buffer_;                  // one message's bytes, reused
 };
 
 ros::Time RosTime(double seconds) {

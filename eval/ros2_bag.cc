@@ -13,6 +13,7 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
+#include "eval/bag_image.h"
 #include "eval/bag_reader.h"
 #include "fastcdr/Cdr.h"
 #include "fastcdr/FastBuffer.h"
@@ -127,17 +128,6 @@ TwistSample ReadOdometry(CdrReader& r, double record_time) {
   return s;
 }
 
-int ChannelsOf(const std::string& encoding) {
-  if (encoding == "mono8") return 1;
-  if (encoding == "bgr8" || encoding == "rgb8") return 3;
-  return 0;
-}
-
-bool IsJpegOrPng(const std::string& format) {
-  const std::string f = absl::AsciiStrToLower(format);
-  return absl::StrContains(f, "jpeg") || absl::StrContains(f, "jpg") || absl::StrContains(f, "png");
-}
-
 struct Db {
   std::string path;
   sqlite3* db = nullptr;
@@ -158,15 +148,16 @@ class Ros2Reader final : public BagReader {
   absl::Status Open(const std::string& path) {
     path_ = path;
     std::vector<std::string> files;
-    if (fs::is_directory(path)) {
+    std::error_code error;  // the non-throwing overloads: a path from anywhere may be too long, a loop, ...
+    if (fs::is_directory(path, error)) {
       const fs::path metadata = fs::path(path) / "metadata.yaml";
-      if (!fs::exists(metadata)) {
+      if (!fs::is_regular_file(metadata, error)) {
         return absl::NotFoundError(absl::StrCat(path, " is not a rosbag2 folder: it has no metadata.yaml"));
       }
       absl::StatusOr<std::vector<std::string>> listed = ReadMetadata(metadata.string());
       if (!listed.ok()) return listed.status();
       files = std::move(*listed);
-    } else if (fs::is_regular_file(path)) {
+    } else if (fs::is_regular_file(path, error)) {
       files.push_back(path);
     } else {
       return absl::NotFoundError(absl::StrCat("no ROS 2 bag at ", path));
@@ -175,8 +166,9 @@ class Ros2Reader final : public BagReader {
     for (const std::string& file : files) {
       Db& f = files_.emplace_back();
       f.path = file;
-      if (!fs::is_regular_file(file))
-        return absl::NotFoundError(absl::StrCat(path, ": its file ", file, " is missing"));
+      if (!fs::is_regular_file(file, error)) {
+        return absl::NotFoundError(absl::StrCat(path, ": its file ", file, " is missing or not a file"));
+      }
       if (sqlite3_open_v2(file.c_str(), &f.db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
         return SqliteError(f, "open");
       }
@@ -204,7 +196,16 @@ class Ros2Reader final : public BagReader {
           t.datatype = type;
           t.kind = KindOf(type);
           t.readable = t.kind != MessageKind::kOther && serialization == "cdr";
+          serializations_[name] = serialization;
           topics_.push_back(std::move(t));
+        } else if (topics_[it->second].datatype != type || serializations_[name] != serialization) {
+          // One name recorded with two types or serializations: readable as neither.
+          BagTopic& t = topics_[it->second];
+          if (t.datatype != type) {
+            t.datatype = absl::StrCat(t.datatype, " and ", type);
+            t.kind = MessageKind::kOther;
+          }
+          t.readable = false;
         }
         topics_[it->second].messages += static_cast<uint64_t>(sqlite3_column_int64(stmt, 4));
       }
@@ -218,6 +219,7 @@ class Ros2Reader final : public BagReader {
                     const std::function<void(const TwistSample&)>& on_twist) override {
     images_.clear();
     image_topic_ = image_topic;
+    uint64_t odometry_messages = 0;
     for (size_t file = 0; file < files_.size(); ++file) {
       Db& f = files_[file];
       sqlite3_stmt* stmt = nullptr;
@@ -246,6 +248,7 @@ class Ros2Reader final : public BagReader {
           CdrReader r(data, size);
           if (!is_image) {
             on_twist(ReadOdometry(r, record_time));
+            ++odometry_messages;
             continue;
           }
           ImageStamp s;
@@ -265,8 +268,8 @@ class Ros2Reader final : public BagReader {
           images_.push_back({file, sqlite3_column_int64(stmt, 0)});
           on_image(s);
         } catch (const eprosima::fastcdr::exception::Exception& e) {
-          return absl::DataLossError(
-              absl::StrCat(path_, ": a message on ", topic->second, " is shorter than its type says (", e.what(), ")"));
+          return absl::DataLossError(absl::StrCat(path_, ": ", topic->second, " #", is_image ? k : odometry_messages,
+                                                  " does not decode as ", TypeOf(topic->second), " (", e.what(), ")"));
         }
       }
       if (rc != SQLITE_DONE) return SqliteError(f, "its messages");
@@ -290,25 +293,15 @@ class Ros2Reader final : public BagReader {
       if (Kind(image_topic_) == MessageKind::kImage) {
         RawImage m = ReadImage(r);
         if (absl::Status s = CheckRaw(m, k); !s.ok()) return s;
-        const cv::Mat view(static_cast<int>(m.height), static_cast<int>(m.width),
-                           ChannelsOf(m.encoding) == 1 ? CV_8UC1 : CV_8UC3, m.data.data(), m.step);
-        cv::Mat out;
-        if (m.encoding == "rgb8") {
-          cv::cvtColor(view, out, cv::COLOR_RGB2BGR);
-        } else {
-          out = view.clone();
-        }
-        return out;
+        return RawImageToMat(m.width, m.height, m.step, m.encoding, m.data.data());
       }
       const CompressedImage m = ReadCompressed(r);
-      cv::Mat out = cv::imdecode(m.data, cv::IMREAD_UNCHANGED);
-      if (out.empty()) {
-        return absl::DataLossError(
-            absl::StrCat(path_, ": ", *name, " (", m.format, ", ", m.data.size(), " bytes) does not decode"));
-      }
-      return out;
+      return DecodeCompressedImage(m.data, m.format, absl::StrCat(path_, ": ", *name));
     } catch (const eprosima::fastcdr::exception::Exception& e) {
-      return absl::DataLossError(absl::StrCat(path_, ": ", *name, " is shorter than its type says (", e.what(), ")"));
+      return absl::DataLossError(
+          absl::StrCat(path_, ": ", *name, " does not decode as ", TypeOf(image_topic_), " (", e.what(), ")"));
+    } catch (const std::bad_alloc&) {
+      return absl::ResourceExhaustedError(absl::StrCat(path_, ": ", *name, " is too large to decode"));
     }
   }
 
@@ -344,6 +337,13 @@ class Ros2Reader final : public BagReader {
     return files;
   }
 
+  std::string TypeOf(const std::string& topic) const {
+    for (const BagTopic& t : topics_) {
+      if (t.topic == topic) return t.datatype;
+    }
+    return "?";
+  }
+
   MessageKind Kind(const std::string& topic) const {
     for (const BagTopic& t : topics_) {
       if (t.topic == topic) return t.kind;
@@ -352,21 +352,12 @@ class Ros2Reader final : public BagReader {
   }
 
   absl::Status CheckRaw(const RawImage& m, size_t k) const {
-    const int channels = ChannelsOf(m.encoding);
-    if (channels == 0) {
-      return absl::InvalidArgumentError(absl::StrCat(path_, ": ", image_topic_, " #", k, " has encoding \"", m.encoding,
-                                                     "\"; mono8, bgr8 and rgb8 are supported"));
-    }
-    const uint64_t row = static_cast<uint64_t>(m.width) * static_cast<uint64_t>(channels);
-    if (m.width == 0 || m.height == 0 || m.step < row || m.data.size() < static_cast<uint64_t>(m.step) * m.height) {
-      return absl::DataLossError(absl::StrCat(path_, ": ", image_topic_, " #", k, " is ", m.width, "x", m.height, " ",
-                                              m.encoding, " with step ", m.step, " but carries ", m.data.size(),
-                                              " bytes"));
-    }
-    return absl::OkStatus();
+    return CheckRawImage(m.width, m.height, m.step, m.encoding, m.data.size(),
+                         absl::StrCat(path_, ": ", image_topic_, " #", k));
   }
 
   std::vector<Db> files_;
+  std::map<std::string, std::string> serializations_;  // topic name -> its first row's
   std::string image_topic_;
   std::vector<MessageRef> images_;
 };

@@ -24,6 +24,13 @@ const BagTopic* FindTopic(const bag::BagReader& bag, const std::string& topic) {
   return nullptr;
 }
 
+// A topic the user named: as ROS resolves it (with its leading '/'), else as written (a
+// recorder may have stored a name without one).
+const BagTopic* FindNamedTopic(const bag::BagReader& bag, const std::string& topic) {
+  const BagTopic* t = FindTopic(bag, TopicUnderRoot("", topic));
+  return t != nullptr ? t : FindTopic(bag, topic);
+}
+
 // "/a (sensor_msgs/Image), /b (nav_msgs/Odometry)", for errors that say what the bag has.
 std::string TopicList(const bag::BagReader& bag) {
   if (bag.topics().empty()) return "no topics at all";
@@ -37,6 +44,10 @@ std::string Global(const std::string& topic) { return TopicUnderRoot("", topic);
 
 // That `topic` exists and carries what this build reads, as `wanted` says.
 absl::Status CheckTopic(const bag::BagReader& bag, const BagTopic& topic, bool image) {
+  if (absl::StrContains(topic.datatype, " and ")) {
+    return absl::InvalidArgumentError(absl::StrCat(bag.path(), ": ", topic.topic, " was recorded with two types (",
+                                                   topic.datatype, "); a topic read must carry one"));
+  }
   const bool right_kind = image ? IsImageKind(topic.kind) : topic.kind == MessageKind::kOdometry;
   if (!right_kind) {
     return absl::InvalidArgumentError(
@@ -50,7 +61,7 @@ absl::Status CheckTopic(const bag::BagReader& bag, const BagTopic& topic, bool i
     }
     return absl::InvalidArgumentError(absl::StrCat(bag.path(), ": ", topic.topic, " is ", topic.datatype,
                                                    " with md5sum ", topic.md5sum, ", but this build reads md5sum ",
-                                                   topic.expected_md5sum, " (another version of the message)"));
+                                                   topic.expected_md5sum, " (another version of the message, or two)"));
   }
   if (topic.messages == 0) {
     return absl::InvalidArgumentError(absl::StrCat(bag.path(), ": ", topic.topic, " has no messages"));
@@ -61,7 +72,7 @@ absl::Status CheckTopic(const bag::BagReader& bag, const BagTopic& topic, bool i
 absl::StatusOr<const BagTopic*> ChooseImageTopic(const bag::BagReader& bag, const DatasetOptions& options,
                                                  std::string* notes) {
   if (!options.image_topic.empty()) {
-    const BagTopic* t = FindTopic(bag, Global(options.image_topic));
+    const BagTopic* t = FindNamedTopic(bag, options.image_topic);
     if (t == nullptr) {
       return absl::NotFoundError(absl::StrCat(bag.path(), " has no topic ", Global(options.image_topic),
                                               " (--image-topic); it has ", TopicList(bag)));
@@ -108,7 +119,8 @@ absl::StatusOr<std::vector<Odometry>> PairOdometryWithImages(const std::vector<d
                                                              const std::vector<bag::TwistSample>& odometry,
                                                              const std::string& odom_topic) {
   std::vector<Odometry> frames(image_stamps.size());
-  size_t k = 1;  // the first message only starts the clock, as OpenRatSLAM's prev_time does
+  size_t counted = 0;  // messages that moved some frame
+  size_t k = 1;        // the first message only starts the clock, as OpenRatSLAM's prev_time does
   for (size_t i = 0; i < image_stamps.size(); ++i) {
     double dx = 0, dtheta = 0;
     for (; k < odometry_before[i]; ++k) {
@@ -120,9 +132,17 @@ absl::StatusOr<std::vector<Odometry>> PairOdometryWithImages(const std::vector<d
       }
       dx += odometry[k].v_trans * dt;
       dtheta += odometry[k].v_rot * dt;
+      if (i > 0 && dt > 0) ++counted;
     }
     const double frame_dt = i == 0 ? 0 : image_stamps[i] - image_stamps[i - 1];
     if (frame_dt > 0) frames[i] = Odometry{dx / frame_dt, dtheta / frame_dt};
+  }
+  if (counted == 0 && image_stamps.size() > 1 && !odometry.empty()) {
+    // Silently standing still would be worse than no odometry at all.
+    return absl::InvalidArgumentError(absl::StrCat(
+        "none of the ", odometry.size(), " messages on ", odom_topic, " moves the robot between two images (they ",
+        "are stamped ", odometry.front().stamp, " to ", odometry.back().stamp, ", the images ", image_stamps.front(),
+        " to ", image_stamps.back(), ", in the bag's order); use --odometry visual, or another --odom-topic"));
   }
   return frames;
 }
@@ -166,7 +186,8 @@ absl::StatusOr<BagFrames> ReadBagFrames(const std::string& path, const DatasetOp
   if (options.odometry == OdometrySource::kAuto || options.odometry == OdometrySource::kDataset) {
     const std::string wanted =
         options.odom_topic.empty() ? TopicUnderRoot(options.topic_root, "odom") : Global(options.odom_topic);
-    const BagTopic* odom = FindTopic(bag, wanted);
+    const BagTopic* odom =
+        options.odom_topic.empty() ? FindTopic(bag, wanted) : FindNamedTopic(bag, options.odom_topic);
     if (odom == nullptr && options.odom_topic.empty()) {
       // A bag recorded under another root, or a config without one: its only odometry.
       std::vector<const BagTopic*> odometry;

@@ -420,6 +420,31 @@ TEST_F(RosbagTest, BadBagsAreRefusedWithWhatIsWrong) {
   options.odometry = OdometrySource::kVisual;  // the bag's odometry is not read
   EXPECT_THAT(Open(good, options), IsOk());
 
+  // An image whose uint8[] claims 4 GiB: refused before anything is allocated for it
+  // (roscpp itself would size the vector first). The PNG's bytes follow their length.
+  {
+    const fs::path plain = dir_ / "plain.bag", lying = dir_ / "lying.bag";
+    ASSERT_TRUE(w.Write(plain, "none"));
+    std::ifstream in(plain, std::ios::binary);
+    std::string raw((std::istreambuf_iterator<char>(in)), {});
+    const size_t png = raw.find("\x89PNG");
+    ASSERT_NE(png, std::string::npos);
+    raw.replace(png - 4, 4, "\xf0\xff\xff\xff");
+    std::ofstream(lying, std::ios::binary) << raw;
+    EXPECT_THAT(Open(lying), StatusIs(absl::StatusCode::kDataLoss, HasSubstr("/camera/image/compressed #0 (")));
+    EXPECT_THAT(Open(lying), StatusIs(absl::StatusCode::kDataLoss, HasSubstr("declares more data than it holds")));
+  }
+
+  // Odometry that never falls between two images would be a robot standing still.
+  BagWriter late(dir_ / "spec_late");
+  for (int i = 0; i < 3; ++i) late.Compressed("/camera/image/compressed", 10 + i, "png", Png(Picture(i)));
+  for (int i = 0; i < 3; ++i) late.Odom("/odom", 20 + i, 1, 0);
+  const fs::path late_bag = dir_ / "late.bag";
+  ASSERT_TRUE(late.Write(late_bag, "none"));
+  EXPECT_THAT(Open(late_bag),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("none of the 3 messages on /odom moves the robot between two images")));
+
   // Another version of a message (another md5sum) is refused, not misread.
   const fs::path old = dir_ / "old.bag";
   ASSERT_TRUE(w.Write(old, "none", "--wrong-md5 /odom"));
@@ -655,8 +680,41 @@ TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
       "UPDATE messages SET data = substr(data, 1, 40) || x'ffffff7f' WHERE topic_id = (SELECT id FROM topics "
       "WHERE name = '/camera/image/compressed') AND id = (SELECT MIN(id) FROM messages WHERE topic_id = (SELECT id "
       "FROM topics WHERE name = '/camera/image/compressed'))");
-  EXPECT_THAT(OpenDataset(lying.string(), {}),
-              StatusIs(absl::StatusCode::kDataLoss, HasSubstr("is shorter than its type says")));
+  EXPECT_THAT(
+      OpenDataset(lying.string(), {}),
+      StatusIs(
+          absl::StatusCode::kDataLoss,
+          HasSubstr("#0 does not decode as sensor_msgs/msg/CompressedImage (a sequence longer than its message)")));
+
+  // Pictures that are no picture: no bytes, and a PNG header claiming 40000x40000.
+  {
+    const fs::path empty = dir_ / "empty_png";
+    absl::StatusOr<std::unique_ptr<bag::BagWriter>> w2 = bag::CreateRos2Bag(empty.string());
+    ASSERT_THAT(w2, IsOk());
+    std::vector<uint8_t> huge = Png(1);
+    for (int at : {16, 20}) {  // IHDR width and height, big endian
+      huge[static_cast<size_t>(at)] = 0;
+      huge[static_cast<size_t>(at) + 1] = 0;
+      huge[static_cast<size_t>(at) + 2] = 0x9c;
+      huge[static_cast<size_t>(at) + 3] = 0x40;
+    }
+    ASSERT_THAT((*w2)->WriteCompressedImage("/camera/image/compressed", 1, "png", {}), IsOk());
+    ASSERT_THAT((*w2)->WriteCompressedImage("/camera/image/compressed", 2, "png", huge), IsOk());
+    ASSERT_THAT((*w2)->Close(), IsOk());
+    absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(empty.string(), {});
+    ASSERT_THAT(d, IsOk());
+    DatasetFrame frame;
+    EXPECT_THAT((*d)->Read(0, &frame),
+                StatusIs(absl::StatusCode::kDataLoss, HasSubstr("#0 (png, 0 bytes) has no picture")));
+    EXPECT_THAT((*d)->Read(1, &frame), StatusIs(absl::StatusCode::kDataLoss, HasSubstr("#1 (png, ")));
+  }
+
+  // One name recorded with two types.
+  const fs::path two = dir_ / "two.db3";
+  fs::copy_file(bag / "good_0.db3", two);
+  Sql(two, "INSERT INTO topics VALUES (99, '/camera/image/compressed', 'sensor_msgs/msg/Image', 'cdr', '')");
+  EXPECT_THAT(OpenDataset(two.string(), {}),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("was recorded with two types")));
 
   // A topic of another type, and a serialization other than CDR.
   const fs::path typed = dir_ / "typed.db3";
