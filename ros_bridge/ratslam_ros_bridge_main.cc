@@ -25,7 +25,10 @@
 #include <visualization_msgs/MarkerArray.h>
 
 #include <unistd.h>
+#include <cctype>
 #include <cmath>
+#include <fstream>
+#include <iterator>
 #include <cstdio>
 #include <string>
 
@@ -148,7 +151,9 @@ int main(int argc, char** argv) {
   params.param<std::string>("map", options.map, "");
   params.param<std::string>("mode", mode, "mapping");
   params.param<std::string>("client_name", options.client_name, ros::this_node::getName());
-  params.param<std::string>("access_token", options.access_token, "");
+  // A file, not a parameter: any node can read the parameter server.
+  std::string token_file;
+  params.param<std::string>("token_file", token_file, "");
   params.param<std::string>("tls_ca_file", options.tls_ca_file, "");
   params.param<bool>("create_if_missing", options.create_if_missing, false);
   params.param<bool>("resume", options.resume, false);
@@ -166,6 +171,16 @@ int main(int argc, char** argv) {
   if (image_transport != "compressed" && image_transport != "raw") {
     ROS_FATAL("~image_transport is \"%s\"; expected compressed or raw", image_transport.c_str());
     return 2;
+  }
+  if (!token_file.empty()) {
+    std::ifstream in(token_file);
+    std::string token((std::istreambuf_iterator<char>(in)), {});
+    while (!token.empty() && std::isspace(static_cast<unsigned char>(token.back()))) token.pop_back();
+    if (!in || token.empty()) {
+      ROS_FATAL("~token_file %s cannot be read or is empty", token_file.c_str());
+      return 2;
+    }
+    options.access_token = std::move(token);
   }
   options.localization = mode == "localization";
   options.max_queued = max_queued > 0 ? static_cast<size_t>(max_queued) : 0;
