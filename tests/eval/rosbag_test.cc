@@ -77,6 +77,7 @@ TEST(RosbagPairingTest, AStepKeepsTheWholePath) {
   EXPECT_EQ(KeepOdometry(stamps, odometry, {1, 2})[1].v_rot, 0.2);
 }
 
+#if defined(RATSLAM_HAVE_ROS1) || defined(RATSLAM_HAVE_ROS2_BAG)
 // The same frames through a bag and through a folder: the same map, bit for bit.
 struct Mapped {
   std::vector<FrameRecord> frames;
@@ -125,6 +126,7 @@ void ExpectSameMap(const Mapped& bag, const Mapped& folder) {
     ASSERT_EQ(a.pose.theta, b.pose.theta) << "frame " << i;
   }
 }
+#endif  // RATSLAM_HAVE_ROS1 || RATSLAM_HAVE_ROS2_BAG
 
 // --- ROS 1 bags. ---
 
