@@ -11,6 +11,7 @@
 // frame to the 8-bit image the engine takes, which is what a run does; BM_FolderReadFrames
 // reads the same frames from JPEG files, for comparison.
 #include <filesystem>
+#include <fstream>
 #include <string>
 #include <vector>
 
@@ -74,6 +75,24 @@ std::string Bag(int compression, std::string* error) {
   return path;
 }
 
+// Opens `path` and reads every frame into the image the engine takes, once per iteration:
+// what a run does before the engine steps.
+void ReadEveryFrame(benchmark::State& state, const std::string& path, const DatasetOptions& options) {
+  DatasetFrame frame;
+  for (auto _ : state) {
+    absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(path, options);
+    if (!d.ok()) {
+      state.SkipWithError(std::string(d.status().message()).c_str());
+      break;
+    }
+    for (size_t i = 0; i < (*d)->size(); ++i) {
+      if (absl::Status s = (*d)->Read(i, &frame); !s.ok()) state.SkipWithError(std::string(s.message()).c_str());
+    }
+    benchmark::DoNotOptimize(frame.image.data);
+  }
+  state.SetItemsProcessed(state.iterations() * kFrames);  // frames per second
+}
+
 void BM_RosbagOpen(benchmark::State& state) {
   std::string error;
   const std::string bag = Bag(static_cast<int>(state.range(0)), &error);
@@ -104,45 +123,21 @@ void BM_RosbagReadFrames(benchmark::State& state) {
   }
   DatasetOptions options;
   options.topic_root = "camera_robot";
-  DatasetFrame frame;
-  for (auto _ : state) {
-    absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(bag, options);
-    if (!d.ok()) {
-      state.SkipWithError(std::string(d.status().message()).c_str());
-      break;
-    }
-    for (size_t i = 0; i < (*d)->size(); ++i) {
-      if (absl::Status s = (*d)->Read(i, &frame); !s.ok()) state.SkipWithError(std::string(s.message()).c_str());
-    }
-    benchmark::DoNotOptimize(frame.image.data);
-  }
-  state.SetItemsProcessed(state.iterations() * kFrames);  // frames per second
+  ReadEveryFrame(state, bag, options);
 }
 BENCHMARK(BM_RosbagReadFrames)->Arg(0)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond);
 
 // The same frames as a folder of JPEG files: what the bag's own cost is measured against.
 void BM_FolderReadFrames(benchmark::State& state) {
   const std::filesystem::path folder = std::filesystem::temp_directory_path() / "ratslam_bench_jpeg_folder";
-  if (!std::filesystem::exists(folder / absl::StrCat(kFrames - 1, ".jpg"))) {
+  if (!std::filesystem::exists(folder / "complete")) {  // written last: the folder is whole
     std::filesystem::create_directories(folder);
     for (int i = 0; i < kFrames; ++i) cv::imwrite((folder / absl::StrFormat("%03d.jpg", i)).string(), Scene(i));
-    cv::imwrite((folder / absl::StrCat(kFrames - 1, ".jpg")).string(), Scene(0));  // the marker the folder is whole
+    std::ofstream(folder / "complete") << kFrames << "\n";
   }
   DatasetOptions options;
   options.count = kFrames;
-  DatasetFrame frame;
-  for (auto _ : state) {
-    absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(folder.string(), options);
-    if (!d.ok()) {
-      state.SkipWithError(std::string(d.status().message()).c_str());
-      break;
-    }
-    for (size_t i = 0; i < (*d)->size(); ++i) {
-      if (absl::Status s = (*d)->Read(i, &frame); !s.ok()) state.SkipWithError(std::string(s.message()).c_str());
-    }
-    benchmark::DoNotOptimize(frame.image.data);
-  }
-  state.SetItemsProcessed(state.iterations() * kFrames);
+  ReadEveryFrame(state, folder.string(), options);
 }
 BENCHMARK(BM_FolderReadFrames)->Unit(benchmark::kMillisecond);
 

@@ -92,6 +92,12 @@ struct Bridge::State {
   double carried_dx = 0, carried_dtheta = 0;
   Counters counters;
 
+  // The worker thread's own, across sessions.
+  std::optional<double> last_sent;  // the stamp of the last frame the server answered
+  uint64_t seq = 0;
+  Clock::time_point last_graph = Clock::now() - std::chrono::hours(1);
+  bool graph_dirty = true;
+
   std::thread worker;
 
   void Status(const std::string& text) const {
@@ -121,10 +127,6 @@ struct Bridge::State {
     }
     client::MapClient& client = **connected;
     bool resume = options.resume;
-    std::optional<double> last_sent;  // the stamp of the last frame the server answered
-    uint64_t seq = 0;
-    Clock::time_point last_graph = Clock::now() - std::chrono::hours(1);
-    bool graph_dirty = true;
     while (true) {
       {
         std::lock_guard lock(mu);
@@ -153,7 +155,7 @@ struct Bridge::State {
           "session %d on map '%s'%s (%d landmarks, %d experiences)", opened.session_id(), options.map,
           opened.resumed_from() ? absl::StrFormat(", resuming session %d", opened.resumed_from()) : std::string(),
           opened.landmarks(), opened.experiences()));
-      absl::Status ended = Stream(**session, last_sent, seq, last_graph, graph_dirty, client);
+      absl::Status ended = Stream(**session, client);
       if (ended.ok()) return;  // stopped, and the session closed cleanly
       Status(absl::StrCat("the session ended: ", client::StatusText(ended), "; reconnecting in ",
                           options.reconnect_seconds, " s"));
@@ -162,8 +164,7 @@ struct Bridge::State {
   }
 
   // Sends frames until stopped (OK once the session has closed cleanly) or the stream fails.
-  absl::Status Stream(client::Session& session, std::optional<double>& last_sent, uint64_t& seq,
-                      Clock::time_point& last_graph, bool& graph_dirty, client::MapClient& client) {
+  absl::Status Stream(client::Session& session, client::MapClient& client) {
     while (true) {
       Pending next;
       bool have = false;
@@ -211,7 +212,6 @@ struct Bridge::State {
         last_sent = next.stamp;
         {
           std::lock_guard lock(mu);
-          ++counters.sent;
           ++counters.answered;
         }
         if (update.new_experience() || update.loop_closure() ||

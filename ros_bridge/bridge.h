@@ -98,7 +98,7 @@ class Bridge {
   void Image(double stamp, BridgeImage image);
 
   struct Counters {
-    uint64_t images = 0, sent = 0, answered = 0, dropped = 0, sessions = 0;
+    uint64_t images = 0, answered = 0, dropped = 0, sessions = 0;
   };
   Counters counters() const;
 

@@ -11,14 +11,7 @@ rm -rf "$dir" && mkdir -p "$dir"
 fail() { echo "FAILED: $*"; [ -f "$dir/server.log" ] && cat "$dir/server.log"; exit 1; }
 
 "$sim" --route loop --out "$dir/route" --count 150 --width 208 --height 156 --quiet > /dev/null || fail "ratslam-sim"
-# One odometry message just before each image, counting over the time since the last.
-awk -F, -v root=/irat_red -v dir="$dir/route" '
-  function stamp(t) { s = int(t); return sprintf("%d:%09d", s, int((t - s) * 1e9 + 0.5)) }
-  NR > 1 {
-    t = $1 + 100
-    printf "odom %s/odom %s %s %s %s\n", root, stamp(t - 0.001), stamp(t - 0.001), $2, $3
-    printf "compressed %s/camera/image/compressed %s %s %s/%06d.png png\n", root, stamp(t), stamp(t), dir, NR - 2
-  }' "$dir/route/odometry.csv" > "$dir/spec"
+sh "$src/tests/eval/route_bag_spec.sh" "$dir/route" /irat_red 100 > "$dir/spec" || fail "route_bag_spec.sh"
 # Beside the route's groundtruth.txt (100 s later on the bag's clock: shift it too).
 awk '/^#/ { print; next } { $1 = $1 + 100; print }' "$dir/route/groundtruth.txt" > "$dir/groundtruth.txt"
 "$python" "$src/tests/eval/write_bag.py" "$dir/spec" "$dir/loop.bag" lz4 || fail "write_bag.py"

@@ -78,6 +78,34 @@ TEST(RosbagPairingTest, AStepKeepsTheWholePath) {
 }
 
 #if defined(RATSLAM_HAVE_ROS1) || defined(RATSLAM_HAVE_ROS2_BAG)
+// What the ROS 1 and ROS 2 bag tests share: a temp folder of their own, and pictures.
+class BagTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const ::testing::TestInfo* test = ::testing::UnitTest::GetInstance()->current_test_info();
+    dir_ = fs::path(::testing::TempDir()) / absl::StrCat(test->test_suite_name(), "_", test->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  static std::vector<uint8_t> Png(const cv::Mat& image) {
+    std::vector<uint8_t> bytes;
+    EXPECT_TRUE(cv::imencode(".png", image, bytes));
+    return bytes;
+  }
+  // A 32x24 picture with something in it, different for each `seed`.
+  static cv::Mat Picture(int seed, int channels = 1) {
+    cv::Mat image(24, 32, channels == 1 ? CV_8UC1 : CV_8UC3);
+    cv::RNG rng(static_cast<uint64_t>(seed) + 1);
+    rng.fill(image, cv::RNG::UNIFORM, 0, 256);
+    cv::circle(image, {seed % 32, 12}, 5, cv::Scalar::all(seed % 256), -1);
+    return image;
+  }
+
+  fs::path dir_;
+};
+
 // The same frames through a bag and through a folder: the same map, bit for bit.
 struct Mapped {
   std::vector<FrameRecord> frames;
@@ -195,29 +223,8 @@ class BagWriter {
   std::vector<std::string> lines_;
 };
 
-class RosbagTest : public ::testing::Test {
+class RosbagTest : public BagTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) /
-           absl::StrCat("rosbag_", ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
-  static std::vector<uchar> Png(const cv::Mat& image) {
-    std::vector<uchar> bytes;
-    EXPECT_TRUE(cv::imencode(".png", image, bytes));
-    return bytes;
-  }
-  // A 32x24 picture with something in it, different for each `seed`.
-  static cv::Mat Picture(int seed, int channels = 1) {
-    cv::Mat image(24, 32, channels == 1 ? CV_8UC1 : CV_8UC3);
-    cv::RNG rng(static_cast<uint64_t>(seed) + 1);
-    rng.fill(image, cv::RNG::UNIFORM, 0, 256);
-    cv::circle(image, {seed % 32, 12}, 5, cv::Scalar::all(seed % 256), -1);
-    return image;
-  }
   // A small bag under OpenRatSLAM's names: 5 PNG images at 10 Hz, odometry at 40 Hz.
   BagWriter SmallBag(const std::string& root) {
     BagWriter w(dir_ / "spec");
@@ -231,8 +238,6 @@ class RosbagTest : public ::testing::Test {
   absl::StatusOr<std::unique_ptr<Dataset>> Open(const fs::path& bag, DatasetOptions options = {}) {
     return OpenDataset(bag.string(), options);
   }
-
-  fs::path dir_;
 };
 
 TEST_F(RosbagTest, ReadsOpenRatSlamsLayoutInEveryChunkCompression) {
@@ -559,16 +564,8 @@ TEST(Ros2BagTest, BuiltWithoutFastCdrTheToolsSayWhatToInstall) {
 }
 #else
 
-class Ros2BagTest : public ::testing::Test {
+class Ros2BagTest : public BagTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) /
-           absl::StrCat("ros2bag_", ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override { fs::remove_all(dir_); }
-
   // `frames` PNG images at 2.5 Hz under `root`, odometry at 4x their rate before each.
   void WriteBag(const fs::path& folder, const std::string& root, int frames,
                 const std::function<std::vector<uint8_t>(int)>& png) {
@@ -587,21 +584,13 @@ class Ros2BagTest : public ::testing::Test {
     }
     ASSERT_THAT((*w)->Close(), IsOk());
   }
-  static std::vector<uint8_t> Png(int i) {
-    cv::Mat image(24, 32, CV_8UC1);
-    cv::RNG rng(static_cast<uint64_t>(i) + 1);
-    rng.fill(image, cv::RNG::UNIFORM, 0, 256);
-    std::vector<uint8_t> bytes;
-    cv::imencode(".png", image, bytes);
-    return bytes;
-  }
+  static std::vector<uint8_t> PictureAsPng(int i) { return Png(Picture(i)); }
   void Sql(const fs::path& db, const std::string& sql) {
     sqlite3* handle = nullptr;
     ASSERT_EQ(sqlite3_open(db.string().c_str(), &handle), SQLITE_OK);
     EXPECT_EQ(sqlite3_exec(handle, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(handle);
     sqlite3_close(handle);
   }
-  fs::path dir_;
 };
 
 TEST_F(Ros2BagTest, NordlandFramesMapTheSameFromARosbag2FolderAsFromAFolder) {
@@ -638,7 +627,7 @@ TEST_F(Ros2BagTest, NordlandFramesMapTheSameFromARosbag2FolderAsFromAFolder) {
 
 TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
   const fs::path bag = dir_ / "good";
-  WriteBag(bag, "", 5, &Ros2BagTest::Png);
+  WriteBag(bag, "", 5, &Ros2BagTest::PictureAsPng);
   ASSERT_THAT(OpenDataset(bag.string(), {}), IsOk());
   std::string metadata;
   {
@@ -693,7 +682,7 @@ TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
     const fs::path empty = dir_ / "empty_png";
     absl::StatusOr<std::unique_ptr<bag::BagWriter>> w2 = bag::CreateRos2Bag(empty.string());
     ASSERT_THAT(w2, IsOk());
-    std::vector<uint8_t> huge = Png(1);
+    std::vector<uint8_t> huge = PictureAsPng(1);
     for (int at : {16, 20}) {  // IHDR width and height, big endian
       huge[static_cast<size_t>(at)] = 0;
       huge[static_cast<size_t>(at) + 1] = 0;

@@ -31,13 +31,7 @@ pids="$pids $!"
 
 # The route: 300 frames at 5 Hz (60 s of bag), odometry just before each image.
 "$sim" --route loop --laps 2 --out "$dir/route" --count 300 --quiet > /dev/null || fail "ratslam-sim"
-awk -F, -v root=/robot -v dir="$dir/route" '
-  function stamp(t) { s = int(t); return sprintf("%d:%09d", s, int((t - s) * 1e9 + 0.5)) }
-  NR > 1 {
-    t = $1 + 1000
-    printf "odom %s/odom %s %s %s %s\n", root, stamp(t - 0.001), stamp(t - 0.001), $2, $3
-    printf "compressed %s/camera/image/compressed %s %s %s/%06d.png png\n", root, stamp(t), stamp(t), dir, NR - 2
-  }' "$dir/route/odometry.csv" > "$dir/spec"
+sh "$src/tests/eval/route_bag_spec.sh" "$dir/route" /robot 1000 > "$dir/spec" || fail "route_bag_spec.sh"
 "$python" "$src/tests/eval/write_bag.py" "$dir/spec" "$dir/route.bag" lz4 || fail "write_bag.py"
 
 # The server checkpoints agent states every 10 frames, so that a killed one has one to resume.
