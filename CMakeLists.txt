@@ -38,6 +38,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs imgproc videoio)
 find_package(CLI11 CONFIG REQUIRED)
 find_package(nlohmann_json 3 CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED)
+find_package(PostgreSQL REQUIRED)  # libpq, for the PostgreSQL map store
 find_package(JPEG REQUIRED)
 find_package(OpenSSL REQUIRED)
 find_package(gRPC CONFIG REQUIRED)

@@ -24,7 +24,7 @@
 #include "common/status_macros.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
-#include "storage/sqlite_map_store.h"
+#include "storage/postgres_map_store.h"
 
 namespace ratslam::server {
 namespace {
@@ -110,7 +110,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   storage::OpenOptions store_options;
   store_options.store = config.store();
   RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<storage::MapStore> store,
-                           storage::OpenSqliteMapStore(config.db(), store_options));
+                           storage::OpenMapStore(config.db(), store_options));
   // Their processes are gone: a session still open in the database did not end cleanly.
   RATSLAM_RETURN_IF_ERROR(store->EndAbandonedSessions().status());
 

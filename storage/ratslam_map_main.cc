@@ -1,4 +1,5 @@
-// ratslam-map: inspects and maintains a map database.
+// ratslam-map: inspects and maintains a map database: a SQLite file, or PostgreSQL when
+// --db is a postgresql:// URI.
 //
 //   ratslam-map --db FILE list
 //   ratslam-map --db FILE info MAP [--options]
@@ -19,7 +20,7 @@
 #include "absl/strings/str_format.h"
 #include "core/adaptive_thresholds.h"
 #include "google/protobuf/text_format.h"
-#include "storage/sqlite_map_store.h"
+#include "storage/postgres_map_store.h"
 
 namespace ratslam::storage {
 namespace {
@@ -33,7 +34,7 @@ absl::StatusOr<std::unique_ptr<MapStore>> OpenStore(const std::string& path, boo
   OpenOptions options;
   options.read_only = read_only;
   options.create = create;
-  return OpenSqliteMapStore(path, options);
+  return OpenMapStore(path, options);
 }
 
 int List(MapStore& store) {

@@ -15,6 +15,7 @@
 #include "common/field_error.h"
 #include "common/status_macros.h"
 #include "core/adaptive_thresholds.h"
+#include "storage/postgres_map_store.h"
 #include "storage/schema.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store_internal.h"
@@ -590,6 +591,7 @@ absl::Status ValidateStoreOptions(const StoreOptions& options) {
   if (options.busy_timeout_ms() > 600000) {
     return absl::InvalidArgumentError("store.busy_timeout_ms must be at most 600000 (10 minutes)");
   }
+  if (options.has_postgresql()) return ValidatePostgresqlOptions(options.postgresql());
   return absl::OkStatus();
 }
 

@@ -21,6 +21,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "common/mutex.h"
+#include "storage/map_delta.h"
 #include "storage/map_store.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store.h"
@@ -35,9 +36,8 @@ absl::Status WithContext(const absl::Status& status, absl::string_view context);
 
 class SqliteMapStore;
 
-// Writes one map's changes, remembering what the database holds (counts, and the poses
-// and threshold state as last written) so that each commit writes only what is new. It
-// runs its statements on the store's connection, under the store's lock.
+// Writes one map's changes (what MapDelta says is new) on the store's connection, under
+// the store's lock.
 class SqliteMapWriter final : public MapWriter {
  public:
   SqliteMapWriter(SqliteMapStore* store, int64_t map_id, const Map& map);
@@ -48,31 +48,13 @@ class SqliteMapWriter final : public MapWriter {
   absl::Status Checkpoint(const Map& map, std::span<const SessionCheckpoint> sessions) override;
 
  private:
-  struct Provenance {
-    uint32_t session_id;
-    uint64_t frame;
-  };
-
   // One transaction: new elements; with `poses`, moved and solved poses and the adaptive
   // thresholds' state; `sessions`' agent states.
   absl::Status Write(const Map& map, std::span<const SessionCheckpoint> sessions, bool poses);
 
   SqliteMapStore* const store_;
   const int64_t map_id_;
-  // What the database holds: counts, and every experience's pose as last written.
-  uint32_t templates_ = 0;
-  uint32_t experiences_ = 0;
-  uint32_t links_ = 0;
-  std::vector<std::array<double, 3>> poses_;
-  std::vector<std::array<double, 3>> solved_;  // the solved poses as written
-  absl::flat_hash_map<uint32_t, Provenance> template_from_;
-  absl::flat_hash_map<uint32_t, Provenance> experience_from_;
-  std::vector<uint32_t> moved_;     // scratch: experiences whose pose a checkpoint rewrites
-  std::vector<uint32_t> resolved_;  // scratch: and those whose solved pose it rewrites
-  // The adaptive thresholds' state as the database holds it (serialized), and scratch.
-  std::string adaptive_written_;
-  std::string adaptive_buffer_;
-  bool changed_since_checkpoint_ = false;
+  MapDelta delta_;
 };
 
 class SqliteMapStore final : public MapStore {

@@ -55,7 +55,7 @@ ratslam_test(core_image_tests
 )
 target_link_libraries(core_image_tests PRIVATE ratslam_test_images)
 
-add_library(ratslam_store_test_util STATIC storage/store_test_util.cc)
+add_library(ratslam_store_test_util STATIC postgres_server.cc storage/store_test_util.cc)
 target_link_libraries(ratslam_store_test_util PUBLIC ratslam_test_util ratslam_storage ratslam_eval SQLite::SQLite3)
 ratslam_warnings(ratslam_store_test_util)
 
@@ -63,6 +63,7 @@ ratslam_test(storage_tests
   storage/crash_test.cc
   storage/live_map_test.cc
   storage/map_store_contract_test.cc
+  storage/postgres_map_store_test.cc
   storage/resume_test.cc
   storage/sqlite_map_store_test.cc
 )

@@ -22,6 +22,7 @@ class LiveMapTest : public testing::TempDirTest, public ::testing::WithParamInte
  protected:
   void SetUp() override {
     TempDirTest::SetUp();
+    if (!testing::StoreAvailable(GetParam())) GTEST_SKIP() << "PostgreSQL is not installed";
     store_ = testing::NewStore(GetParam(), Path("maps.db"));
     ASSERT_NE(store_, nullptr);
     ASSERT_TRUE(store_->CreateMap("loop", LoopOptions()).ok());
@@ -120,7 +121,8 @@ TEST_P(LiveMapTest, AResumeStateThatDoesNotFitIsRefusedAndEndsTheSessionWithNoth
 }
 
 INSTANTIATE_TEST_SUITE_P(Stores, LiveMapTest,
-                         ::testing::Values(testing::StoreKind::kSqlite, testing::StoreKind::kMemory),
+                         ::testing::Values(testing::StoreKind::kSqlite, testing::StoreKind::kMemory,
+                                           testing::StoreKind::kPostgres),
                          testing::StoreKindName);
 
 }  // namespace

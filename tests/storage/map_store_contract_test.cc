@@ -1,11 +1,13 @@
-// The MapStore contract (storage/map_store.h), held by both implementations; and the
-// in-memory store keeping exactly what the SQLite store keeps for the same frames.
+// The MapStore contract (storage/map_store.h), held by every implementation; and the
+// in-memory and PostgreSQL stores keeping exactly what the SQLite store keeps for the same
+// frames.
 #include <memory>
 #include <optional>
 #include <string>
 #include <tuple>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/live_map.h"
@@ -33,6 +35,7 @@ class MapStoreContractTest : public testing::TempDirTest, public ::testing::With
  protected:
   void SetUp() override {
     TempDirTest::SetUp();
+    if (!testing::StoreAvailable(GetParam())) GTEST_SKIP() << "PostgreSQL is not installed";
     store_ = testing::NewStore(GetParam(), Path("maps.db"));
     ASSERT_NE(store_, nullptr);
   }
@@ -129,7 +132,7 @@ TEST_P(MapStoreContractTest, SessionsResumeTheLatestStateOfTheSameClientModeAndA
   EXPECT_FALSE((*sessions)[3].write_access);
 }
 
-INSTANTIATE_TEST_SUITE_P(Stores, MapStoreContractTest, ::testing::Values(StoreKind::kSqlite, StoreKind::kMemory),
+INSTANTIATE_TEST_SUITE_P(Stores, MapStoreContractTest, ::testing::Values(StoreKind::kSqlite, StoreKind::kMemory, StoreKind::kPostgres),
                          testing::StoreKindName);
 
 // What a store keeps, as a load, the sessions and the statistics give it back.
@@ -158,18 +161,22 @@ Kept KeptBy(MapStore& store) {
   return kept;
 }
 
-class MemoryMapStoreTest : public testing::TempDirTest, public ::testing::WithParamInterface<bool> {};
+class StoreAgreementTest : public testing::TempDirTest,
+                           public ::testing::WithParamInterface<std::tuple<StoreKind, bool>> {};
 
-// The same frames, sessions and checkpoints through both stores: after commits only
-// (poses and agent states as of the last checkpoint), after a checkpoint, and after a
-// session's end and a resume, each keeps the same, bit for bit.
-TEST_P(MemoryMapStoreTest, KeepsWhatTheSqliteStoreKeeps) {
-  const RatSlamOptions options = GetParam() ? AdaptiveLoopOptions() : LoopOptions();
+// The same frames, sessions and checkpoints through the SQLite store and another: after
+// commits only (poses and agent states as of the last checkpoint), after a checkpoint,
+// and after a session's end and a resume, each keeps the same, bit for bit.
+TEST_P(StoreAgreementTest, KeepsWhatTheSqliteStoreKeeps) {
+  const auto [kind, adaptive] = GetParam();
+  if (!testing::StoreAvailable(kind)) GTEST_SKIP() << "PostgreSQL is not installed";
+  const RatSlamOptions options = adaptive ? AdaptiveLoopOptions() : LoopOptions();
   std::unique_ptr<MapStore> sqlite = testing::NewStore(StoreKind::kSqlite, Path("maps.db"));
-  std::unique_ptr<MapStore> memory = NewMemoryMapStore();
+  std::unique_ptr<MapStore> other = testing::NewStore(kind, Path("other.db"));
+  ASSERT_NE(other, nullptr);
   std::vector<std::unique_ptr<LiveMap>> live;
   std::vector<LiveSession*> sessions;
-  for (MapStore* store : {sqlite.get(), memory.get()}) {
+  for (MapStore* store : {sqlite.get(), other.get()}) {
     ASSERT_THAT(store->CreateMap("loop", options), IsOk());
     absl::StatusOr<std::unique_ptr<LiveMap>> opened = LiveMap::Load(*store, "loop", CheckpointEvery(100));
     ASSERT_THAT(opened, IsOk());
@@ -182,12 +189,12 @@ TEST_P(MemoryMapStoreTest, KeepsWhatTheSqliteStoreKeeps) {
     ASSERT_THAT(MapFrames(*live[i], *sessions[i], LoopFrames(), 0, 450, nullptr), IsOk());
   }
   const Kept sqlite_kept = KeptBy(*sqlite);
-  EXPECT_EQ(sqlite_kept, KeptBy(*memory)) << "after frame 450, the last checkpoint at 400";
+  EXPECT_EQ(sqlite_kept, KeptBy(*other)) << "after frame 450, the last checkpoint at 400";
   for (size_t i = 0; i < 2; ++i) {
     ASSERT_THAT(live[i]->Checkpoint(), IsOk());
   }
   const Kept checkpointed = KeptBy(*sqlite);
-  EXPECT_EQ(checkpointed, KeptBy(*memory)) << "after a checkpoint";
+  EXPECT_EQ(checkpointed, KeptBy(*other)) << "after a checkpoint";
   EXPECT_NE(checkpointed.map, sqlite_kept.map) << "no pose moved between checkpoints: the test shows nothing";
 
   for (size_t i = 0; i < 2; ++i) {
@@ -197,11 +204,16 @@ TEST_P(MemoryMapStoreTest, KeepsWhatTheSqliteStoreKeeps) {
     ASSERT_THAT(MapFrames(*live[i], **resumed, LoopFrames(), 450, LoopFrames().size(), nullptr), IsOk());
     ASSERT_THAT(live[i]->End(*resumed, true), IsOk());
   }
-  EXPECT_EQ(KeptBy(*sqlite), KeptBy(*memory)) << "after the resumed session's end";
+  EXPECT_EQ(KeptBy(*sqlite), KeptBy(*other)) << "after the resumed session's end";
 }
 
-INSTANTIATE_TEST_SUITE_P(Thresholds, MemoryMapStoreTest, ::testing::Bool(),
-                         [](const auto& param) { return param.param ? "Adaptive" : "Fixed"; });
+INSTANTIATE_TEST_SUITE_P(Stores, StoreAgreementTest,
+                         ::testing::Combine(::testing::Values(StoreKind::kMemory, StoreKind::kPostgres),
+                                            ::testing::Bool()),
+                         [](const auto& param) {
+                           return absl::StrCat(std::get<0>(param.param) == StoreKind::kMemory ? "Memory" : "Postgres",
+                                               std::get<1>(param.param) ? "Adaptive" : "Fixed");
+                         });
 
 TEST(MemoryMapStoreTest, SaysItDoesNotExportOrImport) {
   std::unique_ptr<MapStore> store = NewMemoryMapStore();

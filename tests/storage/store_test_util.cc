@@ -16,6 +16,7 @@
 #include "common/status_macros.h"
 #include "eval/sim.h"
 #include "storage/memory_map_store.h"
+#include "tests/postgres_server.h"
 #include "tests/test_util.h"
 
 namespace ratslam::storage::testing {
@@ -35,15 +36,53 @@ void TempDirTest::TearDown() {
   if (!HasFailure()) fs::remove_all(dir_);
 }
 
+bool StoreAvailable(StoreKind kind) { return kind != StoreKind::kPostgres || ratslam::testing::RequirePostgres(); }
+
+v1::PostgresqlOptions NewPostgresDatabase() {
+  v1::PostgresqlOptions options;
+  ratslam::testing::PostgresServer* server = ratslam::testing::SharedPostgres();
+  if (server == nullptr) {
+    ADD_FAILURE() << "no PostgreSQL server";
+    return options;
+  }
+  absl::StatusOr<std::string> uri = server->CreateDatabase();
+  EXPECT_TRUE(uri.ok()) << uri.status();
+  options.set_uri(uri.ok() ? *uri : "");
+  options.set_writer_lease_ms(1500);
+  return options;
+}
+
 std::unique_ptr<MapStore> NewStore(StoreKind kind, const std::string& sqlite_path) {
-  if (kind == StoreKind::kMemory) return NewMemoryMapStore();
-  absl::StatusOr<std::unique_ptr<MapStore>> store = OpenSqliteMapStore(sqlite_path, {});
+  absl::StatusOr<std::unique_ptr<MapStore>> store;
+  switch (kind) {
+    case StoreKind::kMemory:
+      return NewMemoryMapStore();
+    case StoreKind::kSqlite:
+      store = OpenSqliteMapStore(sqlite_path, {});
+      break;
+    case StoreKind::kPostgres:
+      if (!StoreAvailable(kind)) return nullptr;
+      store = OpenPostgresMapStore(NewPostgresDatabase());
+      break;
+  }
   EXPECT_TRUE(store.ok()) << store.status();
   return store.ok() ? std::move(*store) : nullptr;
 }
 
+void PrintTo(StoreKind kind, std::ostream* os) {
+  *os << (kind == StoreKind::kMemory ? "memory" : kind == StoreKind::kSqlite ? "sqlite" : "postgres");
+}
+
 std::string StoreKindName(const ::testing::TestParamInfo<StoreKind>& info) {
-  return info.param == StoreKind::kMemory ? "Memory" : "Sqlite";
+  switch (info.param) {
+    case StoreKind::kMemory:
+      return "Memory";
+    case StoreKind::kSqlite:
+      return "Sqlite";
+    case StoreKind::kPostgres:
+      return "Postgres";
+  }
+  return "Unknown";
 }
 
 Frame StoredFrame::frame() const {

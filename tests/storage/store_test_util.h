@@ -14,6 +14,7 @@
 #include "gtest/gtest.h"
 #include "storage/live_map.h"
 #include "storage/map_store.h"
+#include "storage/postgres_map_store.h"
 #include "storage/sqlite_map_store.h"
 
 namespace ratslam::storage::testing {
@@ -29,12 +30,20 @@ class TempDirTest : public ::testing::Test {
   std::string dir_;
 };
 
-// The two MapStore implementations, for tests that hold for both.
-enum class StoreKind { kSqlite, kMemory };
-// A new, empty store of `kind`: the SQLite one on a new file at `sqlite_path`.
+// The MapStore implementations, for tests that hold for all.
+enum class StoreKind { kSqlite, kMemory, kPostgres };
+// A new, empty store of `kind`: the SQLite one on a new file at `sqlite_path`, the
+// PostgreSQL one on a new database of the test's server (tests/postgres_server.h). Null
+// when it cannot be made: the test has failed, or (PostgreSQL not installed) should skip;
+// SkipUnlessAvailable says which.
 std::unique_ptr<MapStore> NewStore(StoreKind kind, const std::string& sqlite_path);
-inline void PrintTo(StoreKind kind, std::ostream* os) { *os << (kind == StoreKind::kMemory ? "memory" : "sqlite"); }
-// "Sqlite", "Memory": for parameterised test names.
+// False (and the test should GTEST_SKIP) when `kind` cannot run here: PostgreSQL missing on
+// a developer's machine. Under CI a missing PostgreSQL fails the test instead.
+bool StoreAvailable(StoreKind kind);
+// The options of a PostgreSQL store on a new database, with a short writer lease.
+v1::PostgresqlOptions NewPostgresDatabase();
+void PrintTo(StoreKind kind, std::ostream* os);
+// "Sqlite", "Memory", "Postgres": for parameterised test names.
 std::string StoreKindName(const ::testing::TestParamInfo<StoreKind>& info);
 
 // One frame of a route, its image owned.

@@ -1,0 +1,313 @@
+// What the PostgreSQL store adds to the contract (tests/storage/map_store_contract_test.cc
+// holds it for every store): maps that move to and from the SQLite file format, several
+// processes on one database with one writer per map, and the lease that fences off a
+// writer that stopped. Against a real server (tests/postgres_server.h).
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "storage/live_map.h"
+#include "storage/postgres.h"
+#include "storage/postgres_map_store.h"
+#include "storage/sqlite_map_store.h"
+#include "tests/postgres_server.h"
+#include "tests/storage/store_test_util.h"
+#include "tests/test_util.h"
+
+namespace ratslam::storage {
+namespace {
+
+using ::ratslam::testing::IsOk;
+using ::ratslam::testing::StatusIs;
+using testing::AdaptiveLoopOptions;
+using testing::CheckpointEvery;
+using ::testing::HasSubstr;
+using testing::LoopFrames;
+using testing::LoopOptions;
+using testing::MapFrames;
+using ::testing::Not;
+using ::testing::SizeIs;
+
+std::string SnapshotBytes(const Map& map) { return map.ToSnapshot().SerializeAsString(); }
+
+class PostgresMapStoreTest : public testing::TempDirTest {
+ protected:
+  void SetUp() override {
+    TempDirTest::SetUp();
+    if (!ratslam::testing::RequirePostgres()) GTEST_SKIP() << "PostgreSQL is not installed";
+    options_ = testing::NewPostgresDatabase();
+  }
+
+  // Another process on the same database, as a second server would be.
+  std::unique_ptr<MapStore> Open(const std::string& name = "") {
+    absl::StatusOr<std::unique_ptr<MapStore>> store = OpenPostgresMapStore(options_, name);
+    EXPECT_THAT(store, IsOk());
+    return store.ok() ? std::move(*store) : nullptr;
+  }
+
+  // Maps `frames` of the loop into `name` on `store`, one session, ended cleanly.
+  std::unique_ptr<Map> MapLoop(MapStore& store, const std::string& name, size_t frames,
+                               const RatSlamOptions& options = LoopOptions()) {
+    EXPECT_THAT(store.CreateMap(name, options), IsOk());
+    auto live = LiveMap::Open(store, name, std::make_unique<Map>(options), CheckpointEvery(100));
+    EXPECT_THAT(live, IsOk());
+    auto session = (*live)->OpenSession("robot", SessionMode::kMapping, false);
+    EXPECT_THAT(session, IsOk());
+    EXPECT_THAT(MapFrames(**live, **session, LoopFrames(), 0, frames, nullptr), IsOk());
+    EXPECT_THAT((*live)->End(*session, true), IsOk());
+    return std::move(*Map::FromSnapshot((*live)->map().ToSnapshot()));
+  }
+
+  v1::PostgresqlOptions options_;
+};
+
+TEST_F(PostgresMapStoreTest, AMapReloadsBitIdenticalInAnotherProcess) {
+  std::unique_ptr<Map> mapped;
+  {
+    auto store = Open();
+    mapped = MapLoop(*store, "loop", 400, AdaptiveLoopOptions());
+  }
+  auto store = Open();  // new connections, nothing cached
+  absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
+  ASSERT_THAT(loaded, IsOk());
+  EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
+  ASSERT_NE((*loaded)->adaptive_thresholds(), nullptr);
+  absl::StatusOr<MapStats> stats = store->GetStats("loop");
+  ASSERT_THAT(stats, IsOk());
+  EXPECT_TRUE(stats->adaptive_thresholds);
+  EXPECT_GT(stats->threshold_samples, 0u);
+  EXPECT_GT(stats->template_bytes, stats->templates * 600);
+  EXPECT_GE(stats->database_bytes, stats->map_bytes);
+  absl::StatusOr<CheckReport> report = store->Check();
+  ASSERT_THAT(report, IsOk());
+  EXPECT_EQ(report->maps, 1);
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+}
+
+TEST_F(PostgresMapStoreTest, MapsMoveToAndFromSqliteFiles) {
+  auto store = Open();
+  std::unique_ptr<Map> mapped = MapLoop(*store, "loop", 300);
+  const std::string exported = Path("loop.db");
+  ASSERT_THAT(store->ExportMap("loop", exported), IsOk());
+  EXPECT_FALSE(std::filesystem::exists(exported + ".partial"));
+  EXPECT_THAT(store->ExportMap("loop", exported), StatusIs(absl::StatusCode::kAlreadyExists));
+  EXPECT_THAT(store->ExportMap("nope", Path("nope.db")), StatusIs(absl::StatusCode::kNotFound));
+
+  // The file is the SQLite store's: it opens there, checks, and holds the same map.
+  {
+    absl::StatusOr<std::unique_ptr<MapStore>> sqlite = OpenSqliteMapStore(exported, {});
+    ASSERT_THAT(sqlite, IsOk());
+    absl::StatusOr<CheckReport> report = (*sqlite)->Check();
+    ASSERT_THAT(report, IsOk());
+    EXPECT_TRUE(report->ok()) << report->problems.front();
+    absl::StatusOr<std::unique_ptr<Map>> loaded = (*sqlite)->LoadMap("loop");
+    ASSERT_THAT(loaded, IsOk());
+    EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
+    absl::StatusOr<std::vector<SessionInfo>> sessions = (*sqlite)->ListSessions("loop");
+    ASSERT_THAT(sessions, IsOk());
+    ASSERT_THAT(*sessions, SizeIs(1));
+    EXPECT_TRUE((*sessions)[0].has_agent_state);
+    EXPECT_EQ((*sessions)[0].frames, 300u);
+  }
+
+  // And back, under another name, then over the original.
+  EXPECT_THAT(store->ImportMap(exported, {}), StatusIs(absl::StatusCode::kAlreadyExists));
+  ImportOptions as;
+  as.as_name = "copy";
+  absl::StatusOr<MapInfo> copy = store->ImportMap(exported, as);
+  ASSERT_THAT(copy, IsOk());
+  EXPECT_EQ(copy->name, "copy");
+  ImportOptions replace;
+  replace.replace = true;
+  ASSERT_THAT(store->ImportMap(exported, replace), IsOk());
+  for (const char* name : {"loop", "copy"}) {
+    absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap(name);
+    ASSERT_THAT(loaded, IsOk());
+    EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped)) << name;
+    // A resume continues from the imported state.
+    absl::StatusOr<OpenedSession> resumed = store->OpenSession(name, "robot", SessionMode::kMapping, true, true);
+    ASSERT_THAT(resumed, IsOk());
+    EXPECT_EQ(resumed->session.resumed_from, 1u);
+    EXPECT_EQ(resumed->resume_state->frames(), 300u);
+  }
+
+  // An untrusted file is checked as the SQLite store checks it, and nothing is imported.
+  const std::string junk = Path("junk.db");
+  { std::ofstream(junk) << "not a database at all"; }
+  EXPECT_THAT(store->ImportMap(junk, as), Not(IsOk()));
+  absl::StatusOr<std::vector<MapInfo>> maps = store->ListMaps();
+  ASSERT_THAT(maps, IsOk());
+  EXPECT_THAT(*maps, SizeIs(2));
+}
+
+TEST_F(PostgresMapStoreTest, DoublesKeepEveryBit) {
+  auto store = Open();
+  ASSERT_THAT(store->CreateMap("zero", LoopOptions()), IsOk());
+  Map map(LoopOptions());
+  map.AddTemplate(std::vector<uint8_t>(map.templates().cell_count(), 3), -0.0, 1e-310, -0.0);
+  absl::StatusOr<std::unique_ptr<MapWriter>> writer = store->OpenWriter("zero", Map(LoopOptions()));
+  ASSERT_THAT(writer, IsOk());
+  ASSERT_THAT((*writer)->Commit(map), IsOk());
+  absl::StatusOr<std::unique_ptr<Map>> loaded = Open()->LoadMap("zero");
+  ASSERT_THAT(loaded, IsOk());
+  EXPECT_TRUE(std::signbit((*loaded)->template_info(0).pc_x));
+  EXPECT_EQ((*loaded)->template_info(0).pc_y, 1e-310);
+}
+
+TEST_F(PostgresMapStoreTest, OneWriterPerMapAcrossProcesses) {
+  auto a = Open("replica-a");
+  auto b = Open("replica-b");
+  ASSERT_THAT(a->CreateMap("loop", LoopOptions()), IsOk());
+  EXPECT_THAT(b->CreateMap("loop", LoopOptions()), StatusIs(absl::StatusCode::kAlreadyExists));
+  const Map empty(LoopOptions());
+  absl::StatusOr<std::unique_ptr<MapWriter>> writer = a->OpenWriter("loop", empty);
+  ASSERT_THAT(writer, IsOk());
+  // Held, and renewed while its process lives: past several lease times, still held.
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_THAT(b->OpenWriter("loop", empty),
+                StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("replica-a")));
+    EXPECT_THAT(b->DeleteMap("loop"), StatusIs(absl::StatusCode::kFailedPrecondition));
+    std::this_thread::sleep_for(std::chrono::milliseconds(options_.writer_lease_ms()));
+  }
+  writer->reset();  // released: the other process may write at once
+  EXPECT_THAT(b->OpenWriter("loop", empty), IsOk());
+}
+
+// A writer whose process stops (SIGSTOP: a pause, a partition) loses its lease; another
+// process takes the map over, and when the first one wakes up its commit is refused and
+// nothing of it reaches the map.
+TEST_F(PostgresMapStoreTest, AStoppedWriterIsFencedOffAfterItsLeasePasses) {
+  {
+    auto setup = Open();
+    ASSERT_THAT(setup->CreateMap("loop", LoopOptions()), IsOk());
+  }
+  int ready[2], go[2];
+  ASSERT_EQ(pipe(ready), 0);
+  ASSERT_EQ(pipe(go), 0);
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    // The first writer: one commit, then (once stopped and continued) another.
+    absl::StatusOr<std::unique_ptr<MapStore>> store = OpenPostgresMapStore(options_, "paused");
+    if (!store.ok()) _exit(10);
+    absl::StatusOr<std::unique_ptr<LiveMap>> live = LiveMap::Load(**store, "loop", CheckpointEvery(0));
+    if (!live.ok()) _exit(11);
+    absl::StatusOr<LiveSession*> session = (*live)->OpenSession("first", SessionMode::kMapping, false);
+    if (!session.ok()) _exit(12);
+    if (!MapFrames(**live, **session, LoopFrames(), 0, 50, nullptr).ok()) _exit(13);
+    char byte = 1;
+    if (write(ready[1], &byte, 1) != 1 || read(go[0], &byte, 1) != 1) _exit(14);
+    const absl::Status late = MapFrames(**live, **session, LoopFrames(), 50, 100, nullptr);
+    _exit(late.code() == absl::StatusCode::kAborted ? 0 : 20 + static_cast<int>(late.code()));
+  }
+  char byte = 0;
+  ASSERT_EQ(read(ready[0], &byte, 1), 1);
+  ASSERT_EQ(kill(child, SIGSTOP), 0);
+
+  auto other = Open("taker");
+  absl::StatusOr<std::unique_ptr<Map>> committed = other->LoadMap("loop");
+  ASSERT_THAT(committed, IsOk());
+  const size_t templates_before = (*committed)->templates().size();
+  EXPECT_GT(templates_before, 0u);
+  absl::StatusOr<std::unique_ptr<MapWriter>> writer;
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    writer = other->OpenWriter("loop", **committed);
+    if (writer.ok()) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ASSERT_THAT(writer, IsOk()) << "the stopped writer's lease never passed";
+
+  ASSERT_EQ(kill(child, SIGCONT), 0);
+  ASSERT_EQ(write(go[1], &byte, 1), 1);
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "the fenced writer's commit was not refused as ABORTED";
+  absl::StatusOr<std::unique_ptr<Map>> after = other->LoadMap("loop");
+  ASSERT_THAT(after, IsOk());
+  EXPECT_EQ(SnapshotBytes(**after), SnapshotBytes(**committed)) << "the fenced writer wrote after the takeover";
+  close(ready[0]);
+  close(ready[1]);
+  close(go[0]);
+  close(go[1]);
+}
+
+// A process starting ends the sessions that processes left open when they died, never
+// those of processes still alive.
+TEST_F(PostgresMapStoreTest, EndsOnlyTheSessionsOfProcessesThatAreGone) {
+  auto alive = Open("alive");
+  ASSERT_THAT(alive->CreateMap("loop", LoopOptions()), IsOk());
+  ASSERT_THAT(alive->OpenSession("loop", "kept", SessionMode::kMapping, false, true), IsOk());
+  // A process that registers, opens a session and dies without closing it (no
+  // destructor runs, as after a SIGKILL): its registration expires with its short lease.
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    v1::PostgresqlOptions short_lease = options_;
+    short_lease.set_writer_lease_ms(300);
+    absl::StatusOr<std::unique_ptr<MapStore>> gone = OpenPostgresMapStore(short_lease, "gone");
+    if (!gone.ok()) _exit(10);
+    if (!(*gone)->OpenSession("loop", "lost", SessionMode::kMapping, false, true).ok()) _exit(11);
+    _exit(0);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+  std::this_thread::sleep_for(std::chrono::milliseconds(800));
+  auto starting = Open("starting");
+  absl::StatusOr<int> ended = starting->EndAbandonedSessions();
+  ASSERT_THAT(ended, IsOk());
+  absl::StatusOr<std::vector<SessionInfo>> sessions = starting->ListSessions("loop");
+  ASSERT_THAT(sessions, IsOk());
+  ASSERT_THAT(*sessions, SizeIs(2));
+  EXPECT_FALSE((*sessions)[0].ended_at.has_value()) << "a live process's session was ended";
+  EXPECT_TRUE((*sessions)[1].ended_at.has_value());
+  EXPECT_EQ(*ended, 1);
+}
+
+TEST_F(PostgresMapStoreTest, BadOptionsAndUnreachableServersAreClearErrors) {
+  v1::PostgresqlOptions bad = options_;
+  bad.clear_uri();
+  EXPECT_THAT(OpenPostgresMapStore(bad), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("uri")));
+  bad = options_;
+  bad.set_pool_size(0);
+  EXPECT_THAT(OpenPostgresMapStore(bad), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("pool_size")));
+  bad = options_;
+  bad.set_writer_lease_ms(10);
+  EXPECT_THAT(OpenPostgresMapStore(bad), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("writer_lease_ms")));
+
+  // Nothing listens on port 1; the password is never shown.
+  v1::PostgresqlOptions unreachable;
+  unreachable.set_uri("postgresql://robot:s3cret@127.0.0.1:1/maps");
+  unreachable.set_connect_timeout_ms(1000);
+  const absl::Status s = OpenPostgresMapStore(unreachable).status();
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kUnavailable, HasSubstr("127.0.0.1:1")));
+  EXPECT_THAT(s.message(), Not(HasSubstr("s3cret")));
+  EXPECT_TRUE(IsPostgresUri("postgresql://h/db"));
+  EXPECT_TRUE(IsPostgresUri("postgres://h/db"));
+  EXPECT_FALSE(IsPostgresUri("maps.db"));
+}
+
+// A store opened again on a database it created migrates nothing; one of a newer schema
+// is refused untouched.
+TEST_F(PostgresMapStoreTest, RefusesADatabaseOfANewerSchema) {
+  ASSERT_NE(Open(), nullptr);
+  ASSERT_NE(Open(), nullptr);
+  {
+    absl::StatusOr<std::unique_ptr<pg::Connection>> conn = pg::Connection::Open(options_.uri(), {});
+    ASSERT_THAT(conn, IsOk());
+    ASSERT_THAT((*conn)->Exec("UPDATE ratslam_schema SET version = 99"), IsOk());
+  }
+  EXPECT_THAT(OpenPostgresMapStore(options_),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("newer than this build")));
+}
+
+}  // namespace
+}  // namespace ratslam::storage
