@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Builds everything and runs the whole test suite (GoogleTest through CTest; the viewer's
 # test in headless Chromium, scripts/debian-packages-browser.txt; ROS 1 bags written with
-# python3-rosbag, scripts/debian-packages-ros.txt), then the same
+# python3-rosbag, scripts/debian-packages-ros.txt; the PostgreSQL store against a private
+# server, scripts/debian-packages-postgres.txt), then the same
 # suite under AddressSanitizer and UndefinedBehaviorSanitizer with the fuzz targets, then
 # the server tests under ThreadSanitizer (scripts/sanitize.sh; RATSLAM_SANITIZERS=0 skips
 # both, which take about 20 minutes on 2 cores), then the Docker image, built and run with
@@ -11,9 +12,9 @@
 # ../shared/data beside the checkout.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-# The browser and ROS 1 first: the build's configure step registers the viewer's test and
+# The browser, ROS 1 and PostgreSQL first: the build's configure step registers the viewer's test and
 # builds bag reading where they are.
-"$root/scripts/install-deps.sh" debian-packages-browser.txt debian-packages-ros.txt
+"$root/scripts/install-deps.sh" debian-packages-browser.txt debian-packages-ros.txt debian-packages-postgres.txt
 "$root/scripts/build.sh"
 (cd "$root/build" && ctest --output-on-failure --parallel "$(nproc)" "$@")
 if [ "${RATSLAM_SANITIZERS:-1}" != 0 ]; then

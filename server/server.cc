@@ -109,8 +109,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   RATSLAM_ASSIGN_OR_RETURN(AccessTokens tokens, ReadAccessTokens(config));
   storage::OpenOptions store_options;
   store_options.store = config.store();
-  RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<storage::MapStore> store,
-                           storage::OpenMapStore(config.db(), store_options));
+  RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<storage::MapStore> store, storage::OpenMapStore(config.db(), store_options));
   // Their processes are gone: a session still open in the database did not end cleanly.
   RATSLAM_RETURN_IF_ERROR(store->EndAbandonedSessions().status());
 

@@ -47,7 +47,7 @@ class MapDelta {
   uint32_t first_link() const { return links_; }
   std::optional<Provenance> template_from(uint32_t id) const;
   std::optional<Provenance> experience_from(uint32_t id) const;
-  std::span<const uint32_t> moved() const { return moved_; }     // pose changed
+  std::span<const uint32_t> moved() const { return moved_; }        // pose changed
   std::span<const uint32_t> resolved() const { return resolved_; }  // solved pose changed
   // The adaptive thresholds' state to write (serialized), or null when unchanged.
   const std::string* adaptive() const { return adaptive_changed_ ? &adaptive_buffer_ : nullptr; }

@@ -151,14 +151,20 @@ absl::StatusOr<std::unique_ptr<Connection>> Connection::Open(const std::string& 
   const std::string idle = absl::StrCat(std::max<int64_t>(1, dead_s / 2));
   const std::string interval = absl::StrCat(std::max<int64_t>(1, dead_s / 4));
   const std::string user_timeout = absl::StrCat(dead_s * 1000);
-  const std::string pg_options =
-      absl::StrCat("-c synchronous_commit=on -c statement_timeout=",
-                   absl::ToInt64Milliseconds(options.statement_timeout), " -c TimeZone=UTC");
-  const char* keys[] = {"dbname",    "connect_timeout",    "keepalives", "keepalives_idle", "keepalives_interval",
-                        "keepalives_count", "tcp_user_timeout", "options", "application_name", nullptr};
-  const char* values[] = {uri.c_str(),   connect_timeout.c_str(), "1",
-                          idle.c_str(),  interval.c_str(),        "2",
-                          user_timeout.c_str(), pg_options.c_str(), options.application_name.c_str(), nullptr};
+  const std::string pg_options = absl::StrCat("-c synchronous_commit=on -c statement_timeout=",
+                                              absl::ToInt64Milliseconds(options.statement_timeout), " -c TimeZone=UTC");
+  const char* keys[] = {"dbname",           "connect_timeout",  "keepalives", "keepalives_idle",  "keepalives_interval",
+                        "keepalives_count", "tcp_user_timeout", "options",    "application_name", nullptr};
+  const char* values[] = {uri.c_str(),
+                          connect_timeout.c_str(),
+                          "1",
+                          idle.c_str(),
+                          interval.c_str(),
+                          "2",
+                          user_timeout.c_str(),
+                          pg_options.c_str(),
+                          options.application_name.c_str(),
+                          nullptr};
   PGconn* conn = PQconnectdbParams(keys, values, /*expand_dbname=*/1);
   if (conn == nullptr) return absl::ResourceExhaustedError("libpq could not allocate a connection");
   if (PQstatus(conn) != CONNECTION_OK) {
@@ -168,7 +174,8 @@ absl::StatusOr<std::unique_ptr<Connection>> Connection::Open(const std::string& 
   }
   // Notices (a NOTICE for "IF NOT EXISTS" on an existing table) are not errors: keep them
   // off stderr.
-  PQsetNoticeProcessor(conn, [](void*, const char*) {}, nullptr);
+  PQsetNoticeProcessor(
+      conn, [](void*, const char*) {}, nullptr);
   return std::unique_ptr<Connection>(new Connection(conn));
 }
 

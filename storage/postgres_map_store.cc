@@ -305,7 +305,8 @@ absl::Status Migrate(Connection& conn) {
   RATSLAM_ASSIGN_OR_RETURN(pg::Transaction txn, pg::Transaction::Begin(conn));
   RATSLAM_RETURN_IF_ERROR(conn.Query(absl::StrCat("SELECT pg_advisory_xact_lock(", kMigrationLock, ")")).status());
   RATSLAM_RETURN_IF_ERROR(conn.Exec("CREATE TABLE IF NOT EXISTS ratslam_schema (version integer NOT NULL)"));
-  RATSLAM_ASSIGN_OR_RETURN(const int64_t version, conn.QueryInt("SELECT coalesce(max(version), 0) FROM ratslam_schema"));
+  RATSLAM_ASSIGN_OR_RETURN(const int64_t version,
+                           conn.QueryInt("SELECT coalesce(max(version), 0) FROM ratslam_schema"));
   if (version > kPostgresSchemaVersion) {
     return absl::FailedPreconditionError(absl::StrCat("the database has schema version ", version,
                                                       ", newer than this build's ", kPostgresSchemaVersion,
@@ -351,7 +352,7 @@ class PostgresMapWriter final : public MapWriter {
   const int64_t map_id_;
   const int64_t epoch_;  // the lease's fencing token
   MapDelta delta_;
-  Params params_;           // reused by every statement
+  Params params_;             // reused by every statement
   std::string state_buffer_;  // an agent state, serialized
 };
 
@@ -393,7 +394,8 @@ class PostgresMapStore final : public MapStore {
                          "IS NOT NULL), 0)"));
       if (version != kPostgresSchemaVersion) {
         return absl::FailedPreconditionError(absl::StrCat("the database has schema version ", version, ", not ",
-                                                          kPostgresSchemaVersion, ", which a read-only open cannot change"));
+                                                          kPostgresSchemaVersion,
+                                                          ", which a read-only open cannot change"));
       }
       return absl::OkStatus();
     }
@@ -484,8 +486,8 @@ class PostgresMapStore final : public MapStore {
     Params p;
     p.Int(map_id);
     for (size_t i = 0; i < tables.size(); ++i) {
-      RATSLAM_ASSIGN_OR_RETURN(counts[i],
-                               conn->QueryInt(absl::StrCat("SELECT count(*) FROM ", tables[i], " WHERE map_id = $1"), p));
+      RATSLAM_ASSIGN_OR_RETURN(
+          counts[i], conn->QueryInt(absl::StrCat("SELECT count(*) FROM ", tables[i], " WHERE map_id = $1"), p));
     }
     if (counts[0] != int64_t{map.templates().size()} || counts[1] != int64_t{map.graph().size()} ||
         counts[2] != static_cast<int64_t>(map.graph().links().size())) {
@@ -505,9 +507,10 @@ class PostgresMapStore final : public MapStore {
     if (taken.rows() == 0) {
       p.Clear();
       p.Int(map_id);
-      RATSLAM_ASSIGN_OR_RETURN(Result holder, conn->Query("SELECT writer, to_char(writer_expires_at AT TIME ZONE 'UTC', "
-                                                          "'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"') FROM maps WHERE id = $1",
-                                                          p));
+      RATSLAM_ASSIGN_OR_RETURN(Result holder,
+                               conn->Query("SELECT writer, to_char(writer_expires_at AT TIME ZONE 'UTC', "
+                                           "'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"') FROM maps WHERE id = $1",
+                                           p));
       return absl::FailedPreconditionError(
           absl::StrCat("map '", name, "' already has a writer (",
                        holder.rows() == 1 && !holder.IsNull(0, 0) ? holder.Text(0, 0) : "?", ", its lease runs to ",
@@ -698,8 +701,8 @@ class PostgresMapStore final : public MapStore {
               ? AdaptiveThresholds::FromProto(options.local_view(), state)
               : absl::StatusOr<AdaptiveThresholds>(absl::InvalidArgumentError("it does not parse"));
       if (!adaptive.ok()) {
-        return absl::DataLossError(absl::StrCat("the adaptive threshold state of map '", map,
-                                                "' is damaged: ", adaptive.status().message()));
+        return absl::DataLossError(
+            absl::StrCat("the adaptive threshold state of map '", map, "' is damaged: ", adaptive.status().message()));
       }
       stats.thresholds = adaptive->thresholds();
       stats.threshold_samples = adaptive->samples();
@@ -756,17 +759,16 @@ class PostgresMapStore final : public MapStore {
     p.Int(map_id);
     // Children before parents, so that every foreign key holds after each statement.
     for (const char* table : {"links", "experiences", "templates", "agent_states", "sessions", "maps"}) {
-      RATSLAM_RETURN_IF_ERROR(
-          conn.Query(absl::StrCat("DELETE FROM ", table, " WHERE ",
-                                  absl::string_view(table) == "maps" ? "id" : "map_id", " = $1"),
-                     p)
-              .status());
+      RATSLAM_RETURN_IF_ERROR(conn.Query(absl::StrCat("DELETE FROM ", table, " WHERE ",
+                                                      absl::string_view(table) == "maps" ? "id" : "map_id", " = $1"),
+                                         p)
+                                  .status());
     }
     return absl::OkStatus();
   }
 
-  static absl::Status SaveAgentState(Connection& conn, int64_t map_id, uint32_t session_id,
-                                     const v1::AgentState& state, std::string& buffer) {
+  static absl::Status SaveAgentState(Connection& conn, int64_t map_id, uint32_t session_id, const v1::AgentState& state,
+                                     std::string& buffer) {
     Params p;
     p.Int(map_id).Int(session_id).Int(static_cast<int64_t>(state.frames()));
     RATSLAM_ASSIGN_OR_RETURN(Result updated,
@@ -791,9 +793,10 @@ class PostgresMapStore final : public MapStore {
     Params p;
     p.Text(name_).Int(absl::ToInt64Milliseconds(lease_));
     return conn
-        .Query("INSERT INTO replicas (name, expires_at) VALUES ($1, now() + $2 * interval '1 millisecond') ON "
-               "CONFLICT (name) DO UPDATE SET expires_at = excluded.expires_at",
-               p)
+        .Query(
+            "INSERT INTO replicas (name, expires_at) VALUES ($1, now() + $2 * interval '1 millisecond') ON "
+            "CONFLICT (name) DO UPDATE SET expires_at = excluded.expires_at",
+            p)
         .status();
   }
 
@@ -815,8 +818,7 @@ class PostgresMapStore final : public MapStore {
     RATSLAM_RETURN_IF_ERROR(Register(*conn));
     Params p;
     p.Text(name_).Int(absl::ToInt64Milliseconds(lease_));
-    return conn
-        ->Query("UPDATE maps SET writer_expires_at = now() + $2 * interval '1 millisecond' WHERE writer = $1", p)
+    return conn->Query("UPDATE maps SET writer_expires_at = now() + $2 * interval '1 millisecond' WHERE writer = $1", p)
         .status();
   }
 
@@ -825,8 +827,8 @@ class PostgresMapStore final : public MapStore {
     if (!conn.ok()) return;  // the lease passes by itself
     Params p;
     p.Int(map_id).Int(epoch);
-    (void)(*conn)->Query(
-        "UPDATE maps SET writer = NULL, writer_expires_at = NULL WHERE id = $1 AND writer_epoch = $2", p);
+    (void)(*conn)->Query("UPDATE maps SET writer = NULL, writer_expires_at = NULL WHERE id = $1 AND writer_epoch = $2",
+                         p);
   }
 
   const v1::PostgresqlOptions options_;
@@ -857,9 +859,8 @@ absl::Status PostgresMapWriter::Write(const Map& map, std::span<const SessionChe
   RATSLAM_ASSIGN_OR_RETURN(const int64_t epoch,
                            conn->QueryInt("SELECT writer_epoch FROM maps WHERE id = $1 FOR SHARE", params_));
   if (epoch != epoch_) {
-    return absl::AbortedError(absl::StrCat("this process lost its lease on map '", name_,
-                                           "' to another writer (epoch ", epoch, ", ours ", epoch_,
-                                           "); nothing of this commit was written"));
+    return absl::AbortedError(absl::StrCat("this process lost its lease on map '", name_, "' to another writer (epoch ",
+                                           epoch, ", ours ", epoch_, "); nothing of this commit was written"));
   }
   RATSLAM_RETURN_IF_ERROR(WriteRows(*conn, map, sessions));
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
@@ -933,8 +934,8 @@ absl::Status PostgresMapWriter::WriteRows(Connection& conn, const Map& map,
   if (const std::string* adaptive = delta_.adaptive()) {
     params_.Clear();
     params_.Int(map_id_).Bytes(*adaptive);
-    RATSLAM_RETURN_IF_ERROR(WithContext(run("UPDATE maps SET adaptive_thresholds = $2 WHERE id = $1"),
-                                        "storing the adaptive thresholds"));
+    RATSLAM_RETURN_IF_ERROR(
+        WithContext(run("UPDATE maps SET adaptive_thresholds = $2 WHERE id = $1"), "storing the adaptive thresholds"));
   }
   for (const SessionCheckpoint& session : sessions) {
     RATSLAM_RETURN_IF_ERROR(
@@ -1012,7 +1013,8 @@ absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMapIn(Connection& con
     snapshot.mutable_links()->Reserve(r.rows());
     for (int i = 0; i < r.rows(); ++i) {
       if (r.Int(i, 7) != i) {
-        return absl::DataLossError(absl::StrCat("link ids are not dense: ", r.Int(i, 7), " where ", i, " was expected"));
+        return absl::DataLossError(
+            absl::StrCat("link ids are not dense: ", r.Int(i, 7), " where ", i, " was expected"));
       }
       v1::LinkRecord* l = snapshot.add_links();
       l->set_from(static_cast<uint32_t>(r.Int(i, 0)));
@@ -1048,9 +1050,9 @@ void PostgresMapStore::CheckMap(Connection& conn, int64_t map_id, const std::str
   // Dense ids: as many rows as the largest id plus one (ids are unique per map).
   for (const auto& [table, first] : std::initializer_list<std::pair<const char*, int>>{
            {"templates", 0}, {"experiences", 0}, {"links", 0}, {"sessions", 1}}) {
-    const int64_t gaps = query(absl::StrCat("SELECT (count(*) != coalesce(max(id) + 1 - ", first, ", 0) OR ",
-                                            "coalesce(min(id), ", first, ") != ", first, ")::int FROM ", table,
-                                            " WHERE map_id = $1"));
+    const int64_t gaps =
+        query(absl::StrCat("SELECT (count(*) != coalesce(max(id) + 1 - ", first, ", 0) OR ", "coalesce(min(id), ",
+                           first, ") != ", first, ")::int FROM ", table, " WHERE map_id = $1"));
     if (gaps != 0) problem(absl::StrCat(table, " ids are not dense from ", first));
   }
   absl::StatusOr<Result> r = conn.Query("SELECT options FROM maps WHERE id = $1", p);
@@ -1129,11 +1131,12 @@ absl::Status PostgresMapStore::ExportMap(absl::string_view map, const std::strin
     Params p;
     p.Int(map_id);
     RATSLAM_ASSIGN_OR_RETURN(
-        Result m, conn->Query("SELECT name, created_at, updated_at, options, adaptive_thresholds FROM maps WHERE id = $1",
-                              p));
-    RATSLAM_ASSIGN_OR_RETURN(Statement insert_map,
-                             out.Prepare("INSERT INTO maps (name, created_at, updated_at, options, adaptive_thresholds) "
-                                         "VALUES (?1, ?2, ?3, ?4, ?5)"));
+        Result m,
+        conn->Query("SELECT name, created_at, updated_at, options, adaptive_thresholds FROM maps WHERE id = $1", p));
+    RATSLAM_ASSIGN_OR_RETURN(
+        Statement insert_map,
+        out.Prepare("INSERT INTO maps (name, created_at, updated_at, options, adaptive_thresholds) "
+                    "VALUES (?1, ?2, ?3, ?4, ?5)"));
     insert_map.Bind(1, m.Bytes(0, 0)).Bind(2, m.Bytes(0, 1)).Bind(3, m.Bytes(0, 2)).BindBlob(4, m.Bytes(0, 3));
     if (m.IsNull(0, 4)) {
       insert_map.BindNull(5);
@@ -1144,9 +1147,9 @@ absl::Status PostgresMapStore::ExportMap(absl::string_view map, const std::strin
     const int64_t out_id = out.last_insert_rowid();
     for (const Table& table : MapTables()) {
       const std::string columns = ColumnList(table);
-      RATSLAM_ASSIGN_OR_RETURN(Result rows, conn->Query(absl::StrCat("SELECT ", columns, " FROM ", table.name,
-                                                                     " WHERE map_id = $1 ORDER BY 1"),
-                                                        p));
+      RATSLAM_ASSIGN_OR_RETURN(
+          Result rows,
+          conn->Query(absl::StrCat("SELECT ", columns, " FROM ", table.name, " WHERE map_id = $1 ORDER BY 1"), p));
       std::string placeholders = "?1";
       for (size_t c = 0; c < table.columns.size(); ++c) absl::StrAppend(&placeholders, ", ?", c + 2);
       RATSLAM_ASSIGN_OR_RETURN(Statement insert, out.Prepare(absl::StrCat("INSERT INTO ", table.name, " (map_id, ",
@@ -1233,8 +1236,8 @@ absl::StatusOr<MapInfo> PostgresMapStore::ImportMap(const std::string& path, con
     }
     RATSLAM_RETURN_IF_ERROR(DeleteRows(*conn, existing.Int(0, 0)));
   }
-  RATSLAM_ASSIGN_OR_RETURN(Statement m,
-                           in.Prepare("SELECT id, name, created_at, updated_at, options, adaptive_thresholds FROM maps"));
+  RATSLAM_ASSIGN_OR_RETURN(
+      Statement m, in.Prepare("SELECT id, name, created_at, updated_at, options, adaptive_thresholds FROM maps"));
   RATSLAM_ASSIGN_OR_RETURN(const bool found, m.Step());
   if (!found) return absl::InternalError("the checked copy holds no map");
   const int64_t in_id = m.Int(0);
@@ -1248,9 +1251,10 @@ absl::StatusOr<MapInfo> PostgresMapStore::ImportMap(const std::string& path, con
     p.Bytes(m.Blob(5));
   }
   RATSLAM_ASSIGN_OR_RETURN(
-      Result inserted, conn->Query("INSERT INTO maps (name, created_at, updated_at, options, adaptive_thresholds) VALUES "
-                                   "($1, $2, $3, $4, $5::bytea) RETURNING name, created_at, updated_at, options, id",
-                                   p));
+      Result inserted,
+      conn->Query("INSERT INTO maps (name, created_at, updated_at, options, adaptive_thresholds) VALUES "
+                  "($1, $2, $3, $4, $5::bytea) RETURNING name, created_at, updated_at, options, id",
+                  p));
   m.Reset();
   const int64_t map_id = inserted.Int(0, 4);
   for (const Table& table : MapTables()) {
@@ -1331,8 +1335,8 @@ absl::StatusOr<std::unique_ptr<MapStore>> OpenPostgresMapStore(const v1::Postgre
   // A connection to a server that vanished is given up within the lease: by then the
   // maps it wrote may belong to another process anyway.
   connect.dead_peer_timeout = absl::Milliseconds(options.writer_lease_ms());
-  auto store = std::make_unique<PostgresMapStore>(options, name.empty() ? RandomName() : name, read_only,
-                                                  std::move(connect));
+  auto store =
+      std::make_unique<PostgresMapStore>(options, name.empty() ? RandomName() : name, read_only, std::move(connect));
   RATSLAM_RETURN_IF_ERROR(store->Start());
   return std::unique_ptr<MapStore>(std::move(store));
 }

@@ -68,6 +68,8 @@ ratslam_test(storage_tests
   storage/sqlite_map_store_test.cc
 )
 target_link_libraries(storage_tests PRIVATE ratslam_store_test_util)
+target_compile_definitions(storage_tests PRIVATE RATSLAM_MAP_BINARY="$<TARGET_FILE:ratslam-map>")
+add_dependencies(storage_tests ratslam-map)
 
 # The part of gRPC's reflection protocol the server tests speak.
 add_subdirectory(proto)

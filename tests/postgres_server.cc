@@ -6,8 +6,8 @@
 #include <unistd.h>
 
 #include <cstdlib>
-#include <iostream>
 #include <filesystem>
+#include <iostream>
 #include <system_error>
 
 #include "absl/strings/str_cat.h"
@@ -86,8 +86,8 @@ absl::StatusOr<std::unique_ptr<PostgresServer>> PostgresServer::Start() {
 
 PostgresServer::~PostgresServer() {
   if (running_) {
-    (void)Run(absl::StrCat(Quote(bindir_ + "/pg_ctl"), " stop -m immediate -D ", Quote(dir_ + "/data"),
-                           " > /dev/null 2>&1"));
+    (void)Run(
+        absl::StrCat(Quote(bindir_ + "/pg_ctl"), " stop -m immediate -D ", Quote(dir_ + "/data"), " > /dev/null 2>&1"));
   }
   std::error_code ec;
   if (!dir_.empty()) fs::remove_all(dir_, ec);
@@ -102,18 +102,18 @@ absl::Status PostgresServer::Run(const std::string& command) const {
 }
 
 absl::Status PostgresServer::Stop() {
-  absl::Status s = Run(absl::StrCat(Quote(bindir_ + "/pg_ctl"), " stop -w -m fast -D ", Quote(dir_ + "/data"),
-                                    " >> ", Quote(dir_ + "/pg_ctl.log"), " 2>&1"));
+  absl::Status s = Run(absl::StrCat(Quote(bindir_ + "/pg_ctl"), " stop -w -m fast -D ", Quote(dir_ + "/data"), " >> ",
+                                    Quote(dir_ + "/pg_ctl.log"), " 2>&1"));
   if (s.ok()) running_ = false;
   return s;
 }
 
 absl::Status PostgresServer::StartAgain() {
-  const std::string options = absl::StrCat("-p ", port_, " -k ", dir_,
-                                           " -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200");
-  absl::Status s = Run(absl::StrCat(Quote(bindir_ + "/pg_ctl"), " start -w -t 60 -D ", Quote(dir_ + "/data"), " -o ",
-                                    Quote(options), " -l ", Quote(dir_ + "/server.log"), " >> ",
-                                    Quote(dir_ + "/pg_ctl.log"), " 2>&1"));
+  const std::string options =
+      absl::StrCat("-p ", port_, " -k ", dir_, " -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200");
+  absl::Status s =
+      Run(absl::StrCat(Quote(bindir_ + "/pg_ctl"), " start -w -t 60 -D ", Quote(dir_ + "/data"), " -o ", Quote(options),
+                       " -l ", Quote(dir_ + "/server.log"), " >> ", Quote(dir_ + "/pg_ctl.log"), " 2>&1"));
   if (s.ok()) running_ = true;
   return s;
 }

@@ -147,6 +147,45 @@ TEST_F(ServerTest, TwoClientsMapOneAdaptiveMapTogether) {
   EXPECT_NE(stats->create_threshold(), ConfiguredThresholds(info->options().local_view()).create);
 }
 
+// The same server over PostgreSQL (store.postgresql): a mapping session gives exactly the
+// offline engine's results, and a server started afresh on the same database resumes it
+// where it stopped, so the whole loop still matches offline.
+TEST_F(ServerTest, MapsInPostgresqlAndResumesInANewServer) {
+  if (!storage::testing::StoreAvailable(storage::testing::StoreKind::kPostgres)) {
+    GTEST_SKIP() << "PostgreSQL is not installed";
+  }
+  *config_.mutable_store()->mutable_postgresql() = storage::testing::NewPostgresDatabase();
+  StartServer();
+  ASSERT_THAT(client_->CreateMap("pg", LoopOptions()), IsOk());
+  const size_t lap = LoopFrames().size() / 2;
+  {
+    auto session = client_->OpenSession(Open("pg", "robot"));
+    ASSERT_THAT(session, IsOk());
+    const std::vector<v1::PoseUpdate> replies = StreamFrames(**session, 0, lap);
+    ASSERT_EQ(replies.size(), lap);
+    for (size_t i = 0; i < lap; ++i) ExpectSameAsOffline(replies[i], i);
+  }
+  client_.reset();
+  server_.reset();
+  StartServer();
+  auto resumed = client_->OpenSession(Open("pg", "robot", v1::OpenSession::MODE_MAPPING, /*resume=*/true));
+  ASSERT_THAT(resumed, IsOk());
+  const std::vector<v1::PoseUpdate> rest = StreamFrames(**resumed, lap, LoopFrames().size());
+  ASSERT_EQ(rest.size(), LoopFrames().size() - lap);
+  for (size_t i = 0; i < rest.size(); ++i) ExpectSameAsOffline(rest[i], lap + i);
+  absl::StatusOr<v1::MapStats> stats = client_->GetMapStats("pg");
+  ASSERT_THAT(stats, IsOk());
+  uint32_t landmarks = 0;
+  for (const FrameResult& r : OfflineResults()) {
+    if (r.new_template) landmarks = std::max(landmarks, *r.new_template + 1);
+  }
+  EXPECT_EQ(stats->landmarks(), landmarks);
+  EXPECT_EQ(stats->sessions(), 2u);
+  absl::StatusOr<std::vector<v1::MapInfo>> maps = client_->ListMaps();
+  ASSERT_THAT(maps, IsOk());
+  ASSERT_EQ(maps->size(), 1u);
+}
+
 TEST_F(ServerTest, TwoClientsShareOneMap) {
   StartServer();
   ASSERT_TRUE(client_->CreateMap("shared", LoopOptions()).ok());

@@ -132,7 +132,8 @@ TEST_P(MapStoreContractTest, SessionsResumeTheLatestStateOfTheSameClientModeAndA
   EXPECT_FALSE((*sessions)[3].write_access);
 }
 
-INSTANTIATE_TEST_SUITE_P(Stores, MapStoreContractTest, ::testing::Values(StoreKind::kSqlite, StoreKind::kMemory, StoreKind::kPostgres),
+INSTANTIATE_TEST_SUITE_P(Stores, MapStoreContractTest,
+                         ::testing::Values(StoreKind::kSqlite, StoreKind::kMemory, StoreKind::kPostgres),
                          testing::StoreKindName);
 
 // What a store keeps, as a load, the sessions and the statistics give it back.

@@ -10,7 +10,10 @@
 #include <filesystem>
 #include <fstream>
 #include <thread>
+#include <tuple>
+#include <utility>
 
+#include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/live_map.h"
@@ -171,8 +174,7 @@ TEST_F(PostgresMapStoreTest, OneWriterPerMapAcrossProcesses) {
   ASSERT_THAT(writer, IsOk());
   // Held, and renewed while its process lives: past several lease times, still held.
   for (int i = 0; i < 3; ++i) {
-    EXPECT_THAT(b->OpenWriter("loop", empty),
-                StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("replica-a")));
+    EXPECT_THAT(b->OpenWriter("loop", empty), StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("replica-a")));
     EXPECT_THAT(b->DeleteMap("loop"), StatusIs(absl::StatusCode::kFailedPrecondition));
     std::this_thread::sleep_for(std::chrono::milliseconds(options_.writer_lease_ms()));
   }
@@ -293,6 +295,50 @@ TEST_F(PostgresMapStoreTest, BadOptionsAndUnreachableServersAreClearErrors) {
   EXPECT_TRUE(IsPostgresUri("postgresql://h/db"));
   EXPECT_TRUE(IsPostgresUri("postgres://h/db"));
   EXPECT_FALSE(IsPostgresUri("maps.db"));
+}
+
+// Runs `command`, returning its exit status and its standard output.
+std::pair<int, std::string> RunCommand(const std::string& command) {
+  std::string out;
+  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
+  if (pipe == nullptr) return {-1, out};
+  char buffer[4096];
+  for (size_t n; (n = fread(buffer, 1, sizeof buffer, pipe)) > 0;) out.append(buffer, n);
+  const int status = pclose(pipe);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
+
+// ratslam-map works on either store: --db takes a postgresql:// URI.
+TEST_F(PostgresMapStoreTest, RatslamMapWorksOnPostgresql) {
+  {
+    auto store = Open();
+    MapLoop(*store, "loop", 200);
+  }
+  const std::string map = absl::StrCat(RATSLAM_MAP_BINARY, " --db '", options_.uri(), "' ");
+  auto [status, out] = RunCommand(map + "list");
+  EXPECT_EQ(status, 0) << out;
+  EXPECT_THAT(out, HasSubstr("loop"));
+  std::tie(status, out) = RunCommand(map + "info loop");
+  EXPECT_EQ(status, 0) << out;
+  EXPECT_THAT(out, HasSubstr("sessions      1, 0 open"));
+  std::tie(status, out) = RunCommand(map + "check");
+  EXPECT_EQ(status, 0) << out;
+  const std::string file = Path("loop.db");
+  std::tie(status, out) = RunCommand(map + "export loop " + file);
+  ASSERT_EQ(status, 0) << out;
+  std::tie(status, out) = RunCommand(absl::StrCat(RATSLAM_MAP_BINARY, " --db ", file, " check"));
+  EXPECT_EQ(status, 0) << out;
+  std::tie(status, out) = RunCommand(map + "import " + file + " --as copy");
+  EXPECT_EQ(status, 0) << out;
+  std::tie(status, out) = RunCommand(map + "delete loop");
+  EXPECT_EQ(status, 0) << out;
+  std::tie(status, out) = RunCommand(map + "list");
+  EXPECT_THAT(out, HasSubstr("copy"));
+  EXPECT_THAT(out, Not(HasSubstr("loop ")));
+  std::tie(status, out) =
+      RunCommand(absl::StrCat(RATSLAM_MAP_BINARY, " --db postgresql://nobody@127.0.0.1:1/none list"));
+  EXPECT_EQ(status, 2) << out;
+  EXPECT_THAT(out, HasSubstr("cannot connect to PostgreSQL"));
 }
 
 // A store opened again on a database it created migrates nothing; one of a newer schema
