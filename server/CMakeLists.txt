@@ -18,6 +18,7 @@ add_library(ratslam_server
   auth.cc
   config.cc
   executor.cc
+  forwarded_session.cc
   frames.cc
   handlers/graph.cc
   handlers/localize.cc

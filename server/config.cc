@@ -32,6 +32,15 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
     return absl::InvalidArgumentError(absl::StrCat("default_options.", s.message()));
   }
   RATSLAM_RETURN_IF_ERROR(storage::ValidateStoreOptions(config.store()));
+  if (config.store().has_postgresql() && !config.has_advertise_address()) {
+    const std::string host = listen.substr(0, colon);
+    if (host == "0.0.0.0" || host == "[::]" || host == "::") {
+      return absl::InvalidArgumentError(
+          absl::StrCat("listening on ", listen,
+                       " with maps in PostgreSQL: set advertise_address to the HOST:PORT where the other "
+                       "servers reach this one"));
+    }
+  }
   const ServerConfig::Limits& l = config.limits();
   if (l.max_message_bytes() < 1024) return absl::InvalidArgumentError("limits.max_message_bytes must be at least 1024");
   if (l.max_sessions() == 0) return absl::InvalidArgumentError("limits.max_sessions must be at least 1");

@@ -126,6 +126,12 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
 
   std::unique_ptr<Server> server(new Server());
   server->context_ = std::make_unique<ServiceContext>(config, std::move(store), std::move(tokens), std::move(scratch));
+  if (config.tls().has_cert_file()) {
+    // The servers sharing a store share a certificate, which each trusts.
+    grpc::SslCredentialsOptions ssl;
+    RATSLAM_ASSIGN_OR_RETURN(ssl.pem_root_certs, ReadPem(config.tls().cert_file(), "certificate"));
+    server->context_->forward_credentials = grpc::SslCredentials(ssl);
+  }
   server->slam_ = std::make_unique<SlamServiceImpl>(*server->context_);
   server->maps_ = std::make_unique<MapServiceImpl>(*server->context_);
   server->credentials_ = std::move(credentials);
@@ -133,6 +139,8 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   RATSLAM_RETURN_IF_ERROR(server->Listen(config.listen()));
   const std::string host = config.listen().substr(0, config.listen().rfind(':'));
   server->address_ = absl::StrCat(host, ":", server->port());
+  // Servers sharing the store forward the streams of the maps this one writes to here.
+  server->context_->store->Advertise(config.has_advertise_address() ? config.advertise_address() : server->address_);
   server->watchdog_ = std::thread([s = server.get()] { s->Watch(); });
   if (config.has_http_listen()) {
     HttpGateway::Options http;

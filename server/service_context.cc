@@ -68,7 +68,7 @@ absl::Status ServiceContext::RoomForAnotherMap() const {
 }
 
 absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSession& open, Access access,
-                                                             std::shared_ptr<SessionSink> sink) {
+                                                             std::shared_ptr<SessionSink> sink, bool forwarded) {
   const bool mapping = open.mode() == v1::OpenSession::MODE_MAPPING;
   RATSLAM_RETURN_IF_ERROR(storage::ValidateMapName(open.map()));
   absl::StatusOr<storage::MapInfo> info = store->GetMap(open.map());
@@ -77,7 +77,18 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
     info = store->CreateMap(open.map(), config.default_options());
   }
   RATSLAM_RETURN_IF_ERROR(info.status());
-  RATSLAM_ASSIGN_OR_RETURN(std::shared_ptr<MapWorker> worker, registry.Acquire(open.map()));
+  absl::StatusOr<std::shared_ptr<MapWorker>> acquired = registry.Acquire(open.map());
+  if (!acquired.ok()) {
+    const std::optional<std::string> owner = storage::OwnerAddress(acquired.status());
+    if (!owner) return acquired.status();
+    if (forwarded) {
+      return absl::UnavailableError(absl::StrCat("map '", open.map(),
+                                                 "' is written by another server than the one that forwarded this "
+                                                 "stream (it moved meanwhile); reconnect and resume"));
+    }
+    return OpenedMapSession{nullptr, nullptr, *owner};
+  }
+  std::shared_ptr<MapWorker> worker = std::move(*acquired);
   absl::StatusOr<storage::OpenedSession> opened = store->OpenSession(
       open.map(), open.client_name(), mapping ? storage::SessionMode::kMapping : storage::SessionMode::kLocalization,
       open.resume(), access == Access::kWrite);
@@ -89,7 +100,7 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
   auto session = std::make_shared<WorkerSession>();
   session->opened = std::move(*opened);
   session->sink = std::move(sink);
-  return OpenedMapSession{std::move(session), std::move(worker)};
+  return OpenedMapSession{std::move(session), std::move(worker), {}};
 }
 
 void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker&)> work,

@@ -84,6 +84,9 @@ class OpenStream {
 struct OpenedMapSession {
   std::shared_ptr<WorkerSession> session;
   std::shared_ptr<MapWorker> worker;  // with one user for the session (MapRegistry::Release)
+  // Or, for a map another server writes (a shared store): that server's address, where
+  // the stream is to be forwarded; session and worker are then null.
+  std::string forward_to;
 };
 
 class ServiceContext {
@@ -106,9 +109,11 @@ class ServiceContext {
 
   // Opens a session as `open` asks, for a caller that `access` allows, with its replies to
   // `sink`: creates the map if asked and allowed, loads it, and opens the session in the
-  // store. Blocks (on the store and on loading): call it on the control executor.
+  // store. Blocks (on the store and on loading): call it on the control executor. A map
+  // that another server writes is not opened here: the result says where to forward the
+  // stream, unless it is `forwarded` already (Unavailable then: the owner changed).
   absl::StatusOr<OpenedMapSession> OpenSession(const v1::OpenSession& open, Access access,
-                                               std::shared_ptr<SessionSink> sink);
+                                               std::shared_ptr<SessionSink> sink, bool forwarded = false);
 
   // Runs `work` on the worker thread of `map`, with the map to itself between frames and
   // as committed, loading the map first (on the control executor) when it is not loaded;
@@ -142,6 +147,8 @@ class ServiceContext {
   const v1::ServerConfig config;
   const std::unique_ptr<storage::MapStore> store;
   const AccessTokens tokens;
+  // How this server reaches the others that share its store, to forward streams.
+  std::shared_ptr<grpc::ChannelCredentials> forward_credentials = grpc::InsecureChannelCredentials();
   WatchHub watch_hub;  // before the registry, which publishes to it
   MapRegistry registry;
   std::atomic<bool> draining{false};

@@ -1,6 +1,7 @@
 #include "storage/map_store.h"
 
 #include "absl/strings/ascii.h"
+#include "absl/strings/cord.h"
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -32,6 +33,12 @@ absl::Status ValidateMapName(absl::string_view name) {
     }
   }
   return absl::OkStatus();
+}
+
+std::optional<std::string> OwnerAddress(const absl::Status& status) {
+  const auto payload = status.GetPayload(kOwnerAddressPayload);
+  if (!payload || payload->empty()) return std::nullopt;
+  return std::string(*payload);
 }
 
 }  // namespace ratslam::storage

@@ -180,7 +180,17 @@ class MapStore {
 
   // Rebuilds the file without free pages and truncates the write-ahead log.
   virtual absl::Status Vacuum() = 0;
+
+  // For stores that several servers share: the address (HOST:PORT) where this process
+  // serves its maps, for the others to forward a map's calls to its writer (see
+  // OwnerAddress). The others ignore it.
+  virtual void Advertise(const std::string& address) { (void)address; }
 };
+
+// When OpenWriter fails because another process writes the map, a shared store says where
+// that process serves it: the status carries its advertised address as a payload.
+inline constexpr char kOwnerAddressPayload[] = "type.googleapis.com/ratslam.v1.OwnerAddress";
+std::optional<std::string> OwnerAddress(const absl::Status& status);
 
 // "812 B", "40.2 KiB", "85.7 MiB": sizes for people.
 std::string FormatBytes(uint64_t bytes);

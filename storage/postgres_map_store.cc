@@ -139,7 +139,13 @@ CREATE INDEX links_from ON links (map_id, from_id);
 CREATE INDEX links_to ON links (map_id, to_id);
 )sql";
 
-constexpr std::array<absl::string_view, 1> kMigrations = {kVersion1};
+// Version 2: each process advertises where it serves the maps it writes, so that the
+// others can forward those maps' calls to it.
+constexpr absl::string_view kVersion2 = R"sql(
+ALTER TABLE replicas ADD COLUMN address text;
+)sql";
+
+constexpr std::array<absl::string_view, 2> kMigrations = {kVersion1, kVersion2};
 constexpr int kPostgresSchemaVersion = static_cast<int>(kMigrations.size());
 
 // The columns a map's rows hold besides map_id, in both stores, in an order that keeps
@@ -507,14 +513,21 @@ class PostgresMapStore final : public MapStore {
     if (taken.rows() == 0) {
       p.Clear();
       p.Int(map_id);
-      RATSLAM_ASSIGN_OR_RETURN(Result holder,
-                               conn->Query("SELECT writer, to_char(writer_expires_at AT TIME ZONE 'UTC', "
-                                           "'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"') FROM maps WHERE id = $1",
-                                           p));
-      return absl::FailedPreconditionError(
-          absl::StrCat("map '", name, "' already has a writer (",
-                       holder.rows() == 1 && !holder.IsNull(0, 0) ? holder.Text(0, 0) : "?", ", its lease runs to ",
-                       holder.rows() == 1 && !holder.IsNull(0, 1) ? holder.Text(0, 1) : "?", ")"));
+      RATSLAM_ASSIGN_OR_RETURN(
+          Result holder,
+          conn->Query("SELECT m.writer, to_char(m.writer_expires_at AT TIME ZONE 'UTC', "
+                      "'YYYY-MM-DD\"T\"HH24:MI:SS.MS\"Z\"'), r.address FROM maps m LEFT JOIN replicas r ON r.name = "
+                      "m.writer AND r.expires_at > now() WHERE m.id = $1",
+                      p));
+      const bool known = holder.rows() == 1;
+      absl::Status held = absl::FailedPreconditionError(absl::StrCat(
+          "map '", name, "' already has a writer (", known && !holder.IsNull(0, 0) ? holder.Text(0, 0) : "?",
+          ", its lease runs to ", known && !holder.IsNull(0, 1) ? holder.Text(0, 1) : "?", ")"));
+      // Another process's, serving it where it advertised: calls for the map go there.
+      if (known && !holder.IsNull(0, 2) && holder.Text(0, 0) != name_) {
+        held.SetPayload(kOwnerAddressPayload, absl::Cord(holder.Text(0, 2)));
+      }
+      return held;
     }
     const int64_t epoch = taken.Int(0, 0);
     RATSLAM_RETURN_IF_ERROR(txn.Commit());
@@ -715,6 +728,14 @@ class PostgresMapStore final : public MapStore {
   absl::StatusOr<MapInfo> ImportMap(const std::string& path, const ImportOptions& options) override;
   absl::StatusOr<CheckReport> Check() override;
 
+  void Advertise(const std::string& address) override {
+    {
+      MutexLock lock(&mu_);
+      address_ = address;
+    }
+    (void)Renew();  // the renewer retries
+  }
+
   // PostgreSQL reclaims space itself (autovacuum); an explicit VACUUM of the map tables.
   absl::Status Vacuum() override {
     RATSLAM_RETURN_IF_ERROR(RequireWritable());
@@ -790,12 +811,23 @@ class PostgresMapStore final : public MapStore {
   void CheckMap(Connection& conn, int64_t map_id, const std::string& name, CheckReport& report);
 
   absl::Status Register(Connection& conn) {
+    std::string address;
+    {
+      MutexLock lock(&mu_);
+      address = address_;
+    }
     Params p;
     p.Text(name_).Int(absl::ToInt64Milliseconds(lease_));
+    if (address.empty()) {
+      p.Null();
+    } else {
+      p.Text(address);
+    }
     return conn
         .Query(
-            "INSERT INTO replicas (name, expires_at) VALUES ($1, now() + $2 * interval '1 millisecond') ON "
-            "CONFLICT (name) DO UPDATE SET expires_at = excluded.expires_at",
+            "INSERT INTO replicas (name, expires_at, address) VALUES ($1, now() + $2 * interval '1 millisecond', "
+            "$3::text) ON CONFLICT (name) DO UPDATE SET expires_at = excluded.expires_at, address = "
+            "excluded.address",
             p)
         .status();
   }
@@ -839,6 +871,7 @@ class PostgresMapStore final : public MapStore {
   Mutex mu_;
   CondVar stop_cv_;
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::string address_ ABSL_GUARDED_BY(mu_);  // advertised, HOST:PORT
   std::thread renewer_;
 };
 

@@ -12,6 +12,7 @@
 #include "common/check.h"
 #include "common/field_error.h"
 #include "common/mutex.h"
+#include "server/forwarded_session.h"
 #include "server/frames.h"
 #include "server/reactor.h"
 #include "server/status.h"
@@ -171,6 +172,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     {
       MutexLock lock(&mu_);
       session_.reset();
+      remote_.reset();
       worker = std::move(worker_);
       // A session the worker ended on its own drops the frames queued behind the end, and
       // their replies never come: none is in flight any more, so an idle stream is ended.
@@ -320,8 +322,12 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       return;
     }
     last_seq_ = frame.seq();
-    RATSLAM_CHECK(worker_ != nullptr);
     ++in_flight_;
+    if (remote_) {
+      remote_->Submit(std::move(*request_.mutable_frame()));
+      return;
+    }
+    RATSLAM_CHECK(worker_ != nullptr);
     worker_->Submit(session_, std::move(*request_.mutable_frame()));
   }
 
@@ -346,7 +352,10 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     phase_ = Phase::kOpening;
     ++pins_;  // Opened gives it back
     // On the control thread, which may load the map from disk.
-    context_.control.Post([this, open] { Opened(open, context_.OpenSession(open, access_, link_)); });
+    const auto& metadata = call_->client_metadata();
+    const bool forwarded = metadata.find(kForwardedMetadata) != metadata.end();
+    context_.control.Post(
+        [this, open, forwarded] { Opened(open, context_.OpenSession(open, access_, link_, forwarded)); });
   }
 
   void Opened(const v1::OpenSession& open, absl::StatusOr<OpenedMapSession> result) ABSL_LOCKS_EXCLUDED(mu_) {
@@ -358,6 +367,11 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
         MutexLock lock(&mu_);
         EndLocked(WithFieldPrefix(result.status(), "open."));
       }
+      Unpin();
+      return;
+    }
+    if (!result->forward_to.empty()) {
+      ForwardTo(open, result->forward_to);
       Unpin();
       return;
     }
@@ -385,6 +399,28 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     Unpin();
   }
 
+  // The map is written by the server at `owner`: the session goes on there, with the
+  // client's token, and its replies come back through the link as a worker's would.
+  void ForwardTo(const v1::OpenSession& open, const std::string& owner) ABSL_LOCKS_EXCLUDED(mu_) {
+    std::vector<std::pair<std::string, std::string>> metadata;
+    for (const auto& [key, value] : call_->client_metadata()) {
+      if (key == "authorization")
+        metadata.emplace_back(std::string(key.data(), key.size()), std::string(value.data(), value.size()));
+    }
+    spdlog::info("map '{}': the stream of '{}' is forwarded to {}, which writes the map", open.map(),
+                 ForLog(open.client_name()), owner);
+    MutexLock lock(&mu_);
+    remote_ = ForwardedSession::Start(owner, context_.forward_credentials, open, std::move(metadata), link_);
+    phase_ = Phase::kOpen;
+    last_heard_ = std::chrono::steady_clock::now();
+    if (client_ != Client::kSending) {
+      CloseSessionLocked(absl::CancelledError("the client went away"),
+                         client_ != Client::kGone && !call_->IsCancelled());
+    } else if (context_.draining) {
+      DrainLocked();
+    }
+  }
+
   void ClientGoneLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     client_ = Client::kGone;
     // The reply being written stays until its OnWriteDone: gRPC may still read it.
@@ -407,8 +443,12 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
 
   // Asks the worker to end the session after its queued frames; its Ended follows.
   void CloseSessionLocked(const absl::Status& status, bool cleanly) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
-    RATSLAM_CHECK(phase_ == Phase::kOpen && session_ != nullptr && worker_ != nullptr);
+    RATSLAM_CHECK(phase_ == Phase::kOpen && (remote_ != nullptr || (session_ != nullptr && worker_ != nullptr)));
     phase_ = Phase::kClosing;
+    if (remote_) {
+      remote_->Close(status, cleanly);
+      return;
+    }
     worker_->Close(session_, status, cleanly);
   }
 
@@ -439,6 +479,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   std::deque<v1::StreamResponse> outbox_ ABSL_GUARDED_BY(mu_);
   std::shared_ptr<WorkerSession> session_ ABSL_GUARDED_BY(mu_);  // from kOpen until Ended
   std::shared_ptr<MapWorker> worker_ ABSL_GUARDED_BY(mu_);
+  std::shared_ptr<ForwardedSession> remote_ ABSL_GUARDED_BY(mu_);  // instead, for a map written elsewhere
   std::optional<uint64_t> last_seq_ ABSL_GUARDED_BY(mu_);
   std::optional<grpc::Status> final_status_ ABSL_GUARDED_BY(mu_);  // from kEnding
   uint32_t in_flight_ ABSL_GUARDED_BY(mu_) = 0;                    // frames submitted, not yet answered

@@ -186,6 +186,63 @@ TEST_F(ServerTest, MapsInPostgresqlAndResumesInANewServer) {
   ASSERT_EQ(maps->size(), 1u);
 }
 
+// Two servers on one PostgreSQL database, a client on each, one map: the first client's
+// server writes the map, the second client's forwards its stream there, and the sharing
+// holds as on one server (the second recognises the first's landmarks while both are
+// open). Either server answers for the map's statistics.
+TEST_F(ServerTest, TwoServersShareOneMapInPostgresql) {
+  if (!storage::testing::StoreAvailable(storage::testing::StoreKind::kPostgres)) {
+    GTEST_SKIP() << "PostgreSQL is not installed";
+  }
+  *config_.mutable_store()->mutable_postgresql() = storage::testing::NewPostgresDatabase();
+  StartServer();
+  absl::StatusOr<std::unique_ptr<Server>> other = Server::Start(config_);
+  ASSERT_THAT(other, IsOk());
+  auto other_client = client::MapClient::Connect((*other)->address(), {});
+  ASSERT_THAT(other_client, IsOk());
+
+  ASSERT_THAT(client_->CreateMap("shared", LoopOptions()), IsOk());
+  const size_t lap = LoopFrames().size() / 2;
+  auto first = client_->OpenSession(Open("shared", "first"));
+  ASSERT_THAT(first, IsOk());
+  const std::vector<v1::PoseUpdate> mapped = StreamFrames(**first, 0, lap, nullptr, /*close=*/false);
+  ASSERT_EQ(mapped.size(), lap);
+  for (size_t i = 0; i < lap; ++i) ExpectSameAsOffline(mapped[i], i);
+  uint64_t first_landmarks = 0;
+  for (const auto& u : mapped) {
+    if (u.landmark().kind() == v1::LandmarkEvent::KIND_CREATED) {
+      first_landmarks = std::max(first_landmarks, u.landmark().id() + 1);
+    }
+  }
+
+  auto second = (*other_client)->OpenSession(Open("shared", "second"));
+  ASSERT_THAT(second, IsOk());
+  EXPECT_EQ((*second)->opened().landmarks(), first_landmarks);
+  const std::vector<v1::PoseUpdate> replies = StreamFrames(**second, lap, LoopFrames().size());
+  ASSERT_EQ(replies.size(), LoopFrames().size() - lap);
+  size_t recognised = 0;
+  for (const auto& u : replies) {
+    recognised += u.landmark().kind() == v1::LandmarkEvent::KIND_MATCHED && u.landmark().id() < first_landmarks;
+  }
+  EXPECT_GT(recognised, replies.size() / 4) << "the second client saw few of the first's landmarks";
+  for (client::MapClient* c : {client_.get(), other_client->get()}) {
+    absl::StatusOr<v1::MapStats> stats = c->GetMapStats("shared");
+    ASSERT_THAT(stats, IsOk());
+    EXPECT_EQ(stats->sessions(), 2u);
+    EXPECT_EQ(stats->open_sessions(), 1u);  // the first is still open
+    absl::StatusOr<std::vector<v1::MapInfo>> maps = c->ListMaps();
+    ASSERT_THAT(maps, IsOk());
+    EXPECT_EQ(maps->size(), 1u);
+  }
+  (*first)->CloseSend();
+  v1::PoseUpdate ignored;
+  while ((*first)->Receive(&ignored)) {
+  }
+  EXPECT_THAT((*first)->Finish(), IsOk());
+  other_client->reset();
+  other->reset();
+}
+
 TEST_F(ServerTest, TwoClientsShareOneMap) {
   StartServer();
   ASSERT_TRUE(client_->CreateMap("shared", LoopOptions()).ok());

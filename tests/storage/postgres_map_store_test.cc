@@ -178,6 +178,10 @@ TEST_F(PostgresMapStoreTest, OneWriterPerMapAcrossProcesses) {
     EXPECT_THAT(b->DeleteMap("loop"), StatusIs(absl::StatusCode::kFailedPrecondition));
     std::this_thread::sleep_for(std::chrono::milliseconds(options_.writer_lease_ms()));
   }
+  // A process that advertises where it serves its maps tells the others in the refusal.
+  a->Advertise("10.0.0.7:50051");
+  const absl::Status refused = b->OpenWriter("loop", empty).status();
+  EXPECT_EQ(OwnerAddress(refused), "10.0.0.7:50051") << refused;
   writer->reset();  // released: the other process may write at once
   EXPECT_THAT(b->OpenWriter("loop", empty), IsOk());
 }

@@ -1,0 +1,104 @@
+#include "server/forwarded_session.h"
+
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "grpcpp/create_channel.h"
+#include "spdlog/spdlog.h"
+
+namespace ratslam::server {
+
+std::shared_ptr<ForwardedSession> ForwardedSession::Start(const std::string& owner,
+                                                          std::shared_ptr<grpc::ChannelCredentials> credentials,
+                                                          const v1::OpenSession& open,
+                                                          std::vector<std::pair<std::string, std::string>> metadata,
+                                                          std::shared_ptr<SessionSink> sink) {
+  std::shared_ptr<ForwardedSession> session(new ForwardedSession(owner, std::move(sink)));
+  // The thread holds the session until the owner's stream has ended and been reported.
+  std::thread([session, credentials = std::move(credentials), open, metadata = std::move(metadata)]() mutable {
+    session->Run(std::move(credentials), std::move(open), std::move(metadata));
+  }).detach();
+  return session;
+}
+
+ForwardedSession::~ForwardedSession() = default;
+
+void ForwardedSession::Submit(v1::Frame frame) {
+  MutexLock lock(&mu_);
+  queue_.push_back(std::move(frame));
+  cv_.Signal();
+}
+
+void ForwardedSession::Close(const absl::Status& status, bool cleanly) {
+  MutexLock lock(&mu_);
+  if (closing_) return;
+  closing_ = true;
+  cleanly_ = cleanly;
+  close_status_ = status;
+  cv_.Signal();
+  // Not cleanly: the owner is told at once (a cancelled stream), queued frames or not.
+  // Before the call has started, Run cancels it as soon as it has.
+  if (!cleanly && started_) context_.TryCancel();
+}
+
+void ForwardedSession::Run(std::shared_ptr<grpc::ChannelCredentials> credentials, v1::OpenSession open,
+                           std::vector<std::pair<std::string, std::string>> metadata) {
+  for (const auto& [key, value] : metadata) context_.AddMetadata(key, value);
+  context_.AddMetadata(kForwardedMetadata, "1");
+  const std::shared_ptr<grpc::Channel> channel = grpc::CreateChannel(owner_, credentials);
+  std::unique_ptr<v1::SlamService::Stub> stub = v1::SlamService::NewStub(channel);
+  std::unique_ptr<grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>> stream = stub->Stream(&context_);
+  {
+    MutexLock lock(&mu_);
+    started_ = true;
+    if (closing_ && !cleanly_) context_.TryCancel();  // closed before the call existed
+  }
+  v1::StreamRequest first;
+  *first.mutable_open() = std::move(open);
+  std::thread writer;
+  if (stream->Write(first)) writer = std::thread([this, s = stream.get()] { WriteLoop(s); });
+  v1::StreamResponse response;
+  while (stream->Read(&response)) sink_->OnResponse(std::move(response));
+  {
+    MutexLock lock(&mu_);
+    upstream_done_ = true;
+    cv_.Signal();
+  }
+  if (writer.joinable()) writer.join();
+  const grpc::Status finished = stream->Finish();
+  absl::Status ended(static_cast<absl::StatusCode>(finished.error_code()), finished.error_message());
+  if (absl::IsUnavailable(ended)) {
+    ended = absl::UnavailableError(absl::StrCat("the server writing this map (", owner_,
+                                                ") is unavailable: ", ended.message(), "; reconnect and resume"));
+  }
+  {
+    MutexLock lock(&mu_);
+    // A close asked for here reports why it was asked for, as a local session does; an
+    // end the owner chose reports the owner's status.
+    if (close_status_ && (cleanly_ ? ended.ok() : true)) ended = *close_status_;
+  }
+  if (!ended.ok()) spdlog::info("forwarded stream to {} ended: {}", owner_, ended.ToString());
+  sink_->OnEnded(ended);
+}
+
+void ForwardedSession::WriteLoop(grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>* stream) {
+  v1::StreamRequest request;
+  for (;;) {
+    {
+      MutexLock lock(&mu_);
+      while (queue_.empty() && !closing_ && !upstream_done_) cv_.Wait(&mu_);
+      if (upstream_done_) return;
+      if (queue_.empty()) {
+        // closing_, everything sent.
+        if (!cleanly_) return;
+        break;
+      }
+      *request.mutable_frame() = std::move(queue_.front());
+      queue_.pop_front();
+    }
+    if (!stream->Write(request)) return;  // the owner ended the stream: the reader reports it
+  }
+  stream->WritesDone();
+}
+
+}  // namespace ratslam::server
