@@ -191,6 +191,11 @@ void MapWorker::Apply(FrameTask& task) {
 void MapWorker::Flush() {
   if (pending_.empty()) return;
   absl::Status committed = live_->Commit();
+  if (absl::IsAborted(committed)) {
+    lost_ = true;
+    committed = absl::UnavailableError(absl::StrCat("another server took map '", name_, "' over (", committed.message(),
+                                                    "); reconnect and resume, and it serves the map"));
+  }
   if (!committed.ok()) {
     // Nothing of these frames may be reported; their sessions end with the reason. The
     // map keeps the elements and the next commit retries them.

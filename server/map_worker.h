@@ -76,6 +76,10 @@ class MapWorker {
   MapWorker& operator=(const MapWorker&) = delete;
 
   const std::string& name() const { return name_; }
+  // True once a commit was refused because another process took the map over (a shared
+  // store's lease passed): nothing more of it may be written here, and the registry
+  // drops it instead of handing it out.
+  bool lost() const { return lost_.load(); }
   const RatSlamOptions& options() const { return options_; }
 
   // Starts a session: attaches it to the map (its agent new, or from its resume state), then sends
@@ -131,6 +135,7 @@ class MapWorker {
   void NoteSessionChange(const WorkerSession& session, bool opened);
 
   const std::string name_;
+  std::atomic<bool> lost_{false};
   const RatSlamOptions options_;
   const WorkerOptions worker_options_;
   std::unique_ptr<storage::LiveMap> live_;

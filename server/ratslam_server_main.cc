@@ -12,8 +12,10 @@
 #include <string>
 
 #include "CLI/CLI.hpp"
+#include "absl/strings/str_cat.h"
 #include "server/server.h"
 #include "spdlog/spdlog.h"
+#include "storage/postgres.h"
 
 namespace ratslam::server {
 namespace {
@@ -52,7 +54,10 @@ int Main(int argc, char** argv) {
     std::fprintf(stderr, "ratslam-server: %s\n", std::string(server.status().message()).c_str());
     return 2;
   }
-  spdlog::info("maps in {}; {}", config.db(),
+  spdlog::info("maps in {}; {}",
+               config.store().has_postgresql()
+                   ? absl::StrCat("PostgreSQL at ", storage::pg::RedactUri(config.store().postgresql().uri()))
+                   : config.db(),
                config.has_access_token_file() ? "access token required" : "no access token (trusted network only)");
   // Scripts and tests read this line for the port.
   std::printf("listening on %s\n", (*server)->address().c_str());

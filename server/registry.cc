@@ -25,11 +25,19 @@ MapRegistry::~MapRegistry() {
 }
 
 absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::string& name) {
+  std::shared_ptr<MapWorker> lost;  // dropped outside the lock (it joins its thread)
   {
     MutexLock lock(&mu_);
-    if (auto it = maps_.find(name); it != maps_.end()) {
+    if (auto it = maps_.find(name); it != maps_.end() && !it->second.worker->lost()) {
       ++it->second.users;
       return it->second.worker;
+    } else if (it != maps_.end()) {
+      // Another process writes the map now: load it afresh, which finds out where.
+      if (it->second.users > 0) {
+        return absl::UnavailableError(
+            absl::StrCat("map '", name, "' passed to another server; its sessions here are ending: try again"));
+      }
+      RATSLAM_RETURN_IF_ERROR(TakeIdleLocked(name, lost));
     }
     if (replacing_.contains(name)) {
       return absl::UnavailableError(absl::StrCat("map '", name, "' is being replaced by an import; try again"));
@@ -45,6 +53,7 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
       registry->loading_.erase(name);
     }
   } loaded{this, name};
+  lost.reset();
   absl::StatusOr<std::unique_ptr<Map>> map = store_.LoadMap(name);
   if (!map.ok()) return map.status();
   if (absl::Status s = CheckOptionsWithinLimits((*map)->options(), limits_); !s.ok()) {
@@ -145,8 +154,12 @@ void MapRegistry::UnloadIdle() {
     MutexLock lock(&mu_);
     const auto now = std::chrono::steady_clock::now();
     for (auto it = maps_.begin(); it != maps_.end();) {
-      if (it->second.users == 0 && now - it->second.idle_since >= idle_unload_) {
-        spdlog::info("map '{}' unloaded after {} s without sessions", ForLog(it->first), idle_unload_.count());
+      if (it->second.users == 0 && (it->second.worker->lost() || now - it->second.idle_since >= idle_unload_)) {
+        if (it->second.worker->lost()) {
+          spdlog::info("map '{}' unloaded: another server writes it now", ForLog(it->first));
+        } else {
+          spdlog::info("map '{}' unloaded after {} s without sessions", ForLog(it->first), idle_unload_.count());
+        }
         idle.push_back(std::move(it->second.worker));
         threads_ -= it->second.threads;
         maps_.erase(it++);

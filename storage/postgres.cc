@@ -151,8 +151,10 @@ absl::StatusOr<std::unique_ptr<Connection>> Connection::Open(const std::string& 
   const std::string idle = absl::StrCat(std::max<int64_t>(1, dead_s / 2));
   const std::string interval = absl::StrCat(std::max<int64_t>(1, dead_s / 4));
   const std::string user_timeout = absl::StrCat(dead_s * 1000);
-  const std::string pg_options = absl::StrCat("-c synchronous_commit=on -c statement_timeout=",
-                                              absl::ToInt64Milliseconds(options.statement_timeout), " -c TimeZone=UTC");
+  const std::string pg_options = absl::StrCat(
+      "-c synchronous_commit=on -c statement_timeout=", absl::ToInt64Milliseconds(options.statement_timeout),
+      " -c idle_in_transaction_session_timeout=", absl::ToInt64Milliseconds(options.idle_in_transaction_timeout),
+      " -c TimeZone=UTC");
   const char* keys[] = {"dbname",           "connect_timeout",  "keepalives", "keepalives_idle",  "keepalives_interval",
                         "keepalives_count", "tcp_user_timeout", "options",    "application_name", nullptr};
   const char* values[] = {uri.c_str(),

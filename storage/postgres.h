@@ -103,6 +103,10 @@ struct ConnectOptions {
   absl::Duration connect_timeout = absl::Seconds(10);
   // Every statement is cancelled past this (DeadlineExceeded); zero for none.
   absl::Duration statement_timeout = absl::ZeroDuration();
+  // The server ends this connection when it sits in a transaction this long between
+  // statements (its process paused mid-commit, say), so that its locks do not hold up
+  // others; zero for never.
+  absl::Duration idle_in_transaction_timeout = absl::ZeroDuration();
   // TCP keepalive and user timeout: a server (or network) that vanishes without closing
   // the connection is noticed within about this long, instead of a read blocking forever.
   absl::Duration dead_peer_timeout = absl::Seconds(10);

@@ -850,8 +850,16 @@ class PostgresMapStore final : public MapStore {
     RATSLAM_RETURN_IF_ERROR(Register(*conn));
     Params p;
     p.Text(name_).Int(absl::ToInt64Milliseconds(lease_));
-    return conn->Query("UPDATE maps SET writer_expires_at = now() + $2 * interval '1 millisecond' WHERE writer = $1", p)
-        .status();
+    RATSLAM_RETURN_IF_ERROR(
+        conn->Query("UPDATE maps SET writer_expires_at = now() + $2 * interval '1 millisecond' WHERE writer = $1", p)
+            .status());
+    // The sessions of processes that died are ended for them, not cleanly, by whichever
+    // process notices first.
+    static const std::string end_orphans =
+        absl::StrCat("UPDATE sessions SET ended_at = ", kNow,
+                     ", closed_cleanly = 0, holder = NULL WHERE ended_at IS NULL AND holder IS NOT NULL AND holder NOT "
+                     "IN (SELECT name FROM replicas WHERE expires_at > now())");
+    return conn->Query(end_orphans).status();
   }
 
   void ReleaseWriter(int64_t map_id, int64_t epoch) {
@@ -1368,6 +1376,9 @@ absl::StatusOr<std::unique_ptr<MapStore>> OpenPostgresMapStore(const v1::Postgre
   // A connection to a server that vanished is given up within the lease: by then the
   // maps it wrote may belong to another process anyway.
   connect.dead_peer_timeout = absl::Milliseconds(options.writer_lease_ms());
+  // A process paused in the middle of a commit holds the map's row share-locked: the
+  // server ends its connection within the lease, so that another can take the map over.
+  connect.idle_in_transaction_timeout = absl::Milliseconds(options.writer_lease_ms());
   auto store =
       std::make_unique<PostgresMapStore>(options, name.empty() ? RandomName() : name, read_only, std::move(connect));
   RATSLAM_RETURN_IF_ERROR(store->Start());

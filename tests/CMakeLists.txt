@@ -79,6 +79,7 @@ ratslam_test(server_tests
   server/bad_request_test.cc
   server/crash_consistency_test.cc
   server/executor_test.cc
+  server/failover_test.cc
   server/frames_test.cc
   server/hostile_client_test.cc
   server/map_graph_test.cc

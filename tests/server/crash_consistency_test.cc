@@ -28,6 +28,7 @@
 #include "client/map_client.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
+#include "tests/server/acknowledged_stream.h"
 #include "tests/server/server_process.h"
 #include "tests/server/wire_frames.h"
 #include "tests/storage/store_test_util.h"
@@ -39,66 +40,15 @@ namespace {
 using ::ratslam::testing::IsOk;
 using storage::testing::LoopFrames;
 using storage::testing::LoopOptions;
-using storage::testing::StoredFrame;
 
 uint64_t EnvOr(const char* name, uint64_t fallback) {
   const char* value = std::getenv(name);
   return value != nullptr && *value != '\0' ? std::strtoull(value, nullptr, 10) : fallback;
 }
 
+using testing::Acknowledged;
 using testing::ServerProcess;
-using testing::WireFrame;
-
-// What one client was told: the largest landmark and experience ids reported as created.
-struct Acknowledged {
-  int64_t max_template = -1;
-  int64_t max_experience = -1;
-  size_t replies = 0;
-};
-
-// Streams `laps` laps of the loop from frame `first` until the stream breaks (the kill)
-// or the laps end.
-Acknowledged Stream(const std::string& address, const std::string& map, const std::string& client_name, size_t first,
-                    int laps) {
-  Acknowledged acked;
-  auto client = client::MapClient::Connect(address, {});
-  if (!client.ok()) return acked;
-  v1::OpenSession open;
-  open.set_map(map);
-  open.set_mode(v1::OpenSession::MODE_MAPPING);
-  open.set_client_name(client_name);
-  auto session = (*client)->OpenSession(open);
-  if (!session.ok()) return acked;
-  const auto& frames = LoopFrames();
-  std::thread sender([&] {
-    const double lap_time = frames.back().timestamp + 0.2;
-    uint64_t seq = 1;
-    for (int lap = 0; lap < laps; ++lap) {
-      for (size_t i = lap == 0 ? first : 0; i < frames.size(); ++i, ++seq) {
-        v1::Frame frame = WireFrame(seq, frames[i]);
-        frame.set_timestamp(frame.timestamp() + lap * lap_time);
-        if (!(*session)->Send(frame)) {
-          lap = laps;
-          break;
-        }
-      }
-    }
-    (*session)->CloseSend();
-  });
-  v1::PoseUpdate update;
-  while ((*session)->Receive(&update)) {
-    ++acked.replies;
-    if (update.landmark().kind() == v1::LandmarkEvent::KIND_CREATED) {
-      acked.max_template = std::max(acked.max_template, static_cast<int64_t>(update.landmark().id()));
-    }
-    if (update.new_experience()) {
-      acked.max_experience = std::max(acked.max_experience, static_cast<int64_t>(update.experience_id()));
-    }
-  }
-  sender.join();
-  (*session)->Finish().IgnoreError();  // UNAVAILABLE once the server is killed
-  return acked;
-}
+using testing::Stream;
 
 class CrashConsistencyTest : public storage::testing::TempDirTest {};
 

@@ -245,8 +245,8 @@ TEST_F(PostgresMapStoreTest, AStoppedWriterIsFencedOffAfterItsLeasePasses) {
   close(go[1]);
 }
 
-// A process starting ends the sessions that processes left open when they died, never
-// those of processes still alive.
+// The sessions that processes left open when they died are ended (by a process starting,
+// or by a live one's renewal), never those of processes still alive.
 TEST_F(PostgresMapStoreTest, EndsOnlyTheSessionsOfProcessesThatAreGone) {
   auto alive = Open("alive");
   ASSERT_THAT(alive->CreateMap("loop", LoopOptions()), IsOk());
@@ -275,7 +275,10 @@ TEST_F(PostgresMapStoreTest, EndsOnlyTheSessionsOfProcessesThatAreGone) {
   ASSERT_THAT(*sessions, SizeIs(2));
   EXPECT_FALSE((*sessions)[0].ended_at.has_value()) << "a live process's session was ended";
   EXPECT_TRUE((*sessions)[1].ended_at.has_value());
-  EXPECT_EQ(*ended, 1);
+  EXPECT_FALSE((*sessions)[1].closed_cleanly);
+  // Ended by the starting process, or already by a live one's renewal, which ends the
+  // sessions of processes whose registration expired.
+  EXPECT_LE(*ended, 1);
 }
 
 TEST_F(PostgresMapStoreTest, BadOptionsAndUnreachableServersAreClearErrors) {
