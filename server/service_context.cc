@@ -1,5 +1,7 @@
 #include "server/service_context.h"
 
+#include "server/forwarded_session.h"
+
 #include <filesystem>
 #include <vector>
 
@@ -104,10 +106,22 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
 }
 
 void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker&)> work,
-                           std::function<void(const absl::Status&)> done) {
-  control.Post([this, map = std::move(map), work = std::move(work), done = std::move(done)] {
+                           std::function<void(const absl::Status&)> done,
+                           std::function<void(const std::string& owner)> elsewhere, bool forwarded) {
+  control.Post([this, map = std::move(map), work = std::move(work), done = std::move(done),
+                elsewhere = std::move(elsewhere), forwarded] {
     absl::StatusOr<std::shared_ptr<MapWorker>> worker = registry.Acquire(map);
     if (!worker.ok()) {
+      if (const std::optional<std::string> owner = storage::OwnerAddress(worker.status())) {
+        if (elsewhere && !forwarded) {
+          elsewhere(*owner);
+        } else {
+          done(absl::UnavailableError(absl::StrCat("map '", map, "' is written by the server at ", *owner,
+                                                   forwarded ? " (it moved while this call was forwarded)" : "",
+                                                   "; try again, or call that server")));
+        }
+        return;
+      }
       done(worker.status());
       return;
     }
@@ -119,6 +133,32 @@ void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker
       done(status);
     });
   });
+}
+
+std::shared_ptr<grpc::Channel> ServiceContext::ChannelTo(const std::string& owner) {
+  MutexLock lock(&channels_mu_);
+  std::shared_ptr<grpc::Channel>& channel = channels_[owner];
+  if (channel == nullptr) {
+    grpc::ChannelArguments args;
+    args.SetMaxReceiveMessageSize(-1);  // what the owner answers, this server passed on
+    args.SetMaxSendMessageSize(-1);     // and what a client sent, within this server's limits
+    channel = grpc::CreateCustomChannel(owner, forward_credentials, args);
+  }
+  return channel;
+}
+
+std::unique_ptr<grpc::ClientContext> ServiceContext::ForwardedContext(const grpc::CallbackServerContext& call) {
+  auto context = std::make_unique<grpc::ClientContext>();
+  for (const auto& [key, value] : call.client_metadata()) {
+    if (key == "authorization") context->AddMetadata("authorization", std::string(value.data(), value.size()));
+  }
+  context->AddMetadata(kForwardedMetadata, "1");
+  context->set_deadline(call.deadline());
+  return context;
+}
+
+bool ServiceContext::IsForwarded(const grpc::CallbackServerContext& call) {
+  return call.client_metadata().find(kForwardedMetadata) != call.client_metadata().end();
 }
 
 absl::Status ServiceContext::AcquireSession(const std::string& host) {

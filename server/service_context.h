@@ -119,8 +119,18 @@ class ServiceContext {
   // as committed, loading the map first (on the control executor) when it is not loaded;
   // then `done` with work's status, or with why the map could not be had, on either
   // thread. The map stays loaded until `done` has returned.
+  // A map that another server writes (a shared store) is not loaded here: `elsewhere`
+  // gets that server's address to forward the call to, unless the call `forwarded` was
+  // forwarded already (then `done` gets Unavailable, as without `elsewhere`).
   void OnMap(std::string map, std::function<absl::Status(MapWorker&)> work,
-             std::function<void(const absl::Status&)> done);
+             std::function<void(const absl::Status&)> done,
+             std::function<void(const std::string& owner)> elsewhere = nullptr, bool forwarded = false);
+
+  // For calls forwarded to the server writing a map: a channel to it (kept for the next),
+  // and a client context carrying the call's token and deadline and the forwarded mark.
+  std::shared_ptr<grpc::Channel> ChannelTo(const std::string& owner);
+  static std::unique_ptr<grpc::ClientContext> ForwardedContext(const grpc::CallbackServerContext& call);
+  static bool IsForwarded(const grpc::CallbackServerContext& call);
 
   // Counts a session opened from `host` against limits.max_sessions and
   // limits.max_sessions_per_host; RESOURCE_EXHAUSTED (counting nothing) when one is reached.
@@ -157,6 +167,8 @@ class ServiceContext {
   std::atomic<uint32_t> imports{0}, exports{0}, localizes{0}, map_reads{0}, watchers{0};
 
  private:
+  Mutex channels_mu_;
+  absl::flat_hash_map<std::string, std::shared_ptr<grpc::Channel>> channels_ ABSL_GUARDED_BY(channels_mu_);
   Mutex sessions_mu_;
   int sessions_ ABSL_GUARDED_BY(sessions_mu_) = 0;                                     // opening or open
   absl::flat_hash_map<std::string, int> host_sessions_ ABSL_GUARDED_BY(sessions_mu_);  // the same per client host

@@ -14,6 +14,7 @@
 #include "common/status_macros.h"
 #include "ratslam/v1/server.pb.h"
 #include "server/map_content.h"
+#include "ratslam/v1/slam.grpc.pb.h"
 #include "server/reactor.h"
 
 namespace ratslam::server {
@@ -30,13 +31,28 @@ std::shared_ptr<Slot> MapReadSlot(ServiceContext& context, UnaryReactor* reactor
   return slot;
 }
 
-// Runs `work` on the map's worker and finishes the call with its status.
-void ReadOnWorker(ServiceContext& context, UnaryReactor* reactor, std::shared_ptr<Slot> slot, const std::string& map,
-                  std::function<absl::Status(MapWorker&)> work) {
-  context.OnMap(map, std::move(work), [&context, reactor, slot](const absl::Status& status) {
-    slot->Release();
-    reactor->Finish(context.Reply(status));
-  });
+// Runs `work` on the map's worker and finishes the call with its status; for a map another
+// server writes, `forward` asks that server instead (its stub, its client context, and
+// the callback that finishes the call).
+using Forward = std::function<void(v1::MapService::Stub&, grpc::ClientContext*, std::function<void(grpc::Status)>)>;
+void ReadOnWorker(ServiceContext& context, grpc::CallbackServerContext* call, UnaryReactor* reactor,
+                  std::shared_ptr<Slot> slot, const std::string& map, std::function<absl::Status(MapWorker&)> work,
+                  Forward forward) {
+  context.OnMap(
+      map, std::move(work),
+      [&context, reactor, slot](const absl::Status& status) {
+        slot->Release();
+        reactor->Finish(context.Reply(status));
+      },
+      [&context, call, reactor, slot, forward = std::move(forward)](const std::string& owner) {
+        std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.ChannelTo(owner));
+        std::shared_ptr<grpc::ClientContext> client = ServiceContext::ForwardedContext(*call);
+        forward(*stub, client.get(), [stub, client, reactor, slot](grpc::Status status) {
+          slot->Release();
+          reactor->Finish(status);
+        });
+      },
+      ServiceContext::IsForwarded(*call));
 }
 
 absl::StatusOr<v1::GraphPageToken> ParsePageToken(const v1::GetMapGraphRequest& request) {
@@ -155,10 +171,15 @@ grpc::ServerUnaryReactor* GetMapGraph(ServiceContext& context, grpc::CallbackSer
   if (slot == nullptr) return reactor;
   const uint32_t page_size =
       request->page_size() == 0 ? kDefaultGraphPageSize : std::min(request->page_size(), kMaxGraphPageSize);
-  ReadOnWorker(context, reactor, std::move(slot), request->map(),
-               [token = *std::move(token), page_size, response](MapWorker& worker) {
-                 return GraphPage(worker, worker.live().map(), token, page_size, response);
-               });
+  ReadOnWorker(
+      context, call, reactor, std::move(slot), request->map(),
+      [token = *std::move(token), page_size, response](MapWorker& worker) {
+        return GraphPage(worker, worker.live().map(), token, page_size, response);
+      },
+      [request, response](v1::MapService::Stub& stub, grpc::ClientContext* client,
+                          std::function<void(grpc::Status)> finish) {
+        stub.async()->GetMapGraph(client, request, response, std::move(finish));
+      });
   return reactor;
 }
 
@@ -176,9 +197,15 @@ grpc::ServerUnaryReactor* GetLandmark(ServiceContext& context, grpc::CallbackSer
   }
   std::shared_ptr<Slot> slot = MapReadSlot(context, reactor);
   if (slot == nullptr) return reactor;
-  ReadOnWorker(context, reactor, std::move(slot), request->map(), [request, response](MapWorker& worker) {
-    return LandmarkOf(worker, worker.live().map(), request->id(), request->scale(), response);
-  });
+  ReadOnWorker(
+      context, call, reactor, std::move(slot), request->map(),
+      [request, response](MapWorker& worker) {
+        return LandmarkOf(worker, worker.live().map(), request->id(), request->scale(), response);
+      },
+      [request, response](v1::MapService::Stub& stub, grpc::ClientContext* client,
+                          std::function<void(grpc::Status)> finish) {
+        stub.async()->GetLandmark(client, request, response, std::move(finish));
+      });
   return reactor;
 }
 

@@ -9,6 +9,7 @@
 #include "common/field_error.h"
 #include "common/status_macros.h"
 #include "server/frames.h"
+#include "ratslam/v1/slam.grpc.pb.h"
 #include "server/reactor.h"
 
 namespace ratslam::server {
@@ -96,7 +97,17 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
       [&context, reactor, slot](const absl::Status& status) {
         slot->Release();
         reactor->Finish(context.Reply(status));
-      });
+      },
+      [&context, call, request, response, reactor, slot](const std::string& owner) {
+        // The map's writer answers into this call's response, and its status is passed on.
+        std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.ChannelTo(owner));
+        std::shared_ptr<grpc::ClientContext> client = ServiceContext::ForwardedContext(*call);
+        stub->async()->Localize(client.get(), request, response, [stub, client, reactor, slot](grpc::Status status) {
+          slot->Release();
+          reactor->Finish(status);
+        });
+      },
+      ServiceContext::IsForwarded(*call));
   return reactor;
 }
 

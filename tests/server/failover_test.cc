@@ -112,14 +112,17 @@ TEST_F(FailoverTest, AKilledWritersMapPassesToAnotherServerWithNothingReportedLo
     std::optional<ServerProcess> b = StartServer(config, absl::StrCat("b", trial));
     ASSERT_TRUE(a.has_value() && b.has_value()) << "ratslam-server did not start; see " << Path("a0.log");
 
-    const Acknowledged on_a = Stream(a->address(), "loop", "robot", 0, 1, false, [&](size_t replies) {
+    const std::string a_address = a->address();
+    const Acknowledged on_a = Stream(a_address, "loop", "robot", 0, 1, false, [&](size_t replies) {
       if (replies == kill_at) a->Kill();
     });
     EXPECT_GE(on_a.replies, kill_at);
     EXPECT_FALSE(on_a.finished.ok()) << "the stream outlived its server";
 
-    // The robot reconnects to the other server and continues its session there.
-    const Acknowledged on_b = ResumeWhenTheMapIsFree(b->address(), "robot", true);
+    // The robot, given every server (gRPC's address list, the dead one first), reconnects
+    // and continues its session on the one that answers.
+    const Acknowledged on_b =
+        ResumeWhenTheMapIsFree(absl::StrCat("ipv4:", a_address, ",", b->address()), "robot", true);
     ASSERT_TRUE(on_b.opened) << on_b.finished;
     EXPECT_THAT(on_b.finished, IsOk());
     EXPECT_EQ(on_b.replies, storage::testing::LoopFrames().size() - 650);

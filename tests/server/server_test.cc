@@ -234,6 +234,29 @@ TEST_F(ServerTest, TwoServersShareOneMapInPostgresql) {
     ASSERT_THAT(maps, IsOk());
     EXPECT_EQ(maps->size(), 1u);
   }
+  // The calls that read the map as its writer holds it are forwarded to the writer too,
+  // and answer the same from either server.
+  const StoredFrame& f = LoopFrames()[60];
+  v1::Image image;
+  image.set_encoding(v1::Image::ENCODING_GRAY8);
+  image.set_width(static_cast<uint32_t>(f.width));
+  image.set_height(static_cast<uint32_t>(f.height));
+  image.set_data(f.pixels.data(), f.pixels.size());
+  absl::StatusOr<v1::LocalizeResponse> here = client_->Localize("shared", image);
+  absl::StatusOr<v1::LocalizeResponse> there = (*other_client)->Localize("shared", image);
+  ASSERT_THAT(here, IsOk());
+  ASSERT_THAT(there, IsOk());
+  EXPECT_EQ(there->status(), v1::LocalizeResponse::STATUS_FOUND);
+  EXPECT_EQ(there->SerializeAsString(), here->SerializeAsString());
+  absl::StatusOr<v1::MapGraph> graph_here = client_->GetMapGraph("shared");
+  absl::StatusOr<v1::MapGraph> graph_there = (*other_client)->GetMapGraph("shared");
+  ASSERT_THAT(graph_there, IsOk());
+  ASSERT_THAT(graph_here, IsOk());
+  EXPECT_EQ(graph_there->experiences_size(), graph_here->experiences_size());
+  EXPECT_GT(graph_there->experiences_size(), 0);
+  absl::StatusOr<v1::Landmark> landmark = (*other_client)->GetLandmark("shared", 0);
+  ASSERT_THAT(landmark, IsOk());
+  EXPECT_FALSE(landmark->png().empty());
   (*first)->CloseSend();
   v1::PoseUpdate ignored;
   while ((*first)->Receive(&ignored)) {
