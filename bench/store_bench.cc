@@ -7,6 +7,7 @@
 // (docs/storage.md gives ours).
 #include <unistd.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <random>
 #include <string>
@@ -15,6 +16,7 @@
 #include "benchmark/benchmark.h"
 #include "core/engine.h"
 #include "core/experience_cursor.h"
+#include "storage/postgres_map_store.h"
 #include "storage/sqlite_map_store.h"
 
 namespace ratslam::storage {
@@ -118,6 +120,52 @@ void BM_StoreCommitFrame(benchmark::State& state) {
   RemoveDatabase(path);
 }
 BENCHMARK(BM_StoreCommitFrame)->Args({0, 1})->Args({1, 1})->Args({0, 16})->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+// The same on the PostgreSQL store, over TCP to the database that
+// RATSLAM_BENCH_POSTGRES_URI names (scripts/scale-out-bench.sh starts one); skipped
+// without it. Each commit also checks the writer's lease (docs/scale-out.md).
+void BM_StoreCommitFramePostgres(benchmark::State& state) {
+  const char* uri = std::getenv("RATSLAM_BENCH_POSTGRES_URI");
+  if (uri == nullptr || *uri == '\0') {
+    state.SkipWithError("set RATSLAM_BENCH_POSTGRES_URI to a PostgreSQL database to measure its store");
+    return;
+  }
+  v1::PostgresqlOptions options;
+  options.set_uri(uri);
+  absl::StatusOr<std::unique_ptr<MapStore>> store = OpenPostgresMapStore(options);
+  if (!store.ok()) {
+    state.SkipWithError(std::string(store.status().message()).c_str());
+    return;
+  }
+  const std::string name = absl::StrCat("bench-", getpid(), "-", state.range(0));
+  (void)(*store)->CreateMap(name, StLuciaMap());
+  const uint32_t session =
+      (*store)->OpenSession(name, "bench", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
+  Map map(StLuciaMap());
+  auto writer = std::move(*(*store)->OpenWriter(name, map));
+  ExperienceCursor cursor;
+  std::mt19937 rng(1);
+  std::vector<uint8_t> cells(600);
+  FrameResult result;
+  uint64_t frame = 0;
+  const int64_t batch = state.range(0);
+  for (auto _ : state) {
+    for (int64_t i = 0; i < batch; ++i) {
+      GrowOneFrame(map, cursor, rng, cells, result);
+      writer->Record(session, frame++, result);
+    }
+    if (absl::Status s = writer->Commit(map); !s.ok()) {
+      state.SkipWithError(std::string(s.message()).c_str());
+      break;
+    }
+  }
+  state.SetItemsProcessed(state.iterations() * batch);
+  state.SetLabel(absl::StrCat("synchronous_commit=on, ", batch, " frames per commit"));
+  writer.reset();
+  (void)(*store)->CloseSession(name, session, nullptr, true);
+  (void)(*store)->DeleteMap(name);
+}
+BENCHMARK(BM_StoreCommitFramePostgres)->Arg(1)->Arg(16)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 // A checkpoint after relaxation moved the poses: one UPDATE per moved experience. The
 // graph is a chain closed into a loop with a link that disagrees by metres, so each

@@ -1,10 +1,10 @@
 // ratslam-load: a load test against a running ratslam-server.
 //
 //   ratslam-load --server ADDR [--maps 4] [--streams 16] [--seconds 10] [--slow 1]
-//                [--window 16] [--config FILE] [--token-file FILE] [--json]
+//                [--window 16] [--config FILE] [--token-file FILE] [--map-prefix load-] [--json]
 //
 // Streams the simulated loop (lap after lap) from --streams concurrent sessions spread over
-// --maps maps (load-0, load-1, ...; created when missing, with --config's options or the
+// --maps maps (load-0, load-1, ... or --map-prefix's; created when missing, with --config's options or the
 // server's defaults). Half of each map's streams map, the others localise. A stream keeps
 // at most --window frames unanswered, as a robot sending at its camera's pace does
 // (without it, frames pile up in the transport's buffers and latency measures those).
@@ -159,12 +159,14 @@ double Percentile(std::vector<double>& values, double q) {
 
 int Main(int argc, char** argv) {
   CLI::App app{"ratslam-load: concurrent streams against a ratslam-server"};
-  std::string server = "127.0.0.1:50051", config, token_file;
+  std::string server = "127.0.0.1:50051", config, token_file, map_prefix = "load-";
   int maps = 4, streams = 16, slow = 1, window = 16;
   double seconds = 10;
   bool json = false;
   app.add_option("--server", server, "HOST:PORT of the server");
   app.add_option("--maps", maps, "maps to spread the streams over")->check(CLI::Range(1, 1000));
+  // The server checks the names (CreateMap): a bad prefix fails there, saying why.
+  app.add_option("--map-prefix", map_prefix, "the maps' names: PREFIX0, PREFIX1, ... (default load-)");
   app.add_option("--streams", streams, "concurrent streams")->check(CLI::Range(1, 1000));
   app.add_option("--slow", slow, "streams that read their replies slowly")->check(CLI::Range(0, 1000));
   app.add_option("--window", window, "unanswered frames a stream may have")->check(CLI::Range(1, 4096));
@@ -202,7 +204,7 @@ int Main(int argc, char** argv) {
     return 1;
   }
   for (int m = 0; m < maps; ++m) {
-    const std::string name = absl::StrCat("load-", m);
+    const std::string name = absl::StrCat(map_prefix, m);
     absl::StatusOr<v1::MapInfo> created = (*admin)->CreateMap(name, map_options);
     if (!created.ok() && created.status().code() != absl::StatusCode::kAlreadyExists) {
       std::fprintf(stderr, "ratslam-load: creating %s: %s\n", name.c_str(), StatusText(created.status()).c_str());
@@ -228,7 +230,7 @@ int Main(int argc, char** argv) {
     const int map = s % maps;
     const bool mapping = (s / maps) % 2 == 0;  // each map's first stream maps, the next localises, ...
     threads.emplace_back([&, s, map, mapping] {
-      RunStream(*clients[static_cast<size_t>(s)], route, absl::StrCat("load-", map), s, mapping, s < slow, seconds,
+      RunStream(*clients[static_cast<size_t>(s)], route, absl::StrCat(map_prefix, map), s, mapping, s < slow, seconds,
                 static_cast<uint64_t>(window), &reports[static_cast<size_t>(s)]);
     });
   }
