@@ -80,8 +80,12 @@ absl::StatusOr<std::unique_ptr<MapClient>> MapClient::Connect(const std::string&
   args.SetMaxSendMessageSize(options.max_message_bytes);
   if (options.max_reconnect_backoff_ms > 0) {
     args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, std::min(1000, options.max_reconnect_backoff_ms));
-    args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, std::min(1000, options.max_reconnect_backoff_ms));
     args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, options.max_reconnect_backoff_ms);
+    // gRPC also takes this as the time one connection attempt is given. Set as low as the
+    // backoff (200 ms), a server slow to shake hands (one just started, on a busy machine)
+    // was not reached for seconds: every attempt was cut off ("tcp handshaker shutdown").
+    // Left at gRPC's 20 s, a restarted server was found seconds late.
+    args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 1000);
     // Subchannels are shared between channels by default, and with them another
     // channel's backoff.
     args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
