@@ -81,6 +81,29 @@ struct BenchMap {
   std::unique_ptr<MapWriter> writer;
 };
 
+// Grows map `name` of `store` by `batch` new-ground frames per iteration, committing each
+// batch as `session`'s.
+void CommitFrames(benchmark::State& state, MapStore& store, const std::string& name, uint32_t session, int64_t batch) {
+  Map map(StLuciaMap());
+  auto writer = std::move(*store.OpenWriter(name, map));
+  ExperienceCursor cursor;
+  std::mt19937 rng(1);
+  std::vector<uint8_t> cells(600);
+  FrameResult result;
+  uint64_t frame = 0;
+  for (auto _ : state) {
+    for (int64_t i = 0; i < batch; ++i) {
+      GrowOneFrame(map, cursor, rng, cells, result);
+      writer->Record(session, frame++, result);
+    }
+    if (absl::Status s = writer->Commit(map); !s.ok()) {
+      state.SkipWithError(std::string(s.message()).c_str());
+      break;
+    }
+  }
+  state.SetItemsProcessed(state.iterations() * batch);
+}
+
 // Write-through: every frame creates a landmark, an experience and a link; frames are
 // committed one at a time (range 1 = 1) or in groups, as a server commits the frames queued
 // behind one another before replying to them.
@@ -94,28 +117,10 @@ void BM_StoreCommitFrame(benchmark::State& state) {
   (void)store->CreateMap("bench", StLuciaMap());
   const uint32_t session =
       store->OpenSession("bench", "bench", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
-  Map map(StLuciaMap());
-  auto writer = std::move(*store->OpenWriter("bench", map));
-  ExperienceCursor cursor;
-  std::mt19937 rng(1);
-  std::vector<uint8_t> cells(600);
-  FrameResult result;
-  uint64_t frame = 0;
   const int64_t batch = state.range(1);
-  for (auto _ : state) {
-    for (int64_t i = 0; i < batch; ++i) {
-      GrowOneFrame(map, cursor, rng, cells, result);
-      writer->Record(session, frame++, result);
-    }
-    if (absl::Status s = writer->Commit(map); !s.ok()) {
-      state.SkipWithError(std::string(s.message()).c_str());
-      break;
-    }
-  }
-  state.SetItemsProcessed(state.iterations() * batch);
+  CommitFrames(state, *store, "bench", session, batch);
   state.SetLabel(
       absl::StrCat(state.range(0) == 0 ? "synchronous=NORMAL" : "synchronous=FULL", ", ", batch, " frames per commit"));
-  writer.reset();
   store.reset();
   RemoveDatabase(path);
 }
@@ -141,27 +146,9 @@ void BM_StoreCommitFramePostgres(benchmark::State& state) {
   (void)(*store)->CreateMap(name, StLuciaMap());
   const uint32_t session =
       (*store)->OpenSession(name, "bench", SessionMode::kMapping, false, /*write_access=*/true)->session.id;
-  Map map(StLuciaMap());
-  auto writer = std::move(*(*store)->OpenWriter(name, map));
-  ExperienceCursor cursor;
-  std::mt19937 rng(1);
-  std::vector<uint8_t> cells(600);
-  FrameResult result;
-  uint64_t frame = 0;
   const int64_t batch = state.range(0);
-  for (auto _ : state) {
-    for (int64_t i = 0; i < batch; ++i) {
-      GrowOneFrame(map, cursor, rng, cells, result);
-      writer->Record(session, frame++, result);
-    }
-    if (absl::Status s = writer->Commit(map); !s.ok()) {
-      state.SkipWithError(std::string(s.message()).c_str());
-      break;
-    }
-  }
-  state.SetItemsProcessed(state.iterations() * batch);
+  CommitFrames(state, **store, name, session, batch);
   state.SetLabel(absl::StrCat("synchronous_commit=on, ", batch, " frames per commit"));
-  writer.reset();
   (void)(*store)->CloseSession(name, session, nullptr, true);
   (void)(*store)->DeleteMap(name);
 }

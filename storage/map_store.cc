@@ -6,6 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "common/field_error.h"
+#include "core/adaptive_thresholds.h"
 
 namespace ratslam::storage {
 
@@ -13,6 +14,29 @@ std::string FormatBytes(uint64_t bytes) {
   if (bytes < 10 * 1024) return absl::StrFormat("%d B", bytes);
   if (bytes < 10 * 1024 * 1024) return absl::StrFormat("%.1f KiB", static_cast<double>(bytes) / 1024);
   return absl::StrFormat("%.1f MiB", static_cast<double>(bytes) / (1024 * 1024));
+}
+
+absl::Status SetStoredThresholds(absl::string_view map, absl::string_view options_bytes,
+                                 std::optional<absl::string_view> adaptive_state, MapStats& stats) {
+  RatSlamOptions options;
+  if (!options.ParseFromArray(options_bytes.data(), static_cast<int>(options_bytes.size()))) {
+    return absl::DataLossError(absl::StrCat("the options of map '", map, "' do not parse"));
+  }
+  stats.thresholds = ConfiguredThresholds(options.local_view());
+  stats.adaptive_thresholds = UsesAdaptiveThresholds(options.local_view());
+  if (!stats.adaptive_thresholds || !adaptive_state) return absl::OkStatus();
+  v1::AdaptiveThresholdState state;
+  absl::StatusOr<AdaptiveThresholds> adaptive =
+      state.ParseFromArray(adaptive_state->data(), static_cast<int>(adaptive_state->size()))
+          ? AdaptiveThresholds::FromProto(options.local_view(), state)
+          : absl::StatusOr<AdaptiveThresholds>(absl::InvalidArgumentError("it does not parse"));
+  if (!adaptive.ok()) {
+    return absl::DataLossError(
+        absl::StrCat("the adaptive threshold state of map '", map, "' is damaged: ", adaptive.status().message()));
+  }
+  stats.thresholds = adaptive->thresholds();
+  stats.threshold_samples = adaptive->samples();
+  return absl::OkStatus();
 }
 
 const char* SessionModeName(SessionMode mode) {

@@ -192,6 +192,14 @@ class MapStore {
 inline constexpr char kOwnerAddressPayload[] = "type.googleapis.com/ratslam.v1.OwnerAddress";
 std::optional<std::string> OwnerAddress(const absl::Status& status);
 
+// The thresholds GetStats reports for a map stored with `options` (serialized) and, for an
+// adaptive map, its threshold state (serialized; none before its first checkpoint): the
+// options' fixed ones, or an adaptive map's recomputed from its samples, as loading the map
+// would. Sets stats.thresholds, adaptive_thresholds and threshold_samples; DataLoss naming
+// `map` when either does not parse.
+absl::Status SetStoredThresholds(absl::string_view map, absl::string_view options,
+                                 std::optional<absl::string_view> adaptive_state, MapStats& stats);
+
 // "812 B", "40.2 KiB", "85.7 MiB": sizes for people.
 std::string FormatBytes(uint64_t bytes);
 

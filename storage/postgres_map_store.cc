@@ -699,27 +699,8 @@ class PostgresMapStore final : public MapStore {
                              conn->Query("SELECT updated_at, options, adaptive_thresholds FROM maps WHERE id = $1", p));
     if (r.rows() == 0) return NotFound(map);
     stats.last_update = r.Text(0, 0);
-    RatSlamOptions options;
-    const absl::string_view blob = r.Bytes(0, 1);
-    if (!options.ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
-      return absl::DataLossError(absl::StrCat("the options of map '", map, "' do not parse"));
-    }
-    stats.thresholds = ConfiguredThresholds(options.local_view());
-    stats.adaptive_thresholds = UsesAdaptiveThresholds(options.local_view());
-    if (stats.adaptive_thresholds && !r.IsNull(0, 2)) {
-      v1::AdaptiveThresholdState state;
-      const absl::string_view bytes = r.Bytes(0, 2);
-      absl::StatusOr<AdaptiveThresholds> adaptive =
-          state.ParseFromArray(bytes.data(), static_cast<int>(bytes.size()))
-              ? AdaptiveThresholds::FromProto(options.local_view(), state)
-              : absl::StatusOr<AdaptiveThresholds>(absl::InvalidArgumentError("it does not parse"));
-      if (!adaptive.ok()) {
-        return absl::DataLossError(
-            absl::StrCat("the adaptive threshold state of map '", map, "' is damaged: ", adaptive.status().message()));
-      }
-      stats.thresholds = adaptive->thresholds();
-      stats.threshold_samples = adaptive->samples();
-    }
+    RATSLAM_RETURN_IF_ERROR(
+        SetStoredThresholds(map, r.Bytes(0, 1), r.IsNull(0, 2) ? std::nullopt : std::optional(r.Bytes(0, 2)), stats));
     RATSLAM_RETURN_IF_ERROR(txn.Commit());
     return stats;
   }

@@ -550,28 +550,13 @@ absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
     RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
     if (!row) return absl::NotFoundError(absl::StrCat("no map named '", map, "'"));
     stats.last_update = stmt.Text(0);
-    RatSlamOptions options;
     const auto blob = stmt.Blob(1);
-    if (!options.ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
-      return absl::DataLossError(absl::StrCat("the options of map '", map, "' do not parse"));
-    }
-    stats.thresholds = ConfiguredThresholds(options.local_view());
-    stats.adaptive_thresholds = UsesAdaptiveThresholds(options.local_view());
-    if (stats.adaptive_thresholds && !stmt.IsNull(2)) {
-      v1::AdaptiveThresholdState state;
-      const auto bytes = stmt.Blob(2);
-      // As loading the map would: the thresholds recomputed from the samples, not read.
-      absl::StatusOr<AdaptiveThresholds> adaptive =
-          state.ParseFromArray(bytes.data(), static_cast<int>(bytes.size()))
-              ? AdaptiveThresholds::FromProto(options.local_view(), state)
-              : absl::StatusOr<AdaptiveThresholds>(absl::InvalidArgumentError("it does not parse"));
-      if (!adaptive.ok()) {
-        return absl::DataLossError(
-            absl::StrCat("the adaptive threshold state of map '", map, "' is damaged: ", adaptive.status().message()));
-      }
-      stats.thresholds = adaptive->thresholds();
-      stats.threshold_samples = adaptive->samples();
-    }
+    const auto state = stmt.Blob(2);
+    RATSLAM_RETURN_IF_ERROR(SetStoredThresholds(
+        map, absl::string_view(reinterpret_cast<const char*>(blob.data()), blob.size()),
+        stmt.IsNull(2) ? std::nullopt
+                       : std::optional(absl::string_view(reinterpret_cast<const char*>(state.data()), state.size())),
+        stats));
   }
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   return stats;

@@ -236,12 +236,7 @@ TEST_F(ServerTest, TwoServersShareOneMapInPostgresql) {
   }
   // The calls that read the map as its writer holds it are forwarded to the writer too,
   // and answer the same from either server.
-  const StoredFrame& f = LoopFrames()[60];
-  v1::Image image;
-  image.set_encoding(v1::Image::ENCODING_GRAY8);
-  image.set_width(static_cast<uint32_t>(f.width));
-  image.set_height(static_cast<uint32_t>(f.height));
-  image.set_data(f.pixels.data(), f.pixels.size());
+  const v1::Image image = WireFrame(60, LoopFrames()[60]).image();
   absl::StatusOr<v1::LocalizeResponse> here = client_->Localize("shared", image);
   absl::StatusOr<v1::LocalizeResponse> there = (*other_client)->Localize("shared", image);
   ASSERT_THAT(here, IsOk());
