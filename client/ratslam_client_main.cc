@@ -443,8 +443,9 @@ int Main(int argc, char** argv) {
     if (!maps.ok()) return Fail(maps.status());
     if (maps->empty()) std::printf("no maps\n");
     for (const v1::MapInfo& m : *maps) {
-      std::printf("%-24s created %s, updated %s, %llu sessions open\n", m.name().c_str(), m.created_at().c_str(),
-                  m.updated_at().c_str(), static_cast<unsigned long long>(m.open_session_count()));
+      std::printf("%-24s created %s, updated %s, %llu sessions open%s\n", m.name().c_str(), m.created_at().c_str(),
+                  m.updated_at().c_str(), static_cast<unsigned long long>(m.open_session_count()),
+                  m.writer_address().empty() ? "" : absl::StrCat(", written by ", m.writer_address()).c_str());
     }
     return 0;
   }

@@ -1,7 +1,9 @@
 #include "server/registry.h"
 
+#include <optional>
 #include <vector>
 
+#include "absl/strings/cord.h"
 #include "absl/strings/str_cat.h"
 #include "common/check.h"
 #include "common/status_macros.h"
@@ -24,7 +26,7 @@ MapRegistry::~MapRegistry() {
   maps.clear();  // outside the lock: each worker joins its thread
 }
 
-absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::string& name) {
+absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::string& name, bool place) {
   std::shared_ptr<MapWorker> lost;  // dropped outside the lock (it joins its thread)
   {
     MutexLock lock(&mu_);
@@ -42,6 +44,10 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     if (replacing_.contains(name)) {
       return absl::UnavailableError(absl::StrCat("map '", name, "' is being replaced by an import; try again"));
     }
+    if (draining_) {
+      return absl::UnavailableError(
+          absl::StrCat("the server is shutting down and loads no map ('", name, "'); try another server"));
+    }
     // Only the control thread loads; an import that would replace the map waits for this.
     loading_.insert(name);
   }
@@ -54,6 +60,15 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     }
   } loaded{this, name};
   lost.reset();
+  // Asked before loading: a map that goes to another server is not read here for nothing.
+  absl::StatusOr<std::optional<std::string>> elsewhere = store_.PlaceWriter(name, place);
+  if (!elsewhere.ok()) return elsewhere.status();
+  if (*elsewhere) {
+    absl::Status there = absl::FailedPreconditionError(
+        absl::StrCat("map '", name, "' is written, or to be written, by the server at ", **elsewhere));
+    there.SetPayload(storage::kOwnerAddressPayload, absl::Cord(**elsewhere));
+    return there;
+  }
   absl::StatusOr<std::unique_ptr<Map>> map = store_.LoadMap(name);
   if (!map.ok()) return map.status();
   if (absl::Status s = CheckOptionsWithinLimits((*map)->options(), limits_); !s.ok()) {
@@ -154,9 +169,12 @@ void MapRegistry::UnloadIdle() {
     MutexLock lock(&mu_);
     const auto now = std::chrono::steady_clock::now();
     for (auto it = maps_.begin(); it != maps_.end();) {
-      if (it->second.users == 0 && (it->second.worker->lost() || now - it->second.idle_since >= idle_unload_)) {
+      if (it->second.users == 0 &&
+          (draining_ || it->second.worker->lost() || now - it->second.idle_since >= idle_unload_)) {
         if (it->second.worker->lost()) {
           spdlog::info("map '{}' unloaded: another server writes it now", ForLog(it->first));
+        } else if (draining_) {
+          spdlog::info("map '{}' unloaded: the server is shutting down", ForLog(it->first));
         } else {
           spdlog::info("map '{}' unloaded after {} s without sessions", ForLog(it->first), idle_unload_.count());
         }
@@ -169,6 +187,11 @@ void MapRegistry::UnloadIdle() {
     }
   }
   idle.clear();
+}
+
+void MapRegistry::BeginDrain() {
+  MutexLock lock(&mu_);
+  draining_ = true;
 }
 
 }  // namespace ratslam::server

@@ -32,7 +32,11 @@ class MapRegistry {
   // Blocks while loading: call it on the control executor, never on a gRPC thread.
   // ResourceExhausted when loading it would go over the limits (threads, options) or the
   // system refuses its threads.
-  absl::StatusOr<std::shared_ptr<MapWorker>> Acquire(const std::string& name);
+  // With a store that several servers share, a map written by another server, or with
+  // `place` one that another should take (MapStore::PlaceWriter), is not loaded: the error
+  // carries that server's address (storage::OwnerAddress), to forward the call to. While
+  // draining, no map is loaded (Unavailable).
+  absl::StatusOr<std::shared_ptr<MapWorker>> Acquire(const std::string& name, bool place = true);
   // Drops one user of `name` (any thread). The caller must have dropped its pointer to the
   // worker first, so that unloading destroys the worker on the control thread.
   void Release(const std::string& name);
@@ -47,8 +51,12 @@ class MapRegistry {
   // runs on the rows being replaced; FailedPrecondition while it is in use or loading.
   absl::Status BeginReplace(const std::string& name);
   void EndReplace(const std::string& name);
-  // Unloads the maps that have had no user for the idle period (control thread).
+  // Unloads the maps that have had no user for the idle period, or at once while
+  // draining (control thread).
   void UnloadIdle();
+  // The server is stopping: no map is loaded any more, and each is unloaded (so that its
+  // lease passes to another server) as soon as its last user is gone.
+  void BeginDrain();
 
  private:
   struct Entry {
@@ -71,6 +79,7 @@ class MapRegistry {
   Mutex mu_;
   absl::flat_hash_map<std::string, Entry> maps_ ABSL_GUARDED_BY(mu_);
   uint32_t threads_ ABSL_GUARDED_BY(mu_) = 0;  // MapThreads of every loaded map
+  bool draining_ ABSL_GUARDED_BY(mu_) = false;
   absl::flat_hash_set<std::string> loading_ ABSL_GUARDED_BY(mu_), replacing_ ABSL_GUARDED_BY(mu_);
 };
 

@@ -79,7 +79,7 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
     info = store->CreateMap(open.map(), config.default_options());
   }
   RATSLAM_RETURN_IF_ERROR(info.status());
-  absl::StatusOr<std::shared_ptr<MapWorker>> acquired = registry.Acquire(open.map());
+  absl::StatusOr<std::shared_ptr<MapWorker>> acquired = registry.Acquire(open.map(), /*place=*/!forwarded);
   if (!acquired.ok()) {
     const std::optional<std::string> owner = storage::OwnerAddress(acquired.status());
     if (!owner) return acquired.status();
@@ -110,7 +110,7 @@ void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker
                            std::function<void(const std::string& owner)> elsewhere, bool forwarded) {
   control.Post([this, map = std::move(map), work = std::move(work), done = std::move(done),
                 elsewhere = std::move(elsewhere), forwarded] {
-    absl::StatusOr<std::shared_ptr<MapWorker>> worker = registry.Acquire(map);
+    absl::StatusOr<std::shared_ptr<MapWorker>> worker = registry.Acquire(map, /*place=*/!forwarded);
     if (!worker.ok()) {
       if (const std::optional<std::string> owner = storage::OwnerAddress(worker.status())) {
         if (elsewhere && !forwarded) {
@@ -211,6 +211,9 @@ void ServiceContext::EndIdleStreams() {
 
 void ServiceContext::BeginDrain() {
   draining = true;
+  // The maps' leases pass to the other servers as their sessions end, not at exit.
+  store->Withdraw();
+  registry.BeginDrain();
   std::vector<std::shared_ptr<OpenStream>> streams;
   {
     MutexLock lock(&streams_mu_);

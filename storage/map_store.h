@@ -36,6 +36,9 @@ struct MapInfo {
   std::string created_at;  // ISO 8601, UTC
   std::string updated_at;  // the last checkpoint (or close) after the map changed
   RatSlamOptions options;  // the snapshot the map was created with
+  // For a store several servers share: the address where the server writing the map now
+  // serves it; empty while none does, and always for a store of one process.
+  std::string writer_address;
 };
 
 struct SessionInfo {
@@ -185,6 +188,21 @@ class MapStore {
   // serves its maps, for the others to forward a map's calls to its writer (see
   // OwnerAddress). The others ignore it.
   virtual void Advertise(const std::string& address) { (void)address; }
+
+  // For stores that several servers share: where `name`, not loaded here, is to be
+  // written. None for here (the others ignore it: always here); else the address of the
+  // process that holds its lease or, with `place`, of a less busy live process that should
+  // take the free map, because each takes one only while it writes no more than its share
+  // (the maps written, this one counted, over the processes not withdrawn).
+  virtual absl::StatusOr<std::optional<std::string>> PlaceWriter(absl::string_view name, bool place) {
+    (void)name;
+    (void)place;
+    return std::nullopt;
+  }
+
+  // For stores that several servers share: this process is stopping, and the others are
+  // to place no more maps on it. The others ignore it.
+  virtual void Withdraw() {}
 };
 
 // When OpenWriter fails because another process writes the map, a shared store says where

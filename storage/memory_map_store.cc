@@ -63,8 +63,9 @@ class MemoryMapStore final : public MapStore {
     MutexLock lock(&mu_);
     if (maps_.contains(name)) return absl::AlreadyExistsError(absl::StrCat("a map named '", name, "' already exists"));
     StoredMap& map = maps_[std::string(name)];
-    map.info = {std::string(name), Now(), "", options};
-    map.info.updated_at = map.info.created_at;
+    map.info.name = std::string(name);
+    map.info.created_at = map.info.updated_at = Now();
+    map.info.options = options;
     map.committed = Map(options).ToSnapshot();
     return map.info;
   }

@@ -39,6 +39,12 @@ using pg::Result;
 // The current time as every timestamp column holds it, the SQLite store's format.
 constexpr char kNow[] = R"(to_char(now() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.MS"Z"'))";
 
+// What a MapInfo holds, from `maps m`: the writer's address while its lease and
+// registration are live.
+constexpr char kMapInfoColumns[] =
+    "m.name, m.created_at, m.updated_at, m.options, (SELECT r.address FROM replicas r WHERE r.name = m.writer AND "
+    "m.writer_expires_at > now() AND r.expires_at > now())";
+
 // The advisory lock that serialises migrations between processes starting together.
 constexpr int64_t kMigrationLock = 0x52534c4d;
 
@@ -145,7 +151,12 @@ constexpr absl::string_view kVersion2 = R"sql(
 ALTER TABLE replicas ADD COLUMN address text;
 )sql";
 
-constexpr std::array<absl::string_view, 2> kMigrations = {kVersion1, kVersion2};
+// Version 3: a process that is stopping withdraws, and no more maps are placed on it.
+constexpr absl::string_view kVersion3 = R"sql(
+ALTER TABLE replicas ADD COLUMN draining boolean NOT NULL DEFAULT false;
+)sql";
+
+constexpr std::array<absl::string_view, 3> kMigrations = {kVersion1, kVersion2, kVersion3};
 constexpr int kPostgresSchemaVersion = static_cast<int>(kMigrations.size());
 
 // The columns a map's rows hold besides map_id, in both stores, in an order that keeps
@@ -423,7 +434,7 @@ class PostgresMapStore final : public MapStore {
                                                                 "options) VALUES ($1, ",
                                                                 kNow, ", ", kNow,
                                                                 ", $2) ON CONFLICT (name) DO NOTHING RETURNING name, "
-                                                                "created_at, updated_at, options"),
+                                                                "created_at, updated_at, options, NULL::text"),
                                                    p));
     if (r.rows() == 0) return absl::AlreadyExistsError(absl::StrCat("a map named '", name, "' already exists"));
     return ReadMapInfo(r, 0);
@@ -431,9 +442,8 @@ class PostgresMapStore final : public MapStore {
 
   absl::StatusOr<std::vector<MapInfo>> ListMaps() override {
     RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
-    RATSLAM_ASSIGN_OR_RETURN(Result r,
-                             conn->Query("SELECT name, created_at, updated_at, options FROM maps ORDER BY name COLLATE "
-                                         "\"C\""));
+    RATSLAM_ASSIGN_OR_RETURN(Result r, conn->Query(absl::StrCat("SELECT ", kMapInfoColumns,
+                                                                " FROM maps m ORDER BY name COLLATE \"C\"")));
     std::vector<MapInfo> maps;
     for (int i = 0; i < r.rows(); ++i) {
       RATSLAM_ASSIGN_OR_RETURN(MapInfo info, ReadMapInfo(r, i));
@@ -446,8 +456,8 @@ class PostgresMapStore final : public MapStore {
     RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
     Params p;
     p.Text(name);
-    RATSLAM_ASSIGN_OR_RETURN(Result r,
-                             conn->Query("SELECT name, created_at, updated_at, options FROM maps WHERE name = $1", p));
+    RATSLAM_ASSIGN_OR_RETURN(
+        Result r, conn->Query(absl::StrCat("SELECT ", kMapInfoColumns, " FROM maps m WHERE name = $1"), p));
     if (r.rows() == 0) return NotFound(name);
     return ReadMapInfo(r, 0);
   }
@@ -717,6 +727,50 @@ class PostgresMapStore final : public MapStore {
     (void)Renew();  // the renewer retries
   }
 
+  absl::StatusOr<std::optional<std::string>> PlaceWriter(absl::string_view name, bool place) override {
+    if (read_only_) return std::nullopt;  // OpenWriter says why not
+    RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
+    Params p;
+    p.Text(name).Text(name_);
+    // The live holder of the map's lease, when another process holds it, and where it serves.
+    RATSLAM_ASSIGN_OR_RETURN(
+        Result holder,
+        conn->Query("SELECT r.address FROM maps m JOIN replicas r ON r.name = m.writer AND r.expires_at > now() "
+                    "WHERE m.name = $1 AND m.writer <> $2 AND m.writer_expires_at > now() AND r.address IS NOT NULL",
+                    p));
+    if (holder.rows() == 1) return holder.Text(0, 0);
+    if (!place) return std::nullopt;
+    // How many maps each live process that takes maps writes now (this one, without an
+    // address yet, too), the least busy first.
+    p.Clear();
+    p.Text(name_);
+    RATSLAM_ASSIGN_OR_RETURN(
+        Result replicas,
+        conn->Query("SELECT r.name, r.address, (SELECT count(*) FROM maps m WHERE m.writer = r.name AND "
+                    "m.writer_expires_at > now()) AS writes FROM replicas r WHERE r.expires_at > now() AND NOT "
+                    "r.draining AND (r.address IS NOT NULL OR r.name = $1) ORDER BY writes, r.name",
+                    p));
+    int64_t total = 1, own = -1;  // the map to place counts
+    for (int i = 0; i < replicas.rows(); ++i) {
+      total += replicas.Int(i, 2);
+      if (replicas.Text(i, 0) == name_) own = replicas.Int(i, 2);
+    }
+    if (replicas.rows() == 0) return std::nullopt;
+    if (own < 0) return replicas.Text(0, 1);  // this process withdrew
+    const int64_t share = (total + replicas.rows() - 1) / replicas.rows();
+    if (own + 1 <= share || replicas.Text(0, 0) == name_) return std::nullopt;
+    return replicas.Text(0, 1);
+  }
+
+  void Withdraw() override {
+    if (read_only_) return;
+    absl::StatusOr<Pool::Handle> conn = pool_.Acquire();
+    if (!conn.ok()) return;  // nobody can place maps anywhere until the database is back
+    Params p;
+    p.Text(name_);
+    (void)(*conn)->Query("UPDATE replicas SET draining = true WHERE name = $1", p);
+  }
+
   // PostgreSQL reclaims space itself (autovacuum); an explicit VACUUM of the map tables.
   absl::Status Vacuum() override {
     RATSLAM_RETURN_IF_ERROR(RequireWritable());
@@ -753,6 +807,7 @@ class PostgresMapStore final : public MapStore {
     if (!info.options.ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
       return absl::DataLossError(absl::StrCat("map '", info.name, "': its options do not parse"));
     }
+    if (!r.IsNull(row, 4)) info.writer_address = r.Text(row, 4);
     return info;
   }
 
@@ -1275,10 +1330,10 @@ absl::StatusOr<MapInfo> PostgresMapStore::ImportMap(const std::string& path, con
   RATSLAM_ASSIGN_OR_RETURN(
       Result inserted,
       conn->Query("INSERT INTO maps (name, created_at, updated_at, options, adaptive_thresholds) VALUES "
-                  "($1, $2, $3, $4, $5::bytea) RETURNING name, created_at, updated_at, options, id",
+                  "($1, $2, $3, $4, $5::bytea) RETURNING name, created_at, updated_at, options, NULL::text, id",
                   p));
   m.Reset();
-  const int64_t map_id = inserted.Int(0, 4);
+  const int64_t map_id = inserted.Int(0, 5);
   for (const Table& table : MapTables()) {
     const std::string columns = ColumnList(table);
     RATSLAM_ASSIGN_OR_RETURN(Statement rows, in.Prepare(absl::StrCat("SELECT ", columns, " FROM ", table.name,

@@ -66,6 +66,7 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
   const auto& lv = info->options.local_view();
   std::printf("map %s\n", info->name.c_str());
   std::printf("  created       %s\n  updated       %s\n", info->created_at.c_str(), info->updated_at.c_str());
+  if (!info->writer_address.empty()) std::printf("  written by    the server at %s\n", info->writer_address.c_str());
   std::printf("  templates     %dx%d\n", lv.template_x_size(), lv.template_y_size());
   std::printf("  thresholds    %s%s\n",
               DescribeThresholds(stats->thresholds, stats->adaptive_thresholds, stats->threshold_samples).c_str(),

@@ -56,6 +56,7 @@ void FillMapInfo(const storage::MapInfo& info, int open_sessions, v1::MapInfo* o
   SetTimestamp(info.created_at, out->mutable_create_time());
   SetTimestamp(info.updated_at, out->mutable_update_time());
   *out->mutable_options() = info.options;
+  out->set_writer_address(info.writer_address);
   out->set_open_session_count(static_cast<uint64_t>(open_sessions));
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wdeprecated-declarations"

@@ -7,16 +7,21 @@
 // RATSLAM_FAILOVER_TRIALS (default 10) and RATSLAM_FAILOVER_SEED (default 2026) choose the
 // kill trials; a failure names its trial and seed.
 #include <signal.h>
+#include <sys/wait.h>
 
 #include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <fstream>
+#include <functional>
 #include <iterator>
+#include <map>
+#include <memory>
 #include <optional>
 #include <random>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "gmock/gmock.h"
@@ -51,18 +56,19 @@ class FailoverTest : public storage::testing::TempDirTest {
     if (!ratslam::testing::RequirePostgres()) GTEST_SKIP() << "PostgreSQL is not installed";
   }
 
-  // A new database with the map "loop", and a server config on it.
-  std::string NewDatabase(const std::string& config_name) {
+  // A new database with the maps named (by default "loop"), and a server config on it.
+  std::string NewDatabase(const std::string& config_name, uint32_t lease_ms = kLeaseMs,
+                          const std::vector<std::string>& maps = {"loop"}) {
     postgresql_ = storage::testing::NewPostgresDatabase();
-    postgresql_.set_writer_lease_ms(kLeaseMs);
+    postgresql_.set_writer_lease_ms(lease_ms);
     auto store = storage::OpenPostgresMapStore(postgresql_);
     EXPECT_THAT(store, IsOk());
     if (store.ok()) {
-      EXPECT_THAT((*store)->CreateMap("loop", LoopOptions()), IsOk());
+      for (const std::string& map : maps) EXPECT_THAT((*store)->CreateMap(map, LoopOptions()), IsOk());
     }
     const std::string config = Path(config_name);
     std::ofstream(config) << "store { checkpoint_every_frames: 50 postgresql { uri: \"" << postgresql_.uri()
-                          << "\" writer_lease_ms: " << kLeaseMs << " } }\n";
+                          << "\" writer_lease_ms: " << lease_ms << " } }\n";
     return config;
   }
 
@@ -195,6 +201,243 @@ TEST_F(FailoverTest, APausedWriterWritesNothingAfterTheTakeover) {
   absl::StatusOr<storage::CheckReport> report = store->Check();
   ASSERT_THAT(report, IsOk());
   EXPECT_TRUE(report->ok()) << report->problems.front();
+}
+
+// A robot of the placement test: it maps `map` at 20 frames a second through `address`
+// until told to stop, and whenever its stream ends it reconnects and resumes its session,
+// sending again from the frame after the last one answered.
+class Robot {
+ public:
+  Robot(std::string address, std::string map) : address_(std::move(address)), map_(std::move(map)) {}
+
+  void Run(const std::atomic<bool>& stop) {
+    const auto& frames = storage::testing::LoopFrames();
+    const double lap_time = frames.back().timestamp + 0.2;
+    uint64_t next = 0;  // the frame to send next, counted over laps
+    while (!stop) {
+      auto client = client::MapClient::Connect(address_, {});
+      v1::OpenSession open;
+      open.set_map(map_);
+      open.set_mode(v1::OpenSession::MODE_MAPPING);
+      open.set_client_name("robot-" + map_);
+      open.set_resume(streams_ > 0);
+      absl::StatusOr<std::unique_ptr<client::Session>> session =
+          client.ok() ? (*client)->OpenSession(open) : absl::StatusOr<std::unique_ptr<client::Session>>(client.status());
+      if (!session.ok()) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        continue;
+      }
+      ++streams_;
+      if ((*session)->opened().resumed_from() != 0) ++resumed_;
+      std::atomic<bool> ended{false};
+      std::thread sender([&, first = next] {
+        for (uint64_t n = first; !stop && !ended; ++n) {
+          v1::Frame frame = testing::WireFrame(n + 1, frames[n % frames.size()]);
+          frame.set_timestamp(frame.timestamp() + static_cast<double>(n / frames.size()) * lap_time);
+          if (!(*session)->Send(frame)) break;
+          std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        }
+        (*session)->CloseSend();
+      });
+      v1::PoseUpdate update;
+      while ((*session)->Receive(&update)) {
+        next = update.seq();  // seq is the frame's count plus one
+        ++replies_;
+        if (update.landmark().kind() == v1::LandmarkEvent::KIND_CREATED) {
+          max_template_ = std::max(max_template_.load(), static_cast<int64_t>(update.landmark().id()));
+        }
+      }
+      ended = true;
+      sender.join();
+      if (absl::IsUnavailable((*session)->Finish())) ++unavailable_;
+    }
+  }
+
+  size_t replies() const { return replies_; }
+  int streams() const { return streams_; }
+  int resumed() const { return resumed_; }
+  int unavailable() const { return unavailable_; }  // streams that ended UNAVAILABLE
+  int64_t max_template() const { return max_template_; }
+  const std::string& map() const { return map_; }
+
+ private:
+  const std::string address_, map_;
+  std::atomic<size_t> replies_{0};
+  std::atomic<int> streams_{0}, resumed_{0}, unavailable_{0};
+  std::atomic<int64_t> max_template_{-1};
+};
+
+// How many maps each server writes, by its address, as any server's ListMaps says.
+std::map<std::string, int> Writers(const std::string& address, std::map<std::string, std::string>* by_map = nullptr) {
+  std::map<std::string, int> writers;
+  auto client = client::MapClient::Connect(address, {});
+  if (!client.ok()) return writers;
+  absl::StatusOr<std::vector<v1::MapInfo>> maps = (*client)->ListMaps();
+  if (!maps.ok()) return writers;
+  for (const v1::MapInfo& map : *maps) {
+    if (map.writer_address().empty()) continue;
+    ++writers[map.writer_address()];
+    if (by_map != nullptr) (*by_map)[map.name()] = map.writer_address();
+  }
+  return writers;
+}
+
+// Twelve robots reach one server, one after another: each server comes to write four of
+// their maps. Then one server is stopped with SIGTERM: its maps pass to the other two as
+// its sessions end (long before its 30 s leases would have passed), its robots resume
+// there, and every session ended cleanly.
+TEST_F(FailoverTest, TwelveMapsSpreadOverThreeServersAndPassOnAtSigterm) {
+  std::vector<std::string> names;
+  for (int i = 0; i < 12; ++i) names.push_back(absl::StrCat("m", i));
+  const std::string config = NewDatabase("placement.pbtxt", /*lease_ms=*/30000, names);
+  std::optional<ServerProcess> a = StartServer(config, "a");
+  std::optional<ServerProcess> b = StartServer(config, "b");
+  std::optional<ServerProcess> c = StartServer(config, "c");
+  ASSERT_TRUE(a.has_value() && b.has_value() && c.has_value()) << "see " << Path("a.log");
+
+  std::atomic<bool> stop{false};
+  std::vector<std::unique_ptr<Robot>> robots;
+  std::vector<std::thread> threads;
+  struct Join {
+    std::atomic<bool>& stop;
+    std::vector<std::thread>& threads;
+    ~Join() {
+      stop = true;
+      for (std::thread& t : threads) t.join();
+    }
+  } join{stop, threads};
+  for (const std::string& name : names) {
+    robots.push_back(std::make_unique<Robot>(a->address(), name));
+    threads.emplace_back([&robot = *robots.back(), &stop] { robot.Run(stop); });
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (robots.back()->replies() == 0 && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    ASSERT_GT(robots.back()->replies(), 0u) << name << " got no reply; see " << Path("a.log");
+  }
+  std::map<std::string, std::string> placed;
+  const std::map<std::string, int> before = Writers(c->address(), &placed);
+  EXPECT_EQ(before, (std::map<std::string, int>{{a->address(), 4}, {b->address(), 4}, {c->address(), 4}}));
+
+  // Past a checkpoint (50 frames) on every map before the stop.
+  auto wait_for_replies = [&](const std::vector<size_t>& at_least) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    for (size_t i = 0; i < robots.size(); ++i) {
+      while (robots[i]->replies() < at_least[i] && std::chrono::steady_clock::now() < deadline) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+      EXPECT_GE(robots[i]->replies(), at_least[i]) << robots[i]->map() << " stopped mapping";
+    }
+  };
+  wait_for_replies(std::vector<size_t>(robots.size(), 60));
+
+  const std::string b_address = b->address();
+  const auto sigterm = std::chrono::steady_clock::now();
+  std::thread stopping([&] { EXPECT_EQ(b->Stop(), 0) << "see " << Path("b.log"); });
+  std::map<std::string, int> after;
+  std::chrono::steady_clock::duration took{};
+  for (const auto deadline = sigterm + std::chrono::seconds(20); std::chrono::steady_clock::now() < deadline;) {
+    after = Writers(c->address());
+    took = std::chrono::steady_clock::now() - sigterm;
+    if (after[a->address()] + after[c->address()] == 12) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  stopping.join();
+  RecordProperty("handoff_ms", static_cast<int>(std::chrono::duration_cast<std::chrono::milliseconds>(took).count()));
+  EXPECT_EQ(after[a->address()] + after[c->address()], 12) << "not every map passed on from the stopped server";
+  EXPECT_LT(took, std::chrono::seconds(15)) << "the maps passed on no sooner than a lease would have expired";
+  // Both took some: placement, not whoever the robots reached.
+  EXPECT_GE(after[a->address()], 5);
+  EXPECT_GE(after[c->address()], 5);
+  // The robots of the stopped server go on mapping, resumed where they were.
+  std::vector<size_t> more;
+  for (const auto& robot : robots) more.push_back(robot->replies() + 20);
+  wait_for_replies(more);
+  for (size_t i = 0; i < robots.size(); ++i) {
+    if (placed[robots[i]->map()] == b_address) {
+      EXPECT_GE(robots[i]->resumed(), 1) << robots[i]->map() << " did not resume its session";
+    } else {
+      EXPECT_EQ(robots[i]->streams(), 1) << robots[i]->map() << " was not on the stopped server, yet reconnected";
+    }
+  }
+  stop = true;
+  for (std::thread& t : threads) t.join();
+  threads.clear();
+
+  auto store = Store();
+  absl::StatusOr<storage::CheckReport> report = store->Check();
+  ASSERT_THAT(report, IsOk());
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+  for (const auto& robot : robots) {
+    absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap(robot->map());
+    ASSERT_THAT(map, IsOk());
+    EXPECT_GT(static_cast<int64_t>((*map)->templates().size()), robot->max_template())
+        << robot->map() << ": landmark " << robot->max_template() << " was reported and is missing";
+    absl::StatusOr<std::vector<storage::SessionInfo>> sessions = store->ListSessions(robot->map());
+    ASSERT_THAT(sessions, IsOk());
+    for (const storage::SessionInfo& session : *sessions) {
+      EXPECT_TRUE(session.ended_at.has_value() && session.closed_cleanly)
+          << robot->map() << ": session " << session.id << " did not end cleanly";
+    }
+  }
+}
+
+// PostgreSQL restarted under two servers while a robot maps: its stream ends UNAVAILABLE
+// (nothing unstored is reported), the servers stay up, and once the database is back the
+// robot resumes its session and maps on, with every landmark it was told of kept.
+TEST_F(FailoverTest, APostgresqlRestartEndsStreamsAndMappingResumesWhenItIsBack) {
+  const std::string config = NewDatabase("restart.pbtxt");
+  std::optional<ServerProcess> a = StartServer(config, "a");
+  std::optional<ServerProcess> b = StartServer(config, "b");
+  ASSERT_TRUE(a.has_value() && b.has_value()) << "see " << Path("a.log");
+  ratslam::testing::PostgresServer* postgres = ratslam::testing::SharedPostgres();
+  ASSERT_NE(postgres, nullptr);
+
+  std::atomic<bool> stop{false};
+  Robot robot(absl::StrCat("ipv4:", a->address(), ",", b->address()), "loop");
+  std::thread driving([&] { robot.Run(stop); });
+  struct Join {
+    std::atomic<bool>& stop;
+    std::thread& thread;
+    ~Join() {
+      stop = true;
+      if (thread.joinable()) thread.join();
+    }
+  } join{stop, driving};
+  auto wait_for = [](const std::function<bool()>& done, std::chrono::seconds within) {
+    for (const auto deadline = std::chrono::steady_clock::now() + within;
+         !done() && std::chrono::steady_clock::now() < deadline;) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return done();
+  };
+  ASSERT_TRUE(wait_for([&] { return robot.replies() >= 60; }, std::chrono::seconds(20))) << "see " << Path("a.log");
+
+  ASSERT_THAT(postgres->Stop(), IsOk());
+  EXPECT_TRUE(wait_for([&] { return robot.unavailable() >= 1; }, std::chrono::seconds(15)))
+      << "the robot's stream did not end UNAVAILABLE while PostgreSQL was down";
+  const size_t while_down = robot.replies();
+  std::this_thread::sleep_for(std::chrono::milliseconds(2 * kLeaseMs));  // past the leases
+  EXPECT_LE(robot.replies(), while_down + 1) << "frames were answered while PostgreSQL was down";
+  ASSERT_THAT(postgres->StartAgain(), IsOk());
+
+  const size_t back = robot.replies();
+  EXPECT_TRUE(wait_for([&] { return robot.replies() >= back + 40; }, std::chrono::seconds(30)))
+      << "mapping did not resume after PostgreSQL came back; see " << Path("a.log");
+  EXPECT_GE(robot.resumed(), 1) << "the robot's session did not resume";
+  stop = true;
+  driving.join();
+  EXPECT_EQ(waitpid(a->pid(), nullptr, WNOHANG), 0) << "server a exited; see " << Path("a.log");
+  EXPECT_EQ(waitpid(b->pid(), nullptr, WNOHANG), 0) << "server b exited; see " << Path("b.log");
+
+  auto store = Store();
+  absl::StatusOr<storage::CheckReport> report = store->Check();
+  ASSERT_THAT(report, IsOk());
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+  absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("loop");
+  ASSERT_THAT(map, IsOk());
+  EXPECT_GT(static_cast<int64_t>((*map)->templates().size()), robot.max_template())
+      << "landmark " << robot.max_template() << " was reported and is missing";
 }
 
 }  // namespace

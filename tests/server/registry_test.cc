@@ -62,6 +62,34 @@ TEST_F(RegistryTest, KeepsAnIdleMapUntilItsTimeIsUp) {
   EXPECT_EQ(registry.Find("m"), nullptr);
 }
 
+// A server that is stopping lets each map go as soon as its last user is gone, so that
+// another server sharing the store can take it over at once, and loads no map.
+TEST_F(RegistryTest, WhileDrainingUnloadsMapsAsTheirUsersGoAndLoadsNone) {
+  auto store = std::move(*storage::OpenSqliteMapStore(Path("maps.db"), {}));
+  ASSERT_TRUE(store->CreateMap("idle", storage::testing::LoopOptions()).ok());
+  ASSERT_TRUE(store->CreateMap("busy", storage::testing::LoopOptions()).ok());
+  ASSERT_TRUE(store->CreateMap("other", storage::testing::LoopOptions()).ok());
+  MapRegistry registry(*store, WorkerOptions{}, std::chrono::seconds(3600), v1::ServerConfig::Limits());
+  ASSERT_TRUE(registry.Acquire("idle").ok());
+  registry.Release("idle");
+  ASSERT_TRUE(registry.Acquire("busy").ok());
+
+  registry.BeginDrain();
+  registry.UnloadIdle();
+  EXPECT_EQ(registry.Find("idle"), nullptr) << "an unused map waited for its idle time";
+  EXPECT_NE(registry.Find("busy"), nullptr) << "a map in use was unloaded";
+  EXPECT_THAT(registry.Acquire("other"), StatusIs(absl::StatusCode::kUnavailable));
+  absl::StatusOr<std::shared_ptr<MapWorker>> busy = registry.Acquire("busy");  // loaded: still served
+  ASSERT_THAT(busy, IsOk());
+  busy->reset();
+  registry.Release("busy");
+  registry.Release("busy");
+  registry.UnloadIdle();
+  EXPECT_EQ(registry.Find("busy"), nullptr);
+  auto map = std::move(*store->LoadMap("busy"));
+  EXPECT_THAT(store->OpenWriter("busy", *map), IsOk()) << "its writer was not let go";
+}
+
 // An import that replaces a map runs off the control thread: while it does, the map is
 // not loaded (its worker would run on rows being replaced), and a map in use is not
 // replaced.

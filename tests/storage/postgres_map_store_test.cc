@@ -9,6 +9,8 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <optional>
+#include <string>
 #include <thread>
 #include <tuple>
 #include <utility>
@@ -189,6 +191,42 @@ TEST_F(PostgresMapStoreTest, OneWriterPerMapAcrossProcesses) {
 // A writer whose process stops (SIGSTOP: a pause, a partition) loses its lease; another
 // process takes the map over, and when the first one wakes up its commit is refused and
 // nothing of it reaches the map.
+// Where a map not loaded goes: to its live writer; a free one to this process while it
+// writes no more than its share, else to the least busy process; never to one that
+// withdrew (is stopping). And any process says who writes a map.
+TEST_F(PostgresMapStoreTest, PlacesFreeMapsByShareAndSaysWhoWritesEach) {
+  auto a = Open("a");
+  auto b = Open("b");
+  a->Advertise("10.0.0.1:50051");
+  b->Advertise("10.0.0.2:50051");
+  for (const char* name : {"m1", "m2", "m3"}) ASSERT_THAT(a->CreateMap(name, LoopOptions()), IsOk());
+  EXPECT_EQ(a->PlaceWriter("m1", true).value(), std::nullopt) << "nobody writes a map: a's share is 1";
+  auto m1 = a->LoadMap("m1");
+  ASSERT_THAT(m1, IsOk());
+  auto writer = a->OpenWriter("m1", **m1);
+  ASSERT_THAT(writer, IsOk());
+
+  EXPECT_EQ(b->PlaceWriter("m1", false).value(), "10.0.0.1:50051") << "a writes m1";
+  EXPECT_EQ(a->PlaceWriter("m2", true).value(), "10.0.0.2:50051") << "a has its share (1 of 2): b is to take m2";
+  EXPECT_EQ(a->PlaceWriter("m2", false).value(), std::nullopt) << "without placement, a free map is taken";
+  EXPECT_EQ(b->PlaceWriter("m2", true).value(), std::nullopt);
+  absl::StatusOr<MapInfo> info = b->GetMap("m1");
+  ASSERT_THAT(info, IsOk());
+  EXPECT_EQ(info->writer_address, "10.0.0.1:50051");
+  absl::StatusOr<std::vector<MapInfo>> maps = b->ListMaps();
+  ASSERT_THAT(maps, IsOk());
+  ASSERT_THAT(*maps, SizeIs(3));
+  EXPECT_EQ((*maps)[0].writer_address, "10.0.0.1:50051");
+  EXPECT_EQ((*maps)[1].writer_address, "") << "nobody writes m2";
+
+  b->Withdraw();  // stopping: a takes what comes
+  EXPECT_EQ(a->PlaceWriter("m2", true).value(), std::nullopt);
+  EXPECT_EQ(b->PlaceWriter("m3", true).value(), "10.0.0.1:50051") << "a withdrawn process sends free maps on";
+  writer->reset();  // let go: nobody writes m1
+  EXPECT_EQ(b->PlaceWriter("m1", false).value(), std::nullopt);
+  EXPECT_EQ(b->GetMap("m1")->writer_address, "");
+}
+
 TEST_F(PostgresMapStoreTest, AStoppedWriterIsFencedOffAfterItsLeasePasses) {
   {
     auto setup = Open();
