@@ -6,10 +6,23 @@
 # closures, position error, latency) and the map's statistics from the server; then stops
 # the server with SIGTERM, which commits everything. Extra arguments go to
 # `ratslam-client stream` (e.g. --laps 3, --out trajectory.tum, --dataset PATH).
+#
+# `demo.sh --replicas N` (N >= 2) runs the same on N servers sharing one PostgreSQL
+# (docs/scale-out.md), which it starts for the demo (Debian's postgresql-15,
+# scripts/debian-packages-postgres.txt; the logs in build/demo-replicas): the first server
+# comes to write the map, and the stream goes through the second, which forwards it.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+replicas=1
+if [ "${1:-}" = "--replicas" ]; then
+  replicas="${2:-}"
+  shift 2 || true
+  [[ "$replicas" =~ ^[0-9]+$ ]] && [ "$replicas" -ge 2 ] && [ "$replicas" -le 8 ] ||
+    { echo "demo: --replicas takes a number of servers from 2 to 8" >&2; exit 2; }
+fi
 "$root/scripts/build.sh" --target ratslam-server --target ratslam-client --target ratslam-map
 bin="$root/build"
+[ "$replicas" -gt 1 ] && exec "$root/scripts/demo-replicas.sh" "$replicas" "$@"
 db="$bin/demo.db"
 log="$bin/demo-server.log"
 rm -f "$db" "$db-wal" "$db-shm"

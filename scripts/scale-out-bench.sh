@@ -9,24 +9,18 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 seconds=${1:-10}
 build="$root/build"
-bindir=$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort | tail -1)
-[ -x "$bindir/initdb" ] || { echo "scale-out-bench: install postgresql-15 (scripts/debian-packages-postgres.txt)"; exit 1; }
+source "$root/scripts/local-postgres.sh"
 work=$(mktemp -d /tmp/ratslam-scale-XXXXXX)
-as_pg() { if [ "$(id -u)" = 0 ]; then runuser -u postgres -- "$@"; else "$@"; fi; }
-[ "$(id -u)" = 0 ] && chown postgres "$work"
 pids=()
 cleanup() {
   for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
-  as_pg "$bindir/pg_ctl" stop -m immediate -D "$work/pg" >/dev/null 2>&1 || true
+  stop_local_postgres
   rm -rf "$work"
 }
 trap cleanup EXIT
-port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
-as_pg "$bindir/initdb" -A trust -U ratslam -E UTF8 --locale=C -D "$work/pg" >/dev/null
-as_pg "$bindir/pg_ctl" start -w -D "$work/pg" -l "$work/pg.log" \
-  -o "-p $port -k $work -c listen_addresses=127.0.0.1 -c max_connections=200" >/dev/null
-psql() { command psql -qAt -h 127.0.0.1 -p "$port" -U ratslam "$@"; }
-uri() { echo "postgresql://ratslam@127.0.0.1:$port/$1"; }
+start_local_postgres "$work"
+psql() { pg_psql "$@"; }
+uri() { pg_uri "$1"; }
 
 started=
 start_server() {  # CONFIG LOG; sets $started to its address

@@ -124,6 +124,17 @@ ratslam_output_test(RatslamServer.LoadTest16StreamsOn4Maps 0 "load held"
                  ${CMAKE_CURRENT_BINARY_DIR}/load_test)
 set_tests_properties(RatslamServer.LoadTest16StreamsOn4Maps PROPERTIES RUN_SERIAL TRUE)
 
+# `scripts/demo.sh --replicas 2`: two servers on a PostgreSQL of its own, the demo streamed
+# through the one that does not write the map.
+file(GLOB RATSLAM_INITDB /usr/lib/postgresql/*/bin/initdb)
+if(RATSLAM_INITDB)
+  ratslam_output_test(Demo.TwoServersOnPostgresql 0 "which forwarded it to server 1, the map's writer"
+    env RATSLAM_BUILD_DIR=${CMAKE_BINARY_DIR} bash ${PROJECT_SOURCE_DIR}/scripts/demo-replicas.sh 2 --laps 1)
+  set_tests_properties(Demo.TwoServersOnPostgresql PROPERTIES TIMEOUT 300)
+else()
+  message(STATUS "PostgreSQL missing (scripts/debian-packages-postgres.txt): the two-server demo's test is not built")
+endif()
+
 # The web viewer in Debian's headless Chromium, through chromedriver (CI installs both).
 find_program(CHROMIUM chromium)
 find_program(CHROMEDRIVER chromedriver)
