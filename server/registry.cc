@@ -44,10 +44,6 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     if (replacing_.contains(name)) {
       return absl::UnavailableError(absl::StrCat("map '", name, "' is being replaced by an import; try again"));
     }
-    if (draining_) {
-      return absl::UnavailableError(
-          absl::StrCat("the server is shutting down and loads no map ('", name, "'); try another server"));
-    }
     // Only the control thread loads; an import that would replace the map waits for this.
     loading_.insert(name);
   }
@@ -68,6 +64,14 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
         absl::StrCat("map '", name, "' is written, or to be written, by the server at ", **elsewhere));
     there.SetPayload(storage::kOwnerAddressPayload, absl::Cord(**elsewhere));
     return there;
+  }
+  {
+    // Calls for maps written elsewhere are still forwarded (above); none is loaded here.
+    MutexLock lock(&mu_);
+    if (draining_) {
+      return absl::UnavailableError(
+          absl::StrCat("the server is shutting down and loads no map ('", name, "'); try another server"));
+    }
   }
   absl::StatusOr<std::unique_ptr<Map>> map = store_.LoadMap(name);
   if (!map.ok()) return map.status();

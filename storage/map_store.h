@@ -202,7 +202,7 @@ class MapStore {
 
   // For stores that several servers share: this process is stopping, and the others are
   // to place no more maps on it. The others ignore it.
-  virtual void Withdraw() {}
+  virtual absl::Status Withdraw() { return absl::OkStatus(); }
 };
 
 // When OpenWriter fails because another process writes the map, a shared store says where

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "absl/container/flat_hash_map.h"
+#include "absl/container/flat_hash_set.h"
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -512,6 +513,23 @@ class PostgresMapStore final : public MapStore {
           std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(), counts[0],
           counts[1], counts[2]));
     }
+    // Noted before the lease is taken, so that the renewer never lets go of it meanwhile.
+    {
+      MutexLock lock(&mu_);
+      if (!writing_.insert(map_id).second) {
+        return absl::FailedPreconditionError(absl::StrCat("map '", name, "' already has a writer in this process"));
+      }
+    }
+    struct Unnote {
+      PostgresMapStore* store;
+      int64_t map_id;
+      bool keep = false;
+      ~Unnote() {
+        if (keep) return;
+        MutexLock lock(&store->mu_);
+        store->writing_.erase(map_id);
+      }
+    } unnote{this, map_id};
     // Take the lease unless a live one is held, by another process or by this one.
     p.Clear();
     p.Int(map_id).Text(name_).Int(absl::ToInt64Milliseconds(lease_));
@@ -541,6 +559,7 @@ class PostgresMapStore final : public MapStore {
     }
     const int64_t epoch = taken.Int(0, 0);
     RATSLAM_RETURN_IF_ERROR(txn.Commit());
+    unnote.keep = true;
     return std::unique_ptr<MapWriter>(new PostgresMapWriter(this, std::string(name), map_id, epoch, map));
   }
 
@@ -756,19 +775,20 @@ class PostgresMapStore final : public MapStore {
       if (replicas.Text(i, 0) == name_) own = replicas.Int(i, 2);
     }
     if (replicas.rows() == 0) return std::nullopt;
-    if (own < 0) return replicas.Text(0, 1);  // this process withdrew
+    if (own < 0) return replicas.Text(0, 1);  // withdrawn, or its registration lapsed
     const int64_t share = (total + replicas.rows() - 1) / replicas.rows();
     if (own + 1 <= share || replicas.Text(0, 0) == name_) return std::nullopt;
     return replicas.Text(0, 1);
   }
 
-  void Withdraw() override {
-    if (read_only_) return;
-    absl::StatusOr<Pool::Handle> conn = pool_.Acquire();
-    if (!conn.ok()) return;  // nobody can place maps anywhere until the database is back
-    Params p;
-    p.Text(name_);
-    (void)(*conn)->Query("UPDATE replicas SET draining = true WHERE name = $1", p);
+  absl::Status Withdraw() override {
+    if (read_only_) return absl::OkStatus();
+    {
+      MutexLock lock(&mu_);
+      withdrawn_ = true;  // every registration from now on says so
+    }
+    RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
+    return Register(*conn);
   }
 
   // PostgreSQL reclaims space itself (autovacuum); an explicit VACUUM of the map tables.
@@ -848,9 +868,11 @@ class PostgresMapStore final : public MapStore {
 
   absl::Status Register(Connection& conn) {
     std::string address;
+    bool withdrawn = false;
     {
       MutexLock lock(&mu_);
       address = address_;
+      withdrawn = withdrawn_;
     }
     Params p;
     p.Text(name_).Int(absl::ToInt64Milliseconds(lease_));
@@ -859,11 +881,12 @@ class PostgresMapStore final : public MapStore {
     } else {
       p.Text(address);
     }
+    p.Bool(withdrawn);
     return conn
         .Query(
-            "INSERT INTO replicas (name, expires_at, address) VALUES ($1, now() + $2 * interval '1 millisecond', "
-            "$3::text) ON CONFLICT (name) DO UPDATE SET expires_at = excluded.expires_at, address = "
-            "excluded.address",
+            "INSERT INTO replicas (name, expires_at, address, draining) VALUES ($1, now() + $2 * interval '1 "
+            "millisecond', $3::text, $4) ON CONFLICT (name) DO UPDATE SET expires_at = excluded.expires_at, address = "
+            "excluded.address, draining = excluded.draining",
             p)
         .status();
   }
@@ -884,11 +907,21 @@ class PostgresMapStore final : public MapStore {
   absl::Status Renew() {
     RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
     RATSLAM_RETURN_IF_ERROR(Register(*conn));
+    // The leases of the maps this process writes; any other it holds (a release that could
+    // not reach the database) it lets go of now.
+    std::string writing = "{";
+    {
+      MutexLock lock(&mu_);
+      for (const int64_t id : writing_) absl::StrAppend(&writing, writing.size() > 1 ? "," : "", id);
+    }
+    writing += "}";
     Params p;
-    p.Text(name_).Int(absl::ToInt64Milliseconds(lease_));
-    RATSLAM_RETURN_IF_ERROR(
-        conn->Query("UPDATE maps SET writer_expires_at = now() + $2 * interval '1 millisecond' WHERE writer = $1", p)
-            .status());
+    p.Text(name_).Int(absl::ToInt64Milliseconds(lease_)).Text(writing);
+    RATSLAM_RETURN_IF_ERROR(conn->Query("UPDATE maps SET writer_expires_at = CASE WHEN id = ANY($3::text::bigint[]) "
+                                        "THEN now() + $2 * interval '1 millisecond' END, writer = CASE WHEN id = "
+                                        "ANY($3::text::bigint[]) THEN writer END WHERE writer = $1",
+                                        p)
+                                .status());
     // The sessions of processes that died are ended for them, not cleanly, by whichever
     // process notices first.
     static const std::string end_orphans =
@@ -899,8 +932,12 @@ class PostgresMapStore final : public MapStore {
   }
 
   void ReleaseWriter(int64_t map_id, int64_t epoch) {
+    {
+      MutexLock lock(&mu_);
+      writing_.erase(map_id);
+    }
     absl::StatusOr<Pool::Handle> conn = pool_.Acquire();
-    if (!conn.ok()) return;  // the lease passes by itself
+    if (!conn.ok()) return;  // the renewer lets go of it, or it passes by itself
     Params p;
     p.Int(map_id).Int(epoch);
     (void)(*conn)->Query("UPDATE maps SET writer = NULL, writer_expires_at = NULL WHERE id = $1 AND writer_epoch = $2",
@@ -916,6 +953,8 @@ class PostgresMapStore final : public MapStore {
   CondVar stop_cv_;
   bool stopping_ ABSL_GUARDED_BY(mu_) = false;
   std::string address_ ABSL_GUARDED_BY(mu_);  // advertised, HOST:PORT
+  bool withdrawn_ ABSL_GUARDED_BY(mu_) = false;
+  absl::flat_hash_set<int64_t> writing_ ABSL_GUARDED_BY(mu_);  // the ids of the maps with a writer here
   std::thread renewer_;
 };
 

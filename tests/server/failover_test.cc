@@ -193,10 +193,13 @@ TEST_F(FailoverTest, APausedWriterWritesNothingAfterTheTakeover) {
   EXPECT_FALSE(on_a.finished.ok()) << "the paused server's stream went on after the takeover";
   std::this_thread::sleep_for(std::chrono::milliseconds(kLeaseMs));
   EXPECT_EQ(Snapshot(), taken_over) << "the paused server wrote to the map after another took it over";
-  // And it was the fencing that stopped it: its commit was refused for the lease.
+  // And it was one of the two guards that stopped it: its commit refused for the lease
+  // (fencing), or, when the pause caught it inside a commit's transaction, PostgreSQL
+  // ending that connection once it sat idle in the transaction past the lease.
   std::ifstream log_file(Path("a.log"));
   const std::string log((std::istreambuf_iterator<char>(log_file)), std::istreambuf_iterator<char>());
-  EXPECT_THAT(log, ::testing::HasSubstr("lost its lease on map")) << log;
+  EXPECT_THAT(log, ::testing::ContainsRegex("lost its lease on map|storing the map: .*server closed the connection"))
+      << log;
   auto store = Store();
   absl::StatusOr<storage::CheckReport> report = store->Check();
   ASSERT_THAT(report, IsOk());

@@ -188,9 +188,6 @@ TEST_F(PostgresMapStoreTest, OneWriterPerMapAcrossProcesses) {
   EXPECT_THAT(b->OpenWriter("loop", empty), IsOk());
 }
 
-// A writer whose process stops (SIGSTOP: a pause, a partition) loses its lease; another
-// process takes the map over, and when the first one wakes up its commit is refused and
-// nothing of it reaches the map.
 // Where a map not loaded goes: to its live writer; a free one to this process while it
 // writes no more than its share, else to the least busy process; never to one that
 // withdrew (is stopping). And any process says who writes a map.
@@ -219,14 +216,28 @@ TEST_F(PostgresMapStoreTest, PlacesFreeMapsByShareAndSaysWhoWritesEach) {
   EXPECT_EQ((*maps)[0].writer_address, "10.0.0.1:50051");
   EXPECT_EQ((*maps)[1].writer_address, "") << "nobody writes m2";
 
-  b->Withdraw();  // stopping: a takes what comes
+  ASSERT_THAT(b->Withdraw(), IsOk());  // stopping: a takes what comes
   EXPECT_EQ(a->PlaceWriter("m2", true).value(), std::nullopt);
   EXPECT_EQ(b->PlaceWriter("m3", true).value(), "10.0.0.1:50051") << "a withdrawn process sends free maps on";
   writer->reset();  // let go: nobody writes m1
   EXPECT_EQ(b->PlaceWriter("m1", false).value(), std::nullopt);
   EXPECT_EQ(b->GetMap("m1")->writer_address, "");
+
+  // A lease of a's that a's writer could not give back (the database was out of reach
+  // when it went): a's renewer lets go of it rather than renewing it for good.
+  auto sql = pg::Connection::Open(options_.uri(), {});
+  ASSERT_THAT(sql, IsOk());
+  ASSERT_THAT((*sql)->Exec("UPDATE maps SET writer = 'a', writer_expires_at = now() + interval '1 hour' WHERE name = "
+                           "'m3'"),
+              IsOk());
+  EXPECT_EQ(b->GetMap("m3")->writer_address, "10.0.0.1:50051");
+  std::this_thread::sleep_for(std::chrono::milliseconds(options_.writer_lease_ms()));  // past a renewal
+  EXPECT_EQ(b->GetMap("m3")->writer_address, "") << "a renewed a lease of a map it does not write";
 }
 
+// A writer whose process stops (SIGSTOP: a pause, a partition) loses its lease; another
+// process takes the map over, and when the first one wakes up its commit is refused and
+// nothing of it reaches the map.
 TEST_F(PostgresMapStoreTest, AStoppedWriterIsFencedOffAfterItsLeasePasses) {
   {
     auto setup = Open();
