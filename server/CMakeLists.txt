@@ -19,6 +19,7 @@ add_library(ratslam_server
   config.cc
   executor.cc
   forwarded_session.cc
+  forwarded_watch.cc
   frames.cc
   handlers/graph.cc
   handlers/localize.cc

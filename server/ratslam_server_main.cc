@@ -22,11 +22,13 @@ namespace {
 
 int Main(int argc, char** argv) {
   CLI::App app("RatSLAM map server: stream frames, get poses, keep maps in SQLite.", "ratslam-server");
-  std::string config_path, listen, db, http_listen;
+  std::string config_path, listen, db, http_listen, advertise;
   app.add_option("--config", config_path, "server config (protobuf text format)")->check(CLI::ExistingFile);
   app.add_option("--listen", listen, "HOST:PORT to listen on (port 0: any free port)");
   app.add_option("--db", db, "the SQLite map database (created if missing)");
   app.add_option("--http-listen", http_listen, "HOST:PORT of the web viewer (port 0: any free port; default: none)");
+  app.add_option("--advertise", advertise,
+                 "HOST:PORT where the other servers sharing its PostgreSQL reach this one (advertise_address)");
   CLI11_PARSE(app, argc, argv);
 
   ServerConfig config;
@@ -41,6 +43,7 @@ int Main(int argc, char** argv) {
   if (!listen.empty()) config.set_listen(listen);
   if (!db.empty()) config.set_db(db);
   if (!http_listen.empty()) config.set_http_listen(http_listen);
+  if (!advertise.empty()) config.set_advertise_address(advertise);
 
   // Signals are taken by sigwait below, never by whichever thread they land on.
   sigset_t signals;

@@ -140,7 +140,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   const std::string host = config.listen().substr(0, config.listen().rfind(':'));
   server->address_ = absl::StrCat(host, ":", server->port());
   // Servers sharing the store forward the streams of the maps this one writes to here.
-  server->context_->store->Advertise(config.has_advertise_address() ? config.advertise_address() : server->address_);
+  server->context_->Advertise(config.has_advertise_address() ? config.advertise_address() : server->address_);
   server->watchdog_ = std::thread([s = server.get()] { s->Watch(); });
   if (config.has_http_listen()) {
     HttpGateway::Options http;

@@ -1,7 +1,6 @@
 #include "server/service_context.h"
 
-#include "server/forwarded_session.h"
-
+#include <algorithm>
 #include <filesystem>
 #include <vector>
 
@@ -9,8 +8,10 @@
 #include "absl/strings/str_replace.h"
 #include "common/check.h"
 #include "common/status_macros.h"
+#include "server/forwarded_session.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
+#include "storage/postgres_map_store.h"
 
 namespace ratslam::server {
 
@@ -31,10 +32,12 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
                              config.limits().max_image_pixels()},
                std::chrono::seconds(config.limits().idle_unload_s()), config.limits(), &watch_hub),
       scratch(std::move(scratch_dir)),
+      shared_store_(config.store().has_postgresql() || storage::IsPostgresUri(config.db())),
       control([this] {
         registry.UnloadIdle();
         EndIdleStreams();
         EndIdleTransfers();
+        EndWatchesOfMapsWrittenElsewhere();
       }) {}
 
 ServiceContext::~ServiceContext() = default;
@@ -135,6 +138,48 @@ void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker
   });
 }
 
+void ServiceContext::Advertise(const std::string& address) {
+  {
+    MutexLock lock(&advertised_mu_);
+    advertised_ = address;
+  }
+  store->Advertise(address);
+}
+
+std::string ServiceContext::WriterElsewhere(const std::string& map) {
+  if (!shared_store_) return "";
+  if (std::shared_ptr<MapWorker> worker = registry.Find(map); worker != nullptr && !worker->lost()) return "";
+  absl::StatusOr<storage::MapInfo> info = store->GetMap(map);
+  if (!info.ok()) return "";  // the call that follows says why
+  MutexLock lock(&advertised_mu_);
+  return info->writer_address == advertised_ ? "" : info->writer_address;
+}
+
+void ServiceContext::EndWatchesOfMapsWrittenElsewhere() {
+  if (!shared_store_) return;
+  std::vector<std::pair<std::string, std::shared_ptr<MapWatchers>>> watched = watch_hub.Watched();
+  std::erase_if(watched, [this](const auto& entry) {
+    const std::shared_ptr<MapWorker> worker = registry.Find(entry.first);
+    return worker != nullptr && !worker->lost();  // written here: its worker publishes
+  });
+  if (watched.empty()) return;
+  absl::StatusOr<std::vector<storage::MapInfo>> maps = store->ListMaps();  // one query for all of them
+  if (!maps.ok()) return;                                                  // the next tick tries again
+  std::string advertised;
+  {
+    MutexLock lock(&advertised_mu_);
+    advertised = advertised_;
+  }
+  for (const auto& [map, map_watchers] : watched) {
+    auto it = std::find_if(maps->begin(), maps->end(), [&map](const storage::MapInfo& m) { return m.name == map; });
+    if (it == maps->end() || it->writer_address.empty() || it->writer_address == advertised) continue;
+    spdlog::info("map '{}' is written by the server at {} now: its watches here end, to follow it there", ForLog(map),
+                 it->writer_address);
+    map_watchers->EndAll(absl::UnavailableError(absl::StrCat("map '", map, "' is written by the server at ",
+                                                         it->writer_address, " now; watch it again to follow it")));
+  }
+}
+
 std::shared_ptr<grpc::Channel> ServiceContext::ChannelTo(const std::string& owner) {
   MutexLock lock(&channels_mu_);
   std::shared_ptr<grpc::Channel>& channel = channels_[owner];
@@ -212,7 +257,6 @@ void ServiceContext::EndIdleStreams() {
 void ServiceContext::BeginDrain() {
   draining = true;
   // The maps' leases pass to the other servers as their sessions end, not at exit.
-  store->Withdraw();
   registry.BeginDrain();
   std::vector<std::shared_ptr<OpenStream>> streams;
   {
@@ -220,6 +264,12 @@ void ServiceContext::BeginDrain() {
     streams.assign(streams_.begin(), streams_.end());
   }
   for (const auto& stream : streams) stream->Drain();
+  // After the streams were told: with the database unreachable this waits for its timeout.
+  if (absl::Status s = store->Withdraw(); !s.ok()) {
+    spdlog::warn("could not withdraw from the shared store, so other servers may still place maps here until this "
+                 "one is gone: {}",
+                 ForLog(s));
+  }
 }
 
 bool ServiceContext::WaitForStreams(std::chrono::steady_clock::time_point deadline) {

@@ -126,6 +126,16 @@ class ServiceContext {
              std::function<void(const absl::Status&)> done,
              std::function<void(const std::string& owner)> elsewhere = nullptr, bool forwarded = false);
 
+  // Where this server serves the maps it writes, for the others sharing its store
+  // (MapStore::Advertise); once it listens.
+  void Advertise(const std::string& address);
+  // The address of the server writing `map` when that is another one (a shared store),
+  // else empty: for calls that follow a map's writer without loading the map (WatchMap).
+  std::string WriterElsewhere(const std::string& map);
+  // Ends the watches here of maps that another server has come to write, so that their
+  // clients watch again and are forwarded there (the control tick; a shared store only).
+  void EndWatchesOfMapsWrittenElsewhere();
+
   // For calls forwarded to the server writing a map: a channel to it (kept for the next),
   // and a client context carrying the call's token and deadline and the forwarded mark.
   std::shared_ptr<grpc::Channel> ChannelTo(const std::string& owner);
@@ -167,6 +177,9 @@ class ServiceContext {
   std::atomic<uint32_t> imports{0}, exports{0}, localizes{0}, map_reads{0}, watchers{0};
 
  private:
+  const bool shared_store_;  // PostgreSQL: other servers may write its maps
+  Mutex advertised_mu_;
+  std::string advertised_ ABSL_GUARDED_BY(advertised_mu_);
   Mutex channels_mu_;
   absl::flat_hash_map<std::string, std::shared_ptr<grpc::Channel>> channels_ ABSL_GUARDED_BY(channels_mu_);
   Mutex sessions_mu_;

@@ -51,6 +51,15 @@ std::shared_ptr<MapWatchers> WatchHub::Find(const std::string& map) {
   return it == maps_.end() ? nullptr : it->second;
 }
 
+std::vector<std::pair<std::string, std::shared_ptr<MapWatchers>>> WatchHub::Watched() {
+  std::vector<std::pair<std::string, std::shared_ptr<MapWatchers>>> watched;
+  MutexLock lock(&mu_);
+  for (const auto& [map, watchers] : maps_) {
+    if (watchers->watched()) watched.emplace_back(map, watchers);
+  }
+  return watched;
+}
+
 void WatchHub::EndAll(const std::string& map, const absl::Status& status) {
   std::shared_ptr<MapWatchers> watchers;
   {

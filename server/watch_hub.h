@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/base/thread_annotations.h"
@@ -74,6 +75,8 @@ class WatchHub {
   std::shared_ptr<MapWatchers> For(const std::string& map);
   // `map`'s watchers when it has had any, else null.
   std::shared_ptr<MapWatchers> Find(const std::string& map);
+  // The maps someone watches now, with their watchers.
+  std::vector<std::pair<std::string, std::shared_ptr<MapWatchers>>> Watched();
   // Ends every watch of `map` (deleted) and forgets it: maps made and deleted over a
   // server's life leave nothing behind, and a new map of the name counts its own version.
   void EndAll(const std::string& map, const absl::Status& status);

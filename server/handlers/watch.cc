@@ -4,8 +4,11 @@
 #include <string>
 #include <utility>
 
+#include "server/forwarded_watch.h"
 #include "server/handlers/maps.h"
 #include "server/reactor.h"
+#include "server/status.h"
+#include "spdlog/spdlog.h"
 
 namespace ratslam::server {
 namespace {
@@ -64,7 +67,28 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
       }
       action = NextLocked();
     }
+    CancelRelay();
     Do(action);
+  }
+  // For a map another server writes: the events come from `relay`, which ends with the
+  // watch (at once, when the watch has ended already).
+  void Relay(std::shared_ptr<ForwardedWatch> relay) {
+    {
+      MutexLock lock(&mu_);
+      if (!finish_asked_) {
+        relay_ = std::move(relay);
+        return;
+      }
+    }
+    relay->Cancel();
+  }
+  void CancelRelay() {
+    std::shared_ptr<ForwardedWatch> relay;
+    {
+      MutexLock lock(&mu_);
+      relay = relay_;
+    }
+    if (relay != nullptr) relay->Cancel();
   }
   void Drain() override { End(absl::UnavailableError("the server is shutting down")); }
   // A watch is meant to last: it holds at most one bounded event, not a session.
@@ -161,6 +185,7 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
   bool finish_asked_ ABSL_GUARDED_BY(mu_) = false;
   bool finishing_ ABSL_GUARDED_BY(mu_) = false;
   grpc::Status final_status_ ABSL_GUARDED_BY(mu_);
+  std::shared_ptr<ForwardedWatch> relay_ ABSL_GUARDED_BY(mu_);
   // The event being written, to_send_: sending_ or the shared event sending_shared_
   // holds. Only the writing thread and gRPC touch them while writing_.
   v1::MapEvent sending_;
@@ -186,10 +211,21 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
       return;
     }
     link_ = std::make_shared<WatchLink>(context_, this);
-    context_.control.Post([&context = context_, map = map_, link = link_] {
+    // A watch forwarded to this server is served here, never forwarded again.
+    std::shared_ptr<grpc::ClientContext> forward =
+        ServiceContext::IsForwarded(*call) ? nullptr : ServiceContext::ForwardedContext(*call);
+    context_.control.Post([&context = context_, map = map_, link = link_, forward = std::move(forward)] {
       v1::MapStats stats;
       if (absl::Status s = FillMapStats(context, map, &stats); !s.ok()) {
         link->End(s);
+        return;
+      }
+      if (const std::string owner = forward ? context.WriterElsewhere(map) : ""; !owner.empty()) {
+        spdlog::info("map '{}': a watch is forwarded to {}, which writes the map", ForLog(map), owner);
+        context.AddStream(link);  // a drain ends it
+        link->Relay(ForwardedWatch::Start(context.ChannelTo(owner), forward, map, owner, link));
+        if (context.draining) link->Drain();
+        if (link->finishing()) context.RemoveStream(link);
         return;
       }
       std::shared_ptr<MapWatchers> watchers = context.watch_hub.For(map);
@@ -223,6 +259,7 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
   void OnDone() override {
     DoneTookOver();
     if (link_ != nullptr) {
+      link_->CancelRelay();
       if (std::shared_ptr<MapWatchers> watchers = context_.watch_hub.Find(map_)) watchers->Remove(link_.get());
       context_.RemoveStream(link_);
     }

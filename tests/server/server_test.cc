@@ -186,11 +186,12 @@ TEST_F(ServerTest, MapsInPostgresqlAndResumesInANewServer) {
   ASSERT_EQ(maps->size(), 1u);
 }
 
-// Two servers on one PostgreSQL database, a client on each, one map: the first client's
-// server writes the map, the second client's forwards its stream there, and the sharing
-// holds as on one server (the second recognises the first's landmarks while both are
-// open). Either server answers for the map's statistics.
-TEST_F(ServerTest, TwoServersShareOneMapInPostgresql) {
+// Three servers on one PostgreSQL database, a client on each, one map: the first client's
+// server writes the map, the others forward their streams there, and the sharing holds as
+// on one server (the second recognises the first's landmarks while both are open, and a
+// localisation session on the third finds them). Any server answers for the map, and a
+// watch on the third follows the map where it is written.
+TEST_F(ServerTest, ThreeServersShareOneMapInPostgresql) {
   if (!storage::testing::StoreAvailable(storage::testing::StoreKind::kPostgres)) {
     GTEST_SKIP() << "PostgreSQL is not installed";
   }
@@ -200,13 +201,55 @@ TEST_F(ServerTest, TwoServersShareOneMapInPostgresql) {
   ASSERT_THAT(other, IsOk());
   auto other_client = client::MapClient::Connect((*other)->address(), {});
   ASSERT_THAT(other_client, IsOk());
+  absl::StatusOr<std::unique_ptr<Server>> third = Server::Start(config_);
+  ASSERT_THAT(third, IsOk());
+  auto third_client = client::MapClient::Connect((*third)->address(), {});
+  ASSERT_THAT(third_client, IsOk());
 
   ASSERT_THAT(client_->CreateMap("shared", LoopOptions()), IsOk());
+  // Watched on the third before anyone writes the map: a watch there, which ends (to be
+  // made again) once another server writes the map.
+  auto early = (*third_client)->WatchMap("shared");
+  ASSERT_THAT(early, IsOk());
   const size_t lap = LoopFrames().size() / 2;
   auto first = client_->OpenSession(Open("shared", "first"));
   ASSERT_THAT(first, IsOk());
   const std::vector<v1::PoseUpdate> mapped = StreamFrames(**first, 0, lap, nullptr, /*close=*/false);
   ASSERT_EQ(mapped.size(), lap);
+  {
+    std::atomic<bool> ended{false};
+    std::thread guard([&early, &ended] {
+      const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+      while (!ended && std::chrono::steady_clock::now() < deadline) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+      (*early)->Cancel();  // a watch that never ends fails the test rather than hang it
+    });
+    v1::MapEvent event;
+    while ((*early)->Next(&event)) {
+    }
+    ended = true;
+    EXPECT_THAT((*early)->Finish(), StatusIs(absl::StatusCode::kUnavailable))
+        << "a watch on a server that does not write the map did not end when another came to write it";
+    guard.join();
+  }
+  // Watched again: forwarded to the map's writer, whose version and events it gets.
+  auto watch = (*third_client)->WatchMap("shared");
+  ASSERT_THAT(watch, IsOk());
+  size_t watched_experiences = 0;
+  bool saw_second = false;
+  std::thread watching([&] {
+    v1::MapEvent event;
+    bool first_event = true;
+    while ((*watch)->Next(&event)) {
+      if (first_event) {
+        EXPECT_GT(event.map_version(), 0u) << "the resync is not the writer's";
+      }
+      first_event = false;
+      watched_experiences += static_cast<size_t>(event.new_experiences_size());
+      for (const v1::SessionPose& pose : event.sessions()) saw_second |= pose.client_name() == "second";
+    }
+  });
   for (size_t i = 0; i < lap; ++i) ExpectSameAsOffline(mapped[i], i);
   uint64_t first_landmarks = 0;
   for (const auto& u : mapped) {
@@ -225,10 +268,21 @@ TEST_F(ServerTest, TwoServersShareOneMapInPostgresql) {
     recognised += u.landmark().kind() == v1::LandmarkEvent::KIND_MATCHED && u.landmark().id() < first_landmarks;
   }
   EXPECT_GT(recognised, replies.size() / 4) << "the second client saw few of the first's landmarks";
-  for (client::MapClient* c : {client_.get(), other_client->get()}) {
+  auto localizer = (*third_client)->OpenSession(Open("shared", "third", v1::OpenSession::MODE_LOCALIZATION));
+  ASSERT_THAT(localizer, IsOk());
+  size_t found = 0;
+  for (const auto& u : StreamFrames(**localizer, 0, 100)) found += u.landmark().kind() == v1::LandmarkEvent::KIND_MATCHED;
+  EXPECT_GT(found, 25u) << "the third client's localisation found few of the map's landmarks";
+  // The watch saw what the second client added, through the server that forwarded it.
+  for (int wait = 0; wait < 100 && !saw_second; ++wait) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  (*watch)->Cancel();
+  watching.join();
+  EXPECT_GT(watched_experiences, 0u);
+  EXPECT_TRUE(saw_second) << "the watch did not see the second client's poses";
+  for (client::MapClient* c : {client_.get(), other_client->get(), third_client->get()}) {
     absl::StatusOr<v1::MapStats> stats = c->GetMapStats("shared");
     ASSERT_THAT(stats, IsOk());
-    EXPECT_EQ(stats->sessions(), 2u);
+    EXPECT_EQ(stats->sessions(), 3u);
     EXPECT_EQ(stats->open_sessions(), 1u);  // the first is still open
     absl::StatusOr<std::vector<v1::MapInfo>> maps = c->ListMaps();
     ASSERT_THAT(maps, IsOk());
@@ -257,6 +311,8 @@ TEST_F(ServerTest, TwoServersShareOneMapInPostgresql) {
   while ((*first)->Receive(&ignored)) {
   }
   EXPECT_THAT((*first)->Finish(), IsOk());
+  third_client->reset();
+  third->reset();
   other_client->reset();
   other->reset();
 }

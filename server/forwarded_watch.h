@@ -1,0 +1,44 @@
+// A WatchMap call on a map that another server writes (a shared PostgreSQL store,
+// docs/scale-out.md): the events come from that server's WatchMap, relayed to the call's
+// watcher as a local map's worker would offer them, so that a viewer may watch through
+// any server.
+#ifndef RATSLAM_SERVER_FORWARDED_WATCH_H_
+#define RATSLAM_SERVER_FORWARDED_WATCH_H_
+
+#include <memory>
+#include <string>
+
+#include <grpcpp/grpcpp.h>
+#include "absl/base/thread_annotations.h"
+#include "common/mutex.h"
+#include "server/watch_hub.h"
+
+namespace ratslam::server {
+
+class ForwardedWatch {
+ public:
+  // Watches `map` on `owner` through `channel`, with `context` (the client's token and the
+  // forwarded mark), on a thread of its own: every event goes to `watcher`, and the end of
+  // the owner's call (or a failure to reach it: UNAVAILABLE) ends it.
+  static std::shared_ptr<ForwardedWatch> Start(std::shared_ptr<grpc::Channel> channel,
+                                               std::shared_ptr<grpc::ClientContext> context, const std::string& map,
+                                               const std::string& owner, std::shared_ptr<MapWatcher> watcher);
+
+  // Ends the owner's call (any thread, any number of times); the watcher is ended then.
+  void Cancel();
+
+ private:
+  ForwardedWatch(std::shared_ptr<grpc::ClientContext> context, std::string owner)
+      : context_(std::move(context)), owner_(std::move(owner)) {}
+  void Run(std::shared_ptr<grpc::Channel> channel, const std::string& map, std::shared_ptr<MapWatcher> watcher);
+
+  const std::shared_ptr<grpc::ClientContext> context_;
+  const std::string owner_;
+  Mutex mu_;
+  bool started_ ABSL_GUARDED_BY(mu_) = false;  // the call exists: it may be cancelled
+  bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
+};
+
+}  // namespace ratslam::server
+
+#endif  // RATSLAM_SERVER_FORWARDED_WATCH_H_
