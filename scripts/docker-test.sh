@@ -15,6 +15,9 @@
 #      HEALTHCHECK follows them, a verified client with the token maps, plaintext fails;
 #   5. compose: up reuses the image built in 2 (no second build), a client maps through
 #      the port it publishes, and the map survives down and up; down -v removes it all.
+#   6. docker/compose.postgres.yaml: PostgreSQL (its image built from debian:12,
+#      docker/postgres.Dockerfile) and two servers on it; one is made to write a map, a
+#      client streams through the other, which forwards, and either reports the writer.
 # The containers and volumes it makes are removed on exit, failed or not; the images stay
 # (the next run's build is cached). About 20 minutes from nothing on 2 cores, a few
 # minutes when the image is cached. Needs root, podman, runc, mmdebstrap, podman-compose
@@ -64,6 +67,9 @@ cleanup() {
   fi
   if [ -f "$tmp/compose-started" ]; then
     compose down -t 20 -v > /dev/null 2>&1 || true
+  fi
+  if [ -f "$tmp/pg-compose-started" ]; then
+    pg_compose down -t 20 -v > /dev/null 2>&1 || true
   fi
   local c
   for c in $(podman ps -a --format '{{.Names}}' 2>/dev/null | grep "^$run_id" || true); do
@@ -115,6 +121,16 @@ pod() { podman "$@" 2> >(grep -v 'unable to get systemd connection' >&2); }
 # Runs podman-compose on docker/compose.yaml as project $project, on port $port.
 compose() {
   RATSLAM_PORT="$port" podman-compose -p "$project" -f "$root/docker/compose.yaml" "$@"
+}
+# The same on docker/compose.postgres.yaml, as project $project-pg, on $port and $port2.
+pg_compose() {
+  RATSLAM_PORT="$port" RATSLAM_PORT2="$port2" RATSLAM_DB_PASSWORD="$run_id" \
+    podman-compose -p "$project-pg" -f "$root/docker/compose.postgres.yaml" "$@"
+}
+# The container of service $1 of the $project-pg project.
+pg_container() {
+  podman ps --filter "label=io.podman.compose.project=$project-pg" \
+    --filter "label=com.docker.compose.service=$1" --format '{{.Names}}' | head -n 1
 }
 # Runs the image's HEALTHCHECK (podman healthcheck run) until it passes: at most 60 s.
 wait_healthy() {
@@ -279,6 +295,39 @@ after=$(host_client stats compose | landmarks)
 compose down -t 20 -v > "$tmp/compose.log" 2>&1 || { cat "$tmp/compose.log" >&2; fail "compose down -v"; }
 rm -f "$tmp/compose-started"
 podman volume exists "${project}_ratslam-maps" && fail "compose down -v left the volume"
+step_done
+
+# --- 6. PostgreSQL and two servers
+port2=$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+step "compose.postgres: PostgreSQL, two servers, a stream forwarded"
+# Built here, in the docker format (compose would build the OCI format, which drops the
+# HEALTHCHECK); compose then uses it.
+podman build --pull=never --format docker -f "$root/docker/postgres.Dockerfile" -t ratslam-postgres "$root" \
+  > "$tmp/pg-build.log" 2>&1 || { tail -n 40 "$tmp/pg-build.log" >&2; fail "podman build docker/postgres.Dockerfile"; }
+touch "$tmp/pg-compose-started"
+# PostgreSQL first, so that the servers find it accepting connections.
+pg_compose up -d postgres > "$tmp/pg-compose.log" 2>&1 || { cat "$tmp/pg-compose.log" >&2; fail "compose up postgres"; }
+say "the database image: $(( $(podman image inspect -f '{{.Size}}' ratslam-postgres) / 1000000 )) MB"
+wait_healthy "$(pg_container postgres)"
+pg_compose up -d > "$tmp/pg-compose.log" 2>&1 || { cat "$tmp/pg-compose.log" >&2; fail "compose up"; }
+[ "$(podman image inspect -f '{{.Id}}' "$image")" = "$image_id" ] || fail "compose changed the server image"
+one=$(pg_container replica-1) two=$(pg_container replica-2)
+[ -n "$one" ] && [ -n "$two" ] || fail "compose did not start both servers"
+wait_healthy "$one"
+wait_healthy "$two"
+client_at() { local p=$1; shift; pod run --rm --network host "$image" ratslam-client --server "127.0.0.1:$p" "$@"; }
+client_at "$port" maps create shared > /dev/null || fail "maps create through server 1"
+client_at "$port" graph shared --out /dev/null || fail "graph through server 1 (which then writes the map)"
+out=$(client_at "$port2" stream --map shared --count 100 --quiet) || fail "stream through server 2: $out"
+echo "$out" | grep -q "100 of 100 answered" || fail "not every frame answered through server 2: $out"
+listed=$(client_at "$port2" maps list) || fail "maps list through server 2: $listed"
+echo "$listed" | grep -q "written by replica-1:50051" || fail "server 2 does not say server 1 writes the map: $listed"
+podman logs "$two" 2>&1 | grep -q "forwarded to replica-1:50051" || fail "server 2 did not forward the stream"
+landmarks_there=$(client_at "$port2" stats shared | landmarks)
+[ -n "$landmarks_there" ] && [ "$landmarks_there" -gt 0 ] || fail "the shared map has no landmarks"
+say "100 frames through server 2, forwarded to server 1: $landmarks_there landmarks"
+pg_compose down -t 20 -v > "$tmp/pg-compose.log" 2>&1 || { cat "$tmp/pg-compose.log" >&2; fail "compose down -v"; }
+rm -f "$tmp/pg-compose-started"
 step_done
 
 say "steps:"
