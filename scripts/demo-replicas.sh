@@ -10,6 +10,7 @@ shift
 bin="${RATSLAM_BUILD_DIR:-$root/build}"
 work="$bin/demo-replicas"
 source "$root/scripts/local-postgres.sh"
+source "$root/scripts/wait-for-server.sh"
 # The database's files in a folder of their own under /tmp: as root, PostgreSQL runs as
 # the postgres user, who may not be able to reach the build folder.
 pg_work=$(mktemp -d /tmp/ratslam-demo-pg.XXXXXX)
@@ -35,15 +36,10 @@ echo "PostgreSQL on 127.0.0.1:$pg_port, maps in $uri"
 addrs=()
 for i in $(seq "$replicas"); do
   log="$work/server-$i.log"
-  "$bin/server/ratslam-server" --config "$work/server.pbtxt" --db "$work/unused-$i.db" > "$log" 2>&1 &
+  # --db: with the maps in PostgreSQL, only where this server's uploads wait to be imported.
+  "$bin/server/ratslam-server" --config "$work/server.pbtxt" --db "$work/server-$i.db" > "$log" 2>&1 &
   servers+=($!)
-  addr=""
-  for _ in $(seq 100); do
-    addr=$(sed -n 's/^listening on //p' "$log")
-    [ -n "$addr" ] && break
-    sleep 0.1
-  done
-  [ -n "$addr" ] || { cat "$log"; echo "demo: server $i did not start" >&2; exit 1; }
+  addr=$(wait_for_server "$log") || { echo "demo: server $i did not start" >&2; exit 1; }
   addrs+=("$addr")
   echo "ratslam-server $i listening on $addr"
 done

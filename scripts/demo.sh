@@ -30,13 +30,8 @@ rm -f "$db" "$db-wal" "$db-shm"
 "$bin/server/ratslam-server" --listen 127.0.0.1:0 --http-listen 127.0.0.1:0 --db "$db" > "$log" 2>&1 &
 server=$!
 trap 'kill -TERM $server 2>/dev/null || true' EXIT
-addr=""
-for _ in $(seq 100); do
-  addr=$(sed -n 's/^listening on //p' "$log")
-  [ -n "$addr" ] && break
-  sleep 0.1
-done
-[ -n "$addr" ] || { cat "$log"; echo "demo: the server did not start" >&2; exit 1; }
+source "$root/scripts/wait-for-server.sh"
+addr=$(wait_for_server "$log") || { echo "demo: the server did not start" >&2; exit 1; }
 echo "ratslam-server listening on $addr, maps in $db"
 echo "the live viewer: open $(sed -n 's/^viewer on //p' "$log")?map=demo (add --realtime 1 to watch the robot drive)"
 

@@ -26,4 +26,4 @@ stop_local_postgres() {
 }
 
 pg_uri() { echo "postgresql://ratslam@127.0.0.1:$pg_port/$1"; }
-pg_psql() { psql -qAt -h 127.0.0.1 -p "$pg_port" -U ratslam "$@"; }
+pg_psql() { command psql -qAt -h 127.0.0.1 -p "$pg_port" -U ratslam "$@"; }

@@ -10,6 +10,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 seconds=${1:-10}
 build="$root/build"
 source "$root/scripts/local-postgres.sh"
+source "$root/scripts/wait-for-server.sh"
 work=$(mktemp -d /tmp/ratslam-scale-XXXXXX)
 pids=()
 cleanup() {
@@ -26,13 +27,7 @@ started=
 start_server() {  # CONFIG LOG; sets $started to its address
   "$build/server/ratslam-server" --listen 127.0.0.1:0 --config "$1" --db "$work/$(basename "$2" .log).db" > "$2" 2>&1 &
   pids+=($!)
-  for _ in $(seq 100); do
-    started=$(sed -n 's/^listening on //p' "$2" 2>/dev/null || true)
-    [ -n "$started" ] && return
-    sleep 0.1
-  done
-  echo "scale-out-bench: the server did not start; see $2" >&2
-  exit 1
+  started=$(wait_for_server "$2") || { echo "scale-out-bench: the server did not start" >&2; exit 1; }
 }
 load() {  # ADDRESS PREFIX STREAMS -> JSON
   "$build/client/ratslam-load" --server "$1" --map-prefix "$2" --streams "$3" --maps "$3" --slow 0 \

@@ -89,6 +89,22 @@ class FailoverTest : public storage::testing::TempDirTest {
     return map.ok() ? (*map)->ToSnapshot().SerializeAsString() : "";
   }
 
+  // The database passes the checks, and `map` holds every landmark and experience up to
+  // the largest ids a client was told of (-1: none).
+  void ExpectChecksAndKeeps(const std::string& map, int64_t max_template, int64_t max_experience = -1) {
+    auto store = Store();
+    ASSERT_NE(store, nullptr);
+    absl::StatusOr<storage::CheckReport> report = store->Check();
+    ASSERT_THAT(report, IsOk());
+    EXPECT_TRUE(report->ok()) << report->problems.front();
+    absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap(map);
+    ASSERT_THAT(loaded, IsOk());
+    EXPECT_GT(static_cast<int64_t>((*loaded)->templates().size()), max_template)
+        << map << ": landmark " << max_template << " was reported and is missing";
+    EXPECT_GT(static_cast<int64_t>((*loaded)->graph().size()), max_experience)
+        << map << ": experience " << max_experience << " was reported and is missing";
+  }
+
   v1::PostgresqlOptions postgresql_;
 };
 
@@ -134,16 +150,8 @@ TEST_F(FailoverTest, AKilledWritersMapPassesToAnotherServerWithNothingReportedLo
     EXPECT_EQ(on_b.replies, storage::testing::LoopFrames().size() - 650);
     EXPECT_TRUE(on_b.resumed_from.has_value()) << "the session did not resume the killed server's";
 
+    ExpectChecksAndKeeps("loop", on_a.max_template, on_a.max_experience);
     auto store = Store();
-    absl::StatusOr<storage::CheckReport> report = store->Check();
-    ASSERT_THAT(report, IsOk());
-    EXPECT_TRUE(report->ok()) << report->problems.front();
-    absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("loop");
-    ASSERT_THAT(map, IsOk());
-    EXPECT_GT(static_cast<int64_t>((*map)->templates().size()), on_a.max_template)
-        << "landmark " << on_a.max_template << " was reported and is missing";
-    EXPECT_GT(static_cast<int64_t>((*map)->graph().size()), on_a.max_experience)
-        << "experience " << on_a.max_experience << " was reported and is missing";
     // The killed server's session is ended for it, not cleanly, once its registration
     // expired (within a lease and a renewal); the resumed one closed cleanly.
     absl::StatusOr<std::vector<storage::SessionInfo>> sessions;
@@ -368,14 +376,8 @@ TEST_F(FailoverTest, TwelveMapsSpreadOverThreeServersAndPassOnAtSigterm) {
   threads.clear();
 
   auto store = Store();
-  absl::StatusOr<storage::CheckReport> report = store->Check();
-  ASSERT_THAT(report, IsOk());
-  EXPECT_TRUE(report->ok()) << report->problems.front();
   for (const auto& robot : robots) {
-    absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap(robot->map());
-    ASSERT_THAT(map, IsOk());
-    EXPECT_GT(static_cast<int64_t>((*map)->templates().size()), robot->max_template())
-        << robot->map() << ": landmark " << robot->max_template() << " was reported and is missing";
+    ExpectChecksAndKeeps(robot->map(), robot->max_template());
     absl::StatusOr<std::vector<storage::SessionInfo>> sessions = store->ListSessions(robot->map());
     ASSERT_THAT(sessions, IsOk());
     for (const storage::SessionInfo& session : *sessions) {
@@ -433,14 +435,7 @@ TEST_F(FailoverTest, APostgresqlRestartEndsStreamsAndMappingResumesWhenItIsBack)
   EXPECT_EQ(waitpid(a->pid(), nullptr, WNOHANG), 0) << "server a exited; see " << Path("a.log");
   EXPECT_EQ(waitpid(b->pid(), nullptr, WNOHANG), 0) << "server b exited; see " << Path("b.log");
 
-  auto store = Store();
-  absl::StatusOr<storage::CheckReport> report = store->Check();
-  ASSERT_THAT(report, IsOk());
-  EXPECT_TRUE(report->ok()) << report->problems.front();
-  absl::StatusOr<std::unique_ptr<Map>> map = store->LoadMap("loop");
-  ASSERT_THAT(map, IsOk());
-  EXPECT_GT(static_cast<int64_t>((*map)->templates().size()), robot.max_template())
-      << "landmark " << robot.max_template() << " was reported and is missing";
+  ExpectChecksAndKeeps("loop", robot.max_template());
 }
 
 }  // namespace
