@@ -171,7 +171,8 @@ void ServiceContext::EndWatchesOfMapsWrittenElsewhere() {
     advertised = advertised_;
   }
   for (const auto& [map, map_watchers] : watched) {
-    auto it = std::find_if(maps->begin(), maps->end(), [&map](const storage::MapInfo& m) { return m.name == map; });
+    const std::string& name = map;  // clang before 16 cannot capture a structured binding
+    auto it = std::find_if(maps->begin(), maps->end(), [&name](const storage::MapInfo& m) { return m.name == name; });
     if (it == maps->end() || it->writer_address.empty() || it->writer_address == advertised) continue;
     spdlog::info("map '{}' is written by the server at {} now: its watches here end, to follow it there", ForLog(map),
                  it->writer_address);
