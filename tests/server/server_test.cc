@@ -236,8 +236,9 @@ TEST_F(ServerTest, ThreeServersShareOneMapInPostgresql) {
   // Watched again: forwarded to the map's writer, whose version and events it gets.
   auto watch = (*third_client)->WatchMap("shared");
   ASSERT_THAT(watch, IsOk());
-  size_t watched_experiences = 0;
-  bool saw_second = false;
+  // Written by the watching thread while the test reads them.
+  std::atomic<size_t> watched_experiences{0};
+  std::atomic<bool> saw_second{false};
   std::thread watching([&] {
     v1::MapEvent event;
     bool first_event = true;
@@ -247,7 +248,9 @@ TEST_F(ServerTest, ThreeServersShareOneMapInPostgresql) {
       }
       first_event = false;
       watched_experiences += static_cast<size_t>(event.new_experiences_size());
-      for (const v1::SessionPose& pose : event.sessions()) saw_second |= pose.client_name() == "second";
+      for (const v1::SessionPose& pose : event.sessions()) {
+        if (pose.client_name() == "second") saw_second = true;
+      }
     }
   });
   for (size_t i = 0; i < lap; ++i) ExpectSameAsOffline(mapped[i], i);
@@ -277,7 +280,7 @@ TEST_F(ServerTest, ThreeServersShareOneMapInPostgresql) {
   for (int wait = 0; wait < 100 && !saw_second; ++wait) std::this_thread::sleep_for(std::chrono::milliseconds(20));
   (*watch)->Cancel();
   watching.join();
-  EXPECT_GT(watched_experiences, 0u);
+  EXPECT_GT(watched_experiences.load(), 0u);
   EXPECT_TRUE(saw_second) << "the watch did not see the second client's poses";
   for (client::MapClient* c : {client_.get(), other_client->get(), third_client->get()}) {
     absl::StatusOr<v1::MapStats> stats = c->GetMapStats("shared");
