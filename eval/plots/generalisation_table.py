@@ -16,7 +16,6 @@ import statistics
 import sys
 
 CONFIGS = {"one": "kitti_sim_one_threshold", "two": "kitti_sim_two_threshold", "adaptive": "kitti_sim_adaptive"}
-NO_REVISIT = {"k00first", "gnr"}
 
 
 def load(path):
@@ -68,13 +67,13 @@ def route_results(out, name):
     return result
 
 
-def verdict(name, r):
-    """The issue's target, said plainly."""
+def verdict(text, r):
+    """The issue's target, said plainly; a route whose description says "no revisit" has none."""
     if not all(k in r for k in ("one", "adaptive")):
         return "-"
     one, adaptive = r["one"], r["adaptive"]
     odometry = adaptive["odometry"][0]
-    if name in NO_REVISIT:
+    if "no revisit" in text:
         return "no false closure raises the error" if adaptive["online"][0] <= odometry + 1e-6 else \
             f"**above odometry alone** ({adaptive['online'][0]:.1f} > {odometry:.1f})"
     fewer = one["landmarks"] / max(adaptive["landmarks"], 1)
@@ -112,7 +111,7 @@ def main():
         cells.append(f"{ms(r['two']['online'])} ({r['two']['landmarks']:.0f})" if "two" in r else "-")
         a = r["adaptive"]
         cells.append(f"{ms(a['online'])} ({a['landmarks']:.0f}; {a['s_c']:.3f} / {a['s_m']:.3f})")
-        cells.append(verdict(name, r))
+        cells.append(verdict(text, r))
         print("| " + " | ".join(cells) + " |")
 
     print("\nThe final map as kept (least-squares poses at the end of the run) and the online poses in full: mean,")
