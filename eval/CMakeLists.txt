@@ -17,7 +17,7 @@ add_library(ratslam_eval
   trajectory_io.cc
 )
 target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen opencv_core opencv_imgcodecs opencv_imgproc opencv_videoio
-  PRIVATE nlohmann_json::nlohmann_json)
+  PRIVATE absl::flat_hash_map nlohmann_json::nlohmann_json)
 target_compile_definitions(ratslam_eval PRIVATE
   RATSLAM_DEFAULT_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/plots/ratslam_plots.py")
 ratslam_warnings(ratslam_eval)

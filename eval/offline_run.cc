@@ -7,7 +7,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
+#include <utility>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "common/status_macros.h"
@@ -201,6 +204,7 @@ RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment) 
     absl::StatusOr<AteResult> odometry_ate = ComputePlanarAte(truth, dead_reckoned, alignment);
     if (odometry_ate.ok()) s.odometry_ate = std::move(*odometry_ate);
   }
+  s.revisits = MeasureRevisits(run);
   std::vector<Pose2D> relaxed, solved, experience_truth;
   const std::span<const Pose2D> kept = map.solved_poses();
   for (uint32_t id = 0; id < map.graph().size() && id < run.experience_truth.size(); ++id) {
@@ -217,6 +221,81 @@ RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment) 
     if (ate.ok()) s.engine_map_ate = std::move(*ate);
   }
   return s;
+}
+
+std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
+  using R = RevisitRecognition;
+  // Where each landmark was made, and the frames seen so far by 5 m cell, oldest first.
+  struct Made {
+    std::optional<Pose2D> truth;
+    double timestamp = 0;
+  };
+  std::vector<Made> made;
+  absl::flat_hash_map<std::pair<int64_t, int64_t>, std::vector<size_t>> cells;
+  auto cell_of = [](const Pose2D& p) {
+    constexpr double kCell = 5;
+    return std::pair{static_cast<int64_t>(std::floor(p.x / kCell)), static_cast<int64_t>(std::floor(p.y / kCell))};
+  };
+  auto revisits = [&](size_t i) {
+    const Pose2D& p = *run.frames[i].truth;
+    const auto [cx, cy] = cell_of(p);
+    for (int64_t dx = -1; dx <= 1; ++dx) {
+      for (int64_t dy = -1; dy <= 1; ++dy) {
+        auto it = cells.find({cx + dx, cy + dy});
+        if (it == cells.end()) continue;
+        // Oldest first: past the first frame too recent to count, every later one is too.
+        for (size_t j : it->second) {
+          const FrameRecord& earlier = run.frames[j];
+          if (earlier.timestamp > run.frames[i].timestamp - R::kAfterS) break;
+          if (std::hypot(earlier.truth->x - p.x, earlier.truth->y - p.y) < R::kRadiusM &&
+              std::abs(WrapToPi(earlier.truth->theta - p.theta)) < R::kHeadingRad) {
+            return true;
+          }
+        }
+      }
+    }
+    return false;
+  };
+  R r;
+  bool any_truth = false;
+  for (size_t i = 0; i < run.frames.size(); ++i) {
+    const FrameRecord& f = run.frames[i];
+    const LandmarkEvent& landmark = f.result.landmark;
+    if (landmark.kind == LandmarkKind::kCreated) {
+      if (made.size() <= landmark.id) made.resize(landmark.id + 1);
+      made[landmark.id] = {f.truth, f.timestamp};
+    }
+    if (!f.truth) continue;
+    any_truth = true;
+    // A landmark of a map made before the run (a resumed one) has no known place.
+    const Made* matched = landmark.kind == LandmarkKind::kMatched && landmark.id < made.size() && made[landmark.id].truth
+                              ? &made[landmark.id]
+                              : nullptr;
+    const double metres_away = matched ? std::hypot(matched->truth->x - f.truth->x, matched->truth->y - f.truth->y)
+                                       : std::numeric_limits<double>::infinity();
+    const bool of_this_place = metres_away < R::kSamePlaceM;
+    if (matched && matched->timestamp <= f.timestamp - R::kAfterS) {
+      ++r.recognitions;
+      r.false_recognitions += metres_away > R::kOtherPlaceM;
+    }
+    if (revisits(i)) {
+      ++r.frames;
+      switch (landmark.kind) {
+        case LandmarkKind::kMatched:
+          ++(of_this_place ? r.matched_right : r.matched_elsewhere);
+          break;
+        case LandmarkKind::kNone:
+          ++r.in_gap;
+          break;
+        case LandmarkKind::kCreated:
+          ++r.created;
+          break;
+      }
+    }
+    cells[cell_of(*f.truth)].push_back(i);
+  }
+  if (!any_truth) return std::nullopt;
+  return r;
 }
 
 std::string SummaryJson(const RunSummary& s, const std::string& extra_json) {
@@ -243,6 +322,18 @@ std::string SummaryJson(const RunSummary& s, const std::string& extra_json) {
   j["map_ate"] = s.map_ate ? AteJson(*s.map_ate) : nlohmann::json(nullptr);
   j["engine_map_ate"] = s.engine_map_ate ? AteJson(*s.engine_map_ate) : nlohmann::json(nullptr);
   j["odometry_ate"] = s.odometry_ate ? AteJson(*s.odometry_ate) : nlohmann::json(nullptr);
+  if (s.revisits) {
+    const RevisitRecognition& r = *s.revisits;
+    j["revisits"] = {{"frames", r.frames},
+                     {"matched_right", r.matched_right},
+                     {"matched_elsewhere", r.matched_elsewhere},
+                     {"in_gap", r.in_gap},
+                     {"created", r.created},
+                     {"recognitions", r.recognitions},
+                     {"false_recognitions", r.false_recognitions}};
+  } else {
+    j["revisits"] = nullptr;
+  }
   return j.dump(2);
 }
 

@@ -61,6 +61,25 @@ using StepFunction = std::function<absl::Status(const Frame& frame, FrameResult*
 absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, Dataset& dataset,
                                      const RunOptions& options);
 
+// How the local view answered the frames that come back to a place, by ground truth: the
+// recall and precision of place recognition along a route, which the ATE folds together
+// with everything else. A frame revisits when it lies within kRadiusM and kHeadingRad of a
+// frame at least kAfterS earlier, so that a forward camera sees that place again. A
+// landmark is of a frame's place when the frame that made it lay within kSamePlaceM, of
+// another place beyond kOtherPlaceM.
+struct RevisitRecognition {
+  static constexpr double kRadiusM = 3, kHeadingRad = 0.5236 /* 30 degrees */, kAfterS = 30;
+  static constexpr double kSamePlaceM = 10, kOtherPlaceM = 20;
+  size_t frames = 0;  // revisiting frames, and what they got:
+  size_t matched_right = 0, matched_elsewhere = 0, in_gap = 0, created = 0;
+  // Every frame matched to a landmark made at least kAfterS before it (a place recognised
+  // again, or taken for another), and how many of those landmarks were of another place.
+  size_t recognitions = 0, false_recognitions = 0;
+};
+
+// Over the frames of `run` with ground truth; nullopt when none has it.
+std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run);
+
 struct RunSummary {
   size_t frames = 0;
   size_t landmarks = 0, experiences = 0, links = 0;
@@ -78,6 +97,7 @@ struct RunSummary {
   std::optional<AteResult> map_ate;
   std::optional<AteResult> engine_map_ate;
   std::optional<AteResult> odometry_ate;  // the integrated velocities alone (dead reckoning)
+  std::optional<RevisitRecognition> revisits;
   Alignment alignment = Alignment::kSe3;  // of the ATE figures
 };
 

@@ -362,6 +362,17 @@ int Run(const RunArgs& args) {
     PrintAte("poses as reported online", summary.ate);
     PrintAte("odometry alone", summary.odometry_ate);
   }
+  if (summary.revisits && summary.revisits->frames > 0) {
+    const eval::RevisitRecognition& r = *summary.revisits;
+    auto share = [&](size_t n) { return 100.0 * n / r.frames; };
+    std::printf("  revisits        %zu frames come back to a place: %.0f%% matched a landmark of it, %.0f%% another, "
+                "%.0f%% in the gap, %.0f%% made one\n",
+                r.frames, share(r.matched_right), share(r.matched_elsewhere), share(r.in_gap), share(r.created));
+    std::printf("                  %zu frames matched a landmark made %.0f s or more before, %zu of them (%.1f%%) one "
+                "of another place\n",
+                r.recognitions, eval::RevisitRecognition::kAfterS, r.false_recognitions,
+                r.recognitions > 0 ? 100.0 * r.false_recognitions / r.recognitions : 0.0);
+  }
   if (!args.out.empty()) {
     const eval::ClusterReport clusters = eval::ClustersOfRun(result_map, *run);
     PrintClusters(clusters);

@@ -6,7 +6,8 @@
 # (kitti_sim_two_threshold.pbtxt), the adaptive mode (kitti_sim_adaptive.pbtxt), each over
 # five odometry seeds, and the (s_c, s_m) sweep over the same seeds with the adaptive mode's
 # point marked. Writes ${RESULTS:-results/generalisation}/ and table.md there; about 3
-# minutes a route on 2 cores, most of it the sweep (ROUTES="k00 g1" picks routes).
+# minutes a route on 2 cores, most of it the sweep (ROUTES="k00 g1" picks routes; SWEEP=0
+# leaves the sweeps out: then about 15 seconds a route).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 data="${DATA:-$root/../shared/data}"
@@ -71,6 +72,7 @@ for name in "${routes[@]}"; do
     "$eval_" run --dataset "$frames" --config "$config/$cfg.pbtxt" "${noise[@]}" --odometry-seeds "$seeds" --quiet \
       --out "$out/$name/$cfg" | grep -E "^ +all" | sed "s/^ */  $cfg: /"
   done
+  [ "${SWEEP:-1}" = 1 ] || continue
   "$eval_" sweep --dataset "$frames" --config "$config/kitti_sim_two_threshold.pbtxt" "${noise[@]}" \
     --odometry-seeds "$seeds" --sc 0.02:0.12:0.01 --sm 0.02:0.12:0.01 --adaptive --quiet --out "$out/$name/sweep" |
     tail -2 | head -1 | sed "s/^/  sweep: /"

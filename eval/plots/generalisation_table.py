@@ -52,6 +52,7 @@ def route_results(out, name):
                 "map_max": spread(runs, "map_ate", "max"),
                 "odometry": spread(runs, "odometry_ate", "mean"),
                 "loops": statistics.mean(r["loop_closures"] for r in runs),
+                "revisits": [r["revisits"] for r in runs if r.get("revisits")],
                 "s_c": runs[0]["thresholds"]["s_c"],
                 "s_m": runs[0]["thresholds"]["s_m"],
             }
@@ -129,6 +130,25 @@ def main():
             print(f"| {name} | {title} | {x['landmarks']:.0f} | {x['loops']:.0f} | {ms(x['online'])} | "
                   f"{x['online_median'][0]:.1f} | {x['online_max'][0]:.1f} | {ms(x['map'])} | "
                   f"{x['map_median'][0]:.1f} | {x['map_max'][0]:.1f} |")
+
+    print("\nHow each system answers the frames that come back to a place (ground truth: within 3 m and 30 degrees")
+    print("of a frame 30 s or more earlier), mean over the seeds: matched to a landmark of that place (within 10 m) /")
+    print("left in the gap between the thresholds; and the share of all matches to a landmark made 30 s or more")
+    print("before that named another place (over 20 m away).\n")
+    print("| route | revisiting frames | one threshold 0.05 | two thresholds 0.10 / 0.05 | adaptive |")
+    print("|---|---|---|---|---|")
+    for name, text in routes:
+        r = results[name]
+        if "no revisit" in text or not all(r.get(k, {}).get("revisits") for k in CONFIGS):
+            continue
+        frames = statistics.mean(x["frames"] for x in r["adaptive"]["revisits"])
+        cells = [name, f"{frames:.0f}"]
+        for label in CONFIGS:
+            v = r[label]["revisits"]
+            share = lambda key: statistics.mean(x[key] / max(x["frames"], 1) for x in v)
+            false = statistics.mean(x["false_recognitions"] / max(x["recognitions"], 1) for x in v)
+            cells.append(f"{share('matched_right'):.0%} / {share('in_gap'):.0%}; {false:.1%} false")
+        print("| " + " | ".join(cells) + " |")
 
     print("\nWhere the adaptive mode lands on each route's (s_c, s_m) sweep (the same 5 seeds): the sweep's best pair,")
     print("its best pair with at least 3x fewer landmarks than one threshold at 0.05, and the share of those")

@@ -1,5 +1,6 @@
 #include "eval/offline_run.h"
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -7,6 +8,7 @@
 #include <vector>
 
 #include "absl/strings/str_split.h"
+#include "core/angles.h"
 #include "eval/recognition.h"
 #include "eval/sim.h"
 #include "eval/trajectory_io.h"
@@ -139,6 +141,74 @@ TEST_F(OfflineRunTest, WritesTrajectoriesFramesAndSummary) {
   EXPECT_EQ(j["map_bytes"], s.map_bytes);
   EXPECT_GT(j["seconds"].get<double>(), 0);
   EXPECT_NEAR(j["ate"]["rmse"].get<double>(), s.ate->rmse, 1e-12);
+  ASSERT_TRUE(s.revisits);
+  EXPECT_EQ(j["revisits"]["frames"], s.revisits->frames);
+  EXPECT_EQ(j["revisits"]["matched_right"], s.revisits->matched_right);
+  EXPECT_EQ(j["revisits"]["false_recognitions"], s.revisits->false_recognitions);
+}
+
+TEST_F(OfflineRunTest, TheLoopsLapsAfterTheFirstAreRecognisedAsItsPlaces) {
+  const RunSummary s = Summarise(*map_, run_, Alignment::kSe3);
+  ASSERT_TRUE(s.revisits);
+  const RevisitRecognition& r = *s.revisits;
+  // Every lap after the first comes back to the first one's places.
+  EXPECT_GT(r.frames, run_.frames.size() / 2);
+  EXPECT_EQ(r.matched_right + r.matched_elsewhere + r.in_gap + r.created, r.frames);
+  EXPECT_GT(r.matched_right, r.frames / 4);
+  EXPECT_GE(r.recognitions, r.matched_right);
+  EXPECT_LT(r.false_recognitions * 20, r.recognitions);
+}
+
+// Two laps of a 30 m square at 1 m/s, one frame a second: the first lap makes a landmark
+// per frame; of the second lap's frames, a quarter each are matched to the landmark of
+// their place, matched to the one across the square (30 m or more away), left in the gap,
+// and made a landmark.
+TEST(RevisitRecognitionTest, CountsEachRevisitByWhatItGotAndEachRecognitionByItsPlace) {
+  constexpr int kLap = 120;
+  auto place = [](int s) {
+    const int side = (s / 30) % 4, along = s % 30;
+    const double heading = side * kPi / 2;
+    const Pose2D corners[] = {{0, 0, 0}, {30, 0, 0}, {30, 30, 0}, {0, 30, 0}};
+    return Pose2D{corners[side].x + along * std::cos(heading), corners[side].y + along * std::sin(heading), heading};
+  };
+  RunResult run;
+  uint32_t next_landmark = 0;
+  for (int i = 0; i < 2 * kLap; ++i) {
+    FrameRecord f;
+    f.index = static_cast<size_t>(i);
+    f.timestamp = i;
+    f.truth = place(i % kLap);
+    LandmarkEvent& landmark = f.result.landmark;
+    const int p = i % kLap;
+    if (i < kLap || p % 4 == 3) {
+      landmark.kind = LandmarkKind::kCreated;
+      landmark.id = next_landmark++;
+    } else if (p % 4 == 0) {
+      landmark.kind = LandmarkKind::kMatched;
+      landmark.id = static_cast<uint32_t>(p);
+    } else if (p % 4 == 1) {
+      landmark.kind = LandmarkKind::kMatched;
+      landmark.id = static_cast<uint32_t>((p + kLap / 2) % kLap);
+    }
+    run.frames.push_back(f);
+  }
+  // A frame without ground truth counts nowhere.
+  run.frames.push_back(run.frames.back());
+  run.frames.back().truth.reset();
+
+  const std::optional<RevisitRecognition> r = MeasureRevisits(run);
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->frames, size_t{kLap});
+  EXPECT_EQ(r->matched_right, size_t{kLap / 4});
+  EXPECT_EQ(r->matched_elsewhere, size_t{kLap / 4});
+  EXPECT_EQ(r->in_gap, size_t{kLap / 4});
+  EXPECT_EQ(r->created, size_t{kLap / 4});
+  EXPECT_EQ(r->recognitions, size_t{kLap / 2});
+  EXPECT_EQ(r->false_recognitions, size_t{kLap / 4});
+
+  // Without ground truth there is nothing to measure.
+  for (FrameRecord& f : run.frames) f.truth.reset();
+  EXPECT_FALSE(MeasureRevisits(run));
 }
 
 TEST_F(OfflineRunTest, AnUnwritableDirectoryIsReported) {
