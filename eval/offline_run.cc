@@ -225,64 +225,75 @@ RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment) 
 
 std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
   using R = RevisitRecognition;
-  // Where each landmark was made, and the frames seen so far by 5 m cell, oldest first.
+  // Where and when each landmark was made (no place when that frame had no ground truth).
   struct Made {
     std::optional<Pose2D> truth;
     double timestamp = 0;
   };
   std::vector<Made> made;
+  // The frames seen so far by 5 m cell, oldest first. A frame within 0.5 m and 5 degrees of
+  // the last one kept in its cell is not kept: a robot standing still adds one frame, not
+  // thousands that every later query of the cell would scan.
   absl::flat_hash_map<std::pair<int64_t, int64_t>, std::vector<size_t>> cells;
   auto cell_of = [](const Pose2D& p) {
     constexpr double kCell = 5;
     return std::pair{static_cast<int64_t>(std::floor(p.x / kCell)), static_cast<int64_t>(std::floor(p.y / kCell))};
   };
-  auto revisits = [&](size_t i) {
-    const Pose2D& p = *run.frames[i].truth;
-    const auto [cx, cy] = cell_of(p);
+  auto near = [](const Pose2D& a, const Pose2D& b, double metres, double radians) {
+    return std::hypot(a.x - b.x, a.y - b.y) < metres && std::abs(WrapToPi(a.theta - b.theta)) < radians;
+  };
+  auto revisits = [&](const FrameRecord& f) {
+    const std::pair<int64_t, int64_t> centre = cell_of(*f.truth);
     for (int64_t dx = -1; dx <= 1; ++dx) {
       for (int64_t dy = -1; dy <= 1; ++dy) {
-        auto it = cells.find({cx + dx, cy + dy});
+        auto it = cells.find({centre.first + dx, centre.second + dy});
         if (it == cells.end()) continue;
         // Oldest first: past the first frame too recent to count, every later one is too.
         for (size_t j : it->second) {
           const FrameRecord& earlier = run.frames[j];
-          if (earlier.timestamp > run.frames[i].timestamp - R::kAfterS) break;
-          if (std::hypot(earlier.truth->x - p.x, earlier.truth->y - p.y) < R::kRadiusM &&
-              std::abs(WrapToPi(earlier.truth->theta - p.theta)) < R::kHeadingRad) {
-            return true;
-          }
+          if (earlier.timestamp > f.timestamp - R::kAfterS) break;
+          if (near(*earlier.truth, *f.truth, R::kRadiusM, R::kHeadingRad)) return true;
         }
       }
     }
     return false;
   };
+  auto finite = [](const Pose2D& p) { return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.theta); };
   R r;
   bool any_truth = false;
   for (size_t i = 0; i < run.frames.size(); ++i) {
     const FrameRecord& f = run.frames[i];
+    const bool has_truth = f.truth && finite(*f.truth);
     const LandmarkEvent& landmark = f.result.landmark;
     if (landmark.kind == LandmarkKind::kCreated) {
-      if (made.size() <= landmark.id) made.resize(landmark.id + 1);
-      made[landmark.id] = {f.truth, f.timestamp};
+      if (made.size() <= landmark.id) made.resize(size_t{landmark.id} + 1);
+      made[landmark.id] = {has_truth ? f.truth : std::nullopt, f.timestamp};
     }
-    if (!f.truth) continue;
+    if (!has_truth) continue;
     any_truth = true;
-    // A landmark of a map made before the run (a resumed one) has no known place.
-    const Made* matched = landmark.kind == LandmarkKind::kMatched && landmark.id < made.size() && made[landmark.id].truth
-                              ? &made[landmark.id]
-                              : nullptr;
-    const double metres_away = matched ? std::hypot(matched->truth->x - f.truth->x, matched->truth->y - f.truth->y)
-                                       : std::numeric_limits<double>::infinity();
-    const bool of_this_place = metres_away < R::kSamePlaceM;
-    if (matched && matched->timestamp <= f.timestamp - R::kAfterS) {
+    // A landmark of a map made before the run (a resumed one), or made where there was no
+    // ground truth, has no known place.
+    const Made* matched = landmark.kind == LandmarkKind::kMatched && landmark.id < made.size() ? &made[landmark.id]
+                                                                                               : nullptr;
+    const bool known_place = matched != nullptr && matched->truth.has_value();
+    const bool old = known_place && matched->timestamp <= f.timestamp - R::kAfterS;
+    const double metres_away = known_place ? std::hypot(matched->truth->x - f.truth->x, matched->truth->y - f.truth->y)
+                                           : std::numeric_limits<double>::infinity();
+    if (old) {
       ++r.recognitions;
       r.false_recognitions += metres_away > R::kOtherPlaceM;
     }
-    if (revisits(i)) {
+    if (revisits(f)) {
       ++r.frames;
       switch (landmark.kind) {
         case LandmarkKind::kMatched:
-          ++(of_this_place ? r.matched_right : r.matched_elsewhere);
+          if (!known_place) {
+            ++r.matched_unknown;
+          } else if (old && metres_away < R::kSamePlaceM) {
+            ++r.matched_right;
+          } else {
+            ++r.matched_other;
+          }
           break;
         case LandmarkKind::kNone:
           ++r.in_gap;
@@ -292,7 +303,8 @@ std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
           break;
       }
     }
-    cells[cell_of(*f.truth)].push_back(i);
+    std::vector<size_t>& kept = cells[cell_of(*f.truth)];
+    if (kept.empty() || !near(*run.frames[kept.back()].truth, *f.truth, 0.5, 0.0873)) kept.push_back(i);
   }
   if (!any_truth) return std::nullopt;
   return r;
@@ -326,7 +338,8 @@ std::string SummaryJson(const RunSummary& s, const std::string& extra_json) {
     const RevisitRecognition& r = *s.revisits;
     j["revisits"] = {{"frames", r.frames},
                      {"matched_right", r.matched_right},
-                     {"matched_elsewhere", r.matched_elsewhere},
+                     {"matched_other", r.matched_other},
+                     {"matched_unknown", r.matched_unknown},
                      {"in_gap", r.in_gap},
                      {"created", r.created},
                      {"recognitions", r.recognitions},

@@ -64,20 +64,26 @@ absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& eng
 // How the local view answered the frames that come back to a place, by ground truth: the
 // recall and precision of place recognition along a route, which the ATE folds together
 // with everything else. A frame revisits when it lies within kRadiusM and kHeadingRad of a
-// frame at least kAfterS earlier, so that a forward camera sees that place again. A
+// frame at least kAfterS earlier, so that a forward camera sees that place again (to 0.5 m
+// and 5 degrees: frames that near the last one kept of their 5 m cell stand in for it). A
 // landmark is of a frame's place when the frame that made it lay within kSamePlaceM, of
 // another place beyond kOtherPlaceM.
 struct RevisitRecognition {
   static constexpr double kRadiusM = 3, kHeadingRad = 0.5236 /* 30 degrees */, kAfterS = 30;
   static constexpr double kSamePlaceM = 10, kOtherPlaceM = 20;
   size_t frames = 0;  // revisiting frames, and what they got:
-  size_t matched_right = 0, matched_elsewhere = 0, in_gap = 0, created = 0;
-  // Every frame matched to a landmark made at least kAfterS before it (a place recognised
-  // again, or taken for another), and how many of those landmarks were of another place.
+  size_t matched_right = 0;    // a landmark of this place made at least kAfterS before
+  size_t matched_other = 0;    // another landmark: of another place, or made since
+  size_t matched_unknown = 0;  // a landmark made before the run, or where there was no truth
+  size_t in_gap = 0, created = 0;
+  // Every frame matched to a landmark of known place made at least kAfterS before it (a
+  // place recognised again, or taken for another), and how many of those were of another
+  // place.
   size_t recognitions = 0, false_recognitions = 0;
 };
 
-// Over the frames of `run` with ground truth; nullopt when none has it.
+// Over the frames of `run` with (finite) ground truth, whose timestamps must not decrease,
+// as datasets' do; nullopt when no frame has ground truth.
 std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run);
 
 struct RunSummary {

@@ -366,8 +366,11 @@ int Run(const RunArgs& args) {
     const eval::RevisitRecognition& r = *summary.revisits;
     auto share = [&](size_t n) { return 100.0 * n / r.frames; };
     std::printf("  revisits        %zu frames come back to a place: %.0f%% matched a landmark of it, %.0f%% another, "
-                "%.0f%% in the gap, %.0f%% made one\n",
-                r.frames, share(r.matched_right), share(r.matched_elsewhere), share(r.in_gap), share(r.created));
+                "%.0f%% in the gap, %.0f%% made one%s\n",
+                r.frames, share(r.matched_right), share(r.matched_other), share(r.in_gap), share(r.created),
+                r.matched_unknown > 0
+                    ? absl::StrFormat(", %.0f%% one of unknown place", share(r.matched_unknown)).c_str()
+                    : "");
     std::printf("                  %zu frames matched a landmark made %.0f s or more before, %zu of them (%.1f%%) one "
                 "of another place\n",
                 r.recognitions, eval::RevisitRecognition::kAfterS, r.false_recognitions,

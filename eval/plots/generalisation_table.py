@@ -68,19 +68,22 @@ def route_results(out, name):
     return result
 
 
-def verdict(text, r):
-    """The issue's target, said plainly; a route whose description says "no revisit" has none."""
-    if not all(k in r for k in ("one", "adaptive")):
+def verdict(text, r, label="adaptive"):
+    """The issue's target for system `label`, said plainly; a route whose description says
+    "no revisit" has none."""
+    if not all(k in r for k in ("one", label)):
         return "-"
-    one, adaptive = r["one"], r["adaptive"]
-    odometry = adaptive["odometry"][0]
+    one, system = r["one"], r[label]
+    odometry = system["odometry"][0]
     if "no revisit" in text:
-        return "no false closure raises the error" if adaptive["online"][0] <= odometry + 1e-6 else \
-            f"**above odometry alone** ({adaptive['online'][0]:.1f} > {odometry:.1f})"
-    fewer = one["landmarks"] / max(adaptive["landmarks"], 1)
-    worse = adaptive["online"][0] / one["online"][0] - 1
+        return "no false closure raises the error" if system["online"][0] <= odometry + 1e-6 else \
+            f"**above odometry alone** ({system['online'][0]:.1f} > {odometry:.1f})"
+    fewer = one["landmarks"] / max(system["landmarks"], 1)
+    worse = system["online"][0] / one["online"][0] - 1
     parts = [f"{fewer:.1f}x fewer", f"{worse * 100:+.0f}% ATE"]
-    met = fewer >= 3 and worse <= 0.10 and adaptive["online"][0] < odometry
+    if system["online"][0] >= odometry - 1e-6:
+        parts.append("no better than odometry")
+    met = fewer >= 3 and worse <= 0.10 and system["online"][0] < odometry - 1e-6
     return ("met: " if met else "**missed**: ") + ", ".join(parts)
 
 
@@ -94,8 +97,8 @@ def main():
     print("fewer landmarks than one threshold at 0.05 and a mean ATE at most 10% above its, better than odometry")
     print("alone; on routes with no revisit, no false closure that lifts the error above odometry alone.\n")
     print("| route | odometry alone | one threshold 0.05 | one threshold, best (sweep) | two thresholds 0.10 / 0.05 |"
-          " adaptive (s_c / s_m at the end) | target |")
-    print("|---|---|---|---|---|---|---|")
+          " adaptive (s_c / s_m at the end) | target, adaptive | target, fixed pair |")
+    print("|---|---|---|---|---|---|---|---|")
     for name, text in routes:
         r = results[name]
         if "adaptive" not in r:
@@ -113,6 +116,7 @@ def main():
         a = r["adaptive"]
         cells.append(f"{ms(a['online'])} ({a['landmarks']:.0f}; {a['s_c']:.3f} / {a['s_m']:.3f})")
         cells.append(verdict(text, r))
+        cells.append(verdict(text, r, "two"))
         print("| " + " | ".join(cells) + " |")
 
     print("\nThe final map as kept (least-squares poses at the end of the run) and the online poses in full: mean,")
@@ -132,9 +136,9 @@ def main():
                   f"{x['map_median'][0]:.1f} | {x['map_max'][0]:.1f} |")
 
     print("\nHow each system answers the frames that come back to a place (ground truth: within 3 m and 30 degrees")
-    print("of a frame 30 s or more earlier), mean over the seeds: matched to a landmark of that place (within 10 m) /")
-    print("left in the gap between the thresholds; and the share of all matches to a landmark made 30 s or more")
-    print("before that named another place (over 20 m away).\n")
+    print("of a frame 30 s or more earlier), over the 5 seeds: the share matched to a landmark of that place made")
+    print("30 s or more before (within 10 m) / left in the gap between the thresholds; and of all matches to")
+    print("landmarks made 30 s or more before, the share that named another place (over 20 m away).\n")
     print("| route | revisiting frames | one threshold 0.05 | two thresholds 0.10 / 0.05 | adaptive |")
     print("|---|---|---|---|---|")
     for name, text in routes:
@@ -145,9 +149,11 @@ def main():
         cells = [name, f"{frames:.0f}"]
         for label in CONFIGS:
             v = r[label]["revisits"]
-            share = lambda key: statistics.mean(x[key] / max(x["frames"], 1) for x in v)
-            false = statistics.mean(x["false_recognitions"] / max(x["recognitions"], 1) for x in v)
-            cells.append(f"{share('matched_right'):.0%} / {share('in_gap'):.0%}; {false:.1%} false")
+            share = lambda key: sum(x[key] for x in v) / max(sum(x["frames"] for x in v), 1)
+            recognitions = sum(x["recognitions"] for x in v)
+            false = f"{sum(x['false_recognitions'] for x in v) / recognitions:.1%} false" if recognitions else \
+                "no recognition"
+            cells.append(f"{share('matched_right'):.0%} / {share('in_gap'):.0%}; {false}")
         print("| " + " | ".join(cells) + " |")
 
     print("\nWhere the adaptive mode lands on each route's (s_c, s_m) sweep (the same 5 seeds): the sweep's best pair,")

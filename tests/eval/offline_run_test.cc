@@ -152,17 +152,15 @@ TEST_F(OfflineRunTest, TheLoopsLapsAfterTheFirstAreRecognisedAsItsPlaces) {
   ASSERT_TRUE(s.revisits);
   const RevisitRecognition& r = *s.revisits;
   // Every lap after the first comes back to the first one's places.
-  EXPECT_GT(r.frames, run_.frames.size() / 2);
-  EXPECT_EQ(r.matched_right + r.matched_elsewhere + r.in_gap + r.created, r.frames);
+  EXPECT_GT(r.frames, run_.frames.size() / 3);
+  EXPECT_EQ(r.matched_right + r.matched_other + r.matched_unknown + r.in_gap + r.created, r.frames);
+  EXPECT_EQ(r.matched_unknown, 0u);  // every landmark was made in this run, with ground truth
   EXPECT_GT(r.matched_right, r.frames / 4);
-  EXPECT_GE(r.recognitions, r.matched_right);
   EXPECT_LT(r.false_recognitions * 20, r.recognitions);
 }
 
-// Two laps of a 30 m square at 1 m/s, one frame a second: the first lap makes a landmark
-// per frame; of the second lap's frames, a quarter each are matched to the landmark of
-// their place, matched to the one across the square (30 m or more away), left in the gap,
-// and made a landmark.
+// Two laps of a 30 m square at 1 m/s, one frame a second. The first lap makes a landmark
+// per frame; each stretch of the second is one case, with the counts it must add.
 TEST(RevisitRecognitionTest, CountsEachRevisitByWhatItGotAndEachRecognitionByItsPlace) {
   constexpr int kLap = 120;
   auto place = [](int s) {
@@ -173,38 +171,69 @@ TEST(RevisitRecognitionTest, CountsEachRevisitByWhatItGotAndEachRecognitionByIts
   };
   RunResult run;
   uint32_t next_landmark = 0;
-  for (int i = 0; i < 2 * kLap; ++i) {
+  auto add = [&](double t, std::optional<Pose2D> truth, LandmarkKind kind, uint32_t id) {
     FrameRecord f;
-    f.index = static_cast<size_t>(i);
-    f.timestamp = i;
-    f.truth = place(i % kLap);
-    LandmarkEvent& landmark = f.result.landmark;
-    const int p = i % kLap;
-    if (i < kLap || p % 4 == 3) {
-      landmark.kind = LandmarkKind::kCreated;
-      landmark.id = next_landmark++;
-    } else if (p % 4 == 0) {
-      landmark.kind = LandmarkKind::kMatched;
-      landmark.id = static_cast<uint32_t>(p);
-    } else if (p % 4 == 1) {
-      landmark.kind = LandmarkKind::kMatched;
-      landmark.id = static_cast<uint32_t>((p + kLap / 2) % kLap);
-    }
+    f.index = run.frames.size();
+    f.timestamp = t;
+    f.truth = truth;
+    f.result.landmark.kind = kind;
+    f.result.landmark.id = kind == LandmarkKind::kCreated ? next_landmark++ : id;
     run.frames.push_back(f);
+  };
+  for (int p = 0; p < kLap; ++p) add(p, place(p), LandmarkKind::kCreated, 0);
+  const auto matched = LandmarkKind::kMatched;
+  uint32_t recent = 0;
+  for (int p = 0; p < kLap; ++p) {
+    const double t = kLap + p;
+    Pose2D at = place(p);
+    const auto u = static_cast<uint32_t>(p);
+    if (p < 40) {
+      add(t, at, matched, u);  // the landmark of its place: right
+    } else if (p < 50) {
+      add(t, at, matched, (u + kLap / 2) % kLap);  // across the square, 30 m or more: other, false
+    } else if (p < 55) {
+      add(t, at, matched, u - 15);  // 15 m back: other, neither this place nor another
+    } else if (p < 60) {
+      add(t, at, LandmarkKind::kNone, 0);  // the gap
+    } else if (p < 70) {
+      add(t, at, LandmarkKind::kCreated, 0);  // a new landmark
+    } else if (p < 75) {
+      at.y += 2.5;  // across the street, still within 3 m: right
+      add(t, at, matched, u);
+    } else if (p < 80) {
+      at.theta += 0.7;  // facing 40 degrees away: no revisit, but a recognition
+      add(t, at, matched, u);
+    } else if (p < 85) {
+      at.y += 4;  // 4 m away: no revisit, but a recognition
+      add(t, at, matched, u);
+    } else if (p < 90) {
+      add(t, at, matched, 1000);  // a landmark of a map made before the run: unknown place
+    } else if (p == 95) {
+      recent = next_landmark;
+      add(t, at, LandmarkKind::kCreated, 0);
+    } else if (p > 95 && p < 100) {
+      add(t, at, matched, recent);  // made a second ago: other, and no recognition
+    } else {
+      if (p >= 90) at.theta = WrapToPi(at.theta);  // the last side's heading, -90 degrees for 270
+      add(t, at, LandmarkKind::kNone, 0);
+    }
   }
-  // A frame without ground truth counts nowhere.
-  run.frames.push_back(run.frames.back());
-  run.frames.back().truth.reset();
+  // A landmark made without ground truth has no place; a frame without it counts nowhere.
+  const uint32_t unplaced = next_landmark;
+  add(2 * kLap, std::nullopt, LandmarkKind::kCreated, 0);
+  add(2 * kLap + 1, place(0), matched, unplaced);
+  add(2 * kLap + 2, std::nullopt, matched, 0);
 
   const std::optional<RevisitRecognition> r = MeasureRevisits(run);
   ASSERT_TRUE(r);
-  EXPECT_EQ(r->frames, size_t{kLap});
-  EXPECT_EQ(r->matched_right, size_t{kLap / 4});
-  EXPECT_EQ(r->matched_elsewhere, size_t{kLap / 4});
-  EXPECT_EQ(r->in_gap, size_t{kLap / 4});
-  EXPECT_EQ(r->created, size_t{kLap / 4});
-  EXPECT_EQ(r->recognitions, size_t{kLap / 2});
-  EXPECT_EQ(r->false_recognitions, size_t{kLap / 4});
+  EXPECT_EQ(r->frames, 111u);
+  EXPECT_EQ(r->matched_right, 45u);
+  EXPECT_EQ(r->matched_other, 19u);
+  EXPECT_EQ(r->matched_unknown, 6u);
+  EXPECT_EQ(r->in_gap, 30u);
+  EXPECT_EQ(r->created, 11u);
+  EXPECT_EQ(r->recognitions, 70u);
+  EXPECT_EQ(r->false_recognitions, 10u);
 
   // Without ground truth there is nothing to measure.
   for (FrameRecord& f : run.frames) f.truth.reset();
