@@ -45,18 +45,18 @@ add g6 "grid 3x2 x 130 m, 4 km, 8 facade styles, world 13" --route grid --route-
 add gnr "grid 8x8 x 100 m, 5 km, no revisit, world 11" --route grid --route-seed 5 --blocks-x 8 --blocks-y 8 --length 5000 --no-revisit --seed 11
 # Held out: written down on 2026-12-23, after the routes above had been looked at and the rule
 # was settled, and run only once to judge it (HELD_OUT=1 runs these alone).
-add h1 "grid 4x4 x 110 m, 4.5 km, world 41" --route grid --route-seed 11 --blocks-x 4 --blocks-y 4 --block-size 110 --length 4500 --seed 41
-add h2 "grid 3x5 x 90 m, 4 km at 7 m/s, world 42" --route grid --route-seed 12 --blocks-x 3 --blocks-y 5 --block-size 90 --length 4000 --speed 7 --seed 42
-add h3 "grid 4x3 x 100 m, 4 km, lane wander 2 m, world 43" --route grid --route-seed 13 --lane-wander 2 --seed 43
-add h4 "grid 4x3 x 100 m, 4 km, facades 4 m from the lane, world 44" --route grid --route-seed 14 --road-half-width 4 --seed 44
-add h5 "KITTI 00, camera 2.5 m high, world 45" --route "$kitti00" --camera-height 2.5 --seed 45
-add h6 "KITTI 02, a brighter camera (1.4 exposure), world 46" --route "$kitti02" --lighting 1.4 --seed 46
-add h7 "KITTI 00 at 5 Hz (every 2nd pose), world 47" --route "$kitti00" --step 2 --seed 47
-add h8 "grid 5x3 x 90 m, 4.5 km, 6 facade styles, pixel noise 5, world 48" --route grid --route-seed 15 --blocks-x 5 --blocks-y 3 --block-size 90 --length 4500 --styles 6 --pixel-noise 5 --seed 48
-add h9 "grid 3x3 x 110 m, 4 km, lighting swinging +-20%, world 49" --route grid --route-seed 16 --blocks-x 3 --blocks-y 3 --block-size 110 --length 4000 --lighting-change 0.2 --seed 49
-add h10 "grid 5x5 x 70 m, 4 km, a 90 degree camera, world 50" --route grid --route-seed 17 --blocks-x 5 --blocks-y 5 --block-size 70 --length 4000 --fov 90 --seed 50
-add h11 "KITTI 02, 4 facade styles, world 52" --route "$kitti02" --styles 4 --seed 52
-add hnr "grid 6x6 x 110 m, 4 km, no revisit, world 51" --route grid --route-seed 18 --blocks-x 6 --blocks-y 6 --block-size 110 --length 4000 --no-revisit --seed 51
+add h1 "held out: grid 4x4 x 110 m, 4.5 km, world 41" --route grid --route-seed 11 --blocks-x 4 --blocks-y 4 --block-size 110 --length 4500 --seed 41
+add h2 "held out: grid 3x5 x 90 m, 4 km at 7 m/s, world 42" --route grid --route-seed 12 --blocks-x 3 --blocks-y 5 --block-size 90 --length 4000 --speed 7 --seed 42
+add h3 "held out: grid 4x3 x 100 m, 4 km, lane wander 2 m, world 43" --route grid --route-seed 13 --lane-wander 2 --seed 43
+add h4 "held out: grid 4x3 x 100 m, 4 km, facades 4 m from the lane, world 44" --route grid --route-seed 14 --road-half-width 4 --seed 44
+add h5 "held out: KITTI 00, camera 2.5 m high, world 45" --route "$kitti00" --camera-height 2.5 --seed 45
+add h6 "held out: KITTI 02, a brighter camera (1.4 exposure), world 46" --route "$kitti02" --lighting 1.4 --seed 46
+add h7 "held out: KITTI 00 at 5 Hz (every 2nd pose), world 47" --route "$kitti00" --step 2 --seed 47
+add h8 "held out: grid 5x3 x 90 m, 4.5 km, 6 facade styles, pixel noise 5, world 48" --route grid --route-seed 15 --blocks-x 5 --blocks-y 3 --block-size 90 --length 4500 --styles 6 --pixel-noise 5 --seed 48
+add h9 "held out: grid 3x3 x 110 m, 4 km, lighting swinging +-20%, world 49" --route grid --route-seed 16 --blocks-x 3 --blocks-y 3 --block-size 110 --length 4000 --lighting-change 0.2 --seed 49
+add h10 "held out: grid 5x5 x 70 m, 4 km, a 90 degree camera, world 50" --route grid --route-seed 17 --blocks-x 5 --blocks-y 5 --block-size 70 --length 4000 --fov 90 --seed 50
+add h11 "held out: KITTI 02, 4 facade styles, world 52" --route "$kitti02" --styles 4 --seed 52
+add hnr "held out: grid 6x6 x 110 m, 4 km, no revisit, world 51" --route grid --route-seed 18 --blocks-x 6 --blocks-y 6 --block-size 110 --length 4000 --no-revisit --seed 51
 held_out=(h1 h2 h3 h4 h5 h6 h7 h8 h9 h10 h11 hnr)
 order=(k00 k02 k00w21 k02w22 k00s4 k00n8 k00l k00dark k02wide k00first g1 g2 g3 g4 g5 g6 gnr "${held_out[@]}")
 [ "${HELD_OUT:-0}" = 1 ] && order=("${held_out[@]}")
