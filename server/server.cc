@@ -276,6 +276,10 @@ void Server::Shutdown() {
     server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
     server->Wait();
   }
+  // gRPC may still be running a cancelled call's OnDone when Wait returns; the streams it
+  // removes from the context must be gone before the context is (ThreadSanitizer saw a
+  // watch's OnDone erase from the stream set while the set was destroyed).
+  context_->WaitForStreams(std::chrono::steady_clock::now() + std::chrono::seconds(2));
   context_.reset();  // the control executor finishes, then every map worker checkpoints and stops
 }
 

@@ -258,9 +258,11 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
   }
   void OnDone() override {
     DoneTookOver();
+    slot_.Release();
     if (link_ != nullptr) {
       link_->CancelRelay();
       if (std::shared_ptr<MapWatchers> watchers = context_.watch_hub.Find(map_)) watchers->Remove(link_.get());
+      // The last thing this call does with the context: shutdown waits for it (Server::Shutdown).
       context_.RemoveStream(link_);
     }
     delete this;
