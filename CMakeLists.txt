@@ -41,6 +41,7 @@ find_package(SQLite3 REQUIRED)
 find_package(PostgreSQL REQUIRED)  # libpq, for the PostgreSQL map store
 find_package(JPEG REQUIRED)
 find_package(OpenSSL REQUIRED)
+find_package(Boost 1.74 REQUIRED)  # Beast and Asio, header-only: the viewer's HTTP side
 find_package(gRPC CONFIG REQUIRED)
 find_package(spdlog CONFIG REQUIRED)
 include(cmake/RatslamRos.cmake)

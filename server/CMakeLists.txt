@@ -7,9 +7,6 @@ file(READ viewer/viewer.css VIEWER_CSS)
 file(READ viewer/favicon.svg VIEWER_ICON)
 configure_file(viewer_assets.cc.in ${CMAKE_CURRENT_BINARY_DIR}/viewer_assets.cc @ONLY)
 
-# Debian's cpp-httplib is a compiled library: its pkg-config flags say how it was built.
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 # ratslam_server: the gRPC services and the ratslam-server program.
 add_library(ratslam_server
@@ -40,7 +37,7 @@ add_library(ratslam_server
 target_link_libraries(ratslam_server
   PUBLIC ratslam_storage ratslam_file_digest ratslam_grpc_proto ratslam_frame_memory gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs JPEG::JPEG
          spdlog::spdlog
-  PRIVATE PkgConfig::HTTPLIB absl::random_random)
+  PRIVATE Boost::headers OpenSSL::SSL absl::random_random)
 ratslam_warnings(ratslam_server)
 
 add_executable(ratslam-server ratslam_server_main.cc)

@@ -1,7 +1,10 @@
 #include "server/auth.h"
 
 #include <algorithm>
+#include <random>
 #include <string>
+
+#include "absl/strings/escaping.h"
 
 namespace ratslam::server {
 namespace {
@@ -46,6 +49,22 @@ grpc::Status Authorize(const AccessTokens& tokens, const grpc::CallbackServerCon
   }
   if (granted != nullptr) *granted = read_write ? Access::kWrite : Access::kRead;
   return grpc::Status::OK;
+}
+
+const std::string& InProcessSecret() {
+  static const std::string* const secret = [] {
+    std::random_device random;  // the system's entropy
+    std::string bytes(16, '\0');
+    for (char& c : bytes) c = static_cast<char>(random());
+    return new std::string(absl::BytesToHexString(bytes));
+  }();
+  return *secret;
+}
+
+bool IsInProcessCall(const grpc::CallbackServerContext& call) {
+  auto it = call.client_metadata().find(kInProcessMetadata);
+  return it != call.client_metadata().end() &&
+         ConstantTimeEquals(std::string(it->second.data(), it->second.size()), InProcessSecret());
 }
 
 }  // namespace ratslam::server

@@ -2,6 +2,8 @@
 #ifndef RATSLAM_SERVER_AUTH_H_
 #define RATSLAM_SERVER_AUTH_H_
 
+#include <string>
+
 #include <grpcpp/grpcpp.h>
 
 #include "server/config.h"
@@ -16,6 +18,15 @@ enum class Access { kRead, kWrite };
 // token allows goes to `granted` (kWrite when no token is configured).
 grpc::Status Authorize(const AccessTokens& tokens, const grpc::CallbackServerContext& call, Access needed,
                        Access* granted = nullptr);
+
+// The viewer's gateway calls the services in process and names the browser's host in
+// kHttpPeerMetadata; a network client could send the same metadata. So the gateway marks
+// its calls with kInProcessMetadata holding this process's secret (random, made at first
+// use, never sent beyond the process), and only a call carrying it is taken as the
+// viewer's.
+inline constexpr char kInProcessMetadata[] = "x-ratslam-in-process";
+const std::string& InProcessSecret();
+bool IsInProcessCall(const grpc::CallbackServerContext& call);
 
 }  // namespace ratslam::server
 

@@ -1,6 +1,7 @@
-// The web viewer and its JSON API over HTTP (cpp-httplib): a gateway to the server's own
-// gRPC services, called in process, so that the JSON carries exactly what the gRPC calls
-// answer and every call is checked as gRPC checks it (tokens, limits, bad input).
+// The web viewer and its JSON API over HTTP/1.1 (Boost.Beast on Asio): a gateway to the
+// server's own gRPC services, called in process, so that the JSON carries exactly what
+// the gRPC calls answer and every call is checked as gRPC checks it (tokens, limits, bad
+// input).
 //
 //   GET /                                  the viewer (HTML, CSS and JS compiled in)
 //   GET /api/maps                          ListMaps
@@ -13,54 +14,60 @@
 // JSON is protobuf's JSON form of the reply. Errors are {"code": "NOT_FOUND", "message":
 // "..."} with the HTTP status that fits the gRPC code. /api requests carry the gRPC token
 // as "Authorization: Bearer TOKEN".
+//
+// The listener is open to anyone who can reach it, before any token is checked, so what a
+// connection may cost is bounded here (limits.max_http_*, limits.http_*): connections at
+// once, overall and per client host (those over are answered 503 and closed at once); a
+// whole request (TLS handshake, request line and headers, at most kMaxHeaderBytes) within
+// limits.http_request_timeout_s, whether it trickles in or not, and no body at all; a
+// reply within limits.http_write_timeout_s. Connections wait on one event loop, not on a
+// thread each: only the gRPC calls in progress hold a thread, so slow clients hold no
+// worker.
 #ifndef RATSLAM_SERVER_HTTP_GATEWAY_H_
 #define RATSLAM_SERVER_HTTP_GATEWAY_H_
 
-#include <cstdint>
+#include <cstddef>
 #include <functional>
 #include <memory>
 #include <string>
-#include <thread>
 
 #include <grpcpp/grpcpp.h>
 
 #include "absl/status/statusor.h"
-
-namespace httplib {
-class Server;
-}
+#include "ratslam/v1/server.pb.h"
 
 namespace ratslam::server {
 
+// The request metadata that names the HTTP client's host on a call the gateway makes in
+// process (the services trust it only on a call that IsInProcessCall, server/auth.h).
+inline constexpr char kHttpPeerMetadata[] = "x-ratslam-http-peer";
+
 class HttpGateway {
  public:
-  struct Options {
-    std::string listen;  // HOST:PORT, port 0 for any
-    // HTTPS with this certificate chain and key (PEM files) when both are set.
-    std::string tls_cert_file, tls_key_file;
-    // Event streams at once (each holds a thread and a watch).
-    uint32_t max_watchers = 64;
-  };
+  // Request line and headers together, bytes.
+  static constexpr size_t kMaxHeaderBytes = 32 << 10;
 
-  // Listens on options.listen, calling the services through the channels `channel` makes
-  // (null while the gRPC server is down). InvalidArgument for a bad address,
-  // FailedPrecondition when it cannot listen.
-  static absl::StatusOr<std::unique_ptr<HttpGateway>> Start(const Options& options,
+  // Listens on config.http_listen (HTTPS with config.tls), bounded by config.limits, and
+  // calls the services through the channels `channel` makes (null while the gRPC server
+  // is down). InvalidArgument for a bad address, FailedPrecondition when it cannot
+  // listen (the port taken, by another server or anyone) or load the certificate.
+  static absl::StatusOr<std::unique_ptr<HttpGateway>> Start(const v1::ServerConfig& config,
                                                             std::function<std::shared_ptr<grpc::Channel>()> channel);
   ~HttpGateway();  // Stop()
 
   // "http://127.0.0.1:8080/" (https with TLS), with the port it got.
-  const std::string& url() const { return url_; }
-  // Stops listening and waits for the requests in flight (event streams end when their
-  // watches do: stop the watches first).
+  const std::string& url() const;
+  // Connections open now (for tests and the log).
+  size_t connections() const;
+  // Stops listening, closes every connection and waits for the calls in flight. Safe to
+  // call twice.
   void Stop();
 
- private:
-  HttpGateway() = default;
+  class Impl;
 
-  std::unique_ptr<httplib::Server> http_;
-  std::thread thread_;
-  std::string url_;
+ private:
+  explicit HttpGateway(std::shared_ptr<Impl> impl) : impl_(std::move(impl)) {}
+  std::shared_ptr<Impl> impl_;
 };
 
 }  // namespace ratslam::server

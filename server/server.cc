@@ -143,13 +143,8 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   server->context_->Advertise(config.has_advertise_address() ? config.advertise_address() : server->address_);
   server->watchdog_ = std::thread([s = server.get()] { s->Watch(); });
   if (config.has_http_listen()) {
-    HttpGateway::Options http;
-    http.listen = config.http_listen();
-    http.tls_cert_file = config.tls().cert_file();
-    http.tls_key_file = config.tls().key_file();
-    http.max_watchers = config.limits().max_watchers();
     RATSLAM_ASSIGN_OR_RETURN(server->http_,
-                             HttpGateway::Start(http, [s = server.get()] { return s->InProcessChannel(); }));
+                             HttpGateway::Start(config, [s = server.get()] { return s->InProcessChannel(); }));
     server->viewer_url_ = server->http_->url();
   }
   return server;

@@ -9,6 +9,7 @@
 #include "common/check.h"
 #include "common/status_macros.h"
 #include "server/forwarded_session.h"
+#include "server/http_gateway.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
 #include "storage/postgres_map_store.h"
@@ -229,6 +230,84 @@ void ServiceContext::ReleaseSession(const std::string& host) {
   RATSLAM_CHECK(sessions_ > 0);  // a ReleaseSession without its AcquireSession
   --sessions_;
   if (auto it = host_sessions_.find(host); it != host_sessions_.end() && --it->second <= 0) host_sessions_.erase(it);
+}
+
+namespace {
+
+// The client's host from gRPC's peer string ("ipv4:10.0.0.2:5123", "ipv6:[::1]:5123"):
+// the address without its port.
+std::string PeerHost(const std::string& peer) {
+  if (peer.rfind("ipv4:", 0) == 0 || peer.rfind("ipv6:", 0) == 0) {
+    const size_t colon = peer.rfind(':');
+    if (colon != std::string::npos && colon > 5) return peer.substr(0, colon);
+  }
+  return peer;
+}
+
+}  // namespace
+
+std::string ServiceContext::ClientHost(const grpc::CallbackServerContext& call) {
+  if (IsInProcessCall(call)) {
+    auto it = call.client_metadata().find(kHttpPeerMetadata);
+    if (it != call.client_metadata().end()) {
+      return absl::StrCat("http:", absl::string_view(it->second.data(), it->second.size()));
+    }
+  }
+  return PeerHost(call.peer());
+}
+
+absl::StatusOr<WatcherPlace> ServiceContext::AcquireWatcher(const grpc::CallbackServerContext& call) {
+  const ServerConfig::Limits& limits = config.limits();
+  const bool viewer = IsInProcessCall(call);
+  const bool counted_by_host = !IsForwarded(call);
+  std::string host = counted_by_host ? ClientHost(call) : std::string();
+  MutexLock lock(&watchers_mu_);
+  if (watchers_ >= limits.max_watchers()) {
+    return absl::ResourceExhaustedError(absl::StrCat("the server is busy with ", limits.max_watchers(),
+                                                     " watchers (limits.max_watchers); try again later"));
+  }
+  if (viewer && viewer_watchers_ >= limits.max_watchers() / 2) {
+    return absl::ResourceExhaustedError(absl::StrCat("the viewer has ", viewer_watchers_,
+                                                     " maps watched, half of limits.max_watchers (the rest are "
+                                                     "kept for gRPC clients); try again later"));
+  }
+  if (counted_by_host) {
+    auto it = host_watchers_.find(host);
+    if (it != host_watchers_.end() && it->second >= limits.max_watchers_per_host()) {
+      return absl::ResourceExhaustedError(absl::StrCat("this host has its limit of ", limits.max_watchers_per_host(),
+                                                       " watches open (limits.max_watchers_per_host)"));
+    }
+    ++host_watchers_[host];
+  }
+  ++watchers_;
+  if (viewer) ++viewer_watchers_;
+  WatcherPlace place;
+  place.context_ = this;
+  place.host_ = std::move(host);
+  place.viewer_ = viewer;
+  return place;
+}
+
+void ServiceContext::ReleaseWatcher(const std::string& host, bool viewer) {
+  MutexLock lock(&watchers_mu_);
+  RATSLAM_CHECK(watchers_ > 0);  // a place given back twice
+  --watchers_;
+  if (viewer) --viewer_watchers_;
+  if (auto it = host_watchers_.find(host); it != host_watchers_.end() && --it->second == 0) host_watchers_.erase(it);
+}
+
+WatcherPlace& WatcherPlace::operator=(WatcherPlace&& other) noexcept {
+  if (this != &other) {
+    Release();
+    context_ = std::exchange(other.context_, nullptr);
+    host_ = std::move(other.host_);
+    viewer_ = other.viewer_;
+  }
+  return *this;
+}
+
+void WatcherPlace::Release() {
+  if (context_ != nullptr) std::exchange(context_, nullptr)->ReleaseWatcher(host_, viewer_);
 }
 
 void ServiceContext::AddStream(const std::shared_ptr<OpenStream>& stream) {

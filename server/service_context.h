@@ -70,6 +70,27 @@ class Slot {
 // The answer to a call of a kind whose `max` slots are all taken (limits.`key`).
 grpc::Status AllSlotsTaken(uint32_t max, absl::string_view calls, absl::string_view key);
 
+class ServiceContext;
+
+// A WatchMap stream's place among those limits.max_watchers and max_watchers_per_host
+// allow (ServiceContext::AcquireWatcher); given back when it goes, or at Release.
+class WatcherPlace {
+ public:
+  WatcherPlace() = default;
+  WatcherPlace(WatcherPlace&& other) noexcept { *this = std::move(other); }
+  WatcherPlace& operator=(WatcherPlace&& other) noexcept;
+  ~WatcherPlace() { Release(); }
+  // Gives the place back now: before a call is finished, so that a client whose next
+  // call follows the answer never finds it still taken.
+  void Release();
+
+ private:
+  friend class ServiceContext;
+  ServiceContext* context_ = nullptr;
+  std::string host_;
+  bool viewer_ = false;
+};
+
 // An open stream, as the server's housekeeping sees it.
 class OpenStream {
  public:
@@ -147,6 +168,18 @@ class ServiceContext {
   absl::Status AcquireSession(const std::string& host);
   void ReleaseSession(const std::string& host);
 
+  // The host a call comes from, for the per-host limits: its peer's address without the
+  // port; for a call the viewer makes in process, the browser's address as the viewer
+  // names it (kHttpPeerMetadata, trusted only from a call that IsInProcessCall).
+  static std::string ClientHost(const grpc::CallbackServerContext& call);
+
+  // A place for a WatchMap stream from the call's host: RESOURCE_EXHAUSTED, naming the
+  // limit, when limits.max_watchers are open, or max_watchers_per_host from that host, or
+  // (for the viewer's event streams) half of max_watchers from the viewer, which leaves
+  // the rest to gRPC's watchers. A forwarded watch was counted by its host where it came
+  // in: here it counts against max_watchers alone.
+  absl::StatusOr<WatcherPlace> AcquireWatcher(const grpc::CallbackServerContext& call);
+
   // Draining: new sessions are refused, open ones finish the frames they have queued.
   void BeginDrain();
   // Waits until no stream is open, or the deadline; true when none is.
@@ -174,7 +207,7 @@ class ServiceContext {
   std::atomic<bool> draining{false};
   const ScratchDir scratch;
   // Calls in flight that hold a payload until answered (limits.max_concurrent_*).
-  std::atomic<uint32_t> imports{0}, exports{0}, localizes{0}, map_reads{0}, watchers{0};
+  std::atomic<uint32_t> imports{0}, exports{0}, localizes{0}, map_reads{0};
 
  private:
   const bool shared_store_;  // PostgreSQL: other servers may write its maps
@@ -185,6 +218,12 @@ class ServiceContext {
   Mutex sessions_mu_;
   int sessions_ ABSL_GUARDED_BY(sessions_mu_) = 0;                                     // opening or open
   absl::flat_hash_map<std::string, int> host_sessions_ ABSL_GUARDED_BY(sessions_mu_);  // the same per client host
+  friend class WatcherPlace;
+  void ReleaseWatcher(const std::string& host, bool viewer);
+  Mutex watchers_mu_;
+  uint32_t watchers_ ABSL_GUARDED_BY(watchers_mu_) = 0;
+  uint32_t viewer_watchers_ ABSL_GUARDED_BY(watchers_mu_) = 0;
+  absl::flat_hash_map<std::string, uint32_t> host_watchers_ ABSL_GUARDED_BY(watchers_mu_);
   Mutex streams_mu_;
   CondVar streams_cv_;
   absl::flat_hash_set<std::shared_ptr<OpenStream>> streams_ ABSL_GUARDED_BY(streams_mu_);

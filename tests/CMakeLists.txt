@@ -82,6 +82,7 @@ ratslam_test(server_tests
   server/failover_test.cc
   server/frames_test.cc
   server/hostile_client_test.cc
+  server/http_gateway_test.cc
   server/map_graph_test.cc
   server/map_watch_test.cc
   server/map_worker_test.cc
@@ -89,7 +90,7 @@ ratslam_test(server_tests
   server/server_test.cc
   server/watch_hub_test.cc
 )
-target_link_libraries(server_tests PRIVATE ratslam_store_test_util ratslam_server ratslam_client)
+target_link_libraries(server_tests PRIVATE ratslam_store_test_util ratslam_server ratslam_client Boost::headers OpenSSL::SSL)
 # The crash harness runs the real server program.
 target_compile_definitions(server_tests PRIVATE RATSLAM_SERVER_BINARY="$<TARGET_FILE:ratslam-server>")
 add_dependencies(server_tests ratslam-server)

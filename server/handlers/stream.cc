@@ -21,16 +21,6 @@
 namespace ratslam::server {
 namespace {
 
-// The client's host from gRPC's peer string ("ipv4:10.0.0.2:5123", "ipv6:[::1]:5123"):
-// the address without its port.
-std::string PeerHost(const std::string& peer) {
-  if (peer.rfind("ipv4:", 0) == 0 || peer.rfind("ipv6:", 0) == 0) {
-    const size_t colon = peer.rfind(':');
-    if (colon != std::string::npos && colon > 5) return peer.substr(0, colon);
-  }
-  return peer;
-}
-
 class StreamReactor;
 
 // The stream as its map worker and the server's housekeeping see it: outlives the
@@ -70,7 +60,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
         call_(call),
         link_(std::make_shared<StreamLink>(this)),
         depth_(context.config.limits().queue_depth()),
-        host_(PeerHost(call->peer())) {
+        host_(ServiceContext::ClientHost(*call)) {
     const grpc::Status auth = context_.Authorize(*call, Access::kRead, &access_);
     if (auth.ok()) context_.AddStream(link_);
     Ops ops;

@@ -201,11 +201,12 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
       Finish(auth);
       return;
     }
-    slot_ = Slot(context_.watchers, context_.config.limits().max_watchers());
-    if (!slot_.ok()) {
-      Finish(AllSlotsTaken(context_.config.limits().max_watchers(), "watchers", "max_watchers"));
+    absl::StatusOr<WatcherPlace> place = context_.AcquireWatcher(*call);
+    if (!place.ok()) {
+      Finish(context_.Reply(place.status()));
       return;
     }
+    place_ = *std::move(place);
     if (context_.draining) {
       Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down"));
       return;
@@ -246,7 +247,7 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
 
   // Every end of the call gives its place back first (see Slot::Release).
   void Finish(grpc::Status status) {
-    slot_.Release();
+    place_.Release();
     HandingOff::Finish(std::move(status));
   }
   void OnWriteDone(bool ok) override {
@@ -258,7 +259,7 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
   }
   void OnDone() override {
     DoneTookOver();
-    slot_.Release();
+    place_.Release();
     if (link_ != nullptr) {
       link_->CancelRelay();
       if (std::shared_ptr<MapWatchers> watchers = context_.watch_hub.Find(map_)) watchers->Remove(link_.get());
@@ -271,7 +272,7 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
  private:
   ServiceContext& context_;
   const std::string map_;
-  Slot slot_;
+  WatcherPlace place_;
   std::shared_ptr<WatchLink> link_;
 };
 

@@ -1,0 +1,447 @@
+// The viewer's HTTP listener against clients that mean harm, each written as a raw socket
+// (docs/reliability.md, "The web viewer's HTTP side"). Every case here broke a promise of
+// the gateway before it was written on Boost.Beast: httplib read headers and chunked bodies
+// without end, held a worker thread per slow client, and shared its port with a second
+// server.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <boost/asio/connect.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/ssl.hpp>
+#include <boost/asio/write.hpp>
+#include <grpcpp/grpcpp.h>
+
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "common/frame_memory.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "ratslam/v1/slam.grpc.pb.h"
+#include "tests/server/server_process.h"
+#include "tests/storage/store_test_util.h"
+
+namespace ratslam::server {
+namespace {
+
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+using ::testing::Not;
+using ::testing::StartsWith;
+using Clock = std::chrono::steady_clock;
+
+// A TCP connection of the test's own to 127.0.0.1:`port`, from `source`: another loopback
+// address stands for another client host.
+class RawConnection {
+ public:
+  RawConnection(int port, const std::string& source = "127.0.0.1") {
+    fd_ = socket(AF_INET, SOCK_STREAM, 0);
+    if (fd_ < 0) return;
+    sockaddr_in from{};
+    from.sin_family = AF_INET;
+    inet_pton(AF_INET, source.c_str(), &from.sin_addr);
+    sockaddr_in to{};
+    to.sin_family = AF_INET;
+    to.sin_port = htons(static_cast<uint16_t>(port));
+    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    const timeval send_timeout{5, 0};  // a server that neither reads nor closes fails a Send
+    setsockopt(fd_, SOL_SOCKET, SO_SNDTIMEO, &send_timeout, sizeof send_timeout);
+    if (bind(fd_, reinterpret_cast<const sockaddr*>(&from), sizeof from) != 0 ||
+        connect(fd_, reinterpret_cast<const sockaddr*>(&to), sizeof to) != 0) {
+      close(fd_);
+      fd_ = -1;
+    }
+  }
+  RawConnection(RawConnection&& other) noexcept : fd_(std::exchange(other.fd_, -1)) {}
+  ~RawConnection() { Close(); }
+  void Close() {
+    if (fd_ >= 0) close(fd_);
+    fd_ = -1;
+  }
+  bool ok() const { return fd_ >= 0; }
+
+  // Sends all of `bytes`; false once the server has closed (or stopped reading for 5 s).
+  bool Send(const std::string& bytes) {
+    size_t sent = 0;
+    while (sent < bytes.size()) {
+      const ssize_t n = send(fd_, bytes.data() + sent, bytes.size() - sent, MSG_NOSIGNAL);
+      if (n <= 0) return false;
+      sent += static_cast<size_t>(n);
+    }
+    return true;
+  }
+  // What arrives until the server closes, `until` appears, or `wait` passes.
+  std::string Receive(std::chrono::milliseconds wait, const std::string& until = "") {
+    std::string got;
+    const auto deadline = Clock::now() + wait;
+    char buffer[4096];
+    while (Clock::now() < deadline && (until.empty() || got.find(until) == std::string::npos)) {
+      pollfd p{fd_, POLLIN, 0};
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
+      if (poll(&p, 1, static_cast<int>(std::max<int64_t>(left.count(), 0))) <= 0) break;
+      const ssize_t n = recv(fd_, buffer, sizeof buffer, 0);
+      if (n <= 0) {
+        closed_ = true;
+        break;
+      }
+      got.append(buffer, static_cast<size_t>(n));
+    }
+    return got;
+  }
+  // True when the server closes the connection within `wait` (what it sends is dropped).
+  bool ClosedWithin(std::chrono::milliseconds wait) {
+    const auto deadline = Clock::now() + wait;
+    while (!closed_ && Clock::now() < deadline) {
+      Receive(std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()));
+    }
+    return closed_;
+  }
+
+ private:
+  int fd_ = -1;
+  bool closed_ = false;
+};
+
+std::string Get(const std::string& path, const std::string& token = "") {
+  return absl::StrCat("GET ", path, " HTTP/1.1\r\nHost: 127.0.0.1\r\n",
+                      token.empty() ? "" : absl::StrCat("Authorization: Bearer ", token, "\r\n"), "\r\n");
+}
+
+class HttpGatewayTest : public storage::testing::TempDirTest {
+ protected:
+  // The server program with the viewer on a port of its own, a token, and `config` (text
+  // format) added to its config file.
+  void StartServer(const std::string& config = "", rlim_t nofile = 0) {
+    std::ofstream(Path("token")) << kToken << "\n";
+    std::ofstream(Path("server.pbtxt")) << "http_listen: \"127.0.0.1:0\"\naccess_token_file: \"" << Path("token")
+                                        << "\"\n"
+                                        << config;
+    server_ = testing::ServerProcess::Start(Path("maps.db"), Path("server.log"), {"--config", Path("server.pbtxt")},
+                                            nofile);
+    ASSERT_TRUE(server_.has_value()) << Log();
+    const std::string log = Log();
+    const size_t at = log.find("://127.0.0.1:", log.find("viewer on "));
+    ASSERT_NE(at, std::string::npos) << log;
+    http_port_ = std::stoi(log.substr(at + std::strlen("://127.0.0.1:")));
+  }
+  void TearDown() override {
+    if (server_) {
+      EXPECT_EQ(server_->Stop(), 0) << Log();
+    }
+    storage::testing::TempDirTest::TearDown();
+  }
+  std::string Log() const { return storage::testing::FileBytes(Path("server.log")); }
+
+  // An authorised request as a browser makes it: its whole answer.
+  std::string Authorised(const std::string& path, std::chrono::milliseconds wait = std::chrono::seconds(5)) {
+    RawConnection connection(http_port_);
+    if (!connection.ok() || !connection.Send(Get(path, kToken))) return "";
+    return connection.Receive(wait, "\r\n\r\n");
+  }
+  double ResidentMiB() const { return static_cast<double>(server_->ResidentBytes()) / (1 << 20); }
+
+  std::unique_ptr<v1::MapService::Stub> MapStub() {
+    return v1::MapService::NewStub(grpc::CreateChannel(server_->address(), grpc::InsecureChannelCredentials()));
+  }
+  void CreateMap(const std::string& name) {
+    grpc::ClientContext context;
+    context.AddMetadata("authorization", absl::StrCat("Bearer ", kToken));
+    v1::CreateMapRequest request;
+    request.set_map(name);
+    v1::MapInfo info;
+    ASSERT_TRUE(MapStub()->CreateMap(&context, request, &info).ok());
+  }
+
+  static constexpr char kToken[] = "s3cret-token";
+  std::optional<testing::ServerProcess> server_;
+  int http_port_ = 0;
+};
+
+// One request with endless 8 KB header lines took the server from 67 to 672 MiB before it
+// answered 401, and the memory stayed. Now headers stop at HttpGateway::kMaxHeaderBytes:
+// sixteen such clients, before any token is checked, get 431 and cost no more than their
+// read buffers.
+TEST_F(HttpGatewayTest, HeadersWithoutEndAreCutAtTheirLimit) {
+  StartServer();
+  ASSERT_THAT(Authorised("/api/maps"), StartsWith("HTTP/1.1 200"));
+  const double before = ResidentMiB();
+  constexpr int kClients = 16;
+  constexpr size_t kAttemptMiB = 64;
+  std::atomic<size_t> sent_total{0};
+  std::atomic<int> answered_431{0};
+  std::vector<std::thread> clients;
+  for (int c = 0; c < kClients; ++c) {
+    clients.emplace_back([&] {
+      RawConnection connection(http_port_);
+      if (!connection.ok() || !connection.Send("GET /api/maps HTTP/1.1\r\nHost: 127.0.0.1\r\n")) return;
+      const std::string line = absl::StrCat("X-Filler: ", std::string(8 << 10, 'a'), "\r\n");
+      size_t sent = 0;
+      while (sent < (kAttemptMiB << 20) && connection.Send(line)) sent += line.size();
+      sent_total += sent;
+      if (absl::StartsWith(connection.Receive(std::chrono::seconds(5), "\r\n\r\n"), "HTTP/1.1 431")) ++answered_431;
+    });
+  }
+  for (std::thread& t : clients) t.join();
+  const double after = ResidentMiB();
+  std::printf("endless headers: %d clients sent %.1f MiB of %zu MiB tried; server RSS %.1f -> %.1f MiB\n", kClients,
+              static_cast<double>(sent_total) / (1 << 20), kClients * kAttemptMiB, before, after);
+  EXPECT_EQ(answered_431, kClients);
+  // Each sends what the socket buffers take before the server closes: a few MiB, not 64.
+  EXPECT_LT(sent_total, kClients * (kAttemptMiB << 20) / 4);
+  if (KeepFrameMemory()) {
+    EXPECT_LT(after - before, 32.0) << "headers are held in memory";
+  }
+  EXPECT_THAT(Authorised("/api/maps"), StartsWith("HTTP/1.1 200"));
+}
+
+// Two chunked POST bodies of 200 MiB took the server from 65 to 588 MiB, every byte read
+// before a 404. A request's body is never read now: a POST is answered 405, a GET with a
+// body 413, at once.
+TEST_F(HttpGatewayTest, BodiesAreRefusedUnread) {
+  StartServer();
+  const double before = ResidentMiB();
+  std::vector<std::thread> clients;
+  std::atomic<size_t> sent_total{0};
+  std::atomic<int> refused{0};
+  for (int c = 0; c < 2; ++c) {
+    clients.emplace_back([&] {
+      RawConnection connection(http_port_);
+      if (!connection.Send("POST /api/maps HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\n")) {
+        return;
+      }
+      const std::string chunk = absl::StrCat("100000\r\n", std::string(1 << 20, 'b'), "\r\n");
+      size_t sent = 0;
+      while (sent < (size_t{200} << 20) && connection.Send(chunk)) sent += chunk.size();
+      sent_total += sent;
+      if (absl::StartsWith(connection.Receive(std::chrono::seconds(5), "\r\n\r\n"), "HTTP/1.1 405")) ++refused;
+    });
+  }
+  for (std::thread& t : clients) t.join();
+  const double after = ResidentMiB();
+  std::printf("chunked bodies: 2 clients sent %.1f MiB of 400 MiB tried; server RSS %.1f -> %.1f MiB\n",
+              static_cast<double>(sent_total) / (1 << 20), before, after);
+  EXPECT_EQ(refused, 2);
+  EXPECT_LT(sent_total, size_t{100} << 20);
+  if (KeepFrameMemory()) {
+    EXPECT_LT(after - before, 16.0) << "bodies are held in memory";
+  }
+
+  RawConnection large(http_port_);
+  ASSERT_TRUE(large.Send("GET /api/maps HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 1000000000\r\n\r\n"));
+  EXPECT_THAT(large.Receive(std::chrono::seconds(5), "\r\n\r\n"), StartsWith("HTTP/1.1 413"));
+  RawConnection garbage(http_port_);
+  ASSERT_TRUE(garbage.Send("\x16\x03\x01 not http at all\r\n\r\n"));
+  EXPECT_THAT(garbage.Receive(std::chrono::seconds(5), "\r\n\r\n"), StartsWith("HTTP/1.1 400"));
+}
+
+// 80 connections sending a byte every 4 s held every worker of httplib's pool, and every
+// authorised request timed out meanwhile. Now a slow client holds a connection, not a
+// thread, one host holds at most limits.max_http_connections_per_host of them (the rest
+// are refused 503 at once), and a request must be whole within
+// limits.http_request_timeout_s however it trickles.
+TEST_F(HttpGatewayTest, SlowClientsHoldNoWorkerAndAreCutAtTheRequestDeadline) {
+  StartServer("limits { http_request_timeout_s: 2 max_http_connections_per_host: 32 }\n");
+  std::vector<RawConnection> slow;
+  for (int i = 0; i < 80; ++i) {
+    slow.emplace_back(http_port_, "127.0.0.2");
+    ASSERT_TRUE(slow.back().ok());
+    slow.back().Send("GET /api/maps HTTP/1.1\r\n");
+  }
+  std::atomic<bool> trickling{true};
+  std::vector<bool> refused(slow.size(), false);
+  for (size_t i = 0; i < slow.size(); ++i) {
+    refused[i] = absl::StartsWith(slow[i].Receive(std::chrono::milliseconds(20), "\r\n\r\n"), "HTTP/1.1 503");
+  }
+  EXPECT_EQ(std::count(refused.begin(), refused.end(), true), 80 - 32);
+  std::thread trickle([&] {
+    const auto end = Clock::now() + std::chrono::seconds(5);
+    while (trickling && Clock::now() < end) {
+      for (size_t i = 0; i < slow.size(); ++i) {
+        if (!refused[i]) slow[i].Send("X");
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    }
+  });
+  // Meanwhile a browser on another host is answered.
+  double worst_ms = 0;
+  for (int i = 0; i < 5; ++i) {
+    const auto start = Clock::now();
+    EXPECT_THAT(Authorised("/api/maps"), StartsWith("HTTP/1.1 200")) << i;
+    worst_ms = std::max(worst_ms, std::chrono::duration<double, std::milli>(Clock::now() - start).count());
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  // The trickling ones are cut at their deadline.
+  int cut = 0;
+  for (size_t i = 0; i < slow.size(); ++i) {
+    if (!refused[i] && slow[i].ClosedWithin(std::chrono::seconds(3))) ++cut;
+  }
+  trickling = false;
+  trickle.join();
+  std::printf("slow clients: 48 of 80 refused at once, %d of 32 cut at the deadline; an authorised GET meanwhile "
+              "took at most %.1f ms\n",
+              cut, worst_ms);
+  EXPECT_EQ(cut, 32);
+}
+
+// Idle connections to the viewer took every descriptor under `nofile` 1024 and new gRPC
+// channels failed. The viewer now takes at most a quarter of the descriptors (here 64 of
+// 256); what comes beyond is closed at once, and gRPC goes on answering.
+TEST_F(HttpGatewayTest, IdleConnectionsLeaveDescriptorsForGrpc) {
+  if (!KeepFrameMemory()) GTEST_SKIP() << "a sanitizer's runtime needs more descriptors than this test leaves";
+  StartServer("limits { http_request_timeout_s: 3 }\n", /*nofile=*/256);
+  EXPECT_THAT(Log(), HasSubstr("the viewer takes at most 64 connections"));
+  std::vector<RawConnection> idle;
+  for (int host = 2; host < 22; ++host) {
+    for (int i = 0; i < 20; ++i) {
+      idle.emplace_back(http_port_, absl::StrCat("127.0.0.", host));
+      ASSERT_TRUE(idle.back().ok()) << host << " " << i;
+    }
+  }
+  int answered = 0;
+  for (int i = 0; i < 5; ++i) {
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(2));
+    context.AddMetadata("authorization", absl::StrCat("Bearer ", kToken));
+    v1::ListMapsResponse maps;
+    if (MapStub()->ListMaps(&context, {}, &maps).ok()) ++answered;
+  }
+  EXPECT_EQ(answered, 5) << Log();
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the server takes in its backlog
+  int closed = 0;
+  for (RawConnection& connection : idle) closed += connection.ClosedWithin(std::chrono::milliseconds(20)) ? 1 : 0;
+  std::printf("idle connections: 400 opened, %d closed at once; gRPC answered %d of 5\n", closed, answered);
+  EXPECT_GE(closed, 400 - 64);
+  // Those kept are cut at the request deadline, and the viewer answers again.
+  for (RawConnection& connection : idle) EXPECT_TRUE(connection.ClosedWithin(std::chrono::seconds(5)));
+  EXPECT_THAT(Authorised("/api/maps"), StartsWith("HTTP/1.1 200"));
+}
+
+// 64 closed event streams kept their watch places until the next keep-alive 15 s later,
+// and read-only browsers could take every place from gRPC watchers. Now a closed stream
+// gives its place back at once, one host holds at most limits.max_watchers_per_host, and
+// the viewer at most half of limits.max_watchers.
+TEST_F(HttpGatewayTest, EventStreamsKeepToTheirShareAndGiveItBackAtOnce) {
+  StartServer("limits { max_watchers: 8 max_watchers_per_host: 3 }\n");
+  CreateMap("m");
+  auto watch = [&](const std::string& host) {
+    RawConnection connection(http_port_, host);
+    connection.Send(Get("/api/maps/m/watch", kToken));
+    const std::string got = connection.Receive(std::chrono::seconds(5), "data: ");
+    return std::pair(std::move(connection), got);
+  };
+  std::vector<RawConnection> streams;
+  for (int i = 0; i < 3; ++i) {
+    auto [connection, got] = watch("127.0.0.2");
+    EXPECT_THAT(got, HasSubstr("text/event-stream")) << i << got;
+    streams.push_back(std::move(connection));
+  }
+  EXPECT_THAT(watch("127.0.0.2").second, AllOf(StartsWith("HTTP/1.1 429"), HasSubstr("max_watchers_per_host")));
+  {
+    auto [connection, got] = watch("127.0.0.3");
+    EXPECT_THAT(got, HasSubstr("text/event-stream")) << got;
+    streams.push_back(std::move(connection));
+  }
+  EXPECT_THAT(watch("127.0.0.4").second, AllOf(StartsWith("HTTP/1.1 429"), HasSubstr("half of limits.max_watchers")));
+
+  // gRPC's watchers still have their half: this host's share of it.
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  std::vector<std::unique_ptr<grpc::ClientReader<v1::MapEvent>>> readers;
+  auto stub = MapStub();
+  auto grpc_watch = [&] {
+    contexts.push_back(std::make_unique<grpc::ClientContext>());
+    contexts.back()->AddMetadata("authorization", absl::StrCat("Bearer ", kToken));
+    v1::WatchMapRequest request;
+    request.set_map("m");
+    readers.push_back(stub->WatchMap(contexts.back().get(), request));
+    v1::MapEvent event;
+    return readers.back()->Read(&event);
+  };
+  for (int i = 0; i < 3; ++i) EXPECT_TRUE(grpc_watch()) << i;
+  EXPECT_FALSE(grpc_watch());
+  EXPECT_THAT(readers.back()->Finish().error_message(), HasSubstr("max_watchers_per_host"));
+  readers.pop_back();
+  contexts.pop_back();
+
+  // The browsers close: their places are free again at once.
+  const auto closed = Clock::now();
+  streams.clear();
+  int reopened = 0;
+  while (reopened < 3 && Clock::now() - closed < std::chrono::seconds(2)) {
+    auto [connection, got] = watch("127.0.0.2");
+    if (absl::StrContains(got, "text/event-stream")) {
+      streams.push_back(std::move(connection));
+      ++reopened;
+    } else {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
+  std::printf("event streams: closed, their places were free again after %.0f ms\n",
+              std::chrono::duration<double, std::milli>(Clock::now() - closed).count());
+  EXPECT_EQ(reopened, 3);
+  for (auto& context : contexts) context->TryCancel();
+  for (auto& reader : readers) reader->Finish().IgnoreError();
+}
+
+// A second server given the viewer's port started, said "viewer on ...", and answered the
+// browsers (and took their tokens) with another database's maps. Now it refuses to start.
+TEST_F(HttpGatewayTest, ASecondServerCannotTakeTheViewersPort) {
+  StartServer();
+  const std::string command = absl::StrCat(RATSLAM_SERVER_BINARY, " --listen 127.0.0.1:0 --db ", Path("other.db"),
+                                           " --http-listen 127.0.0.1:", http_port_, " > ", Path("other.log"), " 2>&1");
+  const int status = std::system(command.c_str());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) != 0) << status;
+  const std::string log = storage::testing::FileBytes(Path("other.log"));
+  EXPECT_THAT(log, HasSubstr(absl::StrCat("the viewer cannot listen on 127.0.0.1:", http_port_)));
+  EXPECT_THAT(log, Not(HasSubstr("viewer on")));
+  EXPECT_THAT(Authorised("/api/maps"), StartsWith("HTTP/1.1 200"));
+}
+
+// Over HTTPS, a client that connects and never shakes hands is cut at the request
+// deadline, and one that does is served.
+TEST_F(HttpGatewayTest, HttpsServesAndCutsAHandshakeThatNeverComes) {
+  const std::string make = absl::StrCat(
+      "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost -addext "
+      "subjectAltName=IP:127.0.0.1 -keyout ",
+      Path("server.key"), " -out ", Path("server.crt"), " > /dev/null 2>&1");
+  ASSERT_EQ(std::system(make.c_str()), 0) << "openssl could not make a certificate";
+  StartServer(absl::StrCat("limits { http_request_timeout_s: 2 }\ntls { cert_file: \"", Path("server.crt"),
+                           "\" key_file: \"", Path("server.key"), "\" }\n"));
+  RawConnection silent(http_port_);
+  const auto start = Clock::now();
+  EXPECT_TRUE(silent.ClosedWithin(std::chrono::seconds(5)));
+  EXPECT_LT(Clock::now() - start, std::chrono::milliseconds(4500));
+
+  namespace net = boost::asio;
+  net::io_context io;
+  net::ssl::context tls(net::ssl::context::tls_client);
+  tls.load_verify_file(Path("server.crt"));
+  net::ssl::stream<net::ip::tcp::socket> stream(io, tls);
+  stream.set_verify_mode(net::ssl::verify_peer);
+  stream.next_layer().connect({net::ip::make_address("127.0.0.1"), static_cast<uint16_t>(http_port_)});
+  stream.handshake(net::ssl::stream_base::client);
+  net::write(stream, net::buffer(Get("/api/maps", kToken)));
+  std::string answer(512, '\0');
+  boost::system::error_code ec;
+  answer.resize(stream.read_some(net::buffer(answer), ec));
+  EXPECT_THAT(answer, StartsWith("HTTP/1.1 200")) << ec.message();
+}
+
+}  // namespace
+}  // namespace ratslam::server
