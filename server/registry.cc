@@ -74,6 +74,12 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     }
   }
   absl::StatusOr<std::unique_ptr<Map>> map = store_.LoadMap(name);
+  // What the store holds failed a check on its way in: the server's data is damaged, not
+  // the request (the name was checked before).
+  if (map.status().code() == absl::StatusCode::kInvalidArgument) {
+    return absl::DataLossError(absl::StrCat("map '", name, "' as stored cannot be loaded (run ratslam-map check): ",
+                                            map.status().message()));
+  }
   if (!map.ok()) return map.status();
   if (absl::Status s = CheckOptionsWithinLimits((*map)->options(), limits_); !s.ok()) {
     return absl::Status(s.code(), absl::StrCat("map '", name, "' cannot be loaded here: ", s.message()));

@@ -112,6 +112,7 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
 void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker&)> work,
                            std::function<void(const absl::Status&)> done,
                            std::function<void(const std::string& owner)> elsewhere, bool forwarded) {
+  if (absl::Status s = storage::ValidateMapName(map); !s.ok()) return done(s);
   control.Post([this, map = std::move(map), work = std::move(work), done = std::move(done),
                 elsewhere = std::move(elsewhere), forwarded] {
     absl::StatusOr<std::shared_ptr<MapWorker>> worker = registry.Acquire(map, /*place=*/!forwarded);

@@ -548,9 +548,12 @@ class PostgresMapStore final : public MapStore {
                       "m.writer AND r.expires_at > now() WHERE m.id = $1",
                       p));
       const bool known = holder.rows() == 1;
-      absl::Status held = absl::FailedPreconditionError(absl::StrCat(
+      // Unavailable, for a while: the lease either goes on being renewed, and then the
+      // payload below says where the map is served, or it runs out (its writer died, or
+      // withdrew and is letting go), and then a retry takes it over.
+      absl::Status held = absl::UnavailableError(absl::StrCat(
           "map '", name, "' already has a writer (", known && !holder.IsNull(0, 0) ? holder.Text(0, 0) : "?",
-          ", its lease runs to ", known && !holder.IsNull(0, 1) ? holder.Text(0, 1) : "?", ")"));
+          ", its lease runs to ", known && !holder.IsNull(0, 1) ? holder.Text(0, 1) : "?", "); try again"));
       // Another process's, serving it where it advertised: calls for the map go there.
       if (known && !holder.IsNull(0, 2) && holder.Text(0, 0) != name_) {
         held.SetPayload(kOwnerAddressPayload, absl::Cord(holder.Text(0, 2)));

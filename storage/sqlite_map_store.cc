@@ -301,10 +301,9 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
     for (int64_t expected = 0;; ++expected) {
       RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
       if (!row) break;
-      if (stmt.Int(7) != expected) {
-        stmt.Reset();
-        return absl::DataLossError(
-            absl::StrCat("link ids are not dense: ", stmt.Int(7), " where ", expected, " was expected"));
+      if (const int64_t id = stmt.Int(7); id != expected) {
+        stmt.Reset();  // the column is read before: a reset statement has none
+        return absl::DataLossError(absl::StrCat("link ids are not dense: ", id, " where ", expected, " was expected"));
       }
       v1::LinkRecord* l = snapshot.add_links();
       l->set_from(static_cast<uint32_t>(stmt.Int(0)));

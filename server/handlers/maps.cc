@@ -41,12 +41,14 @@ void SetTimestamp(const std::string& iso, google::protobuf::Timestamp* out) {
 
 }  // namespace
 
-absl::StatusOr<std::string> RequestedMap(const std::string& map, const std::string& name) {
+absl::StatusOr<std::string> RequestedMap(const std::string& map, const std::string& name, bool may_be_empty) {
   if (!map.empty() && !name.empty() && map != name) {
     return FieldError("name", absl::StrCat("map ('", map, "') and its old spelling name ('", name,
                                            "') are both set and differ; set map only"));
   }
-  return map.empty() ? name : map;
+  std::string requested = map.empty() ? name : map;
+  if (!(may_be_empty && requested.empty())) RATSLAM_RETURN_IF_ERROR(storage::ValidateMapName(requested));
+  return requested;
 }
 
 void FillMapInfo(const storage::MapInfo& info, int open_sessions, v1::MapInfo* out) {
@@ -128,6 +130,7 @@ grpc::ServerUnaryReactor* DeleteMap(ServiceContext& context, grpc::CallbackServe
 }
 
 absl::Status FillMapStats(ServiceContext& context, const std::string& map, v1::MapStats* response) {
+  RATSLAM_RETURN_IF_ERROR(storage::ValidateMapName(map));
   RATSLAM_ASSIGN_OR_RETURN(const storage::MapStats stats, context.store->GetStats(map));
   response->set_landmarks(stats.templates);
   response->set_experiences(stats.experiences);

@@ -26,14 +26,15 @@ grpc::ServerUnaryReactor* GetMapStats(ServiceContext& context, grpc::CallbackSer
                                       const v1::GetMapStatsRequest* request, v1::MapStats* response);
 
 // The map a request names: `map`, or for older clients its old spelling `name`;
-// InvalidArgument when both are set and differ.
-absl::StatusOr<std::string> RequestedMap(const std::string& map, const std::string& name);
+// InvalidArgument when both are set and differ, or the name is not one a map may have
+// (empty, unless `may_be_empty`: an import takes the name in its file).
+absl::StatusOr<std::string> RequestedMap(const std::string& map, const std::string& name, bool may_be_empty = false);
 // The same for any request with both fields. The deprecated field is read here only.
 template <typename Request>
-absl::StatusOr<std::string> RequestedMap(const Request& request) {
+absl::StatusOr<std::string> RequestedMap(const Request& request, bool may_be_empty = false) {
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wdeprecated-declarations"
-  return RequestedMap(request.map(), request.name());
+  return RequestedMap(request.map(), request.name(), may_be_empty);
 #pragma GCC diagnostic pop
 }
 

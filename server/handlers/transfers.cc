@@ -216,10 +216,9 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   bool Cancelled() const { return cancelled_ || call_->IsCancelled(); }
 
   absl::Status Import() {
-    absl::StatusOr<std::string> requested = RequestedMap(*header_);
+    absl::StatusOr<std::string> requested = RequestedMap(*header_, /*may_be_empty=*/true);
     if (!requested.ok()) return WithFieldPrefix(requested.status(), "header.");
     const std::string& name = *requested;
-    if (!name.empty()) RATSLAM_RETURN_IF_ERROR(WithFieldPrefix(storage::ValidateMapName(name), "header."));
     // A new map counts against limits.max_maps; one that replaces another does not (when
     // the header names it, that is: the name in the file is known only to the store).
     RATSLAM_ASSIGN_OR_RETURN(const std::vector<storage::MapInfo> maps, context_.store->ListMaps());

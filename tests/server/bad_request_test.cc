@@ -277,6 +277,76 @@ TEST_F(BadRequestTest, TheClientHandsTheDetailOn) {
   EXPECT_EQ(client::StatusText(created.status()), absl::StrCat("INVALID_ARGUMENT: ", created.status().message()));
 }
 
+// A name no map can have was NOT_FOUND on the calls that read a map, where CreateMap and
+// the error table say INVALID_ARGUMENT: now every call says so, naming the field.
+TEST_F(BadRequestTest, ANameNoMapCanHaveIsInvalidOnEveryCall) {
+  for (const std::string& bad : {std::string("../x"), std::string("a b"), std::string(300, 'm'), std::string()}) {
+    SCOPED_TRACE(absl::CHexEscape(bad));
+    {
+      grpc::ClientContext context;
+      v1::GetMapStatsRequest request;
+      request.set_map(bad);
+      v1::MapStats stats;
+      EXPECT_EQ(NamedField(maps_->GetMapStats(&context, request, &stats)), "map");
+    }
+    {
+      grpc::ClientContext context;
+      v1::GetMapGraphRequest request;
+      request.set_map(bad);
+      v1::MapGraph graph;
+      EXPECT_EQ(NamedField(maps_->GetMapGraph(&context, request, &graph)), "map");
+    }
+    {
+      grpc::ClientContext context;
+      v1::GetLandmarkRequest request;
+      request.set_map(bad);
+      v1::Landmark landmark;
+      EXPECT_EQ(NamedField(maps_->GetLandmark(&context, request, &landmark)), "map");
+    }
+    {
+      grpc::ClientContext context;
+      v1::WatchMapRequest request;
+      request.set_map(bad);
+      auto reader = maps_->WatchMap(&context, request);
+      v1::MapEvent event;
+      EXPECT_FALSE(reader->Read(&event));
+      EXPECT_EQ(NamedField(reader->Finish()), "map");
+    }
+    {
+      grpc::ClientContext context;
+      v1::GetMapRequest request;
+      request.set_map(bad);
+      v1::MapInfo info;
+      EXPECT_EQ(NamedField(maps_->GetMap(&context, request, &info)), "map");
+    }
+    {
+      grpc::ClientContext context;
+      v1::DeleteMapRequest request;
+      request.set_map(bad);
+      v1::DeleteMapResponse deleted;
+      EXPECT_EQ(NamedField(maps_->DeleteMap(&context, request, &deleted)), "map");
+    }
+    {
+      grpc::ClientContext context;
+      v1::LocalizeRequest request;
+      request.set_map(bad);
+      *request.mutable_image() = WireFrame(0, LoopFrames()[0]).image();
+      v1::LocalizeResponse response;
+      EXPECT_EQ(NamedField(maps_->Localize(&context, request, &response)), "map");
+    }
+    {
+      grpc::ClientContext context;
+      v1::ExportMapRequest request;
+      request.set_map(bad);
+      auto reader = maps_->ExportMap(&context, request);
+      v1::MapChunk chunk;
+      while (reader->Read(&chunk)) {
+      }
+      EXPECT_EQ(NamedField(reader->Finish()), "map");
+    }
+  }
+}
+
 TEST_F(BadRequestTest, OtherCodesCarryNoDetail) {
   grpc::ClientContext context;
   v1::GetMapStatsRequest request;

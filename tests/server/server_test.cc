@@ -16,6 +16,7 @@
 #include <semaphore>
 #include <thread>
 
+#include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "client/map_client.h"
 #include "common/frame_memory.h"
@@ -476,6 +477,38 @@ TEST_F(ServerTest, BadStreamsGetTheRightCodeAndAMessage) {
   // And the server still serves.
   auto session = client_->OpenSession(Open("m", "after"));
   ASSERT_THAT(session, IsOk());
+}
+
+// A stored map that no longer loads is damage to the server's data, not a bad request: it
+// was INVALID_ARGUMENT, which tells a client to change what it sent. Each way a stored map
+// can be broken behind the server's back is DATA_LOSS on every call that loads it.
+TEST_F(ServerTest, AStoredMapThatCannotBeLoadedIsDataLoss) {
+  StartServer();
+  RatSlamOptions out_of_range = LoopOptions();
+  out_of_range.mutable_local_view()->set_vt_match_threshold(5);
+  const std::vector<std::pair<std::string, std::string>> damage = {
+      {"options", absl::StrCat("UPDATE maps SET options = X'", absl::BytesToHexString(out_of_range.SerializeAsString()),
+                               "' WHERE name = 'options'")},
+      {"cells", "UPDATE templates SET cells = X'00' WHERE map_id = (SELECT id FROM maps WHERE name = 'cells')"},
+      {"links", "UPDATE links SET id = id + 5 WHERE map_id = (SELECT id FROM maps WHERE name = 'links')"},
+      {"reference", "UPDATE experiences SET template_id = 999 WHERE map_id = (SELECT id FROM maps WHERE name = "
+                    "'reference')"},
+  };
+  for (const auto& [map, sql] : damage) {
+    SCOPED_TRACE(map);
+    ASSERT_TRUE(client_->CreateMap(map, LoopOptions()).ok());
+    {
+      auto session = client_->OpenSession(Open(map, "robot"));
+      ASSERT_THAT(session, IsOk());
+      ASSERT_EQ(StreamFrames(**session, 0, 30).size(), 30u);
+    }
+    // Unloaded, then broken where it is kept.
+    server_.reset();
+    storage::testing::RawSql(Path("maps.db"), sql);
+    StartServer();
+    EXPECT_THAT(client_->OpenSession(Open(map, "robot")).status(), StatusIs(absl::StatusCode::kDataLoss));
+    EXPECT_THAT(client_->GetMapGraph(map).status(), StatusIs(absl::StatusCode::kDataLoss));
+  }
 }
 
 TEST_F(ServerTest, MapRpcsValidateAndReport) {

@@ -176,7 +176,7 @@ TEST_F(PostgresMapStoreTest, OneWriterPerMapAcrossProcesses) {
   ASSERT_THAT(writer, IsOk());
   // Held, and renewed while its process lives: past several lease times, still held.
   for (int i = 0; i < 3; ++i) {
-    EXPECT_THAT(b->OpenWriter("loop", empty), StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("replica-a")));
+    EXPECT_THAT(b->OpenWriter("loop", empty), StatusIs(absl::StatusCode::kUnavailable, HasSubstr("replica-a")));
     EXPECT_THAT(b->DeleteMap("loop"), StatusIs(absl::StatusCode::kFailedPrecondition));
     std::this_thread::sleep_for(std::chrono::milliseconds(options_.writer_lease_ms()));
   }
