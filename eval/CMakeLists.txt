@@ -31,10 +31,11 @@ target_link_libraries(ratslam_bag_image PUBLIC absl::status absl::statusor openc
 target_include_directories(ratslam_bag_image PUBLIC ${PROJECT_SOURCE_DIR})
 ratslam_warnings(ratslam_bag_image)
 if(RATSLAM_HAVE_ROS1)
-  add_library(ratslam_ros1_bag STATIC ros1_bag.cc)
+  find_package(BZip2 REQUIRED)
+  add_library(ratslam_ros1_bag STATIC ros1_bag.cc ros1_bag_layout.cc)
   set_target_properties(ratslam_ros1_bag PROPERTIES CXX_STANDARD 17)
   target_link_libraries(ratslam_ros1_bag PUBLIC absl::status absl::statusor opencv_core
-    PRIVATE ratslam::ros1_bag_deps ratslam_bag_image absl::strings)
+    PRIVATE ratslam::ros1_bag_deps ratslam_bag_image absl::strings absl::flat_hash_map absl::flat_hash_set BZip2::BZip2)
 else()
   add_library(ratslam_ros1_bag STATIC ros1_bag_missing.cc)
   target_link_libraries(ratslam_ros1_bag PUBLIC absl::status absl::statusor opencv_core)

@@ -16,6 +16,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "eval/bag_image.h"
+#include "eval/ros1_bag_layout.h"
 
 namespace ratslam::eval::bag {
 namespace {
@@ -335,6 +336,7 @@ absl::StatusOr<std::unique_ptr<BagReader>> OpenRos1Bag(const std::string& path) 
   if (!std::filesystem::is_regular_file(path, error)) {
     return absl::NotFoundError(absl::StrCat("no ROS 1 bag at ", path));
   }
+  if (absl::Status s = CheckRos1BagLayout(path); !s.ok()) return s;
   auto reader = std::make_unique<Ros1Reader>();
   if (absl::Status s = reader->OpenBag(path); !s.ok()) return s;
   return std::unique_ptr<BagReader>(std::move(reader));

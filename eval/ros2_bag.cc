@@ -139,6 +139,51 @@ absl::Status SqliteError(const Db& f, const std::string& what) {
                                           f.db != nullptr ? sqlite3_errmsg(f.db) : "cannot open", ")"));
 }
 
+// A message's bytes at most: the largest image we read (4096 x 4096, 3 channels) with room.
+constexpr int kMaxMessageBytes = 256 << 20;
+// metadata.yaml at most.
+constexpr uintmax_t kMaxMetadataBytes = 16 << 20;
+
+// A .db3 is a file from anywhere, and SQLite runs what its schema says: a `topics` or
+// `messages` that is a view over an endless recursive query hung the reader. So it is
+// opened read-only in defensive mode with views, triggers and schema functions off, and
+// both names must be plain tables; and no query here costs more than a pass over the
+// messages and a sort (no join, no correlated subquery, rows found by rowid), whatever
+// indexes the file has or lacks.
+absl::Status OpenUntrusted(Db& f) {
+  if (sqlite3_open_v2(f.path.c_str(), &f.db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+    return SqliteError(f, "open");
+  }
+  sqlite3_db_config(f.db, SQLITE_DBCONFIG_DEFENSIVE, 1, nullptr);
+  sqlite3_db_config(f.db, SQLITE_DBCONFIG_TRUSTED_SCHEMA, 0, nullptr);
+  sqlite3_db_config(f.db, SQLITE_DBCONFIG_ENABLE_TRIGGER, 0, nullptr);
+  sqlite3_db_config(f.db, SQLITE_DBCONFIG_ENABLE_VIEW, 0, nullptr);
+  sqlite3_limit(f.db, SQLITE_LIMIT_LENGTH, kMaxMessageBytes);
+  sqlite3_stmt* stmt = nullptr;
+  if (sqlite3_prepare_v2(f.db, "SELECT name, type, sql FROM sqlite_schema WHERE name IN ('topics', 'messages')", -1,
+                         &stmt, nullptr) != SQLITE_OK) {
+    return SqliteError(f, "its schema");
+  }
+  absl::Cleanup finalize = [stmt] { sqlite3_finalize(stmt); };
+  int tables = 0;
+  int rc;
+  while ((rc = sqlite3_step(stmt)) == SQLITE_ROW) {
+    const auto text = [&](int column) {
+      const unsigned char* t = sqlite3_column_text(stmt, column);
+      return t != nullptr ? std::string(reinterpret_cast<const char*>(t)) : std::string();
+    };
+    const std::string name = text(0), type = text(1), sql = text(2);
+    if (type != "table" || !absl::StartsWithIgnoreCase(sql, "CREATE TABLE")) {
+      return absl::DataLossError(absl::StrCat(f.path, ": not a rosbag2 SQLite file: its `", name, "` is a ", type,
+                                              " (", sql.substr(0, 60), "), not a table"));
+    }
+    ++tables;
+  }
+  if (rc != SQLITE_DONE) return SqliteError(f, "its schema");
+  if (tables != 2) return absl::DataLossError(absl::StrCat(f.path, ": not a rosbag2 SQLite file: no topics and messages tables"));
+  return absl::OkStatus();
+}
+
 class Ros2Reader final : public BagReader {
  public:
   ~Ros2Reader() override {
@@ -169,14 +214,12 @@ class Ros2Reader final : public BagReader {
       if (!fs::is_regular_file(file, error)) {
         return absl::NotFoundError(absl::StrCat(path, ": its file ", file, " is missing or not a file"));
       }
-      if (sqlite3_open_v2(file.c_str(), &f.db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
-        return SqliteError(f, "open");
-      }
+      if (absl::Status s = OpenUntrusted(f); !s.ok()) return s;
+      absl::StatusOr<std::map<int64_t, uint64_t>> counts = MessageCounts(f);
+      if (!counts.ok()) return counts.status();
       sqlite3_stmt* stmt = nullptr;
-      if (sqlite3_prepare_v2(f.db,
-                             "SELECT t.id, t.name, t.type, t.serialization_format, "
-                             "(SELECT COUNT(*) FROM messages m WHERE m.topic_id = t.id) FROM topics t ORDER BY t.id",
-                             -1, &stmt, nullptr) != SQLITE_OK) {
+      if (sqlite3_prepare_v2(f.db, "SELECT id, name, type, serialization_format FROM topics ORDER BY id", -1, &stmt,
+                             nullptr) != SQLITE_OK) {
         return SqliteError(f, "its topics");
       }
       absl::Cleanup finalize = [stmt] { sqlite3_finalize(stmt); };
@@ -207,7 +250,10 @@ class Ros2Reader final : public BagReader {
           }
           t.readable = false;
         }
-        topics_[it->second].messages += static_cast<uint64_t>(sqlite3_column_int64(stmt, 4));
+        if (auto count = counts->find(id); count != counts->end()) {
+          topics_[it->second].messages += count->second;
+          counts->erase(count);  // a topic id listed twice counts its messages once
+        }
       }
       if (rc != SQLITE_DONE) return SqliteError(f, "its topics");
     }
@@ -222,17 +268,25 @@ class Ros2Reader final : public BagReader {
     uint64_t odometry_messages = 0;
     for (size_t file = 0; file < files_.size(); ++file) {
       Db& f = files_[file];
+      // The topics' ids, taken from the topics table already read: no join on a file whose
+      // indexes are whatever it says.
+      std::string ids;
+      for (const auto& [id, name] : f.topic_names) {
+        if (name == image_topic || (!odom_topic.empty() && name == odom_topic)) {
+          absl::StrAppend(&ids, ids.empty() ? "" : ", ", id);
+        }
+      }
+      if (ids.empty()) continue;
       sqlite3_stmt* stmt = nullptr;
       // The order `ros2 bag play` publishes in: by receive time.
       if (sqlite3_prepare_v2(f.db,
-                             "SELECT m.id, m.topic_id, m.timestamp, m.data FROM messages m JOIN topics t "
-                             "ON t.id = m.topic_id WHERE t.name IN (?, ?) ORDER BY m.timestamp, m.id",
+                             absl::StrCat("SELECT rowid, topic_id, timestamp, data FROM messages WHERE topic_id IN (",
+                                          ids, ") ORDER BY timestamp, rowid")
+                                 .c_str(),
                              -1, &stmt, nullptr) != SQLITE_OK) {
         return SqliteError(f, "its messages");
       }
       absl::Cleanup finalize = [stmt] { sqlite3_finalize(stmt); };
-      sqlite3_bind_text(stmt, 1, image_topic.c_str(), -1, SQLITE_TRANSIENT);
-      sqlite3_bind_text(stmt, 2, odom_topic.c_str(), -1, SQLITE_TRANSIENT);
       int rc;
       while ((rc = sqlite3_step(stmt)) == SQLITE_ROW) {
         const auto topic = f.topic_names.find(sqlite3_column_int64(stmt, 1));
@@ -282,7 +336,7 @@ class Ros2Reader final : public BagReader {
     if (k >= images_.size()) return absl::OutOfRangeError(absl::StrCat(path_, ": no image ", k, " on ", image_topic_));
     Db& f = files_[images_[k].file];
     sqlite3_stmt* stmt = nullptr;
-    if (sqlite3_prepare_v2(f.db, "SELECT data FROM messages WHERE id = ?", -1, &stmt, nullptr) != SQLITE_OK) {
+    if (sqlite3_prepare_v2(f.db, "SELECT data FROM messages WHERE rowid = ?", -1, &stmt, nullptr) != SQLITE_OK) {
       return SqliteError(f, "a message");
     }
     absl::Cleanup finalize = [stmt] { sqlite3_finalize(stmt); };
@@ -311,8 +365,30 @@ class Ros2Reader final : public BagReader {
     int64_t id;
   };
 
+  // How many messages each topic id has: one pass over the messages.
+  static absl::StatusOr<std::map<int64_t, uint64_t>> MessageCounts(const Db& f) {
+    sqlite3_stmt* stmt = nullptr;
+    if (sqlite3_prepare_v2(f.db, "SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id", -1, &stmt, nullptr) !=
+        SQLITE_OK) {
+      return SqliteError(f, "its messages");
+    }
+    absl::Cleanup finalize = [stmt] { sqlite3_finalize(stmt); };
+    std::map<int64_t, uint64_t> counts;
+    int rc;
+    while ((rc = sqlite3_step(stmt)) == SQLITE_ROW) {
+      counts[sqlite3_column_int64(stmt, 0)] += static_cast<uint64_t>(sqlite3_column_int64(stmt, 1));
+    }
+    if (rc != SQLITE_DONE) return SqliteError(f, "its messages");
+    return counts;
+  }
+
   absl::StatusOr<std::vector<std::string>> ReadMetadata(const std::string& metadata) {
     std::vector<std::string> files;
+    std::error_code error;
+    if (const uintmax_t size = fs::file_size(metadata, error); error || size > kMaxMetadataBytes) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(metadata, error ? ": cannot be read" : " is larger than a rosbag2 metadata file can be"));
+    }
     try {
       const YAML::Node info = YAML::LoadFile(metadata)["rosbag2_bagfile_information"];
       if (!info) return absl::InvalidArgumentError(absl::StrCat(metadata, " has no rosbag2_bagfile_information"));
@@ -328,7 +404,13 @@ class Ros2Reader final : public BagReader {
                                                      "), which is not supported; `ros2 bag decompress` it first"));
       }
       for (const YAML::Node& file : info["relative_file_paths"]) {
-        files.push_back((fs::path(path_) / file.as<std::string>()).string());
+        // A file of the bag's own folder: a list that names one elsewhere is not a bag's.
+        const fs::path relative = fs::path(file.as<std::string>()).lexically_normal();
+        if (relative.empty() || relative.is_absolute() || *relative.begin() == "..") {
+          return absl::InvalidArgumentError(absl::StrCat(metadata, ": relative_file_paths names ",
+                                                         file.as<std::string>(), ", outside the bag's folder"));
+        }
+        files.push_back((fs::path(path_) / relative).string());
       }
     } catch (const YAML::Exception& e) {
       return absl::InvalidArgumentError(absl::StrCat(metadata, ": ", e.what()));

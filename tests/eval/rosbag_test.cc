@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <future>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -477,6 +478,56 @@ TEST_F(RosbagTest, BadBagsAreRefusedWithWhatIsWrong) {
               StatusIs(absl::StatusCode::kDataLoss, HasSubstr("#0 (png, 4 bytes) does not decode")));
 }
 
+// librosbag acts on what a bag says: a chunk's size is allocated as it is, index offsets
+// and record lengths are read without bounds, counts looped over as given. A crafted bag
+// is refused by the layout check before librosbag reads it.
+TEST_F(RosbagTest, CraftedBagsAreRefusedBeforeLibrosbagActsOnThem) {
+  BagWriter w = SmallBag("");
+  const fs::path good = dir_ / "good.bag";
+  ASSERT_TRUE(w.Write(good, "none"));
+  ASSERT_THAT(Open(good), IsOk());
+  std::string bytes;
+  {
+    std::ifstream in(good, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  // The 4-byte value of the header field `name` (the first at or after `from`), replaced.
+  const auto crafted = [&](const std::string& file, const std::string& name, uint32_t value, size_t from = 0) {
+    std::string out = bytes;
+    const size_t at = out.find(name + "=", from);
+    EXPECT_NE(at, std::string::npos) << name;
+    if (at == std::string::npos) return dir_ / file;
+    for (int i = 0; i < 4; ++i) out[at + name.size() + 1 + static_cast<size_t>(i)] = static_cast<char>(value >> (8 * i));
+    std::ofstream(dir_ / file, std::ios::binary).write(out.data(), static_cast<std::streamsize>(out.size()));
+    return dir_ / file;
+  };
+  const auto refused = [&](const fs::path& bag, const std::string& why) {
+    EXPECT_THAT(Open(bag), StatusIs(absl::StatusCode::kDataLoss,
+                                    AllOf(HasSubstr(bag.filename().string() + ": not a readable ROS 1 bag"),
+                                          HasSubstr(why))));
+  };
+  refused(crafted("huge_chunk.bag", "size", 0xffffffffu), "a chunk of 4294967295 bytes uncompressed");
+  refused(crafted("short_chunk.bag", "size", 16), "an uncompressed chunk of");
+  refused(crafted("many_connections.bag", "conn_count", 0x7fffffffu), "counts 2147483647 connections");
+  refused(crafted("many_chunks.bag", "chunk_count", 0x7fffffffu), "and 2147483647 chunks");
+  refused(crafted("index_count.bag", "count", 0x10000000u, bytes.find("ver=")), "do not fill its record");
+  // The old format, which librosbag reads with no bound on anything.
+  {
+    std::string old_format = bytes;
+    old_format.replace(0, 13, "#ROSBAG V1.2\n");
+    std::ofstream(dir_ / "old.bag", std::ios::binary)
+        .write(old_format.data(), static_cast<std::streamsize>(old_format.size()));
+    EXPECT_THAT(Open(dir_ / "old.bag"),
+                StatusIs(absl::StatusCode::kUnimplemented, AllOf(HasSubstr("old format 1.2"), HasSubstr("rosbag filter"))));
+  }
+  // Cut in half: the index it names lies past the end.
+  {
+    const std::string cut = bytes.substr(0, bytes.size() / 2);
+    std::ofstream(dir_ / "cut.bag", std::ios::binary).write(cut.data(), static_cast<std::streamsize>(cut.size()));
+    refused(dir_ / "cut.bag", "past the end");
+  }
+}
+
 TEST_F(RosbagTest, NordlandFramesMapTheSameFromABagAsFromAFolder) {
   if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
   // 200 summer frames as recorded, PNG bytes untouched, with odometry at 4x the frame rate
@@ -719,6 +770,47 @@ TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
   Sql(typed, "UPDATE topics SET serialization_format = 'json' WHERE name = '/camera/image/compressed'");
   EXPECT_THAT(OpenDataset(typed.string(), {}),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("is not serialised as CDR")));
+}
+
+// A .db3 is a file from anywhere: `topics` or `messages` as a view over an endless
+// recursive query hung the reader until it was killed. Each is refused at once, and the
+// reader's queries cost a pass over the file whatever indexes it lacks.
+TEST_F(Ros2BagTest, CraftedFilesCannotHangTheReader) {
+  const fs::path bag = dir_ / "good";
+  WriteBag(bag, "", 5, &Ros2BagTest::PictureAsPng);
+  constexpr char kEndless[] =
+      "WITH RECURSIVE r(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM r) SELECT x AS id, 1 AS topic_id, x AS "
+      "timestamp, x'00' AS data, 'n' AS name, 't' AS type, 'cdr' AS serialization_format FROM r";
+  const std::vector<std::pair<std::string, std::string>> crafted = {
+      {"endless_messages", absl::StrCat("ALTER TABLE messages RENAME TO kept; CREATE VIEW messages AS ", kEndless)},
+      {"endless_topics", absl::StrCat("ALTER TABLE topics RENAME TO kept; CREATE VIEW topics AS ", kEndless)},
+      // A messages table whose topics the reader would join without an index.
+      {"endless_join",
+       absl::StrCat("ALTER TABLE topics RENAME TO kept; CREATE VIEW topics AS SELECT * FROM kept UNION ALL SELECT id, "
+                    "name, type, serialization_format, '' FROM (",
+                    kEndless, ")")},
+      {"virtual_messages", "ALTER TABLE messages RENAME TO kept; CREATE VIRTUAL TABLE messages USING fts4(data)"},
+  };
+  for (const auto& [name, sql] : crafted) {
+    SCOPED_TRACE(name);
+    const fs::path file = dir_ / (name + ".db3");
+    fs::copy_file(bag / "good_0.db3", file);
+    Sql(file, sql);
+    auto opened = std::async(std::launch::async, [&] { return OpenDataset(file.string(), {}).status(); });
+    if (opened.wait_for(std::chrono::seconds(20)) != std::future_status::ready) {
+      ADD_FAILURE() << name << " hangs the reader";
+      std::_Exit(1);  // the reader's thread cannot be stopped
+    }
+    EXPECT_THAT(opened.get(), StatusIs(absl::StatusCode::kDataLoss, HasSubstr("not a rosbag2 SQLite file")));
+  }
+
+  // A metadata.yaml that names a file outside the bag's folder.
+  const fs::path outside = dir_ / "outside";
+  fs::create_directories(outside);
+  std::ofstream(outside / "metadata.yaml")
+      << "rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n  relative_file_paths:\n    - ../good/good_0.db3\n";
+  EXPECT_THAT(OpenDataset(outside.string(), {}),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("outside the bag's folder")));
 }
 
 #endif  // RATSLAM_HAVE_ROS2_BAG
