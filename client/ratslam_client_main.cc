@@ -387,6 +387,8 @@ int Main(int argc, char** argv) {
   CLI::App* export_cmd = maps_cmd->add_subcommand("export", "download a map as a map database file");
   export_cmd->add_option("name", name)->required();
   export_cmd->add_option("file", file)->required();
+  bool force = false;
+  export_cmd->add_flag("--force", force, "write over FILE (and FILE.sha256) if they exist");
   CLI::App* import_cmd = maps_cmd->add_subcommand("import", "upload a map database file");
   import_cmd->add_option("file", file)->required()->check(CLI::ExistingFile);
   import_cmd->add_option("--as", as_name, "the name it gets on the server");
@@ -467,16 +469,29 @@ int Main(int argc, char** argv) {
     return 0;
   }
   if (export_cmd->parsed()) {
+    // Asked before the download: a file in the way is found before the map is fetched.
+    for (const std::string& path : {file, file + ".sha256"}) {
+      std::error_code ec;
+      if (!force && fs::exists(path, ec)) {
+        return Fail(absl::AlreadyExistsError(absl::StrCat(path, " exists; export writes no file over another (pass "
+                                                          "--force to replace it)")),
+                    2);
+      }
+    }
     std::string sha256;
     absl::StatusOr<std::string> bytes = client.ExportMap(name, &sha256);
     if (!bytes.ok()) return Fail(bytes.status());
-    std::ofstream out(file, std::ios::binary);
-    out.write(bytes->data(), static_cast<std::streamsize>(bytes->size()));
+    if (absl::Status s = WriteFileAtomically(file, *bytes, force); !s.ok()) {
+      return Fail(absl::IsAlreadyExists(s) ? absl::AlreadyExistsError(absl::StrCat(s.message(), "; pass --force to "
+                                                                                               "replace it"))
+                                           : s,
+                  2);
+    }
     // Beside it, its digest as sha256sum writes one: an import checks the file against it.
     if (!sha256.empty()) {
-      std::ofstream(file + ".sha256") << storage::Hex(sha256) << "  " << fs::path(file).filename().string() << "\n";
+      const std::string line = absl::StrCat(storage::Hex(sha256), "  ", fs::path(file).filename().string(), "\n");
+      if (absl::Status s = WriteFileAtomically(file + ".sha256", line, force); !s.ok()) return Fail(s, 2);
     }
-    if (!out) return Fail(absl::InternalError(absl::StrCat("cannot write ", file)), 2);
     std::printf("exported map '%s' to %s (%zu bytes; SHA-256 in %s.sha256)\n", name.c_str(), file.c_str(),
                 bytes->size(), file.c_str());
     return 0;

@@ -1,5 +1,8 @@
 #include "common/file_util.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -61,6 +64,46 @@ absl::Status WriteStringToFile(const std::string& path, std::string_view bytes) 
   const bool closed = std::fclose(file.release()) == 0;
   if (!written || !closed) {
     return absl::DataLossError(absl::StrCat("writing ", path, " failed part way: ", std::strerror(errno)));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status WriteFileAtomically(const std::string& path, std::string_view bytes, bool replace) {
+  const std::filesystem::path target(path);
+  std::error_code ec;
+  if (std::filesystem::is_directory(target, ec)) {
+    return absl::FailedPreconditionError(absl::StrCat(path, " is a directory, not a file"));
+  }
+  const std::filesystem::path folder = target.has_parent_path() ? target.parent_path() : ".";
+  std::string temp = (folder / absl::StrCat(".", target.filename().string(), ".XXXXXX")).string();
+  const int fd = mkstemp(temp.data());
+  if (fd < 0) {
+    const int error = errno;
+    const std::string message = absl::StrCat("cannot write ", path, ": ", std::strerror(error));
+    if (error == ENOENT || error == ENOTDIR) return absl::NotFoundError(message);
+    if (error == EACCES || error == EPERM || error == EROFS) return absl::PermissionDeniedError(message);
+    return absl::FailedPreconditionError(message);
+  }
+  bool written = true;
+  for (size_t done = 0; written && done < bytes.size();) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    written = n > 0;
+    if (written) done += static_cast<size_t>(n);
+  }
+  const int error = errno;
+  written = written && ::fsync(fd) == 0;
+  written = ::close(fd) == 0 && written;
+  if (!written) {
+    ::unlink(temp.c_str());
+    return absl::DataLossError(absl::StrCat("writing ", path, " failed part way: ", std::strerror(error)));
+  }
+  // link() refuses a name that is taken, where rename() would replace it.
+  const bool placed = replace ? ::rename(temp.c_str(), path.c_str()) == 0 : ::link(temp.c_str(), path.c_str()) == 0;
+  const int place_error = errno;
+  if (!replace || !placed) ::unlink(temp.c_str());
+  if (!placed) {
+    if (place_error == EEXIST) return absl::AlreadyExistsError(absl::StrCat(path, " exists"));
+    return absl::FailedPreconditionError(absl::StrCat("cannot write ", path, ": ", std::strerror(place_error)));
   }
   return absl::OkStatus();
 }

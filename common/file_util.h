@@ -19,6 +19,12 @@ absl::StatusOr<std::string> ReadFileToString(const std::string& path);
 // ReadFileToString, and DataLoss when writing fails part way (a full disk).
 absl::Status WriteStringToFile(const std::string& path, std::string_view bytes);
 
+// Writes `bytes` as the file at `path` whole or not at all: into a new file beside it,
+// synced, then moved into place, so that an interrupted write never leaves a part. Unless
+// `replace`, a file already at `path` is kept and the answer is AlreadyExists (checked as
+// the file is put in place, so no race can write over one). Other errors as above.
+absl::Status WriteFileAtomically(const std::string& path, std::string_view bytes, bool replace);
+
 }  // namespace ratslam
 
 #endif  // RATSLAM_COMMON_FILE_UTIL_H_

@@ -34,6 +34,27 @@ TEST(FileUtilTest, ErrorsNameThePathAndTheReason) {
               StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("is a directory")));
 }
 
+TEST(FileUtilTest, AnAtomicWriteKeepsAFileInTheWayUnlessToldToReplaceIt) {
+  const std::string path = ::testing::TempDir() + "/atomic_write";
+  std::remove(path.c_str());
+  EXPECT_TRUE(WriteFileAtomically(path, "first", false).ok());
+  EXPECT_EQ(*ReadFileToString(path), "first");
+  const absl::Status kept = WriteFileAtomically(path, "second", false);
+  EXPECT_EQ(kept.code(), absl::StatusCode::kAlreadyExists) << kept;
+  EXPECT_EQ(*ReadFileToString(path), "first");
+  EXPECT_TRUE(WriteFileAtomically(path, "third", true).ok());
+  EXPECT_EQ(*ReadFileToString(path), "third");
+  // Nothing of the attempts is left beside it.
+  int entries = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(::testing::TempDir())) {
+    if (entry.path().filename().string().rfind(".atomic_write.", 0) == 0) ++entries;
+  }
+  EXPECT_EQ(entries, 0);
+  EXPECT_EQ(WriteFileAtomically(::testing::TempDir() + "/no/such/folder/f", "x", false).code(),
+            absl::StatusCode::kNotFound);
+  std::remove(path.c_str());
+}
+
 TEST(FileUtilTest, AFullDiskIsDataLossNotSuccess) {
   if (!std::filesystem::exists("/dev/full")) GTEST_SKIP() << "no /dev/full here";
   EXPECT_THAT(WriteStringToFile("/dev/full", std::string(1 << 20, 'x')),

@@ -91,6 +91,13 @@ start  # the same database, a new process
 "$client" --server "$addr" stats loop | grep -q "landmarks       42" || fail "the map did not survive a restart"
 "$client" --server "$addr" maps export loop "$dir/loop.db" | grep -q "exported" || fail "export"
 (cd "$dir" && sha256sum -c loop.db.sha256 > /dev/null) || fail "the export's .sha256 does not check with sha256sum"
+# An export never writes over a file, unless told to.
+echo "another map" > "$dir/taken.db"
+set +e; out=$("$client" --server "$addr" maps export loop "$dir/taken.db" 2>&1); code=$?; set -e
+[ "$code" = 2 ] && echo "$out" | grep -q "taken.db exists.*--force" && [ "$(cat "$dir/taken.db")" = "another map" ] &&
+  [ ! -e "$dir/taken.db.sha256" ] || fail "export wrote over a file ($code): $out"
+"$client" --server "$addr" maps export loop "$dir/taken.db" --force | grep -q "exported" &&
+  cmp -s "$dir/taken.db" "$dir/loop.db" || fail "export --force"
 "$client" --server "$addr" maps import "$dir/loop.db" --as copy | grep -q "imported map 'copy' (checked against" ||
   fail "import"
 # A damaged copy of the file, with the export's digest beside it, is refused.
