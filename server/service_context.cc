@@ -64,13 +64,22 @@ grpc::Status ServiceContext::Reply(const absl::Status& status) const {
   return ToGrpcStatus(scrubbed);
 }
 
-absl::Status ServiceContext::RoomForAnotherMap() const {
+absl::StatusOr<ServiceContext::MapReservation> ServiceContext::ReserveAnotherMap() {
+  // Held across the count, so that two reservations see each other.
+  MutexLock lock(&maps_mu_);
   RATSLAM_ASSIGN_OR_RETURN(const std::vector<storage::MapInfo> maps, store->ListMaps());
-  if (maps.size() >= config.limits().max_maps()) {
+  if (maps.size() + maps_being_made_ >= config.limits().max_maps()) {
     return absl::ResourceExhaustedError(
         absl::StrCat("the server has its limit of ", config.limits().max_maps(), " maps"));
   }
-  return absl::OkStatus();
+  ++maps_being_made_;
+  return MapReservation(this);
+}
+
+ServiceContext::MapReservation::~MapReservation() {
+  if (context_ == nullptr) return;
+  MutexLock lock(&context_->maps_mu_);
+  --context_->maps_being_made_;
 }
 
 absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSession& open, Access access,
@@ -79,7 +88,7 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
   RATSLAM_RETURN_IF_ERROR(storage::ValidateMapName(open.map()));
   absl::StatusOr<storage::MapInfo> info = store->GetMap(open.map());
   if (absl::IsNotFound(info.status()) && open.create_if_missing() && mapping) {
-    RATSLAM_RETURN_IF_ERROR(RoomForAnotherMap());
+    RATSLAM_ASSIGN_OR_RETURN(const MapReservation room, ReserveAnotherMap());
     info = store->CreateMap(open.map(), config.default_options());
   }
   RATSLAM_RETURN_IF_ERROR(info.status());

@@ -125,8 +125,22 @@ class ServiceContext {
   // out, and the message bounded (it may echo what a client sent).
   grpc::Status Reply(const absl::Status& status) const;
 
-  // ResourceExhausted when the store holds limits.max_maps maps.
-  absl::Status RoomForAnotherMap() const;
+  // A place for one more map among limits.max_maps, held from the check until the map is
+  // in the store (or its making failed): the maps being made count with those stored, so
+  // that a CreateMap and an ImportMap at once cannot both take the last place.
+  // ResourceExhausted when there is none.
+  class MapReservation {
+   public:
+    MapReservation(MapReservation&& other) noexcept : context_(std::exchange(other.context_, nullptr)) {}
+    MapReservation& operator=(MapReservation&&) = delete;
+    ~MapReservation();
+
+   private:
+    friend class ServiceContext;
+    explicit MapReservation(ServiceContext* context) : context_(context) {}
+    ServiceContext* context_;
+  };
+  absl::StatusOr<MapReservation> ReserveAnotherMap();
 
   // Opens a session as `open` asks, for a caller that `access` allows, with its replies to
   // `sink`: creates the map if asked and allowed, loads it, and opens the session in the
@@ -218,6 +232,8 @@ class ServiceContext {
   Mutex sessions_mu_;
   int sessions_ ABSL_GUARDED_BY(sessions_mu_) = 0;                                     // opening or open
   absl::flat_hash_map<std::string, int> host_sessions_ ABSL_GUARDED_BY(sessions_mu_);  // the same per client host
+  Mutex maps_mu_;
+  uint32_t maps_being_made_ ABSL_GUARDED_BY(maps_mu_) = 0;
   friend class WatcherPlace;
   void ReleaseWatcher(const std::string& host, bool viewer);
   Mutex watchers_mu_;

@@ -224,7 +224,12 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     RATSLAM_ASSIGN_OR_RETURN(const std::vector<storage::MapInfo> maps, context_.store->ListMaps());
     const bool replaces = header_->replace() && !name.empty() &&
                           std::any_of(maps.begin(), maps.end(), [&](const auto& m) { return m.name == name; });
-    if (!replaces) RATSLAM_RETURN_IF_ERROR(context_.RoomForAnotherMap());
+    std::optional<ServiceContext::MapReservation> room;
+    if (!replaces) {
+      absl::StatusOr<ServiceContext::MapReservation> reserved = context_.ReserveAnotherMap();
+      if (!reserved.ok()) return reserved.status();
+      room.emplace(*std::move(reserved));
+    }
     RATSLAM_RETURN_IF_ERROR(file_.Close());
     if (!header_->sha256().empty() && header_->sha256().size() != storage::Sha256::kBytes) {
       return FieldError("header.sha256",

@@ -187,6 +187,28 @@ TEST_F(HostileClientTest, ImportsKeepTheMapLimitHonourCancelsAndSayWhyTheyCannot
   EXPECT_THAT(client_->GetMap("cancelled"), StatusIs(absl::StatusCode::kNotFound));
 }
 
+// An ImportMap and a CreateMap at once both saw room for one more map and both made one:
+// max_maps was exceeded by one. Each now holds its place from the check until its map is
+// stored: over rounds of racing pairs at the limit, the server never holds more.
+TEST_F(HostileClientTest, TheMapLimitHoldsWhenAnImportAndACreateRace) {
+  config_.mutable_limits()->set_max_maps(2);
+  StartServer();
+  const std::string bytes = CraftedExport("");  // map 1 of 2: "loop"
+  auto other = Connect({});
+  size_t most = 0;
+  for (int round = 0; round < 30; ++round) {
+    std::thread import([&] { (void)client_->ImportMap(bytes, "imported", false); });
+    (void)other->CreateMap("created", LoopOptions());
+    import.join();
+    absl::StatusOr<std::vector<v1::MapInfo>> maps = other->ListMaps();
+    ASSERT_THAT(maps, IsOk());
+    most = std::max(most, maps->size());
+    (void)other->DeleteMap("imported");
+    (void)other->DeleteMap("created");
+  }
+  EXPECT_EQ(most, 2u) << "limits.max_maps of 2 was exceeded";
+}
+
 // Resume took the client name's latest session whatever its mode or access, and names
 // are readable through ExportMap: a read-only client that localised under a mapping robot's
 // name chose what the robot resumed from (and could move its later experiences 2 km away).
