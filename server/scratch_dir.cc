@@ -1,6 +1,7 @@
 #include "server/scratch_dir.h"
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <stdlib.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -30,7 +31,7 @@ absl::StatusOr<ScratchDir> ScratchDir::Prepare(const std::string& db_path) {
   if (db_path == ":memory:" || db_path.empty()) {
     std::string pattern = (fs::temp_directory_path() / "ratslam-server-XXXXXX").string();
     if (mkdtemp(pattern.data()) == nullptr) return Errno("cannot create the scratch folder", pattern);
-    return ScratchDir(pattern);
+    return ScratchDir(pattern, nullptr);
   }
   path = db_path + ".tmp";
   if (mkdir(path.c_str(), 0700) != 0 && errno != EEXIST) return Errno("cannot create the scratch folder", path);
@@ -41,6 +42,19 @@ absl::StatusOr<ScratchDir> ScratchDir::Prepare(const std::string& db_path) {
         absl::StrCat(path, " must be a folder of the server's user (not a link); remove it and start again"));
   }
   if ((st.st_mode & 077) != 0 && chmod(path.c_str(), 0700) != 0) return Errno("cannot close", path);
+  const int fd = open(path.c_str(), O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
+  if (fd < 0) return Errno("cannot open the scratch folder", path);
+  auto lock = std::shared_ptr<const int>(new int(fd), [](const int* held) {
+    close(*held);
+    delete held;
+  });
+  if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    if (errno != EWOULDBLOCK) return Errno("cannot lock the scratch folder", path);
+    return absl::FailedPreconditionError(absl::StrCat(
+        "another ratslam-server serves ", db_path, " (it holds ", path,
+        "): two servers on one database would end each other's sessions and remove each other's uploads. Give each "
+        "server its own db; maps that several servers share live in PostgreSQL (docs/scale-out.md)"));
+  }
   // What a killed server left: uploads and exports that never finished.
   std::error_code ec;
   std::vector<fs::path> left;
@@ -50,7 +64,7 @@ absl::StatusOr<ScratchDir> ScratchDir::Prepare(const std::string& db_path) {
     fs::remove_all(p, ec);
     if (ec) return absl::FailedPreconditionError(absl::StrCat("cannot remove ", p.string(), ": ", ec.message()));
   }
-  return ScratchDir(path);
+  return ScratchDir(path, std::move(lock));
 }
 
 absl::StatusOr<ScratchFile> ScratchDir::CreateFile(absl::string_view prefix) const {

@@ -5,6 +5,7 @@
 #ifndef RATSLAM_SERVER_SCRATCH_DIR_H_
 #define RATSLAM_SERVER_SCRATCH_DIR_H_
 
+#include <memory>
 #include <string>
 
 #include "absl/status/status.h"
@@ -40,6 +41,9 @@ class ScratchDir {
   // `<db>.tmp/` for a database file, or a new folder in the system's temp folder for an
   // in-memory database. Creates it, or takes the existing one when it is a real folder
   // (not a link) of this user, closed to others, and removes what a killed run left there.
+  // The folder is locked (flock) for as long as this or a copy lives: a second server given
+  // the same database is refused with FailedPrecondition before it touches anything, where
+  // it used to clear the first one's uploads and end its open sessions as abandoned.
   static absl::StatusOr<ScratchDir> Prepare(const std::string& db_path);
 
   const std::string& path() const { return path_; }
@@ -51,8 +55,9 @@ class ScratchDir {
   absl::StatusOr<std::string> CreateFolder(absl::string_view prefix) const;
 
  private:
-  explicit ScratchDir(std::string path) : path_(std::move(path)) {}
+  ScratchDir(std::string path, std::shared_ptr<const int> lock) : path_(std::move(path)), lock_(std::move(lock)) {}
   std::string path_;
+  std::shared_ptr<const int> lock_;  // the locked folder's descriptor, closed with the last copy
 };
 
 // Removes a database file made in a scratch folder, with its journal files.

@@ -107,12 +107,6 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
   RaiseDescriptorLimit();
   KeepFrameMemory();
   RATSLAM_ASSIGN_OR_RETURN(AccessTokens tokens, ReadAccessTokens(config));
-  storage::OpenOptions store_options;
-  store_options.store = config.store();
-  RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<storage::MapStore> store, storage::OpenMapStore(config.db(), store_options));
-  // Their processes are gone: a session still open in the database did not end cleanly.
-  RATSLAM_RETURN_IF_ERROR(store->EndAbandonedSessions().status());
-
   std::shared_ptr<grpc::ServerCredentials> credentials = grpc::InsecureServerCredentials();
   if (config.tls().has_cert_file()) {
     RATSLAM_ASSIGN_OR_RETURN(std::string cert, ReadPem(config.tls().cert_file(), "certificate"));
@@ -122,7 +116,13 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
     credentials = grpc::SslServerCredentials(ssl);
   }
 
+  // Before the store is touched: it refuses a second server on the same database.
   RATSLAM_ASSIGN_OR_RETURN(ScratchDir scratch, ScratchDir::Prepare(config.db()));
+  storage::OpenOptions store_options;
+  store_options.store = config.store();
+  RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<storage::MapStore> store, storage::OpenMapStore(config.db(), store_options));
+  // Their processes are gone: a session still open in the database did not end cleanly.
+  RATSLAM_RETURN_IF_ERROR(store->EndAbandonedSessions().status());
 
   std::unique_ptr<Server> server(new Server());
   server->context_ = std::make_unique<ServiceContext>(config, std::move(store), std::move(tokens), std::move(scratch));

@@ -198,11 +198,15 @@ TEST_F(ServerTest, ThreeServersShareOneMapInPostgresql) {
   }
   *config_.mutable_store()->mutable_postgresql() = storage::testing::NewPostgresDatabase();
   StartServer();
-  absl::StatusOr<std::unique_ptr<Server>> other = Server::Start(config_);
+  // Each server has a scratch folder of its own, as on separate machines.
+  ServerConfig second_config = config_, third_config = config_;
+  second_config.set_db(Path("second.db"));
+  third_config.set_db(Path("third.db"));
+  absl::StatusOr<std::unique_ptr<Server>> other = Server::Start(second_config);
   ASSERT_THAT(other, IsOk());
   auto other_client = client::MapClient::Connect((*other)->address(), {});
   ASSERT_THAT(other_client, IsOk());
-  absl::StatusOr<std::unique_ptr<Server>> third = Server::Start(config_);
+  absl::StatusOr<std::unique_ptr<Server>> third = Server::Start(third_config);
   ASSERT_THAT(third, IsOk());
   auto third_client = client::MapClient::Connect((*third)->address(), {});
   ASSERT_THAT(third_client, IsOk());
@@ -477,6 +481,29 @@ TEST_F(ServerTest, BadStreamsGetTheRightCodeAndAMessage) {
   // And the server still serves.
   auto session = client_->OpenSession(Open("m", "after"));
   ASSERT_THAT(session, IsOk());
+}
+
+// A second server on the first one's database cleared its scratch folder (its uploads in
+// progress) and ended its open sessions as abandoned. It is refused before it touches
+// either, and the first goes on as if nothing happened.
+TEST_F(ServerTest, ASecondServerOnTheSameDatabaseIsRefused) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  auto session = client_->OpenSession(Open("m", "robot"));
+  ASSERT_THAT(session, IsOk());
+  ASSERT_EQ(StreamFrames(**session, 0, 20, nullptr, /*close=*/false).size(), 20u);
+  const std::string left = Path("maps.db.tmp/upload-in-progress");
+  std::ofstream(left) << "an upload";
+
+  absl::StatusOr<std::unique_ptr<Server>> second = Server::Start(config_);
+  EXPECT_THAT(second.status(), StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("another ratslam-server")));
+  EXPECT_TRUE(std::filesystem::exists(left));
+  EXPECT_EQ(StreamFrames(**session, 20, 40).size(), 20u);  // the session was not ended, and ends cleanly
+  // Once the first has stopped, the database is free again.
+  client_.reset();
+  server_.reset();
+  StartServer();
+  EXPECT_FALSE(std::filesystem::exists(left));  // what a stopped server left is cleared
 }
 
 // A stored map that no longer loads is damage to the server's data, not a bad request: it
