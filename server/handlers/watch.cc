@@ -4,6 +4,7 @@
 #include <string>
 #include <utility>
 
+#include "absl/strings/str_cat.h"
 #include "server/forwarded_watch.h"
 #include "server/handlers/maps.h"
 #include "server/reactor.h"
@@ -22,8 +23,11 @@ class WatchReactor;
 // reaction inline.
 class WatchLink final : public MapWatcher, public OpenStream, public std::enable_shared_from_this<WatchLink> {
  public:
-  WatchLink(const ServiceContext& context, WatchReactor* reactor)
-      : context_(context), reactor_(reactor), max_event_bytes_(context.config.limits().max_watch_event_bytes()) {}
+  WatchLink(const ServiceContext& context, WatchReactor* reactor, grpc::CallbackServerContext* call)
+      : context_(context),
+        reactor_(reactor),
+        call_(call),
+        max_event_bytes_(context.config.limits().max_watch_event_bytes()) {}
 
   void Offer(std::shared_ptr<const v1::MapEvent> event, size_t bytes) override {
     Action action;
@@ -91,8 +95,31 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
     if (relay != nullptr) relay->Cancel();
   }
   void Drain() override { End(absl::UnavailableError("the server is shutting down")); }
-  // A watch is meant to last: it holds at most one bounded event, not a session.
-  void EndIfIdleSince(std::chrono::steady_clock::time_point, uint32_t) override {}
+  // A watch is meant to last, idle or not: it holds at most one bounded event, not a
+  // session. But a write its client has not taken since `deadline` (a client alive to
+  // keepalive that never reads) would hold the watch and its place for good: the call is
+  // cancelled. The pin keeps the call from finishing, and going, while it is cancelled.
+  void EndIfIdleSince(std::chrono::steady_clock::time_point deadline, uint32_t timeout_s) override {
+    {
+      MutexLock lock(&mu_);
+      if (!writing_ || finishing_ || pinned_ || write_started_ > deadline) return;
+      pinned_ = true;
+      if (!finish_asked_) {
+        finish_asked_ = true;
+        final_status_ = grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED,
+                                     absl::StrCat("the watcher took no event for ", timeout_s,
+                                                  " s (limits.session_idle_timeout_s)"));
+      }
+    }
+    call_->TryCancel();  // the write in flight fails (WriteDone), then the call finishes
+    Action action;
+    {
+      MutexLock lock(&mu_);
+      pinned_ = false;
+      action = NextLocked();
+    }
+    Do(action);
+  }
 
   // The first event: a resync with the map's statistics.
   void Start(const v1::MapStats& stats, uint64_t version) {
@@ -128,7 +155,7 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
   };
 
   Action NextLocked() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
-    if (writing_ || finishing_) return {};
+    if (writing_ || finishing_ || pinned_) return {};
     if (finish_asked_) {
       finishing_ = true;
       return {Action::kFinish, final_status_};
@@ -158,6 +185,7 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
       return {};
     }
     writing_ = true;
+    write_started_ = std::chrono::steady_clock::now();
     return {Action::kWrite, {}};
   }
 
@@ -170,7 +198,8 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
   }
 
   const ServiceContext& context_;
-  WatchReactor* const reactor_;  // alive until finishing_ is acted on
+  WatchReactor* const reactor_;               // alive until finishing_ is acted on
+  grpc::CallbackServerContext* const call_;  // the same
   const uint32_t max_event_bytes_;
   Mutex mu_;
   // What is not sent yet: one shared event as the worker published it, or (behind by
@@ -182,6 +211,8 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
   uint64_t version_ ABSL_GUARDED_BY(mu_) = 0;
   v1::MapStats stats_ ABSL_GUARDED_BY(mu_);
   bool writing_ ABSL_GUARDED_BY(mu_) = false;
+  std::chrono::steady_clock::time_point write_started_ ABSL_GUARDED_BY(mu_);
+  bool pinned_ ABSL_GUARDED_BY(mu_) = false;  // EndIfIdleSince is cancelling the call
   bool finish_asked_ ABSL_GUARDED_BY(mu_) = false;
   bool finishing_ ABSL_GUARDED_BY(mu_) = false;
   grpc::Status final_status_ ABSL_GUARDED_BY(mu_);
@@ -211,7 +242,7 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
       Finish(grpc::Status(grpc::StatusCode::UNAVAILABLE, "the server is shutting down"));
       return;
     }
-    link_ = std::make_shared<WatchLink>(context_, this);
+    link_ = std::make_shared<WatchLink>(context_, this, call);
     // A watch forwarded to this server is served here, never forwarded again.
     std::shared_ptr<grpc::ClientContext> forward =
         ServiceContext::IsForwarded(*call) ? nullptr : ServiceContext::ForwardedContext(*call);

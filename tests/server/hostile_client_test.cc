@@ -209,6 +209,44 @@ TEST_F(HostileClientTest, TheMapLimitHoldsWhenAnImportAndACreateRace) {
   EXPECT_EQ(most, 2u) << "limits.max_maps of 2 was exceeded";
 }
 
+// A watcher that stays alive to keepalive but never reads left a write in flight that
+// never ended, and its place was never given back. A write not taken within
+// limits.session_idle_timeout_s now ends the watch.
+TEST_F(HostileClientTest, AWatcherThatNeverReadsIsEndedAndItsPlaceFreed) {
+  config_.mutable_limits()->set_session_idle_timeout_s(1);
+  config_.mutable_limits()->set_max_watchers(1);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  // A stream window of a KiB: the server's writes stall as soon as the watcher stops reading.
+  grpc::ChannelArguments args;
+  args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, 1024);
+  args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+  auto stalled_stub = v1::MapService::NewStub(
+      grpc::CreateCustomChannel(server_->address(), grpc::InsecureChannelCredentials(), args));
+  grpc::ClientContext stalled;
+  v1::WatchMapRequest request;
+  request.set_map("m");
+  std::unique_ptr<grpc::ClientReader<v1::MapEvent>> never_read = stalled_stub->WatchMap(&stalled, request);
+  auto session = client_->OpenSession(Open("m", "robot"));
+  ASSERT_TRUE(session.ok());
+  EXPECT_EQ(StreamFrames(**session, 0, 300).size(), 300u);
+
+  const auto start = std::chrono::steady_clock::now();
+  bool watched = false;
+  while (!watched && std::chrono::steady_clock::now() - start < std::chrono::seconds(10)) {
+    grpc::ClientContext context;
+    auto reader = MapStub(server_->address())->WatchMap(&context, request);
+    v1::MapEvent event;
+    watched = reader->Read(&event);
+    context.TryCancel();
+    reader->Finish().IgnoreError();
+    if (!watched) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+  EXPECT_TRUE(watched) << "the stalled watcher still holds the only place";
+  stalled.TryCancel();
+  EXPECT_FALSE(never_read->Finish().ok());
+}
+
 // Resume took the client name's latest session whatever its mode or access, and names
 // are readable through ExportMap: a read-only client that localised under a mapping robot's
 // name chose what the robot resumed from (and could move its later experiences 2 km away).
