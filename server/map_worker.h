@@ -4,6 +4,7 @@
 #define RATSLAM_SERVER_MAP_WORKER_H_
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <deque>
 #include <functional>
@@ -56,6 +57,7 @@ struct WorkerSession {
 struct WorkerOptions {
   uint32_t max_frames_per_commit = 64;
   uint32_t checkpoint_every_frames = 200;  // for the map's LiveMap (MapRegistry opens it)
+  std::chrono::milliseconds save_states_every{1000};  // the same
   uint32_t max_image_pixels = 16777216;    // what a decoded image may hold (limits.max_image_pixels)
 };
 

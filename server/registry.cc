@@ -102,7 +102,8 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
   const size_t landmarks = (*map)->templates().size(), experiences = (*map)->graph().size(),
                links = (*map)->graph().links().size();
   absl::StatusOr<std::unique_ptr<storage::LiveMap>> live = storage::LiveMap::Open(
-      store_, name, std::move(*map), {.checkpoint_every_frames = options_.checkpoint_every_frames});
+      store_, name, std::move(*map),
+      {.checkpoint_every_frames = options_.checkpoint_every_frames, .save_states_every = options_.save_states_every});
   absl::StatusOr<std::shared_ptr<MapWorker>> worker =
       live.ok() ? MapWorker::Start(std::move(*live), options_, watch_hub_ ? watch_hub_->For(name) : nullptr)
                 : live.status();

@@ -30,6 +30,7 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
       tokens(std::move(access_tokens)),
       registry(*store,
                WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames(),
+                             std::chrono::milliseconds(config.store().state_save_interval_ms()),
                              config.limits().max_image_pixels()},
                std::chrono::seconds(config.limits().idle_unload_s()), config.limits(), &watch_hub),
       scratch(std::move(scratch_dir)),

@@ -69,26 +69,42 @@ absl::Status LiveMap::Step(LiveSession& session, const Frame& frame, FrameResult
   RATSLAM_RETURN_IF_ERROR(engine_->Step(*map_, session.agent, frame, result));
   writer_->Record(session.id, number, *result);
   ++frames_since_checkpoint_;
+  ++frames_since_states_;
   return absl::OkStatus();
 }
 
 absl::Status LiveMap::Commit() { return writer_->Commit(*map_); }
 
 absl::Status LiveMap::CheckpointIfDue() {
-  if (frames_since_checkpoint_ < options_.checkpoint_every_frames) return absl::OkStatus();
-  absl::Status s = Checkpoint();
-  if (!s.ok()) frames_since_checkpoint_ = options_.checkpoint_every_frames / 2;
-  return s;
+  if (frames_since_checkpoint_ >= options_.checkpoint_every_frames) {
+    absl::Status s = Checkpoint();
+    if (!s.ok()) frames_since_checkpoint_ = options_.checkpoint_every_frames / 2;
+    return s;
+  }
+  if (frames_since_states_ == 0 || options_.save_states_every.count() == 0) return absl::OkStatus();
+  const auto now = std::chrono::steady_clock::now();
+  if (now - states_saved_ < options_.save_states_every) return absl::OkStatus();
+  CollectStates();
+  RATSLAM_RETURN_IF_ERROR(writer_->SaveStates(*map_, checkpoints_));
+  frames_since_states_ = 0;
+  states_saved_ = now;
+  return absl::OkStatus();
 }
 
-absl::Status LiveMap::Checkpoint() {
+void LiveMap::CollectStates() {
   states_.clear();
   checkpoints_.clear();
   states_.reserve(sessions_.size());
   for (const auto& session : sessions_) states_.push_back(AgentToState(session->agent));
   for (size_t i = 0; i < sessions_.size(); ++i) checkpoints_.push_back({sessions_[i]->id, &states_[i]});
+}
+
+absl::Status LiveMap::Checkpoint() {
+  CollectStates();
   RATSLAM_RETURN_IF_ERROR(writer_->Checkpoint(*map_, checkpoints_));
   frames_since_checkpoint_ = 0;
+  frames_since_states_ = 0;
+  states_saved_ = std::chrono::steady_clock::now();
   return absl::OkStatus();
 }
 

@@ -16,6 +16,7 @@
 #ifndef RATSLAM_STORAGE_LIVE_MAP_H_
 #define RATSLAM_STORAGE_LIVE_MAP_H_
 
+#include <chrono>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -43,6 +44,9 @@ class LiveMap {
   struct Options {
     // Mapped frames, all sessions together, between checkpoints (at least 1).
     uint32_t checkpoint_every_frames = 200;
+    // The sessions' agent states are saved at least this often while frames are mapped,
+    // between checkpoints (SaveStates); zero: at checkpoints only.
+    std::chrono::milliseconds save_states_every{1000};
   };
 
   // Takes over `map`, which must hold what the store holds for map `name` (LoadMap's, or a
@@ -80,8 +84,10 @@ class LiveMap {
   // written, and the next Commit retries all of it.
   absl::Status Commit();
   // Checkpoints when `checkpoint_every_frames` mapped frames have passed since the last
-  // checkpoint. The frames are committed either way; after a failure the next try comes
-  // after half as many frames.
+  // checkpoint; else, when frames were mapped and `save_states_every` has passed since the
+  // agent states were last saved, saves them (with the frames, not the poses). The frames
+  // are committed either way; after a failed checkpoint the next try comes after half as
+  // many frames.
   absl::Status CheckpointIfDue();
   // Commit, plus the poses that moved and every attached session's agent state.
   absl::Status Checkpoint();
@@ -96,6 +102,9 @@ class LiveMap {
   LiveMap(MapStore& store, std::string name, std::unique_ptr<Map> map, std::unique_ptr<Engine> engine,
           std::unique_ptr<MapWriter> writer, const Options& options);
 
+  // Every attached session's agent state into states_ and checkpoints_.
+  void CollectStates();
+
   MapStore& store_;
   const std::string name_;
   const Options options_;
@@ -104,6 +113,8 @@ class LiveMap {
   std::unique_ptr<MapWriter> writer_;
   std::vector<std::unique_ptr<LiveSession>> sessions_;
   uint64_t frames_since_checkpoint_ = 0;
+  uint64_t frames_since_states_ = 0;  // saved by a checkpoint or SaveStates
+  std::chrono::steady_clock::time_point states_saved_ = std::chrono::steady_clock::now();
   // Reused by every checkpoint.
   std::vector<v1::AgentState> states_;
   std::vector<SessionCheckpoint> checkpoints_;

@@ -125,6 +125,9 @@ class MapWriter {
   // Commit, plus the experience poses that moved since they were last written and the
   // given sessions' agent states, in one transaction.
   virtual absl::Status Checkpoint(const Map& map, std::span<const SessionCheckpoint> sessions) = 0;
+  // Commit, plus the given sessions' agent states (no poses), in one transaction: what a
+  // resume needs, at the cost of a few rows.
+  virtual absl::Status SaveStates(const Map& map, std::span<const SessionCheckpoint> sessions) = 0;
 };
 
 class MapStore {

@@ -49,6 +49,7 @@ class MemoryMapWriter final : public MapWriter {
   void Record(uint32_t, uint64_t, const FrameResult&) override {}
   absl::Status Commit(const Map& map) override;
   absl::Status Checkpoint(const Map& map, std::span<const SessionCheckpoint> sessions) override;
+  absl::Status SaveStates(const Map& map, std::span<const SessionCheckpoint> sessions) override;
 
  private:
   MemoryMapStore& store_;
@@ -310,6 +311,10 @@ absl::Status MemoryMapWriter::Commit(const Map& map) { return store_.Write(name_
 
 absl::Status MemoryMapWriter::Checkpoint(const Map& map, std::span<const SessionCheckpoint> sessions) {
   return store_.Write(name_, map, sessions, true);
+}
+
+absl::Status MemoryMapWriter::SaveStates(const Map& map, std::span<const SessionCheckpoint> sessions) {
+  return store_.Write(name_, map, sessions, false);
 }
 
 }  // namespace

@@ -360,6 +360,9 @@ class PostgresMapWriter final : public MapWriter {
   absl::Status Checkpoint(const Map& map, std::span<const SessionCheckpoint> sessions) override {
     return Write(map, sessions, true);
   }
+  absl::Status SaveStates(const Map& map, std::span<const SessionCheckpoint> sessions) override {
+    return Write(map, sessions, false);
+  }
 
  private:
   absl::Status Write(const Map& map, std::span<const SessionCheckpoint> sessions, bool poses);

@@ -572,6 +572,9 @@ absl::Status ValidateStoreOptions(const StoreOptions& options) {
   if (options.cache_size_kib() < 64 || options.cache_size_kib() > (16u << 20)) {
     return absl::InvalidArgumentError("store.cache_size_kib must be in [64, 16777216]");
   }
+  if (options.state_save_interval_ms() > 3600000) {
+    return absl::InvalidArgumentError("store.state_save_interval_ms must be at most 3600000 (an hour)");
+  }
   if (options.busy_timeout_ms() > 600000) {
     return absl::InvalidArgumentError("store.busy_timeout_ms must be at most 600000 (10 minutes)");
   }

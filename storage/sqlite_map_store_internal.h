@@ -46,6 +46,7 @@ class SqliteMapWriter final : public MapWriter {
   void Record(uint32_t session_id, uint64_t frame, const FrameResult& result) override;
   absl::Status Commit(const Map& map) override;
   absl::Status Checkpoint(const Map& map, std::span<const SessionCheckpoint> sessions) override;
+  absl::Status SaveStates(const Map& map, std::span<const SessionCheckpoint> sessions) override;
 
  private:
   // One transaction: new elements; with `poses`, moved and solved poses and the adaptive

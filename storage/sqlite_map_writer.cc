@@ -23,6 +23,10 @@ absl::Status SqliteMapWriter::Checkpoint(const Map& map, std::span<const Session
   return Write(map, sessions, true);
 }
 
+absl::Status SqliteMapWriter::SaveStates(const Map& map, std::span<const SessionCheckpoint> sessions) {
+  return Write(map, sessions, false);
+}
+
 absl::Status SqliteMapWriter::Write(const Map& map, std::span<const SessionCheckpoint> sessions, bool poses) {
   RATSLAM_RETURN_IF_ERROR(delta_.Plan(map, poses));
   if (!delta_.changes_map() && sessions.empty()) return absl::OkStatus();

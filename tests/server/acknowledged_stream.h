@@ -4,6 +4,7 @@
 #define RATSLAM_TESTS_SERVER_ACKNOWLEDGED_STREAM_H_
 
 #include <algorithm>
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <optional>
@@ -30,10 +31,12 @@ struct Acknowledged {
 
 // Streams `laps` laps of the loop from frame `first` until the stream breaks (a kill) or
 // the laps end; with `resume`, the session continues the client's last saved state.
-// `on_reply`, when given, sees the number of replies so far after each.
+// `on_reply`, when given, sees the number of replies so far after each; `pace`, when not
+// zero, is the time between frames, as a camera sends them.
 inline Acknowledged Stream(const std::string& address, const std::string& map, const std::string& client_name,
                            size_t first, int laps, bool resume = false,
-                           const std::function<void(size_t)>& on_reply = nullptr) {
+                           const std::function<void(size_t)>& on_reply = nullptr,
+                           std::chrono::milliseconds pace = std::chrono::milliseconds(0)) {
   const auto& frames = storage::testing::LoopFrames();
   Acknowledged acked;
   auto client = client::MapClient::Connect(address, {});
@@ -64,6 +67,7 @@ inline Acknowledged Stream(const std::string& address, const std::string& map, c
           lap = laps;
           break;
         }
+        if (pace.count() > 0) std::this_thread::sleep_for(pace);
       }
     }
     (*session)->CloseSend();

@@ -11,6 +11,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <functional>
@@ -58,7 +59,7 @@ class FailoverTest : public storage::testing::TempDirTest {
 
   // A new database with the maps named (by default "loop"), and a server config on it.
   std::string NewDatabase(const std::string& config_name, uint32_t lease_ms = kLeaseMs,
-                          const std::vector<std::string>& maps = {"loop"}) {
+                          const std::vector<std::string>& maps = {"loop"}, uint32_t checkpoint_every_frames = 50) {
     postgresql_ = storage::testing::NewPostgresDatabase();
     postgresql_.set_writer_lease_ms(lease_ms);
     auto store = storage::OpenPostgresMapStore(postgresql_);
@@ -67,7 +68,8 @@ class FailoverTest : public storage::testing::TempDirTest {
       for (const std::string& map : maps) EXPECT_THAT((*store)->CreateMap(map, LoopOptions()), IsOk());
     }
     const std::string config = Path(config_name);
-    std::ofstream(config) << "store { checkpoint_every_frames: 50 postgresql { uri: \"" << postgresql_.uri()
+    std::ofstream(config) << "store { checkpoint_every_frames: " << checkpoint_every_frames
+                          << " postgresql { uri: \"" << postgresql_.uri()
                           << "\" writer_lease_ms: " << lease_ms << " } }\n";
     return config;
   }
@@ -165,6 +167,57 @@ TEST_F(FailoverTest, AKilledWritersMapPassesToAnotherServerWithNothingReportedLo
     EXPECT_FALSE((*sessions)[0].closed_cleanly);
     EXPECT_TRUE((*sessions)[0].ended_at.has_value());
     EXPECT_TRUE((*sessions)[1].closed_cleanly);
+    b->Kill();
+    if (HasFatalFailure()) return;
+  }
+}
+
+// In 4 of 5 trials the writer died before its robot's first checkpoint (every 200 frames),
+// and the robot resumed elsewhere as a fresh agent at the origin; and between the dead
+// writer's registration expiring and its lease running out, a resume was answered
+// FAILED_PRECONDITION, which a client that retries UNAVAILABLE (as docs/scale-out.md says)
+// gave up on. The agent state is saved every second now (store.state_save_interval_ms),
+// and the wait is UNAVAILABLE throughout.
+TEST_F(FailoverTest, AResumedRobotContinuesFromASecondAgoAndTheWaitIsUnavailable) {
+  constexpr auto kPace = std::chrono::milliseconds(50);  // a camera at 20 frames a second
+  for (size_t trial = 0; trial < 3; ++trial) {
+    SCOPED_TRACE(absl::StrCat("trial ", trial));
+    const size_t kill_at = 40 + 15 * trial;  // 2 to 3.5 s in: long before the first checkpoint
+    const std::string config = NewDatabase(absl::StrCat("fresh", trial, ".pbtxt"), kLeaseMs, {"loop"}, 200);
+    std::optional<ServerProcess> a = StartServer(config, absl::StrCat("fa", trial));
+    std::optional<ServerProcess> b = StartServer(config, absl::StrCat("fb", trial));
+    ASSERT_TRUE(a.has_value() && b.has_value());
+    const Acknowledged on_a = Stream(
+        a->address(), "loop", "robot", 0, 1, false, [&](size_t replies) {
+          if (replies == kill_at) a->Kill();
+        },
+        kPace);
+    ASSERT_GE(on_a.replies, kill_at);
+
+    // What the dead server left to resume from: at most about a second (20 frames) old.
+    absl::StatusOr<std::vector<storage::SessionInfo>> sessions = Store()->ListSessions("loop");
+    ASSERT_THAT(sessions, IsOk());
+    ASSERT_EQ(sessions->size(), 1u);
+    EXPECT_TRUE((*sessions)[0].has_agent_state) << "nothing saved to resume from";
+    EXPECT_GE((*sessions)[0].frames + 30, kill_at) << "the saved state is " << kill_at - (*sessions)[0].frames
+                                                   << " frames old";
+
+    // Until the lease passes, every try is UNAVAILABLE; then the session resumes.
+    Acknowledged on_b;
+    int refusals = 0;
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (std::chrono::steady_clock::now() < deadline) {
+      on_b = Stream(b->address(), "loop", "robot", kill_at, 1, true);
+      if (on_b.opened) break;
+      ++refusals;
+      EXPECT_EQ(on_b.finished.code(), absl::StatusCode::kUnavailable) << on_b.finished;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    std::printf("trial %zu: killed at frame %zu, state saved at frame %llu, %d tries refused UNAVAILABLE\n", trial,
+                kill_at, static_cast<unsigned long long>((*sessions)[0].frames), refusals);
+    ASSERT_TRUE(on_b.opened) << on_b.finished;
+    EXPECT_THAT(on_b.finished, IsOk());
+    EXPECT_EQ(on_b.resumed_from, std::optional<uint32_t>(1));
     b->Kill();
     if (HasFatalFailure()) return;
   }

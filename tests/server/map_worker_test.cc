@@ -95,6 +95,7 @@ TEST(MapWorkerTest, AnswersEachFrameWithTheEnginesResultOnlyOnceTheStoreHasIt) {
   WorkerOptions options;
   options.max_frames_per_commit = 8;
   options.checkpoint_every_frames = 100;
+  options.save_states_every = std::chrono::milliseconds(0);  // as the reference below
   Worker w(options);
   auto sink = std::make_shared<RecordingSink>(*w.store);
   std::shared_ptr<WorkerSession> session = w.Attach(sink);

@@ -2,6 +2,9 @@
 // their cadence, sessions attached and ended with their state saved.
 #include "storage/live_map.h"
 
+#include <chrono>
+#include <thread>
+
 #include "core/agent.h"
 #include "gtest/gtest.h"
 #include "tests/storage/store_test_util.h"
@@ -44,6 +47,33 @@ class LiveMapTest : public testing::TempDirTest, public ::testing::WithParamInte
 
   std::unique_ptr<MapStore> store_;
 };
+
+// Between checkpoints, the agent states are saved with the frames' commit once
+// save_states_every has passed: a resume after a crash continues from about then, not from
+// the last checkpoint (here, from nowhere: none came).
+TEST_P(LiveMapTest, AgentStatesAreSavedOnTheClockBetweenCheckpoints) {
+  for (const auto every : {std::chrono::milliseconds(0), std::chrono::milliseconds(1)}) {
+    SCOPED_TRACE(every.count());
+    absl::StatusOr<std::unique_ptr<LiveMap>> live =
+        LiveMap::Load(*store_, "loop", {.checkpoint_every_frames = 1000, .save_states_every = every});
+    ASSERT_THAT(live, IsOk());
+    absl::StatusOr<LiveSession*> session = (*live)->OpenSession("robot", SessionMode::kMapping, false);
+    ASSERT_THAT(session, IsOk());
+    const uint32_t id = (*session)->id;
+    for (size_t i = 0; i < 30; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      ASSERT_TRUE(MapFrames(**live, **session, LoopFrames(), i, i + 1, nullptr).ok());
+    }
+    const SessionInfo saved = Session(id);
+    EXPECT_EQ(saved.has_agent_state, every.count() > 0);
+    EXPECT_EQ(saved.frames, every.count() > 0 ? 30u : 0u);
+    // The poses wait for the checkpoint; the frames' elements do not.
+    absl::StatusOr<std::unique_ptr<Map>> stored = store_->LoadMap("loop");
+    ASSERT_THAT(stored, IsOk());
+    EXPECT_EQ((*stored)->graph().size(), (*live)->map().graph().size());
+    ASSERT_THAT((*live)->End(*session, true), IsOk());
+  }
+}
 
 TEST_P(LiveMapTest, CheckpointsAtItsCadenceAndEndsWithTheStateSavedAndThePosesSolved) {
   std::unique_ptr<LiveMap> live = Open(50);

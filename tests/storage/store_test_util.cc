@@ -3,6 +3,7 @@
 #include <sqlite3.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -172,8 +173,8 @@ absl::Status MapFrames(LiveMap& live, LiveSession& session, const std::vector<St
 }
 
 LiveMap::Options CheckpointEvery(size_t frames) {
-  return {.checkpoint_every_frames =
-              frames == 0 ? std::numeric_limits<uint32_t>::max() : static_cast<uint32_t>(frames)};
+  return {.checkpoint_every_frames = frames == 0 ? std::numeric_limits<uint32_t>::max() : static_cast<uint32_t>(frames),
+          .save_states_every = std::chrono::milliseconds(0)};
 }
 
 void RawSql(const std::string& path, const std::string& sql) {

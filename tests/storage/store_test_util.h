@@ -76,7 +76,8 @@ struct Outcome {
 // checkpointing as `live` is set to. Appends each frame's outcome to `outcomes` when given.
 absl::Status MapFrames(LiveMap& live, LiveSession& session, const std::vector<StoredFrame>& frames, size_t begin,
                        size_t end, std::vector<Outcome>* outcomes);
-// LiveMap::Options checkpointing every `frames` mapped frames (0: only when asked).
+// LiveMap::Options checkpointing every `frames` mapped frames (0: only when asked), and
+// saving agent states at checkpoints only, whatever the clock says.
 LiveMap::Options CheckpointEvery(size_t frames);
 
 // Runs SQL on a file directly (bypassing the store), failing the test on error.
