@@ -124,7 +124,7 @@ void BM_StoreCommitFrame(benchmark::State& state) {
   store.reset();
   RemoveDatabase(path);
 }
-BENCHMARK(BM_StoreCommitFrame)->Args({0, 1})->Args({1, 1})->Args({0, 16})->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK(BM_StoreCommitFrame)->Args({0, 1})->Args({1, 1})->Args({0, 16})->Args({1, 16})->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 // The same on the PostgreSQL store, over TCP to the database that
 // RATSLAM_BENCH_POSTGRES_URI names (scripts/scale-out-bench.sh starts one); skipped

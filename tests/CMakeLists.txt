@@ -64,6 +64,7 @@ ratslam_test(storage_tests
   storage/live_map_test.cc
   storage/map_store_contract_test.cc
   storage/postgres_map_store_test.cc
+  storage/power_cut_test.cc
   storage/resume_test.cc
   storage/sqlite_map_store_test.cc
 )
