@@ -7,7 +7,6 @@
 #include <algorithm>
 #include <array>
 #include <chrono>
-#include <deque>
 #include <optional>
 #include <thread>
 #include <utility>
@@ -267,88 +266,111 @@ std::optional<Target> ParseTarget(absl::string_view target) {
   return parsed;
 }
 
-// A WatchMap call read on a thread of its own. It reads one event at a time: the next
-// only once the connection took the last (Take), so that gRPC's flow control holds the
-// server back while the browser is slow, and the server coalesces what comes meanwhile
-// or drops it for a resync, as for any slow watcher. `wake` is called (on the reader's
-// thread) whenever Take has something new.
-class EventStream {
+// A WatchMap call on gRPC's callback API (no thread of its own). It reads one event at a
+// time: the next only once the connection took the last (Take), so that gRPC's flow
+// control holds the server back while the browser is slow, and the server coalesces what
+// comes meanwhile or drops it for a resync, as for any slow watcher. `wake` is called (on a
+// gRPC thread) whenever Take has something new. A hold keeps gRPC from finishing the call
+// while Take may still start a read; it goes with the last read (a failed one, or any
+// after Cancel). The stream keeps itself alive until gRPC is done with the call.
+class EventStream final : public grpc::ClientReadReactor<v1::MapEvent> {
  public:
   struct Item {
     enum Kind { kNone, kEvent, kEnd } kind = kNone;
-    std::string json;      // kEvent
-    grpc::Status status;   // kEnd
+    std::string json;     // kEvent
+    grpc::Status status;  // kEnd
   };
 
-  EventStream(std::unique_ptr<v1::MapService::Stub> stub, std::unique_ptr<grpc::ClientContext> context,
-              const std::string& map, std::function<void()> wake)
-      : stub_(std::move(stub)), context_(std::move(context)), wake_(std::move(wake)) {
-    v1::WatchMapRequest request;
-    request.set_map(map);
-    reader_ = stub_->WatchMap(context_.get(), request);
-    thread_ = std::thread([this] { Read(); });
+  static std::shared_ptr<EventStream> Start(std::unique_ptr<v1::MapService::Stub> stub,
+                                            std::unique_ptr<grpc::ClientContext> context, const std::string& map,
+                                            std::function<void()> wake) {
+    std::shared_ptr<EventStream> stream(new EventStream(std::move(stub), std::move(context), std::move(wake)));
+    stream->self_ = stream;
+    stream->request_.set_map(map);
+    stream->stub_->async()->WatchMap(stream->context_.get(), &stream->request_, stream.get());
+    stream->AddHold();
+    {
+      MutexLock lock(&stream->mu_);
+      stream->reading_ = true;
+    }
+    stream->StartRead(&stream->event_);
+    stream->StartCall();
+    return stream;
   }
-  ~EventStream() {
+
+  // Ends the call; Take starts no read after it.
+  void Cancel() {
+    bool release = false;
     {
       MutexLock lock(&mu_);
-      stopping_ = true;
-      cv_.SignalAll();
+      cancelled_ = true;
+      release = !reading_ && !released_;
+      released_ = released_ || release;
     }
     context_->TryCancel();
-    thread_.join();
+    if (release) RemoveHold();
   }
 
   Item Take() {
-    MutexLock lock(&mu_);
-    if (!events_.empty()) {
-      Item item{Item::kEvent, std::move(events_.front()), {}};
-      events_.pop_front();
-      cv_.SignalAll();  // the reader may read the next
-      return item;
-    }
-    if (ended_ && !end_taken_) {
-      end_taken_ = true;
-      return Item{Item::kEnd, {}, status_};
-    }
-    return {};
-  }
-
- private:
-  void Read() {
-    v1::MapEvent event;
-    for (;;) {
-      {
-        MutexLock lock(&mu_);
-        while (!events_.empty() && !stopping_) cv_.Wait(&mu_);
-        if (stopping_) break;
-      }
-      if (!reader_->Read(&event)) break;
-      std::string json = ToJson(event);
-      {
-        MutexLock lock(&mu_);
-        events_.push_back(std::move(json));
-      }
-      wake_();
-    }
-    grpc::Status status = reader_->Finish();
+    Item item;
+    bool read = false;
     {
       MutexLock lock(&mu_);
-      status_ = std::move(status);
+      if (pending_) {
+        item = Item{Item::kEvent, *std::move(pending_), {}};
+        pending_.reset();
+        read = !cancelled_;
+        reading_ = read;
+      } else if (ended_ && !end_taken_) {
+        end_taken_ = true;
+        return Item{Item::kEnd, {}, status_};
+      } else {
+        return {};
+      }
+    }
+    if (read) StartRead(&event_);  // the next, now that this one is taken
+    return item;
+  }
+
+  void OnReadDone(bool ok) override {
+    std::string json = ok ? ToJson(event_) : std::string();
+    bool release = false;
+    {
+      MutexLock lock(&mu_);
+      reading_ = false;
+      if (ok) pending_ = std::move(json);
+      release = (!ok || cancelled_) && !released_;
+      released_ = released_ || release;
+    }
+    if (release) RemoveHold();  // OnDone may follow at once
+    if (ok) wake_();
+  }
+  void OnDone(const grpc::Status& status) override {
+    {
+      MutexLock lock(&mu_);
+      status_ = status;
       ended_ = true;
     }
     wake_();
+    std::shared_ptr<EventStream> self = std::move(self_);  // may be the last reference: nothing after
   }
+
+ private:
+  EventStream(std::unique_ptr<v1::MapService::Stub> stub, std::unique_ptr<grpc::ClientContext> context,
+              std::function<void()> wake)
+      : stub_(std::move(stub)), context_(std::move(context)), wake_(std::move(wake)) {}
 
   std::unique_ptr<v1::MapService::Stub> stub_;
   std::unique_ptr<grpc::ClientContext> context_;
-  std::unique_ptr<grpc::ClientReader<v1::MapEvent>> reader_;
+  v1::WatchMapRequest request_;
+  v1::MapEvent event_;  // gRPC's while a read is in flight
   const std::function<void()> wake_;
-  std::thread thread_;
+  std::shared_ptr<EventStream> self_;  // until OnDone
   Mutex mu_;
-  CondVar cv_;
-  // At most one event, waiting for the connection (see Read).
-  std::deque<std::string> events_ ABSL_GUARDED_BY(mu_);
-  bool stopping_ ABSL_GUARDED_BY(mu_) = false;
+  std::optional<std::string> pending_ ABSL_GUARDED_BY(mu_);  // one event at most, for the connection
+  bool reading_ ABSL_GUARDED_BY(mu_) = false;
+  bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
+  bool released_ ABSL_GUARDED_BY(mu_) = false;  // the hold
   bool ended_ ABSL_GUARDED_BY(mu_) = false;
   bool end_taken_ ABSL_GUARDED_BY(mu_) = false;
   grpc::Status status_ ABSL_GUARDED_BY(mu_);
@@ -366,7 +388,10 @@ class ConnectionBase {
 class HttpGateway::Impl : public std::enable_shared_from_this<HttpGateway::Impl> {
  public:
   Impl(const v1::ServerConfig& config, std::function<std::shared_ptr<grpc::Channel>()> channel)
-      : limits_(config.limits()), channel_(std::move(channel)), acceptor_(io_), retry_(io_) {}
+      : limits_(config.limits()),
+        channel_(std::move(channel)),
+        acceptor_(net::make_strand(io_)),
+        retry_(acceptor_.get_executor()) {}
 
   absl::Status Listen(const v1::ServerConfig& config);
   void Run();
@@ -400,13 +425,17 @@ class HttpGateway::Impl : public std::enable_shared_from_this<HttpGateway::Impl>
   bool loopback_only() const { return loopback_only_; }
   net::thread_pool& calls() { return calls_; }
   std::shared_ptr<grpc::Channel> channel() const { return channel_(); }
-  void Register(const std::shared_ptr<ConnectionBase>& connection) {
+  // False once Stop has begun: the connection is to close at once.
+  bool Register(const std::shared_ptr<ConnectionBase>& connection) {
     MutexLock lock(&mu_);
+    if (stopping_) return false;
     live_[connection.get()] = connection;
+    return true;
   }
   void Unregister(ConnectionBase* connection) {
     MutexLock lock(&mu_);
     live_.erase(connection);
+    if (live_.empty()) all_closed_.SignalAll();
   }
 
  private:
@@ -420,7 +449,7 @@ class HttpGateway::Impl : public std::enable_shared_from_this<HttpGateway::Impl>
   const std::function<std::shared_ptr<grpc::Channel>()> channel_;
   net::io_context io_;
   std::optional<net::ssl::context> tls_;
-  tcp::acceptor acceptor_;
+  tcp::acceptor acceptor_;   // on a strand of its own, with retry_
   net::steady_timer retry_;  // accept again after the system refused one
   std::chrono::steady_clock::time_point refusal_logged_{};
   std::optional<net::executor_work_guard<net::io_context::executor_type>> work_;
@@ -432,6 +461,7 @@ class HttpGateway::Impl : public std::enable_shared_from_this<HttpGateway::Impl>
   std::atomic<bool> stopping_{false};
 
   Mutex mu_;
+  CondVar all_closed_;
   uint32_t open_ ABSL_GUARDED_BY(mu_) = 0;
   absl::flat_hash_map<std::string, uint32_t> per_host_ ABSL_GUARDED_BY(mu_);
   absl::flat_hash_map<ConnectionBase*, std::weak_ptr<ConnectionBase>> live_ ABSL_GUARDED_BY(mu_);
@@ -447,18 +477,24 @@ template <class Stream>
 class Connection final : public ConnectionBase, public std::enable_shared_from_this<Connection<Stream>> {
  public:
   static constexpr bool kTls = !std::is_same_v<Stream, beast::tcp_stream>;
+  // Header fields of a request at most: parsed fields cost many times their bytes.
+  static constexpr size_t kMaxFields = 100;
 
   Connection(HttpGateway::Impl& gateway, HttpGateway::Impl::Ticket ticket, Stream stream)
       : gateway_(gateway),
         ticket_(std::move(ticket)),
         stream_(std::move(stream)),
         buffer_(kReadBufferBytes),
-        keepalive_(stream_.get_executor()) {}
+        keepalive_(stream_.get_executor()),
+        write_timer_(stream_.get_executor()) {}
   ~Connection() override { gateway_.Unregister(this); }
 
   void Run() {
-    gateway_.Register(this->shared_from_this());
-    net::dispatch(stream_.get_executor(), [self = this->shared_from_this()] { self->Begin(); });
+    const bool registered = gateway_.Register(this->shared_from_this());
+    net::dispatch(stream_.get_executor(), [self = this->shared_from_this(), registered] {
+      if (!registered) return self->CloseNow();  // the gateway is stopping
+      self->Begin();
+    });
   }
 
   void Close() override {
@@ -468,13 +504,20 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
  private:
   using Self = Connection<Stream>;
 
+  // What is kept of a request once its header is read: the parser and its fields go at
+  // once, whatever the call or the stream that follows holds on to.
+  struct Request {
+    std::string target, host, authorization;
+  };
+
   void Begin() {
+    // The first request's time includes the TLS handshake.
+    deadline_ = std::chrono::steady_clock::now() + RequestTimeout();
     if constexpr (kTls) {
-      // The handshake is part of the first request's time.
-      Lowest().expires_after(RequestTimeout());
+      Lowest().expires_at(deadline_);
       stream_.async_handshake(net::ssl::stream_base::server,
                               [self = this->shared_from_this()](const beast::error_code& ec) {
-                                if (ec) return self->CloseNow();
+                                if (ec || self->closed_) return self->CloseNow();
                                 self->ReadRequest();
                               });
     } else {
@@ -488,14 +531,15 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   }
   std::chrono::seconds WriteTimeout() const { return std::chrono::seconds(gateway_.limits().http_write_timeout_s()); }
 
-  // The next request: whole, headers included, within the request timeout from now, be it
-  // sent at once or a byte at a time (a deadline per read would let a client that sends a
-  // byte now and then hold the connection for good).
+  // The next request: whole, headers included, by the deadline, be it sent at once or a
+  // byte at a time (a deadline per read would let a client that sends a byte now and then
+  // hold the connection for good). For the first, the deadline Begin set; for the next,
+  // the request timeout from the last answer.
   void ReadRequest() {
     parser_.emplace();
     parser_->header_limit(HttpGateway::kMaxHeaderBytes);
     parser_->body_limit(0);
-    Lowest().expires_after(RequestTimeout());
+    Lowest().expires_at(deadline_);
     http::async_read_header(stream_, buffer_, *parser_,
                             [self = this->shared_from_this()](const beast::error_code& ec, size_t) {
                               self->OnHeader(ec);
@@ -503,14 +547,11 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   }
 
   void OnHeader(const beast::error_code& ec) {
-    if (ec == http::error::header_limit || ec == http::error::buffer_overflow) {
-      return WriteAndClose(ErrorResponse(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                                         absl::StrCat("the request's headers pass ", HttpGateway::kMaxHeaderBytes,
-                                                      " bytes")),
-                           http::status::request_header_fields_too_large);
-    }
+    if (closed_) return;
+    if (ec == http::error::header_limit || ec == http::error::buffer_overflow) return RefuseHeaders();
     if (ec == http::error::body_limit) return RefuseBody();
     if (ec) {
+      parser_.reset();
       // A request the parser refuses gets an answer; a client gone, or too slow, none.
       if (ec.category() == beast::error_code(http::error::end_of_stream).category() &&
           ec != http::error::end_of_stream && ec != http::error::partial_message) {
@@ -521,7 +562,9 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
     }
     const http::request<http::empty_body>& req = parser_->get();
     keep_alive_ = req.keep_alive();
+    if (static_cast<size_t>(std::distance(req.begin(), req.end())) > kMaxFields) return RefuseHeaders();
     if (req.method() != http::verb::get) {
+      parser_.reset();
       auto res = ErrorResponse(grpc::StatusCode::UNIMPLEMENTED, "the viewer's API takes GET requests only");
       res->result(http::status::method_not_allowed);
       res->set(http::field::allow, "GET");
@@ -530,31 +573,42 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
     // Nothing is read of a body: a GET has none, and a client that sends one is stopped
     // here, not read to the end. (One with a length is stopped by the parser's limit.)
     if (parser_->chunked()) return RefuseBody();
-    Route(req);
+    Request request;
+    request.target.assign(req.target().data(), req.target().size());
+    const auto host = req[http::field::host];
+    request.host.assign(host.data(), host.size());
+    const auto authorization = req[http::field::authorization];
+    request.authorization.assign(authorization.data(), authorization.size());
+    parser_.reset();
+    Route(request);
+  }
+  void RefuseHeaders() {
+    parser_.reset();
+    WriteAndClose(ErrorResponse(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                                absl::StrCat("the request's headers pass ", HttpGateway::kMaxHeaderBytes,
+                                             " bytes or ", kMaxFields, " fields")),
+                  http::status::request_header_fields_too_large);
   }
   void RefuseBody() {
+    parser_.reset();
     auto res = ErrorResponse(grpc::StatusCode::INVALID_ARGUMENT, "the viewer's API takes GET requests without a body");
     res->result(http::status::payload_too_large);
     WriteAndClose(std::move(res));
   }
 
-  void Route(const http::request<http::empty_body>& req) {
+  void Route(const Request& req) {
     // DNS rebinding: a web page the operator opens elsewhere may point a name of its own at
     // 127.0.0.1 and read a local viewer with the browser's help; only the Host header
     // tells. So a viewer that listens on this machine alone answers only requests
     // addressed to a loopback name. (One on the network has a token for that.)
-    if (gateway_.loopback_only()) {
-      const auto host = req[http::field::host];
-      if (!IsLoopbackHost(HostOf(absl::string_view(host.data(), host.size())))) {
-        return Write(ErrorResponse(grpc::StatusCode::PERMISSION_DENIED,
-                                   "this viewer listens on this machine only: open it as localhost or 127.0.0.1 (a "
-                                   "request for another host name is how DNS rebinding reaches a local server)"));
-      }
+    if (gateway_.loopback_only() && !IsLoopbackHost(HostOf(req.host))) {
+      return Write(ErrorResponse(grpc::StatusCode::PERMISSION_DENIED,
+                                 "this viewer listens on this machine only: open it as localhost or 127.0.0.1 (a "
+                                 "request for another host name is how DNS rebinding reaches a local server)"));
     }
-    const absl::string_view raw(req.target().data(), req.target().size());
-    std::optional<Target> target = ParseTarget(raw);
+    std::optional<Target> target = ParseTarget(req.target);
     if (!target) return Write(ErrorResponse(grpc::StatusCode::INVALID_ARGUMENT, "a malformed request target"));
-    const std::string path(raw.substr(0, raw.find('?')));
+    const std::string path = req.target.substr(0, req.target.find('?'));
     for (const ViewerAsset& asset : ViewerAssets()) {
       if (path == asset.path) return Write(MakeResponse(200, asset.content_type, std::string(asset.body)));
     }
@@ -564,8 +618,7 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
     }
 
     Call call;
-    const auto authorization = req[http::field::authorization];
-    call.authorization.assign(authorization.data(), authorization.size());
+    call.authorization = req.authorization;
     call.host = ticket_.host();
     call.params = std::move(target->params);
     if (!PrintableAscii(call.authorization)) {
@@ -681,15 +734,22 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   }
 
   void Write(std::shared_ptr<Response> res) {
+    if (closed_) return;
     res->keep_alive(keep_alive_);
     response_ = std::move(res);
     Lowest().expires_after(WriteTimeout());
     http::async_write(stream_, *response_, [self = this->shared_from_this()](const beast::error_code& ec, size_t) {
       self->response_.reset();
-      if (ec) return self->CloseNow();
+      if (ec || self->closed_) return self->CloseNow();
       if (!self->keep_alive_) return self->Linger();
+      self->deadline_ = std::chrono::steady_clock::now() + self->RequestTimeout();
       self->ReadRequest();
     });
+  }
+  void WriteAndClose(std::shared_ptr<Response> res, std::optional<http::status> status = std::nullopt) {
+    if (status) res->result(*status);
+    keep_alive_ = false;
+    Write(std::move(res));
   }
 
   // After a last answer the sending side is shut, and what the client still sends is read
@@ -704,42 +764,25 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   void LingerRead(size_t dropped) {
     Lowest().async_read_some(net::buffer(discard_), [self = this->shared_from_this(), dropped](
                                                         const beast::error_code& ec, size_t n) {
-      if (ec || dropped + n > (1u << 20)) return self->CloseNow();
+      if (ec || self->closed_ || dropped + n > (1u << 20)) return self->CloseNow();
       self->LingerRead(dropped + n);
     });
   }
-  void WriteAndClose(std::shared_ptr<Response> res, std::optional<http::status> status = std::nullopt) {
-    if (status) res->result(*status);
-    keep_alive_ = false;
-    Write(std::move(res));
-  }
 
   // ---------------------------------------------------------------- the event stream
-  // The watch starts on a call thread (opening it may block); its first item decides the
-  // answer: a refusal (no such map, a bad token, every watcher place taken) is an HTTP
-  // error, an event opens the stream.
+  // The watch's first item decides the answer: a refusal (no such map, a bad token, every
+  // watcher place taken) is an HTTP error, an event opens the stream.
   void Watch(Call call) {
-    net::post(gateway_.calls(), [self = this->shared_from_this(), call = std::move(call)] {
-      std::unique_ptr<grpc::ClientContext> context;
-      std::unique_ptr<v1::MapService::Stub> stub = call.Stub(self->gateway_.channel(), &context, false);
-      if (stub == nullptr) {
-        net::post(self->stream_.get_executor(),
-                  [self] { self->Write(ErrorResponse(grpc::StatusCode::UNAVAILABLE, kUnavailable)); });
-        return;
+    std::unique_ptr<grpc::ClientContext> context;
+    std::unique_ptr<v1::MapService::Stub> stub = call.Stub(gateway_.channel(), &context, false);
+    if (stub == nullptr) return Write(ErrorResponse(grpc::StatusCode::UNAVAILABLE, kUnavailable));
+    std::weak_ptr<Self> weak = this->shared_from_this();
+    events_ = EventStream::Start(std::move(stub), std::move(context), call.map, [weak] {
+      if (std::shared_ptr<Self> connection = weak.lock()) {
+        net::post(connection->stream_.get_executor(), [connection] { connection->Pump(); });
       }
-      std::weak_ptr<Self> weak = self;
-      auto events = std::make_shared<EventStream>(std::move(stub), std::move(context), call.map, [weak] {
-        if (std::shared_ptr<Self> connection = weak.lock()) {
-          net::post(connection->stream_.get_executor(), [connection] { connection->Pump(); });
-        }
-      });
-      net::post(self->stream_.get_executor(), [self, events = std::move(events)]() mutable {
-        if (self->closed_) return;  // the events go with the last reference, on this thread
-        self->events_ = std::move(events);
-        self->ArmKeepAlive();
-        self->Pump();
-      });
     });
+    ArmKeepAlive();
   }
 
   // Sends what the watch has, one write at a time.
@@ -754,8 +797,7 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
       case EventStream::Item::kEnd:
         if (!streaming_) {
           // Refused before any event: an answer like any other, and the connection goes on.
-          keepalive_.cancel();
-          events_.reset();
+          EndWatch();
           return Write(ErrorResponse(item.status));
         }
         return Send(absl::StrCat("event: end\ndata: ", ErrorJson(item.status), "\n\n"), true);
@@ -763,18 +805,29 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   }
 
   // The timer holds the connection while it waits for the watch's first item (nothing
-  // else does then); the close cancels it.
+  // else does then). A timer already due when the watch ended, or another began, is told
+  // by its generation.
   void ArmKeepAlive() {
+    const uint64_t generation = ++keepalive_generation_;
     keepalive_.expires_after(kKeepAlive);
-    keepalive_.async_wait([self = this->shared_from_this()](const beast::error_code& ec) {
-      if (ec || self->closed_) return;
+    keepalive_.async_wait([self = this->shared_from_this(), generation](const beast::error_code& ec) {
+      if (ec || self->closed_ || generation != self->keepalive_generation_ || self->events_ == nullptr) return;
       if (!self->writing_) self->Send(": keep-alive\n\n", false);
       self->ArmKeepAlive();
     });
   }
 
+  // The watch is over: its call cancelled, its keep-alive stopped.
+  void EndWatch() {
+    ++keepalive_generation_;
+    keepalive_.cancel();
+    if (events_ != nullptr) events_->Cancel();
+    events_.reset();
+  }
+
   // Writes `chunk` as the stream's next, the response's header first; then the last
-  // chunk and the close when `last`.
+  // chunk and the close when `last`. While the stream runs, the socket's own timers are
+  // off (a read stays pending, WatchPeer) and each write has write_timer_.
   void Send(std::string chunk, bool last) {
     writing_ = true;
     chunk_ = std::move(chunk);
@@ -786,10 +839,11 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
       head_->chunked(true);
       head_->keep_alive(false);
       serializer_.emplace(*head_);
-      Lowest().expires_after(WriteTimeout());
+      Lowest().expires_never();
+      ArmWriteTimer();
       http::async_write_header(stream_, *serializer_,
                                [self = this->shared_from_this(), last](const beast::error_code& ec, size_t) {
-                                 if (ec) return self->CloseNow();
+                                 if (ec || self->closed_) return self->CloseNow();
                                  self->WatchPeer();
                                  self->SendChunk(last);
                                });
@@ -798,29 +852,38 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
     SendChunk(last);
   }
   void SendChunk(bool last) {
-    // The read that watches the peer is pending: this sets the write's deadline alone.
-    Lowest().expires_after(WriteTimeout());
+    ArmWriteTimer();
     net::async_write(stream_, http::make_chunk(net::buffer(chunk_)),
                      [self = this->shared_from_this(), last](const beast::error_code& ec, size_t) {
-                       if (ec) return self->CloseNow();
+                       if (ec || self->closed_) return self->CloseNow();
                        if (last) {
                          net::async_write(self->stream_, http::make_chunk_last(),
                                           [self](const beast::error_code&, size_t) { self->CloseNow(); });
                          return;
                        }
+                       ++self->write_generation_;  // this write is done: its timer is void
                        self->writing_ = false;
                        self->Pump();
                      });
+  }
+  void ArmWriteTimer() {
+    const uint64_t generation = ++write_generation_;
+    write_timer_.expires_after(WriteTimeout());
+    write_timer_.async_wait([weak = std::weak_ptr<Self>(this->shared_from_this()), generation](
+                                const beast::error_code& ec) {
+      std::shared_ptr<Self> self = weak.lock();
+      if (ec || self == nullptr || generation != self->write_generation_) return;
+      self->CloseNow();  // the client took no event for http_write_timeout_s
+    });
   }
 
   // While the stream runs, a read stays pending, so that a browser that closes is seen at
   // once, not at the next write: its watch ends and its places are free again. What a
   // client sends meanwhile is dropped.
   void WatchPeer() {
-    Lowest().expires_never();
     stream_.async_read_some(net::buffer(discard_), [self = this->shared_from_this()](const beast::error_code& ec,
                                                                                        size_t) {
-      if (ec) return self->CloseNow();
+      if (ec || self->closed_) return self->CloseNow();
       self->WatchPeer();
     });
   }
@@ -828,12 +891,11 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   void CloseNow() {
     if (closed_) return;
     closed_ = true;
-    keepalive_.cancel();
+    write_timer_.cancel();
+    EndWatch();  // gives the watch's places back now
     beast::error_code ignored;
     Lowest().socket().shutdown(tcp::socket::shutdown_both, ignored);
     Lowest().close();
-    // Ends the watch (its thread joins here) and gives its place back now.
-    events_.reset();
   }
 
   HttpGateway::Impl& gateway_;
@@ -841,7 +903,8 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   Stream stream_;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::empty_body>> parser_;
-  std::shared_ptr<Response> response_;  // being written
+  std::chrono::steady_clock::time_point deadline_;  // for the request being read
+  std::shared_ptr<Response> response_;              // being written
   bool keep_alive_ = true;
   bool closed_ = false;
   // The event stream.
@@ -851,6 +914,9 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   std::optional<http::response_serializer<http::empty_body>> serializer_;
   std::string chunk_;
   net::steady_timer keepalive_;
+  uint64_t keepalive_generation_ = 0;
+  net::steady_timer write_timer_;
+  uint64_t write_generation_ = 0;
   std::array<char, 4096> discard_{};  // what a client sends that is not read
 };
 
@@ -911,7 +977,11 @@ absl::Status HttpGateway::Impl::Listen(const v1::ServerConfig& config) {
     return absl::FailedPreconditionError(absl::StrCat("the viewer cannot listen on ", listen, ": ", ec.message()));
   }
   const int bound = acceptor_.local_endpoint(ec).port();
-  const std::string shown_host = host.find(':') != std::string::npos ? absl::StrCat("[", host, "]") : host;
+  // "localhost" is bound as 127.0.0.1 and shown so: a browser that tries ::1 first would
+  // reach whoever else listens there on the same port.
+  const std::string bound_host = host == "localhost" ? "127.0.0.1" : host;
+  const std::string shown_host =
+      bound_host.find(':') != std::string::npos ? absl::StrCat("[", bound_host, "]") : bound_host;
   url_ = absl::StrCat(tls ? "https" : "http", "://", shown_host, ":", bound, "/");
 
   // Connections hold descriptors, which gRPC needs too: the viewer never takes more than a
@@ -947,7 +1017,11 @@ void HttpGateway::Impl::Accept() {
 }
 
 void HttpGateway::Impl::OnAccept(const beast::error_code& ec, tcp::socket socket) {
-  if (stopping_ || ec == net::error::operation_aborted) return;
+  if (stopping_ || ec == net::error::operation_aborted) {
+    beast::error_code ignored;
+    socket.close(ignored);
+    return;
+  }
   if (ec) {
     // Out of descriptors (or memory): what waits in the backlog costs none of ours. Try
     // again shortly rather than spinning, and say so now and then.
@@ -1015,8 +1089,12 @@ void HttpGateway::Impl::Leave(const std::string& host) {
 }
 
 void HttpGateway::Impl::Stop() {
-  if (stopping_.exchange(true)) return;
-  net::post(io_, [self = shared_from_this()] {
+  {
+    MutexLock lock(&mu_);
+    if (stopping_) return;
+    stopping_ = true;  // under the lock: a connection registering after this closes itself
+  }
+  net::post(acceptor_.get_executor(), [self = shared_from_this()] {
     beast::error_code ignored;
     self->acceptor_.close(ignored);
     self->retry_.cancel();
@@ -1030,7 +1108,15 @@ void HttpGateway::Impl::Stop() {
   }
   for (const auto& connection : open) connection->Close();
   open.clear();
-  calls_.join();  // the calls in flight end (each has a deadline); their answers find closed sockets
+  {
+    // Every connection goes once what it has pending ends (a call in flight, at most its
+    // deadline); then none can post another call.
+    MutexLock lock(&mu_);
+    const absl::Time give_up = absl::Now() + absl::FromChrono(kCallDeadline + std::chrono::seconds(5));
+    while (!live_.empty() && absl::Now() < give_up) all_closed_.WaitWithTimeout(&mu_, give_up - absl::Now());
+    if (!live_.empty()) spdlog::warn("the viewer stopped with {} connections still open", live_.size());
+  }
+  calls_.join();
   work_.reset();
   for (std::thread& thread : threads_) thread.join();
   threads_.clear();

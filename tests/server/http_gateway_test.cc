@@ -87,12 +87,13 @@ class RawConnection {
     }
     return true;
   }
-  // What arrives until the server closes, `until` appears, or `wait` passes.
+  // What arrives until the server closes, `until` appears, or `wait` passes (what has
+  // arrived already is read even when `wait` is 0).
   std::string Receive(std::chrono::milliseconds wait, const std::string& until = "") {
     std::string got;
     const auto deadline = Clock::now() + wait;
     char buffer[4096];
-    while (Clock::now() < deadline && (until.empty() || got.find(until) == std::string::npos)) {
+    while (!closed_ && (until.empty() || got.find(until) == std::string::npos)) {
       pollfd p{fd_, POLLIN, 0};
       const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
       if (poll(&p, 1, static_cast<int>(std::max<int64_t>(left.count(), 0))) <= 0) break;
@@ -105,12 +106,36 @@ class RawConnection {
     }
     return got;
   }
+  // One whole answer: its header and, by its Content-Length, its body; for an event
+  // stream, up to its first event.
+  std::string ReadAnswer(std::chrono::milliseconds wait) {
+    const auto deadline = Clock::now() + wait;
+    const auto left = [&] {
+      return std::max(std::chrono::milliseconds(0),
+                      std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()));
+    };
+    std::string got = Receive(left(), "\r\n\r\n");
+    const size_t end = got.find("\r\n\r\n");
+    if (end == std::string::npos) return got;
+    if (absl::StrContains(got.substr(0, end), "text/event-stream")) {
+      if (!absl::StrContains(got, "data: ")) got += Receive(left(), "data: ");
+      return got;
+    }
+    const size_t length_at = got.find("Content-Length: ");
+    if (length_at == std::string::npos || length_at > end) return got;
+    const size_t body = std::stoul(got.substr(length_at + 16));
+    while (got.size() < end + 4 + body && left().count() > 0 && !closed_) {
+      got += Receive(std::min(left(), std::chrono::milliseconds(50)), "");
+    }
+    return got;
+  }
   // True when the server closes the connection within `wait` (what it sends is dropped).
   bool ClosedWithin(std::chrono::milliseconds wait) {
     const auto deadline = Clock::now() + wait;
-    while (!closed_ && Clock::now() < deadline) {
-      Receive(std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()));
-    }
+    do {
+      Receive(std::max(std::chrono::milliseconds(0),
+                       std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now())));
+    } while (!closed_ && Clock::now() < deadline);
     return closed_;
   }
 
@@ -211,6 +236,23 @@ TEST_F(HttpGatewayTest, HeadersWithoutEndAreCutAtTheirLimit) {
   EXPECT_THAT(Authorised("/api/maps"), StartsWith("HTTP/1.1 200"));
 }
 
+// The header limit's edges: 30 KiB of headers are served, 33 KiB are not, nor are 200
+// tiny fields (parsed fields cost many times their bytes, and are not kept).
+TEST_F(HttpGatewayTest, TheHeaderLimitIsWhereItSays) {
+  StartServer();
+  const auto with = [&](const std::string& headers) {
+    RawConnection connection(http_port_);
+    connection.Send(absl::StrCat("GET /api/maps HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer ", kToken,
+                                 "\r\n", headers, "\r\n"));
+    return connection.ReadAnswer(std::chrono::seconds(5));
+  };
+  EXPECT_THAT(with(absl::StrCat("X-Big: ", std::string(30 << 10, 'a'), "\r\n")), StartsWith("HTTP/1.1 200"));
+  EXPECT_THAT(with(absl::StrCat("X-Big: ", std::string(33 << 10, 'a'), "\r\n")), StartsWith("HTTP/1.1 431"));
+  std::string fields;
+  for (int i = 0; i < 200; ++i) absl::StrAppend(&fields, "a", i, ":\r\n");
+  EXPECT_THAT(with(fields), StartsWith("HTTP/1.1 431"));
+}
+
 // Two chunked POST bodies of 200 MiB took the server from 65 to 588 MiB, every byte read
 // before a 404. A request's body is never read now: a POST is answered 405, a GET with a
 // body 413, at once.
@@ -246,6 +288,9 @@ TEST_F(HttpGatewayTest, BodiesAreRefusedUnread) {
   RawConnection large(http_port_);
   ASSERT_TRUE(large.Send("GET /api/maps HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 1000000000\r\n\r\n"));
   EXPECT_THAT(large.Receive(std::chrono::seconds(5), "\r\n\r\n"), StartsWith("HTTP/1.1 413"));
+  RawConnection chunked(http_port_);
+  ASSERT_TRUE(chunked.Send("GET /api/maps HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: chunked\r\n\r\n"));
+  EXPECT_THAT(chunked.Receive(std::chrono::seconds(5), "\r\n\r\n"), StartsWith("HTTP/1.1 413"));
   RawConnection garbage(http_port_);
   ASSERT_TRUE(garbage.Send("\x16\x03\x01 not http at all\r\n\r\n"));
   EXPECT_THAT(garbage.Receive(std::chrono::seconds(5), "\r\n\r\n"), StartsWith("HTTP/1.1 400"));
@@ -257,7 +302,7 @@ TEST_F(HttpGatewayTest, BodiesAreRefusedUnread) {
 // are refused 503 at once), and a request must be whole within
 // limits.http_request_timeout_s however it trickles.
 TEST_F(HttpGatewayTest, SlowClientsHoldNoWorkerAndAreCutAtTheRequestDeadline) {
-  StartServer("limits { http_request_timeout_s: 2 max_http_connections_per_host: 32 }\n");
+  StartServer("limits { http_request_timeout_s: 4 max_http_connections_per_host: 32 }\n");
   std::vector<RawConnection> slow;
   for (int i = 0; i < 80; ++i) {
     slow.emplace_back(http_port_, "127.0.0.2");
@@ -266,12 +311,17 @@ TEST_F(HttpGatewayTest, SlowClientsHoldNoWorkerAndAreCutAtTheRequestDeadline) {
   }
   std::atomic<bool> trickling{true};
   std::vector<bool> refused(slow.size(), false);
-  for (size_t i = 0; i < slow.size(); ++i) {
-    refused[i] = absl::StartsWith(slow[i].Receive(std::chrono::milliseconds(20), "\r\n\r\n"), "HTTP/1.1 503");
+  // Every connection gets many looks within a second: a loaded machine answers late.
+  for (const auto until = Clock::now() + std::chrono::seconds(1); Clock::now() < until;) {
+    for (size_t i = 0; i < slow.size(); ++i) {
+      if (!refused[i]) {
+        refused[i] = absl::StartsWith(slow[i].Receive(std::chrono::milliseconds(1), "\r\n\r\n"), "HTTP/1.1 503");
+      }
+    }
   }
   EXPECT_EQ(std::count(refused.begin(), refused.end(), true), 80 - 32);
   std::thread trickle([&] {
-    const auto end = Clock::now() + std::chrono::seconds(5);
+    const auto end = Clock::now() + std::chrono::seconds(8);
     while (trickling && Clock::now() < end) {
       for (size_t i = 0; i < slow.size(); ++i) {
         if (!refused[i]) slow[i].Send("X");
@@ -290,7 +340,7 @@ TEST_F(HttpGatewayTest, SlowClientsHoldNoWorkerAndAreCutAtTheRequestDeadline) {
   // The trickling ones are cut at their deadline.
   int cut = 0;
   for (size_t i = 0; i < slow.size(); ++i) {
-    if (!refused[i] && slow[i].ClosedWithin(std::chrono::seconds(3))) ++cut;
+    if (!refused[i] && slow[i].ClosedWithin(std::chrono::seconds(6))) ++cut;
   }
   trickling = false;
   trickle.join();
@@ -323,9 +373,15 @@ TEST_F(HttpGatewayTest, IdleConnectionsLeaveDescriptorsForGrpc) {
     if (MapStub()->ListMaps(&context, {}, &maps).ok()) ++answered;
   }
   EXPECT_EQ(answered, 5) << Log();
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // the server takes in its backlog
-  int closed = 0;
-  for (RawConnection& connection : idle) closed += connection.ClosedWithin(std::chrono::milliseconds(20)) ? 1 : 0;
+  // Those refused are closed at once; each gets many looks within 1.5 s, well before the
+  // request deadline (3 s) closes the rest.
+  std::vector<bool> gone(idle.size(), false);
+  for (const auto until = Clock::now() + std::chrono::milliseconds(1500); Clock::now() < until;) {
+    for (size_t i = 0; i < idle.size(); ++i) {
+      if (!gone[i]) gone[i] = idle[i].ClosedWithin(std::chrono::milliseconds(1));
+    }
+  }
+  const int closed = static_cast<int>(std::count(gone.begin(), gone.end(), true));
   std::printf("idle connections: 400 opened, %d closed at once; gRPC answered %d of 5\n", closed, answered);
   EXPECT_GE(closed, 400 - 64);
   // Those kept are cut at the request deadline, and the viewer answers again.
@@ -343,7 +399,7 @@ TEST_F(HttpGatewayTest, EventStreamsKeepToTheirShareAndGiveItBackAtOnce) {
   auto watch = [&](const std::string& host) {
     RawConnection connection(http_port_, host);
     connection.Send(Get("/api/maps/m/watch", kToken));
-    const std::string got = connection.Receive(std::chrono::seconds(5), "data: ");
+    const std::string got = connection.ReadAnswer(std::chrono::seconds(5));
     return std::pair(std::move(connection), got);
   };
   std::vector<RawConnection> streams;
@@ -395,6 +451,35 @@ TEST_F(HttpGatewayTest, EventStreamsKeepToTheirShareAndGiveItBackAtOnce) {
   std::printf("event streams: closed, their places were free again after %.0f ms\n",
               std::chrono::duration<double, std::milli>(Clock::now() - closed).count());
   EXPECT_EQ(reopened, 3);
+  for (auto& context : contexts) context->TryCancel();
+  for (auto& reader : readers) reader->Finish().IgnoreError();
+}
+
+// The viewer names a browser's host to the services in metadata they trust only with the
+// process's own secret: a network client that sends the same names is a client of its own
+// host, counted as such, and no viewer.
+TEST_F(HttpGatewayTest, AClientCannotPassForTheViewerOrAnotherHost) {
+  StartServer("limits { max_watchers: 8 max_watchers_per_host: 1 }\n");
+  CreateMap("m");
+  auto stub = MapStub();
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  std::vector<std::unique_ptr<grpc::ClientReader<v1::MapEvent>>> readers;
+  auto forged = [&](const std::string& host) {
+    contexts.push_back(std::make_unique<grpc::ClientContext>());
+    contexts.back()->AddMetadata("authorization", absl::StrCat("Bearer ", kToken));
+    contexts.back()->AddMetadata("x-ratslam-http-peer", host);
+    contexts.back()->AddMetadata("x-ratslam-in-process", "0123456789abcdef0123456789abcdef");
+    v1::WatchMapRequest request;
+    request.set_map("m");
+    readers.push_back(stub->WatchMap(contexts.back().get(), request));
+    v1::MapEvent event;
+    return readers.back()->Read(&event);
+  };
+  EXPECT_TRUE(forged("10.0.0.1"));
+  EXPECT_FALSE(forged("10.0.0.2")) << "a forged host got a place of its own";
+  EXPECT_THAT(readers.back()->Finish().error_message(), HasSubstr("max_watchers_per_host"));
+  readers.pop_back();
+  contexts.pop_back();
   for (auto& context : contexts) context->TryCancel();
   for (auto& reader : readers) reader->Finish().IgnoreError();
 }
