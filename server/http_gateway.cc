@@ -317,8 +317,11 @@ class EventStream final : public grpc::ClientReadReactor<v1::MapEvent> {
     {
       MutexLock lock(&mu_);
       if (pending_) {
-        item = Item{Item::kEvent, *std::move(pending_), {}};
-        pending_.reset();
+        // Converted here, on the connection's thread, not in OnReadDone on gRPC's: the
+        // buffer is handed between them through gRPC, which ThreadSanitizer cannot see
+        // into, and through mu_, which it can.
+        item = Item{Item::kEvent, ToJson(event_), {}};
+        pending_ = false;
         read = !cancelled_;
         reading_ = read;
       } else if (ended_ && !end_taken_) {
@@ -333,12 +336,11 @@ class EventStream final : public grpc::ClientReadReactor<v1::MapEvent> {
   }
 
   void OnReadDone(bool ok) override {
-    std::string json = ok ? ToJson(event_) : std::string();
     bool release = false;
     {
       MutexLock lock(&mu_);
       reading_ = false;
-      if (ok) pending_ = std::move(json);
+      pending_ = ok;
       release = (!ok || cancelled_) && !released_;
       released_ = released_ || release;
     }
@@ -363,11 +365,11 @@ class EventStream final : public grpc::ClientReadReactor<v1::MapEvent> {
   std::unique_ptr<v1::MapService::Stub> stub_;
   std::unique_ptr<grpc::ClientContext> context_;
   v1::WatchMapRequest request_;
-  v1::MapEvent event_;  // gRPC's while a read is in flight
+  v1::MapEvent event_;  // gRPC's while a read is in flight, then (pending_) the connection's
   const std::function<void()> wake_;
   std::shared_ptr<EventStream> self_;  // until OnDone
   Mutex mu_;
-  std::optional<std::string> pending_ ABSL_GUARDED_BY(mu_);  // one event at most, for the connection
+  bool pending_ ABSL_GUARDED_BY(mu_) = false;  // event_ holds one, for the connection
   bool reading_ ABSL_GUARDED_BY(mu_) = false;
   bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
   bool released_ ABSL_GUARDED_BY(mu_) = false;  // the hold
