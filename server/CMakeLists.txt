@@ -26,6 +26,7 @@ add_library(ratslam_server
   handlers/watch.cc
   map_content.cc
   map_worker.cc
+  peer_auth.cc
   registry.cc
   scratch_dir.cc
   server.cc
@@ -37,7 +38,7 @@ add_library(ratslam_server
 target_link_libraries(ratslam_server
   PUBLIC ratslam_storage ratslam_file_digest ratslam_grpc_proto ratslam_frame_memory gRPC::grpc++ gRPC::grpc++_reflection opencv_core opencv_imgcodecs JPEG::JPEG
          spdlog::spdlog
-  PRIVATE Boost::headers OpenSSL::SSL absl::random_random)
+  PRIVATE Boost::headers OpenSSL::SSL OpenSSL::Crypto absl::random_random)
 ratslam_warnings(ratslam_server)
 
 add_executable(ratslam-server ratslam_server_main.cc)

@@ -63,7 +63,8 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
                                    {l.max_http_connections(), "max_http_connections"},
                                    {l.max_http_connections_per_host(), "max_http_connections_per_host"},
                                    {l.http_request_timeout_s(), "http_request_timeout_s"},
-                                   {l.http_write_timeout_s(), "http_write_timeout_s"}}) {
+                                   {l.http_write_timeout_s(), "http_write_timeout_s"},
+                                   {l.forwarded_call_timeout_s(), "forwarded_call_timeout_s"}}) {
     if (value == 0) return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at least 1"));
   }
   if (l.grpc_memory_mib() < 64) return absl::InvalidArgumentError("limits.grpc_memory_mib must be at least 64");
@@ -74,7 +75,8 @@ absl::Status ValidateServerConfig(const ServerConfig& config) {
                                    {l.max_connection_idle_s(), "max_connection_idle_s"},
                                    {l.session_idle_timeout_s(), "session_idle_timeout_s"},
                                    {l.http_request_timeout_s(), "http_request_timeout_s"},
-                                   {l.http_write_timeout_s(), "http_write_timeout_s"}}) {
+                                   {l.http_write_timeout_s(), "http_write_timeout_s"},
+                                   {l.forwarded_call_timeout_s(), "forwarded_call_timeout_s"}}) {
     if (value > 86400)
       return absl::InvalidArgumentError(absl::StrCat("limits.", key, " must be at most 86400 (a day)"));
   }

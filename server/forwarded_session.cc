@@ -9,14 +9,14 @@
 namespace ratslam::server {
 
 std::shared_ptr<ForwardedSession> ForwardedSession::Start(const std::string& owner,
-                                                          std::shared_ptr<grpc::ChannelCredentials> credentials,
-                                                          const v1::OpenSession& open,
-                                                          std::vector<std::pair<std::string, std::string>> metadata,
+                                                          std::shared_ptr<grpc::Channel> channel,
+                                                          std::shared_ptr<grpc::ClientContext> context,
+                                                          const v1::OpenSession& open, Proven proven,
                                                           std::shared_ptr<SessionSink> sink) {
-  std::shared_ptr<ForwardedSession> session(new ForwardedSession(owner, std::move(sink)));
+  std::shared_ptr<ForwardedSession> session(new ForwardedSession(owner, std::move(context), std::move(sink)));
   // The thread holds the session until the owner's stream has ended and been reported.
-  std::thread([session, credentials = std::move(credentials), open, metadata = std::move(metadata)]() mutable {
-    session->Run(std::move(credentials), std::move(open), std::move(metadata));
+  std::thread([session, channel = std::move(channel), open, proven = std::move(proven)]() mutable {
+    session->Run(std::move(channel), std::move(open), proven);
   }).detach();
   return session;
 }
@@ -31,34 +31,36 @@ void ForwardedSession::Submit(v1::Frame frame) {
 
 void ForwardedSession::Close(const absl::Status& status, bool cleanly) {
   MutexLock lock(&mu_);
-  if (closing_) return;
+  if (closing_ && (!cleanly_ || cleanly)) return;
   closing_ = true;
   cleanly_ = cleanly;
   close_status_ = status;
   cv_.Signal();
   // Not cleanly: the owner is told at once (a cancelled stream), queued frames or not.
   // Before the call has started, Run cancels it as soon as it has.
-  if (!cleanly && started_) context_.TryCancel();
+  if (!cleanly && started_) context_->TryCancel();
 }
 
-void ForwardedSession::Run(std::shared_ptr<grpc::ChannelCredentials> credentials, v1::OpenSession open,
-                           std::vector<std::pair<std::string, std::string>> metadata) {
-  for (const auto& [key, value] : metadata) context_.AddMetadata(key, value);
-  context_.AddMetadata(kForwardedMetadata, "1");
-  const std::shared_ptr<grpc::Channel> channel = grpc::CreateChannel(owner_, credentials);
+void ForwardedSession::Run(std::shared_ptr<grpc::Channel> channel, v1::OpenSession open, const Proven& proven) {
   std::unique_ptr<v1::SlamService::Stub> stub = v1::SlamService::NewStub(channel);
-  std::unique_ptr<grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>> stream = stub->Stream(&context_);
+  std::unique_ptr<grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>> stream =
+      stub->Stream(context_.get());
   {
     MutexLock lock(&mu_);
     started_ = true;
-    if (closing_ && !cleanly_) context_.TryCancel();  // closed before the call existed
+    if (closing_ && !cleanly_) context_->TryCancel();  // closed before the call existed
   }
+  // The owner sends its proof first: until it has, not even the open crosses (a stranger
+  // at the writer's address learns nothing of the client and can acknowledge nothing).
+  stream->WaitForInitialMetadata();
+  const bool answered = proven(*context_);
+  if (!answered) context_->TryCancel();
   v1::StreamRequest first;
   *first.mutable_open() = std::move(open);
   std::thread writer;
-  if (stream->Write(first)) writer = std::thread([this, s = stream.get()] { WriteLoop(s); });
+  if (answered && stream->Write(first)) writer = std::thread([this, s = stream.get()] { WriteLoop(s); });
   v1::StreamResponse response;
-  while (stream->Read(&response)) sink_->OnResponse(std::move(response));
+  while (answered && stream->Read(&response)) sink_->OnResponse(std::move(response));
   {
     MutexLock lock(&mu_);
     upstream_done_ = true;
@@ -67,15 +69,21 @@ void ForwardedSession::Run(std::shared_ptr<grpc::ChannelCredentials> credentials
   if (writer.joinable()) writer.join();
   const grpc::Status finished = stream->Finish();
   absl::Status ended(static_cast<absl::StatusCode>(finished.error_code()), finished.error_message());
-  if (absl::IsUnavailable(ended)) {
+  if (!answered && !proven(*context_)) {
+    ended = absl::UnavailableError(absl::StrCat("the server at ", owner_,
+                                                ", which the database names as this map's writer, did not prove "
+                                                "itself one of this cluster (a different cluster_key_file, or not a "
+                                                "ratslam-server); nothing was sent to it: reconnect and resume"));
+  } else if (absl::IsUnavailable(ended)) {
     ended = absl::UnavailableError(absl::StrCat("the server writing this map (", owner_,
                                                 ") is unavailable: ", ended.message(), "; reconnect and resume"));
   }
   {
     MutexLock lock(&mu_);
     // A close asked for here reports why it was asked for, as a local session does; an
-    // end the owner chose reports the owner's status.
-    if (close_status_ && (cleanly_ ? ended.ok() : true)) ended = *close_status_;
+    // end the owner chose reports the owner's status. A stream cancelled here before the
+    // owner's proof came (the client went away) reports the cancel.
+    if (close_status_ && (!answered ? !cleanly_ : (cleanly_ ? ended.ok() : true))) ended = *close_status_;
   }
   if (!ended.ok()) spdlog::info("forwarded stream to {} ended: {}", owner_, ended.ToString());
   sink_->OnEnded(ended);

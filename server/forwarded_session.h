@@ -6,6 +6,7 @@
 #define RATSLAM_SERVER_FORWARDED_SESSION_H_
 
 #include <deque>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -22,21 +23,20 @@
 
 namespace ratslam::server {
 
-// The metadata key that marks a stream one server forwarded to another: such a stream is
-// never forwarded again (the map's owner changed meanwhile), so two servers cannot pass
-// it back and forth.
-inline constexpr char kForwardedMetadata[] = "ratslam-forwarded";
-
 class ForwardedSession : public std::enable_shared_from_this<ForwardedSession> {
  public:
-  // Opens a stream to `owner` (HOST:PORT) with `open` as its first message and `metadata`
-  // (the client's authorization) on the call; replies and the end go to `sink`. The
-  // connection is made in the background: a failure to reach the owner ends the session
-  // through `sink` (UNAVAILABLE).
-  static std::shared_ptr<ForwardedSession> Start(const std::string& owner,
-                                                 std::shared_ptr<grpc::ChannelCredentials> credentials,
-                                                 const v1::OpenSession& open,
-                                                 std::vector<std::pair<std::string, std::string>> metadata,
+  // Whether the call's answer came from the server it was signed for (its proof in the
+  // call's initial metadata; ServiceContext::AnsweredBy).
+  using Proven = std::function<bool(const grpc::ClientContext&)>;
+
+  // Opens a stream to `owner` (HOST:PORT) through `channel`, on `context` (signed for
+  // `owner`); once the owner's initial metadata proves it (`proven`), sends `open` as the
+  // first message. Replies and the end go to `sink`. The connection is made in the
+  // background: a failure to reach the owner, or an owner that does not prove itself,
+  // ends the session through `sink` (UNAVAILABLE) with nothing sent.
+  static std::shared_ptr<ForwardedSession> Start(const std::string& owner, std::shared_ptr<grpc::Channel> channel,
+                                                 std::shared_ptr<grpc::ClientContext> context,
+                                                 const v1::OpenSession& open, Proven proven,
                                                  std::shared_ptr<SessionSink> sink);
   ~ForwardedSession();
 
@@ -46,19 +46,19 @@ class ForwardedSession : public std::enable_shared_from_this<ForwardedSession> {
   void Submit(v1::Frame frame);
   // Ends the session after the queued frames: cleanly (the owner closes it with its state
   // saved) or not (the call is cancelled, and the owner marks it abandoned). The sink's
-  // OnEnded then gets `status`.
+  // OnEnded then gets `status`. A clean close asked for before may be made unclean (the
+  // client went away while the owner was still finishing), not the reverse.
   void Close(const absl::Status& status, bool cleanly);
 
  private:
-  ForwardedSession(std::string owner, std::shared_ptr<SessionSink> sink)
-      : owner_(std::move(owner)), sink_(std::move(sink)) {}
-  void Run(std::shared_ptr<grpc::ChannelCredentials> credentials, v1::OpenSession open,
-           std::vector<std::pair<std::string, std::string>> metadata);
+  ForwardedSession(std::string owner, std::shared_ptr<grpc::ClientContext> context, std::shared_ptr<SessionSink> sink)
+      : owner_(std::move(owner)), sink_(std::move(sink)), context_(std::move(context)) {}
+  void Run(std::shared_ptr<grpc::Channel> channel, v1::OpenSession open, const Proven& proven);
   void WriteLoop(grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>* stream);
 
   const std::string owner_;
   const std::shared_ptr<SessionSink> sink_;
-  grpc::ClientContext context_;
+  const std::shared_ptr<grpc::ClientContext> context_;
   Mutex mu_;
   CondVar cv_;
   std::deque<v1::Frame> queue_ ABSL_GUARDED_BY(mu_);

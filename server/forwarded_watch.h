@@ -5,6 +5,7 @@
 #ifndef RATSLAM_SERVER_FORWARDED_WATCH_H_
 #define RATSLAM_SERVER_FORWARDED_WATCH_H_
 
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -17,12 +18,18 @@ namespace ratslam::server {
 
 class ForwardedWatch {
  public:
-  // Watches `map` on `owner` through `channel`, with `context` (the client's token and the
-  // forwarded mark), on a thread of its own: every event goes to `watcher`, and the end of
-  // the owner's call (or a failure to reach it: UNAVAILABLE) ends it.
+  // Whether the call's answer came from the server it was signed for (its proof in the
+  // call's metadata; ServiceContext::AnsweredBy).
+  using Proven = std::function<bool(const grpc::ClientContext&)>;
+
+  // Watches `map` on `owner` through `channel`, with `context` (signed for `owner`), on a
+  // thread of its own: every event goes to `watcher` once `proven` holds for the call,
+  // and the end of the owner's call (or a failure to reach it, or an answer not proven:
+  // UNAVAILABLE) ends it.
   static std::shared_ptr<ForwardedWatch> Start(std::shared_ptr<grpc::Channel> channel,
                                                std::shared_ptr<grpc::ClientContext> context, const std::string& map,
-                                               const std::string& owner, std::shared_ptr<MapWatcher> watcher);
+                                               const std::string& owner, Proven proven,
+                                               std::shared_ptr<MapWatcher> watcher);
 
   // Ends the owner's call (any thread, any number of times); the watcher is ended then.
   void Cancel();
@@ -30,7 +37,8 @@ class ForwardedWatch {
  private:
   ForwardedWatch(std::shared_ptr<grpc::ClientContext> context, std::string owner)
       : context_(std::move(context)), owner_(std::move(owner)) {}
-  void Run(std::shared_ptr<grpc::Channel> channel, const std::string& map, std::shared_ptr<MapWatcher> watcher);
+  void Run(std::shared_ptr<grpc::Channel> channel, const std::string& map, const Proven& proven,
+           std::shared_ptr<MapWatcher> watcher);
 
   const std::shared_ptr<grpc::ClientContext> context_;
   const std::string owner_;

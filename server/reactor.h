@@ -10,8 +10,11 @@
 // or DoneTookOver() takes over from the calls gRPC orders it after (OnDone comes after
 // all of them). Outside a ThreadSanitizer build this compiles to nothing.
 
+#include <memory>
 #include <utility>
 
+#include "absl/base/thread_annotations.h"
+#include "common/mutex.h"
 #include "grpcpp/grpcpp.h"
 
 #if defined(__has_feature)
@@ -84,12 +87,39 @@ class HandingOff : public Base {
 // A unary call's reactor: unlike gRPC's default one, it says when the call is done, so
 // that the request and response that gRPC destroys after OnDone are known to come after
 // the thread that filled the response and called Finish.
+// A unary call forwarded to another server passes its client's cancel on (CancelWith).
 class UnaryReactor final : public HandingOff<grpc::ServerUnaryReactor> {
  public:
+  // The call is answered through `client`, a call to another server: the client's cancel
+  // ends that one too (at once if it came already), so that a writer that stopped
+  // answering holds no slot here once the clients gave up.
+  void CancelWith(std::shared_ptr<grpc::ClientContext> client) {
+    bool cancelled = false;
+    {
+      MutexLock lock(&mu_);
+      forwarded_ = client;
+      cancelled = cancelled_;
+    }
+    if (cancelled) client->TryCancel();
+  }
+  void OnCancel() override {
+    std::shared_ptr<grpc::ClientContext> forwarded;
+    {
+      MutexLock lock(&mu_);
+      cancelled_ = true;
+      forwarded = forwarded_;
+    }
+    if (forwarded != nullptr) forwarded->TryCancel();
+  }
   void OnDone() override {
     DoneTookOver();
     delete this;
   }
+
+ private:
+  Mutex mu_;
+  bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
+  std::shared_ptr<grpc::ClientContext> forwarded_ ABSL_GUARDED_BY(mu_);
 };
 
 }  // namespace ratslam::server

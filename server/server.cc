@@ -22,6 +22,7 @@
 #include "common/file_util.h"
 #include "common/frame_memory.h"
 #include "common/status_macros.h"
+#include "server/peer_auth.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
 #include "storage/postgres_map_store.h"
@@ -116,6 +117,15 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
     credentials = grpc::SslServerCredentials(ssl);
   }
 
+  std::unique_ptr<const ClusterKey> cluster_key;
+  if (config.has_cluster_key_file()) {
+    RATSLAM_ASSIGN_OR_RETURN(cluster_key, ClusterKey::Read(config.cluster_key_file()));
+  } else if (config.store().has_postgresql() || storage::IsPostgresUri(config.db())) {
+    spdlog::warn(
+        "maps in PostgreSQL without cluster_key_file: this server forwards no call to the others sharing the store, "
+        "and takes none as forwarded (docs/scale-out.md)");
+  }
+
   // Before the store is touched: it refuses a second server on the same database.
   RATSLAM_ASSIGN_OR_RETURN(ScratchDir scratch, ScratchDir::Prepare(config.db()));
   storage::OpenOptions store_options;
@@ -126,6 +136,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
 
   std::unique_ptr<Server> server(new Server());
   server->context_ = std::make_unique<ServiceContext>(config, std::move(store), std::move(tokens), std::move(scratch));
+  server->context_->cluster_key = std::move(cluster_key);
   if (config.tls().has_cert_file()) {
     // The servers sharing a store share a certificate, which each trusts.
     grpc::SslCredentialsOptions ssl;

@@ -93,7 +93,9 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
     info = store->CreateMap(open.map(), config.default_options());
   }
   RATSLAM_RETURN_IF_ERROR(info.status());
-  absl::StatusOr<std::shared_ptr<MapWorker>> acquired = registry.Acquire(open.map(), /*place=*/!forwarded);
+  // A new map goes to a less busy server only when this one can forward to it.
+  absl::StatusOr<std::shared_ptr<MapWorker>> acquired =
+      registry.Acquire(open.map(), /*place=*/!forwarded && cluster_key != nullptr);
   if (!acquired.ok()) {
     const std::optional<std::string> owner = storage::OwnerAddress(acquired.status());
     if (!owner) return acquired.status();
@@ -102,6 +104,7 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
                                                  "' is written by another server than the one that forwarded this "
                                                  "stream (it moved meanwhile); reconnect and resume"));
     }
+    RATSLAM_RETURN_IF_ERROR(CanForward(open.map(), *owner));
     return OpenedMapSession{nullptr, nullptr, *owner};
   }
   std::shared_ptr<MapWorker> worker = std::move(*acquired);
@@ -125,10 +128,12 @@ void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker
   if (absl::Status s = storage::ValidateMapName(map); !s.ok()) return done(s);
   control.Post([this, map = std::move(map), work = std::move(work), done = std::move(done),
                 elsewhere = std::move(elsewhere), forwarded] {
-    absl::StatusOr<std::shared_ptr<MapWorker>> worker = registry.Acquire(map, /*place=*/!forwarded);
+    absl::StatusOr<std::shared_ptr<MapWorker>> worker =
+        registry.Acquire(map, /*place=*/!forwarded && cluster_key != nullptr);
     if (!worker.ok()) {
       if (const std::optional<std::string> owner = storage::OwnerAddress(worker.status())) {
         if (elsewhere && !forwarded) {
+          if (absl::Status s = CanForward(map, *owner); !s.ok()) return done(s);
           elsewhere(*owner);
         } else {
           done(absl::UnavailableError(absl::StrCat("map '", map, "' is written by the server at ", *owner,
@@ -200,23 +205,112 @@ std::shared_ptr<grpc::Channel> ServiceContext::ChannelTo(const std::string& owne
     grpc::ChannelArguments args;
     args.SetMaxReceiveMessageSize(-1);  // what the owner answers, this server passed on
     args.SetMaxSendMessageSize(-1);     // and what a client sent, within this server's limits
+    // A writer that stops answering (paused, its machine cut off) is found by its missed
+    // pings, and its connection with every call on it ended, instead of holding them. The
+    // writer allows a ping every 10 s (GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS).
+    args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, 10000);
+    args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, 5000);
+    args.SetInt(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+    args.SetInt(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
     channel = grpc::CreateCustomChannel(owner, forward_credentials, args);
   }
   return channel;
 }
 
-std::unique_ptr<grpc::ClientContext> ServiceContext::ForwardedContext(const grpc::CallbackServerContext& call) {
-  auto context = std::make_unique<grpc::ClientContext>();
-  for (const auto& [key, value] : call.client_metadata()) {
-    if (key == "authorization") context->AddMetadata("authorization", std::string(value.data(), value.size()));
-  }
-  context->AddMetadata(kForwardedMetadata, "1");
-  context->set_deadline(call.deadline());
-  return context;
+absl::Status ServiceContext::CanForward(const std::string& map, const std::string& owner) const {
+  if (cluster_key != nullptr) return absl::OkStatus();
+  return absl::UnavailableError(absl::StrCat(
+      "map '", map, "' is written by the server at ", owner,
+      "; this server has no cluster_key_file, so it forwards no call to another: call that server, or give the "
+      "servers sharing this store a cluster key (docs/scale-out.md)"));
 }
 
-bool ServiceContext::IsForwarded(const grpc::CallbackServerContext& call) {
-  return call.client_metadata().find(kForwardedMetadata) != call.client_metadata().end();
+ServiceContext::ForwardedCall ServiceContext::ForwardedContext(const std::string& owner, Access access,
+                                                               const std::string& host,
+                                                               std::chrono::system_clock::time_point deadline,
+                                                               bool streaming) const {
+  RATSLAM_CHECK(cluster_key != nullptr);  // CanForward first
+  ForwardedCall forwarded;
+  forwarded.context = std::make_shared<grpc::ClientContext>();
+  SignedCall signed_call = cluster_key->SignCall(owner, access, host);
+  forwarded.context->AddMetadata(kPeerCallMetadata, signed_call.value);
+  forwarded.nonce = std::move(signed_call.nonce);
+  if (!streaming) {
+    deadline = std::min(deadline, std::chrono::system_clock::now() +
+                                      std::chrono::seconds(config.limits().forwarded_call_timeout_s()));
+  }
+  forwarded.context->set_deadline(deadline);
+  return forwarded;
+}
+
+bool ServiceContext::AnsweredBy(const grpc::ClientContext& client, const std::string& owner,
+                                const std::string& nonce) const {
+  if (cluster_key == nullptr) return false;
+  // A call that ends before any message often comes back trailers-only, its initial
+  // metadata folded into the trailing one.
+  for (const auto* metadata : {&client.GetServerInitialMetadata(), &client.GetServerTrailingMetadata()}) {
+    auto it = metadata->find(kPeerProofMetadata);
+    if (it != metadata->end() &&
+        cluster_key->CheckProof(absl::string_view(it->second.data(), it->second.size()), nonce, owner)) {
+      return true;
+    }
+  }
+  return false;
+}
+
+grpc::Status ServiceContext::ProvenAnswer(const grpc::ClientContext& client, const std::string& owner,
+                                          const std::string& nonce, const grpc::Status& status) const {
+  if (AnsweredBy(client, owner, nonce)) return status;
+  return grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                      absl::StrCat("the server at ", owner,
+                                   ", which the database names as the map's writer, did not prove itself one of this "
+                                   "cluster (a different cluster_key_file, or not a ratslam-server) and its answer was "
+                                   "dropped",
+                                   status.ok() ? "" : absl::StrCat(" (", status.error_message(), ")"),
+                                   "; try again: the map passes to a live server when its lease runs out"));
+}
+
+std::optional<PeerCall> ServiceContext::Peer(const grpc::CallbackServerContext& call) const {
+  if (cluster_key == nullptr) return std::nullopt;
+  auto it = call.client_metadata().find(kPeerCallMetadata);
+  if (it == call.client_metadata().end()) return std::nullopt;
+  std::string self;
+  {
+    MutexLock lock(&advertised_mu_);
+    self = advertised_;
+  }
+  return cluster_key->VerifyCall(absl::string_view(it->second.data(), it->second.size()), self,
+                                 std::chrono::system_clock::now());
+}
+
+grpc::Status ServiceContext::Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted) const {
+  const bool signed_call = call->client_metadata().find(kPeerCallMetadata) != call->client_metadata().end();
+  if (std::optional<PeerCall> peer = Peer(*call)) {
+    if (!cluster_key->FirstUse(peer->nonce, std::chrono::system_clock::now())) {
+      return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "this forwarded call's signature was used before");
+    }
+    std::string self;
+    {
+      MutexLock lock(&advertised_mu_);
+      self = advertised_;
+    }
+    call->AddInitialMetadata(kPeerProofMetadata, cluster_key->Prove(peer->nonce, self));
+    if (granted != nullptr) *granted = peer->access;
+    if (needed == Access::kWrite && peer->access != Access::kWrite) {
+      return grpc::Status(grpc::StatusCode::PERMISSION_DENIED,
+                          "this token may only read; this call needs the read-write token");
+    }
+    return grpc::Status::OK;
+  }
+  grpc::Status status = server::Authorize(tokens, *call, needed, granted);
+  if (!status.ok() && signed_call) {
+    return grpc::Status(status.error_code(),
+                        absl::StrCat(status.error_message(),
+                                     " (the call came signed as forwarded by another server, and the signature does not "
+                                     "hold here: a different cluster_key_file, clocks more than 30 s apart, or an "
+                                     "address this server does not advertise)"));
+  }
+  return status;
 }
 
 absl::Status ServiceContext::AcquireSession(const std::string& host) {
@@ -257,21 +351,21 @@ std::string PeerHost(const std::string& peer) {
 
 }  // namespace
 
-std::string ServiceContext::ClientHost(const grpc::CallbackServerContext& call) {
+std::string ServiceContext::ClientHost(const grpc::CallbackServerContext& call) const {
   if (IsInProcessCall(call)) {
     auto it = call.client_metadata().find(kHttpPeerMetadata);
     if (it != call.client_metadata().end()) {
       return absl::StrCat("http:", absl::string_view(it->second.data(), it->second.size()));
     }
   }
+  if (std::optional<PeerCall> peer = Peer(call)) return peer->host;
   return PeerHost(call.peer());
 }
 
 absl::StatusOr<WatcherPlace> ServiceContext::AcquireWatcher(const grpc::CallbackServerContext& call) {
   const ServerConfig::Limits& limits = config.limits();
   const bool viewer = IsInProcessCall(call);
-  const bool counted_by_host = !IsForwarded(call);
-  std::string host = counted_by_host ? ClientHost(call) : std::string();
+  std::string host = ClientHost(call);
   MutexLock lock(&watchers_mu_);
   if (watchers_ >= limits.max_watchers()) {
     return absl::ResourceExhaustedError(absl::StrCat("the server is busy with ", limits.max_watchers(),
@@ -282,14 +376,12 @@ absl::StatusOr<WatcherPlace> ServiceContext::AcquireWatcher(const grpc::Callback
                                                      " maps watched, half of limits.max_watchers (the rest are "
                                                      "kept for gRPC clients); try again later"));
   }
-  if (counted_by_host) {
-    auto it = host_watchers_.find(host);
-    if (it != host_watchers_.end() && it->second >= limits.max_watchers_per_host()) {
-      return absl::ResourceExhaustedError(absl::StrCat("this host has its limit of ", limits.max_watchers_per_host(),
-                                                       " watches open (limits.max_watchers_per_host)"));
-    }
-    ++host_watchers_[host];
+  auto it = host_watchers_.find(host);
+  if (it != host_watchers_.end() && it->second >= limits.max_watchers_per_host()) {
+    return absl::ResourceExhaustedError(absl::StrCat("this host has its limit of ", limits.max_watchers_per_host(),
+                                                     " watches open (limits.max_watchers_per_host)"));
   }
+  ++host_watchers_[host];
   ++watchers_;
   if (viewer) ++viewer_watchers_;
   WatcherPlace place;

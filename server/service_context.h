@@ -9,6 +9,7 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -27,6 +28,7 @@
 #include "server/config.h"
 #include "server/executor.h"
 #include "server/map_worker.h"
+#include "server/peer_auth.h"
 #include "server/registry.h"
 #include "server/scratch_dir.h"
 #include "server/watch_hub.h"
@@ -116,10 +118,16 @@ class ServiceContext {
                  ScratchDir scratch);
   ~ServiceContext();
 
-  // Authorize (server/auth.h) with this server's tokens.
-  grpc::Status Authorize(const grpc::CallbackServerContext& call, Access needed, Access* granted = nullptr) const {
-    return server::Authorize(tokens, call, needed, granted);
-  }
+  // Authorize (server/auth.h) with this server's tokens; or, for a call that another
+  // server of the cluster forwarded (Peer), with the access it vouches for, once per
+  // signature: the call's initial metadata then carries this server's proof
+  // (server/peer_auth.h), which the forwarder checks before it relays anything.
+  grpc::Status Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted = nullptr) const;
+
+  // What the cluster server that forwarded `call` vouches for, when it signed the call for
+  // this server with the cluster key; nullopt for any other call (a client's, or one
+  // whose signature does not hold: it is a client's then, whatever it claims).
+  std::optional<PeerCall> Peer(const grpc::CallbackServerContext& call) const;
 
   // `status` as a client gets it: the server's own paths (database, scratch folder) left
   // out, and the message bounded (it may echo what a client sent).
@@ -172,10 +180,29 @@ class ServiceContext {
   void EndWatchesOfMapsWrittenElsewhere();
 
   // For calls forwarded to the server writing a map: a channel to it (kept for the next),
-  // and a client context carrying the call's token and deadline and the forwarded mark.
+  // with keepalive pings that find a writer gone silent.
   std::shared_ptr<grpc::Channel> ChannelTo(const std::string& owner);
-  static std::unique_ptr<grpc::ClientContext> ForwardedContext(const grpc::CallbackServerContext& call);
-  static bool IsForwarded(const grpc::CallbackServerContext& call);
+  // OK when this server may forward a call on `map` to `owner`: UNAVAILABLE, naming the
+  // owner, when it has no cluster key to prove itself with.
+  absl::Status CanForward(const std::string& map, const std::string& owner) const;
+  // A client context for forwarding a call to `owner`: signed (server/peer_auth.h) for a
+  // client that `access` allows, from `host` (ClientHost), with no client token; with the
+  // call's `deadline`, no later than limits.forwarded_call_timeout_s from now unless
+  // `streaming`. Needs CanForward.
+  struct ForwardedCall {
+    std::shared_ptr<grpc::ClientContext> context;
+    std::string nonce;  // for AnsweredBy
+  };
+  ForwardedCall ForwardedContext(const std::string& owner, Access access, const std::string& host,
+                                 std::chrono::system_clock::time_point deadline, bool streaming = false) const;
+  // Whether `client`, a call forwarded to `owner` as `nonce`, was answered by that server
+  // (its proof in the initial or trailing metadata), once the answer is in.
+  bool AnsweredBy(const grpc::ClientContext& client, const std::string& owner, const std::string& nonce) const;
+  // `status` as the forwarded call's client gets it: UNAVAILABLE unless AnsweredBy.
+  grpc::Status ProvenAnswer(const grpc::ClientContext& client, const std::string& owner, const std::string& nonce,
+                            const grpc::Status& status) const;
+  // A call another server of the cluster forwarded here (Peer).
+  bool IsForwarded(const grpc::CallbackServerContext& call) const { return Peer(call).has_value(); }
 
   // Counts a session opened from `host` against limits.max_sessions and
   // limits.max_sessions_per_host; RESOURCE_EXHAUSTED (counting nothing) when one is reached.
@@ -184,14 +211,15 @@ class ServiceContext {
 
   // The host a call comes from, for the per-host limits: its peer's address without the
   // port; for a call the viewer makes in process, the browser's address as the viewer
-  // names it (kHttpPeerMetadata, trusted only from a call that IsInProcessCall).
-  static std::string ClientHost(const grpc::CallbackServerContext& call);
+  // names it (kHttpPeerMetadata, trusted only from a call that IsInProcessCall); for a
+  // forwarded call, the client's host as the forwarding server vouches (Peer), so that the
+  // limits hold across the cluster.
+  std::string ClientHost(const grpc::CallbackServerContext& call) const;
 
-  // A place for a WatchMap stream from the call's host: RESOURCE_EXHAUSTED, naming the
-  // limit, when limits.max_watchers are open, or max_watchers_per_host from that host, or
-  // (for the viewer's event streams) half of max_watchers from the viewer, which leaves
-  // the rest to gRPC's watchers. A forwarded watch was counted by its host where it came
-  // in: here it counts against max_watchers alone.
+  // A place for a WatchMap stream from the call's host (ClientHost): RESOURCE_EXHAUSTED,
+  // naming the limit, when limits.max_watchers are open, or max_watchers_per_host from
+  // that host, or (for the viewer's event streams) half of max_watchers from the viewer,
+  // which leaves the rest to gRPC's watchers.
   absl::StatusOr<WatcherPlace> AcquireWatcher(const grpc::CallbackServerContext& call);
 
   // Draining: new sessions are refused, open ones finish the frames they have queued.
@@ -216,6 +244,9 @@ class ServiceContext {
   const AccessTokens tokens;
   // How this server reaches the others that share its store, to forward streams.
   std::shared_ptr<grpc::ChannelCredentials> forward_credentials = grpc::InsecureChannelCredentials();
+  // The secret of cluster_key_file, which the servers sharing the store prove themselves
+  // with; null when not configured (then nothing is forwarded). Set before serving.
+  std::unique_ptr<const ClusterKey> cluster_key;
   WatchHub watch_hub;  // before the registry, which publishes to it
   MapRegistry registry;
   std::atomic<bool> draining{false};
@@ -225,7 +256,7 @@ class ServiceContext {
 
  private:
   const bool shared_store_;  // PostgreSQL: other servers may write its maps
-  Mutex advertised_mu_;
+  mutable Mutex advertised_mu_;
   std::string advertised_ ABSL_GUARDED_BY(advertised_mu_);
   Mutex channels_mu_;
   absl::flat_hash_map<std::string, std::shared_ptr<grpc::Channel>> channels_ ABSL_GUARDED_BY(channels_mu_);

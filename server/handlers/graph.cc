@@ -46,13 +46,17 @@ void ReadOnWorker(ServiceContext& context, grpc::CallbackServerContext* call, Un
       },
       [&context, call, reactor, slot, forward = std::move(forward)](const std::string& owner) {
         std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.ChannelTo(owner));
-        std::shared_ptr<grpc::ClientContext> client = ServiceContext::ForwardedContext(*call);
-        forward(*stub, client.get(), [stub, client, reactor, slot](grpc::Status status) {
+        ServiceContext::ForwardedCall forwarded =
+            context.ForwardedContext(owner, Access::kRead, context.ClientHost(*call), call->deadline());
+        reactor->CancelWith(forwarded.context);
+        forward(*stub, forwarded.context.get(), [&context, stub, forwarded, owner, reactor, slot](grpc::Status status) {
+          // What an unproven peer answered is dropped: the call fails, and its response is
+          // not sent.
           slot->Release();
-          reactor->Finish(status);
+          reactor->Finish(context.ProvenAnswer(*forwarded.context, owner, forwarded.nonce, status));
         });
       },
-      ServiceContext::IsForwarded(*call));
+      context.IsForwarded(*call));
 }
 
 absl::StatusOr<v1::GraphPageToken> ParsePageToken(const v1::GetMapGraphRequest& request) {
@@ -158,7 +162,7 @@ absl::Status LandmarkOf(const MapWorker& worker, const Map& map, uint64_t id, ui
 grpc::ServerUnaryReactor* GetMapGraph(ServiceContext& context, grpc::CallbackServerContext* call,
                                       const v1::GetMapGraphRequest* request, v1::MapGraph* response) {
   auto* reactor = new UnaryReactor();
-  if (grpc::Status auth = context.Authorize(*call, Access::kRead); !auth.ok()) {
+  if (grpc::Status auth = context.Authorize(call, Access::kRead); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }
@@ -186,7 +190,7 @@ grpc::ServerUnaryReactor* GetMapGraph(ServiceContext& context, grpc::CallbackSer
 grpc::ServerUnaryReactor* GetLandmark(ServiceContext& context, grpc::CallbackServerContext* call,
                                       const v1::GetLandmarkRequest* request, v1::Landmark* response) {
   auto* reactor = new UnaryReactor();
-  if (grpc::Status auth = context.Authorize(*call, Access::kRead); !auth.ok()) {
+  if (grpc::Status auth = context.Authorize(call, Access::kRead); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }

@@ -62,7 +62,7 @@ absl::Status LocalizeOnWorker(MapWorker& worker, uint32_t max_image_pixels, cons
 grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServerContext* call,
                                    const v1::LocalizeRequest* request, v1::LocalizeResponse* response) {
   auto* reactor = new UnaryReactor();
-  if (grpc::Status auth = context.Authorize(*call, Access::kRead); !auth.ok()) {
+  if (grpc::Status auth = context.Authorize(call, Access::kRead); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }
@@ -99,15 +99,22 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
         reactor->Finish(context.Reply(status));
       },
       [&context, call, request, response, reactor, slot](const std::string& owner) {
-        // The map's writer answers into this call's response, and its status is passed on.
+        // The map's writer answers into this call's response, and its status is passed on
+        // once it proved it is one of the cluster's servers (else the answer is dropped).
         std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.ChannelTo(owner));
-        std::shared_ptr<grpc::ClientContext> client = ServiceContext::ForwardedContext(*call);
-        stub->async()->Localize(client.get(), request, response, [stub, client, reactor, slot](grpc::Status status) {
-          slot->Release();
-          reactor->Finish(status);
-        });
+        ServiceContext::ForwardedCall forwarded =
+            context.ForwardedContext(owner, Access::kRead, context.ClientHost(*call), call->deadline());
+        reactor->CancelWith(forwarded.context);
+        grpc::ClientContext* client = forwarded.context.get();
+        stub->async()->Localize(client, request, response,
+                                [&context, stub, forwarded, owner, response, reactor, slot](grpc::Status status) {
+                                  status = context.ProvenAnswer(*forwarded.context, owner, forwarded.nonce, status);
+                                  if (!status.ok()) response->Clear();
+                                  slot->Release();
+                                  reactor->Finish(status);
+                                });
       },
-      ServiceContext::IsForwarded(*call));
+      context.IsForwarded(*call));
   return reactor;
 }
 

@@ -21,7 +21,7 @@ namespace {
 grpc::ServerUnaryReactor* OnControl(ServiceContext& context, grpc::CallbackServerContext* call, Access needed,
                                     std::function<absl::Status()> work) {
   auto* reactor = new UnaryReactor();
-  if (grpc::Status auth = context.Authorize(*call, needed); !auth.ok()) {
+  if (grpc::Status auth = context.Authorize(call, needed); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }

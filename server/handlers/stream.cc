@@ -60,9 +60,13 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
         call_(call),
         link_(std::make_shared<StreamLink>(this)),
         depth_(context.config.limits().queue_depth()),
-        host_(ServiceContext::ClientHost(*call)) {
-    const grpc::Status auth = context_.Authorize(*call, Access::kRead, &access_);
+        host_(context.ClientHost(*call)),
+        forwarded_(context.IsForwarded(*call)) {
+    const grpc::Status auth = context_.Authorize(call, Access::kRead, &access_);
     if (auth.ok()) context_.AddStream(link_);
+    // The server that forwarded the stream waits for this server's proof (in the initial
+    // metadata) before it sends the open.
+    if (auth.ok() && forwarded_) StartSendInitialMetadata();
     Ops ops;
     {
       MutexLock lock(&mu_);
@@ -151,6 +155,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     {
       MutexLock lock(&mu_);
       if (response.has_pose()) --in_flight_;
+      last_answer_ = std::chrono::steady_clock::now();
       if (client_ != Client::kGone) outbox_.push_back(std::move(response));
       ops = UnpinLocked();
     }
@@ -184,7 +189,16 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     bool cancel = false;
     {
       MutexLock lock(&mu_);
-      if (last_heard_ <= deadline && in_flight_ == 0 && phase_ != Phase::kOpening) {
+      if (remote_ && (in_flight_ > 0 || phase_ == Phase::kClosing) && last_heard_ <= deadline &&
+          last_answer_ <= deadline) {
+        // Forwarded, and the owner owes an answer it has not given for the whole timeout
+        // (a writer that stopped): the stream ends, not cleanly, rather than waiting on.
+        remote_->Close(absl::UnavailableError(absl::StrCat("the server writing this map (", remote_->owner(),
+                                                           ") answered nothing for ", timeout_s,
+                                                           " s (limits.session_idle_timeout_s); reconnect and resume")),
+                       false);
+        if (phase_ == Phase::kOpen) phase_ = Phase::kClosing;
+      } else if (last_heard_ <= deadline && in_flight_ == 0 && phase_ != Phase::kOpening) {
         const absl::Status idle = absl::DeadlineExceededError(
             absl::StrCat("no frame for ", timeout_s, " s (limits.session_idle_timeout_s); the session is closed with ",
                          "its state saved: open it again with resume"));
@@ -342,10 +356,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     phase_ = Phase::kOpening;
     ++pins_;  // Opened gives it back
     // On the control thread, which may load the map from disk.
-    const auto& metadata = call_->client_metadata();
-    const bool forwarded = metadata.find(kForwardedMetadata) != metadata.end();
-    context_.control.Post(
-        [this, open, forwarded] { Opened(open, context_.OpenSession(open, access_, link_, forwarded)); });
+    context_.control.Post([this, open] { Opened(open, context_.OpenSession(open, access_, link_, forwarded_)); });
   }
 
   void Opened(const v1::OpenSession& open, absl::StatusOr<OpenedMapSession> result) ABSL_LOCKS_EXCLUDED(mu_) {
@@ -389,20 +400,24 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     Unpin();
   }
 
-  // The map is written by the server at `owner`: the session goes on there, with the
-  // client's token, and its replies come back through the link as a worker's would.
+  // The map is written by the server at `owner`: the session goes on there, signed for
+  // what the client's token allows here (the token stays here), and its replies come
+  // back through the link as a worker's would.
   void ForwardTo(const v1::OpenSession& open, const std::string& owner) ABSL_LOCKS_EXCLUDED(mu_) {
-    std::vector<std::pair<std::string, std::string>> metadata;
-    for (const auto& [key, value] : call_->client_metadata()) {
-      if (key == "authorization")
-        metadata.emplace_back(std::string(key.data(), key.size()), std::string(value.data(), value.size()));
-    }
     spdlog::info("map '{}': the stream of '{}' is forwarded to {}, which writes the map", open.map(),
                  ForLog(open.client_name()), owner);
+    ServiceContext::ForwardedCall forwarded =
+        context_.ForwardedContext(owner, access_, host_, call_->deadline(), /*streaming=*/true);
+    ForwardedSession::Proven proven = [&context = context_, owner, nonce = forwarded.nonce](
+                                          const grpc::ClientContext& client) {
+      return context.AnsweredBy(client, owner, nonce);
+    };
     MutexLock lock(&mu_);
-    remote_ = ForwardedSession::Start(owner, context_.forward_credentials, open, std::move(metadata), link_);
+    remote_ = ForwardedSession::Start(owner, context_.ChannelTo(owner), std::move(forwarded.context), open,
+                                      std::move(proven), link_);
     phase_ = Phase::kOpen;
     last_heard_ = std::chrono::steady_clock::now();
+    last_answer_ = last_heard_;
     if (client_ != Client::kSending) {
       CloseSessionLocked(absl::CancelledError("the client went away"),
                          client_ != Client::kGone && !call_->IsCancelled());
@@ -418,6 +433,10 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     if (session_) session_->abandoned = true;
     if (phase_ == Phase::kOpen) {
       CloseSessionLocked(absl::CancelledError("the client went away"), false);
+    } else if (phase_ == Phase::kClosing && remote_) {
+      // A forwarded stream the client half-closed waits for the owner's end, which a
+      // writer that stopped answering never sends: the cancel goes on to it.
+      remote_->Close(absl::CancelledError("the client went away"), false);
     } else if (phase_ == Phase::kAwaitingOpen) {
       EndLocked(absl::CancelledError("the client went away"));
     }
@@ -455,6 +474,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   const std::shared_ptr<StreamLink> link_;
   const uint32_t depth_;
   const std::string host_;         // the client's, for limits.max_sessions_per_host
+  const bool forwarded_;           // by another server of the cluster (ServiceContext::Peer)
   Access access_ = Access::kRead;  // what the stream's token allows (set by the constructor)
 
   // gRPC's from StartRead until OnReadDone, then OnReadDone's.
@@ -474,6 +494,8 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   std::optional<grpc::Status> final_status_ ABSL_GUARDED_BY(mu_);  // from kEnding
   uint32_t in_flight_ ABSL_GUARDED_BY(mu_) = 0;                    // frames submitted, not yet answered
   std::chrono::steady_clock::time_point last_heard_ ABSL_GUARDED_BY(mu_) = std::chrono::steady_clock::now();
+  // A forwarded stream's last reply from the map's writer.
+  std::chrono::steady_clock::time_point last_answer_ ABSL_GUARDED_BY(mu_) = std::chrono::steady_clock::now();
 };
 
 StreamReactor* StreamLink::Pin() {

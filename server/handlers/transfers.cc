@@ -32,7 +32,7 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
   ExportReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::ExportMapRequest& request)
       : context_(context), call_(call) {
     context_.AddTransfer(call_);
-    if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
+    if (grpc::Status auth = context_.Authorize(call, Access::kRead); !auth.ok()) {
       Finish(auth);
       return;
     }
@@ -140,7 +140,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
       : context_(context), call_(call), response_(response) {
     context_.AddTransfer(call_);
-    if (grpc::Status auth = context_.Authorize(*call, Access::kWrite); !auth.ok()) {
+    if (grpc::Status auth = context_.Authorize(call, Access::kWrite); !auth.ok()) {
       Finish(auth);
       return;
     }

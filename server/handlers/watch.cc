@@ -228,7 +228,7 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
  public:
   WatchReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::WatchMapRequest& request)
       : context_(context), map_(request.map()) {
-    if (grpc::Status auth = context_.Authorize(*call, Access::kRead); !auth.ok()) {
+    if (grpc::Status auth = context_.Authorize(call, Access::kRead); !auth.ok()) {
       Finish(auth);
       return;
     }
@@ -244,18 +244,30 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
     }
     link_ = std::make_shared<WatchLink>(context_, this, call);
     // A watch forwarded to this server is served here, never forwarded again.
-    std::shared_ptr<grpc::ClientContext> forward =
-        ServiceContext::IsForwarded(*call) ? nullptr : ServiceContext::ForwardedContext(*call);
-    context_.control.Post([&context = context_, map = map_, link = link_, forward = std::move(forward)] {
+    const bool may_forward = !context_.IsForwarded(*call);
+    context_.control.Post([&context = context_, map = map_, link = link_, may_forward, host = context_.ClientHost(*call),
+                           deadline = call->deadline()] {
       v1::MapStats stats;
       if (absl::Status s = FillMapStats(context, map, &stats); !s.ok()) {
         link->End(s);
         return;
       }
-      if (const std::string owner = forward ? context.WriterElsewhere(map) : ""; !owner.empty()) {
+      if (const std::string owner = may_forward ? context.WriterElsewhere(map) : ""; !owner.empty()) {
+        if (absl::Status s = context.CanForward(map, owner); !s.ok()) {
+          link->End(s);
+          return;
+        }
         spdlog::info("map '{}': a watch is forwarded to {}, which writes the map", ForLog(map), owner);
         context.AddStream(link);  // a drain ends it
-        link->Relay(ForwardedWatch::Start(context.ChannelTo(owner), forward, map, owner, link));
+        ServiceContext::ForwardedCall forwarded =
+            context.ForwardedContext(owner, Access::kRead, host, deadline, /*streaming=*/true);
+        std::shared_ptr<grpc::ClientContext> client = forwarded.context;
+        link->Relay(ForwardedWatch::Start(
+            context.ChannelTo(owner), client, map, owner,
+            [&context, owner, forwarded](const grpc::ClientContext& c) {
+              return context.AnsweredBy(c, owner, forwarded.nonce);
+            },
+            link));
         if (context.draining) link->Drain();
         if (link->finishing()) context.RemoveStream(link);
         return;

@@ -30,6 +30,7 @@
 #include "storage/postgres_map_store.h"
 #include "tests/postgres_server.h"
 #include "tests/server/acknowledged_stream.h"
+#include "tests/server/cluster_key.h"
 #include "tests/server/server_process.h"
 #include "tests/storage/store_test_util.h"
 #include "tests/test_util.h"
@@ -68,7 +69,8 @@ class FailoverTest : public storage::testing::TempDirTest {
       for (const std::string& map : maps) EXPECT_THAT((*store)->CreateMap(map, LoopOptions()), IsOk());
     }
     const std::string config = Path(config_name);
-    std::ofstream(config) << "store { checkpoint_every_frames: " << checkpoint_every_frames
+    std::ofstream(config) << "cluster_key_file: \"" << testing::WriteClusterKey(Path("cluster.key")) << "\"\n"
+                          << "store { checkpoint_every_frames: " << checkpoint_every_frames
                           << " postgresql { uri: \"" << postgresql_.uri()
                           << "\" writer_lease_ms: " << lease_ms << " } }\n";
     return config;

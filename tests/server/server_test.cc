@@ -23,6 +23,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/sqlite_map_store.h"
+#include "tests/server/cluster_key.h"
 #include "tests/server/server_fixture.h"
 #include "tests/server/wire_frames.h"
 #include "tests/storage/store_test_util.h"
@@ -197,6 +198,7 @@ TEST_F(ServerTest, ThreeServersShareOneMapInPostgresql) {
     GTEST_SKIP() << "PostgreSQL is not installed";
   }
   *config_.mutable_store()->mutable_postgresql() = storage::testing::NewPostgresDatabase();
+  config_.set_cluster_key_file(testing::WriteClusterKey(Path("cluster.key")));
   StartServer();
   // Each server has a scratch folder of its own, as on separate machines.
   ServerConfig second_config = config_, third_config = config_;
