@@ -1,6 +1,9 @@
 # Two ratslam-servers sharing one PostgreSQL (docs/scale-out.md): either answers for every
 # map, and streams for a map the other writes are forwarded to it.
-#   RATSLAM_DB_PASSWORD=... docker compose -f docker/compose.postgres.yaml up -d
+#   RATSLAM_DB_PASSWORD=... RATSLAM_CLUSTER_KEY=$(openssl rand -hex 32) \
+#     docker compose -f docker/compose.postgres.yaml up -d
+# (RATSLAM_CLUSTER_KEY: the servers' shared secret, at least 32 bytes; without it they
+# do not start).
 # (podman-compose: the same, and `down -t 20`). The servers publish on the host's loopback
 # (RATSLAM_PORT, default 50051, and RATSLAM_PORT2, default 50052); PostgreSQL is reached
 # only on the project's network. A separate file, not a profile of compose.yaml: Debian
@@ -16,6 +19,7 @@ x-server: &server
     - postgres
   environment:
     PGPASSWORD: ${RATSLAM_DB_PASSWORD:-change-me}
+    RATSLAM_CLUSTER_KEY: ${RATSLAM_CLUSTER_KEY:-}
   volumes:
     - ./server-postgres.pbtxt:/etc/ratslam/postgres.pbtxt:ro
   # A server that starts before PostgreSQL accepts connections exits; it is started again.

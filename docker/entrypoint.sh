@@ -8,6 +8,12 @@
 #   docker run --rm -v ratslam-maps:/data ratslam-server ratslam-map --db /data/maps.db list
 # The server replaces this shell (exec), so SIGTERM reaches it directly.
 set -eu
+# A cluster key given in the environment (docker/compose.postgres.yaml) becomes the private
+# file the server's cluster_key_file names, and leaves the environment of what runs next.
+if [ -n "${RATSLAM_CLUSTER_KEY:-}" ]; then
+  (umask 077 && printf '%s\n' "$RATSLAM_CLUSTER_KEY" > /tmp/ratslam-cluster.key)
+fi
+unset RATSLAM_CLUSTER_KEY
 case "${1:-}" in
   "" | -*) exec ratslam-server --config /etc/ratslam/server.pbtxt "$@" ;;
   *) exec "$@" ;;

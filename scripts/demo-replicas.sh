@@ -27,9 +27,12 @@ mkdir -p "$work"
 start_local_postgres "$pg_work"
 pg_psql -d postgres -c "CREATE DATABASE maps"
 uri=$(pg_uri maps)
+# The servers' shared secret: each proves itself with it before a call is forwarded.
+(umask 077 && od -An -tx1 -N32 /dev/urandom | tr -d ' \n' > "$work/cluster.key")
 cat > "$work/server.pbtxt" <<PBTXT
 listen: "127.0.0.1:0"
 store { postgresql { uri: "$uri" } }
+cluster_key_file: "$work/cluster.key"
 PBTXT
 echo "PostgreSQL on 127.0.0.1:$pg_port, maps in $uri"
 

@@ -123,8 +123,10 @@ compose() {
   RATSLAM_PORT="$port" podman-compose -p "$project" -f "$root/docker/compose.yaml" "$@"
 }
 # The same on docker/compose.postgres.yaml, as project $project-pg, on $port and $port2.
+# The two servers' shared secret (cluster_key_file), new for each run.
+cluster_key=$(od -An -tx1 -N32 /dev/urandom | tr -d ' \n')
 pg_compose() {
-  RATSLAM_PORT="$port" RATSLAM_PORT2="$port2" RATSLAM_DB_PASSWORD="$run_id" \
+  RATSLAM_PORT="$port" RATSLAM_PORT2="$port2" RATSLAM_DB_PASSWORD="$run_id" RATSLAM_CLUSTER_KEY="$cluster_key" \
     podman-compose -p "$project-pg" -f "$root/docker/compose.postgres.yaml" "$@"
 }
 # The container of service $1 of the $project-pg project.

@@ -51,11 +51,13 @@ echo "| SQLite | 1 | 6 | $(field "$json" frames_per_second) | $(field "$json" p5
 kill "${pids[@]}"; wait "${pids[@]}" 2>/dev/null || true
 pids=()
 
+(umask 077 && od -An -tx1 -N32 /dev/urandom | tr -d ' \n' > "$work/cluster.key")
 for servers in 1 2 3; do
   db="bench$servers"
   psql -d postgres -c "CREATE DATABASE $db"
   cat > "$work/pg$servers.pbtxt" <<PBTXT
 store { postgresql { uri: "$(uri "$db")" } }
+cluster_key_file: "$work/cluster.key"
 PBTXT
   addrs=()
   for s in $(seq "$servers"); do

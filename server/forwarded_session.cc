@@ -36,20 +36,17 @@ void ForwardedSession::Close(const absl::Status& status, bool cleanly) {
   cleanly_ = cleanly;
   close_status_ = status;
   cv_.Signal();
-  // Not cleanly: the owner is told at once (a cancelled stream), queued frames or not.
-  // Before the call has started, Run cancels it as soon as it has.
-  if (!cleanly && started_) context_->TryCancel();
+  // Not cleanly: the owner is told at once (a cancelled stream), queued frames or not. A
+  // context cancelled before its call exists cancels the call as it starts, and a call
+  // still starting (the stream's constructor waits until its headers are sent, which a
+  // stopped writer never takes) ends at once.
+  if (!cleanly) context_->TryCancel();
 }
 
 void ForwardedSession::Run(std::shared_ptr<grpc::Channel> channel, v1::OpenSession open, const Proven& proven) {
   std::unique_ptr<v1::SlamService::Stub> stub = v1::SlamService::NewStub(channel);
   std::unique_ptr<grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>> stream =
       stub->Stream(context_.get());
-  {
-    MutexLock lock(&mu_);
-    started_ = true;
-    if (closing_ && !cleanly_) context_->TryCancel();  // closed before the call existed
-  }
   // The owner sends its proof first: until it has, not even the open crosses (a stranger
   // at the writer's address learns nothing of the client and can acknowledge nothing).
   stream->WaitForInitialMetadata();

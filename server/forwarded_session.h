@@ -62,7 +62,6 @@ class ForwardedSession : public std::enable_shared_from_this<ForwardedSession> {
   Mutex mu_;
   CondVar cv_;
   std::deque<v1::Frame> queue_ ABSL_GUARDED_BY(mu_);
-  bool started_ ABSL_GUARDED_BY(mu_) = false;  // the call exists: it may be cancelled
   bool closing_ ABSL_GUARDED_BY(mu_) = false;
   bool cleanly_ ABSL_GUARDED_BY(mu_) = true;
   bool upstream_done_ ABSL_GUARDED_BY(mu_) = false;  // the owner ended the stream

@@ -21,9 +21,8 @@ std::shared_ptr<ForwardedWatch> ForwardedWatch::Start(std::shared_ptr<grpc::Chan
 }
 
 void ForwardedWatch::Cancel() {
-  MutexLock lock(&mu_);
-  cancelled_ = true;
-  if (started_) context_->TryCancel();  // before that, Run cancels it as soon as it exists
+  // Before the call exists too: a context cancelled first cancels its call as it starts.
+  context_->TryCancel();
 }
 
 void ForwardedWatch::Run(std::shared_ptr<grpc::Channel> channel, const std::string& map, const Proven& proven,
@@ -32,11 +31,6 @@ void ForwardedWatch::Run(std::shared_ptr<grpc::Channel> channel, const std::stri
   request.set_map(map);
   std::unique_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(channel);
   std::unique_ptr<grpc::ClientReader<v1::MapEvent>> reader = stub->WatchMap(context_.get(), request);
-  {
-    MutexLock lock(&mu_);
-    started_ = true;
-    if (cancelled_) context_->TryCancel();
-  }
   bool answered = false;  // by the server the call was signed for
   for (;;) {
     auto event = std::make_shared<v1::MapEvent>();

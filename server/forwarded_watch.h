@@ -10,8 +10,6 @@
 #include <string>
 
 #include <grpcpp/grpcpp.h>
-#include "absl/base/thread_annotations.h"
-#include "common/mutex.h"
 #include "server/watch_hub.h"
 
 namespace ratslam::server {
@@ -42,9 +40,6 @@ class ForwardedWatch {
 
   const std::shared_ptr<grpc::ClientContext> context_;
   const std::string owner_;
-  Mutex mu_;
-  bool started_ ABSL_GUARDED_BY(mu_) = false;  // the call exists: it may be cancelled
-  bool cancelled_ ABSL_GUARDED_BY(mu_) = false;
 };
 
 }  // namespace ratslam::server

@@ -78,6 +78,7 @@ add_subdirectory(proto)
 ratslam_test(server_tests
   server/api_compat_test.cc
   server/bad_request_test.cc
+  server/cluster_test.cc
   server/crash_consistency_test.cc
   server/executor_test.cc
   server/failover_test.cc
@@ -87,6 +88,7 @@ ratslam_test(server_tests
   server/map_graph_test.cc
   server/map_watch_test.cc
   server/map_worker_test.cc
+  server/peer_auth_test.cc
   server/registry_test.cc
   server/server_test.cc
   server/watch_hub_test.cc
