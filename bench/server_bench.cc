@@ -23,6 +23,7 @@
 #include "client/map_client.h"
 #include "core/engine.h"
 #include "core/view_preprocessor.h"
+#include "server/peer_auth.h"
 #include "server/server.h"
 #include "storage/sqlite_map_store.h"
 
@@ -156,6 +157,25 @@ void BM_ServerStream(benchmark::State& state) {
   state.counters["p99_ms"] = at(0.99);
 }
 BENCHMARK(BM_ServerStream)->Arg(1)->Arg(4)->Arg(16)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// What the cluster key adds to one forwarded call (server/peer_auth.h), both sides: the
+// forwarder signs, the writer verifies, checks the nonce and proves, the forwarder checks
+// the proof.
+void BM_PeerCallSignAndVerify(benchmark::State& state) {
+  const server::ClusterKey key(std::string(64, 'k'));
+  const std::string writer = "10.0.0.2:50051";
+  const std::string policy = key.TokenPolicy(server::AccessTokens{"read-write-token", ""});
+  const std::chrono::system_clock::time_point listening_since{};
+  for (auto _ : state) {
+    const server::SignedCall call = key.SignCall(writer, server::Access::kWrite, "ipv4:10.0.0.9", policy);
+    const absl::StatusOr<server::PeerCall> peer =
+        key.VerifyCall(call.value, writer, policy, std::chrono::system_clock::now(), listening_since);
+    const bool first = key.FirstUse(peer->nonce).ok();
+    const bool proven = key.CheckProof(key.Prove(peer->nonce, writer), call.nonce, writer);
+    benchmark::DoNotOptimize(first && proven);
+  }
+}
+BENCHMARK(BM_PeerCallSignAndVerify);
 
 }  // namespace
 }  // namespace ratslam

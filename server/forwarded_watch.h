@@ -1,7 +1,7 @@
 // A WatchMap call on a map that another server writes (a shared PostgreSQL store,
 // docs/scale-out.md): the events come from that server's WatchMap, relayed to the call's
 // watcher as a local map's worker would offer them, so that a viewer may watch through
-// any server.
+// any server. A gRPC callback reactor: a watch costs no thread.
 #ifndef RATSLAM_SERVER_FORWARDED_WATCH_H_
 #define RATSLAM_SERVER_FORWARDED_WATCH_H_
 
@@ -10,36 +10,60 @@
 #include <string>
 
 #include <grpcpp/grpcpp.h>
+#include "absl/base/thread_annotations.h"
+#include "common/mutex.h"
+#include "ratslam/v1/slam.grpc.pb.h"
 #include "server/watch_hub.h"
 
 namespace ratslam::server {
 
-class ForwardedWatch {
+class ForwardedWatch final : public grpc::ClientReadReactor<v1::MapEvent> {
  public:
   // Whether the call's answer came from the server it was signed for (its proof in the
   // call's metadata; ServiceContext::AnsweredBy).
   using Proven = std::function<bool(const grpc::ClientContext&)>;
 
-  // Watches `map` on `owner` through `channel`, with `context` (signed for `owner`), on a
-  // thread of its own: every event goes to `watcher` once `proven` holds for the call,
-  // and the end of the owner's call (or a failure to reach it, or an answer not proven:
-  // UNAVAILABLE) ends it.
-  static std::shared_ptr<ForwardedWatch> Start(std::shared_ptr<grpc::Channel> channel,
+  // Watches `map` on `owner` through `channel`, with `context` (signed for `owner`): every
+  // event goes to `watcher` once `proven` holds for the call, and the end of the owner's
+  // call (or a failure to reach it, or an answer not proven: UNAVAILABLE) ends it. The
+  // watcher may be ended before this returns; hold no lock that its End takes.
+  static std::shared_ptr<ForwardedWatch> Start(const std::shared_ptr<grpc::Channel>& channel,
                                                std::shared_ptr<grpc::ClientContext> context, const std::string& map,
                                                const std::string& owner, Proven proven,
                                                std::shared_ptr<MapWatcher> watcher);
 
-  // Ends the owner's call (any thread, any number of times); the watcher is ended then.
-  void Cancel();
+  // Ends the owner's call (any thread, any number of times, holding no lock the
+  // watcher's End takes: gRPC may end the watcher on this thread); the watcher is ended
+  // then.
+  void Cancel() { context_->TryCancel(); }
+
+  void OnReadDone(bool ok) override;
+  void OnDone(const grpc::Status& status) override;
 
  private:
-  ForwardedWatch(std::shared_ptr<grpc::ClientContext> context, std::string owner)
-      : context_(std::move(context)), owner_(std::move(owner)) {}
-  void Run(std::shared_ptr<grpc::Channel> channel, const std::string& map, const Proven& proven,
-           std::shared_ptr<MapWatcher> watcher);
+  ForwardedWatch(std::shared_ptr<grpc::ClientContext> context, std::string map, std::string owner, Proven proven,
+                 std::shared_ptr<MapWatcher> watcher)
+      : context_(std::move(context)),
+        map_(std::move(map)),
+        owner_(std::move(owner)),
+        proven_(std::move(proven)),
+        watcher_(std::move(watcher)) {}
 
   const std::shared_ptr<grpc::ClientContext> context_;
-  const std::string owner_;
+  const std::string map_, owner_;
+  const Proven proven_;
+  const std::shared_ptr<MapWatcher> watcher_;
+  std::unique_ptr<v1::MapService::Stub> stub_;
+  v1::WatchMapRequest request_;
+  std::shared_ptr<v1::MapEvent> event_;  // gRPC's from StartRead until OnReadDone
+  // Reactions of one call never overlap, and OnDone comes after all of them; the lock
+  // says so to ThreadSanitizer, which cannot see gRPC's ordering.
+  Mutex mu_;
+  bool answered_ ABSL_GUARDED_BY(mu_) = false;  // by the server the call was signed for
+  std::shared_ptr<ForwardedWatch> self_;        // the reactor lives until OnDone
+  // gRPC orders the reactions after the calls that caused them, unseen by ThreadSanitizer
+  // (server/reactor.h): a read's, and the whole call's for OnDone.
+  char read_tag_ = 0, done_tag_ = 0;
 };
 
 }  // namespace ratslam::server

@@ -4,10 +4,11 @@
 // dead writer's freed port, could stand there.
 //
 // A forwarding server signs each call it makes to a map's writer (kPeerCallMetadata): the
-// address it dials, the time, a fresh nonce, and what it vouches for, the access its
-// client's token allows and the client's host. It sends no client token. The writer
-// takes the call as forwarded only when the signature holds for its own address, within
-// kPeerCallWindow of its clock, with a nonce it has not seen; and it answers with a proof
+// address it dials, the time, a fresh nonce, a fingerprint of its access tokens, and what
+// it vouches for, the access its client's token allows and the client's host. It sends no
+// client token. The writer takes the call as forwarded only when the signature holds for
+// its own address and tokens, within kPeerCallWindow of its clock and after its listener
+// started, with a nonce it has not seen; and it answers with a proof
 // (kPeerProofMetadata) over the nonce and its address, which the forwarder checks before
 // it sends a stream's first message or relays any answer. A stranger learns no token,
 // cannot replay a signature at another address, and cannot acknowledge a frame.
@@ -21,11 +22,13 @@
 #include <string>
 
 #include "absl/base/thread_annotations.h"
-#include "absl/container/flat_hash_map.h"
+#include "absl/container/flat_hash_set.h"
+#include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "common/mutex.h"
 #include "server/auth.h"
+#include "server/config.h"
 
 namespace ratslam::server {
 
@@ -44,6 +47,11 @@ struct PeerCall {
   std::string nonce;              // for the proof
 };
 
+// Signed calls remembered against replays, at most (each some 100 bytes): a server
+// forwarded more than this many calls within a few minutes is refused more until they
+// pass.
+inline constexpr size_t kMaxRememberedNonces = 1 << 20;
+
 // A call signed for a writer: the metadata value, and the nonce its proof will cover.
 struct SignedCall {
   std::string value;
@@ -58,16 +66,27 @@ class ClusterKey {
   static absl::StatusOr<std::unique_ptr<ClusterKey>> Read(const std::string& path);
   explicit ClusterKey(std::string secret) : secret_(std::move(secret)) {}
 
-  // A call to the server advertised at `target`, for a client with `access` from `host`.
-  SignedCall SignCall(absl::string_view target, Access access, absl::string_view host) const;
+  // A fingerprint of what the servers must have in common besides the key: their access
+  // tokens (TokenPolicy). A forwarder vouches for a client's access only to a writer whose
+  // tokens are the same, so one without tokens cannot open another's maps to anyone.
+  std::string TokenPolicy(const AccessTokens& tokens) const;
 
-  // The call's claims when `value` was signed with this key for `self` within the window
-  // of `now`; nullopt otherwise. Checks nothing against replays (see FirstUse).
-  std::optional<PeerCall> VerifyCall(absl::string_view value, absl::string_view self,
-                                     std::chrono::system_clock::time_point now) const;
-  // True the first time `nonce` is presented within the window of `now`: a signed call is
-  // accepted once.
-  bool FirstUse(const std::string& nonce, std::chrono::system_clock::time_point now) const;
+  // A call to the server advertised at `target`, for a client with `access` from `host`,
+  // by a server whose tokens have `policy`.
+  SignedCall SignCall(absl::string_view target, Access access, absl::string_view host,
+                      absl::string_view policy) const;
+
+  // The call's claims when `value` was signed with this key for `self`, by a server of
+  // the same `policy`, within the window of `now` and not before `not_before` (when this
+  // server's listener started: what reached a stranger holding the address before is
+  // worth nothing); else why not (UNAUTHENTICATED, PERMISSION_DENIED for another policy).
+  // Checks nothing against replays (see FirstUse).
+  absl::StatusOr<PeerCall> VerifyCall(absl::string_view value, absl::string_view self, absl::string_view policy,
+                                      std::chrono::system_clock::time_point now,
+                                      std::chrono::system_clock::time_point not_before) const;
+  // OK the first time `nonce` is presented (it is remembered for two to four windows,
+  // longer than its signature can be taken): a signed call is accepted once. UNAUTHENTICATED for a replay, UNAVAILABLE past kMaxRememberedNonces.
+  absl::Status FirstUse(const std::string& nonce) const;
 
   // What `self` answers to the call of `nonce`, and whether `proof` is that answer from
   // `target`.
@@ -78,10 +97,12 @@ class ClusterKey {
   std::string Mac(absl::string_view message) const;  // HMAC-SHA-256, hex
 
   const std::string secret_;
+  // The nonces seen in this period and the last (steady time, which no clock step
+  // moves); forgetting is a swap.
   mutable Mutex nonces_mu_;
-  // Each nonce seen, with when it may be forgotten; bounded by the calls of one window.
-  mutable absl::flat_hash_map<std::string, int64_t> nonces_ ABSL_GUARDED_BY(nonces_mu_);
-  mutable int64_t next_sweep_ms_ ABSL_GUARDED_BY(nonces_mu_) = 0;
+  mutable absl::flat_hash_set<std::string> nonces_now_ ABSL_GUARDED_BY(nonces_mu_),
+      nonces_before_ ABSL_GUARDED_BY(nonces_mu_);
+  mutable std::chrono::steady_clock::time_point window_ends_ ABSL_GUARDED_BY(nonces_mu_);
 };
 
 }  // namespace ratslam::server

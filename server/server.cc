@@ -117,7 +117,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
     credentials = grpc::SslServerCredentials(ssl);
   }
 
-  std::unique_ptr<const ClusterKey> cluster_key;
+  std::shared_ptr<const ClusterKey> cluster_key;
   if (config.has_cluster_key_file()) {
     RATSLAM_ASSIGN_OR_RETURN(cluster_key, ClusterKey::Read(config.cluster_key_file()));
   } else if (config.store().has_postgresql() || storage::IsPostgresUri(config.db())) {
@@ -136,7 +136,7 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
 
   std::unique_ptr<Server> server(new Server());
   server->context_ = std::make_unique<ServiceContext>(config, std::move(store), std::move(tokens), std::move(scratch));
-  server->context_->cluster_key = std::move(cluster_key);
+  server->context_->SetClusterKey(std::move(cluster_key));
   if (config.tls().has_cert_file()) {
     // The servers sharing a store share a certificate, which each trusts.
     grpc::SslCredentialsOptions ssl;
@@ -204,6 +204,8 @@ absl::Status Server::Listen(const std::string& address) {
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.RegisterService(slam_.get());
   builder.RegisterService(maps_.get());
+  // Calls signed before now may have gone to whoever held the address until now.
+  context_->ListenerStarted();
   std::unique_ptr<grpc::Server> started = builder.BuildAndStart();
   if (!started || port == 0) {
     return absl::FailedPreconditionError(

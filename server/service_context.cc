@@ -95,7 +95,7 @@ absl::StatusOr<OpenedMapSession> ServiceContext::OpenSession(const v1::OpenSessi
   RATSLAM_RETURN_IF_ERROR(info.status());
   // A new map goes to a less busy server only when this one can forward to it.
   absl::StatusOr<std::shared_ptr<MapWorker>> acquired =
-      registry.Acquire(open.map(), /*place=*/!forwarded && cluster_key != nullptr);
+      registry.Acquire(open.map(), /*place=*/!forwarded && cluster_key_ != nullptr);
   if (!acquired.ok()) {
     const std::optional<std::string> owner = storage::OwnerAddress(acquired.status());
     if (!owner) return acquired.status();
@@ -129,7 +129,7 @@ void ServiceContext::OnMap(std::string map, std::function<absl::Status(MapWorker
   control.Post([this, map = std::move(map), work = std::move(work), done = std::move(done),
                 elsewhere = std::move(elsewhere), forwarded] {
     absl::StatusOr<std::shared_ptr<MapWorker>> worker =
-        registry.Acquire(map, /*place=*/!forwarded && cluster_key != nullptr);
+        registry.Acquire(map, /*place=*/!forwarded && cluster_key_ != nullptr);
     if (!worker.ok()) {
       if (const std::optional<std::string> owner = storage::OwnerAddress(worker.status())) {
         if (elsewhere && !forwarded) {
@@ -161,6 +161,16 @@ void ServiceContext::Advertise(const std::string& address) {
     advertised_ = address;
   }
   store->Advertise(address);
+}
+
+void ServiceContext::ListenerStarted() {
+  MutexLock lock(&advertised_mu_);
+  listening_since_ = std::chrono::system_clock::now();
+}
+
+void ServiceContext::SetClusterKey(std::shared_ptr<const ClusterKey> key) {
+  cluster_key_ = std::move(key);
+  if (cluster_key_ != nullptr) token_policy_ = cluster_key_->TokenPolicy(tokens);
 }
 
 std::string ServiceContext::WriterElsewhere(const std::string& map) {
@@ -217,22 +227,39 @@ std::shared_ptr<grpc::Channel> ServiceContext::ChannelTo(const std::string& owne
   return channel;
 }
 
+namespace {
+
+// An address as the database names it, fit to dial and to sign: HOST:PORT in printable
+// characters, nothing a signed line could be split on.
+bool IsPlainAddress(const std::string& address) {
+  return !address.empty() && address.size() <= 255 &&
+         std::all_of(address.begin(), address.end(), [](char c) { return c > ' ' && c < 127; });
+}
+
+}  // namespace
+
 absl::Status ServiceContext::CanForward(const std::string& map, const std::string& owner) const {
-  if (cluster_key != nullptr) return absl::OkStatus();
-  return absl::UnavailableError(absl::StrCat(
-      "map '", map, "' is written by the server at ", owner,
-      "; this server has no cluster_key_file, so it forwards no call to another: call that server, or give the "
-      "servers sharing this store a cluster key (docs/scale-out.md)"));
+  if (cluster_key_ == nullptr) {
+    return absl::UnavailableError(absl::StrCat(
+        "map '", map, "' is written by the server at ", ForLog(owner),
+        "; this server has no cluster_key_file, so it forwards no call to another: call that server, or give the "
+        "servers sharing this store a cluster key (docs/scale-out.md)"));
+  }
+  if (!IsPlainAddress(owner)) {
+    return absl::UnavailableError(absl::StrCat("map '", map, "' is written by a server whose address in the database (",
+                                               ForLog(owner), ") is not HOST:PORT; nothing is sent there"));
+  }
+  return absl::OkStatus();
 }
 
 ServiceContext::ForwardedCall ServiceContext::ForwardedContext(const std::string& owner, Access access,
                                                                const std::string& host,
                                                                std::chrono::system_clock::time_point deadline,
                                                                bool streaming) const {
-  RATSLAM_CHECK(cluster_key != nullptr);  // CanForward first
+  RATSLAM_CHECK(cluster_key_ != nullptr);  // CanForward first
   ForwardedCall forwarded;
   forwarded.context = std::make_shared<grpc::ClientContext>();
-  SignedCall signed_call = cluster_key->SignCall(owner, access, host);
+  SignedCall signed_call = cluster_key_->SignCall(owner, access, host, token_policy_);
   forwarded.context->AddMetadata(kPeerCallMetadata, signed_call.value);
   forwarded.nonce = std::move(signed_call.nonce);
   if (!streaming) {
@@ -243,24 +270,32 @@ ServiceContext::ForwardedCall ServiceContext::ForwardedContext(const std::string
   return forwarded;
 }
 
-bool ServiceContext::AnsweredBy(const grpc::ClientContext& client, const std::string& owner,
-                                const std::string& nonce) const {
-  if (cluster_key == nullptr) return false;
-  // A call that ends before any message often comes back trailers-only, its initial
-  // metadata folded into the trailing one.
-  for (const auto* metadata : {&client.GetServerInitialMetadata(), &client.GetServerTrailingMetadata()}) {
-    auto it = metadata->find(kPeerProofMetadata);
-    if (it != metadata->end() &&
-        cluster_key->CheckProof(absl::string_view(it->second.data(), it->second.size()), nonce, owner)) {
-      return true;
+ServiceContext::Proven ServiceContext::AnsweredBy(const std::string& owner, const std::string& nonce) const {
+  return [key = cluster_key_, owner, nonce](const grpc::ClientContext& client) {
+    if (key == nullptr) return false;
+    // A call that ends before any message may come back trailers-only, its initial
+    // metadata folded into the trailing one.
+    for (const auto* metadata : {&client.GetServerInitialMetadata(), &client.GetServerTrailingMetadata()}) {
+      auto it = metadata->find(kPeerProofMetadata);
+      if (it != metadata->end() &&
+          key->CheckProof(absl::string_view(it->second.data(), it->second.size()), nonce, owner)) {
+        return true;
+      }
     }
-  }
-  return false;
+    return false;
+  };
 }
 
-grpc::Status ServiceContext::ProvenAnswer(const grpc::ClientContext& client, const std::string& owner,
-                                          const std::string& nonce, const grpc::Status& status) const {
-  if (AnsweredBy(client, owner, nonce)) return status;
+grpc::Status ServiceContext::ProvenAnswer(const grpc::ClientContext& client, const Proven& proven,
+                                          const std::string& owner, const grpc::Status& status) {
+  if (proven(client)) return status;
+  // Ended here, by the client's deadline or cancel, before the owner said anything.
+  const bool nothing_received =
+      client.GetServerInitialMetadata().empty() && client.GetServerTrailingMetadata().empty();
+  if (nothing_received && (status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
+                           status.error_code() == grpc::StatusCode::CANCELLED)) {
+    return status;
+  }
   return grpc::Status(grpc::StatusCode::UNAVAILABLE,
                       absl::StrCat("the server at ", owner,
                                    ", which the database names as the map's writer, did not prove itself one of this "
@@ -270,45 +305,46 @@ grpc::Status ServiceContext::ProvenAnswer(const grpc::ClientContext& client, con
                                    "; try again: the map passes to a live server when its lease runs out"));
 }
 
-std::optional<PeerCall> ServiceContext::Peer(const grpc::CallbackServerContext& call) const {
-  if (cluster_key == nullptr) return std::nullopt;
-  auto it = call.client_metadata().find(kPeerCallMetadata);
-  if (it == call.client_metadata().end()) return std::nullopt;
-  std::string self;
-  {
-    MutexLock lock(&advertised_mu_);
-    self = advertised_;
-  }
-  return cluster_key->VerifyCall(absl::string_view(it->second.data(), it->second.size()), self,
-                                 std::chrono::system_clock::now());
-}
-
-grpc::Status ServiceContext::Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted) const {
-  const bool signed_call = call->client_metadata().find(kPeerCallMetadata) != call->client_metadata().end();
-  if (std::optional<PeerCall> peer = Peer(*call)) {
-    if (!cluster_key->FirstUse(peer->nonce, std::chrono::system_clock::now())) {
-      return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "this forwarded call's signature was used before");
+grpc::Status ServiceContext::Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted,
+                                       std::optional<PeerCall>* peer_out) const {
+  if (peer_out != nullptr) peer_out->reset();
+  auto signed_call = call->client_metadata().find(kPeerCallMetadata);
+  std::optional<absl::Status> not_peer;  // why a signed call is not taken as a peer's
+  if (signed_call != call->client_metadata().end()) {
+    if (cluster_key_ == nullptr) {
+      not_peer = absl::UnauthenticatedError("this server has no cluster_key_file");
+    } else {
+      std::string self;
+      std::chrono::system_clock::time_point since;
+      {
+        MutexLock lock(&advertised_mu_);
+        self = advertised_;
+        since = listening_since_;
+      }
+      absl::StatusOr<PeerCall> peer = cluster_key_->VerifyCall(
+          absl::string_view(signed_call->second.data(), signed_call->second.size()), self, token_policy_,
+          std::chrono::system_clock::now(), since);
+      if (peer.ok()) {
+        if (absl::Status first = cluster_key_->FirstUse(peer->nonce); !first.ok()) return ToGrpcStatus(first);
+        call->AddInitialMetadata(kPeerProofMetadata, cluster_key_->Prove(peer->nonce, self));
+        if (granted != nullptr) *granted = peer->access;
+        if (needed == Access::kWrite && peer->access != Access::kWrite) {
+          return grpc::Status(grpc::StatusCode::PERMISSION_DENIED,
+                              "this token may only read; this call needs the read-write token");
+        }
+        if (peer_out != nullptr) *peer_out = *std::move(peer);
+        return grpc::Status::OK;
+      }
+      not_peer = peer.status();
     }
-    std::string self;
-    {
-      MutexLock lock(&advertised_mu_);
-      self = advertised_;
-    }
-    call->AddInitialMetadata(kPeerProofMetadata, cluster_key->Prove(peer->nonce, self));
-    if (granted != nullptr) *granted = peer->access;
-    if (needed == Access::kWrite && peer->access != Access::kWrite) {
-      return grpc::Status(grpc::StatusCode::PERMISSION_DENIED,
-                          "this token may only read; this call needs the read-write token");
-    }
-    return grpc::Status::OK;
   }
   grpc::Status status = server::Authorize(tokens, *call, needed, granted);
-  if (!status.ok() && signed_call) {
+  if (!status.ok() && not_peer) {
     return grpc::Status(status.error_code(),
                         absl::StrCat(status.error_message(),
                                      " (the call came signed as forwarded by another server, and the signature does not "
-                                     "hold here: a different cluster_key_file, clocks more than 30 s apart, or an "
-                                     "address this server does not advertise)"));
+                                     "hold here: ",
+                                     not_peer->message(), ")"));
   }
   return status;
 }
@@ -351,21 +387,21 @@ std::string PeerHost(const std::string& peer) {
 
 }  // namespace
 
-std::string ServiceContext::ClientHost(const grpc::CallbackServerContext& call) const {
+std::string ServiceContext::ClientHost(const grpc::CallbackServerContext& call, const std::optional<PeerCall>& peer) {
+  if (peer) return peer->host;
   if (IsInProcessCall(call)) {
     auto it = call.client_metadata().find(kHttpPeerMetadata);
     if (it != call.client_metadata().end()) {
       return absl::StrCat("http:", absl::string_view(it->second.data(), it->second.size()));
     }
   }
-  if (std::optional<PeerCall> peer = Peer(call)) return peer->host;
   return PeerHost(call.peer());
 }
 
-absl::StatusOr<WatcherPlace> ServiceContext::AcquireWatcher(const grpc::CallbackServerContext& call) {
+absl::StatusOr<WatcherPlace> ServiceContext::AcquireWatcher(const grpc::CallbackServerContext& call,
+                                                             const std::string& host) {
   const ServerConfig::Limits& limits = config.limits();
   const bool viewer = IsInProcessCall(call);
-  std::string host = ClientHost(call);
   MutexLock lock(&watchers_mu_);
   if (watchers_ >= limits.max_watchers()) {
     return absl::ResourceExhaustedError(absl::StrCat("the server is busy with ", limits.max_watchers(),
@@ -386,7 +422,7 @@ absl::StatusOr<WatcherPlace> ServiceContext::AcquireWatcher(const grpc::Callback
   if (viewer) ++viewer_watchers_;
   WatcherPlace place;
   place.context_ = this;
-  place.host_ = std::move(host);
+  place.host_ = host;
   place.viewer_ = viewer;
   return place;
 }

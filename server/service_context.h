@@ -119,15 +119,13 @@ class ServiceContext {
   ~ServiceContext();
 
   // Authorize (server/auth.h) with this server's tokens; or, for a call that another
-  // server of the cluster forwarded (Peer), with the access it vouches for, once per
-  // signature: the call's initial metadata then carries this server's proof
-  // (server/peer_auth.h), which the forwarder checks before it relays anything.
-  grpc::Status Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted = nullptr) const;
-
-  // What the cluster server that forwarded `call` vouches for, when it signed the call for
-  // this server with the cluster key; nullopt for any other call (a client's, or one
-  // whose signature does not hold: it is a client's then, whatever it claims).
-  std::optional<PeerCall> Peer(const grpc::CallbackServerContext& call) const;
+  // server of the cluster forwarded (signed for this server with the cluster key,
+  // server/peer_auth.h), with the access it vouches for, once per signature: the call's
+  // initial metadata then carries this server's proof, which the forwarder checks before
+  // it relays anything, and `peer` (when given) gets what the forwarder vouches for. A
+  // signature that does not hold makes the call a client's like any other.
+  grpc::Status Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted = nullptr,
+                         std::optional<PeerCall>* peer = nullptr) const;
 
   // `status` as a client gets it: the server's own paths (database, scratch folder) left
   // out, and the message bounded (it may echo what a client sent).
@@ -172,6 +170,9 @@ class ServiceContext {
   // Where this server serves the maps it writes, for the others sharing its store
   // (MapStore::Advertise); once it listens.
   void Advertise(const std::string& address);
+  // Its listener started (again): calls signed before are refused, for they may have gone
+  // to whoever held the address meanwhile.
+  void ListenerStarted();
   // The address of the server writing `map` when that is another one (a shared store),
   // else empty: for calls that follow a map's writer without loading the map (WatchMap).
   std::string WriterElsewhere(const std::string& map);
@@ -196,13 +197,14 @@ class ServiceContext {
   ForwardedCall ForwardedContext(const std::string& owner, Access access, const std::string& host,
                                  std::chrono::system_clock::time_point deadline, bool streaming = false) const;
   // Whether `client`, a call forwarded to `owner` as `nonce`, was answered by that server
-  // (its proof in the initial or trailing metadata), once the answer is in.
-  bool AnsweredBy(const grpc::ClientContext& client, const std::string& owner, const std::string& nonce) const;
-  // `status` as the forwarded call's client gets it: UNAVAILABLE unless AnsweredBy.
-  grpc::Status ProvenAnswer(const grpc::ClientContext& client, const std::string& owner, const std::string& nonce,
-                            const grpc::Status& status) const;
-  // A call another server of the cluster forwarded here (Peer).
-  bool IsForwarded(const grpc::CallbackServerContext& call) const { return Peer(call).has_value(); }
+  // (its proof in the initial or trailing metadata), once the answer is in. Holds the key
+  // only, so that a call ending after the server's context went can still ask.
+  using Proven = std::function<bool(const grpc::ClientContext& client)>;
+  Proven AnsweredBy(const std::string& owner, const std::string& nonce) const;
+  // `status` as the forwarded call's client gets it: UNAVAILABLE unless it was answered
+  // by `owner` (`proven`), or it ended here (a deadline, a cancel) before any answer.
+  static grpc::Status ProvenAnswer(const grpc::ClientContext& client, const Proven& proven, const std::string& owner,
+                                   const grpc::Status& status);
 
   // Counts a session opened from `host` against limits.max_sessions and
   // limits.max_sessions_per_host; RESOURCE_EXHAUSTED (counting nothing) when one is reached.
@@ -214,13 +216,14 @@ class ServiceContext {
   // names it (kHttpPeerMetadata, trusted only from a call that IsInProcessCall); for a
   // forwarded call, the client's host as the forwarding server vouches (Peer), so that the
   // limits hold across the cluster.
-  std::string ClientHost(const grpc::CallbackServerContext& call) const;
+  // `peer`: what Authorize found.
+  static std::string ClientHost(const grpc::CallbackServerContext& call, const std::optional<PeerCall>& peer);
 
   // A place for a WatchMap stream from the call's host (ClientHost): RESOURCE_EXHAUSTED,
   // naming the limit, when limits.max_watchers are open, or max_watchers_per_host from
   // that host, or (for the viewer's event streams) half of max_watchers from the viewer,
   // which leaves the rest to gRPC's watchers.
-  absl::StatusOr<WatcherPlace> AcquireWatcher(const grpc::CallbackServerContext& call);
+  absl::StatusOr<WatcherPlace> AcquireWatcher(const grpc::CallbackServerContext& call, const std::string& host);
 
   // Draining: new sessions are refused, open ones finish the frames they have queued.
   void BeginDrain();
@@ -245,8 +248,9 @@ class ServiceContext {
   // How this server reaches the others that share its store, to forward streams.
   std::shared_ptr<grpc::ChannelCredentials> forward_credentials = grpc::InsecureChannelCredentials();
   // The secret of cluster_key_file, which the servers sharing the store prove themselves
-  // with; null when not configured (then nothing is forwarded). Set before serving.
-  std::unique_ptr<const ClusterKey> cluster_key;
+  // with; null when not configured (then nothing is forwarded). Before serving.
+  void SetClusterKey(std::shared_ptr<const ClusterKey> key);
+  const ClusterKey* cluster_key() const { return cluster_key_.get(); }
   WatchHub watch_hub;  // before the registry, which publishes to it
   MapRegistry registry;
   std::atomic<bool> draining{false};
@@ -256,8 +260,11 @@ class ServiceContext {
 
  private:
   const bool shared_store_;  // PostgreSQL: other servers may write its maps
+  std::shared_ptr<const ClusterKey> cluster_key_;
+  std::string token_policy_;  // ClusterKey::TokenPolicy of this server's tokens
   mutable Mutex advertised_mu_;
   std::string advertised_ ABSL_GUARDED_BY(advertised_mu_);
+  std::chrono::system_clock::time_point listening_since_ ABSL_GUARDED_BY(advertised_mu_);
   Mutex channels_mu_;
   absl::flat_hash_map<std::string, std::shared_ptr<grpc::Channel>> channels_ ABSL_GUARDED_BY(channels_mu_);
   Mutex sessions_mu_;
@@ -287,6 +294,9 @@ class ServiceContext {
   // store's lock, which control calls need, for at most limits.import_timeout_s).
   Executor transfers;
   Executor control;
+  // What this server asks of its forwarded streams' calls (ForwardedSession): none of it
+  // blocks, and none of it may run inline where a stream's reactor holds its lock.
+  Executor forwarding;
 };
 
 }  // namespace ratslam::server

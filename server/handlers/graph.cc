@@ -35,7 +35,7 @@ std::shared_ptr<Slot> MapReadSlot(ServiceContext& context, UnaryReactor* reactor
 // server writes, `forward` asks that server instead (its stub, its client context, and
 // the callback that finishes the call).
 using Forward = std::function<void(v1::MapService::Stub&, grpc::ClientContext*, std::function<void(grpc::Status)>)>;
-void ReadOnWorker(ServiceContext& context, grpc::CallbackServerContext* call, UnaryReactor* reactor,
+void ReadOnWorker(ServiceContext& context, grpc::CallbackServerContext* call, bool from_peer, UnaryReactor* reactor,
                   std::shared_ptr<Slot> slot, const std::string& map, std::function<absl::Status(MapWorker&)> work,
                   Forward forward) {
   context.OnMap(
@@ -46,17 +46,19 @@ void ReadOnWorker(ServiceContext& context, grpc::CallbackServerContext* call, Un
       },
       [&context, call, reactor, slot, forward = std::move(forward)](const std::string& owner) {
         std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.ChannelTo(owner));
-        ServiceContext::ForwardedCall forwarded =
-            context.ForwardedContext(owner, Access::kRead, context.ClientHost(*call), call->deadline());
+        ServiceContext::ForwardedCall forwarded = context.ForwardedContext(
+            owner, Access::kRead, ServiceContext::ClientHost(*call, std::nullopt), call->deadline());
         reactor->CancelWith(forwarded.context);
-        forward(*stub, forwarded.context.get(), [&context, stub, forwarded, owner, reactor, slot](grpc::Status status) {
-          // What an unproven peer answered is dropped: the call fails, and its response is
-          // not sent.
-          slot->Release();
-          reactor->Finish(context.ProvenAnswer(*forwarded.context, owner, forwarded.nonce, status));
-        });
+        forward(*stub, forwarded.context.get(),
+                [stub, client = forwarded.context, proven = context.AnsweredBy(owner, forwarded.nonce), owner, reactor,
+                 slot](grpc::Status status) {
+                  // What an unproven peer answered is dropped: the call fails, and its
+                  // response is not sent.
+                  slot->Release();
+                  reactor->Finish(ServiceContext::ProvenAnswer(*client, proven, owner, status));
+                });
       },
-      context.IsForwarded(*call));
+      from_peer);
 }
 
 absl::StatusOr<v1::GraphPageToken> ParsePageToken(const v1::GetMapGraphRequest& request) {
@@ -162,10 +164,12 @@ absl::Status LandmarkOf(const MapWorker& worker, const Map& map, uint64_t id, ui
 grpc::ServerUnaryReactor* GetMapGraph(ServiceContext& context, grpc::CallbackServerContext* call,
                                       const v1::GetMapGraphRequest* request, v1::MapGraph* response) {
   auto* reactor = new UnaryReactor();
-  if (grpc::Status auth = context.Authorize(call, Access::kRead); !auth.ok()) {
+  std::optional<PeerCall> peer;
+  if (grpc::Status auth = context.Authorize(call, Access::kRead, nullptr, &peer); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }
+  if (peer) reactor->StartSendInitialMetadata();  // the proof, before the answer (see Localize)
   absl::StatusOr<v1::GraphPageToken> token = ParsePageToken(*request);
   if (!token.ok()) {
     reactor->Finish(context.Reply(token.status()));
@@ -176,7 +180,7 @@ grpc::ServerUnaryReactor* GetMapGraph(ServiceContext& context, grpc::CallbackSer
   const uint32_t page_size =
       request->page_size() == 0 ? kDefaultGraphPageSize : std::min(request->page_size(), kMaxGraphPageSize);
   ReadOnWorker(
-      context, call, reactor, std::move(slot), request->map(),
+      context, call, peer.has_value(), reactor, std::move(slot), request->map(),
       [token = *std::move(token), page_size, response](MapWorker& worker) {
         return GraphPage(worker, worker.live().map(), token, page_size, response);
       },
@@ -190,10 +194,12 @@ grpc::ServerUnaryReactor* GetMapGraph(ServiceContext& context, grpc::CallbackSer
 grpc::ServerUnaryReactor* GetLandmark(ServiceContext& context, grpc::CallbackServerContext* call,
                                       const v1::GetLandmarkRequest* request, v1::Landmark* response) {
   auto* reactor = new UnaryReactor();
-  if (grpc::Status auth = context.Authorize(call, Access::kRead); !auth.ok()) {
+  std::optional<PeerCall> peer;
+  if (grpc::Status auth = context.Authorize(call, Access::kRead, nullptr, &peer); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }
+  if (peer) reactor->StartSendInitialMetadata();  // the proof, before the answer (see Localize)
   if (request->scale() > kMaxLandmarkScale) {
     reactor->Finish(context.Reply(FieldError("scale", absl::StrCat("scale must be at most ", kMaxLandmarkScale,
                                                                    " (0: automatic), got ", request->scale()))));
@@ -202,7 +208,7 @@ grpc::ServerUnaryReactor* GetLandmark(ServiceContext& context, grpc::CallbackSer
   std::shared_ptr<Slot> slot = MapReadSlot(context, reactor);
   if (slot == nullptr) return reactor;
   ReadOnWorker(
-      context, call, reactor, std::move(slot), request->map(),
+      context, call, peer.has_value(), reactor, std::move(slot), request->map(),
       [request, response](MapWorker& worker) {
         return LandmarkOf(worker, worker.live().map(), request->id(), request->scale(), response);
       },

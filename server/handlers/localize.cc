@@ -62,10 +62,14 @@ absl::Status LocalizeOnWorker(MapWorker& worker, uint32_t max_image_pixels, cons
 grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServerContext* call,
                                    const v1::LocalizeRequest* request, v1::LocalizeResponse* response) {
   auto* reactor = new UnaryReactor();
-  if (grpc::Status auth = context.Authorize(call, Access::kRead); !auth.ok()) {
+  std::optional<PeerCall> peer;
+  if (grpc::Status auth = context.Authorize(call, Access::kRead, nullptr, &peer); !auth.ok()) {
     reactor->Finish(auth);
     return reactor;
   }
+  // A forwarding server gets this server's proof at once, not only with the answer: a
+  // deadline it reaches first is then told from a stranger's silence.
+  if (peer) reactor->StartSendInitialMetadata();
   // The request (up to max_message_bytes) is held until answered: a flood is refused.
   auto slot = std::make_shared<Slot>(context.localizes, context.config.limits().max_concurrent_localize());
   if (!slot->ok()) {
@@ -102,19 +106,20 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
         // The map's writer answers into this call's response, and its status is passed on
         // once it proved it is one of the cluster's servers (else the answer is dropped).
         std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.ChannelTo(owner));
-        ServiceContext::ForwardedCall forwarded =
-            context.ForwardedContext(owner, Access::kRead, context.ClientHost(*call), call->deadline());
+        ServiceContext::ForwardedCall forwarded = context.ForwardedContext(
+            owner, Access::kRead, ServiceContext::ClientHost(*call, std::nullopt), call->deadline());
         reactor->CancelWith(forwarded.context);
         grpc::ClientContext* client = forwarded.context.get();
         stub->async()->Localize(client, request, response,
-                                [&context, stub, forwarded, owner, response, reactor, slot](grpc::Status status) {
-                                  status = context.ProvenAnswer(*forwarded.context, owner, forwarded.nonce, status);
+                                [stub, client = forwarded.context, proven = context.AnsweredBy(owner, forwarded.nonce),
+                                 owner, response, reactor, slot](grpc::Status status) {
+                                  status = ServiceContext::ProvenAnswer(*client, proven, owner, status);
                                   if (!status.ok()) response->Clear();
                                   slot->Release();
                                   reactor->Finish(status);
                                 });
       },
-      context.IsForwarded(*call));
+      peer.has_value());
   return reactor;
 }
 

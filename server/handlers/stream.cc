@@ -59,10 +59,11 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       : context_(context),
         call_(call),
         link_(std::make_shared<StreamLink>(this)),
-        depth_(context.config.limits().queue_depth()),
-        host_(context.ClientHost(*call)),
-        forwarded_(context.IsForwarded(*call)) {
-    const grpc::Status auth = context_.Authorize(call, Access::kRead, &access_);
+        depth_(context.config.limits().queue_depth()) {
+    std::optional<PeerCall> peer;
+    const grpc::Status auth = context_.Authorize(call, Access::kRead, &access_, &peer);
+    host_ = ServiceContext::ClientHost(*call, peer);
+    forwarded_ = peer.has_value();
     if (auth.ok()) context_.AddStream(link_);
     // The server that forwarded the stream waits for this server's proof (in the initial
     // metadata) before it sends the open.
@@ -408,13 +409,10 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
                  ForLog(open.client_name()), owner);
     ServiceContext::ForwardedCall forwarded =
         context_.ForwardedContext(owner, access_, host_, call_->deadline(), /*streaming=*/true);
-    ForwardedSession::Proven proven = [&context = context_, owner, nonce = forwarded.nonce](
-                                          const grpc::ClientContext& client) {
-      return context.AnsweredBy(client, owner, nonce);
-    };
+    ForwardedSession::Proven proven = context_.AnsweredBy(owner, forwarded.nonce);
     MutexLock lock(&mu_);
     remote_ = ForwardedSession::Start(owner, context_.ChannelTo(owner), std::move(forwarded.context), open,
-                                      std::move(proven), link_);
+                                      std::move(proven), link_, context_.forwarding);
     phase_ = Phase::kOpen;
     last_heard_ = std::chrono::steady_clock::now();
     last_answer_ = last_heard_;
@@ -473,8 +471,9 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   grpc::CallbackServerContext* const call_;
   const std::shared_ptr<StreamLink> link_;
   const uint32_t depth_;
-  const std::string host_;         // the client's, for limits.max_sessions_per_host
-  const bool forwarded_;           // by another server of the cluster (ServiceContext::Peer)
+  // Set by the constructor:
+  std::string host_;        // the client's, for limits.max_sessions_per_host
+  bool forwarded_ = false;  // by another server of the cluster (ServiceContext::Authorize)
   Access access_ = Access::kRead;  // what the stream's token allows (set by the constructor)
 
   // gRPC's from StartRead until OnReadDone, then OnReadDone's.

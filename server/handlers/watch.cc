@@ -228,11 +228,13 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
  public:
   WatchReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::WatchMapRequest& request)
       : context_(context), map_(request.map()) {
-    if (grpc::Status auth = context_.Authorize(call, Access::kRead); !auth.ok()) {
+    std::optional<PeerCall> peer;
+    if (grpc::Status auth = context_.Authorize(call, Access::kRead, nullptr, &peer); !auth.ok()) {
       Finish(auth);
       return;
     }
-    absl::StatusOr<WatcherPlace> place = context_.AcquireWatcher(*call);
+    const std::string host = ServiceContext::ClientHost(*call, peer);
+    absl::StatusOr<WatcherPlace> place = context_.AcquireWatcher(*call, host);
     if (!place.ok()) {
       Finish(context_.Reply(place.status()));
       return;
@@ -244,8 +246,9 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
     }
     link_ = std::make_shared<WatchLink>(context_, this, call);
     // A watch forwarded to this server is served here, never forwarded again.
-    const bool may_forward = !context_.IsForwarded(*call);
-    context_.control.Post([&context = context_, map = map_, link = link_, may_forward, host = context_.ClientHost(*call),
+    const bool may_forward = !peer.has_value();
+    if (peer) StartSendInitialMetadata();  // the forwarding server waits for this server's proof
+    context_.control.Post([&context = context_, map = map_, link = link_, may_forward, host,
                            deadline = call->deadline()] {
       v1::MapStats stats;
       if (absl::Status s = FillMapStats(context, map, &stats); !s.ok()) {
@@ -262,12 +265,8 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
         ServiceContext::ForwardedCall forwarded =
             context.ForwardedContext(owner, Access::kRead, host, deadline, /*streaming=*/true);
         std::shared_ptr<grpc::ClientContext> client = forwarded.context;
-        link->Relay(ForwardedWatch::Start(
-            context.ChannelTo(owner), client, map, owner,
-            [&context, owner, forwarded](const grpc::ClientContext& c) {
-              return context.AnsweredBy(c, owner, forwarded.nonce);
-            },
-            link));
+        link->Relay(ForwardedWatch::Start(context.ChannelTo(owner), client, map, owner,
+                                          context.AnsweredBy(owner, forwarded.nonce), link));
         if (context.draining) link->Drain();
         if (link->finishing()) context.RemoveStream(link);
         return;

@@ -412,6 +412,7 @@ TEST_F(ClusterTest, AStoppedWriterCostsTheForwarderNothingOnceItsClientsCancel) 
     streams.back()->WritesDone();
   }
   std::this_thread::sleep_for(std::chrono::seconds(1));
+  const int threads_held = ThreadsOf(b->pid());  // forwarded calls are reactors: no thread each
   for (auto& context : contexts) context->TryCancel();
   for (auto& stream : streams) (void)stream->Finish();
 
@@ -438,8 +439,11 @@ TEST_F(ClusterTest, AStoppedWriterCostsTheForwarderNothingOnceItsClientsCancel) 
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
     threads_after = ThreadsOf(b->pid());
   }
-  std::printf("forwarder threads: %d before, %d after 24 cancelled calls; sessions free %.3f s after the cancels\n",
-              threads_before, threads_after, freed_s);
+  std::printf(
+      "forwarder threads: %d before, %d with 24 calls held by the stopped writer, %d after their cancels; sessions "
+      "free %.3f s after the cancels\n",
+      threads_before, threads_held, threads_after, freed_s);
+  EXPECT_LE(threads_held, threads_before + 8) << "a forwarded call holds a thread";
   EXPECT_LE(threads_after, threads_before + 4) << "threads of cancelled forwarded calls are still held";
   kill(a->pid(), SIGCONT);
 }
@@ -496,12 +500,20 @@ TEST_F(ClusterTest, AForgedMarkOrSignatureChangesNothing) {
   EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, "v1:1:00:w:aG9zdA:00"}}),
               StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("signature does not hold")));
   const ClusterKey key(kSecret), wrong(std::string(kSecret) + "0");
-  EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, wrong.SignCall(a->address(), Access::kWrite, "h").value}}),
+  const std::string policy = key.TokenPolicy(AccessTokens{kToken, ""});
+  EXPECT_THAT(call(a->address(),
+                   {{kPeerCallMetadata, wrong.SignCall(a->address(), Access::kWrite, "h", policy).value}}),
               StatusIs(absl::StatusCode::kUnauthenticated));
+  // A server without the same tokens vouches for nobody (one without tokens would vouch
+  // for anyone).
+  EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, key.SignCall(a->address(), Access::kWrite, "h",
+                                                                   key.TokenPolicy(AccessTokens{}))
+                                                          .value}}),
+              StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("access tokens differ")));
   // A signature for one server is nothing at another, and is taken once.
-  EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, key.SignCall(b->address(), Access::kWrite, "h").value}}),
+  EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, key.SignCall(b->address(), Access::kWrite, "h", policy).value}}),
               StatusIs(absl::StatusCode::kUnauthenticated));
-  const std::string signed_for_a = key.SignCall(a->address(), Access::kRead, "h").value;
+  const std::string signed_for_a = key.SignCall(a->address(), Access::kRead, "h", policy).value;
   EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, signed_for_a}}), IsOk()) << "a good signature was refused";
   EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, signed_for_a}}),
               StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("used before")));

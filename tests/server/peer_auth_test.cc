@@ -28,53 +28,72 @@ constexpr char kSecret[] = "an-example-cluster-secret-of-more-than-32-bytes";
 constexpr char kWriter[] = "10.0.0.2:50051";
 
 std::chrono::system_clock::time_point Now() { return std::chrono::system_clock::now(); }
+std::chrono::system_clock::time_point Epoch() { return {}; }
+
+// The policy of servers with the same tokens.
+std::string Policy(const ClusterKey& key) { return key.TokenPolicy(AccessTokens{"rw-token", "ro-token"}); }
 
 TEST(PeerAuthTest, ASignedCallVerifiesForItsTargetWithWhatItVouchesFor) {
   const ClusterKey key(kSecret);
-  const SignedCall call = key.SignCall(kWriter, Access::kWrite, "ipv6:[::1]");
-  const std::optional<PeerCall> verified = key.VerifyCall(call.value, kWriter, Now());
-  ASSERT_TRUE(verified.has_value());
+  const SignedCall call = key.SignCall(kWriter, Access::kWrite, "ipv6:[::1]", Policy(key));
+  absl::StatusOr<PeerCall> verified = key.VerifyCall(call.value, kWriter, Policy(key), Now(), Epoch());
+  ASSERT_THAT(verified, IsOk());
   EXPECT_EQ(verified->access, Access::kWrite);
   EXPECT_EQ(verified->host, "ipv6:[::1]");
   EXPECT_EQ(verified->nonce, call.nonce);
-  EXPECT_NE(key.SignCall(kWriter, Access::kRead, "h").nonce, key.SignCall(kWriter, Access::kRead, "h").nonce);
+  EXPECT_NE(key.SignCall(kWriter, Access::kRead, "h", Policy(key)).nonce,
+            key.SignCall(kWriter, Access::kRead, "h", Policy(key)).nonce);
 }
 
-TEST(PeerAuthTest, ASignatureHoldsForNoOtherAddressKeyOrTime) {
+TEST(PeerAuthTest, ASignatureHoldsForNoOtherAddressKeyTokensOrTime) {
   const ClusterKey key(kSecret), other(std::string(kSecret) + "!");
-  const SignedCall call = key.SignCall(kWriter, Access::kRead, "ipv4:10.0.0.9");
-  EXPECT_FALSE(key.VerifyCall(call.value, "10.0.0.3:50051", Now())) << "replayed at another server";
-  EXPECT_FALSE(other.VerifyCall(call.value, kWriter, Now())) << "checked with another key";
-  EXPECT_FALSE(key.VerifyCall(call.value, kWriter, Now() + kPeerCallWindow + std::chrono::seconds(1)))
+  const std::string policy = Policy(key);
+  const SignedCall call = key.SignCall(kWriter, Access::kRead, "ipv4:10.0.0.9", policy);
+  EXPECT_THAT(key.VerifyCall(call.value, "10.0.0.3:50051", policy, Now(), Epoch()),
+              StatusIs(absl::StatusCode::kUnauthenticated))
+      << "replayed at another server";
+  EXPECT_THAT(other.VerifyCall(call.value, kWriter, policy, Now(), Epoch()),
+              StatusIs(absl::StatusCode::kUnauthenticated))
+      << "checked with another key";
+  EXPECT_THAT(key.VerifyCall(call.value, kWriter, key.TokenPolicy(AccessTokens{}), Now(), Epoch()),
+              StatusIs(absl::StatusCode::kPermissionDenied, HasSubstr("access tokens differ")))
+      << "taken by a server whose tokens differ";
+  EXPECT_THAT(key.VerifyCall(call.value, kWriter, policy, Now() + kPeerCallWindow + std::chrono::seconds(1), Epoch()),
+              StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("clocks")))
       << "presented after its window";
-  EXPECT_FALSE(key.VerifyCall(call.value, kWriter, Now() - kPeerCallWindow - std::chrono::seconds(1)))
+  EXPECT_THAT(key.VerifyCall(call.value, kWriter, policy, Now() - kPeerCallWindow - std::chrono::seconds(1), Epoch()),
+              StatusIs(absl::StatusCode::kUnauthenticated))
       << "presented before it was signed, past the window";
-  EXPECT_TRUE(key.VerifyCall(call.value, kWriter, Now() + kPeerCallWindow - std::chrono::seconds(2)));
+  EXPECT_THAT(key.VerifyCall(call.value, kWriter, policy, Now(), Now() + std::chrono::seconds(1)),
+              StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("listener started")))
+      << "signed before the writer's listener started (it may have reached whoever held the address)";
+  EXPECT_THAT(key.VerifyCall(call.value, kWriter, policy, Now() + kPeerCallWindow - std::chrono::seconds(2), Epoch()),
+              IsOk());
 }
 
 TEST(PeerAuthTest, NoFieldOfASignedCallCanBeChanged) {
   const ClusterKey key(kSecret);
-  const SignedCall call = key.SignCall(kWriter, Access::kRead, "ipv4:10.0.0.9");
+  const SignedCall call = key.SignCall(kWriter, Access::kRead, "ipv4:10.0.0.9", Policy(key));
   const std::vector<std::string> fields = absl::StrSplit(call.value, ':');
-  ASSERT_EQ(fields.size(), 6u);
+  ASSERT_EQ(fields.size(), 7u);
   for (size_t i = 0; i < fields.size(); ++i) {
     std::vector<std::string> changed = fields;
     changed[i] = i == 3 ? "w" : changed[i] + "0";  // read access made write, or a field lengthened
-    EXPECT_FALSE(key.VerifyCall(absl::StrJoin(changed, ":"), kWriter, Now())) << "field " << i << " changed";
+    EXPECT_FALSE(key.VerifyCall(absl::StrJoin(changed, ":"), kWriter, Policy(key), Now(), Epoch()).ok())
+        << "field " << i << " changed";
   }
-  for (const std::string& garbage : {std::string(), std::string("v1"), std::string(":::::"), std::string(5000, 'a'),
+  for (const std::string& garbage : {std::string(), std::string("v1"), std::string("::::::"), std::string(5000, 'a'),
                                      call.value + ":", call.value.substr(0, call.value.size() - 1)}) {
-    EXPECT_FALSE(key.VerifyCall(garbage, kWriter, Now())) << garbage.substr(0, 80);
+    EXPECT_FALSE(key.VerifyCall(garbage, kWriter, Policy(key), Now(), Epoch()).ok()) << garbage.substr(0, 80);
   }
 }
 
 TEST(PeerAuthTest, ANonceIsAcceptedOnce) {
   const ClusterKey key(kSecret);
-  const SignedCall call = key.SignCall(kWriter, Access::kRead, "h");
-  EXPECT_TRUE(key.FirstUse(call.nonce, Now()));
-  EXPECT_FALSE(key.FirstUse(call.nonce, Now()));
-  EXPECT_FALSE(key.FirstUse(call.nonce, Now() + kPeerCallWindow)) << "forgotten while its call may still come";
-  EXPECT_TRUE(key.FirstUse(key.SignCall(kWriter, Access::kRead, "h").nonce, Now()));
+  const SignedCall call = key.SignCall(kWriter, Access::kRead, "h", Policy(key));
+  EXPECT_THAT(key.FirstUse(call.nonce), IsOk());
+  EXPECT_THAT(key.FirstUse(call.nonce), StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("used before")));
+  EXPECT_THAT(key.FirstUse(key.SignCall(kWriter, Access::kRead, "h", Policy(key)).nonce), IsOk());
 }
 
 TEST(PeerAuthTest, AProofIsTheTargetsAnswerToThatNonce) {
