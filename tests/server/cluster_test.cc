@@ -14,6 +14,8 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdint>
+#include <cstdio>
 #include <fstream>
 #include <memory>
 #include <optional>
@@ -371,14 +373,15 @@ TEST_F(ClusterTest, AForgedReplicasRowLearnsNoTokenAndNoFrame) {
 }
 
 TEST_F(ClusterTest, AStoppedWriterCostsTheForwarderNothingOnceItsClientsCancel) {
-  std::optional<ServerProcess> a = StartServer(Config("a", 6000), "a");
-  std::optional<ServerProcess> b = StartServer(Config("b", 6000, "max_sessions: 16"), "b");
+  std::optional<ServerProcess> a = StartServer(Config("a", 20000), "a");
+  std::optional<ServerProcess> b = StartServer(Config("b", 20000, "max_sessions: 16 forwarded_call_timeout_s: 3"), "b");
   ASSERT_TRUE(a && b);
   ASSERT_NO_FATAL_FAILURE(Map(a->address(), "loop", 10));
   ASSERT_NO_FATAL_FAILURE(Map(b->address(), "own", 10));
   ASSERT_EQ(WriterOf("loop"), a->address());
   ASSERT_EQ(WriterOf("own"), b->address());
   const int threads_before = ThreadsOf(b->pid());
+  const uint64_t rss_before = b->ResidentBytes();
   kill(a->pid(), SIGSTOP);
 
   // 8 Localize and 16 streams (B's every session) on the stopped writer's map, through B,
@@ -413,6 +416,7 @@ TEST_F(ClusterTest, AStoppedWriterCostsTheForwarderNothingOnceItsClientsCancel) 
   }
   std::this_thread::sleep_for(std::chrono::seconds(1));
   const int threads_held = ThreadsOf(b->pid());  // forwarded calls are reactors: no thread each
+  const uint64_t rss_held = b->ResidentBytes();
   for (auto& context : contexts) context->TryCancel();
   for (auto& stream : streams) (void)stream->Finish();
 
@@ -440,11 +444,19 @@ TEST_F(ClusterTest, AStoppedWriterCostsTheForwarderNothingOnceItsClientsCancel) 
     threads_after = ThreadsOf(b->pid());
   }
   std::printf(
-      "forwarder threads: %d before, %d with 24 calls held by the stopped writer, %d after their cancels; sessions "
-      "free %.3f s after the cancels\n",
-      threads_before, threads_held, threads_after, freed_s);
+      "forwarder threads: %d before, %d with 24 calls held by the stopped writer, %d after their cancels; RSS %.1f "
+      "MiB before, %.1f MiB with the calls held; sessions free %.3f s after the cancels\n",
+      threads_before, threads_held, threads_after, rss_before / 1048576.0, rss_held / 1048576.0, freed_s);
   EXPECT_LE(threads_held, threads_before + 8) << "a forwarded call holds a thread";
   EXPECT_LE(threads_after, threads_before + 4) << "threads of cancelled forwarded calls are still held";
+
+  // A client that sets no deadline gets the forwarder's (forwarded_call_timeout_s: 3).
+  const auto asked = std::chrono::steady_clock::now();
+  EXPECT_THAT(Client(b->address())->Localize("loop", WireFrame(1, LoopFrames()[0]).image()),
+              StatusIs(absl::StatusCode::kDeadlineExceeded));
+  const double waited_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - asked).count();
+  EXPECT_GT(waited_s, 2.5);
+  EXPECT_LT(waited_s, 6.0) << "a forwarded call without a deadline waited on the stopped writer";
   kill(a->pid(), SIGCONT);
 }
 
