@@ -460,6 +460,33 @@ TEST_F(ClusterTest, AStoppedWriterCostsTheForwarderNothingOnceItsClientsCancel) 
   kill(a->pid(), SIGCONT);
 }
 
+// Clients that never give up: the forwarding channel's pings find the stopped writer, and
+// the forwarded stream ends UNAVAILABLE with its sessions given back, rather than waiting
+// for SIGCONT.
+TEST_F(ClusterTest, AStoppedWritersForwardedStreamsEndWhenItsPingsGoUnanswered) {
+  std::optional<ServerProcess> a = StartServer(Config("a", 60000), "a");
+  std::optional<ServerProcess> b = StartServer(Config("b", 60000), "b");
+  ASSERT_TRUE(a && b);
+  ASSERT_NO_FATAL_FAILURE(Map(a->address(), "loop", 10));
+  auto client = Client(b->address());
+  auto session = client->OpenSession(Open("loop", "patient"));
+  ASSERT_THAT(session, IsOk());
+  ASSERT_TRUE((*session)->Send(WireFrame(1, LoopFrames()[0])));
+  v1::PoseUpdate update;
+  ASSERT_TRUE((*session)->Receive(&update));
+  kill(a->pid(), SIGSTOP);
+  const auto stopped = std::chrono::steady_clock::now();
+  (*session)->Send(WireFrame(2, LoopFrames()[1]));
+  while ((*session)->Receive(&update)) {
+  }
+  const absl::Status ended = (*session)->Finish();
+  const double after_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - stopped).count();
+  kill(a->pid(), SIGCONT);
+  EXPECT_THAT(ended, StatusIs(absl::StatusCode::kUnavailable));
+  EXPECT_LT(after_s, 25.0) << "the stream waited " << after_s << " s on a writer that answered nothing";
+  std::printf("a forwarded stream ended %.1f s after its writer stopped: %s\n", after_s, ended.ToString().c_str());
+}
+
 TEST_F(ClusterTest, OneClientCannotPassItsPerHostLimitThroughAForwarder) {
   const std::string config = Config("cluster", 10000, "max_sessions_per_host: 2");
   std::optional<ServerProcess> a = StartServer(config, "a");
