@@ -98,6 +98,15 @@ absl::StatusOr<std::vector<uint64_t>> ParseSeeds(const std::string& text) {
   return seeds;
 }
 
+std::optional<std::string> SeedsWithoutNoise(const DatasetArgs& args) {
+  // The built-in loop has noise of its own by default.
+  if (args.seeds.empty() || args.path.empty() || args.odometry != "groundtruth") return std::nullopt;
+  if (args.noise.trans_sigma != 0 || args.noise.rot_sigma != 0) return std::nullopt;
+  return std::string(
+      "--odometry-seeds with no noise to draw: --trans-sigma and --rot-sigma are 0, so every seed gives the same "
+      "odometry and the spread is 0 (docs/reproducing.md uses --rot-bias 0.002 --trans-sigma 0.2 --rot-sigma 0.01)");
+}
+
 absl::StatusOr<std::vector<std::vector<Odometry>>> OdometryForSeeds(const DatasetArgs& args,
                                                                     const std::vector<uint64_t>& seeds) {
   if (!args.path.empty() && args.odometry != "groundtruth") {

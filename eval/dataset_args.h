@@ -5,6 +5,7 @@
 
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -49,6 +50,12 @@ void AddSeedOptions(CLI::App* app, DatasetArgs& args);
 
 // The seeds of --odometry-seeds: "1,2,5", "1-5" or a mix ("1-3,7"), at most 1000.
 absl::StatusOr<std::vector<uint64_t>> ParseSeeds(const std::string& text);
+
+// Why --odometry-seeds would give the same run for every seed: a dataset whose odometry
+// is the ground truth differenced with no random noise to draw (--trans-sigma and
+// --rot-sigma both 0; a bias or a scale is the same for every seed). Nullopt when the
+// seeds differ, or none are given.
+std::optional<std::string> SeedsWithoutNoise(const DatasetArgs& args);
 
 // The odometry each of `seeds` gives (the dataset reopened with each; no image is
 // decoded). InvalidArgument unless the odometry is derived with seeded noise: the ground

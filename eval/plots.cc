@@ -49,7 +49,8 @@ absl::Status RunPlotScript(const std::vector<std::string>& args) {
   int status = 0;
   if (waitpid(pid, &status, 0) < 0 || !WIFEXITED(status) || WEXITSTATUS(status) != 0) {
     return absl::InternalError(
-        absl::StrCat("plotting failed (is python3-matplotlib installed?): ", absl::StrJoin(words, " ")));
+        absl::StrCat("plotting failed (the script says why above; without python3-matplotlib it cannot start): ",
+                     absl::StrJoin(words, " ")));
   }
   return absl::OkStatus();
 }

@@ -9,11 +9,13 @@
 //
 // DATASET is `--dataset PATH` with its options (format, odometry source and noise, a
 // subset); without it the built-in simulated loop route (eval/sim.h) is used.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -185,6 +187,9 @@ absl::StatusOr<PersistentMap> OpenPersistentMap(const RunArgs& args, const RatSl
 absl::StatusOr<std::pair<std::vector<std::vector<Odometry>>, std::vector<uint64_t>>> SeedRuns(
     const DatasetArgs& dataset) {
   if (dataset.seeds.empty()) return std::pair{std::vector<std::vector<Odometry>>{}, std::vector<uint64_t>{}};
+  if (std::optional<std::string> same = eval::SeedsWithoutNoise(dataset)) {
+    std::fprintf(stderr, "warning: %s\n", same->c_str());
+  }
   absl::StatusOr<std::vector<uint64_t>> seeds = eval::ParseSeeds(dataset.seeds);
   if (!seeds.ok()) return seeds.status();
   absl::StatusOr<std::vector<std::vector<Odometry>>> runs = eval::OdometryForSeeds(dataset, *seeds);
@@ -610,14 +615,48 @@ struct PlotArgs {
 
 int PlotCommand(const PlotArgs& args) {
   std::vector<std::string> words;
+  namespace fs = std::filesystem;
   if (args.kind == "trajectory") {
     if (args.inputs.size() != 1) return Fail(absl::InvalidArgumentError("plot trajectory takes one run folder"));
-    words = {"trajectory", args.inputs[0],
-             args.out.empty() ? (std::filesystem::path(args.inputs[0]) / "trajectory.png").string() : args.out};
+    const fs::path run = args.inputs[0];
+    if (!fs::exists(run / "aligned.csv")) {
+      // A multi-seed run (--odometry-seeds) keeps each run in seed-N/: each is plotted.
+      std::vector<fs::path> seeds;
+      std::error_code ec;
+      for (const fs::directory_entry& entry : fs::directory_iterator(run, ec)) {
+        if (entry.path().filename().string().rfind("seed-", 0) == 0 && fs::exists(entry.path() / "aligned.csv")) {
+          seeds.push_back(entry.path());
+        }
+      }
+      if (seeds.empty() || !args.out.empty()) {
+        return Fail(absl::NotFoundError(absl::StrCat(
+            (run / "aligned.csv").string(), " is missing: give the folder `ratslam-eval run --out` wrote",
+            seeds.empty() ? "" : absl::StrCat(" (this one holds ", seeds.size(), " seed-N/ runs: name one of them)"))));
+      }
+      std::sort(seeds.begin(), seeds.end());
+      for (const fs::path& seed : seeds) {
+        if (absl::Status s = eval::RunPlotScript({"trajectory", seed.string(), (seed / "trajectory.png").string()});
+            !s.ok()) {
+          return Fail(s, 1);
+        }
+        std::printf("wrote %s\n", (seed / "trajectory.png").string().c_str());
+      }
+      return 0;
+    }
+    words = {"trajectory", run.string(), args.out.empty() ? (run / "trajectory.png").string() : args.out};
   } else if (args.kind == "sweep") {
     if (args.inputs.size() != 1) return Fail(absl::InvalidArgumentError("plot sweep takes one sweep folder"));
-    words = {"sweep", (std::filesystem::path(args.inputs[0]) / "sweep.csv").string(),
-             args.out.empty() ? args.inputs[0] : args.out, "--shift", std::to_string(args.shift)};
+    const fs::path sweep = args.inputs[0];
+    if (!fs::exists(sweep / "sweep.csv")) {
+      return Fail(absl::NotFoundError(absl::StrCat((sweep / "sweep.csv").string(),
+                                                   " is missing: give the folder `ratslam-eval sweep --out` wrote")));
+    }
+    words = {"sweep", (sweep / "sweep.csv").string(), args.out.empty() ? sweep.string() : args.out, "--shift",
+             std::to_string(args.shift)};
+    // The point where adaptive thresholds end, as the sweep's own figures mark it.
+    if (fs::exists(sweep / "adaptive.json")) {
+      words.insert(words.end(), {"--adaptive", (sweep / "adaptive.json").string()});
+    }
   } else if (args.kind == "clusters") {
     if (args.out.empty()) return Fail(absl::InvalidArgumentError("plot clusters needs --out FILE.png"));
     words = {"clusters", args.out};

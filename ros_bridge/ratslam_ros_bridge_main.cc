@@ -141,7 +141,42 @@ struct Publishers {
 
 }  // namespace
 
+constexpr char kUsage[] = R"(ratslam-ros-bridge: a ROS 1 node that streams a robot's camera and odometry to a
+ratslam-server map as one session, and publishes what comes back (docs/ros.md).
+
+Usage: ratslam-ros-bridge [_param:=value ...]     (needs a running roscore)
+  e.g. ratslam-ros-bridge _server:=127.0.0.1:50051 _map:=campus _topic_root:=irat_red
+
+Private parameters (default):
+  _server             the server, HOST:PORT (127.0.0.1:50051)
+  _map                the map to stream to (required)
+  _mode               mapping or localization (mapping)
+  _client_name        the session's client name (the node's name)
+  _token_file         a file holding the access token (none)
+  _tls_ca_file        TLS: the PEM of the server's certificate authority (none: plaintext)
+  _create_if_missing  create the map if there is none (false)
+  _resume             continue this client's last saved session (false)
+  _reconnect_seconds  wait between reconnections
+  _graph_seconds      how often the map's markers are published
+  _max_queued         frames queued while the server is slow, then dropped (4)
+  _topic_root         OpenRatSLAM's topic_root (none)
+  _image_transport    compressed or raw (compressed)
+  _frame_id           the frame of the published poses (map)
+
+Subscribes (under topic_root): camera/image/compressed (or camera/image with raw), odom.
+Publishes: ExperienceMap/RobotPose, ExperienceMap/RobotOdom, ExperienceMap/MapMarker,
+LocalView/Landmark.
+)";
+
 int main(int argc, char** argv) {
+  // Before ros::init, which would look for a master first.
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+  }
   ros::init(argc, argv, "ratslam_ros_bridge");
   ros::NodeHandle node, params("~");
   BridgeOptions options;

@@ -121,7 +121,8 @@ int Check(MapStore& store, const std::string& path) {
 }
 
 int Main(int argc, char** argv) {
-  CLI::App app("Inspect and maintain a RatSLAM map database (SQLite).", "ratslam-map");
+  CLI::App app("Inspect and maintain a RatSLAM map database (a SQLite file, or PostgreSQL by a postgresql:// URI).",
+               "ratslam-map");
   app.require_subcommand(1);
   std::string db;
   app.add_option("--db", db, "the map database file")->required();

@@ -104,6 +104,10 @@ add_dependencies(server_tests ratslam-server)
 function(ratslam_output_test name status regex)
   add_test(NAME ${name} COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/expect_output.sh ${status} ${regex} ${ARGN})
 endfunction()
+# Every program's --help says how to use it and exits 0 (without starting anything).
+foreach(program ratslam-server ratslam-client ratslam-map ratslam-eval ratslam-sim ratslam-load)
+  ratslam_output_test(Programs.HelpOf${program} 0 "Usage:.*(OPTIONS|SUBCOMMAND|Options)" $<TARGET_FILE:${program}> --help)
+endforeach()
 # The harness itself: a program that prints what is expected and then fails, fails.
 ratslam_output_test(ExpectOutput.FailsOnAnExitStatus 0 "looks fine" sh -c "echo looks fine && exit 3")
 set_tests_properties(ExpectOutput.FailsOnAnExitStatus PROPERTIES WILL_FAIL TRUE)
@@ -186,6 +190,10 @@ if(RATSLAM_HAVE_ROS1)
   elseif(CMAKE_SYSTEM_NAME STREQUAL "Linux")
     message(STATUS "ROS 1 node or roscore missing (scripts/debian-packages-ros.txt): the bridge's test is not built")
   endif()
+  if(RATSLAM_HAVE_ROS1_NODE)
+    ratslam_output_test(Programs.HelpOfRatslamRosBridge 0 "Usage: ratslam-ros-bridge.*_map"
+      $<TARGET_FILE:ratslam-ros-bridge> --help)
+  endif()
   ratslam_output_test(Rosbag.ProgramsReadABag 0 "rosbag programs work"
     sh ${CMAKE_CURRENT_SOURCE_DIR}/eval/rosbag_cli_test.sh $<TARGET_FILE:ratslam-sim> $<TARGET_FILE:ratslam-eval>
                    $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> ${RATSLAM_ROS_PYTHON} ${PROJECT_SOURCE_DIR}
@@ -221,6 +229,13 @@ endif()
 set(figures ${CMAKE_CURRENT_BINARY_DIR}/figures)
 ratslam_output_test(RatslamEval.RunDrawsItsFigures 0 "figures drawn"
   sh -c "rm -rf ${figures} && $<TARGET_FILE:ratslam-eval> run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --every 0 --quiet --out ${figures} && head -c 8 ${figures}/trajectory.png | od -c | grep -q 'P   N   G' && head -c 8 ${figures}/clusters.png | od -c | grep -q 'P   N   G' && echo figures drawn")
+# `plot trajectory` on a multi-seed run's folder draws each seed-N/ run; on a folder no run
+# wrote, it names the file it looked for.
+set(seeds_run ${CMAKE_CURRENT_BINARY_DIR}/seeds_run)
+ratslam_output_test(RatslamEval.PlotsEachSeedOfAMultiSeedRun 0 "wrote [^ ]*seed-2/trajectory.png"
+  sh -c "rm -rf ${seeds_run} && $<TARGET_FILE:ratslam-eval> run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --odometry-seeds 1-2 --every 0 --quiet --out ${seeds_run} > /dev/null && rm -f ${seeds_run}/seed-*/trajectory.png && $<TARGET_FILE:ratslam-eval> plot trajectory ${seeds_run} && head -c 8 ${seeds_run}/seed-1/trajectory.png | od -c | grep -q 'P   N   G'")
+ratslam_output_test(RatslamEval.PlotNamesTheFileItLookedFor fail "empty_run/aligned.csv is missing"
+  sh -c "mkdir -p ${CMAKE_CURRENT_BINARY_DIR}/empty_run && $<TARGET_FILE:ratslam-eval> plot trajectory ${CMAKE_CURRENT_BINARY_DIR}/empty_run")
 file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/picture_options.pbtxt
      "local_view { template_x_size: 3 template_y_size: 1 vt_shift_match: 0 vt_normalisation: 0.4 vt_create_threshold: 0.09 vt_recognize_threshold: 0.04 }\n")
 ratslam_output_test(RatslamEval.DrawsTheClusterPicture 0 "picture drawn"

@@ -24,6 +24,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 
 def read_csv(path):
@@ -76,6 +77,10 @@ def sweep(args):
         ax.set_title(f"Mean absolute trajectory error over the thresholds ({runs} odometry seeds)", fontsize=9)
     ax.set_xlabel("recognition threshold s_m")
     ax.set_ylabel("creation threshold s_c")
+    # A fine grid would put a label on every column, run together.
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=6))
+    ax.yaxis.set_major_locator(MaxNLocator(nbins=8))
+    ax.tick_params(axis="x", labelrotation=30)
     if runs in ("", "1"):
         ax.set_title("Mean absolute trajectory error over the thresholds")
     save(fig, f"{args.out_dir}/sweep_ate.png")

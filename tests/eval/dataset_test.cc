@@ -176,6 +176,26 @@ TEST(DatasetArgsTest, TheBuiltInLoopTakesFirstStepAndCount) {
   EXPECT_THAT(OpenDatasetFromArgs(beyond), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("beyond")));
 }
 
+TEST(DatasetArgsTest, SeedsWithNoNoiseToDrawAreSaidToBeTheSame) {
+  DatasetArgs args;
+  args.path = "frames/";
+  args.odometry = "groundtruth";
+  args.seeds = "1-5";
+  ASSERT_TRUE(SeedsWithoutNoise(args).has_value());
+  EXPECT_THAT(*SeedsWithoutNoise(args), HasSubstr("--trans-sigma"));
+  args.noise.rot_bias = 0.002;  // the same bias for every seed
+  EXPECT_TRUE(SeedsWithoutNoise(args).has_value());
+  args.noise.trans_sigma = 0.2;
+  EXPECT_FALSE(SeedsWithoutNoise(args).has_value());
+  DatasetArgs loop;  // the built-in loop draws noise of its own
+  loop.seeds = "1-5";
+  EXPECT_FALSE(SeedsWithoutNoise(loop).has_value());
+  DatasetArgs once = args;
+  once.noise = {};
+  once.seeds.clear();
+  EXPECT_FALSE(SeedsWithoutNoise(once).has_value());
+}
+
 TEST(DatasetRealDataTest, KittiClipWithPosesAndCalibration) {
   if (!ratslam::testing::RequireSharedData("kitti_clips/sequences/06")) GTEST_SKIP();
   DatasetOptions options;
