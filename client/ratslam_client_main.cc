@@ -299,6 +299,7 @@ int WatchMap(MapClient& client, const std::string& map, uint64_t max_events, boo
   v1::MapEvent event;
   uint64_t events = 0;
   google::protobuf::util::JsonPrintOptions print;
+  print.always_print_primitive_fields = true;  // an id or a count of 0 is written, not left out
   while ((max_events == 0 || events < max_events) && (*watch)->Next(&event)) {
     ++events;
     if (json) {
@@ -526,6 +527,8 @@ int Main(int argc, char** argv) {
     std::string json;
     google::protobuf::util::JsonPrintOptions print;
     print.add_whitespace = out_path.empty();
+    // Experience 0 and landmark 0 keep their ids, as the viewer's JSON API writes them.
+    print.always_print_primitive_fields = true;
     if (const auto s = google::protobuf::util::MessageToJsonString(*graph, &json, print); !s.ok()) {
       return Fail(absl::InternalError(absl::StrCat("writing the graph as JSON: ", s.ToString())), 2);
     }

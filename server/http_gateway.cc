@@ -1008,7 +1008,7 @@ void HttpGateway::Impl::Run() {
   // One thread waits on every connection; a second keeps TLS handshakes from holding up the
   // rest.
   for (int i = 0; i < 2; ++i) threads_.emplace_back([this] { io_.run(); });
-  spdlog::info("viewer on {}", url_);
+  spdlog::debug("HTTP gateway listening at {}", url_);  // the program prints "viewer on URL"
 }
 
 void HttpGateway::Impl::Accept() {

@@ -59,6 +59,11 @@ out=$("$client" --server "$addr" graph loop --out "$dir/graph.json") || fail "gr
 echo "$out" | grep -q "links, 42 landmarks written to" || fail "graph: $out"
 python3 -c "import json, sys; g = json.load(open(sys.argv[1])); assert len(g['landmarks']) == 42, len(g['landmarks'])" \
   "$dir/graph.json" || fail "graph.json does not hold 42 landmarks"
+# Experience 0 and landmark 0 keep their ids (a protobuf default would be left out).
+python3 -c "import json, sys; g = json.load(open(sys.argv[1]))
+assert g['experiences'][0]['id'] in ('0', 0), g['experiences'][0]
+assert any(l['id'] in ('0', 0) for l in g['landmarks']), g['landmarks'][0]" \
+  "$dir/graph.json" || fail "graph.json leaves out the ids that are 0"
 out=$("$client" --server "$addr" landmark loop 41 --out "$dir/landmark.png") || fail "landmark: $out"
 [ "$(head -c 8 "$dir/landmark.png" | od -An -tx1 | tr -d ' ')" = 89504e470d0a1a0a ] || fail "landmark.png is no PNG"
 # A client killed in the middle of its stream: its session ends, not cleanly.
