@@ -30,6 +30,7 @@
 #include "absl/algorithm/container.h"
 #include "absl/strings/ascii.h"
 #include "absl/strings/escaping.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/map_client.h"
@@ -51,9 +52,38 @@ namespace fs = std::filesystem;
 
 using Clock = std::chrono::steady_clock;
 
+// How this client was asked to reach the server, for the hints of Fail.
+struct Reach {
+  bool tls = false;
+  bool token = false;
+};
+Reach g_reach;
+
+// What a person can do about `status`, when this client can tell.
+std::string Hint(const absl::Status& status) {
+  const absl::string_view message = status.message();
+  if (absl::IsUnavailable(status) && !g_reach.tls &&
+      (absl::StrContains(message, "Socket closed") || absl::StrContains(message, "Connection reset") ||
+       absl::StrContains(message, "handshake"))) {
+    return "; if the server speaks TLS, pass --ca FILE (and --server-name NAME when the address is not the "
+           "certificate's name)";
+  }
+  if (absl::IsUnavailable(status) && g_reach.tls && absl::StrContains(message, "andshake failed")) {
+    return "; if the server speaks plaintext (no tls in its config), leave out --ca";
+  }
+  if (absl::IsUnauthenticated(status) && !g_reach.token) return "; pass the server's token with --token-file FILE";
+  if (absl::IsPermissionDenied(status) && absl::StrContains(message, "MODE_LOCALIZATION")) {
+    return "; with ratslam-client: stream --mode localize";
+  }
+  if (absl::IsNotFound(status) && absl::StrContains(message, "no map")) {
+    return "; `ratslam-client maps list` shows the maps, `maps create NAME` makes one (or stream --create)";
+  }
+  return "";
+}
+
 // `code` 1: the server said no; 2: a local problem (usage, files, the dataset).
 int Fail(const absl::Status& status, int code = 1) {
-  std::fprintf(stderr, "ratslam-client: %s\n", StatusText(status).c_str());
+  std::fprintf(stderr, "ratslam-client: %s%s\n", StatusText(status).c_str(), Hint(status).c_str());
   return code;
 }
 
@@ -349,7 +379,7 @@ int Main(int argc, char** argv) {
   app.require_subcommand(1);
   std::string server = "127.0.0.1:50051", token_file;
   ClientOptions options;
-  app.add_option("--server", server, "the server, HOST:PORT");
+  app.add_option("--server", server, "the server, HOST:PORT (or gRPC's ipv4:A,B list)")->capture_default_str();
   app.add_option("--token-file", token_file, "a file holding the server's access token")->check(CLI::ExistingFile);
   app.add_option("--ca", options.tls_ca_file, "TLS: the CA certificate (PEM) to verify the server with")
       ->check(CLI::ExistingFile);
@@ -357,7 +387,7 @@ int Main(int argc, char** argv) {
 
   StreamArgs stream;
   CLI::App* stream_cmd = app.add_subcommand("stream", "stream a dataset to a map and print the poses that come back");
-  stream_cmd->add_option("--map", stream.map, "the map")->required();
+  stream_cmd->add_option("--map,map", stream.map, "the map's name")->required();
   eval::AddDatasetOptions(stream_cmd, stream.dataset);
   stream_cmd->add_option("--mode", stream.mode, "map (add to the map) or localize (read it only)")
       ->check(CLI::IsMember({"map", "localize"}));
@@ -380,44 +410,46 @@ int Main(int argc, char** argv) {
   std::string name, file, config, as_name;
   bool replace = false;
   CLI::App* create_cmd = maps_cmd->add_subcommand("create", "a new map");
-  create_cmd->add_option("name", name)->required();
+  create_cmd->add_option("--map,name", name, "the new map's name")->required();
   create_cmd->add_option("--config", config, "its options (protobuf text or OpenRatSLAM INI); default: the server's")
       ->check(CLI::ExistingFile);
   CLI::App* delete_cmd = maps_cmd->add_subcommand("delete", "delete a map");
-  delete_cmd->add_option("name", name)->required();
+  delete_cmd->add_option("--map,name", name, "the map's name")->required();
   CLI::App* export_cmd = maps_cmd->add_subcommand("export", "download a map as a map database file");
-  export_cmd->add_option("name", name)->required();
-  export_cmd->add_option("file", file)->required();
+  export_cmd->add_option("--map,name", name, "the map's name")->required();
+  export_cmd->add_option("file", file, "the map database file to write (its digest goes to FILE.sha256)")->required();
   bool force = false;
   export_cmd->add_flag("--force", force, "write over FILE (and FILE.sha256) if they exist");
   CLI::App* import_cmd = maps_cmd->add_subcommand("import", "upload a map database file");
-  import_cmd->add_option("file", file)->required()->check(CLI::ExistingFile);
+  import_cmd->add_option("file", file, "a map database file (an export, or ratslam-eval run --db)")
+      ->required()
+      ->check(CLI::ExistingFile);
   import_cmd->add_option("--as", as_name, "the name it gets on the server");
   import_cmd->add_flag("--replace", replace, "replace a map of that name");
 
   CLI::App* stats_cmd = app.add_subcommand("stats", "a map's size");
-  stats_cmd->add_option("map", name)->required();
+  stats_cmd->add_option("--map,map", name, "the map's name")->required();
   std::string out_path;
   CLI::App* graph_cmd = app.add_subcommand("graph", "a map's experiences, links and landmarks, as JSON");
-  graph_cmd->add_option("map", name)->required();
+  graph_cmd->add_option("--map,map", name, "the map's name")->required();
   graph_cmd->add_option("--out", out_path, "write the JSON here (default: print it)");
   uint64_t landmark_id = 0;
   uint32_t scale = 0;
   CLI::App* landmark_cmd = app.add_subcommand("landmark", "one landmark's template as a PNG, and its statistics");
-  landmark_cmd->add_option("map", name)->required();
-  landmark_cmd->add_option("id", landmark_id)->required();
+  landmark_cmd->add_option("--map,map", name, "the map's name")->required();
+  landmark_cmd->add_option("id", landmark_id, "the landmark's id (from stream, graph or localize)")->required();
   landmark_cmd->add_option("--out", out_path, "the PNG file to write")->required();
   landmark_cmd->add_option("--scale", scale, "pixels per template cell (0: at least 240 pixels wide)")
       ->check(CLI::Range(0, 32));
   uint64_t max_events = 0;
   bool watch_json = false;
   CLI::App* watch_cmd = app.add_subcommand("watch", "print a map's changes as they happen, until interrupted");
-  watch_cmd->add_option("map", name)->required();
+  watch_cmd->add_option("--map,map", name, "the map's name")->required();
   watch_cmd->add_option("--events", max_events, "stop after this many events (0: never)");
   watch_cmd->add_flag("--json", watch_json, "one JSON object per event (protobuf's JSON form)");
   std::string image_path;
   CLI::App* localize_cmd = app.add_subcommand("localize", "which landmark one image shows, and where it was seen");
-  localize_cmd->add_option("--map", name)->required();
+  localize_cmd->add_option("--map,map", name, "the map's name")->required();
   localize_cmd->add_option("--image", image_path, "a PNG or JPEG file")->required()->check(CLI::ExistingFile);
   CLI::App* health_cmd = app.add_subcommand("health", "exit 0 when the server is serving");
   std::string server_config;
@@ -436,6 +468,8 @@ int Main(int argc, char** argv) {
     if (!token.ok()) return Fail(token.status(), 2);
     options.access_token = std::string(absl::StripTrailingAsciiWhitespace(*token));
   }
+  g_reach.tls = !options.tls_ca_file.empty() || options.tls_without_verification;
+  g_reach.token = !options.access_token.empty();
   absl::StatusOr<std::unique_ptr<MapClient>> connected = MapClient::Connect(server, options);
   if (!connected.ok()) return Fail(connected.status(), 2);
   MapClient& client = **connected;
@@ -476,6 +510,13 @@ int Main(int argc, char** argv) {
       if (!force && fs::exists(path, ec)) {
         return Fail(absl::AlreadyExistsError(absl::StrCat(path, " exists; export writes no file over another (pass "
                                                           "--force to replace it)")),
+                    2);
+      }
+    }
+    if (const fs::path folder = fs::path(file).parent_path(); !folder.empty()) {
+      std::error_code ec;
+      if (!fs::is_directory(folder, ec)) {
+        return Fail(absl::NotFoundError(absl::StrCat("the folder ", folder.string(), " does not exist; make it first")),
                     2);
       }
     }

@@ -59,6 +59,10 @@ out=$("$client" --server "$addr" graph loop --out "$dir/graph.json") || fail "gr
 echo "$out" | grep -q "links, 42 landmarks written to" || fail "graph: $out"
 python3 -c "import json, sys; g = json.load(open(sys.argv[1])); assert len(g['landmarks']) == 42, len(g['landmarks'])" \
   "$dir/graph.json" || fail "graph.json does not hold 42 landmarks"
+# The map named by --map as well as by position; an unknown one gets a hint.
+"$client" --server "$addr" stats --map loop > /dev/null || fail "stats --map"
+out=$("$client" --server "$addr" stats no-such-map 2>&1) && fail "stats of a map that does not exist succeeded"
+echo "$out" | grep -q "maps create NAME" || fail "no hint for a map that does not exist: $out"
 # Experience 0 and landmark 0 keep their ids (a protobuf default would be left out).
 python3 -c "import json, sys; g = json.load(open(sys.argv[1]))
 assert g['experiences'][0]['id'] in ('0', 0), g['experiences'][0]
