@@ -3,6 +3,8 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <functional>
+#include <map>
 #include <vector>
 
 #include "absl/strings/ascii.h"
@@ -211,11 +213,47 @@ class CollectingErrors : public pb::io::ErrorCollector {
   std::string first_;
 };
 
-absl::StatusOr<RatSlamOptions> Validated(RatSlamOptions options, absl::string_view source) {
-  if (absl::Status s = ValidateOptions(options); !s.ok()) {
-    return absl::InvalidArgumentError(absl::StrCat(source, ": ", s.message()));
+// Where in its file a field was given: 1-based line, or 0 when the file does not set it.
+using FieldLine = std::function<int(absl::string_view field)>;
+
+// `options` validated; an error names `source`, and the line of the field at fault when
+// `line_of` knows it, or says the file does not set it (`unset`: why it has a value then).
+absl::StatusOr<RatSlamOptions> Validated(RatSlamOptions options, absl::string_view source,
+                                         const FieldLine& line_of = nullptr, absl::string_view unset = "") {
+  absl::Status s = ValidateOptions(options);
+  if (s.ok()) return options;
+  const std::vector<std::string> fields = ViolatedFields(s);
+  if (line_of && !fields.empty()) {
+    if (const int line = line_of(fields.front()); line > 0) {
+      return absl::InvalidArgumentError(absl::StrCat(source, ":", line, ": ", s.message()));
+    }
+    if (!unset.empty()) {
+      return absl::InvalidArgumentError(absl::StrCat(source, ": ", s.message(), " (", fields.front(),
+                                                     " is not set in this file: ", unset, ")"));
+    }
   }
-  return options;
+  return absl::InvalidArgumentError(absl::StrCat(source, ": ", s.message()));
+}
+
+// The line a field path (`local_view.vt_match_threshold`) was given on, from what the
+// text parser recorded.
+int LineInTree(const pb::Message& message, const pb::TextFormat::ParseInfoTree& tree, absl::string_view path) {
+  const pb::Message* at = &message;
+  const pb::TextFormat::ParseInfoTree* node = &tree;
+  const std::vector<absl::string_view> parts = absl::StrSplit(path, '.');
+  for (size_t i = 0; i < parts.size(); ++i) {
+    const pb::FieldDescriptor* field = at->GetDescriptor()->FindFieldByName(std::string(parts[i]));
+    if (field == nullptr || field->is_repeated()) return 0;
+    if (i + 1 == parts.size()) {
+      const pb::TextFormat::ParseLocation location = node->GetLocation(field, -1);
+      return location.line >= 0 ? location.line + 1 : 0;
+    }
+    if (field->cpp_type() != pb::FieldDescriptor::CPPTYPE_MESSAGE) return 0;
+    node = node->GetTreeForNested(field, -1);
+    if (node == nullptr) return 0;
+    at = &at->GetReflection()->GetMessage(*at, field);
+  }
+  return 0;
 }
 
 // Sets `field` of `message` from an INI value, by the field's type.
@@ -300,10 +338,12 @@ absl::Status ValidateOptions(const RatSlamOptions& options) {
   return c.status();
 }
 
-absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_name, pb::Message* message) {
+absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_name, pb::Message* message,
+                             pb::TextFormat::ParseInfoTree* locations) {
   CollectingErrors errors(source_name);
   pb::TextFormat::Parser parser;
   parser.RecordErrorsTo(&errors);
+  if (locations != nullptr) parser.WriteLocationsTo(locations);
   if (!parser.ParseFromString(std::string(text), message)) {
     return absl::InvalidArgumentError(errors.first().empty()
                                           ? absl::StrCat(source_name, ": not a ", message->GetTypeName(), " text")
@@ -314,8 +354,11 @@ absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_na
 
 absl::StatusOr<RatSlamOptions> ParseOptionsText(absl::string_view text, absl::string_view source_name) {
   RatSlamOptions options;
-  RATSLAM_RETURN_IF_ERROR(ParseTextStrict(text, source_name, &options));
-  return Validated(std::move(options), source_name);
+  pb::TextFormat::ParseInfoTree locations;
+  RATSLAM_RETURN_IF_ERROR(ParseTextStrict(text, source_name, &options, &locations));
+  const RatSlamOptions parsed = options;
+  return Validated(std::move(options), source_name,
+                   [&](absl::string_view field) { return LineInTree(parsed, locations, field); });
 }
 
 absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl::string_view source_name) {
@@ -333,6 +376,7 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
   const std::vector<pb::Message*>* targets = nullptr;
   bool ignored_section = false;
   std::vector<std::string> seen;
+  std::map<std::string, int, std::less<>> lines;  // "local_view.vt_match_threshold" -> its line
 
   int line_number = 0;
   for (absl::string_view raw : absl::StrSplit(text, '\n')) {
@@ -388,8 +432,22 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
     if (absl::Status s = SetFromIni(*target, *field, value); !s.ok()) {
       return absl::InvalidArgumentError(absl::StrCat(where(), key, " ", s.message()));
     }
+    // The path from RatSlamOptions, as the checks name fields.
+    const pb::FieldDescriptor* section = nullptr;
+    for (int i = 0; i < options.GetDescriptor()->field_count(); ++i) {
+      const pb::FieldDescriptor* f = options.GetDescriptor()->field(i);
+      if (f->message_type() == target->GetDescriptor()) section = f;
+    }
+    if (section != nullptr) lines[absl::StrCat(section->name(), ".", key)] = line_number;
   }
-  return Validated(std::move(options), source_name);
+  return Validated(
+      std::move(options), source_name,
+      [&lines](absl::string_view field) {
+        auto it = lines.find(field);
+        return it == lines.end() ? 0 : it->second;
+      },
+      "an OpenRatSLAM INI file takes OpenRatSLAM's defaults for the keys it omits (template_x_size and "
+      "template_y_size 1, vt_shift_match 25, vt_step_match 5); set the key in [ratslam]");
 }
 
 namespace {

@@ -15,6 +15,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
+#include "google/protobuf/text_format.h"
 #include "ratslam/v1/options.pb.h"
 
 namespace ratslam {
@@ -31,7 +32,9 @@ absl::Status ValidateOptions(const RatSlamOptions& options);
 
 // Parses protobuf text format into `message` strictly: unknown keys, keys given twice and
 // malformed values fail (InvalidArgument) with the line and column in `source_name`.
-absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_name, google::protobuf::Message* message);
+// `locations`, when given, gets where each field was set (for errors found later).
+absl::Status ParseTextStrict(absl::string_view text, absl::string_view source_name, google::protobuf::Message* message,
+                             google::protobuf::TextFormat::ParseInfoTree* locations = nullptr);
 
 // Parses protobuf text format strictly: unknown keys, keys given twice and malformed
 // values fail with the line and column in `source_name`. The result is validated.

@@ -43,6 +43,13 @@ TEST(OptionsTest, UnknownKeyFailsWithItsNameAndLine) {
   EXPECT_THAT(options.status().message(), HasSubstr("my.pbtxt:2"));
 }
 
+TEST(OptionsTest, AnOutOfRangeValueNamesItsLine) {
+  absl::StatusOr<RatSlamOptions> options = ParseOptionsText(
+      "# thresholds\nlocal_view {\n  template_x_size: 60\n  vt_match_threshold: 1.5\n}\n", "my.pbtxt");
+  EXPECT_THAT(options, StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("my.pbtxt:4: ")));
+  EXPECT_THAT(options.status().message(), HasSubstr("vt_match_threshold"));
+}
+
 TEST(OptionsTest, KeyGivenTwiceFails) {
   absl::StatusOr<RatSlamOptions> options = ParseOptionsText("pose_cells { pc_dim_xy: 30 pc_dim_xy: 31 }");
   ASSERT_FALSE(options.ok());
@@ -226,6 +233,12 @@ TEST(OptionsTest, IniWhoseDefaultsDoNotFitFailsNamingTheKey) {
   ASSERT_FALSE(options.ok());
   EXPECT_THAT(options.status().message(), HasSubstr("local_view.vt_shift_match"));
   EXPECT_THAT(options.status().message(), HasSubstr("car.txt"));
+  // It says the file never set the key, and what an INI's omitted keys take.
+  EXPECT_THAT(options.status().message(), HasSubstr("is not set in this file"));
+  EXPECT_THAT(options.status().message(), HasSubstr("OpenRatSLAM's defaults"));
+  // A key the file sets and gets wrong is named with its line.
+  EXPECT_THAT(ParseOpenRatSlamIni("[ratslam]\ntemplate_x_size=60\nvt_match_threshold=1.5\n", "car.txt"),
+              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("car.txt:3: ")));
 }
 
 TEST(OptionsTest, IniErrorsNameTheKeyAndLine) {
