@@ -1,5 +1,6 @@
 #include "core/options.h"
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
@@ -197,11 +198,44 @@ void CheckVisualOdometry(const VisualOdometryOptions& o, Checker& c) {
 }
 
 // Records parse errors with their position so a person can find the key.
+// Edits (insert, delete, replace) from `a` to `b`.
+size_t EditDistance(absl::string_view a, absl::string_view b) {
+  std::vector<size_t> row(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    size_t diagonal = row[0];
+    row[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j) {
+      const size_t up = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      diagonal = up;
+    }
+  }
+  return row[b.size()];
+}
+
+// "; did you mean \"NAME\"?" for the field of `types` nearest `key` (a typo's distance),
+// or "".
+std::string NearestField(const std::vector<const pb::Descriptor*>& types, absl::string_view key) {
+  std::string best;
+  size_t best_distance = std::max<size_t>(2, key.size() / 4) + 1;
+  for (const pb::Descriptor* type : types) {
+    for (int i = 0; i < type->field_count(); ++i) {
+      const size_t d = EditDistance(key, type->field(i)->name());
+      if (d < best_distance) {
+        best_distance = d;
+        best = type->field(i)->name();
+      }
+    }
+  }
+  return best.empty() ? "" : absl::StrCat("; did you mean \"", best, "\"?");
+}
+
 class CollectingErrors : public pb::io::ErrorCollector {
  public:
   explicit CollectingErrors(absl::string_view source) : source_(source) {}
   void AddError(int line, pb::io::ColumnNumber column, const std::string& message) override {
-    if (first_.empty()) first_ = absl::StrCat(source_, ":", line + 1, ":", column + 1, ": ", message);
+    if (first_.empty()) first_ = absl::StrCat(source_, ":", line + 1, ":", column + 1, ": ", message, Hint(message));
   }
   void AddWarning(int line, pb::io::ColumnNumber column, const std::string& message) override {
     AddError(line, column, message);  // strict: warnings (e.g. deprecated fields) are errors
@@ -209,6 +243,18 @@ class CollectingErrors : public pb::io::ErrorCollector {
   const std::string& first() const { return first_; }
 
  private:
+  // For the parser's `Message type "T" has no field named "K".`, the field of T nearest K.
+  static std::string Hint(absl::string_view message) {
+    static constexpr absl::string_view kType = "Message type \"", kField = "\" has no field named \"";
+    const size_t type_at = message.find(kType), field_at = message.find(kField);
+    if (type_at == absl::string_view::npos || field_at == absl::string_view::npos || field_at < type_at) return "";
+    const absl::string_view type = message.substr(type_at + kType.size(), field_at - type_at - kType.size());
+    absl::string_view key = message.substr(field_at + kField.size());
+    key = key.substr(0, key.find('"'));
+    const pb::Descriptor* descriptor = pb::DescriptorPool::generated_pool()->FindMessageTypeByName(std::string(type));
+    return descriptor == nullptr ? "" : NearestField({descriptor}, key);
+  }
+
   std::string source_;
   std::string first_;
 };
@@ -422,7 +468,9 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
       }
     }
     if (field == nullptr) {
-      return absl::InvalidArgumentError(absl::StrCat(where(), "unknown key \"", key, "\""));
+      std::vector<const pb::Descriptor*> types;
+      for (const pb::Message* candidate : *targets) types.push_back(candidate->GetDescriptor());
+      return absl::InvalidArgumentError(absl::StrCat(where(), "unknown key \"", key, "\"", NearestField(types, key)));
     }
     std::string qualified = absl::StrCat(target->GetDescriptor()->name(), ".", key);
     if (std::find(seen.begin(), seen.end(), qualified) != seen.end()) {

@@ -11,6 +11,7 @@ namespace {
 using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
 using ::testing::HasSubstr;
+using ::testing::Not;
 
 TEST(OptionsTest, DefaultsAreOpenRatSlamsAndValid) {
   RatSlamOptions options;
@@ -41,6 +42,12 @@ TEST(OptionsTest, UnknownKeyFailsWithItsNameAndLine) {
   EXPECT_THAT(options, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(options.status().message(), HasSubstr("vt_treshold"));
   EXPECT_THAT(options.status().message(), HasSubstr("my.pbtxt:2"));
+  // The nearest known key, for a typo; none for a word nothing is near.
+  EXPECT_THAT(ParseOptionsText("local_view { vt_match_treshold: 0.1 }").status().message(),
+              HasSubstr("did you mean \"vt_match_threshold\"?"));
+  EXPECT_THAT(ParseOptionsText("local_view { colour: 1 }").status().message(), Not(HasSubstr("did you mean")));
+  EXPECT_THAT(ParseOpenRatSlamIni("[ratslam]\nvt_mach_threshold=0.1\n").status().message(),
+              HasSubstr("did you mean \"vt_match_threshold\"?"));
 }
 
 TEST(OptionsTest, AnOutOfRangeValueNamesItsLine) {
