@@ -26,34 +26,62 @@ absl::Status Errno(absl::string_view what, const std::string& path) {
 
 }  // namespace
 
+// The scratch folder's descriptor and its flock. Once this server holds the folder
+// (`owned`), the folder goes with the lock: empty by then, so rmdir is enough, and it
+// happens while the lock is still held (see Prepare's check).
+struct ScratchDir::Lock {
+  Lock(int descriptor, std::string folder) : fd(descriptor), path(std::move(folder)) {}
+  Lock(const Lock&) = delete;
+  Lock& operator=(const Lock&) = delete;
+  ~Lock() {
+    if (owned) rmdir(path.c_str());
+    if (fd >= 0) close(fd);
+  }
+  const int fd;
+  const std::string path;
+  bool owned = false;
+};
+
 absl::StatusOr<ScratchDir> ScratchDir::Prepare(const std::string& db_path) {
   std::string path;
   if (db_path == ":memory:" || db_path.empty()) {
     std::string pattern = (fs::temp_directory_path() / "ratslam-server-XXXXXX").string();
     if (mkdtemp(pattern.data()) == nullptr) return Errno("cannot create the scratch folder", pattern);
-    return ScratchDir(pattern, nullptr);
+    auto temporary = std::make_shared<Lock>(-1, pattern);  // nobody else can know its name: no flock
+    temporary->owned = true;
+    return ScratchDir(pattern, std::move(temporary));
   }
   path = db_path + ".tmp";
-  if (mkdir(path.c_str(), 0700) != 0 && errno != EEXIST) return Errno("cannot create the scratch folder", path);
-  struct stat st {};
-  if (lstat(path.c_str(), &st) != 0) return Errno("cannot inspect the scratch folder", path);
-  if (!S_ISDIR(st.st_mode) || st.st_uid != geteuid()) {
-    return absl::FailedPreconditionError(
-        absl::StrCat(path, " must be a folder of the server's user (not a link); remove it and start again"));
-  }
-  if ((st.st_mode & 077) != 0 && chmod(path.c_str(), 0700) != 0) return Errno("cannot close", path);
-  const int fd = open(path.c_str(), O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
-  if (fd < 0) return Errno("cannot open the scratch folder", path);
-  auto lock = std::shared_ptr<const int>(new int(fd), [](const int* held) {
-    close(*held);
-    delete held;
-  });
-  if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
-    if (errno != EWOULDBLOCK) return Errno("cannot lock the scratch folder", path);
-    return absl::FailedPreconditionError(absl::StrCat(
-        "another ratslam-server serves ", db_path, " (it holds ", path,
-        "): two servers on one database would end each other's sessions and remove each other's uploads. Give each "
-        "server its own db; maps that several servers share live in PostgreSQL (docs/scale-out.md)"));
+  std::shared_ptr<const Lock> lock;
+  // A server that stops removes its (empty) folder while it holds the lock, so a folder
+  // opened before that and locked after is not the one at the path any more: again.
+  for (int attempt = 0; lock == nullptr; ++attempt) {
+    if (mkdir(path.c_str(), 0700) != 0 && errno != EEXIST) return Errno("cannot create the scratch folder", path);
+    struct stat st {};
+    if (lstat(path.c_str(), &st) != 0) return Errno("cannot inspect the scratch folder", path);
+    if (!S_ISDIR(st.st_mode) || st.st_uid != geteuid()) {
+      return absl::FailedPreconditionError(
+          absl::StrCat(path, " must be a folder of the server's user (not a link); remove it and start again"));
+    }
+    if ((st.st_mode & 077) != 0 && chmod(path.c_str(), 0700) != 0) return Errno("cannot close", path);
+    const int fd = open(path.c_str(), O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
+    if (fd < 0) return Errno("cannot open the scratch folder", path);
+    auto held = std::make_shared<Lock>(fd, path);
+    if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+      if (errno != EWOULDBLOCK) return Errno("cannot lock the scratch folder", path);
+      return absl::FailedPreconditionError(absl::StrCat(
+          "another ratslam-server serves ", db_path, " (it holds ", path,
+          "): two servers on one database would end each other's sessions and remove each other's uploads. Give "
+          "each server its own db; maps that several servers share live in PostgreSQL (docs/scale-out.md)"));
+    }
+    struct stat locked {}, now {};
+    if (fstat(fd, &locked) == 0 && lstat(path.c_str(), &now) == 0 && locked.st_dev == now.st_dev &&
+        locked.st_ino == now.st_ino) {
+      held->owned = true;
+      lock = std::move(held);
+    } else if (attempt == 3) {
+      return absl::FailedPreconditionError(absl::StrCat(path, " keeps being replaced while this server starts"));
+    }
   }
   // What a killed server left: uploads and exports that never finished.
   std::error_code ec;

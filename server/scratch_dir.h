@@ -55,9 +55,11 @@ class ScratchDir {
   absl::StatusOr<std::string> CreateFolder(absl::string_view prefix) const;
 
  private:
-  ScratchDir(std::string path, std::shared_ptr<const int> lock) : path_(std::move(path)), lock_(std::move(lock)) {}
+  struct Lock;
+  ScratchDir(std::string path, std::shared_ptr<const Lock> lock) : path_(std::move(path)), lock_(std::move(lock)) {}
   std::string path_;
-  std::shared_ptr<const int> lock_;  // the locked folder's descriptor, closed with the last copy
+  // The locked folder's descriptor, closed with the last copy (which removes the folder).
+  std::shared_ptr<const Lock> lock_;
 };
 
 // Removes a database file made in a scratch folder, with its journal files.

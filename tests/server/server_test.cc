@@ -508,6 +508,20 @@ TEST_F(ServerTest, ASecondServerOnTheSameDatabaseIsRefused) {
   EXPECT_FALSE(std::filesystem::exists(left));  // what a stopped server left is cleared
 }
 
+// The scratch folder beside the database goes with the server that made it: a stopped
+// server leaves no empty maps.db.tmp/ behind (a refused second server never removes the
+// first's).
+TEST_F(ServerTest, AStoppedServerLeavesNoScratchFolder) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("m", LoopOptions()).ok());
+  ASSERT_TRUE(std::filesystem::is_directory(Path("maps.db.tmp")));
+  EXPECT_FALSE(Server::Start(config_).ok());
+  EXPECT_TRUE(std::filesystem::is_directory(Path("maps.db.tmp"))) << "a refused server removed the first's folder";
+  client_.reset();
+  server_.reset();
+  EXPECT_FALSE(std::filesystem::exists(Path("maps.db.tmp")));
+}
+
 // A stored map that no longer loads is damage to the server's data, not a bad request: it
 // was INVALID_ARGUMENT, which tells a client to change what it sent. Each way a stored map
 // can be broken behind the server's back is DATA_LOSS on every call that loads it.
