@@ -91,6 +91,7 @@ struct StreamArgs {
   eval::DatasetArgs dataset;
   std::string map;
   std::string mode = "map";
+  std::string align = "se2";  // how the poses meet the ground truth for the error
   std::string client_name;
   bool resume = false;
   bool create = false;
@@ -193,6 +194,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
   const auto start = Clock::now();
   v1::PoseUpdate pose;
   size_t received = 0, created = 0, matched = 0, none = 0, loops = 0;
+  bool header_printed = false;
   std::vector<double> latency_ms;
   std::vector<Pose2D> est, gt;
   const bool tty = isatty(STDERR_FILENO);
@@ -229,6 +231,12 @@ int Stream(MapClient& client, const StreamArgs& args) {
       est.push_back(p);
     }
     if (args.every > 0 && i % static_cast<size_t>(args.every) == 0) {
+      if (!header_printed) {
+        // NONE: the frame neither matched nor made a landmark; the id is the nearest one.
+        std::printf("%7s %9s %9s %7s  %-8s %6s  %s\n", "frame", "x (m)", "y (m)", "theta", "landmark", "id",
+                    "experience (NONE: the nearest landmark's id)");
+        header_printed = true;
+      }
       std::printf("%7zu %9.3f %9.3f %7.3f  %-8s %6lld  exp %lld%s\n", i, p.x, p.y, p.theta,
                   v1::LandmarkEvent::Kind_Name(pose.landmark().kind()).c_str() + 5,
                   static_cast<long long>(pose.landmark().id()),
@@ -253,13 +261,26 @@ int Stream(MapClient& client, const StreamArgs& args) {
   std::printf("  frames          %zu of %zu answered, %.0f frames/s; reply latency p50 %.2f ms, p99 %.2f ms\n",
               received, total, static_cast<double>(received) / std::max(seconds, 1e-9), percentile(0.5),
               percentile(0.99));
-  std::printf("  landmarks       %zu created, %zu matched, %zu frames with none; %zu loop closures\n", created, matched,
-              none, loops);
+  if (args.mode == "localize") {
+    // A localisation session changes nothing: a move to a known experience is where the
+    // robot was placed, not a loop the map closed.
+    std::printf("  landmarks       %zu matched, %zu frames with none; %zu moves to a known experience\n", matched, none,
+                loops);
+  } else {
+    std::printf("  landmarks       %zu created, %zu matched, %zu frames with none; %zu loop closures\n", created,
+                matched, none, loops);
+  }
   if (gt.size() >= 3) {
-    absl::StatusOr<eval::AteResult> ate = eval::ComputePlanarAte(gt, est);
+    const eval::Alignment alignment = args.align == "sim3"   ? eval::Alignment::kSim3
+                                      : args.align == "none" ? eval::Alignment::kNone
+                                                             : eval::Alignment::kSe3;
+    const char* how = args.align == "sim3" ? "Sim(2) aligned: rotation, translation and scale"
+                      : args.align == "none" ? "not aligned"
+                                             : "SE(2) aligned; --align sim3 for visual odometry's unknown scale";
+    absl::StatusOr<eval::AteResult> ate = eval::ComputePlanarAte(gt, est, alignment);
     if (ate.ok()) {
-      std::printf("  position error  rmse %.3f m, mean %.3f, median %.3f, max %.3f (SE(2) aligned, %zu poses)\n",
-                  ate->rmse, ate->mean, ate->median, ate->max, ate->n);
+      std::printf("  position error  rmse %.3f m, mean %.3f, median %.3f, max %.3f (%s, %zu poses)\n", ate->rmse,
+                  ate->mean, ate->median, ate->max, how, ate->n);
     }
   }
   absl::StatusOr<v1::MapStats> stats = client.GetMapStats(args.map);
@@ -398,6 +419,12 @@ int Main(int argc, char** argv) {
   stream_cmd->add_option("--every", stream.every, "print every Nth pose (0: progress only)")
       ->check(CLI::NonNegativeNumber);
   stream_cmd->add_flag("--quiet", stream.quiet, "no progress output");
+  stream_cmd
+      ->add_option("--align", stream.align,
+                   "how the poses are aligned to the ground truth for the position error: se2 (rotation and "
+                   "translation), sim3 (and scale: for visual odometry) or none")
+      ->check(CLI::IsMember({"se2", "sim3", "none"}))
+      ->capture_default_str();
   stream_cmd
       ->add_option("--realtime", stream.realtime,
                    "send frames at their timestamps' pace, this many times faster (1: real time; 0: as fast as "

@@ -49,6 +49,14 @@ echo "$out" | grep -q "42 created" || fail "unexpected landmarks: $out"
 grep -v '^#' "$dir/traj.tum" | awk 'NR > 1 && ($1 - last < 0.19 || $1 - last > 0.21) { exit 1 } { last = $1 }' ||
   fail "trajectory timestamps are not the frames' own"
 echo "$out" | grep -q "position error  rmse" || fail "no position error against the truth: $out"
+echo "$out" | grep -q "SE(2) aligned" || fail "the error does not say how it was aligned: $out"
+# A localisation stream of part of the loop: pose lines under a header, the error as asked
+# for, and no loop closures claimed on a map it never changes.
+out=$("$client" --server "$addr" stream --map loop --mode localize --count 60 --every 20 --align sim3 --quiet) ||
+  fail "localize stream: $out"
+echo "$out" | grep -q "^  frame .*landmark .*experience" || fail "no header over the pose lines: $out"
+echo "$out" | grep -q "Sim(2) aligned" || fail "--align sim3 was not used: $out"
+echo "$out" | grep -q "loop closures" && fail "a localisation stream claims loop closures: $out"
 # One PNG of the route, sent as a file: the landmark it shows and where it was seen.
 "$sim" --route loop --out "$dir/sim" --count 80 --quiet > /dev/null || fail "ratslam-sim"
 out=$("$client" --server "$addr" localize --map loop --image "$dir/sim/000060.png") || fail "localize: $out"
