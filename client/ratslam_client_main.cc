@@ -270,7 +270,9 @@ int Stream(MapClient& client, const StreamArgs& args) {
     std::printf("  landmarks       %zu created, %zu matched, %zu frames with none; %zu loop closures\n", created,
                 matched, none, loops);
   }
-  if (gt.size() >= 3) {
+  if (!gt.empty() && !data.truth_is_position()) {
+    std::printf("  position error  none: this dataset's truth is each frame's place along the route, not a position\n");
+  } else if (gt.size() >= 3) {
     const eval::Alignment alignment = args.align == "sim3"   ? eval::Alignment::kSim3
                                       : args.align == "none" ? eval::Alignment::kNone
                                                              : eval::Alignment::kSe3;

@@ -88,6 +88,9 @@ class Dataset {
   // Planar ground truth of each frame that has one (TUM: only frames paired within max_dt).
   const std::vector<std::optional<Pose2D>>& truth() const { return truth_; }
   bool has_ground_truth() const;
+  // Whether the truth is a position in metres (a trajectory's error means something), not
+  // a place's index along a line (Nordland: what recognition is scored against).
+  bool truth_is_position() const { return format_ != DatasetFormat::kNordland; }
   // The odometry each frame will carry (empty: visual odometry).
   const std::vector<Odometry>& odometry() const { return odometry_; }
   // Horizontal field of view from the calibration, when the dataset has one (KITTI).

@@ -9,7 +9,9 @@
 namespace ratslam::eval {
 
 void AddDatasetOptions(CLI::App* app, DatasetArgs& d) {
-  app->add_option("--dataset", d.path, "dataset folder, video file or ROS 1 bag (default: the built-in simulated loop)")
+  app->add_option("--dataset", d.path,
+                  "dataset folder (KITTI, TUM RGB-D, Nordland, images), video file, ROS 1 bag or rosbag2 folder or "
+                  ".db3 (default: the built-in simulated loop)")
       ->check(CLI::ExistingPath);
   app->add_option("--dataset-format", d.format, "auto, kitti, tum, folder, video, nordland or rosbag")
       ->check(CLI::IsMember({"auto", "kitti", "tum", "folder", "video", "nordland", "rosbag"}));

@@ -48,11 +48,11 @@ absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, Dataset&
     }
     cache.stamps.push_back(frame.timestamp);
     cache.truth.push_back(frame.truth);
-    if (progress && (i + 1) % 100 == 0) {
-      std::fprintf(stderr, tty ? "\rdecoding %zu/%zu frames" : "decoding %zu/%zu frames\n", i + 1, dataset.size());
-    }
+    // On a terminal, a line that counts up; in a log, one line at the end.
+    if (progress && tty && (i + 1) % 100 == 0) std::fprintf(stderr, "\rdecoding %zu/%zu frames", i + 1, dataset.size());
   }
   if (progress && tty) std::fprintf(stderr, "\r%60s\r", "");
+  if (progress && !tty) std::fprintf(stderr, "decoded %zu frames\n", dataset.size());
   return cache;
 }
 

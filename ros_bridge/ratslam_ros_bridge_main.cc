@@ -177,6 +177,9 @@ int main(int argc, char** argv) {
       return 0;
     }
   }
+  // rosconsole writes to stdout, which a redirect to a file makes block-buffered: a log
+  // would show nothing until the node exits. A line at a time, as on a terminal.
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);
   ros::init(argc, argv, "ratslam_ros_bridge");
   ros::NodeHandle node, params("~");
   BridgeOptions options;

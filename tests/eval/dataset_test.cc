@@ -239,6 +239,7 @@ TEST(DatasetRealDataTest, NordlandWithSubsets) {
   EXPECT_EQ((*d)->format(), DatasetFormat::kNordland);
   ASSERT_EQ((*d)->size(), 20u);
   EXPECT_EQ((*d)->truth()[1]->x, 110);  // ground truth: the frame's place along the line
+  EXPECT_FALSE((*d)->truth_is_position()) << "a trajectory error against place indices means nothing";
   EXPECT_NEAR((*d)->timestamps()[1] - (*d)->timestamps()[0], 10 / 2.5, 1e-9);
   DatasetFrame frame;
   ASSERT_TRUE((*d)->Read(0, &frame).ok());
