@@ -95,9 +95,17 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
       const SessionInfo& s = (*sessions)[i];
       std::string state = s.has_agent_state ? "saved" : "-";
       if (s.resumed_from) state += absl::StrFormat(", resumed %d", *s.resumed_from);
+      // The agent's count goes on across a resume: a session's own frames are what it
+      // added to the count of the session it resumed.
+      uint64_t frames = s.frames;
+      if (s.resumed_from) {
+        for (const SessionInfo& before : *sessions) {
+          if (before.id == *s.resumed_from && before.frames <= frames) frames -= before.frames;
+        }
+      }
       std::printf("  %4u %-*s %-12s %-24s %-*s %8llu  %s\n", s.id, client_width, s.client_name.c_str(),
                   SessionModeName(s.mode), s.started_at.c_str(), ended_width, ended[i].c_str(),
-                  static_cast<unsigned long long>(s.frames), state.c_str());
+                  static_cast<unsigned long long>(frames), state.c_str());
     }
   }
   if (show_options) {

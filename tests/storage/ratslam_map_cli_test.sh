@@ -35,6 +35,12 @@ echo "not a database" > "$dir/notes.txt"
 expect 2 "not a database" "$map_tool" --db "$dir/notes.txt" list
 expect 2 "not a RatSLAM map database\|not a database" "$eval_tool" run --db "$dir/notes.txt" --every 0 --quiet
 grep -q "not a database" "$dir/notes.txt" || fail "notes.txt was changed"
+# A session resumed from another: info counts the frames it added, not the agent's total.
+halves=$dir/halves.db
+expect 0 "new map 'halves'" "$eval_tool" run --config "$config" --db "$halves" --map halves --count 300 --every 0 --quiet
+expect 0 "resuming session 1 (after 300 frames)" \
+  "$eval_tool" run --config "$config" --db "$halves" --map halves --first 300 --resume --every 0 --quiet
+expect 0 " 449  saved, resumed 1" "$map_tool" --db "$halves" info halves
 # Damage found by check: exit status 1 and the problem named.
 sqlite3 "$db" "PRAGMA foreign_keys = OFF; DELETE FROM templates WHERE id = 3;"
 expect 1 "templates ids are not dense" "$map_tool" --db "$db" check
