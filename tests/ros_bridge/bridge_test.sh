@@ -18,8 +18,16 @@ fail() {
   done
   exit 1
 }
-pids=""
-cleanup() { for p in $pids; do kill -9 "$p" 2> /dev/null || true; done; }
+pids="" core_pid=""
+cleanup() {
+  for p in $pids; do kill -9 "$p" 2> /dev/null || true; done
+  # roscore ends the master and rosout it started on SIGINT; SIGKILL would leave them.
+  if [ -n "$core_pid" ]; then
+    kill -INT "$core_pid" 2> /dev/null || true
+    for _ in $(seq 100); do kill -0 "$core_pid" 2> /dev/null || break; sleep 0.1; done
+    kill -9 "$core_pid" 2> /dev/null || true
+  fi
+}
 trap cleanup EXIT
 
 # ROS's state in the test's folder; the master on a free port.
@@ -27,7 +35,7 @@ export ROS_HOME="$dir/ros" ROS_LOG_DIR="$dir/ros/log" ROS_IP=127.0.0.1
 port=$("$python" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 export ROS_MASTER_URI="http://127.0.0.1:$port"
 roscore -p "$port" > "$dir/core.log" 2>&1 &
-pids="$pids $!"
+core_pid=$!
 
 # The route: 300 frames at 5 Hz (60 s of bag), odometry just before each image.
 "$sim" --route loop --laps 2 --out "$dir/route" --count 300 --quiet > /dev/null || fail "ratslam-sim"

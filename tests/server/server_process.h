@@ -15,14 +15,33 @@
 #include <optional>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 namespace ratslam::server::testing {
 
 // ratslam-server as a child process, its output appended to `log`, where a line says
-// where it listens.
+// where it listens. Killed when it goes, if still running (a test that fails half way, or
+// never stops its servers, leaves none behind).
 class ServerProcess {
  public:
+  ServerProcess() = default;
+  ServerProcess(ServerProcess&& other) noexcept : pid_(other.pid_), address_(std::move(other.address_)) {
+    other.pid_ = -1;
+  }
+  ServerProcess& operator=(ServerProcess&& other) noexcept {
+    if (this != &other) {
+      Kill();
+      pid_ = other.pid_;
+      address_ = std::move(other.address_);
+      other.pid_ = -1;
+    }
+    return *this;
+  }
+  ServerProcess(const ServerProcess&) = delete;
+  ServerProcess& operator=(const ServerProcess&) = delete;
+  ~ServerProcess() { Kill(); }
+
   // `--listen 127.0.0.1:0 --db db`, then `extra` arguments (a --config, say); with
   // `nofile`, under that descriptor limit (soft and hard).
   static std::optional<ServerProcess> Start(const std::string& db, const std::string& log,
