@@ -214,9 +214,8 @@ class ServiceContext {
   // The host a call comes from, for the per-host limits: its peer's address without the
   // port; for a call the viewer makes in process, the browser's address as the viewer
   // names it (kHttpPeerMetadata, trusted only from a call that IsInProcessCall); for a
-  // forwarded call, the client's host as the forwarding server vouches (Peer), so that the
-  // limits hold across the cluster.
-  // `peer`: what Authorize found.
+  // forwarded call (`peer`, what Authorize found), the client's host as the forwarding
+  // server vouches, so that the limits hold across the cluster.
   static std::string ClientHost(const grpc::CallbackServerContext& call, const std::optional<PeerCall>& peer);
 
   // A place for a WatchMap stream from the call's host (ClientHost): RESOURCE_EXHAUSTED,
@@ -250,7 +249,6 @@ class ServiceContext {
   // The secret of cluster_key_file, which the servers sharing the store prove themselves
   // with; null when not configured (then nothing is forwarded). Before serving.
   void SetClusterKey(std::shared_ptr<const ClusterKey> key);
-  const ClusterKey* cluster_key() const { return cluster_key_.get(); }
   WatchHub watch_hub;  // before the registry, which publishes to it
   MapRegistry registry;
   std::atomic<bool> draining{false};
