@@ -204,7 +204,7 @@ endif()
 ratslam_output_test(RatslamEval.RunsTheSimulatedDemo 0 "map statistics.*landmarks.*thresholds.*final map, as kept"
   $<TARGET_FILE:ratslam-eval> run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --every 100)
 file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/bad_options.pbtxt "local_view { vt_shift_match: -3 }\n")
-ratslam_output_test(RatslamEval.RejectsABadConfigNamingTheKey fail "bad_options.pbtxt: local_view.vt_shift_match must be in"
+ratslam_output_test(RatslamEval.RejectsABadConfigNamingTheKey fail "bad_options.pbtxt:1: local_view.vt_shift_match must be in"
   $<TARGET_FILE:ratslam-eval> run --config ${CMAKE_CURRENT_BINARY_DIR}/bad_options.pbtxt)
 
 # `ratslam-eval ate` on the shared trajectories (skipped where the datasets are absent).
