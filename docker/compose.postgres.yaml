@@ -19,7 +19,7 @@ x-server: &server
     - postgres
   environment:
     PGPASSWORD: ${RATSLAM_DB_PASSWORD:-change-me}
-    RATSLAM_CLUSTER_KEY: ${RATSLAM_CLUSTER_KEY:-}
+    RATSLAM_CLUSTER_KEY: ${RATSLAM_CLUSTER_KEY}
   volumes:
     - ./server-postgres.pbtxt:/etc/ratslam/postgres.pbtxt:ro
   # A server that starts before PostgreSQL accepts connections exits; it is started again.
