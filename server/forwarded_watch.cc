@@ -18,8 +18,9 @@ std::shared_ptr<ForwardedWatch> ForwardedWatch::Start(const std::shared_ptr<grpc
   watch->event_ = std::make_shared<v1::MapEvent>();
   watch->stub_ = v1::MapService::NewStub(channel);
   watch->stub_->async()->WatchMap(watch->context_.get(), &watch->request_, watch.get());
+  v1::MapEvent* const first = watch->event_.get();
   HandOff(&watch->read_tag_);
-  watch->StartRead(watch->event_.get());
+  watch->StartRead(first);
   HandOff(&watch->done_tag_);
   watch->StartCall();
   return watch;
@@ -40,8 +41,10 @@ void ForwardedWatch::OnReadDone(bool ok) {
   const size_t bytes = event_->ByteSizeLong();
   watcher_->Offer(std::move(event_), bytes);
   event_ = std::make_shared<v1::MapEvent>();
+  // Read the member before handing off: the next OnReadDone may replace it at once.
+  v1::MapEvent* const next = event_.get();
   HandOff(&read_tag_);
-  StartRead(event_.get());
+  StartRead(next);
 }
 
 void ForwardedWatch::OnDone(const grpc::Status& finished) {
