@@ -86,11 +86,13 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
     }
     relay->Cancel();
   }
+  // Lets go of the relay as well: it holds this link (its watcher) until its own call is
+  // done, and a link still holding it would keep both alive for good.
   void CancelRelay() {
     std::shared_ptr<ForwardedWatch> relay;
     {
       MutexLock lock(&mu_);
-      relay = relay_;
+      relay = std::move(relay_);
     }
     if (relay != nullptr) relay->Cancel();
   }
