@@ -11,6 +11,8 @@ add_library(ratslam_core
   local_view.cc
   map.cc
   options.cc
+  place_index.cc
+  place_sequence.cc
   pose_cells.cc
   sad_scan.cc
   scan_pool.cc

@@ -50,6 +50,9 @@ v1::AgentState AgentToState(const Agent& agent) {
 
   if (agent.last_timestamp) s.set_last_timestamp(*agent.last_timestamp);
   s.set_frames(agent.frames);
+  if (agent.place_run) s.set_place_run(*agent.place_run);
+  s.set_place_distance(agent.place_distance);
+  if (agent.since_place) s.set_since_place(*agent.since_place);
   return s;
 }
 
@@ -131,6 +134,15 @@ absl::StatusOr<Agent> AgentFromState(const v1::AgentState& s, const RatSlamOptio
     agent.last_timestamp = s.last_timestamp();
   }
   agent.frames = s.frames();
+  // A run the map does not have (a map restored without its places) is not refused: the
+  // engine begins a new one when it lays the next place.
+  if (!(std::isfinite(s.place_distance()) && s.place_distance() >= 0) ||
+      (s.has_since_place() && !(std::isfinite(s.since_place()) && s.since_place() >= 0))) {
+    return Invalid("place distances must be finite and not negative");
+  }
+  if (s.has_place_run()) agent.place_run = s.place_run();
+  agent.place_distance = s.place_distance();
+  if (s.has_since_place()) agent.since_place = s.since_place();
   return agent;
 }
 

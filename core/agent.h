@@ -10,6 +10,7 @@
 #include "absl/status/statusor.h"
 #include "core/experience_cursor.h"
 #include "core/options.h"
+#include "core/place_sequence.h"
 #include "core/pose_cells.h"
 #include "core/visual_odometry.h"
 #include "ratslam/v1/state.pb.h"
@@ -22,6 +23,15 @@ struct Agent {
   VisualOdometryState visual_odometry;
   std::optional<double> last_timestamp;
   uint64_t frames = 0;
+
+  // Mapping: the run of places this session lays down (core/place_index.h), how far along
+  // it the session is, and how far it came since its last place.
+  std::optional<uint32_t> place_run;
+  double place_distance = 0;
+  std::optional<double> since_place;
+  // Localisation: the frames recognition matches as a sequence. Not saved either: a
+  // resumed session refills it within sequence_length frames.
+  PlaceHistory place_history;
 };
 
 // Exports everything an agent needs to continue exactly.

@@ -42,6 +42,10 @@ Engine::Engine(const RatSlamOptions& options)
       pose_cells_(options.pose_cells()),
       visual_odometry_(options.visual_odometry()),
       view_(static_cast<size_t>(matcher_.cell_count())),
+      describer_(options.local_view().template_x_size(), options.local_view().template_y_size(),
+                 options.place_recognition().patch_size()),
+      place_matcher_(options.place_recognition()),
+      descriptor_(view_.size()),
       scan_pool_(options.local_view().vt_scan_threads() > 1
                      ? std::make_unique<ScanPool>(options.local_view().vt_scan_threads())
                      : nullptr) {}
@@ -236,11 +240,96 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
       }
     }
   }
+  const bool has_view = frame.image || frame.view;
+  const double moved = std::abs(result->odometry.v_trans * dt);
+  if (mutable_map != nullptr) {
+    if (options_.place_recognition().enabled()) LayPlace(*mutable_map, agent, has_view, moved, result);
+  } else {
+    RecognizeSequence(map, agent, has_view, moved, result);
+  }
   result->loop_closure = result->action == ExperienceAction::kLinked;
   result->experience_id = agent.cursor.current;
   result->pose = CurrentPose(map.graph(), agent.cursor);
   agent.last_timestamp = frame.timestamp;
   ++agent.frames;
+  return absl::OkStatus();
+}
+
+void Engine::LayPlace(Map& map, Agent& agent, bool has_view, double moved, FrameResult* result) {
+  agent.place_distance += moved;
+  if (agent.since_place) *agent.since_place += moved;
+  if (!has_view || !agent.cursor.current) return;
+  const double spacing = options_.place_recognition().place_spacing_m();
+  if (agent.since_place && !(spacing > 0 ? *agent.since_place >= spacing : *agent.since_place > 0)) return;
+  // The run is taken when its first place is added, in the same call: two sessions that
+  // begin together never share one. A run the map cannot continue (restored without its
+  // places, or with fewer) gives way to a new one.
+  const PlaceIndex& places = map.places();
+  if (agent.place_run && (*agent.place_run >= places.run_count() ||
+                          places.place(places.run(*agent.place_run).back()).distance > agent.place_distance)) {
+    agent.place_run.reset();
+  }
+  if (!agent.place_run) agent.place_run = places.run_count();
+  describer_.Describe(view_, descriptor_);
+  result->new_place = map.AddPlace(descriptor_, Place{*agent.cursor.current, *agent.place_run, agent.place_distance});
+  agent.since_place = 0.0;
+}
+
+void Engine::RecognizeSequence(const Map& map, Agent& agent, bool has_view, double moved, FrameResult* result) {
+  if (map.places().empty()) return;
+  if (!has_view) {
+    agent.place_history.travelled += moved;
+    return;
+  }
+  describer_.Describe(view_, descriptor_);
+  place_matcher_.Observe(map.places(), descriptor_, moved, agent.place_history);
+  PlaceMatch& match = result->place.emplace();
+  place_matcher_.Match(map.places(), map.graph(), agent.place_history, &match);
+  if (match.status != PlaceStatus::kLocalised) return;
+  const uint32_t target = map.places().place(match.place).experience;
+  if (agent.cursor.current == target) return;
+  const Experience& e = map.graph().experience(target);
+  MoveCursorTo(map.graph(), agent.cursor, target, 0);
+  pose_cells_.MoveTo(agent.pose_cells, e.pc_x, e.pc_y, e.pc_th);
+  result->relocalised = true;
+}
+
+absl::Status Engine::Preprocess(const ImageView& image, std::span<uint8_t> view) {
+  if (view.size() != view_.size()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("a view has ", view_.size(), " cells (the template size), got a buffer of ", view.size()));
+  }
+  RATSLAM_RETURN_IF_ERROR(preprocessor_.CheckImage(image));
+  return preprocessor_.Process(image, view);
+}
+
+absl::Status Engine::RecognizePlace(const Map& map, std::span<const std::span<const uint8_t>> views,
+                                    std::span<const double> moved, PlaceMatch* match) {
+  if (map.places().empty()) {
+    return absl::FailedPreconditionError(
+        "the map has no place index (mapped with place_recognition.enabled false, or before places existed)");
+  }
+  if (views.empty()) return FieldError("images", "a place is recognised from at least one view");
+  if (moved.size() != views.size()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(views.size(), " views but ", moved.size(), " odometry distances; give one per view"));
+  }
+  for (size_t i = 0; i < views.size(); ++i) {
+    if (views[i].size() != view_.size()) {
+      return FieldError("images", absl::StrCat("view ", i, " has ", views[i].size(), " cells, the map's templates have ",
+                                               view_.size()));
+    }
+    if (i > 0 && !(std::isfinite(moved[i]) && moved[i] >= 0 && moved[i] <= 1e6)) {
+      return FieldError("odometry", absl::StrCat("the distance before view ", i, " must be finite, in [0, 1e6] m, got ",
+                                                 moved[i]));
+    }
+  }
+  scratch_history_.Clear();
+  for (size_t i = 0; i < views.size(); ++i) {
+    describer_.Describe(views[i], descriptor_);
+    place_matcher_.Observe(map.places(), descriptor_, i == 0 ? 0.0 : moved[i], scratch_history_);
+  }
+  place_matcher_.Match(map.places(), map.graph(), scratch_history_, match);
   return absl::OkStatus();
 }
 

@@ -16,6 +16,8 @@
 #include "core/local_view.h"
 #include "core/map.h"
 #include "core/options.h"
+#include "core/place_index.h"
+#include "core/place_sequence.h"
 #include "core/pose_cells.h"
 #include "core/scan_pool.h"
 #include "core/types.h"
@@ -57,6 +59,13 @@ struct FrameResult {
   std::optional<uint32_t> new_experience;
   std::optional<uint32_t> new_link;
   bool relaxed = false;  // the graph was relaxed: experience poses may have moved
+  std::optional<uint32_t> new_place;  // mapping: the place this frame added to the index
+
+  // Localisation on a map with places, for a frame with a view: where the session's last
+  // frames say it is (core/place_sequence.h). When localised, the session was moved there
+  // (relocalised: the experience cursor and the pose cells) unless it was there already.
+  std::optional<PlaceMatch> place;
+  bool relocalised = false;
 };
 
 // What one image alone says about where it is (the server's Localize).
@@ -140,6 +149,20 @@ class Engine {
   void RecognizeView(const Map& map, std::span<const uint8_t> view, const RecognitionOptions& options,
                      Recognition* recognition);
 
+  // Which place of `map` a short sequence of views shows (oldest first; `moved[i]` the
+  // odometry in metres from view i - 1 to view i, moved[0] unused), as a localisation
+  // session would after those frames, without any agent. The views have the map's
+  // template size (the caller preprocesses; Preprocess). FailedPrecondition for a map
+  // without places.
+  absl::Status RecognizePlace(const Map& map, std::span<const std::span<const uint8_t>> views,
+                              std::span<const double> moved, PlaceMatch* match);
+  // The place scores the last RecognizePlace or localisation frame left (by place id;
+  // lower is better, infinity where no sequence ends), for ranked answers.
+  std::span<const float> place_scores() const { return place_matcher_.scores(); }
+  // An image as the map's templates see it (into `view`, template_x_size *
+  // template_y_size cells). InvalidArgument for an image the preprocessor cannot take.
+  absl::Status Preprocess(const ImageView& image, std::span<uint8_t> view);
+
   // The view (template cells) of the last frame that had an image; valid until the next
   // call. For evaluation: the clustering metrics are computed on these views.
   std::span<const uint8_t> last_view() const { return view_; }
@@ -150,6 +173,10 @@ class Engine {
   absl::Status Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame, FrameResult* result);
   absl::Status Validate(const Map& map, const Agent& agent, const Frame& frame) const;
   ExperienceAction SelectExperience(const Map& map, Map* mutable_map, Agent& agent, FrameResult* result) const;
+  // Mapping: lays the frame's place when it is due (place_recognition).
+  void LayPlace(Map& map, Agent& agent, bool has_view, double moved, FrameResult* result);
+  // Localisation: recognises the place of the agent's last frames, and moves it there.
+  void RecognizeSequence(const Map& map, Agent& agent, bool has_view, double moved, FrameResult* result);
 
   RatSlamOptions options_;
   ViewPreprocessor preprocessor_;
@@ -157,6 +184,10 @@ class Engine {
   PoseCellNetwork pose_cells_;
   VisualOdometry visual_odometry_;
   std::vector<uint8_t> view_;
+  PlaceDescriber describer_;
+  PlaceSequenceMatcher place_matcher_;
+  std::vector<uint8_t> descriptor_;
+  PlaceHistory scratch_history_;  // RecognizePlace's
   std::unique_ptr<ScanPool> scan_pool_;  // when local_view.vt_scan_threads > 1
 };
 

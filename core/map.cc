@@ -20,11 +20,39 @@ bool AllFinite(std::initializer_list<double> values) {
 
 }  // namespace
 
+absl::Status CheckPlace(const Map& map, int64_t index, size_t descriptor_size, uint32_t experience, uint32_t run,
+                        double distance) {
+  const PlaceIndex& places = map.places();
+  if (descriptor_size != places.descriptor_size()) {
+    return absl::InvalidArgumentError(absl::StrCat("place ", index, " has a descriptor of ", descriptor_size,
+                                                   " cells, the map's templates have ", places.descriptor_size()));
+  }
+  if (experience >= map.graph().size()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("place ", index, " refers to experience ", experience, ", which does not exist"));
+  }
+  if (run > places.run_count()) {
+    return absl::InvalidArgumentError(absl::StrCat("place ", index, " is in run ", run, " but the places before it have ",
+                                                   places.run_count(), " runs; runs are numbered as they begin"));
+  }
+  if (!std::isfinite(distance) || distance < 0) {
+    return absl::InvalidArgumentError(absl::StrCat("place ", index, " is at distance ", distance,
+                                                   " along its run; distances are finite and not negative"));
+  }
+  if (run < places.run_count() && distance < places.place(places.run(run).back()).distance) {
+    return absl::InvalidArgumentError(absl::StrCat("place ", index, " is at distance ", distance, " along run ", run,
+                                                   ", before the run's previous place (",
+                                                   places.place(places.run(run).back()).distance, ")"));
+  }
+  return absl::OkStatus();
+}
+
 Map::Map(const RatSlamOptions& options)
     : options_(options),
       matcher_(options.local_view()),
       fixed_thresholds_(ConfiguredThresholds(options.local_view())),
-      templates_(options.local_view().template_x_size() * options.local_view().template_y_size()) {
+      templates_(options.local_view().template_x_size() * options.local_view().template_y_size()),
+      places_(static_cast<size_t>(templates_.cell_count())) {
   if (UsesAdaptiveThresholds(options.local_view())) adaptive_.emplace(options.local_view());
 }
 
@@ -100,6 +128,14 @@ v1::MapSnapshot Map::ToSnapshot() const {
     r->set_facing(l.facing);
     r->set_dt(l.dt);
     r->set_kind(ToProto(l.kind));
+  }
+  for (uint32_t id = 0; id < places_.size(); ++id) {
+    v1::PlaceRecord* r = snapshot.add_places();
+    const auto descriptor = places_.descriptor(id);
+    r->set_cells(descriptor.data(), descriptor.size());
+    r->set_experience(places_.place(id).experience);
+    r->set_run(places_.place(id).run);
+    r->set_distance(places_.place(id).distance);
   }
   return snapshot;
 }
@@ -195,6 +231,15 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
       return absl::InvalidArgumentError(
           absl::StrCat("link ", i, " duplicates an earlier link between ", r.from(), " and ", r.to()));
     }
+  }
+  map->places_.Reserve(static_cast<uint32_t>(snapshot.places_size()));
+  for (int i = 0; i < snapshot.places_size(); ++i) {
+    const v1::PlaceRecord& r = snapshot.places(i);
+    if (absl::Status s = CheckPlace(*map, i, r.cells().size(), r.experience(), r.run(), r.distance()); !s.ok()) {
+      return s;
+    }
+    map->places_.Add({reinterpret_cast<const uint8_t*>(r.cells().data()), r.cells().size()},
+                     Place{r.experience(), r.run(), r.distance()});
   }
   return map;
 }

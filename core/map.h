@@ -15,6 +15,7 @@
 #include "core/experience_map.h"
 #include "core/local_view.h"
 #include "core/options.h"
+#include "core/place_index.h"
 #include "core/types.h"
 #include "ratslam/v1/state.pb.h"
 
@@ -69,13 +70,20 @@ class Map {
   // by whoever adds an experience to the graph.
   void AttachExperience(uint32_t template_id, uint32_t experience_id);
 
-  // Bytes held in memory by templates and by the graph.
+  // The place index (core/place_index.h): one place per mapping frame with a view, as
+  // place_recognition decides. Its descriptors have the templates' size.
+  const PlaceIndex& places() const { return places_; }
+  // `descriptor` from PlaceDescriber; `place` as PlaceIndex::Add requires.
+  uint32_t AddPlace(std::span<const uint8_t> descriptor, const Place& place) { return places_.Add(descriptor, place); }
+
+  // Bytes held in memory by templates, by the graph and by the place index.
   size_t template_bytes() const;
   size_t graph_bytes() const { return graph_.bytes(); }
+  size_t place_bytes() const { return places_.bytes(); }
 
   // The whole map, for export; FromSnapshot rebuilds an identical map, checking that the
-  // snapshot is consistent (valid options, template sizes, dense ids, link ends and
-  // template references that exist).
+  // snapshot is consistent (valid options, template and descriptor sizes, dense ids, link
+  // ends, template and experience references that exist, runs in order).
   v1::MapSnapshot ToSnapshot() const;
   static absl::StatusOr<std::unique_ptr<Map>> FromSnapshot(const v1::MapSnapshot& snapshot);
 
@@ -89,7 +97,14 @@ class Map {
   TemplateStore templates_;
   std::vector<TemplateInfo> template_infos_;
   ExperienceGraph graph_;
+  PlaceIndex places_;
 };
+
+// Whether a place (the `index`th, for the message) fits `map` before it is added: its
+// descriptor's size, an experience that exists, a run that exists or comes next, a
+// distance no less than its run's last. InvalidArgument saying which does not.
+absl::Status CheckPlace(const Map& map, int64_t index, size_t descriptor_size, uint32_t experience, uint32_t run,
+                        double distance);
 
 }  // namespace ratslam
 

@@ -197,6 +197,17 @@ void CheckVisualOdometry(const VisualOdometryOptions& o, Checker& c) {
   c.IntRange("visual_odometry.vo_max_shift", o.vo_max_shift(), 0, 4096);
 }
 
+void CheckPlaceRecognition(const PlaceRecognitionOptions& o, Checker& c) {
+  c.Range("place_recognition.place_spacing_m", o.place_spacing_m(), 0, 1e6);
+  c.IntRange("place_recognition.patch_size", o.patch_size(), 0, 4096);
+  c.IntRange("place_recognition.sequence_length", o.sequence_length(), 1, 100);
+  c.IntRange("place_recognition.contrast_radius", o.contrast_radius(), 0, 10000);
+  c.Range("place_recognition.global_weight", o.global_weight(), 0, 100);
+  c.IntRange("place_recognition.neighbourhood", o.neighbourhood(), 0, 1000000);
+  c.Range("place_recognition.localised_confidence", o.localised_confidence(), 0, 1);
+  c.IntRange("place_recognition.localised_frames", o.localised_frames(), 1, 100);
+}
+
 // Records parse errors with their position so a person can find the key.
 // Edits (insert, delete, replace) from `a` to `b`.
 size_t EditDistance(absl::string_view a, absl::string_view b) {
@@ -381,6 +392,7 @@ absl::Status ValidateOptions(const RatSlamOptions& options) {
   CheckPoseCells(options.pose_cells(), c);
   CheckExperienceMap(options.experience_map(), c);
   CheckVisualOdometry(options.visual_odometry(), c);
+  CheckPlaceRecognition(options.place_recognition(), c);
   return c.status();
 }
 

@@ -22,6 +22,7 @@ namespace ratslam {
 
 using ::ratslam::v1::ExperienceMapOptions;
 using ::ratslam::v1::LocalViewOptions;
+using ::ratslam::v1::PlaceRecognitionOptions;
 using ::ratslam::v1::PoseCellOptions;
 using ::ratslam::v1::RatSlamOptions;
 using ::ratslam::v1::VisualOdometryOptions;

@@ -186,6 +186,18 @@ PoseCellState PoseCellNetwork::InitialState() const {
   return state;
 }
 
+void PoseCellNetwork::MoveTo(PoseCellState& state, double x, double y, double th) const {
+  std::fill(state.activity.begin(), state.activity.end(), 0.0);
+  const int cx = static_cast<int>(std::lround(WrapCell(x, dim_xy_))) % dim_xy_;
+  const int cy = static_cast<int>(std::lround(WrapCell(y, dim_xy_))) % dim_xy_;
+  const int ct = static_cast<int>(std::lround(WrapCell(th, dim_th_))) % dim_th_;
+  state.activity[Index(cx, cy, ct)] = 1.0;
+  state.best_x = cx;
+  state.best_y = cy;
+  state.best_th = ct;
+  state.vt_delta_th = 0;
+}
+
 void PoseCellNetwork::FindActiveLayers(const std::vector<double>& activity, Layers& layers) const {
   const size_t layer = layer_.size();
   for (int t = 0; t < dim_th_; ++t) {

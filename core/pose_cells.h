@@ -69,6 +69,11 @@ class PoseCellNetwork {
   // All activity in the centre cell (floor(dim / 2) on each axis), as OpenRatSLAM starts.
   PoseCellState InitialState() const;
 
+  // All activity moved to the cell nearest (x, y, th), cells: a session that recognised
+  // its place (core/place_sequence.h) starts again from that place's pose-cell
+  // coordinates. Template decays and the current template are kept.
+  void MoveTo(PoseCellState& state, double x, double y, double th) const;
+
   // One network iteration: excitation, inhibition, global inhibition, normalisation, then
   // path integration by `translation_m` metres along each cell's heading and
   // `rotation_rad` radians, then decoding of the peak.

@@ -15,7 +15,8 @@ bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof(double)) =
 MapDelta::MapDelta(const Map& map)
     : templates_(map.templates().size()),
       experiences_(map.graph().size()),
-      links_(static_cast<uint32_t>(map.graph().links().size())) {
+      links_(static_cast<uint32_t>(map.graph().links().size())),
+      places_(map.places().size()) {
   poses_.reserve(map.graph().size());
   for (const Experience& e : map.graph().experiences()) poses_.push_back({e.x, e.y, e.th});
   for (const Pose2D& p : map.solved_poses()) solved_.push_back({p.x, p.y, p.theta});
@@ -26,11 +27,18 @@ MapDelta::MapDelta(const Map& map)
 void MapDelta::Record(uint32_t session_id, uint64_t frame, const FrameResult& result) {
   if (result.new_template) template_from_[*result.new_template] = {session_id, frame};
   if (result.new_experience) experience_from_[*result.new_experience] = {session_id, frame};
+  if (result.new_place) place_from_[*result.new_place] = {session_id, frame};
 }
 
 std::optional<MapDelta::Provenance> MapDelta::template_from(uint32_t id) const {
   const auto it = template_from_.find(id);
   if (it == template_from_.end()) return std::nullopt;
+  return it->second;
+}
+
+std::optional<MapDelta::Provenance> MapDelta::place_from(uint32_t id) const {
+  const auto it = place_from_.find(id);
+  if (it == place_from_.end()) return std::nullopt;
   return it->second;
 }
 
@@ -45,7 +53,9 @@ absl::Status MapDelta::Plan(const Map& map, bool poses) {
   const uint32_t template_count = map.templates().size();
   const uint32_t experience_count = static_cast<uint32_t>(experiences.size());
   const uint32_t link_count = static_cast<uint32_t>(map.graph().links().size());
-  if (template_count < templates_ || experience_count < experiences_ || link_count < links_) {
+  const uint32_t place_count = map.places().size();
+  if (template_count < templates_ || experience_count < experiences_ || link_count < links_ ||
+      place_count < places_) {
     return absl::FailedPreconditionError("the map has fewer elements than were already written; wrong map?");
   }
   moved_.clear();
@@ -72,7 +82,7 @@ absl::Status MapDelta::Plan(const Map& map, bool poses) {
     }
   }
   changes_map_ = template_count > templates_ || experience_count > experiences_ || link_count > links_ ||
-                 !moved_.empty() || !resolved_.empty() || adaptive_changed_;
+                 place_count > places_ || !moved_.empty() || !resolved_.empty() || adaptive_changed_;
   // The map's updated_at is written at checkpoints only: rewriting the maps row with every
   // commit costs a third of a commit (an extra page in SQLite's log).
   touch_ = poses && (changes_map_ || changed_since_checkpoint_);
@@ -94,8 +104,10 @@ void MapDelta::Written(const Map& map) {
   templates_ = map.templates().size();
   experiences_ = experience_count;
   links_ = static_cast<uint32_t>(map.graph().links().size());
+  places_ = map.places().size();
   template_from_.clear();
   experience_from_.clear();
+  place_from_.clear();
   if (adaptive_changed_) std::swap(adaptive_written_, adaptive_buffer_);
   adaptive_changed_ = false;
 }

@@ -45,8 +45,10 @@ class MapDelta {
   uint32_t first_template() const { return templates_; }
   uint32_t first_experience() const { return experiences_; }
   uint32_t first_link() const { return links_; }
+  uint32_t first_place() const { return places_; }
   std::optional<Provenance> template_from(uint32_t id) const;
   std::optional<Provenance> experience_from(uint32_t id) const;
+  std::optional<Provenance> place_from(uint32_t id) const;
   std::span<const uint32_t> moved() const { return moved_; }        // pose changed
   std::span<const uint32_t> resolved() const { return resolved_; }  // solved pose changed
   // The adaptive thresholds' state to write (serialized), or null when unchanged.
@@ -59,10 +61,12 @@ class MapDelta {
   uint32_t templates_ = 0;
   uint32_t experiences_ = 0;
   uint32_t links_ = 0;
+  uint32_t places_ = 0;
   std::vector<std::array<double, 3>> poses_;   // every experience's pose as written
   std::vector<std::array<double, 3>> solved_;  // the solved poses as written
   absl::flat_hash_map<uint32_t, Provenance> template_from_;
   absl::flat_hash_map<uint32_t, Provenance> experience_from_;
+  absl::flat_hash_map<uint32_t, Provenance> place_from_;
   std::string adaptive_written_;  // the adaptive thresholds' state as written (serialized)
   bool changed_since_checkpoint_ = false;
   // The plan, reused from write to write.

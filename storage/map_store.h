@@ -63,11 +63,12 @@ struct OpenedSession {
 // Sizes of one map. Row counts are exact; byte figures are the map's share of each
 // table's pages on disk, indexes included.
 struct MapStats {
-  uint64_t templates = 0, experiences = 0, links = 0, sessions = 0, open_sessions = 0;
+  uint64_t templates = 0, experiences = 0, links = 0, places = 0, sessions = 0, open_sessions = 0;
   uint64_t template_bytes = 0;  // templates table and its index
   uint64_t graph_bytes = 0;     // experiences and links, with their indexes
+  uint64_t place_bytes = 0;     // the place index
   uint64_t session_bytes = 0;   // sessions and saved agent states
-  uint64_t map_bytes = 0;       // the three above together
+  uint64_t map_bytes = 0;       // the four above together
   uint64_t database_bytes = 0;  // the whole database file and its write-ahead log
   std::string last_update;
   // The landmark thresholds as stored: the options' fixed ones, or an adaptive map's as of

@@ -112,6 +112,7 @@ class MemoryMapStore final : public MapStore {
     const v1::MapSnapshot& c = stored->committed;
     if (c.templates_size() != static_cast<int>(map.templates().size()) ||
         c.experiences_size() != static_cast<int>(map.graph().size()) ||
+        c.places_size() != static_cast<int>(map.places().size()) ||
         c.links_size() != static_cast<int>(map.graph().links().size())) {
       return absl::FailedPreconditionError(absl::StrFormat(
           "map '%s' in memory (%d templates, %d experiences, %d links) is not what the store holds (%d, %d, %d)",
@@ -192,6 +193,7 @@ class MemoryMapStore final : public MapStore {
     stats.templates = c.templates_size();
     stats.experiences = c.experiences_size();
     stats.links = c.links_size();
+    stats.places = c.places_size();
     stats.sessions = map->sessions.size();
     for (const StoredSession& s : map->sessions) {
       if (!s.info.ended_at) ++stats.open_sessions;
@@ -200,7 +202,8 @@ class MemoryMapStore final : public MapStore {
     for (const v1::TemplateRecord& t : c.templates()) stats.template_bytes += t.ByteSizeLong();
     for (const v1::ExperienceRecord& e : c.experiences()) stats.graph_bytes += e.ByteSizeLong();
     for (const v1::LinkRecord& l : c.links()) stats.graph_bytes += l.ByteSizeLong();
-    stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.session_bytes;
+    for (const v1::PlaceRecord& p : c.places()) stats.place_bytes += p.ByteSizeLong();
+    stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.place_bytes + stats.session_bytes;
     for (const auto& [other_name, other] : maps_) stats.database_bytes += other.committed.ByteSizeLong();
     stats.last_update = map->info.updated_at;
     const LocalViewOptions& local_view = map->info.options.local_view();

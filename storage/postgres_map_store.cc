@@ -157,7 +157,24 @@ constexpr absl::string_view kVersion3 = R"sql(
 ALTER TABLE replicas ADD COLUMN draining boolean NOT NULL DEFAULT false;
 )sql";
 
-constexpr std::array<absl::string_view, 3> kMigrations = {kVersion1, kVersion2, kVersion3};
+// Version 4: the place index, as the SQLite schema's version 5.
+constexpr absl::string_view kVersion4 = R"sql(
+CREATE TABLE places (
+  map_id         bigint NOT NULL REFERENCES maps(id),
+  id             bigint NOT NULL,
+  cells          bytea NOT NULL,
+  experience_id  bigint NOT NULL,
+  run            bigint NOT NULL,
+  distance       float8 NOT NULL,
+  session_id     bigint,
+  frame          bigint,
+  PRIMARY KEY (map_id, id),
+  FOREIGN KEY (map_id, experience_id) REFERENCES experiences(map_id, id),
+  FOREIGN KEY (map_id, session_id) REFERENCES sessions(map_id, id)
+);
+)sql";
+
+constexpr std::array<absl::string_view, 4> kMigrations = {kVersion1, kVersion2, kVersion3, kVersion4};
 constexpr int kPostgresSchemaVersion = static_cast<int>(kMigrations.size());
 
 // The columns a map's rows hold besides map_id, in both stores, in an order that keeps
@@ -219,6 +236,14 @@ const std::vector<Table>& MapTables() {
         {"facing", T::kDouble},
         {"dt", T::kDouble},
         {"kind", T::kInt}}},
+      {"places",
+       {{"id", T::kInt},
+        {"cells", T::kBytes},
+        {"experience_id", T::kInt},
+        {"run", T::kInt},
+        {"distance", T::kDouble},
+        {"session_id", T::kInt},
+        {"frame", T::kInt}}},
   };
   return *tables;
 }
@@ -501,8 +526,8 @@ class PostgresMapStore final : public MapStore {
     RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
     RATSLAM_ASSIGN_OR_RETURN(pg::Transaction txn, pg::Transaction::Begin(*conn));
     RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(*conn, name));
-    std::array<int64_t, 3> counts{};
-    const std::array<const char*, 3> tables = {"templates", "experiences", "links"};
+    std::array<int64_t, 4> counts{};
+    const std::array<const char*, 4> tables = {"templates", "experiences", "links", "places"};
     Params p;
     p.Int(map_id);
     for (size_t i = 0; i < tables.size(); ++i) {
@@ -510,11 +535,12 @@ class PostgresMapStore final : public MapStore {
           counts[i], conn->QueryInt(absl::StrCat("SELECT count(*) FROM ", tables[i], " WHERE map_id = $1"), p));
     }
     if (counts[0] != int64_t{map.templates().size()} || counts[1] != int64_t{map.graph().size()} ||
-        counts[2] != static_cast<int64_t>(map.graph().links().size())) {
+        counts[2] != static_cast<int64_t>(map.graph().links().size()) || counts[3] != int64_t{map.places().size()}) {
       return absl::FailedPreconditionError(absl::StrFormat(
-          "map '%s' in memory (%d templates, %d experiences, %d links) is not what the store holds (%d, %d, %d)",
-          std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(), counts[0],
-          counts[1], counts[2]));
+          "map '%s' in memory (%d templates, %d experiences, %d links, %d places) is not what the store holds (%d, "
+          "%d, %d, %d)",
+          std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(),
+          map.places().size(), counts[0], counts[1], counts[2], counts[3]));
     }
     // Noted before the lease is taken, so that the renewer never lets go of it meanwhile.
     {
@@ -703,9 +729,10 @@ class PostgresMapStore final : public MapStore {
       uint64_t* bytes;
     };
     uint64_t agent_states = 0;
-    const std::array<Share, 5> shares = {{{"templates", &stats.templates, &stats.template_bytes},
+    const std::array<Share, 6> shares = {{{"templates", &stats.templates, &stats.template_bytes},
                                           {"experiences", &stats.experiences, &stats.graph_bytes},
                                           {"links", &stats.links, &stats.graph_bytes},
+                                          {"places", &stats.places, &stats.place_bytes},
                                           {"sessions", &stats.sessions, &stats.session_bytes},
                                           {"agent_states", &agent_states, &stats.session_bytes}}};
     Params p;
@@ -724,7 +751,7 @@ class PostgresMapStore final : public MapStore {
                                               static_cast<double>(all));
       }
     }
-    stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.session_bytes;
+    stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.place_bytes + stats.session_bytes;
     RATSLAM_ASSIGN_OR_RETURN(const int64_t open,
                              conn->QueryInt("SELECT count(*) FROM sessions WHERE ended_at IS NULL AND map_id = $1", p));
     stats.open_sessions = static_cast<uint64_t>(open);
@@ -801,7 +828,7 @@ class PostgresMapStore final : public MapStore {
   absl::Status Vacuum() override {
     RATSLAM_RETURN_IF_ERROR(RequireWritable());
     RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
-    return conn->Exec("VACUUM (ANALYZE) maps, sessions, agent_states, templates, experiences, links");
+    return conn->Exec("VACUUM (ANALYZE) maps, sessions, agent_states, templates, experiences, links, places");
   }
 
  private:
@@ -841,7 +868,7 @@ class PostgresMapStore final : public MapStore {
     Params p;
     p.Int(map_id);
     // Children before parents, so that every foreign key holds after each statement.
-    for (const char* table : {"links", "experiences", "templates", "agent_states", "sessions", "maps"}) {
+    for (const char* table : {"places", "links", "experiences", "templates", "agent_states", "sessions", "maps"}) {
       RATSLAM_RETURN_IF_ERROR(conn.Query(absl::StrCat("DELETE FROM ", table, " WHERE ",
                                                       absl::string_view(table) == "maps" ? "id" : "map_id", " = $1"),
                                          p)
@@ -1040,6 +1067,23 @@ absl::Status PostgresMapWriter::WriteRows(Connection& conn, const Map& map,
                                             "kind) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)"),
                                         absl::StrCat("storing link ", id)));
   }
+  const PlaceIndex& places = map.places();
+  for (uint32_t id = delta_.first_place(); id < places.size(); ++id) {
+    const Place& place = places.place(id);
+    const auto from = delta_.place_from(id);
+    params_.Clear();
+    params_.Int(map_id_).Int(id).Bytes(places.descriptor(id)).Int(place.experience).Int(place.run);
+    params_.Double(place.distance);
+    if (from) {
+      params_.Int(from->session_id).Int(static_cast<int64_t>(from->frame));
+    } else {
+      params_.Null().Null();
+    }
+    RATSLAM_RETURN_IF_ERROR(WithContext(run("INSERT INTO places (map_id, id, cells, experience_id, run, distance, "
+                                            "session_id, frame) VALUES ($1, $2, $3, $4, $5, $6, $7::bigint, "
+                                            "$8::bigint)"),
+                                        absl::StrCat("storing place ", id)));
+  }
   for (uint32_t id : delta_.moved()) {
     const Experience& e = experiences[id];
     params_.Clear();
@@ -1148,6 +1192,24 @@ absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMapIn(Connection& con
       l->set_kind(r.Int(i, 6) == v1::LINK_KIND_LOOP_CLOSURE ? v1::LINK_KIND_LOOP_CLOSURE : v1::LINK_KIND_ODOMETRY);
     }
   }
+  {
+    RATSLAM_ASSIGN_OR_RETURN(
+        Result r, conn.Query("SELECT id, cells, experience_id, run, distance FROM places WHERE map_id = $1 ORDER BY id",
+                             p));
+    snapshot.mutable_places()->Reserve(r.rows());
+    for (int i = 0; i < r.rows(); ++i) {
+      if (r.Int(i, 0) != i) {
+        return absl::DataLossError(
+            absl::StrCat("place ids are not dense: ", r.Int(i, 0), " where ", i, " was expected"));
+      }
+      v1::PlaceRecord* place = snapshot.add_places();
+      const absl::string_view cells = r.Bytes(i, 1);
+      place->set_cells(cells.data(), cells.size());
+      place->set_experience(static_cast<uint32_t>(r.Int(i, 2)));
+      place->set_run(static_cast<uint32_t>(r.Int(i, 3)));
+      place->set_distance(r.Double(i, 4));
+    }
+  }
   absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(snapshot);
   // What the store holds should always rebuild: anything else is damage.
   if (!map.ok()) return absl::DataLossError(map.status().message());
@@ -1171,7 +1233,7 @@ void PostgresMapStore::CheckMap(Connection& conn, int64_t map_id, const std::str
   };
   // Dense ids: as many rows as the largest id plus one (ids are unique per map).
   for (const auto& [table, first] : std::initializer_list<std::pair<const char*, int>>{
-           {"templates", 0}, {"experiences", 0}, {"links", 0}, {"sessions", 1}}) {
+           {"templates", 0}, {"experiences", 0}, {"links", 0}, {"places", 0}, {"sessions", 1}}) {
     const int64_t gaps =
         query(absl::StrCat("SELECT (count(*) != coalesce(max(id) + 1 - ", first, ", 0) OR ", "coalesce(min(id), ",
                            first, ") != ", first, ")::int FROM ", table, " WHERE map_id = $1"));
@@ -1189,6 +1251,10 @@ void PostgresMapStore::CheckMap(Connection& conn, int64_t map_id, const std::str
                                      " OR height != ", h, " OR length(cells) != ", w * h, ")"));
       n > 0) {
     problem(absl::StrCat(n, " templates are not ", w, "x", h));
+  }
+  if (int64_t n = query(absl::StrCat("SELECT count(*) FROM places WHERE map_id = $1 AND length(cells) != ", w * h));
+      n > 0) {
+    problem(absl::StrCat(n, " place descriptors are not ", w, "x", h));
   }
   const int64_t templates = query("SELECT count(*) FROM templates WHERE map_id = $1");
   const int64_t experiences = query("SELECT count(*) FROM experiences WHERE map_id = $1");

@@ -113,7 +113,28 @@ ALTER TABLE sessions ADD COLUMN write_access INTEGER NOT NULL DEFAULT 1;
 UPDATE sessions SET write_access = 0 WHERE mode = 2;
 )sql";
 
-constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1, kVersion2, kVersion3, kVersion4};
+// Version 5: the place index (core/place_index.h), one row per place a mapping session
+// laid: its descriptor (a patch-normalised view), the experience it was at, its run and
+// how far along the run. Maps mapped before have none: they load with an empty index and
+// localise by their landmarks alone until mapped on (ratslam-map info says so).
+constexpr absl::string_view kVersion5 = R"sql(
+CREATE TABLE places (
+  map_id         INTEGER NOT NULL REFERENCES maps(id),
+  id             INTEGER NOT NULL,
+  cells          BLOB NOT NULL,        -- template_x_size * template_y_size descriptor levels 0..255
+  experience_id  INTEGER NOT NULL,
+  run            INTEGER NOT NULL,     -- places of one run follow one mapping session
+  distance,                            -- metres of odometry along its run
+  session_id     INTEGER,              -- the session and frame (0-based) that laid it
+  frame          INTEGER,
+  PRIMARY KEY (map_id, id),
+  FOREIGN KEY (map_id, experience_id) REFERENCES experiences(map_id, id),
+  FOREIGN KEY (map_id, session_id) REFERENCES sessions(map_id, id)
+);
+)sql";
+
+constexpr std::array<absl::string_view, kSchemaVersion> kMigrations = {kVersion1, kVersion2, kVersion3, kVersion4,
+                                                                       kVersion5};
 
 using SchemaRow = std::tuple<std::string, std::string, std::string, std::string>;  // type, name, table, sql
 

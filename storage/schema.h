@@ -15,7 +15,7 @@ namespace ratslam::storage {
 
 // "RSLM" in ASCII: marks a SQLite file as a RatSLAM map database.
 inline constexpr int32_t kApplicationId = 0x52534c4d;
-inline constexpr int kSchemaVersion = 4;
+inline constexpr int kSchemaVersion = 5;
 
 // Migration i (0-based) takes a database from version i to version i + 1.
 std::span<const absl::string_view> Migrations();

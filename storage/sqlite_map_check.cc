@@ -26,7 +26,7 @@ void SqliteMapStore::CheckMapLocked(int64_t map_id, const std::string& name, Che
   const std::string where = absl::StrCat(" WHERE map_id = ", map_id);
   // Dense ids: as many rows as the largest id plus one (ids are unique per map).
   for (const auto& [table, first] : std::initializer_list<std::pair<const char*, int>>{
-           {"templates", 0}, {"experiences", 0}, {"links", 0}, {"sessions", 1}}) {
+           {"templates", 0}, {"experiences", 0}, {"links", 0}, {"places", 0}, {"sessions", 1}}) {
     const int64_t gaps = query(absl::StrCat("SELECT count(*) != coalesce(max(id) + 1 - ", first, ", 0) OR ",
                                             "coalesce(min(id), ", first, ") != ", first, " FROM ", table, where));
     if (gaps != 0) problem(absl::StrCat(table, " ids are not dense from ", first));
@@ -44,6 +44,12 @@ void SqliteMapStore::CheckMapLocked(int64_t map_id, const std::string& name, Che
       n > 0) {
     problem(absl::StrCat(n, " links have an end that does not exist"));
   }
+  if (int64_t n = query(absl::StrCat("SELECT count(*) FROM places p WHERE p.map_id = ", map_id,
+                                     " AND NOT EXISTS (SELECT 1 FROM experiences e WHERE e.map_id = p.map_id AND "
+                                     "e.id = p.experience_id)"));
+      n > 0) {
+    problem(absl::StrCat(n, " places refer to experiences that do not exist"));
+  }
   absl::StatusOr<Statement> stmt = db_.Prepare("SELECT options FROM maps WHERE id = ?1");
   if (!stmt.ok()) return problem(std::string(stmt.status().message()));
   stmt->Bind(1, map_id);
@@ -60,6 +66,9 @@ void SqliteMapStore::CheckMapLocked(int64_t map_id, const std::string& name, Che
                                      " OR length(cells) != ", w * h, ")"));
       n > 0) {
     problem(absl::StrCat(n, " templates are not ", w, "x", h));
+  }
+  if (int64_t n = query(absl::StrCat("SELECT count(*) FROM places", where, " AND length(cells) != ", w * h)); n > 0) {
+    problem(absl::StrCat(n, " place descriptors are not ", w, "x", h));
   }
   const int64_t templates = query(absl::StrCat("SELECT count(*) FROM templates", where));
   const int64_t experiences = query(absl::StrCat("SELECT count(*) FROM experiences", where));

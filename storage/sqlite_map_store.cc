@@ -103,6 +103,9 @@ absl::Status SqliteMapStore::PrepareStatements() {
   RATSLAM_ASSIGN_OR_RETURN(write_.insert_link,
                            db_.Prepare("INSERT INTO links (map_id, id, from_id, to_id, d, heading, facing, dt, kind) "
                                        "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)"));
+  RATSLAM_ASSIGN_OR_RETURN(write_.insert_place,
+                           db_.Prepare("INSERT INTO places (map_id, id, cells, experience_id, run, distance, "
+                                       "session_id, frame) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)"));
   RATSLAM_ASSIGN_OR_RETURN(write_.update_pose,
                            db_.Prepare("UPDATE experiences SET x = ?3, y = ?4, th = ?5 WHERE map_id = ?1 AND id = ?2"));
   RATSLAM_ASSIGN_OR_RETURN(write_.update_solved, db_.Prepare("UPDATE experiences SET solved_x = ?3, solved_y = ?4, "
@@ -202,7 +205,7 @@ absl::StatusOr<MapInfo> SqliteMapStore::GetMap(absl::string_view name) {
 
 absl::Status SqliteMapStore::DeleteRowsLocked(int64_t map_id) {
   // Children before parents, so that every foreign key holds after each statement.
-  for (const char* table : {"links", "experiences", "templates", "agent_states", "sessions", "maps"}) {
+  for (const char* table : {"places", "links", "experiences", "templates", "agent_states", "sessions", "maps"}) {
     RATSLAM_ASSIGN_OR_RETURN(Statement stmt,
                              db_.Prepare(absl::StrCat("DELETE FROM ", table, " WHERE ",
                                                       std::string_view(table) == "maps" ? "id" : "map_id", " = ?1")));
@@ -315,6 +318,26 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
       l->set_kind(stmt.Int(6) == v1::LINK_KIND_LOOP_CLOSURE ? v1::LINK_KIND_LOOP_CLOSURE : v1::LINK_KIND_ODOMETRY);
     }
   }
+  {
+    RATSLAM_ASSIGN_OR_RETURN(
+        Statement stmt,
+        db_.Prepare("SELECT id, cells, experience_id, run, distance FROM places WHERE map_id = ?1 ORDER BY id"));
+    stmt.Bind(1, map_id);
+    for (int64_t expected = 0;; ++expected) {
+      RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
+      if (!row) break;
+      if (const int64_t id = stmt.Int(0); id != expected) {
+        stmt.Reset();
+        return absl::DataLossError(absl::StrCat("place ids are not dense: ", id, " where ", expected, " was expected"));
+      }
+      v1::PlaceRecord* p = snapshot.add_places();
+      const auto cells = stmt.Blob(1);
+      p->set_cells(cells.data(), cells.size());
+      p->set_experience(static_cast<uint32_t>(stmt.Int(2)));
+      p->set_run(static_cast<uint32_t>(stmt.Int(3)));
+      p->set_distance(stmt.Double(4));
+    }
+  }
   absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(snapshot);
   // What the store holds should always rebuild: anything else is damage.
   if (!map.ok()) return absl::DataLossError(map.status().message());
@@ -342,18 +365,19 @@ absl::StatusOr<std::unique_ptr<MapWriter>> SqliteMapStore::OpenWriter(absl::stri
   if (writers_.contains(map_id)) {
     return absl::FailedPreconditionError(absl::StrCat("map '", name, "' already has a writer"));
   }
-  std::array<int64_t, 3> counts{};
-  const std::array<const char*, 3> tables = {"templates", "experiences", "links"};
+  std::array<int64_t, 4> counts{};
+  const std::array<const char*, 4> tables = {"templates", "experiences", "links", "places"};
   for (size_t i = 0; i < tables.size(); ++i) {
     RATSLAM_ASSIGN_OR_RETURN(
         counts[i], db_.QueryInt(absl::StrCat("SELECT count(*) FROM ", tables[i], " WHERE map_id = ", map_id)));
   }
   if (counts[0] != int64_t{map.templates().size()} || counts[1] != int64_t{map.graph().size()} ||
-      counts[2] != static_cast<int64_t>(map.graph().links().size())) {
+      counts[2] != static_cast<int64_t>(map.graph().links().size()) || counts[3] != int64_t{map.places().size()}) {
     return absl::FailedPreconditionError(absl::StrFormat(
-        "map '%s' in memory (%d templates, %d experiences, %d links) is not what the store holds (%d, %d, %d)",
-        std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(), counts[0], counts[1],
-        counts[2]));
+        "map '%s' in memory (%d templates, %d experiences, %d links, %d places) is not what the store holds (%d, %d, "
+        "%d, %d)",
+        std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(), map.places().size(),
+        counts[0], counts[1], counts[2], counts[3]));
   }
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   writers_.insert(map_id);
@@ -509,9 +533,10 @@ absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
     uint64_t* bytes;
   };
   uint64_t agent_states = 0;
-  const std::array<Share, 5> shares = {{{"templates", &stats.templates, &stats.template_bytes},
+  const std::array<Share, 6> shares = {{{"templates", &stats.templates, &stats.template_bytes},
                                         {"experiences", &stats.experiences, &stats.graph_bytes},
                                         {"links", &stats.links, &stats.graph_bytes},
+                                        {"places", &stats.places, &stats.place_bytes},
                                         {"sessions", &stats.sessions, &stats.session_bytes},
                                         {"agent_states", &agent_states, &stats.session_bytes}}};
   RATSLAM_ASSIGN_OR_RETURN(
@@ -529,7 +554,7 @@ absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
     pages.Reset();
     *share.bytes += static_cast<uint64_t>(bytes * static_cast<double>(mine) / static_cast<double>(all));
   }
-  stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.session_bytes;
+  stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.place_bytes + stats.session_bytes;
   RATSLAM_ASSIGN_OR_RETURN(
       const int64_t open,
       db_.QueryInt(absl::StrCat("SELECT count(*) FROM sessions WHERE ended_at IS NULL AND map_id = ", map_id)));

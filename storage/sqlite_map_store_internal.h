@@ -88,6 +88,7 @@ class SqliteMapStore final : public MapStore {
     Statement insert_template;
     Statement insert_experience;
     Statement insert_link;
+    Statement insert_place;
     Statement update_pose;
     Statement update_solved;
     Statement upsert_agent_state;

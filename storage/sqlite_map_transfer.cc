@@ -24,13 +24,14 @@ struct TableColumns {
   const char* columns;
   const char* order;
 };
-constexpr std::array<TableColumns, 5> kMapTables = {{
+constexpr std::array<TableColumns, 6> kMapTables = {{
     {"sessions", "id, client_name, mode, started_at, ended_at, closed_cleanly, frames, resumed_from, write_access",
      "id"},
     {"templates", "id, width, height, mean, cells, pc_x, pc_y, pc_th, session_id, frame", "id"},
     {"experiences", "id, x, y, th, template_id, pc_x, pc_y, pc_th, session_id, frame, solved_x, solved_y, solved_th",
      "id"},
     {"links", "id, from_id, to_id, d, heading, facing, dt, kind", "id"},
+    {"places", "id, cells, experience_id, run, distance, session_id, frame", "id"},
     {"agent_states", "session_id, saved_at, state", "session_id"},
 }};
 

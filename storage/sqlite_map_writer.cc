@@ -69,6 +69,17 @@ absl::Status SqliteMapWriter::Write(const Map& map, std::span<const SessionCheck
     s.Bind(9, int64_t{l.kind == LinkKind::kLoopClosure ? v1::LINK_KIND_LOOP_CLOSURE : v1::LINK_KIND_ODOMETRY});
     RATSLAM_RETURN_IF_ERROR(WithContext(s.Run(), absl::StrCat("storing link ", id)));
   }
+  const PlaceIndex& places = map.places();
+  for (uint32_t id = delta_.first_place(); id < places.size(); ++id) {
+    const Place& p = places.place(id);
+    Statement& s = sql.insert_place;
+    s.Bind(1, map_id).Bind(2, static_cast<int64_t>(id)).BindBlob(3, places.descriptor(id));
+    s.Bind(4, static_cast<int64_t>(p.experience)).Bind(5, static_cast<int64_t>(p.run)).Bind(6, p.distance);
+    if (const auto from = delta_.place_from(id)) {
+      s.Bind(7, static_cast<int64_t>(from->session_id)).Bind(8, static_cast<int64_t>(from->frame));
+    }
+    RATSLAM_RETURN_IF_ERROR(WithContext(s.Run(), absl::StrCat("storing place ", id)));
+  }
   for (uint32_t id : delta_.moved()) {
     const Experience& e = experiences[id];
     sql.update_pose.Bind(1, map_id).Bind(2, static_cast<int64_t>(id)).Bind(3, e.x).Bind(4, e.y).Bind(5, e.th);

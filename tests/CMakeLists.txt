@@ -40,6 +40,7 @@ ratslam_test(core_tests
   core/local_view_reference.cc
   core/local_view_test.cc
   core/options_test.cc
+  core/place_index_test.cc
   core/pose_cells_reference.cc
   core/pose_cells_test.cc
   core/view_preprocessor_test.cc

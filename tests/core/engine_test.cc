@@ -242,3 +242,127 @@ TEST(AgentStateTest, StatesThatDoNotFitTheMapAreRejected) {
 
 }  // namespace
 }  // namespace ratslam
+
+namespace ratslam {
+namespace {
+
+// Every mapping frame with a view that moved lays a place, whatever the landmark rule
+// did with it; a robot standing still lays none.
+TEST(EnginePlacesTest, MappingLaysAPlaceForEveryFrameThatMovedAndNoneStandingStill) {
+  const SyntheticLoop loop(20, 5, 1);
+  EngineRun run = StartEngineRun(SyntheticLoop::Options());
+  StepFrames(run, loop, 0, loop.size());
+  EXPECT_EQ(run.map->places().size(), loop.size());
+  EXPECT_EQ(run.map->places().run_count(), 1u);
+  for (uint32_t id = 0; id < run.map->places().size(); ++id) {
+    EXPECT_EQ(run.map->places().place(id).experience, *run.results[id].experience_id) << id;
+    EXPECT_NEAR(run.map->places().place(id).distance, 0.2 * id, 1e-9) << id;  // 1 m/s, 0.2 s a frame
+  }
+  Frame still = loop.Get(loop.size() - 1);
+  still.odometry = Odometry{0, 0};
+  for (int k = 1; k <= 3; ++k) {
+    still.timestamp += 0.2;
+    FrameResult r;
+    ASSERT_THAT(run.engine->Step(*run.map, run.agent, still, &r), IsOk());
+    EXPECT_FALSE(r.new_place);
+  }
+  EXPECT_EQ(run.map->places().size(), loop.size());
+
+  RatSlamOptions spaced = SyntheticLoop::Options();
+  spaced.mutable_place_recognition()->set_place_spacing_m(1.0);
+  EngineRun sparse = StartEngineRun(spaced);
+  StepFrames(sparse, loop, 0, loop.size());
+  EXPECT_EQ(sparse.map->places().size(), loop.size() / 5);
+
+  RatSlamOptions off = SyntheticLoop::Options();
+  off.mutable_place_recognition()->set_enabled(false);
+  EngineRun none = StartEngineRun(off);
+  StepFrames(none, loop, 0, loop.size());
+  EXPECT_EQ(none.map->places().size(), 0u);
+}
+
+// A second drive localised against the first lap: once its sequence is long enough it is
+// localised at the right place and its cursor is moved there; the map is not touched.
+TEST(EnginePlacesTest, ALocalisationSessionFindsItsPlaceAndIsMovedThere) {
+  const SyntheticLoop loop(/*places=*/40, /*frames_per_place=*/2, /*laps=*/2);
+  EngineRun run = StartEngineRun(SyntheticLoop::Options());
+  StepFrames(run, loop, 0, loop.lap_frames());
+  const std::string before = run.map->ToSnapshot().SerializeAsString();
+  Agent agent = run.engine->NewAgent();
+  const size_t start = loop.lap_frames() + 21;  // the second lap, a quarter of the way round
+  const int length = run.engine->options().place_recognition().sequence_length();
+  FrameResult r;
+  for (size_t i = start; i < start + static_cast<size_t>(length) + 5; ++i) {
+    ASSERT_THAT(run.engine->Localize(*run.map, agent, loop.Get(i), &r), IsOk()) << i;
+    ASSERT_TRUE(r.place) << i;
+  }
+  EXPECT_EQ(r.place->status, PlaceStatus::kLocalised) << r.place->confidence;
+  const uint32_t expected = static_cast<uint32_t>((start + length + 4) % loop.lap_frames());
+  // The frames of one place show the same view: either of them is right.
+  EXPECT_LE(std::abs(static_cast<int>(r.place->place) - static_cast<int>(expected)), 1) << r.place->place;
+  EXPECT_EQ(r.experience_id, run.map->places().place(r.place->place).experience);
+  EXPECT_EQ(run.map->ToSnapshot().SerializeAsString(), before);
+}
+
+TEST(EnginePlacesTest, PlacesSurviveASnapshotAndBadOnesAreRejected) {
+  const SyntheticLoop loop(10, 2, 1);
+  EngineRun run = StartEngineRun(SyntheticLoop::Options());
+  StepFrames(run, loop, 0, loop.size());
+  const v1::MapSnapshot good = run.map->ToSnapshot();
+  ASSERT_EQ(good.places_size(), static_cast<int>(loop.size()));
+  absl::StatusOr<std::unique_ptr<Map>> copy = Map::FromSnapshot(good);
+  ASSERT_THAT(copy, IsOk());
+  EXPECT_EQ((*copy)->ToSnapshot().SerializeAsString(), good.SerializeAsString());
+
+  auto expect_bad = [](const v1::MapSnapshot& s, const char* what) {
+    absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(s);
+    EXPECT_THAT(map, StatusIs(absl::StatusCode::kInvalidArgument)) << what;
+    if (!map.ok()) {
+      EXPECT_THAT(map.status().message(), HasSubstr(what));
+    }
+  };
+  v1::MapSnapshot s = good;
+  s.mutable_places(3)->set_cells("ab");
+  expect_bad(s, "place 3 has a descriptor of 2 cells");
+  s = good;
+  s.mutable_places(3)->set_experience(999);
+  expect_bad(s, "place 3 refers to experience 999");
+  s = good;
+  s.mutable_places(3)->set_run(5);
+  expect_bad(s, "place 3 is in run 5");
+  s = good;
+  s.mutable_places(3)->set_distance(NAN);
+  expect_bad(s, "place 3 is at distance nan");
+  s = good;
+  s.mutable_places(3)->set_distance(0.1);
+  expect_bad(s, "before the run's previous place");
+}
+
+TEST(EnginePlacesTest, RecognizePlaceRefusesWhatItCannotUse) {
+  const SyntheticLoop loop(10, 2, 1);
+  EngineRun run = StartEngineRun(SyntheticLoop::Options());
+  const size_t cells = run.map->templates().cell_count();
+  std::vector<uint8_t> view(cells, 100);
+  std::vector<std::span<const uint8_t>> views = {view};
+  std::vector<double> moved = {0};
+  PlaceMatch match;
+  EXPECT_THAT(run.engine->RecognizePlace(*run.map, views, moved, &match),
+              StatusIs(absl::StatusCode::kFailedPrecondition));  // no places yet
+  StepFrames(run, loop, 0, loop.size());
+  EXPECT_THAT(run.engine->RecognizePlace(*run.map, views, moved, &match), IsOk());
+  EXPECT_THAT(run.engine->RecognizePlace(*run.map, {}, {}, &match), StatusIs(absl::StatusCode::kInvalidArgument));
+  std::vector<uint8_t> small(cells - 1);
+  std::vector<std::span<const uint8_t>> bad = {view, small};
+  std::vector<double> two = {0, 1};
+  EXPECT_THAT(run.engine->RecognizePlace(*run.map, bad, two, &match), StatusIs(absl::StatusCode::kInvalidArgument));
+  views = {view, view};
+  two[1] = NAN;
+  absl::Status s = run.engine->RecognizePlace(*run.map, views, two, &match);
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
+  EXPECT_THAT(s.message(), HasSubstr("the distance before view 1"));
+  EXPECT_THAT(run.engine->RecognizePlace(*run.map, views, moved, &match),
+              StatusIs(absl::StatusCode::kInvalidArgument));  // one distance for two views
+}
+
+}  // namespace
+}  // namespace ratslam

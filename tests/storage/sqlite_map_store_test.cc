@@ -262,12 +262,15 @@ TEST_F(SqliteMapStoreTest, ReportsMapSizes) {
   EXPECT_EQ(stats->templates, mapped->templates().size());
   EXPECT_EQ(stats->experiences, mapped->graph().size());
   EXPECT_EQ(stats->links, mapped->graph().links().size());
+  EXPECT_EQ(stats->places, mapped->places().size());
+  EXPECT_GT(stats->places, 0u);
   EXPECT_EQ(stats->sessions, 1u);
   EXPECT_EQ(stats->open_sessions, 0u);
   // 40x15 cells per template at least, and the pages of the rest.
   EXPECT_GE(stats->template_bytes, stats->templates * 600);
   EXPECT_GT(stats->graph_bytes, stats->experiences * 8 * 6);
-  EXPECT_EQ(stats->map_bytes, stats->template_bytes + stats->graph_bytes + stats->session_bytes);
+  EXPECT_GE(stats->place_bytes, stats->places * 512);  // a 32x16 descriptor a place
+  EXPECT_EQ(stats->map_bytes, stats->template_bytes + stats->graph_bytes + stats->place_bytes + stats->session_bytes);
   EXPECT_GE(stats->database_bytes, stats->map_bytes);
   EXPECT_FALSE(stats->last_update.empty());
 
@@ -677,6 +680,8 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   EXPECT_EQ((*map)->templates().size(), 2u);
   EXPECT_EQ((*map)->graph().experience(1).x, 2.5);
   EXPECT_EQ((*map)->graph().links()[0].d, 2.7);
+  // Mapped before the place index: it loads without one (localised by its landmarks).
+  EXPECT_TRUE((*map)->places().empty());
   absl::StatusOr<std::vector<SessionInfo>> sessions = store->ListSessions("old");
   ASSERT_TRUE(sessions.ok());
   ASSERT_THAT(*sessions, SizeIs(1));

@@ -1,0 +1,199 @@
+#include "core/place_sequence.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace ratslam {
+
+const char* PlaceStatusName(PlaceStatus status) {
+  switch (status) {
+    case PlaceStatus::kLost:
+      return "lost";
+    case PlaceStatus::kTentative:
+      return "tentative";
+    case PlaceStatus::kLocalised:
+      return "localised";
+  }
+  return "?";
+}
+
+namespace {
+
+// Deviations below this (in the descriptors' 0-255 units) are noise, not contrast.
+constexpr double kMinDeviation = 1.0;
+
+}  // namespace
+
+PlaceSequenceMatcher::PlaceSequenceMatcher(const PlaceRecognitionOptions& options) : options_(options) {}
+
+void PlaceSequenceMatcher::Observe(const PlaceIndex& index, std::span<const uint8_t> descriptor, double moved,
+                                   PlaceHistory& history) {
+  const size_t length = static_cast<size_t>(options_.sequence_length());
+  if (history.frames.size() != length) {
+    history.frames.resize(length);
+    history.count = 0;
+  }
+  history.travelled += moved;
+  history.newest = history.count == 0 ? 0 : (history.newest + 1) % length;
+  history.count = std::min(history.count + 1, length);
+  PlaceHistory::Frame& frame = history.frames[history.newest];
+  frame.travelled = history.travelled;
+  const uint32_t n = index.size();
+  frame.values.resize(n);
+  if (n == 0) return;
+  raw_.resize(n);
+  index.Distances(descriptor, raw_);
+
+  double sum = 0, sum2 = 0;
+  for (float v : raw_) {
+    sum += v;
+    sum2 += static_cast<double>(v) * v;
+  }
+  const double mean = sum / n;
+  const double deviation = std::max(std::sqrt(std::max(0.0, sum2 / n - mean * mean)), kMinDeviation);
+  const double global_weight = options_.global_weight();
+  const int radius = options_.contrast_radius();
+  std::span<float> values(frame.values);
+  if (radius == 0) {
+    for (uint32_t i = 0; i < n; ++i) values[i] = static_cast<float>((1 + global_weight) * (raw_[i] - mean) / deviation);
+  } else {
+    // Local contrast along each run: prefix sums over the run's order give every window's
+    // mean and deviation in one pass.
+    for (uint32_t r = 0; r < index.run_count(); ++r) {
+      const std::span<const uint32_t> run = index.run(r);
+      const size_t m = run.size();
+      prefix_.assign(m + 1, 0.0);
+      prefix2_.assign(m + 1, 0.0);
+      for (size_t j = 0; j < m; ++j) {
+        const double v = raw_[run[j]];
+        prefix_[j + 1] = prefix_[j] + v;
+        prefix2_[j + 1] = prefix2_[j] + v * v;
+      }
+      for (size_t j = 0; j < m; ++j) {
+        const size_t lo = j >= static_cast<size_t>(radius) ? j - radius : 0;
+        const size_t hi = std::min(m, j + radius + 1);
+        const double k = static_cast<double>(hi - lo);
+        const double local_mean = (prefix_[hi] - prefix_[lo]) / k;
+        const double local_var = (prefix2_[hi] - prefix2_[lo]) / k - local_mean * local_mean;
+        const double local_deviation = std::max(std::sqrt(std::max(0.0, local_var)), kMinDeviation);
+        const double v = raw_[run[j]];
+        values[run[j]] =
+            static_cast<float>((v - local_mean) / local_deviation + global_weight * (v - mean) / deviation);
+      }
+    }
+  }
+  double value_sum = 0;
+  for (float v : values) value_sum += v;
+  frame.missing = static_cast<float>(value_sum / n);
+  frame.lowest = *std::min_element(values.begin(), values.end());
+}
+
+void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph& graph, const PlaceHistory& history,
+                                 PlaceMatch* match) {
+  *match = PlaceMatch{};
+  const uint32_t n = index.size();
+  scores_.assign(n, std::numeric_limits<float>::infinity());
+  if (n == 0 || history.count == 0) return;
+  const size_t length = std::min(history.count, static_cast<size_t>(options_.sequence_length()));
+  const size_t ring = history.frames.size();
+  const PlaceHistory::Frame& newest = history.frames[history.newest];
+  std::fill(scores_.begin(), scores_.end(), 0.0f);
+
+  double ideal = 0;
+  for (size_t k = 0; k < length; ++k) ideal += history.frames[(history.newest + ring - k) % ring].lowest;
+  match->ideal_score = ideal / static_cast<double>(length);
+  for (uint32_t r = 0; r < index.run_count(); ++r) {
+    const std::span<const uint32_t> run = index.run(r);
+    const size_t m = run.size();
+    for (size_t k = 0; k < length; ++k) {
+      const PlaceHistory::Frame& frame = history.frames[(history.newest + ring - k) % ring];
+      const double back = newest.travelled - frame.travelled;
+      auto value = [&](uint32_t place) {
+        return place < frame.values.size() ? frame.values[place] : frame.missing;
+      };
+      // The frame was `back` metres before the end place: between run places lo and lo + 1.
+      size_t lo = 0;
+      for (size_t j = 0; j < m; ++j) {
+        const double at = index.place(run[j]).distance - back;
+        if (index.place(run[0]).distance > at) {
+          scores_[run[j]] += frame.missing;  // before the run began
+          continue;
+        }
+        while (lo + 1 < m && index.place(run[lo + 1]).distance <= at) ++lo;
+        float v = value(run[lo]);
+        // Between two places (unless it falls on one): the better of the two.
+        if (lo + 1 < m && at > index.place(run[lo]).distance) v = std::min(v, value(run[lo + 1]));
+        scores_[run[j]] += v;
+      }
+    }
+  }
+  const float scale = 1.0f / static_cast<float>(length);
+  for (float& s : scores_) s *= scale;
+
+  const uint32_t best = static_cast<uint32_t>(std::min_element(scores_.begin(), scores_.end()) - scores_.begin());
+  // The best's neighbourhood along the map: the places of its run near it, and every place
+  // of an experience they were at or that is linked to one.
+  const Place& at = index.place(best);
+  const std::span<const uint32_t> run = index.run(at.run);
+  const int64_t nb = options_.neighbourhood();
+  const int64_t rank = index.rank(best);
+  const size_t first = static_cast<size_t>(std::max<int64_t>(0, rank - nb));
+  const size_t last = static_cast<size_t>(std::min<int64_t>(static_cast<int64_t>(run.size()) - 1, rank + nb));
+  excluded_experiences_.assign(graph.size(), 0);
+  auto exclude = [&](uint32_t e) {
+    if (e < excluded_experiences_.size()) excluded_experiences_[e] = 1;
+  };
+  for (size_t j = first; j <= last; ++j) {
+    const uint32_t e = index.place(run[j]).experience;
+    if (e >= graph.size()) continue;
+    exclude(e);
+    for (const std::vector<uint32_t>* links : {&graph.experience(e).links_from, &graph.experience(e).links_to}) {
+      for (uint32_t l : *links) {
+        const Link& link = graph.links()[l];
+        exclude(link.from == e ? link.to : link.from);
+      }
+    }
+  }
+  float rival_score = std::numeric_limits<float>::infinity();
+  uint32_t rival = kNoId;
+  for (uint32_t p = 0; p < n; ++p) {
+    const Place& place = index.place(p);
+    if (place.run == at.run && static_cast<size_t>(index.rank(p)) >= first && index.rank(p) <= last) continue;
+    if (place.experience < excluded_experiences_.size() && excluded_experiences_[place.experience]) continue;
+    if (scores_[p] < rival_score) {
+      rival_score = scores_[p];
+      rival = p;
+    }
+  }
+  match->place = best;
+  match->score = scores_[best];
+  match->rival = rival;
+  match->rival_score = rival_score;
+  match->frames = static_cast<uint32_t>(length);
+  // How far the rival is behind the best, as a share of how far it is from a sequence that
+  // met every frame's best place; the softening (in the values' standardised units) keeps
+  // one frame, whose best is always that ideal, from being certain of everything.
+  constexpr double kSoftening = 0.25;
+  double typical = 0, typical2 = 0;
+  for (float v : scores_) {
+    typical += v;
+    typical2 += static_cast<double>(v) * v;
+  }
+  match->typical_score = typical / n;
+  match->score_deviation = std::sqrt(std::max(0.0, typical2 / n - match->typical_score * match->typical_score));
+  if (rival == kNoId) {
+    match->confidence = 1;  // nothing else in the map to be confused with
+  } else {
+    match->confidence = std::clamp((rival_score - match->score) / (rival_score - match->ideal_score + kSoftening),
+                                   0.0, 1.0);
+  }
+  // One image, or the first frames of a session, are never enough to be sure of: they
+  // are right far less often than their confidence says (docs/localisation.md).
+  const double needed = options_.localised_confidence();
+  const bool enough = length >= static_cast<size_t>(options_.localised_frames());
+  match->status = match->confidence >= needed && enough ? PlaceStatus::kLocalised
+                  : match->confidence >= needed / 2     ? PlaceStatus::kTentative
+                                                        : PlaceStatus::kLost;
+}
+
+}  // namespace ratslam
