@@ -8,6 +8,7 @@ add_library(ratslam_eval
   odometry.cc
   plots.cc
   offline_run.cc
+  place_recognition.cc
   recognition.cc
   rosbag_dataset.cc
   routes.cc

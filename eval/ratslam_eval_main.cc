@@ -20,6 +20,9 @@
 #include <vector>
 
 #include "CLI/CLI.hpp"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_split.h"
+#include "common/file_util.h"
 #include "absl/strings/str_format.h"
 #include "common/status_macros.h"
 #include "core/adaptive_thresholds.h"
@@ -32,6 +35,7 @@
 #include "eval/dataset_args.h"
 #include "eval/offline_run.h"
 #include "eval/plots.h"
+#include "eval/place_recognition.h"
 #include "eval/recognition.h"
 #include "eval/sim.h"
 #include "eval/sweep.h"
@@ -63,6 +67,7 @@ void Plot(const std::vector<std::string>& args, const std::string& what) {
 struct ConfigArgs {
   std::string path;
   std::optional<double> s_th, s_c, s_m;
+  std::string set;  // options in protobuf text format, merged over the file's
 };
 
 void AddConfigOptions(CLI::App* app, ConfigArgs& c) {
@@ -72,6 +77,9 @@ void AddConfigOptions(CLI::App* app, ConfigArgs& c) {
                   "one threshold: local_view.vt_match_threshold (drops s_c, s_m, and adaptive thresholds)");
   app->add_option("--s-c", c.s_c, "two thresholds: local_view.vt_create_threshold");
   app->add_option("--s-m", c.s_m, "two thresholds: local_view.vt_recognize_threshold");
+  app->add_option("--set", c.set,
+                  "options in protobuf text format merged over the config, e.g. "
+                  "'place_recognition { sequence_length: 20 }'");
 }
 
 absl::StatusOr<RatSlamOptions> LoadConfig(const ConfigArgs& args) {
@@ -80,6 +88,11 @@ absl::StatusOr<RatSlamOptions> LoadConfig(const ConfigArgs& args) {
     absl::StatusOr<RatSlamOptions> loaded = LoadOptionsFile(args.path);
     if (!loaded.ok()) return loaded.status();
     options = *loaded;
+  }
+  if (!args.set.empty()) {
+    RatSlamOptions given;
+    RATSLAM_RETURN_IF_ERROR(ParseTextStrict(args.set, "--set", &given, nullptr));
+    options = MergeOptions(options, given);
   }
   LocalViewOptions& lv = *options.mutable_local_view();
   // Thresholds given on the command line are fixed ones, over an adaptive config too.
@@ -92,7 +105,7 @@ absl::StatusOr<RatSlamOptions> LoadConfig(const ConfigArgs& args) {
   if (args.s_c) lv.set_vt_create_threshold(*args.s_c);
   if (args.s_m) lv.set_vt_recognize_threshold(*args.s_m);
   if (absl::Status s = ValidateOptions(options); !s.ok()) {
-    return absl::InvalidArgumentError(absl::StrCat("with the thresholds given: ", s.message()));
+    return absl::InvalidArgumentError(absl::StrCat("with the options given on the command line: ", s.message()));
   }
   return options;
 }
@@ -102,6 +115,7 @@ std::string ConfigName(const ConfigArgs& c) {
   if (c.s_th) name += absl::StrCat(" --s-th ", *c.s_th);
   if (c.s_c) name += absl::StrCat(" --s-c ", *c.s_c);
   if (c.s_m) name += absl::StrCat(" --s-m ", *c.s_m);
+  if (!c.set.empty()) name += absl::StrCat(" --set '", c.set, "'");
   return name;
 }
 
@@ -514,6 +528,77 @@ int RecognitionCommand(const RecognitionArgs& args) {
   return 0;
 }
 
+struct PlacesArgs {
+  DatasetArgs dataset;
+  std::string queries;  // read with the route's dataset options, but its own frames
+  size_t queries_first = 0, queries_step = 0, queries_count = 0;
+  ConfigArgs config;
+  std::string lengths = "1,5,10,20";
+  double tolerance = 3;
+  std::string out, answers;
+  bool json = false;
+  bool quiet = false;
+};
+
+absl::StatusOr<std::vector<int>> ParseLengths(const std::string& text) {
+  std::vector<int> lengths;
+  for (absl::string_view part : absl::StrSplit(text, ',')) {
+    int length = 0;
+    if (!absl::SimpleAtoi(part, &length) || length < 1 || length > 100) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--lengths: \"", part, "\" is not a sequence length in [1, 100]; give e.g. 1,5,10,20"));
+    }
+    lengths.push_back(length);
+  }
+  return lengths;
+}
+
+int PlacesCommand(const PlacesArgs& args) {
+  absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
+  if (!options.ok()) return Fail(options.status());
+  absl::StatusOr<std::vector<int>> lengths = ParseLengths(args.lengths);
+  if (!lengths.ok()) return Fail(lengths.status());
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> route = OpenDatasetFromArgs(args.dataset);
+  if (!route.ok()) return Fail(route.status());
+  DatasetArgs query_args = args.dataset;  // the route's options, its own folder and frames
+  query_args.path = args.queries;
+  query_args.first = args.queries_first;
+  query_args.step = args.queries_step == 0 ? args.dataset.step : args.queries_step;
+  query_args.count = args.queries_count == 0 ? args.dataset.count : args.queries_count;
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> queries = OpenDatasetFromArgs(query_args);
+  if (!queries.ok()) return Fail(queries.status());
+  absl::StatusOr<eval::PlaceRecognitionReport> report = eval::MeasurePlaceRecognition(
+      *options, **route, **queries, *lengths, args.tolerance, !args.quiet);
+  if (!report.ok()) return Fail(report.status(), 1);
+  const std::string json = eval::PlaceRecognitionJson(*report);
+  if (!args.out.empty()) {
+    if (absl::Status s = WriteStringToFile(args.out, json + "\n"); !s.ok()) return Fail(s);
+  }
+  if (!args.answers.empty()) {
+    if (absl::Status s = eval::WritePlaceAnswersCsv(*report, args.answers); !s.ok()) return Fail(s);
+  }
+  if (args.json) {
+    std::printf("%s\n", json.c_str());
+    return 0;
+  }
+  std::printf("ratslam-eval places: map %s; queries %s\n", (*route)->description().c_str(),
+              (*queries)->description().c_str());
+  std::printf("  map: %zu places (%.0f bytes each in memory), %zu experiences, %zu landmarks\n", report->places,
+              report->places == 0 ? 0.0 : static_cast<double>(report->place_bytes) / report->places,
+              report->experiences, report->landmarks);
+  std::printf("  %-9s %8s %10s %14s %15s %8s %20s\n", "sequence", "queries", "recall@1", "R @99% prec.",
+              "R @100% prec.", "AP", "localised (right)");
+  for (const eval::PlaceCurve& c : report->curves) {
+    std::printf("  %-9d %8zu %9.1f%% %13.1f%% %14.1f%% %8.3f %11zu (%5.1f%%)\n", c.sequence_length, c.queries,
+                100 * c.recall_at_1, 100 * c.recall_at_99, 100 * c.recall_at_100, c.average_precision, c.localised,
+                c.localised == 0 ? 0.0 : 100.0 * c.localised_right / c.localised);
+  }
+  std::printf("  (right: the place's mapping frame within %g of the query by ground truth; frames scored from the "
+              "first full sequence on)\n",
+              args.tolerance);
+  return 0;
+}
+
 struct SweepArgs {
   DatasetArgs dataset;
   ConfigArgs config;
@@ -795,6 +880,29 @@ int main(int argc, char** argv) {
   recognition_cmd->add_flag("--json", recognition.json, "print one JSON object instead of the table");
   recognition_cmd->add_flag("--quiet", recognition.quiet, "no progress output");
 
+  ratslam::PlacesArgs places;
+  CLI::App* places_cmd = app.add_subcommand(
+      "places", "place recognition from sequences: map a route, localise a second drive, precision-recall curves");
+  ratslam::AddDatasetOptions(places_cmd, places.dataset);
+  ratslam::AddConfigOptions(places_cmd, places.config);
+  places_cmd->add_option("--queries", places.queries, "the drive to localise (another season, another lap)")
+      ->required()
+      ->check(CLI::ExistingPath);
+  places_cmd->add_option("--queries-first", places.queries_first, "first query frame (default 0)");
+  places_cmd->add_option("--queries-step", places.queries_step, "every STEP-th query frame (default: --step)");
+  places_cmd->add_option("--queries-count", places.queries_count, "at most this many query frames (default: --count)");
+  places_cmd->add_option("--lengths", places.lengths, "sequence lengths to measure, comma-separated")
+      ->capture_default_str();
+  places_cmd
+      ->add_option("--tolerance", places.tolerance,
+                   "how far (ground truth; frames for Nordland) a right answer may be from the query")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
+  places_cmd->add_option("--out", places.out, "also write the JSON report (curves included) to this file");
+  places_cmd->add_option("--answers", places.answers, "write every scored frame's answer to this CSV file");
+  places_cmd->add_flag("--json", places.json, "print one JSON object instead of the table");
+  places_cmd->add_flag("--quiet", places.quiet, "no progress output");
+
   ratslam::SweepArgs sweep;
   CLI::App* sweep_cmd =
       app.add_subcommand("sweep", "run every (s_c, s_m) pair with s_m <= s_c over a dataset (Figs. 3-4)");
@@ -845,11 +953,13 @@ int main(int argc, char** argv) {
   run.dataset.config_path = run.config.path;
   clusters.dataset.config_path = clusters.config.path;
   recognition.dataset.config_path = recognition.config.path;
+  places.dataset.config_path = places.config.path;
   sweep.dataset.config_path = sweep.config.path;
   if (run_cmd->parsed()) return ratslam::Run(run);
   if (clusters_cmd->parsed()) return ratslam::Clusters(clusters);
   if (sweep_cmd->parsed()) return ratslam::Sweep(sweep);
   if (recognition_cmd->parsed()) return ratslam::RecognitionCommand(recognition);
+  if (places_cmd->parsed()) return ratslam::PlacesCommand(places);
   if (plot_cmd->parsed()) return ratslam::PlotCommand(plot);
   if (ate_cmd->parsed()) return ratslam::Ate(ate);
   return 2;

@@ -164,6 +164,7 @@ ratslam_test(eval_tests
   eval/dataset_test.cc
   eval/engine_sim_test.cc
   eval/offline_run_test.cc
+  eval/place_recognition_test.cc
   eval/rosbag_test.cc
   eval/sim_test.cc
   eval/sweep_test.cc
@@ -241,7 +242,7 @@ file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/picture_options.pbtxt
      "local_view { template_x_size: 3 template_y_size: 1 vt_shift_match: 0 vt_normalisation: 0.4 vt_create_threshold: 0.09 vt_recognize_threshold: 0.04 }\n")
 ratslam_output_test(RatslamEval.DrawsTheClusterPicture 0 "picture drawn"
   sh -c "$<TARGET_FILE:ratslam-eval> clusters --config ${CMAKE_CURRENT_BINARY_DIR}/picture_options.pbtxt --quiet --points ${CMAKE_CURRENT_BINARY_DIR}/points.csv && $<TARGET_FILE:ratslam-eval> plot picture ${CMAKE_CURRENT_BINARY_DIR}/points.csv --out ${CMAKE_CURRENT_BINARY_DIR}/picture.png && head -c 8 ${CMAKE_CURRENT_BINARY_DIR}/picture.png | od -c | grep -q 'P   N   G' && echo picture drawn")
-ratslam_output_test(RatslamEval.ThresholdOverridesAreValidated fail "with the thresholds given: local_view.vt_recognize_threshold \\(s_m = 0.03\\) must not exceed"
+ratslam_output_test(RatslamEval.ThresholdOverridesAreValidated fail "with the options given on the command line: local_view.vt_recognize_threshold \\(s_m = 0.03\\) must not exceed"
   $<TARGET_FILE:ratslam-eval> run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --s-c 0.02 --every 0)
 
 # ratslam-eval run --db and every ratslam-map subcommand on a real database file.
