@@ -231,6 +231,20 @@ absl::StatusOr<v1::LocalizeResponse> MapClient::Localize(const std::string& map,
   return response;
 }
 
+absl::StatusOr<v1::LocalizeResponse> MapClient::Localize(const std::string& map, const v1::Image& image,
+                                                         const std::vector<v1::SequenceFrame>& previous,
+                                                         uint32_t max_candidates) {
+  v1::LocalizeRequest request;
+  request.set_map(map);
+  *request.mutable_image() = image;
+  for (const v1::SequenceFrame& frame : previous) *request.add_previous() = frame;
+  request.set_max_candidates(max_candidates);
+  v1::LocalizeResponse response;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->Localize(context.get(), request, &response); !s.ok()) return FromGrpc(s);
+  return response;
+}
+
 absl::StatusOr<v1::MapGraph> MapClient::GetMapGraphPage(const std::string& map, const std::string& page_token,
                                                         uint32_t page_size) {
   v1::GetMapGraphRequest request;

@@ -137,6 +137,11 @@ class MapClient {
                                         const std::string& sha256 = "");
   // Which place of `map` one image shows; `rival_ratio` as LocalizeRequest's (0: 0.8).
   absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image, double rival_ratio = 0);
+  // The same with the frames before it (LocalizeRequest.previous) and up to
+  // `max_candidates` ranked places (0: the server's 5).
+  absl::StatusOr<v1::LocalizeResponse> Localize(const std::string& map, const v1::Image& image,
+                                                const std::vector<v1::SequenceFrame>& previous,
+                                                uint32_t max_candidates);
   // One page of the map's content (GetMapGraph): `page_token` empty for the first.
   absl::StatusOr<v1::MapGraph> GetMapGraphPage(const std::string& map, const std::string& page_token = "",
                                                uint32_t page_size = 0);

@@ -7,7 +7,7 @@
 //   ratslam-client --server ADDR graph MAP [--out graph.json]
 //   ratslam-client --server ADDR landmark MAP ID --out landmark.png
 //   ratslam-client --server ADDR watch MAP [--events N] [--json]
-//   ratslam-client --server ADDR localize --map NAME --image FILE
+//   ratslam-client --server ADDR localize --map NAME --image FILE [--previous FILE... --travelled M]
 //   ratslam-client --server ADDR health | health --server-config SERVER_CONFIG
 //
 // DATASET is --dataset PATH with the options of `ratslam-eval run`, or the built-in
@@ -194,6 +194,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
   const auto start = Clock::now();
   v1::PoseUpdate pose;
   size_t received = 0, created = 0, matched = 0, none = 0, loops = 0;
+  size_t localised = 0, tentative = 0, lost = 0, relocalised = 0;
   bool header_printed = false;
   std::vector<double> latency_ms;
   std::vector<Pose2D> est, gt;
@@ -221,6 +222,10 @@ int Stream(MapClient& client, const StreamArgs& args) {
         break;
     }
     loops += pose.loop_closure();
+    localised += pose.localisation() == v1::LOCALISATION_LOCALISED;
+    tentative += pose.localisation() == v1::LOCALISATION_TENTATIVE;
+    lost += pose.localisation() == v1::LOCALISATION_LOST;
+    relocalised += pose.relocalised();
     const Pose2D p{pose.pose().x(), pose.pose().y(), pose.pose().theta()};
     if (tum.is_open() && i < total) {
       tum << absl::StrFormat("%.6f %.6f %.6f 0 0 0 %.9f %.9f\n", what_was_sent.timestamp, p.x, p.y,
@@ -237,11 +242,17 @@ int Stream(MapClient& client, const StreamArgs& args) {
                     "experience (NONE: the nearest landmark's id)");
         header_printed = true;
       }
-      std::printf("%7zu %9.3f %9.3f %7.3f  %-8s %6lld  exp %lld%s\n", i, p.x, p.y, p.theta,
+      std::printf("%7zu %9.3f %9.3f %7.3f  %-8s %6lld  exp %lld%s", i, p.x, p.y, p.theta,
                   v1::LandmarkEvent::Kind_Name(pose.landmark().kind()).c_str() + 5,
                   static_cast<long long>(pose.landmark().id()),
                   pose.has_experience_id() ? static_cast<long long>(pose.experience_id()) : -1LL,
                   pose.loop_closure() ? "  loop closure" : "");
+      if (pose.localisation() != v1::LOCALISATION_UNSPECIFIED) {
+        std::printf("  %s %.2f at place %lld%s", v1::Localisation_Name(pose.localisation()).c_str() + 13,
+                    pose.confidence(), pose.has_place_id() ? static_cast<long long>(pose.place_id()) : -1LL,
+                    pose.relocalised() ? ", moved there" : "");
+      }
+      std::printf("\n");
     } else if (!args.quiet && args.every == 0 && (received % 50 == 0 || received == total)) {
       const double fps = static_cast<double>(received) / std::chrono::duration<double>(Clock::now() - start).count();
       std::fprintf(stderr, tty ? "\r%zu/%zu frames, %.0f frames/s" : "%zu/%zu frames, %.0f frames/s\n", received, total,
@@ -266,6 +277,13 @@ int Stream(MapClient& client, const StreamArgs& args) {
     // robot was placed, not a loop the map closed.
     std::printf("  landmarks       %zu matched, %zu frames with none; %zu moves to a known experience\n", matched, none,
                 loops);
+    if (localised + tentative + lost > 0) {
+      std::printf("  places          localised on %zu frames, tentative on %zu, lost on %zu; moved to a place %zu times\n",
+                  localised, tentative, lost, relocalised);
+    } else {
+      std::printf("  places          none: the map has no place index (mapped before there were places); "
+                  "localised by its landmarks alone\n");
+    }
   } else {
     std::printf("  landmarks       %zu created, %zu matched, %zu frames with none; %zu loop closures\n", created,
                 matched, none, loops);
@@ -287,9 +305,10 @@ int Stream(MapClient& client, const StreamArgs& args) {
   }
   absl::StatusOr<v1::MapStats> stats = client.GetMapStats(args.map);
   if (stats.ok()) {
-    std::printf("  map '%s'       %llu landmarks, %llu experiences, %llu links, %llu bytes on disk\n", args.map.c_str(),
-                static_cast<unsigned long long>(stats->landmarks()),
+    std::printf("  map '%s'       %llu landmarks, %llu experiences, %llu links, %llu places, %llu bytes on disk\n",
+                args.map.c_str(), static_cast<unsigned long long>(stats->landmarks()),
                 static_cast<unsigned long long>(stats->experiences()), static_cast<unsigned long long>(stats->links()),
+                static_cast<unsigned long long>(stats->places()),
                 static_cast<unsigned long long>(stats->bytes_on_disk()));
   }
   if (!args.out.empty()) std::printf("  trajectory      %s (TUM format)\n", args.out.c_str());
@@ -477,8 +496,21 @@ int Main(int argc, char** argv) {
   watch_cmd->add_option("--events", max_events, "stop after this many events (0: never)");
   watch_cmd->add_flag("--json", watch_json, "one JSON object per event (protobuf's JSON form)");
   std::string image_path;
-  CLI::App* localize_cmd = app.add_subcommand("localize", "which landmark one image shows, and where it was seen");
+  std::vector<std::string> previous_paths;
+  std::vector<double> travelled;
+  uint32_t candidates = 0;
+  CLI::App* localize_cmd = app.add_subcommand(
+      "localize", "which places one image (or the last few frames) shows, ranked, and which landmark it matches");
   localize_cmd->add_option("--map,map", name, "the map's name")->required();
+  localize_cmd
+      ->add_option("--previous", previous_paths,
+                   "the frames before the image, oldest first (PNG or JPEG): a sequence is recognised far more surely "
+                   "than one image")
+      ->check(CLI::ExistingFile);
+  localize_cmd->add_option("--travelled", travelled,
+                           "metres travelled from each previous frame to the next (one value: the same for every step)");
+  localize_cmd->add_option("--candidates", candidates, "how many ranked places to print (0: the server's 5)")
+      ->check(CLI::Range(0, 50));
   localize_cmd->add_option("--image", image_path, "a PNG or JPEG file")->required()->check(CLI::ExistingFile);
   CLI::App* health_cmd = app.add_subcommand("health", "exit 0 when the server is serving");
   std::string server_config;
@@ -635,8 +667,40 @@ int Main(int argc, char** argv) {
     v1::Image image;
     image.set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
     image.set_data(*bytes);
-    absl::StatusOr<v1::LocalizeResponse> found = client.Localize(name, image);
+    if (!previous_paths.empty() && travelled.size() != 1 && travelled.size() != previous_paths.size()) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(
+          "--travelled: give one distance for every step, or ", previous_paths.size(), " (one per previous frame); got ",
+          travelled.size())));
+    }
+    std::vector<v1::SequenceFrame> previous;
+    for (size_t i = 0; i < previous_paths.size(); ++i) {
+      absl::StatusOr<std::string> frame_bytes = ReadFileToString(previous_paths[i]);
+      if (!frame_bytes.ok()) return Fail(frame_bytes.status());
+      v1::SequenceFrame& frame = previous.emplace_back();
+      frame.mutable_image()->set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
+      frame.mutable_image()->set_data(*frame_bytes);
+      frame.set_travelled_m(travelled.size() == 1 ? travelled[0] : travelled[i]);
+    }
+    absl::StatusOr<v1::LocalizeResponse> found = client.Localize(name, image, previous, candidates);
     if (!found.ok()) return Fail(found.status());
+    if (found->localisation() != v1::LOCALISATION_UNSPECIFIED) {
+      std::printf("places: %s, confidence %.2f, from %u frame%s\n",
+                  v1::Localisation_Name(found->localisation()).c_str() + 13, found->confidence(),
+                  found->sequence_frames(), found->sequence_frames() == 1 ? "" : "s");
+      std::printf("  %4s %8s %10s %9s %9s %7s %8s\n", "rank", "place", "experience", "x (m)", "y (m)", "theta", "score");
+      int rank = 0;
+      for (const v1::PlaceCandidate& c : found->candidates()) {
+        std::printf("  %4d %8llu %10llu %9.3f %9.3f %7.3f %8.3f\n", ++rank,
+                    static_cast<unsigned long long>(c.place_id()), static_cast<unsigned long long>(c.experience_id()),
+                    c.pose().x(), c.pose().y(), c.pose().theta(), c.score());
+      }
+      if (found->sequence_frames() < 10 && found->localisation() != v1::LOCALISATION_LOCALISED) {
+        std::printf("  (one image, or a few, is rarely enough to be sure: give the frames before it with --previous)\n");
+      }
+    } else {
+      std::printf("places: none (the map has no place index; the landmarks answer alone)\n");
+    }
+    std::printf("landmarks: ");
     std::printf("%s", v1::LocalizeResponse::Status_Name(found->status()).c_str() + 7);
     if (found->status() != v1::LocalizeResponse::STATUS_NOT_FOUND) {
       std::printf(": landmark %llu at distance %.4f", static_cast<unsigned long long>(found->landmark_id()),

@@ -196,4 +196,29 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
                                                         : PlaceStatus::kLost;
 }
 
+std::vector<uint32_t> RankPlaces(const PlaceIndex& index, std::span<const float> scores, int neighbourhood,
+                                 size_t count) {
+  std::vector<uint32_t> ranked;
+  const uint32_t n = std::min<uint32_t>(index.size(), static_cast<uint32_t>(scores.size()));
+  auto near_one = [&](uint32_t p) {
+    for (uint32_t r : ranked) {
+      if (index.place(r).run == index.place(p).run &&
+          std::abs(static_cast<int64_t>(index.rank(r)) - static_cast<int64_t>(index.rank(p))) <= neighbourhood) {
+        return true;
+      }
+    }
+    return false;
+  };
+  while (ranked.size() < count) {
+    uint32_t best = kNoId;
+    for (uint32_t p = 0; p < n; ++p) {
+      if (!std::isfinite(scores[p]) || (best != kNoId && scores[p] >= scores[best]) || near_one(p)) continue;
+      best = p;
+    }
+    if (best == kNoId) break;
+    ranked.push_back(best);
+  }
+  return ranked;
+}
+
 }  // namespace ratslam

@@ -99,6 +99,12 @@ class PlaceSequenceMatcher {
   std::vector<uint8_t> excluded_experiences_;
 };
 
+// The best `count` places by `scores` (lower first; PlaceSequenceMatcher::scores), each
+// outside the neighbourhood along its run (`neighbourhood` places either side) of every
+// one before it: distinct answers, not one place counted again and again.
+std::vector<uint32_t> RankPlaces(const PlaceIndex& index, std::span<const float> scores, int neighbourhood,
+                                 size_t count);
+
 }  // namespace ratslam
 
 #endif  // RATSLAM_CORE_PLACE_SEQUENCE_H_

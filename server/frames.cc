@@ -269,7 +269,25 @@ v1::PoseUpdate ToPoseUpdate(uint64_t seq, const FrameResult& result) {
   *update.mutable_landmark() = ToLandmarkEvent(result.landmark);
   update.set_loop_closure(result.loop_closure);
   update.set_new_experience(result.new_experience.has_value());
+  if (result.place) {
+    update.set_localisation(ToProto(result.place->status));
+    update.set_confidence(result.place->confidence);
+    if (result.place->place != kNoId) update.set_place_id(result.place->place);
+    update.set_relocalised(result.relocalised);
+  }
   return update;
+}
+
+v1::Localisation ToProto(PlaceStatus status) {
+  switch (status) {
+    case PlaceStatus::kLost:
+      return v1::LOCALISATION_LOST;
+    case PlaceStatus::kTentative:
+      return v1::LOCALISATION_TENTATIVE;
+    case PlaceStatus::kLocalised:
+      return v1::LOCALISATION_LOCALISED;
+  }
+  return v1::LOCALISATION_UNSPECIFIED;
 }
 
 }  // namespace ratslam::server

@@ -41,6 +41,9 @@ absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixel
 absl::StatusOr<Frame> ToEngineFrame(const v1::Frame& frame, uint32_t max_pixels, cv::Mat& decoded);
 
 v1::PoseUpdate ToPoseUpdate(uint64_t seq, const FrameResult& result);
+
+// A localisation status as the wire has it.
+v1::Localisation ToProto(PlaceStatus status);
 v1::LandmarkEvent ToLandmarkEvent(const LandmarkEvent& event);
 
 }  // namespace ratslam::server

@@ -184,6 +184,8 @@ void MapWorker::Apply(FrameTask& task) {
     *pose->mutable_landmark() = update.landmark();
     pose->set_loop_closure(update.loop_closure());
     pose->set_seq(update.seq());
+    pose->set_localisation(update.localisation());
+    pose->set_confidence(update.confidence());
   }
   pending_.push_back(Reply{task.session, std::move(response)});
 }
@@ -315,6 +317,7 @@ void MapWorker::Publish() {
   stats->set_recognize_threshold(now.thresholds.recognize);
   stats->set_adaptive_thresholds(map.adaptive_thresholds() != nullptr);
   stats->set_threshold_samples(now.samples);
+  stats->set_places(map.places().size());
   // Moved out whole (protobuf's move swaps): the watchers share it as it is.
   watchers_->Publish(std::make_shared<const v1::MapEvent>(std::move(event_)));
   event_.Clear();

@@ -1,7 +1,11 @@
 #include "server/handlers/localize.h"
 
+#include <algorithm>
+#include <cmath>
 #include <memory>
+#include <span>
 #include <string>
+#include <vector>
 
 #include <opencv2/core/mat.hpp>
 
@@ -16,7 +20,7 @@ namespace ratslam::server {
 
 namespace {
 
-v1::LocalizeResponse::Status ToProto(RecognitionStatus status) {
+v1::LocalizeResponse::Status ToWireStatus(RecognitionStatus status) {
   switch (status) {
     case RecognitionStatus::kFound:
       return v1::LocalizeResponse::STATUS_FOUND;
@@ -26,6 +30,62 @@ v1::LocalizeResponse::Status ToProto(RecognitionStatus status) {
       return v1::LocalizeResponse::STATUS_NOT_FOUND;
   }
   return v1::LocalizeResponse::STATUS_UNSPECIFIED;
+}
+
+constexpr uint32_t kDefaultCandidates = 5;
+constexpr uint32_t kMaxCandidates = 50;
+// No sequence is longer (place_recognition.sequence_length's bound).
+constexpr int kMaxPrevious = 99;
+
+// The place candidates of `request`'s image and the frames before it, on a map with a
+// place index.
+absl::Status RecognizePlaceOnWorker(MapWorker& worker, uint32_t max_image_pixels, const v1::LocalizeRequest& request,
+                                    v1::LocalizeResponse* response) {
+  const Map& map = worker.live().map();
+  if (map.places().empty()) {
+    if (request.previous_size() == 0) return absl::OkStatus();  // the landmarks' answer alone
+    return absl::FailedPreconditionError(
+        "the map has no place index (mapped before there were places, or with place_recognition.enabled false): "
+        "send the image alone for its landmarks' answer, or map the route again to localise from sequences");
+  }
+  Engine& engine = worker.live().engine();
+  const int length = std::min(request.previous_size() + 1, map.options().place_recognition().sequence_length());
+  const int first = request.previous_size() + 1 - length;  // earlier frames than a sequence holds are not used
+  const size_t cells = map.templates().cell_count();
+  std::vector<std::vector<uint8_t>> views(static_cast<size_t>(length), std::vector<uint8_t>(cells));
+  std::vector<double> moved(static_cast<size_t>(length), 0.0);
+  cv::Mat decoded;
+  for (int k = 0; k < length; ++k) {
+    const int i = first + k;  // previous[i], or the image itself at previous_size()
+    const bool last = i == request.previous_size();
+    const std::string prefix = last ? "" : absl::StrCat("previous[", i, "].");
+    absl::StatusOr<ImageView> image =
+        DecodeImage(last ? request.image() : request.previous(i).image(), max_image_pixels, decoded);
+    if (!image.ok()) return WithMessagePrefix(WithFieldPrefix(image.status(), prefix), prefix);
+    RATSLAM_RETURN_IF_ERROR(NamingField(engine.Preprocess(*image, views[static_cast<size_t>(k)]), prefix + "image",
+                                        "the map's engine refused the image"));
+    if (k > 0) moved[static_cast<size_t>(k)] = request.previous(i - 1).travelled_m();
+  }
+  std::vector<std::span<const uint8_t>> spans(views.begin(), views.end());
+  PlaceMatch match;
+  RATSLAM_RETURN_IF_ERROR(engine.RecognizePlace(map, spans, moved, &match));
+  response->set_confidence(match.confidence);
+  response->set_localisation(ToProto(match.status));
+  response->set_sequence_frames(match.frames);
+  const uint32_t count = request.max_candidates() == 0 ? kDefaultCandidates : request.max_candidates();
+  for (uint32_t id :
+       RankPlaces(map.places(), engine.place_scores(), map.options().place_recognition().neighbourhood(), count)) {
+    v1::PlaceCandidate* out = response->add_candidates();
+    out->set_place_id(id);
+    const uint32_t experience = map.places().place(id).experience;
+    out->set_experience_id(experience);
+    const Experience& e = map.graph().experience(experience);
+    out->mutable_pose()->set_x(e.x);
+    out->mutable_pose()->set_y(e.y);
+    out->mutable_pose()->set_theta(e.th);
+    out->set_score(engine.place_scores()[id]);
+  }
+  return absl::OkStatus();
 }
 
 // The answer to `request`, on the map's worker thread (the map to itself).
@@ -39,7 +99,7 @@ absl::Status LocalizeOnWorker(MapWorker& worker, uint32_t max_image_pixels, cons
                                       "the map's engine refused the image"));
   const LandmarkEvent& event = recognition.landmark;
   response->set_distance(ToLandmarkEvent(event).distance());
-  response->set_status(ToProto(recognition.status));
+  response->set_status(ToWireStatus(recognition.status));
   const bool rival = recognition.rival != kNoId;
   response->set_rival_landmark_id(rival ? int64_t{recognition.rival} : -1);
   response->set_rival_distance(rival ? recognition.rival_distance : -1.0);
@@ -52,6 +112,29 @@ absl::Status LocalizeOnWorker(MapWorker& worker, uint32_t max_image_pixels, cons
       out->mutable_pose()->set_x(e.x);
       out->mutable_pose()->set_y(e.y);
       out->mutable_pose()->set_theta(e.th);
+    }
+  }
+  return RecognizePlaceOnWorker(worker, max_image_pixels, request, response);
+}
+
+absl::Status CheckSequence(const v1::LocalizeRequest& request, uint32_t max_image_pixels) {
+  if (request.max_candidates() > kMaxCandidates) {
+    return FieldError("max_candidates",
+                      absl::StrCat("max_candidates must be at most ", kMaxCandidates, ", got ", request.max_candidates()));
+  }
+  if (request.previous_size() > kMaxPrevious) {
+    return FieldError("previous", absl::StrCat("at most ", kMaxPrevious, " previous frames (a sequence is at most ",
+                                               kMaxPrevious + 1, " long), got ", request.previous_size()));
+  }
+  for (int i = 0; i < request.previous_size(); ++i) {
+    const v1::SequenceFrame& frame = request.previous(i);
+    const std::string field = absl::StrCat("previous[", i, "]");
+    if (!(std::isfinite(frame.travelled_m()) && frame.travelled_m() >= 0 && frame.travelled_m() <= 1e6)) {
+      return FieldError(field + ".travelled_m", absl::StrCat(field, ".travelled_m must be finite and in [0, 1e6] m, got ",
+                                                             frame.travelled_m()));
+    }
+    if (absl::Status s = CheckImage(frame.image(), max_image_pixels); !s.ok()) {
+      return WithMessagePrefix(s, field + ".image: ");
     }
   }
   return absl::OkStatus();
@@ -80,6 +163,12 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
   if (absl::Status s = CheckImage(request->image(), context.config.limits().max_image_pixels()); !s.ok()) {
     slot->Release();
     reactor->Finish(context.Reply(WithMessagePrefix(s, "image: ")));
+    return reactor;
+  }
+  // Every image of a sequence is checked before any work: one too large refuses the call.
+  if (absl::Status s = CheckSequence(*request, context.config.limits().max_image_pixels()); !s.ok()) {
+    slot->Release();
+    reactor->Finish(context.Reply(s));
     return reactor;
   }
   RecognitionOptions recognition_options;

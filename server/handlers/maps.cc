@@ -150,6 +150,8 @@ absl::Status FillMapStats(ServiceContext& context, const std::string& map, v1::M
   response->set_recognize_threshold(now.thresholds.recognize);
   response->set_adaptive_thresholds(stats.adaptive_thresholds);
   response->set_threshold_samples(now.samples);
+  response->set_places(stats.places);
+  response->set_place_bytes(stats.place_bytes);
   return absl::OkStatus();
 }
 

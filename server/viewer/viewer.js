@@ -101,7 +101,7 @@
   function showStats(s) {
     $("stats").hidden = false;
     const rows = [
-      ["landmarks", s.landmarks], ["experiences", s.experiences], ["links", s.links],
+      ["landmarks", s.landmarks], ["experiences", s.experiences], ["links", s.links], ["places", s.places || 0],
       ["open sessions", s.openSessions],
       ["thresholds", `s_c ${Number(s.createThreshold).toFixed(4)}, s_m ${Number(s.recognizeThreshold).toFixed(4)}` +
         (s.adaptiveThresholds ? ` (adaptive, ${s.thresholdSamples} samples)` : "")],
@@ -181,6 +181,8 @@
       const s = session(p.sessionId, p.clientName);
       s.live = true;
       s.pose = p.pose;
+      s.localisation = p.localisation;
+      s.confidence = p.confidence || 0;
       s.trail.push([p.pose.x, p.pose.y]);
       if (s.trail.length > TRAIL) s.trail.splice(0, s.trail.length - TRAIL);
       const kind = p.landmark && p.landmark.kind;
@@ -210,7 +212,11 @@
       const li = document.createElement("li");
       li.style.setProperty("--colour", s.colour);
       const where = s.pose ? ` at (${s.pose.x.toFixed(1)}, ${s.pose.y.toFixed(1)})` : "";
-      li.textContent = `${s.name} (session ${id}) ${s.live ? "streaming" : "ended"}${where}`;
+      // A localisation session on a map with places says whether it knows where it is.
+      const place = s.localisation && s.localisation !== "LOCALISATION_UNSPECIFIED"
+        ? `, ${s.localisation.slice(13).toLowerCase()} (confidence ${s.confidence.toFixed(2)})` : "";
+      li.textContent = `${s.name} (session ${id}) ${s.live ? "streaming" : "ended"}${where}${place}`;
+      if (place) li.dataset.localisation = s.localisation.slice(13).toLowerCase();
       ul.append(li);
     }
   }

@@ -57,11 +57,21 @@ out=$("$client" --server "$addr" stream --map loop --mode localize --count 60 --
 echo "$out" | grep -q "^  frame .*landmark .*experience" || fail "no header over the pose lines: $out"
 echo "$out" | grep -q "Sim(2) aligned" || fail "--align sim3 was not used: $out"
 echo "$out" | grep -q "loop closures" && fail "a localisation stream claims loop closures: $out"
+echo "$out" | grep -q "places          localised on [1-9]" || fail "the stream was never localised by its places: $out"
 # One PNG of the route, sent as a file: the landmark it shows and where it was seen.
 "$sim" --route loop --out "$dir/sim" --count 80 --quiet > /dev/null || fail "ratslam-sim"
 out=$("$client" --server "$addr" localize --map loop --image "$dir/sim/000060.png") || fail "localize: $out"
-echo "$out" | grep -q "^FOUND: landmark" || fail "localize did not find frame 60: $out"
+echo "$out" | grep -q "^landmarks: FOUND: landmark" || fail "localize did not find frame 60: $out"
 echo "$out" | grep -q "experience .* at (" || fail "localize gave no experiences: $out"
+echo "$out" | grep -q "^places: TENTATIVE\|^places: LOST" || fail "one image claimed to be sure of its place: $out"
+# With the ten frames before it, the place is known.
+prev=""
+for i in 50 51 52 53 54 55 56 57 58 59; do prev="$prev $dir/sim/0000$i.png"; done
+# shellcheck disable=SC2086
+out=$("$client" --server "$addr" localize --map loop --image "$dir/sim/000060.png" --previous $prev --travelled 0.4) ||
+  fail "localize a sequence: $out"
+echo "$out" | grep -q "^places: LOCALISED, confidence .* from 10 frames" || fail "the sequence was not localised: $out"
+echo "$out" | grep -q "^     1 " || fail "no ranked candidates: $out"
 # The map's content: the graph as JSON, a landmark as a PNG.
 out=$("$client" --server "$addr" graph loop --out "$dir/graph.json") || fail "graph: $out"
 echo "$out" | grep -q "links, 42 landmarks written to" || fail "graph: $out"

@@ -1225,3 +1225,113 @@ TEST(ServerConfigTest, TokenFilesAreChecked) {
 
 }  // namespace
 }  // namespace ratslam::server
+
+namespace ratslam::server {
+namespace {
+
+// A localisation session on the second lap of the loop says, from its last frames, where
+// it is on the map the first lap made, and Localize ranks the places a short sequence
+// shows; neither changes the map.
+TEST_F(ServerTest, LocalisationFromSequencesSaysWhereTheRobotIs) {
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  constexpr size_t kLap = 375;  // the loop's frames per lap, to within one
+  {
+    auto mapper = client_->OpenSession(Open("loop", "mapper"));
+    ASSERT_THAT(mapper, IsOk());
+    for (const v1::PoseUpdate& u : StreamFrames(**mapper, 0, kLap)) {
+      EXPECT_EQ(u.localisation(), v1::LOCALISATION_UNSPECIFIED) << "a mapping session does not localise";
+    }
+  }
+  absl::StatusOr<v1::MapStats> stats = client_->GetMapStats("loop");
+  ASSERT_THAT(stats, IsOk());
+  EXPECT_GE(stats->places(), kLap - 2);  // one for every frame that moved
+  EXPECT_GT(stats->place_bytes(), 0u);
+
+  auto localiser = client_->OpenSession(Open("loop", "robot", v1::OpenSession::MODE_LOCALIZATION));
+  ASSERT_THAT(localiser, IsOk());
+  const std::vector<v1::PoseUpdate> replies = StreamFrames(**localiser, kLap + 40, kLap + 80);
+  ASSERT_EQ(replies.size(), 40u);
+  size_t localised = 0;
+  for (size_t k = 0; k < replies.size(); ++k) {
+    const v1::PoseUpdate& u = replies[k];
+    EXPECT_NE(u.localisation(), v1::LOCALISATION_UNSPECIFIED) << k;
+    if (k + 1 < static_cast<size_t>(LoopOptions().place_recognition().localised_frames())) {
+      EXPECT_NE(u.localisation(), v1::LOCALISATION_LOCALISED) << "localised from " << k + 1 << " frames";
+    }
+    if (u.localisation() != v1::LOCALISATION_LOCALISED) continue;
+    ++localised;
+    ASSERT_TRUE(u.has_place_id());
+    EXPECT_TRUE(u.has_experience_id());
+    EXPECT_GE(u.confidence(), LoopOptions().place_recognition().localised_confidence());
+    // The first lap's frame at the same place laid it (every frame lays one).
+    const int64_t expected = static_cast<int64_t>(kLap + 40 + k - kLap);
+    EXPECT_LE(std::abs(static_cast<int64_t>(u.place_id()) - expected), 5) << k;
+  }
+  EXPECT_GE(localised, 20u);
+
+  // Localize: one image is at most tentative; with the ten frames before it, localised, and
+  // the best candidate is the right place.
+  auto image_of = [](size_t i) { return WireFrame(i, LoopFrames()[i]).image(); };
+  const size_t at = kLap + 100;
+  absl::StatusOr<v1::LocalizeResponse> one = client_->Localize("loop", image_of(at), {}, 3);
+  ASSERT_THAT(one, IsOk());
+  EXPECT_NE(one->localisation(), v1::LOCALISATION_LOCALISED);
+  EXPECT_EQ(one->sequence_frames(), 1u);
+  EXPECT_LE(one->candidates_size(), 3);
+  std::vector<v1::SequenceFrame> previous;
+  for (size_t i = at - 9; i < at; ++i) {
+    v1::SequenceFrame& f = previous.emplace_back();
+    *f.mutable_image() = image_of(i);
+    f.set_travelled_m(LoopFrames()[i + 1].odometry.v_trans * (LoopFrames()[i + 1].timestamp - LoopFrames()[i].timestamp));
+  }
+  absl::StatusOr<v1::LocalizeResponse> seq = client_->Localize("loop", image_of(at), previous, 0);
+  ASSERT_THAT(seq, IsOk());
+  EXPECT_EQ(seq->localisation(), v1::LOCALISATION_LOCALISED) << seq->confidence();
+  EXPECT_EQ(seq->sequence_frames(), 10u);
+  ASSERT_EQ(seq->candidates_size(), 5);
+  EXPECT_LE(std::abs(static_cast<int64_t>(seq->candidates(0).place_id()) - static_cast<int64_t>(at - kLap)), 5);
+  for (int c = 1; c < seq->candidates_size(); ++c) {
+    EXPECT_GE(seq->candidates(c).score(), seq->candidates(c - 1).score());
+    EXPECT_GT(std::abs(static_cast<int64_t>(seq->candidates(c).place_id()) -
+                       static_cast<int64_t>(seq->candidates(0).place_id())),
+              LoopOptions().place_recognition().neighbourhood());
+  }
+  absl::StatusOr<v1::MapStats> after = client_->GetMapStats("loop");
+  ASSERT_THAT(after, IsOk());
+  EXPECT_EQ(after->places(), stats->places()) << "localisation wrote to the map";
+
+  // Bad sequences are refused, naming the field.
+  std::vector<v1::SequenceFrame> bad = previous;
+  bad[2].set_travelled_m(std::nan(""));
+  absl::Status s = client_->Localize("loop", image_of(at), bad, 0).status();
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
+  EXPECT_THAT(s.message(), HasSubstr("previous[2].travelled_m"));
+  bad = previous;
+  bad[4].mutable_image()->set_data("not pixels");
+  s = client_->Localize("loop", image_of(at), bad, 0).status();
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
+  EXPECT_THAT(s.message(), HasSubstr("previous[4]"));
+  s = client_->Localize("loop", image_of(at), previous, 51).status();
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
+  EXPECT_THAT(s.message(), HasSubstr("max_candidates"));
+
+  // A map without places answers one image by its landmarks and refuses a sequence.
+  RatSlamOptions without = LoopOptions();
+  without.mutable_place_recognition()->set_enabled(false);
+  ASSERT_TRUE(client_->CreateMap("landmarks", without).ok());
+  {
+    auto mapper = client_->OpenSession(Open("landmarks", "mapper"));
+    ASSERT_THAT(mapper, IsOk());
+    StreamFrames(**mapper, 0, 60);
+  }
+  one = client_->Localize("landmarks", image_of(30), {}, 0);
+  ASSERT_THAT(one, IsOk());
+  EXPECT_EQ(one->localisation(), v1::LOCALISATION_UNSPECIFIED);
+  EXPECT_EQ(one->candidates_size(), 0);
+  EXPECT_THAT(client_->Localize("landmarks", image_of(30), previous, 0),
+              StatusIs(absl::StatusCode::kFailedPrecondition));
+}
+
+}  // namespace
+}  // namespace ratslam::server
