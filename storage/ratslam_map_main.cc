@@ -75,6 +75,13 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
               FormatBytes(stats->template_bytes).c_str());
   std::printf("  experiences   %llu, links %llu (%s)\n", static_cast<unsigned long long>(stats->experiences),
               static_cast<unsigned long long>(stats->links), FormatBytes(stats->graph_bytes).c_str());
+  if (stats->places > 0) {
+    std::printf("  places        %llu (%s)\n", static_cast<unsigned long long>(stats->places),
+                FormatBytes(stats->place_bytes).c_str());
+  } else if (stats->experiences > 0) {
+    std::printf("  places        none: mapped before there were places, or with place_recognition.enabled false; "
+                "localised by its landmarks alone (docs/localisation.md)\n");
+  }
   std::printf("  sessions      %llu, %llu open (%s)\n", static_cast<unsigned long long>(stats->sessions),
               static_cast<unsigned long long>(stats->open_sessions), FormatBytes(stats->session_bytes).c_str());
   std::printf("  on disk       %s of the database's %s\n", FormatBytes(stats->map_bytes).c_str(),

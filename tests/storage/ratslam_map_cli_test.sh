@@ -18,6 +18,7 @@ expect 0 "stored *map 'loop'" "$eval_tool" run --config "$config" --db "$db" --m
 expect 0 "continuing map 'loop' of $db: 42 landmarks" "$eval_tool" run --db "$db" --map loop --every 0 --quiet
 expect 0 "^loop  *4[2-9] " "$map_tool" --db "$db" list
 expect 0 "sessions      3, 0 open" "$map_tool" --db "$db" info loop
+expect 0 "places        [0-9][0-9]* (" "$map_tool" --db "$db" info loop
 expect 0 "vt_create_threshold: 0.06" "$map_tool" --db "$db" info loop --options
 expect 0 ": ok (1 maps" "$map_tool" --db "$db" check
 expect 0 "exported map 'loop'" "$map_tool" --db "$db" export loop "$dir/loop.db"
