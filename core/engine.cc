@@ -275,6 +275,20 @@ void Engine::LayPlace(Map& map, Agent& agent, bool has_view, double moved, Frame
   agent.since_place = 0.0;
 }
 
+namespace {
+
+bool Linked(const ExperienceGraph& graph, uint32_t a, uint32_t b) {
+  for (uint32_t l : graph.experience(a).links_from) {
+    if (graph.links()[l].to == b) return true;
+  }
+  for (uint32_t l : graph.experience(a).links_to) {
+    if (graph.links()[l].from == b) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
 void Engine::RecognizeSequence(const Map& map, Agent& agent, bool has_view, double moved, FrameResult* result) {
   if (map.places().empty()) return;
   if (!has_view) {
@@ -286,8 +300,13 @@ void Engine::RecognizeSequence(const Map& map, Agent& agent, bool has_view, doub
   PlaceMatch& match = result->place.emplace();
   place_matcher_.Match(map.places(), map.graph(), agent.place_history, &match);
   if (match.status != PlaceStatus::kLocalised) return;
+  // Places are laid every frame and experiences far fewer: the place's experience is
+  // usually the one the session is at or the one it just left. Moving there would undo the
+  // dead-reckoning since; only a place the session is not next to moves it.
   const uint32_t target = map.places().place(match.place).experience;
-  if (agent.cursor.current == target) return;
+  if (agent.cursor.current && (*agent.cursor.current == target || Linked(map.graph(), *agent.cursor.current, target))) {
+    return;
+  }
   const Experience& e = map.graph().experience(target);
   MoveCursorTo(map.graph(), agent.cursor, target, 0);
   pose_cells_.MoveTo(agent.pose_cells, e.pc_x, e.pc_y, e.pc_th);
@@ -308,6 +327,9 @@ absl::Status Engine::RecognizePlace(const Map& map, std::span<const std::span<co
   if (map.places().empty()) {
     return absl::FailedPreconditionError(
         "the map has no place index (mapped with place_recognition.enabled false, or before places existed)");
+  }
+  if (map.places().descriptor_size() != descriptor_.size()) {
+    return absl::FailedPreconditionError("the map's places do not have this engine's template size");
   }
   if (views.empty()) return FieldError("images", "a place is recognised from at least one view");
   if (moved.size() != views.size()) {

@@ -39,9 +39,9 @@ absl::Status CheckPlace(const Map& map, int64_t index, size_t descriptor_size, u
     return absl::InvalidArgumentError(absl::StrCat("place ", index, " is at distance ", distance,
                                                    " along its run; distances are finite and not negative"));
   }
-  if (run < places.run_count() && distance < places.place(places.run(run).back()).distance) {
+  if (run < places.run_count() && !(distance > places.place(places.run(run).back()).distance)) {
     return absl::InvalidArgumentError(absl::StrCat("place ", index, " is at distance ", distance, " along run ", run,
-                                                   ", before the run's previous place (",
+                                                   ", not after the run's previous place (",
                                                    places.place(places.run(run).back()).distance, ")"));
   }
   return absl::OkStatus();

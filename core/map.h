@@ -102,7 +102,7 @@ class Map {
 
 // Whether a place (the `index`th, for the message) fits `map` before it is added: its
 // descriptor's size, an experience that exists, a run that exists or comes next, a
-// distance no less than its run's last. InvalidArgument saying which does not.
+// distance beyond its run's last. InvalidArgument saying which does not.
 absl::Status CheckPlace(const Map& map, int64_t index, size_t descriptor_size, uint32_t experience, uint32_t run,
                         double distance);
 

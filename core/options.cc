@@ -205,7 +205,8 @@ void CheckPlaceRecognition(const PlaceRecognitionOptions& o, Checker& c) {
   c.Range("place_recognition.global_weight", o.global_weight(), 0, 100);
   c.IntRange("place_recognition.neighbourhood", o.neighbourhood(), 0, 1000000);
   c.Range("place_recognition.localised_confidence", o.localised_confidence(), 0, 1);
-  c.IntRange("place_recognition.localised_frames", o.localised_frames(), 1, 100);
+  // One image is never enough to be sure of (docs/localisation.md).
+  c.IntRange("place_recognition.localised_frames", o.localised_frames(), 2, 100);
 }
 
 // Records parse errors with their position so a person can find the key.

@@ -66,7 +66,7 @@ class PlaceIndex {
   uint32_t rank(uint32_t id) const { return ranks_[id]; }
 
   // Adds a place. `descriptor` has descriptor_size() cells; `place.run` is at most
-  // run_count() (equal: a new run), and its distance is no less than the run's last.
+  // run_count() (equal: a new run), and its distance is beyond the run's last.
   // The caller checks both (FromSnapshot, the engine).
   uint32_t Add(std::span<const uint8_t> descriptor, const Place& place);
   void Reserve(uint32_t places);

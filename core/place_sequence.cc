@@ -40,6 +40,7 @@ void PlaceSequenceMatcher::Observe(const PlaceIndex& index, std::span<const uint
   frame.travelled = history.travelled;
   const uint32_t n = index.size();
   frame.values.resize(n);
+  frame.missing = frame.lowest = 0;
   if (n == 0) return;
   raw_.resize(n);
   index.Distances(descriptor, raw_);
@@ -181,16 +182,15 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
   }
   match->typical_score = typical / n;
   match->score_deviation = std::sqrt(std::max(0.0, typical2 / n - match->typical_score * match->typical_score));
-  if (rival == kNoId) {
-    match->confidence = 1;  // nothing else in the map to be confused with
-  } else {
-    match->confidence = std::clamp((rival_score - match->score) / (rival_score - match->ideal_score + kSoftening),
-                                   0.0, 1.0);
-  }
+  // With nothing outside the neighbourhood (a short map, or one whose experiences are all
+  // linked to the best's), the map's typical place stands in for the rival, and the answer
+  // is at most tentative: being the only candidate is no evidence of being the right one.
+  const double against = rival == kNoId ? match->typical_score : rival_score;
+  match->confidence = std::clamp((against - match->score) / (against - match->ideal_score + kSoftening), 0.0, 1.0);
   // One image, or the first frames of a session, are never enough to be sure of: they
   // are right far less often than their confidence says (docs/localisation.md).
   const double needed = options_.localised_confidence();
-  const bool enough = length >= static_cast<size_t>(options_.localised_frames());
+  const bool enough = length >= static_cast<size_t>(options_.localised_frames()) && rival != kNoId;
   match->status = match->confidence >= needed && enough ? PlaceStatus::kLocalised
                   : match->confidence >= needed / 2     ? PlaceStatus::kTentative
                                                         : PlaceStatus::kLost;

@@ -178,6 +178,14 @@ absl::Status CheckFrame(const v1::Frame& frame, uint32_t max_pixels) {
   return absl::OkStatus();
 }
 
+uint64_t ImagePixels(const v1::Image& image) {
+  if (image.encoding() == v1::Image::ENCODING_PNG_OR_JPEG) {
+    const auto size = CompressedImageSize(image.data());
+    return size ? uint64_t{size->first} * size->second : 0;
+  }
+  return uint64_t{image.width()} * image.height();
+}
+
 absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixels, cv::Mat& decoded) {
   const auto* data = reinterpret_cast<const uint8_t*>(image.data().data());
   const int w = static_cast<int>(image.width()), h = static_cast<int>(image.height());

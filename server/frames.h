@@ -35,6 +35,9 @@ inline constexpr int kMaxJpegScans = 32;
 // `image.data`) for bytes
 // that do not decode (a JPEG of more than kMaxJpegScans scans among them),
 // ResourceExhausted for an image that decodes to more than `max_pixels`.
+// The pixels `image` decodes to, for one that CheckImage accepted.
+uint64_t ImagePixels(const v1::Image& image);
+
 absl::StatusOr<ImageView> DecodeImage(const v1::Image& image, uint32_t max_pixels, cv::Mat& decoded);
 
 // The engine's frame for a checked wire frame; the image is decoded into `decoded`.

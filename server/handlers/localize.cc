@@ -126,6 +126,9 @@ absl::Status CheckSequence(const v1::LocalizeRequest& request, uint32_t max_imag
     return FieldError("previous", absl::StrCat("at most ", kMaxPrevious, " previous frames (a sequence is at most ",
                                                kMaxPrevious + 1, " long), got ", request.previous_size()));
   }
+  // The whole sequence decodes within one image's limit: the work lands on the map's
+  // worker, ahead of every mapping session's frames.
+  uint64_t pixels = ImagePixels(request.image());
   for (int i = 0; i < request.previous_size(); ++i) {
     const v1::SequenceFrame& frame = request.previous(i);
     const std::string field = absl::StrCat("previous[", i, "]");
@@ -135,6 +138,12 @@ absl::Status CheckSequence(const v1::LocalizeRequest& request, uint32_t max_imag
     }
     if (absl::Status s = CheckImage(frame.image(), max_image_pixels); !s.ok()) {
       return WithMessagePrefix(s, field + ".image: ");
+    }
+    pixels += ImagePixels(frame.image());
+    if (pixels > max_image_pixels) {
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "the image and its ", request.previous_size(), " previous frames are more than ", max_image_pixels,
+          " pixels in all (limits.max_image_pixels, for a whole sequence); send smaller frames or fewer"));
     }
   }
   return absl::OkStatus();

@@ -296,6 +296,18 @@ TEST(EnginePlacesTest, ALocalisationSessionFindsItsPlaceAndIsMovedThere) {
     ASSERT_THAT(run.engine->Localize(*run.map, agent, loop.Get(i), &r), IsOk()) << i;
     ASSERT_TRUE(r.place) << i;
   }
+  // Staying localised does not keep moving it back to its experience: it is moved at most
+  // once (here the landmarks take it there first), then dead-reckons on.
+  {
+    Agent again = run.engine->NewAgent();
+    int moves = 0;
+    FrameResult q;
+    for (size_t i = start; i < start + 3 * static_cast<size_t>(length); ++i) {
+      ASSERT_THAT(run.engine->Localize(*run.map, again, loop.Get(i), &q), IsOk()) << i;
+      moves += q.relocalised;
+    }
+    EXPECT_LE(moves, 1);
+  }
   EXPECT_EQ(r.place->status, PlaceStatus::kLocalised) << r.place->confidence;
   const uint32_t expected = static_cast<uint32_t>((start + length + 4) % loop.lap_frames());
   // The frames of one place show the same view: either of them is right.
@@ -335,7 +347,9 @@ TEST(EnginePlacesTest, PlacesSurviveASnapshotAndBadOnesAreRejected) {
   expect_bad(s, "place 3 is at distance nan");
   s = good;
   s.mutable_places(3)->set_distance(0.1);
-  expect_bad(s, "before the run's previous place");
+  expect_bad(s, "not after the run's previous place");
+  s.mutable_places(3)->set_distance(s.places(2).distance());
+  expect_bad(s, "not after the run's previous place");
 }
 
 TEST(EnginePlacesTest, RecognizePlaceRefusesWhatItCannotUse) {

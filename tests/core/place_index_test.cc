@@ -206,3 +206,31 @@ TEST(PlaceSequenceTest, PlacesAddedAfterAFrameCountAsThatFramesMean) {
 
 }  // namespace
 }  // namespace ratslam
+
+namespace ratslam {
+namespace {
+
+// On a map so short that every place is in the best one's neighbourhood there is no rival
+// to compare with: that is no evidence, and views it never saw are not localised.
+TEST(PlaceSequenceTest, AMapTooShortForARivalIsNoEvidence) {
+  const Route route(15);
+  RatSlamOptions options;
+  PlaceSequenceMatcher matcher(options.place_recognition());
+  const PlaceDescriber describer(32, 16, 8);
+  PlaceHistory history;
+  std::mt19937 rng(5);
+  std::vector<uint8_t> d(Route::kCells);
+  PlaceMatch match;
+  int localised = 0;
+  for (int k = 0; k < 100; ++k) {
+    describer.Describe(RandomView(rng, Route::kCells), d);
+    matcher.Observe(route.index, d, 1.0, history);
+    matcher.Match(route.index, route.graph, history, &match);
+    EXPECT_EQ(match.rival, kNoId);
+    localised += match.status == PlaceStatus::kLocalised;
+  }
+  EXPECT_EQ(localised, 0);
+}
+
+}  // namespace
+}  // namespace ratslam

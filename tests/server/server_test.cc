@@ -1233,6 +1233,9 @@ namespace {
 // it is on the map the first lap made, and Localize ranks the places a short sequence
 // shows; neither changes the map.
 TEST_F(ServerTest, LocalisationFromSequencesSaysWhereTheRobotIs) {
+  // Room for a sequence of twelve of the loop's frames in all, not for twenty.
+  const uint64_t frame_pixels = static_cast<uint64_t>(LoopFrames()[0].width) * LoopFrames()[0].height;
+  config_.mutable_limits()->set_max_image_pixels(static_cast<uint32_t>(12 * frame_pixels));
   StartServer();
   ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
   constexpr size_t kLap = 375;  // the loop's frames per lap, to within one
@@ -1312,6 +1315,11 @@ TEST_F(ServerTest, LocalisationFromSequencesSaysWhereTheRobotIs) {
   s = client_->Localize("loop", image_of(at), bad, 0).status();
   EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("previous[4]"));
+  std::vector<v1::SequenceFrame> long_sequence = previous;
+  long_sequence.insert(long_sequence.end(), previous.begin(), previous.end());
+  s = client_->Localize("loop", image_of(at), long_sequence, 0).status();
+  EXPECT_THAT(s, StatusIs(absl::StatusCode::kResourceExhausted));
+  EXPECT_THAT(s.message(), HasSubstr("for a whole sequence"));
   s = client_->Localize("loop", image_of(at), previous, 51).status();
   EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(s.message(), HasSubstr("max_candidates"));
