@@ -275,20 +275,6 @@ void Engine::LayPlace(Map& map, Agent& agent, bool has_view, double moved, Frame
   agent.since_place = 0.0;
 }
 
-namespace {
-
-bool Linked(const ExperienceGraph& graph, uint32_t a, uint32_t b) {
-  for (uint32_t l : graph.experience(a).links_from) {
-    if (graph.links()[l].to == b) return true;
-  }
-  for (uint32_t l : graph.experience(a).links_to) {
-    if (graph.links()[l].from == b) return true;
-  }
-  return false;
-}
-
-}  // namespace
-
 void Engine::RecognizeSequence(const Map& map, Agent& agent, bool has_view, double moved, FrameResult* result) {
   if (map.places().empty()) return;
   if (!has_view) {
@@ -304,7 +290,7 @@ void Engine::RecognizeSequence(const Map& map, Agent& agent, bool has_view, doub
   // usually the one the session is at or the one it just left. Moving there would undo the
   // dead-reckoning since; only a place the session is not next to moves it.
   const uint32_t target = map.places().place(match.place).experience;
-  if (agent.cursor.current && (*agent.cursor.current == target || Linked(map.graph(), *agent.cursor.current, target))) {
+  if (agent.cursor.current && (*agent.cursor.current == target || map.graph().Linked(*agent.cursor.current, target))) {
     return;
   }
   const Experience& e = map.graph().experience(target);

@@ -163,8 +163,9 @@ class Engine {
   // template_y_size cells). InvalidArgument for an image the preprocessor cannot take.
   absl::Status Preprocess(const ImageView& image, std::span<uint8_t> view);
 
-  // The view (template cells) of the last frame that had an image; valid until the next
-  // call. For evaluation: the clustering metrics are computed on these views.
+  // The view (template cells) of the last frame that had an image, or of the image the
+  // last Recognize took; valid until the next call. For evaluation (the clustering metrics
+  // are computed on these views) and for Localize, which reuses its image's view.
   std::span<const uint8_t> last_view() const { return view_; }
 
  private:

@@ -38,7 +38,8 @@ constexpr uint32_t kMaxCandidates = 50;
 constexpr int kMaxPrevious = 99;
 
 // The place candidates of `request`'s image and the frames before it, on a map with a
-// place index.
+// place index. The image itself was decoded and preprocessed for its landmark answer just
+// before (the engine's last_view); only the previous frames are decoded here.
 absl::Status RecognizePlaceOnWorker(MapWorker& worker, uint32_t max_image_pixels, const v1::LocalizeRequest& request,
                                     v1::LocalizeResponse* response) {
   const Map& map = worker.live().map();
@@ -57,14 +58,18 @@ absl::Status RecognizePlaceOnWorker(MapWorker& worker, uint32_t max_image_pixels
   cv::Mat decoded;
   for (int k = 0; k < length; ++k) {
     const int i = first + k;  // previous[i], or the image itself at previous_size()
-    const bool last = i == request.previous_size();
-    const std::string prefix = last ? "" : absl::StrCat("previous[", i, "].");
-    absl::StatusOr<ImageView> image =
-        DecodeImage(last ? request.image() : request.previous(i).image(), max_image_pixels, decoded);
-    if (!image.ok()) return WithMessagePrefix(WithFieldPrefix(image.status(), prefix), prefix);
-    RATSLAM_RETURN_IF_ERROR(NamingField(engine.Preprocess(*image, views[static_cast<size_t>(k)]), prefix + "image",
-                                        "the map's engine refused the image"));
     if (k > 0) moved[static_cast<size_t>(k)] = request.previous(i - 1).travelled_m();
+    std::vector<uint8_t>& view = views[static_cast<size_t>(k)];
+    if (i == request.previous_size()) {
+      const std::span<const uint8_t> seen = engine.last_view();
+      std::copy(seen.begin(), seen.end(), view.begin());
+      continue;
+    }
+    const std::string prefix = absl::StrCat("previous[", i, "].");
+    absl::StatusOr<ImageView> image = DecodeImage(request.previous(i).image(), max_image_pixels, decoded);
+    if (!image.ok()) return WithMessagePrefix(WithFieldPrefix(image.status(), prefix), prefix);
+    RATSLAM_RETURN_IF_ERROR(
+        NamingField(engine.Preprocess(*image, view), prefix + "image", "the map's engine refused the image"));
   }
   std::vector<std::span<const uint8_t>> spans(views.begin(), views.end());
   PlaceMatch match;
