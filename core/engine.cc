@@ -223,27 +223,29 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
   pose_cells_.Step(pc, result->odometry.v_trans * dt, result->odometry.v_rot * dt);
   agent.cursor.Integrate(result->odometry, dt);
 
-  if (has_landmark) {
-    result->action = SelectExperience(map, mutable_map, agent, result);
-    if (mutable_map != nullptr && result->action != ExperienceAction::kStayed) {
-      const ExperienceMapOptions& em = options_.experience_map();
-      if (em.exp_solver() == ExperienceMapOptions::SOLVER_LEAST_SQUARES) {
-        // Only a link between experiences that were already there can disagree with the
-        // others; a new experience sits where its link says.
-        if (result->action == ExperienceAction::kLinked && result->new_link) {
-          mutable_map->mutable_graph().SolveLeastSquares();
-          result->relaxed = true;
-        }
-      } else {
-        mutable_map->mutable_graph().Relax(em.exp_loops(), em.exp_correction());
-        result->relaxed = em.exp_loops() > 0 && !map.graph().links().empty();
-      }
-    }
-  }
   const bool has_view = frame.image || frame.view;
   const double moved = std::abs(result->odometry.v_trans * dt);
+  const bool places = options_.place_recognition().enabled();
+  // Mapping describes every view for its place index, localisation for a map that has one.
+  if (has_view && (mutable_map != nullptr ? places : !map.places().empty())) describer_.Describe(view_, descriptor_);
+  if (has_landmark) result->action = SelectExperience(map, mutable_map, agent, result);
+  if (mutable_map != nullptr && places) RecognizeRevisit(*mutable_map, agent, has_view, moved, result);
+  if (mutable_map != nullptr && result->action != ExperienceAction::kStayed) {
+    const ExperienceMapOptions& em = options_.experience_map();
+    if (em.exp_solver() == ExperienceMapOptions::SOLVER_LEAST_SQUARES) {
+      // Only a link between experiences that were already there can disagree with the
+      // others; a new experience sits where its link says.
+      if (result->action == ExperienceAction::kLinked && result->new_link) {
+        mutable_map->mutable_graph().SolveLeastSquares();
+        result->relaxed = true;
+      }
+    } else {
+      mutable_map->mutable_graph().Relax(em.exp_loops(), em.exp_correction());
+      result->relaxed = em.exp_loops() > 0 && !map.graph().links().empty();
+    }
+  }
   if (mutable_map != nullptr) {
-    if (options_.place_recognition().enabled()) LayPlace(*mutable_map, agent, has_view, moved, result);
+    if (places) LayPlace(*mutable_map, agent, has_view, moved, result);
   } else {
     RecognizeSequence(map, agent, has_view, moved, result);
   }
@@ -270,9 +272,72 @@ void Engine::LayPlace(Map& map, Agent& agent, bool has_view, double moved, Frame
     agent.place_run.reset();
   }
   if (!agent.place_run) agent.place_run = places.run_count();
-  describer_.Describe(view_, descriptor_);
   result->new_place = map.AddPlace(descriptor_, Place{*agent.cursor.current, *agent.place_run, agent.place_distance});
   agent.since_place = 0.0;
+}
+
+void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double moved, FrameResult* result) {
+  const PlaceRecognitionOptions& o = options_.place_recognition();
+  if (!o.close_loops()) return;
+  if (!has_view) {
+    agent.place_history.travelled += moved;
+    return;
+  }
+  const PlaceIndex& places = map.places();
+  place_matcher_.Observe(places, descriptor_, moved, agent.place_history);
+  if (places.empty()) return;
+  PlaceExclusion own;
+  if (agent.place_run) {
+    own.run = *agent.place_run;
+    own.after_distance = agent.place_distance + moved -
+                         agent.place_history.Span(static_cast<size_t>(o.sequence_length())) - o.loop_min_travel_m();
+  }
+  PlaceMatch& match = result->revisit.emplace();
+  place_matcher_.Match(places, map.graph(), agent.place_history, &match, own);
+  PlaceHistory& history = agent.place_history;
+  if (match.status != PlaceStatus::kLocalised || match.confidence < o.loop_closure_confidence()) {
+    history.recognised = kNoId;
+    history.streak = 0;
+    return;
+  }
+  const Place& place = places.place(match.place);
+  const int64_t rank = places.rank(match.place);
+  const bool follows = history.recognised < places.size() && places.place(history.recognised).run == place.run &&
+                       rank >= places.rank(history.recognised) &&
+                       rank - places.rank(history.recognised) <= o.neighbourhood();
+  history.streak = follows ? history.streak + 1 : 1;
+  history.recognised = match.place;
+  if (history.streak < static_cast<uint32_t>(o.loop_closure_frames()) || !agent.cursor.current) return;
+  // A place's experience is where its drive was when it laid the place, but the drive
+  // may have been metres past it: only the first place laid at an experience says where
+  // the experience itself is. The sequence reaches one within a few frames.
+  if (rank > 0 && places.place(places.run(place.run)[rank - 1]).experience == place.experience) return;
+  const uint32_t target = place.experience;
+  ExperienceGraph& graph = map.mutable_graph();
+  const uint32_t current = *agent.cursor.current;
+  if (current == target || graph.Linked(current, target)) return;
+  if (agent.place_run == place.run && o.loop_closure_max_drift() > 0) {
+    const Pose2D at = CurrentPose(graph, agent.cursor);
+    const Experience& e = graph.experience(target);
+    const double since = agent.place_distance + moved - place.distance;
+    if (std::hypot(at.x - e.x, at.y - e.y) > o.loop_closure_max_drift() * since) return;
+  }
+  // Two experiences apart along the graph: the session is driving the earlier route again
+  // and its cursor only needs to follow, as it would in localisation.
+  for (const std::vector<uint32_t>* links : {&graph.experience(current).links_from, &graph.experience(current).links_to}) {
+    for (uint32_t l : *links) {
+      const Link& link = graph.links()[l];
+      if (graph.Linked(link.from == current ? link.to : link.from, target)) {
+        MoveCursorTo(graph, agent.cursor, target, 0);
+        return;
+      }
+    }
+  }
+  result->new_link = LinkCursorTo(graph, agent.cursor, target, 0);
+  const Experience& e = graph.experience(target);
+  pose_cells_.MoveTo(agent.pose_cells, e.pc_x, e.pc_y, e.pc_th);
+  result->action = ExperienceAction::kLinked;
+  result->place_closure = true;
 }
 
 void Engine::RecognizeSequence(const Map& map, Agent& agent, bool has_view, double moved, FrameResult* result) {
@@ -281,7 +346,6 @@ void Engine::RecognizeSequence(const Map& map, Agent& agent, bool has_view, doub
     agent.place_history.travelled += moved;
     return;
   }
-  describer_.Describe(view_, descriptor_);
   place_matcher_.Observe(map.places(), descriptor_, moved, agent.place_history);
   PlaceMatch& match = result->place.emplace();
   place_matcher_.Match(map.places(), map.graph(), agent.place_history, &match);

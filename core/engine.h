@@ -66,6 +66,11 @@ struct FrameResult {
   // (relocalised: the experience cursor and the pose cells) unless it was there already.
   std::optional<PlaceMatch> place;
   bool relocalised = false;
+  // Mapping with place_recognition.close_loops, for a frame with a view: the earlier place
+  // (not one of the session's own last) its last frames recognise; place_closure when
+  // that closed a loop (action kLinked).
+  std::optional<PlaceMatch> revisit;
+  bool place_closure = false;
 };
 
 // What one image alone says about where it is (the server's Localize).
@@ -176,6 +181,9 @@ class Engine {
   ExperienceAction SelectExperience(const Map& map, Map* mutable_map, Agent& agent, FrameResult* result) const;
   // Mapping: lays the frame's place when it is due (place_recognition).
   void LayPlace(Map& map, Agent& agent, bool has_view, double moved, FrameResult* result);
+  // Mapping: recognises a revisit from the agent's last frames and closes the loop there
+  // (place_recognition.close_loops).
+  void RecognizeRevisit(Map& map, Agent& agent, bool has_view, double moved, FrameResult* result);
   // Localisation: recognises the place of the agent's last frames, and moves it there.
   void RecognizeSequence(const Map& map, Agent& agent, bool has_view, double moved, FrameResult* result);
 

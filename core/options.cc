@@ -207,6 +207,10 @@ void CheckPlaceRecognition(const PlaceRecognitionOptions& o, Checker& c) {
   c.Range("place_recognition.localised_confidence", o.localised_confidence(), 0, 1);
   // One image is never enough to be sure of (docs/localisation.md).
   c.IntRange("place_recognition.localised_frames", o.localised_frames(), 2, 100);
+  c.Range("place_recognition.loop_closure_confidence", o.loop_closure_confidence(), 0, 1);
+  c.Range("place_recognition.loop_min_travel_m", o.loop_min_travel_m(), 0, 1e6);
+  c.IntRange("place_recognition.loop_closure_frames", o.loop_closure_frames(), 1, 1000);
+  c.Range("place_recognition.loop_closure_max_drift", o.loop_closure_max_drift(), 0, 100);
 }
 
 // Records parse errors with their position so a person can find the key.

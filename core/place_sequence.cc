@@ -24,6 +24,13 @@ constexpr double kMinDeviation = 1.0;
 
 }  // namespace
 
+double PlaceHistory::Span(size_t length) const {
+  const size_t held = std::min(length, count);
+  if (held == 0) return 0;
+  const size_t ring = frames.size();
+  return frames[newest].travelled - frames[(newest + ring - (held - 1)) % ring].travelled;
+}
+
 PlaceSequenceMatcher::PlaceSequenceMatcher(const PlaceRecognitionOptions& options) : options_(options) {}
 
 void PlaceSequenceMatcher::Observe(const PlaceIndex& index, std::span<const uint8_t> descriptor, double moved,
@@ -90,7 +97,7 @@ void PlaceSequenceMatcher::Observe(const PlaceIndex& index, std::span<const uint
 }
 
 void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph& graph, const PlaceHistory& history,
-                                 PlaceMatch* match) {
+                                 PlaceMatch* match, const PlaceExclusion& exclusion) {
   *match = PlaceMatch{};
   const uint32_t n = index.size();
   scores_.assign(n, std::numeric_limits<float>::infinity());
@@ -130,6 +137,12 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
   }
   const float scale = 1.0f / static_cast<float>(length);
   for (float& s : scores_) s *= scale;
+  if (exclusion.run < index.run_count()) {
+    const std::span<const uint32_t> run = index.run(exclusion.run);
+    for (size_t j = run.size(); j > 0 && index.place(run[j - 1]).distance > exclusion.after_distance; --j) {
+      scores_[run[j - 1]] = std::numeric_limits<float>::infinity();
+    }
+  }
 
   const uint32_t best = static_cast<uint32_t>(std::min_element(scores_.begin(), scores_.end()) - scores_.begin());
   // The best's neighbourhood along the map: the places of its run near it, and every place
@@ -176,12 +189,20 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
   // one frame, whose best is always that ideal, from being certain of everything.
   constexpr double kSoftening = 0.25;
   double typical = 0, typical2 = 0;
+  uint32_t scored = 0;
   for (float v : scores_) {
+    if (!std::isfinite(v)) continue;
     typical += v;
     typical2 += static_cast<double>(v) * v;
+    ++scored;
   }
-  match->typical_score = typical / n;
-  match->score_deviation = std::sqrt(std::max(0.0, typical2 / n - match->typical_score * match->typical_score));
+  if (scored == 0) {  // every place excluded: nothing to recognise
+    *match = PlaceMatch{};
+    match->frames = static_cast<uint32_t>(length);
+    return;
+  }
+  match->typical_score = typical / scored;
+  match->score_deviation = std::sqrt(std::max(0.0, typical2 / scored - match->typical_score * match->typical_score));
   // With nothing outside the neighbourhood (a short map, or one whose experiences are all
   // linked to the best's), the map's typical place stands in for the rival, and the answer
   // is at most tentative: being the only candidate is no evidence of being the right one.

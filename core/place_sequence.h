@@ -43,11 +43,26 @@ struct PlaceHistory {
   size_t newest = 0;          // index of the newest frame in `frames`
   size_t count = 0;           // frames held, at most frames.size()
   double travelled = 0;       // odometry since the session began, metres
+  // Mapping: the place the last frame recognised, and on how many frames in a row the
+  // recognised places followed each other along one run.
+  uint32_t recognised = kNoId;
+  uint32_t streak = 0;
 
   void Clear() {
     count = 0;
     travelled = 0;
+    recognised = kNoId;
+    streak = 0;
   }
+  // Metres of odometry from the oldest of the last `length` frames held to the newest.
+  double Span(size_t length) const;
+};
+
+// Places a match may not end at: those of `run` laid beyond `after_distance` along it (a
+// mapping session's own recent places, which its history would recognise trivially).
+struct PlaceExclusion {
+  uint32_t run = kNoId;
+  double after_distance = std::numeric_limits<double>::infinity();
 };
 
 enum class PlaceStatus {
@@ -86,7 +101,9 @@ class PlaceSequenceMatcher {
   // The best sequence of the history's last frames (at most sequence_length) against the
   // index. kLocalised at localised_confidence with localised_frames of history or more,
   // kTentative at half of it (or with less history), else kLost.
-  void Match(const PlaceIndex& index, const ExperienceGraph& graph, const PlaceHistory& history, PlaceMatch* match);
+  // Places `exclusion` names are neither the best nor its rival, and have no score.
+  void Match(const PlaceIndex& index, const ExperienceGraph& graph, const PlaceHistory& history, PlaceMatch* match,
+             const PlaceExclusion& exclusion = {});
 
   // The score of every place as the last Match left it (infinity where no sequence ends),
   // for evaluation.

@@ -231,6 +231,7 @@ std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
     double timestamp = 0;
   };
   std::vector<Made> made;
+  std::vector<std::optional<Pose2D>> place_truth;  // by place id: where it was laid
   // The frames seen so far by 5 m cell, oldest first. A frame within 0.5 m and 5 degrees of
   // the last one kept in its cell is not kept: a robot standing still adds one frame, not
   // thousands that every later query of the cell would scan.
@@ -269,8 +270,25 @@ std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
       if (made.size() <= landmark.id) made.resize(size_t{landmark.id} + 1);
       made[landmark.id] = {has_truth ? f.truth : std::nullopt, f.timestamp};
     }
+    if (f.result.new_place) {
+      if (place_truth.size() <= *f.result.new_place) place_truth.resize(size_t{*f.result.new_place} + 1);
+      place_truth[*f.result.new_place] = has_truth ? f.truth : std::nullopt;
+    }
     if (!has_truth) continue;
     any_truth = true;
+    // What the frame's sequence recognised, if confident enough to close a loop; the
+    // closure itself needs more (an experience's first place), so count both.
+    std::optional<double> place_metres;
+    const PlaceMatch* place = f.result.revisit ? &*f.result.revisit : nullptr;
+    if (place != nullptr && place->status == PlaceStatus::kLocalised && place->place < place_truth.size() &&
+        place_truth[place->place]) {
+      const Pose2D& laid = *place_truth[place->place];
+      place_metres = std::hypot(laid.x - f.truth->x, laid.y - f.truth->y);
+    }
+    if (f.result.place_closure) {
+      ++r.place_closures;
+      r.false_place_closures += place_metres && *place_metres > R::kOtherPlaceM;
+    }
     // A landmark of a map made before the run (a resumed one), or made where there was no
     // ground truth, has no known place.
     const Made* matched = landmark.kind == LandmarkKind::kMatched && landmark.id < made.size() ? &made[landmark.id]
@@ -285,6 +303,11 @@ std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
     }
     if (revisits(f)) {
       ++r.frames;
+      const bool place_right = place_metres && *place_metres < R::kSamePlaceM;
+      r.place_right += place_right;
+      r.place_other += place_metres && !place_right;
+      r.recognised += place_right || (landmark.kind == LandmarkKind::kMatched && known_place && old &&
+                                      metres_away < R::kSamePlaceM);
       switch (landmark.kind) {
         case LandmarkKind::kMatched:
           if (!known_place) {
@@ -343,7 +366,12 @@ std::string SummaryJson(const RunSummary& s, const std::string& extra_json) {
                      {"in_gap", r.in_gap},
                      {"created", r.created},
                      {"recognitions", r.recognitions},
-                     {"false_recognitions", r.false_recognitions}};
+                     {"false_recognitions", r.false_recognitions},
+                     {"place_right", r.place_right},
+                     {"place_other", r.place_other},
+                     {"recognised", r.recognised},
+                     {"place_closures", r.place_closures},
+                     {"false_place_closures", r.false_place_closures}};
   } else {
     j["revisits"] = nullptr;
   }
@@ -368,7 +396,7 @@ absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSum
   }
   tum << "# timestamp x y z qx qy qz qw (experience-map frame, heading about z)\n";
   csv << "frame,t,landmark,template,distance,s_c,s_m,experience,action,loop_closure,x,y,theta,v_trans,v_rot,"
-         "truth_x,truth_y,truth_theta\n";
+         "truth_x,truth_y,truth_theta,new_place,place,place_status,place_confidence,place_closure\n";
   for (const FrameRecord& f : run.frames) {
     const Pose2D& p = f.result.pose;
     const double c = std::cos(p.theta), s = std::sin(p.theta);
@@ -386,10 +414,16 @@ absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSum
         << absl::StrFormat("%.6f,%.6f,%.6f,%.6f,%.6f", p.x, p.y, p.theta, f.result.odometry.v_trans,
                            f.result.odometry.v_rot);
     if (f.truth) {
-      csv << absl::StrFormat(",%.6f,%.6f,%.6f\n", f.truth->x, f.truth->y, f.truth->theta);
+      csv << absl::StrFormat(",%.6f,%.6f,%.6f", f.truth->x, f.truth->y, f.truth->theta);
     } else {
-      csv << ",,,\n";
+      csv << ",,,";
     }
+    const std::optional<PlaceMatch>& place = f.result.place ? f.result.place : f.result.revisit;
+    csv << ',' << (f.result.new_place ? absl::StrCat(*f.result.new_place) : "") << ','
+        << (place && place->place != kNoId ? absl::StrCat(place->place) : "") << ','
+        << (place ? PlaceStatusName(place->status) : "") << ','
+        << (place ? absl::StrFormat("%.4f", place->confidence) : "") << ',' << (f.result.place_closure ? 1 : 0)
+        << '\n';
   }
   json << SummaryJson(summary, extra_json) << "\n";
 

@@ -80,6 +80,14 @@ struct RevisitRecognition {
   // place recognised again, or taken for another), and how many of those were of another
   // place.
   size_t recognitions = 0, false_recognitions = 0;
+  // The same for the place index's sequences (place_recognition.close_loops): revisiting
+  // frames whose last frames recognised a place laid within kSamePlaceM of them (at the
+  // confidence that closes a loop), or one of another place; then every frame that
+  // closed a loop that way, and how many of those closures were to another place.
+  size_t place_right = 0, place_other = 0;
+  // Revisiting frames recognised either way: a landmark of the place or a sequence.
+  size_t recognised = 0;
+  size_t place_closures = 0, false_place_closures = 0;
 };
 
 // Over the frames of `run` with (finite) ground truth, whose timestamps must not decrease,

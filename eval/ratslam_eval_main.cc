@@ -394,6 +394,14 @@ int Run(const RunArgs& args) {
                 "of another place\n",
                 r.recognitions, eval::RevisitRecognition::kAfterS, r.false_recognitions,
                 r.recognitions > 0 ? 100.0 * r.false_recognitions / r.recognitions : 0.0);
+    std::printf("                  sequences recognised %.0f%% of them, %.0f%% as another place; %.0f%% were "
+                "recognised either way\n",
+                share(r.place_right), share(r.place_other), share(r.recognised));
+  }
+  if (summary.revisits) {
+    const eval::RevisitRecognition& r = *summary.revisits;
+    std::printf("  sequence loops  %zu closed, %zu of them (%.1f%%) to another place\n", r.place_closures,
+                r.false_place_closures, r.place_closures > 0 ? 100.0 * r.false_place_closures / r.place_closures : 0.0);
   }
   if (!args.out.empty()) {
     const eval::ClusterReport clusters = eval::ClustersOfRun(result_map, *run);

@@ -4,6 +4,7 @@
 // eval_tests) and tests/core/real_images_test.cc (a KITTI clip, in core_image_tests).
 #include "core/engine.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <memory>
@@ -38,13 +39,24 @@ class SyntheticLoop {
   static constexpr int kHeight = 24;
   static constexpr double kSecondsPerFrame = 0.2;
 
-  SyntheticLoop(int places, int frames_per_place, int laps)
+  // Laps after the first see their views with uniform noise of up to +-revisit_noise grey
+  // levels, as a revisit sees its place again.
+  SyntheticLoop(int places, int frames_per_place, int laps, int revisit_noise = 0)
       : frames_per_place_(frames_per_place), frames_(static_cast<size_t>(places * frames_per_place * laps)) {
     std::mt19937 rng(7);
     views_.resize(static_cast<size_t>(places));
     for (std::vector<uint8_t>& view : views_) {
       view.resize(static_cast<size_t>(kWidth * kHeight));
       for (uint8_t& v : view) v = static_cast<uint8_t>(rng() % 256);
+    }
+    if (revisit_noise > 0) {
+      std::uniform_int_distribution<int> noise(-revisit_noise, revisit_noise);
+      for (int lap = 1; lap < laps; ++lap) {
+        for (const std::vector<uint8_t>& view : views_) {
+          std::vector<uint8_t>& noisy = noisy_views_.emplace_back(view);
+          for (uint8_t& v : noisy) v = static_cast<uint8_t>(std::clamp(v + noise(rng), 0, 255));
+        }
+      }
     }
     // One lap around the circle at 1 m/s.
     turn_rate_ = kTwoPi / (places * frames_per_place * kSecondsPerFrame);
@@ -54,7 +66,10 @@ class SyntheticLoop {
   size_t lap_frames() const { return views_.size() * static_cast<size_t>(frames_per_place_); }
 
   Frame Get(size_t i) const {
-    const std::vector<uint8_t>& view = views_[(i / static_cast<size_t>(frames_per_place_)) % views_.size()];
+    const size_t place = i / static_cast<size_t>(frames_per_place_);
+    const size_t lap = place / views_.size();
+    const std::vector<uint8_t>& view =
+        lap > 0 && !noisy_views_.empty() ? noisy_views_[place - views_.size()] : views_[place % views_.size()];
     Frame f;
     f.timestamp = kSecondsPerFrame * static_cast<double>(i);
     f.image = ImageView{view.data(), kWidth, kHeight, kWidth, PixelFormat::kGray8};
@@ -75,6 +90,7 @@ class SyntheticLoop {
   size_t frames_;
   double turn_rate_;
   std::vector<std::vector<uint8_t>> views_;
+  std::vector<std::vector<uint8_t>> noisy_views_;  // laps 1, 2, ... one after the other
 };
 
 void ExpectSameFrames(const std::vector<FrameResult>& a, const std::vector<FrameResult>& b, size_t first) {
@@ -314,6 +330,59 @@ TEST(EnginePlacesTest, ALocalisationSessionFindsItsPlaceAndIsMovedThere) {
   EXPECT_LE(std::abs(static_cast<int>(r.place->place) - static_cast<int>(expected)), 1) << r.place->place;
   EXPECT_EQ(r.experience_id, run.map->places().place(r.place->place).experience);
   EXPECT_EQ(run.map->ToSnapshot().SerializeAsString(), before);
+}
+
+// Two thresholds far apart leave every view of the second lap in the gap: no landmark
+// recognises the revisit, and without sequences no loop closes. The place index's
+// sequences close it, at the experience the first lap made there; a long drive that never
+// comes back closes none.
+TEST(EnginePlacesTest, ASequenceClosesALoopTheLandmarksLeaveInTheGap) {
+  RatSlamOptions options = SyntheticLoop::Options();
+  options.mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_FIXED);
+  options.mutable_local_view()->set_vt_create_threshold(0.1);
+  options.mutable_local_view()->set_vt_recognize_threshold(0.02);
+  // 200 views 0.2 m apart: a 40 m lap, longer than loop_min_travel_m.
+  const SyntheticLoop loop(/*places=*/200, /*frames_per_place=*/1, /*laps=*/2, /*revisit_noise=*/60);
+  const size_t lap = loop.lap_frames();
+
+  RatSlamOptions without = options;
+  without.mutable_place_recognition()->set_close_loops(false);
+  EngineRun landmarks_only = StartEngineRun(without);
+  StepFrames(landmarks_only, loop, 0, loop.size());
+  for (size_t i = lap; i < loop.size(); ++i) {
+    ASSERT_EQ(landmarks_only.results[i].landmark.kind, LandmarkKind::kNone) << i << ": not in the gap";
+    EXPECT_FALSE(landmarks_only.results[i].loop_closure) << i;
+    EXPECT_FALSE(landmarks_only.results[i].revisit) << i;
+  }
+
+  EngineRun run = StartEngineRun(options);
+  StepFrames(run, loop, 0, loop.size());
+  size_t closures = 0, first = loop.size();
+  for (size_t i = 0; i < loop.size(); ++i) {
+    const FrameResult& r = run.results[i];
+    if (!r.place_closure) continue;
+    ++closures;
+    first = std::min(first, i);
+    ASSERT_GE(i, lap) << "the first lap closed a loop";
+    EXPECT_TRUE(r.loop_closure) << i;
+    EXPECT_EQ(r.action, ExperienceAction::kLinked) << i;
+    // Closed at the experience the first lap made where this frame is.
+    const uint32_t place = r.revisit->place;
+    EXPECT_LE(std::abs(static_cast<int>(place) - static_cast<int>(i - lap)), 1) << i;
+    EXPECT_EQ(r.experience_id, run.map->places().place(place).experience) << i;
+    const Link& link = run.map->graph().links()[*r.new_link];
+    EXPECT_EQ(link.to, *r.experience_id);
+  }
+  EXPECT_GE(closures, 1u);
+  // Once history and streak are long enough: sequence_length frames, then
+  // loop_closure_frames more.
+  const PlaceRecognitionOptions& o = run.engine->options().place_recognition();
+  EXPECT_LE(first, lap + static_cast<size_t>(o.sequence_length() + o.loop_closure_frames() + 5));
+
+  const SyntheticLoop long_drive(/*places=*/400, 1, /*laps=*/1);
+  EngineRun no_revisit = StartEngineRun(options);
+  StepFrames(no_revisit, long_drive, 0, long_drive.size());
+  for (size_t i = 0; i < long_drive.size(); ++i) EXPECT_FALSE(no_revisit.results[i].place_closure) << i;
 }
 
 TEST(EnginePlacesTest, PlacesSurviveASnapshotAndBadOnesAreRejected) {

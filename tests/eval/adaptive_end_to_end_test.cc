@@ -26,7 +26,10 @@ struct Outcome {
   double odometry = 0;  // dead reckoning, mean
 };
 
-Outcome RunOn(const RatSlamOptions& options, double lighting) {
+// With the landmarks alone: the thresholds are what is tested, and sequences of places
+// close loops whatever they are (docs/localisation.md).
+Outcome RunOn(RatSlamOptions options, double lighting) {
+  options.mutable_place_recognition()->set_close_loops(false);
   sim::LoopSequenceOptions loop;
   loop.lighting = lighting;
   loop.noise.rot_bias = 0.01;

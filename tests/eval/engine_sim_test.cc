@@ -252,8 +252,12 @@ TEST_F(EngineTest, TheLeastSquaresSolverMapsAsWellAndSolvesOnlyAtNewClosures) {
       << "least squares " << least_squares_error << " m, relaxation " << relaxation_error << " m";
 }
 
+// Eq. 5's gap as the landmarks see it; a sequence of places may still close a loop there
+// (EnginePlacesTest.ASequenceClosesALoopTheLandmarksLeaveInTheGap), so that is off here.
 TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
-  EngineRun run = StartEngineRun(SimOptions(Rule::kTwoThresholds));
+  RatSlamOptions options = SimOptions(Rule::kTwoThresholds);
+  options.mutable_place_recognition()->set_close_loops(false);
+  EngineRun run = StartEngineRun(options);
   size_t gaps = 0;
   for (size_t i = 0; i < frames_->size(); ++i) {
     const PoseCellState before = run.agent.pose_cells;
