@@ -324,7 +324,8 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
   }
   // Two experiences apart along the graph: the session is driving the earlier route again
   // and its cursor only needs to follow, as it would in localisation.
-  for (const std::vector<uint32_t>* links : {&graph.experience(current).links_from, &graph.experience(current).links_to}) {
+  for (const std::vector<uint32_t>* links :
+       {&graph.experience(current).links_from, &graph.experience(current).links_to}) {
     for (uint32_t l : *links) {
       const Link& link = graph.links()[l];
       if (graph.Linked(link.from == current ? link.to : link.from, target)) {
@@ -388,12 +389,12 @@ absl::Status Engine::RecognizePlace(const Map& map, std::span<const std::span<co
   }
   for (size_t i = 0; i < views.size(); ++i) {
     if (views[i].size() != view_.size()) {
-      return FieldError("images", absl::StrCat("view ", i, " has ", views[i].size(), " cells, the map's templates have ",
-                                               view_.size()));
+      return FieldError("images", absl::StrCat("view ", i, " has ", views[i].size(),
+                                               " cells, the map's templates have ", view_.size()));
     }
     if (i > 0 && !(std::isfinite(moved[i]) && moved[i] >= 0 && moved[i] <= 1e6)) {
-      return FieldError("odometry", absl::StrCat("the distance before view ", i, " must be finite, in [0, 1e6] m, got ",
-                                                 moved[i]));
+      return FieldError("odometry",
+                        absl::StrCat("the distance before view ", i, " must be finite, in [0, 1e6] m, got ", moved[i]));
     }
   }
   scratch_history_.Clear();

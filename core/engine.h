@@ -58,7 +58,7 @@ struct FrameResult {
   std::optional<uint32_t> new_template;
   std::optional<uint32_t> new_experience;
   std::optional<uint32_t> new_link;
-  bool relaxed = false;  // the graph was relaxed: experience poses may have moved
+  bool relaxed = false;               // the graph was relaxed: experience poses may have moved
   std::optional<uint32_t> new_place;  // mapping: the place this frame added to the index
 
   // Localisation on a map with places, for a frame with a view: where the session's last
@@ -196,7 +196,7 @@ class Engine {
   PlaceDescriber describer_;
   PlaceSequenceMatcher place_matcher_;
   std::vector<uint8_t> descriptor_;
-  PlaceHistory scratch_history_;  // RecognizePlace's
+  PlaceHistory scratch_history_;         // RecognizePlace's
   std::unique_ptr<ScanPool> scan_pool_;  // when local_view.vt_scan_threads > 1
 };
 

@@ -290,8 +290,8 @@ absl::StatusOr<RatSlamOptions> Validated(RatSlamOptions options, absl::string_vi
       return absl::InvalidArgumentError(absl::StrCat(source, ":", line, ": ", s.message()));
     }
     if (!unset.empty()) {
-      return absl::InvalidArgumentError(absl::StrCat(source, ": ", s.message(), " (", fields.front(),
-                                                     " is not set in this file: ", unset, ")"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(source, ": ", s.message(), " (", fields.front(), " is not set in this file: ", unset, ")"));
     }
   }
   return absl::InvalidArgumentError(absl::StrCat(source, ": ", s.message()));

@@ -116,9 +116,7 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
     for (size_t k = 0; k < length; ++k) {
       const PlaceHistory::Frame& frame = history.frames[(history.newest + ring - k) % ring];
       const double back = newest.travelled - frame.travelled;
-      auto value = [&](uint32_t place) {
-        return place < frame.values.size() ? frame.values[place] : frame.missing;
-      };
+      auto value = [&](uint32_t place) { return place < frame.values.size() ? frame.values[place] : frame.missing; };
       // The frame was `back` metres before the end place: between run places lo and lo + 1.
       size_t lo = 0;
       for (size_t j = 0; j < m; ++j) {
@@ -220,24 +218,25 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
 std::vector<uint32_t> RankPlaces(const PlaceIndex& index, std::span<const float> scores, int neighbourhood,
                                  size_t count) {
   std::vector<uint32_t> ranked;
+  if (count == 0) return ranked;
   const uint32_t n = std::min<uint32_t>(index.size(), static_cast<uint32_t>(scores.size()));
-  auto near_one = [&](uint32_t p) {
-    for (uint32_t r : ranked) {
-      if (index.place(r).run == index.place(p).run &&
-          std::abs(static_cast<int64_t>(index.rank(r)) - static_cast<int64_t>(index.rank(p))) <= neighbourhood) {
-        return true;
-      }
-    }
-    return false;
-  };
-  while (ranked.size() < count) {
-    uint32_t best = kNoId;
-    for (uint32_t p = 0; p < n; ++p) {
-      if (!std::isfinite(scores[p]) || (best != kNoId && scores[p] >= scores[best]) || near_one(p)) continue;
-      best = p;
-    }
-    if (best == kNoId) break;
-    ranked.push_back(best);
+  // Best first, then the first `count` that are not near one taken before: one sort and a
+  // pass, not a pass over the map per answer.
+  std::vector<uint32_t> order;
+  order.reserve(n);
+  for (uint32_t p = 0; p < n; ++p) {
+    if (std::isfinite(scores[p])) order.push_back(p);
+  }
+  std::sort(order.begin(), order.end(),
+            [&](uint32_t a, uint32_t b) { return scores[a] < scores[b] || (scores[a] == scores[b] && a < b); });
+  for (uint32_t p : order) {
+    const bool near_one = std::any_of(ranked.begin(), ranked.end(), [&](uint32_t r) {
+      return index.place(r).run == index.place(p).run &&
+             std::abs(static_cast<int64_t>(index.rank(r)) - static_cast<int64_t>(index.rank(p))) <= neighbourhood;
+    });
+    if (near_one) continue;
+    ranked.push_back(p);
+    if (ranked.size() == count) break;
   }
   return ranked;
 }

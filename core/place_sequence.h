@@ -66,9 +66,9 @@ struct PlaceExclusion {
 };
 
 enum class PlaceStatus {
-  kLost,        // no place stands out
-  kTentative,   // one does, not yet enough to move the session there
-  kLocalised,   // the session is at `place`
+  kLost,       // no place stands out
+  kTentative,  // one does, not yet enough to move the session there
+  kLocalised,  // the session is at `place`
 };
 
 const char* PlaceStatusName(PlaceStatus status);
@@ -80,10 +80,10 @@ struct PlaceMatch {
   double score = std::numeric_limits<double>::infinity();
   double rival_score = std::numeric_limits<double>::infinity();
   uint32_t rival = kNoId;
-  double typical_score = 0;  // the mean over every end place
+  double typical_score = 0;    // the mean over every end place
   double score_deviation = 0;  // and their standard deviation
-  double ideal_score = 0;    // what a sequence scores that meets every frame's best place
-  uint32_t frames = 0;  // of history in the sequence
+  double ideal_score = 0;      // what a sequence scores that meets every frame's best place
+  uint32_t frames = 0;         // of history in the sequence
 };
 
 // Thread safety: not thread-safe (scratch buffers); one per engine.

@@ -291,8 +291,8 @@ std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
     }
     // A landmark of a map made before the run (a resumed one), or made where there was no
     // ground truth, has no known place.
-    const Made* matched = landmark.kind == LandmarkKind::kMatched && landmark.id < made.size() ? &made[landmark.id]
-                                                                                               : nullptr;
+    const Made* matched =
+        landmark.kind == LandmarkKind::kMatched && landmark.id < made.size() ? &made[landmark.id] : nullptr;
     const bool known_place = matched != nullptr && matched->truth.has_value();
     const bool old = known_place && matched->timestamp <= f.timestamp - R::kAfterS;
     const double metres_away = known_place ? std::hypot(matched->truth->x - f.truth->x, matched->truth->y - f.truth->y)
@@ -306,8 +306,8 @@ std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
       const bool place_right = place_metres && *place_metres < R::kSamePlaceM;
       r.place_right += place_right;
       r.place_other += place_metres && !place_right;
-      r.recognised += place_right || (landmark.kind == LandmarkKind::kMatched && known_place && old &&
-                                      metres_away < R::kSamePlaceM);
+      r.recognised += place_right ||
+                      (landmark.kind == LandmarkKind::kMatched && known_place && old && metres_away < R::kSamePlaceM);
       switch (landmark.kind) {
         case LandmarkKind::kMatched:
           if (!known_place) {
@@ -422,8 +422,7 @@ absl::Status WriteRun(const std::string& dir, const RunResult& run, const RunSum
     csv << ',' << (f.result.new_place ? absl::StrCat(*f.result.new_place) : "") << ','
         << (place && place->place != kNoId ? absl::StrCat(place->place) : "") << ','
         << (place ? PlaceStatusName(place->status) : "") << ','
-        << (place ? absl::StrFormat("%.4f", place->confidence) : "") << ',' << (f.result.place_closure ? 1 : 0)
-        << '\n';
+        << (place ? absl::StrFormat("%.4f", place->confidence) : "") << ',' << (f.result.place_closure ? 1 : 0) << '\n';
   }
   json << SummaryJson(summary, extra_json) << "\n";
 

@@ -71,7 +71,7 @@ absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& eng
 struct RevisitRecognition {
   static constexpr double kRadiusM = 3, kHeadingRad = 0.5236 /* 30 degrees */, kAfterS = 30;
   static constexpr double kSamePlaceM = 10, kOtherPlaceM = 20;
-  size_t frames = 0;  // revisiting frames, and what they got:
+  size_t frames = 0;           // revisiting frames, and what they got:
   size_t matched_right = 0;    // a landmark of this place made at least kAfterS before
   size_t matched_other = 0;    // another landmark: of another place, or made since
   size_t matched_unknown = 0;  // a landmark made before the run, or where there was no truth

@@ -21,9 +21,9 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/numbers.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 #include "common/file_util.h"
-#include "absl/strings/str_format.h"
 #include "common/status_macros.h"
 #include "core/adaptive_thresholds.h"
 #include "core/angles.h"
@@ -34,8 +34,8 @@
 #include "eval/dataset.h"
 #include "eval/dataset_args.h"
 #include "eval/offline_run.h"
-#include "eval/plots.h"
 #include "eval/place_recognition.h"
+#include "eval/plots.h"
 #include "eval/recognition.h"
 #include "eval/sim.h"
 #include "eval/sweep.h"
@@ -384,19 +384,21 @@ int Run(const RunArgs& args) {
   if (summary.revisits && summary.revisits->frames > 0) {
     const eval::RevisitRecognition& r = *summary.revisits;
     auto share = [&](size_t n) { return 100.0 * n / r.frames; };
-    std::printf("  revisits        %zu frames come back to a place: %.0f%% matched a landmark of it, %.0f%% another, "
-                "%.0f%% in the gap, %.0f%% made one%s\n",
-                r.frames, share(r.matched_right), share(r.matched_other), share(r.in_gap), share(r.created),
-                r.matched_unknown > 0
-                    ? absl::StrFormat(", %.0f%% one of unknown place", share(r.matched_unknown)).c_str()
-                    : "");
-    std::printf("                  %zu frames matched a landmark made %.0f s or more before, %zu of them (%.1f%%) one "
-                "of another place\n",
-                r.recognitions, eval::RevisitRecognition::kAfterS, r.false_recognitions,
-                r.recognitions > 0 ? 100.0 * r.false_recognitions / r.recognitions : 0.0);
-    std::printf("                  sequences recognised %.0f%% of them, %.0f%% as another place; %.0f%% were "
-                "recognised either way\n",
-                share(r.place_right), share(r.place_other), share(r.recognised));
+    std::printf(
+        "  revisits        %zu frames come back to a place: %.0f%% matched a landmark of it, %.0f%% another, "
+        "%.0f%% in the gap, %.0f%% made one%s\n",
+        r.frames, share(r.matched_right), share(r.matched_other), share(r.in_gap), share(r.created),
+        r.matched_unknown > 0 ? absl::StrFormat(", %.0f%% one of unknown place", share(r.matched_unknown)).c_str()
+                              : "");
+    std::printf(
+        "                  %zu frames matched a landmark made %.0f s or more before, %zu of them (%.1f%%) one "
+        "of another place\n",
+        r.recognitions, eval::RevisitRecognition::kAfterS, r.false_recognitions,
+        r.recognitions > 0 ? 100.0 * r.false_recognitions / r.recognitions : 0.0);
+    std::printf(
+        "                  sequences recognised %.0f%% of them, %.0f%% as another place; %.0f%% were "
+        "recognised either way\n",
+        share(r.place_right), share(r.place_other), share(r.recognised));
   }
   if (summary.revisits) {
     const eval::RevisitRecognition& r = *summary.revisits;
@@ -575,8 +577,8 @@ int PlacesCommand(const PlacesArgs& args) {
   query_args.count = args.queries_count == 0 ? args.dataset.count : args.queries_count;
   absl::StatusOr<std::unique_ptr<eval::Dataset>> queries = OpenDatasetFromArgs(query_args);
   if (!queries.ok()) return Fail(queries.status());
-  absl::StatusOr<eval::PlaceRecognitionReport> report = eval::MeasurePlaceRecognition(
-      *options, **route, **queries, *lengths, args.tolerance, !args.quiet);
+  absl::StatusOr<eval::PlaceRecognitionReport> report =
+      eval::MeasurePlaceRecognition(*options, **route, **queries, *lengths, args.tolerance, !args.quiet);
   if (!report.ok()) return Fail(report.status(), 1);
   const std::string json = eval::PlaceRecognitionJson(*report);
   if (!args.out.empty()) {
@@ -601,9 +603,14 @@ int PlacesCommand(const PlacesArgs& args) {
                 100 * c.recall_at_1, 100 * c.recall_at_99, 100 * c.recall_at_100, c.average_precision, c.localised,
                 c.localised == 0 ? 0.0 : 100.0 * c.localised_right / c.localised);
   }
-  std::printf("  (right: the place's mapping frame within %g of the query by ground truth; frames scored from the "
-              "first full sequence on)\n",
-              args.tolerance);
+  std::printf(
+      "  (right: the place's mapping frame within %g of the query by ground truth; frames scored from the "
+      "first full sequence on)\n",
+      args.tolerance);
+  if (!args.out.empty()) {
+    const std::filesystem::path png = std::filesystem::path(args.out).replace_extension(".png");
+    Plot({"places", png.string(), args.out, "--labels", (*queries)->description()}, "precision-recall figure");
+  }
   return 0;
 }
 

@@ -231,6 +231,12 @@ endif()
 set(figures ${CMAKE_CURRENT_BINARY_DIR}/figures)
 ratslam_output_test(RatslamEval.RunDrawsItsFigures 0 "figures drawn"
   sh -c "rm -rf ${figures} && $<TARGET_FILE:ratslam-eval> run --config ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt --every 0 --quiet --out ${figures} && head -c 8 ${figures}/trajectory.png | od -c | grep -q 'P   N   G' && head -c 8 ${figures}/clusters.png | od -c | grep -q 'P   N   G' && echo figures drawn")
+# `places --out` writes its curves and draws them: precision against recall per sequence length.
+if(EXISTS ${RATSLAM_SHARED_DATA_DIR}/nordland/winter)
+  set(places_report ${CMAKE_CURRENT_BINARY_DIR}/places_report)
+  ratslam_output_test(RatslamEval.PlacesDrawsItsPrecisionRecall 0 "curves drawn"
+    sh -c "rm -f ${places_report}.json ${places_report}.png && $<TARGET_FILE:ratslam-eval> places --config ${PROJECT_SOURCE_DIR}/config/nordland_two_threshold.pbtxt --dataset ${RATSLAM_SHARED_DATA_DIR}/nordland/summer --step 2 --count 120 --odometry groundtruth --queries ${RATSLAM_SHARED_DATA_DIR}/nordland/winter --lengths 1,10 --quiet --out ${places_report}.json && grep -q recall_at_99 ${places_report}.json && head -c 8 ${places_report}.png | od -c | grep -q 'P   N   G' && echo curves drawn")
+endif()
 # `plot trajectory` on a multi-seed run's folder draws each seed-N/ run; on a folder no run
 # wrote, it names the file it looked for.
 set(seeds_run ${CMAKE_CURRENT_BINARY_DIR}/seeds_run)

@@ -9,6 +9,8 @@
   ratslam_plots.py picture POINTS_CSV OUT_PNG            Fig. 2: clusters of 3x1 views
   ratslam_plots.py scaling BENCH_JSON OUT_PNG            local-view cost per frame against map size
   ratslam_plots.py mosaic OUT_PNG PNG... [--titles T ...] [--columns N]   figures side by side
+  ratslam_plots.py places OUT_PNG JSON... [--labels L ...]   precision-recall of place recognition,
+                                                         one panel per `ratslam-eval places --out` report
 
 Called by `ratslam-eval` (sweep, plot); usable on its own. Reads CSV files, and the JSON of
 `ratslam-bench --benchmark_out=FILE` for `scaling`.
@@ -244,6 +246,40 @@ def mosaic(args):
     save(fig, args.out_png)
 
 
+def places(args):
+    """Precision against recall, one curve per sequence length, one panel per report; the
+    dots are where a localisation session calls itself localised."""
+    reports = []
+    for path in args.json:
+        with open(path) as f:
+            reports.append(json.load(f))
+    labels = args.labels or args.json
+    fig, axes = plt.subplots(1, len(reports), figsize=(5.2 * len(reports), 4.4), squeeze=False)
+    for ax, report, label in zip(axes[0], reports, labels):
+        for c in report["curves"]:
+            points = c["curve"]
+            if not points:
+                continue
+            recall = [0.0] + [p[0] for p in points]
+            precision = [points[0][1]] + [p[1] for p in points]
+            (line,) = ax.plot(recall, precision, lw=1.6,
+                              label="%d frame%s: AP %.2f, R@99%% %.0f%%" % (
+                                  c["sequence_length"], "" if c["sequence_length"] == 1 else "s",
+                                  c["average_precision"], 100 * c["recall_at_99"]))
+            if c["localised"] > 0 and c["queries"] > 0:
+                ax.plot([c["localised_right"] / c["queries"]], [c["localised_right"] / c["localised"]], "o",
+                        color=line.get_color())
+        ax.axhline(0.99, color="0.6", lw=0.8, ls="--")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1.02)
+        ax.set_xlabel("recall (queries placed right)")
+        ax.set_ylabel("precision")
+        ax.set_title(label, fontsize=11)
+        ax.legend(fontsize=8, loc="lower left")
+        ax.grid(alpha=0.3)
+    save(fig, args.out_png)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -279,6 +315,11 @@ def main():
     p.add_argument("--titles", nargs="+")
     p.add_argument("--columns", type=int, default=3)
     p.set_defaults(run=mosaic)
+    p = sub.add_parser("places")
+    p.add_argument("out_png")
+    p.add_argument("json", nargs="+")
+    p.add_argument("--labels", nargs="+")
+    p.set_defaults(run=places)
     args = parser.parse_args()
     args.run(args)
 
