@@ -1,5 +1,8 @@
 #include "storage/map_store.h"
 
+#include <cstdint>
+#include <limits>
+
 #include "absl/strings/ascii.h"
 #include "absl/strings/cord.h"
 #include "absl/strings/escaping.h"
@@ -9,6 +12,13 @@
 #include "core/adaptive_thresholds.h"
 
 namespace ratslam::storage {
+
+absl::StatusOr<uint32_t> StoredId(int64_t value, absl::string_view column) {
+  if (value < 0 || value > int64_t{std::numeric_limits<uint32_t>::max()}) {
+    return absl::DataLossError(absl::StrCat(column, " holds ", value, ", which is no id (0 to 4294967295)"));
+  }
+  return static_cast<uint32_t>(value);
+}
 
 std::string FormatBytes(uint64_t bytes) {
   if (bytes < 10 * 1024) return absl::StrFormat("%d B", bytes);

@@ -222,6 +222,10 @@ std::optional<std::string> OwnerAddress(const absl::Status& status);
 absl::Status SetStoredThresholds(absl::string_view map, absl::string_view options,
                                  std::optional<absl::string_view> adaptive_state, MapStats& stats);
 
+// An id read back from a store's integer column: DataLoss naming `column` unless it is a
+// uint32 (a damaged or hostile file could hold 2^32, which a cast would read as 0).
+absl::StatusOr<uint32_t> StoredId(int64_t value, absl::string_view column);
+
 // "812 B", "40.2 KiB", "85.7 MiB": sizes for people.
 std::string FormatBytes(uint64_t bytes);
 

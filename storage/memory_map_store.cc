@@ -115,9 +115,10 @@ class MemoryMapStore final : public MapStore {
         c.places_size() != static_cast<int>(map.places().size()) ||
         c.links_size() != static_cast<int>(map.graph().links().size())) {
       return absl::FailedPreconditionError(absl::StrFormat(
-          "map '%s' in memory (%d templates, %d experiences, %d links) is not what the store holds (%d, %d, %d)",
-          std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(), c.templates_size(),
-          c.experiences_size(), c.links_size()));
+          "map '%s' in memory (%d templates, %d experiences, %d links, %d places) is not what the store holds (%d, "
+          "%d, %d, %d)",
+          std::string(name), map.templates().size(), map.graph().size(), map.graph().links().size(),
+          map.places().size(), c.templates_size(), c.experiences_size(), c.links_size(), c.places_size()));
     }
     stored->has_writer = true;
     return std::unique_ptr<MapWriter>(new MemoryMapWriter(*this, std::string(name)));

@@ -1144,7 +1144,8 @@ absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMapIn(Connection& con
     snapshot.mutable_templates()->Reserve(r.rows());
     for (int i = 0; i < r.rows(); ++i) {
       v1::TemplateRecord* t = snapshot.add_templates();
-      t->set_id(static_cast<uint32_t>(r.Int(i, 0)));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t id, StoredId(r.Int(i, 0), "templates.id"));
+      t->set_id(id);
       const absl::string_view cells = r.Bytes(i, 1);
       t->set_cells(cells.data(), cells.size());
       t->set_pc_x(r.Double(i, 2));
@@ -1159,11 +1160,13 @@ absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMapIn(Connection& con
     snapshot.mutable_experiences()->Reserve(r.rows());
     for (int i = 0; i < r.rows(); ++i) {
       v1::ExperienceRecord* e = snapshot.add_experiences();
-      e->set_id(static_cast<uint32_t>(r.Int(i, 0)));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t id, StoredId(r.Int(i, 0), "experiences.id"));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t template_id, StoredId(r.Int(i, 4), "experiences.template_id"));
+      e->set_id(id);
       e->set_x(r.Double(i, 1));
       e->set_y(r.Double(i, 2));
       e->set_th(r.Double(i, 3));
-      e->set_template_id(static_cast<uint32_t>(r.Int(i, 4)));
+      e->set_template_id(template_id);
       e->set_pc_x(r.Double(i, 5));
       e->set_pc_y(r.Double(i, 6));
       e->set_pc_th(r.Double(i, 7));
@@ -1183,8 +1186,10 @@ absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMapIn(Connection& con
             absl::StrCat("link ids are not dense: ", r.Int(i, 7), " where ", i, " was expected"));
       }
       v1::LinkRecord* l = snapshot.add_links();
-      l->set_from(static_cast<uint32_t>(r.Int(i, 0)));
-      l->set_to(static_cast<uint32_t>(r.Int(i, 1)));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t from, StoredId(r.Int(i, 0), "links.from_id"));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t to, StoredId(r.Int(i, 1), "links.to_id"));
+      l->set_from(from);
+      l->set_to(to);
       l->set_d(r.Double(i, 2));
       l->set_heading(r.Double(i, 3));
       l->set_facing(r.Double(i, 4));
@@ -1205,8 +1210,10 @@ absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMapIn(Connection& con
       v1::PlaceRecord* place = snapshot.add_places();
       const absl::string_view cells = r.Bytes(i, 1);
       place->set_cells(cells.data(), cells.size());
-      place->set_experience(static_cast<uint32_t>(r.Int(i, 2)));
-      place->set_run(static_cast<uint32_t>(r.Int(i, 3)));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t experience, StoredId(r.Int(i, 2), "places.experience_id"));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t run, StoredId(r.Int(i, 3), "places.run"));
+      place->set_experience(experience);
+      place->set_run(run);
       place->set_distance(r.Double(i, 4));
     }
   }

@@ -266,7 +266,8 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
       RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
       if (!row) break;
       v1::TemplateRecord* t = snapshot.add_templates();
-      t->set_id(static_cast<uint32_t>(stmt.Int(0)));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t id, StoredId(stmt.Int(0), "templates.id"));
+      t->set_id(id);
       const auto cells = stmt.Blob(1);
       t->set_cells(cells.data(), cells.size());
       t->set_pc_x(stmt.Double(2));
@@ -283,11 +284,13 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
       RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
       if (!row) break;
       v1::ExperienceRecord* e = snapshot.add_experiences();
-      e->set_id(static_cast<uint32_t>(stmt.Int(0)));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t id, StoredId(stmt.Int(0), "experiences.id"));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t template_id, StoredId(stmt.Int(4), "experiences.template_id"));
+      e->set_id(id);
       e->set_x(stmt.Double(1));
       e->set_y(stmt.Double(2));
       e->set_th(stmt.Double(3));
-      e->set_template_id(static_cast<uint32_t>(stmt.Int(4)));
+      e->set_template_id(template_id);
       e->set_pc_x(stmt.Double(5));
       e->set_pc_y(stmt.Double(6));
       e->set_pc_th(stmt.Double(7));
@@ -309,8 +312,10 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
         return absl::DataLossError(absl::StrCat("link ids are not dense: ", id, " where ", expected, " was expected"));
       }
       v1::LinkRecord* l = snapshot.add_links();
-      l->set_from(static_cast<uint32_t>(stmt.Int(0)));
-      l->set_to(static_cast<uint32_t>(stmt.Int(1)));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t from, StoredId(stmt.Int(0), "links.from_id"));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t to, StoredId(stmt.Int(1), "links.to_id"));
+      l->set_from(from);
+      l->set_to(to);
       l->set_d(stmt.Double(2));
       l->set_heading(stmt.Double(3));
       l->set_facing(stmt.Double(4));
@@ -333,8 +338,10 @@ absl::StatusOr<std::unique_ptr<Map>> SqliteMapStore::LoadMapLocked(int64_t map_i
       v1::PlaceRecord* p = snapshot.add_places();
       const auto cells = stmt.Blob(1);
       p->set_cells(cells.data(), cells.size());
-      p->set_experience(static_cast<uint32_t>(stmt.Int(2)));
-      p->set_run(static_cast<uint32_t>(stmt.Int(3)));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t experience, StoredId(stmt.Int(2), "places.experience_id"));
+      RATSLAM_ASSIGN_OR_RETURN(const uint32_t run, StoredId(stmt.Int(3), "places.run"));
+      p->set_experience(experience);
+      p->set_run(run);
       p->set_distance(stmt.Double(4));
     }
   }

@@ -8,6 +8,9 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -468,6 +471,27 @@ TEST_F(SqliteMapStoreTest, CheckFindsBrokenInvariants) {
   EXPECT_THAT(all, HasSubstr("links have an end that does not exist"));
   EXPECT_THAT(all, HasSubstr("templates are not 40x15"));
   EXPECT_THAT(store->LoadMap("loop"), StatusIs(absl::StatusCode::kDataLoss));
+}
+
+// An id column holding what no uint32 can (2^32 would cast to 0, a valid id) is damage,
+// named by its column, in every table that holds ids.
+TEST_F(SqliteMapStoreTest, IdsBeyondUint32AreDamageNotWrappedAround) {
+  const std::string path = Path("maps.db");
+  MapLoop(path, "loop", 100, 0);
+  ASSERT_THAT(OpenStoreOrNull(path)->LoadMap("loop"), IsOk());
+  for (const auto& [update, column] : std::vector<std::pair<std::string, std::string>>{
+           {"UPDATE places SET experience_id = 4294967296 WHERE id = 3", "places.experience_id"},
+           {"UPDATE places SET run = -1 WHERE id = 0", "places.run"},
+           {"UPDATE links SET to_id = 4294967297 WHERE id = 0", "links.to_id"},
+           {"UPDATE experiences SET template_id = 4294967296 WHERE id = 1", "experiences.template_id"},
+       }) {
+    const std::string copy = Path("damaged.db");
+    std::filesystem::copy_file(path, copy, std::filesystem::copy_options::overwrite_existing);
+    RawSql(copy, "PRAGMA foreign_keys = OFF; " + update);
+    absl::StatusOr<std::unique_ptr<Map>> loaded = OpenStoreOrNull(copy)->LoadMap("loop");
+    EXPECT_THAT(loaded, StatusIs(absl::StatusCode::kDataLoss)) << update;
+    EXPECT_THAT(loaded.status().message(), HasSubstr(column)) << loaded.status();
+  }
 }
 
 TEST_F(SqliteMapStoreTest, RefusesFilesThatAreNotOursAndLeavesThemAlone) {
