@@ -29,8 +29,11 @@ struct Agent {
   std::optional<uint32_t> place_run;
   double place_distance = 0;
   std::optional<double> since_place;
-  // Localisation: the frames recognition matches as a sequence. Not saved either: a
-  // resumed session refills it within sequence_length frames.
+  // The frames recognition matches as a sequence (localisation, and mapping's loop
+  // closures). Not saved: a resumed session refills it within sequence_length frames,
+  // so a sequence closure due in those frames comes later or not at all. That is the one
+  // way a resumed mapping session does not continue exactly; saving the history would
+  // cost sequence_length floats a place.
   PlaceHistory place_history;
 };
 

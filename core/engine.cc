@@ -305,9 +305,19 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
   const bool follows = history.recognised < places.size() && places.place(history.recognised).run == place.run &&
                        rank >= places.rank(history.recognised) &&
                        rank - places.rank(history.recognised) <= o.neighbourhood();
-  history.streak = follows ? history.streak + 1 : 1;
+  // A robot standing still sees one view again and again: only frames that moved count
+  // towards the streak, or one view stared at long enough would close a loop.
+  if (!follows) {
+    history.streak = 1;
+  } else if (moved > 0) {
+    ++history.streak;
+  }
   history.recognised = match.place;
   if (history.streak < static_cast<uint32_t>(o.loop_closure_frames()) || !agent.cursor.current) return;
+  // The landmarks moved the session this frame (a new experience, or a closure of their
+  // own): a second closure on top would join two places on one frame's word, and leave
+  // what the landmarks made behind as a dead end.
+  if (result->action != ExperienceAction::kStayed) return;
   // A place's experience is where its drive was when it laid the place, but the drive
   // may have been metres past it: only the first place laid at an experience says where
   // the experience itself is. The sequence reaches one within a few frames.

@@ -111,7 +111,10 @@ struct Recognition {
 // (4) the experience cursor dead-reckons; (5) with a landmark, the experience-selection
 // rule creates an experience, closes a loop to an existing one, or stays; after a change
 // the graph is relaxed. A frame without an active landmark (two-threshold gap, or no
-// image) injects nothing and changes no experience; odometry still integrates.
+// image) injects nothing; odometry still integrates. (6) With places: mapping lays the
+// frame's place, and its last frames may recognise an earlier place and close a loop
+// there even in the gap (place_recognition.close_loops); localisation recognises where
+// the session is and may move it there.
 //
 // A frame that fails validation (InvalidArgument) changes neither the map nor the agent.
 //

@@ -274,7 +274,10 @@ std::optional<RevisitRecognition> MeasureRevisits(const RunResult& run) {
       if (place_truth.size() <= *f.result.new_place) place_truth.resize(size_t{*f.result.new_place} + 1);
       place_truth[*f.result.new_place] = has_truth ? f.truth : std::nullopt;
     }
-    if (!has_truth) continue;
+    if (!has_truth) {
+      r.place_closures += f.result.place_closure;
+      continue;
+    }
     any_truth = true;
     // What the frame's sequence recognised, if confident enough to close a loop; the
     // closure itself needs more (an experience's first place), so count both.

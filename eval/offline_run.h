@@ -81,9 +81,10 @@ struct RevisitRecognition {
   // place.
   size_t recognitions = 0, false_recognitions = 0;
   // The same for the place index's sequences (place_recognition.close_loops): revisiting
-  // frames whose last frames recognised a place laid within kSamePlaceM of them (at the
-  // confidence that closes a loop), or one of another place; then every frame that
-  // closed a loop that way, and how many of those closures were to another place.
+  // frames whose last frames localised them (localised_confidence; a closure needs more)
+  // at a place laid within kSamePlaceM of them, or at another place; then every frame
+  // that closed a loop that way (with ground truth or not), and how many of those were
+  // to a place more than kOtherPlaceM away (known only where both have ground truth).
   size_t place_right = 0, place_other = 0;
   // Revisiting frames recognised either way: a landmark of the place or a sequence.
   size_t recognised = 0;

@@ -471,8 +471,8 @@ class PostgresMapStore final : public MapStore {
 
   absl::StatusOr<std::vector<MapInfo>> ListMaps() override {
     RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
-    RATSLAM_ASSIGN_OR_RETURN(Result r, conn->Query(absl::StrCat("SELECT ", kMapInfoColumns,
-                                                                " FROM maps m ORDER BY name COLLATE \"C\"")));
+    RATSLAM_ASSIGN_OR_RETURN(
+        Result r, conn->Query(absl::StrCat("SELECT ", kMapInfoColumns, " FROM maps m ORDER BY name COLLATE \"C\"")));
     std::vector<MapInfo> maps;
     for (int i = 0; i < r.rows(); ++i) {
       RATSLAM_ASSIGN_OR_RETURN(MapInfo info, ReadMapInfo(r, i));
@@ -485,8 +485,8 @@ class PostgresMapStore final : public MapStore {
     RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, pool_.Acquire());
     Params p;
     p.Text(name);
-    RATSLAM_ASSIGN_OR_RETURN(
-        Result r, conn->Query(absl::StrCat("SELECT ", kMapInfoColumns, " FROM maps m WHERE name = $1"), p));
+    RATSLAM_ASSIGN_OR_RETURN(Result r,
+                             conn->Query(absl::StrCat("SELECT ", kMapInfoColumns, " FROM maps m WHERE name = $1"), p));
     if (r.rows() == 0) return NotFound(name);
     return ReadMapInfo(r, 0);
   }
@@ -616,7 +616,7 @@ class PostgresMapStore final : public MapStore {
                                                      "ORDER BY s.id DESC LIMIT 1",
                                                      p));
       if (r.rows() == 1) {
-        opened.session.resumed_from = static_cast<uint32_t>(r.Int(0, 0));
+        RATSLAM_ASSIGN_OR_RETURN(opened.session.resumed_from, StoredId(r.Int(0, 0), "sessions.id"));
         const absl::string_view blob = r.Bytes(0, 1);
         v1::AgentState state;
         if (!state.ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
@@ -635,7 +635,7 @@ class PostgresMapStore final : public MapStore {
                                            "0) + 1 FROM sessions WHERE map_id = $1), $2, $3, ",
                                            kNow, ", $4, $5, $6) RETURNING id, started_at"),
                               p));
-    opened.session.id = static_cast<uint32_t>(r.Int(0, 0));
+    RATSLAM_ASSIGN_OR_RETURN(opened.session.id, StoredId(r.Int(0, 0), "sessions.id"));
     opened.session.started_at = r.Text(0, 1);
     opened.session.client_name = std::string(client_name);
     opened.session.mode = mode;
@@ -687,14 +687,16 @@ class PostgresMapStore final : public MapStore {
     std::vector<SessionInfo> sessions;
     for (int i = 0; i < r.rows(); ++i) {
       SessionInfo& s = sessions.emplace_back();
-      s.id = static_cast<uint32_t>(r.Int(i, 0));
+      RATSLAM_ASSIGN_OR_RETURN(s.id, StoredId(r.Int(i, 0), "sessions.id"));
       s.client_name = r.Text(i, 1);
       s.mode = ModeFromInt(r.Int(i, 2));
       s.started_at = r.Text(i, 3);
       if (!r.IsNull(i, 4)) s.ended_at = r.Text(i, 4);
       s.closed_cleanly = r.Int(i, 5) != 0;
       s.frames = static_cast<uint64_t>(r.Int(i, 6));
-      if (!r.IsNull(i, 7)) s.resumed_from = static_cast<uint32_t>(r.Int(i, 7));
+      if (!r.IsNull(i, 7)) {
+        RATSLAM_ASSIGN_OR_RETURN(s.resumed_from, StoredId(r.Int(i, 7), "sessions.resumed_from"));
+      }
       s.has_agent_state = r.Int(i, 8) != 0;
       s.write_access = r.Int(i, 9) != 0;
     }
@@ -1199,8 +1201,8 @@ absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMapIn(Connection& con
   }
   {
     RATSLAM_ASSIGN_OR_RETURN(
-        Result r, conn.Query("SELECT id, cells, experience_id, run, distance FROM places WHERE map_id = $1 ORDER BY id",
-                             p));
+        Result r,
+        conn.Query("SELECT id, cells, experience_id, run, distance FROM places WHERE map_id = $1 ORDER BY id", p));
     snapshot.mutable_places()->Reserve(r.rows());
     for (int i = 0; i < r.rows(); ++i) {
       if (r.Int(i, 0) != i) {

@@ -432,7 +432,7 @@ absl::StatusOr<OpenedSession> SqliteMapStore::OpenSession(absl::string_view map,
     stmt.Bind(1, map_id).Bind(2, client_name).Bind(3, static_cast<int64_t>(mode)).Bind(4, int64_t{write_access});
     RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
     if (row) {
-      opened.session.resumed_from = static_cast<uint32_t>(stmt.Int(0));
+      RATSLAM_ASSIGN_OR_RETURN(opened.session.resumed_from, StoredId(stmt.Int(0), "sessions.id"));
       const auto blob = stmt.Blob(1);
       v1::AgentState state;
       if (!state.ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
@@ -503,14 +503,16 @@ absl::StatusOr<std::vector<SessionInfo>> SqliteMapStore::ListSessions(absl::stri
     RATSLAM_ASSIGN_OR_RETURN(const bool row, stmt.Step());
     if (!row) break;
     SessionInfo& s = sessions.emplace_back();
-    s.id = static_cast<uint32_t>(stmt.Int(0));
+    RATSLAM_ASSIGN_OR_RETURN(s.id, StoredId(stmt.Int(0), "sessions.id"));
     s.client_name = stmt.Text(1);
     s.mode = ModeFromInt(stmt.Int(2));
     s.started_at = stmt.Text(3);
     if (!stmt.IsNull(4)) s.ended_at = stmt.Text(4);
     s.closed_cleanly = stmt.Int(5) != 0;
     s.frames = static_cast<uint64_t>(stmt.Int(6));
-    if (!stmt.IsNull(7)) s.resumed_from = static_cast<uint32_t>(stmt.Int(7));
+    if (!stmt.IsNull(7)) {
+      RATSLAM_ASSIGN_OR_RETURN(s.resumed_from, StoredId(stmt.Int(7), "sessions.resumed_from"));
+    }
     s.has_agent_state = stmt.Int(8) != 0;
     s.write_access = stmt.Int(9) != 0;
   }
