@@ -385,6 +385,36 @@ TEST(EnginePlacesTest, ASequenceClosesALoopTheLandmarksLeaveInTheGap) {
   for (size_t i = 0; i < long_drive.size(); ++i) EXPECT_FALSE(no_revisit.results[i].place_closure) << i;
 }
 
+// A robot standing still in front of a view it has seen before sees it again and again:
+// that is one piece of evidence, not forty, and closes no loop. Once it drives on, the
+// sequence closes the loop as before.
+TEST(EnginePlacesTest, StandingStillBeforeARevisitedViewClosesNoLoop) {
+  RatSlamOptions options = SyntheticLoop::Options();
+  options.mutable_local_view()->set_vt_create_threshold(0.1);
+  options.mutable_local_view()->set_vt_recognize_threshold(0.02);
+  const SyntheticLoop loop(/*places=*/200, /*frames_per_place=*/1, /*laps=*/2, /*revisit_noise=*/60);
+  const size_t lap = loop.lap_frames();
+  EngineRun run = StartEngineRun(options);
+  StepFrames(run, loop, 0, lap + 6);
+  constexpr int kStill = 40;
+  Frame still = loop.Get(lap + 5);
+  still.odometry = Odometry{0, 0};
+  FrameResult r;
+  for (int k = 1; k <= kStill; ++k) {
+    still.timestamp += SyntheticLoop::kSecondsPerFrame;
+    ASSERT_THAT(run.engine->Step(*run.map, run.agent, still, &r), IsOk());
+    EXPECT_FALSE(r.place_closure) << "standing still, frame " << k;
+  }
+  size_t closures = 0;
+  for (size_t i = lap + 6; i < loop.size(); ++i) {
+    Frame f = loop.Get(i);
+    f.timestamp += kStill * SyntheticLoop::kSecondsPerFrame;
+    ASSERT_THAT(run.engine->Step(*run.map, run.agent, f, &r), IsOk()) << i;
+    closures += r.place_closure;
+  }
+  EXPECT_GE(closures, 1u);
+}
+
 TEST(EnginePlacesTest, PlacesSurviveASnapshotAndBadOnesAreRejected) {
   const SyntheticLoop loop(10, 2, 1);
   EngineRun run = StartEngineRun(SyntheticLoop::Options());
