@@ -49,9 +49,9 @@ using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
 using storage::testing::LoopFrames;
 using storage::testing::LoopOptions;
+using ::testing::HasSubstr;
 using testing::ServerProcess;
 using testing::WireFrame;
-using ::testing::HasSubstr;
 
 constexpr char kToken[] = "the-read-write-token-of-this-cluster";
 constexpr char kSecret[] = "0f1e2d3c4b5a69788796a5b4c3d2e1f00f1e2d3c4b5a6978";
@@ -451,11 +451,21 @@ TEST_F(ClusterTest, AStoppedWriterCostsTheForwarderNothingOnceItsClientsCancel) 
   EXPECT_LE(threads_after, threads_before + 4) << "threads of cancelled forwarded calls are still held";
 
   // A client that sets no deadline gets the forwarder's (forwarded_call_timeout_s: 3).
+  // Unless the forwarding channel's pings (10 s, answered within 5) found the stopped
+  // writer first: then the call fails at once, UNAVAILABLE, which bounds it as well. Which
+  // comes first depends on where the ping cycle stood at SIGSTOP, and on how slowly the
+  // test runs (a sanitizer).
   const auto asked = std::chrono::steady_clock::now();
-  EXPECT_THAT(Client(b->address())->Localize("loop", WireFrame(1, LoopFrames()[0]).image()),
-              StatusIs(absl::StatusCode::kDeadlineExceeded));
+  const absl::StatusOr<v1::LocalizeResponse> unbounded =
+      Client(b->address())->Localize("loop", WireFrame(1, LoopFrames()[0]).image());
   const double waited_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - asked).count();
-  EXPECT_GT(waited_s, 2.5);
+  if (absl::IsUnavailable(unbounded.status())) {
+    std::printf("the forwarding channel's pings found the stopped writer first: %s\n",
+                std::string(unbounded.status().message()).c_str());
+  } else {
+    EXPECT_THAT(unbounded, StatusIs(absl::StatusCode::kDeadlineExceeded));
+    EXPECT_GT(waited_s, 2.5);
+  }
   EXPECT_LT(waited_s, 6.0) << "a forwarded call without a deadline waited on the stopped writer";
   kill(a->pid(), SIGCONT);
 }
@@ -540,15 +550,15 @@ TEST_F(ClusterTest, AForgedMarkOrSignatureChangesNothing) {
               StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("signature does not hold")));
   const ClusterKey key(kSecret), wrong(std::string(kSecret) + "0");
   const std::string policy = key.TokenPolicy(AccessTokens{kToken, ""});
-  EXPECT_THAT(call(a->address(),
-                   {{kPeerCallMetadata, wrong.SignCall(a->address(), Access::kWrite, "h", policy).value}}),
-              StatusIs(absl::StatusCode::kUnauthenticated));
+  EXPECT_THAT(
+      call(a->address(), {{kPeerCallMetadata, wrong.SignCall(a->address(), Access::kWrite, "h", policy).value}}),
+      StatusIs(absl::StatusCode::kUnauthenticated));
   // A server without the same tokens vouches for nobody (one without tokens would vouch
   // for anyone).
-  EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, key.SignCall(a->address(), Access::kWrite, "h",
-                                                                   key.TokenPolicy(AccessTokens{}))
-                                                          .value}}),
-              StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("access tokens differ")));
+  EXPECT_THAT(
+      call(a->address(), {{kPeerCallMetadata,
+                           key.SignCall(a->address(), Access::kWrite, "h", key.TokenPolicy(AccessTokens{})).value}}),
+      StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("access tokens differ")));
   // A signature for one server is nothing at another, and is taken once.
   EXPECT_THAT(call(a->address(), {{kPeerCallMetadata, key.SignCall(b->address(), Access::kWrite, "h", policy).value}}),
               StatusIs(absl::StatusCode::kUnauthenticated));

@@ -281,7 +281,8 @@ TEST_F(ServerTest, ThreeServersShareOneMapInPostgresql) {
   auto localizer = (*third_client)->OpenSession(Open("shared", "third", v1::OpenSession::MODE_LOCALIZATION));
   ASSERT_THAT(localizer, IsOk());
   size_t found = 0;
-  for (const auto& u : StreamFrames(**localizer, 0, 100)) found += u.landmark().kind() == v1::LandmarkEvent::KIND_MATCHED;
+  for (const auto& u : StreamFrames(**localizer, 0, 100))
+    found += u.landmark().kind() == v1::LandmarkEvent::KIND_MATCHED;
   EXPECT_GT(found, 25u) << "the third client's localisation found few of the map's landmarks";
   // The watch saw what the second client added, through the server that forwarded it.
   for (int wait = 0; wait < 100 && !saw_second; ++wait) std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -534,8 +535,9 @@ TEST_F(ServerTest, AStoredMapThatCannotBeLoadedIsDataLoss) {
                                "' WHERE name = 'options'")},
       {"cells", "UPDATE templates SET cells = X'00' WHERE map_id = (SELECT id FROM maps WHERE name = 'cells')"},
       {"links", "UPDATE links SET id = id + 5 WHERE map_id = (SELECT id FROM maps WHERE name = 'links')"},
-      {"reference", "UPDATE experiences SET template_id = 999 WHERE map_id = (SELECT id FROM maps WHERE name = "
-                    "'reference')"},
+      {"reference",
+       "UPDATE experiences SET template_id = 999 WHERE map_id = (SELECT id FROM maps WHERE name = "
+       "'reference')"},
   };
   for (const auto& [map, sql] : damage) {
     SCOPED_TRACE(map);
@@ -770,7 +772,9 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
   ASSERT_TRUE(stream->Read(&response));
   ASSERT_TRUE(response.has_opened());
   // Frames round and round the loop, replies never read: the server must stop taking them.
-  constexpr size_t kFrames = 6000;
+  // Its transport still takes some (the HTTP/2 windows, which grow as they are used): 900-3000
+  // frames here, more under a sanitizer; a server that did not push back would take all.
+  constexpr size_t kFrames = 12000;
   std::atomic<size_t> sent{0};
   std::thread sender([&] {
     v1::StreamRequest r;
@@ -783,8 +787,18 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
     }
     stream->WritesDone();
   });
+  // Until the sender is stuck: how soon depends on how fast the map's worker gets through
+  // the frames before the replies back up (far slower under a sanitizer), how many frames
+  // it takes before that does not.
   std::this_thread::sleep_for(std::chrono::milliseconds(2500));
-  const size_t sent_unread = sent.load();
+  size_t sent_unread = sent.load();
+  for (const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+       std::chrono::steady_clock::now() < give_up;) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    const size_t now = sent.load();
+    if (now == sent_unread) break;
+    sent_unread = now;
+  }
   EXPECT_LT(sent_unread, kFrames / 2) << "the server kept reading from a client that reads nothing";
   // Reading now, every reply comes, in order.
   size_t received = 0;
@@ -1286,7 +1300,8 @@ TEST_F(ServerTest, LocalisationFromSequencesSaysWhereTheRobotIs) {
   for (size_t i = at - 9; i < at; ++i) {
     v1::SequenceFrame& f = previous.emplace_back();
     *f.mutable_image() = image_of(i);
-    f.set_travelled_m(LoopFrames()[i + 1].odometry.v_trans * (LoopFrames()[i + 1].timestamp - LoopFrames()[i].timestamp));
+    f.set_travelled_m(LoopFrames()[i + 1].odometry.v_trans *
+                      (LoopFrames()[i + 1].timestamp - LoopFrames()[i].timestamp));
   }
   absl::StatusOr<v1::LocalizeResponse> seq = client_->Localize("loop", image_of(at), previous, 0);
   ASSERT_THAT(seq, IsOk());
