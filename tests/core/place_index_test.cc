@@ -3,8 +3,10 @@
 // tests/eval/place_recognition_test.cc (Nordland across seasons).
 #include "core/place_index.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -113,7 +115,8 @@ struct Route {
   // Place i's view with every cell moved by up to `noise` levels.
   std::vector<uint8_t> Seen(int i, int noise, std::mt19937& rng) const {
     std::vector<uint8_t> v = views[static_cast<size_t>(i)];
-    for (uint8_t& c : v) c = static_cast<uint8_t>(std::clamp<int>(c + static_cast<int>(rng() % (2 * noise + 1)) - noise, 0, 255));
+    for (uint8_t& c : v)
+      c = static_cast<uint8_t>(std::clamp<int>(c + static_cast<int>(rng() % (2 * noise + 1)) - noise, 0, 255));
     return v;
   }
 };
@@ -166,28 +169,62 @@ TEST(PlaceSequenceTest, OdometrySaysWhereEarlierFramesWereThroughStopsAndSpeedCh
   EXPECT_EQ(match.status, PlaceStatus::kLocalised);
 }
 
+// A drive of `frames` random views, one metre apart, localised against `route`: how many
+// frames were called localised; `each` sees every frame's match.
+template <typename Each>
+int LocalisedOnViewsNeverSeen(const Route& route, uint32_t seed, int frames, Each each) {
+  RatSlamOptions options;
+  PlaceSequenceMatcher matcher(options.place_recognition());
+  const PlaceDescriber describer(32, 16, 8);
+  PlaceHistory history;
+  std::mt19937 rng(seed);
+  std::vector<uint8_t> d(Route::kCells);
+  PlaceMatch match;
+  int localised = 0;
+  for (int k = 0; k < frames; ++k) {
+    describer.Describe(RandomView(rng, Route::kCells), d);
+    matcher.Observe(route.index, d, 1.0, history);
+    matcher.Match(route.index, route.graph, history, &match);
+    each(match);
+    localised += match.status == PlaceStatus::kLocalised;
+  }
+  return localised;
+}
+
 // A drive through places the map never saw is rarely called localised: each frame's
 // nearest place is noise, and so is the sequence of them. Rarely, not never: the
 // uniqueness test compares the best with its rival, not with chance (docs/localisation.md
 // gives the rate on real frames).
 TEST(PlaceSequenceTest, ViewsTheMapNeverSawAreRarelyLocalised) {
-  const Route route(200);
-  RatSlamOptions options;
-  PlaceSequenceMatcher matcher(options.place_recognition());
-  const PlaceDescriber describer(32, 16, 8);
-  PlaceHistory history;
-  std::mt19937 rng(99);
-  std::vector<uint8_t> d(Route::kCells);
-  PlaceMatch match;
-  int localised = 0;
   constexpr int kFrames = 400;
-  for (int k = 0; k < kFrames; ++k) {
-    describer.Describe(RandomView(rng, Route::kCells), d);
-    matcher.Observe(route.index, d, 1.0, history);
-    matcher.Match(route.index, route.graph, history, &match);
-    localised += match.status == PlaceStatus::kLocalised;
+  EXPECT_LE(LocalisedOnViewsNeverSeen(Route(200), 99, kFrames, [](const PlaceMatch&) {}), kFrames * 3 / 100);
+}
+
+// On a map so short that every place is in the best one's neighbourhood there is no rival
+// to compare with: that is no evidence, and views it never saw are not localised.
+TEST(PlaceSequenceTest, AMapTooShortForARivalIsNoEvidence) {
+  EXPECT_EQ(LocalisedOnViewsNeverSeen(Route(15), 5, 100, [](const PlaceMatch& m) { EXPECT_EQ(m.rival, kNoId); }), 0);
+}
+
+// Ranked answers: best first, each outside the neighbourhood of every one before it along
+// its run, places without a score left out, no more than asked for.
+TEST(RankPlacesTest, DistinctAnswersBestFirst) {
+  const Route route(40);  // one run, places 0-39 in order
+  std::vector<float> scores(40, 5.0f);
+  scores[10] = 0.0f;
+  scores[11] = 0.5f;  // beside 10: the same answer again
+  scores[30] = 1.0f;
+  scores[20] = std::numeric_limits<float>::infinity();
+  scores[25] = 1.0f;  // ties with 30: the lower id first
+  EXPECT_EQ(RankPlaces(route.index, scores, 2, 3), (std::vector<uint32_t>{10, 25, 30}));
+  const std::vector<uint32_t> all = RankPlaces(route.index, scores, 2, 100);
+  // After 10, 25, 30: the places at 5.0 in id order, each more than 2 from all before.
+  EXPECT_EQ(all, (std::vector<uint32_t>{10, 25, 30, 0, 3, 6, 13, 16, 19, 22, 33, 36, 39}));
+  for (size_t a = 0; a < all.size(); ++a) {
+    for (size_t b = a + 1; b < all.size(); ++b)
+      EXPECT_GT(std::abs(static_cast<int>(all[a]) - static_cast<int>(all[b])), 2);
   }
-  EXPECT_LE(localised, kFrames * 3 / 100);
+  EXPECT_TRUE(RankPlaces(route.index, scores, 2, 0).empty());
 }
 
 TEST(PlaceSequenceTest, PlacesAddedAfterAFrameCountAsThatFramesMean) {
@@ -202,34 +239,6 @@ TEST(PlaceSequenceTest, PlacesAddedAfterAFrameCountAsThatFramesMean) {
   matcher.Match(route.index, route.graph, history, &match);
   EXPECT_LT(match.place, route.index.size());
   EXPECT_TRUE(std::isfinite(match.score));
-}
-
-}  // namespace
-}  // namespace ratslam
-
-namespace ratslam {
-namespace {
-
-// On a map so short that every place is in the best one's neighbourhood there is no rival
-// to compare with: that is no evidence, and views it never saw are not localised.
-TEST(PlaceSequenceTest, AMapTooShortForARivalIsNoEvidence) {
-  const Route route(15);
-  RatSlamOptions options;
-  PlaceSequenceMatcher matcher(options.place_recognition());
-  const PlaceDescriber describer(32, 16, 8);
-  PlaceHistory history;
-  std::mt19937 rng(5);
-  std::vector<uint8_t> d(Route::kCells);
-  PlaceMatch match;
-  int localised = 0;
-  for (int k = 0; k < 100; ++k) {
-    describer.Describe(RandomView(rng, Route::kCells), d);
-    matcher.Observe(route.index, d, 1.0, history);
-    matcher.Match(route.index, route.graph, history, &match);
-    EXPECT_EQ(match.rival, kNoId);
-    localised += match.status == PlaceStatus::kLocalised;
-  }
-  EXPECT_EQ(localised, 0);
 }
 
 }  // namespace
