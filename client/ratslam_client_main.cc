@@ -278,11 +278,14 @@ int Stream(MapClient& client, const StreamArgs& args) {
     std::printf("  landmarks       %zu matched, %zu frames with none; %zu moves to a known experience\n", matched, none,
                 loops);
     if (localised + tentative + lost > 0) {
-      std::printf("  places          localised on %zu frames, tentative on %zu, lost on %zu; moved to a place %zu times\n",
-                  localised, tentative, lost, relocalised);
+      std::printf(
+          "  places          localised on %zu frames, tentative on %zu, lost on %zu; moved to a place %zu times\n",
+          localised, tentative, lost, relocalised);
     } else {
-      std::printf("  places          none: the map has no place index (mapped before there were places); "
-                  "localised by its landmarks alone\n");
+      std::printf(
+          "  places          none: the map has no place index (mapped before places existed, or with "
+          "place_recognition.enabled false); "
+          "localised by its landmarks alone\n");
     }
   } else {
     std::printf("  landmarks       %zu created, %zu matched, %zu frames with none; %zu loop closures\n", created,
@@ -294,7 +297,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
     const eval::Alignment alignment = args.align == "sim3"   ? eval::Alignment::kSim3
                                       : args.align == "none" ? eval::Alignment::kNone
                                                              : eval::Alignment::kSe3;
-    const char* how = args.align == "sim3" ? "Sim(2) aligned: rotation, translation and scale"
+    const char* how = args.align == "sim3"   ? "Sim(2) aligned: rotation, translation and scale"
                       : args.align == "none" ? "not aligned"
                                              : "SE(2) aligned; --align sim3 for visual odometry's unknown scale";
     absl::StatusOr<eval::AteResult> ate = eval::ComputePlanarAte(gt, est, alignment);
@@ -507,8 +510,9 @@ int Main(int argc, char** argv) {
                    "the frames before the image, oldest first (PNG or JPEG): a sequence is recognised far more surely "
                    "than one image")
       ->check(CLI::ExistingFile);
-  localize_cmd->add_option("--travelled", travelled,
-                           "metres travelled from each previous frame to the next (one value: the same for every step)");
+  localize_cmd->add_option(
+      "--travelled", travelled,
+      "metres travelled from each previous frame to the next (one value: the same for every step)");
   localize_cmd->add_option("--candidates", candidates, "how many ranked places to print (0: the server's 5)")
       ->check(CLI::Range(0, 50));
   localize_cmd->add_option("--image", image_path, "a PNG or JPEG file")->required()->check(CLI::ExistingFile);
@@ -569,7 +573,8 @@ int Main(int argc, char** argv) {
     for (const std::string& path : {file, file + ".sha256"}) {
       std::error_code ec;
       if (!force && fs::exists(path, ec)) {
-        return Fail(absl::AlreadyExistsError(absl::StrCat(path, " exists; export writes no file over another (pass "
+        return Fail(absl::AlreadyExistsError(absl::StrCat(path,
+                                                          " exists; export writes no file over another (pass "
                                                           "--force to replace it)")),
                     2);
       }
@@ -585,8 +590,9 @@ int Main(int argc, char** argv) {
     absl::StatusOr<std::string> bytes = client.ExportMap(name, &sha256);
     if (!bytes.ok()) return Fail(bytes.status());
     if (absl::Status s = WriteFileAtomically(file, *bytes, force); !s.ok()) {
-      return Fail(absl::IsAlreadyExists(s) ? absl::AlreadyExistsError(absl::StrCat(s.message(), "; pass --force to "
-                                                                                               "replace it"))
+      return Fail(absl::IsAlreadyExists(s) ? absl::AlreadyExistsError(absl::StrCat(s.message(),
+                                                                                   "; pass --force to "
+                                                                                   "replace it"))
                                            : s,
                   2);
     }
@@ -668,9 +674,9 @@ int Main(int argc, char** argv) {
     image.set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
     image.set_data(*bytes);
     if (!previous_paths.empty() && travelled.size() != 1 && travelled.size() != previous_paths.size()) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat(
-          "--travelled: give one distance for every step, or ", previous_paths.size(), " (one per previous frame); got ",
-          travelled.size())));
+      return Fail(absl::InvalidArgumentError(absl::StrCat("--travelled: give one distance for every step, or ",
+                                                          previous_paths.size(), " (one per previous frame); got ",
+                                                          travelled.size())));
     }
     std::vector<v1::SequenceFrame> previous;
     for (size_t i = 0; i < previous_paths.size(); ++i) {
@@ -687,7 +693,8 @@ int Main(int argc, char** argv) {
       std::printf("places: %s, confidence %.2f, from %u frame%s\n",
                   v1::Localisation_Name(found->localisation()).c_str() + 13, found->confidence(),
                   found->sequence_frames(), found->sequence_frames() == 1 ? "" : "s");
-      std::printf("  %4s %8s %10s %9s %9s %7s %8s\n", "rank", "place", "experience", "x (m)", "y (m)", "theta", "score");
+      std::printf("  %4s %8s %10s %9s %9s %7s %8s\n", "rank", "place", "experience", "x (m)", "y (m)", "theta",
+                  "score");
       int rank = 0;
       for (const v1::PlaceCandidate& c : found->candidates()) {
         std::printf("  %4d %8llu %10llu %9.3f %9.3f %7.3f %8.3f\n", ++rank,
@@ -695,10 +702,13 @@ int Main(int argc, char** argv) {
                     c.pose().x(), c.pose().y(), c.pose().theta(), c.score());
       }
       if (found->sequence_frames() < 10 && found->localisation() != v1::LOCALISATION_LOCALISED) {
-        std::printf("  (one image, or a few, is rarely enough to be sure: give the frames before it with --previous)\n");
+        std::printf(
+            "  (one image, or a few, is rarely enough to be sure: give the frames before it with --previous)\n");
       }
     } else {
-      std::printf("places: none (the map has no place index; the landmarks answer alone)\n");
+      std::printf(
+          "places: none (the map has no place index; the landmarks answer "
+          "alone)\n");
     }
     std::printf("landmarks: ");
     std::printf("%s", v1::LocalizeResponse::Status_Name(found->status()).c_str() + 7);

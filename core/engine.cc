@@ -387,7 +387,8 @@ absl::Status Engine::RecognizePlace(const Map& map, std::span<const std::span<co
                                     std::span<const double> moved, PlaceMatch* match) {
   if (map.places().empty()) {
     return absl::FailedPreconditionError(
-        "the map has no place index (mapped with place_recognition.enabled false, or before places existed)");
+        "the map has no place index (it has no experiences yet, was mapped before places existed, or with "
+        "place_recognition.enabled false)");
   }
   if (map.places().descriptor_size() != descriptor_.size()) {
     return absl::FailedPreconditionError("the map's places do not have this engine's template size");

@@ -1,6 +1,9 @@
 #include "core/map.h"
 
+#include <algorithm>
 #include <cmath>
+#include <optional>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 
@@ -32,8 +35,9 @@ absl::Status CheckPlace(const Map& map, int64_t index, size_t descriptor_size, u
         absl::StrCat("place ", index, " refers to experience ", experience, ", which does not exist"));
   }
   if (run > places.run_count()) {
-    return absl::InvalidArgumentError(absl::StrCat("place ", index, " is in run ", run, " but the places before it have ",
-                                                   places.run_count(), " runs; runs are numbered as they begin"));
+    return absl::InvalidArgumentError(absl::StrCat("place ", index, " is in run ", run,
+                                                   " but the places before it have ", places.run_count(),
+                                                   " runs; runs are numbered as they begin"));
   }
   if (!std::isfinite(distance) || distance < 0) {
     return absl::InvalidArgumentError(absl::StrCat("place ", index, " is at distance ", distance,
@@ -54,6 +58,40 @@ Map::Map(const RatSlamOptions& options)
       templates_(options.local_view().template_x_size() * options.local_view().template_y_size()),
       places_(static_cast<size_t>(templates_.cell_count())) {
   if (UsesAdaptiveThresholds(options.local_view())) adaptive_.emplace(options.local_view());
+}
+
+uint32_t Map::RebuildPlaces() {
+  if (!places_.empty() || !options_.place_recognition().enabled()) return 0;
+  // With a gap between the thresholds, frames in it made no experience: on Nordland such
+  // maps keep one experience per 2.5-6 frames, too few for a sequence to tell places
+  // apart, and their rebuilt places were confidently wrong (docs/localisation.md).
+  const Thresholds thresholds = this->thresholds();
+  if (thresholds.create > thresholds.recognize) return 0;
+  const LocalViewOptions& lv = options_.local_view();
+  const PlaceDescriber describer(lv.template_x_size(), lv.template_y_size(), options_.place_recognition().patch_size());
+  std::vector<uint8_t> descriptor(describer.size());
+  const auto links = graph_.links();
+  places_.Reserve(graph_.size());
+  std::optional<uint32_t> run;
+  double distance = 0;
+  for (uint32_t id = 0; id < graph_.size(); ++id) {
+    const Experience& e = graph_.experience(id);
+    // The link that created this experience from the one before: the run goes on.
+    const auto from_previous = std::find_if(e.links_to.begin(), e.links_to.end(),
+                                            [&](uint32_t l) { return id > 0 && links[l].from == id - 1; });
+    if (run && from_previous != e.links_to.end()) {
+      distance += std::abs(links[*from_previous].d);
+      // Distances along a run rise strictly: an experience laid where the last place is
+      // adds nothing the sequence could tell apart.
+      if (!(distance > places_.place(places_.run(*run).back()).distance)) continue;
+    } else {
+      run = places_.run_count();
+      distance = 0;
+    }
+    describer.Describe(templates_.cells(e.template_id), descriptor);
+    places_.Add(descriptor, Place{id, *run, distance});
+  }
+  return places_.size();
 }
 
 void Map::SolveKeptPoses() {

@@ -75,6 +75,15 @@ class Map {
   const PlaceIndex& places() const { return places_; }
   // `descriptor` from PlaceDescriber; `place` as PlaceIndex::Add requires.
   uint32_t AddPlace(std::span<const uint8_t> descriptor, const Place& place) { return places_.Add(descriptor, place); }
+  // For a map mapped before places existed: lays what its graph can still say, one place
+  // per experience, described from the landmark it was created with, in runs that follow
+  // experiences created one after another (each joined to the one before by a link, its
+  // length the distance). Coarser than the places a mapping session lays (one per
+  // experience, not per frame; a landmark's view, not the frame's), but it lets sequences
+  // localise on the map. Does nothing, and returns 0, when the map has places, when
+  // place_recognition is off, or when its thresholds leave a gap (two thresholds, adaptive
+  // ones), whose maps have too few experiences for it; else returns how many it laid.
+  uint32_t RebuildPlaces();
 
   // Bytes held in memory by templates, by the graph and by the place index.
   size_t template_bytes() const;

@@ -26,9 +26,10 @@ Frame CachedFrame(const CachedFrames& frames, size_t i) {
 absl::Status NeedTruth(const CachedFrames& frames, const char* which) {
   for (size_t i = 0; i < frames.truth.size(); ++i) {
     if (!frames.truth[i]) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "place recognition is scored by ground truth, and frame ", i, " of the ", which,
-          " has none; give a dataset with ground truth (KITTI poses, TUM groundtruth.txt, a simulated route, Nordland)"));
+      return absl::InvalidArgumentError(absl::StrCat("place recognition is scored by ground truth, and frame ", i,
+                                                     " of the ", which,
+                                                     " has none; give a dataset with ground truth (KITTI poses, TUM "
+                                                     "groundtruth.txt, a simulated route, Nordland)"));
     }
   }
   return absl::OkStatus();
@@ -62,8 +63,9 @@ void SummariseCurve(std::vector<std::pair<double, bool>> answers, size_t queries
 }
 
 absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOptions& options, Dataset& route,
-                                                               Dataset& queries, const std::vector<int>& lengths,
-                                                               double tolerance, bool progress) {
+                                                               Dataset& queries, const PlaceMeasureOptions& measure) {
+  const bool progress = measure.progress;
+  const double tolerance = measure.tolerance;
   if (!options.place_recognition().enabled()) {
     return absl::InvalidArgumentError("place_recognition.enabled is false in the config: the map would have no places");
   }
@@ -78,15 +80,31 @@ absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOpti
 
   std::unique_ptr<Map> map = (*engine)->NewMap();
   Agent mapper = (*engine)->NewAgent();
-  std::vector<size_t> place_frame;  // the route frame that laid each place
+  std::vector<size_t> place_frame;       // the route frame that laid each place
+  std::vector<size_t> experience_frame;  // ... that created each experience
   FrameResult result;
   for (size_t i = 0; i < route_frames->stamps.size(); ++i) {
     if (absl::Status s = (*engine)->Step(*map, mapper, CachedFrame(*route_frames, i), &result); !s.ok()) {
       return absl::Status(s.code(), absl::StrCat("route frame ", i, ": ", s.message()));
     }
     if (result.new_place) place_frame.push_back(i);
+    if (result.new_experience) experience_frame.push_back(i);
   }
   map->SolveKeptPoses();
+  if (measure.rebuilt_places) {
+    v1::MapSnapshot snapshot = map->ToSnapshot();
+    snapshot.clear_places();
+    RATSLAM_ASSIGN_OR_RETURN(map, Map::FromSnapshot(snapshot));
+    if (map->RebuildPlaces() == 0) {
+      return absl::InvalidArgumentError(
+          "--rebuilt-places: no place could be rebuilt (the config leaves a gap between its thresholds, whose maps "
+          "have too few experiences to rebuild places from, or the route made no experience)");
+    }
+    place_frame.clear();
+    for (uint32_t id = 0; id < map->places().size(); ++id) {
+      place_frame.push_back(experience_frame[map->places().place(id).experience]);
+    }
+  }
 
   PlaceRecognitionReport report;
   report.landmarks = map->templates().size();
@@ -94,7 +112,7 @@ absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOpti
   report.places = map->places().size();
   report.place_bytes = map->place_bytes();
   report.tolerance = tolerance;
-  for (int length : lengths) {
+  for (int length : measure.lengths) {
     RatSlamOptions localising = options;
     localising.mutable_place_recognition()->set_sequence_length(length);
     absl::StatusOr<std::unique_ptr<Engine>> localiser = Engine::Create(localising);
@@ -115,8 +133,9 @@ absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOpti
       const bool right = std::hypot(truth.x - laid.x, truth.y - laid.y) <= tolerance;
       answers.emplace_back(result.place->confidence, right);
       const PlaceMatch& m = *result.place;
-      curve.answers.push_back(PlaceAnswer{i, m.place, m.confidence, m.score, m.rival_score, m.typical_score, m.ideal_score, m.score_deviation,
-                                          m.status == PlaceStatus::kLocalised, right});
+      curve.answers.push_back(PlaceAnswer{i, m.place, m.confidence, m.score, m.rival_score, m.typical_score,
+                                          m.ideal_score, m.score_deviation, m.status == PlaceStatus::kLocalised,
+                                          right});
       if (result.place->status == PlaceStatus::kLocalised) {
         ++curve.localised;
         curve.localised_right += right;
@@ -148,21 +167,20 @@ std::string PlaceRecognitionJson(const PlaceRecognitionReport& r) {
                       {"localised_right", c.localised_right},
                       {"curve", points}});
   }
-  return nlohmann::json{{"landmarks", r.landmarks},
-                        {"experiences", r.experiences},
-                        {"places", r.places},
-                        {"place_bytes", r.place_bytes},
-                        {"tolerance", r.tolerance},
-                        {"curves", curves}}
+  return nlohmann::json{{"landmarks", r.landmarks},     {"experiences", r.experiences}, {"places", r.places},
+                        {"place_bytes", r.place_bytes}, {"tolerance", r.tolerance},     {"curves", curves}}
       .dump();
 }
 
 absl::Status WritePlaceAnswersCsv(const PlaceRecognitionReport& report, const std::string& path) {
-  std::string csv = "sequence_length,frame,place,confidence,score,rival_score,typical_score,ideal_score,score_deviation,localised,right\n";
+  std::string csv =
+      "sequence_length,frame,place,confidence,score,rival_score,typical_score,ideal_score,score_deviation,localised,"
+      "right\n";
   for (const PlaceCurve& c : report.curves) {
     for (const PlaceAnswer& a : c.answers) {
       absl::StrAppend(&csv, c.sequence_length, ",", a.frame, ",", a.place, ",", a.confidence, ",", a.score, ",",
-                      a.rival_score, ",", a.typical_score, ",", a.ideal_score, ",", a.score_deviation, ",", a.localised ? 1 : 0, ",", a.right ? 1 : 0, "\n");
+                      a.rival_score, ",", a.typical_score, ",", a.ideal_score, ",", a.score_deviation, ",",
+                      a.localised ? 1 : 0, ",", a.right ? 1 : 0, "\n");
     }
   }
   return WriteStringToFile(path, csv);

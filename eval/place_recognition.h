@@ -32,8 +32,8 @@ struct PlaceCurve {
   size_t queries = 0;
   size_t right = 0;  // best place right, whatever its confidence (recall@1 = right / queries)
   double recall_at_1 = 0;
-  double recall_at_99 = 0;   // the most recall any confidence threshold gives at >= 99% precision
-  double recall_at_100 = 0;  // ... at 100%
+  double recall_at_99 = 0;       // the most recall any confidence threshold gives at >= 99% precision
+  double recall_at_100 = 0;      // ... at 100%
   double average_precision = 0;  // the area under the precision-recall curve
   // The session's own verdicts: frames it reported localised, and the right ones.
   size_t localised = 0, localised_right = 0;
@@ -49,14 +49,25 @@ struct PlaceRecognitionReport {
   std::vector<PlaceCurve> curves;
 };
 
-// Maps `route` with `options`, then localises `queries` once per sequence length in
-// `lengths` (place_recognition.sequence_length overridden). A query frame's answer is
-// right when the mapping frame that laid the place it names was within `tolerance` of it
-// by ground truth (metres; frames for Nordland, whose truth is the frame number). Both
-// datasets need ground truth.
+struct PlaceMeasureOptions {
+  std::vector<int> lengths = {1, 5, 10, 20};  // sequence lengths to measure
+  // Metres (frames for Nordland, whose truth is the frame number) within which the place
+  // named is right.
+  double tolerance = 3;
+  // Localise on the places Map::RebuildPlaces lays from the mapped graph, as a map mapped
+  // before places existed gets when a server loads it, instead of the places the mapping
+  // run laid.
+  bool rebuilt_places = false;
+  bool progress = false;  // on stderr
+};
+
+// Maps `route` with `options`, then localises `queries` once per sequence length
+// (place_recognition.sequence_length overridden). A query frame's answer is right when the
+// mapping frame that laid the place it names (a rebuilt place: that created its
+// experience) was within the tolerance of it by ground truth. Both datasets need ground
+// truth.
 absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOptions& options, Dataset& route,
-                                                               Dataset& queries, const std::vector<int>& lengths,
-                                                               double tolerance, bool progress);
+                                                               Dataset& queries, const PlaceMeasureOptions& measure);
 
 std::string PlaceRecognitionJson(const PlaceRecognitionReport& report);
 // Every scored frame of every curve: sequence_length,frame,place,confidence,score,

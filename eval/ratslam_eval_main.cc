@@ -548,6 +548,7 @@ struct PlacesArgs {
   std::string out, answers;
   bool json = false;
   bool quiet = false;
+  bool rebuilt_places = false;
 };
 
 absl::StatusOr<std::vector<int>> ParseLengths(const std::string& text) {
@@ -578,7 +579,11 @@ int PlacesCommand(const PlacesArgs& args) {
   absl::StatusOr<std::unique_ptr<eval::Dataset>> queries = OpenDatasetFromArgs(query_args);
   if (!queries.ok()) return Fail(queries.status());
   absl::StatusOr<eval::PlaceRecognitionReport> report =
-      eval::MeasurePlaceRecognition(*options, **route, **queries, *lengths, args.tolerance, !args.quiet);
+      eval::MeasurePlaceRecognition(*options, **route, **queries,
+                                    {.lengths = *lengths,
+                                     .tolerance = args.tolerance,
+                                     .rebuilt_places = args.rebuilt_places,
+                                     .progress = !args.quiet});
   if (!report.ok()) return Fail(report.status(), 1);
   const std::string json = eval::PlaceRecognitionJson(*report);
   if (!args.out.empty()) {
@@ -593,7 +598,8 @@ int PlacesCommand(const PlacesArgs& args) {
   }
   std::printf("ratslam-eval places: map %s; queries %s\n", (*route)->description().c_str(),
               (*queries)->description().c_str());
-  std::printf("  map: %zu places (%.0f bytes each in memory), %zu experiences, %zu landmarks\n", report->places,
+  std::printf("  map: %zu places%s (%.0f bytes each in memory), %zu experiences, %zu landmarks\n", report->places,
+              args.rebuilt_places ? " rebuilt from its experiences" : "",
               report->places == 0 ? 0.0 : static_cast<double>(report->place_bytes) / report->places,
               report->experiences, report->landmarks);
   std::printf("  %-9s %8s %10s %14s %15s %8s %20s\n", "sequence", "queries", "recall@1", "R @99% prec.",
@@ -917,6 +923,9 @@ int main(int argc, char** argv) {
   places_cmd->add_option("--answers", places.answers, "write every scored frame's answer to this CSV file");
   places_cmd->add_flag("--json", places.json, "print one JSON object instead of the table");
   places_cmd->add_flag("--quiet", places.quiet, "no progress output");
+  places_cmd->add_flag("--rebuilt-places", places.rebuilt_places,
+                       "localise on the places rebuilt from the map's experiences, as a map mapped before places "
+                       "existed gets them");
 
   ratslam::SweepArgs sweep;
   CLI::App* sweep_cmd =

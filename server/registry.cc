@@ -77,8 +77,8 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
   // What the store holds failed a check on its way in: the server's data is damaged, not
   // the request (the name was checked before).
   if (map.status().code() == absl::StatusCode::kInvalidArgument) {
-    return absl::DataLossError(absl::StrCat("map '", name, "' as stored cannot be loaded (run ratslam-map check): ",
-                                            map.status().message()));
+    return absl::DataLossError(
+        absl::StrCat("map '", name, "' as stored cannot be loaded (run ratslam-map check): ", map.status().message()));
   }
   if (!map.ok()) return map.status();
   if (absl::Status s = CheckOptionsWithinLimits((*map)->options(), limits_); !s.ok()) {
@@ -100,7 +100,7 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     threads_ -= threads;
   };
   const size_t landmarks = (*map)->templates().size(), experiences = (*map)->graph().size(),
-               links = (*map)->graph().links().size();
+               links = (*map)->graph().links().size(), places = (*map)->places().size();
   absl::StatusOr<std::unique_ptr<storage::LiveMap>> live = storage::LiveMap::Open(
       store_, name, std::move(*map),
       {.checkpoint_every_frames = options_.checkpoint_every_frames, .save_states_every = options_.save_states_every});
@@ -112,7 +112,8 @@ absl::StatusOr<std::shared_ptr<MapWorker>> MapRegistry::Acquire(const std::strin
     spdlog::warn("map '{}' not loaded: {}", ForLog(name), ForLog(worker.status()));
     return worker.status();
   }
-  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links", ForLog(name), landmarks, experiences, links);
+  spdlog::info("map '{}' loaded: {} landmarks, {} experiences, {} links, {} places", ForLog(name), landmarks,
+               experiences, links, places);
   MutexLock lock(&mu_);
   maps_[name] = Entry{*worker, threads, 1, {}};
   return *worker;

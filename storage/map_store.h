@@ -229,6 +229,13 @@ absl::StatusOr<uint32_t> StoredId(int64_t value, absl::string_view column);
 // "812 B", "40.2 KiB", "85.7 MiB": sizes for people.
 std::string FormatBytes(uint64_t bytes);
 
+// For a map mapped before places existed: lays the places its graph can rebuild
+// (Map::RebuildPlaces) and stores them, with no writer open on the map anywhere (a server
+// that has it loaded keeps writing places under the same ids). Returns how many.
+// FailedPrecondition when the map has places, has place_recognition off, or leaves a gap
+// between its thresholds (too few experiences to rebuild from; docs/localisation.md).
+absl::StatusOr<uint32_t> RebuildPlaceIndex(MapStore& store, absl::string_view name);
+
 // InvalidArgument unless `name` is a valid map name (see CreateMap).
 absl::Status ValidateMapName(absl::string_view name);
 

@@ -8,6 +8,7 @@
 //   ratslam-map --db FILE import IN.db [--map NAME] [--as NAME] [--replace]
 //   ratslam-map --db FILE delete MAP
 //   ratslam-map --db FILE vacuum
+//   ratslam-map --db FILE rebuild-places MAP
 //
 // list, info, check and export open the database read-only and never change it. Exit
 // status: 0 done, 1 check found problems, 2 an error (printed on stderr).
@@ -79,8 +80,10 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
     std::printf("  places        %llu (%s)\n", static_cast<unsigned long long>(stats->places),
                 FormatBytes(stats->place_bytes).c_str());
   } else if (stats->experiences > 0) {
-    std::printf("  places        none: mapped before there were places, or with place_recognition.enabled false; "
-                "localised by its landmarks alone (docs/localisation.md)\n");
+    std::printf("  places        none: %s (docs/localisation.md)\n",
+                info->options.place_recognition().enabled()
+                    ? "mapped before there were places (ratslam-map rebuild-places may give it some)"
+                    : "place_recognition.enabled false; localised by its landmarks alone");
   }
   std::printf("  sessions      %llu, %llu open (%s)\n", static_cast<unsigned long long>(stats->sessions),
               static_cast<unsigned long long>(stats->open_sessions), FormatBytes(stats->session_bytes).c_str());
@@ -160,9 +163,12 @@ int Main(int argc, char** argv) {
   CLI::App* del = app.add_subcommand("delete", "delete a map and everything of it");
   del->add_option("map", map, "map name")->required();
   CLI::App* vacuum = app.add_subcommand("vacuum", "rebuild the file without free space");
+  CLI::App* rebuild = app.add_subcommand(
+      "rebuild-places", "give a map mapped before places existed the place index its graph can rebuild");
+  rebuild->add_option("map", map, "map name")->required();
   CLI11_PARSE(app, argc, argv);
 
-  const bool read_only = !(imp->parsed() || del->parsed() || vacuum->parsed());
+  const bool read_only = !(imp->parsed() || del->parsed() || vacuum->parsed() || rebuild->parsed());
   // Only an import may start a new database: elsewhere a mistyped path must not turn into
   // a new, empty one.
   absl::StatusOr<std::unique_ptr<MapStore>> store = OpenStore(db, read_only, imp->parsed());
@@ -186,6 +192,15 @@ int Main(int argc, char** argv) {
   if (del->parsed()) {
     if (absl::Status status = s.DeleteMap(map); !status.ok()) return Fail(status);
     std::printf("deleted map '%s'\n", map.c_str());
+    return 0;
+  }
+  if (rebuild->parsed()) {
+    absl::StatusOr<uint32_t> rebuilt = RebuildPlaceIndex(s, map);
+    if (!rebuilt.ok()) return Fail(rebuilt.status());
+    std::printf(
+        "rebuilt %u places for map '%s', one per experience it could describe. They localise less surely "
+        "than the places mapping lays (docs/localisation.md); map the route again for those\n",
+        *rebuilt, map.c_str());
     return 0;
   }
   if (absl::Status status = s.Vacuum(); !status.ok()) return Fail(status);

@@ -12,8 +12,8 @@
 #include "absl/strings/str_cat.h"
 #include "common/field_error.h"
 #include "common/status_macros.h"
-#include "server/frames.h"
 #include "ratslam/v1/slam.grpc.pb.h"
+#include "server/frames.h"
 #include "server/reactor.h"
 
 namespace ratslam::server {
@@ -46,8 +46,9 @@ absl::Status RecognizePlaceOnWorker(MapWorker& worker, uint32_t max_image_pixels
   if (map.places().empty()) {
     if (request.previous_size() == 0) return absl::OkStatus();  // the landmarks' answer alone
     return absl::FailedPreconditionError(
-        "the map has no place index (mapped before there were places, or with place_recognition.enabled false): "
-        "send the image alone for its landmarks' answer, or map the route again to localise from sequences");
+        "the map has no place index (it has no experiences yet, was mapped before places existed, or with "
+        "place_recognition.enabled false): send the image alone for its landmarks' answer, or map the route again "
+        "to localise from sequences (ratslam-map rebuild-places gives an old one-threshold map some)");
   }
   Engine& engine = worker.live().engine();
   const int length = std::min(request.previous_size() + 1, map.options().place_recognition().sequence_length());
@@ -124,8 +125,8 @@ absl::Status LocalizeOnWorker(MapWorker& worker, uint32_t max_image_pixels, cons
 
 absl::Status CheckSequence(const v1::LocalizeRequest& request, uint32_t max_image_pixels) {
   if (request.max_candidates() > kMaxCandidates) {
-    return FieldError("max_candidates",
-                      absl::StrCat("max_candidates must be at most ", kMaxCandidates, ", got ", request.max_candidates()));
+    return FieldError("max_candidates", absl::StrCat("max_candidates must be at most ", kMaxCandidates, ", got ",
+                                                     request.max_candidates()));
   }
   if (request.previous_size() > kMaxPrevious) {
     return FieldError("previous", absl::StrCat("at most ", kMaxPrevious, " previous frames (a sequence is at most ",
@@ -138,8 +139,9 @@ absl::Status CheckSequence(const v1::LocalizeRequest& request, uint32_t max_imag
     const v1::SequenceFrame& frame = request.previous(i);
     const std::string field = absl::StrCat("previous[", i, "]");
     if (!(std::isfinite(frame.travelled_m()) && frame.travelled_m() >= 0 && frame.travelled_m() <= 1e6)) {
-      return FieldError(field + ".travelled_m", absl::StrCat(field, ".travelled_m must be finite and in [0, 1e6] m, got ",
-                                                             frame.travelled_m()));
+      return FieldError(
+          field + ".travelled_m",
+          absl::StrCat(field, ".travelled_m must be finite and in [0, 1e6] m, got ", frame.travelled_m()));
     }
     if (absl::Status s = CheckImage(frame.image(), max_image_pixels); !s.ok()) {
       return WithMessagePrefix(s, field + ".image: ");

@@ -451,6 +451,75 @@ TEST(EnginePlacesTest, PlacesSurviveASnapshotAndBadOnesAreRejected) {
   expect_bad(s, "not after the run's previous place");
 }
 
+// A map mapped before places existed gets one place per experience, described from its
+// landmark, along the runs its graph's links make; a second drive localises on them.
+TEST(EnginePlacesTest, AMapMappedBeforePlacesLocalisesOnTheOnesItsGraphRebuilds) {
+  const SyntheticLoop loop(/*places=*/40, /*frames_per_place=*/2, /*laps=*/2);
+  EngineRun run = StartEngineRun(SyntheticLoop::Options());
+  StepFrames(run, loop, 0, loop.lap_frames());
+  v1::MapSnapshot old = run.map->ToSnapshot();
+  old.clear_places();
+  absl::StatusOr<std::unique_ptr<Map>> loaded = Map::FromSnapshot(old);
+  ASSERT_THAT(loaded, IsOk());
+  Map& map = **loaded;
+  ASSERT_TRUE(map.places().empty());
+  const uint32_t experiences = map.graph().size();
+  ASSERT_GE(experiences, 30u);  // about one per place of the loop
+
+  EXPECT_EQ(map.RebuildPlaces(), experiences);
+  EXPECT_EQ(map.places().run_count(), 1u);  // one drive, each experience made from the last
+  for (uint32_t id = 0; id < map.places().size(); ++id) {
+    const Place& p = map.places().place(id);
+    EXPECT_EQ(p.experience, id);
+    const std::vector<uint8_t> expected = [&] {
+      const PlaceDescriber describer(map.options().local_view().template_x_size(),
+                                     map.options().local_view().template_y_size(),
+                                     map.options().place_recognition().patch_size());
+      std::vector<uint8_t> d(describer.size());
+      describer.Describe(map.templates().cells(map.graph().experience(id).template_id), d);
+      return d;
+    }();
+    const auto descriptor = map.places().descriptor(id);
+    EXPECT_TRUE(std::equal(descriptor.begin(), descriptor.end(), expected.begin())) << id;
+    if (id > 0) {
+      EXPECT_GT(p.distance, map.places().place(id - 1).distance) << id;
+    }
+  }
+  // 1 m/s along a loop of 16 m: the last experience lies about a lap from the first.
+  EXPECT_NEAR(map.places().place(map.places().size() - 1).distance, 0.2 * (loop.lap_frames() - 2), 1.0);
+  EXPECT_EQ(map.RebuildPlaces(), 0u);  // it has places now
+
+  Agent agent = run.engine->NewAgent();
+  const size_t start = loop.lap_frames() + 21;
+  const int length = run.engine->options().place_recognition().sequence_length();
+  FrameResult r;
+  for (size_t i = start; i < start + static_cast<size_t>(length) + 5; ++i) {
+    ASSERT_THAT(run.engine->Localize(map, agent, loop.Get(i), &r), IsOk()) << i;
+    ASSERT_TRUE(r.place) << i;
+  }
+  EXPECT_EQ(r.place->status, PlaceStatus::kLocalised) << r.place->confidence;
+  const size_t truth = (start + length + 4) % loop.lap_frames();
+  const uint32_t right = *run.results[truth].experience_id;
+  EXPECT_LE(std::abs(static_cast<int>(map.places().place(r.place->place).experience) - static_cast<int>(right)), 1)
+      << "placed at experience " << map.places().place(r.place->place).experience << ", the drive was at " << right;
+
+  RatSlamOptions off = SyntheticLoop::Options();
+  off.mutable_place_recognition()->set_enabled(false);
+  *old.mutable_options() = off;
+  absl::StatusOr<std::unique_ptr<Map>> without = Map::FromSnapshot(old);
+  ASSERT_THAT(without, IsOk());
+  EXPECT_EQ((*without)->RebuildPlaces(), 0u);  // places were turned off on purpose
+
+  // Two thresholds: the frames in their gap made no experience, too few to rebuild from.
+  RatSlamOptions gap = SyntheticLoop::Options();
+  gap.mutable_local_view()->set_vt_recognize_threshold(0.03);
+  gap.mutable_local_view()->set_vt_create_threshold(0.06);
+  *old.mutable_options() = gap;
+  absl::StatusOr<std::unique_ptr<Map>> sparse = Map::FromSnapshot(old);
+  ASSERT_THAT(sparse, IsOk());
+  EXPECT_EQ((*sparse)->RebuildPlaces(), 0u);
+}
+
 TEST(EnginePlacesTest, RecognizePlaceRefusesWhatItCannotUse) {
   const SyntheticLoop loop(10, 2, 1);
   EngineRun run = StartEngineRun(SyntheticLoop::Options());

@@ -39,9 +39,8 @@ std::unique_ptr<Dataset> Nordland(const char* season, size_t first, size_t count
   options.first = first;
   options.step = 2;
   options.count = count;
-  absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(ratslam::testing::SharedDataPath(
-                                                               absl::StrCat("nordland/", season)),
-                                                           options);
+  absl::StatusOr<std::unique_ptr<Dataset>> d =
+      OpenDataset(ratslam::testing::SharedDataPath(absl::StrCat("nordland/", season)), options);
   EXPECT_THAT(d, IsOk());
   return d.ok() ? std::move(*d) : nullptr;
 }
@@ -54,7 +53,7 @@ TEST(PlaceRecognitionRealDataTest, ASummerMapPlacesTheWinterDriveFromTenFrames) 
   std::unique_ptr<Dataset> summer = Nordland("summer", 0, 400), winter = Nordland("winter", 0, 400);
   ASSERT_TRUE(summer && winter);
   absl::StatusOr<PlaceRecognitionReport> report =
-      MeasurePlaceRecognition(*options, *summer, *winter, {1, 10}, /*tolerance=*/3, /*progress=*/false);
+      MeasurePlaceRecognition(*options, *summer, *winter, {.lengths = {1, 10}, .tolerance = 3});
   ASSERT_THAT(report, IsOk());
   EXPECT_EQ(report->places, 400u);  // one per frame, whatever the landmarks did
   EXPECT_LT(report->landmarks, 100u);
@@ -68,6 +67,33 @@ TEST(PlaceRecognitionRealDataTest, ASummerMapPlacesTheWinterDriveFromTenFrames) 
   EXPECT_GE(ten.localised_right, ten.localised * 99 / 100);
 }
 
+// --rebuilt-places: the map localised on what Map::RebuildPlaces lays, one place per
+// experience; refused for a map whose thresholds leave a gap.
+TEST(PlaceRecognitionRealDataTest, RebuiltPlacesAreOnePerExperienceAndRefusedWithAGap) {
+  if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
+  absl::StatusOr<RatSlamOptions> one =
+      LoadOptionsFile(ratslam::testing::SourcePath("config/nordland_one_threshold.pbtxt"));
+  ASSERT_THAT(one, IsOk());
+  std::unique_ptr<Dataset> summer = Nordland("summer", 0, 200), winter = Nordland("winter", 0, 200);
+  ASSERT_TRUE(summer && winter);
+  absl::StatusOr<PlaceRecognitionReport> report =
+      MeasurePlaceRecognition(*one, *summer, *winter, {.lengths = {10}, .tolerance = 3, .rebuilt_places = true});
+  ASSERT_THAT(report, IsOk());
+  EXPECT_EQ(report->places, report->experiences);
+  EXPECT_LT(report->places, 200u);
+  ASSERT_EQ(report->curves.size(), 1u);
+  EXPECT_GT(report->curves[0].right, 0u);
+
+  absl::StatusOr<RatSlamOptions> two =
+      LoadOptionsFile(ratslam::testing::SourcePath("config/nordland_two_threshold.pbtxt"));
+  ASSERT_THAT(two, IsOk());
+  summer = Nordland("summer", 0, 200);
+  winter = Nordland("winter", 0, 200);
+  report = MeasurePlaceRecognition(*two, *summer, *winter, {.lengths = {10}, .tolerance = 3, .rebuilt_places = true});
+  EXPECT_THAT(report, StatusIs(absl::StatusCode::kInvalidArgument));
+  EXPECT_THAT(report.status().message(), HasSubstr("gap between its thresholds"));
+}
+
 TEST(PlaceRecognitionRealDataTest, NeedsGroundTruthAndPlaces) {
   if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
   RatSlamOptions options;
@@ -76,7 +102,8 @@ TEST(PlaceRecognitionRealDataTest, NeedsGroundTruthAndPlaces) {
   options.mutable_place_recognition()->set_enabled(false);
   std::unique_ptr<Dataset> summer = Nordland("summer", 0, 20), winter = Nordland("winter", 0, 20);
   ASSERT_TRUE(summer && winter);
-  absl::StatusOr<PlaceRecognitionReport> report = MeasurePlaceRecognition(options, *summer, *winter, {10}, 3, false);
+  absl::StatusOr<PlaceRecognitionReport> report =
+      MeasurePlaceRecognition(options, *summer, *winter, {.lengths = {10}, .tolerance = 3});
   EXPECT_THAT(report, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(report.status().message(), HasSubstr("place_recognition.enabled"));
 }

@@ -1007,9 +1007,9 @@ TEST_F(ServerTest, AFullDatabaseEndsTheWritingStreamAndRecoversWhenSpaceReturns)
 // A small tmpfs mounted for the test, unmounted at the end (root with CAP_SYS_ADMIN only).
 class ScopedTmpfs {
  public:
-  explicit ScopedTmpfs(const std::string& dir) : dir_(dir) {
+  ScopedTmpfs(const std::string& dir, const std::string& size) : dir_(dir) {
     fs::create_directories(dir);
-    mounted_ = std::system(("mount -t tmpfs -o size=1m tmpfs " + dir + " 2>/dev/null").c_str()) == 0;
+    mounted_ = std::system(("mount -t tmpfs -o size=" + size + " tmpfs " + dir + " 2>/dev/null").c_str()) == 0;
   }
   ~ScopedTmpfs() {
     if (mounted_) std::system(("umount -l " + dir_).c_str());
@@ -1024,11 +1024,13 @@ class ScopedTmpfs {
   bool mounted_ = false;
 };
 
-// The disk itself: a 1 MiB file system that fills under the running server and then grows.
+// The disk itself: a 2 MiB file system that fills under the running server and then grows.
 // The writing stream ends RESOURCE_EXHAUSTED; localisation goes on; mapping resumes when
 // there is room.
 TEST_F(ServerTest, ARealDiskThatFillsIsSurvived) {
-  ScopedTmpfs disk(Path("disk"));
+  // Room for the loop's first 100 frames with their write-ahead log whatever the commits'
+  // grouping (1 MiB was not, once places came), not for the noise map's 4000.
+  ScopedTmpfs disk(Path("disk"), "2m");
   if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs here (needs root with CAP_SYS_ADMIN)";
   config_.set_db(Path("disk/maps.db"));
   StartServer();

@@ -42,6 +42,19 @@ expect 0 "new map 'halves'" "$eval_tool" run --config "$config" --db "$halves" -
 expect 0 "resuming session 1 (after 300 frames)" \
   "$eval_tool" run --config "$config" --db "$halves" --map halves --first 300 --resume --every 0 --quiet
 expect 0 " 449  saved, resumed 1" "$map_tool" --db "$halves" info halves
+# A map mapped before places existed (its places deleted here): rebuild-places gives a
+# one-threshold map places from its experiences, and refuses a two-threshold one.
+sed -e '/vt_create_threshold/d' -e 's/vt_recognize_threshold:/vt_match_threshold:/' "$config" > "$dir/one.pbtxt"
+old=$dir/old.db
+expect 0 "new map 'one'" "$eval_tool" run --config "$dir/one.pbtxt" --db "$old" --map one --every 0 --quiet
+expect 0 "new map 'two'" "$eval_tool" run --config "$config" --db "$old" --map two --every 0 --quiet
+sqlite3 "$old" "DELETE FROM places;"
+expect 0 "places        none: mapped before there were places" "$map_tool" --db "$old" info one
+expect 0 "rebuilt [1-9][0-9]* places for map 'one'" "$map_tool" --db "$old" rebuild-places one
+expect 0 "places        [1-9][0-9]* (" "$map_tool" --db "$old" info one
+expect 2 "has a place index already" "$map_tool" --db "$old" rebuild-places one
+expect 2 "leaves a gap between its thresholds" "$map_tool" --db "$old" rebuild-places two
+expect 0 ": ok (2 maps" "$map_tool" --db "$old" check
 # Damage found by check: exit status 1 and the problem named.
 sqlite3 "$db" "PRAGMA foreign_keys = OFF; DELETE FROM templates WHERE id = 3;"
 expect 1 "templates ids are not dense" "$map_tool" --db "$db" check

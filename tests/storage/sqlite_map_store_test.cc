@@ -678,8 +678,13 @@ PRAGMA user_version = 1;
 TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   static_assert(kApplicationId == 1381190733);
   const std::string path = Path("v1.db");
+  // One threshold: the maps whose places can be rebuilt (Map::RebuildPlaces).
+  RatSlamOptions options = LoopOptions();
+  options.mutable_local_view()->clear_vt_create_threshold();
+  options.mutable_local_view()->clear_vt_recognize_threshold();
+  options.mutable_local_view()->set_vt_match_threshold(0.03);
   std::string options_hex;
-  for (unsigned char c : LoopOptions().SerializeAsString()) options_hex += absl::StrFormat("%02x", c);
+  for (unsigned char c : options.SerializeAsString()) options_hex += absl::StrFormat("%02x", c);
   const std::string cells(600, 'A');
   std::string cells_hex;
   for (unsigned char c : cells) cells_hex += absl::StrFormat("%02x", c);
@@ -716,6 +721,25 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   ASSERT_THAT(session, IsOk());
   EXPECT_FALSE(session->resume_state.has_value());
   absl::StatusOr<CheckReport> report = store->Check();
+  ASSERT_TRUE(report.ok());
+  EXPECT_TRUE(report->ok()) << report->problems.front();
+
+  // ratslam-map rebuild-places: the places its graph can rebuild, stored for the next
+  // load; one per experience, along the link between them. Once only.
+  absl::StatusOr<uint32_t> rebuilt = RebuildPlaceIndex(*store, "old");
+  ASSERT_THAT(rebuilt, IsOk());
+  EXPECT_EQ(*rebuilt, 2u);
+  absl::StatusOr<std::unique_ptr<Map>> reloaded = store->LoadMap("old");
+  ASSERT_THAT(reloaded, IsOk());
+  ASSERT_EQ((*reloaded)->places().size(), 2u);
+  EXPECT_EQ((*reloaded)->places().place(1).experience, 1u);
+  EXPECT_EQ((*reloaded)->places().place(1).distance, 2.7);
+  absl::StatusOr<MapStats> stats = store->GetStats("old");
+  ASSERT_THAT(stats, IsOk());
+  EXPECT_EQ(stats->places, 2u);
+  EXPECT_THAT(RebuildPlaceIndex(*store, "old"), StatusIs(absl::StatusCode::kFailedPrecondition));
+  EXPECT_THAT(RebuildPlaceIndex(*store, "nope"), StatusIs(absl::StatusCode::kNotFound));
+  report = store->Check();
   ASSERT_TRUE(report.ok());
   EXPECT_TRUE(report->ok()) << report->problems.front();
 
