@@ -184,8 +184,8 @@ absl::Status Engine::Validate(const Map& map, const Agent& agent, const Frame& f
 
 absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const Frame& frame, FrameResult* result) {
   RATSLAM_RETURN_IF_ERROR(Validate(map, agent, frame));
-  // Validation passed: from here on nothing can fail, so a frame is applied entirely or
-  // not at all.
+  // Validation passed, and it checked the image as Process does: nothing below fails
+  // (Process's status is only passed on), so a frame is applied entirely or not at all.
   *result = FrameResult{};
   const double dt = agent.last_timestamp ? frame.timestamp - *agent.last_timestamp : 0.0;
   PoseCellState& pc = agent.pose_cells;

@@ -60,13 +60,29 @@ Map::Map(const RatSlamOptions& options)
   if (UsesAdaptiveThresholds(options.local_view())) adaptive_.emplace(options.local_view());
 }
 
-uint32_t Map::RebuildPlaces() {
-  if (!places_.empty() || !options_.place_recognition().enabled()) return 0;
+absl::StatusOr<uint32_t> Map::RebuildPlaces() {
+  if (graph_.size() == 0) return absl::FailedPreconditionError("the map has no experiences to rebuild places from");
+  if (!places_.empty()) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "the map has a place index already (", places_.size(),
+        " places); if it was mapped on after places existed, its older part has none, and only mapping that "
+        "part again lays them"));
+  }
+  if (!options_.place_recognition().enabled()) {
+    return absl::FailedPreconditionError(
+        "the map was made with place_recognition.enabled false: it is localised by its landmarks alone");
+  }
   // With a gap between the thresholds, frames in it made no experience: on Nordland such
   // maps keep one experience per 2.5-6 frames, too few for a sequence to tell places
   // apart, and their rebuilt places were confidently wrong (docs/localisation.md).
   const Thresholds thresholds = this->thresholds();
-  if (thresholds.create > thresholds.recognize) return 0;
+  if (UsesAdaptiveThresholds(options_.local_view()) || thresholds.create > thresholds.recognize) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "the map's thresholds leave a gap (s_m ", thresholds.recognize, ", s_c ", thresholds.create,
+        UsesAdaptiveThresholds(options_.local_view()) ? ", adaptive" : "",
+        "): the frames in it made no experience, and the few left are too sparse to rebuild places from (on "
+        "Nordland such places were confidently wrong); map the route again for a place index"));
+  }
   const LocalViewOptions& lv = options_.local_view();
   const PlaceDescriber describer(lv.template_x_size(), lv.template_y_size(), options_.place_recognition().patch_size());
   std::vector<uint8_t> descriptor(describer.size());
@@ -77,8 +93,9 @@ uint32_t Map::RebuildPlaces() {
   for (uint32_t id = 0; id < graph_.size(); ++id) {
     const Experience& e = graph_.experience(id);
     // The link that created this experience from the one before: the run goes on.
-    const auto from_previous = std::find_if(e.links_to.begin(), e.links_to.end(),
-                                            [&](uint32_t l) { return id > 0 && links[l].from == id - 1; });
+    const auto from_previous = std::find_if(e.links_to.begin(), e.links_to.end(), [&](uint32_t l) {
+      return id > 0 && links[l].from == id - 1 && links[l].kind == LinkKind::kOdometry;
+    });
     if (run && from_previous != e.links_to.end()) {
       distance += std::abs(links[*from_previous].d);
       // Distances along a run rise strictly: an experience laid where the last place is

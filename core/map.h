@@ -77,13 +77,14 @@ class Map {
   uint32_t AddPlace(std::span<const uint8_t> descriptor, const Place& place) { return places_.Add(descriptor, place); }
   // For a map mapped before places existed: lays what its graph can still say, one place
   // per experience, described from the landmark it was created with, in runs that follow
-  // experiences created one after another (each joined to the one before by a link, its
-  // length the distance). Coarser than the places a mapping session lays (one per
-  // experience, not per frame; a landmark's view, not the frame's), but it lets sequences
-  // localise on the map. Does nothing, and returns 0, when the map has places, when
-  // place_recognition is off, or when its thresholds leave a gap (two thresholds, adaptive
-  // ones), whose maps have too few experiences for it; else returns how many it laid.
-  uint32_t RebuildPlaces();
+  // experiences created one after another (each by an odometry link from the one before,
+  // whose length is the distance; one at no distance from the last place gets none).
+  // Coarser than the places a mapping session lays (one per experience, not per frame; a
+  // landmark's view, not the frame's), but it lets sequences localise on the map. Returns
+  // how many it laid; FailedPrecondition, saying why, for a map without experiences, one
+  // with places, one with place_recognition off, or one whose thresholds leave a gap
+  // (two thresholds, adaptive ones): too few experiences to rebuild from.
+  absl::StatusOr<uint32_t> RebuildPlaces();
 
   // Bytes held in memory by templates, by the graph and by the place index.
   size_t template_bytes() const;

@@ -95,10 +95,8 @@ absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOpti
     v1::MapSnapshot snapshot = map->ToSnapshot();
     snapshot.clear_places();
     RATSLAM_ASSIGN_OR_RETURN(map, Map::FromSnapshot(snapshot));
-    if (map->RebuildPlaces() == 0) {
-      return absl::InvalidArgumentError(
-          "--rebuilt-places: no place could be rebuilt (the config leaves a gap between its thresholds, whose maps "
-          "have too few experiences to rebuild places from, or the route made no experience)");
+    if (absl::StatusOr<uint32_t> rebuilt = map->RebuildPlaces(); !rebuilt.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat("--rebuilt-places: ", rebuilt.status().message()));
     }
     place_frame.clear();
     for (uint32_t id = 0; id < map->places().size(); ++id) {

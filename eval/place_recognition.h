@@ -54,9 +54,9 @@ struct PlaceMeasureOptions {
   // Metres (frames for Nordland, whose truth is the frame number) within which the place
   // named is right.
   double tolerance = 3;
-  // Localise on the places Map::RebuildPlaces lays from the mapped graph, as a map mapped
-  // before places existed gets when a server loads it, instead of the places the mapping
-  // run laid.
+  // Localise on the places Map::RebuildPlaces lays from the mapped graph (what
+  // `ratslam-map rebuild-places` gives a map mapped before places existed) instead of the
+  // places the mapping run laid.
   bool rebuilt_places = false;
   bool progress = false;  // on stderr
 };

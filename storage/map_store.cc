@@ -23,25 +23,13 @@ absl::StatusOr<uint32_t> StoredId(int64_t value, absl::string_view column) {
 
 absl::StatusOr<uint32_t> RebuildPlaceIndex(MapStore& store, absl::string_view name) {
   RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<Map> map, store.LoadMap(name));
-  if (!map->places().empty()) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("map '", name, "' has a place index already (", map->places().size(), " places)"));
-  }
-  if (!map->options().place_recognition().enabled()) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "map '", name, "' was made with place_recognition.enabled false: it is localised by its landmarks alone"));
-  }
-  const Thresholds thresholds = map->thresholds();
-  if (thresholds.create > thresholds.recognize) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "map '", name, "' leaves a gap between its thresholds (s_m ", thresholds.recognize, ", s_c ", thresholds.create,
-        "): the frames in it made no experience, and the few left are too sparse to rebuild places from (on "
-        "Nordland such places were confidently wrong). Map the route again for a place index"));
-  }
   RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<MapWriter> writer, store.OpenWriter(name, *map));
-  const uint32_t rebuilt = map->RebuildPlaces();
-  RATSLAM_RETURN_IF_ERROR(writer->Commit(*map));
-  return rebuilt;
+  absl::StatusOr<uint32_t> rebuilt = map->RebuildPlaces();
+  if (!rebuilt.ok())
+    return absl::Status(rebuilt.status().code(), absl::StrCat("map '", name, "': ", rebuilt.status().message()));
+  // A checkpoint, not a commit: the map's update time says it changed.
+  RATSLAM_RETURN_IF_ERROR(writer->Checkpoint(*map, {}));
+  return *rebuilt;
 }
 
 std::string FormatBytes(uint64_t bytes) {

@@ -230,10 +230,10 @@ absl::StatusOr<uint32_t> StoredId(int64_t value, absl::string_view column);
 std::string FormatBytes(uint64_t bytes);
 
 // For a map mapped before places existed: lays the places its graph can rebuild
-// (Map::RebuildPlaces) and stores them, with no writer open on the map anywhere (a server
-// that has it loaded keeps writing places under the same ids). Returns how many.
-// FailedPrecondition when the map has places, has place_recognition off, or leaves a gap
-// between its thresholds (too few experiences to rebuild from; docs/localisation.md).
+// (Map::RebuildPlaces) and stores them at a checkpoint. No server may have the map loaded
+// (a SQLite store cannot tell, and that server would go on without them, then write
+// places under the same ids). Returns how many; FailedPrecondition, naming the map, where
+// Map::RebuildPlaces says why not.
 absl::StatusOr<uint32_t> RebuildPlaceIndex(MapStore& store, absl::string_view name);
 
 // InvalidArgument unless `name` is a valid map name (see CreateMap).

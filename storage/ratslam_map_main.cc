@@ -80,10 +80,12 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
     std::printf("  places        %llu (%s)\n", static_cast<unsigned long long>(stats->places),
                 FormatBytes(stats->place_bytes).c_str());
   } else if (stats->experiences > 0) {
-    std::printf("  places        none: %s (docs/localisation.md)\n",
-                info->options.place_recognition().enabled()
-                    ? "mapped before there were places (ratslam-map rebuild-places may give it some)"
-                    : "place_recognition.enabled false; localised by its landmarks alone");
+    const bool gap = stats->adaptive_thresholds || stats->thresholds.create > stats->thresholds.recognize;
+    const char* why = !info->options.place_recognition().enabled()
+                          ? "place_recognition.enabled false; localised by its landmarks alone"
+                      : gap ? "mapped before there were places; localised by its landmarks until mapped again"
+                            : "mapped before there were places (ratslam-map rebuild-places gives it some)";
+    std::printf("  places        none: %s (docs/localisation.md)\n", why);
   }
   std::printf("  sessions      %llu, %llu open (%s)\n", static_cast<unsigned long long>(stats->sessions),
               static_cast<unsigned long long>(stats->open_sessions), FormatBytes(stats->session_bytes).c_str());
@@ -198,8 +200,9 @@ int Main(int argc, char** argv) {
     absl::StatusOr<uint32_t> rebuilt = RebuildPlaceIndex(s, map);
     if (!rebuilt.ok()) return Fail(rebuilt.status());
     std::printf(
-        "rebuilt %u places for map '%s', one per experience it could describe. They localise less surely "
-        "than the places mapping lays (docs/localisation.md); map the route again for those\n",
+        "rebuilt %u places for map '%s' from its experiences (one each, but none where an experience is no "
+        "distance from the last). They localise less surely than the places mapping lays "
+        "(docs/localisation.md); map the route again for those\n",
         *rebuilt, map.c_str());
     return 0;
   }

@@ -466,7 +466,9 @@ TEST(EnginePlacesTest, AMapMappedBeforePlacesLocalisesOnTheOnesItsGraphRebuilds)
   const uint32_t experiences = map.graph().size();
   ASSERT_GE(experiences, 30u);  // about one per place of the loop
 
-  EXPECT_EQ(map.RebuildPlaces(), experiences);
+  absl::StatusOr<uint32_t> rebuilt = map.RebuildPlaces();
+  ASSERT_THAT(rebuilt, IsOk());
+  EXPECT_EQ(*rebuilt, experiences);
   EXPECT_EQ(map.places().run_count(), 1u);  // one drive, each experience made from the last
   for (uint32_t id = 0; id < map.places().size(); ++id) {
     const Place& p = map.places().place(id);
@@ -487,7 +489,7 @@ TEST(EnginePlacesTest, AMapMappedBeforePlacesLocalisesOnTheOnesItsGraphRebuilds)
   }
   // 1 m/s along a loop of 16 m: the last experience lies about a lap from the first.
   EXPECT_NEAR(map.places().place(map.places().size() - 1).distance, 0.2 * (loop.lap_frames() - 2), 1.0);
-  EXPECT_EQ(map.RebuildPlaces(), 0u);  // it has places now
+  EXPECT_THAT(map.RebuildPlaces(), StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("place index already")));
 
   Agent agent = run.engine->NewAgent();
   const size_t start = loop.lap_frames() + 21;
@@ -508,7 +510,8 @@ TEST(EnginePlacesTest, AMapMappedBeforePlacesLocalisesOnTheOnesItsGraphRebuilds)
   *old.mutable_options() = off;
   absl::StatusOr<std::unique_ptr<Map>> without = Map::FromSnapshot(old);
   ASSERT_THAT(without, IsOk());
-  EXPECT_EQ((*without)->RebuildPlaces(), 0u);  // places were turned off on purpose
+  // Places were turned off on purpose.
+  EXPECT_THAT((*without)->RebuildPlaces(), StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("enabled false")));
 
   // Two thresholds: the frames in their gap made no experience, too few to rebuild from.
   RatSlamOptions gap = SyntheticLoop::Options();
@@ -517,7 +520,47 @@ TEST(EnginePlacesTest, AMapMappedBeforePlacesLocalisesOnTheOnesItsGraphRebuilds)
   *old.mutable_options() = gap;
   absl::StatusOr<std::unique_ptr<Map>> sparse = Map::FromSnapshot(old);
   ASSERT_THAT(sparse, IsOk());
-  EXPECT_EQ((*sparse)->RebuildPlaces(), 0u);
+  EXPECT_THAT((*sparse)->RebuildPlaces(), StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("leave a gap")));
+  EXPECT_TRUE((*sparse)->places().empty());
+
+  EXPECT_THAT(Map(SyntheticLoop::Options()).RebuildPlaces(),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("no experiences")));
+}
+
+// The runs a graph's links make: an odometry link from the experience before goes on with
+// the run (by its length), anything else starts a new one, and an experience at no
+// distance from the last place gets none. What it lays survives a snapshot.
+TEST(EnginePlacesTest, RebuiltRunsFollowTheOdometryLinksFromTheExperienceBefore) {
+  Map map(SyntheticLoop::Options());
+  const std::vector<uint8_t> cells(map.templates().cell_count(), 90);
+  for (uint32_t i = 0; i < 5; ++i) {
+    const uint32_t t = map.AddTemplate(cells, 0, 0, 0);
+    Experience e;
+    e.template_id = t;
+    map.AttachExperience(t, map.mutable_graph().AddExperience(e));
+  }
+  auto link = [&](uint32_t from, uint32_t to, double d, LinkKind kind) {
+    ASSERT_TRUE(map.mutable_graph().AddLink(Link{.from = from, .to = to, .d = d, .kind = kind}));
+  };
+  link(0, 1, 1.0, LinkKind::kOdometry);
+  link(1, 2, 0.0, LinkKind::kOdometry);     // no distance: 2 gets no place
+  link(2, 3, 2.0, LinkKind::kOdometry);     // the run goes on through 2
+  link(0, 4, 1.0, LinkKind::kOdometry);     // 4 was made from 0: a new run...
+  link(3, 4, 1.0, LinkKind::kLoopClosure);  // ...whatever closed a loop to it later
+  absl::StatusOr<uint32_t> rebuilt = map.RebuildPlaces();
+  ASSERT_THAT(rebuilt, IsOk());
+  ASSERT_EQ(*rebuilt, 4u);
+  const PlaceIndex& places = map.places();
+  const std::vector<std::tuple<uint32_t, uint32_t, double>> expected = {
+      {0, 0, 0.0}, {1, 0, 1.0}, {3, 0, 3.0}, {4, 1, 0.0}};
+  for (uint32_t id = 0; id < places.size(); ++id) {
+    EXPECT_EQ(places.place(id).experience, std::get<0>(expected[id])) << id;
+    EXPECT_EQ(places.place(id).run, std::get<1>(expected[id])) << id;
+    EXPECT_EQ(places.place(id).distance, std::get<2>(expected[id])) << id;
+  }
+  absl::StatusOr<std::unique_ptr<Map>> copy = Map::FromSnapshot(map.ToSnapshot());
+  ASSERT_THAT(copy, IsOk());
+  EXPECT_EQ((*copy)->places().size(), 4u);
 }
 
 TEST(EnginePlacesTest, RecognizePlaceRefusesWhatItCannotUse) {

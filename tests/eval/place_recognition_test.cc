@@ -82,7 +82,9 @@ TEST(PlaceRecognitionRealDataTest, RebuiltPlacesAreOnePerExperienceAndRefusedWit
   EXPECT_EQ(report->places, report->experiences);
   EXPECT_LT(report->places, 200u);
   ASSERT_EQ(report->curves.size(), 1u);
-  EXPECT_GT(report->curves[0].right, 0u);
+  // Less sure than a map's own places, but mostly right when it says it is localised.
+  EXPECT_GT(report->curves[0].localised, 0u);
+  EXPECT_GE(report->curves[0].localised_right * 10, report->curves[0].localised * 9);
 
   absl::StatusOr<RatSlamOptions> two =
       LoadOptionsFile(ratslam::testing::SourcePath("config/nordland_two_threshold.pbtxt"));
@@ -91,7 +93,7 @@ TEST(PlaceRecognitionRealDataTest, RebuiltPlacesAreOnePerExperienceAndRefusedWit
   winter = Nordland("winter", 0, 200);
   report = MeasurePlaceRecognition(*two, *summer, *winter, {.lengths = {10}, .tolerance = 3, .rebuilt_places = true});
   EXPECT_THAT(report, StatusIs(absl::StatusCode::kInvalidArgument));
-  EXPECT_THAT(report.status().message(), HasSubstr("gap between its thresholds"));
+  EXPECT_THAT(report.status().message(), HasSubstr("leave a gap"));
 }
 
 TEST(PlaceRecognitionRealDataTest, NeedsGroundTruthAndPlaces) {

@@ -49,11 +49,12 @@ old=$dir/old.db
 expect 0 "new map 'one'" "$eval_tool" run --config "$dir/one.pbtxt" --db "$old" --map one --every 0 --quiet
 expect 0 "new map 'two'" "$eval_tool" run --config "$config" --db "$old" --map two --every 0 --quiet
 sqlite3 "$old" "DELETE FROM places;"
-expect 0 "places        none: mapped before there were places" "$map_tool" --db "$old" info one
+expect 0 "places        none: mapped before there were places (ratslam-map rebuild-places" "$map_tool" --db "$old" info one
 expect 0 "rebuilt [1-9][0-9]* places for map 'one'" "$map_tool" --db "$old" rebuild-places one
 expect 0 "places        [1-9][0-9]* (" "$map_tool" --db "$old" info one
 expect 2 "has a place index already" "$map_tool" --db "$old" rebuild-places one
-expect 2 "leaves a gap between its thresholds" "$map_tool" --db "$old" rebuild-places two
+expect 0 "localised by its landmarks until mapped again" "$map_tool" --db "$old" info two
+expect 2 "thresholds leave a gap" "$map_tool" --db "$old" rebuild-places two
 expect 0 ": ok (2 maps" "$map_tool" --db "$old" check
 # Damage found by check: exit status 1 and the problem named.
 sqlite3 "$db" "PRAGMA foreign_keys = OFF; DELETE FROM templates WHERE id = 3;"

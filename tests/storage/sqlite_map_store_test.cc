@@ -737,7 +737,8 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   absl::StatusOr<MapStats> stats = store->GetStats("old");
   ASSERT_THAT(stats, IsOk());
   EXPECT_EQ(stats->places, 2u);
-  EXPECT_THAT(RebuildPlaceIndex(*store, "old"), StatusIs(absl::StatusCode::kFailedPrecondition));
+  EXPECT_THAT(RebuildPlaceIndex(*store, "old"),
+              StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("map 'old': the map has a place index")));
   EXPECT_THAT(RebuildPlaceIndex(*store, "nope"), StatusIs(absl::StatusCode::kNotFound));
   report = store->Check();
   ASSERT_TRUE(report.ok());
