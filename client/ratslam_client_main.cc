@@ -22,7 +22,6 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <mutex>
 #include <sstream>
 #include <thread>
 
@@ -36,6 +35,7 @@
 #include "client/map_client.h"
 #include "common/file_util.h"
 #include "common/frame_memory.h"
+#include "common/mutex.h"
 #include "core/adaptive_thresholds.h"
 #include "core/options.h"
 #include "eval/ate.h"
@@ -147,7 +147,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
     std::optional<Pose2D> truth;
   };
   std::vector<SentFrame> sent(total);
-  std::mutex sent_mu;
+  Mutex sent_mu;
   std::atomic<bool> send_failed{false};
   absl::Status read_error;
   std::thread sender([&] {
@@ -175,7 +175,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
         out.mutable_odometry()->set_v_rot(frame.odometry->v_rot);
       }
       {
-        std::lock_guard lock(sent_mu);
+        MutexLock lock(&sent_mu);
         sent[i] = {Clock::now(), frame.timestamp, frame.truth};
       }
       if (!(*session)->Send(&out)) {
@@ -204,7 +204,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
     SentFrame what_was_sent;
     if (i < total) {
       {
-        std::lock_guard lock(sent_mu);
+        MutexLock lock(&sent_mu);
         what_was_sent = sent[i];
       }
       latency_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - what_was_sent.at).count());

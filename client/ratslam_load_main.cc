@@ -21,9 +21,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <condition_variable>
 #include <cstdio>
-#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -34,6 +32,7 @@
 #include "client/map_client.h"
 #include "common/file_util.h"
 #include "common/frame_memory.h"
+#include "common/mutex.h"
 #include "core/options.h"
 #include "eval/sim.h"
 
@@ -101,18 +100,27 @@ void RunStream(MapClient& client, const Route& route, const std::string& map, in
   constexpr size_t kRing = 1 << 14;
   std::vector<Clock::time_point> sent_at(kRing);
   std::atomic<uint64_t> sent{0};
-  std::mutex mu;
-  std::condition_variable replied;
+  Mutex mu;
+  CondVar replied;
   uint64_t answered = 0;  // guarded by mu: the sender waits on it
   const Clock::time_point start = Clock::now();
   const auto until = start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
   std::thread sender([&] {
     v1::Frame frame;
     for (uint64_t seq = 1; Clock::now() < until; ++seq) {
+      bool room = true;
       {
-        std::unique_lock lock(mu);
-        if (!slow && !replied.wait_until(lock, until, [&] { return seq - 1 - answered < window; })) break;
+        MutexLock lock(&mu);
+        while (!slow && seq - 1 - answered >= window) {
+          const Clock::duration left = until - Clock::now();
+          if (left <= Clock::duration::zero()) {
+            room = false;
+            break;
+          }
+          replied.WaitWithTimeout(&mu, absl::FromChrono(left));
+        }
       }
+      if (!room) break;
       const uint64_t i = seq - 1;
       frame = route.frames[i % route.frames.size()];
       frame.set_seq(seq);
@@ -135,10 +143,10 @@ void RunStream(MapClient& client, const Route& route, const std::string& map, in
     ++expected;
     ++report->answered;
     {
-      std::lock_guard lock(mu);
+      MutexLock lock(&mu);
       ++answered;
     }
-    replied.notify_one();
+    replied.Signal();
     if (slow && Clock::now() < until) std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
   sender.join();

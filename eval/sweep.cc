@@ -7,13 +7,13 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
-#include <mutex>
 #include <thread>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "common/mutex.h"
 #include "common/status_macros.h"
 #include "core/engine.h"
 #include "core/view_preprocessor.h"
@@ -125,14 +125,14 @@ absl::Status ParallelFor(size_t count, int threads, bool progress, const char* w
                          const std::function<absl::Status(size_t)>& job) {
   const int n = threads > 0 ? threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
   std::atomic<size_t> next{0}, done{0};
-  std::mutex mutex;
+  Mutex mutex;
   absl::Status failure;
   const bool tty = isatty(STDERR_FILENO);
   const auto start = std::chrono::steady_clock::now();
   auto worker = [&] {
     for (size_t k = next++; k < count; k = next++) {
       absl::Status s = job(k);
-      std::lock_guard<std::mutex> lock(mutex);
+      MutexLock lock(&mutex);
       if (!s.ok()) {
         if (failure.ok()) failure = s;
         next = count;

@@ -2,14 +2,13 @@
 
 #include <chrono>
 #include <cmath>
-#include <condition_variable>
 #include <deque>
-#include <mutex>
 #include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/map_client.h"
+#include "common/mutex.h"
 
 namespace ratslam::ros_bridge {
 namespace {
@@ -79,18 +78,20 @@ struct Bridge::State {
   BridgeOptions options;
   BridgeCallbacks callbacks;
 
-  mutable std::mutex mu;
-  std::condition_variable wake;
-  bool stopping = false;
+  mutable Mutex mu;
+  CondVar wake;
+  bool stopping ABSL_GUARDED_BY(mu) = false;
   // OpenRatSLAM's pairing, as messages arrive.
-  std::optional<double> last_odometry_stamp;
-  double open_dx = 0, open_dtheta = 0;  // since the last image
-  bool has_odometry = false;
-  std::optional<double> last_image_stamp;
-  std::deque<Pending> queue;
+  std::optional<double> last_odometry_stamp ABSL_GUARDED_BY(mu);
+  double open_dx ABSL_GUARDED_BY(mu) = 0;  // since the last image
+  double open_dtheta ABSL_GUARDED_BY(mu) = 0;
+  bool has_odometry ABSL_GUARDED_BY(mu) = false;
+  std::optional<double> last_image_stamp ABSL_GUARDED_BY(mu);
+  std::deque<Pending> queue ABSL_GUARDED_BY(mu);
   // Motion of frames dropped before they were sent, for the next one sent.
-  double carried_dx = 0, carried_dtheta = 0;
-  Counters counters;
+  double carried_dx ABSL_GUARDED_BY(mu) = 0;
+  double carried_dtheta ABSL_GUARDED_BY(mu) = 0;
+  Counters counters ABSL_GUARDED_BY(mu);
 
   // The worker thread's own, across sessions.
   std::optional<double> last_sent;  // the stamp of the last frame the server answered
@@ -106,8 +107,10 @@ struct Bridge::State {
 
   // Sleeps `seconds` unless stopped first; false when stopping.
   bool Pause(double seconds) {
-    std::unique_lock lock(mu);
-    wake.wait_for(lock, std::chrono::duration<double>(seconds), [&] { return stopping; });
+    MutexLock lock(&mu);
+    const absl::Time until = absl::Now() + absl::Seconds(seconds);
+    while (!stopping && wake.WaitWithTimeout(&mu, until - absl::Now())) {
+    }
     return !stopping;
   }
 
@@ -129,7 +132,7 @@ struct Bridge::State {
     bool resume = options.resume;
     while (true) {
       {
-        std::lock_guard lock(mu);
+        MutexLock lock(&mu);
         if (stopping) return;
       }
       v1::OpenSession open;
@@ -147,7 +150,7 @@ struct Bridge::State {
       }
       resume = true;  // from now on, every session continues the one before
       {
-        std::lock_guard lock(mu);
+        MutexLock lock(&mu);
         ++counters.sessions;
       }
       const v1::SessionOpened& opened = (*session)->opened();
@@ -169,25 +172,27 @@ struct Bridge::State {
       Pending next;
       bool have = false;
       double carried_dx_now = 0, carried_dtheta_now = 0;
+      bool stop = false;
       {
-        std::unique_lock lock(mu);
-        wake.wait_for(lock, std::chrono::duration<double>(options.graph_seconds),
-                      [&] { return stopping || !queue.empty(); });
-        if (stopping) {
-          lock.unlock();
-          session.CloseSend();
-          v1::PoseUpdate rest;
-          while (session.Receive(&rest)) {
-          }
-          return session.Finish();
+        MutexLock lock(&mu);
+        const absl::Time until = absl::Now() + absl::Seconds(options.graph_seconds);
+        while (!stopping && queue.empty() && wake.WaitWithTimeout(&mu, until - absl::Now())) {
         }
-        if (!queue.empty()) {
+        stop = stopping;
+        if (!stop && !queue.empty()) {
           have = true;
           next = std::move(queue.front());
           queue.pop_front();
           carried_dx_now = std::exchange(carried_dx, 0);
           carried_dtheta_now = std::exchange(carried_dtheta, 0);
         }
+      }
+      if (stop) {
+        session.CloseSend();
+        v1::PoseUpdate rest;
+        while (session.Receive(&rest)) {
+        }
+        return session.Finish();
       }
       if (have) {
         v1::Frame frame;
@@ -203,7 +208,7 @@ struct Bridge::State {
         v1::PoseUpdate update;
         if (!session.Send(&frame) || !session.Receive(&update)) {
           // Not answered: its motion goes into the next frame, which follows the last answered.
-          std::lock_guard lock(mu);
+          MutexLock lock(&mu);
           carried_dx += carried_dx_now + next.dx;
           carried_dtheta += carried_dtheta_now + next.dtheta;
           const absl::Status ended = session.Finish();
@@ -211,7 +216,7 @@ struct Bridge::State {
         }
         last_sent = next.stamp;
         {
-          std::lock_guard lock(mu);
+          MutexLock lock(&mu);
           ++counters.answered;
         }
         if (update.new_experience() || update.loop_closure() ||
@@ -258,17 +263,17 @@ Bridge::Bridge(BridgeOptions options, BridgeCallbacks callbacks) : state_(std::m
 
 Bridge::~Bridge() {
   {
-    std::lock_guard lock(state_->mu);
+    MutexLock lock(&state_->mu);
     state_->stopping = true;
   }
-  state_->wake.notify_all();
+  state_->wake.SignalAll();
   state_->worker.join();
 }
 
 void Bridge::Odometry(double stamp, double v_trans, double v_rot) {
   if (!std::isfinite(stamp) || !std::isfinite(v_trans) || !std::isfinite(v_rot)) return;
-  std::lock_guard lock(state_->mu);
   State& s = *state_;
+  MutexLock lock(&s.mu);
   if (s.last_odometry_stamp) {
     const double dt = stamp - *s.last_odometry_stamp;
     if (dt > 0) {
@@ -282,8 +287,8 @@ void Bridge::Odometry(double stamp, double v_trans, double v_rot) {
 
 void Bridge::Image(double stamp, BridgeImage image) {
   {
-    std::lock_guard lock(state_->mu);
     State& s = *state_;
+    MutexLock lock(&s.mu);
     ++s.counters.images;
     if (!std::isfinite(stamp) || (s.last_image_stamp && !(stamp > *s.last_image_stamp))) {
       ++s.counters.dropped;
@@ -305,11 +310,11 @@ void Bridge::Image(double stamp, BridgeImage image) {
       ++s.counters.dropped;
     }
   }
-  state_->wake.notify_all();
+  state_->wake.SignalAll();
 }
 
 Bridge::Counters Bridge::counters() const {
-  std::lock_guard lock(state_->mu);
+  MutexLock lock(&state_->mu);
   return state_->counters;
 }
 
