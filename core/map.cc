@@ -76,10 +76,11 @@ absl::StatusOr<uint32_t> Map::RebuildPlaces() {
   // maps keep one experience per 2.5-6 frames, too few for a sequence to tell places
   // apart, and their rebuilt places were confidently wrong (docs/localisation.md).
   const Thresholds thresholds = this->thresholds();
-  if (UsesAdaptiveThresholds(options_.local_view()) || thresholds.create > thresholds.recognize) {
+  const bool adaptive = adaptive_.has_value();
+  if (ThresholdsLeaveAGap(thresholds, adaptive)) {
     return absl::FailedPreconditionError(absl::StrCat(
         "the map's thresholds leave a gap (s_m ", thresholds.recognize, ", s_c ", thresholds.create,
-        UsesAdaptiveThresholds(options_.local_view()) ? ", adaptive" : "",
+        adaptive ? ", adaptive" : "",
         "): the frames in it made no experience, and the few left are too sparse to rebuild places from (on "
         "Nordland such places were confidently wrong); map the route again for a place index"));
   }
@@ -94,7 +95,7 @@ absl::StatusOr<uint32_t> Map::RebuildPlaces() {
     const Experience& e = graph_.experience(id);
     // The link that created this experience from the one before: the run goes on.
     const auto from_previous = std::find_if(e.links_to.begin(), e.links_to.end(), [&](uint32_t l) {
-      return id > 0 && links[l].from == id - 1 && links[l].kind == LinkKind::kOdometry;
+      return links[l].from + 1 == id && links[l].kind == LinkKind::kOdometry;
     });
     if (run && from_previous != e.links_to.end()) {
       distance += std::abs(links[*from_previous].d);

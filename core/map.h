@@ -110,6 +110,12 @@ class Map {
   PlaceIndex places_;
 };
 
+// Whether thresholds leave a gap between s_m and s_c whose frames make no experience:
+// two of them apart, or adaptive ones (which may part at any time).
+inline bool ThresholdsLeaveAGap(const Thresholds& thresholds, bool adaptive) {
+  return adaptive || thresholds.create > thresholds.recognize;
+}
+
 // Whether a place (the `index`th, for the message) fits `map` before it is added: its
 // descriptor's size, an experience that exists, a run that exists or comes next, a
 // distance beyond its run's last. InvalidArgument saying which does not.

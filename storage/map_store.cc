@@ -25,8 +25,9 @@ absl::StatusOr<uint32_t> RebuildPlaceIndex(MapStore& store, absl::string_view na
   RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<Map> map, store.LoadMap(name));
   RATSLAM_ASSIGN_OR_RETURN(std::unique_ptr<MapWriter> writer, store.OpenWriter(name, *map));
   absl::StatusOr<uint32_t> rebuilt = map->RebuildPlaces();
-  if (!rebuilt.ok())
+  if (!rebuilt.ok()) {
     return absl::Status(rebuilt.status().code(), absl::StrCat("map '", name, "': ", rebuilt.status().message()));
+  }
   // A checkpoint, not a commit: the map's update time says it changed.
   RATSLAM_RETURN_IF_ERROR(writer->Checkpoint(*map, {}));
   return *rebuilt;

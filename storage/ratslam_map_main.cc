@@ -80,7 +80,7 @@ int Info(MapStore& store, const std::string& name, bool show_options) {
     std::printf("  places        %llu (%s)\n", static_cast<unsigned long long>(stats->places),
                 FormatBytes(stats->place_bytes).c_str());
   } else if (stats->experiences > 0) {
-    const bool gap = stats->adaptive_thresholds || stats->thresholds.create > stats->thresholds.recognize;
+    const bool gap = ThresholdsLeaveAGap(stats->thresholds, stats->adaptive_thresholds);
     const char* why = !info->options.place_recognition().enabled()
                           ? "place_recognition.enabled false; localised by its landmarks alone"
                       : gap ? "mapped before there were places; localised by its landmarks until mapped again"

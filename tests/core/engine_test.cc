@@ -470,17 +470,14 @@ TEST(EnginePlacesTest, AMapMappedBeforePlacesLocalisesOnTheOnesItsGraphRebuilds)
   ASSERT_THAT(rebuilt, IsOk());
   EXPECT_EQ(*rebuilt, experiences);
   EXPECT_EQ(map.places().run_count(), 1u);  // one drive, each experience made from the last
+  const PlaceDescriber describer(map.options().local_view().template_x_size(),
+                                 map.options().local_view().template_y_size(),
+                                 map.options().place_recognition().patch_size());
+  std::vector<uint8_t> expected(describer.size());
   for (uint32_t id = 0; id < map.places().size(); ++id) {
     const Place& p = map.places().place(id);
     EXPECT_EQ(p.experience, id);
-    const std::vector<uint8_t> expected = [&] {
-      const PlaceDescriber describer(map.options().local_view().template_x_size(),
-                                     map.options().local_view().template_y_size(),
-                                     map.options().place_recognition().patch_size());
-      std::vector<uint8_t> d(describer.size());
-      describer.Describe(map.templates().cells(map.graph().experience(id).template_id), d);
-      return d;
-    }();
+    describer.Describe(map.templates().cells(map.graph().experience(id).template_id), expected);
     const auto descriptor = map.places().descriptor(id);
     EXPECT_TRUE(std::equal(descriptor.begin(), descriptor.end(), expected.begin())) << id;
     if (id > 0) {

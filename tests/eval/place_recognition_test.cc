@@ -7,6 +7,7 @@
 #include <memory>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "core/options.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -45,15 +46,19 @@ std::unique_ptr<Dataset> Nordland(const char* season, size_t first, size_t count
   return d.ok() ? std::move(*d) : nullptr;
 }
 
+RatSlamOptions Config(const char* name) {
+  absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(ratslam::testing::SourcePath(absl::StrCat("config/", name)));
+  EXPECT_THAT(options, IsOk());
+  return options.ok() ? *options : RatSlamOptions();
+}
+
 TEST(PlaceRecognitionRealDataTest, ASummerMapPlacesTheWinterDriveFromTenFrames) {
   if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
-  absl::StatusOr<RatSlamOptions> options =
-      LoadOptionsFile(ratslam::testing::SourcePath("config/nordland_two_threshold.pbtxt"));
-  ASSERT_THAT(options, IsOk());
+  const RatSlamOptions options = Config("nordland_two_threshold.pbtxt");
   std::unique_ptr<Dataset> summer = Nordland("summer", 0, 400), winter = Nordland("winter", 0, 400);
   ASSERT_TRUE(summer && winter);
   absl::StatusOr<PlaceRecognitionReport> report =
-      MeasurePlaceRecognition(*options, *summer, *winter, {.lengths = {1, 10}, .tolerance = 3});
+      MeasurePlaceRecognition(options, *summer, *winter, {.lengths = {1, 10}, .tolerance = 3});
   ASSERT_THAT(report, IsOk());
   EXPECT_EQ(report->places, 400u);  // one per frame, whatever the landmarks did
   EXPECT_LT(report->landmarks, 100u);
@@ -71,13 +76,11 @@ TEST(PlaceRecognitionRealDataTest, ASummerMapPlacesTheWinterDriveFromTenFrames) 
 // experience; refused for a map whose thresholds leave a gap.
 TEST(PlaceRecognitionRealDataTest, RebuiltPlacesAreOnePerExperienceAndRefusedWithAGap) {
   if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
-  absl::StatusOr<RatSlamOptions> one =
-      LoadOptionsFile(ratslam::testing::SourcePath("config/nordland_one_threshold.pbtxt"));
-  ASSERT_THAT(one, IsOk());
   std::unique_ptr<Dataset> summer = Nordland("summer", 0, 200), winter = Nordland("winter", 0, 200);
   ASSERT_TRUE(summer && winter);
   absl::StatusOr<PlaceRecognitionReport> report =
-      MeasurePlaceRecognition(*one, *summer, *winter, {.lengths = {10}, .tolerance = 3, .rebuilt_places = true});
+      MeasurePlaceRecognition(Config("nordland_one_threshold.pbtxt"), *summer, *winter,
+                              {.lengths = {10}, .tolerance = 3, .rebuilt_places = true});
   ASSERT_THAT(report, IsOk());
   EXPECT_EQ(report->places, report->experiences);
   EXPECT_LT(report->places, 200u);
@@ -86,12 +89,10 @@ TEST(PlaceRecognitionRealDataTest, RebuiltPlacesAreOnePerExperienceAndRefusedWit
   EXPECT_GT(report->curves[0].localised, 0u);
   EXPECT_GE(report->curves[0].localised_right * 10, report->curves[0].localised * 9);
 
-  absl::StatusOr<RatSlamOptions> two =
-      LoadOptionsFile(ratslam::testing::SourcePath("config/nordland_two_threshold.pbtxt"));
-  ASSERT_THAT(two, IsOk());
   summer = Nordland("summer", 0, 200);
   winter = Nordland("winter", 0, 200);
-  report = MeasurePlaceRecognition(*two, *summer, *winter, {.lengths = {10}, .tolerance = 3, .rebuilt_places = true});
+  report = MeasurePlaceRecognition(Config("nordland_two_threshold.pbtxt"), *summer, *winter,
+                                   {.lengths = {10}, .tolerance = 3, .rebuilt_places = true});
   EXPECT_THAT(report, StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(report.status().message(), HasSubstr("leave a gap"));
 }
