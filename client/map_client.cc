@@ -9,7 +9,7 @@
 #include "common/file_util.h"
 #include "google/rpc/status.pb.h"
 #include "grpc/health/v1/health.grpc.pb.h"
-#include "storage/file_digest.h"
+#include "common/file_digest.h"
 
 namespace ratslam::client {
 
@@ -192,7 +192,7 @@ absl::StatusOr<std::string> MapClient::ExportMap(const std::string& name, std::s
   }
   if (grpc::Status s = reader->Finish(); !s.ok()) return FromGrpc(s);
   // A server older than digests sends none: nothing to check.
-  if (!digest.empty() && storage::Sha256Of(bytes) != digest) {
+  if (!digest.empty() && Sha256Of(bytes) != digest) {
     return absl::DataLossError("the exported map arrived damaged: its SHA-256 is not the server's");
   }
   if (sha256 != nullptr) *sha256 = digest;

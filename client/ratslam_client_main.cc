@@ -43,7 +43,7 @@
 #include "google/protobuf/text_format.h"
 #include "google/protobuf/util/json_util.h"
 #include "ratslam/v1/server.pb.h"
-#include "storage/file_digest.h"
+#include "common/file_digest.h"
 
 namespace ratslam::client {
 namespace {
@@ -598,7 +598,7 @@ int Main(int argc, char** argv) {
     }
     // Beside it, its digest as sha256sum writes one: an import checks the file against it.
     if (!sha256.empty()) {
-      const std::string line = absl::StrCat(storage::Hex(sha256), "  ", fs::path(file).filename().string(), "\n");
+      const std::string line = absl::StrCat(Hex(sha256), "  ", fs::path(file).filename().string(), "\n");
       if (absl::Status s = WriteFileAtomically(file + ".sha256", line, force); !s.ok()) return Fail(s, 2);
     }
     std::printf("exported map '%s' to %s (%zu bytes; SHA-256 in %s.sha256)\n", name.c_str(), file.c_str(),
@@ -612,7 +612,7 @@ int Main(int argc, char** argv) {
     std::string sha256;
     if (absl::StatusOr<std::string> line = ReadFileToString(file + ".sha256"); line.ok()) {
       const std::string hex = line->substr(0, line->find_first_of(" \n"));
-      if (hex.size() != 2 * storage::Sha256::kBytes || !absl::c_all_of(hex, absl::ascii_isxdigit)) {
+      if (hex.size() != 2 * Sha256::kBytes || !absl::c_all_of(hex, absl::ascii_isxdigit)) {
         return Fail(absl::InvalidArgumentError(absl::StrCat(file, ".sha256 does not hold a SHA-256")), 2);
       }
       sha256 = absl::HexStringToBytes(hex);

@@ -27,7 +27,7 @@ COPY storage/ storage/
 COPY server/ server/
 COPY client/ client/
 COPY eval/ eval/
-RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DRATSLAM_BUILD_TESTS=OFF -DRATSLAM_BUILD_BENCH=OFF \
+RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DRATSLAM_BUILD_TESTS=OFF -DRATSLAM_BUILD_BENCHMARKS=OFF \
     && cmake --build build --target ratslam-server ratslam-client ratslam-map
 
 FROM debian:12

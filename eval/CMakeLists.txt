@@ -19,8 +19,11 @@ add_library(ratslam_eval
 )
 target_link_libraries(ratslam_eval PUBLIC ratslam_core Eigen3::Eigen opencv_core opencv_imgcodecs opencv_imgproc opencv_videoio
   PRIVATE absl::flat_hash_map nlohmann_json::nlohmann_json)
+# The plotting script: installed beside the programs (share/ratslam/), or in this tree.
+file(RELATIVE_PATH plot_script_from_bin ${CMAKE_INSTALL_FULL_BINDIR} ${CMAKE_INSTALL_FULL_DATADIR}/ratslam/ratslam_plots.py)
 target_compile_definitions(ratslam_eval PRIVATE
-  RATSLAM_DEFAULT_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/plots/ratslam_plots.py")
+  RATSLAM_DEFAULT_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/plots/ratslam_plots.py"
+  RATSLAM_INSTALLED_PLOT_SCRIPT="${plot_script_from_bin}")
 ratslam_warnings(ratslam_eval)
 
 # ROS 1 bags: the one C++17 file that includes ROS 1's message headers (eval/bag_reader.h

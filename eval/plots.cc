@@ -5,6 +5,7 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <system_error>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
@@ -15,6 +16,15 @@ namespace ratslam::eval {
 
 std::string PlotScriptPath() {
   if (const char* path = std::getenv("RATSLAM_PLOT_SCRIPT"); path != nullptr && *path != '\0') return path;
+  // An installed program finds the script where `cmake --install` put it, relative to
+  // itself (a package may be unpacked under any prefix); one in the build tree, in the
+  // source tree.
+  std::error_code error;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", error);
+  if (!error) {
+    const std::filesystem::path installed = (self.parent_path() / RATSLAM_INSTALLED_PLOT_SCRIPT).lexically_normal();
+    if (std::filesystem::exists(installed, error)) return installed.string();
+  }
   return RATSLAM_DEFAULT_PLOT_SCRIPT;
 }
 

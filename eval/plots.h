@@ -1,6 +1,7 @@
 // The figures: eval/plots/ratslam_plots.py (matplotlib) run on the CSV files the tools
-// write. The script is found through RATSLAM_PLOT_SCRIPT, else in the source tree; the
-// interpreter is RATSLAM_PYTHON, else /usr/bin/python3, else python3 on PATH.
+// write. The script is found through RATSLAM_PLOT_SCRIPT, else where the program is installed
+// (share/ratslam/ beside bin/), else in the source tree; the interpreter is RATSLAM_PYTHON,
+// else /usr/bin/python3, else python3 on PATH.
 #ifndef RATSLAM_EVAL_PLOTS_H_
 #define RATSLAM_EVAL_PLOTS_H_
 

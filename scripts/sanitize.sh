@@ -21,7 +21,7 @@ else
 fi
 "$root/scripts/install-deps.sh" debian-packages.txt debian-packages-sanitize.txt
 CC=clang CXX=clang++ cmake -S "$root" -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE=-O1 \
-  -DRATSLAM_WERROR=ON -DRATSLAM_BUILD_BENCH=OFF -DRATSLAM_SANITIZE="$sanitize" -DRATSLAM_FUZZ="$fuzz" \
+  -DRATSLAM_WERROR=ON -DRATSLAM_BUILD_BENCHMARKS=OFF -DRATSLAM_SANITIZE="$sanitize" -DRATSLAM_FUZZ="$fuzz" \
   -DRATSLAM_FUZZ_SECONDS="${RATSLAM_FUZZ_SECONDS:-20}" >/dev/null
 cd "$dir"
 export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1

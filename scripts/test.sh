@@ -2,7 +2,8 @@
 # Builds everything and runs the whole test suite (GoogleTest through CTest; the viewer's
 # test in headless Chromium, scripts/debian-packages-browser.txt; ROS 1 bags written with
 # python3-rosbag, scripts/debian-packages-ros.txt; the PostgreSQL store against a private
-# server, scripts/debian-packages-postgres.txt), then the same
+# server, scripts/debian-packages-postgres.txt), then the engine built alone (build-core/,
+# its own tests), then the same
 # suite under AddressSanitizer and UndefinedBehaviorSanitizer with the fuzz targets, then
 # the server tests under ThreadSanitizer (scripts/sanitize.sh; RATSLAM_SANITIZERS=0 skips
 # both, which take about 20 minutes on 2 cores), then the Docker image, built and run with
@@ -17,6 +18,12 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/install-deps.sh" debian-packages-browser.txt debian-packages-ros.txt debian-packages-postgres.txt
 "$root/scripts/build.sh"
 (cd "$root/build" && ctest --output-on-failure --parallel "$(nproc)" "$@")
+# The engine alone, as a robot links it: Protobuf, Abseil, Highway and Eigen, no gRPC,
+# SQLite or OpenCV (about 2 minutes on 2 cores).
+cmake -S "$root" -B "$root/build-core" -G Ninja -DCMAKE_BUILD_TYPE=Release -DRATSLAM_WERROR=ON \
+  -DRATSLAM_BUILD_SERVER=OFF -DRATSLAM_BUILD_CLIENT=OFF -DRATSLAM_BUILD_TOOLS=OFF > /dev/null
+cmake --build "$root/build-core" --parallel "$(nproc)"
+(cd "$root/build-core" && ctest --output-on-failure --parallel "$(nproc)" "$@")
 if [ "${RATSLAM_SANITIZERS:-1}" != 0 ]; then
   "$root/scripts/sanitize.sh" "$@"
   "$root/scripts/sanitize.sh" thread "$@"

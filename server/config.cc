@@ -8,7 +8,7 @@
 #include "common/file_util.h"
 #include "common/status_macros.h"
 #include "core/options.h"
-#include "storage/sqlite_map_store.h"
+#include "storage/open_map_store.h"
 
 namespace ratslam::server {
 namespace {}  // namespace

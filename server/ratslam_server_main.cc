@@ -15,7 +15,7 @@
 #include "absl/strings/str_cat.h"
 #include "server/server.h"
 #include "spdlog/spdlog.h"
-#include "storage/postgres.h"
+#include "storage/open_map_store.h"
 
 namespace ratslam::server {
 namespace {
@@ -59,7 +59,7 @@ int Main(int argc, char** argv) {
   }
   spdlog::info("maps in {}; {}",
                config.store().has_postgresql()
-                   ? absl::StrCat("PostgreSQL at ", storage::pg::RedactUri(config.store().postgresql().uri()))
+                   ? absl::StrCat("PostgreSQL at ", storage::RedactUri(config.store().postgresql().uri()))
                    : config.db(),
                config.has_access_token_file() ? "access token required" : "no access token (trusted network only)");
   // Scripts and tests read this line for the port.

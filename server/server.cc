@@ -25,7 +25,7 @@
 #include "server/peer_auth.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
-#include "storage/postgres_map_store.h"
+#include "storage/open_map_store.h"
 
 namespace ratslam::server {
 namespace {

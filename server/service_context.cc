@@ -12,7 +12,7 @@
 #include "server/http_gateway.h"
 #include "server/status.h"
 #include "spdlog/spdlog.h"
-#include "storage/postgres_map_store.h"
+#include "storage/open_map_store.h"
 
 namespace ratslam::server {
 
@@ -204,7 +204,7 @@ void ServiceContext::EndWatchesOfMapsWrittenElsewhere() {
     spdlog::info("map '{}' is written by the server at {} now: its watches here end, to follow it there", ForLog(map),
                  it->writer_address);
     map_watchers->EndAll(absl::UnavailableError(absl::StrCat("map '", map, "' is written by the server at ",
-                                                         it->writer_address, " now; watch it again to follow it")));
+                                                             it->writer_address, " now; watch it again to follow it")));
   }
 }
 
@@ -263,8 +263,8 @@ ServiceContext::ForwardedCall ServiceContext::ForwardedContext(const std::string
   forwarded.context->AddMetadata(kPeerCallMetadata, signed_call.value);
   forwarded.nonce = std::move(signed_call.nonce);
   if (!streaming) {
-    deadline = std::min(deadline, std::chrono::system_clock::now() +
-                                      std::chrono::seconds(config.limits().forwarded_call_timeout_s()));
+    deadline = std::min(
+        deadline, std::chrono::system_clock::now() + std::chrono::seconds(config.limits().forwarded_call_timeout_s()));
   }
   forwarded.context->set_deadline(deadline);
   return forwarded;
@@ -290,8 +290,7 @@ grpc::Status ServiceContext::ProvenAnswer(const grpc::ClientContext& client, con
                                           const std::string& owner, const grpc::Status& status) {
   if (proven(client)) return status;
   // Ended here, by the client's deadline or cancel, before the owner said anything.
-  const bool nothing_received =
-      client.GetServerInitialMetadata().empty() && client.GetServerTrailingMetadata().empty();
+  const bool nothing_received = client.GetServerInitialMetadata().empty() && client.GetServerTrailingMetadata().empty();
   if (nothing_received && (status.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
                            status.error_code() == grpc::StatusCode::CANCELLED)) {
     return status;
@@ -321,9 +320,9 @@ grpc::Status ServiceContext::Authorize(grpc::CallbackServerContext* call, Access
         self = advertised_;
         since = listening_since_;
       }
-      absl::StatusOr<PeerCall> peer = cluster_key_->VerifyCall(
-          absl::string_view(signed_call->second.data(), signed_call->second.size()), self, token_policy_,
-          std::chrono::system_clock::now(), since);
+      absl::StatusOr<PeerCall> peer =
+          cluster_key_->VerifyCall(absl::string_view(signed_call->second.data(), signed_call->second.size()), self,
+                                   token_policy_, std::chrono::system_clock::now(), since);
       if (peer.ok()) {
         if (absl::Status first = cluster_key_->FirstUse(peer->nonce); !first.ok()) return ToGrpcStatus(first);
         call->AddInitialMetadata(kPeerProofMetadata, cluster_key_->Prove(peer->nonce, self));
@@ -340,11 +339,12 @@ grpc::Status ServiceContext::Authorize(grpc::CallbackServerContext* call, Access
   }
   grpc::Status status = server::Authorize(tokens, *call, needed, granted);
   if (!status.ok() && not_peer) {
-    return grpc::Status(status.error_code(),
-                        absl::StrCat(status.error_message(),
-                                     " (the call came signed as forwarded by another server, and the signature does not "
-                                     "hold here: ",
-                                     not_peer->message(), ")"));
+    return grpc::Status(
+        status.error_code(),
+        absl::StrCat(status.error_message(),
+                     " (the call came signed as forwarded by another server, and the signature does not "
+                     "hold here: ",
+                     not_peer->message(), ")"));
   }
   return status;
 }
@@ -399,7 +399,7 @@ std::string ServiceContext::ClientHost(const grpc::CallbackServerContext& call, 
 }
 
 absl::StatusOr<WatcherPlace> ServiceContext::AcquireWatcher(const grpc::CallbackServerContext& call,
-                                                             const std::string& host) {
+                                                            const std::string& host) {
   const ServerConfig::Limits& limits = config.limits();
   const bool viewer = IsInProcessCall(call);
   MutexLock lock(&watchers_mu_);
@@ -485,9 +485,10 @@ void ServiceContext::BeginDrain() {
   for (const auto& stream : streams) stream->Drain();
   // After the streams were told: with the database unreachable this waits for its timeout.
   if (absl::Status s = store->Withdraw(); !s.ok()) {
-    spdlog::warn("could not withdraw from the shared store, so other servers may still place maps here until this "
-                 "one is gone: {}",
-                 ForLog(s));
+    spdlog::warn(
+        "could not withdraw from the shared store, so other servers may still place maps here until this "
+        "one is gone: {}",
+        ForLog(s));
   }
 }
 

@@ -1,18 +1,11 @@
 # ratslam_storage: the map store interface with its SQLite, PostgreSQL and in-memory implementations,
 # LiveMap over any of them, and the ratslam-map command line tool.
-# The digest map files travel with (the server and the client library both need it).
-add_library(ratslam_file_digest file_digest.cc)
-target_include_directories(ratslam_file_digest PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(ratslam_file_digest PUBLIC OpenSSL::Crypto absl::strings)
-ratslam_warnings(ratslam_file_digest)
-
 add_library(ratslam_storage
   live_map.cc
   map_delta.cc
   map_store.cc
   memory_map_store.cc
-  postgres.cc
-  postgres_map_store.cc
+  open_map_store.cc
   schema.cc
   sqlite.cc
   sqlite_map_check.cc
@@ -20,8 +13,14 @@ add_library(ratslam_storage
   sqlite_map_transfer.cc
   sqlite_map_writer.cc
 )
-target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 PostgreSQL::PostgreSQL absl::flat_hash_map
-  absl::flat_hash_set)
+target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 absl::flat_hash_map absl::flat_hash_set)
+# PostgreSQL, or the stand-in that says how to build it (-DRATSLAM_WITH_POSTGRESQL=OFF).
+if(RATSLAM_WITH_POSTGRESQL)
+  target_sources(ratslam_storage PRIVATE postgres.cc postgres_map_store.cc)
+  target_link_libraries(ratslam_storage PUBLIC PostgreSQL::PostgreSQL)
+else()
+  target_sources(ratslam_storage PRIVATE postgres_map_store_missing.cc)
+endif()
 ratslam_warnings(ratslam_storage)
 
 add_executable(ratslam-map ratslam_map_main.cc)

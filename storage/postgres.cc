@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/strip.h"
 #include "common/status_macros.h"
+#include "storage/open_map_store.h"
 
 namespace ratslam::storage::pg {
 namespace {
@@ -249,24 +250,6 @@ absl::Status Transaction::Commit() {
     return absl::AbortedError("the transaction was rolled back");
   }
   return absl::OkStatus();
-}
-
-std::string RedactUri(absl::string_view uri) {
-  // postgresql://user:password@host/...: the password is between the first ':' after the
-  // scheme and the '@'.
-  const size_t scheme = uri.find("://");
-  if (scheme == absl::string_view::npos) {
-    // key=value form: hide password=...
-    const size_t at = uri.find("password=");
-    if (at == absl::string_view::npos) return std::string(uri);
-    const size_t end = uri.find(' ', at);
-    return absl::StrCat(uri.substr(0, at), "password=***", end == absl::string_view::npos ? "" : uri.substr(end));
-  }
-  const size_t at = uri.find('@', scheme + 3);
-  if (at == absl::string_view::npos) return std::string(uri);
-  const size_t colon = uri.find(':', scheme + 3);
-  if (colon == absl::string_view::npos || colon > at) return std::string(uri);
-  return absl::StrCat(uri.substr(0, colon + 1), "***", uri.substr(at));
 }
 
 }  // namespace ratslam::storage::pg

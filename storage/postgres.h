@@ -166,9 +166,6 @@ class Transaction {
   Connection* conn_;
 };
 
-// The URI with any password replaced by "***", for logs and messages.
-std::string RedactUri(absl::string_view uri);
-
 }  // namespace ratslam::storage::pg
 
 #endif  // RATSLAM_STORAGE_POSTGRES_H_

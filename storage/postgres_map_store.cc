@@ -15,7 +15,6 @@
 
 #include "absl/container/flat_hash_map.h"
 #include "absl/container/flat_hash_set.h"
-#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "common/field_error.h"
@@ -838,11 +837,11 @@ class PostgresMapStore final : public MapStore {
 
   absl::Status RequireWritable() const {
     if (!read_only_) return absl::OkStatus();
-    return absl::FailedPreconditionError(absl::StrCat(pg::RedactUri(options_.uri()), " was opened read-only"));
+    return absl::FailedPreconditionError(absl::StrCat(RedactUri(options_.uri()), " was opened read-only"));
   }
 
   absl::Status NotFound(absl::string_view name) const {
-    return absl::NotFoundError(absl::StrCat("no map named '", name, "' in ", pg::RedactUri(options_.uri())));
+    return absl::NotFoundError(absl::StrCat("no map named '", name, "' in ", RedactUri(options_.uri())));
   }
 
   absl::StatusOr<int64_t> MapId(Connection& conn, absl::string_view name) {
@@ -1504,24 +1503,7 @@ absl::StatusOr<MapInfo> PostgresMapStore::ImportMap(const std::string& path, con
 
 }  // namespace
 
-absl::Status ValidatePostgresqlOptions(const v1::PostgresqlOptions& options) {
-  if (options.uri().empty()) return FieldError("store.postgresql.uri", "store.postgresql.uri is required");
-  if (options.pool_size() < 1 || options.pool_size() > 1000) {
-    return FieldError("store.postgresql.pool_size", "store.postgresql.pool_size must be in [1, 1000]");
-  }
-  if (options.connect_timeout_ms() < 100 || options.connect_timeout_ms() > 600000) {
-    return FieldError("store.postgresql.connect_timeout_ms",
-                      "store.postgresql.connect_timeout_ms must be in [100, 600000]");
-  }
-  if (options.statement_timeout_ms() > 3600000) {
-    return FieldError("store.postgresql.statement_timeout_ms",
-                      "store.postgresql.statement_timeout_ms must be at most 3600000 (0: none)");
-  }
-  if (options.writer_lease_ms() < 300 || options.writer_lease_ms() > 3600000) {
-    return FieldError("store.postgresql.writer_lease_ms", "store.postgresql.writer_lease_ms must be in [300, 3600000]");
-  }
-  return absl::OkStatus();
-}
+bool HavePostgresMapStore() { return true; }
 
 absl::StatusOr<std::unique_ptr<MapStore>> OpenPostgresMapStore(const v1::PostgresqlOptions& options,
                                                                const std::string& name, bool read_only) {
@@ -1539,18 +1521,6 @@ absl::StatusOr<std::unique_ptr<MapStore>> OpenPostgresMapStore(const v1::Postgre
       std::make_unique<PostgresMapStore>(options, name.empty() ? RandomName() : name, read_only, std::move(connect));
   RATSLAM_RETURN_IF_ERROR(store->Start());
   return std::unique_ptr<MapStore>(std::move(store));
-}
-
-bool IsPostgresUri(const std::string& location) {
-  return absl::StartsWith(location, "postgresql://") || absl::StartsWith(location, "postgres://");
-}
-
-absl::StatusOr<std::unique_ptr<MapStore>> OpenMapStore(const std::string& location, const OpenOptions& options) {
-  if (!options.store.has_postgresql() && !IsPostgresUri(location)) return OpenSqliteMapStore(location, options);
-  RATSLAM_RETURN_IF_ERROR(ValidateStoreOptions(options.store));
-  v1::PostgresqlOptions postgresql = options.store.postgresql();
-  if (IsPostgresUri(location)) postgresql.set_uri(location);
-  return OpenPostgresMapStore(postgresql, "", options.read_only);
 }
 
 }  // namespace ratslam::storage

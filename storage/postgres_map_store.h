@@ -20,11 +20,12 @@
 #include "absl/status/statusor.h"
 #include "ratslam/v1/store.pb.h"
 #include "storage/map_store.h"
-#include "storage/sqlite_map_store.h"
+#include "storage/open_map_store.h"
 
 namespace ratslam::storage {
 
-// InvalidArgument naming the key when `options` are out of range or the URI is missing.
+// InvalidArgument naming the key when `options` are out of range or the URI is missing
+// (defined in storage/open_map_store.cc, with the other stores' checks).
 absl::Status ValidatePostgresqlOptions(const v1::PostgresqlOptions& options);
 
 // Connects to `options.uri` and creates or migrates the schema there (in one
@@ -33,17 +34,12 @@ absl::Status ValidatePostgresqlOptions(const v1::PostgresqlOptions& options);
 // newer schema. `name` identifies this process in the database (its leases and
 // sessions); empty for a random one. With `read_only`, nothing is written: no migration,
 // no registration, and every method that writes fails with FailedPrecondition.
+// Unimplemented in a build without PostgreSQL (HavePostgresMapStore() false).
 absl::StatusOr<std::unique_ptr<MapStore>> OpenPostgresMapStore(const v1::PostgresqlOptions& options,
                                                                const std::string& name = "", bool read_only = false);
 
-// True for a location that names a PostgreSQL database rather than a SQLite file
-// (postgresql:// or postgres://).
-bool IsPostgresUri(const std::string& location);
-
-// The store a server or tool is told to use: PostgreSQL when `options.store.postgresql`
-// is set (its URI) or `location` is a PostgreSQL URI (which then wins), the SQLite file at
-// `location` otherwise.
-absl::StatusOr<std::unique_ptr<MapStore>> OpenMapStore(const std::string& location, const OpenOptions& options);
+// Whether this build has the store (RATSLAM_WITH_POSTGRESQL).
+bool HavePostgresMapStore();
 
 }  // namespace ratslam::storage
 

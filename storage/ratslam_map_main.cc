@@ -21,7 +21,7 @@
 #include "absl/strings/str_format.h"
 #include "core/adaptive_thresholds.h"
 #include "google/protobuf/text_format.h"
-#include "storage/postgres_map_store.h"
+#include "storage/open_map_store.h"
 
 namespace ratslam::storage {
 namespace {

@@ -15,7 +15,6 @@
 #include "common/field_error.h"
 #include "common/status_macros.h"
 #include "core/adaptive_thresholds.h"
-#include "storage/postgres_map_store.h"
 #include "storage/schema.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store_internal.h"
@@ -595,26 +594,6 @@ absl::StatusOr<MapStats> SqliteMapStore::GetStats(absl::string_view map) {
   return stats;
 }
 }  // namespace sqlite_internal
-
-absl::Status ValidateStoreOptions(const StoreOptions& options) {
-  if (options.synchronous() == StoreOptions::SYNCHRONOUS_UNSPECIFIED) {
-    return absl::InvalidArgumentError("store.synchronous must be SYNCHRONOUS_NORMAL or SYNCHRONOUS_FULL");
-  }
-  if (options.checkpoint_every_frames() == 0) {
-    return absl::InvalidArgumentError("store.checkpoint_every_frames must be at least 1");
-  }
-  if (options.cache_size_kib() < 64 || options.cache_size_kib() > (16u << 20)) {
-    return absl::InvalidArgumentError("store.cache_size_kib must be in [64, 16777216]");
-  }
-  if (options.state_save_interval_ms() > 3600000) {
-    return absl::InvalidArgumentError("store.state_save_interval_ms must be at most 3600000 (an hour)");
-  }
-  if (options.busy_timeout_ms() > 600000) {
-    return absl::InvalidArgumentError("store.busy_timeout_ms must be at most 600000 (10 minutes)");
-  }
-  if (options.has_postgresql()) return ValidatePostgresqlOptions(options.postgresql());
-  return absl::OkStatus();
-}
 
 absl::StatusOr<std::unique_ptr<MapStore>> OpenSqliteMapStore(const std::string& path, const OpenOptions& options) {
   return sqlite_internal::SqliteMapStore::Open(path, options);

@@ -7,24 +7,10 @@
 #include <string>
 
 #include "absl/status/statusor.h"
-#include "ratslam/v1/store.pb.h"
 #include "storage/map_store.h"
+#include "storage/open_map_store.h"
 
 namespace ratslam::storage {
-
-using ::ratslam::v1::StoreOptions;
-
-// InvalidArgument naming the key when `options` are out of range.
-absl::Status ValidateStoreOptions(const StoreOptions& options);
-
-struct OpenOptions {
-  StoreOptions store;
-  // Opens for reading only: every method that writes fails with FailedPrecondition, and
-  // the file is never modified (not even migrated).
-  bool read_only = false;
-  // Creates the file when it does not exist (never with read_only).
-  bool create = true;
-};
 
 // Opens `path` (":memory:" for a private in-memory database), creating the schema in a new
 // file and migrating an older one. Errors name the path:

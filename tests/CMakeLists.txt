@@ -11,11 +11,6 @@ target_compile_definitions(ratslam_test_util PUBLIC
   RATSLAM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 ratslam_warnings(ratslam_test_util)
 
-# Pictures read from files (OpenCV), for the tests on real images.
-add_library(ratslam_test_images STATIC test_images.cc)
-target_link_libraries(ratslam_test_images PUBLIC ratslam_test_util PRIVATE opencv_core opencv_imgcodecs)
-ratslam_warnings(ratslam_test_images)
-
 # A test binary with ratslam_test_util; each adds the libraries of what it tests.
 function(ratslam_test name)
   add_executable(${name} ${ARGN})
@@ -48,6 +43,17 @@ ratslam_test(core_tests
 )
 target_link_libraries(core_tests PRIVATE hwy::hwy Eigen3::Eigen)
 
+# Everything else needs every part of the project.
+if(NOT RATSLAM_BUILD_EVERYTHING)
+  message(STATUS "Tests: the engine's only (core_tests); the rest need RATSLAM_BUILD_SERVER, _CLIENT and _TOOLS")
+  return()
+endif()
+
+# Pictures read from files (OpenCV), for the tests on real images.
+add_library(ratslam_test_images STATIC test_images.cc)
+target_link_libraries(ratslam_test_images PUBLIC ratslam_test_util PRIVATE opencv_core opencv_imgcodecs)
+ratslam_warnings(ratslam_test_images)
+
 # The core on real pictures from the shared data, which need OpenCV to decode: a binary of
 # their own, so that core_tests needs neither OpenCV nor eval.
 ratslam_test(core_image_tests
@@ -64,12 +70,14 @@ ratslam_test(storage_tests
   storage/crash_test.cc
   storage/live_map_test.cc
   storage/map_store_contract_test.cc
-  storage/postgres_map_store_test.cc
   storage/power_cut_test.cc
   storage/resume_test.cc
   storage/sqlite_map_store_test.cc
 )
 target_link_libraries(storage_tests PRIVATE ratslam_store_test_util)
+if(RATSLAM_WITH_POSTGRESQL)
+  target_sources(storage_tests PRIVATE storage/postgres_map_store_test.cc)
+endif()
 target_compile_definitions(storage_tests PRIVATE RATSLAM_MAP_BINARY="$<TARGET_FILE:ratslam-map>")
 add_dependencies(storage_tests ratslam-map)
 
@@ -79,13 +87,10 @@ add_subdirectory(proto)
 ratslam_test(server_tests
   server/api_compat_test.cc
   server/bad_request_test.cc
-  server/cluster_test.cc
   server/crash_consistency_test.cc
   server/executor_test.cc
-  server/failover_test.cc
   server/frames_test.cc
   server/hostile_client_test.cc
-  server/http_gateway_test.cc
   server/map_graph_test.cc
   server/map_watch_test.cc
   server/map_worker_test.cc
@@ -94,7 +99,15 @@ ratslam_test(server_tests
   server/server_test.cc
   server/watch_hub_test.cc
 )
-target_link_libraries(server_tests PRIVATE ratslam_store_test_util ratslam_server ratslam_client Boost::headers OpenSSL::SSL)
+target_link_libraries(server_tests PRIVATE ratslam_store_test_util ratslam_server ratslam_client OpenSSL::SSL)
+# Several servers on one PostgreSQL database (pg::Connection), and the HTTP side (Beast).
+if(RATSLAM_WITH_POSTGRESQL)
+  target_sources(server_tests PRIVATE server/cluster_test.cc server/failover_test.cc)
+endif()
+if(RATSLAM_WITH_HTTP)
+  target_sources(server_tests PRIVATE server/http_gateway_test.cc)
+  target_link_libraries(server_tests PRIVATE Boost::headers)
+endif()
 # The crash harness runs the real server program.
 target_compile_definitions(server_tests PRIVATE RATSLAM_SERVER_BINARY="$<TARGET_FILE:ratslam-server>")
 add_dependencies(server_tests ratslam-server)
@@ -136,18 +149,18 @@ set_tests_properties(RatslamServer.LoadTest16StreamsOn4Maps PROPERTIES RUN_SERIA
 # `scripts/demo.sh --replicas 2`: two servers on a PostgreSQL of its own, the demo streamed
 # through the one that does not write the map.
 file(GLOB RATSLAM_INITDB /usr/lib/postgresql/*/bin/initdb)
-if(RATSLAM_INITDB)
+if(RATSLAM_INITDB AND RATSLAM_WITH_POSTGRESQL)
   ratslam_output_test(Demo.TwoServersOnPostgresql 0 "which forwarded it to server 1, the map's writer"
     env RATSLAM_BUILD_DIR=${CMAKE_BINARY_DIR} bash ${PROJECT_SOURCE_DIR}/scripts/demo-replicas.sh 2 --laps 1)
   set_tests_properties(Demo.TwoServersOnPostgresql PROPERTIES TIMEOUT 300)
-else()
+elseif(RATSLAM_WITH_POSTGRESQL)
   message(STATUS "PostgreSQL missing (scripts/debian-packages-postgres.txt): the two-server demo's test is not built")
 endif()
 
 # The web viewer in Debian's headless Chromium, through chromedriver (CI installs both).
 find_program(CHROMIUM chromium)
 find_program(CHROMEDRIVER chromedriver)
-if(CHROMIUM AND CHROMEDRIVER)
+if(CHROMIUM AND CHROMEDRIVER AND RATSLAM_WITH_HTTP)
   ratslam_output_test(Viewer.InHeadlessChromium 0 "viewer works"
     python3 ${CMAKE_CURRENT_SOURCE_DIR}/viewer/viewer_test.py $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client>
             ${PROJECT_SOURCE_DIR}/config/sim_loop.pbtxt ${CMAKE_CURRENT_BINARY_DIR}/viewer)
@@ -266,4 +279,15 @@ if(NOT RATSLAM_SANITIZE)
   ratslam_output_test(Docker.RuntimePackagesAreWhatTheProgramsLoad 0 "runtime packages are what the programs load"
     sh ${CMAKE_CURRENT_SOURCE_DIR}/runtime_packages_test.sh ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime.txt
                    --optional ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime-ros.txt $<TARGET_FILE:ratslam-server> $<TARGET_FILE:ratslam-client> $<TARGET_FILE:ratslam-map>)
+endif()
+
+# A program outside this tree, built against an installed copy of this build
+# (find_package(ratslam), ratslam::client and ratslam::core), streams frames to the
+# installed ratslam-server; every installed header compiles on its own. Not under the
+# sanitizers, whose libraries an outside program would not link.
+if(NOT RATSLAM_SANITIZE AND NOT RATSLAM_FUZZ)
+  ratslam_output_test(Install.AnOutsideProgramStreamsToTheInstalledServer 0 "installed package works"
+    sh ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer_test.sh ${CMAKE_BINARY_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer
+                   ${CMAKE_CURRENT_BINARY_DIR}/install_test ${CMAKE_GENERATOR} ${CMAKE_CXX_COMPILER})
+  set_tests_properties(Install.AnOutsideProgramStreamsToTheInstalledServer PROPERTIES TIMEOUT 900)
 endif()

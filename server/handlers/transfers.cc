@@ -14,7 +14,7 @@
 #include "common/status_macros.h"
 #include "server/handlers/maps.h"
 #include "server/reactor.h"
-#include "storage/file_digest.h"
+#include "common/file_digest.h"
 
 namespace ratslam::server {
 namespace {
@@ -124,7 +124,7 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
   Slot slot_;
   std::ifstream file_;
   std::string buffer_;
-  storage::Sha256 digest_;
+  Sha256 digest_;
   bool sent_digest_ = false;
   v1::MapChunk chunk_;
 };
@@ -231,14 +231,14 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
       room.emplace(*std::move(reserved));
     }
     RATSLAM_RETURN_IF_ERROR(file_.Close());
-    if (!header_->sha256().empty() && header_->sha256().size() != storage::Sha256::kBytes) {
+    if (!header_->sha256().empty() && header_->sha256().size() != Sha256::kBytes) {
       return FieldError("header.sha256",
                         absl::StrCat("header.sha256 has ", header_->sha256().size(), " bytes; a SHA-256 has 32"));
     }
     if (!header_->sha256().empty()) {
       if (const std::string got = digest_.Finish(); got != header_->sha256()) {
-        return absl::DataLossError(absl::StrCat("the upload's SHA-256 is ", storage::Hex(got), ", not the ",
-                                                storage::Hex(header_->sha256()),
+        return absl::DataLossError(absl::StrCat("the upload's SHA-256 is ", Hex(got), ", not the ",
+                                                Hex(header_->sha256()),
                                                 " its export gave: the file was damaged on its way or where it was "
                                                 "kept; nothing was imported"));
       }
@@ -284,7 +284,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   std::optional<v1::ImportMapRequest::Header> header_;
   ScratchFile file_;  // the upload so far; removed with the reactor
   uint64_t bytes_ = 0;
-  storage::Sha256 digest_;
+  Sha256 digest_;
   std::atomic<bool> cancelled_{false};
   Slot slot_;
 };

@@ -1,15 +1,15 @@
 // SHA-256 of a map file as it travels (ExportMap's last message, ImportMap's header, the
 // FILE.sha256 that ratslam-client writes beside an export), so that a file damaged on its
 // way, or where it was kept, is refused rather than imported with changed content.
-#ifndef RATSLAM_STORAGE_FILE_DIGEST_H_
-#define RATSLAM_STORAGE_FILE_DIGEST_H_
+#ifndef RATSLAM_COMMON_FILE_DIGEST_H_
+#define RATSLAM_COMMON_FILE_DIGEST_H_
 
 #include <memory>
 #include <string>
 
 #include "absl/strings/string_view.h"
 
-namespace ratslam::storage {
+namespace ratslam {
 
 class Sha256 {
  public:
@@ -32,6 +32,6 @@ std::string Sha256Of(absl::string_view data);
 // Lower-case hexadecimal, as sha256sum prints it.
 std::string Hex(absl::string_view bytes);
 
-}  // namespace ratslam::storage
+}  // namespace ratslam
 
-#endif  // RATSLAM_STORAGE_FILE_DIGEST_H_
+#endif  // RATSLAM_COMMON_FILE_DIGEST_H_

@@ -1,10 +1,10 @@
-#include "storage/file_digest.h"
+#include "common/file_digest.h"
 
 #include <openssl/evp.h>
 
 #include "absl/strings/escaping.h"
 
-namespace ratslam::storage {
+namespace ratslam {
 
 struct Sha256::State {
   State() : ctx(EVP_MD_CTX_new()) { EVP_DigestInit_ex(ctx, EVP_sha256(), nullptr); }
@@ -35,4 +35,4 @@ std::string Sha256Of(absl::string_view data) {
 
 std::string Hex(absl::string_view bytes) { return absl::BytesToHexString(bytes); }
 
-}  // namespace ratslam::storage
+}  // namespace ratslam
