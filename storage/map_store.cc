@@ -66,6 +66,11 @@ const char* SessionModeName(SessionMode mode) {
   return mode == SessionMode::kLocalization ? "localization" : "mapping";
 }
 
+absl::Status ImportNameTaken(absl::string_view name) {
+  return absl::AlreadyExistsError(
+      absl::StrCat("a map named '", name, "' already exists here; import it under another name or replace it"));
+}
+
 absl::Status ValidateMapName(absl::string_view name) {
   if (name.empty() || name.size() > 128) {
     return FieldError("map", absl::StrCat("map name must be 1 to 128 characters, not ", name.size()));

@@ -239,6 +239,10 @@ absl::StatusOr<uint32_t> RebuildPlaceIndex(MapStore& store, absl::string_view na
 // InvalidArgument unless `name` is a valid map name (see CreateMap).
 absl::Status ValidateMapName(absl::string_view name);
 
+// The AlreadyExists of an import (without replace) onto a map name that is taken, the same
+// from every store.
+absl::Status ImportNameTaken(absl::string_view name);
+
 }  // namespace ratslam::storage
 
 #endif  // RATSLAM_STORAGE_MAP_STORE_H_

@@ -205,7 +205,13 @@ class MemoryMapStore final : public MapStore {
     for (const v1::LinkRecord& l : c.links()) stats.graph_bytes += l.ByteSizeLong();
     for (const v1::PlaceRecord& p : c.places()) stats.place_bytes += p.ByteSizeLong();
     stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.place_bytes + stats.session_bytes;
-    for (const auto& [other_name, other] : maps_) stats.database_bytes += other.committed.ByteSizeLong();
+    // Everything the store holds, as a database file's size would count it.
+    for (const auto& [other_name, other] : maps_) {
+      stats.database_bytes += other.committed.ByteSizeLong();
+      for (const StoredSession& s : other.sessions) {
+        if (s.state) stats.database_bytes += s.state->ByteSizeLong();
+      }
+    }
     stats.last_update = map->info.updated_at;
     const LocalViewOptions& local_view = map->info.options.local_view();
     stats.thresholds = ConfiguredThresholds(local_view);

@@ -1425,7 +1425,7 @@ absl::StatusOr<MapInfo> PostgresMapStore::ImportMap(const std::string& path, con
                                                         "FROM maps WHERE name = $1 FOR UPDATE",
                                                         p));
   if (existing.rows() == 1) {
-    if (!options.replace) return absl::AlreadyExistsError(absl::StrCat("a map named '", name, "' already exists"));
+    if (!options.replace) return ImportNameTaken(name);
     if (existing.Int(0, 1) != 0) {
       return absl::FailedPreconditionError(
           absl::StrCat("map '", name, "' is open for mapping; close its sessions before replacing it"));

@@ -224,10 +224,7 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
     const absl::StatusOr<int64_t> existing = MapId(target);
     if (!existing.ok() && !absl::IsNotFound(existing.status())) return existing.status();
     if (existing.ok()) {
-      if (!options.replace) {
-        return absl::AlreadyExistsError(
-            absl::StrCat("a map named '", target, "' already exists here; import it under another name or replace it"));
-      }
+      if (!options.replace) return ImportNameTaken(target);
       if (writers_.contains(*existing)) {
         return absl::FailedPreconditionError(absl::StrCat("map '", target, "' is open for mapping"));
       }

@@ -1,14 +1,12 @@
 // What the PostgreSQL store adds to the contract (tests/storage/map_store_contract_test.cc
-// holds it for every store): maps that move to and from the SQLite file format, several
-// processes on one database with one writer per map, and the lease that fences off a
-// writer that stopped. Against a real server (tests/postgres_server.h).
+// holds it for every store, maps moving to and from the SQLite file format included):
+// several processes on one database with one writer per map, and the lease that fences
+// off a writer that stopped. Against a real server (tests/postgres_server.h).
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <optional>
 #include <string>
 #include <thread>
@@ -21,7 +19,6 @@
 #include "storage/live_map.h"
 #include "storage/postgres.h"
 #include "storage/postgres_map_store.h"
-#include "storage/sqlite_map_store.h"
 #include "tests/postgres_server.h"
 #include "tests/storage/store_test_util.h"
 #include "tests/test_util.h"
@@ -31,7 +28,6 @@ namespace {
 
 using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
-using testing::AdaptiveLoopOptions;
 using testing::CheckpointEvery;
 using ::testing::HasSubstr;
 using testing::LoopFrames;
@@ -72,99 +68,6 @@ class PostgresMapStoreTest : public testing::TempDirTest {
 
   v1::PostgresqlOptions options_;
 };
-
-TEST_F(PostgresMapStoreTest, AMapReloadsBitIdenticalInAnotherProcess) {
-  std::unique_ptr<Map> mapped;
-  {
-    auto store = Open();
-    mapped = MapLoop(*store, "loop", 400, AdaptiveLoopOptions());
-  }
-  auto store = Open();  // new connections, nothing cached
-  absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
-  ASSERT_THAT(loaded, IsOk());
-  EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
-  ASSERT_NE((*loaded)->adaptive_thresholds(), nullptr);
-  absl::StatusOr<MapStats> stats = store->GetStats("loop");
-  ASSERT_THAT(stats, IsOk());
-  EXPECT_TRUE(stats->adaptive_thresholds);
-  EXPECT_GT(stats->threshold_samples, 0u);
-  EXPECT_GT(stats->template_bytes, stats->templates * 600);
-  EXPECT_GE(stats->database_bytes, stats->map_bytes);
-  absl::StatusOr<CheckReport> report = store->Check();
-  ASSERT_THAT(report, IsOk());
-  EXPECT_EQ(report->maps, 1);
-  EXPECT_TRUE(report->ok()) << report->problems.front();
-}
-
-TEST_F(PostgresMapStoreTest, MapsMoveToAndFromSqliteFiles) {
-  auto store = Open();
-  std::unique_ptr<Map> mapped = MapLoop(*store, "loop", 300);
-  const std::string exported = Path("loop.db");
-  ASSERT_THAT(store->ExportMap("loop", exported), IsOk());
-  EXPECT_FALSE(std::filesystem::exists(exported + ".partial"));
-  EXPECT_THAT(store->ExportMap("loop", exported), StatusIs(absl::StatusCode::kAlreadyExists));
-  EXPECT_THAT(store->ExportMap("nope", Path("nope.db")), StatusIs(absl::StatusCode::kNotFound));
-
-  // The file is the SQLite store's: it opens there, checks, and holds the same map.
-  {
-    absl::StatusOr<std::unique_ptr<MapStore>> sqlite = OpenSqliteMapStore(exported, {});
-    ASSERT_THAT(sqlite, IsOk());
-    absl::StatusOr<CheckReport> report = (*sqlite)->Check();
-    ASSERT_THAT(report, IsOk());
-    EXPECT_TRUE(report->ok()) << report->problems.front();
-    absl::StatusOr<std::unique_ptr<Map>> loaded = (*sqlite)->LoadMap("loop");
-    ASSERT_THAT(loaded, IsOk());
-    EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
-    absl::StatusOr<std::vector<SessionInfo>> sessions = (*sqlite)->ListSessions("loop");
-    ASSERT_THAT(sessions, IsOk());
-    ASSERT_THAT(*sessions, SizeIs(1));
-    EXPECT_TRUE((*sessions)[0].has_agent_state);
-    EXPECT_EQ((*sessions)[0].frames, 300u);
-  }
-
-  // And back, under another name, then over the original.
-  EXPECT_THAT(store->ImportMap(exported, {}), StatusIs(absl::StatusCode::kAlreadyExists));
-  ImportOptions as;
-  as.as_name = "copy";
-  absl::StatusOr<MapInfo> copy = store->ImportMap(exported, as);
-  ASSERT_THAT(copy, IsOk());
-  EXPECT_EQ(copy->name, "copy");
-  ImportOptions replace;
-  replace.replace = true;
-  ASSERT_THAT(store->ImportMap(exported, replace), IsOk());
-  for (const char* name : {"loop", "copy"}) {
-    absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap(name);
-    ASSERT_THAT(loaded, IsOk());
-    EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped)) << name;
-    // A resume continues from the imported state.
-    absl::StatusOr<OpenedSession> resumed = store->OpenSession(name, "robot", SessionMode::kMapping, true, true);
-    ASSERT_THAT(resumed, IsOk());
-    EXPECT_EQ(resumed->session.resumed_from, 1u);
-    EXPECT_EQ(resumed->resume_state->frames(), 300u);
-  }
-
-  // An untrusted file is checked as the SQLite store checks it, and nothing is imported.
-  const std::string junk = Path("junk.db");
-  { std::ofstream(junk) << "not a database at all"; }
-  EXPECT_THAT(store->ImportMap(junk, as), Not(IsOk()));
-  absl::StatusOr<std::vector<MapInfo>> maps = store->ListMaps();
-  ASSERT_THAT(maps, IsOk());
-  EXPECT_THAT(*maps, SizeIs(2));
-}
-
-TEST_F(PostgresMapStoreTest, DoublesKeepEveryBit) {
-  auto store = Open();
-  ASSERT_THAT(store->CreateMap("zero", LoopOptions()), IsOk());
-  Map map(LoopOptions());
-  map.AddTemplate(std::vector<uint8_t>(map.templates().cell_count(), 3), -0.0, 1e-310, -0.0);
-  absl::StatusOr<std::unique_ptr<MapWriter>> writer = store->OpenWriter("zero", Map(LoopOptions()));
-  ASSERT_THAT(writer, IsOk());
-  ASSERT_THAT((*writer)->Commit(map), IsOk());
-  absl::StatusOr<std::unique_ptr<Map>> loaded = Open()->LoadMap("zero");
-  ASSERT_THAT(loaded, IsOk());
-  EXPECT_TRUE(std::signbit((*loaded)->template_info(0).pc_x));
-  EXPECT_EQ((*loaded)->template_info(0).pc_y, 1e-310);
-}
 
 TEST_F(PostgresMapStoreTest, OneWriterPerMapAcrossProcesses) {
   auto a = Open("replica-a");

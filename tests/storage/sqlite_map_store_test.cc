@@ -1,11 +1,12 @@
+// What the SQLite store adds to the contract (tests/storage/map_store_contract_test.cc
+// holds it for every store): a file that is its own, checked, migrated and never written
+// when read-only or not ours, and damage to it found, not crashed on.
 #include "storage/sqlite_map_store.h"
-#include "storage/live_map.h"
 
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <string>
@@ -17,6 +18,7 @@
 #include "absl/strings/str_join.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "storage/live_map.h"
 #include "storage/schema.h"
 #include "tests/storage/store_test_util.h"
 #include "tests/test_util.h"
@@ -63,24 +65,6 @@ OpenOptions WithStore(const StoreOptions& store) {
   return options;
 }
 
-ImportOptions ImportAs(const std::string& name) {
-  ImportOptions options;
-  options.as_name = name;
-  return options;
-}
-
-ImportOptions Replacing() {
-  ImportOptions options;
-  options.replace = true;
-  return options;
-}
-
-std::string SnapshotBytes(const Map& map) {
-  std::string bytes;
-  map.ToSnapshot().SerializeToString(&bytes);
-  return bytes;
-}
-
 class SqliteMapStoreTest : public testing::TempDirTest {
  protected:
   // Maps `frames` of the loop into a new map `name` of the database at `path`, one
@@ -104,42 +88,9 @@ class SqliteMapStoreTest : public testing::TempDirTest {
   }
 };
 
-TEST_F(SqliteMapStoreTest, CreatesListsAndDeletesMaps) {
-  auto store = OpenStoreOrNull(Path("maps.db"));
-  absl::StatusOr<MapInfo> created = store->CreateMap("campus", LoopOptions());
-  ASSERT_THAT(created, IsOk());
-  EXPECT_EQ(created->name, "campus");
-  EXPECT_THAT(created->created_at, HasSubstr("T"));
-  EXPECT_EQ(created->options.SerializeAsString(), LoopOptions().SerializeAsString());
-  ASSERT_TRUE(store->CreateMap("garage", RatSlamOptions()).ok());
-
-  EXPECT_THAT(store->CreateMap("campus", LoopOptions()), StatusIs(absl::StatusCode::kAlreadyExists));
-  absl::StatusOr<std::vector<MapInfo>> maps = store->ListMaps();
-  ASSERT_TRUE(maps.ok());
-  ASSERT_THAT(*maps, SizeIs(2));
-  EXPECT_EQ((*maps)[0].name, "campus");
-  EXPECT_EQ((*maps)[1].name, "garage");
-
-  ASSERT_TRUE(store->DeleteMap("campus").ok());
-  EXPECT_THAT(store->GetMap("campus"), StatusIs(absl::StatusCode::kNotFound));
-  EXPECT_THAT(store->DeleteMap("campus"), StatusIs(absl::StatusCode::kNotFound));
-  EXPECT_TRUE(store->GetMap("garage").ok());
-}
-
-TEST_F(SqliteMapStoreTest, RejectsBadNamesAndOptions) {
-  auto store = OpenStoreOrNull(Path("maps.db"));
-  for (const char* name : {"", "../etc/passwd", "a/b", "has space", ".hidden", "-flag", "tab\there"}) {
-    absl::Status s = store->CreateMap(name, LoopOptions()).status();
-    EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << name;
-  }
-  EXPECT_EQ(store->CreateMap(std::string(129, 'a'), LoopOptions()).status().code(), absl::StatusCode::kInvalidArgument);
-  RatSlamOptions bad = LoopOptions();
-  bad.mutable_local_view()->set_vt_shift_match(-1);
-  absl::Status s = store->CreateMap("ok-name_1.0", bad).status();
-  EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument));
-  EXPECT_THAT(s.message(), HasSubstr("local_view.vt_shift_match"));
-  EXPECT_TRUE(store->CreateMap("ok-name_1.0", LoopOptions()).ok());
-
+// Map names and options are the contract's (MapStoreContractTest); the store's own
+// options are the SQLite store's.
+TEST_F(SqliteMapStoreTest, RejectsBadStoreOptions) {
   StoreOptions options;
   options.set_checkpoint_every_frames(0);
   absl::Status bad_store = OpenSqliteMapStore(Path("other.db"), WithStore(options)).status();
@@ -147,46 +98,10 @@ TEST_F(SqliteMapStoreTest, RejectsBadNamesAndOptions) {
   EXPECT_THAT(bad_store.message(), HasSubstr("checkpoint_every_frames"));
 }
 
-TEST_F(SqliteMapStoreTest, ReloadedMapIsIdenticalAfterACheckpoint) {
-  const std::string path = Path("maps.db");
-  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 300, 0);
-  ASSERT_GT(mapped->templates().size(), 5u);
-  ASSERT_GT(mapped->graph().links().size(), 5u);
-
-  auto store = OpenStoreOrNull(path);  // a new connection: nothing cached
-  absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
-  ASSERT_THAT(loaded, IsOk());
-  EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
-}
-
-TEST_F(SqliteMapStoreTest, EveryCommitHoldsTheNewElementsAndCheckpointsMovePoses) {
-  const std::string path = Path("maps.db");
-  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 500, 0, /*close=*/false);
-  auto store = OpenStoreOrNull(path);
-  absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
-  ASSERT_THAT(loaded, IsOk());
-  // Commits alone store every template, experience and link exactly...
-  ASSERT_EQ((*loaded)->templates().size(), mapped->templates().size());
-  for (uint32_t id = 0; id < mapped->templates().size(); ++id) {
-    ASSERT_TRUE(std::ranges::equal((*loaded)->templates().cells(id), mapped->templates().cells(id)));
-  }
-  ASSERT_EQ((*loaded)->graph().size(), mapped->graph().size());
-  ASSERT_EQ((*loaded)->graph().links().size(), mapped->graph().links().size());
-  for (size_t i = 0; i < mapped->graph().links().size(); ++i) {
-    EXPECT_EQ((*loaded)->graph().links()[i].from, mapped->graph().links()[i].from);
-    EXPECT_EQ((*loaded)->graph().links()[i].to, mapped->graph().links()[i].to);
-    EXPECT_EQ((*loaded)->graph().links()[i].d, mapped->graph().links()[i].d);
-  }
-  // ... but poses as they were when each experience was made: relaxation moved them since
-  // (there were loop closures), and only a checkpoint writes moved poses.
-  int moved = 0;
-  for (uint32_t id = 0; id < mapped->graph().size(); ++id) {
-    moved += (*loaded)->graph().experience(id).x != mapped->graph().experience(id).x;
-  }
-  EXPECT_GT(moved, 0);
-}
-
-TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
+// Each template and experience is stored with the session and frame that made it
+// (MapWriter::Record). Nothing in MapStore reads that back, so it shows only in the
+// tables: the sessions themselves are the contract's (MapStoreContractTest).
+TEST_F(SqliteMapStoreTest, StoresTheSessionAndFrameThatMadeEachElement) {
   const std::string path = Path("maps.db");
   std::unique_ptr<Map> mapped = MapLoop(path, "loop", 120, 50);
   EXPECT_EQ(RawQueryInt(path, "SELECT count(*) FROM templates WHERE session_id = 1 AND frame IS NOT NULL"),
@@ -194,249 +109,13 @@ TEST_F(SqliteMapStoreTest, StoresProvenanceAndSessions) {
   EXPECT_EQ(RawQueryInt(path, "SELECT count(*) FROM experiences WHERE session_id = 1 AND frame < 120"),
             mapped->graph().size());
   EXPECT_EQ(RawQueryInt(path, "SELECT frame FROM templates WHERE id = 0"), 0);
-
-  auto store = OpenStoreOrNull(path);
-  absl::StatusOr<std::vector<SessionInfo>> sessions = store->ListSessions("loop");
-  ASSERT_TRUE(sessions.ok());
-  ASSERT_THAT(*sessions, SizeIs(1));
-  EXPECT_EQ((*sessions)[0].client_name, "robot");
-  EXPECT_TRUE((*sessions)[0].closed_cleanly);
-  EXPECT_TRUE((*sessions)[0].ended_at.has_value());
-  EXPECT_EQ((*sessions)[0].frames, 120u);
-  EXPECT_TRUE((*sessions)[0].has_agent_state);
-
-  EXPECT_THAT(store->CloseSession("loop", 1, nullptr, true), StatusIs(absl::StatusCode::kFailedPrecondition));
-  EXPECT_THAT(store->CloseSession("loop", 7, nullptr, true), StatusIs(absl::StatusCode::kNotFound));
-  EXPECT_THAT(store->CloseSession("nope", 1, nullptr, true), StatusIs(absl::StatusCode::kNotFound));
-
-  // A resumed session continues the client's latest saved state; another client's does not.
-  absl::StatusOr<OpenedSession> resumed =
-      store->OpenSession("loop", "robot", SessionMode::kMapping, true, /*write_access=*/true);
-  ASSERT_THAT(resumed, IsOk());
-  EXPECT_EQ(resumed->session.id, 2u);
-  EXPECT_EQ(resumed->session.resumed_from, 1u);
-  ASSERT_TRUE(resumed->resume_state.has_value());
-  EXPECT_EQ(resumed->resume_state->frames(), 120u);
-  absl::StatusOr<OpenedSession> other =
-      store->OpenSession("loop", "other", SessionMode::kLocalization, true, /*write_access=*/true);
-  ASSERT_TRUE(other.ok());
-  EXPECT_FALSE(other->resume_state.has_value());
-
-  // Sessions left open by a process that died are ended, not cleanly.
-  absl::StatusOr<int> abandoned = store->EndAbandonedSessions();
-  ASSERT_TRUE(abandoned.ok());
-  EXPECT_EQ(*abandoned, 2);
-  sessions = store->ListSessions("loop");
-  ASSERT_TRUE(sessions.ok());
-  EXPECT_FALSE((*sessions)[1].closed_cleanly);
-  EXPECT_TRUE((*sessions)[1].ended_at.has_value());
-  EXPECT_EQ((*sessions)[2].mode, SessionMode::kLocalization);
 }
 
-TEST_F(SqliteMapStoreTest, OneWriterPerMapThatMatchesTheStore) {
-  auto store = OpenStoreOrNull(Path("maps.db"));
-  ASSERT_TRUE(store->CreateMap("loop", LoopOptions()).ok());
-  auto engine = std::move(*Engine::Create(LoopOptions()));
-  auto map = engine->NewMap();
-  {
-    absl::StatusOr<std::unique_ptr<MapWriter>> writer = store->OpenWriter("loop", *map);
-    ASSERT_TRUE(writer.ok());
-    EXPECT_THAT(store->OpenWriter("loop", *map), StatusIs(absl::StatusCode::kFailedPrecondition));
-    EXPECT_THAT(store->DeleteMap("loop"), StatusIs(absl::StatusCode::kFailedPrecondition));
-  }
-  EXPECT_THAT(store->OpenWriter("missing", *map), StatusIs(absl::StatusCode::kNotFound));
-  // A map in memory that is ahead of the store is refused.
-  Agent agent = engine->NewAgent();
-  FrameResult result;
-  ASSERT_TRUE(engine->Step(*map, agent, LoopFrames()[0].frame(), &result).ok());
-  ASSERT_EQ(map->templates().size(), 1u);
-  absl::Status s = store->OpenWriter("loop", *map).status();
-  EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
-  EXPECT_THAT(s.message(), HasSubstr("not what the store holds"));
-}
-
-TEST_F(SqliteMapStoreTest, ReportsMapSizes) {
+// An adaptive map's thresholds are the contract's (MapStoreContractTest); a stored
+// threshold state that does not parse is damage, written here behind the store's back.
+TEST_F(SqliteMapStoreTest, AnAdaptiveStateThatDoesNotParseIsDamageFoundByCheck) {
   const std::string path = Path("maps.db");
-  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 400, 100);
-  auto store = OpenStoreOrNull(path);
-  ASSERT_TRUE(store->CreateMap("empty", LoopOptions()).ok());
-  absl::StatusOr<MapStats> stats = store->GetStats("loop");
-  ASSERT_THAT(stats, IsOk());
-  EXPECT_EQ(stats->templates, mapped->templates().size());
-  EXPECT_EQ(stats->experiences, mapped->graph().size());
-  EXPECT_EQ(stats->links, mapped->graph().links().size());
-  EXPECT_EQ(stats->places, mapped->places().size());
-  EXPECT_GT(stats->places, 0u);
-  EXPECT_EQ(stats->sessions, 1u);
-  EXPECT_EQ(stats->open_sessions, 0u);
-  // 40x15 cells per template at least, and the pages of the rest.
-  EXPECT_GE(stats->template_bytes, stats->templates * 600);
-  EXPECT_GT(stats->graph_bytes, stats->experiences * 8 * 6);
-  EXPECT_GE(stats->place_bytes, stats->places * 512);  // a 32x16 descriptor a place
-  EXPECT_EQ(stats->map_bytes, stats->template_bytes + stats->graph_bytes + stats->place_bytes + stats->session_bytes);
-  EXPECT_GE(stats->database_bytes, stats->map_bytes);
-  EXPECT_FALSE(stats->last_update.empty());
-
-  absl::StatusOr<MapStats> empty = store->GetStats("empty");
-  ASSERT_TRUE(empty.ok());
-  EXPECT_EQ(empty->templates, 0u);
-  EXPECT_EQ(empty->map_bytes, 0u);
-  EXPECT_THAT(store->GetStats("nope"), StatusIs(absl::StatusCode::kNotFound));
-}
-
-TEST_F(SqliteMapStoreTest, ExportsAStandaloneFileAndImportsIt) {
-  const std::string path = Path("maps.db");
-  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 250, 0);
-  auto store = OpenStoreOrNull(path, ReadOnly());  // exporting never writes the source
-  const std::string exported = Path("loop.db");
-  ASSERT_TRUE(store->ExportMap("loop", exported).ok());
-  EXPECT_FALSE(fs::exists(exported + ".partial"));
-  EXPECT_FALSE(fs::exists(exported + "-wal"));  // one self-contained file
-
-  // Never over an existing file.
-  const std::string before = testing::FileBytes(exported);
-  EXPECT_THAT(store->ExportMap("loop", exported), StatusIs(absl::StatusCode::kAlreadyExists));
-  EXPECT_EQ(testing::FileBytes(exported), before);
-  EXPECT_THAT(store->ExportMap("nope", Path("nope.db")), StatusIs(absl::StatusCode::kNotFound));
-  EXPECT_FALSE(fs::exists(Path("nope.db")));
-
-  auto other = OpenStoreOrNull(Path("other.db"));
-  ASSERT_TRUE(other->CreateMap("loop", RatSlamOptions()).ok());  // a clash
-  absl::Status clash = other->ImportMap(exported, {}).status();
-  EXPECT_THAT(clash, StatusIs(absl::StatusCode::kAlreadyExists));
-  EXPECT_THAT(clash.message(), HasSubstr("another name"));
-
-  absl::StatusOr<MapInfo> renamed = other->ImportMap(exported, ImportAs("loop-copy"));
-  ASSERT_THAT(renamed, IsOk());
-  EXPECT_EQ(renamed->name, "loop-copy");
-  absl::StatusOr<MapInfo> replaced = other->ImportMap(exported, Replacing());
-  ASSERT_THAT(replaced, IsOk());
-  for (const char* name : {"loop", "loop-copy"}) {
-    absl::StatusOr<std::unique_ptr<Map>> loaded = other->LoadMap(name);
-    ASSERT_THAT(loaded, IsOk());
-    EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped)) << name;
-    absl::StatusOr<std::vector<SessionInfo>> sessions = other->ListSessions(name);
-    ASSERT_TRUE(sessions.ok());
-    ASSERT_THAT(*sessions, SizeIs(1));
-    EXPECT_TRUE((*sessions)[0].has_agent_state);
-  }
-  absl::StatusOr<CheckReport> report = other->Check();
-  ASSERT_TRUE(report.ok());
-  EXPECT_TRUE(report->ok()) << report->problems.front();
-
-  // A file holding several maps needs the one to take named.
-  EXPECT_EQ(OpenStoreOrNull(Path("third.db"))->ImportMap(Path("other.db"), {}).status().code(),
-            absl::StatusCode::kInvalidArgument);
-}
-
-// An import reads a file from anyone: one that is not exactly a map database, or whose map
-// would fail `ratslam-map check`, is refused with the reason, and leaves the store as it was.
-TEST_F(SqliteMapStoreTest, ImportsOnlyFilesThatAreExactlyAMapDatabaseThatChecks) {
-  const std::string path = Path("maps.db");
-  MapLoop(path, "loop", 300, 0);
-  auto store = OpenStoreOrNull(path);
-  int files = 0;
-  auto exported = [&](const std::string& damage) {
-    const std::string file = Path(absl::StrCat("upload-", files++, ".db"));
-    EXPECT_TRUE(store->ExportMap("loop", file).ok());
-    if (!damage.empty()) RawSql(file, "PRAGMA foreign_keys = OFF; " + damage);
-    return file;
-  };
-  auto other = OpenStoreOrNull(Path("other.db"));
-  ImportOptions bounded;
-  bounded.timeout = absl::Seconds(30);  // a regression fails the test, never hangs it
-  auto refused = [&](const std::string& file, const std::string& why) {
-    absl::Status s = other->ImportMap(file, bounded).status();
-    EXPECT_THAT(s, StatusIs(absl::StatusCode::kInvalidArgument)) << s;
-    EXPECT_THAT(s.message(), HasSubstr(why));
-    EXPECT_THAT(*other->ListMaps(), SizeIs(0));
-  };
-  // Sessions as a view over an endless recursive query: the copy would never end.
-  refused(exported("DROP TABLE sessions; CREATE VIEW sessions (map_id, id, client_name, mode, started_at, "
-                   "ended_at, closed_cleanly, frames, resumed_from) AS WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL "
-                   "SELECT x + 1 FROM c) SELECT 1, x, 'robot', 1, '', NULL, 0, 0, NULL FROM c;"),
-          "view");
-  refused(exported("CREATE TRIGGER t AFTER INSERT ON maps BEGIN SELECT 1; END;"), "trigger");
-  refused(exported("CREATE INDEX extra ON templates (mean);"), "schema");
-  refused(exported("ALTER TABLE links ADD COLUMN note;"), "schema");
-  // Rows that SQLite takes but the map does not.
-  refused(exported("UPDATE agent_states SET state = x'deadbeef';"), "agent state");
-  refused(exported("UPDATE templates SET width = 41 WHERE id = 0;"), "templates are not 40x15");
-  refused(exported("DELETE FROM templates WHERE id = 3;"), "refers to a missing row");
-
-  // A session that never ended runs nowhere here: imported as ended, not cleanly.
-  ASSERT_TRUE(other->ImportMap(exported("UPDATE sessions SET ended_at = NULL, closed_cleanly = 0;"), bounded).ok());
-  absl::StatusOr<std::vector<SessionInfo>> sessions = other->ListSessions("loop");
-  ASSERT_TRUE(sessions.ok());
-  ASSERT_THAT(*sessions, SizeIs(1));
-  EXPECT_TRUE((*sessions)[0].ended_at.has_value());
-  EXPECT_FALSE((*sessions)[0].closed_cleanly);
-  EXPECT_EQ(other->GetStats("loop")->open_sessions, 0u);
-  absl::StatusOr<CheckReport> report = other->Check();
-  ASSERT_TRUE(report.ok());
-  EXPECT_TRUE(report->ok()) << report->problems.front();
-}
-
-// Each step on the file's bytes is bounded in time and can be cancelled; either leaves
-// nothing imported.
-TEST_F(SqliteMapStoreTest, AnImportStopsAtItsDeadlineOrWhenCancelled) {
-  const std::string path = Path("maps.db");
-  MapLoop(path, "loop", 300, 0);
-  const std::string file = Path("loop.db");
-  ASSERT_TRUE(OpenStoreOrNull(path)->ExportMap("loop", file).ok());
-  auto other = OpenStoreOrNull(Path("other.db"));
-  ImportOptions late;
-  late.timeout = absl::Nanoseconds(1);
-  absl::Status s = other->ImportMap(file, late).status();
-  EXPECT_THAT(s, StatusIs(absl::StatusCode::kDeadlineExceeded)) << s;
-  EXPECT_THAT(s.message(), HasSubstr("nothing was imported"));
-  ImportOptions cancelled;
-  cancelled.cancelled = [] { return true; };
-  EXPECT_THAT(other->ImportMap(file, cancelled), StatusIs(absl::StatusCode::kCancelled));
-  EXPECT_THAT(*other->ListMaps(), SizeIs(0));
-  // The store is untouched and the same file imports when given the time.
-  ASSERT_TRUE(other->ImportMap(file, {}).ok());
-  EXPECT_THAT(*other->ListMaps(), SizeIs(1));
-}
-
-// An adaptive map's thresholds are stored at checkpoints, reported with its sizes, and
-// travel with its exports; a state that does not parse is damage, found by Check.
-TEST_F(SqliteMapStoreTest, AdaptiveThresholdsAreStoredAtCheckpointsAndTravelWithTheMap) {
-  const std::string path = Path("maps.db");
-  const RatSlamOptions options = AdaptiveLoopOptions();
-  std::unique_ptr<Map> mapped = MapLoop(path, "loop", 300, 0, /*close=*/true, options);
-  ASSERT_NE(mapped->adaptive_thresholds(), nullptr);
-  ASSERT_GT(mapped->adaptive_thresholds()->samples(), 0u);
-  {
-    auto store = OpenStoreOrNull(path, ReadOnly());
-    absl::StatusOr<MapStats> stats = store->GetStats("loop");
-    ASSERT_THAT(stats, IsOk());
-    EXPECT_TRUE(stats->adaptive_thresholds);
-    EXPECT_EQ(stats->threshold_samples, mapped->adaptive_thresholds()->samples());
-    EXPECT_EQ(stats->thresholds.create, mapped->thresholds().create);
-    EXPECT_EQ(stats->thresholds.recognize, mapped->thresholds().recognize);
-    absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("loop");
-    ASSERT_THAT(loaded, IsOk());
-    EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*mapped));
-    ASSERT_TRUE(store->ExportMap("loop", Path("loop.db")).ok());
-  }
-  auto other = OpenStoreOrNull(Path("other.db"));
-  ASSERT_TRUE(other->ImportMap(Path("loop.db"), ImportAs("copy")).ok());
-  absl::StatusOr<std::unique_ptr<Map>> copy = other->LoadMap("copy");
-  ASSERT_THAT(copy, IsOk());
-  EXPECT_EQ(SnapshotBytes(**copy), SnapshotBytes(*mapped));
-  // The map as kept travels with it.
-  ASSERT_EQ((*copy)->solved_poses().size(), mapped->graph().size());
-  EXPECT_EQ((*copy)->solved_poses().back().x, mapped->solved_poses().back().x);
-
-  // A fixed map reports its options' thresholds, and nothing adaptive.
-  MapLoop(path, "fixed", 50, 0);
-  absl::StatusOr<MapStats> fixed = OpenStoreOrNull(path)->GetStats("fixed");
-  ASSERT_TRUE(fixed.ok());
-  EXPECT_FALSE(fixed->adaptive_thresholds);
-  EXPECT_EQ(fixed->thresholds.create, LoopOptions().local_view().vt_create_threshold());
-  EXPECT_EQ(fixed->thresholds.recognize, LoopOptions().local_view().vt_recognize_threshold());
-
+  MapLoop(path, "loop", 300, 0, /*close=*/true, AdaptiveLoopOptions());
   RawSql(path, "UPDATE maps SET adaptive_thresholds = x'ffff' WHERE name = 'loop'");
   auto store = OpenStoreOrNull(path);
   EXPECT_THAT(store->LoadMap("loop"), StatusIs(absl::StatusCode::kDataLoss));
@@ -569,6 +248,8 @@ TEST_F(SqliteMapStoreTest, ReadOnlyStoresNeverWrite) {
   auto store = OpenStoreOrNull(path, ReadOnly());
   EXPECT_TRUE(store->LoadMap("loop").ok());
   EXPECT_TRUE(store->GetStats("loop").ok());
+  // Exporting reads the source only: a read-only store exports.
+  EXPECT_THAT(store->ExportMap("loop", Path("loop.db")), IsOk());
   for (absl::Status s : {store->CreateMap("x", LoopOptions()).status(), store->DeleteMap("loop"),
                          store->OpenSession("loop", "c", SessionMode::kMapping, false, /*write_access=*/true).status(),
                          store->Vacuum()}) {
@@ -751,30 +432,6 @@ TEST_F(SqliteMapStoreTest, MigratesAVersion1Database) {
   EXPECT_THAT(s, StatusIs(absl::StatusCode::kFailedPrecondition));
   EXPECT_THAT(s.message(), HasSubstr("needs migrating"));
   EXPECT_EQ(RawQueryInt(untouched, "PRAGMA user_version"), 1);
-}
-
-TEST_F(SqliteMapStoreTest, NegativeZeroSurvivesTheRoundTrip) {
-  // REAL columns would store -0.0 as the integer 0; a resumed run would then diverge.
-  auto store = OpenStoreOrNull(Path("maps.db"));
-  ASSERT_TRUE(store->CreateMap("z", LoopOptions()).ok());
-  auto engine = std::move(*Engine::Create(LoopOptions()));
-  auto map = engine->NewMap();
-  auto writer = std::move(*store->OpenWriter("z", *map));
-  const std::vector<uint8_t> cells(600, 7);
-  const uint32_t t = map->AddTemplate(cells, -0.0, 1.0, -0.0);
-  Experience e;
-  e.x = -0.0;
-  e.y = 1e-300;
-  e.th = -0.0;
-  e.template_id = t;
-  map->AttachExperience(t, map->mutable_graph().AddExperience(e));
-  ASSERT_TRUE(writer->Commit(*map).ok());
-  absl::StatusOr<std::unique_ptr<Map>> loaded = store->LoadMap("z");
-  ASSERT_TRUE(loaded.ok());
-  EXPECT_TRUE(std::signbit((*loaded)->graph().experience(0).x));
-  EXPECT_TRUE(std::signbit((*loaded)->graph().experience(0).th));
-  EXPECT_TRUE(std::signbit((*loaded)->template_info(0).pc_x));
-  EXPECT_EQ(SnapshotBytes(**loaded), SnapshotBytes(*map));
 }
 
 }  // namespace

@@ -37,7 +37,10 @@ void TempDirTest::TearDown() {
   if (!HasFailure()) fs::remove_all(dir_);
 }
 
-bool StoreAvailable(StoreKind kind) { return kind != StoreKind::kPostgres || ratslam::testing::RequirePostgres(); }
+// A build without the PostgreSQL store skips its tests, under CI too: it was asked for.
+bool StoreAvailable(StoreKind kind) {
+  return kind != StoreKind::kPostgres || (HavePostgresMapStore() && ratslam::testing::RequirePostgres());
+}
 
 v1::PostgresqlOptions NewPostgresDatabase() {
   v1::PostgresqlOptions options;
@@ -53,17 +56,26 @@ v1::PostgresqlOptions NewPostgresDatabase() {
   return options;
 }
 
-std::unique_ptr<MapStore> NewStore(StoreKind kind, const std::string& sqlite_path) {
+std::unique_ptr<MapStore> NewStore(StoreKind kind, const std::string& sqlite_path, v1::PostgresqlOptions* database) {
+  if (kind == StoreKind::kMemory) return NewMemoryMapStore();
+  if (!StoreAvailable(kind)) return nullptr;
+  v1::PostgresqlOptions postgres;
+  if (kind == StoreKind::kPostgres) postgres = NewPostgresDatabase();
+  if (database != nullptr) *database = postgres;
+  return ReopenStore(kind, sqlite_path, postgres);
+}
+
+std::unique_ptr<MapStore> ReopenStore(StoreKind kind, const std::string& sqlite_path,
+                                      const v1::PostgresqlOptions& database) {
   absl::StatusOr<std::unique_ptr<MapStore>> store;
   switch (kind) {
     case StoreKind::kMemory:
-      return NewMemoryMapStore();
+      return nullptr;
     case StoreKind::kSqlite:
       store = OpenSqliteMapStore(sqlite_path, {});
       break;
     case StoreKind::kPostgres:
-      if (!StoreAvailable(kind)) return nullptr;
-      store = OpenPostgresMapStore(NewPostgresDatabase());
+      store = OpenPostgresMapStore(database);
       break;
   }
   EXPECT_TRUE(store.ok()) << store.status();

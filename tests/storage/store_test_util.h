@@ -33,10 +33,17 @@ class TempDirTest : public ::testing::Test {
 // The MapStore implementations, for tests that hold for all.
 enum class StoreKind { kSqlite, kMemory, kPostgres };
 // A new, empty store of `kind`: the SQLite one on a new file at `sqlite_path`, the
-// PostgreSQL one on a new database of the test's server (tests/postgres_server.h). Null
-// when it cannot be made: the test has failed, or (PostgreSQL not installed) should skip;
-// SkipUnlessAvailable says which.
-std::unique_ptr<MapStore> NewStore(StoreKind kind, const std::string& sqlite_path);
+// PostgreSQL one on a new database of the test's server (tests/postgres_server.h), whose
+// options go to `database` when given. Null when it cannot be made: the test has failed,
+// or (PostgreSQL not installed) should skip; StoreAvailable says which.
+std::unique_ptr<MapStore> NewStore(StoreKind kind, const std::string& sqlite_path,
+                                   v1::PostgresqlOptions* database = nullptr);
+// The store NewStore made, opened again on its data (the file at `sqlite_path`, or
+// `database`) as another process would: new connections, nothing cached. Null for the
+// memory store, which no other process can open, and when it does not open (the test has
+// failed).
+std::unique_ptr<MapStore> ReopenStore(StoreKind kind, const std::string& sqlite_path,
+                                      const v1::PostgresqlOptions& database);
 // False (and the test should GTEST_SKIP) when `kind` cannot run here: PostgreSQL missing on
 // a developer's machine. Under CI a missing PostgreSQL fails the test instead.
 bool StoreAvailable(StoreKind kind);
