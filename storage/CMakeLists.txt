@@ -16,7 +16,8 @@ add_library(ratslam_storage
 target_link_libraries(ratslam_storage PUBLIC ratslam_core SQLite::SQLite3 absl::flat_hash_map absl::flat_hash_set)
 # PostgreSQL, or the stand-in that says how to build it (-DRATSLAM_WITH_POSTGRESQL=OFF).
 if(RATSLAM_WITH_POSTGRESQL)
-  target_sources(ratslam_storage PRIVATE postgres.cc postgres_map_store.cc)
+  target_sources(ratslam_storage PRIVATE postgres.cc postgres_map_check.cc postgres_map_store.cc postgres_map_transfer.cc
+                                         postgres_map_writer.cc postgres_schema.cc)
   target_link_libraries(ratslam_storage PUBLIC PostgreSQL::PostgreSQL)
 else()
   target_sources(ratslam_storage PRIVATE postgres_map_store_missing.cc)

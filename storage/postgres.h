@@ -5,7 +5,7 @@
 // Binary format both ways, so that doubles travel as their 8 IEEE bytes (a resumed run
 // must continue bit-exactly; -0.0 and NaN payloads included) and no text is parsed.
 //
-// Nothing here knows about maps; storage/postgres_map_store.cc builds the store on it.
+// Nothing here knows about maps; storage/postgres_map_*.cc build the store on it.
 #ifndef RATSLAM_STORAGE_POSTGRES_H_
 #define RATSLAM_STORAGE_POSTGRES_H_
 

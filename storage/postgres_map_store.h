@@ -1,4 +1,4 @@
-// The MapStore on a PostgreSQL database (schema in storage/postgres_map_store.cc), for maps
+// The MapStore on a PostgreSQL database (schema in storage/postgres_schema.cc), for maps
 // shared by several server processes (docs/scale-out.md). The same concepts, contract and
 // checks as the SQLite store, with two additions for sharing:
 //   - a map's writer holds a lease on it in the database (an epoch that every commit
