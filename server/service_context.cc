@@ -503,34 +503,53 @@ bool ServiceContext::WaitForStreams(std::chrono::steady_clock::time_point deadli
 }
 
 void ServiceContext::AddTransfer(grpc::CallbackServerContext* call) {
-  std::lock_guard lock(transfers_mu_);
-  transfers_[call] = std::chrono::steady_clock::now();
+  MutexLock lock(&transfers_mu_);
+  transfers_[call] = Transfer{.last = std::chrono::steady_clock::now(), .cancelling = std::nullopt};
 }
 
 void ServiceContext::TouchTransfer(grpc::CallbackServerContext* call) {
-  std::lock_guard lock(transfers_mu_);
-  if (auto it = transfers_.find(call); it != transfers_.end()) it->second = std::chrono::steady_clock::now();
+  MutexLock lock(&transfers_mu_);
+  if (auto it = transfers_.find(call); it != transfers_.end()) it->second.last = std::chrono::steady_clock::now();
 }
 
 void ServiceContext::RemoveTransfer(grpc::CallbackServerContext* call) {
-  std::lock_guard lock(transfers_mu_);
-  transfers_.erase(call);
+  MutexLock lock(&transfers_mu_);
+  for (;;) {
+    auto it = transfers_.find(call);
+    if (it == transfers_.end()) return;
+    // The reactor goes after this returns: not while another thread's TryCancel uses it.
+    if (!it->second.cancelling || *it->second.cancelling == std::this_thread::get_id()) {
+      transfers_.erase(it);
+      return;
+    }
+    transfers_cv_.Wait(&transfers_mu_);
+  }
 }
 
 void ServiceContext::EndIdleTransfers() {
   const uint32_t timeout_s = config.limits().session_idle_timeout_s();
   if (timeout_s == 0) return;
   const auto deadline = std::chrono::steady_clock::now() - std::chrono::seconds(timeout_s);
-  std::lock_guard lock(transfers_mu_);
   std::vector<grpc::CallbackServerContext*> idle;
-  for (const auto& [call, last] : transfers_) {
-    if (last < deadline) idle.push_back(call);
+  {
+    MutexLock lock(&transfers_mu_);
+    for (auto& [call, transfer] : transfers_) {
+      if (transfer.last < deadline && !transfer.cancelling) {
+        transfer.cancelling = std::this_thread::get_id();
+        idle.push_back(call);
+      }
+    }
   }
   for (grpc::CallbackServerContext* call : idle) {
-    if (transfers_.erase(call) == 0) continue;  // done meanwhile
     spdlog::info("cancelled a map transfer idle for {} s", timeout_s);
-    call->TryCancel();
+    call->TryCancel();  // no lock held: its reactions may run here, RemoveTransfer among them
   }
+  MutexLock lock(&transfers_mu_);
+  for (grpc::CallbackServerContext* call : idle) {
+    // Still there unless removed inline; a new call at the same address was never marked.
+    if (auto it = transfers_.find(call); it != transfers_.end()) it->second.cancelling.reset();
+  }
+  transfers_cv_.SignalAll();
 }
 
 }  // namespace ratslam::server

@@ -11,6 +11,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <thread>
 #include <utility>
 
 #include <grpcpp/grpcpp.h>
@@ -279,11 +280,17 @@ class ServiceContext {
   Mutex streams_mu_;
   CondVar streams_cv_;
   absl::flat_hash_set<std::shared_ptr<OpenStream>> streams_ ABSL_GUARDED_BY(streams_mu_);
-  // Recursive, and held while EndIdleTransfers cancels a call: cancelling may run the
-  // call's reactions inline, OnDone and its RemoveTransfer among them, and a RemoveTransfer
-  // on another thread must wait until the cancel is done with the call.
-  std::recursive_mutex transfers_mu_;
-  absl::flat_hash_map<grpc::CallbackServerContext*, std::chrono::steady_clock::time_point> transfers_;
+  // A transfer's last movement, and whether EndIdleTransfers is cancelling it now. The
+  // cancel runs with no lock held (TryCancel may run the call's reactions inline, OnDone
+  // and its RemoveTransfer among them); a RemoveTransfer on another thread waits until the
+  // cancel is done with the call, one on the cancelling thread (inline) does not.
+  struct Transfer {
+    std::chrono::steady_clock::time_point last;
+    std::optional<std::thread::id> cancelling;
+  };
+  Mutex transfers_mu_;
+  CondVar transfers_cv_;
+  absl::flat_hash_map<grpc::CallbackServerContext*, Transfer> transfers_ ABSL_GUARDED_BY(transfers_mu_);
 
  public:
   // Declared last: their threads stop (finishing their tasks) before the rest goes.
