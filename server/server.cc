@@ -287,7 +287,10 @@ void Server::Shutdown() {
   // gRPC may still be running a cancelled call's OnDone when Wait returns; the streams it
   // removes from the context must be gone before the context is (ThreadSanitizer saw a
   // watch's OnDone erase from the stream set while the set was destroyed).
-  context_->WaitForStreams(std::chrono::steady_clock::now() + std::chrono::seconds(2));
+  // The same for transfers, which a late OnDone removes.
+  const auto late = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+  context_->WaitForStreams(late);
+  context_->WaitForTransfers(late);
   context_.reset();  // the control executor finishes, then every map worker checkpoints and stops
 }
 

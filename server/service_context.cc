@@ -520,10 +520,21 @@ void ServiceContext::RemoveTransfer(grpc::CallbackServerContext* call) {
     // The reactor goes after this returns: not while another thread's TryCancel uses it.
     if (!it->second.cancelling || *it->second.cancelling == std::this_thread::get_id()) {
       transfers_.erase(it);
+      transfers_cv_.SignalAll();  // for WaitForTransfers
       return;
     }
     transfers_cv_.Wait(&transfers_mu_);
   }
+}
+
+bool ServiceContext::WaitForTransfers(std::chrono::steady_clock::time_point deadline) {
+  MutexLock lock(&transfers_mu_);
+  while (!transfers_.empty()) {
+    const auto now = std::chrono::steady_clock::now();
+    if (now >= deadline) return false;
+    transfers_cv_.WaitWithTimeout(&transfers_mu_, absl::FromChrono(deadline - now));
+  }
+  return true;
 }
 
 void ServiceContext::EndIdleTransfers() {
@@ -541,6 +552,13 @@ void ServiceContext::EndIdleTransfers() {
     }
   }
   for (grpc::CallbackServerContext* call : idle) {
+    {
+      // An earlier cancel's reactions, run inline here, may have removed this one (and its
+      // address may be a new call's now, which nobody marked).
+      MutexLock lock(&transfers_mu_);
+      auto it = transfers_.find(call);
+      if (it == transfers_.end() || it->second.cancelling != std::this_thread::get_id()) continue;
+    }
     spdlog::info("cancelled a map transfer idle for {} s", timeout_s);
     call->TryCancel();  // no lock held: its reactions may run here, RemoveTransfer among them
   }

@@ -241,6 +241,9 @@ class ServiceContext {
   void TouchTransfer(grpc::CallbackServerContext* call);
   void RemoveTransfer(grpc::CallbackServerContext* call);
   void EndIdleTransfers();  // the control tick
+  // Waits until no transfer is left (their OnDone may run after the server's Wait), or the
+  // deadline; true when none is.
+  bool WaitForTransfers(std::chrono::steady_clock::time_point deadline);
 
   const v1::ServerConfig config;
   const std::unique_ptr<storage::MapStore> store;

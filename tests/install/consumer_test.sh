@@ -11,21 +11,24 @@ fail() { echo "FAILED: $*"; [ -f "$dir/server.log" ] && cat "$dir/server.log"; e
 prefix="$dir/prefix"
 
 cmake --install "$build" --prefix "$prefix" > "$dir/install.log" 2>&1 || fail "cmake --install: $(tail -20 "$dir/install.log")"
-for file in bin/ratslam-server bin/ratslam-client bin/ratslam-map lib/cmake/ratslam/ratslamConfig.cmake \
+for file in bin/ratslam-server bin/ratslam-client bin/ratslam-map \
             include/ratslam/core/engine.h include/ratslam/client/map_client.h include/ratslam/ratslam/v1/slam.grpc.pb.h \
             share/ratslam/proto/ratslam/v1/slam.proto share/ratslam/config/sim_loop.pbtxt share/ratslam/ratslam_plots.py; do
   [ -e "$prefix/$file" ] || fail "the install has no $file"
 done
+# The package, wherever the library folder is (lib/, or lib/x86_64-linux-gnu/ under /usr).
+config=$(find "$prefix" -name ratslamConfig.cmake -path "*/cmake/ratslam/*")
+[ -n "$config" ] || fail "the install has no ratslamConfig.cmake"
 # Internal headers stay out of it.
 [ ! -e "$prefix/include/ratslam/core/angles.h" ] || fail "an internal header was installed"
 source_dir=$(cd "$consumer/../../.." && pwd)
-if grep -rl -e "$source_dir/" -e "$(cd "$build" && pwd)/" "$prefix/lib/cmake"; then
+if grep -rl -e "$source_dir/" -e "$(cd "$build" && pwd)/" "$(dirname "$config")"; then
   fail "the installed package refers to the source or build tree"
 fi
 
 cmake -S "$consumer" -B "$dir/consumer" -G "$generator" -DCMAKE_CXX_COMPILER="$cxx" -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_PREFIX_PATH="$prefix" > "$dir/configure.log" 2>&1 || fail "configuring the consumer: $(cat "$dir/configure.log")"
-grep "ratslam 0.1.0 at $prefix/lib/cmake/ratslam" "$dir/configure.log" || fail "found another ratslam: $(cat "$dir/configure.log")"
+grep "ratslam 0.1.0 at $(dirname "$config")" "$dir/configure.log" || fail "found another ratslam: $(cat "$dir/configure.log")"
 cmake --build "$dir/consumer" --parallel 2 > "$dir/build.log" 2>&1 || fail "building the consumer: $(tail -40 "$dir/build.log")"
 
 "$prefix/bin/ratslam-server" --listen 127.0.0.1:0 --db "$dir/maps.db" > "$dir/server.log" 2>&1 &

@@ -14,7 +14,9 @@ target_compile_options(stream_frames PRIVATE -Wall -Wextra -Werror)
 
 # Every installed header compiles on its own, with only the package's include path: a
 # header that needs one that was not installed fails here.
-get_filename_component(ratslam_include "${ratslam_DIR}/../../../include/ratslam" ABSOLUTE)
+# (ratslam::proto's: a plain folder, where a file set's target wraps its own in a generator expression)
+get_target_property(ratslam_include ratslam::proto INTERFACE_INCLUDE_DIRECTORIES)
+list(GET ratslam_include 0 ratslam_include)
 file(GLOB_RECURSE installed_headers RELATIVE "${ratslam_include}" "${ratslam_include}/*.h")
 list(FILTER installed_headers EXCLUDE REGEX "\\.pb\\.h$")
 list(LENGTH installed_headers header_count)
