@@ -113,6 +113,11 @@ class UnaryReactor final : public HandingOff<grpc::ServerUnaryReactor> {
   }
   void OnDone() override {
     DoneTookOver();
+    // CancelWith handed the forwarded call's context over on our executor before the call
+    // began, and gRPC orders that call's end before OnDone, inside its uninstrumented
+    // library: taking the lock shows ThreadSanitizer the order too (it reported the context
+    // freed here racing with its making there).
+    { MutexLock lock(&mu_); }
     delete this;
   }
 
