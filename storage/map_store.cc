@@ -66,6 +66,15 @@ const char* SessionModeName(SessionMode mode) {
   return mode == SessionMode::kLocalization ? "localization" : "mapping";
 }
 
+absl::Status WithContext(const absl::Status& status, absl::string_view context) {
+  if (status.ok()) return status;
+  return absl::Status(status.code(), absl::StrCat(context, ": ", status.message()));
+}
+
+SessionMode SessionModeFromInt(int64_t value) {
+  return value == static_cast<int64_t>(SessionMode::kLocalization) ? SessionMode::kLocalization : SessionMode::kMapping;
+}
+
 absl::Status ImportNameTaken(absl::string_view name) {
   return absl::AlreadyExistsError(
       absl::StrCat("a map named '", name, "' already exists here; import it under another name or replace it"));

@@ -226,6 +226,12 @@ absl::Status SetStoredThresholds(absl::string_view map, absl::string_view option
 // uint32 (a damaged or hostile file could hold 2^32, which a cast would read as 0).
 absl::StatusOr<uint32_t> StoredId(int64_t value, absl::string_view column);
 
+// `status` with `context` before its message; OK stays OK.
+absl::Status WithContext(const absl::Status& status, absl::string_view context);
+
+// A session's mode as the stores keep it, an integer column (anything else: mapping).
+SessionMode SessionModeFromInt(int64_t value);
+
 // "812 B", "40.2 KiB", "85.7 MiB": sizes for people.
 std::string FormatBytes(uint64_t bytes);
 

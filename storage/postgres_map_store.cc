@@ -21,15 +21,6 @@
 namespace ratslam::storage {
 namespace postgres_internal {
 
-SessionMode ModeFromInt(int64_t value) {
-  return value == static_cast<int64_t>(SessionMode::kLocalization) ? SessionMode::kLocalization : SessionMode::kMapping;
-}
-
-absl::Status WithContext(const absl::Status& status, absl::string_view context) {
-  if (status.ok()) return status;
-  return absl::Status(status.code(), absl::StrCat(context, ": ", status.message()));
-}
-
 std::string RandomName() {
   std::random_device device;
   std::array<char, 256> host{};
@@ -236,7 +227,7 @@ absl::StatusOr<std::vector<SessionInfo>> PostgresMapStore::ListSessions(absl::st
     SessionInfo& s = sessions.emplace_back();
     RATSLAM_ASSIGN_OR_RETURN(s.id, StoredId(r.Int(i, 0), "sessions.id"));
     s.client_name = r.Text(i, 1);
-    s.mode = ModeFromInt(r.Int(i, 2));
+    s.mode = SessionModeFromInt(r.Int(i, 2));
     s.started_at = r.Text(i, 3);
     if (!r.IsNull(i, 4)) s.ended_at = r.Text(i, 4);
     s.closed_cleanly = r.Int(i, 5) != 0;

@@ -53,8 +53,6 @@ inline constexpr int kPostgresSchemaVersion = 4;
 // advisory lock; FailedPrecondition for a newer one.
 absl::Status Migrate(Connection& conn);
 
-SessionMode ModeFromInt(int64_t value);
-absl::Status WithContext(const absl::Status& status, absl::string_view context);
 // This process's name in the database when none is given: host, pid and a random part.
 std::string RandomName();
 

@@ -25,16 +25,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-SessionMode ModeFromInt(int64_t value) {
-  return value == static_cast<int64_t>(SessionMode::kLocalization) ? SessionMode::kLocalization : SessionMode::kMapping;
-}
-
 }  // namespace
-
-absl::Status WithContext(const absl::Status& status, absl::string_view context) {
-  if (status.ok()) return status;
-  return absl::Status(status.code(), absl::StrCat(context, ": ", status.message()));
-}
 
 // ---------------------------------------------------------------------------------------
 // Opening
@@ -504,7 +495,7 @@ absl::StatusOr<std::vector<SessionInfo>> SqliteMapStore::ListSessions(absl::stri
     SessionInfo& s = sessions.emplace_back();
     RATSLAM_ASSIGN_OR_RETURN(s.id, StoredId(stmt.Int(0), "sessions.id"));
     s.client_name = stmt.Text(1);
-    s.mode = ModeFromInt(stmt.Int(2));
+    s.mode = SessionModeFromInt(stmt.Int(2));
     s.started_at = stmt.Text(3);
     if (!stmt.IsNull(4)) s.ended_at = stmt.Text(4);
     s.closed_cleanly = stmt.Int(5) != 0;

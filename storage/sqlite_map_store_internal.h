@@ -31,9 +31,6 @@ namespace ratslam::storage::sqlite_internal {
 // SQL for the current time, as every timestamp column holds it.
 inline constexpr char kNow[] = "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')";
 
-// `status` with `context` before its message; OK stays OK.
-absl::Status WithContext(const absl::Status& status, absl::string_view context);
-
 class SqliteMapStore;
 
 // Writes one map's changes (what MapDelta says is new) on the store's connection, under
