@@ -7,6 +7,8 @@ add_library(ratslam_storage
   memory_map_store.cc
   open_map_store.cc
   schema.cc
+  sql.cc
+  sql_map_rows.cc
   sqlite.cc
   sqlite_map_check.cc
   sqlite_map_store.cc

@@ -54,8 +54,7 @@ absl::Status MapDelta::Plan(const Map& map, bool poses) {
   const uint32_t experience_count = static_cast<uint32_t>(experiences.size());
   const uint32_t link_count = static_cast<uint32_t>(map.graph().links().size());
   const uint32_t place_count = map.places().size();
-  if (template_count < templates_ || experience_count < experiences_ || link_count < links_ ||
-      place_count < places_) {
+  if (template_count < templates_ || experience_count < experiences_ || link_count < links_ || place_count < places_) {
     return absl::FailedPreconditionError("the map has fewer elements than were already written; wrong map?");
   }
   moved_.clear();

@@ -1,7 +1,9 @@
 #include "storage/map_store.h"
 
 #include <cstdint>
+#include <filesystem>
 #include <limits>
+#include <system_error>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/cord.h"
@@ -13,6 +15,20 @@
 #include "core/adaptive_thresholds.h"
 
 namespace ratslam::storage {
+
+absl::Status FinishExport(absl::Status status, const std::string& partial, const std::string& path,
+                          absl::string_view map) {
+  std::error_code ec;
+  if (status.ok()) {
+    std::filesystem::rename(partial, path, ec);
+    if (ec) status = absl::InternalError(absl::StrCat("renaming ", partial, " to ", path, ": ", ec.message()));
+  }
+  if (!status.ok()) {
+    std::filesystem::remove(partial, ec);
+    return WithContext(status, absl::StrCat("exporting map '", map, "' to ", path));
+  }
+  return absl::OkStatus();
+}
 
 absl::StatusOr<uint32_t> StoredId(int64_t value, absl::string_view column) {
   if (value < 0 || value > int64_t{std::numeric_limits<uint32_t>::max()}) {

@@ -69,7 +69,7 @@ struct MapStats {
   uint64_t place_bytes = 0;     // the place index
   uint64_t session_bytes = 0;   // sessions and saved agent states
   uint64_t map_bytes = 0;       // the four above together
-  uint64_t database_bytes = 0;  // the whole database file and its write-ahead log
+  uint64_t database_bytes = 0;  // the whole database, every map and its logs
   std::string last_update;
   // The landmark thresholds as stored: the options' fixed ones, or an adaptive map's as of
   // its last checkpoint, with the number of distances they were calibrated from.
@@ -171,21 +171,23 @@ class MapStore {
   virtual absl::StatusOr<MapStats> GetStats(absl::string_view map) = 0;
 
   // Writes the map, its sessions and their agent states as a standalone database at
-  // `path`, which must not exist (AlreadyExists). The file appears whole or not at all.
+  // `path` (in the SQLite store's file format, whatever the store), which must not exist
+  // (AlreadyExists). The file appears whole or not at all.
   virtual absl::Status ExportMap(absl::string_view map, const std::string& path) = 0;
   // Copies a map from the database at `path` into this one, in one transaction. The file
   // is untrusted: it must be a map database of exactly the current schema (no view or
-  // trigger) that passes SQLite's integrity checks before the store is locked, and the
+  // trigger) whose pages and references check out before the store is locked, and the
   // copied map must pass every check of Check() before it becomes visible; InvalidArgument
   // saying why otherwise. Sessions it holds that never ended are ended (not cleanly).
   virtual absl::StatusOr<MapInfo> ImportMap(const std::string& path, const ImportOptions& options) = 0;
 
-  // SQLite's integrity and foreign-key checks, and our own invariants of every map: ids
-  // dense, every link's ends and every experience's template present, templates of the
-  // map's size, options and agent states that parse and fit.
+  // The database's own checks where it has them (its pages, its references), and the
+  // invariants of every map (sql_map_rows.h says them for the SQL stores): ids dense,
+  // every link's ends and every experience's template present, templates of the map's
+  // size, options and agent states that parse and fit, and a map that rebuilds.
   virtual absl::StatusOr<CheckReport> Check() = 0;
 
-  // Rebuilds the file without free pages and truncates the write-ahead log.
+  // Gives back the space deleted maps left, where the database does not do it by itself.
   virtual absl::Status Vacuum() = 0;
 
   // For stores that several servers share: the address (HOST:PORT) where this process
@@ -225,6 +227,12 @@ absl::Status SetStoredThresholds(absl::string_view map, absl::string_view option
 // An id read back from a store's integer column: DataLoss naming `column` unless it is a
 // uint32 (a damaged or hostile file could hold 2^32, which a cast would read as 0).
 absl::StatusOr<uint32_t> StoredId(int64_t value, absl::string_view column);
+
+// How an export ends: with `status` OK, the file built at `partial` becomes `path` (one
+// rename, so that it appears whole or not at all); otherwise `partial` goes, and the
+// status says which map and file it was about.
+absl::Status FinishExport(absl::Status status, const std::string& partial, const std::string& path,
+                          absl::string_view map);
 
 // `status` with `context` before its message; OK stays OK.
 absl::Status WithContext(const absl::Status& status, absl::string_view context);

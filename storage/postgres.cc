@@ -2,7 +2,9 @@
 
 #include <bit>
 #include <cstring>
+#include <type_traits>
 #include <utility>
+#include <variant>
 
 #include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
@@ -218,6 +220,53 @@ absl::StatusOr<Result> Connection::Query(const std::string& sql, const Params& p
     return s;
   }
   return result;
+}
+
+namespace {
+
+class PostgresRow final : public sql::Row {
+ public:
+  PostgresRow(const Result& result, int row) : result_(result), row_(row) {}
+  bool IsNull(int column) const override { return result_.IsNull(row_, column); }
+  int64_t Int(int column) const override { return result_.Int(row_, column); }
+  double Double(int column) const override { return result_.Double(row_, column); }
+  absl::string_view Bytes(int column) const override { return result_.Bytes(row_, column); }
+
+ private:
+  const Result& result_;
+  const int row_;
+};
+
+}  // namespace
+
+absl::StatusOr<int64_t> Connection::Execute(absl::string_view sql, std::span<const sql::Value> params,
+                                            sql::RowCallback row) {
+  auto it = rewritten_.find(sql);
+  if (it == rewritten_.end()) it = rewritten_.emplace(std::string(sql), sql::Rewrite(sql, '$', kPostgresNow)).first;
+  scratch_.Clear();
+  for (const sql::Value& value : params) {
+    std::visit(
+        [&](const auto& v) {
+          using T = std::decay_t<decltype(v)>;
+          if constexpr (std::is_same_v<T, sql::Null>) {
+            scratch_.Null();
+          } else if constexpr (std::is_same_v<T, sql::Text>) {
+            scratch_.Text(v.value);
+          } else if constexpr (std::is_same_v<T, sql::Blob>) {
+            scratch_.Bytes(v.value);
+          } else if constexpr (std::is_same_v<T, double>) {
+            scratch_.Double(v);
+          } else {
+            scratch_.Int(v);
+          }
+        },
+        value);
+  }
+  RATSLAM_ASSIGN_OR_RETURN(const Result result, Query(it->second, scratch_));
+  for (int i = 0; i < result.rows(); ++i) {
+    RATSLAM_RETURN_IF_ERROR(row(PostgresRow(result, i)));
+  }
+  return result.affected();
 }
 
 absl::StatusOr<int64_t> Connection::QueryInt(const std::string& sql, const Params& params) {

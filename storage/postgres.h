@@ -5,7 +5,8 @@
 // Binary format both ways, so that doubles travel as their 8 IEEE bytes (a resumed run
 // must continue bit-exactly; -0.0 and NaN payloads included) and no text is parsed.
 //
-// Nothing here knows about maps; storage/postgres_map_*.cc build the store on it.
+// Nothing here knows about maps; storage/postgres_map_*.cc build the store on it, and
+// Connection is the PostgreSQL driver of storage/sql.h.
 #ifndef RATSLAM_STORAGE_POSTGRES_H_
 #define RATSLAM_STORAGE_POSTGRES_H_
 
@@ -24,6 +25,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/time/time.h"
+#include "storage/sql.h"
 
 namespace ratslam::storage::pg {
 
@@ -113,13 +115,16 @@ struct ConnectOptions {
   std::string application_name = "ratslam";
 };
 
-class Connection {
+// The current time as every timestamp column holds it, the SQLite store's format.
+inline constexpr char kPostgresNow[] = R"(to_char(now() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.MS"Z"'))";
+
+class Connection final : public sql::Connection {
  public:
   // Connects to `uri` (postgresql://user@host:port/db?..., or key=value pairs). Unavailable
   // when the server cannot be reached, with libpq's reason; the password never appears in
   // a message.
   static absl::StatusOr<std::unique_ptr<Connection>> Open(const std::string& uri, const ConnectOptions& options);
-  ~Connection();
+  ~Connection() override;
   Connection(const Connection&) = delete;
   Connection& operator=(const Connection&) = delete;
 
@@ -140,6 +145,10 @@ class Connection {
   // The server's process id, for pg_terminate_backend in tests.
   int backend_pid() const { return PQbackendPID(conn_); }
 
+  // sql::Connection, on Query: each text is rewritten once, and prepared once.
+  absl::StatusOr<int64_t> Execute(absl::string_view sql, std::span<const sql::Value> params,
+                                  sql::RowCallback row) override;
+
  private:
   friend class Transaction;
   explicit Connection(PGconn* conn) : conn_(conn) {}
@@ -150,6 +159,8 @@ class Connection {
   std::vector<const char*> values_;
   std::vector<int> lengths_;
   std::vector<int> formats_;
+  absl::flat_hash_map<std::string, std::string> rewritten_;  // the dialect's text -> PostgreSQL's
+  Params scratch_;                                           // Execute's parameters
 };
 
 // A transaction on `conn`: BEGIN now, ROLLBACK unless committed.

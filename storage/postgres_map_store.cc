@@ -18,6 +18,8 @@
 #include "core/adaptive_thresholds.h"
 #include "storage/postgres_map_store_internal.h"
 
+#include "storage/sql_map_rows.h"
+
 namespace ratslam::storage {
 namespace postgres_internal {
 
@@ -128,7 +130,7 @@ absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMap(absl::string_view
   RATSLAM_ASSIGN_OR_RETURN(pg::Transaction txn,
                            pg::Transaction::Begin(*conn, "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY"));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(*conn, name));
-  absl::StatusOr<std::unique_ptr<Map>> map = LoadMapIn(*conn, map_id);
+  absl::StatusOr<std::unique_ptr<Map>> map = sql::LoadMapRows(*conn, map_id, name);
   if (!map.ok()) return WithContext(map.status(), absl::StrCat("loading map '", name, "'"));
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   return map;
@@ -206,7 +208,7 @@ absl::Status PostgresMapStore::CloseSession(absl::string_view map, uint32_t sess
   }
   if (final_state != nullptr) {
     std::string buffer;
-    RATSLAM_RETURN_IF_ERROR(SaveAgentState(*conn, map_id, session_id, *final_state, buffer));
+    RATSLAM_RETURN_IF_ERROR(sql::SaveAgentState(*conn, map_id, session_id, *final_state, buffer));
   }
   return txn.Commit();
 }
@@ -260,47 +262,13 @@ absl::StatusOr<MapStats> PostgresMapStore::GetStats(absl::string_view map) {
   RATSLAM_ASSIGN_OR_RETURN(pg::Transaction txn,
                            pg::Transaction::Begin(*conn, "BEGIN ISOLATION LEVEL REPEATABLE READ READ ONLY"));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, MapId(*conn, map));
-  MapStats stats;
-  struct Share {
-    const char* table;
-    uint64_t* count;
-    uint64_t* bytes;
+  // A table's pages, indexes and TOAST included.
+  auto table_bytes = [&](absl::string_view table) {
+    return conn->SelectInt("SELECT pg_total_relation_size(CAST(CAST(?1 AS text) AS regclass))", {sql::Text{table}});
   };
-  uint64_t agent_states = 0;
-  const std::array<Share, 6> shares = {{{"templates", &stats.templates, &stats.template_bytes},
-                                        {"experiences", &stats.experiences, &stats.graph_bytes},
-                                        {"links", &stats.links, &stats.graph_bytes},
-                                        {"places", &stats.places, &stats.place_bytes},
-                                        {"sessions", &stats.sessions, &stats.session_bytes},
-                                        {"agent_states", &agent_states, &stats.session_bytes}}};
-  Params p;
-  p.Int(map_id);
-  for (const Share& share : shares) {
-    // The map's share of the table's pages, indexes and TOAST included.
-    RATSLAM_ASSIGN_OR_RETURN(Result r, conn->Query(absl::StrCat("SELECT count(*) FILTER (WHERE map_id = $1), "
-                                                                "count(*), pg_total_relation_size('",
-                                                                share.table, "') FROM ", share.table),
-                                                   p));
-    const int64_t mine = r.Int(0, 0);
-    const int64_t all = r.Int(0, 1);
-    *share.count = static_cast<uint64_t>(mine);
-    if (all > 0) {
-      *share.bytes += static_cast<uint64_t>(static_cast<double>(r.Int(0, 2)) * static_cast<double>(mine) /
-                                            static_cast<double>(all));
-    }
-  }
-  stats.map_bytes = stats.template_bytes + stats.graph_bytes + stats.place_bytes + stats.session_bytes;
-  RATSLAM_ASSIGN_OR_RETURN(const int64_t open,
-                           conn->QueryInt("SELECT count(*) FROM sessions WHERE ended_at IS NULL AND map_id = $1", p));
-  stats.open_sessions = static_cast<uint64_t>(open);
+  RATSLAM_ASSIGN_OR_RETURN(MapStats stats, sql::ReadMapStats(*conn, map_id, map, table_bytes));
   RATSLAM_ASSIGN_OR_RETURN(const int64_t database, conn->QueryInt("SELECT pg_database_size(current_database())"));
   stats.database_bytes = static_cast<uint64_t>(database);
-  RATSLAM_ASSIGN_OR_RETURN(Result r,
-                           conn->Query("SELECT updated_at, options, adaptive_thresholds FROM maps WHERE id = $1", p));
-  if (r.rows() == 0) return NotFound(map);
-  stats.last_update = r.Text(0, 0);
-  RATSLAM_RETURN_IF_ERROR(
-      SetStoredThresholds(map, r.Bytes(0, 1), r.IsNull(0, 2) ? std::nullopt : std::optional(r.Bytes(0, 2)), stats));
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   return stats;
 }
@@ -407,25 +375,6 @@ absl::Status PostgresMapStore::DeleteRows(Connection& conn, int64_t map_id) {
   return absl::OkStatus();
 }
 
-absl::Status PostgresMapStore::SaveAgentState(Connection& conn, int64_t map_id, uint32_t session_id,
-                                              const v1::AgentState& state, std::string& buffer) {
-  Params p;
-  p.Int(map_id).Int(session_id).Int(static_cast<int64_t>(state.frames()));
-  RATSLAM_ASSIGN_OR_RETURN(Result updated,
-                           conn.Query("UPDATE sessions SET frames = $3 WHERE map_id = $1 AND id = $2", p));
-  if (updated.affected() != 1) return absl::NotFoundError(absl::StrCat("no session ", session_id, " on this map"));
-  buffer.clear();
-  state.AppendToString(&buffer);
-  p.Clear();
-  p.Int(map_id).Int(session_id).Bytes(buffer);
-  return conn
-      .Query(absl::StrCat("INSERT INTO agent_states (map_id, session_id, saved_at, state) VALUES ($1, $2, ", kNow,
-                          ", $3) ON CONFLICT (map_id, session_id) DO UPDATE SET saved_at = excluded.saved_at, "
-                          "state = excluded.state"),
-             p)
-      .status();
-}
-
 absl::Status PostgresMapStore::Register(Connection& conn) {
   std::string address;
   bool withdrawn = false;
@@ -487,113 +436,6 @@ absl::Status PostgresMapStore::Renew() {
                    ", closed_cleanly = 0, holder = NULL WHERE ended_at IS NULL AND holder IS NOT NULL AND holder NOT "
                    "IN (SELECT name FROM replicas WHERE expires_at > now())");
   return conn->Query(end_orphans).status();
-}
-
-// ---------------------------------------------------------------------------------------
-// Loading
-
-absl::StatusOr<std::unique_ptr<Map>> PostgresMapStore::LoadMapIn(Connection& conn, int64_t map_id) {
-  v1::MapSnapshot snapshot;
-  Params p;
-  p.Int(map_id);
-  {
-    RATSLAM_ASSIGN_OR_RETURN(Result r, conn.Query("SELECT options, adaptive_thresholds FROM maps WHERE id = $1", p));
-    if (r.rows() == 0) return absl::NotFoundError("the map vanished");
-    const absl::string_view blob = r.Bytes(0, 0);
-    if (!snapshot.mutable_options()->ParseFromArray(blob.data(), static_cast<int>(blob.size()))) {
-      return absl::DataLossError("its options do not parse");
-    }
-    // NULL until the first checkpoint of an adaptive map: its thresholds start afresh.
-    if (!r.IsNull(0, 1)) {
-      const absl::string_view state = r.Bytes(0, 1);
-      if (!snapshot.mutable_adaptive_thresholds()->ParseFromArray(state.data(), static_cast<int>(state.size()))) {
-        return absl::DataLossError("its adaptive threshold state does not parse");
-      }
-    }
-  }
-  {
-    RATSLAM_ASSIGN_OR_RETURN(
-        Result r, conn.Query("SELECT id, cells, pc_x, pc_y, pc_th FROM templates WHERE map_id = $1 ORDER BY id", p));
-    snapshot.mutable_templates()->Reserve(r.rows());
-    for (int i = 0; i < r.rows(); ++i) {
-      v1::TemplateRecord* t = snapshot.add_templates();
-      RATSLAM_ASSIGN_OR_RETURN(const uint32_t id, StoredId(r.Int(i, 0), "templates.id"));
-      t->set_id(id);
-      const absl::string_view cells = r.Bytes(i, 1);
-      t->set_cells(cells.data(), cells.size());
-      t->set_pc_x(r.Double(i, 2));
-      t->set_pc_y(r.Double(i, 3));
-      t->set_pc_th(r.Double(i, 4));
-    }
-  }
-  {
-    RATSLAM_ASSIGN_OR_RETURN(Result r, conn.Query("SELECT id, x, y, th, template_id, pc_x, pc_y, pc_th, solved_x, "
-                                                  "solved_y, solved_th FROM experiences WHERE map_id = $1 ORDER BY id",
-                                                  p));
-    snapshot.mutable_experiences()->Reserve(r.rows());
-    for (int i = 0; i < r.rows(); ++i) {
-      v1::ExperienceRecord* e = snapshot.add_experiences();
-      RATSLAM_ASSIGN_OR_RETURN(const uint32_t id, StoredId(r.Int(i, 0), "experiences.id"));
-      RATSLAM_ASSIGN_OR_RETURN(const uint32_t template_id, StoredId(r.Int(i, 4), "experiences.template_id"));
-      e->set_id(id);
-      e->set_x(r.Double(i, 1));
-      e->set_y(r.Double(i, 2));
-      e->set_th(r.Double(i, 3));
-      e->set_template_id(template_id);
-      e->set_pc_x(r.Double(i, 5));
-      e->set_pc_y(r.Double(i, 6));
-      e->set_pc_th(r.Double(i, 7));
-      if (!r.IsNull(i, 8)) e->set_solved_x(r.Double(i, 8));
-      if (!r.IsNull(i, 9)) e->set_solved_y(r.Double(i, 9));
-      if (!r.IsNull(i, 10)) e->set_solved_th(r.Double(i, 10));
-    }
-  }
-  {
-    RATSLAM_ASSIGN_OR_RETURN(Result r, conn.Query("SELECT from_id, to_id, d, heading, facing, dt, kind, id FROM links "
-                                                  "WHERE map_id = $1 ORDER BY id",
-                                                  p));
-    snapshot.mutable_links()->Reserve(r.rows());
-    for (int i = 0; i < r.rows(); ++i) {
-      if (r.Int(i, 7) != i) {
-        return absl::DataLossError(
-            absl::StrCat("link ids are not dense: ", r.Int(i, 7), " where ", i, " was expected"));
-      }
-      v1::LinkRecord* l = snapshot.add_links();
-      RATSLAM_ASSIGN_OR_RETURN(const uint32_t from, StoredId(r.Int(i, 0), "links.from_id"));
-      RATSLAM_ASSIGN_OR_RETURN(const uint32_t to, StoredId(r.Int(i, 1), "links.to_id"));
-      l->set_from(from);
-      l->set_to(to);
-      l->set_d(r.Double(i, 2));
-      l->set_heading(r.Double(i, 3));
-      l->set_facing(r.Double(i, 4));
-      l->set_dt(r.Double(i, 5));
-      l->set_kind(r.Int(i, 6) == v1::LINK_KIND_LOOP_CLOSURE ? v1::LINK_KIND_LOOP_CLOSURE : v1::LINK_KIND_ODOMETRY);
-    }
-  }
-  {
-    RATSLAM_ASSIGN_OR_RETURN(
-        Result r,
-        conn.Query("SELECT id, cells, experience_id, run, distance FROM places WHERE map_id = $1 ORDER BY id", p));
-    snapshot.mutable_places()->Reserve(r.rows());
-    for (int i = 0; i < r.rows(); ++i) {
-      if (r.Int(i, 0) != i) {
-        return absl::DataLossError(
-            absl::StrCat("place ids are not dense: ", r.Int(i, 0), " where ", i, " was expected"));
-      }
-      v1::PlaceRecord* place = snapshot.add_places();
-      const absl::string_view cells = r.Bytes(i, 1);
-      place->set_cells(cells.data(), cells.size());
-      RATSLAM_ASSIGN_OR_RETURN(const uint32_t experience, StoredId(r.Int(i, 2), "places.experience_id"));
-      RATSLAM_ASSIGN_OR_RETURN(const uint32_t run, StoredId(r.Int(i, 3), "places.run"));
-      place->set_experience(experience);
-      place->set_run(run);
-      place->set_distance(r.Double(i, 4));
-    }
-  }
-  absl::StatusOr<std::unique_ptr<Map>> map = Map::FromSnapshot(snapshot);
-  // What the store holds should always rebuild: anything else is damage.
-  if (!map.ok()) return absl::DataLossError(map.status().message());
-  return map;
 }
 
 }  // namespace postgres_internal

@@ -37,8 +37,7 @@ using pg::Connection;
 using pg::Params;
 using pg::Result;
 
-// The current time as every timestamp column holds it, the SQLite store's format.
-inline constexpr char kNow[] = R"(to_char(now() AT TIME ZONE 'UTC', 'YYYY-MM-DD"T"HH24:MI:SS.MS"Z"'))";
+inline constexpr absl::string_view kNow = pg::kPostgresNow;
 
 // What a MapInfo holds, from `maps m`: the writer's address while its lease and
 // registration are live.
@@ -154,14 +153,12 @@ class PostgresMapWriter final : public MapWriter {
 
  private:
   absl::Status Write(const Map& map, std::span<const SessionCheckpoint> sessions, bool poses);
-  absl::Status WriteRows(Connection& conn, const Map& map, std::span<const SessionCheckpoint> sessions);
 
   PostgresMapStore* const store_;
   const std::string name_;
   const int64_t map_id_;
   const int64_t epoch_;  // the lease's fencing token
   MapDelta delta_;
-  Params params_;             // reused by every statement
   std::string state_buffer_;  // an agent state, serialized
 };
 
@@ -214,10 +211,6 @@ class PostgresMapStore final : public MapStore {
   absl::StatusOr<int64_t> MapId(Connection& conn, absl::string_view name);
   absl::StatusOr<MapInfo> ReadMapInfo(const Result& r, int row) const;
   static absl::Status DeleteRows(Connection& conn, int64_t map_id);
-  static absl::Status SaveAgentState(Connection& conn, int64_t map_id, uint32_t session_id, const v1::AgentState& state,
-                                     std::string& buffer);
-  absl::StatusOr<std::unique_ptr<Map>> LoadMapIn(Connection& conn, int64_t map_id);
-  void CheckMap(Connection& conn, int64_t map_id, const std::string& name, CheckReport& report);
   absl::Status Register(Connection& conn);
 
   // Every third of the lease: this process is alive, and so are its writers' leases. A

@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
 #include "storage/schema.h"
+#include "storage/sql_map_rows.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store.h"
 
@@ -16,83 +17,6 @@ namespace ratslam::storage::postgres_internal {
 namespace {
 
 namespace fs = std::filesystem;
-
-// The columns a map's rows hold besides map_id, in both stores, in an order that keeps
-// every foreign key satisfied as they are copied.
-enum class ColumnType { kInt, kDouble, kText, kBytes };
-struct Column {
-  const char* name;
-  ColumnType type;
-};
-struct Table {
-  const char* name;
-  std::vector<Column> columns;
-};
-const std::vector<Table>& MapTables() {
-  using T = ColumnType;
-  static const auto* tables = new std::vector<Table>{
-      {"sessions",
-       {{"id", T::kInt},
-        {"client_name", T::kText},
-        {"mode", T::kInt},
-        {"started_at", T::kText},
-        {"ended_at", T::kText},
-        {"closed_cleanly", T::kInt},
-        {"frames", T::kInt},
-        {"resumed_from", T::kInt},
-        {"write_access", T::kInt}}},
-      {"agent_states", {{"session_id", T::kInt}, {"saved_at", T::kText}, {"state", T::kBytes}}},
-      {"templates",
-       {{"id", T::kInt},
-        {"width", T::kInt},
-        {"height", T::kInt},
-        {"mean", T::kDouble},
-        {"cells", T::kBytes},
-        {"pc_x", T::kDouble},
-        {"pc_y", T::kDouble},
-        {"pc_th", T::kDouble},
-        {"session_id", T::kInt},
-        {"frame", T::kInt}}},
-      {"experiences",
-       {{"id", T::kInt},
-        {"x", T::kDouble},
-        {"y", T::kDouble},
-        {"th", T::kDouble},
-        {"template_id", T::kInt},
-        {"pc_x", T::kDouble},
-        {"pc_y", T::kDouble},
-        {"pc_th", T::kDouble},
-        {"session_id", T::kInt},
-        {"frame", T::kInt},
-        {"solved_x", T::kDouble},
-        {"solved_y", T::kDouble},
-        {"solved_th", T::kDouble}}},
-      {"links",
-       {{"id", T::kInt},
-        {"from_id", T::kInt},
-        {"to_id", T::kInt},
-        {"d", T::kDouble},
-        {"heading", T::kDouble},
-        {"facing", T::kDouble},
-        {"dt", T::kDouble},
-        {"kind", T::kInt}}},
-      {"places",
-       {{"id", T::kInt},
-        {"cells", T::kBytes},
-        {"experience_id", T::kInt},
-        {"run", T::kInt},
-        {"distance", T::kDouble},
-        {"session_id", T::kInt},
-        {"frame", T::kInt}}},
-  };
-  return *tables;
-}
-
-std::string ColumnList(const Table& table) {
-  std::string out;
-  for (const Column& c : table.columns) absl::StrAppend(&out, out.empty() ? "" : ", ", c.name);
-  return out;
-}
 
 }  // namespace
 
@@ -117,71 +41,12 @@ absl::Status PostgresMapStore::ExportMap(absl::string_view map, const std::strin
     RATSLAM_RETURN_IF_ERROR(out.Exec("PRAGMA foreign_keys = ON"));
     RATSLAM_RETURN_IF_ERROR(PrepareSchema(out, false));
     RATSLAM_ASSIGN_OR_RETURN(Transaction write, Transaction::Begin(out));
-    Params p;
-    p.Int(map_id);
-    RATSLAM_ASSIGN_OR_RETURN(
-        Result m,
-        conn->Query("SELECT name, created_at, updated_at, options, adaptive_thresholds FROM maps WHERE id = $1", p));
-    RATSLAM_ASSIGN_OR_RETURN(
-        Statement insert_map,
-        out.Prepare("INSERT INTO maps (name, created_at, updated_at, options, adaptive_thresholds) "
-                    "VALUES (?1, ?2, ?3, ?4, ?5)"));
-    insert_map.Bind(1, m.Bytes(0, 0)).Bind(2, m.Bytes(0, 1)).Bind(3, m.Bytes(0, 2)).BindBlob(4, m.Bytes(0, 3));
-    if (m.IsNull(0, 4)) {
-      insert_map.BindNull(5);
-    } else {
-      insert_map.BindBlob(5, m.Bytes(0, 4));
-    }
-    RATSLAM_RETURN_IF_ERROR(insert_map.Run());
-    const int64_t out_id = out.last_insert_rowid();
-    for (const Table& table : MapTables()) {
-      const std::string columns = ColumnList(table);
-      RATSLAM_ASSIGN_OR_RETURN(
-          Result rows,
-          conn->Query(absl::StrCat("SELECT ", columns, " FROM ", table.name, " WHERE map_id = $1 ORDER BY 1"), p));
-      std::string placeholders = "?1";
-      for (size_t c = 0; c < table.columns.size(); ++c) absl::StrAppend(&placeholders, ", ?", c + 2);
-      RATSLAM_ASSIGN_OR_RETURN(Statement insert, out.Prepare(absl::StrCat("INSERT INTO ", table.name, " (map_id, ",
-                                                                          columns, ") VALUES (", placeholders, ")")));
-      for (int row = 0; row < rows.rows(); ++row) {
-        insert.Bind(1, out_id);
-        for (size_t c = 0; c < table.columns.size(); ++c) {
-          const int col = static_cast<int>(c);
-          const int index = col + 2;
-          if (rows.IsNull(row, col)) {
-            insert.BindNull(index);
-            continue;
-          }
-          switch (table.columns[c].type) {
-            case ColumnType::kInt:
-              insert.Bind(index, rows.Int(row, col));
-              break;
-            case ColumnType::kDouble:
-              insert.Bind(index, rows.Double(row, col));
-              break;
-            case ColumnType::kText:
-              insert.Bind(index, rows.Bytes(row, col));
-              break;
-            case ColumnType::kBytes:
-              insert.BindBlob(index, rows.Bytes(row, col));
-              break;
-          }
-        }
-        RATSLAM_RETURN_IF_ERROR(WithContext(insert.Run(), absl::StrCat("writing ", table.name)));
-      }
-    }
+    RATSLAM_ASSIGN_OR_RETURN(const int64_t out_id, sql::CopyMapRow(*conn, map_id, out, map));
+    RATSLAM_RETURN_IF_ERROR(sql::CopyMapRows(*conn, map_id, out, out_id));
     RATSLAM_RETURN_IF_ERROR(write.Commit());
     return read.Commit();
   }();
-  if (status.ok()) {
-    fs::rename(partial, path, ec);
-    if (ec) status = absl::InternalError(absl::StrCat("renaming ", partial, " to ", path, ": ", ec.message()));
-  }
-  if (!status.ok()) {
-    fs::remove(partial, ec);
-    return WithContext(status, absl::StrCat("exporting map '", map, "' to ", path));
-  }
-  return absl::OkStatus();
+  return FinishExport(status, partial, path, map);
 }
 
 absl::StatusOr<MapInfo> PostgresMapStore::ImportMap(const std::string& path, const ImportOptions& options) {
@@ -225,70 +90,13 @@ absl::StatusOr<MapInfo> PostgresMapStore::ImportMap(const std::string& path, con
     }
     RATSLAM_RETURN_IF_ERROR(DeleteRows(*conn, existing.Int(0, 0)));
   }
-  RATSLAM_ASSIGN_OR_RETURN(
-      Statement m, in.Prepare("SELECT id, name, created_at, updated_at, options, adaptive_thresholds FROM maps"));
-  RATSLAM_ASSIGN_OR_RETURN(const bool found, m.Step());
-  if (!found) return absl::InternalError("the checked copy holds no map");
-  const int64_t in_id = m.Int(0);
-  const std::string text_name = m.Text(1), created = m.Text(2), updated = m.Text(3);
-  const auto options_blob = m.Blob(4);
+  RATSLAM_ASSIGN_OR_RETURN(const int64_t in_id, in.SelectInt("SELECT id FROM maps"));  // the one map
+  RATSLAM_ASSIGN_OR_RETURN(const int64_t map_id, sql::CopyMapRow(in, in_id, *conn, name));
+  RATSLAM_RETURN_IF_ERROR(sql::CopyMapRows(in, in_id, *conn, map_id));
   p.Clear();
-  p.Text(text_name).Text(created).Text(updated).Bytes(options_blob);
-  if (m.IsNull(5)) {
-    p.Null();
-  } else {
-    p.Bytes(m.Blob(5));
-  }
-  RATSLAM_ASSIGN_OR_RETURN(
-      Result inserted,
-      conn->Query("INSERT INTO maps (name, created_at, updated_at, options, adaptive_thresholds) VALUES "
-                  "($1, $2, $3, $4, $5::bytea) RETURNING name, created_at, updated_at, options, NULL::text, id",
-                  p));
-  m.Reset();
-  const int64_t map_id = inserted.Int(0, 5);
-  for (const Table& table : MapTables()) {
-    const std::string columns = ColumnList(table);
-    RATSLAM_ASSIGN_OR_RETURN(Statement rows, in.Prepare(absl::StrCat("SELECT ", columns, " FROM ", table.name,
-                                                                     " WHERE map_id = ?1 ORDER BY 1")));
-    rows.Bind(1, in_id);
-    std::string placeholders = "$1";
-    const char* casts[] = {"::bigint", "::float8", "::text", "::bytea"};
-    for (size_t c = 0; c < table.columns.size(); ++c) {
-      absl::StrAppend(&placeholders, ", $", c + 2, casts[static_cast<int>(table.columns[c].type)]);
-    }
-    const std::string insert =
-        absl::StrCat("INSERT INTO ", table.name, " (map_id, ", columns, ") VALUES (", placeholders, ")");
-    for (;;) {
-      RATSLAM_ASSIGN_OR_RETURN(const bool row, rows.Step());
-      if (!row) break;
-      p.Clear();
-      p.Int(map_id);
-      for (size_t c = 0; c < table.columns.size(); ++c) {
-        const int col = static_cast<int>(c);
-        if (rows.IsNull(col)) {
-          p.Null();
-          continue;
-        }
-        switch (table.columns[c].type) {
-          case ColumnType::kInt:
-            p.Int(rows.Int(col));
-            break;
-          case ColumnType::kDouble:
-            p.Double(rows.Double(col));
-            break;
-          case ColumnType::kText: {
-            const auto text = rows.Blob(col);
-            p.Text(absl::string_view(reinterpret_cast<const char*>(text.data()), text.size()));
-            break;
-          }
-          case ColumnType::kBytes:
-            p.Bytes(rows.Blob(col));
-            break;
-        }
-      }
-      RATSLAM_RETURN_IF_ERROR(WithContext(conn->Query(insert, p).status(), absl::StrCat("copying ", table.name)));
-    }
-  }
+  p.Int(map_id);
+  RATSLAM_ASSIGN_OR_RETURN(Result inserted,
+                           conn->Query(absl::StrCat("SELECT ", kMapInfoColumns, " FROM maps m WHERE m.id = $1"), p));
   RATSLAM_ASSIGN_OR_RETURN(MapInfo info, ReadMapInfo(inserted, 0));
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   return info;

@@ -1,6 +1,9 @@
 #include "storage/sqlite.h"
 
+#include <memory>
+#include <type_traits>
 #include <utility>
+#include <variant>
 
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
@@ -76,16 +79,80 @@ int ScopedInterrupt::Check(void* self) {
   return s->stopped_ ? 1 : 0;
 }
 
+Database::Database(Database&& other) noexcept
+    : db_(std::exchange(other.db_, nullptr)), cached_(std::move(other.cached_)) {}
+
 Database& Database::operator=(Database&& other) noexcept {
   if (this != &other) {
-    if (db_ != nullptr) sqlite3_close_v2(db_);
+    Close();
     db_ = std::exchange(other.db_, nullptr);
+    cached_ = std::move(other.cached_);
   }
   return *this;
 }
 
-Database::~Database() {
+Database::~Database() { Close(); }
+
+void Database::Close() {
+  cached_.clear();  // statements first: a connection closes once they are finalized
   if (db_ != nullptr) sqlite3_close_v2(db_);
+  db_ = nullptr;
+}
+
+namespace {
+
+class SqliteRow final : public sql::Row {
+ public:
+  explicit SqliteRow(const Statement& stmt) : stmt_(stmt) {}
+  bool IsNull(int column) const override { return stmt_.IsNull(column); }
+  int64_t Int(int column) const override { return stmt_.Int(column); }
+  double Double(int column) const override { return stmt_.Double(column); }
+  absl::string_view Bytes(int column) const override {
+    const std::span<const uint8_t> bytes = stmt_.Blob(column);
+    return absl::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+  }
+
+ private:
+  const Statement& stmt_;
+};
+
+}  // namespace
+
+absl::StatusOr<int64_t> Database::Execute(absl::string_view sql, std::span<const sql::Value> params,
+                                          sql::RowCallback row) {
+  auto it = cached_.find(sql);
+  if (it == cached_.end()) {
+    RATSLAM_ASSIGN_OR_RETURN(Statement prepared, Prepare(sql::Rewrite(sql, '?', kSqliteNow)));
+    it = cached_.emplace(std::string(sql), std::make_unique<Statement>(std::move(prepared))).first;
+  }
+  Statement& stmt = *it->second;
+  for (size_t i = 0; i < params.size(); ++i) {
+    const int index = static_cast<int>(i) + 1;
+    std::visit(
+        [&](const auto& v) {
+          using T = std::decay_t<decltype(v)>;
+          if constexpr (std::is_same_v<T, sql::Null>) {
+            stmt.BindNull(index);
+          } else if constexpr (std::is_same_v<T, sql::Text>) {
+            stmt.Bind(index, v.value);
+          } else if constexpr (std::is_same_v<T, sql::Blob>) {
+            stmt.BindBlob(index, v.value);
+          } else {
+            stmt.Bind(index, v);
+          }
+        },
+        params[i]);
+  }
+  const SqliteRow view(stmt);
+  for (;;) {
+    RATSLAM_ASSIGN_OR_RETURN(const bool more, stmt.Step());
+    if (!more) break;
+    if (absl::Status s = row(view); !s.ok()) {
+      stmt.Reset();
+      return s;
+    }
+  }
+  return int64_t{sqlite3_changes(db_)};
 }
 
 absl::Status Database::Exec(absl::string_view sql) {

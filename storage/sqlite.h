@@ -1,7 +1,8 @@
 // A thin RAII layer over SQLite's C API: a connection, prepared statements, transactions,
 // and one place that turns SQLite result codes into absl::Status.
 //
-// Nothing here knows about maps; storage/sqlite_map_store.cc builds the store on it.
+// Nothing here knows about maps; storage/sqlite_map_store.cc builds the store on it, and
+// Database is the SQLite driver of storage/sql.h.
 #ifndef RATSLAM_STORAGE_SQLITE_H_
 #define RATSLAM_STORAGE_SQLITE_H_
 
@@ -14,10 +15,12 @@
 #include <span>
 #include <string>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/time/time.h"
+#include "storage/sql.h"
 
 namespace ratslam::storage {
 
@@ -33,7 +36,10 @@ absl::Status SqliteStatus(int rc, absl::string_view context, sqlite3* db = nullp
 
 class Statement;
 
-class Database {
+// The current time as every timestamp column holds it.
+inline constexpr char kSqliteNow[] = "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')";
+
+class Database final : public sql::Connection {
  public:
   struct OpenFlags {
     bool read_only = false;
@@ -48,11 +54,11 @@ class Database {
   static absl::StatusOr<Database> Open(const std::string& path, OpenFlags flags);
 
   Database() = default;
-  Database(Database&& other) noexcept : db_(other.db_) { other.db_ = nullptr; }
+  Database(Database&& other) noexcept;
   Database& operator=(Database&& other) noexcept;
   Database(const Database&) = delete;
   Database& operator=(const Database&) = delete;
-  ~Database();
+  ~Database() override;
 
   sqlite3* get() const { return db_; }
   bool read_only() const { return sqlite3_db_readonly(db_, "main") == 1; }
@@ -69,9 +75,17 @@ class Database {
   int64_t last_insert_rowid() const { return sqlite3_last_insert_rowid(db_); }
   int changes() const { return sqlite3_changes(db_); }
 
+  // sql::Connection: each statement is prepared the first time its text is seen and kept
+  // for the connection's life.
+  absl::StatusOr<int64_t> Execute(absl::string_view sql, std::span<const sql::Value> params,
+                                  sql::RowCallback row) override;
+
  private:
   explicit Database(sqlite3* db) : db_(db) {}
+  void Close();
+
   sqlite3* db_ = nullptr;
+  absl::flat_hash_map<std::string, std::unique_ptr<Statement>> cached_;  // the dialect's text -> statement
 };
 
 // A prepared statement. Binding indices are 1-based, columns 0-based, as in SQLite.

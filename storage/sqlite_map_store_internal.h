@@ -29,7 +29,7 @@
 namespace ratslam::storage::sqlite_internal {
 
 // SQL for the current time, as every timestamp column holds it.
-inline constexpr char kNow[] = "strftime('%Y-%m-%dT%H:%M:%fZ', 'now')";
+inline constexpr absl::string_view kNow = kSqliteNow;
 
 class SqliteMapStore;
 
@@ -80,35 +80,16 @@ class SqliteMapStore final : public MapStore {
  private:
   friend class SqliteMapWriter;
 
-  // The statements a writer runs with every commit and checkpoint, prepared once.
-  struct WriteStatements {
-    Statement insert_template;
-    Statement insert_experience;
-    Statement insert_link;
-    Statement insert_place;
-    Statement update_pose;
-    Statement update_solved;
-    Statement upsert_agent_state;
-    Statement update_session_frames;
-    Statement touch_map;
-    Statement update_adaptive;
-    std::string state_buffer;  // an agent state, serialized
-  };
-
   SqliteMapStore(std::string path, OpenOptions options, Database db)
       : path_(std::move(path)), options_(std::move(options)), db_(std::move(db)) {}
 
-  absl::Status PrepareStatements() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status RequireWritable() const;
   // The id of map `name`: NotFound naming it otherwise.
   absl::StatusOr<int64_t> MapId(absl::string_view name) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::StatusOr<MapInfo> ReadMapInfo(Statement& stmt) const;
-  absl::StatusOr<std::unique_ptr<Map>> LoadMapLocked(int64_t map_id, absl::string_view name)
-      ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status DeleteRowsLocked(int64_t map_id) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::Status SaveAgentStateLocked(int64_t map_id, uint32_t session_id, const v1::AgentState& state)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  void CheckMapLocked(int64_t map_id, const std::string& name, CheckReport& report) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // For SqliteMapWriter's destructor.
   void ReleaseWriter(int64_t map_id) ABSL_LOCKS_EXCLUDED(mu_);
 
@@ -117,8 +98,7 @@ class SqliteMapStore final : public MapStore {
   Mutex mu_;
   Database db_ ABSL_GUARDED_BY(mu_);
   absl::flat_hash_set<int64_t> writers_ ABSL_GUARDED_BY(mu_);  // maps with a live writer
-  Statement find_map_ ABSL_GUARDED_BY(mu_);
-  WriteStatements write_ ABSL_GUARDED_BY(mu_);
+  std::string state_buffer_ ABSL_GUARDED_BY(mu_);              // an agent state, serialized
 };
 
 }  // namespace ratslam::storage::sqlite_internal

@@ -9,6 +9,7 @@
 #include "absl/time/time.h"
 #include "common/status_macros.h"
 #include "storage/schema.h"
+#include "storage/sql_map_rows.h"
 #include "storage/sqlite.h"
 #include "storage/sqlite_map_store_internal.h"
 
@@ -160,15 +161,7 @@ absl::Status SqliteMapStore::ExportMap(absl::string_view map, const std::string&
     RATSLAM_RETURN_IF_ERROR(CopyMapRows(out, "source_db", from_id, "main", out.last_insert_rowid()));
     return txn.Commit();
   }();
-  if (status.ok()) {
-    fs::rename(partial, path, ec);
-    if (ec) status = absl::InternalError(absl::StrCat("renaming ", partial, " to ", path, ": ", ec.message()));
-  }
-  if (!status.ok()) {
-    fs::remove(partial, ec);
-    return WithContext(status, absl::StrCat("exporting map '", map, "' to ", path));
-  }
-  return absl::OkStatus();
+  return FinishExport(status, partial, path, map);
 }
 
 absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const ImportOptions& options) {
@@ -249,7 +242,7 @@ absl::StatusOr<MapInfo> SqliteMapStore::ImportMap(const std::string& path, const
                                                   ", closed_cleanly = 0 WHERE ended_at IS NULL AND map_id = ", to_id)));
     // Nothing that `ratslam-map check` would refuse gets in.
     CheckReport report;
-    CheckMapLocked(to_id, target, report);
+    sql::CheckMapRows(db_, to_id, target, report);
     if (!report.ok()) {
       return absl::InvalidArgumentError(
           absl::StrCat("map '", source_name, "' of the file does not pass the checks: ", report.problems.front(),

@@ -72,11 +72,13 @@ ratslam_test(storage_tests
   storage/map_store_contract_test.cc
   storage/power_cut_test.cc
   storage/resume_test.cc
+  storage/sql_driver_test.cc
   storage/sqlite_map_store_test.cc
 )
 target_link_libraries(storage_tests PRIVATE ratslam_store_test_util)
 if(RATSLAM_WITH_POSTGRESQL)
   target_sources(storage_tests PRIVATE storage/postgres_map_store_test.cc)
+  target_compile_definitions(storage_tests PRIVATE RATSLAM_HAVE_POSTGRESQL=1)
 endif()
 target_compile_definitions(storage_tests PRIVATE RATSLAM_MAP_BINARY="$<TARGET_FILE:ratslam-map>")
 add_dependencies(storage_tests ratslam-map)

@@ -1,0 +1,93 @@
+// A SQL connection as the code both SQL stores share sees it (storage/sql_map_rows.h):
+// one statement at a time, parameters bound in order, rows read by column. SQLite's
+// Database and PostgreSQL's Connection are its two drivers; a third database would be a
+// third driver, not a copy of the map's rows.
+//
+// Statements are written once, in one dialect both databases take after a rewrite:
+//   - parameters are ?1, ?2, ... (PostgreSQL's $1, $2, ... after the rewrite);
+//   - {now} is the current UTC time in the stores' timestamp format (ISO 8601, ms, "Z");
+//   - a parameter that may be NULL is written CAST(?n AS BIGINT): PostgreSQL types a
+//     prepared statement's parameters from their first use, and a NULL has no type;
+//   - no ? or {now} stands anywhere else (in a string literal, say);
+//   - everything else is SQL both understand (count(*) FILTER, ON CONFLICT, length() of a
+//     blob; a comparison reads back as an integer).
+// Each driver rewrites a statement's text once and keeps it prepared, keyed by the text.
+// Doubles keep every bit, -0.0 included, in a SQLite column declared without a type (REAL
+// affinity stores -0.0 as the integer 0; storage/schema.cc says so). SQLite binds a NaN as NULL: the maps' numbers
+// are finite (Map::FromSnapshot refuses others), so no store writes one.
+#ifndef RATSLAM_STORAGE_SQL_H_
+#define RATSLAM_STORAGE_SQL_H_
+
+#include <cstdint>
+#include <initializer_list>
+#include <optional>
+#include <span>
+#include <string>
+#include <variant>
+
+#include "absl/functional/function_ref.h"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+
+namespace ratslam::storage::sql {
+
+struct Text {
+  absl::string_view value;
+};
+struct Blob {
+  std::span<const uint8_t> value;
+};
+struct Null {};
+
+// One parameter. Integers of every width go in as int64_t (a uint64_t must be cast: the
+// variant refuses it rather than narrow it silently).
+using Value = std::variant<Null, int64_t, double, Text, Blob>;
+
+// A nullable integer column: the value, or NULL.
+template <typename T>
+Value Nullable(const std::optional<T>& value) {
+  return value ? Value(static_cast<int64_t>(*value)) : Value(Null{});
+}
+
+// A row of a result, valid during the callback that receives it.
+class Row {
+ public:
+  virtual bool IsNull(int column) const = 0;
+  // An integer or boolean column.
+  virtual int64_t Int(int column) const = 0;
+  virtual double Double(int column) const = 0;
+  // A text or blob column: its bytes as stored.
+  virtual absl::string_view Bytes(int column) const = 0;
+
+ protected:
+  ~Row() = default;
+};
+
+using RowCallback = absl::FunctionRef<absl::Status(const Row&)>;
+
+class Connection {
+ public:
+  virtual ~Connection() = default;
+
+  // Runs one statement of the dialect above with `params`, calling `row` for each row of
+  // its result in order until one returns an error, which is then returned. Returns the
+  // rows an INSERT, UPDATE or DELETE touched.
+  virtual absl::StatusOr<int64_t> Execute(absl::string_view sql, std::span<const Value> params, RowCallback row) = 0;
+
+  absl::StatusOr<int64_t> ForEachRow(absl::string_view sql, std::initializer_list<Value> params, RowCallback row) {
+    return Execute(sql, std::span<const Value>(params.begin(), params.size()), row);
+  }
+
+  // A statement without rows: the rows it touched.
+  absl::StatusOr<int64_t> Run(absl::string_view sql, std::initializer_list<Value> params = {});
+  // The single integer `sql` returns; Internal when it returns no row or a NULL.
+  absl::StatusOr<int64_t> SelectInt(absl::string_view sql, std::initializer_list<Value> params = {});
+};
+
+// `sql` in a database's own dialect: ?n becomes `param_prefix`n, {now} becomes `now`.
+std::string Rewrite(absl::string_view sql, char param_prefix, absl::string_view now);
+
+}  // namespace ratslam::storage::sql
+
+#endif  // RATSLAM_STORAGE_SQL_H_
