@@ -12,10 +12,12 @@ endif()
 # ratslam_server: the gRPC services and the ratslam-server program.
 add_library(ratslam_server
   auth.cc
+  call_limits.cc
   config.cc
   executor.cc
   forwarded_session.cc
   forwarded_watch.cc
+  forwarder.cc
   frames.cc
   handlers/graph.cc
   handlers/localize.cc
@@ -31,6 +33,8 @@ add_library(ratslam_server
   server.cc
   service.cc
   service_context.cc
+  stream_set.cc
+  transfer_set.cc
   watch_hub.cc
   status.cc
 )

@@ -10,10 +10,12 @@ std::shared_ptr<ForwardedSession> ForwardedSession::Start(const std::string& own
                                                           const std::shared_ptr<grpc::Channel>& channel,
                                                           std::shared_ptr<grpc::ClientContext> context,
                                                           const v1::OpenSession& open, Proven proven,
-                                                          std::shared_ptr<SessionSink> sink, Executor& executor) {
+                                                          std::shared_ptr<SessionSink> sink, Executor& executor,
+                                                          std::shared_ptr<ForwardedCalls> calls) {
   std::shared_ptr<ForwardedSession> session(
-      new ForwardedSession(owner, std::move(context), std::move(proven), std::move(sink), executor));
+      new ForwardedSession(owner, std::move(context), std::move(proven), std::move(sink), executor, std::move(calls)));
   session->self_ = session;
+  session->calls_->Add(session);
   {
     MutexLock lock(&session->mu_);
     v1::StreamRequest first;
@@ -181,6 +183,7 @@ void ForwardedSession::OnDone(const grpc::Status& finished) {
   }
   if (!ended.ok()) spdlog::info("forwarded stream to {} ended: {}", owner_, ended.ToString());
   sink_->OnEnded(ended);
+  calls_->Remove(this);
   const std::shared_ptr<ForwardedSession> self = std::move(self_);  // the last reference, perhaps
 }
 

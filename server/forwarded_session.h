@@ -19,6 +19,7 @@
 
 #include "ratslam/v1/slam.grpc.pb.h"
 #include "server/executor.h"
+#include "server/forwarder.h"
 #include "server/map_worker.h"
 
 namespace ratslam::server {
@@ -28,10 +29,11 @@ namespace ratslam::server {
 // that holds its own lock) is done on `executor`, never inline: gRPC may run reactions,
 // and so the sink, on the thread that starts an operation or cancels a call.
 class ForwardedSession final : public grpc::ClientBidiReactor<v1::StreamRequest, v1::StreamResponse>,
+                               public ForwardedCalls::Call,
                                public std::enable_shared_from_this<ForwardedSession> {
  public:
   // Whether the call's answer came from the server it was signed for (its proof in the
-  // call's initial metadata; ServiceContext::AnsweredBy). It must not need the server's
+  // call's initial metadata; Forwarder::AnsweredBy). It must not need the server's
   // context, which may be gone when a forwarded call ends.
   using Proven = std::function<bool(const grpc::ClientContext&)>;
 
@@ -39,11 +41,14 @@ class ForwardedSession final : public grpc::ClientBidiReactor<v1::StreamRequest,
   // `owner`); once the owner's initial metadata proves it (`proven`), sends `open` as the
   // first message. Replies and the end go to `sink`. A failure to reach the owner, or an
   // owner that does not prove itself, ends the session through `sink` (UNAVAILABLE) with
-  // nothing sent. `executor` must outlive the session.
-  static std::shared_ptr<ForwardedSession> Start(const std::string& owner, const std::shared_ptr<grpc::Channel>& channel,
+  // nothing sent. `executor` must outlive the session; the session is one of `calls`
+  // until it ends.
+  static std::shared_ptr<ForwardedSession> Start(const std::string& owner,
+                                                 const std::shared_ptr<grpc::Channel>& channel,
                                                  std::shared_ptr<grpc::ClientContext> context,
                                                  const v1::OpenSession& open, Proven proven,
-                                                 std::shared_ptr<SessionSink> sink, Executor& executor);
+                                                 std::shared_ptr<SessionSink> sink, Executor& executor,
+                                                 std::shared_ptr<ForwardedCalls> calls);
 
   const std::string& owner() const { return owner_; }
 
@@ -54,6 +59,9 @@ class ForwardedSession final : public grpc::ClientBidiReactor<v1::StreamRequest,
   // OnEnded then gets `status`. A clean close asked for before may be made unclean (the
   // client went away while the owner was still finishing), not the reverse.
   void Close(const absl::Status& status, bool cleanly);
+  // ForwardedCalls::Call: ends the call at once (server shutdown); the owner marks the
+  // session abandoned.
+  void Cancel() override { context_->TryCancel(); }
 
   void OnReadInitialMetadataDone(bool ok) override;
   void OnReadDone(bool ok) override;
@@ -63,12 +71,13 @@ class ForwardedSession final : public grpc::ClientBidiReactor<v1::StreamRequest,
 
  private:
   ForwardedSession(std::string owner, std::shared_ptr<grpc::ClientContext> context, Proven proven,
-                   std::shared_ptr<SessionSink> sink, Executor& executor)
+                   std::shared_ptr<SessionSink> sink, Executor& executor, std::shared_ptr<ForwardedCalls> calls)
       : owner_(std::move(owner)),
         context_(std::move(context)),
         proven_(std::move(proven)),
         sink_(std::move(sink)),
-        executor_(executor) {}
+        executor_(executor),
+        calls_(std::move(calls)) {}
 
   // What is due on the stream, decided under mu_ and done after it.
   struct Ops {
@@ -89,6 +98,7 @@ class ForwardedSession final : public grpc::ClientBidiReactor<v1::StreamRequest,
   const Proven proven_;
   const std::shared_ptr<SessionSink> sink_;
   Executor& executor_;
+  const std::shared_ptr<ForwardedCalls> calls_;
   std::unique_ptr<v1::SlamService::Stub> stub_;
   std::shared_ptr<ForwardedSession> self_;  // the reactor lives until OnDone
   // gRPC orders the reactions after the calls that caused them, unseen by ThreadSanitizer

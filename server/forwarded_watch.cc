@@ -9,11 +9,13 @@ namespace ratslam::server {
 
 std::shared_ptr<ForwardedWatch> ForwardedWatch::Start(const std::shared_ptr<grpc::Channel>& channel,
                                                       std::shared_ptr<grpc::ClientContext> context,
-                                                      const std::string& map, const std::string& owner,
-                                                      Proven proven, std::shared_ptr<MapWatcher> watcher) {
+                                                      const std::string& map, const std::string& owner, Proven proven,
+                                                      std::shared_ptr<MapWatcher> watcher,
+                                                      std::shared_ptr<ForwardedCalls> calls) {
   std::shared_ptr<ForwardedWatch> watch(
-      new ForwardedWatch(std::move(context), map, owner, std::move(proven), std::move(watcher)));
+      new ForwardedWatch(std::move(context), map, owner, std::move(proven), std::move(watcher), std::move(calls)));
   watch->self_ = watch;
+  watch->calls_->Add(watch);
   watch->request_.set_map(map);
   watch->event_ = std::make_shared<v1::MapEvent>();
   watch->stub_ = v1::MapService::NewStub(channel);
@@ -63,11 +65,12 @@ void ForwardedWatch::OnDone(const grpc::Status& finished) {
                                                 "cluster_key_file, or not a ratslam-server); watch again"));
   } else if (absl::IsUnavailable(ended) || ended.ok()) {
     // The owner stopped, or let go of the map: the watch goes on wherever it is written now.
-    ended = absl::UnavailableError(absl::StrCat("the server writing map '", map_, "' (", owner_,
-                                                ") ended the watch: ", ended.ok() ? "it let go of the map" : ended.message(),
-                                                "; watch again"));
+    ended = absl::UnavailableError(
+        absl::StrCat("the server writing map '", map_, "' (", owner_,
+                     ") ended the watch: ", ended.ok() ? "it let go of the map" : ended.message(), "; watch again"));
   }
   watcher_->End(ended);
+  calls_->Remove(this);
   const std::shared_ptr<ForwardedWatch> self = std::move(self_);  // the last reference, perhaps
 }
 

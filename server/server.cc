@@ -136,12 +136,12 @@ absl::StatusOr<std::unique_ptr<Server>> Server::Start(const ServerConfig& config
 
   std::unique_ptr<Server> server(new Server());
   server->context_ = std::make_unique<ServiceContext>(config, std::move(store), std::move(tokens), std::move(scratch));
-  server->context_->SetClusterKey(std::move(cluster_key));
+  server->context_->forwarder.SetClusterKey(std::move(cluster_key), server->context_->tokens);
   if (config.tls().has_cert_file()) {
     // The servers sharing a store share a certificate, which each trusts.
     grpc::SslCredentialsOptions ssl;
     RATSLAM_ASSIGN_OR_RETURN(ssl.pem_root_certs, ReadPem(config.tls().cert_file(), "certificate"));
-    server->context_->forward_credentials = grpc::SslCredentials(ssl);
+    server->context_->forwarder.SetCredentials(grpc::SslCredentials(ssl));
   }
   server->slam_ = std::make_unique<SlamServiceImpl>(*server->context_);
   server->maps_ = std::make_unique<MapServiceImpl>(*server->context_);
@@ -205,7 +205,7 @@ absl::Status Server::Listen(const std::string& address) {
   builder.RegisterService(slam_.get());
   builder.RegisterService(maps_.get());
   // Calls signed before now may have gone to whoever held the address until now.
-  context_->ListenerStarted();
+  context_->forwarder.ListenerStarted();
   std::unique_ptr<grpc::Server> started = builder.BuildAndStart();
   if (!started || port == 0) {
     return absl::FailedPreconditionError(
@@ -278,8 +278,8 @@ void Server::Shutdown() {
   }
   context_->BeginDrain();  // ends the watches that the viewer's event streams read
   if (http_ != nullptr) http_->Stop();
-  context_->WaitForStreams(std::chrono::steady_clock::now() +
-                           std::chrono::seconds(context_->config.limits().drain_timeout_s()));
+  context_->streams.WaitUntilEmpty(std::chrono::steady_clock::now() +
+                                   std::chrono::seconds(context_->config.limits().drain_timeout_s()));
   if (server != nullptr) {
     server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(2));
     server->Wait();
@@ -289,8 +289,13 @@ void Server::Shutdown() {
   // watch's OnDone erase from the stream set while the set was destroyed).
   // The same for transfers, which a late OnDone removes.
   const auto late = std::chrono::steady_clock::now() + std::chrono::seconds(2);
-  context_->WaitForStreams(late);
-  context_->WaitForTransfers(late);
+  context_->streams.WaitUntilEmpty(late);
+  context_->transfers.WaitUntilEmpty(late);
+  // The calls forwarded from here report their end to this context: ended, and waited for.
+  context_->forwarder.calls()->CancelAll();
+  if (!context_->forwarder.calls()->WaitUntilEmpty(late)) {
+    spdlog::warn("{} forwarded calls did not end at shutdown", context_->forwarder.calls()->size());
+  }
   context_.reset();  // the control executor finishes, then every map worker checkpoints and stops
 }
 

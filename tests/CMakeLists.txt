@@ -89,6 +89,7 @@ add_subdirectory(proto)
 ratslam_test(server_tests
   server/api_compat_test.cc
   server/bad_request_test.cc
+  server/call_parts_test.cc
   server/crash_consistency_test.cc
   server/executor_test.cc
   server/frames_test.cc

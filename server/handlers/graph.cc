@@ -13,8 +13,8 @@
 #include "common/field_error.h"
 #include "common/status_macros.h"
 #include "ratslam/v1/server.pb.h"
-#include "server/map_content.h"
 #include "ratslam/v1/slam.grpc.pb.h"
+#include "server/map_content.h"
 #include "server/reactor.h"
 
 namespace ratslam::server {
@@ -22,7 +22,7 @@ namespace {
 
 // The call's answer when every map-read slot is taken, or its slot.
 std::shared_ptr<Slot> MapReadSlot(ServiceContext& context, UnaryReactor* reactor) {
-  auto slot = std::make_shared<Slot>(context.map_reads, context.config.limits().max_concurrent_map_reads());
+  auto slot = std::make_shared<Slot>(context.limits.map_reads, context.config.limits().max_concurrent_map_reads());
   if (!slot->ok()) {
     reactor->Finish(AllSlotsTaken(context.config.limits().max_concurrent_map_reads(),
                                   "GetMapGraph and GetLandmark calls", "max_concurrent_map_reads"));
@@ -45,17 +45,17 @@ void ReadOnWorker(ServiceContext& context, grpc::CallbackServerContext* call, bo
         reactor->Finish(context.Reply(status));
       },
       [&context, call, reactor, slot, forward = std::move(forward)](const std::string& owner) {
-        std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.ChannelTo(owner));
-        ServiceContext::ForwardedCall forwarded = context.ForwardedContext(
-            owner, Access::kRead, ServiceContext::ClientHost(*call, std::nullopt), call->deadline());
+        std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.forwarder.ChannelTo(owner));
+        Forwarder::ForwardedCall forwarded =
+            context.forwarder.ContextFor(owner, Access::kRead, ClientHost(*call, std::nullopt), call->deadline());
         reactor->CancelWith(forwarded.context);
         forward(*stub, forwarded.context.get(),
-                [stub, client = forwarded.context, proven = context.AnsweredBy(owner, forwarded.nonce), owner, reactor,
-                 slot](grpc::Status status) {
+                [stub, client = forwarded.context, proven = context.forwarder.AnsweredBy(owner, forwarded.nonce), owner,
+                 reactor, slot](grpc::Status status) {
                   // What an unproven peer answered is dropped: the call fails, and its
                   // response is not sent.
                   slot->Release();
-                  reactor->Finish(ServiceContext::ProvenAnswer(*client, proven, owner, status));
+                  reactor->Finish(Forwarder::ProvenAnswer(*client, proven, owner, status));
                 });
       },
       from_peer);

@@ -170,7 +170,7 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
   // deadline it reaches first is then told from a stranger's silence.
   if (peer) reactor->StartSendInitialMetadata();
   // The request (up to max_message_bytes) is held until answered: a flood is refused.
-  auto slot = std::make_shared<Slot>(context.localizes, context.config.limits().max_concurrent_localize());
+  auto slot = std::make_shared<Slot>(context.limits.localizes, context.config.limits().max_concurrent_localize());
   if (!slot->ok()) {
     reactor->Finish(
         AllSlotsTaken(context.config.limits().max_concurrent_localize(), "Localize calls", "max_concurrent_localize"));
@@ -210,19 +210,20 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
       [&context, call, request, response, reactor, slot](const std::string& owner) {
         // The map's writer answers into this call's response, and its status is passed on
         // once it proved it is one of the cluster's servers (else the answer is dropped).
-        std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.ChannelTo(owner));
-        ServiceContext::ForwardedCall forwarded = context.ForwardedContext(
-            owner, Access::kRead, ServiceContext::ClientHost(*call, std::nullopt), call->deadline());
+        std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.forwarder.ChannelTo(owner));
+        Forwarder::ForwardedCall forwarded =
+            context.forwarder.ContextFor(owner, Access::kRead, ClientHost(*call, std::nullopt), call->deadline());
         reactor->CancelWith(forwarded.context);
         grpc::ClientContext* client = forwarded.context.get();
-        stub->async()->Localize(client, request, response,
-                                [stub, client = forwarded.context, proven = context.AnsweredBy(owner, forwarded.nonce),
-                                 owner, response, reactor, slot](grpc::Status status) {
-                                  status = ServiceContext::ProvenAnswer(*client, proven, owner, status);
-                                  if (!status.ok()) response->Clear();
-                                  slot->Release();
-                                  reactor->Finish(status);
-                                });
+        stub->async()->Localize(
+            client, request, response,
+            [stub, client = forwarded.context, proven = context.forwarder.AnsweredBy(owner, forwarded.nonce), owner,
+             response, reactor, slot](grpc::Status status) {
+              status = Forwarder::ProvenAnswer(*client, proven, owner, status);
+              if (!status.ok()) response->Clear();
+              slot->Release();
+              reactor->Finish(status);
+            });
       },
       peer.has_value());
   return reactor;

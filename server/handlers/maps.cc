@@ -73,7 +73,7 @@ grpc::ServerUnaryReactor* CreateMap(ServiceContext& context, grpc::CallbackServe
     const RatSlamOptions options = MergeOptions(context.config.default_options(), request->options());
     RATSLAM_RETURN_IF_ERROR(WithFieldPrefix(ValidateOptions(options), "options."));
     RATSLAM_RETURN_IF_ERROR(CheckOptionsWithinLimits(options, context.config.limits()));
-    RATSLAM_ASSIGN_OR_RETURN(const ServiceContext::MapReservation room, context.ReserveAnotherMap());
+    RATSLAM_ASSIGN_OR_RETURN(const CallLimits::MapReservation room, context.limits.ReserveAnotherMap(*context.store));
     RATSLAM_ASSIGN_OR_RETURN(const storage::MapInfo info, context.store->CreateMap(name, options));
     // Every field set: the snapshot says exactly what the map runs with.
     FillMapInfo(info, 0, response);

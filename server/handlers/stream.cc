@@ -62,9 +62,9 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
         depth_(context.config.limits().queue_depth()) {
     std::optional<PeerCall> peer;
     const grpc::Status auth = context_.Authorize(call, Access::kRead, &access_, &peer);
-    host_ = ServiceContext::ClientHost(*call, peer);
+    host_ = ClientHost(*call, peer);
     forwarded_ = peer.has_value();
-    if (auth.ok()) context_.AddStream(link_);
+    if (auth.ok()) context_.streams.Add(link_);
     // The server that forwarded the stream waits for this server's proof (in the initial
     // metadata) before it sends the open.
     if (auth.ok() && forwarded_) StartSendInitialMetadata();
@@ -137,7 +137,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   void OnDone() override {
     DoneTookOver();
     link_->Detach();
-    context_.RemoveStream(link_);
+    context_.streams.Remove(link_);
     delete this;
   }
 
@@ -182,7 +182,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       worker.reset();  // before Release: unloading must find the registry's reference the last
       context_.registry.Release(name);
     }
-    context_.ReleaseSession(host_);
+    context_.limits.ReleaseSession(host_);
     Unpin();
   }
 
@@ -350,7 +350,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
           "this token may only read: open a MODE_LOCALIZATION session, or use the read-write token to map"));
       return;
     }
-    if (absl::Status s = context_.AcquireSession(host_); !s.ok()) {
+    if (absl::Status s = context_.limits.AcquireSession(host_); !s.ok()) {
       EndLocked(s);
       return;
     }
@@ -364,7 +364,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     if (!result.ok()) {
       spdlog::info("refused a session on map '{}' for '{}': {}", ForLog(open.map()), ForLog(open.client_name()),
                    ForLog(result.status()));
-      context_.ReleaseSession(host_);
+      context_.limits.ReleaseSession(host_);
       {
         MutexLock lock(&mu_);
         EndLocked(WithFieldPrefix(result.status(), "open."));
@@ -407,12 +407,12 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   void ForwardTo(const v1::OpenSession& open, const std::string& owner) ABSL_LOCKS_EXCLUDED(mu_) {
     spdlog::info("map '{}': the stream of '{}' is forwarded to {}, which writes the map", open.map(),
                  ForLog(open.client_name()), owner);
-    ServiceContext::ForwardedCall forwarded =
-        context_.ForwardedContext(owner, access_, host_, call_->deadline(), /*streaming=*/true);
-    ForwardedSession::Proven proven = context_.AnsweredBy(owner, forwarded.nonce);
+    Forwarder::ForwardedCall forwarded =
+        context_.forwarder.ContextFor(owner, access_, host_, call_->deadline(), /*streaming=*/true);
+    ForwardedSession::Proven proven = context_.forwarder.AnsweredBy(owner, forwarded.nonce);
     MutexLock lock(&mu_);
-    remote_ = ForwardedSession::Start(owner, context_.ChannelTo(owner), std::move(forwarded.context), open,
-                                      std::move(proven), link_, context_.forwarding);
+    remote_ = ForwardedSession::Start(owner, context_.forwarder.ChannelTo(owner), std::move(forwarded.context), open,
+                                      std::move(proven), link_, context_.forward_executor, context_.forwarder.calls());
     phase_ = Phase::kOpen;
     last_heard_ = std::chrono::steady_clock::now();
     last_answer_ = last_heard_;
@@ -472,8 +472,8 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   const std::shared_ptr<StreamLink> link_;
   const uint32_t depth_;
   // Set by the constructor:
-  std::string host_;        // the client's, for limits.max_sessions_per_host
-  bool forwarded_ = false;  // by another server of the cluster (ServiceContext::Authorize)
+  std::string host_;               // the client's, for limits.max_sessions_per_host
+  bool forwarded_ = false;         // by another server of the cluster (ServiceContext::Authorize)
   Access access_ = Access::kRead;  // what the stream's token allows (set by the constructor)
 
   // gRPC's from StartRead until OnReadDone, then OnReadDone's.

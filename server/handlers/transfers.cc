@@ -11,10 +11,10 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/field_error.h"
+#include "common/file_digest.h"
 #include "common/status_macros.h"
 #include "server/handlers/maps.h"
 #include "server/reactor.h"
-#include "common/file_digest.h"
 
 namespace ratslam::server {
 namespace {
@@ -31,12 +31,12 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
 
   ExportReactor(ServiceContext& context, grpc::CallbackServerContext* call, const v1::ExportMapRequest& request)
       : context_(context), call_(call) {
-    context_.AddTransfer(call_);
+    context_.transfers.Add(call_);
     if (grpc::Status auth = context_.Authorize(call, Access::kRead); !auth.ok()) {
       Finish(auth);
       return;
     }
-    slot_ = Slot(context.exports, context.config.limits().max_concurrent_exports());
+    slot_ = Slot(context.limits.exports, context.config.limits().max_concurrent_exports());
     if (!slot_.ok()) {
       Finish(AllSlotsTaken(context_.config.limits().max_concurrent_exports(), "exports", "max_concurrent_exports"));
       return;
@@ -46,7 +46,7 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
       Finish(context_.Reply(name.status()));
       return;
     }
-    context_.transfers.Post([this, name = *std::move(name)] {
+    context_.transfer_executor.Post([this, name = *std::move(name)] {
       absl::Status s = Export(name);
       if (!s.ok()) {
         Finish(context_.Reply(s));
@@ -61,12 +61,12 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
       Finish(grpc::Status(grpc::StatusCode::CANCELLED, "the client went away"));
       return;
     }
-    context_.TouchTransfer(call_);
+    context_.transfers.Touch(call_);
     WriteNext();
   }
   void OnDone() override {
     DoneTookOver();
-    context_.RemoveTransfer(call_);
+    context_.transfers.Remove(call_);
     delete this;
   }
 
@@ -139,12 +139,12 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
 
   ImportReactor(ServiceContext& context, grpc::CallbackServerContext* call, v1::MapInfo* response)
       : context_(context), call_(call), response_(response) {
-    context_.AddTransfer(call_);
+    context_.transfers.Add(call_);
     if (grpc::Status auth = context_.Authorize(call, Access::kWrite); !auth.ok()) {
       Finish(auth);
       return;
     }
-    slot_ = Slot(context.imports, context.config.limits().max_concurrent_imports());
+    slot_ = Slot(context.limits.imports, context.config.limits().max_concurrent_imports());
     if (!slot_.ok()) {
       Finish(AllSlotsTaken(context_.config.limits().max_concurrent_imports(), "imports", "max_concurrent_imports"));
       return;
@@ -153,7 +153,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   }
   void OnReadDone(bool ok) override {
     ReadTookOver();
-    context_.TouchTransfer(call_);
+    context_.transfers.Touch(call_);
     if (!ok) {
       // The client half-closed, or cancelled (which must import nothing).
       if (Cancelled()) {
@@ -165,7 +165,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
         return;
       }
       // The file's own faults are in the chunks it came in.
-      context_.transfers.Post([this] {
+      context_.transfer_executor.Post([this] {
         Finish(context_.Reply(NamingField(Import(), "chunk", "the uploaded file is not a map this server can import")));
       });
       return;
@@ -208,7 +208,7 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
   void OnCancel() override { cancelled_ = true; }
   void OnDone() override {
     DoneTookOver();
-    context_.RemoveTransfer(call_);
+    context_.transfers.Remove(call_);
     delete this;
   }
 
@@ -224,9 +224,9 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     RATSLAM_ASSIGN_OR_RETURN(const std::vector<storage::MapInfo> maps, context_.store->ListMaps());
     const bool replaces = header_->replace() && !name.empty() &&
                           std::any_of(maps.begin(), maps.end(), [&](const auto& m) { return m.name == name; });
-    std::optional<ServiceContext::MapReservation> room;
+    std::optional<CallLimits::MapReservation> room;
     if (!replaces) {
-      absl::StatusOr<ServiceContext::MapReservation> reserved = context_.ReserveAnotherMap();
+      absl::StatusOr<CallLimits::MapReservation> reserved = context_.limits.ReserveAnotherMap(*context_.store);
       if (!reserved.ok()) return reserved.status();
       room.emplace(*std::move(reserved));
     }

@@ -108,9 +108,9 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
       pinned_ = true;
       if (!finish_asked_) {
         finish_asked_ = true;
-        final_status_ = grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED,
-                                     absl::StrCat("the watcher took no event for ", timeout_s,
-                                                  " s (limits.session_idle_timeout_s)"));
+        final_status_ = grpc::Status(
+            grpc::StatusCode::DEADLINE_EXCEEDED,
+            absl::StrCat("the watcher took no event for ", timeout_s, " s (limits.session_idle_timeout_s)"));
       }
     }
     call_->TryCancel();  // the write in flight fails (WriteDone), then the call finishes
@@ -200,7 +200,7 @@ class WatchLink final : public MapWatcher, public OpenStream, public std::enable
   }
 
   const ServiceContext& context_;
-  WatchReactor* const reactor_;               // alive until finishing_ is acted on
+  WatchReactor* const reactor_;              // alive until finishing_ is acted on
   grpc::CallbackServerContext* const call_;  // the same
   const uint32_t max_event_bytes_;
   Mutex mu_;
@@ -235,8 +235,8 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
       Finish(auth);
       return;
     }
-    const std::string host = ServiceContext::ClientHost(*call, peer);
-    absl::StatusOr<WatcherPlace> place = context_.AcquireWatcher(*call, host);
+    const std::string host = ClientHost(*call, peer);
+    absl::StatusOr<WatcherPlace> place = context_.limits.AcquireWatcher(host, IsInProcessCall(*call));
     if (!place.ok()) {
       Finish(context_.Reply(place.status()));
       return;
@@ -250,43 +250,44 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
     // A watch forwarded to this server is served here, never forwarded again.
     const bool may_forward = !peer.has_value();
     if (peer) StartSendInitialMetadata();  // the forwarding server waits for this server's proof
-    context_.control.Post([&context = context_, map = map_, link = link_, may_forward, host,
-                           deadline = call->deadline()] {
-      v1::MapStats stats;
-      if (absl::Status s = FillMapStats(context, map, &stats); !s.ok()) {
-        link->End(s);
-        return;
-      }
-      if (const std::string owner = may_forward ? context.WriterElsewhere(map) : ""; !owner.empty()) {
-        if (absl::Status s = context.CanForward(map, owner); !s.ok()) {
-          link->End(s);
-          return;
-        }
-        spdlog::info("map '{}': a watch is forwarded to {}, which writes the map", ForLog(map), owner);
-        context.AddStream(link);  // a drain ends it
-        ServiceContext::ForwardedCall forwarded =
-            context.ForwardedContext(owner, Access::kRead, host, deadline, /*streaming=*/true);
-        std::shared_ptr<grpc::ClientContext> client = forwarded.context;
-        link->Relay(ForwardedWatch::Start(context.ChannelTo(owner), client, map, owner,
-                                          context.AnsweredBy(owner, forwarded.nonce), link));
-        if (context.draining) link->Drain();
-        if (link->finishing()) context.RemoveStream(link);
-        return;
-      }
-      std::shared_ptr<MapWatchers> watchers = context.watch_hub.For(map);
-      // The resync first: whatever the worker publishes once the link is added comes
-      // after it, so the first event is always the resync.
-      link->Start(stats, watchers->version());
-      watchers->Add(link);
-      context.AddStream(link);
-      // Ended meanwhile (cancelled, done, or the server began to drain): OnDone may have
-      // run before the adds.
-      if (context.draining) link->Drain();
-      if (link->finishing()) {
-        watchers->Remove(link.get());
-        context.RemoveStream(link);
-      }
-    });
+    context_.control.Post(
+        [&context = context_, map = map_, link = link_, may_forward, host, deadline = call->deadline()] {
+          v1::MapStats stats;
+          if (absl::Status s = FillMapStats(context, map, &stats); !s.ok()) {
+            link->End(s);
+            return;
+          }
+          if (const std::string owner = may_forward ? context.WriterElsewhere(map) : ""; !owner.empty()) {
+            if (absl::Status s = context.forwarder.CanForward(map, owner); !s.ok()) {
+              link->End(s);
+              return;
+            }
+            spdlog::info("map '{}': a watch is forwarded to {}, which writes the map", ForLog(map), owner);
+            context.streams.Add(link);  // a drain ends it
+            Forwarder::ForwardedCall forwarded =
+                context.forwarder.ContextFor(owner, Access::kRead, host, deadline, /*streaming=*/true);
+            std::shared_ptr<grpc::ClientContext> client = forwarded.context;
+            link->Relay(ForwardedWatch::Start(context.forwarder.ChannelTo(owner), client, map, owner,
+                                              context.forwarder.AnsweredBy(owner, forwarded.nonce), link,
+                                              context.forwarder.calls()));
+            if (context.draining) link->Drain();
+            if (link->finishing()) context.streams.Remove(link);
+            return;
+          }
+          std::shared_ptr<MapWatchers> watchers = context.watch_hub.For(map);
+          // The resync first: whatever the worker publishes once the link is added comes
+          // after it, so the first event is always the resync.
+          link->Start(stats, watchers->version());
+          watchers->Add(link);
+          context.streams.Add(link);
+          // Ended meanwhile (cancelled, done, or the server began to drain): OnDone may have
+          // run before the adds.
+          if (context.draining) link->Drain();
+          if (link->finishing()) {
+            watchers->Remove(link.get());
+            context.streams.Remove(link);
+          }
+        });
   }
 
   // Every end of the call gives its place back first (see Slot::Release).
@@ -308,7 +309,7 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
       link_->CancelRelay();
       if (std::shared_ptr<MapWatchers> watchers = context_.watch_hub.Find(map_)) watchers->Remove(link_.get());
       // The last thing this call does with the context: shutdown waits for it (Server::Shutdown).
-      context_.RemoveStream(link_);
+      context_.streams.Remove(link_);
     }
     delete this;
   }

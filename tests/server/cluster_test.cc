@@ -17,6 +17,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <fstream>
+#include <iterator>
 #include <memory>
 #include <optional>
 #include <string>
@@ -50,6 +51,7 @@ using ::ratslam::testing::StatusIs;
 using storage::testing::LoopFrames;
 using storage::testing::LoopOptions;
 using ::testing::HasSubstr;
+using ::testing::Not;
 using testing::ServerProcess;
 using testing::WireFrame;
 
@@ -370,6 +372,99 @@ TEST_F(ClusterTest, AForgedReplicasRowLearnsNoTokenAndNoFrame) {
   ExpectLearnedNothing(stranger.seen);
   absl::MutexLock lock(&stranger.seen.mu);
   EXPECT_GE(stranger.seen.calls, 1) << "the map was not placed on the forged row: the test proves nothing";
+}
+
+// Forwarded streams are gRPC reactors: a hundred of them, open at once and answered by a
+// live writer, cost the forwarder no thread each. (Before they were, each took one or two.)
+TEST_F(ClusterTest, AHundredForwardedStreamsCostTheForwarderNoThreadEach) {
+  const std::string limits = "max_sessions: 128 max_sessions_per_host: 128";
+  std::optional<ServerProcess> a = StartServer(Config("a", 20000, limits), "a");
+  std::optional<ServerProcess> b = StartServer(Config("b", 20000, limits), "b");
+  ASSERT_TRUE(a && b);
+  ASSERT_NO_FATAL_FAILURE(Map(a->address(), "loop", 10));
+  ASSERT_EQ(WriterOf("loop"), a->address());
+  const int threads_before = ThreadsOf(b->pid());
+
+  constexpr int kStreams = 100;
+  auto slam = v1::SlamService::NewStub(grpc::CreateChannel(b->address(), grpc::InsecureChannelCredentials()));
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  std::vector<std::unique_ptr<grpc::ClientReaderWriter<v1::StreamRequest, v1::StreamResponse>>> streams;
+  for (int i = 0; i < kStreams; ++i) {
+    contexts.push_back(std::make_unique<grpc::ClientContext>());
+    contexts.back()->AddMetadata("authorization", absl::StrCat("Bearer ", kToken));
+    streams.push_back(slam->Stream(contexts.back().get()));
+    v1::StreamRequest request;
+    *request.mutable_open() = Open("loop", absl::StrCat("viewer-", i), /*mapping=*/false);
+    ASSERT_TRUE(streams.back()->Write(request));
+    request.Clear();
+    *request.mutable_frame() = WireFrame(1, LoopFrames()[0]);
+    ASSERT_TRUE(streams.back()->Write(request));
+  }
+  // Every stream answered through B: its open, then its frame's pose.
+  int answered = 0;
+  for (auto& stream : streams) {
+    v1::StreamResponse response;
+    if (stream->Read(&response) && response.has_opened() && stream->Read(&response) && response.has_pose()) {
+      ++answered;
+    }
+  }
+  const int threads_open = ThreadsOf(b->pid());
+  for (auto& stream : streams) {
+    stream->WritesDone();
+    EXPECT_TRUE(stream->Finish().ok());
+  }
+  int threads_after = ThreadsOf(b->pid());
+  for (int i = 0; i < 100 && threads_after > threads_before + 4; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    threads_after = ThreadsOf(b->pid());
+  }
+  std::printf("forwarder threads: %d before, %d with %d forwarded streams open (%d answered), %d after they ended\n",
+              threads_before, threads_open, kStreams, answered, threads_after);
+  EXPECT_EQ(answered, kStreams);
+  EXPECT_LE(threads_open, threads_before + 8) << "a forwarded stream holds a thread";
+  EXPECT_LE(threads_after, threads_before + 4);
+}
+
+// A forwarder told to stop while its forwarded calls hang on a stopped writer ends them
+// (they report to its state, which goes at exit) and exits promptly and cleanly.
+TEST_F(ClusterTest, AForwarderStopsCleanlyWhileItsForwardedCallsHang) {
+  std::optional<ServerProcess> a = StartServer(Config("a", 20000), "a");
+  std::optional<ServerProcess> b = StartServer(Config("b", 20000, "drain_timeout_s: 1"), "b");
+  ASSERT_TRUE(a && b);
+  ASSERT_NO_FATAL_FAILURE(Map(a->address(), "loop", 10));
+  ASSERT_EQ(WriterOf("loop"), a->address());
+  kill(a->pid(), SIGSTOP);
+
+  auto channel = grpc::CreateChannel(b->address(), grpc::InsecureChannelCredentials());
+  auto slam = v1::SlamService::NewStub(channel);
+  auto maps = v1::MapService::NewStub(channel);
+  grpc::ClientContext stream_context, watch_context;
+  for (grpc::ClientContext* context : {&stream_context, &watch_context}) {
+    context->AddMetadata("authorization", absl::StrCat("Bearer ", kToken));
+  }
+  auto stream = slam->Stream(&stream_context);
+  v1::StreamRequest request;
+  *request.mutable_open() = Open("loop", "held", /*mapping=*/false);
+  ASSERT_TRUE(stream->Write(request));
+  v1::WatchMapRequest watch;
+  watch.set_map("loop");
+  auto watcher = maps->WatchMap(&watch_context, watch);
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));  // both forwarded, both held
+
+  const auto asked = std::chrono::steady_clock::now();
+  const int exit_status = b->Stop();
+  const double stop_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - asked).count();
+  kill(a->pid(), SIGCONT);
+  std::printf("the forwarder stopped %.2f s after SIGTERM with a forwarded stream and watch held\n", stop_s);
+  EXPECT_EQ(exit_status, 0);
+  EXPECT_LT(stop_s, 8.0) << "drain (1 s), the listener's shutdown (2 s), the late calls (2 s)";
+  std::ifstream log(Path("b.log"));
+  const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+  EXPECT_THAT(text, Not(HasSubstr("forwarded calls did not end"))) << text;
+  stream_context.TryCancel();
+  watch_context.TryCancel();
+  (void)stream->Finish();
+  (void)watcher->Finish();
 }
 
 TEST_F(ClusterTest, AStoppedWriterCostsTheForwarderNothingOnceItsClientsCancel) {
