@@ -17,7 +17,7 @@
 #include "core/sad_scan.h"
 #include "core/scan_pool.h"
 #include "core/view_preprocessor.h"
-#include "eval/sim.h"
+#include "sim/sim.h"
 
 namespace ratslam {
 namespace {

@@ -18,8 +18,8 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "benchmark/benchmark.h"
-#include "eval/bag_reader.h"
-#include "eval/dataset.h"
+#include "dataset/bag_reader.h"
+#include "dataset/dataset.h"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
 

@@ -9,14 +9,14 @@ set_target_properties(ratslam_client PROPERTIES EXPORT_NAME client)
 ratslam_warnings(ratslam_client)
 
 if(NOT RATSLAM_BUILD_TOOLS)
-  return()  # the programs read datasets (eval/)
+  return()  # the programs read datasets (dataset/)
 endif()
 
 add_executable(ratslam-client ratslam_client_main.cc)
-target_link_libraries(ratslam-client PRIVATE ratslam_client ratslam_file_digest ratslam_dataset_args ratslam_frame_memory
-  CLI11::CLI11)
+target_link_libraries(ratslam-client PRIVATE ratslam_client ratslam_file_digest ratslam_dataset_args ratslam_ate
+  ratslam_frame_memory CLI11::CLI11)
 ratslam_warnings(ratslam-client)
 
 add_executable(ratslam-load ratslam_load_main.cc)
-target_link_libraries(ratslam-load PRIVATE ratslam_client ratslam_eval ratslam_frame_memory CLI11::CLI11)
+target_link_libraries(ratslam-load PRIVATE ratslam_client ratslam_sim ratslam_frame_memory CLI11::CLI11)
 ratslam_warnings(ratslam-load)

@@ -32,18 +32,18 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "cli/dataset_args.h"
 #include "client/map_client.h"
+#include "common/file_digest.h"
 #include "common/file_util.h"
 #include "common/frame_memory.h"
 #include "common/mutex.h"
 #include "core/adaptive_thresholds.h"
 #include "core/options.h"
 #include "eval/ate.h"
-#include "eval/dataset_args.h"
 #include "google/protobuf/text_format.h"
 #include "google/protobuf/util/json_util.h"
 #include "ratslam/v1/server.pb.h"
-#include "common/file_digest.h"
 
 namespace ratslam::client {
 namespace {

@@ -34,7 +34,7 @@
 #include "common/frame_memory.h"
 #include "common/mutex.h"
 #include "core/options.h"
-#include "eval/sim.h"
+#include "sim/sim.h"
 
 namespace ratslam::client {
 namespace {

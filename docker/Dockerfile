@@ -26,6 +26,9 @@ COPY core/ core/
 COPY storage/ storage/
 COPY server/ server/
 COPY client/ client/
+COPY dataset/ dataset/
+COPY sim/ sim/
+COPY cli/ cli/
 COPY eval/ eval/
 RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DRATSLAM_BUILD_TESTS=OFF -DRATSLAM_BUILD_BENCHMARKS=OFF \
     && cmake --build build --target ratslam-server ratslam-client ratslam-map

@@ -2,55 +2,11 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numeric>
-#include <tuple>
 
 #include "Eigen/Geometry"
 #include "absl/strings/str_cat.h"
 
 namespace ratslam::eval {
-
-std::vector<std::pair<size_t, size_t>> AssociateByTime(const std::vector<double>& gt_stamps,
-                                                       const std::vector<double>& est_stamps, double max_dt,
-                                                       double offset) {
-  // Estimate indices in time order, so that the candidates of each ground-truth stamp are
-  // a contiguous run.
-  std::vector<size_t> est_order(est_stamps.size());
-  std::iota(est_order.begin(), est_order.end(), 0);
-  std::sort(est_order.begin(), est_order.end(), [&](size_t a, size_t b) { return est_stamps[a] < est_stamps[b]; });
-  std::vector<double> shifted(est_order.size());
-  for (size_t k = 0; k < est_order.size(); ++k) shifted[k] = est_stamps[est_order[k]] + offset;
-
-  struct Candidate {
-    double diff, gt_time, est_time;
-    size_t gt, est;
-  };
-  std::vector<Candidate> candidates;
-  for (size_t g = 0; g < gt_stamps.size(); ++g) {
-    const double a = gt_stamps[g];
-    auto it = std::lower_bound(shifted.begin(), shifted.end(), a - max_dt);
-    for (; it != shifted.end() && *it - a < max_dt; ++it) {
-      const double diff = std::fabs(a - *it);
-      if (diff < max_dt) {
-        const size_t k = static_cast<size_t>(it - shifted.begin());
-        candidates.push_back({diff, a, est_stamps[est_order[k]], g, est_order[k]});
-      }
-    }
-  }
-  std::sort(candidates.begin(), candidates.end(), [](const Candidate& x, const Candidate& y) {
-    return std::tie(x.diff, x.gt_time, x.est_time) < std::tie(y.diff, y.gt_time, y.est_time);
-  });
-  std::vector<bool> gt_used(gt_stamps.size()), est_used(est_stamps.size());
-  std::vector<std::pair<size_t, size_t>> pairs;
-  for (const Candidate& c : candidates) {
-    if (gt_used[c.gt] || est_used[c.est]) continue;
-    gt_used[c.gt] = est_used[c.est] = true;
-    pairs.emplace_back(c.gt, c.est);
-  }
-  std::sort(pairs.begin(), pairs.end(),
-            [&](const auto& x, const auto& y) { return gt_stamps[x.first] < gt_stamps[y.first]; });
-  return pairs;
-}
 
 absl::StatusOr<AteResult> ComputeAte(const Trajectory& gt, const Trajectory& est, const AteOptions& options) {
   AteResult result;

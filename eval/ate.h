@@ -10,20 +10,11 @@
 #include "Eigen/Core"
 #include "absl/status/statusor.h"
 #include "core/types.h"
-#include "eval/trajectory_io.h"
+#include "dataset/trajectory_io.h"
 
 namespace ratslam::eval {
 
 enum class Alignment { kNone, kSe3, kSim3 };
-
-// Pairs (ground-truth index, estimate index) as TUM's associate.py makes them: every pair
-// with |t_gt - (t_est + offset)| < max_dt is a candidate; candidates are taken in order of
-// increasing difference (then ground-truth time, then estimate time) as long as neither
-// side is taken yet. Sorted by ground-truth time. With max_dt = 0.01 this gives the pairs
-// of evo's default association on the usual data.
-std::vector<std::pair<size_t, size_t>> AssociateByTime(const std::vector<double>& gt_stamps,
-                                                       const std::vector<double>& est_stamps, double max_dt,
-                                                       double offset = 0.0);
 
 struct AteResult {
   size_t n = 0;  // pairs compared

@@ -12,9 +12,9 @@
 
 #include "absl/status/statusor.h"
 #include "core/engine.h"
+#include "dataset/dataset.h"
 #include "eval/ate.h"
 #include "eval/clusters.h"
-#include "eval/dataset.h"
 
 namespace ratslam::eval {
 

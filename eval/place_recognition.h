@@ -14,7 +14,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/options.h"
-#include "eval/dataset.h"
+#include "dataset/dataset.h"
 
 namespace ratslam::eval {
 

@@ -8,7 +8,7 @@
 //                         [--max-dt S] [--offset S] [--json]
 //
 // DATASET is `--dataset PATH` with its options (format, odometry source and noise, a
-// subset); without it the built-in simulated loop route (eval/sim.h) is used.
+// subset); without it the built-in simulated loop route (sim/sim.h) is used.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -23,23 +23,23 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
+#include "cli/dataset_args.h"
 #include "common/file_util.h"
 #include "common/status_macros.h"
 #include "core/adaptive_thresholds.h"
 #include "core/angles.h"
 #include "core/engine.h"
 #include "core/options.h"
+#include "dataset/dataset.h"
 #include "eval/ate.h"
 #include "eval/clusters.h"
-#include "eval/dataset.h"
-#include "eval/dataset_args.h"
 #include "eval/offline_run.h"
 #include "eval/place_recognition.h"
 #include "eval/plots.h"
 #include "eval/recognition.h"
-#include "eval/sim.h"
 #include "eval/sweep.h"
 #include "nlohmann/json.hpp"
+#include "sim/sim.h"
 #include "storage/live_map.h"
 #include "storage/sqlite_map_store.h"
 

@@ -10,7 +10,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/engine.h"
-#include "eval/dataset.h"
+#include "dataset/dataset.h"
 
 namespace ratslam::eval {
 

@@ -10,8 +10,8 @@
 
 #include "absl/status/statusor.h"
 #include "core/options.h"
+#include "dataset/dataset.h"
 #include "eval/ate.h"
-#include "eval/dataset.h"
 #include "eval/offline_run.h"
 
 namespace ratslam::eval {

@@ -9,13 +9,11 @@
 #include <cstdio>
 #include <string>
 
-#include "eval/bag_reader.h"
+#include "dataset/bag_reader.h"
 
 namespace {
 
-std::string Temp(const char* suffix) {
-  return "/tmp/ratslam_fuzz_bag_" + std::to_string(getpid()) + suffix;
-}
+std::string Temp(const char* suffix) { return "/tmp/ratslam_fuzz_bag_" + std::to_string(getpid()) + suffix; }
 
 void Write(const std::string& path, const uint8_t* data, size_t size) {
   std::remove(path.c_str());
@@ -39,7 +37,11 @@ void Read(ratslam::eval::bag::BagReader& reader) {
   }
   if (image.empty()) return;
   size_t images = 0;
-  if (!reader.Scan(image, odometry, [&](const auto&) { ++images; }, [](const auto&) {}).ok()) return;
+  if (!reader
+           .Scan(
+               image, odometry, [&](const auto&) { ++images; }, [](const auto&) {})
+           .ok())
+    return;
   for (size_t k = 0; k < images && k < 3; ++k) {
     std::string name;
     (void)reader.DecodeImage(k, &name);

@@ -6,7 +6,7 @@
 // not compile as C++20; this header names neither ROS nor gRPC types, so both halves can
 // include it.
 //
-// Odometry is paired with images as OpenRatSLAM's nodes pair them (eval/rosbag_dataset.h):
+// Odometry is paired with images as OpenRatSLAM's nodes pair them (dataset/rosbag_dataset.h):
 // each odometry message after the first counts its twist over the time since the one
 // before, and an image closes the motion since the image before it. A frame that cannot be
 // sent (the server is down, or the robot publishes faster than the server answers) is

@@ -14,7 +14,7 @@ data="${DATA:-$root/../shared/data}"
 out="${RESULTS:-$root/results/generalisation}"
 "$root/scripts/build.sh" --target ratslam-eval ratslam-sim >/dev/null
 eval_="$root/build/eval/ratslam-eval"
-sim="$root/build/eval/ratslam-sim"
+sim="$root/build/sim/ratslam-sim"
 config="$root/config"
 mkdir -p "$out/frames"
 

@@ -63,7 +63,7 @@ ratslam_test(core_image_tests
 target_link_libraries(core_image_tests PRIVATE ratslam_test_images)
 
 add_library(ratslam_store_test_util STATIC postgres_server.cc storage/store_test_util.cc)
-target_link_libraries(ratslam_store_test_util PUBLIC ratslam_test_util ratslam_storage ratslam_eval SQLite::SQLite3)
+target_link_libraries(ratslam_store_test_util PUBLIC ratslam_test_util ratslam_storage ratslam_sim SQLite::SQLite3)
 ratslam_warnings(ratslam_store_test_util)
 
 ratslam_test(storage_tests
@@ -186,7 +186,7 @@ ratslam_test(eval_tests
   eval/sweep_test.cc
   eval/trajectory_io_test.cc
 )
-target_link_libraries(eval_tests PRIVATE ratslam_eval ratslam_dataset_args ratslam_test_images nlohmann_json::nlohmann_json
+target_link_libraries(eval_tests PRIVATE ratslam_eval ratslam_sim ratslam_dataset_args ratslam_test_images nlohmann_json::nlohmann_json
   SQLite::SQLite3)
 # Bags are written with Debian's python3-rosbag, which only Debian's own python3 has (a
 # python3 earlier on PATH, such as pyenv's, would not).

@@ -8,9 +8,9 @@
 
 #include "core/engine.h"
 #include "eval/offline_run.h"
-#include "eval/sim.h"
 #include "eval/sweep.h"
 #include "gtest/gtest.h"
+#include "sim/sim.h"
 #include "tests/test_util.h"
 
 namespace ratslam::eval {

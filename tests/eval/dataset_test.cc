@@ -1,10 +1,10 @@
-#include "eval/dataset.h"
+#include "dataset/dataset.h"
 
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 
-#include "eval/dataset_args.h"
+#include "cli/dataset_args.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "opencv2/imgcodecs.hpp"

@@ -12,9 +12,9 @@
 #include "core/angles.h"
 #include "core/view_preprocessor.h"
 #include "eval/ate.h"
-#include "eval/sim.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "sim/sim.h"
 #include "tests/engine_run.h"
 #include "tests/test_util.h"
 

@@ -9,12 +9,12 @@
 
 #include "absl/strings/str_split.h"
 #include "core/angles.h"
+#include "dataset/trajectory_io.h"
 #include "eval/recognition.h"
-#include "eval/sim.h"
-#include "eval/trajectory_io.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "nlohmann/json.hpp"
+#include "sim/sim.h"
 #include "tests/test_util.h"
 
 namespace ratslam::eval {

@@ -9,12 +9,12 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "cli/dataset_args.h"
 #include "core/engine.h"
 #include "core/options.h"
-#include "eval/dataset.h"
-#include "eval/dataset_args.h"
+#include "dataset/dataset.h"
+#include "dataset/rosbag_dataset.h"
 #include "eval/offline_run.h"
-#include "eval/rosbag_dataset.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "opencv2/imgcodecs.hpp"
@@ -497,14 +497,15 @@ TEST_F(RosbagTest, CraftedBagsAreRefusedBeforeLibrosbagActsOnThem) {
     const size_t at = out.find(name + "=", from);
     EXPECT_NE(at, std::string::npos) << name;
     if (at == std::string::npos) return dir_ / file;
-    for (int i = 0; i < 4; ++i) out[at + name.size() + 1 + static_cast<size_t>(i)] = static_cast<char>(value >> (8 * i));
+    for (int i = 0; i < 4; ++i)
+      out[at + name.size() + 1 + static_cast<size_t>(i)] = static_cast<char>(value >> (8 * i));
     std::ofstream(dir_ / file, std::ios::binary).write(out.data(), static_cast<std::streamsize>(out.size()));
     return dir_ / file;
   };
   const auto refused = [&](const fs::path& bag, const std::string& why) {
-    EXPECT_THAT(Open(bag), StatusIs(absl::StatusCode::kDataLoss,
-                                    AllOf(HasSubstr(bag.filename().string() + ": not a readable ROS 1 bag"),
-                                          HasSubstr(why))));
+    EXPECT_THAT(Open(bag),
+                StatusIs(absl::StatusCode::kDataLoss,
+                         AllOf(HasSubstr(bag.filename().string() + ": not a readable ROS 1 bag"), HasSubstr(why))));
   };
   refused(crafted("huge_chunk.bag", "size", 0xffffffffu), "a chunk of 4294967295 bytes uncompressed");
   refused(crafted("short_chunk.bag", "size", 16), "an uncompressed chunk of");
@@ -517,8 +518,8 @@ TEST_F(RosbagTest, CraftedBagsAreRefusedBeforeLibrosbagActsOnThem) {
     old_format.replace(0, 13, "#ROSBAG V1.2\n");
     std::ofstream(dir_ / "old.bag", std::ios::binary)
         .write(old_format.data(), static_cast<std::streamsize>(old_format.size()));
-    EXPECT_THAT(Open(dir_ / "old.bag"),
-                StatusIs(absl::StatusCode::kUnimplemented, AllOf(HasSubstr("old format 1.2"), HasSubstr("rosbag filter"))));
+    EXPECT_THAT(Open(dir_ / "old.bag"), StatusIs(absl::StatusCode::kUnimplemented,
+                                                 AllOf(HasSubstr("old format 1.2"), HasSubstr("rosbag filter"))));
   }
   // Cut in half: the index it names lies past the end.
   {
@@ -807,8 +808,8 @@ TEST_F(Ros2BagTest, CraftedFilesCannotHangTheReader) {
   // A metadata.yaml that names a file outside the bag's folder.
   const fs::path outside = dir_ / "outside";
   fs::create_directories(outside);
-  std::ofstream(outside / "metadata.yaml")
-      << "rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n  relative_file_paths:\n    - ../good/good_0.db3\n";
+  std::ofstream(outside / "metadata.yaml") << "rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n  "
+                                              "relative_file_paths:\n    - ../good/good_0.db3\n";
   EXPECT_THAT(OpenDataset(outside.string(), {}),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("outside the bag's folder")));
 }

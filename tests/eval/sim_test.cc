@@ -1,4 +1,4 @@
-#include "eval/sim.h"
+#include "sim/sim.h"
 
 #include <filesystem>
 #include <fstream>
@@ -9,9 +9,9 @@
 #include <cmath>
 
 #include "core/angles.h"
-#include "eval/dataset_writer.h"
-#include "eval/routes.h"
+#include "dataset/dataset_writer.h"
 #include "gtest/gtest.h"
+#include "sim/routes.h"
 #include "tests/test_util.h"
 
 namespace ratslam::sim {

@@ -3,10 +3,10 @@
 #include <filesystem>
 #include <fstream>
 
-#include "eval/dataset_args.h"
-#include "eval/sim.h"
+#include "cli/dataset_args.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "sim/sim.h"
 #include "tests/test_util.h"
 
 namespace ratslam::eval {

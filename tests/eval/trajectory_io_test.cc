@@ -1,4 +1,4 @@
-#include "eval/trajectory_io.h"
+#include "dataset/trajectory_io.h"
 
 #include <cstdio>
 #include <filesystem>

@@ -15,7 +15,7 @@
 #include "absl/strings/str_replace.h"
 #include "common/file_util.h"
 #include "common/status_macros.h"
-#include "eval/sim.h"
+#include "sim/sim.h"
 #include "storage/memory_map_store.h"
 #include "tests/postgres_server.h"
 #include "tests/test_util.h"
