@@ -291,9 +291,22 @@ absl::StatusOr<std::unique_ptr<Dataset>> Subset(std::unique_ptr<Dataset> dataset
   return std::unique_ptr<Dataset>(new SubsetDataset(std::move(dataset), std::move(keep)));
 }
 
-absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_text, const DatasetOptions& options) {
+namespace {
+
+// What a format's reader finds on disk: every frame, before the subset is taken.
+struct Frames {
+  std::unique_ptr<ContainerDataset> container;  // a video or a bag; null for image files
+  std::vector<std::string> paths;               // image files, for the file-list formats
+  std::vector<double> stamps;
+  std::vector<std::optional<Pose2D>> truth;
+  std::optional<OdometryRows> own_odometry;
+  std::optional<BagFrames> bag;
+};
+
+// The format asked for, or the one detected; NotFound when `path_text` is not the file or
+// folder that format needs.
+absl::StatusOr<DatasetFormat> FormatAt(const std::string& path_text, DatasetFormat format) {
   const fs::path path(path_text);
-  DatasetFormat format = options.format;
   if (format == DatasetFormat::kAuto) {
     absl::StatusOr<DatasetFormat> detected = Detect(path);
     if (!detected.ok()) return detected.status();
@@ -304,162 +317,196 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
                                        : !fs::is_directory(path)) {
     return absl::NotFoundError(absl::StrCat(path_text, " is not a ", IsFileFormat(format) ? "file" : "folder"));
   }
+  return format;
+}
 
-  std::unique_ptr<Dataset> dataset;
-  std::vector<std::string> paths;  // image files, for the file-list formats
-  std::vector<double> stamps;
-  std::vector<std::optional<Pose2D>> truth;
-  std::optional<OdometryRows> own_odometry;
-  std::optional<BagFrames> bag;
-  // Side files (groundtruth.txt) are beside a file, and beside a rosbag2 folder too.
-  const fs::path side_dir = IsFileFormat(format) ? path.parent_path() : path;
+absl::StatusOr<Frames> ReadKitti(const fs::path& path, const DatasetOptions& options) {
+  Frames frames;
+  const fs::path camera = path / options.kitti_camera;
+  if (!fs::is_directory(camera)) return absl::NotFoundError(absl::StrCat("no ", camera.string(), " folder"));
+  frames.paths = ImagesIn(camera);
+  absl::StatusOr<std::vector<double>> times = ReadTimes((path / "times.txt").string());
+  if (!times.ok()) return times.status();
+  frames.stamps = std::move(*times);
+  if (frames.stamps.size() != frames.paths.size()) {
+    return absl::InvalidArgumentError(absl::StrCat((path / "times.txt").string(), " has ", frames.stamps.size(),
+                                                   " times for the ", frames.paths.size(), " images of ",
+                                                   camera.string()));
+  }
+  frames.truth.resize(frames.paths.size());
+  const fs::path poses = path.parent_path().parent_path() / "poses" / (path.filename().string() + ".txt");
+  if (fs::exists(poses)) {
+    absl::StatusOr<Trajectory> gt = ReadKittiTrajectory(poses.string());
+    if (!gt.ok()) return gt.status();
+    if (gt->size() != frames.paths.size()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(poses.string(), " has ", gt->size(), " poses for ", frames.paths.size(), " images"));
+    }
+    for (size_t i = 0; i < frames.paths.size(); ++i)
+      frames.truth[i] = PlanarFromKittiCamera(gt->positions[i], gt->orientations[i]);
+  }
+  return frames;
+}
 
+absl::StatusOr<Frames> ReadTum(const fs::path& path, const DatasetOptions& options) {
+  Frames frames;
+  const std::string rgb = (path / "rgb.txt").string();
+  absl::Status s = ForEachRecord(rgb, [&](int line, const std::vector<absl::string_view>& fields) -> absl::Status {
+    if (fields.size() != 2) {
+      return absl::InvalidArgumentError(absl::StrCat(rgb, ":", line, ": expected \"timestamp filename\""));
+    }
+    absl::StatusOr<double> t = ParseNumber(rgb, line, fields[0]);
+    if (!t.ok()) return t.status();
+    frames.stamps.push_back(*t);
+    frames.paths.push_back((path / std::string(fields[1])).string());
+    return absl::OkStatus();
+  });
+  if (!s.ok()) return s;
+  frames.truth.resize(frames.paths.size());
+  if (fs::exists(path / "groundtruth.txt")) {
+    s = AttachTumTruth((path / "groundtruth.txt").string(), frames.stamps, options.max_dt, &PlanarFromOpticalFrame,
+                       frames.truth);
+    if (!s.ok()) return s;
+  }
+  return frames;
+}
+
+// An image folder, or Nordland's (only its images-NNNNN files).
+Frames ReadImageFolder(const fs::path& path, DatasetFormat format) {
+  Frames frames;
+  frames.paths = ImagesIn(path);
+  if (format == DatasetFormat::kNordland) {
+    std::erase_if(frames.paths,
+                  [](const std::string& p) { return !absl::StartsWith(fs::path(p).filename().string(), "images-"); });
+  }
+  return frames;
+}
+
+absl::StatusOr<Frames> ReadVideo(const std::string& path_text) {
+  Frames frames;
+  auto video = std::make_unique<VideoDataset>();
+  video->path = path_text;
+  if (!video->capture.open(path_text)) return absl::InvalidArgumentError(absl::StrCat("cannot open video ", path_text));
+  const double fps = video->capture.get(cv::CAP_PROP_FPS);
+  // Count the frames by grabbing them: container frame counts are often wrong.
+  for (size_t n = 0; video->capture.grab(); ++n) {
+    const double ms = video->capture.get(cv::CAP_PROP_POS_MSEC);
+    frames.stamps.push_back(ms > 0 || n == 0 ? ms / 1000.0 : static_cast<double>(n) / (fps > 0 ? fps : 25.0));
+    video->frame_numbers.push_back(n);
+  }
+  video->capture.set(cv::CAP_PROP_POS_FRAMES, 0);
+  if (frames.stamps.empty()) return absl::InvalidArgumentError(absl::StrCat(path_text, ": no frames could be decoded"));
+  frames.container = std::move(video);
+  return frames;
+}
+
+absl::StatusOr<Frames> ReadRosbag(const std::string& path_text, const DatasetOptions& options) {
+  Frames frames;
+  absl::StatusOr<BagFrames> read = ReadBagFrames(path_text, options);
+  if (!read.ok()) return read.status();
+  frames.bag = std::move(*read);
+  frames.stamps = frames.bag->stamps;
+  if (!frames.bag->odometry.empty()) frames.own_odometry = OdometryRows{frames.bag->stamps, frames.bag->odometry};
+  auto bag = std::make_unique<RosbagDataset>();
+  bag->reader = std::move(frames.bag->reader);
+  for (size_t i = 0; i < frames.stamps.size(); ++i) bag->frame_numbers.push_back(i);
+  frames.container = std::move(bag);
+  return frames;
+}
+
+absl::StatusOr<Frames> ReadFormat(DatasetFormat format, const std::string& path_text, const DatasetOptions& options) {
+  const fs::path path(path_text);
   switch (format) {
-    case DatasetFormat::kKitti: {
-      const fs::path camera = path / options.kitti_camera;
-      if (!fs::is_directory(camera)) return absl::NotFoundError(absl::StrCat("no ", camera.string(), " folder"));
-      paths = ImagesIn(camera);
-      absl::StatusOr<std::vector<double>> times = ReadTimes((path / "times.txt").string());
-      if (!times.ok()) return times.status();
-      stamps = std::move(*times);
-      if (stamps.size() != paths.size()) {
-        return absl::InvalidArgumentError(absl::StrCat((path / "times.txt").string(), " has ", stamps.size(),
-                                                       " times for the ", paths.size(), " images of ",
-                                                       camera.string()));
-      }
-      truth.resize(paths.size());
-      const fs::path poses = path.parent_path().parent_path() / "poses" / (path.filename().string() + ".txt");
-      if (fs::exists(poses)) {
-        absl::StatusOr<Trajectory> gt = ReadKittiTrajectory(poses.string());
-        if (!gt.ok()) return gt.status();
-        if (gt->size() != paths.size()) {
-          return absl::InvalidArgumentError(
-              absl::StrCat(poses.string(), " has ", gt->size(), " poses for ", paths.size(), " images"));
-        }
-        for (size_t i = 0; i < paths.size(); ++i)
-          truth[i] = PlanarFromKittiCamera(gt->positions[i], gt->orientations[i]);
-      }
-      break;
-    }
-    case DatasetFormat::kTum: {
-      const std::string rgb = (path / "rgb.txt").string();
-      absl::Status s = ForEachRecord(rgb, [&](int line, const std::vector<absl::string_view>& fields) -> absl::Status {
-        if (fields.size() != 2) {
-          return absl::InvalidArgumentError(absl::StrCat(rgb, ":", line, ": expected \"timestamp filename\""));
-        }
-        absl::StatusOr<double> t = ParseNumber(rgb, line, fields[0]);
-        if (!t.ok()) return t.status();
-        stamps.push_back(*t);
-        paths.push_back((path / std::string(fields[1])).string());
-        return absl::OkStatus();
-      });
-      if (!s.ok()) return s;
-      truth.resize(paths.size());
-      if (fs::exists(path / "groundtruth.txt")) {
-        s = AttachTumTruth((path / "groundtruth.txt").string(), stamps, options.max_dt, &PlanarFromOpticalFrame, truth);
-        if (!s.ok()) return s;
-      }
-      break;
-    }
+    case DatasetFormat::kKitti:
+      return ReadKitti(path, options);
+    case DatasetFormat::kTum:
+      return ReadTum(path, options);
     case DatasetFormat::kNordland:
-    case DatasetFormat::kFolder: {
-      paths = ImagesIn(path);
-      if (format == DatasetFormat::kNordland) {
-        std::erase_if(
-            paths, [](const std::string& p) { return !absl::StartsWith(fs::path(p).filename().string(), "images-"); });
-      }
-      break;
-    }
-    case DatasetFormat::kVideo: {
-      auto video = std::make_unique<VideoDataset>();
-      video->path = path_text;
-      if (!video->capture.open(path_text))
-        return absl::InvalidArgumentError(absl::StrCat("cannot open video ", path_text));
-      const double fps = video->capture.get(cv::CAP_PROP_FPS);
-      // Count the frames by grabbing them: container frame counts are often wrong.
-      for (size_t n = 0; video->capture.grab(); ++n) {
-        const double ms = video->capture.get(cv::CAP_PROP_POS_MSEC);
-        stamps.push_back(ms > 0 || n == 0 ? ms / 1000.0 : static_cast<double>(n) / (fps > 0 ? fps : 25.0));
-        video->frame_numbers.push_back(n);
-      }
-      video->capture.set(cv::CAP_PROP_POS_FRAMES, 0);
-      if (stamps.empty()) return absl::InvalidArgumentError(absl::StrCat(path_text, ": no frames could be decoded"));
-      dataset = std::move(video);
-      break;
-    }
-    case DatasetFormat::kRosbag: {
-      absl::StatusOr<BagFrames> read = ReadBagFrames(path_text, options);
-      if (!read.ok()) return read.status();
-      bag = std::move(*read);
-      stamps = bag->stamps;
-      if (!bag->odometry.empty()) own_odometry = OdometryRows{bag->stamps, bag->odometry};
-      auto frames = std::make_unique<RosbagDataset>();
-      frames->reader = std::move(bag->reader);
-      for (size_t i = 0; i < stamps.size(); ++i) frames->frame_numbers.push_back(i);
-      dataset = std::move(frames);
-      break;
-    }
+    case DatasetFormat::kFolder:
+      return ReadImageFolder(path, format);
+    case DatasetFormat::kVideo:
+      return ReadVideo(path_text);
+    case DatasetFormat::kRosbag:
+      return ReadRosbag(path_text, options);
     case DatasetFormat::kAuto:
     case DatasetFormat::kSimulated:
-      return absl::InvalidArgumentError("simulated datasets are made by the simulator, not opened");
+      break;
   }
-  const size_t n = IsFileFormat(format) ? stamps.size() : paths.size();
-  if (n == 0) return absl::InvalidArgumentError(absl::StrCat("no images in ", path_text));
+  return absl::InvalidArgumentError("simulated datasets are made by the simulator, not opened");
+}
 
+// groundtruth.txt in `side_dir` (TUM format, the body's pose), when there is one.
+absl::Status AttachSideTruth(const fs::path& side_dir, size_t n, double max_dt, Frames& frames) {
+  frames.truth.assign(n, std::nullopt);
+  if (!fs::exists(side_dir / "groundtruth.txt")) return absl::OkStatus();
+  return AttachTumTruth((side_dir / "groundtruth.txt").string(), frames.stamps, max_dt, &PlanarFromBodyFrame,
+                        frames.truth);
+}
+
+// An image folder's or a video's clock (odometry.csv, else times.txt, else the rate) and
+// ground truth, from the files beside it.
+absl::Status ReadFolderSideFiles(const fs::path& side_dir, DatasetFormat format, size_t n,
+                                 const DatasetOptions& options, Frames& frames) {
+  const fs::path csv = side_dir / "odometry.csv";
+  if (fs::exists(csv)) {
+    absl::StatusOr<OdometryRows> rows = ReadOdometryCsv(csv.string());
+    if (!rows.ok()) return rows.status();
+    if (rows->t.size() != n) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(csv.string(), " has ", rows->t.size(), " rows for ", n, " frames; it needs one per frame"));
+    }
+    frames.stamps = rows->t;  // the odometry's clock is the frames' clock
+    frames.own_odometry = std::move(*rows);
+  }
+  const fs::path times = side_dir / "times.txt";
+  if (frames.stamps.empty() && fs::exists(times)) {
+    absl::StatusOr<std::vector<double>> read = ReadTimes(times.string());
+    if (!read.ok()) return read.status();
+    frames.stamps = std::move(*read);
+    if (frames.stamps.size() != n) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(times.string(), " has ", frames.stamps.size(), " times for ", n, " frames"));
+    }
+  }
+  if (frames.stamps.empty()) {
+    for (size_t i = 0; i < n; ++i)
+      frames.stamps.push_back(static_cast<double>(i) / DefaultRate(format, options.rate_hz));
+  }
+  return AttachSideTruth(side_dir, n, options.max_dt, frames);
+}
+
+// What the format's own files did not give: the clock and the ground truth.
+absl::Status AddClockAndTruth(DatasetFormat format, const std::string& path_text, size_t n,
+                              const DatasetOptions& options, Frames& frames) {
+  // Side files (groundtruth.txt) are beside a file, and beside a rosbag2 folder too.
+  const fs::path path(path_text);
+  const fs::path side_dir = IsFileFormat(format) ? path.parent_path() : path;
   if (format == DatasetFormat::kFolder || format == DatasetFormat::kVideo) {
-    const fs::path csv = side_dir / "odometry.csv";
-    if (fs::exists(csv)) {
-      absl::StatusOr<OdometryRows> rows = ReadOdometryCsv(csv.string());
-      if (!rows.ok()) return rows.status();
-      if (rows->t.size() != n) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(csv.string(), " has ", rows->t.size(), " rows for ", n, " frames; it needs one per frame"));
-      }
-      stamps = rows->t;  // the odometry's clock is the frames' clock
-      own_odometry = std::move(*rows);
-    }
-    const fs::path times = side_dir / "times.txt";
-    if (stamps.empty() && fs::exists(times)) {
-      absl::StatusOr<std::vector<double>> read = ReadTimes(times.string());
-      if (!read.ok()) return read.status();
-      stamps = std::move(*read);
-      if (stamps.size() != n) {
-        return absl::InvalidArgumentError(
-            absl::StrCat(times.string(), " has ", stamps.size(), " times for ", n, " frames"));
-      }
-    }
-    if (stamps.empty()) {
-      for (size_t i = 0; i < n; ++i) stamps.push_back(static_cast<double>(i) / DefaultRate(format, options.rate_hz));
-    }
-    truth.assign(n, std::nullopt);
-    if (fs::exists(side_dir / "groundtruth.txt")) {
-      absl::Status s =
-          AttachTumTruth((side_dir / "groundtruth.txt").string(), stamps, options.max_dt, &PlanarFromBodyFrame, truth);
-      if (!s.ok()) return s;
-    }
+    return ReadFolderSideFiles(side_dir, format, n, options, frames);
   }
-  if (format == DatasetFormat::kRosbag) {
-    truth.assign(n, std::nullopt);
-    if (fs::exists(side_dir / "groundtruth.txt")) {
-      absl::Status s =
-          AttachTumTruth((side_dir / "groundtruth.txt").string(), stamps, options.max_dt, &PlanarFromBodyFrame, truth);
-      if (!s.ok()) return s;
-    }
-  }
+  if (format == DatasetFormat::kRosbag) return AttachSideTruth(side_dir, n, options.max_dt, frames);
   if (format == DatasetFormat::kNordland) {
     for (size_t i = 0; i < n; ++i) {
-      stamps.push_back(static_cast<double>(i) / DefaultRate(format, options.rate_hz));
-      truth.push_back(Pose2D{static_cast<double>(i), 0, 0});  // frames along the line
+      frames.stamps.push_back(static_cast<double>(i) / DefaultRate(format, options.rate_hz));
+      frames.truth.push_back(Pose2D{static_cast<double>(i), 0, 0});  // frames along the line
     }
   }
+  return absl::OkStatus();
+}
+
+absl::Status CheckStampsIncrease(const std::string& path_text, const std::vector<double>& stamps) {
   for (size_t i = 1; i < stamps.size(); ++i) {
     if (!(stamps[i] > stamps[i - 1])) {
       return absl::InvalidArgumentError(absl::StrCat(path_text, ": frame ", i, " is not later than frame ", i - 1, " (",
                                                      stamps[i], " <= ", stamps[i - 1], ")"));
     }
   }
+  return absl::OkStatus();
+}
 
-  // The subset asked for.
+// The subset asked for.
+absl::StatusOr<std::vector<size_t>> FramesToKeep(const std::string& path_text, size_t n,
+                                                 const DatasetOptions& options) {
   std::vector<size_t> keep;
   const size_t step = std::max<size_t>(options.step, 1);
   for (size_t i = options.first; i < n && (options.count == 0 || keep.size() < options.count); i += step)
@@ -468,81 +515,125 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
     return absl::InvalidArgumentError(
         absl::StrCat("first frame ", options.first, " is beyond the ", n, " frames of ", path_text));
   }
-  if (!dataset) {
-    auto files = std::make_unique<FileListDataset>();
-    for (size_t i : keep) files->paths.push_back(paths[i]);
-    dataset = std::move(files);
-  } else {
-    auto* container = static_cast<ContainerDataset*>(dataset.get());
-    std::vector<size_t> numbers;
-    for (size_t i : keep) numbers.push_back(container->frame_numbers[i]);
-    container->frame_numbers = std::move(numbers);
-  }
-  dataset->format_ = format;
-  for (size_t i : keep) {
-    dataset->stamps_.push_back(stamps[i]);
-    dataset->truth_.push_back(truth[i]);
-  }
+  return keep;
+}
 
-  // Odometry.
-  OdometrySource source = options.odometry;
-  if (source == OdometrySource::kAuto) source = own_odometry ? OdometrySource::kDataset : OdometrySource::kVisual;
+// The reader of the kept frames: the image files' list, or the container's frame numbers.
+std::unique_ptr<Dataset> ReaderOfKept(Frames& frames, const std::vector<size_t>& keep) {
+  if (!frames.container) {
+    auto files = std::make_unique<FileListDataset>();
+    for (size_t i : keep) files->paths.push_back(frames.paths[i]);
+    return files;
+  }
+  std::vector<size_t> numbers;
+  for (size_t i : keep) numbers.push_back(frames.container->frame_numbers[i]);
+  frames.container->frame_numbers = std::move(numbers);
+  return std::move(frames.container);
+}
+
+OdometrySource ChosenOdometry(const DatasetOptions& options, const Frames& frames) {
+  if (options.odometry != OdometrySource::kAuto) return options.odometry;
+  return frames.own_odometry ? OdometrySource::kDataset : OdometrySource::kVisual;
+}
+
+// The odometry each kept frame carries (empty: visual odometry).
+absl::StatusOr<std::vector<Odometry>> OdometryOfKept(OdometrySource source, DatasetFormat format,
+                                                     const std::string& path_text, const DatasetOptions& options,
+                                                     const Frames& frames, const std::vector<size_t>& keep) {
+  std::vector<Odometry> odometry;
   if (source == OdometrySource::kDataset) {
-    if (!own_odometry) {
+    if (!frames.own_odometry) {
       return absl::InvalidArgumentError(
           absl::StrCat(path_text, " has no odometry.csv; use visual or groundtruth odometry"));
     }
-    if (format == DatasetFormat::kRosbag) {
-      dataset->odometry_ = KeepOdometry(stamps, own_odometry->odometry, keep);
-    } else {
-      for (size_t i : keep) dataset->odometry_.push_back(own_odometry->odometry[i]);
-    }
+    if (format == DatasetFormat::kRosbag) return KeepOdometry(frames.stamps, frames.own_odometry->odometry, keep);
+    for (size_t i : keep) odometry.push_back(frames.own_odometry->odometry[i]);
   } else if (source == OdometrySource::kGroundTruth) {
     std::vector<TimedPose> route;
-    for (size_t k = 0; k < keep.size(); ++k) {
-      if (!dataset->truth_[k]) {
+    for (size_t i : keep) {
+      if (!frames.truth[i]) {
         return absl::InvalidArgumentError(
-            absl::StrCat("frame ", keep[k], " of ", path_text, " has no ground truth to difference into odometry"));
+            absl::StrCat("frame ", i, " of ", path_text, " has no ground truth to difference into odometry"));
       }
-      route.push_back({dataset->stamps_[k], *dataset->truth_[k]});
+      route.push_back({frames.stamps[i], *frames.truth[i]});
     }
-    dataset->odometry_ = OdometryFromRoute(route, options.noise);
+    odometry = OdometryFromRoute(route, options.noise);
   }
+  return odometry;
+}
 
+std::string Describe(DatasetFormat format, const std::string& path_text, const Dataset& dataset, OdometrySource source,
+                     const Frames& frames) {
   std::string odometry_name = source == OdometrySource::kDataset       ? "its own odometry"
                               : source == OdometrySource::kGroundTruth ? "odometry from ground truth"
                                                                        : "visual odometry";
+  const std::optional<BagFrames>& bag = frames.bag;
   if (bag) {
     odometry_name = absl::StrCat("images from ", bag->image_topic, ", ", odometry_name,
                                  source == OdometrySource::kDataset ? absl::StrCat(" from ", bag->odom_topic) : "");
   }
-  dataset->description_ =
-      absl::StrCat(DatasetFormatName(format), " dataset ", path_text, ": ", dataset->size(), " frames, ", odometry_name,
-                   dataset->has_ground_truth() ? ", with ground truth" : ", no ground truth", bag ? bag->notes : "");
+  return absl::StrCat(DatasetFormatName(format), " dataset ", path_text, ": ", dataset.size(), " frames, ",
+                      odometry_name, dataset.has_ground_truth() ? ", with ground truth" : ", no ground truth",
+                      bag ? bag->notes : "");
+}
 
-  // KITTI calibration: the horizontal field of view of the chosen camera.
-  if (format == DatasetFormat::kKitti && fs::exists(path / "calib.txt")) {
-    // Lines "P0: 12 numbers" ..., or the same without the names, P0 to P3 in order.
-    const int wanted = options.kitti_camera == "image_2" ? 2 : 0;
-    const std::string key = absl::StrCat("P", wanted, ":");
-    double fx = 0;
-    int record = 0;
-    absl::Status s = ForEachRecord((path / "calib.txt").string(), [&](int line, const auto& fields) -> absl::Status {
-      const bool named = fields.size() == 13 && fields[0] == key;
-      const bool unnamed = fields.size() == 12 && record == wanted;
-      ++record;
-      if (named || unnamed) {
-        absl::StatusOr<double> v = ParseNumber((path / "calib.txt").string(), line, fields[named ? 1 : 0]);
-        if (!v.ok()) return v.status();
-        fx = *v;
-      }
-      return absl::OkStatus();
-    });
-    if (!s.ok()) return s;
-    DatasetFrame first;
-    if (fx > 0 && dataset->Read(0, &first).ok()) {
-      dataset->camera_fov_deg_ = 2 * std::atan(first.image.cols / (2 * fx)) * 180 / kPi;
+// KITTI calibration: the horizontal field of view of the chosen camera, when calib.txt
+// gives its focal length and the first image can be read.
+absl::StatusOr<std::optional<double>> KittiFieldOfView(const fs::path& path, const std::string& kitti_camera,
+                                                       Dataset& dataset) {
+  if (!fs::exists(path / "calib.txt")) return std::nullopt;
+  // Lines "P0: 12 numbers" ..., or the same without the names, P0 to P3 in order.
+  const int wanted = kitti_camera == "image_2" ? 2 : 0;
+  const std::string key = absl::StrCat("P", wanted, ":");
+  double fx = 0;
+  int record = 0;
+  absl::Status s = ForEachRecord((path / "calib.txt").string(), [&](int line, const auto& fields) -> absl::Status {
+    const bool named = fields.size() == 13 && fields[0] == key;
+    const bool unnamed = fields.size() == 12 && record == wanted;
+    ++record;
+    if (named || unnamed) {
+      absl::StatusOr<double> v = ParseNumber((path / "calib.txt").string(), line, fields[named ? 1 : 0]);
+      if (!v.ok()) return v.status();
+      fx = *v;
     }
+    return absl::OkStatus();
+  });
+  if (!s.ok()) return s;
+  DatasetFrame first;
+  if (fx > 0 && dataset.Read(0, &first).ok()) return 2 * std::atan(first.image.cols / (2 * fx)) * 180 / kPi;
+  return std::nullopt;
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_text, const DatasetOptions& options) {
+  absl::StatusOr<DatasetFormat> format = FormatAt(path_text, options.format);
+  if (!format.ok()) return format.status();
+  absl::StatusOr<Frames> frames = ReadFormat(*format, path_text, options);
+  if (!frames.ok()) return frames.status();
+  const size_t n = IsFileFormat(*format) ? frames->stamps.size() : frames->paths.size();
+  if (n == 0) return absl::InvalidArgumentError(absl::StrCat("no images in ", path_text));
+  if (absl::Status s = AddClockAndTruth(*format, path_text, n, options, *frames); !s.ok()) return s;
+  if (absl::Status s = CheckStampsIncrease(path_text, frames->stamps); !s.ok()) return s;
+
+  absl::StatusOr<std::vector<size_t>> keep = FramesToKeep(path_text, n, options);
+  if (!keep.ok()) return keep.status();
+  std::unique_ptr<Dataset> dataset = ReaderOfKept(*frames, *keep);
+  dataset->format_ = *format;
+  for (size_t i : *keep) {
+    dataset->stamps_.push_back(frames->stamps[i]);
+    dataset->truth_.push_back(frames->truth[i]);
+  }
+  const OdometrySource source = ChosenOdometry(options, *frames);
+  absl::StatusOr<std::vector<Odometry>> odometry = OdometryOfKept(source, *format, path_text, options, *frames, *keep);
+  if (!odometry.ok()) return odometry.status();
+  dataset->odometry_ = std::move(*odometry);
+  dataset->description_ = Describe(*format, path_text, *dataset, source, *frames);
+
+  if (*format == DatasetFormat::kKitti) {
+    absl::StatusOr<std::optional<double>> fov = KittiFieldOfView(path_text, options.kitti_camera, *dataset);
+    if (!fov.ok()) return fov.status();
+    dataset->camera_fov_deg_ = *fov;
   }
   return dataset;
 }
