@@ -419,18 +419,56 @@ absl::Status ReachServerOfConfig(const std::string& path, std::string* server, C
   return absl::OkStatus();
 }
 
-int Main(int argc, char** argv) {
-  CLI::App app("Client of the RatSLAM map server.", "ratslam-client");
-  app.require_subcommand(1);
-  std::string server = "127.0.0.1:50051", token_file;
+// How to reach the server, as the global options say.
+struct ConnectArgs {
+  std::string server = "127.0.0.1:50051";
+  std::string token_file;
+  std::string server_config;  // health --server-config: in place of --server, --ca and --server-name
   ClientOptions options;
-  app.add_option("--server", server, "the server, HOST:PORT (or gRPC's ipv4:A,B list)")->capture_default_str();
-  app.add_option("--token-file", token_file, "a file holding the server's access token")->check(CLI::ExistingFile);
-  app.add_option("--ca", options.tls_ca_file, "TLS: the CA certificate (PEM) to verify the server with")
-      ->check(CLI::ExistingFile);
-  app.add_option("--server-name", options.tls_server_name, "TLS: the name in the server's certificate");
+};
 
-  StreamArgs stream;
+// The options of every subcommand but stream; one subcommand runs, so they share a map's
+// name and an output path.
+struct CommandArgs {
+  std::string name, file, config, as_name, out_path;
+  bool replace = false;
+  bool force = false;
+  uint64_t landmark_id = 0;
+  uint32_t scale = 0;
+  uint64_t max_events = 0;
+  bool watch_json = false;
+  std::string image_path;
+  std::vector<std::string> previous_paths;
+  std::vector<double> travelled;
+  uint32_t candidates = 0;
+};
+
+// The subcommands, to tell which one was given.
+struct Commands {
+  CLI::App* stream = nullptr;
+  CLI::App* list = nullptr;
+  CLI::App* create = nullptr;
+  CLI::App* remove = nullptr;
+  CLI::App* exports = nullptr;
+  CLI::App* imports = nullptr;
+  CLI::App* stats = nullptr;
+  CLI::App* graph = nullptr;
+  CLI::App* landmark = nullptr;
+  CLI::App* watch = nullptr;
+  CLI::App* localize = nullptr;
+  CLI::App* health = nullptr;
+};
+
+void AddConnectOptions(CLI::App& app, ConnectArgs& connect) {
+  app.add_option("--server", connect.server, "the server, HOST:PORT (or gRPC's ipv4:A,B list)")->capture_default_str();
+  app.add_option("--token-file", connect.token_file, "a file holding the server's access token")
+      ->check(CLI::ExistingFile);
+  app.add_option("--ca", connect.options.tls_ca_file, "TLS: the CA certificate (PEM) to verify the server with")
+      ->check(CLI::ExistingFile);
+  app.add_option("--server-name", connect.options.tls_server_name, "TLS: the name in the server's certificate");
+}
+
+CLI::App* AddStreamCommand(CLI::App& app, StreamArgs& stream) {
   CLI::App* stream_cmd = app.add_subcommand("stream", "stream a dataset to a map and print the poses that come back");
   stream_cmd->add_option("--map,map", stream.map, "the map's name")->required();
   eval::AddDatasetOptions(stream_cmd, stream.dataset);
@@ -454,286 +492,352 @@ int Main(int argc, char** argv) {
                    "send frames at their timestamps' pace, this many times faster (1: real time; 0: as fast as "
                    "the server takes them)")
       ->check(CLI::NonNegativeNumber);
+  return stream_cmd;
+}
 
+void AddMapsCommands(CLI::App& app, CommandArgs& args, Commands& commands) {
   CLI::App* maps_cmd = app.add_subcommand("maps", "list, create, delete, export or import maps");
   maps_cmd->require_subcommand(1);
-  CLI::App* list_cmd = maps_cmd->add_subcommand("list", "the server's maps");
-  std::string name, file, config, as_name;
-  bool replace = false;
-  CLI::App* create_cmd = maps_cmd->add_subcommand("create", "a new map");
-  create_cmd->add_option("--map,name", name, "the new map's name")->required();
-  create_cmd->add_option("--config", config, "its options (protobuf text or OpenRatSLAM INI); default: the server's")
+  commands.list = maps_cmd->add_subcommand("list", "the server's maps");
+  CLI::App* create_cmd = commands.create = maps_cmd->add_subcommand("create", "a new map");
+  create_cmd->add_option("--map,name", args.name, "the new map's name")->required();
+  create_cmd
+      ->add_option("--config", args.config, "its options (protobuf text or OpenRatSLAM INI); default: the server's")
       ->check(CLI::ExistingFile);
-  CLI::App* delete_cmd = maps_cmd->add_subcommand("delete", "delete a map");
-  delete_cmd->add_option("--map,name", name, "the map's name")->required();
-  CLI::App* export_cmd = maps_cmd->add_subcommand("export", "download a map as a map database file");
-  export_cmd->add_option("--map,name", name, "the map's name")->required();
-  export_cmd->add_option("file", file, "the map database file to write (its digest goes to FILE.sha256)")->required();
-  bool force = false;
-  export_cmd->add_flag("--force", force, "write over FILE (and FILE.sha256) if they exist");
-  CLI::App* import_cmd = maps_cmd->add_subcommand("import", "upload a map database file");
-  import_cmd->add_option("file", file, "a map database file (an export, or ratslam-eval run --db)")
+  CLI::App* delete_cmd = commands.remove = maps_cmd->add_subcommand("delete", "delete a map");
+  delete_cmd->add_option("--map,name", args.name, "the map's name")->required();
+  CLI::App* export_cmd = commands.exports = maps_cmd->add_subcommand("export", "download a map as a map database file");
+  export_cmd->add_option("--map,name", args.name, "the map's name")->required();
+  export_cmd->add_option("file", args.file, "the map database file to write (its digest goes to FILE.sha256)")
+      ->required();
+  export_cmd->add_flag("--force", args.force, "write over FILE (and FILE.sha256) if they exist");
+  CLI::App* import_cmd = commands.imports = maps_cmd->add_subcommand("import", "upload a map database file");
+  import_cmd->add_option("file", args.file, "a map database file (an export, or ratslam-eval run --db)")
       ->required()
       ->check(CLI::ExistingFile);
-  import_cmd->add_option("--as", as_name, "the name it gets on the server");
-  import_cmd->add_flag("--replace", replace, "replace a map of that name");
+  import_cmd->add_option("--as", args.as_name, "the name it gets on the server");
+  import_cmd->add_flag("--replace", args.replace, "replace a map of that name");
+}
 
-  CLI::App* stats_cmd = app.add_subcommand("stats", "a map's size");
-  stats_cmd->add_option("--map,map", name, "the map's name")->required();
-  std::string out_path;
-  CLI::App* graph_cmd = app.add_subcommand("graph", "a map's experiences, links and landmarks, as JSON");
-  graph_cmd->add_option("--map,map", name, "the map's name")->required();
-  graph_cmd->add_option("--out", out_path, "write the JSON here (default: print it)");
-  uint64_t landmark_id = 0;
-  uint32_t scale = 0;
-  CLI::App* landmark_cmd = app.add_subcommand("landmark", "one landmark's template as a PNG, and its statistics");
-  landmark_cmd->add_option("--map,map", name, "the map's name")->required();
-  landmark_cmd->add_option("id", landmark_id, "the landmark's id (from stream, graph or localize)")->required();
-  landmark_cmd->add_option("--out", out_path, "the PNG file to write")->required();
-  landmark_cmd->add_option("--scale", scale, "pixels per template cell (0: at least 240 pixels wide)")
+// stats, graph, landmark and watch: what one map holds.
+void AddMapReadCommands(CLI::App& app, CommandArgs& args, Commands& commands) {
+  CLI::App* stats_cmd = commands.stats = app.add_subcommand("stats", "a map's size");
+  stats_cmd->add_option("--map,map", args.name, "the map's name")->required();
+  CLI::App* graph_cmd = commands.graph =
+      app.add_subcommand("graph", "a map's experiences, links and landmarks, as JSON");
+  graph_cmd->add_option("--map,map", args.name, "the map's name")->required();
+  graph_cmd->add_option("--out", args.out_path, "write the JSON here (default: print it)");
+  CLI::App* landmark_cmd = commands.landmark =
+      app.add_subcommand("landmark", "one landmark's template as a PNG, and its statistics");
+  landmark_cmd->add_option("--map,map", args.name, "the map's name")->required();
+  landmark_cmd->add_option("id", args.landmark_id, "the landmark's id (from stream, graph or localize)")->required();
+  landmark_cmd->add_option("--out", args.out_path, "the PNG file to write")->required();
+  landmark_cmd->add_option("--scale", args.scale, "pixels per template cell (0: at least 240 pixels wide)")
       ->check(CLI::Range(0, 32));
-  uint64_t max_events = 0;
-  bool watch_json = false;
-  CLI::App* watch_cmd = app.add_subcommand("watch", "print a map's changes as they happen, until interrupted");
-  watch_cmd->add_option("--map,map", name, "the map's name")->required();
-  watch_cmd->add_option("--events", max_events, "stop after this many events (0: never)");
-  watch_cmd->add_flag("--json", watch_json, "one JSON object per event (protobuf's JSON form)");
-  std::string image_path;
-  std::vector<std::string> previous_paths;
-  std::vector<double> travelled;
-  uint32_t candidates = 0;
+  CLI::App* watch_cmd = commands.watch =
+      app.add_subcommand("watch", "print a map's changes as they happen, until interrupted");
+  watch_cmd->add_option("--map,map", args.name, "the map's name")->required();
+  watch_cmd->add_option("--events", args.max_events, "stop after this many events (0: never)");
+  watch_cmd->add_flag("--json", args.watch_json, "one JSON object per event (protobuf's JSON form)");
+}
+
+CLI::App* AddLocalizeCommand(CLI::App& app, CommandArgs& args) {
   CLI::App* localize_cmd = app.add_subcommand(
       "localize", "which places one image (or the last few frames) shows, ranked, and which landmark it matches");
-  localize_cmd->add_option("--map,map", name, "the map's name")->required();
+  localize_cmd->add_option("--map,map", args.name, "the map's name")->required();
   localize_cmd
-      ->add_option("--previous", previous_paths,
+      ->add_option("--previous", args.previous_paths,
                    "the frames before the image, oldest first (PNG or JPEG): a sequence is recognised far more surely "
                    "than one image")
       ->check(CLI::ExistingFile);
   localize_cmd->add_option(
-      "--travelled", travelled,
+      "--travelled", args.travelled,
       "metres travelled from each previous frame to the next (one value: the same for every step)");
-  localize_cmd->add_option("--candidates", candidates, "how many ranked places to print (0: the server's 5)")
+  localize_cmd->add_option("--candidates", args.candidates, "how many ranked places to print (0: the server's 5)")
       ->check(CLI::Range(0, 50));
-  localize_cmd->add_option("--image", image_path, "a PNG or JPEG file")->required()->check(CLI::ExistingFile);
+  localize_cmd->add_option("--image", args.image_path, "a PNG or JPEG file")->required()->check(CLI::ExistingFile);
+  return localize_cmd;
+}
+
+CLI::App* AddHealthCommand(CLI::App& app, ConnectArgs& connect) {
   CLI::App* health_cmd = app.add_subcommand("health", "exit 0 when the server is serving");
-  std::string server_config;
   health_cmd
-      ->add_option("--server-config", server_config,
+      ->add_option("--server-config", connect.server_config,
                    "ask the server this config file describes, from its own host: its listen port on loopback, "
                    "TLS (the certificate unchecked) when it has tls; in place of --server, --ca and --server-name")
       ->check(CLI::ExistingFile);
-  CLI11_PARSE(app, argc, argv);
-  if (!server_config.empty()) {
-    if (absl::Status s = ReachServerOfConfig(server_config, &server, &options); !s.ok()) return Fail(s, 2);
-  }
+  return health_cmd;
+}
 
-  if (!token_file.empty()) {
-    absl::StatusOr<std::string> token = ReadFileToString(token_file);
-    if (!token.ok()) return Fail(token.status(), 2);
+// The client the options ask for; also what Fail's hints know of how it reaches the server.
+absl::StatusOr<std::unique_ptr<MapClient>> ConnectAsAsked(ConnectArgs& connect) {
+  ClientOptions& options = connect.options;
+  if (!connect.server_config.empty()) {
+    if (absl::Status s = ReachServerOfConfig(connect.server_config, &connect.server, &options); !s.ok()) return s;
+  }
+  if (!connect.token_file.empty()) {
+    absl::StatusOr<std::string> token = ReadFileToString(connect.token_file);
+    if (!token.ok()) return token.status();
     options.access_token = std::string(absl::StripTrailingAsciiWhitespace(*token));
   }
   g_reach.tls = !options.tls_ca_file.empty() || options.tls_without_verification;
   g_reach.token = !options.access_token.empty();
-  absl::StatusOr<std::unique_ptr<MapClient>> connected = MapClient::Connect(server, options);
-  if (!connected.ok()) return Fail(connected.status(), 2);
-  MapClient& client = **connected;
+  return MapClient::Connect(connect.server, options);
+}
 
-  if (stream_cmd->parsed()) return Stream(client, stream);
-  if (list_cmd->parsed()) {
-    absl::StatusOr<std::vector<v1::MapInfo>> maps = client.ListMaps();
-    if (!maps.ok()) return Fail(maps.status());
-    if (maps->empty()) std::printf("no maps\n");
-    for (const v1::MapInfo& m : *maps) {
-      std::printf("%-24s created %s, updated %s, %llu sessions open%s\n", m.name().c_str(), m.created_at().c_str(),
-                  m.updated_at().c_str(), static_cast<unsigned long long>(m.open_session_count()),
-                  m.writer_address().empty() ? "" : absl::StrCat(", written by ", m.writer_address()).c_str());
-    }
-    return 0;
+int ListMaps(MapClient& client) {
+  absl::StatusOr<std::vector<v1::MapInfo>> maps = client.ListMaps();
+  if (!maps.ok()) return Fail(maps.status());
+  if (maps->empty()) std::printf("no maps\n");
+  for (const v1::MapInfo& m : *maps) {
+    std::printf("%-24s created %s, updated %s, %llu sessions open%s\n", m.name().c_str(), m.created_at().c_str(),
+                m.updated_at().c_str(), static_cast<unsigned long long>(m.open_session_count()),
+                m.writer_address().empty() ? "" : absl::StrCat(", written by ", m.writer_address()).c_str());
   }
-  if (create_cmd->parsed()) {
-    RatSlamOptions map_options;
-    if (!config.empty()) {
-      absl::StatusOr<RatSlamOptions> loaded = LoadOptionsFile(config);
-      if (!loaded.ok()) return Fail(loaded.status(), 2);
-      map_options = *loaded;
-    }
-    absl::StatusOr<v1::MapInfo> info = client.CreateMap(name, map_options);
-    if (!info.ok()) return Fail(info.status());
-    std::printf("created map '%s'\n", info->name().c_str());
-    return 0;
+  return 0;
+}
+
+int CreateMap(MapClient& client, const std::string& name, const std::string& config) {
+  RatSlamOptions map_options;
+  if (!config.empty()) {
+    absl::StatusOr<RatSlamOptions> loaded = LoadOptionsFile(config);
+    if (!loaded.ok()) return Fail(loaded.status(), 2);
+    map_options = *loaded;
   }
-  if (delete_cmd->parsed()) {
-    if (absl::Status s = client.DeleteMap(name); !s.ok()) return Fail(s);
-    std::printf("deleted map '%s'\n", name.c_str());
-    return 0;
-  }
-  if (export_cmd->parsed()) {
-    // Asked before the download: a file in the way is found before the map is fetched.
-    for (const std::string& path : {file, file + ".sha256"}) {
-      std::error_code ec;
-      if (!force && fs::exists(path, ec)) {
-        return Fail(absl::AlreadyExistsError(absl::StrCat(path,
-                                                          " exists; export writes no file over another (pass "
-                                                          "--force to replace it)")),
-                    2);
-      }
-    }
-    if (const fs::path folder = fs::path(file).parent_path(); !folder.empty()) {
-      std::error_code ec;
-      if (!fs::is_directory(folder, ec)) {
-        return Fail(absl::NotFoundError(absl::StrCat("the folder ", folder.string(), " does not exist; make it first")),
-                    2);
-      }
-    }
-    std::string sha256;
-    absl::StatusOr<std::string> bytes = client.ExportMap(name, &sha256);
-    if (!bytes.ok()) return Fail(bytes.status());
-    if (absl::Status s = WriteFileAtomically(file, *bytes, force); !s.ok()) {
-      return Fail(absl::IsAlreadyExists(s) ? absl::AlreadyExistsError(absl::StrCat(s.message(),
-                                                                                   "; pass --force to "
-                                                                                   "replace it"))
-                                           : s,
+  absl::StatusOr<v1::MapInfo> info = client.CreateMap(name, map_options);
+  if (!info.ok()) return Fail(info.status());
+  std::printf("created map '%s'\n", info->name().c_str());
+  return 0;
+}
+
+int DeleteMap(MapClient& client, const std::string& name) {
+  if (absl::Status s = client.DeleteMap(name); !s.ok()) return Fail(s);
+  std::printf("deleted map '%s'\n", name.c_str());
+  return 0;
+}
+
+int ExportMap(MapClient& client, const std::string& name, const std::string& file, bool force) {
+  // Asked before the download: a file in the way is found before the map is fetched.
+  for (const std::string& path : {file, file + ".sha256"}) {
+    std::error_code ec;
+    if (!force && fs::exists(path, ec)) {
+      return Fail(absl::AlreadyExistsError(absl::StrCat(path,
+                                                        " exists; export writes no file over another (pass "
+                                                        "--force to replace it)")),
                   2);
     }
-    // Beside it, its digest as sha256sum writes one: an import checks the file against it.
-    if (!sha256.empty()) {
-      const std::string line = absl::StrCat(Hex(sha256), "  ", fs::path(file).filename().string(), "\n");
-      if (absl::Status s = WriteFileAtomically(file + ".sha256", line, force); !s.ok()) return Fail(s, 2);
+  }
+  if (const fs::path folder = fs::path(file).parent_path(); !folder.empty()) {
+    std::error_code ec;
+    if (!fs::is_directory(folder, ec)) {
+      return Fail(absl::NotFoundError(absl::StrCat("the folder ", folder.string(), " does not exist; make it first")),
+                  2);
     }
-    std::printf("exported map '%s' to %s (%zu bytes; SHA-256 in %s.sha256)\n", name.c_str(), file.c_str(),
-                bytes->size(), file.c_str());
+  }
+  std::string sha256;
+  absl::StatusOr<std::string> bytes = client.ExportMap(name, &sha256);
+  if (!bytes.ok()) return Fail(bytes.status());
+  if (absl::Status s = WriteFileAtomically(file, *bytes, force); !s.ok()) {
+    return Fail(absl::IsAlreadyExists(s) ? absl::AlreadyExistsError(absl::StrCat(s.message(),
+                                                                                 "; pass --force to "
+                                                                                 "replace it"))
+                                         : s,
+                2);
+  }
+  // Beside it, its digest as sha256sum writes one: an import checks the file against it.
+  if (!sha256.empty()) {
+    const std::string line = absl::StrCat(Hex(sha256), "  ", fs::path(file).filename().string(), "\n");
+    if (absl::Status s = WriteFileAtomically(file + ".sha256", line, force); !s.ok()) return Fail(s, 2);
+  }
+  std::printf("exported map '%s' to %s (%zu bytes; SHA-256 in %s.sha256)\n", name.c_str(), file.c_str(), bytes->size(),
+              file.c_str());
+  return 0;
+}
+
+int ImportMap(MapClient& client, const std::string& file, const std::string& as_name, bool replace) {
+  absl::StatusOr<std::string> bytes = ReadFileToString(file);
+  if (!bytes.ok()) return Fail(bytes.status(), 2);
+  // The digest its export wrote, when it is there.
+  std::string sha256;
+  if (absl::StatusOr<std::string> line = ReadFileToString(file + ".sha256"); line.ok()) {
+    const std::string hex = line->substr(0, line->find_first_of(" \n"));
+    if (hex.size() != 2 * Sha256::kBytes || !absl::c_all_of(hex, absl::ascii_isxdigit)) {
+      return Fail(absl::InvalidArgumentError(absl::StrCat(file, ".sha256 does not hold a SHA-256")), 2);
+    }
+    sha256 = absl::HexStringToBytes(hex);
+  }
+  absl::StatusOr<v1::MapInfo> info = client.ImportMap(*bytes, as_name, replace, sha256);
+  if (!info.ok()) return Fail(info.status());
+  std::printf("imported map '%s'%s\n", info->name().c_str(),
+              sha256.empty() ? "" : absl::StrCat(" (checked against ", file, ".sha256)").c_str());
+  return 0;
+}
+
+int ShowStats(MapClient& client, const std::string& name) {
+  absl::StatusOr<v1::MapStats> stats = client.GetMapStats(name);
+  if (!stats.ok()) return Fail(stats.status());
+  PrintStats(name, *stats);
+  return 0;
+}
+
+int ShowGraph(MapClient& client, const std::string& name, const std::string& out_path) {
+  absl::StatusOr<v1::MapGraph> graph = client.GetMapGraph(name);
+  if (!graph.ok()) return Fail(graph.status());
+  std::string json;
+  google::protobuf::util::JsonPrintOptions print;
+  print.add_whitespace = out_path.empty();
+  // Experience 0 and landmark 0 keep their ids, as the viewer's JSON API writes them.
+  print.always_print_primitive_fields = true;
+  if (const auto s = google::protobuf::util::MessageToJsonString(*graph, &json, print); !s.ok()) {
+    return Fail(absl::InternalError(absl::StrCat("writing the graph as JSON: ", s.ToString())), 2);
+  }
+  if (out_path.empty()) {
+    std::printf("%s\n", json.c_str());
     return 0;
   }
-  if (import_cmd->parsed()) {
-    absl::StatusOr<std::string> bytes = ReadFileToString(file);
-    if (!bytes.ok()) return Fail(bytes.status(), 2);
-    // The digest its export wrote, when it is there.
-    std::string sha256;
-    if (absl::StatusOr<std::string> line = ReadFileToString(file + ".sha256"); line.ok()) {
-      const std::string hex = line->substr(0, line->find_first_of(" \n"));
-      if (hex.size() != 2 * Sha256::kBytes || !absl::c_all_of(hex, absl::ascii_isxdigit)) {
-        return Fail(absl::InvalidArgumentError(absl::StrCat(file, ".sha256 does not hold a SHA-256")), 2);
-      }
-      sha256 = absl::HexStringToBytes(hex);
-    }
-    absl::StatusOr<v1::MapInfo> info = client.ImportMap(*bytes, as_name, replace, sha256);
-    if (!info.ok()) return Fail(info.status());
-    std::printf("imported map '%s'%s\n", info->name().c_str(),
-                sha256.empty() ? "" : absl::StrCat(" (checked against ", file, ".sha256)").c_str());
-    return 0;
+  if (absl::Status s = WriteStringToFile(out_path, json + "\n"); !s.ok()) return Fail(s, 2);
+  std::printf("map '%s': %llu experiences, %llu links, %llu landmarks written to %s\n", name.c_str(),
+              static_cast<unsigned long long>(graph->total_experiences()),
+              static_cast<unsigned long long>(graph->total_links()),
+              static_cast<unsigned long long>(graph->total_landmarks()), out_path.c_str());
+  return 0;
+}
+
+void PrintExperiences(const google::protobuf::RepeatedPtrField<v1::LocalizedExperience>& experiences) {
+  for (const v1::LocalizedExperience& e : experiences) {
+    std::printf("  experience %llu at (%.3f, %.3f, %.3f)\n", static_cast<unsigned long long>(e.experience_id()),
+                e.pose().x(), e.pose().y(), e.pose().theta());
   }
-  if (stats_cmd->parsed()) {
-    absl::StatusOr<v1::MapStats> stats = client.GetMapStats(name);
-    if (!stats.ok()) return Fail(stats.status());
-    PrintStats(name, *stats);
-    return 0;
+}
+
+int SaveLandmark(MapClient& client, const CommandArgs& args) {
+  absl::StatusOr<v1::Landmark> landmark = client.GetLandmark(args.name, args.landmark_id, args.scale);
+  if (!landmark.ok()) return Fail(landmark.status());
+  if (absl::Status s = WriteStringToFile(args.out_path, landmark->png()); !s.ok()) return Fail(s, 2);
+  std::printf("landmark %llu of map '%s': %ux%u cells (scale %u) written to %s; %llu experiences, mean %.3f\n",
+              static_cast<unsigned long long>(args.landmark_id), args.name.c_str(), landmark->width(),
+              landmark->height(), landmark->scale(), args.out_path.c_str(),
+              static_cast<unsigned long long>(landmark->landmark().experiences()),
+              landmark->landmark().mean_intensity());
+  PrintExperiences(landmark->experience_poses());
+  return 0;
+}
+
+// The frames before the image, as Localize takes them, each with the distance travelled
+// from it to the next.
+absl::StatusOr<std::vector<v1::SequenceFrame>> PreviousFrames(const CommandArgs& args) {
+  if (!args.previous_paths.empty() && args.travelled.size() != 1 &&
+      args.travelled.size() != args.previous_paths.size()) {
+    return absl::InvalidArgumentError(absl::StrCat("--travelled: give one distance for every step, or ",
+                                                   args.previous_paths.size(), " (one per previous frame); got ",
+                                                   args.travelled.size()));
   }
-  if (graph_cmd->parsed()) {
-    absl::StatusOr<v1::MapGraph> graph = client.GetMapGraph(name);
-    if (!graph.ok()) return Fail(graph.status());
-    std::string json;
-    google::protobuf::util::JsonPrintOptions print;
-    print.add_whitespace = out_path.empty();
-    // Experience 0 and landmark 0 keep their ids, as the viewer's JSON API writes them.
-    print.always_print_primitive_fields = true;
-    if (const auto s = google::protobuf::util::MessageToJsonString(*graph, &json, print); !s.ok()) {
-      return Fail(absl::InternalError(absl::StrCat("writing the graph as JSON: ", s.ToString())), 2);
-    }
-    if (out_path.empty()) {
-      std::printf("%s\n", json.c_str());
-      return 0;
-    }
-    if (absl::Status s = WriteStringToFile(out_path, json + "\n"); !s.ok()) return Fail(s, 2);
-    std::printf("map '%s': %llu experiences, %llu links, %llu landmarks written to %s\n", name.c_str(),
-                static_cast<unsigned long long>(graph->total_experiences()),
-                static_cast<unsigned long long>(graph->total_links()),
-                static_cast<unsigned long long>(graph->total_landmarks()), out_path.c_str());
-    return 0;
+  std::vector<v1::SequenceFrame> previous;
+  for (size_t i = 0; i < args.previous_paths.size(); ++i) {
+    absl::StatusOr<std::string> frame_bytes = ReadFileToString(args.previous_paths[i]);
+    if (!frame_bytes.ok()) return frame_bytes.status();
+    v1::SequenceFrame& frame = previous.emplace_back();
+    frame.mutable_image()->set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
+    frame.mutable_image()->set_data(*frame_bytes);
+    frame.set_travelled_m(args.travelled.size() == 1 ? args.travelled[0] : args.travelled[i]);
   }
-  if (watch_cmd->parsed()) return WatchMap(client, name, max_events, watch_json);
-  if (landmark_cmd->parsed()) {
-    absl::StatusOr<v1::Landmark> landmark = client.GetLandmark(name, landmark_id, scale);
-    if (!landmark.ok()) return Fail(landmark.status());
-    if (absl::Status s = WriteStringToFile(out_path, landmark->png()); !s.ok()) return Fail(s, 2);
-    std::printf("landmark %llu of map '%s': %ux%u cells (scale %u) written to %s; %llu experiences, mean %.3f\n",
-                static_cast<unsigned long long>(landmark_id), name.c_str(), landmark->width(), landmark->height(),
-                landmark->scale(), out_path.c_str(),
-                static_cast<unsigned long long>(landmark->landmark().experiences()),
-                landmark->landmark().mean_intensity());
-    for (const v1::LocalizedExperience& e : landmark->experience_poses()) {
-      std::printf("  experience %llu at (%.3f, %.3f, %.3f)\n", static_cast<unsigned long long>(e.experience_id()),
-                  e.pose().x(), e.pose().y(), e.pose().theta());
-    }
-    return 0;
+  return previous;
+}
+
+void PrintPlaces(const v1::LocalizeResponse& found) {
+  if (found.localisation() == v1::LOCALISATION_UNSPECIFIED) {
+    std::printf(
+        "places: none (the map has no place index; the landmarks answer "
+        "alone)\n");
+    return;
   }
-  if (localize_cmd->parsed()) {
-    absl::StatusOr<std::string> bytes = ReadFileToString(image_path);
-    if (!bytes.ok()) return Fail(bytes.status());
-    v1::Image image;
-    image.set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
-    image.set_data(*bytes);
-    if (!previous_paths.empty() && travelled.size() != 1 && travelled.size() != previous_paths.size()) {
-      return Fail(absl::InvalidArgumentError(absl::StrCat("--travelled: give one distance for every step, or ",
-                                                          previous_paths.size(), " (one per previous frame); got ",
-                                                          travelled.size())));
-    }
-    std::vector<v1::SequenceFrame> previous;
-    for (size_t i = 0; i < previous_paths.size(); ++i) {
-      absl::StatusOr<std::string> frame_bytes = ReadFileToString(previous_paths[i]);
-      if (!frame_bytes.ok()) return Fail(frame_bytes.status());
-      v1::SequenceFrame& frame = previous.emplace_back();
-      frame.mutable_image()->set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
-      frame.mutable_image()->set_data(*frame_bytes);
-      frame.set_travelled_m(travelled.size() == 1 ? travelled[0] : travelled[i]);
-    }
-    absl::StatusOr<v1::LocalizeResponse> found = client.Localize(name, image, previous, candidates);
-    if (!found.ok()) return Fail(found.status());
-    if (found->localisation() != v1::LOCALISATION_UNSPECIFIED) {
-      std::printf("places: %s, confidence %.2f, from %u frame%s\n",
-                  v1::Localisation_Name(found->localisation()).c_str() + 13, found->confidence(),
-                  found->sequence_frames(), found->sequence_frames() == 1 ? "" : "s");
-      std::printf("  %4s %8s %10s %9s %9s %7s %8s\n", "rank", "place", "experience", "x (m)", "y (m)", "theta",
-                  "score");
-      int rank = 0;
-      for (const v1::PlaceCandidate& c : found->candidates()) {
-        std::printf("  %4d %8llu %10llu %9.3f %9.3f %7.3f %8.3f\n", ++rank,
-                    static_cast<unsigned long long>(c.place_id()), static_cast<unsigned long long>(c.experience_id()),
-                    c.pose().x(), c.pose().y(), c.pose().theta(), c.score());
-      }
-      if (found->sequence_frames() < 10 && found->localisation() != v1::LOCALISATION_LOCALISED) {
-        std::printf(
-            "  (one image, or a few, is rarely enough to be sure: give the frames before it with --previous)\n");
-      }
-    } else {
-      std::printf(
-          "places: none (the map has no place index; the landmarks answer "
-          "alone)\n");
-    }
-    std::printf("landmarks: ");
-    std::printf("%s", v1::LocalizeResponse::Status_Name(found->status()).c_str() + 7);
-    if (found->status() != v1::LocalizeResponse::STATUS_NOT_FOUND) {
-      std::printf(": landmark %llu at distance %.4f", static_cast<unsigned long long>(found->landmark_id()),
-                  found->distance());
-    }
-    if (found->status() == v1::LocalizeResponse::STATUS_AMBIGUOUS) {
-      std::printf("; landmark %lld of another place at %.4f", static_cast<long long>(found->rival_landmark_id()),
-                  found->rival_distance());
-    }
-    std::printf("\n");
-    for (const v1::LocalizedExperience& e : found->experiences()) {
-      std::printf("  experience %llu at (%.3f, %.3f, %.3f)\n", static_cast<unsigned long long>(e.experience_id()),
-                  e.pose().x(), e.pose().y(), e.pose().theta());
-    }
-    return 0;
+  std::printf("places: %s, confidence %.2f, from %u frame%s\n",
+              v1::Localisation_Name(found.localisation()).c_str() + 13, found.confidence(), found.sequence_frames(),
+              found.sequence_frames() == 1 ? "" : "s");
+  std::printf("  %4s %8s %10s %9s %9s %7s %8s\n", "rank", "place", "experience", "x (m)", "y (m)", "theta", "score");
+  int rank = 0;
+  for (const v1::PlaceCandidate& c : found.candidates()) {
+    std::printf("  %4d %8llu %10llu %9.3f %9.3f %7.3f %8.3f\n", ++rank, static_cast<unsigned long long>(c.place_id()),
+                static_cast<unsigned long long>(c.experience_id()), c.pose().x(), c.pose().y(), c.pose().theta(),
+                c.score());
   }
-  if (health_cmd->parsed()) {
-    absl::StatusOr<bool> healthy = client.Healthy();
-    if (!healthy.ok()) return Fail(healthy.status());
-    std::printf("%s\n", *healthy ? "SERVING" : "NOT_SERVING");
-    return *healthy ? 0 : 1;
+  if (found.sequence_frames() < 10 && found.localisation() != v1::LOCALISATION_LOCALISED) {
+    std::printf("  (one image, or a few, is rarely enough to be sure: give the frames before it with --previous)\n");
   }
+}
+
+void PrintLandmarkMatch(const v1::LocalizeResponse& found) {
+  std::printf("landmarks: ");
+  std::printf("%s", v1::LocalizeResponse::Status_Name(found.status()).c_str() + 7);
+  if (found.status() != v1::LocalizeResponse::STATUS_NOT_FOUND) {
+    std::printf(": landmark %llu at distance %.4f", static_cast<unsigned long long>(found.landmark_id()),
+                found.distance());
+  }
+  if (found.status() == v1::LocalizeResponse::STATUS_AMBIGUOUS) {
+    std::printf("; landmark %lld of another place at %.4f", static_cast<long long>(found.rival_landmark_id()),
+                found.rival_distance());
+  }
+  std::printf("\n");
+  PrintExperiences(found.experiences());
+}
+
+int Localize(MapClient& client, const CommandArgs& args) {
+  absl::StatusOr<std::string> bytes = ReadFileToString(args.image_path);
+  if (!bytes.ok()) return Fail(bytes.status());
+  v1::Image image;
+  image.set_encoding(v1::Image::ENCODING_PNG_OR_JPEG);
+  image.set_data(*bytes);
+  absl::StatusOr<std::vector<v1::SequenceFrame>> previous = PreviousFrames(args);
+  if (!previous.ok()) return Fail(previous.status());
+  absl::StatusOr<v1::LocalizeResponse> found = client.Localize(args.name, image, *previous, args.candidates);
+  if (!found.ok()) return Fail(found.status());
+  PrintPlaces(*found);
+  PrintLandmarkMatch(*found);
+  return 0;
+}
+
+int Health(MapClient& client) {
+  absl::StatusOr<bool> healthy = client.Healthy();
+  if (!healthy.ok()) return Fail(healthy.status());
+  std::printf("%s\n", *healthy ? "SERVING" : "NOT_SERVING");
+  return *healthy ? 0 : 1;
+}
+
+// The subcommand given, run.
+int Run(MapClient& client, const Commands& commands, const StreamArgs& stream, const CommandArgs& args) {
+  if (commands.stream->parsed()) return Stream(client, stream);
+  if (commands.list->parsed()) return ListMaps(client);
+  if (commands.create->parsed()) return CreateMap(client, args.name, args.config);
+  if (commands.remove->parsed()) return DeleteMap(client, args.name);
+  if (commands.exports->parsed()) return ExportMap(client, args.name, args.file, args.force);
+  if (commands.imports->parsed()) return ImportMap(client, args.file, args.as_name, args.replace);
+  if (commands.stats->parsed()) return ShowStats(client, args.name);
+  if (commands.graph->parsed()) return ShowGraph(client, args.name, args.out_path);
+  if (commands.watch->parsed()) return WatchMap(client, args.name, args.max_events, args.watch_json);
+  if (commands.landmark->parsed()) return SaveLandmark(client, args);
+  if (commands.localize->parsed()) return Localize(client, args);
+  if (commands.health->parsed()) return Health(client);
   return 2;
+}
+
+int Main(int argc, char** argv) {
+  CLI::App app("Client of the RatSLAM map server.", "ratslam-client");
+  app.require_subcommand(1);
+  ConnectArgs connect;
+  StreamArgs stream;
+  CommandArgs args;
+  Commands commands;
+  AddConnectOptions(app, connect);
+  commands.stream = AddStreamCommand(app, stream);
+  AddMapsCommands(app, args, commands);
+  AddMapReadCommands(app, args, commands);
+  commands.localize = AddLocalizeCommand(app, args);
+  commands.health = AddHealthCommand(app, connect);
+  CLI11_PARSE(app, argc, argv);
+
+  absl::StatusOr<std::unique_ptr<MapClient>> client = ConnectAsAsked(connect);
+  if (!client.ok()) return Fail(client.status(), 2);
+  return Run(**client, commands, stream, args);
 }
 
 }  // namespace
