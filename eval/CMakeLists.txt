@@ -22,6 +22,7 @@ add_library(ratslam_ate ate.cc)
 target_link_libraries(ratslam_ate PUBLIC ratslam_core ratslam_dataset Eigen3::Eigen)
 ratslam_warnings(ratslam_ate)
 
-add_executable(ratslam-eval ratslam_eval_main.cc)
+add_executable(ratslam-eval ratslam_eval_main.cc eval_command.cc cmd_ate.cc cmd_clusters.cc cmd_places.cc cmd_plot.cc
+  cmd_recognition.cc cmd_run.cc cmd_sweep.cc)
 target_link_libraries(ratslam-eval PRIVATE ratslam_eval ratslam_sim ratslam_dataset_args ratslam_storage CLI11::CLI11)
 ratslam_warnings(ratslam-eval)
