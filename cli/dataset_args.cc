@@ -6,7 +6,16 @@
 #include "core/options.h"
 #include "sim/sim.h"
 
-namespace ratslam::eval {
+namespace ratslam::cli {
+
+using eval::Dataset;
+using eval::DatasetFormat;
+using eval::DatasetOptions;
+using eval::OdometrySource;
+using eval::OpenDataset;
+using eval::ParseDatasetFormat;
+using eval::ParseOdometrySource;
+using eval::Subset;
 
 void AddDatasetOptions(CLI::App* app, DatasetArgs& d) {
   app->add_option("--dataset", d.path,
@@ -127,4 +136,4 @@ absl::StatusOr<std::vector<std::vector<Odometry>>> OdometryForSeeds(const Datase
   return runs;
 }
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::cli

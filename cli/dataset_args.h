@@ -14,7 +14,7 @@
 #include "dataset/dataset.h"
 #include "dataset/odometry.h"
 
-namespace ratslam::eval {
+namespace ratslam::cli {
 
 // Where the frames come from, shared by every subcommand that runs over a dataset.
 struct DatasetArgs {
@@ -22,7 +22,7 @@ struct DatasetArgs {
   std::string format = "auto";
   std::string camera = "image_0";
   std::string odometry = "auto";
-  OdometryNoise noise;
+  eval::OdometryNoise noise;
   // --odometry-seeds as given ("1,2,5" or "1-5"); empty: noise.seed once.
   std::string seeds;
   size_t first = 0, step = 1, count = 0;
@@ -43,7 +43,7 @@ struct DatasetArgs {
 void AddDatasetOptions(CLI::App* app, DatasetArgs& args);
 
 // The dataset the options name; the simulated loop (sim/sim.h) without --dataset.
-absl::StatusOr<std::unique_ptr<Dataset>> OpenDatasetFromArgs(const DatasetArgs& args);
+absl::StatusOr<std::unique_ptr<eval::Dataset>> OpenDatasetFromArgs(const DatasetArgs& args);
 
 // Adds --odometry-seeds to `app` (run and sweep repeat over them).
 void AddSeedOptions(CLI::App* app, DatasetArgs& args);
@@ -63,6 +63,6 @@ std::optional<std::string> SeedsWithoutNoise(const DatasetArgs& args);
 absl::StatusOr<std::vector<std::vector<Odometry>>> OdometryForSeeds(const DatasetArgs& args,
                                                                     const std::vector<uint64_t>& seeds);
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::cli
 
 #endif  // RATSLAM_CLI_DATASET_ARGS_H_

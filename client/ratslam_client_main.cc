@@ -88,7 +88,7 @@ int Fail(const absl::Status& status, int code = 1) {
 }
 
 struct StreamArgs {
-  eval::DatasetArgs dataset;
+  cli::DatasetArgs dataset;
   std::string map;
   std::string mode = "map";
   std::string align = "se2";  // how the poses meet the ground truth for the error
@@ -115,7 +115,7 @@ void SetImage(const eval::DatasetFrame& frame, v1::Image* image) {
 }
 
 int Stream(MapClient& client, const StreamArgs& args) {
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = eval::OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status(), 2);
   eval::Dataset& data = **dataset;
   v1::OpenSession open;
@@ -471,7 +471,7 @@ void AddConnectOptions(CLI::App& app, ConnectArgs& connect) {
 CLI::App* AddStreamCommand(CLI::App& app, StreamArgs& stream) {
   CLI::App* stream_cmd = app.add_subcommand("stream", "stream a dataset to a map and print the poses that come back");
   stream_cmd->add_option("--map,map", stream.map, "the map's name")->required();
-  eval::AddDatasetOptions(stream_cmd, stream.dataset);
+  cli::AddDatasetOptions(stream_cmd, stream.dataset);
   stream_cmd->add_option("--mode", stream.mode, "map (add to the map) or localize (read it only)")
       ->check(CLI::IsMember({"map", "localize"}));
   stream_cmd->add_option("--client", stream.client_name, "the client name sessions are kept under");

@@ -15,7 +15,7 @@ namespace ratslam::eval::cmd {
 namespace {
 
 struct ClustersArgs {
-  DatasetArgs dataset;
+  cli::DatasetArgs dataset;
   ConfigArgs config;
   std::string out;
   std::string points;
@@ -26,7 +26,7 @@ struct ClustersArgs {
 int Clusters(const ClustersArgs& args) {
   absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
   if (!options.ok()) return Fail(options.status());
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status());
   absl::StatusOr<eval::LocalViewRun> run = eval::RunLocalView(options->local_view(), **dataset, !args.quiet);
   if (!run.ok()) return Fail(run.status(), 1);
@@ -80,7 +80,7 @@ Command AddClustersCommand(CLI::App& app) {
   ClustersArgs& args = *args_ptr;
   CLI::App* clusters_cmd =
       app.add_subcommand("clusters", "the clustering metrics of the landmarks a dataset makes (Table 2, Figs. 6-7)");
-  AddDatasetOptions(clusters_cmd, args.dataset);
+  cli::AddDatasetOptions(clusters_cmd, args.dataset);
   AddConfigOptions(clusters_cmd, args.config);
   clusters_cmd->add_option("--out", args.out, "write clusters.csv here");
   clusters_cmd->add_flag("--json", args.json, "print one JSON object instead of the table");

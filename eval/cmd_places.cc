@@ -17,7 +17,7 @@ namespace ratslam::eval::cmd {
 namespace {
 
 struct PlacesArgs {
-  DatasetArgs dataset;
+  cli::DatasetArgs dataset;
   std::string queries;  // read with the route's dataset options, but its own frames
   size_t queries_first = 0, queries_step = 0, queries_count = 0;
   ConfigArgs config;
@@ -47,14 +47,14 @@ int PlacesCommand(const PlacesArgs& args) {
   if (!options.ok()) return Fail(options.status());
   absl::StatusOr<std::vector<int>> lengths = ParseLengths(args.lengths);
   if (!lengths.ok()) return Fail(lengths.status());
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> route = OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> route = cli::OpenDatasetFromArgs(args.dataset);
   if (!route.ok()) return Fail(route.status());
-  DatasetArgs query_args = args.dataset;  // the route's options, its own folder and frames
+  cli::DatasetArgs query_args = args.dataset;  // the route's options, its own folder and frames
   query_args.path = args.queries;
   query_args.first = args.queries_first;
   query_args.step = args.queries_step == 0 ? args.dataset.step : args.queries_step;
   query_args.count = args.queries_count == 0 ? args.dataset.count : args.queries_count;
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> queries = OpenDatasetFromArgs(query_args);
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> queries = cli::OpenDatasetFromArgs(query_args);
   if (!queries.ok()) return Fail(queries.status());
   absl::StatusOr<eval::PlaceRecognitionReport> report =
       eval::MeasurePlaceRecognition(*options, **route, **queries,
@@ -105,7 +105,7 @@ Command AddPlacesCommand(CLI::App& app) {
   PlacesArgs& args = *args_ptr;
   CLI::App* places_cmd = app.add_subcommand(
       "places", "place recognition from sequences: map a route, localise a second drive, precision-recall curves");
-  AddDatasetOptions(places_cmd, args.dataset);
+  cli::AddDatasetOptions(places_cmd, args.dataset);
   AddConfigOptions(places_cmd, args.config);
   places_cmd->add_option("--queries", args.queries, "the drive to localise (another season, another lap)")
       ->required()

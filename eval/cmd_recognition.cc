@@ -13,7 +13,7 @@ namespace ratslam::eval::cmd {
 namespace {
 
 struct RecognitionArgs {
-  DatasetArgs dataset;
+  cli::DatasetArgs dataset;
   std::string revisit;  // read with the route's dataset options
   ConfigArgs config;
   int tolerance = 5;
@@ -25,13 +25,13 @@ struct RecognitionArgs {
 int RecognitionCommand(const RecognitionArgs& args) {
   absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
   if (!options.ok()) return Fail(options.status());
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> route = OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> route = cli::OpenDatasetFromArgs(args.dataset);
   if (!route.ok()) return Fail(route.status());
   std::unique_ptr<eval::Dataset> revisit;
   if (!args.revisit.empty()) {
-    DatasetArgs revisit_args = args.dataset;  // the route's options, another folder
+    cli::DatasetArgs revisit_args = args.dataset;  // the route's options, another folder
     revisit_args.path = args.revisit;
-    absl::StatusOr<std::unique_ptr<eval::Dataset>> opened = OpenDatasetFromArgs(revisit_args);
+    absl::StatusOr<std::unique_ptr<eval::Dataset>> opened = cli::OpenDatasetFromArgs(revisit_args);
     if (!opened.ok()) return Fail(opened.status());
     revisit = std::move(*opened);
   }
@@ -72,7 +72,7 @@ Command AddRecognitionCommand(CLI::App& app) {
   RecognitionArgs& args = *args_ptr;
   CLI::App* recognition_cmd =
       app.add_subcommand("recognition", "how often one image of a route, or of a revisit of its places, is recognised");
-  AddDatasetOptions(recognition_cmd, args.dataset);
+  cli::AddDatasetOptions(recognition_cmd, args.dataset);
   AddConfigOptions(recognition_cmd, args.config);
   recognition_cmd
       ->add_option("--revisit", args.revisit,

@@ -25,7 +25,7 @@ namespace ratslam::eval::cmd {
 namespace {
 
 struct RunArgs {
-  DatasetArgs dataset;
+  cli::DatasetArgs dataset;
   ConfigArgs config;
   // Mapping into a map database: the map (created with the config's options when new,
   // continued under its own stored options otherwise) and whether to resume the agent state
@@ -158,7 +158,7 @@ int Run(const RunArgs& args) {
   if (!options.ok()) return Fail(options.status());
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(*options);
   if (!engine.ok()) return Fail(engine.status());
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status());
   eval::Dataset& data = **dataset;
   if (data.camera_fov_deg() && data.odometry().empty() &&
@@ -301,7 +301,7 @@ Command AddRunCommand(CLI::App& app) {
   auto args_ptr = std::make_shared<RunArgs>();
   RunArgs& args = *args_ptr;
   CLI::App* run_cmd = app.add_subcommand("run", "run the engine over a dataset and report the map it builds");
-  AddDatasetOptions(run_cmd, args.dataset);
+  cli::AddDatasetOptions(run_cmd, args.dataset);
   AddConfigOptions(run_cmd, args.config);
   run_cmd->add_option("--align", args.align, "ATE alignment: se3, sim3 (monocular) or none")
       ->check(CLI::IsMember({"se3", "sim3", "none"}));
@@ -309,7 +309,7 @@ Command AddRunCommand(CLI::App& app) {
                       "write trajectory.tum, trajectory.kitti, frames.csv, clusters.csv and summary.json here");
   run_cmd->add_option("--every", args.every, "print every Nth pose (0: a progress bar instead)")
       ->check(CLI::NonNegativeNumber);
-  eval::AddSeedOptions(run_cmd, args.dataset);
+  cli::AddSeedOptions(run_cmd, args.dataset);
   run_cmd->add_flag("--quiet", args.quiet, "no progress output");
   run_cmd->add_option("--db", args.db, "map into this map database (SQLite), committing every frame");
   run_cmd->add_option("--map", args.map_name, "the map of --db to create or continue")->needs("--db");

@@ -18,7 +18,7 @@ namespace ratslam::eval::cmd {
 namespace {
 
 struct SweepArgs {
-  DatasetArgs dataset;
+  cli::DatasetArgs dataset;
   ConfigArgs config;
   std::string s_c = "0.02:0.12:0.01";
   std::string s_m = "0.02:0.12:0.01";
@@ -39,7 +39,7 @@ int Sweep(const SweepArgs& args) {
   auto seed_runs = SeedRuns(args.dataset);
   if (!seed_runs.ok()) return Fail(seed_runs.status());
   const auto& [odometry_runs, seeds] = *seed_runs;
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status());
   std::printf("ratslam-eval sweep: %s%s\n", (*dataset)->description().c_str(),
               seeds.empty() ? "" : absl::StrCat(", odometry seeds ", args.dataset.seeds).c_str());
@@ -115,7 +115,7 @@ Command AddSweepCommand(CLI::App& app) {
   SweepArgs& args = *args_ptr;
   CLI::App* sweep_cmd =
       app.add_subcommand("sweep", "run every (s_c, s_m) pair with s_m <= s_c over a dataset (Figs. 3-4)");
-  AddDatasetOptions(sweep_cmd, args.dataset);
+  cli::AddDatasetOptions(sweep_cmd, args.dataset);
   sweep_cmd->add_option("--config", args.config.path, "options file; its thresholds are replaced")
       ->check(CLI::ExistingFile);
   sweep_cmd->add_option("--sc", args.s_c, "creation thresholds, A:B:STEP or one value");
@@ -126,7 +126,7 @@ Command AddSweepCommand(CLI::App& app) {
   sweep_cmd->add_option("--threads", args.threads, "worker threads (0: every core)")->check(CLI::NonNegativeNumber);
   sweep_cmd->add_flag("--adaptive", args.adaptive,
                       "also run the config with adaptive thresholds and mark where they end (adaptive.json)");
-  eval::AddSeedOptions(sweep_cmd, args.dataset);
+  cli::AddSeedOptions(sweep_cmd, args.dataset);
   sweep_cmd->add_flag("--quiet", args.quiet, "no progress output");
   return {sweep_cmd, [args_ptr] {
             // An OpenRatSLAM INI names its bag topics' root ([general] topic_root).

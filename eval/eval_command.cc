@@ -95,14 +95,14 @@ void PrintClusters(const eval::ClusterReport& c) {
 }
 
 absl::StatusOr<std::pair<std::vector<std::vector<Odometry>>, std::vector<uint64_t>>> SeedRuns(
-    const DatasetArgs& dataset) {
+    const cli::DatasetArgs& dataset) {
   if (dataset.seeds.empty()) return std::pair{std::vector<std::vector<Odometry>>{}, std::vector<uint64_t>{}};
-  if (std::optional<std::string> same = eval::SeedsWithoutNoise(dataset)) {
+  if (std::optional<std::string> same = cli::SeedsWithoutNoise(dataset)) {
     std::fprintf(stderr, "warning: %s\n", same->c_str());
   }
-  absl::StatusOr<std::vector<uint64_t>> seeds = eval::ParseSeeds(dataset.seeds);
+  absl::StatusOr<std::vector<uint64_t>> seeds = cli::ParseSeeds(dataset.seeds);
   if (!seeds.ok()) return seeds.status();
-  absl::StatusOr<std::vector<std::vector<Odometry>>> runs = eval::OdometryForSeeds(dataset, *seeds);
+  absl::StatusOr<std::vector<std::vector<Odometry>>> runs = cli::OdometryForSeeds(dataset, *seeds);
   if (!runs.ok()) return runs.status();
   return std::pair{std::move(*runs), std::move(*seeds)};
 }

@@ -60,7 +60,7 @@ void PrintClusters(const eval::ClusterReport& c);
 
 // The odometry of every seed of --odometry-seeds (none when it is not given), and the seeds.
 absl::StatusOr<std::pair<std::vector<std::vector<Odometry>>, std::vector<uint64_t>>> SeedRuns(
-    const DatasetArgs& dataset);
+    const cli::DatasetArgs& dataset);
 std::string MeanStd(const eval::Spread& s);
 
 }  // namespace ratslam::eval::cmd

@@ -47,7 +47,7 @@ struct Args {
 int Main(const Args& args) {
   std::vector<eval::TimedPose> route;
   if (args.route == "loop") {
-    route = eval::LoopRoute(args.loop_width, args.loop_depth, args.laps, args.speed.value_or(2), args.rate.value_or(5));
+    route = sim::LoopRoute(args.loop_width, args.loop_depth, args.laps, args.speed.value_or(2), args.rate.value_or(5));
   } else if (args.route == "grid") {
     sim::GridRouteOptions grid = args.grid;
     grid.speed_mps = args.speed.value_or(grid.speed_mps);
@@ -63,7 +63,7 @@ int Main(const Args& args) {
     const bool kitti = absl::StartsWith(args.route, "kitti:");
     const std::string path = args.route.substr(kitti ? 6 : 4);
     absl::StatusOr<std::vector<eval::TimedPose>> read =
-        kitti ? eval::ReadKittiRoute(path, args.times) : eval::ReadTumRoute(path);
+        kitti ? sim::ReadKittiRoute(path, args.times) : sim::ReadTumRoute(path);
     if (!read.ok()) {
       std::fprintf(stderr, "ratslam-sim: %s\n", std::string(read.status().message()).c_str());
       return 2;

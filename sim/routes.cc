@@ -7,7 +7,15 @@
 #include "core/angles.h"
 #include "dataset/trajectory_io.h"
 
-namespace ratslam::eval {
+namespace ratslam::sim {
+
+using eval::PlanarFromBodyFrame;
+using eval::PlanarFromKittiCamera;
+using eval::PlanarFromOpticalFrame;
+using eval::ReadKittiTrajectory;
+using eval::ReadTumTrajectory;
+using eval::TimedPose;
+using eval::Trajectory;
 
 namespace {
 
@@ -84,4 +92,4 @@ absl::StatusOr<std::vector<TimedPose>> ReadTumRoute(const std::string& path, boo
   return route;
 }
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::sim

@@ -13,7 +13,6 @@
 namespace ratslam::sim {
 
 using eval::Hash;
-using eval::LoopRoute;
 using eval::Unit;
 namespace {
 

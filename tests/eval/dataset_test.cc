@@ -151,13 +151,13 @@ TEST_F(DatasetTest, VideoFilesWithSideFiles) {
 // --first, --step and --count were ignored for the built-in loop: --count 200 streamed all
 // of its frames.
 TEST(DatasetArgsTest, TheBuiltInLoopTakesFirstStepAndCount) {
-  absl::StatusOr<std::unique_ptr<Dataset>> full = OpenDatasetFromArgs(DatasetArgs());
+  absl::StatusOr<std::unique_ptr<Dataset>> full = cli::OpenDatasetFromArgs(cli::DatasetArgs());
   ASSERT_THAT(full, IsOk());
-  DatasetArgs some;
+  cli::DatasetArgs some;
   some.first = 10;
   some.step = 3;
   some.count = 200;
-  absl::StatusOr<std::unique_ptr<Dataset>> subset = OpenDatasetFromArgs(some);
+  absl::StatusOr<std::unique_ptr<Dataset>> subset = cli::OpenDatasetFromArgs(some);
   ASSERT_THAT(subset, IsOk());
   ASSERT_EQ((*subset)->size(), 200u);
   EXPECT_THAT((*subset)->description(), HasSubstr("200 of its frames, from 10 every 3"));
@@ -171,29 +171,29 @@ TEST(DatasetArgsTest, TheBuiltInLoopTakesFirstStepAndCount) {
     ASSERT_THAT((*full)->Read(i, &b), IsOk());
     EXPECT_EQ(cv::countNonZero(a.image != b.image), 0) << "frame " << k << " is not the loop's frame " << i;
   }
-  DatasetArgs beyond;
+  cli::DatasetArgs beyond;
   beyond.first = 100000;
-  EXPECT_THAT(OpenDatasetFromArgs(beyond), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("beyond")));
+  EXPECT_THAT(cli::OpenDatasetFromArgs(beyond), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("beyond")));
 }
 
 TEST(DatasetArgsTest, SeedsWithNoNoiseToDrawAreSaidToBeTheSame) {
-  DatasetArgs args;
+  cli::DatasetArgs args;
   args.path = "frames/";
   args.odometry = "groundtruth";
   args.seeds = "1-5";
-  ASSERT_TRUE(SeedsWithoutNoise(args).has_value());
-  EXPECT_THAT(*SeedsWithoutNoise(args), HasSubstr("--trans-sigma"));
+  ASSERT_TRUE(cli::SeedsWithoutNoise(args).has_value());
+  EXPECT_THAT(*cli::SeedsWithoutNoise(args), HasSubstr("--trans-sigma"));
   args.noise.rot_bias = 0.002;  // the same bias for every seed
-  EXPECT_TRUE(SeedsWithoutNoise(args).has_value());
+  EXPECT_TRUE(cli::SeedsWithoutNoise(args).has_value());
   args.noise.trans_sigma = 0.2;
-  EXPECT_FALSE(SeedsWithoutNoise(args).has_value());
-  DatasetArgs loop;  // the built-in loop draws noise of its own
+  EXPECT_FALSE(cli::SeedsWithoutNoise(args).has_value());
+  cli::DatasetArgs loop;  // the built-in loop draws noise of its own
   loop.seeds = "1-5";
-  EXPECT_FALSE(SeedsWithoutNoise(loop).has_value());
-  DatasetArgs once = args;
+  EXPECT_FALSE(cli::SeedsWithoutNoise(loop).has_value());
+  cli::DatasetArgs once = args;
   once.noise = {};
   once.seeds.clear();
-  EXPECT_FALSE(SeedsWithoutNoise(once).has_value());
+  EXPECT_FALSE(cli::SeedsWithoutNoise(once).has_value());
 }
 
 TEST(DatasetRealDataTest, KittiClipWithPosesAndCalibration) {

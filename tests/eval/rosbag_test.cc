@@ -320,17 +320,17 @@ TEST_F(RosbagTest, TopicRootComesFromTheOptionOrTheOpenRatSlamIni) {
                                         HasSubstr("/stlucia/camera/image/compressed (sensor_msgs/CompressedImage)"),
                                         HasSubstr("--image-topic"))));
   // OpenRatSLAM's St Lucia INI names the root, as ratslam-eval --config passes it on.
-  DatasetArgs args;
+  cli::DatasetArgs args;
   args.path = bag.string();
   args.config_path = ratslam::testing::SourcePath("config/openratslam/stlucia.ini");
-  absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDatasetFromArgs(args);
+  absl::StatusOr<std::unique_ptr<Dataset>> d = cli::OpenDatasetFromArgs(args);
   ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->size(), 5u);
   EXPECT_EQ((*d)->odometry().size(), 5u);
   // --topic-root wins over the INI.
   args.topic_root = "other";
   args.given = [](const char* flag) { return std::string(flag) == "--topic-root"; };
-  d = OpenDatasetFromArgs(args);
+  d = cli::OpenDatasetFromArgs(args);
   ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->size(), 1u);
   EXPECT_THAT((*d)->description(), HasSubstr("/stlucia/odom is the bag's only odometry topic"));
@@ -653,10 +653,10 @@ TEST_F(Ros2BagTest, NordlandFramesMapTheSameFromARosbag2FolderAsFromAFolder) {
     return std::vector<uint8_t>((std::istreambuf_iterator<char>(png)), {});
   });
   ASSERT_TRUE(fs::exists(bag / "metadata.yaml"));
-  DatasetArgs args;  // the topic root from OpenRatSLAM's iRat INI, as for a ROS 1 bag
+  cli::DatasetArgs args;  // the topic root from OpenRatSLAM's iRat INI, as for a ROS 1 bag
   args.path = bag.string();
   args.config_path = ratslam::testing::SourcePath("config/openratslam/irat.ini");
-  absl::StatusOr<std::unique_ptr<Dataset>> from_bag = OpenDatasetFromArgs(args);
+  absl::StatusOr<std::unique_ptr<Dataset>> from_bag = cli::OpenDatasetFromArgs(args);
   ASSERT_THAT(from_bag, IsOk());
   EXPECT_EQ((*from_bag)->format(), DatasetFormat::kRosbag);
   ASSERT_EQ((*from_bag)->size(), 200u);

@@ -42,7 +42,7 @@ TEST(SimTest, ImagesShowSkyAboveAndGroundBelow) {
 }
 
 TEST(SimTest, LoopRouteClosesAndMovesAtTheGivenSpeed) {
-  const std::vector<TimedPose> route = eval::LoopRoute(50, 30, 1, 2.0, 5.0);
+  const std::vector<TimedPose> route = LoopRoute(50, 30, 1, 2.0, 5.0);
   const double r = 6;  // 0.2 * min(50, 30)
   const double length = 2 * (50 - 2 * r) + 2 * (30 - 2 * r) + kTwoPi * r;
   EXPECT_EQ(route.size(), static_cast<size_t>(std::floor(length / 2.0 * 5.0)) + 1);
@@ -57,7 +57,7 @@ TEST(SimTest, LoopRouteClosesAndMovesAtTheGivenSpeed) {
 }
 
 TEST(SimTest, NoiselessOdometryReproducesTheRoute) {
-  const std::vector<TimedPose> route = eval::LoopRoute(50, 30, 1, 2.0, 5.0);
+  const std::vector<TimedPose> route = LoopRoute(50, 30, 1, 2.0, 5.0);
   const std::vector<Odometry> odometry = eval::OdometryFromRoute(route, OdometryNoise{});
   Pose2D p = route.front().pose;
   for (size_t i = 1; i < route.size(); ++i) {
@@ -74,7 +74,7 @@ TEST(SimTest, NoiselessOdometryReproducesTheRoute) {
 }
 
 TEST(SimTest, NoiseIsSeededAndBiasShowsUp) {
-  const std::vector<TimedPose> route = eval::LoopRoute(50, 30, 1, 2.0, 5.0);
+  const std::vector<TimedPose> route = LoopRoute(50, 30, 1, 2.0, 5.0);
   OdometryNoise noise;
   noise.seed = 9;
   noise.rot_bias = 0.1;

@@ -89,27 +89,27 @@ TEST(SweepTest, EveryPairRunsAsAFullRunWouldWhateverTheThreads) {
 }
 
 TEST(SweepTest, ParsesSeeds) {
-  EXPECT_THAT(ParseSeeds("1,2,5").value(), ElementsAre(1, 2, 5));
-  EXPECT_THAT(ParseSeeds("1-3,7").value(), ElementsAre(1, 2, 3, 7));
-  EXPECT_THAT(ParseSeeds("4").value(), ElementsAre(4));
-  EXPECT_THAT(ParseSeeds("3-1").status().message(), HasSubstr("A <= B"));
-  EXPECT_THAT(ParseSeeds("x").status().message(), HasSubstr("not a seed"));
-  EXPECT_THAT(ParseSeeds("").status().message(), HasSubstr("no seed"));
-  EXPECT_THAT(ParseSeeds("1-5000").status().message(), HasSubstr("at most 1000"));
+  EXPECT_THAT(cli::ParseSeeds("1,2,5").value(), ElementsAre(1, 2, 5));
+  EXPECT_THAT(cli::ParseSeeds("1-3,7").value(), ElementsAre(1, 2, 3, 7));
+  EXPECT_THAT(cli::ParseSeeds("4").value(), ElementsAre(4));
+  EXPECT_THAT(cli::ParseSeeds("3-1").status().message(), HasSubstr("A <= B"));
+  EXPECT_THAT(cli::ParseSeeds("x").status().message(), HasSubstr("not a seed"));
+  EXPECT_THAT(cli::ParseSeeds("").status().message(), HasSubstr("no seed"));
+  EXPECT_THAT(cli::ParseSeeds("1-5000").status().message(), HasSubstr("at most 1000"));
 }
 
 // Each seed's odometry, over the same cached views: the runs differ where the odometry
 // does, the repetition of one seed gives that seed's run, and the sweep's figures are the
 // means over them.
 TEST(SweepTest, RepeatsOverOdometrySeeds) {
-  DatasetArgs args;  // the built-in loop
-  absl::StatusOr<std::vector<std::vector<Odometry>>> odometry = OdometryForSeeds(args, {1, 2, 1});
+  cli::DatasetArgs args;  // the built-in loop
+  absl::StatusOr<std::vector<std::vector<Odometry>>> odometry = cli::OdometryForSeeds(args, {1, 2, 1});
   ASSERT_THAT(odometry, IsOk());
   ASSERT_EQ(odometry->size(), 3u);
   EXPECT_NE((*odometry)[0][10].v_rot, (*odometry)[1][10].v_rot);
   EXPECT_EQ((*odometry)[0][10].v_rot, (*odometry)[2][10].v_rot);
 
-  std::unique_ptr<Dataset> dataset = *OpenDatasetFromArgs(args);
+  std::unique_ptr<Dataset> dataset = *cli::OpenDatasetFromArgs(args);
   const RatSlamOptions base = SimOptions();
   absl::StatusOr<CachedFrames> frames = CacheFrames(base, *dataset, false);
   ASSERT_THAT(frames, IsOk());
@@ -141,7 +141,7 @@ TEST(SweepTest, RepeatsOverOdometrySeeds) {
   // Seeds of the noise are meaningless for a dataset's own odometry.
   args.path = ".";
   args.odometry = "dataset";
-  EXPECT_THAT(OdometryForSeeds(args, {1}).status().message(), HasSubstr("--odometry groundtruth"));
+  EXPECT_THAT(cli::OdometryForSeeds(args, {1}).status().message(), HasSubstr("--odometry groundtruth"));
 }
 
 TEST(SweepTest, InvalidThresholdsAreRefused) {
