@@ -54,8 +54,9 @@ std::string Bag(int compression, std::string* error) {
                             absl::StrCat("ratslam_bench_", kCompression[compression], compression == 3 ? "" : ".bag"))
                                .string();
   if (std::filesystem::exists(path)) return path;
-  absl::StatusOr<std::unique_ptr<bag::BagWriter>> writer =
-      compression == 3 ? bag::CreateRos2Bag(path) : bag::CreateRos1Bag(path, kCompression[compression]);
+  absl::StatusOr<std::unique_ptr<dataset::bag::BagWriter>> writer =
+      compression == 3 ? dataset::bag::CreateRos2Bag(path)
+                       : dataset::bag::CreateRos1Bag(path, kCompression[compression]);
   if (!writer.ok()) {
     *error = std::string(writer.status().message());
     return "";
@@ -77,10 +78,10 @@ std::string Bag(int compression, std::string* error) {
 
 // Opens `path` and reads every frame into the image the engine takes, once per iteration:
 // what a run does before the engine steps.
-void ReadEveryFrame(benchmark::State& state, const std::string& path, const DatasetOptions& options) {
-  DatasetFrame frame;
+void ReadEveryFrame(benchmark::State& state, const std::string& path, const dataset::DatasetOptions& options) {
+  dataset::DatasetFrame frame;
   for (auto _ : state) {
-    absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(path, options);
+    absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = dataset::OpenDataset(path, options);
     if (!d.ok()) {
       state.SkipWithError(std::string(d.status().message()).c_str());
       break;
@@ -100,10 +101,10 @@ void BM_RosbagOpen(benchmark::State& state) {
     state.SkipWithError(error.c_str());
     return;
   }
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.topic_root = "camera_robot";
   for (auto _ : state) {
-    absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(bag, options);
+    absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = dataset::OpenDataset(bag, options);
     if (!d.ok()) state.SkipWithError(std::string(d.status().message()).c_str());
     benchmark::DoNotOptimize(d);
   }
@@ -121,7 +122,7 @@ void BM_RosbagReadFrames(benchmark::State& state) {
     state.SkipWithError(error.c_str());
     return;
   }
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.topic_root = "camera_robot";
   ReadEveryFrame(state, bag, options);
 }
@@ -135,7 +136,7 @@ void BM_FolderReadFrames(benchmark::State& state) {
     for (int i = 0; i < kFrames; ++i) cv::imwrite((folder / absl::StrFormat("%03d.jpg", i)).string(), Scene(i));
     std::ofstream(folder / "complete") << kFrames << "\n";
   }
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.count = kFrames;
   ReadEveryFrame(state, folder.string(), options);
 }

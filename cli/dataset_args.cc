@@ -8,14 +8,14 @@
 
 namespace ratslam::cli {
 
-using eval::Dataset;
-using eval::DatasetFormat;
-using eval::DatasetOptions;
-using eval::OdometrySource;
-using eval::OpenDataset;
-using eval::ParseDatasetFormat;
-using eval::ParseOdometrySource;
-using eval::Subset;
+using dataset::Dataset;
+using dataset::DatasetFormat;
+using dataset::DatasetOptions;
+using dataset::OdometrySource;
+using dataset::OpenDataset;
+using dataset::ParseDatasetFormat;
+using dataset::ParseOdometrySource;
+using dataset::Subset;
 
 void AddDatasetOptions(CLI::App* app, DatasetArgs& d) {
   app->add_option("--dataset", d.path,

@@ -22,7 +22,7 @@ struct DatasetArgs {
   std::string format = "auto";
   std::string camera = "image_0";
   std::string odometry = "auto";
-  eval::OdometryNoise noise;
+  dataset::OdometryNoise noise;
   // --odometry-seeds as given ("1,2,5" or "1-5"); empty: noise.seed once.
   std::string seeds;
   size_t first = 0, step = 1, count = 0;
@@ -43,7 +43,7 @@ struct DatasetArgs {
 void AddDatasetOptions(CLI::App* app, DatasetArgs& args);
 
 // The dataset the options name; the simulated loop (sim/sim.h) without --dataset.
-absl::StatusOr<std::unique_ptr<eval::Dataset>> OpenDatasetFromArgs(const DatasetArgs& args);
+absl::StatusOr<std::unique_ptr<dataset::Dataset>> OpenDatasetFromArgs(const DatasetArgs& args);
 
 // Adds --odometry-seeds to `app` (run and sweep repeat over them).
 void AddSeedOptions(CLI::App* app, DatasetArgs& args);

@@ -103,7 +103,7 @@ struct StreamArgs {
 
 // The frame's image as raw pixels: GRAY8 for grey, BGR8 for colour (no encoding cost on
 // either side).
-void SetImage(const eval::DatasetFrame& frame, v1::Image* image) {
+void SetImage(const dataset::DatasetFrame& frame, v1::Image* image) {
   const cv::Mat& m = frame.image;
   const size_t row = static_cast<size_t>(m.cols) * static_cast<size_t>(m.channels());
   std::string* data = image->mutable_data();
@@ -115,9 +115,9 @@ void SetImage(const eval::DatasetFrame& frame, v1::Image* image) {
 }
 
 int Stream(MapClient& client, const StreamArgs& args) {
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status(), 2);
-  eval::Dataset& data = **dataset;
+  dataset::Dataset& data = **dataset;
   v1::OpenSession open;
   open.set_map(args.map);
   open.set_mode(args.mode == "localize" ? v1::OpenSession::MODE_LOCALIZATION : v1::OpenSession::MODE_MAPPING);
@@ -151,7 +151,7 @@ int Stream(MapClient& client, const StreamArgs& args) {
   std::atomic<bool> send_failed{false};
   absl::Status read_error;
   std::thread sender([&] {
-    eval::DatasetFrame frame;
+    dataset::DatasetFrame frame;
     v1::Frame out;
     const auto begin = Clock::now();
     double first_timestamp = 0;

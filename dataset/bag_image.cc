@@ -8,7 +8,7 @@
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 
 int ChannelsOf(const std::string& encoding) {
   if (encoding == "mono8") return 1;
@@ -64,4 +64,4 @@ absl::StatusOr<cv::Mat> DecodeCompressedImage(const std::vector<uint8_t>& data, 
   }
 }
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag

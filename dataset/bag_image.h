@@ -11,7 +11,7 @@
 #include "absl/status/statusor.h"
 #include "opencv2/core.hpp"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 
 // sensor_msgs/Image encodings read: mono8 (1 channel), bgr8 and rgb8 (3); 0 for others.
 int ChannelsOf(const std::string& encoding);
@@ -33,6 +33,6 @@ cv::Mat RawImageToMat(uint32_t width, uint32_t height, uint32_t step, const std:
 absl::StatusOr<cv::Mat> DecodeCompressedImage(const std::vector<uint8_t>& data, const std::string& format,
                                               const std::string& name);
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag
 
 #endif  // RATSLAM_DATASET_BAG_IMAGE_H_

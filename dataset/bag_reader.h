@@ -19,7 +19,7 @@
 #include "absl/status/statusor.h"
 #include "opencv2/core.hpp"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 
 // The message types the reader decodes.
 enum class MessageKind { kOther, kImage, kCompressedImage, kOdometry };
@@ -109,6 +109,6 @@ absl::StatusOr<std::unique_ptr<BagWriter>> CreateRos1Bag(const std::string& path
 // A rosbag2 folder (metadata.yaml and one .db3 file, CDR messages).
 absl::StatusOr<std::unique_ptr<BagWriter>> CreateRos2Bag(const std::string& folder);
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag
 
 #endif  // RATSLAM_DATASET_BAG_READER_H_

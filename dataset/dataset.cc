@@ -16,7 +16,7 @@
 #include "opencv2/imgproc.hpp"
 #include "opencv2/videoio.hpp"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 namespace {
 
 namespace fs = std::filesystem;
@@ -638,4 +638,4 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path_tex
   return dataset;
 }
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset

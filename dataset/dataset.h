@@ -28,7 +28,7 @@
 #include "dataset/odometry.h"
 #include "opencv2/core.hpp"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 enum class DatasetFormat { kAuto, kKitti, kTum, kFolder, kVideo, kNordland, kRosbag, kSimulated };
 enum class OdometrySource {
@@ -129,6 +129,6 @@ absl::StatusOr<std::unique_ptr<Dataset>> OpenDataset(const std::string& path, co
 absl::StatusOr<std::unique_ptr<Dataset>> Subset(std::unique_ptr<Dataset> dataset, size_t first, size_t step,
                                                 size_t count);
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset
 
 #endif  // RATSLAM_DATASET_DATASET_H_

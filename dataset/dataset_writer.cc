@@ -11,7 +11,7 @@
 #include "absl/strings/str_format.h"
 #include "opencv2/imgcodecs.hpp"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 absl::Status WriteDatasetFolder(Dataset& dataset, const std::string& dir,
                                 const std::function<void(size_t, size_t)>& progress) {
@@ -75,4 +75,4 @@ absl::Status WriteDatasetFolder(Dataset& dataset, const std::string& dir,
   return absl::OkStatus();
 }
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset

@@ -10,7 +10,7 @@
 #include "absl/status/status.h"
 #include "dataset/dataset.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 // Writes `dataset` as an image folder: 000000.png ..., odometry.csv (t, v_trans, v_rot; when
 // the dataset has odometry) and groundtruth.txt (TUM format, heading about z; when it has
@@ -20,6 +20,6 @@ namespace ratslam::eval {
 absl::Status WriteDatasetFolder(Dataset& dataset, const std::string& dir,
                                 const std::function<void(size_t, size_t)>& progress = {});
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset
 
 #endif  // RATSLAM_DATASET_DATASET_WRITER_H_

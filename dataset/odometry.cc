@@ -5,7 +5,7 @@
 #include "core/angles.h"
 #include "dataset/random.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 std::vector<Odometry> OdometryFromRoute(const std::vector<TimedPose>& route, const OdometryNoise& noise) {
   std::vector<Odometry> odometry(route.size());
@@ -22,4 +22,4 @@ std::vector<Odometry> OdometryFromRoute(const std::vector<TimedPose>& route, con
   return odometry;
 }
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset

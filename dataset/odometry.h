@@ -8,7 +8,7 @@
 
 #include "core/types.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 struct TimedPose {
   double t;
@@ -27,6 +27,6 @@ struct OdometryNoise {
 // time between them get zero velocity.
 std::vector<Odometry> OdometryFromRoute(const std::vector<TimedPose>& route, const OdometryNoise& noise);
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset
 
 #endif  // RATSLAM_DATASET_ODOMETRY_H_

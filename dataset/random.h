@@ -9,7 +9,7 @@
 
 #include "core/angles.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 // SplitMix64's finaliser.
 inline uint64_t Mix(uint64_t x) {
@@ -40,6 +40,6 @@ class Random {
   uint64_t state_;
 };
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset
 
 #endif  // RATSLAM_DATASET_RANDOM_H_

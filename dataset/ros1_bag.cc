@@ -18,7 +18,7 @@
 #include "dataset/bag_image.h"
 #include "dataset/ros1_bag_layout.h"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 namespace {
 
 MessageKind KindOf(const std::string& datatype) {
@@ -342,4 +342,4 @@ absl::StatusOr<std::unique_ptr<BagReader>> OpenRos1Bag(const std::string& path) 
   return std::unique_ptr<BagReader>(std::move(reader));
 }
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag

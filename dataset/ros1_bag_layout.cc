@@ -14,7 +14,7 @@
 #include "bzlib.h"
 #include "roslz4/lz4s.h"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 namespace {
 
 constexpr char kMagic[] = "#ROSBAG V2.0\n";
@@ -326,4 +326,4 @@ absl::Status CheckRos1BagLayout(const std::string& path) {
   return walker.Walk();
 }
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag

@@ -11,7 +11,7 @@
 
 #include "absl/status/status.h"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 
 // The largest chunk, uncompressed, a bag may have (rosbag records 768 KiB by default).
 inline constexpr uint32_t kMaxRos1ChunkBytes = 256u << 20;
@@ -25,6 +25,6 @@ inline constexpr uint32_t kMaxRos1ChunkBytes = 256u << 20;
 // which refuses it, naming `rosbag reindex`.
 absl::Status CheckRos1BagLayout(const std::string& path);
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag
 
 #endif  // RATSLAM_DATASET_ROS1_BAG_LAYOUT_H_

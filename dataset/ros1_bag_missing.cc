@@ -2,7 +2,7 @@
 // which to install.
 #include "dataset/bag_reader.h"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 namespace {
 
 absl::Status Missing(const std::string& path) {
@@ -20,4 +20,4 @@ absl::StatusOr<std::unique_ptr<BagWriter>> CreateRos1Bag(const std::string& path
   return Missing(path);
 }
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag

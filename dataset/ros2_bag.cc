@@ -22,7 +22,7 @@
 #include "opencv2/imgproc.hpp"
 #include "yaml-cpp/yaml.h"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 namespace {
 
 namespace fs = std::filesystem;
@@ -591,4 +591,4 @@ absl::StatusOr<std::unique_ptr<BagWriter>> CreateRos2Bag(const std::string& fold
   return std::unique_ptr<BagWriter>(std::move(writer));
 }
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag

@@ -2,7 +2,7 @@
 // which to install.
 #include "dataset/bag_reader.h"
 
-namespace ratslam::eval::bag {
+namespace ratslam::dataset::bag {
 namespace {
 
 absl::Status Missing(const std::string& path) {
@@ -17,4 +17,4 @@ absl::StatusOr<std::unique_ptr<BagReader>> OpenRos2Bag(const std::string& path) 
 
 absl::StatusOr<std::unique_ptr<BagWriter>> CreateRos2Bag(const std::string& folder) { return Missing(folder); }
 
-}  // namespace ratslam::eval::bag
+}  // namespace ratslam::dataset::bag

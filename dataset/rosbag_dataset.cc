@@ -9,7 +9,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 namespace {
 
 using bag::BagTopic;
@@ -249,4 +249,4 @@ absl::StatusOr<BagFrames> ReadBagFrames(const std::string& path, const DatasetOp
   return frames;
 }
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset

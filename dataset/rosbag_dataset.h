@@ -13,7 +13,7 @@
 #include "dataset/bag_reader.h"
 #include "dataset/dataset.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 // A bag's frames, before --first/--step/--count.
 struct BagFrames {
@@ -54,6 +54,6 @@ absl::StatusOr<std::vector<Odometry>> PairOdometryWithImages(const std::vector<d
 std::vector<Odometry> KeepOdometry(const std::vector<double>& stamps, const std::vector<Odometry>& odometry,
                                    const std::vector<size_t>& keep);
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset
 
 #endif  // RATSLAM_DATASET_ROSBAG_DATASET_H_

@@ -7,7 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 absl::Status ForEachRecord(
     const std::string& path,
@@ -63,4 +63,4 @@ absl::StatusOr<std::vector<double>> ParseNumbers(const std::string& path, int li
   return values;
 }
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset

@@ -11,7 +11,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 // Calls `fn(line_number, fields)` for every line of `path` that is neither blank nor a
 // comment ('#'). Fields are separated by spaces, tabs or commas. A non-OK status from `fn`
@@ -29,6 +29,6 @@ absl::StatusOr<std::vector<double>> ParseNumbers(const std::string& path, int li
                                                  const std::vector<absl::string_view>& fields, size_t expected,
                                                  absl::string_view what);
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset
 
 #endif  // RATSLAM_DATASET_TEXT_FILE_H_

@@ -9,7 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "dataset/text_file.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 namespace {}  // namespace
 
 absl::StatusOr<Trajectory> ReadTumTrajectory(const std::string& path) {
@@ -152,4 +152,4 @@ std::vector<std::pair<size_t, size_t>> AssociateByTime(const std::vector<double>
   return pairs;
 }
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset

@@ -13,7 +13,7 @@
 #include "absl/status/statusor.h"
 #include "core/types.h"
 
-namespace ratslam::eval {
+namespace ratslam::dataset {
 
 struct Trajectory {
   // Seconds, one per pose; empty for KITTI poses read without a times file.
@@ -58,6 +58,6 @@ std::vector<std::pair<size_t, size_t>> AssociateByTime(const std::vector<double>
                                                        const std::vector<double>& est_stamps, double max_dt,
                                                        double offset = 0.0);
 
-}  // namespace ratslam::eval
+}  // namespace ratslam::dataset
 
 #endif  // RATSLAM_DATASET_TRAJECTORY_IO_H_

@@ -8,11 +8,12 @@
 
 namespace ratslam::eval {
 
-absl::StatusOr<AteResult> ComputeAte(const Trajectory& gt, const Trajectory& est, const AteOptions& options) {
+absl::StatusOr<AteResult> ComputeAte(const dataset::Trajectory& gt, const dataset::Trajectory& est,
+                                     const AteOptions& options) {
   AteResult result;
   const bool by_time = options.by_time && !gt.stamps.empty() && !est.stamps.empty();
   if (by_time) {
-    result.pairs = AssociateByTime(gt.stamps, est.stamps, options.max_dt, options.offset);
+    result.pairs = dataset::AssociateByTime(gt.stamps, est.stamps, options.max_dt, options.offset);
     if (result.pairs.empty()) {
       return absl::InvalidArgumentError(
           absl::StrCat("no timestamps of the two trajectories are less than ", options.max_dt, " s apart (--max-dt)"));
@@ -67,7 +68,7 @@ absl::StatusOr<AteResult> ComputeAte(const Trajectory& gt, const Trajectory& est
 absl::StatusOr<AteResult> ComputePlanarAte(const std::vector<Pose2D>& gt, const std::vector<Pose2D>& est,
                                            Alignment alignment) {
   auto to_trajectory = [](const std::vector<Pose2D>& poses) {
-    Trajectory t;
+    dataset::Trajectory t;
     for (const Pose2D& p : poses) {
       t.positions.emplace_back(p.x, p.y, 0.0);
       t.orientations.emplace_back(Eigen::AngleAxisd(p.theta, Eigen::Vector3d::UnitZ()));

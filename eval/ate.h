@@ -41,7 +41,8 @@ struct AteOptions {
 
 // InvalidArgument when the trajectories cannot be compared (no pairs, different lengths
 // when pairing by index, too few pairs or degenerate geometry for the alignment).
-absl::StatusOr<AteResult> ComputeAte(const Trajectory& gt, const Trajectory& est, const AteOptions& options);
+absl::StatusOr<AteResult> ComputeAte(const dataset::Trajectory& gt, const dataset::Trajectory& est,
+                                     const AteOptions& options);
 
 // The planar case: poses paired by index, z = 0.
 absl::StatusOr<AteResult> ComputePlanarAte(const std::vector<Pose2D>& gt, const std::vector<Pose2D>& est,

@@ -20,21 +20,21 @@ struct AteArgs {
   bool json = false;
 };
 
-absl::StatusOr<eval::Trajectory> ReadTrajectory(const std::string& path, const std::string& format) {
-  eval::TrajectoryFormat f;
+absl::StatusOr<dataset::Trajectory> ReadTrajectory(const std::string& path, const std::string& format) {
+  dataset::TrajectoryFormat f;
   if (format.empty()) {
-    absl::StatusOr<eval::TrajectoryFormat> detected = eval::DetectTrajectoryFormat(path);
+    absl::StatusOr<dataset::TrajectoryFormat> detected = dataset::DetectTrajectoryFormat(path);
     if (!detected.ok()) return detected.status();
     f = *detected;
   } else {
-    f = format == "kitti" ? eval::TrajectoryFormat::kKitti : eval::TrajectoryFormat::kTum;
+    f = format == "kitti" ? dataset::TrajectoryFormat::kKitti : dataset::TrajectoryFormat::kTum;
   }
-  return f == eval::TrajectoryFormat::kKitti ? eval::ReadKittiTrajectory(path) : eval::ReadTumTrajectory(path);
+  return f == dataset::TrajectoryFormat::kKitti ? dataset::ReadKittiTrajectory(path) : dataset::ReadTumTrajectory(path);
 }
 
 int Ate(const AteArgs& args) {
-  absl::StatusOr<eval::Trajectory> gt = ReadTrajectory(args.gt, args.format);
-  absl::StatusOr<eval::Trajectory> est = gt.ok() ? ReadTrajectory(args.est, args.format) : gt;
+  absl::StatusOr<dataset::Trajectory> gt = ReadTrajectory(args.gt, args.format);
+  absl::StatusOr<dataset::Trajectory> est = gt.ok() ? ReadTrajectory(args.est, args.format) : gt;
   if (!gt.ok() || !est.ok()) {
     std::fprintf(stderr, "ratslam-eval ate: %s\n", std::string((gt.ok() ? est : gt).status().message()).c_str());
     return 2;

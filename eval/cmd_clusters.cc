@@ -26,7 +26,7 @@ struct ClustersArgs {
 int Clusters(const ClustersArgs& args) {
   absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
   if (!options.ok()) return Fail(options.status());
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status());
   absl::StatusOr<eval::LocalViewRun> run = eval::RunLocalView(options->local_view(), **dataset, !args.quiet);
   if (!run.ok()) return Fail(run.status(), 1);

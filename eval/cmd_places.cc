@@ -47,14 +47,14 @@ int PlacesCommand(const PlacesArgs& args) {
   if (!options.ok()) return Fail(options.status());
   absl::StatusOr<std::vector<int>> lengths = ParseLengths(args.lengths);
   if (!lengths.ok()) return Fail(lengths.status());
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> route = cli::OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> route = cli::OpenDatasetFromArgs(args.dataset);
   if (!route.ok()) return Fail(route.status());
   cli::DatasetArgs query_args = args.dataset;  // the route's options, its own folder and frames
   query_args.path = args.queries;
   query_args.first = args.queries_first;
   query_args.step = args.queries_step == 0 ? args.dataset.step : args.queries_step;
   query_args.count = args.queries_count == 0 ? args.dataset.count : args.queries_count;
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> queries = cli::OpenDatasetFromArgs(query_args);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> queries = cli::OpenDatasetFromArgs(query_args);
   if (!queries.ok()) return Fail(queries.status());
   absl::StatusOr<eval::PlaceRecognitionReport> report =
       eval::MeasurePlaceRecognition(*options, **route, **queries,

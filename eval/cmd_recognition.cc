@@ -25,13 +25,13 @@ struct RecognitionArgs {
 int RecognitionCommand(const RecognitionArgs& args) {
   absl::StatusOr<RatSlamOptions> options = LoadConfig(args.config);
   if (!options.ok()) return Fail(options.status());
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> route = cli::OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> route = cli::OpenDatasetFromArgs(args.dataset);
   if (!route.ok()) return Fail(route.status());
-  std::unique_ptr<eval::Dataset> revisit;
+  std::unique_ptr<dataset::Dataset> revisit;
   if (!args.revisit.empty()) {
     cli::DatasetArgs revisit_args = args.dataset;  // the route's options, another folder
     revisit_args.path = args.revisit;
-    absl::StatusOr<std::unique_ptr<eval::Dataset>> opened = cli::OpenDatasetFromArgs(revisit_args);
+    absl::StatusOr<std::unique_ptr<dataset::Dataset>> opened = cli::OpenDatasetFromArgs(revisit_args);
     if (!opened.ok()) return Fail(opened.status());
     revisit = std::move(*opened);
   }

@@ -84,7 +84,7 @@ absl::StatusOr<PersistentMap> OpenPersistentMap(const RunArgs& args, const RatSl
 
 // run --odometry-seeds: the same frames under each seed's odometry, each run reported, then
 // the mean and spread of every figure.
-int RunSeeds(const RunArgs& args, const RatSlamOptions& options, eval::Dataset& data) {
+int RunSeeds(const RunArgs& args, const RatSlamOptions& options, dataset::Dataset& data) {
   if (!args.db.empty()) {
     return Fail(
         absl::InvalidArgumentError("--odometry-seeds and --db do not go together: a map database keeps one run"));
@@ -158,9 +158,9 @@ int Run(const RunArgs& args) {
   if (!options.ok()) return Fail(options.status());
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(*options);
   if (!engine.ok()) return Fail(engine.status());
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status());
-  eval::Dataset& data = **dataset;
+  dataset::Dataset& data = **dataset;
   if (data.camera_fov_deg() && data.odometry().empty() &&
       std::fabs(*data.camera_fov_deg() - options->visual_odometry().camera_fov_deg()) > 2) {
     std::fprintf(stderr,

@@ -39,7 +39,7 @@ int Sweep(const SweepArgs& args) {
   auto seed_runs = SeedRuns(args.dataset);
   if (!seed_runs.ok()) return Fail(seed_runs.status());
   const auto& [odometry_runs, seeds] = *seed_runs;
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status());
   std::printf("ratslam-eval sweep: %s%s\n", (*dataset)->description().c_str(),
               seeds.empty() ? "" : absl::StrCat(", odometry seeds ", args.dataset.seeds).c_str());

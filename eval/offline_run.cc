@@ -56,14 +56,14 @@ nlohmann::json AteJson(const AteResult& a) {
 
 }  // namespace
 
-absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, Dataset& dataset,
+absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, dataset::Dataset& dataset,
                                      const RunOptions& options) {
   RunResult run;
   run.frames.reserve(dataset.size());
   if (options.keep_views) run.views.reserve(dataset.size() * engine.last_view().size());
   Progress progress(options.progress, dataset.size());
   const auto start = Clock::now();
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   for (size_t i = 0; i < dataset.size(); ++i) {
     RATSLAM_RETURN_IF_ERROR(dataset.Read(i, &frame));
     Frame input;
@@ -101,7 +101,7 @@ absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& eng
   return run;
 }
 
-absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
+absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, dataset::Dataset& dataset,
                                      const RunOptions& options) {
   absl::StatusOr<RunResult> run =
       RunDataset([&](const Frame& frame, FrameResult* result) { return engine.Step(map, agent, frame, result); },
@@ -120,7 +120,8 @@ ClusterReport ClustersOfRun(const Map& map, const RunResult& run) {
   return ComputeClusters(LocalViewMatcher(map.options().local_view()), map.templates(), run.views, cluster);
 }
 
-absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Dataset& dataset, bool progress_on) {
+absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, dataset::Dataset& dataset,
+                                          bool progress_on) {
   ViewPreprocessor preprocessor(options);
   const LocalViewMatcher matcher(options);
   // A map of templates alone: it keeps adaptive thresholds as the engine's maps do.
@@ -131,7 +132,7 @@ absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Datas
   std::vector<uint8_t> cells(static_cast<size_t>(matcher.cell_count()));
   Progress progress(progress_on, dataset.size());
   const auto start = Clock::now();
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   for (size_t i = 0; i < dataset.size(); ++i) {
     RATSLAM_RETURN_IF_ERROR(dataset.Read(i, &frame));
     if (absl::Status s = preprocessor.Process(frame.view(), cells); !s.ok()) {

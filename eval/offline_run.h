@@ -51,14 +51,14 @@ struct RunOptions {
 
 // Drives `engine` over every frame of `dataset`, mapping into `map` with `agent`; the map's
 // kept poses are solved at the end.
-absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, Dataset& dataset,
+absl::StatusOr<RunResult> RunDataset(Engine& engine, Map& map, Agent& agent, dataset::Dataset& dataset,
                                      const RunOptions& options);
 
 // The same with each frame stepped by `step`: a map store's LiveMap, which records what
 // each frame creates (an error stops the run with it). `engine` is the one `step` runs, for
 // its views. Nothing is solved at the end: ending the session does that.
 using StepFunction = std::function<absl::Status(const Frame& frame, FrameResult* result)>;
-absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, Dataset& dataset,
+absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, dataset::Dataset& dataset,
                                      const RunOptions& options);
 
 // How the local view answered the frames that come back to a place, by ground truth: the
@@ -130,7 +130,7 @@ struct LocalViewRun {
   Thresholds thresholds;
   bool adaptive_thresholds = false;
 };
-absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, Dataset& dataset, bool progress);
+absl::StatusOr<LocalViewRun> RunLocalView(const LocalViewOptions& options, dataset::Dataset& dataset, bool progress);
 
 // Statistics of a run; ATE with `alignment` where there is ground truth.
 RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment);

@@ -62,8 +62,9 @@ void SummariseCurve(std::vector<std::pair<double, bool>> answers, size_t queries
   }
 }
 
-absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOptions& options, Dataset& route,
-                                                               Dataset& queries, const PlaceMeasureOptions& measure) {
+absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOptions& options, dataset::Dataset& route,
+                                                               dataset::Dataset& queries,
+                                                               const PlaceMeasureOptions& measure) {
   const bool progress = measure.progress;
   const double tolerance = measure.tolerance;
   if (!options.place_recognition().enabled()) {

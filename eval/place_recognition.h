@@ -66,8 +66,9 @@ struct PlaceMeasureOptions {
 // mapping frame that laid the place it names (a rebuilt place: that created its
 // experience) was within the tolerance of it by ground truth. Both datasets need ground
 // truth.
-absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOptions& options, Dataset& route,
-                                                               Dataset& queries, const PlaceMeasureOptions& measure);
+absl::StatusOr<PlaceRecognitionReport> MeasurePlaceRecognition(const RatSlamOptions& options, dataset::Dataset& route,
+                                                               dataset::Dataset& queries,
+                                                               const PlaceMeasureOptions& measure);
 
 std::string PlaceRecognitionJson(const PlaceRecognitionReport& report);
 // Every scored frame of every curve: sequence_length,frame,place,confidence,score,

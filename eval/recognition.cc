@@ -72,9 +72,9 @@ nlohmann::json SharesJson(const RecognitionShares& s) {
 
 }  // namespace
 
-absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& options, Dataset& route, Dataset* revisit,
-                                                     const RecognitionOptions& recognition, int tolerance,
-                                                     bool progress) {
+absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& options, dataset::Dataset& route,
+                                                     dataset::Dataset* revisit, const RecognitionOptions& recognition,
+                                                     int tolerance, bool progress) {
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(options);
   if (!engine.ok()) return engine.status();
   absl::StatusOr<CachedFrames> route_frames = CacheFrames(options, route, progress);

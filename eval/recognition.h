@@ -38,9 +38,9 @@ struct RecognitionReport {
 
 // Maps `route` with `options` (its own odometry, as CacheFrames gives it), then measures.
 // `revisit` may be null.
-absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& options, Dataset& route, Dataset* revisit,
-                                                     const RecognitionOptions& recognition, int tolerance,
-                                                     bool progress);
+absl::StatusOr<RecognitionReport> MeasureRecognition(const RatSlamOptions& options, dataset::Dataset& route,
+                                                     dataset::Dataset* revisit, const RecognitionOptions& recognition,
+                                                     int tolerance, bool progress);
 
 // The report as one JSON object.
 std::string RecognitionJson(const RecognitionReport& report);

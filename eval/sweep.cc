@@ -21,7 +21,7 @@
 
 namespace ratslam::eval {
 
-absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, Dataset& dataset, bool progress) {
+absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, dataset::Dataset& dataset, bool progress) {
   ViewPreprocessor preprocessor(options.local_view());
   VisualOdometry visual_odometry(options.visual_odometry());
   VisualOdometryState vo_state;
@@ -29,7 +29,7 @@ absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, Dataset&
   cache.cells = static_cast<size_t>(preprocessor.cell_count());
   cache.views.resize(cache.cells * dataset.size());
   const bool tty = isatty(STDERR_FILENO);
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   for (size_t i = 0; i < dataset.size(); ++i) {
     RATSLAM_RETURN_IF_ERROR(dataset.Read(i, &frame));
     const ImageView image = frame.view();

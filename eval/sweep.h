@@ -26,7 +26,7 @@ struct CachedFrames {
   std::vector<std::optional<Pose2D>> truth;
 };
 
-absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, Dataset& dataset, bool progress);
+absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, dataset::Dataset& dataset, bool progress);
 
 // Runs `options` over cached frames, mapping from scratch, with the frames' odometry or
 // `odometry` (one per frame) instead.

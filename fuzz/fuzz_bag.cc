@@ -25,8 +25,8 @@ void Write(const std::string& path, const uint8_t* data, size_t size) {
 
 // Reads what a tool would: the first image topic and the first odometry topic, and a few
 // of the images.
-void Read(ratslam::eval::bag::BagReader& reader) {
-  using ratslam::eval::bag::MessageKind;
+void Read(ratslam::dataset::bag::BagReader& reader) {
+  using ratslam::dataset::bag::MessageKind;
   std::string image, odometry;
   for (const auto& topic : reader.topics()) {
     if (!topic.readable) continue;
@@ -53,8 +53,8 @@ void Read(ratslam::eval::bag::BagReader& reader) {
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const std::string ros1 = Temp(".bag"), ros2 = Temp(".db3");
   Write(ros1, data, size);
-  if (auto reader = ratslam::eval::bag::OpenRos1Bag(ros1); reader.ok()) Read(**reader);
+  if (auto reader = ratslam::dataset::bag::OpenRos1Bag(ros1); reader.ok()) Read(**reader);
   Write(ros2, data, size);
-  if (auto reader = ratslam::eval::bag::OpenRos2Bag(ros2); reader.ok()) Read(**reader);
+  if (auto reader = ratslam::dataset::bag::OpenRos2Bag(ros2); reader.ok()) Read(**reader);
   return 0;
 }

@@ -45,7 +45,7 @@ struct Args {
 };
 
 int Main(const Args& args) {
-  std::vector<eval::TimedPose> route;
+  std::vector<dataset::TimedPose> route;
   if (args.route == "loop") {
     route = sim::LoopRoute(args.loop_width, args.loop_depth, args.laps, args.speed.value_or(2), args.rate.value_or(5));
   } else if (args.route == "grid") {
@@ -53,7 +53,7 @@ int Main(const Args& args) {
     grid.speed_mps = args.speed.value_or(grid.speed_mps);
     grid.rate_hz = args.rate.value_or(grid.rate_hz);
     grid.revisit = !args.no_revisit;
-    absl::StatusOr<std::vector<eval::TimedPose>> generated = sim::GridRoute(grid);
+    absl::StatusOr<std::vector<dataset::TimedPose>> generated = sim::GridRoute(grid);
     if (!generated.ok()) {
       std::fprintf(stderr, "ratslam-sim: %s\n", std::string(generated.status().message()).c_str());
       return 2;
@@ -62,7 +62,7 @@ int Main(const Args& args) {
   } else if (absl::StartsWith(args.route, "kitti:") || absl::StartsWith(args.route, "tum:")) {
     const bool kitti = absl::StartsWith(args.route, "kitti:");
     const std::string path = args.route.substr(kitti ? 6 : 4);
-    absl::StatusOr<std::vector<eval::TimedPose>> read =
+    absl::StatusOr<std::vector<dataset::TimedPose>> read =
         kitti ? sim::ReadKittiRoute(path, args.times) : sim::ReadTumRoute(path);
     if (!read.ok()) {
       std::fprintf(stderr, "ratslam-sim: %s\n", std::string(read.status().message()).c_str());
@@ -73,7 +73,7 @@ int Main(const Args& args) {
     std::fprintf(stderr, "ratslam-sim: --route must be loop, grid, kitti:POSES_FILE or tum:TRAJECTORY_FILE\n");
     return 2;
   }
-  std::vector<eval::TimedPose> part;
+  std::vector<dataset::TimedPose> part;
   for (size_t i = args.first; i < route.size() && (args.count == 0 || part.size() < args.count); i += args.step) {
     part.push_back(route[i]);
   }
@@ -95,7 +95,7 @@ int Main(const Args& args) {
   std::fprintf(stderr, "ratslam-sim: %zu frames of %dx%d pixels along %s in a %s of %zu walls, into %s\n", part.size(),
                options.camera.width, options.camera.height, args.route.c_str(), town ? "town" : "arena", walls,
                args.out.c_str());
-  absl::Status s = eval::WriteDatasetFolder(dataset, args.out, [&](size_t done, size_t total) {
+  absl::Status s = dataset::WriteDatasetFolder(dataset, args.out, [&](size_t done, size_t total) {
     if (args.quiet) return;
     if (tty && (done % 20 == 0 || done == total)) {
       std::fprintf(stderr, "\r%zu/%zu frames", done, total);

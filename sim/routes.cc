@@ -9,13 +9,13 @@
 
 namespace ratslam::sim {
 
-using eval::PlanarFromBodyFrame;
-using eval::PlanarFromKittiCamera;
-using eval::PlanarFromOpticalFrame;
-using eval::ReadKittiTrajectory;
-using eval::ReadTumTrajectory;
-using eval::TimedPose;
-using eval::Trajectory;
+using dataset::PlanarFromBodyFrame;
+using dataset::PlanarFromKittiCamera;
+using dataset::PlanarFromOpticalFrame;
+using dataset::ReadKittiTrajectory;
+using dataset::ReadTumTrajectory;
+using dataset::TimedPose;
+using dataset::Trajectory;
 
 namespace {
 

@@ -12,8 +12,8 @@
 
 namespace ratslam::sim {
 
-using eval::Hash;
-using eval::Unit;
+using dataset::Hash;
+using dataset::Unit;
 namespace {
 
 constexpr double kFacadeWidthM = 10;
@@ -383,7 +383,7 @@ absl::StatusOr<std::vector<TimedPose>> GridRoute(const GridRouteOptions& o) {
   auto inside = [&](int i, int j) { return i >= 0 && j >= 0 && i <= o.blocks_x && j <= o.blocks_y; };
   // Rounded corners shorten the drive a little; plan a few blocks more and cut at the length.
   const auto blocks = static_cast<size_t>(std::ceil(o.length_m / o.block_m * 1.25)) + 2;
-  eval::Random random(Hash(o.seed, 0x67726964));
+  dataset::Random random(Hash(o.seed, 0x67726964));
   std::vector<int> drive;
   if (o.revisit) {
     int i = 0, j = 0, heading = 0;
@@ -482,7 +482,7 @@ Simulation::Simulation(World world, std::vector<TimedPose> route, const Simulati
     : options_(options), world_(std::move(world)), route_(std::move(route)) {
   OdometryNoise noise = options.noise;
   noise.seed = Hash(options.seed, noise.seed);
-  odometry_ = eval::OdometryFromRoute(route_, noise);
+  odometry_ = dataset::OdometryFromRoute(route_, noise);
 }
 
 void Simulation::Render(size_t i, std::vector<uint8_t>& image) const {
@@ -491,7 +491,7 @@ void Simulation::Render(size_t i, std::vector<uint8_t>& image) const {
       options_.lighting * (1 + options_.lighting_change * std::sin(kTwoPi * t / options_.lighting_period_s));
   world_.Render(route_[i].pose, options_.camera, lighting, image);
   if (options_.pixel_noise > 0) {
-    eval::Random random(Hash(options_.seed, 77, i));
+    dataset::Random random(Hash(options_.seed, 77, i));
     for (uint8_t& v : image) {
       v = static_cast<uint8_t>(std::clamp(v + options_.pixel_noise * random.Gaussian(), 0.0, 255.0) + 0.5);
     }
@@ -518,7 +518,7 @@ SimulatedDataset::SimulatedDataset(Simulation simulation, std::string descriptio
     truth.emplace_back(simulation_.truth(i).pose);
     odometry.push_back(simulation_.odometry(i));
   }
-  Init(eval::DatasetFormat::kSimulated, std::move(description), std::move(stamps), std::move(truth),
+  Init(dataset::DatasetFormat::kSimulated, std::move(description), std::move(stamps), std::move(truth),
        std::move(odometry));
 }
 
@@ -528,7 +528,7 @@ absl::StatusOr<cv::Mat> SimulatedDataset::LoadImage(size_t i, std::string* name)
   return cv::Mat(simulation_.camera().height, simulation_.camera().width, CV_8UC1, buffer_.data()).clone();
 }
 
-std::unique_ptr<eval::Dataset> MakeLoopDataset(const LoopSequenceOptions& o) {
+std::unique_ptr<dataset::Dataset> MakeLoopDataset(const LoopSequenceOptions& o) {
   Simulation simulation = MakeLoopSimulation(o);
   const size_t frames = simulation.size();
   return std::make_unique<SimulatedDataset>(

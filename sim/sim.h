@@ -18,8 +18,8 @@
 
 namespace ratslam::sim {
 
-using eval::OdometryNoise;
-using eval::TimedPose;
+using dataset::OdometryNoise;
+using dataset::TimedPose;
 
 struct CameraOptions {
   int width = 160;
@@ -158,7 +158,7 @@ Simulation MakeLoopSimulation(const LoopSequenceOptions& options);
 
 // A Simulation as a Dataset: frames rendered on demand, with the simulation's odometry and
 // ground truth.
-class SimulatedDataset : public eval::Dataset {
+class SimulatedDataset : public dataset::Dataset {
  public:
   SimulatedDataset(Simulation simulation, std::string description);
 
@@ -171,7 +171,7 @@ class SimulatedDataset : public eval::Dataset {
 };
 
 // The built-in loop as a dataset (the README's demo).
-std::unique_ptr<eval::Dataset> MakeLoopDataset(const LoopSequenceOptions& options);
+std::unique_ptr<dataset::Dataset> MakeLoopDataset(const LoopSequenceOptions& options);
 
 }  // namespace ratslam::sim
 

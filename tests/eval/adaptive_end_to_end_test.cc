@@ -35,7 +35,7 @@ Outcome RunOn(RatSlamOptions options, double lighting) {
   loop.noise.rot_bias = 0.01;
   loop.noise.trans_sigma = 0.05;
   loop.noise.rot_sigma = 0.01;
-  std::unique_ptr<Dataset> dataset = sim::MakeLoopDataset(loop);
+  std::unique_ptr<dataset::Dataset> dataset = sim::MakeLoopDataset(loop);
   auto engine = std::move(*Engine::Create(options));
   auto map = engine->NewMap();
   Agent agent = engine->NewAgent();

@@ -15,8 +15,8 @@ using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 using ::testing::Pair;
 
-Trajectory Helix(size_t n) {
-  Trajectory t;
+dataset::Trajectory Helix(size_t n) {
+  dataset::Trajectory t;
   for (size_t i = 0; i < n; ++i) {
     const double a = 0.3 * static_cast<double>(i);
     t.stamps.push_back(0.1 * static_cast<double>(i));
@@ -26,8 +26,9 @@ Trajectory Helix(size_t n) {
   return t;
 }
 
-Trajectory Transformed(const Trajectory& t, double scale, const Eigen::Matrix3d& r, const Eigen::Vector3d& shift) {
-  Trajectory out = t;
+dataset::Trajectory Transformed(const dataset::Trajectory& t, double scale, const Eigen::Matrix3d& r,
+                                const Eigen::Vector3d& shift) {
+  dataset::Trajectory out = t;
   for (Eigen::Vector3d& p : out.positions) p = scale * r * p + shift;
   return out;
 }
@@ -37,8 +38,8 @@ const Eigen::Matrix3d kRotation =
         .toRotationMatrix();
 
 TEST(AteTest, RigidMotionIsAlignedAway) {
-  const Trajectory gt = Helix(40);
-  const Trajectory est = Transformed(gt, 1.0, kRotation, {3, -2, 1});
+  const dataset::Trajectory gt = Helix(40);
+  const dataset::Trajectory est = Transformed(gt, 1.0, kRotation, {3, -2, 1});
   absl::StatusOr<AteResult> se3 = ComputeAte(gt, est, {Alignment::kSe3});
   ASSERT_THAT(se3, IsOk());
   EXPECT_EQ(se3->n, 40u);
@@ -48,8 +49,8 @@ TEST(AteTest, RigidMotionIsAlignedAway) {
 }
 
 TEST(AteTest, Sim3RemovesScaleAndReportsIt) {
-  const Trajectory gt = Helix(40);
-  const Trajectory est = Transformed(gt, 2.5, kRotation, {3, -2, 1});  // a monocular estimate
+  const dataset::Trajectory gt = Helix(40);
+  const dataset::Trajectory est = Transformed(gt, 2.5, kRotation, {3, -2, 1});  // a monocular estimate
   absl::StatusOr<AteResult> sim3 = ComputeAte(gt, est, {Alignment::kSim3});
   ASSERT_TRUE(sim3.ok());
   EXPECT_LT(sim3->max, 1e-9);
@@ -58,8 +59,8 @@ TEST(AteTest, Sim3RemovesScaleAndReportsIt) {
 }
 
 TEST(AteTest, StatisticsOfAConstantOffset) {
-  const Trajectory gt = Helix(11);
-  const Trajectory est = Transformed(gt, 1.0, Eigen::Matrix3d::Identity(), {1, 2, 2});
+  const dataset::Trajectory gt = Helix(11);
+  const dataset::Trajectory est = Transformed(gt, 1.0, Eigen::Matrix3d::Identity(), {1, 2, 2});
   absl::StatusOr<AteResult> e = ComputeAte(gt, est, {Alignment::kNone});
   ASSERT_TRUE(e.ok());
   EXPECT_NEAR(e->rmse, 3, 1e-12);
@@ -73,7 +74,7 @@ TEST(AteTest, StatisticsOfAConstantOffset) {
 TEST(AteTest, StatisticsOfUnequalErrors) {
   // Errors 0, 1, 2, 3 along x with no alignment: mean 1.5, median 1.5, rmse sqrt(3.5),
   // population std sqrt(1.25).
-  Trajectory gt, est;
+  dataset::Trajectory gt, est;
   for (int i = 0; i < 4; ++i) {
     gt.positions.emplace_back(0, 0, 0);
     est.positions.emplace_back(i, 0, 0);
@@ -134,24 +135,24 @@ TEST(AteTest, TimeAssociationIsGreedyByDifferenceAndUnique) {
   // and e3 (0.05) is exactly 0.02 away from g3, which is not less than max_dt.
   const std::vector<double> gt = {0.00, 0.01, 0.02, 0.03};
   const std::vector<double> est = {0.004, 0.011, 0.0125, 0.05};
-  EXPECT_THAT(AssociateByTime(gt, est, 0.02), ElementsAre(Pair(0, 0), Pair(1, 1), Pair(2, 2)));
+  EXPECT_THAT(dataset::AssociateByTime(gt, est, 0.02), ElementsAre(Pair(0, 0), Pair(1, 1), Pair(2, 2)));
   // An offset shifts the estimate's clock.
-  EXPECT_THAT(AssociateByTime(gt, {1.0, 1.01}, 0.005, -1.0), ElementsAre(Pair(0, 0), Pair(1, 1)));
+  EXPECT_THAT(dataset::AssociateByTime(gt, {1.0, 1.01}, 0.005, -1.0), ElementsAre(Pair(0, 0), Pair(1, 1)));
   // Unsorted estimates are fine.
-  EXPECT_THAT(AssociateByTime(gt, {0.031, 0.001}, 0.005), ElementsAre(Pair(0, 1), Pair(3, 0)));
+  EXPECT_THAT(dataset::AssociateByTime(gt, {0.031, 0.001}, 0.005), ElementsAre(Pair(0, 1), Pair(3, 0)));
 }
 
 TEST(AteTest, ImpossibleComparisonsFailClearly) {
-  const Trajectory gt = Helix(10);
-  Trajectory shorter = Helix(9);
+  const dataset::Trajectory gt = Helix(10);
+  dataset::Trajectory shorter = Helix(9);
   shorter.stamps.clear();
-  Trajectory untimed = gt;
+  dataset::Trajectory untimed = gt;
   untimed.stamps.clear();
   EXPECT_THAT(ComputeAte(untimed, shorter, {}).status().message(), HasSubstr("10 and 9 poses"));
-  Trajectory later = gt;
+  dataset::Trajectory later = gt;
   for (double& t : later.stamps) t += 100;
   EXPECT_THAT(ComputeAte(gt, later, {}).status().message(), HasSubstr("--max-dt"));
-  Trajectory still = gt;
+  dataset::Trajectory still = gt;
   for (Eigen::Vector3d& p : still.positions) p.setZero();
   EXPECT_THAT(ComputeAte(gt, still, {Alignment::kSim3}).status().message(), HasSubstr("degenerate"));
 }
@@ -202,8 +203,10 @@ TEST(AteRealDataTest, AgreesWithEvoAndTumsEvaluateAte) {
   const std::string dir = ratslam::testing::SharedDataPath("trajectories/");
   for (const Reference& r : kReferences) {
     const bool kitti = r.max_dt == 0;
-    absl::StatusOr<Trajectory> gt = kitti ? ReadKittiTrajectory(dir + r.gt) : ReadTumTrajectory(dir + r.gt);
-    absl::StatusOr<Trajectory> est = kitti ? ReadKittiTrajectory(dir + r.est) : ReadTumTrajectory(dir + r.est);
+    absl::StatusOr<dataset::Trajectory> gt =
+        kitti ? dataset::ReadKittiTrajectory(dir + r.gt) : dataset::ReadTumTrajectory(dir + r.gt);
+    absl::StatusOr<dataset::Trajectory> est =
+        kitti ? dataset::ReadKittiTrajectory(dir + r.est) : dataset::ReadTumTrajectory(dir + r.est);
     ASSERT_TRUE(gt.ok() && est.ok());
     AteOptions options;
     options.alignment = r.alignment;

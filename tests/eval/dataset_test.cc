@@ -43,9 +43,9 @@ TEST_F(DatasetTest, FolderWithOdometryAndGroundTruth) {
   WriteFile("groundtruth.txt",
             "# t x y z qx qy qz qw\n0.001 0 0 0 0 0 0 1\n0.501 1 0 0 0 0 0 1\n"
             "1.501 3 1 0 0 0 0.7071068 0.7071068\n2.001 4 2 0 0 0 0.7071068 0.7071068\n");
-  absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(dir_.string(), {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = dataset::OpenDataset(dir_.string(), {});
   ASSERT_THAT(d, IsOk());
-  EXPECT_EQ((*d)->format(), DatasetFormat::kFolder);
+  EXPECT_EQ((*d)->format(), dataset::DatasetFormat::kFolder);
   ASSERT_EQ((*d)->size(), 5u);
   EXPECT_EQ((*d)->timestamps()[3], 1.5);
   ASSERT_EQ((*d)->odometry().size(), 5u);
@@ -53,7 +53,7 @@ TEST_F(DatasetTest, FolderWithOdometryAndGroundTruth) {
   EXPECT_FALSE((*d)->truth()[2].has_value());
   ASSERT_TRUE((*d)->truth()[3].has_value());
   EXPECT_NEAR((*d)->truth()[3]->theta, M_PI / 2, 1e-6);  // the body's x axis turned left
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   ASSERT_TRUE((*d)->Read(4, &frame).ok());
   EXPECT_EQ(frame.name, "frame_4.png");
   EXPECT_EQ(frame.image.at<uint8_t>(0, 0), 160);
@@ -64,14 +64,14 @@ TEST_F(DatasetTest, FolderWithOdometryAndGroundTruth) {
 
 TEST_F(DatasetTest, FolderWithoutSideFilesUsesARateAndVisualOdometry) {
   for (int i = 0; i < 4; ++i) WriteImage("a" + std::to_string(i) + ".jpg", 10, 3);
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.rate_hz = 4;
-  absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(dir_.string(), options);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = dataset::OpenDataset(dir_.string(), options);
   ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->timestamps()[2], 0.5);
   EXPECT_TRUE((*d)->odometry().empty());
   EXPECT_FALSE((*d)->has_ground_truth());
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   ASSERT_TRUE((*d)->Read(0, &frame).ok());
   EXPECT_EQ(frame.view().format, PixelFormat::kBgr8);
 }
@@ -79,26 +79,30 @@ TEST_F(DatasetTest, FolderWithoutSideFilesUsesARateAndVisualOdometry) {
 TEST_F(DatasetTest, BadSideFilesNameTheFileAndLine) {
   for (int i = 0; i < 3; ++i) WriteImage(std::to_string(i) + ".png", 0);
   WriteFile("odometry.csv", "0 0 0\n1 0 0\n");
-  EXPECT_THAT(OpenDataset(dir_.string(), {}).status().message(), HasSubstr("odometry.csv has 2 rows for 3 frames"));
+  EXPECT_THAT(dataset::OpenDataset(dir_.string(), {}).status().message(),
+              HasSubstr("odometry.csv has 2 rows for 3 frames"));
   WriteFile("odometry.csv", "0 0 0\n1 zero 0\n2 0 0\n");
-  EXPECT_THAT(OpenDataset(dir_.string(), {}).status().message(), HasSubstr("odometry.csv:2: \"zero\" is not a finite"));
+  EXPECT_THAT(dataset::OpenDataset(dir_.string(), {}).status().message(),
+              HasSubstr("odometry.csv:2: \"zero\" is not a finite"));
   WriteFile("odometry.csv", "0 0 0\n1 0 0\n1 0 0\n");
-  EXPECT_THAT(OpenDataset(dir_.string(), {}).status().message(), HasSubstr("odometry.csv:3: timestamps must increase"));
+  EXPECT_THAT(dataset::OpenDataset(dir_.string(), {}).status().message(),
+              HasSubstr("odometry.csv:3: timestamps must increase"));
   WriteFile("odometry.csv", "0 0 0\n1 0 0\n2 0 0\n");
   WriteFile("groundtruth.txt", "0 0 0 0 0 0 1\n");
-  EXPECT_THAT(OpenDataset(dir_.string(), {}).status().message(), HasSubstr("groundtruth.txt:1: expected 8 values"));
+  EXPECT_THAT(dataset::OpenDataset(dir_.string(), {}).status().message(),
+              HasSubstr("groundtruth.txt:1: expected 8 values"));
   fs::remove(dir_ / "groundtruth.txt");
-  DatasetOptions gt_odometry;
-  gt_odometry.odometry = OdometrySource::kGroundTruth;
-  EXPECT_THAT(OpenDataset(dir_.string(), gt_odometry).status().message(), HasSubstr("has no ground truth"));
-  EXPECT_THAT(OpenDataset((dir_ / "missing").string(), {}), StatusIs(absl::StatusCode::kNotFound));
+  dataset::DatasetOptions gt_odometry;
+  gt_odometry.odometry = dataset::OdometrySource::kGroundTruth;
+  EXPECT_THAT(dataset::OpenDataset(dir_.string(), gt_odometry).status().message(), HasSubstr("has no ground truth"));
+  EXPECT_THAT(dataset::OpenDataset((dir_ / "missing").string(), {}), StatusIs(absl::StatusCode::kNotFound));
   WriteFile("broken.png", "not a png");
-  absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(dir_.string(), {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = dataset::OpenDataset(dir_.string(), {});
   ASSERT_FALSE(d.ok());  // 4 images now, 3 odometry rows
   fs::remove(dir_ / "odometry.csv");
-  d = OpenDataset(dir_.string(), {});
+  d = dataset::OpenDataset(dir_.string(), {});
   ASSERT_THAT(d, IsOk());
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   EXPECT_THAT((*d)->Read(3, &frame).message(), HasSubstr("cannot decode"));
 }
 
@@ -109,9 +113,9 @@ TEST_F(DatasetTest, TumLayoutPairsImagesWithGroundTruthByTime) {
   WriteFile("rgb.txt", "# color images\n1.00 rgb/1.00.png\n1.03 rgb/1.03.png\n5.00 rgb/5.00.png\n");
   // The camera looks along world +y at the second frame (optical axis z mapped to y).
   WriteFile("groundtruth.txt", "1.005 0 0 1 0 0 0 1\n1.031 2 3 1 -0.7071068 0 0 0.7071068\n");
-  absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(dir_.string(), {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = dataset::OpenDataset(dir_.string(), {});
   ASSERT_THAT(d, IsOk());
-  EXPECT_EQ((*d)->format(), DatasetFormat::kTum);
+  EXPECT_EQ((*d)->format(), dataset::DatasetFormat::kTum);
   ASSERT_EQ((*d)->size(), 3u);
   ASSERT_TRUE((*d)->truth()[1].has_value());
   EXPECT_EQ((*d)->truth()[1]->x, 2);
@@ -119,7 +123,7 @@ TEST_F(DatasetTest, TumLayoutPairsImagesWithGroundTruthByTime) {
   EXPECT_NEAR((*d)->truth()[1]->theta, M_PI / 2, 1e-6);
   EXPECT_FALSE((*d)->truth()[2].has_value());  // nothing within 0.02 s
   WriteFile("rgb.txt", "1.00 rgb/1.00.png extra\n");
-  EXPECT_THAT(OpenDataset(dir_.string(), {}).status().message(), HasSubstr("rgb.txt:1"));
+  EXPECT_THAT(dataset::OpenDataset(dir_.string(), {}).status().message(), HasSubstr("rgb.txt:1"));
 }
 
 TEST_F(DatasetTest, VideoFilesWithSideFiles) {
@@ -129,12 +133,12 @@ TEST_F(DatasetTest, VideoFilesWithSideFiles) {
     ASSERT_TRUE(writer.isOpened());
     for (int i = 0; i < 12; ++i) writer.write(cv::Mat(48, 64, CV_8UC3, cv::Scalar::all(20 * i)));
   }
-  absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(video, {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = dataset::OpenDataset(video, {});
   ASSERT_THAT(d, IsOk());
-  EXPECT_EQ((*d)->format(), DatasetFormat::kVideo);
+  EXPECT_EQ((*d)->format(), dataset::DatasetFormat::kVideo);
   ASSERT_EQ((*d)->size(), 12u);
   EXPECT_NEAR((*d)->timestamps()[10] - (*d)->timestamps()[0], 1.0, 1e-6);
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   ASSERT_TRUE((*d)->Read(7, &frame).ok());
   EXPECT_NEAR(frame.image.at<cv::Vec3b>(10, 10)[0], 140, 6);  // JPEG is lossy
   ASSERT_TRUE((*d)->Read(2, &frame).ok());                    // seeking back works too
@@ -142,7 +146,7 @@ TEST_F(DatasetTest, VideoFilesWithSideFiles) {
   std::string rows;
   for (int i = 0; i < 12; ++i) rows += std::to_string(0.2 * i) + " 1.5 0\n";
   WriteFile("odometry.csv", rows);
-  d = OpenDataset(video, {});
+  d = dataset::OpenDataset(video, {});
   ASSERT_THAT(d, IsOk());
   EXPECT_NEAR((*d)->timestamps()[5], 1.0, 1e-9);  // the odometry's clock
   EXPECT_EQ((*d)->odometry()[3].v_trans, 1.5);
@@ -151,13 +155,13 @@ TEST_F(DatasetTest, VideoFilesWithSideFiles) {
 // --first, --step and --count were ignored for the built-in loop: --count 200 streamed all
 // of its frames.
 TEST(DatasetArgsTest, TheBuiltInLoopTakesFirstStepAndCount) {
-  absl::StatusOr<std::unique_ptr<Dataset>> full = cli::OpenDatasetFromArgs(cli::DatasetArgs());
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> full = cli::OpenDatasetFromArgs(cli::DatasetArgs());
   ASSERT_THAT(full, IsOk());
   cli::DatasetArgs some;
   some.first = 10;
   some.step = 3;
   some.count = 200;
-  absl::StatusOr<std::unique_ptr<Dataset>> subset = cli::OpenDatasetFromArgs(some);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> subset = cli::OpenDatasetFromArgs(some);
   ASSERT_THAT(subset, IsOk());
   ASSERT_EQ((*subset)->size(), 200u);
   EXPECT_THAT((*subset)->description(), HasSubstr("200 of its frames, from 10 every 3"));
@@ -166,7 +170,7 @@ TEST(DatasetArgsTest, TheBuiltInLoopTakesFirstStepAndCount) {
     EXPECT_EQ((*subset)->timestamps()[k], (*full)->timestamps()[i]) << k;
     EXPECT_EQ((*subset)->odometry()[k].v_trans, (*full)->odometry()[i].v_trans) << k;
     EXPECT_EQ((*subset)->truth()[k]->x, (*full)->truth()[i]->x) << k;
-    DatasetFrame a, b;
+    dataset::DatasetFrame a, b;
     ASSERT_THAT((*subset)->Read(k, &a), IsOk());
     ASSERT_THAT((*full)->Read(i, &b), IsOk());
     EXPECT_EQ(cv::countNonZero(a.image != b.image), 0) << "frame " << k << " is not the loop's frame " << i;
@@ -198,12 +202,12 @@ TEST(DatasetArgsTest, SeedsWithNoNoiseToDrawAreSaidToBeTheSame) {
 
 TEST(DatasetRealDataTest, KittiClipWithPosesAndCalibration) {
   if (!ratslam::testing::RequireSharedData("kitti_clips/sequences/06")) GTEST_SKIP();
-  DatasetOptions options;
-  options.odometry = OdometrySource::kGroundTruth;
-  absl::StatusOr<std::unique_ptr<Dataset>> d =
-      OpenDataset(ratslam::testing::SharedDataPath("kitti_clips/sequences/06"), options);
+  dataset::DatasetOptions options;
+  options.odometry = dataset::OdometrySource::kGroundTruth;
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d =
+      dataset::OpenDataset(ratslam::testing::SharedDataPath("kitti_clips/sequences/06"), options);
   ASSERT_THAT(d, IsOk());
-  EXPECT_EQ((*d)->format(), DatasetFormat::kKitti);
+  EXPECT_EQ((*d)->format(), dataset::DatasetFormat::kKitti);
   ASSERT_EQ((*d)->size(), 51u);
   EXPECT_NEAR((*d)->timestamps()[1], 0.1044989, 1e-9);
   ASSERT_TRUE((*d)->camera_fov_deg().has_value());
@@ -217,31 +221,32 @@ TEST(DatasetRealDataTest, KittiClipWithPosesAndCalibration) {
   speed /= 50;
   EXPECT_GT(speed, 5);
   EXPECT_LT(speed, 25);
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   ASSERT_TRUE((*d)->Read(10, &frame).ok());
   EXPECT_EQ(frame.image.cols, 1226);
   EXPECT_EQ(frame.view().format, PixelFormat::kGray8);
-  DatasetOptions colour;
+  dataset::DatasetOptions colour;
   colour.kitti_camera = "image_2";
-  EXPECT_THAT(OpenDataset(ratslam::testing::SharedDataPath("kitti_clips/sequences/06"), colour).status().message(),
-              HasSubstr("image_2"));
+  EXPECT_THAT(
+      dataset::OpenDataset(ratslam::testing::SharedDataPath("kitti_clips/sequences/06"), colour).status().message(),
+      HasSubstr("image_2"));
 }
 
 TEST(DatasetRealDataTest, NordlandWithSubsets) {
   if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.first = 100;
   options.step = 10;
   options.count = 20;
-  absl::StatusOr<std::unique_ptr<Dataset>> d =
-      OpenDataset(ratslam::testing::SharedDataPath("nordland/summer"), options);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d =
+      dataset::OpenDataset(ratslam::testing::SharedDataPath("nordland/summer"), options);
   ASSERT_THAT(d, IsOk());
-  EXPECT_EQ((*d)->format(), DatasetFormat::kNordland);
+  EXPECT_EQ((*d)->format(), dataset::DatasetFormat::kNordland);
   ASSERT_EQ((*d)->size(), 20u);
   EXPECT_EQ((*d)->truth()[1]->x, 110);  // ground truth: the frame's place along the line
   EXPECT_FALSE((*d)->truth_is_position()) << "a trajectory error against place indices means nothing";
   EXPECT_NEAR((*d)->timestamps()[1] - (*d)->timestamps()[0], 10 / 2.5, 1e-9);
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   ASSERT_TRUE((*d)->Read(0, &frame).ok());
   EXPECT_EQ(frame.name, "images-01010.png");
   EXPECT_EQ(frame.image.cols, 64);

@@ -57,7 +57,7 @@ struct SharedRun {
     EXPECT_THAT(result, IsOk());
     if (result.ok()) run = std::move(*result);
   }
-  std::unique_ptr<Dataset> dataset;
+  std::unique_ptr<dataset::Dataset> dataset;
   std::unique_ptr<Engine> engine;
   std::unique_ptr<Map> map;
   Agent agent;
@@ -70,7 +70,7 @@ class OfflineRunTest : public ::testing::Test {
   static void TearDownTestSuite() { delete shared_; }
   void SetUp() override { ASSERT_EQ(shared_->run.frames.size(), shared_->dataset->size()); }
   static SharedRun* shared_;
-  Dataset* dataset_ = shared_->dataset.get();
+  dataset::Dataset* dataset_ = shared_->dataset.get();
   Map* map_ = shared_->map.get();
   const RunResult& run_ = shared_->run;
 };
@@ -99,10 +99,10 @@ TEST_F(OfflineRunTest, WritesTrajectoriesFramesAndSummary) {
   fs::remove_all(dir);
   ASSERT_TRUE(WriteRun(dir, run_, s, R"({"dataset": "sim"})").ok());
 
-  absl::StatusOr<Trajectory> tum = ReadTumTrajectory(dir + "/trajectory.tum");
+  absl::StatusOr<dataset::Trajectory> tum = dataset::ReadTumTrajectory(dir + "/trajectory.tum");
   ASSERT_THAT(tum, IsOk());
   ASSERT_EQ(tum->size(), run_.frames.size());
-  absl::StatusOr<Trajectory> kitti = ReadKittiTrajectory(dir + "/trajectory.kitti");
+  absl::StatusOr<dataset::Trajectory> kitti = dataset::ReadKittiTrajectory(dir + "/trajectory.kitti");
   ASSERT_THAT(kitti, IsOk());
   ASSERT_EQ(kitti->size(), run_.frames.size());
   for (size_t i : {size_t{0}, size_t{100}, run_.frames.size() - 1}) {
@@ -262,7 +262,7 @@ TEST(RecognitionTest, ARevisitOfTheSameFramesIsRecognisedAsTheRouteItself) {
   sim::LoopSequenceOptions loop;
   loop.laps = 1;
   loop.noise.rot_bias = 0.01;
-  std::unique_ptr<Dataset> route = sim::MakeLoopDataset(loop), revisit = sim::MakeLoopDataset(loop);
+  std::unique_ptr<dataset::Dataset> route = sim::MakeLoopDataset(loop), revisit = sim::MakeLoopDataset(loop);
   RatSlamOptions options = *LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop_adaptive.pbtxt"));
   absl::StatusOr<RecognitionReport> report = MeasureRecognition(options, *route, revisit.get(), {}, 5, false);
   ASSERT_THAT(report, IsOk());
@@ -293,7 +293,7 @@ TEST(LocalViewRunTest, DecidesAsTheEngineDoesWithAdaptiveThresholds) {
   sim::LoopSequenceOptions loop;
   loop.noise.rot_bias = 0.01;
   const RatSlamOptions options = *LoadOptionsFile(ratslam::testing::SourcePath("config/sim_loop_adaptive.pbtxt"));
-  std::unique_ptr<Dataset> a = sim::MakeLoopDataset(loop), b = sim::MakeLoopDataset(loop);
+  std::unique_ptr<dataset::Dataset> a = sim::MakeLoopDataset(loop), b = sim::MakeLoopDataset(loop);
   absl::StatusOr<LocalViewRun> local = RunLocalView(options.local_view(), *a, false);
   ASSERT_THAT(local, IsOk());
   auto engine = std::move(*Engine::Create(options));

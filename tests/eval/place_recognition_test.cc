@@ -34,14 +34,14 @@ TEST(PlaceCurveTest, RecallAtPrecisionComesFromTheConfidenceOrder) {
   EXPECT_DOUBLE_EQ(curve.recall_at_100, 0);
 }
 
-std::unique_ptr<Dataset> Nordland(const char* season, size_t first, size_t count) {
-  DatasetOptions options;
-  options.odometry = OdometrySource::kGroundTruth;
+std::unique_ptr<dataset::Dataset> Nordland(const char* season, size_t first, size_t count) {
+  dataset::DatasetOptions options;
+  options.odometry = dataset::OdometrySource::kGroundTruth;
   options.first = first;
   options.step = 2;
   options.count = count;
-  absl::StatusOr<std::unique_ptr<Dataset>> d =
-      OpenDataset(ratslam::testing::SharedDataPath(absl::StrCat("nordland/", season)), options);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d =
+      dataset::OpenDataset(ratslam::testing::SharedDataPath(absl::StrCat("nordland/", season)), options);
   EXPECT_THAT(d, IsOk());
   return d.ok() ? std::move(*d) : nullptr;
 }
@@ -55,7 +55,7 @@ RatSlamOptions Config(const char* name) {
 TEST(PlaceRecognitionRealDataTest, ASummerMapPlacesTheWinterDriveFromTenFrames) {
   if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
   const RatSlamOptions options = Config("nordland_two_threshold.pbtxt");
-  std::unique_ptr<Dataset> summer = Nordland("summer", 0, 400), winter = Nordland("winter", 0, 400);
+  std::unique_ptr<dataset::Dataset> summer = Nordland("summer", 0, 400), winter = Nordland("winter", 0, 400);
   ASSERT_TRUE(summer && winter);
   absl::StatusOr<PlaceRecognitionReport> report =
       MeasurePlaceRecognition(options, *summer, *winter, {.lengths = {1, 10}, .tolerance = 3});
@@ -76,7 +76,7 @@ TEST(PlaceRecognitionRealDataTest, ASummerMapPlacesTheWinterDriveFromTenFrames) 
 // experience; refused for a map whose thresholds leave a gap.
 TEST(PlaceRecognitionRealDataTest, RebuiltPlacesAreOnePerExperienceAndRefusedWithAGap) {
   if (!ratslam::testing::RequireSharedData("nordland/summer")) GTEST_SKIP();
-  std::unique_ptr<Dataset> summer = Nordland("summer", 0, 200), winter = Nordland("winter", 0, 200);
+  std::unique_ptr<dataset::Dataset> summer = Nordland("summer", 0, 200), winter = Nordland("winter", 0, 200);
   ASSERT_TRUE(summer && winter);
   absl::StatusOr<PlaceRecognitionReport> report =
       MeasurePlaceRecognition(Config("nordland_one_threshold.pbtxt"), *summer, *winter,
@@ -103,7 +103,7 @@ TEST(PlaceRecognitionRealDataTest, NeedsGroundTruthAndPlaces) {
   options.mutable_local_view()->set_template_x_size(32);
   options.mutable_local_view()->set_template_y_size(16);
   options.mutable_place_recognition()->set_enabled(false);
-  std::unique_ptr<Dataset> summer = Nordland("summer", 0, 20), winter = Nordland("winter", 0, 20);
+  std::unique_ptr<dataset::Dataset> summer = Nordland("summer", 0, 20), winter = Nordland("winter", 0, 20);
   ASSERT_TRUE(summer && winter);
   absl::StatusOr<PlaceRecognitionReport> report =
       MeasurePlaceRecognition(options, *summer, *winter, {.lengths = {10}, .tolerance = 3});

@@ -34,21 +34,21 @@ using ::testing::HasSubstr;
 // --- What needs no bag: topic names and OpenRatSLAM's pairing. ---
 
 TEST(RosbagTopicsTest, NamesResolveUnderTheRootAsRosResolvesThem) {
-  EXPECT_EQ(TopicUnderRoot("irat_red", "camera/image"), "/irat_red/camera/image");
-  EXPECT_EQ(TopicUnderRoot("/newcollege/", "odom"), "/newcollege/odom");
-  EXPECT_EQ(TopicUnderRoot("//a//b/", "/odom"), "/a/b/odom");
-  EXPECT_EQ(TopicUnderRoot("", "camera/image"), "/camera/image");
+  EXPECT_EQ(dataset::TopicUnderRoot("irat_red", "camera/image"), "/irat_red/camera/image");
+  EXPECT_EQ(dataset::TopicUnderRoot("/newcollege/", "odom"), "/newcollege/odom");
+  EXPECT_EQ(dataset::TopicUnderRoot("//a//b/", "/odom"), "/a/b/odom");
+  EXPECT_EQ(dataset::TopicUnderRoot("", "camera/image"), "/camera/image");
 }
 
 TEST(RosbagPairingTest, OdometryIsIntegratedBetweenImagesAsOpenRatSlamDoes) {
   // Odometry at 4 Hz, images at 1 Hz; each message counts over the time since the one
   // before it. The first message only starts the clock; motion after the last image is lost.
-  const std::vector<bag::TwistSample> odometry = {{0.0, 0, 9, 9},    {0.25, 0, 1, 0.1}, {0.5, 0, 1, 0.1},
-                                                  {0.75, 0, 2, 0.2}, {1.0, 0, 2, 0.2},  {1.5, 0, 4, -0.4},
-                                                  {2.0, 0, 4, 0.0},  {2.5, 0, 8, 8}};
+  const std::vector<dataset::bag::TwistSample> odometry = {{0.0, 0, 9, 9},    {0.25, 0, 1, 0.1}, {0.5, 0, 1, 0.1},
+                                                           {0.75, 0, 2, 0.2}, {1.0, 0, 2, 0.2},  {1.5, 0, 4, -0.4},
+                                                           {2.0, 0, 4, 0.0},  {2.5, 0, 8, 8}};
   const std::vector<double> images = {0.1, 1.1, 2.1};
   const std::vector<size_t> before = {1, 5, 7};  // messages that arrived before each image
-  absl::StatusOr<std::vector<Odometry>> paired = PairOdometryWithImages(images, before, odometry, "/odom");
+  absl::StatusOr<std::vector<Odometry>> paired = dataset::PairOdometryWithImages(images, before, odometry, "/odom");
   ASSERT_THAT(paired, IsOk());
   ASSERT_EQ(paired->size(), 3u);
   EXPECT_EQ((*paired)[0].v_trans, 0);  // the first frame's motion is never used
@@ -59,23 +59,23 @@ TEST(RosbagPairingTest, OdometryIsIntegratedBetweenImagesAsOpenRatSlamDoes) {
   EXPECT_NEAR((*paired)[2].v_trans, 4.0, 1e-12);
   EXPECT_NEAR((*paired)[2].v_rot, -0.2, 1e-12);
 
-  std::vector<bag::TwistSample> backwards = odometry;
+  std::vector<dataset::bag::TwistSample> backwards = odometry;
   backwards[3].stamp = 0.3;
   EXPECT_THAT(
-      PairOdometryWithImages(images, before, backwards, "/odom"),
+      dataset::PairOdometryWithImages(images, before, backwards, "/odom"),
       StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("message 3 on /odom is stamped 0.3, before message 2")));
 }
 
 TEST(RosbagPairingTest, AStepKeepsTheWholePath) {
   const std::vector<double> stamps = {0, 1, 2, 4, 5};
   const std::vector<Odometry> odometry = {{0, 0}, {1, 0.1}, {2, 0.2}, {3, 0}, {0.5, 0.5}};
-  const std::vector<Odometry> kept = KeepOdometry(stamps, odometry, {0, 2, 4});
+  const std::vector<Odometry> kept = dataset::KeepOdometry(stamps, odometry, {0, 2, 4});
   ASSERT_EQ(kept.size(), 3u);
   EXPECT_NEAR(kept[1].v_trans, (1 + 2) / 2.0, 1e-12);
   EXPECT_NEAR(kept[1].v_rot, (0.1 + 0.2) / 2.0, 1e-12);
   EXPECT_NEAR(kept[2].v_trans, (3 * 2 + 0.5) / 3.0, 1e-12);
   // Consecutive frames keep their odometry bit for bit.
-  EXPECT_EQ(KeepOdometry(stamps, odometry, {1, 2})[1].v_rot, 0.2);
+  EXPECT_EQ(dataset::KeepOdometry(stamps, odometry, {1, 2})[1].v_rot, 0.2);
 }
 
 #if defined(RATSLAM_HAVE_ROS1) || defined(RATSLAM_HAVE_ROS2_BAG)
@@ -113,7 +113,7 @@ struct Mapped {
   size_t landmarks = 0, experiences = 0;
 };
 
-Mapped MapDataset(Dataset& dataset, const std::string& config) {
+Mapped MapDataset(dataset::Dataset& dataset, const std::string& config) {
   absl::StatusOr<RatSlamOptions> options = LoadOptionsFile(ratslam::testing::SourcePath(config));
   EXPECT_THAT(options, IsOk());
   auto engine = std::move(*Engine::Create(*options));
@@ -128,12 +128,12 @@ Mapped MapDataset(Dataset& dataset, const std::string& config) {
 }
 
 // Writes `dataset`'s frames as a folder (PNG, odometry.csv with every digit).
-void WriteFolder(Dataset& dataset, const fs::path& folder) {
+void WriteFolder(dataset::Dataset& dataset, const fs::path& folder) {
   fs::create_directories(folder);
   std::ofstream csv(folder / "odometry.csv");
   csv << "t,v_trans,v_rot\n";
   for (size_t i = 0; i < dataset.size(); ++i) {
-    DatasetFrame frame;
+    dataset::DatasetFrame frame;
     ASSERT_THAT(dataset.Read(i, &frame), IsOk());
     ASSERT_TRUE(cv::imwrite((folder / absl::StrFormat("%05d.png", i)).string(), frame.image));
     csv << absl::StrFormat("%.17g,%.17g,%.17g\n", frame.timestamp, frame.odometry->v_trans, frame.odometry->v_rot);
@@ -164,10 +164,10 @@ TEST(RosbagTest, BuiltWithoutRosTheToolsSayWhatToInstall) {
   if (const char* ci = std::getenv("CI"); ci != nullptr && std::string(ci) == "true") {
     ADD_FAILURE() << "CI installs scripts/debian-packages-ros.txt: this build should read ROS 1 bags";
   }
-  EXPECT_THAT(OpenDataset("/nonexistent/x.bag", {}).status(), StatusIs(absl::StatusCode::kNotFound));
+  EXPECT_THAT(dataset::OpenDataset("/nonexistent/x.bag", {}).status(), StatusIs(absl::StatusCode::kNotFound));
   const fs::path bag = fs::path(::testing::TempDir()) / "empty.bag";
   std::ofstream(bag) << "#ROSBAG V2.0\n";
-  EXPECT_THAT(OpenDataset(bag.string(), {}),
+  EXPECT_THAT(dataset::OpenDataset(bag.string(), {}),
               StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("scripts/debian-packages-ros.txt")));
 }
 #else
@@ -231,13 +231,14 @@ class RosbagTest : public BagTest {
     BagWriter w(dir_ / "spec");
     for (int i = 0; i < 5; ++i) {
       const double t = 100 + 0.1 * i;
-      for (int k = 0; k < 4; ++k) w.Odom(TopicUnderRoot(root, "odom"), t - 0.1 + 0.025 * (k + 1) - 0.001, 1.0, 0.1);
-      w.Compressed(TopicUnderRoot(root, "camera/image/compressed"), t, "png", Png(Picture(7 * i)));
+      for (int k = 0; k < 4; ++k)
+        w.Odom(dataset::TopicUnderRoot(root, "odom"), t - 0.1 + 0.025 * (k + 1) - 0.001, 1.0, 0.1);
+      w.Compressed(dataset::TopicUnderRoot(root, "camera/image/compressed"), t, "png", Png(Picture(7 * i)));
     }
     return w;
   }
-  absl::StatusOr<std::unique_ptr<Dataset>> Open(const fs::path& bag, DatasetOptions options = {}) {
-    return OpenDataset(bag.string(), options);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> Open(const fs::path& bag, dataset::DatasetOptions options = {}) {
+    return dataset::OpenDataset(bag.string(), options);
   }
 };
 
@@ -247,11 +248,11 @@ TEST_F(RosbagTest, ReadsOpenRatSlamsLayoutInEveryChunkCompression) {
   for (const char* compression : {"none", "bz2", "lz4"}) {
     const fs::path bag = dir_ / absl::StrCat(compression, ".bag");
     ASSERT_TRUE(w.Write(bag, compression));
-    DatasetOptions options;
+    dataset::DatasetOptions options;
     options.topic_root = "irat_red";
-    absl::StatusOr<std::unique_ptr<Dataset>> d = Open(bag, options);  // the format from ".bag"
+    absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = Open(bag, options);  // the format from ".bag"
     ASSERT_THAT(d, IsOk()) << compression;
-    EXPECT_EQ((*d)->format(), DatasetFormat::kRosbag);
+    EXPECT_EQ((*d)->format(), dataset::DatasetFormat::kRosbag);
     ASSERT_EQ((*d)->size(), 5u);
     EXPECT_NEAR((*d)->timestamps()[2], 100.2, 1e-9);
     EXPECT_THAT((*d)->description(), HasSubstr("images from /irat_red/camera/image/compressed, its own odometry "
@@ -260,7 +261,7 @@ TEST_F(RosbagTest, ReadsOpenRatSlamsLayoutInEveryChunkCompression) {
     // Four messages of 1 m/s and 0.1 rad/s, 25 ms apart, between images 100 ms apart.
     EXPECT_NEAR((*d)->odometry()[3].v_trans, 1.0, 1e-6);
     EXPECT_NEAR((*d)->odometry()[3].v_rot, 0.1, 1e-7);
-    DatasetFrame frame;
+    dataset::DatasetFrame frame;
     ASSERT_THAT((*d)->Read(3, &frame), IsOk());
     EXPECT_EQ(cv::countNonZero(frame.image != Picture(21)), 0) << compression;
     EXPECT_EQ(frame.name, "/irat_red/camera/image/compressed #3");
@@ -292,13 +293,13 @@ TEST_F(RosbagTest, RawImagesInMonoBgrAndRgbAndJpeg) {
   ASSERT_TRUE(w.Write(bag, "lz4"));
   std::map<std::string, cv::Mat> read;
   for (const char* topic : {"/mono", "bgr", "/rgb", "/jpeg"}) {
-    DatasetOptions options;
+    dataset::DatasetOptions options;
     options.image_topic = topic;
-    absl::StatusOr<std::unique_ptr<Dataset>> d = Open(bag, options);
+    absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = Open(bag, options);
     ASSERT_THAT(d, IsOk()) << topic;
     EXPECT_TRUE((*d)->odometry().empty());  // no odometry topic: visual odometry
     EXPECT_THAT((*d)->description(), HasSubstr("visual odometry"));
-    DatasetFrame frame;
+    dataset::DatasetFrame frame;
     ASSERT_THAT((*d)->Read(1, &frame), IsOk()) << topic;
     read[topic] = frame.image;
   }
@@ -323,7 +324,7 @@ TEST_F(RosbagTest, TopicRootComesFromTheOptionOrTheOpenRatSlamIni) {
   cli::DatasetArgs args;
   args.path = bag.string();
   args.config_path = ratslam::testing::SourcePath("config/openratslam/stlucia.ini");
-  absl::StatusOr<std::unique_ptr<Dataset>> d = cli::OpenDatasetFromArgs(args);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = cli::OpenDatasetFromArgs(args);
   ASSERT_THAT(d, IsOk());
   EXPECT_EQ((*d)->size(), 5u);
   EXPECT_EQ((*d)->odometry().size(), 5u);
@@ -339,15 +340,15 @@ TEST_F(RosbagTest, TopicRootComesFromTheOptionOrTheOpenRatSlamIni) {
 TEST_F(RosbagTest, FirstStepAndCountKeepTheMotionOfTheFramesLeftOut) {
   const fs::path bag = dir_ / "small.bag";
   ASSERT_TRUE(SmallBag("").Write(bag, "lz4"));
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.first = 1;
   options.step = 2;
-  absl::StatusOr<std::unique_ptr<Dataset>> d = Open(bag, options);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = Open(bag, options);
   ASSERT_THAT(d, IsOk());
   ASSERT_EQ((*d)->size(), 2u);  // frames 1 and 3
   EXPECT_NEAR((*d)->timestamps()[1] - (*d)->timestamps()[0], 0.2, 1e-9);
   EXPECT_NEAR((*d)->odometry()[1].v_trans, 1.0, 1e-6);  // 0.2 m over 0.2 s, not 0.1 m
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   ASSERT_THAT((*d)->Read(1, &frame), IsOk());
   EXPECT_EQ(cv::countNonZero(frame.image != Picture(21)), 0);
 }
@@ -361,7 +362,7 @@ TEST_F(RosbagTest, UnstampedMessagesUseTheRecordTime) {
   }
   const fs::path bag = dir_ / "unstamped.bag";
   ASSERT_TRUE(w.Write(bag, "none"));
-  absl::StatusOr<std::unique_ptr<Dataset>> d = Open(bag);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = Open(bag);
   ASSERT_THAT(d, IsOk());
   EXPECT_NEAR((*d)->timestamps()[2], 11.0, 1e-9);
   EXPECT_NEAR((*d)->odometry()[2].v_trans, 2.0, 1e-9);
@@ -404,7 +405,7 @@ TEST_F(RosbagTest, BadBagsAreRefusedWithWhatIsWrong) {
               StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("chunk compression \"xz9\" is not supported")));
 
   // Wrong types and missing topics name the topic and what was expected.
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.odom_topic = "/twist";
   EXPECT_THAT(Open(good, options), StatusIs(absl::StatusCode::kInvalidArgument,
                                             HasSubstr("/twist is geometry_msgs/Twist, expected nav_msgs/Odometry")));
@@ -425,7 +426,7 @@ TEST_F(RosbagTest, BadBagsAreRefusedWithWhatIsWrong) {
   options.odom_topic = "/wheels";
   EXPECT_THAT(Open(good, options), StatusIs(absl::StatusCode::kNotFound, HasSubstr("no odometry topic /wheels")));
   options = {};
-  options.odometry = OdometrySource::kVisual;  // the bag's odometry is not read
+  options.odometry = dataset::OdometrySource::kVisual;  // the bag's odometry is not read
   EXPECT_THAT(Open(good, options), IsOk());
 
   // An image whose uint8[] claims 4 GiB: refused before anything is allocated for it
@@ -471,9 +472,9 @@ TEST_F(RosbagTest, BadBagsAreRefusedWithWhatIsWrong) {
   broken.Compressed("/camera/image/compressed", 1, "png", {1, 2, 3, 4});
   const fs::path undecodable = dir_ / "broken.bag";
   ASSERT_TRUE(broken.Write(undecodable, "none"));
-  absl::StatusOr<std::unique_ptr<Dataset>> d = Open(undecodable);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = Open(undecodable);
   ASSERT_THAT(d, IsOk());
-  DatasetFrame frame;
+  dataset::DatasetFrame frame;
   EXPECT_THAT((*d)->Read(0, &frame),
               StatusIs(absl::StatusCode::kDataLoss, HasSubstr("#0 (png, 4 bytes) does not decode")));
 }
@@ -547,13 +548,13 @@ TEST_F(RosbagTest, NordlandFramesMapTheSameFromABagAsFromAFolder) {
   }
   const fs::path bag = dir_ / "nordland.bag";
   ASSERT_TRUE(w.Write(bag, "bz2"));
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.topic_root = "/nordland/";
-  absl::StatusOr<std::unique_ptr<Dataset>> from_bag = Open(bag, options);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> from_bag = Open(bag, options);
   ASSERT_THAT(from_bag, IsOk());
   ASSERT_EQ((*from_bag)->size(), 200u);
   WriteFolder(**from_bag, dir_ / "folder");
-  absl::StatusOr<std::unique_ptr<Dataset>> from_folder = OpenDataset((dir_ / "folder").string(), {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> from_folder = dataset::OpenDataset((dir_ / "folder").string(), {});
   ASSERT_THAT(from_folder, IsOk());
   const Mapped a = MapDataset(**from_bag, "config/nordland_two_threshold.pbtxt");
   const Mapped b = MapDataset(**from_folder, "config/nordland_two_threshold.pbtxt");
@@ -565,14 +566,14 @@ TEST_F(RosbagTest, KittiClipMapsTheSameFromABagAsFromItsFolder) {
   if (!ratslam::testing::RequireSharedData("kitti_clips/sequences/06")) GTEST_SKIP();
   // The clip's grey frames as raw mono8 images, and its poses turned into odometry, one
   // message at each frame's stamp (as a car's odometry at the camera's rate would be).
-  DatasetOptions kitti_options;
-  kitti_options.odometry = OdometrySource::kGroundTruth;
-  absl::StatusOr<std::unique_ptr<Dataset>> kitti =
-      OpenDataset(ratslam::testing::SharedDataPath("kitti_clips/sequences/06"), kitti_options);
+  dataset::DatasetOptions kitti_options;
+  kitti_options.odometry = dataset::OdometrySource::kGroundTruth;
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> kitti =
+      dataset::OpenDataset(ratslam::testing::SharedDataPath("kitti_clips/sequences/06"), kitti_options);
   ASSERT_THAT(kitti, IsOk());
   BagWriter w(dir_ / "spec");
   for (size_t i = 0; i < (*kitti)->size(); ++i) {
-    DatasetFrame frame;
+    dataset::DatasetFrame frame;
     ASSERT_THAT((*kitti)->Read(i, &frame), IsOk());
     const double t = 1000 + frame.timestamp;
     w.Odom("/kitti/odom", t - 0.001, frame.odometry->v_trans, frame.odometry->v_rot);
@@ -580,9 +581,9 @@ TEST_F(RosbagTest, KittiClipMapsTheSameFromABagAsFromItsFolder) {
   }
   const fs::path bag = dir_ / "kitti06.bag";
   ASSERT_TRUE(w.Write(bag, "lz4"));
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.topic_root = "kitti";
-  absl::StatusOr<std::unique_ptr<Dataset>> from_bag = Open(bag, options);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> from_bag = Open(bag, options);
   ASSERT_THAT(from_bag, IsOk());
   ASSERT_EQ((*from_bag)->size(), (*kitti)->size());
   // Frame i carries message i, which counts over the time since message i-1: frame i's.
@@ -591,7 +592,7 @@ TEST_F(RosbagTest, KittiClipMapsTheSameFromABagAsFromItsFolder) {
     EXPECT_NEAR((*from_bag)->odometry()[i].v_rot, (*kitti)->odometry()[i].v_rot, 1e-6) << i;
   }
   WriteFolder(**from_bag, dir_ / "folder");
-  absl::StatusOr<std::unique_ptr<Dataset>> from_folder = OpenDataset((dir_ / "folder").string(), {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> from_folder = dataset::OpenDataset((dir_ / "folder").string(), {});
   ASSERT_THAT(from_folder, IsOk());
   const Mapped a = MapDataset(**from_bag, "config/kitti_sim_two_threshold.pbtxt");
   const Mapped b = MapDataset(**from_folder, "config/kitti_sim_two_threshold.pbtxt");
@@ -611,7 +612,7 @@ TEST(Ros2BagTest, BuiltWithoutFastCdrTheToolsSayWhatToInstall) {
   const fs::path folder = fs::path(::testing::TempDir()) / "ros2_missing";
   fs::create_directories(folder);
   std::ofstream(folder / "metadata.yaml") << "rosbag2_bagfile_information: {}\n";
-  EXPECT_THAT(OpenDataset(folder.string(), {}),
+  EXPECT_THAT(dataset::OpenDataset(folder.string(), {}),
               StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("scripts/debian-packages-ros.txt")));
 }
 #else
@@ -621,18 +622,19 @@ class Ros2BagTest : public BagTest {
   // `frames` PNG images at 2.5 Hz under `root`, odometry at 4x their rate before each.
   void WriteBag(const fs::path& folder, const std::string& root, int frames,
                 const std::function<std::vector<uint8_t>(int)>& png) {
-    absl::StatusOr<std::unique_ptr<bag::BagWriter>> w = bag::CreateRos2Bag(folder.string());
+    absl::StatusOr<std::unique_ptr<dataset::bag::BagWriter>> w = dataset::bag::CreateRos2Bag(folder.string());
     ASSERT_THAT(w, IsOk());
     for (int i = 0; i < frames; ++i) {
       const double t = 1700000000 + 0.4 * i;
       for (int k = 1; k <= 4; ++k) {
         const double s = t - 0.4 + 0.1 * k - 0.001;
-        ASSERT_THAT(
-            (*w)->WriteOdometry(TopicUnderRoot(root, "odom"), s, 10 + std::sin(0.05 * i), 0.02 * std::cos(0.1 * i)),
-            IsOk());
+        ASSERT_THAT((*w)->WriteOdometry(dataset::TopicUnderRoot(root, "odom"), s, 10 + std::sin(0.05 * i),
+                                        0.02 * std::cos(0.1 * i)),
+                    IsOk());
       }
-      ASSERT_THAT((*w)->WriteCompressedImage(TopicUnderRoot(root, "camera/image/compressed"), t, "png", png(i)),
-                  IsOk());
+      ASSERT_THAT(
+          (*w)->WriteCompressedImage(dataset::TopicUnderRoot(root, "camera/image/compressed"), t, "png", png(i)),
+          IsOk());
     }
     ASSERT_THAT((*w)->Close(), IsOk());
   }
@@ -656,15 +658,15 @@ TEST_F(Ros2BagTest, NordlandFramesMapTheSameFromARosbag2FolderAsFromAFolder) {
   cli::DatasetArgs args;  // the topic root from OpenRatSLAM's iRat INI, as for a ROS 1 bag
   args.path = bag.string();
   args.config_path = ratslam::testing::SourcePath("config/openratslam/irat.ini");
-  absl::StatusOr<std::unique_ptr<Dataset>> from_bag = cli::OpenDatasetFromArgs(args);
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> from_bag = cli::OpenDatasetFromArgs(args);
   ASSERT_THAT(from_bag, IsOk());
-  EXPECT_EQ((*from_bag)->format(), DatasetFormat::kRosbag);
+  EXPECT_EQ((*from_bag)->format(), dataset::DatasetFormat::kRosbag);
   ASSERT_EQ((*from_bag)->size(), 200u);
   EXPECT_THAT((*from_bag)->description(),
               HasSubstr("images from /irat_red/camera/image/compressed, its own odometry from /irat_red/odom"));
   EXPECT_NEAR((*from_bag)->odometry()[5].v_trans, 10 + std::sin(0.05 * 5), 1e-6);
   WriteFolder(**from_bag, dir_ / "folder");
-  absl::StatusOr<std::unique_ptr<Dataset>> from_folder = OpenDataset((dir_ / "folder").string(), {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> from_folder = dataset::OpenDataset((dir_ / "folder").string(), {});
   ASSERT_THAT(from_folder, IsOk());
   const Mapped a = MapDataset(**from_bag, "config/nordland_two_threshold.pbtxt");
   const Mapped b = MapDataset(**from_folder, "config/nordland_two_threshold.pbtxt");
@@ -672,7 +674,7 @@ TEST_F(Ros2BagTest, NordlandFramesMapTheSameFromARosbag2FolderAsFromAFolder) {
   ExpectSameMap(a, b);
 
   // One .db3 of the folder reads the same on its own.
-  absl::StatusOr<std::unique_ptr<Dataset>> db3 = OpenDataset((bag / "nordland_0.db3").string(), {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> db3 = dataset::OpenDataset((bag / "nordland_0.db3").string(), {});
   ASSERT_THAT(db3, IsOk());
   EXPECT_EQ((*db3)->size(), 200u);
 }
@@ -680,7 +682,7 @@ TEST_F(Ros2BagTest, NordlandFramesMapTheSameFromARosbag2FolderAsFromAFolder) {
 TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
   const fs::path bag = dir_ / "good";
   WriteBag(bag, "", 5, &Ros2BagTest::PictureAsPng);
-  ASSERT_THAT(OpenDataset(bag.string(), {}), IsOk());
+  ASSERT_THAT(dataset::OpenDataset(bag.string(), {}), IsOk());
   std::string metadata;
   {
     std::ifstream in(bag / "metadata.yaml");
@@ -695,25 +697,27 @@ TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
     std::ofstream(other / "metadata.yaml") << text;
     return other.string();
   };
-  EXPECT_THAT(OpenDataset(with_metadata("mcap", "storage_identifier: sqlite3", "storage_identifier: mcap"), {}),
-              StatusIs(absl::StatusCode::kUnimplemented,
-                       AllOf(HasSubstr("its storage is \"mcap\""), HasSubstr("ros2 bag convert"))));
-  EXPECT_THAT(OpenDataset(with_metadata("zstd", "compression_format: \"\"", "compression_format: zstd"), {}),
+  EXPECT_THAT(
+      dataset::OpenDataset(with_metadata("mcap", "storage_identifier: sqlite3", "storage_identifier: mcap"), {}),
+      StatusIs(absl::StatusCode::kUnimplemented,
+               AllOf(HasSubstr("its storage is \"mcap\""), HasSubstr("ros2 bag convert"))));
+  EXPECT_THAT(dataset::OpenDataset(with_metadata("zstd", "compression_format: \"\"", "compression_format: zstd"), {}),
               StatusIs(absl::StatusCode::kUnimplemented, HasSubstr("compressed (zstd)")));
-  EXPECT_THAT(OpenDataset(with_metadata("lost", "- good_0.db3", "- lost_0.db3"), {}),
+  EXPECT_THAT(dataset::OpenDataset(with_metadata("lost", "- good_0.db3", "- lost_0.db3"), {}),
               StatusIs(absl::StatusCode::kNotFound, HasSubstr("lost_0.db3 is missing")));
-  EXPECT_THAT(OpenDataset(with_metadata("yaml", "rosbag2_bagfile_information:", "rosbag2_bagfile_information: ["), {}),
-              StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("metadata.yaml")));
+  EXPECT_THAT(
+      dataset::OpenDataset(with_metadata("yaml", "rosbag2_bagfile_information:", "rosbag2_bagfile_information: ["), {}),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("metadata.yaml")));
 
   // A .db3 that is no database, and one cut short.
   const fs::path junk = dir_ / "junk.db3";
   std::ofstream(junk) << "not a database, though long enough to look like one at first glance..........\n";
-  EXPECT_THAT(OpenDataset(junk.string(), {}),
+  EXPECT_THAT(dataset::OpenDataset(junk.string(), {}),
               StatusIs(absl::StatusCode::kDataLoss, HasSubstr("junk.db3: not a readable rosbag2 SQLite file")));
   const fs::path cut = dir_ / "cut.db3";
   fs::copy_file(bag / "good_0.db3", cut);
   fs::resize_file(cut, fs::file_size(cut) / 2);
-  EXPECT_THAT(OpenDataset(cut.string(), {}),
+  EXPECT_THAT(dataset::OpenDataset(cut.string(), {}),
               StatusIs(absl::StatusCode::kDataLoss, HasSubstr("cut.db3: not a readable rosbag2 SQLite file")));
 
   // A message whose image claims more bytes than it has: refused, nothing allocated for it.
@@ -724,7 +728,7 @@ TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
       "WHERE name = '/camera/image/compressed') AND id = (SELECT MIN(id) FROM messages WHERE topic_id = (SELECT id "
       "FROM topics WHERE name = '/camera/image/compressed'))");
   EXPECT_THAT(
-      OpenDataset(lying.string(), {}),
+      dataset::OpenDataset(lying.string(), {}),
       StatusIs(
           absl::StatusCode::kDataLoss,
           HasSubstr("#0 does not decode as sensor_msgs/msg/CompressedImage (a sequence longer than its message)")));
@@ -732,7 +736,7 @@ TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
   // Pictures that are no picture: no bytes, and a PNG header claiming 40000x40000.
   {
     const fs::path empty = dir_ / "empty_png";
-    absl::StatusOr<std::unique_ptr<bag::BagWriter>> w2 = bag::CreateRos2Bag(empty.string());
+    absl::StatusOr<std::unique_ptr<dataset::bag::BagWriter>> w2 = dataset::bag::CreateRos2Bag(empty.string());
     ASSERT_THAT(w2, IsOk());
     std::vector<uint8_t> huge = PictureAsPng(1);
     for (int at : {16, 20}) {  // IHDR width and height, big endian
@@ -744,9 +748,9 @@ TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
     ASSERT_THAT((*w2)->WriteCompressedImage("/camera/image/compressed", 1, "png", {}), IsOk());
     ASSERT_THAT((*w2)->WriteCompressedImage("/camera/image/compressed", 2, "png", huge), IsOk());
     ASSERT_THAT((*w2)->Close(), IsOk());
-    absl::StatusOr<std::unique_ptr<Dataset>> d = OpenDataset(empty.string(), {});
+    absl::StatusOr<std::unique_ptr<dataset::Dataset>> d = dataset::OpenDataset(empty.string(), {});
     ASSERT_THAT(d, IsOk());
-    DatasetFrame frame;
+    dataset::DatasetFrame frame;
     EXPECT_THAT((*d)->Read(0, &frame),
                 StatusIs(absl::StatusCode::kDataLoss, HasSubstr("#0 (png, 0 bytes) has no picture")));
     EXPECT_THAT((*d)->Read(1, &frame), StatusIs(absl::StatusCode::kDataLoss, HasSubstr("#1 (png, ")));
@@ -756,20 +760,20 @@ TEST_F(Ros2BagTest, BadBagsAreRefusedWithWhatIsWrong) {
   const fs::path two = dir_ / "two.db3";
   fs::copy_file(bag / "good_0.db3", two);
   Sql(two, "INSERT INTO topics VALUES (99, '/camera/image/compressed', 'sensor_msgs/msg/Image', 'cdr', '')");
-  EXPECT_THAT(OpenDataset(two.string(), {}),
+  EXPECT_THAT(dataset::OpenDataset(two.string(), {}),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("was recorded with two types")));
 
   // A topic of another type, and a serialization other than CDR.
   const fs::path typed = dir_ / "typed.db3";
   fs::copy_file(bag / "good_0.db3", typed);
   Sql(typed, "UPDATE topics SET type = 'geometry_msgs/msg/Twist' WHERE name = '/odom'");
-  DatasetOptions options;
+  dataset::DatasetOptions options;
   options.odom_topic = "/odom";
-  EXPECT_THAT(OpenDataset(typed.string(), options),
+  EXPECT_THAT(dataset::OpenDataset(typed.string(), options),
               StatusIs(absl::StatusCode::kInvalidArgument,
                        HasSubstr("/odom is geometry_msgs/msg/Twist, expected nav_msgs/Odometry")));
   Sql(typed, "UPDATE topics SET serialization_format = 'json' WHERE name = '/camera/image/compressed'");
-  EXPECT_THAT(OpenDataset(typed.string(), {}),
+  EXPECT_THAT(dataset::OpenDataset(typed.string(), {}),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("is not serialised as CDR")));
 }
 
@@ -797,7 +801,7 @@ TEST_F(Ros2BagTest, CraftedFilesCannotHangTheReader) {
     const fs::path file = dir_ / (name + ".db3");
     fs::copy_file(bag / "good_0.db3", file);
     Sql(file, sql);
-    auto opened = std::async(std::launch::async, [&] { return OpenDataset(file.string(), {}).status(); });
+    auto opened = std::async(std::launch::async, [&] { return dataset::OpenDataset(file.string(), {}).status(); });
     if (opened.wait_for(std::chrono::seconds(20)) != std::future_status::ready) {
       ADD_FAILURE() << name << " hangs the reader";
       std::_Exit(1);  // the reader's thread cannot be stopped
@@ -810,7 +814,7 @@ TEST_F(Ros2BagTest, CraftedFilesCannotHangTheReader) {
   fs::create_directories(outside);
   std::ofstream(outside / "metadata.yaml") << "rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n  "
                                               "relative_file_paths:\n    - ../good/good_0.db3\n";
-  EXPECT_THAT(OpenDataset(outside.string(), {}),
+  EXPECT_THAT(dataset::OpenDataset(outside.string(), {}),
               StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("outside the bag's folder")));
 }
 

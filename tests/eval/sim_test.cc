@@ -58,7 +58,7 @@ TEST(SimTest, LoopRouteClosesAndMovesAtTheGivenSpeed) {
 
 TEST(SimTest, NoiselessOdometryReproducesTheRoute) {
   const std::vector<TimedPose> route = LoopRoute(50, 30, 1, 2.0, 5.0);
-  const std::vector<Odometry> odometry = eval::OdometryFromRoute(route, OdometryNoise{});
+  const std::vector<Odometry> odometry = dataset::OdometryFromRoute(route, OdometryNoise{});
   Pose2D p = route.front().pose;
   for (size_t i = 1; i < route.size(); ++i) {
     const double dt = route[i].t - route[i - 1].t;
@@ -79,8 +79,9 @@ TEST(SimTest, NoiseIsSeededAndBiasShowsUp) {
   noise.seed = 9;
   noise.rot_bias = 0.1;
   noise.rot_sigma = 0.01;
-  const std::vector<Odometry> a = eval::OdometryFromRoute(route, noise), b = eval::OdometryFromRoute(route, noise);
-  const std::vector<Odometry> clean = eval::OdometryFromRoute(route, OdometryNoise{});
+  const std::vector<Odometry> a = dataset::OdometryFromRoute(route, noise),
+                              b = dataset::OdometryFromRoute(route, noise);
+  const std::vector<Odometry> clean = dataset::OdometryFromRoute(route, OdometryNoise{});
   double bias = 0;
   for (size_t i = 1; i < a.size(); ++i) {
     EXPECT_EQ(a[i].v_rot, b[i].v_rot);
@@ -253,7 +254,7 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
   for (const std::string& dir : {a, b}) {
     fs::remove_all(dir);
     SimulatedDataset dataset(Simulation(World::AlongRoute(5, route, {}), route, options), "test");
-    ASSERT_TRUE(eval::WriteDatasetFolder(dataset, dir).ok());
+    ASSERT_TRUE(dataset::WriteDatasetFolder(dataset, dir).ok());
   }
   for (const char* name : {"000000.png", "000039.png", "odometry.csv", "groundtruth.txt"}) {
     std::ifstream fa(fs::path(a) / name, std::ios::binary), fb(fs::path(b) / name, std::ios::binary);
@@ -261,7 +262,7 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
     EXPECT_FALSE(sa.empty()) << name;
     EXPECT_EQ(sa, sb) << name << " differs between two runs with the same seed";
   }
-  absl::StatusOr<std::unique_ptr<eval::Dataset>> read = eval::OpenDataset(a, {});
+  absl::StatusOr<std::unique_ptr<dataset::Dataset>> read = dataset::OpenDataset(a, {});
   ASSERT_THAT(read, IsOk());
   ASSERT_EQ((*read)->size(), 40u);
   EXPECT_NEAR((*read)->timestamps()[7], route[7].t, 1e-9);
@@ -274,14 +275,14 @@ TEST(TownTest, WrittenDatasetsAreReproducibleAndReadBack) {
   // A shorter dataset written over it is read alone: no frame of the longer one is left.
   route.resize(25);
   SimulatedDataset shorter(Simulation(World::AlongRoute(5, route, {}), route, options), "test");
-  ASSERT_TRUE(eval::WriteDatasetFolder(shorter, a).ok());
+  ASSERT_TRUE(dataset::WriteDatasetFolder(shorter, a).ok());
   EXPECT_FALSE(fs::exists(fs::path(a) / "000025.png"));
-  read = eval::OpenDataset(a, {});
+  read = dataset::OpenDataset(a, {});
   ASSERT_THAT(read, IsOk());
   EXPECT_EQ((*read)->size(), 25u);
   // Side files of another kind of dataset go too (a folder's times.txt, say).
   std::ofstream(fs::path(b) / "times.txt") << "0\n";
-  ASSERT_TRUE(eval::WriteDatasetFolder(shorter, b).ok());
+  ASSERT_TRUE(dataset::WriteDatasetFolder(shorter, b).ok());
   EXPECT_FALSE(fs::exists(fs::path(b) / "times.txt"));
   EXPECT_TRUE(fs::exists(fs::path(b) / "odometry.csv"));
 }

@@ -39,7 +39,7 @@ RatSlamOptions SimOptions() {
 TEST(SweepTest, EveryPairRunsAsAFullRunWouldWhateverTheThreads) {
   sim::LoopSequenceOptions loop;
   loop.noise.rot_bias = 0.01;
-  std::unique_ptr<Dataset> dataset = sim::MakeLoopDataset(loop);
+  std::unique_ptr<dataset::Dataset> dataset = sim::MakeLoopDataset(loop);
   const RatSlamOptions base = SimOptions();
   absl::StatusOr<CachedFrames> frames = CacheFrames(base, *dataset, false);
   ASSERT_THAT(frames, IsOk());
@@ -109,7 +109,7 @@ TEST(SweepTest, RepeatsOverOdometrySeeds) {
   EXPECT_NE((*odometry)[0][10].v_rot, (*odometry)[1][10].v_rot);
   EXPECT_EQ((*odometry)[0][10].v_rot, (*odometry)[2][10].v_rot);
 
-  std::unique_ptr<Dataset> dataset = *cli::OpenDatasetFromArgs(args);
+  std::unique_ptr<dataset::Dataset> dataset = *cli::OpenDatasetFromArgs(args);
   const RatSlamOptions base = SimOptions();
   absl::StatusOr<CachedFrames> frames = CacheFrames(base, *dataset, false);
   ASSERT_THAT(frames, IsOk());

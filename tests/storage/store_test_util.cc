@@ -113,8 +113,8 @@ const std::vector<StoredFrame>& LoopFrames() {
     sequence.noise.rot_bias = 0.01;
     sequence.noise.trans_sigma = 0.05;
     sequence.noise.rot_sigma = 0.01;
-    std::unique_ptr<eval::Dataset> dataset = sim::MakeLoopDataset(sequence);
-    eval::DatasetFrame frame;
+    std::unique_ptr<dataset::Dataset> dataset = sim::MakeLoopDataset(sequence);
+    dataset::DatasetFrame frame;
     for (size_t i = 0; i < dataset->size(); ++i) {
       if (absl::Status s = dataset->Read(i, &frame); !s.ok()) {
         ADD_FAILURE() << s;
