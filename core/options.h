@@ -53,7 +53,7 @@ absl::StatusOr<RatSlamOptions> ParseOpenRatSlamIni(absl::string_view text, absl:
 absl::StatusOr<RatSlamOptions> LoadOptionsFile(const std::string& path);
 
 // The `[general]` topic_root of the OpenRatSLAM INI at `path`, which names its ROS topics
-// (a bag's, eval/rosbag_dataset.h); nullopt when the file is protobuf text or sets none.
+// (a bag's, dataset/rosbag_dataset.h); nullopt when the file is protobuf text or sets none.
 absl::StatusOr<std::optional<std::string>> ReadOpenRatSlamTopicRoot(const std::string& path);
 
 // True when the thresholds are calibrated from the stream (VT_THRESHOLDS_ADAPTIVE).
