@@ -34,7 +34,7 @@ if [ "$kind" = thread ]; then
   ninja server_tests ratslam-server core_tests
   echo "== the server tests and the engine's own threads (ScanPool) under ThreadSanitizer"
   ctest --output-on-failure --parallel "$(nproc)" \
-    -R "ServerTest|ServerConfigTest|RegistryTest|CrashConsistencyTest|ScanPoolTest|HttpGatewayTest|ClusterTest|AStalledUploadIsCancelled|StreamSetTest|TransferSetTest" "$@"
+    -R "ServerTest|ServerConfigTest|RegistryTest|CrashConsistencyTest|ScanPoolTest|HttpGatewayTest|ClusterTest|AStalledUploadIsCancelled|StreamSetTest|TransferSetTest|ForwardedCallsTest" "$@"
 else
   ninja
   echo "== the whole suite under AddressSanitizer and UndefinedBehaviorSanitizer"

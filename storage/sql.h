@@ -72,7 +72,8 @@ class Connection {
 
   // Runs one statement of the dialect above with `params`, calling `row` for each row of
   // its result in order until one returns an error, which is then returned. Returns the
-  // rows an INSERT, UPDATE or DELETE touched.
+  // rows an INSERT, UPDATE or DELETE touched. A callback may run other statements, on this
+  // connection or another, but not this one again: its rows are still being read.
   virtual absl::StatusOr<int64_t> Execute(absl::string_view sql, std::span<const Value> params, RowCallback row) = 0;
 
   absl::StatusOr<int64_t> ForEachRow(absl::string_view sql, std::initializer_list<Value> params, RowCallback row) {

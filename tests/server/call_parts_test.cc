@@ -1,6 +1,6 @@
 // The parts of ServiceContext with one job each, held to their promises without a socket:
 // the limits on what clients hold at once (server/call_limits.h), and the sets of calls in
-// flight that housekeeping ends (stream_set.h, transfer_set.h).
+// flight that housekeeping ends (stream_set.h, transfer_set.h, forwarder.h's ForwardedCalls).
 #include <atomic>
 #include <chrono>
 #include <memory>
@@ -11,6 +11,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/call_limits.h"
+#include "server/forwarder.h"
 #include "server/stream_set.h"
 #include "server/transfer_set.h"
 #include "storage/memory_map_store.h"
@@ -176,6 +177,48 @@ TEST(TransferSetTest, WaitsUntilTheLastTransferIsRemoved) {
   });
   EXPECT_TRUE(set.WaitUntilEmpty(std::chrono::steady_clock::now() + std::chrono::seconds(10)));
   remover.join();
+}
+
+// A forwarded call as the registry sees it: cancelling it ends it, as gRPC's OnDone would,
+// by removing it, here from inside the cancel (gRPC may run OnDone inline).
+class EndingCall final : public ForwardedCalls::Call, public std::enable_shared_from_this<EndingCall> {
+ public:
+  explicit EndingCall(ForwardedCalls& calls) : calls_(calls) {}
+  void Cancel() override {
+    ++cancels;
+    calls_.Remove(this);
+  }
+  int cancels = 0;
+
+ private:
+  ForwardedCalls& calls_;
+};
+
+TEST(ForwardedCallsTest, ShutdownCancelsEveryCallInFlightAndWaitsForThem) {
+  ForwardedCalls calls;
+  auto a = std::make_shared<EndingCall>(calls);
+  auto b = std::make_shared<EndingCall>(calls);
+  calls.Add(a);
+  calls.Add(b);
+  EXPECT_EQ(calls.size(), 2u);
+  EXPECT_FALSE(calls.WaitUntilEmpty(std::chrono::steady_clock::now() + std::chrono::milliseconds(20)));
+  calls.CancelAll();  // each removes itself inside Cancel: a lock held here would deadlock
+  EXPECT_EQ(a->cancels, 1);
+  EXPECT_EQ(b->cancels, 1);
+  EXPECT_TRUE(calls.WaitUntilEmpty(std::chrono::steady_clock::now()));
+  calls.CancelAll();  // none left: nothing is cancelled twice
+  EXPECT_EQ(a->cancels, 1);
+}
+
+TEST(ForwardedCallsTest, ACallThatAlreadyWentIsNotCancelled) {
+  ForwardedCalls calls;
+  auto gone = std::make_shared<EndingCall>(calls);
+  calls.Add(gone);
+  EndingCall* raw = gone.get();
+  gone.reset();  // its last owner let go before its OnDone removed it
+  calls.CancelAll();
+  calls.Remove(raw);
+  EXPECT_TRUE(calls.WaitUntilEmpty(std::chrono::steady_clock::now()));
 }
 
 }  // namespace
