@@ -6,6 +6,7 @@
 #include <random>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "benchmark/benchmark.h"
 #include "core/adaptive_thresholds.h"
 #include "core/angles.h"
@@ -17,6 +18,7 @@
 #include "core/sad_scan.h"
 #include "core/scan_pool.h"
 #include "core/view_preprocessor.h"
+#include "hwy/targets.h"
 #include "sim/sim.h"
 
 namespace ratslam {
@@ -116,6 +118,25 @@ BENCHMARK_CAPTURE(BM_LocalViewMatch, stlucia, StLucia())
     ->Arg(10000)
     ->Arg(100000)
     ->Unit(benchmark::kMicrosecond);
+// The worst case on every instruction set Highway built and this machine runs, not only on
+// the best one that dispatch picks: the label names the one measured.
+const bool kLocalViewOnEveryTargetRegistered = [] {
+  for (const int64_t target : hwy::SupportedAndGeneratedTargets()) {
+    for (const auto& [name, options] : {std::pair{"stlucia", StLucia()}, std::pair{"oxford", Oxford()}}) {
+      benchmark::RegisterBenchmark(
+          absl::StrCat("BM_LocalViewMatchOnTarget/", name, "/", hwy::TargetName(target)).c_str(),
+          [target, options = options](benchmark::State& state) {
+            hwy::SetSupportedTargetsForTest(target);
+            BM_LocalViewMatch(state, options);
+            hwy::SetSupportedTargetsForTest(0);
+          })
+          ->Arg(10000)
+          ->Unit(benchmark::kMicrosecond);
+    }
+  }
+  return true;
+}();
+
 BENCHMARK_CAPTURE(BM_LocalViewMatch, irat, IRat())->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_LocalViewMatch, oxford, Oxford())
     ->Arg(1000)

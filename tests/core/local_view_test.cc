@@ -236,6 +236,46 @@ namespace {
 
 // Several threads on one search: the same template, SAD and offset as one thread, ties
 // included (equal templates in different threads' ranges go to the lower id).
+// The scan first sums a few rows at every offset without looking at the cutoff, the depth
+// following the templates (shallower over a run of noise, deeper after a near match). Long
+// runs of noise broken by near copies of the view (late and early rows differing, panoramic
+// and not, both thresholds) drive it through every depth: the decisions stay the
+// reference's on every instruction set.
+TEST(LocalViewTest, TheFirstLookNeverChangesADecision) {
+  std::mt19937 rng(11);
+  for (const int64_t target : hwy::SupportedAndGeneratedTargets()) {
+    hwy::SetSupportedTargetsForTest(target);
+    SCOPED_TRACE(hwy::TargetName(target));
+    for (const bool panoramic : {false, true}) {
+      LocalViewOptions o = TemplateOptions(60, 10, panoramic ? 25 : 5, panoramic ? 5 : 1, panoramic);
+      o.set_vt_create_threshold(0.12);
+      o.set_vt_recognize_threshold(0.06);
+      LocalViewMatcher matcher(o);
+      std::vector<uint8_t> view(static_cast<size_t>(matcher.cell_count()));
+      for (auto& v : view) v = static_cast<uint8_t>(64 + rng() % 128);
+      TemplateStore store(matcher.cell_count());
+      for (int i = 0; i < 600; ++i) {
+        std::vector<uint8_t> t(view.size());
+        if (i % 150 == 149) {
+          // A near copy whose difference sits in its last rows (or, every other time, its
+          // first), so that a shallow look passes it and only the full sum tells.
+          t = view;
+          const bool late = (i / 150) % 2 == 0;
+          for (size_t c = 0; c < t.size(); ++c) {
+            const bool in_rows = late ? c >= t.size() * 7 / 10 : c < t.size() * 3 / 10;
+            if (in_rows) t[c] = static_cast<uint8_t>(std::clamp<int>(t[c] + static_cast<int>(rng() % 41) - 20, 0, 255));
+          }
+        } else {
+          for (auto& v : t) v = static_cast<uint8_t>(64 + rng() % 128);
+        }
+        store.Add(t, matcher.Bounds(t));
+        if (i % 150 == 149 || i % 40 == 0) ExpectAgreesWithReference(o, store, view);
+      }
+    }
+  }
+  hwy::SetSupportedTargetsForTest(0);
+}
+
 TEST(ScanPoolTest, SplitSearchesGiveTheOneThreadResult) {
   for (const LocalViewOptions& base :
        {TemplateOptions(60, 10, 5, 1), TemplateOptions(60, 10, 25, 5, /*panoramic=*/true)}) {
