@@ -46,6 +46,6 @@ target_sources(ratslam_core
 )
 set_target_properties(ratslam_core PROPERTIES EXPORT_NAME core)
 target_link_libraries(ratslam_core
-  PUBLIC ratslam_common ratslam_field_error ratslam_proto absl::status absl::statusor absl::strings
+  PUBLIC ratslam_common ratslam_field_error ratslam_proto absl::flat_hash_map absl::status absl::statusor absl::strings
   PRIVATE hwy::hwy Eigen3::Eigen)
 ratslam_warnings(ratslam_core)

@@ -99,7 +99,7 @@ void Engine::RecognizeView(const Map& map, std::span<const uint8_t> view, const 
   // The nearest landmark's place: its own experiences, and those one link away.
   std::vector<uint32_t> place = {nearest};
   const ExperienceGraph& graph = map.graph();
-  for (uint32_t e : map.template_info(nearest).experiences) {
+  for (uint32_t e : map.template_experiences(nearest)) {
     for (const std::vector<uint32_t>* links : {&graph.experience(e).links_from, &graph.experience(e).links_to}) {
       for (uint32_t link : *links) {
         const Link& l = graph.links()[link];
@@ -422,7 +422,7 @@ ExperienceAction Engine::SelectExperience(const Map& map, Map* mutable_map, Agen
   ExperienceCursor& cursor = agent.cursor;
   const ExperienceGraph& graph = map.graph();
   const uint32_t view = *pc.current_template;
-  const std::vector<uint32_t>& candidates = map.template_info(view).experiences;
+  const std::span<const uint32_t> candidates = map.template_experiences(view);
   const double threshold = options_.pose_cells().exp_delta_pc_threshold();
 
   // The experience of this view nearest in pose-cell space, if nearer than the threshold.

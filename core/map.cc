@@ -130,17 +130,34 @@ void Map::ObserveView(std::span<const uint8_t> view) {
 
 uint32_t Map::AddTemplate(std::span<const uint8_t> cells, double pc_x, double pc_y, double pc_th) {
   const uint32_t id = templates_.Add(cells, matcher_.Bounds(cells));
-  template_infos_.push_back(TemplateInfo{pc_x, pc_y, pc_th, {}});
+  template_infos_.push_back(TemplateInfo{pc_x, pc_y, pc_th});
+  first_experience_.push_back(kNoExperience);
   return id;
 }
 
 void Map::AttachExperience(uint32_t template_id, uint32_t experience_id) {
-  template_infos_[template_id].experiences.push_back(experience_id);
+  uint32_t& first = first_experience_[template_id];
+  if (first == kNoExperience) {
+    first = experience_id;
+    return;
+  }
+  auto [it, added] = more_experiences_.try_emplace(template_id);
+  if (added) it->second.push_back(first);
+  it->second.push_back(experience_id);
+}
+
+std::span<const uint32_t> Map::template_experiences(uint32_t id) const {
+  if (first_experience_[id] == kNoExperience) return {};
+  if (auto it = more_experiences_.find(id); it != more_experiences_.end()) return it->second;
+  return {&first_experience_[id], 1};
 }
 
 size_t Map::template_bytes() const {
-  size_t total = templates_.bytes() + template_infos_.size() * sizeof(TemplateInfo);
-  for (const TemplateInfo& info : template_infos_) total += info.experiences.capacity() * sizeof(uint32_t);
+  size_t total = templates_.bytes() + template_infos_.size() * sizeof(TemplateInfo) +
+                 first_experience_.capacity() * sizeof(uint32_t);
+  // A slot of the hash map is a key and a vector, plus a control byte.
+  total += more_experiences_.capacity() * (sizeof(uint32_t) + sizeof(std::vector<uint32_t>) + 1);
+  for (const auto& [id, list] : more_experiences_) total += list.capacity() * sizeof(uint32_t);
   return total;
 }
 
@@ -213,6 +230,7 @@ absl::StatusOr<std::unique_ptr<Map>> Map::FromSnapshot(const v1::MapSnapshot& sn
   }
   map->templates_.Reserve(static_cast<uint32_t>(snapshot.templates_size()));
   map->template_infos_.reserve(static_cast<size_t>(snapshot.templates_size()));
+  map->first_experience_.reserve(static_cast<size_t>(snapshot.templates_size()));
   map->graph_.Reserve(static_cast<uint32_t>(snapshot.experiences_size()), static_cast<uint32_t>(snapshot.links_size()));
   const size_t cell_count = static_cast<size_t>(map->templates_.cell_count());
   for (int i = 0; i < snapshot.templates_size(); ++i) {

@@ -10,6 +10,7 @@
 #include <span>
 #include <vector>
 
+#include "absl/container/flat_hash_map.h"
 #include "absl/status/statusor.h"
 #include "core/adaptive_thresholds.h"
 #include "core/experience_map.h"
@@ -21,13 +22,11 @@
 
 namespace ratslam {
 
-// Where a template sits in pose-cell space, and the experiences created while it was the
-// active landmark (creation order).
+// Where a template sits in pose-cell space.
 struct TemplateInfo {
   double pc_x = 0;
   double pc_y = 0;
   double pc_th = 0;
-  std::vector<uint32_t> experiences;
 };
 
 // Thread safety: const methods may run concurrently; mutations (only ever by the map's
@@ -43,6 +42,8 @@ class Map {
   const RatSlamOptions& options() const { return options_; }
   const TemplateStore& templates() const { return templates_; }
   const TemplateInfo& template_info(uint32_t id) const { return template_infos_[id]; }
+  // The experiences created while template `id` was the active landmark, in creation order.
+  std::span<const uint32_t> template_experiences(uint32_t id) const;
   const ExperienceGraph& graph() const { return graph_; }
   ExperienceGraph& mutable_graph() { return graph_; }
 
@@ -106,6 +107,12 @@ class Map {
   std::optional<AdaptiveThresholds> adaptive_;
   TemplateStore templates_;
   std::vector<TemplateInfo> template_infos_;
+  // Most templates have one experience or none, so a list per template would cost more
+  // than the rest of its bookkeeping: the first is kept here (kNoExperience for none), and
+  // the whole list, first included, only for templates with more than one.
+  static constexpr uint32_t kNoExperience = UINT32_MAX;
+  std::vector<uint32_t> first_experience_;
+  absl::flat_hash_map<uint32_t, std::vector<uint32_t>> more_experiences_;
   ExperienceGraph graph_;
   PlaceIndex places_;
 };

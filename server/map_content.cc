@@ -30,7 +30,7 @@ void ToGraphLink(const Map& map, uint32_t id, v1::GraphLink* out) {
 void ToGraphLandmark(const Map& map, uint32_t id, v1::GraphLandmark* out) {
   const std::span<const uint8_t> cells = map.templates().cells(id);
   out->set_id(id);
-  out->set_experiences(map.template_info(id).experiences.size());
+  out->set_experiences(map.template_experiences(id).size());
   const uint64_t sum = std::accumulate(cells.begin(), cells.end(), uint64_t{0});
   out->set_mean_intensity(cells.empty() ? 0.0 : static_cast<double>(sum) / (255.0 * cells.size()));
 }

@@ -148,7 +148,7 @@ absl::Status LandmarkOf(const MapWorker& worker, const Map& map, uint64_t id, ui
   out->set_width(width);
   out->set_height(height);
   out->set_scale(scale);
-  for (uint32_t e : map.template_info(landmark).experiences) {
+  for (uint32_t e : map.template_experiences(landmark)) {
     const Experience& experience = map.graph().experience(e);
     v1::LocalizedExperience* pose = out->add_experience_poses();
     pose->set_experience_id(e);

@@ -111,7 +111,7 @@ absl::Status LocalizeOnWorker(MapWorker& worker, uint32_t max_image_pixels, cons
   response->set_rival_distance(rival ? recognition.rival_distance : -1.0);
   if (event.id != kNoId) {
     response->set_landmark_id(event.id);
-    for (uint32_t id : map.template_info(event.id).experiences) {
+    for (uint32_t id : map.template_experiences(event.id)) {
       const Experience& e = map.graph().experience(id);
       v1::LocalizedExperience* out = response->add_experiences();
       out->set_experience_id(id);

@@ -9,6 +9,7 @@
 #include <cstddef>
 #include <memory>
 #include <random>
+#include <span>
 #include <vector>
 
 #include "core/angles.h"
@@ -149,6 +150,37 @@ TEST(EngineCreateTest, InvalidOptionsAreRefusedWithTheKey) {
   absl::StatusOr<std::unique_ptr<Engine>> engine = Engine::Create(o);
   ASSERT_FALSE(engine.ok());
   EXPECT_THAT(engine.status().message(), HasSubstr("pose_cells.pc_dim_xy"));
+}
+
+// A template's experiences are kept inline while it has one, and as a list once it has
+// more: every template reads back its own in creation order, before and after a snapshot.
+TEST(MapTest, EachTemplateListsItsExperiencesInCreationOrder) {
+  RatSlamOptions options;
+  options.mutable_local_view()->set_template_x_size(4);
+  options.mutable_local_view()->set_template_y_size(1);
+  options.mutable_local_view()->set_vt_shift_match(0);
+  Map map(options);
+  const std::vector<uint8_t> cells = {1, 2, 3, 4};
+  for (int i = 0; i < 4; ++i) map.AddTemplate(cells, i, 0, 0);
+  // Template 0 gets none, 1 one, 2 three, 3 two, interleaved.
+  const std::vector<std::vector<uint32_t>> expected = {{}, {1}, {0, 3, 5}, {2, 4}};
+  for (uint32_t template_id : {2u, 1u, 3u, 2u, 3u, 2u}) {
+    Experience e;
+    e.template_id = template_id;
+    map.AttachExperience(template_id, map.mutable_graph().AddExperience(e));
+  }
+  auto lists = [](const Map& m) {
+    std::vector<std::vector<uint32_t>> out;
+    for (uint32_t id = 0; id < m.templates().size(); ++id) {
+      const std::span<const uint32_t> list = m.template_experiences(id);
+      out.emplace_back(list.begin(), list.end());
+    }
+    return out;
+  };
+  EXPECT_EQ(lists(map), expected);
+  absl::StatusOr<std::unique_ptr<Map>> restored = Map::FromSnapshot(map.ToSnapshot());
+  ASSERT_THAT(restored, IsOk());
+  EXPECT_EQ(lists(**restored), expected);
 }
 
 TEST(MapSnapshotTest, InconsistentSnapshotsAreRejected) {

@@ -84,7 +84,7 @@ void ExpectGraphIs(const v1::MapGraph& graph, const Map& map) {
   }
   for (int i = 0; i < graph.landmarks_size(); ++i) {
     EXPECT_EQ(graph.landmarks(i).id(), static_cast<uint64_t>(i));
-    EXPECT_EQ(graph.landmarks(i).experiences(), map.template_info(i).experiences.size()) << i;
+    EXPECT_EQ(graph.landmarks(i).experiences(), map.template_experiences(i).size()) << i;
   }
 }
 
@@ -176,7 +176,7 @@ TEST_F(ServerTest, ALandmarkIsItsTemplateScaledUp) {
         ASSERT_EQ(image.at<uint8_t>(y, x), cells[(y / s) * width + x / s]) << x << ", " << y;
       }
     }
-    const std::vector<uint32_t>& experiences = stored->template_info(id).experiences;
+    const std::span<const uint32_t> experiences = stored->template_experiences(id);
     EXPECT_EQ(landmark->landmark().experiences(), experiences.size());
     ASSERT_EQ(landmark->experience_poses_size(), static_cast<int>(experiences.size()));
     for (size_t i = 0; i < experiences.size(); ++i) {
