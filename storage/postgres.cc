@@ -187,22 +187,21 @@ absl::StatusOr<std::unique_ptr<Connection>> Connection::Open(const std::string& 
 Connection::~Connection() { PQfinish(conn_); }
 
 absl::Status Connection::Exec(absl::string_view sql) {
+  ++round_trips_;
   const Result result(PQexec(conn_, std::string(sql).c_str()));
   return ResultStatus(result.get(), sql.substr(0, 80));
 }
 
-absl::StatusOr<Result> Connection::Query(const std::string& sql, const Params& params) {
+const std::string& Connection::StatementName(const std::string& sql, bool* is_new) {
   auto [it, inserted] = prepared_.try_emplace(sql);
-  if (inserted) {
-    it->second = absl::StrCat("s", prepared_.size());
-    types_.clear();
-    for (const Params::Slot& slot : params.slots_) types_.push_back(slot.type);
-    const Result prepared(PQprepare(conn_, it->second.c_str(), sql.c_str(), params.size(), types_.data()));
-    if (absl::Status s = ResultStatus(prepared.get(), sql.substr(0, 80)); !s.ok()) {
-      prepared_.erase(it);
-      return s;
-    }
-  }
+  // Numbered by a counter, not by the map's size: a name forgotten and then given again
+  // would clash with one still prepared.
+  if (inserted) it->second = absl::StrCat("s", ++statements_named_);
+  *is_new = inserted;
+  return it->second;
+}
+
+void Connection::SetValues(const Params& params) {
   values_.clear();
   lengths_.clear();
   formats_.clear();
@@ -211,8 +210,29 @@ absl::StatusOr<Result> Connection::Query(const std::string& sql, const Params& p
     lengths_.push_back(slot.length);
     formats_.push_back(1);
   }
-  Result result(PQexecPrepared(conn_, it->second.c_str(), params.size(), values_.data(), lengths_.data(),
-                               formats_.data(), /*resultFormat=*/1));
+}
+
+void Connection::SetTypes(const Params& params) {
+  types_.clear();
+  for (const Params::Slot& slot : params.slots_) types_.push_back(slot.type);
+}
+
+absl::StatusOr<Result> Connection::Query(const std::string& sql, const Params& params) {
+  bool is_new = false;
+  const std::string name = StatementName(sql, &is_new);
+  if (is_new) {
+    SetTypes(params);
+    ++round_trips_;
+    const Result prepared(PQprepare(conn_, name.c_str(), sql.c_str(), params.size(), types_.data()));
+    if (absl::Status s = ResultStatus(prepared.get(), sql.substr(0, 80)); !s.ok()) {
+      prepared_.erase(sql);
+      return s;
+    }
+  }
+  SetValues(params);
+  ++round_trips_;
+  Result result(PQexecPrepared(conn_, name.c_str(), params.size(), values_.data(), lengths_.data(), formats_.data(),
+                               /*resultFormat=*/1));
   if (absl::Status s = ResultStatus(result.get(), sql.substr(0, 80)); !s.ok()) {
     // A statement prepared on a connection that was then lost, or invalidated by a
     // schema change, is prepared again next time.
@@ -239,10 +259,13 @@ class PostgresRow final : public sql::Row {
 
 }  // namespace
 
-absl::StatusOr<int64_t> Connection::Execute(absl::string_view sql, std::span<const sql::Value> params,
-                                            sql::RowCallback row) {
+const std::string& Connection::Rewritten(absl::string_view sql) {
   auto it = rewritten_.find(sql);
   if (it == rewritten_.end()) it = rewritten_.emplace(std::string(sql), sql::Rewrite(sql, '$', kPostgresNow)).first;
+  return it->second;
+}
+
+void Connection::BindScratch(std::span<const sql::Value> params) {
   scratch_.Clear();
   for (const sql::Value& value : params) {
     std::visit(
@@ -262,11 +285,107 @@ absl::StatusOr<int64_t> Connection::Execute(absl::string_view sql, std::span<con
         },
         value);
   }
-  RATSLAM_ASSIGN_OR_RETURN(const Result result, Query(it->second, scratch_));
+}
+
+absl::StatusOr<int64_t> Connection::Execute(absl::string_view sql, std::span<const sql::Value> params,
+                                            sql::RowCallback row) {
+  const std::string& text = Rewritten(sql);
+  BindScratch(params);
+  RATSLAM_ASSIGN_OR_RETURN(const Result result, Query(text, scratch_));
   for (int i = 0; i < result.rows(); ++i) {
     RATSLAM_RETURN_IF_ERROR(row(PostgresRow(result, i)));
   }
   return result.affected();
+}
+
+absl::Status Connection::Queue(absl::string_view sql, std::span<const sql::Value> params, absl::string_view context) {
+  if (PQpipelineStatus(conn_) == PQ_PIPELINE_OFF) {
+    if (PQenterPipelineMode(conn_) != 1) {
+      return absl::UnavailableError(
+          absl::StrCat(context, ": cannot start a pipeline: ", Trimmed(PQerrorMessage(conn_))));
+    }
+    queued_count_ = 0;
+    send_failure_ = absl::OkStatus();
+  }
+  // What libpq could not send, the server never saw: the batch has failed already.
+  if (!send_failure_.ok()) return send_failure_;
+  auto note = [&](const std::string& text, bool prepare) {
+    if (queued_count_ == queued_.size()) queued_.emplace_back();
+    Queued& q = queued_[queued_count_++];
+    q.context.assign(context.data(), context.size());
+    q.sql = text;
+    q.prepare = prepare;
+  };
+  auto sent = [&](int ok) {
+    if (ok != 1) send_failure_ = absl::UnavailableError(absl::StrCat(context, ": ", Trimmed(PQerrorMessage(conn_))));
+    return send_failure_;
+  };
+  const std::string& text = Rewritten(sql);
+  BindScratch(params);
+  bool is_new = false;
+  const std::string name = StatementName(text, &is_new);
+  if (is_new) {
+    SetTypes(scratch_);
+    if (absl::Status s = sent(PQsendPrepare(conn_, name.c_str(), text.c_str(), scratch_.size(), types_.data()));
+        !s.ok()) {
+      prepared_.erase(text);
+      return s;
+    }
+    note(text, /*prepare=*/true);
+  }
+  SetValues(scratch_);
+  RATSLAM_RETURN_IF_ERROR(sent(PQsendQueryPrepared(conn_, name.c_str(), scratch_.size(), values_.data(),
+                                                   lengths_.data(), formats_.data(), /*resultFormat=*/1)));
+  note(text, /*prepare=*/false);
+  return absl::OkStatus();
+}
+
+absl::Status Connection::Flush() {
+  if (PQpipelineStatus(conn_) == PQ_PIPELINE_OFF) return absl::OkStatus();
+  ++round_trips_;
+  absl::Status first = send_failure_;
+  auto fail = [&first](absl::Status s) {
+    if (first.ok()) first = std::move(s);
+  };
+  if (PQpipelineSync(conn_) != 1)
+    fail(absl::UnavailableError(absl::StrCat("ending a pipeline: ", Trimmed(PQerrorMessage(conn_)))));
+  // Each queued statement's results end with a null, and the sync's own result ends the
+  // pipeline; after a failure the server skips to the sync, and libpq reports each
+  // statement it skipped as aborted.
+  size_t next = 0;
+  for (;;) {
+    PGresult* const raw = PQgetResult(conn_);
+    if (raw == nullptr) {
+      if (PQstatus(conn_) == CONNECTION_BAD || next >= queued_count_) {
+        fail(absl::UnavailableError("a pipeline's results: the connection was lost"));
+        break;
+      }
+      ++next;
+      continue;
+    }
+    const Result result(raw);
+    const ExecStatusType status = PQresultStatus(raw);
+    if (status == PGRES_PIPELINE_SYNC) break;
+    if (next >= queued_count_) continue;
+    const Queued& q = queued_[next];
+    if (status == PGRES_PIPELINE_ABORTED) {
+      if (q.prepare) prepared_.erase(q.sql);  // never prepared
+      continue;
+    }
+    if (absl::Status s = ResultStatus(raw, q.context); !s.ok()) {
+      // As in Query: a statement that did not prepare, or whose preparation is gone, is
+      // prepared again next time.
+      if (q.prepare || !healthy() || absl::StrContains(s.message(), "does not exist")) prepared_.erase(q.sql);
+      fail(std::move(s));
+    }
+  }
+  queued_count_ = 0;
+  send_failure_ = absl::OkStatus();
+  if (PQexitPipelineMode(conn_) != 1) {
+    broken_ = true;
+    fail(absl::InternalError(absl::StrCat("a pipeline that would not end: ", Trimmed(PQerrorMessage(conn_)))));
+  }
+  return first;
 }
 
 absl::StatusOr<int64_t> Connection::QueryInt(const std::string& sql, const Params& params) {
@@ -292,6 +411,7 @@ Transaction::~Transaction() {
 
 absl::Status Transaction::Commit() {
   Connection* conn = std::exchange(conn_, nullptr);
+  ++conn->round_trips_;
   const Result result(PQexec(conn->conn_, "COMMIT"));
   RATSLAM_RETURN_IF_ERROR(ResultStatus(result.get(), "COMMIT"));
   // A transaction that failed part way answers COMMIT with ROLLBACK, not an error.

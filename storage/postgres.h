@@ -140,7 +140,7 @@ class Connection final : public sql::Connection {
 
   // False once the connection is lost (the server restarted or the network dropped): the
   // owner discards it and opens another.
-  bool healthy() const { return PQstatus(conn_) == CONNECTION_OK; }
+  bool healthy() const { return !broken_ && PQstatus(conn_) == CONNECTION_OK; }
   bool in_transaction() const { return PQtransactionStatus(conn_) != PQTRANS_IDLE; }
   // The server's process id, for pg_terminate_backend in tests.
   int backend_pid() const { return PQbackendPID(conn_); }
@@ -149,11 +149,46 @@ class Connection final : public sql::Connection {
   absl::StatusOr<int64_t> Execute(absl::string_view sql, std::span<const sql::Value> params,
                                   sql::RowCallback row) override;
 
+  // sql::Connection's batch, in libpq's pipeline mode: each statement goes into libpq's
+  // send buffer as it is queued (its PREPARE before it, in the same pipeline, the first
+  // time), which the socket drains as it fills; Flush ends the pipeline with a sync and
+  // reads every result. One round trip for the batch, however long, and the server stops
+  // at the first failure. A batch may hold BEGIN and COMMIT; one that failed inside a
+  // transaction leaves it open and failed (in_transaction()) for its owner to roll back.
+  // Nothing else may run on the connection between Queue and Flush.
+  using sql::Connection::Queue;
+  absl::Status Queue(absl::string_view sql, std::span<const sql::Value> params, absl::string_view context) override;
+  absl::Status Flush() override;
+
+  // How many times this connection has waited for the server's answer since it opened:
+  // once for each statement run on its own, once for each batch. For tests that hold a
+  // commit to one round trip.
+  int64_t round_trips() const { return round_trips_; }
+
  private:
   friend class Transaction;
   explicit Connection(PGconn* conn) : conn_(conn) {}
+  // `sql`'s prepared statement, named and noted; `*is_new` when it is not yet prepared.
+  const std::string& StatementName(const std::string& sql, bool* is_new);
+  // `sql` of the shared dialect in PostgreSQL's, rewritten once.
+  const std::string& Rewritten(absl::string_view sql);
+  void BindScratch(std::span<const sql::Value> params);  // into scratch_
+  void SetTypes(const Params& params);                   // into types_
+  void SetValues(const Params& params);                  // into values_, lengths_ and formats_
+  // Every statement of a pipeline, in the order its results come back.
+  struct Queued {
+    std::string context;  // what its error says first
+    std::string sql;      // its text, to forget the prepared statement should that be gone
+    bool prepare;         // its PREPARE, rather than the statement itself
+  };
   PGconn* const conn_;
+  bool broken_ = false;  // a pipeline that would not end: libpq's state is not to be trusted
+  int64_t round_trips_ = 0;
+  int64_t statements_named_ = 0;
   absl::flat_hash_map<std::string, std::string> prepared_;  // SQL -> statement name
+  std::vector<Queued> queued_;  // the pipeline's first queued_count_ entries; kept for their capacity
+  size_t queued_count_ = 0;
+  absl::Status send_failure_;  // the first statement of the pipeline libpq could not send
   // Scratch for Query, reused.
   std::vector<Oid> types_;
   std::vector<const char*> values_;

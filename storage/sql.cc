@@ -8,6 +8,12 @@ absl::StatusOr<int64_t> Connection::Run(absl::string_view sql, std::initializer_
   return ForEachRow(sql, params, [](const Row&) { return absl::OkStatus(); });
 }
 
+absl::Status Connection::Queue(absl::string_view sql, std::span<const Value> params, absl::string_view context) {
+  const absl::Status status = Execute(sql, params, [](const Row&) { return absl::OkStatus(); }).status();
+  if (status.ok()) return status;
+  return absl::Status(status.code(), absl::StrCat(context, ": ", status.message()));
+}
+
 absl::StatusOr<int64_t> Connection::SelectInt(absl::string_view sql, std::initializer_list<Value> params) {
   bool found = false;
   int64_t value = 0;

@@ -1,7 +1,7 @@
 // A SQL connection as the code both SQL stores share sees it (storage/sql_map_rows.h):
-// one statement at a time, parameters bound in order, rows read by column. SQLite's
-// Database and PostgreSQL's Connection are its two drivers; a third database would be a
-// third driver, not a copy of the map's rows.
+// statements run one at a time or queued to be sent together, parameters bound in order,
+// rows read by column. SQLite's Database and PostgreSQL's Connection are its two drivers; a
+// third database would be a third driver, not a copy of the map's rows.
 //
 // Statements are written once, in one dialect both databases take after a rewrite:
 //   - parameters are ?1, ?2, ... (PostgreSQL's $1, $2, ... after the rewrite);
@@ -82,6 +82,24 @@ class Connection {
 
   // A statement without rows: the rows it touched.
   absl::StatusOr<int64_t> Run(absl::string_view sql, std::initializer_list<Value> params = {});
+
+  // A statement without rows whose result its caller does not wait for: a driver may send
+  // it with the statements queued after it and wait once, at Flush, for all their results
+  // (PostgreSQL's pipeline: a commit's statements in one round trip instead of one each),
+  // or run it at once (SQLite, in this process, has no round trips to save; the default).
+  // So no queued statement may depend on another's result, only on its success: the first
+  // to fail stops those after it (PostgreSQL skips them; SQLite's Queue returns the error,
+  // and its caller queues no more), and the transaction around them must not commit. That
+  // is how a check made in SQL (a foreign key, the writer's lease) keeps what follows it
+  // from being written. Its error, from here or from Flush, starts with `context`. The
+  // parameters may go as soon as this returns.
+  virtual absl::Status Queue(absl::string_view sql, std::span<const Value> params, absl::string_view context);
+  absl::Status Queue(absl::string_view sql, std::initializer_list<Value> params, absl::string_view context) {
+    return Queue(sql, std::span<const Value>(params.begin(), params.size()), context);
+  }
+  // Waits for every statement queued since the last Flush: the first failure among them,
+  // or OK. The connection takes statements of either kind again after it, failed or not.
+  virtual absl::Status Flush() { return absl::OkStatus(); }
   // The single integer `sql` returns; Internal when it returns no row or a NULL.
   absl::StatusOr<int64_t> SelectInt(absl::string_view sql, std::initializer_list<Value> params = {});
 };

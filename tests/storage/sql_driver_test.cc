@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/sql.h"
@@ -26,6 +27,7 @@ using ::ratslam::testing::IsOk;
 using ::ratslam::testing::StatusIs;
 using ::testing::HasSubstr;
 using ::testing::MatchesRegex;
+using ::testing::SizeIs;
 
 // An OK StatusOr whose value `matcher` accepts.
 MATCHER_P(IsOkAndHolds, matcher, negation ? "is not OK or holds another value" : "is OK and holds a matching value") {
@@ -183,6 +185,62 @@ TEST_P(SqlDriverTest, ErrorsStopTheRowsAndLeaveTheStatementReusable) {
   EXPECT_THAT(conn_->SelectInt("SELECT id FROM t"), StatusIs(absl::StatusCode::kInternal, HasSubstr("one integer")));
   EXPECT_FALSE(conn_->Run("SELECT nonsense FROM nowhere").ok());
 }
+
+// A batch in a transaction stops at its first failure, whichever driver runs it (at once
+// or in a pipeline): nothing of it stays once the transaction is rolled back, and the
+// connection runs statements again, queued or not.
+TEST_P(SqlDriverTest, AQueuedBatchStopsAtItsFirstFailureAndLeavesTheConnectionUsable) {
+  static constexpr uint8_t kByte[] = {7};
+  auto queue_inserts = [&](int64_t first, int64_t last, int64_t failing) -> absl::Status {
+    RATSLAM_RETURN_IF_ERROR(conn_->Queue("BEGIN", {}, "BEGIN"));
+    for (int64_t id = first; id <= last; ++id) {
+      // NULL where `s` may not be.
+      RATSLAM_RETURN_IF_ERROR(
+          conn_->Queue("INSERT INTO t (id, d, b, s, n) VALUES (?1, 0, ?2, ?3, 0)",
+                       {id, sql::Blob{kByte}, id == failing ? sql::Value(sql::Null{}) : sql::Value(sql::Text{"x"})},
+                       absl::StrCat("inserting ", id)));
+    }
+    return conn_->Queue("COMMIT", {}, "COMMIT");
+  };
+  absl::Status queued = queue_inserts(1, 6, 3);
+  const absl::Status flushed = conn_->Flush();
+  const absl::Status failed = queued.ok() ? flushed : queued;
+  EXPECT_FALSE(failed.ok());
+  EXPECT_THAT(failed.message(), HasSubstr("inserting 3: "));
+  EXPECT_THAT(conn_->Run("ROLLBACK"), IsOk());
+  EXPECT_THAT(All(), SizeIs(0));
+
+  // The same statements again, all good: prepared in the failed batch or not, they run.
+  EXPECT_THAT(queue_inserts(1, 6, 0), IsOk());
+  EXPECT_THAT(conn_->Flush(), IsOk());
+  EXPECT_THAT(All(), SizeIs(6));
+  EXPECT_THAT(conn_->Flush(), IsOk());  // nothing queued
+}
+
+#ifdef RATSLAM_HAVE_POSTGRESQL
+// On PostgreSQL a batch is one round trip however long, the first preparation of its
+// statements included; a statement on its own is one (two the first time: PREPARE).
+TEST_P(SqlDriverTest, OnPostgresqlABatchIsOneRoundTrip) {
+  static constexpr uint8_t kByte[] = {7};
+  if (GetParam() != Driver::kPostgres) GTEST_SKIP() << "round trips are PostgreSQL's";
+  for (int batch = 0; batch < 2; ++batch) {
+    const int64_t before = postgres_->round_trips();
+    ASSERT_THAT(conn_->Queue("BEGIN", {}, "BEGIN"), IsOk());
+    for (int64_t id = 0; id < 100; ++id) {
+      ASSERT_THAT(conn_->Queue("INSERT INTO t (id, d, b, s) VALUES (?1 + ?2, ?3, ?4, ?5)",
+                               {id, int64_t{batch * 100}, 0.5, sql::Blob{kByte}, sql::Text{std::string(1000, 'x')}},
+                               "inserting"),
+                  IsOk());
+    }
+    ASSERT_THAT(conn_->Queue("COMMIT", {}, "COMMIT"), IsOk());
+    ASSERT_THAT(conn_->Flush(), IsOk());
+    EXPECT_EQ(postgres_->round_trips() - before, 1);
+  }
+  const int64_t before = postgres_->round_trips();
+  EXPECT_THAT(conn_->SelectInt("SELECT count(*) FROM t"), IsOkAndHolds(200));
+  EXPECT_EQ(postgres_->round_trips() - before, 2);
+}
+#endif
 
 INSTANTIATE_TEST_SUITE_P(Drivers, SqlDriverTest, ::testing::Values(Driver::kSqlite, Driver::kPostgres),
                          [](const ::testing::TestParamInfo<Driver>& param) {
