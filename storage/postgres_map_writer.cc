@@ -2,6 +2,7 @@
 // transaction) and the commits of what a map gained.
 #include "storage/postgres_map_store_internal.h"
 
+#include <optional>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -89,23 +90,61 @@ void PostgresMapStore::ReleaseWriter(int64_t map_id, int64_t epoch) {
 
 PostgresMapWriter::~PostgresMapWriter() { store_->ReleaseWriter(map_id_, epoch_); }
 
+namespace {
+
+// The fencing check: the lease's epoch is still ours, and FOR SHARE keeps another process
+// from taking the map (which updates this row) until the transaction ends. It travels with
+// the commit's rows, which the server runs before this process could read an answer, so a
+// lost lease has to stop them in the server: SQL has no RAISE, but casting a text that is
+// no number fails the statement, and the server skips the rest of the commit, COMMIT
+// included. The text, in the server's log, says what the check found: the epoch that
+// superseded ours, or no row.
+constexpr char kCheckEpoch[] =
+    "SELECT CAST(coalesce((SELECT CASE WHEN writer_epoch = ?2 THEN writer_epoch::text ELSE 'lease lost to epoch ' || "
+    "writer_epoch END FROM maps WHERE id = ?1 FOR SHARE), 'no such map') AS BIGINT)";
+
+}  // namespace
+
 absl::Status PostgresMapWriter::Write(const Map& map, std::span<const SessionCheckpoint> sessions, bool poses) {
   RATSLAM_RETURN_IF_ERROR(delta_.Plan(map, poses));
   if (!delta_.changes_map() && sessions.empty()) return absl::OkStatus();
   RATSLAM_ASSIGN_OR_RETURN(Pool::Handle conn, store_->pool_.Acquire());
-  RATSLAM_ASSIGN_OR_RETURN(pg::Transaction txn, pg::Transaction::Begin(*conn));
-  // The fencing check: the lease's epoch is still ours, and FOR SHARE keeps another
-  // process from taking the map (which updates this row) until this transaction ends.
-  RATSLAM_ASSIGN_OR_RETURN(const int64_t epoch,
-                           conn->SelectInt("SELECT writer_epoch FROM maps WHERE id = ?1 FOR SHARE", {map_id_}));
-  if (epoch != epoch_) {
-    return absl::AbortedError(absl::StrCat("this process lost its lease on map '", name_, "' to another writer (epoch ",
-                                           epoch, ", ours ", epoch_, "); nothing of this commit was written"));
+  // BEGIN, the check, the rows and COMMIT, sent together: one round trip and one flush
+  // of the WAL for the commit.
+  absl::Status queued = conn->Queue("BEGIN", {}, "BEGIN");
+  if (queued.ok()) queued = conn->Queue(kCheckEpoch, {map_id_, epoch_}, "checking the lease");
+  if (queued.ok()) queued = sql::WriteMapRows(*conn, map_id_, delta_, map, sessions, state_buffer_);
+  if (queued.ok()) queued = conn->Queue("COMMIT", {}, "COMMIT");
+  // Flushed even when queueing stopped part way, so that the connection takes statements
+  // again; without its COMMIT the transaction is still open, and goes below.
+  const absl::Status written = conn->Flush();
+  if (queued.ok() && written.ok()) {
+    delta_.Written(map);  // only now does the database hold it
+    return absl::OkStatus();
   }
-  RATSLAM_RETURN_IF_ERROR(sql::WriteMapRows(*conn, map_id_, delta_, map, sessions, state_buffer_));
-  RATSLAM_RETURN_IF_ERROR(txn.Commit());
-  delta_.Written(map);  // only now does the database hold it
-  return absl::OkStatus();
+  if (conn->healthy() && conn->in_transaction()) (void)conn->Exec("ROLLBACK");
+  absl::Status failed = queued.ok() ? written : queued;
+  if (!conn->healthy()) return failed;
+  // Nothing was written. Whether for a lost lease, or for another reason while the lease
+  // was still ours, the epoch says, read again now that the commit's answers are in.
+  std::optional<int64_t> epoch;
+  if (!conn->ForEachRow("SELECT writer_epoch FROM maps WHERE id = ?1", {map_id_},
+                        [&](const sql::Row& row) {
+                          epoch = row.Int(0);
+                          return absl::OkStatus();
+                        })
+           .ok()) {
+    return failed;
+  }
+  if (!epoch) {
+    return absl::NotFoundError(
+        absl::StrCat("map '", name_, "' is no longer in the database; nothing of this commit was written"));
+  }
+  if (*epoch != epoch_) {
+    return absl::AbortedError(absl::StrCat("this process lost its lease on map '", name_, "' to another writer (epoch ",
+                                           *epoch, ", ours ", epoch_, "); nothing of this commit was written"));
+  }
+  return failed;
 }
 
 }  // namespace ratslam::storage::postgres_internal

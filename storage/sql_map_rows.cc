@@ -17,6 +17,11 @@ namespace {
 
 absl::Status Ok() { return absl::OkStatus(); }
 
+// A session's latest agent state: ?1 the map, ?2 the session, ?3 the state.
+constexpr char kUpsertAgentState[] =
+    "INSERT INTO agent_states (map_id, session_id, saved_at, state) VALUES (?1, ?2, {now}, ?3) ON CONFLICT (map_id, "
+    "session_id) DO UPDATE SET saved_at = excluded.saved_at, state = excluded.state";
+
 // Parses `bytes` into `message`; false when they do not parse.
 template <typename Message>
 bool Parse(absl::string_view bytes, Message& message) {
@@ -347,70 +352,75 @@ absl::Status WriteMapRows(Connection& conn, int64_t map_id, const MapDelta& delt
     const auto cells = map.templates().cells(id);
     const TemplateInfo& info = map.template_info(id);
     const auto from = delta.template_from(id);
-    RATSLAM_RETURN_IF_ERROR(WithContext(
-        conn.Run("INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, pc_th, session_id, frame) "
-                 "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, CAST(?10 AS BIGINT), CAST(?11 AS BIGINT))",
-                 {map_id, int64_t{id}, width, height, TemplateMean(cells), Blob{cells}, info.pc_x, info.pc_y,
-                  info.pc_th, session_of(from), frame_of(from)})
-            .status(),
-        absl::StrCat("storing template ", id)));
+    RATSLAM_RETURN_IF_ERROR(
+        conn.Queue("INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, pc_th, session_id, "
+                   "frame) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, CAST(?10 AS BIGINT), CAST(?11 AS BIGINT))",
+                   {map_id, int64_t{id}, width, height, TemplateMean(cells), Blob{cells}, info.pc_x, info.pc_y,
+                    info.pc_th, session_of(from), frame_of(from)},
+                   absl::StrCat("storing template ", id)));
   }
   for (uint32_t id = delta.first_experience(); id < experiences.size(); ++id) {
     const Experience& e = experiences[id];
     const auto from = delta.experience_from(id);
-    RATSLAM_RETURN_IF_ERROR(WithContext(
-        conn.Run("INSERT INTO experiences (map_id, id, x, y, th, template_id, pc_x, pc_y, pc_th, session_id, frame) "
-                 "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, CAST(?10 AS BIGINT), CAST(?11 AS BIGINT))",
-                 {map_id, int64_t{id}, e.x, e.y, e.th, int64_t{e.template_id}, e.pc_x, e.pc_y, e.pc_th,
-                  session_of(from), frame_of(from)})
-            .status(),
-        absl::StrCat("storing experience ", id)));
+    RATSLAM_RETURN_IF_ERROR(
+        conn.Queue("INSERT INTO experiences (map_id, id, x, y, th, template_id, pc_x, pc_y, pc_th, session_id, "
+                   "frame) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, CAST(?10 AS BIGINT), CAST(?11 AS BIGINT))",
+                   {map_id, int64_t{id}, e.x, e.y, e.th, int64_t{e.template_id}, e.pc_x, e.pc_y, e.pc_th,
+                    session_of(from), frame_of(from)},
+                   absl::StrCat("storing experience ", id)));
   }
   for (uint32_t id = delta.first_link(); id < links.size(); ++id) {
     const Link& l = links[id];
     const int64_t kind = l.kind == LinkKind::kLoopClosure ? v1::LINK_KIND_LOOP_CLOSURE : v1::LINK_KIND_ODOMETRY;
-    RATSLAM_RETURN_IF_ERROR(WithContext(
-        conn.Run("INSERT INTO links (map_id, id, from_id, to_id, d, heading, facing, dt, kind) VALUES (?1, ?2, ?3, "
-                 "?4, ?5, ?6, ?7, ?8, ?9)",
-                 {map_id, int64_t{id}, int64_t{l.from}, int64_t{l.to}, l.d, l.heading, l.facing, l.dt, kind})
-            .status(),
-        absl::StrCat("storing link ", id)));
+    RATSLAM_RETURN_IF_ERROR(
+        conn.Queue("INSERT INTO links (map_id, id, from_id, to_id, d, heading, facing, dt, kind) VALUES (?1, ?2, ?3, "
+                   "?4, ?5, ?6, ?7, ?8, ?9)",
+                   {map_id, int64_t{id}, int64_t{l.from}, int64_t{l.to}, l.d, l.heading, l.facing, l.dt, kind},
+                   absl::StrCat("storing link ", id)));
   }
   const PlaceIndex& places = map.places();
   for (uint32_t id = delta.first_place(); id < places.size(); ++id) {
     const Place& p = places.place(id);
     const auto from = delta.place_from(id);
-    RATSLAM_RETURN_IF_ERROR(WithContext(
-        conn.Run("INSERT INTO places (map_id, id, cells, experience_id, run, distance, session_id, frame) VALUES (?1, "
-                 "?2, ?3, ?4, ?5, ?6, CAST(?7 AS BIGINT), CAST(?8 AS BIGINT))",
-                 {map_id, int64_t{id}, Blob{places.descriptor(id)}, int64_t{p.experience}, int64_t{p.run}, p.distance,
-                  session_of(from), frame_of(from)})
-            .status(),
-        absl::StrCat("storing place ", id)));
+    RATSLAM_RETURN_IF_ERROR(
+        conn.Queue("INSERT INTO places (map_id, id, cells, experience_id, run, distance, session_id, frame) VALUES "
+                   "(?1, ?2, ?3, ?4, ?5, ?6, CAST(?7 AS BIGINT), CAST(?8 AS BIGINT))",
+                   {map_id, int64_t{id}, Blob{places.descriptor(id)}, int64_t{p.experience}, int64_t{p.run}, p.distance,
+                    session_of(from), frame_of(from)},
+                   absl::StrCat("storing place ", id)));
   }
   for (uint32_t id : delta.moved()) {
     const Experience& e = experiences[id];
-    RATSLAM_RETURN_IF_ERROR(conn.Run("UPDATE experiences SET x = ?3, y = ?4, th = ?5 WHERE map_id = ?1 AND id = ?2",
-                                     {map_id, int64_t{id}, e.x, e.y, e.th})
-                                .status());
+    RATSLAM_RETURN_IF_ERROR(conn.Queue("UPDATE experiences SET x = ?3, y = ?4, th = ?5 WHERE map_id = ?1 AND id = ?2",
+                                       {map_id, int64_t{id}, e.x, e.y, e.th}, absl::StrCat("moving experience ", id)));
   }
   for (uint32_t id : delta.resolved()) {
     const Pose2D& p = solved[id];
-    RATSLAM_RETURN_IF_ERROR(
-        conn.Run("UPDATE experiences SET solved_x = ?3, solved_y = ?4, solved_th = ?5 WHERE map_id = ?1 AND id = ?2",
-                 {map_id, int64_t{id}, p.x, p.y, p.theta})
-            .status());
+    RATSLAM_RETURN_IF_ERROR(conn.Queue(
+        "UPDATE experiences SET solved_x = ?3, solved_y = ?4, solved_th = ?5 WHERE map_id = ?1 AND id = ?2",
+        {map_id, int64_t{id}, p.x, p.y, p.theta}, absl::StrCat("storing the solved pose of experience ", id)));
   }
   if (const std::string* adaptive = delta.adaptive()) {
-    RATSLAM_RETURN_IF_ERROR(WithContext(
-        conn.Run("UPDATE maps SET adaptive_thresholds = ?2 WHERE id = ?1", {map_id, AsBlob(*adaptive)}).status(),
-        "storing the adaptive thresholds"));
+    RATSLAM_RETURN_IF_ERROR(conn.Queue("UPDATE maps SET adaptive_thresholds = ?2 WHERE id = ?1",
+                                       {map_id, AsBlob(*adaptive)}, "storing the adaptive thresholds"));
   }
   for (const SessionCheckpoint& session : sessions) {
-    RATSLAM_RETURN_IF_ERROR(SaveAgentState(conn, map_id, session.session_id, *session.state, buffer));
+    // SaveAgentState's check that the session exists reads a result, which a queued
+    // statement has not: here the state's foreign key to its session is that check, and
+    // fails the commit. A driver that sends the parameters as they are queued (every
+    // one) lets `buffer` serve each session in turn.
+    const int64_t id = session.session_id;
+    RATSLAM_RETURN_IF_ERROR(conn.Queue("UPDATE sessions SET frames = ?3 WHERE map_id = ?1 AND id = ?2",
+                                       {map_id, id, static_cast<int64_t>(session.state->frames())},
+                                       absl::StrCat("counting the frames of session ", id)));
+    buffer.clear();
+    session.state->AppendToString(&buffer);
+    RATSLAM_RETURN_IF_ERROR(conn.Queue(kUpsertAgentState, {map_id, id, AsBlob(buffer)},
+                                       absl::StrCat("saving the agent state of session ", id)));
   }
   if (delta.touch()) {
-    RATSLAM_RETURN_IF_ERROR(conn.Run("UPDATE maps SET updated_at = {now} WHERE id = ?1", {map_id}).status());
+    RATSLAM_RETURN_IF_ERROR(
+        conn.Queue("UPDATE maps SET updated_at = {now} WHERE id = ?1", {map_id}, "noting the map's update"));
   }
   return absl::OkStatus();
 }
@@ -423,12 +433,7 @@ absl::Status SaveAgentState(Connection& conn, int64_t map_id, uint32_t session_i
   if (updated != 1) return absl::NotFoundError(absl::StrCat("no session ", session_id, " on this map"));
   buffer.clear();
   state.AppendToString(&buffer);
-  return conn
-      .Run(
-          "INSERT INTO agent_states (map_id, session_id, saved_at, state) VALUES (?1, ?2, {now}, ?3) ON CONFLICT "
-          "(map_id, session_id) DO UPDATE SET saved_at = excluded.saved_at, state = excluded.state",
-          {map_id, int64_t{session_id}, AsBlob(buffer)})
-      .status();
+  return conn.Run(kUpsertAgentState, {map_id, int64_t{session_id}, AsBlob(buffer)}).status();
 }
 
 absl::StatusOr<MapStats> ReadMapStats(Connection& conn, int64_t map_id, absl::string_view name,

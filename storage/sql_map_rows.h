@@ -35,8 +35,11 @@ void CheckMapRows(Connection& conn, int64_t map_id, absl::string_view name, Chec
 // elements: a writer only ever appends to what is already stored.
 absl::Status CheckRowCounts(Connection& conn, int64_t map_id, absl::string_view name, const Map& map);
 
-// Writes what `delta` planned for `map`, and `sessions`' agent states. `buffer` is scratch
-// for the serialized states, kept by the caller so that commits do not allocate.
+// Queues (Connection::Queue) the statements that write what `delta` planned for `map`, and
+// `sessions`' agent states; the caller flushes them with what it queued around them (its
+// transaction's end, on PostgreSQL), so that a commit is one round trip. A session that
+// does not exist fails the batch (its agent state's foreign key). `buffer` is scratch for
+// the serialized states, kept by the caller so that commits do not allocate.
 absl::Status WriteMapRows(Connection& conn, int64_t map_id, const MapDelta& delta, const Map& map,
                           std::span<const SessionCheckpoint> sessions, std::string& buffer);
 

@@ -34,6 +34,7 @@ absl::Status SqliteMapWriter::Write(const Map& map, std::span<const SessionCheck
   MutexLock lock(&store_->mu_);
   RATSLAM_ASSIGN_OR_RETURN(Transaction txn, Transaction::Begin(store_->db_));
   RATSLAM_RETURN_IF_ERROR(sql::WriteMapRows(store_->db_, map_id_, delta_, map, sessions, store_->state_buffer_));
+  RATSLAM_RETURN_IF_ERROR(store_->db_.Flush());
   RATSLAM_RETURN_IF_ERROR(txn.Commit());
   delta_.Written(map);  // only now does the database hold it
   return absl::OkStatus();

@@ -2,18 +2,31 @@
 // holds it for every store, maps moving to and from the SQLite file format included):
 // several processes on one database with one writer per map, and the lease that fences
 // off a writer that stopped. Against a real server (tests/postgres_server.h).
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <atomic>
+#include <deque>
 #include <filesystem>
 #include <optional>
+#include <random>
 #include <string>
 #include <thread>
 #include <tuple>
 #include <utility>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
+#include "core/engine.h"
+#include "core/experience_cursor.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "storage/live_map.h"
@@ -312,6 +325,236 @@ TEST_F(PostgresMapStoreTest, RefusesADatabaseOfANewerSchema) {
   }
   EXPECT_THAT(OpenPostgresMapStore(options_),
               StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("newer than this build")));
+}
+
+// Frames of new ground, each a landmark, an experience and a link (as bench/store_bench.cc
+// commits them).
+class NewGround {
+ public:
+  // Grows `map` by `frames` such frames, recorded on `writer` as `session`'s.
+  void Grow(Map& map, MapWriter& writer, uint32_t session, int frames) {
+    std::vector<uint8_t> cells(static_cast<size_t>(map.options().local_view().template_x_size() *
+                                                   map.options().local_view().template_y_size()));
+    for (int i = 0; i < frames; ++i) {
+      for (uint8_t& c : cells) c = static_cast<uint8_t>(rng_() & 0xff);
+      FrameResult result;
+      result.new_template = map.AddTemplate(cells, 1.0, 2.0, 3.0);
+      cursor_.Integrate(Odometry{1.0, 0.01}, 0.2);
+      std::optional<uint32_t> link;
+      result.new_experience =
+          CreateExperienceAtCursor(map.mutable_graph(), cursor_, *result.new_template, 1, 2, 3, &link);
+      map.AttachExperience(*result.new_template, *result.new_experience);
+      result.new_link = link;
+      writer.Record(session, frame_++, result);
+    }
+  }
+
+ private:
+  ExperienceCursor cursor_;
+  std::mt19937 rng_{1};
+  uint64_t frame_ = 0;
+};
+
+// The stored map's size: templates, experiences, links.
+std::tuple<size_t, size_t, size_t> Sizes(const Map& map) {
+  return {map.templates().size(), map.graph().size(), map.graph().links().size()};
+}
+
+// A TCP relay to the test's PostgreSQL that holds every byte for `delay` each way, as a
+// database a network away would: a commit's round trips show in how long it takes.
+class DelayProxy {
+ public:
+  DelayProxy(int target_port, absl::Duration delay) : target_port_(target_port), delay_(delay) {
+    listener_ = socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    socklen_t length = sizeof(address);
+    if (bind(listener_, reinterpret_cast<sockaddr*>(&address), length) != 0 || listen(listener_, 16) != 0 ||
+        getsockname(listener_, reinterpret_cast<sockaddr*>(&address), &length) != 0) {
+      ADD_FAILURE() << "the proxy cannot listen";
+      return;
+    }
+    port_ = ntohs(address.sin_port);
+    accepter_ = std::thread([this] { Accept(); });
+  }
+  ~DelayProxy() {
+    stop_ = true;
+    if (accepter_.joinable()) accepter_.join();
+    for (std::thread& t : pumps_) t.join();
+    for (int fd : fds_) close(fd);
+    close(listener_);
+  }
+  int port() const { return port_; }
+
+ private:
+  void Accept() {
+    while (!stop_) {
+      pollfd p{listener_, POLLIN, 0};
+      if (poll(&p, 1, 20) <= 0) continue;
+      const int client = accept(listener_, nullptr, nullptr);
+      if (client < 0) continue;
+      const int server = socket(AF_INET, SOCK_STREAM, 0);
+      sockaddr_in address{};
+      address.sin_family = AF_INET;
+      address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+      address.sin_port = htons(static_cast<uint16_t>(target_port_));
+      if (connect(server, reinterpret_cast<sockaddr*>(&address), sizeof(address)) != 0) {
+        close(client);
+        close(server);
+        continue;
+      }
+      fds_.push_back(client);
+      fds_.push_back(server);
+      pumps_.emplace_back([this, client, server] { Pump(client, server); });
+      pumps_.emplace_back([this, client, server] { Pump(server, client); });
+    }
+  }
+
+  // Bytes read from `from` are written to `to` `delay_` later, in order.
+  void Pump(int from, int to) {
+    std::deque<std::pair<absl::Time, std::string>> held;
+    std::vector<char> buffer(1 << 16);
+    bool open = true;
+    while (!stop_ && (open || !held.empty())) {
+      int wait_ms = 20;
+      if (!held.empty()) {
+        wait_ms = static_cast<int>(
+            std::clamp<int64_t>(absl::ToInt64Milliseconds(held.front().first - absl::Now()) + 1, 0, 20));
+      }
+      pollfd p{from, POLLIN, 0};
+      if (open && poll(&p, 1, wait_ms) > 0) {
+        const ssize_t n = read(from, buffer.data(), buffer.size());
+        if (n <= 0) {
+          open = false;
+        } else {
+          held.emplace_back(absl::Now() + delay_, std::string(buffer.data(), static_cast<size_t>(n)));
+        }
+      } else if (!open) {
+        absl::SleepFor(absl::Milliseconds(wait_ms));
+      }
+      while (!held.empty() && held.front().first <= absl::Now()) {
+        const std::string& bytes = held.front().second;
+        for (size_t sent = 0; sent < bytes.size();) {
+          const ssize_t n = send(to, bytes.data() + sent, bytes.size() - sent, MSG_NOSIGNAL);
+          if (n <= 0) return;
+          sent += static_cast<size_t>(n);
+        }
+        held.pop_front();
+      }
+    }
+    shutdown(to, SHUT_WR);
+  }
+
+  const int target_port_;
+  const absl::Duration delay_;
+  int listener_ = -1;
+  int port_ = 0;
+  std::atomic<bool> stop_{false};
+  std::thread accepter_;
+  // The accepting thread's, then (once it is joined) the destructor's.
+  std::vector<int> fds_;
+  std::vector<std::thread> pumps_;
+};
+
+// A commit is one round trip, its lease check included, however many rows it writes:
+// through a relay 50 ms each way, 16 frames (49 statements and BEGIN and COMMIT, which
+// took one round trip each before) commit in one round trip's time, not two.
+TEST_F(PostgresMapStoreTest, ACommitIsOneRoundTripHoweverManyRowsItWrites) {
+  constexpr absl::Duration kDelay = absl::Milliseconds(50);
+  DelayProxy proxy(ratslam::testing::SharedPostgres()->port(), kDelay);
+  v1::PostgresqlOptions far = options_;
+  const std::string direct = absl::StrCat(":", ratslam::testing::SharedPostgres()->port(), "/");
+  std::string uri = far.uri();
+  ASSERT_NE(uri.find(direct), std::string::npos) << uri;
+  uri.replace(uri.find(direct), direct.size(), absl::StrCat(":", proxy.port(), "/"));
+  far.set_uri(uri);
+  far.set_writer_lease_ms(10000);  // renewals a network away keep well ahead of it
+  absl::StatusOr<std::unique_ptr<MapStore>> store = OpenPostgresMapStore(far, "far");
+  ASSERT_THAT(store, IsOk());
+  ASSERT_THAT((*store)->CreateMap("far", LoopOptions()), IsOk());
+  absl::StatusOr<OpenedSession> session = (*store)->OpenSession("far", "robot", SessionMode::kMapping, false, true);
+  ASSERT_THAT(session, IsOk());
+  Map map(LoopOptions());
+  absl::StatusOr<std::unique_ptr<MapWriter>> writer = (*store)->OpenWriter("far", map);
+  ASSERT_THAT(writer, IsOk());
+  NewGround ground;
+  absl::Duration fastest = absl::InfiniteDuration();
+  for (int commit = 0; commit < 3; ++commit) {
+    ground.Grow(map, **writer, session->session.id, 16);
+    const absl::Time start = absl::Now();
+    ASSERT_THAT((*writer)->Commit(map), IsOk());
+    fastest = std::min(fastest, absl::Now() - start);
+  }
+  EXPECT_GE(fastest, 2 * kDelay) << "the relay did not hold the bytes";
+  EXPECT_LT(fastest, 4 * kDelay) << "a commit took more than one round trip";
+  writer->reset();
+  absl::StatusOr<std::unique_ptr<Map>> stored = Open()->LoadMap("far");
+  ASSERT_THAT(stored, IsOk());
+  EXPECT_EQ(Sizes(**stored), std::make_tuple(48u, 48u, 47u));
+}
+
+// A statement that fails in the middle of a commit (a row someone else wrote where the
+// commit's own goes) leaves nothing of the commit in the database and the connection fit
+// for the next one, which writes everything, the rows of the failed commit included.
+TEST_F(PostgresMapStoreTest, AFailureMidCommitWritesNothingAndTheNextCommitWritesItAll) {
+  auto store = Open("writer");
+  ASSERT_THAT(store->CreateMap("loop", LoopOptions()), IsOk());
+  absl::StatusOr<OpenedSession> session = store->OpenSession("loop", "robot", SessionMode::kMapping, false, true);
+  ASSERT_THAT(session, IsOk());
+  const uint32_t session_id = session->session.id;
+  Map map(LoopOptions());
+  absl::StatusOr<std::unique_ptr<MapWriter>> writer = store->OpenWriter("loop", map);
+  ASSERT_THAT(writer, IsOk());
+  NewGround ground;
+  ground.Grow(map, **writer, session_id, 4);
+  ASSERT_THAT((*writer)->Commit(map), IsOk());
+
+  absl::StatusOr<std::unique_ptr<pg::Connection>> raw = pg::Connection::Open(options_.uri(), {});
+  ASSERT_THAT(raw, IsOk());
+  pg::Connection& sql = **raw;
+  auto count = [&](const std::string& query) {
+    absl::StatusOr<int64_t> n = sql.QueryInt(query);
+    EXPECT_THAT(n, IsOk());
+    return n.ok() ? *n : -1;
+  };
+  auto stuck = [&] {
+    return count(
+        "SELECT count(*) FROM pg_stat_activity WHERE datname = current_database() AND state LIKE 'idle in "
+        "transaction%'");
+  };
+  // Template 6 is the third row of the next commit's 12, after the lease check.
+  ASSERT_THAT(sql.Exec("INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, pc_th) SELECT "
+                       "map_id, 6, width, height, mean, cells, pc_x, pc_y, pc_th FROM templates WHERE id = 0"),
+              IsOk());
+  ground.Grow(map, **writer, session_id, 4);
+  EXPECT_THAT((*writer)->Commit(map), StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("storing template 6")));
+  EXPECT_EQ(count("SELECT count(*) FROM templates"), 5);  // the first commit's and the intruder
+  EXPECT_EQ(count("SELECT count(*) FROM experiences"), 4);
+  EXPECT_EQ(count("SELECT count(*) FROM links"), 3);
+  EXPECT_EQ(stuck(), 0) << "a connection was left in the failed transaction";
+
+  // The last statements of a commit fail it as well: an agent state for a session that
+  // does not exist, after the rows.
+  ASSERT_THAT(sql.Exec("DELETE FROM templates WHERE id = 6"), IsOk());
+  const v1::AgentState state;
+  const SessionCheckpoint nobody{session_id + 7, &state};
+  EXPECT_THAT((*writer)->SaveStates(map, std::span(&nobody, 1)),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr(absl::StrCat("saving the agent state of session ", session_id + 7))));
+  EXPECT_EQ(count("SELECT count(*) FROM templates"), 4);
+  EXPECT_EQ(count("SELECT count(*) FROM agent_states"), 0);
+  EXPECT_EQ(stuck(), 0);
+
+  const SessionCheckpoint robot{session_id, &state};
+  ASSERT_THAT((*writer)->SaveStates(map, std::span(&robot, 1)), IsOk());
+  EXPECT_EQ(count("SELECT count(*) FROM templates"), 8);
+  EXPECT_EQ(count("SELECT count(*) FROM agent_states"), 1);
+  writer->reset();
+  absl::StatusOr<std::unique_ptr<Map>> stored = Open()->LoadMap("loop");
+  ASSERT_THAT(stored, IsOk());
+  EXPECT_EQ(Sizes(**stored), Sizes(map));
+  EXPECT_EQ(Sizes(map), std::make_tuple(8u, 8u, 7u));
 }
 
 }  // namespace
