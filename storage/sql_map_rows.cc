@@ -122,6 +122,66 @@ const std::vector<Table>& MapTables() {
   return *tables;
 }
 
+// One table's INSERT of several rows in one statement, in each chunk size 1, 2, 4, ...,
+// kMaxChunk: a commit queues a table's new rows a chunk at a time, so that the server
+// parses, binds and runs a few statements rather than one per row, and the texts (each
+// prepared once per connection) stay few.
+class RowsInsert {
+ public:
+  static constexpr int kSizes = 7;
+  static constexpr uint32_t kMaxChunk = 1u << (kSizes - 1);
+
+  // `head` is the statement up to VALUES; `row` one row's values in the dialect, with
+  // parameters ?1 to ?`params`.
+  RowsInsert(absl::string_view head, absl::string_view row, int params) {
+    for (int k = 0; k < kSizes; ++k) {
+      std::string& text = texts_[static_cast<size_t>(k)];
+      text = absl::StrCat(head, " VALUES ");
+      for (int r = 0; r < (1 << k); ++r) {
+        if (r > 0) text += ", ";
+        // Row r's ?n is the statement's ?(r * params + n).
+        for (size_t i = 0; i < row.size(); ++i) {
+          text.push_back(row[i]);
+          if (row[i] != '?') continue;
+          size_t end = i + 1;
+          int n = 0;
+          while (end < row.size() && row[end] >= '0' && row[end] <= '9') n = n * 10 + (row[end++] - '0');
+          absl::StrAppend(&text, r * params + n);
+          i = end - 1;
+        }
+      }
+    }
+  }
+
+  // The largest chunk size up to `rows`, as a power of two.
+  static int ChunkFor(uint32_t rows) {
+    int k = 0;
+    while (k + 1 < kSizes && (2u << k) <= rows) ++k;
+    return k;
+  }
+  const std::string& Text(int k) const { return texts_[static_cast<size_t>(k)]; }
+
+ private:
+  std::array<std::string, kSizes> texts_;
+};
+
+// Queues `insert` for rows `first` to `end` - 1 of a table (`what` names one row in
+// messages), a chunk per statement; `add(id, values)` appends row `id`'s parameters.
+absl::Status QueueRows(Connection& conn, const RowsInsert& insert, uint32_t first, uint32_t end, absl::string_view what,
+                       std::vector<Value>& values, absl::FunctionRef<void(uint32_t, std::vector<Value>&)> add) {
+  for (uint32_t id = first; id < end;) {
+    const int k = RowsInsert::ChunkFor(end - id);
+    const uint32_t rows = 1u << k;
+    values.clear();
+    for (uint32_t i = 0; i < rows; ++i) add(id + i, values);
+    RATSLAM_RETURN_IF_ERROR(conn.Queue(insert.Text(k), values,
+                                       rows == 1 ? absl::StrCat("storing ", what, " ", id)
+                                                 : absl::StrCat("storing ", what, "s ", id, " to ", id + rows - 1)));
+    id += rows;
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<Map>> LoadMapRows(Connection& conn, int64_t map_id, absl::string_view name) {
@@ -348,47 +408,54 @@ absl::Status WriteMapRows(Connection& conn, int64_t map_id, const MapDelta& delt
   auto frame_of = [](const std::optional<MapDelta::Provenance>& from) {
     return from ? Value(static_cast<int64_t>(from->frame)) : Value(Null{});
   };
-  for (uint32_t id = delta.first_template(); id < map.templates().size(); ++id) {
-    const auto cells = map.templates().cells(id);
-    const TemplateInfo& info = map.template_info(id);
-    const auto from = delta.template_from(id);
-    RATSLAM_RETURN_IF_ERROR(
-        conn.Queue("INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, pc_th, session_id, "
-                   "frame) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, CAST(?10 AS BIGINT), CAST(?11 AS BIGINT))",
-                   {map_id, int64_t{id}, width, height, TemplateMean(cells), Blob{cells}, info.pc_x, info.pc_y,
-                    info.pc_th, session_of(from), frame_of(from)},
-                   absl::StrCat("storing template ", id)));
-  }
-  for (uint32_t id = delta.first_experience(); id < experiences.size(); ++id) {
-    const Experience& e = experiences[id];
-    const auto from = delta.experience_from(id);
-    RATSLAM_RETURN_IF_ERROR(
-        conn.Queue("INSERT INTO experiences (map_id, id, x, y, th, template_id, pc_x, pc_y, pc_th, session_id, "
-                   "frame) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, CAST(?10 AS BIGINT), CAST(?11 AS BIGINT))",
-                   {map_id, int64_t{id}, e.x, e.y, e.th, int64_t{e.template_id}, e.pc_x, e.pc_y, e.pc_th,
-                    session_of(from), frame_of(from)},
-                   absl::StrCat("storing experience ", id)));
-  }
-  for (uint32_t id = delta.first_link(); id < links.size(); ++id) {
-    const Link& l = links[id];
-    const int64_t kind = l.kind == LinkKind::kLoopClosure ? v1::LINK_KIND_LOOP_CLOSURE : v1::LINK_KIND_ODOMETRY;
-    RATSLAM_RETURN_IF_ERROR(
-        conn.Queue("INSERT INTO links (map_id, id, from_id, to_id, d, heading, facing, dt, kind) VALUES (?1, ?2, ?3, "
-                   "?4, ?5, ?6, ?7, ?8, ?9)",
-                   {map_id, int64_t{id}, int64_t{l.from}, int64_t{l.to}, l.d, l.heading, l.facing, l.dt, kind},
-                   absl::StrCat("storing link ", id)));
-  }
+  static const auto* const template_rows = new RowsInsert(
+      "INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, pc_th, session_id, frame)",
+      "(?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, CAST(?10 AS BIGINT), CAST(?11 AS BIGINT))", 11);
+  static const auto* const experience_rows = new RowsInsert(
+      "INSERT INTO experiences (map_id, id, x, y, th, template_id, pc_x, pc_y, pc_th, session_id, frame)",
+      "(?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, CAST(?10 AS BIGINT), CAST(?11 AS BIGINT))", 11);
+  static const auto* const link_rows =
+      new RowsInsert("INSERT INTO links (map_id, id, from_id, to_id, d, heading, facing, dt, kind)",
+                     "(?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)", 9);
+  static const auto* const place_rows =
+      new RowsInsert("INSERT INTO places (map_id, id, cells, experience_id, run, distance, session_id, frame)",
+                     "(?1, ?2, ?3, ?4, ?5, ?6, CAST(?7 AS BIGINT), CAST(?8 AS BIGINT))", 8);
+  std::vector<Value> values;
+  values.reserve(RowsInsert::kMaxChunk * 11);
+  RATSLAM_RETURN_IF_ERROR(QueueRows(conn, *template_rows, delta.first_template(), map.templates().size(), "template",
+                                    values, [&](uint32_t id, std::vector<Value>& row) {
+                                      const auto cells = map.templates().cells(id);
+                                      const TemplateInfo& info = map.template_info(id);
+                                      const auto from = delta.template_from(id);
+                                      row.insert(row.end(),
+                                                 {map_id, int64_t{id}, width, height, TemplateMean(cells), Blob{cells},
+                                                  info.pc_x, info.pc_y, info.pc_th, session_of(from), frame_of(from)});
+                                    }));
+  RATSLAM_RETURN_IF_ERROR(
+      QueueRows(conn, *experience_rows, delta.first_experience(), static_cast<uint32_t>(experiences.size()),
+                "experience", values, [&](uint32_t id, std::vector<Value>& row) {
+                  const Experience& e = experiences[id];
+                  const auto from = delta.experience_from(id);
+                  row.insert(row.end(), {map_id, int64_t{id}, e.x, e.y, e.th, int64_t{e.template_id}, e.pc_x, e.pc_y,
+                                         e.pc_th, session_of(from), frame_of(from)});
+                }));
+  RATSLAM_RETURN_IF_ERROR(QueueRows(conn, *link_rows, delta.first_link(), static_cast<uint32_t>(links.size()), "link",
+                                    values, [&](uint32_t id, std::vector<Value>& row) {
+                                      const Link& l = links[id];
+                                      const int64_t kind = l.kind == LinkKind::kLoopClosure ? v1::LINK_KIND_LOOP_CLOSURE
+                                                                                            : v1::LINK_KIND_ODOMETRY;
+                                      row.insert(row.end(), {map_id, int64_t{id}, int64_t{l.from}, int64_t{l.to}, l.d,
+                                                             l.heading, l.facing, l.dt, kind});
+                                    }));
   const PlaceIndex& places = map.places();
-  for (uint32_t id = delta.first_place(); id < places.size(); ++id) {
-    const Place& p = places.place(id);
-    const auto from = delta.place_from(id);
-    RATSLAM_RETURN_IF_ERROR(
-        conn.Queue("INSERT INTO places (map_id, id, cells, experience_id, run, distance, session_id, frame) VALUES "
-                   "(?1, ?2, ?3, ?4, ?5, ?6, CAST(?7 AS BIGINT), CAST(?8 AS BIGINT))",
-                   {map_id, int64_t{id}, Blob{places.descriptor(id)}, int64_t{p.experience}, int64_t{p.run}, p.distance,
-                    session_of(from), frame_of(from)},
-                   absl::StrCat("storing place ", id)));
-  }
+  RATSLAM_RETURN_IF_ERROR(QueueRows(conn, *place_rows, delta.first_place(), places.size(), "place", values,
+                                    [&](uint32_t id, std::vector<Value>& row) {
+                                      const Place& p = places.place(id);
+                                      const auto from = delta.place_from(id);
+                                      row.insert(row.end(), {map_id, int64_t{id}, Blob{places.descriptor(id)},
+                                                             int64_t{p.experience}, int64_t{p.run}, p.distance,
+                                                             session_of(from), frame_of(from)});
+                                    }));
   for (uint32_t id : delta.moved()) {
     const Experience& e = experiences[id];
     RATSLAM_RETURN_IF_ERROR(conn.Queue("UPDATE experiences SET x = ?3, y = ?4, th = ?5 WHERE map_id = ?1 AND id = ?2",

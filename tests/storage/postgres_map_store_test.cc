@@ -523,12 +523,14 @@ TEST_F(PostgresMapStoreTest, AFailureMidCommitWritesNothingAndTheNextCommitWrite
         "SELECT count(*) FROM pg_stat_activity WHERE datname = current_database() AND state LIKE 'idle in "
         "transaction%'");
   };
-  // Template 6 is the third row of the next commit's 12, after the lease check.
+  // Template 6 is the third of the next commit's four templates, its rows the first after
+  // the lease check.
   ASSERT_THAT(sql.Exec("INSERT INTO templates (map_id, id, width, height, mean, cells, pc_x, pc_y, pc_th) SELECT "
                        "map_id, 6, width, height, mean, cells, pc_x, pc_y, pc_th FROM templates WHERE id = 0"),
               IsOk());
   ground.Grow(map, **writer, session_id, 4);
-  EXPECT_THAT((*writer)->Commit(map), StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("storing template 6")));
+  EXPECT_THAT((*writer)->Commit(map),
+              StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("storing templates 4 to 7")));
   EXPECT_EQ(count("SELECT count(*) FROM templates"), 5);  // the first commit's and the intruder
   EXPECT_EQ(count("SELECT count(*) FROM experiences"), 4);
   EXPECT_EQ(count("SELECT count(*) FROM links"), 3);
