@@ -268,8 +268,10 @@ class MemoryMapStore final : public MapStore {
       }
     }
     for (const SessionCheckpoint& checkpointed : sessions) {
+      // FailedPrecondition, as the SQL stores' foreign key says it: the commit's premise
+      // (its sessions are the map's) does not hold, and nothing of it is written.
       if (checkpointed.session_id == 0 || checkpointed.session_id > stored->sessions.size()) {
-        return absl::NotFoundError(absl::StrCat("no session ", checkpointed.session_id, " on this map"));
+        return absl::FailedPreconditionError(absl::StrCat("no session ", checkpointed.session_id, " on this map"));
       }
     }
     for (const SessionCheckpoint& checkpointed : sessions) {

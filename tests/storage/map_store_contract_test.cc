@@ -340,6 +340,40 @@ TEST_P(MapStoreContractTest, KeepsAMappingSessionsFramesAndStateForAResume) {
   EXPECT_EQ((*sessions)[2].mode, SessionMode::kLocalization);
 }
 
+// A commit carrying the agent state of a session the map does not have fails whole, with
+// the same code from every store: nothing of what the map gained is written (the SQL
+// stores learn it from the state's foreign key, after the rows), and the next commit
+// writes it all.
+TEST_P(MapStoreContractTest, ACommitForASessionTheMapDoesNotHaveWritesNothing) {
+  const std::unique_ptr<Map> grown = MapLoop("source", 150, 0);
+  ASSERT_THAT(store_->CreateMap("loop", LoopOptions()), IsOk());
+  absl::StatusOr<OpenedSession> session = store_->OpenSession("loop", "robot", SessionMode::kMapping, false, true);
+  ASSERT_THAT(session, IsOk());
+  const Map empty(LoopOptions());
+  absl::StatusOr<std::unique_ptr<MapWriter>> writer = store_->OpenWriter("loop", empty);
+  ASSERT_THAT(writer, IsOk());
+
+  const v1::AgentState state;
+  const SessionCheckpoint nobody{session->session.id + 7, &state};
+  EXPECT_THAT(
+      (*writer)->SaveStates(*grown, std::span(&nobody, 1)),
+      StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr(absl::StrCat("session ", session->session.id + 7))));
+  absl::StatusOr<MapStats> stats = store_->GetStats("loop");
+  ASSERT_THAT(stats, IsOk());
+  EXPECT_EQ(stats->templates, 0u);
+  EXPECT_EQ(stats->experiences, 0u);
+
+  const SessionCheckpoint robot{session->session.id, &state};
+  ASSERT_THAT((*writer)->SaveStates(*grown, std::span(&robot, 1)), IsOk());
+  writer->reset();
+  Reopen();
+  absl::StatusOr<std::unique_ptr<Map>> loaded = store_->LoadMap("loop");
+  ASSERT_THAT(loaded, IsOk());
+  EXPECT_EQ((*loaded)->templates().size(), grown->templates().size());
+  EXPECT_EQ((*loaded)->graph().size(), grown->graph().size());
+  EXPECT_EQ((*loaded)->graph().links().size(), grown->graph().links().size());
+}
+
 TEST_P(MapStoreContractTest, ReportsMapSizes) {
   std::unique_ptr<Map> mapped = MapLoop("loop", 400, 100);
   Reopen();
