@@ -196,7 +196,7 @@ void BM_Relax(benchmark::State& state) {
     benchmark::DoNotOptimize(graph.experience(0).x);
   }
 }
-BENCHMARK(BM_Relax)->Arg(1000)->Arg(10000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Relax)->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMillisecond);
 
 // A survey of an area, row after row (each row 500 experiences, driven the other way from
 // the last), with a closure link every 37 experiences (KITTI 00's rate: 48 closure links

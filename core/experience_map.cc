@@ -35,26 +35,81 @@ std::optional<uint32_t> ExperienceGraph::AddLink(const Link& link) {
   return id;
 }
 
+namespace {
+
+// sin and cos of an angle of at most kSmallAngle radians, by their Taylor series to the
+// term below the last bit (x^11 / 11! and x^12 / 12!): a link update turns a heading by a
+// share of the link's disagreement, almost always far less than this.
+constexpr double kSmallAngle = 0.0625;
+
+void SinCosSmall(double x, double* sin_x, double* cos_x) {
+  // 1 / n! for the odd terms of the sine and the even ones of the cosine.
+  constexpr double s3 = -1.0 / 6, s5 = 1.0 / 120, s7 = -1.0 / 5040, s9 = 1.0 / 362880, s11 = -1.0 / 39916800;
+  constexpr double c2 = -1.0 / 2, c4 = 1.0 / 24, c6 = -1.0 / 720, c8 = 1.0 / 40320, c10 = -1.0 / 3628800;
+  const double x2 = x * x;
+  *sin_x = x + x * x2 * (s3 + x2 * (s5 + x2 * (s7 + x2 * (s9 + x2 * s11))));
+  *cos_x = 1 + x2 * (c2 + x2 * (c4 + x2 * (c6 + x2 * (c8 + x2 * c10))));
+}
+
+}  // namespace
+
 void ExperienceGraph::Relax(int loops, double correction) {
-  for (int loop = 0; loop < loops; ++loop) {
-    for (Experience& from : experiences_) {
-      for (uint32_t link_id : from.links_from) {
-        const Link& link = links_[link_id];
-        Experience& to = experiences_[link.to];
-        // Where `from` believes `to` is, and the disagreement, split between both ends.
-        const double lx = from.x + link.d * std::cos(from.th + link.heading);
-        const double ly = from.y + link.d * std::sin(from.th + link.heading);
-        const double ex = (to.x - lx) * correction;
-        const double ey = (to.y - ly) * correction;
-        from.x += ex;
-        from.y += ey;
-        to.x -= ex;
-        to.y -= ey;
-        const double df = SignedDeltaAngle(from.th + link.facing, to.th) * correction;
-        from.th = WrapToPi(from.th + df);
-        to.th = WrapToPi(to.th - df);
-      }
+  if (loops <= 0 || links_.empty()) return;
+  // The passes run on a copy laid out for them: each experience's pose with the sine and
+  // cosine of its heading, and the links in the order they are visited. Where `from`
+  // believes `to` is needs the direction from.th + link.heading; the link's offset in
+  // from's frame, turned by from's heading, gives it with no trigonometry, and a heading
+  // that turns by df turns its sine and cosine with one small-angle series.
+  const auto n = static_cast<uint32_t>(experiences_.size());
+  relax_poses_.resize(n);
+  for (uint32_t i = 0; i < n; ++i) {
+    const Experience& e = experiences_[i];
+    relax_poses_[i] = {e.x, e.y, e.th, std::cos(e.th), std::sin(e.th)};
+  }
+  relax_links_.clear();
+  for (uint32_t i = 0; i < n; ++i) {
+    for (uint32_t link_id : experiences_[i].links_from) {
+      const Link& link = links_[link_id];
+      relax_links_.push_back(
+          {link.from, link.to, link.d * std::cos(link.heading), link.d * std::sin(link.heading), link.facing});
     }
+  }
+  auto turn = [](RelaxPose& pose, double sin_d, double cos_d) {
+    const double c = pose.cos_th * cos_d - pose.sin_th * sin_d;
+    pose.sin_th = pose.sin_th * cos_d + pose.cos_th * sin_d;
+    pose.cos_th = c;
+  };
+  for (int loop = 0; loop < loops; ++loop) {
+    for (const RelaxLink& link : relax_links_) {
+      RelaxPose& from = relax_poses_[link.from];
+      RelaxPose& to = relax_poses_[link.to];
+      // Where `from` believes `to` is, and the disagreement, split between both ends.
+      const double lx = from.x + link.dx * from.cos_th - link.dy * from.sin_th;
+      const double ly = from.y + link.dx * from.sin_th + link.dy * from.cos_th;
+      const double ex = (to.x - lx) * correction;
+      const double ey = (to.y - ly) * correction;
+      from.x += ex;
+      from.y += ey;
+      to.x -= ex;
+      to.y -= ey;
+      const double df = SignedDeltaAngle(from.th + link.facing, to.th) * correction;
+      from.th = WrapToPi(from.th + df);
+      to.th = WrapToPi(to.th - df);
+      double sin_d, cos_d;
+      if (std::abs(df) <= kSmallAngle) {
+        SinCosSmall(df, &sin_d, &cos_d);
+      } else {
+        sin_d = std::sin(df), cos_d = std::cos(df);
+      }
+      turn(from, sin_d, cos_d);
+      turn(to, -sin_d, cos_d);
+    }
+  }
+  for (uint32_t i = 0; i < n; ++i) {
+    Experience& e = experiences_[i];
+    e.x = relax_poses_[i].x;
+    e.y = relax_poses_[i].y;
+    e.th = relax_poses_[i].th;
   }
 }
 
@@ -143,7 +198,8 @@ void ExperienceGraph::SolveLeastSquares() {
 }
 
 size_t ExperienceGraph::bytes() const {
-  size_t total = experiences_.size() * sizeof(Experience) + links_.size() * sizeof(Link);
+  size_t total = experiences_.size() * sizeof(Experience) + links_.size() * sizeof(Link) +
+                 relax_poses_.capacity() * sizeof(RelaxPose) + relax_links_.capacity() * sizeof(RelaxLink);
   for (const Experience& e : experiences_) {
     total += (e.links_from.capacity() + e.links_to.capacity()) * sizeof(uint32_t);
   }

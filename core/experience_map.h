@@ -83,6 +83,19 @@ class ExperienceGraph {
  private:
   std::vector<Experience> experiences_;
   std::vector<Link> links_;
+
+  // Relax's working copy, kept so that a relaxation after every frame allocates only when
+  // the graph has grown.
+  struct RelaxPose {
+    double x, y, th, cos_th, sin_th;
+  };
+  struct RelaxLink {
+    uint32_t from, to;
+    double dx, dy;  // where `to` is in from's frame: d along the link's heading
+    double facing;
+  };
+  std::vector<RelaxPose> relax_poses_;
+  std::vector<RelaxLink> relax_links_;
 };
 
 }  // namespace ratslam

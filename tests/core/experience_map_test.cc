@@ -121,6 +121,61 @@ ExperienceGraph NoisyRing(int n, int chords, double pose_noise, double link_nois
   return g;
 }
 
+// OpenRatSLAM's link update as written there, with a sine and cosine per link: what
+// Relax computes without them.
+void RelaxAsOpenRatSlam(ExperienceGraph& graph, std::vector<Experience>& poses, int loops, double correction) {
+  for (int loop = 0; loop < loops; ++loop) {
+    for (Experience& from : poses) {
+      for (uint32_t link_id : from.links_from) {
+        const Link& link = graph.links()[link_id];
+        Experience& to = poses[link.to];
+        const double ex = (to.x - (from.x + link.d * std::cos(from.th + link.heading))) * correction;
+        const double ey = (to.y - (from.y + link.d * std::sin(from.th + link.heading))) * correction;
+        from.x += ex, from.y += ey, to.x -= ex, to.y -= ey;
+        const double df = SignedDeltaAngle(from.th + link.facing, to.th) * correction;
+        from.th = WrapToPi(from.th + df);
+        to.th = WrapToPi(to.th - df);
+      }
+    }
+  }
+}
+
+TEST(ExperienceMapTest, RelaxationMovesExperiencesAsOpenRatSlamsUpdateDoes) {
+  // Loops that disagree, and headings far enough off that some updates turn by more than
+  // the small-angle series covers, over one call and over many.
+  for (const double pose_noise : {0.05, 3.0}) {
+    for (const int loops : {1, 20, 400}) {
+      const ExperienceGraph start = NoisyRing(300, 7, pose_noise, 0.02, 11);
+      ExperienceGraph graph = start;
+      std::vector<Experience> expected(start.experiences().begin(), start.experiences().end());
+      for (Experience& e : expected) e.links_from.clear();
+      for (const Link& l : graph.links())
+        expected[l.from].links_from.push_back(static_cast<uint32_t>(&l - graph.links().data()));
+      RelaxAsOpenRatSlam(graph, expected, loops, 0.5);
+      graph.Relax(loops, 0.5);
+      double largest = 0, moved = 0;
+      for (uint32_t i = 0; i < graph.size(); ++i) {
+        const Experience& e = graph.experience(i);
+        largest = std::max({largest, std::abs(e.x - expected[i].x), std::abs(e.y - expected[i].y),
+                            std::abs(SignedDeltaAngle(e.th, expected[i].th))});
+        moved = std::max(moved, std::abs(e.x - start.experience(i).x));
+      }
+      EXPECT_LT(largest, 1e-9) << "pose noise " << pose_noise << ", " << loops << " passes";
+      EXPECT_GT(moved, 1e-3) << "the relaxation should have moved the ring";
+    }
+  }
+}
+
+TEST(ExperienceMapTest, RelaxationOfAGraphWithNoLinksChangesNothing) {
+  ExperienceGraph graph;
+  Experience e;
+  e.x = 1, e.y = 2, e.th = 3;
+  graph.AddExperience(e);
+  graph.Relax(20, 0.5);
+  EXPECT_EQ(graph.experience(0).x, 1);
+  EXPECT_EQ(graph.experience(0).th, 3);
+}
+
 double LargestLinkResidual(const ExperienceGraph& g) {
   double largest = 0;
   for (const Link& l : g.links()) {
