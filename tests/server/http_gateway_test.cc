@@ -22,12 +22,12 @@
 #include <thread>
 #include <vector>
 
+#include <grpcpp/grpcpp.h>
 #include <boost/asio/connect.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/ssl.hpp>
 #include <boost/asio/write.hpp>
-#include <grpcpp/grpcpp.h>
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
@@ -35,6 +35,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "ratslam/v1/slam.grpc.pb.h"
+#include "tests/server/raw_connection.h"
 #include "tests/server/server_process.h"
 #include "tests/storage/store_test_util.h"
 
@@ -46,108 +47,8 @@ using ::testing::HasSubstr;
 using ::testing::Not;
 using ::testing::StartsWith;
 using Clock = std::chrono::steady_clock;
-
-// A TCP connection of the test's own to 127.0.0.1:`port`, from `source`: another loopback
-// address stands for another client host.
-class RawConnection {
- public:
-  RawConnection(int port, const std::string& source = "127.0.0.1") {
-    fd_ = socket(AF_INET, SOCK_STREAM, 0);
-    if (fd_ < 0) return;
-    sockaddr_in from{};
-    from.sin_family = AF_INET;
-    inet_pton(AF_INET, source.c_str(), &from.sin_addr);
-    sockaddr_in to{};
-    to.sin_family = AF_INET;
-    to.sin_port = htons(static_cast<uint16_t>(port));
-    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    const timeval send_timeout{5, 0};  // a server that neither reads nor closes fails a Send
-    setsockopt(fd_, SOL_SOCKET, SO_SNDTIMEO, &send_timeout, sizeof send_timeout);
-    if (bind(fd_, reinterpret_cast<const sockaddr*>(&from), sizeof from) != 0 ||
-        connect(fd_, reinterpret_cast<const sockaddr*>(&to), sizeof to) != 0) {
-      close(fd_);
-      fd_ = -1;
-    }
-  }
-  RawConnection(RawConnection&& other) noexcept : fd_(std::exchange(other.fd_, -1)) {}
-  ~RawConnection() { Close(); }
-  void Close() {
-    if (fd_ >= 0) close(fd_);
-    fd_ = -1;
-  }
-  bool ok() const { return fd_ >= 0; }
-
-  // Sends all of `bytes`; false once the server has closed (or stopped reading for 5 s).
-  bool Send(const std::string& bytes) {
-    size_t sent = 0;
-    while (sent < bytes.size()) {
-      const ssize_t n = send(fd_, bytes.data() + sent, bytes.size() - sent, MSG_NOSIGNAL);
-      if (n <= 0) return false;
-      sent += static_cast<size_t>(n);
-    }
-    return true;
-  }
-  // What arrives until the server closes, `until` appears, or `wait` passes (what has
-  // arrived already is read even when `wait` is 0).
-  std::string Receive(std::chrono::milliseconds wait, const std::string& until = "") {
-    std::string got;
-    const auto deadline = Clock::now() + wait;
-    char buffer[4096];
-    while (!closed_ && (until.empty() || got.find(until) == std::string::npos)) {
-      pollfd p{fd_, POLLIN, 0};
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
-      if (poll(&p, 1, static_cast<int>(std::max<int64_t>(left.count(), 0))) <= 0) break;
-      const ssize_t n = recv(fd_, buffer, sizeof buffer, 0);
-      if (n <= 0) {
-        closed_ = true;
-        break;
-      }
-      got.append(buffer, static_cast<size_t>(n));
-    }
-    return got;
-  }
-  // One whole answer: its header and, by its Content-Length, its body; for an event
-  // stream, up to its first event.
-  std::string ReadAnswer(std::chrono::milliseconds wait) {
-    const auto deadline = Clock::now() + wait;
-    const auto left = [&] {
-      return std::max(std::chrono::milliseconds(0),
-                      std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()));
-    };
-    std::string got = Receive(left(), "\r\n\r\n");
-    const size_t end = got.find("\r\n\r\n");
-    if (end == std::string::npos) return got;
-    if (absl::StrContains(got.substr(0, end), "text/event-stream")) {
-      if (!absl::StrContains(got, "data: ")) got += Receive(left(), "data: ");
-      return got;
-    }
-    const size_t length_at = got.find("Content-Length: ");
-    if (length_at == std::string::npos || length_at > end) return got;
-    const size_t body = std::stoul(got.substr(length_at + 16));
-    while (got.size() < end + 4 + body && left().count() > 0 && !closed_) {
-      got += Receive(std::min(left(), std::chrono::milliseconds(50)), "");
-    }
-    return got;
-  }
-  // True when the server closes the connection within `wait` (what it sends is dropped).
-  bool ClosedWithin(std::chrono::milliseconds wait) {
-    const auto deadline = Clock::now() + wait;
-    do {
-      Receive(std::max(std::chrono::milliseconds(0),
-                       std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now())));
-    } while (!closed_ && Clock::now() < deadline);
-    return closed_;
-  }
-
- private:
-  int fd_ = -1;
-  bool closed_ = false;
-};
-
-std::string Get(const std::string& path, const std::string& token = "") {
-  return absl::StrCat("GET ", path, " HTTP/1.1\r\nHost: 127.0.0.1\r\n",
-                      token.empty() ? "" : absl::StrCat("Authorization: Bearer ", token, "\r\n"), "\r\n");
-}
+using testing::Get;
+using testing::RawConnection;
 
 class HttpGatewayTest : public storage::testing::TempDirTest {
  protected:
@@ -158,8 +59,8 @@ class HttpGatewayTest : public storage::testing::TempDirTest {
     std::ofstream(Path("server.pbtxt")) << "http_listen: \"127.0.0.1:0\"\naccess_token_file: \"" << Path("token")
                                         << "\"\n"
                                         << config;
-    server_ = testing::ServerProcess::Start(Path("maps.db"), Path("server.log"), {"--config", Path("server.pbtxt")},
-                                            nofile);
+    server_ =
+        testing::ServerProcess::Start(Path("maps.db"), Path("server.log"), {"--config", Path("server.pbtxt")}, nofile);
     ASSERT_TRUE(server_.has_value()) << Log();
     const std::string log = Log();
     const size_t at = log.find("://127.0.0.1:", log.find("viewer on "));
@@ -242,8 +143,8 @@ TEST_F(HttpGatewayTest, TheHeaderLimitIsWhereItSays) {
   StartServer();
   const auto with = [&](const std::string& headers) {
     RawConnection connection(http_port_);
-    connection.Send(absl::StrCat("GET /api/maps HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer ", kToken,
-                                 "\r\n", headers, "\r\n"));
+    connection.Send(absl::StrCat("GET /api/maps HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer ", kToken, "\r\n",
+                                 headers, "\r\n"));
     return connection.ReadAnswer(std::chrono::seconds(5));
   };
   EXPECT_THAT(with(absl::StrCat("X-Big: ", std::string(30 << 10, 'a'), "\r\n")), StartsWith("HTTP/1.1 200"));
@@ -344,9 +245,10 @@ TEST_F(HttpGatewayTest, SlowClientsHoldNoWorkerAndAreCutAtTheRequestDeadline) {
   }
   trickling = false;
   trickle.join();
-  std::printf("slow clients: 48 of 80 refused at once, %d of 32 cut at the deadline; an authorised GET meanwhile "
-              "took at most %.1f ms\n",
-              cut, worst_ms);
+  std::printf(
+      "slow clients: 48 of 80 refused at once, %d of 32 cut at the deadline; an authorised GET meanwhile "
+      "took at most %.1f ms\n",
+      cut, worst_ms);
   EXPECT_EQ(cut, 32);
 }
 
