@@ -6,10 +6,10 @@
 #include <grpcpp/security/tls_credentials_options.h>
 
 #include "absl/strings/str_cat.h"
+#include "common/file_digest.h"
 #include "common/file_util.h"
 #include "google/rpc/status.pb.h"
 #include "grpc/health/v1/health.grpc.pb.h"
-#include "common/file_digest.h"
 
 namespace ratslam::client {
 
@@ -177,6 +177,15 @@ absl::StatusOr<v1::MapStats> MapClient::GetMapStats(const std::string& name) {
   auto context = NewContext();
   if (grpc::Status s = maps_->GetMapStats(context.get(), request, &stats); !s.ok()) return FromGrpc(s);
   return stats;
+}
+
+absl::StatusOr<std::string> MapClient::GetMetrics() {
+  v1::Metrics metrics;
+  auto context = NewContext();
+  if (grpc::Status s = maps_->GetMetrics(context.get(), v1::GetMetricsRequest(), &metrics); !s.ok()) {
+    return FromGrpc(s);
+  }
+  return std::move(*metrics.mutable_text());
 }
 
 absl::StatusOr<std::string> MapClient::ExportMap(const std::string& name, std::string* sha256) {

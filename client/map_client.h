@@ -127,6 +127,8 @@ class MapClient {
   absl::StatusOr<v1::MapInfo> GetMap(const std::string& name);
   absl::Status DeleteMap(const std::string& name);
   absl::StatusOr<v1::MapStats> GetMapStats(const std::string& name);
+  // The server's metrics in Prometheus's text format (MapService.GetMetrics).
+  absl::StatusOr<std::string> GetMetrics();
   // The map as a map database file. The server's SHA-256 of it is checked on arrival
   // (DATA_LOSS if it differs) and given in `sha256` when asked, to send with an import
   // (empty from a server too old to send one).

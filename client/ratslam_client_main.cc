@@ -457,6 +457,7 @@ struct Commands {
   CLI::App* watch = nullptr;
   CLI::App* localize = nullptr;
   CLI::App* health = nullptr;
+  CLI::App* metrics = nullptr;
 };
 
 void AddConnectOptions(CLI::App& app, ConnectArgs& connect) {
@@ -803,6 +804,13 @@ int Health(MapClient& client) {
   return *healthy ? 0 : 1;
 }
 
+int ShowMetrics(MapClient& client) {
+  absl::StatusOr<std::string> text = client.GetMetrics();
+  if (!text.ok()) return Fail(text.status());
+  std::fwrite(text->data(), 1, text->size(), stdout);
+  return 0;
+}
+
 // The subcommand given, run.
 int Run(MapClient& client, const Commands& commands, const StreamArgs& stream, const CommandArgs& args) {
   if (commands.stream->parsed()) return Stream(client, stream);
@@ -817,6 +825,7 @@ int Run(MapClient& client, const Commands& commands, const StreamArgs& stream, c
   if (commands.landmark->parsed()) return SaveLandmark(client, args);
   if (commands.localize->parsed()) return Localize(client, args);
   if (commands.health->parsed()) return Health(client);
+  if (commands.metrics->parsed()) return ShowMetrics(client);
   return 2;
 }
 
@@ -833,6 +842,8 @@ int Main(int argc, char** argv) {
   AddMapReadCommands(app, args, commands);
   commands.localize = AddLocalizeCommand(app, args);
   commands.health = AddHealthCommand(app, connect);
+  commands.metrics = app.add_subcommand(
+      "metrics", "the server's metrics in Prometheus's text format (docs/operations.md; any token will do)");
   CLI11_PARSE(app, argc, argv);
 
   absl::StatusOr<std::unique_ptr<MapClient>> client = ConnectAsAsked(connect);

@@ -2,7 +2,8 @@
 # Builds everything and runs the whole test suite (GoogleTest through CTest; the viewer's
 # test in headless Chromium, scripts/debian-packages-browser.txt; ROS 1 bags written with
 # python3-rosbag, scripts/debian-packages-ros.txt; the PostgreSQL store against a private
-# server, scripts/debian-packages-postgres.txt), then the engine built alone (build-core/,
+# server, scripts/debian-packages-postgres.txt; the metrics scraped by Prometheus,
+# scripts/debian-packages-metrics.txt), then the engine built alone (build-core/,
 # its own tests), then the same
 # suite under AddressSanitizer and UndefinedBehaviorSanitizer with the fuzz targets, then
 # the server tests under ThreadSanitizer (scripts/sanitize.sh; RATSLAM_SANITIZERS=0 skips
@@ -15,7 +16,8 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # The browser, ROS 1 and PostgreSQL first: the build's configure step registers the viewer's test and
 # builds bag reading where they are.
-"$root/scripts/install-deps.sh" debian-packages-browser.txt debian-packages-ros.txt debian-packages-postgres.txt
+"$root/scripts/install-deps.sh" debian-packages-browser.txt debian-packages-ros.txt debian-packages-postgres.txt \
+  debian-packages-metrics.txt
 "$root/scripts/build.sh"
 (cd "$root/build" && ctest --output-on-failure --parallel "$(nproc)" "$@")
 # The engine alone, as a robot links it: Protobuf, Abseil, Highway and Eigen, no gRPC,

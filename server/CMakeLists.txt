@@ -27,6 +27,7 @@ add_library(ratslam_server
   handlers/watch.cc
   map_content.cc
   map_worker.cc
+  metrics.cc
   peer_auth.cc
   registry.cc
   scratch_dir.cc

@@ -123,6 +123,16 @@ class CallLimits {
   };
   absl::StatusOr<MapReservation> ReserveAnotherMap(storage::MapStore& store);
 
+  // Sessions opening or open, and watchers, now (for the metrics).
+  int sessions() ABSL_LOCKS_EXCLUDED(sessions_mu_) {
+    MutexLock lock(&sessions_mu_);
+    return sessions_;
+  }
+  uint32_t watchers() ABSL_LOCKS_EXCLUDED(watchers_mu_) {
+    MutexLock lock(&watchers_mu_);
+    return watchers_;
+  }
+
   // Calls in flight that hold a payload until answered (max_concurrent_*), for Slot.
   std::atomic<uint32_t> imports{0}, exports{0}, localizes{0}, map_reads{0};
 

@@ -542,10 +542,9 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
     parser_->header_limit(HttpGateway::kMaxHeaderBytes);
     parser_->body_limit(0);
     Lowest().expires_at(deadline_);
-    http::async_read_header(stream_, buffer_, *parser_,
-                            [self = this->shared_from_this()](const beast::error_code& ec, size_t) {
-                              self->OnHeader(ec);
-                            });
+    http::async_read_header(
+        stream_, buffer_, *parser_,
+        [self = this->shared_from_this()](const beast::error_code& ec, size_t) { self->OnHeader(ec); });
   }
 
   void OnHeader(const beast::error_code& ec) {
@@ -587,8 +586,8 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   void RefuseHeaders() {
     parser_.reset();
     WriteAndClose(ErrorResponse(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                                absl::StrCat("the request's headers pass ", HttpGateway::kMaxHeaderBytes,
-                                             " bytes or ", kMaxFields, " fields")),
+                                absl::StrCat("the request's headers pass ", HttpGateway::kMaxHeaderBytes, " bytes or ",
+                                             kMaxFields, " fields")),
                   http::status::request_header_fields_too_large);
   }
   void RefuseBody() {
@@ -615,7 +614,8 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
       if (path == asset.path) return Write(MakeResponse(200, asset.content_type, std::string(asset.body)));
     }
     const std::vector<std::string>& p = target->path;
-    if (p.size() < 2 || p[0] != "api" || p[1] != "maps") {
+    const bool metrics = p.size() == 1 && p[0] == "metrics";
+    if (!metrics && (p.size() < 2 || p[0] != "api" || p[1] != "maps")) {
       return Write(ErrorResponse(grpc::StatusCode::NOT_FOUND, "no such page: the API is under /api/maps"));
     }
 
@@ -624,14 +624,17 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
     call.host = ticket_.host();
     call.params = std::move(target->params);
     if (!PrintableAscii(call.authorization)) {
-      return Write(ErrorResponse(grpc::StatusCode::UNAUTHENTICATED, "the Authorization header holds bytes no token has"));
+      return Write(
+          ErrorResponse(grpc::StatusCode::UNAUTHENTICATED, "the Authorization header holds bytes no token has"));
     }
     for (const char* param : {"page_token", "page_size"}) {
       if (!PrintableAscii(call.Param(param))) {
         return Write(FieldErrorResponse(param, absl::StrCat(param, " holds bytes it never has")));
       }
     }
-    if (p.size() == 2) {
+    if (metrics) {
+      call.kind = Call::kMetrics;
+    } else if (p.size() == 2) {
       call.kind = Call::kListMaps;
     } else {
       call.map = p[2];
@@ -666,7 +669,7 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
 
   // What a request asks of the services.
   struct Call {
-    enum Kind { kListMaps, kStats, kGraph, kLandmark } kind = kListMaps;
+    enum Kind { kListMaps, kStats, kGraph, kLandmark, kMetrics } kind = kListMaps;
     std::string authorization, host, map;
     absl::flat_hash_map<std::string, std::string> params;
     uint64_t id = 0;
@@ -731,6 +734,12 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
         if (status.ok() && call.png) return MakeResponse(200, "image/png", response.png());
         return Reply(status, response);
       }
+      case Call::kMetrics: {
+        v1::Metrics response;
+        const grpc::Status status = stub->GetMetrics(context.get(), v1::GetMetricsRequest(), &response);
+        if (status.ok()) return MakeResponse(200, "text/plain; version=0.0.4; charset=utf-8", response.text());
+        return Reply(status, response);
+      }
     }
     return ErrorResponse(grpc::StatusCode::INTERNAL, "unknown call");
   }
@@ -764,11 +773,11 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
     LingerRead(0);
   }
   void LingerRead(size_t dropped) {
-    Lowest().async_read_some(net::buffer(discard_), [self = this->shared_from_this(), dropped](
-                                                        const beast::error_code& ec, size_t n) {
-      if (ec || self->closed_ || dropped + n > (1u << 20)) return self->CloseNow();
-      self->LingerRead(dropped + n);
-    });
+    Lowest().async_read_some(net::buffer(discard_),
+                             [self = this->shared_from_this(), dropped](const beast::error_code& ec, size_t n) {
+                               if (ec || self->closed_ || dropped + n > (1u << 20)) return self->CloseNow();
+                               self->LingerRead(dropped + n);
+                             });
   }
 
   // ---------------------------------------------------------------- the event stream
@@ -871,23 +880,23 @@ class Connection final : public ConnectionBase, public std::enable_shared_from_t
   void ArmWriteTimer() {
     const uint64_t generation = ++write_generation_;
     write_timer_.expires_after(WriteTimeout());
-    write_timer_.async_wait([weak = std::weak_ptr<Self>(this->shared_from_this()), generation](
-                                const beast::error_code& ec) {
-      std::shared_ptr<Self> self = weak.lock();
-      if (ec || self == nullptr || generation != self->write_generation_) return;
-      self->CloseNow();  // the client took no event for http_write_timeout_s
-    });
+    write_timer_.async_wait(
+        [weak = std::weak_ptr<Self>(this->shared_from_this()), generation](const beast::error_code& ec) {
+          std::shared_ptr<Self> self = weak.lock();
+          if (ec || self == nullptr || generation != self->write_generation_) return;
+          self->CloseNow();  // the client took no event for http_write_timeout_s
+        });
   }
 
   // While the stream runs, a read stays pending, so that a browser that closes is seen at
   // once, not at the next write: its watch ends and its places are free again. What a
   // client sends meanwhile is dropped.
   void WatchPeer() {
-    stream_.async_read_some(net::buffer(discard_), [self = this->shared_from_this()](const beast::error_code& ec,
-                                                                                       size_t) {
-      if (ec || self->closed_) return self->CloseNow();
-      self->WatchPeer();
-    });
+    stream_.async_read_some(net::buffer(discard_),
+                            [self = this->shared_from_this()](const beast::error_code& ec, size_t) {
+                              if (ec || self->closed_) return self->CloseNow();
+                              self->WatchPeer();
+                            });
   }
 
   void CloseNow() {
@@ -993,9 +1002,10 @@ absl::Status HttpGateway::Impl::Listen(const v1::ServerConfig& config) {
   if (getrlimit(RLIMIT_NOFILE, &nofile) == 0 && nofile.rlim_cur != RLIM_INFINITY) {
     const auto quarter = static_cast<uint32_t>(std::min<rlim_t>(nofile.rlim_cur / 4, UINT32_MAX));
     if (quarter < max_connections_) {
-      spdlog::warn("the viewer takes at most {} connections, a quarter of the {} descriptors allowed "
-                   "(limits.max_http_connections is {})",
-                   quarter, nofile.rlim_cur, max_connections_);
+      spdlog::warn(
+          "the viewer takes at most {} connections, a quarter of the {} descriptors allowed "
+          "(limits.max_http_connections is {})",
+          quarter, nofile.rlim_cur, max_connections_);
       max_connections_ = std::max<uint32_t>(quarter, 1);
     }
   }
@@ -1012,10 +1022,10 @@ void HttpGateway::Impl::Run() {
 }
 
 void HttpGateway::Impl::Accept() {
-  acceptor_.async_accept(net::make_strand(io_), [self = shared_from_this()](const beast::error_code& ec,
-                                                                            tcp::socket socket) {
-    self->OnAccept(ec, std::move(socket));
-  });
+  acceptor_.async_accept(net::make_strand(io_),
+                         [self = shared_from_this()](const beast::error_code& ec, tcp::socket socket) {
+                           self->OnAccept(ec, std::move(socket));
+                         });
 }
 
 void HttpGateway::Impl::OnAccept(const beast::error_code& ec, tcp::socket socket) {
@@ -1044,9 +1054,9 @@ void HttpGateway::Impl::OnAccept(const beast::error_code& ec, tcp::socket socket
     // there is no plain answer to give.)
     if (!tls_) {
       const std::string body = ErrorJson(grpc::Status(grpc::StatusCode::UNAVAILABLE, refused));
-      const std::string reply = absl::StrCat("HTTP/1.1 503 Service Unavailable\r\nContent-Type: ", kJson,
-                                             "\r\nRetry-After: 1\r\nConnection: close\r\nContent-Length: ",
-                                             body.size(), "\r\n\r\n", body);
+      const std::string reply =
+          absl::StrCat("HTTP/1.1 503 Service Unavailable\r\nContent-Type: ", kJson,
+                       "\r\nRetry-After: 1\r\nConnection: close\r\nContent-Length: ", body.size(), "\r\n\r\n", body);
       (void)::send(socket.native_handle(), reply.data(), reply.size(), MSG_DONTWAIT | MSG_NOSIGNAL);
     }
     beast::error_code ignored;

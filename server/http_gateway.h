@@ -10,10 +10,12 @@
 //   GET /api/maps/MAP/landmarks/ID         GetLandmark (JSON, the PNG in base64)
 //   GET /api/maps/MAP/landmarks/ID.png     its template as a PNG
 //   GET /api/maps/MAP/watch                WatchMap as server-sent events, one per MapEvent
+//   GET /metrics                           GetMetrics: Prometheus's text format (any token)
 //
 // JSON is protobuf's JSON form of the reply. Errors are {"code": "NOT_FOUND", "message":
 // "..."} with the HTTP status that fits the gRPC code. /api requests carry the gRPC token
-// as "Authorization: Bearer TOKEN".
+// as "Authorization: Bearer TOKEN", and so does /metrics (Prometheus's `authorization` with
+// `credentials_file`, docs/operations.md).
 //
 // The listener is open to anyone who can reach it, before any token is checked, so what a
 // connection may cost is bounded here (limits.max_http_*, limits.http_*): connections at

@@ -192,7 +192,16 @@ void MapWorker::Apply(FrameTask& task) {
 
 void MapWorker::Flush() {
   if (pending_.empty()) return;
+  const auto commit_began = std::chrono::steady_clock::now();
   absl::Status committed = live_->Commit();
+  if (Metrics* metrics = worker_options_.metrics) {
+    metrics->commit_seconds.With({committed.ok() ? "ok" : "failed"})
+        .Observe(std::chrono::duration<double>(std::chrono::steady_clock::now() - commit_began).count());
+    if (!committed.ok()) {
+      metrics->store_errors.With({Metrics::CodeLabel(static_cast<grpc::StatusCode>(committed.code()))}).Increment();
+    }
+    if (absl::IsAborted(committed)) metrics->lease_takeovers.With({}).Increment();
+  }
   if (absl::IsAborted(committed)) {
     lost_ = true;
     committed = absl::UnavailableError(absl::StrCat("another server took map '", name_, "' over (", committed.message(),

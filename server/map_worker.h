@@ -22,6 +22,7 @@
 #include "common/mutex.h"
 #include "core/engine.h"
 #include "ratslam/v1/slam.pb.h"
+#include "server/metrics.h"
 #include "server/watch_hub.h"
 #include "storage/live_map.h"
 #include "storage/map_store.h"
@@ -56,9 +57,10 @@ struct WorkerSession {
 
 struct WorkerOptions {
   uint32_t max_frames_per_commit = 64;
-  uint32_t checkpoint_every_frames = 200;  // for the map's LiveMap (MapRegistry opens it)
+  uint32_t checkpoint_every_frames = 200;             // for the map's LiveMap (MapRegistry opens it)
   std::chrono::milliseconds save_states_every{1000};  // the same
-  uint32_t max_image_pixels = 16777216;    // what a decoded image may hold (limits.max_image_pixels)
+  uint32_t max_image_pixels = 16777216;               // what a decoded image may hold (limits.max_image_pixels)
+  Metrics* metrics = nullptr;                         // commits and store errors are counted here when set
 };
 
 class MapWorker {

@@ -58,6 +58,12 @@ class MapRegistry {
   // lease passes to another server) as soon as its last user is gone.
   void BeginDrain();
 
+  // Maps loaded now (for the metrics).
+  size_t loaded() ABSL_LOCKS_EXCLUDED(mu_) {
+    MutexLock lock(&mu_);
+    return maps_.size();
+  }
+
  private:
   struct Entry {
     std::shared_ptr<MapWorker> worker;

@@ -69,4 +69,9 @@ grpc::ServerWriteReactor<v1::MapEvent>* MapServiceImpl::WatchMap(grpc::CallbackS
   return NewWatchReactor(context_, call, *request);
 }
 
+grpc::ServerUnaryReactor* MapServiceImpl::GetMetrics(grpc::CallbackServerContext* call, const v1::GetMetricsRequest*,
+                                                     v1::Metrics* response) {
+  return server::GetMetrics(context_, call, response);
+}
+
 }  // namespace ratslam::server

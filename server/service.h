@@ -47,6 +47,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
                                         v1::MapGraph* response) override;
   grpc::ServerWriteReactor<v1::MapEvent>* WatchMap(grpc::CallbackServerContext* call,
                                                    const v1::WatchMapRequest* request) override;
+  grpc::ServerUnaryReactor* GetMetrics(grpc::CallbackServerContext* call, const v1::GetMetricsRequest* request,
+                                       v1::Metrics* response) override;
   grpc::ServerUnaryReactor* GetLandmark(grpc::CallbackServerContext* call, const v1::GetLandmarkRequest* request,
                                         v1::Landmark* response) override;
 

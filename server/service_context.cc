@@ -26,7 +26,7 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
       registry(*store,
                WorkerOptions{config.limits().max_frames_per_commit(), config.store().checkpoint_every_frames(),
                              std::chrono::milliseconds(config.store().state_save_interval_ms()),
-                             config.limits().max_image_pixels()},
+                             config.limits().max_image_pixels(), &metrics},
                std::chrono::seconds(config.limits().idle_unload_s()), config.limits(), &watch_hub),
       scratch(std::move(scratch_dir)),
       limits(config.limits()),
@@ -39,7 +39,14 @@ ServiceContext::ServiceContext(const v1::ServerConfig& server_config, std::uniqu
         streams.EndIdle();
         transfers.EndIdle();
         EndWatchesOfMapsWrittenElsewhere();
-      }) {}
+      }) {
+  metrics.AddGauge("ratslam_open_sessions", "Sessions opening or open on this server.",
+                   [this] { return static_cast<double>(limits.sessions()); });
+  metrics.AddGauge("ratslam_loaded_maps", "Maps loaded (a worker each).",
+                   [this] { return static_cast<double>(registry.loaded()); });
+  metrics.AddGauge("ratslam_watchers", "WatchMap streams and the viewer's event streams open.",
+                   [this] { return static_cast<double>(limits.watchers()); });
+}
 
 ServiceContext::~ServiceContext() = default;
 
@@ -57,6 +64,7 @@ grpc::Status ServiceContext::Reply(const absl::Status& status) const {
   static constexpr size_t kMaxMessage = 1024;
   if (message.size() > kMaxMessage) message = absl::StrCat(message.substr(0, kMaxMessage), "...");
   absl::Status scrubbed(status.code(), message);
+  metrics.CountRefusal(grpc::Status(static_cast<grpc::StatusCode>(status.code()), ""));
   // The details (a FieldError's BadRequest) hold no server paths: their descriptions are
   // written from the request alone.
   status.ForEachPayload(
@@ -172,7 +180,14 @@ void ServiceContext::EndWatchesOfMapsWrittenElsewhere() {
 }
 
 grpc::Status ServiceContext::Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted,
-                                       std::optional<PeerCall>* peer_out) const {
+                                       std::optional<PeerCall>* peer) const {
+  grpc::Status status = AuthorizeUncounted(call, needed, granted, peer);
+  metrics.CountRefusal(status);
+  return status;
+}
+
+grpc::Status ServiceContext::AuthorizeUncounted(grpc::CallbackServerContext* call, Access needed, Access* granted,
+                                                std::optional<PeerCall>* peer_out) const {
   if (peer_out != nullptr) peer_out->reset();
   auto signed_call = call->client_metadata().find(kPeerCallMetadata);
   std::optional<absl::Status> not_peer;  // why a signed call is not taken as a peer's

@@ -34,6 +34,7 @@
 #include "server/executor.h"
 #include "server/forwarder.h"
 #include "server/map_worker.h"
+#include "server/metrics.h"
 #include "server/peer_auth.h"
 #include "server/registry.h"
 #include "server/scratch_dir.h"
@@ -65,11 +66,13 @@ class ServiceContext {
   // initial metadata then carries this server's proof, which the forwarder checks before
   // it relays anything, and `peer` (when given) gets what the forwarder vouches for. A
   // signature that does not hold makes the call a client's like any other.
+  // A refusal is counted in the metrics.
   grpc::Status Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted = nullptr,
                          std::optional<PeerCall>* peer = nullptr) const;
 
   // `status` as a client gets it: the server's own paths (database, scratch folder) left
-  // out, and the message bounded (it may echo what a client sent).
+  // out, and the message bounded (it may echo what a client sent). A refusal (limits, bad
+  // input) is counted in the metrics.
   grpc::Status Reply(const absl::Status& status) const;
 
   // Opens a session as `open` asks, for a caller that `access` allows, with its replies to
@@ -108,6 +111,9 @@ class ServiceContext {
   const v1::ServerConfig config;
   const std::unique_ptr<storage::MapStore> store;
   const AccessTokens tokens;
+  // Counted into from every thread, const methods included (it locks what it needs), and
+  // before the registry, whose workers count their commits.
+  mutable Metrics metrics;
   WatchHub watch_hub;  // before the registry, which publishes to it
   MapRegistry registry;
   std::atomic<bool> draining{false};
@@ -119,6 +125,8 @@ class ServiceContext {
 
  private:
   const bool shared_store_;  // PostgreSQL: other servers may write its maps
+  grpc::Status AuthorizeUncounted(grpc::CallbackServerContext* call, Access needed, Access* granted,
+                                  std::optional<PeerCall>* peer) const;
 
  public:
   // Declared last: their threads stop (finishing their tasks) before the rest goes.

@@ -108,7 +108,7 @@ if(RATSLAM_WITH_POSTGRESQL)
   target_sources(server_tests PRIVATE server/cluster_test.cc server/failover_test.cc)
 endif()
 if(RATSLAM_WITH_HTTP)
-  target_sources(server_tests PRIVATE server/http_gateway_test.cc)
+  target_sources(server_tests PRIVATE server/http_gateway_test.cc server/metrics_test.cc)
   target_link_libraries(server_tests PRIVATE Boost::headers)
 endif()
 # The crash harness runs the real server program.

@@ -48,6 +48,7 @@ void ReadOnWorker(ServiceContext& context, grpc::CallbackServerContext* call, bo
         std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.forwarder.ChannelTo(owner));
         Forwarder::ForwardedCall forwarded =
             context.forwarder.ContextFor(owner, Access::kRead, ClientHost(*call, std::nullopt), call->deadline());
+        context.metrics.forwarded_calls.With({"unary"}).Increment();
         reactor->CancelWith(forwarded.context);
         forward(*stub, forwarded.context.get(),
                 [stub, client = forwarded.context, proven = context.forwarder.AnsweredBy(owner, forwarded.nonce), owner,

@@ -213,6 +213,7 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
         std::shared_ptr<v1::MapService::Stub> stub = v1::MapService::NewStub(context.forwarder.ChannelTo(owner));
         Forwarder::ForwardedCall forwarded =
             context.forwarder.ContextFor(owner, Access::kRead, ClientHost(*call, std::nullopt), call->deadline());
+        context.metrics.forwarded_calls.With({"unary"}).Increment();
         reactor->CancelWith(forwarded.context);
         grpc::ClientContext* client = forwarded.context.get();
         stub->async()->Localize(

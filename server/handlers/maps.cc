@@ -161,4 +161,13 @@ grpc::ServerUnaryReactor* GetMapStats(ServiceContext& context, grpc::CallbackSer
                    [&context, request, response] { return FillMapStats(context, request->map(), response); });
 }
 
+grpc::ServerUnaryReactor* GetMetrics(ServiceContext& context, grpc::CallbackServerContext* call,
+                                     v1::Metrics* response) {
+  auto* reactor = new UnaryReactor();
+  grpc::Status auth = context.Authorize(call, Access::kRead);
+  if (auth.ok()) response->set_text(context.metrics.Render());
+  reactor->Finish(auth);
+  return reactor;
+}
+
 }  // namespace ratslam::server

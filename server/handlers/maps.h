@@ -1,5 +1,7 @@
-// MapService's unary calls on maps: CreateMap, ListMaps, GetMap, DeleteMap and GetMapStats.
-// Each runs on the control executor, which the store's calls may block.
+// MapService's unary calls on maps: CreateMap, ListMaps, GetMap, DeleteMap and GetMapStats,
+// each on the control executor, which the store's calls may block; and GetMetrics, which
+// reads no store and answers at once, so that a scrape is answered while the control
+// thread is busy.
 #ifndef RATSLAM_SERVER_HANDLERS_MAPS_H_
 #define RATSLAM_SERVER_HANDLERS_MAPS_H_
 
@@ -24,6 +26,8 @@ grpc::ServerUnaryReactor* DeleteMap(ServiceContext& context, grpc::CallbackServe
                                     const v1::DeleteMapRequest* request);
 grpc::ServerUnaryReactor* GetMapStats(ServiceContext& context, grpc::CallbackServerContext* call,
                                       const v1::GetMapStatsRequest* request, v1::MapStats* response);
+grpc::ServerUnaryReactor* GetMetrics(ServiceContext& context, grpc::CallbackServerContext* call,
+                                     v1::Metrics* response);
 
 // The map a request names: `map`, or for older clients its old spelling `name`;
 // InvalidArgument when both are set and differ, or the name is not one a map may have

@@ -155,8 +155,15 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     Ops ops;
     {
       MutexLock lock(&mu_);
-      if (response.has_pose()) --in_flight_;
       last_answer_ = std::chrono::steady_clock::now();
+      if (response.has_pose()) {
+        --in_flight_;
+        if (counted_.answered != nullptr && !accepted_at_.empty()) {
+          counted_.answered->Increment();
+          counted_.reply_seconds->Observe(std::chrono::duration<double>(last_answer_ - accepted_at_.front()).count());
+          accepted_at_.pop_front();
+        }
+      }
       if (client_ != Client::kGone) outbox_.push_back(std::move(response));
       ops = UnpinLocked();
     }
@@ -328,12 +335,23 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
     }
     last_seq_ = frame.seq();
     ++in_flight_;
+    if (counted_.received != nullptr) {
+      counted_.received->Increment();
+      accepted_at_.push_back(std::chrono::steady_clock::now());
+    }
     if (remote_) {
       remote_->Submit(std::move(*request_.mutable_frame()));
       return;
     }
     RATSLAM_CHECK(worker_ != nullptr);
     worker_->Submit(session_, std::move(*request_.mutable_frame()));
+  }
+
+  void CountLocked(const v1::OpenSession& open) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    const std::string mode = open.mode() == v1::OpenSession::MODE_MAPPING ? "mapping" : "localization";
+    counted_.received = &context_.metrics.frames_received.With({open.map(), mode});
+    counted_.answered = &context_.metrics.frames_answered.With({open.map(), mode});
+    counted_.reply_seconds = &context_.metrics.reply_seconds.With({mode});
   }
 
   void OpenLocked(const v1::OpenSession& open) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
@@ -386,6 +404,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
       session_ = std::move(result->session);
       worker_ = std::move(result->worker);
       phase_ = Phase::kOpen;
+      CountLocked(open);
       last_heard_ = std::chrono::steady_clock::now();  // an open that waited is not idle
       v1::StreamResponse opened;
       opened.mutable_opened()->set_session_id(session_->id());
@@ -409,11 +428,12 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
                  ForLog(open.client_name()), owner);
     Forwarder::ForwardedCall forwarded =
         context_.forwarder.ContextFor(owner, access_, host_, call_->deadline(), /*streaming=*/true);
+    context_.metrics.forwarded_calls.With({"stream"}).Increment();
     ForwardedSession::Proven proven = context_.forwarder.AnsweredBy(owner, forwarded.nonce);
     MutexLock lock(&mu_);
     remote_ = ForwardedSession::Start(owner, context_.forwarder.ChannelTo(owner), std::move(forwarded.context), open,
                                       std::move(proven), link_, context_.forward_executor, context_.forwarder.calls());
-    phase_ = Phase::kOpen;
+    phase_ = Phase::kOpen;  // its frames are counted where the map is written, not here too
     last_heard_ = std::chrono::steady_clock::now();
     last_answer_ = last_heard_;
     if (client_ != Client::kSending) {
@@ -495,6 +515,14 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   std::chrono::steady_clock::time_point last_heard_ ABSL_GUARDED_BY(mu_) = std::chrono::steady_clock::now();
   // A forwarded stream's last reply from the map's writer.
   std::chrono::steady_clock::time_point last_answer_ ABSL_GUARDED_BY(mu_) = std::chrono::steady_clock::now();
+  // The metrics of the session's map and mode, once it is open (a map that exists: a
+  // client naming maps at random makes no labels); and when each frame in flight came.
+  struct Counted {
+    Counter* received = nullptr;
+    Counter* answered = nullptr;
+    Histogram* reply_seconds = nullptr;
+  } counted_ ABSL_GUARDED_BY(mu_);
+  std::deque<std::chrono::steady_clock::time_point> accepted_at_ ABSL_GUARDED_BY(mu_);
 };
 
 StreamReactor* StreamLink::Pin() {

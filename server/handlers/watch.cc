@@ -266,6 +266,7 @@ class WatchReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapEve
             context.streams.Add(link);  // a drain ends it
             Forwarder::ForwardedCall forwarded =
                 context.forwarder.ContextFor(owner, Access::kRead, host, deadline, /*streaming=*/true);
+            context.metrics.forwarded_calls.With({"watch"}).Increment();
             std::shared_ptr<grpc::ClientContext> client = forwarded.context;
             link->Relay(ForwardedWatch::Start(context.forwarder.ChannelTo(owner), client, map, owner,
                                               context.forwarder.AnsweredBy(owner, forwarded.nonce), link,

@@ -79,6 +79,9 @@ python3 -c "import json, sys; g = json.load(open(sys.argv[1])); assert len(g['la
   "$dir/graph.json" || fail "graph.json does not hold 42 landmarks"
 # The map named by --map as well as by position; an unknown one gets a hint.
 "$client" --server "$addr" stats --map loop > /dev/null || fail "stats --map"
+out=$("$client" --server "$addr" metrics) || fail "metrics: $out"
+echo "$out" | grep -q '^ratslam_frames_received_total{map="loop",mode="mapping"} [1-9]' ||
+  fail "metrics did not count the stream's frames: $out"
 out=$("$client" --server "$addr" stats no-such-map 2>&1) && fail "stats of a map that does not exist succeeded"
 echo "$out" | grep -q "maps create NAME" || fail "no hint for a map that does not exist: $out"
 # Experience 0 and landmark 0 keep their ids (a protobuf default would be left out).
