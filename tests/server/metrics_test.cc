@@ -3,6 +3,7 @@
 // scraping it (docs/operations.md).
 #include "server/metrics.h"
 
+#include <fcntl.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -217,9 +218,12 @@ TEST_F(ServerMetricsTest, PrometheusScrapesTheServerAndAQuerySeesTheFrames) {
   const std::string log = Path("prometheus.log");
   const pid_t pid = fork();
   ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    std::freopen(log.c_str(), "w", stderr);
-    std::freopen(log.c_str(), "a", stdout);
+  if (pid == 0) {  // only what is safe after a fork in a process with threads
+    const int out = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    if (out >= 0) {
+      dup2(out, STDOUT_FILENO);
+      dup2(out, STDERR_FILENO);
+    }
     execl(prometheus, prometheus, config.c_str(), storage.c_str(), web.c_str(), "--log.level=warn",
           static_cast<char*>(nullptr));
     _exit(127);
