@@ -172,6 +172,20 @@ else()
   message(STATUS "chromium or chromedriver missing: the viewer's browser test is not built")
 endif()
 
+# The Python client package (client/python), installed into a venv and tested with pytest
+# against the server program (CI installs scripts/debian-packages-python.txt).
+execute_process(COMMAND /usr/bin/python3 -c "import grpc, google.protobuf, pytest, venv, setuptools"
+                RESULT_VARIABLE RATSLAM_PYTHON_CLIENT_DEPS_MISSING OUTPUT_QUIET ERROR_QUIET)
+find_program(GRPC_PYTHON_PLUGIN grpc_python_plugin)
+if(RATSLAM_PYTHON_CLIENT_DEPS_MISSING EQUAL 0 AND GRPC_PYTHON_PLUGIN AND TARGET ratslam-sim)
+  ratslam_output_test(Python.ClientPackage 0 " passed"
+    sh ${PROJECT_SOURCE_DIR}/client/python/tests/run.sh ${CMAKE_BINARY_DIR})
+  set_tests_properties(Python.ClientPackage PROPERTIES TIMEOUT 300)
+else()
+  message(STATUS "python3-grpcio, python3-protobuf, python3-pytest or python3-venv missing: the Python client "
+                 "is not tested (scripts/debian-packages-python.txt)")
+endif()
+
 ratslam_test(eval_tests
   eval/adaptive_end_to_end_test.cc
   eval/ate_test.cc
