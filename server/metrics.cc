@@ -162,6 +162,11 @@ void Metrics::CountRefusal(const grpc::Status& status) {
   }
 }
 
+void Metrics::ForgetMap(const std::string& map) {
+  frames_received.RemoveIf(0, map);
+  frames_answered.RemoveIf(0, map);
+}
+
 std::string Metrics::CodeLabel(grpc::StatusCode code) { return CodeName(code); }
 
 std::string Metrics::Render() const {
@@ -192,12 +197,14 @@ std::string Metrics::Render() const {
     counters(*family);
   }
   for (const Family<Histogram>* family : {&reply_seconds, &commit_seconds}) histograms(*family);
+  std::vector<Gauge> gauges;
   {
     MutexLock lock(&mu_);
-    for (const Gauge& g : gauges_) {
-      families.emplace_back(g.name, absl::StrCat("# HELP ", g.name, " ", Help(g.help), "\n# TYPE ", g.name, " gauge\n",
-                                                 g.name, " ", Number(g.read()), "\n"));
-    }
+    gauges = gauges_;  // read outside the lock: a gauge takes locks of its own
+  }
+  for (const Gauge& g : gauges) {
+    families.emplace_back(g.name, absl::StrCat("# HELP ", g.name, " ", Help(g.help), "\n# TYPE ", g.name, " gauge\n",
+                                               g.name, " ", Number(g.read()), "\n"));
   }
   std::sort(families.begin(), families.end());
   std::string out;

@@ -4,7 +4,8 @@
 // an alert on it would watch.
 //
 // Counting costs an atomic add: a handler looks its labelled counter up once (With) and
-// keeps the reference, which stays valid as long as the Metrics.
+// keeps it; a series removed meanwhile (its map deleted) lives on for the holder and is no
+// longer rendered.
 #ifndef RATSLAM_SERVER_METRICS_H_
 #define RATSLAM_SERVER_METRICS_H_
 
@@ -59,11 +60,25 @@ class Family {
 
   // The metric with these label values (as many as the family's labels), made at the
   // first call.
-  Metric& With(const std::vector<std::string>& values) ABSL_LOCKS_EXCLUDED(mu_) {
+  Metric& With(const std::vector<std::string>& values) ABSL_LOCKS_EXCLUDED(mu_) { return *Shared(values); }
+  // The same, for a holder that may outlive the series (RemoveIf).
+  std::shared_ptr<Metric> Shared(const std::vector<std::string>& values) ABSL_LOCKS_EXCLUDED(mu_) {
     MutexLock lock(&mu_);
-    std::unique_ptr<Metric>& metric = metrics_[values];
-    if (metric == nullptr) metric = std::make_unique<Metric>();
-    return *metric;
+    std::shared_ptr<Metric>& metric = metrics_[values];
+    if (metric == nullptr) metric = std::make_shared<Metric>();
+    return metric;
+  }
+  // Drops the series whose label `label` (an index into labels()) is `value`: a deleted
+  // map's, so that maps made and deleted over a server's life do not pile up.
+  void RemoveIf(size_t label, const std::string& value) ABSL_LOCKS_EXCLUDED(mu_) {
+    MutexLock lock(&mu_);
+    for (auto it = metrics_.begin(); it != metrics_.end();) {
+      if (it->first.size() > label && it->first[label] == value) {
+        metrics_.erase(it++);
+      } else {
+        ++it;
+      }
+    }
   }
 
   const std::string& name() const { return name_; }
@@ -80,7 +95,7 @@ class Family {
   const std::string name_, help_;
   const std::vector<std::string> labels_;
   mutable Mutex mu_;
-  absl::flat_hash_map<std::vector<std::string>, std::unique_ptr<Metric>> metrics_ ABSL_GUARDED_BY(mu_);
+  absl::flat_hash_map<std::vector<std::string>, std::shared_ptr<Metric>> metrics_ ABSL_GUARDED_BY(mu_);
 };
 
 // Why a call was refused, for ratslam_refusals_total: "limits" (RESOURCE_EXHAUSTED),
@@ -96,6 +111,8 @@ class Metrics {
   void AddGauge(std::string name, std::string help, std::function<double()> read);
   // Counts `status` in ratslam_refusals_total when it is a refusal (RefusalReason).
   void CountRefusal(const grpc::Status& status);
+  // A map is gone: its series go too.
+  void ForgetMap(const std::string& map);
   // "INVALID_ARGUMENT" and so on: a `code` label's value.
   static std::string CodeLabel(grpc::StatusCode code);
 
@@ -108,7 +125,7 @@ class Metrics {
   Family<Counter> frames_answered{
       "ratslam_frames_answered_total", "Frames answered with a pose, by map and session mode.", {"map", "mode"}};
   Family<Histogram> reply_seconds{
-      "ratslam_reply_seconds", "From a frame accepted to its pose handed to gRPC, by session mode.", {"mode"}};
+      "ratslam_reply_seconds", "From a frame accepted to its pose queued for the client, by session mode.", {"mode"}};
   Family<Histogram> commit_seconds{
       "ratslam_commit_seconds", "One commit of a map's frames to the store, by its outcome.", {"outcome"}};
   Family<Counter> refusals{

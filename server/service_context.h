@@ -70,6 +70,12 @@ class ServiceContext {
   grpc::Status Authorize(grpc::CallbackServerContext* call, Access needed, Access* granted = nullptr,
                          std::optional<PeerCall>* peer = nullptr) const;
 
+  // A refusal decided outside Authorize and Reply (limits.max_concurrent_*), counted.
+  grpc::Status Refused(grpc::Status status) const {
+    metrics.CountRefusal(status);
+    return status;
+  }
+
   // `status` as a client gets it: the server's own paths (database, scratch folder) left
   // out, and the message bounded (it may echo what a client sent). A refusal (limits, bad
   // input) is counted in the metrics.

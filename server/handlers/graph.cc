@@ -24,8 +24,8 @@ namespace {
 std::shared_ptr<Slot> MapReadSlot(ServiceContext& context, UnaryReactor* reactor) {
   auto slot = std::make_shared<Slot>(context.limits.map_reads, context.config.limits().max_concurrent_map_reads());
   if (!slot->ok()) {
-    reactor->Finish(AllSlotsTaken(context.config.limits().max_concurrent_map_reads(),
-                                  "GetMapGraph and GetLandmark calls", "max_concurrent_map_reads"));
+    reactor->Finish(context.Refused(AllSlotsTaken(context.config.limits().max_concurrent_map_reads(),
+                                                  "GetMapGraph and GetLandmark calls", "max_concurrent_map_reads")));
     return nullptr;
   }
   return slot;

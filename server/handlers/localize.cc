@@ -172,8 +172,8 @@ grpc::ServerUnaryReactor* Localize(ServiceContext& context, grpc::CallbackServer
   // The request (up to max_message_bytes) is held until answered: a flood is refused.
   auto slot = std::make_shared<Slot>(context.limits.localizes, context.config.limits().max_concurrent_localize());
   if (!slot->ok()) {
-    reactor->Finish(
-        AllSlotsTaken(context.config.limits().max_concurrent_localize(), "Localize calls", "max_concurrent_localize"));
+    reactor->Finish(context.Refused(
+        AllSlotsTaken(context.config.limits().max_concurrent_localize(), "Localize calls", "max_concurrent_localize")));
     return reactor;
   }
   if (absl::Status s = CheckImage(request->image(), context.config.limits().max_image_pixels()); !s.ok()) {

@@ -125,6 +125,7 @@ grpc::ServerUnaryReactor* DeleteMap(ServiceContext& context, grpc::CallbackServe
     RATSLAM_RETURN_IF_ERROR(context.registry.Unload(name));
     RATSLAM_RETURN_IF_ERROR(context.store->DeleteMap(name));
     context.watch_hub.EndAll(name, absl::NotFoundError(absl::StrCat("map '", name, "' was deleted")));
+    context.metrics.ForgetMap(name);
     return absl::OkStatus();
   });
 }

@@ -349,8 +349,8 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
 
   void CountLocked(const v1::OpenSession& open) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
     const std::string mode = open.mode() == v1::OpenSession::MODE_MAPPING ? "mapping" : "localization";
-    counted_.received = &context_.metrics.frames_received.With({open.map(), mode});
-    counted_.answered = &context_.metrics.frames_answered.With({open.map(), mode});
+    counted_.received = context_.metrics.frames_received.Shared({open.map(), mode});
+    counted_.answered = context_.metrics.frames_answered.Shared({open.map(), mode});
     counted_.reply_seconds = &context_.metrics.reply_seconds.With({mode});
   }
 
@@ -518,8 +518,7 @@ class StreamReactor final : public HandingOff<grpc::ServerBidiReactor<v1::Stream
   // The metrics of the session's map and mode, once it is open (a map that exists: a
   // client naming maps at random makes no labels); and when each frame in flight came.
   struct Counted {
-    Counter* received = nullptr;
-    Counter* answered = nullptr;
+    std::shared_ptr<Counter> received, answered;  // the map's series, which a DeleteMap drops
     Histogram* reply_seconds = nullptr;
   } counted_ ABSL_GUARDED_BY(mu_);
   std::deque<std::chrono::steady_clock::time_point> accepted_at_ ABSL_GUARDED_BY(mu_);

@@ -38,7 +38,8 @@ class ExportReactor final : public HandingOff<grpc::ServerWriteReactor<v1::MapCh
     }
     slot_ = Slot(context.limits.exports, context.config.limits().max_concurrent_exports());
     if (!slot_.ok()) {
-      Finish(AllSlotsTaken(context_.config.limits().max_concurrent_exports(), "exports", "max_concurrent_exports"));
+      Finish(context_.Refused(
+          AllSlotsTaken(context_.config.limits().max_concurrent_exports(), "exports", "max_concurrent_exports")));
       return;
     }
     absl::StatusOr<std::string> name = RequestedMap(request);
@@ -146,7 +147,8 @@ class ImportReactor final : public HandingOff<grpc::ServerReadReactor<v1::Import
     }
     slot_ = Slot(context.limits.imports, context.config.limits().max_concurrent_imports());
     if (!slot_.ok()) {
-      Finish(AllSlotsTaken(context_.config.limits().max_concurrent_imports(), "imports", "max_concurrent_imports"));
+      Finish(context_.Refused(
+          AllSlotsTaken(context_.config.limits().max_concurrent_imports(), "imports", "max_concurrent_imports")));
       return;
     }
     StartRead(&request_);

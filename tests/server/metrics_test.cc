@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -182,8 +183,53 @@ TEST_F(ServerMetricsTest, SessionsOnMapsThatDoNotExistMakeNoLabels) {
   EXPECT_THAT(*text, ::testing::Not(HasSubstr("made-up-")));
 }
 
+// A map made and deleted again and again leaves no series behind: a writer cannot grow the
+// metrics without end within limits.max_maps.
+TEST_F(ServerMetricsTest, ADeletedMapsSeriesGo) {
+  StartServer();
+  for (int i = 0; i < 3; ++i) {
+    ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+    ASSERT_TRUE(MapLoop(0, 10).ok());
+    absl::StatusOr<std::string> text = client_->GetMetrics();
+    ASSERT_TRUE(text.ok()) << text.status();
+    EXPECT_EQ(Sample(*text, "ratslam_frames_received_total{map=\"loop\",mode=\"mapping\"}"), 10) << i;
+    ASSERT_TRUE(client_->DeleteMap("loop").ok());
+    text = client_->GetMetrics();
+    ASSERT_TRUE(text.ok()) << text.status();
+    EXPECT_THAT(*text, ::testing::Not(HasSubstr("map=\"loop\""))) << i;
+  }
+}
+
+TEST_F(ServerMetricsTest, CallsOverAConcurrencyLimitAreRefusalsForTheLimits) {
+  config_.mutable_limits()->set_max_concurrent_localize(1);
+  StartServer();
+  ASSERT_TRUE(client_->CreateMap("loop", LoopOptions()).ok());
+  ASSERT_TRUE(MapLoop(0, 50).ok());
+  v1::Image image;  // large enough that calls overlap
+  image.set_encoding(v1::Image::ENCODING_GRAY8);
+  image.set_width(2048);
+  image.set_height(2048);
+  image.set_data(std::string(2048 * 2048, '\x40'));
+  std::atomic<int> refused{0};
+  std::vector<std::thread> flood;
+  for (int t = 0; t < 8; ++t) {
+    flood.emplace_back([&] {
+      auto client = Connect({});
+      for (int i = 0; i < 25 && refused == 0; ++i) {
+        if (client->Localize("loop", image).status().code() == absl::StatusCode::kResourceExhausted) ++refused;
+      }
+    });
+  }
+  for (std::thread& t : flood) t.join();
+  ASSERT_GT(refused, 0);
+  absl::StatusOr<std::string> text = client_->GetMetrics();
+  ASSERT_TRUE(text.ok()) << text.status();
+  EXPECT_EQ(Sample(*text, "ratslam_refusals_total{reason=\"limits\",code=\"RESOURCE_EXHAUSTED\"}"), refused.load())
+      << *text;
+}
+
 // Debian's Prometheus, started here, scrapes the server while a stream runs and answers a
-// PromQL query that sees the frames (the package is in scripts/debian-packages.txt).
+// PromQL query that sees the frames (the package is in scripts/debian-packages-metrics.txt).
 TEST_F(ServerMetricsTest, PrometheusScrapesTheServerAndAQuerySeesTheFrames) {
   const char* prometheus = "/usr/bin/prometheus";
   if (!std::filesystem::exists(prometheus)) GTEST_SKIP() << "prometheus is not installed";
