@@ -174,7 +174,7 @@ endif()
 
 # The Python client package (client/python), installed into a venv and tested with pytest
 # against the server program (CI installs scripts/debian-packages-python.txt).
-execute_process(COMMAND /usr/bin/python3 -c "import grpc, google.protobuf, pytest, venv, setuptools"
+execute_process(COMMAND /usr/bin/python3 -c "import grpc, google.protobuf, pytest, venv, ensurepip, setuptools, wheel"
                 RESULT_VARIABLE RATSLAM_PYTHON_CLIENT_DEPS_MISSING OUTPUT_QUIET ERROR_QUIET)
 find_program(GRPC_PYTHON_PLUGIN grpc_python_plugin)
 if(RATSLAM_PYTHON_CLIENT_DEPS_MISSING EQUAL 0 AND GRPC_PYTHON_PLUGIN AND TARGET ratslam-sim)

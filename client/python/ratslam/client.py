@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import os
+import tempfile
 from dataclasses import dataclass, field
 from typing import Iterable, Iterator, List, Optional, Sequence, Union
 
@@ -106,9 +107,15 @@ class Client:
     `with`) when done."""
 
     def __init__(self, address: str = "127.0.0.1:50051", *, token: Optional[str] = None,
-                 token_file: Optional[str] = None, ca_file: Optional[str] = None,
+                 token_file: Optional[str] = None, tls: bool = False, ca_file: Optional[str] = None,
                  server_name: Optional[str] = None, timeout: Optional[float] = 60.0,
                  max_message_bytes: int = 16 << 20):
+        """`tls`: verify the server against the system's CAs; `ca_file` (PEM) against that CA
+        instead (and implies TLS); `server_name`: the name in the server's certificate when it
+        is not the address's. `timeout`: seconds for each call but streams, exports and
+        imports (None: none)."""
+        if server_name and not (tls or ca_file):
+            raise ValueError("server_name is the name in a TLS certificate: pass tls=True or ca_file too")
         if token_file is not None:
             with open(token_file) as f:
                 token = f.read().strip()
@@ -118,10 +125,13 @@ class Client:
                    ("grpc.max_send_message_length", max_message_bytes)]
         if server_name:
             options.append(("grpc.ssl_target_name_override", server_name))
-        if ca_file is not None:
-            with open(ca_file, "rb") as f:
-                credentials = grpc.ssl_channel_credentials(root_certificates=f.read())
-            self._channel = grpc.secure_channel(address, credentials, options=options)
+        if ca_file is not None or tls:
+            roots = None
+            if ca_file is not None:
+                with open(ca_file, "rb") as f:
+                    roots = f.read()
+            self._channel = grpc.secure_channel(address, grpc.ssl_channel_credentials(root_certificates=roots),
+                                                options=options)
         else:
             self._channel = grpc.insecure_channel(address, options=options)
         self._maps = slam_pb2_grpc.MapServiceStub(self._channel)
@@ -171,27 +181,30 @@ class Client:
         return self._call(self._maps.GetMapStats, slam_pb2.GetMapStatsRequest(map=name))
 
     def export_map(self, name: str, path: Union[str, os.PathLike]) -> str:
-        """Writes the map as a map database file at `path` (refusing to replace one) and
-        returns the server's SHA-256 of it, checked on arrival."""
+        """Writes the map as a map database file at `path`, never over a file that is there
+        (FileExistsError), and returns the server's SHA-256 of it, checked on arrival."""
         path = os.fspath(path)
         if os.path.exists(path):
             raise FileExistsError(f"{path} exists; export writes no file over another")
+        folder = os.path.dirname(path) or "."
+        descriptor, partial = tempfile.mkstemp(prefix=".ratslam-export-", dir=folder)
         digest, sent = hashlib.sha256(), b""
+        chunks = self._maps.ExportMap(slam_pb2.ExportMapRequest(map=name), metadata=self._metadata)
         try:
-            with open(path + ".part", "wb") as out:
-                for chunk in self._maps.ExportMap(slam_pb2.ExportMapRequest(map=name), metadata=self._metadata,
-                                                  timeout=self._timeout):
+            with os.fdopen(descriptor, "wb") as out:
+                for chunk in chunks:
                     out.write(chunk.data)
                     digest.update(chunk.data)
                     if chunk.sha256:
                         sent = chunk.sha256
+            if sent and sent != digest.digest():
+                raise RatslamError(grpc.StatusCode.DATA_LOSS, "the export arrived damaged (its SHA-256 differs)")
+            os.link(partial, path)  # fails if a file appeared at `path` meanwhile
         except grpc.RpcError as e:
-            os.unlink(path + ".part")
             raise from_grpc(e) from None
-        if sent and sent != digest.digest():
-            os.unlink(path + ".part")
-            raise RatslamError(grpc.StatusCode.DATA_LOSS, "the export arrived damaged (its SHA-256 differs)")
-        os.replace(path + ".part", path)
+        finally:
+            chunks.cancel()
+            os.unlink(partial)
         return digest.hexdigest()
 
     def import_map(self, path: Union[str, os.PathLike], name: str = "", replace: bool = False) -> slam_pb2.MapInfo:
@@ -205,7 +218,10 @@ class Client:
             for at in range(0, len(data), _CHUNK):
                 yield slam_pb2.ImportMapRequest(chunk=data[at:at + _CHUNK])
 
-        return self._call(self._maps.ImportMap, requests())
+        try:
+            return self._maps.ImportMap(requests(), metadata=self._metadata)
+        except grpc.RpcError as e:
+            raise from_grpc(e) from None
 
     def graph(self, name: str, page_size: int = 5000) -> Graph:
         """The map's experiences, links and landmarks, every page."""
@@ -255,21 +271,30 @@ class Client:
         """Opens a session on map `name` and streams `frames` (Frame messages: frame(),
         folder_frames()), yielding each frame's PoseUpdate as it comes back. Frames without
         a seq are numbered on from the last. `resume` continues this client_name's latest
-        session. A refused open or a session the server ends raises RatslamError."""
+        session. A refused open or a session the server ends raises RatslamError, and an
+        exception `frames` raises (it is read on a gRPC thread) is raised here. The session
+        ends cleanly once `frames` is exhausted and every reply read; leaving the loop early
+        cancels it (the server keeps what it answered; resume=True continues from there)."""
         if mode not in MODES:
             raise ValueError(f"mode is one of {sorted(MODES)}, not {mode!r}")
         open_session = slam_pb2.OpenSession(map=name, mode=MODES[mode], client_name=client_name, resume=resume,
                                             create_if_missing=create_if_missing)
 
+        failed = []  # what `frames` raised: gRPC pulls requests on a thread of its own
+
         def requests():
             yield slam_pb2.StreamRequest(open=open_session)
             seq = 0
-            for f in frames:
-                request = slam_pb2.StreamRequest(frame=f)  # a copy: the caller's frame keeps its seq
-                if not request.frame.seq:
-                    request.frame.seq = seq + 1
-                seq = request.frame.seq
-                yield request
+            try:
+                for f in frames:
+                    request = slam_pb2.StreamRequest(frame=f)  # a copy: the caller's frame keeps its seq
+                    if not request.frame.seq:
+                        request.frame.seq = seq + 1
+                    seq = request.frame.seq
+                    yield request
+            except Exception as e:  # ends the stream; raised to the caller below
+                failed.append(e)
+                replies.cancel()
 
         replies = self._slam.Stream(requests(), metadata=self._metadata)
         try:
@@ -277,6 +302,10 @@ class Client:
                 if reply.HasField("pose"):
                     yield reply.pose
         except grpc.RpcError as e:
+            if failed:
+                raise failed[0] from None
             raise from_grpc(e) from None
         finally:
             replies.cancel()
+        if failed:
+            raise failed[0]

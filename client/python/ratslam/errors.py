@@ -65,9 +65,18 @@ _rpc_modules = None
 
 
 def _rpc():
-    """google.rpc's status_pb2 and error_details_pb2, as generated into this package."""
+    """google.rpc's status_pb2 and error_details_pb2: googleapis-common-protos' when it is
+    installed (loading a second copy would clash with it), else the copy generated into
+    this package."""
     global _rpc_modules
     if _rpc_modules is None:
+        try:
+            from google.rpc import error_details_pb2, status_pb2
+
+            _rpc_modules = (status_pb2, error_details_pb2)
+            return _rpc_modules
+        except ImportError:
+            pass
         folder = os.path.join(os.path.dirname(__file__), "_googleapis", "google", "rpc")
         loaded = []
         for name in ("status_pb2", "error_details_pb2"):
@@ -81,6 +90,13 @@ def _rpc():
 
 
 def _field_of(error: grpc.RpcError) -> Optional[str]:
+    try:
+        return _bad_request_field(error)
+    except Exception:  # details that do not parse must not hide the error itself
+        return None
+
+
+def _bad_request_field(error: grpc.RpcError) -> Optional[str]:
     metadata = getattr(error, "trailing_metadata", lambda: None)() or ()
     for key, value in metadata:
         if key != "grpc-status-details-bin":

@@ -199,3 +199,21 @@ def test_an_export_imports_back_under_another_name(server, loop_frames, tmp_path
         copy = client.import_map(tmp_path / "loop.db", name="copy")
         assert copy.name == "copy"
         assert client.stats("copy").experiences == client.stats("loop").experiences
+
+
+def test_what_the_frames_raise_reaches_the_caller(server, loop_frames):
+    def frames():
+        yield from list(ratslam.folder_frames(loop_frames))[:5]
+        raise KeyError("the camera was unplugged")
+
+    with ratslam.Client(server.address) as client:
+        client.create_map("loop", options())
+        with pytest.raises(KeyError, match="unplugged"):
+            list(client.stream("loop", frames()))
+        # The map kept what was answered, and the next stream goes on.
+        assert len(list(client.stream("loop", list(ratslam.folder_frames(loop_frames))[:5]))) == 5
+
+
+def test_a_certificate_name_without_tls_is_a_mistake():
+    with pytest.raises(ValueError, match="tls"):
+        ratslam.Client("127.0.0.1:1", server_name="maps.example")
