@@ -5,6 +5,7 @@
 #include <cmath>
 #include <utility>
 
+#include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
 
 namespace ratslam::server {
@@ -39,47 +40,6 @@ const char* RefusalReason(grpc::StatusCode code) {
 }
 
 namespace {
-
-const char* CodeName(grpc::StatusCode code) {
-  switch (code) {
-    case grpc::StatusCode::OK:
-      return "OK";
-    case grpc::StatusCode::CANCELLED:
-      return "CANCELLED";
-    case grpc::StatusCode::UNKNOWN:
-      return "UNKNOWN";
-    case grpc::StatusCode::INVALID_ARGUMENT:
-      return "INVALID_ARGUMENT";
-    case grpc::StatusCode::DEADLINE_EXCEEDED:
-      return "DEADLINE_EXCEEDED";
-    case grpc::StatusCode::NOT_FOUND:
-      return "NOT_FOUND";
-    case grpc::StatusCode::ALREADY_EXISTS:
-      return "ALREADY_EXISTS";
-    case grpc::StatusCode::PERMISSION_DENIED:
-      return "PERMISSION_DENIED";
-    case grpc::StatusCode::RESOURCE_EXHAUSTED:
-      return "RESOURCE_EXHAUSTED";
-    case grpc::StatusCode::FAILED_PRECONDITION:
-      return "FAILED_PRECONDITION";
-    case grpc::StatusCode::ABORTED:
-      return "ABORTED";
-    case grpc::StatusCode::OUT_OF_RANGE:
-      return "OUT_OF_RANGE";
-    case grpc::StatusCode::UNIMPLEMENTED:
-      return "UNIMPLEMENTED";
-    case grpc::StatusCode::INTERNAL:
-      return "INTERNAL";
-    case grpc::StatusCode::UNAVAILABLE:
-      return "UNAVAILABLE";
-    case grpc::StatusCode::DATA_LOSS:
-      return "DATA_LOSS";
-    case grpc::StatusCode::UNAUTHENTICATED:
-      return "UNAUTHENTICATED";
-    default:
-      return "UNKNOWN";
-  }
-}
 
 // A label value as the text format quotes it: backslash, double quote and newline escaped.
 std::string Quoted(const std::string& value) {
@@ -158,7 +118,7 @@ void Metrics::AddGauge(std::string name, std::string help, std::function<double(
 
 void Metrics::CountRefusal(const grpc::Status& status) {
   if (const char* reason = RefusalReason(status.error_code())) {
-    refusals.With({reason, CodeName(status.error_code())}).Increment();
+    refusals.With({reason, CodeLabel(status.error_code())}).Increment();
   }
 }
 
@@ -167,7 +127,9 @@ void Metrics::ForgetMap(const std::string& map) {
   frames_answered.RemoveIf(0, map);
 }
 
-std::string Metrics::CodeLabel(grpc::StatusCode code) { return CodeName(code); }
+std::string Metrics::CodeLabel(grpc::StatusCode code) {
+  return absl::StatusCodeToString(static_cast<absl::StatusCode>(code));  // the same numbers
+}
 
 std::string Metrics::Render() const {
   std::vector<std::pair<std::string, std::string>> families;  // name, lines
