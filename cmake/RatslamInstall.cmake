@@ -27,17 +27,38 @@ install(DIRECTORY ${PROJECT_BINARY_DIR}/proto/ DESTINATION ${RATSLAM_INSTALL_INC
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/proto/ DESTINATION ${CMAKE_INSTALL_DATADIR}/ratslam/proto COMPONENT development
   FILES_MATCHING PATTERN "*.proto")
 
-set(ratslam_programs)
-foreach(program ratslam-server ratslam-map ratslam-client ratslam-load ratslam-eval ratslam-sim ratslam-ros-bridge)
-  if(TARGET ${program})
-    list(APPEND ratslam_programs ${program})
+# The programs, in three components, each a Debian package of its own (cmake/RatslamPackage.cmake):
+# `server` (ratslam-server), `programs` (the tools) and `ros_bridge` (which needs ROS 1). Each
+# has its own export set, included by ratslamConfig.cmake where it is installed, so that the
+# development package does not name programs that are not there.
+set(ratslam_program_components
+  server ratslam-server
+  programs "ratslam-map ratslam-client ratslam-load ratslam-eval ratslam-sim"
+  ros_bridge ratslam-ros-bridge)
+while(ratslam_program_components)
+  list(POP_FRONT ratslam_program_components component programs)
+  separate_arguments(programs)
+  set(installed)
+  foreach(program ${programs})
+    if(TARGET ${program})
+      list(APPEND installed ${program})
+    endif()
+  endforeach()
+  if(installed)
+    install(TARGETS ${installed} EXPORT ratslam_${component}_targets RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
+            COMPONENT ${component})
+    install(EXPORT ratslam_${component}_targets NAMESPACE ratslam:: DESTINATION ${RATSLAM_INSTALL_CMAKEDIR}
+            FILE ratslam-${component}-targets.cmake COMPONENT ${component})
   endif()
-endforeach()
-if(ratslam_programs)
-  install(TARGETS ${ratslam_programs} EXPORT ratslamTargets RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
-          COMPONENT programs)
+endwhile()
+# The configs: the server's, every key documented, beside the server; the rest with the tools.
+if(TARGET ratslam-server)
+  install(FILES ${PROJECT_SOURCE_DIR}/config/server.pbtxt DESTINATION ${CMAKE_INSTALL_DATADIR}/ratslam/config
+          COMPONENT server)
+endif()
+if(TARGET ratslam-map)
   install(DIRECTORY ${PROJECT_SOURCE_DIR}/config/ DESTINATION ${CMAKE_INSTALL_DATADIR}/ratslam/config
-          COMPONENT programs FILES_MATCHING PATTERN "*.pbtxt" PATTERN "*.ini")
+          COMPONENT programs FILES_MATCHING PATTERN "*.pbtxt" PATTERN "*.ini" PATTERN server.pbtxt EXCLUDE)
 endif()
 if(RATSLAM_BUILD_TOOLS)
   install(FILES ${PROJECT_SOURCE_DIR}/eval/plots/ratslam_plots.py DESTINATION ${CMAKE_INSTALL_DATADIR}/ratslam

@@ -8,6 +8,14 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 
 find_package(ratslam 0.1 CONFIG REQUIRED COMPONENTS core client)
 
+# The programs installed beside it are imported targets too, for a consumer's own tests
+# that start the server.
+foreach(program ratslam-server ratslam-client ratslam-map)
+  if(NOT TARGET ratslam::${program})
+    message(FATAL_ERROR "the package has no ratslam::${program}")
+  endif()
+endforeach()
+
 add_executable(stream_frames stream_frames.cc)
 target_link_libraries(stream_frames PRIVATE ratslam::client ratslam::core)
 target_compile_options(stream_frames PRIVATE -Wall -Wextra -Werror)
