@@ -136,3 +136,4 @@ if(RATSLAM_FUZZ)
 endif()
 
 include(cmake/RatslamInstall.cmake)
+include(cmake/RatslamPackage.cmake)

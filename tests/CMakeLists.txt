@@ -307,4 +307,11 @@ if(NOT RATSLAM_SANITIZE AND NOT RATSLAM_FUZZ)
     sh ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer_test.sh ${CMAKE_BINARY_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer
                    ${CMAKE_CURRENT_BINARY_DIR}/install_test ${CMAKE_GENERATOR} ${CMAKE_CXX_COMPILER})
   set_tests_properties(Install.AnOutsideProgramStreamsToTheInstalledServer PROPERTIES TIMEOUT 900)
+  # The same from the Debian packages (cpack), with what a package must hold.
+  ratslam_output_test(Install.DebianPackagesHoldWhatTheyShould 0 "the Debian packages hold what they should"
+    sh ${CMAKE_CURRENT_SOURCE_DIR}/packages/debs_test.sh ${CMAKE_BINARY_DIR} ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime.txt
+                   ${PROJECT_SOURCE_DIR}/scripts/debian-packages-runtime-ros.txt
+                   ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer ${CMAKE_CURRENT_BINARY_DIR}/debs_test ${CMAKE_GENERATOR}
+                   ${CMAKE_CXX_COMPILER})
+  set_tests_properties(Install.DebianPackagesHoldWhatTheyShould PROPERTIES TIMEOUT 900)
 endif()

@@ -3,14 +3,29 @@
 # tests/install/consumer (find_package(ratslam), ratslam::client, ratslam::core, every
 # installed header on its own) against it, and runs it against the installed ratslam-server.
 # The install must not point back into the source or build tree.
-# Usage: consumer_test.sh BUILD_DIR CONSUMER_SOURCE WORKDIR GENERATOR CXX
+# With --debs, the install is the Debian packages in PACKAGES_DIR unpacked into one tree
+# (dpkg-deb -x; its usr/ is the prefix) instead of `cmake --install`.
+# Usage: consumer_test.sh [--debs PACKAGES_DIR] BUILD_DIR CONSUMER_SOURCE WORKDIR GENERATOR CXX
 set -eu
+debs=
+if [ "$1" = --debs ]; then
+  debs=$2
+  shift 2
+fi
 build=$1 consumer=$2 dir=$3 generator=$4 cxx=$5
 rm -rf "$dir" && mkdir -p "$dir"
 fail() { echo "FAILED: $*"; [ -f "$dir/server.log" ] && cat "$dir/server.log"; exit 1; }
-prefix="$dir/prefix"
 
-cmake --install "$build" --prefix "$prefix" > "$dir/install.log" 2>&1 || fail "cmake --install: $(tail -20 "$dir/install.log")"
+if [ -n "$debs" ]; then
+  prefix="$dir/root/usr"
+  for deb in "$debs"/*.deb; do
+    dpkg-deb -x "$deb" "$dir/root" || fail "dpkg-deb -x $deb"
+  done
+  [ -d "$prefix" ] || fail "no packages in $debs"
+else
+  prefix="$dir/prefix"
+  cmake --install "$build" --prefix "$prefix" > "$dir/install.log" 2>&1 || fail "cmake --install: $(tail -20 "$dir/install.log")"
+fi
 for file in bin/ratslam-server bin/ratslam-client bin/ratslam-map \
             include/ratslam/core/engine.h include/ratslam/client/map_client.h include/ratslam/ratslam/v1/slam.grpc.pb.h \
             share/ratslam/proto/ratslam/v1/slam.proto share/ratslam/config/sim_loop.pbtxt share/ratslam/ratslam_plots.py; do
