@@ -31,7 +31,6 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cache="${RATSLAM_DOCKER_CACHE:-/var/cache/ratslam-docker}"
 image=ratslam-server  # the name docker/compose.yaml uses (localhost/ratslam-server:latest)
-base=docker.io/library/debian:12
 run_id="ratslam-dt-$$"
 server="$run_id-server" maps="$run_id-maps" tls_maps="$run_id-tls-maps" project="$run_id"
 tmp="$(mktemp -d)"
@@ -87,6 +86,8 @@ cleanup() {
   exit "$status"
 }
 trap cleanup EXIT
+# shellcheck source=lib/podman.sh
+. "$root/scripts/lib/podman.sh"
 
 # --- What it needs
 [ "$(id -u)" = 0 ] || fail "run as root (rootful podman; CI runs as root)"
@@ -94,25 +95,7 @@ for tool in podman runc mmdebstrap podman-compose openssl; do
   command -v "$tool" > /dev/null || fail "$tool is missing: apt-get install $(grep -v '^\s*#' "$root/scripts/debian-packages-docker.txt" | xargs)"
 done
 mkdir -p "$cache"
-# These sandboxed machines (cgroups v1 in hybrid mode, a hard limit on open files) refuse
-# podman's defaults: crun does not run on hybrid cgroups, and the default rlimits (nofile
-# 1048576) cannot be set. runc with cgroupfs, and limits within the hard ones, work.
-if [ -z "${CONTAINERS_CONF:-}" ]; then
-  nofile=$(ulimit -Hn)
-  [ "$nofile" = unlimited ] && nofile=1048576
-  nproc=$(ulimit -Hu)
-  { [ "$nproc" = unlimited ] || [ "$nproc" -gt 32768 ]; } && nproc=32768
-  cat > "$cache/containers.conf" <<EOF
-# Written by scripts/docker-test.sh for this machine.
-[containers]
-default_ulimits = ["nofile=$nofile:$nofile", "nproc=$nproc:$nproc"]
-[engine]
-runtime = "runc"
-cgroup_manager = "cgroupfs"
-events_logger = "file"
-EOF
-  export CONTAINERS_CONF="$cache/containers.conf"
-fi
+podman_configure "$cache"
 
 # podman without the noise of machines without systemd: podman run and rm report, as
 # errors, that they cannot add or remove the health check's systemd timer (podman
@@ -159,25 +142,7 @@ landmarks() { sed -n 's/^  landmarks *\([0-9][0-9]*\).*/\1/p'; }
 
 # --- 1. The base image
 step "base image"
-if [ "${RATSLAM_DOCKER_FRESH_BASE:-0}" = 1 ]; then
-  rm -f "$cache/debian-12-minbase.tar"
-  podman rmi -f "$base" docker.io/library/debian:bookworm > /dev/null 2>&1 || true
-fi
-if podman image exists "$base"; then
-  say "using $base from podman's storage"
-else
-  if [ ! -s "$cache/debian-12-minbase.tar" ]; then
-    say "making it with mmdebstrap (bookworm, minbase, from deb.debian.org)"
-    mmdebstrap --variant=minbase --format=tar --quiet bookworm "$cache/debian-12-minbase.tar.part" \
-      "deb http://deb.debian.org/debian bookworm main" \
-      "deb http://deb.debian.org/debian bookworm-updates main" \
-      "deb http://deb.debian.org/debian-security bookworm-security main" || fail "mmdebstrap"
-    mv "$cache/debian-12-minbase.tar.part" "$cache/debian-12-minbase.tar"
-  fi
-  podman import --quiet --change 'ENV PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin' \
-    --change 'CMD ["bash"]' "$cache/debian-12-minbase.tar" "$base" > /dev/null || fail "podman import"
-fi
-podman tag "$base" docker.io/library/debian:bookworm
+podman_debian_base "$cache"
 step_done
 
 # --- 2. The image

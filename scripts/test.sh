@@ -10,7 +10,8 @@
 # the server tests under ThreadSanitizer (scripts/sanitize.sh; RATSLAM_SANITIZERS=0 skips
 # both, which take about 20 minutes on 2 cores), then the Docker image, built and run with
 # podman (scripts/docker-test.sh, about 20 minutes from nothing, a few with the image
-# cached). The Docker stage runs where podman is installed; RATSLAM_DOCKER=0 skips it,
+# cached), then the Debian packages installed into a clean Debian 12 and run under systemd
+# there (scripts/deb-test.sh, about a minute). The podman stage runs where podman is installed; RATSLAM_DOCKER=0 skips it,
 # RATSLAM_DOCKER=1 fails without podman. Tests read the shared datasets from
 # ../shared/data beside the checkout.
 set -euo pipefail
@@ -33,12 +34,13 @@ if [ "${RATSLAM_SANITIZERS:-1}" != 0 ]; then
 fi
 case "${RATSLAM_DOCKER:-auto}" in
   0) ;;
-  1) "$root/scripts/docker-test.sh" ;;
+  1) "$root/scripts/docker-test.sh" && "$root/scripts/deb-test.sh" ;;
   *)
     if command -v podman > /dev/null; then
       "$root/scripts/docker-test.sh"
+      "$root/scripts/deb-test.sh"
     else
-      echo "test: podman is not installed: the Docker image is not tested (scripts/debian-packages-docker.txt)"
+      echo "test: podman is not installed: the Docker image and the Debian packages are not tested (scripts/debian-packages-docker.txt)"
     fi
     ;;
 esac
