@@ -102,6 +102,34 @@ class Graph:
     map_version: int = 0
 
 
+class MapWatch:
+    """A WatchMap call: iterating it yields MapEvents as the server sends them, and ends
+    when close() is called (from any thread) or the server ends the call. A failure raises
+    RatslamError."""
+
+    def __init__(self, call):
+        self._call = call
+        self._closed = False
+
+    def __iter__(self) -> Iterator[slam_pb2.MapEvent]:
+        try:
+            for event in self._call:
+                yield event
+        except grpc.RpcError as e:
+            if not (self._closed and e.code() == grpc.StatusCode.CANCELLED):
+                raise from_grpc(e) from None
+
+    def close(self) -> None:
+        self._closed = True
+        self._call.cancel()
+
+    def __enter__(self) -> "MapWatch":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 class Client:
     """A connection to a map server. Thread-safe, as gRPC channels are; close() it (or use
     `with`) when done."""
@@ -237,17 +265,10 @@ class Client:
             if not token:
                 return graph
 
-    def watch(self, name: str) -> Iterator[slam_pb2.MapEvent]:
-        """The map's changes as they happen (the first a resync), until the caller stops."""
-        events = self._maps.WatchMap(slam_pb2.WatchMapRequest(map=name), metadata=self._metadata)
-        try:
-            for event in events:
-                yield event
-        except grpc.RpcError as e:
-            if e.code() != grpc.StatusCode.CANCELLED:
-                raise from_grpc(e) from None
-        finally:
-            events.cancel()
+    def watch(self, name: str) -> "MapWatch":
+        """The map's changes as they happen (the first a resync): iterate it for MapEvents
+        until close(), which may come from another thread, or the end of a with block."""
+        return MapWatch(self._maps.WatchMap(slam_pb2.WatchMapRequest(map=name), metadata=self._metadata))
 
     def metrics(self) -> str:
         """The server's metrics in Prometheus's text format (docs/operations.md)."""

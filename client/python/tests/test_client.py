@@ -217,3 +217,51 @@ def test_what_the_frames_raise_reaches_the_caller(server, loop_frames):
 def test_a_certificate_name_without_tls_is_a_mistake():
     with pytest.raises(ValueError, match="tls"):
         ratslam.Client("127.0.0.1:1", server_name="maps.example")
+
+
+def test_a_watcher_sees_the_map_grow_as_it_is_mapped(server, loop_frames):
+    import queue
+    import threading
+
+    with ratslam.Client(server.address) as client:
+        client.create_map("loop", options())
+        events = queue.Queue()
+        watch = client.watch("loop")
+
+        def read():
+            try:
+                for event in watch:
+                    events.put(event)
+            except Exception as e:  # reaches the assertions below
+                events.put(e)
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        first = events.get(timeout=10)
+        assert not isinstance(first, Exception), first
+        assert first.resync and first.stats.experiences == 0
+
+        updates = list(client.stream("loop", list(ratslam.folder_frames(loop_frames))[:150], client_name="robot"))
+        stats = client.stats("loop")
+        experiences, landmarks, sessions = set(), set(), set()
+        while len(experiences) < stats.experiences:
+            event = events.get(timeout=10)
+            assert not isinstance(event, Exception), event
+            assert not event.resync, "a watcher this slow-paced should not lose events"
+            experiences.update(e.id for e in event.new_experiences)
+            landmarks.update(l.id for l in event.new_landmarks)
+            sessions.update(s.client_name for s in event.sessions)
+        assert experiences == set(range(stats.experiences))
+        assert landmarks == {u.landmark.id for u in updates
+                             if u.landmark.kind == ratslam.slam_pb2.LandmarkEvent.KIND_CREATED}
+        assert sessions == {"robot"}
+        watch.close()  # from this thread: the reader's loop ends, with no exception
+        reader.join(timeout=10)
+        assert not reader.is_alive()
+        while not events.empty():  # the session's end, say, but no error
+            assert not isinstance(events.get(), Exception)
+
+        # A watch of a map that is not there raises what the other calls raise.
+        with pytest.raises(ratslam.NotFound):
+            with client.watch("nowhere") as missing:
+                next(iter(missing))
