@@ -198,7 +198,7 @@ void MapWorker::Flush() {
     metrics->commit_seconds.With({committed.ok() ? "ok" : "failed"})
         .Observe(std::chrono::duration<double>(std::chrono::steady_clock::now() - commit_began).count());
     if (!committed.ok()) {
-      metrics->store_errors.With({Metrics::CodeLabel(static_cast<grpc::StatusCode>(committed.code()))}).Increment();
+      metrics->store_errors.With({CodeName(static_cast<grpc::StatusCode>(committed.code()))}).Increment();
     }
     if (absl::IsAborted(committed)) metrics->lease_takeovers.With({}).Increment();
   }

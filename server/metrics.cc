@@ -5,8 +5,8 @@
 #include <cmath>
 #include <utility>
 
-#include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "server/status.h"
 
 namespace ratslam::server {
 
@@ -118,17 +118,13 @@ void Metrics::AddGauge(std::string name, std::string help, std::function<double(
 
 void Metrics::CountRefusal(const grpc::Status& status) {
   if (const char* reason = RefusalReason(status.error_code())) {
-    refusals.With({reason, CodeLabel(status.error_code())}).Increment();
+    refusals.With({reason, CodeName(status.error_code())}).Increment();
   }
 }
 
 void Metrics::ForgetMap(const std::string& map) {
   frames_received.RemoveIf(0, map);
   frames_answered.RemoveIf(0, map);
-}
-
-std::string Metrics::CodeLabel(grpc::StatusCode code) {
-  return absl::StatusCodeToString(static_cast<absl::StatusCode>(code));  // the same numbers
 }
 
 std::string Metrics::Render() const {

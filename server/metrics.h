@@ -113,8 +113,6 @@ class Metrics {
   void CountRefusal(const grpc::Status& status);
   // A map is gone: its series go too.
   void ForgetMap(const std::string& map);
-  // "INVALID_ARGUMENT" and so on: a `code` label's value.
-  static std::string CodeLabel(grpc::StatusCode code);
 
   // Every metric, sorted by name, in Prometheus's text format.
   std::string Render() const;

@@ -35,4 +35,8 @@ grpc::Status ToGrpcStatus(const absl::Status& status) {
   return grpc::Status(code, std::string(status.message()), rich.SerializeAsString());
 }
 
+std::string CodeName(grpc::StatusCode code) {
+  return absl::StatusCodeToString(static_cast<absl::StatusCode>(code));  // the same numbers
+}
+
 }  // namespace ratslam::server

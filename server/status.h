@@ -23,6 +23,10 @@ grpc::Status ToGrpcStatus(const absl::Status& status);
 std::string ForLog(absl::string_view text, size_t max = 200);
 std::string ForLog(const absl::Status& status);
 
+// "INVALID_ARGUMENT" and so on, as Abseil and gRPC spell the code: a metric's `code`
+// label, the HTTP API's error "code".
+std::string CodeName(grpc::StatusCode code);
+
 }  // namespace ratslam::server
 
 #endif  // RATSLAM_SERVER_STATUS_H_
