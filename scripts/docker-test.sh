@@ -86,7 +86,7 @@ cleanup() {
   exit "$status"
 }
 trap cleanup EXIT
-# shellcheck source=lib/podman.sh
+# shellcheck source-path=SCRIPTDIR
 . "$root/scripts/lib/podman.sh"
 
 # --- What it needs

@@ -3,7 +3,8 @@
 # test in headless Chromium, scripts/debian-packages-browser.txt; ROS 1 bags written with
 # python3-rosbag, scripts/debian-packages-ros.txt; the PostgreSQL store against a private
 # server, scripts/debian-packages-postgres.txt; the metrics scraped by Prometheus,
-# scripts/debian-packages-metrics.txt; the Python client, scripts/debian-packages-python.txt),
+# scripts/debian-packages-metrics.txt; the Python client, scripts/debian-packages-python.txt;
+# lintian for the Debian packages, scripts/debian-packages-packaging.txt),
 # then the engine built alone (build-core/,
 # its own tests), then the same
 # suite under AddressSanitizer and UndefinedBehaviorSanitizer with the fuzz targets, then
@@ -19,7 +20,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # The browser, ROS 1 and PostgreSQL first: the build's configure step registers the viewer's test and
 # builds bag reading where they are.
 "$root/scripts/install-deps.sh" debian-packages-browser.txt debian-packages-ros.txt debian-packages-postgres.txt \
-  debian-packages-metrics.txt debian-packages-python.txt
+  debian-packages-metrics.txt debian-packages-python.txt debian-packages-packaging.txt
 "$root/scripts/build.sh"
 (cd "$root/build" && ctest --output-on-failure --parallel "$(nproc)" "$@")
 # The engine alone, as a robot links it: Protobuf, Abseil, Highway and Eigen, no gRPC,

@@ -17,10 +17,15 @@ fail() { echo "FAILED: $*"; exit 1; }
 debs="$dir/cpack"
 version=$(sed -n 's/^set(CPACK_PACKAGE_VERSION "\(.*\)")$/\1/p' "$build/CPackConfig.cmake")
 [ -n "$version" ] || fail "no CPACK_PACKAGE_VERSION in CPackConfig.cmake"
+# The changelog's first entry is this version's first Debian revision.
+changelog="$here/../../packaging/debian/changelog"
+[ "$(dpkg-parsechangelog -l "$changelog" -S Version)" = "$version-1" ] ||
+  fail "packaging/debian/changelog starts at $(dpkg-parsechangelog -l "$changelog" -S Version), the packages are $version-1"
+arch=$(dpkg --print-architecture)
 expected="libratslam-dev ratslam-server ratslam-tools"
 [ -x "$build/ros_bridge/ratslam-ros-bridge" ] && expected="$expected ratslam-ros-bridge"
 for package in $expected; do
-  deb="$debs/${package}_${version}-1_amd64.deb"
+  deb="$debs/${package}_${version}-1_${arch}.deb"
   [ -f "$deb" ] || fail "no $package package: $(ls "$debs")"
   [ "$(dpkg-deb -f "$deb" Package)" = "$package" ] || fail "$deb is not $package"
   # Debian's places only: /usr (not /usr/local), the server's /etc/ratslam and its unit.
@@ -31,7 +36,7 @@ for package in $expected; do
 done
 [ "$(ls "$debs"/*.deb | wc -l)" = "$(echo "$expected" | wc -w)" ] || fail "more packages than $expected: $(ls "$debs")"
 
-server="$debs/ratslam-server_${version}-1_amd64.deb"
+server="$debs/ratslam-server_${version}-1_${arch}.deb"
 dpkg-deb -c "$server" > "$dir/server.files"
 for file in ./usr/bin/ratslam-server ./lib/systemd/system/ratslam-server.service ./etc/ratslam/server.pbtxt \
             ./usr/share/ratslam/config/server.pbtxt ./usr/share/doc/ratslam-server/operations.md; do
@@ -58,7 +63,7 @@ depends_of() {
 }
 listed=$(grep -v '^\s*#' "$runtime" | grep -v '^\s*$' | sort -u)
 optional=$(grep -v '^\s*#' "$runtime_ros" | grep -v '^\s*$' | sort -u)
-tools="$debs/ratslam-tools_${version}-1_amd64.deb"
+tools="$debs/ratslam-tools_${version}-1_${arch}.deb"
 for deb in "$server" "$tools"; do
   for package in $(depends_of "$deb"); do
     printf '%s\n%s\n' "$listed" "$optional" | grep -qx "$package" ||
@@ -70,8 +75,19 @@ for package in $listed; do
   echo "$both" | grep -qx "$package" || fail "$(basename "$runtime") lists $package, which neither package depends on"
 done
 # Versions as dpkg-shlibdeps found them, not bare names.
-dpkg-deb -f "$server" Depends | grep -q 'libgrpc++1.51 (>= ' || fail "no versioned dependencies: $(dpkg-deb -f "$server" Depends)"
+dpkg-deb -f "$server" Depends | grep -Eq 'libgrpc\+\+[0-9.]+ \(>= ' || fail "no versioned dependencies: $(dpkg-deb -f "$server" Depends)"
 echo "ratslam-server: Depends: $(dpkg-deb -f "$server" Depends)"
+
+# What Debian's own checker says (scripts/debian-packages-packaging.txt): no error, no
+# warning but two that are not ours to fix here: the programs' manual pages (their --help
+# is the manual) and the archive's bug numbers in a first changelog entry.
+if command -v lintian > /dev/null; then
+  lintian --fail-on error,warning --suppress-tags no-manual-page,initial-upload-closes-no-bugs "$debs"/*.deb \
+    > "$dir/lintian.log" 2>&1 || fail "lintian: $(cat "$dir/lintian.log")"
+  echo "lintian: no errors or warnings"
+else
+  echo "lintian is not installed: the packages are not linted (scripts/debian-packages-packaging.txt)"
+fi
 
 sh "$here/../install/consumer_test.sh" --debs "$debs" "$build" "$consumer" "$dir/consumer" "$generator" "$cxx" ||
   fail "the unpacked packages"
