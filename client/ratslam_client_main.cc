@@ -831,6 +831,7 @@ int Run(MapClient& client, const Commands& commands, const StreamArgs& stream, c
 
 int Main(int argc, char** argv) {
   CLI::App app("Client of the RatSLAM map server.", "ratslam-client");
+  app.set_version_flag("--version", "ratslam-client " RATSLAM_VERSION);
   app.require_subcommand(1);
   ConnectArgs connect;
   StreamArgs stream;

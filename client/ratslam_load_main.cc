@@ -167,6 +167,7 @@ double Percentile(std::vector<double>& values, double q) {
 
 int Main(int argc, char** argv) {
   CLI::App app{"ratslam-load: concurrent streams against a ratslam-server"};
+  app.set_version_flag("--version", "ratslam-load " RATSLAM_VERSION);
   std::string server = "127.0.0.1:50051", config, token_file, map_prefix = "load-";
   int maps = 4, streams = 16, slow = 1, window = 16;
   double seconds = 10;

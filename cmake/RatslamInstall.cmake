@@ -35,6 +35,35 @@ set(ratslam_program_components
   server ratslam-server
   programs "ratslam-map ratslam-client ratslam-load ratslam-eval ratslam-sim"
   ros_bridge ratslam-ros-bridge)
+# Each program's manual page, made from its --help by help2man (scripts/debian-packages.txt):
+# `man ratslam-server` where it is installed. Not in sanitizer or fuzzing builds, which
+# install nothing.
+set(ratslam_man_names
+  ratslam-server "RatSLAM map server: stream frames, get poses, keep maps"
+  ratslam-map "inspect and maintain RatSLAM map databases"
+  ratslam-client "client of the RatSLAM map server"
+  ratslam-load "concurrent streams against a RatSLAM map server"
+  ratslam-eval "run the RatSLAM engine offline and evaluate what it builds"
+  ratslam-sim "render a route through a procedural town into an image-folder dataset"
+  ratslam-ros-bridge "ROS 1 node that streams a robot to a RatSLAM map server")
+find_program(RATSLAM_HELP2MAN help2man)
+set(ratslam_man_pages)
+function(ratslam_man_page program component)
+  if(NOT RATSLAM_HELP2MAN OR RATSLAM_SANITIZE OR RATSLAM_FUZZ)
+    return()
+  endif()
+  list(FIND ratslam_man_names ${program} at)
+  math(EXPR at "${at} + 1")
+  list(GET ratslam_man_names ${at} name)
+  set(page ${PROJECT_BINARY_DIR}/man/${program}.1.gz)
+  add_custom_command(OUTPUT ${page}
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${PROJECT_BINARY_DIR}/man
+    COMMAND sh -c "\"$0\" --no-info --no-discard-stderr --version-string=\"$1\" --name=\"$2\" \"$3\" | gzip -9n > \"$4\""
+            ${RATSLAM_HELP2MAN} ${PROJECT_VERSION} ${name} $<TARGET_FILE:${program}> ${page}
+    DEPENDS ${program} VERBATIM COMMENT "Manual page of ${program}")
+  set(ratslam_man_pages ${ratslam_man_pages} ${page} PARENT_SCOPE)
+  install(FILES ${page} DESTINATION ${CMAKE_INSTALL_MANDIR}/man1 COMPONENT ${component})
+endfunction()
 while(ratslam_program_components)
   list(POP_FRONT ratslam_program_components component programs)
   separate_arguments(programs)
@@ -49,8 +78,16 @@ while(ratslam_program_components)
             COMPONENT ${component})
     install(EXPORT ratslam_${component}_targets NAMESPACE ratslam:: DESTINATION ${RATSLAM_INSTALL_CMAKEDIR}
             FILE ratslam-${component}-targets.cmake COMPONENT ${component})
+    foreach(program ${installed})
+      # `PROGRAM --version` says this (and help2man puts it in the manual page).
+      target_compile_definitions(${program} PRIVATE RATSLAM_VERSION="${PROJECT_VERSION}")
+      ratslam_man_page(${program} ${component})
+    endforeach()
   endif()
 endwhile()
+if(ratslam_man_pages)
+  add_custom_target(ratslam_man_pages ALL DEPENDS ${ratslam_man_pages})
+endif()
 # The configs: the server's, every key documented, beside the server; the rest with the tools.
 if(TARGET ratslam-server)
   install(FILES ${PROJECT_SOURCE_DIR}/config/server.pbtxt DESTINATION ${CMAKE_INSTALL_DATADIR}/ratslam/config

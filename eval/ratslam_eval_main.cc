@@ -19,6 +19,7 @@
 int main(int argc, char** argv) {
   using namespace ratslam::eval::cmd;  // NOLINT(build/namespaces): the subcommands, by name
   CLI::App app{"ratslam-eval: run the RatSLAM engine offline and evaluate what it builds"};
+  app.set_version_flag("--version", "ratslam-eval " RATSLAM_VERSION);
   app.require_subcommand(1);
   const std::vector<Command> commands = {AddRunCommand(app),    AddClustersCommand(app), AddRecognitionCommand(app),
                                          AddPlacesCommand(app), AddSweepCommand(app),    AddPlotCommand(app),

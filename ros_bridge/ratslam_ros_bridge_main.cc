@@ -166,6 +166,8 @@ Private parameters (default):
 Subscribes (under topic_root): camera/image/compressed (or camera/image with raw), odom.
 Publishes: ExperienceMap/RobotPose, ExperienceMap/RobotOdom, ExperienceMap/MapMarker,
 LocalView/Landmark.
+
+Options: --help (this text), --version.
 )";
 
 int main(int argc, char** argv) {
@@ -174,6 +176,10 @@ int main(int argc, char** argv) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
       std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (arg == "--version") {
+      std::puts("ratslam-ros-bridge " RATSLAM_VERSION);
       return 0;
     }
   }

@@ -22,6 +22,7 @@ namespace {
 
 int Main(int argc, char** argv) {
   CLI::App app("RatSLAM map server: stream frames, get poses, keep maps in SQLite.", "ratslam-server");
+  app.set_version_flag("--version", "ratslam-server " RATSLAM_VERSION);
   std::string config_path, listen, db, http_listen, advertise;
   app.add_option("--config", config_path, "server config (protobuf text format)")->check(CLI::ExistingFile);
   app.add_option("--listen", listen, "HOST:PORT to listen on (port 0: any free port)");

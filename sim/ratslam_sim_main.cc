@@ -141,6 +141,7 @@ int Main(const Args& args) {
 
 int main(int argc, char** argv) {
   CLI::App app{"ratslam-sim: render a route through a procedural town into an image-folder dataset"};
+  app.set_version_flag("--version", "ratslam-sim " RATSLAM_VERSION);
   ratslam::Args a;
   app.add_option("--route", a.route, "loop or grid (generated), kitti:POSES_FILE or tum:TRAJECTORY_FILE");
   app.add_option("--times", a.times, "times of KITTI poses (default: <dir>/times/<name>, else 10 Hz)")

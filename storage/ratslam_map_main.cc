@@ -143,6 +143,7 @@ int Check(MapStore& store, const std::string& path) {
 int Main(int argc, char** argv) {
   CLI::App app("Inspect and maintain a RatSLAM map database (a SQLite file, or PostgreSQL by a postgresql:// URI).",
                "ratslam-map");
+  app.set_version_flag("--version", "ratslam-map " RATSLAM_VERSION);
   app.require_subcommand(1);
   std::string db;
   app.add_option("--db", db, "the map database file")->required();

@@ -121,9 +121,11 @@ add_dependencies(server_tests ratslam-server)
 function(ratslam_output_test name status regex)
   add_test(NAME ${name} COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/expect_output.sh ${status} ${regex} ${ARGN})
 endfunction()
-# Every program's --help says how to use it and exits 0 (without starting anything).
+# Every program's --help says how to use it and exits 0 (without starting anything), and
+# its --version names it and this build's version (help2man's manual pages read both).
 foreach(program ratslam-server ratslam-client ratslam-map ratslam-eval ratslam-sim ratslam-load)
   ratslam_output_test(Programs.HelpOf${program} 0 "Usage:.*(OPTIONS|SUBCOMMAND|Options)" $<TARGET_FILE:${program}> --help)
+  ratslam_output_test(Programs.VersionOf${program} 0 "^${program} ${PROJECT_VERSION}" $<TARGET_FILE:${program}> --version)
 endforeach()
 # The harness itself: a program that prints what is expected and then fails, fails.
 ratslam_output_test(ExpectOutput.FailsOnAnExitStatus 0 "looks fine" sh -c "echo looks fine && exit 3")
@@ -225,6 +227,8 @@ if(RATSLAM_HAVE_ROS1)
   if(RATSLAM_HAVE_ROS1_NODE)
     ratslam_output_test(Programs.HelpOfRatslamRosBridge 0 "Usage: ratslam-ros-bridge.*_map"
       $<TARGET_FILE:ratslam-ros-bridge> --help)
+    ratslam_output_test(Programs.VersionOfRatslamRosBridge 0 "^ratslam-ros-bridge ${PROJECT_VERSION}"
+      $<TARGET_FILE:ratslam-ros-bridge> --version)
   endif()
   ratslam_output_test(Rosbag.ProgramsReadABag 0 "rosbag programs work"
     sh ${CMAKE_CURRENT_SOURCE_DIR}/eval/rosbag_cli_test.sh $<TARGET_FILE:ratslam-sim> $<TARGET_FILE:ratslam-eval>

@@ -39,8 +39,10 @@ done
 server="$debs/ratslam-server_${version}-1_${arch}.deb"
 dpkg-deb -c "$server" > "$dir/server.files"
 for file in ./usr/bin/ratslam-server ./lib/systemd/system/ratslam-server.service ./etc/ratslam/server.pbtxt \
-            ./usr/share/ratslam/config/server.pbtxt ./usr/share/doc/ratslam-server/operations.md; do
-  grep -q " $file\$" "$dir/server.files" || fail "ratslam-server has no $file"
+            ./usr/share/ratslam/config/server.pbtxt ./usr/share/doc/ratslam-server/operations.md \
+            ./usr/share/man/man1/ratslam-server.1.gz; do
+  case "$file" in *.1.gz) hint=" (manual pages need help2man: scripts/debian-packages.txt)" ;; *) hint= ;; esac
+  grep -q " $file\$" "$dir/server.files" || fail "ratslam-server has no $file$hint"
 done
 mkdir -p "$dir/control"
 dpkg-deb -e "$server" "$dir/control"
@@ -79,10 +81,10 @@ dpkg-deb -f "$server" Depends | grep -Eq 'libgrpc\+\+[0-9.]+ \(>= ' || fail "no 
 echo "ratslam-server: Depends: $(dpkg-deb -f "$server" Depends)"
 
 # What Debian's own checker says (scripts/debian-packages-packaging.txt): no error, no
-# warning but two that are not ours to fix here: the programs' manual pages (their --help
-# is the manual) and the archive's bug numbers in a first changelog entry.
+# warning but the archive's bug numbers in a first changelog entry, which only an upload
+# to Debian has.
 if command -v lintian > /dev/null; then
-  lintian --fail-on error,warning --suppress-tags no-manual-page,initial-upload-closes-no-bugs "$debs"/*.deb \
+  lintian --fail-on error,warning --suppress-tags initial-upload-closes-no-bugs "$debs"/*.deb \
     > "$dir/lintian.log" 2>&1 || fail "lintian: $(cat "$dir/lintian.log")"
   echo "lintian: no errors or warnings"
 else
