@@ -297,9 +297,11 @@ int Stream(MapClient& client, const StreamArgs& args) {
     const eval::Alignment alignment = args.align == "sim3"   ? eval::Alignment::kSim3
                                       : args.align == "none" ? eval::Alignment::kNone
                                                              : eval::Alignment::kSe3;
-    const char* how = args.align == "sim3"   ? "Sim(2) aligned: rotation, translation and scale"
-                      : args.align == "none" ? "not aligned"
-                                             : "SE(2) aligned; --align sim3 for visual odometry's unknown scale";
+    // Visual odometry (the dataset has none of its own) knows no scale: say how to allow for it.
+    const char* how = args.align == "sim3"      ? "Sim(2) aligned: rotation, translation and scale"
+                      : args.align == "none"    ? "not aligned"
+                      : data.odometry().empty() ? "SE(2) aligned; --align sim3 for visual odometry's unknown scale"
+                                                : "SE(2) aligned";
     absl::StatusOr<eval::AteResult> ate = eval::ComputePlanarAte(gt, est, alignment);
     if (ate.ok()) {
       std::printf("  position error  rmse %.3f m, mean %.3f, median %.3f, max %.3f (%s, %zu poses)\n", ate->rmse,
@@ -763,7 +765,10 @@ void PrintPlaces(const v1::LocalizeResponse& found) {
                 c.score());
   }
   if (found.sequence_frames() < 10 && found.localisation() != v1::LOCALISATION_LOCALISED) {
-    std::printf("  (one image, or a few, is rarely enough to be sure: give the frames before it with --previous)\n");
+    std::fputs(found.sequence_frames() <= 1
+                   ? "  (one image is rarely enough to be sure: give the frames before it with --previous)\n"
+                   : "  (a few frames are rarely enough to be sure: give ten or more with --previous)\n",
+               stdout);
   }
 }
 

@@ -573,7 +573,10 @@ std::string Describe(DatasetFormat format, const std::string& path_text, const D
                                  source == OdometrySource::kDataset ? absl::StrCat(" from ", bag->odom_topic) : "");
   }
   return absl::StrCat(DatasetFormatName(format), " dataset ", path_text, ": ", dataset.size(), " frames, ",
-                      odometry_name, dataset.has_ground_truth() ? ", with ground truth" : ", no ground truth",
+                      odometry_name,
+                      !dataset.has_ground_truth()   ? ", no ground truth"
+                      : dataset.truth_is_position() ? ", with ground truth"
+                                                    : ", truth: each frame's place along the route",
                       bag ? bag->notes : "");
 }
 

@@ -161,15 +161,21 @@ int Run(const RunArgs& args) {
   absl::StatusOr<std::unique_ptr<dataset::Dataset>> dataset = cli::OpenDatasetFromArgs(args.dataset);
   if (!dataset.ok()) return Fail(dataset.status());
   dataset::Dataset& data = **dataset;
-  if (data.camera_fov_deg() && data.odometry().empty() &&
-      std::fabs(*data.camera_fov_deg() - options->visual_odometry().camera_fov_deg()) > 2) {
-    std::fprintf(stderr,
-                 "ratslam-eval: note: the calibration gives a %.1f degree field of view, the config's "
-                 "visual_odometry.camera_fov_deg is %.1f\n",
-                 *data.camera_fov_deg(), options->visual_odometry().camera_fov_deg());
-  }
+  // Against the options the run uses: a stored map's own when it is continued.
+  auto note_field_of_view = [&](const RatSlamOptions& used, const char* whose) {
+    if (data.camera_fov_deg() && data.odometry().empty() &&
+        std::fabs(*data.camera_fov_deg() - used.visual_odometry().camera_fov_deg()) > 2) {
+      std::fprintf(stderr,
+                   "ratslam-eval: note: the calibration gives a %.1f degree field of view, %s "
+                   "visual_odometry.camera_fov_deg is %.1f\n",
+                   *data.camera_fov_deg(), whose, used.visual_odometry().camera_fov_deg());
+    }
+  };
 
-  if (!args.dataset.seeds.empty()) return RunSeeds(args, *options, data);
+  if (!args.dataset.seeds.empty()) {
+    note_field_of_view(*options, "the config's");
+    return RunSeeds(args, *options, data);
+  }
   std::printf("ratslam-eval run: %s\n", data.description().c_str());
   if (args.every > 0) {
     std::printf("%7s %9s %9s %9s %7s  %-8s %6s %7s  %6s %-8s %s\n", "frame", "t", "x", "y", "theta", "landmark", "id",
@@ -182,7 +188,9 @@ int Run(const RunArgs& args) {
     absl::StatusOr<PersistentMap> opened = OpenPersistentMap(args, *options);
     if (!opened.ok()) return Fail(opened.status());
     stored = std::move(*opened);
+    note_field_of_view(stored->live->engine().options(), "the map's");
   } else {
+    note_field_of_view(*options, "the config's");
     map = (*engine)->NewMap();
     agent = (*engine)->NewAgent();
   }
@@ -243,7 +251,9 @@ int Run(const RunArgs& args) {
                 args.map_name.c_str(), args.db.c_str(), session_id, storage::FormatBytes(stats->map_bytes).c_str(),
                 storage::FormatBytes(stats->template_bytes).c_str(), storage::FormatBytes(stats->graph_bytes).c_str());
   }
-  if (summary.ate) {
+  if (!run->truth_is_position) {
+    std::printf("  position error  none: this dataset's truth is each frame's place along the route, not a position\n");
+  } else if (summary.ate) {
     std::printf("  position error against ground truth after %s alignment (m)\n", args.align.c_str());
     PrintAte("final map, as kept", summary.map_ate);
     PrintAte("final map, engine's poses", summary.engine_map_ate);

@@ -59,6 +59,7 @@ nlohmann::json AteJson(const AteResult& a) {
 absl::StatusOr<RunResult> RunDataset(const StepFunction& step, const Engine& engine, dataset::Dataset& dataset,
                                      const RunOptions& options) {
   RunResult run;
+  run.truth_is_position = dataset.truth_is_position();
   run.frames.reserve(dataset.size());
   if (options.keep_views) run.views.reserve(dataset.size() * engine.last_view().size());
   Progress progress(options.progress, dataset.size());
@@ -199,13 +200,14 @@ RunSummary Summarise(const Map& map, const RunResult& run, Alignment alignment) 
       dead_reckoned.push_back(odometry_pose);
     }
   }
+  s.revisits = MeasureRevisits(run);
+  if (!run.truth_is_position) return s;
   if (truth.size() >= 3) {
     absl::StatusOr<AteResult> ate = ComputePlanarAte(truth, estimate, alignment);
     if (ate.ok()) s.ate = std::move(*ate);
     absl::StatusOr<AteResult> odometry_ate = ComputePlanarAte(truth, dead_reckoned, alignment);
     if (odometry_ate.ok()) s.odometry_ate = std::move(*odometry_ate);
   }
-  s.revisits = MeasureRevisits(run);
   std::vector<Pose2D> relaxed, solved, experience_truth;
   const std::span<const Pose2D> kept = map.solved_poses();
   for (uint32_t id = 0; id < map.graph().size() && id < run.experience_truth.size(); ++id) {

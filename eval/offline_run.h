@@ -34,6 +34,9 @@ struct RunResult {
   double wall_seconds = 0;    // including image decoding
   // Ground truth at the frame each experience was created, by experience id.
   std::vector<std::optional<Pose2D>> experience_truth;
+  // False where the truth is a frame's place along the route, not a position (Nordland's
+  // frame index): it still says which frames revisit a place, but gives no position error.
+  bool truth_is_position = true;
   // The map built, when the run made its own (RunCached); RunDataset maps into the caller's.
   std::shared_ptr<Map> map;
 };
@@ -106,7 +109,8 @@ struct RunSummary {
   uint64_t threshold_samples = 0;
   size_t template_bytes = 0, graph_bytes = 0;
   double engine_seconds = 0, wall_seconds = 0;
-  std::optional<AteResult> ate;  // the poses reported online, against ground truth
+  // The poses reported online, against ground truth; none where the truth is no position.
+  std::optional<AteResult> ate;
   // The final map, against the truth where each experience was made: as kept (the
   // least-squares poses solved when the run ended), and the engine's own poses.
   std::optional<AteResult> map_ate;

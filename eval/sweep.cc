@@ -26,6 +26,7 @@ absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, dataset:
   VisualOdometry visual_odometry(options.visual_odometry());
   VisualOdometryState vo_state;
   CachedFrames cache;
+  cache.truth_is_position = dataset.truth_is_position();
   cache.cells = static_cast<size_t>(preprocessor.cell_count());
   cache.views.resize(cache.cells * dataset.size());
   const bool tty = isatty(STDERR_FILENO);
@@ -68,6 +69,7 @@ absl::StatusOr<RunResult> RunCached(const RatSlamOptions& options, const CachedF
   std::unique_ptr<Map> map = (*engine)->NewMap();
   Agent agent = (*engine)->NewAgent();
   RunResult run;
+  run.truth_is_position = frames.truth_is_position;
   run.frames.reserve(frames.stamps.size());
   const auto start = std::chrono::steady_clock::now();
   for (size_t i = 0; i < frames.stamps.size(); ++i) {

@@ -24,6 +24,7 @@ struct CachedFrames {
   std::vector<uint8_t> views;
   std::vector<Odometry> odometry;
   std::vector<std::optional<Pose2D>> truth;
+  bool truth_is_position = true;  // as RunResult's
 };
 
 absl::StatusOr<CachedFrames> CacheFrames(const RatSlamOptions& options, dataset::Dataset& dataset, bool progress);

@@ -271,6 +271,20 @@ if(EXISTS ${RATSLAM_SHARED_DATA_DIR}/nordland/winter)
   ratslam_output_test(RatslamEval.PlacesDrawsItsPrecisionRecall 0 "curves drawn"
     sh -c "rm -f ${places_report}.json ${places_report}.png && $<TARGET_FILE:ratslam-eval> places --config ${PROJECT_SOURCE_DIR}/config/nordland_two_threshold.pbtxt --dataset ${RATSLAM_SHARED_DATA_DIR}/nordland/summer --step 2 --count 120 --odometry groundtruth --queries ${RATSLAM_SHARED_DATA_DIR}/nordland/winter --lengths 1,10 --quiet --out ${places_report}.json && grep -q recall_at_99 ${places_report}.json && head -c 8 ${places_report}.png | od -c | grep -q 'P   N   G' && echo curves drawn")
 endif()
+# Nordland's truth is each frame's place along the route: a run says so, and gives no
+# position error in metres.
+if(EXISTS ${RATSLAM_SHARED_DATA_DIR}/nordland/summer)
+  ratslam_output_test(RatslamEval.NordlandRunGivesNoPositionError 0
+    "truth: each frame's place along the route.*position error  none: this dataset's truth is each frame's place"
+    sh -c "$<TARGET_FILE:ratslam-eval> run --dataset ${RATSLAM_SHARED_DATA_DIR}/nordland/summer --config ${PROJECT_SOURCE_DIR}/config/nordland_two_threshold.pbtxt --count 40 --odometry groundtruth --quiet > ${CMAKE_CURRENT_BINARY_DIR}/nordland_run.txt && cat ${CMAKE_CURRENT_BINARY_DIR}/nordland_run.txt && ! grep -q 'position error against' ${CMAKE_CURRENT_BINARY_DIR}/nordland_run.txt")
+endif()
+# A stored map continued without --config runs on its own options: the camera's field of
+# view is checked against the map's (82 degrees), not the default config's (50).
+if(EXISTS ${RATSLAM_SHARED_DATA_DIR}/kitti_clips/sequences/06/calib.txt)
+  set(fov_db ${CMAKE_CURRENT_BINARY_DIR}/fov_maps.db)
+  ratslam_output_test(RatslamEval.AContinuedMapIsCheckedAgainstItsOwnOptions 0 "continued, no note"
+    sh -c "rm -f ${fov_db}* && $<TARGET_FILE:ratslam-eval> run --dataset ${RATSLAM_SHARED_DATA_DIR}/kitti_clips/sequences/06 --config ${PROJECT_SOURCE_DIR}/config/kitti_two_threshold.pbtxt --db ${fov_db} --map campus --count 20 --quiet > /dev/null 2>&1 && $<TARGET_FILE:ratslam-eval> run --dataset ${RATSLAM_SHARED_DATA_DIR}/kitti_clips/sequences/06 --db ${fov_db} --map campus --first 20 --count 20 --quiet > ${fov_db}.out 2>&1 && ! grep 'field of view' ${fov_db}.out && echo continued, no note")
+endif()
 # `plot trajectory` on a multi-seed run's folder draws each seed-N/ run; on a folder no run
 # wrote, it names the file it looked for.
 set(seeds_run ${CMAKE_CURRENT_BINARY_DIR}/seeds_run)

@@ -93,6 +93,16 @@ TEST_F(OfflineRunTest, ASimulatedLoopClosesAndBeatsOdometry) {
   EXPECT_EQ(s.map_bytes, map_->ToSnapshot().ByteSizeLong());
 }
 
+TEST_F(OfflineRunTest, TruthThatIsNoPositionGivesNoPositionError) {
+  // Nordland's truth, the frame's place along the route: revisits still count, no ATE.
+  RunResult places = run_;
+  places.truth_is_position = false;
+  const RunSummary s = Summarise(*map_, places, Alignment::kSe3);
+  EXPECT_FALSE(s.ate || s.map_ate || s.engine_map_ate || s.odometry_ate);
+  EXPECT_EQ(s.revisits.has_value(), Summarise(*map_, run_, Alignment::kSe3).revisits.has_value());
+  EXPECT_EQ(s.landmarks, map_->templates().size());
+}
+
 TEST_F(OfflineRunTest, WritesTrajectoriesFramesAndSummary) {
   const RunSummary s = Summarise(*map_, run_, Alignment::kSe3);
   const std::string dir = (fs::path(::testing::TempDir()) / "offline_run_out" / "nested").string();
