@@ -136,4 +136,8 @@ if(RATSLAM_FUZZ)
 endif()
 
 include(cmake/RatslamInstall.cmake)
-include(cmake/RatslamPackage.cmake)
+# The Debian packages, where the tree has what they are made of (the Docker image's build
+# stage copies only the programs' sources).
+if(EXISTS ${PROJECT_SOURCE_DIR}/packaging/debian/changelog)
+  include(cmake/RatslamPackage.cmake)
+endif()
