@@ -237,6 +237,22 @@ BENCHMARK(BM_SolveLeastSquares)
     ->ArgsProduct({{1000, 10000, 100000}, {0, 1}})
     ->Unit(benchmark::kMillisecond);
 
+// Relaxation of the region around the newest experience (experience_map.exp_relax_experiences),
+// on the chain of separate loops and on the survey's shared ones: the same cost however
+// large the graph.
+void BM_RelaxAround(benchmark::State& state) {
+  ExperienceGraph graph = state.range(1) == 0 ? ChainWithLoops(state.range(0)) : SurveyRows(state.range(0));
+  const uint32_t newest = graph.size() - 1;
+  for (auto _ : state) {
+    graph.RelaxAround(newest, static_cast<uint32_t>(state.range(2)), 20, 0.5);
+    benchmark::DoNotOptimize(graph.experience(newest).x);
+  }
+}
+BENCHMARK(BM_RelaxAround)
+    ->ArgNames({"experiences", "survey", "region"})
+    ->ArgsProduct({{1000, 10000, 100000}, {0, 1}, {256, 1024}})
+    ->Unit(benchmark::kMicrosecond);
+
 void BM_Preprocess640x480(benchmark::State& state) {
   LocalViewOptions o = StLucia();
   o.set_vt_patch_normalise(static_cast<int>(state.range(0)));

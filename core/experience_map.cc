@@ -53,60 +53,151 @@ void SinCosSmall(double x, double* sin_x, double* cos_x) {
 
 }  // namespace
 
-void ExperienceGraph::Relax(int loops, double correction) {
-  if (loops <= 0 || links_.empty()) return;
-  // The passes run on a copy laid out for them: each experience's pose with the sine and
-  // cosine of its heading, and the links in the order they are visited. Where `from`
-  // believes `to` is needs the direction from.th + link.heading; the link's offset in
-  // from's frame, turned by from's heading, gives it with no trigonometry, and a heading
-  // that turns by df turns its sine and cosine with one small-angle series.
-  const auto n = static_cast<uint32_t>(experiences_.size());
-  relax_poses_.resize(n);
-  for (uint32_t i = 0; i < n; ++i) {
-    const Experience& e = experiences_[i];
-    relax_poses_[i] = {e.x, e.y, e.th, std::cos(e.th), std::sin(e.th)};
-  }
-  relax_links_.clear();
-  for (uint32_t i = 0; i < n; ++i) {
-    for (uint32_t link_id : experiences_[i].links_from) {
-      const Link& link = links_[link_id];
-      relax_links_.push_back(
-          {link.from, link.to, link.d * std::cos(link.heading), link.d * std::sin(link.heading), link.facing});
-    }
-  }
+// Relaxation passes over `links`, in their order, on `poses` (both laid out by the caller):
+// where `from` believes `to` is needs the direction from.th + link.heading; the link's
+// offset in from's frame, turned by from's heading, gives it with no trigonometry, and a
+// heading that turns by df turns its sine and cosine with one small-angle series.
+template <bool kPinned>
+void ExperienceGraph::RelaxPasses(std::span<RelaxPose> poses, std::span<const RelaxLink> links, int loops,
+                                  double correction, uint32_t first_pinned) {
   auto turn = [](RelaxPose& pose, double sin_d, double cos_d) {
     const double c = pose.cos_th * cos_d - pose.sin_th * sin_d;
     pose.sin_th = pose.sin_th * cos_d + pose.cos_th * sin_d;
     pose.cos_th = c;
   };
   for (int loop = 0; loop < loops; ++loop) {
-    for (const RelaxLink& link : relax_links_) {
-      RelaxPose& from = relax_poses_[link.from];
-      RelaxPose& to = relax_poses_[link.to];
+    for (const RelaxLink& link : links) {
+      RelaxPose& from = poses[link.from];
+      RelaxPose& to = poses[link.to];
       // Where `from` believes `to` is, and the disagreement, split between both ends.
       const double lx = from.x + link.dx * from.cos_th - link.dy * from.sin_th;
       const double ly = from.y + link.dx * from.sin_th + link.dy * from.cos_th;
       const double ex = (to.x - lx) * correction;
       const double ey = (to.y - ly) * correction;
-      from.x += ex;
-      from.y += ey;
-      to.x -= ex;
-      to.y -= ey;
+      const bool move_from = !kPinned || link.from < first_pinned;
+      const bool move_to = !kPinned || link.to < first_pinned;
+      if (move_from) from.x += ex, from.y += ey;
+      if (move_to) to.x -= ex, to.y -= ey;
       const double df = SignedDeltaAngle(from.th + link.facing, to.th) * correction;
-      from.th = WrapToPi(from.th + df);
-      to.th = WrapToPi(to.th - df);
+      if (move_from) from.th = WrapToPi(from.th + df);
+      if (move_to) to.th = WrapToPi(to.th - df);
       double sin_d, cos_d;
       if (std::abs(df) <= kSmallAngle) {
         SinCosSmall(df, &sin_d, &cos_d);
       } else {
         sin_d = std::sin(df), cos_d = std::cos(df);
       }
-      turn(from, sin_d, cos_d);
-      turn(to, -sin_d, cos_d);
+      if (move_from) turn(from, sin_d, cos_d);
+      if (move_to) turn(to, -sin_d, cos_d);
     }
   }
+}
+
+ExperienceGraph::RelaxPose ExperienceGraph::PoseToRelax(const Experience& e) {
+  return {e.x, e.y, e.th, std::cos(e.th), std::sin(e.th)};
+}
+
+ExperienceGraph::RelaxLink ExperienceGraph::LinkToRelax(const Link& link, uint32_t from, uint32_t to) {
+  return {from, to, link.d * std::cos(link.heading), link.d * std::sin(link.heading), link.facing};
+}
+
+void ExperienceGraph::Relax(int loops, double correction) {
+  if (loops <= 0 || links_.empty()) return;
+  // The passes run on a copy laid out for them: each experience's pose with the sine and
+  // cosine of its heading, and the links in the order they are visited.
+  const auto n = static_cast<uint32_t>(experiences_.size());
+  relax_poses_.resize(n);
+  for (uint32_t i = 0; i < n; ++i) relax_poses_[i] = PoseToRelax(experiences_[i]);
+  relax_links_.clear();
+  for (uint32_t i = 0; i < n; ++i) {
+    for (uint32_t link_id : experiences_[i].links_from) {
+      const Link& link = links_[link_id];
+      relax_links_.push_back(LinkToRelax(link, link.from, link.to));
+    }
+  }
+  RelaxPasses<false>(relax_poses_, relax_links_, loops, correction, n);
   for (uint32_t i = 0; i < n; ++i) {
     Experience& e = experiences_[i];
+    e.x = relax_poses_[i].x;
+    e.y = relax_poses_[i].y;
+    e.th = relax_poses_[i].th;
+  }
+}
+
+uint32_t ExperienceGraph::NewRegion() {
+  // Marks carry the search's number, so that nothing proportional to the graph is cleared
+  // per call.
+  const auto n = static_cast<uint32_t>(experiences_.size());
+  if (region_mark_.size() < n) {
+    region_mark_.resize(n, 0);
+    region_local_.resize(n, 0);
+  }
+  if (++region_search_ == 0) {  // the counter wrapped: old marks could be mistaken for new
+    std::fill(region_mark_.begin(), region_mark_.end(), 0);
+    region_search_ = 1;
+  }
+  region_.clear();
+  return region_search_;
+}
+
+void ExperienceGraph::RelaxAround(uint32_t center, uint32_t region_size, int loops, double correction) {
+  if (loops <= 0 || links_.empty() || center >= size() || region_size == 0) return;
+  // The region: a breadth-first search along links in both directions, nearest first,
+  // until it holds region_size experiences.
+  const uint32_t search = NewRegion();
+  region_.push_back(center);
+  region_mark_[center] = search;
+  for (size_t next = 0; next < region_.size() && region_.size() < region_size; ++next) {
+    const uint32_t id = region_[next];
+    for (const std::vector<uint32_t>* links : {&experiences_[id].links_from, &experiences_[id].links_to}) {
+      for (uint32_t link_id : *links) {
+        const uint32_t other = links_[link_id].from == id ? links_[link_id].to : links_[link_id].from;
+        if (region_mark_[other] == search) continue;
+        region_mark_[other] = search;
+        region_.push_back(other);
+        if (region_.size() == region_size) break;
+      }
+      if (region_.size() == region_size) break;
+    }
+  }
+  // Relax's order among the links with an end in the region: by the experience they leave,
+  // then as created. The region's experiences come first in the working copy, numbered by
+  // id; the other ends of links that leave it are pinned after them, so that the map
+  // outside holds the region as it would over a few passes of the whole graph.
+  std::sort(region_.begin(), region_.end());
+  const auto inside = static_cast<uint32_t>(region_.size());
+  region_links_.clear();
+  for (uint32_t local = 0; local < inside; ++local) {
+    region_local_[region_[local]] = local;
+    const Experience& e = experiences_[region_[local]];
+    region_links_.insert(region_links_.end(), e.links_from.begin(), e.links_from.end());
+    for (uint32_t link_id : e.links_to) {
+      if (region_mark_[links_[link_id].from] != search) region_links_.push_back(link_id);
+    }
+  }
+  std::sort(region_links_.begin(), region_links_.end(), [&](uint32_t a, uint32_t b) {
+    return links_[a].from < links_[b].from || (links_[a].from == links_[b].from && a < b);
+  });
+  auto local = [&](uint32_t id) {
+    if (region_mark_[id] != search) {
+      region_mark_[id] = search;
+      region_local_[id] = static_cast<uint32_t>(region_.size());
+      region_.push_back(id);
+    }
+    return region_local_[id];
+  };
+  relax_links_.clear();
+  for (uint32_t link_id : region_links_) {
+    const Link& link = links_[link_id];
+    const uint32_t from = local(link.from);
+    relax_links_.push_back(LinkToRelax(link, from, local(link.to)));
+  }
+  if (relax_links_.empty()) return;
+  relax_poses_.resize(region_.size());
+  for (uint32_t i = 0; i < region_.size(); ++i) relax_poses_[i] = PoseToRelax(experiences_[region_[i]]);
+  RelaxPasses<true>(relax_poses_, relax_links_, loops, correction, inside);
+  for (uint32_t i = 0; i < inside; ++i) {
+    Experience& e = experiences_[region_[i]];
     e.x = relax_poses_[i].x;
     e.y = relax_poses_[i].y;
     e.th = relax_poses_[i].th;
@@ -199,7 +290,8 @@ void ExperienceGraph::SolveLeastSquares() {
 
 size_t ExperienceGraph::bytes() const {
   size_t total = experiences_.size() * sizeof(Experience) + links_.size() * sizeof(Link) +
-                 relax_poses_.capacity() * sizeof(RelaxPose) + relax_links_.capacity() * sizeof(RelaxLink);
+                 relax_poses_.capacity() * sizeof(RelaxPose) + relax_links_.capacity() * sizeof(RelaxLink) +
+                 (region_.capacity() + region_mark_.capacity() + region_local_.capacity()) * sizeof(uint32_t);
   for (const Experience& e : experiences_) {
     total += (e.links_from.capacity() + e.links_to.capacity()) * sizeof(uint32_t);
   }

@@ -65,6 +65,14 @@ class ExperienceGraph {
   // agreement by `correction` of the disagreement in position and heading.
   void Relax(int loops, double correction);
 
+  // Relax's passes over the region of `region_size` experiences nearest `center` along
+  // the links (followed either way, breadth first): every link with an end in it, in
+  // Relax's order, the experiences outside held still. The map around thus holds the
+  // region as it would over a few passes of the whole graph, where nothing far away moves
+  // much, and a call costs what the region holds however large the graph. A region that
+  // holds a whole connected graph makes it Relax, bit for bit.
+  void RelaxAround(uint32_t center, uint32_t region_size, int loops, double correction);
+
   // The poses minimising the sum over links of the squared disagreement in heading, then
   // in position given the headings (a few Gauss-Newton steps for the wrap-around of
   // headings; positions are linear). Each connected part of the graph keeps its mean
@@ -94,8 +102,23 @@ class ExperienceGraph {
     double dx, dy;  // where `to` is in from's frame: d along the link's heading
     double facing;
   };
+  static RelaxPose PoseToRelax(const Experience& e);
+  static RelaxLink LinkToRelax(const Link& link, uint32_t from, uint32_t to);
+  // Poses from first_pinned on do not move when kPinned.
+  template <bool kPinned>
+  static void RelaxPasses(std::span<RelaxPose> poses, std::span<const RelaxLink> links, int loops, double correction,
+                          uint32_t first_pinned);
+
   std::vector<RelaxPose> relax_poses_;
   std::vector<RelaxLink> relax_links_;
+  // RelaxAround's search: the region's ids, and each experience's mark (the number of the
+  // last search that reached it).
+  std::vector<uint32_t> region_;
+  std::vector<uint32_t> region_mark_;
+  std::vector<uint32_t> region_local_;
+  std::vector<uint32_t> region_links_;  // where region_mark_ is current: the index in region_
+  uint32_t region_search_ = 0;
+  uint32_t NewRegion();  // empties region_ and returns the new search's mark
 };
 
 }  // namespace ratslam

@@ -182,6 +182,7 @@ void CheckPoseCells(const PoseCellOptions& o, Checker& c) {
 void CheckExperienceMap(const ExperienceMapOptions& o, Checker& c) {
   c.Range("experience_map.exp_correction", o.exp_correction(), 0, 1);
   c.IntRange("experience_map.exp_loops", o.exp_loops(), 0, 100000);
+  c.IntRange("experience_map.exp_relax_experiences", o.exp_relax_experiences(), 0, 100000000);
   c.Range("experience_map.exp_initial_em_deg", o.exp_initial_em_deg(), -360, 360);
 }
 

@@ -176,6 +176,82 @@ TEST(ExperienceMapTest, RelaxationOfAGraphWithNoLinksChangesNothing) {
   EXPECT_EQ(graph.experience(0).th, 3);
 }
 
+TEST(ExperienceMapTest, RelaxingARegionThatReachesTheWholeGraphIsRelaxBitForBit) {
+  const ExperienceGraph start = NoisyRing(300, 7, 0.05, 0.02, 12);
+  for (const uint32_t center : {0u, 150u, 299u}) {
+    ExperienceGraph whole = start, around = start;
+    whole.Relax(20, 0.5);
+    around.RelaxAround(center, 300, 20, 0.5);
+    for (uint32_t i = 0; i < whole.size(); ++i) {
+      ASSERT_EQ(around.experience(i).x, whole.experience(i).x) << "center " << center << ", experience " << i;
+      ASSERT_EQ(around.experience(i).y, whole.experience(i).y) << "center " << center << ", experience " << i;
+      ASSERT_EQ(around.experience(i).th, whole.experience(i).th) << "center " << center << ", experience " << i;
+    }
+  }
+}
+
+TEST(ExperienceMapTest, RelaxingARegionMovesItAgainstTheMapAroundIt) {
+  // A ring without chords: the 21 experiences nearest experience 150 are 140..160. They
+  // relax as Relax would with the links that reach them, 139->140 to 160->161 in that
+  // order, while 139 and 161 hold still; nothing else moves.
+  const ExperienceGraph start = NoisyRing(300, 0, 0.05, 0.02, 13);
+  std::vector<Experience> expected(start.experiences().begin(), start.experiences().end());
+  auto inside = [](uint32_t id) { return id >= 140 && id <= 160; };
+  for (int loop = 0; loop < 20; ++loop) {
+    for (uint32_t i = 139; i <= 160; ++i) {
+      const Link& link = start.links()[i];
+      ASSERT_EQ(link.from, i);
+      Experience& from = expected[link.from];
+      Experience& to = expected[link.to];
+      const double ex = (to.x - (from.x + link.d * std::cos(from.th + link.heading))) * 0.5;
+      const double ey = (to.y - (from.y + link.d * std::sin(from.th + link.heading))) * 0.5;
+      const double df = SignedDeltaAngle(from.th + link.facing, to.th) * 0.5;
+      if (inside(link.from)) from.x += ex, from.y += ey, from.th = WrapToPi(from.th + df);
+      if (inside(link.to)) to.x -= ex, to.y -= ey, to.th = WrapToPi(to.th - df);
+    }
+  }
+  ExperienceGraph graph = start;
+  graph.RelaxAround(150, 21, 20, 0.5);
+  for (uint32_t i = 0; i < graph.size(); ++i) {
+    const Experience& e = graph.experience(i);
+    if (!inside(i)) {
+      EXPECT_EQ(e.x, start.experience(i).x) << i;
+      EXPECT_EQ(e.th, start.experience(i).th) << i;
+      continue;
+    }
+    EXPECT_NEAR(e.x, expected[i].x, 1e-9) << i;
+    EXPECT_NEAR(e.y, expected[i].y, 1e-9) << i;
+    EXPECT_NEAR(SignedDeltaAngle(e.th, expected[i].th), 0, 1e-9) << i;
+  }
+  EXPECT_GT(std::abs(graph.experience(150).x - start.experience(150).x), 1e-3) << "the region should have moved";
+  // Calls keep their own searches apart: a second region elsewhere leaves the first.
+  const double first = graph.experience(150).x;
+  graph.RelaxAround(10, 7, 20, 0.5);
+  EXPECT_NE(graph.experience(10).x, start.experience(10).x);
+  EXPECT_EQ(graph.experience(150).x, first);
+}
+
+TEST(ExperienceMapTest, RelaxingARegionOfAnUnknownOrLonelyExperienceChangesNothing) {
+  ExperienceGraph graph = NoisyRing(20, 0, 0.05, 0.02, 14);
+  Experience lonely;
+  lonely.x = 7;
+  graph.AddExperience(lonely);
+  const ExperienceGraph start = graph;
+  graph.RelaxAround(20, 100, 20, 0.5);  // no links reach it
+  graph.RelaxAround(21, 100, 20, 0.5);  // no such experience
+  graph.RelaxAround(3, 0, 20, 0.5);     // an empty region
+  for (uint32_t i = 0; i < graph.size(); ++i) EXPECT_EQ(graph.experience(i).x, start.experience(i).x) << i;
+  // A region of one relaxes it against its neighbours alone.
+  graph.RelaxAround(3, 1, 20, 0.5);
+  for (uint32_t i = 0; i < graph.size(); ++i) {
+    if (i == 3) {
+      EXPECT_NE(graph.experience(i).x, start.experience(i).x);
+    } else {
+      EXPECT_EQ(graph.experience(i).x, start.experience(i).x) << i;
+    }
+  }
+}
+
 double LargestLinkResidual(const ExperienceGraph& g) {
   double largest = 0;
   for (const Link& l : g.links()) {

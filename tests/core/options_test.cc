@@ -89,6 +89,7 @@ TEST(OptionsTest, OutOfRangeValuesFailWithTheKeyName) {
       {"pose_cells { pc_cell_x_size: inf }", "pose_cells.pc_cell_x_size"},
       {"pose_cells { exp_delta_pc_threshold: 0 }", "pose_cells.exp_delta_pc_threshold"},
       {"experience_map { exp_loops: -1 }", "experience_map.exp_loops"},
+      {"experience_map { exp_relax_experiences: -1 }", "experience_map.exp_relax_experiences"},
       {"experience_map { exp_correction: 2 }", "experience_map.exp_correction"},
       {"visual_odometry { camera_hz: 0 }", "visual_odometry.camera_hz"},
       {"visual_odometry { vrot_image_y_max: 0 }", "visual_odometry.vrot_image_y_max"},

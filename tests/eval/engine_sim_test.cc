@@ -252,6 +252,45 @@ TEST_F(EngineTest, TheLeastSquaresSolverMapsAsWellAndSolvesOnlyAtNewClosures) {
       << "least squares " << least_squares_error << " m, relaxation " << relaxation_error << " m";
 }
 
+TEST_F(EngineTest, RelaxingAroundTheAgentMapsAsWellAsRelaxingTheWholeGraph) {
+  auto run_with_region = [&](int experiences) {
+    RatSlamOptions options = SimOptions(Rule::kOneThreshold);
+    options.mutable_experience_map()->set_exp_relax_experiences(experiences);
+    EngineRun run = StartEngineRun(options);
+    StepFrames(run, *frames_, 0, frames_->size());
+    return run;
+  };
+  auto online_error = [&](const EngineRun& run) {
+    std::vector<Pose2D> truth, online;
+    for (size_t i = 0; i < run.results.size(); ++i) {
+      truth.push_back(sequence_->truth(i).pose);
+      online.push_back(run.results[i].pose);
+    }
+    return eval::ComputePlanarAte(truth, online).value().mean;
+  };
+  const EngineRun whole = run_with_region(0);
+  // A region that reaches the whole loop is whole-graph relaxation, pose for pose.
+  const EngineRun reaching = run_with_region(100000);
+  ASSERT_EQ(reaching.results.size(), whole.results.size());
+  for (size_t i = 0; i < whole.results.size(); ++i) {
+    ASSERT_EQ(reaching.results[i].pose.x, whole.results[i].pose.x) << i;
+    ASSERT_EQ(reaching.results[i].pose.y, whole.results[i].pose.y) << i;
+  }
+  // A region of a quarter of the loop's graph still maps it, if not as well: measured 2.46
+  // against 2.13 m, and 3.04 m without relaxation (the same as a region of two, whose one
+  // link a new experience already agrees with).
+  ASSERT_GT(whole.map->graph().size(), 100u);
+  const EngineRun near = run_with_region(32);
+  RatSlamOptions unrelaxed = SimOptions(Rule::kOneThreshold);
+  unrelaxed.mutable_experience_map()->set_exp_loops(0);
+  EngineRun none = StartEngineRun(unrelaxed);
+  StepFrames(none, *frames_, 0, frames_->size());
+  EXPECT_LT(online_error(near), 1.25 * online_error(whole))
+      << "32 experiences " << online_error(near) << " m, the whole graph " << online_error(whole) << " m";
+  EXPECT_LT(online_error(near), online_error(none) - 0.25)
+      << "32 experiences " << online_error(near) << " m, no relaxation " << online_error(none) << " m";
+}
+
 // Eq. 5's gap as the landmarks see it; a sequence of places may still close a loop there
 // (EnginePlacesTest.ASequenceClosesALoopTheLandmarksLeaveInTheGap), so that is off here.
 TEST_F(EngineTest, FramesWithoutALandmarkInjectNothingAndKeepTheExperience) {
