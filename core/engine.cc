@@ -239,10 +239,12 @@ absl::Status Engine::Run(const Map& map, Map* mutable_map, Agent& agent, const F
         mutable_map->mutable_graph().SolveLeastSquares();
         result->relaxed = true;
       }
-    } else if (em.exp_relax_experiences() > 0 && agent.cursor.current) {
-      mutable_map->mutable_graph().RelaxAround(*agent.cursor.current, static_cast<uint32_t>(em.exp_relax_experiences()),
-                                               em.exp_loops(), em.exp_correction());
-      result->relaxed = em.exp_loops() > 0 && !map.graph().links().empty();
+    } else if (em.exp_relax_experiences() > 0) {
+      // An action always leaves the agent at an experience.
+      result->relaxed = agent.cursor.current &&
+                        mutable_map->mutable_graph().RelaxAround(*agent.cursor.current,
+                                                                 static_cast<uint32_t>(em.exp_relax_experiences()),
+                                                                 em.exp_loops(), em.exp_correction());
     } else {
       mutable_map->mutable_graph().Relax(em.exp_loops(), em.exp_correction());
       result->relaxed = em.exp_loops() > 0 && !map.graph().links().empty();

@@ -140,8 +140,8 @@ uint32_t ExperienceGraph::NewRegion() {
   return region_search_;
 }
 
-void ExperienceGraph::RelaxAround(uint32_t center, uint32_t region_size, int loops, double correction) {
-  if (loops <= 0 || links_.empty() || center >= size() || region_size == 0) return;
+bool ExperienceGraph::RelaxAround(uint32_t center, uint32_t region_size, int loops, double correction) {
+  if (loops <= 0 || links_.empty() || center >= size() || region_size == 0) return false;
   // The region: a breadth-first search along links in both directions, nearest first,
   // until it holds region_size experiences.
   const uint32_t search = NewRegion();
@@ -192,7 +192,7 @@ void ExperienceGraph::RelaxAround(uint32_t center, uint32_t region_size, int loo
     const uint32_t from = local(link.from);
     relax_links_.push_back(LinkToRelax(link, from, local(link.to)));
   }
-  if (relax_links_.empty()) return;
+  if (relax_links_.empty()) return false;
   relax_poses_.resize(region_.size());
   for (uint32_t i = 0; i < region_.size(); ++i) relax_poses_[i] = PoseToRelax(experiences_[region_[i]]);
   RelaxPasses<true>(relax_poses_, relax_links_, loops, correction, inside);
@@ -202,6 +202,7 @@ void ExperienceGraph::RelaxAround(uint32_t center, uint32_t region_size, int loo
     e.y = relax_poses_[i].y;
     e.th = relax_poses_[i].th;
   }
+  return true;
 }
 
 void ExperienceGraph::SolveLeastSquares() {
@@ -291,7 +292,8 @@ void ExperienceGraph::SolveLeastSquares() {
 size_t ExperienceGraph::bytes() const {
   size_t total = experiences_.size() * sizeof(Experience) + links_.size() * sizeof(Link) +
                  relax_poses_.capacity() * sizeof(RelaxPose) + relax_links_.capacity() * sizeof(RelaxLink) +
-                 (region_.capacity() + region_mark_.capacity() + region_local_.capacity()) * sizeof(uint32_t);
+                 (region_.capacity() + region_mark_.capacity() + region_local_.capacity() + region_links_.capacity()) *
+                     sizeof(uint32_t);
   for (const Experience& e : experiences_) {
     total += (e.links_from.capacity() + e.links_to.capacity()) * sizeof(uint32_t);
   }

@@ -70,8 +70,9 @@ class ExperienceGraph {
   // Relax's order, the experiences outside held still. The map around thus holds the
   // region as it would over a few passes of the whole graph, where nothing far away moves
   // much, and a call costs what the region holds however large the graph. A region that
-  // holds a whole connected graph makes it Relax, bit for bit.
-  void RelaxAround(uint32_t center, uint32_t region_size, int loops, double correction);
+  // holds the whole connected part of the graph that `center` is in makes that part
+  // Relax, bit for bit; other parts do not move. Returns whether any link was relaxed.
+  bool RelaxAround(uint32_t center, uint32_t region_size, int loops, double correction);
 
   // The poses minimising the sum over links of the squared disagreement in heading, then
   // in position given the headings (a few Gauss-Newton steps for the wrap-around of
@@ -115,8 +116,8 @@ class ExperienceGraph {
   // last search that reached it).
   std::vector<uint32_t> region_;
   std::vector<uint32_t> region_mark_;
-  std::vector<uint32_t> region_local_;
-  std::vector<uint32_t> region_links_;  // where region_mark_ is current: the index in region_
+  std::vector<uint32_t> region_local_;  // where region_mark_ is current: the index in region_
+  std::vector<uint32_t> region_links_;  // ids of the links with an end in the region, in Relax's order
   uint32_t region_search_ = 0;
   uint32_t NewRegion();  // empties region_ and returns the new search's mark
 };

@@ -216,6 +216,7 @@ TEST(ExperienceMapTest, RelaxingARegionMovesItAgainstTheMapAroundIt) {
     const Experience& e = graph.experience(i);
     if (!inside(i)) {
       EXPECT_EQ(e.x, start.experience(i).x) << i;
+      EXPECT_EQ(e.y, start.experience(i).y) << i;
       EXPECT_EQ(e.th, start.experience(i).th) << i;
       continue;
     }
@@ -224,11 +225,18 @@ TEST(ExperienceMapTest, RelaxingARegionMovesItAgainstTheMapAroundIt) {
     EXPECT_NEAR(SignedDeltaAngle(e.th, expected[i].th), 0, 1e-9) << i;
   }
   EXPECT_GT(std::abs(graph.experience(150).x - start.experience(150).x), 1e-3) << "the region should have moved";
-  // Calls keep their own searches apart: a second region elsewhere leaves the first.
-  const double first = graph.experience(150).x;
-  graph.RelaxAround(10, 7, 20, 0.5);
-  EXPECT_NE(graph.experience(10).x, start.experience(10).x);
-  EXPECT_EQ(graph.experience(150).x, first);
+  // Calls keep their own searches apart: a second region beside the first (159..165) is
+  // what the same call makes on a graph with the same poses that never searched before.
+  ExperienceGraph fresh;
+  for (const Experience& e : graph.experiences()) fresh.AddExperience(e);
+  for (const Link& l : graph.links()) ASSERT_TRUE(fresh.AddLink(l).has_value());
+  EXPECT_TRUE(graph.RelaxAround(162, 7, 20, 0.5));
+  EXPECT_TRUE(fresh.RelaxAround(162, 7, 20, 0.5));
+  for (uint32_t i = 0; i < graph.size(); ++i) {
+    EXPECT_EQ(graph.experience(i).x, fresh.experience(i).x) << i;
+    EXPECT_EQ(graph.experience(i).th, fresh.experience(i).th) << i;
+  }
+  EXPECT_NE(graph.experience(162).x, start.experience(162).x);
 }
 
 TEST(ExperienceMapTest, RelaxingARegionOfAnUnknownOrLonelyExperienceChangesNothing) {
@@ -237,12 +245,12 @@ TEST(ExperienceMapTest, RelaxingARegionOfAnUnknownOrLonelyExperienceChangesNothi
   lonely.x = 7;
   graph.AddExperience(lonely);
   const ExperienceGraph start = graph;
-  graph.RelaxAround(20, 100, 20, 0.5);  // no links reach it
-  graph.RelaxAround(21, 100, 20, 0.5);  // no such experience
-  graph.RelaxAround(3, 0, 20, 0.5);     // an empty region
+  EXPECT_FALSE(graph.RelaxAround(20, 100, 20, 0.5));  // no links reach it
+  EXPECT_FALSE(graph.RelaxAround(21, 100, 20, 0.5));  // no such experience
+  EXPECT_FALSE(graph.RelaxAround(3, 0, 20, 0.5));     // an empty region
   for (uint32_t i = 0; i < graph.size(); ++i) EXPECT_EQ(graph.experience(i).x, start.experience(i).x) << i;
   // A region of one relaxes it against its neighbours alone.
-  graph.RelaxAround(3, 1, 20, 0.5);
+  EXPECT_TRUE(graph.RelaxAround(3, 1, 20, 0.5));
   for (uint32_t i = 0; i < graph.size(); ++i) {
     if (i == 3) {
       EXPECT_NE(graph.experience(i).x, start.experience(i).x);
