@@ -29,6 +29,10 @@ export ASAN_OPTIONS=detect_leaks=1
 export LSAN_OPTIONS="suppressions=$root/tests/lsan-suppressions.txt"
 # ignore_noninstrumented_modules: Debian's gRPC and Abseil are not built with TSan; what
 # their code does is unseen, and tests/tsan-suppressions.txt says why the rest is suppressed.
+# The power-cut harness's trials are a property search (300 a mode by default); under a
+# sanitizer each costs twelve times as much, and what the sanitizer adds is memory and
+# undefined-behaviour checks on the same paths, which 100 trials walk as well.
+export RATSLAM_POWER_CUT_TRIALS="${RATSLAM_POWER_CUT_TRIALS:-100}"
 export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 ignore_noninstrumented_modules=1 suppressions=$root/tests/tsan-suppressions.txt"
 if [ "$kind" = thread ]; then
   ninja server_tests ratslam-server core_tests

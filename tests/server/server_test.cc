@@ -774,11 +774,14 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
   // Frames round and round the loop, replies never read: the server must stop taking them.
   // Its transport still takes some (the HTTP/2 windows, which grow as they are used): 900-3000
   // frames here, more under a sanitizer; a server that did not push back would take all.
+  // Once the sender is seen stuck it stops after the frame it is stuck on, so that the frames
+  // mapped are those the test needs, not all kFrames (minutes under a sanitizer).
   constexpr size_t kFrames = 12000;
   std::atomic<size_t> sent{0};
+  std::atomic<bool> stop{false};
   std::thread sender([&] {
     v1::StreamRequest r;
-    for (size_t i = 0; i < kFrames; ++i) {
+    for (size_t i = 0; i < kFrames && !stop.load(); ++i) {
       StoredFrame f = LoopFrames()[i % LoopFrames().size()];
       f.timestamp = 0.2 * static_cast<double>(i + 1);
       *r.mutable_frame() = WireFrame(i, f);
@@ -799,8 +802,9 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
     if (now == sent_unread) break;
     sent_unread = now;
   }
+  stop = true;
   EXPECT_LT(sent_unread, kFrames / 2) << "the server kept reading from a client that reads nothing";
-  // Reading now, every reply comes, in order.
+  // Reading now, every reply comes, in order, and the stuck sender moves again.
   size_t received = 0;
   while (stream->Read(&response)) {
     ASSERT_TRUE(response.has_pose());
@@ -809,7 +813,8 @@ TEST_F(ServerTest, AClientThatDoesNotReadIsPushedBack) {
   }
   sender.join();
   EXPECT_TRUE(stream->Finish().ok());
-  EXPECT_EQ(received, kFrames);
+  EXPECT_GT(sent.load(), sent_unread) << "the sender was never let go";
+  EXPECT_EQ(received, sent.load());
   std::printf("sent before reading: %zu of %zu\n", sent_unread, kFrames);
 }
 
