@@ -1,8 +1,9 @@
 // Place recognition's cost as the map grows: one localisation frame with a sequence of
 // history (describe, distances to every place, enhancement, the sequence over every run,
-// the uniqueness test), and one Localize of ten images, at 10k and 100k places of 32x16
-// descriptors; the bytes a place costs in memory are reported as a counter. The issue's
-// budget: a localisation stream at 10k places >= 1000 frames/s on one core.
+// the uniqueness test) at 1k, 10k and 100k places, and one Localize of ten images at
+// 100k, of 32x16 descriptors; the bytes a place costs in memory are reported as a
+// counter. The budget: a localisation stream at 10k places >= 1000 frames/s on
+// one core.
 #include <benchmark/benchmark.h>
 
 #include <cstdint>
@@ -57,7 +58,7 @@ void BM_PlaceLocaliseFrame(benchmark::State& state) {
   state.counters["frames/s"] = benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
   state.counters["bytes/place"] = static_cast<double>(map.index.bytes()) / static_cast<double>(map.index.size());
 }
-BENCHMARK(BM_PlaceLocaliseFrame)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PlaceLocaliseFrame)->Arg(1000)->Arg(10000)->Arg(100000)->Unit(benchmark::kMicrosecond);
 
 // A Localize call's work on the worker: ten views recognised as one sequence (the views
 // are preprocessed already, as the handler does before it).

@@ -119,7 +119,7 @@ add_dependencies(server_tests ratslam-server)
 # (an extended regex): CTest's PASS_REGULAR_EXPRESSION alone would ignore the status.
 # (A semicolon in the command would split it into two arguments: CMake lists.)
 function(ratslam_output_test name status regex)
-  add_test(NAME ${name} COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/expect_output.sh ${status} ${regex} ${ARGN})
+  add_test(NAME ${name} COMMAND sh ${PROJECT_SOURCE_DIR}/tests/expect_output.sh ${status} ${regex} ${ARGN})
 endfunction()
 # Every program's --help says how to use it and exits 0 (without starting anything), and
 # its --version names it and this build's version (help2man's manual pages read both).

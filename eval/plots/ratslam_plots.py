@@ -8,12 +8,15 @@
   ratslam_plots.py clusters OUT_PNG CSV [CSV ...] [--labels L ...]   Figs. 6-7 histograms
   ratslam_plots.py picture POINTS_CSV OUT_PNG            Fig. 2: clusters of 3x1 views
   ratslam_plots.py scaling BENCH_JSON OUT_PNG            local-view cost per frame against map size
+  ratslam_plots.py growth BENCH_JSON OUT_PNG             what grows with the map: the experience map's
+                                                         relaxation and solve, place recognition, the
+                                                         landmark scan, against map size
   ratslam_plots.py mosaic OUT_PNG PNG... [--titles T ...] [--columns N]   figures side by side
   ratslam_plots.py places OUT_PNG JSON... [--labels L ...]   precision-recall of place recognition,
                                                          one panel per `ratslam-eval places --out` report
 
 Called by `ratslam-eval` (sweep, plot); usable on its own. Reads CSV files, and the JSON of
-`ratslam-bench --benchmark_out=FILE` for `scaling`.
+`ratslam-bench --benchmark_out=FILE` for `scaling` and `growth`.
 """
 import argparse
 import csv
@@ -231,6 +234,69 @@ def scaling(args):
     save(fig, args.out_png)
 
 
+# growth: the benchmark families it draws, by name (the size is the /N or experiences:N
+# field), and what each line is. Order is the legend's.
+GROWTH_SERIES = [
+    ("BM_Relax", "relaxation of the whole graph (the default), per experience action"),
+    ("BM_RelaxAround/survey:0/region:1024", "relaxation of the 1,024 around the agent, per action"),
+    ("BM_RelaxAround/survey:0/region:256", "relaxation of the 256 around the agent, per action"),
+    ("BM_SolveLeastSquares/survey:0", "least-squares solve, per new closure link"),
+    ("BM_PlaceLocaliseFrame", "place recognition, per frame (x: places)"),
+    ("BM_LocalViewMatch/stlucia", "landmark scan, worst case, per frame (x: landmarks)"),
+]
+
+
+def growth_family(name):
+    """(family, size) of a benchmark name, or None: BM_X/N, or BM_X/experiences:N/k:v..."""
+    parts = name.split("/")
+    if len(parts) < 2:
+        return None
+    if ":" not in parts[1]:
+        return "/".join(parts[:-1]), int(parts[-1]) if parts[-1].isdigit() else None
+    fields = [part.split(":", 1) for part in parts[1:]]
+    size = next((int(v) for k, v in fields if k == "experiences"), None)
+    rest = "/".join(f"{k}:{v}" for k, v in fields if k != "experiences")
+    return (parts[0] + ("/" + rest if rest else "")), size
+
+
+def growth(args):
+    """Milliseconds per call against map size, one line per part of a frame that grows."""
+    with open(args.json) as f:
+        benchmarks = json.load(f)["benchmarks"]
+    wanted = dict(GROWTH_SERIES)
+    series = {}
+    for b in benchmarks:
+        if b.get("run_type", "iteration") != "iteration" or "error_occurred" in b:
+            continue
+        parsed = growth_family(b["name"])
+        if parsed is None or parsed[0] not in wanted or parsed[1] is None:
+            continue
+        scale = {"ns": 1e-6, "us": 1e-3, "ms": 1.0, "s": 1e3}[b["time_unit"]]
+        series.setdefault(parsed[0], {}).setdefault(parsed[1], []).append(b["real_time"] * scale)
+    if not series:
+        sys.exit("no benchmark of " + ", ".join(wanted) + " in " + args.json)
+    # Repetitions (--benchmark_repetitions): their median, as this machine drifts.
+    series = {f: [(n, sorted(t)[len(t) // 2]) for n, t in sizes.items()] for f, sizes in series.items()}
+    fig, ax = plt.subplots(figsize=(7.2, 4.6))
+    for family, label in GROWTH_SERIES:
+        if family not in series:
+            continue
+        points = sorted(series[family])
+        linestyle = "--" if family.startswith(("BM_PlaceLocaliseFrame", "BM_LocalViewMatch")) else "-"
+        ax.plot([p[0] for p in points], [p[1] for p in points], marker="o", linestyle=linestyle, label=label)
+    if args.budget_ms:
+        ax.axhline(args.budget_ms, color="grey", linestyle=":", label=f"{args.budget_ms:g} ms")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("map size: experiences (places, landmarks)")
+    ax.set_ylabel("milliseconds per call")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=7)
+    if args.title:
+        ax.set_title(args.title)
+    save(fig, args.out_png)
+
+
 def mosaic(args):
     import matplotlib.image as mpimg
     n = len(args.pngs)
@@ -309,6 +375,12 @@ def main():
     p.add_argument("out_png")
     p.add_argument("--title")
     p.set_defaults(run=scaling)
+    p = sub.add_parser("growth")
+    p.add_argument("json")
+    p.add_argument("out_png")
+    p.add_argument("--title")
+    p.add_argument("--budget-ms", type=float, help="draw a per-frame budget across the figure")
+    p.set_defaults(run=growth)
     p = sub.add_parser("mosaic")
     p.add_argument("out_png")
     p.add_argument("pngs", nargs="+")
