@@ -45,7 +45,7 @@ else
   ctest --output-on-failure --parallel "$(nproc)" -E '^Fuzz\.' "$@"
   echo "== fuzz targets, ${RATSLAM_FUZZ_SECONDS:-20} s each"
   status=0
-  ctest -R '^Fuzz\.' -V "$@" > fuzz.log 2>&1 || status=$?
+  ctest -R '^Fuzz\.' -V --parallel "$(nproc)" "$@" > fuzz.log 2>&1 || status=$?
   grep -E 'stat::number_of_executed_units|Test +#|tests passed|runtime error|ERROR: |SUMMARY' fuzz.log || true
   if [ "$status" != 0 ]; then
     echo "a fuzz target failed; its input is in $dir/fuzz/crash-* (fix it, then keep it in fuzz/corpus/<target>/)"
