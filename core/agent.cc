@@ -51,6 +51,7 @@ v1::AgentState AgentToState(const Agent& agent) {
   if (agent.last_timestamp) s.set_last_timestamp(*agent.last_timestamp);
   s.set_frames(agent.frames);
   if (agent.place_run) s.set_place_run(*agent.place_run);
+  if (agent.previous_place_run) s.set_previous_place_run(*agent.previous_place_run);
   s.set_place_distance(agent.place_distance);
   if (agent.since_place) s.set_since_place(*agent.since_place);
   return s;
@@ -141,6 +142,7 @@ absl::StatusOr<Agent> AgentFromState(const v1::AgentState& s, const RatSlamOptio
     return Invalid("place distances must be finite and not negative");
   }
   if (s.has_place_run()) agent.place_run = s.place_run();
+  if (s.has_previous_place_run()) agent.previous_place_run = s.previous_place_run();
   agent.place_distance = s.place_distance();
   if (s.has_since_place()) agent.since_place = s.since_place();
   return agent;

@@ -24,16 +24,20 @@ struct Agent {
   std::optional<double> last_timestamp;
   uint64_t frames = 0;
 
-  // Mapping: the run of places this session lays down (core/place_index.h), how far along
-  // it the session is, and how far it came since its last place.
+  // Mapping: the run of places this session lays down (core/place_index.h), the one it
+  // laid before that (a run pauses on a route the index holds and the next place begins a
+  // new one: Engine::LayPlace), how far along them the session is, and how far it came
+  // since its last place (none before the first, and while the run pauses).
   std::optional<uint32_t> place_run;
+  std::optional<uint32_t> previous_place_run;
   double place_distance = 0;
   std::optional<double> since_place;
   // The frames recognition matches as a sequence (localisation, and mapping's loop
   // closures). Not saved: a resumed session refills it within sequence_length frames,
-  // so a sequence closure due in those frames comes later or not at all. That is the one
-  // way a resumed mapping session does not continue exactly; saving the history would
-  // cost sequence_length floats a place.
+  // so a sequence closure due in those frames comes later or not at all, and those frames
+  // lay places where the session, recognising its route, would have laid none
+  // (places_where_recognised). Those are the ways a resumed mapping session does not
+  // continue exactly; saving the history would cost sequence_length floats a place.
   PlaceHistory place_history;
 };
 

@@ -267,12 +267,25 @@ void Engine::LayPlace(Map& map, Agent& agent, bool has_view, double moved, Frame
   agent.place_distance += moved;
   if (agent.since_place) *agent.since_place += moved;
   if (!has_view || !agent.cursor.current) return;
-  const double spacing = options_.place_recognition().place_spacing_m();
+  const PlaceRecognitionOptions& o = options_.place_recognition();
+  if (!o.places_where_recognised() && result->revisit && result->revisit->status == PlaceStatus::kLocalised &&
+      agent.place_history.streak >= static_cast<uint32_t>(o.loop_closure_frames())) {
+    // The index holds this route already: the run pauses, and the next place begins a new
+    // one, so that a run's places follow its drive without a gap.
+    agent.since_place.reset();
+    return;
+  }
+  const double spacing = o.place_spacing_m();
   if (agent.since_place && !(spacing > 0 ? *agent.since_place >= spacing : *agent.since_place > 0)) return;
   // The run is taken when its first place is added, in the same call: two sessions that
   // begin together never share one. A run the map cannot continue (restored without its
-  // places, or with fewer) gives way to a new one.
+  // places, or with fewer) gives way to a new one; so does a run that paused, and its
+  // recent places stay the session's own (RecognizeRevisit).
   const PlaceIndex& places = map.places();
+  if (agent.place_run && !agent.since_place) {
+    agent.previous_place_run = agent.place_run;
+    agent.place_run.reset();
+  }
   if (agent.place_run && (*agent.place_run >= places.run_count() ||
                           places.place(places.run(*agent.place_run).back()).distance > agent.place_distance)) {
     agent.place_run.reset();
@@ -295,6 +308,7 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
   PlaceExclusion own;
   if (agent.place_run) {
     own.run = *agent.place_run;
+    own.previous_run = agent.previous_place_run.value_or(kNoId);
     own.after_distance = agent.place_distance + moved -
                          agent.place_history.Span(static_cast<size_t>(o.sequence_length())) - o.loop_min_travel_m();
   }
@@ -332,7 +346,7 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
   ExperienceGraph& graph = map.mutable_graph();
   const uint32_t current = *agent.cursor.current;
   if (current == target || graph.Linked(current, target)) return;
-  if (agent.place_run == place.run && o.loop_closure_max_drift() > 0) {
+  if ((agent.place_run == place.run || agent.previous_place_run == place.run) && o.loop_closure_max_drift() > 0) {
     const Pose2D at = CurrentPose(graph, agent.cursor);
     const Experience& e = graph.experience(target);
     const double since = agent.place_distance + moved - place.distance;

@@ -135,8 +135,9 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
   }
   const float scale = 1.0f / static_cast<float>(length);
   for (float& s : scores_) s *= scale;
-  if (exclusion.run < index.run_count()) {
-    const std::span<const uint32_t> run = index.run(exclusion.run);
+  for (const uint32_t excluded : {exclusion.run, exclusion.previous_run}) {
+    if (excluded >= index.run_count()) continue;
+    const std::span<const uint32_t> run = index.run(excluded);
     for (size_t j = run.size(); j > 0 && index.place(run[j - 1]).distance > exclusion.after_distance; --j) {
       scores_[run[j - 1]] = std::numeric_limits<float>::infinity();
     }

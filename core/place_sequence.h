@@ -58,10 +58,12 @@ struct PlaceHistory {
   double Span(size_t length) const;
 };
 
-// Places a match may not end at: those of `run` laid beyond `after_distance` along it (a
-// mapping session's own recent places, which its history would recognise trivially).
+// Places a match may not end at: those of `run` and of `previous_run` laid beyond
+// `after_distance` along them (a mapping session's own recent places, which its history
+// would recognise trivially; a session's runs share its odometer).
 struct PlaceExclusion {
   uint32_t run = kNoId;
+  uint32_t previous_run = kNoId;
   double after_distance = std::numeric_limits<double>::infinity();
 };
 

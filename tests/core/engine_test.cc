@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdio>
 #include <memory>
 #include <random>
 #include <span>
@@ -415,6 +416,70 @@ TEST(EnginePlacesTest, ASequenceClosesALoopTheLandmarksLeaveInTheGap) {
   EngineRun no_revisit = StartEngineRun(options);
   StepFrames(no_revisit, long_drive, 0, long_drive.size());
   for (size_t i = 0; i < long_drive.size(); ++i) EXPECT_FALSE(no_revisit.results[i].place_closure) << i;
+}
+
+// A route driven again lays places only until its sequence recognises the earlier drive
+// (places_where_recognised: false, the default), so the index grows with new ground and
+// not with the distance driven; the run pauses there and the next place begins a new one,
+// whose session still does not recognise its own recent places. On, every frame lays one.
+TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt) {
+  RatSlamOptions options = SyntheticLoop::Options();
+  options.mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_FIXED);
+  options.mutable_local_view()->set_vt_create_threshold(0.1);
+  options.mutable_local_view()->set_vt_recognize_threshold(0.02);
+  // A 40 m lap, longer than loop_min_travel_m, four times.
+  const SyntheticLoop loop(/*places=*/200, /*frames_per_place=*/1, /*laps=*/4, /*revisit_noise=*/60);
+  const size_t lap = loop.lap_frames();
+  const PlaceRecognitionOptions& o = options.place_recognition();
+
+  RatSlamOptions every = options;
+  every.mutable_place_recognition()->set_places_where_recognised(true);
+  EngineRun all = StartEngineRun(every);
+  StepFrames(all, loop, 0, loop.size());
+  EXPECT_EQ(all.map->places().size(), loop.size());
+  EXPECT_EQ(all.map->places().run_count(), 1u);
+
+  EngineRun run = StartEngineRun(options);
+  StepFrames(run, loop, 0, loop.size());
+  const PlaceIndex& places = run.map->places();
+  size_t closures = 0, laid_late = 0;
+  for (size_t i = 0; i < loop.size(); ++i) {
+    const FrameResult& r = run.results[i];
+    closures += r.place_closure;
+    if (i < lap) {
+      EXPECT_TRUE(r.new_place) << i << ": the first lap is new ground";
+    } else if (i >= lap + static_cast<size_t>(o.sequence_length() + o.loop_closure_frames()) && r.new_place) {
+      ++laid_late;
+    }
+    // A session never recognises a place it laid within loop_min_travel_m, in any of its runs.
+    if (r.revisit && std::isfinite(r.revisit->score) && r.revisit->place < places.size()) {
+      const Place& p = places.place(r.revisit->place);
+      EXPECT_GT(0.2 * static_cast<double>(i) - p.distance, o.loop_min_travel_m()) << i;
+    }
+  }
+  EXPECT_GE(closures, 1u) << "the sequence closes the loop the landmarks leave in the gap";
+  EXPECT_GT(places.run_count(), 1u) << "a run that paused goes on as a new one";
+  // Three laps that could have laid 600 places lay a few at the seams, where a sequence
+  // spans the end of one run and the start of the next.
+  EXPECT_LT(laid_late, lap / 4);
+  EXPECT_LT(places.size(), lap + lap / 2);
+  std::printf("places: %u of %zu frames, %u runs; %zu laid after the revisits were recognised\n", places.size(),
+              loop.size(), places.run_count(), laid_late);
+  // The maps themselves agree: the places left out are ones no closure needed.
+  EXPECT_EQ(run.map->graph().size(), all.map->graph().size());
+
+  // The runs a session laid are part of what it saves.
+  if (run.agent.previous_place_run) {
+    const v1::AgentState state = AgentToState(run.agent);
+    ASSERT_TRUE(state.has_previous_place_run());
+    absl::StatusOr<Agent> back =
+        AgentFromState(state, run.engine->options(), run.map->templates().size(), run.map->graph().size());
+    ASSERT_THAT(back, IsOk());
+    EXPECT_EQ(back->previous_place_run, run.agent.previous_place_run);
+    EXPECT_EQ(back->place_run, run.agent.place_run);
+  } else {
+    ADD_FAILURE() << "no run paused and went on";
+  }
 }
 
 // A robot standing still in front of a view it has seen before sees it again and again:

@@ -132,7 +132,11 @@ TEST_F(EngineTest, IsDeterministic) {
 class RestoreTest : public EngineTest, public ::testing::WithParamInterface<Rule> {};
 
 TEST_P(RestoreTest, ExportedAndRestoredRunsContinueIdentically) {
-  const RatSlamOptions options = SimOptions(GetParam());
+  // Every place laid: a resumed session's place history starts empty (core/agent.h), so
+  // by default it lays places while the history refills where the whole run, recognising
+  // the route, laid none.
+  RatSlamOptions options = SimOptions(GetParam());
+  options.mutable_place_recognition()->set_places_where_recognised(true);
   EngineRun whole = StartEngineRun(options);
   StepFrames(whole, *frames_, 0, frames_->size());
   for (size_t cut : {size_t{1}, size_t{137}, size_t{420}, frames_->size() - 1}) {

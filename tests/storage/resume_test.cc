@@ -40,8 +40,14 @@ std::string EngineSnapshot(const Map& map) {
   return snapshot.SerializeAsString();
 }
 
-// The demo loop's configs: fixed thresholds (config/sim_loop.pbtxt) or adaptive ones.
-RatSlamOptions Options(bool adaptive) { return adaptive ? AdaptiveLoopOptions() : LoopOptions(); }
+// The demo loop's configs: fixed thresholds (config/sim_loop.pbtxt) or adaptive ones, with
+// every place laid: a resumed session's place history starts empty (core/agent.h), so by
+// default it lays places while the history refills where the whole run laid none.
+RatSlamOptions Options(bool adaptive) {
+  RatSlamOptions options = adaptive ? AdaptiveLoopOptions() : LoopOptions();
+  options.mutable_place_recognition()->set_places_where_recognised(true);
+  return options;
+}
 
 // The whole route in one go, in memory.
 const Reference& Uninterrupted(bool adaptive) {
