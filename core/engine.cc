@@ -282,12 +282,12 @@ void Engine::LayPlace(Map& map, Agent& agent, bool has_view, double moved, Frame
   // places, or with fewer) gives way to a new one; so does a run that paused, and its
   // recent places stay the session's own (RecognizeRevisit).
   const PlaceIndex& places = map.places();
-  if (agent.place_run && !agent.since_place) {
-    agent.previous_place_run = agent.place_run;
-    agent.place_run.reset();
-  }
   if (agent.place_run && (*agent.place_run >= places.run_count() ||
                           places.place(places.run(*agent.place_run).back()).distance > agent.place_distance)) {
+    agent.place_run.reset();
+    agent.previous_place_run.reset();  // nor is the one before it this session's, then
+  } else if (agent.place_run && !agent.since_place) {
+    agent.previous_place_run = agent.place_run;
     agent.place_run.reset();
   }
   if (!agent.place_run) agent.place_run = places.run_count();

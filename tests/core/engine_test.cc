@@ -418,10 +418,11 @@ TEST(EnginePlacesTest, ASequenceClosesALoopTheLandmarksLeaveInTheGap) {
   for (size_t i = 0; i < long_drive.size(); ++i) EXPECT_FALSE(no_revisit.results[i].place_closure) << i;
 }
 
-// A route driven again lays places only until its sequence recognises the earlier drive
-// (places_where_recognised: false, the default), so the index grows with new ground and
-// not with the distance driven; the run pauses there and the next place begins a new one,
-// whose session still does not recognise its own recent places. On, every frame lays one.
+// With places_where_recognised off, a route driven again lays places only until its
+// sequence recognises the earlier drive, so the index grows with new ground and not with
+// the distance driven; the run pauses there and the next place begins a new one, whose
+// session still does not recognise its own recent places. On (the default), every frame
+// lays one.
 TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt) {
   RatSlamOptions options = SyntheticLoop::Options();
   options.mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_FIXED);
@@ -432,14 +433,15 @@ TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt
   const size_t lap = loop.lap_frames();
   const PlaceRecognitionOptions& o = options.place_recognition();
 
-  RatSlamOptions every = options;
-  every.mutable_place_recognition()->set_places_where_recognised(true);
-  EngineRun all = StartEngineRun(every);
+  ASSERT_TRUE(options.place_recognition().places_where_recognised());
+  EngineRun all = StartEngineRun(options);
   StepFrames(all, loop, 0, loop.size());
   EXPECT_EQ(all.map->places().size(), loop.size());
   EXPECT_EQ(all.map->places().run_count(), 1u);
 
-  EngineRun run = StartEngineRun(options);
+  RatSlamOptions new_ground = options;
+  new_ground.mutable_place_recognition()->set_places_where_recognised(false);
+  EngineRun run = StartEngineRun(new_ground);
   StepFrames(run, loop, 0, loop.size());
   const PlaceIndex& places = run.map->places();
   size_t closures = 0, laid_late = 0;
@@ -451,7 +453,7 @@ TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt
     } else if (i >= lap + static_cast<size_t>(o.sequence_length() + o.loop_closure_frames()) && r.new_place) {
       ++laid_late;
     }
-    // A session never recognises a place it laid within loop_min_travel_m, in any of its runs.
+    // A session never recognises a place it laid within loop_min_travel_m, in either run.
     if (r.revisit && std::isfinite(r.revisit->score) && r.revisit->place < places.size()) {
       const Place& p = places.place(r.revisit->place);
       EXPECT_GT(0.2 * static_cast<double>(i) - p.distance, o.loop_min_travel_m()) << i;

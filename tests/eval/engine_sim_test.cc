@@ -132,9 +132,9 @@ TEST_F(EngineTest, IsDeterministic) {
 class RestoreTest : public EngineTest, public ::testing::WithParamInterface<Rule> {};
 
 TEST_P(RestoreTest, ExportedAndRestoredRunsContinueIdentically) {
-  // Every place laid: a resumed session's place history starts empty (core/agent.h), so
-  // by default it lays places while the history refills where the whole run, recognising
-  // the route, laid none.
+  // Every place laid (the default): a resumed session's place history starts empty
+  // (core/agent.h), so with places_where_recognised off it lays places while the history
+  // refills where the whole run, recognising the route, laid none.
   RatSlamOptions options = SimOptions(GetParam());
   options.mutable_place_recognition()->set_places_where_recognised(true);
   EngineRun whole = StartEngineRun(options);

@@ -1269,9 +1269,7 @@ TEST_F(ServerTest, LocalisationFromSequencesSaysWhereTheRobotIs) {
   }
   absl::StatusOr<v1::MapStats> stats = client_->GetMapStats("loop");
   ASSERT_THAT(stats, IsOk());
-  // One for every frame that moved, but for a few whose sequence recognised places laid
-  // earlier in the lap (places_where_recognised).
-  EXPECT_GE(stats->places(), kLap - 12);
+  EXPECT_GE(stats->places(), kLap - 2);  // one for every frame that moved
   EXPECT_GT(stats->place_bytes(), 0u);
 
   auto localiser = client_->OpenSession(Open("loop", "robot", v1::OpenSession::MODE_LOCALIZATION));

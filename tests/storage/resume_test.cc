@@ -41,8 +41,9 @@ std::string EngineSnapshot(const Map& map) {
 }
 
 // The demo loop's configs: fixed thresholds (config/sim_loop.pbtxt) or adaptive ones, with
-// every place laid: a resumed session's place history starts empty (core/agent.h), so by
-// default it lays places while the history refills where the whole run laid none.
+// every place laid (the default): a resumed session's place history starts empty
+// (core/agent.h), so with places_where_recognised off it lays places while the history
+// refills where the whole run laid none.
 RatSlamOptions Options(bool adaptive) {
   RatSlamOptions options = adaptive ? AdaptiveLoopOptions() : LoopOptions();
   options.mutable_place_recognition()->set_places_where_recognised(true);
