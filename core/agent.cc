@@ -51,7 +51,7 @@ v1::AgentState AgentToState(const Agent& agent) {
   if (agent.last_timestamp) s.set_last_timestamp(*agent.last_timestamp);
   s.set_frames(agent.frames);
   if (agent.place_run) s.set_place_run(*agent.place_run);
-  if (agent.previous_place_run) s.set_previous_place_run(*agent.previous_place_run);
+  s.mutable_earlier_place_runs()->Add(agent.earlier_place_runs.begin(), agent.earlier_place_runs.end());
   s.set_place_distance(agent.place_distance);
   if (agent.since_place) s.set_since_place(*agent.since_place);
   return s;
@@ -142,7 +142,15 @@ absl::StatusOr<Agent> AgentFromState(const v1::AgentState& s, const RatSlamOptio
     return Invalid("place distances must be finite and not negative");
   }
   if (s.has_place_run()) agent.place_run = s.place_run();
-  if (s.has_previous_place_run()) agent.previous_place_run = s.previous_place_run();
+  // Runs are numbered as they begin, so a session's are ascending and its current one the
+  // last: anything else did not come from AgentToState.
+  for (int i = 0; i < s.earlier_place_runs_size(); ++i) {
+    const uint32_t run = s.earlier_place_runs(i);
+    if ((i > 0 && run <= s.earlier_place_runs(i - 1)) || !s.has_place_run() || run >= s.place_run()) {
+      return Invalid("earlier place runs must be ascending and below place_run");
+    }
+  }
+  agent.earlier_place_runs.assign(s.earlier_place_runs().begin(), s.earlier_place_runs().end());
   agent.place_distance = s.place_distance();
   if (s.has_since_place()) agent.since_place = s.since_place();
   return agent;

@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <optional>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "core/experience_cursor.h"
@@ -24,12 +25,14 @@ struct Agent {
   std::optional<double> last_timestamp;
   uint64_t frames = 0;
 
-  // Mapping: the run of places this session lays down (core/place_index.h), the one it
-  // laid before that (a run pauses on a route the index holds and the next place begins a
-  // new one: Engine::LayPlace), how far along them the session is, and how far it came
-  // since its last place (none before the first, and while the run pauses).
+  // Mapping: the run of places this session lays down (core/place_index.h), the runs it
+  // laid before that, oldest first (a run pauses on a route the index holds and the next
+  // place begins a new one: Engine::LayPlace), how far along them the session is, and how
+  // far it came since its last place (none before the first, and while the run pauses).
+  // All of them are the session's own: their recent places are no candidates for its
+  // matches, and a closure onto any of them must pass loop_closure_max_drift.
   std::optional<uint32_t> place_run;
-  std::optional<uint32_t> previous_place_run;
+  std::vector<uint32_t> earlier_place_runs;
   double place_distance = 0;
   std::optional<double> since_place;
   // The frames recognition matches as a sequence (localisation, and mapping's loop

@@ -285,9 +285,9 @@ void Engine::LayPlace(Map& map, Agent& agent, bool has_view, double moved, Frame
   if (agent.place_run && (*agent.place_run >= places.run_count() ||
                           places.place(places.run(*agent.place_run).back()).distance > agent.place_distance)) {
     agent.place_run.reset();
-    agent.previous_place_run.reset();  // nor is the one before it this session's, then
+    agent.earlier_place_runs.clear();  // nor are the ones before it this session's, then
   } else if (agent.place_run && !agent.since_place) {
-    agent.previous_place_run = agent.place_run;
+    agent.earlier_place_runs.push_back(*agent.place_run);
     agent.place_run.reset();
   }
   if (!agent.place_run) agent.place_run = places.run_count();
@@ -308,7 +308,7 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
   PlaceExclusion own;
   if (agent.place_run) {
     own.run = *agent.place_run;
-    own.previous_run = agent.previous_place_run.value_or(kNoId);
+    own.earlier_runs = agent.earlier_place_runs;
     own.after_distance = agent.place_distance + moved -
                          agent.place_history.Span(static_cast<size_t>(o.sequence_length())) - o.loop_min_travel_m();
   }
@@ -346,7 +346,9 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
   ExperienceGraph& graph = map.mutable_graph();
   const uint32_t current = *agent.cursor.current;
   if (current == target || graph.Linked(current, target)) return;
-  if ((agent.place_run == place.run || agent.previous_place_run == place.run) && o.loop_closure_max_drift() > 0) {
+  const bool own_run = agent.place_run == place.run ||
+                       std::binary_search(agent.earlier_place_runs.begin(), agent.earlier_place_runs.end(), place.run);
+  if (own_run && o.loop_closure_max_drift() > 0) {
     const Pose2D at = CurrentPose(graph, agent.cursor);
     const Experience& e = graph.experience(target);
     const double since = agent.place_distance + moved - place.distance;

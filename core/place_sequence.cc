@@ -135,12 +135,19 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
   }
   const float scale = 1.0f / static_cast<float>(length);
   for (float& s : scores_) s *= scale;
-  for (const uint32_t excluded : {exclusion.run, exclusion.previous_run}) {
-    if (excluded >= index.run_count()) continue;
+  // Returns whether the run's first place is recent too, so that the run before it may be.
+  auto exclude_recent = [&](uint32_t excluded) {
+    if (excluded >= index.run_count()) return true;
     const std::span<const uint32_t> run = index.run(excluded);
-    for (size_t j = run.size(); j > 0 && index.place(run[j - 1]).distance > exclusion.after_distance; --j) {
+    size_t j = run.size();
+    for (; j > 0 && index.place(run[j - 1]).distance > exclusion.after_distance; --j) {
       scores_[run[j - 1]] = std::numeric_limits<float>::infinity();
     }
+    return j == 0;
+  };
+  bool reaches_back = exclude_recent(exclusion.run);
+  for (size_t r = exclusion.earlier_runs.size(); reaches_back && r > 0; --r) {
+    reaches_back = exclude_recent(exclusion.earlier_runs[r - 1]);
   }
 
   const uint32_t best = static_cast<uint32_t>(std::min_element(scores_.begin(), scores_.end()) - scores_.begin());

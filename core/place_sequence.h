@@ -58,12 +58,13 @@ struct PlaceHistory {
   double Span(size_t length) const;
 };
 
-// Places a match may not end at: those of `run` and of `previous_run` laid beyond
-// `after_distance` along them (a mapping session's own recent places, which its history
-// would recognise trivially; a session's runs share its odometer).
+// Places a match may not end at: those of `run` and of `earlier_runs` (ascending) laid
+// beyond `after_distance` along them (a mapping session's own recent places, which its
+// history would recognise trivially; a session's runs share its odometer, so only its
+// last few runs can hold places that recent).
 struct PlaceExclusion {
   uint32_t run = kNoId;
-  uint32_t previous_run = kNoId;
+  std::span<const uint32_t> earlier_runs;
   double after_distance = std::numeric_limits<double>::infinity();
 };
 

@@ -287,6 +287,20 @@ TEST(AgentStateTest, StatesThatDoNotFitTheMapAreRejected) {
   v1::AgentState decays = state;
   decays.add_decays()->set_template_id(2);  // the map has no templates
   EXPECT_THAT(AgentFromState(decays, (*engine)->options(), 0, 4).status().message(), HasSubstr("decays"));
+  v1::AgentState runs = state;
+  runs.set_place_run(5);
+  runs.add_earlier_place_runs(1);
+  runs.add_earlier_place_runs(3);
+  EXPECT_TRUE(AgentFromState(runs, (*engine)->options(), 0, 4).ok());
+  for (const uint32_t wrong : {3u, 2u, 5u, 9u}) {  // repeated, descending, the current run, beyond it
+    v1::AgentState bad_runs = runs;
+    bad_runs.add_earlier_place_runs(wrong);
+    EXPECT_THAT(AgentFromState(bad_runs, (*engine)->options(), 0, 4).status().message(),
+                HasSubstr("earlier place runs"))
+        << wrong;
+  }
+  runs.clear_place_run();
+  EXPECT_FALSE(AgentFromState(runs, (*engine)->options(), 0, 4).ok()) << "earlier runs without a current one";
 }
 
 }  // namespace
@@ -453,7 +467,7 @@ TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt
     } else if (i >= lap + static_cast<size_t>(o.sequence_length() + o.loop_closure_frames()) && r.new_place) {
       ++laid_late;
     }
-    // A session never recognises a place it laid within loop_min_travel_m, in either run.
+    // A session never recognises a place it laid within loop_min_travel_m, in any run.
     if (r.revisit && std::isfinite(r.revisit->score) && r.revisit->place < places.size()) {
       const Place& p = places.place(r.revisit->place);
       EXPECT_GT(0.2 * static_cast<double>(i) - p.distance, o.loop_min_travel_m()) << i;
@@ -470,18 +484,16 @@ TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt
   // The maps themselves agree: the places left out are ones no closure needed.
   EXPECT_EQ(run.map->graph().size(), all.map->graph().size());
 
-  // The runs a session laid are part of what it saves.
-  if (run.agent.previous_place_run) {
-    const v1::AgentState state = AgentToState(run.agent);
-    ASSERT_TRUE(state.has_previous_place_run());
-    absl::StatusOr<Agent> back =
-        AgentFromState(state, run.engine->options(), run.map->templates().size(), run.map->graph().size());
-    ASSERT_THAT(back, IsOk());
-    EXPECT_EQ(back->previous_place_run, run.agent.previous_place_run);
-    EXPECT_EQ(back->place_run, run.agent.place_run);
-  } else {
-    ADD_FAILURE() << "no run paused and went on";
-  }
+  // Every run the session laid is its own (the drift guard and the exclusion of its recent
+  // places cover them all), and part of what it saves.
+  ASSERT_TRUE(run.agent.place_run);
+  EXPECT_EQ(run.agent.earlier_place_runs.size() + 1, places.run_count());
+  const v1::AgentState state = AgentToState(run.agent);
+  absl::StatusOr<Agent> back =
+      AgentFromState(state, run.engine->options(), run.map->templates().size(), run.map->graph().size());
+  ASSERT_THAT(back, IsOk());
+  EXPECT_EQ(back->earlier_place_runs, run.agent.earlier_place_runs);
+  EXPECT_EQ(back->place_run, run.agent.place_run);
 }
 
 // A robot standing still in front of a view it has seen before sees it again and again:

@@ -227,19 +227,23 @@ TEST(RankPlacesTest, DistinctAnswersBestFirst) {
   EXPECT_TRUE(RankPlaces(route.index, scores, 2, 0).empty());
 }
 
-// A mapping session's recent places are no candidates, in the run it lays and in the one
-// it laid before (a run that paused on a route the index holds: Engine::LayPlace).
-TEST(PlaceSequenceTest, TheSessionsRecentPlacesInEitherOfItsRunsAreNoCandidates) {
+// A mapping session's recent places are no candidates, in the run it lays and in the ones
+// it laid before (a run that paused on a route the index holds: Engine::LayPlace), however
+// many runs back the recent stretch began.
+TEST(PlaceSequenceTest, TheSessionsRecentPlacesInAnyOfItsRunsAreNoCandidates) {
   Route route(60);  // run 0: an earlier drive
   std::mt19937 rng(4);
   const PlaceDescriber describer(32, 16, 8);
   std::vector<uint8_t> d(Route::kCells);
   while (route.graph.size() < 16) route.graph.AddExperience(Experience{});
-  for (int i = 60; i < 80; ++i) {  // run 1: this session's, before it paused
+  // This session's: run 1 from 60 m, run 2 from 70 m, run 3 (the current one) from 75 m.
+  for (int i = 60; i < 80; ++i) {
     route.views.push_back(RandomView(rng, Route::kCells));
     describer.Describe(route.views.back(), d);
-    route.index.Add(d, Place{static_cast<uint32_t>(i / 5), 1, static_cast<double>(i)});
+    const uint32_t run = i < 70 ? 1 : i < 75 ? 2 : 3;
+    route.index.Add(d, Place{static_cast<uint32_t>(i / 5), run, static_cast<double>(i)});
   }
+  ASSERT_EQ(route.index.run_count(), 4u);
   RatSlamOptions options;
   const PlaceRecognitionOptions& pr = options.place_recognition();
   PlaceSequenceMatcher matcher(pr);
@@ -249,13 +253,15 @@ TEST(PlaceSequenceTest, TheSessionsRecentPlacesInEitherOfItsRunsAreNoCandidates)
     matcher.Observe(route.index, d, history.count == 0 ? 0.0 : 1.0, history);
   }
   PlaceMatch match;
-  matcher.Match(route.index, route.graph, history, &match, PlaceExclusion{/*run=*/2});
+  matcher.Match(route.index, route.graph, history, &match);
   EXPECT_EQ(match.place, 79u) << "a sequence recognises itself";
-  matcher.Match(route.index, route.graph, history, &match, PlaceExclusion{2, /*previous_run=*/1, 65.0});
+  const std::vector<uint32_t> earlier = {1, 2};
+  matcher.Match(route.index, route.graph, history, &match, PlaceExclusion{3, earlier, 65.0});
   EXPECT_LT(match.place, route.index.size());
   EXPECT_FALSE(match.place >= 66 && match.place < 80) << match.place;
   for (uint32_t place = 66; place < 80; ++place) EXPECT_TRUE(std::isinf(matcher.scores()[place])) << place;
   EXPECT_TRUE(std::isfinite(matcher.scores()[65]));
+  EXPECT_TRUE(std::isfinite(matcher.scores()[59])) << "another drive's places are candidates";
 }
 
 TEST(PlaceSequenceTest, PlacesAddedAfterAFrameCountAsThatFramesMean) {
