@@ -12,6 +12,23 @@
 #include "core/experience_cursor.h"
 
 namespace ratslam {
+namespace {
+
+// Whether experiences a and b are one, linked, or linked to a common one: two frames a
+// place or two apart on one stretch, whichever runs hold their places.
+bool NearAlongTheMap(const ExperienceGraph& graph, uint32_t a, uint32_t b) {
+  if (a >= graph.size() || b >= graph.size()) return false;
+  if (a == b || graph.Linked(a, b)) return true;
+  for (const std::vector<uint32_t>* links : {&graph.experience(a).links_from, &graph.experience(a).links_to}) {
+    for (uint32_t l : *links) {
+      const Link& link = graph.links()[l];
+      if (graph.Linked(link.from == a ? link.to : link.from, b)) return true;
+    }
+  }
+  return false;
+}
+
+}  // namespace
 
 const char* ExperienceActionName(ExperienceAction action) {
   switch (action) {
@@ -267,26 +284,33 @@ void Engine::LayPlace(Map& map, Agent& agent, bool has_view, double moved, Frame
   agent.place_distance += moved;
   if (agent.since_place) *agent.since_place += moved;
   if (!has_view || !agent.cursor.current) return;
+  // A run the map cannot continue (restored without its places, or with fewer) gives way
+  // to a new one, and the runs before it are not this session's either, then.
+  const PlaceIndex& places = map.places();
+  if (agent.place_run && (*agent.place_run >= places.run_count() ||
+                          places.place(places.run(*agent.place_run).back()).distance > agent.place_distance)) {
+    agent.place_run.reset();
+    agent.earlier_place_runs.clear();
+  }
   const PlaceRecognitionOptions& o = options_.place_recognition();
+  // The index holds this route already, and the map has the session where the sequence
+  // says it is: the run pauses, and the next place begins a new one, so that a run's
+  // places follow its drive without a gap. A recognition the map disagrees with (a
+  // closure the drift guard refused, or one not made yet) pauses nothing: those places
+  // are what a later closure needs.
   if (!o.places_where_recognised() && result->revisit && result->revisit->status == PlaceStatus::kLocalised &&
-      agent.place_history.streak >= static_cast<uint32_t>(o.loop_closure_frames())) {
-    // The index holds this route already: the run pauses, and the next place begins a new
-    // one, so that a run's places follow its drive without a gap.
+      agent.place_history.route_streak >= static_cast<uint32_t>(o.loop_closure_frames()) &&
+      result->revisit->place < places.size() &&
+      NearAlongTheMap(map.graph(), *agent.cursor.current, places.place(result->revisit->place).experience)) {
     agent.since_place.reset();
     return;
   }
   const double spacing = o.place_spacing_m();
   if (agent.since_place && !(spacing > 0 ? *agent.since_place >= spacing : *agent.since_place > 0)) return;
   // The run is taken when its first place is added, in the same call: two sessions that
-  // begin together never share one. A run the map cannot continue (restored without its
-  // places, or with fewer) gives way to a new one; so does a run that paused, and its
-  // recent places stay the session's own (RecognizeRevisit).
-  const PlaceIndex& places = map.places();
-  if (agent.place_run && (*agent.place_run >= places.run_count() ||
-                          places.place(places.run(*agent.place_run).back()).distance > agent.place_distance)) {
-    agent.place_run.reset();
-    agent.earlier_place_runs.clear();  // nor are the ones before it this session's, then
-  } else if (agent.place_run && !agent.since_place) {
+  // begin together never share one. A run that paused gives way to a new one, and stays
+  // the session's own (RecognizeRevisit).
+  if (agent.place_run && !agent.since_place) {
     agent.earlier_place_runs.push_back(*agent.place_run);
     agent.place_run.reset();
   }
@@ -318,6 +342,7 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
   if (match.status != PlaceStatus::kLocalised || match.confidence < o.loop_closure_confidence()) {
     history.recognised = kNoId;
     history.streak = 0;
+    history.route_streak = 0;
     return;
   }
   const Place& place = places.place(match.place);
@@ -331,6 +356,14 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
     history.streak = 1;
   } else if (moved > 0) {
     ++history.streak;
+  }
+  // Where several runs hold one stretch (each pause of a session leaves one behind), the
+  // best match may move between them from frame to frame; along the map it stays put.
+  if (!follows && !(history.recognised < places.size() &&
+                    NearAlongTheMap(map.graph(), places.place(history.recognised).experience, place.experience))) {
+    history.route_streak = 1;
+  } else if (moved > 0) {
+    ++history.route_streak;
   }
   history.recognised = match.place;
   if (history.streak < static_cast<uint32_t>(o.loop_closure_frames()) || !agent.cursor.current) return;

@@ -145,10 +145,12 @@ void PlaceSequenceMatcher::Match(const PlaceIndex& index, const ExperienceGraph&
     }
     return j == 0;
   };
+  // Runs the index does not hold (yet) have no places to exclude.
+  const std::span<const uint32_t> earlier = exclusion.earlier_runs.first(static_cast<size_t>(
+      std::lower_bound(exclusion.earlier_runs.begin(), exclusion.earlier_runs.end(), index.run_count()) -
+      exclusion.earlier_runs.begin()));
   bool reaches_back = exclude_recent(exclusion.run);
-  for (size_t r = exclusion.earlier_runs.size(); reaches_back && r > 0; --r) {
-    reaches_back = exclude_recent(exclusion.earlier_runs[r - 1]);
-  }
+  for (size_t r = earlier.size(); reaches_back && r > 0; --r) reaches_back = exclude_recent(earlier[r - 1]);
 
   const uint32_t best = static_cast<uint32_t>(std::min_element(scores_.begin(), scores_.end()) - scores_.begin());
   // The best's neighbourhood along the map: the places of its run near it, and every place

@@ -43,16 +43,20 @@ struct PlaceHistory {
   size_t newest = 0;          // index of the newest frame in `frames`
   size_t count = 0;           // frames held, at most frames.size()
   double travelled = 0;       // odometry since the session began, metres
-  // Mapping: the place the last frame recognised, and on how many frames in a row the
-  // recognised places followed each other along one run.
+  // Mapping: the place the last frame recognised, on how many frames in a row the
+  // recognised places followed each other along one run (what a closure needs), and on how
+  // many they stayed next to each other along the map, in whichever runs (what a session
+  // needs to know it drives a route the index holds: places_where_recognised).
   uint32_t recognised = kNoId;
   uint32_t streak = 0;
+  uint32_t route_streak = 0;
 
   void Clear() {
     count = 0;
     travelled = 0;
     recognised = kNoId;
     streak = 0;
+    route_streak = 0;
   }
   // Metres of odometry from the oldest of the last `length` frames held to the newest.
   double Span(size_t length) const;

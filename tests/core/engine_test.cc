@@ -11,6 +11,7 @@
 #include <memory>
 #include <random>
 #include <span>
+#include <utility>
 #include <vector>
 
 #include "core/angles.h"
@@ -483,6 +484,37 @@ TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt
               loop.size(), places.run_count(), laid_late);
   // The maps themselves agree: the places left out are ones no closure needed.
   EXPECT_EQ(run.map->graph().size(), all.map->graph().size());
+
+  // A closure onto any of the session's runs must pass the drift guard. With the gyro 3%
+  // off, the map is about 3 m from where a lap began when the sequence recognises it:
+  // within the default's 30% of the 40 m driven since, not within 1%, in the run the
+  // session lays or in those it laid before.
+  struct Drifting {
+    const SyntheticLoop& loop;
+    size_t size() const { return loop.size(); }
+    Frame Get(size_t i) const {
+      Frame f = loop.Get(i);
+      f.odometry->v_rot *= 1.03;
+      return f;
+    }
+  };
+  auto drive_drifting = [&](double max_drift) {
+    RatSlamOptions guarded = new_ground;
+    guarded.mutable_place_recognition()->set_loop_closure_max_drift(max_drift);
+    EngineRun drifting = StartEngineRun(guarded);
+    StepFrames(drifting, Drifting{loop}, 0, loop.size());
+    size_t closed = 0;
+    for (const FrameResult& r : drifting.results) closed += r.place_closure;
+    return std::pair<size_t, uint32_t>(closed, drifting.map->places().size());
+  };
+  EXPECT_GE(drive_drifting(o.loop_closure_max_drift()).first, 2u);
+  const auto [refused_closures, refused_places] = drive_drifting(0.01);
+  EXPECT_EQ(refused_closures, 0u);
+  // And a recognition the map disagrees with pauses nothing: without the closures, later
+  // laps are new ground to the map and lay their places, but where the landmarks put the
+  // session on the first lap's experiences (measured: 773 of 800 laid, against 231 when
+  // the pause asked nothing of the map).
+  EXPECT_GT(refused_places, loop.size() * 9 / 10);
 
   // Every run the session laid is its own (the drift guard and the exclusion of its recent
   // places cover them all), and part of what it saves.

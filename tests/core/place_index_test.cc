@@ -243,6 +243,9 @@ TEST(PlaceSequenceTest, TheSessionsRecentPlacesInAnyOfItsRunsAreNoCandidates) {
     const uint32_t run = i < 70 ? 1 : i < 75 ? 2 : 3;
     route.index.Add(d, Place{static_cast<uint32_t>(i / 5), run, static_cast<double>(i)});
   }
+  // And the earlier drive's run goes on beyond the session's (another client's, say).
+  describer.Describe(RandomView(rng, Route::kCells), d);
+  const uint32_t other = route.index.Add(d, Place{15, 0, 90.0});
   ASSERT_EQ(route.index.run_count(), 4u);
   RatSlamOptions options;
   const PlaceRecognitionOptions& pr = options.place_recognition();
@@ -261,7 +264,12 @@ TEST(PlaceSequenceTest, TheSessionsRecentPlacesInAnyOfItsRunsAreNoCandidates) {
   EXPECT_FALSE(match.place >= 66 && match.place < 80) << match.place;
   for (uint32_t place = 66; place < 80; ++place) EXPECT_TRUE(std::isinf(matcher.scores()[place])) << place;
   EXPECT_TRUE(std::isfinite(matcher.scores()[65]));
-  EXPECT_TRUE(std::isfinite(matcher.scores()[59])) << "another drive's places are candidates";
+  EXPECT_TRUE(std::isfinite(matcher.scores()[other])) << "another drive's places are candidates";
+  // Runs the index does not hold (a restored session's, say) exclude nothing more.
+  const std::vector<float> scores(matcher.scores().begin(), matcher.scores().end());
+  const std::vector<uint32_t> with_unknown = {1, 2, 7, 9};
+  matcher.Match(route.index, route.graph, history, &match, PlaceExclusion{3, with_unknown, 65.0});
+  EXPECT_EQ(std::vector<float>(matcher.scores().begin(), matcher.scores().end()), scores);
 }
 
 TEST(PlaceSequenceTest, PlacesAddedAfterAFrameCountAsThatFramesMean) {

@@ -5,6 +5,7 @@
 #include "core/engine.h"
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <memory>
 #include <vector>
@@ -619,6 +620,49 @@ TEST_F(EngineTest, TwoAgentsOnOneAdaptiveMapShareItsThresholds) {
   const size_t half = frames_->size() / 2;
   EXPECT_EQ(a.map->adaptive_thresholds()->samples(), (2 * half - 1) * per_frame);
   EXPECT_EQ(a.map->ToSnapshot().SerializeAsString(), b.map->ToSnapshot().SerializeAsString());
+}
+
+// With places_where_recognised off, every pause leaves a new run behind, so later laps meet
+// several runs on one stretch and the best match moves between them from frame to frame.
+// Along the map it stays put: the session still drives a route the index holds and lays
+// no places there, only where a sequence spans the end of one run and the start of the
+// next. The built-in loop of `ratslam-eval run --laps 10`, default options.
+TEST(EngineSimPlacesTest, LaterLapsLayPlacesOnlyWhereTheirSequenceSpansTwoRuns) {
+  constexpr int kLaps = 10;
+  const sim::Simulation sequence = sim::MakeLoopSimulation(SequenceOptions(kLaps, 0.01));
+  const Frames frames(sequence);
+  auto run_with = [&](bool places_where_recognised) {
+    RatSlamOptions options;
+    options.mutable_place_recognition()->set_places_where_recognised(places_where_recognised);
+    EngineRun run = StartEngineRun(options);
+    StepFrames(run, frames, 0, frames.size());
+    return run;
+  };
+  auto map_error = [&](const EngineRun& run) {
+    std::vector<Pose2D> truth, mapped;
+    for (size_t i = 0; i < run.results.size(); ++i) {
+      if (run.results[i].new_experience) truth.push_back(sequence.truth(i).pose);
+    }
+    for (const Experience& e : run.map->graph().experiences()) mapped.push_back({e.x, e.y, e.th});
+    return eval::ComputePlanarAte(truth, mapped).value().mean;
+  };
+  const EngineRun every = run_with(true);
+  const EngineRun recognised = run_with(false);
+  const size_t lap = frames.size() / kLaps;
+  size_t late = 0;  // laid in the second half of the drive
+  for (size_t i = lap * kLaps / 2; i < recognised.results.size(); ++i)
+    late += recognised.results[i].new_place.has_value();
+  // Measured: 49 places over laps 5-9 (one lap is 374 frames), against 464 when only a
+  // match along one run counted, and 1,870 with every place laid.
+  EXPECT_LT(late, lap * kLaps / 2 / 8) << "places laid in the last " << kLaps / 2 << " laps";
+  EXPECT_LT(recognised.map->places().size(), every.map->places().size() / 4);
+  // The places left out are ones no closure needed: the maps are as good (measured 2.828 m
+  // both).
+  EXPECT_LT(map_error(recognised), map_error(every) + 0.1)
+      << map_error(recognised) << " m, every place laid " << map_error(every) << " m";
+  std::printf("places: %u of %zu frames, %u runs; %zu in the last %d laps; map %.3f m (every place %.3f m)\n",
+              recognised.map->places().size(), frames.size(), recognised.map->places().run_count(), late, kLaps / 2,
+              map_error(recognised), map_error(every));
 }
 
 }  // namespace
