@@ -14,8 +14,8 @@
 namespace ratslam {
 namespace {
 
-// Whether experiences a and b are one, linked, or linked to a common one: two frames a
-// place or two apart on one stretch, whichever runs hold their places.
+// Whether experiences a and b are one, linked, or linked to a common one: next to each
+// other along the map, whichever runs of places or drives laid them.
 bool NearAlongTheMap(const ExperienceGraph& graph, uint32_t a, uint32_t b) {
   if (a >= graph.size() || b >= graph.size()) return false;
   if (a == b || graph.Linked(a, b)) return true;
@@ -387,17 +387,11 @@ void Engine::RecognizeRevisit(Map& map, Agent& agent, bool has_view, double move
     const double since = agent.place_distance + moved - place.distance;
     if (std::hypot(at.x - e.x, at.y - e.y) > o.loop_closure_max_drift() * since) return;
   }
-  // Two experiences apart along the graph: the session is driving the earlier route again
-  // and its cursor only needs to follow, as it would in localisation.
-  for (const std::vector<uint32_t>* links :
-       {&graph.experience(current).links_from, &graph.experience(current).links_to}) {
-    for (uint32_t l : *links) {
-      const Link& link = graph.links()[l];
-      if (graph.Linked(link.from == current ? link.to : link.from, target)) {
-        MoveCursorTo(graph, agent.cursor, target, 0);
-        return;
-      }
-    }
+  // Two links apart (nearer returned above): the session is driving the earlier route
+  // again and its cursor only needs to follow, as it would in localisation.
+  if (NearAlongTheMap(graph, current, target)) {
+    MoveCursorTo(graph, agent.cursor, target, 0);
+    return;
   }
   result->new_link = LinkCursorTo(graph, agent.cursor, target, 0);
   const Experience& e = graph.experience(target);

@@ -88,6 +88,16 @@ class SyntheticLoop {
     return o;
   }
 
+  // Two thresholds far apart: a revisit's noisy views fall in the gap, where no landmark
+  // recognises them and only the place index's sequences can.
+  static RatSlamOptions GapOptions() {
+    RatSlamOptions o = Options();
+    o.mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_FIXED);
+    o.mutable_local_view()->set_vt_create_threshold(0.1);
+    o.mutable_local_view()->set_vt_recognize_threshold(0.02);
+    return o;
+  }
+
  private:
   int frames_per_place_;
   size_t frames_;
@@ -385,10 +395,7 @@ TEST(EnginePlacesTest, ALocalisationSessionFindsItsPlaceAndIsMovedThere) {
 // sequences close it, at the experience the first lap made there; a long drive that never
 // comes back closes none.
 TEST(EnginePlacesTest, ASequenceClosesALoopTheLandmarksLeaveInTheGap) {
-  RatSlamOptions options = SyntheticLoop::Options();
-  options.mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_FIXED);
-  options.mutable_local_view()->set_vt_create_threshold(0.1);
-  options.mutable_local_view()->set_vt_recognize_threshold(0.02);
+  RatSlamOptions options = SyntheticLoop::GapOptions();
   // 200 views 0.2 m apart: a 40 m lap, longer than loop_min_travel_m.
   const SyntheticLoop loop(/*places=*/200, /*frames_per_place=*/1, /*laps=*/2, /*revisit_noise=*/60);
   const size_t lap = loop.lap_frames();
@@ -439,10 +446,7 @@ TEST(EnginePlacesTest, ASequenceClosesALoopTheLandmarksLeaveInTheGap) {
 // session still does not recognise its own recent places. On (the default), every frame
 // lays one.
 TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt) {
-  RatSlamOptions options = SyntheticLoop::Options();
-  options.mutable_local_view()->set_vt_threshold_mode(LocalViewOptions::VT_THRESHOLDS_FIXED);
-  options.mutable_local_view()->set_vt_create_threshold(0.1);
-  options.mutable_local_view()->set_vt_recognize_threshold(0.02);
+  RatSlamOptions options = SyntheticLoop::GapOptions();
   // A 40 m lap, longer than loop_min_travel_m, four times.
   const SyntheticLoop loop(/*places=*/200, /*frames_per_place=*/1, /*laps=*/4, /*revisit_noise=*/60);
   const size_t lap = loop.lap_frames();
@@ -532,9 +536,7 @@ TEST(EnginePlacesTest, ARouteDrivenAgainLaysNoPlacesWhereTheSequenceRecognisesIt
 // that is one piece of evidence, not forty, and closes no loop. Once it drives on, the
 // sequence closes the loop as before.
 TEST(EnginePlacesTest, StandingStillBeforeARevisitedViewClosesNoLoop) {
-  RatSlamOptions options = SyntheticLoop::Options();
-  options.mutable_local_view()->set_vt_create_threshold(0.1);
-  options.mutable_local_view()->set_vt_recognize_threshold(0.02);
+  RatSlamOptions options = SyntheticLoop::GapOptions();
   const SyntheticLoop loop(/*places=*/200, /*frames_per_place=*/1, /*laps=*/2, /*revisit_noise=*/60);
   const size_t lap = loop.lap_frames();
   EngineRun run = StartEngineRun(options);
